@@ -1,0 +1,72 @@
+# hydro_ftc defaults: the paper's Tables 1-3 (Yao et al. 2014), SI units.
+# ROS 2 parameter file: the /** block applies to every node (plant, controller, detector,
+# recorder), so the physical and design parameters are defined once and cannot disagree.
+# Scenario files in config/scenarios/ override a subset in the same form.
+/**:
+  ros__parameters:
+    plant:                        # Table 1 (simulation plant, Section 4: eqs (1)-(8), (10))
+      m_kg: 40.0
+      a1_m2: 1.92e-4              # Table 1 lists A1 = A2 (double-rod special case)
+      a2_m2: 1.92e-4
+      b_nspm: 45.0
+      fc_n: 52.0
+      fs_n: 78.0
+      stribeck_velocity_mps: 0.013
+      stribeck_sigma: 2.0
+      friction_reg_mps: 1.0e-3    # sgn(v) -> tanh(v/1 mm/s): no chatter at standstill
+      beta_e_pa: 2.0e8
+      v01_m3: 1.76e-4
+      v02_m3: 1.76e-4
+      cl_m3ps_pa: 8.9e-12         # Table 1 "C_i": the normal leakage coefficient C_l (5)
+      kq: 9.92e-6                 # m^3/(s*A*sqrt(Pa)) (Table 1 unit m^4/(s*A*sqrt(N)))
+      ps_pa: 7.0e6
+      pr_pa: 0.0
+      ki_apv: 4.0e-3
+      omega_v_radps: 628.0
+      zeta_v: 0.7
+      tau_v_s: 0.0016             # only for valve_model: first_order (9)
+      valve_model: second_order   # the paper's simulation plant (10)
+      u_max_v: 10.0
+      y_min_m: -0.5
+      y_max_m: 0.5
+      y0_m: 0.0
+      v0_mps: 0.0
+      p1_0_pa: 3.5e6
+      p2_0_pa: 3.5e6
+      fe_n: 0.0
+      fe_amp_n: 0.0
+      fe_freq_hz: 0.0
+      orifice_reg_pa: 1.0e4       # sqrt regularisation width (docs/convergence.md)
+      substeps: 4                 # RK4 substeps per control period (docs/convergence.md)
+    fault:                        # Table 3 (first row is C_t); ct = 0 means no fault
+      ct: 0.0
+      mu: 10.0
+      t_f_s: 6.0
+    design:                       # Table 2 and Section 4
+      a_f_n: 52.0
+      sf_shape: atan
+      sf_slope_spm: 900.0
+      k1: 10.0
+      k2s1: 2000.0
+      delta_d_n: 100.0
+      eps2: 1.0
+      k3s1: 50.0
+      delta_q: 7200.0
+      eps3: 1.0e5
+      theta_min: 0.0
+      theta_max: 6.0e-7
+      gamma: 1.0e-21
+      acceleration: measured      # (33): the paper assumes the acceleration is available
+      controller: ftc
+    detector:
+      persistence_s: 0.0          # (45) as written: instantaneous
+      latch: true
+      warn_ratio: 0.8
+    trajectory:
+      kind: paper
+      ramp_velocity_mps: 0.1
+      ramp_duration_s: 1.0
+      hold_s: 1.0
+    sim:
+      duration_s: 30.0
+      control_period_s: 0.001     # 1 kHz

@@ -1,0 +1,255 @@
+"""Rebuild a bag from its ``.mcap`` (also one cut off mid-write) and summarise a bag (no ROS).
+
+``hydro-ftc bag repair DIR``: scan the ``.mcap`` of ``DIR`` up to the last complete record
+(:mod:`hydro_ftc.bag.scan`), by default rewrite it as a properly closed MCAP (chunks,
+indexes, summary, footer, ``rosbag2`` metadata record; same chunk compression, same log and
+publish times and sequence numbers) keeping the original as ``<name>.mcap.truncated``, and
+write ``metadata.yaml``. Messages of the chunk that was open when the recorder died are lost;
+everything in complete chunks is kept.
+
+``hydro-ftc bag info DIR``: a ``ros2 bag info``-like summary, from ``metadata.yaml`` or, if
+there is none, from a scan of the ``.mcap``.
+"""
+import argparse
+import datetime
+import glob
+import os
+import shutil
+import sys
+from dataclasses import dataclass
+
+from .metadata import TopicStats, build_metadata, read_metadata_file, write_metadata_file
+from .qos import normalize_profiles
+from .scan import ScanState, scan
+from .writer import BagWriter
+from mcap.records import Channel, Message, Schema
+
+TRUNCATED_SUFFIX = '.truncated'
+_TMP_DIR = '.repair-tmp'
+
+
+def find_mcap(bag_dir):
+    """Path of the one ``.mcap`` file of ``bag_dir`` (as listed in metadata.yaml if any)."""
+    info = read_metadata_file(bag_dir)
+    if info:
+        for rel in info.get('relative_file_paths') or []:
+            candidate = os.path.join(bag_dir, rel)
+            if os.path.isfile(candidate):
+                return candidate
+    files = sorted(glob.glob(os.path.join(glob.escape(bag_dir), '*.mcap')))
+    if len(files) != 1:
+        raise FileNotFoundError(f'expected exactly one .mcap file in {bag_dir}, found '
+                                f'{len(files)}')
+    return files[0]
+
+
+@dataclass
+class RepairResult:
+    """Outcome of :func:`repair`."""
+
+    metadata: dict
+    scan: ScanState
+    rewritten: bool
+    backup: str = ''
+
+
+def _topic_from_channel(channel, schemas):
+    schema = schemas.get(channel.schema_id)
+    return TopicStats(
+        name=channel.topic,
+        type=schema.name if schema else '',
+        offered_qos_profiles=normalize_profiles(channel.metadata.get('offered_qos_profiles')),
+        type_description_hash=channel.metadata.get('topic_type_hash', ''),
+        serialization_format=channel.message_encoding)
+
+
+def repair(bag_dir, rewrite=True, backup=True):
+    """Write ``bag_dir/metadata.yaml`` from its ``.mcap``; see the module docstring.
+
+    With ``rewrite`` a file that was not closed properly is replaced by a clean copy of its
+    readable part (the original kept with suffix ``.truncated`` if ``backup``). A file that
+    was closed properly is never rewritten. Returns a :class:`RepairResult`.
+    """
+    bag_dir = os.path.abspath(bag_dir)
+    path = find_mcap(bag_dir)
+    probe = ScanState()
+    for _ in scan(path, probe):
+        pass
+    if not rewrite or probe.complete:
+        return RepairResult(_metadata_from_scan(path), probe, rewritten=False)
+
+    tmp_dir = os.path.join(bag_dir, _TMP_DIR)
+    shutil.rmtree(tmp_dir, ignore_errors=True)
+    state = ScanState()
+    writer = BagWriter(tmp_dir, compression=probe.compression or 'none',
+                       file_name=os.path.basename(path),
+                       custom_data={'repaired': 'true', 'repair_stop_reason': probe.stop_reason})
+    schemas, channels = {}, {}
+    try:
+        for record in scan(path, state):
+            if isinstance(record, Message):
+                channel = channels[record.channel_id]
+                if not writer.has_topic(channel.topic):
+                    _declare(writer, channel, schemas)
+                writer.write(channel.topic, record.data, record.log_time, record.publish_time,
+                             record.sequence)
+            elif isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+        for channel in channels.values():  # topics that had no complete message
+            if not writer.has_topic(channel.topic) and channel.schema_id in schemas:
+                _declare(writer, channel, schemas)
+    finally:
+        info = writer.close()
+    saved = ''
+    if backup:
+        saved = path + TRUNCATED_SUFFIX
+        os.replace(path, saved)
+    os.replace(os.path.join(tmp_dir, os.path.basename(path)), path)
+    write_metadata_file(bag_dir, info)
+    shutil.rmtree(tmp_dir, ignore_errors=True)
+    return RepairResult(info, state, rewritten=True, backup=saved)
+
+
+def _declare(writer, channel, schemas):
+    """Declare ``channel`` in ``writer`` with the schema text and QoS found in the file."""
+    topic = _topic_from_channel(channel, schemas)
+    schema = schemas.get(channel.schema_id)
+    writer.add_topic(topic.name, topic.type, topic.offered_qos_profiles,
+                     message_definition=schema.data.decode('utf-8') if schema else '',
+                     type_description_hash=topic.type_description_hash,
+                     serialization_format=topic.serialization_format)
+
+
+def _metadata_from_scan(path, write=True):
+    """Metadata dict of an ``.mcap`` from a full scan; written to its directory if ``write``."""
+    state = ScanState()
+    schemas, channels, topics = {}, {}, {}
+    start = end = None
+    custom = {}
+    for record in scan(path, state):
+        if isinstance(record, Message):
+            channel = channels[record.channel_id]
+            topic = topics.get(channel.topic)
+            if topic is None:
+                topic = topics[channel.topic] = _topic_from_channel(channel, schemas)
+            topic.message_count += 1
+            start = record.log_time if start is None else min(start, record.log_time)
+            end = record.log_time if end is None else max(end, record.log_time)
+        elif isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+    for channel in channels.values():
+        if channel.topic not in topics:
+            topics[channel.topic] = _topic_from_channel(channel, schemas)
+    if not state.complete:
+        custom['repair_stop_reason'] = state.stop_reason
+    info = build_metadata(os.path.basename(path), topics.values(), state.messages,
+                          start or 0, end or 0, custom)
+    if write:
+        write_metadata_file(os.path.dirname(path), info)
+    return info
+
+
+def bag_info(bag_dir):
+    """(metadata dict, source) where source is 'metadata.yaml' or 'scan'."""
+    info = read_metadata_file(bag_dir)
+    if info is not None:
+        return info, 'metadata.yaml'
+    return _metadata_from_scan(find_mcap(bag_dir), write=False), 'scan'
+
+
+def _fmt_time(ns):
+    stamp = datetime.datetime.fromtimestamp(ns / 1e9, tz=datetime.timezone.utc)
+    return f'{stamp:%b %d %Y %H:%M:%S}.{ns % 1_000_000_000:09d} UTC ({ns / 1e9:.9f})'
+
+
+def _fmt_size(size):
+    for unit in ('B', 'KiB', 'MiB', 'GiB'):
+        if size < 1024 or unit == 'GiB':
+            return f'{size:.1f} {unit}' if unit != 'B' else f'{size} B'
+        size /= 1024.0
+    return str(size)
+
+
+def format_info(bag_dir, info, source=''):
+    """Text of a ``ros2 bag info``-like summary of ``info`` (the metadata dict)."""
+    files = info.get('relative_file_paths') or []
+    size = sum(os.path.getsize(os.path.join(bag_dir, f)) for f in files
+               if os.path.isfile(os.path.join(bag_dir, f)))
+    start = info['starting_time']['nanoseconds_since_epoch']
+    duration = info['duration']['nanoseconds']
+    lines = [
+        f'Files:             {"  ".join(files)}',
+        f'Bag size:          {_fmt_size(size)}',
+        f'Storage id:        {info.get("storage_identifier", "")}',
+        f'ROS Distro:        {info.get("ros_distro", "")}',
+        f'Duration:          {duration / 1e9:.9f}s',
+        f'Start:             {_fmt_time(start)}',
+        f'End:               {_fmt_time(start + duration)}',
+        f'Messages:          {info["message_count"]}',
+    ]
+    topics = info.get('topics_with_message_count') or []
+    for i, entry in enumerate(topics):
+        meta = entry['topic_metadata']
+        label = 'Topic information: ' if i == 0 else ' ' * 19
+        lines.append(f'{label}Topic: {meta["name"]} | Type: {meta["type"]} | '
+                     f'Count: {entry["message_count"]} | '
+                     f'Serialization Format: {meta["serialization_format"]}')
+    if not topics:
+        lines.append('Topic information: ')
+    if source == 'scan':
+        reason = info.get('custom_data', {}).get('repair_stop_reason', '')
+        lines.append(f'(no metadata.yaml: summary from a scan of the .mcap'
+                     f'{"; stopped at " + reason if reason else ""}; run '
+                     f'"hydro-ftc bag repair {bag_dir}")')
+    return '\n'.join(lines)
+
+
+def repair_main(argv=None):
+    """``hydro-ftc bag repair DIR``; returns the exit code."""
+    parser = argparse.ArgumentParser(
+        prog='hydro-ftc bag repair',
+        description='Rebuild metadata.yaml (and a properly closed .mcap) of a bag whose '
+                    'recorder died; messages in complete chunks are kept.')
+    parser.add_argument('dir', metavar='DIR', help='bag directory holding one .mcap file')
+    parser.add_argument('--no-rewrite', action='store_true',
+                        help='only write metadata.yaml; leave a truncated .mcap as it is')
+    parser.add_argument('--no-backup', action='store_true',
+                        help=f'do not keep the original as <name>.mcap{TRUNCATED_SUFFIX}')
+    args = parser.parse_args(argv)
+    try:
+        result = repair(args.dir, rewrite=not args.no_rewrite, backup=not args.no_backup)
+    except (OSError, ValueError) as exc:
+        print(f'hydro-ftc bag repair: {exc}', file=sys.stderr)
+        return 1
+    state = result.scan
+    print(f'{args.dir}: {"closed properly" if state.complete else "not closed"}; read '
+          f'{state.messages} messages in {state.chunks} chunks, {state.valid_end} of '
+          f'{state.file_size} bytes ({state.stop_reason})')
+    if result.rewritten:
+        print(f'rewrote the .mcap{"; original kept as " + result.backup if result.backup else ""}')
+    print(f'wrote {os.path.join(args.dir, "metadata.yaml")}: '
+          f'{result.metadata["message_count"]} messages')
+    return 0
+
+
+def info_main(argv=None):
+    """``hydro-ftc bag info DIR``; returns the exit code."""
+    parser = argparse.ArgumentParser(prog='hydro-ftc bag info',
+                                     description='Summarise a bag like "ros2 bag info".')
+    parser.add_argument('dir', metavar='DIR', help='bag directory')
+    args = parser.parse_args(argv)
+    try:
+        info, source = bag_info(args.dir)
+    except (OSError, ValueError) as exc:
+        print(f'hydro-ftc bag info: {exc}', file=sys.stderr)
+        return 1
+    print(format_info(args.dir, info, source))
+    return 0
+
+
+__all__ = ['repair', 'repair_main', 'info_main', 'bag_info', 'format_info', 'find_mcap',
+           'RepairResult']

@@ -1,0 +1,315 @@
+"""Write a rosbag2-compatible bag: a directory with ``metadata.yaml`` (v9) and one ``.mcap``.
+
+The bag opens without conversion in ``ros2 bag info/play`` (Jazzy, ``rosbag2_storage_mcap``),
+Foxglove and PlotJuggler: MCAP profile ``ros2``; one Schema per type with encoding ``ros2msg``
+and the full definition text (:mod:`hydro_ftc.bag.schema`); one Channel per topic with message
+encoding ``cdr`` and the metadata keys ``offered_qos_profiles`` (YAML string, v9 form) and
+``topic_type_hash``; on close a ``rosbag2`` Metadata record, summary, footer and
+``metadata.yaml``. Message payloads are the serialized CDR bytes given to :meth:`write`,
+stored as they are.
+
+Threading. :meth:`BagWriter.write` only appends a tuple to a queue; a background thread owns
+the MCAP writer and does all encoding, compression and disk I/O. Building and flushing a chunk
+takes up to ~85 ms (shared/NOTES.md §1); it must never stall a subscription callback. The GIL
+is released by the compressors and by ``os.write`` and is in any case switched every 5 ms, so a
+callback thread is delayed by at most a few ms while a chunk is built.
+
+Crash safety. Chunk records are written to the file with one unbuffered ``os.write`` each, and
+the thread closes the current chunk at least every ``flush_interval_s`` (default 1 s) even if it
+is not full. After a SIGKILL the file therefore holds every chunk finished so far, and
+:mod:`hydro_ftc.bag.repair` turns it into a bag; what is lost is at most the last
+``flush_interval_s`` (or ``chunk_size`` bytes) plus the queue.
+
+Library choice: ``mcap`` (Foxglove's reference Python writer) rather than
+``rosbags.rosbag2.Writer``, because (1) it takes a schema text and raw bytes per message with
+separate log and publish times, so nothing is decoded or re-encoded and the schema text comes
+from the installed ``.msg`` files as rosbag2 does, while rosbags generates definitions from its
+own type store; (2) it exposes chunking, chunk compression (zstd/lz4), CRCs and an explicit
+chunk flush, which the crash-safety rule above needs, whereas rosbags writes the summary and
+``metadata.yaml`` only on close and keeps no flush control; (3) the tests use ``rosbags`` as an
+independent reader, which is only meaningful if it did not also write the bag.
+"""
+import os
+import queue
+import threading
+import time
+
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+
+from . import schema as _schema
+from .metadata import (MCAP_METADATA_NAME, ROS_DISTRO, TopicStats, build_metadata,
+                       dump_inner, write_metadata_file)
+from .qos import normalize_profiles, profiles_to_yaml
+
+DEFAULT_CHUNK_SIZE = 768 * 1024
+"""Bytes of uncompressed records per chunk (rosbag2 / libmcap default)."""
+DEFAULT_FLUSH_INTERVAL_S = 1.0
+"""Longest time a message waits in an open chunk before the chunk is written."""
+COMPRESSIONS = {'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD,
+                'lz4': CompressionType.LZ4}
+
+_TOPIC, _MESSAGE, _FLUSH, _CLOSE = range(4)
+
+
+class _UnbufferedFile:
+    """Minimal binary sink for ``mcap.writer.Writer``: each write is one ``os.write``.
+
+    The MCAP writer hands over whole records (a chunk with its message indexes is a handful
+    of writes), so nothing finished sits in a user-space buffer when the process is killed.
+    """
+
+    def __init__(self, path):
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        self._offset = 0
+
+    def write(self, data):
+        view = memoryview(data)
+        while view:
+            written = os.write(self._fd, view)
+            view = view[written:]
+        self._offset += len(data)
+        return len(data)
+
+    def tell(self):
+        return self._offset
+
+    def flush(self):
+        """Nothing is buffered here."""
+
+    def close(self):
+        if self._fd >= 0:
+            os.fsync(self._fd)
+            os.close(self._fd)
+            self._fd = -1
+
+
+class _Topic:
+    __slots__ = ('stats', 'channel_id', 'schema_id', 'sequence')
+
+    def __init__(self, stats, channel_id, schema_id):
+        self.stats = stats
+        self.channel_id = channel_id
+        self.schema_id = schema_id
+        self.sequence = 0
+
+
+class BagWriter:
+    """A rosbag2 bag directory being written (see the module docstring).
+
+    ``path`` must not exist or be an empty directory. ``compression`` is the MCAP chunk
+    compression ('none', 'zstd', 'lz4'); ``chunk_size`` the chunk size in bytes;
+    ``flush_interval_s`` the longest time (s) a message stays in an open chunk. ``file_name``
+    defaults to ``<dir name>_0.mcap`` as rosbag2 names it. ``custom_data`` (str -> str) goes
+    into ``metadata.yaml``. Use as a context manager or call :meth:`close`.
+    """
+
+    def __init__(self, path, compression='none', chunk_size=DEFAULT_CHUNK_SIZE,
+                 flush_interval_s=DEFAULT_FLUSH_INTERVAL_S, file_name=None, custom_data=None):
+        if compression not in COMPRESSIONS:
+            raise ValueError(f'compression must be one of {sorted(COMPRESSIONS)}, '
+                             f'not {compression!r}')
+        if int(chunk_size) <= 0:
+            raise ValueError('chunk_size must be positive')
+        self.path = os.path.abspath(os.fspath(path))
+        if os.path.exists(self.path) and (not os.path.isdir(self.path) or os.listdir(self.path)):
+            raise FileExistsError(f'bag path {self.path} exists and is not an empty directory')
+        os.makedirs(self.path, exist_ok=True)
+        self.compression = compression
+        self.chunk_size = int(chunk_size)
+        self.flush_interval_s = float(flush_interval_s)
+        self.file_name = file_name or os.path.basename(self.path) + '_0.mcap'
+        self.custom_data = {'mcap_chunk_compression': compression,
+                            'mcap_chunk_size_bytes': str(self.chunk_size)}
+        self.custom_data.update(custom_data or {})
+
+        self._file = _UnbufferedFile(os.path.join(self.path, self.file_name))
+        self._mcap = Writer(self._file, chunk_size=self.chunk_size,
+                            compression=COMPRESSIONS[compression], enable_crcs=True)
+        from hydro_ftc import __version__
+        self._mcap.start(profile='ros2', library=f'hydro_ftc.bag/{__version__} '
+                                                 f'({LIBRARY_IDENTIFIER})')
+        self._topics = {}
+        self._schemas = {}
+        self._lock = threading.Lock()
+        self._queue = queue.SimpleQueue()
+        self._closed = False
+        self._error = None
+        self._info = None
+        self.message_count = 0
+        self.start_ns = None
+        self.end_ns = None
+        self.chunks_flushed = 0
+        self.max_chunk_write_s = 0.0
+        self._thread = threading.Thread(target=self._run, name='bag-writer', daemon=True)
+        self._thread.start()
+
+    # -- caller side -------------------------------------------------------------------
+    def add_topic(self, name, type_name, offered_qos_profiles=None, *,
+                  message_definition=None, type_description_hash=None,
+                  serialization_format='cdr'):
+        """Declare a topic before writing to it; a second call for the same name is a no-op.
+
+        ``type_name`` like ``std_msgs/msg/Float64MultiArray``; ``offered_qos_profiles`` a YAML
+        string, a profile dict, an rclpy QoSProfile, or a list of those (see
+        :mod:`hydro_ftc.bag.qos`). ``message_definition`` (schema text) and
+        ``type_description_hash`` default to what :mod:`hydro_ftc.bag.schema` finds installed.
+        """
+        self._check_open()
+        type_name = _schema.full_type_name(type_name)
+        with self._lock:
+            if name in self._topics:
+                return
+            if message_definition is None:
+                message_definition = _schema.message_definition(type_name)
+            if type_description_hash is None:
+                type_description_hash = _schema.type_description_hash(type_name)
+            profiles = normalize_profiles(offered_qos_profiles)
+            schema_id = self._schemas.get(type_name)
+            new_schema = schema_id is None
+            if new_schema:
+                schema_id = self._schemas[type_name] = len(self._schemas) + 1
+            stats = TopicStats(name, type_name, profiles, type_description_hash,
+                               serialization_format)
+            topic = _Topic(stats, len(self._topics) + 1, schema_id)
+            self._topics[name] = topic
+            channel_metadata = {'offered_qos_profiles': profiles_to_yaml(profiles),
+                                'topic_type_hash': type_description_hash}
+            self._queue.put((_TOPIC, topic, new_schema, message_definition, channel_metadata))
+
+    def has_topic(self, name):
+        """True once :meth:`add_topic` was called for ``name``."""
+        return name in self._topics
+
+    def write(self, topic, data, log_time_ns, publish_time_ns=None, sequence=None):
+        """Queue one serialized message (bytes) with its log and publish times (ns).
+
+        ``publish_time_ns`` defaults to ``log_time_ns``; ``sequence`` to a per-topic counter.
+        Returns immediately; raises if the topic is unknown or the writer failed or is closed.
+        """
+        if self._closed or self._error is not None:
+            self._check_open()
+        entry = self._topics[topic]
+        self._queue.put((_MESSAGE, entry, data, log_time_ns,
+                         log_time_ns if publish_time_ns is None else publish_time_ns, sequence))
+
+    def flush(self, timeout_s=None):
+        """Write the open chunk now and wait until it is on disk (returns False on timeout)."""
+        self._check_open()
+        done = threading.Event()
+        self._queue.put((_FLUSH, done))
+        return done.wait(timeout_s)
+
+    def pending(self):
+        """Messages queued but not yet handed to the MCAP writer."""
+        return self._queue.qsize()
+
+    def topic_counts(self):
+        """{topic: messages written} (messages that reached the MCAP writer)."""
+        return {name: t.stats.message_count for name, t in self._topics.items()}
+
+    def close(self):
+        """Drain the queue, finish the MCAP file and write ``metadata.yaml``; idempotent.
+
+        Returns the metadata dict (inner part). Re-raises an error of the writer thread.
+        """
+        if self._closed:
+            return self._info
+        self._closed = True
+        self._queue.put((_CLOSE,))
+        self._thread.join()
+        info = self._metadata()
+        try:
+            if self._error is None:
+                self._mcap.add_metadata(MCAP_METADATA_NAME, {
+                    'serialized_metadata': dump_inner(info), 'ROS_DISTRO': ROS_DISTRO})
+                self._mcap.finish()
+        finally:
+            self._file.close()
+        write_metadata_file(self.path, info)
+        self._info = info
+        if self._error is not None:
+            raise RuntimeError(f'bag writer thread failed: {self._error!r}') from self._error
+        return info
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    @property
+    def closed(self):
+        """True after :meth:`close`."""
+        return self._closed
+
+    def _check_open(self):
+        if self._error is not None:
+            raise RuntimeError(f'bag writer thread failed: {self._error!r}') from self._error
+        if self._closed:
+            raise RuntimeError(f'bag {self.path} is closed')
+
+    def _metadata(self):
+        topics = [t.stats for t in self._topics.values()]
+        return build_metadata(self.file_name, topics, self.message_count,
+                              self.start_ns or 0, self.end_ns or 0, self.custom_data)
+
+    # -- writer thread -----------------------------------------------------------------
+    def _run(self):
+        mcap = self._mcap
+        get = self._queue.get
+        open_messages = 0
+        chunk_opened = time.monotonic()
+        last_offset = self._file.tell()
+        while True:
+            if open_messages:
+                timeout = max(0.0, chunk_opened + self.flush_interval_s - time.monotonic())
+            else:
+                timeout = None
+            try:
+                item = get(timeout=timeout)
+            except queue.Empty:
+                item = (_FLUSH, None)
+            kind = item[0]
+            t0 = time.monotonic()
+            try:
+                if kind == _MESSAGE:
+                    _, entry, data, log_ns, pub_ns, seq = item
+                    if seq is None:
+                        entry.sequence += 1
+                        seq = entry.sequence
+                    mcap.add_message(entry.channel_id, log_ns, data, pub_ns, seq)
+                    if not open_messages:
+                        chunk_opened = t0
+                    open_messages += 1
+                    entry.stats.message_count += 1
+                    self.message_count += 1
+                    if self.start_ns is None or log_ns < self.start_ns:
+                        self.start_ns = log_ns
+                    if self.end_ns is None or log_ns > self.end_ns:
+                        self.end_ns = log_ns
+                elif kind == _TOPIC:
+                    _, entry, new_schema, definition, channel_metadata = item
+                    if new_schema:
+                        schema_id = mcap.register_schema(entry.stats.type, 'ros2msg',
+                                                         definition.encode('utf-8'))
+                        assert schema_id == entry.schema_id
+                    channel_id = mcap.register_channel(entry.stats.name,
+                                                       entry.stats.serialization_format,
+                                                       entry.schema_id, channel_metadata)
+                    assert channel_id == entry.channel_id
+                elif kind == _FLUSH:
+                    if open_messages:
+                        mcap.flush()
+                    if item[1] is not None:
+                        item[1].set()
+                elif kind == _CLOSE:
+                    return
+                offset = self._file.tell()
+                if offset != last_offset:  # a chunk went to disk
+                    self.chunks_flushed += 1
+                    self.max_chunk_write_s = max(self.max_chunk_write_s, time.monotonic() - t0)
+                    last_offset = offset
+                    open_messages = 0
+            except Exception as exc:  # noqa: BLE001 - handed to the caller thread
+                self._error = exc
+                return

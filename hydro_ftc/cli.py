@@ -1,0 +1,57 @@
+"""``hydro-ftc``: the project's command line. Each subcommand lives in its own module with a
+``main(argv) -> int``; this file only dispatches (lazy imports keep ``simulate`` ROS-free).
+
+    hydro-ftc simulate SCENARIO.yaml [--controller nrc|ftc] [--out DIR] [--set KEY=VALUE ...]
+    hydro-ftc run SCENARIO.yaml [--mode lockstep|realtime] [--controller nrc|ftc] [--out DIR]
+    hydro-ftc analyze BAG [--out DIR]
+    hydro-ftc compare BAG_A BAG_B [--out DIR]
+    hydro-ftc replay BAG (--set detector.KEY=VALUE ... | --publish [--rate R])
+    hydro-ftc monitor
+    hydro-ftc bag repair DIR | hydro-ftc bag info DIR
+"""
+import importlib
+import sys
+
+COMMANDS = {
+    'simulate': ('hydro_ftc.sim_cli', 'main', 'offline simulation of a scenario (no ROS)'),
+    'run': ('hydro_ftc.launch', 'main', 'run a scenario through the real node graph'),
+    'analyze': ('hydro_ftc.analysis.analyze', 'main', 'metrics, figures and report of a bag'),
+    'compare': ('hydro_ftc.analysis.compare', 'main', 'compare two bags (e.g. NRC vs FTC)'),
+    'replay': ('hydro_ftc.analysis.replay', 'main',
+               're-run the detector over a bag, or publish a bag'),
+    'monitor': ('hydro_ftc.ros.monitor_node', 'main', 'live terminal view of a running graph'),
+    'bag': (None, None, 'bag tools: repair DIR, info DIR'),
+}
+BAG_COMMANDS = {'repair': ('hydro_ftc.bag.repair', 'repair_main'),
+                'info': ('hydro_ftc.bag.repair', 'info_main')}
+
+
+def _usage():
+    lines = ['usage: hydro-ftc COMMAND [ARGS]', '', 'commands:']
+    lines += [f'  {name:<10} {desc}' for name, (_, _, desc) in COMMANDS.items()]
+    return '\n'.join(lines)
+
+
+def main(argv=None):
+    """Entry point of the ``hydro-ftc`` console script."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ('-h', '--help'):
+        print(_usage())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f'hydro-ftc: unknown command {name!r}\n\n{_usage()}', file=sys.stderr)
+        return 2
+    if name == 'bag':
+        if not rest or rest[0] not in BAG_COMMANDS:
+            print('usage: hydro-ftc bag {repair,info} DIR', file=sys.stderr)
+            return 2
+        module, func = BAG_COMMANDS[rest[0]]
+        rest = rest[1:]
+    else:
+        module, func, _ = COMMANDS[name]
+    return int(getattr(importlib.import_module(module), func)(rest) or 0)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,179 @@
+"""Nonlinear robust backstepping controller (NRC) and fault-tolerant controller (FTC).
+
+Design model (13)-(19): static valve x_v = k_i u, friction B v + A_f S_f(v), the plant's
+nominal physical parameters (identified off-line, Section 3.1). The design model is *not*
+the plant: the simulated plant has a valve with dynamics (10), Stribeck friction (3) and
+input saturation; that mismatch is part of the experiment.
+
+* :func:`backstepping_errors` - z1, z2, z3 of (24), (26) (shared with the detector).
+* :class:`Controller` - the control law (34)-(36) with the adaptation law (47) and the
+  discontinuous projection (22).
+No ROS import.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .plant import M3PS_TO_LPM
+
+
+def projection(theta_hat, rate, theta_min, theta_max):
+    """Discontinuous projection Proj_theta_hat(rate) of eq (22)."""
+    if theta_hat >= theta_max and rate > 0.0:
+        return 0.0
+    if theta_hat <= theta_min and rate < 0.0:
+        return 0.0
+    return rate
+
+
+@dataclass(frozen=True)
+class DesignModel:
+    """Constants of the design model and the control law, precomputed once.
+
+    ``k2`` = k2s1 + k2s2 with k2s2 = delta_d^2 / (4 eps2) (29), ``k3`` = k3s1 + k3s2 with
+    k3s2 = delta_q^2 / (4 eps3) (35) (h2 = delta_d^2, h3 = delta_q^2 satisfy (28), (36)).
+    """
+
+    m: float
+    a1: float
+    a2: float
+    b: float
+    beta: float
+    v01: float
+    v02: float
+    cl: float
+    g: float
+    ps: float
+    pr: float
+    u_max: float
+    a_f: float
+    sf_tanh: bool
+    sf_slope: float
+    k1: float
+    k2s1: float
+    k2: float
+    k3s1: float
+    k3: float
+    theta_min: float
+    theta_max: float
+    gamma: float
+    model_acceleration: bool
+    adaptive: bool
+
+    @classmethod
+    def from_params(cls, plant, design):
+        """Build from :class:`PlantParams` (nominal physics) and :class:`DesignParams`."""
+        return cls(
+            m=plant.m_kg, a1=plant.a1_m2, a2=plant.a2_m2, b=plant.b_nspm,
+            beta=plant.beta_e_pa, v01=plant.v01_m3, v02=plant.v02_m3, cl=plant.cl_m3ps_pa,
+            g=plant.kq * plant.ki_apv, ps=plant.ps_pa, pr=plant.pr_pa, u_max=plant.u_max_v,
+            a_f=design.a_f_n, sf_tanh=design.sf_shape == 'tanh', sf_slope=design.sf_slope_spm,
+            k1=design.k1, k2s1=design.k2s1,
+            k2=design.k2s1 + design.delta_d_n ** 2 / (4.0 * design.eps2),
+            k3s1=design.k3s1, k3=design.k3s1 + design.delta_q ** 2 / (4.0 * design.eps3),
+            theta_min=design.theta_min, theta_max=design.theta_max, gamma=design.gamma,
+            model_acceleration=design.acceleration == 'model',
+            adaptive=design.controller == 'ftc')
+
+    def friction_shape(self, v):
+        """(S_f(v), dS_f/dv): atan(c v) (Table 2) or tanh(c v)."""
+        cv = self.sf_slope * v
+        if self.sf_tanh:
+            th = math.tanh(cv)
+            return th, self.sf_slope * (1.0 - th * th)
+        return math.atan(cv), self.sf_slope / (1.0 + cv * cv)
+
+
+def backstepping_errors(dm, ref, y, v, p1, p2):
+    """z1, z2, z3 and the intermediate terms of Steps 1-2 (24)-(26), (32).
+
+    ``ref`` is ``(x1d, x1d', x1d'', x1d''')``. Returns
+    ``(z1, z2, z3, x2eq_dot, sf, dsf)`` where z3 = xbar3 - alpha2 with xbar3 = A1 P1 - A2 P2.
+    """
+    xd, xd1, xd2, _ = ref
+    z1 = y - xd
+    z2 = v - (xd1 - dm.k1 * z1)                      # (24)
+    x2eq_dot = xd2 - dm.k1 * (v - xd1)
+    sf, dsf = dm.friction_shape(v)
+    alpha2 = dm.b * v + dm.a_f * sf + dm.m * x2eq_dot - dm.k2 * z2   # (26), (29)
+    z3 = dm.a1 * p1 - dm.a2 * p2 - alpha2
+    return z1, z2, z3, x2eq_dot, sf, dsf
+
+
+def lyapunov_v3(dm, z2, z3):
+    """V3 = m z2^2 / 2 + z3^2 / 2, eq (39)."""
+    return 0.5 * dm.m * z2 * z2 + 0.5 * z3 * z3
+
+
+@dataclass
+class ControlOutput:
+    """One sample of the controller."""
+
+    u_v: float           # saturated command, what is sent to the valve
+    u_unsat_v: float     # (34) before saturation
+    z1_m: float
+    z2_mps: float
+    z3_n: float
+    theta_hat: float     # estimate used for this sample
+    ftc_active: bool     # adaptation ran at this sample (I_m of the previous sample = 1)
+    leak_lpm_est: float  # theta_hat sqrt|P_L| in L/min: the fault flow the FTC compensates
+
+
+class Controller:
+    """NRC / FTC of eqs (24)-(36) and (47).
+
+    ``compute`` is called once per sample k with the measured state of sample k and the fault
+    flag I_m of sample k-1; it returns u_k and advances theta_hat with one explicit Euler step
+    of (47) over the sample period (projection (22), clamped to [theta_min, theta_max]).
+    """
+
+    def __init__(self, dm, trajectory, period_s, theta_hat0=0.0):
+        self.dm = dm
+        self.trajectory = trajectory
+        self.period_s = period_s
+        self.theta_hat = theta_hat0
+
+    def compute(self, t_s, y, v, a, p1, p2, flag_prev):
+        """Control law (34) at sample time ``t_s``; ``a`` is the measured acceleration."""
+        dm = self.dm
+        ref = self.trajectory(t_s)
+        z1, z2, z3, x2eq_dot, sf, dsf = backstepping_errors(dm, ref, y, v, p1, p2)
+        _, xd1, xd2, xd3 = ref
+        if dm.model_acceleration:
+            a = (dm.a1 * p1 - dm.a2 * p2 - dm.b * v - dm.a_f * sf) / dm.m
+        # alpha2_dot (33): alpha2 = B x2 + A_f S_f(x2) + m x2eq_dot - k2 z2.
+        k1, k2, m = dm.k1, dm.k2, dm.m
+        da_dt = m * (xd3 + k1 * xd2) + k2 * (xd2 + k1 * xd1)
+        da_dx1 = -k2 * k1
+        da_dx2 = dm.b + dm.a_f * dsf - m * k1 - k2
+        alpha2_dot = da_dt + da_dx1 * v + da_dx2 * a
+        # f1, f2, f3 of (18) with V1, V2 at the current position.
+        v1 = dm.v01 + dm.a1 * y
+        v2 = dm.v02 - dm.a2 * y
+        pl = p1 - p2
+        c1 = dm.a1 / v1 * dm.beta
+        c2 = dm.a2 / v2 * dm.beta
+        f2 = c1 * (dm.a1 * v + dm.cl * pl) + c2 * (dm.a2 * v + dm.cl * pl)
+        sq = math.sqrt(abs(pl))
+        f3 = (c1 + c2) * (sq if pl >= 0.0 else -sq)
+        theta_hat = self.theta_hat
+        # f1 u = f2 + alpha2_dot + theta_hat f3 - z2 - (k3s1 + k3s2) z3  (34), (35)
+        numer = f2 + alpha2_dot + theta_hat * f3 - z2 - dm.k3 * z3
+        if numer >= 0.0:   # s(u) = s(numer) since f1 > 0 (21)
+            r1 = math.sqrt(max(dm.ps - p1, 0.0))
+            r2 = math.sqrt(max(p2 - dm.pr, 0.0))
+        else:
+            r1 = math.sqrt(max(p1 - dm.pr, 0.0))
+            r2 = math.sqrt(max(dm.ps - p2, 0.0))
+        f1 = (c1 * r1 + c2 * r2) * dm.g
+        u_unsat = numer / f1 if f1 > 1e-9 else math.copysign(dm.u_max, numer)
+        u = max(-dm.u_max, min(dm.u_max, u_unsat))
+        active = dm.adaptive and bool(flag_prev)
+        if active:
+            tau = -f3 * z3                    # tau = phi z3, phi = -f3 (Theorem 8)
+            rate = projection(theta_hat, dm.gamma * tau, dm.theta_min, dm.theta_max)
+            self.theta_hat = min(dm.theta_max, max(dm.theta_min,
+                                                   theta_hat + self.period_s * rate))
+        return ControlOutput(u, u_unsat, z1, z2, z3, theta_hat, active,
+                             theta_hat * sq * M3PS_TO_LPM)

@@ -1,0 +1,81 @@
+"""Performance-oriented fault detector: V3 (39), Vr(t) (42), I_m (45), residual r (46).
+
+The detector needs only the measured state, the reference trajectory and the shared design
+parameters - not the controller's internals: z2 and z3 come from the same
+:func:`~hydro_ftc.controller.backstepping_errors` the controller uses.
+
+Decision rule. (45) as written is instantaneous. The paper defines a severe fault as a
+violation of (41) "for a period time" (Sec. 3.4); ``persistence_s`` makes that period
+explicit: I_m rises once V3 > Vr has held for at least ``persistence_s`` without a break
+(0 = the instantaneous test (45)). With ``latch`` I_m stays 1 until :meth:`Detector.clear`
+(the FTC then keeps adapting); without it I_m follows the persistent violation.
+No ROS import.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .controller import backstepping_errors, lyapunov_v3
+
+
+def decay_rate(design, m_kg):
+    """lambda = 2 min(k2s1 / m, k3s1) of Theorem 5 (1/s)."""
+    return 2.0 * min(design.k2s1 / m_kg, design.k3s1)
+
+
+def threshold_vr(t_s, v3_0, lam, eps):
+    """Prescribed performance index Vr(t) = exp(-lam t) V3(0) + eps/lam (1 - exp(-lam t)) (42)."""
+    e = math.exp(-lam * t_s)
+    return e * v3_0 + eps / lam * (1.0 - e)
+
+
+@dataclass
+class DetectorOutput:
+    """One sample of the detector."""
+
+    v3: float
+    vr: float
+    i_m: bool          # fault flag I_m (45) after the persistence/latch rule
+    residual: float    # r (46): V3 while I_m = 1, else 0
+    raw_violation: bool  # V3 > Vr at this sample (the bare test (45))
+
+
+class Detector:
+    """Evaluates (39), (42), (45), (46) once per sample from the measured state."""
+
+    def __init__(self, dm, design, detector_params, trajectory, period_s, t0_s=0.0):
+        self.dm = dm
+        self.trajectory = trajectory
+        self.period_s = period_s
+        self.lam = decay_rate(design, dm.m)
+        self.eps = design.eps2 + design.eps3
+        self.persistence_s = detector_params.persistence_s
+        self.latch = detector_params.latch
+        self.t0_s = t0_s
+        self.v3_0 = None
+        self.flag = False
+        self.violation_samples = 0
+        self.transitions = []  # (t_s, new I_m)
+
+    def clear(self):
+        """Clear a latched alarm (I_m := 0, persistence count reset)."""
+        self.flag = False
+        self.violation_samples = 0
+
+    def update(self, t_s, y, v, p1, p2):
+        """Detector output for the measured state of the sample at ``t_s``."""
+        _, z2, z3, _, _, _ = backstepping_errors(self.dm, self.trajectory(t_s), y, v, p1, p2)
+        v3 = lyapunov_v3(self.dm, z2, z3)
+        if self.v3_0 is None:
+            self.v3_0 = v3
+        vr = threshold_vr(t_s - self.t0_s, self.v3_0, self.lam, self.eps)
+        raw = v3 > vr
+        self.violation_samples = self.violation_samples + 1 if raw else 0
+        persistent = raw and (self.violation_samples * self.period_s
+                              >= self.persistence_s - 1e-12)
+        new_flag = (self.flag or persistent) if self.latch else persistent
+        if new_flag != self.flag:
+            self.transitions.append((t_s, new_flag))
+        self.flag = new_flag
+        return DetectorOutput(v3, vr, new_flag, v3 if new_flag else 0.0, raw)

@@ -1,0 +1,502 @@
+"""Parameters of the plant, the design model, the detector, the fault and a run (no ROS import).
+
+Every parameter is described once, in :data:`SPECS`: its dotted name (the ROS 2 parameter name,
+e.g. ``plant.m_kg``), type, allowed range, unit and meaning. The defaults are the paper's
+Tables 1-3 and live in ``config/hydro_ftc.yaml`` in ROS 2 ``ros__parameters`` form under
+``/**`` (shared by every node so plant, controller and detector cannot disagree). A scenario
+file (``config/scenarios/*.yaml``) has the same form and overrides a subset.
+
+:func:`load_scenario` merges defaults and scenario, validates every value (type, sign, range
+and the cross-field rules of :func:`_check_relations`) and returns a typed :class:`Scenario`.
+Errors are :class:`ParameterError` naming the file, the key, the value and the allowed range.
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import yaml
+
+INF = math.inf
+
+
+class _Loader(yaml.SafeLoader):
+    """SafeLoader that reads ``1e5`` / ``2.0e8`` as floats (YAML 1.2, as ROS 2 does)."""
+
+
+_Loader.add_implicit_resolver(
+    'tag:yaml.org,2002:float',
+    re.compile(r'''^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+    |\.[0-9_]+(?:[eE][-+][0-9]+)?
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$''', re.X),
+    list('-+0123456789.'))
+
+
+def yaml_load(text):
+    """Parse YAML text the way ROS 2 parameter files are parsed (scientific floats)."""
+    return yaml.load(text, Loader=_Loader)
+
+
+class ParameterError(ValueError):
+    """A parameter value is missing, of the wrong type, or outside its allowed range."""
+
+
+@dataclass(frozen=True)
+class Spec:
+    """One parameter: ``kind`` is 'float', 'int', 'bool' or 'str'."""
+
+    name: str
+    kind: str
+    lo: float = -INF
+    hi: float = INF
+    lo_open: bool = False
+    hi_open: bool = False
+    choices: tuple = ()
+    unit: str = ''
+    description: str = ''
+
+    def range_text(self):
+        """Human-readable allowed range, used in error messages and ROS descriptors."""
+        if self.choices:
+            return 'one of ' + ', '.join(repr(c) for c in self.choices)
+        if self.kind in ('bool', 'str'):
+            return self.kind
+        lo = '(' if self.lo_open else '['
+        hi = ')' if self.hi_open else ']'
+        return f'{lo}{self.lo:g}, {self.hi:g}{hi}'
+
+    def check(self, value, source):
+        """Return ``value`` converted to this spec's type, or raise ParameterError."""
+        where = f'{source}: key {self.name!r}'
+        if self.kind == 'bool':
+            if not isinstance(value, bool):
+                raise ParameterError(f'{where}: value {value!r} is not a bool (true/false)')
+            return value
+        if self.kind == 'str':
+            if not isinstance(value, str):
+                raise ParameterError(f'{where}: value {value!r} is not a string')
+            if self.choices and value not in self.choices:
+                raise ParameterError(f'{where}: value {value!r} not allowed; allowed: '
+                                     f'{self.range_text()}')
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(f'{where}: value {value!r} is not a number; allowed range '
+                                 f'{self.range_text()} {self.unit}'.rstrip())
+        if self.kind == 'int':
+            if float(value) != int(value):
+                raise ParameterError(f'{where}: value {value!r} is not an integer')
+            value = int(value)
+        else:
+            value = float(value)
+        if not math.isfinite(value):
+            raise ParameterError(f'{where}: value {value!r} is not finite')
+        below = value <= self.lo if self.lo_open else value < self.lo
+        above = value >= self.hi if self.hi_open else value > self.hi
+        if below or above:
+            raise ParameterError(f'{where}: value {value!r} outside the allowed range '
+                                 f'{self.range_text()} {self.unit}'.rstrip())
+        return value
+
+
+def _f(name, lo=-INF, hi=INF, unit='', description='', lo_open=False, hi_open=False):
+    return Spec(name, 'float', lo, hi, lo_open, hi_open, (), unit, description)
+
+
+def _pos(name, unit='', description='', hi=INF):
+    return _f(name, 0.0, hi, unit, description, lo_open=True)
+
+
+def _nonneg(name, unit='', description='', hi=INF):
+    return _f(name, 0.0, hi, unit, description)
+
+
+def _s(name, choices, description=''):
+    return Spec(name, 'str', choices=tuple(choices), description=description)
+
+
+def _b(name, description=''):
+    return Spec(name, 'bool', description=description)
+
+
+SPECS = {s.name: s for s in [
+    # --- Plant: Table 1 and eqs (1)-(12) -------------------------------------------------
+    _pos('plant.m_kg', 'kg', 'total mass of the load m (1)'),
+    _pos('plant.a1_m2', 'm^2', 'ram area A1 of chamber 1 (1), (4)', hi=1.0),
+    _pos('plant.a2_m2', 'm^2', 'ram area A2 of chamber 2 (1), (4)', hi=1.0),
+    _nonneg('plant.b_nspm', 'N*s/m', 'viscous friction coefficient B (2)'),
+    _nonneg('plant.fc_n', 'N', 'Coulomb friction level f_c (3)'),
+    _nonneg('plant.fs_n', 'N', 'stiction friction level f_s (3), >= f_c'),
+    _pos('plant.stribeck_velocity_mps', 'm/s', 'Stribeck velocity ydot_s (3)'),
+    _pos('plant.stribeck_sigma', '', 'Stribeck exponent sigma (3)', hi=10.0),
+    _pos('plant.friction_reg_mps', 'm/s', 'sgn(v) in (3) regularised as tanh(v/reg)', hi=0.1),
+    _pos('plant.beta_e_pa', 'Pa', 'effective bulk modulus beta_e = beta_1 = beta_2 (4)'),
+    _pos('plant.v01_m3', 'm^3', 'chamber 1 volume at y = 0, V01 (4)'),
+    _pos('plant.v02_m3', 'm^3', 'chamber 2 volume at y = 0, V02 (4)'),
+    _nonneg('plant.cl_m3ps_pa', 'm^3/(s*Pa)', 'normal internal leakage coefficient C_l (5)'),
+    _pos('plant.kq', 'm^3/(s*A*sqrt(Pa))', 'servovalve flow gain k_q = k_q1 = k_q2 (6)-(7)'),
+    _pos('plant.ps_pa', 'Pa', 'supply pressure P_s (6)'),
+    _nonneg('plant.pr_pa', 'Pa', 'return pressure P_r (6), < P_s'),
+    _pos('plant.ki_apv', 'A/V', 'servovalve gain k_i (9)-(10)'),
+    _pos('plant.omega_v_radps', 'rad/s', 'servovalve natural frequency omega_v (10)'),
+    _pos('plant.zeta_v', '', 'servovalve damping ratio zeta_v (10)', hi=10.0),
+    _pos('plant.tau_v_s', 's', 'servovalve time constant tau_v of the first-order model (9)'),
+    _s('plant.valve_model', ('static', 'first_order', 'second_order'),
+       'servovalve: static x_v = k_i u, first order (9) or second order (10)'),
+    _pos('plant.u_max_v', 'V', 'input saturation |u| <= u_max'),
+    _f('plant.y_min_m', -10.0, 0.0, 'm', 'lower stroke limit (end stop)'),
+    _f('plant.y_max_m', 0.0, 10.0, 'm', 'upper stroke limit (end stop)'),
+    _f('plant.y0_m', -10.0, 10.0, 'm', 'initial position'),
+    _f('plant.v0_mps', -10.0, 10.0, 'm/s', 'initial velocity'),
+    _nonneg('plant.p1_0_pa', 'Pa', 'initial chamber 1 pressure, in [P_r, P_s]'),
+    _nonneg('plant.p2_0_pa', 'Pa', 'initial chamber 2 pressure, in [P_r, P_s]'),
+    _f('plant.fe_n', unit='N', description='constant external force F_e (1)'),
+    _nonneg('plant.fe_amp_n', 'N', 'amplitude of a sinusoidal external force F_e (1)'),
+    _nonneg('plant.fe_freq_hz', 'Hz', 'frequency of the sinusoidal external force'),
+    _pos('plant.orifice_reg_pa', 'Pa',
+         'sqrt(|dP|) is replaced by the linear dP/sqrt(reg) for |dP| < reg (finite slope)',
+         hi=1e6),
+    Spec('plant.substeps', 'int', 1, 10000, unit='', description=(
+        'RK4 integration substeps per control period')),
+    # --- Fault: Table 3 and eqs (11)-(12) ------------------------------------------------
+    _nonneg('fault.ct', 'm^3/(s*sqrt(Pa))', 'fault leakage coefficient C_t (11); 0 = no fault',
+            hi=1e-3),
+    _pos('fault.mu', '1/s', 'rate of fault evolution mu (12)'),
+    _nonneg('fault.t_f_s', 's', 'time of occurrence T_f (12)'),
+    # --- Design model and controller: Table 2, Section 4, eqs (13)-(36), (47) --------------
+    _nonneg('design.a_f_n', 'N', 'Coulomb friction amplitude A_f of the design model (13)'),
+    _s('design.sf_shape', ('atan', 'tanh'),
+       'shape S_f (13): atan(slope*v) (Table 2) or tanh(slope*v)'),
+    _pos('design.sf_slope_spm', 's/m', 'slope of S_f at v = 0 (Table 2: 900)'),
+    _pos('design.k1', '1/s', 'feedback gain k1 for z1 (24)'),
+    _pos('design.k2s1', 'N*s/m', 'feedback gain k2s1 for z2 (26)'),
+    _nonneg('design.delta_d_n', 'N', 'bound delta_d of the uncertain nonlinearity (20b), (28)'),
+    _pos('design.eps2', 'W', 'design parameter epsilon_2 of alpha_2s2 (27), (29)'),
+    _pos('design.k3s1', '1/s', 'feedback gain k3s1 for z3 (34)'),
+    _nonneg('design.delta_q', 'N/s', 'tolerance level delta_q of the slight leak fault (36)-(37)'),
+    _pos('design.eps3', 'N^2/s', 'design parameter epsilon_3 of u_s2 (35), (38)'),
+    _nonneg('design.theta_min', 'm^3/(s*sqrt(Pa))', 'lower bound of theta = C_t (20a)'),
+    _nonneg('design.theta_max', 'm^3/(s*sqrt(Pa))', 'upper bound of theta = C_t (20a)'),
+    _nonneg('design.gamma', '', 'adaptation gain Gamma (47) (Section 4: 1e-21)'),
+    _s('design.acceleration', ('measured', 'model'),
+       'acceleration in (33): measured plant acceleration (paper) or the design-model estimate'),
+    _s('design.controller', ('nrc', 'ftc'),
+       'nrc: theta_hat = 0 always (34); ftc: adaptation (47) while I_m = 1'),
+    # --- Detector: eqs (39), (42), (45), (46) ---------------------------------------------
+    _nonneg('detector.persistence_s', 's',
+            'V3 > Vr must hold this long before I_m = 1 ("for a period time", Sec. 3.4)', hi=10.0),
+    _b('detector.latch', 'once I_m = 1 it stays 1 until cleared'),
+    _f('detector.warn_ratio', 0.0, 1.0, '', 'diagnostics WARN when V3/Vr exceeds this',
+       lo_open=True),
+    # --- Reference trajectory -----------------------------------------------------------
+    _s('trajectory.kind', ('paper', 'ramp_hold'),
+       "paper: atan(0.2 sin 2 pi t)(1 - exp(-0.1 t^3)); ramp_hold: constant-velocity ramp"),
+    _pos('trajectory.ramp_velocity_mps', 'm/s', 'ramp_hold: ramp velocity'),
+    _pos('trajectory.ramp_duration_s', 's', 'ramp_hold: duration of each ramp'),
+    _nonneg('trajectory.hold_s', 's', 'ramp_hold: hold time between ramps'),
+    # --- A run --------------------------------------------------------------------------
+    _pos('sim.duration_s', 's', 'simulated duration of the run', hi=1e6),
+    _pos('sim.control_period_s', 's', 'control/detector sample period (zero-order hold)',
+         hi=1.0),
+]}
+
+GROUPS = ('plant', 'fault', 'design', 'detector', 'trajectory', 'sim')
+
+
+def package_root():
+    """Directory holding ``config/`` (source tree, or the ament share dir when installed)."""
+    here = Path(__file__).resolve().parent
+    for cand in (here.parent, here.parent.parent.parent.parent / 'share' / 'hydro_ftc'):
+        if (cand / 'config' / 'hydro_ftc.yaml').is_file():
+            return cand
+    env = os.environ.get('HYDRO_FTC_SHARE')
+    if env and (Path(env) / 'config' / 'hydro_ftc.yaml').is_file():
+        return Path(env)
+    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        cand = Path(prefix) / 'share' / 'hydro_ftc'
+        if (cand / 'config' / 'hydro_ftc.yaml').is_file():
+            return cand
+    raise FileNotFoundError('cannot find hydro_ftc config/hydro_ftc.yaml (set HYDRO_FTC_SHARE)')
+
+
+def defaults_file():
+    """Path of the defaults file ``config/hydro_ftc.yaml`` (Tables 1-3)."""
+    return package_root() / 'config' / 'hydro_ftc.yaml'
+
+
+def _flatten(tree, prefix=''):
+    out = {}
+    for key, value in tree.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, dict):
+            out.update(_flatten(value, name + '.'))
+        else:
+            out[name] = value
+    return out
+
+
+def read_ros_parameters(path):
+    """Flat ``{dotted.name: value}`` of the ``/**`` (or any node) ``ros__parameters`` block.
+
+    Blocks for several node names are merged in file order; ``/**`` first.
+    """
+    path = Path(path)
+    try:
+        doc = yaml_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ParameterError(f'{path}: not valid YAML: {exc}') from None
+    except OSError as exc:
+        raise ParameterError(f'{path}: cannot read: {exc.strerror}') from None
+    if not isinstance(doc, dict):
+        raise ParameterError(f'{path}: expected a mapping of node names to ros__parameters')
+    flat = {}
+    for node, block in sorted(doc.items(), key=lambda kv: kv[0] != '/**'):
+        if not isinstance(block, dict) or 'ros__parameters' not in block:
+            raise ParameterError(f'{path}: key {node!r} has no ros__parameters mapping')
+        params = block['ros__parameters']
+        if not isinstance(params, dict):
+            raise ParameterError(f'{path}: {node!r}.ros__parameters is not a mapping')
+        flat.update(_flatten(params))
+    return flat
+
+
+def _group_dataclass(group, values):
+    cls = GROUP_CLASSES[group]
+    kwargs = {f.name: values[f'{group}.{f.name}'] for f in fields(cls)}
+    return cls(**kwargs)
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Plant parameters (Table 1) in SI units; see :data:`SPECS` for meanings."""
+
+    m_kg: float
+    a1_m2: float
+    a2_m2: float
+    b_nspm: float
+    fc_n: float
+    fs_n: float
+    stribeck_velocity_mps: float
+    stribeck_sigma: float
+    friction_reg_mps: float
+    beta_e_pa: float
+    v01_m3: float
+    v02_m3: float
+    cl_m3ps_pa: float
+    kq: float
+    ps_pa: float
+    pr_pa: float
+    ki_apv: float
+    omega_v_radps: float
+    zeta_v: float
+    tau_v_s: float
+    valve_model: str
+    u_max_v: float
+    y_min_m: float
+    y_max_m: float
+    y0_m: float
+    v0_mps: float
+    p1_0_pa: float
+    p2_0_pa: float
+    fe_n: float
+    fe_amp_n: float
+    fe_freq_hz: float
+    orifice_reg_pa: float
+    substeps: int
+
+
+@dataclass(frozen=True)
+class FaultParams:
+    """Internal leakage fault (Table 3): C_t, mu, T_f of eqs (11)-(12)."""
+
+    ct: float
+    mu: float
+    t_f_s: float
+
+
+@dataclass(frozen=True)
+class DesignParams:
+    """Design-model and controller parameters (Table 2 and Section 4)."""
+
+    a_f_n: float
+    sf_shape: str
+    sf_slope_spm: float
+    k1: float
+    k2s1: float
+    delta_d_n: float
+    eps2: float
+    k3s1: float
+    delta_q: float
+    eps3: float
+    theta_min: float
+    theta_max: float
+    gamma: float
+    acceleration: str
+    controller: str
+
+
+@dataclass(frozen=True)
+class DetectorParams:
+    """Detection rule options around (45)."""
+
+    persistence_s: float
+    latch: bool
+    warn_ratio: float
+
+
+@dataclass(frozen=True)
+class TrajectoryParams:
+    """Reference trajectory x_1d(t)."""
+
+    kind: str
+    ramp_velocity_mps: float
+    ramp_duration_s: float
+    hold_s: float
+
+
+@dataclass(frozen=True)
+class SimParams:
+    """A run: duration and control period."""
+
+    duration_s: float
+    control_period_s: float
+
+
+GROUP_CLASSES = {'plant': PlantParams, 'fault': FaultParams, 'design': DesignParams,
+                 'detector': DetectorParams, 'trajectory': TrajectoryParams, 'sim': SimParams}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """All parameters of one run, validated."""
+
+    plant: PlantParams
+    fault: FaultParams
+    design: DesignParams
+    detector: DetectorParams
+    trajectory: TrajectoryParams
+    sim: SimParams
+    name: str = ''
+    source: str = ''
+
+    def flat(self):
+        """``{dotted.name: value}`` of every parameter (the ROS parameter set of the run)."""
+        out = {}
+        for group in GROUPS:
+            obj = getattr(self, group)
+            for f in fields(obj):
+                out[f'{group}.{f.name}'] = getattr(obj, f.name)
+        return out
+
+    @property
+    def n_samples(self):
+        """Number of control samples k = 0 .. n-1 in the run."""
+        return int(round(self.sim.duration_s / self.sim.control_period_s))
+
+
+def _check_relations(v, source):
+    """Cross-field rules; ``source`` names where the values came from."""
+    def fail(key, msg):
+        raise ParameterError(f'{source}: key {key!r}: {msg}')
+
+    if v['plant.fs_n'] < v['plant.fc_n']:
+        fail('plant.fs_n', f"value {v['plant.fs_n']!r} must be >= plant.fc_n = {v['plant.fc_n']!r}")
+    if v['plant.pr_pa'] >= v['plant.ps_pa']:
+        fail('plant.pr_pa', f"value {v['plant.pr_pa']!r} must be < plant.ps_pa = {v['plant.ps_pa']!r}")
+    for key in ('plant.p1_0_pa', 'plant.p2_0_pa'):
+        if not v['plant.pr_pa'] <= v[key] <= v['plant.ps_pa']:
+            fail(key, f"value {v[key]!r} outside [P_r, P_s] = [{v['plant.pr_pa']!r}, "
+                      f"{v['plant.ps_pa']!r}] Pa")
+    if v['plant.v01_m3'] + v['plant.a1_m2'] * v['plant.y_min_m'] <= 0:
+        fail('plant.v01_m3', f"value {v['plant.v01_m3']!r} must exceed A1*|y_min| = "
+                             f"{v['plant.a1_m2'] * -v['plant.y_min_m']!r} m^3 (V1 > 0 on the stroke)")
+    if v['plant.v02_m3'] - v['plant.a2_m2'] * v['plant.y_max_m'] <= 0:
+        fail('plant.v02_m3', f"value {v['plant.v02_m3']!r} must exceed A2*y_max = "
+                             f"{v['plant.a2_m2'] * v['plant.y_max_m']!r} m^3 (V2 > 0 on the stroke)")
+    if not v['plant.y_min_m'] <= v['plant.y0_m'] <= v['plant.y_max_m']:
+        fail('plant.y0_m', f"value {v['plant.y0_m']!r} outside the stroke "
+                           f"[{v['plant.y_min_m']!r}, {v['plant.y_max_m']!r}] m")
+    if v['design.theta_min'] > v['design.theta_max']:
+        fail('design.theta_min', f"value {v['design.theta_min']!r} must be <= design.theta_max "
+                                 f"= {v['design.theta_max']!r}")
+    if v['sim.control_period_s'] > v['sim.duration_s']:
+        fail('sim.control_period_s', 'must not exceed sim.duration_s')
+
+
+def validate(values, source='<parameters>'):
+    """Validate a flat dict holding every key of :data:`SPECS`; return the converted dict.
+
+    Unknown keys and missing keys are errors (a typo must not be silently ignored).
+    """
+    out = {}
+    for key in values:
+        if key not in SPECS:
+            close = [k for k in SPECS if k.split('.')[-1] == key.split('.')[-1]]
+            hint = f'; did you mean {close[0]!r}?' if close else ''
+            raise ParameterError(f'{source}: key {key!r} is not a hydro_ftc parameter{hint}')
+    for key, spec in SPECS.items():
+        if key not in values:
+            raise ParameterError(f'{source}: key {key!r} is missing (allowed range '
+                                 f'{spec.range_text()})')
+        out[key] = spec.check(values[key], source)
+    _check_relations(out, source)
+    return out
+
+
+def scenario_from_values(values, name='', source='<parameters>'):
+    """Build a :class:`Scenario` from a complete flat dict (validated here)."""
+    checked = validate(values, source)
+    groups = {g: _group_dataclass(g, checked) for g in GROUPS}
+    return Scenario(name=name, source=source, **groups)
+
+
+def load_scenario(path=None, overrides=None):
+    """Defaults (``config/hydro_ftc.yaml``) + the scenario file ``path`` + ``overrides``.
+
+    ``overrides`` is a flat ``{dotted.name: value}`` (e.g. from ``--set``). Every value is
+    validated; an error names the file that supplied the bad value.
+    """
+    dfile = defaults_file()
+    values = read_ros_parameters(dfile)
+    origin = {k: str(dfile) for k in values}
+    name = 'defaults'
+    if path is not None:
+        path = Path(path)
+        scen = read_ros_parameters(path)
+        values.update(scen)
+        origin.update({k: str(path) for k in scen})
+        name = path.stem
+    if overrides:
+        values.update(overrides)
+        origin.update({k: 'overrides' for k in overrides})
+    # Validate key by key so that the error names the file the value came from.
+    for key, value in values.items():
+        if key in SPECS:
+            SPECS[key].check(value, origin[key])
+    source = str(path) if path is not None else str(dfile)
+    return scenario_from_values(values, name=name, source=source)
+
+
+def with_overrides(scenario, overrides):
+    """A copy of ``scenario`` with flat overrides applied and validated."""
+    values = scenario.flat()
+    values.update(overrides)
+    return scenario_from_values(values, name=scenario.name, source=scenario.source)
+
+
+def parse_assignment(text):
+    """Parse ``group.key=value`` (value as YAML scalar) into ``(key, value)``."""
+    if '=' not in text:
+        raise ParameterError(f'--set {text!r}: expected KEY=VALUE')
+    key, raw = text.split('=', 1)
+    key = key.strip()
+    if key not in SPECS:
+        raise ParameterError(f'--set: key {key!r} is not a hydro_ftc parameter')
+    value = yaml_load(raw)
+    if SPECS[key].kind == 'float' and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    return key, value

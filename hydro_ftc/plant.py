@@ -1,0 +1,183 @@
+"""Single-rod electro-hydraulic actuator: the simulated plant, eqs (1)-(12) (no ROS import).
+
+State ``x = (y_m, v_mps, p1_pa, p2_pa, xv_a, xvdot_aps)``: load position and velocity, chamber
+pressures, and the spool position expressed, like eq (6), as the equivalent valve current
+(x_v = k_i u in steady state, so Q = k_q x_v sqrt(dP)). For the static valve x_v follows u
+instantly; for the first-order valve (9) ``xvdot`` is unused.
+
+Modelling choices (docs/convergence.md has the evidence):
+
+* Friction (2)-(3) in the standard Stribeck form F_s = [f_c + (f_s - f_c) exp(-(|v|/v_s)^sigma)]
+  sgn(v) (the transcribed exp(-1/|v|^sigma) is a typo, shared/NOTES.md §3).
+* Orifice terms sqrt(|dP|) (6), (11) have infinite slope at dP = 0 (and as P -> P_s). They are
+  regularised as dP/sqrt(reg) for |dP| < reg (``plant.orifice_reg_pa``, default 1e4 Pa, 0.14 %
+  of P_s): continuous, finite slope, exact outside the band.
+* Fixed-step classical RK4 with ``plant.substeps`` substeps per control period; after each
+  substep the pressures are clamped to [P_r, P_s] and the piston to the stroke (inelastic end
+  stops), so the state never leaves the admissible box.
+* The input u is saturated to +-u_max (the controller also saturates; the plant is the
+  authority).
+"""
+from __future__ import annotations
+
+import math
+
+M3PS_TO_LPM = 60_000.0
+"""m^3/s -> L/min."""
+
+
+def signed_sqrt(x, reg):
+    """sqrt(|x|) sgn(x), replaced by x/sqrt(reg) for |x| < reg (finite slope at 0)."""
+    if x >= reg:
+        return math.sqrt(x)
+    if x <= -reg:
+        return -math.sqrt(-x)
+    return x / math.sqrt(reg)
+
+
+def stribeck_friction_n(v_mps, p):
+    """Friction F_f = B v + F_s(v), eqs (2)-(3), standard Stribeck form (N).
+
+    sgn(v) is regularised as tanh(v / v_reg) (``plant.friction_reg_mps``): with a true sign
+    function an explicit integrator chatters at standstill (the force flips by 2 f_s every
+    step); the regularised model behaves as viscous stiction below v_reg.
+    """
+    fs = p.fc_n + (p.fs_n - p.fc_n) * math.exp(-(abs(v_mps) / p.stribeck_velocity_mps)
+                                                ** p.stribeck_sigma)
+    return p.b_nspm * v_mps + fs * math.tanh(v_mps / p.friction_reg_mps)
+
+
+def fault_profile(t_s, fault):
+    """Time profile eta(t - T_f) of eq (12): 0 before T_f, 1 - exp(-mu (t - T_f)) after."""
+    if t_s < fault.t_f_s:
+        return 0.0
+    return 1.0 - math.exp(-fault.mu * (t_s - fault.t_f_s))
+
+
+def leakage_flow_m3ps(p1_pa, p2_pa, t_s, p, fault):
+    """Internal leakage q_leak = C_l P_L + eta C_t sqrt|P_L| sgn P_L, eq (11) (m^3/s)."""
+    pl = p1_pa - p2_pa
+    q = p.cl_m3ps_pa * pl
+    if fault.ct > 0.0:
+        q += fault_profile(t_s, fault) * fault.ct * signed_sqrt(pl, p.orifice_reg_pa)
+    return q
+
+
+def valve_flows_m3ps(xv_a, p1_pa, p2_pa, p):
+    """Servovalve flows (Q1, Q2) of eqs (6)-(8) (m^3/s); x_v in A (current equivalent)."""
+    reg = p.orifice_reg_pa
+    if xv_a >= 0.0:
+        r1 = signed_sqrt(p.ps_pa - p1_pa, reg)
+        r2 = signed_sqrt(p2_pa - p.pr_pa, reg)
+    else:
+        r1 = signed_sqrt(p1_pa - p.pr_pa, reg)
+        r2 = signed_sqrt(p.ps_pa - p2_pa, reg)
+    return p.kq * xv_a * r1, p.kq * xv_a * r2
+
+
+def external_force_n(t_s, p):
+    """External force F_e(t) = fe + fe_amp sin(2 pi fe_freq t) (N)."""
+    if p.fe_amp_n == 0.0:
+        return p.fe_n
+    return p.fe_n + p.fe_amp_n * math.sin(2.0 * math.pi * p.fe_freq_hz * t_s)
+
+
+def derivative(t_s, x, u_v, p, fault):
+    """Right-hand side dx/dt of eqs (1), (4), (9)/(10) for the state tuple ``x``.
+
+    ``u_v`` must already be saturated. This is the reference implementation; :class:`Plant`
+    integrates it (through the bound fast copy made by :func:`_make_rhs`).
+    """
+    y, v, p1, p2, xv, xvd = x
+    if p.valve_model == 'static':
+        xv = p.ki_apv * u_v
+    q1, q2 = valve_flows_m3ps(xv, p1, p2, p)
+    q_leak = leakage_flow_m3ps(p1, p2, t_s, p, fault)
+    v1 = p.v01_m3 + p.a1_m2 * y
+    v2 = p.v02_m3 - p.a2_m2 * y
+    dp1 = p.beta_e_pa / v1 * (-p.a1_m2 * v - q_leak + q1)
+    dp2 = p.beta_e_pa / v2 * (p.a2_m2 * v + q_leak - q2)
+    acc = (p1 * p.a1_m2 - p2 * p.a2_m2 - stribeck_friction_n(v, p)
+           - external_force_n(t_s, p)) / p.m_kg
+    if p.valve_model == 'second_order':
+        w = p.omega_v_radps
+        dxv, dxvd = xvd, -w * w * xv - 2.0 * p.zeta_v * w * xvd + p.ki_apv * w * w * u_v
+    elif p.valve_model == 'first_order':
+        dxv, dxvd = (-xv + p.ki_apv * u_v) / p.tau_v_s, 0.0
+    else:
+        dxv, dxvd = 0.0, 0.0
+    return (v, acc, dp1, dp2, dxv, dxvd)
+
+
+class Plant:
+    """The simulated actuator: holds state and time, integrates one control period per step.
+
+    >>> from hydro_ftc.params import load_scenario
+    >>> s = load_scenario()
+    >>> plant = Plant(s.plant, s.fault)
+    >>> plant.step(1.0, 1e-3); round(plant.t_s, 6)
+    0.001
+    """
+
+    def __init__(self, params, fault, t0_s=0.0):
+        self.params = params
+        self.fault = fault
+        self.t_s = t0_s
+        self.x = (params.y0_m, params.v0_mps, params.p1_0_pa, params.p2_0_pa, 0.0, 0.0)
+        self.u_applied_v = 0.0
+
+    def set_fault(self, fault):
+        """Replace the fault parameters (takes effect from the next :meth:`step`)."""
+        self.fault = fault
+
+    def saturate(self, u_v):
+        """Input saturation |u| <= u_max."""
+        um = self.params.u_max_v
+        return um if u_v > um else (-um if u_v < -um else u_v)
+
+    def step(self, u_v, dt_s):
+        """Hold ``u_v`` (saturated) over [t, t + dt] and integrate with RK4 substeps."""
+        p = self.params
+        fault = self.fault
+        u = self.saturate(u_v)
+        self.u_applied_v = u
+        n = p.substeps
+        h = dt_s / n
+        t = self.t_s
+        x = self.x
+        pr, ps, ymin, ymax = p.pr_pa, p.ps_pa, p.y_min_m, p.y_max_m
+        for i in range(n):
+            k1 = derivative(t, x, u, p, fault)
+            x2 = tuple(a + 0.5 * h * b for a, b in zip(x, k1))
+            k2 = derivative(t + 0.5 * h, x2, u, p, fault)
+            x3 = tuple(a + 0.5 * h * b for a, b in zip(x, k2))
+            k3 = derivative(t + 0.5 * h, x3, u, p, fault)
+            x4 = tuple(a + h * b for a, b in zip(x, k3))
+            k4 = derivative(t + h, x4, u, p, fault)
+            y, v, p1, p2, xv, xvd = (a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+                                     for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4))
+            p1 = pr if p1 < pr else (ps if p1 > ps else p1)
+            p2 = pr if p2 < pr else (ps if p2 > ps else p2)
+            if y < ymin:
+                y, v = ymin, max(v, 0.0)
+            elif y > ymax:
+                y, v = ymax, min(v, 0.0)
+            x = (y, v, p1, p2, xv, xvd)
+            t = self.t_s + (i + 1) * h
+        if p.valve_model == 'static':
+            x = x[:4] + (p.ki_apv * u, 0.0)
+        self.x = x
+        self.t_s = t
+
+    def acceleration_mps2(self):
+        """Measured load acceleration at the current state, from eq (1) (m/s^2)."""
+        return derivative(self.t_s, self.x, self.u_applied_v, self.params, self.fault)[1]
+
+    def leak_flow_m3ps(self):
+        """Total internal leakage flow q_leak (11) at the current state (m^3/s)."""
+        return leakage_flow_m3ps(self.x[2], self.x[3], self.t_s, self.params, self.fault)
+
+    def measurement(self):
+        """``(y_m, v_mps, a_mps2, p1_pa, p2_pa, xv_a)``: what the sensors give at time t."""
+        y, v, p1, p2, xv, _ = self.x
+        return y, v, self.acceleration_mps2(), p1, p2, xv

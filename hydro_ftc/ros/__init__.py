@@ -1,0 +1,1 @@
+"""ROS 2 wrappers around the pure core. Everything here imports rclpy."""

@@ -1,0 +1,70 @@
+"""``hydro-ftc simulate SCENARIO.yaml [--controller nrc|ftc] [--out DIR] [--set KEY=VALUE]``.
+
+Offline simulation (no ROS) of a scenario with the core library. Writes ``DIR/metrics.json``
+(the selected controller), the paper's figures as PNG and a report. Without ``--controller``
+both controllers run (FTC is the primary, NRC the comparison of Figures 4, 8).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .params import ParameterError, load_scenario, parse_assignment
+from .simulator import simulate
+
+
+def _parser():
+    ap = argparse.ArgumentParser(prog='hydro-ftc simulate', description=__doc__.split('\n')[2])
+    ap.add_argument('scenario', help='scenario YAML (ros__parameters form)')
+    ap.add_argument('--controller', choices=('nrc', 'ftc'),
+                    help='run only this controller (default: FTC and NRC for comparison)')
+    ap.add_argument('--out', default=None, help='output directory (default out/<scenario>)')
+    ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                    help='override a parameter, e.g. --set detector.persistence_s=0.005')
+    ap.add_argument('--no-plots', action='store_true', help='write metrics.json only')
+    return ap
+
+
+def _jsonable(metrics):
+    return {k: v for k, v in metrics.items()}
+
+
+def main(argv=None):
+    """Run the simulation; return the process exit code."""
+    args = _parser().parse_args(argv)
+    try:
+        overrides = dict(parse_assignment(a) for a in args.set)
+        controllers = [args.controller] if args.controller else ['ftc', 'nrc']
+        scenarios = {c: load_scenario(args.scenario, {**overrides, 'design.controller': c})
+                     for c in controllers}
+    except ParameterError as exc:
+        print(f'hydro-ftc simulate: {exc}', file=sys.stderr)
+        return 2
+    primary = controllers[0]
+    out = Path(args.out or Path('out') / scenarios[primary].name)
+    out.mkdir(parents=True, exist_ok=True)
+    traces, metrics = {}, {}
+    for c, scen in scenarios.items():
+        print(f'simulating {scen.name} with {c.upper()} ({scen.sim.duration_s:g} s) ...',
+              file=sys.stderr)
+        traces[c.upper()], metrics[c.upper()] = simulate(scen)
+        m = metrics[c.upper()]
+        print(f'  first detection {m["first_detection_s"]} s, theta_hat {m["theta_hat_final"]:.4g}'
+              f' (C_t {m["ct_true"]:.4g}), wall {m["wall_seconds"]:.2f} s', file=sys.stderr)
+    (out / 'metrics.json').write_text(json.dumps(_jsonable(metrics[primary.upper()]), indent=2))
+    for c in controllers[1:]:
+        (out / f'metrics_{c}.json').write_text(json.dumps(_jsonable(metrics[c.upper()]), indent=2))
+    if not args.no_plots:
+        from . import plots
+        figures = plots.plot_run(traces, out, f'{scenarios[primary].name}')
+        report = plots.write_report(out, f'hydro_ftc simulate: {scenarios[primary].name}',
+                                    metrics, figures)
+        print(f'report: {report}', file=sys.stderr)
+    print(f'metrics: {out / "metrics.json"}', file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,77 @@
+"""Reference trajectories x_1d(t) with analytic derivatives up to the third (Assumption 1).
+
+A trajectory is a callable ``traj(t) -> (x, xd, xdd, xddd)`` in m, m/s, m/s^2, m/s^3.
+"""
+from __future__ import annotations
+
+import math
+
+
+def paper_trajectory(t):
+    """Section 4: x_1d = atan(0.2 sin 2*pi*t) * (1 - exp(-0.1 t^3)) and its derivatives.
+
+    x_1d = a(t) * b(t) with a = atan(s), s = 0.2 sin(w t), b = 1 - exp(-0.1 t^3).
+    """
+    w = 2.0 * math.pi
+    sw, cw = math.sin(w * t), math.cos(w * t)
+    s = 0.2 * sw
+    s1 = 0.2 * w * cw
+    s2 = -0.2 * w * w * sw
+    s3 = -0.2 * w ** 3 * cw
+    q = 1.0 + s * s  # atan' = 1/q
+    a = math.atan(s)
+    a1 = s1 / q
+    # d/dt (s1/q) = s2/q - 2 s s1^2 / q^2
+    a2 = s2 / q - 2.0 * s * s1 * s1 / (q * q)
+    # d/dt of a2
+    a3 = (s3 / q - s2 * 2.0 * s * s1 / (q * q)
+          - 2.0 * (s1 ** 3 + 2.0 * s * s1 * s2) / (q * q)
+          + 8.0 * s * s * s1 ** 3 / (q ** 3))
+    e = math.exp(-0.1 * t ** 3)
+    b = 1.0 - e
+    b1 = 0.3 * t * t * e
+    b2 = (0.6 * t - 0.09 * t ** 4) * e
+    b3 = (0.6 - 0.36 * t ** 3 - (0.6 * t - 0.09 * t ** 4) * 0.3 * t * t) * e
+    x = a * b
+    xd = a1 * b + a * b1
+    xdd = a2 * b + 2.0 * a1 * b1 + a * b2
+    xddd = a3 * b + 3.0 * a2 * b1 + 3.0 * a1 * b2 + a * b3
+    return x, xd, xdd, xddd
+
+
+def make_ramp_hold(velocity_mps, ramp_duration_s, hold_s):
+    """Constant-velocity ramp/hold profile: hold, ramp up, hold, ramp back down, repeat.
+
+    Starts at rest at 0 for ``hold_s``, ramps at +velocity for ``ramp_duration_s``, holds,
+    ramps back at -velocity, and repeats. Velocity is piecewise constant, so the derivatives
+    above the first are zero (the profile is not C^3 at the corners: Assumption 1 is violated
+    there on purpose, as in a real machine-tool move).
+    """
+    period = 2.0 * (hold_s + ramp_duration_s)
+    amp = velocity_mps * ramp_duration_s
+
+    def traj(t):
+        if t < 0.0:
+            return 0.0, 0.0, 0.0, 0.0
+        tau = math.fmod(t, period)
+        if tau < hold_s:
+            return 0.0, 0.0, 0.0, 0.0
+        tau -= hold_s
+        if tau < ramp_duration_s:
+            return velocity_mps * tau, velocity_mps, 0.0, 0.0
+        tau -= ramp_duration_s
+        if tau < hold_s:
+            return amp, 0.0, 0.0, 0.0
+        tau -= hold_s
+        return amp - velocity_mps * tau, -velocity_mps, 0.0, 0.0
+
+    return traj
+
+
+def make_trajectory(params):
+    """The trajectory selected by :class:`~hydro_ftc.params.TrajectoryParams`."""
+    if params.kind == 'paper':
+        return paper_trajectory
+    if params.kind == 'ramp_hold':
+        return make_ramp_hold(params.ramp_velocity_mps, params.ramp_duration_s, params.hold_s)
+    raise ValueError(f'unknown trajectory kind {params.kind!r}')
