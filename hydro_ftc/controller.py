@@ -101,6 +101,29 @@ def backstepping_errors(dm, ref, y, v, p1, p2):
     return z1, z2, z3, x2eq_dot, sf, dsf
 
 
+def model_terms(dm, y, v, p1, p2):
+    """(f2, f3, sqrt|P_L|) of eq (18) at the current position and pressures."""
+    v1 = dm.v01 + dm.a1 * y
+    v2 = dm.v02 - dm.a2 * y
+    pl = p1 - p2
+    c1 = dm.a1 / v1 * dm.beta
+    c2 = dm.a2 / v2 * dm.beta
+    f2 = c1 * (dm.a1 * v + dm.cl * pl) + c2 * (dm.a2 * v + dm.cl * pl)
+    sq = math.sqrt(abs(pl))
+    return f2, (c1 + c2) * (sq if pl >= 0.0 else -sq), sq
+
+
+def input_gain(dm, y, p1, p2, u_nonneg):
+    """f1(x) = (A1 R1 / V1 + A2 R2 / V2) beta_e g of eq (18), R1, R2 of (15) for s(u)."""
+    if u_nonneg:
+        r1 = math.sqrt(max(dm.ps - p1, 0.0))
+        r2 = math.sqrt(max(p2 - dm.pr, 0.0))
+    else:
+        r1 = math.sqrt(max(p1 - dm.pr, 0.0))
+        r2 = math.sqrt(max(dm.ps - p2, 0.0))
+    return (dm.a1 * r1 / (dm.v01 + dm.a1 * y) + dm.a2 * r2 / (dm.v02 - dm.a2 * y)) * dm.beta * dm.g
+
+
 def lyapunov_v3(dm, z2, z3):
     """V3 = m z2^2 / 2 + z3^2 / 2, eq (39)."""
     return 0.5 * dm.m * z2 * z2 + 0.5 * z3 * z3
@@ -148,25 +171,11 @@ class Controller:
         da_dx1 = -k2 * k1
         da_dx2 = dm.b + dm.a_f * dsf - m * k1 - k2
         alpha2_dot = da_dt + da_dx1 * v + da_dx2 * a
-        # f1, f2, f3 of (18) with V1, V2 at the current position.
-        v1 = dm.v01 + dm.a1 * y
-        v2 = dm.v02 - dm.a2 * y
-        pl = p1 - p2
-        c1 = dm.a1 / v1 * dm.beta
-        c2 = dm.a2 / v2 * dm.beta
-        f2 = c1 * (dm.a1 * v + dm.cl * pl) + c2 * (dm.a2 * v + dm.cl * pl)
-        sq = math.sqrt(abs(pl))
-        f3 = (c1 + c2) * (sq if pl >= 0.0 else -sq)
+        f2, f3, sq = model_terms(dm, y, v, p1, p2)
         theta_hat = self.theta_hat
         # f1 u = f2 + alpha2_dot + theta_hat f3 - z2 - (k3s1 + k3s2) z3  (34), (35)
         numer = f2 + alpha2_dot + theta_hat * f3 - z2 - dm.k3 * z3
-        if numer >= 0.0:   # s(u) = s(numer) since f1 > 0 (21)
-            r1 = math.sqrt(max(dm.ps - p1, 0.0))
-            r2 = math.sqrt(max(p2 - dm.pr, 0.0))
-        else:
-            r1 = math.sqrt(max(p1 - dm.pr, 0.0))
-            r2 = math.sqrt(max(dm.ps - p2, 0.0))
-        f1 = (c1 * r1 + c2 * r2) * dm.g
+        f1 = input_gain(dm, y, p1, p2, numer >= 0.0)   # s(u) = s(numer) since f1 > 0 (21)
         u_unsat = numer / f1 if f1 > 1e-9 else math.copysign(dm.u_max, numer)
         u = max(-dm.u_max, min(dm.u_max, u_unsat))
         active = dm.adaptive and bool(flag_prev)

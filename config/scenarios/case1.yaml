@@ -6,5 +6,10 @@
       ct: 4.5e-7
       mu: 10.0
       t_f_s: 6.0
+    design:                       # 1 kHz remedies, chosen in docs/remedies.md
+      sf_slope_spm: 20.0          # smoother S_f = atan(20 v): no 104 N step of alpha2 per sample
+      eps2: 1.0e5                 # Vr budget for the unmodelled valve lag and sampling
+    detector:
+      persistence_s: 0.005        # "for a period time" (Sec. 3.4): 5 samples
     sim:
       duration_s: 30.0

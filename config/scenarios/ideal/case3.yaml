@@ -12,6 +12,8 @@
       t_f_s: 6.0
     design:
       acceleration: measured
+    detector:
+      persistence_s: 0.002        # "for a period time": covers the 0.3 ms saturation at reversals
     sim:
       duration_s: 30.0
       control_period_s: 1.0e-4

@@ -1,0 +1,96 @@
+"""Controller/detector equations: f1 > 0 (21), Theorem 5 bound (41), controller consistency."""
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from hydro_ftc.controller import Controller, DesignModel, input_gain, model_terms
+from hydro_ftc.detector import decay_rate, threshold_vr
+from hydro_ftc.params import load_scenario
+from hydro_ftc.simulator import simulate
+from hydro_ftc.trajectory import paper_trajectory
+
+
+def test_input_gain_positive_over_admissible_box():
+    s = load_scenario()
+    dm = DesignModel.from_params(s.plant, s.design)
+    p = s.plant
+    eps = 1.0  # Pa inside the open box P_r < P < P_s (Assumption 2)
+    ys = np.linspace(p.y_min_m, p.y_max_m, 9)
+    ps = np.linspace(p.pr_pa + eps, p.ps_pa - eps, 9)
+    for y, p1, p2, sign in itertools.product(ys, ps, ps, (True, False)):
+        assert input_gain(dm, y, p1, p2, sign) > 0.0
+
+
+def test_decay_rate_and_threshold_match_section_4():
+    s = load_scenario()
+    lam = decay_rate(s.design, s.plant.m_kg)
+    assert lam == 100.0  # "the converging rate lambda = 100"
+    eps = s.design.eps2 + s.design.eps3
+    assert threshold_vr(0.0, 0.0, lam, eps) == 0.0
+    assert threshold_vr(1.0, 0.0, lam, eps) == pytest.approx(eps / lam, rel=1e-12)
+    assert threshold_vr(0.01, 5.0, lam, eps) == pytest.approx(
+        math.exp(-1) * 5 + eps / lam * (1 - math.exp(-1)))
+
+
+def test_delta_q_tolerates_about_1_lpm():
+    # Section 4: delta_q = 7200 "means that about 1 L/min internal leakage fault flow can be
+    # tolerant": |q_f| = theta f3 <= delta_q  <=>  leak flow <= delta_q / ((A1/V1 + A2/V2) beta)
+    s = load_scenario()
+    p = s.plant
+    per_flow = (p.a1_m2 / p.v01_m3 + p.a2_m2 / p.v02_m3) * p.beta_e_pa
+    assert s.design.delta_q / per_flow * 60000 == pytest.approx(1.0, abs=0.02)
+
+
+def test_v3_bounded_by_vr_when_plant_equals_design_model():
+    # Theorem 5 (41) with d~ = 0: static valve, no Stribeck/Coulomb friction in either model,
+    # B identical, no saturation reached, controller at 10 kHz; slight fault within delta_q.
+    over = {'plant.valve_model': 'static', 'plant.fc_n': 0.0, 'plant.fs_n': 0.0,
+            'design.a_f_n': 0.0, 'plant.substeps': 1, 'sim.control_period_s': 1e-4,
+            'sim.duration_s': 4.0, 'design.controller': 'nrc', 'fault.ct': 8e-9,
+            'fault.t_f_s': 1.0, 'fault.mu': 10.0}
+    s = load_scenario(overrides=over)
+    trace, m = simulate(s)
+    assert m['max_abs_u_v'] < s.plant.u_max_v
+    assert m['max_v3_over_vr'] <= 1.0
+    assert m['first_detection_s'] is None
+
+
+def test_model_acceleration_option_changes_only_alpha2_dot():
+    s = load_scenario()
+    dm_meas = DesignModel.from_params(s.plant, s.design)
+    s2 = load_scenario(overrides={'design.acceleration': 'model'})
+    dm_model = DesignModel.from_params(s2.plant, s2.design)
+    y, v, p1, p2 = 0.05, 0.3, 4.0e6, 3.0e6
+    a_model = (dm_meas.a1 * p1 - dm_meas.a2 * p2 - dm_meas.b * v
+               - dm_meas.a_f * math.atan(900 * v)) / dm_meas.m
+    c1 = Controller(dm_meas, paper_trajectory, 1e-3).compute(2.1, y, v, a_model, p1, p2, False)
+    c2 = Controller(dm_model, paper_trajectory, 1e-3).compute(2.1, y, v, 123.0, p1, p2, False)
+    assert c1.u_unsat_v == pytest.approx(c2.u_unsat_v, rel=1e-12)
+    assert c1.z3_n == c2.z3_n
+
+
+def test_ftc_adapts_only_while_flag_is_set():
+    s = load_scenario()
+    dm = DesignModel.from_params(s.plant, s.design)
+    T = 1e-3
+    for p1, p2 in ((3.0e6, 3.5e6), (4.0e6, 3.0e6), (3.6e6, 3.4e6)):
+        ctl = Controller(dm, paper_trajectory, T, theta_hat0=3e-7)
+        out = ctl.compute(2.0, 0.0, 0.0, 0.0, p1, p2, False)
+        assert ctl.theta_hat == 3e-7 and not out.ftc_active  # I_m = 0: no adaptation (47)
+        out = ctl.compute(2.0, 0.0, 0.0, 0.0, p1, p2, True)
+        _, f3, _ = model_terms(dm, 0.0, 0.0, p1, p2)
+        expected = min(dm.theta_max, max(dm.theta_min, 3e-7 + T * dm.gamma * (-f3 * out.z3_n)))
+        assert out.ftc_active and out.theta_hat == 3e-7  # the sample uses the old estimate
+        assert ctl.theta_hat == pytest.approx(expected, rel=1e-12)
+        assert ctl.theta_hat != 3e-7
+
+
+def test_nrc_never_adapts():
+    s = load_scenario(overrides={'design.controller': 'nrc'})
+    dm = DesignModel.from_params(s.plant, s.design)
+    ctl = Controller(dm, paper_trajectory, 1e-3)
+    for _ in range(5):
+        ctl.compute(2.0, 0.0, 0.0, 0.0, 3.0e6, 3.5e6, True)
+    assert ctl.theta_hat == 0.0

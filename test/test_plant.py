@@ -1,0 +1,95 @@
+"""Plant model: fault profile (12), leakage (11), friction (2)-(3), invariants of integration."""
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from hydro_ftc.params import load_scenario, with_overrides
+from hydro_ftc.plant import (M3PS_TO_LPM, Plant, fault_profile, leakage_flow_m3ps,
+                             stribeck_friction_n, valve_flows_m3ps)
+from hydro_ftc.params import FaultParams
+
+
+def test_fault_profile_abrupt_and_incipient_shapes():
+    abrupt = FaultParams(ct=4.5e-7, mu=10.0, t_f_s=6.0)
+    incipient = FaultParams(ct=1e-7, mu=0.5, t_f_s=6.0)
+    assert fault_profile(5.999, abrupt) == 0.0
+    assert fault_profile(6.0, abrupt) == 0.0
+    assert fault_profile(6.5, abrupt) == pytest.approx(1 - math.exp(-5))
+    assert fault_profile(6.0 + 1 / 0.5, incipient) == pytest.approx(1 - math.exp(-1))
+    ts = np.linspace(6, 20, 200)
+    eta = [fault_profile(t, incipient) for t in ts]
+    assert all(b >= a for a, b in zip(eta, eta[1:]))  # monotone
+    assert eta[-1] < 1.0 and eta[-1] > 0.99
+
+
+def test_leakage_is_odd_in_load_pressure_and_matches_eq_11():
+    s = load_scenario()
+    fault = FaultParams(ct=4.5e-7, mu=10.0, t_f_s=0.0)
+    for pl in (2e6, 5e5):
+        q = leakage_flow_m3ps(3.5e6 + pl / 2, 3.5e6 - pl / 2, 100.0, s.plant, fault)
+        assert q == pytest.approx(s.plant.cl_m3ps_pa * pl + 4.5e-7 * math.sqrt(pl), rel=1e-9)
+        q_neg = leakage_flow_m3ps(3.5e6 - pl / 2, 3.5e6 + pl / 2, 100.0, s.plant, fault)
+        assert q_neg == pytest.approx(-q, rel=1e-12)
+    # The paper's Case 1 figure: ~38 L/min at P_L ~ 2 MPa.
+    assert 4.5e-7 * math.sqrt(2e6) * M3PS_TO_LPM == pytest.approx(38.2, abs=0.1)
+
+
+def test_valve_load_flow_is_63_lpm_at_full_input():
+    s = load_scenario()
+    q1, _ = valve_flows_m3ps(s.plant.ki_apv * 10.0, s.plant.pr_pa, 0.0, s.plant)
+    assert q1 * M3PS_TO_LPM == pytest.approx(63.0, abs=0.1)  # Section 4: 63 L/min
+
+
+def test_stribeck_friction_standard_form():
+    p = load_scenario().plant
+    # far above the Stribeck velocity: Coulomb + viscous
+    assert stribeck_friction_n(0.5, p) == pytest.approx(p.fc_n + p.b_nspm * 0.5, rel=1e-6)
+    # at v = v_s: fc + (fs - fc) e^-1 (v >> friction_reg so tanh ~ 1)
+    expected = p.fc_n + (p.fs_n - p.fc_n) * math.exp(-1.0) + p.b_nspm * p.stribeck_velocity_mps
+    assert stribeck_friction_n(p.stribeck_velocity_mps, p) == pytest.approx(expected, rel=1e-4)
+    assert stribeck_friction_n(-0.2, p) == -stribeck_friction_n(0.2, p)
+    assert stribeck_friction_n(0.0, p) == 0.0
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.floats(-15.0, 15.0), min_size=20, max_size=60),
+       st.sampled_from(['static', 'first_order', 'second_order']),
+       st.sampled_from([0.0, 1.2e-8, 4.5e-7]))
+def test_pressures_and_position_stay_admissible(inputs, valve, ct):
+    s = load_scenario(overrides={'plant.valve_model': valve, 'fault.ct': ct, 'fault.t_f_s': 0.0})
+    plant = Plant(s.plant, s.fault)
+    for u in inputs:
+        for _ in range(20):  # bang-bang inputs held 20 ms
+            plant.step(u, 1e-3)
+            y, v, p1, p2, _, _ = plant.x
+            assert s.plant.pr_pa <= p1 <= s.plant.ps_pa
+            assert s.plant.pr_pa <= p2 <= s.plant.ps_pa
+            assert s.plant.y_min_m <= y <= s.plant.y_max_m
+            assert math.isfinite(v)
+
+
+def test_single_rod_geometry_is_supported():
+    s = load_scenario(overrides={'plant.a2_m2': 0.96e-4, 'plant.p2_0_pa': 7.0e6,
+                                 'plant.p1_0_pa': 3.5e6})
+    plant = Plant(s.plant, s.fault)
+    # A1 P1 = A2 P2: no net force, at rest
+    assert plant.acceleration_mps2() == pytest.approx(0.0, abs=1e-9)
+    plant.step(2.0, 1e-3)
+    assert plant.x[1] > 0.0  # positive input extends the rod
+
+
+def test_rk4_substeps_converge():
+    base = load_scenario('config/scenarios/case1.yaml' if False else None,
+                         {'fault.ct': 4.5e-7, 'fault.t_f_s': 0.0})
+    finals = {}
+    for n in (2, 8, 32):
+        s = with_overrides(base, {'plant.substeps': n})
+        plant = Plant(s.plant, s.fault)
+        for k in range(200):
+            plant.step(3.0 * math.sin(2 * math.pi * k / 100), 1e-3)
+        finals[n] = np.array(plant.x[:4])
+    scale = np.array([1e-3, 1e-2, 1e4, 1e4])
+    assert np.all(np.abs(finals[8] - finals[32]) / scale < 1e-3)
+    assert np.all(np.abs(finals[8] - finals[32]) <= np.abs(finals[2] - finals[32]) + 1e-12)
