@@ -37,7 +37,7 @@
       fe_amp_n: 0.0
       fe_freq_hz: 0.0
       orifice_reg_pa: 1.0e4       # sqrt regularisation width (docs/convergence.md)
-      substeps: 4                 # RK4 substeps per control period (docs/convergence.md)
+      substeps: 2                 # RK4 substeps per 1 ms period (docs/convergence.md)
     fault:                        # Table 3 (first row is C_t); ct = 0 means no fault
       ct: 0.0
       mu: 10.0
@@ -57,6 +57,7 @@
       theta_max: 6.0e-7
       gamma: 1.0e-21
       acceleration: measured      # (33): the paper assumes the acceleration is available
+      adapt_when_saturated: true  # (47) as written; false = anti-windup (docs/reproduction.md)
       controller: ftc
     detector:
       persistence_s: 0.0          # (45) as written: instantaneous

@@ -60,6 +60,7 @@ class DesignModel:
     gamma: float
     model_acceleration: bool
     adaptive: bool
+    freeze_saturated: bool
 
     @classmethod
     def from_params(cls, plant, design):
@@ -74,7 +75,8 @@ class DesignModel:
             k3s1=design.k3s1, k3=design.k3s1 + design.delta_q ** 2 / (4.0 * design.eps3),
             theta_min=design.theta_min, theta_max=design.theta_max, gamma=design.gamma,
             model_acceleration=design.acceleration == 'model',
-            adaptive=design.controller == 'ftc')
+            adaptive=design.controller == 'ftc',
+            freeze_saturated=design.adapt_when_saturated is False)
 
     def friction_shape(self, v):
         """(S_f(v), dS_f/dv): atan(c v) (Table 2) or tanh(c v)."""
@@ -179,6 +181,8 @@ class Controller:
         u_unsat = numer / f1 if f1 > 1e-9 else math.copysign(dm.u_max, numer)
         u = max(-dm.u_max, min(dm.u_max, u_unsat))
         active = dm.adaptive and bool(flag_prev)
+        if active and dm.freeze_saturated and u != u_unsat:
+            active = False  # anti-windup: z3 under saturation says nothing about theta
         if active:
             tau = -f3 * z3                    # tau = phi z3, phi = -f3 (Theorem 8)
             rate = projection(theta_hat, dm.gamma * tau, dm.theta_min, dm.theta_max)

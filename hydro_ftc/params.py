@@ -184,6 +184,8 @@ SPECS = {s.name: s for s in [
     _nonneg('design.gamma', '', 'adaptation gain Gamma (47) (Section 4: 1e-21)'),
     _s('design.acceleration', ('measured', 'model'),
        'acceleration in (33): measured plant acceleration (paper) or the design-model estimate'),
+    _b('design.adapt_when_saturated',
+       'false: hold theta_hat while |u| is saturated (anti-windup; the paper adapts always)'),
     _s('design.controller', ('nrc', 'ftc'),
        'nrc: theta_hat = 0 always (34); ftc: adaptation (47) while I_m = 1'),
     # --- Detector: eqs (39), (42), (45), (46) ---------------------------------------------
@@ -336,6 +338,7 @@ class DesignParams:
     theta_max: float
     gamma: float
     acceleration: str
+    adapt_when_saturated: bool
     controller: str
 
 

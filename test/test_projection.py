@@ -14,7 +14,10 @@ tau = st.floats(min_value=-1e12, max_value=1e12, allow_nan=False)
 def test_p2_projection_never_hurts_learning(theta_hat, theta_true, g, t):
     # (P2): theta_tilde (Gamma^-1 Proj(Gamma tau) - tau) <= 0 for theta_true in Omega.
     proj = projection(theta_hat, g * t, LO, HI)
-    assert (theta_hat - theta_true) * (proj / g - t) <= 1e-30 * max(1.0, abs(t))
+    if proj == g * t:
+        return  # unprojected: Gamma^-1 Proj(Gamma tau) - tau = 0 exactly
+    assert proj == 0.0
+    assert (theta_hat - theta_true) * (0.0 - t) <= 0.0
 
 
 @given(st.sampled_from([LO, HI]), rate)

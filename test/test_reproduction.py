@@ -79,3 +79,12 @@ def test_paper_design_parameters_false_alarm_at_1_khz():
                              'detector.persistence_s': 0.0, 'sim.duration_s': 3.0})
     m = simulate(s)[1]
     assert m['first_detection_s'] is not None and m['max_v3_over_vr'] > 5.0
+
+
+def test_ideal_case1_anti_windup_option_recovers_the_fault_level():
+    # With (47) as written, theta_hat winds up to theta_max in Case 1 (u saturates at the
+    # stroke ends); holding it while saturated gives the leak level (docs/reproduction.md).
+    path = SCENARIOS / 'ideal' / 'case1.yaml'
+    m = simulate(load_scenario(path, {'design.adapt_when_saturated': False}))[1]
+    assert m['theta_hat_rel_error'] <= 0.02
+    assert run('ideal', 'case1')['theta_hat_final'] == pytest.approx(6e-7, rel=0.05)
