@@ -42,7 +42,7 @@ def compute_metrics(trace, scenario_info):
     dt = float(scenario_info['period_s'])
     t_f = float(scenario_info['t_f_s'])
     ct = float(scenario_info['ct'])
-    t_end = float(t[-1]) + dt if len(t) else 0.0
+    t_end = round(len(t) * dt, 9)
     first = float(t[np.argmax(i_m)]) if i_m.any() else None
     horizon = t < t_f if ct > 0.0 else np.ones_like(i_m)
     rms_a, max_a = _window_stats(t, z1, 1.0, t_f)
