@@ -146,16 +146,26 @@ class Plant:
         t = self.t_s
         x = self.x
         pr, ps, ymin, ymax = p.pr_pa, p.ps_pa, p.y_min_m, p.y_max_m
+        f = derivative
         for i in range(n):
-            k1 = derivative(t, x, u, p, fault)
-            x2 = tuple(a + 0.5 * h * b for a, b in zip(x, k1))
-            k2 = derivative(t + 0.5 * h, x2, u, p, fault)
-            x3 = tuple(a + 0.5 * h * b for a, b in zip(x, k2))
-            k3 = derivative(t + 0.5 * h, x3, u, p, fault)
-            x4 = tuple(a + h * b for a, b in zip(x, k3))
-            k4 = derivative(t + h, x4, u, p, fault)
-            y, v, p1, p2, xv, xvd = (a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-                                     for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4))
+            y, v, p1, p2, xv, xvd = x
+            a1, b1, c1, d1, e1, g1 = f(t, x, u, p, fault)
+            th = t + 0.5 * h
+            hh = 0.5 * h
+            a2, b2, c2, d2, e2, g2 = f(th, (y + hh * a1, v + hh * b1, p1 + hh * c1, p2 + hh * d1,
+                                            xv + hh * e1, xvd + hh * g1), u, p, fault)
+            a3, b3, c3, d3, e3, g3 = f(th, (y + hh * a2, v + hh * b2, p1 + hh * c2, p2 + hh * d2,
+                                            xv + hh * e2, xvd + hh * g2), u, p, fault)
+            t = self.t_s + (i + 1) * h
+            a4, b4, c4, d4, e4, g4 = f(t, (y + h * a3, v + h * b3, p1 + h * c3, p2 + h * d3,
+                                           xv + h * e3, xvd + h * g3), u, p, fault)
+            h6 = h / 6.0
+            y += h6 * (a1 + 2.0 * (a2 + a3) + a4)
+            v += h6 * (b1 + 2.0 * (b2 + b3) + b4)
+            p1 += h6 * (c1 + 2.0 * (c2 + c3) + c4)
+            p2 += h6 * (d1 + 2.0 * (d2 + d3) + d4)
+            xv += h6 * (e1 + 2.0 * (e2 + e3) + e4)
+            xvd += h6 * (g1 + 2.0 * (g2 + g3) + g4)
             p1 = pr if p1 < pr else (ps if p1 > ps else p1)
             p2 = pr if p2 < pr else (ps if p2 > ps else p2)
             if y < ymin:
@@ -163,7 +173,6 @@ class Plant:
             elif y > ymax:
                 y, v = ymax, min(v, 0.0)
             x = (y, v, p1, p2, xv, xvd)
-            t = self.t_s + (i + 1) * h
         if p.valve_model == 'static':
             x = x[:4] + (p.ki_apv * u, 0.0)
         self.x = x

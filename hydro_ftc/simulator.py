@@ -24,10 +24,22 @@ from .plant import M3PS_TO_LPM, Plant, fault_profile, signed_sqrt
 from .trajectory import make_trajectory
 
 
+def cached_trajectory(traj):
+    """``traj`` with a one-entry cache: controller, detector and recording ask for the same t."""
+    last = [None, None]
+
+    def cached(t_s):
+        if last[0] != t_s:
+            last[0], last[1] = t_s, traj(t_s)
+        return last[1]
+
+    return cached
+
+
 def build_components(scenario):
     """(plant, controller, detector, trajectory) for a :class:`~hydro_ftc.params.Scenario`."""
     T = scenario.sim.control_period_s
-    traj = make_trajectory(scenario.trajectory)
+    traj = cached_trajectory(make_trajectory(scenario.trajectory))
     dm = DesignModel.from_params(scenario.plant, scenario.design)
     plant = Plant(scenario.plant, scenario.fault)
     controller = Controller(dm, traj, T)
