@@ -1,0 +1,148 @@
+"""``hydro-ftc analyze BAG [--out DIR] [--params FILE] [--no-plots]``.
+
+Reads only the bag (and the run's ``params.yaml`` beside it, see
+:mod:`hydro_ftc.analysis.trace_from_bag`) and writes into DIR (default ``<run dir>/analysis``):
+
+* ``metrics.json`` - :func:`hydro_ftc.metrics.compute_metrics` of the rebuilt trace (the same
+  keys and, for the same samples, the same numbers as ``hydro-ftc simulate``), plus
+  ``scenario``, ``controller``, ``timing`` (gaps, order, log-time period jitter, state->command
+  latency), ``fault_flag_transitions`` (as recorded on /hydro/fault_flag, log time s and value)
+  and ``warnings``;
+* the figures of :func:`hydro_ftc.plots.plot_run` and ``report.md`` / ``report.html``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .. import plots
+from ..params import ParameterError
+from .trace_from_bag import BagContentError, load_run
+
+
+def default_out(bag_dir, name='analysis'):
+    """``<run dir>/<name>`` for ``<run dir>/bag``, else ``<bag dir>_<name>``."""
+    bag_dir = Path(bag_dir).resolve()
+    if bag_dir.name == 'bag':
+        return bag_dir.parent / name
+    return bag_dir.parent / f'{bag_dir.name}_{name}'
+
+
+def run_label(run):
+    """'FTC' / 'NRC' from the run's design.controller."""
+    return run.scenario.design.controller.upper()
+
+
+def flag_transitions(run):
+    """[{log_time_s, i_m}] of the recorded /hydro/fault_flag changes (first message included)."""
+    out, last = [], None
+    t0 = int(run.records['/hydro/state'].log_ns[0]) if '/hydro/state' in run.records else 0
+    for log_ns, value in run.flag_messages:
+        if value != last:
+            out.append({'log_time_s': (log_ns - t0) * 1e-9, 'i_m': value})
+            last = value
+    return out
+
+
+def timing_rows(timing):
+    """Compact per-topic rows of a ``timing`` section, for the report."""
+    rows = []
+    for topic, st in timing['topics'].items():
+        lat = timing['latency_from_state'].get(topic, {})
+        rows.append({
+            'topic': topic, 'messages': st['messages'], 'missing': st['missing'],
+            'duplicates': st['duplicates'], 'out_of_order': st['out_of_order'],
+            'period median (ms)': _ms(st['log_period']['median_s']),
+            'jitter p99 (ms)': _ms(st['log_jitter']['p99_s']),
+            'jitter max (ms)': _ms(st['log_jitter']['max_s']),
+            'latency from state median (ms)': _ms(lat.get('median_s')),
+            'latency p99 (ms)': _ms(lat.get('p99_s')),
+            'latency max (ms)': _ms(lat.get('max_s')),
+        })
+    return rows
+
+
+def _ms(v):
+    return None if v is None else v * 1e3
+
+
+def analysis_metrics(run):
+    """metrics.json content of a run."""
+    m = run.metrics()
+    m['timing'] = run.timing
+    m['fault_flag_transitions'] = flag_transitions(run)
+    m['bag'] = str(run.bag_dir)
+    m['params_file'] = str(run.params_path) if run.params_path else None
+    m['warnings'] = list(run.warnings)
+    return m
+
+
+def _json_default(obj):
+    try:
+        return obj.item()  # numpy scalars
+    except AttributeError:
+        return str(obj)
+
+
+def write_json(path, data):
+    """Write JSON (numpy scalars converted)."""
+    Path(path).write_text(json.dumps(data, indent=2, default=_json_default))
+
+
+def _parser():
+    ap = argparse.ArgumentParser(prog='hydro-ftc analyze',
+                                 description='metrics, figures and report of a recorded run')
+    ap.add_argument('bag', help='bag directory (rosbag2: metadata.yaml + .mcap)')
+    ap.add_argument('--out', default=None, help='output directory (default <run>/analysis)')
+    ap.add_argument('--params', default=None,
+                    help='parameter file of the run (default: params.yaml beside the bag)')
+    ap.add_argument('--no-plots', action='store_true', help='write metrics.json only')
+    return ap
+
+
+def main(argv=None):
+    """Analyze a bag; return the exit code (0 ok, 2 bad input)."""
+    args = _parser().parse_args(argv)
+    try:
+        run = load_run(args.bag, args.params)
+    except (FileNotFoundError, ParameterError, BagContentError) as exc:
+        print(f'hydro-ftc analyze: {exc}', file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else default_out(args.bag)
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = analysis_metrics(run)
+    write_json(out / 'metrics.json', metrics)
+    for w in run.warnings:
+        print(f'warning: {w}', file=sys.stderr)
+    label = run_label(run)
+    cmd = run.timing.get('state_to_command_latency') or {}
+    print(f'{run.scenario.name} [{label}]: {metrics["samples"]} samples, first detection '
+          f'{metrics["first_detection_s"]} s, theta_hat {metrics["theta_hat_final"]:.4g}',
+          file=sys.stderr)
+    if cmd.get('count'):
+        print(f'  state->command latency median {cmd["median_s"] * 1e3:.3f} ms, p99 '
+              f'{cmd["p99_s"] * 1e3:.3f} ms, max {cmd["max_s"] * 1e3:.3f} ms', file=sys.stderr)
+    if not args.no_plots:
+        title = f'{run.scenario.name} (bag)'
+        figures = plots.plot_run({label: run.trace}, out, title)
+        core = {k: v for k, v in metrics.items()
+                if k not in ('timing', 'fault_flag_transitions', 'warnings')}
+        sections = [('Loop timing', timing_rows(run.timing))]
+        if run.timing.get('note'):
+            sections.append(('Loop timing: clock', run.timing['note']))
+        if metrics['fault_flag_transitions']:
+            sections.append(('Recorded /hydro/fault_flag transitions',
+                             metrics['fault_flag_transitions']))
+        if run.warnings:
+            sections.append(('Warnings', '\n'.join(run.warnings)))
+        report = plots.write_report(out, f'hydro_ftc analyze: {title}', {label: core},
+                                    figures, sections)
+        print(f'report: {report}', file=sys.stderr)
+    print(f'metrics: {out / "metrics.json"}', file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

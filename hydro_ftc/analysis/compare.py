@@ -1,0 +1,85 @@
+"""``hydro-ftc compare BAG_A BAG_B [--out DIR] [--labels A,B]``.
+
+Rebuilds both traces (:func:`hydro_ftc.analysis.trace_from_bag.load_run`) and writes into DIR
+(default ``compare_<a>_<b>`` beside the first run): ``metrics.json`` ({label: metrics with
+timing}), overlaid figures (tracking, input; detection/theta/leakage per run) and
+``report.md`` / ``report.html`` with the side-by-side metrics table. Labels default to the
+runs' controllers (NRC, FTC), made unique with the run names if they coincide.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .. import plots
+from ..params import ParameterError
+from .analyze import analysis_metrics, run_label, timing_rows, write_json
+from .trace_from_bag import BagContentError, load_run
+
+
+def _labels(runs, given):
+    if given:
+        labels = [s.strip() for s in given.split(',')]
+        if len(labels) != len(runs) or len(set(labels)) != len(labels):
+            raise ValueError(f'--labels needs {len(runs)} distinct names')
+        return labels
+    labels = [run_label(r) for r in runs]
+    if len(set(labels)) != len(labels):
+        labels = [f'{lb} {r.scenario.name}' for lb, r in zip(labels, runs)]
+    if len(set(labels)) != len(labels):
+        labels = [f'{lb} #{i + 1}' for i, lb in enumerate(labels)]
+    return labels
+
+
+def _parser():
+    ap = argparse.ArgumentParser(prog='hydro-ftc compare',
+                                 description='compare two recorded runs (e.g. NRC vs FTC)')
+    ap.add_argument('bag_a')
+    ap.add_argument('bag_b')
+    ap.add_argument('--out', default=None, help='output directory')
+    ap.add_argument('--labels', default=None, help='comma-separated labels of the two runs')
+    ap.add_argument('--no-plots', action='store_true')
+    return ap
+
+
+def main(argv=None):
+    """Compare two bags; return the exit code."""
+    args = _parser().parse_args(argv)
+    try:
+        runs = [load_run(args.bag_a), load_run(args.bag_b)]
+        labels = _labels(runs, args.labels)
+    except (FileNotFoundError, ParameterError, BagContentError, ValueError) as exc:
+        print(f'hydro-ftc compare: {exc}', file=sys.stderr)
+        return 2
+    if args.out:
+        out = Path(args.out)
+    else:
+        first = Path(args.bag_a).resolve()
+        base = first.parent.parent if first.name == 'bag' else first.parent
+        out = base / f'compare_{plots.slug(runs[0].scenario.name)}_' \
+                     f'{plots.slug(runs[1].scenario.name)}'
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = {lb: analysis_metrics(r) for lb, r in zip(labels, runs)}
+    write_json(out / 'metrics.json', metrics)
+    for lb in labels:
+        m = metrics[lb]
+        print(f'{lb:>12}: first detection {m["first_detection_s"]} s, rms z1 last 5 s '
+              f'{m["rms_z1_m_last5"]}, theta_hat {m["theta_hat_final"]:.4g}', file=sys.stderr)
+    if not args.no_plots:
+        title = ' vs '.join(labels)
+        figures = plots.plot_run({lb: r.trace for lb, r in zip(labels, runs)}, out, title)
+        core = {lb: {k: v for k, v in m.items()
+                     if k not in ('timing', 'fault_flag_transitions', 'warnings')}
+                for lb, m in metrics.items()}
+        sections = [(f'Loop timing: {lb}', timing_rows(r.timing))
+                    for lb, r in zip(labels, runs)]
+        report = plots.write_report(out, f'hydro_ftc compare: {title}', core, figures,
+                                    sections)
+        print(f'report: {report}', file=sys.stderr)
+    print(f'metrics: {out / "metrics.json"}', file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,306 @@
+"""``hydro-ftc replay``: re-run the detector over a recorded state stream, or publish a bag.
+
+Detector replay (no re-simulation, no ROS graph)::
+
+    hydro-ftc replay BAG --set detector.persistence_s=0.01 --set design.eps3=2e5 [--json F]
+
+The core :class:`~hydro_ftc.detector.Detector`, built from the run's parameters
+(``params.yaml`` beside the bag) with the ``--set`` overrides applied and validated
+(:func:`hydro_ftc.params.with_overrides`; only ``detector.*`` and ``design.*`` keys), is fed the
+recorded ``/hydro/state`` samples in sample order. Reported next to the recorded result: first
+detection, detection delay, alarm time before T_f, alarm time, raw violation time, max V3/Vr
+(all by :func:`hydro_ftc.metrics.compute_metrics`), every I_m transition, and how many samples
+differ from the recorded I_m. A third column re-runs the detector with the *recorded*
+parameters: it must reproduce the recording exactly (a check of the bag and of the replay).
+
+What a replay can and cannot tell: the recorded states were produced by the recorded
+controller. A ``design.*`` change here changes only the detector's V3 (39) and Vr (42)
+(through k1, k2 = k2s1 + delta_d^2/(4 eps2), A_f, S_f, lambda = 2 min(k2s1/m, k3s1) and
+eps = eps2 + eps3); the closed loop would also change in a new simulation. In particular
+``design.delta_q`` (and ``design.k3s1`` for the control law, ``design.gamma``,
+``theta_*``) enter the detector not at all or only through Vr: delta_q only sets the
+controller's k3s2 = delta_q^2 / (4 eps3) (35), so replaying with another delta_q reproduces
+the recorded alarms - to see its effect, simulate. ``detector.*`` keys do not affect the loop
+until I_m first rises (the FTC adapts only while I_m = 1), so up to the first detection a
+replay equals a simulation with those settings.
+
+Publishing::
+
+    hydro-ftc replay BAG --publish [--rate R] [--topics T ...] [--wait-s S]
+
+publishes every recorded message (serialized CDR bytes, ``Publisher.publish(bytes)`` =
+``publish_raw`` in rclpy >= Jazzy) on its topic with the recorded log-time spacing divided by
+R, with publishers of the recorded types and the recorded offered QoS (reliability,
+durability; ``/hydro/fault_flag`` always transient local). Ctrl-C stops it cleanly (exit 130).
+The process joins ``ROS_DOMAIN_ID`` (or ``--domain-id``), localhost discovery by default
+(:mod:`hydro_ftc.graph_env`); with neither set it uses domain 0, like other ROS 2 tools, so that
+it can reach the graph it is meant for.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..controller import DesignModel
+from ..detector import Detector
+from ..metrics import compute_metrics
+from ..params import ParameterError, parse_assignment, with_overrides
+from ..simulator import scenario_info
+from ..topics import FAULT_FLAG
+from ..trajectory import make_trajectory
+
+ALLOWED_GROUPS = ('detector.', 'design.')
+DETECTION_KEYS = ('first_detection_s', 'detection_delay_s', 'alarm_time_before_fault_s',
+                  'alarm_time_total_s', 'raw_violation_time_s', 'max_v3_over_vr')
+MAX_SHOWN_TRANSITIONS = 10
+
+
+def parse_overrides(assignments):
+    """``{key: value}`` of ``KEY=VALUE`` strings; only detector.* and design.* keys."""
+    out = {}
+    for text in assignments:
+        key, value = parse_assignment(text)
+        if not key.startswith(ALLOWED_GROUPS):
+            raise ParameterError(f'--set {key!r}: a replay can only change detector.* and '
+                                 f'design.* parameters (the states are recorded)')
+        out[key] = value
+    return out
+
+
+def run_detector(trace, scenario):
+    """Detector outputs over the trace's recorded states: (arrays dict, transitions).
+
+    Samples are taken in trace order (sample order); a gap in the recording is not filled, so
+    the persistence count runs over the recorded samples.
+    """
+    T = scenario.sim.control_period_s
+    dm = DesignModel.from_params(scenario.plant, scenario.design)
+    det = Detector(dm, scenario.design, scenario.detector, make_trajectory(scenario.trajectory),
+                   T)
+    n = len(trace['t_s'])
+    out = {k: np.empty(n) for k in ('v3', 'vr', 'i_m', 'residual', 'raw_violation')}
+    cols = [trace[k] for k in ('t_s', 'y_m', 'v_mps', 'p1_pa', 'p2_pa')]
+    for i, (t, y, v, p1, p2) in enumerate(zip(*cols)):
+        o = det.update(float(t), float(y), float(v), float(p1), float(p2))
+        out['v3'][i], out['vr'][i], out['i_m'][i] = o.v3, o.vr, o.i_m
+        out['residual'][i], out['raw_violation'][i] = o.residual, o.raw_violation
+    return out, list(det.transitions)
+
+
+def transitions_of(trace):
+    """[(t_s, bool)] of the changes of the trace's I_m (the initial False not counted)."""
+    i_m = np.asarray(trace['i_m']) > 0.5
+    t = np.asarray(trace['t_s'])
+    prev = np.concatenate([[False], i_m[:-1]])
+    return [(float(t[i]), bool(i_m[i])) for i in np.flatnonzero(i_m != prev)]
+
+
+def detection_summary(trace, info, transitions, recorded_i_m=None):
+    """Detection metrics (compute_metrics) + transitions (+ samples differing from recorded)."""
+    m = compute_metrics(trace, info)
+    out = {k: m[k] for k in DETECTION_KEYS}
+    out['transitions'] = [{'t_s': t, 'i_m': bool(f)} for t, f in transitions]
+    if recorded_i_m is not None:
+        out['samples_differing_from_recorded'] = int(np.count_nonzero(
+            (np.asarray(trace['i_m']) > 0.5) != (np.asarray(recorded_i_m) > 0.5)))
+    return out
+
+
+def replay_detector(trace, scenario, overrides):
+    """Replay result: ``{'overrides', 'recorded', 'recorded_params', 'replay'}``."""
+    new = with_overrides(scenario, overrides)
+    result = {'overrides': dict(overrides),
+              'recorded': detection_summary(trace, scenario_info(scenario),
+                                            transitions_of(trace))}
+    for name, scen in (('recorded_params', scenario), ('replay', new)):
+        outputs, trans = run_detector(trace, scen)
+        replayed = dict(trace, **outputs)
+        result[name] = detection_summary(replayed, scenario_info(scen), trans, trace['i_m'])
+    return result
+
+
+def _fmt(v):
+    if v is None:
+        return '-'
+    if isinstance(v, float):
+        return f'{v:.6g}'
+    return str(v)
+
+
+def format_result(result, out=sys.stdout):
+    """Print the three-column comparison."""
+    cols = ('recorded', 'recorded_params', 'replay')
+    heads = ('recorded', 'replay, recorded params', 'replay, ' + (', '.join(
+        f'{k}={v}' for k, v in result['overrides'].items()) or 'no change'))
+    rows = [(k, *[_fmt(result[c][k]) for c in cols]) for k in DETECTION_KEYS]
+    rows.append(('transitions', *[str(len(result[c]['transitions'])) for c in cols]))
+    rows.append(('samples != recorded I_m', '-',
+                 *[str(result[c]['samples_differing_from_recorded']) for c in cols[1:]]))
+    widths = [max(len(r[i]) for r in rows + [('', *heads)]) for i in range(4)]
+    line = '  '.join(f'{{:<{widths[0]}}}' if i == 0 else f'{{:>{w}}}'
+                     for i, w in enumerate(widths))
+    print(line.format('', *heads), file=out)
+    for r in rows:
+        print(line.format(*r), file=out)
+    for c, h in zip(cols, heads):
+        trans = result[c]['transitions']
+        shown = ', '.join(f'{tr["t_s"]:.4f} s -> {int(tr["i_m"])}'
+                          for tr in trans[:MAX_SHOWN_TRANSITIONS])
+        more = f' (+{len(trans) - MAX_SHOWN_TRANSITIONS} more)' \
+            if len(trans) > MAX_SHOWN_TRANSITIONS else ''
+        print(f'transitions, {h}: {shown or "none"}{more}', file=out)
+
+
+# --- publishing ---------------------------------------------------------------------------
+
+def topic_qos(profiles, topic):
+    """rclpy QoSProfile for republishing from the bag's offered profiles (list of dicts)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    profiles = profiles or []
+    reliability = ReliabilityPolicy.RELIABLE
+    if profiles and all(p.get('reliability') == 'best_effort' for p in profiles):
+        reliability = ReliabilityPolicy.BEST_EFFORT
+    latched = topic == FAULT_FLAG or (profiles and all(
+        p.get('durability') == 'transient_local' for p in profiles))
+    depth = max([int(p.get('depth') or 0) for p in profiles] + [1])
+    if latched:
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(depth, 1000),
+                      reliability=reliability, durability=DurabilityPolicy.VOLATILE)
+
+
+def bag_topics(bag_dir):
+    """{topic: (type_name, offered profiles)} from metadata.yaml (empty dict if none)."""
+    from ..bag.metadata import read_metadata_file
+    from ..bag.qos import normalize_profiles
+    info = read_metadata_file(str(bag_dir)) or {}
+    out = {}
+    for entry in info.get('topics_with_message_count') or []:
+        tm = entry.get('topic_metadata') or {}
+        out[tm['name']] = (tm.get('type'), normalize_profiles(tm.get('offered_qos_profiles')))
+    return out
+
+
+def join_environment(domain_id=None):
+    """Localhost discovery; ROS_DOMAIN_ID from ``domain_id``, the environment, else 0."""
+    from ..graph_env import apply_to_current_process
+    if domain_id is not None:
+        os.environ['ROS_DOMAIN_ID'] = str(domain_id)
+    return apply_to_current_process(domain_id=0)
+
+
+def publish_bag(bag_dir, rate=1.0, topics=None, wait_s=1.0, linger_s=0.5, log=print):
+    """Publish the bag's messages with their recorded timing / ``rate``; returns the count.
+
+    Raises KeyboardInterrupt through to the caller after cleaning up.
+    """
+    import rclpy
+
+    from ..bag.reader import message_class, read_messages
+
+    if not rate > 0.0 or not math.isfinite(rate):
+        raise ValueError('--rate must be a positive finite number')
+    meta = bag_topics(bag_dir)
+    wanted = set(topics) if topics else None
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # even as a background job
+    rclpy.init()
+    node = rclpy.create_node('hydro_replay')
+    publishers = {}
+    count = 0
+    try:
+        def publisher(topic, type_name):
+            pub = publishers.get(topic)
+            if pub is None:
+                t, profiles = meta.get(topic, (type_name, []))
+                pub = publishers[topic] = node.create_publisher(
+                    message_class(t or type_name), topic, topic_qos(profiles, topic))
+            return pub
+
+        for topic, (type_name, _) in meta.items():  # create all first: discovery in parallel
+            if wanted is None or topic in wanted:
+                publisher(topic, type_name)
+        time.sleep(wait_s)  # DDS discovery runs in its own threads: let subscribers match
+        wall0 = log0 = None
+        for m in read_messages(bag_dir, topics=wanted):
+            if log0 is None:
+                log0, wall0 = m.log_time_ns, time.monotonic()
+            delay = wall0 + (m.log_time_ns - log0) * 1e-9 / rate - time.monotonic()
+            if delay > 0.0:
+                time.sleep(delay)
+            publisher(m.topic, m.type_name).publish(m.data)
+            count += 1
+        time.sleep(linger_s)  # reliable writers: give late acknowledgements a moment
+        return count
+    finally:
+        log(f'published {count} messages')
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+# --- command line -------------------------------------------------------------------------
+
+def _parser():
+    ap = argparse.ArgumentParser(prog='hydro-ftc replay',
+                                 description='re-run the detector over a bag, or publish it')
+    ap.add_argument('bag')
+    ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                    help='detector.* or design.* override for the detector replay')
+    ap.add_argument('--params', default=None, help="the run's parameter file "
+                    '(default: params.yaml beside the bag)')
+    ap.add_argument('--json', default=None, help='also write the replay result to this file')
+    ap.add_argument('--publish', action='store_true', help='publish the recorded messages')
+    ap.add_argument('--rate', type=float, default=1.0, help='publish speed factor (2 = 2x)')
+    ap.add_argument('--topics', nargs='+', default=None, help='publish only these topics')
+    ap.add_argument('--wait-s', type=float, default=1.0,
+                    help='discovery time before the first message is published (s)')
+    ap.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID to publish on')
+    return ap
+
+
+def main(argv=None):
+    """``hydro-ftc replay``; returns the exit code (0, 2 bad input, 130 interrupted)."""
+    args = _parser().parse_args(argv)
+    if args.publish:
+        if args.set:
+            print('hydro-ftc replay: --publish and --set are exclusive', file=sys.stderr)
+            return 2
+        if not Path(args.bag).is_dir():
+            print(f'hydro-ftc replay: bag directory {args.bag} does not exist', file=sys.stderr)
+            return 2
+        join_environment(args.domain_id)
+        try:
+            publish_bag(args.bag, args.rate, args.topics, args.wait_s,
+                        log=lambda s: print(s, file=sys.stderr))
+        except ValueError as exc:
+            print(f'hydro-ftc replay: {exc}', file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print('hydro-ftc replay: interrupted', file=sys.stderr)
+            return 130
+        return 0
+    from .trace_from_bag import BagContentError, load_run
+    try:
+        overrides = parse_overrides(args.set)
+        run = load_run(args.bag, args.params)
+        result = replay_detector(run.trace, run.scenario, overrides)
+    except (FileNotFoundError, ParameterError, BagContentError) as exc:
+        print(f'hydro-ftc replay: {exc}', file=sys.stderr)
+        return 2
+    result['bag'] = str(run.bag_dir)
+    format_result(result)
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

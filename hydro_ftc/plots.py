@@ -1,0 +1,378 @@
+"""Figures of a run, equivalent to the paper's Figures 3-14, and the run report (no ROS import).
+
+Every function takes *traces* (dicts of numpy arrays with the names of
+:data:`hydro_ftc.metrics.TRACE_FIELDS`), so the offline simulator (``hydro-ftc simulate``) and
+the bag analysis (``hydro-ftc analyze``) draw the same figures from the same data.
+
+* :func:`plot_detection` - V3 (39) and Vr (42) on a log axis, V3 chopped off above the
+  threshold's range like the paper's figures, with I_m (45) on a second axis, the fault time
+  T_f and the first detection marked.
+* :func:`plot_tracking` - tracking error z1 in mm (NRC vs FTC) and y vs y_ref.
+* :func:`plot_theta` - theta_hat vs the true C_t and the true C_t eta(t) ramp (12).
+* :func:`plot_input` - the valve command u with the +-10 V limits.
+* :func:`plot_leakage` - total and fault leak flow (11) in L/min and the FTC's estimate.
+* :func:`plot_run` - all of the above for a set of labelled traces; :func:`write_report`
+  writes report.md and a self-contained report.html (PNGs embedded) with the metrics table.
+
+matplotlib runs on the Agg backend (no display needed).
+"""
+from __future__ import annotations
+
+import base64
+import html
+import math
+import re
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+DPI = 150
+U_LIMIT_V = 10.0
+"""Default input limit drawn by :func:`plot_input` (Table 1: |u| <= 10 V)."""
+V3_CHOP_FACTOR = 1e3
+"""V3 is drawn up to this factor above the largest Vr ("V3 is chopped off" in the paper)."""
+
+_COLORS = {'nrc': 'tab:red', 'ftc': 'tab:blue'}
+
+
+def _arr(trace, name):
+    return np.asarray(trace[name], dtype=float)
+
+
+def _color(label, i):
+    low = str(label).lower()
+    for key, col in _COLORS.items():
+        if key in low:
+            return col
+    return f'C{i % 10}'
+
+
+def slug(label):
+    """A file-name-safe version of a label ("FTC (case 1)" -> "ftc_case_1")."""
+    s = re.sub(r'[^A-Za-z0-9]+', '_', str(label)).strip('_').lower()
+    return s or 'run'
+
+
+def infer_fault_time(trace):
+    """T_f (s) from the trace's eta(t) = 1 - exp(-mu (t - T_f)) (12), or None if no fault.
+
+    eta is 0 at and before T_f; from the first two positive samples, ln(1 - eta) is linear in t
+    with slope -mu, which locates T_f between samples exactly.
+    """
+    if 'eta' not in trace or 'ct_true' not in trace:
+        return None
+    t, eta, ct = _arr(trace, 't_s'), _arr(trace, 'eta'), _arr(trace, 'ct_true')
+    if not len(t) or not np.any(ct > 0.0):
+        return None
+    idx = np.flatnonzero(eta > 0.0)
+    if not len(idx):
+        return None
+    i = int(idx[0])
+    if i + 1 < len(t) and eta[i + 1] > eta[i] and eta[i + 1] < 1.0:
+        l1, l2 = math.log1p(-eta[i]), math.log1p(-eta[i + 1])
+        mu = (l1 - l2) / (t[i + 1] - t[i])
+        if mu > 0.0:
+            return float(t[i] + l1 / mu)
+    return float(t[i - 1]) if i > 0 else float(t[i])
+
+
+def first_detection(trace):
+    """Time of the first sample with I_m = 1, or None."""
+    i_m = _arr(trace, 'i_m') > 0.5
+    return float(_arr(trace, 't_s')[np.argmax(i_m)]) if i_m.any() else None
+
+
+def _mark_times(ax, t_f, t_det, with_labels=True):
+    if t_f is not None:
+        ax.axvline(t_f, color='dimgray', ls='-.', lw=1.0,
+                   label=f'fault T_f = {t_f:.3f} s' if with_labels else None)
+    if t_det is not None:
+        ax.axvline(t_det, color='tab:orange', ls=':', lw=1.5,
+                   label=f'first detection {t_det:.3f} s' if with_labels else None)
+
+
+def _finish(fig, path):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def plot_detection(trace, path, title='', t_f_s=None):
+    """V3 and Vr (log axis, V3 chopped off) with I_m on a second axis (Figs 4, 8, 12)."""
+    t, v3, vr, i_m = _arr(trace, 't_s'), _arr(trace, 'v3'), _arr(trace, 'vr'), _arr(trace, 'i_m')
+    t_f = t_f_s if t_f_s is not None else infer_fault_time(trace)
+    t_det = first_detection(trace)
+    pos_vr = vr[vr > 0.0]
+    pos_v3 = v3[v3 > 0.0]
+    top = (pos_vr.max() if len(pos_vr) else (pos_v3.max() if len(pos_v3) else 1.0))
+    top *= V3_CHOP_FACTOR
+    ref = np.concatenate([pos_vr, pos_v3]) if len(pos_vr) + len(pos_v3) else np.array([1.0])
+    floor = max(float(np.percentile(ref, 1.0)), top * 1e-12)
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    ax.semilogy(t, np.clip(v3, floor, top), color='tab:blue', lw=0.8, label='V3 (39)')
+    ax.semilogy(t, np.clip(vr, floor, top), color='tab:green', lw=1.5, label='Vr (42)')
+    ax.set_ylim(floor, top * 1.5)
+    if np.any(v3 > top):
+        ax.text(0.01, 0.97, f'V3 chopped off above {top:.3g}', transform=ax.transAxes,
+                va='top', fontsize=8, color='tab:blue')
+    _mark_times(ax, t_f, t_det)
+    if t_det is not None:
+        k = int(np.argmax(i_m > 0.5))
+        ax.plot([t_det], [min(max(v3[k], floor), top)], 'o', color='tab:orange', ms=6)
+    ax.set_xlabel('time t (s)')
+    ax.set_ylabel('V3 (39), Vr (42) (-, log scale)')
+    ax2 = ax.twinx()
+    ax2.step(t, i_m, where='post', color='tab:red', lw=1.0, alpha=0.7, label='I_m (45)')
+    ax2.set_ylim(-0.05, 1.6)
+    ax2.set_yticks([0, 1])
+    ax2.set_ylabel('fault flag I_m (-)')
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, loc='upper right', fontsize=8)
+    ax.set_title(f'{title}: fault detection V3 vs Vr' if title else 'Fault detection V3 vs Vr')
+    ax.grid(True, which='major', alpha=0.3)
+    return _finish(fig, path)
+
+
+def plot_tracking(traces, path, title='', t_f_s=None):
+    """Tracking error z1 in mm for each trace (NRC vs FTC) and y vs y_ref (Figs 3, 7, 11)."""
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    t_f = t_f_s
+    for i, (label, tr) in enumerate(traces.items()):
+        t = _arr(tr, 't_s')
+        col = _color(label, i)
+        ax1.plot(t, 1e3 * _arr(tr, 'z1_m'), color=col, lw=0.8, label=f'{label}')
+        ax2.plot(t, 1e3 * _arr(tr, 'y_m'), color=col, lw=0.8, label=f'y ({label})')
+        if t_f is None:
+            t_f = infer_fault_time(tr)
+    first = next(iter(traces.values()))
+    ax2.plot(_arr(first, 't_s'), 1e3 * _arr(first, 'y_ref_m'), 'k--', lw=0.8,
+             label='y_ref = x_1d')
+    for ax in (ax1, ax2):
+        _mark_times(ax, t_f, None)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc='upper right', fontsize=8)
+    ax1.set_ylabel('tracking error z1 (mm)')
+    ax2.set_ylabel('position y (mm)')
+    ax2.set_xlabel('time t (s)')
+    ax1.set_title(f'{title}: tracking' if title else 'Tracking')
+    return _finish(fig, path)
+
+
+def plot_theta(trace, ct_true, path, title='', t_f_s=None):
+    """theta_hat vs the true C_t and the true C_t eta(t) (Figs 5, 9, 13)."""
+    t = _arr(trace, 't_s')
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    ax.plot(t, _arr(trace, 'theta_hat'), color='tab:blue', lw=1.2, label='theta_hat (47)')
+    if ct_true is not None:
+        ax.axhline(float(ct_true), color='k', ls='--', lw=1.0, label=f'true C_t = {ct_true:.3g}')
+    if 'ct_true' in trace and 'eta' in trace:
+        ax.plot(t, _arr(trace, 'ct_true') * _arr(trace, 'eta'), color='tab:green', lw=1.0,
+                label='C_t eta(t - T_f) (12)')
+    t_f = t_f_s if t_f_s is not None else infer_fault_time(trace)
+    _mark_times(ax, t_f, first_detection(trace))
+    ax.set_xlabel('time t (s)')
+    ax.set_ylabel('leakage coefficient (m^3/(s sqrt(Pa)))')
+    ax.set_title(f'{title}: estimate of C_t' if title else 'Estimate of C_t')
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc='best', fontsize=8)
+    return _finish(fig, path)
+
+
+def plot_input(traces, path, title='', u_limit_v=U_LIMIT_V):
+    """Valve command u (V) of each trace with the +-u_max limits (Figs 6, 10, 14)."""
+    n = len(traces)
+    fig, axes = plt.subplots(n, 1, figsize=(8, 2.6 * n + 0.8), sharex=True, squeeze=False)
+    for i, (label, tr) in enumerate(traces.items()):
+        ax = axes[i, 0]
+        ax.plot(_arr(tr, 't_s'), _arr(tr, 'u_v'), color=_color(label, i), lw=0.6,
+                label=f'u ({label})')
+        for s in (1, -1):
+            ax.axhline(s * u_limit_v, color='k', ls='--', lw=0.8,
+                       label=f'+-{u_limit_v:g} V limit' if s > 0 else None)
+        ax.set_ylim(-1.2 * u_limit_v, 1.2 * u_limit_v)
+        ax.set_ylabel('input u (V)')
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc='upper right', fontsize=8)
+    axes[-1, 0].set_xlabel('time t (s)')
+    axes[0, 0].set_title(f'{title}: control input' if title else 'Control input')
+    return _finish(fig, path)
+
+
+def plot_leakage(trace, path, title='', t_f_s=None):
+    """Total leak flow, fault leak flow (11) and the FTC's estimate, in L/min."""
+    t = _arr(trace, 't_s')
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    ax.plot(t, _arr(trace, 'q_leak_lpm'), color='tab:gray', lw=0.8,
+            label='total internal leakage C_l P_L + fault (11)')
+    ax.plot(t, _arr(trace, 'fault_leak_lpm'), color='tab:red', lw=0.8,
+            label='fault leakage eta C_t sqrt|P_L| sgn P_L')
+    ax.plot(t, np.abs(_arr(trace, 'fault_leak_lpm')), color='tab:red', lw=0.6, alpha=0.35,
+            label='|fault leakage| (compare with the estimate)')
+    ax.plot(t, _arr(trace, 'leak_lpm_est'), color='tab:blue', lw=0.8, ls='--',
+            label='estimate theta_hat sqrt|P_L| (magnitude)')
+    t_f = t_f_s if t_f_s is not None else infer_fault_time(trace)
+    _mark_times(ax, t_f, first_detection(trace))
+    ax.set_xlabel('time t (s)')
+    ax.set_ylabel('leak flow (L/min)')
+    ax.set_title(f'{title}: internal leakage' if title else 'Internal leakage')
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc='best', fontsize=8)
+    return _finish(fig, path)
+
+
+def _ct_of(trace):
+    if 'ct_true' in trace and len(trace['ct_true']):
+        return float(np.max(_arr(trace, 'ct_true')))
+    return None
+
+
+def plot_run(traces, out_dir, title, t_f_s=None):
+    """Write every figure of a run (one or several labelled traces) into ``out_dir``.
+
+    ``traces`` is ``{label: trace}`` (e.g. ``{'NRC': tr_nrc, 'FTC': tr_ftc}``). Per-trace
+    figures are named ``detection_<label>.png`` etc.; the overlays ``tracking.png`` and
+    ``input.png``. Returns the list of written paths (PNG, 150 dpi).
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    traces = dict(traces)
+    paths = [plot_tracking(traces, out_dir / 'tracking.png', title, t_f_s),
+             plot_input(traces, out_dir / 'input.png', title)]
+    for label, tr in traces.items():
+        s = slug(label)
+        sub = f'{title} [{label}]' if title else str(label)
+        paths.append(plot_detection(tr, out_dir / f'detection_{s}.png', sub, t_f_s))
+        paths.append(plot_theta(tr, _ct_of(tr), out_dir / f'theta_{s}.png', sub, t_f_s))
+        paths.append(plot_leakage(tr, out_dir / f'leakage_{s}.png', sub, t_f_s))
+    return paths
+
+
+# --- report -------------------------------------------------------------------------------
+
+def format_value(value):
+    """Table cell text for a metric value."""
+    if value is None:
+        return '-'
+    if isinstance(value, bool):
+        return 'yes' if value else 'no'
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return str(value)
+        return f'{value:.6g}'
+    return str(value)
+
+
+def _flatten(d, prefix=''):
+    out = {}
+    for key, value in d.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, dict):
+            out.update(_flatten(value, name + '.'))
+        elif isinstance(value, (list, tuple)) and len(value) > 8:
+            out[name] = f'[{len(value)} items]'
+        else:
+            out[name] = value
+    return out
+
+
+def metrics_rows(metrics):
+    """(keys, {label: flat metrics}) with the union of keys in first-seen order."""
+    flat = {label: _flatten(m) for label, m in metrics.items()}
+    keys = []
+    for m in flat.values():
+        keys += [k for k in m if k not in keys]
+    return keys, flat
+
+
+def _md_table(header, rows):
+    lines = ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
+    lines += ['| ' + ' | '.join(r) + ' |' for r in rows]
+    return '\n'.join(lines)
+
+
+def _html_table(header, rows):
+    th = ''.join(f'<th>{html.escape(h)}</th>' for h in header)
+    body = ''.join('<tr>' + ''.join(f'<td>{html.escape(c)}</td>' for c in r) + '</tr>'
+                   for r in rows)
+    return f'<table><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>'
+
+
+def _section_tables(content):
+    """(header, rows) of a dict section, or None for text."""
+    if isinstance(content, dict):
+        flat = _flatten(content)
+        return ['key', 'value'], [[k, format_value(v)] for k, v in flat.items()]
+    if isinstance(content, (list, tuple)) and content and isinstance(content[0], dict):
+        header = list(content[0].keys())
+        return header, [[format_value(row.get(h)) for h in header] for row in content]
+    return None
+
+
+def _sections(extra_sections):
+    if not extra_sections:
+        return []
+    if isinstance(extra_sections, dict):
+        return list(extra_sections.items())
+    return list(extra_sections)
+
+
+_CSS = ('body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em}'
+        'table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;'
+        'padding:3px 8px;text-align:right}td:first-child,th:first-child{text-align:left}'
+        'img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}pre{background:#f4f4f4;'
+        'padding:0.5em;overflow-x:auto}')
+
+
+def write_report(out_dir, title, metrics, figures, extra_sections=None):
+    """Write ``report.md`` and ``report.html`` (PNGs embedded as data URIs) into ``out_dir``.
+
+    ``metrics`` is ``{label: metrics dict}`` (nested dicts are flattened to dotted keys);
+    ``figures`` a list of PNG paths; ``extra_sections`` an optional ``{heading: content}`` or
+    list of ``(heading, content)``, content a string (preformatted text), a dict (key/value
+    table) or a list of dicts (table). Returns the path of report.html.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    keys, flat = metrics_rows(metrics)
+    labels = list(flat)
+    header = ['metric'] + [str(lb) for lb in labels]
+    rows = [[k] + [format_value(flat[lb].get(k)) for lb in labels] for k in keys]
+    figures = [Path(f) for f in figures]
+    sections = _sections(extra_sections)
+
+    md = [f'# {title}', '', '## Metrics', '', _md_table(header, rows), '']
+    for heading, content in sections:
+        md += [f'## {heading}', '']
+        tab = _section_tables(content)
+        md += [_md_table(*tab) if tab else f'```\n{content}\n```', '']
+    md += ['## Figures', '']
+    for f in figures:
+        rel = f.name if f.parent.resolve() == out_dir.resolve() else str(f)
+        md += [f'![{f.stem}]({rel})', '']
+    (out_dir / 'report.md').write_text('\n'.join(md))
+
+    parts = [f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>{html.escape(title)}'
+             f'</title><style>{_CSS}</style></head><body>', f'<h1>{html.escape(title)}</h1>',
+             '<h2>Metrics</h2>', _html_table(header, rows)]
+    for heading, content in sections:
+        parts.append(f'<h2>{html.escape(str(heading))}</h2>')
+        tab = _section_tables(content)
+        parts.append(_html_table(*tab) if tab else f'<pre>{html.escape(str(content))}</pre>')
+    parts.append('<h2>Figures</h2>')
+    for f in figures:
+        data = base64.b64encode(f.read_bytes()).decode('ascii')
+        parts.append(f'<figure><img alt="{html.escape(f.stem)}" '
+                     f'src="data:image/png;base64,{data}"><figcaption>{html.escape(f.name)}'
+                     f'</figcaption></figure>')
+    parts.append('</body></html>')
+    path = out_dir / 'report.html'
+    path.write_text('\n'.join(parts))
+    return path

@@ -1,0 +1,136 @@
+"""hydro-ftc analyze / compare: a bag made from a simulate() trace gives the simulator's
+metrics."""
+import json
+
+import numpy as np
+import pytest
+
+from analysis_helpers import (STATE_TO_COMMAND_NS, STATE_TO_STATUS_NS, assert_metrics_equal,
+                              run_cli, write_run)
+from hydro_ftc import topics
+from hydro_ftc.analysis import analyze, compare
+from hydro_ftc.analysis.trace_from_bag import BagContentError, load_run
+from hydro_ftc.metrics import TRACE_FIELDS
+from hydro_ftc.params import load_scenario, with_overrides
+from hydro_ftc.simulator import simulate
+
+SIM_ONLY = ('wall_seconds', 'scenario')   # keys that legitimately differ (wall clock, run name)
+
+
+@pytest.fixture(scope='module')
+def sims(scenarios_dir):
+    base = with_overrides(load_scenario(scenarios_dir / 'case1.yaml'),
+                          {'sim.duration_s': 3.0, 'fault.t_f_s': 1.5})
+    out = {}
+    for ctl in ('ftc', 'nrc'):
+        scen = with_overrides(base, {'design.controller': ctl})
+        trace, metrics = simulate(scen)
+        out[ctl] = (scen, trace, metrics)
+    return out
+
+
+@pytest.fixture(scope='module')
+def runs(sims, tmp_path_factory):
+    root = tmp_path_factory.mktemp('runs')
+    return {ctl: write_run(root / ctl, scen, trace) for ctl, (scen, trace, _) in sims.items()}
+
+
+def _keys(metrics):
+    return [k for k in metrics if k not in SIM_ONLY]
+
+
+def test_trace_equals_simulator_trace(sims, runs):
+    scen, trace, _ = sims['ftc']
+    run = load_run(runs['ftc'])
+    assert run.params_path == runs['ftc'].parent / 'params.yaml'
+    assert run.scenario.flat() == scen.flat()
+    assert set(run.trace) == set(TRACE_FIELDS)
+    for name in TRACE_FIELDS:
+        np.testing.assert_array_equal(run.trace[name], trace[name], err_msg=name)
+    assert run.warnings == []
+
+
+def test_metrics_equal_simulator(sims, runs):
+    for ctl, (_, _, metrics) in sims.items():
+        run = load_run(runs[ctl])
+        assert_metrics_equal(metrics, run.metrics(), _keys(metrics), rel=0.0)
+
+
+def test_timing_of_synthetic_bag(sims, runs):
+    scen = sims['ftc'][0]
+    timing = load_run(runs['ftc']).timing
+    n = scen.n_samples
+    for topic in (topics.STATE, topics.COMMAND, topics.CONTROLLER_STATUS,
+                  topics.DETECTOR_STATUS, topics.PLANT_TRUTH):
+        st = timing['topics'][topic]
+        assert (st['messages'], st['missing'], st['out_of_order'], st['duplicates']) == \
+            (n, 0, 0, 0), topic
+        assert st['log_period']['median_s'] == pytest.approx(1e-3)
+        assert st['log_jitter']['max_s'] == pytest.approx(0.0, abs=1e-12)
+    lat = timing['state_to_command_latency']
+    for key in ('median_s', 'p99_s', 'max_s', 'min_s'):
+        assert lat[key] == pytest.approx(STATE_TO_COMMAND_NS * 1e-9, abs=1e-12)
+    assert timing['latency_from_state'][topics.DETECTOR_STATUS]['median_s'] == \
+        pytest.approx(STATE_TO_STATUS_NS * 1e-9, abs=1e-12)
+
+
+def test_gaps_and_join(sims, tmp_path):
+    scen, trace, _ = sims['ftc']
+    bag = write_run(tmp_path / 'lossy', scen, trace,
+                    drop={topics.DETECTOR_STATUS: {10, 11, 12}, topics.COMMAND: {20}})
+    run = load_run(bag)
+    st = run.timing['topics'][topics.DETECTOR_STATUS]
+    assert st['missing'] == 3 and st['missing_first'] == [10, 11, 12]
+    assert st['log_period']['max_s'] == pytest.approx(4e-3)
+    assert run.timing['topics'][topics.COMMAND]['missing_first'] == [20]
+    assert run.timing['state_to_command_latency']['count'] == scen.n_samples - 1
+    # the trace holds the samples present in every required topic
+    assert len(run.trace['sample']) == scen.n_samples - 3
+    assert 10 not in run.trace['sample'] and np.isnan(
+        run.trace['u_v'][run.trace['sample'] == 20]).all()
+
+
+def test_missing_topic_is_an_error(sims, tmp_path):
+    scen, trace, _ = sims['ftc']
+    bag = write_run(tmp_path / 'nodet', scen, trace,
+                    drop={topics.DETECTOR_STATUS: set(range(scen.n_samples))})
+    with pytest.raises(BagContentError, match='detector_status'):
+        load_run(bag)
+    assert analyze.main([str(bag), '--out', str(tmp_path / 'o')]) == 2
+
+
+def test_analyze_cli_writes_metrics_figures_report(sims, runs):
+    _, _, metrics = sims['ftc']
+    proc = run_cli(['analyze', str(runs['ftc'])])
+    assert proc.returncode == 0, proc.stderr
+    out = runs['ftc'].parent / 'analysis'
+    written = json.loads((out / 'metrics.json').read_text())
+    assert_metrics_equal(metrics, written, _keys(metrics), rel=0.0)
+    assert written['timing']['topics'][topics.STATE]['missing'] == 0
+    assert written['fault_flag_transitions'][-1]['i_m'] is True
+    for name in ('tracking.png', 'input.png', 'detection_ftc.png', 'theta_ftc.png',
+                 'leakage_ftc.png', 'report.md', 'report.html'):
+        assert (out / name).stat().st_size > 0, name
+    assert 'Loop timing' in (out / 'report.md').read_text()
+
+
+def test_compare(sims, runs, tmp_path):
+    out = tmp_path / 'cmp'
+    assert compare.main([str(runs['nrc']), str(runs['ftc']), '--out', str(out)]) == 0
+    written = json.loads((out / 'metrics.json').read_text())
+    assert set(written) == {'NRC', 'FTC'}
+    for ctl in ('nrc', 'ftc'):
+        m = sims[ctl][2]
+        assert_metrics_equal(m, written[ctl.upper()], _keys(m), rel=0.0)
+    md = (out / 'report.md').read_text()
+    assert '| metric | NRC | FTC |' in md
+    assert (out / 'detection_nrc.png').exists() and (out / 'detection_ftc.png').exists()
+
+
+def test_without_params_file_uses_defaults_with_warning(sims, tmp_path):
+    scen, trace, _ = sims['ftc']
+    bag = write_run(tmp_path / 'np', scen, trace)
+    (bag.parent / 'params.yaml').unlink()
+    with pytest.warns(UserWarning, match='params.yaml'):
+        run = load_run(bag)
+    assert run.params_path is None and run.warnings

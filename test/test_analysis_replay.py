@@ -1,0 +1,123 @@
+"""hydro-ftc replay: the detector re-run over a bag's recorded states.
+
+What the replay must equal:
+* with the recorded parameters: the recorded I_m, sample for sample;
+* with other ``detector.*`` settings: simulate() with those settings. Exact for the NRC (the
+  loop never reads I_m); for the FTC, whose adaptation starts when I_m rises, exact for the first
+  detection in these runs (the states differ only after the recorded alarm);
+* with other ``design.*`` settings: a core Detector with those settings run over the
+  simulator's recorded states (simulate() would also change the controller). In particular
+  design.delta_q enters only the control law (k3s2), so the replayed alarms do not move.
+"""
+import json
+
+import numpy as np
+import pytest
+
+from analysis_helpers import run_cli, write_run
+from hydro_ftc.analysis import replay
+from hydro_ftc.analysis.trace_from_bag import load_run
+from hydro_ftc.controller import DesignModel
+from hydro_ftc.detector import Detector
+from hydro_ftc.params import ParameterError, load_scenario, with_overrides
+from hydro_ftc.simulator import simulate
+from hydro_ftc.trajectory import make_trajectory
+
+
+@pytest.fixture(scope='module')
+def recorded(scenarios_dir, tmp_path_factory):
+    base = with_overrides(load_scenario(scenarios_dir / 'case1.yaml'),
+                          {'sim.duration_s': 2.5, 'fault.t_f_s': 1.5})
+    root = tmp_path_factory.mktemp('replay')
+    out = {}
+    for ctl in ('nrc', 'ftc'):
+        scen = with_overrides(base, {'design.controller': ctl})
+        trace, metrics = simulate(scen)
+        out[ctl] = (scen, trace, metrics, write_run(root / ctl, scen, trace))
+    return out
+
+
+def _detector_over_states(scen, trace):
+    """First detection of a core Detector run over the given states (the reference)."""
+    dm = DesignModel.from_params(scen.plant, scen.design)
+    det = Detector(dm, scen.design, scen.detector, make_trajectory(scen.trajectory),
+                   scen.sim.control_period_s)
+    for t, y, v, p1, p2 in zip(trace['t_s'], trace['y_m'], trace['v_mps'], trace['p1_pa'],
+                               trace['p2_pa']):
+        if det.update(t, y, v, p1, p2).i_m:
+            return t
+    return None
+
+
+@pytest.mark.parametrize('ctl', ['nrc', 'ftc'])
+def test_recorded_parameters_reproduce_the_recording(recorded, ctl):
+    scen, _, metrics, bag = recorded[ctl]
+    run = load_run(bag)
+    result = replay.replay_detector(run.trace, run.scenario, {})
+    assert result['recorded_params']['samples_differing_from_recorded'] == 0
+    assert result['recorded']['first_detection_s'] == metrics['first_detection_s']
+    assert result['recorded_params']['transitions'] == result['recorded']['transitions']
+
+
+@pytest.mark.parametrize('persistence', [0.02, 0.05])
+@pytest.mark.parametrize('ctl', ['nrc', 'ftc'])
+def test_persistence_matches_simulation(recorded, ctl, persistence):
+    scen, _, metrics, bag = recorded[ctl]
+    run = load_run(bag)
+    ov = {'detector.persistence_s': persistence}
+    result = replay.replay_detector(run.trace, run.scenario, ov)
+    trace2, sim2 = simulate(with_overrides(scen, ov))
+    assert sim2['first_detection_s'] > metrics['first_detection_s']   # it did change
+    assert result['replay']['first_detection_s'] == sim2['first_detection_s']
+    assert result['replay']['alarm_time_before_fault_s'] == sim2['alarm_time_before_fault_s']
+    if ctl == 'nrc':  # the loop never reads I_m: identical states, identical detector output
+        assert result['replay']['transitions'] == [
+            {'t_s': t, 'i_m': f} for t, f in replay.transitions_of(trace2)]
+        assert result['replay']['alarm_time_total_s'] == sim2['alarm_time_total_s']
+
+
+@pytest.mark.parametrize('overrides, moves', [({'design.delta_q': 8000.0}, False),
+                                              ({'design.eps3': 3.0e5}, True),
+                                              ({'design.eps2': 3.0e5}, True)])
+def test_design_keys_match_detector_over_recorded_states(recorded, overrides, moves):
+    scen, trace, metrics, bag = recorded['ftc']
+    run = load_run(bag)
+    result = replay.replay_detector(run.trace, run.scenario, overrides)
+    expected = _detector_over_states(with_overrides(scen, overrides), trace)
+    assert result['replay']['first_detection_s'] == expected
+    assert (expected != metrics['first_detection_s']) == moves
+
+
+def test_only_detector_and_design_keys():
+    with pytest.raises(ParameterError, match='detector'):
+        replay.parse_overrides(['plant.m_kg=30'])
+    with pytest.raises(ParameterError, match='not a hydro_ftc parameter'):
+        replay.parse_overrides(['detector.persistance_s=0.1'])
+    assert replay.parse_overrides(['detector.persistence_s=1', 'design.delta_q=8000']) == \
+        {'detector.persistence_s': 1.0, 'design.delta_q': 8000.0}
+
+
+def test_out_of_range_value_rejected(recorded):
+    scen, trace, _, _ = recorded['ftc']
+    with pytest.raises(ParameterError, match='persistence_s'):
+        replay.replay_detector(trace, scen, {'detector.persistence_s': -1.0})
+
+
+def test_replay_cli(recorded, tmp_path):
+    _, _, _, bag = recorded['nrc']
+    out = tmp_path / 'r.json'
+    proc = run_cli(['replay', str(bag), '--set', 'detector.persistence_s=0.02',
+                    '--json', str(out)])
+    assert proc.returncode == 0, proc.stderr
+    assert 'first_detection_s' in proc.stdout
+    data = json.loads(out.read_text())
+    assert data['overrides'] == {'detector.persistence_s': 0.02}
+    assert data['replay']['first_detection_s'] > data['recorded']['first_detection_s']
+    bad = run_cli(['replay', str(bag), '--set', 'plant.m_kg=3'])
+    assert bad.returncode == 2 and 'detector.*' in bad.stderr
+
+
+def test_transitions_of():
+    trace = {'t_s': np.arange(5) * 0.1, 'i_m': np.array([0, 1, 1, 0, 1.0])}
+    assert replay.transitions_of(trace) == [(0.1, True), (pytest.approx(0.3), False),
+                                            (0.4, True)]
