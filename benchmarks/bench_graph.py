@@ -1,0 +1,120 @@
+"""Benchmark of the node graph (plant, controller, detector as separate processes).
+
+    .venv/bin/python benchmarks/bench_graph.py [--lockstep-duration 10] [--realtime-duration 60]
+                                               [--scenario config/scenarios/case1.yaml]
+                                               [--skip-lockstep] [--skip-realtime]
+
+lockstep: steps/s of the full graph and the real-time factor (target >= 2x), from the plant's
+run summary (wall time from the first published state to the last command).
+realtime: messages lost per topic (seen by an observer node in this process, which the graph
+waits for), ticks on time (%), state->command latency median/p99/max (measured by the plant),
+CPU seconds and % of one core per process (utime + stime, the counters of /proc/<pid>/stat,
+taken from wait4's rusage when each process exits). Runs without the recorder.
+"""
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / 'test'))
+
+from graph_support import SAMPLE_TOPICS, Probe, finish, launch  # noqa: E402
+from hydro_ftc import topics  # noqa: E402
+
+
+def run(scenario_file, out, mode, probe):
+    proc = launch(scenario_file, out, '--mode', mode, observers='probe' if probe else '',
+                  env=probe.env if probe else None)
+    code, _, err = finish(proc, timeout=3600)
+    runj = json.loads((out / 'run.json').read_text())
+    if code != 0:
+        print(f'run failed ({code}):\n{err}', file=sys.stderr)
+    return runj
+
+
+def cpu_table(runj):
+    lines = []
+    wall = runj['plant_summary']['wall_s'] if runj.get('plant_summary') else None
+    for name, rec in runj['nodes'].items():
+        cpu = rec['cpu_s']
+        pct = f'{100.0 * cpu / rec["wall_s"]:.0f} % of a core over its {rec["wall_s"]:.1f} s'
+        lines.append(f'    {name:<11} {cpu:7.2f} s CPU  ({pct})')
+    if wall:
+        lines.append(f'    (the run itself took {wall:.2f} s of wall time; process lifetimes '
+                     'include start-up and discovery)')
+    return '\n'.join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--scenario', default=str(ROOT / 'config' / 'scenarios' / 'case1.yaml'))
+    ap.add_argument('--lockstep-duration', type=float, default=10.0)
+    ap.add_argument('--realtime-duration', type=float, default=60.0)
+    ap.add_argument('--fault-time', type=float, default=None,
+                    help='fault.t_f_s (default: half the duration)')
+    ap.add_argument('--skip-lockstep', action='store_true')
+    ap.add_argument('--skip-realtime', action='store_true')
+    args = ap.parse_args(argv)
+    tmp = Path(tempfile.mkdtemp(prefix='bench_graph_'))
+    base = Path(args.scenario)
+
+    def scen(duration, tag):
+        return _with(base, tmp / f'{tag}.yaml', {
+            'sim.duration_s': duration,
+            'fault.t_f_s': args.fault_time if args.fault_time else duration / 2})
+
+    if not args.skip_lockstep:
+        runj = run(scen(args.lockstep_duration, 'lockstep'), tmp / 'lockstep', 'lockstep', None)
+        s = runj['plant_summary']
+        print(f'lockstep ({args.lockstep_duration:g} s simulated, {s["samples"]} samples):')
+        print(f'    {s["steps_per_s"]:.0f} steps/s of the full graph, real-time factor '
+              f'{s["rtf"]:.2f}x (target >= 2x)')
+        lat = s['latency_ms']
+        print(f'    state->command round trip: median {lat["median"]:.3f} ms, p99 '
+              f'{lat["p99"]:.3f} ms, max {lat["max"]:.3f} ms')
+        print(cpu_table(runj))
+    if not args.skip_realtime:
+        probe = Probe()
+        try:
+            runj = run(scen(args.realtime_duration, 'realtime'), tmp / 'realtime', 'realtime',
+                       probe)
+            time.sleep(1.0)
+            s = runj['plant_summary']
+            published = s['published']
+            print(f'realtime ({args.realtime_duration:g} s, {s["samples"]} sample periods):')
+            print(f'    ticks on time: {s["ticks_on_time_pct"]:.2f} % ({s["ticks_missed"]} '
+                  f'periods skipped by the timer); commands late (not there at the next '
+                  f'tick): {s["commands_late"]}')
+            lat = s['latency_ms']
+            print(f'    state->command latency: median {lat["median"]:.3f} ms, p99 '
+                  f'{lat["p99"]:.3f} ms, max {lat["max"]:.3f} ms')
+            print(f'    messages lost per topic (published states: {published}; observer in '
+                  'this process):')
+            for topic in SAMPLE_TOPICS:
+                got = len({int(r[0]) for r in probe.rows[topic]})
+                print(f'      {topic:<26} received {got:6d}  lost {published - got}')
+            print(f'      {topics.COMMAND + " (at the plant)":<26} received '
+                  f'{s["commands_received"]:6d}  lost {published - s["commands_received"]}')
+            print(cpu_table(runj))
+        finally:
+            probe.close()
+    print(f'(run directories under {tmp})')
+    return 0
+
+
+def _with(src, dst, overrides):
+    import yaml
+    doc = yaml.safe_load(Path(src).read_text())
+    params = doc['/**']['ros__parameters']
+    for key, value in overrides.items():
+        group, name = key.split('.', 1)
+        params.setdefault(group, {})[name] = value
+    Path(dst).write_text(yaml.safe_dump(doc))
+    return Path(dst)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,184 @@
+"""``/detector``: the performance-oriented fault detector (:class:`hydro_ftc.detector.Detector`).
+
+Computes V3 (39), Vr (42), I_m (45) and r (46) from ``/hydro/state`` and the shared design
+parameters only, and publishes per sample ``/hydro/detector_status``
+(:data:`~hydro_ftc.topics.DETECTOR_STATUS_FIELDS`), ``/hydro/fault_flag`` (std_msgs/Bool,
+transient local) and ``/hydro/residual`` (std_msgs/Float64); ``/diagnostics`` every
+1/``diagnostics_rate_hz`` *simulated* seconds (sample-counted, so lockstep runs stay
+deterministic): OK, WARN when V3/Vr > ``detector.warn_ratio``, ERROR while I_m = 1.
+Service ``~/clear`` (std_srvs/Trigger) clears a latched alarm. ``detector.persistence_s``,
+``detector.latch`` and ``detector.warn_ratio`` may be changed while running.
+"""
+from __future__ import annotations
+
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.task import Future
+from std_msgs.msg import Bool, Float64, Float64MultiArray, String
+from std_srvs.srv import Trigger
+
+from .. import topics
+from ..simulator import build_components
+from . import qos
+from .graph import missing_publishers, missing_subscribers, run_node, steady_clock
+from .messages import RUN_STATUS, Packer, parse_run_status
+from .params import ParameterGuard, current_values, declare, observer_names, \
+    overrides_for_node, scenario_of
+
+NAME = 'detector'
+
+
+class DetectorNode(Node):
+    """The detector node; ``stop`` completes with the exit code at the end of the run."""
+
+    def __init__(self, values):
+        super().__init__(NAME, parameter_overrides=overrides_for_node(values))
+        declare(self, NAME, values)
+        values = current_values(self, NAME)
+        self.scenario = scenario_of(values)
+        self.guard = ParameterGuard(self, NAME, self._on_param_change)
+        self.mode = values['mode']
+        self.observers = observer_names(values)
+        self.startup_timeout_s = values['startup_timeout_s']
+        self.warn_ratio = values['detector.warn_ratio']
+        T = self.scenario.sim.control_period_s
+        self.diag_every = max(1, round(1.0 / (values['diagnostics_rate_hz'] * T)))
+        _, _, self.detector, _ = build_components(self.scenario)
+        self.stop = Future()
+        self.steady = steady_clock()
+
+        self.pub_det = self.create_publisher(Float64MultiArray, topics.DETECTOR_STATUS,
+                                             qos.SAMPLE_PUB)
+        self.pub_flag = self.create_publisher(Bool, topics.FAULT_FLAG, qos.LATCHED)
+        self.pub_res = self.create_publisher(Float64, topics.RESIDUAL, qos.SAMPLE_PUB)
+        self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
+                                              qos.DIAGNOSTICS)
+        self.create_subscription(String, RUN_STATUS, self._on_run_status, qos.LATCHED)
+        self.create_service(Trigger, '~/clear', self._clear)
+        self.sub_state = None
+        self.det_packer = Packer(topics.DETECTOR_STATUS_FIELDS)
+        self.flag_msg = Bool()
+        self.res_msg = Float64()
+        self.last = None       # (k, t, output) of the last sample
+        self.last_k = -1
+        self.processed = 0
+        self.end = None
+        self._t_wait0 = time.monotonic()
+        self._next_wait_log = 5.0
+        self._startup_timer = self.create_timer(0.02, self._check_startup, clock=self.steady)
+        self.create_timer(0.05, self._check_end, clock=self.steady)
+
+    def _check_startup(self):
+        obs = self.observers
+        missing = (missing_subscribers(self, self.pub_det, topics.DETECTOR_STATUS,
+                                       ['controller'] + obs)
+                   + missing_subscribers(self, self.pub_flag, topics.FAULT_FLAG, obs)
+                   + missing_subscribers(self, self.pub_res, topics.RESIDUAL, obs))
+        if missing:
+            waited = time.monotonic() - self._t_wait0
+            if waited > self._next_wait_log:
+                self._next_wait_log += 5.0
+                self.get_logger().info('waiting for: ' + ', '.join(missing))
+            if waited > self.startup_timeout_s:
+                self.get_logger().error('graph not connected; missing: ' + ', '.join(missing))
+                self._startup_timer.cancel()
+                self.stop.set_result(1)
+            return
+        self._startup_timer.cancel()
+        self.sub_state = self.create_subscription(Float64MultiArray, topics.STATE,
+                                                  self._on_state, qos.SAMPLE_SUB)
+        self.get_logger().info(f'{self.mode}: outputs matched; subscribed to {topics.STATE}')
+
+    def _on_state(self, msg):
+        d = msg.data
+        k = int(d[0])
+        if k <= self.last_k:
+            return  # duplicate
+        t = d[1]
+        out = self.detector.update(t, d[2], d[3], d[5], d[6])
+        i_m = 1.0 if out.i_m else 0.0
+        self.pub_det.publish(self.det_packer.pack(k, t, out.v3, out.vr, i_m, out.residual,
+                                                  1.0 if out.raw_violation else 0.0))
+        self.flag_msg.data = bool(out.i_m)
+        self.pub_flag.publish(self.flag_msg)
+        self.res_msg.data = out.residual
+        self.pub_res.publish(self.res_msg)
+        self.last_k = k
+        self.last = (k, t, out)
+        self.processed += 1
+        if k % self.diag_every == 0:
+            self._publish_diagnostics()
+
+    def _publish_diagnostics(self):
+        st = DiagnosticStatus(name='hydro_ftc/detector', hardware_id='hydro_ftc')
+        if self.last is None:
+            st.level, st.message = DiagnosticStatus.OK, 'no sample yet'
+            st.values = []
+        else:
+            k, t, out = self.last
+            ratio = out.v3 / out.vr if out.vr > 0 else float('inf')
+            if out.i_m:
+                st.level, st.message = DiagnosticStatus.ERROR, 'fault detected (I_m = 1)'
+            elif ratio > self.warn_ratio:
+                st.level = DiagnosticStatus.WARN
+                st.message = f'V3/Vr = {ratio:.3g} > warn_ratio {self.warn_ratio:g}'
+            else:
+                st.level, st.message = DiagnosticStatus.OK, 'V3 <= Vr'
+            first = next((ts for ts, f in self.detector.transitions if f), None)
+            st.values = [KeyValue(key=key, value=str(v)) for key, v in (
+                ('sample', k), ('t_s', f'{t:.6g}'), ('V3', f'{out.v3:.6g}'),
+                ('Vr', f'{out.vr:.6g}'), ('margin', f'{out.vr - out.v3:.6g}'),
+                ('ratio', f'{ratio:.6g}'), ('I_m', int(out.i_m)),
+                ('transitions', len(self.detector.transitions)),
+                ('first_detection_s', 'none' if first is None else f'{first:.6g}'))]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub_diag.publish(arr)
+
+    def _on_param_change(self, changed):
+        det = self.detector
+        if 'detector.persistence_s' in changed:
+            det.persistence_s = changed['detector.persistence_s']
+        if 'detector.latch' in changed:
+            det.latch = changed['detector.latch']
+        if 'detector.warn_ratio' in changed:
+            self.warn_ratio = changed['detector.warn_ratio']
+        self.get_logger().info(f'detector parameters changed after sample {self.last_k}: '
+                               f'{changed}')
+
+    def _clear(self, request, response):
+        was = self.detector.flag
+        self.detector.clear()
+        response.success = True
+        response.message = (f'alarm cleared after sample {self.last_k}' if was
+                            else 'no alarm was latched')
+        return response
+
+    def _on_run_status(self, msg):
+        status = parse_run_status(msg)
+        if status.get('state') in ('done', 'aborted') and self.end is None:
+            self.end = (int(status.get('last_sample', -1)), time.monotonic())
+
+    def _check_end(self):
+        if self.end is None or self.stop.done():
+            return
+        last, t_end = self.end
+        grace = 0.3 if self.mode == 'realtime' else 5.0
+        if self.last_k >= last or time.monotonic() - t_end > grace:
+            self._publish_diagnostics()
+            self.get_logger().info(f'end of run: processed {self.processed} samples')
+            for pub in (self.pub_det, self.pub_flag, self.pub_res):
+                pub.wait_for_all_acked(Duration(seconds=2.0))
+            self.stop.set_result(0)
+
+
+def main(args=None):
+    """Console script ``detector``."""
+    raise SystemExit(run_node(DetectorNode, NAME, args))
+
+
+if __name__ == '__main__':
+    main()

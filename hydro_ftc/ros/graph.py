@@ -1,0 +1,85 @@
+"""Helpers shared by the plant, controller and detector nodes (start-up, wiring, main).
+
+* :func:`run_node` - the common ``main``: validate the parameter files (exit 2 with the
+  ParameterError text), try SCHED_FIFO in realtime mode, ``rclpy.init``, build the node, spin it
+  with :func:`hydro_ftc.ros.spin.spin` until its ``stop`` future completes, ``try_shutdown``.
+* :func:`missing_subscribers` / :func:`missing_publishers` - the start-up handshake: a node
+  only starts its part of the run once every node that must hear it is subscribed (by node
+  name, not by count, so a monitor started early cannot stand in for the detector) *and* the
+  DDS writer has matched that many readers.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+
+from .params import startup_or_exit
+from .spin import spin
+
+
+def steady_clock():
+    """A monotonic clock for wall-time timers (independent of use_sim_time)."""
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+def missing_subscribers(node, publisher, topic, required):
+    """Names in ``required`` not yet subscribed to ``topic`` (or ['<matching>'])."""
+    names = {i.node_name for i in node.get_subscriptions_info_by_topic(topic)}
+    missing = [f'{n} on {topic}' for n in required if n not in names]
+    if not missing and publisher.get_subscription_count() < len(required):
+        missing = [f'DDS match on {topic}']
+    return missing
+
+
+def missing_publishers(node, subscription, topic, required):
+    """Names in ``required`` not yet publishing ``topic`` (or ['<matching>'])."""
+    names = {i.node_name for i in node.get_publishers_info_by_topic(topic)}
+    missing = [f'{n} publishing {topic}' for n in required if n not in names]
+    if not missing and subscription.get_publisher_count() < len(required):
+        missing = [f'DDS match on {topic}']
+    return missing
+
+
+def try_sched_fifo(priority, name):
+    """Put this process (and the threads it creates later) under SCHED_FIFO, or warn."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        print(f'{name}: SCHED_FIFO priority {priority}', file=sys.stderr)
+        return True
+    except (PermissionError, OSError, AttributeError) as exc:
+        print(f'{name}: warning: SCHED_FIFO not permitted ({exc}); continuing with the '
+              'default scheduler', file=sys.stderr)
+        return False
+
+
+def run_node(node_cls, node_name, args=None):
+    """Validate parameters, init rclpy, run ``node_cls(values)`` until done; return the code."""
+    argv = list(sys.argv if args is None else args)
+    values = startup_or_exit(node_name, argv)
+    if values['mode'] == 'realtime' and values['rt_priority'] > 0:
+        try_sched_fifo(values['rt_priority'], node_name)
+    rclpy.init(args=argv)
+    node = None
+    code = 0
+    try:
+        node = node_cls(values)
+        spin(node, stop_future=node.stop)
+        if node.stop.done():
+            code = int(node.stop.result() or 0)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    except RuntimeError:
+        # SIGINT arriving while the EventsExecutor converts a callback argument surfaces as a
+        # pybind11 RuntimeError; after a shutdown by the signal handler that is a clean stop.
+        if rclpy.ok():
+            raise
+        code = 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

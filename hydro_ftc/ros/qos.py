@@ -1,0 +1,48 @@
+"""QoS profiles of the node graph, chosen on purpose (shared/NOTES.md §1 has the measurements).
+
+* Per-sample topics (``/hydro/state``, ``/hydro/command``, ``/hydro/plant_truth``,
+  ``/hydro/controller_status``, ``/hydro/detector_status``, ``/hydro/residual``):
+  RELIABLE, VOLATILE, KEEP_LAST.
+
+  - RELIABLE: the lockstep protocol waits for every command; a lost sample would deadlock it,
+    and analysis needs gap-free traces.
+  - VOLATILE: a late joiner must not receive a burst of stale samples (the sample index makes
+    a trace self-checking anyway).
+  - Subscriptions of the nodes: depth :data:`SAMPLE_SUB_DEPTH` = 100. Loss came from queue
+    depth, not reliability: KEEP_LAST 10 dropped messages whenever a reader stalled > 10 ms.
+  - Publishers: depth :data:`SAMPLE_PUB_DEPTH` = 1000. A reliable KEEP_LAST writer drops its
+    oldest unacknowledged samples when its history is full, so the writer's history bounds what a
+    slow *observer* (the recorder pausing up to ~85 ms on an MCAP chunk flush, at up to a few
+    thousand samples/s in lockstep) can still catch up on. 1000 small samples cost ~100 kB.
+* ``/hydro/fault_flag`` and ``/hydro/run_status``: RELIABLE, TRANSIENT_LOCAL, KEEP_LAST 1 (a
+  latched state: a monitor started late still sees the current I_m / whether the run is done).
+* ``/clock``: KEEP_LAST 1, BEST_EFFORT, VOLATILE - what ``rclpy.time_source.TimeSource``
+  subscribes with and what rclcpp's ``ClockQoS`` / ``ros2 bag play --clock`` use. Only the latest
+  time matters.
+* ``/diagnostics``: RELIABLE, VOLATILE, KEEP_LAST 10 (the rclpy/rclcpp default, as
+  diagnostic_updater uses).
+"""
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+SAMPLE_SUB_DEPTH = 100
+SAMPLE_PUB_DEPTH = 1000
+
+
+def _profile(depth, reliability=ReliabilityPolicy.RELIABLE,
+             durability=DurabilityPolicy.VOLATILE):
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
+                      durability=durability)
+
+
+SAMPLE_PUB = _profile(SAMPLE_PUB_DEPTH)
+"""Publishers of per-sample topics."""
+SAMPLE_SUB = _profile(SAMPLE_SUB_DEPTH)
+"""Node subscriptions of per-sample topics."""
+OBSERVER_SUB = _profile(SAMPLE_PUB_DEPTH)
+"""Subscriptions of observers that must not lose anything (tests, benchmark, recorder-like)."""
+LATCHED = _profile(1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+"""``/hydro/fault_flag`` and ``/hydro/run_status`` (publisher and subscriber)."""
+CLOCK = _profile(1, reliability=ReliabilityPolicy.BEST_EFFORT)
+"""``/clock`` (publisher; the rclpy TimeSource subscribes with the same)."""
+DIAGNOSTICS = _profile(10)
+"""``/diagnostics``."""

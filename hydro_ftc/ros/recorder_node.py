@@ -1,0 +1,267 @@
+"""``recorder``: record topics into a rosbag2-compatible bag (metadata.yaml v9 + one MCAP).
+
+Run: ``recorder --ros-args -p bag_path:=out/run1 [-p topics:='[/hydro/state]']
+[--params-file config/recorder.yaml]`` (parameters in ``ros__parameters`` form under the node
+name ``recorder``; see ``config/recorder.yaml``).
+
+Subscriptions. Every topic (or the ones in ``topics``) is found by polling the graph every
+``discovery_period_s`` (0.1 s); a topic is subscribed once it has a publisher, with
+``raw=True`` so callbacks get the serialized CDR bytes and nothing is decoded. QoS: KEEP_LAST
+``qos_depth`` (1000: NOTES §1 measured no loss at that depth), RELIABLE (BEST_EFFORT only if some
+publisher offers best effort, since a reliable reader would not match it), TRANSIENT_LOCAL if
+every publisher offers it (so latched samples such as ``/hydro/fault_flag`` are recorded) else
+VOLATILE, as rosbag2 adapts its requests. The publishers' QoS profiles
+(``get_publishers_info_by_topic``) are stored as the topic's ``offered_qos_profiles``.
+
+Timestamps. ``log_time`` is the receive time on the node's clock: ROS time, i.e. the simulated
+``/clock`` time when ``use_sim_time`` is true (then a bag of a simulated run is in simulated
+time throughout, as NOTES §2 asks), else the system time. ``publish_time`` would be the DDS
+source timestamp, which rclpy hands only to callbacks taking a second ``MessageInfo`` argument;
+with the EventsExecutor that every hydro_ftc node must use (``hydro_ftc.ros.spin``), such
+callbacks fail in this rclpy build (``SystemError: null argument to internal routine``, checked
+with rclpy 7.1.6), and the source timestamp is wall-clock time anyway, which would mix clocks in
+a simulated-time bag. So ``publish_time = log_time``. Per-sample messages carry their own sample
+index and simulated time (``hydro_ftc.topics``) for exact timing analysis.
+
+Disk I/O runs on :class:`hydro_ftc.bag.writer.BagWriter`'s background thread, so a callback
+only enqueues bytes; the GIL switch interval is set to 1 ms so that the writer thread, while
+building a chunk, hands the GIL to a waiting callback quickly (max callback 12 ms -> 3-5 ms in
+benchmarks/bench_recorder.py on the 2-core machine).
+
+Shutdown. rclpy's own signal handlers turn SIGINT and SIGTERM into a context shutdown, which
+ends the spin loop; ``main`` then closes the bag properly (summary, footer, metadata.yaml), as
+it does when rclpy is shut down otherwise. After SIGKILL every chunk finished so far is on
+disk (chunks are closed at least every ``flush_interval_s``) and ``hydro-ftc bag repair DIR``
+makes a bag of it.
+
+Status: a ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` every ``status_period_s``
+(1 s), status name ``recorder: bag``, with the message count per topic (key = topic name),
+the writer's queue length (``queue``), chunks written (``chunks``), the longest callback
+(``max_callback_s``) and the longest chunk write on the writer thread (``max_chunk_write_s``).
+"""
+import datetime
+import os
+import signal
+import sys
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+
+from hydro_ftc.bag.qos import profile_from_qos
+from hydro_ftc.bag.reader import message_class
+from hydro_ftc.bag.writer import (COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL_S,
+                                  BagWriter)
+from hydro_ftc.ros.spin import spin
+from hydro_ftc.topics import DIAGNOSTICS
+
+NODE_NAME = 'recorder'
+MIN_CHUNK_SIZE = 4 * 1024
+MAX_CHUNK_SIZE = 64 * 1024 * 1024
+SWITCH_INTERVAL_S = 0.001
+"""GIL switch interval (s): the writer thread yields to a waiting callback within 1 ms."""
+
+
+def default_bag_path(now=None):
+    """``rosbag2_YYYY_MM_DD-HH_MM_SS`` in the working directory (``ros2 bag record`` style)."""
+    now = now or datetime.datetime.now()
+    return os.path.abspath(now.strftime('rosbag2_%Y_%m_%d-%H_%M_%S'))
+
+
+def subscription_qos(publisher_profiles, depth):
+    """QoS to request given the publishers' offered profiles (see the module docstring)."""
+    reliability = ReliabilityPolicy.RELIABLE
+    if any(p.reliability == ReliabilityPolicy.BEST_EFFORT for p in publisher_profiles):
+        reliability = ReliabilityPolicy.BEST_EFFORT
+    durability = DurabilityPolicy.VOLATILE
+    if publisher_profiles and all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                                  for p in publisher_profiles):
+        durability = DurabilityPolicy.TRANSIENT_LOCAL
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
+                      durability=durability)
+
+
+class RecorderNode(Node):
+    """The ``recorder`` node: subscribes raw, writes through a :class:`BagWriter`."""
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        p = self._declare_parameters()
+        self._depth = p['qos_depth']
+        self._wanted = set(p['topics'] or [])
+        self._excluded = {self.resolve_topic_name(t) for t in p['exclude_topics'] or []}
+        self.bag = BagWriter(
+            p['bag_path'] or default_bag_path(), compression=p['compression'],
+            chunk_size=p['chunk_size_bytes'], flush_interval_s=p['flush_interval_s'],
+            custom_data={'recorder_node': self.get_fully_qualified_name(),
+                         'use_sim_time': str(self.get_parameter('use_sim_time').value).lower()})
+        self.max_callback_s = 0.0
+        """Longest time (s) a subscription callback took (timestamp + enqueue)."""
+        try:
+            self._recorded = {}
+            self._skipped = set()
+            self._status_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
+            # Steady-clock timers: with use_sim_time, ROS-time timers would stop with /clock.
+            steady = Clock(clock_type=ClockType.STEADY_TIME)
+            self.create_timer(p['discovery_period_s'], self.discover, clock=steady)
+            self.create_timer(p['status_period_s'], self.publish_status, clock=steady)
+            self.add_on_set_parameters_callback(self._reject_changes)
+            self.get_logger().info(
+                f'recording {"all topics" if not self._wanted else sorted(self._wanted)} to '
+                f'{self.bag.path} (compression {self.bag.compression}, '
+                f'chunk {self.bag.chunk_size} B)')
+            self.discover()
+        except BaseException:
+            self.bag.close()
+            raise
+
+    def _declare_parameters(self):
+        """Declare every parameter; returns {name: value} (None for an unset array)."""
+        values = {}
+
+        def declare(name, default, text, **extra):
+            descriptor = ParameterDescriptor(description=text, read_only=True, **extra)
+            values[name] = self.declare_parameter(name, default, descriptor).value
+
+        declare('bag_path', '', 'Bag directory to create (must not exist); empty: '
+                'rosbag2_<date>-<time> in the working directory.')
+        declare('topics', Parameter.Type.STRING_ARRAY, 'Topics to record; empty or unset: all '
+                'topics (new ones are picked up while recording).')
+        declare('exclude_topics', ['/rosout', '/parameter_events'],
+                'Topics never recorded when recording all topics.')
+        declare('compression', 'none', 'MCAP chunk compression.',
+                additional_constraints='one of: none, zstd, lz4')
+        declare('chunk_size_bytes', DEFAULT_CHUNK_SIZE, 'Uncompressed MCAP chunk size in bytes.',
+                integer_range=[IntegerRange(from_value=MIN_CHUNK_SIZE,
+                                            to_value=MAX_CHUNK_SIZE, step=0)])
+        declare('flush_interval_s', DEFAULT_FLUSH_INTERVAL_S, 'Longest time in s a message '
+                'waits in an open chunk (bounds what a SIGKILL loses).',
+                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0,
+                                                         step=0.0)])
+        declare('qos_depth', 1000, 'KEEP_LAST depth of every recorder subscription.',
+                integer_range=[IntegerRange(from_value=1, to_value=100000, step=0)])
+        declare('discovery_period_s', 0.1, 'Period in s of the poll for new topics.',
+                floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0,
+                                                         step=0.0)])
+        declare('status_period_s', 1.0, 'Period in s of the status on /diagnostics.',
+                floating_point_range=[FloatingPointRange(from_value=0.1, to_value=60.0,
+                                                         step=0.0)])
+        if values['compression'] not in COMPRESSIONS:
+            raise ValueError(f'compression must be one of {sorted(COMPRESSIONS)}, '
+                             f'not {values["compression"]!r}')
+        return values
+
+    @staticmethod
+    def _reject_changes(params):
+        return SetParametersResult(successful=False,
+                                   reason='recorder parameters are fixed at start-up')
+
+    def discover(self):
+        """Subscribe to every wanted topic that has a publisher and is not yet recorded."""
+        for name, types in self.get_topic_names_and_types():
+            if name in self._recorded or name in self._skipped:
+                continue
+            if self._wanted and name not in self._wanted:
+                continue
+            if not self._wanted and name in self._excluded:
+                continue
+            publishers = self.get_publishers_info_by_topic(name)
+            if not publishers:
+                continue
+            self._subscribe(name, types, publishers)
+
+    def _subscribe(self, name, types, publishers):
+        type_name = types[0]
+        if len(types) > 1:
+            self.get_logger().warning(f'{name} has several types {types}; recording {type_name}')
+        try:
+            cls = message_class(type_name)
+        except (ImportError, AttributeError, ValueError) as exc:
+            self.get_logger().error(f'cannot record {name}: no message class for {type_name} '
+                                    f'({exc})')
+            self._skipped.add(name)
+            return
+        profiles = [info.qos_profile for info in publishers]
+        qos = subscription_qos(profiles, self._depth)
+        if qos.reliability == ReliabilityPolicy.BEST_EFFORT:
+            self.get_logger().warning(f'{name}: a publisher is best effort; subscribing best '
+                                      f'effort')
+        self.bag.add_topic(name, type_name, [profile_from_qos(p) for p in profiles])
+        self._recorded[name] = self.create_subscription(
+            cls, name, self._make_callback(name), qos, raw=True)
+        self.get_logger().info(f'recording {name} [{type_name}] '
+                               f'{qos.reliability.name.lower()}/{qos.durability.name.lower()}')
+
+    def _make_callback(self, name):
+        write = self.bag.write
+        clock = self.get_clock()
+        perf_counter = time.perf_counter
+
+        def on_message(data):
+            start = perf_counter()
+            write(name, data, clock.now().nanoseconds)
+            duration = perf_counter() - start
+            if duration > self.max_callback_s:
+                self.max_callback_s = duration
+        return on_message
+
+    def publish_status(self):
+        """One DiagnosticArray with the message count per topic and the queue length."""
+        counts = self.bag.topic_counts()
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.OK, name=f'{self.get_name()}: bag',
+            message=f'{sum(counts.values())} messages on {len(counts)} topics',
+            hardware_id=self.bag.path)
+        status.values = [KeyValue(key=topic, value=str(n)) for topic, n in sorted(counts.items())]
+        status.values += [KeyValue(key='queue', value=str(self.bag.pending())),
+                          KeyValue(key='chunks', value=str(self.bag.chunks_flushed)),
+                          KeyValue(key='max_callback_s', value=f'{self.max_callback_s:.6f}'),
+                          KeyValue(key='max_chunk_write_s',
+                                   value=f'{self.bag.max_chunk_write_s:.6f}')]
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._status_pub.publish(msg)
+
+    def close(self):
+        """Close the bag (idempotent); returns its metadata dict."""
+        info = self.bag.close()
+        text = f'closed {self.bag.path}: {info["message_count"]} messages'
+        if self.context.ok():
+            self.get_logger().info(text)
+        else:  # after a signal the context is gone and /rosout with it
+            print(f'[recorder] {text}', file=sys.stderr)
+        return info
+
+
+def main(args=None):
+    """Console script ``recorder``: spin until SIGINT, SIGTERM or rclpy shutdown, then close."""
+    rclpy.init(args=args)  # rclpy's handlers turn SIGINT and SIGTERM into a shutdown
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
+    node = None
+    try:
+        node = RecorderNode()
+        spin(node, chunk_s=0.5)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        # A second Ctrl-C or TERM must not cut the close short.
+        previous = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            if node is not None:
+                node.close()
+                node.destroy_node()
+            rclpy.try_shutdown()
+        finally:
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
+
+
+if __name__ == '__main__':
+    main()

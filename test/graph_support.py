@@ -1,0 +1,169 @@
+"""Helpers of the node-graph tests: short scenario files, a probe node, running the graph."""
+import os
+import random
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from hydro_ftc import topics
+from hydro_ftc.graph_env import apply_to_current_process
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIOS = ROOT / 'config' / 'scenarios'
+HANG_TIMEOUT_S = 300.0  # against hangs only; never asserted as a performance limit
+
+SAMPLE_TOPICS = {
+    topics.STATE: topics.STATE_FIELDS,
+    topics.COMMAND: topics.COMMAND_FIELDS,
+    topics.CONTROLLER_STATUS: topics.CONTROLLER_STATUS_FIELDS,
+    topics.DETECTOR_STATUS: topics.DETECTOR_STATUS_FIELDS,
+    topics.PLANT_TRUTH: topics.PLANT_TRUTH_FIELDS,
+}
+
+
+def write_scenario(path, base, overrides):
+    """A scenario file: ``base`` (a file in config/scenarios) with flat ``overrides``."""
+    doc = yaml.safe_load((SCENARIOS / base).read_text()) if base else {
+        '/**': {'ros__parameters': {}}}
+    params = doc['/**']['ros__parameters']
+    for key, value in overrides.items():
+        group, name = key.split('.', 1)
+        params.setdefault(group, {})[name] = value
+    Path(path).write_text(yaml.safe_dump(doc))
+    return Path(path)
+
+
+def fresh_domain():
+    """A domain id for one graph run, different from this process's session domain."""
+    current = os.environ.get('ROS_DOMAIN_ID')
+    rng = random.SystemRandom()
+    while True:
+        d = rng.randint(1, 101)
+        if str(d) != current:
+            return d
+
+
+class Probe:
+    """An rclpy node 'probe' recording every per-sample topic (observer QoS, depth 1000).
+
+    It owns the default rclpy context, initialised on a domain id of its own (``self.env`` is
+    the environment for the graph it observes), so one run never sees another's messages.
+    """
+
+    def __init__(self, name='probe', domain_id=None):
+        apply_to_current_process()
+        import rclpy
+        from std_msgs.msg import Bool, Float64, Float64MultiArray, String
+        from rclpy.task import Future
+
+        from hydro_ftc.ros import qos
+        from hydro_ftc.ros.messages import RUN_STATUS, parse_run_status
+        from hydro_ftc.ros.spin import spin
+
+        self.rclpy = rclpy
+        self.domain_id = fresh_domain() if domain_id is None else domain_id
+        self.env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id))
+        rclpy.init(domain_id=self.domain_id)
+        self.node = rclpy.create_node(name)
+        self.rows = {t: [] for t in SAMPLE_TOPICS}
+        self.status = []
+        self._parse = parse_run_status
+        self.lock = threading.Lock()
+        for topic in SAMPLE_TOPICS:
+            self.node.create_subscription(Float64MultiArray, topic,
+                                          self._make_cb(topic), qos.OBSERVER_SUB)
+        self.node.create_subscription(String, RUN_STATUS, self._on_status, qos.LATCHED)
+        self.flags = []
+        self.residuals = []
+        self.node.create_subscription(Bool, topics.FAULT_FLAG,
+                                      lambda m: self.flags.append(m.data), qos.LATCHED)
+        self.node.create_subscription(Float64, topics.RESIDUAL,
+                                      lambda m: self.residuals.append(m.data), qos.OBSERVER_SUB)
+        self.stop = Future()
+        self.thread = threading.Thread(target=spin, args=(self.node,),
+                                       kwargs={'stop_future': self.stop}, daemon=True)
+        self.thread.start()
+
+    def _make_cb(self, topic):
+        rows = self.rows[topic]
+
+        def cb(msg):
+            rows.append(tuple(msg.data))
+        return cb
+
+    def _on_status(self, msg):
+        self.status.append(self._parse(msg))
+
+    def clear(self):
+        for rows in self.rows.values():
+            rows.clear()
+        self.status.clear()
+        self.flags.clear()
+        self.residuals.clear()
+
+    def latest_sample(self, topic=topics.STATE):
+        rows = self.rows[topic]
+        return int(rows[-1][0]) if rows else -1
+
+    def wait_done(self, n, timeout=HANG_TIMEOUT_S):
+        """Wait until run_status is done and every per-sample topic has ``n`` rows."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            done = any(s.get('state') == 'done' for s in self.status)
+            if done and all(len(r) >= n for r in self.rows.values()):
+                return True
+            time.sleep(0.05)
+        return False
+
+    def trace(self):
+        """``{topic: {field: array ordered by sample}}`` (asserts no gap, no duplicate)."""
+        out = {}
+        for topic, fields in SAMPLE_TOPICS.items():
+            arr = np.array(self.rows[topic], dtype=float)
+            samples = arr[:, 0].astype(int)
+            assert np.array_equal(samples, np.arange(len(samples))), (
+                f"{topic}: gap or reorder: {len(samples)} rows, first {samples[:5]}, "
+                f"bad at {np.flatnonzero(samples != np.arange(len(samples)))[:5]}: {samples[1995:2010]} {samples[-5:]}")
+            out[topic] = {f: arr[:, i] for i, f in enumerate(fields)}
+        return out
+
+    def close(self):
+        self.stop.set_result(None)
+        self.thread.join(timeout=10.0)
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
+
+
+def launch(scenario_file, out_dir, *extra, observers='probe', env=None):
+    """Start ``hydro-ftc run`` (as ``python -m hydro_ftc.launch``) in ``env``'s domain."""
+    env = dict(os.environ if env is None else env)
+    cmd = [sys.executable, '-m', 'hydro_ftc.launch', str(scenario_file), '--out', str(out_dir),
+           '--no-record', '--quiet', *extra]
+    if observers:
+        cmd += ['--observers', observers]
+    return subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def finish(proc, timeout=HANG_TIMEOUT_S):
+    """Wait for the launcher; return (returncode, stdout, stderr)."""
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        raise AssertionError(f'launcher hung\n{err}')
+    return proc.returncode, out, err
+
+
+def start_node(name, *ros_args, env=None):
+    """Start one node process (own session) with ``--ros-args *ros_args``."""
+    return subprocess.Popen([sys.executable, '-m', f'hydro_ftc.ros.{name}_node', '--ros-args',
+                             *ros_args], env=dict(os.environ if env is None else env), cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)

@@ -1,0 +1,132 @@
+"""The node graph in lockstep equals the offline simulator sample for sample, is repeatable,
+and a live fault injection through a parameter set is detected."""
+import json
+
+import numpy as np
+import pytest
+
+from graph_support import Probe, finish, launch, write_scenario
+from hydro_ftc import topics
+from hydro_ftc.graph_env import apply_to_current_process
+from hydro_ftc.params import load_scenario
+from hydro_ftc.simulator import simulate
+
+apply_to_current_process()
+
+CASE1 = {'sim.duration_s': 2.0, 'fault.t_f_s': 1.0}
+FAULT_FREE = {'sim.duration_s': 1.5}
+
+# graph field -> (topic, simulator trace field)
+COMPARED = {
+    'y_m': (topics.STATE, 'y_m'), 'p1_pa': (topics.STATE, 'p1_pa'),
+    'a_mps2': (topics.STATE, 'a_mps2'), 'xv_a': (topics.STATE, 'xv_a'),
+    'u_v': (topics.COMMAND, 'u_v'),
+    'z1_m': (topics.CONTROLLER_STATUS, 'z1_m'), 'z3_n': (topics.CONTROLLER_STATUS, 'z3_n'),
+    'theta_hat': (topics.CONTROLLER_STATUS, 'theta_hat'),
+    'u_unsat_v': (topics.CONTROLLER_STATUS, 'u_unsat_v'),
+    'ftc_active': (topics.CONTROLLER_STATUS, 'ftc_active'),
+    'v3': (topics.DETECTOR_STATUS, 'v3'), 'vr': (topics.DETECTOR_STATUS, 'vr'),
+    'i_m': (topics.DETECTOR_STATUS, 'i_m'), 'residual': (topics.DETECTOR_STATUS, 'residual'),
+    'q_leak_lpm': (topics.PLANT_TRUTH, 'q_leak_lpm'), 'eta': (topics.PLANT_TRUTH, 'eta'),
+    'ct_true': (topics.PLANT_TRUTH, 'ct_true'),
+}
+
+
+@pytest.fixture
+def probe():
+    p = Probe()
+    yield p
+    p.close()
+
+
+def run_graph(tmp_path, base, overrides, tag):
+    """Run the graph in a domain of its own; return (scenario, trace, run.json)."""
+    scen_file = write_scenario(tmp_path / f'{tag}.yaml', base, overrides)
+    scenario = load_scenario(scen_file)
+    probe = Probe()
+    try:
+        proc = launch(scen_file, tmp_path / f'run_{tag}', env=probe.env)
+        code, _, err = finish(proc)
+        assert code == 0, err
+        assert probe.wait_done(scenario.n_samples), 'probe did not receive every sample'
+        run = json.loads((tmp_path / f'run_{tag}' / 'run.json').read_text())
+        assert run['exit_codes'] == {'controller': 0, 'detector': 0, 'plant': 0}
+        assert run['domain_id'] == probe.domain_id
+        return scenario, probe.trace(), run
+    finally:
+        probe.close()
+
+
+def first_detection(t, i_m):
+    i_m = np.asarray(i_m) > 0.5
+    return float(t[np.argmax(i_m)]) if i_m.any() else None
+
+
+def assert_equal_to_simulator(scenario, graph):
+    ref, metrics = simulate(scenario)
+    n = scenario.n_samples
+    for field, (topic, ref_field) in COMPARED.items():
+        got = graph[topic][field]
+        assert len(got) == n
+        np.testing.assert_allclose(got, ref[ref_field], rtol=1e-12, atol=0.0,
+                                   err_msg=f'{field} differs from simulate()')
+    t = graph[topics.STATE]['t_s']
+    np.testing.assert_array_equal(t, ref['t_s'])
+    assert first_detection(t, graph[topics.DETECTOR_STATUS]['i_m']) == \
+        metrics['first_detection_s']
+    return metrics
+
+
+def test_fault_free_equals_simulator(tmp_path):
+    scenario, graph, run = run_graph(tmp_path, 'fault_free.yaml', FAULT_FREE, 'ff')
+    metrics = assert_equal_to_simulator(scenario, graph)
+    assert run['plant_summary']['samples'] == scenario.n_samples
+    assert metrics['ct_true'] == 0.0
+
+
+def test_case1_equals_simulator_and_is_repeatable(tmp_path):
+    scenario, graph_a, _ = run_graph(tmp_path, 'case1.yaml', CASE1, 'c1a')
+    metrics = assert_equal_to_simulator(scenario, graph_a)
+    assert metrics['first_detection_s'] is not None  # the fault is detected
+    assert metrics['first_detection_s'] >= CASE1['fault.t_f_s']
+    _, graph_b, _ = run_graph(tmp_path, 'case1.yaml', CASE1, 'c1b')
+    for topic, fields in graph_a.items():
+        for field, values in fields.items():
+            np.testing.assert_array_equal(values, graph_b[topic][field],
+                                          err_msg=f'{topic} {field}: runs differ')
+
+
+def test_live_fault_injection_is_detected(tmp_path, probe):
+    """What `ros2 param set /plant fault.ct 4.5e-7` does, during a fault-free run."""
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    import time
+
+    scen_file = write_scenario(tmp_path / 'live.yaml', 'fault_free.yaml',
+                               {'sim.duration_s': 4.0, 'fault.t_f_s': 0.5})
+    scenario = load_scenario(scen_file)
+    proc = launch(scen_file, tmp_path / 'run_live', env=probe.env)
+    client = AsyncParameterClient(probe.node, '/plant')
+    assert client.wait_for_services(timeout_sec=120.0)
+    deadline = time.monotonic() + 300.0
+    while probe.latest_sample() < 1500 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    future = client.set_parameters([Parameter('fault.ct', value=4.5e-7)])
+    deadline = time.monotonic() + 60.0
+    while not future.done() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert future.done() and future.result().results[0].successful
+    code, _, err = finish(proc)
+    assert code == 0, err
+    assert probe.wait_done(scenario.n_samples)
+    graph = probe.trace()
+    ct = graph[topics.PLANT_TRUTH]['ct_true']
+    t = graph[topics.STATE]['t_s']
+    assert ct[0] == 0.0 and ct[-1] == 4.5e-7
+    t_set = float(t[np.argmax(ct > 0)])
+    i_m = graph[topics.DETECTOR_STATUS]['i_m']
+    assert not (i_m[t < t_set] > 0.5).any(), 'false alarm before the fault was injected'
+    t_det = first_detection(t, i_m)
+    assert t_det is not None and t_det >= t_set
+    # the FTC adapts once the flag is up
+    assert graph[topics.CONTROLLER_STATUS]['theta_hat'][-1] > 0.0
