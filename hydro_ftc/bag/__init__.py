@@ -3,11 +3,11 @@
 The modules here import no ROS code except :mod:`hydro_ftc.bag.reader`'s decoded variant
 (``read_decoded_messages``), which needs rclpy to turn CDR bytes into message objects:
 
-- :mod:`~hydro_ftc.bag.schema`: ``ros2msg`` schema text and type hash from installed ``.msg`` files.
+- :mod:`~hydro_ftc.bag.schema`: ``ros2msg`` schema text and type hash from installed ``.msg``.
 - :mod:`~hydro_ftc.bag.qos`: QoS profiles in the rosbag2 Jazzy YAML form.
 - :mod:`~hydro_ftc.bag.metadata`: the ``metadata.yaml`` document (shared by writer and repair).
 - :mod:`~hydro_ftc.bag.writer`: :class:`~hydro_ftc.bag.writer.BagWriter` (background disk thread).
 - :mod:`~hydro_ftc.bag.scan`: a truncation-tolerant MCAP record scanner.
-- :mod:`~hydro_ftc.bag.repair`: rebuild a bag from a cut-off ``.mcap``; ``hydro-ftc bag repair|info``.
+- :mod:`~hydro_ftc.bag.repair`: rebuild a bag from a cut-off ``.mcap``; ``bag repair|info`` CLI.
 - :mod:`~hydro_ftc.bag.reader`: messages of a bag in log-time order.
 """

@@ -88,18 +88,16 @@ def repair(bag_dir, rewrite=True, backup=True):
     try:
         for record in scan(path, state):
             if isinstance(record, Message):
-                channel = channels[record.channel_id]
-                if not writer.has_topic(channel.topic):
-                    _declare(writer, channel, schemas)
-                writer.write(channel.topic, record.data, record.log_time, record.publish_time,
-                             record.sequence)
+                channel = channels.get(record.channel_id)
+                if channel is not None and writer.has_topic(channel.topic):
+                    writer.write(channel.topic, record.data, record.log_time,
+                                 record.publish_time, record.sequence)
             elif isinstance(record, Schema):
                 schemas[record.id] = record
             elif isinstance(record, Channel):
                 channels[record.id] = record
-        for channel in channels.values():  # topics that had no complete message
-            if not writer.has_topic(channel.topic) and channel.schema_id in schemas:
-                _declare(writer, channel, schemas)
+                if record.schema_id in schemas and not writer.has_topic(record.topic):
+                    _declare(writer, record, schemas)  # (schemaless channels are not ROS)
     finally:
         info = writer.close()
     saved = ''
@@ -130,20 +128,15 @@ def _metadata_from_scan(path, write=True):
     custom = {}
     for record in scan(path, state):
         if isinstance(record, Message):
-            channel = channels[record.channel_id]
-            topic = topics.get(channel.topic)
-            if topic is None:
-                topic = topics[channel.topic] = _topic_from_channel(channel, schemas)
-            topic.message_count += 1
+            topics[channels[record.channel_id].topic].message_count += 1
             start = record.log_time if start is None else min(start, record.log_time)
             end = record.log_time if end is None else max(end, record.log_time)
         elif isinstance(record, Schema):
             schemas[record.id] = record
         elif isinstance(record, Channel):
             channels[record.id] = record
-    for channel in channels.values():
-        if channel.topic not in topics:
-            topics[channel.topic] = _topic_from_channel(channel, schemas)
+            if record.topic not in topics:  # in registration order, like the writer
+                topics[record.topic] = _topic_from_channel(record, schemas)
     if not state.complete:
         custom['repair_stop_reason'] = state.stop_reason
     info = build_metadata(os.path.basename(path), topics.values(), state.messages,

@@ -11,8 +11,9 @@ stored as they are.
 Threading. :meth:`BagWriter.write` only appends a tuple to a queue; a background thread owns
 the MCAP writer and does all encoding, compression and disk I/O. Building and flushing a chunk
 takes up to ~85 ms (shared/NOTES.md §1); it must never stall a subscription callback. The GIL
-is released by the compressors and by ``os.write`` and is in any case switched every 5 ms, so a
-callback thread is delayed by at most a few ms while a chunk is built.
+is released by the compressors and by ``os.write`` and is otherwise handed over every
+``sys.getswitchinterval()`` (5 ms by default; the recorder sets 1 ms), so a callback waits at
+most a few ms while a chunk is built (measured: benchmarks/bench_recorder.py).
 
 Crash safety. Chunk records are written to the file with one unbuffered ``os.write`` each, and
 the thread closes the current chunk at least every ``flush_interval_s`` (default 1 s) even if it

@@ -1,0 +1,162 @@
+"""BagWriter round trips, checked with the independent rosbags reader (no DDS needed)."""
+import shutil
+
+import pytest
+import yaml
+from bag_helpers import rosbags_messages, state_msg
+from mcap.reader import make_reader
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Bool
+
+from hydro_ftc.bag import reader, repair
+from hydro_ftc.bag.writer import BagWriter
+
+N = 3000
+T0_NS = 1_700_000_000_000_000_000
+FLAG_QOS = {'history': 'keep_last', 'depth': 100, 'reliability': 'reliable',
+            'durability': 'transient_local'}
+
+
+def clock_msg(k):
+    msg = Clock()
+    msg.clock.sec, msg.clock.nanosec = divmod(k * 1_000_000, 1_000_000_000)
+    return msg
+
+
+def write_bag(path, n=N, **kwargs):
+    """n samples of /hydro/state and /clock, n/10 of /hydro/fault_flag at 1 kHz log time."""
+    with BagWriter(path, **kwargs) as bag:
+        bag.add_topic('/hydro/state', 'std_msgs/msg/Float64MultiArray')
+        bag.add_topic('/hydro/fault_flag', 'std_msgs/msg/Bool', [FLAG_QOS])
+        bag.add_topic('/clock', 'rosgraph_msgs/msg/Clock')
+        for k in range(n):
+            t = T0_NS + k * 1_000_000
+            bag.write('/clock', serialize_message(clock_msg(k)), t)
+            bag.write('/hydro/state', serialize_message(state_msg(k)), t + 1000, t)
+            if k % 10 == 0:
+                bag.write('/hydro/fault_flag', serialize_message(Bool(data=k % 20 == 0)), t + 2000)
+    return bag
+
+
+def test_round_trip_with_rosbags(tmp_path):
+    path = tmp_path / 'bag'
+    write_bag(path, chunk_size=64 * 1024)
+    messages, types = rosbags_messages(path)
+    assert types == {'/hydro/state': 'std_msgs/msg/Float64MultiArray',
+                     '/hydro/fault_flag': 'std_msgs/msg/Bool',
+                     '/clock': 'rosgraph_msgs/msg/Clock'}
+    assert {t: len(m) for t, m in messages.items()} == {
+        '/hydro/state': N, '/hydro/fault_flag': N // 10, '/clock': N}
+    for k, msg in enumerate(messages['/hydro/state']):
+        assert list(msg.data) == list(state_msg(k).data)
+        assert msg.layout.dim[0].label == state_msg(k).layout.dim[0].label
+    assert [m.data for m in messages['/hydro/fault_flag']] == [
+        k % 20 == 0 for k in range(0, N, 10)]
+    assert [(m.clock.sec, m.clock.nanosec) for m in messages['/clock']] == [
+        (c.clock.sec, c.clock.nanosec) for c in map(clock_msg, range(N))]
+
+    meta = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['version'] == 9 and meta['storage_identifier'] == 'mcap'
+    assert meta['ros_distro'] == 'jazzy'
+    assert meta['message_count'] == 2 * N + N // 10
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
+    assert counts == {'/hydro/state': N, '/hydro/fault_flag': N // 10, '/clock': N}
+    assert sum(counts.values()) == meta['message_count'] == meta['files'][0]['message_count']
+    assert meta['relative_file_paths'] == ['bag_0.mcap']
+    assert meta['starting_time']['nanoseconds_since_epoch'] == T0_NS
+    assert meta['duration']['nanoseconds'] == (N - 1) * 1_000_000 + 1000  # last state
+    for entry in meta['topics_with_message_count']:
+        assert entry['topic_metadata']['serialization_format'] == 'cdr'
+        assert entry['topic_metadata']['type_description_hash'].startswith('RIHS01_')
+    flag = next(t['topic_metadata'] for t in meta['topics_with_message_count']
+                if t['topic_metadata']['name'] == '/hydro/fault_flag')
+    assert flag['offered_qos_profiles'][0]['durability'] == 'transient_local'
+
+
+def test_mcap_records_follow_ros2_profile(tmp_path):
+    path = tmp_path / 'bag'
+    write_bag(path, n=50)
+    with open(path / 'bag_0.mcap', 'rb') as stream:
+        mcap = make_reader(stream)
+        assert mcap.get_header().profile == 'ros2'
+        summary = mcap.get_summary()
+        assert {s.encoding for s in summary.schemas.values()} == {'ros2msg'}
+        for channel in summary.channels.values():
+            assert channel.message_encoding == 'cdr'
+            assert 'offered_qos_profiles' in channel.metadata
+            assert channel.metadata['topic_type_hash'].startswith('RIHS01_')
+        flag = next(c for c in summary.channels.values() if c.topic == '/hydro/fault_flag')
+        assert yaml.safe_load(flag.metadata['offered_qos_profiles'])[0]['durability'] == \
+            'transient_local'
+        records = {m.name: m.metadata for m in mcap.iter_metadata()}
+        stored = yaml.safe_load(records['rosbag2']['serialized_metadata'])
+        assert stored['version'] == 9 and stored['message_count'] == 105
+
+
+def test_payload_is_stored_verbatim_and_publish_time_kept(tmp_path):
+    path = tmp_path / 'bag'
+    write_bag(path, n=100)
+    items = list(reader.read_messages(path, topics=['/hydro/state']))
+    assert [m.data for m in items] == [serialize_message(state_msg(k)) for k in range(100)]
+    assert [m.publish_time_ns for m in items] == [T0_NS + k * 1_000_000 for k in range(100)]
+    assert [m.log_time_ns - m.publish_time_ns for m in items] == [1000] * 100
+
+
+def test_reader_is_in_log_time_order_and_decodes(tmp_path):
+    path = tmp_path / 'bag'
+    write_bag(path, n=300, chunk_size=4096)
+    items = list(reader.read_messages(path))
+    times = [m.log_time_ns for m in items]
+    assert times == sorted(times) and len(items) == 630
+    decoded = list(reader.read_decoded_messages(path, topics='/hydro/state'))
+    assert [list(d.message.data) for d in decoded] == [list(state_msg(k).data)
+                                                       for k in range(300)]
+
+
+@pytest.mark.parametrize('compression', ['none', 'zstd', 'lz4'])
+def test_compressions_readable_by_rosbags(tmp_path, compression):
+    path = tmp_path / compression
+    write_bag(path, n=500, compression=compression, chunk_size=16 * 1024)
+    messages, _ = rosbags_messages(path)
+    assert len(messages['/hydro/state']) == 500
+    assert list(messages['/hydro/state'][-1].data) == list(state_msg(499).data)
+    with open(path / f'{compression}_0.mcap', 'rb') as stream:
+        chunks = make_reader(stream).get_summary().chunk_indexes
+    assert len(chunks) > 1
+    assert {c.compression for c in chunks} == {'' if compression == 'none' else compression}
+
+
+def test_flushed_chunks_survive_without_close(tmp_path):
+    """What flush() wrote is recoverable from a copy taken before close (as after SIGKILL)."""
+    bag = BagWriter(tmp_path / 'live', compression='zstd')
+    bag.add_topic('/hydro/state', 'std_msgs/msg/Float64MultiArray')
+    for k in range(200):
+        bag.write('/hydro/state', serialize_message(state_msg(k)), T0_NS + k)
+    assert bag.flush(timeout_s=30)
+    crashed = tmp_path / 'crashed'
+    crashed.mkdir()
+    shutil.copy(tmp_path / 'live' / 'live_0.mcap', crashed / 'crashed_0.mcap')
+    bag.close()
+    assert repair.repair_main([str(crashed)]) == 0
+    messages, _ = rosbags_messages(crashed)
+    assert len(messages['/hydro/state']) == 200
+
+
+def test_writer_refuses_misuse(tmp_path):
+    (tmp_path / 'full').mkdir()
+    (tmp_path / 'full' / 'x').write_text('x')
+    with pytest.raises(FileExistsError):
+        BagWriter(tmp_path / 'full')
+    with pytest.raises(ValueError):
+        BagWriter(tmp_path / 'bad', compression='gzip')
+    bag = BagWriter(tmp_path / 'ok')
+    with pytest.raises(KeyError):
+        bag.write('/nope', b'', 0)
+    bag.close()
+    with pytest.raises(RuntimeError):
+        bag.write('/nope', b'', 0)
+    assert bag.close()['message_count'] == 0
+    messages, _ = rosbags_messages(tmp_path / 'ok')
+    assert messages == {}
