@@ -1,9 +1,17 @@
 #!/usr/bin/env bash
-# The main job: set everything up, then run the paper's Case 2 (incipient fault) and write
-# metrics, figures and a report under out/case2/.
+# The main job: set everything up, run the paper's Case 2 (incipient leak) through the real
+# node graph (plant, controller, detector, recorder as separate ROS 2 processes, lockstep),
+# then analyse the recorded bag. Results: out/case2/bag (rosbag2 + MCAP) and
+# out/case2/report/report.html (metrics.json, figures).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/bootstrap.sh"
 cd "$root"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
-exec .venv/bin/hydro-ftc simulate config/scenarios/case2.yaml --out out/case2 "$@"
+out="${1:-out/case2}"
+rm -rf "$out"
+.venv/bin/hydro-ftc run config/scenarios/case2.yaml --out "$out"
+.venv/bin/hydro-ftc analyze "$out/bag" --out "$out/report"
+echo
+echo "bag:     $out/bag   (ros2 bag info $out/bag; Foxglove/PlotJuggler open $out/bag/*.mcap)"
+echo "report:  $out/report/report.html  (metrics: $out/report/metrics.json)"

@@ -1,0 +1,113 @@
+"""End to end through the real processes: `hydro-ftc run` (lockstep, recorder on) -> bag ->
+`hydro-ftc analyze` / `replay`, against the offline simulator. The bag is also opened with the
+independent `rosbags` reader."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from hydro_ftc.graph_env import graph_environment
+from hydro_ftc.params import load_scenario
+from hydro_ftc.simulator import simulate
+
+from conftest import SCENARIOS
+
+HYDRO = [sys.executable, '-m', 'hydro_ftc.cli']
+OVERRIDES = {'fault.t_f_s': 1.0, 'sim.duration_s': 2.0}
+PER_SAMPLE_TOPICS = ('/hydro/state', '/hydro/command', '/hydro/detector_status',
+                     '/hydro/fault_flag', '/hydro/residual')
+
+
+def _scenario_file(tmp_path):
+    doc = yaml.safe_load((SCENARIOS / 'case1.yaml').read_text())
+    params = doc['/**']['ros__parameters']
+    params['fault']['t_f_s'] = OVERRIDES['fault.t_f_s']
+    params['sim']['duration_s'] = OVERRIDES['sim.duration_s']
+    path = tmp_path / 'case1_short.yaml'
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+@pytest.fixture(scope='module')
+def recorded_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp('e2e')
+    scen = _scenario_file(tmp)
+    out = tmp / 'run'
+    env = graph_environment()
+    res = subprocess.run(HYDRO + ['run', str(scen), '--out', str(out), '--quiet'], env=env,
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stdout + res.stderr
+    return scen, out
+
+
+@pytest.fixture(scope='module')
+def offline(recorded_run):
+    scen, _ = recorded_run
+    return simulate(load_scenario(scen))
+
+
+def test_bag_is_a_rosbag2_directory_with_every_sample(recorded_run, offline):
+    _, out = recorded_run
+    bag = out / 'bag'
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['version'] == 9 and meta['storage_identifier'] == 'mcap'
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
+    n = offline[1]['samples']
+    for topic in PER_SAMPLE_TOPICS:
+        assert counts[topic] == n, (topic, counts)
+
+
+def test_independent_reader_decodes_the_bag(recorded_run, offline):
+    from rosbags.highlevel import AnyReader
+    _, out = recorded_run
+    trace = offline[0]
+    with AnyReader([out / 'bag']) as reader:
+        conns = [c for c in reader.connections if c.topic == '/hydro/state']
+        ks = []
+        for conn, _, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            assert msg.layout.dim[-1].label.startswith('sample,t_s,y_m')
+            ks.append(msg.data[0])
+            k = int(msg.data[0])
+            assert msg.data[2] == trace['y_m'][k]  # bit-identical to the offline simulator
+        assert ks == sorted(ks) and len(ks) == len(trace['t_s'])
+
+
+def test_analyze_of_the_bag_equals_the_offline_simulator(recorded_run, offline, tmp_path):
+    _, out = recorded_run
+    rep = tmp_path / 'report'
+    res = subprocess.run(HYDRO + ['analyze', str(out / 'bag'), '--out', str(rep)],
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stdout + res.stderr
+    got = json.loads((rep / 'metrics.json').read_text())
+    want = offline[1]
+    assert want['first_detection_s'] is not None
+    for key, value in want.items():
+        if key in ('wall_seconds', 'scenario', 'controller'):
+            continue
+        if isinstance(value, float):
+            assert got[key] == pytest.approx(value, rel=1e-12, abs=1e-15), key
+        else:
+            assert got[key] == value, key
+    assert any(p.suffix == '.png' for p in rep.iterdir())
+    assert (rep / 'report.html').is_file()
+
+
+def test_replay_with_longer_persistence_moves_detection_as_simulation_predicts(recorded_run,
+                                                                              tmp_path):
+    scen, out = recorded_run
+    js = tmp_path / 'replay.json'
+    res = subprocess.run(HYDRO + ['replay', str(out / 'bag'), '--set',
+                                  'detector.persistence_s=0.03', '--json', str(js)],
+                         capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stdout + res.stderr
+    result = json.loads(js.read_text())
+    predicted = simulate(load_scenario(scen, {'detector.persistence_s': 0.03}))[1]
+    assert result['replay']['first_detection_s'] == pytest.approx(
+        predicted['first_detection_s'], abs=1e-12)
+    assert result['replay']['first_detection_s'] > result['recorded']['first_detection_s']
