@@ -1,11 +1,14 @@
 """Benchmark of the node graph (plant, controller, detector as separate processes).
 
-    .venv/bin/python benchmarks/bench_graph.py [--lockstep-duration 10] [--realtime-duration 60]
+    .venv/bin/python benchmarks/bench_graph.py [--lockstep-duration 10] [--lockstep-runs 3]
+                                               [--realtime-duration 60]
                                                [--scenario config/scenarios/case1.yaml]
                                                [--skip-lockstep] [--skip-realtime]
 
 lockstep: steps/s of the full graph and the real-time factor (target >= 2x), from the plant's
-run summary (wall time from the first published state to the last command).
+run summary (wall time from the first published state to the last command), without and with
+the recorder (``--lockstep-runs`` runs each, median; timing on the 2-core machine is noisy),
+with the CPU seconds per process.
 realtime: messages lost per topic (seen by an observer node in this process, which the graph
 waits for), ticks on time (%), state->command latency median/p99/max (measured by the plant),
 CPU seconds and % of one core per process (utime + stime, the counters of /proc/<pid>/stat,
@@ -25,9 +28,9 @@ from graph_support import SAMPLE_TOPICS, Probe, finish, launch  # noqa: E402
 from hydro_ftc import topics  # noqa: E402
 
 
-def run(scenario_file, out, mode, probe):
+def run(scenario_file, out, mode, probe, record=False):
     proc = launch(scenario_file, out, '--mode', mode, observers='probe' if probe else '',
-                  env=probe.env if probe else None)
+                  env=probe.env if probe else None, record=record)
     code, _, err = finish(proc, timeout=3600)
     runj = json.loads((out / 'run.json').read_text())
     if code != 0:
@@ -53,6 +56,8 @@ def main(argv=None):
     ap.add_argument('--scenario', default=str(ROOT / 'config' / 'scenarios' / 'case1.yaml'))
     ap.add_argument('--lockstep-duration', type=float, default=10.0)
     ap.add_argument('--realtime-duration', type=float, default=60.0)
+    ap.add_argument('--lockstep-runs', type=int, default=3,
+                    help='lockstep runs without and with the recorder (median reported)')
     ap.add_argument('--fault-time', type=float, default=None,
                     help='fault.t_f_s (default: half the duration)')
     ap.add_argument('--skip-lockstep', action='store_true')
@@ -67,15 +72,28 @@ def main(argv=None):
             'fault.t_f_s': args.fault_time if args.fault_time else duration / 2})
 
     if not args.skip_lockstep:
-        runj = run(scen(args.lockstep_duration, 'lockstep'), tmp / 'lockstep', 'lockstep', None)
-        s = runj['plant_summary']
-        print(f'lockstep ({args.lockstep_duration:g} s simulated, {s["samples"]} samples):')
-        print(f'    {s["steps_per_s"]:.0f} steps/s of the full graph, real-time factor '
-              f'{s["rtf"]:.2f}x (target >= 2x)')
-        lat = s['latency_ms']
-        print(f'    state->command round trip: median {lat["median"]:.3f} ms, p99 '
-              f'{lat["p99"]:.3f} ms, max {lat["max"]:.3f} ms')
-        print(cpu_table(runj))
+        scen_file = scen(args.lockstep_duration, 'lockstep')
+        for record in (False, True):
+            runs = [run(scen_file, tmp / f'lockstep_{"rec" if record else "norec"}_{i}',
+                        'lockstep', None, record=record) for i in range(args.lockstep_runs)]
+            runs = [r for r in runs if r.get('plant_summary')]
+            if not runs:
+                print(f'lockstep {"with" if record else "without"} the recorder: no run '
+                      'finished', file=sys.stderr)
+                continue
+            runs.sort(key=lambda r: r['plant_summary']['steps_per_s'])
+            runj = runs[len(runs) // 2]
+            s = runj['plant_summary']
+            print(f'lockstep {"with" if record else "without"} the recorder '
+                  f'({args.lockstep_duration:g} s simulated, {s["samples"]} samples, median of '
+                  f'{len(runs)}):')
+            print(f'    {s["steps_per_s"]:.0f} steps/s of the full graph, real-time factor '
+                  f'{s["rtf"]:.2f}x (target >= 2x); all runs: '
+                  + ', '.join(f'{r["plant_summary"]["rtf"]:.2f}x' for r in runs))
+            lat = s['latency_ms']
+            print(f'    state->command round trip: median {lat["median"]:.3f} ms, p99 '
+                  f'{lat["p99"]:.3f} ms, max {lat["max"]:.3f} ms')
+            print(cpu_table(runj))
     if not args.skip_realtime:
         probe = Probe()
         try:

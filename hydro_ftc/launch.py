@@ -7,8 +7,9 @@
    with file, key, value and range and the exit status is 2.
 2. ``DIR/params.yaml``: the effective SPECS parameters (``/**`` block; itself a valid scenario
    file, ``hydro-ftc simulate DIR/params.yaml`` reproduces the run offline);
-   ``DIR/graph.yaml``: the graph parameters (mode, observers; use_sim_time for the nodes that
-   follow /clock; bag_path for the recorder).
+   ``DIR/graph.yaml``: the graph parameters (mode, observers; use_sim_time for the recorder in
+   lockstep, and for controller/detector only with ``--sim-time``; bag_path for the
+   recorder).
 3. Processes, each ``sys.executable -m hydro_ftc.ros.<x>_node --ros-args --params-file
    DIR/params.yaml --params-file DIR/graph.yaml``, in its own session (process group), with
    ``graph_environment()`` (one ROS_DOMAIN_ID for the whole run), logs in ``DIR/logs/<x>.log``:
@@ -57,17 +58,25 @@ def _nest(flat):
     return tree
 
 
-def write_params(out, scenario, mode, observers, record, sim_time=True):
-    """Write DIR/params.yaml and DIR/graph.yaml; return their paths."""
+def write_params(out, scenario, mode, observers, record, sim_time=False):
+    """Write DIR/params.yaml and DIR/graph.yaml; return their paths.
+
+    ``sim_time``: run controller and detector with ``use_sim_time`` (lockstep only). Off by
+    default: both take t_k from the sample's ``t_s`` field and time their timers on the steady
+    clock, so a /clock subscription would only cost one DDS delivery and callback per sample
+    and node. The recorder always uses sim time in lockstep (bag log times = simulated time).
+    """
     params = out / 'params.yaml'
     header = (f'# hydro-ftc run: effective parameters of scenario {scenario.name!r} '
               f'({scenario.source})\n')
     params.write_text(header + yaml.safe_dump({'/**': {'ros__parameters': _nest(
         scenario.flat())}}, sort_keys=False))
     graph = {'/**': {'ros__parameters': {'mode': mode, 'observers': ','.join(observers)}}}
-    if mode == 'lockstep' and sim_time:
-        for name in ('controller', 'detector') + (('recorder',) if record else ()):
+    if mode == 'lockstep':
+        for name in (('controller', 'detector') if sim_time else ()):
             graph[f'/{name}'] = {'ros__parameters': {'use_sim_time': True}}
+        if record:  # simulated log times from the recorded /clock (no TimeSource)
+            graph['/recorder'] = {'ros__parameters': {'sim_time_from_clock': True}}
     if record:
         graph.setdefault('/recorder', {'ros__parameters': {}})
         graph['/recorder']['ros__parameters']['bag_path'] = str(out / 'bag')
@@ -75,6 +84,33 @@ def write_params(out, scenario, mode, observers, record, sim_time=True):
     gpath.write_text('# hydro-ftc run: graph parameters (the plant is the /clock source and '
                      'does not use sim time)\n' + yaml.safe_dump(graph, sort_keys=False))
     return params, gpath
+
+
+SUMMARY_TAG = 'HYDRO_FTC_SUMMARY '
+
+
+def plant_summary_from_log(path):
+    """A 'done' run status rebuilt from the plant's ``HYDRO_FTC_SUMMARY`` log line, or None.
+
+    The launcher's watcher can miss the latched ``done`` when a short run ends before the
+    watcher's reader has matched the plant's status writer (the plant does not wait for it);
+    the plant prints the same summary to its log.
+    """
+    try:
+        lines = Path(path).read_text(errors='replace').splitlines()
+    except OSError:
+        return None
+    for line in reversed(lines):
+        if line.startswith(SUMMARY_TAG):
+            try:
+                summary = json.loads(line[len(SUMMARY_TAG):])
+            except ValueError:
+                return None
+            if summary.get('samples') != summary.get('n_samples'):
+                return None
+            return {'state': 'done', 'summary': summary, 't_s': summary.get('sim_s'),
+                    'last_sample': summary.get('samples', 0) - 1, 'source': 'plant log'}
+    return None
 
 
 class Child:
@@ -198,9 +234,12 @@ def _parser():
                     help='override a parameter (repeatable)')
     ap.add_argument('--observers', default='',
                     help='extra node names the run must wait for (comma-separated)')
-    ap.add_argument('--no-sim-time', action='store_true',
-                    help='lockstep without use_sim_time on controller/detector (benchmarking: '
-                         'saves one /clock callback per sample and node)')
+    ap.add_argument('--sim-time', action='store_true',
+                    help='lockstep: run controller and detector with use_sim_time too (off by '
+                         'default: they take t_k from the sample, and a /clock subscription '
+                         'costs one DDS delivery per sample and node; the recorder always '
+                         'uses sim time)')
+    ap.add_argument('--no-sim-time', action='store_true', help=argparse.SUPPRESS)
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
     return ap
 
@@ -224,7 +263,7 @@ def main(argv=None) -> int:
     observers = (['recorder'] if record else []) + [
         s.strip() for s in args.observers.split(',') if s.strip()]
     params, graph = write_params(out, scenario, args.mode, observers, record,
-                                 sim_time=not args.no_sim_time)
+                                 sim_time=args.sim_time and not args.no_sim_time)
 
     env = graph_environment()
     env['ROS_LOG_DIR'] = str(out / 'logs' / 'ros')
@@ -272,6 +311,7 @@ def main(argv=None) -> int:
                 start(name)
         last_print = time.monotonic()
         last_sim = (time.monotonic(), 0.0)
+        done_at = None
         nodes = [children[n] for n in NODE_ORDER if n in children]
         while nodes and not interrupted:
             time.sleep(0.05)
@@ -285,6 +325,16 @@ def main(argv=None) -> int:
             if children['plant'].poll() is not None:
                 break
             now = time.monotonic()
+            if st.get('state') in ('done', 'aborted'):
+                # The plant has published its summary and had its writers acknowledged; a
+                # plant still alive long after that is stuck in DDS teardown (seen once with
+                # Fast DDS 2.14: participant destruction spinning in set_listener while a
+                # discovery thread waits on its lock). Stop it instead of waiting forever.
+                done_at = done_at or now
+                if now - done_at > GRACE_S + 10.0:
+                    say(f'plant still running {now - done_at:.0f} s after "{st["state"]}"; '
+                        'stopping it')
+                    break
             if now - last_print >= 1.0:
                 rtf = (sim_s - last_sim[1]) / (now - last_sim[0])
                 last_sim = (now, sim_s)
@@ -304,6 +354,8 @@ def main(argv=None) -> int:
             if c.poll() is None:
                 c.stop(1.0)
         final = watcher.status
+        if final.get('state') not in ('done', 'aborted') and 'plant' in children:
+            final = plant_summary_from_log(children['plant'].log_path) or final
         watcher.close()
         for s, h in old.items():
             signal.signal(s, h)

@@ -50,20 +50,23 @@ def _row(trace, k, fields, topic):
     return out
 
 
-def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000):
+def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
+              batch=topics.DEFAULT_BATCH):
     """Write ``run_dir/params.yaml`` and the bag ``run_dir/bag`` from a simulate() trace.
 
-    Every sample k gives /hydro/state at log time t0 + k T, /hydro/controller_status and
-    /hydro/detector_status STATE_TO_STATUS_NS later, /hydro/command STATE_TO_COMMAND_NS later,
-    /hydro/plant_truth with the state, /hydro/fault_flag (transient local) at each change.
-    ``drop`` = {topic: set of sample indices} leaves messages out.
+    Every sample k gives /hydro/state at log time t0 + k T, /hydro/detector_status
+    STATE_TO_STATUS_NS later, /hydro/command STATE_TO_COMMAND_NS later, /hydro/fault_flag
+    (transient local) at each change; /hydro/plant_truth (with the state) and
+    /hydro/controller_status (STATE_TO_STATUS_NS + 1 us after it) are batched as the graph
+    publishes them, ``batch`` rows per message logged at the time of its last row, the rest
+    in a last message. ``drop`` = {topic: set of sample indices} leaves rows out.
     """
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.serialization import serialize_message
     from std_msgs.msg import Bool
 
     from hydro_ftc.bag.writer import BagWriter
-    from hydro_ftc.ros.messages import Packer
+    from hydro_ftc.ros.messages import BatchPacker, Packer
 
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -83,15 +86,24 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000):
         for topic, _, _ in per_sample:
             bag.add_topic(topic, 'std_msgs/msg/Float64MultiArray', reliable)
         bag.add_topic(topics.FAULT_FLAG, 'std_msgs/msg/Bool', latched)
-        packers = {topic: Packer(fields) for topic, fields, _ in per_sample}
+        packers = {topic: BatchPacker(fields, batch) if topic in topics.BATCHED_TOPICS
+                   else Packer(fields) for topic, fields, _ in per_sample}
         flag = None
-        for k in range(len(trace['t_s'])):
+        n = len(trace['t_s'])
+        for k in range(n):
             base = t0_ns + k * period_ns
             for topic, fields, offset in per_sample:
-                if k in drop.get(topic, ()):
-                    continue
-                msg = packers[topic].pack(*(float(v) for v in _row(trace, k, fields, topic)))
-                bag.write(topic, serialize_message(msg), base + offset)
+                packer = packers[topic]
+                if k not in drop.get(topic, ()):
+                    row = [float(v) for v in _row(trace, k, fields, topic)]
+                    msg = packer.add(*row) if topic in topics.BATCHED_TOPICS \
+                        else packer.pack(*row)
+                    if msg is not None:
+                        bag.write(topic, serialize_message(msg), base + offset)
+                if k == n - 1 and topic in topics.BATCHED_TOPICS:
+                    msg = packer.flush()
+                    if msg is not None:
+                        bag.write(topic, serialize_message(msg), base + offset)
             new_flag = bool(trace['i_m'][k] > 0.5)
             if new_flag != flag:
                 bag.write(topics.FAULT_FLAG, serialize_message(Bool(data=new_flag)),

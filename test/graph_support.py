@@ -51,6 +51,8 @@ def fresh_domain():
 class Probe:
     """An rclpy node 'probe' recording every per-sample topic (observer QoS, depth 1000).
 
+    ``rows[topic]`` holds one tuple per sample, whether the topic is 1-row or batched.
+
     It owns the default rclpy context, initialised on a domain id of its own (``self.env`` is
     the environment for the graph it observes), so one run never sees another's messages.
     """
@@ -62,7 +64,7 @@ class Probe:
         from rclpy.task import Future
 
         from hydro_ftc.ros import qos
-        from hydro_ftc.ros.messages import RUN_STATUS, parse_run_status
+        from hydro_ftc.ros.messages import RUN_STATUS, parse_run_status, rows
         from hydro_ftc.ros.spin import spin
 
         self.rclpy = rclpy
@@ -73,6 +75,7 @@ class Probe:
         self.rows = {t: [] for t in SAMPLE_TOPICS}
         self.status = []
         self._parse = parse_run_status
+        self._rows = rows
         self.lock = threading.Lock()
         for topic in SAMPLE_TOPICS:
             self.node.create_subscription(Float64MultiArray, topic,
@@ -90,10 +93,12 @@ class Probe:
         self.thread.start()
 
     def _make_cb(self, topic):
-        rows = self.rows[topic]
+        out = self.rows[topic]
+        fields = SAMPLE_TOPICS[topic]
+        unpack = self._rows
 
-        def cb(msg):
-            rows.append(tuple(msg.data))
+        def cb(msg):  # 1-row or batched layout: one row per sample either way
+            out.extend(unpack(msg, fields)[1])
         return cb
 
     def _on_status(self, msg):
@@ -139,11 +144,11 @@ class Probe:
         self.rclpy.try_shutdown()
 
 
-def launch(scenario_file, out_dir, *extra, observers='probe', env=None):
+def launch(scenario_file, out_dir, *extra, observers='probe', env=None, record=False):
     """Start ``hydro-ftc run`` (as ``python -m hydro_ftc.launch``) in ``env``'s domain."""
     env = dict(os.environ if env is None else env)
     cmd = [sys.executable, '-m', 'hydro_ftc.launch', str(scenario_file), '--out', str(out_dir),
-           '--no-record', '--quiet', *extra]
+           '--quiet', *extra] + ([] if record else ['--no-record'])
     if observers:
         cmd += ['--observers', observers]
     return subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE,

@@ -60,13 +60,19 @@ def test_timing_of_synthetic_bag(sims, runs):
     scen = sims['ftc'][0]
     timing = load_run(runs['ftc']).timing
     n = scen.n_samples
+    batch = topics.DEFAULT_BATCH
     for topic in (topics.STATE, topics.COMMAND, topics.CONTROLLER_STATUS,
                   topics.DETECTOR_STATUS, topics.PLANT_TRUTH):
         st = timing['topics'][topic]
-        assert (st['messages'], st['missing'], st['out_of_order'], st['duplicates']) == \
+        batched = topic in topics.BATCHED_TOPICS
+        assert (st['rows'], st['missing'], st['out_of_order'], st['duplicates']) == \
             (n, 0, 0, 0), topic
-        assert st['log_period']['median_s'] == pytest.approx(1e-3)
+        assert st['batched'] == batched
+        assert st['messages'] == (-(-n // batch) if batched else n), topic
+        assert st['log_period']['median_s'] == pytest.approx(1e-3 * (batch if batched else 1))
         assert st['log_jitter']['max_s'] == pytest.approx(0.0, abs=1e-12)
+    # a batch's log time is that of its last row: no loop latency for batched topics
+    assert topics.CONTROLLER_STATUS not in timing['latency_from_state']
     lat = timing['state_to_command_latency']
     for key in ('median_s', 'p99_s', 'max_s', 'min_s'):
         assert lat[key] == pytest.approx(STATE_TO_COMMAND_NS * 1e-9, abs=1e-12)
@@ -134,3 +140,22 @@ def test_without_params_file_uses_defaults_with_warning(sims, tmp_path):
     with pytest.warns(UserWarning, match='params.yaml'):
         run = load_run(bag)
     assert run.params_path is None and run.warnings
+
+
+def test_partial_batches_and_a_gap_inside_a_batch(sims, tmp_path):
+    """batch 7 over 3000 samples: the last message holds 4 rows; a dropped row is missing."""
+    scen, trace, metrics = sims['nrc']
+    full = load_run(write_run(tmp_path / 'b7', scen, trace, batch=7))
+    for name in TRACE_FIELDS:
+        np.testing.assert_array_equal(full.trace[name], trace[name], err_msg=name)
+    assert_metrics_equal(metrics, full.metrics(), _keys(metrics), rel=0.0)
+    st = full.timing['topics'][topics.PLANT_TRUTH]
+    n = scen.n_samples
+    assert (st['messages'], st['rows'], st['missing']) == (-(-n // 7), n, 0)
+    assert full.records[topics.PLANT_TRUTH].rows_per_message[-1] == n % 7
+    assert st['log_jitter']['max_s'] == pytest.approx(0.0, abs=1e-12)
+    lossy = load_run(write_run(tmp_path / 'b7gap', scen, trace, batch=7,
+                               drop={topics.CONTROLLER_STATUS: {15}}))
+    st = lossy.timing['topics'][topics.CONTROLLER_STATUS]
+    assert (st['rows'], st['missing'], st['missing_first']) == (n - 1, 1, [15])
+    assert 15 not in lossy.trace['sample'] and len(lossy.trace['sample']) == n - 1

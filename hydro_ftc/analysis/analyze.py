@@ -52,7 +52,8 @@ def timing_rows(timing):
     for topic, st in timing['topics'].items():
         lat = timing['latency_from_state'].get(topic, {})
         rows.append({
-            'topic': topic, 'messages': st['messages'], 'missing': st['missing'],
+            'topic': topic, 'messages': st['messages'], 'rows': st.get('rows', st['messages']),
+            'missing': st['missing'],
             'duplicates': st['duplicates'], 'out_of_order': st['out_of_order'],
             'period median (ms)': _ms(st['log_period']['median_s']),
             'jitter p99 (ms)': _ms(st['log_jitter']['p99_s']),

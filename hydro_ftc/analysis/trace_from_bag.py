@@ -24,12 +24,18 @@ duplicated sample wins), in sample order; every sample missing from a topic is r
 the ``timing`` section (``missing`` count and the first indices), so a lossy bag is visible
 rather than silently patched.
 
-Timing (:func:`timing_stats`), per topic: message count, duplicates, out-of-order arrivals
-(a sample index lower than one already received, in log-time order), missing sample indices
-against 0 .. n-1 of the run, period of the log times (median/p99/max/min) and its jitter
-|period - T| (median/p99/max); and latency from the state of sample k to each of the
-command, controller and detector messages of the same k (log time difference; median, p99,
-max, min). Log times are whatever the recorder used (sim time with ``use_sim_time``, else
+Messages are 1-row or batched (:mod:`hydro_ftc.topics`; ``/hydro/plant_truth`` and
+``/hydro/controller_status`` come in batches of ``batch`` rows): every row is one sample and
+carries the log time of its message.
+
+Timing (:func:`timing_stats`), per topic: message and row counts, whether it is batched,
+duplicates, out-of-order arrivals (a sample index lower than one already received, in
+log-time order), missing sample indices against 0 .. n-1 of the run, period of the message
+log times (median/p99/max/min) and its jitter |period - r T| for a message of r rows
+(median/p99/max); and latency from the state of sample k to each of the command, controller
+and detector messages of the same k (log time difference; median, p99, max, min), for
+1-row topics only (a batch is published when its last row is, so its log time says nothing
+about the loop's latency). Log times are whatever the recorder used (sim time with ``use_sim_time``, else
 system time); :func:`timing_stats` records the bag's ``use_sim_time`` for the reader.
 """
 from __future__ import annotations
@@ -86,9 +92,21 @@ class TopicRecord:
 
     topic: str
     fields: tuple
-    data: np.ndarray          # (n, len(fields))
-    log_ns: np.ndarray        # int64 (n,)
+    data: np.ndarray          # (n, len(fields)): one row per sample received
+    log_ns: np.ndarray        # int64 (n,): log time of the message that carried the row
     publish_ns: np.ndarray    # int64 (n,)
+    rows_per_message: np.ndarray = None  # int64 (messages,): rows of each message, in order
+    batched: bool = False     # the topic came in the batched layout
+
+    def __post_init__(self):
+        if self.rows_per_message is None:
+            self.rows_per_message = np.ones(len(self.data), dtype=np.int64)
+
+    @property
+    def message_log_ns(self):
+        """Log time of each message (int64, arrival order)."""
+        starts = np.cumsum(self.rows_per_message) - self.rows_per_message
+        return self.log_ns[starts] if len(starts) else self.log_ns[:0]
 
     def column(self, name):
         """Column ``name`` (KeyError naming the fields if absent)."""
@@ -162,38 +180,42 @@ def load_bag_scenario(bag_dir, params_path=None):
 
 # --- reading ------------------------------------------------------------------------------
 
-def _labels(msg):
-    dims = msg.layout.dim
-    if dims and dims[0].label:
-        return tuple(s.strip() for s in dims[0].label.split(','))
-    return None
-
-
 def read_records(bag_dir, topics=REQUIRED_TOPICS + OPTIONAL_TOPICS):
     """``{topic: TopicRecord}`` of the per-sample Float64MultiArray topics present in the bag.
 
-    Field names come from each message's ``layout.dim[0].label`` (self-describing layout),
-    else from :mod:`hydro_ftc.topics`.
+    Each message is read with :func:`hydro_ftc.ros.messages.rows`: 1-row or batched layout,
+    field names from the message's own label (self-describing layout), else (a message
+    without any ``dim``) from :mod:`hydro_ftc.topics`. Every row of a batch gets its message's
+    log and publish time.
     """
     from rclpy.serialization import deserialize_message
     from std_msgs.msg import Float64MultiArray
 
-    rows, logs, pubs, fields = {}, {}, {}, {}
+    from ..ros.messages import LayoutError, parse_layout
+
+    rows, logs, pubs, fields, per_msg, batched = {}, {}, {}, {}, {}, {}
     for m in read_messages(bag_dir, topics=list(topics)):
         msg = deserialize_message(m.data, Float64MultiArray)
+        try:
+            got, n_rows = parse_layout(msg, None if msg.layout.dim else
+                                       DEFAULT_FIELDS.get(m.topic))
+        except LayoutError as exc:
+            raise BagContentError(f'{m.topic}: {exc}') from None
         if m.topic not in fields:
-            fields[m.topic] = _labels(msg) or DEFAULT_FIELDS.get(m.topic)
-            rows[m.topic], logs[m.topic], pubs[m.topic] = [], [], []
-        data = np.asarray(msg.data, dtype=float)
-        if len(data) != len(fields[m.topic]):
-            raise BagContentError(f'{m.topic}: message with {len(data)} values, layout has '
-                                  f'{len(fields[m.topic])} fields')
-        rows[m.topic].append(data)
-        logs[m.topic].append(m.log_time_ns)
-        pubs[m.topic].append(m.publish_time_ns)
-    return {t: TopicRecord(t, fields[t], np.vstack(rows[t]),
-                           np.asarray(logs[t], dtype=np.int64),
-                           np.asarray(pubs[t], dtype=np.int64)) for t in rows}
+            fields[m.topic] = got
+            rows[m.topic], logs[m.topic], pubs[m.topic], per_msg[m.topic] = [], [], [], []
+            batched[m.topic] = False
+        elif got != fields[m.topic]:
+            raise BagContentError(f'{m.topic}: message with fields {",".join(got)}, the '
+                                  f'first had {",".join(fields[m.topic])}')
+        batched[m.topic] |= len(msg.layout.dim) == 2
+        rows[m.topic].append(np.asarray(msg.data, dtype=float).reshape(n_rows, len(got)))
+        logs[m.topic].append(np.full(n_rows, m.log_time_ns, dtype=np.int64))
+        pubs[m.topic].append(np.full(n_rows, m.publish_time_ns, dtype=np.int64))
+        per_msg[m.topic].append(n_rows)
+    return {t: TopicRecord(t, fields[t], np.vstack(rows[t]), np.concatenate(logs[t]),
+                           np.concatenate(pubs[t]), np.asarray(per_msg[t], dtype=np.int64),
+                           batched[t]) for t in rows}
 
 
 def read_flag_messages(bag_dir):
@@ -231,12 +253,16 @@ def topic_timing(rec, n_expected, period_s):
     unique = np.unique(samples)
     expected = np.arange(n_expected, dtype=np.int64) if n_expected else unique
     missing = np.setdiff1d(expected, unique)
-    periods = np.diff(rec.log_ns) * 1e-9
+    # periods between messages; a message of r rows is expected r T after the previous one
+    periods = np.diff(rec.message_log_ns) * 1e-9
+    expected_period = rec.rows_per_message[1:] * period_s
     t_s = rec.column('t_s') if 't_s' in rec.fields else None
     stamp_err = (float(np.max(np.abs(t_s - samples * period_s))) if t_s is not None and len(t_s)
                  else None)
     return {
-        'messages': int(len(samples)),
+        'messages': int(len(rec.rows_per_message)),
+        'rows': int(len(samples)),
+        'batched': bool(rec.batched),
         'unique_samples': int(len(unique)),
         'duplicates': int(len(samples) - len(unique)),
         'out_of_order': out_of_order,
@@ -244,7 +270,7 @@ def topic_timing(rec, n_expected, period_s):
         'missing_first': [int(k) for k in missing[:MAX_LISTED_GAPS]],
         'extra_samples': int(np.count_nonzero(unique >= n_expected)) if n_expected else 0,
         'log_period': _stats(periods),
-        'log_jitter': {k: v for k, v in _stats(np.abs(periods - period_s)).items()
+        'log_jitter': {k: v for k, v in _stats(np.abs(periods - expected_period)).items()
                        if k != 'min_s'},
         'max_stamp_error_s': stamp_err,
     }
@@ -281,7 +307,7 @@ def timing_stats(records, scenario, metadata=None):
         out['topics'][topic] = topic_timing(rec, n, T)
     if STATE in records:
         for topic in (COMMAND, CONTROLLER_STATUS, DETECTOR_STATUS):
-            if topic in records:
+            if topic in records and not records[topic].batched:
                 out['latency_from_state'][topic] = latency(records[STATE], records[topic])
     cmd = out['latency_from_state'].get(COMMAND)
     if cmd:

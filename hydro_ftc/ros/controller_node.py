@@ -5,8 +5,9 @@ sample k-1 (``/hydro/detector_status``; none for k = 0), exactly as
 :func:`hydro_ftc.simulator.simulate` feeds ``Controller.compute``. lockstep: both are buffered by
 sample index and sample k is computed once both are there (in order). realtime: each state is
 computed at once with the latest flag received. Publishes ``/hydro/command``
-(:data:`~hydro_ftc.topics.COMMAND_FIELDS`) and ``/hydro/controller_status``
-(:data:`~hydro_ftc.topics.CONTROLLER_STATUS_FIELDS`) per sample.
+(:data:`~hydro_ftc.topics.COMMAND_FIELDS`) per sample and ``/hydro/controller_status``
+(:data:`~hydro_ftc.topics.CONTROLLER_STATUS_FIELDS`, one row per sample) every ``batch``
+samples in the batched layout (the remaining rows when the run ends).
 
 Start-up: the state subscription is created only once ``/hydro/command`` is matched with the
 plant (and the observers) and ``/hydro/detector_status`` with the detector, so the plant -
@@ -26,7 +27,7 @@ from .. import topics
 from ..simulator import build_components
 from . import qos
 from .graph import missing_publishers, missing_subscribers, run_node, steady_clock
-from .messages import RUN_STATUS, Packer, parse_run_status
+from .messages import RUN_STATUS, BatchPacker, RawCodec, parse_run_status
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
 
@@ -54,11 +55,14 @@ class ControllerNode(Node):
         self.pub_ctl = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATUS,
                                              qos.SAMPLE_PUB)
         self.sub_det = self.create_subscription(Float64MultiArray, topics.DETECTOR_STATUS,
-                                                self._on_detector, qos.SAMPLE_SUB)
+                                                self._on_detector, qos.SAMPLE_SUB, raw=True)
         self.create_subscription(String, RUN_STATUS, self._on_run_status, qos.LATCHED)
         self.sub_state = None
-        self.cmd_packer = Packer(topics.COMMAND_FIELDS)
-        self.ctl_packer = Packer(topics.CONTROLLER_STATUS_FIELDS)
+        # hot path: state, detector status and command travel as serialized bytes
+        self.state_codec = RawCodec(topics.STATE_FIELDS)
+        self.det_codec = RawCodec(topics.DETECTOR_STATUS_FIELDS)
+        self.cmd_codec = RawCodec(topics.COMMAND_FIELDS)
+        self.ctl_packer = BatchPacker(topics.CONTROLLER_STATUS_FIELDS, values['batch'])
 
         self.states = {}       # lockstep: sample -> state data
         self.flags = {}        # lockstep: sample -> I_m
@@ -90,12 +94,12 @@ class ControllerNode(Node):
             return
         self._startup_timer.cancel()
         self.sub_state = self.create_subscription(Float64MultiArray, topics.STATE,
-                                                  self._on_state, qos.SAMPLE_SUB)
+                                                  self._on_state, qos.SAMPLE_SUB, raw=True)
         self.get_logger().info(f'{self.mode}: outputs matched; subscribed to {topics.STATE}')
 
     # --- inputs ---------------------------------------------------------------------------
-    def _on_state(self, msg):
-        d = msg.data
+    def _on_state(self, data):
+        d = self.state_codec.decode(data)
         if self.mode == 'realtime':
             self._compute(d, self.latest_flag)
             return
@@ -105,8 +109,8 @@ class ControllerNode(Node):
         self.states[k] = d
         self._drain()
 
-    def _on_detector(self, msg):
-        d = msg.data
+    def _on_detector(self, data):
+        d = self.det_codec.decode(data)
         k = int(d[0])
         flag = d[I_M] > 0.5
         if k > self.latest_flag_k:
@@ -135,10 +139,12 @@ class ControllerNode(Node):
     def _compute(self, d, flag_prev):
         k, t = d[0], d[1]
         out = self.controller.compute(t, d[2], d[3], d[4], d[5], d[6], flag_prev)
-        self.pub_cmd.publish(self.cmd_packer.pack(k, t, out.u_v))
-        self.pub_ctl.publish(self.ctl_packer.pack(
+        self.pub_cmd.publish(self.cmd_codec.encode(k, t, out.u_v))
+        status = self.ctl_packer.add(
             k, t, out.theta_hat, out.leak_lpm_est, out.z1_m, out.z2_mps, out.z3_n,
-            out.u_unsat_v, 1.0 if out.ftc_active else 0.0))
+            out.u_unsat_v, 1.0 if out.ftc_active else 0.0)
+        if status is not None:
+            self.pub_ctl.publish(status)
         self.computed += 1
         if self.mode == 'realtime':
             self.next_k = int(k) + 1
@@ -156,6 +162,9 @@ class ControllerNode(Node):
         grace = 0.3 if self.mode == 'realtime' else 5.0
         if self.next_k > last or time.monotonic() - t_end > grace:
             self.get_logger().info(f'end of run: computed {self.computed} samples')
+            status = self.ctl_packer.flush()
+            if status is not None:
+                self.pub_ctl.publish(status)
             for pub in (self.pub_cmd, self.pub_ctl):
                 pub.wait_for_all_acked(Duration(seconds=2.0))
             self.stop.set_result(0)

@@ -24,7 +24,7 @@ from .. import topics
 from ..simulator import build_components
 from . import qos
 from .graph import missing_publishers, missing_subscribers, run_node, steady_clock
-from .messages import RUN_STATUS, Packer, parse_run_status
+from .messages import RUN_STATUS, RawCodec, parse_run_status
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
 
@@ -59,7 +59,9 @@ class DetectorNode(Node):
         self.create_subscription(String, RUN_STATUS, self._on_run_status, qos.LATCHED)
         self.create_service(Trigger, '~/clear', self._clear)
         self.sub_state = None
-        self.det_packer = Packer(topics.DETECTOR_STATUS_FIELDS)
+        # hot path: state in and detector status out as serialized bytes
+        self.state_codec = RawCodec(topics.STATE_FIELDS)
+        self.det_codec = RawCodec(topics.DETECTOR_STATUS_FIELDS)
         self.flag_msg = Bool()
         self.res_msg = Float64()
         self.last = None       # (k, t, output) of the last sample
@@ -89,19 +91,19 @@ class DetectorNode(Node):
             return
         self._startup_timer.cancel()
         self.sub_state = self.create_subscription(Float64MultiArray, topics.STATE,
-                                                  self._on_state, qos.SAMPLE_SUB)
+                                                  self._on_state, qos.SAMPLE_SUB, raw=True)
         self.get_logger().info(f'{self.mode}: outputs matched; subscribed to {topics.STATE}')
 
-    def _on_state(self, msg):
-        d = msg.data
+    def _on_state(self, data):
+        d = self.state_codec.decode(data)
         k = int(d[0])
         if k <= self.last_k:
             return  # duplicate
         t = d[1]
         out = self.detector.update(t, d[2], d[3], d[5], d[6])
         i_m = 1.0 if out.i_m else 0.0
-        self.pub_det.publish(self.det_packer.pack(k, t, out.v3, out.vr, i_m, out.residual,
-                                                  1.0 if out.raw_violation else 0.0))
+        self.pub_det.publish(self.det_codec.encode(k, t, out.v3, out.vr, i_m, out.residual,
+                                                   1.0 if out.raw_violation else 0.0))
         self.flag_msg.data = bool(out.i_m)
         self.pub_flag.publish(self.flag_msg)
         self.res_msg.data = out.residual

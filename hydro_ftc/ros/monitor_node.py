@@ -5,7 +5,7 @@ Run: ``hydro-ftc monitor [--plain] [--rate HZ] [--use-sim-time] [--domain-id N]
 
 Subscribes ``/hydro/detector_status`` and ``/hydro/controller_status`` (BEST_EFFORT, depth
 10: an observer must never hold back the loop's reliable writers, and only the latest sample
-is shown), ``/hydro/fault_flag`` (transient local, so the current I_m is known at once) and
+is shown; controller_status comes in batches, of which the last row is shown), ``/hydro/fault_flag`` (transient local, so the current I_m is known at once) and
 ``/diagnostics``. Shows the sample k and its time, I_m, V3, Vr and the margin V3/Vr (with the
 bare-test violation), theta_hat and the estimated leak flow in L/min, the time of every I_m
 transition (sample time and node clock), message rates, and every diagnostic status, with
@@ -182,6 +182,7 @@ def make_node(state, args, out):
 
     from hydro_ftc.ros.qos import DIAGNOSTICS as DIAG_QOS
     from hydro_ftc.ros.qos import LATCHED
+    from hydro_ftc.ros.messages import LayoutError, unpack
 
     light = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                        reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -210,10 +211,13 @@ def make_node(state, args, out):
 
         @staticmethod
         def _array(callback, fields):
-            def cb(msg):
-                dims = msg.layout.dim
-                names = dims[0].label.split(',') if dims and dims[0].label else fields
-                callback(dict(zip(names, msg.data)))
+            def cb(msg):  # 1-row or batched (controller_status): the latest row is shown
+                try:
+                    values = unpack(msg)
+                except LayoutError:
+                    values = unpack(msg, fields) if not msg.layout.dim else None
+                if values is not None:
+                    callback(values)
             return cb
 
         def _diag(self, msg):

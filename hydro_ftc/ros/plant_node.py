@@ -1,8 +1,9 @@
 """``/plant``: the simulated actuator (:class:`hydro_ftc.plant.Plant`) as a node.
 
-Publishes per sample k: ``/clock`` (= t_k, before the state), ``/hydro/state``
-(:data:`~hydro_ftc.topics.STATE_FIELDS`) and ``/hydro/plant_truth``
-(:data:`~hydro_ftc.topics.PLANT_TRUTH_FIELDS`, from :func:`hydro_ftc.simulator.plant_truth`);
+Publishes per sample k: ``/clock`` (= t_k, before the state) and ``/hydro/state``
+(:data:`~hydro_ftc.topics.STATE_FIELDS`); every ``batch`` samples ``/hydro/plant_truth``
+(:data:`~hydro_ftc.topics.PLANT_TRUTH_FIELDS`, from :func:`hydro_ftc.simulator.plant_truth`,
+one row per sample, batched layout; the rest at the end of the run);
 subscribes ``/hydro/command``. Owns the fault: ``fault.ct``, ``fault.mu``, ``fault.t_f_s`` may
 be set while running (``ros2 param set /plant fault.ct 4.5e-7``) and take effect from the next
 integration step (:meth:`Plant.set_fault`); service ``~/clear_fault`` (std_srvs/Trigger) sets
@@ -39,7 +40,7 @@ from ..plant import Plant
 from ..simulator import plant_truth
 from . import qos
 from .graph import missing_publishers, missing_subscribers, run_node, steady_clock
-from .messages import RUN_STATUS, Packer, run_status_msg
+from .messages import RUN_STATUS, BatchPacker, RawCodec, run_status_msg
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
 
@@ -80,12 +81,13 @@ class PlantNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
         self.sub_cmd = self.create_subscription(Float64MultiArray, topics.COMMAND,
-                                                self._on_command, qos.SAMPLE_SUB)
+                                                self._on_command, qos.SAMPLE_SUB, raw=True)
         self.create_service(Trigger, '~/clear_fault', self._clear_fault)
         self.guard = ParameterGuard(self, NAME, self._on_param_change)
 
-        self.state_packer = Packer(topics.STATE_FIELDS)
-        self.truth_packer = Packer(topics.PLANT_TRUTH_FIELDS)
+        self.state_codec = RawCodec(topics.STATE_FIELDS)    # hot path: serialized bytes
+        self.cmd_codec = RawCodec(topics.COMMAND_FIELDS)
+        self.truth_packer = BatchPacker(topics.PLANT_TRUTH_FIELDS, values['batch'])
         self.clock_msg = ClockMsg()
         # run bookkeeping
         self.k = 0
@@ -161,13 +163,15 @@ class PlantNode(Node):
         stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
         self.pub_clock.publish(self.clock_msg)
         self.pub_time[k] = time.monotonic()
-        self.pub_state.publish(self.state_packer.pack(k, t, y, v, a, p1, p2, xv))
-        self.pub_truth.publish(self.truth_packer.pack(k, t, q_leak, q_leak * 60_000.0, ct, eta,
-                                                      plant.u_applied_v))
+        self.pub_state.publish(self.state_codec.encode(k, t, y, v, a, p1, p2, xv))
+        truth = self.truth_packer.add(k, t, q_leak, q_leak * 60_000.0, ct, eta,
+                                      plant.u_applied_v)
+        if truth is not None:
+            self.pub_truth.publish(truth)
         self.published += 1
 
-    def _on_command(self, msg):
-        d = msg.data
+    def _on_command(self, data):
+        d = self.cmd_codec.decode(data)
         k = int(d[0])
         if not self.running or k > self.k or k < self.last_cmd_k:
             self.stale_commands += 1
@@ -280,6 +284,9 @@ class PlantNode(Node):
         self.running = False
         if self._tick_timer is not None:
             self._tick_timer.cancel()
+        truth = self.truth_packer.flush()
+        if truth is not None:
+            self.pub_truth.publish(truth)
         ns = round(self.k * self.T * 1e9)
         self.clock_msg.clock.sec, self.clock_msg.clock.nanosec = divmod(ns, 1_000_000_000)
         self.pub_clock.publish(self.clock_msg)

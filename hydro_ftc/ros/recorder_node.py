@@ -15,7 +15,10 @@ VOLATILE, as rosbag2 adapts its requests. The publishers' QoS profiles
 
 Timestamps. ``log_time`` is the receive time on the node's clock: ROS time, i.e. the simulated
 ``/clock`` time when ``use_sim_time`` is true (then a bag of a simulated run is in simulated
-time throughout, as NOTES §2 asks), else the system time. ``publish_time`` would be the DDS
+time throughout, as NOTES §2 asks), else the system time. With ``sim_time_from_clock`` (what
+``hydro-ftc run`` uses in lockstep) the log time is the latest *recorded* ``/clock`` message
+instead: the same simulated time, without the second ``/clock`` subscription that rclpy's
+TimeSource would add (one DDS delivery and callback less per sample). ``publish_time`` would be the DDS
 source timestamp, which rclpy hands only to callbacks taking a second ``MessageInfo`` argument;
 with the EventsExecutor that every hydro_ftc node must use (``hydro_ftc.ros.spin``), such
 callbacks fail in this rclpy build (``SystemError: null argument to internal routine``, checked
@@ -42,6 +45,7 @@ the writer's queue length (``queue``), chunks written (``chunks``), the longest 
 import datetime
 import os
 import signal
+import struct
 import sys
 import time
 
@@ -67,6 +71,18 @@ MIN_CHUNK_SIZE = 4 * 1024
 MAX_CHUNK_SIZE = 64 * 1024 * 1024
 SWITCH_INTERVAL_S = 0.001
 """GIL switch interval (s): the writer thread yields to a waiting callback within 1 ms."""
+
+
+CLOCK_TOPIC = '/clock'
+_CLOCK_CDR = struct.Struct('<iI')
+
+
+def clock_ns_of(data):
+    """Nanoseconds of a serialized rosgraph_msgs/Clock (little-endian CDR), else None."""
+    if len(data) >= 12 and data[1] == 1:  # encapsulation CDR_LE
+        sec, nanosec = _CLOCK_CDR.unpack_from(data, 4)
+        return sec * 1_000_000_000 + nanosec
+    return None
 
 
 def default_bag_path(now=None):
@@ -95,13 +111,16 @@ class RecorderNode(Node):
         super().__init__(NODE_NAME, **kwargs)
         p = self._declare_parameters()
         self._depth = p['qos_depth']
+        self._clock_from_topic = p['sim_time_from_clock']
+        self._sim_ns = [0]  # latest /clock (sim_time_from_clock); 0 before the first, as ROS time
         self._wanted = set(p['topics'] or [])
         self._excluded = {self.resolve_topic_name(t) for t in p['exclude_topics'] or []}
         self.bag = BagWriter(
             p['bag_path'] or default_bag_path(), compression=p['compression'],
             chunk_size=p['chunk_size_bytes'], flush_interval_s=p['flush_interval_s'],
             custom_data={'recorder_node': self.get_fully_qualified_name(),
-                         'use_sim_time': str(self.get_parameter('use_sim_time').value).lower()})
+                         'use_sim_time': str(self.get_parameter('use_sim_time').value
+                                             or p['sim_time_from_clock']).lower()})
         self.max_callback_s = 0.0
         """Longest time (s) a subscription callback took (timestamp + enqueue)."""
         try:
@@ -150,6 +169,10 @@ class RecorderNode(Node):
         declare('discovery_period_s', 0.1, 'Period in s of the poll for new topics.',
                 floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0,
                                                          step=0.0)])
+        declare('sim_time_from_clock', False, 'Log times = the latest recorded /clock '
+                'message (simulated time, what use_sim_time gives) without rclpy\'s TimeSource, '
+                'which would subscribe /clock a second time (one more DDS delivery and '
+                'callback per clock tick). Needs /clock among the recorded topics.')
         declare('status_period_s', 1.0, 'Period in s of the status on /diagnostics.',
                 floating_point_range=[FloatingPointRange(from_value=0.1, to_value=60.0,
                                                          step=0.0)])
@@ -203,6 +226,21 @@ class RecorderNode(Node):
         write = self.bag.write
         clock = self.get_clock()
         perf_counter = time.perf_counter
+        if self._clock_from_topic:
+            sim_ns = self._sim_ns
+            is_clock = name == CLOCK_TOPIC
+
+            def on_message_sim(data):
+                start = perf_counter()
+                if is_clock:
+                    t = clock_ns_of(data)
+                    if t is not None:
+                        sim_ns[0] = t
+                write(name, data, sim_ns[0])
+                duration = perf_counter() - start
+                if duration > self.max_callback_s:
+                    self.max_callback_s = duration
+            return on_message_sim
 
         def on_message(data):
             start = perf_counter()

@@ -1,0 +1,84 @@
+"""The labelled Float64MultiArray layouts of hydro_ftc.ros.messages: 1-row, batched, raw CDR."""
+import pytest
+
+from hydro_ftc import topics
+from hydro_ftc.graph_env import apply_to_current_process
+
+apply_to_current_process()
+
+from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
+
+from hydro_ftc.ros.messages import (BatchPacker, LayoutError, Packer, RawCodec,  # noqa: E402
+                                    parse_layout, rows, unpack, unpack_rows)
+
+FIELDS = topics.CONTROLLER_STATUS_FIELDS
+F = len(FIELDS)
+
+
+def _row(k):
+    return tuple(float(k * 10 + i) for i in range(F))
+
+
+def test_one_row_layout_round_trip():
+    msg = deserialize_message(serialize_message(Packer(FIELDS).pack(*_row(3))),
+                              Float64MultiArray)
+    assert parse_layout(msg) == (FIELDS, 1)
+    assert rows(msg, FIELDS) == (FIELDS, [_row(3)])
+    assert unpack(msg) == dict(zip(FIELDS, _row(3)))
+
+
+def test_batched_layout_and_final_partial_batch():
+    b = BatchPacker(FIELDS, 4)
+    out = []
+    for k in range(10):
+        m = b.add(*_row(k))
+        if m is not None:
+            out.append(deserialize_message(serialize_message(m), Float64MultiArray))
+    out.append(deserialize_message(serialize_message(b.flush()), Float64MultiArray))
+    assert b.flush() is None
+    assert [parse_layout(m)[1] for m in out] == [4, 4, 2]
+    d0, d1 = out[0].layout.dim
+    assert (d0.label, d0.size, d0.stride) == ('sample', 4, 4 * F)
+    assert (d1.label, d1.size, d1.stride) == (','.join(FIELDS), F, F)
+    assert [r for m in out for r in rows(m, FIELDS)[1]] == [_row(k) for k in range(10)]
+    assert unpack(out[-1]) == dict(zip(FIELDS, _row(9)))       # the last row
+    assert unpack_rows(out[-1])[0] == dict(zip(FIELDS, _row(8)))
+
+
+def test_layout_errors():
+    msg = Packer(FIELDS).pack(*_row(0))
+    with pytest.raises(LayoutError):
+        parse_layout(msg, topics.STATE_FIELDS)
+    bad = Float64MultiArray()
+    bad.layout.dim = [MultiArrayDimension(label='sample', size=3, stride=3 * F),
+                      MultiArrayDimension(label=','.join(FIELDS), size=F, stride=F)]
+    bad.data = [0.0] * (2 * F)
+    with pytest.raises(LayoutError):
+        parse_layout(bad)
+    bare = Float64MultiArray(data=list(_row(1)))
+    assert rows(bare, FIELDS)[1] == [_row(1)]   # no dim: the given fields, one row
+
+
+def test_raw_codec_matches_rclpy_serialization():
+    codec = RawCodec(topics.STATE_FIELDS)
+    values = (7.0, 0.007, 0.1, -0.2, 3.5, 2.1e7, 1.9e6, 1e-4)
+    data = codec.encode(*values)
+    assert data == serialize_message(Packer(topics.STATE_FIELDS).pack(*values))
+    assert codec.decode(data) == values and codec.fallbacks == 0
+    # a foreign publisher: same fields, another spelling of the label (other CDR bytes)
+    foreign = Packer(topics.STATE_FIELDS).pack(*values)
+    foreign.layout.dim[0].label = ', '.join(topics.STATE_FIELDS)
+    assert codec.decode(serialize_message(foreign)) == values and codec.fallbacks == 1
+    with pytest.raises(LayoutError):
+        codec.decode(serialize_message(Packer(topics.COMMAND_FIELDS).pack(1.0, 0.001, 2.0)))
+
+
+def test_recorder_reads_the_sim_time_of_a_serialized_clock():
+    from rosgraph_msgs.msg import Clock
+
+    from hydro_ftc.ros.recorder_node import clock_ns_of
+    msg = Clock()
+    msg.clock.sec, msg.clock.nanosec = 12, 345_000_000
+    assert clock_ns_of(serialize_message(msg)) == 12_345_000_000
+    assert clock_ns_of(b'\x00\x00') is None
