@@ -23,7 +23,6 @@ setup(
     maintainer_email='dev@hydro-ftc.invalid',
     description='Internal leakage fault detection and fault-tolerant control of hydraulic actuators',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'hydro-ftc = hydro_ftc.cli:main',

@@ -18,9 +18,16 @@ if [ ! -x .venv/bin/python ]; then
 fi
 stamp=.venv/.hydro_ftc_deps
 want="$(cat requirements.txt requirements-dev.txt setup.py setup.cfg package.xml | sha256sum | cut -d' ' -f1)"
+pip_install() {
+  # pip's own output, minus the notes about this machine's unused local index locations
+  .venv/bin/python -m pip install --disable-pip-version-check -q "$@" 2>&1 \
+    | { grep -v -e 'is ignored: it is neither a file nor a directory' || true; }
+  return "${PIPESTATUS[0]}"
+}
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
-  .venv/bin/python -m pip install --disable-pip-version-check -q --upgrade pip >/dev/null
-  .venv/bin/python -m pip install --disable-pip-version-check -q -r requirements-dev.txt
-  .venv/bin/python -m pip install --disable-pip-version-check -q --no-deps -e .
+  echo "bootstrap: installing the pinned dependencies into .venv ..." >&2
+  pip_install --upgrade pip >/dev/null
+  pip_install -r requirements-dev.txt
+  pip_install --no-deps -e . >/dev/null
   echo "$want" > "$stamp"
 fi

@@ -52,7 +52,7 @@ class DetectorNode(Node):
 
         self.pub_det = self.create_publisher(Float64MultiArray, topics.DETECTOR_STATUS,
                                              qos.SAMPLE_PUB)
-        self.pub_flag = self.create_publisher(Bool, topics.FAULT_FLAG, qos.LATCHED)
+        self.pub_flag = self.create_publisher(Bool, topics.FAULT_FLAG, qos.FLAG_PUB)
         self.pub_res = self.create_publisher(Float64, topics.RESIDUAL, qos.SAMPLE_PUB)
         self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
