@@ -8,6 +8,6 @@ recorder:
     compression: zstd          # none | zstd | lz4 (MCAP chunk compression)
     chunk_size_bytes: 786432   # 768 KiB uncompressed per chunk
     flush_interval_s: 1.0      # a chunk is written at least this often (SIGKILL loses <= this)
-    qos_depth: 1000
+    qos_depth: 5000
     discovery_period_s: 0.1
     status_period_s: 1.0

@@ -10,10 +10,10 @@
     a trace self-checking anyway).
   - Subscriptions of the nodes: depth :data:`SAMPLE_SUB_DEPTH` = 100. Loss came from queue
     depth, not reliability: KEEP_LAST 10 dropped messages whenever a reader stalled > 10 ms.
-  - Publishers: depth :data:`SAMPLE_PUB_DEPTH` = 1000. A reliable KEEP_LAST writer drops its
+  - Publishers: depth :data:`SAMPLE_PUB_DEPTH` = 5000. A reliable KEEP_LAST writer drops its
     oldest unacknowledged samples when its history is full, so the writer's history bounds what a
     slow *observer* (the recorder pausing up to ~85 ms on an MCAP chunk flush, at up to a few
-    thousand samples/s in lockstep) can still catch up on. 1000 small samples cost ~100 kB.
+    thousand samples/s in lockstep) can still catch up on. 5000 small samples cost ~1 MB; at 1000 a 30 s recorded run lost a block of 99 samples.
 * ``/hydro/fault_flag`` and ``/hydro/run_status``: RELIABLE, TRANSIENT_LOCAL (a latched state:
   a monitor started late still sees the current I_m / whether the run is done). Subscribers
   use KEEP_LAST 1 (the latest value only). The flag is also a 1 kHz stream the recorder must
@@ -29,7 +29,7 @@
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 SAMPLE_SUB_DEPTH = 100
-SAMPLE_PUB_DEPTH = 1000
+SAMPLE_PUB_DEPTH = 5000
 
 
 def _profile(depth, reliability=ReliabilityPolicy.RELIABLE,

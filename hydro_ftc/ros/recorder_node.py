@@ -7,7 +7,7 @@ name ``recorder``; see ``config/recorder.yaml``).
 Subscriptions. Every topic (or the ones in ``topics``) is found by polling the graph every
 ``discovery_period_s`` (0.1 s); a topic is subscribed once it has a publisher, with
 ``raw=True`` so callbacks get the serialized CDR bytes and nothing is decoded. QoS: KEEP_LAST
-``qos_depth`` (1000: NOTES §1 measured no loss at that depth), RELIABLE (BEST_EFFORT only if some
+``qos_depth`` (5000: at depth 1000 a 30 s lockstep run lost a block of 99 detector_status samples; 5000 lost none), RELIABLE (BEST_EFFORT only if some
 publisher offers best effort, since a reliable reader would not match it), TRANSIENT_LOCAL if
 every publisher offers it (so latched samples such as ``/hydro/fault_flag`` are recorded) else
 VOLATILE, as rosbag2 adapts its requests. The publishers' QoS profiles
@@ -164,7 +164,7 @@ class RecorderNode(Node):
                 'waits in an open chunk (bounds what a SIGKILL loses).',
                 floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0,
                                                          step=0.0)])
-        declare('qos_depth', 1000, 'KEEP_LAST depth of every recorder subscription.',
+        declare('qos_depth', 5000, 'KEEP_LAST depth of every recorder subscription.',
                 integer_range=[IntegerRange(from_value=1, to_value=100000, step=0)])
         declare('discovery_period_s', 0.1, 'Period in s of the poll for new topics.',
                 floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0,
