@@ -16,18 +16,14 @@ hear and be heard.
 """
 from __future__ import annotations
 
-import time
-
-from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.task import Future
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray
 
 from .. import topics
 from ..simulator import build_components
 from . import qos
-from .graph import missing_publishers, missing_subscribers, run_node, steady_clock
-from .messages import RUN_STATUS, BatchPacker, RawCodec, parse_run_status
+from .graph import RunFollower, missing_publishers, missing_subscribers, run_node
+from .messages import BatchPacker, RawCodec
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
 
@@ -35,7 +31,7 @@ NAME = 'controller'
 I_M = topics.field_index(topics.DETECTOR_STATUS_FIELDS, 'i_m')
 
 
-class ControllerNode(Node):
+class ControllerNode(RunFollower, Node):
     """The controller node; ``stop`` completes with the exit code at the end of the run."""
 
     def __init__(self, values):
@@ -46,17 +42,13 @@ class ControllerNode(Node):
         self.guard = ParameterGuard(self, NAME)
         self.mode = values['mode']
         self.observers = observer_names(values)
-        self.startup_timeout_s = values['startup_timeout_s']
         _, self.controller, _, _ = build_components(self.scenario)
-        self.stop = Future()
-        self.steady = steady_clock()
 
         self.pub_cmd = self.create_publisher(Float64MultiArray, topics.COMMAND, qos.SAMPLE_PUB)
         self.pub_ctl = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATUS,
                                              qos.SAMPLE_PUB)
         self.sub_det = self.create_subscription(Float64MultiArray, topics.DETECTOR_STATUS,
                                                 self._on_detector, qos.SAMPLE_SUB, raw=True)
-        self.create_subscription(String, RUN_STATUS, self._on_run_status, qos.LATCHED)
         self.sub_state = None
         # hot path: state, detector status and command travel as serialized bytes
         self.state_codec = RawCodec(topics.STATE_FIELDS)
@@ -70,29 +62,16 @@ class ControllerNode(Node):
         self.latest_flag = False
         self.latest_flag_k = -1
         self.computed = 0
-        self.end = None        # (last_sample, wall time the end signal came)
-        self._t_wait0 = time.monotonic()
-        self._next_wait_log = 5.0
-        self._startup_timer = self.create_timer(0.02, self._check_startup, clock=self.steady)
-        self.create_timer(0.05, self._check_end, clock=self.steady)
+        self._follow_run(values['startup_timeout_s'])
 
-    def _check_startup(self):
+    def _missing(self):
         obs = self.observers
-        missing = (missing_subscribers(self, self.pub_cmd, topics.COMMAND, ['plant'] + obs)
-                   + missing_subscribers(self, self.pub_ctl, topics.CONTROLLER_STATUS, obs)
-                   + missing_publishers(self, self.sub_det, topics.DETECTOR_STATUS,
-                                        ['detector']))
-        if missing:
-            waited = time.monotonic() - self._t_wait0
-            if waited > self._next_wait_log:
-                self._next_wait_log += 5.0
-                self.get_logger().info('waiting for: ' + ', '.join(missing))
-            if waited > self.startup_timeout_s:
-                self.get_logger().error('graph not connected; missing: ' + ', '.join(missing))
-                self._startup_timer.cancel()
-                self.stop.set_result(1)
-            return
-        self._startup_timer.cancel()
+        return (missing_subscribers(self, self.pub_cmd, topics.COMMAND, ['plant'] + obs)
+                + missing_subscribers(self, self.pub_ctl, topics.CONTROLLER_STATUS, obs)
+                + missing_publishers(self, self.sub_det, topics.DETECTOR_STATUS,
+                                     ['detector']))
+
+    def _connect(self):
         self.sub_state = self.create_subscription(Float64MultiArray, topics.STATE,
                                                   self._on_state, qos.SAMPLE_SUB, raw=True)
         self.get_logger().info(f'{self.mode}: outputs matched; subscribed to {topics.STATE}')
@@ -150,24 +129,15 @@ class ControllerNode(Node):
             self.next_k = int(k) + 1
 
     # --- end of run -----------------------------------------------------------------------
-    def _on_run_status(self, msg):
-        status = parse_run_status(msg)
-        if status.get('state') in ('done', 'aborted') and self.end is None:
-            self.end = (int(status.get('last_sample', -1)), time.monotonic())
+    def _caught_up(self, last):
+        return self.next_k > last
 
-    def _check_end(self):
-        if self.end is None or self.stop.done():
-            return
-        last, t_end = self.end
-        grace = 0.3 if self.mode == 'realtime' else 5.0
-        if self.next_k > last or time.monotonic() - t_end > grace:
-            self.get_logger().info(f'end of run: computed {self.computed} samples')
-            status = self.ctl_packer.flush()
-            if status is not None:
-                self.pub_ctl.publish(status)
-            for pub in (self.pub_cmd, self.pub_ctl):
-                pub.wait_for_all_acked(Duration(seconds=2.0))
-            self.stop.set_result(0)
+    def _end_of_run(self):
+        self.get_logger().info(f'end of run: computed {self.computed} samples')
+        status = self.ctl_packer.flush()
+        if status is not None:
+            self.pub_ctl.publish(status)
+        return (self.pub_cmd, self.pub_ctl)
 
 
 def main(args=None):

@@ -11,27 +11,24 @@ Service ``~/clear`` (std_srvs/Trigger) clears a latched alarm. ``detector.persis
 """
 from __future__ import annotations
 
-import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.task import Future
-from std_msgs.msg import Bool, Float64, Float64MultiArray, String
+from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from .. import topics
 from ..simulator import build_components
 from . import qos
-from .graph import missing_publishers, missing_subscribers, run_node, steady_clock
-from .messages import RUN_STATUS, RawCodec, parse_run_status
+from .graph import RunFollower, missing_subscribers, run_node
+from .messages import RawCodec
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
 
 NAME = 'detector'
 
 
-class DetectorNode(Node):
+class DetectorNode(RunFollower, Node):
     """The detector node; ``stop`` completes with the exit code at the end of the run."""
 
     def __init__(self, values):
@@ -42,13 +39,10 @@ class DetectorNode(Node):
         self.guard = ParameterGuard(self, NAME, self._on_param_change)
         self.mode = values['mode']
         self.observers = observer_names(values)
-        self.startup_timeout_s = values['startup_timeout_s']
         self.warn_ratio = values['detector.warn_ratio']
         T = self.scenario.sim.control_period_s
         self.diag_every = max(1, round(1.0 / (values['diagnostics_rate_hz'] * T)))
         _, _, self.detector, _ = build_components(self.scenario)
-        self.stop = Future()
-        self.steady = steady_clock()
 
         self.pub_det = self.create_publisher(Float64MultiArray, topics.DETECTOR_STATUS,
                                              qos.SAMPLE_PUB)
@@ -56,7 +50,6 @@ class DetectorNode(Node):
         self.pub_res = self.create_publisher(Float64, topics.RESIDUAL, qos.SAMPLE_PUB)
         self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
-        self.create_subscription(String, RUN_STATUS, self._on_run_status, qos.LATCHED)
         self.create_service(Trigger, '~/clear', self._clear)
         self.sub_state = None
         # hot path: state in and detector status out as serialized bytes
@@ -67,29 +60,16 @@ class DetectorNode(Node):
         self.last = None       # (k, t, output) of the last sample
         self.last_k = -1
         self.processed = 0
-        self.end = None
-        self._t_wait0 = time.monotonic()
-        self._next_wait_log = 5.0
-        self._startup_timer = self.create_timer(0.02, self._check_startup, clock=self.steady)
-        self.create_timer(0.05, self._check_end, clock=self.steady)
+        self._follow_run(values['startup_timeout_s'])
 
-    def _check_startup(self):
+    def _missing(self):
         obs = self.observers
-        missing = (missing_subscribers(self, self.pub_det, topics.DETECTOR_STATUS,
-                                       ['controller'] + obs)
-                   + missing_subscribers(self, self.pub_flag, topics.FAULT_FLAG, obs)
-                   + missing_subscribers(self, self.pub_res, topics.RESIDUAL, obs))
-        if missing:
-            waited = time.monotonic() - self._t_wait0
-            if waited > self._next_wait_log:
-                self._next_wait_log += 5.0
-                self.get_logger().info('waiting for: ' + ', '.join(missing))
-            if waited > self.startup_timeout_s:
-                self.get_logger().error('graph not connected; missing: ' + ', '.join(missing))
-                self._startup_timer.cancel()
-                self.stop.set_result(1)
-            return
-        self._startup_timer.cancel()
+        return (missing_subscribers(self, self.pub_det, topics.DETECTOR_STATUS,
+                                    ['controller'] + obs)
+                + missing_subscribers(self, self.pub_flag, topics.FAULT_FLAG, obs)
+                + missing_subscribers(self, self.pub_res, topics.RESIDUAL, obs))
+
+    def _connect(self):
         self.sub_state = self.create_subscription(Float64MultiArray, topics.STATE,
                                                   self._on_state, qos.SAMPLE_SUB, raw=True)
         self.get_logger().info(f'{self.mode}: outputs matched; subscribed to {topics.STATE}')
@@ -159,22 +139,13 @@ class DetectorNode(Node):
                             else 'no alarm was latched')
         return response
 
-    def _on_run_status(self, msg):
-        status = parse_run_status(msg)
-        if status.get('state') in ('done', 'aborted') and self.end is None:
-            self.end = (int(status.get('last_sample', -1)), time.monotonic())
+    def _caught_up(self, last):
+        return self.last_k >= last
 
-    def _check_end(self):
-        if self.end is None or self.stop.done():
-            return
-        last, t_end = self.end
-        grace = 0.3 if self.mode == 'realtime' else 5.0
-        if self.last_k >= last or time.monotonic() - t_end > grace:
-            self._publish_diagnostics()
-            self.get_logger().info(f'end of run: processed {self.processed} samples')
-            for pub in (self.pub_det, self.pub_flag, self.pub_res):
-                pub.wait_for_all_acked(Duration(seconds=2.0))
-            self.stop.set_result(0)
+    def _end_of_run(self):
+        self._publish_diagnostics()
+        self.get_logger().info(f'end of run: processed {self.processed} samples')
+        return (self.pub_det, self.pub_flag, self.pub_res)
 
 
 def main(args=None):

@@ -13,10 +13,17 @@ from __future__ import annotations
 import os
 import sys
 
+import time
+
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
+from rclpy.task import Future
+from std_msgs.msg import String
 
+from . import qos
+from .messages import RUN_STATUS, parse_run_status
 from .params import startup_or_exit
 from .spin import spin
 
@@ -42,6 +49,59 @@ def missing_publishers(node, subscription, topic, required):
     if not missing and subscription.get_publisher_count() < len(required):
         missing = [f'DDS match on {topic}']
     return missing
+
+
+class RunFollower:
+    """Mixin of the nodes that follow the plant's run (controller, detector).
+
+    Start-up: every 20 ms ``_missing()`` (a list of what is not yet matched) is polled; once it
+    is empty ``_connect()`` creates the node's ``/hydro/state`` subscription. Waiting is logged
+    every 5 s and given up after ``startup_timeout_s`` (``stop`` completes with 1).
+    End: on ``/hydro/run_status`` done/aborted the node finishes once ``_caught_up(last_sample)``
+    holds (lockstep) or after a grace period (0.3 s realtime, 5 s lockstep): ``_end_of_run()``
+    returns the publishers to flush; their samples are acknowledged before ``stop`` completes.
+    """
+
+    def _follow_run(self, startup_timeout_s):
+        self.stop = Future()
+        self.steady = steady_clock()
+        self.startup_timeout_s = startup_timeout_s
+        self.end = None  # (last_sample, monotonic time the end signal came)
+        self._t_wait0 = time.monotonic()
+        self._next_wait_log = 5.0
+        self.create_subscription(String, RUN_STATUS, self._on_run_status, qos.LATCHED)
+        self._startup_timer = self.create_timer(0.02, self._check_startup, clock=self.steady)
+        self.create_timer(0.05, self._check_end, clock=self.steady)
+
+    def _check_startup(self):
+        missing = self._missing()
+        if missing:
+            waited = time.monotonic() - self._t_wait0
+            if waited > self._next_wait_log:
+                self._next_wait_log += 5.0
+                self.get_logger().info('waiting for: ' + ', '.join(missing))
+            if waited > self.startup_timeout_s:
+                self.get_logger().error('graph not connected; missing: ' + ', '.join(missing))
+                self._startup_timer.cancel()
+                self.stop.set_result(1)
+            return
+        self._startup_timer.cancel()
+        self._connect()
+
+    def _on_run_status(self, msg):
+        status = parse_run_status(msg)
+        if status.get('state') in ('done', 'aborted') and self.end is None:
+            self.end = (int(status.get('last_sample', -1)), time.monotonic())
+
+    def _check_end(self):
+        if self.end is None or self.stop.done():
+            return
+        last, t_end = self.end
+        grace = 0.3 if self.mode == 'realtime' else 5.0
+        if self._caught_up(last) or time.monotonic() - t_end > grace:
+            for pub in self._end_of_run():
+                pub.wait_for_all_acked(Duration(seconds=2.0))
+            self.stop.set_result(0)
 
 
 def try_sched_fifo(priority, name):
