@@ -113,16 +113,26 @@ def plant_summary_from_log(path):
     return None
 
 
+def _recorder_fifo():
+    """preexec_fn: SCHED_FIFO at the nodes' default priority, if permitted (else unchanged)."""
+    from .ros.params import NODE_DEFAULTS
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(NODE_DEFAULTS['rt_priority']))
+    except (PermissionError, OSError, AttributeError):
+        pass
+
+
 class Child:
     """One node process in its own session."""
 
-    def __init__(self, name, cmd, env, log_path):
+    def __init__(self, name, cmd, env, log_path, preexec_fn=None):
         self.name = name
         self.cmd = cmd
         self.log_path = log_path
         self.log = open(log_path, 'wb')
         self.proc = subprocess.Popen(cmd, env=env, stdout=self.log, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, start_new_session=True)
+                                     stdin=subprocess.DEVNULL, start_new_session=True,
+                                     preexec_fn=preexec_fn)
         self.pid = self.proc.pid
         self.t_start = time.monotonic()
         self.code = None
@@ -288,7 +298,10 @@ def main(argv=None) -> int:
         module = f'hydro_ftc.ros.{name}_node'
         cmd = [sys.executable, '-m', module, '--ros-args', '--params-file', str(params),
                '--params-file', str(graph)]
-        children[name] = Child(name, cmd, env, out / 'logs' / f'{name}.log')
+        # realtime: the recorder gets the nodes' SCHED_FIFO priority too - at normal priority
+        # the three FIFO nodes starved it and a 20 s run lost ~40 % of the samples in the bag
+        preexec = (_recorder_fifo if name == 'recorder' and args.mode == 'realtime' else None)
+        children[name] = Child(name, cmd, env, out / 'logs' / f'{name}.log', preexec)
 
     def say(text):
         if not args.quiet:
