@@ -122,7 +122,8 @@ def main(argv=None):
     print(f'{run.scenario.name} [{label}]: {metrics["samples"]} samples, first detection '
           f'{metrics["first_detection_s"]} s, theta_hat {metrics["theta_hat_final"]:.4g}',
           file=sys.stderr)
-    if cmd.get('count'):
+    if cmd.get('count') and run.timing.get('log_clock') != 'sim':
+        # with simulated log times (lockstep) the latency says nothing about wall-clock timing
         print(f'  state->command latency median {cmd["median_s"] * 1e3:.3f} ms, p99 '
               f'{cmd["p99_s"] * 1e3:.3f} ms, max {cmd["max_s"] * 1e3:.3f} ms', file=sys.stderr)
     if not args.no_plots:
