@@ -51,12 +51,42 @@ def missing_publishers(node, subscription, topic, required):
     return missing
 
 
+class StartupWait:
+    """The start-up handshake loop: poll ``missing()`` (a list of what is not yet matched)
+    every 20 ms on the steady clock; when it is empty call ``on_connected()``. Waiting is
+    logged every 5 s; after ``timeout_s`` it logs what is missing and calls ``on_timeout()``.
+    """
+
+    def __init__(self, node, missing, on_connected, on_timeout, timeout_s):
+        self.node, self.missing = node, missing
+        self.on_connected, self.on_timeout = on_connected, on_timeout
+        self.timeout_s = timeout_s
+        self.t0 = time.monotonic()
+        self.next_log_s = 5.0
+        self.timer = node.create_timer(0.02, self._poll, clock=steady_clock())
+
+    def _poll(self):
+        missing = self.missing()
+        if not missing:
+            self.timer.cancel()
+            self.on_connected()
+            return
+        waited = time.monotonic() - self.t0
+        if waited > self.next_log_s:
+            self.next_log_s += 5.0
+            self.node.get_logger().info('waiting for: ' + ', '.join(missing))
+        if waited > self.timeout_s:
+            self.timer.cancel()
+            self.node.get_logger().error(f'graph not connected after {self.timeout_s:g} s; '
+                                         'missing: ' + ', '.join(missing))
+            self.on_timeout()
+
+
 class RunFollower:
     """Mixin of the nodes that follow the plant's run (controller, detector).
 
-    Start-up: every 20 ms ``_missing()`` (a list of what is not yet matched) is polled; once it
-    is empty ``_connect()`` creates the node's ``/hydro/state`` subscription. Waiting is logged
-    every 5 s and given up after ``startup_timeout_s`` (``stop`` completes with 1).
+    Start-up (:class:`StartupWait`): once ``_missing()`` is empty ``_connect()`` creates the
+    node's ``/hydro/state`` subscription; after ``startup_timeout_s`` ``stop`` completes with 1.
     End: on ``/hydro/run_status`` done/aborted the node finishes once ``_caught_up(last_sample)``
     holds (lockstep) or after a grace period (0.3 s realtime, 5 s lockstep): ``_end_of_run()``
     returns the publishers to flush; their samples are acknowledged before ``stop`` completes.
@@ -65,28 +95,11 @@ class RunFollower:
     def _follow_run(self, startup_timeout_s):
         self.stop = Future()
         self.steady = steady_clock()
-        self.startup_timeout_s = startup_timeout_s
         self.end = None  # (last_sample, monotonic time the end signal came)
-        self._t_wait0 = time.monotonic()
-        self._next_wait_log = 5.0
         self.create_subscription(String, RUN_STATUS, self._on_run_status, qos.LATCHED)
-        self._startup_timer = self.create_timer(0.02, self._check_startup, clock=self.steady)
+        self._startup = StartupWait(self, self._missing, self._connect,
+                                    lambda: self.stop.set_result(1), startup_timeout_s)
         self.create_timer(0.05, self._check_end, clock=self.steady)
-
-    def _check_startup(self):
-        missing = self._missing()
-        if missing:
-            waited = time.monotonic() - self._t_wait0
-            if waited > self._next_wait_log:
-                self._next_wait_log += 5.0
-                self.get_logger().info('waiting for: ' + ', '.join(missing))
-            if waited > self.startup_timeout_s:
-                self.get_logger().error('graph not connected; missing: ' + ', '.join(missing))
-                self._startup_timer.cancel()
-                self.stop.set_result(1)
-            return
-        self._startup_timer.cancel()
-        self._connect()
 
     def _on_run_status(self, msg):
         status = parse_run_status(msg)

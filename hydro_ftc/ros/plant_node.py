@@ -39,7 +39,8 @@ from ..params import FaultParams
 from ..plant import Plant
 from ..simulator import plant_truth
 from . import qos
-from .graph import missing_publishers, missing_subscribers, run_node, steady_clock
+from .graph import StartupWait, missing_publishers, missing_subscribers, run_node, \
+    steady_clock
 from .messages import RUN_STATUS, BatchPacker, RawCodec, run_status_msg
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
@@ -66,7 +67,6 @@ class PlantNode(Node):
         self.scenario = scenario_of(values)
         self.mode = values['mode']
         self.observers = observer_names(values)
-        self.startup_timeout_s = values['startup_timeout_s']
         self.T = self.scenario.sim.control_period_s
         self.n = self.scenario.n_samples
         self.plant = Plant(self.scenario.plant, self.scenario.fault)
@@ -107,9 +107,9 @@ class PlantNode(Node):
 
         self.pub_status.publish(run_status_msg('waiting', sample=0, n_samples=self.n,
                                                t_s=0.0, mode=self.mode))
-        self._t_wait0 = time.monotonic()
-        self._next_wait_log = 5.0
-        self._startup_timer = self.create_timer(0.02, self._check_startup, clock=self.steady)
+        self._startup = StartupWait(self, self._missing, self._start_run,
+                                    lambda: self._finish('aborted', code=1),
+                                    values['startup_timeout_s'])
         self._tick_timer = None
         rate = values['diagnostics_rate_hz']
         self.create_timer(1.0 / rate, self._publish_diagnostics, clock=self.steady)
@@ -125,21 +125,7 @@ class PlantNode(Node):
                 + missing_subscribers(self, self.pub_truth, topics.PLANT_TRUTH, obs)
                 + missing_publishers(self, self.sub_cmd, topics.COMMAND, ['controller']))
 
-    def _check_startup(self):
-        missing = self._missing()
-        if missing:
-            waited = time.monotonic() - self._t_wait0
-            if waited > self._next_wait_log:
-                self._next_wait_log += 5.0
-                self.get_logger().info('waiting for: ' + ', '.join(missing))
-            if waited > self.startup_timeout_s:
-                self.get_logger().error('graph not connected after '
-                                        f'{self.startup_timeout_s:g} s; missing: '
-                                        + ', '.join(missing))
-                self._startup_timer.cancel()
-                self._finish('aborted', code=1)
-            return
-        self._startup_timer.cancel()
+    def _start_run(self):
         self.running = True
         self.t_start = time.monotonic()
         self.pub_status.publish(run_status_msg('running', sample=0, n_samples=self.n, t_s=0.0,
