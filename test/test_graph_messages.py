@@ -60,12 +60,41 @@ def test_layout_errors():
     assert rows(bare, FIELDS)[1] == [_row(1)]   # no dim: the given fields, one row
 
 
-def test_raw_codec_matches_rclpy_serialization():
+@pytest.mark.parametrize('fields', [topics.STATE_FIELDS, topics.COMMAND_FIELDS,
+                                    topics.DETECTOR_STATUS_FIELDS])
+def test_raw_codec_matches_rclpy_serialization(fields):
+    codec = RawCodec(fields)
+    values = tuple(float(i) * 1.5 - 2.0 for i in range(len(fields)))
+    data = codec.encode(*values)
+    ref = serialize_message(Packer(fields).pack(*values))
+    assert len(data) == len(ref) == codec.size
+    # the meaningful bytes are rclpy's own; the padding (left uninitialised by rclpy) is zero
+    for a, b in codec.segments:
+        assert data[a:b] == ref[a:b]
+    covered = set()
+    for a, b in codec.segments:
+        covered.update(range(a, b))
+    padding = [i for i in range(len(codec.prefix)) if i not in covered]
+    assert padding and all(data[i] == 0 for i in padding)
+    back = deserialize_message(data, Float64MultiArray)
+    assert tuple(back.data) == values and back.layout.dim[0].label == ','.join(fields)
+    assert codec.decode(ref) == values and codec.fallbacks == 0
+    # another writer's padding bytes (garbage) must not force the slow path
+    noisy = bytearray(data)
+    for i in padding:
+        noisy[i] = 0xAA
+    assert codec.decode(bytes(noisy)) == values and codec.fallbacks == 0
+    # a changed meaningful byte (the label) does
+    wrong = bytearray(data)
+    wrong[12] ^= 0x20
+    with pytest.raises(LayoutError):
+        codec.decode(bytes(wrong))
+    assert codec.fallbacks == 1
+
+
+def test_raw_codec_slow_path_for_foreign_publishers():
     codec = RawCodec(topics.STATE_FIELDS)
     values = (7.0, 0.007, 0.1, -0.2, 3.5, 2.1e7, 1.9e6, 1e-4)
-    data = codec.encode(*values)
-    assert data == serialize_message(Packer(topics.STATE_FIELDS).pack(*values))
-    assert codec.decode(data) == values and codec.fallbacks == 0
     # a foreign publisher: same fields, another spelling of the label (other CDR bytes)
     foreign = Packer(topics.STATE_FIELDS).pack(*values)
     foreign.layout.dim[0].label = ', '.join(topics.STATE_FIELDS)
