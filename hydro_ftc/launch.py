@@ -296,11 +296,20 @@ def main(argv=None) -> int:
 
     def start(name):
         module = f'hydro_ftc.ros.{name}_node'
-        cmd = [sys.executable, '-m', module, '--ros-args', '--params-file', str(params),
+        prof = ['-m', 'cProfile', '-o', str(out / 'logs' / f'{name}.prof')] if name in os.environ.get('HYDRO_FTC_PROFILE', '').split(',') else []
+        cmd = [sys.executable, *prof, '-m', module, '--ros-args', '--params-file', str(params),
                '--params-file', str(graph)]
         # realtime: the recorder gets the nodes' SCHED_FIFO priority too - at normal priority
         # the three FIFO nodes starved it and a 20 s run lost ~40 % of the samples in the bag
         preexec = (_recorder_fifo if name == 'recorder' and args.mode == 'realtime' else None)
+        aff = dict(x.split('=') for x in os.environ.get('HYDRO_FTC_AFFINITY', '').split(',') if x)
+        if name in aff:
+            cpus = {int(c) for c in aff[name].split('+')}
+            pre0 = preexec
+            def preexec(pre0=pre0, cpus=cpus):
+                os.sched_setaffinity(0, cpus)
+                if pre0:
+                    pre0()
         children[name] = Child(name, cmd, env, out / 'logs' / f'{name}.log', preexec)
 
     def say(text):

@@ -133,7 +133,9 @@ class ControllerNode(RunFollower, Node):
         return self.next_k > last
 
     def _end_of_run(self):
-        self.get_logger().info(f'end of run: computed {self.computed} samples; slow-path decodes: state {self.state_codec.fallbacks}, detector status {self.det_codec.fallbacks}')
+        self.get_logger().info(
+            f'end of run: computed {self.computed} samples; slow-path decodes: state '
+            f'{self.state_codec.fallbacks}, detector status {self.det_codec.fallbacks}')
         status = self.ctl_packer.flush()
         if status is not None:
             self.pub_ctl.publish(status)

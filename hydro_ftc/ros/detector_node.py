@@ -144,7 +144,8 @@ class DetectorNode(RunFollower, Node):
 
     def _end_of_run(self):
         self._publish_diagnostics()
-        self.get_logger().info(f'end of run: processed {self.processed} samples; slow-path decodes: state {self.state_codec.fallbacks}')
+        self.get_logger().info(f'end of run: processed {self.processed} samples; slow-path '
+                               f'decodes: state {self.state_codec.fallbacks}')
         return (self.pub_det, self.pub_flag, self.pub_res)
 
 
