@@ -28,9 +28,10 @@ from graph_support import SAMPLE_TOPICS, Probe, finish, launch  # noqa: E402
 from hydro_ftc import topics  # noqa: E402
 
 
-def run(scenario_file, out, mode, probe, record=False):
-    proc = launch(scenario_file, out, '--mode', mode, observers='probe' if probe else '',
-                  env=probe.env if probe else None, record=record)
+def run(scenario_file, out, mode, probe, record=False, cpus='auto'):
+    proc = launch(scenario_file, out, '--mode', mode, '--cpus', cpus,
+                  observers='probe' if probe else '', env=probe.env if probe else None,
+                  record=record)
     code, _, err = finish(proc, timeout=3600)
     runj = json.loads((out / 'run.json').read_text())
     if code != 0:
@@ -60,6 +61,9 @@ def main(argv=None):
                     help='lockstep runs without and with the recorder (median reported)')
     ap.add_argument('--fault-time', type=float, default=None,
                     help='fault.t_f_s (default: half the duration)')
+    ap.add_argument('--cpus', default='auto', help='hydro-ftc run --cpus (default auto)')
+    ap.add_argument('--realtime-record', action='store_true',
+                    help='realtime run with the recorder too (observer and bag both checked)')
     ap.add_argument('--skip-lockstep', action='store_true')
     ap.add_argument('--skip-realtime', action='store_true')
     args = ap.parse_args(argv)
@@ -75,7 +79,8 @@ def main(argv=None):
         scen_file = scen(args.lockstep_duration, 'lockstep')
         for record in (False, True):
             runs = [run(scen_file, tmp / f'lockstep_{"rec" if record else "norec"}_{i}',
-                        'lockstep', None, record=record) for i in range(args.lockstep_runs)]
+                        'lockstep', None, record=record, cpus=args.cpus)
+                    for i in range(args.lockstep_runs)]
             runs = [r for r in runs if r.get('plant_summary')]
             if not runs:
                 print(f'lockstep {"with" if record else "without"} the recorder: no run '
@@ -86,7 +91,7 @@ def main(argv=None):
             s = runj['plant_summary']
             print(f'lockstep {"with" if record else "without"} the recorder '
                   f'({args.lockstep_duration:g} s simulated, {s["samples"]} samples, median of '
-                  f'{len(runs)}):')
+                  f'{len(runs)}; CPUs {runj.get("cpu_affinity") or "not pinned"}):')
             print(f'    {s["steps_per_s"]:.0f} steps/s of the full graph, real-time factor '
                   f'{s["rtf"]:.2f}x (target >= 2x); all runs: '
                   + ', '.join(f'{r["plant_summary"]["rtf"]:.2f}x' for r in runs))
@@ -98,14 +103,22 @@ def main(argv=None):
         probe = Probe()
         try:
             runj = run(scen(args.realtime_duration, 'realtime'), tmp / 'realtime', 'realtime',
-                       probe)
+                       probe, record=args.realtime_record, cpus=args.cpus)
             time.sleep(1.0)
             s = runj['plant_summary']
             published = s['published']
-            print(f'realtime ({args.realtime_duration:g} s, {s["samples"]} sample periods):')
+            print(f'realtime ({args.realtime_duration:g} s, {s["samples"]} sample periods, '
+                  f'{"with" if args.realtime_record else "without"} the recorder; CPUs '
+                  f'{runj.get("cpu_affinity") or "not pinned"}):')
             print(f'    ticks on time: {s["ticks_on_time_pct"]:.2f} % ({s["ticks_missed"]} '
                   f'periods skipped by the timer); commands late (not there at the next '
                   f'tick): {s["commands_late"]}')
+            late = s.get('tick_late_ms') or {}
+            if late.get('median') is not None:
+                print(f'    tick lateness (timer callback after the due time): median '
+                      f'{late["median"]:.3f} ms, p99 {late["p99"]:.3f} ms, max '
+                      f'{late["max"]:.3f} ms; skips (sample, periods): '
+                      f'{s.get("skips", [])[:12]}')
             lat = s['latency_ms']
             print(f'    state->command latency: median {lat["median"]:.3f} ms, p99 '
                   f'{lat["p99"]:.3f} ms, max {lat["max"]:.3f} ms')
@@ -116,6 +129,15 @@ def main(argv=None):
                 print(f'      {topic:<26} received {got:6d}  lost {published - got}')
             print(f'      {topics.COMMAND + " (at the plant)":<26} received '
                   f'{s["commands_received"]:6d}  lost {published - s["commands_received"]}')
+            if args.realtime_record:
+                import yaml
+                meta = yaml.safe_load((Path(runj['out']) / 'bag' / 'metadata.yaml').read_text())
+                counts = {t['topic_metadata']['name']: t['message_count'] for t in
+                          meta['rosbag2_bagfile_information']['topics_with_message_count']}
+                print('    in the bag: ' + ', '.join(
+                    f'{t} {counts.get(t, 0)}' for t in (topics.STATE, topics.COMMAND,
+                                                         topics.DETECTOR_STATUS,
+                                                         topics.FAULT_FLAG, topics.RESIDUAL)))
             print(cpu_table(runj))
         finally:
             probe.close()

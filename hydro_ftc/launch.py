@@ -2,6 +2,7 @@
 
     hydro-ftc run SCENARIO.yaml [--mode lockstep|realtime] [--controller nrc|ftc] [--out DIR]
                                 [--no-record] [--set KEY=VALUE ...] [--observers NAMES]
+                                [--cpus auto|off|NAME=CPU[+CPU],...]
 
 1. ``load_scenario`` validates the scenario (+ ``--set``/``--controller``); an error is printed
    with file, key, value and range and the exit status is 2.
@@ -14,7 +15,8 @@
    DIR/params.yaml --params-file DIR/graph.yaml``, in its own session (process group), with
    ``graph_environment()`` (one ROS_DOMAIN_ID for the whole run), logs in ``DIR/logs/<x>.log``:
    the recorder first (if ``hydro_ftc.ros.recorder_node`` exists and not ``--no-record``),
-   then controller and detector, the plant last. The plant itself waits until controller,
+   then controller and detector, the plant last, each pinned to the CPUs of ``--cpus``
+   (:func:`cpu_placement`). The plant itself waits until controller,
    detector and the observers are subscribed (see hydro_ftc/ros/graph.py).
 4. Progress on stderr about once a second (simulated time, real-time factor, I_m) from
    ``/hydro/run_status`` and the detector's ``/diagnostics``.
@@ -114,12 +116,70 @@ def plant_summary_from_log(path):
 
 
 def _recorder_fifo():
-    """preexec_fn: SCHED_FIFO at the nodes' default priority, if permitted (else unchanged)."""
+    """SCHED_FIFO at the nodes' default priority, if permitted (else unchanged)."""
     from .ros.params import NODE_DEFAULTS
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(NODE_DEFAULTS['rt_priority']))
     except (PermissionError, OSError, AttributeError):
         pass
+
+
+def _child_setup(cpus, fifo):
+    """preexec_fn of a child: CPU affinity (``cpus``, a set, or None) and recorder FIFO."""
+    if not cpus and not fifo:
+        return None
+
+    def setup():
+        if cpus:
+            os.sched_setaffinity(0, cpus)
+        if fifo:
+            _recorder_fifo()
+    return setup
+
+
+LOOP_NODES = ('plant', 'controller', 'detector')
+
+
+def cpu_placement(spec, mode='lockstep', available=None):
+    """Per-process CPU sets from ``--cpus`` (``{name: set of cpu ids}``; empty = no pinning).
+
+    ``auto``, lockstep: with two or more CPUs allowed, plant, controller and detector share the
+    first and the recorder gets the second; with one CPU nothing is pinned. ``auto``, realtime:
+    nothing is pinned - there the three SCHED_FIFO nodes on one CPU queue behind each other's
+    equal-priority threads and the 1 kHz tick came late more often (98.8 % of ticks on time
+    pinned vs 99.5 % free, 20 s runs with the recorder). Measured on this 2-vCPU
+    VM (docs/architecture.md, "Where the time goes"): a DDS delivery that wakes a thread on the
+    other CPU costs ~2.5x the CPU of one on the same CPU (inter-processor wake-ups are VM
+    exits), and the lockstep loop is serial (state -> command -> state), so one shared CPU
+    runs it fastest; the recorder, off the critical path, gets the other. ``off``: no
+    pinning. Otherwise ``NAME=CPU[+CPU...]`` items separated by commas, e.g.
+    ``plant=0,controller=0,detector=1,recorder=1``.
+    """
+    allowed = sorted(available if available is not None else os.sched_getaffinity(0))
+    spec = (spec or 'auto').strip()
+    if spec == 'off':
+        return {}
+    if spec == 'auto':
+        if len(allowed) < 2 or mode != 'lockstep':
+            return {}
+        return {**{n: {allowed[0]} for n in LOOP_NODES}, 'recorder': {allowed[1]}}
+    out = {}
+    for item in spec.split(','):
+        name, sep, cpus = item.partition('=')
+        name = name.strip()
+        if not sep or name not in LOOP_NODES + ('recorder',):
+            raise ValueError(f'--cpus item {item!r}: expected NAME=CPU[+CPU...] with NAME one '
+                             f'of {", ".join(LOOP_NODES + ("recorder",))}')
+        try:
+            ids = {int(c) for c in cpus.split('+')}
+        except ValueError:
+            raise ValueError(f'--cpus item {item!r}: CPU ids must be integers') from None
+        bad = sorted(ids - set(allowed))
+        if bad:
+            raise ValueError(f'--cpus item {item!r}: CPU {bad} not available (allowed: '
+                             f'{allowed})')
+        out[name] = ids
+    return out
 
 
 class Child:
@@ -250,6 +310,9 @@ def _parser():
                          'costs one DDS delivery per sample and node; the recorder always '
                          'uses sim time)')
     ap.add_argument('--no-sim-time', action='store_true', help=argparse.SUPPRESS)
+    ap.add_argument('--cpus', default='auto', metavar='auto|off|NAME=CPU[+CPU],...',
+                    help='CPU affinity of the processes (default auto: plant, controller and '
+                         'detector on the first allowed CPU, the recorder on the second)')
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
     return ap
 
@@ -262,7 +325,11 @@ def main(argv=None) -> int:
         if args.controller:
             overrides['design.controller'] = args.controller
         scenario = load_scenario(args.scenario, overrides)
+        affinity = cpu_placement(args.cpus, args.mode)
     except ParameterError as exc:
+        print(f'hydro-ftc run: {exc}', file=sys.stderr)
+        return 2
+    except ValueError as exc:
         print(f'hydro-ftc run: {exc}', file=sys.stderr)
         return 2
     record = (not args.no_record
@@ -296,20 +363,12 @@ def main(argv=None) -> int:
 
     def start(name):
         module = f'hydro_ftc.ros.{name}_node'
-        prof = ['-m', 'cProfile', '-o', str(out / 'logs' / f'{name}.prof')] if name in os.environ.get('HYDRO_FTC_PROFILE', '').split(',') else []
-        cmd = [sys.executable, *prof, '-m', module, '--ros-args', '--params-file', str(params),
+        cmd = [sys.executable, '-m', module, '--ros-args', '--params-file', str(params),
                '--params-file', str(graph)]
-        # realtime: the recorder gets the nodes' SCHED_FIFO priority too - at normal priority
-        # the three FIFO nodes starved it and a 20 s run lost ~40 % of the samples in the bag
-        preexec = (_recorder_fifo if name == 'recorder' and args.mode == 'realtime' else None)
-        aff = dict(x.split('=') for x in os.environ.get('HYDRO_FTC_AFFINITY', '').split(',') if x)
-        if name in aff:
-            cpus = {int(c) for c in aff[name].split('+')}
-            pre0 = preexec
-            def preexec(pre0=pre0, cpus=cpus):
-                os.sched_setaffinity(0, cpus)
-                if pre0:
-                    pre0()
+        # realtime: the recorder gets SCHED_FIFO too - at normal priority the three FIFO nodes
+        # starved it and a 20 s run lost ~40 % of the samples in the bag
+        fifo = name == 'recorder' and args.mode == 'realtime'
+        preexec = _child_setup(affinity.get(name), fifo)
         children[name] = Child(name, cmd, env, out / 'logs' / f'{name}.log', preexec)
 
     def say(text):
@@ -391,6 +450,7 @@ def main(argv=None) -> int:
            'domain_id': domain,
            'discovery_range': env.get('ROS_AUTOMATIC_DISCOVERY_RANGE'),
            'record': record, 'observers': observers, 'wall_s': wall,
+           'cpu_affinity': {n: sorted(c) for n, c in affinity.items()},
            'sim_s': float(final.get('t_s', sim_s) or 0.0), 'n_samples': scenario.n_samples,
            'final_status': final.get('state'), 'interrupted': bool(interrupted), 'ok': ok,
            'exit_codes': codes, 'nodes': {n: c.record() for n, c in children.items()},

@@ -1,6 +1,7 @@
 """The node graph in lockstep equals the offline simulator sample for sample, is repeatable,
 and a live fault injection through a parameter set is detected."""
 import json
+import os
 
 import numpy as np
 import pytest
@@ -52,6 +53,11 @@ def run_graph(tmp_path, base, overrides, tag):
         run = json.loads((tmp_path / f'run_{tag}' / 'run.json').read_text())
         assert run['exit_codes'] == {'controller': 0, 'detector': 0, 'plant': 0}
         assert run['domain_id'] == probe.domain_id
+        # --cpus auto: with >= 2 CPUs the loop's three processes share the first one
+        allowed = sorted(os.sched_getaffinity(0))
+        expect = {n: [allowed[0]] for n in ('plant', 'controller', 'detector')} \
+            if len(allowed) >= 2 else {}
+        assert run['cpu_affinity'] == expect
         return scenario, probe.trace(), run
     finally:
         probe.close()

@@ -94,6 +94,18 @@ class _Topic:
         self.sequence = 0
 
 
+def _normal_scheduling():
+    """Put the calling thread (the disk writer) under SCHED_OTHER if it inherited a real-time
+    policy: in a SCHED_FIFO recorder, compression and disk writes must never compete with the
+    control loop; only the receiving thread needs real-time priority (the queue absorbs the
+    writer's pauses). On Linux ``sched_setscheduler(0, ...)`` applies to the calling thread."""
+    try:
+        if os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR):
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (AttributeError, OSError):
+        pass
+
+
 class BagWriter:
     """A rosbag2 bag directory being written (see the module docstring).
 
@@ -256,6 +268,7 @@ class BagWriter:
 
     # -- writer thread -----------------------------------------------------------------
     def _run(self):
+        _normal_scheduling()
         mcap = self._mcap
         get = self._queue.get
         open_messages = 0

@@ -10,9 +10,10 @@
 """
 from __future__ import annotations
 
+import gc
 import os
+import struct
 import sys
-
 import time
 
 import rclpy
@@ -129,17 +130,58 @@ def try_sched_fifo(priority, name):
         return False
 
 
+def hold_cpu_latency(microseconds, name):
+    """Request a CPU wake-up latency of ``microseconds`` (PM QoS, ``/dev/cpu_dma_latency``).
+
+    The request holds while the returned file object stays open (the kernel drops it when the
+    process exits); None, with a warning, when the device cannot be opened (not root, no
+    device). This is what cyclictest does by default. Measured here (2-vCPU Firecracker VM,
+    cpuidle driver haltpoll): a SCHED_FIFO loop sleeping to 1 ms deadlines woke > 1 ms late in
+    0.37 % of periods (median 0.10 ms) with halting idle CPUs, in 0.09 % (median 0.03 ms) with
+    a 0 us request, because a halted vCPU must be rescheduled by the host to take the timer.
+    The price: idle CPUs poll instead of halting while the request is held.
+    """
+    try:
+        f = open('/dev/cpu_dma_latency', 'wb', buffering=0)
+        f.write(struct.pack('i', int(microseconds)))
+        print(f'{name}: CPU wake-up latency request {microseconds} us '
+              '(/dev/cpu_dma_latency)', file=sys.stderr)
+        return f
+    except OSError as exc:
+        print(f'{name}: warning: no CPU latency request ({exc}); idle CPUs may halt and wake '
+              'late', file=sys.stderr)
+        return None
+
+
+def quiet_garbage_collector():
+    """Collect once and freeze everything allocated so far (start-up: rclpy, numpy, the node)
+    into the permanent generation, so that later full collections only walk objects created
+    while running - a full collection of the start-up heap stalled a callback for ms."""
+    gc.collect()
+    gc.freeze()
+
+
 def run_node(node_cls, node_name, args=None):
-    """Validate parameters, init rclpy, run ``node_cls(values)`` until done; return the code."""
+    """Validate parameters, init rclpy, run ``node_cls(values)`` until done; return the code.
+
+    realtime mode: SCHED_FIFO (``rt_priority``) and the CPU latency request
+    (``rt_cpu_latency_us``) before ``rclpy.init``, so every DDS thread inherits the policy.
+    Every mode: :func:`quiet_garbage_collector` once the node is built.
+    """
     argv = list(sys.argv if args is None else args)
     values = startup_or_exit(node_name, argv)
-    if values['mode'] == 'realtime' and values['rt_priority'] > 0:
-        try_sched_fifo(values['rt_priority'], node_name)
+    latency_request = None
+    if values['mode'] == 'realtime':
+        if values['rt_priority'] > 0:
+            try_sched_fifo(values['rt_priority'], node_name)
+        if values['rt_cpu_latency_us'] >= 0:
+            latency_request = hold_cpu_latency(values['rt_cpu_latency_us'], node_name)
     rclpy.init(args=argv)
     node = None
     code = 0
     try:
         node = node_cls(values)
+        quiet_garbage_collector()
         spin(node, stop_future=node.stop)
         if node.stop.done():
             code = int(node.stop.result() or 0)
@@ -155,4 +197,6 @@ def run_node(node_cls, node_name, args=None):
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        if latency_request is not None:
+            latency_request.close()
     return code

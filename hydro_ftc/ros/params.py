@@ -20,7 +20,8 @@ callback runs, with rclpy's reason (``Parameter fault.ct out of range Min: 0.0, 
 value: -1.0``), which also names the key and the range.
 
 Graph parameters that are not physics (not in SPECS) are in :data:`NODE_SPECS`: ``mode``,
-``observers``, ``startup_timeout_s``, ``diagnostics_rate_hz``, ``rt_priority``, ``batch``.
+``observers``, ``startup_timeout_s``, ``diagnostics_rate_hz``, ``rt_priority``,
+``rt_cpu_latency_us``, ``batch``.
 """
 from __future__ import annotations
 
@@ -49,12 +50,17 @@ NODE_SPECS = {s.name: s for s in [
         '/diagnostics rate (detector: per simulated second in lockstep; plant: wall clock)')),
     Spec('rt_priority', 'int', 0, 99, description=(
         'realtime mode: SCHED_FIFO priority tried at start-up (0 = do not try)')),
+    Spec('rt_cpu_latency_us', 'int', -1, 1_000_000, unit='us', description=(
+        'realtime mode: hold a PM QoS CPU wake-up latency request (/dev/cpu_dma_latency) of '
+        'this many microseconds while the node runs, so that idle CPUs do not halt (in a VM '
+        'a halted vCPU took 0.1-3 ms to wake for a 1 ms tick); -1 = no request')),
     Spec('batch', 'int', 1, 1000, description=(
         'rows per message of /hydro/plant_truth (plant) and /hydro/controller_status '
         '(controller); the last message of a run holds the remaining rows')),
 ]}
 NODE_DEFAULTS = {'mode': 'lockstep', 'observers': '', 'startup_timeout_s': 60.0,
-                 'diagnostics_rate_hz': 4.0, 'rt_priority': 10, 'batch': DEFAULT_BATCH}
+                 'diagnostics_rate_hz': 4.0, 'rt_priority': 10, 'rt_cpu_latency_us': 0,
+                 'batch': DEFAULT_BATCH}
 
 ROS_BUILTIN = ('use_sim_time', 'start_type_description_service')
 """Parameters rclpy declares itself; allowed in files, not validated here."""

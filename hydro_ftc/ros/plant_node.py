@@ -99,6 +99,9 @@ class PlantNode(Node):
         self.ticks_missed = 0        # samples never published (timer ran late), realtime
         self.commands_late = 0       # command k not there when sample k+1 was due, realtime
         self.latency = np.empty(max(self.n, 1))
+        self.tick_late = np.empty(max(self.n, 1))  # realtime: timer callback - due time, s
+        self.n_ticks = 0
+        self.miss_at = []            # realtime: (sample, periods skipped) of each skip
         self.n_latency = 0
         self.pub_time = np.zeros(max(self.n, 1))
         self.published = 0
@@ -133,8 +136,13 @@ class PlantNode(Node):
         self.get_logger().info('graph connected; run started')
         self._publish_sample(0)
         if self.mode == 'realtime':
-            self.t0 = self.t_start
             self._tick_timer = self.create_timer(self.T, self._tick, clock=self.steady)
+            # Sample k is due at t0 + k T with t0 in the timer's own phase (its first call is
+            # due at t0 + T). Taking t0 before creating the timer put every tick ~0.9 ms into
+            # its period (publishing sample 0 took that long), so ordinary jitter pushed ticks
+            # over the boundary and showed up as skipped periods every ~10 samples.
+            self.t0 = (time.monotonic() + self._tick_timer.time_until_next_call() * 1e-9
+                       - self.T)
 
     # --- one sample ---------------------------------------------------------------------
     def _publish_sample(self, k):
@@ -183,9 +191,15 @@ class PlantNode(Node):
     def _tick(self):
         if not self.running:
             return
-        due = min(int((time.monotonic() - self.t0) / self.T), self.n)
+        now = time.monotonic()
+        due = min(int((now - self.t0) / self.T), self.n)
         if due <= self.k:
             return
+        if self.n_ticks < len(self.tick_late):
+            self.tick_late[self.n_ticks] = now - (self.t0 + due * self.T)
+            self.n_ticks += 1
+        if due - self.k > 1 and len(self.miss_at) < 10000:
+            self.miss_at.append((self.k, due - self.k - 1))
         if self.last_cmd_k != self.k:
             self.commands_late += 1
         plant = self.plant
@@ -226,7 +240,9 @@ class PlantNode(Node):
                 'ticks_missed': self.ticks_missed, 'commands_late': self.commands_late,
                 'commands_received': self.n_latency, 'stale_commands': self.stale_commands,
                 'ticks_on_time_pct': (100.0 * self.published / self.k) if self.k else None,
-                'latency_ms': lat}
+                'latency_ms': lat,
+                'tick_late_ms': latency_stats_ms(self.tick_late[:self.n_ticks]),
+                'skips': [list(m) for m in self.miss_at[:200]]}
 
     def _publish_progress(self):
         if self.running:

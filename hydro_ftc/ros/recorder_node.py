@@ -63,6 +63,7 @@ from hydro_ftc.bag.qos import profile_from_qos
 from hydro_ftc.bag.reader import message_class
 from hydro_ftc.bag.writer import (COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL_S,
                                   BagWriter)
+from hydro_ftc.ros.graph import quiet_garbage_collector
 from hydro_ftc.ros.spin import spin
 from hydro_ftc.topics import DIAGNOSTICS
 
@@ -285,6 +286,7 @@ def main(args=None):
     node = None
     try:
         node = RecorderNode()
+        quiet_garbage_collector()
         spin(node, chunk_s=0.5)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -1,0 +1,57 @@
+"""``hydro-ftc run --cpus``: the CPU placement of the graph's processes (no ROS needed)."""
+import pytest
+
+from hydro_ftc.launch import LOOP_NODES, cpu_placement
+
+
+def test_auto_lockstep_puts_the_loop_on_one_cpu_and_the_recorder_on_another():
+    placement = cpu_placement('auto', 'lockstep', available={2, 5, 7})
+    assert placement == {'plant': {2}, 'controller': {2}, 'detector': {2}, 'recorder': {5}}
+    assert set(LOOP_NODES) == {'plant', 'controller', 'detector'}
+
+
+def test_auto_pins_nothing_on_one_cpu_or_in_realtime():
+    assert cpu_placement('auto', 'lockstep', available={0}) == {}
+    assert cpu_placement('auto', 'realtime', available={0, 1}) == {}
+    assert cpu_placement('off', 'lockstep', available={0, 1}) == {}
+
+
+def test_explicit_placement():
+    assert cpu_placement('plant=0, controller=1,detector=0+1', 'realtime',
+                         available={0, 1}) == {'plant': {0}, 'controller': {1},
+                                               'detector': {0, 1}}
+
+
+@pytest.mark.parametrize('spec, words', [
+    ('plnt=0', ['plnt=0', 'plant', 'recorder']),
+    ('plant=x', ['plant=x', 'integers']),
+    ('plant=4', ['plant=4', '[4]', 'allowed']),
+    ('plant', ['NAME=CPU']),
+])
+def test_bad_placement_names_the_item(spec, words):
+    with pytest.raises(ValueError) as err:
+        cpu_placement(spec, 'lockstep', available={0, 1})
+    for w in words:
+        assert w in str(err.value)
+
+
+def _current_latency_request():
+    import struct
+    with open('/dev/cpu_dma_latency', 'rb') as f:
+        return struct.unpack('i', f.read(4))[0]
+
+
+def test_cpu_latency_request_holds_while_open(capsys):
+    import os
+
+    from hydro_ftc.ros.graph import hold_cpu_latency
+    if not os.access('/dev/cpu_dma_latency', os.R_OK | os.W_OK):
+        request = hold_cpu_latency(0, 'test')
+        assert request is None and 'warning' in capsys.readouterr().err
+        return
+    before = _current_latency_request()
+    request = hold_cpu_latency(7, 'test')
+    assert request is not None
+    assert _current_latency_request() == min(before, 7)
+    request.close()
+    assert _current_latency_request() == before
