@@ -450,7 +450,7 @@ def main(argv=None) -> int:
            'domain_id': domain,
            'discovery_range': env.get('ROS_AUTOMATIC_DISCOVERY_RANGE'),
            'record': record, 'observers': observers, 'wall_s': wall,
-           'cpu_affinity': {n: sorted(c) for n, c in affinity.items()},
+           'cpu_affinity': {n: sorted(c) for n, c in affinity.items() if n in children},
            'sim_s': float(final.get('t_s', sim_s) or 0.0), 'n_samples': scenario.n_samples,
            'final_status': final.get('state'), 'interrupted': bool(interrupted), 'ok': ok,
            'exit_codes': codes, 'nodes': {n: c.record() for n, c in children.items()},

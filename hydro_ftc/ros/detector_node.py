@@ -61,6 +61,7 @@ class DetectorNode(RunFollower, Node):
         self.last_k = -1
         self.processed = 0
         self._follow_run(values['startup_timeout_s'])
+        self._publish_diagnostics()  # 'no sample yet'; also warms the path before the run
 
     def _missing(self):
         obs = self.observers

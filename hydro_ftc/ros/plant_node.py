@@ -49,12 +49,24 @@ NAME = 'plant'
 
 
 def latency_stats_ms(values):
-    """``{median, p99, max}`` in ms of an array of seconds (None when empty)."""
-    if len(values) == 0:
+    """``{median, p99, max}`` in ms of an array of seconds (None when empty).
+
+    Percentiles interpolate linearly between order statistics (numpy's default method). Plain
+    Python on purpose: the plant computes this every diagnostics period inside the 1 kHz loop,
+    where ``np.median`` + ``np.percentile`` of a 250-sample window took 0.5-1 ms of the loop's
+    thread (a sorted list: ~20 us).
+    """
+    n = len(values)
+    if n == 0:
         return {'median': None, 'p99': None, 'max': None}
-    ms = np.asarray(values) * 1e3
-    return {'median': float(np.median(ms)), 'p99': float(np.percentile(ms, 99)),
-            'max': float(np.max(ms))}
+    xs = sorted(values.tolist() if hasattr(values, 'tolist') else values)
+
+    def quantile(q):
+        pos = q * (n - 1)
+        lo = int(pos)
+        hi = min(lo + 1, n - 1)
+        return xs[lo] + (xs[hi] - xs[lo]) * (pos - lo)
+    return {'median': quantile(0.5) * 1e3, 'p99': quantile(0.99) * 1e3, 'max': xs[-1] * 1e3}
 
 
 class PlantNode(Node):
@@ -114,6 +126,9 @@ class PlantNode(Node):
                                     lambda: self._finish('aborted', code=1),
                                     values['startup_timeout_s'])
         self._tick_timer = None
+        # Warm-up: the first DiagnosticArray publish (and, formerly, np.percentile) cost ~10 ms
+        # of first-call work; done during the run it stalled the realtime loop for 10 periods.
+        self._publish_diagnostics()
         rate = values['diagnostics_rate_hz']
         self.create_timer(1.0 / rate, self._publish_diagnostics, clock=self.steady)
         self.create_timer(1.0, self._publish_progress, clock=self.steady)
