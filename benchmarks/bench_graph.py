@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/bench_graph.py [--lockstep-duration 10] [--lockstep-runs 3]
                                                [--realtime-duration 60]
                                                [--scenario config/scenarios/case1.yaml]
+                                               [--cpus auto] [--realtime-record]
                                                [--skip-lockstep] [--skip-realtime]
 
 lockstep: steps/s of the full graph and the real-time factor (target >= 2x), from the plant's
@@ -10,9 +11,10 @@ run summary (wall time from the first published state to the last command), with
 the recorder (``--lockstep-runs`` runs each, median; timing on the 2-core machine is noisy),
 with the CPU seconds per process.
 realtime: messages lost per topic (seen by an observer node in this process, which the graph
-waits for), ticks on time (%), state->command latency median/p99/max (measured by the plant),
-CPU seconds and % of one core per process (utime + stime, the counters of /proc/<pid>/stat,
-taken from wait4's rusage when each process exits). Runs without the recorder.
+waits for; with ``--realtime-record`` the recorder and its bag instead), ticks on time (%),
+tick lateness and the first skipped periods, state->command latency median/p99/max (measured
+by the plant), CPU seconds and % of one core per process (utime + stime, the counters of
+/proc/<pid>/stat, taken from wait4's rusage when each process exits).
 """
 import argparse
 import json
@@ -100,7 +102,10 @@ def main(argv=None):
                   f'{lat["p99"]:.3f} ms, max {lat["max"]:.3f} ms')
             print(cpu_table(runj))
     if not args.skip_realtime:
-        probe = Probe()
+        # With --realtime-record the bag is the observer (a Python probe at normal priority next
+        # to four SCHED_FIFO processes was starved, and the reliable writers' repairs for it
+        # then took most of the CPU).
+        probe = None if args.realtime_record else Probe()
         try:
             runj = run(scen(args.realtime_duration, 'realtime'), tmp / 'realtime', 'realtime',
                        probe, record=args.realtime_record, cpus=args.cpus)
@@ -122,25 +127,28 @@ def main(argv=None):
             lat = s['latency_ms']
             print(f'    state->command latency: median {lat["median"]:.3f} ms, p99 '
                   f'{lat["p99"]:.3f} ms, max {lat["max"]:.3f} ms')
-            print(f'    messages lost per topic (published states: {published}; observer in '
-                  'this process):')
-            for topic in SAMPLE_TOPICS:
-                got = len({int(r[0]) for r in probe.rows[topic]})
-                print(f'      {topic:<26} received {got:6d}  lost {published - got}')
-            print(f'      {topics.COMMAND + " (at the plant)":<26} received '
-                  f'{s["commands_received"]:6d}  lost {published - s["commands_received"]}')
+            if probe is not None:
+                print(f'    messages lost per topic (published states: {published}; observer '
+                      'in this process):')
+                for topic in SAMPLE_TOPICS:
+                    got = len({int(r[0]) for r in probe.rows[topic]})
+                    print(f'      {topic:<26} received {got:6d}  lost {published - got}')
             if args.realtime_record:
                 import yaml
                 meta = yaml.safe_load((Path(runj['out']) / 'bag' / 'metadata.yaml').read_text())
                 counts = {t['topic_metadata']['name']: t['message_count'] for t in
                           meta['rosbag2_bagfile_information']['topics_with_message_count']}
-                print('    in the bag: ' + ', '.join(
-                    f'{t} {counts.get(t, 0)}' for t in (topics.STATE, topics.COMMAND,
-                                                         topics.DETECTOR_STATUS,
-                                                         topics.FAULT_FLAG, topics.RESIDUAL)))
+                print(f'    messages lost per topic (published states: {published}; the bag):')
+                for t in (topics.STATE, topics.COMMAND, topics.DETECTOR_STATUS,
+                          topics.FAULT_FLAG, topics.RESIDUAL):
+                    print(f'      {t:<26} recorded {counts.get(t, 0):6d}  lost '
+                          f'{published - counts.get(t, 0)}')
+            print(f'      {topics.COMMAND + " (at the plant)":<26} received '
+                  f'{s["commands_received"]:6d}  lost {published - s["commands_received"]}')
             print(cpu_table(runj))
         finally:
-            probe.close()
+            if probe is not None:
+                probe.close()
     print(f'(run directories under {tmp})')
     return 0
 
