@@ -326,10 +326,7 @@ def main(argv=None) -> int:
             overrides['design.controller'] = args.controller
         scenario = load_scenario(args.scenario, overrides)
         affinity = cpu_placement(args.cpus, args.mode)
-    except ParameterError as exc:
-        print(f'hydro-ftc run: {exc}', file=sys.stderr)
-        return 2
-    except ValueError as exc:
+    except (ParameterError, ValueError) as exc:  # ValueError: a bad --cpus item
         print(f'hydro-ftc run: {exc}', file=sys.stderr)
         return 2
     record = (not args.no_record

@@ -14,8 +14,9 @@ lockstep: the loop of :func:`hydro_ftc.simulator.simulate`, split at the network
 with ``sample == k``: ``plant.step(u_k, T)``, k += 1, publish the next sample. After the command
 of sample n-1 it publishes a final ``/clock`` (n T) and ``/hydro/run_status`` ``done``.
 
-realtime: a 1/T steady-clock timer; the due sample is ``floor((now - t0) / T)`` (rcl timers
-skip missed ticks, so ticks are counted from the monotonic clock, not assumed); the elapsed
+realtime: a 1/T steady-clock timer; the due sample is ``floor((now - t0) / T)`` with t0 in
+the timer's own phase (rcl timers skip missed ticks, so ticks are counted from the monotonic
+clock, not assumed); the elapsed
 periods are integrated with the last command held; state/command latency, missed ticks and late
 commands go to ``/diagnostics``.
 """
