@@ -47,6 +47,11 @@ from .params import ParameterError, load_scenario, parse_assignment
 GRACE_S = 5.0
 RECORDER_GRACE_S = 20.0
 NODE_ORDER = ('controller', 'detector', 'plant')
+LOOP_NODES = ('plant', 'controller', 'detector')
+CONTROLLER_RT_PRIORITY = 20
+"""realtime: the controller's SCHED_FIFO priority (the others keep ``rt_priority``, 10): with
+``--cpus auto`` it shares a CPU with detector and recorder and is on the state->command path.
+At equal priority the state->command latency p99 was 2.0-10 ms there, at 20 0.6-0.8 ms."""
 
 
 def _nest(flat):
@@ -74,6 +79,8 @@ def write_params(out, scenario, mode, observers, record, sim_time=False):
     params.write_text(header + yaml.safe_dump({'/**': {'ros__parameters': _nest(
         scenario.flat())}}, sort_keys=False))
     graph = {'/**': {'ros__parameters': {'mode': mode, 'observers': ','.join(observers)}}}
+    if mode == 'realtime':
+        graph['/controller'] = {'ros__parameters': {'rt_priority': CONTROLLER_RT_PRIORITY}}
     if mode == 'lockstep':
         for name in (('controller', 'detector') if sim_time else ()):
             graph[f'/{name}'] = {'ros__parameters': {'use_sim_time': True}}
@@ -137,22 +144,25 @@ def _child_setup(cpus, fifo):
     return setup
 
 
-LOOP_NODES = ('plant', 'controller', 'detector')
 
 
 def cpu_placement(spec, mode='lockstep', available=None):
     """Per-process CPU sets from ``--cpus`` (``{name: set of cpu ids}``; empty = no pinning).
 
-    ``auto``, lockstep: with two or more CPUs allowed, plant, controller and detector share the
-    first and the recorder gets the second; with one CPU nothing is pinned. ``auto``, realtime:
-    nothing is pinned - there the three SCHED_FIFO nodes on one CPU queue behind each other's
-    equal-priority threads and the 1 kHz tick came late more often (98.8 % of ticks on time
-    pinned vs 99.5 % free, 20 s runs with the recorder). Measured on this 2-vCPU
-    VM (docs/architecture.md, "Where the time goes"): a DDS delivery that wakes a thread on the
-    other CPU costs ~2.5x the CPU of one on the same CPU (inter-processor wake-ups are VM
-    exits), and the lockstep loop is serial (state -> command -> state), so one shared CPU
-    runs it fastest; the recorder, off the critical path, gets the other. ``off``: no
-    pinning. Otherwise ``NAME=CPU[+CPU...]`` items separated by commas, e.g.
+    ``auto`` (with two or more CPUs allowed; with one nothing is pinned), measured on this
+    2-vCPU VM (docs/architecture.md, "Lockstep speed", "Realtime mode"):
+
+    * lockstep: plant, controller and detector share the first CPU, the recorder gets the
+      second. A DDS delivery that wakes a thread on the other CPU costs ~2.5x the CPU of one on
+      the same CPU (inter-processor wake-ups are VM exits), and the lockstep loop is serial
+      (state -> command -> state), so one shared CPU runs it fastest.
+    * realtime: the plant alone on the first CPU; controller, detector and recorder on the
+      second (the launcher also gives the controller a higher SCHED_FIFO priority,
+      :data:`CONTROLLER_RT_PRIORITY`, so that it runs first when a state arrives there). The
+      plant's tick then never waits behind another node's equal-priority FIFO thread (all
+      three loop nodes on one CPU was the worst placement for realtime).
+
+    ``off``: no pinning. Otherwise ``NAME=CPU[+CPU...]`` items separated by commas, e.g.
     ``plant=0,controller=0,detector=1,recorder=1``.
     """
     allowed = sorted(available if available is not None else os.sched_getaffinity(0))
@@ -160,9 +170,13 @@ def cpu_placement(spec, mode='lockstep', available=None):
     if spec == 'off':
         return {}
     if spec == 'auto':
-        if len(allowed) < 2 or mode != 'lockstep':
+        if len(allowed) < 2:
             return {}
-        return {**{n: {allowed[0]} for n in LOOP_NODES}, 'recorder': {allowed[1]}}
+        first, second = {allowed[0]}, {allowed[1]}
+        if mode == 'realtime':
+            return {'plant': first, 'controller': second, 'detector': second,
+                    'recorder': second}
+        return {**{n: first for n in LOOP_NODES}, 'recorder': second}
     out = {}
     for item in spec.split(','):
         name, sep, cpus = item.partition('=')

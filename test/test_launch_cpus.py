@@ -1,7 +1,11 @@
 """``hydro-ftc run --cpus``: the CPU placement of the graph's processes (no ROS needed)."""
+from pathlib import Path
+
 import pytest
 
 from hydro_ftc.launch import LOOP_NODES, cpu_placement
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_auto_lockstep_puts_the_loop_on_one_cpu_and_the_recorder_on_another():
@@ -10,10 +14,30 @@ def test_auto_lockstep_puts_the_loop_on_one_cpu_and_the_recorder_on_another():
     assert set(LOOP_NODES) == {'plant', 'controller', 'detector'}
 
 
-def test_auto_pins_nothing_on_one_cpu_or_in_realtime():
+def test_auto_realtime_gives_the_plant_a_cpu_of_its_own():
+    assert cpu_placement('auto', 'realtime', available={0, 1, 2}) == {
+        'plant': {0}, 'controller': {1}, 'detector': {1}, 'recorder': {1}}
+
+
+def test_auto_pins_nothing_on_one_cpu_and_off_never():
     assert cpu_placement('auto', 'lockstep', available={0}) == {}
-    assert cpu_placement('auto', 'realtime', available={0, 1}) == {}
+    assert cpu_placement('auto', 'realtime', available={3}) == {}
     assert cpu_placement('off', 'lockstep', available={0, 1}) == {}
+
+
+def test_realtime_graph_file_raises_the_controller_priority(tmp_path):
+    import yaml
+
+    from hydro_ftc.launch import CONTROLLER_RT_PRIORITY, write_params
+    from hydro_ftc.params import load_scenario
+    from hydro_ftc.ros.params import NODE_DEFAULTS
+    scenario = load_scenario(ROOT / 'config' / 'scenarios' / 'case1.yaml')
+    _, graph = write_params(tmp_path, scenario, 'realtime', ['recorder'], True)
+    doc = yaml.safe_load(graph.read_text())
+    assert doc['/controller']['ros__parameters']['rt_priority'] == CONTROLLER_RT_PRIORITY
+    assert CONTROLLER_RT_PRIORITY > NODE_DEFAULTS['rt_priority']
+    _, graph = write_params(tmp_path, scenario, 'lockstep', [], False)
+    assert '/controller' not in yaml.safe_load(graph.read_text())
 
 
 def test_explicit_placement():
