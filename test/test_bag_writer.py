@@ -160,3 +160,42 @@ def test_writer_refuses_misuse(tmp_path):
     assert bag.close()['message_count'] == 0
     messages, _ = rosbags_messages(tmp_path / 'ok')
     assert messages == {}
+
+
+def test_disk_writer_thread_leaves_a_realtime_policy(tmp_path):
+    """In a SCHED_FIFO recorder only the receiving thread keeps the real-time policy; the
+    writer thread (compression, disk) runs SCHED_OTHER so it never competes with the loop."""
+    import os
+    import threading
+
+    from hydro_ftc.bag import writer as writer_module
+    seen = {}
+    original = writer_module._normal_scheduling
+
+    def spy():
+        original()
+        seen['policy'] = os.sched_getscheduler(0)
+
+    result = {}
+
+    def run_in_fifo_thread():
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        except PermissionError:
+            result['skip'] = True
+            return
+        writer_module._normal_scheduling = spy
+        try:
+            w = BagWriter(tmp_path / 'bag')   # its thread is created by this FIFO thread
+            w.close()
+        finally:
+            writer_module._normal_scheduling = original
+        result['own'] = os.sched_getscheduler(0)
+
+    t = threading.Thread(target=run_in_fifo_thread)
+    t.start()
+    t.join()
+    if result.get('skip'):
+        pytest.skip('SCHED_FIFO not permitted here')
+    assert seen['policy'] == os.SCHED_OTHER        # the writer thread dropped it
+    assert result['own'] == os.SCHED_FIFO          # the creating thread kept it
