@@ -26,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / 'test'))
 
-from graph_support import SAMPLE_TOPICS, Probe, finish, launch  # noqa: E402
+from graph_support import SAMPLE_TOPICS, Probe, finish, launch, write_scenario  # noqa: E402
 from hydro_ftc import topics  # noqa: E402
 
 
@@ -70,10 +70,10 @@ def main(argv=None):
     ap.add_argument('--skip-realtime', action='store_true')
     args = ap.parse_args(argv)
     tmp = Path(tempfile.mkdtemp(prefix='bench_graph_'))
-    base = Path(args.scenario)
+    base = Path(args.scenario).resolve()
 
     def scen(duration, tag):
-        return _with(base, tmp / f'{tag}.yaml', {
+        return write_scenario(tmp / f'{tag}.yaml', base, {
             'sim.duration_s': duration,
             'fault.t_f_s': args.fault_time if args.fault_time else duration / 2})
 
@@ -151,17 +151,6 @@ def main(argv=None):
                 probe.close()
     print(f'(run directories under {tmp})')
     return 0
-
-
-def _with(src, dst, overrides):
-    import yaml
-    doc = yaml.safe_load(Path(src).read_text())
-    params = doc['/**']['ros__parameters']
-    for key, value in overrides.items():
-        group, name = key.split('.', 1)
-        params.setdefault(group, {})[name] = value
-    Path(dst).write_text(yaml.safe_dump(doc))
-    return Path(dst)
 
 
 if __name__ == '__main__':

@@ -27,7 +27,8 @@ SAMPLE_TOPICS = {
 
 
 def write_scenario(path, base, overrides):
-    """A scenario file: ``base`` (a file in config/scenarios) with flat ``overrides``."""
+    """A scenario file: ``base`` (a file name in config/scenarios, or an absolute path) with
+    flat ``overrides``."""
     doc = yaml.safe_load((SCENARIOS / base).read_text()) if base else {
         '/**': {'ros__parameters': {}}}
     params = doc['/**']['ros__parameters']
