@@ -24,7 +24,27 @@ INF = math.inf
 
 
 class _Loader(yaml.SafeLoader):
-    """SafeLoader that reads ``1e5`` / ``2.0e8`` as floats (YAML 1.2, as ROS 2 does)."""
+    """SafeLoader that reads ``1e5`` / ``2.0e8`` as floats (YAML 1.2, as ROS 2 does) and
+    rejects a key given twice in one mapping (PyYAML would silently keep the last one)."""
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen = {}
+            for key_node, _ in node.value:
+                if key_node.tag == 'tag:yaml.org,2002:merge':
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    hash(key)
+                except TypeError:
+                    continue  # the base class reports unhashable keys
+                if key in seen:
+                    raise yaml.constructor.ConstructorError(
+                        'while constructing a mapping', node.start_mark,
+                        f'found duplicate key {key!r} (first at line {seen[key].line + 1})',
+                        key_node.start_mark)
+                seen[key] = key_node.start_mark
+        return super().construct_mapping(node, deep=deep)
 
 
 _Loader.add_implicit_resolver(
@@ -38,12 +58,52 @@ _Loader.add_implicit_resolver(
 
 
 def yaml_load(text):
-    """Parse YAML text the way ROS 2 parameter files are parsed (scientific floats)."""
+    """Parse YAML text the way ROS 2 parameter files are parsed (scientific floats).
+
+    Raises ``yaml.YAMLError`` (also for a duplicate key); see :func:`load_yaml_file`.
+    """
     return yaml.load(text, Loader=_Loader)
 
 
 class ParameterError(ValueError):
     """A parameter value is missing, of the wrong type, or outside its allowed range."""
+
+
+def _yaml_reason(exc):
+    """One-line reason of a YAML error (problem and position, without the source excerpt)."""
+    problem = getattr(exc, 'problem', None)
+    mark = getattr(exc, 'problem_mark', None)
+    if problem is None:
+        return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark is not None else ''
+    context = getattr(exc, 'context', None)
+    return f'{context + ": " if context else ""}{problem}{where}'
+
+
+def load_yaml_file(path):
+    """Parsed YAML document of ``path``; any failure is a :class:`ParameterError` naming it.
+
+    The file must be UTF-8 (the error gives the line and byte of the first bad byte), parse
+    as YAML and have no duplicate keys.
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise ParameterError(f'{path}: cannot read: {exc.strerror or exc}') from None
+    try:
+        text = data.decode('utf-8')
+    except UnicodeDecodeError as exc:
+        line = data.count(b'\n', 0, exc.start) + 1
+        raise ParameterError(f'{path}: not UTF-8 text: byte {data[exc.start]:#04x} at line '
+                             f'{line} (byte offset {exc.start}); save the file as UTF-8'
+                             ) from None
+    try:
+        return yaml_load(text)
+    except yaml.YAMLError as exc:
+        raise ParameterError(f'{path}: not valid YAML: {_yaml_reason(exc)}') from None
+    except RecursionError:
+        raise ParameterError(f'{path}: not valid YAML: nested too deeply') from None
 
 
 @dataclass(frozen=True)
@@ -87,20 +147,34 @@ class Spec:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ParameterError(f'{where}: value {value!r} is not a number; allowed range '
                                  f'{self.range_text()} {self.unit}'.rstrip())
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ParameterError(f'{where}: value {value!r} is not finite; allowed range '
+                                 f'{self.range_text()} {self.unit}'.rstrip())
+        try:
+            number = float(value)
+        except OverflowError:  # an int too large for a float
+            raise ParameterError(f'{where}: value {_short(value)} outside the allowed range '
+                                 f'{self.range_text()} {self.unit}'.rstrip()) from None
         if self.kind == 'int':
-            if float(value) != int(value):
-                raise ParameterError(f'{where}: value {value!r} is not an integer')
+            if isinstance(value, float) and not value.is_integer():
+                raise ParameterError(f'{where}: value {value!r} is not an integer; allowed '
+                                     f'range {self.range_text()}')
             value = int(value)
         else:
-            value = float(value)
-        if not math.isfinite(value):
-            raise ParameterError(f'{where}: value {value!r} is not finite')
+            value = number
         below = value <= self.lo if self.lo_open else value < self.lo
         above = value >= self.hi if self.hi_open else value > self.hi
         if below or above:
-            raise ParameterError(f'{where}: value {value!r} outside the allowed range '
+            raise ParameterError(f'{where}: value {_short(value)} outside the allowed range '
                                  f'{self.range_text()} {self.unit}'.rstrip())
         return value
+
+
+def _short(value, limit=60):
+    """``repr(value)`` cut to ``limit`` characters (a 4000-digit int must not flood the log)."""
+    text = repr(value) if not isinstance(value, int) or abs(value) < 10 ** 40 else \
+        f'{"-" if value < 0 else ""}<{len(str(abs(value)))}-digit integer>'
+    return text if len(text) <= limit else text[:limit - 3] + '...'
 
 
 def _f(name, lo=-INF, hi=INF, unit='', description='', lo_open=False, hi_open=False):
@@ -194,6 +268,9 @@ SPECS = {s.name: s for s in [
     _b('detector.latch', 'once I_m = 1 it stays 1 until cleared'),
     _f('detector.warn_ratio', 0.0, 1.0, '', 'diagnostics WARN when V3/Vr exceeds this',
        lo_open=True),
+    _nonneg('detector.gap_holdoff_s', 's',
+            'after a gap in the received samples (a stall: the loop ran open), make no decision '
+            'for this long (I_m keeps its value, violations are not counted); 0 = off', hi=10.0),
     # --- Reference trajectory -----------------------------------------------------------
     _s('trajectory.kind', ('paper', 'ramp_hold'),
        "paper: atan(0.2 sin 2 pi t)(1 - exp(-0.1 t^3)); ramp_hold: constant-velocity ramp"),
@@ -230,14 +307,17 @@ def defaults_file():
     return package_root() / 'config' / 'hydro_ftc.yaml'
 
 
-def _flatten(tree, prefix=''):
+def _flatten(tree, prefix='', source='<parameters>'):
+    """``{'a': {'b': 1}}`` -> ``{'a.b': 1}``; a name given twice (``a.b`` and ``a: {b:}``) is
+    a :class:`ParameterError`."""
     out = {}
     for key, value in tree.items():
         name = f'{prefix}{key}'
-        if isinstance(value, dict):
-            out.update(_flatten(value, name + '.'))
-        else:
-            out[name] = value
+        sub = _flatten(value, name + '.', source) if isinstance(value, dict) else {name: value}
+        for k, v in sub.items():
+            if k in out:
+                raise ParameterError(f'{source}: key {k!r} is given twice')
+            out[k] = v
     return out
 
 
@@ -247,14 +327,13 @@ def read_ros_parameters(path):
     Blocks for several node names are merged in file order; ``/**`` first.
     """
     path = Path(path)
-    try:
-        doc = yaml_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ParameterError(f'{path}: not valid YAML: {exc}') from None
-    except OSError as exc:
-        raise ParameterError(f'{path}: cannot read: {exc.strerror}') from None
+    doc = load_yaml_file(path)
+    if doc is None:
+        raise ParameterError(f'{path}: file is empty; expected a mapping of node names to '
+                             f'ros__parameters, e.g. "/**: {{ros__parameters: {{...}}}}"')
     if not isinstance(doc, dict):
-        raise ParameterError(f'{path}: expected a mapping of node names to ros__parameters')
+        raise ParameterError(f'{path}: expected a mapping of node names to ros__parameters, '
+                             f'found a {type(doc).__name__}')
     flat = {}
     for node, block in sorted(doc.items(), key=lambda kv: kv[0] != '/**'):
         if not isinstance(block, dict) or 'ros__parameters' not in block:
@@ -262,7 +341,7 @@ def read_ros_parameters(path):
         params = block['ros__parameters']
         if not isinstance(params, dict):
             raise ParameterError(f'{path}: {node!r}.ros__parameters is not a mapping')
-        flat.update(_flatten(params))
+        flat.update(_flatten(params, source=f'{path}: {node!r}.ros__parameters'))
     return flat
 
 
@@ -349,6 +428,7 @@ class DetectorParams:
     persistence_s: float
     latch: bool
     warn_ratio: float
+    gap_holdoff_s: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -475,7 +555,7 @@ def load_scenario(path=None, overrides=None):
         name = path.stem
     if overrides:
         values.update(overrides)
-        origin.update({k: 'overrides' for k in overrides})
+        origin.update({k: '--set' for k in overrides})
     # Validate key by key so that the error names the file the value came from.
     for key, value in values.items():
         if key in SPECS:
@@ -492,14 +572,119 @@ def with_overrides(scenario, overrides):
 
 
 def parse_assignment(text):
-    """Parse ``group.key=value`` (value as YAML scalar) into ``(key, value)``."""
+    """Parse ``group.key=value`` (value as a YAML scalar) into ``(key, value)``.
+
+    The value is checked against the key's spec (type and range, not the cross-field rules,
+    which need the whole scenario); every failure is a :class:`ParameterError` naming
+    ``--set``, the key and the allowed range.
+    """
     if '=' not in text:
-        raise ParameterError(f'--set {text!r}: expected KEY=VALUE')
+        raise ParameterError(f'--set {_short(text)}: expected KEY=VALUE, e.g. fault.ct=1e-7')
     key, raw = text.split('=', 1)
     key = key.strip()
     if key not in SPECS:
-        raise ParameterError(f'--set: key {key!r} is not a hydro_ftc parameter')
-    value = yaml_load(raw)
-    if SPECS[key].kind == 'float' and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
-    return key, value
+        close = [k for k in SPECS if k.split('.')[-1] == key.split('.')[-1]]
+        hint = f'; did you mean {close[0]!r}?' if close else ''
+        raise ParameterError(f'--set: key {_short(key)} is not a hydro_ftc parameter{hint}')
+    spec = SPECS[key]
+    allowed = f'allowed: {spec.range_text()} {spec.unit}'.rstrip()
+    try:
+        value = yaml_load(raw)
+    except yaml.YAMLError as exc:
+        raise ParameterError(f'--set: key {key!r}: cannot parse value {_short(raw)} '
+                             f'({_yaml_reason(exc)}); {allowed}') from None
+    except RecursionError:
+        raise ParameterError(f'--set: key {key!r}: cannot parse value {_short(raw)} '
+                             f'(nested too deeply); {allowed}') from None
+    if value is None:
+        raise ParameterError(f'--set: key {key!r}: no value given; {allowed}')
+    return key, spec.check(value, '--set')
+
+
+# --- checks before a run -------------------------------------------------------------------
+
+TRACE_MEMORY_FRACTION = 0.5
+"""Share of ``MemAvailable`` (``/proc/meminfo``) a run's in-memory trace may take."""
+
+TRACE_MEMORY_FALLBACK_BYTES = 4 * 2 ** 30
+"""Limit used where ``/proc/meminfo`` cannot be read (4 GiB)."""
+
+
+def available_memory_bytes():
+    """``MemAvailable`` of ``/proc/meminfo`` in bytes, or ``None`` if it cannot be read."""
+    try:
+        with open('/proc/meminfo', encoding='ascii') as fh:
+            for line in fh:
+                if line.startswith('MemAvailable:'):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def trace_memory_limit_bytes():
+    """Bytes a run's trace may take: half of MemAvailable, or 4 GiB without /proc/meminfo."""
+    avail = available_memory_bytes()
+    if avail is None:
+        return TRACE_MEMORY_FALLBACK_BYTES
+    return int(avail * TRACE_MEMORY_FRACTION)
+
+
+def check_trace_memory(scenario, fields=30, copies=1, limit_bytes=None, source=None):
+    """Raise :class:`ParameterError` if ``copies`` traces of ``n_samples x fields`` float64
+    would not fit in memory; call it *before* allocating.
+
+    ``limit_bytes`` defaults to :func:`trace_memory_limit_bytes` (half of ``MemAvailable``,
+    4 GiB where ``/proc/meminfo`` is unreadable). ``source`` names where sim.duration_s came
+    from in the message (default: ``scenario.source``). Returns the bytes needed.
+    """
+    duration = scenario.sim.duration_s
+    period = scenario.sim.control_period_s
+    ratio = duration / period
+    limit = trace_memory_limit_bytes() if limit_bytes is None else int(limit_bytes)
+    per_sample = 8 * int(fields) * int(copies)
+    if not math.isfinite(ratio) or ratio * per_sample > limit:
+        need = f'{ratio * per_sample / 2 ** 30:.3g} GiB' if math.isfinite(ratio) else 'unbounded'
+        max_s = limit / per_sample * period
+        src = source or scenario.source or '<scenario>'
+        raise ParameterError(
+            f'{src}: key \'sim.duration_s\': value {duration!r} s at sim.control_period_s = '
+            f'{period!r} s is {ratio:.4g} samples; the trace ({int(fields)} float64 per sample'
+            f'{f" x {int(copies)} runs" if copies != 1 else ""}) needs {need}, more than the '
+            f'{limit / 2 ** 30:.3g} GiB limit (half of MemAvailable in /proc/meminfo, or '
+            f'{TRACE_MEMORY_FALLBACK_BYTES / 2 ** 30:g} GiB without it); allowed here: '
+            f'sim.duration_s <= {max_s:.4g} s')
+    return int(ratio * per_sample)
+
+
+def scenario_warnings(scenario):
+    """Human-readable warnings about a valid but probably unintended scenario (a list of str,
+    empty if nothing is odd). Not errors: the run is still well defined."""
+    f, d, det, sim = scenario.fault, scenario.design, scenario.detector, scenario.sim
+    out = []
+    if f.ct > 0 and f.t_f_s >= sim.duration_s:
+        out.append(f'fault.t_f_s = {f.t_f_s:g} s is at or after the end of the run '
+                   f'(sim.duration_s = {sim.duration_s:g} s): the fault C_t = {f.ct:g} never '
+                   f'occurs')
+    if f.ct > 0 and not d.theta_min <= f.ct <= d.theta_max:
+        bound = 'design.theta_max' if f.ct > d.theta_max else 'design.theta_min'
+        out.append(f'fault.ct = {f.ct:g} is outside [design.theta_min, design.theta_max] = '
+                   f'[{d.theta_min:g}, {d.theta_max:g}]: with projection (22) the FTC estimate '
+                   f'theta_hat cannot reach the true leak coefficient (raise {bound})')
+    if det.persistence_s >= sim.duration_s:
+        out.append(f'detector.persistence_s = {det.persistence_s:g} s is not shorter than the run '
+                   f'(sim.duration_s = {sim.duration_s:g} s): I_m can never become 1')
+    elif f.ct > 0 and f.t_f_s < sim.duration_s and det.persistence_s >= sim.duration_s - f.t_f_s:
+        out.append(f'detector.persistence_s = {det.persistence_s:g} s is not shorter than the time '
+                   f'left after the fault (sim.duration_s - fault.t_f_s = '
+                   f'{sim.duration_s - f.t_f_s:g} s): the fault cannot be detected in the run')
+    if d.controller == 'ftc' and d.gamma == 0:
+        out.append('design.gamma = 0 with design.controller = ftc: theta_hat never adapts, the '
+                   'FTC (47) behaves as the NRC (34)')
+    n = int(round(sim.duration_s / sim.control_period_s)) if math.isfinite(
+        sim.duration_s / sim.control_period_s) else 0
+    if n and abs(n * sim.control_period_s - sim.duration_s) > 1e-9 * max(sim.duration_s, 1.0):
+        out.append(f'sim.duration_s = {sim.duration_s:g} s is not a multiple of '
+                   f'sim.control_period_s = {sim.control_period_s:g} s: the run has {n} samples '
+                   f'({n * sim.control_period_s:g} s)')
+    return out

@@ -11,7 +11,9 @@ import json
 import sys
 from pathlib import Path
 
-from .params import ParameterError, load_scenario, parse_assignment
+from .metrics import TRACE_FIELDS
+from .params import (ParameterError, check_trace_memory, load_scenario, parse_assignment,
+                     scenario_warnings)
 from .simulator import simulate
 
 
@@ -39,12 +41,27 @@ def main(argv=None):
         controllers = [args.controller] if args.controller else ['ftc', 'nrc']
         scenarios = {c: load_scenario(args.scenario, {**overrides, 'design.controller': c})
                      for c in controllers}
+        # every controller's trace is held until the figures are drawn
+        size_keys = {'sim.duration_s', 'sim.control_period_s'} & set(overrides)
+        check_trace_memory(scenarios[controllers[0]], fields=len(TRACE_FIELDS),
+                           copies=len(controllers),
+                           source='--set' if size_keys else None)
     except ParameterError as exc:
         print(f'hydro-ftc simulate: {exc}', file=sys.stderr)
         return 2
+    warned = []
+    for scen in scenarios.values():
+        warned += [w for w in scenario_warnings(scen) if w not in warned]
+    for w in warned:
+        print(f'hydro-ftc simulate: warning: {w}', file=sys.stderr)
     primary = controllers[0]
     out = Path(args.out or Path('out') / scenarios[primary].name)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f'hydro-ftc simulate: --out {out}: cannot create: {exc.strerror or exc}',
+              file=sys.stderr)
+        return 2
     traces, metrics = {}, {}
     for c, scen in scenarios.items():
         print(f'simulating {scen.name} with {c.upper()} ({scen.sim.duration_s:g} s) ...',

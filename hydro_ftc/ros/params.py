@@ -145,14 +145,11 @@ def ros_arguments(args):
 def _node_blocks(path, node_name):
     """Flat parameters of the blocks of a params file that apply to ``node_name``."""
     path = Path(path)
-    try:
-        doc = core.yaml_load(path.read_text())
-    except OSError as exc:
-        raise ParameterError(f'{path}: cannot read: {exc.strerror}') from None
-    except Exception as exc:  # yaml.YAMLError
-        raise ParameterError(f'{path}: not valid YAML: {exc}') from None
+    doc = core.load_yaml_file(path)  # ParameterError: unreadable, not UTF-8, bad YAML
     if not isinstance(doc, dict):
-        raise ParameterError(f'{path}: expected a mapping of node names to ros__parameters')
+        found = 'an empty file' if doc is None else f'a {type(doc).__name__}'
+        raise ParameterError(f'{path}: expected a mapping of node names to ros__parameters, '
+                             f'found {found}')
     flat = {}
     order = sorted(doc, key=lambda k: (k not in ('/**', '/*'), str(k)))
     for key in order:
@@ -161,8 +158,20 @@ def _node_blocks(path, node_name):
             raise ParameterError(f'{path}: key {key!r} has no ros__parameters mapping')
         if str(key) not in ('/**', '/*', f'/{node_name}', node_name):
             continue
-        flat.update(core._flatten(block['ros__parameters']))
+        flat.update(core._flatten(block['ros__parameters'],
+                                  source=f'{path}: {key!r}.ros__parameters'))
     return flat
+
+
+def _parse_cli_value(name, raw):
+    """The YAML value of ``-p name:=raw``, or a ParameterError naming the option and key."""
+    try:
+        return core.yaml_load(raw)
+    except Exception as exc:  # yaml.YAMLError, RecursionError
+        spec = SPECS.get(name) or NODE_SPECS.get(name)
+        allowed = f'; allowed: {spec.range_text()} {spec.unit}'.rstrip() if spec else ''
+        raise ParameterError(f'command line -p: key {name!r}: cannot parse value {raw!r} '
+                             f'({core._yaml_reason(exc)}){allowed}') from None
 
 
 def load_node_values(node_name, args):
@@ -177,7 +186,7 @@ def load_node_values(node_name, args):
     extra = {}
     files, overrides = ros_arguments(args)
     sources = [(str(f), _node_blocks(f, node_name)) for f in files]
-    sources.append(('command line -p', {n: core.yaml_load(r) for n, r in overrides}))
+    sources.append(('command line -p', {n: _parse_cli_value(n, r) for n, r in overrides}))
     for source, flat in sources:
         for key, value in flat.items():
             if key in ROS_BUILTIN:
