@@ -63,6 +63,7 @@
       persistence_s: 0.0          # (45) as written: instantaneous
       latch: true
       warn_ratio: 0.8
+      gap_holdoff_s: 0.1          # no decision for 0.1 s after a gap in the samples (a stall)
     trajectory:
       kind: paper
       ramp_velocity_mps: 0.1

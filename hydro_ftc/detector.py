@@ -9,7 +9,12 @@ violation of (41) "for a period time" (Sec. 3.4); ``persistence_s`` makes that p
 explicit: I_m rises once V3 > Vr has held for at least ``persistence_s`` without a break
 (0 = the instantaneous test (45)). With ``latch`` I_m stays 1 until :meth:`Detector.clear`
 (the FTC then keeps adapting); without it I_m follows the persistent violation.
-No ROS import.
+
+Data gaps. A gap in the received samples (the caller passes ``gap_samples`` > 0: states were
+lost or the loop stalled, so the plant ran with a held command) is "no decision", not a
+violation: for ``gap_holdoff_s`` after the sample that ends the gap I_m keeps its value, the
+persistence count is reset and violations are not counted (``no_decision`` is reported).
+Offline runs have no gaps. No ROS import.
 """
 from __future__ import annotations
 
@@ -39,6 +44,7 @@ class DetectorOutput:
     i_m: bool          # fault flag I_m (45) after the persistence/latch rule
     residual: float    # r (46): V3 while I_m = 1, else 0
     raw_violation: bool  # V3 > Vr at this sample (the bare test (45))
+    no_decision: bool = False  # inside the hold-off after a data gap (I_m held)
 
 
 class Detector:
@@ -52,6 +58,9 @@ class Detector:
         self.eps = design.eps2 + design.eps3
         self.persistence_s = detector_params.persistence_s
         self.latch = detector_params.latch
+        self.gap_holdoff_s = getattr(detector_params, 'gap_holdoff_s', 0.0)
+        self.holdoff_until_s = -math.inf
+        self.gaps = 0
         self.t0_s = t0_s
         self.v3_0 = None
         self.flag = False
@@ -63,14 +72,24 @@ class Detector:
         self.flag = False
         self.violation_samples = 0
 
-    def update(self, t_s, y, v, p1, p2):
-        """Detector output for the measured state of the sample at ``t_s``."""
+    def update(self, t_s, y, v, p1, p2, gap_samples=0):
+        """Detector output for the measured state of the sample at ``t_s``.
+
+        ``gap_samples``: samples missing just before this one (0 = none; see the module
+        docstring on data gaps).
+        """
         _, z2, z3, _, _, _ = backstepping_errors(self.dm, self.trajectory(t_s), y, v, p1, p2)
         v3 = lyapunov_v3(self.dm, z2, z3)
         if self.v3_0 is None:
             self.v3_0 = v3
         vr = threshold_vr(t_s - self.t0_s, self.v3_0, self.lam, self.eps)
         raw = v3 > vr
+        if gap_samples > 0:
+            self.gaps += 1
+            self.holdoff_until_s = t_s + self.gap_holdoff_s
+        if gap_samples > 0 or t_s < self.holdoff_until_s - 1e-12:
+            self.violation_samples = 0
+            return DetectorOutput(v3, vr, self.flag, v3 if self.flag else 0.0, raw, True)
         self.violation_samples = self.violation_samples + 1 if raw else 0
         persistent = raw and (self.violation_samples * self.period_s
                               >= self.persistence_s - 1e-12)

@@ -1,4 +1,11 @@
-"""Topic names and the field layout of every per-sample message (no ROS import).
+"""The one sample schema: topic names, record types and their fields (no ROS import).
+
+Every per-sample quantity of a run is named exactly once, here, in a :class:`RecordType`:
+its topic, its fields (with SI units in the names) and whether it travels batched. From these
+field lists everything else is generated: the message layouts (``hydro_ftc.ros.messages``),
+the simulator's trace and the bag join (:data:`TRACE_FIELDS`, :data:`TRACE_SOURCES`), the
+typed records the closed-loop engine passes around (``RecordType.record``, a NamedTuple
+class) - so no code reads a field by position.
 
 Per-sample data travel as ``std_msgs/Float64MultiArray`` with a self-describing layout, one of
 two (``hydro_ftc.ros.messages`` packs and unpacks both):
@@ -14,42 +21,116 @@ two (``hydro_ftc.ros.messages`` packs and unpacks both):
   node consumes them per sample; batching saves ~90 % of their DDS deliveries.
 
 In every row fields 0 and 1 are the sample index ``sample`` (k, counting from 0) and the sample
-time ``t_s`` (simulated seconds), so a bag can be checked for gaps and order either way.
+time ``t_s`` (simulated seconds, t_k = k T), so a bag can be checked for gaps and order either
+way. Booleans (``i_m``, ``raw_violation``, ``ftc_active``, ``failsafe``) are 0.0 / 1.0.
 """
+from __future__ import annotations
 
-STATE = '/hydro/state'
-"""Measured plant state at sample k (plant -> controller, detector)."""
-STATE_FIELDS = ('sample', 't_s', 'y_m', 'v_mps', 'a_mps2', 'p1_pa', 'p2_pa', 'xv_a')
+from collections import namedtuple
+from typing import Dict, Tuple
 
-PLANT_TRUTH = '/hydro/plant_truth'
-"""Ground truth of the fault at sample k (plant -> recorder/analysis only; no node uses it).
+KEY_FIELDS = ('sample', 't_s')
+"""The join key every record starts with."""
 
-Batched (see :data:`BATCHED_TOPICS`)."""
-PLANT_TRUTH_FIELDS = ('sample', 't_s', 'q_leak_m3ps', 'q_leak_lpm', 'ct_true', 'eta',
-                      'u_applied_v')
 
-COMMAND = '/hydro/command'
-"""Valve command u_k computed from the state of sample k (controller -> plant)."""
-COMMAND_FIELDS = ('sample', 't_s', 'u_v')
+class RecordType:
+    """One per-sample record: ``name``, ``topic``, ``fields`` (key fields first), ``batched``.
 
-CONTROLLER_STATUS = '/hydro/controller_status'
-"""Controller internals at sample k: estimate of C_t and its leak flow, errors z1..z3.
+    ``record`` is a NamedTuple class of the fields (``rec.y_m``, ``rec._asdict()``), built
+    once; ``index(name)`` the position of a field (KeyError listing the fields otherwise).
+    """
 
-Batched (see :data:`BATCHED_TOPICS`)."""
-CONTROLLER_STATUS_FIELDS = ('sample', 't_s', 'theta_hat', 'leak_lpm_est', 'z1_m', 'z2_mps',
-                            'z3_n', 'u_unsat_v', 'ftc_active')
+    def __init__(self, name: str, topic: str, fields: Tuple[str, ...], doc: str,
+                 batched: bool = False) -> None:
+        if tuple(fields[:2]) != KEY_FIELDS:
+            raise ValueError(f'{name}: fields must start with {KEY_FIELDS}')
+        self.name = name
+        self.topic = topic
+        self.fields = tuple(fields)
+        self.doc = doc
+        self.batched = batched
+        self.record = namedtuple(name.title().replace('_', '') + 'Record', self.fields)
 
-DETECTOR_STATUS = '/hydro/detector_status'
-"""Detector at sample k: V3 (39), Vr (42), flag I_m (45), residual r (46)."""
-DETECTOR_STATUS_FIELDS = ('sample', 't_s', 'v3', 'vr', 'i_m', 'residual', 'raw_violation')
+    def index(self, field: str) -> int:
+        """Position of ``field`` (raises KeyError with the allowed names)."""
+        return field_index(self.fields, field)
+
+    @property
+    def values_fields(self) -> Tuple[str, ...]:
+        """The fields after the key (``sample``, ``t_s``)."""
+        return self.fields[len(KEY_FIELDS):]
+
+    def __repr__(self) -> str:
+        return f'RecordType({self.name!r}, {self.topic!r})'
+
+
+STATE_RECORD = RecordType(
+    'state', '/hydro/state',
+    ('sample', 't_s', 'y_m', 'v_mps', 'a_mps2', 'p1_pa', 'p2_pa', 'xv_a'),
+    'Measured plant state x_k at sample k (plant -> controller, detector).')
+COMMAND_RECORD = RecordType(
+    'command', '/hydro/command', ('sample', 't_s', 'u_v'),
+    'Valve command u_k (saturated) computed from the state of sample k (controller -> plant).')
+DETECTOR_STATUS_RECORD = RecordType(
+    'detector_status', '/hydro/detector_status',
+    ('sample', 't_s', 'v3', 'vr', 'i_m', 'residual', 'raw_violation', 'no_decision'),
+    'Detector at sample k: V3 (39), Vr (42), flag I_m (45), residual r (46), bare V3 > Vr, '
+    'and whether the sample fell in the no-decision hold-off after a data gap.')
+CONTROLLER_STATUS_RECORD = RecordType(
+    'controller_status', '/hydro/controller_status',
+    ('sample', 't_s', 'y_ref_m', 'theta_hat', 'leak_lpm_est', 'z1_m', 'z2_mps', 'z3_n',
+     'u_unsat_v', 'ftc_active'),
+    'Controller internals at sample k: reference x_1d(t_k), estimate of C_t (47) and its leak '
+    'flow, errors z1..z3 (24)-(26), u of (34) before saturation, adaptation active.',
+    batched=True)
+PLANT_TRUTH_RECORD = RecordType(
+    'plant_truth', '/hydro/plant_truth',
+    ('sample', 't_s', 'q_leak_lpm', 'fault_leak_lpm', 'ct_true', 'mu_true', 't_f_s', 'eta',
+     'u_applied_v', 'failsafe'),
+    'Ground truth at sample k as the plant applied it: total leak q_leak (11) and its fault part '
+    'eta C_t sqrt|P_L| sgn P_L in L/min, the fault C_t, mu and onset T_f in force (a live '
+    'injection records the onset the plant applied), eta (12), the valve input actually held '
+    'over the preceding period [t_k-1, t_k) (0 for k = 0) and whether that input was the '
+    'command watchdog\'s fail-safe command (1.0) or the controller\'s (0.0).',
+    batched=True)
+
+RECORDS = (STATE_RECORD, COMMAND_RECORD, CONTROLLER_STATUS_RECORD, DETECTOR_STATUS_RECORD,
+           PLANT_TRUTH_RECORD)
+"""Every per-sample record type, in trace order."""
+RECORD_BY_TOPIC: Dict[str, RecordType] = {r.topic: r for r in RECORDS}
+
+STATE = STATE_RECORD.topic
+STATE_FIELDS = STATE_RECORD.fields
+COMMAND = COMMAND_RECORD.topic
+COMMAND_FIELDS = COMMAND_RECORD.fields
+CONTROLLER_STATUS = CONTROLLER_STATUS_RECORD.topic
+CONTROLLER_STATUS_FIELDS = CONTROLLER_STATUS_RECORD.fields
+DETECTOR_STATUS = DETECTOR_STATUS_RECORD.topic
+DETECTOR_STATUS_FIELDS = DETECTOR_STATUS_RECORD.fields
+PLANT_TRUTH = PLANT_TRUTH_RECORD.topic
+PLANT_TRUTH_FIELDS = PLANT_TRUTH_RECORD.fields
+
+TRACE_FIELDS = KEY_FIELDS + tuple(f for r in RECORDS for f in r.values_fields)
+"""Fields of a run's trace (dict of arrays, one entry per sample): the key, then every value
+field of :data:`RECORDS` in order. The simulator builds it, the bag join rebuilds it."""
+TRACE_SOURCES: Dict[str, Tuple[RecordType, str]] = {
+    f: (r, f) for r in RECORDS for f in r.values_fields}
+"""trace field -> (record type, field) it comes from."""
+if len(TRACE_SOURCES) != len(TRACE_FIELDS) - len(KEY_FIELDS):
+    raise RuntimeError('a field name appears in two record types')
 
 FAULT_FLAG = '/hydro/fault_flag'
-"""I_m (45) as std_msgs/Bool, every sample, transient-local (late subscribers see the state)."""
+"""I_m (45) as std_msgs/Bool, published on change (and once at start), latched: reliable,
+transient local, depth 1 - a late subscriber gets the current flag and nothing else."""
 
 RESIDUAL = '/hydro/residual'
 """r(t) (46) as std_msgs/Float64, every sample."""
 
-BATCHED_TOPICS = (PLANT_TRUTH, CONTROLLER_STATUS)
+PLANT_FAILSAFE = '/hydro/plant_failsafe'
+"""std_msgs/Bool, latched: True while the plant's command watchdog holds the fail-safe valve
+command (no valid command for ``plant.command_timeout_s``)."""
+
+BATCHED_TOPICS = tuple(r.topic for r in RECORDS if r.batched)
 """Topics published in batches of ``batch`` rows (the batched layout above)."""
 DEFAULT_BATCH = 10
 """Default rows per message of :data:`BATCHED_TOPICS` (graph parameter ``batch``)."""
