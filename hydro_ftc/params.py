@@ -60,9 +60,16 @@ _Loader.add_implicit_resolver(
 def yaml_load(text):
     """Parse YAML text the way ROS 2 parameter files are parsed (scientific floats).
 
-    Raises ``yaml.YAMLError`` (also for a duplicate key); see :func:`load_yaml_file`.
+    Raises ``yaml.YAMLError`` for anything it cannot read: also for a duplicate key, an
+    integer of more than 4300 digits and nesting too deep for the recursive constructor;
+    see :func:`load_yaml_file`.
     """
-    return yaml.load(text, Loader=_Loader)
+    try:
+        return yaml.load(text, Loader=_Loader)
+    except (ValueError, OverflowError) as exc:  # e.g. int('9' * 5000)
+        raise yaml.YAMLError(f'unreadable value: {exc}') from None
+    except RecursionError:
+        raise yaml.YAMLError('nested too deeply') from None
 
 
 class ParameterError(ValueError):
@@ -102,8 +109,6 @@ def load_yaml_file(path):
         return yaml_load(text)
     except yaml.YAMLError as exc:
         raise ParameterError(f'{path}: not valid YAML: {_yaml_reason(exc)}') from None
-    except RecursionError:
-        raise ParameterError(f'{path}: not valid YAML: nested too deeply') from None
 
 
 @dataclass(frozen=True)
@@ -593,9 +598,6 @@ def parse_assignment(text):
     except yaml.YAMLError as exc:
         raise ParameterError(f'--set: key {key!r}: cannot parse value {_short(raw)} '
                              f'({_yaml_reason(exc)}); {allowed}') from None
-    except RecursionError:
-        raise ParameterError(f'--set: key {key!r}: cannot parse value {_short(raw)} '
-                             f'(nested too deeply); {allowed}') from None
     if value is None:
         raise ParameterError(f'--set: key {key!r}: no value given; {allowed}')
     return key, spec.check(value, '--set')

@@ -3,8 +3,10 @@ from pathlib import Path
 
 import pytest
 
-from hydro_ftc.params import (SPECS, ParameterError, defaults_file, load_scenario,
-                              parse_assignment, read_ros_parameters)
+from hydro_ftc import sim_cli
+from hydro_ftc.params import (SPECS, ParameterError, check_trace_memory, defaults_file,
+                              load_scenario, load_yaml_file, parse_assignment,
+                              read_ros_parameters, scenario_warnings, with_overrides)
 
 
 def test_defaults_are_the_papers_tables():
@@ -57,3 +59,171 @@ def test_every_scenario_file_loads(scenarios_dir):
     for f in files:
         s = load_scenario(f)
         assert s.name == f.stem
+
+
+# --- issue #8: malformed input is an exit-2 message, never a traceback ---------------------
+
+ROS_HEAD = '/**:\n  ros__parameters:\n'
+
+
+def _simulate(capsys, *argv):
+    code = sim_cli.main([*argv, '--no-plots', '--controller', 'nrc'])
+    err = capsys.readouterr().err
+    assert 'Traceback' not in err
+    return code, err
+
+
+def test_set_with_unparsable_value_exits_2_naming_set_key_and_range(capsys, scenarios_dir,
+                                                                     tmp_path):
+    code, err = _simulate(capsys, str(scenarios_dir / 'case1.yaml'), '--set', 'fault.ct=[1,2',
+                          '--out', str(tmp_path))
+    assert code == 2
+    assert '--set' in err and "'fault.ct'" in err and 'cannot parse' in err
+    assert '[0, 0.001]' in err
+
+
+@pytest.mark.parametrize('text, words', [
+    ('fault.ct=', ['no value']),
+    ('fault.ct=-1', ['outside the allowed range', '[0, 0.001]']),
+    ('plant.substeps=2.5', ['not an integer', '[1, 10000]']),
+    ('plant.substeps=' + '9' * 5000, ['plant.substeps']),
+    ('sim.duration_s=.inf', ['not finite']),
+    ('detector.latch=maybe', ['not a bool']),
+    ('fault.ct', ['expected KEY=VALUE']),
+    ('fault.cT=1', ['not a hydro_ftc parameter']),
+])
+def test_bad_set_assignments(text, words):
+    with pytest.raises(ParameterError) as err:
+        parse_assignment(text)
+    msg = str(err.value)
+    assert msg.startswith('--set') and all(w in msg for w in words)
+    assert len(msg) < 400
+
+
+def test_set_values_are_checked_and_converted():
+    assert parse_assignment('plant.substeps=4.0') == ('plant.substeps', 4)
+    assert parse_assignment(' fault.ct = 1e-7') == ('fault.ct', 1e-7)
+
+
+@pytest.mark.parametrize('content, words', [
+    (ROS_HEAD.encode() + b'    fault:\n      ct: 1.0e-7 \xff\xfe\n', ['not UTF-8', 'line 4']),
+    (b'\xff\xfe' + ROS_HEAD.encode('utf-16-le'), ['not UTF-8', 'line 1']),
+    (b'- a\n- b\n', ['expected a mapping', 'list']),
+    (b'just text\n', ['expected a mapping', 'str']),
+    (b'', ['empty']),
+    ((ROS_HEAD + '    fault:\n      ct: 1.0e-7\n      ct: 2.0e-7\n').encode(),
+     ['duplicate key', "'ct'", 'line 5']),
+    ((ROS_HEAD + '    fault:\n      ct: 1.0e-7\n    fault:\n      mu: 1.0\n').encode(),
+     ['duplicate key', "'fault'"]),
+    ((ROS_HEAD + '    fault:\n      ct: 1.0e-7\n    fault.ct: 2.0e-7\n').encode(),
+     ["'fault.ct' is given twice"]),
+    ((ROS_HEAD + '    fault: {ct: [1, \n').encode(), ['not valid YAML']),
+])
+def test_bad_files_exit_2_naming_the_file(capsys, tmp_path, content, words):
+    path = tmp_path / 'bad.yaml'
+    path.write_bytes(content)
+    with pytest.raises(ParameterError) as err:
+        load_scenario(path)
+    assert str(path) in str(err.value) and all(w in str(err.value) for w in words), err.value
+    code, err_text = _simulate(capsys, str(path), '--out', str(tmp_path / 'out'))
+    assert code == 2 and str(path) in err_text
+
+
+def test_unreadable_file_names_it(tmp_path):
+    with pytest.raises(ParameterError, match='cannot read'):
+        load_yaml_file(tmp_path / 'missing.yaml')
+    with pytest.raises(ParameterError, match='cannot read'):
+        load_scenario(tmp_path)
+
+
+def test_yaml_merge_keys_are_not_duplicates(tmp_path):
+    path = tmp_path / 'merge.yaml'
+    path.write_text(ROS_HEAD + '    fault: &f {ct: 1.0e-7, mu: 5.0}\n'
+                    '    detector: {persistence_s: 0.01}\n'
+                    'x: {ros__parameters: {<<: *f}}\n')
+    assert load_yaml_file(path)['x']['ros__parameters'] == {'ct': 1e-7, 'mu': 5.0}
+
+
+def test_run_too_long_for_memory_is_refused_before_allocating(capsys, monkeypatch,
+                                                              scenarios_dir, tmp_path):
+    def boom(*a, **k):
+        raise AssertionError('simulate must not be called')
+    monkeypatch.setattr(sim_cli, 'simulate', boom)
+    code, err = _simulate(capsys, str(scenarios_dir / 'case1.yaml'), '--set',
+                          'sim.duration_s=1e6', '--out', str(tmp_path))
+    assert code == 2
+    assert err.count('--set') == 1 and "'sim.duration_s'" in err and 'GiB' in err
+    assert 'MemAvailable' in err and 'sim.duration_s <=' in err
+
+
+def test_check_trace_memory_limit():
+    s = load_scenario()  # 30 s at 1 kHz: 30000 samples
+    assert check_trace_memory(s, fields=30, limit_bytes=30000 * 30 * 8) == 30000 * 30 * 8
+    with pytest.raises(ParameterError, match=r'sim\.duration_s <= 29\.99'):
+        check_trace_memory(s, fields=30, limit_bytes=30000 * 30 * 8 - 8 * 30 * 10)
+    with pytest.raises(ParameterError, match='x 2 runs'):
+        check_trace_memory(s, fields=30, copies=2, limit_bytes=30000 * 30 * 8)
+    tiny = with_overrides(s, {'sim.control_period_s': 5e-324})
+    with pytest.raises(ParameterError, match='unbounded'):
+        check_trace_memory(tiny)
+
+
+@pytest.mark.parametrize('overrides, words', [
+    ({'fault.ct': 1e-7, 'fault.t_f_s': 30.0}, ['fault.t_f_s', 'never occurs']),
+    ({'fault.ct': 1e-7, 'fault.t_f_s': 50.0}, ['fault.t_f_s', 'never occurs']),
+    ({'fault.ct': 5e-7, 'design.theta_max': 4e-7}, ['design.theta_max', 'projection (22)']),
+    ({'fault.ct': 1e-7, 'design.theta_min': 2e-7, 'design.theta_max': 6e-7},
+     ['design.theta_min']),
+    ({'detector.persistence_s': 5.0, 'sim.duration_s': 4.0}, ['persistence_s', 'never']),
+    ({'fault.ct': 1e-7, 'fault.t_f_s': 6.0, 'detector.persistence_s': 5.0,
+      'sim.duration_s': 10.0}, ['time left after the fault']),
+    ({'design.gamma': 0.0, 'design.controller': 'ftc'}, ['design.gamma', 'NRC']),
+    ({'sim.duration_s': 1.0005, 'sim.control_period_s': 0.001}, ['not a multiple']),
+])
+def test_scenario_warnings(overrides, words):
+    warnings = scenario_warnings(with_overrides(load_scenario(), overrides))
+    assert any(all(w in x for w in words) for x in warnings), warnings
+
+
+def test_shipped_scenarios_have_no_warnings(scenarios_dir):
+    for f in sorted(Path(scenarios_dir).rglob('*.yaml')):
+        assert scenario_warnings(load_scenario(f)) == [], f
+
+
+def test_simulate_prints_each_warning_once(capsys, scenarios_dir, tmp_path):
+    code = sim_cli.main([str(scenarios_dir / 'case2.yaml'), '--no-plots', '--out', str(tmp_path),
+                         '--set', 'sim.duration_s=0.02', '--set', 'design.theta_max=5e-8'])
+    err = capsys.readouterr().err
+    assert code == 0
+    assert err.count('warning: fault.t_f_s') == 1 and err.count('warning: fault.ct') == 1
+
+
+# --- the same checks when a node reads --params-file --------------------------------------
+
+@pytest.mark.parametrize('content, words', [
+    (ROS_HEAD.encode() + b'    fault:\n      ct: 1.0e-7 \xff\n', ['not UTF-8']),
+    (b'[1, 2\n', ['not valid YAML']),
+    (b'', ['empty']),
+    ((ROS_HEAD + '    fault:\n      ct: 1.0e-7\n      ct: 2.0e-7\n').encode(), ['duplicate']),
+])
+def test_node_params_file_errors_exit_2_naming_the_file(capsys, tmp_path, content, words):
+    ros_params = pytest.importorskip('hydro_ftc.ros.params')
+    path = tmp_path / 'node.yaml'
+    path.write_bytes(content)
+    args = ['--ros-args', '--params-file', str(path)]
+    with pytest.raises(ParameterError) as err:
+        ros_params.load_node_values('plant', args)
+    assert str(path) in str(err.value) and all(w in str(err.value) for w in words)
+    with pytest.raises(SystemExit) as exit_:
+        ros_params.startup_or_exit('plant', args)
+    assert exit_.value.code == 2
+    out = capsys.readouterr().err
+    assert str(path) in out and 'Traceback' not in out
+
+
+def test_node_p_override_unparsable_names_key_and_range():
+    ros_params = pytest.importorskip('hydro_ftc.ros.params')
+    with pytest.raises(ParameterError) as err:
+        ros_params.load_node_values('plant', ['--ros-args', '-p', 'fault.ct:=[1,'])
+    assert 'command line -p' in str(err.value) and "'fault.ct'" in str(err.value)
+    assert '[0, 0.001]' in str(err.value)

@@ -57,10 +57,33 @@ NODE_SPECS = {s.name: s for s in [
     Spec('batch', 'int', 1, 1000, description=(
         'rows per message of /hydro/plant_truth (plant) and /hydro/controller_status '
         '(controller); the last message of a run holds the remaining rows')),
+    Spec('continuous', 'bool', description=(
+        'true: run until stopped (Ctrl-C), ignoring sim.duration_s (the paper trajectory is '
+        'periodic); false: end the run after sim.duration_s (hydro-ftc run sets false)')),
+    Spec('command_timeout_s', 'float', 0.0, 10.0, lo_open=True, unit='s', description=(
+        'plant, realtime: when the controller has answered none of the samples published '
+        'over this long, the command watchdog applies the fail-safe valve command (ERROR on '
+        '/diagnostics, /hydro/plant_failsafe true) until valid commands resume')),
+    Spec('failsafe', 'str', choices=('zero', 'hold'), description=(
+        'plant fail-safe valve command: zero = 0 V (spool centred); hold = proportional '
+        'position hold at the position where the watchdog tripped')),
+    Spec('failsafe_hold_gain_vpm', 'float', 0.0, 1.0e6, lo_open=True, unit='V/m',
+         description='plant, failsafe = hold: proportional gain of the position hold'),
+    Spec('lockstep_timeout_s', 'float', 0.0, 3600.0, lo_open=True, unit='s', description=(
+        'lockstep: end the run with an error (exit 1) when a sample stalls this long (no '
+        'command from the controller, or no state from the plant)')),
+    Spec('max_rtf', 'float', 0.0, 1000.0, description=(
+        'lockstep: at most this many simulated seconds per wall second (e.g. 1.0 so that an '
+        'outside `ros2 bag record` keeps up); 0 = as fast as possible')),
+    Spec('stale_after_s', 'float', 0.0, 3600.0, lo_open=True, unit='s', description=(
+        'controller/detector: /diagnostics STALE when no state arrived for this long while a '
+        'run is on')),
 ]}
 NODE_DEFAULTS = {'mode': 'lockstep', 'observers': '', 'startup_timeout_s': 60.0,
                  'diagnostics_rate_hz': 4.0, 'rt_priority': 10, 'rt_cpu_latency_us': 0,
-                 'batch': DEFAULT_BATCH}
+                 'batch': DEFAULT_BATCH, 'continuous': False, 'command_timeout_s': 0.005,
+                 'failsafe': 'zero', 'failsafe_hold_gain_vpm': 500.0,
+                 'lockstep_timeout_s': 10.0, 'max_rtf': 0.0, 'stale_after_s': 0.5}
 
 ROS_BUILTIN = ('use_sim_time', 'start_type_description_service')
 """Parameters rclpy declares itself; allowed in files, not validated here."""
@@ -167,7 +190,7 @@ def _parse_cli_value(name, raw):
     """The YAML value of ``-p name:=raw``, or a ParameterError naming the option and key."""
     try:
         return core.yaml_load(raw)
-    except Exception as exc:  # yaml.YAMLError, RecursionError
+    except Exception as exc:  # yaml.YAMLError
         spec = SPECS.get(name) or NODE_SPECS.get(name)
         allowed = f'; allowed: {spec.range_text()} {spec.unit}'.rstrip() if spec else ''
         raise ParameterError(f'command line -p: key {name!r}: cannot parse value {raw!r} '
