@@ -146,9 +146,9 @@ class Probe:
 
 
 def launch(scenario_file, out_dir, *extra, observers='probe', env=None, record=False):
-    """Start ``hydro-ftc run`` (as ``python -m hydro_ftc.launch``) in ``env``'s domain."""
+    """Start ``hydro-ftc run`` (as ``python -m hydro_ftc.app.run``) in ``env``'s domain."""
     env = dict(os.environ if env is None else env)
-    cmd = [sys.executable, '-m', 'hydro_ftc.launch', str(scenario_file), '--out', str(out_dir),
+    cmd = [sys.executable, '-m', 'hydro_ftc.app.run', str(scenario_file), '--out', str(out_dir),
            '--quiet', *extra] + ([] if record else ['--no-record'])
     if observers:
         cmd += ['--observers', observers]

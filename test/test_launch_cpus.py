@@ -3,7 +3,7 @@ from pathlib import Path
 
 import pytest
 
-from hydro_ftc.launch import LOOP_NODES, cpu_placement
+from hydro_ftc.app.cpu_placement import LOOP_NODES, cpu_placement
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -28,7 +28,8 @@ def test_auto_pins_nothing_on_one_cpu_and_off_never():
 def test_realtime_graph_file_raises_the_controller_priority(tmp_path):
     import yaml
 
-    from hydro_ftc.launch import CONTROLLER_RT_PRIORITY, write_params
+    from hydro_ftc.app.cpu_placement import CONTROLLER_RT_PRIORITY
+    from hydro_ftc.app.run_record import write_params
     from hydro_ftc.params import load_scenario
     from hydro_ftc.ros.params import NODE_DEFAULTS
     scenario = load_scenario(ROOT / 'config' / 'scenarios' / 'case1.yaml')

@@ -89,14 +89,22 @@ def dump_inner(info):
 
 
 def write_metadata_file(bag_dir, info):
-    """Write ``bag_dir/metadata.yaml`` atomically (temp file + rename)."""
+    """Write ``bag_dir/metadata.yaml`` atomically (temp file + rename; no temp file is left on
+    an error)."""
     path = os.path.join(bag_dir, METADATA_FILE)
     tmp = path + '.tmp'
-    with open(tmp, 'w', encoding='utf-8') as stream:
-        yaml.safe_dump({TOP_KEY: info}, stream, default_flow_style=False, sort_keys=False)
-        stream.flush()
-        os.fsync(stream.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, 'w', encoding='utf-8') as stream:
+            yaml.safe_dump({TOP_KEY: info}, stream, default_flow_style=False, sort_keys=False)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(tmp, path)
+    except BaseException:  # e.g. ENOSPC: leave no half-written metadata.yaml(.tmp) behind
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
     return path
 
 

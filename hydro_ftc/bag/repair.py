@@ -7,25 +7,36 @@ publish times and sequence numbers) keeping the original as ``<name>.mcap.trunca
 write ``metadata.yaml``. Messages of the chunk that was open when the recorder died are lost;
 everything in complete chunks is kept.
 
+``hydro-ftc bag repair DIR --out OTHER_DIR`` leaves ``DIR`` untouched and writes the repaired
+bag (clean ``.mcap`` + ``metadata.yaml``) to ``OTHER_DIR`` (which must not exist or be empty):
+the way out when ``DIR`` is on a full disk. A repair in place that fails (e.g. no space left)
+removes its temporary ``DIR/.repair-tmp`` and leaves ``DIR`` as it was.
+
 ``hydro-ftc bag info DIR``: a ``ros2 bag info``-like summary, from ``metadata.yaml`` or, if
 there is none, from a scan of the ``.mcap``.
 """
 import argparse
 import datetime
+import errno
 import glob
 import os
 import shutil
 import sys
 from dataclasses import dataclass
 
-from .metadata import TopicStats, build_metadata, read_metadata_file, write_metadata_file
+from .metadata import (METADATA_FILE, TopicStats, build_metadata, read_metadata_file,
+                       write_metadata_file)
 from .qos import normalize_profiles
 from .scan import ScanState, scan
-from .writer import BagWriter
+from .writer import BagWriteError, BagWriter
 from mcap.records import Channel, Message, Schema
 
 TRUNCATED_SUFFIX = '.truncated'
 _TMP_DIR = '.repair-tmp'
+
+
+class RepairError(OSError):
+    """A repair that could not be written (the bag is left as it was); ``errno`` as OSError."""
 
 
 def find_mcap(bag_dir):
@@ -63,25 +74,83 @@ def _topic_from_channel(channel, schemas):
         serialization_format=channel.message_encoding)
 
 
-def repair(bag_dir, rewrite=True, backup=True):
+def _failed(exc, where, hint):
+    cause = exc.cause if isinstance(exc, BagWriteError) else exc
+    code = getattr(cause, 'errno', None) or errno.EIO
+    reason = os.strerror(code) if getattr(cause, 'errno', None) else str(cause)
+    return RepairError(code, f'cannot write the repaired bag to {where}: {reason}{hint}')
+
+
+def repair(bag_dir, rewrite=True, backup=True, out_dir=None):
     """Write ``bag_dir/metadata.yaml`` from its ``.mcap``; see the module docstring.
 
     With ``rewrite`` a file that was not closed properly is replaced by a clean copy of its
     readable part (the original kept with suffix ``.truncated`` if ``backup``). A file that
-    was closed properly is never rewritten. Returns a :class:`RepairResult`.
+    was closed properly is never rewritten. With ``out_dir`` the repaired bag (always a clean
+    copy) goes there and ``bag_dir`` is only read. Returns a :class:`RepairResult`; raises
+    :class:`RepairError` if the result cannot be written (nothing half-written is left).
     """
     bag_dir = os.path.abspath(bag_dir)
     path = find_mcap(bag_dir)
     probe = ScanState()
     for _ in scan(path, probe):
         pass
+    if out_dir is not None:
+        out_dir = os.path.abspath(out_dir)
+        if os.path.exists(out_dir) and (not os.path.isdir(out_dir) or os.listdir(out_dir)):
+            raise RepairError(errno.EEXIST, f'--out {out_dir} exists and is not an empty '
+                                            f'directory')
+        created = not os.path.exists(out_dir)
+        try:
+            info, state = _copy(path, out_dir, probe)
+        except (BagWriteError, OSError) as exc:
+            if created:
+                shutil.rmtree(out_dir, ignore_errors=True)
+            else:
+                for name in os.listdir(out_dir):
+                    _remove(os.path.join(out_dir, name))
+            raise _failed(exc, out_dir, '') from exc
+        return RepairResult(info, state, rewritten=True)
     if not rewrite or probe.complete:
-        return RepairResult(_metadata_from_scan(path), probe, rewritten=False)
+        try:
+            return RepairResult(_metadata_from_scan(path), probe, rewritten=False)
+        except OSError as exc:
+            raise _failed(exc, bag_dir, '; repair into another directory with --out '
+                                        'OTHER_DIR') from exc
 
     tmp_dir = os.path.join(bag_dir, _TMP_DIR)
     shutil.rmtree(tmp_dir, ignore_errors=True)
+    try:
+        info, state = _copy(path, tmp_dir, probe)
+    except (BagWriteError, OSError) as exc:
+        shutil.rmtree(tmp_dir, ignore_errors=True)
+        raise _failed(exc, bag_dir, '; nothing was changed there; repair into another '
+                                    'directory (on a disk with space) with --out '
+                                    'OTHER_DIR') from exc
+    saved = ''
+    if backup:
+        saved = path + TRUNCATED_SUFFIX
+        os.replace(path, saved)
+    os.replace(os.path.join(tmp_dir, os.path.basename(path)), path)
+    os.replace(os.path.join(tmp_dir, METADATA_FILE), os.path.join(bag_dir, METADATA_FILE))
+    shutil.rmtree(tmp_dir, ignore_errors=True)
+    return RepairResult(info, state, rewritten=True, backup=saved)
+
+
+def _remove(path):
+    if os.path.isdir(path) and not os.path.islink(path):
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        try:
+            os.unlink(path)
+        except OSError:
+            pass
+
+
+def _copy(path, dest_dir, probe):
+    """Write the readable part of ``path`` as a clean bag in ``dest_dir``; (info, ScanState)."""
     state = ScanState()
-    writer = BagWriter(tmp_dir, compression=probe.compression or 'none',
+    writer = BagWriter(dest_dir, compression=probe.compression or 'none',
                        file_name=os.path.basename(path),
                        custom_data={'repaired': 'true', 'repair_stop_reason': probe.stop_reason})
     schemas, channels = {}, {}
@@ -98,16 +167,13 @@ def repair(bag_dir, rewrite=True, backup=True):
                 channels[record.id] = record
                 if record.schema_id in schemas and not writer.has_topic(record.topic):
                     _declare(writer, record, schemas)  # (schemaless channels are not ROS)
-    finally:
-        info = writer.close()
-    saved = ''
-    if backup:
-        saved = path + TRUNCATED_SUFFIX
-        os.replace(path, saved)
-    os.replace(os.path.join(tmp_dir, os.path.basename(path)), path)
-    write_metadata_file(bag_dir, info)
-    shutil.rmtree(tmp_dir, ignore_errors=True)
-    return RepairResult(info, state, rewritten=True, backup=saved)
+    except BaseException:
+        try:
+            writer.close()
+        except BagWriteError:
+            pass
+        raise
+    return writer.close(), state
 
 
 def _declare(writer, channel, schemas):
@@ -212,9 +278,13 @@ def repair_main(argv=None):
                         help='only write metadata.yaml; leave a truncated .mcap as it is')
     parser.add_argument('--no-backup', action='store_true',
                         help=f'do not keep the original as <name>.mcap{TRUNCATED_SUFFIX}')
+    parser.add_argument('--out', metavar='OTHER_DIR', default=None,
+                        help='write the repaired bag to OTHER_DIR (new or empty) and leave DIR '
+                             'untouched, e.g. when DIR is on a full disk')
     args = parser.parse_args(argv)
     try:
-        result = repair(args.dir, rewrite=not args.no_rewrite, backup=not args.no_backup)
+        result = repair(args.dir, rewrite=not args.no_rewrite, backup=not args.no_backup,
+                        out_dir=args.out)
     except (OSError, ValueError) as exc:
         print(f'hydro-ftc bag repair: {exc}', file=sys.stderr)
         return 1
@@ -222,9 +292,11 @@ def repair_main(argv=None):
     print(f'{args.dir}: {"closed properly" if state.complete else "not closed"}; read '
           f'{state.messages} messages in {state.chunks} chunks, {state.valid_end} of '
           f'{state.file_size} bytes ({state.stop_reason})')
-    if result.rewritten:
+    if args.out:
+        print(f'wrote the repaired bag to {args.out}; {args.dir} left as it was')
+    elif result.rewritten:
         print(f'rewrote the .mcap{"; original kept as " + result.backup if result.backup else ""}')
-    print(f'wrote {os.path.join(args.dir, "metadata.yaml")}: '
+    print(f'wrote {os.path.join(args.out or args.dir, "metadata.yaml")}: '
           f'{result.metadata["message_count"]} messages')
     return 0
 
@@ -244,5 +316,5 @@ def info_main(argv=None):
     return 0
 
 
-__all__ = ['repair', 'repair_main', 'info_main', 'bag_info', 'format_info', 'find_mcap',
+__all__ = ['repair', 'repair_main', 'RepairError', 'info_main', 'bag_info', 'format_info', 'find_mcap',
            'RepairResult']

@@ -21,6 +21,15 @@ is not full. After a SIGKILL the file therefore holds every chunk finished so fa
 :mod:`hydro_ftc.bag.repair` turns it into a bag; what is lost is at most the last
 ``flush_interval_s`` (or ``chunk_size`` bytes) plus the queue.
 
+Write errors (ENOSPC, EIO, ...). A failed ``os.write`` may leave part of a record on disk;
+the writer thread then truncates the file back to the end of the last complete write (the
+last complete chunk and its message indexes), stops, and reports the error: :attr:`error`,
+the ``on_error`` callback (called on the writer thread), and :class:`BagWriteError` from
+:meth:`write`, :meth:`flush` and :meth:`close`. :meth:`close` then neither finishes the MCAP
+file nor writes ``metadata.yaml`` (its counts would include the lost open chunk): the file
+stays a valid, cut-off MCAP that :mod:`hydro_ftc.bag.reader` reads and
+``hydro-ftc bag repair DIR [--out OTHER_DIR]`` turns into a bag.
+
 Library choice: ``mcap`` (Foxglove's reference Python writer) rather than
 ``rosbags.rosbag2.Writer``, because (1) it takes a schema text and raw bytes per message with
 separate log and publish times, so nothing is decoded or re-encoded and the schema text comes
@@ -30,6 +39,7 @@ chunk flush, which the crash-safety rule above needs, whereas rosbags writes the
 ``metadata.yaml`` only on close and keeps no flush control; (3) the tests use ``rosbags`` as an
 independent reader, which is only meaningful if it did not also write the bag.
 """
+import errno
 import os
 import queue
 import threading
@@ -52,6 +62,23 @@ COMPRESSIONS = {'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD,
 _TOPIC, _MESSAGE, _FLUSH, _CLOSE = range(4)
 
 
+class BagWriteError(RuntimeError):
+    """The writer thread failed (e.g. no space left on device); ``cause`` is the exception."""
+
+    def __init__(self, path, cause):
+        self.path = path
+        self.cause = cause
+        self.errno = getattr(cause, 'errno', None)
+        reason = os.strerror(self.errno) if self.errno else repr(cause)
+        super().__init__(f'bag writer thread failed on {path}: {reason}; the file is cut at '
+                         f'the last complete chunk (hydro-ftc bag repair makes a bag of it)')
+
+    @property
+    def disk_full(self):
+        """True for ENOSPC / EDQUOT."""
+        return self.errno in (errno.ENOSPC, errno.EDQUOT)
+
+
 class _UnbufferedFile:
     """Minimal binary sink for ``mcap.writer.Writer``: each write is one ``os.write``.
 
@@ -65,11 +92,22 @@ class _UnbufferedFile:
 
     def write(self, data):
         view = memoryview(data)
-        while view:
-            written = os.write(self._fd, view)
-            view = view[written:]
+        try:
+            while view:
+                written = os.write(self._fd, view)
+                view = view[written:]
+        except OSError:
+            self.cut()
+            raise
         self._offset += len(data)
         return len(data)
+
+    def cut(self):
+        """Truncate the file to the end of the last complete write (drops a partial record)."""
+        try:
+            os.ftruncate(self._fd, self._offset)
+        except OSError:
+            pass
 
     def tell(self):
         return self._offset
@@ -77,11 +115,14 @@ class _UnbufferedFile:
     def flush(self):
         """Nothing is buffered here."""
 
-    def close(self):
+    def close(self, sync=True):
         if self._fd >= 0:
-            os.fsync(self._fd)
-            os.close(self._fd)
-            self._fd = -1
+            fd, self._fd = self._fd, -1
+            try:
+                if sync:
+                    os.fsync(fd)
+            finally:
+                os.close(fd)
 
 
 class _Topic:
@@ -113,11 +154,14 @@ class BagWriter:
     compression ('none', 'zstd', 'lz4'); ``chunk_size`` the chunk size in bytes;
     ``flush_interval_s`` the longest time (s) a message stays in an open chunk. ``file_name``
     defaults to ``<dir name>_0.mcap`` as rosbag2 names it. ``custom_data`` (str -> str) goes
-    into ``metadata.yaml``. Use as a context manager or call :meth:`close`.
+    into ``metadata.yaml``. ``on_error(exc)`` is called once on the writer thread if a write
+    fails (see "Write errors" in the module docstring). Use as a context manager or call
+    :meth:`close`.
     """
 
     def __init__(self, path, compression='none', chunk_size=DEFAULT_CHUNK_SIZE,
-                 flush_interval_s=DEFAULT_FLUSH_INTERVAL_S, file_name=None, custom_data=None):
+                 flush_interval_s=DEFAULT_FLUSH_INTERVAL_S, file_name=None, custom_data=None,
+                 on_error=None):
         if compression not in COMPRESSIONS:
             raise ValueError(f'compression must be one of {sorted(COMPRESSIONS)}, '
                              f'not {compression!r}')
@@ -147,6 +191,7 @@ class BagWriter:
         self._queue = queue.SimpleQueue()
         self._closed = False
         self._error = None
+        self._on_error = on_error
         self._info = None
         self.message_count = 0
         self.start_ns = None
@@ -226,23 +271,33 @@ class BagWriter:
         Returns the metadata dict (inner part). Re-raises an error of the writer thread.
         """
         if self._closed:
+            if self._error is not None:
+                raise BagWriteError(self.path, self._error) from self._error
             return self._info
         self._closed = True
         self._queue.put((_CLOSE,))
         self._thread.join()
         info = self._metadata()
-        try:
-            if self._error is None:
+        if self._error is None:
+            try:
                 self._mcap.add_metadata(MCAP_METADATA_NAME, {
                     'serialized_metadata': dump_inner(info), 'ROS_DISTRO': ROS_DISTRO})
                 self._mcap.finish()
-        finally:
-            self._file.close()
-        write_metadata_file(self.path, info)
-        self._info = info
+                self._file.close()
+                write_metadata_file(self.path, info)
+            except OSError as exc:  # e.g. the summary did not fit on the disk any more
+                self._error = exc
+                self._file.cut()
         if self._error is not None:
-            raise RuntimeError(f'bag writer thread failed: {self._error!r}') from self._error
+            self._file.close(sync=False)
+            raise BagWriteError(self.path, self._error) from self._error
+        self._info = info
         return info
+
+    @property
+    def error(self):
+        """The exception that stopped the writer thread, or None."""
+        return self._error
 
     def __enter__(self):
         return self
@@ -257,7 +312,7 @@ class BagWriter:
 
     def _check_open(self):
         if self._error is not None:
-            raise RuntimeError(f'bag writer thread failed: {self._error!r}') from self._error
+            raise BagWriteError(self.path, self._error) from self._error
         if self._closed:
             raise RuntimeError(f'bag {self.path} is closed')
 
@@ -326,4 +381,12 @@ class BagWriter:
                     open_messages = 0
             except Exception as exc:  # noqa: BLE001 - handed to the caller thread
                 self._error = exc
+                self._file.cut()
+                if kind == _FLUSH and item[1] is not None:
+                    item[1].set()
+                if self._on_error is not None:
+                    try:
+                        self._on_error(exc)
+                    except Exception:  # noqa: BLE001 - never kill the thread's report
+                        pass
                 return

@@ -37,6 +37,16 @@ it does when rclpy is shut down otherwise. After SIGKILL every chunk finished so
 disk (chunks are closed at least every ``flush_interval_s``) and ``hydro-ftc bag repair DIR``
 makes a bag of it.
 
+Write errors. If the bag writer thread fails (ENOSPC or any other write error) the file is
+cut back to its last complete chunk (:class:`hydro_ftc.bag.writer.BagWriter`), the recorder
+logs ``FATAL`` (and publishes an ERROR status on ``/diagnostics``) naming the error and the
+repair command, stops spinning within ``0.5`` s and exits with status
+:data:`EXIT_WRITE_ERROR`, so that ``hydro-ftc run`` stops the graph. Messages received after
+the failure are dropped (counted as ``dropped``).
+
+Compression: ``zstd`` chunk compression by default (rosbag2's MCAP presets use zstd too);
+``none`` and ``lz4`` on request (docs/architecture.md, "Bag compression", has the figures).
+
 Status: a ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` every ``status_period_s``
 (1 s), status name ``recorder: bag``, with the message count per topic (key = topic name),
 the writer's queue length (``queue``), chunks written (``chunks``), the longest callback
@@ -58,16 +68,20 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.task import Future
 
 from hydro_ftc.bag.qos import profile_from_qos
 from hydro_ftc.bag.reader import message_class
 from hydro_ftc.bag.writer import (COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL_S,
-                                  BagWriter)
+                                  BagWriteError, BagWriter)
 from hydro_ftc.ros.graph import quiet_garbage_collector
 from hydro_ftc.ros.spin import spin
 from hydro_ftc.topics import DIAGNOSTICS
 
 NODE_NAME = 'recorder'
+DEFAULT_COMPRESSION = 'zstd'
+EXIT_WRITE_ERROR = 3
+"""Exit status of a recorder whose bag could not be written (e.g. disk full)."""
 MIN_CHUNK_SIZE = 4 * 1024
 MAX_CHUNK_SIZE = 64 * 1024 * 1024
 SWITCH_INTERVAL_S = 0.001
@@ -116,9 +130,15 @@ class RecorderNode(Node):
         self._sim_ns = [0]  # latest /clock (sim_time_from_clock); 0 before the first, as ROS time
         self._wanted = set(p['topics'] or [])
         self._excluded = {self.resolve_topic_name(t) for t in p['exclude_topics'] or []}
+        self.fatal = None
+        """The bag writer's failure (an exception), set on the writer thread."""
+        self.dropped = 0
+        """Messages received after the writer failed (not recorded)."""
+        self.stop_future = Future()
         self.bag = BagWriter(
             p['bag_path'] or default_bag_path(), compression=p['compression'],
             chunk_size=p['chunk_size_bytes'], flush_interval_s=p['flush_interval_s'],
+            on_error=self._on_bag_error,
             custom_data={'recorder_node': self.get_fully_qualified_name(),
                          'use_sim_time': str(self.get_parameter('use_sim_time').value
                                              or p['sim_time_from_clock']).lower()})
@@ -156,7 +176,8 @@ class RecorderNode(Node):
                 'topics (new ones are picked up while recording).')
         declare('exclude_topics', ['/rosout', '/parameter_events'],
                 'Topics never recorded when recording all topics.')
-        declare('compression', 'none', 'MCAP chunk compression.',
+        declare('compression', DEFAULT_COMPRESSION, 'MCAP chunk compression: zstd (default, '
+                'as rosbag2\'s MCAP presets), lz4 or none.',
                 additional_constraints='one of: none, zstd, lz4')
         declare('chunk_size_bytes', DEFAULT_CHUNK_SIZE, 'Uncompressed MCAP chunk size in bytes.',
                 integer_range=[IntegerRange(from_value=MIN_CHUNK_SIZE,
@@ -237,7 +258,11 @@ class RecorderNode(Node):
                     t = clock_ns_of(data)
                     if t is not None:
                         sim_ns[0] = t
-                write(name, data, sim_ns[0])
+                try:
+                    write(name, data, sim_ns[0])
+                except BagWriteError:
+                    self.dropped += 1
+                    return
                 duration = perf_counter() - start
                 if duration > self.max_callback_s:
                     self.max_callback_s = duration
@@ -245,32 +270,58 @@ class RecorderNode(Node):
 
         def on_message(data):
             start = perf_counter()
-            write(name, data, clock.now().nanoseconds)
+            try:
+                write(name, data, clock.now().nanoseconds)
+            except BagWriteError:
+                self.dropped += 1
+                return
             duration = perf_counter() - start
             if duration > self.max_callback_s:
                 self.max_callback_s = duration
         return on_message
 
+    def _on_bag_error(self, exc):
+        """Writer thread: the bag cannot be written any more; end the spin (see main)."""
+        self.fatal = exc
+        try:
+            self.stop_future.set_result(True)
+        except Exception:  # noqa: BLE001 - main also polls self.fatal
+            pass
+
+    def fatal_text(self):
+        """The FATAL message for a failed bag writer."""
+        err = BagWriteError(self.bag.path, self.fatal)
+        what = 'disk full' if err.disk_full else 'write error'
+        return (f'FATAL: cannot write the bag ({what}): {err}; stopping. Make a bag of what '
+                f'was recorded with: hydro-ftc bag repair {self.bag.path} --out OTHER_DIR')
+
     def publish_status(self):
         """One DiagnosticArray with the message count per topic and the queue length."""
         counts = self.bag.topic_counts()
-        status = DiagnosticStatus(
-            level=DiagnosticStatus.OK, name=f'{self.get_name()}: bag',
-            message=f'{sum(counts.values())} messages on {len(counts)} topics',
-            hardware_id=self.bag.path)
+        level, message = DiagnosticStatus.OK, f'{sum(counts.values())} messages on ' \
+                                              f'{len(counts)} topics'
+        if self.fatal is not None:
+            level, message = DiagnosticStatus.ERROR, self.fatal_text()
+        status = DiagnosticStatus(level=level, name=f'{self.get_name()}: bag', message=message,
+                                  hardware_id=self.bag.path)
         status.values = [KeyValue(key=topic, value=str(n)) for topic, n in sorted(counts.items())]
         status.values += [KeyValue(key='queue', value=str(self.bag.pending())),
                           KeyValue(key='chunks', value=str(self.bag.chunks_flushed)),
                           KeyValue(key='max_callback_s', value=f'{self.max_callback_s:.6f}'),
                           KeyValue(key='max_chunk_write_s',
-                                   value=f'{self.bag.max_chunk_write_s:.6f}')]
+                                   value=f'{self.bag.max_chunk_write_s:.6f}'),
+                          KeyValue(key='dropped', value=str(self.dropped))]
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._status_pub.publish(msg)
 
     def close(self):
-        """Close the bag (idempotent); returns its metadata dict."""
-        info = self.bag.close()
+        """Close the bag (idempotent); returns its metadata dict (None if the writer failed)."""
+        try:
+            info = self.bag.close()
+        except BagWriteError:
+            self.fatal = self.fatal or self.bag.error
+            return None
         text = f'closed {self.bag.path}: {info["message_count"]} messages'
         if self.context.ok():
             self.get_logger().info(text)
@@ -279,15 +330,34 @@ class RecorderNode(Node):
         return info
 
 
+def _report_fatal(node):
+    """Log the writer failure as FATAL (stderr and /rosout) and publish an ERROR status."""
+    text = node.fatal_text()
+    try:
+        print(f'[recorder] {text}', file=sys.stderr, flush=True)
+    except OSError:  # the log may be on the full disk too
+        pass
+    if node.context.ok():
+        try:
+            node.get_logger().fatal(text)
+            node.publish_status()
+        except Exception:  # noqa: BLE001 - best effort; the exit status carries it
+            pass
+
+
 def main(args=None):
-    """Console script ``recorder``: spin until SIGINT, SIGTERM or rclpy shutdown, then close."""
+    """Console script ``recorder``: spin until SIGINT, SIGTERM, rclpy shutdown or a bag write
+    error, then close. Returns (and exits with) 0, or :data:`EXIT_WRITE_ERROR`."""
     rclpy.init(args=args)  # rclpy's handlers turn SIGINT and SIGTERM into a shutdown
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     node = None
     try:
         node = RecorderNode()
         quiet_garbage_collector()
-        spin(node, chunk_s=0.5)
+        while node.fatal is None and rclpy.ok():
+            spin(node, stop_future=node.stop_future, chunk_s=0.5)
+            if node.stop_future.done():
+                break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -295,13 +365,19 @@ def main(args=None):
         previous = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
             if node is not None:
+                reported = node.fatal is not None
+                if reported:
+                    _report_fatal(node)
                 node.close()
+                if node.fatal is not None and not reported:  # failed while closing
+                    _report_fatal(node)
                 node.destroy_node()
             rclpy.try_shutdown()
         finally:
             for signum, handler in previous.items():
                 signal.signal(signum, handler)
+    return EXIT_WRITE_ERROR if node is not None and node.fatal is not None else 0
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

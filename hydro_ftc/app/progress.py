@@ -1,0 +1,91 @@
+"""Progress of ``hydro-ftc run``: a small rclpy node in the launcher and the console lines."""
+import sys
+import threading
+
+
+class Watcher:
+    """An rclpy node ``hydro_ftc_run``: the plant's run status and the detector's I_m."""
+
+    def __init__(self):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.signals import SignalHandlerOptions
+        from rclpy.task import Future
+        from std_msgs.msg import String
+
+        from .. import topics
+        from ..ros import qos
+        from ..ros.messages import RUN_STATUS, parse_run_status
+        from ..ros.spin import spin
+
+        self._rclpy = rclpy
+        self._parse = parse_run_status
+        rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node('hydro_ftc_run')
+        self.status = {}
+        self.i_m = None
+        self.node.create_subscription(String, RUN_STATUS, self._on_status, qos.LATCHED)
+        self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag,
+                                      qos.DIAGNOSTICS)
+        self.stop = Future()
+        self.thread = threading.Thread(target=spin, args=(self.node,),
+                                       kwargs={'stop_future': self.stop}, daemon=True)
+        self.thread.start()
+
+    def _on_status(self, msg):
+        self.status = self._parse(msg)
+
+    def _on_diag(self, msg):
+        for st in msg.status:
+            if st.name == 'hydro_ftc/detector':
+                for kv in st.values:
+                    if kv.key == 'I_m':
+                        self.i_m = kv.value
+
+    def node_names(self):
+        return set(self.node.get_node_names())
+
+    def close(self):
+        self.stop.set_result(None)
+        self.thread.join(timeout=5.0)
+        self.node.destroy_node()
+        self._rclpy.try_shutdown()
+
+
+class Console:
+    """``[hydro-ftc run] ...`` lines on stderr: progress unless quiet, errors always."""
+
+    PREFIX = '[hydro-ftc run]'
+
+    def __init__(self, quiet=False, stream=None):
+        self.quiet = quiet
+        self.stream = stream or sys.stderr
+
+    def say(self, text):
+        if not self.quiet:
+            self.error(text)
+
+    def error(self, text):
+        try:
+            print(f'{self.PREFIX} {text}', file=self.stream, flush=True)
+        except OSError:
+            pass
+
+
+class Progress:
+    """One progress line about every ``period_s`` (simulated time, RTF, I_m, state)."""
+
+    def __init__(self, console, duration_s, now, period_s=1.0):
+        self.console = console
+        self.duration_s = duration_s
+        self.period_s = period_s
+        self._last = (now, 0.0)
+
+    def update(self, now, sim_s, i_m, state):
+        t_last, sim_last = self._last
+        if now - t_last < self.period_s:
+            return
+        rtf = (sim_s - sim_last) / (now - t_last)
+        self._last = (now, sim_s)
+        self.console.say(f't = {sim_s:7.2f} / {self.duration_s:g} s   RTF {rtf:5.2f}x   '
+                         f'I_m = {i_m if i_m is not None else "-"}   [{state or "starting"}]')

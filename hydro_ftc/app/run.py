@@ -1,0 +1,244 @@
+"""``hydro-ftc run``: run a scenario through the real node graph (no ros2 launch needed).
+
+    hydro-ftc run SCENARIO.yaml [--mode lockstep|realtime] [--controller nrc|ftc] [--out DIR]
+                                [--overwrite] [--no-record] [--set KEY=VALUE ...]
+                                [--observers NAMES] [--cpus auto|off|NAME=CPU[+CPU],...]
+
+1. ``load_scenario`` validates the scenario (+ ``--set``/``--controller``), ``--cpus`` is
+   parsed and ``--out`` checked (:func:`~.run_record.prepare_out_dir`: a directory holding a
+   previous run is refused unless ``--overwrite``); any error is printed and the exit status
+   is 2 before any process starts.
+2. ``DIR/params.yaml`` (the effective SPECS parameters, itself a valid scenario file) and
+   ``DIR/graph.yaml`` (mode, observers, recorder bag path, ...): :mod:`.run_record`.
+3. Processes (:mod:`.supervisor`), each ``sys.executable -m hydro_ftc.ros.<x>_node --ros-args
+   --params-file DIR/params.yaml --params-file DIR/graph.yaml``, own session, parent-death
+   signal, ``graph_environment()`` (one ROS_DOMAIN_ID for the whole run), logs in
+   ``DIR/logs/<x>.log``: the recorder first (unless ``--no-record``), then controller and
+   detector, the plant last, each on the CPUs of ``--cpus`` (:mod:`.cpu_placement`). The
+   plant itself waits until controller, detector and the observers are subscribed.
+4. Progress on stderr about once a second (:mod:`.progress`).
+5. The plant exits at the end of the run; controller and detector follow; the recorder is
+   stopped last. If any node (the recorder included) exits unexpectedly, the launcher says
+   which, with the end of its log, stops the whole graph at once and exits 1. Ctrl-C/SIGTERM
+   stops the graph the same way (exit 130). ``DIR/run.json`` is written atomically in every
+   case; if even that fails (a full disk) the record goes to stderr and the exit status is 1.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from ..graph_env import graph_environment
+from ..params import ParameterError, load_scenario, parse_assignment
+from .cpu_placement import LOOP_NODES, cpu_placement
+from .progress import Console, Progress, Watcher
+from .run_record import (OutDirError, plant_summary_from_log, prepare_out_dir, write_params,
+                         write_run_json)
+from .supervisor import GRACE_S, Interrupts, Supervisor
+
+NODE_ORDER = ('controller', 'detector', 'plant')
+RECORDER_APPEAR_S = 30.0
+STUCK_AFTER_DONE_S = GRACE_S + 10.0
+
+
+def parser():
+    ap = argparse.ArgumentParser(prog='hydro-ftc run', description=__doc__.split('\n')[0])
+    ap.add_argument('scenario', help='scenario YAML (ros__parameters form)')
+    ap.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
+    ap.add_argument('--controller', choices=('nrc', 'ftc'), default=None,
+                    help='override design.controller')
+    ap.add_argument('--out', help='output directory (default runs/<scenario>-<mode>-<time>)')
+    ap.add_argument('--overwrite', action='store_true',
+                    help='if --out holds a previous run (bag, run.json), remove its files '
+                         '(bag, run.json, params.yaml, graph.yaml, logs) first; without it such '
+                         'a directory is refused')
+    ap.add_argument('--no-record', action='store_true', help='do not start the recorder')
+    ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
+                    help='override a parameter (repeatable)')
+    ap.add_argument('--observers', default='',
+                    help='extra node names the run must wait for (comma-separated)')
+    ap.add_argument('--sim-time', action='store_true',
+                    help='lockstep: run controller and detector with use_sim_time too (off by '
+                         'default: they take t_k from the sample, and a /clock subscription '
+                         'costs one DDS delivery per sample and node; the recorder always '
+                         'uses sim time)')
+    ap.add_argument('--no-sim-time', action='store_true', help=argparse.SUPPRESS)
+    ap.add_argument('--cpus', default='auto', metavar='auto|off|NAME=CPU[+CPU],...',
+                    help='CPU affinity of the processes (default auto: plant, controller and '
+                         'detector on the first allowed CPU, the recorder on the second)')
+    ap.add_argument('--quiet', action='store_true', help='no progress lines')
+    return ap
+
+
+def _node_cmd(name, params, graph):
+    return [sys.executable, '-m', f'hydro_ftc.ros.{name}_node', '--ros-args',
+            '--params-file', str(params), '--params-file', str(graph)]
+
+
+def main(argv=None) -> int:
+    """Entry point of ``hydro-ftc run``; returns the exit status."""
+    args = parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    console = Console(args.quiet)
+    try:
+        overrides = dict(parse_assignment(a) for a in args.set)
+        if args.controller:
+            overrides['design.controller'] = args.controller
+        scenario = load_scenario(args.scenario, overrides)
+        affinity = cpu_placement(args.cpus, args.mode)
+        stamp = time.strftime('%Y%m%d-%H%M%S')
+        out = Path(args.out or f'runs/{scenario.name}-{args.mode}-{stamp}').resolve()
+        removed = prepare_out_dir(out, overwrite=args.overwrite)
+        record = not args.no_record
+        observers = (['recorder'] if record else []) + [
+            s.strip() for s in args.observers.split(',') if s.strip()]
+        params, graph = write_params(out, scenario, args.mode, observers, record,
+                                     sim_time=args.sim_time and not args.no_sim_time)
+    except (ParameterError, ValueError, OutDirError, OSError) as exc:
+        # ValueError: a bad --cpus item; OSError: params.yaml/graph.yaml not writable
+        print(f'hydro-ftc run: {exc}', file=sys.stderr)
+        return 2
+    if removed:
+        console.say(f'--overwrite: removed {", ".join(removed)} of the previous run in {out}')
+
+    env = graph_environment()
+    env['ROS_LOG_DIR'] = str(out / 'logs' / 'ros')
+    env.setdefault('PYTHONUNBUFFERED', '1')
+    for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID'):
+        os.environ[key] = env[key]
+    domain = int(env['ROS_DOMAIN_ID'])
+
+    sup = Supervisor(env, out / 'logs', affinity, fifo_recorder=args.mode == 'realtime')
+    t0 = time.monotonic()
+    state = {'sim_s': 0.0, 'final': {}, 'stuck': False, 'launcher_error': None}
+    with Interrupts() as interrupted:
+        watcher = None
+        try:
+            watcher = Watcher()
+            _supervise(args, scenario, sup, watcher, interrupted, console, params, graph,
+                       record, domain, out, state)
+        except Exception as exc:
+            state['launcher_error'] = f'{type(exc).__name__}: {exc}'
+            raise
+        finally:
+            sup.stop(grace=1.0 if state['launcher_error'] else GRACE_S)
+            final = watcher.status if watcher is not None else {}
+            if final.get('state') not in ('done', 'aborted') and 'plant' in sup.children:
+                final = plant_summary_from_log(sup.children['plant'].log_path) or final
+            if watcher is not None:
+                watcher.close()
+            run = _run_record(args, scenario, out, domain, env, record, observers, affinity,
+                              sup, final, state, bool(interrupted), time.monotonic() - t0)
+            written = _write_record(out, run, console)
+        if sup.failure is not None:
+            console.error(f'run failed: {sup.failure.node} {sup.failure.reason} '
+                          f'(details above and in run.json)')
+        if not written:
+            return 1
+        if interrupted:
+            return 130
+        return 0 if run['ok'] else 1
+
+
+def _supervise(args, scenario, sup, watcher, interrupted, console, params, graph, record,
+               domain, out, state):
+    """Start the graph, follow it to its end (or a failure or an interrupt), stop it."""
+    console.say(f'{scenario.name}: {scenario.n_samples} samples, mode {args.mode}, controller '
+                f'{scenario.design.controller}, ROS_DOMAIN_ID {domain}, out {out}')
+    if record:
+        sup.start('recorder', _node_cmd('recorder', params, graph))
+        deadline = time.monotonic() + RECORDER_APPEAR_S
+        while ('recorder' not in watcher.node_names() and not interrupted
+               and sup.check() is None and time.monotonic() < deadline):
+            time.sleep(0.05)
+    if sup.check() is None and not interrupted:
+        for name in NODE_ORDER:
+            sup.start(name, _node_cmd(name, params, graph))
+    progress = Progress(console, scenario.sim.duration_s, time.monotonic())
+    done_at = None
+    plant = sup.children.get('plant')
+    while plant is not None and not interrupted and sup.check() is None:
+        time.sleep(0.05)
+        st = watcher.status
+        state['sim_s'] = float(st.get('t_s', state['sim_s']) or 0.0)
+        if sup.check() is not None or plant.poll() is not None:
+            break
+        now = time.monotonic()
+        if st.get('state') in ('done', 'aborted'):
+            # The plant has published its summary and had its writers acknowledged; a plant
+            # still alive long after that is stuck in DDS teardown (seen once with Fast DDS
+            # 2.14: participant destruction spinning in set_listener while a discovery thread
+            # waits on its lock). Stop it instead of waiting forever.
+            done_at = done_at or now
+            if now - done_at > STUCK_AFTER_DONE_S:
+                console.say(f'plant still running {now - done_at:.0f} s after '
+                            f'"{st["state"]}"; stopping it')
+                state['stuck'] = True
+                break
+        progress.update(now, state['sim_s'], watcher.i_m, st.get('state'))
+    failure = sup.check()
+    if failure is not None:
+        console.error(f'node failure: {failure.text()}')
+        console.error('stopping the graph')
+    elif not interrupted and not state['stuck']:
+        deadline = time.monotonic() + GRACE_S + 10.0
+        for c in sup.loop_children():  # controller and detector exit on run_status done
+            while c.poll() is None and not interrupted and time.monotonic() < deadline:
+                time.sleep(0.02)
+                if sup.check() is not None:
+                    break
+        failure = sup.check()
+        if failure is not None:
+            console.error(f'node failure: {failure.text()}')
+    sup.stop()
+
+
+def _run_record(args, scenario, out, domain, env, record, observers, affinity, sup, final,
+                state, interrupted, wall):
+    summary = final.get('summary') if isinstance(final, dict) else None
+    codes = sup.codes()
+    ok = (sup.failure is None and not interrupted and state['launcher_error'] is None
+          and all(c == 0 for c in codes.values()) and final.get('state') == 'done')
+    return {'scenario': scenario.name, 'scenario_file': str(Path(args.scenario).resolve()),
+            'mode': args.mode, 'controller': scenario.design.controller, 'out': str(out),
+            'domain_id': domain,
+            'discovery_range': env.get('ROS_AUTOMATIC_DISCOVERY_RANGE'),
+            'record': record, 'observers': observers, 'wall_s': wall,
+            'cpu_affinity': {n: sorted(c) for n, c in affinity.items() if n in sup.children},
+            'sim_s': float(final.get('t_s', state['sim_s']) or 0.0),
+            'n_samples': scenario.n_samples,
+            'final_status': final.get('state'), 'interrupted': interrupted, 'ok': ok,
+            'failure': sup.failure.record() if sup.failure is not None else None,
+            'launcher_error': state['launcher_error'],
+            'exit_codes': codes, 'nodes': {n: c.record() for n, c in sup.children.items()},
+            'plant_summary': summary}
+
+
+def _write_record(out, run, console):
+    """Write run.json; on failure (e.g. ENOSPC) print the record on stderr. True if written."""
+    summary = run['plant_summary']
+    if summary:
+        console.say(f'{run["final_status"]}: {summary.get("samples")} samples, sim '
+                    f'{run["sim_s"]:g} s, wall {run["wall_s"]:.2f} s, RTF '
+                    f'{summary.get("rtf") or 0:.2f}x; exit codes {run["exit_codes"]}')
+    try:
+        path = write_run_json(out, run)
+    except OSError as exc:
+        console.error(f'cannot write {out / "run.json"} ({exc.strerror or exc}); the run '
+                      f'record follows')
+        try:
+            print(json.dumps(run, indent=2), file=sys.stderr, flush=True)
+        except OSError:
+            pass
+        return False
+    console.say(f'wrote {path}')
+    return True
+
+
+__all__ = ['main', 'parser', 'NODE_ORDER', 'LOOP_NODES']
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,148 @@
+"""The run directory of ``hydro-ftc run``: its files and the rules for reusing it.
+
+``DIR/params.yaml`` (the effective SPECS parameters, itself a valid scenario file),
+``DIR/graph.yaml`` (graph parameters), ``DIR/logs/``, ``DIR/bag``, ``DIR/run.json`` (the run
+record). A directory that already holds a run (a ``bag`` or a ``run.json``) is refused unless
+``--overwrite``, which removes that run's files first (:func:`prepare_out_dir`). ``run.json``
+is written atomically (:func:`write_run_json`).
+"""
+import json
+import os
+import shutil
+from pathlib import Path
+
+import yaml
+
+from .cpu_placement import CONTROLLER_RT_PRIORITY
+
+RUN_FILES = ('bag', 'run.json', 'params.yaml', 'graph.yaml', 'logs')
+"""What a run puts in its directory (what ``--overwrite`` removes; nothing else is touched)."""
+SUMMARY_TAG = 'HYDRO_FTC_SUMMARY '
+
+
+class OutDirError(Exception):
+    """``--out`` cannot be used (exit status 2, before any process starts)."""
+
+
+def prepare_out_dir(out, overwrite=False):
+    """Make ``out`` (and ``out/logs``) ready for a new run; returns the removed entries.
+
+    Refuses (:class:`OutDirError`) a path that is not a directory, a directory holding a
+    previous run (``bag`` or ``run.json``) unless ``overwrite``, and a directory that cannot
+    be written (checked by writing a probe file, so a full disk is caught here too).
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OutDirError(f'--out {out}: exists and is not a directory')
+    previous = [n for n in ('bag', 'run.json') if (out / n).exists() or (out / n).is_symlink()]
+    removed = []
+    if previous:
+        if not overwrite:
+            raise OutDirError(f'--out {out}: holds a previous run ({", ".join(previous)}); '
+                              f'choose another directory, remove it, or pass --overwrite')
+        for name in RUN_FILES:
+            path = out / name
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path)
+                removed.append(name)
+            elif path.exists() or path.is_symlink():
+                path.unlink()
+                removed.append(name)
+    try:
+        (out / 'logs').mkdir(parents=True, exist_ok=True)
+        probe = out / '.hydro-ftc-write-probe'
+        probe.write_bytes(b'x' * 4096)
+        probe.unlink()
+    except OSError as exc:
+        raise OutDirError(f'--out {out}: cannot write there ({exc.strerror or exc})') from None
+    return removed
+
+
+def _nest(flat):
+    tree = {}
+    for key, value in flat.items():
+        node = tree
+        parts = key.split('.')
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = value
+    return tree
+
+
+def write_params(out, scenario, mode, observers, record, sim_time=False):
+    """Write DIR/params.yaml and DIR/graph.yaml; return their paths.
+
+    ``sim_time``: run controller and detector with ``use_sim_time`` (lockstep only). Off by
+    default: both take t_k from the sample's ``t_s`` field and time their timers on the steady
+    clock, so a /clock subscription would only cost one DDS delivery and callback per sample
+    and node. The recorder always uses sim time in lockstep (bag log times = simulated time).
+    """
+    out = Path(out)
+    params = out / 'params.yaml'
+    header = (f'# hydro-ftc run: effective parameters of scenario {scenario.name!r} '
+              f'({scenario.source})\n')
+    params.write_text(header + yaml.safe_dump({'/**': {'ros__parameters': _nest(
+        scenario.flat())}}, sort_keys=False))
+    graph = {'/**': {'ros__parameters': {'mode': mode, 'observers': ','.join(observers)}}}
+    if mode == 'realtime':
+        graph['/controller'] = {'ros__parameters': {'rt_priority': CONTROLLER_RT_PRIORITY}}
+    if mode == 'lockstep':
+        for name in (('controller', 'detector') if sim_time else ()):
+            graph[f'/{name}'] = {'ros__parameters': {'use_sim_time': True}}
+        if record:  # simulated log times from the recorded /clock (no TimeSource)
+            graph['/recorder'] = {'ros__parameters': {'sim_time_from_clock': True}}
+    if record:
+        graph.setdefault('/recorder', {'ros__parameters': {}})
+        graph['/recorder']['ros__parameters']['bag_path'] = str(out / 'bag')
+    gpath = out / 'graph.yaml'
+    gpath.write_text('# hydro-ftc run: graph parameters (the plant is the /clock source and '
+                     'does not use sim time)\n' + yaml.safe_dump(graph, sort_keys=False))
+    return params, gpath
+
+
+def plant_summary_from_log(path):
+    """A 'done' run status rebuilt from the plant's ``HYDRO_FTC_SUMMARY`` log line, or None.
+
+    The launcher's watcher can miss the latched ``done`` when a short run ends before the
+    watcher's reader has matched the plant's status writer (the plant does not wait for it);
+    the plant prints the same summary to its log.
+    """
+    try:
+        lines = Path(path).read_text(errors='replace').splitlines()
+    except OSError:
+        return None
+    for line in reversed(lines):
+        if line.startswith(SUMMARY_TAG):
+            try:
+                summary = json.loads(line[len(SUMMARY_TAG):])
+            except ValueError:
+                return None
+            if summary.get('samples') != summary.get('n_samples'):
+                return None
+            return {'state': 'done', 'summary': summary, 't_s': summary.get('sim_s'),
+                    'last_sample': summary.get('samples', 0) - 1, 'source': 'plant log'}
+    return None
+
+
+def write_run_json(out, record):
+    """Write ``out/run.json`` atomically (temp file, fsync, ``os.replace``); returns the path.
+
+    Raises OSError (e.g. ENOSPC) with no partial ``run.json`` left behind; the temp file is
+    removed.
+    """
+    path = Path(out) / 'run.json'
+    tmp = path.with_name(f'.run.json.{os.getpid()}.tmp')
+    text = json.dumps(record, indent=2) + '\n'
+    try:
+        with open(tmp, 'w', encoding='utf-8') as stream:
+            stream.write(text)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise
+    return path

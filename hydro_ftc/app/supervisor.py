@@ -1,0 +1,272 @@
+"""Process supervision of ``hydro-ftc run``: the children, their death, signals, stop order.
+
+* Every node is a child in its own session (process group), logging to ``DIR/logs/<x>.log``,
+  with ``PR_SET_PDEATHSIG`` = SIGTERM set in its ``preexec_fn``: if the launcher dies, even by
+  SIGKILL, the kernel sends each child SIGTERM (a graceful shutdown; the recorder closes its
+  bag), so nothing is orphaned.
+* :meth:`Supervisor.check` is called by the run loop every 50 ms and returns the first
+  *unexpected* exit: any child exiting non-zero or by a signal, the recorder exiting at all
+  while it is supposed to record, and a controller or detector exiting 0 while the plant is
+  still running more than :data:`EARLY_EXIT_GRACE_S` later (they exit 0 at the end of a run, a
+  moment before the plant). :func:`log_tail` gives the last lines of its log for the console.
+* :meth:`Supervisor.stop` stops in order: the loop nodes together (SIGINT, then SIGTERM, then
+  SIGKILL), the recorder last, so that it records the end of the run.
+* :class:`Interrupts` turns SIGINT/SIGTERM/SIGHUP of the launcher into a flag the loop reads.
+"""
+import ctypes
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+from .cpu_placement import LOOP_NODES
+
+GRACE_S = 5.0
+RECORDER_GRACE_S = 20.0
+EARLY_EXIT_GRACE_S = 3.0
+PR_SET_PDEATHSIG = 1
+
+try:
+    _LIBC = ctypes.CDLL(None, use_errno=True)
+    _PRCTL = _LIBC.prctl
+except (OSError, AttributeError):  # not Linux
+    _PRCTL = None
+
+
+def _recorder_fifo():
+    """SCHED_FIFO at the nodes' default priority, if permitted (else unchanged)."""
+    from ..ros.params import NODE_DEFAULTS
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(NODE_DEFAULTS['rt_priority']))
+    except (PermissionError, OSError, AttributeError):
+        pass
+
+
+def child_setup(cpus=None, fifo=False, parent_pid=None):
+    """``preexec_fn`` of a child: parent-death signal, CPU affinity (a set), recorder FIFO.
+
+    Runs in the forked child before ``exec``. ``PR_SET_PDEATHSIG`` survives the exec of the
+    Python interpreter; if the launcher died between fork and prctl the child kills itself.
+    """
+    if fifo:
+        from ..ros.params import NODE_DEFAULTS  # noqa: F401 - import before the fork's exec
+    parent = os.getpid() if parent_pid is None else parent_pid
+
+    def setup():
+        if _PRCTL is not None:
+            _PRCTL(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+            if os.getppid() != parent:
+                os.kill(os.getpid(), signal.SIGKILL)
+        if cpus:
+            os.sched_setaffinity(0, cpus)
+        if fifo:
+            _recorder_fifo()
+    return setup
+
+
+def log_tail(path, lines=12):
+    """The last ``lines`` non-empty lines of a log file ('' if unreadable)."""
+    try:
+        with open(path, 'rb') as stream:
+            stream.seek(0, os.SEEK_END)
+            size = stream.tell()
+            stream.seek(max(0, size - 16384))
+            text = stream.read().decode('utf-8', errors='replace')
+    except OSError:
+        return ''
+    return '\n'.join([ln for ln in text.splitlines() if ln.strip()][-lines:])
+
+
+def describe_exit(code):
+    """'exit code 3', 'killed by SIGKILL', ... for a Popen-style return code."""
+    if code is None:
+        return 'running'
+    if code < 0:
+        try:
+            return f'killed by {signal.Signals(-code).name}'
+        except ValueError:
+            return f'killed by signal {-code}'
+    return f'exit code {code}'
+
+
+class Child:
+    """One node process in its own session."""
+
+    def __init__(self, name, cmd, env, log_path, preexec_fn=None):
+        self.name = name
+        self.cmd = cmd
+        self.log_path = Path(log_path)
+        self.log = open(log_path, 'wb')
+        try:
+            self.proc = subprocess.Popen(cmd, env=env, stdout=self.log,
+                                         stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                         start_new_session=True, preexec_fn=preexec_fn)
+        except BaseException:
+            self.log.close()
+            raise
+        self.pid = self.proc.pid
+        self.t_start = time.monotonic()
+        self.t_exit = None
+        self.code = None
+        self.stopping = False
+        """True once the supervisor asked it to stop (its exit is then expected)."""
+        self.cpu = None  # (user, sys) s at exit (wait4 rusage = /proc/<pid>/stat utime+stime)
+        self.wall = None
+
+    def poll(self):
+        if self.code is None:
+            try:
+                pid, status, ru = os.wait4(self.pid, os.WNOHANG)
+            except ChildProcessError:
+                pid, status, ru = self.pid, 0, None
+            if pid == self.pid:
+                self.code = os.waitstatus_to_exitcode(status)
+                self.proc.returncode = self.code
+                self.cpu = (ru.ru_utime, ru.ru_stime) if ru else None
+                self.t_exit = time.monotonic()
+                self.wall = self.t_exit - self.t_start
+                self.log.close()
+        return self.code
+
+    def signal(self, sig):
+        if self.poll() is None:
+            try:
+                os.killpg(self.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def wait(self, timeout):
+        deadline = time.monotonic() + timeout
+        while self.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        return self.code
+
+    def record(self):
+        return {'pid': self.pid, 'cmd': self.cmd, 'exit_code': self.code,
+                'exit': describe_exit(self.code), 'log': str(self.log_path),
+                'wall_s': self.wall,
+                'cpu_user_s': self.cpu[0] if self.cpu else None,
+                'cpu_sys_s': self.cpu[1] if self.cpu else None,
+                'cpu_s': sum(self.cpu) if self.cpu else None}
+
+
+class Failure:
+    """An unexpected exit: which node, how, and the end of its log."""
+
+    def __init__(self, child, reason):
+        self.node = child.name
+        self.code = child.code
+        self.reason = reason
+        self.log_path = child.log_path
+        self.tail = log_tail(child.log_path)
+
+    def text(self):
+        head = f'{self.node} {self.reason} ({describe_exit(self.code)}); log {self.log_path}'
+        if not self.tail:
+            return head
+        return head + '\n' + '\n'.join(f'  | {ln}' for ln in self.tail.splitlines())
+
+    def record(self):
+        return {'node': self.node, 'exit_code': self.code, 'reason': self.reason,
+                'log': str(self.log_path), 'log_tail': self.tail.splitlines()}
+
+
+def stop_group(children, grace):
+    """Stop ``children`` together: SIGINT, wait ``grace``, then SIGTERM, then SIGKILL."""
+    for c in children:
+        c.stopping = True
+    for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+        alive = [c for c in children if c.poll() is None]
+        if not alive:
+            break
+        for c in alive:
+            c.signal(sig)
+        deadline = time.monotonic() + wait
+        while any(c.poll() is None for c in alive) and time.monotonic() < deadline:
+            time.sleep(0.02)
+
+
+class Supervisor:
+    """The children of one run, started in order, watched, stopped in order."""
+
+    def __init__(self, env, log_dir, affinity=None, fifo_recorder=False):
+        self.env = env
+        self.log_dir = Path(log_dir)
+        self.affinity = affinity or {}
+        self.fifo_recorder = fifo_recorder
+        self.children = {}
+        self.failure = None
+        self._pid = os.getpid()
+
+    def start(self, name, cmd):
+        preexec = child_setup(self.affinity.get(name),
+                              fifo=self.fifo_recorder and name == 'recorder',
+                              parent_pid=self._pid)
+        self.children[name] = Child(name, cmd, self.env, self.log_dir / f'{name}.log',
+                                    preexec)
+        return self.children[name]
+
+    def loop_children(self):
+        return [self.children[n] for n in LOOP_NODES if n in self.children]
+
+    def check(self):
+        """The first unexpected exit since the start (a :class:`Failure`), else None."""
+        if self.failure is not None:
+            return self.failure
+        plant = self.children.get('plant')
+        plant_running = plant is not None and plant.poll() is None
+        now = time.monotonic()
+        for c in self.children.values():
+            code = c.poll()
+            if code is None or c.stopping:
+                continue
+            if code != 0:
+                reason = 'failed' if code > 0 else 'died'
+            elif c.name == 'recorder':
+                reason = 'stopped recording before the end of the run'
+            elif c.name != 'plant' and plant_running and now - c.t_exit > EARLY_EXIT_GRACE_S:
+                reason = 'exited before the end of the run'
+            else:
+                continue
+            self.failure = Failure(c, reason)
+            return self.failure
+        return None
+
+    def stop(self, grace=GRACE_S, recorder_grace=RECORDER_GRACE_S):
+        """Stop everything still running: loop nodes together, then the recorder."""
+        stop_group(self.loop_children(), grace)
+        if 'recorder' in self.children:
+            stop_group([self.children['recorder']], recorder_grace)
+        stop_group(list(self.children.values()), 1.0)
+
+    def codes(self):
+        return {n: c.code for n, c in self.children.items()}
+
+
+class Interrupts:
+    """SIGINT, SIGTERM and SIGHUP of the launcher as a list of signal numbers (a context).
+
+    The handler only records the signal, so a second Ctrl-C during the stop cannot cut the
+    stop (or the writing of run.json) short.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+    def __init__(self):
+        self.received = []
+        self._old = {}
+
+    def __bool__(self):
+        return bool(self.received)
+
+    def _on_signal(self, signum, frame):
+        self.received.append(signum)
+
+    def __enter__(self):
+        self._old = {s: signal.signal(s, self._on_signal) for s in self.SIGNALS}
+        return self
+
+    def __exit__(self, *exc):
+        for s, h in self._old.items():
+            signal.signal(s, h)
