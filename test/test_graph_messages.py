@@ -2,6 +2,7 @@
 import pytest
 
 from hydro_ftc import topics
+from hydro_ftc.cdr import CdrError
 from hydro_ftc.graph_env import apply_to_current_process
 
 apply_to_current_process()
@@ -75,7 +76,8 @@ def test_raw_codec_matches_rclpy_serialization(fields):
     for a, b in codec.segments:
         covered.update(range(a, b))
     padding = [i for i in range(len(codec.prefix)) if i not in covered]
-    assert padding and all(data[i] == 0 for i in padding)
+    # (a label whose length makes the doubles 8-aligned leaves no padding at all)
+    assert all(data[i] == 0 for i in padding)
     back = deserialize_message(data, Float64MultiArray)
     assert tuple(back.data) == values and back.layout.dim[0].label == ','.join(fields)
     assert codec.decode(ref) == values and codec.fallbacks == 0
@@ -87,7 +89,7 @@ def test_raw_codec_matches_rclpy_serialization(fields):
     # a changed meaningful byte (the label) does
     wrong = bytearray(data)
     wrong[12] ^= 0x20
-    with pytest.raises(LayoutError):
+    with pytest.raises(CdrError):  # the pure decoder's LayoutError
         codec.decode(bytes(wrong))
     assert codec.fallbacks == 1
 
@@ -99,7 +101,7 @@ def test_raw_codec_slow_path_for_foreign_publishers():
     foreign = Packer(topics.STATE_FIELDS).pack(*values)
     foreign.layout.dim[0].label = ', '.join(topics.STATE_FIELDS)
     assert codec.decode(serialize_message(foreign)) == values and codec.fallbacks == 1
-    with pytest.raises(LayoutError):
+    with pytest.raises(CdrError):
         codec.decode(serialize_message(Packer(topics.COMMAND_FIELDS).pack(1.0, 0.001, 2.0)))
 
 

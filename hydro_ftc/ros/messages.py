@@ -205,76 +205,7 @@ class BatchPacker:
         return msg
 
 
-class RawCodec:
-    """1-row layout as serialized CDR bytes, for the per-sample hot path.
-
-    The CDR (XCDR1, little endian) of a Float64MultiArray is the 4-byte encapsulation header,
-    the layout (dims, offset), the ``data`` length and then the doubles; for a fixed labelled
-    1-row layout everything up to the doubles is constant. :attr:`prefix` is those bytes, built
-    here field by field with **zero** alignment padding (``serialize_message`` leaves its
-    padding bytes uninitialised - seen as ``00 62 62 37`` after a label - which made the bytes
-    of two identical runs differ and a byte-wise prefix check fail at random).
-    :meth:`encode` appends the packed doubles. :meth:`decode` compares only the meaningful
-    bytes (:attr:`segments`, padding excluded: another writer may fill it with anything) and
-    unpacks the doubles; bytes of any other form (a foreign publisher with a different layout,
-    big-endian CDR, ...) fall back to full deserialization and :func:`parse_layout` (raises
-    :class:`LayoutError` if they are not this layout; :attr:`fallbacks` counts them).
-    """
-
-    HEADER = b'\x00\x01\x00\x00'  # CDR_LE, options 0
-
-    def __init__(self, fields):
-        self.fields = tuple(fields)
-        self.n = len(self.fields)
-        body = bytearray()
-        segments = []
-
-        def put(raw):
-            start = len(body)
-            body.extend(raw)
-            if segments and segments[-1][1] == start:
-                segments[-1] = (segments[-1][0], len(body))
-            else:
-                segments.append((start, len(body)))
-
-        def align(n):
-            body.extend(b'\x00' * (-len(body) % n))
-
-        label = layout_label(self.fields).encode()
-        put(struct.pack('<I', 1))                                  # dim: sequence length 1
-        put(struct.pack('<I', len(label) + 1) + label + b'\x00')   # dim[0].label
-        align(4)
-        put(struct.pack('<II', self.n, self.n))                    # dim[0].size, stride
-        put(struct.pack('<I', 0))                                  # data_offset
-        put(struct.pack('<I', self.n))                             # data: sequence length
-        align(8)                                                   # doubles align to 8
-        h = len(self.HEADER)
-        self.prefix = self.HEADER + bytes(body)
-        self.segments = [(0, h)] + [(a + h, b + h) for a, b in segments]
-        self.size = len(self.prefix) + 8 * self.n
-        self._struct = struct.Struct('<%dd' % self.n)
-        self.fallbacks = 0  # messages decoded the slow way
-
-    def encode(self, *values):
-        """Serialized CDR bytes of the 1-row message holding ``values``."""
-        return self.prefix + self._struct.pack(*values)
-
-    def decode(self, data):
-        """The values (tuple) of serialized bytes of a 1-row message of these fields."""
-        if len(data) == self.size:
-            prefix = self.prefix
-            for a, b in self.segments:
-                if data[a:b] != prefix[a:b]:
-                    break
-            else:
-                return self._struct.unpack_from(data, len(prefix))
-        from rclpy.serialization import deserialize_message
-        self.fallbacks += 1
-        msg = deserialize_message(bytes(data), Float64MultiArray)
-        _, rs = rows(msg, self.fields)
-        if len(rs) != 1:
-            raise LayoutError(f'{len(rs)} rows where one sample was expected')
-        return rs[0]
+from ..cdr import RawCodec  # noqa: F401
 
 
 def run_status_msg(state, **fields):

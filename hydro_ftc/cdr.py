@@ -1,0 +1,513 @@
+"""Pure-Python CDR for the message types of the project's bags (no ROS import).
+
+Plain CDR (XCDR1, what rmw_fastrtps writes for these types): a 4-byte encapsulation header
+(``00 01`` = little endian, ``00 00`` = big endian, then 2 option bytes), then the fields in
+order, each primitive aligned to its own size (max 8) *relative to the end of the header*;
+strings are ``uint32`` length (including the terminating NUL), the bytes, NUL; sequences are a
+``uint32`` count followed by the elements. Padding bytes are never read (rclpy leaves them
+uninitialised), encoders write zeros. Bytes after the last field (rmw pads messages to 4) are
+ignored.
+
+Types: ``std_msgs/msg/Float64MultiArray`` (both labelled layouts of :mod:`hydro_ftc.topics`),
+``std_msgs/msg/Bool``, ``std_msgs/msg/Float64``, ``std_msgs/msg/String``,
+``rosgraph_msgs/msg/Clock``, ``diagnostic_msgs/msg/DiagnosticArray``. Every decoding problem
+(short buffer, unknown encapsulation, bad string, a count larger than the data, a layout that
+does not fit) raises :class:`CdrError` (a ValueError) - nothing else.
+
+Decoded objects mimic the rclpy ones where the analysis reads them (``msg.layout.dim[i].label``,
+``msg.data``), so layout code works on either. The doubles of a Float64MultiArray are one
+``numpy.frombuffer`` (no per-value Python object).
+
+:class:`RawCodec` is the per-sample hot path of the nodes (the 1-row layout as constant CDR
+prefix + packed doubles); :func:`decode_rows_bulk` applies the same prefix check to many
+messages at once with numpy (the bag analysis).
+
+Choice (measured, ``benchmarks/bench_analysis.py --decode-only``): this decoder against
+``mcap_ros2.decoder`` (mcap-ros2-support 0.6, generated from the schema text) on a /hydro/state
+message; see docs/architecture.md ("Bags, analysis and replay") for the figures. This module has
+no dependency beyond numpy, decodes straight to a numpy array, and gives one error class for
+corrupted bytes.
+"""
+from __future__ import annotations
+
+import struct
+from typing import List, NamedTuple, Optional, Sequence, Tuple
+
+import numpy as np
+
+HEADER_LE = b'\x00\x01\x00\x00'
+HEADER_BE = b'\x00\x00\x00\x00'
+BATCH_LABEL = 'sample'
+"""``dim[0].label`` of the batched layout (see :mod:`hydro_ftc.topics`)."""
+
+FLOAT64_MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
+BOOL = 'std_msgs/msg/Bool'
+FLOAT64 = 'std_msgs/msg/Float64'
+STRING = 'std_msgs/msg/String'
+CLOCK = 'rosgraph_msgs/msg/Clock'
+DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
+
+
+class CdrError(ValueError):
+    """Bytes that are not a valid CDR message of the expected type."""
+
+
+class LayoutError(CdrError):
+    """A Float64MultiArray that does not have the expected labelled layout."""
+
+
+# --- decoded message objects (duck-typed like rclpy's) ------------------------------------
+
+class Dim(NamedTuple):
+    label: str
+    size: int
+    stride: int
+
+
+class Layout(NamedTuple):
+    dim: Tuple[Dim, ...]
+    data_offset: int
+
+
+class MultiArray(NamedTuple):
+    """A decoded std_msgs/Float64MultiArray; ``data`` is a read-only float64 array."""
+
+    layout: Layout
+    data: np.ndarray
+
+
+class Time(NamedTuple):
+    sec: int
+    nanosec: int
+
+    @property
+    def ns(self):
+        return self.sec * 1_000_000_000 + self.nanosec
+
+
+class KeyValue(NamedTuple):
+    key: str
+    value: str
+
+
+class DiagnosticStatus(NamedTuple):
+    level: int
+    name: str
+    message: str
+    hardware_id: str
+    values: Tuple[KeyValue, ...]
+
+
+class DiagnosticArray(NamedTuple):
+    stamp: Time
+    frame_id: str
+    status: Tuple[DiagnosticStatus, ...]
+
+
+# --- reading ------------------------------------------------------------------------------
+
+_U32 = {'<': struct.Struct('<I'), '>': struct.Struct('>I')}
+_I32 = {'<': struct.Struct('<i'), '>': struct.Struct('>i')}
+_F64 = {'<': struct.Struct('<d'), '>': struct.Struct('>d')}
+_SEC_NSEC = {'<': struct.Struct('<iI'), '>': struct.Struct('>iI')}
+_SIZE_STRIDE = {'<': struct.Struct('<II'), '>': struct.Struct('>II')}
+
+
+def _endian(data) -> str:
+    if len(data) < 4:
+        raise CdrError(f'{len(data)} bytes: shorter than the CDR header')
+    if data[0] != 0 or data[1] not in (0, 1):
+        raise CdrError(f'unsupported encapsulation {bytes(data[:2]).hex()} '
+                       '(only plain CDR, little or big endian)')
+    return '<' if data[1] == 1 else '>'
+
+
+class _Buf:
+    """A cursor over the bytes after the header (offsets relative to the header's end)."""
+
+    __slots__ = ('data', 'pos', 'end', 'e')
+
+    def __init__(self, data):
+        self.data = memoryview(data).cast('B') if not isinstance(data, bytes) else data
+        self.e = _endian(data)
+        self.pos = 4
+        self.end = len(data)
+
+    def align(self, n):
+        self.pos += -(self.pos - 4) % n
+
+    def need(self, n, what):
+        if n < 0 or self.pos + n > self.end:
+            raise CdrError(f'truncated: {what} needs {n} bytes at offset {self.pos - 4}, '
+                           f'{self.end - self.pos} left')
+
+    def u32(self, what='uint32'):
+        self.align(4)
+        self.need(4, what)
+        v = _U32[self.e].unpack_from(self.data, self.pos)[0]
+        self.pos += 4
+        return v
+
+    def u8(self, what='byte'):
+        self.need(1, what)
+        v = self.data[self.pos]
+        self.pos += 1
+        return v
+
+    def f64(self, what='float64'):
+        self.align(8)
+        self.need(8, what)
+        v = _F64[self.e].unpack_from(self.data, self.pos)[0]
+        self.pos += 8
+        return v
+
+    def time(self):
+        self.align(4)
+        self.need(8, 'time')
+        sec, nsec = _SEC_NSEC[self.e].unpack_from(self.data, self.pos)
+        self.pos += 8
+        return Time(sec, nsec)
+
+    def string(self, what='string'):
+        n = self.u32(what + ' length')
+        if n == 0:
+            return ''
+        self.need(n, what)
+        raw = bytes(self.data[self.pos:self.pos + n])
+        self.pos += n
+        if raw[-1] != 0:
+            raise CdrError(f'{what}: not NUL-terminated')
+        try:
+            return raw[:-1].decode('utf-8')
+        except UnicodeDecodeError as exc:
+            raise CdrError(f'{what}: not UTF-8 ({exc})') from None
+
+    def count(self, min_element_size, what):
+        n = self.u32(what + ' count')
+        if n * min_element_size > self.end - self.pos:
+            raise CdrError(f'{what}: count {n} exceeds the {self.end - self.pos} bytes left')
+        return n
+
+
+def decode_float64_multi_array(data) -> MultiArray:
+    """std_msgs/Float64MultiArray from CDR bytes (``data`` a float64 numpy array)."""
+    b = _Buf(data)
+    dims = []
+    for i in range(b.count(12, 'layout.dim')):
+        label = b.string(f'dim[{i}].label')
+        b.align(4)
+        b.need(8, f'dim[{i}] size/stride')
+        size, stride = _SIZE_STRIDE[b.e].unpack_from(b.data, b.pos)
+        b.pos += 8
+        dims.append(Dim(label, size, stride))
+    offset = b.u32('data_offset')
+    n = b.count(8, 'data')
+    if n:
+        b.align(8)
+        b.need(8 * n, 'data')
+    values = np.frombuffer(b.data, dtype=b.e + 'f8', count=n, offset=b.pos) if n \
+        else np.zeros(0)
+    if b.e == '>':
+        values = values.astype(np.float64)
+    return MultiArray(Layout(tuple(dims), offset), values)
+
+
+def decode_bool(data) -> bool:
+    b = _Buf(data)
+    v = b.u8('bool')
+    if v > 1:
+        raise CdrError(f'bool byte {v} is neither 0 nor 1')
+    return bool(v)
+
+
+def decode_float64(data) -> float:
+    return _Buf(data).f64()
+
+
+def decode_string(data) -> str:
+    return _Buf(data).string('data')
+
+
+def decode_clock(data) -> Time:
+    return _Buf(data).time()
+
+
+def decode_diagnostic_array(data) -> DiagnosticArray:
+    b = _Buf(data)
+    stamp = b.time()
+    frame = b.string('header.frame_id')
+    status = []
+    for i in range(b.count(17, 'status')):
+        level = b.u8(f'status[{i}].level')
+        name = b.string(f'status[{i}].name')
+        message = b.string(f'status[{i}].message')
+        hw = b.string(f'status[{i}].hardware_id')
+        values = tuple(KeyValue(b.string('key'), b.string('value'))
+                       for _ in range(b.count(8, f'status[{i}].values')))
+        status.append(DiagnosticStatus(level, name, message, hw, values))
+    return DiagnosticArray(stamp, frame, tuple(status))
+
+
+DECODERS = {FLOAT64_MULTI_ARRAY: decode_float64_multi_array, BOOL: decode_bool,
+            FLOAT64: decode_float64, STRING: decode_string, CLOCK: decode_clock,
+            DIAGNOSTIC_ARRAY: decode_diagnostic_array}
+"""Full type name -> decoder."""
+
+
+def full_type_name(type_name: str) -> str:
+    """``pkg/msg/Type`` of ``pkg/Type`` or ``pkg/msg/Type``."""
+    parts = type_name.split('/')
+    return f'{parts[0]}/msg/{parts[-1]}' if len(parts) == 2 else type_name
+
+
+def decode(type_name: str, data):
+    """Decode ``data`` as ``type_name`` (CdrError if the type is not supported)."""
+    try:
+        fn = DECODERS[full_type_name(type_name)]
+    except KeyError:
+        raise CdrError(f'no CDR decoder for {type_name!r}') from None
+    return fn(data)
+
+
+# --- writing (little endian, zero padding) ------------------------------------------------
+
+class _Out:
+    def __init__(self):
+        self.b = bytearray(HEADER_LE)
+
+    def align(self, n):
+        self.b.extend(b'\x00' * (-(len(self.b) - 4) % n))
+
+    def u32(self, v):
+        self.align(4)
+        self.b.extend(struct.pack('<I', v))
+
+    def string(self, s):
+        raw = s.encode('utf-8') + b'\x00'
+        self.u32(len(raw))
+        self.b.extend(raw)
+
+    def bytes(self):
+        return bytes(self.b)
+
+
+def encode_float64_multi_array(values, dims: Sequence[Tuple[str, int, int]] = (),
+                               data_offset: int = 0) -> bytes:
+    """CDR bytes of a Float64MultiArray; ``dims`` = [(label, size, stride), ...]."""
+    o = _Out()
+    o.u32(len(dims))
+    for label, size, stride in dims:
+        o.string(label)
+        o.u32(size)
+        o.u32(stride)
+    o.u32(data_offset)
+    values = np.ascontiguousarray(values, dtype='<f8').ravel()
+    o.u32(len(values))
+    if len(values):
+        o.align(8)
+        o.b.extend(values.tobytes())
+    return o.bytes()
+
+
+def layout_dims(fields, n_rows: Optional[int] = None):
+    """``dims`` of the labelled layout: 1-row (``n_rows`` None) or batched of ``n_rows``."""
+    nf = len(fields)
+    label = ','.join(fields)
+    if n_rows is None:
+        return [(label, nf, nf)]
+    return [(BATCH_LABEL, n_rows, n_rows * nf), (label, nf, nf)]
+
+
+def encode_rows(fields, rows, batched: Optional[bool] = None) -> bytes:
+    """CDR bytes of labelled rows (2-D, one row per sample); batched if several rows."""
+    arr = np.asarray(rows, dtype=float).reshape(-1, len(fields))
+    batched = len(arr) != 1 if batched is None else batched
+    return encode_float64_multi_array(arr, layout_dims(fields, len(arr) if batched else None))
+
+
+def encode_bool(value: bool) -> bytes:
+    return HEADER_LE + (b'\x01' if value else b'\x00')
+
+
+def encode_float64(value: float) -> bytes:
+    return HEADER_LE + struct.pack('<d', value)
+
+
+def encode_string(text: str) -> bytes:
+    o = _Out()
+    o.string(text)
+    return o.bytes()
+
+
+def encode_clock(sec: int, nanosec: int) -> bytes:
+    return HEADER_LE + struct.pack('<iI', sec, nanosec)
+
+
+def encode_diagnostic_array(stamp: Tuple[int, int], frame_id: str, status) -> bytes:
+    """``status`` = [(level, name, message, hardware_id, [(key, value), ...]), ...]."""
+    o = _Out()
+    o.b.extend(struct.pack('<iI', *stamp))
+    o.string(frame_id)
+    o.u32(len(status))
+    for level, name, message, hw, values in status:
+        o.b.append(level)
+        o.string(name)
+        o.string(message)
+        o.string(hw)
+        o.u32(len(values))
+        for k, v in values:
+            o.string(k)
+            o.string(v)
+    return o.bytes()
+
+
+# --- the labelled layouts -----------------------------------------------------------------
+
+def _split(label):
+    return tuple(s.strip() for s in label.split(',')) if label else ()
+
+
+def parse_layout(msg, fields=None):
+    """``(fields, n_rows)`` of a 1-row or batched labelled message (LayoutError otherwise).
+
+    Same rules as :func:`hydro_ftc.ros.messages.parse_layout`: with ``fields`` the label must
+    name exactly these; a message without any ``dim`` is then one row of ``fields``.
+    """
+    dims = msg.layout.dim
+    n_data = len(msg.data)
+    if len(dims) == 2 and dims[0].label == BATCH_LABEL:
+        got, row_dim = _split(dims[1].label), dims[1]
+        n_rows = dims[0].size
+        nf = len(got)
+        ok = (row_dim.size == nf and row_dim.stride == nf and dims[0].stride == n_rows * nf
+              and n_data == n_rows * nf)
+    elif len(dims) == 1:
+        got, n_rows = _split(dims[0].label), 1
+        nf = len(got)
+        ok = dims[0].size == nf and n_data == nf
+    elif not dims and fields is not None:
+        got, n_rows, nf = tuple(fields), 1, len(fields)
+        ok = n_data == nf
+    else:
+        raise LayoutError(f'unknown layout: {len(dims)} dims '
+                          f'{[d.label for d in dims]}, {n_data} values')
+    label = ','.join(got)
+    if fields is not None and tuple(fields) != got:
+        raise LayoutError(f'layout {label!r} does not match {",".join(fields)!r}')
+    if not ok or nf == 0 or msg.layout.data_offset != 0:
+        raise LayoutError(f'layout {label!r}: sizes/strides/offset do not match '
+                          f'{n_data} values')
+    return got, n_rows
+
+
+def decode_rows(data, fields=None):
+    """``(fields, rows)`` of a labelled Float64MultiArray in CDR (rows: (n, F) array)."""
+    msg = decode_float64_multi_array(data)
+    got, n_rows = parse_layout(msg, fields)
+    return got, msg.data.reshape(n_rows, len(got))
+
+
+def _prefix(fields, n_rows=None):
+    """(prefix bytes, meaningful segments) of the layout up to the first double."""
+    body = bytearray()
+    segments: List[Tuple[int, int]] = []
+
+    def put(raw):
+        start = len(body)
+        body.extend(raw)
+        if segments and segments[-1][1] == start:
+            segments[-1] = (segments[-1][0], len(body))
+        else:
+            segments.append((start, len(body)))
+
+    def align(n):
+        body.extend(b'\x00' * (-len(body) % n))
+
+    dims = layout_dims(fields, n_rows)
+    put(struct.pack('<I', len(dims)))
+    for label, size, stride in dims:
+        raw = label.encode()
+        align(4)
+        put(struct.pack('<I', len(raw) + 1) + raw + b'\x00')
+        align(4)
+        put(struct.pack('<II', size, stride))
+    align(4)
+    put(struct.pack('<I', 0))                                  # data_offset
+    put(struct.pack('<I', len(fields) * (n_rows or 1)))        # data: sequence length
+    align(8)                                                   # doubles align to 8
+    h = len(HEADER_LE)
+    return HEADER_LE + bytes(body), [(0, h)] + [(a + h, b + h) for a, b in segments]
+
+
+def decode_rows_bulk(payloads, fields, n_rows=None):
+    """Values of many messages of one fixed layout at once.
+
+    Returns ``(values, ok)``: ``values`` (len(payloads), rows*F) float64 (garbage where not
+    ok), ``ok`` a bool mask of the messages that have exactly the layout's size and
+    meaningful prefix bytes; the others need :func:`decode_rows`.
+    """
+    prefix, segments = _prefix(fields, n_rows)
+    nv = len(fields) * (n_rows or 1)
+    size = len(prefix) + 8 * nv
+    n = len(payloads)
+    ok = np.fromiter((len(p) == size for p in payloads), dtype=bool, count=n)
+    values = np.zeros((n, nv))
+    if not ok.any():
+        return values, ok
+    idx = np.flatnonzero(ok)
+    good = payloads if len(idx) == n else [payloads[i] for i in idx]
+    arr = np.frombuffer(b''.join(good), dtype=np.uint8).reshape(len(good), size)
+    cols = np.concatenate([np.arange(a, b) for a, b in segments])
+    ref = np.frombuffer(prefix, dtype=np.uint8)[cols]
+    match = (arr[:, cols] == ref).all(axis=1)
+    values[idx] = np.ascontiguousarray(arr[:, len(prefix):]).view('<f8')
+    ok[idx] = match
+    return values, ok
+
+
+class RawCodec:
+    """1-row layout as serialized CDR bytes, for the per-sample hot path.
+
+    The CDR (XCDR1, little endian) of a Float64MultiArray is the 4-byte encapsulation header,
+    the layout (dims, offset), the ``data`` length and then the doubles; for a fixed labelled
+    1-row layout everything up to the doubles is constant. :attr:`prefix` is those bytes, built
+    here field by field with **zero** alignment padding (``serialize_message`` leaves its
+    padding bytes uninitialised - seen as ``00 62 62 37`` after a label - which made the bytes
+    of two identical runs differ and a byte-wise prefix check fail at random).
+    :meth:`encode` appends the packed doubles. :meth:`decode` compares only the meaningful
+    bytes (:attr:`segments`, padding excluded: another writer may fill it with anything) and
+    unpacks the doubles; bytes of any other form (a foreign publisher with a different layout,
+    big-endian CDR, ...) fall back to the full pure-Python decoder
+    (:func:`decode_float64_multi_array`, :func:`parse_layout`; raises :class:`LayoutError` /
+    :class:`CdrError` if they are not this layout; :attr:`fallbacks` counts them).
+    """
+
+    HEADER = HEADER_LE  # CDR_LE, options 0
+
+    def __init__(self, fields):
+        self.fields = tuple(fields)
+        self.n = len(self.fields)
+        self.prefix, self.segments = _prefix(self.fields)
+        self.size = len(self.prefix) + 8 * self.n
+        self._struct = struct.Struct('<%dd' % self.n)
+        self.fallbacks = 0  # messages decoded the slow way
+
+    def encode(self, *values):
+        """Serialized CDR bytes of the 1-row message holding ``values``."""
+        return self.prefix + self._struct.pack(*values)
+
+    def decode(self, data):
+        """The values (tuple) of serialized bytes of a 1-row message of these fields."""
+        if len(data) == self.size:
+            prefix = self.prefix
+            for a, b in self.segments:
+                if data[a:b] != prefix[a:b]:
+                    break
+            else:
+                return self._struct.unpack_from(data, len(prefix))
+        self.fallbacks += 1
+        msg = decode_float64_multi_array(bytes(data))
+        _, n_rows = parse_layout(msg, self.fields)
+        if n_rows != 1:
+            raise LayoutError(f'{n_rows} rows where one sample was expected')
+        return tuple(float(v) for v in msg.data)
