@@ -1,13 +1,20 @@
-"""``/controller``: NRC/FTC (:class:`hydro_ftc.controller.Controller`) as a node.
+"""``/controller``: the controller stage (:class:`hydro_ftc.engine.ControllerStage`, NRC/FTC of
+eqs (34), (47)) as a node.
 
 For sample k it needs the state of sample k (``/hydro/state``) and the detector flag I_m of
 sample k-1 (``/hydro/detector_status``; none for k = 0), exactly as
-:func:`hydro_ftc.simulator.simulate` feeds ``Controller.compute``. lockstep: both are buffered by
-sample index and sample k is computed once both are there (in order). realtime: each state is
-computed at once with the latest flag received. Publishes ``/hydro/command``
-(:data:`~hydro_ftc.topics.COMMAND_FIELDS`) per sample and ``/hydro/controller_status``
-(:data:`~hydro_ftc.topics.CONTROLLER_STATUS_FIELDS`, one row per sample) every ``batch``
-samples in the batched layout (the remaining rows when the run ends).
+:class:`hydro_ftc.engine.ClosedLoop` feeds it. lockstep: both are buffered by sample index
+(:class:`hydro_ftc.engine.LockstepInputs`) and sample k is computed once both are there (in
+order). realtime: each state is computed at once with the latest flag received. Publishes
+``/hydro/command`` (:data:`~hydro_ftc.topics.COMMAND_RECORD`) per sample and
+``/hydro/controller_status`` (:data:`~hydro_ftc.topics.CONTROLLER_STATUS_RECORD`, one row per
+sample) every ``batch`` samples in the batched layout (the remaining rows when the run ends),
+and ``/diagnostics`` (OK; WARN when inputs were rejected; STALE when no state came for
+``stale_after_s`` during a run).
+
+Every input is validated (:func:`hydro_ftc.engine.validate`) and must fall in the expected
+sample window; a rejected input is counted and reported, never computed with, and the command
+is always finite.
 
 Start-up: the state subscription is created only once ``/hydro/command`` is matched with the
 plant (and the observers) and ``/hydro/detector_status`` with the detector, so the plant -
@@ -20,7 +27,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from .. import topics
-from ..simulator import build_components
+from ..engine import ControllerStage, InvalidRecord, LockstepInputs, check_window, validate
 from . import qos
 from .graph import RunFollower, missing_publishers, missing_subscribers, run_node
 from .messages import BatchPacker, RawCodec
@@ -28,7 +35,8 @@ from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
 
 NAME = 'controller'
-I_M = topics.field_index(topics.DETECTOR_STATUS_FIELDS, 'i_m')
+REALTIME_WINDOW = 60_000
+"""realtime: a state may be at most this many samples ahead of the last one (a 60 s stall)."""
 
 
 class ControllerNode(RunFollower, Node):
@@ -42,13 +50,17 @@ class ControllerNode(RunFollower, Node):
         self.guard = ParameterGuard(self, NAME)
         self.mode = values['mode']
         self.observers = observer_names(values)
-        _, self.controller, _, _ = build_components(self.scenario)
+        self.T = self.scenario.sim.control_period_s
+        self.stage = ControllerStage(self.scenario)
 
         self.pub_cmd = self.create_publisher(Float64MultiArray, topics.COMMAND, qos.SAMPLE_PUB)
         self.pub_ctl = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATUS,
                                              qos.SAMPLE_PUB)
-        self.sub_det = self.create_subscription(Float64MultiArray, topics.DETECTOR_STATUS,
-                                                self._on_detector, qos.SAMPLE_SUB, raw=True)
+        self._init_health(values)
+        self.sub_det = self.create_subscription(
+            Float64MultiArray, topics.DETECTOR_STATUS,
+            self.inputs.wrap(topics.DETECTOR_STATUS, self._on_detector), qos.SAMPLE_SUB,
+            raw=True)
         self.sub_state = None
         # hot path: state, detector status and command travel as serialized bytes
         self.state_codec = RawCodec(topics.STATE_FIELDS)
@@ -56,8 +68,7 @@ class ControllerNode(RunFollower, Node):
         self.cmd_codec = RawCodec(topics.COMMAND_FIELDS)
         self.ctl_packer = BatchPacker(topics.CONTROLLER_STATUS_FIELDS, values['batch'])
 
-        self.states = {}       # lockstep: sample -> state data
-        self.flags = {}        # lockstep: sample -> I_m
+        self.lockstep = LockstepInputs()
         self.next_k = 0
         self.latest_flag = False
         self.latest_flag_k = -1
@@ -72,69 +83,64 @@ class ControllerNode(RunFollower, Node):
                                      ['detector']))
 
     def _connect(self):
-        self.sub_state = self.create_subscription(Float64MultiArray, topics.STATE,
-                                                  self._on_state, qos.SAMPLE_SUB, raw=True)
+        self.sub_state = self.create_subscription(
+            Float64MultiArray, topics.STATE, self.inputs.wrap(topics.STATE, self._on_state),
+            qos.SAMPLE_SUB, raw=True)
         self.get_logger().info(f'{self.mode}: outputs matched; subscribed to {topics.STATE}')
 
     # --- inputs ---------------------------------------------------------------------------
     def _on_state(self, data):
-        d = self.state_codec.decode(data)
+        state = validate(topics.STATE_RECORD, self.state_codec.decode(data), self.T)
+        self._state_seen()
         if self.mode == 'realtime':
-            self._compute(d, self.latest_flag)
+            k = int(state.sample)
+            if k < self.next_k:
+                raise InvalidRecord('duplicate', f'state of sample {k} after {self.next_k - 1}')
+            check_window(topics.STATE_RECORD, k, self.next_k, self.next_k + REALTIME_WINDOW)
+            self._compute(state, self.latest_flag)
             return
-        k = int(d[0])
-        if k < self.next_k:
-            return  # duplicate
-        self.states[k] = d
+        self.lockstep.add_state(state)
         self._drain()
 
     def _on_detector(self, data):
-        d = self.det_codec.decode(data)
-        k = int(d[0])
-        flag = d[I_M] > 0.5
+        det = validate(topics.DETECTOR_STATUS_RECORD, self.det_codec.decode(data), self.T)
+        k = int(det.sample)
+        flag = det.i_m > 0.5
+        if self.mode == 'lockstep':
+            self.lockstep.add_flag(k, flag)
+            self._drain()
+        elif k <= self.latest_flag_k or k > self.next_k + REALTIME_WINDOW:
+            raise InvalidRecord('window', f'detector status of sample {k}; latest '
+                                          f'{self.latest_flag_k}, next state {self.next_k}')
         if k > self.latest_flag_k:
             self.latest_flag, self.latest_flag_k = flag, k
-        if self.mode == 'lockstep' and k >= self.next_k - 1:
-            self.flags[k] = flag
-            self._drain()
 
     def _drain(self):
-        states, flags = self.states, self.flags
-        while True:
-            k = self.next_k
-            d = states.get(k)
-            if d is None:
-                return
-            if k == 0:
-                flag = False
-            elif (k - 1) in flags:
-                flag = flags.pop(k - 1)
-            else:
-                return
-            del states[k]
-            self._compute(d, flag)
-            self.next_k = k + 1
+        for state, flag_prev in self.lockstep.ready():
+            self._compute(state, flag_prev)
 
-    def _compute(self, d, flag_prev):
-        k, t = d[0], d[1]
-        out = self.controller.compute(t, d[2], d[3], d[4], d[5], d[6], flag_prev)
-        self.pub_cmd.publish(self.cmd_codec.encode(k, t, out.u_v))
-        status = self.ctl_packer.add(
-            k, t, out.theta_hat, out.leak_lpm_est, out.z1_m, out.z2_mps, out.z3_n,
-            out.u_unsat_v, 1.0 if out.ftc_active else 0.0)
-        if status is not None:
-            self.pub_ctl.publish(status)
+    def _compute(self, state, flag_prev):
+        command, status = self.stage.compute(state, flag_prev)
+        self.pub_cmd.publish(self.cmd_codec.encode(*command))
+        batch = self.ctl_packer.add(*status)
+        if batch is not None:
+            self.pub_ctl.publish(batch)
         self.computed += 1
-        if self.mode == 'realtime':
-            self.next_k = int(k) + 1
+        self.next_k = int(state.sample) + 1
 
-    # --- end of run -----------------------------------------------------------------------
+    # --- health and end of run -------------------------------------------------------------
+    def _health_values(self):
+        return [('computed', self.computed), ('next_sample', self.next_k),
+                ('theta_hat', f'{self.stage.controller.theta_hat:.6g}'),
+                ('non_finite_outputs', self.stage.non_finite)]
+
     def _caught_up(self, last):
         return self.next_k > last
 
     def _end_of_run(self):
         self.get_logger().info(
-            f'end of run: computed {self.computed} samples; slow-path decodes: state '
+            f'end of run: computed {self.computed} samples; rejected inputs: '
+            f'{self.inputs.as_text() or "none"}; slow-path decodes: state '
             f'{self.state_codec.fallbacks}, detector status {self.det_codec.fallbacks}')
         status = self.ctl_packer.flush()
         if status is not None:

@@ -1,13 +1,22 @@
-"""``/detector``: the performance-oriented fault detector (:class:`hydro_ftc.detector.Detector`).
+"""``/detector``: the detector stage (:class:`hydro_ftc.engine.DetectorStage`) as a node.
 
 Computes V3 (39), Vr (42), I_m (45) and r (46) from ``/hydro/state`` and the shared design
 parameters only, and publishes per sample ``/hydro/detector_status``
-(:data:`~hydro_ftc.topics.DETECTOR_STATUS_FIELDS`), ``/hydro/fault_flag`` (std_msgs/Bool,
-transient local) and ``/hydro/residual`` (std_msgs/Float64); ``/diagnostics`` every
+(:data:`~hydro_ftc.topics.DETECTOR_STATUS_RECORD`) and ``/hydro/residual``
+(std_msgs/Float64); ``/hydro/fault_flag`` (std_msgs/Bool) once at the first sample and then on
+every change of I_m, latched (reliable, transient local, depth 1: a late subscriber gets the
+current flag and nothing else; every transition is also in the per-sample ``i_m`` of
+detector_status, which the recorder keeps in full). ``/diagnostics`` every
 1/``diagnostics_rate_hz`` *simulated* seconds (sample-counted, so lockstep runs stay
-deterministic): OK, WARN when V3/Vr > ``detector.warn_ratio``, ERROR while I_m = 1.
+deterministic): OK, WARN when V3/Vr > ``detector.warn_ratio``, ERROR while I_m = 1; and the
+input health on a wall-clock timer (STALE when states stop, WARN on rejected inputs).
+
+Every state is validated (:func:`hydro_ftc.engine.validate`) and must be newer than the last
+one and at most ``REALTIME_WINDOW`` samples ahead; a gap in the sample indices is passed to
+the detector as "no decision" (:mod:`hydro_ftc.detector`).
 Service ``~/clear`` (std_srvs/Trigger) clears a latched alarm. ``detector.persistence_s``,
-``detector.latch`` and ``detector.warn_ratio`` may be changed while running.
+``detector.latch``, ``detector.warn_ratio`` and ``detector.gap_holdoff_s`` may be changed while
+running.
 """
 from __future__ import annotations
 
@@ -18,7 +27,7 @@ from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from .. import topics
-from ..simulator import build_components
+from ..engine import DetectorStage, InvalidRecord, check_window, validate
 from . import qos
 from .graph import RunFollower, missing_subscribers, run_node
 from .messages import RawCodec
@@ -26,6 +35,8 @@ from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
 
 NAME = 'detector'
+REALTIME_WINDOW = 60_000
+"""A state may be at most this many samples ahead of the last one (a 60 s stall)."""
 
 
 class DetectorNode(RunFollower, Node):
@@ -40,22 +51,25 @@ class DetectorNode(RunFollower, Node):
         self.mode = values['mode']
         self.observers = observer_names(values)
         self.warn_ratio = values['detector.warn_ratio']
-        T = self.scenario.sim.control_period_s
+        self.T = T = self.scenario.sim.control_period_s
         self.diag_every = max(1, round(1.0 / (values['diagnostics_rate_hz'] * T)))
-        _, _, self.detector, _ = build_components(self.scenario)
+        self.stage = DetectorStage(self.scenario)
+        self.detector = self.stage.detector
 
         self.pub_det = self.create_publisher(Float64MultiArray, topics.DETECTOR_STATUS,
                                              qos.SAMPLE_PUB)
-        self.pub_flag = self.create_publisher(Bool, topics.FAULT_FLAG, qos.FLAG_PUB)
+        self.pub_flag = self.create_publisher(Bool, topics.FAULT_FLAG, qos.LATCHED)
         self.pub_res = self.create_publisher(Float64, topics.RESIDUAL, qos.SAMPLE_PUB)
         self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
         self.create_service(Trigger, '~/clear', self._clear)
+        self._init_health(values)
         self.sub_state = None
         # hot path: state in and detector status out as serialized bytes
         self.state_codec = RawCodec(topics.STATE_FIELDS)
         self.det_codec = RawCodec(topics.DETECTOR_STATUS_FIELDS)
         self.flag_msg = Bool()
+        self.flag_published = None  # the last I_m published on /hydro/fault_flag
         self.res_msg = Float64()
         self.last = None       # (k, t, output) of the last sample
         self.last_k = -1
@@ -71,26 +85,31 @@ class DetectorNode(RunFollower, Node):
                 + missing_subscribers(self, self.pub_res, topics.RESIDUAL, obs))
 
     def _connect(self):
-        self.sub_state = self.create_subscription(Float64MultiArray, topics.STATE,
-                                                  self._on_state, qos.SAMPLE_SUB, raw=True)
+        self.sub_state = self.create_subscription(
+            Float64MultiArray, topics.STATE, self.inputs.wrap(topics.STATE, self._on_state),
+            qos.SAMPLE_SUB, raw=True)
         self.get_logger().info(f'{self.mode}: outputs matched; subscribed to {topics.STATE}')
 
     def _on_state(self, data):
-        d = self.state_codec.decode(data)
-        k = int(d[0])
+        state = validate(topics.STATE_RECORD, self.state_codec.decode(data), self.T)
+        k = int(state.sample)
         if k <= self.last_k:
-            return  # duplicate
-        t = d[1]
-        out = self.detector.update(t, d[2], d[3], d[5], d[6])
-        i_m = 1.0 if out.i_m else 0.0
-        self.pub_det.publish(self.det_codec.encode(k, t, out.v3, out.vr, i_m, out.residual,
-                                                   1.0 if out.raw_violation else 0.0))
-        self.flag_msg.data = bool(out.i_m)
-        self.pub_flag.publish(self.flag_msg)
-        self.res_msg.data = out.residual
+            raise InvalidRecord('duplicate', f'state of sample {k} after {self.last_k}')
+        if self.last_k >= 0:
+            check_window(topics.STATE_RECORD, k, self.last_k + 1,
+                         self.last_k + REALTIME_WINDOW)
+        self._state_seen()
+        rec = self.stage.update(state)
+        self.pub_det.publish(self.det_codec.encode(*rec))
+        flag = rec.i_m > 0.5
+        if flag != self.flag_published:
+            self.flag_msg.data = flag
+            self.pub_flag.publish(self.flag_msg)
+            self.flag_published = flag
+        self.res_msg.data = rec.residual
         self.pub_res.publish(self.res_msg)
         self.last_k = k
-        self.last = (k, t, out)
+        self.last = (k, state.t_s, rec)
         self.processed += 1
         if k % self.diag_every == 0:
             self._publish_diagnostics()
@@ -103,7 +122,7 @@ class DetectorNode(RunFollower, Node):
         else:
             k, t, out = self.last
             ratio = out.v3 / out.vr if out.vr > 0 else float('inf')
-            if out.i_m:
+            if out.i_m > 0.5:
                 st.level, st.message = DiagnosticStatus.ERROR, 'fault detected (I_m = 1)'
             elif ratio > self.warn_ratio:
                 st.level = DiagnosticStatus.WARN
@@ -114,7 +133,9 @@ class DetectorNode(RunFollower, Node):
             st.values = [KeyValue(key=key, value=str(v)) for key, v in (
                 ('sample', k), ('t_s', f'{t:.6g}'), ('V3', f'{out.v3:.6g}'),
                 ('Vr', f'{out.vr:.6g}'), ('margin', f'{out.vr - out.v3:.6g}'),
-                ('ratio', f'{ratio:.6g}'), ('I_m', int(out.i_m)),
+                ('ratio', f'{ratio:.6g}'), ('I_m', int(out.i_m > 0.5)),
+                ('no_decision', int(out.no_decision > 0.5)), ('data_gaps', self.detector.gaps),
+                ('samples_missing', self.stage.missing),
                 ('transitions', len(self.detector.transitions)),
                 ('first_detection_s', 'none' if first is None else f'{first:.6g}'))]
         arr = DiagnosticArray(status=[st])
@@ -129,23 +150,35 @@ class DetectorNode(RunFollower, Node):
             det.latch = changed['detector.latch']
         if 'detector.warn_ratio' in changed:
             self.warn_ratio = changed['detector.warn_ratio']
+        if 'detector.gap_holdoff_s' in changed:
+            det.gap_holdoff_s = changed['detector.gap_holdoff_s']
         self.get_logger().info(f'detector parameters changed after sample {self.last_k}: '
                                f'{changed}')
 
     def _clear(self, request, response):
         was = self.detector.flag
         self.detector.clear()
+        if self.flag_published:
+            self.flag_msg.data = False
+            self.pub_flag.publish(self.flag_msg)
+            self.flag_published = False
         response.success = True
         response.message = (f'alarm cleared after sample {self.last_k}' if was
                             else 'no alarm was latched')
         return response
+
+    def _health_values(self):
+        return [('processed', self.processed), ('last_sample', self.last_k),
+                ('samples_missing', self.stage.missing)]
 
     def _caught_up(self, last):
         return self.last_k >= last
 
     def _end_of_run(self):
         self._publish_diagnostics()
-        self.get_logger().info(f'end of run: processed {self.processed} samples; slow-path '
+        self.get_logger().info(f'end of run: processed {self.processed} samples; missing '
+                               f'{self.stage.missing}; rejected inputs: '
+                               f'{self.inputs.as_text() or "none"}; slow-path '
                                f'decodes: state {self.state_codec.fallbacks}')
         return (self.pub_det, self.pub_flag, self.pub_res)
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import gc
 import os
+import signal
 import struct
 import sys
 import time
@@ -23,6 +24,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.task import Future
 from std_msgs.msg import String
 
+from ..engine import InvalidRecord
 from . import qos
 from .messages import RUN_STATUS, parse_run_status
 from .params import startup_or_exit
@@ -52,6 +54,68 @@ def missing_publishers(node, subscription, topic, required):
     return missing
 
 
+class InputGuard:
+    """The node boundary: every subscription (and timer) callback runs through :meth:`wrap`.
+
+    A rejected input (:class:`hydro_ftc.engine.InvalidRecord`, a layout or decoding error - any
+    ``ValueError``) is counted by ``(topic, kind)`` and logged once per kind; any other
+    exception in a handler is caught, counted as ``exception`` and logged once with its
+    traceback: no message can end the node. After shutdown (Ctrl-C) errors from publishing on a
+    dead context are ignored. ``counts`` feeds /diagnostics and the end-of-run summary.
+    """
+
+    def __init__(self, node):
+        self.node = node
+        self.counts = {}
+        self._logged = set()
+
+    def total(self):
+        return sum(self.counts.values())
+
+    def reject(self, topic, kind, text):
+        key = (topic, kind)
+        self.counts[key] = self.counts.get(key, 0) + 1
+        if key not in self._logged:
+            self._logged.add(key)
+            self.node.get_logger().warning(
+                f'rejected input on {topic} ({kind}): {text} (further {kind} rejects on this '
+                'topic are counted, not logged)')
+
+    def wrap(self, topic, handler):
+        """``handler`` guarded (see the class docstring)."""
+        import traceback
+
+        def guarded(*args):
+            try:
+                return handler(*args)
+            except InvalidRecord as exc:
+                self.reject(topic, exc.kind, str(exc))
+            except ValueError as exc:
+                self.reject(topic, 'layout', f'{type(exc).__name__}: {exc}')
+            except Exception as exc:  # noqa: BLE001 - the boundary: nothing may end the node
+                if not rclpy.ok():
+                    return None  # shutting down: publishers' context is gone
+                key = (topic, 'exception')
+                first = key not in self._logged
+                self.reject(topic, 'exception', f'{type(exc).__name__}: {exc}')
+                if first:
+                    self.node.get_logger().error(traceback.format_exc())
+            return None
+        return guarded
+
+    def as_text(self):
+        """``topic kind=count, ...`` of the rejects so far ('' if none)."""
+        return ', '.join(f'{t} {k}={n}' for (t, k), n in sorted(self.counts.items()))
+
+
+def duplicate_nodes(node):
+    """Other nodes with this node's name on the domain (two graphs on one ROS_DOMAIN_ID)."""
+    me = node.get_name()
+    ns = node.get_namespace()
+    same = [n for n, s in node.get_node_names_and_namespaces() if n == me and s == ns]
+    return max(0, len(same) - 1)
+
+
 class StartupWait:
     """The start-up handshake loop: poll ``missing()`` (a list of what is not yet matched)
     every 20 ms on the steady clock; when it is empty call ``on_connected()``. Waiting is
@@ -67,6 +131,15 @@ class StartupWait:
         self.timer = node.create_timer(0.02, self._poll, clock=steady_clock())
 
     def _poll(self):
+        if duplicate_nodes(self.node):
+            self.timer.cancel()
+            self.node.get_logger().error(
+                f'another node named {self.node.get_fully_qualified_name()} is already on '
+                f'ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "0")}: two graphs on one '
+                'domain would mix their samples; refusing to start (use another '
+                'ROS_DOMAIN_ID, or stop the other graph)')
+            self.on_timeout()
+            return
         missing = self.missing()
         if not missing:
             self.timer.cancel()
@@ -93,19 +166,74 @@ class RunFollower:
     returns the publishers to flush; their samples are acknowledged before ``stop`` completes.
     """
 
+    def _init_health(self, values):
+        """Input guard and the node's health status on /diagnostics (``hydro_ftc/<name>/
+        input``, wall-clock timer): OK, WARN while inputs are being rejected, STALE when no
+        state arrived for ``stale_after_s`` during a run."""
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.inputs = InputGuard(self)
+        self.stale_after_s = values['stale_after_s']
+        self.last_state_wall = None
+        self._rejects_mark = 0
+        self.pub_health = self.create_publisher(DiagnosticArray, '/diagnostics', qos.DIAGNOSTICS)
+        self.create_timer(1.0 / values['diagnostics_rate_hz'],
+                          self.inputs.wrap('diagnostics', self._publish_health),
+                          clock=steady_clock())
+
+    def _state_seen(self):
+        self.last_state_wall = time.monotonic()
+
+    def health(self):
+        """``(level, message)`` of the input health (diagnostic_msgs levels)."""
+        from diagnostic_msgs.msg import DiagnosticStatus
+        now = time.monotonic()
+        rejects = self.inputs.total()
+        new_rejects = rejects - self._rejects_mark
+        self._rejects_mark = rejects
+        if self.last_state_wall is None:
+            return DiagnosticStatus.OK, 'waiting for the first state'
+        silent = now - self.last_state_wall
+        if self.end is None and silent > self.stale_after_s:
+            return DiagnosticStatus.STALE, f'no state for {silent:.2f} s'
+        if new_rejects:
+            return DiagnosticStatus.WARN, (f'{new_rejects} inputs rejected in the last window: '
+                                           f'{self.inputs.as_text()}')
+        return DiagnosticStatus.OK, 'inputs valid'
+
+    def _publish_health(self):
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+        level, message = self.health()
+        st = DiagnosticStatus(level=level, name=f'hydro_ftc/{self.get_name()}/input',
+                              message=message, hardware_id='hydro_ftc')
+        st.values = [KeyValue(key=str(k), value=str(v)) for k, v in (
+            [('rejected_inputs', self.inputs.total()),
+             ('rejected_detail', self.inputs.as_text() or 'none')] + self._health_values())]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.pub_health.publish(arr)
+
+    def _health_values(self):
+        return []
+
     def _follow_run(self, startup_timeout_s):
         self.stop = Future()
         self.steady = steady_clock()
         self.end = None  # (last_sample, monotonic time the end signal came)
-        self.create_subscription(String, RUN_STATUS, self._on_run_status, qos.LATCHED)
+        self.create_subscription(String, RUN_STATUS,
+                                 self.inputs.wrap(RUN_STATUS, self._on_run_status), qos.LATCHED)
         self._startup = StartupWait(self, self._missing, self._connect,
                                     lambda: self.stop.set_result(1), startup_timeout_s)
-        self.create_timer(0.05, self._check_end, clock=self.steady)
+        self.create_timer(0.05, self.inputs.wrap('end', self._check_end), clock=self.steady)
 
     def _on_run_status(self, msg):
         status = parse_run_status(msg)
-        if status.get('state') in ('done', 'aborted') and self.end is None:
-            self.end = (int(status.get('last_sample', -1)), time.monotonic())
+        state = status.get('state')
+        if state == 'running':
+            self.end = None  # a new run of a plant started by hand
+        if state in ('done', 'aborted') and self.end is None:
+            last = status.get('last_sample', -1)
+            last = int(last) if isinstance(last, (int, float)) and last == last else -1
+            self.end = (last, time.monotonic())
 
     def _check_end(self):
         if self.end is None or self.stop.done():
@@ -186,6 +314,9 @@ def run_node(node_cls, node_name, args=None):
         if node.stop.done():
             code = int(node.stop.result() or 0)
     except (KeyboardInterrupt, ExternalShutdownException):
+        # launch sends SIGINT to each node after the terminal sent one to the whole group: a
+        # second SIGINT during shutdown must not kill the process (exit code -2 in launch)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         code = 0
     except RuntimeError:
         # SIGINT arriving while the EventsExecutor converts a callback argument surfaces as a

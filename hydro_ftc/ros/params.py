@@ -98,7 +98,8 @@ NODE_GROUPS = {
 WRITABLE = {
     'plant': {'fault.ct', 'fault.mu', 'fault.t_f_s'},
     'controller': set(),
-    'detector': {'detector.persistence_s', 'detector.latch', 'detector.warn_ratio'},
+    'detector': {'detector.persistence_s', 'detector.latch', 'detector.warn_ratio',
+                 'detector.gap_holdoff_s'},
 }
 """Parameters that may change while running (all others are read_only)."""
 

@@ -1,24 +1,33 @@
-"""``/plant``: the simulated actuator (:class:`hydro_ftc.plant.Plant`) as a node.
+"""``/plant``: the plant stage of the closed loop (:class:`hydro_ftc.engine.PlantStage`) as a node.
 
 Publishes per sample k: ``/clock`` (= t_k, before the state) and ``/hydro/state``
-(:data:`~hydro_ftc.topics.STATE_FIELDS`); every ``batch`` samples ``/hydro/plant_truth``
-(:data:`~hydro_ftc.topics.PLANT_TRUTH_FIELDS`, from :func:`hydro_ftc.simulator.plant_truth`,
-one row per sample, batched layout; the rest at the end of the run);
-subscribes ``/hydro/command``. Owns the fault: ``fault.ct``, ``fault.mu``, ``fault.t_f_s`` may
-be set while running (``ros2 param set /plant fault.ct 4.5e-7``) and take effect from the next
-integration step (:meth:`Plant.set_fault`); service ``~/clear_fault`` (std_srvs/Trigger) sets
-``fault.ct = 0``.
+(:data:`~hydro_ftc.topics.STATE_RECORD`); every ``batch`` samples ``/hydro/plant_truth``
+(:data:`~hydro_ftc.topics.PLANT_TRUTH_RECORD`, one row per sample, batched layout; the rest
+at the end of the run); ``/hydro/plant_failsafe`` (std_msgs/Bool, latched) when the command
+watchdog trips or recovers; subscribes ``/hydro/command``. Owns the fault: ``fault.ct``,
+``fault.mu``, ``fault.t_f_s`` may be set while running (``ros2 param set /plant fault.ct
+4.5e-7``) and take effect from the next integration step, with the onset rule of
+:meth:`PlantStage.set_fault <hydro_ftc.engine.PlantStage.set_fault>` (a fault injected live
+starts at the current sample; the truth records the onset applied); service
+``~/clear_fault`` (std_srvs/Trigger) sets ``fault.ct = 0``.
 
-lockstep: the loop of :func:`hydro_ftc.simulator.simulate`, split at the network: for sample k,
-``plant.t_s = k T``, measurement, plant truth, publish clock/state/truth; on ``/hydro/command``
-with ``sample == k``: ``plant.step(u_k, T)``, k += 1, publish the next sample. After the command
-of sample n-1 it publishes a final ``/clock`` (n T) and ``/hydro/run_status`` ``done``.
+Every command is validated (:func:`hydro_ftc.engine.validate`: length, finite, sample index,
+t_s = k T) and must be for the sample in progress; anything else is rejected and counted
+(:class:`~hydro_ftc.ros.graph.InputGuard`), never integrated.
+
+lockstep: for sample k publish clock/state/truth; on ``/hydro/command`` with ``sample == k``:
+hold u_k over one period, k += 1, publish the next sample (paced to ``max_rtf`` if set). No
+valid command within ``lockstep_timeout_s``: the run is aborted (exit 1) with the stalled
+sample named. After the command of sample n-1 it publishes a final ``/clock`` (n T) and
+``/hydro/run_status`` ``done``. ``continuous``: no end (until Ctrl-C).
 
 realtime: a 1/T steady-clock timer; the due sample is ``floor((now - t0) / T)`` with t0 in
 the timer's own phase (rcl timers skip missed ticks, so ticks are counted from the monotonic
-clock, not assumed); the elapsed
-periods are integrated with the last command held; state/command latency, missed ticks and late
-commands go to ``/diagnostics``.
+clock, not assumed); the elapsed periods are integrated with the last command held. Command
+watchdog: when ``command_timeout_s / T`` samples in a row were published without a valid
+command in return, the fail-safe command (:class:`hydro_ftc.engine.FailSafe`) is held instead
+(ERROR on ``/diagnostics``, ``/hydro/plant_failsafe`` true) until a valid command arrives.
+State/command latency, missed ticks and late commands go to ``/diagnostics``.
 """
 from __future__ import annotations
 
@@ -32,21 +41,21 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Bool, Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from .. import topics
-from ..params import FaultParams
-from ..plant import Plant
-from ..simulator import plant_truth
+from ..engine import FailSafe, InvalidRecord, PlantStage, validate
 from . import qos
-from .graph import StartupWait, missing_publishers, missing_subscribers, run_node, \
+from .graph import InputGuard, StartupWait, missing_publishers, missing_subscribers, run_node, \
     steady_clock
 from .messages import RUN_STATUS, BatchPacker, RawCodec, run_status_msg
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
 
 NAME = 'plant'
+STATS_CAPACITY = 600_000
+"""Latency / lateness samples kept for the statistics (a ring: 10 min at 1 kHz)."""
 
 
 def latency_stats_ms(values):
@@ -70,6 +79,30 @@ def latency_stats_ms(values):
     return {'median': quantile(0.5) * 1e3, 'p99': quantile(0.99) * 1e3, 'max': xs[-1] * 1e3}
 
 
+class Ring:
+    """Fixed-capacity float ring: ``add``; ``count`` ever added; ``since(i)`` values added
+    since count ``i`` (at most the capacity); ``values()`` all kept, oldest first."""
+
+    def __init__(self, capacity):
+        self.buf = np.empty(max(int(capacity), 1))
+        self.count = 0
+
+    def add(self, x):
+        self.buf[self.count % len(self.buf)] = x
+        self.count += 1
+
+    def since(self, i):
+        cap = len(self.buf)
+        i = max(i, self.count - cap)
+        if i >= self.count:
+            return self.buf[:0]
+        a, b = i % cap, self.count % cap
+        return self.buf[a:b] if a < b else np.concatenate((self.buf[a:], self.buf[:b]))
+
+    def values(self):
+        return self.since(0)
+
+
 class PlantNode(Node):
     """The plant node; ``stop`` completes with the exit code when the run is over."""
 
@@ -81,20 +114,28 @@ class PlantNode(Node):
         self.mode = values['mode']
         self.observers = observer_names(values)
         self.T = self.scenario.sim.control_period_s
-        self.n = self.scenario.n_samples
-        self.plant = Plant(self.scenario.plant, self.scenario.fault)
+        self.continuous = values['continuous']
+        self.n = None if self.continuous else self.scenario.n_samples
+        self.stage = PlantStage(self.scenario)
+        self.failsafe = FailSafe(values['failsafe'], values['failsafe_hold_gain_vpm'])
+        self.timeout_samples = max(1, round(values['command_timeout_s'] / self.T))
+        self.lockstep_timeout_s = values['lockstep_timeout_s']
+        self.max_rtf = values['max_rtf']
         self.stop = Future()
         self.steady = steady_clock()
+        self.inputs = InputGuard(self)
 
         self.pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, qos.CLOCK)
         self.pub_state = self.create_publisher(Float64MultiArray, topics.STATE, qos.SAMPLE_PUB)
         self.pub_truth = self.create_publisher(Float64MultiArray, topics.PLANT_TRUTH,
                                                qos.SAMPLE_PUB)
         self.pub_status = self.create_publisher(String, RUN_STATUS, qos.LATCHED)
+        self.pub_failsafe = self.create_publisher(Bool, topics.PLANT_FAILSAFE, qos.LATCHED)
         self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
                                               qos.DIAGNOSTICS)
-        self.sub_cmd = self.create_subscription(Float64MultiArray, topics.COMMAND,
-                                                self._on_command, qos.SAMPLE_SUB, raw=True)
+        self.sub_cmd = self.create_subscription(
+            Float64MultiArray, topics.COMMAND,
+            self.inputs.wrap(topics.COMMAND, self._on_command), qos.SAMPLE_SUB, raw=True)
         self.create_service(Trigger, '~/clear_fault', self._clear_fault)
         self.guard = ParameterGuard(self, NAME, self._on_param_change)
 
@@ -108,32 +149,44 @@ class PlantNode(Node):
         self.finished = False
         self.u_held = 0.0
         self.last_cmd_k = -1
+        self.unanswered = 0          # samples published since the last valid command
+        self.failsafe_active = False
+        self.failsafe_trips = 0
+        self.failsafe_samples = 0
         self.stale_commands = 0
         self.ticks_missed = 0        # samples never published (timer ran late), realtime
         self.commands_late = 0       # command k not there when sample k+1 was due, realtime
-        self.latency = np.empty(max(self.n, 1))
-        self.tick_late = np.empty(max(self.n, 1))  # realtime: timer callback - due time, s
-        self.n_ticks = 0
+        self.latency = Ring(STATS_CAPACITY)
+        self.tick_late = Ring(STATS_CAPACITY)  # realtime: timer callback - due time, s
+        self.pub_time = np.zeros(4096)         # publish time of sample k at k % 4096
         self.miss_at = []            # realtime: (sample, periods skipped) of each skip
-        self.n_latency = 0
-        self.pub_time = np.zeros(max(self.n, 1))
         self.published = 0
         self.t_start = None
-        self._diag_mark = (0, 0, 0, 0, time.monotonic())  # latency idx, missed, late, k, wall
+        self.last_progress = time.monotonic()
+        self.pending_publish = False  # lockstep with max_rtf: the next sample waits its time
+        self._diag_mark = (0, 0, 0, 0, time.monotonic())  # latency count, missed, late, k, wall
 
         self.pub_status.publish(run_status_msg('waiting', sample=0, n_samples=self.n,
                                                t_s=0.0, mode=self.mode))
+        self.pub_failsafe.publish(Bool(data=False))
         self._startup = StartupWait(self, self._missing, self._start_run,
                                     lambda: self._finish('aborted', code=1),
                                     values['startup_timeout_s'])
         self._tick_timer = None
+        self._pace_timer = None
         # Warm-up: the first DiagnosticArray publish (and, formerly, np.percentile) cost ~10 ms
         # of first-call work; done during the run it stalled the realtime loop for 10 periods.
         self._publish_diagnostics()
         rate = values['diagnostics_rate_hz']
-        self.create_timer(1.0 / rate, self._publish_diagnostics, clock=self.steady)
-        self.create_timer(1.0, self._publish_progress, clock=self.steady)
-        self.get_logger().info(f'{self.mode}: {self.n} samples of {self.T:g} s, waiting for '
+        self.create_timer(1.0 / rate, self.inputs.wrap('diagnostics', self._publish_diagnostics),
+                          clock=self.steady)
+        self.create_timer(1.0, self.inputs.wrap('progress', self._publish_progress),
+                          clock=self.steady)
+        if self.mode == 'lockstep':
+            self.create_timer(0.25, self.inputs.wrap('watchdog', self._check_stall),
+                              clock=self.steady)
+        length = 'until stopped' if self.continuous else f'{self.n} samples'
+        self.get_logger().info(f'{self.mode}: {length} of {self.T:g} s, waiting for '
                                f'controller, detector{"".join(", " + o for o in self.observers)}')
 
     # --- start-up handshake -------------------------------------------------------------
@@ -147,84 +200,131 @@ class PlantNode(Node):
     def _start_run(self):
         self.running = True
         self.t_start = time.monotonic()
+        self.last_progress = self.t_start
         self.pub_status.publish(run_status_msg('running', sample=0, n_samples=self.n, t_s=0.0,
                                                mode=self.mode))
         self.get_logger().info('graph connected; run started')
         self._publish_sample(0)
         if self.mode == 'realtime':
-            self._tick_timer = self.create_timer(self.T, self._tick, clock=self.steady)
+            self._tick_timer = self.create_timer(self.T, self.inputs.wrap('tick', self._tick),
+                                                 clock=self.steady)
             # Sample k is due at t0 + k T with t0 in the timer's own phase (its first call is
             # due at t0 + T). Taking t0 before creating the timer put every tick ~0.9 ms into
             # its period (publishing sample 0 took that long), so ordinary jitter pushed ticks
             # over the boundary and showed up as skipped periods every ~10 samples.
             self.t0 = (time.monotonic() + self._tick_timer.time_until_next_call() * 1e-9
                        - self.T)
+        elif self.max_rtf > 0.0:
+            self._pace_timer = self.create_timer(self.T / self.max_rtf,
+                                                 self.inputs.wrap('pace', self._pace),
+                                                 clock=self.steady)
+
+    def _at_end(self, k):
+        return self.n is not None and k >= self.n
 
     # --- one sample ---------------------------------------------------------------------
     def _publish_sample(self, k):
-        plant = self.plant
-        t = k * self.T
-        plant.t_s = t  # exact sample time, as simulate() does
-        y, v, a, p1, p2, xv = plant.measurement()
-        _, _, ct, eta = plant_truth(plant)
-        q_leak = plant.leak_flow_m3ps()
-        ns = round(t * 1e9)
+        state, truth = self.stage.sample(k)
+        ns = round(state.t_s * 1e9)
         stamp = self.clock_msg.clock
         stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
         self.pub_clock.publish(self.clock_msg)
-        self.pub_time[k] = time.monotonic()
-        self.pub_state.publish(self.state_codec.encode(k, t, y, v, a, p1, p2, xv))
-        truth = self.truth_packer.add(k, t, q_leak, q_leak * 60_000.0, ct, eta,
-                                      plant.u_applied_v)
-        if truth is not None:
-            self.pub_truth.publish(truth)
+        self.pub_time[k % len(self.pub_time)] = time.monotonic()
+        self.pub_state.publish(self.state_codec.encode(*state))
+        batch = self.truth_packer.add(*truth)
+        if batch is not None:
+            self.pub_truth.publish(batch)
         self.published += 1
+        self.unanswered += 1
 
     def _on_command(self, data):
-        d = self.cmd_codec.decode(data)
-        k = int(d[0])
-        if not self.running or k > self.k or k < self.last_cmd_k:
+        cmd = validate(topics.COMMAND_RECORD, self.cmd_codec.decode(data), self.T)
+        k = int(cmd.sample)
+        if not self.running:
+            raise InvalidRecord('not_running', f'command for sample {k} outside a run')
+        if k > self.k or k <= self.last_cmd_k:
             self.stale_commands += 1
-            return
-        if self.n_latency < len(self.latency):
-            self.latency[self.n_latency] = time.monotonic() - self.pub_time[k]
-            self.n_latency += 1
+            raise InvalidRecord('window', f'command for sample {k}; sample in progress '
+                                          f'{self.k}, last command {self.last_cmd_k}')
+        lag = time.monotonic() - self.pub_time[k % len(self.pub_time)]
+        self.latency.add(lag)
+        self.last_cmd_k = k
+        self.unanswered = 0
+        self.last_progress = time.monotonic()
         if self.mode == 'realtime':
-            self.u_held = d[2]
-            self.last_cmd_k = k
+            self.u_held = cmd.u_v
+            if self.failsafe_active:
+                self._set_failsafe(False)
             return
         if k != self.k:
             self.stale_commands += 1
             return
-        self.last_cmd_k = k
-        self.plant.step(d[2], self.T)
+        self.stage.apply(cmd.u_v)
         self.k = k + 1
-        if self.k >= self.n:
+        if self._at_end(self.k):
             self._finish('done')
+        elif self._pace_timer is not None:
+            self.pending_publish = True
         else:
             self._publish_sample(self.k)
+
+    def _pace(self):
+        if self.pending_publish and self.running:
+            self.pending_publish = False
+            self._publish_sample(self.k)
+
+    def _check_stall(self):
+        if not self.running or self.finished:
+            return
+        waited = time.monotonic() - self.last_progress
+        if waited > self.lockstep_timeout_s:
+            self.get_logger().error(
+                f'lockstep stalled: no valid command for sample {self.k} from /controller in '
+                f'{waited:.1f} s (lockstep_timeout_s = {self.lockstep_timeout_s:g}); rejected '
+                f'inputs: {self.inputs.as_text() or "none"}; aborting the run')
+            self._finish('aborted', code=1)
+
+    def _set_failsafe(self, active):
+        self.failsafe_active = active
+        if active:
+            self.failsafe_trips += 1
+            self.failsafe.trip(self.stage.plant.x[0])
+            self.get_logger().error(
+                f'command watchdog: no valid command for {self.unanswered} samples '
+                f'(command_timeout_s = {self.timeout_samples * self.T:g} s) at sample '
+                f'{self.k}; holding the fail-safe command ({self.failsafe.mode})')
+        else:
+            self.get_logger().warning(f'command watchdog: commands resumed at sample {self.k}; '
+                                      'fail-safe released')
+        self.pub_failsafe.publish(Bool(data=active))
+        self._publish_diagnostics()
 
     def _tick(self):
         if not self.running:
             return
         now = time.monotonic()
-        due = min(int((now - self.t0) / self.T), self.n)
+        due = int((now - self.t0) / self.T)
+        if self.n is not None:
+            due = min(due, self.n)
         if due <= self.k:
             return
-        if self.n_ticks < len(self.tick_late):
-            self.tick_late[self.n_ticks] = now - (self.t0 + due * self.T)
-            self.n_ticks += 1
+        self.tick_late.add(now - (self.t0 + due * self.T))
         if due - self.k > 1 and len(self.miss_at) < 10000:
             self.miss_at.append((self.k, due - self.k - 1))
         if self.last_cmd_k != self.k:
             self.commands_late += 1
-        plant = self.plant
-        for j in range(self.k, due):
-            plant.t_s = j * self.T
-            plant.step(self.u_held, self.T)
+        if not self.failsafe_active and self.unanswered >= self.timeout_samples:
+            self._set_failsafe(True)
+        stage = self.stage
+        if self.failsafe_active:
+            while stage.k < due:
+                stage.apply(self.failsafe.command_v(stage.plant.x[0]), failsafe=True)
+                self.failsafe_samples += 1
+        else:
+            stage.hold(self.u_held, due)
         self.ticks_missed += due - self.k - 1
         self.k = due
-        if due >= self.n:
+        if self._at_end(due):
             self._finish('done')
         else:
             self._publish_sample(due)
@@ -232,10 +332,11 @@ class PlantNode(Node):
     # --- parameters and services --------------------------------------------------------
     def _on_param_change(self, changed):
         if any(k.startswith('fault.') for k in changed):
-            v = self.guard.values
-            self.plant.set_fault(FaultParams(ct=v['fault.ct'], mu=v['fault.mu'],
-                                             t_f_s=v['fault.t_f_s']))
-            self.get_logger().info(f'fault set at sample {self.k}: {changed}')
+            fault = self.stage.set_fault(ct=changed.get('fault.ct'), mu=changed.get('fault.mu'),
+                                         t_f_s=changed.get('fault.t_f_s'))
+            self.get_logger().info(
+                f'fault set after sample {self.k}: C_t = {fault.ct:g}, mu = {fault.mu:g}, '
+                f'onset T_f = {fault.t_f_s:g} s (changed: {changed})')
 
     def _clear_fault(self, request, response):
         result = self.set_parameters([Parameter('fault.ct', value=0.0)])[0]
@@ -248,16 +349,19 @@ class PlantNode(Node):
     def summary(self):
         wall = (time.monotonic() - self.t_start) if self.t_start else 0.0
         sim = self.k * self.T
-        lat = latency_stats_ms(self.latency[:self.n_latency])
+        lat = latency_stats_ms(self.latency.values())
         return {'mode': self.mode, 'samples': self.k, 'n_samples': self.n,
                 'published': self.published, 'sim_s': sim, 'wall_s': wall,
                 'steps_per_s': self.k / wall if wall > 0 else None,
                 'rtf': sim / wall if wall > 0 else None,
                 'ticks_missed': self.ticks_missed, 'commands_late': self.commands_late,
-                'commands_received': self.n_latency, 'stale_commands': self.stale_commands,
+                'commands_received': self.latency.count, 'stale_commands': self.stale_commands,
+                'rejected_inputs': {f'{t} {k}': n for (t, k), n in self.inputs.counts.items()},
+                'failsafe_trips': self.failsafe_trips,
+                'failsafe_samples': self.failsafe_samples,
                 'ticks_on_time_pct': (100.0 * self.published / self.k) if self.k else None,
                 'latency_ms': lat,
-                'tick_late_ms': latency_stats_ms(self.tick_late[:self.n_ticks]),
+                'tick_late_ms': latency_stats_ms(self.tick_late.values()),
                 'skips': [list(m) for m in self.miss_at[:200]]}
 
     def _publish_progress(self):
@@ -268,15 +372,19 @@ class PlantNode(Node):
     def _publish_diagnostics(self):
         li, missed0, late0, k0, w0 = self._diag_mark
         now = time.monotonic()
-        window = self.latency[li:self.n_latency]
-        lat = latency_stats_ms(window)
+        lat = latency_stats_ms(self.latency.since(li))
         missed, late = self.ticks_missed - missed0, self.commands_late - late0
         rtf = (self.k - k0) * self.T / (now - w0) if now > w0 else 0.0
-        self._diag_mark = (self.n_latency, self.ticks_missed, self.commands_late, self.k, now)
+        self._diag_mark = (self.latency.count, self.ticks_missed, self.commands_late, self.k,
+                           now)
         st = DiagnosticStatus(name='hydro_ftc/plant', hardware_id='hydro_ftc')
         if not self.running:
             st.level, st.message = DiagnosticStatus.OK, ('finished' if self.finished
                                                          else 'waiting for the graph')
+        elif self.failsafe_active:
+            st.level = DiagnosticStatus.ERROR
+            st.message = (f'command watchdog: fail-safe ({self.failsafe.mode}) since '
+                          f'{self.unanswered} samples without a valid command')
         elif missed or late:
             st.level = DiagnosticStatus.WARN
             st.message = f'{missed} ticks missed, {late} commands late in the last window'
@@ -285,12 +393,17 @@ class PlantNode(Node):
 
         def f(x):
             return 'nan' if x is None else f'{x:.6g}'
+        fault = self.stage.fault
         st.values = [KeyValue(key=k, value=str(v)) for k, v in (
             ('mode', self.mode), ('sample', self.k), ('t_s', f(self.k * self.T)),
             ('rtf', f(rtf)), ('ticks_missed_total', self.ticks_missed),
             ('commands_late_total', self.commands_late),
             ('latency_ms_median', f(lat['median'])), ('latency_ms_p99', f(lat['p99'])),
-            ('latency_ms_max', f(lat['max'])), ('fault_ct', f(self.plant.fault.ct)))]
+            ('latency_ms_max', f(lat['max'])), ('fault_ct', f(fault.ct)),
+            ('fault_t_f_s', f(fault.t_f_s)), ('failsafe', int(self.failsafe_active)),
+            ('failsafe_trips', self.failsafe_trips),
+            ('rejected_inputs', self.inputs.total()),
+            ('rejected_detail', self.inputs.as_text() or 'none'))]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
         self.pub_diag.publish(arr)
@@ -300,8 +413,9 @@ class PlantNode(Node):
             return
         self.finished = True
         self.running = False
-        if self._tick_timer is not None:
-            self._tick_timer.cancel()
+        for timer in (self._tick_timer, self._pace_timer):
+            if timer is not None:
+                timer.cancel()
         truth = self.truth_packer.flush()
         if truth is not None:
             self.pub_truth.publish(truth)

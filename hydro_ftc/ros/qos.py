@@ -1,4 +1,4 @@
-"""QoS profiles of the node graph, chosen on purpose (shared/NOTES.md §1 has the measurements).
+"""QoS profiles of the node graph, chosen on purpose (docs/notes.md §1 has the measurements).
 
 * Per-sample topics (``/hydro/state``, ``/hydro/command``, ``/hydro/plant_truth``,
   ``/hydro/controller_status``, ``/hydro/detector_status``, ``/hydro/residual``):
@@ -14,12 +14,12 @@
     oldest unacknowledged samples when its history is full, so the writer's history bounds what a
     slow *observer* (the recorder pausing up to ~85 ms on an MCAP chunk flush, at up to a few
     thousand samples/s in lockstep) can still catch up on. 5000 small samples cost ~1 MB; at 1000 a 30 s recorded run lost a block of 99 samples.
-* ``/hydro/fault_flag`` and ``/hydro/run_status``: RELIABLE, TRANSIENT_LOCAL (a latched state:
-  a monitor started late still sees the current I_m / whether the run is done). Subscribers
-  use KEEP_LAST 1 (the latest value only). The flag is also a 1 kHz stream the recorder must
-  not lose, so its *publisher* keeps :data:`SAMPLE_PUB_DEPTH` samples (a reliable KEEP_LAST 1
-  writer would overwrite unacknowledged flags while the recorder flushes a chunk); a late
-  KEEP_LAST 1 subscriber still receives only the newest.
+* ``/hydro/fault_flag``, ``/hydro/plant_failsafe`` and ``/hydro/run_status``: RELIABLE,
+  TRANSIENT_LOCAL, KEEP_LAST 1 on both sides - a latched state: a late subscriber (a monitor,
+  ``ros2 topic echo``) gets the current I_m / fail-safe state / run state at once and nothing
+  else. They are published on change (the flag once at the first sample, then at every
+  transition), so a depth-1 writer has nothing to overwrite; the per-sample ``i_m`` of
+  ``/hydro/detector_status`` (deep history) is the complete record of every transition.
 * ``/clock``: KEEP_LAST 1, BEST_EFFORT, VOLATILE - what ``rclpy.time_source.TimeSource``
   subscribes with and what rclcpp's ``ClockQoS`` / ``ros2 bag play --clock`` use. Only the latest
   time matters.
@@ -45,9 +45,7 @@ SAMPLE_SUB = _profile(SAMPLE_SUB_DEPTH)
 OBSERVER_SUB = _profile(SAMPLE_PUB_DEPTH)
 """Subscriptions of observers that must not lose anything (tests, benchmark, recorder-like)."""
 LATCHED = _profile(1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-"""``/hydro/run_status`` (publisher and subscriber), ``/hydro/fault_flag`` subscribers."""
-FLAG_PUB = _profile(SAMPLE_PUB_DEPTH, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-"""``/hydro/fault_flag`` publisher: latched, and deep enough that a stalled recorder loses nothing."""
+"""Latched state topics (run status, fault flag, plant fail-safe), publishers and subscribers."""
 CLOCK = _profile(1, reliability=ReliabilityPolicy.BEST_EFFORT)
 """``/clock`` (publisher; the rclpy TimeSource subscribes with the same)."""
 DIAGNOSTICS = _profile(10)
