@@ -110,3 +110,42 @@ def test_info_main(full_bag, tmp_path, capsys):
     assert repair.info_main([str(tmp_path / 'raw')]) == 0
     assert 'no metadata.yaml' in capsys.readouterr().out
     assert repair.repair_main([str(tmp_path / 'missing')]) == 1
+
+
+def test_full_disk_bag_repairs_elsewhere_not_in_place(tmp_path, capsys):
+    """A bag written until a 2 MiB tmpfs is full: the file is valid up to its last complete
+    chunk; repair in place fails with a clear message and leaves no .repair-tmp; repair
+    --out OTHER_DIR on another disk gives a readable bag."""
+    from full_disk import small_tmpfs
+    from rclpy.serialization import serialize_message
+
+    from hydro_ftc.bag.writer import BagWriteError, BagWriter
+    with small_tmpfs(tmp_path / 'small') as mnt:
+        bag_dir = mnt / 'bag'
+        bag = BagWriter(bag_dir, chunk_size=64 * 1024)
+        bag.add_topic('/hydro/state', 'std_msgs/msg/Float64MultiArray')
+        k = 0
+        with pytest.raises(BagWriteError) as err:
+            while k < 200_000:
+                bag.write('/hydro/state', serialize_message(state_msg(k)), k * 1_000_000)
+                k += 1
+                if k % 1000 == 0:
+                    bag.flush(10)
+        assert err.value.disk_full
+        with pytest.raises(BagWriteError):
+            bag.close()
+        before = sorted(os.listdir(bag_dir))
+        size = os.path.getsize(bag_dir / 'bag_0.mcap')
+
+        assert repair.repair_main([str(bag_dir)]) == 1
+        text = capsys.readouterr().err
+        assert 'No space left on device' in text and '--out' in text
+        assert sorted(os.listdir(bag_dir)) == before  # no .repair-tmp, nothing changed
+        assert os.path.getsize(bag_dir / 'bag_0.mcap') == size
+
+        assert repair.repair_main([str(bag_dir), '--out', str(tmp_path / 'fixed')]) == 0
+        messages, _ = rosbags_messages(tmp_path / 'fixed')
+        states = messages['/hydro/state']
+        assert len(states) > 1000
+        assert [int(m.data[0]) for m in states] == list(range(len(states)))
+        assert repair.repair_main([str(bag_dir), '--out', str(tmp_path / 'fixed')]) == 1

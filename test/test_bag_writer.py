@@ -110,9 +110,10 @@ def test_reader_is_in_log_time_order_and_decodes(tmp_path):
     items = list(reader.read_messages(path))
     times = [m.log_time_ns for m in items]
     assert times == sorted(times) and len(items) == 630
-    decoded = list(reader.read_decoded_messages(path, topics='/hydro/state'))
-    assert [list(d.message.data) for d in decoded] == [list(state_msg(k).data)
-                                                       for k in range(300)]
+    from hydro_ftc import cdr
+    decoded = [cdr.decode(m.type_name, m.data)
+               for m in reader.read_messages(path, topics='/hydro/state')]
+    assert [list(d.data) for d in decoded] == [list(state_msg(k).data) for k in range(300)]
 
 
 @pytest.mark.parametrize('compression', ['none', 'zstd', 'lz4'])
@@ -199,3 +200,78 @@ def test_disk_writer_thread_leaves_a_realtime_policy(tmp_path):
         pytest.skip('SCHED_FIFO not permitted here')
     assert seen['policy'] == os.SCHED_OTHER        # the writer thread dropped it
     assert result['own'] == os.SCHED_FIFO          # the creating thread kept it
+
+
+def _fill(bag, start, n):
+    for k in range(start, start + n):
+        t = T0_NS + k * 1_000_000
+        bag.write('/clock', serialize_message(clock_msg(k)), t)
+        bag.write('/hydro/state', serialize_message(state_msg(k)), t + 1000)
+
+
+def test_write_error_cuts_the_file_at_the_last_complete_record(tmp_path, monkeypatch):
+    """ENOSPC in the middle of a chunk write (injected): the file ends at a record boundary,
+    nothing after it is half-written, every error path says so, and repair --out works."""
+    import errno
+    import os
+    import threading
+
+    from hydro_ftc.bag import writer as writer_module
+    from hydro_ftc.bag.scan import ScanState, scan
+    from hydro_ftc.bag.writer import BagWriteError
+
+    real_write = os.write
+    budget = {'left': 150_000, 'fd': None}
+
+    def short_write(fd, data):
+        if fd != budget['fd']:
+            return real_write(fd, data)
+        if len(data) > budget['left']:
+            if budget['left'] > 0:  # a partial write first, as a filling disk does
+                written = real_write(fd, bytes(data[:budget['left']]))
+                budget['left'] = 0
+                return written
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        budget['left'] -= len(data)
+        return real_write(fd, data)
+
+    failed = threading.Event()
+    errors = []
+
+    def on_error(exc):
+        errors.append(exc)
+        failed.set()
+
+    monkeypatch.setattr(writer_module.os, 'write', short_write)
+    bag = BagWriter(tmp_path / 'bag', chunk_size=32 * 1024, on_error=on_error)
+    budget['fd'] = bag._file._fd
+    bag.add_topic('/hydro/state', 'std_msgs/msg/Float64MultiArray')
+    bag.add_topic('/clock', 'rosgraph_msgs/msg/Clock')
+    k = 0
+    while not failed.wait(0) and k < 100_000:
+        try:
+            _fill(bag, k, 100)
+        except BagWriteError:
+            break
+        k += 100
+    assert failed.wait(10) and errors[0].errno == errno.ENOSPC
+    with pytest.raises(BagWriteError) as err:
+        bag.write('/clock', b'', 0)
+    assert err.value.disk_full and 'No space left on device' in str(err.value)
+    with pytest.raises(BagWriteError):
+        bag.close()
+    monkeypatch.undo()
+
+    mcap = tmp_path / 'bag' / 'bag_0.mcap'
+    assert not (tmp_path / 'bag' / 'metadata.yaml').exists()  # its counts would be wrong
+    state = ScanState()
+    kept = sum(1 for _ in scan(mcap, state))
+    assert state.stop_reason == 'end of file'  # cut exactly at a record boundary
+    assert state.valid_end == mcap.stat().st_size and state.chunks > 0 and kept > 0
+    assert repair.repair_main([str(tmp_path / 'bag'), '--out', str(tmp_path / 'fixed')]) == 0
+    meta = yaml.safe_load((tmp_path / 'fixed' / 'metadata.yaml').read_text())
+    assert meta['rosbag2_bagfile_information']['message_count'] == state.messages
+    messages, _ = rosbags_messages(tmp_path / 'fixed')
+    states = messages['/hydro/state']
+    assert [int(m.data[0]) for m in states] == list(range(len(states)))
+    assert sorted(p.name for p in (tmp_path / 'bag').iterdir()) == ['bag_0.mcap']  # untouched
