@@ -1,15 +1,20 @@
-"""Read the messages of a bag in log-time order.
+"""Read the messages of a bag in log-time order (no ROS import).
 
-:func:`read_messages` imports no ROS code and yields the raw CDR bytes. A properly closed
-``.mcap`` is read through its chunk index with ``mcap``'s SeekingReader (log-time order across
-chunks); a file without a summary (recorder killed, not yet repaired) is scanned with
-:mod:`hydro_ftc.bag.scan` up to its last complete chunk and sorted in memory.
-
-:func:`read_decoded_messages` deserializes with rclpy (imported on first use).
+:func:`read_messages` yields the raw CDR bytes (decode them with :mod:`hydro_ftc.cdr`). A
+properly closed ``.mcap`` is read through its chunk index: chunks in start-time order, each
+read with one ``read``, decompressed and walked record by record here (``mcap``'s
+``iter_messages`` builds several objects per message: ~5 us per message against ~1 us, which
+decides whether an hour at 1 kHz takes minutes or seconds); messages inside a chunk are sorted
+by log time when they are not already, and chunks whose time ranges overlap are merged. Memory:
+one chunk (or one group of overlapping chunks) at a time. A file without a summary (recorder
+killed, not yet repaired) is scanned with :mod:`hydro_ftc.bag.scan` up to its last complete
+chunk and sorted in memory.
 """
 import heapq
 import os
-from typing import Iterator, NamedTuple, Optional
+import struct
+from operator import attrgetter
+from typing import Iterator, NamedTuple
 
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Message, Schema
@@ -36,24 +41,117 @@ def bag_files(bag_dir):
     return sorted(os.path.join(bag_dir, f) for f in os.listdir(bag_dir) if f.endswith('.mcap'))
 
 
+_RECORD_HEAD = struct.Struct('<BQ')
+_MESSAGE_HEAD = struct.Struct('<HIQQ')   # channel id, sequence, log time, publish time
+_U16_U16 = struct.Struct('<HH')
+_U16 = struct.Struct('<H')
+_U32 = struct.Struct('<I')
+_OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x03, 0x04, 0x05, 0x06
+_LOG_TIME = attrgetter('log_time_ns')
+
+
+def _string_at(buf, pos):
+    n = _U32.unpack_from(buf, pos)[0]
+    return buf[pos + 4:pos + 4 + n].decode('utf-8', 'replace'), pos + 4 + n
+
+
+def _chunk_records(stream, index):
+    """Uncompressed records of the chunk at ``index`` (bytes)."""
+    stream.seek(index.chunk_start_offset)
+    raw = stream.read(index.chunk_length)
+    op, length = _RECORD_HEAD.unpack_from(raw, 0)
+    if op != _OP_CHUNK or len(raw) < 9 + length:
+        raise ValueError(f'no complete chunk at offset {index.chunk_start_offset}')
+    pos = 9 + 8 + 8 + 8 + 4                  # start, end, uncompressed size, crc
+    compression, pos = _string_at(raw, pos)
+    (n,) = struct.unpack_from('<Q', raw, pos)
+    data = raw[pos + 8:pos + 8 + n]
+    if compression == '':
+        return data
+    if compression == 'zstd':
+        import zstandard
+        return zstandard.decompress(data, index.uncompressed_size)
+    if compression == 'lz4':
+        import lz4.frame
+        return lz4.frame.decompress(data)
+    raise ValueError(f'unsupported chunk compression {compression!r}')
+
+
+def _walk(records, channels, schemas, wanted):
+    """BagMessages of one chunk's records (channels of ``wanted`` topics), in file order."""
+    out = []
+    append = out.append
+    head = _RECORD_HEAD.unpack_from
+    mhead = _MESSAGE_HEAD.unpack_from
+    keep = {cid: ch for cid, ch in channels.items() if wanted is None or ch[0] in wanted}
+    pos, end = 0, len(records)
+    ordered, last = True, -1
+    while pos + 9 <= end:
+        op, length = head(records, pos)
+        body = pos + 9
+        pos = body + length
+        if pos > end:
+            break  # truncated record: stop at the last complete one
+        if op == _OP_MESSAGE:
+            cid, _, log_ns, pub_ns = mhead(records, body)
+            ch = keep.get(cid)
+            if ch is not None:
+                append(BagMessage(ch[0], ch[1], records[body + 22:pos], log_ns, pub_ns))
+                if log_ns < last:
+                    ordered = False
+                last = log_ns
+        elif op == _OP_CHANNEL:
+            cid, sid = _U16_U16.unpack_from(records, body)
+            topic, _ = _string_at(records, body + 4)
+            channels[cid] = (topic, schemas.get(sid, ''))
+            if wanted is None or topic in wanted:
+                keep[cid] = channels[cid]
+        elif op == _OP_SCHEMA:
+            (sid,) = _U16.unpack_from(records, body)
+            schemas[sid], _ = _string_at(records, body + 2)
+    if not ordered:
+        out.sort(key=_LOG_TIME)  # stable: file order among equal log times
+    return out
+
+
 def _read_indexed(path, topics):
     """Messages of a closed ``.mcap`` via its chunk index, lazily; None if it has no index."""
     stream = open(path, 'rb')
     try:
-        reader = SeekingReader(stream)
-        summary = reader.get_summary()
+        summary = SeekingReader(stream).get_summary()
     except Exception:  # noqa: BLE001 - no usable footer/summary: the caller scans instead
         summary = None
     if summary is None or not summary.chunk_indexes:
         stream.close()
         return None
+    schemas = {sid: s.name for sid, s in summary.schemas.items()}
+    channels = {cid: (c.topic, schemas.get(c.schema_id, ''))
+                for cid, c in summary.channels.items()}
+    wanted_ids = None if topics is None else {
+        cid for cid, (topic, _) in channels.items() if topic in topics}
+    indexes = sorted(summary.chunk_indexes, key=lambda c: (c.message_start_time,
+                                                            c.chunk_start_offset))
+    if wanted_ids is not None:  # chunks that hold none of the wanted channels: skip
+        indexes = [c for c in indexes
+                   if not c.message_index_offsets or wanted_ids & set(c.message_index_offsets)]
 
     def generate():
         with stream:
-            for schema, channel, msg in reader.iter_messages(topics=topics,
-                                                             log_time_order=True):
-                yield BagMessage(channel.topic, schema.name if schema else '', bytes(msg.data),
-                                 msg.log_time, msg.publish_time)
+            i = 0
+            while i < len(indexes):
+                group = [indexes[i]]   # chunks whose time ranges overlap: merge them
+                end = indexes[i].message_end_time
+                i += 1
+                while i < len(indexes) and indexes[i].message_start_time < end:
+                    group.append(indexes[i])
+                    end = max(end, indexes[i].message_end_time)
+                    i += 1
+                parts = [_walk(_chunk_records(stream, c), channels, schemas, topics)
+                         for c in group]
+                if len(parts) == 1:
+                    yield from parts[0]
+                else:
+                    yield from heapq.merge(*parts, key=_LOG_TIME)
     return generate()
 
 
@@ -95,16 +193,6 @@ def read_messages(bag_dir, topics=None) -> Iterator[BagMessage]:
         yield from heapq.merge(*streams, key=lambda m: m.log_time_ns)
 
 
-class DecodedMessage(NamedTuple):
-    """One message of a bag as an rclpy message object."""
-
-    topic: str
-    type_name: str
-    message: object
-    log_time_ns: int
-    publish_time_ns: int
-
-
 def message_class(type_name):
     """The Python message class of ``pkg/msg/Type`` (needs the generated ROS Python code)."""
     try:
@@ -118,19 +206,3 @@ def message_class(type_name):
     from .schema import split_type_name
     package, name = split_type_name(type_name)
     return getattr(importlib.import_module(f'{package}.msg'), name)
-
-
-def read_decoded_messages(bag_dir, topics=None, classes: Optional[dict] = None):
-    """Like :func:`read_messages` but yielding :class:`DecodedMessage` (rclpy objects).
-
-    ``classes`` may map type names to message classes to override the lookup.
-    """
-    from rclpy.serialization import deserialize_message
-
-    cache = dict(classes or {})
-    for item in read_messages(bag_dir, topics):
-        cls = cache.get(item.type_name)
-        if cls is None:
-            cls = cache[item.type_name] = message_class(item.type_name)
-        yield DecodedMessage(item.topic, item.type_name, deserialize_message(item.data, cls),
-                             item.log_time_ns, item.publish_time_ns)
