@@ -12,6 +12,8 @@ from hydro_ftc.graph_env import apply_to_current_process
 from hydro_ftc.params import load_scenario
 from hydro_ftc.simulator import simulate
 
+pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
+
 apply_to_current_process()
 
 CASE1 = {'sim.duration_s': 2.0, 'fault.t_f_s': 1.0}
@@ -134,5 +136,25 @@ def test_live_fault_injection_is_detected(tmp_path, probe):
     assert not (i_m[t < t_set] > 0.5).any(), 'false alarm before the fault was injected'
     t_det = first_detection(t, i_m)
     assert t_det is not None and t_det >= t_set
+    # the onset the plant applied is recorded: the sample in progress when the set arrived
+    # (the file's T_f = 0.5 s is long past and no fault was active)
+    truth = graph[topics.PLANT_TRUTH]
+    k_on = int(np.argmax(ct > 0))
+    onset = float(truth['t_f_s'][k_on])
+    assert onset == pytest.approx(t[k_on - 1], abs=1e-12)
+    assert (truth['t_f_s'][k_on:] == onset).all()
+    assert truth['eta'][k_on - 1] == 0.0 and truth['eta'][k_on] > 0.0
+    # ... and the whole run equals simulate() with that fault starting at that time
+    offline = load_scenario(scen_file, {'fault.ct': 4.5e-7, 'fault.t_f_s': onset})
+    ref, metrics = simulate(offline)
+    for field, (topic, ref_field) in COMPARED.items():
+        got, want = graph[topic][field], ref[ref_field]
+        if field == 'ct_true':  # the truth row of the onset sample predates the set
+            got, want = got[k_on:], want[k_on:]
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=0.0,
+                                   err_msg=f'{field} differs from simulate(T_f = onset)')
+    np.testing.assert_allclose(truth['fault_leak_lpm'], ref['fault_leak_lpm'], rtol=1e-12,
+                               atol=0.0)
+    assert t_det == metrics['first_detection_s']
     # the FTC adapts once the flag is up
     assert graph[topics.CONTROLLER_STATUS]['theta_hat'][-1] > 0.0
