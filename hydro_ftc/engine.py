@@ -222,7 +222,9 @@ class ControllerStage:
         out = ctl.compute(state.t_s, state.y_m, state.v_mps, state.a_mps2, state.p1_pa,
                           state.p2_pa, flag_prev)
         u = out.u_v
-        if not (math.isfinite(u) and math.isfinite(ctl.theta_hat)):
+        # u_unsat too: min/max saturation turns a NaN law into +u_max, which looks finite
+        if not (math.isfinite(out.u_unsat_v) and math.isfinite(u)
+                and math.isfinite(ctl.theta_hat)):
             self.non_finite += 1
             ctl.theta_hat = theta_before
             u = 0.0

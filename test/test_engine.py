@@ -1,0 +1,191 @@
+"""The closed-loop engine (hydro_ftc/engine.py): input validation, the lockstep input rule,
+the live-fault onset rule, the fail-safe law, the non-finite guard and data gaps."""
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hydro_ftc import topics
+from hydro_ftc.engine import (ClosedLoop, ControllerStage, DetectorStage, FailSafe,
+                              InvalidRecord, LockstepInputs, PlantStage, check_window,
+                              trace_row, validate)
+from hydro_ftc.params import load_scenario
+from hydro_ftc.simulator import simulate
+
+T = 1e-3
+
+
+@pytest.fixture(scope='module')
+def case1(scenarios_dir):
+    return load_scenario(scenarios_dir / 'case1.yaml', {'sim.duration_s': 1.0,
+                                                        'fault.t_f_s': 0.5})
+
+
+def state(k, **kw):
+    values = dict(zip(topics.STATE_FIELDS, (k, k * T, 0.0, 0.0, 0.0, 3.5e6, 3.5e6, 0.0)))
+    values.update(kw)
+    return tuple(values[f] for f in topics.STATE_FIELDS)
+
+
+def test_validate_accepts_a_good_record_as_its_named_tuple():
+    rec = validate(topics.STATE_RECORD, state(7), T)
+    assert rec.sample == 7 and rec.p1_pa == 3.5e6 and rec._fields == topics.STATE_FIELDS
+
+
+@pytest.mark.parametrize('values, kind', [
+    (state(3)[:-1], 'length'),
+    ((), 'length'),
+    (state(3, y_m=math.nan), 'non_finite'),
+    (state(3, p2_pa=math.inf), 'non_finite'),
+    (state(3, sample=math.nan), 'non_finite'),
+    (state(3, sample=-1.0, t_s=-1e-3), 'index'),
+    (state(3, sample=2.5, t_s=2.5e-3), 'index'),
+    (state(3, sample=1e300, t_s=1e297), 'index'),
+    (state(3, t_s=0.5), 'time'),
+])
+def test_validate_rejects_with_a_kind(values, kind):
+    with pytest.raises(InvalidRecord) as err:
+        validate(topics.STATE_RECORD, values, T)
+    assert err.value.kind == kind
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=0, max_size=12))
+def test_validate_never_raises_anything_else_and_never_passes_non_finite(values):
+    try:
+        rec = validate(topics.STATE_RECORD, values, T)
+    except InvalidRecord:
+        return
+    assert all(math.isfinite(x) for x in rec)
+    assert rec.sample == int(rec.sample) and abs(rec.t_s - rec.sample * T) <= 1e-6
+
+
+def test_check_window():
+    check_window(topics.STATE_RECORD, 5, 5, 10)
+    with pytest.raises(InvalidRecord, match='window'):
+        check_window(topics.STATE_RECORD, 11, 5, 10)
+
+
+def rec(k):
+    return validate(topics.STATE_RECORD, state(k), T)
+
+
+def test_lockstep_inputs_pair_state_k_with_flag_k_minus_1_in_order():
+    inp = LockstepInputs(window=10)
+    inp.add_state(rec(1))
+    assert list(inp.ready()) == []          # sample 0 missing
+    inp.add_state(rec(0))
+    out = list(inp.ready())
+    assert [(s.sample, f) for s, f in out] == [(0, False)]  # k = 0 needs no flag
+    inp.add_flag(0, True)
+    assert [(s.sample, f) for s, f in inp.ready()] == [(1, True)]
+    with pytest.raises(InvalidRecord) as err:
+        inp.add_state(rec(1))                # already computed
+    assert err.value.kind == 'duplicate'
+    with pytest.raises(InvalidRecord) as err:
+        inp.add_state(rec(2 + 10 ** 9))      # far ahead: must not be buffered
+    assert err.value.kind == 'window' and not inp.states
+
+
+def test_live_fault_onset_rule(case1):
+    free = load_scenario(None, {'fault.ct': 0.0, 'fault.t_f_s': 6.0})
+    stage = PlantStage(free)
+    for k in range(100):
+        stage.sample(k)
+        stage.apply(0.0)
+    stage.sample(100)
+    f = stage.set_fault(ct=4.5e-7)           # no fault active: starts now, at t_100
+    assert f.ct == 4.5e-7 and f.t_f_s == pytest.approx(0.1)
+    stage.apply(0.0)
+    stage.sample(101)
+    f = stage.set_fault(ct=1e-7)             # active: the onset stays
+    assert f.t_f_s == pytest.approx(0.1)
+    f = stage.set_fault(ct=0.0)              # ends the fault
+    f = stage.set_fault(ct=2e-7)             # a new fault starts now
+    assert f.t_f_s == pytest.approx(0.101)
+    f = stage.set_fault(t_f_s=3.0)           # an explicit onset is taken as given
+    assert f.t_f_s == 3.0 and f.ct == 2e-7
+    # a file fault still ahead (T_f = 6 s) is started now by a live change of C_t
+    ahead = PlantStage(case1)
+    assert ahead.set_fault(ct=1e-7).t_f_s == 0.0
+
+
+def test_truth_records_the_fault_in_force(case1):
+    trace, _ = simulate(case1)
+    t = trace['t_s']
+    assert (trace['ct_true'] == 4.5e-7).all() and (trace['t_f_s'] == 0.5).all()
+    assert (trace['eta'][t <= 0.5] == 0.0).all() and (trace['eta'][t > 0.5] > 0).all()
+    assert (trace['fault_leak_lpm'][t <= 0.5] == 0.0).all()
+    assert np.abs(trace['fault_leak_lpm'][t > 0.6]).max() > 1.0
+    # u_applied_v of sample k is the command of sample k-1
+    np.testing.assert_array_equal(trace['u_applied_v'][1:], trace['u_v'][:-1])
+    assert (trace['failsafe'] == 0.0).all()
+
+
+def test_failsafe_laws():
+    zero = FailSafe('zero')
+    zero.trip(0.1)
+    assert zero.command_v(0.2) == 0.0
+    hold = FailSafe('hold', gain_vpm=100.0)
+    hold.trip(0.1)
+    assert hold.command_v(0.1) == 0.0 and hold.command_v(0.11) == pytest.approx(-1.0)
+    with pytest.raises(ValueError):
+        FailSafe('brake')
+
+
+def test_failsafe_hold_keeps_position_zero_lets_the_leak_move_it(case1):
+    """Plant alone with a live leak: hold keeps the piston near the trip position."""
+    leak = load_scenario(None, {'fault.ct': 4.5e-7, 'fault.t_f_s': 0.0, 'fault.mu': 1000.0,
+                                'plant.fe_n': 500.0})
+    drift = {}
+    for mode in ('zero', 'hold'):
+        stage, fs = PlantStage(leak), FailSafe(mode, 500.0)
+        fs.trip(stage.plant.x[0])
+        for k in range(500):
+            s, _ = stage.sample(k)
+            stage.apply(fs.command_v(s.y_m), failsafe=True)
+        drift[mode] = abs(stage.plant.x[0] - fs.y_trip_m)
+        assert stage.sample(500)[1].failsafe == 1.0
+    assert drift['hold'] < drift['zero']
+
+
+def test_controller_never_outputs_non_finite(case1, monkeypatch):
+    stage = ControllerStage(case1)
+    good = rec(0)
+    cmd, _ = stage.compute(good, False)
+    assert math.isfinite(cmd.u_v)
+    theta = stage.controller.theta_hat
+    monkeypatch.setattr(stage.controller, 'trajectory', lambda t: (math.nan,) * 4)
+    cmd, status = stage.compute(rec(1), True)
+    assert cmd.u_v == 0.0 and stage.non_finite == 1 and stage.controller.theta_hat == theta
+
+
+def test_detector_gap_is_no_decision(case1):
+    stage = DetectorStage(case1)
+    stage.detector.gap_holdoff_s = 0.05
+    stage.detector.persistence_s = 0.0
+    assert stage.update(rec(0)).i_m == 0.0                        # V3(0) sets Vr(0)
+    huge = validate(topics.STATE_RECORD, state(1, y_m=0.05), T)   # V3 >> Vr
+    assert stage.update(huge).i_m == 1.0                          # instantaneous (45)
+    stage.detector.clear()
+    out = stage.update(validate(topics.STATE_RECORD, state(300, y_m=0.05), T))  # 298 missing
+    assert out.no_decision == 1.0 and out.i_m == 0.0 and out.raw_violation == 1.0
+    assert stage.missing == 298
+    for k in range(301, 350):                                     # in the hold-off
+        out = stage.update(validate(topics.STATE_RECORD, state(k, y_m=0.05), T))
+        assert out.no_decision == 1.0 and out.i_m == 0.0
+    out = stage.update(validate(topics.STATE_RECORD, state(350, y_m=0.05), T))  # decided again
+    assert out.no_decision == 0.0 and out.i_m == 1.0
+
+
+def test_closed_loop_rows_follow_the_trace_schema(case1):
+    loop = ClosedLoop(case1)
+    records = loop.step()
+    assert [type(r)._fields for r in records] == [r.fields for r in topics.RECORDS]
+    row = trace_row(records)
+    assert len(row) == len(topics.TRACE_FIELDS)
+    named = dict(zip(topics.TRACE_FIELDS, row))
+    assert named['u_v'] == records[1].u_v and named['v3'] == records[3].v3
+    assert named['y_ref_m'] == records[2].y_ref_m
