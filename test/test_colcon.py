@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.graph  # runs a colcon build
+
 ROOT = Path(__file__).resolve().parent.parent
 EXECUTABLES = ('plant', 'controller', 'detector', 'recorder', 'monitor', 'hydro-ftc')
 

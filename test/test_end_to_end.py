@@ -16,6 +16,8 @@ from hydro_ftc.simulator import simulate
 
 from conftest import SCENARIOS
 
+pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
+
 HYDRO = [sys.executable, '-m', 'hydro_ftc.cli']
 OVERRIDES = {'fault.t_f_s': 1.0, 'sim.duration_s': 2.0}
 PER_SAMPLE_TOPICS = ('/hydro/state', '/hydro/command', '/hydro/detector_status',

@@ -13,6 +13,8 @@ from hydro_ftc.params import SPECS, ParameterError, defaults_file
 from hydro_ftc.ros.params import NODE_GROUPS, descriptor, load_node_values, \
     node_parameter_names
 
+pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
+
 apply_to_current_process()
 
 

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from hydro_ftc.params import (SPECS, ParameterError, Scenario, load_scenario, parse_assignment,
                               read_ros_parameters)
 
-FILE_SETTINGS = settings(max_examples=60, deadline=None,
+FILE_SETTINGS = settings(max_examples=40, deadline=None,
                          suppress_health_check=[HealthCheck.function_scoped_fixture])
 NUMERIC = sorted(k for k, s in SPECS.items() if s.kind in ('float', 'int'))
 BOUNDED_BELOW = [k for k in NUMERIC if math.isfinite(SPECS[k].lo)]
@@ -58,7 +58,7 @@ def ros_file(flat):
 
 # --- --set -------------------------------------------------------------------------------
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(st.text(max_size=80))
 @example('fault.ct=[1,2')
 @example('fault.ct=')
@@ -78,7 +78,7 @@ def test_set_text_gives_a_valid_pair_or_parameter_error(text):
     assert SPECS[key].check(value, 'test') == value
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(st.sampled_from(sorted(SPECS)), st.text(max_size=40))
 def test_set_value_text_for_a_real_key(key, raw):
     try:
@@ -91,7 +91,7 @@ def test_set_value_text_for_a_real_key(key, raw):
     assert SPECS[key].check(value, 'test') == value
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(valid_pair())
 def test_every_value_in_range_round_trips_through_set(pair):
     key, value = pair

@@ -20,6 +20,7 @@ def run(folder, case, controller='ftc'):
 
 
 # ---- the paper's idealised reading ------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize('case', ['fault_free', 'case3'])
 def test_ideal_no_alarm_without_severe_fault(case):
     m = run('ideal', case)
@@ -27,24 +28,28 @@ def test_ideal_no_alarm_without_severe_fault(case):
     assert m['first_detection_s'] is None
 
 
+@pytest.mark.slow
 def test_ideal_case1_detected_immediately():
     m = run('ideal', 'case1')
     assert 6.0 <= m['first_detection_s'] <= 6.0 + 0.020
     assert m['alarm_time_before_fault_s'] == 0.0
 
 
+@pytest.mark.slow
 def test_ideal_case1_leak_flow_near_38_lpm_and_input_near_10_v():
     m = run('ideal', 'case1', 'nrc')
     assert 37.0 <= m['max_leak_flow_lpm'] <= 39.0
     assert m['max_abs_u_v'] >= 9.5
 
 
+@pytest.mark.slow
 def test_ideal_case2_detected_near_6_33_s_and_theta_converges():
     m = run('ideal', 'case2')
     assert 6.33 - 0.10 <= m['first_detection_s'] <= 6.33 + 0.10
     assert m['theta_hat_rel_error'] <= 0.02
 
 
+@pytest.mark.slow
 def test_ideal_ftc_beats_nrc_after_a_severe_fault():
     for case in ('case1', 'case2'):
         assert run('ideal', case)['rms_z1_m_last5'] < 0.5 * run('ideal', case, 'nrc')[
@@ -81,6 +86,7 @@ def test_paper_design_parameters_false_alarm_at_1_khz():
     assert m['first_detection_s'] is not None and m['max_v3_over_vr'] > 5.0
 
 
+@pytest.mark.slow
 def test_ideal_case1_anti_windup_option_recovers_the_fault_level():
     # With (47) as written, theta_hat winds up to theta_max in Case 1 (u saturates at the
     # stroke ends); holding it while saturated gives the leak level (docs/reproduction.md).
