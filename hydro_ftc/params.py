@@ -492,19 +492,23 @@ def _check_relations(v, source):
         raise ParameterError(f'{source}: key {key!r}: {msg}')
 
     if v['plant.fs_n'] < v['plant.fc_n']:
-        fail('plant.fs_n', f"value {v['plant.fs_n']!r} must be >= plant.fc_n = {v['plant.fc_n']!r}")
+        fail('plant.fs_n',
+             f"value {v['plant.fs_n']!r} must be >= plant.fc_n = {v['plant.fc_n']!r}")
     if v['plant.pr_pa'] >= v['plant.ps_pa']:
-        fail('plant.pr_pa', f"value {v['plant.pr_pa']!r} must be < plant.ps_pa = {v['plant.ps_pa']!r}")
+        fail('plant.pr_pa',
+             f"value {v['plant.pr_pa']!r} must be < plant.ps_pa = {v['plant.ps_pa']!r}")
     for key in ('plant.p1_0_pa', 'plant.p2_0_pa'):
         if not v['plant.pr_pa'] <= v[key] <= v['plant.ps_pa']:
             fail(key, f"value {v[key]!r} outside [P_r, P_s] = [{v['plant.pr_pa']!r}, "
                       f"{v['plant.ps_pa']!r}] Pa")
     if v['plant.v01_m3'] + v['plant.a1_m2'] * v['plant.y_min_m'] <= 0:
-        fail('plant.v01_m3', f"value {v['plant.v01_m3']!r} must exceed A1*|y_min| = "
-                             f"{v['plant.a1_m2'] * -v['plant.y_min_m']!r} m^3 (V1 > 0 on the stroke)")
+        fail('plant.v01_m3',
+             f"value {v['plant.v01_m3']!r} must exceed A1*|y_min| = "
+             f"{v['plant.a1_m2'] * -v['plant.y_min_m']!r} m^3 (V1 > 0 on the stroke)")
     if v['plant.v02_m3'] - v['plant.a2_m2'] * v['plant.y_max_m'] <= 0:
-        fail('plant.v02_m3', f"value {v['plant.v02_m3']!r} must exceed A2*y_max = "
-                             f"{v['plant.a2_m2'] * v['plant.y_max_m']!r} m^3 (V2 > 0 on the stroke)")
+        fail('plant.v02_m3',
+             f"value {v['plant.v02_m3']!r} must exceed A2*y_max = "
+             f"{v['plant.a2_m2'] * v['plant.y_max_m']!r} m^3 (V2 > 0 on the stroke)")
     if not v['plant.y_min_m'] <= v['plant.y0_m'] <= v['plant.y_max_m']:
         fail('plant.y0_m', f"value {v['plant.y0_m']!r} outside the stroke "
                            f"[{v['plant.y_min_m']!r}, {v['plant.y_max_m']!r}] m")
