@@ -1,0 +1,209 @@
+"""The graph under hostile input and dead peers (issue #8): malformed or poisoned messages are
+rejected and counted, never integrated; no callback kills a node; the plant's command watchdog
+holds the fail-safe when the controller dies and releases it when commands resume; the
+followers report STALE when states stop; Ctrl-C ends hand-started nodes cleanly."""
+import math
+import signal
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from graph_support import HANG_TIMEOUT_S, Probe, finish, launch, start_node, write_scenario
+from hydro_ftc import topics
+from hydro_ftc.engine import InvalidRecord, validate
+from hydro_ftc.graph_env import apply_to_current_process
+from hydro_ftc.params import defaults_file, load_scenario
+from hydro_ftc.simulator import simulate
+
+pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
+
+apply_to_current_process()
+T = 1e-3
+
+
+class FilteringProbe(Probe):
+    """A probe that keeps only valid rows of the run (the hostile publisher shares the topics)."""
+
+    n = None
+
+    def _make_cb(self, topic):
+        out = self.rows[topic]
+        rtype = topics.RECORD_BY_TOPIC[topic]
+        unpack = self._rows
+        seen = set()
+
+        def cb(msg):
+            try:
+                rows = unpack(msg, rtype.fields)[1]
+            except ValueError:
+                return
+            for row in rows:
+                try:
+                    rec = validate(rtype, row, T)
+                except InvalidRecord:
+                    continue
+                k = int(rec.sample)
+                if k not in seen and (self.n is None or k < self.n):
+                    seen.add(k)
+                    out.append(row)
+        return cb
+
+    def trace(self):
+        for rows in self.rows.values():
+            rows.sort(key=lambda r: r[0])
+        return super().trace()
+
+
+def garbage(probe, stop, counts):
+    """Publish malformed / poisoned messages on the loop's topics until ``stop`` is set."""
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    from hydro_ftc.ros import qos
+    from hydro_ftc.ros.messages import Packer
+
+    node = probe.node
+    pubs = {t: node.create_publisher(Float64MultiArray, t, qos.SAMPLE_PUB)
+            for t in (topics.STATE, topics.COMMAND, topics.DETECTOR_STATUS)}
+    packers = {t: Packer(topics.RECORD_BY_TOPIC[t].fields) for t in pubs}
+
+    def current():
+        return max(probe.latest_sample(), 0)
+
+    def bad_messages(topic):
+        rtype = topics.RECORD_BY_TOPIC[topic]
+        nf = len(rtype.fields)
+        k = current()
+        base = [float(k), k * T] + [0.5] * (nf - 2)
+        nan_vals = base[:2] + [math.nan] * (nf - 2)
+        yield packers[topic].pack(*nan_vals)                        # NaN values, current k
+        yield packers[topic].pack(math.nan, *base[1:])              # NaN sample index
+        yield packers[topic].pack(math.inf, *base[1:])              # inf sample index
+        yield packers[topic].pack(k + 1e9, (k + 1e9) * T, *base[2:])  # far-future index
+        yield packers[topic].pack(float(k), 123.0, *base[2:])       # t_s is not k T
+        short = Float64MultiArray()                                 # wrong length
+        short.layout.dim = [MultiArrayDimension(label=','.join(rtype.fields), size=nf,
+                                                stride=nf)]
+        short.data = base[:-1]
+        yield short
+        yield Float64MultiArray()                                   # empty, no layout
+        other = Float64MultiArray()                                 # foreign label
+        other.layout.dim = [MultiArrayDimension(label='a,b,c', size=3, stride=3)]
+        other.data = [1.0, 2.0, 3.0]
+        yield other
+
+    while not stop.is_set():
+        for topic, pub in pubs.items():
+            for msg in bad_messages(topic):
+                pub.publish(msg)
+                counts[topic] = counts.get(topic, 0) + 1
+        time.sleep(0.02)
+
+
+def test_lockstep_run_under_garbage_equals_the_simulator(tmp_path):
+    scen_file = write_scenario(tmp_path / 'c1.yaml', 'case1.yaml',
+                               {'sim.duration_s': 2.0, 'fault.t_f_s': 1.0})
+    scenario = load_scenario(scen_file)
+    probe = FilteringProbe()
+    probe.n = scenario.n_samples
+    stop, counts = threading.Event(), {}
+    try:
+        proc = launch(scen_file, tmp_path / 'run', env=probe.env)
+        while probe.latest_sample() < 0 and proc.poll() is None:
+            time.sleep(0.01)
+        thread = threading.Thread(target=garbage, args=(probe, stop, counts), daemon=True)
+        thread.start()
+        code, _, err = finish(proc)
+        stop.set()
+        thread.join(timeout=10)
+        assert code == 0, err
+        assert probe.wait_done(scenario.n_samples)
+        graph = probe.trace()
+    finally:
+        stop.set()
+        probe.close()
+    assert sum(counts.values()) > 100, counts
+    ref, _ = simulate(scenario)
+    for topic, fields in graph.items():
+        for field, values in fields.items():
+            np.testing.assert_allclose(values, ref[field if field not in ('sample', 't_s')
+                                                   else field], rtol=1e-12, atol=0.0,
+                                       err_msg=f'{topic} {field} poisoned')
+    import json
+    run = json.loads((tmp_path / 'run' / 'run.json').read_text())
+    rejected = run['plant_summary']['rejected_inputs']
+    assert sum(rejected.values()) > 0 and any('non_finite' in k for k in rejected), rejected
+
+
+def diag_levels(probe_node, names):
+    """Latest /diagnostics level per status name, updated by a subscription."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    latest = {}
+
+    def cb(msg):
+        for st in msg.status:
+            if st.name in names:
+                latest[st.name] = (int.from_bytes(st.level, 'little')
+                                   if isinstance(st.level, bytes) else int(st.level))
+    probe_node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, cb, 50)
+    return latest
+
+
+def wait_for(cond, timeout=60.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_hand_started_realtime_graph_watchdog_stale_and_clean_ctrl_c(tmp_path):
+    """`ros2 run hydro_ftc plant|controller|detector --ros-args --params-file ...` by hand."""
+    from std_msgs.msg import Bool
+
+    from hydro_ftc.ros import qos
+
+    scen = write_scenario(tmp_path / 'c1.yaml', 'case1.yaml', {})
+    args = ['--params-file', str(defaults_file()), '--params-file', str(scen),
+            '-p', 'mode:=realtime', '-p', 'continuous:=true', '-p', 'rt_priority:=0',
+            '-p', 'rt_cpu_latency_us:=-1']
+    probe = Probe()
+    procs = {}
+    failsafe = []
+    try:
+        probe.node.create_subscription(Bool, topics.PLANT_FAILSAFE,
+                                       lambda m: failsafe.append(m.data), qos.LATCHED)
+        levels = diag_levels(probe.node, {'hydro_ftc/plant', 'hydro_ftc/detector/input'})
+        for name in ('controller', 'detector', 'plant'):
+            procs[name] = start_node(name, *args, env=probe.env)
+        assert wait_for(lambda: probe.latest_sample() > 1500, HANG_TIMEOUT_S), \
+            'the hand-started graph did not run'
+        # continuous: past sim.duration_s? (20 s would take too long; run is unbounded anyway)
+        procs['controller'].kill()
+        procs['controller'].wait()
+        assert wait_for(lambda: failsafe and failsafe[-1] is True), 'watchdog did not trip'
+        assert wait_for(lambda: levels.get('hydro_ftc/plant') == 2), 'plant not ERROR'
+        assert procs['plant'].poll() is None and procs['detector'].poll() is None
+        procs['controller'] = start_node('controller', *args, env=probe.env)
+        assert wait_for(lambda: failsafe[-1] is False, HANG_TIMEOUT_S), \
+            'fail-safe not released when commands resumed'
+        procs['plant'].kill()
+        procs['plant'].wait()
+        assert wait_for(lambda: levels.get('hydro_ftc/detector/input') == 3), \
+            'detector not STALE after the plant died'
+        outputs = {}
+        for name in ('controller', 'detector'):
+            procs[name].send_signal(signal.SIGINT)
+        for name in ('controller', 'detector'):
+            out, _ = procs[name].communicate(timeout=60)
+            outputs[name] = out
+            assert procs[name].returncode == 0, out
+            assert 'Traceback' not in out and 'FATAL' not in out, out
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+        probe.close()
