@@ -207,3 +207,53 @@ def test_hand_started_realtime_graph_watchdog_stale_and_clean_ctrl_c(tmp_path):
             if p.poll() is None:
                 p.kill()
         probe.close()
+
+
+def lockstep_args(tmp_path, *extra):
+    scen = write_scenario(tmp_path / 'ls.yaml', 'case1.yaml',
+                          {'sim.duration_s': 3.0, 'fault.t_f_s': 1.0})
+    return ['--params-file', str(defaults_file()), '--params-file', str(scen),
+            '-p', 'mode:=lockstep', '-p', 'continuous:=false', *extra]
+
+
+def test_lockstep_stall_ends_the_run_with_an_error(tmp_path):
+    """A peer that stops answering (SIGSTOP) ends a lockstep run: exit 1, the sample named."""
+    args = lockstep_args(tmp_path, '-p', 'lockstep_timeout_s:=1.0', '-p', 'max_rtf:=1.0')
+    probe = Probe()
+    procs = {}
+    try:
+        for name in ('controller', 'detector', 'plant'):
+            procs[name] = start_node(name, *args, env=probe.env)
+        assert wait_for(lambda: probe.latest_sample() > 200, HANG_TIMEOUT_S)
+        procs['controller'].send_signal(signal.SIGSTOP)
+        out, _ = procs['plant'].communicate(timeout=HANG_TIMEOUT_S)
+        assert procs['plant'].returncode == 1, out
+        assert 'lockstep stalled: no valid command for sample' in out, out
+        assert any(s.get('state') == 'aborted' for s in probe.status)
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGCONT)
+                p.kill()
+        probe.close()
+
+
+def test_lockstep_max_rtf_paces_the_run(tmp_path):
+    """max_rtf = 1: an outside recorder sees a lockstep run at real time at most."""
+    args = lockstep_args(tmp_path, '-p', 'max_rtf:=1.0')
+    probe = Probe()
+    procs = {}
+    try:
+        for name in ('controller', 'detector', 'plant'):
+            procs[name] = start_node(name, *args, env=probe.env)
+        out, _ = procs['plant'].communicate(timeout=HANG_TIMEOUT_S)
+        assert procs['plant'].returncode == 0, out
+        import json
+        line = next(x for x in out.splitlines() if x.startswith('HYDRO_FTC_SUMMARY '))
+        summary = json.loads(line.split(' ', 1)[1])
+        assert summary['samples'] == 3000 and summary['rtf'] <= 1.02, summary
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+        probe.close()

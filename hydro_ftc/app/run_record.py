@@ -83,7 +83,8 @@ def write_params(out, scenario, mode, observers, record, sim_time=False):
               f'({scenario.source})\n')
     params.write_text(header + yaml.safe_dump({'/**': {'ros__parameters': _nest(
         scenario.flat())}}, sort_keys=False))
-    graph = {'/**': {'ros__parameters': {'mode': mode, 'observers': ','.join(observers)}}}
+    graph = {'/**': {'ros__parameters': {'mode': mode, 'observers': ','.join(observers),
+                                         'continuous': False}}}
     if mode == 'realtime':
         graph['/controller'] = {'ros__parameters': {'rt_priority': CONTROLLER_RT_PRIORITY}}
     if mode == 'lockstep':
