@@ -29,6 +29,8 @@ from hydro_ftc import topics  # noqa: E402
 from hydro_ftc.bag import repair  # noqa: E402
 from hydro_ftc.ros.spin import spin  # noqa: E402
 
+pytestmark = pytest.mark.graph  # starts the recorder process and DDS participants
+
 N = 3000
 RATE_HZ = 1000.0
 FLAG_EVERY = 100

@@ -292,8 +292,8 @@ class RecorderNode(Node):
         """The FATAL message for a failed bag writer."""
         err = BagWriteError(self.bag.path, self.fatal)
         what = 'disk full' if err.disk_full else 'write error'
-        return (f'FATAL: cannot write the bag ({what}): {err}; stopping. Make a bag of what '
-                f'was recorded with: hydro-ftc bag repair {self.bag.path} --out OTHER_DIR')
+        return (f'cannot write the bag ({what}): {err}; stopping. Make a bag of what was '
+                f'recorded with: hydro-ftc bag repair {self.bag.path} --out OTHER_DIR')
 
     def publish_status(self):
         """One DiagnosticArray with the message count per topic and the queue length."""
@@ -301,7 +301,7 @@ class RecorderNode(Node):
         level, message = DiagnosticStatus.OK, f'{sum(counts.values())} messages on ' \
                                               f'{len(counts)} topics'
         if self.fatal is not None:
-            level, message = DiagnosticStatus.ERROR, self.fatal_text()
+            level, message = DiagnosticStatus.ERROR, 'FATAL: ' + self.fatal_text()
         status = DiagnosticStatus(level=level, name=f'{self.get_name()}: bag', message=message,
                                   hardware_id=self.bag.path)
         status.values = [KeyValue(key=topic, value=str(n)) for topic, n in sorted(counts.items())]
@@ -334,7 +334,7 @@ def _report_fatal(node):
     """Log the writer failure as FATAL (stderr and /rosout) and publish an ERROR status."""
     text = node.fatal_text()
     try:
-        print(f'[recorder] {text}', file=sys.stderr, flush=True)
+        print(f'[recorder] FATAL: {text}', file=sys.stderr, flush=True)
     except OSError:  # the log may be on the full disk too
         pass
     if node.context.ok():

@@ -1,0 +1,323 @@
+"""``hydro-ftc run`` supervision (hydro_ftc.app): failures stop the graph, no orphans, the run
+directory is never overwritten by accident, run.json is always there.
+
+Tests marked ``graph`` run the real node graph (a probe node in this process is an observer the
+plant waits for, so a node can be killed while samples are flowing). Timeouts only guard
+against hangs; the measured reaction times are printed (``pytest -s``)."""
+import errno
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from hydro_ftc.app import run_record, supervisor
+from hydro_ftc.app.run_record import OutDirError, prepare_out_dir, write_run_json
+
+ROOT = Path(__file__).resolve().parent.parent
+HANG_S = 120.0
+
+
+# -- helpers ------------------------------------------------------------------------------
+def _alive(pid):
+    """True if ``pid`` runs (a zombie counts as gone: it waits only to be reaped)."""
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            return f.read().rsplit(')', 1)[1].split()[0] != 'Z'
+    except OSError:
+        return False
+
+
+def _children_of(ppid):
+    """{node name: pid} of the ``hydro_ftc.ros.<x>_node`` children of ``ppid``."""
+    out = {}
+    for entry in os.listdir('/proc'):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f'/proc/{entry}/stat') as f:
+                fields = f.read().rsplit(')', 1)[1].split()
+            if int(fields[1]) != ppid:
+                continue
+            cmd = Path(f'/proc/{entry}/cmdline').read_bytes().split(b'\0')
+        except (OSError, ValueError, IndexError):
+            continue
+        for arg in cmd:
+            text = arg.decode(errors='replace')
+            if text.startswith('hydro_ftc.ros.') and text.endswith('_node'):
+                out[text[len('hydro_ftc.ros.'):-len('_node')]] = int(entry)
+    return out
+
+
+def _wait(predicate, timeout=HANG_S, period=0.02):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(period)
+    return predicate()
+
+
+# -- no ROS -------------------------------------------------------------------------------
+def _previous_run(out):
+    (out / 'bag').mkdir(parents=True)
+    (out / 'bag' / 'bag_0.mcap').write_bytes(b'old bag')
+    (out / 'run.json').write_text('{"old": true}\n')
+    (out / 'notes.txt').write_text('mine')
+
+
+def test_refused_out_fails_before_any_process_and_overwrites_nothing(tmp_path):
+    out = tmp_path / 'run'
+    _previous_run(out)
+    before = {p: p.read_bytes() for p in out.rglob('*') if p.is_file()}
+    res = subprocess.run([sys.executable, '-m', 'hydro_ftc.cli', 'run',
+                          str(ROOT / 'config' / 'scenarios' / 'case1.yaml'), '--out', str(out)],
+                         cwd=ROOT, capture_output=True, text=True, timeout=HANG_S)
+    assert res.returncode == 2, res.stderr
+    assert 'previous run' in res.stderr and '--overwrite' in res.stderr and str(out) in res.stderr
+    assert {p: p.read_bytes() for p in out.rglob('*') if p.is_file()} == before
+    assert not (out / 'logs').exists() and not (out / 'params.yaml').exists()  # nothing started
+
+
+def test_overwrite_removes_only_the_previous_run(tmp_path):
+    out = tmp_path / 'run'
+    _previous_run(out)
+    (out / 'logs').mkdir()
+    (out / 'logs' / 'plant.log').write_text('old')
+    with pytest.raises(OutDirError):
+        prepare_out_dir(out)
+    removed = prepare_out_dir(out, overwrite=True)
+    assert set(removed) == {'bag', 'run.json', 'logs'}
+    assert sorted(p.name for p in out.iterdir()) == ['logs', 'notes.txt']
+    assert list((out / 'logs').iterdir()) == []
+    (tmp_path / 'file').write_text('x')
+    with pytest.raises(OutDirError, match='not a directory'):
+        prepare_out_dir(tmp_path / 'file')
+    assert prepare_out_dir(tmp_path / 'new') == [] and (tmp_path / 'new' / 'logs').is_dir()
+
+
+def test_run_json_is_atomic(tmp_path, monkeypatch):
+    write_run_json(tmp_path, {'first': 1})
+
+    def no_space(src, dst):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    monkeypatch.setattr(run_record.os, 'replace', no_space)
+    with pytest.raises(OSError):
+        write_run_json(tmp_path, {'second': 2})
+    monkeypatch.undo()
+    assert json.loads((tmp_path / 'run.json').read_text()) == {'first': 1}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['run.json']  # no temp file left
+
+
+def test_unwritable_run_json_goes_to_stderr(tmp_path, monkeypatch, capsys):
+    from hydro_ftc.app import run as run_module
+    from hydro_ftc.app.progress import Console
+
+    def full(out, record):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    monkeypatch.setattr(run_module, 'write_run_json', full)
+    record = {'ok': False, 'plant_summary': None, 'exit_codes': {}}
+    assert run_module._write_record(tmp_path, record, Console(quiet=True)) is False
+    err = capsys.readouterr().err
+    assert 'No space left on device' in err and '"ok": false' in err
+    assert 'Traceback' not in err
+
+
+def _supervisor(tmp_path):
+    return supervisor.Supervisor(dict(os.environ), tmp_path)
+
+
+def _py(code):
+    return [sys.executable, '-c', code]
+
+
+def test_check_names_the_failed_node_with_its_log(tmp_path):
+    sup = _supervisor(tmp_path)
+    sup.start('plant', _py('import time; time.sleep(60)'))
+    sup.start('detector', _py('import sys; print("boom: no space"); sys.exit(5)'))
+    try:
+        failure = _wait(sup.check, 30)
+        assert failure.node == 'detector' and failure.code == 5
+        assert 'boom: no space' in failure.text() and 'exit code 5' in failure.text()
+        assert failure.record()['log_tail'] == ['boom: no space']
+    finally:
+        sup.stop(grace=2.0)
+    assert all(c.poll() is not None for c in sup.children.values())
+
+
+def test_a_recorder_that_ends_by_itself_is_a_failure(tmp_path):
+    sup = _supervisor(tmp_path)
+    sup.start('recorder', _py('pass'))
+    try:
+        failure = _wait(sup.check, 30)
+        assert failure.node == 'recorder' and 'before the end' in failure.reason
+    finally:
+        sup.stop(grace=2.0)
+
+
+def test_stopped_children_are_not_failures(tmp_path):
+    sup = _supervisor(tmp_path)
+    sup.start('recorder', _py('import time; time.sleep(60)'))
+    sup.stop(grace=2.0)
+    assert sup.check() is None and sup.children['recorder'].code is not None
+
+
+LAUNCHER = '''
+import os, sys, time
+sys.path.insert(0, {root!r})
+from hydro_ftc.app.supervisor import Supervisor
+sup = Supervisor(dict(os.environ), {logs!r})
+c = sup.start('recorder', [sys.executable, '-c', 'import time; time.sleep(600)'])
+print(c.pid, flush=True)
+time.sleep(600)
+'''
+
+
+def test_children_die_with_a_killed_launcher_pdeathsig(tmp_path):
+    launcher = subprocess.Popen(
+        [sys.executable, '-c', LAUNCHER.format(root=str(ROOT), logs=str(tmp_path))],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        child = int(launcher.stdout.readline())
+        assert _alive(child)
+        launcher.send_signal(signal.SIGKILL)
+        launcher.wait(HANG_S)
+        assert _wait(lambda: not _alive(child), 30), 'child orphaned'
+    finally:
+        launcher.kill()
+        launcher.wait()
+
+
+# -- the real graph -----------------------------------------------------------------------
+@pytest.fixture
+def graph_run(tmp_path):
+    """Start ``hydro-ftc run`` of a 30 s Case 1 with a probe observer; yields a helper."""
+    sys.path.insert(0, str(ROOT / 'test'))
+    from graph_support import Probe, launch, write_scenario
+    scen = write_scenario(tmp_path / 'long.yaml', 'case1.yaml', {'sim.duration_s': 30.0})
+    probe = Probe()
+    procs = []
+
+    class Run:
+        out = tmp_path / 'run'
+
+        def start(self, *extra, record=False):
+            self.proc = launch(scen, self.out, *extra, env=probe.env, record=record)
+            procs.append(self.proc)
+            names = {'plant', 'controller', 'detector'} | ({'recorder'} if record else set())
+            self.pids = _wait(lambda: (lambda c: c if set(c) >= names else None)(
+                _children_of(self.proc.pid)), HANG_S)
+            assert self.pids, f'nodes did not start: {_children_of(self.proc.pid)}'
+            assert _wait(lambda: probe.latest_sample() > 300, HANG_S), 'run did not start'
+            return self
+
+        def finish(self):
+            try:
+                out, err = self.proc.communicate(timeout=HANG_S)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                out, err = self.proc.communicate()
+                raise AssertionError(f'launcher hung\n{err}')
+            return self.proc.returncode, err
+
+        def run_json(self):
+            return json.loads((self.out / 'run.json').read_text())
+
+    yield Run()
+    for proc in procs:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    probe.close()
+
+
+def _kill_node_and_check(run, name):
+    os.kill(run.pids[name], signal.SIGKILL)
+    t_kill = time.monotonic()
+    code, err = run.finish()
+    took = time.monotonic() - t_kill
+    print(f'\n{name} SIGKILLed: launcher exited {code} after {took:.2f} s')
+    assert code == 1, err
+    assert f'{name} died (killed by SIGKILL)' in err
+    doc = run.run_json()
+    assert doc['failure']['node'] == name and doc['ok'] is False
+    assert doc['exit_codes'][name] == -signal.SIGKILL
+    assert not any(_alive(pid) for pid in run.pids.values())
+    return doc
+
+
+@pytest.mark.graph
+def test_node_death_stops_the_graph_and_names_the_node(graph_run):
+    run = graph_run.start()
+    _kill_node_and_check(run, 'controller')
+
+
+@pytest.mark.graph
+def test_recorder_death_mid_run_stops_the_graph(graph_run, tmp_path):
+    from hydro_ftc.bag import repair
+    run = graph_run.start(record=True)
+    _kill_node_and_check(run, 'recorder')
+    result = repair.repair(run.out / 'bag', out_dir=tmp_path / 'fixed')  # what it had written
+    assert result.rewritten and result.metadata['message_count'] >= 0
+
+
+@pytest.mark.graph
+def test_launcher_sigkill_leaves_no_orphans(graph_run):
+    run = graph_run.start(record=True)
+    run.proc.send_signal(signal.SIGKILL)
+    t_kill = time.monotonic()
+    run.finish()
+    gone = _wait(lambda: not any(_alive(pid) for pid in run.pids.values()), HANG_S)
+    print(f'\nlauncher SIGKILLed: all nodes gone after {time.monotonic() - t_kill:.2f} s')
+    assert gone, {n: p for n, p in run.pids.items() if _alive(p)}
+    from hydro_ftc.bag.reader import read_messages
+    assert (run.out / 'bag' / 'metadata.yaml').exists()  # SIGTERM: the recorder closed it
+    assert sum(1 for _ in read_messages(run.out / 'bag')) > 0
+
+
+@pytest.mark.graph
+def test_sigint_leaves_a_complete_run_json(graph_run):
+    run = graph_run.start(record=True)
+    run.proc.send_signal(signal.SIGINT)
+    code, err = run.finish()
+    assert code == 130, err
+    doc = run.run_json()
+    assert doc['interrupted'] is True and doc['ok'] is False
+    assert set(doc['exit_codes']) == {'recorder', 'controller', 'detector', 'plant'}
+    assert all(c is not None for c in doc['exit_codes'].values())
+    assert not [p.name for p in run.out.iterdir() if p.name.endswith('.tmp')]
+    assert (run.out / 'bag' / 'metadata.yaml').exists()
+
+
+@pytest.mark.graph
+def test_disk_full_stops_the_run_and_leaves_a_repairable_bag(tmp_path, capsys):
+    """The whole run directory on a 2 MiB tmpfs: the bag fills it mid-run."""
+    from full_disk import small_tmpfs
+    from graph_support import finish, launch, write_scenario
+
+    from hydro_ftc.bag import repair
+    scen = write_scenario(tmp_path / 'long.yaml', 'case1.yaml', {'sim.duration_s': 60.0})
+    with small_tmpfs(tmp_path / 'small', '2m') as mnt:
+        out = mnt / 'run'
+        code, _, err = finish(launch(scen, out, observers='', record=True), timeout=600)
+        assert code not in (0, 130), err
+        assert 'recorder failed (exit code 3)' in err and 'disk full' in err, err
+        if (out / 'run.json').exists():
+            doc = json.loads((out / 'run.json').read_text())
+            assert doc['failure']['node'] == 'recorder' and doc['ok'] is False
+        else:
+            assert 'the run record follows' in err and '"failure"' in err
+        bag = out / 'bag'
+        before = {n: os.path.getsize(bag / n) for n in os.listdir(bag)}
+        assert repair.repair_main([str(bag)]) == 1  # in place: no room for the clean copy
+        assert 'No space left on device' in capsys.readouterr().err
+        assert {n: os.path.getsize(bag / n) for n in os.listdir(bag)} == before  # no .repair-tmp
+        assert repair.repair_main([str(bag), '--out', str(tmp_path / 'fixed')]) == 0
+        from hydro_ftc.bag.reader import read_messages
+        states = [m for m in read_messages(tmp_path / 'fixed') if m.topic == '/hydro/state']
+        assert len(states) > 1000
