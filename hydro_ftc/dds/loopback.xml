@@ -1,0 +1,46 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!--
+  hydro_ftc local DDS scope (Fast DDS 2.14, rmw_fastrtps_cpp): every socket on 127.0.0.1,
+  shared memory between processes of this machine, no multicast. Loaded through
+  FASTRTPS_DEFAULT_PROFILES_FILE by hydro_ftc.graph_env together with
+  ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT (so that rmw_fastrtps adds no transport of its
+  own). See docs/security.md.
+-->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>hydro_ftc_shm</transport_id>
+      <type>SHM</type>
+    </transport_descriptor>
+    <transport_descriptor>
+      <transport_id>hydro_ftc_udp_loopback</transport_id>
+      <type>UDPv4</type>
+      <!-- participants 0..31 of the domain on this machine are announced to -->
+      <maxInitialPeersRange>32</maxInitialPeersRange>
+      <interfaceWhiteList>
+        <address>127.0.0.1</address>
+      </interfaceWhiteList>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="hydro_ftc_loopback" is_default_profile="true">
+    <rtps>
+      <builtin>
+        <!-- unicast only: no multicast listener, discovery by unicast to 127.0.0.1 -->
+        <metatrafficUnicastLocatorList>
+          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+        </metatrafficUnicastLocatorList>
+        <initialPeersList>
+          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+        </initialPeersList>
+      </builtin>
+      <defaultUnicastLocatorList>
+        <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+      </defaultUnicastLocatorList>
+      <userTransports>
+        <transport_id>hydro_ftc_shm</transport_id>
+        <transport_id>hydro_ftc_udp_loopback</transport_id>
+      </userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+    </rtps>
+  </participant>
+</profiles>
