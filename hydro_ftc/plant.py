@@ -8,7 +8,7 @@ instantly; for the first-order valve (9) ``xvdot`` is unused.
 Modelling choices (docs/convergence.md has the evidence):
 
 * Friction (2)-(3) in the standard Stribeck form F_s = [f_c + (f_s - f_c) exp(-(|v|/v_s)^sigma)]
-  sgn(v) (the transcribed exp(-1/|v|^sigma) is a typo, shared/NOTES.md §3).
+  sgn(v) (the transcribed exp(-1/|v|^sigma) is a typo, docs/notes.md §3).
 * Orifice terms sqrt(|dP|) (6), (11) have infinite slope at dP = 0 (and as P -> P_s). They are
   regularised as dP/sqrt(reg) for |dP| < reg (``plant.orifice_reg_pa``, default 1e4 Pa, 0.14 %
   of P_s): continuous, finite slope, exact outside the band.

@@ -1,7 +1,7 @@
 """The one place that spins nodes: EventsExecutor with the workaround for this rclpy build.
 
 ``EventsExecutor().spin()`` never runs a callback in the PyPI rclpy 7.1.6 build and burns a
-core (shared/NOTES.md §1). ``spin_until_future_complete`` on a future that never completes,
+core (docs/notes.md §1). ``spin_until_future_complete`` on a future that never completes,
 in a loop under ``rclpy.ok()``, works and still lets Ctrl-C raise KeyboardInterrupt.
 """
 import rclpy
