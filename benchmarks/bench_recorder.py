@@ -7,7 +7,8 @@ Run from the repository root: ``.venv/bin/python benchmarks/bench_recorder.py [-
 recorder with SIGINT once it reports everything received (or after a grace time), and prints
 per topic the counts published and recorded, the longest recorder callback ("callback
 stall", measured inside the recorder), the longest chunk write on its writer thread, and the
-largest gap between consecutive receive times in the bag.
+largest gap between consecutive receive times in the bag, the bag size and the recorder's
+CPU time (user + sys, from wait4). ``--compression`` defaults to the recorder's default (zstd).
 """
 import argparse
 import os
@@ -105,7 +106,10 @@ def main(argv=None):
         final = dict(status)
     finally:
         os.killpg(proc.pid, signal.SIGINT)
-        rc = proc.wait(60)
+        _, status, usage = os.wait4(proc.pid, 0)  # CPU of the recorder process (user + sys)
+        rc = os.waitstatus_to_exitcode(status)
+        proc.returncode = rc
+        cpu_s = usage.ru_utime + usage.ru_stime
         stop.set_result(True)
         spinner.join(5)
         node.destroy_node()
@@ -128,6 +132,11 @@ def main(argv=None):
         got = recorded.get(name, 0)
         print(f'{name:28s} {count:9d} {got:9d} {count - got:8d} '
               f'{max_gap.get(name, 0) / 1e6:16.3f}')
+    size = sum(f.stat().st_size for f in bag.glob('*.mcap'))
+    print(f'bag size {size / 1e6:.3f} MB ({size / max(n, 1):.1f} B per tick of '
+          f'{len(published)} messages); recorder CPU {cpu_s:.2f} s '
+          f'({100 * cpu_s / elapsed:.1f} % of a core over the {elapsed:.1f} s of publishing; '
+          f'includes start-up and close)')
     callback_ms = float(final.get('max_callback_s', 'nan')) * 1e3
     chunk_ms = float(final.get('max_chunk_write_s', 'nan')) * 1e3
     print(f'max recorder callback (stall) {callback_ms:.3f} ms; '

@@ -49,6 +49,7 @@ def test_ament_index_marker_and_share_files(colcon_install):
     assert (share / 'hydro_ftc' / 'package.xml').is_file()
     assert (share / 'hydro_ftc' / 'config' / 'hydro_ftc.yaml').is_file()
     assert len(list((share / 'hydro_ftc' / 'config' / 'scenarios').rglob('*.yaml'))) == 8
+    assert (share / 'hydro_ftc' / 'launch' / 'hydro_ftc.launch.py').is_file()
 
 
 def test_installed_package_finds_its_config(colcon_install):

@@ -1,7 +1,8 @@
 """``hydro-ftc run``: run a scenario through the real node graph (no ros2 launch needed).
 
     hydro-ftc run SCENARIO.yaml [--mode lockstep|realtime] [--controller nrc|ftc] [--out DIR]
-                                [--overwrite] [--no-record] [--set KEY=VALUE ...]
+                                [--overwrite] [--no-record] [--bag-compression zstd|lz4|none]
+                                [--set KEY=VALUE ...]
                                 [--observers NAMES] [--cpus auto|off|NAME=CPU[+CPU],...]
 
 1. ``load_scenario`` validates the scenario (+ ``--set``/``--controller``), ``--cpus`` is
@@ -57,6 +58,8 @@ def parser():
                          '(bag, run.json, params.yaml, graph.yaml, logs) first; without it such '
                          'a directory is refused')
     ap.add_argument('--no-record', action='store_true', help='do not start the recorder')
+    ap.add_argument('--bag-compression', choices=('zstd', 'lz4', 'none'), default=None,
+                    help='MCAP chunk compression of the bag (default: the recorder\'s, zstd)')
     ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                     help='override a parameter (repeatable)')
     ap.add_argument('--observers', default='',
@@ -96,7 +99,8 @@ def main(argv=None) -> int:
         observers = (['recorder'] if record else []) + [
             s.strip() for s in args.observers.split(',') if s.strip()]
         params, graph = write_params(out, scenario, args.mode, observers, record,
-                                     sim_time=args.sim_time and not args.no_sim_time)
+                                     sim_time=args.sim_time and not args.no_sim_time,
+                                     compression=args.bag_compression)
     except (ParameterError, ValueError, OutDirError, OSError) as exc:
         # ValueError: a bad --cpus item; OSError: params.yaml/graph.yaml not writable
         print(f'hydro-ftc run: {exc}', file=sys.stderr)

@@ -69,13 +69,14 @@ def _nest(flat):
     return tree
 
 
-def write_params(out, scenario, mode, observers, record, sim_time=False):
+def write_params(out, scenario, mode, observers, record, sim_time=False, compression=None):
     """Write DIR/params.yaml and DIR/graph.yaml; return their paths.
 
     ``sim_time``: run controller and detector with ``use_sim_time`` (lockstep only). Off by
     default: both take t_k from the sample's ``t_s`` field and time their timers on the steady
     clock, so a /clock subscription would only cost one DDS delivery and callback per sample
     and node. The recorder always uses sim time in lockstep (bag log times = simulated time).
+    ``compression``: the recorder's chunk compression (None: its default, zstd).
     """
     out = Path(out)
     params = out / 'params.yaml'
@@ -95,6 +96,8 @@ def write_params(out, scenario, mode, observers, record, sim_time=False):
     if record:
         graph.setdefault('/recorder', {'ros__parameters': {}})
         graph['/recorder']['ros__parameters']['bag_path'] = str(out / 'bag')
+        if compression:
+            graph['/recorder']['ros__parameters']['compression'] = compression
     gpath = out / 'graph.yaml'
     gpath.write_text('# hydro-ftc run: graph parameters (the plant is the /clock source and '
                      'does not use sim time)\n' + yaml.safe_dump(graph, sort_keys=False))

@@ -1,0 +1,61 @@
+"""The node graph as a ROS 2 launch file (Jazzy ``launch`` / ``launch_ros``).
+
+    ros2 launch hydro_ftc hydro_ftc.launch.py [scenario:=case1] [mode:=realtime|lockstep]
+                                              [controller:=nrc|ftc] [record:=true|false]
+
+Starts plant, controller and detector (and the recorder with ``record:=true``), each with the
+parameter files ``hydro-ftc run`` uses: ``<share>/config/hydro_ftc.yaml``, then
+``<share>/config/scenarios/<scenario>.yaml``, then ``mode`` and ``design.controller``. With
+the recorder, the other nodes wait for it (``observers``) and, in lockstep, it logs in
+simulated time (``sim_time_from_clock``); the bag goes to ``rosbag2_<date>-<time>`` in the
+working directory. ``hydro-ftc run`` adds what a launch file does not: CPU placement, the
+controller's real-time priority, supervision (one node failing stops all), ``run.json``.
+"""
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution, PythonExpression
+from launch_ros.actions import Node
+from launch_ros.parameter_descriptions import ParameterValue
+from launch_ros.substitutions import FindPackageShare
+
+
+def generate_launch_description():
+    share = FindPackageShare('hydro_ftc')
+    scenario = LaunchConfiguration('scenario')
+    mode = LaunchConfiguration('mode')
+    record = LaunchConfiguration('record')
+    is_record = PythonExpression(["'", record, "'.lower() == 'true'"])
+    parameters = [
+        PathJoinSubstitution([share, 'config', 'hydro_ftc.yaml']),
+        PathJoinSubstitution([share, 'config', 'scenarios', [scenario, '.yaml']]),
+        {
+            'mode': ParameterValue(mode, value_type=str),
+            'design.controller': ParameterValue(LaunchConfiguration('controller'),
+                                                value_type=str),
+            'observers': ParameterValue(
+                PythonExpression(["'recorder' if ", is_record, " else ''"]), value_type=str),
+        },
+    ]
+    recorder_parameters = parameters + [{
+        'sim_time_from_clock': ParameterValue(
+            PythonExpression(["'", mode, "' == 'lockstep'"]), value_type=bool),
+    }]
+    return LaunchDescription([
+        DeclareLaunchArgument('scenario', default_value='case1',
+                              description='scenario file config/scenarios/<scenario>.yaml'),
+        DeclareLaunchArgument('mode', default_value='realtime',
+                              choices=['realtime', 'lockstep'], description='graph mode'),
+        DeclareLaunchArgument('controller', default_value='ftc', choices=['nrc', 'ftc'],
+                              description='design.controller'),
+        DeclareLaunchArgument('record', default_value='true', choices=['true', 'false'],
+                              description='start the recorder (rosbag2/MCAP bag)'),
+        Node(package='hydro_ftc', executable='recorder', name='recorder', output='screen',
+             parameters=recorder_parameters, condition=IfCondition(is_record)),
+        Node(package='hydro_ftc', executable='controller', name='controller', output='screen',
+             parameters=parameters),
+        Node(package='hydro_ftc', executable='detector', name='detector', output='screen',
+             parameters=parameters),
+        Node(package='hydro_ftc', executable='plant', name='plant', output='screen',
+             parameters=parameters),
+    ])
