@@ -14,7 +14,10 @@ the bag analysis (``hydro-ftc analyze``) draw the same figures from the same dat
 * :func:`plot_run` - all of the above for a set of labelled traces; :func:`write_report`
   writes report.md and a self-contained report.html (PNGs embedded) with the metrics table.
 
-matplotlib runs on the Agg backend (no display needed).
+matplotlib runs on the Agg backend (no display needed) and is imported on first use, so that
+``analyze --no-plots`` never loads it. A long run is drawn from a :class:`Decimator` envelope
+(min and max of every field per time bucket, ~2 points per pixel), never from 3.6 M samples.
+The fault's onset is the recorded truth's (:func:`fault_onset`) unless given.
 """
 from __future__ import annotations
 
@@ -24,11 +27,20 @@ import math
 import re
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use('Agg')
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+
+class _LazyPyplot:
+    """``matplotlib.pyplot`` on the Agg backend, imported when first used."""
+
+    def __getattr__(self, name):
+        import matplotlib
+        matplotlib.use('Agg')
+        import matplotlib.pyplot as pyplot
+        return getattr(pyplot, name)
+
+
+plt = _LazyPyplot()
 
 DPI = 150
 U_LIMIT_V = 10.0
@@ -57,27 +69,101 @@ def slug(label):
     return s or 'run'
 
 
-def infer_fault_time(trace):
-    """T_f (s) from the trace's eta(t) = 1 - exp(-mu (t - T_f)) (12), or None if no fault.
+def fault_onset(trace):
+    """T_f (s) as the plant recorded it: ``t_f_s`` at the first sample with ``ct_true > 0``
+    (None without a fault or without the truth fields)."""
+    if 'ct_true' not in trace or 't_f_s' not in trace:
+        return None
+    ct = _arr(trace, 'ct_true')
+    idx = np.flatnonzero(np.isfinite(ct) & (ct > 0.0))
+    return float(_arr(trace, 't_f_s')[idx[0]]) if len(idx) else None
 
-    eta is 0 at and before T_f; from the first two positive samples, ln(1 - eta) is linear in t
-    with slope -mu, which locates T_f between samples exactly.
+
+class Decimator:
+    """Min/max envelope of a trace fed in chunks: per time bucket of ``duration_s / points``
+    (at least one period), two rows - the minimum then the maximum of every field (times: the
+    bucket's first and last sample) - so a line plot of the result has the full trace's
+    envelope. Memory:
+    ~2 ``points`` rows whatever the run's length. Runs of at most 2 ``points`` samples are
+    kept as they are.
     """
-    if 'eta' not in trace or 'ct_true' not in trace:
-        return None
-    t, eta, ct = _arr(trace, 't_s'), _arr(trace, 'eta'), _arr(trace, 'ct_true')
-    if not len(t) or not np.any(ct > 0.0):
-        return None
-    idx = np.flatnonzero(eta > 0.0)
-    if not len(idx):
-        return None
-    i = int(idx[0])
-    if i + 1 < len(t) and eta[i + 1] > eta[i] and eta[i + 1] < 1.0:
-        l1, l2 = math.log1p(-eta[i]), math.log1p(-eta[i + 1])
-        mu = (l1 - l2) / (t[i + 1] - t[i])
-        if mu > 0.0:
-            return float(t[i] + l1 / mu)
-    return float(t[i - 1]) if i > 0 else float(t[i])
+
+    def __init__(self, duration_s, points=2000, period_s=1e-3):
+        self.width = max(float(duration_s) / max(int(points), 1), float(period_s))
+        self.raw_limit = 2 * int(points)
+        self.raw = []          # chunks while the run is short
+        self.raw_rows = 0
+        self.out = []          # decimated chunks (dicts)
+        self.carry = None      # rows of the last, still open bucket
+
+    def add(self, chunk):
+        chunk = {k: np.asarray(v, dtype=float) for k, v in chunk.items()}
+        if self.raw is not None:
+            self.raw.append(chunk)
+            self.raw_rows += len(chunk['t_s'])
+            if self.raw_rows <= self.raw_limit:
+                return
+            pending, self.raw = self.raw, None
+            for c in pending:
+                self._bucket(c)
+            return
+        self._bucket(chunk)
+
+    def _bucket(self, chunk):
+        if self.carry is not None:
+            keys = [k for k in chunk if k in self.carry]
+            chunk = {k: np.concatenate([self.carry[k], chunk[k]]) for k in keys}
+        t = chunk['t_s']
+        if not len(t):
+            return
+        b = np.floor(np.nan_to_num(t, nan=0.0) / self.width).astype(np.int64)
+        last = b[-1]
+        close = b < last
+        self.carry = {k: v[~close] for k, v in chunk.items()}
+        if close.any():
+            self.out.append(_envelope({k: v[close] for k, v in chunk.items()}, b[close]))
+
+    def result(self):
+        """The envelope trace (dict of arrays; the raw trace of a short run)."""
+        if self.raw is not None:
+            if not self.raw:
+                return {}
+            keys = [k for k in self.raw[0] if all(k in c for c in self.raw)]
+            return {k: np.concatenate([c[k] for c in self.raw]) for k in keys}
+        parts = list(self.out)
+        if self.carry is not None and len(self.carry['t_s']):
+            t = self.carry['t_s']
+            parts.append(_envelope(self.carry, np.zeros(len(t), np.int64)))
+        if not parts:
+            return {}
+        keys = [k for k in parts[0] if all(k in p for p in parts)]
+        return {k: np.concatenate([p[k] for p in parts]) for k in keys}
+
+
+def _envelope(chunk, b):
+    """Two rows per bucket id in ``b`` (sorted): min then max (or max then min)."""
+    starts = np.flatnonzero(np.concatenate([[True], b[1:] != b[:-1]]))
+    ends = np.concatenate([starts[1:], [len(b)]])
+    n = len(starts)
+    out = {}
+    t = chunk['t_s']
+    out['t_s'] = np.empty(2 * n)
+    out['t_s'][0::2] = t[starts]
+    out['t_s'][1::2] = t[ends - 1]
+    for k, v in chunk.items():
+        if k == 't_s':
+            continue
+        w = np.where(np.isfinite(v), v, np.nan)
+        filled_lo = np.where(np.isnan(w), np.inf, w)
+        filled_hi = np.where(np.isnan(w), -np.inf, w)
+        lo = np.minimum.reduceat(filled_lo, starts)
+        hi = np.maximum.reduceat(filled_hi, starts)
+        lo = np.where(np.isinf(lo) & (lo > 0), np.nan, lo)
+        hi = np.where(np.isinf(hi) & (hi < 0), np.nan, hi)
+        col = np.empty(2 * n)
+        col[0::2], col[1::2] = lo, hi
+        out[k] = col
+    return out
 
 
 def first_detection(trace):
@@ -107,7 +193,7 @@ def _finish(fig, path):
 def plot_detection(trace, path, title='', t_f_s=None):
     """V3 and Vr (log axis, V3 chopped off) with I_m on a second axis (Figs 4, 8, 12)."""
     t, v3, vr, i_m = _arr(trace, 't_s'), _arr(trace, 'v3'), _arr(trace, 'vr'), _arr(trace, 'i_m')
-    t_f = t_f_s if t_f_s is not None else infer_fault_time(trace)
+    t_f = t_f_s if t_f_s is not None else fault_onset(trace)
     t_det = first_detection(trace)
     pos_vr = vr[vr > 0.0]
     pos_v3 = v3[v3 > 0.0]
@@ -151,7 +237,7 @@ def plot_tracking(traces, path, title='', t_f_s=None):
         ax1.plot(t, 1e3 * _arr(tr, 'z1_m'), color=col, lw=0.8, label=f'{label}')
         ax2.plot(t, 1e3 * _arr(tr, 'y_m'), color=col, lw=0.8, label=f'y ({label})')
         if t_f is None:
-            t_f = infer_fault_time(tr)
+            t_f = fault_onset(tr)
     first = next(iter(traces.values()))
     ax2.plot(_arr(first, 't_s'), 1e3 * _arr(first, 'y_ref_m'), 'k--', lw=0.8,
              label='y_ref = x_1d')
@@ -176,7 +262,7 @@ def plot_theta(trace, ct_true, path, title='', t_f_s=None):
     if 'ct_true' in trace and 'eta' in trace:
         ax.plot(t, _arr(trace, 'ct_true') * _arr(trace, 'eta'), color='tab:green', lw=1.0,
                 label='C_t eta(t - T_f) (12)')
-    t_f = t_f_s if t_f_s is not None else infer_fault_time(trace)
+    t_f = t_f_s if t_f_s is not None else fault_onset(trace)
     _mark_times(ax, t_f, first_detection(trace))
     ax.set_xlabel('time t (s)')
     ax.set_ylabel('leakage coefficient (m^3/(s sqrt(Pa)))')
@@ -218,7 +304,7 @@ def plot_leakage(trace, path, title='', t_f_s=None):
             label='|fault leakage| (compare with the estimate)')
     ax.plot(t, _arr(trace, 'leak_lpm_est'), color='tab:blue', lw=0.8, ls='--',
             label='estimate theta_hat sqrt|P_L| (magnitude)')
-    t_f = t_f_s if t_f_s is not None else infer_fault_time(trace)
+    t_f = t_f_s if t_f_s is not None else fault_onset(trace)
     _mark_times(ax, t_f, first_detection(trace))
     ax.set_xlabel('time t (s)')
     ax.set_ylabel('leak flow (L/min)')

@@ -15,11 +15,6 @@ VENV_PYTHON = ROOT / '.venv' / 'bin' / 'python'
 STATE_TO_COMMAND_NS = 300_000      # synthetic latencies (ns) written into the bag
 STATE_TO_STATUS_NS = 150_000
 
-# topic -> (fields, trace field of each message field)
-_TRUTH_SOURCE = {'q_leak_m3ps': None, 'q_leak_lpm': 'q_leak_lpm', 'ct_true': 'ct_true',
-                 'eta': 'eta', 'u_applied_v': 'u_prev'}  # the plant holds u_(k-1) at sample k
-
-
 def python():
     """The project venv's interpreter (the one running the tests if no venv)."""
     return str(VENV_PYTHON) if VENV_PYTHON.exists() else sys.executable
@@ -34,24 +29,8 @@ def params_yaml(scenario):
     return yaml.safe_dump({'/**': {'ros__parameters': tree}}, sort_keys=False)
 
 
-def _row(trace, k, fields, topic):
-    out = []
-    for f in fields:
-        if topic == topics.PLANT_TRUTH and f in _TRUTH_SOURCE:
-            src = _TRUTH_SOURCE[f]
-            if src is None:
-                out.append(trace['q_leak_lpm'][k] / 60000.0)
-            elif src == 'u_prev':
-                out.append(trace['u_v'][k - 1] if k > 0 else 0.0)
-            else:
-                out.append(trace[src][k])
-        else:
-            out.append(trace[f][k])
-    return out
-
-
 def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
-              batch=topics.DEFAULT_BATCH):
+              batch=topics.DEFAULT_BATCH, corrupt=None, params=True):
     """Write ``run_dir/params.yaml`` and the bag ``run_dir/bag`` from a simulate() trace.
 
     Every sample k gives /hydro/state at log time t0 + k T, /hydro/detector_status
@@ -59,54 +38,64 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
     (transient local) at each change; /hydro/plant_truth (with the state) and
     /hydro/controller_status (STATE_TO_STATUS_NS + 1 us after it) are batched as the graph
     publishes them, ``batch`` rows per message logged at the time of its last row, the rest
-    in a last message. ``drop`` = {topic: set of sample indices} leaves rows out.
+    in a last message. Message fields come from :mod:`hydro_ftc.topics` (the trace has them
+    all). ``drop`` = {topic: set of sample indices} leaves rows out; ``corrupt`` =
+    {(topic, sample): bytes or callable(bytes) -> bytes} replaces the message that carries
+    that sample. CDR by :mod:`hydro_ftc.cdr` (no rclpy).
     """
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from rclpy.serialization import serialize_message
-    from std_msgs.msg import Bool
-
+    from hydro_ftc import cdr
     from hydro_ftc.bag.writer import BagWriter
-    from hydro_ftc.ros.messages import BatchPacker, Packer
 
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / 'params.yaml').write_text(params_yaml(scenario))
+    if params:
+        (run_dir / 'params.yaml').write_text(params_yaml(scenario))
     drop = drop or {}
-    reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    per_sample = [(topics.STATE, topics.STATE_FIELDS, 0),
-                  (topics.PLANT_TRUTH, topics.PLANT_TRUTH_FIELDS, 0),
-                  (topics.DETECTOR_STATUS, topics.DETECTOR_STATUS_FIELDS, STATE_TO_STATUS_NS),
-                  (topics.CONTROLLER_STATUS, topics.CONTROLLER_STATUS_FIELDS,
-                   STATE_TO_STATUS_NS + 1000),
-                  (topics.COMMAND, topics.COMMAND_FIELDS, STATE_TO_COMMAND_NS)]
+    corrupt = corrupt or {}
+    reliable = {'history': 'keep_last', 'depth': 100, 'reliability': 'reliable',
+                'durability': 'volatile'}
+    latched = {'history': 'keep_last', 'depth': 1, 'reliability': 'reliable',
+               'durability': 'transient_local'}
+    per_sample = [(topics.STATE_RECORD, 0), (topics.PLANT_TRUTH_RECORD, 0),
+                  (topics.DETECTOR_STATUS_RECORD, STATE_TO_STATUS_NS),
+                  (topics.CONTROLLER_STATUS_RECORD, STATE_TO_STATUS_NS + 1000),
+                  (topics.COMMAND_RECORD, STATE_TO_COMMAND_NS)]
     period_ns = int(round(scenario.sim.control_period_s * 1e9))
+    n = len(trace['t_s'])
+    cols = {rec.topic: np.column_stack([np.asarray(trace[f], dtype=float) for f in rec.fields])
+            for rec, _ in per_sample}
+
+    def out(bag, topic, k, data, log_ns):
+        fix = corrupt.get((topic, k))
+        if fix is not None:
+            data = fix(data) if callable(fix) else fix
+        bag.write(topic, data, log_ns)
+
     with BagWriter(run_dir / 'bag') as bag:
-        for topic, _, _ in per_sample:
-            bag.add_topic(topic, 'std_msgs/msg/Float64MultiArray', reliable)
+        for rec, _ in per_sample:
+            bag.add_topic(rec.topic, 'std_msgs/msg/Float64MultiArray', reliable)
         bag.add_topic(topics.FAULT_FLAG, 'std_msgs/msg/Bool', latched)
-        packers = {topic: BatchPacker(fields, batch) if topic in topics.BATCHED_TOPICS
-                   else Packer(fields) for topic, fields, _ in per_sample}
+        pending = {rec.topic: [] for rec, _ in per_sample if rec.batched}
         flag = None
-        n = len(trace['t_s'])
         for k in range(n):
             base = t0_ns + k * period_ns
-            for topic, fields, offset in per_sample:
-                packer = packers[topic]
-                if k not in drop.get(topic, ()):
-                    row = [float(v) for v in _row(trace, k, fields, topic)]
-                    msg = packer.add(*row) if topic in topics.BATCHED_TOPICS \
-                        else packer.pack(*row)
-                    if msg is not None:
-                        bag.write(topic, serialize_message(msg), base + offset)
-                if k == n - 1 and topic in topics.BATCHED_TOPICS:
-                    msg = packer.flush()
-                    if msg is not None:
-                        bag.write(topic, serialize_message(msg), base + offset)
+            for rec, offset in per_sample:
+                keep = k not in drop.get(rec.topic, ())
+                if not rec.batched:
+                    if keep:
+                        out(bag, rec.topic, k, cdr.encode_rows(rec.fields, cols[rec.topic][k],
+                                                               batched=False), base + offset)
+                    continue
+                if keep:
+                    pending[rec.topic].append(k)
+                rows = pending[rec.topic]
+                if rows and (len(rows) == batch or k == n - 1):
+                    out(bag, rec.topic, rows[-1], cdr.encode_rows(
+                        rec.fields, cols[rec.topic][rows], batched=True), base + offset)
+                    pending[rec.topic] = []
             new_flag = bool(trace['i_m'][k] > 0.5)
             if new_flag != flag:
-                bag.write(topics.FAULT_FLAG, serialize_message(Bool(data=new_flag)),
+                bag.write(topics.FAULT_FLAG, cdr.encode_bool(new_flag),
                           base + STATE_TO_STATUS_NS + 500)
                 flag = new_flag
     return run_dir / 'bag'

@@ -41,13 +41,14 @@ def _keys(metrics):
 
 def test_trace_equals_simulator_trace(sims, runs):
     scen, trace, _ = sims['ftc']
-    run = load_run(runs['ftc'])
+    run = load_run(runs['ftc'], keep_trace=True)
     assert run.params_path == runs['ftc'].parent / 'params.yaml'
     assert run.scenario.flat() == scen.flat()
     assert set(run.trace) == set(TRACE_FIELDS)
     for name in TRACE_FIELDS:
         np.testing.assert_array_equal(run.trace[name], trace[name], err_msg=name)
     assert run.warnings == []
+    assert run.has_truth and run.onset_s == scen.fault.t_f_s
 
 
 def test_metrics_equal_simulator(sims, runs):
@@ -84,7 +85,7 @@ def test_gaps_and_join(sims, tmp_path):
     scen, trace, _ = sims['ftc']
     bag = write_run(tmp_path / 'lossy', scen, trace,
                     drop={topics.DETECTOR_STATUS: {10, 11, 12}, topics.COMMAND: {20}})
-    run = load_run(bag)
+    run = load_run(bag, keep_trace=True)
     st = run.timing['topics'][topics.DETECTOR_STATUS]
     assert st['missing'] == 3 and st['missing_first'] == [10, 11, 12]
     assert st['log_period']['max_s'] == pytest.approx(4e-3)
@@ -145,17 +146,16 @@ def test_without_params_file_uses_defaults_with_warning(sims, tmp_path):
 def test_partial_batches_and_a_gap_inside_a_batch(sims, tmp_path):
     """batch 7 over 3000 samples: the last message holds 4 rows; a dropped row is missing."""
     scen, trace, metrics = sims['nrc']
-    full = load_run(write_run(tmp_path / 'b7', scen, trace, batch=7))
+    full = load_run(write_run(tmp_path / 'b7', scen, trace, batch=7), keep_trace=True)
     for name in TRACE_FIELDS:
         np.testing.assert_array_equal(full.trace[name], trace[name], err_msg=name)
     assert_metrics_equal(metrics, full.metrics(), _keys(metrics), rel=0.0)
     st = full.timing['topics'][topics.PLANT_TRUTH]
     n = scen.n_samples
     assert (st['messages'], st['rows'], st['missing']) == (-(-n // 7), n, 0)
-    assert full.records[topics.PLANT_TRUTH].rows_per_message[-1] == n % 7
     assert st['log_jitter']['max_s'] == pytest.approx(0.0, abs=1e-12)
     lossy = load_run(write_run(tmp_path / 'b7gap', scen, trace, batch=7,
-                               drop={topics.CONTROLLER_STATUS: {15}}))
+                               drop={topics.CONTROLLER_STATUS: {15}}), keep_trace=True)
     st = lossy.timing['topics'][topics.CONTROLLER_STATUS]
     assert (st['rows'], st['missing'], st['missing_first']) == (n - 1, 1, [15])
     assert 15 not in lossy.trace['sample'] and len(lossy.trace['sample']) == n - 1

@@ -52,7 +52,7 @@ def _detector_over_states(scen, trace):
 @pytest.mark.parametrize('ctl', ['nrc', 'ftc'])
 def test_recorded_parameters_reproduce_the_recording(recorded, ctl):
     scen, _, metrics, bag = recorded[ctl]
-    run = load_run(bag)
+    run = load_run(bag, keep_trace=True)
     result = replay.replay_detector(run.trace, run.scenario, {})
     assert result['recorded_params']['samples_differing_from_recorded'] == 0
     assert result['recorded']['first_detection_s'] == metrics['first_detection_s']
@@ -63,7 +63,7 @@ def test_recorded_parameters_reproduce_the_recording(recorded, ctl):
 @pytest.mark.parametrize('ctl', ['nrc', 'ftc'])
 def test_persistence_matches_simulation(recorded, ctl, persistence):
     scen, _, metrics, bag = recorded[ctl]
-    run = load_run(bag)
+    run = load_run(bag, keep_trace=True)
     ov = {'detector.persistence_s': persistence}
     result = replay.replay_detector(run.trace, run.scenario, ov)
     trace2, sim2 = simulate(with_overrides(scen, ov))
@@ -81,7 +81,7 @@ def test_persistence_matches_simulation(recorded, ctl, persistence):
                                               ({'design.eps2': 3.0e5}, True)])
 def test_design_keys_match_detector_over_recorded_states(recorded, overrides, moves):
     scen, trace, metrics, bag = recorded['ftc']
-    run = load_run(bag)
+    run = load_run(bag, keep_trace=True)
     result = replay.replay_detector(run.trace, run.scenario, overrides)
     expected = _detector_over_states(with_overrides(scen, overrides), trace)
     assert result['replay']['first_detection_s'] == expected

@@ -24,11 +24,24 @@ def _is_png(path):
     return len(data) > 1000 and data[:8] == PNG_MAGIC
 
 
-def test_infer_fault_time(runs):
+def test_fault_onset_is_the_recorded_truth(runs):
     trace, _ = runs['FTC']
-    assert plots.infer_fault_time(trace) == pytest.approx(1.0, abs=1e-9)
+    assert plots.fault_onset(trace) == pytest.approx(1.0, abs=1e-12)
     free = dict(trace, ct_true=np.zeros_like(trace['ct_true']))
-    assert plots.infer_fault_time(free) is None
+    assert plots.fault_onset(free) is None
+
+
+def test_decimator_envelope_keeps_extremes(runs):
+    trace, _ = runs['FTC']
+    dec = plots.Decimator(2.0, points=50, period_s=1e-3)
+    n = len(trace['t_s'])
+    for i in range(0, n, 333):
+        dec.add({k: v[i:i + 333] for k, v in trace.items()})
+    env = dec.result()
+    assert len(env['t_s']) <= 2 * 51
+    for name in ('z1_m', 'v3', 'u_v'):
+        assert np.nanmax(env[name]) == np.max(trace[name])
+        assert np.nanmin(env[name]) == np.min(trace[name])
 
 
 def test_single_figures(runs, tmp_path):

@@ -1,14 +1,20 @@
 """``hydro-ftc analyze BAG [--out DIR] [--params FILE] [--no-plots]``.
 
-Reads only the bag (and the run's ``params.yaml`` beside it, see
-:mod:`hydro_ftc.analysis.trace_from_bag`) and writes into DIR (default ``<run dir>/analysis``):
+Reads only the bag, in one streaming pass without ROS (and the run's ``params.yaml`` beside
+it, see :mod:`hydro_ftc.analysis.trace_from_bag`) and writes into DIR (default
+``<run dir>/analysis``):
 
 * ``metrics.json`` - :func:`hydro_ftc.metrics.compute_metrics` of the rebuilt trace (the same
   keys and, for the same samples, the same numbers as ``hydro-ftc simulate``), plus
   ``scenario``, ``controller``, ``timing`` (gaps, order, log-time period jitter, state->command
-  latency), ``fault_flag_transitions`` (as recorded on /hydro/fault_flag, log time s and value)
-  and ``warnings``;
-* the figures of :func:`hydro_ftc.plots.plot_run` and ``report.md`` / ``report.html``.
+  latency, malformed messages, NaN/inf counts), ``fault_flag_transitions`` (as recorded on
+  /hydro/fault_flag, log time s and value) and ``warnings`` (also printed: gaps, skipped
+  messages, NaN/inf, a missing /hydro/plant_truth);
+* the figures of :func:`hydro_ftc.plots.plot_run` (from the min/max envelope, so memory stays
+  bounded) and ``report.md`` / ``report.html``; ``--no-plots`` never imports matplotlib.
+
+Exit code 0 for a readable bag (with or without warnings), 2 for a missing or unreadable bag
+or one without the required topics.
 """
 from __future__ import annotations
 
@@ -17,7 +23,6 @@ import json
 import sys
 from pathlib import Path
 
-from .. import plots
 from ..params import ParameterError
 from .trace_from_bag import BagContentError, load_run
 
@@ -37,13 +42,7 @@ def run_label(run):
 
 def flag_transitions(run):
     """[{log_time_s, i_m}] of the recorded /hydro/fault_flag changes (first message included)."""
-    out, last = [], None
-    t0 = int(run.records['/hydro/state'].log_ns[0]) if '/hydro/state' in run.records else 0
-    for log_ns, value in run.flag_messages:
-        if value != last:
-            out.append({'log_time_s': (log_ns - t0) * 1e-9, 'i_m': value})
-            last = value
-    return out
+    return list(run.flag_transitions)
 
 
 def timing_rows(timing):
@@ -107,7 +106,7 @@ def main(argv=None):
     """Analyze a bag; return the exit code (0 ok, 2 bad input)."""
     args = _parser().parse_args(argv)
     try:
-        run = load_run(args.bag, args.params)
+        run = load_run(args.bag, args.params, plot_points=None if args.no_plots else 2000)
     except (FileNotFoundError, ParameterError, BagContentError) as exc:
         print(f'hydro-ftc analyze: {exc}', file=sys.stderr)
         return 2
@@ -119,16 +118,18 @@ def main(argv=None):
         print(f'warning: {w}', file=sys.stderr)
     label = run_label(run)
     cmd = run.timing.get('state_to_command_latency') or {}
+    theta = metrics['theta_hat_final']
     print(f'{run.scenario.name} [{label}]: {metrics["samples"]} samples, first detection '
-          f'{metrics["first_detection_s"]} s, theta_hat {metrics["theta_hat_final"]:.4g}',
-          file=sys.stderr)
+          f'{metrics["first_detection_s"]} s, theta_hat '
+          f'{"-" if theta is None else format(theta, ".4g")}', file=sys.stderr)
     if cmd.get('count') and run.timing.get('log_clock') != 'sim':
         # with simulated log times (lockstep) the latency says nothing about wall-clock timing
         print(f'  state->command latency median {cmd["median_s"] * 1e3:.3f} ms, p99 '
               f'{cmd["p99_s"] * 1e3:.3f} ms, max {cmd["max_s"] * 1e3:.3f} ms', file=sys.stderr)
     if not args.no_plots:
+        from .. import plots
         title = f'{run.scenario.name} (bag)'
-        figures = plots.plot_run({label: run.trace}, out, title)
+        figures = plots.plot_run({label: run.plot_trace}, out, title, run.onset_s)
         core = {k: v for k, v in metrics.items()
                 if k not in ('timing', 'fault_flag_transitions', 'warnings')}
         sections = [('Loop timing', timing_rows(run.timing))]

@@ -12,10 +12,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from .. import plots
 from ..params import ParameterError
 from .analyze import analysis_metrics, run_label, timing_rows, write_json
 from .trace_from_bag import BagContentError, load_run
+
+
+def _slug(label):
+    import re
+    return re.sub(r'[^A-Za-z0-9]+', '_', str(label)).strip('_').lower() or 'run'
 
 
 def _labels(runs, given):
@@ -47,7 +51,8 @@ def main(argv=None):
     """Compare two bags; return the exit code."""
     args = _parser().parse_args(argv)
     try:
-        runs = [load_run(args.bag_a), load_run(args.bag_b)]
+        points = None if args.no_plots else 2000
+        runs = [load_run(args.bag_a, plot_points=points), load_run(args.bag_b, plot_points=points)]
         labels = _labels(runs, args.labels)
     except (FileNotFoundError, ParameterError, BagContentError, ValueError) as exc:
         print(f'hydro-ftc compare: {exc}', file=sys.stderr)
@@ -57,18 +62,23 @@ def main(argv=None):
     else:
         first = Path(args.bag_a).resolve()
         base = first.parent.parent if first.name == 'bag' else first.parent
-        out = base / f'compare_{plots.slug(runs[0].scenario.name)}_' \
-                     f'{plots.slug(runs[1].scenario.name)}'
+        out = base / f'compare_{_slug(runs[0].scenario.name)}_{_slug(runs[1].scenario.name)}'
     out.mkdir(parents=True, exist_ok=True)
     metrics = {lb: analysis_metrics(r) for lb, r in zip(labels, runs)}
     write_json(out / 'metrics.json', metrics)
     for lb in labels:
         m = metrics[lb]
+        theta = m['theta_hat_final']
         print(f'{lb:>12}: first detection {m["first_detection_s"]} s, rms z1 last 5 s '
-              f'{m["rms_z1_m_last5"]}, theta_hat {m["theta_hat_final"]:.4g}', file=sys.stderr)
+              f'{m["rms_z1_m_last5"]}, theta_hat '
+              f'{"-" if theta is None else format(theta, ".4g")}', file=sys.stderr)
+        for w in m['warnings']:
+            print(f'warning ({lb}): {w}', file=sys.stderr)
     if not args.no_plots:
+        from .. import plots
         title = ' vs '.join(labels)
-        figures = plots.plot_run({lb: r.trace for lb, r in zip(labels, runs)}, out, title)
+        figures = plots.plot_run({lb: r.plot_trace for lb, r in zip(labels, runs)}, out, title,
+                                 runs[0].onset_s)
         core = {lb: {k: v for k, v in m.items()
                      if k not in ('timing', 'fault_flag_transitions', 'warnings')}
                 for lb, m in metrics.items()}

@@ -51,7 +51,7 @@ import numpy as np
 
 from ..controller import DesignModel
 from ..detector import Detector
-from ..metrics import compute_metrics
+from ..metrics import MetricsAccumulator, compute_metrics
 from ..params import ParameterError, parse_assignment, with_overrides
 from ..simulator import scenario_info
 from ..topics import FAULT_FLAG
@@ -75,23 +75,38 @@ def parse_overrides(assignments):
     return out
 
 
+def make_detector(scenario):
+    """The core Detector of ``scenario`` (its trajectory, design and detector parameters)."""
+    dm = DesignModel.from_params(scenario.plant, scenario.design)
+    return Detector(dm, scenario.design, scenario.detector,
+                    make_trajectory(scenario.trajectory), scenario.sim.control_period_s)
+
+
+def detect(det, trace):
+    """Outputs of ``det`` over the rows of ``trace`` (dict of arrays; ``det`` keeps its state
+    across calls, so a stream of chunks gives the result of the whole trace)."""
+    n = len(trace['t_s'])
+    out = {k: np.empty(n) for k in ('v3', 'vr', 'i_m', 'residual', 'raw_violation')}
+    cols = [trace[k] for k in ('sample', 't_s', 'y_m', 'v_mps', 'p1_pa', 'p2_pa')]
+    last = getattr(det, '_replay_last_sample', None)
+    for i, (k, t, y, v, p1, p2) in enumerate(zip(*cols)):
+        gap = 0 if last is None else max(int(k - last) - 1, 0)   # samples missing before k
+        last = k
+        o = det.update(float(t), float(y), float(v), float(p1), float(p2), gap_samples=gap)
+        out['v3'][i], out['vr'][i], out['i_m'][i] = o.v3, o.vr, o.i_m
+        out['residual'][i], out['raw_violation'][i] = o.residual, o.raw_violation
+    det._replay_last_sample = last
+    return out
+
+
 def run_detector(trace, scenario):
     """Detector outputs over the trace's recorded states: (arrays dict, transitions).
 
     Samples are taken in trace order (sample order); a gap in the recording is not filled, so
     the persistence count runs over the recorded samples.
     """
-    T = scenario.sim.control_period_s
-    dm = DesignModel.from_params(scenario.plant, scenario.design)
-    det = Detector(dm, scenario.design, scenario.detector, make_trajectory(scenario.trajectory),
-                   T)
-    n = len(trace['t_s'])
-    out = {k: np.empty(n) for k in ('v3', 'vr', 'i_m', 'residual', 'raw_violation')}
-    cols = [trace[k] for k in ('t_s', 'y_m', 'v_mps', 'p1_pa', 'p2_pa')]
-    for i, (t, y, v, p1, p2) in enumerate(zip(*cols)):
-        o = det.update(float(t), float(y), float(v), float(p1), float(p2))
-        out['v3'][i], out['vr'][i], out['i_m'][i] = o.v3, o.vr, o.i_m
-        out['residual'][i], out['raw_violation'][i] = o.residual, o.raw_violation
+    det = make_detector(scenario)
+    out = detect(det, trace)
     return out, list(det.transitions)
 
 
@@ -115,7 +130,8 @@ def detection_summary(trace, info, transitions, recorded_i_m=None):
 
 
 def replay_detector(trace, scenario, overrides):
-    """Replay result: ``{'overrides', 'recorded', 'recorded_params', 'replay'}``."""
+    """Replay result of an in-memory trace: ``{'overrides', 'recorded', 'recorded_params',
+    'replay'}``."""
     new = with_overrides(scenario, overrides)
     result = {'overrides': dict(overrides),
               'recorded': detection_summary(trace, scenario_info(scenario),
@@ -125,6 +141,62 @@ def replay_detector(trace, scenario, overrides):
         replayed = dict(trace, **outputs)
         result[name] = detection_summary(replayed, scenario_info(scen), trans, trace['i_m'])
     return result
+
+
+class _StreamReplay:
+    """The replay of :func:`replay_detector`, fed chunk by chunk (bounded memory)."""
+
+    def __init__(self, scenario, overrides):
+        self.scenarios = {'recorded_params': scenario,
+                          'replay': with_overrides(scenario, overrides)}
+        T = scenario.sim.control_period_s
+        self.acc = {'recorded': MetricsAccumulator(T)}
+        self.det = {}
+        self.differ = {}
+        for name, scen in self.scenarios.items():
+            self.acc[name] = MetricsAccumulator(T)
+            self.det[name] = make_detector(scen)
+            self.differ[name] = 0
+        self.recorded_transitions = []
+        self.prev = False
+
+    def add(self, chunk):
+        self.acc['recorded'].add(chunk)
+        i_m = np.asarray(chunk['i_m']) > 0.5
+        prev = np.concatenate([[self.prev], i_m[:-1]])
+        t = np.asarray(chunk['t_s'])
+        self.recorded_transitions += [(float(t[i]), bool(i_m[i]))
+                                      for i in np.flatnonzero(i_m != prev)]
+        if len(i_m):
+            self.prev = bool(i_m[-1])
+        for name, det in self.det.items():
+            out = detect(det, chunk)
+            self.acc[name].add(dict(chunk, **out))
+            self.differ[name] += int(np.count_nonzero((out['i_m'] > 0.5) != i_m))
+
+    def result(self, overrides):
+        def summary(name, transitions):
+            m = self.acc[name].result()
+            out = {k: m[k] for k in DETECTION_KEYS}
+            out['transitions'] = [{'t_s': t, 'i_m': bool(f)} for t, f in transitions]
+            if name in self.differ:
+                out['samples_differing_from_recorded'] = self.differ[name]
+            return out
+        res = {'overrides': dict(overrides),
+               'recorded': summary('recorded', self.recorded_transitions)}
+        for name, det in self.det.items():
+            res[name] = summary(name, list(det.transitions))
+        return res
+
+
+def replay_bag(bag_dir, overrides, params_path=None):
+    """Replay over a bag in one streaming pass: (result, BagRun)."""
+    from .trace_from_bag import load_bag_scenario, load_run
+    scenario, _, _ = load_bag_scenario(bag_dir, params_path)
+    with_overrides(scenario, overrides)  # validate before reading the bag
+    stream = _StreamReplay(scenario, overrides)
+    run = load_run(bag_dir, params_path, on_chunk=stream.add, plot_points=None)
+    return stream.result(overrides), run
 
 
 def _fmt(v):
@@ -287,15 +359,17 @@ def main(argv=None):
             print('hydro-ftc replay: interrupted', file=sys.stderr)
             return 130
         return 0
-    from .trace_from_bag import BagContentError, load_run
+    from .trace_from_bag import BagContentError
     try:
         overrides = parse_overrides(args.set)
-        run = load_run(args.bag, args.params)
-        result = replay_detector(run.trace, run.scenario, overrides)
+        result, run = replay_bag(args.bag, overrides, args.params)
     except (FileNotFoundError, ParameterError, BagContentError) as exc:
         print(f'hydro-ftc replay: {exc}', file=sys.stderr)
         return 2
     result['bag'] = str(run.bag_dir)
+    result['warnings'] = list(run.warnings)
+    for w in run.warnings:
+        print(f'warning: {w}', file=sys.stderr)
     format_result(result)
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))

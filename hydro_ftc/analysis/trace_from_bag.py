@@ -1,156 +1,318 @@
-"""Rebuild a run's trace (:data:`~hydro_ftc.metrics.TRACE_FIELDS`) and loop timing from a bag.
+"""Rebuild a run's trace, metrics and loop timing from a bag in one streaming pass (no ROS).
 
-Sources, joined by the sample index k (field 0 of every per-sample message, see
-:mod:`hydro_ftc.topics`):
+The bag is read once with :func:`hydro_ftc.bag.reader.read_messages` and decoded with
+:mod:`hydro_ftc.cdr` (never rclpy). Sources, joined by the sample index k (every row starts
+with ``sample``, ``t_s``): :data:`hydro_ftc.topics.TRACE_SOURCES` says which record type (topic)
+and field each trace field comes from - no field list here. ``/hydro/state``,
+``/hydro/controller_status`` and ``/hydro/detector_status`` are required; ``/hydro/command`` and
+``/hydro/plant_truth`` optional (their fields are NaN where a sample is missing; without
+``/hydro/plant_truth`` the truth metrics are None and a warning says so). The fault's onset,
+C_t, eta and leak flows come only from ``/hydro/plant_truth`` (the plant records the truth it
+applied, a live injection included); nothing is re-simulated.
 
-=====================  ===================================================================
-``/hydro/state``       sample, t_s, y_m, v_mps, a_mps2, p1_pa, p2_pa, xv_a (required)
-``/hydro/controller_status``  theta_hat, leak_lpm_est, z1_m, z2_mps, z3_n, u_unsat_v,
-                       ftc_active (required)
-``/hydro/detector_status``    v3, vr, i_m, residual, raw_violation (required)
-``/hydro/command``     u_v (the saturated u_k; NaN where absent)
-``/hydro/plant_truth`` q_leak_lpm, ct_true, eta (if absent: NaN, metrics of the truth are NaN)
-=====================  ===================================================================
+Streaming and memory: rows are decoded in blocks (one numpy prefix check for the many
+messages of a fixed layout, :func:`hydro_ftc.cdr.decode_rows_bulk`; the rest one by one),
+joined in sample order once every required topic has passed a sample (a margin of
+:data:`JOIN_MARGIN` samples absorbs batching and reordering), and fed as chunks to
+:class:`hydro_ftc.metrics.MetricsAccumulator`, to a :class:`hydro_ftc.plots.Decimator` (the
+min/max envelope the figures are drawn from) and to an optional ``on_chunk`` callback (the
+detector replay). Per topic only a bitmap of the samples seen (1 byte per sample) and
+histograms of periods and latencies (1 us bins) grow with the run. ``keep_trace=True`` keeps
+the whole joined trace (tests, short runs).
 
-Derived with the core, never re-implemented: ``y_ref_m`` = x_1d(t_k) of the run's trajectory
-(:func:`hydro_ftc.trajectory.make_trajectory`), ``fault_leak_lpm`` by
-:func:`hydro_ftc.simulator.plant_truth` on a :class:`~hydro_ftc.plant.Plant` placed at the
-recorded state. The run's parameters come from ``params.yaml`` next to the bag (the launcher
-writes ``DIR/params.yaml`` and records ``DIR/bag``), or inside the bag directory, or
-``--params``; without any, the defaults (with a warning in :attr:`BagRun.warnings`).
+Robustness: a message that cannot be decoded (bad CDR), has another layout, a field label
+other than the topic's, or an invalid sample index is skipped and counted per topic and
+reason (``timing.topics[T].bad_messages`` and a warning); NaN/inf values are counted per topic
+and left out of every metric (warning); missing sample indices (gaps) per topic are counted
+(``missing``, the first ones listed) and warned.
 
-Join rule: the trace holds the samples present in *all three required topics* (first copy of a
-duplicated sample wins), in sample order; every sample missing from a topic is reported in
-the ``timing`` section (``missing`` count and the first indices), so a lossy bag is visible
-rather than silently patched.
-
-Messages are 1-row or batched (:mod:`hydro_ftc.topics`; ``/hydro/plant_truth`` and
-``/hydro/controller_status`` come in batches of ``batch`` rows): every row is one sample and
-carries the log time of its message.
-
-Timing (:func:`timing_stats`), per topic: message and row counts, whether it is batched,
-duplicates, out-of-order arrivals (a sample index lower than one already received, in
-log-time order), missing sample indices against 0 .. n-1 of the run, period of the message
-log times (median/p99/max/min) and its jitter |period - r T| for a message of r rows
-(median/p99/max); and latency from the state of sample k to each of the command, controller
-and detector messages of the same k (log time difference; median, p99, max, min), for
-1-row topics only (a batch is published when its last row is, so its log time says nothing
-about the loop's latency). Log times are whatever the recorder used (sim time with ``use_sim_time``, else
-system time); :func:`timing_stats` records the bag's ``use_sim_time`` for the reader.
+Timing (per topic): message and row counts, batched or not, duplicates, out-of-order
+arrivals (a sample index lower than one already received, in log-time order), missing sample
+indices against 0 .. n-1 of the run, period of the message log times (median/p99/max/min) and
+its jitter |period - r T| for a message of r rows; latency from the state of sample k to the
+command, controller and detector messages of the same k (1-row topics only: a batch is
+published with its last row). Quantiles are read from 1 us histograms (clamped to the exact
+min and max).
 """
 from __future__ import annotations
 
 import warnings as _warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from .. import cdr
 from ..bag.metadata import read_metadata_file
 from ..bag.reader import read_messages
-from ..metrics import TRACE_FIELDS, compute_metrics
+from ..metrics import MetricsAccumulator
 from ..params import load_scenario
-from ..plant import Plant
-from ..simulator import plant_truth, scenario_info
-from ..topics import (COMMAND, COMMAND_FIELDS, CONTROLLER_STATUS, CONTROLLER_STATUS_FIELDS,
-                      DETECTOR_STATUS, DETECTOR_STATUS_FIELDS, FAULT_FLAG, PLANT_TRUTH,
-                      PLANT_TRUTH_FIELDS, STATE, STATE_FIELDS)
-from ..trajectory import make_trajectory
+from ..topics import (COMMAND, CONTROLLER_STATUS, DETECTOR_STATUS, FAULT_FLAG, KEY_FIELDS,
+                      PLANT_TRUTH, RECORD_BY_TOPIC, STATE, TRACE_FIELDS, TRACE_SOURCES)
 
 REQUIRED_TOPICS = (STATE, CONTROLLER_STATUS, DETECTOR_STATUS)
 OPTIONAL_TOPICS = (COMMAND, PLANT_TRUTH)
-DEFAULT_FIELDS = {STATE: STATE_FIELDS, CONTROLLER_STATUS: CONTROLLER_STATUS_FIELDS,
-                  DETECTOR_STATUS: DETECTOR_STATUS_FIELDS, COMMAND: COMMAND_FIELDS,
-                  PLANT_TRUTH: PLANT_TRUTH_FIELDS}
 PARAMS_FILE = 'params.yaml'
 MAX_LISTED_GAPS = 20
-
-# trace field <- (topic, message field)
-_SOURCES = {
-    'y_m': (STATE, 'y_m'), 'v_mps': (STATE, 'v_mps'), 'a_mps2': (STATE, 'a_mps2'),
-    'p1_pa': (STATE, 'p1_pa'), 'p2_pa': (STATE, 'p2_pa'), 'xv_a': (STATE, 'xv_a'),
-    'u_unsat_v': (CONTROLLER_STATUS, 'u_unsat_v'), 'z1_m': (CONTROLLER_STATUS, 'z1_m'),
-    'z2_mps': (CONTROLLER_STATUS, 'z2_mps'), 'z3_n': (CONTROLLER_STATUS, 'z3_n'),
-    'theta_hat': (CONTROLLER_STATUS, 'theta_hat'),
-    'leak_lpm_est': (CONTROLLER_STATUS, 'leak_lpm_est'),
-    'ftc_active': (CONTROLLER_STATUS, 'ftc_active'),
-    'v3': (DETECTOR_STATUS, 'v3'), 'vr': (DETECTOR_STATUS, 'vr'),
-    'i_m': (DETECTOR_STATUS, 'i_m'), 'residual': (DETECTOR_STATUS, 'residual'),
-    'raw_violation': (DETECTOR_STATUS, 'raw_violation'),
-    'q_leak_lpm': (PLANT_TRUTH, 'q_leak_lpm'), 'ct_true': (PLANT_TRUTH, 'ct_true'),
-    'eta': (PLANT_TRUTH, 'eta'),
-}
+MAX_LISTED_TRANSITIONS = 1000
+BLOCK = 20_000          # messages of one topic decoded together
+JOIN_MARGIN = 2_000     # samples a topic may lag behind the others before rows are joined
+MAX_PENDING = 500_000   # rows of one topic waiting for the others before a forced join
+HIST_RES_NS = 1_000
 
 
 class BagContentError(ValueError):
-    """The bag lacks a topic or field the analysis needs."""
+    """The bag lacks a topic or field the analysis needs, or cannot be read."""
 
 
-@dataclass
-class TopicRecord:
-    """The per-sample messages of one topic, in log-time (arrival) order."""
+# --- streaming statistics -----------------------------------------------------------------
 
-    topic: str
-    fields: tuple
-    data: np.ndarray          # (n, len(fields)): one row per sample received
-    log_ns: np.ndarray        # int64 (n,): log time of the message that carried the row
-    publish_ns: np.ndarray    # int64 (n,)
-    rows_per_message: np.ndarray = None  # int64 (messages,): rows of each message, in order
-    batched: bool = False     # the topic came in the batched layout
+class Quantiles:
+    """Count, min, max exactly and quantiles from a histogram of 1 us bins (ns values)."""
 
-    def __post_init__(self):
-        if self.rows_per_message is None:
-            self.rows_per_message = np.ones(len(self.data), dtype=np.int64)
+    def __init__(self):
+        self.hist = {}
+        self.count = 0
+        self.min = None
+        self.max = None
 
-    @property
-    def message_log_ns(self):
-        """Log time of each message (int64, arrival order)."""
-        starts = np.cumsum(self.rows_per_message) - self.rows_per_message
-        return self.log_ns[starts] if len(starts) else self.log_ns[:0]
+    def add(self, ns):
+        ns = np.asarray(ns, dtype=np.int64)
+        if not len(ns):
+            return
+        self.count += len(ns)
+        lo, hi = int(ns.min()), int(ns.max())
+        self.min = lo if self.min is None else min(self.min, lo)
+        self.max = hi if self.max is None else max(self.max, hi)
+        keys, counts = np.unique(ns // HIST_RES_NS, return_counts=True)
+        h = self.hist
+        for k, c in zip(keys.tolist(), counts.tolist()):
+            h[k] = h.get(k, 0) + c
 
-    def column(self, name):
-        """Column ``name`` (KeyError naming the fields if absent)."""
-        try:
-            return self.data[:, self.fields.index(name)]
-        except ValueError:
-            raise KeyError(f'{self.topic}: no field {name!r}; fields are '
-                           f'{", ".join(self.fields)}') from None
+    def quantile(self, q):
+        if not self.count:
+            return None
+        rank = q * (self.count - 1)
+        seen = 0
+        for k in sorted(self.hist):
+            seen += self.hist[k]
+            if seen > rank:
+                return min(max(k * HIST_RES_NS, self.min), self.max)
+        return self.max
 
-    @property
-    def samples(self):
-        """Sample indices k (int64) in arrival order."""
-        return np.rint(self.data[:, 0]).astype(np.int64) if len(self.data) else \
-            np.zeros(0, np.int64)
+    def stats(self, with_min=True):
+        """{count, median_s, p99_s, max_s[, min_s]} (None values when empty)."""
+        s = 1e-9
+        out = {'count': int(self.count),
+               'median_s': None if not self.count else self.quantile(0.5) * s,
+               'p99_s': None if not self.count else self.quantile(0.99) * s,
+               'max_s': None if self.max is None else self.max * s}
+        if with_min:
+            out['min_s'] = None if self.min is None else self.min * s
+        return out
 
+
+class _Topic:
+    """Decoding state and timing statistics of one per-sample topic."""
+
+    def __init__(self, topic, period_ns):
+        self.topic = topic
+        self.period_ns = period_ns
+        self.fields = None
+        self.payloads, self.logs = [], []
+        self.messages = 0
+        self.rows = 0
+        self.batched = False
+        self.seen = np.zeros(1 << 16, dtype=bool)
+        self.duplicates = 0
+        self.out_of_order = 0
+        self.running_max = -1
+        self.last_log = None
+        self.period = Quantiles()
+        self.jitter = Quantiles()
+        self.stamp_err = None
+        self.bad = {}
+        self.nonfinite = 0
+        self.nonfinite_rows = 0
+        self.first_log = None
+        # rows waiting for the join: lists of (samples, data, log_ns)
+        self.pending = []
+        self.pending_rows = 0
+        self.max_sample = -1
+
+    def count_bad(self, reason):
+        self.bad[reason] = self.bad.get(reason, 0) + 1
+
+    def process(self):
+        """Decode the buffered messages, update the statistics, queue the rows for the join."""
+        payloads, logs = self.payloads, self.logs
+        self.payloads, self.logs = [], []
+        if not payloads:
+            return
+        i0 = 0
+        while self.fields is None and i0 < len(payloads):
+            try:
+                self.fields = tuple(cdr.decode_rows(payloads[i0])[0])
+                if self.fields[:2] != KEY_FIELDS:
+                    raise cdr.LayoutError(f'fields {",".join(self.fields)} do not start with '
+                                          f'{",".join(KEY_FIELDS)}')
+            except cdr.CdrError as exc:
+                self.fields = None
+                self.messages += 1
+                self.count_bad(_reason(exc))
+                i0 += 1
+        payloads, logs = payloads[i0:], logs[i0:]
+        if not payloads:
+            return
+        nf = len(self.fields)
+        values, ok = cdr.decode_rows_bulk(payloads, self.fields)
+        blocks, per_msg, msg_logs = [], [], []
+        for i, p in enumerate(payloads):
+            self.messages += 1
+            if ok[i]:
+                blocks.append(values[i:i + 1])
+                per_msg.append(1)
+                msg_logs.append(logs[i])
+                continue
+            try:
+                got, rows = cdr.decode_rows(p)
+            except cdr.CdrError as exc:
+                self.count_bad(_reason(exc))
+                continue
+            if tuple(got) != self.fields:
+                self.count_bad('wrong field label')
+                continue
+            if len(rows) != 1:
+                self.batched = True
+            blocks.append(rows)
+            per_msg.append(len(rows))
+            msg_logs.append(logs[i])
+        if not blocks:
+            return
+        if len(blocks) == len(payloads) and all(n == 1 for n in per_msg):
+            data = values
+        else:
+            data = np.concatenate(blocks).reshape(-1, nf)
+        per_msg = np.asarray(per_msg, dtype=np.int64)
+        msg_logs = np.asarray(msg_logs, dtype=np.int64)
+        row_logs = np.repeat(msg_logs, per_msg)
+        sample_f = data[:, 0]
+        good = np.isfinite(sample_f) & (sample_f >= 0) & (sample_f == np.rint(sample_f))
+        if not good.all():
+            self.bad['bad sample index'] = self.bad.get('bad sample index', 0) + int(
+                np.count_nonzero(~good))
+            data, row_logs = data[good], row_logs[good]
+        fin = np.isfinite(data)
+        if not fin.all():
+            self.nonfinite += int(np.count_nonzero(~fin))
+            self.nonfinite_rows += int(np.count_nonzero(~fin.all(axis=1)))
+        # timing of the messages (arrival order)
+        if self.first_log is None:
+            self.first_log = int(msg_logs[0])
+        prev = [] if self.last_log is None else [self.last_log]
+        all_logs = np.concatenate([np.asarray(prev, dtype=np.int64), msg_logs])
+        periods = np.diff(all_logs)
+        rows_next = per_msg if prev else per_msg[1:]
+        self.period.add(periods)
+        self.jitter.add(np.abs(periods - rows_next * self.period_ns))
+        self.last_log = int(msg_logs[-1])
+        # rows: samples, duplicates, order, stamps
+        samples = data[:, 0].astype(np.int64)
+        self.rows += len(samples)
+        if len(samples):
+            run = np.maximum.accumulate(np.concatenate([[self.running_max], samples]))
+            self.out_of_order += int(np.count_nonzero(samples < run[:-1]))
+            self.running_max = int(run[-1])
+            top = int(samples.max())
+            if top >= len(self.seen):
+                grown = np.zeros(max(top + 1, 2 * len(self.seen)), dtype=bool)
+                grown[:len(self.seen)] = self.seen
+                self.seen = grown
+            uniq, first = np.unique(samples, return_index=True)
+            self.duplicates += len(samples) - len(uniq) + int(np.count_nonzero(self.seen[uniq]))
+            self.seen[uniq] = True
+            t_s = data[:, 1]
+            err = np.abs(t_s - samples * (self.period_ns * 1e-9))
+            err = err[np.isfinite(err)]
+            if len(err):
+                e = float(err.max())
+                self.stamp_err = e if self.stamp_err is None else max(self.stamp_err, e)
+            self.pending.append((samples, data, row_logs))
+            self.pending_rows += len(samples)
+            self.max_sample = max(self.max_sample, top)
+
+    def take(self, wm):
+        """(unique samples <= wm sorted, their rows (first copy), their log times)."""
+        if not self.pending:
+            return np.zeros(0, np.int64), np.zeros((0, len(self.fields or ()))), \
+                np.zeros(0, np.int64)
+        s = np.concatenate([p[0] for p in self.pending])
+        d = np.concatenate([p[1] for p in self.pending])
+        lg = np.concatenate([p[2] for p in self.pending])
+        sel = s <= wm
+        rest = ~sel
+        self.pending = [(s[rest], d[rest], lg[rest])] if rest.any() else []
+        self.pending_rows = int(np.count_nonzero(rest))
+        s, d, lg = s[sel], d[sel], lg[sel]
+        uniq, first = np.unique(s, return_index=True)
+        return uniq, d[first], lg[first]
+
+    def timing(self, n_expected):
+        seen = self.seen[:n_expected] if n_expected else self.seen
+        unique = int(np.count_nonzero(self.seen))
+        missing_idx = np.flatnonzero(~seen) if n_expected else np.zeros(0, np.int64)
+        if n_expected and len(seen) < n_expected:
+            missing_idx = np.concatenate([missing_idx, np.arange(len(seen), n_expected)])
+        return {
+            'messages': int(self.messages),
+            'rows': int(self.rows),
+            'batched': bool(self.batched),
+            'unique_samples': unique,
+            'duplicates': int(self.duplicates),
+            'out_of_order': int(self.out_of_order),
+            'missing': int(len(missing_idx)),
+            'missing_first': [int(k) for k in missing_idx[:MAX_LISTED_GAPS]],
+            'extra_samples': int(np.count_nonzero(self.seen[n_expected:])) if n_expected
+            else 0,
+            'log_period': self.period.stats(),
+            'log_jitter': self.jitter.stats(with_min=False),
+            'max_stamp_error_s': self.stamp_err,
+            'bad_messages': dict(self.bad),
+            'nonfinite_values': int(self.nonfinite),
+            'nonfinite_rows': int(self.nonfinite_rows),
+        }
+
+
+def _reason(exc):
+    return 'wrong layout' if isinstance(exc, cdr.LayoutError) else 'bad CDR'
+
+
+# --- the run --------------------------------------------------------------------------------
 
 @dataclass
 class BagRun:
-    """What :func:`load_run` returns: the trace and everything known about the run."""
+    """What :func:`load_run` returns: metrics, timing, decimated trace and what was noticed."""
 
     bag_dir: Path
     scenario: object
     params_path: Path | None
-    trace: dict
+    core_metrics: dict
     timing: dict
-    records: dict
-    flag_messages: list = field(default_factory=list)   # [(log_ns, bool)] of /hydro/fault_flag
+    plot_trace: dict | None
+    trace: dict | None = None
+    flag_transitions: list = field(default_factory=list)
     metadata: dict | None = None
     warnings: list = field(default_factory=list)
-
-    @property
-    def info(self):
-        """scenario_info (what compute_metrics needs) of the run."""
-        return scenario_info(self.scenario)
+    onset_s: float | None = None
+    has_truth: bool = False
 
     def metrics(self):
-        """:func:`hydro_ftc.metrics.compute_metrics` of the trace (the simulator's keys)."""
-        m = compute_metrics(self.trace, self.info)
+        """:func:`hydro_ftc.metrics.compute_metrics` keys of the run, + scenario, controller."""
+        m = dict(self.core_metrics)
         m['scenario'] = self.scenario.name
         m['controller'] = self.scenario.design.controller
         return m
 
-
-# --- parameters ---------------------------------------------------------------------------
 
 def find_params(bag_dir):
     """``params.yaml`` beside the bag (``DIR/params.yaml`` for ``DIR/bag``) or inside it."""
@@ -167,228 +329,238 @@ def load_bag_scenario(bag_dir, params_path=None):
     notes = []
     if params_path is None:
         notes.append(f'no {PARAMS_FILE} next to or in {bag_dir}: using the defaults '
-                     f'(trajectory, period and fault parameters may be wrong)')
+                     f'(period and expected length may be wrong)')
         scenario = load_scenario()
     else:
         scenario = load_scenario(params_path)
     run_name = Path(bag_dir).resolve()
     run_name = run_name.parent.name if run_name.name == 'bag' else run_name.name
-    from dataclasses import replace
-    scenario = replace(scenario, name=run_name)
-    return scenario, params_path, notes
+    return replace(scenario, name=run_name), params_path, notes
 
 
-# --- reading ------------------------------------------------------------------------------
+class _Join:
+    """Joins the topics' rows by sample and hands chunks (trace dicts) to the consumers."""
 
-def read_records(bag_dir, topics=REQUIRED_TOPICS + OPTIONAL_TOPICS):
-    """``{topic: TopicRecord}`` of the per-sample Float64MultiArray topics present in the bag.
+    def __init__(self, topics, consumers, state_period_ns):
+        self.topics = topics
+        self.consumers = consumers
+        self.done_wm = -1
+        self.latency = {t: Quantiles() for t in (COMMAND, CONTROLLER_STATUS, DETECTOR_STATUS)}
+        self.latency_negative = {t: 0 for t in self.latency}
+        self.checked = False
+        self.rows = 0
 
-    Each message is read with :func:`hydro_ftc.ros.messages.rows`: 1-row or batched layout,
-    field names from the message's own label (self-describing layout), else (a message
-    without any ``dim``) from :mod:`hydro_ftc.topics`. Every row of a batch gets its message's
-    log and publish time.
-    """
-    from rclpy.serialization import deserialize_message
-    from std_msgs.msg import Float64MultiArray
+    def _check_fields(self):
+        for f, (rec, name) in TRACE_SOURCES.items():
+            tp = self.topics.get(rec.topic)
+            if rec.topic in REQUIRED_TOPICS and tp is not None and tp.fields is not None \
+                    and name not in tp.fields:
+                raise BagContentError(f'{rec.topic}: no field {name!r}; its fields are '
+                                      f'{",".join(tp.fields)}')
+        self.checked = True
 
-    from ..ros.messages import LayoutError, parse_layout
-
-    rows, logs, pubs, fields, per_msg, batched = {}, {}, {}, {}, {}, {}
-    for m in read_messages(bag_dir, topics=list(topics)):
-        msg = deserialize_message(m.data, Float64MultiArray)
-        try:
-            got, n_rows = parse_layout(msg, None if msg.layout.dim else
-                                       DEFAULT_FIELDS.get(m.topic))
-        except LayoutError as exc:
-            raise BagContentError(f'{m.topic}: {exc}') from None
-        if m.topic not in fields:
-            fields[m.topic] = got
-            rows[m.topic], logs[m.topic], pubs[m.topic], per_msg[m.topic] = [], [], [], []
-            batched[m.topic] = False
-        elif got != fields[m.topic]:
-            raise BagContentError(f'{m.topic}: message with fields {",".join(got)}, the '
-                                  f'first had {",".join(fields[m.topic])}')
-        batched[m.topic] |= len(msg.layout.dim) == 2
-        rows[m.topic].append(np.asarray(msg.data, dtype=float).reshape(n_rows, len(got)))
-        logs[m.topic].append(np.full(n_rows, m.log_time_ns, dtype=np.int64))
-        pubs[m.topic].append(np.full(n_rows, m.publish_time_ns, dtype=np.int64))
-        per_msg[m.topic].append(n_rows)
-    return {t: TopicRecord(t, fields[t], np.vstack(rows[t]), np.concatenate(logs[t]),
-                           np.concatenate(pubs[t]), np.asarray(per_msg[t], dtype=np.int64),
-                           batched[t]) for t in rows}
-
-
-def read_flag_messages(bag_dir):
-    """[(log_ns, bool)] of ``/hydro/fault_flag`` (std_msgs/Bool), in log-time order."""
-    from rclpy.serialization import deserialize_message
-    from std_msgs.msg import Bool
-    return [(m.log_time_ns, bool(deserialize_message(m.data, Bool).data))
-            for m in read_messages(bag_dir, topics=[FAULT_FLAG])]
-
-
-# --- timing -------------------------------------------------------------------------------
-
-def _stats(values_s):
-    v = np.asarray(values_s, dtype=float)
-    if not len(v):
-        return {'count': 0, 'median_s': None, 'p99_s': None, 'max_s': None, 'min_s': None}
-    return {'count': int(len(v)), 'median_s': float(np.median(v)),
-            'p99_s': float(np.percentile(v, 99.0)), 'max_s': float(np.max(v)),
-            'min_s': float(np.min(v))}
-
-
-def _first_index(samples):
-    """{sample: position of its first occurrence}."""
-    first = {}
-    for pos, k in enumerate(samples.tolist()):
-        first.setdefault(k, pos)
-    return first
-
-
-def topic_timing(rec, n_expected, period_s):
-    """Timing statistics of one topic (see the module docstring)."""
-    samples = rec.samples
-    running_max = np.maximum.accumulate(samples) if len(samples) else samples
-    out_of_order = int(np.count_nonzero(samples[1:] < running_max[:-1])) if len(samples) else 0
-    unique = np.unique(samples)
-    expected = np.arange(n_expected, dtype=np.int64) if n_expected else unique
-    missing = np.setdiff1d(expected, unique)
-    # periods between messages; a message of r rows is expected r T after the previous one
-    periods = np.diff(rec.message_log_ns) * 1e-9
-    expected_period = rec.rows_per_message[1:] * period_s
-    t_s = rec.column('t_s') if 't_s' in rec.fields else None
-    stamp_err = (float(np.max(np.abs(t_s - samples * period_s))) if t_s is not None and len(t_s)
-                 else None)
-    return {
-        'messages': int(len(rec.rows_per_message)),
-        'rows': int(len(samples)),
-        'batched': bool(rec.batched),
-        'unique_samples': int(len(unique)),
-        'duplicates': int(len(samples) - len(unique)),
-        'out_of_order': out_of_order,
-        'missing': int(len(missing)),
-        'missing_first': [int(k) for k in missing[:MAX_LISTED_GAPS]],
-        'extra_samples': int(np.count_nonzero(unique >= n_expected)) if n_expected else 0,
-        'log_period': _stats(periods),
-        'log_jitter': {k: v for k, v in _stats(np.abs(periods - expected_period)).items()
-                       if k != 'min_s'},
-        'max_stamp_error_s': stamp_err,
-    }
-
-
-def latency(rec_from, rec_to):
-    """log_time(rec_to, k) - log_time(rec_from, k) over the samples k in both (s)."""
-    a, b = _first_index(rec_from.samples), _first_index(rec_to.samples)
-    common = sorted(set(a) & set(b))
-    if not common:
-        return _stats([])
-    la = rec_from.log_ns[[a[k] for k in common]]
-    lb = rec_to.log_ns[[b[k] for k in common]]
-    st = _stats((lb - la) * 1e-9)
-    st['negative'] = int(np.count_nonzero(lb < la))
-    return st
-
-
-def timing_stats(records, scenario, metadata=None):
-    """The ``timing`` section of an analysis (plain dict, JSON-ready)."""
-    n = scenario.n_samples
-    T = scenario.sim.control_period_s
-    out = {'period_s': T, 'expected_samples': n, 'topics': {}, 'latency_from_state': {}}
-    if metadata:
-        custom = metadata.get('custom_data') or {}
-        if 'use_sim_time' in custom:
-            out['log_clock'] = 'sim' if str(custom['use_sim_time']).lower() == 'true' \
-                else 'system'
-            if out['log_clock'] == 'sim':
-                out['note'] = ('log times are the recorder\'s simulated /clock time: periods, '
-                               'jitter and latencies are in simulated time (a lockstep run '
-                               'advances /clock per sample), not wall-clock timing')
-    for topic, rec in records.items():
-        out['topics'][topic] = topic_timing(rec, n, T)
-    if STATE in records:
-        for topic in (COMMAND, CONTROLLER_STATUS, DETECTOR_STATUS):
-            if topic in records and not records[topic].batched:
-                out['latency_from_state'][topic] = latency(records[STATE], records[topic])
-    cmd = out['latency_from_state'].get(COMMAND)
-    if cmd:
-        out['state_to_command_latency'] = cmd
-    return out
-
-
-# --- trace --------------------------------------------------------------------------------
-
-def _aligned(rec, samples):
-    """Rows of ``rec`` for ``samples`` (first copy), NaN rows where a sample is missing."""
-    first = _first_index(rec.samples)
-    out = np.full((len(samples), len(rec.fields)), np.nan)
-    have = [i for i, k in enumerate(samples) if k in first]
-    out[have] = rec.data[[first[samples[i]] for i in have]]
-    return out
-
-
-def trace_from_records(records, scenario):
-    """The trace (dict of numpy arrays, :data:`TRACE_FIELDS`) from :func:`read_records`."""
-    for topic in REQUIRED_TOPICS:
-        if topic not in records:
-            raise BagContentError(f'the bag has no {topic} messages (needed for the trace)')
-    sets = [set(_first_index(records[t].samples)) for t in REQUIRED_TOPICS]
-    samples = sorted(set.intersection(*sets))
-    if not samples:
-        raise BagContentError('no sample index is present in all of '
-                              + ', '.join(REQUIRED_TOPICS))
-    n = len(samples)
-    cols = {}
-    for topic, rec in records.items():
-        rows = _aligned(rec, samples)
-        cols[topic] = {name: rows[:, i] for i, name in enumerate(rec.fields)}
-    trace = {'sample': np.asarray(samples, dtype=float), 't_s': cols[STATE]['t_s']}
-    for name, (topic, fname) in _SOURCES.items():
-        if topic in cols:
-            if fname not in cols[topic]:
-                raise BagContentError(f'{topic}: no field {fname!r}')
-            trace[name] = cols[topic][fname]
+    def maybe_emit(self, final=False):
+        req = [self.topics[t] for t in REQUIRED_TOPICS]
+        if final:
+            wm = max(t.max_sample for t in self.topics.values())
         else:
-            trace[name] = np.full(n, np.nan)
-    # u_v is the command u_k; the truth's u_applied_v at k is the u held over [t_k-1, t_k),
-    # so it is not a substitute sample for sample.
-    trace['u_v'] = cols[COMMAND]['u_v'] if COMMAND in cols else np.full(n, np.nan)
-    traj = make_trajectory(scenario.trajectory)
-    trace['y_ref_m'] = np.array([traj(t)[0] for t in trace['t_s']])
-    trace['fault_leak_lpm'] = _fault_leak(trace, scenario) if PLANT_TRUTH in cols \
-        else np.full(n, np.nan)
-    return {name: np.asarray(trace[name], dtype=float) for name in TRACE_FIELDS}
+            if any(t.fields is None for t in req):
+                if max(t.pending_rows for t in self.topics.values()) < MAX_PENDING:
+                    return
+                wm = max(t.max_sample for t in self.topics.values()) - MAX_PENDING // 2
+            else:
+                wm = min(t.max_sample for t in req) - JOIN_MARGIN
+                forced = max(t.max_sample for t in self.topics.values()) - MAX_PENDING
+                wm = max(wm, forced)
+        if wm <= self.done_wm:
+            return
+        self.emit(wm)
+
+    def emit(self, wm):
+        self.done_wm = wm
+        taken = {name: tp.take(wm) for name, tp in self.topics.items() if tp.fields is not None}
+        state = taken.get(STATE)
+        if state is not None:
+            for topic, q in self.latency.items():
+                tp = self.topics.get(topic)
+                if topic in taken and not tp.batched:
+                    common, ia, ib = np.intersect1d(state[0], taken[topic][0],
+                                                    assume_unique=True, return_indices=True)
+                    d = taken[topic][2][ib] - state[2][ia]
+                    q.add(d)
+                    self.latency_negative[topic] += int(np.count_nonzero(d < 0))
+        if any(t not in taken for t in REQUIRED_TOPICS):
+            return
+        if not self.checked:
+            self._check_fields()
+        common = taken[STATE][0]
+        for t in REQUIRED_TOPICS[1:]:
+            common = np.intersect1d(common, taken[t][0], assume_unique=True)
+        if not len(common):
+            return
+        chunk = {'sample': common.astype(float)}
+        cols = {}
+        for name, (uniq, data, _) in taken.items():
+            pos = np.searchsorted(uniq, common)
+            pos = np.minimum(pos, max(len(uniq) - 1, 0))
+            have = (uniq[pos] == common) if len(uniq) else np.zeros(len(common), bool)
+            if name in REQUIRED_TOPICS:
+                cols[name] = data[pos]
+            else:
+                rows = np.full((len(common), data.shape[1]), np.nan)
+                rows[have] = data[pos[have]]
+                cols[name] = rows
+        chunk['t_s'] = cols[STATE][:, 1]
+        for f, (rec, fname) in TRACE_SOURCES.items():
+            tp = self.topics.get(rec.topic)
+            if rec.topic in cols and fname in tp.fields:
+                chunk[f] = cols[rec.topic][:, tp.fields.index(fname)]
+        self.rows += len(common)
+        for consume in self.consumers:
+            consume(chunk)
 
 
-def _fault_leak(trace, scenario):
-    """Fault part of the leakage (L/min) by :func:`hydro_ftc.simulator.plant_truth`."""
-    plant = Plant(scenario.plant, scenario.fault)
-    out = np.empty(len(trace['t_s']))
-    cols = [trace[k] for k in ('t_s', 'y_m', 'v_mps', 'p1_pa', 'p2_pa', 'xv_a')]
-    for i, (t, y, v, p1, p2, xv) in enumerate(zip(*cols)):
-        plant.t_s = float(t)
-        plant.x = (float(y), float(v), float(p1), float(p2), float(xv), 0.0)
-        out[i] = plant_truth(plant)[1]
-    return out
+def load_run(bag_dir, params_path=None, keep_trace=False, on_chunk=None, plot_points=2000):
+    """Read a bag once (and its params.yaml): metrics, timing, figures' data -> BagRun.
 
-
-def load_run(bag_dir, params_path=None):
-    """Read a bag (and its params.yaml): trace, timing, flag messages -> :class:`BagRun`."""
+    ``keep_trace``: also keep the whole joined trace (``BagRun.trace``); ``on_chunk``: called
+    with every joined chunk (dict of arrays, sample order); ``plot_points``: buckets of the
+    min/max envelope for the figures (``BagRun.plot_trace``; None = no envelope).
+    """
     bag_dir = Path(bag_dir)
     if not bag_dir.is_dir():
         raise FileNotFoundError(f'bag directory {bag_dir} does not exist')
     scenario, params_path, notes = load_bag_scenario(bag_dir, params_path)
     for note in notes:
         _warnings.warn(note, stacklevel=2)
-    records = read_records(bag_dir)
-    trace = trace_from_records(records, scenario)
     try:
         metadata = read_metadata_file(str(bag_dir))
     except Exception as exc:  # noqa: BLE001 - metadata is optional for the analysis
         metadata = None
         notes.append(f'metadata.yaml unreadable: {exc}')
-    timing = timing_stats(records, scenario, metadata)
-    for topic in REQUIRED_TOPICS + OPTIONAL_TOPICS:
-        if topic not in records:
-            notes.append(f'topic {topic} not in the bag')
-    return BagRun(bag_dir, scenario, params_path, trace, timing, records,
-                  read_flag_messages(bag_dir), metadata, notes)
+    T = scenario.sim.control_period_s
+    period_ns = int(round(T * 1e9))
+    n_expected = scenario.n_samples
+    acc = MetricsAccumulator(T)
+    consumers = [acc.add]
+    decimator = None
+    if plot_points:
+        from ..plots import Decimator
+        decimator = Decimator(n_expected * T, plot_points, T)
+        consumers.append(decimator.add)
+    chunks = []
+    if keep_trace:
+        consumers.append(chunks.append)
+    if on_chunk is not None:
+        consumers.append(on_chunk)
+    topics = {t: _Topic(t, period_ns) for t in REQUIRED_TOPICS + OPTIONAL_TOPICS}
+    join = _Join(topics, consumers, period_ns)
+    flags, flag_last, flag_changes, flag_bad = [], None, 0, 0
+    first_state_log = None
+    try:
+        for m in read_messages(bag_dir, topics=list(topics) + [FAULT_FLAG]):
+            tp = topics.get(m.topic)
+            if tp is not None:
+                tp.payloads.append(m.data)
+                tp.logs.append(m.log_time_ns)
+                if len(tp.payloads) >= BLOCK:
+                    tp.process()
+                    if m.topic == STATE:
+                        join.maybe_emit()
+            else:  # the fault flag
+                try:
+                    value = cdr.decode_bool(m.data)
+                except cdr.CdrError:
+                    flag_bad += 1
+                    continue
+                if value != flag_last:
+                    flag_changes += 1
+                    if len(flags) < MAX_LISTED_TRANSITIONS:
+                        flags.append((m.log_time_ns, value))
+                    flag_last = value
+        for tp in topics.values():
+            tp.process()
+        join.maybe_emit(final=True)
+    except (OSError, ValueError) as exc:
+        if isinstance(exc, BagContentError):
+            raise
+        raise BagContentError(f'{bag_dir}: unreadable bag ({type(exc).__name__}: {exc})') \
+            from None
+    first_state_log = topics[STATE].first_log
+    for t in REQUIRED_TOPICS:
+        if topics[t].fields is None:
+            raise BagContentError(f'the bag has no readable {t} messages (needed for the '
+                                  f'trace)')
+    if not join.rows:
+        raise BagContentError('no sample index is present in all of '
+                              + ', '.join(REQUIRED_TOPICS))
+    metrics = acc.result()
+    timing = {'period_s': T, 'expected_samples': n_expected, 'topics': {},
+              'latency_from_state': {}}
+    if metadata:
+        custom = metadata.get('custom_data') or {}
+        if 'use_sim_time' in custom:
+            timing['log_clock'] = 'sim' if str(custom['use_sim_time']).lower() == 'true' \
+                else 'system'
+            if timing['log_clock'] == 'sim':
+                timing['note'] = ('log times are the recorder\'s simulated /clock time: '
+                                  'periods, jitter and latencies are in simulated time (a '
+                                  'lockstep run advances /clock per sample), not wall-clock '
+                                  'timing')
+    for name, tp in topics.items():
+        if tp.messages:
+            timing['topics'][name] = tp.timing(n_expected)
+    for name, q in join.latency.items():
+        if name in timing['topics'] and not topics[name].batched and q.count:
+            st = q.stats()
+            st['negative'] = join.latency_negative[name]
+            timing['latency_from_state'][name] = st
+    if COMMAND in timing['latency_from_state']:
+        timing['state_to_command_latency'] = timing['latency_from_state'][COMMAND]
+    timing['joined_samples'] = join.rows
+    # warnings: absent topics, bad messages, non-finite values, gaps
+    for name in REQUIRED_TOPICS + OPTIONAL_TOPICS:
+        if name not in timing['topics']:
+            notes.append(f'topic {name} not in the bag'
+                         + (': truth metrics (detection delay, C_t, leak flows, onset) are '
+                            'None' if name == PLANT_TRUTH else ''))
+    for name, st in timing['topics'].items():
+        tp = topics[name]
+        if tp.fields is not None and tp.fields != RECORD_BY_TOPIC[name].fields:
+            missing = [f for f in RECORD_BY_TOPIC[name].fields if f not in tp.fields]
+            notes.append(f'{name}: recorded fields differ from the current schema'
+                         + (f' (missing {", ".join(missing)})' if missing else ''))
+        if st['bad_messages']:
+            notes.append(f'{name}: skipped {sum(st["bad_messages"].values())} malformed '
+                         'message(s) (' + ', '.join(f'{k}: {v}' for k, v in
+                                                    sorted(st['bad_messages'].items())) + ')')
+        if st['nonfinite_values']:
+            notes.append(f'{name}: {st["nonfinite_values"]} NaN/inf value(s) in '
+                         f'{st["nonfinite_rows"]} row(s), left out of the metrics')
+        if st['missing']:
+            notes.append(f'{name}: {st["missing"]} of {n_expected} samples missing '
+                         f'({100.0 * st["missing"] / max(n_expected, 1):.2f} %), first '
+                         f'{st["missing_first"][:5]}')
+        if st['duplicates']:
+            notes.append(f'{name}: {st["duplicates"]} duplicate sample row(s) (first copy '
+                         'used)')
+    if flag_bad:
+        notes.append(f'{FAULT_FLAG}: skipped {flag_bad} malformed message(s)')
+    if flag_changes > len(flags):
+        notes.append(f'{FAULT_FLAG}: {flag_changes} transitions, first '
+                     f'{MAX_LISTED_TRANSITIONS} listed')
+    notes += acc.warnings()
+    t0 = first_state_log or 0
+    transitions = [{'log_time_s': (ns - t0) * 1e-9, 'i_m': v} for ns, v in flags]
+    trace = None
+    if keep_trace:
+        trace = {}
+        n = join.rows
+        for name in TRACE_FIELDS:
+            parts = [c[name] for c in chunks if name in c]
+            trace[name] = np.concatenate(parts) if parts and len(parts) == len(chunks) \
+                else np.full(n, np.nan)
+    t_f, _, _ = acc.fault()
+    return BagRun(bag_dir, scenario, params_path, metrics, timing,
+                  decimator.result() if decimator else None, trace, transitions, metadata,
+                  notes, t_f if acc.have_truth else None, acc.have_truth)
