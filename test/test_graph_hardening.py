@@ -62,12 +62,11 @@ def garbage(probe, stop, counts):
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
     from hydro_ftc.ros import qos
-    from hydro_ftc.ros.messages import Packer
+    from hydro_ftc.ros.messages import row_msg
 
     node = probe.node
     pubs = {t: node.create_publisher(Float64MultiArray, t, qos.SAMPLE_PUB)
             for t in (topics.STATE, topics.COMMAND, topics.DETECTOR_STATUS)}
-    packers = {t: Packer(topics.RECORD_BY_TOPIC[t].fields) for t in pubs}
 
     def current():
         return max(probe.latest_sample(), 0)
@@ -78,11 +77,11 @@ def garbage(probe, stop, counts):
         k = current()
         base = [float(k), k * T] + [0.5] * (nf - 2)
         nan_vals = base[:2] + [math.nan] * (nf - 2)
-        yield packers[topic].pack(*nan_vals)                        # NaN values, current k
-        yield packers[topic].pack(math.nan, *base[1:])              # NaN sample index
-        yield packers[topic].pack(math.inf, *base[1:])              # inf sample index
-        yield packers[topic].pack(k + 1e9, (k + 1e9) * T, *base[2:])  # far-future index
-        yield packers[topic].pack(float(k), 123.0, *base[2:])       # t_s is not k T
+        yield row_msg(rtype.fields, nan_vals)                      # NaN values, current k
+        yield row_msg(rtype.fields, (math.nan, *base[1:]))              # NaN sample index
+        yield row_msg(rtype.fields, (math.inf, *base[1:]))              # inf sample index
+        yield row_msg(rtype.fields, (k + 1e9, (k + 1e9) * T, *base[2:]))  # far-future index
+        yield row_msg(rtype.fields, (float(k), 123.0, *base[2:]))       # t_s is not k T
         short = Float64MultiArray()                                 # wrong length
         short.layout.dim = [MultiArrayDimension(label=','.join(rtype.fields), size=nf,
                                                 stride=nf)]

@@ -10,8 +10,8 @@ apply_to_current_process()
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 
-from hydro_ftc.ros.messages import (BatchPacker, LayoutError, Packer, RawCodec,  # noqa: E402
-                                    parse_layout, rows, unpack, unpack_rows)
+from hydro_ftc.ros.messages import (BatchPacker, LayoutError, RawCodec,  # noqa: E402
+                                    parse_layout, row_msg, rows, unpack)
 
 FIELDS = topics.CONTROLLER_STATUS_FIELDS
 F = len(FIELDS)
@@ -22,7 +22,7 @@ def _row(k):
 
 
 def test_one_row_layout_round_trip():
-    msg = deserialize_message(serialize_message(Packer(FIELDS).pack(*_row(3))),
+    msg = deserialize_message(serialize_message(row_msg(FIELDS, _row(3))),
                               Float64MultiArray)
     assert parse_layout(msg) == (FIELDS, 1)
     assert rows(msg, FIELDS) == (FIELDS, [_row(3)])
@@ -44,11 +44,11 @@ def test_batched_layout_and_final_partial_batch():
     assert (d1.label, d1.size, d1.stride) == (','.join(FIELDS), F, F)
     assert [r for m in out for r in rows(m, FIELDS)[1]] == [_row(k) for k in range(10)]
     assert unpack(out[-1]) == dict(zip(FIELDS, _row(9)))       # the last row
-    assert unpack_rows(out[-1])[0] == dict(zip(FIELDS, _row(8)))
+    assert rows(out[-1])[1][0] == _row(8)
 
 
 def test_layout_errors():
-    msg = Packer(FIELDS).pack(*_row(0))
+    msg = row_msg(FIELDS, _row(0))
     with pytest.raises(LayoutError):
         parse_layout(msg, topics.STATE_FIELDS)
     bad = Float64MultiArray()
@@ -67,7 +67,7 @@ def test_raw_codec_matches_rclpy_serialization(fields):
     codec = RawCodec(fields)
     values = tuple(float(i) * 1.5 - 2.0 for i in range(len(fields)))
     data = codec.encode(*values)
-    ref = serialize_message(Packer(fields).pack(*values))
+    ref = serialize_message(row_msg(fields, values))
     assert len(data) == len(ref) == codec.size
     # the meaningful bytes are rclpy's own; the padding (left uninitialised by rclpy) is zero
     for a, b in codec.segments:
@@ -98,11 +98,11 @@ def test_raw_codec_slow_path_for_foreign_publishers():
     codec = RawCodec(topics.STATE_FIELDS)
     values = (7.0, 0.007, 0.1, -0.2, 3.5, 2.1e7, 1.9e6, 1e-4)
     # a foreign publisher: same fields, another spelling of the label (other CDR bytes)
-    foreign = Packer(topics.STATE_FIELDS).pack(*values)
+    foreign = row_msg(topics.STATE_FIELDS, values)
     foreign.layout.dim[0].label = ', '.join(topics.STATE_FIELDS)
     assert codec.decode(serialize_message(foreign)) == values and codec.fallbacks == 1
     with pytest.raises(CdrError):
-        codec.decode(serialize_message(Packer(topics.COMMAND_FIELDS).pack(1.0, 0.001, 2.0)))
+        codec.decode(serialize_message(row_msg(topics.COMMAND_FIELDS, (1.0, 0.001, 2.0))))
 
 
 def test_recorder_reads_the_sim_time_of_a_serialized_clock():

@@ -11,9 +11,7 @@ Two layouts, both self-describing, one implementation (:func:`parse_layout`, :fu
   ``data_offset`` = 0, ``data`` row-major (row i = sample ``data[i*F]``). Every row still
   carries its own ``sample`` and ``t_s``, so a gap is visible in a bag as in a 1-row topic.
 
-A :class:`Packer` owns one message object whose layout is built once and whose ``data`` array is
-overwritten in place for every sample, so the per-sample path allocates nothing on the Python
-side (rclpy still converts the message to its C form in ``publish``). A :class:`BatchPacker`
+:func:`row_msg` builds a 1-row message (tests and tools). A :class:`BatchPacker`
 collects rows and hands out a message every ``batch`` rows (:meth:`BatchPacker.flush` gives
 the final partial batch). A :class:`RawCodec` encodes/decodes the 1-row layout as serialized
 CDR bytes for ``publish(bytes)`` / ``create_subscription(..., raw=True)`` (see its docstring).
@@ -95,11 +93,6 @@ def rows(msg, fields=None):
     return got, [tuple(data[i * nf:(i + 1) * nf]) for i in range(n_rows)]
 
 
-def check_layout(msg, fields):
-    """Raise :class:`LayoutError` unless ``msg`` has a labelled layout of ``fields``."""
-    parse_layout(msg, fields)
-
-
 def unpack(msg, fields=None):
     """The values of the message's last row as a dict ``{field: value}``.
 
@@ -109,41 +102,24 @@ def unpack(msg, fields=None):
     return dict(zip(got, rs[-1]))
 
 
-def unpack_rows(msg, fields=None):
-    """Every row of the message as a list of dicts ``{field: value}``, in order."""
-    got, rs = rows(msg, fields)
-    return [dict(zip(got, r)) for r in rs]
+def row_msg(fields, values):
+    """A 1-row-layout message of ``fields`` holding ``values`` (tests, tools; the nodes' hot path
+    publishes :class:`RawCodec` bytes instead).
 
-
-class Packer:
-    """One reusable 1-row labelled Float64MultiArray for a field tuple.
-
-    >>> p = Packer(('sample', 't_s', 'u_v'))
-    >>> m = p.pack(3, 0.003, 1.5)
+    >>> m = row_msg(('sample', 't_s', 'u_v'), (3, 0.003, 1.5))
     >>> list(m.data), m.layout.dim[0].label, m.layout.dim[0].size
     ([3.0, 0.003, 1.5], 'sample,t_s,u_v', 3)
     """
-
-    def __init__(self, fields):
-        self.fields = tuple(fields)
-        self.n = len(self.fields)
-        msg = Float64MultiArray()
-        msg.layout.dim = [MultiArrayDimension(label=layout_label(self.fields), size=self.n,
-                                              stride=self.n)]
-        msg.layout.data_offset = 0
-        msg.data = array('d', [0.0] * self.n)
-        self.msg = msg
-        self._data = msg.data  # the array object itself: written in place
-
-    def pack(self, *values):
-        """Write ``values`` (one per field, in order) into the message and return it."""
-        if len(values) != self.n:
-            raise ValueError(f'expected {self.n} values ({layout_label(self.fields)}), '
-                             f'got {len(values)}')
-        data = self._data
-        for i, v in enumerate(values):
-            data[i] = v
-        return self.msg
+    fields = tuple(fields)
+    if len(values) != len(fields):
+        raise ValueError(f'expected {len(fields)} values ({layout_label(fields)}), '
+                         f'got {len(values)}')
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label=layout_label(fields), size=len(fields),
+                                          stride=len(fields))]
+    msg.layout.data_offset = 0
+    msg.data = array('d', values)
+    return msg
 
 
 def batch_msg(fields, data):
