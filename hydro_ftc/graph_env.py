@@ -166,7 +166,14 @@ def graph_environment(base=None, domain_id=None, lease=None):
     ``lease.domain_id``, ``domain_id``, or (neither given) a random id of 1..101 that is not
     locked by another run and whose discovery ports are free right now (not reserved: hold a
     :func:`allocate_domain` lease for that).
+
+    With ``base=None`` the caller builds the graph's environment from its own, i.e. it joins
+    that graph (a supervisor with a watcher node): :func:`confine_current_process` is applied
+    to the caller too, so that copying only some keys into ``os.environ`` cannot leave the
+    caller with ``SYSTEM_DEFAULT`` discovery and no profile (= every interface, multicast).
     """
+    if base is None:
+        confine_current_process()
     env = dict(os.environ if base is None else base)
     settings = confinement_settings(env)
     _warn(settings.notes, env)
