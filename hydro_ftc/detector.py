@@ -11,10 +11,14 @@ explicit: I_m rises once V3 > Vr has held for at least ``persistence_s`` without
 (the FTC then keeps adapting); without it I_m follows the persistent violation.
 
 Data gaps. A gap in the received samples (the caller passes ``gap_samples`` > 0: states were
-lost or the loop stalled, so the plant ran with a held command) is "no decision", not a
-violation: for ``gap_holdoff_s`` after the sample that ends the gap I_m keeps its value, the
-persistence count is reset and violations are not counted (``no_decision`` is reported).
-Offline runs have no gaps. No ROS import.
+lost or the loop stalled, so the plant ran open with a held command) is "no decision", not a
+violation. The bound (42) assumed the closed loop since t = 0; after the gap it is restarted
+from the sample that ends it (t0 := t_gap, V3(0) := V3(t_gap): Theorem 5 holds from any
+initial time), and for ``gap_holdoff_s`` after that sample I_m keeps its value, the persistence
+count is reset and violations are not counted (``no_decision`` is reported). Measured: after a
+0.35 s stall of the plant, V3/Vr reached 2e4 against the bound from t = 0; against the
+restarted bound there is no false alarm (test/test_graph_hardening.py). Offline runs have no
+gaps. No ROS import.
 """
 from __future__ import annotations
 
@@ -83,10 +87,14 @@ class Detector:
         if self.v3_0 is None:
             self.v3_0 = v3
         vr = threshold_vr(t_s - self.t0_s, self.v3_0, self.lam, self.eps)
-        raw = v3 > vr
         if gap_samples > 0:
+            # the loop ran open during the gap: restart the prescribed performance bound (42)
+            # from the state at the end of the gap (Theorem 5 holds from any initial time)
             self.gaps += 1
             self.holdoff_until_s = t_s + self.gap_holdoff_s
+            self.t0_s, self.v3_0 = t_s, v3
+            vr = v3
+        raw = v3 > vr
         if gap_samples > 0 or t_s < self.holdoff_until_s - 1e-12:
             self.violation_samples = 0
             return DetectorOutput(v3, vr, self.flag, v3 if self.flag else 0.0, raw, True)

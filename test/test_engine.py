@@ -171,7 +171,7 @@ def test_detector_gap_is_no_decision(case1):
     assert stage.update(huge).i_m == 1.0                          # instantaneous (45)
     stage.detector.clear()
     out = stage.update(validate(topics.STATE_RECORD, state(300, y_m=0.05), T))  # 298 missing
-    assert out.no_decision == 1.0 and out.i_m == 0.0 and out.raw_violation == 1.0
+    assert out.no_decision == 1.0 and out.i_m == 0.0 and out.vr == out.v3  # (42) restarted
     assert stage.missing == 298
     for k in range(301, 350):                                     # in the hold-off
         out = stage.update(validate(topics.STATE_RECORD, state(k, y_m=0.05), T))

@@ -256,3 +256,40 @@ def test_lockstep_max_rtf_paces_the_run(tmp_path):
             if p.poll() is None:
                 p.kill()
         probe.close()
+
+
+def test_a_stall_is_no_decision_not_a_fault(tmp_path):
+    """A 0.35 s stall of the plant (SIGSTOP) in a fault-free realtime run: the loop runs open,
+    the detector sees a gap in the samples and makes no decision instead of a false alarm."""
+    scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': 4.0})
+    args = ['--params-file', str(defaults_file()), '--params-file', str(scen),
+            '-p', 'mode:=realtime', '-p', 'continuous:=false', '-p', 'rt_priority:=0',
+            '-p', 'rt_cpu_latency_us:=-1']
+    probe = Probe()
+    procs = {}
+    try:
+        for name in ('controller', 'detector', 'plant'):
+            procs[name] = start_node(name, *args, env=probe.env)
+        assert wait_for(lambda: probe.latest_sample() > 1500, HANG_TIMEOUT_S)
+        procs['plant'].send_signal(signal.SIGSTOP)
+        time.sleep(0.35)
+        procs['plant'].send_signal(signal.SIGCONT)
+        out, _ = procs['plant'].communicate(timeout=HANG_TIMEOUT_S)
+        assert procs['plant'].returncode == 0, out
+        assert wait_for(lambda: any(s.get('state') == 'done' for s in probe.status))
+        time.sleep(0.5)
+        det = np.array(probe.rows[topics.DETECTOR_STATUS])
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+        probe.close()
+    f = topics.DETECTOR_STATUS_RECORD.index
+    k = det[:, f('sample')]
+    jumps = np.diff(k)
+    assert jumps.max() >= 300, 'no gap seen: the stall did not happen'
+    assert det[:, f('no_decision')].sum() >= 90          # the 0.1 s hold-off after the gap
+    after = k > k[np.argmax(jumps) + 1]
+    ratio = det[after, f('v3')] / det[after, f('vr')]
+    assert not (det[:, f('i_m')] > 0.5).any(), (
+        f'false alarm after the stall; max V3/Vr after it {ratio.max():.3g}')
