@@ -22,11 +22,11 @@ Decoded objects mimic the rclpy ones where the analysis reads them (``msg.layout
 prefix + packed doubles); :func:`decode_rows_bulk` applies the same prefix check to many
 messages at once with numpy (the bag analysis).
 
-Choice (measured, ``benchmarks/bench_analysis.py --decode-only``): this decoder against
-``mcap_ros2.decoder`` (mcap-ros2-support 0.6, generated from the schema text) on a /hydro/state
-message; see docs/architecture.md ("Bags, analysis and replay") for the figures. This module has
-no dependency beyond numpy, decodes straight to a numpy array, and gives one error class for
-corrupted bytes.
+Choice (measured, ``benchmarks/bench_analysis.py --decode-only``, /hydro/state message, shared
+2-vCPU VM): this decoder 6.2 us/msg one by one, 0.97 us/msg through :func:`decode_rows_bulk`;
+rclpy ``deserialize_message`` 8.0 us; ``mcap_ros2.decoder`` (mcap-ros2-support 0.6, built from
+the schema text) 8.1 us. Chosen: this module - no dependency beyond numpy, the doubles as one
+``numpy.frombuffer``, a bulk path, and one error class for corrupted bytes.
 """
 from __future__ import annotations
 
