@@ -253,8 +253,9 @@ class DomainLease:
 
     ``fd`` is close-on-exec (not inherited by default): the reservation ends when the holder
     closes it or dies. To keep the id reserved until the last child exits too, pass
-    ``pass_fds=[lease.fd]`` to ``subprocess.Popen``. A context manager; :meth:`release`
-    is idempotent.
+    ``pass_fds=[lease.fd]`` to ``subprocess.Popen`` (the flock belongs to the shared open file
+    description: it is gone only when every copy of the fd is closed). A context manager;
+    :meth:`release` (close the fd) is idempotent.
     """
 
     def __init__(self, domain_id, path, fd):
@@ -262,11 +263,9 @@ class DomainLease:
 
     def release(self):
         if self.fd is not None:
-            try:
-                fcntl.flock(self.fd, fcntl.LOCK_UN)
-            finally:
-                os.close(self.fd)
-                self.fd = None
+            # close, not LOCK_UN: a child holding a dup of the fd (pass_fds) keeps the lock
+            os.close(self.fd)
+            self.fd = None
 
     @property
     def held(self):

@@ -1,13 +1,15 @@
 """Shared test set-up: every DDS participant a test starts stays on this machine, in a domain
 of this test session's own (so parallel runs never cross-talk)."""
-import os
-import random
 from pathlib import Path
 
 import pytest
 
-os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-os.environ.setdefault('ROS_DOMAIN_ID', str(random.Random(os.getpid()).randint(1, 101)))
+from hydro_ftc.graph_env import confine_current_process, reserve_process_domain
+
+# DDS on loopback only (docs/security.md); a domain id reserved on this machine for the
+# session (flock'ed lock file held until pytest exits) unless ROS_DOMAIN_ID is set
+confine_current_process()
+reserve_process_domain()
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / 'config' / 'scenarios'
