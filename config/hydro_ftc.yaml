@@ -36,6 +36,10 @@
       fe_n: 0.0
       fe_amp_n: 0.0
       fe_freq_hz: 0.0
+      fe_step_n: 0.0              # a load step of fe_step_n from fe_step_t_s on
+      fe_step_t_s: 0.0
+      friction_model: stribeck    # or karnopp (stick-slip band, no tanh regularisation)
+      karnopp_velocity_mps: 1.0e-4
       orifice_reg_pa: 1.0e4       # sqrt regularisation width (docs/convergence.md)
       substeps: 2                 # RK4 substeps per 1 ms period (docs/convergence.md)
     fault:                        # Table 3 (first row is C_t); ct = 0 means no fault
@@ -69,6 +73,30 @@
       ramp_velocity_mps: 0.1
       ramp_duration_s: 1.0
       hold_s: 1.0
+      sine_amplitude: 0.2         # Section 4: atan(0.2 sin(2 pi f t)) (1 - exp(-0.1 t^3))
+      frequency_hz: 1.0
+    sensor:                       # measurement model: off = the paper's perfect sensors
+      seed: 0
+      noise_y_m: 0.0
+      noise_v_mps: 0.0
+      noise_a_mps2: 0.0
+      noise_p1_pa: 0.0
+      noise_p2_pa: 0.0
+      quant_y_m: 0.0
+      quant_p_pa: 0.0
+      bias_y_m: 0.0
+      bias_v_mps: 0.0
+      bias_a_mps2: 0.0
+      bias_p1_pa: 0.0
+      bias_p2_pa: 0.0
+      velocity: measured          # or estimated from the measured position
+      filter_cutoff_hz: 200.0
+    mismatch:                     # design model = plant * (1 + x): 0 = nominal
+      beta_e: 0.0
+      m: 0.0
+      b: 0.0
+      cl: 0.0
+      v0: 0.0
     sim:
       duration_s: 30.0
       control_period_s: 0.001     # 1 kHz

@@ -63,11 +63,24 @@ class DesignModel:
     freeze_saturated: bool
 
     @classmethod
-    def from_params(cls, plant, design):
-        """Build from :class:`PlantParams` (nominal physics) and :class:`DesignParams`."""
+    def for_scenario(cls, scenario):
+        """The design model of a :class:`~hydro_ftc.params.Scenario` (with its mismatch)."""
+        return cls.from_params(scenario.plant, scenario.design, scenario.mismatch)
+
+    @classmethod
+    def from_params(cls, plant, design, mismatch=None):
+        """Build from :class:`PlantParams` (nominal physics) and :class:`DesignParams`.
+
+        ``mismatch`` (:class:`~hydro_ftc.params.MismatchParams`): relative errors of the design
+        model, m, B, beta_e, C_l, V01/V02 = plant value * (1 + x).
+        """
+        mm = mismatch
+        f_m, f_b, f_beta, f_cl, f_v0 = ((1.0 + mm.m, 1.0 + mm.b, 1.0 + mm.beta_e, 1.0 + mm.cl,
+                                         1.0 + mm.v0) if mm is not None else (1.0,) * 5)
         return cls(
-            m=plant.m_kg, a1=plant.a1_m2, a2=plant.a2_m2, b=plant.b_nspm,
-            beta=plant.beta_e_pa, v01=plant.v01_m3, v02=plant.v02_m3, cl=plant.cl_m3ps_pa,
+            m=plant.m_kg * f_m, a1=plant.a1_m2, a2=plant.a2_m2, b=plant.b_nspm * f_b,
+            beta=plant.beta_e_pa * f_beta, v01=plant.v01_m3 * f_v0, v02=plant.v02_m3 * f_v0,
+            cl=plant.cl_m3ps_pa * f_cl,
             g=plant.kq * plant.ki_apv, ps=plant.ps_pa, pr=plant.pr_pa, u_max=plant.u_max_v,
             a_f=design.a_f_n, sf_tanh=design.sf_shape == 'tanh', sf_slope=design.sf_slope_spm,
             k1=design.k1, k2s1=design.k2s1,
@@ -79,12 +92,17 @@ class DesignModel:
             freeze_saturated=design.adapt_when_saturated is False)
 
     def friction_shape(self, v):
-        """(S_f(v), dS_f/dv): atan(c v) (Table 2) or tanh(c v)."""
-        cv = self.sf_slope * v
-        if self.sf_tanh:
-            th = math.tanh(cv)
-            return th, self.sf_slope * (1.0 - th * th)
-        return math.atan(cv), self.sf_slope / (1.0 + cv * cv)
+        """(S_f(v), dS_f/dv) (:func:`friction_shape`)."""
+        return friction_shape(self, v)
+
+
+def friction_shape(dm, v):
+    """(S_f(v), dS_f/dv) of the design model's Coulomb term: atan(c v) (Table 2) or tanh(c v)."""
+    cv = dm.sf_slope * v
+    if dm.sf_tanh:
+        th = math.tanh(cv)
+        return th, dm.sf_slope * (1.0 - th * th)
+    return math.atan(cv), dm.sf_slope / (1.0 + cv * cv)
 
 
 def backstepping_errors(dm, ref, y, v, p1, p2):
@@ -97,7 +115,7 @@ def backstepping_errors(dm, ref, y, v, p1, p2):
     z1 = y - xd
     z2 = v - (xd1 - dm.k1 * z1)                      # (24)
     x2eq_dot = xd2 - dm.k1 * (v - xd1)
-    sf, dsf = dm.friction_shape(v)
+    sf, dsf = friction_shape(dm, v)
     alpha2 = dm.b * v + dm.a_f * sf + dm.m * x2eq_dot - dm.k2 * z2   # (26), (29)
     z3 = dm.a1 * p1 - dm.a2 * p2 - alpha2
     return z1, z2, z3, x2eq_dot, sf, dsf
@@ -161,32 +179,41 @@ class Controller:
 
     def compute(self, t_s, y, v, a, p1, p2, flag_prev):
         """Control law (34) at sample time ``t_s``; ``a`` is the measured acceleration."""
-        dm = self.dm
-        ref = self.trajectory(t_s)
-        z1, z2, z3, x2eq_dot, sf, dsf = backstepping_errors(dm, ref, y, v, p1, p2)
-        _, xd1, xd2, xd3 = ref
-        if dm.model_acceleration:
-            a = (dm.a1 * p1 - dm.a2 * p2 - dm.b * v - dm.a_f * sf) / dm.m
-        # alpha2_dot (33): alpha2 = B x2 + A_f S_f(x2) + m x2eq_dot - k2 z2.
-        k1, k2, m = dm.k1, dm.k2, dm.m
-        da_dt = m * (xd3 + k1 * xd2) + k2 * (xd2 + k1 * xd1)
-        da_dx1 = -k2 * k1
-        da_dx2 = dm.b + dm.a_f * dsf - m * k1 - k2
-        alpha2_dot = da_dt + da_dx1 * v + da_dx2 * a
-        f2, f3, sq = model_terms(dm, y, v, p1, p2)
-        theta_hat = self.theta_hat
-        # f1 u = f2 + alpha2_dot + theta_hat f3 - z2 - (k3s1 + k3s2) z3  (34), (35)
-        numer = f2 + alpha2_dot + theta_hat * f3 - z2 - dm.k3 * z3
-        f1 = input_gain(dm, y, p1, p2, numer >= 0.0)   # s(u) = s(numer) since f1 > 0 (21)
-        u_unsat = numer / f1 if f1 > 1e-9 else math.copysign(dm.u_max, numer)
-        u = max(-dm.u_max, min(dm.u_max, u_unsat))
-        active = dm.adaptive and bool(flag_prev)
-        if active and dm.freeze_saturated and u != u_unsat:
-            active = False  # anti-windup: z3 under saturation says nothing about theta
-        if active:
-            tau = -f3 * z3                    # tau = phi z3, phi = -f3 (Theorem 8)
-            rate = projection(theta_hat, dm.gamma * tau, dm.theta_min, dm.theta_max)
-            self.theta_hat = min(dm.theta_max, max(dm.theta_min,
-                                                   theta_hat + self.period_s * rate))
-        return ControlOutput(u, u_unsat, z1, z2, z3, theta_hat, active,
-                             theta_hat * sq * M3PS_TO_LPM)
+        (u, u_unsat, z1, z2, z3, theta_hat, active, leak,
+         self.theta_hat) = control_law(self.dm, self.trajectory(t_s), y, v, a, p1, p2,
+                                       self.theta_hat, flag_prev, self.period_s)
+        return ControlOutput(u, u_unsat, z1, z2, z3, theta_hat, active, leak)
+
+
+def control_law(dm, ref, y, v, a, p1, p2, theta_hat, flag_prev, period_s):
+    """One sample of (34)-(36) with (47): u from the state and the reference ``ref``
+    (x_1d and its derivatives at t_k), theta_hat advanced by one explicit Euler step of the
+    projected adaptation law (22) while I_m(k-1) = 1.
+
+    Returns ``(u, u_unsat, z1, z2, z3, theta_hat, active, leak_lpm, theta_hat_next)``.
+    """
+    z1, z2, z3, x2eq_dot, sf, dsf = backstepping_errors(dm, ref, y, v, p1, p2)
+    xd1, xd2, xd3 = ref[1], ref[2], ref[3]
+    if dm.model_acceleration:
+        a = (dm.a1 * p1 - dm.a2 * p2 - dm.b * v - dm.a_f * sf) / dm.m
+    # alpha2_dot (33): alpha2 = B x2 + A_f S_f(x2) + m x2eq_dot - k2 z2.
+    k1, k2, m = dm.k1, dm.k2, dm.m
+    da_dt = m * (xd3 + k1 * xd2) + k2 * (xd2 + k1 * xd1)
+    da_dx1 = -k2 * k1
+    da_dx2 = dm.b + dm.a_f * dsf - m * k1 - k2
+    alpha2_dot = da_dt + da_dx1 * v + da_dx2 * a
+    f2, f3, sq = model_terms(dm, y, v, p1, p2)
+    # f1 u = f2 + alpha2_dot + theta_hat f3 - z2 - (k3s1 + k3s2) z3  (34), (35)
+    numer = f2 + alpha2_dot + theta_hat * f3 - z2 - dm.k3 * z3
+    f1 = input_gain(dm, y, p1, p2, numer >= 0.0)   # s(u) = s(numer) since f1 > 0 (21)
+    u_unsat = numer / f1 if f1 > 1e-9 else math.copysign(dm.u_max, numer)
+    u = max(-dm.u_max, min(dm.u_max, u_unsat))
+    active = dm.adaptive and bool(flag_prev)
+    if active and dm.freeze_saturated and u != u_unsat:
+        active = False  # anti-windup: z3 under saturation says nothing about theta
+    theta_next = theta_hat
+    if active:
+        tau = -f3 * z3                    # tau = phi z3, phi = -f3 (Theorem 8)
+        rate = projection(theta_hat, dm.gamma * tau, dm.theta_min, dm.theta_max)
+        theta_next = min(dm.theta_max, max(dm.theta_min, theta_hat + period_s * rate))
+    return u, u_unsat, z1, z2, z3, theta_hat, active, theta_hat * sq * M3PS_TO_LPM, theta_next

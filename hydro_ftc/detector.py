@@ -76,33 +76,55 @@ class Detector:
         self.flag = False
         self.violation_samples = 0
 
+    def state(self):
+        """The detector's memory as the tuple :func:`detector_update` takes."""
+        v3_0 = math.nan if self.v3_0 is None else self.v3_0
+        return (v3_0, self.t0_s, self.flag, self.violation_samples, self.holdoff_until_s)
+
     def update(self, t_s, y, v, p1, p2, gap_samples=0):
         """Detector output for the measured state of the sample at ``t_s``.
 
         ``gap_samples``: samples missing just before this one (0 = none; see the module
         docstring on data gaps).
         """
-        _, z2, z3, _, _, _ = backstepping_errors(self.dm, self.trajectory(t_s), y, v, p1, p2)
-        v3 = lyapunov_v3(self.dm, z2, z3)
-        if self.v3_0 is None:
-            self.v3_0 = v3
-        vr = threshold_vr(t_s - self.t0_s, self.v3_0, self.lam, self.eps)
+        was = self.flag
+        v3, vr, flag, residual, raw, no_decision, st = detector_update(
+            self.dm, self.lam, self.eps, self.persistence_s, self.latch, self.gap_holdoff_s,
+            self.period_s, self.state(), self.trajectory(t_s), t_s, y, v, p1, p2, gap_samples)
+        self.v3_0, self.t0_s, self.flag, self.violation_samples, self.holdoff_until_s = st
         if gap_samples > 0:
-            # the loop ran open during the gap: restart the prescribed performance bound (42)
-            # from the state at the end of the gap (Theorem 5 holds from any initial time)
             self.gaps += 1
-            self.holdoff_until_s = t_s + self.gap_holdoff_s
-            self.t0_s, self.v3_0 = t_s, v3
-            vr = v3
-        raw = v3 > vr
-        if gap_samples > 0 or t_s < self.holdoff_until_s - 1e-12:
-            self.violation_samples = 0
-            return DetectorOutput(v3, vr, self.flag, v3 if self.flag else 0.0, raw, True)
-        self.violation_samples = self.violation_samples + 1 if raw else 0
-        persistent = raw and (self.violation_samples * self.period_s
-                              >= self.persistence_s - 1e-12)
-        new_flag = (self.flag or persistent) if self.latch else persistent
-        if new_flag != self.flag:
-            self.transitions.append((t_s, new_flag))
-        self.flag = new_flag
-        return DetectorOutput(v3, vr, new_flag, v3 if new_flag else 0.0, raw)
+        if flag != was:
+            self.transitions.append((t_s, flag))
+        return DetectorOutput(v3, vr, flag, residual, raw, no_decision)
+
+
+def detector_update(dm, lam, eps, persistence_s, latch, gap_holdoff_s, period_s, state, ref,
+                    t_s, y, v, p1, p2, gap_samples):
+    """One sample of (39), (42), (45), (46) with persistence, latch and the data-gap rule.
+
+    ``state`` = ``(v3_0, t0_s, flag, violation_samples, holdoff_until_s)`` (v3_0 NaN before
+    the first sample). Returns ``(v3, vr, i_m, residual, raw_violation, no_decision,
+    new_state)``.
+    """
+    v3_0, t0_s, flag, violations, holdoff_until = state
+    _, z2, z3, _, _, _ = backstepping_errors(dm, ref, y, v, p1, p2)
+    v3 = lyapunov_v3(dm, z2, z3)
+    if v3_0 != v3_0:  # NaN: first sample
+        v3_0 = v3
+    vr = threshold_vr(t_s - t0_s, v3_0, lam, eps)
+    if gap_samples > 0:
+        # the loop ran open during the gap: restart the prescribed performance bound (42)
+        # from the state at the end of the gap (Theorem 5 holds from any initial time)
+        holdoff_until = t_s + gap_holdoff_s
+        t0_s, v3_0 = t_s, v3
+        vr = v3
+    raw = v3 > vr
+    if gap_samples > 0 or t_s < holdoff_until - 1e-12:
+        return (v3, vr, flag, v3 if flag else 0.0, raw, True,
+                (v3_0, t0_s, flag, 0, holdoff_until))
+    violations = violations + 1 if raw else 0
+    persistent = raw and (violations * period_s >= persistence_s - 1e-12)
+    new_flag = (flag or persistent) if latch else persistent
+    return (v3, vr, new_flag, v3 if new_flag else 0.0, raw, False,
+            (v3_0, t0_s, new_flag, violations, holdoff_until))

@@ -30,13 +30,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+
+import numpy as np
 from typing import Callable, Dict, Optional, Tuple
 
 from . import topics
 from .controller import Controller, DesignModel
 from .detector import Detector
 from .params import FaultParams, Scenario
-from .plant import M3PS_TO_LPM, Plant, fault_profile, signed_sqrt
+from .plant import M3PS_TO_LPM, Plant, fault_leak_flow_m3ps, fault_profile
+from .sensors import NOISE_CHANNELS, initial_estimator_state, measure, sensors_enabled
 from .trajectory import make_trajectory
 
 StateRecord = topics.STATE_RECORD.record
@@ -147,6 +150,22 @@ class PlantStage:
         self.plant = Plant(scenario.plant, scenario.fault)
         self.k = 0
         self.failsafe = False  # the input held over the last period was the fail-safe's
+        self.sensors = scenario.sensor
+        self.sensors_on = sensors_enabled(scenario.sensor)
+        self.rng = np.random.Generator(np.random.PCG64(scenario.sensor.seed))
+        self.estimator = initial_estimator_state()
+        self._noise = np.empty((0, NOISE_CHANNELS))
+        self._noise_i = 0
+        self.measured_k = -1  # the last sample measured (the noise of each sample drawn once)
+
+    def _normals(self):
+        """The 5 standard normals of the next sample (drawn in blocks; same stream)."""
+        if self._noise_i >= len(self._noise):
+            self._noise = self.rng.standard_normal((1000, NOISE_CHANNELS))
+            self._noise_i = 0
+        row = self._noise[self._noise_i]
+        self._noise_i += 1
+        return row.tolist()
 
     @property
     def fault(self) -> FaultParams:
@@ -161,12 +180,21 @@ class PlantStage:
         y, v, a, p1, p2, xv = plant.measurement()
         fault = plant.fault
         eta = fault_profile(t, fault) if fault.ct > 0.0 else 0.0
-        fault_flow = eta * fault.ct * signed_sqrt(p1 - p2, plant.params.orifice_reg_pa)
-        state = StateRecord(k, t, y, v, a, p1, p2, xv)
+        fault_flow = fault_leak_flow_m3ps(p1, p2, t, plant.params, fault)
         truth = PlantTruthRecord(k, t, plant.leak_flow_m3ps() * M3PS_TO_LPM,
                                  fault_flow * M3PS_TO_LPM, fault.ct, fault.mu, fault.t_f_s, eta,
-                                 plant.u_applied_v, 1.0 if self.failsafe else 0.0)
-        return state, truth
+                                 plant.u_applied_v, 1.0 if self.failsafe else 0.0, y, v, p1, p2)
+        if self.sensors_on:
+            if k != self.measured_k:
+                while self.measured_k + 1 < k:  # skipped samples (realtime): row k is sample k
+                    self._normals()
+                    self.measured_k += 1
+                self.measured_k = k
+                self._measured = measure(self.sensors, self.period_s, y, v, a, p1, p2,
+                                         self._normals(), self.estimator)
+                self.estimator = self._measured[5]
+            y, v, a, p1, p2 = self._measured[:5]
+        return StateRecord(k, t, y, v, a, p1, p2, xv), truth
 
     def apply(self, u_v: float, failsafe: bool = False) -> None:
         """Hold ``u_v`` over [t_k, t_k+1) and integrate to the next sample."""
@@ -211,7 +239,7 @@ class ControllerStage:
     def __init__(self, scenario: Scenario, trajectory: Optional[Callable] = None) -> None:
         self.period_s = scenario.sim.control_period_s
         self.trajectory = trajectory or cached_trajectory(make_trajectory(scenario.trajectory))
-        self.controller = Controller(DesignModel.from_params(scenario.plant, scenario.design),
+        self.controller = Controller(DesignModel.for_scenario(scenario),
                                      self.trajectory, self.period_s)
         self.non_finite = 0
 
@@ -246,7 +274,7 @@ class DetectorStage:
     def __init__(self, scenario: Scenario, trajectory: Optional[Callable] = None) -> None:
         T = scenario.sim.control_period_s
         self.trajectory = trajectory or cached_trajectory(make_trajectory(scenario.trajectory))
-        dm = DesignModel.from_params(scenario.plant, scenario.design)
+        dm = DesignModel.for_scenario(scenario)
         self.detector = Detector(dm, scenario.design, scenario.detector, self.trajectory, T)
         self.last_k = -1
         self.missing = 0  # samples never received (sum of the gaps)

@@ -236,6 +236,15 @@ SPECS = {s.name: s for s in [
     _f('plant.fe_n', unit='N', description='constant external force F_e (1)'),
     _nonneg('plant.fe_amp_n', 'N', 'amplitude of a sinusoidal external force F_e (1)'),
     _nonneg('plant.fe_freq_hz', 'Hz', 'frequency of the sinusoidal external force'),
+    _f('plant.fe_step_n', unit='N', description='external force step added to F_e from '
+       'plant.fe_step_t_s on (a load step)'),
+    _nonneg('plant.fe_step_t_s', 's', 'time of the external force step'),
+    _s('plant.friction_model', ('stribeck', 'karnopp'),
+       'stribeck: (2)-(3) with sgn regularised as tanh(v/friction_reg_mps); karnopp: (2)-(3) '
+       'outside a stick band |v| < karnopp_velocity_mps, inside it the static friction '
+       'balances the net force up to f_s (stick-slip, no regularisation)'),
+    _pos('plant.karnopp_velocity_mps', 'm/s', 'karnopp: half-width of the stick band',
+         hi=0.1),
     _pos('plant.orifice_reg_pa', 'Pa',
          'sqrt(|dP|) is replaced by the linear dP/sqrt(reg) for |dP| < reg (finite slope)',
          hi=1e6),
@@ -282,13 +291,45 @@ SPECS = {s.name: s for s in [
     _pos('trajectory.ramp_velocity_mps', 'm/s', 'ramp_hold: ramp velocity'),
     _pos('trajectory.ramp_duration_s', 's', 'ramp_hold: duration of each ramp'),
     _nonneg('trajectory.hold_s', 's', 'ramp_hold: hold time between ramps'),
+    _pos('trajectory.sine_amplitude', '', 'paper: the 0.2 in atan(0.2 sin(2 pi f t)) (the '
+         'stroke amplitude is atan of it, in m)', hi=10.0),
+    _pos('trajectory.frequency_hz', 'Hz', 'paper: the frequency f of the sine (Section 4: 1)',
+         hi=100.0),
+    # --- Measurement model between the plant's true state and what the loop sees --------
+    Spec('sensor.seed', 'int', 0, 2 ** 31 - 1, description=(
+        'seed of the measurement noise (numpy PCG64): same seed, same noise, offline and in '
+        'the graph')),
+    _nonneg('sensor.noise_y_m', 'm', 'std dev of additive Gaussian noise on y (0 = off)'),
+    _nonneg('sensor.noise_v_mps', 'm/s', 'std dev of noise on the measured velocity'),
+    _nonneg('sensor.noise_a_mps2', 'm/s^2', 'std dev of noise on the measured acceleration'),
+    _nonneg('sensor.noise_p1_pa', 'Pa', 'std dev of noise on P1'),
+    _nonneg('sensor.noise_p2_pa', 'Pa', 'std dev of noise on P2'),
+    _nonneg('sensor.quant_y_m', 'm', 'position quantisation step (encoder resolution; 0 = off)'),
+    _nonneg('sensor.quant_p_pa', 'Pa', 'pressure quantisation step (ADC step; 0 = off)'),
+    _f('sensor.bias_y_m', unit='m', description='constant bias on y'),
+    _f('sensor.bias_v_mps', unit='m/s', description='constant bias on the velocity'),
+    _f('sensor.bias_a_mps2', unit='m/s^2', description='constant bias on the acceleration'),
+    _f('sensor.bias_p1_pa', unit='Pa', description='constant bias on P1'),
+    _f('sensor.bias_p2_pa', unit='Pa', description='constant bias on P2'),
+    _s('sensor.velocity', ('measured', 'estimated'),
+       'measured: v and a from their own (noisy) sensors; estimated: from the measured '
+       'position by backward differences through a first-order low-pass (filter_cutoff_hz)'),
+    _pos('sensor.filter_cutoff_hz', 'Hz', 'estimated: cutoff of the first-order low-pass on '
+         'each difference quotient', hi=1e5),
+    # --- Design-model mismatch: the controller/detector model differs from the plant ----
+    _f('mismatch.beta_e', -0.9, 10.0, '', 'relative error of the design model\'s beta_e '
+       '(design = plant * (1 + x))'),
+    _f('mismatch.m', -0.9, 10.0, '', 'relative error of the design model\'s mass m'),
+    _f('mismatch.b', -0.9, 10.0, '', 'relative error of the design model\'s viscous B'),
+    _f('mismatch.cl', -0.9, 10.0, '', 'relative error of the design model\'s leakage C_l'),
+    _f('mismatch.v0', -0.9, 10.0, '', 'relative error of the design model\'s V01 and V02'),
     # --- A run --------------------------------------------------------------------------
     _pos('sim.duration_s', 's', 'simulated duration of the run', hi=1e6),
     _pos('sim.control_period_s', 's', 'control/detector sample period (zero-order hold)',
          hi=1.0),
 ]}
 
-GROUPS = ('plant', 'fault', 'design', 'detector', 'trajectory', 'sim')
+GROUPS = ('plant', 'fault', 'design', 'detector', 'trajectory', 'sensor', 'mismatch', 'sim')
 
 
 def package_root():
@@ -393,6 +434,10 @@ class PlantParams:
     fe_freq_hz: float
     orifice_reg_pa: float
     substeps: int
+    fe_step_n: float = 0.0
+    fe_step_t_s: float = 0.0
+    friction_model: str = 'stribeck'
+    karnopp_velocity_mps: float = 1e-4
 
 
 @dataclass(frozen=True)
@@ -444,6 +489,40 @@ class TrajectoryParams:
     ramp_velocity_mps: float
     ramp_duration_s: float
     hold_s: float
+    sine_amplitude: float = 0.2
+    frequency_hz: float = 1.0
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """Measurement model (all off by default: the paper's perfect measurements)."""
+
+    seed: int = 0
+    noise_y_m: float = 0.0
+    noise_v_mps: float = 0.0
+    noise_a_mps2: float = 0.0
+    noise_p1_pa: float = 0.0
+    noise_p2_pa: float = 0.0
+    quant_y_m: float = 0.0
+    quant_p_pa: float = 0.0
+    bias_y_m: float = 0.0
+    bias_v_mps: float = 0.0
+    bias_a_mps2: float = 0.0
+    bias_p1_pa: float = 0.0
+    bias_p2_pa: float = 0.0
+    velocity: str = 'measured'
+    filter_cutoff_hz: float = 200.0
+
+
+@dataclass(frozen=True)
+class MismatchParams:
+    """Relative errors of the design model against the plant (0 = the nominal model)."""
+
+    beta_e: float = 0.0
+    m: float = 0.0
+    b: float = 0.0
+    cl: float = 0.0
+    v0: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -455,7 +534,8 @@ class SimParams:
 
 
 GROUP_CLASSES = {'plant': PlantParams, 'fault': FaultParams, 'design': DesignParams,
-                 'detector': DetectorParams, 'trajectory': TrajectoryParams, 'sim': SimParams}
+                 'detector': DetectorParams, 'trajectory': TrajectoryParams,
+                 'sensor': SensorParams, 'mismatch': MismatchParams, 'sim': SimParams}
 
 
 @dataclass(frozen=True)
@@ -468,6 +548,8 @@ class Scenario:
     detector: DetectorParams
     trajectory: TrajectoryParams
     sim: SimParams
+    sensor: SensorParams = SensorParams()
+    mismatch: MismatchParams = MismatchParams()
     name: str = ''
     source: str = ''
 

@@ -47,6 +47,23 @@ def stribeck_friction_n(v_mps, p):
     return p.b_nspm * v_mps + fs * math.tanh(v_mps / p.friction_reg_mps)
 
 
+def friction_n(v_mps, net_force_n, p):
+    """Friction force of the plant's friction model (``plant.friction_model``), N.
+
+    ``stribeck``: :func:`stribeck_friction_n`. ``karnopp``: inside the stick band
+    |v| < ``karnopp_velocity_mps`` the static friction balances the net driving force
+    ``net_force_n`` (pressure force minus external force) up to f_s, so a stuck load stays
+    stuck; outside it (2)-(3) with the exact sign of v (no regularisation).
+    """
+    if p.friction_model == 'karnopp':
+        if abs(v_mps) < p.karnopp_velocity_mps:
+            return max(-p.fs_n, min(p.fs_n, net_force_n))
+        fs = p.fc_n + (p.fs_n - p.fc_n) * math.exp(-(abs(v_mps) / p.stribeck_velocity_mps)
+                                                    ** p.stribeck_sigma)
+        return p.b_nspm * v_mps + (fs if v_mps > 0.0 else -fs)
+    return stribeck_friction_n(v_mps, p)
+
+
 def fault_profile(t_s, fault):
     """Time profile eta(t - T_f) of eq (12): 0 before T_f, 1 - exp(-mu (t - T_f)) after."""
     if t_s < fault.t_f_s:
@@ -54,12 +71,19 @@ def fault_profile(t_s, fault):
     return 1.0 - math.exp(-fault.mu * (t_s - fault.t_f_s))
 
 
+def fault_leak_flow_m3ps(p1_pa, p2_pa, t_s, p, fault):
+    """The fault part of (11): eta(t - T_f) C_t sqrt|P_L| sgn P_L (m^3/s)."""
+    if fault.ct > 0.0:
+        return fault_profile(t_s, fault) * fault.ct * signed_sqrt(p1_pa - p2_pa,
+                                                                  p.orifice_reg_pa)
+    return 0.0
+
+
 def leakage_flow_m3ps(p1_pa, p2_pa, t_s, p, fault):
     """Internal leakage q_leak = C_l P_L + eta C_t sqrt|P_L| sgn P_L, eq (11) (m^3/s)."""
-    pl = p1_pa - p2_pa
-    q = p.cl_m3ps_pa * pl
+    q = p.cl_m3ps_pa * (p1_pa - p2_pa)
     if fault.ct > 0.0:
-        q += fault_profile(t_s, fault) * fault.ct * signed_sqrt(pl, p.orifice_reg_pa)
+        q += fault_leak_flow_m3ps(p1_pa, p2_pa, t_s, p, fault)
     return q
 
 
@@ -76,10 +100,13 @@ def valve_flows_m3ps(xv_a, p1_pa, p2_pa, p):
 
 
 def external_force_n(t_s, p):
-    """External force F_e(t) = fe + fe_amp sin(2 pi fe_freq t) (N)."""
-    if p.fe_amp_n == 0.0:
-        return p.fe_n
-    return p.fe_n + p.fe_amp_n * math.sin(2.0 * math.pi * p.fe_freq_hz * t_s)
+    """External force F_e(t) = fe + fe_amp sin(2 pi fe_freq t) + fe_step [t >= t_step] (N)."""
+    fe = p.fe_n
+    if p.fe_amp_n != 0.0:
+        fe += p.fe_amp_n * math.sin(2.0 * math.pi * p.fe_freq_hz * t_s)
+    if p.fe_step_n != 0.0 and t_s >= p.fe_step_t_s:
+        fe += p.fe_step_n
+    return fe
 
 
 def derivative(t_s, x, u_v, p, fault):
@@ -97,8 +124,8 @@ def derivative(t_s, x, u_v, p, fault):
     v2 = p.v02_m3 - p.a2_m2 * y
     dp1 = p.beta_e_pa / v1 * (-p.a1_m2 * v - q_leak + q1)
     dp2 = p.beta_e_pa / v2 * (p.a2_m2 * v + q_leak - q2)
-    acc = (p1 * p.a1_m2 - p2 * p.a2_m2 - stribeck_friction_n(v, p)
-           - external_force_n(t_s, p)) / p.m_kg
+    net = p1 * p.a1_m2 - p2 * p.a2_m2 - external_force_n(t_s, p)
+    acc = (net - friction_n(v, net, p)) / p.m_kg
     if p.valve_model == 'second_order':
         w = p.omega_v_radps
         dxv, dxvd = xvd, -w * w * xv - 2.0 * p.zeta_v * w * xvd + p.ki_apv * w * w * u_v
@@ -107,6 +134,51 @@ def derivative(t_s, x, u_v, p, fault):
     else:
         dxv, dxvd = 0.0, 0.0
     return (v, acc, dp1, dp2, dxv, dxvd)
+
+
+def rk4_step(t0_s, x, u, dt_s, p, fault):
+    """The state after holding the (saturated) input ``u`` over [t0, t0 + dt]: classical RK4
+    with ``p.substeps`` substeps; after each substep the pressures are clamped to [P_r, P_s]
+    and the piston to the stroke (inelastic end stops)."""
+    n = p.substeps
+    h = dt_s / n
+    t = t0_s
+    pr, ps, ymin, ymax = p.pr_pa, p.ps_pa, p.y_min_m, p.y_max_m
+    f = derivative
+    for i in range(n):
+        y, v, p1, p2, xv, xvd = x
+        a1, b1, c1, d1, e1, g1 = f(t, x, u, p, fault)
+        th = t + 0.5 * h
+        hh = 0.5 * h
+        a2, b2, c2, d2, e2, g2 = f(th, (y + hh * a1, v + hh * b1, p1 + hh * c1, p2 + hh * d1,
+                                        xv + hh * e1, xvd + hh * g1), u, p, fault)
+        a3, b3, c3, d3, e3, g3 = f(th, (y + hh * a2, v + hh * b2, p1 + hh * c2, p2 + hh * d2,
+                                        xv + hh * e2, xvd + hh * g2), u, p, fault)
+        t = t0_s + (i + 1) * h
+        a4, b4, c4, d4, e4, g4 = f(t, (y + h * a3, v + h * b3, p1 + h * c3, p2 + h * d3,
+                                       xv + h * e3, xvd + h * g3), u, p, fault)
+        h6 = h / 6.0
+        y += h6 * (a1 + 2.0 * (a2 + a3) + a4)
+        v += h6 * (b1 + 2.0 * (b2 + b3) + b4)
+        p1 += h6 * (c1 + 2.0 * (c2 + c3) + c4)
+        p2 += h6 * (d1 + 2.0 * (d2 + d3) + d4)
+        xv += h6 * (e1 + 2.0 * (e2 + e3) + e4)
+        xvd += h6 * (g1 + 2.0 * (g2 + g3) + g4)
+        p1 = pr if p1 < pr else (ps if p1 > ps else p1)
+        p2 = pr if p2 < pr else (ps if p2 > ps else p2)
+        if y < ymin:
+            y, v = ymin, max(v, 0.0)
+        elif y > ymax:
+            y, v = ymax, min(v, 0.0)
+        x = (y, v, p1, p2, xv, xvd)
+    if p.valve_model == 'static':
+        x = (x[0], x[1], x[2], x[3], p.ki_apv * u, 0.0)
+    return x
+
+
+def saturate(u_v, u_max_v):
+    """Input saturation |u| <= u_max."""
+    return u_max_v if u_v > u_max_v else (-u_max_v if u_v < -u_max_v else u_v)
 
 
 class Plant:
@@ -132,51 +204,14 @@ class Plant:
 
     def saturate(self, u_v):
         """Input saturation |u| <= u_max."""
-        um = self.params.u_max_v
-        return um if u_v > um else (-um if u_v < -um else u_v)
+        return saturate(u_v, self.params.u_max_v)
 
     def step(self, u_v, dt_s):
-        """Hold ``u_v`` (saturated) over [t, t + dt] and integrate with RK4 substeps."""
-        p = self.params
-        fault = self.fault
+        """Hold ``u_v`` (saturated) over [t, t + dt] and integrate (:func:`rk4_step`)."""
         u = self.saturate(u_v)
         self.u_applied_v = u
-        n = p.substeps
-        h = dt_s / n
-        t = self.t_s
-        x = self.x
-        pr, ps, ymin, ymax = p.pr_pa, p.ps_pa, p.y_min_m, p.y_max_m
-        f = derivative
-        for i in range(n):
-            y, v, p1, p2, xv, xvd = x
-            a1, b1, c1, d1, e1, g1 = f(t, x, u, p, fault)
-            th = t + 0.5 * h
-            hh = 0.5 * h
-            a2, b2, c2, d2, e2, g2 = f(th, (y + hh * a1, v + hh * b1, p1 + hh * c1, p2 + hh * d1,
-                                            xv + hh * e1, xvd + hh * g1), u, p, fault)
-            a3, b3, c3, d3, e3, g3 = f(th, (y + hh * a2, v + hh * b2, p1 + hh * c2, p2 + hh * d2,
-                                            xv + hh * e2, xvd + hh * g2), u, p, fault)
-            t = self.t_s + (i + 1) * h
-            a4, b4, c4, d4, e4, g4 = f(t, (y + h * a3, v + h * b3, p1 + h * c3, p2 + h * d3,
-                                           xv + h * e3, xvd + h * g3), u, p, fault)
-            h6 = h / 6.0
-            y += h6 * (a1 + 2.0 * (a2 + a3) + a4)
-            v += h6 * (b1 + 2.0 * (b2 + b3) + b4)
-            p1 += h6 * (c1 + 2.0 * (c2 + c3) + c4)
-            p2 += h6 * (d1 + 2.0 * (d2 + d3) + d4)
-            xv += h6 * (e1 + 2.0 * (e2 + e3) + e4)
-            xvd += h6 * (g1 + 2.0 * (g2 + g3) + g4)
-            p1 = pr if p1 < pr else (ps if p1 > ps else p1)
-            p2 = pr if p2 < pr else (ps if p2 > ps else p2)
-            if y < ymin:
-                y, v = ymin, max(v, 0.0)
-            elif y > ymax:
-                y, v = ymax, min(v, 0.0)
-            x = (y, v, p1, p2, xv, xvd)
-        if p.valve_model == 'static':
-            x = x[:4] + (p.ki_apv * u, 0.0)
-        self.x = x
-        self.t_s = t
+        self.x = rk4_step(self.t_s, self.x, u, dt_s, self.params, self.fault)
+        self.t_s = self.t_s + dt_s
 
     def acceleration_mps2(self):
         """Measured load acceleration at the current state, from eq (1) (m/s^2)."""

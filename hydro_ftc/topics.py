@@ -86,12 +86,14 @@ CONTROLLER_STATUS_RECORD = RecordType(
 PLANT_TRUTH_RECORD = RecordType(
     'plant_truth', '/hydro/plant_truth',
     ('sample', 't_s', 'q_leak_lpm', 'fault_leak_lpm', 'ct_true', 'mu_true', 't_f_s', 'eta',
-     'u_applied_v', 'failsafe'),
+     'u_applied_v', 'failsafe', 'y_true_m', 'v_true_mps', 'p1_true_pa', 'p2_true_pa'),
     'Ground truth at sample k as the plant applied it: total leak q_leak (11) and its fault part '
     'eta C_t sqrt|P_L| sgn P_L in L/min, the fault C_t, mu and onset T_f in force (a live '
     'injection records the onset the plant applied), eta (12), the valve input actually held '
     'over the preceding period [t_k-1, t_k) (0 for k = 0) and whether that input was the '
-    'command watchdog\'s fail-safe command (1.0) or the controller\'s (0.0).',
+    'command watchdog\'s fail-safe command (1.0) or the controller\'s (0.0); and the true '
+    'position, velocity and pressures (what /hydro/state carries is the measurement, '
+    ':mod:`hydro_ftc.sensors`).',
     batched=True)
 
 RECORDS = (STATE_RECORD, COMMAND_RECORD, CONTROLLER_STATUS_RECORD, DETECTOR_STATUS_RECORD,

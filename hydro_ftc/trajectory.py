@@ -7,17 +7,18 @@ from __future__ import annotations
 import math
 
 
-def paper_trajectory(t):
+def paper_trajectory(t, amplitude=0.2, frequency_hz=1.0):
     """Section 4: x_1d = atan(0.2 sin 2*pi*t) * (1 - exp(-0.1 t^3)) and its derivatives.
 
-    x_1d = a(t) * b(t) with a = atan(s), s = 0.2 sin(w t), b = 1 - exp(-0.1 t^3).
+    x_1d = a(t) * b(t) with a = atan(s), s = A sin(w t), b = 1 - exp(-0.1 t^3); the paper has
+    A = ``amplitude`` = 0.2 and w = 2 pi ``frequency_hz`` with 1 Hz.
     """
-    w = 2.0 * math.pi
+    w = 2.0 * math.pi * frequency_hz
     sw, cw = math.sin(w * t), math.cos(w * t)
-    s = 0.2 * sw
-    s1 = 0.2 * w * cw
-    s2 = -0.2 * w * w * sw
-    s3 = -0.2 * w ** 3 * cw
+    s = amplitude * sw
+    s1 = amplitude * w * cw
+    s2 = -amplitude * w * w * sw
+    s3 = -amplitude * w ** 3 * cw
     q = 1.0 + s * s  # atan' = 1/q
     a = math.atan(s)
     a1 = s1 / q
@@ -39,7 +40,7 @@ def paper_trajectory(t):
     return x, xd, xdd, xddd
 
 
-def make_ramp_hold(velocity_mps, ramp_duration_s, hold_s):
+def ramp_hold_reference(velocity_mps, ramp_duration_s, hold_s, t):
     """Constant-velocity ramp/hold profile: hold, ramp up, hold, ramp back down, repeat.
 
     Starts at rest at 0 for ``hold_s``, ramps at +velocity for ``ramp_duration_s``, holds,
@@ -49,29 +50,45 @@ def make_ramp_hold(velocity_mps, ramp_duration_s, hold_s):
     """
     period = 2.0 * (hold_s + ramp_duration_s)
     amp = velocity_mps * ramp_duration_s
+    if t < 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    tau = math.fmod(t, period)
+    if tau < hold_s:
+        return 0.0, 0.0, 0.0, 0.0
+    tau -= hold_s
+    if tau < ramp_duration_s:
+        return velocity_mps * tau, velocity_mps, 0.0, 0.0
+    tau -= ramp_duration_s
+    if tau < hold_s:
+        return amp, 0.0, 0.0, 0.0
+    tau -= hold_s
+    return amp - velocity_mps * tau, -velocity_mps, 0.0, 0.0
 
+
+def reference(params, t):
+    """x_1d(t) and its first three derivatives for :class:`~hydro_ftc.params.TrajectoryParams`
+    ``params`` (kind ``paper`` or ``ramp_hold``)."""
+    if params.kind == 'ramp_hold':
+        return ramp_hold_reference(params.ramp_velocity_mps, params.ramp_duration_s,
+                                   params.hold_s, t)
+    return paper_trajectory(t, params.sine_amplitude, params.frequency_hz)
+
+
+def make_ramp_hold(velocity_mps, ramp_duration_s, hold_s):
+    """The ramp/hold profile (:func:`ramp_hold_reference`) as a callable of t."""
     def traj(t):
-        if t < 0.0:
-            return 0.0, 0.0, 0.0, 0.0
-        tau = math.fmod(t, period)
-        if tau < hold_s:
-            return 0.0, 0.0, 0.0, 0.0
-        tau -= hold_s
-        if tau < ramp_duration_s:
-            return velocity_mps * tau, velocity_mps, 0.0, 0.0
-        tau -= ramp_duration_s
-        if tau < hold_s:
-            return amp, 0.0, 0.0, 0.0
-        tau -= hold_s
-        return amp - velocity_mps * tau, -velocity_mps, 0.0, 0.0
-
+        return ramp_hold_reference(velocity_mps, ramp_duration_s, hold_s, t)
     return traj
 
 
 def make_trajectory(params):
-    """The trajectory selected by :class:`~hydro_ftc.params.TrajectoryParams`."""
+    """The trajectory selected by :class:`~hydro_ftc.params.TrajectoryParams` as ``traj(t)``."""
+    if params.kind not in ('paper', 'ramp_hold'):
+        raise ValueError(f'unknown trajectory kind {params.kind!r}')
     if params.kind == 'paper':
-        return paper_trajectory
-    if params.kind == 'ramp_hold':
-        return make_ramp_hold(params.ramp_velocity_mps, params.ramp_duration_s, params.hold_s)
-    raise ValueError(f'unknown trajectory kind {params.kind!r}')
+        amplitude, frequency = params.sine_amplitude, params.frequency_hz
+
+        def paper(t):
+            return paper_trajectory(t, amplitude, frequency)
+        return paper
+    return make_ramp_hold(params.ramp_velocity_mps, params.ramp_duration_s, params.hold_s)

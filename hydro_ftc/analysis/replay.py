@@ -77,7 +77,7 @@ def parse_overrides(assignments):
 
 def make_detector(scenario):
     """The core Detector of ``scenario`` (its trajectory, design and detector parameters)."""
-    dm = DesignModel.from_params(scenario.plant, scenario.design)
+    dm = DesignModel.for_scenario(scenario)
     return Detector(dm, scenario.design, scenario.detector,
                     make_trajectory(scenario.trajectory), scenario.sim.control_period_s)
 

@@ -89,9 +89,9 @@ ROS_BUILTIN = ('use_sim_time', 'start_type_description_service')
 """Parameters rclpy declares itself; allowed in files, not validated here."""
 
 NODE_GROUPS = {
-    'plant': ('plant', 'fault', 'sim'),
-    'controller': ('plant', 'design', 'trajectory', 'sim'),
-    'detector': ('plant', 'design', 'detector', 'trajectory', 'sim'),
+    'plant': ('plant', 'fault', 'sensor', 'sim'),
+    'controller': ('plant', 'design', 'trajectory', 'mismatch', 'sim'),
+    'detector': ('plant', 'design', 'detector', 'trajectory', 'mismatch', 'sim'),
 }
 """SPECS groups each node declares (the fault lives only in the plant)."""
 
