@@ -222,7 +222,7 @@ def graph_run(tmp_path):
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 out, err = self.proc.communicate()
-                raise AssertionError(f'launcher hung\n{err}')
+                raise AssertionError(f'launcher hung\n{err}') from None
             return self.proc.returncode, err
 
         def run_json(self):

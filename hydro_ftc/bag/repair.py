@@ -295,7 +295,8 @@ def repair_main(argv=None):
     if args.out:
         print(f'wrote the repaired bag to {args.out}; {args.dir} left as it was')
     elif result.rewritten:
-        print(f'rewrote the .mcap{"; original kept as " + result.backup if result.backup else ""}')
+        kept = f'; original kept as {result.backup}' if result.backup else ''
+        print(f'rewrote the .mcap{kept}')
     print(f'wrote {os.path.join(args.out or args.dir, "metadata.yaml")}: '
           f'{result.metadata["message_count"]} messages')
     return 0
@@ -316,5 +317,5 @@ def info_main(argv=None):
     return 0
 
 
-__all__ = ['repair', 'repair_main', 'RepairError', 'info_main', 'bag_info', 'format_info', 'find_mcap',
-           'RepairResult']
+__all__ = ['repair', 'repair_main', 'RepairError', 'info_main', 'bag_info', 'format_info',
+           'find_mcap', 'RepairResult']

@@ -7,24 +7,25 @@ name ``recorder``; see ``config/recorder.yaml``).
 Subscriptions. Every topic (or the ones in ``topics``) is found by polling the graph every
 ``discovery_period_s`` (0.1 s); a topic is subscribed once it has a publisher, with
 ``raw=True`` so callbacks get the serialized CDR bytes and nothing is decoded. QoS: KEEP_LAST
-``qos_depth`` (5000: at depth 1000 a 30 s lockstep run lost a block of 99 detector_status samples; 5000 lost none), RELIABLE (BEST_EFFORT only if some
-publisher offers best effort, since a reliable reader would not match it), TRANSIENT_LOCAL if
-every publisher offers it (so latched samples such as ``/hydro/fault_flag`` are recorded) else
-VOLATILE, as rosbag2 adapts its requests. The publishers' QoS profiles
-(``get_publishers_info_by_topic``) are stored as the topic's ``offered_qos_profiles``.
+``qos_depth`` (5000: at depth 1000 a 30 s lockstep run lost a block of 99 detector_status
+samples; 5000 lost none), RELIABLE (BEST_EFFORT only if some publisher offers best effort,
+since a reliable reader would not match it), TRANSIENT_LOCAL if every publisher offers it (so
+latched samples such as ``/hydro/fault_flag`` are recorded) else VOLATILE, as rosbag2 adapts
+its requests. The publishers' QoS profiles (``get_publishers_info_by_topic``) are stored as the
+topic's ``offered_qos_profiles``.
 
 Timestamps. ``log_time`` is the receive time on the node's clock: ROS time, i.e. the simulated
 ``/clock`` time when ``use_sim_time`` is true (then a bag of a simulated run is in simulated
 time throughout, as NOTES §2 asks), else the system time. With ``sim_time_from_clock`` (what
 ``hydro-ftc run`` uses in lockstep) the log time is the latest *recorded* ``/clock`` message
 instead: the same simulated time, without the second ``/clock`` subscription that rclpy's
-TimeSource would add (one DDS delivery and callback less per sample). ``publish_time`` would be the DDS
-source timestamp, which rclpy hands only to callbacks taking a second ``MessageInfo`` argument;
-with the EventsExecutor that every hydro_ftc node must use (``hydro_ftc.ros.spin``), such
-callbacks fail in this rclpy build (``SystemError: null argument to internal routine``, checked
-with rclpy 7.1.6), and the source timestamp is wall-clock time anyway, which would mix clocks in
-a simulated-time bag. So ``publish_time = log_time``. Per-sample messages carry their own sample
-index and simulated time (``hydro_ftc.topics``) for exact timing analysis.
+TimeSource would add (one DDS delivery and callback less per sample). ``publish_time`` would be
+the DDS source timestamp, which rclpy hands only to callbacks taking a second ``MessageInfo``
+argument; with the EventsExecutor that every hydro_ftc node must use (``hydro_ftc.ros.spin``),
+such callbacks fail in this rclpy build (``SystemError: null argument to internal routine``,
+checked with rclpy 7.1.6), and the source timestamp is wall-clock time anyway, which would mix
+clocks in a simulated-time bag. So ``publish_time = log_time``. Per-sample messages carry their
+own sample index and simulated time (``hydro_ftc.topics``) for exact timing analysis.
 
 Disk I/O runs on :class:`hydro_ftc.bag.writer.BagWriter`'s background thread, so a callback
 only enqueues bytes; the GIL switch interval is set to 1 ms so that the writer thread, while
