@@ -1,0 +1,80 @@
+"""``hydro-ftc campaign SPEC.yaml [--workers N | --scheduler ADDRESS] [--out DIR]``.
+
+Runs every scenario of a campaign spec (docs/campaigns.md) not yet in ``DIR/results.csv``,
+then writes ``DIR/results.schema.json``, ``DIR/figures/*.png``, ``DIR/summary.json`` and
+``DIR/report.html``. Interrupt with Ctrl-C and rerun the same command to resume.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+from pathlib import Path
+
+from ..params import ParameterError
+from .spec import load_spec
+from .table import RESULTS, SCHEMA, TableMismatch
+
+PROG = 'hydro-ftc campaign'
+
+
+def _parser():
+    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split('\n')[2])
+    ap.add_argument('spec', help='campaign spec YAML (config/campaigns/*.yaml)')
+    eng = ap.add_mutually_exclusive_group()
+    eng.add_argument('--workers', type=int, default=1,
+                     help='processes on this machine (default 1: in this process)')
+    eng.add_argument('--scheduler', metavar='ADDRESS',
+                     help='Dask distributed scheduler, e.g. tcp://127.0.0.1:8786 (workers '
+                          'need hydro_ftc installed)')
+    ap.add_argument('--out', help='output directory (default out/campaigns/<name>)')
+    ap.add_argument('--overwrite', action='store_true',
+                    help='discard a table of another spec in --out instead of refusing')
+    ap.add_argument('--no-report', action='store_true', help='table only, no figures/report')
+    ap.add_argument('--core', choices=('batch', 'reference'), default=None,
+                    help='batch: hydro_ftc.batch.simulate_batch (default); reference: one '
+                         'simulate() per scenario (the equality check)')
+    ap.add_argument('--quiet', action='store_true', help='no progress line')
+    return ap
+
+
+def main(argv=None):
+    args = _parser().parse_args(argv)
+    if args.workers < 1:
+        print(f'{PROG}: --workers {args.workers}: must be >= 1', file=sys.stderr)
+        return 2
+    try:
+        spec = load_spec(args.spec)
+    except ParameterError as exc:
+        print(f'{PROG}: {exc}', file=sys.stderr)
+        return 2
+    out = Path(args.out or Path('out') / 'campaigns' / spec.name)
+    if args.overwrite:
+        for name in (RESULTS, SCHEMA, 'results.parquet', 'summary.json', 'campaign.json'):
+            if (out / name).exists():
+                os.remove(out / name)
+        if (out / 'figures').is_dir():
+            shutil.rmtree(out / 'figures')
+    from .runner import CampaignInterrupted, run_campaign
+    try:
+        summary = run_campaign(spec, out, workers=args.workers, scheduler=args.scheduler,
+                               progress=None if args.quiet else sys.stderr,
+                               report=not args.no_report, core=args.core)
+    except (ParameterError, TableMismatch) as exc:
+        print(f'{PROG}: {exc}', file=sys.stderr)
+        return 2
+    except CampaignInterrupted as exc:
+        print(f'{PROG}: {exc} (table: {out / RESULTS})', file=sys.stderr)
+        return 130
+    except (OSError, RuntimeError, ValueError) as exc:
+        print(f'{PROG}: {exc}', file=sys.stderr)
+        return 1
+    print(f'{PROG}: {summary["runs"]} runs ({summary["new_runs"]} new) in '
+          f'{summary["wall_s"]:.1f} s; table {out / RESULTS}'
+          + (f'; report {summary["report"]}' if 'report' in summary else ''), file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

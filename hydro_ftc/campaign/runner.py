@@ -1,0 +1,287 @@
+"""Running a campaign: batches of scenarios through :func:`hydro_ftc.batch.simulate_batch`,
+in this process (``workers=1``), on a process pool (``workers=N``) or on a Dask distributed
+scheduler (``scheduler='tcp://HOST:PORT'``).
+
+Each batch is one task: ``simulate_batch`` over ``spec.batch_size`` scenarios, then the
+table's indices of each (:func:`hydro_ftc.campaign.table.indices`), so only a few hundred
+bytes per scenario travel back. At most ``2 x workers`` batches are in flight. Rows are
+appended to ``DIR/results.csv`` as batches finish and the table is rewritten in run order at
+the end: the engine, the worker count and any interruption leave the final table unchanged.
+A progress line with the rate and the ETA goes to stderr.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from collections import deque
+from pathlib import Path
+
+import yaml
+
+from .expand import build_scenarios, expand
+from .table import ResultsTable, columns_for, indices
+
+STOP_AFTER_ENV = 'HYDRO_FTC_CAMPAIGN_STOP_AFTER'
+"""Test hook: stop (as if interrupted) once at least this many new runs are in the table."""
+CORE_ENV = 'HYDRO_FTC_CAMPAIGN_CORE'
+"""Default of ``core``: ``batch`` (hydro_ftc.batch.simulate_batch) or ``reference``."""
+CORES = ('batch', 'reference')
+
+
+def default_core():
+    core = os.environ.get(CORE_ENV, 'batch') or 'batch'
+    if core not in CORES:
+        raise ValueError(f'{CORE_ENV}={core!r}: allowed {", ".join(CORES)}')
+    return core
+
+
+def reference_batch(scenarios):
+    """The one-scenario simulator over a batch (what simulate_batch must equal to 1e-9)."""
+    from ..simulator import simulate
+    return [simulate(s)[1] for s in scenarios]
+
+
+class CampaignInterrupted(RuntimeError):
+    """The campaign stopped before every run was in the table (rerun to resume)."""
+
+
+def run_batch(scenarios, core='batch'):
+    """One task: metrics of ``scenarios`` via ``simulate_batch`` (``core='batch'``) or the
+    reference simulator -> the table's indices."""
+    if core == 'reference':
+        simulate_batch = reference_batch
+    else:
+        from ..batch import simulate_batch
+    metrics = simulate_batch(list(scenarios))
+    if len(metrics) != len(scenarios):
+        raise RuntimeError(f'simulate_batch returned {len(metrics)} results for '
+                           f'{len(scenarios)} scenarios')
+    return [indices(m, s) for m, s in zip(metrics, scenarios)]
+
+
+class Progress:
+    """``campaign NAME: 40/100 runs (40 %), 12.3 runs/s, 246 scenario-s/s, ETA 0:05``."""
+
+    def __init__(self, name, total, skipped, stream=sys.stderr, interval_s=0.5):
+        self.name, self.total, self.skipped = name, total, skipped
+        self.stream = stream
+        self.tty = bool(stream is not None and getattr(stream, 'isatty', lambda: False)())
+        self.interval = interval_s if self.tty else 5.0
+        self.t0 = time.monotonic()
+        self.last = -1e9
+        self.done = 0
+        self.printed = -1
+        self.sim_s = 0.0
+
+    @staticmethod
+    def _hms(s):
+        s = int(round(s))
+        return f'{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}' if s >= 3600 else \
+            f'{s // 60}:{s % 60:02d}'
+
+    def line(self):
+        wall = max(time.monotonic() - self.t0, 1e-9)
+        rate = self.done / wall
+        eta = (self.total - self.done) / rate if rate > 0 else float('nan')
+        pct = 100.0 * self.done / self.total if self.total else 100.0
+        skip = f', {self.skipped} already in the table' if self.skipped else ''
+        return (f'campaign {self.name}: {self.done}/{self.total} runs ({pct:.0f} %), '
+                f'{rate:.3g} runs/s, {self.sim_s / wall:.4g} scenario-s/s, '
+                f'ETA {self._hms(eta) if eta == eta else "?"}{skip}')
+
+    def update(self, n, sim_s, force=False):
+        self.done += n
+        self.sim_s += sim_s
+        now = time.monotonic()
+        if self.stream is None or (not force and now - self.last < self.interval) or (
+                force and self.printed == self.done):
+            return
+        self.last = now
+        self.printed = self.done
+        self.stream.write(('\r' + self.line() + '\x1b[K') if self.tty else self.line() + '\n')
+        self.stream.flush()
+
+    def finish(self):
+        if self.stream is not None:
+            self.update(0, 0.0, force=True)
+            if self.tty:
+                self.stream.write('\n')
+            self.stream.flush()
+
+
+class _Local:
+    name = 'local'
+
+    def __init__(self, core):
+        self.core = core
+        self.q = deque()
+
+    def submit(self, batch):
+        self.q.append(batch)
+
+    def next_done(self):
+        batch = self.q.popleft()
+        return batch, run_batch(batch[1], self.core)
+
+    def in_flight(self):
+        return len(self.q)
+
+    def close(self, cancel=False):
+        self.q.clear()
+
+
+class _Pool:
+    name = 'pool'
+
+    def __init__(self, workers, core):
+        import concurrent.futures as cf
+        self.core = core
+        import multiprocessing as mp
+        self.cf = cf
+        ctx = mp.get_context('forkserver')
+        ctx.set_forkserver_preload(['hydro_ftc.batch', 'hydro_ftc.campaign.runner'])
+        self.ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        self.futs = {}
+
+    def submit(self, batch):
+        self.futs[self.ex.submit(run_batch, batch[1], self.core)] = batch
+
+    def next_done(self):
+        done, _ = self.cf.wait(list(self.futs), return_when=self.cf.FIRST_COMPLETED)
+        fut = min(done, key=lambda f: self.futs[f][0][0].index)
+        batch = self.futs.pop(fut)
+        return batch, fut.result()
+
+    def in_flight(self):
+        return len(self.futs)
+
+    def close(self, cancel=False):
+        self.ex.shutdown(wait=True, cancel_futures=cancel)
+
+
+class _Dask:
+    name = 'dask'
+
+    def __init__(self, address, core):
+        self.core = core
+        try:
+            from distributed import Client, wait
+        except ImportError:
+            raise RuntimeError('--scheduler needs Dask distributed: pip install '
+                               '"dask[distributed]" (see requirements-dev.txt)') from None
+        self.wait = wait
+        self.client = Client(address, timeout=30, set_as_default=False)
+        self.futs = {}
+
+    def submit(self, batch):
+        fut = self.client.submit(run_batch, batch[1], self.core, pure=False)
+        self.futs[fut] = batch
+
+    def next_done(self):
+        res = self.wait(list(self.futs), return_when='FIRST_COMPLETED')
+        fut = min(res.done, key=lambda f: self.futs[f][0][0].index)
+        batch = self.futs.pop(fut)
+        return batch, fut.result()
+
+    def in_flight(self):
+        return len(self.futs)
+
+    def n_workers(self):
+        return max(len(self.client.scheduler_info().get('workers', {})), 1)
+
+    def close(self, cancel=False):
+        if cancel and self.futs:
+            self.client.cancel(list(self.futs))
+        self.client.close()
+
+
+def _rows(batch_runs, results):
+    out = []
+    for run, res in zip(batch_runs, results):
+        out.append({'run_index': run.index, 'point': run.point, 'rep': run.rep,
+                    'run_id': run.run_id, **run.values, **res})
+    return out
+
+
+def _spec_copy(spec):
+    raw = dict(spec.raw)
+    if spec.base is not None:
+        raw['base'] = str(Path(spec.base).resolve())
+    return yaml.safe_dump(raw, sort_keys=False)
+
+
+def run_campaign(spec, out_dir, workers=1, scheduler=None, progress=sys.stderr,
+                 stop_after=None, report=True, core=None):
+    """Run every run of ``spec`` not yet in ``out_dir/results.csv``; return a summary dict.
+
+    ``stop_after`` (or the environment variable ``HYDRO_FTC_CAMPAIGN_STOP_AFTER``) is a test
+    hook: raise :class:`CampaignInterrupted` once at least that many new runs are stored.
+    """
+    if stop_after is None and os.environ.get(STOP_AFTER_ENV):
+        stop_after = int(os.environ[STOP_AFTER_ENV])
+    out = Path(out_dir)
+    runs = expand(spec)
+    base = spec.base_scenario()
+    keys = list(spec.varied_keys)
+    if any(r.seed is not None for r in runs):
+        keys.append('sensor.seed')
+    table = ResultsTable(out, columns_for(keys), spec.digest(),
+                         meta={'campaign': spec.name, 'runs': len(runs)})
+    have = table.open()
+    (out / 'spec.yaml').write_text(_spec_copy(spec))
+    todo = [r for r in runs if r.run_id not in have]
+    scenarios = build_scenarios(spec, todo, base=base)
+    bs = spec.batch_size
+    batches = deque((todo[i:i + bs], scenarios[i:i + bs]) for i in range(0, len(todo), bs))
+    prog = Progress(spec.name, len(todo), len(runs) - len(todo), progress)
+    core = core or default_core()
+    if core not in CORES:
+        raise ValueError(f'core {core!r}: allowed {", ".join(CORES)}')
+    engine = _Dask(scheduler, core) if scheduler else (
+        _Pool(workers, core) if workers > 1 else _Local(core))
+    slots = 2 * (engine.n_workers() if scheduler else max(workers, 1))
+    t0 = time.monotonic()
+    stored = 0
+    interrupted = None
+    try:
+        while batches or engine.in_flight():
+            while batches and engine.in_flight() < slots:
+                engine.submit(batches.popleft())
+            (b_runs, b_scen), results = engine.next_done()
+            table.append(_rows(b_runs, results))
+            stored += len(b_runs)
+            prog.update(len(b_runs), sum(s.n_samples * s.sim.control_period_s for s in b_scen))
+            if stop_after is not None and stored >= stop_after and (batches or
+                                                                    engine.in_flight()):
+                interrupted = CampaignInterrupted(
+                    f'stopped after {stored} new runs (test hook); rerun to resume')
+                break
+    except KeyboardInterrupt:
+        interrupted = CampaignInterrupted(f'interrupted after {stored} new runs; rerun the '
+                                          f'same command to resume')
+    finally:
+        engine.close(cancel=interrupted is not None)
+        prog.finish()
+        if interrupted is not None:
+            table.close()
+    if interrupted is not None:
+        raise interrupted
+    wall = time.monotonic() - t0
+    table.finalize()
+    summary = {'campaign': spec.name, 'spec': spec.path, 'spec_sha256': spec.digest(),
+               'runs': len(runs), 'new_runs': len(todo), 'engine': engine.name,
+               'workers': workers if not scheduler else engine_workers(scheduler),
+               'wall_s': wall, 'scenario_seconds': prog.sim_s,
+               'scenario_seconds_per_s': prog.sim_s / wall if wall > 0 else None,
+               'batch_size': bs, 'core': core}
+    (out / 'campaign.json').write_text(json.dumps(summary, indent=1) + '\n')
+    if report:
+        from .report import write_campaign_report
+        summary['report'] = str(write_campaign_report(out, spec, summary))
+    return summary
+
+
+def engine_workers(scheduler):
+    return f'dask {scheduler}'

@@ -1,0 +1,292 @@
+"""The results table of a campaign: ``DIR/results.csv`` plus its schema
+``DIR/results.schema.json`` (every column's name, type, unit and meaning, the spec's digest).
+
+One row per run, written as batches finish (any order) and rewritten in run order when the
+campaign completes, so an interrupted and resumed campaign ends with the same bytes as an
+uninterrupted one: floats are written as ``repr(float)`` (shortest round trip), missing values
+as an empty field, booleans as ``true``/``false``. A run already in the table is not run again;
+an incomplete last line (a crash while writing) is dropped. ``results.parquet`` is written
+beside the CSV only if pyarrow is installed (it is not a dependency).
+
+The FDI benchmark indices (DAMADICS actuator benchmark) of a run are taken from the metrics
+dict when the core provides them and otherwise derived here from the keys it always has
+(:func:`indices`).
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from ..params import SPECS
+
+RESULTS = 'results.csv'
+SCHEMA = 'results.schema.json'
+SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Column:
+    name: str
+    type: str           # 'int' | 'float' | 'bool' | 'str'
+    unit: str = ''
+    description: str = ''
+
+
+KEY_COLUMNS = (
+    Column('run_index', 'int', '', 'position of the run in the expansion (row order)'),
+    Column('point', 'int', '', 'point index (the repetitions of a point share it)'),
+    Column('rep', 'int', '', 'Monte Carlo repetition 0 .. repetitions-1'),
+    Column('run_id', 'str', '', 'sha256 of the point values and repetition (16 hex digits)'),
+)
+
+METRIC_COLUMNS = (
+    Column('faulty', 'bool', '', 'C_t > 0 and T_f before the end of the run'),
+    Column('t_f_s', 'float', 's', 'fault time T_f of the scenario'),
+    Column('first_detection_s', 'float', 's', 'first time with I_m = 1 (any cause)'),
+    Column('detection_delay_s', 'float', 's', 'first_detection_s - T_f (negative: false alarm '
+           'first)'),
+    Column('detected', 'bool', '', 'faulty and the first alarm at or after T_f'),
+    Column('false_alarm', 'bool', '', 'I_m = 1 at some time before T_f (fault-free: at all)'),
+    Column('first_false_alarm_s', 'float', 's', 'first time with I_m = 1 before T_f'),
+    Column('false_detection_rate', 'float', '', 'alarm time before T_f / T_f (fault-free: / '
+           'run time) (DAMADICS r_fd)'),
+    Column('true_detection_rate', 'float', '', 'alarm time after T_f / (T_end - T_f) '
+           '(DAMADICS r_td)'),
+    Column('alarm_time_before_fault_s', 'float', 's', 'time with I_m = 1 before T_f'),
+    Column('alarm_time_total_s', 'float', 's', 'time with I_m = 1'),
+    Column('raw_violation_time_s', 'float', 's', 'time with V3 > Vr (before persistence)'),
+    Column('max_v3_over_vr', 'float', '', 'max V3/Vr over the run'),
+    Column('fault_leak_at_detection_lpm', 'float', 'L/min', 'fault leak flow at the first '
+           'detection (when the core provides it)'),
+    Column('max_fault_leak_flow_lpm', 'float', 'L/min', 'max |fault leak flow| eta C_t '
+           'sqrt|P_L| over the run'),
+    Column('max_leak_flow_lpm', 'float', 'L/min', 'max |total internal leak flow|'),
+    Column('ct_true', 'float', 'm^3/(s*sqrt(Pa))', 'true C_t'),
+    Column('theta_hat_final', 'float', 'm^3/(s*sqrt(Pa))', 'final FTC estimate theta_hat'),
+    Column('theta_hat_rel_error', 'float', '', '|theta_hat_final - C_t| / C_t'),
+    Column('rms_z1_m_1_to_tf', 'float', 'm', 'rms tracking error z1 over [1 s, T_f)'),
+    Column('max_abs_z1_m_1_to_tf', 'float', 'm', 'max |z1| over [1 s, T_f)'),
+    Column('rms_z1_m_last5', 'float', 'm', 'rms z1 over the last 5 s'),
+    Column('max_abs_z1_m_last5', 'float', 'm', 'max |z1| over the last 5 s'),
+    Column('recovery_time_s', 'float', 's', 'FTC recovery: time after detection until |z1| '
+           'stays below its pre-fault max (when the core provides it)'),
+    Column('max_abs_u_v', 'float', 'V', 'max |u|'),
+    Column('sim_seconds', 'float', 's', 'simulated time T_end'),
+    Column('samples', 'int', '', 'control samples'),
+)
+
+
+def _g(m, key):
+    v = m.get(key)
+    if v is None:
+        return None
+    v = float(v)
+    return v if math.isfinite(v) else None
+
+
+def indices(metrics, scenario):
+    """The table's metric columns of one run (``{name: value}``): the core's value where it
+    gives one, else derived from the keys every metrics dict has."""
+    m = metrics
+    t_f, ct = float(scenario.fault.t_f_s), float(scenario.fault.ct)
+    t_end = _g(m, 'sim_seconds')
+    if t_end is None:
+        t_end = scenario.n_samples * scenario.sim.control_period_s
+    faulty = ct > 0.0 and t_f < t_end
+    first = _g(m, 'first_detection_s')
+    before = _g(m, 'alarm_time_before_fault_s')
+    total = _g(m, 'alarm_time_total_s') or 0.0
+    if before is None:
+        before = 0.0 if not faulty and not total else (total if not faulty else None)
+    pre = t_f if faulty else t_end
+    out = {c.name: _g(m, c.name) for c in METRIC_COLUMNS if c.type == 'float'}
+    out['samples'] = None if m.get('samples') is None else int(m['samples'])
+    out['faulty'] = faulty
+    out['t_f_s'] = t_f
+    out['sim_seconds'] = t_end
+    out['alarm_time_before_fault_s'] = before
+    out['detected'] = bool(faulty and first is not None and first >= t_f - 1e-12)
+    out['false_alarm'] = bool(before is not None and before > 0.0) or bool(
+        first is not None and (not faulty or first < t_f - 1e-12))
+    if out['detection_delay_s'] is None and faulty and first is not None:
+        out['detection_delay_s'] = first - t_f
+    if m.get('first_false_alarm_s') is None:
+        out['first_false_alarm_s'] = first if (first is not None and (
+            not faulty or first < t_f - 1e-12)) else None
+    if m.get('false_detection_rate') is None:
+        out['false_detection_rate'] = (before / pre) if (before is not None and pre > 0) \
+            else None
+    if m.get('true_detection_rate') is None:
+        out['true_detection_rate'] = (max(total - before, 0.0) / (t_end - t_f)) \
+            if (faulty and before is not None) else None
+    return out
+
+
+def param_columns(keys):
+    """Columns of the varied scenario keys (type and unit from ``params.SPECS``)."""
+    kinds = {'float': 'float', 'int': 'int', 'bool': 'bool', 'str': 'str'}
+    return tuple(Column(k, kinds[SPECS[k].kind], SPECS[k].unit, SPECS[k].description)
+                 for k in keys)
+
+
+def columns_for(param_keys):
+    return KEY_COLUMNS + param_columns(param_keys) + METRIC_COLUMNS
+
+
+def format_value(value, kind):
+    if value is None:
+        return ''
+    if kind == 'bool':
+        return 'true' if value else 'false'
+    if kind == 'int':
+        return str(int(value))
+    if kind == 'float':
+        v = float(value)
+        return repr(v) if math.isfinite(v) else ''
+    return str(value)
+
+
+def parse_value(text, kind):
+    if text == '':
+        return None
+    if kind == 'bool':
+        return text == 'true'
+    if kind == 'int':
+        return int(text)
+    if kind == 'float':
+        return float(text)
+    return text
+
+
+def _csv_line(values):
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator='\n').writerow(values)
+    return buf.getvalue()
+
+
+class TableMismatch(ValueError):
+    """DIR holds the table of another spec (or another schema)."""
+
+
+class ResultsTable:
+    """``DIR/results.csv`` of one spec: the rows already there, appending, final rewrite."""
+
+    def __init__(self, out_dir, columns, digest, meta=None):
+        self.dir = Path(out_dir)
+        self.columns = tuple(columns)
+        self.digest = digest
+        self.meta = dict(meta or {})
+        self.path = self.dir / RESULTS
+        self.schema_path = self.dir / SCHEMA
+        self.header = _csv_line([c.name for c in self.columns])
+        self.lines = {}          # run_id -> (run_index, line)
+        self._fh = None
+
+    def schema(self):
+        return {'schema_version': SCHEMA_VERSION, 'table': RESULTS, 'spec_sha256': self.digest,
+                **self.meta, 'format': {'float': 'repr (shortest round trip)', 'missing': '',
+                                        'bool': 'true/false', 'rows': 'sorted by run_index'},
+                'columns': [asdict(c) for c in self.columns]}
+
+    def open(self):
+        """Load the rows already in the table (checking it belongs to this spec) and open it
+        for appending. Returns the set of run_ids present."""
+        self.dir.mkdir(parents=True, exist_ok=True)
+        if self.path.exists():
+            if self.schema_path.exists():
+                try:
+                    old = json.loads(self.schema_path.read_text())
+                except ValueError:
+                    old = {}
+                if old.get('spec_sha256') != self.digest:
+                    raise TableMismatch(
+                        f'{self.path}: holds the results of another spec (spec_sha256 '
+                        f'{str(old.get("spec_sha256"))[:12]}..., this spec {self.digest[:12]}'
+                        f'...); use another --out or --overwrite')
+            data = self.path.read_text()
+            complete = data if data.endswith('\n') else data[:data.rfind('\n') + 1]
+            lines = complete.splitlines(keepends=True)
+            if lines and lines[0] != self.header:
+                raise TableMismatch(f'{self.path}: its columns differ from this spec\'s; use '
+                                    f'another --out or --overwrite')
+            idx = [c.name for c in self.columns].index
+            for line in lines[1:]:
+                row = next(csv.reader([line]))
+                if len(row) != len(self.columns):
+                    raise TableMismatch(f'{self.path}: malformed row {line.strip()[:80]!r}')
+                self.lines[row[idx('run_id')]] = (int(row[idx('run_index')]), line)
+            if complete != data:
+                with open(self.path, 'r+') as fh:
+                    fh.truncate(len(complete.encode()))
+        else:
+            self.path.write_text(self.header)
+        _atomic_write(self.schema_path, json.dumps(self.schema(), indent=1) + '\n')
+        self._fh = open(self.path, 'a')
+        return set(self.lines)
+
+    def append(self, rows):
+        """Append rows (dicts by column name) and flush them to disk."""
+        for row in rows:
+            line = _csv_line([format_value(row.get(c.name), c.type) for c in self.columns])
+            self.lines[row['run_id']] = (int(row['run_index']), line)
+            self._fh.write(line)
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+
+    def close(self):
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+    def finalize(self):
+        """Rewrite the table sorted by run_index (atomically); Parquet if pyarrow exists."""
+        self.close()
+        body = ''.join(line for _, line in sorted(self.lines.values()))
+        _atomic_write(self.path, self.header + body)
+        try:
+            import pyarrow  # noqa: F401
+        except ImportError:
+            return self.path
+        write_parquet(self.path, self.columns, self.dir / 'results.parquet')
+        return self.path
+
+
+def _atomic_write(path, text):
+    tmp = Path(str(path) + '.tmp')
+    with open(tmp, 'w') as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def read_table(out_dir):
+    """(columns, rows) of ``DIR/results.csv``, values typed by the schema."""
+    out_dir = Path(out_dir)
+    schema = json.loads((out_dir / SCHEMA).read_text())
+    cols = [Column(**c) for c in schema['columns']]
+    with open(out_dir / RESULTS, newline='') as fh:
+        reader = csv.reader(fh)
+        header = next(reader)
+        if header != [c.name for c in cols]:
+            raise TableMismatch(f'{out_dir / RESULTS}: header does not match {SCHEMA}')
+        rows = [{c.name: parse_value(v, c.type) for c, v in zip(cols, r)} for r in reader
+                if len(r) == len(cols)]
+    rows.sort(key=lambda r: r['run_index'])
+    return cols, rows
+
+
+def write_parquet(csv_path, columns, path):
+    """``results.parquet`` (optional: only called when pyarrow is importable)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    _, rows = read_table(Path(csv_path).parent)
+    types = {'int': pa.int64(), 'float': pa.float64(), 'bool': pa.bool_(), 'str': pa.string()}
+    table = pa.table({c.name: pa.array([r[c.name] for r in rows], type=types[c.type])
+                      for c in columns})
+    pq.write_table(table, path)
