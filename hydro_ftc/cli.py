@@ -8,6 +8,8 @@
     hydro-ftc replay BAG (--set detector.KEY=VALUE ... | --publish [--rate R])
     hydro-ftc monitor
     hydro-ftc bag repair DIR | hydro-ftc bag info DIR
+    hydro-ftc campaign SPEC.yaml [--workers N | --scheduler ADDRESS] [--out DIR]
+    hydro-ftc design-threshold --leak-lpm L [--noise KEY=VALUE ...]
 """
 import importlib
 import sys
@@ -20,6 +22,10 @@ COMMANDS = {
     'replay': ('hydro_ftc.analysis.replay', 'main',
                're-run the detector over a bag, or publish a bag'),
     'monitor': ('hydro_ftc.ros.monitor_node', 'main', 'live terminal view of a running graph'),
+    'campaign': ('hydro_ftc.campaign.cli', 'main',
+                 'Monte Carlo campaign of a spec: results table, figures, report'),
+    'design-threshold': ('hydro_ftc.campaign.design_threshold', 'main',
+                         'delta_q / eps3 / persistence that detect a leak of L L/min'),
     'bag': (None, None, 'bag tools: repair DIR, info DIR'),
 }
 BAG_COMMANDS = {'repair': ('hydro_ftc.bag.repair', 'repair_main'),
