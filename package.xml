@@ -33,6 +33,7 @@
        rosdep install with its skip-keys option for these three keys. -->
   <exec_depend>python3-mcap-pip</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-lz4</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

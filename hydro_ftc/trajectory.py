@@ -52,7 +52,7 @@ def ramp_hold_reference(velocity_mps, ramp_duration_s, hold_s, t):
     amp = velocity_mps * ramp_duration_s
     if t < 0.0:
         return 0.0, 0.0, 0.0, 0.0
-    tau = math.fmod(t, period)
+    tau = t % period  # t >= 0: the same as math.fmod (exact)
     if tau < hold_s:
         return 0.0, 0.0, 0.0, 0.0
     tau -= hold_s

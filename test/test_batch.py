@@ -1,0 +1,98 @@
+"""The compiled batch core (hydro_ftc/batch.py) runs the same equations as the scalar core:
+every trace field and every metric equal to simulate() to 1e-9, across faults, sensors,
+mismatch, friction and trajectories; seeded noise is reproducible."""
+import math
+
+import numpy as np
+import pytest
+
+from hydro_ftc.batch import simulate_batch, simulate_compiled
+from hydro_ftc.params import load_scenario
+from hydro_ftc.simulator import simulate
+
+pytestmark = pytest.mark.slow  # compiles the core with numba (~20 s once per cache)
+
+NOISY = {'sensor.noise_y_m': 2e-6, 'sensor.noise_v_mps': 1e-3, 'sensor.noise_a_mps2': 0.05,
+         'sensor.noise_p1_pa': 2e3, 'sensor.noise_p2_pa': 2e3, 'sensor.quant_y_m': 1e-6,
+         'sensor.quant_p_pa': 500.0, 'sensor.seed': 7}
+
+CASES = {
+    'case1': ('case1.yaml', {'sim.duration_s': 2.0, 'fault.t_f_s': 1.0}),
+    'case2': ('case2.yaml', {'sim.duration_s': 2.0, 'fault.t_f_s': 0.5, 'fault.mu': 5.0}),
+    'case3_nrc': ('case3.yaml', {'sim.duration_s': 2.0, 'fault.t_f_s': 1.0,
+                                 'design.controller': 'nrc'}),
+    'fault_free_noisy': ('fault_free.yaml', dict(NOISY, **{'sim.duration_s': 2.0})),
+    'case1_noisy_estimated': ('case1.yaml', dict(NOISY, **{
+        'sim.duration_s': 2.0, 'fault.t_f_s': 1.0, 'sensor.velocity': 'estimated',
+        'sensor.bias_p1_pa': 1e4})),
+    'mismatch_karnopp_step': ('case2.yaml', {
+        'sim.duration_s': 2.0, 'fault.t_f_s': 0.5, 'mismatch.beta_e': 0.1, 'mismatch.m': -0.05,
+        'mismatch.cl': 0.5, 'plant.friction_model': 'karnopp', 'plant.fe_step_n': 300.0,
+        'plant.fe_step_t_s': 1.2}),
+    'ramp_first_order': ('case1.yaml', {
+        'sim.duration_s': 2.0, 'fault.t_f_s': 1.0, 'trajectory.kind': 'ramp_hold',
+        'plant.valve_model': 'first_order'}),
+    'fast_small_sine': ('case1.yaml', {'sim.duration_s': 2.0, 'fault.t_f_s': 1.0,
+                                       'trajectory.sine_amplitude': 0.1,
+                                       'trajectory.frequency_hz': 2.0}),
+}
+
+
+def scenario(scenarios_dir, name):
+    base, over = CASES[name]
+    return load_scenario(scenarios_dir / base, over)
+
+
+def assert_metrics_close(a, b, rel=1e-9):
+    for key, want in b.items():
+        if key in ('wall_seconds',):
+            continue
+        got = a[key]
+        if isinstance(want, float) and isinstance(got, float):
+            assert got == pytest.approx(want, rel=rel, abs=1e-300), key
+        else:
+            assert got == want, key
+
+
+@pytest.mark.parametrize('name', sorted(CASES))
+def test_compiled_equals_simulate(scenarios_dir, name):
+    s = scenario(scenarios_dir, name)
+    ref, ref_metrics = simulate(s)
+    got, metrics = simulate_compiled(s)
+    for field, want in ref.items():
+        scale = max(float(np.max(np.abs(want))), 1e-300)
+        err = float(np.max(np.abs(got[field] - want)))
+        assert err <= 1e-9 * scale, f'{field}: max abs diff {err:g} (scale {scale:g})'
+    assert_metrics_close(metrics, ref_metrics)
+
+
+def test_batch_keeps_order_and_equals_one_by_one(scenarios_dir):
+    scens = [scenario(scenarios_dir, n) for n in ('case1', 'fault_free_noisy', 'case2')]
+    batch = simulate_batch(scens)
+    for s, m in zip(scens, batch):
+        assert_metrics_close(m, simulate(s)[1])
+
+
+def test_noise_is_seeded(scenarios_dir):
+    s = scenario(scenarios_dir, 'fault_free_noisy')
+    a, _ = simulate(s)
+    b, _ = simulate(s)
+    np.testing.assert_array_equal(a['y_m'], b['y_m'])
+    other = load_scenario(scenarios_dir / 'fault_free.yaml',
+                          dict(NOISY, **{'sim.duration_s': 2.0, 'sensor.seed': 8}))
+    c, _ = simulate(other)
+    assert not np.array_equal(a['p1_pa'], c['p1_pa'])
+    # the measurement is the truth plus noise of the stated size, on the quantisation grid
+    dp = a['p1_pa'] - a['p1_true_pa']
+    assert 1.5e3 < np.std(dp) < 2.5e3
+    q = a['y_m'] / 1e-6
+    assert np.max(np.abs(q - np.round(q))) < 1e-6
+    assert math.isclose(np.std(a['y_m'] - a['y_true_m']), math.sqrt(2e-6 ** 2 + 1e-6 ** 2 / 12),
+                        rel_tol=0.2)
+
+
+def test_sensors_off_measure_the_truth(scenarios_dir):
+    trace, _ = simulate(scenario(scenarios_dir, 'case1'))
+    for meas, true in (('y_m', 'y_true_m'), ('v_mps', 'v_true_mps'), ('p1_pa', 'p1_true_pa'),
+                       ('p2_pa', 'p2_true_pa')):
+        np.testing.assert_array_equal(trace[meas], trace[true])
