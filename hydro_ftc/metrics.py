@@ -29,7 +29,14 @@ METRIC_KEYS = ('first_detection_s', 'detection_delay_s', 'alarm_time_before_faul
                'theta_hat_final', 'ct_true', 'theta_hat_rel_error', 'max_leak_flow_lpm',
                'max_fault_leak_flow_lpm', 'max_abs_u_v', 'rms_z1_m_1_to_tf',
                'max_abs_z1_m_1_to_tf', 'rms_z1_m_last5', 'max_abs_z1_m_last5', 'sim_seconds',
-               'samples')
+               'samples', 'false_detection_rate', 'true_detection_rate', 'first_false_alarm_s',
+               'fault_leak_at_detection_lpm', 'recovery_time_s')
+"""The metric keys. The last five are the FDI benchmark indices (as used by the DAMADICS
+actuator benchmark): false_detection_rate = alarm time before T_f / T_f (fault-free: / run
+length); true_detection_rate = alarm time after T_f / (T_end - T_f); first_false_alarm_s =
+the first alarm if it came before T_f; fault_leak_at_detection_lpm = the fault leak
+(recorded truth) at the first detection; recovery_time_s = time from the first detection until
+|z1| stays below its pre-fault maximum (max |z1| over [1 s, T_f)), None if it never does."""
 WINDOW_START_S = 1.0     # the "1 s .. T_f" tracking window starts here
 LAST_WINDOW_S = 5.0      # the "last 5 s" tracking window
 PENDING_ROWS = 200_000   # rows kept while the onset is not yet known (see _Window)
@@ -89,6 +96,8 @@ class MetricsAccumulator:
         self.pending_z1 = deque()  # (t, z1) with t >= 1 while the onset is not known
         self.tail = deque()        # (t, z1) arrays of the last 5 s (for the last window)
         self.t_last = None
+        self.first_leak = None     # fault leak at the first detection
+        self.last_exceed_t = None  # last t >= T_f with |z1| above the pre-fault maximum
 
     # -- feeding ---------------------------------------------------------------------------
     def add(self, chunk):
@@ -109,7 +118,10 @@ class MetricsAccumulator:
         start = self.rows
         self.rows += n
         if self.first_detection is None and i_m.any():
-            self.first_detection = float(t[np.argmax(i_m)])
+            first = int(np.argmax(i_m))
+            self.first_detection = float(t[first])
+            if 'fault_leak_lpm' in col and np.isfinite(col['fault_leak_lpm'][first]):
+                self.first_leak = float(col['fault_leak_lpm'][first])
         self.alarm_total += int(np.count_nonzero(i_m))
         self.raw_total += int(np.count_nonzero(raw))
         v3, vr = col['v3'], col['vr']
@@ -206,6 +218,10 @@ class MetricsAccumulator:
             self.win_n += int(len(seg))
             m = float(np.max(np.abs(seg)))
             self.win_max = m if self.win_max is None else max(self.win_max, m)
+        if self.win_max is not None:   # the window [1 s, T_f) is complete for rows t >= T_f
+            ex = (t >= t_f) & np.isfinite(z1) & (np.abs(z1) > self.win_max)
+            if ex.any():
+                self.last_exceed_t = float(t[ex][-1])
 
     # -- result ----------------------------------------------------------------------------
     def fault(self):
@@ -257,7 +273,8 @@ class MetricsAccumulator:
             alarm_before = None
         first = self.first_detection
         known = self.have_truth or self.info_ct is not None
-        return {
+        fdi = self._fdi(first, t_f, faulty, alarm_before, t_end, known)
+        return dict({
             'first_detection_s': first,
             'detection_delay_s': (first - t_f) if (first is not None and faulty) else None,
             'alarm_time_before_fault_s': (None if alarm_before is None or not known
@@ -278,7 +295,34 @@ class MetricsAccumulator:
             'max_abs_z1_m_last5': max_b,
             'sim_seconds': t_end,
             'samples': int(self.rows),
-        }
+        }, **fdi)
+
+    def _fdi(self, first, t_f, faulty, alarm_before, t_end, known):
+        """The FDI benchmark indices (see :data:`METRIC_KEYS`)."""
+        out = dict.fromkeys(('false_detection_rate', 'true_detection_rate',
+                             'first_false_alarm_s', 'fault_leak_at_detection_lpm',
+                             'recovery_time_s'))
+        if not known or alarm_before is None:
+            return out
+        if faulty:
+            out['false_detection_rate'] = (alarm_before * self.dt / t_f) if t_f > 0 else 0.0
+            after = t_end - t_f
+            out['true_detection_rate'] = ((self.alarm_total - alarm_before) * self.dt / after
+                                          if after > 0 else None)
+            if first is not None and first < t_f:
+                out['first_false_alarm_s'] = first
+            if first is not None and first >= t_f:
+                last = self.last_exceed_t
+                if last is None or last < first:
+                    out['recovery_time_s'] = 0.0
+                elif last < t_end - 10 * self.dt:
+                    out['recovery_time_s'] = last + self.dt - first
+        else:
+            out['false_detection_rate'] = alarm_before * self.dt / t_end if t_end > 0 else 0.0
+            out['first_false_alarm_s'] = first
+        if first is not None:
+            out['fault_leak_at_detection_lpm'] = self.first_leak
+        return out
 
     def warnings(self):
         """Texts about non-finite values skipped and inexact windows (empty if none)."""
