@@ -167,22 +167,22 @@ class _Dask:
     def __init__(self, address, core):
         self.core = core
         try:
-            from distributed import Client, wait
+            from distributed import Client, as_completed
         except ImportError:
             raise RuntimeError('--scheduler needs Dask distributed: pip install '
                                '"dask[distributed]" (see requirements-dev.txt)') from None
-        self.wait = wait
         self.client = Client(address, timeout=30, set_as_default=False)
+        self.done = as_completed(loop=self.client.loop)
         self.futs = {}
 
     def submit(self, batch):
         fut = self.client.submit(run_batch, batch[1], self.core, pure=False)
-        self.futs[fut] = batch
+        self.futs[fut.key] = (fut, batch)
+        self.done.add(fut)
 
     def next_done(self):
-        res = self.wait(list(self.futs), return_when='FIRST_COMPLETED')
-        fut = min(res.done, key=lambda f: self.futs[f][0][0].index)
-        batch = self.futs.pop(fut)
+        fut = next(self.done)
+        _, batch = self.futs.pop(fut.key)
         return batch, fut.result()
 
     def in_flight(self):
@@ -193,7 +193,7 @@ class _Dask:
 
     def close(self, cancel=False):
         if cancel and self.futs:
-            self.client.cancel(list(self.futs))
+            self.client.cancel([f for f, _ in self.futs.values()])
         self.client.close()
 
 

@@ -36,6 +36,7 @@ Runs = points x grid x random (each defaults to one empty point), each repeated
 from __future__ import annotations
 
 import copy
+import difflib
 import hashlib
 import json
 import math
@@ -123,8 +124,8 @@ def _fail(path, key, msg):
 
 def _scenario_key(path, where, key):
     if not isinstance(key, str) or key not in SPECS:
-        close = [k for k in SPECS if isinstance(key, str) and k.split('.')[-1] ==
-                 key.split('.')[-1]]
+        close = difflib.get_close_matches(key.lower(), list(SPECS), n=1, cutoff=0.75) \
+            if isinstance(key, str) else []
         hint = f'; did you mean {close[0]!r}?' if close else \
             f'; scenario keys are the names of hydro_ftc.params.SPECS (groups ' \
             f'{", ".join(sorted({k.split(".")[0] for k in SPECS}))})'

@@ -1,0 +1,124 @@
+"""Campaign runs: the paper's three cases at their grid points, resume gives the same table
+byte for byte, a process pool and a local Dask cluster give the table of ``--workers 1``,
+the CLI and the threshold designer."""
+import json
+
+import pytest
+
+from hydro_ftc.campaign import cli as campaign_cli
+from hydro_ftc.campaign import design_threshold
+from hydro_ftc.campaign.runner import CampaignInterrupted, run_campaign
+from hydro_ftc.campaign.spec import load_spec, parse_spec
+from hydro_ftc.campaign.table import read_table
+
+from conftest import ROOT
+
+SMOKE = ROOT / 'config' / 'campaigns' / 'smoke.yaml'
+CASE2 = str(ROOT / 'config' / 'scenarios' / 'case2.yaml')
+
+
+def _small_spec(path='small.yaml'):
+    return parse_spec({'name': 'small', 'base': CASE2, 'seed': 5, 'repetitions': 2,
+                       'batch_size': 2,
+                       'set': {'sim.duration_s': 3.0, 'fault.t_f_s': 1.5},
+                       'points': [{'fault.ct': 4.5e-7, 'fault.mu': 10.0}, {'fault.ct': 0.0}],
+                       'grid': {'design.controller': ['nrc', 'ftc']}}, path)
+
+
+def _files(d):
+    return (d / 'results.csv').read_bytes(), (d / 'results.schema.json').read_bytes()
+
+
+def test_smoke_campaign_reproduces_the_paper_cases(tmp_path):
+    summary = run_campaign(load_spec(SMOKE), tmp_path, progress=None)
+    assert summary['runs'] == 4 and (tmp_path / 'report.html').is_file()
+    _, rows = read_table(tmp_path)
+    by_ct = {r['fault.ct']: r for r in rows}
+    c1, c2, c3, free = by_ct[4.5e-7], by_ct[1e-7], by_ct[1.2e-8], by_ct[0.0]
+    assert c1['detected'] and 6.0 <= c1['first_detection_s'] < 6.1          # Case 1
+    assert c2['detected'] and 6.5 < c2['first_detection_s'] < 6.8           # Case 2: 6.631
+    assert not c3['detected'] and c3['first_detection_s'] is None          # Case 3 tolerated
+    assert free['first_detection_s'] is None and not free['false_alarm']    # fault-free
+    for r in rows:
+        assert not r['false_alarm'] and r['false_detection_rate'] == 0.0
+    assert c1['true_detection_rate'] > 0.9
+    summary_json = json.loads((tmp_path / 'summary.json').read_text())
+    assert summary_json['conditions'][0]['P_FA'] == 0.0
+    figs = {p.name for p in (tmp_path / 'figures').glob('*.png')}
+    assert {'delay_heatmap.png', 'p_vs_leak.png'} <= figs
+
+
+def test_resume_gives_the_same_table(tmp_path):
+    full, part = tmp_path / 'full', tmp_path / 'part'
+    run_campaign(_small_spec(), full, progress=None, report=False)
+    with pytest.raises(CampaignInterrupted):
+        run_campaign(_small_spec(), part, progress=None, report=False, stop_after=3)
+    _, rows = read_table(part)
+    assert 3 <= len(rows) < 8
+    # a crash in the middle of a line: the partial row is dropped on resume
+    with open(part / 'results.csv', 'a') as fh:
+        fh.write('7,3,1,deadbeef,0.0,ft')
+    summary = run_campaign(_small_spec(), part, progress=None, report=False)
+    assert summary['new_runs'] == 8 - len(rows)
+    assert _files(part) == _files(full)
+    # nothing left to do: a rerun changes nothing
+    assert run_campaign(_small_spec(), part, progress=None, report=False)['new_runs'] == 0
+    assert _files(part) == _files(full)
+
+
+def test_another_spec_is_refused_in_the_same_dir(tmp_path):
+    run_campaign(_small_spec(), tmp_path, progress=None, report=False)
+    other = tmp_path / 'other.yaml'
+    other.write_text(f'name: small\nbase: {CASE2}\nset: {{sim.duration_s: 2.0}}\n')
+    assert campaign_cli.main([str(other), '--out', str(tmp_path), '--quiet']) == 2
+    assert campaign_cli.main([str(other), '--out', str(tmp_path), '--quiet', '--overwrite',
+                              '--no-report']) == 0
+    _, rows = read_table(tmp_path)
+    assert len(rows) == 1
+
+
+def test_cli_errors(tmp_path, capsys):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('name: b\ngrid: {fault.ct: [2.0]}\n')
+    assert campaign_cli.main([str(bad), '--out', str(tmp_path / 'o')]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "'fault.ct'" in err and '[0, 0.001]' in err
+    assert campaign_cli.main([str(SMOKE), '--workers', '0']) == 2
+
+
+@pytest.mark.slow
+def test_process_pool_gives_the_same_table(tmp_path):
+    run_campaign(_small_spec(), tmp_path / 'one', progress=None, report=False)
+    run_campaign(_small_spec(), tmp_path / 'two', workers=2, progress=None, report=False)
+    assert _files(tmp_path / 'one') == _files(tmp_path / 'two')
+
+
+@pytest.mark.slow
+def test_local_dask_cluster_gives_the_same_table(tmp_path):
+    distributed = pytest.importorskip('distributed')
+    run_campaign(_small_spec(), tmp_path / 'one', progress=None, report=False)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host='127.0.0.1', dashboard_address=None,
+                                  silence_logs=40) as cluster:
+        summary = run_campaign(_small_spec(), tmp_path / 'dask',
+                               scheduler=cluster.scheduler_address, progress=None, report=False)
+    assert summary['engine'] == 'dask'
+    assert _files(tmp_path / 'one') == _files(tmp_path / 'dask')
+
+
+def test_design_threshold_picks_a_detecting_setting(tmp_path, capsys):
+    rc = design_threshold.main(['--leak-lpm', '20', '--t-f', '2.0', '--duration', '3.0',
+                                '--delta-q', '7200,1e7', '--eps3', '1e5',
+                                '--persistence', '0.005', '--out', str(tmp_path), '--quiet'])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    res = json.loads((tmp_path / 'design_threshold.json').read_text())
+    assert abs(res['ct_leak_lpm'] - 20.0) <= 0.2
+    assert res['choice']['design.delta_q'] == 7200.0 and res['choice']['P_D'] == 1.0
+    # delta_q = 1e7 N/s raises Vr so far that the leak goes undetected
+    worst = [e for e in res['evidence'] if e['design.delta_q'] == 1e7][0]
+    assert not worst['qualifies']
+    assert 'choice: design.delta_q = 7200' in out
+    # the spec it wrote reproduces its table
+    assert campaign_cli.main([str(tmp_path / 'design_spec.yaml'), '--out', str(tmp_path),
+                              '--quiet', '--no-report']) == 0
