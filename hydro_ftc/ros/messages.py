@@ -19,10 +19,12 @@ CDR bytes for ``publish(bytes)`` / ``create_subscription(..., raw=True)`` (see i
 Also the end-of-run signal: :data:`RUN_STATUS` (``std_msgs/String``, JSON text, latched).
 """
 import json
-import struct
 from array import array
 
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+
+from ..cdr import BATCH_LABEL, LayoutError, RawCodec, parse_layout  # noqa: F401 (one
+# implementation of the layouts, shared with the ROS-free bag reader)
 
 RUN_STATUS = '/hydro/run_status'
 """Run state published by the plant (std_msgs/String with a JSON object, transient local).
@@ -33,54 +35,11 @@ Controller and detector exit on ``done``/``aborted`` once they have processed ``
 (or after a short grace period); the launcher stops when the plant has exited.
 """
 
-BATCH_LABEL = 'sample'
-"""``dim[0].label`` of the batched layout (its rows are samples)."""
 
 
 def layout_label(fields):
     """The field-name label (``dim[0]`` of the 1-row layout, ``dim[1]`` of the batched one)."""
     return ','.join(fields)
-
-
-class LayoutError(ValueError):
-    """A received Float64MultiArray does not have the expected labelled layout."""
-
-
-def _split(label):
-    return tuple(s.strip() for s in label.split(',')) if label else ()
-
-
-def parse_layout(msg, fields=None):
-    """``(fields, n_rows)`` of a 1-row or batched labelled message.
-
-    ``fields`` given: the label must name exactly these fields (else :class:`LayoutError`);
-    a message without any ``dim`` is then read as one row of ``fields``. Raises
-    :class:`LayoutError` when sizes, strides and the data length disagree.
-    """
-    dims = msg.layout.dim
-    n_data = len(msg.data)
-    if len(dims) == 2 and dims[0].label == BATCH_LABEL:
-        got, row_dim = _split(dims[1].label), dims[1]
-        n_rows = dims[0].size
-        nf = len(got)
-        ok = (row_dim.size == nf and row_dim.stride == nf and dims[0].stride == n_rows * nf
-              and n_data == n_rows * nf)
-    elif len(dims) == 1:
-        got, n_rows = _split(dims[0].label), 1
-        nf = len(got)
-        ok = dims[0].size == nf and n_data == nf
-    elif not dims and fields is not None:
-        got, n_rows, nf = tuple(fields), 1, len(fields)
-        ok = n_data == nf
-    else:
-        raise LayoutError(f'unknown layout: {len(dims)} dims '
-                          f'{[d.label for d in dims]}, {n_data} values')
-    label = layout_label(got)
-    if fields is not None and tuple(fields) != got:
-        raise LayoutError(f'layout {label!r} does not match {layout_label(fields)!r}')
-    if not ok or nf == 0:
-        raise LayoutError(f'layout {label!r}: sizes/strides do not match {n_data} values')
-    return got, n_rows
 
 
 def rows(msg, fields=None):
@@ -181,7 +140,6 @@ class BatchPacker:
         return msg
 
 
-from ..cdr import RawCodec  # noqa: F401
 
 
 def run_status_msg(state, **fields):
