@@ -9,15 +9,22 @@
 import time
 
 from hydro_ftc.params import load_scenario, package_root
-from hydro_ftc.simulator import build_components, simulate
+from hydro_ftc.engine import ClosedLoop
+from hydro_ftc.simulator import simulate
+
+
+def build_components(scenario):
+    loop = ClosedLoop(scenario)
+    return (loop.plant.plant, loop.controller.controller, loop.detector.detector,
+            loop.controller.trajectory)
 
 
 def per_period_us(scenario, n=5000):
     plant, controller, detector, _ = build_components(scenario)
     T = scenario.sim.control_period_s
-    states, us = [], []
+    states = []
     t0 = time.process_time()
-    for k in range(n):
+    for k in range(n):  # noqa: B007
         plant.step(2.0 if (k // 200) % 2 else -2.0, T)
     t_plant = time.process_time() - t0
     plant, controller, detector, _ = build_components(scenario)
@@ -29,7 +36,7 @@ def per_period_us(scenario, n=5000):
         controller.compute(t, y, v, a, p1, p2, True)
     t_ctl = time.process_time() - t0
     t0 = time.process_time()
-    for t, y, v, a, p1, p2, _ in states:
+    for t, y, v, _a, p1, p2, _ in states:
         detector.update(t, y, v, p1, p2)
     t_det = time.process_time() - t0
     return tuple(1e6 * x / n for x in (t_plant, t_ctl, t_det))

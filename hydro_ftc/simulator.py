@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from .engine import ClosedLoop, cached_trajectory, trace_row  # noqa: F401 (re-export)
+from .engine import ClosedLoop, trace_row
 from .metrics import compute_metrics
 from .topics import TRACE_FIELDS
 
@@ -40,20 +40,3 @@ def simulate(scenario, progress=None):
     metrics['controller'] = scenario.design.controller
     return trace, metrics
 
-
-def build_components(scenario):
-    """(plant, controller, detector, trajectory) of the stages of a :class:`ClosedLoop`
-    (for benchmarks that time one component)."""
-    loop = ClosedLoop(scenario)
-    return (loop.plant.plant, loop.controller.controller, loop.detector.detector,
-            loop.controller.trajectory)
-
-
-def plant_truth(plant):
-    """(q_leak_lpm, fault_leak_lpm, ct_true, eta) of a plant at its current time
-    (transitional: analysis is moving to the recorded truth)."""
-    from .plant import M3PS_TO_LPM, fault_profile, signed_sqrt
-    y, v, p1, p2, _, _ = plant.x
-    eta = fault_profile(plant.t_s, plant.fault)
-    flow = eta * plant.fault.ct * signed_sqrt(p1 - p2, plant.params.orifice_reg_pa)
-    return plant.leak_flow_m3ps() * M3PS_TO_LPM, flow * M3PS_TO_LPM, plant.fault.ct, eta
