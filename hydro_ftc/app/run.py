@@ -34,7 +34,7 @@ import time
 from pathlib import Path
 
 from ..graph_env import graph_environment
-from ..params import ParameterError, load_scenario, parse_assignment
+from ..params import ParameterError, load_scenario, parse_assignment, scenario_warnings
 from .cpu_placement import LOOP_NODES, cpu_placement
 from .progress import Console, Progress, Watcher
 from .run_record import (OutDirError, plant_summary_from_log, prepare_out_dir, write_params,
@@ -91,6 +91,8 @@ def main(argv=None) -> int:
         if args.controller:
             overrides['design.controller'] = args.controller
         scenario = load_scenario(args.scenario, overrides)
+        for text in scenario_warnings(scenario):
+            print(f'hydro-ftc run: warning: {text}', file=sys.stderr)
         affinity = cpu_placement(args.cpus, args.mode)
         stamp = time.strftime('%Y%m%d-%H%M%S')
         out = Path(args.out or f'runs/{scenario.name}-{args.mode}-{stamp}').resolve()
