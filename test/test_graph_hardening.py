@@ -293,3 +293,50 @@ def test_a_stall_is_no_decision_not_a_fault(tmp_path):
     ratio = det[after, f('v3')] / det[after, f('vr')]
     assert not (det[:, f('i_m')] > 0.5).any(), (
         f'false alarm after the stall; max V3/Vr after it {ratio.max():.3g}')
+
+
+def test_a_stalled_detector_is_reported_not_ok_silently(tmp_path):
+    """SIGSTOP of the detector for 1 s under `hydro-ftc run` (realtime): the run completes,
+    and run.json and the console say how many samples the detector never received."""
+    import json
+
+    scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': 4.0})
+    out = tmp_path / 'run'
+    probe = Probe()
+    try:
+        proc = launch(scen, out, '--mode', 'realtime', env=probe.env)
+        assert wait_for(lambda: probe.latest_sample() > 1000, HANG_TIMEOUT_S)
+        pid = int(subprocess.check_output(
+            ['pgrep', '-f', f'hydro_ftc.ros.detector_node.*{out}']).split()[0])
+        import os
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(1.0)
+        os.kill(pid, signal.SIGCONT)
+        code, _, err = finish(proc)
+    finally:
+        probe.close()
+    assert code == 0, err
+    run = json.loads((out / 'run.json').read_text())
+    missing = run['node_summaries']['detector']['samples_missing']
+    assert missing > 500, run['node_summaries']
+    assert any('detector never received' in w for w in run['warnings']), run['warnings']
+    assert 'detector never received' in err
+
+
+def test_two_graphs_on_one_domain_are_refused(tmp_path):
+    """A second /plant on the same ROS_DOMAIN_ID (e.g. a user's exported id) is refused."""
+    args = lockstep_args(tmp_path)
+    probe = Probe()
+    procs = []
+    try:
+        procs.append(start_node('plant', *args, env=probe.env))
+        time.sleep(2.0)
+        procs.append(start_node('plant', *args, env=probe.env))
+        out, _ = procs[1].communicate(timeout=HANG_TIMEOUT_S)
+        assert procs[1].returncode == 1, out
+        assert 'another node named /plant is already on ROS_DOMAIN_ID' in out, out
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+        probe.close()

@@ -80,7 +80,7 @@ def test_node_exits_2_on_bad_parameter_file(tmp_path, node):
 
 def test_launcher_rejects_bad_scenario(tmp_path):
     f = write_scenario(tmp_path / 'bad.yaml', None, {'fault.ct': -1.0})
-    proc = subprocess.run([sys.executable, '-m', 'hydro_ftc.launch', str(f), '--out',
+    proc = subprocess.run([sys.executable, '-m', 'hydro_ftc.app.run', str(f), '--out',
                            str(tmp_path / 'out'), '--no-record'], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2

@@ -37,7 +37,8 @@ from ..graph_env import graph_environment
 from ..params import ParameterError, load_scenario, parse_assignment, scenario_warnings
 from .cpu_placement import LOOP_NODES, cpu_placement
 from .progress import Console, Progress, Watcher
-from .run_record import (OutDirError, plant_summary_from_log, prepare_out_dir, write_params,
+from .run_record import (OutDirError, node_summary_from_log, plant_summary_from_log,
+                         prepare_out_dir, run_warnings, write_params,
                          write_run_json)
 from .supervisor import GRACE_S, Interrupts, Supervisor
 
@@ -205,6 +206,8 @@ def _supervise(args, scenario, sup, watcher, interrupted, console, params, graph
 def _run_record(args, scenario, out, domain, env, record, observers, affinity, sup, final,
                 state, interrupted, wall):
     summary = final.get('summary') if isinstance(final, dict) else None
+    nodes = {n: node_summary_from_log(c.log_path) for n, c in sup.children.items()
+             if n in ('controller', 'detector')}
     codes = sup.codes()
     ok = (sup.failure is None and not interrupted and state['launcher_error'] is None
           and all(c == 0 for c in codes.values()) and final.get('state') == 'done')
@@ -220,12 +223,15 @@ def _run_record(args, scenario, out, domain, env, record, observers, affinity, s
             'failure': sup.failure.record() if sup.failure is not None else None,
             'launcher_error': state['launcher_error'],
             'exit_codes': codes, 'nodes': {n: c.record() for n, c in sup.children.items()},
-            'plant_summary': summary}
+            'plant_summary': summary, 'node_summaries': nodes,
+            'warnings': run_warnings(summary, nodes)}
 
 
 def _write_record(out, run, console):
     """Write run.json; on failure (e.g. ENOSPC) print the record on stderr. True if written."""
     summary = run['plant_summary']
+    for text in run.get('warnings') or ():
+        console.error(f'warning: {text}')
     if summary:
         console.say(f'{run["final_status"]}: {summary.get("samples")} samples, sim '
                     f'{run["sim_s"]:g} s, wall {run["wall_s"]:.2f} s, RTF '

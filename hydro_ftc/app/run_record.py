@@ -104,6 +104,50 @@ def write_params(out, scenario, mode, observers, record, sim_time=False, compres
     return params, gpath
 
 
+NODE_SUMMARY_TAG = 'HYDRO_FTC_NODE_SUMMARY '
+
+
+def node_summary_from_log(path):
+    """The end-of-run summary a controller/detector printed (``HYDRO_FTC_NODE_SUMMARY``), or
+    None."""
+    try:
+        lines = Path(path).read_text(errors='replace').splitlines()
+    except OSError:
+        return None
+    for line in reversed(lines):
+        if line.startswith(NODE_SUMMARY_TAG):
+            try:
+                return json.loads(line[len(NODE_SUMMARY_TAG):])
+            except ValueError:
+                return None
+    return None
+
+
+def run_warnings(plant_summary, node_summaries):
+    """What a run lost or rejected, as sentences (empty when it was complete and clean)."""
+    out = []
+    ps = plant_summary or {}
+    for key, n in (ps.get('rejected_inputs') or {}).items():
+        out.append(f'plant rejected {n} input(s): {key}')
+    if ps.get('failsafe_trips'):
+        out.append(f'plant command watchdog tripped {ps["failsafe_trips"]} time(s), '
+                   f'{ps.get("failsafe_samples", 0)} sample(s) under the fail-safe command')
+    if ps.get('ticks_missed'):
+        out.append(f'plant skipped {ps["ticks_missed"]} realtime tick(s)')
+    for name, ns in sorted((node_summaries or {}).items()):
+        if not ns:
+            continue
+        for key, n in (ns.get('rejected_inputs') or {}).items():
+            out.append(f'{name} rejected {n} input(s): {key}')
+        if ns.get('samples_missing'):
+            out.append(f'{name} never received {ns["samples_missing"]} sample(s) '
+                       f'({ns.get("data_gaps", "?")} gap(s); no decision after each)')
+        if ns.get('non_finite_outputs'):
+            out.append(f'{name} replaced {ns["non_finite_outputs"]} non-finite output(s) by '
+                       '0 V')
+    return out
+
+
 def plant_summary_from_log(path):
     """A 'done' run status rebuilt from the plant's ``HYDRO_FTC_SUMMARY`` log line, or None.
 

@@ -169,7 +169,8 @@ class DetectorNode(RunFollower, Node):
 
     def _health_values(self):
         return [('processed', self.processed), ('last_sample', self.last_k),
-                ('samples_missing', self.stage.missing)]
+                ('samples_missing', self.stage.missing), ('data_gaps', self.detector.gaps),
+                ('transitions', len(self.detector.transitions))]
 
     def _caught_up(self, last):
         return self.last_k >= last

@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import gc
+import json
 import os
 import signal
 import struct
@@ -156,6 +157,11 @@ class StartupWait:
             self.on_timeout()
 
 
+NODE_SUMMARY_TAG = 'HYDRO_FTC_NODE_SUMMARY '
+"""Prefix of the one-line JSON summary a follower node prints at the end of a run (read into
+run.json by ``hydro-ftc run``)."""
+
+
 class RunFollower:
     """Mixin of the nodes that follow the plant's run (controller, detector).
 
@@ -243,6 +249,9 @@ class RunFollower:
         if self._caught_up(last) or time.monotonic() - t_end > grace:
             for pub in self._end_of_run():
                 pub.wait_for_all_acked(Duration(seconds=2.0))
+            summary = dict(self._health_values(), rejected_inputs={
+                f'{t} {k}': n for (t, k), n in self.inputs.counts.items()})
+            print(NODE_SUMMARY_TAG + json.dumps(summary), flush=True)
             self.stop.set_result(0)
 
 
