@@ -11,7 +11,7 @@ seed: 1
 repetitions: 1
 batch_size: 4
 points:
-  - {fault.ct: 4.5e-7, fault.mu: 10.0, fault.t_f_s: 6.0}   # Case 1 (abrupt)
-  - {fault.ct: 1.0e-7, fault.mu: 0.5, fault.t_f_s: 6.0}    # Case 2 (incipient)
-  - {fault.ct: 1.2e-8, fault.mu: 5.0, fault.t_f_s: 6.0}    # Case 3 (slight: tolerated)
-  - {fault.ct: 0.0, fault.mu: 10.0, fault.t_f_s: 6.0}      # fault-free
+  - {label: case1, fault.ct: 4.5e-7, fault.mu: 10.0, fault.t_f_s: 6.0}   # abrupt
+  - {label: case2, fault.ct: 1.0e-7, fault.mu: 0.5, fault.t_f_s: 6.0}    # incipient
+  - {label: case3, fault.ct: 1.2e-8, fault.mu: 5.0, fault.t_f_s: 6.0}    # slight: tolerated
+  - {label: fault_free, fault.ct: 0.0, fault.mu: 10.0, fault.t_f_s: 6.0}  # no fault

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..params import SPECS, ParameterError, with_overrides
-from .spec import SpecError
+from .spec import LABEL, SpecError
 
 SEED_KEY = 'sensor.seed'
 
@@ -38,6 +38,7 @@ class Run:
     run_id: str
     values: dict        # the varied scenario values of the point (+ sensor.seed)
     seed: int | None    # sensor.seed of the run (None: no noise model / set by the spec)
+    label: str | None = None   # the point's label (figures), not part of run_id
 
 
 def _canon(values):
@@ -99,13 +100,14 @@ def expand(spec):
         spec.varied_keys
     runs = []
     for ip, values in enumerate(points(spec)):
+        label = values.pop(LABEL, None)
         for rep in range(spec.repetitions):
             seed = derive_seed(spec.seed, values, rep) if derive else None
             vals = dict(values)
             if seed is not None:
                 vals[SEED_KEY] = seed
             run_id = hashlib.sha256(f'{_canon(values)}|{rep}'.encode()).hexdigest()[:16]
-            runs.append(Run(len(runs), ip, rep, run_id, vals, seed))
+            runs.append(Run(len(runs), ip, rep, run_id, vals, seed, label))
     return runs
 
 

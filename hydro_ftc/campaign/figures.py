@@ -46,7 +46,8 @@ def conditions(rows, varied, exclude=()):
 
 
 def label(cond):
-    return ', '.join(f'{k.split(".")[-1]}={_fmt(v)}' for k, v in cond) or 'all runs'
+    return ', '.join(str(v) if k == 'label' else f'{k.split(".")[-1]}={_fmt(v)}'
+                     for k, v in cond) or 'all runs'
 
 
 def _ct(r):

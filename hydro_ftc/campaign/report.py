@@ -15,7 +15,7 @@ def write_campaign_report(out_dir, spec, summary=None):
     """Figures into ``DIR/figures``, ``DIR/summary.json`` and ``DIR/report.html``."""
     out = Path(out_dir)
     _, rows = read_table(out)
-    varied = [k for k in spec.varied_keys]
+    varied = figure_keys(spec)
     base = spec.base_scenario().flat()
     fig = spec.figures
     paths, notes, per_cond = make_figures(rows, varied, base, fig, out / 'figures')
@@ -31,7 +31,7 @@ def write_campaign_report(out_dir, spec, summary=None):
                 'detected (faulty)': sum(bool(r.get('detected')) for r in faulty),
                 'with a false alarm': sum(bool(r.get('false_alarm')) for r in rows),
                 'repetitions': spec.repetitions, 'seed': spec.seed,
-                'varied': ', '.join(varied) or '-', 'spec_sha256': spec.digest()[:16]}
+                'varied': ', '.join(spec.varied_keys) or '-', 'spec_sha256': spec.digest()[:16]}
     if summary:
         overview.update({k: summary[k] for k in ('engine', 'workers', 'new_runs', 'wall_s',
                                                  'scenario_seconds_per_s') if k in summary})
@@ -42,6 +42,14 @@ def write_campaign_report(out_dir, spec, summary=None):
         sections.append(('Figures not drawn', '\n'.join(notes)))
     return plots.write_report(out, f'hydro_ftc campaign: {spec.name}', {'campaign': overview},
                               paths, sections)
+
+
+def figure_keys(spec):
+    """The varied keys the figures group by: a point's ``label`` stands for its keys."""
+    if not any('label' in p for p in spec.points):
+        return list(spec.varied_keys)
+    point_keys = {k for p in spec.points for k in p}
+    return ['label'] + [k for k in spec.varied_keys if k not in point_keys]
 
 
 def _definitions(fig):

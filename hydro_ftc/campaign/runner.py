@@ -201,7 +201,7 @@ def _rows(batch_runs, results):
     out = []
     for run, res in zip(batch_runs, results):
         out.append({'run_index': run.index, 'point': run.point, 'rep': run.rep,
-                    'run_id': run.run_id, **run.values, **res})
+                    'run_id': run.run_id, 'label': run.label, **run.values, **res})
     return out
 
 
@@ -227,7 +227,8 @@ def run_campaign(spec, out_dir, workers=1, scheduler=None, progress=sys.stderr,
     keys = list(spec.varied_keys)
     if any(r.seed is not None for r in runs):
         keys.append('sensor.seed')
-    table = ResultsTable(out, columns_for(keys), spec.digest(),
+    labels = any(r.label for r in runs)
+    table = ResultsTable(out, columns_for(keys, labels), spec.digest(),
                          meta={'campaign': spec.name, 'runs': len(runs)})
     have = table.open()
     (out / 'spec.yaml').write_text(_spec_copy(spec))

@@ -14,9 +14,9 @@ Format (all keys but ``name`` optional)::
     set: {sim.duration_s: 8.0}   # fixed overrides for every run
     seed: 1                      # campaign seed: random sampling and per-run sensor.seed
     repetitions: 1               # Monte Carlo repetitions per point
-    batch_size: 8                # scenarios per simulate_batch call
-    points:                      # explicit points (a list of {key: value})
-      - {fault.ct: 4.5e-7, fault.mu: 10.0}
+    batch_size: 16               # scenarios per simulate_batch call (one task)
+    points:                      # explicit points (a list of {key: value}, optional label)
+      - {label: case1, fault.ct: 4.5e-7, fault.mu: 10.0}
     grid:                        # Cartesian product; a value, a list, or a range
       fault.ct: [0.0, {logspace: [1.0e-9, 1.0e-6, 13]}]
       design.controller: [nrc, ftc]
@@ -55,7 +55,9 @@ FIGURE_KEYS = {'detection_within_s': (float, 0.0, 1e6), 'probability': (float, 0
                'noise_key': (str, None, None)}
 FIGURE_DEFAULTS = {'detection_within_s': 1.0, 'probability': 0.95, 'false_alarm_max': 0.05,
                    'leak': 'max_fault_leak_flow_lpm', 'noise_key': None}
-DEFAULT_BATCH = 8
+DEFAULT_BATCH = 16
+LABEL = 'label'
+"""A point may carry a ``label`` (its name in figures; not a scenario key)."""
 MAX_RUNS = 10_000_000
 
 
@@ -87,7 +89,7 @@ class Spec:
         """Scenario keys that change between runs, in spec order (points, grid, random)."""
         keys = []
         for p in self.points:
-            keys += [k for k in p if k not in keys]
+            keys += [k for k in p if k not in keys and k != LABEL]
         keys += [k for k in self.grid if k not in keys]
         keys += [k for k in self.random if k not in keys]
         return keys
@@ -220,6 +222,12 @@ def _points(path, points):
                                         f'got {p!r}')
         q = {}
         for key, value in p.items():
+            if key == LABEL:
+                if not isinstance(value, str) or not value:
+                    _fail(path, f'points[{i}].label', f'expected a non-empty string, got '
+                                                      f'{value!r}')
+                q[key] = value
+                continue
             _scenario_key(path, f'points[{i}]', key)
             q[key] = _check_value(path, f'points[{i}].{key}', key, value)
         out.append(q)

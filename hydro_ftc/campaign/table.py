@@ -19,6 +19,7 @@ import io
 import json
 import math
 import os
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -27,6 +28,7 @@ from ..params import SPECS
 RESULTS = 'results.csv'
 SCHEMA = 'results.schema.json'
 SCHEMA_VERSION = 1
+SYNC_INTERVAL_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -134,8 +136,12 @@ def param_columns(keys):
                  for k in keys)
 
 
-def columns_for(param_keys):
-    return KEY_COLUMNS + param_columns(param_keys) + METRIC_COLUMNS
+LABEL_COLUMN = Column('label', 'str', '', 'the point\'s label in the spec (figures)')
+
+
+def columns_for(param_keys, labels=False):
+    return KEY_COLUMNS + ((LABEL_COLUMN,) if labels else ()) + param_columns(param_keys) + \
+        METRIC_COLUMNS
 
 
 def format_value(value, kind):
@@ -186,6 +192,7 @@ class ResultsTable:
         self.header = _csv_line([c.name for c in self.columns])
         self.lines = {}          # run_id -> (run_index, line)
         self._fh = None
+        self._synced = -1e9
 
     def schema(self):
         return {'schema_version': SCHEMA_VERSION, 'table': RESULTS, 'spec_sha256': self.digest,
@@ -236,10 +243,15 @@ class ResultsTable:
             self.lines[row['run_id']] = (int(row['run_index']), line)
             self._fh.write(line)
         self._fh.flush()
-        os.fsync(self._fh.fileno())
+        now = time.monotonic()
+        if now - self._synced >= SYNC_INTERVAL_S:   # a crash loses at most ~1 s of rows
+            os.fsync(self._fh.fileno())
+            self._synced = now
 
     def close(self):
         if self._fh is not None:
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
             self._fh.close()
             self._fh = None
 

@@ -1,0 +1,144 @@
+"""Campaign throughput: simulated scenario-seconds per wall second vs batch size and vs
+workers, through the real campaign path (expansion, hydro_ftc.batch.simulate_batch, table),
+then the headline run. Prints figures, not a test.
+
+    .venv/bin/python benchmarks/bench_campaign.py [--n 1000] [--duration 20] [--workers 2]
+    .venv/bin/python benchmarks/bench_campaign.py --engine-overhead dask   # or ray (any venv)
+
+Scenarios: Monte Carlo, noise on (the "good" sensor grade of config/campaigns/realistic.yaml),
+random C_t (log-uniform 1e-9..1e-6) and mu (0.5..10), T_f = 6 s. The last line is exactly
+``1000 scenarios x 20 s in W s = R scenario-seconds per second``.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+GOOD = {'sensor.noise_y_m': 1e-6, 'sensor.quant_y_m': 1e-6, 'sensor.noise_v_mps': 1e-3,
+        'sensor.noise_a_mps2': 0.1, 'sensor.noise_p1_pa': 1e4, 'sensor.noise_p2_pa': 1e4,
+        'sensor.quant_p_pa': 2e3}
+
+
+def _spec(n, duration, batch, seed=1):
+    from hydro_ftc.campaign.spec import parse_spec
+    reps = 10 if n % 10 == 0 and n >= 10 else 1
+    return parse_spec({'name': f'bench{n}', 'base': str(ROOT / 'config/scenarios/case2.yaml'),
+                       'seed': seed, 'repetitions': reps, 'batch_size': batch,
+                       'set': {'sim.duration_s': float(duration), **GOOD},
+                       'random': {'n': n // reps, 'params': {
+                           'fault.ct': {'loguniform': [1e-9, 1e-6]},
+                           'fault.mu': {'uniform': [0.5, 10.0]}}}}, 'bench.yaml')
+
+
+def _run(n, duration, batch, workers, scheduler=None):
+    from hydro_ftc.campaign.runner import run_campaign
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        run_campaign(_spec(n, duration, batch), tmp, workers=workers, scheduler=scheduler,
+                     progress=None, report=False)
+        wall = time.perf_counter() - t0
+    return wall, n * duration / wall
+
+
+def warm_up():
+    """Compile / load the core once in this process (not part of any figure)."""
+    from hydro_ftc.batch import simulate_batch
+    from hydro_ftc.params import load_scenario
+    t0 = time.perf_counter()
+    simulate_batch([load_scenario(ROOT / 'config/scenarios/case2.yaml',
+                                  {'sim.duration_s': 0.1, **GOOD})])
+    return time.perf_counter() - t0
+
+
+def engine_overhead(engine, tasks=200):
+    """Import time, 2-worker local cluster start, wall per no-op task (batched submit)."""
+    t0 = time.perf_counter()
+    if engine == 'dask':
+        import distributed
+        t1 = time.perf_counter()
+        cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                           host='127.0.0.1', dashboard_address=None,
+                                           silence_logs=40)
+        client = distributed.Client(cluster)
+        t2 = time.perf_counter()
+        client.gather(client.map(_noop, range(20), pure=False))
+        t3 = time.perf_counter()
+        client.gather(client.map(_noop, range(tasks), pure=False))
+        t4 = time.perf_counter()
+        for i in range(50):
+            client.submit(_noop, i, pure=False).result()
+        t5 = time.perf_counter()
+        client.close()
+        cluster.close()
+    else:
+        import ray
+        t1 = time.perf_counter()
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+                 _node_ip_address='127.0.0.1')
+        noop = ray.remote(_noop)
+        t2 = time.perf_counter()
+        ray.get([noop.remote(i) for i in range(20)])
+        t3 = time.perf_counter()
+        ray.get([noop.remote(i) for i in range(tasks)])
+        t4 = time.perf_counter()
+        for i in range(50):
+            ray.get(noop.remote(i))
+        t5 = time.perf_counter()
+        ray.shutdown()
+    print(f'{engine}: import {t1 - t0:.2f} s, 2-worker local cluster start {t2 - t1:.2f} s, '
+          f'first 20 tasks {t3 - t2:.2f} s, {tasks} no-op tasks {1e3 * (t4 - t3) / tasks:.2f} '
+          f'ms/task (throughput), round trip {1e3 * (t5 - t4) / 50:.2f} ms/task (latency)')
+
+
+def _noop(x):
+    return x
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--n', type=int, default=1000, help='scenarios of the headline run')
+    ap.add_argument('--duration', type=float, default=20.0, help='simulated s per scenario')
+    ap.add_argument('--workers', type=int, default=min(2, os.cpu_count() or 1),
+                    help='workers of the headline run')
+    ap.add_argument('--batch', type=int, default=None, help='batch size of the headline run '
+                                                            '(default: the best measured)')
+    ap.add_argument('--sweep-n', type=int, default=32, help='scenarios per sweep point')
+    ap.add_argument('--sweep-duration', type=float, default=10.0)
+    ap.add_argument('--batch-sizes', default='1,4,16,64')
+    ap.add_argument('--skip-sweep', action='store_true')
+    ap.add_argument('--engine-overhead', choices=('dask', 'ray'))
+    args = ap.parse_args()
+    if args.engine_overhead:
+        engine_overhead(args.engine_overhead)
+        return 0
+    sys.path.insert(0, str(ROOT))
+    print(f'core warm-up (compile or cache load): {warm_up():.2f} s', flush=True)
+    best = args.batch
+    if not args.skip_sweep:
+        n, d = args.sweep_n, args.sweep_duration
+        rates = {}
+        for b in [int(x) for x in args.batch_sizes.split(',')]:
+            wall, rate = _run(n, d, b, 1)
+            rates[b] = rate
+            print(f'batch size {b:4d}, 1 worker : {n} x {d:g} s in {wall:6.2f} s = '
+                  f'{rate:8.1f} scenario-seconds per second', flush=True)
+        best = best or max(rates, key=rates.get)
+        for w in sorted({1, 2, args.workers}):
+            wall, rate = _run(n, d, best, w)
+            print(f'batch size {best:4d}, {w} worker{"s" if w > 1 else " "}: {n} x {d:g} s in '
+                  f'{wall:6.2f} s = {rate:8.1f} scenario-seconds per second', flush=True)
+    best = best or 16
+    wall, rate = _run(args.n, args.duration, best, args.workers)
+    print(f'(headline: batch size {best}, {args.workers} workers, noise on)')
+    print(f'{args.n} scenarios x {args.duration:g} s in {wall:.1f} s = {rate:.0f} '
+          f'scenario-seconds per second')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
