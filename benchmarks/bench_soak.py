@@ -288,6 +288,9 @@ def soak(duration, period=60.0, hold=10.0, settle=5.0, first=10.0, ct=4.5e-7,
             if fall is not None:
                 matched.add(fall)
         result['every_injection_detected'] = all(detected)
+        # I_m already 1 at the injection (an earlier alarm, e.g. a false one): not a test of it
+        result['injections_masked'] = sum(
+            1 for a in inj if [f for t, f in trans if t < a][-1:] == [1])
         result['every_clear_seen'] = all(cleared_seen)
         result['extra_transitions'] = [tr for i, tr in enumerate(trans) if i not in matched]
     return result
@@ -307,7 +310,8 @@ def report(res, out=print):
             f'{lat["median_last_10pct"]} ms ({lat["windows"]} diagnostics windows)')
     out(f'I_m transitions expected {res["transitions_expected"]}, seen '
         f'{res.get("transitions_seen")}, every injection detected '
-        f'{res.get("every_injection_detected")}, every clear seen {res.get("every_clear_seen")}')
+        f'{res.get("every_injection_detected")} ({res.get("injections_masked")} found I_m '
+        f'already 1), every clear seen {res.get("every_clear_seen")}')
     extra = res.get('extra_transitions') or []
     out(f'extra transitions (not caused by an injection or a clear): {len(extra)} '
         f'{[(round(t, 3), f) for t, f in extra[:10]]}')
