@@ -330,11 +330,12 @@ def test_two_graphs_on_one_domain_are_refused(tmp_path):
     procs = []
     try:
         procs.append(start_node('plant', *args, env=probe.env))
-        time.sleep(2.0)
+        time.sleep(5.0)  # the first plant is past its duplicate window: it stays
         procs.append(start_node('plant', *args, env=probe.env))
         out, _ = procs[1].communicate(timeout=HANG_TIMEOUT_S)
         assert procs[1].returncode == 1, out
         assert 'another node named /plant is already on ROS_DOMAIN_ID' in out, out
+        assert procs[0].poll() is None, 'the graph already running must not be stopped' 
     finally:
         for p in procs:
             if p.poll() is None:

@@ -85,6 +85,19 @@ def assert_equal_to_simulator(scenario, graph):
     return metrics
 
 
+def test_noisy_sensors_graph_equals_simulator(tmp_path):
+    """Measurement noise, quantisation and bias: the same seed gives the same noise in the
+    plant node as offline, sample for sample."""
+    noisy = dict(CASE1, **{'sensor.noise_y_m': 2e-6, 'sensor.noise_p1_pa': 3e3,
+                           'sensor.noise_p2_pa': 3e3, 'sensor.noise_v_mps': 1e-3,
+                           'sensor.quant_y_m': 1e-6, 'sensor.bias_p1_pa': 5e3,
+                           'sensor.seed': 11})
+    scenario, graph, _ = run_graph(tmp_path, 'case1.yaml', noisy, 'noisy')
+    assert_equal_to_simulator(scenario, graph)
+    y, y_true = graph[topics.STATE]['y_m'], graph[topics.PLANT_TRUTH]['y_true_m']
+    assert np.std(y - y_true) > 1e-6   # the state carries the measurement, the truth the truth
+
+
 def test_fault_free_equals_simulator(tmp_path):
     scenario, graph, run = run_graph(tmp_path, 'fault_free.yaml', FAULT_FREE, 'ff')
     metrics = assert_equal_to_simulator(scenario, graph)
@@ -113,7 +126,7 @@ def test_live_fault_injection_is_detected(tmp_path, probe):
     scen_file = write_scenario(tmp_path / 'live.yaml', 'fault_free.yaml',
                                {'sim.duration_s': 4.0, 'fault.t_f_s': 0.5})
     scenario = load_scenario(scen_file)
-    proc = launch(scen_file, tmp_path / 'run_live', env=probe.env)
+    proc = launch(scen_file, tmp_path / 'run_live', env=probe.env, record=True)
     client = AsyncParameterClient(probe.node, '/plant')
     assert client.wait_for_services(timeout_sec=120.0)
     deadline = time.monotonic() + 300.0
@@ -156,5 +169,14 @@ def test_live_fault_injection_is_detected(tmp_path, probe):
     np.testing.assert_allclose(truth['fault_leak_lpm'], ref['fault_leak_lpm'], rtol=1e-12,
                                atol=0.0)
     assert t_det == metrics['first_detection_s']
+    # the recorded bag analyses (ROS-free) to the metrics of simulate() with that onset
+    from analysis_helpers import assert_metrics_equal
+    from hydro_ftc.analysis.trace_from_bag import load_run
+    bag_metrics = load_run(tmp_path / 'run_live' / 'bag').metrics()
+    assert bag_metrics['detection_delay_s'] == pytest.approx(t_det - onset, abs=1e-9)
+    assert bag_metrics['alarm_time_before_fault_s'] == 0.0
+    assert bag_metrics['ct_true'] == 4.5e-7 and bag_metrics['max_fault_leak_flow_lpm'] > 1.0
+    assert_metrics_equal(bag_metrics, metrics, rel=1e-9, keys=[
+        k for k in metrics if k not in ('wall_seconds', 'scenario', 'controller')])
     # the FTC adapts once the flag is up
     assert graph[topics.CONTROLLER_STATUS]['theta_hat'][-1] > 0.0

@@ -117,6 +117,12 @@ def duplicate_nodes(node):
     return max(0, len(same) - 1)
 
 
+DUPLICATE_WINDOW_S = 3.0
+"""A node looks for another node of its name during its first seconds only: the newcomer
+refuses, the graph already running is left alone (two nodes started within this window of
+each other both refuse)."""
+
+
 class StartupWait:
     """The start-up handshake loop: poll ``missing()`` (a list of what is not yet matched)
     every 20 ms on the steady clock; when it is empty call ``on_connected()``. Waiting is
@@ -132,7 +138,7 @@ class StartupWait:
         self.timer = node.create_timer(0.02, self._poll, clock=steady_clock())
 
     def _poll(self):
-        if duplicate_nodes(self.node):
+        if time.monotonic() - self.t0 < DUPLICATE_WINDOW_S and duplicate_nodes(self.node):
             self.timer.cancel()
             self.node.get_logger().error(
                 f'another node named {self.node.get_fully_qualified_name()} is already on '
