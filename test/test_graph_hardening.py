@@ -335,7 +335,7 @@ def test_two_graphs_on_one_domain_are_refused(tmp_path):
         out, _ = procs[1].communicate(timeout=HANG_TIMEOUT_S)
         assert procs[1].returncode == 1, out
         assert 'another node named /plant is already on ROS_DOMAIN_ID' in out, out
-        assert procs[0].poll() is None, 'the graph already running must not be stopped' 
+        assert procs[0].poll() is None, 'the graph already running must not be stopped'
     finally:
         for p in procs:
             if p.poll() is None:
