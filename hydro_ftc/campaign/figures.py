@@ -139,8 +139,15 @@ def plot_delay_heatmap(rows, varied, base, path):
     if not conds:
         return None
     n = len(conds)
-    fig_, axes = plt.subplots(1, n, figsize=(4.2 * n + 1, 3.8), squeeze=False)
-    for ax, (cond, rs) in zip(axes[0], conds.items()):
+    ncol = max(len({_ct(r) for r in rs}) for rs in conds.values())
+    width = max(4.2, 0.45 * ncol + 2.0)
+    per_row = min(n, 2)
+    nrows = math.ceil(n / per_row)
+    fig_, axes = plt.subplots(nrows, per_row, figsize=(width * per_row + 0.5, 3.6 * nrows),
+                              squeeze=False)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    for ax, (cond, rs) in zip(axes.flat, conds.items()):
         cts = sorted({_ct(r) for r in rs})
         mus = sorted({mu_of(r) for r in rs})
         grid = np.full((len(mus), len(cts)), np.nan)
@@ -158,7 +165,7 @@ def plot_delay_heatmap(rows, varied, base, path):
             for j in range(len(cts)):
                 txt = '' if frac[i, j] < 0 else (
                     'n/d' if np.isnan(grid[i, j]) else f'{grid[i, j]:.2f}')
-                ax.text(j, i, txt, ha='center', va='center', fontsize=7,
+                ax.text(j, i, txt, ha='center', va='center', fontsize=6,
                         color='k' if np.isnan(grid[i, j]) else 'w')
         ax.set_xticks(range(len(cts)), [f'{c:.2g}' for c in cts], rotation=60, fontsize=7)
         ax.set_yticks(range(len(mus)), [f'{m:.3g}' for m in mus], fontsize=7)
@@ -203,17 +210,19 @@ def plot_p_vs_leak(rows, varied, fig, path):
     return _save(fig_, path)
 
 
-def noise_key_of(varied, fig):
+def noise_key_of(rows, fig):
+    """``figures.noise_key``, else the first ``sensor.noise_*`` column that varies."""
     if fig.get('noise_key'):
         return fig['noise_key']
-    return next((k for k in varied if k.startswith('sensor.noise')), None)
+    keys = [k for k in (rows[0] if rows else {}) if k.startswith('sensor.noise')]
+    return next((k for k in keys if len({r.get(k) for r in rows}) > 1), None)
 
 
 def plot_p_vs_noise(rows, varied, fig, path):
     """P_FA and P_D per leak level vs the noise level (``figures.noise_key`` or the first
     varied ``sensor.noise_*`` key); None without a varied noise key."""
-    key = noise_key_of(varied, fig)
-    if key is None or key not in varied:
+    key = noise_key_of(rows, fig)
+    if key is None:
         return None
     noises = sorted({r.get(key) for r in rows if r.get(key) is not None})
     if len(noises) < 2:

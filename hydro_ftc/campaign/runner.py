@@ -277,7 +277,12 @@ def run_campaign(spec, out_dir, workers=1, scheduler=None, progress=sys.stderr,
                'wall_s': wall, 'scenario_seconds': prog.sim_s,
                'scenario_seconds_per_s': prog.sim_s / wall if wall > 0 else None,
                'batch_size': bs, 'core': core}
-    (out / 'campaign.json').write_text(json.dumps(summary, indent=1) + '\n')
+    record = out / 'campaign.json'
+    try:
+        sessions = json.loads(record.read_text()).get('sessions', [])
+    except (OSError, ValueError, AttributeError):
+        sessions = []
+    record.write_text(json.dumps({'sessions': sessions + [summary]}, indent=1) + '\n')
     if report:
         from .report import write_campaign_report
         summary['report'] = str(write_campaign_report(out, spec, summary))
