@@ -4,6 +4,7 @@ from glob import glob
 from setuptools import find_packages, setup
 
 package_name = 'hydro_ftc'
+share = 'share/' + package_name
 
 setup(
     name=package_name,
@@ -11,21 +12,21 @@ setup(
     packages=find_packages(exclude=['test']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
-        ('share/' + package_name + '/config/scenarios', glob('config/scenarios/*.yaml')),
-        ('share/' + package_name + '/config/scenarios/ideal', glob('config/scenarios/ideal/*.yaml')),
-        ('share/' + package_name + '/config/campaigns', glob('config/campaigns/*.yaml')),
-        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
-        ('share/' + package_name + '/dds', ['hydro_ftc/dds/loopback.xml']),
+        (share, ['package.xml']),
+        (share + '/config', glob('config/*.yaml')),
+        (share + '/config/scenarios', glob('config/scenarios/*.yaml')),
+        (share + '/config/scenarios/ideal', glob('config/scenarios/ideal/*.yaml')),
+        (share + '/config/campaigns', glob('config/campaigns/*.yaml')),
+        (share + '/launch', glob('launch/*.launch.py')),
+        (share + '/dds', ['hydro_ftc/dds/loopback.xml']),
     ],
-    package_data={package_name: ['data/*.yaml', 'data/scenarios/*.yaml', 'data/scenarios/ideal/*.yaml',
-                               'dds/*.xml']},
+    package_data={package_name: ['dds/*.xml']},
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='hydro_ftc developers',
     maintainer_email='dev@hydro-ftc.invalid',
-    description='Internal leakage fault detection and fault-tolerant control of hydraulic actuators',
+    description=('Internal leakage fault detection and fault-tolerant control of hydraulic '
+                 'actuators'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

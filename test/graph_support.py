@@ -134,7 +134,8 @@ class Probe:
             samples = arr[:, 0].astype(int)
             assert np.array_equal(samples, np.arange(len(samples))), (
                 f"{topic}: gap or reorder: {len(samples)} rows, first {samples[:5]}, "
-                f"bad at {np.flatnonzero(samples != np.arange(len(samples)))[:5]}: {samples[1995:2010]} {samples[-5:]}")
+                f"bad at {np.flatnonzero(samples != np.arange(len(samples)))[:5]}, "
+                f"last {samples[-5:]}")
             out[topic] = {f: arr[:, i] for i, f in enumerate(fields)}
         return out
 
@@ -163,7 +164,7 @@ def finish(proc, timeout=HANG_TIMEOUT_S):
     except subprocess.TimeoutExpired:
         proc.kill()
         out, err = proc.communicate()
-        raise AssertionError(f'launcher hung\n{err}')
+        raise AssertionError(f'launcher hung\n{err}') from None
     return proc.returncode, out, err
 
 

@@ -2,10 +2,8 @@
 `hydro-ftc analyze` / `replay`, against the offline simulator. The bag is also opened with the
 independent `rosbags` reader."""
 import json
-import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import yaml

@@ -39,8 +39,8 @@ def main(argv=None):
     by = {(c, n, r): m for c, n, r, m in res}
     ref1 = by[('case1', 32, 1e4)]
     ref2 = by[('case2', 32, 1e4)]
-    print('| substeps | reg Pa | h us | case1 detect s | d vs ref ms | case2 detect s | d vs ref ms '
-          '| case1 max leak L/min | case2 rms z1 last 5 s um | wall s (case1) |')
+    print('| substeps | reg Pa | h us | case1 detect s | d vs ref ms | case2 detect s '
+          '| d vs ref ms | case1 max leak L/min | case2 rms z1 last 5 s um | wall s (case1) |')
     print('|---|---|---|---|---|---|---|---|---|---|')
     for (c, n, r), m in sorted(by.items(), key=lambda kv: (kv[0][2], kv[0][1])):
         if c != 'case1':

@@ -13,7 +13,7 @@ import multiprocessing as mp
 import sys
 from pathlib import Path
 
-from hydro_ftc.params import load_scenario, parse_assignment, package_root
+from hydro_ftc.params import load_scenario, package_root
 from hydro_ftc.simulator import simulate
 
 CASES = ('fault_free', 'case1', 'case2', 'case3')

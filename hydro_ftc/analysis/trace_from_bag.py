@@ -351,7 +351,7 @@ class _Join:
         self.rows = 0
 
     def _check_fields(self):
-        for f, (rec, name) in TRACE_SOURCES.items():
+        for rec, name in TRACE_SOURCES.values():
             tp = self.topics.get(rec.topic)
             if rec.topic in REQUIRED_TOPICS and tp is not None and tp.fields is not None \
                     and name not in tp.fields:

@@ -5,7 +5,8 @@ Run: ``hydro-ftc monitor [--plain] [--rate HZ] [--use-sim-time] [--domain-id N]
 
 Subscribes ``/hydro/detector_status`` and ``/hydro/controller_status`` (BEST_EFFORT, depth
 10: an observer must never hold back the loop's reliable writers, and only the latest sample
-is shown; controller_status comes in batches, of which the last row is shown), ``/hydro/fault_flag`` (transient local, so the current I_m is known at once) and
+is shown; controller_status comes in batches, of which the last row is shown),
+``/hydro/fault_flag`` (transient local, so the current I_m is known at once) and
 ``/diagnostics``. Shows the sample k and its time, I_m, V3, Vr and the margin V3/Vr (with the
 bare-test violation), theta_hat and the estimated leak flow in L/min, the time of every I_m
 transition (sample time and node clock), message rates, and every diagnostic status, with

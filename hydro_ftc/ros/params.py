@@ -279,7 +279,8 @@ class ParameterGuard:
         try:
             for p in parameters:
                 if p.name in SPECS or p.name in NODE_SPECS:
-                    new[p.name] = _spec(p.name).check(p.value, f'set parameter on /{self.node_name}')
+                    new[p.name] = _spec(p.name).check(
+                        p.value, f'set parameter on /{self.node_name}')
             scenario_of(new)  # cross-field rules
         except ParameterError as exc:
             return SetParametersResult(successful=False, reason=str(exc))

@@ -13,7 +13,8 @@
   - Publishers: depth :data:`SAMPLE_PUB_DEPTH` = 5000. A reliable KEEP_LAST writer drops its
     oldest unacknowledged samples when its history is full, so the writer's history bounds what a
     slow *observer* (the recorder pausing up to ~85 ms on an MCAP chunk flush, at up to a few
-    thousand samples/s in lockstep) can still catch up on. 5000 small samples cost ~1 MB; at 1000 a 30 s recorded run lost a block of 99 samples.
+    thousand samples/s in lockstep) can still catch up on. 5000 small samples cost ~1 MB; at
+    1000 a 30 s recorded run lost a block of 99 samples.
 * ``/hydro/fault_flag``, ``/hydro/plant_failsafe`` and ``/hydro/run_status``: RELIABLE,
   TRANSIENT_LOCAL, KEEP_LAST 1 on both sides - a latched state: a late subscriber (a monitor,
   ``ros2 topic echo``) gets the current I_m / fail-safe state / run state at once and nothing
