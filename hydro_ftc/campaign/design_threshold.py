@@ -11,7 +11,8 @@ campaign, with the evidence table.
    ``hydro-ftc campaign DIR/design_spec.yaml --out DIR`` reproduces the table; an interrupted
    search resumes).
 3. *Choice*: among the settings with P_D >= probability, the fewest runs with a false alarm
-   (P_FA), then the smallest median V3/Vr of the fault-free runs (the margin left), then the
+   (P_FA), then the shortest median raw violation time (V3 > Vr, before persistence) of the
+   fault-free runs and then their smallest median max V3/Vr (the margin left), then the
    shortest median detection delay. Exit 0 with a setting, 1 if none qualifies.
 """
 from __future__ import annotations
@@ -133,6 +134,8 @@ def evaluate(rows, within, probability):
                and r['detection_delay_s'] <= within + 1e-12]
         delays = sorted(r['detection_delay_s'] for r in faulty if r['detected'])
         margin = sorted(r['max_v3_over_vr'] for r in free if r['max_v3_over_vr'] is not None)
+        raw = sorted(r['raw_violation_time_s'] for r in free
+                     if r['raw_violation_time_s'] is not None)
         fa = [r for r in rs if r['false_alarm']]
         pre_h = sum(min(r['t_f_s'], r['sim_seconds']) if r['faulty'] else r['sim_seconds']
                     for r in rs) / 3600.0
@@ -141,6 +144,7 @@ def evaluate(rows, within, probability):
                   'P_FA': len(fa) / len(rs), 'false_alarms_per_h': len(fa) / pre_h,
                   'median_delay_s': delays[len(delays) // 2] if delays else None,
                   'fault_free_median_v3_over_vr': margin[len(margin) // 2] if margin else None,
+                  'fault_free_raw_violation_s': raw[len(raw) // 2] if raw else None,
                   'rms_z1_m_last5': _median([r['rms_z1_m_last5'] for r in faulty])})
         e['qualifies'] = e['P_D'] is not None and e['P_D'] + 1e-12 >= probability
         out.append(e)
@@ -148,6 +152,8 @@ def evaluate(rows, within, probability):
     def rank(e):
         inf = math.inf
         return (not e['qualifies'], e['P_FA'],
+                e['fault_free_raw_violation_s'] if e['fault_free_raw_violation_s'] is not None
+                else inf,
                 e['fault_free_median_v3_over_vr'] if e['fault_free_median_v3_over_vr']
                 is not None else inf,
                 e['median_delay_s'] if e['median_delay_s'] is not None else inf,
@@ -173,7 +179,8 @@ def _fmt(v):
 
 def evidence_text(evidence):
     cols = list(SEARCH_KEYS) + ['runs', 'P_D', 'P_FA', 'false_alarms_per_h', 'median_delay_s',
-                                'fault_free_median_v3_over_vr', 'rms_z1_m_last5', 'qualifies']
+                                'fault_free_raw_violation_s', 'fault_free_median_v3_over_vr',
+                                'rms_z1_m_last5', 'qualifies']
     rows = [[_fmt(e[c]) for c in cols] for e in evidence]
     width = [max(len(c), *(len(r[i]) for r in rows)) for i, c in enumerate(cols)]
     lines = ['  '.join(c.rjust(w) for c, w in zip(cols, width))]
