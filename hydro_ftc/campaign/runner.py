@@ -263,10 +263,11 @@ def run_campaign(spec, out_dir, workers=1, scheduler=None, progress=sys.stderr,
         interrupted = CampaignInterrupted(f'interrupted after {stored} new runs; rerun the '
                                           f'same command to resume')
     finally:
-        engine.close(cancel=interrupted is not None)
-        prog.finish()
-        if interrupted is not None:
-            table.close()
+        try:
+            engine.close(cancel=interrupted is not None or sys.exc_info()[0] is not None)
+        finally:
+            prog.finish()
+            table.close()   # rows stored so far stay (resume)
     if interrupted is not None:
         raise interrupted
     wall = time.monotonic() - t0
