@@ -278,6 +278,16 @@ class DetectorStage:
         self.detector = Detector(dm, scenario.design, scenario.detector, self.trajectory, T)
         self.last_k = -1
         self.missing = 0  # samples never received (sum of the gaps)
+        self.open_loop = False       # the plant holds its fail-safe command (not the law's)
+        self._restart_pending = False
+
+    def set_open_loop(self, active: bool) -> None:
+        """The plant's command watchdog holds (True) or released (False) the fail-safe: the
+        loop is open, like during a data gap, so each such sample - and the first after the
+        release - is "no decision" and restarts the bound (42)."""
+        if self.open_loop and not active:
+            self._restart_pending = True
+        self.open_loop = bool(active)
 
     def update(self, state) -> tuple:
         """The detector-status record of the state record of sample k."""
@@ -286,8 +296,11 @@ class DetectorStage:
         if gap > 0:
             self.missing += gap
         self.last_k = k
+        gap = max(gap, 0)
+        if self.open_loop or self._restart_pending:
+            gap, self._restart_pending = max(gap, 1), False
         out = self.detector.update(state.t_s, state.y_m, state.v_mps, state.p1_pa,
-                                   state.p2_pa, gap_samples=max(gap, 0))
+                                   state.p2_pa, gap_samples=gap)
         return DetectorStatusRecord(k, state.t_s, out.v3, out.vr, 1.0 if out.i_m else 0.0,
                                     out.residual, 1.0 if out.raw_violation else 0.0,
                                     1.0 if out.no_decision else 0.0)

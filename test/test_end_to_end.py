@@ -19,7 +19,7 @@ pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
 HYDRO = [sys.executable, '-m', 'hydro_ftc.cli']
 OVERRIDES = {'fault.t_f_s': 1.0, 'sim.duration_s': 2.0}
 PER_SAMPLE_TOPICS = ('/hydro/state', '/hydro/command', '/hydro/detector_status',
-                     '/hydro/fault_flag', '/hydro/residual')
+                     '/hydro/residual')
 
 
 def _scenario_file(tmp_path):
@@ -60,6 +60,9 @@ def test_bag_is_a_rosbag2_directory_with_every_sample(recorded_run, offline):
     n = offline[1]['samples']
     for topic in PER_SAMPLE_TOPICS:
         assert counts[topic] == n, (topic, counts)
+    # the latched flag: once at the first sample, then at every transition of I_m
+    i_m = offline[0]['i_m'] > 0.5
+    assert counts['/hydro/fault_flag'] == 1 + int((i_m[1:] != i_m[:-1]).sum()), counts
 
 
 def test_independent_reader_decodes_the_bag(recorded_run, offline):

@@ -189,3 +189,17 @@ def test_closed_loop_rows_follow_the_trace_schema(case1):
     named = dict(zip(topics.TRACE_FIELDS, row))
     assert named['u_v'] == records[1].u_v and named['v3'] == records[3].v3
     assert named['y_ref_m'] == records[2].y_ref_m
+
+
+def test_detector_fail_safe_episode_is_no_decision(case1):
+    """While the plant holds its fail-safe the loop is open: no decision, bound restarted."""
+    stage = DetectorStage(case1)
+    stage.detector.persistence_s = 0.0
+    assert stage.update(rec(0)).i_m == 0.0
+    stage.set_open_loop(True)
+    far = validate(topics.STATE_RECORD, state(1, y_m=0.05), T)
+    out = stage.update(far)
+    assert out.no_decision == 1.0 and out.i_m == 0.0 and stage.missing == 0
+    stage.set_open_loop(False)
+    out = stage.update(validate(topics.STATE_RECORD, state(2, y_m=0.05), T))
+    assert out.no_decision == 1.0 and out.vr == out.v3      # restarted at the release

@@ -33,7 +33,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..graph_env import graph_environment
+from ..graph_env import allocate_domain, confinement_settings, graph_environment
 from ..params import ParameterError, load_scenario, parse_assignment, scenario_warnings
 from .cpu_placement import LOOP_NODES, cpu_placement
 from .progress import Console, Progress, Watcher
@@ -111,14 +111,19 @@ def main(argv=None) -> int:
     if removed:
         console.say(f'--overwrite: removed {", ".join(removed)} of the previous run in {out}')
 
-    env = graph_environment()
+    # a private domain id, reserved on this machine for the run (flock'ed lock file held by the
+    # launcher and passed to every child, so it stays reserved until the last one exits);
+    # a user's exported ROS_DOMAIN_ID is used as it is
+    lease = None if 'ROS_DOMAIN_ID' in os.environ else allocate_domain()
+    env = graph_environment(lease=lease)
     env['ROS_LOG_DIR'] = str(out / 'logs' / 'ros')
     env.setdefault('PYTHONUNBUFFERED', '1')
     for key in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID'):
         os.environ[key] = env[key]
     domain = int(env['ROS_DOMAIN_ID'])
 
-    sup = Supervisor(env, out / 'logs', affinity, fifo_recorder=args.mode == 'realtime')
+    sup = Supervisor(env, out / 'logs', affinity, fifo_recorder=args.mode == 'realtime',
+                     pass_fds=[lease.fd] if lease is not None else [])
     t0 = time.monotonic()
     state = {'sim_s': 0.0, 'final': {}, 'stuck': False, 'launcher_error': None}
     with Interrupts() as interrupted:
@@ -215,6 +220,7 @@ def _run_record(args, scenario, out, domain, env, record, observers, affinity, s
             'mode': args.mode, 'controller': scenario.design.controller, 'out': str(out),
             'domain_id': domain,
             'discovery_range': env.get('ROS_AUTOMATIC_DISCOVERY_RANGE'),
+            'dds_confinement': confinement_settings(env).mode,
             'record': record, 'observers': observers, 'wall_s': wall,
             'cpu_affinity': {n: sorted(c) for n, c in affinity.items() if n in sup.children},
             'sim_s': float(final.get('t_s', state['sim_s']) or 0.0),

@@ -93,7 +93,7 @@ def describe_exit(code):
 class Child:
     """One node process in its own session."""
 
-    def __init__(self, name, cmd, env, log_path, preexec_fn=None):
+    def __init__(self, name, cmd, env, log_path, preexec_fn=None, pass_fds=()):
         self.name = name
         self.cmd = cmd
         self.log_path = Path(log_path)
@@ -101,7 +101,8 @@ class Child:
         try:
             self.proc = subprocess.Popen(cmd, env=env, stdout=self.log,
                                          stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                         start_new_session=True, preexec_fn=preexec_fn)
+                                         start_new_session=True, preexec_fn=preexec_fn,
+                                         pass_fds=tuple(pass_fds))
         except BaseException:
             self.log.close()
             raise
@@ -190,8 +191,9 @@ def stop_group(children, grace):
 class Supervisor:
     """The children of one run, started in order, watched, stopped in order."""
 
-    def __init__(self, env, log_dir, affinity=None, fifo_recorder=False):
+    def __init__(self, env, log_dir, affinity=None, fifo_recorder=False, pass_fds=()):
         self.env = env
+        self.pass_fds = tuple(pass_fds)  # e.g. the domain lease: held until the last child exits
         self.log_dir = Path(log_dir)
         self.affinity = affinity or {}
         self.fifo_recorder = fifo_recorder
@@ -204,7 +206,7 @@ class Supervisor:
                               fifo=self.fifo_recorder and name == 'recorder',
                               parent_pid=self._pid)
         self.children[name] = Child(name, cmd, self.env, self.log_dir / f'{name}.log',
-                                    preexec)
+                                    preexec, pass_fds=self.pass_fds)
         return self.children[name]
 
     def loop_children(self):

@@ -64,6 +64,9 @@ class DetectorNode(RunFollower, Node):
                                               qos.DIAGNOSTICS)
         self.create_service(Trigger, '~/clear', self._clear)
         self._init_health(values)
+        self.create_subscription(Bool, topics.PLANT_FAILSAFE,
+                                 self.inputs.wrap(topics.PLANT_FAILSAFE, self._on_failsafe),
+                                 qos.LATCHED)
         self.sub_state = None
         # hot path: state in and detector status out as serialized bytes
         self.state_codec = RawCodec(topics.STATE_FIELDS)
@@ -113,6 +116,13 @@ class DetectorNode(RunFollower, Node):
         self.processed += 1
         if k % self.diag_every == 0:
             self._publish_diagnostics()
+
+    def _on_failsafe(self, msg):
+        if bool(msg.data) != self.stage.open_loop:
+            self.get_logger().warning(
+                f'plant fail-safe {"on" if msg.data else "off"} after sample {self.last_k}: '
+                f'{"no decision while the loop is open" if msg.data else "bound (42) restarted"}')
+        self.stage.set_open_loop(bool(msg.data))
 
     def _publish_diagnostics(self):
         st = DiagnosticStatus(name='hydro_ftc/detector', hardware_id='hydro_ftc')

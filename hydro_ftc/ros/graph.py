@@ -26,6 +26,7 @@ from rclpy.task import Future
 from std_msgs.msg import String
 
 from ..engine import InvalidRecord
+from ..graph_env import confine_current_process
 from . import qos
 from .messages import RUN_STATUS, parse_run_status
 from .params import startup_or_exit
@@ -312,6 +313,7 @@ def run_node(node_cls, node_name, args=None):
     Every mode: :func:`quiet_garbage_collector` once the node is built.
     """
     argv = list(sys.argv if args is None else args)
+    confine_current_process()  # DDS on loopback + shared memory, however the node is started
     values = startup_or_exit(node_name, argv)
     latency_request = None
     if values['mode'] == 'realtime':

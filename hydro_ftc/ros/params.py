@@ -81,7 +81,7 @@ NODE_SPECS = {s.name: s for s in [
 ]}
 NODE_DEFAULTS = {'mode': 'realtime', 'observers': '', 'startup_timeout_s': 60.0,
                  'diagnostics_rate_hz': 4.0, 'rt_priority': 10, 'rt_cpu_latency_us': 0,
-                 'batch': DEFAULT_BATCH, 'continuous': True, 'command_timeout_s': 0.005,
+                 'batch': DEFAULT_BATCH, 'continuous': True, 'command_timeout_s': 0.02,
                  'failsafe': 'zero', 'failsafe_hold_gain_vpm': 500.0,
                  'lockstep_timeout_s': 10.0, 'max_rtf': 0.0, 'stale_after_s': 0.5}
 

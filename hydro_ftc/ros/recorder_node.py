@@ -75,6 +75,7 @@ from hydro_ftc.bag.qos import profile_from_qos
 from hydro_ftc.bag.reader import message_class
 from hydro_ftc.bag.writer import (COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL_S,
                                   BagWriteError, BagWriter)
+from hydro_ftc.graph_env import confine_current_process
 from hydro_ftc.ros.graph import quiet_garbage_collector
 from hydro_ftc.ros.spin import spin
 from hydro_ftc.topics import DIAGNOSTICS
@@ -349,6 +350,7 @@ def _report_fatal(node):
 def main(args=None):
     """Console script ``recorder``: spin until SIGINT, SIGTERM, rclpy shutdown or a bag write
     error, then close. Returns (and exits with) 0, or :data:`EXIT_WRITE_ERROR`."""
+    confine_current_process()  # DDS on loopback + shared memory (docs/security.md)
     rclpy.init(args=args)  # rclpy's handlers turn SIGINT and SIGTERM into a shutdown
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     node = None
