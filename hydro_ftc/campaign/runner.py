@@ -230,10 +230,11 @@ def run_campaign(spec, out_dir, workers=1, scheduler=None, progress=sys.stderr,
     labels = any(r.label for r in runs)
     table = ResultsTable(out, columns_for(keys, labels), spec.digest(),
                          meta={'campaign': spec.name, 'runs': len(runs)})
+    every = build_scenarios(spec, runs, base=base)   # every point valid before any output
     have = table.open()
     (out / 'spec.yaml').write_text(_spec_copy(spec))
     todo = [r for r in runs if r.run_id not in have]
-    scenarios = build_scenarios(spec, todo, base=base)
+    scenarios = [every[r.index] for r in todo]
     bs = spec.batch_size
     batches = deque((todo[i:i + bs], scenarios[i:i + bs]) for i in range(0, len(todo), bs))
     prog = Progress(spec.name, len(todo), len(runs) - len(todo), progress)
