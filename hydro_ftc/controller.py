@@ -14,11 +14,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Callable, Optional, Tuple
 
 from .plant import M3PS_TO_LPM
 
+if TYPE_CHECKING:
+    from .params import DesignParams, MismatchParams, PlantParams, Scenario
 
-def projection(theta_hat, rate, theta_min, theta_max):
+Reference = Tuple[float, float, float, float]
+"""x_1d and its first three derivatives at t."""
+
+
+def projection(theta_hat: float, rate: float, theta_min: float, theta_max: float) -> float:
     """Discontinuous projection Proj_theta_hat(rate) of eq (22)."""
     if theta_hat >= theta_max and rate > 0.0:
         return 0.0
@@ -63,12 +70,13 @@ class DesignModel:
     freeze_saturated: bool
 
     @classmethod
-    def for_scenario(cls, scenario):
+    def for_scenario(cls, scenario: Scenario) -> DesignModel:
         """The design model of a :class:`~hydro_ftc.params.Scenario` (with its mismatch)."""
         return cls.from_params(scenario.plant, scenario.design, scenario.mismatch)
 
     @classmethod
-    def from_params(cls, plant, design, mismatch=None):
+    def from_params(cls, plant: PlantParams, design: DesignParams,
+                    mismatch: Optional[MismatchParams] = None) -> DesignModel:
         """Build from :class:`PlantParams` (nominal physics) and :class:`DesignParams`.
 
         ``mismatch`` (:class:`~hydro_ftc.params.MismatchParams`): relative errors of the design
@@ -91,12 +99,12 @@ class DesignModel:
             adaptive=design.controller == 'ftc',
             freeze_saturated=design.adapt_when_saturated is False)
 
-    def friction_shape(self, v):
+    def friction_shape(self, v: float) -> Tuple[float, float]:
         """(S_f(v), dS_f/dv) (:func:`friction_shape`)."""
         return friction_shape(self, v)
 
 
-def friction_shape(dm, v):
+def friction_shape(dm: DesignModel, v: float) -> Tuple[float, float]:
     """(S_f(v), dS_f/dv) of the design model's Coulomb term: atan(c v) (Table 2) or tanh(c v)."""
     cv = dm.sf_slope * v
     if dm.sf_tanh:
@@ -105,7 +113,8 @@ def friction_shape(dm, v):
     return math.atan(cv), dm.sf_slope / (1.0 + cv * cv)
 
 
-def backstepping_errors(dm, ref, y, v, p1, p2):
+def backstepping_errors(dm: DesignModel, ref: Reference, y: float, v: float, p1: float,
+                        p2: float) -> Tuple[float, float, float, float, float, float]:
     """z1, z2, z3 and the intermediate terms of Steps 1-2 (24)-(26), (32).
 
     ``ref`` is ``(x1d, x1d', x1d'', x1d''')``. Returns
@@ -121,7 +130,8 @@ def backstepping_errors(dm, ref, y, v, p1, p2):
     return z1, z2, z3, x2eq_dot, sf, dsf
 
 
-def model_terms(dm, y, v, p1, p2):
+def model_terms(dm: DesignModel, y: float, v: float, p1: float,
+                p2: float) -> Tuple[float, float, float]:
     """(f2, f3, sqrt|P_L|) of eq (18) at the current position and pressures."""
     v1 = dm.v01 + dm.a1 * y
     v2 = dm.v02 - dm.a2 * y
@@ -133,7 +143,7 @@ def model_terms(dm, y, v, p1, p2):
     return f2, (c1 + c2) * (sq if pl >= 0.0 else -sq), sq
 
 
-def input_gain(dm, y, p1, p2, u_nonneg):
+def input_gain(dm: DesignModel, y: float, p1: float, p2: float, u_nonneg: bool) -> float:
     """f1(x) = (A1 R1 / V1 + A2 R2 / V2) beta_e g of eq (18), R1, R2 of (15) for s(u)."""
     if u_nonneg:
         r1 = math.sqrt(max(dm.ps - p1, 0.0))
@@ -144,7 +154,7 @@ def input_gain(dm, y, p1, p2, u_nonneg):
     return (dm.a1 * r1 / (dm.v01 + dm.a1 * y) + dm.a2 * r2 / (dm.v02 - dm.a2 * y)) * dm.beta * dm.g
 
 
-def lyapunov_v3(dm, z2, z3):
+def lyapunov_v3(dm: DesignModel, z2: float, z3: float) -> float:
     """V3 = m z2^2 / 2 + z3^2 / 2, eq (39)."""
     return 0.5 * dm.m * z2 * z2 + 0.5 * z3 * z3
 
@@ -171,13 +181,15 @@ class Controller:
     of (47) over the sample period (projection (22), clamped to [theta_min, theta_max]).
     """
 
-    def __init__(self, dm, trajectory, period_s, theta_hat0=0.0):
+    def __init__(self, dm: DesignModel, trajectory: Callable[[float], Reference],
+                 period_s: float, theta_hat0: float = 0.0) -> None:
         self.dm = dm
         self.trajectory = trajectory
         self.period_s = period_s
         self.theta_hat = theta_hat0
 
-    def compute(self, t_s, y, v, a, p1, p2, flag_prev):
+    def compute(self, t_s: float, y: float, v: float, a: float, p1: float, p2: float,
+                flag_prev: bool) -> ControlOutput:
         """Control law (34) at sample time ``t_s``; ``a`` is the measured acceleration."""
         (u, u_unsat, z1, z2, z3, theta_hat, active, leak,
          self.theta_hat) = control_law(self.dm, self.trajectory(t_s), y, v, a, p1, p2,
@@ -185,7 +197,8 @@ class Controller:
         return ControlOutput(u, u_unsat, z1, z2, z3, theta_hat, active, leak)
 
 
-def control_law(dm, ref, y, v, a, p1, p2, theta_hat, flag_prev, period_s):
+def control_law(dm: DesignModel, ref: Reference, y: float, v: float, a: float, p1: float,
+                p2: float, theta_hat: float, flag_prev: bool, period_s: float) -> tuple:
     """One sample of (34)-(36) with (47): u from the state and the reference ``ref``
     (x_1d and its derivatives at t_k), theta_hat advanced by one explicit Euler step of the
     projected adaptation law (22) while I_m(k-1) = 1.

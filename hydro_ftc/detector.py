@@ -24,16 +24,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Callable
+
+if TYPE_CHECKING:
+    from .controller import DesignModel
+    from .params import DesignParams, DetectorParams
 
 from .controller import backstepping_errors, lyapunov_v3
 
 
-def decay_rate(design, m_kg):
+def decay_rate(design: DesignParams, m_kg: float) -> float:
     """lambda = 2 min(k2s1 / m, k3s1) of Theorem 5 (1/s)."""
     return 2.0 * min(design.k2s1 / m_kg, design.k3s1)
 
 
-def threshold_vr(t_s, v3_0, lam, eps):
+def threshold_vr(t_s: float, v3_0: float, lam: float, eps: float) -> float:
     """Prescribed performance index Vr(t) = exp(-lam t) V3(0) + eps/lam (1 - exp(-lam t)) (42)."""
     e = math.exp(-lam * t_s)
     return e * v3_0 + eps / lam * (1.0 - e)
@@ -54,7 +59,8 @@ class DetectorOutput:
 class Detector:
     """Evaluates (39), (42), (45), (46) once per sample from the measured state."""
 
-    def __init__(self, dm, design, detector_params, trajectory, period_s, t0_s=0.0):
+    def __init__(self, dm: DesignModel, design: DesignParams, detector_params: DetectorParams,
+                 trajectory: Callable, period_s: float, t0_s: float = 0.0) -> None:
         self.dm = dm
         self.trajectory = trajectory
         self.period_s = period_s
@@ -71,17 +77,18 @@ class Detector:
         self.violation_samples = 0
         self.transitions = []  # (t_s, new I_m)
 
-    def clear(self):
+    def clear(self) -> None:
         """Clear a latched alarm (I_m := 0, persistence count reset)."""
         self.flag = False
         self.violation_samples = 0
 
-    def state(self):
+    def state(self) -> tuple:
         """The detector's memory as the tuple :func:`detector_update` takes."""
         v3_0 = math.nan if self.v3_0 is None else self.v3_0
         return (v3_0, self.t0_s, self.flag, self.violation_samples, self.holdoff_until_s)
 
-    def update(self, t_s, y, v, p1, p2, gap_samples=0):
+    def update(self, t_s: float, y: float, v: float, p1: float, p2: float,
+               gap_samples: int = 0) -> DetectorOutput:
         """Detector output for the measured state of the sample at ``t_s``.
 
         ``gap_samples``: samples missing just before this one (0 = none; see the module
@@ -99,8 +106,10 @@ class Detector:
         return DetectorOutput(v3, vr, flag, residual, raw, no_decision)
 
 
-def detector_update(dm, lam, eps, persistence_s, latch, gap_holdoff_s, period_s, state, ref,
-                    t_s, y, v, p1, p2, gap_samples):
+def detector_update(dm: DesignModel, lam: float, eps: float, persistence_s: float,
+                    latch: bool, gap_holdoff_s: float, period_s: float, state: tuple,
+                    ref: tuple, t_s: float, y: float, v: float, p1: float, p2: float,
+                    gap_samples: int) -> tuple:
     """One sample of (39), (42), (45), (46) with persistence, latch and the data-gap rule.
 
     ``state`` = ``(v3_0, t0_s, flag, violation_samples, holdoff_until_s)`` (v3_0 NaN before

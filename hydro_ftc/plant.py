@@ -21,12 +21,19 @@ Modelling choices (docs/convergence.md has the evidence):
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Tuple
+
+if TYPE_CHECKING:
+    from .params import FaultParams, PlantParams
+
+State = Tuple[float, float, float, float, float, float]
+"""(y_m, v_mps, p1_pa, p2_pa, xv_a, xvdot_aps)."""
 
 M3PS_TO_LPM = 60_000.0
 """m^3/s -> L/min."""
 
 
-def signed_sqrt(x, reg):
+def signed_sqrt(x: float, reg: float) -> float:
     """sqrt(|x|) sgn(x), replaced by x/sqrt(reg) for |x| < reg (finite slope at 0)."""
     if x >= reg:
         return math.sqrt(x)
@@ -35,7 +42,7 @@ def signed_sqrt(x, reg):
     return x / math.sqrt(reg)
 
 
-def stribeck_friction_n(v_mps, p):
+def stribeck_friction_n(v_mps: float, p: PlantParams) -> float:
     """Friction F_f = B v + F_s(v), eqs (2)-(3), standard Stribeck form (N).
 
     sgn(v) is regularised as tanh(v / v_reg) (``plant.friction_reg_mps``): with a true sign
@@ -47,7 +54,7 @@ def stribeck_friction_n(v_mps, p):
     return p.b_nspm * v_mps + fs * math.tanh(v_mps / p.friction_reg_mps)
 
 
-def friction_n(v_mps, net_force_n, p):
+def friction_n(v_mps: float, net_force_n: float, p: PlantParams) -> float:
     """Friction force of the plant's friction model (``plant.friction_model``), N.
 
     ``stribeck``: :func:`stribeck_friction_n`. ``karnopp``: inside the stick band
@@ -64,14 +71,15 @@ def friction_n(v_mps, net_force_n, p):
     return stribeck_friction_n(v_mps, p)
 
 
-def fault_profile(t_s, fault):
+def fault_profile(t_s: float, fault: FaultParams) -> float:
     """Time profile eta(t - T_f) of eq (12): 0 before T_f, 1 - exp(-mu (t - T_f)) after."""
     if t_s < fault.t_f_s:
         return 0.0
     return 1.0 - math.exp(-fault.mu * (t_s - fault.t_f_s))
 
 
-def fault_leak_flow_m3ps(p1_pa, p2_pa, t_s, p, fault):
+def fault_leak_flow_m3ps(p1_pa: float, p2_pa: float, t_s: float, p: PlantParams,
+                         fault: FaultParams) -> float:
     """The fault part of (11): eta(t - T_f) C_t sqrt|P_L| sgn P_L (m^3/s)."""
     if fault.ct > 0.0:
         return fault_profile(t_s, fault) * fault.ct * signed_sqrt(p1_pa - p2_pa,
@@ -79,7 +87,8 @@ def fault_leak_flow_m3ps(p1_pa, p2_pa, t_s, p, fault):
     return 0.0
 
 
-def leakage_flow_m3ps(p1_pa, p2_pa, t_s, p, fault):
+def leakage_flow_m3ps(p1_pa: float, p2_pa: float, t_s: float, p: PlantParams,
+                      fault: FaultParams) -> float:
     """Internal leakage q_leak = C_l P_L + eta C_t sqrt|P_L| sgn P_L, eq (11) (m^3/s)."""
     q = p.cl_m3ps_pa * (p1_pa - p2_pa)
     if fault.ct > 0.0:
@@ -87,7 +96,8 @@ def leakage_flow_m3ps(p1_pa, p2_pa, t_s, p, fault):
     return q
 
 
-def valve_flows_m3ps(xv_a, p1_pa, p2_pa, p):
+def valve_flows_m3ps(xv_a: float, p1_pa: float, p2_pa: float,
+                     p: PlantParams) -> Tuple[float, float]:
     """Servovalve flows (Q1, Q2) of eqs (6)-(8) (m^3/s); x_v in A (current equivalent)."""
     reg = p.orifice_reg_pa
     if xv_a >= 0.0:
@@ -99,7 +109,7 @@ def valve_flows_m3ps(xv_a, p1_pa, p2_pa, p):
     return p.kq * xv_a * r1, p.kq * xv_a * r2
 
 
-def external_force_n(t_s, p):
+def external_force_n(t_s: float, p: PlantParams) -> float:
     """External force F_e(t) = fe + fe_amp sin(2 pi fe_freq t) + fe_step [t >= t_step] (N)."""
     fe = p.fe_n
     if p.fe_amp_n != 0.0:
@@ -109,7 +119,7 @@ def external_force_n(t_s, p):
     return fe
 
 
-def derivative(t_s, x, u_v, p, fault):
+def derivative(t_s: float, x: State, u_v: float, p: PlantParams, fault: FaultParams) -> State:
     """Right-hand side dx/dt of eqs (1), (4), (9)/(10) for the state tuple ``x``.
 
     ``u_v`` must already be saturated. This is the reference implementation; :class:`Plant`
@@ -136,7 +146,8 @@ def derivative(t_s, x, u_v, p, fault):
     return (v, acc, dp1, dp2, dxv, dxvd)
 
 
-def rk4_step(t0_s, x, u, dt_s, p, fault):
+def rk4_step(t0_s: float, x: State, u: float, dt_s: float, p: PlantParams,
+             fault: FaultParams) -> State:
     """The state after holding the (saturated) input ``u`` over [t0, t0 + dt]: classical RK4
     with ``p.substeps`` substeps; after each substep the pressures are clamped to [P_r, P_s]
     and the piston to the stroke (inelastic end stops)."""
@@ -176,7 +187,7 @@ def rk4_step(t0_s, x, u, dt_s, p, fault):
     return x
 
 
-def saturate(u_v, u_max_v):
+def saturate(u_v: float, u_max_v: float) -> float:
     """Input saturation |u| <= u_max."""
     return u_max_v if u_v > u_max_v else (-u_max_v if u_v < -u_max_v else u_v)
 
@@ -191,37 +202,37 @@ class Plant:
     0.001
     """
 
-    def __init__(self, params, fault, t0_s=0.0):
+    def __init__(self, params: PlantParams, fault: FaultParams, t0_s: float = 0.0) -> None:
         self.params = params
         self.fault = fault
         self.t_s = t0_s
         self.x = (params.y0_m, params.v0_mps, params.p1_0_pa, params.p2_0_pa, 0.0, 0.0)
         self.u_applied_v = 0.0
 
-    def set_fault(self, fault):
+    def set_fault(self, fault: FaultParams) -> None:
         """Replace the fault parameters (takes effect from the next :meth:`step`)."""
         self.fault = fault
 
-    def saturate(self, u_v):
+    def saturate(self, u_v: float) -> float:
         """Input saturation |u| <= u_max."""
         return saturate(u_v, self.params.u_max_v)
 
-    def step(self, u_v, dt_s):
+    def step(self, u_v: float, dt_s: float) -> None:
         """Hold ``u_v`` (saturated) over [t, t + dt] and integrate (:func:`rk4_step`)."""
         u = self.saturate(u_v)
         self.u_applied_v = u
         self.x = rk4_step(self.t_s, self.x, u, dt_s, self.params, self.fault)
         self.t_s = self.t_s + dt_s
 
-    def acceleration_mps2(self):
+    def acceleration_mps2(self) -> float:
         """Measured load acceleration at the current state, from eq (1) (m/s^2)."""
         return derivative(self.t_s, self.x, self.u_applied_v, self.params, self.fault)[1]
 
-    def leak_flow_m3ps(self):
+    def leak_flow_m3ps(self) -> float:
         """Total internal leakage flow q_leak (11) at the current state (m^3/s)."""
         return leakage_flow_m3ps(self.x[2], self.x[3], self.t_s, self.params, self.fault)
 
-    def measurement(self):
+    def measurement(self) -> Tuple[float, float, float, float, float, float]:
         """``(y_m, v_mps, a_mps2, p1_pa, p2_pa, xv_a)``: what the sensors give at time t."""
         y, v, p1, p2, xv, _ = self.x
         return y, v, self.acceleration_mps2(), p1, p2, xv

@@ -22,12 +22,16 @@ the true state, bit for bit.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Sequence, Tuple
+
+if TYPE_CHECKING:
+    from .params import SensorParams
 
 NOISE_CHANNELS = 5
 """Normals drawn per sample: y, v, a, P1, P2."""
 
 
-def sensors_enabled(sp):
+def sensors_enabled(sp: SensorParams) -> bool:
     """True if the measurement model changes anything (else the true state is measured)."""
     return (sp.noise_y_m > 0.0 or sp.noise_v_mps > 0.0 or sp.noise_a_mps2 > 0.0
             or sp.noise_p1_pa > 0.0 or sp.noise_p2_pa > 0.0 or sp.quant_y_m > 0.0
@@ -36,19 +40,20 @@ def sensors_enabled(sp):
             or sp.velocity == 'estimated')
 
 
-def quantise(x, step):
+def quantise(x: float, step: float) -> float:
     """x rounded to the nearest multiple of ``step`` (half up); ``step`` 0 = unchanged."""
     if step > 0.0:
         return step * math.floor(x / step + 0.5)
     return x
 
 
-def initial_estimator_state():
+def initial_estimator_state() -> Tuple[float, float, float, bool]:
     """(y_prev, v_est, a_est, started) before the first sample."""
     return (0.0, 0.0, 0.0, False)
 
 
-def measure(sp, period_s, y, v, a, p1, p2, noise, est):
+def measure(sp: SensorParams, period_s: float, y: float, v: float, a: float, p1: float,
+            p2: float, noise: Sequence[float], est: tuple) -> tuple:
     """Measured ``(y, v, a, p1, p2)`` of the true values and the estimator state after it.
 
     ``noise``: 5 standard normals (y, v, a, P1, P2); ``est``: the estimator state

@@ -7,6 +7,7 @@ scenario and returns the trace (:data:`hydro_ftc.topics.TRACE_FIELDS`) and its m
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING, Callable, Optional, Tuple
 
 import numpy as np
 
@@ -14,14 +15,18 @@ from .engine import ClosedLoop, trace_row
 from .metrics import compute_metrics
 from .topics import TRACE_FIELDS
 
+if TYPE_CHECKING:
+    from .params import Scenario
 
-def scenario_info(scenario):
+
+def scenario_info(scenario: Scenario) -> dict:
     """What :func:`~hydro_ftc.metrics.compute_metrics` needs besides the trace."""
     return {'t_f_s': scenario.fault.t_f_s, 'ct': scenario.fault.ct,
             'period_s': scenario.sim.control_period_s}
 
 
-def simulate(scenario, progress=None):
+def simulate(scenario: Scenario,
+             progress: Optional[Callable[[float, bool], None]] = None) -> Tuple[dict, dict]:
     """Run ``scenario``; return ``(trace, metrics)`` (trace: dict of numpy arrays)."""
     loop = ClosedLoop(scenario)
     n = scenario.n_samples

@@ -5,9 +5,16 @@ A trajectory is a callable ``traj(t) -> (x, xd, xdd, xddd)`` in m, m/s, m/s^2, m
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING, Callable, Tuple
+
+if TYPE_CHECKING:
+    from .params import TrajectoryParams
+
+Reference = Tuple[float, float, float, float]
+"""(x, xd, xdd, xddd) in m, m/s, m/s^2, m/s^3."""
 
 
-def paper_trajectory(t, amplitude=0.2, frequency_hz=1.0):
+def paper_trajectory(t: float, amplitude: float = 0.2, frequency_hz: float = 1.0) -> Reference:
     """Section 4: x_1d = atan(0.2 sin 2*pi*t) * (1 - exp(-0.1 t^3)) and its derivatives.
 
     x_1d = a(t) * b(t) with a = atan(s), s = A sin(w t), b = 1 - exp(-0.1 t^3); the paper has
@@ -40,7 +47,8 @@ def paper_trajectory(t, amplitude=0.2, frequency_hz=1.0):
     return x, xd, xdd, xddd
 
 
-def ramp_hold_reference(velocity_mps, ramp_duration_s, hold_s, t):
+def ramp_hold_reference(velocity_mps: float, ramp_duration_s: float, hold_s: float,
+                        t: float) -> Reference:
     """Constant-velocity ramp/hold profile: hold, ramp up, hold, ramp back down, repeat.
 
     Starts at rest at 0 for ``hold_s``, ramps at +velocity for ``ramp_duration_s``, holds,
@@ -65,7 +73,7 @@ def ramp_hold_reference(velocity_mps, ramp_duration_s, hold_s, t):
     return amp - velocity_mps * tau, -velocity_mps, 0.0, 0.0
 
 
-def reference(params, t):
+def reference(params: TrajectoryParams, t: float) -> Reference:
     """x_1d(t) and its first three derivatives for :class:`~hydro_ftc.params.TrajectoryParams`
     ``params`` (kind ``paper`` or ``ramp_hold``)."""
     if params.kind == 'ramp_hold':
@@ -74,14 +82,15 @@ def reference(params, t):
     return paper_trajectory(t, params.sine_amplitude, params.frequency_hz)
 
 
-def make_ramp_hold(velocity_mps, ramp_duration_s, hold_s):
+def make_ramp_hold(velocity_mps: float, ramp_duration_s: float,
+                   hold_s: float) -> Callable[[float], Reference]:
     """The ramp/hold profile (:func:`ramp_hold_reference`) as a callable of t."""
     def traj(t):
         return ramp_hold_reference(velocity_mps, ramp_duration_s, hold_s, t)
     return traj
 
 
-def make_trajectory(params):
+def make_trajectory(params: TrajectoryParams) -> Callable[[float], Reference]:
     """The trajectory selected by :class:`~hydro_ftc.params.TrajectoryParams` as ``traj(t)``."""
     if params.kind not in ('paper', 'ramp_hold'):
         raise ValueError(f'unknown trajectory kind {params.kind!r}')
