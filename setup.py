@@ -30,7 +30,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'hydro-ftc = hydro_ftc.cli:main',
+            'hydro-ftc = hydro_ftc.app.cli:main',
             'plant = hydro_ftc.ros.plant_node:main',
             'controller = hydro_ftc.ros.controller_node:main',
             'detector = hydro_ftc.ros.detector_node:main',

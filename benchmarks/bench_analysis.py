@@ -5,10 +5,10 @@ Generates a 1 kHz bag of ``--minutes`` (default 60: 3.6 M samples) with
 /hydro/command, /hydro/detector_status, /hydro/residual; /hydro/controller_status and
 /hydro/plant_truth in batches of 10; /hydro/fault_flag on change; a fault injected at 40 % of
 the run (truth rows switch ct_true 0 -> 4.5e-7 with t_f_s = the injection time). Then runs
-``python -m hydro_ftc.cli analyze BAG`` (with figures, and ``--no-plots``) in a child process
+``python -m hydro_ftc.app.cli analyze BAG`` (with figures, and ``--no-plots``) in a child process
 and reports its wall time and peak RSS (``os.wait4`` rusage of that child). Target: < 60 s and
 < 1 GB for the hour. ``--decode-only`` times the CDR decoders instead (pure
-:mod:`hydro_ftc.cdr`, ``decode_rows_bulk``, rclpy, mcap-ros2-support if importable).
+:mod:`hydro_ftc.bag.cdr`, ``decode_rows_bulk``, rclpy, mcap-ros2-support if importable).
 
     .venv/bin/python benchmarks/bench_analysis.py --minutes 60 [--dir /tmp/bench_analysis]
 """
@@ -26,9 +26,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / 'test'))
 
-from hydro_ftc import cdr, topics  # noqa: E402
+from hydro_ftc.bag import cdr  # noqa: E402
+from hydro_ftc.core import topics  # noqa: E402
 from hydro_ftc.bag.writer import BagWriter  # noqa: E402
-from hydro_ftc.params import load_scenario, with_overrides  # noqa: E402
+from hydro_ftc.core.params import load_scenario, with_overrides  # noqa: E402
 
 BATCH = 10
 CT = 4.5e-7
@@ -103,8 +104,8 @@ def generate(run_dir, minutes):
 def run_analyze(bag, out, extra):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     t0 = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, '-m', 'hydro_ftc.cli', 'analyze', str(bag), '--out',
-                             str(out), *extra], env=env, stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, '-m', 'hydro_ftc.app.cli', 'analyze', str(bag),
+                             '--out', str(out), *extra], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     output = proc.stdout.read()
     _, status, usage = os.wait4(proc.pid, 0)
@@ -120,15 +121,15 @@ def decode_bench(n=200_000):
     t0 = time.perf_counter()
     for _ in range(n):
         cdr.decode_float64_multi_array(data)
-    out['hydro_ftc.cdr.decode_float64_multi_array'] = (time.perf_counter() - t0) / n
+    out['hydro_ftc.bag.cdr.decode_float64_multi_array'] = (time.perf_counter() - t0) / n
     t0 = time.perf_counter()
     for _ in range(n):
         cdr.decode_rows(data)
-    out['hydro_ftc.cdr.decode_rows (+layout check)'] = (time.perf_counter() - t0) / n
+    out['hydro_ftc.bag.cdr.decode_rows (+layout check)'] = (time.perf_counter() - t0) / n
     batch = [data] * n
     t0 = time.perf_counter()
     cdr.decode_rows_bulk(batch, rec.fields)
-    out['hydro_ftc.cdr.decode_rows_bulk'] = (time.perf_counter() - t0) / n
+    out['hydro_ftc.bag.cdr.decode_rows_bulk'] = (time.perf_counter() - t0) / n
     try:
         from rclpy.serialization import deserialize_message
         from std_msgs.msg import Float64MultiArray

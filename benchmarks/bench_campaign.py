@@ -1,5 +1,5 @@
 """Campaign throughput: simulated scenario-seconds per wall second vs batch size and vs
-workers, through the real campaign path (expansion, hydro_ftc.batch.simulate_batch, table),
+workers, through the real campaign path (expansion, hydro_ftc.core.batch.simulate_batch, table),
 then the headline run. Prints figures, not a test.
 
     .venv/bin/python benchmarks/bench_campaign.py [--n 1000] [--duration 20] [--workers 2]
@@ -47,8 +47,8 @@ def _run(n, duration, batch, workers, scheduler=None):
 
 def warm_up():
     """Compile / load the core once in this process (not part of any figure)."""
-    from hydro_ftc.batch import simulate_batch
-    from hydro_ftc.params import load_scenario
+    from hydro_ftc.core.batch import simulate_batch
+    from hydro_ftc.core.params import load_scenario
     t0 = time.perf_counter()
     simulate_batch([load_scenario(ROOT / 'config/scenarios/case2.yaml',
                                   {'sim.duration_s': 0.1, **GOOD})])

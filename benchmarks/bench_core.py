@@ -8,9 +8,9 @@
 """
 import time
 
-from hydro_ftc.params import load_scenario, package_root
-from hydro_ftc.engine import ClosedLoop
-from hydro_ftc.simulator import simulate
+from hydro_ftc.core.params import load_scenario, package_root
+from hydro_ftc.core.engine import ClosedLoop
+from hydro_ftc.core.simulator import simulate
 
 
 def build_components(scenario):

@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / 'test'))
 
 from graph_support import SAMPLE_TOPICS, Probe, finish, launch, write_scenario  # noqa: E402
-from hydro_ftc import topics  # noqa: E402
+from hydro_ftc.core import topics  # noqa: E402
 
 
 def run(scenario_file, out, mode, probe, record=False, cpus='auto'):

@@ -34,7 +34,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile  # noqa: E402
 from rclpy.task import Future  # noqa: E402
 from std_msgs.msg import Bool, Float64MultiArray  # noqa: E402
 
-from hydro_ftc import topics  # noqa: E402
+from hydro_ftc.core import topics  # noqa: E402
 from hydro_ftc.bag.reader import read_messages  # noqa: E402
 from hydro_ftc.ros.spin import spin  # noqa: E402
 

@@ -13,7 +13,7 @@ sets ``fault.ct`` on /plant through its SetParameters service, ``--hold`` s late
 the alarm latches). Meanwhile it samples the RSS of every process of the run
 (``/proc/<pid>/status`` VmRSS) and the plant's state->command latency from ``/diagnostics``
 (``latency_ms_median`` / ``latency_ms_p99`` per window). At the end it reads the bag's
-``/hydro/detector_status`` (``i_m`` column, :func:`hydro_ftc.cdr.decode_rows`) and prints:
+``/hydro/detector_status`` (``i_m`` column, :func:`hydro_ftc.bag.cdr.decode_rows`) and prints:
 RSS growth per process (MB/h, least-squares slope after the first 10 % of the run), latency
 drift (p99 over the window p99s of the first vs the last 10 %), the I_m transitions expected
 (one rise per injection, one fall per completed clear) and seen, the exit codes.
@@ -92,9 +92,9 @@ def percentile(values, q):
 
 def flag_transitions(bag_dir):
     """[(t_s, new I_m)] of the recorded /hydro/detector_status (first sample not counted)."""
-    from hydro_ftc import topics
+    from hydro_ftc.core import topics
     from hydro_ftc.bag.reader import read_messages
-    from hydro_ftc.cdr import decode_rows
+    from hydro_ftc.bag.cdr import decode_rows
     fields = list(topics.DETECTOR_STATUS_FIELDS)
     i_t, i_m = fields.index('t_s'), fields.index('i_m')
     rows = []
@@ -189,7 +189,8 @@ def soak(duration, period=60.0, hold=10.0, settle=5.0, first=10.0, ct=4.5e-7,
     try:
         env = graph_environment(lease=lease)  # also confines this process (the probe)
         os.environ['ROS_DOMAIN_ID'] = env['ROS_DOMAIN_ID']  # a user's own id is kept
-        cmd = [sys.executable, '-m', 'hydro_ftc.cli', 'run', str(SCENARIO), '--mode', 'realtime',
+        cmd = [sys.executable, '-m', 'hydro_ftc.app.cli', 'run', str(SCENARIO),
+               '--mode', 'realtime',
                '--set', f'sim.duration_s={duration:g}', '--out', str(out), *extra_args]
         if not record:
             cmd.append('--no-record')

@@ -1,5 +1,5 @@
 """Helpers of the test_analysis_* tests: a run directory (params.yaml + bag) made from a
-simulate() trace, with the messages the node graph publishes (hydro_ftc.topics layouts)."""
+simulate() trace, with the messages the node graph publishes (hydro_ftc.core.topics layouts)."""
 import os
 import subprocess
 import sys
@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from hydro_ftc import topics
+from hydro_ftc.core import topics
 
 ROOT = Path(__file__).resolve().parents[1]
 VENV_PYTHON = ROOT / '.venv' / 'bin' / 'python'
@@ -38,12 +38,12 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
     (transient local) at each change; /hydro/plant_truth (with the state) and
     /hydro/controller_status (STATE_TO_STATUS_NS + 1 us after it) are batched as the graph
     publishes them, ``batch`` rows per message logged at the time of its last row, the rest
-    in a last message. Message fields come from :mod:`hydro_ftc.topics` (the trace has them
+    in a last message. Message fields come from :mod:`hydro_ftc.core.topics` (the trace has them
     all). ``drop`` = {topic: set of sample indices} leaves rows out; ``corrupt`` =
     {(topic, sample): bytes or callable(bytes) -> bytes} replaces the message that carries
-    that sample. CDR by :mod:`hydro_ftc.cdr` (no rclpy).
+    that sample. CDR by :mod:`hydro_ftc.bag.cdr` (no rclpy).
     """
-    from hydro_ftc import cdr
+    from hydro_ftc.bag import cdr
     from hydro_ftc.bag.writer import BagWriter
 
     run_dir = Path(run_dir)
@@ -102,11 +102,11 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
 
 
 def run_cli(args, env=None, **kw):
-    """Run ``python -m hydro_ftc.cli ARGS`` with the repository on PYTHONPATH."""
+    """Run ``python -m hydro_ftc.app.cli ARGS`` with the repository on PYTHONPATH."""
     from hydro_ftc.graph_env import graph_environment
     env = graph_environment(env)
     env['PYTHONPATH'] = os.pathsep.join(filter(None, [str(ROOT), env.get('PYTHONPATH')]))
-    return subprocess.run([python(), '-m', 'hydro_ftc.cli', *args], cwd=str(ROOT), env=env,
+    return subprocess.run([python(), '-m', 'hydro_ftc.app.cli', *args], cwd=str(ROOT), env=env,
                           capture_output=True, text=True, **kw)
 
 

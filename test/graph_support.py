@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from hydro_ftc import topics
+from hydro_ftc.core import topics
 from hydro_ftc.graph_env import apply_to_current_process
 
 ROOT = Path(__file__).resolve().parent.parent

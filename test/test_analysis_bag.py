@@ -7,12 +7,12 @@ import pytest
 
 from analysis_helpers import (STATE_TO_COMMAND_NS, STATE_TO_STATUS_NS, assert_metrics_equal,
                               run_cli, write_run)
-from hydro_ftc import topics
+from hydro_ftc.core import topics
 from hydro_ftc.analysis import analyze, compare
 from hydro_ftc.analysis.trace_from_bag import BagContentError, load_run
-from hydro_ftc.metrics import TRACE_FIELDS
-from hydro_ftc.params import load_scenario, with_overrides
-from hydro_ftc.simulator import simulate
+from hydro_ftc.core.metrics import TRACE_FIELDS
+from hydro_ftc.core.params import load_scenario, with_overrides
+from hydro_ftc.core.simulator import simulate
 
 SIM_ONLY = ('wall_seconds', 'scenario')   # keys that legitimately differ (wall clock, run name)
 

@@ -17,11 +17,11 @@ import pytest
 from analysis_helpers import run_cli, write_run
 from hydro_ftc.analysis import replay
 from hydro_ftc.analysis.trace_from_bag import load_run
-from hydro_ftc.controller import DesignModel
-from hydro_ftc.detector import Detector
-from hydro_ftc.params import ParameterError, load_scenario, with_overrides
-from hydro_ftc.simulator import simulate
-from hydro_ftc.trajectory import make_trajectory
+from hydro_ftc.core.controller import DesignModel
+from hydro_ftc.core.detector import Detector
+from hydro_ftc.core.params import ParameterError, load_scenario, with_overrides
+from hydro_ftc.core.simulator import simulate
+from hydro_ftc.core.trajectory import make_trajectory
 
 
 @pytest.fixture(scope='module')

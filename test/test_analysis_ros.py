@@ -13,10 +13,10 @@ import threading
 import pytest
 
 from analysis_helpers import ROOT, python, write_run
-from hydro_ftc import topics
+from hydro_ftc.core import topics
 from hydro_ftc.graph_env import apply_to_current_process, graph_environment
-from hydro_ftc.params import load_scenario, with_overrides
-from hydro_ftc.simulator import simulate
+from hydro_ftc.core.params import load_scenario, with_overrides
+from hydro_ftc.core.simulator import simulate
 
 pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
 
@@ -66,7 +66,7 @@ def test_replay_publish_delivers_the_recorded_bytes(short_bag, rclpy_context):
     node.create_subscription(Float64MultiArray, topics.STATE, got.append, OBSERVER_SUB,
                              raw=True)
     node.create_subscription(Bool, topics.FAULT_FLAG, lambda m: flags.append(m.data), LATCHED)
-    proc = _popen(['-m', 'hydro_ftc.cli', 'replay', str(bag), '--publish', '--rate', '4',
+    proc = _popen(['-m', 'hydro_ftc.app.cli', 'replay', str(bag), '--publish', '--rate', '4',
                    '--wait-s', '1.5'], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     done = Future()
     node.create_timer(0.05, lambda: done.set_result(True) if proc.poll() is not None else None)
@@ -117,7 +117,7 @@ def test_monitor_shows_a_replayed_run_and_exits_on_sigint(short_bag):
     try:
         q = _reader(mon.stdout)
         assert _wait_line(q, lambda s: s.startswith('clock='), lines), ''.join(lines)
-        pub = _popen(['-m', 'hydro_ftc.cli', 'replay', str(bag), '--publish', '--rate', '0.5',
+        pub = _popen(['-m', 'hydro_ftc.app.cli', 'replay', str(bag), '--publish', '--rate', '0.5',
                       '--wait-s', '1.0'], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         seen = _wait_line(q, lambda s: 'I_m=1' in s and 'k=-' not in s, lines)
         assert pub.wait(timeout=GUARD_S) == 0
@@ -133,7 +133,7 @@ def test_monitor_shows_a_replayed_run_and_exits_on_sigint(short_bag):
 
 @pytest.mark.parametrize('extra', [[], ['--use-sim-time']])
 def test_monitor_exits_on_sigint_when_idle(extra):
-    mon = _popen(['-m', 'hydro_ftc.cli', 'monitor', '--plain', *extra], stdout=subprocess.PIPE,
+    mon = _popen(['-m', 'hydro_ftc.app.cli', 'monitor', '--plain', *extra], stdout=subprocess.PIPE,
                  stderr=subprocess.STDOUT, text=True)
     lines = []
     try:

@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 
 from analysis_helpers import ROOT, python, run_cli, write_run
-from hydro_ftc import cdr, topics
+from hydro_ftc.bag import cdr
+from hydro_ftc.core import topics
 from hydro_ftc.analysis import analyze
 from hydro_ftc.analysis.trace_from_bag import load_run
-from hydro_ftc.metrics import MetricsAccumulator, compute_metrics
-from hydro_ftc.params import load_scenario, with_overrides
-from hydro_ftc.simulator import scenario_info, simulate
+from hydro_ftc.core.metrics import MetricsAccumulator, compute_metrics
+from hydro_ftc.core.params import load_scenario, with_overrides
+from hydro_ftc.core.simulator import scenario_info, simulate
 
 T_INJ = 1.5
 
@@ -178,7 +179,7 @@ def test_analysis_without_rclpy_gives_the_same_metrics(sim, tmp_path):
                            text=True)
     assert check.returncode != 0 and 'blocked' in check.stderr
     out = tmp_path / 'o'
-    proc = subprocess.run([python(), '-m', 'hydro_ftc.cli', 'analyze', str(bag), '--out',
+    proc = subprocess.run([python(), '-m', 'hydro_ftc.app.cli', 'analyze', str(bag), '--out',
                            str(out)], env=env, capture_output=True, text=True, cwd=str(ROOT))
     assert proc.returncode == 0, proc.stderr
     written = json.loads((out / 'metrics.json').read_text())
@@ -186,7 +187,7 @@ def test_analysis_without_rclpy_gives_the_same_metrics(sim, tmp_path):
         if k not in ('wall_seconds', 'scenario'):
             assert written[k] == v, k
     assert (out / 'report.html').is_file()
-    proc = subprocess.run([python(), '-m', 'hydro_ftc.cli', 'replay', str(bag), '--set',
+    proc = subprocess.run([python(), '-m', 'hydro_ftc.app.cli', 'replay', str(bag), '--set',
                            'detector.persistence_s=0.02'], env=env, capture_output=True,
                           text=True, cwd=str(ROOT))
     assert proc.returncode == 0, proc.stderr

@@ -75,7 +75,7 @@ def test_refused_out_fails_before_any_process_and_overwrites_nothing(tmp_path):
     out = tmp_path / 'run'
     _previous_run(out)
     before = {p: p.read_bytes() for p in out.rglob('*') if p.is_file()}
-    res = subprocess.run([sys.executable, '-m', 'hydro_ftc.cli', 'run',
+    res = subprocess.run([sys.executable, '-m', 'hydro_ftc.app.cli', 'run',
                           str(ROOT / 'config' / 'scenarios' / 'case1.yaml'), '--out', str(out)],
                          cwd=ROOT, capture_output=True, text=True, timeout=HANG_S)
     assert res.returncode == 2, res.stderr

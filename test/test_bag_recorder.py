@@ -25,7 +25,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile  # noqa: E402
 from rclpy.task import Future  # noqa: E402
 from std_msgs.msg import Bool, Float64MultiArray  # noqa: E402
 
-from hydro_ftc import topics  # noqa: E402
+from hydro_ftc.core import topics  # noqa: E402
 from hydro_ftc.bag import repair  # noqa: E402
 from hydro_ftc.ros.spin import spin  # noqa: E402
 

@@ -110,7 +110,7 @@ def test_reader_is_in_log_time_order_and_decodes(tmp_path):
     items = list(reader.read_messages(path))
     times = [m.log_time_ns for m in items]
     assert times == sorted(times) and len(items) == 630
-    from hydro_ftc import cdr
+    from hydro_ftc.bag import cdr
     decoded = [cdr.decode(m.type_name, m.data)
                for m in reader.read_messages(path, topics='/hydro/state')]
     assert [list(d.data) for d in decoded] == [list(state_msg(k).data) for k in range(300)]

@@ -1,4 +1,4 @@
-"""The compiled batch core (hydro_ftc/batch.py) runs the same equations as the scalar core:
+"""The compiled batch core (hydro_ftc/core/batch.py) runs the same equations as the scalar core:
 every trace field and every metric equal to simulate() to 1e-9, across faults, sensors,
 mismatch, friction and trajectories; seeded noise is reproducible."""
 import math
@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from hydro_ftc.batch import simulate_batch, simulate_compiled
-from hydro_ftc.params import load_scenario
-from hydro_ftc.simulator import simulate
+from hydro_ftc.core.batch import simulate_batch, simulate_compiled
+from hydro_ftc.core.params import load_scenario
+from hydro_ftc.core.simulator import simulate
 
 pytestmark = pytest.mark.slow  # compiles the core with numba (~20 s once per cache)
 

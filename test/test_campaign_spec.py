@@ -7,7 +7,7 @@ import pytest
 from hydro_ftc.campaign import expand as ex
 from hydro_ftc.campaign.spec import SpecError, load_spec, parse_spec
 from hydro_ftc.campaign.table import columns_for, format_value, indices, parse_value
-from hydro_ftc.params import SPECS, load_scenario
+from hydro_ftc.core.params import SPECS, load_scenario
 
 from conftest import ROOT
 

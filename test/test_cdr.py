@@ -1,10 +1,12 @@
-"""hydro_ftc.cdr: round trips against rclpy's serialization; corrupted bytes raise CdrError only."""
+"""hydro_ftc.bag.cdr: round trips against rclpy's serialization; corrupted bytes raise CdrError
+only."""
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hydro_ftc import cdr, topics
+from hydro_ftc.bag import cdr
+from hydro_ftc.core import topics
 from hydro_ftc.graph_env import apply_to_current_process
 
 apply_to_current_process()

@@ -55,7 +55,7 @@ def test_ament_index_marker_and_share_files(colcon_install):
 def test_installed_package_finds_its_config(colcon_install):
     site = next(colcon_install.glob('lib/python3*/site-packages'))
     env = dict(os.environ, PYTHONPATH=str(site))
-    code = ('import hydro_ftc.params as p, sys; print(p.package_root())')
+    code = ('import hydro_ftc.core.params as p, sys; print(p.package_root())')
     res = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True,
                          cwd=colcon_install)
     assert res.returncode == 0, res.stderr

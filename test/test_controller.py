@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from hydro_ftc.controller import Controller, DesignModel, input_gain, model_terms
-from hydro_ftc.detector import decay_rate, threshold_vr
-from hydro_ftc.params import load_scenario
-from hydro_ftc.simulator import simulate
-from hydro_ftc.trajectory import paper_trajectory
+from hydro_ftc.core.controller import Controller, DesignModel, input_gain, model_terms
+from hydro_ftc.core.detector import decay_rate, threshold_vr
+from hydro_ftc.core.params import load_scenario
+from hydro_ftc.core.simulator import simulate
+from hydro_ftc.core.trajectory import paper_trajectory
 
 
 def test_input_gain_positive_over_admissible_box():

@@ -9,14 +9,14 @@ import pytest
 import yaml
 
 from hydro_ftc.graph_env import graph_environment
-from hydro_ftc.params import load_scenario
-from hydro_ftc.simulator import simulate
+from hydro_ftc.core.params import load_scenario
+from hydro_ftc.core.simulator import simulate
 
 from conftest import SCENARIOS
 
 pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
 
-HYDRO = [sys.executable, '-m', 'hydro_ftc.cli']
+HYDRO = [sys.executable, '-m', 'hydro_ftc.app.cli']
 OVERRIDES = {'fault.t_f_s': 1.0, 'sim.duration_s': 2.0}
 PER_SAMPLE_TOPICS = ('/hydro/state', '/hydro/command', '/hydro/detector_status',
                      '/hydro/residual')

@@ -1,4 +1,4 @@
-"""The closed-loop engine (hydro_ftc/engine.py): input validation, the lockstep input rule,
+"""The closed-loop engine (hydro_ftc/core/engine.py): input validation, the lockstep input rule,
 the live-fault onset rule, the fail-safe law, the non-finite guard and data gaps."""
 import math
 
@@ -7,12 +7,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hydro_ftc import topics
-from hydro_ftc.engine import (ClosedLoop, ControllerStage, DetectorStage, FailSafe,
+from hydro_ftc.core import topics
+from hydro_ftc.core.engine import (ClosedLoop, ControllerStage, DetectorStage, FailSafe,
                               InvalidRecord, LockstepInputs, PlantStage, check_window,
                               trace_row, validate)
-from hydro_ftc.params import load_scenario
-from hydro_ftc.simulator import simulate
+from hydro_ftc.core.params import load_scenario
+from hydro_ftc.core.simulator import simulate
 
 T = 1e-3
 

@@ -142,7 +142,7 @@ def test_hydro_ftc_run_graph_is_confined(netns, domain, tmp_path):
     process's sockets on 127.0.0.1, the peer sees none of them and cannot set fault.ct, the
     run ends normally."""
     out = tmp_path / 'run'
-    cmd = [sys.executable, '-m', 'hydro_ftc.cli', 'run',
+    cmd = [sys.executable, '-m', 'hydro_ftc.app.cli', 'run',
            str(ROOT / 'config' / 'scenarios' / 'fault_free.yaml'), '--mode', 'realtime',
            '--set', 'sim.duration_s=10', '--no-record', '--out', str(out)]
     log = open(tmp_path / 'run.log', 'w')

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from graph_support import HANG_TIMEOUT_S, Probe, finish, launch, start_node, write_scenario
-from hydro_ftc import topics
-from hydro_ftc.engine import InvalidRecord, validate
+from hydro_ftc.core import topics
+from hydro_ftc.core.engine import InvalidRecord, validate
 from hydro_ftc.graph_env import apply_to_current_process
-from hydro_ftc.params import defaults_file, load_scenario
-from hydro_ftc.simulator import simulate
+from hydro_ftc.core.params import defaults_file, load_scenario
+from hydro_ftc.core.simulator import simulate
 
 pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
 

@@ -1,8 +1,8 @@
 """The labelled Float64MultiArray layouts of hydro_ftc.ros.messages: 1-row, batched, raw CDR."""
 import pytest
 
-from hydro_ftc import topics
-from hydro_ftc.cdr import CdrError
+from hydro_ftc.core import topics
+from hydro_ftc.bag.cdr import CdrError
 from hydro_ftc.graph_env import apply_to_current_process
 
 apply_to_current_process()

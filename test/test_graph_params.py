@@ -9,7 +9,7 @@ import pytest
 
 from graph_support import ROOT, Probe, start_node, write_scenario
 from hydro_ftc.graph_env import apply_to_current_process
-from hydro_ftc.params import SPECS, ParameterError, defaults_file
+from hydro_ftc.core.params import SPECS, ParameterError, defaults_file
 from hydro_ftc.ros.params import NODE_GROUPS, descriptor, load_node_values, \
     node_parameter_names
 

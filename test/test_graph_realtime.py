@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from graph_support import Probe, finish, launch, write_scenario
-from hydro_ftc import topics
+from hydro_ftc.core import topics
 from hydro_ftc.graph_env import apply_to_current_process
-from hydro_ftc.params import load_scenario
+from hydro_ftc.core.params import load_scenario
 
 pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
 

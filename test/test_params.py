@@ -3,8 +3,8 @@ from pathlib import Path
 
 import pytest
 
-from hydro_ftc import sim_cli
-from hydro_ftc.params import (SPECS, ParameterError, check_trace_memory, defaults_file,
+from hydro_ftc.app import simulate as sim_cli
+from hydro_ftc.core.params import (SPECS, ParameterError, check_trace_memory, defaults_file,
                               load_scenario, load_yaml_file, parse_assignment,
                               read_ros_parameters, scenario_warnings, with_overrides)
 

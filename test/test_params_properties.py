@@ -12,7 +12,7 @@ import yaml
 from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
-from hydro_ftc.params import (SPECS, ParameterError, Scenario, load_scenario, parse_assignment,
+from hydro_ftc.core.params import (SPECS, ParameterError, Scenario, load_scenario, parse_assignment,
                               read_ros_parameters)
 
 FILE_SETTINGS = settings(max_examples=40, deadline=None,

@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from hydro_ftc.params import load_scenario, with_overrides
-from hydro_ftc.plant import (M3PS_TO_LPM, Plant, fault_profile, leakage_flow_m3ps,
+from hydro_ftc.core.params import load_scenario, with_overrides
+from hydro_ftc.core.plant import (M3PS_TO_LPM, Plant, fault_profile, leakage_flow_m3ps,
                              stribeck_friction_n, valve_flows_m3ps)
-from hydro_ftc.params import FaultParams
+from hydro_ftc.core.params import FaultParams
 
 
 def test_fault_profile_abrupt_and_incipient_shapes():

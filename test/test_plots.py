@@ -1,10 +1,10 @@
-"""Figures and report of a short offline run (hydro_ftc.plots; no ROS)."""
+"""Figures and report of a short offline run (hydro_ftc.analysis.plots; no ROS)."""
 import numpy as np
 import pytest
 
-from hydro_ftc import plots
-from hydro_ftc.params import load_scenario, with_overrides
-from hydro_ftc.simulator import simulate
+from hydro_ftc.analysis import plots
+from hydro_ftc.core.params import load_scenario, with_overrides
+from hydro_ftc.core.simulator import simulate
 
 PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
 

@@ -1,7 +1,7 @@
 """Discontinuous projection (22) and its properties (P1), (P2) of (23), property-based."""
 from hypothesis import given, strategies as st
 
-from hydro_ftc.controller import projection
+from hydro_ftc.core.controller import projection
 
 LO, HI = 0.0, 6e-7
 theta = st.floats(min_value=LO, max_value=HI, allow_nan=False)

@@ -7,8 +7,8 @@ import functools
 
 import pytest
 
-from hydro_ftc.params import load_scenario
-from hydro_ftc.simulator import simulate
+from hydro_ftc.core.params import load_scenario
+from hydro_ftc.core.simulator import simulate
 
 from conftest import SCENARIOS
 

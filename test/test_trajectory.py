@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from hydro_ftc.trajectory import make_ramp_hold, paper_trajectory
+from hydro_ftc.core.trajectory import make_ramp_hold, paper_trajectory
 
 
 @pytest.mark.parametrize('t', [1e-3, 0.13, 0.5, 1.7, 2.25, 3.9, 6.0, 12.345, 29.99])

@@ -11,8 +11,8 @@ import itertools
 import multiprocessing as mp
 import sys
 
-from hydro_ftc.params import load_scenario, package_root
-from hydro_ftc.simulator import simulate
+from hydro_ftc.core.params import load_scenario, package_root
+from hydro_ftc.core.simulator import simulate
 
 SUBSTEPS = (1, 2, 4, 8, 16, 32)
 REGS = (1e2, 1e3, 1e4, 1e5)

@@ -13,8 +13,8 @@ import multiprocessing as mp
 import sys
 from pathlib import Path
 
-from hydro_ftc.params import load_scenario, package_root
-from hydro_ftc.simulator import simulate
+from hydro_ftc.core.params import load_scenario, package_root
+from hydro_ftc.core.simulator import simulate
 
 CASES = ('fault_free', 'case1', 'case2', 'case3')
 

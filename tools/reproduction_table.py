@@ -7,8 +7,8 @@ import itertools
 import multiprocessing as mp
 import sys
 
-from hydro_ftc.params import load_scenario, package_root
-from hydro_ftc.simulator import simulate
+from hydro_ftc.core.params import load_scenario, package_root
+from hydro_ftc.core.simulator import simulate
 
 PAPER = {'fault_free': 'never', 'case1': '6.00 s', 'case2': '6.33 s', 'case3': 'never'}
 PAPER_LEAK = {'case1': '38 L/min (60 % of 63)'}

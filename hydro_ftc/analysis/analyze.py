@@ -4,13 +4,14 @@ Reads only the bag, in one streaming pass without ROS (and the run's ``params.ya
 it, see :mod:`hydro_ftc.analysis.trace_from_bag`) and writes into DIR (default
 ``<run dir>/analysis``):
 
-* ``metrics.json`` - :func:`hydro_ftc.metrics.compute_metrics` of the rebuilt trace (the same
+* ``metrics.json`` - :func:`hydro_ftc.core.metrics.compute_metrics` of the rebuilt trace (the same
   keys and, for the same samples, the same numbers as ``hydro-ftc simulate``), plus
   ``scenario``, ``controller``, ``timing`` (gaps, order, log-time period jitter, state->command
   latency, malformed messages, NaN/inf counts), ``fault_flag_transitions`` (as recorded on
   /hydro/fault_flag, log time s and value) and ``warnings`` (also printed: gaps, skipped
   messages, NaN/inf, a missing /hydro/plant_truth);
-* the figures of :func:`hydro_ftc.plots.plot_run` (from the min/max envelope, so memory stays
+* the figures of :func:`hydro_ftc.analysis.plots.plot_run` (from the min/max envelope, so memory
+stays
   bounded) and ``report.md`` / ``report.html``; ``--no-plots`` never imports matplotlib.
 
 Exit code 0 for a readable bag (with or without warnings), 2 for a missing or unreadable bag
@@ -23,7 +24,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..params import ParameterError
+from ..core.params import ParameterError
 from .trace_from_bag import BagContentError, load_run
 
 
@@ -127,7 +128,7 @@ def main(argv=None):
         print(f'  state->command latency median {cmd["median_s"] * 1e3:.3f} ms, p99 '
               f'{cmd["p99_s"] * 1e3:.3f} ms, max {cmd["max_s"] * 1e3:.3f} ms', file=sys.stderr)
     if not args.no_plots:
-        from .. import plots
+        from . import plots
         title = f'{run.scenario.name} (bag)'
         figures = plots.plot_run({label: run.plot_trace}, out, title, run.onset_s)
         core = {k: v for k, v in metrics.items()

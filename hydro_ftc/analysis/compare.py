@@ -12,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..params import ParameterError
+from ..core.params import ParameterError
 from .analyze import analysis_metrics, run_label, timing_rows, write_json
 from .trace_from_bag import BagContentError, load_run
 
@@ -75,7 +75,7 @@ def main(argv=None):
         for w in m['warnings']:
             print(f'warning ({lb}): {w}', file=sys.stderr)
     if not args.no_plots:
-        from .. import plots
+        from . import plots
         title = ' vs '.join(labels)
         figures = plots.plot_run({lb: r.plot_trace for lb, r in zip(labels, runs)}, out, title,
                                  runs[0].onset_s)

@@ -4,12 +4,13 @@ Detector replay (no re-simulation, no ROS graph)::
 
     hydro-ftc replay BAG --set detector.persistence_s=0.01 --set design.eps3=2e5 [--json F]
 
-The core :class:`~hydro_ftc.detector.Detector`, built from the run's parameters
+The core :class:`~hydro_ftc.core.detector.Detector`, built from the run's parameters
 (``params.yaml`` beside the bag) with the ``--set`` overrides applied and validated
-(:func:`hydro_ftc.params.with_overrides`; only ``detector.*`` and ``design.*`` keys), is fed the
+(:func:`hydro_ftc.core.params.with_overrides`; only ``detector.*`` and ``design.*`` keys), is fed
+the
 recorded ``/hydro/state`` samples in sample order. Reported next to the recorded result: first
 detection, detection delay, alarm time before T_f, alarm time, raw violation time, max V3/Vr
-(all by :func:`hydro_ftc.metrics.compute_metrics`), every I_m transition, and how many samples
+(all by :func:`hydro_ftc.core.metrics.compute_metrics`), every I_m transition, and how many samples
 differ from the recorded I_m. A third column re-runs the detector with the *recorded*
 parameters: it must reproduce the recording exactly (a check of the bag and of the replay).
 
@@ -49,13 +50,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..controller import DesignModel
-from ..detector import Detector
-from ..metrics import MetricsAccumulator, compute_metrics
-from ..params import ParameterError, parse_assignment, with_overrides
-from ..simulator import scenario_info
-from ..topics import FAULT_FLAG
-from ..trajectory import make_trajectory
+from ..core.controller import DesignModel
+from ..core.detector import Detector
+from ..core.metrics import MetricsAccumulator, compute_metrics
+from ..core.params import ParameterError, parse_assignment, with_overrides
+from ..core.simulator import scenario_info
+from ..core.topics import FAULT_FLAG
+from ..core.trajectory import make_trajectory
 
 ALLOWED_GROUPS = ('detector.', 'design.')
 DETECTION_KEYS = ('first_detection_s', 'detection_delay_s', 'alarm_time_before_fault_s',

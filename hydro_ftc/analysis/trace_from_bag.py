@@ -1,8 +1,9 @@
 """Rebuild a run's trace, metrics and loop timing from a bag in one streaming pass (no ROS).
 
 The bag is read once with :func:`hydro_ftc.bag.reader.read_messages` and decoded with
-:mod:`hydro_ftc.cdr` (never rclpy). Sources, joined by the sample index k (every row starts
-with ``sample``, ``t_s``): :data:`hydro_ftc.topics.TRACE_SOURCES` says which record type (topic)
+:mod:`hydro_ftc.bag.cdr` (never rclpy). Sources, joined by the sample index k (every row starts
+with ``sample``, ``t_s``): :data:`hydro_ftc.core.topics.TRACE_SOURCES` says which record type
+(topic)
 and field each trace field comes from - no field list here. ``/hydro/state``,
 ``/hydro/controller_status`` and ``/hydro/detector_status`` are required; ``/hydro/command`` and
 ``/hydro/plant_truth`` optional (their fields are NaN where a sample is missing; without
@@ -11,10 +12,11 @@ C_t, eta and leak flows come only from ``/hydro/plant_truth`` (the plant records
 applied, a live injection included); nothing is re-simulated.
 
 Streaming and memory: rows are decoded in blocks (one numpy prefix check for the many
-messages of a fixed layout, :func:`hydro_ftc.cdr.decode_rows_bulk`; the rest one by one),
+messages of a fixed layout, :func:`hydro_ftc.bag.cdr.decode_rows_bulk`; the rest one by one),
 joined in sample order once every required topic has passed a sample (a margin of
 :data:`JOIN_MARGIN` samples absorbs batching and reordering), and fed as chunks to
-:class:`hydro_ftc.metrics.MetricsAccumulator`, to a :class:`hydro_ftc.plots.Decimator` (the
+:class:`hydro_ftc.core.metrics.MetricsAccumulator`, to a
+:class:`hydro_ftc.analysis.plots.Decimator` (the
 min/max envelope the figures are drawn from) and to an optional ``on_chunk`` callback (the
 detector replay). Per topic only a bitmap of the samples seen (1 byte per sample) and
 histograms of periods and latencies (1 us bins) grow with the run. ``keep_trace=True`` keeps
@@ -42,12 +44,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import cdr
+from ..bag import cdr
 from ..bag.metadata import read_metadata_file
 from ..bag.reader import read_messages
-from ..metrics import MetricsAccumulator
-from ..params import load_scenario
-from ..topics import (COMMAND, CONTROLLER_STATUS, DETECTOR_STATUS, FAULT_FLAG, KEY_FIELDS,
+from ..core.metrics import MetricsAccumulator
+from ..core.params import load_scenario
+from ..core.topics import (COMMAND, CONTROLLER_STATUS, DETECTOR_STATUS, FAULT_FLAG, KEY_FIELDS,
                       PLANT_TRUTH, RECORD_BY_TOPIC, STATE, TRACE_FIELDS, TRACE_SOURCES)
 
 REQUIRED_TOPICS = (STATE, CONTROLLER_STATUS, DETECTOR_STATUS)
@@ -307,7 +309,8 @@ class BagRun:
     has_truth: bool = False
 
     def metrics(self):
-        """:func:`hydro_ftc.metrics.compute_metrics` keys of the run, + scenario, controller."""
+        """:func:`hydro_ftc.core.metrics.compute_metrics` keys of the run, + scenario,
+        controller."""
         m = dict(self.core_metrics)
         m['scenario'] = self.scenario.name
         m['controller'] = self.scenario.design.controller
@@ -445,7 +448,7 @@ def load_run(bag_dir, params_path=None, keep_trace=False, on_chunk=None, plot_po
     consumers = [acc.add]
     decimator = None
     if plot_points:
-        from ..plots import Decimator
+        from .plots import Decimator
         decimator = Decimator(n_expected * T, plot_points, T)
         consumers.append(decimator.add)
     chunks = []

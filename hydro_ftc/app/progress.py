@@ -13,7 +13,7 @@ class Watcher:
         from rclpy.task import Future
         from std_msgs.msg import String
 
-        from .. import topics
+        from ..core import topics
         from ..ros import qos
         from ..ros.messages import RUN_STATUS, parse_run_status
         from ..ros.spin import spin

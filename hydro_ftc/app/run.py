@@ -34,7 +34,7 @@ import time
 from pathlib import Path
 
 from ..graph_env import allocate_domain, confinement_settings, graph_environment
-from ..params import ParameterError, load_scenario, parse_assignment, scenario_warnings
+from ..core.params import ParameterError, load_scenario, parse_assignment, scenario_warnings
 from .cpu_placement import LOOP_NODES, cpu_placement
 from .progress import Console, Progress, Watcher
 from .run_record import (OutDirError, node_summary_from_log, plant_summary_from_log,

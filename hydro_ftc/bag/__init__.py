@@ -1,7 +1,7 @@
 """Bag layer: rosbag2-compatible recordings (metadata.yaml version 9 + one MCAP file).
 
 The modules here import no ROS code (the recorder node in ``hydro_ftc.ros`` uses them; CDR
-bytes are decoded with :mod:`hydro_ftc.cdr`):
+bytes are decoded with :mod:`hydro_ftc.bag.cdr`):
 
 - :mod:`~hydro_ftc.bag.schema`: ``ros2msg`` schema text and type hash from installed ``.msg``.
 - :mod:`~hydro_ftc.bag.qos`: QoS profiles in the rosbag2 Jazzy YAML form.

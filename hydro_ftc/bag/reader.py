@@ -1,6 +1,6 @@
 """Read the messages of a bag in log-time order (no ROS import).
 
-:func:`read_messages` yields the raw CDR bytes (decode them with :mod:`hydro_ftc.cdr`). A
+:func:`read_messages` yields the raw CDR bytes (decode them with :mod:`hydro_ftc.bag.cdr`). A
 properly closed ``.mcap`` is read through its chunk index: chunks in start-time order, each
 read with one ``read``, decompressed and walked record by record here (``mcap``'s
 ``iter_messages`` builds several objects per message: ~5 us per message against ~1 us, which

@@ -10,7 +10,7 @@ stored as they are.
 
 Threading. :meth:`BagWriter.write` only appends a tuple to a queue; a background thread owns
 the MCAP writer and does all encoding, compression and disk I/O. Building and flushing a chunk
-takes up to ~85 ms (shared/NOTES.md §1); it must never stall a subscription callback. The GIL
+takes up to ~85 ms (docs/notes.md §1); it must never stall a subscription callback. The GIL
 is released by the compressors and by ``os.write`` and is otherwise handed over every
 ``sys.getswitchinterval()`` (5 ms by default; the recorder sets 1 ms), so a callback waits at
 most a few ms while a chunk is built (measured: benchmarks/bench_recorder.py).
@@ -304,11 +304,6 @@ class BagWriter:
 
     def __exit__(self, *exc):
         self.close()
-
-    @property
-    def closed(self):
-        """True after :meth:`close`."""
-        return self._closed
 
     def _check_open(self):
         if self._error is not None:

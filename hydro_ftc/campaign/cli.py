@@ -12,7 +12,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from ..params import ParameterError
+from ..core.params import ParameterError
 from .spec import load_spec
 from .table import RESULTS, SCHEMA, TableMismatch
 
@@ -33,7 +33,7 @@ def _parser():
                     help='discard a table of another spec in --out instead of refusing')
     ap.add_argument('--no-report', action='store_true', help='table only, no figures/report')
     ap.add_argument('--core', choices=('batch', 'reference'), default=None,
-                    help='batch: hydro_ftc.batch.simulate_batch (default); reference: one '
+                    help='batch: hydro_ftc.core.batch.simulate_batch (default); reference: one '
                          'simulate() per scenario (the equality check)')
     ap.add_argument('--quiet', action='store_true', help='no progress line')
     return ap

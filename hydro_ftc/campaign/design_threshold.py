@@ -25,7 +25,7 @@ from pathlib import Path
 
 import yaml
 
-from ..params import SPECS, ParameterError, defaults_file, package_root, parse_assignment
+from ..core.params import SPECS, ParameterError, defaults_file, package_root, parse_assignment
 from .spec import SpecError, parse_spec
 
 PROG = 'hydro-ftc design-threshold'
@@ -94,7 +94,7 @@ def _noise(assignments):
 def calibrate_ct(leak_lpm, base_values, base_path, core=None, tol=0.01, max_iter=6):
     """C_t whose run (noise-free, base design) has a max fault leak of ``leak_lpm`` L/min;
     returns (C_t, measured leak, [(C_t, leak), ...])."""
-    from ..params import load_scenario
+    from ..core.params import load_scenario
     from .runner import default_core, run_batch
     core = core or default_core()
     quiet = {k: 0.0 for k in SPECS if k.startswith('sensor.noise_') or k.startswith(

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..params import SPECS, ParameterError, with_overrides
+from ..core.params import SPECS, ParameterError, with_overrides
 from .spec import LABEL, SpecError
 
 SEED_KEY = 'sensor.seed'
@@ -112,7 +112,7 @@ def expand(spec):
 
 
 def build_scenarios(spec, runs, base=None):
-    """The validated :class:`~hydro_ftc.params.Scenario` of each run (same order)."""
+    """The validated :class:`~hydro_ftc.core.params.Scenario` of each run (same order)."""
     base = spec.base_scenario() if base is None else base
     out = []
     for r in runs:

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..plots import DPI, plt
+from ..analysis.plots import DPI, plt
 
 LEVEL_KEY = 'fault.ct'
 NOT_CONDITIONS = {'fault.ct', 'sensor.seed'}

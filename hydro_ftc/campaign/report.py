@@ -1,12 +1,13 @@
 """``DIR/report.html`` of a campaign: the summary per condition, the per-level table, the
-figures of :mod:`hydro_ftc.campaign.figures`, written by :func:`hydro_ftc.plots.write_report`
+figures of :mod:`hydro_ftc.campaign.figures`, written by
+:func:`hydro_ftc.analysis.plots.write_report`
 (the run report's writer)."""
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-from .. import plots
+from ..analysis import plots
 from .figures import conditions, label, level_table, make_figures
 from .table import read_table
 

@@ -1,4 +1,4 @@
-"""Running a campaign: batches of scenarios through :func:`hydro_ftc.batch.simulate_batch`,
+"""Running a campaign: batches of scenarios through :func:`hydro_ftc.core.batch.simulate_batch`,
 in this process (``workers=1``), on a process pool (``workers=N``) or on a Dask distributed
 scheduler (``scheduler='tcp://HOST:PORT'``).
 
@@ -26,7 +26,7 @@ from .table import ResultsTable, columns_for, indices
 STOP_AFTER_ENV = 'HYDRO_FTC_CAMPAIGN_STOP_AFTER'
 """Test hook: stop (as if interrupted) once at least this many new runs are in the table."""
 CORE_ENV = 'HYDRO_FTC_CAMPAIGN_CORE'
-"""Default of ``core``: ``batch`` (hydro_ftc.batch.simulate_batch) or ``reference``."""
+"""Default of ``core``: ``batch`` (hydro_ftc.core.batch.simulate_batch) or ``reference``."""
 CORES = ('batch', 'reference')
 
 
@@ -39,7 +39,7 @@ def default_core():
 
 def reference_batch(scenarios):
     """The one-scenario simulator over a batch (what simulate_batch must equal to 1e-9)."""
-    from ..simulator import simulate
+    from ..core.simulator import simulate
     return [simulate(s)[1] for s in scenarios]
 
 
@@ -53,7 +53,7 @@ def run_batch(scenarios, core='batch'):
     if core == 'reference':
         simulate_batch = reference_batch
     else:
-        from ..batch import simulate_batch
+        from ..core.batch import simulate_batch
     metrics = simulate_batch(list(scenarios))
     if len(metrics) != len(scenarios):
         raise RuntimeError(f'simulate_batch returned {len(metrics)} results for '
@@ -141,7 +141,7 @@ class _Pool:
         import multiprocessing as mp
         self.cf = cf
         ctx = mp.get_context('forkserver')
-        ctx.set_forkserver_preload(['hydro_ftc.batch', 'hydro_ftc.campaign.runner'])
+        ctx.set_forkserver_preload(['hydro_ftc.core.batch', 'hydro_ftc.campaign.runner'])
         self.ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
         self.futs = {}
 

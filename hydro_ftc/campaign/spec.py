@@ -1,9 +1,9 @@
 """A campaign spec (YAML): which scenarios to run, how often, and what to report.
 
 Every key of the document is checked here; an error is a :class:`SpecError` (a
-:class:`~hydro_ftc.params.ParameterError`) naming the file, the key (dotted path inside the
+:class:`~hydro_ftc.core.params.ParameterError`) naming the file, the key (dotted path inside the
 spec, e.g. ``grid.fault.ct``), the value and what is allowed. Scenario keys
-(``set``, ``grid``, ``points``, ``random``) are the names of :data:`hydro_ftc.params.SPECS`
+(``set``, ``grid``, ``points``, ``random``) are the names of :data:`hydro_ftc.core.params.SPECS`
 and each value is checked with that key's spec (type, range, unit), so a typo or an
 out-of-range value is found before anything runs.
 
@@ -43,7 +43,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..params import SPECS, ParameterError, load_scenario, load_yaml_file
+from ..core.params import SPECS, ParameterError, load_scenario, load_yaml_file
 
 TOP_KEYS = ('name', 'description', 'base', 'set', 'seed', 'repetitions', 'batch_size',
             'points', 'grid', 'random', 'figures')
@@ -129,7 +129,7 @@ def _scenario_key(path, where, key):
         close = difflib.get_close_matches(key.lower(), list(SPECS), n=1, cutoff=0.75) \
             if isinstance(key, str) else []
         hint = f'; did you mean {close[0]!r}?' if close else \
-            f'; scenario keys are the names of hydro_ftc.params.SPECS (groups ' \
+            f'; scenario keys are the names of hydro_ftc.core.params.SPECS (groups ' \
             f'{", ".join(sorted({k.split(".")[0] for k in SPECS}))})'
         _fail(path, f'{where}.{key}', f'{key!r} is not a hydro_ftc parameter{hint}')
     return key

@@ -23,7 +23,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from ..params import SPECS
+from ..core.params import SPECS
 
 RESULTS = 'results.csv'
 SCHEMA = 'results.schema.json'

@@ -1,18 +1,18 @@
-"""``/controller``: the controller stage (:class:`hydro_ftc.engine.ControllerStage`, NRC/FTC of
+"""``/controller``: the controller stage (:class:`hydro_ftc.core.engine.ControllerStage`, NRC/FTC of
 eqs (34), (47)) as a node.
 
 For sample k it needs the state of sample k (``/hydro/state``) and the detector flag I_m of
 sample k-1 (``/hydro/detector_status``; none for k = 0), exactly as
-:class:`hydro_ftc.engine.ClosedLoop` feeds it. lockstep: both are buffered by sample index
-(:class:`hydro_ftc.engine.LockstepInputs`) and sample k is computed once both are there (in
+:class:`hydro_ftc.core.engine.ClosedLoop` feeds it. lockstep: both are buffered by sample index
+(:class:`hydro_ftc.core.engine.LockstepInputs`) and sample k is computed once both are there (in
 order). realtime: each state is computed at once with the latest flag received. Publishes
-``/hydro/command`` (:data:`~hydro_ftc.topics.COMMAND_RECORD`) per sample and
-``/hydro/controller_status`` (:data:`~hydro_ftc.topics.CONTROLLER_STATUS_RECORD`, one row per
+``/hydro/command`` (:data:`~hydro_ftc.core.topics.COMMAND_RECORD`) per sample and
+``/hydro/controller_status`` (:data:`~hydro_ftc.core.topics.CONTROLLER_STATUS_RECORD`, one row per
 sample) every ``batch`` samples in the batched layout (the remaining rows when the run ends),
 and ``/diagnostics`` (OK; WARN when inputs were rejected; STALE when no state came for
 ``stale_after_s`` during a run).
 
-Every input is validated (:func:`hydro_ftc.engine.validate`) and must fall in the expected
+Every input is validated (:func:`hydro_ftc.core.engine.validate`) and must fall in the expected
 sample window; a rejected input is counted and reported, never computed with, and the command
 is always finite.
 
@@ -26,8 +26,8 @@ from __future__ import annotations
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
-from .. import topics
-from ..engine import ControllerStage, InvalidRecord, LockstepInputs, check_window, validate
+from ..core import topics
+from ..core.engine import ControllerStage, InvalidRecord, LockstepInputs, check_window, validate
 from . import qos
 from .graph import RunFollower, missing_publishers, missing_subscribers, run_node
 from .messages import BatchPacker, RawCodec

@@ -1,8 +1,8 @@
-"""``/detector``: the detector stage (:class:`hydro_ftc.engine.DetectorStage`) as a node.
+"""``/detector``: the detector stage (:class:`hydro_ftc.core.engine.DetectorStage`) as a node.
 
 Computes V3 (39), Vr (42), I_m (45) and r (46) from ``/hydro/state`` and the shared design
 parameters only, and publishes per sample ``/hydro/detector_status``
-(:data:`~hydro_ftc.topics.DETECTOR_STATUS_RECORD`) and ``/hydro/residual``
+(:data:`~hydro_ftc.core.topics.DETECTOR_STATUS_RECORD`) and ``/hydro/residual``
 (std_msgs/Float64); ``/hydro/fault_flag`` (std_msgs/Bool) once at the first sample and then on
 every change of I_m, latched (reliable, transient local, depth 1: a late subscriber gets the
 current flag and nothing else; every transition is also in the per-sample ``i_m`` of
@@ -11,9 +11,9 @@ detector_status, which the recorder keeps in full). ``/diagnostics`` every
 deterministic): OK, WARN when V3/Vr > ``detector.warn_ratio``, ERROR while I_m = 1; and the
 input health on a wall-clock timer (STALE when states stop, WARN on rejected inputs).
 
-Every state is validated (:func:`hydro_ftc.engine.validate`) and must be newer than the last
+Every state is validated (:func:`hydro_ftc.core.engine.validate`) and must be newer than the last
 one and at most ``REALTIME_WINDOW`` samples ahead; a gap in the sample indices is passed to
-the detector as "no decision" (:mod:`hydro_ftc.detector`).
+the detector as "no decision" (:mod:`hydro_ftc.core.detector`).
 Service ``~/clear`` (std_srvs/Trigger) clears a latched alarm. ``detector.persistence_s``,
 ``detector.latch``, ``detector.warn_ratio`` and ``detector.gap_holdoff_s`` may be changed while
 running.
@@ -26,8 +26,8 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
-from .. import topics
-from ..engine import DetectorStage, InvalidRecord, check_window, validate
+from ..core import topics
+from ..core.engine import DetectorStage, InvalidRecord, check_window, validate
 from . import qos
 from .graph import RunFollower, missing_subscribers, run_node
 from .messages import RawCodec

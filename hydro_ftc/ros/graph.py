@@ -25,7 +25,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.task import Future
 from std_msgs.msg import String
 
-from ..engine import InvalidRecord
+from ..core.engine import InvalidRecord
 from ..graph_env import confine_current_process
 from . import qos
 from .messages import RUN_STATUS, parse_run_status
@@ -59,7 +59,7 @@ def missing_publishers(node, subscription, topic, required):
 class InputGuard:
     """The node boundary: every subscription (and timer) callback runs through :meth:`wrap`.
 
-    A rejected input (:class:`hydro_ftc.engine.InvalidRecord`, a layout or decoding error - any
+    A rejected input (:class:`hydro_ftc.core.engine.InvalidRecord`, a layout or decoding error - any
     ``ValueError``) is counted by ``(topic, kind)`` and logged once per kind; any other
     exception in a handler is caught, counted as ``exception`` and logged once with its
     traceback: no message can end the node. After shutdown (Ctrl-C) errors from publishing on a

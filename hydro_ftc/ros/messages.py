@@ -1,11 +1,11 @@
-"""Pack/unpack the labelled ``std_msgs/Float64MultiArray`` of :mod:`hydro_ftc.topics`.
+"""Pack/unpack the labelled ``std_msgs/Float64MultiArray`` of :mod:`hydro_ftc.core.topics`.
 
 Two layouts, both self-describing, one implementation (:func:`parse_layout`, :func:`rows`):
 
 * **1-row** (per-sample topics: state, command, detector_status): ``layout.dim[0].label`` =
   the comma-separated field names, ``size`` = ``stride`` = F (the number of fields),
   ``data_offset`` = 0, ``data`` = the F values.
-* **batched** (:data:`hydro_ftc.topics.BATCHED_TOPICS`: plant_truth, controller_status):
+* **batched** (:data:`hydro_ftc.core.topics.BATCHED_TOPICS`: plant_truth, controller_status):
   ``dim[0]`` = label ``sample``, ``size`` = rows in this message, ``stride`` = rows*F;
   ``dim[1]`` = label the comma-separated field names, ``size`` = ``stride`` = F;
   ``data_offset`` = 0, ``data`` row-major (row i = sample ``data[i*F]``). Every row still
@@ -23,7 +23,7 @@ from array import array
 
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
-from ..cdr import BATCH_LABEL, LayoutError, RawCodec, parse_layout  # noqa: F401 (one
+from ..bag.cdr import BATCH_LABEL, LayoutError, RawCodec, parse_layout  # noqa: F401 (one
 # implementation of the layouts, shared with the ROS-free bag reader)
 
 RUN_STATUS = '/hydro/run_status'

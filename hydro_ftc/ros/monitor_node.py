@@ -28,7 +28,7 @@ import signal
 import sys
 import time
 
-from hydro_ftc.topics import (CONTROLLER_STATUS, CONTROLLER_STATUS_FIELDS, DETECTOR_STATUS,
+from hydro_ftc.core.topics import (CONTROLLER_STATUS, CONTROLLER_STATUS_FIELDS, DETECTOR_STATUS,
                               DETECTOR_STATUS_FIELDS, DIAGNOSTICS, FAULT_FLAG)
 
 NODE_NAME = 'hydro_monitor'

@@ -1,17 +1,17 @@
-"""ROS 2 parameters of the graph nodes, declared from :data:`hydro_ftc.params.SPECS`.
+"""ROS 2 parameters of the graph nodes, declared from :data:`hydro_ftc.core.params.SPECS`.
 
 Every SPECS parameter a node uses is declared with a ``ParameterDescriptor`` built from its
 spec (description with unit and allowed range; ``FloatingPointRange``/``IntegerRange`` where
 both bounds are finite; ``read_only`` unless changing it mid-run is meaningful), its default
-taken from :func:`hydro_ftc.params.defaults_file`.
+taken from :func:`hydro_ftc.core.params.defaults_file`.
 
 Parameter files. Start-up is validated *before* ROS sees the values: :func:`load_node_values`
 reads every ``--params-file`` of the command line (blocks ``/**``, ``/*``, ``/<node>`` and
 ``<node>``) and every ``-p name:=value``, rejects unknown keys and bad values with the
-:class:`~hydro_ftc.params.ParameterError` text (file, key, value, allowed range), applies the
+:class:`~hydro_ftc.core.params.ParameterError` text (file, key, value, allowed range), applies the
 cross-field rules, and hands the converted values to the Node as ``parameter_overrides``
 (so that ``plant.m_kg: 40`` - a YAML int - is accepted for a float, as
-:func:`hydro_ftc.params.load_scenario` accepts it).
+:func:`hydro_ftc.core.params.load_scenario` accepts it).
 
 At run time an on-set-parameters callback checks each new value with ``SPECS[name].check``
 and the cross-field rules and rejects with the ParameterError text as reason (the old value
@@ -33,9 +33,9 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 ParameterType, SetParametersResult)
 from rclpy.parameter import Parameter
 
-from .. import params as core
-from ..params import SPECS, ParameterError, Spec
-from ..topics import DEFAULT_BATCH
+from ..core import params as core
+from ..core.params import SPECS, ParameterError, Spec
+from ..core.topics import DEFAULT_BATCH
 
 NODE_SPECS = {s.name: s for s in [
     Spec('mode', 'str', choices=('lockstep', 'realtime'), description=(
@@ -114,7 +114,7 @@ def node_parameter_names(node_name):
 
 
 def descriptor(spec, read_only):
-    """The ``ParameterDescriptor`` of a :class:`~hydro_ftc.params.Spec`."""
+    """The ``ParameterDescriptor`` of a :class:`~hydro_ftc.core.params.Spec`."""
     unit = f' [{spec.unit}]' if spec.unit else ''
     d = ParameterDescriptor(
         name=spec.name, type=_TYPES[spec.kind],
@@ -202,7 +202,7 @@ def load_node_values(node_name, args):
     """Validated ``{name: value}`` of every parameter ``node_name`` declares.
 
     Defaults (defaults file + :data:`NODE_DEFAULTS`), then each ``--params-file`` in order,
-    then ``-p`` overrides. Raises :class:`~hydro_ftc.params.ParameterError` naming the
+    then ``-p`` overrides. Raises :class:`~hydro_ftc.core.params.ParameterError` naming the
     file, key, value and allowed range.
     """
     values = core.read_ros_parameters(core.defaults_file())
@@ -253,7 +253,8 @@ def current_values(node, node_name):
 
 
 def scenario_of(values, name='graph'):
-    """The :class:`~hydro_ftc.params.Scenario` from a node's values (other groups: defaults)."""
+    """The :class:`~hydro_ftc.core.params.Scenario` from a node's values (other
+    groups: defaults)."""
     flat = core.read_ros_parameters(core.defaults_file())
     flat.update({k: v for k, v in values.items() if k in SPECS})
     return core.scenario_from_values(flat, name=name, source='node parameters')

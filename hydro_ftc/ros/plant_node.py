@@ -1,17 +1,18 @@
-"""``/plant``: the plant stage of the closed loop (:class:`hydro_ftc.engine.PlantStage`) as a node.
+"""``/plant``: the plant stage of the closed loop (:class:`hydro_ftc.core.engine.PlantStage`) as a
+node.
 
 Publishes per sample k: ``/clock`` (= t_k, before the state) and ``/hydro/state``
-(:data:`~hydro_ftc.topics.STATE_RECORD`); every ``batch`` samples ``/hydro/plant_truth``
-(:data:`~hydro_ftc.topics.PLANT_TRUTH_RECORD`, one row per sample, batched layout; the rest
+(:data:`~hydro_ftc.core.topics.STATE_RECORD`); every ``batch`` samples ``/hydro/plant_truth``
+(:data:`~hydro_ftc.core.topics.PLANT_TRUTH_RECORD`, one row per sample, batched layout; the rest
 at the end of the run); ``/hydro/plant_failsafe`` (std_msgs/Bool, latched) when the command
 watchdog trips or recovers; subscribes ``/hydro/command``. Owns the fault: ``fault.ct``,
 ``fault.mu``, ``fault.t_f_s`` may be set while running (``ros2 param set /plant fault.ct
 4.5e-7``) and take effect from the next integration step, with the onset rule of
-:meth:`PlantStage.set_fault <hydro_ftc.engine.PlantStage.set_fault>` (a fault injected live
+:meth:`PlantStage.set_fault <hydro_ftc.core.engine.PlantStage.set_fault>` (a fault injected live
 starts at the current sample; the truth records the onset applied); service
 ``~/clear_fault`` (std_srvs/Trigger) sets ``fault.ct = 0``.
 
-Every command is validated (:func:`hydro_ftc.engine.validate`: length, finite, sample index,
+Every command is validated (:func:`hydro_ftc.core.engine.validate`: length, finite, sample index,
 t_s = k T) and must be for the sample in progress; anything else is rejected and counted
 (:class:`~hydro_ftc.ros.graph.InputGuard`), never integrated.
 
@@ -25,7 +26,7 @@ realtime: a 1/T steady-clock timer; the due sample is ``floor((now - t0) / T)`` 
 the timer's own phase (rcl timers skip missed ticks, so ticks are counted from the monotonic
 clock, not assumed); the elapsed periods are integrated with the last command held. Command
 watchdog: when ``command_timeout_s / T`` samples in a row were published without a valid
-command in return, the fail-safe command (:class:`hydro_ftc.engine.FailSafe`) is held instead
+command in return, the fail-safe command (:class:`hydro_ftc.core.engine.FailSafe`) is held instead
 (ERROR on ``/diagnostics``, ``/hydro/plant_failsafe`` true) until a valid command arrives.
 State/command latency, missed ticks and late commands go to ``/diagnostics``.
 """
@@ -44,8 +45,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Bool, Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from .. import topics
-from ..engine import FailSafe, InvalidRecord, PlantStage, validate
+from ..core import topics
+from ..core.engine import FailSafe, InvalidRecord, PlantStage, validate
 from . import qos
 from .graph import InputGuard, StartupWait, missing_publishers, missing_subscribers, run_node, \
     steady_clock

@@ -16,7 +16,7 @@ topic's ``offered_qos_profiles``.
 
 Timestamps. ``log_time`` is the receive time on the node's clock: ROS time, i.e. the simulated
 ``/clock`` time when ``use_sim_time`` is true (then a bag of a simulated run is in simulated
-time throughout, as NOTES §2 asks), else the system time. With ``sim_time_from_clock`` (what
+time throughout, as docs/notes.md §2 asks), else the system time. With ``sim_time_from_clock`` (what
 ``hydro-ftc run`` uses in lockstep) the log time is the latest *recorded* ``/clock`` message
 instead: the same simulated time, without the second ``/clock`` subscription that rclpy's
 TimeSource would add (one DDS delivery and callback less per sample). ``publish_time`` would be
@@ -25,7 +25,7 @@ argument; with the EventsExecutor that every hydro_ftc node must use (``hydro_ft
 such callbacks fail in this rclpy build (``SystemError: null argument to internal routine``,
 checked with rclpy 7.1.6), and the source timestamp is wall-clock time anyway, which would mix
 clocks in a simulated-time bag. So ``publish_time = log_time``. Per-sample messages carry their
-own sample index and simulated time (``hydro_ftc.topics``) for exact timing analysis.
+own sample index and simulated time (``hydro_ftc.core.topics``) for exact timing analysis.
 
 Disk I/O runs on :class:`hydro_ftc.bag.writer.BagWriter`'s background thread, so a callback
 only enqueues bytes; the GIL switch interval is set to 1 ms so that the writer thread, while
@@ -78,7 +78,7 @@ from hydro_ftc.bag.writer import (COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUS
 from hydro_ftc.graph_env import confine_current_process
 from hydro_ftc.ros.graph import quiet_garbage_collector
 from hydro_ftc.ros.spin import spin
-from hydro_ftc.topics import DIAGNOSTICS
+from hydro_ftc.core.topics import DIAGNOSTICS
 
 NODE_NAME = 'recorder'
 DEFAULT_COMPRESSION = 'zstd'

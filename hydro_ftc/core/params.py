@@ -334,7 +334,7 @@ GROUPS = ('plant', 'fault', 'design', 'detector', 'trajectory', 'sensor', 'misma
 
 def package_root():
     """Directory holding ``config/`` (source tree, or the ament share dir when installed)."""
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parent.parent  # the hydro_ftc package directory
     for cand in (here.parent, here.parent.parent.parent.parent / 'share' / 'hydro_ftc'):
         if (cand / 'config' / 'hydro_ftc.yaml').is_file():
             return cand

@@ -93,7 +93,7 @@ PLANT_TRUTH_RECORD = RecordType(
     'over the preceding period [t_k-1, t_k) (0 for k = 0) and whether that input was the '
     'command watchdog\'s fail-safe command (1.0) or the controller\'s (0.0); and the true '
     'position, velocity and pressures (what /hydro/state carries is the measurement, '
-    ':mod:`hydro_ftc.sensors`).',
+    ':mod:`hydro_ftc.core.sensors`).',
     batched=True)
 
 RECORDS = (STATE_RECORD, COMMAND_RECORD, CONTROLLER_STATUS_RECORD, DETECTOR_STATUS_RECORD,

@@ -2,7 +2,7 @@
 
 The detector needs only the measured state, the reference trajectory and the shared design
 parameters - not the controller's internals: z2 and z3 come from the same
-:func:`~hydro_ftc.controller.backstepping_errors` the controller uses.
+:func:`~hydro_ftc.core.controller.backstepping_errors` the controller uses.
 
 Decision rule. (45) as written is instantaneous. The paper defines a severe fault as a
 violation of (41) "for a period time" (Sec. 3.4); ``persistence_s`` makes that period

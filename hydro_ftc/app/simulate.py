@@ -11,10 +11,10 @@ import json
 import sys
 from pathlib import Path
 
-from .metrics import TRACE_FIELDS
-from .params import (ParameterError, check_trace_memory, load_scenario, parse_assignment,
+from ..core.metrics import TRACE_FIELDS
+from ..core.params import (ParameterError, check_trace_memory, load_scenario, parse_assignment,
                      scenario_warnings)
-from .simulator import simulate
+from ..core.simulator import simulate
 
 
 def _parser():
@@ -74,7 +74,7 @@ def main(argv=None):
     for c in controllers[1:]:
         (out / f'metrics_{c}.json').write_text(json.dumps(_jsonable(metrics[c.upper()]), indent=2))
     if not args.no_plots:
-        from . import plots
+        from ..analysis import plots
         figures = plots.plot_run(traces, out, f'{scenarios[primary].name}')
         report = plots.write_report(out, f'hydro_ftc simulate: {scenarios[primary].name}',
                                     metrics, figures)

@@ -15,7 +15,7 @@ import importlib
 import sys
 
 COMMANDS = {
-    'simulate': ('hydro_ftc.sim_cli', 'main', 'offline simulation of a scenario (no ROS)'),
+    'simulate': ('hydro_ftc.app.simulate', 'main', 'offline simulation of a scenario (no ROS)'),
     'run': ('hydro_ftc.app.run', 'main', 'run a scenario through the real node graph'),
     'analyze': ('hydro_ftc.analysis.analyze', 'main', 'metrics, figures and report of a bag'),
     'compare': ('hydro_ftc.analysis.compare', 'main', 'compare two bags (e.g. NRC vs FTC)'),

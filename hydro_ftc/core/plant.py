@@ -195,7 +195,7 @@ def saturate(u_v: float, u_max_v: float) -> float:
 class Plant:
     """The simulated actuator: holds state and time, integrates one control period per step.
 
-    >>> from hydro_ftc.params import load_scenario
+    >>> from hydro_ftc.core.params import load_scenario
     >>> s = load_scenario()
     >>> plant = Plant(s.plant, s.fault)
     >>> plant.step(1.0, 1e-3); round(plant.t_s, 6)

@@ -1,7 +1,7 @@
 """Figures of a run, equivalent to the paper's Figures 3-14, and the run report (no ROS import).
 
 Every function takes *traces* (dicts of numpy arrays with the names of
-:data:`hydro_ftc.metrics.TRACE_FIELDS`), so the offline simulator (``hydro-ftc simulate``) and
+:data:`hydro_ftc.core.metrics.TRACE_FIELDS`), so the offline simulator (``hydro-ftc simulate``) and
 the bag analysis (``hydro-ftc analyze``) draw the same figures from the same data.
 
 * :func:`plot_detection` - V3 (39) and Vr (42) on a log axis, V3 chopped off above the

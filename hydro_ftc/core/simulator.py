@@ -1,8 +1,8 @@
 """Offline closed-loop simulation of a scenario (no ROS import).
 
-The per-sample protocol is :class:`hydro_ftc.engine.ClosedLoop` (the node graph runs the same
+The per-sample protocol is :class:`hydro_ftc.core.engine.ClosedLoop` (the node graph runs the same
 stages, one per process, sample for sample); :func:`simulate` steps it over the whole
-scenario and returns the trace (:data:`hydro_ftc.topics.TRACE_FIELDS`) and its metrics.
+scenario and returns the trace (:data:`hydro_ftc.core.topics.TRACE_FIELDS`) and its metrics.
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ if TYPE_CHECKING:
 
 
 def scenario_info(scenario: Scenario) -> dict:
-    """What :func:`~hydro_ftc.metrics.compute_metrics` needs besides the trace."""
+    """What :func:`~hydro_ftc.core.metrics.compute_metrics` needs besides the trace."""
     return {'t_f_s': scenario.fault.t_f_s, 'ct': scenario.fault.ct,
             'period_s': scenario.sim.control_period_s}
 

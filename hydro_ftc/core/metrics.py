@@ -1,7 +1,7 @@
 """Metrics of a run, computed from its trace (no ROS import).
 
 A *trace* is a dict of equal-length numpy arrays, one entry per control sample k, with the
-field names of :data:`hydro_ftc.topics.TRACE_FIELDS`. The offline simulator builds it whole,
+field names of :data:`hydro_ftc.core.topics.TRACE_FIELDS`. The offline simulator builds it whole,
 ``hydro-ftc analyze`` streams it from a bag in chunks; both go through
 :class:`MetricsAccumulator` (:func:`compute_metrics` is the accumulator over one chunk), so
 their numbers agree.

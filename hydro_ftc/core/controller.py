@@ -71,7 +71,7 @@ class DesignModel:
 
     @classmethod
     def for_scenario(cls, scenario: Scenario) -> DesignModel:
-        """The design model of a :class:`~hydro_ftc.params.Scenario` (with its mismatch)."""
+        """The design model of a :class:`~hydro_ftc.core.params.Scenario` (with its mismatch)."""
         return cls.from_params(scenario.plant, scenario.design, scenario.mismatch)
 
     @classmethod
@@ -79,7 +79,7 @@ class DesignModel:
                     mismatch: Optional[MismatchParams] = None) -> DesignModel:
         """Build from :class:`PlantParams` (nominal physics) and :class:`DesignParams`.
 
-        ``mismatch`` (:class:`~hydro_ftc.params.MismatchParams`): relative errors of the design
+        ``mismatch`` (:class:`~hydro_ftc.core.params.MismatchParams`): relative errors of the design
         model, m, B, beta_e, C_l, V01/V02 = plant value * (1 + x).
         """
         mm = mismatch

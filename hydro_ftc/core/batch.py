@@ -1,23 +1,24 @@
 """Batched simulation core: the metrics of many scenarios, compiled (no ROS import).
 
-One implementation of each equation: the functions of :mod:`hydro_ftc.plant`,
-:mod:`~hydro_ftc.controller`, :mod:`~hydro_ftc.detector`, :mod:`~hydro_ftc.trajectory` and
-:mod:`~hydro_ftc.sensors` are compiled here *from their own code objects* with numba
+One implementation of each equation: the functions of :mod:`hydro_ftc.core.plant`,
+:mod:`~hydro_ftc.core.controller`, :mod:`~hydro_ftc.core.detector`,
+:mod:`~hydro_ftc.core.trajectory` and
+:mod:`~hydro_ftc.core.sensors` are compiled here *from their own code objects* with numba
 (:func:`compiled_core`: each function is re-created with a globals table in which the names it
 calls resolve to the compiled versions, then ``numba.njit``-ed). Nothing is rewritten; the
-scalar Python path (the nodes, :func:`hydro_ftc.simulator.simulate`) and this path run the same
+scalar Python path (the nodes, :func:`hydro_ftc.core.simulator.simulate`) and this path run the same
 source. The parameter dataclasses are passed as NamedTuples with the same field names.
 
-:func:`run_compiled` is the closed loop of :class:`hydro_ftc.engine.ClosedLoop` over a whole
+:func:`run_compiled` is the closed loop of :class:`hydro_ftc.core.engine.ClosedLoop` over a whole
 run - sample k: measure x_k, detector on x_k, controller on x_k and I_m(k-1), hold u_k over
 [t_k, t_k+1) - written as one compiled loop that fills the trace rows
-(:data:`hydro_ftc.topics.TRACE_FIELDS`). The equality of the two paths is a test
+(:data:`hydro_ftc.core.topics.TRACE_FIELDS`). The equality of the two paths is a test
 (``test/test_batch.py``: every trace field and every metric of simulate() to 1e-9, noise on and
 off, every fault case).
 
 :func:`simulate_batch` runs a list of scenarios in this process (compiling once, ~10-20 s the
 first time in a process; numba's on-disk cache makes later processes start in ~1 s) and
-returns their metrics (:func:`hydro_ftc.metrics.compute_metrics`, the same function the
+returns their metrics (:func:`hydro_ftc.core.metrics.compute_metrics`, the same function the
 simulator and the bag analysis use). Parallelism across processes or hosts is the campaign
 runner's (``hydro_ftc.campaign``).
 """
@@ -115,7 +116,7 @@ def run_compiled(p, fault, dm, lam, eps, persistence_s, latch, gap_holdoff_s, tp
                  sensors_on, period_s, noise, c, out):
     """The closed loop over ``len(out)`` samples; row k of ``out`` = the trace row of sample k.
 
-    Same order as :meth:`hydro_ftc.engine.ClosedLoop.step` (compiled by
+    Same order as :meth:`hydro_ftc.core.engine.ClosedLoop.step` (compiled by
     :func:`compiled_core`). ``c``: the column of each trace field (:data:`TRACE_COLUMNS`).
     """
     n = out.shape[0]
@@ -218,6 +219,6 @@ def simulate_compiled(scenario: Scenario):
 
 
 def simulate_batch(scenarios: Sequence[Scenario]) -> List[dict]:
-    """Metrics dict per scenario (same keys as :func:`hydro_ftc.simulator.simulate`'s
+    """Metrics dict per scenario (same keys as :func:`hydro_ftc.core.simulator.simulate`'s
     metrics, equal to 1e-9), in input order, through the compiled loop."""
     return [simulate_compiled(s)[1] for s in scenarios]

@@ -8,7 +8,7 @@ strings are ``uint32`` length (including the terminating NUL), the bytes, NUL; s
 uninitialised), encoders write zeros. Bytes after the last field (rmw pads messages to 4) are
 ignored.
 
-Types: ``std_msgs/msg/Float64MultiArray`` (both labelled layouts of :mod:`hydro_ftc.topics`),
+Types: ``std_msgs/msg/Float64MultiArray`` (both labelled layouts of :mod:`hydro_ftc.core.topics`),
 ``std_msgs/msg/Bool``, ``std_msgs/msg/Float64``, ``std_msgs/msg/String``,
 ``rosgraph_msgs/msg/Clock``, ``diagnostic_msgs/msg/DiagnosticArray``. Every decoding problem
 (short buffer, unknown encapsulation, bad string, a count larger than the data, a layout that
@@ -38,7 +38,7 @@ import numpy as np
 HEADER_LE = b'\x00\x01\x00\x00'
 HEADER_BE = b'\x00\x00\x00\x00'
 BATCH_LABEL = 'sample'
-"""``dim[0].label`` of the batched layout (see :mod:`hydro_ftc.topics`)."""
+"""``dim[0].label`` of the batched layout (see :mod:`hydro_ftc.core.topics`)."""
 
 FLOAT64_MULTI_ARRAY = 'std_msgs/msg/Float64MultiArray'
 BOOL = 'std_msgs/msg/Bool'

@@ -74,7 +74,7 @@ def ramp_hold_reference(velocity_mps: float, ramp_duration_s: float, hold_s: flo
 
 
 def reference(params: TrajectoryParams, t: float) -> Reference:
-    """x_1d(t) and its first three derivatives for :class:`~hydro_ftc.params.TrajectoryParams`
+    """x_1d(t) and its first three derivatives for :class:`~hydro_ftc.core.params.TrajectoryParams`
     ``params`` (kind ``paper`` or ``ramp_hold``)."""
     if params.kind == 'ramp_hold':
         return ramp_hold_reference(params.ramp_velocity_mps, params.ramp_duration_s,
@@ -91,7 +91,8 @@ def make_ramp_hold(velocity_mps: float, ramp_duration_s: float,
 
 
 def make_trajectory(params: TrajectoryParams) -> Callable[[float], Reference]:
-    """The trajectory selected by :class:`~hydro_ftc.params.TrajectoryParams` as ``traj(t)``."""
+    """The trajectory selected by :class:`~hydro_ftc.core.params.TrajectoryParams` as
+    ``traj(t)``."""
     if params.kind not in ('paper', 'ramp_hold'):
         raise ValueError(f'unknown trajectory kind {params.kind!r}')
     if params.kind == 'paper':

@@ -1,19 +1,19 @@
 """The closed-loop engine: the per-sample protocol in one place (no ROS import).
 
-Sample semantics, used by :func:`hydro_ftc.simulator.simulate` (all three stages in one
+Sample semantics, used by :func:`hydro_ftc.core.simulator.simulate` (all three stages in one
 process, :class:`ClosedLoop`) and by the plant, controller and detector nodes (one stage each,
 wired to topics):
 
 * sample k at t_k = k T: :meth:`PlantStage.sample` gives the measured state x_k
-  (:data:`~hydro_ftc.topics.STATE_RECORD`) and the plant truth
-  (:data:`~hydro_ftc.topics.PLANT_TRUTH_RECORD`);
+  (:data:`~hydro_ftc.core.topics.STATE_RECORD`) and the plant truth
+  (:data:`~hydro_ftc.core.topics.PLANT_TRUTH_RECORD`);
 * :meth:`DetectorStage.update` turns x_k into V3_k (39), Vr_k (42), I_m(k) (45), r_k (46);
 * :meth:`ControllerStage.compute` turns x_k and I_m(k-1) (the flag of the previous sample; 0 for
   k = 0) into u_k (34) and advances theta_hat (47);
 * :meth:`PlantStage.apply` holds u_k over [t_k, t_k+1) (zero-order hold) and integrates to
   x_k+1 (:meth:`PlantStage.hold` holds the last input over elapsed periods in realtime).
 
-Records are typed (NamedTuples of :mod:`hydro_ftc.topics`), so nothing is read by position.
+Records are typed (NamedTuples of :mod:`hydro_ftc.core.topics`), so nothing is read by position.
 Inputs that cross a process boundary are checked by :func:`validate` first: a record with a
 non-finite value, a non-integral or out-of-window sample index, or a time that is not k T is
 rejected (:class:`InvalidRecord`), never integrated or published.
@@ -141,7 +141,7 @@ class PlantStage:
     onset. Otherwise, a change of C_t or mu while no fault is active (C_t was 0, or the onset
     is still ahead) starts the fault *now*: T_f = the time of the latest sample, t_k, so the
     profile eta (12) is 0 at t_k and grows over the next period - exactly what
-    :func:`~hydro_ftc.simulator.simulate` gives with ``fault.t_f_s = t_k``. A change of C_t or
+    :func:`~hydro_ftc.core.simulator.simulate` gives with ``fault.t_f_s = t_k``. A change of C_t or
     mu while the fault is active keeps its onset (eta goes on); C_t = 0 ends the fault.
     """
 
@@ -268,7 +268,7 @@ class DetectorStage:
     """The detector's side: V3, Vr, I_m, r of sample k from x_k (39), (42), (45), (46).
 
     Tracks the last sample index it saw and passes the gap to the detector (a gap is "no
-    decision", :mod:`hydro_ftc.detector`).
+    decision", :mod:`hydro_ftc.core.detector`).
     """
 
     def __init__(self, scenario: Scenario, trajectory: Optional[Callable] = None) -> None:
