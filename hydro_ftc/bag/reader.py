@@ -5,10 +5,10 @@ properly closed ``.mcap`` is read through its chunk index: chunks in start-time 
 read with one ``read``, decompressed and walked record by record here (``mcap``'s
 ``iter_messages`` builds several objects per message: ~5 us per message against ~1 us, which
 decides whether an hour at 1 kHz takes minutes or seconds); messages inside a chunk are sorted
-by log time when they are not already, and chunks whose time ranges overlap are merged. Memory:
-one chunk (or one group of overlapping chunks) at a time. A file without a summary (recorder
-killed, not yet repaired) is scanned with :mod:`hydro_ftc.bag.scan` up to its last complete
-chunk and sorted in memory.
+by log time when they are not already, and a chunk's messages logged after the start of the
+next chunk wait to be merged with it. Memory: one chunk and its overlap at a time. A file
+without a summary (recorder killed, not yet repaired) is scanned with
+:mod:`hydro_ftc.bag.scan` up to its last complete chunk and sorted in memory.
 """
 import heapq
 import os
@@ -136,22 +136,29 @@ def _read_indexed(path, topics):
                    if not c.message_index_offsets or wanted_ids & set(c.message_index_offsets)]
 
     def generate():
+        # Chunks in start-time order; after loading chunk j, every message logged before the
+        # start of chunk j+1 can be emitted (no later chunk holds an earlier one); the rest of
+        # chunk j (its overlap with the next chunks) waits in ``pending``. Memory: one chunk
+        # plus the overlap. (Merging whole groups of overlapping chunks chained through 1 us
+        # overlaps at every boundary and held the whole bag: 4.7 GB for an hour at 1 kHz.)
         with stream:
-            i = 0
-            while i < len(indexes):
-                group = [indexes[i]]   # chunks whose time ranges overlap: merge them
-                end = indexes[i].message_end_time
-                i += 1
-                while i < len(indexes) and indexes[i].message_start_time < end:
-                    group.append(indexes[i])
-                    end = max(end, indexes[i].message_end_time)
-                    i += 1
-                parts = [_walk(_chunk_records(stream, c), channels, schemas, topics)
-                         for c in group]
-                if len(parts) == 1:
-                    yield from parts[0]
-                else:
-                    yield from heapq.merge(*parts, key=_LOG_TIME)
+            pending = []
+            for j, index in enumerate(indexes):
+                msgs = _walk(_chunk_records(stream, index), channels, schemas, topics)
+                if pending:
+                    if msgs and msgs[0].log_time_ns < pending[-1].log_time_ns:
+                        msgs = sorted(pending + msgs, key=_LOG_TIME)  # nearly sorted: O(n)
+                    else:
+                        msgs = pending + msgs
+                if j + 1 == len(indexes):
+                    yield from msgs
+                    return
+                cut = indexes[j + 1].message_start_time
+                i = len(msgs)
+                while i > 0 and msgs[i - 1].log_time_ns >= cut:
+                    i -= 1
+                pending = msgs[i:]
+                yield from msgs[:i] if pending else msgs
     return generate()
 
 
