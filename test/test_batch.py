@@ -96,3 +96,19 @@ def test_sensors_off_measure_the_truth(scenarios_dir):
     for meas, true in (('y_m', 'y_true_m'), ('v_mps', 'v_true_mps'), ('p1_pa', 'p1_true_pa'),
                        ('p2_pa', 'p2_true_pa')):
         np.testing.assert_array_equal(trace[meas], trace[true])
+
+
+def test_karnopp_friction_lets_rule_45_run_literally_at_10_us(scenarios_dir):
+    """The idealised reading at a 10 us control period with persistence 0 (rule (45) as
+    written): with Karnopp stick-slip friction Case 2 is detected near the paper's 6.33 s and
+    Case 3 is not; the tanh-regularised Stribeck map flags Case 3 on a reversal spike."""
+    over = {'sim.control_period_s': 1e-5, 'sim.duration_s': 8.0, 'detector.persistence_s': 0.0,
+            'plant.friction_model': 'karnopp'}
+    ideal = scenarios_dir / 'ideal'
+    _, m2 = simulate_compiled(load_scenario(ideal / 'case2.yaml', over))
+    _, m3 = simulate_compiled(load_scenario(ideal / 'case3.yaml', over))
+    assert 6.25 <= m2['first_detection_s'] <= 6.35
+    assert m3['first_detection_s'] is None
+    _, m3s = simulate_compiled(load_scenario(ideal / 'case3.yaml',
+                                             dict(over, **{'plant.friction_model': 'stribeck'})))
+    assert m3s['first_detection_s'] is not None
