@@ -85,7 +85,9 @@ class Ring:
     since count ``i`` (at most the capacity); ``values()`` all kept, oldest first."""
 
     def __init__(self, capacity):
-        self.buf = np.empty(max(int(capacity), 1))
+        # written once here (not np.empty): the pages are resident from the start, so RSS
+        # does not creep while the ring fills (+9.6 MB over the first 10 min in the soak)
+        self.buf = np.full(max(int(capacity), 1), np.nan)
         self.count = 0
 
     def add(self, x):
