@@ -107,20 +107,27 @@ def write_params(out, scenario, mode, observers, record, sim_time=False, compres
 NODE_SUMMARY_TAG = 'HYDRO_FTC_NODE_SUMMARY '
 
 
-def node_summary_from_log(path):
-    """The end-of-run summary a controller/detector printed (``HYDRO_FTC_NODE_SUMMARY``), or
-    None."""
+def tagged_json_from_log(path, tag):
+    """The JSON object of the last line of the log ``path`` that starts with ``tag`` (None if
+    there is none, it is not JSON, or the log cannot be read)."""
     try:
         lines = Path(path).read_text(errors='replace').splitlines()
     except OSError:
         return None
     for line in reversed(lines):
-        if line.startswith(NODE_SUMMARY_TAG):
+        if line.startswith(tag):
             try:
-                return json.loads(line[len(NODE_SUMMARY_TAG):])
+                value = json.loads(line[len(tag):])
             except ValueError:
                 return None
+            return value if isinstance(value, dict) else None
     return None
+
+
+def node_summary_from_log(path):
+    """The end-of-run summary a controller/detector printed (``HYDRO_FTC_NODE_SUMMARY``), or
+    None."""
+    return tagged_json_from_log(path, NODE_SUMMARY_TAG)
 
 
 def run_warnings(plant_summary, node_summaries):
@@ -155,21 +162,11 @@ def plant_summary_from_log(path):
     watcher's reader has matched the plant's status writer (the plant does not wait for it);
     the plant prints the same summary to its log.
     """
-    try:
-        lines = Path(path).read_text(errors='replace').splitlines()
-    except OSError:
+    summary = tagged_json_from_log(path, SUMMARY_TAG)
+    if summary is None or summary.get('samples') != summary.get('n_samples'):
         return None
-    for line in reversed(lines):
-        if line.startswith(SUMMARY_TAG):
-            try:
-                summary = json.loads(line[len(SUMMARY_TAG):])
-            except ValueError:
-                return None
-            if summary.get('samples') != summary.get('n_samples'):
-                return None
-            return {'state': 'done', 'summary': summary, 't_s': summary.get('sim_s'),
-                    'last_sample': summary.get('samples', 0) - 1, 'source': 'plant log'}
-    return None
+    return {'state': 'done', 'summary': summary, 't_s': summary.get('sim_s'),
+            'last_sample': summary.get('samples', 0) - 1, 'source': 'plant log'}
 
 
 def write_run_json(out, record):
