@@ -130,7 +130,8 @@ def main(argv=None):
     if not args.no_plots:
         from . import plots
         title = f'{run.scenario.name} (bag)'
-        figures = plots.plot_run({label: run.plot_trace}, out, title, run.onset_s)
+        figures = plots.plot_run({label: run.plot_trace}, out, title, run.onset_s,
+                                 detections={label: metrics.get('first_detection_s')})
         core = {k: v for k, v in metrics.items()
                 if k not in ('timing', 'fault_flag_transitions', 'warnings')}
         sections = [('Loop timing', timing_rows(run.timing))]

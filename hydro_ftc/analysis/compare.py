@@ -78,7 +78,8 @@ def main(argv=None):
         from . import plots
         title = ' vs '.join(labels)
         figures = plots.plot_run({lb: r.plot_trace for lb, r in zip(labels, runs)}, out, title,
-                                 runs[0].onset_s)
+                                 runs[0].onset_s, detections={
+                                     lb: metrics[lb].get('first_detection_s') for lb in labels})
         core = {lb: {k: v for k, v in m.items()
                      if k not in ('timing', 'fault_flag_transitions', 'warnings')}
                 for lb, m in metrics.items()}

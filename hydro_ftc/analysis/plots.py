@@ -190,11 +190,11 @@ def _finish(fig, path):
     return path
 
 
-def plot_detection(trace, path, title='', t_f_s=None):
+def plot_detection(trace, path, title='', t_f_s=None, t_det_s=None):
     """V3 and Vr (log axis, V3 chopped off) with I_m on a second axis (Figs 4, 8, 12)."""
     t, v3, vr, i_m = _arr(trace, 't_s'), _arr(trace, 'v3'), _arr(trace, 'vr'), _arr(trace, 'i_m')
     t_f = t_f_s if t_f_s is not None else fault_onset(trace)
-    t_det = first_detection(trace)
+    t_det = first_detection(trace) if t_det_s is None else t_det_s
     pos_vr = vr[vr > 0.0]
     pos_v3 = v3[v3 > 0.0]
     top = (pos_vr.max() if len(pos_vr) else (pos_v3.max() if len(pos_v3) else 1.0))
@@ -252,7 +252,7 @@ def plot_tracking(traces, path, title='', t_f_s=None):
     return _finish(fig, path)
 
 
-def plot_theta(trace, ct_true, path, title='', t_f_s=None):
+def plot_theta(trace, ct_true, path, title='', t_f_s=None, t_det_s=None):
     """theta_hat vs the true C_t and the true C_t eta(t) (Figs 5, 9, 13)."""
     t = _arr(trace, 't_s')
     fig, ax = plt.subplots(figsize=(8, 4.5))
@@ -263,7 +263,7 @@ def plot_theta(trace, ct_true, path, title='', t_f_s=None):
         ax.plot(t, _arr(trace, 'ct_true') * _arr(trace, 'eta'), color='tab:green', lw=1.0,
                 label='C_t eta(t - T_f) (12)')
     t_f = t_f_s if t_f_s is not None else fault_onset(trace)
-    _mark_times(ax, t_f, first_detection(trace))
+    _mark_times(ax, t_f, first_detection(trace) if t_det_s is None else t_det_s)
     ax.set_xlabel('time t (s)')
     ax.set_ylabel('leakage coefficient (m^3/(s sqrt(Pa)))')
     ax.set_title(f'{title}: estimate of C_t' if title else 'Estimate of C_t')
@@ -292,7 +292,7 @@ def plot_input(traces, path, title='', u_limit_v=U_LIMIT_V):
     return _finish(fig, path)
 
 
-def plot_leakage(trace, path, title='', t_f_s=None):
+def plot_leakage(trace, path, title='', t_f_s=None, t_det_s=None):
     """Total leak flow, fault leak flow (11) and the FTC's estimate, in L/min."""
     t = _arr(trace, 't_s')
     fig, ax = plt.subplots(figsize=(8, 4.5))
@@ -305,7 +305,7 @@ def plot_leakage(trace, path, title='', t_f_s=None):
     ax.plot(t, _arr(trace, 'leak_lpm_est'), color='tab:blue', lw=0.8, ls='--',
             label='estimate theta_hat sqrt|P_L| (magnitude)')
     t_f = t_f_s if t_f_s is not None else fault_onset(trace)
-    _mark_times(ax, t_f, first_detection(trace))
+    _mark_times(ax, t_f, first_detection(trace) if t_det_s is None else t_det_s)
     ax.set_xlabel('time t (s)')
     ax.set_ylabel('leak flow (L/min)')
     ax.set_title(f'{title}: internal leakage' if title else 'Internal leakage')
@@ -320,12 +320,15 @@ def _ct_of(trace):
     return None
 
 
-def plot_run(traces, out_dir, title, t_f_s=None):
+def plot_run(traces, out_dir, title, t_f_s=None, detections=None):
     """Write every figure of a run (one or several labelled traces) into ``out_dir``.
 
     ``traces`` is ``{label: trace}`` (e.g. ``{'NRC': tr_nrc, 'FTC': tr_ftc}``). Per-trace
     figures are named ``detection_<label>.png`` etc.; the overlays ``tracking.png`` and
-    ``input.png``. Returns the list of written paths (PNG, 150 dpi).
+    ``input.png``. ``detections`` = ``{label: first detection s}`` from the metrics (a
+    decimated trace stamps a bucket's maximum at the bucket's last sample, so the first
+    detection read off it can be late by a bucket); without it, the trace's own. Returns the
+    list of written paths (PNG, 150 dpi).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -335,9 +338,10 @@ def plot_run(traces, out_dir, title, t_f_s=None):
     for label, tr in traces.items():
         s = slug(label)
         sub = f'{title} [{label}]' if title else str(label)
-        paths.append(plot_detection(tr, out_dir / f'detection_{s}.png', sub, t_f_s))
-        paths.append(plot_theta(tr, _ct_of(tr), out_dir / f'theta_{s}.png', sub, t_f_s))
-        paths.append(plot_leakage(tr, out_dir / f'leakage_{s}.png', sub, t_f_s))
+        t_det = (detections or {}).get(label)
+        paths.append(plot_detection(tr, out_dir / f'detection_{s}.png', sub, t_f_s, t_det))
+        paths.append(plot_theta(tr, _ct_of(tr), out_dir / f'theta_{s}.png', sub, t_f_s, t_det))
+        paths.append(plot_leakage(tr, out_dir / f'leakage_{s}.png', sub, t_f_s, t_det))
     return paths
 
 
