@@ -194,6 +194,11 @@ def test_hand_started_realtime_graph_watchdog_stale_and_clean_ctrl_c(tmp_path):
         assert wait_for(lambda: levels.get('hydro_ftc/detector/input') == 3), \
             'detector not STALE after the plant died'
         outputs = {}
+        # what `ros2 launch` does on Ctrl-C: the terminal's SIGINT to the whole process group,
+        # then launch's own SIGINT to each node - the second one must not kill the node
+        for name in ('controller', 'detector'):
+            procs[name].send_signal(signal.SIGINT)
+        time.sleep(0.05)
         for name in ('controller', 'detector'):
             procs[name].send_signal(signal.SIGINT)
         for name in ('controller', 'detector'):
