@@ -1,6 +1,5 @@
 """Helpers of the node-graph tests: short scenario files, a probe node, running the graph."""
 import os
-import random
 import subprocess
 import sys
 import threading
@@ -11,7 +10,7 @@ import numpy as np
 import yaml
 
 from hydro_ftc.core import topics
-from hydro_ftc.graph_env import apply_to_current_process
+from hydro_ftc.graph_env import allocate_domain, apply_to_current_process
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / 'config' / 'scenarios'
@@ -39,16 +38,6 @@ def write_scenario(path, base, overrides):
     return Path(path)
 
 
-def fresh_domain():
-    """A domain id for one graph run, different from this process's session domain."""
-    current = os.environ.get('ROS_DOMAIN_ID')
-    rng = random.SystemRandom()
-    while True:
-        d = rng.randint(1, 101)
-        if str(d) != current:
-            return d
-
-
 class Probe:
     """An rclpy node 'probe' recording every per-sample topic (observer QoS, depth 1000).
 
@@ -69,7 +58,10 @@ class Probe:
         from hydro_ftc.ros.spin import spin
 
         self.rclpy = rclpy
-        self.domain_id = fresh_domain() if domain_id is None else domain_id
+        # a domain reserved on this machine for the probe's graph (hydro_ftc.graph_env lease:
+        # locked ids, the session's and busy ports are skipped), released in close()
+        self.lease = allocate_domain() if domain_id is None else None
+        self.domain_id = self.lease.domain_id if self.lease is not None else domain_id
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id))
         rclpy.init(domain_id=self.domain_id)
         self.node = rclpy.create_node(name)
@@ -144,6 +136,8 @@ class Probe:
         self.thread.join(timeout=10.0)
         self.node.destroy_node()
         self.rclpy.try_shutdown()
+        if self.lease is not None:
+            self.lease.release()
 
 
 def launch(scenario_file, out_dir, *extra, observers='probe', env=None, record=False):

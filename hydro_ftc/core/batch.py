@@ -49,9 +49,10 @@ SOURCE_FUNCTIONS = (
     plant.external_force_n, plant.derivative, plant.rk4_step, plant.saturate,
     controller.projection, controller.friction_shape, controller.backstepping_errors,
     controller.model_terms, controller.input_gain, controller.lyapunov_v3,
-    controller.control_law, detector.threshold_vr, detector.detector_update,
+    controller.control_law, detector.threshold_vr, detector.initial_detector_state,
+    detector.detector_update,
     trajectory.paper_trajectory, trajectory.ramp_hold_reference, trajectory.reference,
-    sensors.quantise, sensors.measure,
+    sensors.quantise, sensors.initial_estimator_state, sensors.measure,
 )
 """The core functions the compiled loop uses, compiled from their own code."""
 
@@ -124,8 +125,8 @@ def run_compiled(p, fault, dm, lam, eps, persistence_s, latch, gap_holdoff_s, tp
     u_applied = 0.0
     theta = 0.0
     flag_prev = False
-    det_state = (math.nan, 0.0, False, 0, -math.inf)
-    est = (0.0, 0.0, 0.0, False)
+    det_state = initial_detector_state(0.0)  # noqa: F821 (compiled table)
+    est = initial_estimator_state()  # noqa: F821
     for k in range(n):
         t = k * period_s
         y, v, p1, p2, xv, _ = x

@@ -69,12 +69,9 @@ class Detector:
         self.persistence_s = detector_params.persistence_s
         self.latch = detector_params.latch
         self.gap_holdoff_s = getattr(detector_params, 'gap_holdoff_s', 0.0)
-        self.holdoff_until_s = -math.inf
         self.gaps = 0
-        self.t0_s = t0_s
-        self.v3_0 = None
-        self.flag = False
-        self.violation_samples = 0
+        (self.v3_0, self.t0_s, self.flag, self.violation_samples,
+         self.holdoff_until_s) = initial_detector_state(t0_s)
         self.transitions = []  # (t_s, new I_m)
 
     def clear(self) -> None:
@@ -84,8 +81,7 @@ class Detector:
 
     def state(self) -> tuple:
         """The detector's memory as the tuple :func:`detector_update` takes."""
-        v3_0 = math.nan if self.v3_0 is None else self.v3_0
-        return (v3_0, self.t0_s, self.flag, self.violation_samples, self.holdoff_until_s)
+        return (self.v3_0, self.t0_s, self.flag, self.violation_samples, self.holdoff_until_s)
 
     def update(self, t_s: float, y: float, v: float, p1: float, p2: float,
                gap_samples: int = 0) -> DetectorOutput:
@@ -104,6 +100,12 @@ class Detector:
         if flag != was:
             self.transitions.append((t_s, flag))
         return DetectorOutput(v3, vr, flag, residual, raw, no_decision)
+
+
+def initial_detector_state(t0_s: float = 0.0) -> tuple:
+    """The memory :func:`detector_update` starts from: ``(v3_0, t0_s, flag, violation_samples,
+    holdoff_until_s)`` with V3(0) not yet seen (NaN), no alarm, no hold-off."""
+    return (math.nan, t0_s, False, 0, -math.inf)
 
 
 def detector_update(dm: DesignModel, lam: float, eps: float, persistence_s: float,
