@@ -30,7 +30,7 @@ def params_yaml(scenario):
 
 
 def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
-              batch=topics.DEFAULT_BATCH, corrupt=None, params=True):
+              batch=topics.DEFAULT_BATCH, corrupt=None, params=True, custom_data=None):
     """Write ``run_dir/params.yaml`` and the bag ``run_dir/bag`` from a simulate() trace.
 
     Every sample k gives /hydro/state at log time t0 + k T, /hydro/detector_status
@@ -41,7 +41,8 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
     in a last message. Message fields come from :mod:`hydro_ftc.core.topics` (the trace has them
     all). ``drop`` = {topic: set of sample indices} leaves rows out; ``corrupt`` =
     {(topic, sample): bytes or callable(bytes) -> bytes} replaces the message that carries
-    that sample. CDR by :mod:`hydro_ftc.bag.cdr` (no rclpy).
+    that sample; ``custom_data`` goes into metadata.yaml (e.g. ``{'use_sim_time': 'true'}`` as
+    a lockstep recorder writes it). CDR by :mod:`hydro_ftc.bag.cdr` (no rclpy).
     """
     from hydro_ftc.bag import cdr
     from hydro_ftc.bag.writer import BagWriter
@@ -71,7 +72,7 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
             data = fix(data) if callable(fix) else fix
         bag.write(topic, data, log_ns)
 
-    with BagWriter(run_dir / 'bag') as bag:
+    with BagWriter(run_dir / 'bag', custom_data=custom_data) as bag:
         for rec, _ in per_sample:
             bag.add_topic(rec.topic, 'std_msgs/msg/Float64MultiArray', reliable)
         bag.add_topic(topics.FAULT_FLAG, 'std_msgs/msg/Bool', latched)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from pathlib import Path
 
 from ..core.params import ParameterError
@@ -47,14 +48,22 @@ def flag_transitions(run):
 
 
 def timing_rows(timing):
-    """Compact per-topic rows of a ``timing`` section, for the report."""
+    """Compact per-topic rows of a ``timing`` section, for the report.
+
+    With simulated log times (``log_clock == 'sim'``, a lockstep run) the periods, jitter and
+    latencies are simulated time, not loop timing: only the message counts are shown."""
     rows = []
     for topic, st in timing['topics'].items():
         lat = timing['latency_from_state'].get(topic, {})
-        rows.append({
+        row = {
             'topic': topic, 'messages': st['messages'], 'rows': st.get('rows', st['messages']),
-            'missing': st['missing'],
-            'duplicates': st['duplicates'], 'out_of_order': st['out_of_order'],
+            'missing samples': st['missing'],
+            'duplicates': st['duplicates'], 'out of order': st['out_of_order']}
+        if timing.get('log_clock') == 'sim':
+            rows.append(row)
+            continue
+        rows.append({
+            **row,
             'period median (ms)': _ms(st['log_period']['median_s']),
             'jitter p99 (ms)': _ms(st['log_jitter']['p99_s']),
             'jitter max (ms)': _ms(st['log_jitter']['max_s']),
@@ -63,6 +72,61 @@ def timing_rows(timing):
             'latency max (ms)': _ms(lat.get('max_s')),
         })
     return rows
+
+
+def timing_heading(timing):
+    """Heading of the per-topic timing table (says when there is no wall-clock timing)."""
+    if timing.get('log_clock') == 'sim':
+        return 'Messages per topic (lockstep run: no wall-clock loop timing in this bag)'
+    return 'Loop timing per topic (wall clock)'
+
+
+def false_alarm_count(run, metrics):
+    """Rises of the recorded /hydro/fault_flag before the fault onset (all of them in a
+    fault-free run), or None without recorded transitions."""
+    from .verdict import count_rises
+    trans = metrics.get('fault_flag_transitions') or []
+    if not trans:
+        return None
+    onset = run.onset_s if metrics.get('ct_true') else None
+    n, _ = count_rises([t['log_time_s'] for t in trans], [t['i_m'] for t in trans], onset)
+    return n
+
+
+def verdict_of(run, metrics):
+    """The verdict sentences of a recorded run (:func:`hydro_ftc.analysis.verdict.run_verdict`)."""
+    from .verdict import run_verdict
+    f = run.scenario.fault
+    return run_verdict(metrics, run.scenario.design.controller, (f.ct, f.mu, f.t_f_s),
+                       false_alarm_count(run, metrics))
+
+
+class ChunkProgress:
+    """``on_chunk`` callback of :func:`load_run` printing how far a long bag is read (at most
+    every ``every_s`` wall seconds; nothing for a bag read faster than that)."""
+
+    def __init__(self, expected_samples, stream=None, every_s=2.0, prefix='analyze'):
+        import time
+        self.n = max(int(expected_samples), 1)
+        self.stream = stream or sys.stderr
+        self.every_s = every_s
+        self.prefix = prefix
+        self._clock = time.monotonic
+        self.t0 = self._last = self._clock()
+        self.printed = 0
+
+    def __call__(self, chunk):
+        now = self._clock()
+        if now - self._last < self.every_s or not len(chunk['sample']):
+            return
+        self._last = now
+        done = float(chunk['sample'][-1]) + 1
+        frac = min(done / self.n, 1.0)
+        el = now - self.t0
+        eta = el * (1 - frac) / frac if frac > 0 else float('nan')
+        print(f'{self.prefix}: {100 * frac:5.1f} % of {self.n:,} samples read, {el:.0f} s '
+              f'elapsed, about {eta:.0f} s left', file=self.stream, flush=True)
+        self.printed += 1
 
 
 def _ms(v):
@@ -103,11 +167,26 @@ def _parser():
     return ap
 
 
+def _progress_for(bag, params):
+    """A :class:`ChunkProgress` for the run's expected samples (None if unknown: the load
+    itself then says what is wrong)."""
+    try:
+        from .trace_from_bag import load_bag_scenario
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            scen, _, _ = load_bag_scenario(bag, params)
+        return ChunkProgress(scen.n_samples)
+    except Exception:  # noqa: BLE001 - progress is optional
+        return None
+
+
 def main(argv=None):
     """Analyze a bag; return the exit code (0 ok, 2 bad input)."""
     args = _parser().parse_args(argv)
+    progress = _progress_for(args.bag, args.params)
     try:
-        run = load_run(args.bag, args.params, plot_points=None if args.no_plots else 2000)
+        run = load_run(args.bag, args.params, plot_points=None if args.no_plots else 2000,
+                       on_chunk=progress)
     except (FileNotFoundError, ParameterError, BagContentError) as exc:
         print(f'hydro-ftc analyze: {exc}', file=sys.stderr)
         return 2
@@ -123,6 +202,8 @@ def main(argv=None):
     print(f'{run.scenario.name} [{label}]: {metrics["samples"]} samples, first detection '
           f'{metrics["first_detection_s"]} s, theta_hat '
           f'{"-" if theta is None else format(theta, ".4g")}', file=sys.stderr)
+    for line in verdict_of(run, metrics):
+        print(f'  {line}', file=sys.stderr)
     if cmd.get('count') and run.timing.get('log_clock') != 'sim':
         # with simulated log times (lockstep) the latency says nothing about wall-clock timing
         print(f'  state->command latency median {cmd["median_s"] * 1e3:.3f} ms, p99 '
@@ -134,16 +215,19 @@ def main(argv=None):
                                  detections={label: metrics.get('first_detection_s')})
         core = {k: v for k, v in metrics.items()
                 if k not in ('timing', 'fault_flag_transitions', 'warnings')}
-        sections = [('Loop timing', timing_rows(run.timing))]
-        if run.timing.get('note'):
-            sections.append(('Loop timing: clock', run.timing['note']))
-        if metrics['fault_flag_transitions']:
-            sections.append(('Recorded /hydro/fault_flag transitions',
-                             metrics['fault_flag_transitions']))
+        sections = []
         if run.warnings:
             sections.append(('Warnings', '\n'.join(run.warnings)))
+        sections.append((timing_heading(run.timing), timing_rows(run.timing)))
+        if run.timing.get('note'):
+            sections.append(('Clock of the log times', run.timing['note']))
+        if metrics['fault_flag_transitions']:
+            sections.append(('Recorded /hydro/fault_flag transitions', [
+                {'log time from the first state (s)': t['log_time_s'],
+                 'fault flag I_m': int(bool(t['i_m']))}
+                for t in metrics['fault_flag_transitions']]))
         report = plots.write_report(out, f'hydro_ftc analyze: {title}', {label: core},
-                                    figures, sections)
+                                    figures, sections, verdict=verdict_of(run, metrics))
         print(f'report: {report}', file=sys.stderr)
     print(f'metrics: {out / "metrics.json"}', file=sys.stderr)
     return 0

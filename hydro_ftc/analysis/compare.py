@@ -13,7 +13,9 @@ import sys
 from pathlib import Path
 
 from ..core.params import ParameterError
-from .analyze import analysis_metrics, run_label, timing_rows, write_json
+from .analyze import (analysis_metrics, run_label, timing_heading, timing_rows, verdict_of,
+                      write_json)
+from .verdict import compare_verdict
 from .trace_from_bag import BagContentError, load_run
 
 
@@ -66,12 +68,15 @@ def main(argv=None):
     out.mkdir(parents=True, exist_ok=True)
     metrics = {lb: analysis_metrics(r) for lb, r in zip(labels, runs)}
     write_json(out / 'metrics.json', metrics)
-    for lb in labels:
+    line = compare_verdict(labels[0], metrics[labels[0]], labels[1], metrics[labels[1]])
+    verdict = {'Comparison': [line]}
+    print(line, file=sys.stderr)
+    for lb, r in zip(labels, runs):
         m = metrics[lb]
-        theta = m['theta_hat_final']
-        print(f'{lb:>12}: first detection {m["first_detection_s"]} s, rms z1 last 5 s '
-              f'{m["rms_z1_m_last5"]}, theta_hat '
-              f'{"-" if theta is None else format(theta, ".4g")}', file=sys.stderr)
+        verdict[lb] = verdict_of(r, m)
+        print(f'{lb}:', file=sys.stderr)
+        for s in verdict[lb]:
+            print(f'  {s}', file=sys.stderr)
         for w in m['warnings']:
             print(f'warning ({lb}): {w}', file=sys.stderr)
     if not args.no_plots:
@@ -83,10 +88,14 @@ def main(argv=None):
         core = {lb: {k: v for k, v in m.items()
                      if k not in ('timing', 'fault_flag_transitions', 'warnings')}
                 for lb, m in metrics.items()}
-        sections = [(f'Loop timing: {lb}', timing_rows(r.timing))
-                    for lb, r in zip(labels, runs)]
+        sections = []
+        for lb, r in zip(labels, runs):
+            if r.warnings:
+                sections.append((f'Warnings: {lb}', '\n'.join(r.warnings)))
+        sections += [(f'{timing_heading(r.timing)}: {lb}', timing_rows(r.timing))
+                     for lb, r in zip(labels, runs)]
         report = plots.write_report(out, f'hydro_ftc compare: {title}', core, figures,
-                                    sections)
+                                    sections, verdict=verdict, difference=True)
         print(f'report: {report}', file=sys.stderr)
     print(f'metrics: {out / "metrics.json"}', file=sys.stderr)
     return 0

@@ -292,10 +292,11 @@ def plot_input(traces, path, title='', u_limit_v=U_LIMIT_V):
     return _finish(fig, path)
 
 
-def plot_leakage(trace, path, title='', t_f_s=None, t_det_s=None):
-    """Total leak flow, fault leak flow (11) and the FTC's estimate, in L/min."""
+def leakage_figure(trace, title='', t_f_s=None, t_det_s=None):
+    """The leakage figure (matplotlib Figure, not saved): the legend sits below the axes, so
+    it never covers the data."""
     t = _arr(trace, 't_s')
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, ax = plt.subplots(figsize=(8, 5.4))
     ax.plot(t, _arr(trace, 'q_leak_lpm'), color='tab:gray', lw=0.8,
             label='total internal leakage C_l P_L + fault (11)')
     ax.plot(t, _arr(trace, 'fault_leak_lpm'), color='tab:red', lw=0.8,
@@ -310,8 +311,14 @@ def plot_leakage(trace, path, title='', t_f_s=None, t_det_s=None):
     ax.set_ylabel('leak flow (L/min)')
     ax.set_title(f'{title}: internal leakage' if title else 'Internal leakage')
     ax.grid(True, alpha=0.3)
-    ax.legend(loc='best', fontsize=8)
-    return _finish(fig, path)
+    ax.legend(loc='upper center', bbox_to_anchor=(0.5, -0.13), ncol=2, fontsize=8,
+              frameon=False)
+    return fig
+
+
+def plot_leakage(trace, path, title='', t_f_s=None, t_det_s=None):
+    """Total leak flow, fault leak flow (11) and the FTC's estimate, in L/min."""
+    return _finish(leakage_figure(trace, title, t_f_s, t_det_s), path)
 
 
 def _ct_of(trace):
@@ -346,6 +353,40 @@ def plot_run(traces, out_dir, title, t_f_s=None, detections=None):
 
 
 # --- report -------------------------------------------------------------------------------
+
+FIGURE_CAPTIONS = (
+    ('tracking', 'Tracking. Top: the tracking error z1 = y - y_ref in mm of {runs}; bottom: the '
+                 'position y against the reference y_ref = x_1d. The dash-dot line is the fault '
+                 'onset T_f.'),
+    ('input', 'Valve command u in V of {runs}, with the +-10 V input limit (Table 1).'),
+    ('detection', 'Fault detection{run}: the detector function V3 (39) against its threshold '
+                  'Vr (42) on a log scale, and the fault flag I_m (45) on the right axis. The '
+                  'dash-dot line is the onset T_f, the dotted line and the dot the first '
+                  'detection.'),
+    ('theta', 'Fault estimate{run}: the adaptive estimate theta_hat (47) of the leakage '
+              'coefficient against the true C_t and the growing fault C_t eta(t - T_f) (12), '
+              'in m^3/(s sqrt(Pa)).'),
+    ('leakage', 'Internal leakage{run} in L/min: total leak flow (11), its fault part and the '
+                'magnitude of the fault part, and the controller\'s estimate theta_hat '
+                'sqrt|P_L|.'),
+)
+"""What each figure of :func:`plot_run` shows, by file-name prefix."""
+
+
+def figure_caption(path, labels=()):
+    """The caption of a figure written by :func:`plot_run` (what it shows, in words)."""
+    stem = Path(path).stem
+    runs = ' and '.join(str(lb) for lb in labels) if labels else 'the run'
+    for prefix, text in FIGURE_CAPTIONS:
+        if stem == prefix or stem.startswith(prefix + '_'):
+            label = None
+            rest = stem[len(prefix) + 1:]
+            for lb in labels:
+                if slug(lb) == rest:
+                    label = lb
+            return text.format(runs=runs, run=f' ({label})' if label else '')
+    return stem.replace('_', ' ')
+
 
 def format_value(value):
     """Table cell text for a metric value."""
@@ -382,17 +423,54 @@ def metrics_rows(metrics):
     return keys, flat
 
 
+def readable_rows(metrics, difference=False):
+    """(header, rows) of the declared metrics (:mod:`hydro_ftc.core.metric_names`) present in
+    any run: quantity, unit, one column per run [, the difference last - first], definition.
+    Empty rows when no key is declared."""
+    from ..core.metric_names import RUN_METRICS
+    labels = list(metrics)
+    header = ['quantity', 'unit'] + [str(lb) for lb in labels]
+    diff = difference and len(labels) == 2
+    if diff:
+        header.append(f'difference {labels[1]} - {labels[0]}')
+    header.append('definition')
+    rows = []
+    for decl in RUN_METRICS:
+        if not any(decl.key in m for m in metrics.values()):
+            continue
+        row = [decl.name, decl.unit or '-'] + [decl.text(metrics[lb].get(decl.key))
+                                              for lb in labels]
+        if diff:
+            a, b = (decl.value(metrics[lb].get(decl.key)) for lb in labels)
+            row.append('-' if a is None or b is None else
+                       ('0' if a == b else format(b - a, '+' + decl.fmt.replace('d', '.0f'))))
+        rows.append(row + [decl.definition])
+    return header, rows
+
+
+def episode_rows(episodes):
+    """(header, rows) of ``metrics['episodes']`` (one row per fault episode)."""
+    from ..core.metric_names import EPISODE_METRICS
+    header = ['#'] + [d.label for d in EPISODE_METRICS]
+    rows = []
+    for i, ep in enumerate(episodes, 1):
+        rows.append([str(i)] + [d.text(ep.get(d.key)) for d in EPISODE_METRICS])
+    return header, rows
+
+
 def _md_table(header, rows):
     lines = ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
     lines += ['| ' + ' | '.join(r) + ' |' for r in rows]
     return '\n'.join(lines)
 
 
-def _html_table(header, rows):
+def _html_table(header, rows, cls=None):
     th = ''.join(f'<th>{html.escape(h)}</th>' for h in header)
     body = ''.join('<tr>' + ''.join(f'<td>{html.escape(c)}</td>' for c in r) + '</tr>'
                    for r in rows)
-    return f'<table><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>'
+    attr = f' class="{cls}"' if cls else ''
+    return (f'<div class="scroll"><table{attr}><thead><tr>{th}</tr></thead>'
+            f'<tbody>{body}</tbody></table></div>')
 
 
 def _section_tables(content):
@@ -406,6 +484,14 @@ def _section_tables(content):
     return None
 
 
+def _html_text(content):
+    """Prose as paragraphs (wrapped, never cut off); several lines as a list."""
+    lines = [ln for ln in str(content).split('\n') if ln.strip()]
+    if len(lines) == 1:
+        return f'<p>{html.escape(lines[0])}</p>'
+    return '<ul>' + ''.join(f'<li>{html.escape(ln)}</li>' for ln in lines) + '</ul>'
+
+
 def _sections(extra_sections):
     if not extra_sections:
         return []
@@ -414,54 +500,108 @@ def _sections(extra_sections):
     return list(extra_sections)
 
 
-_CSS = ('body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em}'
-        'table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;'
-        'padding:3px 8px;text-align:right}td:first-child,th:first-child{text-align:left}'
+_CSS = ('body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;'
+        'line-height:1.4}table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid '
+        '#bbb;padding:3px 8px;text-align:right;vertical-align:top}td:first-child,'
+        'th:first-child{text-align:left}td:last-child{text-align:left}'
+        'table.readable td:last-child{color:#555;font-size:85%;max-width:28em}'
+        '.scroll{overflow-x:auto}p,li{overflow-wrap:anywhere}'
+        '.verdict{background:#eef5ee;border-left:5px solid #3a7d44;padding:0.4em 1em}'
+        '.verdict li{margin:0.3em 0}figure{margin:1em 0}figcaption{color:#333;'
+        'font-size:92%;max-width:60em}'
         'img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}pre{background:#f4f4f4;'
-        'padding:0.5em;overflow-x:auto}')
+        'padding:0.5em;white-space:pre-wrap}details{margin:1em 0}summary{cursor:pointer;'
+        'font-weight:bold}')
 
 
-def write_report(out_dir, title, metrics, figures, extra_sections=None):
+def write_report(out_dir, title, metrics, figures, extra_sections=None, verdict=None,
+                 difference=False):
     """Write ``report.md`` and ``report.html`` (PNGs embedded as data URIs) into ``out_dir``.
 
-    ``metrics`` is ``{label: metrics dict}`` (nested dicts are flattened to dotted keys);
-    ``figures`` a list of PNG paths; ``extra_sections`` an optional ``{heading: content}`` or
-    list of ``(heading, content)``, content a string (preformatted text), a dict (key/value
-    table) or a list of dicts (table). Returns the path of report.html.
+    ``metrics`` is ``{label: metrics dict}``. The report shows, in this order: the
+    ``verdict`` (a list of sentences, or ``{label: sentences}``; see
+    :mod:`hydro_ftc.analysis.verdict`), the declared metrics with readable names, units and
+    definitions (:func:`readable_rows`; with ``difference`` and two runs a difference
+    column), the fault episodes of ``metrics[label]['episodes']`` when present, the figures
+    with captions saying what they show, the ``extra_sections`` (``{heading: content}`` or a
+    list of ``(heading, content)``; content text, a dict (key/value table) or a list of dicts
+    (table)), and last, collapsed, every raw key of ``metrics.json`` ("All metrics"; nested
+    dicts flattened to dotted keys). Metrics with no declared key (e.g. a campaign overview)
+    are shown as the raw table, open. Returns the path of report.html.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     keys, flat = metrics_rows(metrics)
     labels = list(flat)
-    header = ['metric'] + [str(lb) for lb in labels]
-    rows = [[k] + [format_value(flat[lb].get(k)) for lb in labels] for k in keys]
+    raw_header = ['metric'] + [str(lb) for lb in labels]
+    raw_rows = [[k] + [format_value(flat[lb].get(k)) for lb in labels] for k in keys]
+    read_header, read_rows = readable_rows(metrics, difference)
     figures = [Path(f) for f in figures]
     sections = _sections(extra_sections)
+    if isinstance(verdict, dict):
+        verdict_items = [(str(lb), list(v)) for lb, v in verdict.items()]
+    else:
+        verdict_items = [(None, list(verdict))] if verdict else []
+    episodes = [(lb, m.get('episodes')) for lb, m in metrics.items()
+                if isinstance(m, dict) and m.get('episodes')]
 
-    md = [f'# {title}', '', '## Metrics', '', _md_table(header, rows), '']
-    for heading, content in sections:
-        md += [f'## {heading}', '']
-        tab = _section_tables(content)
-        md += [_md_table(*tab) if tab else f'```\n{content}\n```', '']
+    md = [f'# {title}', '']
+    if verdict_items:
+        md += ['## Verdict', '']
+        for lb, lines in verdict_items:
+            if lb:
+                md += [f'**{lb}**', '']
+            md += [f'- {ln}' for ln in lines] + ['']
+    if read_rows:
+        md += ['## Results', '', _md_table(read_header, read_rows), '']
+    else:
+        md += ['## Metrics', '', _md_table(raw_header, raw_rows), '']
+    for lb, eps in episodes:
+        md += [f'## Fault episodes ({lb})', '', _md_table(*episode_rows(eps)), '']
     md += ['## Figures', '']
     for f in figures:
         rel = f.name if f.parent.resolve() == out_dir.resolve() else str(f)
-        md += [f'![{f.stem}]({rel})', '']
+        md += [f'![{f.stem}]({rel})', '', f'*{figure_caption(f, labels)}*', '']
+    for heading, content in sections:
+        md += [f'## {heading}', '']
+        tab = _section_tables(content)
+        md += [_md_table(*tab) if tab else str(content), '']
+    if read_rows:
+        md += ['## All metrics (raw keys of metrics.json)', '',
+               _md_table(raw_header, raw_rows), '']
     (out_dir / 'report.md').write_text('\n'.join(md))
 
     parts = [f'<!DOCTYPE html><html><head><meta charset="utf-8"><title>{html.escape(title)}'
-             f'</title><style>{_CSS}</style></head><body>', f'<h1>{html.escape(title)}</h1>',
-             '<h2>Metrics</h2>', _html_table(header, rows)]
-    for heading, content in sections:
-        parts.append(f'<h2>{html.escape(str(heading))}</h2>')
-        tab = _section_tables(content)
-        parts.append(_html_table(*tab) if tab else f'<pre>{html.escape(str(content))}</pre>')
+             f'</title><style>{_CSS}</style></head><body>', f'<h1>{html.escape(title)}</h1>']
+    if verdict_items:
+        parts.append('<section class="verdict" id="verdict"><h2>Verdict</h2>')
+        for lb, lines in verdict_items:
+            if lb:
+                parts.append(f'<h3>{html.escape(lb)}</h3>')
+            parts.append('<ul>' + ''.join(f'<li>{html.escape(ln)}</li>' for ln in lines)
+                         + '</ul>')
+        parts.append('</section>')
+    if read_rows:
+        parts += ['<h2>Results</h2>', _html_table(read_header, read_rows, 'readable')]
+    else:
+        parts += ['<h2>Metrics</h2>', _html_table(raw_header, raw_rows)]
+    for lb, eps in episodes:
+        parts += [f'<h2>Fault episodes ({html.escape(str(lb))})</h2>',
+                  _html_table(*episode_rows(eps))]
     parts.append('<h2>Figures</h2>')
     for f in figures:
         data = base64.b64encode(f.read_bytes()).decode('ascii')
-        parts.append(f'<figure><img alt="{html.escape(f.stem)}" '
-                     f'src="data:image/png;base64,{data}"><figcaption>{html.escape(f.name)}'
+        cap = figure_caption(f, labels)
+        parts.append(f'<figure><img alt="{html.escape(cap)}" '
+                     f'src="data:image/png;base64,{data}"><figcaption>{html.escape(cap)}'
                      f'</figcaption></figure>')
+    for heading, content in sections:
+        parts.append(f'<h2>{html.escape(str(heading))}</h2>')
+        tab = _section_tables(content)
+        parts.append(_html_table(*tab) if tab else _html_text(content))
+    if read_rows:
+        parts += ['<details id="all-metrics"><summary>All metrics (raw keys of metrics.json)'
+                  '</summary>', _html_table(raw_header, raw_rows), '</details>']
     parts.append('</body></html>')
     path = out_dir / 'report.html'
     path.write_text('\n'.join(parts))

@@ -73,7 +73,8 @@ class Console:
 
 
 class Progress:
-    """One progress line about every ``period_s`` (simulated time, RTF, I_m, state)."""
+    """One progress line about every ``period_s`` (simulated time, RTF, I_m, state) with the
+    wall-clock time left at the RTF of the last interval (ETA)."""
 
     def __init__(self, console, duration_s, now, period_s=1.0):
         self.console = console
@@ -87,5 +88,8 @@ class Progress:
             return
         rtf = (sim_s - sim_last) / (now - t_last)
         self._last = (now, sim_s)
+        left = max(self.duration_s - sim_s, 0.0)
+        eta = f'ETA {left / rtf:.0f} s' if rtf > 0 else 'ETA -'
         self.console.say(f't = {sim_s:7.2f} / {self.duration_s:g} s   RTF {rtf:5.2f}x   '
-                         f'I_m = {i_m if i_m is not None else "-"}   [{state or "starting"}]')
+                         f'{eta}   I_m = {i_m if i_m is not None else "-"}   '
+                         f'[{state or "starting"}]')

@@ -75,9 +75,21 @@ def main(argv=None):
         (out / f'metrics_{c}.json').write_text(json.dumps(_jsonable(metrics[c.upper()]), indent=2))
     if not args.no_plots:
         from ..analysis import plots
+        from ..analysis.verdict import compare_verdict, count_rises, run_verdict
         figures = plots.plot_run(traces, out, f'{scenarios[primary].name}')
+        verdict = {}
+        if 'NRC' in metrics and 'FTC' in metrics:
+            verdict['Comparison'] = [compare_verdict('NRC', metrics['NRC'], 'FTC',
+                                                     metrics['FTC'])]
+        for c, scen in scenarios.items():
+            m, tr = metrics[c.upper()], traces[c.upper()]
+            onset = plots.fault_onset(tr) if m.get('ct_true') else None
+            rises, _ = count_rises(tr['t_s'], tr['i_m'] > 0.5, onset)
+            f = scen.fault
+            verdict[c.upper()] = run_verdict(m, c, (f.ct, f.mu, f.t_f_s), rises)
         report = plots.write_report(out, f'hydro_ftc simulate: {scenarios[primary].name}',
-                                    metrics, figures)
+                                    metrics, figures, verdict=verdict,
+                                    difference=len(metrics) == 2)
         print(f'report: {report}', file=sys.stderr)
     print(f'metrics: {out / "metrics.json"}', file=sys.stderr)
     return 0

@@ -1,0 +1,271 @@
+"""The result of a run in words: the verdict every report shows first (no ROS, no matplotlib).
+
+:func:`run_verdict` turns a run's metrics (``metrics.json`` content; ``metrics['episodes']``
+when present) into a few sentences: detected or not, when and how long after the onset, the
+fault leak at the detection and at its peak in L/min, false alarms, what the controller did
+to the tracking error (mm, before the fault and in the last 5 s), and - for the paper's three
+cases, recognised by their fault parameters (:data:`PAPER_CASES`) - the published detection
+time beside ours. :func:`compare_verdict` is the one line of ``hydro-ftc compare``. Numbers
+are shown through :mod:`hydro_ftc.core.metric_names` (one declaration of name, unit, scale).
+"""
+from __future__ import annotations
+
+import math
+from typing import List, NamedTuple, Optional
+
+from ..core.metric_names import CT_UNIT
+
+
+class PaperCase(NamedTuple):
+    """One of the paper's simulated faults (Table 3) and its published detection time."""
+
+    name: str
+    ct: float
+    mu: float
+    t_f_s: float
+    published_detection_s: Optional[float]   # None: the paper reports no detection
+    figure: str
+
+
+PAPER_CASES = (
+    PaperCase('Case 1 (abrupt)', 4.5e-7, 10.0, 6.0, 6.00, 'Fig. 4'),
+    PaperCase('Case 2 (incipient)', 1.0e-7, 0.5, 6.0, 6.33, 'Fig. 8'),
+    PaperCase('Case 3 (slight)', 1.2e-8, 5.0, 6.0, None, 'Fig. 12'),
+)
+"""Yao et al. 2014, Table 3 and Figs 4, 8, 12: Case 1 detected at 6.00 s ("immediately"),
+Case 2 at 6.33 s, Case 3 never (a slight fault the FTC tolerates without detection)."""
+
+
+def paper_case(ct, mu, t_f_s):
+    """The :class:`PaperCase` with these fault parameters (relative 1e-6), else None."""
+    if ct is None or mu is None or t_f_s is None:
+        return None
+    for case in PAPER_CASES:
+        if (math.isclose(ct, case.ct, rel_tol=1e-6) and math.isclose(mu, case.mu, rel_tol=1e-6)
+                and math.isclose(t_f_s, case.t_f_s, rel_tol=1e-6)):
+            return case
+    return None
+
+
+def count_rises(times, values, before_s=None):
+    """Number of False -> True changes of a flag (and the time of the first) in
+    ``(times, values)``, counting only those before ``before_s`` when given. A flag that is
+    True at the first entry counts as a rise there."""
+    n, first, last = 0, None, False
+    for t, v in zip(times, values):
+        v = bool(v)
+        if v and not last and (before_s is None or t < before_s):
+            n += 1
+            first = t if first is None else first
+        last = v
+    return n, first
+
+
+def _s(x):
+    return f'{x:.3f} s'
+
+
+def _lpm(x):
+    return f'{abs(x):.2f} L/min'
+
+
+def _mm(x):
+    return f'{x * 1e3:.2f} mm'
+
+
+def _ct(x):
+    return f'{x:.3g} {CT_UNIT}'
+
+
+def _get(m, key):
+    v = m.get(key)
+    return None if isinstance(v, bool) or not isinstance(v, (int, float)) else float(v)
+
+
+def _detection_sentences(m, duration):
+    """Sentences about the fault and its detection from run-level metrics."""
+    ct, det = _get(m, 'ct_true'), _get(m, 'first_detection_s')
+    onset = None
+    delay = _get(m, 'detection_delay_s')
+    if det is not None and delay is not None:
+        onset = det - delay
+    out = []
+    peak = _get(m, 'max_fault_leak_flow_lpm')
+    if not ct:
+        if det is None:
+            out.append('No fault in this run, and the fault flag I_m never rose: no false '
+                       'alarm.')
+        else:
+            out.append(f'No fault in this run, but the fault flag I_m rose at {_s(det)}: a '
+                       'false alarm.')
+        return out
+    if det is None:
+        out.append(f'Leak C_t = {_ct(ct)}: NOT detected in {duration:.1f} s of simulated time'
+                   + (f' (the fault leak peaked at {_lpm(peak)}).' if peak is not None
+                      else '.'))
+        return out
+    if delay is not None and delay < 0:
+        out.append(f'Leak C_t = {_ct(ct)}: the fault flag rose at {_s(det)}, {_s(-delay)} '
+                   'BEFORE the onset - a false alarm, not a detection.')
+        return out
+    when = f'detected at {_s(det)}'
+    if delay is not None:
+        when += f', {_s(delay)} after the onset at {_s(onset)}'
+    out.append(f'Leak C_t = {_ct(ct)}: {when}.')
+    leak = _get(m, 'fault_leak_at_detection_lpm')
+    if leak is not None or peak is not None:
+        parts = []
+        if leak is not None:
+            parts.append(f'{_lpm(leak)} at the detection')
+        if peak is not None:
+            parts.append(f'{_lpm(peak)} at its peak')
+        out.append('The fault leak flow was ' + ' and '.join(parts) + '.')
+    return out
+
+
+def _false_alarm_sentence(m, false_alarms=None):
+    ct = _get(m, 'ct_true')
+    before = _get(m, 'alarm_time_before_fault_s')
+    first = _get(m, 'first_false_alarm_s')
+    if not ct:
+        if not before:
+            return None        # said with the fault-free headline
+        n = f'{false_alarms} false alarm(s)' if false_alarms else 'False alarms'
+        return f'{n}: the flag was up for {_s(before)} of the run' + (
+            f', first at {_s(first)}.' if first is not None else '.')
+    if before is None:
+        return 'False alarms: unknown (no recorded fault onset).'
+    if before == 0.0 and first is None:
+        return 'False alarms: none before the onset.'
+    count = f'{false_alarms}' if false_alarms else 'at least one'
+    return (f'False alarms before the onset: {count}' + (f', first at {_s(first)}' if first
+                                                          is not None else '')
+            + f'; the flag was up for {_s(before)} before the fault.')
+
+
+def _controller_sentence(m, controller):
+    a, b = _get(m, 'rms_z1_m_1_to_tf'), _get(m, 'rms_z1_m_last5')
+    ma, mb = _get(m, 'max_abs_z1_m_1_to_tf'), _get(m, 'max_abs_z1_m_last5')
+    ctl = (controller or '').lower()
+    who = {'ftc': 'FTC (adaptive, eq (47))', 'nrc': 'NRC (no adaptation, eq (34))'}.get(
+        ctl, ctl.upper() or 'The controller')
+    if a is None and b is None:
+        return None
+    parts = []
+    if a is not None:
+        parts.append(f'RMS tracking error {_mm(a)} before the fault (1 s to T_f)')
+    if b is not None:
+        parts.append(f'{_mm(b)} in the last 5 s' if a is not None
+                     else f'RMS tracking error {_mm(b)} in the last 5 s')
+    text = f'{who}: ' + ', '.join(parts)
+    if ma is not None and mb is not None:
+        text += f' (max |z1| {_mm(ma)} -> {_mm(mb)})'
+    theta, ct = _get(m, 'theta_hat_final'), _get(m, 'ct_true')
+    if ctl == 'ftc' and theta is not None and ct:
+        text += f'; theta_hat ends at {theta:.3g} against C_t = {ct:.3g} ({CT_UNIT})'
+    return text + '.'
+
+
+def _paper_sentence(m, case):
+    if case is None:
+        return None
+    det = _get(m, 'first_detection_s')
+    ours = 'not detected' if det is None else f'{_s(det)}'
+    if case.published_detection_s is None:
+        agree = 'agrees' if det is None else 'differs'
+        return (f'Paper ({case.name}, Yao et al. 2014 {case.figure}): never detected; ours: '
+                f'{ours} ({agree}).')
+    diff = '' if det is None else f', {det - case.published_detection_s:+.3f} s'
+    return (f'Paper ({case.name}, Yao et al. 2014 {case.figure}): detected at '
+            f'{case.published_detection_s:.2f} s; ours: {ours}{diff} '
+            '(docs/reproduction.md explains the difference).')
+
+
+def _episode_sentences(episodes):
+    out = []
+    for i, ep in enumerate(episodes, 1):
+        onset, end = ep.get('onset_s'), ep.get('end_s')
+        span = f'{onset:.3f} s to ' + ('the end' if end is None else f'{end:.3f} s') \
+            if onset is not None else 'unknown time'
+        ct = ep.get('ct_true')
+        head = f'Episode {i} (C_t = {_ct(ct) if ct is not None else "?"}, {span}): '
+        det = ep.get('first_detection_s')
+        if det is None:
+            peak = ep.get('max_fault_leak_flow_lpm')
+            head += 'not detected' + (f' (peak leak {_lpm(peak)})' if peak is not None else '')
+        else:
+            head += f'detected at {_s(det)}'
+            if ep.get('detection_delay_s') is not None:
+                head += f', {_s(ep["detection_delay_s"])} after its onset'
+            leak, peak = ep.get('fault_leak_at_detection_lpm'), ep.get('max_fault_leak_flow_lpm')
+            if leak is not None:
+                head += f'; leak {_lpm(leak)} at detection'
+            if peak is not None:
+                head += f', {_lpm(peak)} at its peak'
+        out.append(head + '.')
+    return out
+
+
+def run_verdict(metrics, controller=None, fault=None, false_alarms=None):
+    """The verdict of one run as a list of sentences.
+
+    ``metrics``: the run's metrics dict; ``controller``: 'ftc' / 'nrc' (default
+    ``metrics['controller']``); ``fault``: ``(ct, mu, t_f_s)`` of the scenario, to recognise
+    the paper's cases; ``false_alarms``: number of rises of I_m before the onset, when the
+    caller counted them (:func:`count_rises`).
+    """
+    controller = controller or metrics.get('controller')
+    duration = _get(metrics, 'sim_seconds') or 0.0
+    episodes = metrics.get('episodes') or []
+    if len(episodes) > 1:
+        out = [f'{len(episodes)} fault episodes in {duration:.1f} s:'] + \
+            _episode_sentences(episodes)
+    else:
+        out = _detection_sentences(metrics, duration)
+    for s in (_false_alarm_sentence(metrics, false_alarms),
+              _controller_sentence(metrics, controller)):
+        if s:
+            out.append(s)
+    case = paper_case(*fault) if fault else None
+    s = _paper_sentence(metrics, case)
+    if s:
+        out.append(s)
+    return out
+
+
+def compare_verdict(label_a, m_a, label_b, m_b):
+    """One line: what the second run does to the last-5 s tracking error and the detection
+    compared with the first."""
+    a, b = _get(m_a, 'rms_z1_m_last5'), _get(m_b, 'rms_z1_m_last5')
+    parts = []
+    if a is not None and b is not None:
+        if b < a:
+            parts.append(f'{label_b} cuts the last-5 s RMS tracking error from {_mm(a)} '
+                         f'({label_a}) to {_mm(b)}' + (f' ({100 * (1 - b / a):.0f} % less)'
+                                                       if a > 0 else ''))
+        elif b > a:
+            parts.append(f'{label_b} raises the last-5 s RMS tracking error from {_mm(a)} '
+                         f'({label_a}) to {_mm(b)}')
+        else:
+            parts.append(f'{label_a} and {label_b} track equally well in the last 5 s '
+                         f'({_mm(a)} RMS)')
+    da, db = _get(m_a, 'first_detection_s'), _get(m_b, 'first_detection_s')
+    if da is None and db is None:
+        parts.append('neither raised the fault flag')
+    elif da is not None and db is not None:
+        parts.append('both detect at the same time' if abs(da - db) < 5e-4 else
+                     f'detection at {_s(da)} ({label_a}) and {_s(db)} ({label_b})')
+    else:
+        parts.append(f'only {label_a if da is not None else label_b} raised the fault flag '
+                     f'(at {_s(da if da is not None else db)})')
+    return '; '.join(parts) + '.' if parts else ''
+
+
+def published_note(fault) -> List[str]:
+    """``['Paper: ...']`` for a paper case given as (ct, mu, t_f_s), else []."""
+    case = paper_case(*fault) if fault else None
+    if case is None:
+        return []
+    pub = ('never detected' if case.published_detection_s is None
+           else f'detected at {case.published_detection_s:.2f} s')
+    return [f'{case.name}: the paper ({case.figure}) reports {pub}']

@@ -1,0 +1,156 @@
+"""What every reported number is called: one declaration per metric key (no ROS, no numpy).
+
+Every report (``analyze``, ``simulate``, ``compare``) shows a metric through its
+:class:`MetricName`: a readable ``name``, the ``unit`` it is shown in, the ``scale`` from the
+stored SI value to that unit (``rms_z1_m_last5`` is stored in m and shown in mm: scale 1e3) and
+a ``definition`` that says what the number is, including the edge cases (empty when ...).
+The raw keys stay in ``metrics.json`` and in the collapsed "all metrics" section of a report.
+
+:func:`describe` gives the declaration of a key (None if undeclared), :func:`display` the
+value in the declared unit as text. Keys of one fault episode (``metrics['episodes']``) are
+declared in :data:`EPISODE_METRICS`.
+"""
+from __future__ import annotations
+
+import math
+from typing import Dict, NamedTuple, Optional
+
+
+class MetricName(NamedTuple):
+    """Declaration of one metric key: readable name, display unit, scale SI -> unit,
+    definition (edge cases included), and the number format of the shown value."""
+
+    key: str
+    name: str
+    unit: str
+    scale: float
+    definition: str
+    fmt: str = '.4g'
+
+    def value(self, raw):
+        """The stored value in the display unit (None for None / non-numbers)."""
+        if raw is None or isinstance(raw, bool) or not isinstance(raw, (int, float)):
+            return None
+        return raw * self.scale
+
+    def text(self, raw):
+        """The value as shown: number in ``unit`` ('-' when empty)."""
+        if isinstance(raw, bool):
+            return 'yes' if raw else 'no'
+        v = self.value(raw)
+        if v is None:
+            return '-' if raw is None else str(raw)
+        if not math.isfinite(v):
+            return str(v)
+        if self.fmt == 'd':
+            return str(int(round(v)))
+        return format(v, self.fmt)
+
+    @property
+    def label(self):
+        """``name (unit)``, or the name alone for dimensionless counts."""
+        return f'{self.name} ({self.unit})' if self.unit else self.name
+
+
+def _m(key, name, unit, scale, definition, fmt='.4g'):
+    return MetricName(key, name, unit, scale, definition, fmt)
+
+
+CT_UNIT = 'm³/(s·√Pa)'
+"""Unit of the leakage coefficients C_t and theta_hat (eq (11): q = C_t sqrt|P_L|)."""
+
+RUN_METRICS = (
+    _m('first_detection_s', 'first detection', 's', 1.0,
+       'time of the first sample with the fault flag I_m = 1 (45); empty if I_m never rose',
+       '.3f'),
+    _m('detection_delay_s', 'detection delay', 's', 1.0,
+       'first detection minus the fault onset T_f; empty without a fault or a detection',
+       '.3f'),
+    _m('alarm_time_before_fault_s', 'alarm time before the fault', 's', 1.0,
+       'time with I_m = 1 before T_f (fault-free run: over the whole run) - false alarm time',
+       '.3f'),
+    _m('alarm_time_total_s', 'alarm time in total', 's', 1.0,
+       'time with I_m = 1 over the whole run', '.3f'),
+    _m('raw_violation_time_s', 'time with V3 > Vr (bare test)', 's', 1.0,
+       'time in which the instantaneous test V3 > Vr (45) held, before any persistence rule',
+       '.3f'),
+    _m('max_v3_over_vr', 'peak V3/Vr', '', 1.0,
+       'largest ratio of the detector function V3 (39) to its threshold Vr (42); > 1 means the '
+       'bare test was violated at least once'),
+    _m('theta_hat_final', 'final estimate theta_hat of C_t', CT_UNIT, 1.0,
+       'the adaptive estimate (47) at the last sample; 0 for NRC (no adaptation)'),
+    _m('ct_true', 'true fault coefficient C_t', CT_UNIT, 1.0,
+       'C_t the plant applied at the last sample (recorded truth); 0 without a fault'),
+    _m('theta_hat_rel_error', 'estimate error |theta_hat - C_t| / C_t', '%', 100.0,
+       'relative error of the final estimate; empty without a fault', '.3g'),
+    _m('max_leak_flow_lpm', 'peak total internal leak flow', 'L/min', 1.0,
+       'largest |q_leak| (11): normal leakage C_l P_L plus the fault part', '.3f'),
+    _m('max_fault_leak_flow_lpm', 'peak fault leak flow', 'L/min', 1.0,
+       'largest |eta C_t sqrt|P_L| sgn P_L| (11), (12) over the run', '.3f'),
+    _m('max_abs_u_v', 'peak valve command |u|', 'V', 1.0,
+       'largest |u| applied (the limit is 10 V, Table 1)', '.3f'),
+    _m('rms_z1_m_1_to_tf', 'RMS tracking error, 1 s to T_f', 'mm', 1e3,
+       'root mean square of z1 = y - y_ref over [1 s, T_f) (before the fault); empty if the '
+       'fault starts before 1 s', '.3f'),
+    _m('max_abs_z1_m_1_to_tf', 'max tracking error, 1 s to T_f', 'mm', 1e3,
+       'largest |z1| over [1 s, T_f)', '.3f'),
+    _m('rms_z1_m_last5', 'RMS tracking error, last 5 s', 'mm', 1e3,
+       'root mean square of z1 over the last 5 s of the run', '.3f'),
+    _m('max_abs_z1_m_last5', 'max tracking error, last 5 s', 'mm', 1e3,
+       'largest |z1| over the last 5 s of the run', '.3f'),
+    _m('sim_seconds', 'simulated time', 's', 1.0, 'samples x control period', '.3f'),
+    _m('samples', 'control samples', '', 1.0,
+       'samples k in the trace (one per control period)', 'd'),
+    _m('false_detection_rate', 'false detection rate', '%', 100.0,
+       'alarm time before T_f / T_f (fault-free run: / run length)', '.3g'),
+    _m('true_detection_rate', 'true detection rate', '%', 100.0,
+       'alarm time after T_f / time from T_f to the end of the run', '.3g'),
+    _m('first_false_alarm_s', 'first false alarm', 's', 1.0,
+       'the first rise of I_m if it came before T_f (or in a fault-free run); empty if none',
+       '.3f'),
+    _m('fault_leak_at_detection_lpm', 'fault leak at detection', 'L/min', 1.0,
+       'the recorded fault leak flow at the first detection', '.3f'),
+    _m('recovery_time_s', 'recovery time', 's', 1.0,
+       'from the first detection until |z1| stays below its pre-fault maximum; empty if it '
+       'never does before the run ends', '.3f'),
+    _m('wall_seconds', 'wall-clock time of the simulation', 's', 1.0,
+       'real time the offline simulation took on this machine', '.2f'),
+)
+"""The run-level metric keys of ``metrics.json`` (:data:`hydro_ftc.core.metrics.METRIC_KEYS`
+and ``wall_seconds`` of ``simulate``), in report order."""
+
+EPISODE_METRICS = (
+    _m('onset_s', 'onset', 's', 1.0, 'first sample with this fault in force', '.3f'),
+    _m('end_s', 'end', 's', 1.0, 'first sample without it; empty while in force at the end',
+       '.3f'),
+    _m('ct_true', 'C_t', CT_UNIT, 1.0, 'fault coefficient in force (11)'),
+    _m('mu_true', 'mu', '1/s', 1.0, 'growth rate of eta (12)', '.3g'),
+    _m('first_detection_s', 'detected at', 's', 1.0,
+       'first rise of I_m within the episode; empty if not detected', '.3f'),
+    _m('detection_delay_s', 'delay', 's', 1.0, 'detected at minus onset', '.3f'),
+    _m('fault_leak_at_detection_lpm', 'leak at detection', 'L/min', 1.0,
+       'fault leak flow at the detection', '.3f'),
+    _m('max_fault_leak_flow_lpm', 'peak leak', 'L/min', 1.0,
+       'largest fault leak flow within the episode', '.3f'),
+    _m('theta_hat_end', 'theta_hat at the end', CT_UNIT, 1.0,
+       'the estimate (47) at the episode\'s last sample'),
+)
+"""Columns of one fault episode (``metrics['episodes']``, one entry per fault interval)."""
+
+_BY_KEY: Dict[str, MetricName] = {m.key: m for m in RUN_METRICS}
+_EPISODE_BY_KEY: Dict[str, MetricName] = {m.key: m for m in EPISODE_METRICS}
+
+
+def describe(key: str, episode: bool = False) -> Optional[MetricName]:
+    """The declaration of a run-level (or, ``episode=True``, an episode) key, or None."""
+    return (_EPISODE_BY_KEY if episode else _BY_KEY).get(key)
+
+
+def display(key: str, raw, episode: bool = False) -> str:
+    """``raw`` shown in the declared unit, with the unit ('0.631 s', '1.34 mm'); the bare
+    value for an undeclared key."""
+    decl = describe(key, episode)
+    if decl is None:
+        return '-' if raw is None else str(raw)
+    text = decl.text(raw)
+    return text if text == '-' or not decl.unit else f'{text} {decl.unit}'

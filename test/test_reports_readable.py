@@ -1,0 +1,243 @@
+"""What a person gets from the run/analyze, simulate and compare reports (issue 16 A).
+
+The reports are read as a browser shows them: the visible text of report.html parsed
+(:mod:`report_text`), the figures decoded; every assertion is about what a reader sees.
+"""
+import json
+
+import numpy as np
+import pytest
+
+from analysis_helpers import write_run
+from report_text import visible
+from hydro_ftc.analysis import analyze, compare, plots
+from hydro_ftc.analysis.verdict import (PAPER_CASES, compare_verdict, count_rises, paper_case,
+                                        run_verdict)
+from hydro_ftc.app import simulate as simulate_cli
+from hydro_ftc.core.metric_names import EPISODE_METRICS, RUN_METRICS, describe, display
+from hydro_ftc.core.metrics import METRIC_KEYS
+from hydro_ftc.core.params import load_scenario, with_overrides
+from hydro_ftc.core.simulator import simulate
+
+
+@pytest.fixture(scope='module')
+def case1(scenarios_dir):
+    """The paper's Case 1 (C_t 4.5e-7, mu 10, T_f 6 s), cut to 7 s: detected at 6.02 s."""
+    base = with_overrides(load_scenario(scenarios_dir / 'case1.yaml'), {'sim.duration_s': 7.0})
+    out = {}
+    for ctl in ('nrc', 'ftc'):
+        scen = with_overrides(base, {'design.controller': ctl})
+        out[ctl] = (scen,) + simulate(scen)
+    return out
+
+
+@pytest.fixture(scope='module')
+def bags(case1, tmp_path_factory):
+    root = tmp_path_factory.mktemp('bags')
+    return {ctl: write_run(root / f'case1_{ctl}', scen, trace,
+                           custom_data={'use_sim_time': 'true'})
+            for ctl, (scen, trace, _) in case1.items()}
+
+
+@pytest.fixture(scope='module')
+def analyzed(bags, tmp_path_factory):
+    out = tmp_path_factory.mktemp('an') / 'report'
+    assert analyze.main([str(bags['ftc']), '--out', str(out)]) == 0
+    return out, json.loads((out / 'metrics.json').read_text())
+
+
+def test_every_metric_key_is_declared_with_a_unit_and_a_definition():
+    declared = {m.key for m in RUN_METRICS}
+    assert set(METRIC_KEYS) <= declared
+    for m in RUN_METRICS + EPISODE_METRICS:
+        assert m.name and m.definition and ('_' not in m.key or m.key not in m.name), m
+    assert display('rms_z1_m_last5', 0.001341) == '1.341 mm'
+    assert display('true_detection_rate', 0.9737) == '97.4 %'
+    assert display('theta_hat_final', 1.022e-7) == '1.022e-07 m³/(s·√Pa)'
+    assert display('first_detection_s', None) == '-'
+    assert describe('samples').text(30000) == '30000'
+
+
+def test_analyze_report_says_the_result_in_words_first(analyzed, case1):
+    out, m = analyzed
+    page = visible((out / 'report.html').read_text())
+    text = page.text
+    verdict = page.sections['Verdict']
+    assert text.index('Verdict') < text.index('Results') < text.index('Figures')
+    det = m['first_detection_s']
+    assert 6.0 < det < 6.1
+    assert f'detected at {det:.3f} s, {det - 6.0:.3f} s after the onset at 6.000 s' in verdict
+    assert f'{abs(m["fault_leak_at_detection_lpm"]):.2f} L/min at the detection' in verdict
+    assert f'{m["max_fault_leak_flow_lpm"]:.2f} L/min at its peak' in verdict
+    assert 'False alarms: none before the onset' in verdict
+    assert f'{m["rms_z1_m_1_to_tf"] * 1e3:.2f} mm before the fault' in verdict
+    assert f'{m["rms_z1_m_last5"] * 1e3:.2f} mm in the last 5 s' in verdict
+    # the paper's published value beside ours
+    assert 'Paper (Case 1 (abrupt), Yao et al. 2014 Fig. 4): detected at 6.00 s' in verdict
+    assert f'ours: {det:.3f} s' in verdict
+
+
+def test_analyze_report_names_and_units_raw_keys_only_collapsed(analyzed):
+    out, m = analyzed
+    html_text = (out / 'report.html').read_text()
+    shown = visible(html_text).text
+    for key in [k for k in METRIC_KEYS if '_' in k]:   # raw keys are not what one sees ...
+        assert key not in shown, key
+    everything = visible(html_text, open_details=True).text
+    for key in ('rms_z1_m_last5', 'true_detection_rate', 'first_detection_s'):
+        assert key in everything                 # ... unless "All metrics" is opened
+    assert 'All metrics (raw keys of metrics.json)' in shown
+    results = visible(html_text).sections['Results']
+    # z1 in mm, rates in %, theta_hat with its unit
+    assert f'RMS tracking error, last 5 s mm {m["rms_z1_m_last5"] * 1e3:.3f}' in results
+    assert f'true detection rate % {m["true_detection_rate"] * 100:.3g}' in results
+    assert 'final estimate theta_hat of C_t m³/(s·√Pa)' in results
+
+
+def test_figures_have_captions_saying_what_they_show(analyzed):
+    out, _ = analyzed
+    page = visible((out / 'report.html').read_text())
+    assert len(page.captions) == len(page.images) == 5
+    for cap in page.captions:
+        assert '.png' not in cap and len(cap.split()) >= 10, cap
+    joined = ' '.join(page.captions)
+    for words in ('tracking error z1', 'V3 (39) against its threshold Vr (42)',
+                  'theta_hat (47)', 'Internal leakage', 'Valve command u'):
+        assert words in joined
+
+
+def test_lockstep_report_shows_no_wall_clock_jitter(analyzed):
+    out, m = analyzed
+    assert m['timing']['log_clock'] == 'sim'
+    page = visible((out / 'report.html').read_text())
+    assert 'jitter p99' not in page.text and '(ms)' not in page.text
+    assert 'lockstep run: no wall-clock loop timing' in page.text
+    # the clock note is prose (wrapped), not a preformatted line cut at the right edge
+    assert not page.pre
+    assert 'not wall-clock timing' in page.sections['Clock of the log times']
+
+
+def test_realtime_report_keeps_the_loop_timing(bags, tmp_path):
+    bag = bags['nrc']
+    meta = bag / 'metadata.yaml'
+    real = tmp_path / 'rt' / 'bag'
+    import shutil
+    shutil.copytree(bag, real)
+    shutil.copy(bag.parent / 'params.yaml', real.parent / 'params.yaml')
+    (real / 'metadata.yaml').write_text(meta.read_text().replace("use_sim_time: 'true'",
+                                                                 "use_sim_time: 'false'"))
+    assert analyze.main([str(real), '--out', str(tmp_path / 'o'), '--no-plots']) == 0
+    rows = analyze.timing_rows(json.loads((tmp_path / 'o' / 'metrics.json').read_text())
+                               ['timing'])
+    assert 'jitter p99 (ms)' in rows[0]
+
+
+def test_leakage_legend_does_not_cover_the_data(case1, tmp_path):
+    _, trace, _ = case1['ftc']
+    fig = plots.leakage_figure(trace, 'case 1')
+    fig.canvas.draw()
+    ax = fig.axes[0]
+    legend = ax.get_legend().get_window_extent()
+    axes = ax.get_window_extent()
+    assert legend.y1 <= axes.y0 or legend.x1 <= axes.x0 or legend.x0 >= axes.x1
+    path = plots._finish(fig, tmp_path / 'l.png')
+    import matplotlib.image
+    img = matplotlib.image.imread(path)
+    red = (img[..., 0] > 0.7) & (img[..., 1] < 0.3) & (img[..., 2] < 0.3)
+    assert red.sum() > 200          # the fault leak curve is drawn
+
+
+def test_episode_table_and_verdict_per_episode(tmp_path):
+    eps = [{'onset_s': 5.0, 'end_s': 10.0, 'ct_true': 4.5e-7, 'mu_true': 10.0,
+            'first_detection_s': 5.02, 'detection_delay_s': 0.02,
+            'fault_leak_at_detection_lpm': 3.1, 'max_fault_leak_flow_lpm': 38.0,
+            'theta_hat_end': 5e-7},
+           {'onset_s': 16.0, 'end_s': None, 'ct_true': 1e-7, 'mu_true': 0.5,
+            'first_detection_s': None, 'detection_delay_s': None,
+            'fault_leak_at_detection_lpm': None, 'max_fault_leak_flow_lpm': 2.5,
+            'theta_hat_end': 1e-8}]
+    m = {'first_detection_s': 5.02, 'sim_seconds': 20.0, 'ct_true': 1e-7, 'episodes': eps,
+         'controller': 'ftc'}
+    lines = run_verdict(m)
+    assert lines[0] == '2 fault episodes in 20.0 s:'
+    assert 'Episode 1' in lines[1] and 'detected at 5.020 s, 0.020 s after its onset' in lines[1]
+    assert 'Episode 2' in lines[2] and 'not detected (peak leak 2.50 L/min)' in lines[2]
+    html_path = plots.write_report(tmp_path, 'episodes', {'FTC': m}, [], verdict=lines)
+    page = visible(html_path.read_text())
+    table = page.sections['Fault episodes (FTC)']
+    assert 'onset (s)' in table and 'detected at (s)' in table and 'peak leak (L/min)' in table
+    assert '16.000' in table and '38.000' in table
+
+
+def test_paper_cases_and_false_alarms():
+    assert [c.published_detection_s for c in PAPER_CASES] == [6.00, 6.33, None]
+    assert paper_case(1e-7, 0.5, 6.0).name.startswith('Case 2')
+    assert paper_case(1e-7, 0.5, 5.0) is None
+    m = {'ct_true': 1.2e-8, 'first_detection_s': None, 'sim_seconds': 30.0,
+         'alarm_time_before_fault_s': 0.0, 'max_fault_leak_flow_lpm': 1.01}
+    lines = run_verdict(m, 'ftc', (1.2e-8, 5.0, 6.0))
+    assert 'NOT detected in 30.0 s' in lines[0]
+    assert lines[-1].endswith('never detected; ours: not detected (agrees).')
+    assert count_rises([0.5, 1.0, 2.0, 3.0, 7.0], [1, 0, 1, 0, 1], before_s=6.0) == (2, 0.5)
+    free = {'ct_true': 0.0, 'first_detection_s': 2.0, 'alarm_time_before_fault_s': 0.5,
+            'first_false_alarm_s': 2.0, 'sim_seconds': 10.0}
+    lines = run_verdict(free, 'nrc', false_alarms=2)
+    assert 'false alarm' in lines[0]
+    assert lines[1] == '2 false alarm(s): the flag was up for 0.500 s of the run, first at 2.000 s.'
+
+
+def test_compare_report_difference_column_and_verdict(bags, tmp_path):
+    out = tmp_path / 'cmp'
+    assert compare.main([str(bags['nrc']), str(bags['ftc']), '--out', str(out)]) == 0
+    m = json.loads((out / 'metrics.json').read_text())
+    page = visible((out / 'report.html').read_text())
+    line = page.sections['Verdict'].split('NRC')[0]
+    a, b = m['NRC']['rms_z1_m_last5'] * 1e3, m['FTC']['rms_z1_m_last5'] * 1e3
+    assert b < a
+    assert f'FTC cuts the last-5 s RMS tracking error from {a:.2f} mm (NRC) to {b:.2f} mm' \
+        in page.sections['Verdict'], line
+    results = page.sections['Results']
+    assert 'difference FTC - NRC' in results
+    assert f'RMS tracking error, last 5 s mm {a:.3f} {b:.3f} {b - a:+.3f}' in results
+    assert 'jitter p99' not in page.text and '(ms)' not in page.text
+
+
+def test_compare_verdict_wording():
+    assert compare_verdict('NRC', {'rms_z1_m_last5': 0.0112, 'first_detection_s': 6.6},
+                           'FTC', {'rms_z1_m_last5': 0.00134, 'first_detection_s': 6.6}) == (
+        'FTC cuts the last-5 s RMS tracking error from 11.20 mm (NRC) to 1.34 mm (88 % less); '
+        'both detect at the same time.')
+
+
+def test_simulate_report_verdict_for_both_controllers(scenarios_dir, tmp_path):
+    out = tmp_path / 'sim'
+    assert simulate_cli.main([str(scenarios_dir / 'case3.yaml'), '--set', 'sim.duration_s=7.0',
+                              '--out', str(out)]) == 0
+    page = visible((out / 'report.html').read_text())
+    verdict = page.sections['Verdict']
+    assert 'Comparison' in verdict and 'FTC' in verdict and 'NRC' in verdict
+    assert 'NOT detected in 7.0 s' in verdict
+    assert 'Paper (Case 3 (slight), Yao et al. 2014 Fig. 12): never detected' in verdict
+    assert 'difference FTC - NRC' not in page.sections['Results']   # FTC first: NRC - FTC
+    assert 'difference NRC - FTC' in page.sections['Results']
+
+
+def test_analyze_prints_progress_for_a_long_bag(bags, capsys):
+    prog = analyze.ChunkProgress(7000, every_s=0.0)
+    prog({'sample': np.arange(0, 3500, dtype=float)})
+    err = capsys.readouterr().err
+    assert 'analyze:  50.0 % of 7,000 samples read' in err and 's left' in err
+
+
+def test_run_progress_has_an_eta():
+    from hydro_ftc.app.progress import Progress
+
+    class Say:
+        lines = []
+
+        def say(self, text):
+            self.lines.append(text)
+
+    p = Progress(Say(), 30.0, now=0.0)
+    p.update(2.0, 4.0, 0, 'running')       # 4 simulated s in 2 s: RTF 2, 26 s left -> 13 s
+    assert 'ETA 13 s' in Say.lines[-1]
