@@ -36,14 +36,13 @@ Runs = points x grid x random (each defaults to one empty point), each repeated
 from __future__ import annotations
 
 import copy
-import difflib
 import hashlib
 import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..core.params import SPECS, ParameterError, load_scenario, load_yaml_file
+from ..core.params import SPECS, ParameterError, did_you_mean, load_scenario, load_yaml_file
 
 TOP_KEYS = ('name', 'description', 'base', 'set', 'seed', 'repetitions', 'batch_size',
             'points', 'grid', 'random', 'figures')
@@ -126,9 +125,7 @@ def _fail(path, key, msg):
 
 def _scenario_key(path, where, key):
     if not isinstance(key, str) or key not in SPECS:
-        close = difflib.get_close_matches(key.lower(), list(SPECS), n=1, cutoff=0.75) \
-            if isinstance(key, str) else []
-        hint = f'; did you mean {close[0]!r}?' if close else \
+        hint = did_you_mean(key) or \
             f'; scenario keys are the names of hydro_ftc.core.params.SPECS (groups ' \
             f'{", ".join(sorted({k.split(".")[0] for k in SPECS}))})'
         _fail(path, f'{where}.{key}', f'{key!r} is not a hydro_ftc parameter{hint}')

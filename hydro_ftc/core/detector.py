@@ -68,7 +68,7 @@ class Detector:
         self.eps = design.eps2 + design.eps3
         self.persistence_s = detector_params.persistence_s
         self.latch = detector_params.latch
-        self.gap_holdoff_s = getattr(detector_params, 'gap_holdoff_s', 0.0)
+        self.gap_holdoff_s = detector_params.gap_holdoff_s
         self.gaps = 0
         (self.v3_0, self.t0_s, self.flag, self.violation_samples,
          self.holdoff_until_s) = initial_detector_state(t0_s)

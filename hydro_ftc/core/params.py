@@ -1,24 +1,42 @@
 """Parameters of the plant, the design model, the detector, the fault and a run (no ROS import).
 
-Every parameter is described once, in :data:`SPECS`: its dotted name (the ROS 2 parameter name,
-e.g. ``plant.m_kg``), type, allowed range, unit and meaning. The defaults are the paper's
-Tables 1-3 and live in ``config/hydro_ftc.yaml`` in ROS 2 ``ros__parameters`` form under
-``/**`` (shared by every node so plant, controller and detector cannot disagree). A scenario
-file (``config/scenarios/*.yaml``) has the same form and overrides a subset.
+**One declaration per parameter.** Every parameter is declared once, in :data:`SPECS` (the
+physics and the run) or :data:`NODE_SPECS` (graph-node settings): its dotted name (the ROS 2
+parameter name, e.g. ``plant.m_kg``), type, allowed range, unit, default, meaning, whether it may
+change while a graph runs (``live``) and its readable name (:func:`display_name`). Everything
+else is derived from it, in the manner of generate_parameter_library:
 
+* the typed dataclasses (:class:`PlantParams`, ...): their field names and types are checked
+  against the declaration and their defaults filled from it when this module is imported
+  (:func:`_declared`); a field that is not declared, or a declared key without a field, is an
+  ImportError;
+* :data:`DEFAULTS`, the defaults check of the shipped ``config/hydro_ftc.yaml`` (the paper's
+  Tables 1-3, ROS 2 ``ros__parameters`` form under ``/**``, shared by every node so plant,
+  controller and detector cannot disagree; test/test_params_declaration.py fails when the file
+  and the declaration disagree) and of the scenario files;
+* the ROS parameter descriptors, read-only flags and node defaults (:mod:`hydro_ftc.ros.params`);
+* the readable names of the reports (:func:`display_name`) and the "did you mean" hint of every
+  unknown-key error (:func:`did_you_mean`: run, simulate, campaign, nodes);
+* the parameter table of docs/parameters.md (:func:`hydro_ftc.docs_tables.parameter_table`).
+
+A scenario file (``config/scenarios/*.yaml``) has the ROS 2 form and overrides a subset.
 :func:`load_scenario` merges defaults and scenario, validates every value (type, sign, range
-and the cross-field rules of :func:`_check_relations`) and returns a typed :class:`Scenario`.
+and the cross-field rules of :func:`check_relations`) and returns a typed :class:`Scenario`.
 Errors are :class:`ParameterError` naming the file, the key, the value and the allowed range.
 """
 from __future__ import annotations
 
+import difflib
 import math
 import os
 import re
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any, Callable, Dict, Iterable, Mapping, Optional, TypeVar
 
 import yaml
+
+from .topics import DEFAULT_BATCH
 
 INF = math.inf
 
@@ -76,7 +94,11 @@ class ParameterError(ValueError):
     """A parameter value is missing, of the wrong type, or outside its allowed range."""
 
 
-def _yaml_reason(exc):
+KIND_TYPES = {'float': float, 'int': int, 'bool': bool, 'str': str}
+"""Python type of each declared ``kind`` (the dataclass field types)."""
+
+
+def yaml_reason(exc: BaseException) -> str:
     """One-line reason of a YAML error (problem and position, without the source excerpt)."""
     problem = getattr(exc, 'problem', None)
     mark = getattr(exc, 'problem_mark', None)
@@ -108,12 +130,19 @@ def load_yaml_file(path):
     try:
         return yaml_load(text)
     except yaml.YAMLError as exc:
-        raise ParameterError(f'{path}: not valid YAML: {_yaml_reason(exc)}') from None
+        raise ParameterError(f'{path}: not valid YAML: {yaml_reason(exc)}') from None
 
 
 @dataclass(frozen=True)
 class Spec:
-    """One parameter: ``kind`` is 'float', 'int', 'bool' or 'str'."""
+    """The declaration of one parameter.
+
+    ``kind`` is 'float', 'int', 'bool' or 'str'; ``lo``/``hi`` (open or closed) bound numbers,
+    ``choices`` strings; ``default`` is the value of ``config/hydro_ftc.yaml`` (checked against
+    the spec on construction); ``live``: may be changed while a graph runs (``ros2 param set``;
+    all others are read-only there); ``label``: the readable name without the unit (default
+    derived from the key, see :func:`display_name`).
+    """
 
     name: str
     kind: str
@@ -124,8 +153,20 @@ class Spec:
     choices: tuple = ()
     unit: str = ''
     description: str = ''
+    default: Any = None
+    live: bool = False
+    label: str = ''
 
-    def range_text(self):
+    def __post_init__(self) -> None:
+        if self.kind not in KIND_TYPES:
+            raise ValueError(f'{self.name}: kind {self.kind!r} is not one of {sorted(KIND_TYPES)}')
+        if self.default is None:
+            raise ValueError(f'{self.name}: no default declared')
+        checked = self.check(self.default, f'declaration of {self.name}')
+        if type(checked) is not type(self.default):
+            object.__setattr__(self, 'default', checked)
+
+    def range_text(self) -> str:
         """Human-readable allowed range, used in error messages and ROS descriptors."""
         if self.choices:
             return 'one of ' + ', '.join(repr(c) for c in self.choices)
@@ -135,7 +176,7 @@ class Spec:
         hi = ')' if self.hi_open else ']'
         return f'{lo}{self.lo:g}, {self.hi:g}{hi}'
 
-    def check(self, value, source):
+    def check(self, value: Any, source: str) -> Any:
         """Return ``value`` converted to this spec's type, or raise ParameterError."""
         where = f'{source}: key {self.name!r}'
         if self.kind == 'bool':
@@ -182,154 +223,306 @@ def _short(value, limit=60):
     return text if len(text) <= limit else text[:limit - 3] + '...'
 
 
-def _f(name, lo=-INF, hi=INF, unit='', description='', lo_open=False, hi_open=False):
-    return Spec(name, 'float', lo, hi, lo_open, hi_open, (), unit, description)
+def _f(name, default, lo=-INF, hi=INF, unit='', description='', lo_open=False,
+       hi_open=False, live=False, label=''):
+    return Spec(name, 'float', lo, hi, lo_open, hi_open, (), unit, description, default, live,
+                label)
 
 
-def _pos(name, unit='', description='', hi=INF):
-    return _f(name, 0.0, hi, unit, description, lo_open=True)
+def _pos(name, default, unit='', description='', hi=INF, live=False, label=''):
+    return _f(name, default, 0.0, hi, unit, description, lo_open=True, live=live, label=label)
 
 
-def _nonneg(name, unit='', description='', hi=INF):
-    return _f(name, 0.0, hi, unit, description)
+def _nonneg(name, default, unit='', description='', hi=INF, live=False, label=''):
+    return _f(name, default, 0.0, hi, unit, description, live=live, label=label)
 
 
-def _s(name, choices, description=''):
-    return Spec(name, 'str', choices=tuple(choices), description=description)
+def _s(name, default, choices, description='', label=''):
+    return Spec(name, 'str', choices=tuple(choices), description=description, default=default,
+                label=label)
 
 
-def _b(name, description=''):
-    return Spec(name, 'bool', description=description)
+def _b(name, default, description='', live=False, label=''):
+    return Spec(name, 'bool', description=description, default=default, live=live, label=label)
 
 
 SPECS = {s.name: s for s in [
     # --- Plant: Table 1 and eqs (1)-(12) -------------------------------------------------
-    _pos('plant.m_kg', 'kg', 'total mass of the load m (1)'),
-    _pos('plant.a1_m2', 'm^2', 'ram area A1 of chamber 1 (1), (4)', hi=1.0),
-    _pos('plant.a2_m2', 'm^2', 'ram area A2 of chamber 2 (1), (4)', hi=1.0),
-    _nonneg('plant.b_nspm', 'N*s/m', 'viscous friction coefficient B (2)'),
-    _nonneg('plant.fc_n', 'N', 'Coulomb friction level f_c (3)'),
-    _nonneg('plant.fs_n', 'N', 'stiction friction level f_s (3), >= f_c'),
-    _pos('plant.stribeck_velocity_mps', 'm/s', 'Stribeck velocity ydot_s (3)'),
-    _pos('plant.stribeck_sigma', '', 'Stribeck exponent sigma (3)', hi=10.0),
-    _pos('plant.friction_reg_mps', 'm/s', 'sgn(v) in (3) regularised as tanh(v/reg)', hi=0.1),
-    _pos('plant.beta_e_pa', 'Pa', 'effective bulk modulus beta_e = beta_1 = beta_2 (4)'),
-    _pos('plant.v01_m3', 'm^3', 'chamber 1 volume at y = 0, V01 (4)'),
-    _pos('plant.v02_m3', 'm^3', 'chamber 2 volume at y = 0, V02 (4)'),
-    _nonneg('plant.cl_m3ps_pa', 'm^3/(s*Pa)', 'normal internal leakage coefficient C_l (5)'),
-    _pos('plant.kq', 'm^3/(s*A*sqrt(Pa))', 'servovalve flow gain k_q = k_q1 = k_q2 (6)-(7)'),
-    _pos('plant.ps_pa', 'Pa', 'supply pressure P_s (6)'),
-    _nonneg('plant.pr_pa', 'Pa', 'return pressure P_r (6), < P_s'),
-    _pos('plant.ki_apv', 'A/V', 'servovalve gain k_i (9)-(10)'),
-    _pos('plant.omega_v_radps', 'rad/s', 'servovalve natural frequency omega_v (10)'),
-    _pos('plant.zeta_v', '', 'servovalve damping ratio zeta_v (10)', hi=10.0),
-    _pos('plant.tau_v_s', 's', 'servovalve time constant tau_v of the first-order model (9)'),
-    _s('plant.valve_model', ('static', 'first_order', 'second_order'),
+    _pos('plant.m_kg', 40.0, 'kg', 'total mass of the load m (1)'),
+    _pos('plant.a1_m2', 1.92e-4, 'm^2', 'ram area A1 of chamber 1 (1), (4)', hi=1.0),
+    _pos('plant.a2_m2', 1.92e-4, 'm^2', 'ram area A2 of chamber 2 (1), (4)', hi=1.0),
+    _nonneg('plant.b_nspm', 45.0, 'N*s/m', 'viscous friction coefficient B (2)'),
+    _nonneg('plant.fc_n', 52.0, 'N', 'Coulomb friction level f_c (3)'),
+    _nonneg('plant.fs_n', 78.0, 'N', 'stiction friction level f_s (3), >= f_c'),
+    _pos('plant.stribeck_velocity_mps', 0.013, 'm/s', 'Stribeck velocity ydot_s (3)'),
+    _pos('plant.stribeck_sigma', 2.0, '', 'Stribeck exponent sigma (3)', hi=10.0),
+    _pos('plant.friction_reg_mps', 1.0e-3, 'm/s', 'sgn(v) in (3) regularised as tanh(v/reg)',
+         hi=0.1),
+    _pos('plant.beta_e_pa', 2.0e8, 'Pa', 'effective bulk modulus beta_e = beta_1 = beta_2 (4)'),
+    _pos('plant.v01_m3', 1.76e-4, 'm^3', 'chamber 1 volume at y = 0, V01 (4)'),
+    _pos('plant.v02_m3', 1.76e-4, 'm^3', 'chamber 2 volume at y = 0, V02 (4)'),
+    _nonneg('plant.cl_m3ps_pa', 8.9e-12, 'm^3/(s*Pa)',
+            'normal internal leakage coefficient C_l (5)'),
+    _pos('plant.kq', 9.92e-6, 'm^3/(s*A*sqrt(Pa))',
+         'servovalve flow gain k_q = k_q1 = k_q2 (6)-(7)'),
+    _pos('plant.ps_pa', 7.0e6, 'Pa', 'supply pressure P_s (6)'),
+    _nonneg('plant.pr_pa', 0.0, 'Pa', 'return pressure P_r (6), < P_s'),
+    _pos('plant.ki_apv', 4.0e-3, 'A/V', 'servovalve gain k_i (9)-(10)'),
+    _pos('plant.omega_v_radps', 628.0, 'rad/s', 'servovalve natural frequency omega_v (10)'),
+    _pos('plant.zeta_v', 0.7, '', 'servovalve damping ratio zeta_v (10)', hi=10.0),
+    _pos('plant.tau_v_s', 1.6e-3, 's',
+         'servovalve time constant tau_v of the first-order model (9)'),
+    _s('plant.valve_model', 'second_order', ('static', 'first_order', 'second_order'),
        'servovalve: static x_v = k_i u, first order (9) or second order (10)'),
-    _pos('plant.u_max_v', 'V', 'input saturation |u| <= u_max'),
-    _f('plant.y_min_m', -10.0, 0.0, 'm', 'lower stroke limit (end stop)'),
-    _f('plant.y_max_m', 0.0, 10.0, 'm', 'upper stroke limit (end stop)'),
-    _f('plant.y0_m', -10.0, 10.0, 'm', 'initial position'),
-    _f('plant.v0_mps', -10.0, 10.0, 'm/s', 'initial velocity'),
-    _nonneg('plant.p1_0_pa', 'Pa', 'initial chamber 1 pressure, in [P_r, P_s]'),
-    _nonneg('plant.p2_0_pa', 'Pa', 'initial chamber 2 pressure, in [P_r, P_s]'),
-    _f('plant.fe_n', unit='N', description='constant external force F_e (1)'),
-    _nonneg('plant.fe_amp_n', 'N', 'amplitude of a sinusoidal external force F_e (1)'),
-    _nonneg('plant.fe_freq_hz', 'Hz', 'frequency of the sinusoidal external force'),
-    _f('plant.fe_step_n', unit='N', description='external force step added to F_e from '
+    _pos('plant.u_max_v', 10.0, 'V', 'input saturation |u| <= u_max'),
+    _f('plant.y_min_m', -0.5, -10.0, 0.0, 'm', 'lower stroke limit (end stop)'),
+    _f('plant.y_max_m', 0.5, 0.0, 10.0, 'm', 'upper stroke limit (end stop)'),
+    _f('plant.y0_m', 0.0, -10.0, 10.0, 'm', 'initial position'),
+    _f('plant.v0_mps', 0.0, -10.0, 10.0, 'm/s', 'initial velocity'),
+    _nonneg('plant.p1_0_pa', 3.5e6, 'Pa', 'initial chamber 1 pressure, in [P_r, P_s]'),
+    _nonneg('plant.p2_0_pa', 3.5e6, 'Pa', 'initial chamber 2 pressure, in [P_r, P_s]'),
+    _f('plant.fe_n', 0.0, unit='N', description='constant external force F_e (1)'),
+    _nonneg('plant.fe_amp_n', 0.0, 'N', 'amplitude of a sinusoidal external force F_e (1)'),
+    _nonneg('plant.fe_freq_hz', 0.0, 'Hz', 'frequency of the sinusoidal external force'),
+    _f('plant.fe_step_n', 0.0, unit='N', description='external force step added to F_e from '
        'plant.fe_step_t_s on (a load step)'),
-    _nonneg('plant.fe_step_t_s', 's', 'time of the external force step'),
-    _s('plant.friction_model', ('stribeck', 'karnopp'),
+    _nonneg('plant.fe_step_t_s', 0.0, 's', 'time of the external force step'),
+    _s('plant.friction_model', 'stribeck', ('stribeck', 'karnopp'),
        'stribeck: (2)-(3) with sgn regularised as tanh(v/friction_reg_mps); karnopp: (2)-(3) '
        'outside a stick band |v| < karnopp_velocity_mps, inside it the static friction '
        'balances the net force up to f_s (stick-slip, no regularisation)'),
-    _pos('plant.karnopp_velocity_mps', 'm/s', 'karnopp: half-width of the stick band',
+    _pos('plant.karnopp_velocity_mps', 1.0e-4, 'm/s', 'karnopp: half-width of the stick band',
          hi=0.1),
-    _pos('plant.orifice_reg_pa', 'Pa',
+    _pos('plant.orifice_reg_pa', 1.0e4, 'Pa',
          'sqrt(|dP|) is replaced by the linear dP/sqrt(reg) for |dP| < reg (finite slope)',
          hi=1e6),
-    Spec('plant.substeps', 'int', 1, 10000, unit='', description=(
+    Spec('plant.substeps', 'int', 1, 10000, unit='', default=2, description=(
         'RK4 integration substeps per control period')),
     # --- Fault: Table 3 and eqs (11)-(12) ------------------------------------------------
-    _nonneg('fault.ct', 'm^3/(s*sqrt(Pa))', 'fault leakage coefficient C_t (11); 0 = no fault',
-            hi=1e-3),
-    _pos('fault.mu', '1/s', 'rate of fault evolution mu (12)'),
-    _nonneg('fault.t_f_s', 's', 'time of occurrence T_f (12)'),
+    _nonneg('fault.ct', 0.0, 'm^3/(s*sqrt(Pa))',
+            'fault leakage coefficient C_t (11); 0 = no fault', hi=1e-3, live=True,
+            label='fault leak coefficient C_t'),
+    _pos('fault.mu', 10.0, '1/s', 'rate of fault evolution mu (12)', live=True,
+         label='fault evolution rate mu'),
+    _nonneg('fault.t_f_s', 6.0, 's', 'time of occurrence T_f (12)', live=True,
+            label='fault onset T_f'),
     # --- Design model and controller: Table 2, Section 4, eqs (13)-(36), (47) --------------
-    _nonneg('design.a_f_n', 'N', 'Coulomb friction amplitude A_f of the design model (13)'),
-    _s('design.sf_shape', ('atan', 'tanh'),
+    _nonneg('design.a_f_n', 52.0, 'N',
+            'Coulomb friction amplitude A_f of the design model (13)'),
+    _s('design.sf_shape', 'atan', ('atan', 'tanh'),
        'shape S_f (13): atan(slope*v) (Table 2) or tanh(slope*v)'),
-    _pos('design.sf_slope_spm', 's/m', 'slope of S_f at v = 0 (Table 2: 900)'),
-    _pos('design.k1', '1/s', 'feedback gain k1 for z1 (24)'),
-    _pos('design.k2s1', 'N*s/m', 'feedback gain k2s1 for z2 (26)'),
-    _nonneg('design.delta_d_n', 'N', 'bound delta_d of the uncertain nonlinearity (20b), (28)'),
-    _pos('design.eps2', 'W', 'design parameter epsilon_2 of alpha_2s2 (27), (29)'),
-    _pos('design.k3s1', '1/s', 'feedback gain k3s1 for z3 (34)'),
-    _nonneg('design.delta_q', 'N/s', 'tolerance level delta_q of the slight leak fault (36)-(37)'),
-    _pos('design.eps3', 'N^2/s', 'design parameter epsilon_3 of u_s2 (35), (38)'),
-    _nonneg('design.theta_min', 'm^3/(s*sqrt(Pa))', 'lower bound of theta = C_t (20a)'),
-    _nonneg('design.theta_max', 'm^3/(s*sqrt(Pa))', 'upper bound of theta = C_t (20a)'),
-    _nonneg('design.gamma', '', 'adaptation gain Gamma (47) (Section 4: 1e-21)'),
-    _s('design.acceleration', ('measured', 'model'),
+    _pos('design.sf_slope_spm', 900.0, 's/m', 'slope of S_f at v = 0 (Table 2: 900)'),
+    _pos('design.k1', 10.0, '1/s', 'feedback gain k1 for z1 (24)'),
+    _pos('design.k2s1', 2000.0, 'N*s/m', 'feedback gain k2s1 for z2 (26)'),
+    _nonneg('design.delta_d_n', 100.0, 'N',
+            'bound delta_d of the uncertain nonlinearity (20b), (28)'),
+    _pos('design.eps2', 1.0, 'W', 'design parameter epsilon_2 of alpha_2s2 (27), (29)'),
+    _pos('design.k3s1', 50.0, '1/s', 'feedback gain k3s1 for z3 (34)'),
+    _nonneg('design.delta_q', 7200.0, 'N/s',
+            'tolerance level delta_q of the slight leak fault (36)-(37)'),
+    _pos('design.eps3', 1.0e5, 'N^2/s', 'design parameter epsilon_3 of u_s2 (35), (38)'),
+    _nonneg('design.theta_min', 0.0, 'm^3/(s*sqrt(Pa))', 'lower bound of theta = C_t (20a)'),
+    _nonneg('design.theta_max', 6.0e-7, 'm^3/(s*sqrt(Pa))', 'upper bound of theta = C_t (20a)'),
+    _nonneg('design.gamma', 1e-21, '', 'adaptation gain Gamma (47) (Section 4: 1e-21)'),
+    _s('design.acceleration', 'measured', ('measured', 'model'),
        'acceleration in (33): measured plant acceleration (paper) or the design-model estimate'),
-    _b('design.adapt_when_saturated',
+    _b('design.adapt_when_saturated', True,
        'false: hold theta_hat while |u| is saturated (anti-windup; the paper adapts always)'),
-    _s('design.controller', ('nrc', 'ftc'),
-       'nrc: theta_hat = 0 always (34); ftc: adaptation (47) while I_m = 1'),
+    _s('design.controller', 'ftc', ('nrc', 'ftc'),
+       'nrc: theta_hat = 0 always (34); ftc: adaptation (47) while I_m = 1',
+       label='controller (nrc / ftc)'),
     # --- Detector: eqs (39), (42), (45), (46) ---------------------------------------------
-    _nonneg('detector.persistence_s', 's',
-            'V3 > Vr must hold this long before I_m = 1 ("for a period time", Sec. 3.4)', hi=10.0),
-    _b('detector.latch', 'once I_m = 1 it stays 1 until cleared'),
-    _f('detector.warn_ratio', 0.0, 1.0, '', 'diagnostics WARN when V3/Vr exceeds this',
-       lo_open=True),
-    _nonneg('detector.gap_holdoff_s', 's',
+    _nonneg('detector.persistence_s', 0.0, 's',
+            'V3 > Vr must hold this long before I_m = 1 ("for a period time", Sec. 3.4)',
+            hi=10.0, live=True, label='detector persistence'),
+    _b('detector.latch', True, 'once I_m = 1 it stays 1 until cleared', live=True,
+       label='detector latch'),
+    _f('detector.warn_ratio', 0.8, 0.0, 1.0, '', 'diagnostics WARN when V3/Vr exceeds this',
+       lo_open=True, live=True, label='detector WARN ratio V3/Vr'),
+    _nonneg('detector.gap_holdoff_s', 0.1, 's',
             'after a gap in the received samples (a stall: the loop ran open), make no decision '
-            'for this long (I_m keeps its value, violations are not counted); 0 = off', hi=10.0),
+            'for this long (I_m keeps its value, violations are not counted); 0 = off', hi=10.0,
+            live=True, label='detector gap hold-off'),
     # --- Reference trajectory -----------------------------------------------------------
-    _s('trajectory.kind', ('paper', 'ramp_hold'),
+    _s('trajectory.kind', 'paper', ('paper', 'ramp_hold'),
        "paper: atan(0.2 sin 2 pi t)(1 - exp(-0.1 t^3)); ramp_hold: constant-velocity ramp"),
-    _pos('trajectory.ramp_velocity_mps', 'm/s', 'ramp_hold: ramp velocity'),
-    _pos('trajectory.ramp_duration_s', 's', 'ramp_hold: duration of each ramp'),
-    _nonneg('trajectory.hold_s', 's', 'ramp_hold: hold time between ramps'),
-    _pos('trajectory.sine_amplitude', '', 'paper: the 0.2 in atan(0.2 sin(2 pi f t)) (the '
-         'stroke amplitude is atan of it, in m)', hi=10.0),
-    _pos('trajectory.frequency_hz', 'Hz', 'paper: the frequency f of the sine (Section 4: 1)',
-         hi=100.0),
+    _pos('trajectory.ramp_velocity_mps', 0.1, 'm/s', 'ramp_hold: ramp velocity'),
+    _pos('trajectory.ramp_duration_s', 1.0, 's', 'ramp_hold: duration of each ramp'),
+    _nonneg('trajectory.hold_s', 1.0, 's', 'ramp_hold: hold time between ramps'),
+    _pos('trajectory.sine_amplitude', 0.2, '', 'paper: the 0.2 in atan(0.2 sin(2 pi f t)) '
+         '(the stroke amplitude is atan of it, in m)', hi=10.0),
+    _pos('trajectory.frequency_hz', 1.0, 'Hz',
+         'paper: the frequency f of the sine (Section 4: 1)', hi=100.0),
     # --- Measurement model between the plant's true state and what the loop sees --------
-    Spec('sensor.seed', 'int', 0, 2 ** 31 - 1, description=(
+    Spec('sensor.seed', 'int', 0, 2 ** 31 - 1, default=0, description=(
         'seed of the measurement noise (numpy PCG64): same seed, same noise, offline and in '
         'the graph')),
-    _nonneg('sensor.noise_y_m', 'm', 'std dev of additive Gaussian noise on y (0 = off)'),
-    _nonneg('sensor.noise_v_mps', 'm/s', 'std dev of noise on the measured velocity'),
-    _nonneg('sensor.noise_a_mps2', 'm/s^2', 'std dev of noise on the measured acceleration'),
-    _nonneg('sensor.noise_p1_pa', 'Pa', 'std dev of noise on P1'),
-    _nonneg('sensor.noise_p2_pa', 'Pa', 'std dev of noise on P2'),
-    _nonneg('sensor.quant_y_m', 'm', 'position quantisation step (encoder resolution; 0 = off)'),
-    _nonneg('sensor.quant_p_pa', 'Pa', 'pressure quantisation step (ADC step; 0 = off)'),
-    _f('sensor.bias_y_m', unit='m', description='constant bias on y'),
-    _f('sensor.bias_v_mps', unit='m/s', description='constant bias on the velocity'),
-    _f('sensor.bias_a_mps2', unit='m/s^2', description='constant bias on the acceleration'),
-    _f('sensor.bias_p1_pa', unit='Pa', description='constant bias on P1'),
-    _f('sensor.bias_p2_pa', unit='Pa', description='constant bias on P2'),
-    _s('sensor.velocity', ('measured', 'estimated'),
+    _nonneg('sensor.noise_y_m', 0.0, 'm', 'std dev of additive Gaussian noise on y (0 = off)'),
+    _nonneg('sensor.noise_v_mps', 0.0, 'm/s', 'std dev of noise on the measured velocity'),
+    _nonneg('sensor.noise_a_mps2', 0.0, 'm/s^2',
+            'std dev of noise on the measured acceleration'),
+    _nonneg('sensor.noise_p1_pa', 0.0, 'Pa', 'std dev of noise on P1'),
+    _nonneg('sensor.noise_p2_pa', 0.0, 'Pa', 'std dev of noise on P2'),
+    _nonneg('sensor.quant_y_m', 0.0, 'm',
+            'position quantisation step (encoder resolution; 0 = off)'),
+    _nonneg('sensor.quant_p_pa', 0.0, 'Pa', 'pressure quantisation step (ADC step; 0 = off)'),
+    _f('sensor.bias_y_m', 0.0, unit='m', description='constant bias on y'),
+    _f('sensor.bias_v_mps', 0.0, unit='m/s', description='constant bias on the velocity'),
+    _f('sensor.bias_a_mps2', 0.0, unit='m/s^2', description='constant bias on the acceleration'),
+    _f('sensor.bias_p1_pa', 0.0, unit='Pa', description='constant bias on P1'),
+    _f('sensor.bias_p2_pa', 0.0, unit='Pa', description='constant bias on P2'),
+    _s('sensor.velocity', 'measured', ('measured', 'estimated'),
        'measured: v and a from their own (noisy) sensors; estimated: from the measured '
        'position by backward differences through a first-order low-pass (filter_cutoff_hz)'),
-    _pos('sensor.filter_cutoff_hz', 'Hz', 'estimated: cutoff of the first-order low-pass on '
-         'each difference quotient', hi=1e5),
+    _pos('sensor.filter_cutoff_hz', 200.0, 'Hz', 'estimated: cutoff of the first-order '
+         'low-pass on each difference quotient', hi=1e5),
     # --- Design-model mismatch: the controller/detector model differs from the plant ----
-    _f('mismatch.beta_e', -0.9, 10.0, '', 'relative error of the design model\'s beta_e '
+    _f('mismatch.beta_e', 0.0, -0.9, 10.0, '', 'relative error of the design model\'s beta_e '
        '(design = plant * (1 + x))'),
-    _f('mismatch.m', -0.9, 10.0, '', 'relative error of the design model\'s mass m'),
-    _f('mismatch.b', -0.9, 10.0, '', 'relative error of the design model\'s viscous B'),
-    _f('mismatch.cl', -0.9, 10.0, '', 'relative error of the design model\'s leakage C_l'),
-    _f('mismatch.v0', -0.9, 10.0, '', 'relative error of the design model\'s V01 and V02'),
+    _f('mismatch.m', 0.0, -0.9, 10.0, '', 'relative error of the design model\'s mass m'),
+    _f('mismatch.b', 0.0, -0.9, 10.0, '', 'relative error of the design model\'s viscous B'),
+    _f('mismatch.cl', 0.0, -0.9, 10.0, '', 'relative error of the design model\'s leakage C_l'),
+    _f('mismatch.v0', 0.0, -0.9, 10.0, '', 'relative error of the design model\'s V01 and V02'),
     # --- A run --------------------------------------------------------------------------
-    _pos('sim.duration_s', 's', 'simulated duration of the run', hi=1e6),
-    _pos('sim.control_period_s', 's', 'control/detector sample period (zero-order hold)',
-         hi=1.0),
+    _pos('sim.duration_s', 30.0, 's', 'simulated duration of the run', hi=1e6),
+    _pos('sim.control_period_s', 0.001, 's',
+         'control/detector sample period (zero-order hold)', hi=1.0),
 ]}
 
 GROUPS = ('plant', 'fault', 'design', 'detector', 'trajectory', 'sensor', 'mismatch', 'sim')
+
+NODE_SPECS = {s.name: s for s in [
+    Spec('mode', 'str', choices=('lockstep', 'realtime'), default='realtime', description=(
+        'lockstep: the plant waits for the command of every sample (simulated time, as fast '
+        'as possible, deterministic); realtime: the plant ticks from a 1/T wall-clock timer')),
+    Spec('observers', 'str', default='', description=(
+        'comma-separated node names (e.g. recorder) that must be subscribed to every '
+        'per-sample output topic before a node starts its part of the run; "" = none')),
+    Spec('startup_timeout_s', 'float', 0.0, 3600.0, lo_open=True, unit='s', default=60.0,
+         description='give up (exit 1) if the graph is not connected within this time'),
+    Spec('diagnostics_rate_hz', 'float', 0.0, 100.0, lo_open=True, unit='Hz', default=4.0,
+         description=('/diagnostics rate (detector: per simulated second in lockstep; plant: '
+                      'wall clock)')),
+    Spec('rt_priority', 'int', 0, 99, default=10, description=(
+        'realtime mode: SCHED_FIFO priority tried at start-up (0 = do not try)')),
+    Spec('rt_cpu_latency_us', 'int', -1, 1_000_000, unit='us', default=0, description=(
+        'realtime mode: hold a PM QoS CPU wake-up latency request (/dev/cpu_dma_latency) of '
+        'this many microseconds while the node runs, so that idle CPUs do not halt (in a VM '
+        'a halted vCPU took 0.1-3 ms to wake for a 1 ms tick); -1 = no request')),
+    Spec('batch', 'int', 1, 1000, default=DEFAULT_BATCH, description=(
+        'rows per message of /hydro/plant_truth (plant) and /hydro/controller_status '
+        '(controller); the last message of a run holds the remaining rows')),
+    Spec('continuous', 'bool', default=True, description=(
+        'true: run until stopped (Ctrl-C), ignoring sim.duration_s (the paper trajectory is '
+        'periodic); false: end the run after sim.duration_s (hydro-ftc run sets false)')),
+    Spec('command_timeout_s', 'float', 0.0, 10.0, lo_open=True, unit='s', default=0.02,
+         description=(
+             'plant, realtime: when the controller has answered none of the samples published '
+             'over this long, the command watchdog applies the fail-safe valve command (ERROR '
+             'on /diagnostics, /hydro/plant_failsafe true) until valid commands resume')),
+    Spec('failsafe', 'str', choices=('zero', 'hold'), default='zero', description=(
+        'plant fail-safe valve command: zero = 0 V (spool centred); hold = proportional '
+        'position hold at the position where the watchdog tripped')),
+    Spec('failsafe_hold_gain_vpm', 'float', 0.0, 1.0e6, lo_open=True, unit='V/m',
+         default=500.0, description='plant, failsafe = hold: proportional gain of the position '
+         'hold'),
+    Spec('lockstep_timeout_s', 'float', 0.0, 3600.0, lo_open=True, unit='s', default=10.0,
+         description=('lockstep: end the run with an error (exit 1) when a sample stalls this '
+                      'long (no command from the controller, or no state from the plant)')),
+    Spec('max_rtf', 'float', 0.0, 1000.0, default=0.0, description=(
+        'lockstep: at most this many simulated seconds per wall second (e.g. 1.0 so that an '
+        'outside `ros2 bag record` keeps up); 0 = as fast as possible')),
+    Spec('stale_after_s', 'float', 0.0, 3600.0, lo_open=True, unit='s', default=0.5,
+         description=('controller/detector: /diagnostics STALE when no state arrived for this '
+                      'long while a run is on')),
+]}
+"""Graph-node settings (not physics; every graph node declares them, all read-only)."""
+
+DEFAULTS: Dict[str, Any] = {k: spec.default for k, spec in SPECS.items()}
+"""``{dotted.name: default}`` of every :data:`SPECS` parameter (= config/hydro_ftc.yaml)."""
+
+NODE_DEFAULTS: Dict[str, Any] = {k: spec.default for k, spec in NODE_SPECS.items()}
+"""``{name: default}`` of the graph-node settings :data:`NODE_SPECS`."""
+
+_UNIT_WORDS = {'s', 'kg', 'm', 'm2', 'm3', 'pa', 'mps', 'mps2', 'n', 'nspm', 'hz', 'v',
+               'radps', 'apv', 'spm', 'm3ps', 'vpm', 'us'}
+
+
+def spec_of(key: str) -> Spec:
+    """The declaration of ``key`` (:data:`SPECS` or :data:`NODE_SPECS`); KeyError if none."""
+    spec = SPECS.get(key) or NODE_SPECS.get(key)
+    if spec is None:
+        raise KeyError(key)
+    return spec
+
+
+def display_name(key: str, unit: bool = True) -> str:
+    """Readable name of a parameter for reports, e.g. ``detector.persistence_s`` ->
+    ``'detector persistence (s)'``, ``fault.ct`` -> ``'fault leak coefficient C_t
+    (m^3/(s*sqrt(Pa)))'``.
+
+    The declared ``label``, else the key's words without the unit suffix (``plant.fe_step_t_s``
+    -> ``'plant fe step t'``), followed by the unit in parentheses (``unit=False``: without).
+    An undeclared key is returned unchanged.
+    """
+    spec = SPECS.get(key) or NODE_SPECS.get(key)
+    if spec is None:
+        return key
+    label = spec.label
+    if not label:
+        group, _, leaf = key.rpartition('.')
+        words = leaf.split('_')
+        while len(words) > 1 and words[-1] in _UNIT_WORDS:
+            words.pop()
+        label = ' '.join(([group] if group else []) + words)
+    return f'{label} ({spec.unit})' if unit and spec.unit else label
+
+
+def did_you_mean(key: Any, names: Optional[Iterable[str]] = None) -> str:
+    """``"; did you mean 'x'?"`` for an unknown parameter name, or ``''`` if nothing is close.
+
+    The one hint of every unknown-key error (scenario files, ``--set``, campaign specs, node
+    parameter files and ``-p``). ``names`` defaults to :data:`SPECS`. A candidate with the
+    same last component (``plnt.m_kg`` -> ``plant.m_kg``) wins, else the closest by
+    ``difflib`` (ratio >= 0.75, case-insensitive: ``fault.cT`` -> ``fault.ct``).
+    """
+    if not isinstance(key, str):
+        return ''
+    candidates = list(SPECS if names is None else names)
+    leaf = key.split('.')[-1]
+    close = [k for k in candidates if k.split('.')[-1] == leaf]
+    if not close:
+        lower = {k.lower(): k for k in candidates}
+        close = [lower[m] for m in difflib.get_close_matches(key.lower(), list(lower), n=1,
+                                                             cutoff=0.75)]
+    return f'; did you mean {close[0]!r}?' if close else ''
+
+
+DECLARED: Any = object()
+"""Placeholder default of a dataclass field; :func:`_declared` replaces it by the declared
+default (typed ``Any`` so that the type checker accepts ``x: float = DECLARED``)."""
+
+_C = TypeVar('_C', bound=type)
+
+
+def _declared(group: str) -> Callable[[_C], _C]:
+    """Class decorator (below ``@dataclass``): check the class's fields against the
+    declaration of ``group`` (same names, same order, same types) and set each field's default
+    to the declared one. Raises TypeError at import when they disagree."""
+    def apply(cls: _C) -> _C:
+        keys = [k.split('.', 1)[1] for k in SPECS if k.split('.', 1)[0] == group]
+        annotations = dict(cls.__dict__.get('__annotations__', {}))
+        if list(annotations) != keys:
+            raise TypeError(f'{cls.__name__}: fields {list(annotations)} differ from the '
+                            f'declared {group}.* keys {keys} (SPECS order)')
+        for leaf, annotation in annotations.items():
+            spec = SPECS[f'{group}.{leaf}']
+            if annotation not in (spec.kind, KIND_TYPES[spec.kind]):
+                raise TypeError(f'{cls.__name__}.{leaf}: annotated {annotation!r}, declared '
+                                f'{spec.kind}')
+            setattr(cls, leaf, spec.default)
+        return cls
+    return apply
 
 
 def package_root():
@@ -353,13 +546,15 @@ def defaults_file():
     return package_root() / 'config' / 'hydro_ftc.yaml'
 
 
-def _flatten(tree, prefix='', source='<parameters>'):
+def flatten_parameters(tree: Mapping, prefix: str = '',
+                       source: str = '<parameters>') -> Dict[str, Any]:
     """``{'a': {'b': 1}}`` -> ``{'a.b': 1}``; a name given twice (``a.b`` and ``a: {b:}``) is
     a :class:`ParameterError`."""
     out = {}
     for key, value in tree.items():
         name = f'{prefix}{key}'
-        sub = _flatten(value, name + '.', source) if isinstance(value, dict) else {name: value}
+        sub = (flatten_parameters(value, name + '.', source) if isinstance(value, dict)
+               else {name: value})
         for k, v in sub.items():
             if k in out:
                 raise ParameterError(f'{source}: key {k!r} is given twice')
@@ -387,7 +582,7 @@ def read_ros_parameters(path):
         params = block['ros__parameters']
         if not isinstance(params, dict):
             raise ParameterError(f'{path}: {node!r}.ros__parameters is not a mapping')
-        flat.update(_flatten(params, source=f'{path}: {node!r}.ros__parameters'))
+        flat.update(flatten_parameters(params, source=f'{path}: {node!r}.ros__parameters'))
     return flat
 
 
@@ -398,139 +593,147 @@ def _group_dataclass(group, values):
 
 
 @dataclass(frozen=True)
+@_declared('plant')
 class PlantParams:
-    """Plant parameters (Table 1) in SI units; see :data:`SPECS` for meanings."""
+    """Plant parameters (Table 1, eqs (1)-(12)) in SI units."""
 
-    m_kg: float
-    a1_m2: float
-    a2_m2: float
-    b_nspm: float
-    fc_n: float
-    fs_n: float
-    stribeck_velocity_mps: float
-    stribeck_sigma: float
-    friction_reg_mps: float
-    beta_e_pa: float
-    v01_m3: float
-    v02_m3: float
-    cl_m3ps_pa: float
-    kq: float
-    ps_pa: float
-    pr_pa: float
-    ki_apv: float
-    omega_v_radps: float
-    zeta_v: float
-    tau_v_s: float
-    valve_model: str
-    u_max_v: float
-    y_min_m: float
-    y_max_m: float
-    y0_m: float
-    v0_mps: float
-    p1_0_pa: float
-    p2_0_pa: float
-    fe_n: float
-    fe_amp_n: float
-    fe_freq_hz: float
-    orifice_reg_pa: float
-    substeps: int
-    fe_step_n: float = 0.0
-    fe_step_t_s: float = 0.0
-    friction_model: str = 'stribeck'
-    karnopp_velocity_mps: float = 1e-4
+    m_kg: float = DECLARED
+    a1_m2: float = DECLARED
+    a2_m2: float = DECLARED
+    b_nspm: float = DECLARED
+    fc_n: float = DECLARED
+    fs_n: float = DECLARED
+    stribeck_velocity_mps: float = DECLARED
+    stribeck_sigma: float = DECLARED
+    friction_reg_mps: float = DECLARED
+    beta_e_pa: float = DECLARED
+    v01_m3: float = DECLARED
+    v02_m3: float = DECLARED
+    cl_m3ps_pa: float = DECLARED
+    kq: float = DECLARED
+    ps_pa: float = DECLARED
+    pr_pa: float = DECLARED
+    ki_apv: float = DECLARED
+    omega_v_radps: float = DECLARED
+    zeta_v: float = DECLARED
+    tau_v_s: float = DECLARED
+    valve_model: str = DECLARED
+    u_max_v: float = DECLARED
+    y_min_m: float = DECLARED
+    y_max_m: float = DECLARED
+    y0_m: float = DECLARED
+    v0_mps: float = DECLARED
+    p1_0_pa: float = DECLARED
+    p2_0_pa: float = DECLARED
+    fe_n: float = DECLARED
+    fe_amp_n: float = DECLARED
+    fe_freq_hz: float = DECLARED
+    fe_step_n: float = DECLARED
+    fe_step_t_s: float = DECLARED
+    friction_model: str = DECLARED
+    karnopp_velocity_mps: float = DECLARED
+    orifice_reg_pa: float = DECLARED
+    substeps: int = DECLARED
 
 
 @dataclass(frozen=True)
+@_declared('fault')
 class FaultParams:
     """Internal leakage fault (Table 3): C_t, mu, T_f of eqs (11)-(12)."""
 
-    ct: float
-    mu: float
-    t_f_s: float
+    ct: float = DECLARED
+    mu: float = DECLARED
+    t_f_s: float = DECLARED
 
 
 @dataclass(frozen=True)
+@_declared('design')
 class DesignParams:
     """Design-model and controller parameters (Table 2 and Section 4)."""
 
-    a_f_n: float
-    sf_shape: str
-    sf_slope_spm: float
-    k1: float
-    k2s1: float
-    delta_d_n: float
-    eps2: float
-    k3s1: float
-    delta_q: float
-    eps3: float
-    theta_min: float
-    theta_max: float
-    gamma: float
-    acceleration: str
-    adapt_when_saturated: bool
-    controller: str
+    a_f_n: float = DECLARED
+    sf_shape: str = DECLARED
+    sf_slope_spm: float = DECLARED
+    k1: float = DECLARED
+    k2s1: float = DECLARED
+    delta_d_n: float = DECLARED
+    eps2: float = DECLARED
+    k3s1: float = DECLARED
+    delta_q: float = DECLARED
+    eps3: float = DECLARED
+    theta_min: float = DECLARED
+    theta_max: float = DECLARED
+    gamma: float = DECLARED
+    acceleration: str = DECLARED
+    adapt_when_saturated: bool = DECLARED
+    controller: str = DECLARED
 
 
 @dataclass(frozen=True)
+@_declared('detector')
 class DetectorParams:
     """Detection rule options around (45)."""
 
-    persistence_s: float
-    latch: bool
-    warn_ratio: float
-    gap_holdoff_s: float = 0.1
+    persistence_s: float = DECLARED
+    latch: bool = DECLARED
+    warn_ratio: float = DECLARED
+    gap_holdoff_s: float = DECLARED
 
 
 @dataclass(frozen=True)
+@_declared('trajectory')
 class TrajectoryParams:
     """Reference trajectory x_1d(t)."""
 
-    kind: str
-    ramp_velocity_mps: float
-    ramp_duration_s: float
-    hold_s: float
-    sine_amplitude: float = 0.2
-    frequency_hz: float = 1.0
+    kind: str = DECLARED
+    ramp_velocity_mps: float = DECLARED
+    ramp_duration_s: float = DECLARED
+    hold_s: float = DECLARED
+    sine_amplitude: float = DECLARED
+    frequency_hz: float = DECLARED
 
 
 @dataclass(frozen=True)
+@_declared('sensor')
 class SensorParams:
     """Measurement model (all off by default: the paper's perfect measurements)."""
 
-    seed: int = 0
-    noise_y_m: float = 0.0
-    noise_v_mps: float = 0.0
-    noise_a_mps2: float = 0.0
-    noise_p1_pa: float = 0.0
-    noise_p2_pa: float = 0.0
-    quant_y_m: float = 0.0
-    quant_p_pa: float = 0.0
-    bias_y_m: float = 0.0
-    bias_v_mps: float = 0.0
-    bias_a_mps2: float = 0.0
-    bias_p1_pa: float = 0.0
-    bias_p2_pa: float = 0.0
-    velocity: str = 'measured'
-    filter_cutoff_hz: float = 200.0
+    seed: int = DECLARED
+    noise_y_m: float = DECLARED
+    noise_v_mps: float = DECLARED
+    noise_a_mps2: float = DECLARED
+    noise_p1_pa: float = DECLARED
+    noise_p2_pa: float = DECLARED
+    quant_y_m: float = DECLARED
+    quant_p_pa: float = DECLARED
+    bias_y_m: float = DECLARED
+    bias_v_mps: float = DECLARED
+    bias_a_mps2: float = DECLARED
+    bias_p1_pa: float = DECLARED
+    bias_p2_pa: float = DECLARED
+    velocity: str = DECLARED
+    filter_cutoff_hz: float = DECLARED
 
 
 @dataclass(frozen=True)
+@_declared('mismatch')
 class MismatchParams:
     """Relative errors of the design model against the plant (0 = the nominal model)."""
 
-    beta_e: float = 0.0
-    m: float = 0.0
-    b: float = 0.0
-    cl: float = 0.0
-    v0: float = 0.0
+    beta_e: float = DECLARED
+    m: float = DECLARED
+    b: float = DECLARED
+    cl: float = DECLARED
+    v0: float = DECLARED
 
 
 @dataclass(frozen=True)
+@_declared('sim')
 class SimParams:
     """A run: duration and control period."""
 
-    duration_s: float
-    control_period_s: float
+    duration_s: float = DECLARED
+    control_period_s: float = DECLARED
 
 
 GROUP_CLASSES = {'plant': PlantParams, 'fault': FaultParams, 'design': DesignParams,
@@ -568,8 +771,11 @@ class Scenario:
         return int(round(self.sim.duration_s / self.sim.control_period_s))
 
 
-def _check_relations(v, source):
-    """Cross-field rules; ``source`` names where the values came from."""
+def check_relations(v: Mapping[str, Any], source: str) -> None:
+    """Cross-field rules on a complete flat dict; ``source`` names where the values came from.
+
+    Raises :class:`ParameterError` naming the key and the rule.
+    """
     def fail(key, msg):
         raise ParameterError(f'{source}: key {key!r}: {msg}')
 
@@ -609,15 +815,14 @@ def validate(values, source='<parameters>'):
     out = {}
     for key in values:
         if key not in SPECS:
-            close = [k for k in SPECS if k.split('.')[-1] == key.split('.')[-1]]
-            hint = f'; did you mean {close[0]!r}?' if close else ''
-            raise ParameterError(f'{source}: key {key!r} is not a hydro_ftc parameter{hint}')
+            raise ParameterError(f'{source}: key {key!r} is not a hydro_ftc parameter'
+                                 f'{did_you_mean(key)}')
     for key, spec in SPECS.items():
         if key not in values:
             raise ParameterError(f'{source}: key {key!r} is missing (allowed range '
                                  f'{spec.range_text()})')
         out[key] = spec.check(values[key], source)
-    _check_relations(out, source)
+    check_relations(out, source)
     return out
 
 
@@ -674,16 +879,15 @@ def parse_assignment(text):
     key, raw = text.split('=', 1)
     key = key.strip()
     if key not in SPECS:
-        close = [k for k in SPECS if k.split('.')[-1] == key.split('.')[-1]]
-        hint = f'; did you mean {close[0]!r}?' if close else ''
-        raise ParameterError(f'--set: key {_short(key)} is not a hydro_ftc parameter{hint}')
+        raise ParameterError(f'--set: key {_short(key)} is not a hydro_ftc parameter'
+                             f'{did_you_mean(key)}')
     spec = SPECS[key]
     allowed = f'allowed: {spec.range_text()} {spec.unit}'.rstrip()
     try:
         value = yaml_load(raw)
     except yaml.YAMLError as exc:
         raise ParameterError(f'--set: key {key!r}: cannot parse value {_short(raw)} '
-                             f'({_yaml_reason(exc)}); {allowed}') from None
+                             f'({yaml_reason(exc)}); {allowed}') from None
     if value is None:
         raise ParameterError(f'--set: key {key!r}: no value given; {allowed}')
     return key, spec.check(value, '--set')

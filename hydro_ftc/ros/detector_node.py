@@ -162,8 +162,7 @@ class DetectorNode(RunFollower, Node):
             self.warn_ratio = changed['detector.warn_ratio']
         if 'detector.gap_holdoff_s' in changed:
             det.gap_holdoff_s = changed['detector.gap_holdoff_s']
-        self.get_logger().info(f'detector parameters changed after sample {self.last_k}: '
-                               f'{changed}')
+        self.guard.log(f'detector parameters changed after sample {self.last_k}: {changed}')
 
     def _clear(self, request, response):
         was = self.detector.flag

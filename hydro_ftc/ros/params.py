@@ -1,89 +1,49 @@
-"""ROS 2 parameters of the graph nodes, declared from :data:`hydro_ftc.core.params.SPECS`.
+"""ROS 2 parameters of the graph nodes, derived from the one declaration in
+:mod:`hydro_ftc.core.params` (:data:`~hydro_ftc.core.params.SPECS`, physics and run, and
+:data:`~hydro_ftc.core.params.NODE_SPECS`, graph-node settings).
 
-Every SPECS parameter a node uses is declared with a ``ParameterDescriptor`` built from its
-spec (description with unit and allowed range; ``FloatingPointRange``/``IntegerRange`` where
-both bounds are finite; ``read_only`` unless changing it mid-run is meaningful), its default
-taken from :func:`hydro_ftc.core.params.defaults_file`.
+Every parameter a node uses is declared with a ``ParameterDescriptor`` built from its spec
+(description with unit and allowed range; ``FloatingPointRange``/``IntegerRange`` where both
+bounds are finite; ``read_only`` unless the declaration says ``live``), its default the
+declared one (:data:`~hydro_ftc.core.params.DEFAULTS`; equal to config/hydro_ftc.yaml, a test
+checks it).
 
 Parameter files. Start-up is validated *before* ROS sees the values: :func:`load_node_values`
-reads every ``--params-file`` of the command line (blocks ``/**``, ``/*``, ``/<node>`` and
-``<node>``) and every ``-p name:=value``, rejects unknown keys and bad values with the
+reads every ``--params-file`` of the command line once (blocks ``/**``, ``/*``, ``/<node>`` and
+``<node>``; the launcher passes config/hydro_ftc.yaml as one of them, so a node start parses it
+once) and every ``-p name:=value``, rejects unknown keys (with the one "did you mean" hint,
+:func:`~hydro_ftc.core.params.did_you_mean`) and bad values with the
 :class:`~hydro_ftc.core.params.ParameterError` text (file, key, value, allowed range), applies the
 cross-field rules, and hands the converted values to the Node as ``parameter_overrides``
 (so that ``plant.m_kg: 40`` - a YAML int - is accepted for a float, as
 :func:`hydro_ftc.core.params.load_scenario` accepts it).
 
-At run time an on-set-parameters callback checks each new value with ``SPECS[name].check``
-and the cross-field rules and rejects with the ParameterError text as reason (the old value
-stays). Values outside a finite descriptor range are rejected by rclpy itself before the
-callback runs, with rclpy's reason (``Parameter fault.ct out of range Min: 0.0, Max: 0.001,
-value: -1.0``), which also names the key and the range.
-
-Graph parameters that are not physics (not in SPECS) are in :data:`NODE_SPECS`: ``mode``,
-``observers``, ``startup_timeout_s``, ``diagnostics_rate_hz``, ``rt_priority``,
-``rt_cpu_latency_us``, ``batch``.
+At run time an on-set-parameters callback (:class:`ParameterGuard`) checks each new value with
+its spec and the cross-field rules and rejects with the ParameterError text as reason (the old
+value stays); it reads no file. Values outside a finite descriptor range are rejected by rclpy
+itself before the callback runs, with rclpy's reason (``Parameter fault.ct out of range Min:
+0.0, Max: 0.001, value: -1.0``), which also names the key and the range.
 """
 from __future__ import annotations
 
 import math
 import sys
 from pathlib import Path
+from typing import Any, Callable, Dict, List, Mapping, Optional
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
+from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
 
 from ..core import params as core
-from ..core.params import SPECS, ParameterError, Spec
-from ..core.topics import DEFAULT_BATCH
+from ..core.params import (DEFAULTS, NODE_DEFAULTS, NODE_SPECS, SPECS, ParameterError, Spec,
+                           check_relations, did_you_mean, spec_of)
 
-NODE_SPECS = {s.name: s for s in [
-    Spec('mode', 'str', choices=('lockstep', 'realtime'), description=(
-        'lockstep: the plant waits for the command of every sample (simulated time, as fast '
-        'as possible, deterministic); realtime: the plant ticks from a 1/T wall-clock timer')),
-    Spec('observers', 'str', description=(
-        'comma-separated node names (e.g. recorder) that must be subscribed to every '
-        'per-sample output topic before a node starts its part of the run; "" = none')),
-    Spec('startup_timeout_s', 'float', 0.0, 3600.0, lo_open=True, unit='s', description=(
-        'give up (exit 1) if the graph is not connected within this time')),
-    Spec('diagnostics_rate_hz', 'float', 0.0, 100.0, lo_open=True, unit='Hz', description=(
-        '/diagnostics rate (detector: per simulated second in lockstep; plant: wall clock)')),
-    Spec('rt_priority', 'int', 0, 99, description=(
-        'realtime mode: SCHED_FIFO priority tried at start-up (0 = do not try)')),
-    Spec('rt_cpu_latency_us', 'int', -1, 1_000_000, unit='us', description=(
-        'realtime mode: hold a PM QoS CPU wake-up latency request (/dev/cpu_dma_latency) of '
-        'this many microseconds while the node runs, so that idle CPUs do not halt (in a VM '
-        'a halted vCPU took 0.1-3 ms to wake for a 1 ms tick); -1 = no request')),
-    Spec('batch', 'int', 1, 1000, description=(
-        'rows per message of /hydro/plant_truth (plant) and /hydro/controller_status '
-        '(controller); the last message of a run holds the remaining rows')),
-    Spec('continuous', 'bool', description=(
-        'true: run until stopped (Ctrl-C), ignoring sim.duration_s (the paper trajectory is '
-        'periodic); false: end the run after sim.duration_s (hydro-ftc run sets false)')),
-    Spec('command_timeout_s', 'float', 0.0, 10.0, lo_open=True, unit='s', description=(
-        'plant, realtime: when the controller has answered none of the samples published '
-        'over this long, the command watchdog applies the fail-safe valve command (ERROR on '
-        '/diagnostics, /hydro/plant_failsafe true) until valid commands resume')),
-    Spec('failsafe', 'str', choices=('zero', 'hold'), description=(
-        'plant fail-safe valve command: zero = 0 V (spool centred); hold = proportional '
-        'position hold at the position where the watchdog tripped')),
-    Spec('failsafe_hold_gain_vpm', 'float', 0.0, 1.0e6, lo_open=True, unit='V/m',
-         description='plant, failsafe = hold: proportional gain of the position hold'),
-    Spec('lockstep_timeout_s', 'float', 0.0, 3600.0, lo_open=True, unit='s', description=(
-        'lockstep: end the run with an error (exit 1) when a sample stalls this long (no '
-        'command from the controller, or no state from the plant)')),
-    Spec('max_rtf', 'float', 0.0, 1000.0, description=(
-        'lockstep: at most this many simulated seconds per wall second (e.g. 1.0 so that an '
-        'outside `ros2 bag record` keeps up); 0 = as fast as possible')),
-    Spec('stale_after_s', 'float', 0.0, 3600.0, lo_open=True, unit='s', description=(
-        'controller/detector: /diagnostics STALE when no state arrived for this long while a '
-        'run is on')),
-]}
-NODE_DEFAULTS = {'mode': 'realtime', 'observers': '', 'startup_timeout_s': 60.0,
-                 'diagnostics_rate_hz': 4.0, 'rt_priority': 10, 'rt_cpu_latency_us': 0,
-                 'batch': DEFAULT_BATCH, 'continuous': True, 'command_timeout_s': 0.02,
-                 'failsafe': 'zero', 'failsafe_hold_gain_vpm': 500.0,
-                 'lockstep_timeout_s': 10.0, 'max_rtf': 0.0, 'stale_after_s': 0.5}
+__all__ = ['DEFAULTS', 'NODE_DEFAULTS', 'NODE_SPECS', 'NODE_GROUPS', 'WRITABLE', 'ROS_BUILTIN',
+           'ParameterGuard', 'current_values', 'declare', 'descriptor', 'load_node_values',
+           'node_parameter_names', 'observer_names', 'overrides_for_node', 'ros_arguments',
+           'scenario_of', 'startup_or_exit']
 
 ROS_BUILTIN = ('use_sim_time', 'start_type_description_service')
 """Parameters rclpy declares itself; allowed in files, not validated here."""
@@ -95,25 +55,22 @@ NODE_GROUPS = {
 }
 """SPECS groups each node declares (the fault lives only in the plant)."""
 
-WRITABLE = {
-    'plant': {'fault.ct', 'fault.mu', 'fault.t_f_s'},
-    'controller': set(),
-    'detector': {'detector.persistence_s', 'detector.latch', 'detector.warn_ratio',
-                 'detector.gap_holdoff_s'},
-}
-"""Parameters that may change while running (all others are read_only)."""
+WRITABLE = {node: {k for k in SPECS if k.split('.')[0] in groups and SPECS[k].live}
+            for node, groups in NODE_GROUPS.items()}
+"""Parameters that may change while running: the declared ``live`` ones among a node's groups
+(all others, and every :data:`NODE_SPECS` setting, are read_only)."""
 
 _TYPES = {'float': ParameterType.PARAMETER_DOUBLE, 'int': ParameterType.PARAMETER_INTEGER,
           'bool': ParameterType.PARAMETER_BOOL, 'str': ParameterType.PARAMETER_STRING}
 
 
-def node_parameter_names(node_name):
+def node_parameter_names(node_name: str) -> List[str]:
     """SPECS names (in SPECS order) and NODE_SPECS names declared by ``node_name``."""
     groups = NODE_GROUPS[node_name]
     return [k for k in SPECS if k.split('.')[0] in groups] + list(NODE_SPECS)
 
 
-def descriptor(spec, read_only):
+def descriptor(spec: Spec, read_only: bool) -> ParameterDescriptor:
     """The ``ParameterDescriptor`` of a :class:`~hydro_ftc.core.params.Spec`."""
     unit = f' [{spec.unit}]' if spec.unit else ''
     d = ParameterDescriptor(
@@ -129,10 +86,6 @@ def descriptor(spec, read_only):
             d.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi),
                                             step=1)]
     return d
-
-
-def _spec(name):
-    return SPECS.get(name) or NODE_SPECS[name]
 
 
 # --- start-up: parameter files and -p overrides ------------------------------------------
@@ -182,8 +135,8 @@ def _node_blocks(path, node_name):
             raise ParameterError(f'{path}: key {key!r} has no ros__parameters mapping')
         if str(key) not in ('/**', '/*', f'/{node_name}', node_name):
             continue
-        flat.update(core._flatten(block['ros__parameters'],
-                                  source=f'{path}: {key!r}.ros__parameters'))
+        flat.update(core.flatten_parameters(block['ros__parameters'],
+                                            source=f'{path}: {key!r}.ros__parameters'))
     return flat
 
 
@@ -195,7 +148,7 @@ def _parse_cli_value(name, raw):
         spec = SPECS.get(name) or NODE_SPECS.get(name)
         allowed = f'; allowed: {spec.range_text()} {spec.unit}'.rstrip() if spec else ''
         raise ParameterError(f'command line -p: key {name!r}: cannot parse value {raw!r} '
-                             f'({core._yaml_reason(exc)}){allowed}') from None
+                             f'({core.yaml_reason(exc)}){allowed}') from None
 
 
 def load_node_values(node_name, args):
@@ -205,8 +158,7 @@ def load_node_values(node_name, args):
     then ``-p`` overrides. Raises :class:`~hydro_ftc.core.params.ParameterError` naming the
     file, key, value and allowed range.
     """
-    values = core.read_ros_parameters(core.defaults_file())
-    values.update(NODE_DEFAULTS)
+    values = {**DEFAULTS, **NODE_DEFAULTS}
     extra = {}
     files, overrides = ros_arguments(args)
     sources = [(str(f), _node_blocks(f, node_name)) for f in files]
@@ -217,10 +169,9 @@ def load_node_values(node_name, args):
                 extra[key] = value
                 continue
             if key not in SPECS and key not in NODE_SPECS:
-                close = [k for k in SPECS if k.split('.')[-1] == key.split('.')[-1]]
-                hint = f'; did you mean {close[0]!r}?' if close else ''
-                raise ParameterError(f'{source}: key {key!r} is not a hydro_ftc parameter{hint}')
-            values[key] = _spec(key).check(value, source)
+                raise ParameterError(f'{source}: key {key!r} is not a hydro_ftc parameter'
+                                     f'{did_you_mean(key, [*SPECS, *NODE_SPECS])}')
+            values[key] = spec_of(key).check(value, source)
     physics = {k: v for k, v in values.items() if k in SPECS}
     core.validate(physics, source=', '.join(f for f, _ in sources[:-1]) or '<defaults>')
     names = node_parameter_names(node_name)
@@ -235,16 +186,15 @@ def overrides_for_node(values):
 def declare(node, node_name, values):
     """Declare every parameter of ``node_name`` on ``node`` with its descriptor.
 
-    Defaults come from the defaults file; ``values`` (from :func:`load_node_values`, also
-    passed to the node as overrides) become the current values.
+    Defaults are the declared ones (:data:`~hydro_ftc.core.params.DEFAULTS`, no file is read);
+    ``values`` (from :func:`load_node_values`, also passed to the node as overrides) become the
+    current values.
     """
-    defaults = core.read_ros_parameters(core.defaults_file())
-    defaults.update(NODE_DEFAULTS)
     writable = WRITABLE[node_name]
     for name in node_parameter_names(node_name):
-        spec = _spec(name)
-        default = spec.check(defaults[name], str(core.defaults_file()))
-        node.declare_parameter(name, default, descriptor(spec, read_only=name not in writable))
+        spec = spec_of(name)
+        node.declare_parameter(name, spec.default,
+                               descriptor(spec, read_only=name not in writable))
 
 
 def current_values(node, node_name):
@@ -252,47 +202,80 @@ def current_values(node, node_name):
     return {n: node.get_parameter(n).value for n in node_parameter_names(node_name)}
 
 
-def scenario_of(values, name='graph'):
-    """The :class:`~hydro_ftc.core.params.Scenario` from a node's values (other
-    groups: defaults)."""
-    flat = core.read_ros_parameters(core.defaults_file())
-    flat.update({k: v for k, v in values.items() if k in SPECS})
+def scenario_of(values: Mapping[str, Any], name: str = 'graph') -> core.Scenario:
+    """The :class:`~hydro_ftc.core.params.Scenario` from a node's values (other groups: the
+    declared defaults; no file is read)."""
+    flat = {**DEFAULTS, **{k: v for k, v in values.items() if k in SPECS}}
     return core.scenario_from_values(flat, name=name, source='node parameters')
 
 
+LOG_FLUSH_PERIOD_S = 0.2
+"""Wall-clock period of :meth:`ParameterGuard.flush_log`."""
+
+
 class ParameterGuard:
-    """On-set-parameters callback: validate with SPECS and the cross-field rules.
+    """On-set-parameters callback: validate with the declaration and the cross-field rules.
 
     ``on_change(changed: dict)`` (optional) runs after a successful set with the new values of
     the changed hydro_ftc parameters (as a post-set callback, so rclpy has stored them).
+
+    A set costs a few microseconds of checks: the changed values against their specs and
+    :func:`~hydro_ftc.core.params.check_relations` on the node's flat values (the other groups
+    at their declared defaults); no file is read and no scenario rebuilt (a set used to re-read
+    config/hydro_ftc.yaml, 8 ms = 8 ticks of the 1 kHz loop; benchmarks/bench_params.py).
     """
 
-    def __init__(self, node, node_name, on_change=None):
+    def __init__(self, node: Any, node_name: str,
+                 on_change: Optional[Callable[[Dict[str, Any]], None]] = None) -> None:
         self.node = node
         self.node_name = node_name
         self.on_change = on_change
         self.values = current_values(node, node_name)
+        self._flat = {**DEFAULTS, **{k: v for k, v in self.values.items() if k in SPECS}}
+        self._source = f'set parameter on /{node_name}'
+        self._log_queue: List[str] = []
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._post_set)
+        # rclpy's logger looks up its caller's source line (inspect): ~0.4 ms per call, so the
+        # messages of a set are written from this timer, not inside the set (see log()).
+        node.create_timer(LOG_FLUSH_PERIOD_S, self.flush_log,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def _on_set(self, parameters):
-        new = dict(self.values)
+    def log(self, message: str) -> None:
+        """Queue an INFO message about a parameter change; written within
+        :data:`LOG_FLUSH_PERIOD_S` (wall clock) by :meth:`flush_log`, outside the set."""
+        self._log_queue.append(message)
+
+    def flush_log(self) -> None:
+        """Write the queued messages (a timer calls it; call it at shutdown too)."""
+        if self._log_queue:
+            queued, self._log_queue = self._log_queue, []
+            logger = self.node.get_logger()
+            for message in queued:
+                logger.info(message)
+
+    def _on_set(self, parameters: List[Parameter]) -> SetParametersResult:
+        physics = False
+        new = {}
         try:
             for p in parameters:
                 if p.name in SPECS or p.name in NODE_SPECS:
-                    new[p.name] = _spec(p.name).check(
-                        p.value, f'set parameter on /{self.node_name}')
-            scenario_of(new)  # cross-field rules
+                    new[p.name] = spec_of(p.name).check(p.value, self._source)
+                    physics = physics or p.name in SPECS
+            if physics:  # cross-field rules
+                check_relations({**self._flat, **new}, self._source)
         except ParameterError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
-    def _post_set(self, parameters):
+    def _post_set(self, parameters: List[Parameter]) -> None:
         changed = {}
         for p in parameters:
             if p.name in self.values:
-                value = _spec(p.name).check(p.value, 'set')
+                value = spec_of(p.name).check(p.value, 'set')
                 self.values[p.name] = value
+                if p.name in SPECS:
+                    self._flat[p.name] = value
                 changed[p.name] = value
         if changed and self.on_change is not None:
             self.on_change(changed)

@@ -337,7 +337,7 @@ class PlantNode(Node):
         if any(k.startswith('fault.') for k in changed):
             fault = self.stage.set_fault(ct=changed.get('fault.ct'), mu=changed.get('fault.mu'),
                                          t_f_s=changed.get('fault.t_f_s'))
-            self.get_logger().info(
+            self.guard.log(  # written outside the set: a log call costs ~0.4 ms
                 f'fault set after sample {self.k}: C_t = {fault.ct:g}, mu = {fault.mu:g}, '
                 f'onset T_f = {fault.t_f_s:g} s (changed: {changed})')
 
