@@ -13,7 +13,6 @@ from __future__ import annotations
 import gc
 import json
 import os
-import signal
 import struct
 import sys
 import time
@@ -30,7 +29,7 @@ from ..graph_env import confine_current_process
 from . import qos
 from .messages import RUN_STATUS, parse_run_status
 from .params import startup_or_exit
-from .spin import spin
+from .spin import init, spin
 
 
 def steady_clock():
@@ -310,7 +309,9 @@ def run_node(node_cls, node_name, args=None):
 
     realtime mode: SCHED_FIFO (``rt_priority``) and the CPU latency request
     (``rt_cpu_latency_us``) before ``rclpy.init``, so every DDS thread inherits the policy.
-    Every mode: :func:`quiet_garbage_collector` once the node is built.
+    Every mode: :func:`quiet_garbage_collector` once the node is built. Signals: see
+    :mod:`hydro_ftc.ros.spin` - SIGINT/SIGTERM stop the spin loop (exit 0), the node is destroyed
+    and rclpy shut down in that order, and no signal raises inside a callback or the teardown.
     """
     argv = list(sys.argv if args is None else args)
     confine_current_process()  # DDS on loopback + shared memory, however the node is started
@@ -321,30 +322,24 @@ def run_node(node_cls, node_name, args=None):
             try_sched_fifo(values['rt_priority'], node_name)
         if values['rt_cpu_latency_us'] >= 0:
             latency_request = hold_cpu_latency(values['rt_cpu_latency_us'], node_name)
-    rclpy.init(args=argv)
+    stop = init(args=argv)  # SIGINT/SIGTERM/SIGHUP: a flag, never KeyboardInterrupt (spin.py)
     node = None
     code = 0
     try:
         node = node_cls(values)
         quiet_garbage_collector()
-        spin(node, stop_future=node.stop)
+        spin(node, stop_future=node.stop, stop_signals=stop)
         if node.stop.done():
             code = int(node.stop.result() or 0)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        # launch sends SIGINT to each node after the terminal sent one to the whole group: a
-        # second SIGINT during shutdown must not kill the process (exit code -2 in launch)
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        code = 0
-    except RuntimeError:
-        # SIGINT arriving while the EventsExecutor converts a callback argument surfaces as a
-        # pybind11 RuntimeError; after a shutdown by the signal handler that is a clean stop.
-        if rclpy.ok():
-            raise
+        elif stop:
+            node.get_logger().info(f'stopped by {stop.describe()}')
+    except ExternalShutdownException:
         code = 0
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        stop.ignore()
         if latency_request is not None:
             latency_request.close()
     return code

@@ -32,8 +32,10 @@ only enqueues bytes; the GIL switch interval is set to 1 ms so that the writer t
 building a chunk, hands the GIL to a waiting callback quickly (max callback 12 ms -> 3-5 ms in
 benchmarks/bench_recorder.py on the 2-core machine).
 
-Shutdown. rclpy's own signal handlers turn SIGINT and SIGTERM into a context shutdown, which
-ends the spin loop; ``main`` then closes the bag properly (summary, footer, metadata.yaml), as
+Shutdown. SIGINT, SIGTERM and SIGHUP only set a flag (:func:`hydro_ftc.ros.spin.init`: rclpy's
+own handlers are not installed, so no ``KeyboardInterrupt`` reaches a callback or pybind11
+code); the spin loop ends within 0.1 s; ``main`` then closes the bag properly (summary,
+footer, metadata.yaml), as
 it does when rclpy is shut down otherwise. After SIGKILL every chunk finished so far is on
 disk (chunks are closed at least every ``flush_interval_s``) and ``hydro-ftc bag repair DIR``
 makes a bag of it.
@@ -55,7 +57,6 @@ the writer's queue length (``queue``), chunks written (``chunks``), the longest 
 """
 import datetime
 import os
-import signal
 import struct
 import sys
 import time
@@ -77,7 +78,7 @@ from hydro_ftc.bag.writer import (COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUS
                                   BagWriteError, BagWriter)
 from hydro_ftc.graph_env import confine_current_process
 from hydro_ftc.ros.graph import quiet_garbage_collector
-from hydro_ftc.ros.spin import spin
+from hydro_ftc.ros.spin import init, spin
 from hydro_ftc.core.topics import DIAGNOSTICS
 
 NODE_NAME = 'recorder'
@@ -351,34 +352,31 @@ def main(args=None):
     """Console script ``recorder``: spin until SIGINT, SIGTERM, rclpy shutdown or a bag write
     error, then close. Returns (and exits with) 0, or :data:`EXIT_WRITE_ERROR`."""
     confine_current_process()  # DDS on loopback + shared memory (docs/security.md)
-    rclpy.init(args=args)  # rclpy's handlers turn SIGINT and SIGTERM into a shutdown
+    stop = init(args=args)  # SIGINT/SIGTERM: a flag, never KeyboardInterrupt (ros/spin.py)
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     node = None
     try:
         node = RecorderNode()
         quiet_garbage_collector()
-        while node.fatal is None and rclpy.ok():
-            spin(node, stop_future=node.stop_future, chunk_s=0.5)
+        while node.fatal is None and rclpy.ok() and not stop:
+            spin(node, stop_future=node.stop_future, chunk_s=0.1, stop_signals=stop)
             if node.stop_future.done():
                 break
-    except (KeyboardInterrupt, ExternalShutdownException):
+    except ExternalShutdownException:
         pass
     finally:
-        # A second Ctrl-C or TERM must not cut the close short.
-        previous = {s: signal.signal(s, signal.SIG_IGN) for s in (signal.SIGINT, signal.SIGTERM)}
-        try:
-            if node is not None:
-                reported = node.fatal is not None
-                if reported:
-                    _report_fatal(node)
-                node.close()
-                if node.fatal is not None and not reported:  # failed while closing
-                    _report_fatal(node)
-                node.destroy_node()
-            rclpy.try_shutdown()
-        finally:
-            for signum, handler in previous.items():
-                signal.signal(signum, handler)
+        # later signals (a second Ctrl-C, TERM) are only counted by `stop`: nothing cuts the
+        # close short
+        if node is not None:
+            reported = node.fatal is not None
+            if reported:
+                _report_fatal(node)
+            node.close()
+            if node.fatal is not None and not reported:  # failed while closing
+                _report_fatal(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
+        stop.ignore()
     return EXIT_WRITE_ERROR if node is not None and node.fatal is not None else 0
 
 

@@ -1,12 +1,90 @@
-"""The one place that spins nodes: EventsExecutor with the workaround for this rclpy build.
+"""The one place that spins nodes: EventsExecutor with the workaround for this rclpy build, and
+the one way a node is stopped by a signal.
 
 ``EventsExecutor().spin()`` never runs a callback in the PyPI rclpy 7.1.6 build and burns a
-core (docs/notes.md §1). ``spin_until_future_complete`` on a future that never completes,
-in a loop under ``rclpy.ok()``, works and still lets Ctrl-C raise KeyboardInterrupt.
+core (docs/notes.md §1). ``spin_until_future_complete`` on a future, in chunks of ``chunk_s``
+under ``rclpy.ok()``, works.
+
+Signals (:class:`StopSignals`, :func:`init`). rclpy's own handlers (``SignalHandlerOptions.ALL``)
+shut the context down from the signal and then chain to Python's handler, which raises
+``KeyboardInterrupt`` at whatever bytecode the main thread runs next - usually inside an
+executor callback (``[FATAL] Exception in 'timers' callback``; a callback publishing after the
+shutdown: "publisher's context is invalid"), or inside pybind11 code (the recorder once aborted
+with ``terminate called after throwing ... error_already_set ... KeyboardInterrupt``, leaving a
+bag without metadata.yaml). ``ros2 launch`` makes it likely: the terminal's SIGINT reaches every
+node, then launch sends its own. So the nodes init rclpy *without* its handlers and install
+:class:`StopSignals`: SIGINT/SIGTERM/SIGHUP only set a flag (nothing is raised, the context
+stays valid); :func:`spin` returns within ``chunk_s`` of it; the caller then destroys its node
+and shuts rclpy down in order. Later signals (launch's second SIGINT, a SIGTERM escalation)
+are counted, not acted on, so nothing cuts the teardown short (SIGKILL still works); after
+the teardown :meth:`StopSignals.ignore` keeps one arriving during Python's finalization from
+killing the process.
 """
+import signal
+
 import rclpy
 from rclpy.experimental import EventsExecutor
 from rclpy.task import Future
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+SIGNAL_POLL_S = 0.1
+"""How often :func:`spin` looks at the stop flag (s): the latency of a Ctrl-C."""
+
+
+class StopSignals:
+    """SIGINT, SIGTERM and SIGHUP as a stop request: ``received`` (signal numbers in order),
+    ``bool(self)`` once one came. The handler only appends to a list - it may run between any
+    two bytecodes of a callback, so it takes no lock and raises nothing.
+
+    ``install()`` replaces the handlers (main thread only; returns self); ``restore()`` puts the
+    previous ones back.
+    """
+
+    def __init__(self, signals=STOP_SIGNALS):
+        self.signals = tuple(signals)
+        self.received = []
+        self._previous = {}
+
+    def __bool__(self):
+        return bool(self.received)
+
+    def _on_signal(self, signum, frame):
+        self.received.append(signum)
+
+    def install(self):
+        for s in self.signals:
+            self._previous[s] = signal.signal(s, self._on_signal)
+        return self
+
+    def restore(self):
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+        self._previous = {}
+
+    def ignore(self):
+        """SIG_IGN from now on (call after the teardown): Python's finalization resets every
+        Python-level handler to SIG_DFL, so a late second SIGINT would otherwise kill the
+        exiting process (exit -2 under launch); an ignored signal stays ignored."""
+        for s in self.signals:
+            signal.signal(s, signal.SIG_IGN)
+
+    def describe(self):
+        """'SIGINT x2, SIGTERM' of what was received ('' if nothing)."""
+        names = [signal.Signals(s).name for s in self.received]
+        out = []
+        for name in dict.fromkeys(names):
+            n = names.count(name)
+            out.append(name if n == 1 else f'{name} x{n}')
+        return ', '.join(out)
+
+
+def init(args=None, **kwargs):
+    """``rclpy.init`` without rclpy's signal handlers, and :class:`StopSignals` installed
+    (returned). Use with :func:`spin` (``stop_signals=``)."""
+    from rclpy.signals import SignalHandlerOptions
+    stop = StopSignals().install()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO, **kwargs)
+    return stop
 
 
 def make_executor():
@@ -14,8 +92,9 @@ def make_executor():
     return EventsExecutor()
 
 
-def spin(nodes, executor=None, stop_future=None, chunk_s=1e9):
-    """Spin ``nodes`` (a node or a list) until ``stop_future`` completes or rclpy shuts down.
+def spin(nodes, executor=None, stop_future=None, chunk_s=None, stop_signals=None):
+    """Spin ``nodes`` (a node or a list) until ``stop_future`` completes, rclpy shuts down or
+    ``stop_signals`` (a :class:`StopSignals`) received a signal.
 
     Returns the executor so that callers can remove/destroy nodes afterwards.
     """
@@ -25,6 +104,8 @@ def spin(nodes, executor=None, stop_future=None, chunk_s=1e9):
     for node in nodes:
         executor.add_node(node)
     future = stop_future if stop_future is not None else Future()
-    while rclpy.ok() and not future.done():
+    if chunk_s is None:
+        chunk_s = SIGNAL_POLL_S if stop_signals is not None else 1e9
+    while rclpy.ok() and not future.done() and not stop_signals:
         executor.spin_until_future_complete(future, timeout_sec=chunk_s)
     return executor

@@ -1,0 +1,94 @@
+"""Ctrl-C as `ros2 launch` delivers it (the terminal's SIGINT to every node, then launch's own a
+moment later) never raises inside a callback or the C++ teardown (issue 14 item 10, issue 13
+item 5): exit 0, no FATAL / traceback / "context is invalid" in any log, and the bag of an
+interrupted `hydro-ftc run` opens with the independent rosbags reader."""
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+
+from bag_helpers import rosbags_messages
+from graph_support import HANG_TIMEOUT_S, Probe, launch, start_node, write_scenario
+from hydro_ftc.core.params import defaults_file
+
+pytestmark = pytest.mark.graph
+
+BAD = ('FATAL', 'Traceback', 'context is invalid', 'KeyboardInterrupt', 'terminate called')
+
+
+def wait_for(cond, timeout=HANG_TIMEOUT_S):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.01)
+    return False
+
+
+def double_sigint(pids):
+    """The terminal's SIGINT to every process, then launch's own 20 ms later."""
+    for _ in range(2):
+        for pid in pids:
+            try:
+                os.kill(pid, signal.SIGINT)
+            except ProcessLookupError:
+                pass
+        time.sleep(0.02)
+
+
+@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
+def test_double_sigint_of_hand_started_nodes_is_clean(tmp_path, mode):
+    """Three rounds: start plant, controller, detector like `ros2 run`, interrupt them mid-run
+    (1 kHz callbacks busy) with two SIGINTs each."""
+    scen = write_scenario(tmp_path / 'c1.yaml', 'case1.yaml', {})
+    args = ['--params-file', str(defaults_file()), '--params-file', str(scen),
+            '-p', f'mode:={mode}', '-p', 'continuous:=true', '-p', 'rt_priority:=0',
+            '-p', 'rt_cpu_latency_us:=-1']
+    probe = Probe()
+    try:
+        for round_ in range(3):
+            probe.clear()
+            procs = {n: start_node(n, *args, env=probe.env)
+                     for n in ('controller', 'detector', 'plant')}
+            try:
+                assert wait_for(lambda: probe.latest_sample() > 300), 'no run'
+                double_sigint([p.pid for p in procs.values()])
+                for name, p in procs.items():
+                    out, _ = p.communicate(timeout=60)
+                    assert p.returncode == 0, f'round {round_} {name}:\n{out}'
+                    bad = [b for b in BAD if b in out]
+                    assert not bad, f'round {round_} {name}: {bad}\n{out}'
+            finally:
+                for p in procs.values():
+                    if p.poll() is None:
+                        p.kill()
+    finally:
+        probe.close()
+
+
+def test_double_sigint_of_hydro_ftc_run_leaves_clean_logs_and_a_bag(tmp_path):
+    """`hydro-ftc run` with the recorder, interrupted twice mid-run (launcher and every node,
+    like a terminal Ctrl-C under launch): exit 130, clean logs, a bag rosbags opens."""
+    scen = write_scenario(tmp_path / 'c1.yaml', 'case1.yaml', {'sim.duration_s': 30.0})
+    out = tmp_path / 'run'
+    probe = Probe()
+    try:
+        proc = launch(scen, out, env=probe.env, record=True)
+        assert wait_for(lambda: probe.latest_sample() > 1500 or proc.poll() is not None)
+        pids = [proc.pid] + [int(x) for x in subprocess.run(
+            ['pgrep', '-f', f'hydro_ftc.ros.*_node .*{out}'], capture_output=True,
+            text=True).stdout.split()]
+        assert len(pids) == 5, pids  # launcher + recorder, controller, detector, plant
+        double_sigint(pids)
+        _, err = proc.communicate(timeout=HANG_TIMEOUT_S)
+    finally:
+        probe.close()
+    assert proc.returncode == 130, err
+    for log in sorted((out / 'logs').glob('*.log')):
+        text = log.read_text(errors='replace')
+        bad = [b for b in BAD if b in text]
+        assert not bad, f'{log.name}: {bad}\n{text[-3000:]}'
+    messages, _ = rosbags_messages(out / 'bag')
+    assert len(messages['/hydro/state']) > 1000
