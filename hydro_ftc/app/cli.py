@@ -8,6 +8,7 @@
     hydro-ftc replay BAG (--set detector.KEY=VALUE ... | --publish [--rate R])
     hydro-ftc monitor
     hydro-ftc bag repair DIR | hydro-ftc bag info DIR
+    hydro-ftc bag export DIR --format parquet|csv --out FILE
     hydro-ftc campaign SPEC.yaml [--workers N | --scheduler ADDRESS] [--out DIR]
     hydro-ftc design-threshold --leak-lpm L [--noise KEY=VALUE ...]
 """
@@ -26,10 +27,11 @@ COMMANDS = {
                  'Monte Carlo campaign of a spec: results table, figures, report'),
     'design-threshold': ('hydro_ftc.campaign.design_threshold', 'main',
                          'delta_q / eps3 / persistence that detect a leak of L L/min'),
-    'bag': (None, None, 'bag tools: repair DIR, info DIR'),
+    'bag': (None, None, 'bag tools: repair DIR, info DIR, export DIR --out F'),
 }
 BAG_COMMANDS = {'repair': ('hydro_ftc.bag.repair', 'repair_main'),
-                'info': ('hydro_ftc.bag.repair', 'info_main')}
+                'info': ('hydro_ftc.bag.repair', 'info_main'),
+                'export': ('hydro_ftc.analysis.export', 'main')}
 
 
 def _usage():
@@ -50,7 +52,7 @@ def main(argv=None):
         return 2
     if name == 'bag':
         if not rest or rest[0] not in BAG_COMMANDS:
-            print('usage: hydro-ftc bag {repair,info} DIR', file=sys.stderr)
+            print('usage: hydro-ftc bag {repair,info,export} DIR', file=sys.stderr)
             return 2
         module, func = BAG_COMMANDS[rest[0]]
         rest = rest[1:]

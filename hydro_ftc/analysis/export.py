@@ -1,0 +1,184 @@
+"""A run's trace out of its bag: one row per sample, named columns (no ROS).
+
+    hydro-ftc bag export BAG --format parquet|csv --out FILE [--params FILE]
+
+The rows are the bag's samples joined by the sample index k exactly as ``hydro-ftc analyze``
+joins them (:func:`hydro_ftc.analysis.trace_from_bag.load_run`, one streaming pass); the
+columns are :data:`hydro_ftc.core.topics.TRACE_FIELDS` - ``sample`` (int64), ``t_s``
+(simulated s), then every value field of ``/hydro/state``, ``/hydro/command``,
+``/hydro/controller_status``, ``/hydro/detector_status`` and ``/hydro/plant_truth`` under its
+schema name with its SI unit in the name (``p1_pa``, ``z1_m``, ``fault_leak_lpm``). A sample
+missing from an optional topic is NaN (empty in CSV); flags (``i_m``, ``ftc_active``, ...)
+are 0.0 / 1.0. Parquet (pyarrow) is written one row group per joined chunk, CSV chunk by
+chunk, so memory stays bounded for an hour-long bag. The Parquet file's schema metadata
+names the topic each column comes from (``hydro_ftc.sources``, JSON).
+
+In Python: :func:`read_trace` returns the same table as a ``pandas.DataFrame``::
+
+    from hydro_ftc.analysis.export import read_trace
+    df = read_trace('out/case2/bag')          # params.yaml beside the bag is used if present
+    df.plot(x='t_s', y=['v3', 'vr'], logy=True)
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..core.topics import KEY_FIELDS, TRACE_FIELDS, TRACE_SOURCES
+
+FORMATS = ('parquet', 'csv')
+
+
+def column_sources():
+    """{column: topic it comes from} of the exported table."""
+    out = {k: 'join key (every topic)' for k in KEY_FIELDS}
+    out.update({f: rec.topic for f, (rec, _) in TRACE_SOURCES.items()})
+    return out
+
+
+def _columns(chunk):
+    """The chunk as ordered columns: sample as int64, the rest float64 (NaN if absent)."""
+    n = len(chunk['sample'])
+    cols = {}
+    for name in TRACE_FIELDS:
+        v = chunk.get(name)
+        if name == 'sample':
+            cols[name] = np.asarray(v).astype(np.int64)
+        else:
+            cols[name] = (np.asarray(v, dtype=np.float64) if v is not None
+                          else np.full(n, np.nan))
+    return cols
+
+
+class _ParquetSink:
+    def __init__(self, path):
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+        self.pa, self.pq = pa, pq
+        fields = [pa.field(n, pa.int64() if n == 'sample' else pa.float64())
+                  for n in TRACE_FIELDS]
+        meta = {b'hydro_ftc.sources': json.dumps(column_sources()).encode()}
+        self.schema = pa.schema(fields, metadata=meta)
+        self.writer = pq.ParquetWriter(str(path), self.schema, compression='zstd')
+
+    def write(self, cols):
+        self.writer.write_table(self.pa.Table.from_pydict(cols, schema=self.schema))
+
+    def close(self):
+        self.writer.close()
+
+
+class _CsvSink:
+    def __init__(self, path):
+        self.f = open(path, 'w', newline='')
+        self.f.write(','.join(TRACE_FIELDS) + '\n')
+
+    def write(self, cols):
+        n = len(cols['sample'])
+        text = [cols['sample'].astype(str)]
+        for name in TRACE_FIELDS[1:]:
+            v = cols[name]
+            s = np.char.mod('%.17g', v)
+            s[~np.isfinite(v)] = ''
+            text.append(s)
+        rows = np.stack(text, axis=1) if n else np.empty((0, len(TRACE_FIELDS)), str)
+        self.f.write(''.join(','.join(r) + '\n' for r in rows))
+
+    def close(self):
+        self.f.close()
+
+
+def export(bag, out, fmt=None, params=None):
+    """Write the trace of ``bag`` to ``out`` as Parquet or CSV (``fmt`` from the suffix when
+    None). Returns ``(rows written, BagRun)``. The file is written beside as ``out.partial``
+    and renamed at the end, so a failed export leaves no half file under ``out``."""
+    from .trace_from_bag import load_run
+    out = Path(out)
+    fmt = fmt or ('csv' if out.suffix.lower() == '.csv' else 'parquet')
+    if fmt not in FORMATS:
+        raise ValueError(f'--format {fmt!r}: choose one of {", ".join(FORMATS)}')
+    tmp = out.with_name(out.name + '.partial')
+    sink = _ParquetSink(tmp) if fmt == 'parquet' else _CsvSink(tmp)
+    rows = 0
+
+    def consume(chunk):
+        nonlocal rows
+        cols = _columns(chunk)
+        sink.write(cols)
+        rows += len(cols['sample'])
+
+    try:
+        run = load_run(bag, params, plot_points=None, on_chunk=consume)
+    except BaseException:
+        sink.close()
+        tmp.unlink(missing_ok=True)
+        raise
+    sink.close()
+    tmp.replace(out)
+    return rows, run
+
+
+def read_trace(bag, params=None, columns=None):
+    """The trace of a bag as a ``pandas.DataFrame``: one row per sample, the columns of
+    :data:`hydro_ftc.core.topics.TRACE_FIELDS` (or ``columns``, a subset), index 0..n-1.
+
+    ``df.attrs`` holds ``bag``, ``scenario``, ``controller``, ``period_s``, ``metrics`` (the
+    run's :func:`hydro_ftc.core.metrics.compute_metrics` keys), ``warnings`` and
+    ``sources`` ({column: topic})."""
+    import pandas as pd
+
+    from .trace_from_bag import load_run
+    parts = []
+    run = load_run(bag, params, plot_points=None, on_chunk=lambda c: parts.append(_columns(c)))
+    names = list(columns) if columns else list(TRACE_FIELDS)
+    unknown = [c for c in names if c not in TRACE_FIELDS]
+    if unknown:
+        raise KeyError(f'{", ".join(unknown)}: not a trace column; columns are '
+                       f'{", ".join(TRACE_FIELDS)}')
+    data = {c: (np.concatenate([p[c] for p in parts]) if parts else np.zeros(0))
+            for c in names}
+    df = pd.DataFrame(data)
+    df.attrs.update({'bag': str(run.bag_dir), 'scenario': run.scenario.name,
+                     'controller': run.scenario.design.controller,
+                     'period_s': run.scenario.sim.control_period_s,
+                     'metrics': run.metrics(), 'warnings': list(run.warnings),
+                     'sources': {c: s for c, s in column_sources().items() if c in names}})
+    return df
+
+
+def _parser():
+    ap = argparse.ArgumentParser(
+        prog='hydro-ftc bag export',
+        description='write a bag\'s trace as a table: one row per sample, named columns '
+                    '(sample, t_s, then every field of the five per-sample topics)')
+    ap.add_argument('bag', help='bag directory (rosbag2: metadata.yaml + .mcap)')
+    ap.add_argument('--out', required=True, help='output file (.parquet or .csv)')
+    ap.add_argument('--format', choices=FORMATS, default=None,
+                    help='parquet or csv (default: from the --out suffix, else parquet)')
+    ap.add_argument('--params', default=None,
+                    help='parameter file of the run (default: params.yaml beside the bag)')
+    return ap
+
+
+def main(argv=None):
+    """``hydro-ftc bag export``; returns the exit code (0 ok, 2 bad input)."""
+    from ..core.params import ParameterError
+    from .trace_from_bag import BagContentError
+    args = _parser().parse_args(argv)
+    try:
+        rows, run = export(args.bag, args.out, args.format, args.params)
+    except (FileNotFoundError, ParameterError, BagContentError, ValueError, OSError) as exc:
+        print(f'hydro-ftc bag export: {exc}', file=sys.stderr)
+        return 2
+    for w in run.warnings:
+        print(f'warning: {w}', file=sys.stderr)
+    print(f'{args.out}: {rows} rows x {len(TRACE_FIELDS)} columns', file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
