@@ -43,15 +43,19 @@ def scenario(scenarios_dir, name):
     return load_scenario(scenarios_dir / base, over)
 
 
-def assert_metrics_close(a, b, rel=1e-9):
+def assert_metrics_close(a, b, rel=1e-9, where=''):
     for key, want in b.items():
         if key in ('wall_seconds',):
             continue
         got = a[key]
         if isinstance(want, float) and isinstance(got, float):
-            assert got == pytest.approx(want, rel=rel, abs=1e-300), key
+            assert got == pytest.approx(want, rel=rel, abs=1e-300), where + key
+        elif isinstance(want, list) and isinstance(got, list):   # metrics['episodes']
+            assert len(got) == len(want), where + key
+            for i, (g, w) in enumerate(zip(got, want)):
+                assert_metrics_close(g, w, rel, f'{where}{key}[{i}].')
         else:
-            assert got == want, key
+            assert got == want, where + key
 
 
 @pytest.mark.parametrize('name', sorted(CASES))

@@ -27,7 +27,7 @@ from ..core.params import SPECS
 
 RESULTS = 'results.csv'
 SCHEMA = 'results.schema.json'
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 SYNC_INTERVAL_S = 1.0
 
 
@@ -50,33 +50,44 @@ METRIC_COLUMNS = (
     Column('faulty', 'bool', '', 'C_t > 0 and T_f before the end of the run'),
     Column('t_f_s', 'float', 's', 'fault time T_f of the scenario'),
     Column('first_detection_s', 'float', 's', 'first time with I_m = 1 (any cause)'),
-    Column('detection_delay_s', 'float', 's', 'first_detection_s - T_f (negative: false alarm '
-           'first)'),
-    Column('detected', 'bool', '', 'faulty and the first alarm at or after T_f'),
-    Column('false_alarm', 'bool', '', 'I_m = 1 at some time before T_f (fault-free: at all)'),
-    Column('first_false_alarm_s', 'float', 's', 'first time with I_m = 1 before T_f'),
-    Column('false_detection_rate', 'float', '', 'alarm time before T_f / T_f (fault-free: / '
-           'run time) (DAMADICS r_fd)'),
-    Column('true_detection_rate', 'float', '', 'alarm time after T_f / (T_end - T_f) '
-           '(DAMADICS r_td)'),
+    Column('detection_delay_s', 'float', 's', 'first I_m rise while the fault is in force - '
+           'T_f (empty if not detected; an alarm latched before T_f is no detection)'),
+    Column('detected', 'bool', '', 'faulty and I_m rose while the fault was in force'),
+    Column('alarm_latched_at_onset', 'bool', '', 'I_m was already 1 at T_f (a false alarm '
+           'still latched)'),
+    Column('false_alarm', 'bool', '', 'I_m = 1 at some time with no fault in force (before '
+           'T_f; fault-free: at all)'),
+    Column('first_false_alarm_s', 'float', 's', 'first time with I_m = 1 and no fault in '
+           'force'),
+    Column('false_detection_rate', 'float', '', 'false alarm time / fault-free time '
+           '(DAMADICS r_fd)'),
+    Column('true_detection_rate', 'float', '', 'alarm time from the detection on / time with '
+           'the fault in force (DAMADICS r_td)'),
+    Column('fault_time_s', 'float', 's', 'time with the fault in force (T_end - T_f)'),
+    Column('fault_free_time_s', 'float', 's', 'time without a fault in force: the false-alarm '
+           'exposure'),
     Column('alarm_time_before_fault_s', 'float', 's', 'time with I_m = 1 before T_f'),
     Column('alarm_time_total_s', 'float', 's', 'time with I_m = 1'),
     Column('raw_violation_time_s', 'float', 's', 'time with V3 > Vr (before persistence)'),
-    Column('max_v3_over_vr', 'float', '', 'max V3/Vr over the run'),
-    Column('fault_leak_at_detection_lpm', 'float', 'L/min', 'fault leak flow at the first '
-           'detection (when the core provides it)'),
+    Column('max_v3_over_vr', 'float', '', 'max V3/Vr over t >= 1 s (the start-up, where '
+           'V3/Vr = 1 by construction, left out)'),
+    Column('fault_leak_at_detection_lpm', 'float', 'L/min', '|fault leak flow| at the '
+           'detection (a magnitude)'),
     Column('max_fault_leak_flow_lpm', 'float', 'L/min', 'max |fault leak flow| eta C_t '
            'sqrt|P_L| over the run'),
     Column('max_leak_flow_lpm', 'float', 'L/min', 'max |total internal leak flow|'),
     Column('ct_true', 'float', 'm^3/(s*sqrt(Pa))', 'true C_t'),
     Column('theta_hat_final', 'float', 'm^3/(s*sqrt(Pa))', 'final FTC estimate theta_hat'),
-    Column('theta_hat_rel_error', 'float', '', '|theta_hat_final - C_t| / C_t'),
+    Column('theta_hat_rel_error', 'float', '', '|theta_hat - C_t| / C_t at the end of the '
+           'fault (empty when the FTC adaptation never ran: NRC, or not detected)'),
     Column('rms_z1_m_1_to_tf', 'float', 'm', 'rms tracking error z1 over [1 s, T_f)'),
     Column('max_abs_z1_m_1_to_tf', 'float', 'm', 'max |z1| over [1 s, T_f)'),
     Column('rms_z1_m_last5', 'float', 'm', 'rms z1 over the last 5 s'),
     Column('max_abs_z1_m_last5', 'float', 'm', 'max |z1| over the last 5 s'),
-    Column('recovery_time_s', 'float', 's', 'FTC recovery: time after detection until |z1| '
-           'stays below its pre-fault max (when the core provides it)'),
+    Column('recovery_time_s', 'float', 's', 'FTC recovery: time from the detection until |z1| '
+           'stays at or below its pre-fault max for 1 s (empty if censored)'),
+    Column('recovery_censored', 'bool', '', 'detected, but the run ended before |z1| stayed '
+           'below its pre-fault max for the hold window'),
     Column('max_abs_u_v', 'float', 'V', 'max |u|'),
     Column('sim_seconds', 'float', 's', 'simulated time T_end'),
     Column('samples', 'int', '', 'control samples'),
@@ -112,18 +123,27 @@ def indices(metrics, scenario):
     out['t_f_s'] = t_f
     out['sim_seconds'] = t_end
     out['alarm_time_before_fault_s'] = before
-    out['detected'] = bool(faulty and first is not None and first >= t_f - 1e-12)
-    out['false_alarm'] = bool(before is not None and before > 0.0) or bool(
-        first is not None and (not faulty or first < t_f - 1e-12))
-    if out['detection_delay_s'] is None and faulty and first is not None:
+    eps = m.get('episodes')
+    if eps is not None:      # the core's episode definitions (hydro_ftc/core/metrics.py)
+        out['detected'] = bool(faulty and eps and eps[0]['first_detection_s'] is not None)
+        out['alarm_latched_at_onset'] = bool(eps[0]['alarm_latched_at_onset']) if eps \
+            else None
+        out['recovery_censored'] = m.get('recovery_censored')
+        out['false_alarm'] = m.get('first_false_alarm_s') is not None or bool(
+            before is not None and before > 0.0)
+    else:                    # metrics of an older core: derived from the keys it has
+        out['detected'] = bool(faulty and first is not None and first >= t_f - 1e-12)
+        out['false_alarm'] = bool(before is not None and before > 0.0) or bool(
+            first is not None and (not faulty or first < t_f - 1e-12))
+    if eps is None and out['detection_delay_s'] is None and faulty and first is not None:
         out['detection_delay_s'] = first - t_f
-    if m.get('first_false_alarm_s') is None:
+    if eps is None and m.get('first_false_alarm_s') is None:
         out['first_false_alarm_s'] = first if (first is not None and (
             not faulty or first < t_f - 1e-12)) else None
-    if m.get('false_detection_rate') is None:
+    if eps is None and m.get('false_detection_rate') is None:
         out['false_detection_rate'] = (before / pre) if (before is not None and pre > 0) \
             else None
-    if m.get('true_detection_rate') is None:
+    if eps is None and m.get('true_detection_rate') is None:
         out['true_detection_rate'] = (max(total - before, 0.0) / (t_end - t_f)) \
             if (faulty and before is not None) else None
     return out

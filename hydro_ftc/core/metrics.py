@@ -4,15 +4,42 @@ A *trace* is a dict of equal-length numpy arrays, one entry per control sample k
 field names of :data:`hydro_ftc.core.topics.TRACE_FIELDS`. The offline simulator builds it whole,
 ``hydro-ftc analyze`` streams it from a bag in chunks; both go through
 :class:`MetricsAccumulator` (:func:`compute_metrics` is the accumulator over one chunk), so
-their numbers agree.
+their numbers agree, and a campaign's table takes its indices from the same dict.
 
-The fault's onset and C_t come from the recorded truth when the trace has it (fields
-``ct_true``, ``t_f_s`` of /hydro/plant_truth): onset T_f = ``t_f_s`` of the first sample with
-``ct_true > 0`` (a live injection records the onset the plant applied), C_t = ``ct_true`` of
-the last sample. Without those fields the ``scenario_info`` values are used; with neither,
-the metrics that need the truth are None. Only finite values enter a metric; the non-finite
-ones are counted (:attr:`MetricsAccumulator.nonfinite`) and :func:`compute_metrics` warns
-about them (RuntimeWarning).
+**Fault episodes.** A fault is *in force* at sample k when the recorded truth
+(/hydro/plant_truth: ``ct_true``, ``t_f_s``) says C_t > 0 and t_k >= T_f. An *episode* is a
+maximal run of samples with a fault in force and one onset T_f (a live change of C_t or mu
+keeps the onset and the episode; C_t = 0 ends it; a new injection starts the next one).
+``metrics['episodes']`` lists them (:data:`EPISODE_KEYS`):
+
+* ``onset_s`` the recorded onset T_f; ``end_s`` the first sample without the fault (None while
+  it is in force at the end of the run); ``ct_true``, ``mu_true`` in force at its last sample;
+* ``first_detection_s`` the first sample of the episode at which I_m *rises* (0 at the sample
+  before, 1 now) - an alarm already on at the onset (latched from a false alarm or from an
+  earlier episode) is no detection: ``alarm_latched_at_onset`` is then true and the episode
+  counts as detected only if I_m drops and rises again while the fault is in force;
+  ``detection_delay_s`` = first_detection_s - onset_s;
+* ``fault_leak_at_detection_lpm`` |fault leak flow| eta C_t sqrt|P_L| (a magnitude, L/min) at
+  the detection; ``max_fault_leak_flow_lpm`` its maximum over the episode;
+* ``theta_hat_end`` theta_hat at the episode's last sample; ``theta_hat_rel_error`` =
+  |theta_hat_end - C_t| / C_t, None when the FTC adaptation (47) never ran up to then
+  (``ftc_active`` never 1: NRC, or an FTC that never raised I_m);
+* ``recovery_time_s`` the time from the detection to the first instant after which |z1| stays
+  at or below its pre-fault maximum (max |z1| over [1 s, first onset)) for
+  :data:`RECOVERY_HOLD_S` (one period of the paper's 1 Hz reference); None with
+  ``recovery_censored`` true when the episode or the run ends before such a hold window.
+
+**Run-level keys** describe the *first* episode (``detection_delay_s``, ``ct_true``,
+``fault_leak_at_detection_lpm``, ``theta_hat_rel_error``, ``recovery_time_s``) or the whole run
+(``first_detection_s`` = first I_m = 1 of any cause, ``theta_hat_final``, the maxima). The rates
+count time as "fault" time only while a fault is in force: ``true_detection_rate`` = alarm
+time in an episode from its detection on / fault time (``fault_time_s``);
+``false_detection_rate`` = false alarm time / fault-free time (``fault_free_time_s``), where
+an alarm with no fault in force is false unless it is a detection still held after its fault
+ended (until I_m drops). Without the truth fields the ``scenario_info`` fault (C_t, T_f, mu)
+stands in for it; with neither, the metrics that need the truth are None. Only finite values
+enter a metric; the non-finite ones are counted (:attr:`MetricsAccumulator.nonfinite`) and
+:func:`compute_metrics` warns about them (RuntimeWarning).
 """
 from __future__ import annotations
 
@@ -30,15 +57,22 @@ METRIC_KEYS = ('first_detection_s', 'detection_delay_s', 'alarm_time_before_faul
                'max_fault_leak_flow_lpm', 'max_abs_u_v', 'rms_z1_m_1_to_tf',
                'max_abs_z1_m_1_to_tf', 'rms_z1_m_last5', 'max_abs_z1_m_last5', 'sim_seconds',
                'samples', 'false_detection_rate', 'true_detection_rate', 'first_false_alarm_s',
-               'fault_leak_at_detection_lpm', 'recovery_time_s')
-"""The metric keys. The last five are the FDI benchmark indices (as used by the DAMADICS
-actuator benchmark): false_detection_rate = alarm time before T_f / T_f (fault-free: / run
-length); true_detection_rate = alarm time after T_f / (T_end - T_f); first_false_alarm_s =
-the first alarm if it came before T_f; fault_leak_at_detection_lpm = the fault leak
-(recorded truth) at the first detection; recovery_time_s = time from the first detection until
-|z1| stays below its pre-fault maximum (max |z1| over [1 s, T_f)), None if it never does."""
+               'fault_leak_at_detection_lpm', 'recovery_time_s', 'recovery_censored',
+               'fault_time_s', 'fault_free_time_s', 'episodes')
+"""The metric keys. ``false_detection_rate`` .. ``recovery_time_s`` are the FDI benchmark
+indices (as used by the DAMADICS actuator benchmark), defined in the module docstring;
+``max_v3_over_vr`` is the maximum of V3/Vr over t >= :data:`V3_RATIO_START_S` (V3/Vr = 1 at
+t = 0 by construction (42) and the first milliseconds are the start-up transient, not a
+margin)."""
+EPISODE_KEYS = ('onset_s', 'end_s', 'ct_true', 'mu_true', 'alarm_latched_at_onset',
+                'first_detection_s', 'detection_delay_s', 'fault_leak_at_detection_lpm',
+                'max_fault_leak_flow_lpm', 'theta_hat_end', 'theta_hat_rel_error',
+                'recovery_time_s', 'recovery_censored')
+"""The keys of each entry of ``metrics['episodes']``."""
 WINDOW_START_S = 1.0     # the "1 s .. T_f" tracking window starts here
 LAST_WINDOW_S = 5.0      # the "last 5 s" tracking window
+V3_RATIO_START_S = WINDOW_START_S   # max_v3_over_vr leaves out the start-up [0, 1 s)
+RECOVERY_HOLD_S = 1.0    # |z1| must stay below its pre-fault max this long to count as recovered
 PENDING_ROWS = 200_000   # rows kept while the onset is not yet known (see _Window)
 _COUNTED = ('t_s', 'i_m', 'raw_violation', 'z1_m', 'v3', 'vr', 'theta_hat', 'q_leak_lpm',
             'fault_leak_lpm', 'u_v', 'ct_true', 't_f_s')
@@ -59,21 +93,221 @@ class _MaxAbs:
             self.value = m if self.value is None else max(self.value, m)
 
 
+def _ffill(values, known, carry):
+    """``values`` with the non-``known`` entries replaced by the last known one before them
+    (``carry`` before the first); returns (filled, carry after)."""
+    n = len(values)
+    idx = np.where(known, np.arange(n), -1)
+    np.maximum.accumulate(idx, out=idx)
+    out = np.where(idx >= 0, values[np.maximum(idx, 0)], carry)
+    return out, (out[-1] if n else carry)
+
+
+class _Episodes:
+    """The fault episodes of a trace and the time-based rates, fed chunk by chunk.
+
+    Per chunk the work is vectorised over segments of constant fault state (a handful per
+    run), so a long bag costs no per-sample Python. Definitions: module docstring."""
+
+    def __init__(self, period_s):
+        self.dt = period_s
+        self.known = False         # any row with a known fault state
+        self.state = None          # (in_force, onset) of the last known row
+        self.prev_im = False       # I_m of the last row
+        self.held = False          # the alarm on now is a detection held after its fault
+        self.adapted = False       # the FTC adaptation ran at some row so far
+        self.pre_max = None        # max |z1| over [1 s, first onset)
+        self.episodes = []         # closed and open episodes (dicts, internal keys)
+        self.open = None           # the episode in force at the last row
+        self.fault_rows = 0
+        self.free_rows = 0
+        self.true_rows = 0         # alarm rows in an episode from its detection on
+        self.false_rows = 0
+        self.first_false = None
+
+    def add(self, t, im, ct, tfs, mu, leak, theta, ftc, z1):
+        """Rows with finite t: I_m (bool), the truth (NaN = not recorded: the previous row's
+        state holds), fault leak, theta_hat, ftc_active, z1 (arrays, NaN where missing)."""
+        n = len(t)
+        if not n:
+            return
+        known = np.isfinite(ct) & np.isfinite(tfs)
+        force = known & (ct > 0.0) & (t >= tfs)
+        c_force, c_onset = self.state if self.state is not None else (False, np.nan)
+        have = np.logical_or.accumulate(known) | (self.state is not None)
+        force, _ = _ffill(force.astype(float), known, 1.0 if c_force else 0.0)
+        force = force > 0.5
+        onset, _ = _ffill(np.where(force, tfs, np.nan), known, c_onset)
+        if have.any():
+            self.known = True
+        # segments of constant (have, force, onset)
+        key_change = np.zeros(n, dtype=bool)
+        key_change[1:] = (have[1:] != have[:-1]) | (force[1:] != force[:-1]) | (
+            force[1:] & (onset[1:] != onset[:-1]))
+        starts = np.flatnonzero(key_change).tolist()
+        bounds = [0] + starts + [n]
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            if not have[a]:
+                self._prev(im, b)
+                continue
+            if force[a]:
+                self._fault(a, b, t, im, ct, mu, leak, theta, ftc, z1, float(onset[a]))
+            else:
+                self._free(a, b, t, im, ftc, z1)
+            self._prev(im, b)
+        last = n - 1
+        if have[last]:
+            self.state = (bool(force[last]), float(onset[last]) if force[last] else np.nan)
+
+    def _prev(self, im, b):
+        self.prev_im = bool(im[b - 1])
+
+    def _free(self, a, b, t, im, ftc, z1):
+        if self.open is not None:
+            self.open['end_s'] = float(t[a])
+            self.open = None
+        seg = im[a:b]
+        self.free_rows += b - a
+        if np.any(ftc[a:b] > 0.5):
+            self.adapted = True
+        if not self.episodes:      # before the first fault: the pre-fault tracking level
+            w = (t[a:b] >= WINDOW_START_S) & np.isfinite(z1[a:b])
+            if w.any():
+                m = float(np.max(np.abs(z1[a:b][w])))
+                self.pre_max = m if self.pre_max is None else max(self.pre_max, m)
+        skip = 0
+        if self.held and self.prev_im:
+            off = np.flatnonzero(~seg)
+            skip = int(off[0]) if len(off) else len(seg)
+            if skip == len(seg):
+                return          # the held detection goes on
+        self.held = False
+        rest = seg[skip:]
+        self.false_rows += int(np.count_nonzero(rest))
+        if self.first_false is None and rest.any():
+            self.first_false = float(t[a + skip + int(np.argmax(rest))])
+
+    def _fault(self, a, b, t, im, ct, mu, leak, theta, ftc, z1, onset):
+        e = self.open
+        if e is None or e['onset_s'] != onset:
+            if e is not None:
+                e['end_s'] = float(t[a])
+            e = {'onset_s': onset, 'end_s': None, 'ct_true': None, 'mu_true': None,
+                 'alarm_latched_at_onset': bool(self.prev_im), 'first_detection_s': None,
+                 'fault_leak_at_detection_lpm': None, 'max_fault_leak_flow_lpm': None,
+                 'theta_hat_end': None, 'adapted': False, 'below_since': None,
+                 'recovered_at': None, 'pre_max': self.pre_max}
+            self.episodes.append(e)
+            self.open = e
+            self.held = False
+        self.fault_rows += b - a
+        seg = im[a:b]
+        fin = np.isfinite(ct[a:b])
+        if fin.any():
+            i = int(np.flatnonzero(fin)[-1])
+            e['ct_true'] = float(ct[a + i])
+            m = mu[a + i]
+            e['mu_true'] = float(m) if np.isfinite(m) else e['mu_true']
+        lk = np.abs(leak[a:b])
+        lk = lk[np.isfinite(lk)]
+        if len(lk):
+            m = float(np.max(lk))
+            prev = e['max_fault_leak_flow_lpm']
+            e['max_fault_leak_flow_lpm'] = m if prev is None else max(prev, m)
+        th = theta[a:b][np.isfinite(theta[a:b])]
+        if len(th):
+            e['theta_hat_end'] = float(th[-1])
+        if np.any(ftc[a:b] > 0.5):
+            self.adapted = True
+        e['adapted'] = self.adapted
+        det = a if e['first_detection_s'] is not None else None
+        if det is None:
+            before = np.concatenate(([self.prev_im], seg[:-1]))
+            rise = np.flatnonzero(seg & ~before)
+            if len(rise):
+                det = a + int(rise[0])
+                e['first_detection_s'] = float(t[det])
+                if np.isfinite(leak[det]):
+                    e['fault_leak_at_detection_lpm'] = float(abs(leak[det]))
+        if det is not None:
+            self.true_rows += int(np.count_nonzero(im[det:b]))
+            self.held = bool(im[b - 1])
+            self._recovery(e, t[det:b], z1[det:b])
+        else:
+            self.held = False
+
+    def _recovery(self, e, t, z1):
+        """Advance the recovery clock of episode ``e`` over rows from its detection on."""
+        thr = e['pre_max']
+        if thr is None or e['recovered_at'] is not None:
+            return
+        ok = np.isfinite(z1)
+        t, z = t[ok], z1[ok]
+        if not len(t):
+            return
+        bad = np.flatnonzero(np.abs(z) > thr)
+        # runs of rows at or below the threshold: [start, end) between the bad rows
+        starts = np.concatenate(([0], bad + 1))
+        ends = np.concatenate((bad, [len(t)]))
+        keep = ends > starts
+        starts, ends = starts[keep], ends[keep]
+        if not len(starts):
+            e['below_since'] = None
+            return
+        t0 = t[starts]
+        if starts[0] == 0 and e['below_since'] is not None:
+            t0[0] = e['below_since']        # the run goes on from the previous rows
+        held = np.flatnonzero(t[ends - 1] - t0 >= RECOVERY_HOLD_S - 1e-9)
+        if len(held):
+            e['recovered_at'] = float(t0[held[0]])
+            e['below_since'] = None
+        else:
+            e['below_since'] = float(t0[-1]) if ends[-1] == len(t) else None
+
+    def result(self):
+        """The public episode dicts (:data:`EPISODE_KEYS`), None if the fault is unknown."""
+        if not self.known:
+            return None
+        out = []
+        for e in self.episodes:
+            first, ct, onset = e['first_detection_s'], e['ct_true'], e['onset_s']
+            th = e['theta_hat_end']
+            rec, censored = None, None
+            if first is not None and e['pre_max'] is not None:
+                rec = None if e['recovered_at'] is None else e['recovered_at'] - first
+                censored = rec is None
+            out.append({
+                'onset_s': onset, 'end_s': e['end_s'], 'ct_true': ct, 'mu_true': e['mu_true'],
+                'alarm_latched_at_onset': e['alarm_latched_at_onset'],
+                'first_detection_s': first,
+                'detection_delay_s': None if first is None else first - onset,
+                'fault_leak_at_detection_lpm': e['fault_leak_at_detection_lpm'],
+                'max_fault_leak_flow_lpm': e['max_fault_leak_flow_lpm'],
+                'theta_hat_end': th,
+                'theta_hat_rel_error': (abs(th - ct) / ct if (ct and th is not None
+                                                               and e['adapted']) else None),
+                'recovery_time_s': rec, 'recovery_censored': censored})
+        return out
+
+
 class MetricsAccumulator:
     """The metrics of a trace fed in chunks (dicts of arrays, in sample order).
 
     ``period_s`` is the control period; ``t_f_s`` / ``ct`` the scenario's fault (used only if
     the chunks carry no ``ct_true`` / ``t_f_s``). :meth:`add` a chunk, :meth:`result` the
-    metrics dict (the keys of :data:`METRIC_KEYS`). Memory is bounded: the z1 windows keep
+    metrics dict (the keys of :data:`METRIC_KEYS`; ``mu`` only fills ``mu_true`` of an
+    episode taken from the scenario). Memory is bounded: the z1 windows keep
     the rows of the last 5 s and, until the onset is known, at most :data:`PENDING_ROWS` rows
     (an onset recorded earlier than that before its first faulty sample is flagged in
     :attr:`notes`).
     """
 
-    def __init__(self, period_s, t_f_s=None, ct=None):
+    def __init__(self, period_s, t_f_s=None, ct=None, mu=None):
         self.dt = float(period_s)
         self.info_t_f = None if t_f_s is None else float(t_f_s)
         self.info_ct = None if ct is None else float(ct)
+        self.info_mu = None if mu is None else float(mu)
+        self.ep = _Episodes(self.dt)
         self.rows = 0
         self.nonfinite = {}
         self.notes = []
@@ -96,8 +330,6 @@ class MetricsAccumulator:
         self.pending_z1 = deque()  # (t, z1) with t >= 1 while the onset is not known
         self.tail = deque()        # (t, z1) arrays of the last 5 s (for the last window)
         self.t_last = None
-        self.first_leak = None     # fault leak at the first detection
-        self.last_exceed_t = None  # last t >= T_f with |z1| above the pre-fault maximum
 
     # -- feeding ---------------------------------------------------------------------------
     def add(self, chunk):
@@ -120,12 +352,10 @@ class MetricsAccumulator:
         if self.first_detection is None and i_m.any():
             first = int(np.argmax(i_m))
             self.first_detection = float(t[first])
-            if 'fault_leak_lpm' in col and np.isfinite(col['fault_leak_lpm'][first]):
-                self.first_leak = float(col['fault_leak_lpm'][first])
         self.alarm_total += int(np.count_nonzero(i_m))
         self.raw_total += int(np.count_nonzero(raw))
         v3, vr = col['v3'], col['vr']
-        ok = (vr > 0.0) & np.isfinite(v3) & np.isfinite(vr)
+        ok = (vr > 0.0) & np.isfinite(v3) & np.isfinite(vr) & (t >= V3_RATIO_START_S)
         if ok.any():
             r = float(np.max(v3[ok] / vr[ok]))
             self.max_ratio = r if self.max_ratio is None else max(self.max_ratio, r)
@@ -155,6 +385,7 @@ class MetricsAccumulator:
                 and self.info_t_f is not None:
             self.onset, onset_row, known_before = self.info_t_f, 0, True
         z1 = col['z1_m']
+        self._episodes(col, t, tf_ok, i_m, z1)
         if known_before:
             self._settled_rows(t, i_m, z1)
         elif onset_row is None:
@@ -170,6 +401,22 @@ class MetricsAccumulator:
         while self.tail and (not len(self.tail[0][0]) or self.tail[0][0][-1] < lo):
             self.tail.popleft()
         self.t_last = float(t[-1])
+
+    def _episodes(self, col, t, tf_ok, i_m, z1):
+        n = len(t)
+        nan = np.full(n, np.nan)
+        if 'ct_true' in col and 't_f_s' in col:
+            ct, tfs = col['ct_true'], col['t_f_s']
+            mu = col.get('mu_true', nan)
+        elif self.info_ct is not None and self.info_t_f is not None:
+            ct, tfs = np.full(n, self.info_ct), np.full(n, self.info_t_f)
+            mu = np.full(n, np.nan if self.info_mu is None else self.info_mu)
+        else:
+            ct = tfs = mu = nan
+        sel = tf_ok if not tf_ok.all() else slice(None)
+        self.ep.add(t[sel], i_m[sel], ct[sel], tfs[sel], mu[sel],
+                    col.get('fault_leak_lpm', nan)[sel], col['theta_hat'][sel],
+                    col.get('ftc_active', nan)[sel], z1[sel])
 
     def _pend(self, t, i_m, z1):
         for x in t[i_m]:
@@ -218,33 +465,36 @@ class MetricsAccumulator:
             self.win_n += int(len(seg))
             m = float(np.max(np.abs(seg)))
             self.win_max = m if self.win_max is None else max(self.win_max, m)
-        if self.win_max is not None:   # the window [1 s, T_f) is complete for rows t >= T_f
-            ex = (t >= t_f) & np.isfinite(z1) & (np.abs(z1) > self.win_max)
-            if ex.any():
-                self.last_exceed_t = float(t[ex][-1])
 
     # -- result ----------------------------------------------------------------------------
     def fault(self):
-        """(onset T_f or None, C_t or None, source) of the run."""
+        """(onset T_f or None, C_t or None, source) of the run: the first fault episode's
+        onset and C_t (C_t of the last sample if no fault was ever in force)."""
+        eps = self.ep.result()
+        source = 'truth' if self.have_truth else 'scenario'
+        if eps:
+            return eps[0]['onset_s'], eps[0]['ct_true'], source
         if self.have_truth:
-            ct = self.last_ct if self.last_ct else None
-            if self.onset is not None:
-                return self.onset, ct, 'truth'
-            return None, ct, 'truth'
-        return self.info_t_f, (self.info_ct if self.info_ct else None), 'scenario'
+            return self.onset, (self.last_ct if self.last_ct else None), source
+        return self.info_t_f, (self.info_ct if self.info_ct else None), source
 
     def result(self):
         """The metrics dict (same keys as the simulator's)."""
-        t_f, ct, source = self.fault()
-        if source == 'truth':
-            ct_metric = self.last_ct
-            # no fault applied: the z1 window runs to the configured onset in force
-            window_end = t_f if t_f is not None else self.last_t_f
-            faulty = ct is not None and t_f is not None
-        else:
-            ct_metric = self.info_ct
+        episodes = self.ep.result()
+        first_ep = episodes[0] if episodes else None
+        faulty = first_ep is not None
+        if first_ep is not None:
+            t_f, ct_metric = first_ep['onset_s'], first_ep['ct_true']
+            if self.onset is not None:
+                t_f = self.onset   # = the first episode's onset (the z1 window was cut there)
             window_end = t_f
-            faulty = bool(ct) and t_f is not None
+        elif self.have_truth:
+            t_f, ct_metric = None, self.last_ct
+            # no fault applied: the z1 window runs to the configured onset in force
+            window_end = self.onset if self.onset is not None else self.last_t_f
+        else:
+            t_f, ct_metric = None, self.info_ct
+            window_end = self.info_t_f
         if self.onset is None and (self.pending_alarm_t or self.pending_alarm_dropped):
             # never resolved: a fault-free run counts every alarm as before the fault
             pending_alarms = self.pending_alarm_dropped + (
@@ -271,21 +521,20 @@ class MetricsAccumulator:
             alarm_before = self.alarm_total
         elif t_f is None:
             alarm_before = None
-        first = self.first_detection
-        known = self.have_truth or self.info_ct is not None
-        fdi = self._fdi(first, t_f, faulty, alarm_before, t_end, known)
-        return dict({
-            'first_detection_s': first,
-            'detection_delay_s': (first - t_f) if (first is not None and faulty) else None,
+        known = episodes is not None
+        ep = first_ep or {}
+        dt = self.dt
+        return {
+            'first_detection_s': self.first_detection,
+            'detection_delay_s': ep.get('detection_delay_s'),
             'alarm_time_before_fault_s': (None if alarm_before is None or not known
-                                          else float(alarm_before) * self.dt),
-            'alarm_time_total_s': float(self.alarm_total) * self.dt,
-            'raw_violation_time_s': float(self.raw_total) * self.dt,
+                                          else float(alarm_before) * dt),
+            'alarm_time_total_s': float(self.alarm_total) * dt,
+            'raw_violation_time_s': float(self.raw_total) * dt,
             'max_v3_over_vr': self.max_ratio,
             'theta_hat_final': self.theta_last,
             'ct_true': _f(ct_metric),
-            'theta_hat_rel_error': (abs(self.theta_last - ct) / ct
-                                    if (ct and self.theta_last is not None) else None),
+            'theta_hat_rel_error': ep.get('theta_hat_rel_error'),
             'max_leak_flow_lpm': self.max_leak.value,
             'max_fault_leak_flow_lpm': self.max_fault_leak.value,
             'max_abs_u_v': self.max_u.value,
@@ -295,34 +544,18 @@ class MetricsAccumulator:
             'max_abs_z1_m_last5': max_b,
             'sim_seconds': t_end,
             'samples': int(self.rows),
-        }, **fdi)
-
-    def _fdi(self, first, t_f, faulty, alarm_before, t_end, known):
-        """The FDI benchmark indices (see :data:`METRIC_KEYS`)."""
-        out = dict.fromkeys(('false_detection_rate', 'true_detection_rate',
-                             'first_false_alarm_s', 'fault_leak_at_detection_lpm',
-                             'recovery_time_s'))
-        if not known or alarm_before is None:
-            return out
-        if faulty:
-            out['false_detection_rate'] = (alarm_before * self.dt / t_f) if t_f > 0 else 0.0
-            after = t_end - t_f
-            out['true_detection_rate'] = ((self.alarm_total - alarm_before) * self.dt / after
-                                          if after > 0 else None)
-            if first is not None and first < t_f:
-                out['first_false_alarm_s'] = first
-            if first is not None and first >= t_f:
-                last = self.last_exceed_t
-                if last is None or last < first:
-                    out['recovery_time_s'] = 0.0
-                elif last < t_end - 10 * self.dt:
-                    out['recovery_time_s'] = last + self.dt - first
-        else:
-            out['false_detection_rate'] = alarm_before * self.dt / t_end if t_end > 0 else 0.0
-            out['first_false_alarm_s'] = first
-        if first is not None:
-            out['fault_leak_at_detection_lpm'] = self.first_leak
-        return out
+            'false_detection_rate': (self.ep.false_rows / self.ep.free_rows
+                                     if known and self.ep.free_rows else None),
+            'true_detection_rate': (self.ep.true_rows / self.ep.fault_rows
+                                    if known and self.ep.fault_rows else None),
+            'first_false_alarm_s': self.ep.first_false if known else None,
+            'fault_leak_at_detection_lpm': ep.get('fault_leak_at_detection_lpm'),
+            'recovery_time_s': ep.get('recovery_time_s'),
+            'recovery_censored': ep.get('recovery_censored'),
+            'fault_time_s': float(self.ep.fault_rows) * dt if known else None,
+            'fault_free_time_s': float(self.ep.free_rows) * dt if known else None,
+            'episodes': episodes,
+        }
 
     def warnings(self):
         """Texts about non-finite values skipped and inexact windows (empty if none)."""
@@ -335,12 +568,12 @@ def compute_metrics(trace, scenario_info):
     """Metrics dict of a whole in-memory trace: :class:`MetricsAccumulator` over one chunk.
 
     ``scenario_info`` holds ``period_s`` and (used only when the trace has no recorded truth
-    ``ct_true`` / ``t_f_s``) ``t_f_s`` (fault time) and ``ct`` (true C_t).
+    ``ct_true`` / ``t_f_s``) ``t_f_s`` (fault time), ``ct`` (true C_t) and optionally ``mu``.
     ``alarm_time_before_fault_s`` is the total time with I_m = 1 before T_f (for a run with
     no fault, C_t = 0, over the whole run: then every alarm is false).
     """
     acc = MetricsAccumulator(scenario_info['period_s'], scenario_info.get('t_f_s'),
-                             scenario_info.get('ct'))
+                             scenario_info.get('ct'), scenario_info.get('mu'))
     acc.add(trace)
     for text in acc.warnings():
         warnings.warn(text, RuntimeWarning, stacklevel=2)
