@@ -64,8 +64,9 @@ RUN_METRICS = (
        'time of the first sample with the fault flag I_m = 1 (45); empty if I_m never rose',
        '.3f'),
     _m('detection_delay_s', 'detection delay', 's', 1.0,
-       'first detection minus the fault onset T_f; empty without a fault or a detection',
-       '.3f'),
+       'first rise of I_m while the first fault episode is in force, minus its onset T_f; '
+       'empty without a fault or a detection (an alarm already latched at the onset is no '
+       'detection)', '.3f'),
     _m('alarm_time_before_fault_s', 'alarm time before the fault', 's', 1.0,
        'time with I_m = 1 before T_f (fault-free run: over the whole run) - false alarm time',
        '.3f'),
@@ -75,14 +76,17 @@ RUN_METRICS = (
        'time in which the instantaneous test V3 > Vr (45) held, before any persistence rule',
        '.3f'),
     _m('max_v3_over_vr', 'peak V3/Vr', '', 1.0,
-       'largest ratio of the detector function V3 (39) to its threshold Vr (42); > 1 means the '
-       'bare test was violated at least once'),
+       'largest ratio of the detector function V3 (39) to its threshold Vr (42) over t >= 1 s '
+       '(the start-up, where V3/Vr = 1 by construction, is left out); > 1 means the bare test '
+       'was violated at least once'),
     _m('theta_hat_final', 'final estimate theta_hat of C_t', CT_UNIT, 1.0,
        'the adaptive estimate (47) at the last sample; 0 for NRC (no adaptation)'),
     _m('ct_true', 'true fault coefficient C_t', CT_UNIT, 1.0,
-       'C_t the plant applied at the last sample (recorded truth); 0 without a fault'),
+       'C_t of the first fault episode (recorded truth; each episode in the episode table); '
+       '0 without a fault'),
     _m('theta_hat_rel_error', 'estimate error |theta_hat - C_t| / C_t', '%', 100.0,
-       'relative error of the final estimate; empty without a fault', '.3g'),
+       'relative error of the estimate at the end of the first fault episode; empty without '
+       'a fault or when the adaptation (47) never ran (NRC, or FTC without an alarm)', '.3g'),
     _m('max_leak_flow_lpm', 'peak total internal leak flow', 'L/min', 1.0,
        'largest |q_leak| (11): normal leakage C_l P_L plus the fault part', '.3f'),
     _m('max_fault_leak_flow_lpm', 'peak fault leak flow', 'L/min', 1.0,
@@ -102,17 +106,28 @@ RUN_METRICS = (
     _m('samples', 'control samples', '', 1.0,
        'samples k in the trace (one per control period)', 'd'),
     _m('false_detection_rate', 'false detection rate', '%', 100.0,
-       'alarm time before T_f / T_f (fault-free run: / run length)', '.3g'),
+       'false alarm time / time without a fault in force (an alarm with no fault in force is '
+       'false unless it is a detection still held after its fault ended)', '.3g'),
     _m('true_detection_rate', 'true detection rate', '%', 100.0,
-       'alarm time after T_f / time from T_f to the end of the run', '.3g'),
+       'alarm time from each episode\'s detection on / time with a fault in force (an alarm '
+       'latched before the onset counts for nothing)', '.3g'),
     _m('first_false_alarm_s', 'first false alarm', 's', 1.0,
-       'the first rise of I_m if it came before T_f (or in a fault-free run); empty if none',
+       'first time with I_m = 1 and no fault in force (not a held detection); empty if none',
        '.3f'),
     _m('fault_leak_at_detection_lpm', 'fault leak at detection', 'L/min', 1.0,
-       'the recorded fault leak flow at the first detection', '.3f'),
+       '|fault leak flow| (a magnitude) at the detection of the first episode', '.3f'),
     _m('recovery_time_s', 'recovery time', 's', 1.0,
-       'from the first detection until |z1| stays below its pre-fault maximum; empty if it '
-       'never does before the run ends', '.3f'),
+       'from the detection until |z1| stays at or below its pre-fault maximum (max |z1| over '
+       '[1 s, T_f)) for a 1 s hold window (one period of the reference); empty, and censored, '
+       'if the episode or the run ends first', '.3f'),
+    _m('recovery_censored', 'recovery censored', '', 1.0,
+       'detected, but the episode or the run ended before a 1 s hold window below the '
+       'pre-fault maximum: the recovery time is unknown, not long'),
+    _m('fault_time_s', 'time with a fault in force', 's', 1.0,
+       'samples with C_t > 0 and t >= T_f (recorded truth) x control period: the exposure of '
+       'the true detection rate', '.3f'),
+    _m('fault_free_time_s', 'time without a fault in force', 's', 1.0,
+       'the rest of the run: the exposure of the false detection rate', '.3f'),
     _m('wall_seconds', 'wall-clock time of the simulation', 's', 1.0,
        'real time the offline simulation took on this machine', '.2f'),
 )
@@ -125,15 +140,25 @@ EPISODE_METRICS = (
        '.3f'),
     _m('ct_true', 'C_t', CT_UNIT, 1.0, 'fault coefficient in force (11)'),
     _m('mu_true', 'mu', '1/s', 1.0, 'growth rate of eta (12)', '.3g'),
+    _m('alarm_latched_at_onset', 'alarm latched at onset', '', 1.0,
+       'I_m was already 1 at the onset (a false alarm or an earlier episode\'s alarm): not a '
+       'detection of this episode'),
     _m('first_detection_s', 'detected at', 's', 1.0,
        'first rise of I_m within the episode; empty if not detected', '.3f'),
     _m('detection_delay_s', 'delay', 's', 1.0, 'detected at minus onset', '.3f'),
     _m('fault_leak_at_detection_lpm', 'leak at detection', 'L/min', 1.0,
-       'fault leak flow at the detection', '.3f'),
+       '|fault leak flow| at the detection', '.3f'),
     _m('max_fault_leak_flow_lpm', 'peak leak', 'L/min', 1.0,
        'largest fault leak flow within the episode', '.3f'),
     _m('theta_hat_end', 'theta_hat at the end', CT_UNIT, 1.0,
        'the estimate (47) at the episode\'s last sample'),
+    _m('theta_hat_rel_error', 'estimate error', '%', 100.0,
+       '|theta_hat at the end - C_t| / C_t; empty when the adaptation never ran', '.3g'),
+    _m('recovery_time_s', 'recovery', 's', 1.0,
+       'detection until |z1| stays below its pre-fault maximum for 1 s; empty if censored',
+       '.3f'),
+    _m('recovery_censored', 'recovery censored', '', 1.0,
+       'the episode or the run ended before the 1 s hold window'),
 )
 """Columns of one fault episode (``metrics['episodes']``, one entry per fault interval)."""
 

@@ -58,8 +58,9 @@ METRIC_KEYS = ('first_detection_s', 'detection_delay_s', 'alarm_time_before_faul
                'max_abs_z1_m_1_to_tf', 'rms_z1_m_last5', 'max_abs_z1_m_last5', 'sim_seconds',
                'samples', 'false_detection_rate', 'true_detection_rate', 'first_false_alarm_s',
                'fault_leak_at_detection_lpm', 'recovery_time_s', 'recovery_censored',
-               'fault_time_s', 'fault_free_time_s', 'episodes')
-"""The metric keys. ``false_detection_rate`` .. ``recovery_time_s`` are the FDI benchmark
+               'fault_time_s', 'fault_free_time_s')
+"""The scalar metric keys (the dict also has ``episodes``, a list of dicts with the keys of
+:data:`EPISODE_KEYS`). ``false_detection_rate`` .. ``recovery_time_s`` are the FDI benchmark
 indices (as used by the DAMADICS actuator benchmark), defined in the module docstring;
 ``max_v3_over_vr`` is the maximum of V3/Vr over t >= :data:`V3_RATIO_START_S` (V3/Vr = 1 at
 t = 0 by construction (42) and the first milliseconds are the start-up transient, not a
@@ -295,7 +296,7 @@ class MetricsAccumulator:
 
     ``period_s`` is the control period; ``t_f_s`` / ``ct`` the scenario's fault (used only if
     the chunks carry no ``ct_true`` / ``t_f_s``). :meth:`add` a chunk, :meth:`result` the
-    metrics dict (the keys of :data:`METRIC_KEYS`; ``mu`` only fills ``mu_true`` of an
+    metrics dict (the keys of :data:`METRIC_KEYS` and ``episodes``; ``mu`` only fills ``mu_true`` of an
     episode taken from the scenario). Memory is bounded: the z1 windows keep
     the rows of the last 5 s and, until the onset is known, at most :data:`PENDING_ROWS` rows
     (an onset recorded earlier than that before its first faulty sample is flagged in
