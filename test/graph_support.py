@@ -54,7 +54,8 @@ class Probe:
         from rclpy.task import Future
 
         from hydro_ftc.ros import qos
-        from hydro_ftc.ros.messages import RUN_STATUS, parse_run_status, rows
+        from hydro_ftc.core.topics import RUN_STATUS
+        from hydro_ftc.ros.messages import parse_run_status, rows
         from hydro_ftc.ros.spin import spin
 
         self.rclpy = rclpy

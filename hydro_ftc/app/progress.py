@@ -15,7 +15,8 @@ class Watcher:
 
         from ..core import topics
         from ..ros import qos
-        from ..ros.messages import RUN_STATUS, parse_run_status
+        from ..core.topics import RUN_STATUS
+        from ..ros.messages import parse_run_status
         from ..ros.spin import spin
 
         self._rclpy = rclpy

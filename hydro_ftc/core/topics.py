@@ -140,6 +140,21 @@ DEFAULT_BATCH = 10
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'
 
+RUN_STATUS = '/hydro/run_status'
+"""Run state published by the plant: std_msgs/String holding a JSON object; reliable, transient
+local, depth 1 (latched, like :data:`FAULT_FLAG`).
+
+``{"state": one of RUN_STATES, "run_id": ..., "sample": k, "n_samples": n, "t_s": t,
+"mode": ...}``; ``done``/``aborted`` also carry ``last_sample`` (the last sample integrated) and
+the plant's run summary. ``run_id`` is drawn by the plant when it starts (random, 128 bit, hex);
+controller and detector follow the run whose ``running`` they saw and end it only on a
+``done``/``aborted`` of that run id from a publisher of the graph
+(:class:`hydro_ftc.ros.traffic.RunAuthority`), once they have processed ``last_sample`` (or
+after a short grace period); the launcher stops when the plant has exited.
+"""
+RUN_STATES = ('waiting', 'running', 'done', 'aborted')
+"""Values of ``state`` in :data:`RUN_STATUS` (``invalid`` is what a reader makes of non-JSON)."""
+
 
 def field_index(fields, name):
     """Index of ``name`` in a field tuple (raises KeyError with the allowed names)."""

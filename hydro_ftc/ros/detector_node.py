@@ -21,7 +21,6 @@ running.
 from __future__ import annotations
 
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import Trigger
@@ -29,6 +28,7 @@ from std_srvs.srv import Trigger
 from ..core import topics
 from ..core.engine import DetectorStage, InvalidRecord, check_window, validate
 from . import qos
+from .diagnostics import Status, Updater
 from .graph import RunFollower, missing_subscribers, run_node
 from .messages import RawCodec
 from .params import ParameterGuard, current_values, declare, observer_names, \
@@ -60,8 +60,8 @@ class DetectorNode(RunFollower, Node):
                                              qos.SAMPLE_PUB)
         self.pub_flag = self.create_publisher(Bool, topics.FAULT_FLAG, qos.LATCHED)
         self.pub_res = self.create_publisher(Float64, topics.RESIDUAL, qos.SAMPLE_PUB)
-        self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
-                                              qos.DIAGNOSTICS)
+        self.diag = Updater(self)  # published every diag_every samples (sample-counted)
+        self.diag.add('hydro_ftc/detector', self._diagnose)
         self.create_service(Trigger, '~/clear', self._clear)
         self._init_health(values)
         self.create_subscription(Bool, topics.PLANT_FAILSAFE,
@@ -125,32 +125,30 @@ class DetectorNode(RunFollower, Node):
         self.stage.set_open_loop(bool(msg.data))
 
     def _publish_diagnostics(self):
-        st = DiagnosticStatus(name='hydro_ftc/detector', hardware_id='hydro_ftc')
+        self.diag.update()
+
+    def _diagnose(self, st):
         if self.last is None:
-            st.level, st.message = DiagnosticStatus.OK, 'no sample yet'
-            st.values = []
+            st.summary(Status.OK, 'no sample yet')
+            return
+        k, t, out = self.last
+        ratio = out.v3 / out.vr if out.vr > 0 else float('inf')
+        if out.i_m > 0.5:
+            st.summary(Status.ERROR, 'fault detected (I_m = 1)')
+        elif ratio > self.warn_ratio:
+            st.summary(Status.WARN, f'V3/Vr = {ratio:.3g} > warn_ratio {self.warn_ratio:g}')
         else:
-            k, t, out = self.last
-            ratio = out.v3 / out.vr if out.vr > 0 else float('inf')
-            if out.i_m > 0.5:
-                st.level, st.message = DiagnosticStatus.ERROR, 'fault detected (I_m = 1)'
-            elif ratio > self.warn_ratio:
-                st.level = DiagnosticStatus.WARN
-                st.message = f'V3/Vr = {ratio:.3g} > warn_ratio {self.warn_ratio:g}'
-            else:
-                st.level, st.message = DiagnosticStatus.OK, 'V3 <= Vr'
-            first = next((ts for ts, f in self.detector.transitions if f), None)
-            st.values = [KeyValue(key=key, value=str(v)) for key, v in (
+            st.summary(Status.OK, 'V3 <= Vr')
+        first = next((ts for ts, f in self.detector.transitions if f), None)
+        for key, v in (
                 ('sample', k), ('t_s', f'{t:.6g}'), ('V3', f'{out.v3:.6g}'),
                 ('Vr', f'{out.vr:.6g}'), ('margin', f'{out.vr - out.v3:.6g}'),
                 ('ratio', f'{ratio:.6g}'), ('I_m', int(out.i_m > 0.5)),
                 ('no_decision', int(out.no_decision > 0.5)), ('data_gaps', self.detector.gaps),
                 ('samples_missing', self.stage.missing),
                 ('transitions', len(self.detector.transitions)),
-                ('first_detection_s', 'none' if first is None else f'{first:.6g}'))]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(arr)
+                ('first_detection_s', 'none' if first is None else f'{first:.6g}')):
+            st.add(key, v)
 
     def _on_param_change(self, changed):
         det = self.detector

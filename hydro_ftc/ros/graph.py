@@ -24,10 +24,12 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.task import Future
 from std_msgs.msg import String
 
+from ..core import topics
 from ..core.engine import InvalidRecord
 from ..graph_env import confine_current_process
 from . import qos
-from .messages import RUN_STATUS, parse_run_status
+from .diagnostics import Status, Updater
+from .messages import parse_run_status
 from .params import startup_or_exit
 from .spin import init, spin
 
@@ -182,47 +184,39 @@ class RunFollower:
         """Input guard and the node's health status on /diagnostics (``hydro_ftc/<name>/
         input``, wall-clock timer): OK, WARN while inputs are being rejected, STALE when no
         state arrived for ``stale_after_s`` during a run."""
-        from diagnostic_msgs.msg import DiagnosticArray
         self.inputs = InputGuard(self)
         self.stale_after_s = values['stale_after_s']
         self.last_state_wall = None
         self._rejects_mark = 0
-        self.pub_health = self.create_publisher(DiagnosticArray, '/diagnostics', qos.DIAGNOSTICS)
-        self.create_timer(1.0 / values['diagnostics_rate_hz'],
-                          self.inputs.wrap('diagnostics', self._publish_health),
-                          clock=steady_clock())
+        self.health_updater = Updater(self, 1.0 / values['diagnostics_rate_hz'],
+                                      wrap=self.inputs.wrap)
+        self.health_updater.add(f'hydro_ftc/{self.get_name()}/input', self._diagnose_health)
 
     def _state_seen(self):
         self.last_state_wall = time.monotonic()
 
     def health(self):
         """``(level, message)`` of the input health (diagnostic_msgs levels)."""
-        from diagnostic_msgs.msg import DiagnosticStatus
         now = time.monotonic()
         rejects = self.inputs.total()
         new_rejects = rejects - self._rejects_mark
         self._rejects_mark = rejects
         if self.last_state_wall is None:
-            return DiagnosticStatus.OK, 'waiting for the first state'
+            return Status.OK, 'waiting for the first state'
         silent = now - self.last_state_wall
         if self.end is None and silent > self.stale_after_s:
-            return DiagnosticStatus.STALE, f'no state for {silent:.2f} s'
+            return Status.STALE, f'no state for {silent:.2f} s'
         if new_rejects:
-            return DiagnosticStatus.WARN, (f'{new_rejects} inputs rejected in the last window: '
-                                           f'{self.inputs.as_text()}')
-        return DiagnosticStatus.OK, 'inputs valid'
+            return Status.WARN, (f'{new_rejects} inputs rejected in the last window: '
+                                 f'{self.inputs.as_text()}')
+        return Status.OK, 'inputs valid'
 
-    def _publish_health(self):
-        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-        level, message = self.health()
-        st = DiagnosticStatus(level=level, name=f'hydro_ftc/{self.get_name()}/input',
-                              message=message, hardware_id='hydro_ftc')
-        st.values = [KeyValue(key=str(k), value=str(v)) for k, v in (
-            [('rejected_inputs', self.inputs.total()),
-             ('rejected_detail', self.inputs.as_text() or 'none')] + self._health_values())]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self.pub_health.publish(arr)
+    def _diagnose_health(self, status):
+        status.summary(*self.health())
+        status.add('rejected_inputs', self.inputs.total())
+        status.add('rejected_detail', self.inputs.as_text() or 'none')
+        for key, value in self._health_values():
+            status.add(key, value)
 
     def _health_values(self):
         return []
@@ -231,8 +225,9 @@ class RunFollower:
         self.stop = Future()
         self.steady = steady_clock()
         self.end = None  # (last_sample, monotonic time the end signal came)
-        self.create_subscription(String, RUN_STATUS,
-                                 self.inputs.wrap(RUN_STATUS, self._on_run_status), qos.LATCHED)
+        self.create_subscription(String, topics.RUN_STATUS,
+                                 self.inputs.wrap(topics.RUN_STATUS, self._on_run_status),
+                                 qos.LATCHED)
         self._startup = StartupWait(self, self._missing, self._connect,
                                     lambda: self.stop.set_result(1), startup_timeout_s)
         self.create_timer(0.05, self.inputs.wrap('end', self._check_end), clock=self.steady)

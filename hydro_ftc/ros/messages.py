@@ -16,7 +16,8 @@ collects rows and hands out a message every ``batch`` rows (:meth:`BatchPacker.f
 the final partial batch). A :class:`RawCodec` encodes/decodes the 1-row layout as serialized
 CDR bytes for ``publish(bytes)`` / ``create_subscription(..., raw=True)`` (see its docstring).
 
-Also the end-of-run signal: :data:`RUN_STATUS` (``std_msgs/String``, JSON text, latched).
+Also the run status (:data:`hydro_ftc.core.topics.RUN_STATUS`, ``std_msgs/String``, JSON text,
+latched): :func:`run_status_msg`, :func:`parse_run_status`.
 """
 import json
 from array import array
@@ -25,16 +26,6 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
 from ..bag.cdr import BATCH_LABEL, LayoutError, RawCodec, parse_layout  # noqa: F401 (one
 # implementation of the layouts, shared with the ROS-free bag reader)
-
-RUN_STATUS = '/hydro/run_status'
-"""Run state published by the plant (std_msgs/String with a JSON object, transient local).
-
-``{"state": "waiting"|"running"|"done"|"aborted", "sample": k, "n_samples": n, "t_s": t,
-"mode": ...}``; ``done`` also carries ``last_sample`` (n - 1) and the plant's run summary.
-Controller and detector exit on ``done``/``aborted`` once they have processed ``last_sample``
-(or after a short grace period); the launcher stops when the plant has exited.
-"""
-
 
 
 def layout_label(fields):

@@ -36,7 +36,6 @@ import json
 import time
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -48,9 +47,10 @@ from std_srvs.srv import Trigger
 from ..core import topics
 from ..core.engine import FailSafe, InvalidRecord, PlantStage, validate
 from . import qos
+from .diagnostics import Status, Updater
 from .graph import InputGuard, StartupWait, missing_publishers, missing_subscribers, run_node, \
     steady_clock
-from .messages import RUN_STATUS, BatchPacker, RawCodec, run_status_msg
+from .messages import BatchPacker, RawCodec, run_status_msg
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
 
@@ -132,10 +132,10 @@ class PlantNode(Node):
         self.pub_state = self.create_publisher(Float64MultiArray, topics.STATE, qos.SAMPLE_PUB)
         self.pub_truth = self.create_publisher(Float64MultiArray, topics.PLANT_TRUTH,
                                                qos.SAMPLE_PUB)
-        self.pub_status = self.create_publisher(String, RUN_STATUS, qos.LATCHED)
+        self.pub_status = self.create_publisher(String, topics.RUN_STATUS, qos.LATCHED)
         self.pub_failsafe = self.create_publisher(Bool, topics.PLANT_FAILSAFE, qos.LATCHED)
-        self.pub_diag = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS,
-                                              qos.DIAGNOSTICS)
+        self.diag = Updater(self)
+        self.diag.add('hydro_ftc/plant', self._diagnose)
         self.sub_cmd = self.create_subscription(
             Float64MultiArray, topics.COMMAND,
             self.inputs.wrap(topics.COMMAND, self._on_command), qos.SAMPLE_SUB, raw=True)
@@ -182,7 +182,7 @@ class PlantNode(Node):
         self._publish_diagnostics()
         rate = values['diagnostics_rate_hz']
         self.create_timer(1.0 / rate, self.inputs.wrap('diagnostics', self._publish_diagnostics),
-                          clock=self.steady)
+                          clock=self.steady)  # also forced on watchdog changes and the end
         self.create_timer(1.0, self.inputs.wrap('progress', self._publish_progress),
                           clock=self.steady)
         if self.mode == 'lockstep':
@@ -373,6 +373,9 @@ class PlantNode(Node):
                                                    t_s=self.k * self.T, mode=self.mode))
 
     def _publish_diagnostics(self):
+        self.diag.update()
+
+    def _diagnose(self, st):
         li, missed0, late0, k0, w0 = self._diag_mark
         now = time.monotonic()
         lat = latency_stats_ms(self.latency.since(li))
@@ -380,24 +383,21 @@ class PlantNode(Node):
         rtf = (self.k - k0) * self.T / (now - w0) if now > w0 else 0.0
         self._diag_mark = (self.latency.count, self.ticks_missed, self.commands_late, self.k,
                            now)
-        st = DiagnosticStatus(name='hydro_ftc/plant', hardware_id='hydro_ftc')
         if not self.running:
-            st.level, st.message = DiagnosticStatus.OK, ('finished' if self.finished
-                                                         else 'waiting for the graph')
+            st.summary(Status.OK, 'finished' if self.finished else 'waiting for the graph')
         elif self.failsafe_active:
-            st.level = DiagnosticStatus.ERROR
-            st.message = (f'command watchdog: fail-safe ({self.failsafe.mode}) since '
-                          f'{self.unanswered} samples without a valid command')
+            st.summary(Status.ERROR, f'command watchdog: fail-safe ({self.failsafe.mode}) '
+                       f'since {self.unanswered} samples without a valid command')
         elif missed or late:
-            st.level = DiagnosticStatus.WARN
-            st.message = f'{missed} ticks missed, {late} commands late in the last window'
+            st.summary(Status.WARN,
+                       f'{missed} ticks missed, {late} commands late in the last window')
         else:
-            st.level, st.message = DiagnosticStatus.OK, 'on time'
+            st.summary(Status.OK, 'on time')
 
         def f(x):
             return 'nan' if x is None else f'{x:.6g}'
         fault = self.stage.fault
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in (
+        for key, value in (
             ('mode', self.mode), ('sample', self.k), ('t_s', f(self.k * self.T)),
             ('rtf', f(rtf)), ('ticks_missed_total', self.ticks_missed),
             ('commands_late_total', self.commands_late),
@@ -406,10 +406,8 @@ class PlantNode(Node):
             ('fault_t_f_s', f(fault.t_f_s)), ('failsafe', int(self.failsafe_active)),
             ('failsafe_trips', self.failsafe_trips),
             ('rejected_inputs', self.inputs.total()),
-            ('rejected_detail', self.inputs.as_text() or 'none'))]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self.pub_diag.publish(arr)
+            ('rejected_detail', self.inputs.as_text() or 'none')):
+            st.add(key, value)
 
     def _finish(self, state, code=0):
         if self.finished:
