@@ -296,8 +296,8 @@ class MetricsAccumulator:
 
     ``period_s`` is the control period; ``t_f_s`` / ``ct`` the scenario's fault (used only if
     the chunks carry no ``ct_true`` / ``t_f_s``). :meth:`add` a chunk, :meth:`result` the
-    metrics dict (the keys of :data:`METRIC_KEYS` and ``episodes``; ``mu`` only fills ``mu_true`` of an
-    episode taken from the scenario). Memory is bounded: the z1 windows keep
+    metrics dict (the keys of :data:`METRIC_KEYS` and ``episodes``; ``mu`` only fills
+    ``mu_true`` of an episode taken from the scenario). Memory is bounded: the z1 windows keep
     the rows of the last 5 s and, until the onset is known, at most :data:`PENDING_ROWS` rows
     (an onset recorded earlier than that before its first faulty sample is flagged in
     :attr:`notes`).
