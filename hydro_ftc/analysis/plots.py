@@ -518,16 +518,16 @@ def write_report(out_dir, title, metrics, figures, extra_sections=None, verdict=
                  difference=False):
     """Write ``report.md`` and ``report.html`` (PNGs embedded as data URIs) into ``out_dir``.
 
-    ``metrics`` is ``{label: metrics dict}``. The report shows, in this order: the
-    ``verdict`` (a list of sentences, or ``{label: sentences}``; see
-    :mod:`hydro_ftc.analysis.verdict`), the declared metrics with readable names, units and
-    definitions (:func:`readable_rows`; with ``difference`` and two runs a difference
-    column), the fault episodes of ``metrics[label]['episodes']`` when present, the figures
+    ``metrics`` is ``{label: metrics dict}``. The report shows, in this order: the ``verdict``
+    (a list of sentences, or ``{label: sentences}``; see :mod:`hydro_ftc.analysis.verdict`), the
+    declared metrics with readable names, units and definitions (:func:`readable_rows`; with
+    ``difference`` and two runs a difference column), the fault episodes of
+    ``metrics[label]['episodes']`` when present, the figures (paths, or ``(path, caption)``)
     with captions saying what they show, the ``extra_sections`` (``{heading: content}`` or a
     list of ``(heading, content)``; content text, a dict (key/value table) or a list of dicts
     (table)), and last, collapsed, every raw key of ``metrics.json`` ("All metrics"; nested
-    dicts flattened to dotted keys). Metrics with no declared key (e.g. a campaign overview)
-    are shown as the raw table, open. Returns the path of report.html.
+    dicts flattened to dotted keys). Metrics with no declared key (e.g. a campaign overview) are
+    shown as the raw table, open. Returns the path of report.html.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -536,7 +536,9 @@ def write_report(out_dir, title, metrics, figures, extra_sections=None, verdict=
     raw_header = ['metric'] + [str(lb) for lb in labels]
     raw_rows = [[k] + [format_value(flat[lb].get(k)) for lb in labels] for k in keys]
     read_header, read_rows = readable_rows(metrics, difference)
-    figures = [Path(f) for f in figures]
+    # a figure is a path, or (path, caption) when its writer says what it shows
+    captions = {str(Path(f[0])): f[1] for f in figures if isinstance(f, tuple)}
+    figures = [Path(f[0] if isinstance(f, tuple) else f) for f in figures]
     sections = _sections(extra_sections)
     if isinstance(verdict, dict):
         verdict_items = [(str(lb), list(v)) for lb, v in verdict.items()]
@@ -561,7 +563,8 @@ def write_report(out_dir, title, metrics, figures, extra_sections=None, verdict=
     md += ['## Figures', '']
     for f in figures:
         rel = f.name if f.parent.resolve() == out_dir.resolve() else str(f)
-        md += [f'![{f.stem}]({rel})', '', f'*{figure_caption(f, labels)}*', '']
+        md += [f'![{f.stem}]({rel})', '',
+               f'*{captions.get(str(f)) or figure_caption(f, labels)}*', '']
     for heading, content in sections:
         md += [f'## {heading}', '']
         tab = _section_tables(content)
@@ -591,7 +594,7 @@ def write_report(out_dir, title, metrics, figures, extra_sections=None, verdict=
     parts.append('<h2>Figures</h2>')
     for f in figures:
         data = base64.b64encode(f.read_bytes()).decode('ascii')
-        cap = figure_caption(f, labels)
+        cap = captions.get(str(f)) or figure_caption(f, labels)
         parts.append(f'<figure><img alt="{html.escape(cap)}" '
                      f'src="data:image/png;base64,{data}"><figcaption>{html.escape(cap)}'
                      f'</figcaption></figure>')

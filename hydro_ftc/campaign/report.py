@@ -1,14 +1,16 @@
-"""``DIR/report.html`` of a campaign: the summary per condition, the per-level table, the
-figures of :mod:`hydro_ftc.campaign.figures`, written by
-:func:`hydro_ftc.analysis.plots.write_report`
-(the run report's writer)."""
+"""``DIR/report.html`` of a campaign, written by :func:`hydro_ftc.analysis.plots.write_report`
+(the run report's writer): first the result in words (per condition the smallest detectable
+leak with its 95 % interval and the false alarms with their exposure and 95 % upper bound),
+then the figures of :mod:`hydro_ftc.campaign.figures` with captions, then the tables (per
+condition, per leak level) and the definitions."""
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
 from ..analysis import plots
-from .figures import conditions, label, level_table, make_figures
+from .figures import (conditions, fa_text, false_alarm_stats, label, leak_text, level_table,
+                      make_figures, smallest_leak)
 from .table import read_table
 
 
@@ -42,7 +44,32 @@ def write_campaign_report(out_dir, spec, summary=None):
     if notes:
         sections.append(('Figures not drawn', '\n'.join(notes)))
     return plots.write_report(out, f'hydro_ftc campaign: {spec.name}', {'campaign': overview},
-                              paths, sections)
+                              paths, sections, verdict=verdict_lines(rows, varied, fig))
+
+
+def verdict_lines(rows, varied, fig):
+    """The campaign's result in words: one sentence per condition."""
+    within = f'{fig["detection_within_s"]:g} s'
+    out = [f'{len(rows)} runs. Smallest detectable leak = the leak at which P_D within {within} '
+           f'reaches {fig["probability"]:g} and stays there (interpolated between the leak '
+           f'levels, 95 % interval); false alarms with the hours at risk and the 95 % upper '
+           f'bound of their rate.']
+    for cond, rs in conditions(rows, varied).items():
+        fa = false_alarm_stats(rs)
+        ok = fa['P_FA'] is not None and fa['P_FA'] <= fig['false_alarm_max'] + 1e-12
+        best = smallest_leak(level_table(rs, fig), fig['probability'])
+        if not any(r.get('faulty') for r in rs):
+            leak = 'no faulty runs'
+        elif not ok:
+            leak = (f'P_FA {fa["P_FA"]:.2g} > {fig["false_alarm_max"]:g}: no detectable leak '
+                    f'stated')
+        else:
+            leak = f'smallest detectable leak {leak_text(best)}'
+            if best is not None and best['median_delay_s'] is not None:
+                leak += (f', median delay {best["median_delay_s"]:.2f} s at the next level '
+                         f'({best["grid_leak_lpm"]:.3g} L/min)')
+        out.append(f'{label(cond)}: {leak}; {fa_text(fa)}.')
+    return out
 
 
 def figure_keys(spec):
@@ -56,10 +83,16 @@ def figure_keys(spec):
 def _definitions(fig):
     return (f'P_D: share of a leak level\'s runs first alarmed at or after T_f and within '
             f'{fig["detection_within_s"]:g} s of it.\n'
-            f'P_FA: share of a condition\'s runs with I_m = 1 before T_f (fault-free: at all).\n'
-            f'false alarms per hour: such runs / summed pre-fault hours (the alarm latches: '
-            f'a lower bound).\n'
-            f'smallest leak: smallest level leak ({fig["leak"]}) with P_D >= '
-            f'{fig["probability"]:g} there and at every larger leak, for a condition with '
-            f'P_FA <= {fig["false_alarm_max"]:g}.\n'
+            f'P_D interval: exact (Clopper-Pearson) 95 % interval of the level\'s runs.\n'
+            f'P_FA: share of a condition\'s runs with a false alarm (I_m = 1 with no fault in '
+            f'force); P_FA_upper95 its one-sided 95 % upper bound.\n'
+            f'false alarms per hour: runs with a false alarm / exposure_h, the hours at risk '
+            f'(per run the fault-free time up to its first false alarm: the alarm latches); '
+            f'upper95: the one-sided 95 % Poisson bound (0 in T h: 2.996 / T).\n'
+            f'smallest leak: the leak ({fig["leak"]}) at which P_D reaches '
+            f'{fig["probability"]:g} and stays there at every larger level, interpolated in '
+            f'log(leak) between the bracketing levels; its interval is the same crossing of the '
+            f'upper and the lower bound of each level\'s P_D (above the grid: the runs cannot '
+            f'show P_D >= {fig["probability"]:g} at 95 %); only for a condition with P_FA <= '
+            f'{fig["false_alarm_max"]:g}. grid_level_leak_lpm: the first level at or above it.\n'
             f'Table columns, types and units: results.schema.json.')
