@@ -118,7 +118,8 @@ def test_design_threshold_picks_a_detecting_setting(tmp_path, capsys):
     # delta_q = 1e7 N/s raises Vr so far that the leak goes undetected
     worst = [e for e in res['evidence'] if e['design.delta_q'] == 1e7][0]
     assert not worst['qualifies']
-    assert 'choice: design.delta_q = 7200' in out
+    assert out.startswith('choice for leak 20 L/min')
+    assert '--set design.delta_q=7200 --set design.eps3=100000' in out
     # the spec it wrote reproduces its table
     assert campaign_cli.main([str(tmp_path / 'design_spec.yaml'), '--out', str(tmp_path),
                               '--quiet', '--no-report']) == 0

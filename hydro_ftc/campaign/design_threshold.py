@@ -9,11 +9,14 @@ campaign, with the evidence table.
 2. *Campaign*: grid delta_q x eps3 x persistence x {fault-free, C_t(L)} x repetitions (noise
    seeds), written as ``DIR/design_spec.yaml`` and run by the campaign runner into ``DIR`` (so
    ``hydro-ftc campaign DIR/design_spec.yaml --out DIR`` reproduces the table; an interrupted
-   search resumes).
-3. *Choice*: among the settings with P_D >= probability, the fewest runs with a false alarm
-   (P_FA), then the shortest median raw violation time (V3 > Vr, before persistence) of the
-   fault-free runs and then their smallest median max V3/Vr (the margin left), then the
-   shortest median detection delay. Exit 0 with a setting, 1 if none qualifies.
+   search resumes). Common random numbers: every candidate setting sees the same noise seeds
+   (``common_noise`` of the spec), so settings are compared on the same measurements.
+3. *Choice* (:func:`evaluate`): among the settings with P_D >= probability within the window,
+   the fewest runs with a false alarm (P_FA), then the shortest median raw violation time
+   (V3 > Vr, before persistence) of the fault-free runs, then their smallest median max
+   V3/Vr (over t >= 1 s: the margin left), then the shortest median detection delay, then
+   the highest P_D. Exit 0 with a setting, 1 if none qualifies. The choice is printed first,
+   as a ``ros__parameters`` YAML block and as ``--set`` options, and heads the report.
 """
 from __future__ import annotations
 
@@ -26,6 +29,7 @@ from pathlib import Path
 import yaml
 
 from ..core.params import SPECS, ParameterError, defaults_file, package_root, parse_assignment
+from .figures import false_alarm_stats
 from .spec import SpecError, parse_spec
 
 PROG = 'hydro-ftc design-threshold'
@@ -33,6 +37,32 @@ DEFAULT_DELTA_Q = (3600.0, 7200.0, 14400.0)
 DEFAULT_EPS3 = (2.5e4, 1.0e5, 4.0e5)
 DEFAULT_PERSISTENCE = (0.0, 0.005, 0.02)
 SEARCH_KEYS = ('design.delta_q', 'design.eps3', 'detector.persistence_s')
+RANKING = ('Ranking: a setting qualifies if its P_D (share of the faulty runs detected within '
+           'the window) >= the required probability. Qualifying settings are ranked by (1) the '
+           'fewest runs with a false alarm (P_FA), (2) the shortest median time with V3 > Vr '
+           'in the fault-free runs (the bare test, before persistence), (3) the smallest '
+           'median peak V3/Vr of the fault-free runs (t >= 1 s; the margin left), (4) the '
+           'shortest median detection delay, (5) the highest P_D. Every setting sees the same '
+           'noise seeds (common random numbers).')
+COLUMNS = (
+    ('design.delta_q', 'delta_q, the bound of the lumped disturbance in the design (N/s)'),
+    ('design.eps3', 'eps3, the robust-term parameter of step 3 (N^2/s); eps = eps2 + eps3 '
+                    'sets Vr (42)'),
+    ('detector.persistence_s', 'persistence: V3 > Vr must hold this long to raise I_m (s)'),
+    ('runs', 'runs of the setting (faulty + fault-free, x repetitions)'),
+    ('P_D', 'share of the faulty runs detected within the window'),
+    ('P_FA', 'share of all runs with a false alarm (I_m = 1 with no fault in force)'),
+    ('false_alarms_per_h', 'runs with a false alarm / hours at risk (fault-free time up to '
+                           'the first false alarm)'),
+    ('fa_per_h_upper95', 'one-sided 95 % upper bound of that rate (0 events: 2.996 / hours)'),
+    ('median_delay_s', 'median detection delay of the detected faulty runs (s)'),
+    ('fault_free_raw_violation_s', 'median time with V3 > Vr in the fault-free runs (s)'),
+    ('fault_free_median_v3_over_vr', 'median of the fault-free runs\' peak V3/Vr over '
+                                     't >= 1 s'),
+    ('rms_z1_m_last5', 'median RMS tracking error over the last 5 s of the faulty runs (m)'),
+    ('qualifies', 'P_D >= the required probability'),
+)
+"""The evidence table's columns and what each means (printed with --help and in the report)."""
 
 
 def _floats(text, name):
@@ -47,7 +77,14 @@ def _floats(text, name):
 
 
 def _parser():
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split('\n')[0])
+    ap = argparse.ArgumentParser(
+        prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
+        description='Find the detector/design setting (design.delta_q, design.eps3, '
+                    'detector.persistence_s) that detects a leak of L L/min with P_D >= '
+                    '0.95 within 1 s and the fewest false alarms (Remark 10), by a campaign '
+                    'over the candidates; prints the choice as YAML and --set options, then '
+                    'the evidence table.',
+        epilog=RANKING + '\n\nColumns:\n' + '\n'.join(f'  {k}: {d}' for k, d in COLUMNS))
     ap.add_argument('--leak-lpm', type=float, required=True, help='leak to detect (L/min)')
     ap.add_argument('--noise', action='append', default=[], metavar='KEY=VALUE',
                     help='measurement model, e.g. --noise noise_p1_pa=2e4 (sensor.* keys; '
@@ -72,11 +109,15 @@ def _parser():
     ap.add_argument('--within', type=float, default=1.0, help='detection window (s)')
     ap.add_argument('--probability', type=float, default=0.95, help='required P_D')
     eng = ap.add_mutually_exclusive_group()
-    eng.add_argument('--workers', type=int, default=1)
-    eng.add_argument('--scheduler', metavar='ADDRESS')
-    ap.add_argument('--core', choices=('batch', 'reference'), default=None)
+    eng.add_argument('--workers', type=int, default=1,
+                     help='processes on this machine (default 1: in this process; each worker '
+                          'loads the compiled core once)')
+    eng.add_argument('--scheduler', metavar='ADDRESS',
+                     help='Dask distributed scheduler, e.g. tcp://127.0.0.1:8786')
+    ap.add_argument('--core', choices=('batch', 'reference'), default=None,
+                    help='batch: the compiled core (default); reference: simulate() per run')
     ap.add_argument('--out', help='output directory (default out/design_threshold/<L>lpm)')
-    ap.add_argument('--quiet', action='store_true')
+    ap.add_argument('--quiet', action='store_true', help='no progress lines')
     return ap
 
 
@@ -136,12 +177,11 @@ def evaluate(rows, within, probability):
         margin = sorted(r['max_v3_over_vr'] for r in free if r['max_v3_over_vr'] is not None)
         raw = sorted(r['raw_violation_time_s'] for r in free
                      if r['raw_violation_time_s'] is not None)
-        fa = [r for r in rs if r['false_alarm']]
-        pre_h = sum(min(r['t_f_s'], r['sim_seconds']) if r['faulty'] else r['sim_seconds']
-                    for r in rs) / 3600.0
+        fa = false_alarm_stats(rs)
         e = dict(zip(SEARCH_KEYS, key))
         e.update({'runs': len(rs), 'P_D': len(det) / len(faulty) if faulty else None,
-                  'P_FA': len(fa) / len(rs), 'false_alarms_per_h': len(fa) / pre_h,
+                  'P_FA': fa['P_FA'], 'false_alarms_per_h': fa['per_h'],
+                  'fa_per_h_upper95': fa['per_h_upper'], 'exposure_h': fa['exposure_h'],
                   'median_delay_s': delays[len(delays) // 2] if delays else None,
                   'fault_free_median_v3_over_vr': margin[len(margin) // 2] if margin else None,
                   'fault_free_raw_violation_s': raw[len(raw) // 2] if raw else None,
@@ -178,9 +218,7 @@ def _fmt(v):
 
 
 def evidence_text(evidence):
-    cols = list(SEARCH_KEYS) + ['runs', 'P_D', 'P_FA', 'false_alarms_per_h', 'median_delay_s',
-                                'fault_free_raw_violation_s', 'fault_free_median_v3_over_vr',
-                                'rms_z1_m_last5', 'qualifies']
+    cols = [k for k, _ in COLUMNS]
     rows = [[_fmt(e[c]) for c in cols] for e in evidence]
     width = [max(len(c), *(len(r[i]) for r in rows)) for i, c in enumerate(cols)]
     lines = ['  '.join(c.rjust(w) for c, w in zip(cols, width))]
@@ -207,7 +245,10 @@ def main(argv=None):
         'case2.yaml'
     if not base.is_file():
         base = Path(defaults_file())
-    reps = args.reps if args.reps is not None else (20 if any(noise.values()) else 1)
+    noisy = any(v for k, v in noise.items() if k != 'sensor.seed')
+    reps = args.reps if args.reps is not None else (20 if noisy else 1)
+    for w in design_warnings(noisy, reps):
+        print(f'{PROG}: warning: {w}', file=sys.stderr)
     fixed = {'sim.duration_s': args.duration, 'fault.mu': args.mu, 'fault.t_f_s': args.t_f,
              **extra, **noise}
     out = Path(args.out or Path('out') / 'design_threshold' / f'{args.leak_lpm:g}lpm')
@@ -223,6 +264,7 @@ def main(argv=None):
                'repetitions': reps, 'batch_size': 8,
                'grid': {'design.delta_q': args.delta_q, 'design.eps3': args.eps3,
                         'detector.persistence_s': args.persistence, 'fault.ct': [0.0, ct]},
+               'common_noise': list(SEARCH_KEYS),
                'figures': {'detection_within_s': args.within, 'probability': args.probability}}
         spec_path = out / 'design_spec.yaml'
         spec_path.write_text(yaml.safe_dump(doc, sort_keys=False))
@@ -230,7 +272,8 @@ def main(argv=None):
         from .runner import CampaignInterrupted, run_campaign
         from .table import read_table
         summary = run_campaign(spec, out, workers=args.workers, scheduler=args.scheduler,
-                               progress=None if args.quiet else sys.stderr, core=args.core)
+                               progress=None if args.quiet else sys.stderr, core=args.core,
+                               report=False)
     except (ParameterError, SpecError) as exc:
         print(f'{PROG}: {exc}', file=sys.stderr)
         return 2
@@ -240,23 +283,77 @@ def main(argv=None):
     _, rows = read_table(out)
     evidence = evaluate(rows, args.within, args.probability)
     choice = evidence[0] if evidence and evidence[0]['qualifies'] else None
+    head = (f'leak {args.leak_lpm:g} L/min (C_t {ct:.4g}, mu {args.mu:g} 1/s), {reps} '
+            f'repetition(s), P_D within {args.within:g} s >= {args.probability:g}')
+    if choice is None:
+        verdict = [f'{head}: no setting qualifies; widen the candidates or accept a longer '
+                   f'window.']
+    else:
+        verdict = [f'{head}: choice ' + ', '.join(f'{k} = {choice[k]:g}' for k in SEARCH_KEYS)
+                   + f' (P_D {choice["P_D"]:.3g}, P_FA {choice["P_FA"]:.3g}, median delay '
+                   f'{_fmt(choice["median_delay_s"])} s).',
+                   'As --set options: ' + set_line(choice),
+                   'As a scenario file (ros__parameters):\n' + choice_yaml(choice)]
+    warn = design_warnings(noisy, reps)
+    from .report import write_campaign_report
+    report = write_campaign_report(
+        out, spec, summary, verdict_head=verdict + [f'Warning: {w}' for w in warn],
+        sections_head=[('How the setting is chosen', RANKING),
+                       ('Evidence (one row per setting, ranked)', [
+                           {k: _fmt(e[k]) for k, _ in COLUMNS} for e in evidence]),
+                       ('Evidence columns', {k: d for k, d in COLUMNS})])
+    summary['report'] = str(report)
     result = {'leak_lpm': args.leak_lpm, 'ct': ct, 'ct_leak_lpm': leak, 'mu': args.mu,
               'noise': noise, 'repetitions': reps, 'within_s': args.within,
-              'probability': args.probability, 'choice': choice, 'evidence': evidence,
+              'probability': args.probability, 'choice': choice,
+              'set': set_line(choice) if choice else None,
+              'yaml': choice_yaml(choice) if choice else None, 'warnings': warn,
+              'ranking': RANKING, 'evidence': evidence,
               'spec': str(spec_path), 'report': summary.get('report')}
     (out / 'design_threshold.json').write_text(json.dumps(result, indent=1) + '\n')
-    print(f'leak {args.leak_lpm:g} L/min (C_t {ct:.4g}, mu {args.mu:g} 1/s), '
-          f'{reps} repetition(s), P_D within {args.within:g} s >= {args.probability:g}:')
-    print(evidence_text(evidence))
     if choice is None:
         print(f'no setting detects {args.leak_lpm:g} L/min with P_D >= {args.probability:g} '
               f'within {args.within:g} s; widen the candidates or accept a longer window')
-        return 1
-    print('choice: ' + ', '.join(f'{k} = {choice[k]:g}' for k in SEARCH_KEYS)
-          + f' (P_FA {choice["P_FA"]:.3g}, median delay {_fmt(choice["median_delay_s"])} s)')
+    else:
+        print(f'choice for {head}:')
+        print(choice_yaml(choice))
+        print(f'--set options: {set_line(choice)}')
+        print(f'(P_D {choice["P_D"]:.3g}, P_FA {choice["P_FA"]:.3g}, median delay '
+              f'{_fmt(choice["median_delay_s"])} s)')
+    print()
+    print(RANKING)
+    print(evidence_text(evidence))
     print(f'evidence: {out / "design_threshold.json"}, table {out / "results.csv"}, '
           f'report {summary.get("report")}')
-    return 0
+    return 0 if choice is not None else 1
+
+
+def design_warnings(noisy, reps):
+    """Why a choice may not hold (texts; empty if none)."""
+    out = []
+    if not noisy and reps == 1:
+        out.append('no measurement noise and one repetition: each setting is judged on one '
+                   'deterministic faulty and one fault-free run (P_D and P_FA are 0 or 1); '
+                   'give --noise KEY=VALUE (your sensors) and --reps >= 20 for a choice that '
+                   'holds with real measurements')
+    elif reps < 20:
+        out.append(f'{reps} repetitions: P_D resolves only to 1/{reps}; the 95 % criterion '
+                   f'needs >= 20')
+    return out
+
+
+def set_line(choice):
+    """The chosen setting as ``--set`` options (paste after hydro-ftc simulate/run)."""
+    return ' '.join(f'--set {k}={choice[k]:g}' for k in SEARCH_KEYS)
+
+
+def choice_yaml(choice):
+    """The chosen setting as a ``ros__parameters`` YAML block (paste into a scenario file)."""
+    nested = {}
+    for k in SEARCH_KEYS:
+        group, leaf = k.split('.', 1)
+        nested.setdefault(group, {})[leaf] = float(choice[k])
+    return yaml.safe_dump({'/**': {'ros__parameters': nested}}, sort_keys=False).rstrip()
 
 
 if __name__ == '__main__':

@@ -10,7 +10,8 @@ Runs = points x grid x random samples, each repeated ``repetitions`` times, in t
 * the measurement noise seed ``sensor.seed`` of a run (when the scenario has that key and the
   spec does not set it) is derived from the campaign seed, the point's values and the
   repetition: it does not depend on the point's position, so adding points to a spec leaves
-  the others' noise unchanged.
+  the others' noise unchanged. Keys listed in the spec's ``common_noise`` are left out of it:
+  runs that differ only in those keys see the same noise (common random numbers).
 """
 from __future__ import annotations
 
@@ -102,7 +103,9 @@ def expand(spec):
     for ip, values in enumerate(points(spec)):
         label = values.pop(LABEL, None)
         for rep in range(spec.repetitions):
-            seed = derive_seed(spec.seed, values, rep) if derive else None
+            seed = derive_seed(spec.seed, {k: v for k, v in values.items()
+                                           if k not in spec.common_noise}, rep) \
+                if derive else None
             vals = dict(values)
             if seed is not None:
                 vals[SEED_KEY] = seed

@@ -14,8 +14,11 @@ from .figures import (conditions, fa_text, false_alarm_stats, label, leak_text, 
 from .table import read_table
 
 
-def write_campaign_report(out_dir, spec, summary=None):
-    """Figures into ``DIR/figures``, ``DIR/summary.json`` and ``DIR/report.html``."""
+def write_campaign_report(out_dir, spec, summary=None, verdict_head=(), sections_head=()):
+    """Figures into ``DIR/figures``, ``DIR/summary.json`` and ``DIR/report.html``.
+
+    ``verdict_head`` (sentences) and ``sections_head`` (``(heading, content)``) go first (the
+    design-threshold choice and its evidence)."""
     out = Path(out_dir)
     _, rows = read_table(out)
     varied = figure_keys(spec)
@@ -38,13 +41,15 @@ def write_campaign_report(out_dir, spec, summary=None):
     if summary:
         overview.update({k: summary[k] for k in ('engine', 'workers', 'new_runs', 'wall_s',
                                                  'scenario_seconds_per_s') if k in summary})
-    sections = [('Smallest detectable leak per condition', per_cond or 'no runs'),
+    sections = list(sections_head) + [
+                ('Smallest detectable leak per condition', per_cond or 'no runs'),
                 ('Per leak level', levels or 'no faulty runs'),
                 ('Definitions', _definitions(fig))]
     if notes:
         sections.append(('Figures not drawn', '\n'.join(notes)))
     return plots.write_report(out, f'hydro_ftc campaign: {spec.name}', {'campaign': overview},
-                              paths, sections, verdict=verdict_lines(rows, varied, fig))
+                              paths, sections,
+                              verdict=list(verdict_head) + verdict_lines(rows, varied, fig))
 
 
 def verdict_lines(rows, varied, fig):

@@ -11,6 +11,7 @@ A progress line with the rate and the ETA goes to stderr.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import sys
@@ -41,6 +42,28 @@ def reference_batch(scenarios):
     """The one-scenario simulator over a batch (what simulate_batch must equal to 1e-9)."""
     from ..core.simulator import simulate
     return [simulate(s)[1] for s in scenarios]
+
+
+def compile_notice(core, workers=1):
+    """What the first batch will cost before any run finishes (None if nothing notable): the
+    compiled core is built by numba on first use (~20 s on this VM, once per source version;
+    each pool worker then loads it from the on-disk cache in ~1-4 s)."""
+    if core != 'batch':
+        return None
+    from ..core import batch
+    d = batch.cache_dir()
+    # numba keeps each source directory's entries in <cache>/<dir name>_<sha1 of its path>
+    src = os.path.dirname(os.path.abspath(batch.__file__))
+    sub = d / f'{os.path.basename(src)}_{hashlib.sha1(src.encode()).hexdigest()}'
+    try:
+        warm = any(sub.glob('*run_compiled*.nbi'))
+    except OSError:
+        warm = False
+    if warm:
+        return (f'each of the {workers} workers loads the compiled core from {d} (~1-4 s)'
+                if workers > 1 else None)
+    return (f'compiling the core with numba (~20 s, once; cached in {d}); the first runs '
+            f'finish after that')
 
 
 class CampaignInterrupted(RuntimeError):
@@ -241,6 +264,9 @@ def run_campaign(spec, out_dir, workers=1, scheduler=None, progress=sys.stderr,
     core = core or default_core()
     if core not in CORES:
         raise ValueError(f'core {core!r}: allowed {", ".join(CORES)}')
+    notice = compile_notice(core, 1 if scheduler else workers) if todo else None
+    if notice and progress is not None:
+        print(f'campaign {spec.name}: {notice}', file=progress, flush=True)
     engine = _Dask(scheduler, core) if scheduler else (
         _Pool(workers, core) if workers > 1 else _Local(core))
     slots = 2 * (engine.n_workers() if scheduler else max(workers, 1))

@@ -24,6 +24,7 @@ Format (all keys but ``name`` optional)::
       n: 20
       params:
         fault.mu: {loguniform: [0.5, 10.0]}
+    common_noise: [design.eps3]  # runs differing only in these keys see the same noise
     figures:                     # what the figures and the summary use
       detection_within_s: 1.0
       probability: 0.95
@@ -45,7 +46,7 @@ from pathlib import Path
 from ..core.params import SPECS, ParameterError, did_you_mean, load_scenario, load_yaml_file
 
 TOP_KEYS = ('name', 'description', 'base', 'set', 'seed', 'repetitions', 'batch_size',
-            'points', 'grid', 'random', 'figures')
+            'points', 'grid', 'random', 'figures', 'common_noise')
 RANGE_FORMS = ('logspace', 'linspace', 'values')
 RANDOM_FORMS = ('uniform', 'loguniform', 'choice', 'randint')
 LEAK_AXES = ('max_fault_leak_flow_lpm', 'fault_leak_at_detection_lpm')
@@ -82,6 +83,9 @@ class Spec:
     figures: dict
     description: str = ''
     raw: dict = field(default_factory=dict)
+    common_noise: tuple = ()
+    """Varied keys left out of the noise seed: runs that differ only in them get the same
+    ``sensor.seed`` (common random numbers, e.g. the candidate settings of design-threshold)."""
 
     @property
     def varied_keys(self):
@@ -99,6 +103,8 @@ class Spec:
                  'repetitions': self.repetitions, 'points': self.points, 'grid': self.grid,
                  'random_n': self.random_n,
                  'random': {k: [f, a] for k, (f, a) in self.random.items()}}
+        if self.common_noise:
+            canon['common_noise'] = sorted(self.common_noise)
         text = json.dumps(canon, sort_keys=True, default=repr)
         return hashlib.sha256(text.encode()).hexdigest()
 
@@ -342,10 +348,17 @@ def parse_spec(doc, path='<spec>', base_dir=None):
     description = doc.get('description', '')
     if not isinstance(description, str):
         _fail(path, 'description', 'expected a string')
+    common = doc.get('common_noise') or []
+    if not isinstance(common, list) or not all(isinstance(k, str) for k in common):
+        _fail(path, 'common_noise', f'expected a list of varied keys, got {common!r}')
+    for k in common:
+        if k not in seen:
+            _fail(path, f'common_noise.{k}', f'not a varied key; varied: '
+                                             f'{", ".join(seen) or "none"}')
     spec = Spec(name=name, path=str(path), base=base, set=fixed, seed=seed, repetitions=reps,
                 batch_size=batch, points=points, grid=grid, random_n=rnd_n, random=rnd,
                 figures=_figures(path, doc.get('figures')), description=description,
-                raw=copy.deepcopy(doc))
+                raw=copy.deepcopy(doc), common_noise=tuple(common))
     return spec
 
 
