@@ -116,7 +116,7 @@ def test_monitor_shows_a_replayed_run_and_exits_on_sigint(short_bag):
     lines = []
     try:
         q = _reader(mon.stdout)
-        assert _wait_line(q, lambda s: s.startswith('clock='), lines), ''.join(lines)
+        assert _wait_line(q, lambda s: s.startswith('t='), lines), ''.join(lines)
         pub = _popen(['-m', 'hydro_ftc.app.cli', 'replay', str(bag), '--publish', '--rate', '0.5',
                       '--wait-s', '1.0'], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         seen = _wait_line(q, lambda s: 'I_m=1' in s and 'k=-' not in s, lines)
@@ -137,7 +137,7 @@ def test_monitor_exits_on_sigint_when_idle(extra):
                  stderr=subprocess.STDOUT, text=True)
     lines = []
     try:
-        assert _wait_line(_reader(mon.stdout), lambda s: s.startswith('clock='), lines)
+        assert _wait_line(_reader(mon.stdout), lambda s: s.startswith('t='), lines)
         mon.send_signal(signal.SIGINT)
         assert mon.wait(timeout=GUARD_S) == 0, ''.join(lines)
         assert 'Traceback' not in ''.join(lines)
@@ -153,11 +153,13 @@ def test_render_is_pure():
     st.on_detector({'sample': 5, 't_s': 0.005, 'v3': 2.0, 'vr': 4.0, 'i_m': 0.0,
                     'raw_violation': 0.0})
     st.on_controller({'theta_hat': 1e-7, 'leak_lpm_est': 1.25, 'z1_m': 1e-3, 'ftc_active': 0})
-    st.on_flag(True, 12.0)
+    st.on_detector({'sample': 6, 't_s': 0.006, 'v3': 5.0, 'vr': 4.0, 'i_m': 1.0,
+                    'raw_violation': 1.0})
+    st.on_flag(True)
     st.on_diagnostics([('plant', 1, 'late', '', {'deadline_misses': '3', 'x': '1'})])
     text = '\n'.join(render(st, 12.5, color=False))
-    assert 'V3/Vr 0.5' in text and 'leak est 1.250 L/min' in text
+    assert 'V3/Vr 1.25' in text and 'leak est 1.250 L/min' in text
     assert 'plant: deadline_misses = 3' in text and '[WARN] plant: late' in text
-    assert 't = 0.0050 s (clock 12.000 s) -> I_m = 1' in text
+    assert 't = 0.0060 s (sample 6) -> I_m = 1   [data]' in text
     line = plain_line(st, 12.5)
     assert 'I_m=1' in line and 'deadline_misses=3' in line

@@ -147,7 +147,12 @@ class DetectorNode(RunFollower, Node):
                 ('no_decision', int(out.no_decision > 0.5)), ('data_gaps', self.detector.gaps),
                 ('samples_missing', self.stage.missing),
                 ('transitions', len(self.detector.transitions)),
-                ('first_detection_s', 'none' if first is None else f'{first:.6g}')):
+                ('first_detection_s', 'none' if first is None else f'{first:.6g}'),
+                # the last I_m change as the data dated it (a monitor opened late shows it)
+                ('last_transition_t_s', f'{self.detector.transitions[-1][0]:.9g}'
+                 if self.detector.transitions else 'none'),
+                ('last_transition_i_m', int(self.detector.transitions[-1][1])
+                 if self.detector.transitions else 'none')):
             st.add(key, v)
 
     def _on_param_change(self, changed):
