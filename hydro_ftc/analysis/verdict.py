@@ -190,7 +190,10 @@ def _episode_sentences(episodes):
         ct = ep.get('ct_true')
         head = f'Episode {i} (C_t = {_ct(ct) if ct is not None else "?"}, {span}): '
         det = ep.get('first_detection_s')
-        if det is None:
+        if det is None and ep.get('alarm_latched_at_onset'):
+            head += ('the alarm was already latched at its onset (an earlier alarm), so it '
+                     'was not detected as such')
+        elif det is None:
             peak = ep.get('max_fault_leak_flow_lpm')
             head += 'not detected' + (f' (peak leak {_lpm(peak)})' if peak is not None else '')
         else:
