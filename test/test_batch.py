@@ -10,7 +10,9 @@ from hydro_ftc.core.batch import simulate_batch, simulate_compiled
 from hydro_ftc.core.params import load_scenario
 from hydro_ftc.core.simulator import simulate
 
-pytestmark = pytest.mark.slow  # compiles the core with numba (~20 s once per cache)
+# The compiled core takes ~10-20 s to compile once per source version (numba's on-disk cache,
+# hydro_ftc.core.batch.cache_dir); after that a process starts it in ~1 s. The quick run has
+# one small case (test_compiled_equals_simulate_quick); the rest are marked slow.
 
 NOISY = {'sensor.noise_y_m': 2e-6, 'sensor.noise_v_mps': 1e-3, 'sensor.noise_a_mps2': 0.05,
          'sensor.noise_p1_pa': 2e3, 'sensor.noise_p2_pa': 2e3, 'sensor.quant_y_m': 1e-6,
@@ -58,18 +60,38 @@ def assert_metrics_close(a, b, rel=1e-9, where=''):
             assert got == want, where + key
 
 
+def assert_traces_equal(got, ref):
+    assert set(got) == set(ref)
+    for field, want in ref.items():
+        scale = max(float(np.max(np.abs(want))), 1e-300)
+        err = float(np.max(np.abs(got[field] - want)))
+        assert err <= 1e-9 * scale, f'{field}: max abs diff {err:g} (scale {scale:g})'
+
+
+def test_compiled_equals_simulate_quick(scenarios_dir):
+    """The quick run's case: the compiled loop_step equals ClosedLoop's on every trace field
+    (noise, estimated velocity, a fault that is detected and adapted to) - 0.4 s of Case 1."""
+    s = load_scenario(scenarios_dir / 'case1.yaml', dict(NOISY, **{
+        'sim.duration_s': 0.4, 'fault.t_f_s': 0.1, 'fault.mu': 50.0, 'fault.ct': 4.5e-6,
+        'sensor.velocity': 'estimated', 'detector.persistence_s': 0.0}))
+    ref, ref_metrics = simulate(s)
+    assert ref_metrics['first_detection_s'] is not None and ref['ftc_active'].any()
+    got, metrics = simulate_compiled(s)
+    assert_traces_equal(got, ref)
+    assert_metrics_close(metrics, ref_metrics)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize('name', sorted(CASES))
 def test_compiled_equals_simulate(scenarios_dir, name):
     s = scenario(scenarios_dir, name)
     ref, ref_metrics = simulate(s)
     got, metrics = simulate_compiled(s)
-    for field, want in ref.items():
-        scale = max(float(np.max(np.abs(want))), 1e-300)
-        err = float(np.max(np.abs(got[field] - want)))
-        assert err <= 1e-9 * scale, f'{field}: max abs diff {err:g} (scale {scale:g})'
+    assert_traces_equal(got, ref)
     assert_metrics_close(metrics, ref_metrics)
 
 
+@pytest.mark.slow
 def test_batch_keeps_order_and_equals_one_by_one(scenarios_dir):
     scens = [scenario(scenarios_dir, n) for n in ('case1', 'fault_free_noisy', 'case2')]
     batch = simulate_batch(scens)
@@ -77,6 +99,7 @@ def test_batch_keeps_order_and_equals_one_by_one(scenarios_dir):
         assert_metrics_close(m, simulate(s)[1])
 
 
+@pytest.mark.slow
 def test_noise_is_seeded(scenarios_dir):
     s = scenario(scenarios_dir, 'fault_free_noisy')
     a, _ = simulate(s)
@@ -95,6 +118,7 @@ def test_noise_is_seeded(scenarios_dir):
                         rel_tol=0.2)
 
 
+@pytest.mark.slow
 def test_sensors_off_measure_the_truth(scenarios_dir):
     trace, _ = simulate(scenario(scenarios_dir, 'case1'))
     for meas, true in (('y_m', 'y_true_m'), ('v_mps', 'v_true_mps'), ('p1_pa', 'p1_true_pa'),
@@ -102,6 +126,7 @@ def test_sensors_off_measure_the_truth(scenarios_dir):
         np.testing.assert_array_equal(trace[meas], trace[true])
 
 
+@pytest.mark.slow
 def test_karnopp_friction_lets_rule_45_run_literally_at_10_us(scenarios_dir):
     """The idealised reading at a 10 us control period with persistence 0 (rule (45) as
     written): with Karnopp stick-slip friction Case 2 is detected near the paper's 6.33 s and

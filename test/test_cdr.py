@@ -87,7 +87,7 @@ def test_big_endian_and_errors():
 
 _TYPES = [cdr.FLOAT64_MULTI_ARRAY, cdr.BOOL, cdr.FLOAT64, cdr.STRING, cdr.CLOCK,
           cdr.DIAGNOSTIC_ARRAY]
-_VALID = [cdr.encode_rows(topics.STATE_FIELDS, np.ones((1, 8))),
+_VALID = [cdr.encode_rows(topics.STATE_FIELDS, np.ones((1, len(topics.STATE_FIELDS)))),
           cdr.encode_rows(topics.PLANT_TRUTH_FIELDS, np.ones((10, len(topics.PLANT_TRUTH_FIELDS)))),
           cdr.encode_bool(True), cdr.encode_float64(1.0), cdr.encode_string('abc'),
           cdr.encode_clock(1, 2), cdr.encode_diagnostic_array((1, 2), 'x', [(1, 'n', 'm', 'h',

@@ -8,9 +8,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hydro_ftc.core import topics
-from hydro_ftc.core.engine import (ClosedLoop, ControllerStage, DetectorStage, FailSafe,
-                              InvalidRecord, LockstepInputs, PlantStage, check_window,
-                              trace_row, validate)
+from hydro_ftc.core.engine import (COMMAND_AGE_LIMIT_SAMPLES, ClosedLoop, CommandWatchdog,
+                                   ControllerStage, DetectorStage, FailSafe, InvalidRecord,
+                                   LockstepInputs, PlantStage, check_window, trace_row,
+                                   validate)
 from hydro_ftc.core.params import load_scenario
 from hydro_ftc.core.simulator import simulate
 
@@ -24,7 +25,7 @@ def case1(scenarios_dir):
 
 
 def state(k, **kw):
-    values = dict(zip(topics.STATE_FIELDS, (k, k * T, 0.0, 0.0, 0.0, 3.5e6, 3.5e6, 0.0)))
+    values = dict(zip(topics.STATE_FIELDS, (k, k * T, 0.0, 0.0, 0.0, 3.5e6, 3.5e6, 0.0, k - 1)))
     values.update(kw)
     return tuple(values[f] for f in topics.STATE_FIELDS)
 
@@ -192,14 +193,86 @@ def test_closed_loop_rows_follow_the_trace_schema(case1):
 
 
 def test_detector_fail_safe_episode_is_no_decision(case1):
-    """While the plant holds its fail-safe the loop is open: no decision, bound restarted."""
+    """While the plant holds its fail-safe the loop is open: no decision, bound restarted; the
+    evidence is in the state record (held_command_sample = -1), so a replay sees it too."""
     stage = DetectorStage(case1)
     stage.detector.persistence_s = 0.0
+    stage.detector.gap_holdoff_s = 0.01
     assert stage.update(rec(0)).i_m == 0.0
-    stage.set_open_loop(True)
-    far = validate(topics.STATE_RECORD, state(1, y_m=0.05), T)
-    out = stage.update(far)
-    assert out.no_decision == 1.0 and out.i_m == 0.0 and stage.missing == 0
-    stage.set_open_loop(False)
-    out = stage.update(validate(topics.STATE_RECORD, state(2, y_m=0.05), T))
-    assert out.no_decision == 1.0 and out.vr == out.v3      # restarted at the release
+    for k in range(1, 6):                                    # fail-safe held: no decision
+        out = stage.update(validate(topics.STATE_RECORD,
+                                    state(k, y_m=0.05, held_command_sample=-1), T))
+        assert out.no_decision == 1.0 and out.i_m == 0.0 and out.vr == out.v3
+    assert stage.missing == 0 and stage.outside == 5
+    # released: commands of k-1 again; the hold-off runs 10 samples from the last sample
+    # outside the envelope (5), then the test decides again
+    outs = [stage.update(validate(topics.STATE_RECORD, state(k, y_m=0.05), T))
+            for k in range(6, 30)]
+    assert [o.no_decision for o in outs[:9]] == [1.0] * 9 and outs[9].no_decision == 0.0
+    assert not any(o.i_m for o in outs[:9])
+
+
+def rec_at(k, **kw):
+    return validate(topics.STATE_RECORD, state(k, **kw), T)
+
+
+def test_a_late_command_beyond_the_limit_is_outside_the_envelope(case1):
+    """One period late (the command of k-2 held over [t_k-1, t_k)) is ordinary jitter and is
+    decided; older is overload: no decision, bound restarted."""
+    stage = DetectorStage(case1)
+    for k in range(3):
+        stage.update(rec(k))
+    late = COMMAND_AGE_LIMIT_SAMPLES
+    out = stage.update(rec_at(3, held_command_sample=3 - 1 - late))
+    assert out.no_decision == 0.0 and stage.outside == 0
+    out = stage.update(rec_at(4, y_m=0.05, held_command_sample=4 - 2 - late))
+    assert out.no_decision == 1.0 and out.vr == out.v3 and stage.outside == 1
+
+
+def test_overload_keeps_no_decision_until_back_inside_the_envelope(case1):
+    """A host that keeps answering late holds the detector in "no decision" however long it
+    lasts - the hold-off counts from the last sample outside the envelope, not from the first
+    (a fixed hold-off would have decided, and alarmed, after 10 samples here)."""
+    stage = DetectorStage(case1)
+    stage.detector.persistence_s = 0.0
+    stage.detector.gap_holdoff_s = 0.01                      # 10 samples
+    stage.update(rec(0))
+    k, y = 1, 0.0
+    for k in range(1, 200):                                  # every 5th command very late,
+        y += 1e-4                                            # the error growing throughout
+        held = k - 5 if k % 5 == 0 else k - 1
+        out = stage.update(rec_at(k, y_m=y, held_command_sample=held))
+        assert out.no_decision == 1.0 or k < 5, k
+        assert out.i_m == 0.0, k
+    decided = []
+    for k in range(200, 260):                                # back inside: decided again,
+        y += 1e-4                                            # and the growing error alarms
+        decided.append(stage.update(rec_at(k, y_m=y)))
+    assert decided[4].no_decision == 1.0 and decided[5].no_decision == 0.0  # last out: 195
+    assert any(o.i_m == 1.0 for o in decided)
+
+
+def test_command_watchdog_trips_on_unanswered_samples_and_releases_on_a_command(case1):
+    wd = CommandWatchdog(3, FailSafe('hold', gain_vpm=100.0))
+    stage = PlantStage(case1)
+    for _ in range(2):
+        wd.published()
+    assert not wd.check(0.0) and not wd.active                # 2 < 3 unanswered
+    wd.advance(stage, 2, 1.5, 1)
+    assert stage.k == 2 and stage.held_command_sample == 1 and wd.samples == 0
+    wd.published()
+    assert wd.check(0.01) and wd.active and wd.trips == 1     # trips once ...
+    assert not wd.check(0.01) and wd.trips == 1               # ... not again while active
+    wd.advance(stage, 6, 1.5, 1)                              # 4 periods of the fail-safe
+    assert wd.samples == 4 and stage.failsafe and stage.held_command_sample == -1
+    assert wd.failsafe.command_v(0.02) == pytest.approx(-1.0)  # hold at y_trip = 0.01
+    state6, truth6 = stage.sample(6)
+    assert state6.held_command_sample == -1 and truth6.failsafe == 1.0
+    assert wd.answered() and not wd.active and wd.unanswered == 0
+    assert not wd.answered()                                  # released only once
+    wd.published()
+    wd.advance(stage, 50, 0.5, 6)                             # a plant stall: one tick,
+    assert not wd.check(0.0) and wd.samples == 4              # many periods - no trip
+    assert stage.sample(50)[0].held_command_sample == 6
+    with pytest.raises(ValueError):
+        CommandWatchdog(0, FailSafe())

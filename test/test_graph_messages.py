@@ -96,7 +96,7 @@ def test_raw_codec_matches_rclpy_serialization(fields):
 
 def test_raw_codec_slow_path_for_foreign_publishers():
     codec = RawCodec(topics.STATE_FIELDS)
-    values = (7.0, 0.007, 0.1, -0.2, 3.5, 2.1e7, 1.9e6, 1e-4)
+    values = (7.0, 0.007, 0.1, -0.2, 3.5, 2.1e7, 1.9e6, 1e-4, 6.0)
     # a foreign publisher: same fields, another spelling of the label (other CDR bytes)
     foreign = row_msg(topics.STATE_FIELDS, values)
     foreign.layout.dim[0].label = ', '.join(topics.STATE_FIELDS)

@@ -81,7 +81,7 @@ def test_single_rod_geometry_is_supported():
 
 
 def test_rk4_substeps_converge():
-    base = load_scenario('config/scenarios/case1.yaml' if False else None,
+    base = load_scenario(None,
                          {'fault.ct': 4.5e-7, 'fault.t_f_s': 0.0})
     finals = {}
     for n in (2, 8, 32):

@@ -1,7 +1,11 @@
 """Discontinuous projection (22) and its properties (P1), (P2) of (23), property-based."""
-from hypothesis import given, strategies as st
+from dataclasses import replace
 
-from hydro_ftc.core.controller import projection
+from hypothesis import given, settings, strategies as st
+
+from hydro_ftc.core.controller import (ControllerMemory, DesignModel, MeasuredState, control_law,
+                                       projection)
+from hydro_ftc.core.params import load_scenario
 
 LO, HI = 0.0, 6e-7
 theta = st.floats(min_value=LO, max_value=HI, allow_nan=False)
@@ -29,10 +33,26 @@ def test_projection_stops_outward_motion_at_the_bounds(bound, r):
         assert out == r
 
 
-@given(st.lists(tau, min_size=1, max_size=200), gamma, st.floats(1e-4, 1e-2))
-def test_p1_estimate_stays_in_the_set(taus, g, dt):
-    # (P1) for the discrete law the controller uses: Euler step of Proj(), clamped.
-    th = 0.0
-    for t in taus:
-        th = min(HI, max(LO, th + dt * projection(th, g * t, LO, HI)))
-        assert LO <= th <= HI
+_S = load_scenario()
+_DM = replace(DesignModel.from_params(_S.plant, _S.design), theta_min=LO, theta_max=HI,
+              adaptive=True, freeze_saturated=False)
+_P = _S.plant
+state = st.builds(MeasuredState, st.floats(_P.y_min_m, _P.y_max_m), st.floats(-0.5, 0.5),
+                  st.floats(-50.0, 50.0), st.floats(_P.pr_pa + 1.0, _P.ps_pa - 1.0),
+                  st.floats(_P.pr_pa + 1.0, _P.ps_pa - 1.0))
+ref = st.tuples(*[st.floats(-0.3, 0.3)] * 4)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(ref, state), min_size=1, max_size=100), st.floats(1e-15, 1e-9),
+       st.floats(1e-4, 1e-2))
+def test_p1_estimate_stays_in_the_set(steps, g, dt):
+    """(P1) for the discrete law the controller runs: the adaptation of control_law (one Euler
+    step of Proj(gamma tau), clamped) keeps theta_hat in [theta_min, theta_max], whatever the
+    states - with gains large enough that one step can leave the set."""
+    dm = replace(_DM, gamma=g)
+    memory = ControllerMemory(0.0)
+    for r, x in steps:
+        out, memory = control_law(dm, r, x, memory, True, dt)
+        assert out.ftc_active
+        assert LO <= memory.theta_hat <= HI

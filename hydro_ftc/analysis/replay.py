@@ -4,7 +4,8 @@ Detector replay (no re-simulation, no ROS graph)::
 
     hydro-ftc replay BAG --set detector.persistence_s=0.01 --set design.eps3=2e5 [--json F]
 
-The core :class:`~hydro_ftc.core.detector.Detector`, built from the run's parameters
+The core detector stage (:class:`~hydro_ftc.core.engine.DetectorStage`, the one the detector
+node runs, with its "no decision" rule), built from the run's parameters
 (``params.yaml`` beside the bag) with the ``--set`` overrides applied and validated
 (:func:`hydro_ftc.core.params.with_overrides`; only ``detector.*`` and ``design.*`` keys), is fed
 the
@@ -50,13 +51,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.controller import DesignModel
-from ..core.detector import Detector
+from ..core.engine import DetectorStage
 from ..core.metrics import MetricsAccumulator, compute_metrics
 from ..core.params import ParameterError, parse_assignment, with_overrides
 from ..core.simulator import scenario_info
-from ..core.topics import FAULT_FLAG
-from ..core.trajectory import make_trajectory
+from ..core.topics import FAULT_FLAG, STATE_RECORD
 
 ALLOWED_GROUPS = ('detector.', 'design.')
 DETECTION_KEYS = ('first_detection_s', 'detection_delay_s', 'alarm_time_before_fault_s',
@@ -77,38 +76,52 @@ def parse_overrides(assignments):
 
 
 def make_detector(scenario):
-    """The core Detector of ``scenario`` (its trajectory, design and detector parameters)."""
-    dm = DesignModel.for_scenario(scenario)
-    return Detector(dm, scenario.design, scenario.detector,
-                    make_trajectory(scenario.trajectory), scenario.sim.control_period_s)
+    """The core detector stage of ``scenario`` (its trajectory, design and detector
+    parameters): the same :class:`~hydro_ftc.core.engine.DetectorStage` the detector node runs,
+    with its "no decision" rule."""
+    return DetectorStage(scenario)
 
 
-def detect(det, trace):
-    """Outputs of ``det`` over the rows of ``trace`` (dict of arrays; ``det`` keeps its state
-    across calls, so a stream of chunks gives the result of the whole trace)."""
+def held_command_samples(trace):
+    """The ``held_command_sample`` of each recorded state, with the fail-safe episodes taken
+    from the recorded truth (``failsafe`` of /hydro/plant_truth: -1 where the plant held the
+    fail-safe). A bag without the field (recorded before it existed) reads as the closed loop
+    (k - 1) outside those episodes."""
+    k = np.asarray(trace['sample'], dtype=float)
+    held = np.asarray(trace.get('held_command_sample', np.full(len(k), np.nan)), dtype=float)
+    held = np.where(np.isfinite(held), held, k - 1.0)
+    failsafe = np.nan_to_num(np.asarray(trace.get('failsafe', np.zeros(len(k))), dtype=float))
+    return np.where(failsafe > 0.5, -1.0, held)
+
+
+def detect(stage, trace):
+    """Outputs of the detector stage ``stage`` over the rows of ``trace`` (dict of arrays, in
+    sample order; ``stage`` keeps its state across calls - the last sample seen included - so
+    a stream of chunks gives the result of the whole trace)."""
     n = len(trace['t_s'])
-    out = {k: np.empty(n) for k in ('v3', 'vr', 'i_m', 'residual', 'raw_violation')}
-    cols = [trace[k] for k in ('sample', 't_s', 'y_m', 'v_mps', 'p1_pa', 'p2_pa')]
-    last = getattr(det, '_replay_last_sample', None)
-    for i, (k, t, y, v, p1, p2) in enumerate(zip(*cols)):
-        gap = 0 if last is None else max(int(k - last) - 1, 0)   # samples missing before k
-        last = k
-        o = det.update(float(t), float(y), float(v), float(p1), float(p2), gap_samples=gap)
-        out['v3'][i], out['vr'][i], out['i_m'][i] = o.v3, o.vr, o.i_m
-        out['residual'][i], out['raw_violation'][i] = o.residual, o.raw_violation
-    det._replay_last_sample = last
+    out = {k: np.empty(n) for k in ('v3', 'vr', 'i_m', 'residual', 'raw_violation',
+                                     'no_decision')}
+    names = [f for f in STATE_RECORD.fields if f != 'held_command_sample']
+    cols = [np.asarray(trace[f], dtype=float).tolist() for f in names]
+    cols.append(held_command_samples(trace).tolist())
+    make = STATE_RECORD.record
+    for i, values in enumerate(zip(*cols)):
+        rec = stage.update(make(*values))
+        out['v3'][i], out['vr'][i], out['i_m'][i] = rec.v3, rec.vr, rec.i_m
+        out['residual'][i], out['raw_violation'][i] = rec.residual, rec.raw_violation
+        out['no_decision'][i] = rec.no_decision
     return out
 
 
 def run_detector(trace, scenario):
     """Detector outputs over the trace's recorded states: (arrays dict, transitions).
 
-    Samples are taken in trace order (sample order); a gap in the recording is not filled, so
-    the persistence count runs over the recorded samples.
+    Samples are taken in trace order (sample order); a gap in the recording is "no decision"
+    (the stage's rule, as in the run), and so are the recorded fail-safe episodes.
     """
     det = make_detector(scenario)
     out = detect(det, trace)
-    return out, list(det.transitions)
+    return out, list(det.detector.transitions)
 
 
 def transitions_of(trace):
@@ -186,7 +199,7 @@ class _StreamReplay:
         res = {'overrides': dict(overrides),
                'recorded': summary('recorded', self.recorded_transitions)}
         for name, det in self.det.items():
-            res[name] = summary(name, list(det.transitions))
+            res[name] = summary(name, list(det.detector.transitions))
         return res
 
 

@@ -9,12 +9,13 @@ calls resolve to the compiled versions, then ``numba.njit``-ed). Nothing is rewr
 scalar Python path (the nodes, :func:`hydro_ftc.core.simulator.simulate`) and this path run the same
 source. The parameter dataclasses are passed as NamedTuples with the same field names.
 
-:func:`run_compiled` is the closed loop of :class:`hydro_ftc.core.engine.ClosedLoop` over a whole
-run - sample k: measure x_k, detector on x_k, controller on x_k and I_m(k-1), hold u_k over
-[t_k, t_k+1) - written as one compiled loop that fills the trace rows
-(:data:`hydro_ftc.core.topics.TRACE_FIELDS`). The equality of the two paths is a test
-(``test/test_batch.py``: every trace field and every metric of simulate() to 1e-9, noise on and
-off, every fault case).
+:func:`run_compiled` steps the one per-sample step :func:`hydro_ftc.core.engine.loop_step` - the
+function :class:`hydro_ftc.core.engine.ClosedLoop` calls, compiled from its own code - over a
+whole run from :func:`~hydro_ftc.core.engine.initial_loop_state`, and writes each sample's
+records as a trace row with :func:`~hydro_ftc.core.engine.trace_row`
+(:data:`hydro_ftc.core.topics.TRACE_FIELDS`). Nothing of the protocol is written twice. The
+equality of the two paths is a test (``test/test_batch.py``: every trace field and every metric
+of simulate() to 1e-9, noise on and off, every fault case; a small case in the quick run).
 
 :func:`simulate_batch` runs a list of scenarios in this process (compiling once, ~10-20 s the
 first time in a process; numba's on-disk cache makes later processes start in ~1 s) and
@@ -36,12 +37,11 @@ from typing import Dict, List, Sequence
 
 import numpy as np
 
-from . import controller, detector, plant, sensors, topics, trajectory
+from . import controller, detector, engine, plant, sensors, topics, trajectory
 from .controller import DesignModel
-from .detector import decay_rate
 from .metrics import compute_metrics
 from .params import FaultParams, PlantParams, Scenario, SensorParams, TrajectoryParams
-from .sensors import NOISE_CHANNELS, sensors_enabled
+from .sensors import NOISE_CHANNELS
 
 SOURCE_FUNCTIONS = (
     plant.signed_sqrt, plant.stribeck_friction_n, plant.friction_n, plant.fault_profile,
@@ -53,11 +53,20 @@ SOURCE_FUNCTIONS = (
     detector.detector_update,
     trajectory.paper_trajectory, trajectory.ramp_hold_reference, trajectory.reference,
     sensors.quantise, sensors.initial_estimator_state, sensors.measure,
+    engine.outside_envelope, engine.detector_step, engine.controller_step, engine.plant_sample,
+    engine.initial_detector_stage_memory, engine.initial_loop_state, engine.loop_step,
+    engine.trace_row,
 )
 """The core functions the compiled loop uses, compiled from their own code."""
 
-TRACE_COLUMNS = namedtuple('TraceColumns', topics.TRACE_FIELDS)(*range(len(topics.TRACE_FIELDS)))
-"""Column index of every trace field (passed to the compiled loop, not baked into it)."""
+RECORD_CLASSES = (
+    topics.StateRecord, topics.CommandRecord, topics.ControllerStatusRecord,
+    topics.DetectorStatusRecord, topics.PlantTruthRecord, controller.ControlOutput,
+    controller.ControllerMemory, detector.DetectorOutput, detector.DetectorMemory,
+    engine.DetectorStageMemory, engine.LoopState, engine.SampleRecords,
+)
+"""The typed records (NamedTuples) those functions build, by the names they use."""
+
 N_FIELDS = len(topics.TRACE_FIELDS)
 
 _CORE: Dict[str, object] = {}
@@ -72,7 +81,10 @@ def compiled_core() -> Dict[str, object]:
     numba.config.CACHE_DIR = str(cache_dir())
     # __name__: numba's cache pickles a function's environment by module name
     table: Dict[str, object] = {'math': math, 'M3PS_TO_LPM': plant.M3PS_TO_LPM,
+                                'COMMAND_AGE_LIMIT_SAMPLES': engine.COMMAND_AGE_LIMIT_SAMPLES,
                                 '__name__': __name__}
+    for cls in RECORD_CLASSES:
+        table[cls.__name__] = cls
     for f in SOURCE_FUNCTIONS + (run_compiled,):
         clone = types.FunctionType(f.__code__, table, f.__name__, f.__defaults__)
         table[f.__name__] = numba.njit(cache=True, nogil=True)(clone)
@@ -90,7 +102,9 @@ def cache_dir() -> Path:
     h = hashlib.sha256(numba.__version__.encode())
     for f in SOURCE_FUNCTIONS + (run_compiled,):
         h.update(inspect.getsource(f).encode())
-    h.update(repr(plant.M3PS_TO_LPM).encode())
+    h.update(repr((plant.M3PS_TO_LPM, engine.COMMAND_AGE_LIMIT_SAMPLES)).encode())
+    for cls in RECORD_CLASSES:
+        h.update(repr((cls.__name__, cls._fields)).encode())
     base = Path(os.environ.get('XDG_CACHE_HOME') or Path.home() / '.cache')
     return base / 'hydro_ftc' / f'numba-{h.hexdigest()[:16]}'
 
@@ -113,104 +127,44 @@ def _record(obj, cls):
     return cls(**asdict(obj))
 
 
-def run_compiled(p, fault, dm, lam, eps, persistence_s, latch, gap_holdoff_s, tp, sp,
-                 sensors_on, period_s, noise, c, out):
+def run_compiled(cfg, noise, out):
     """The closed loop over ``len(out)`` samples; row k of ``out`` = the trace row of sample k.
 
-    Same order as :meth:`hydro_ftc.core.engine.ClosedLoop.step` (compiled by
-    :func:`compiled_core`). ``c``: the column of each trace field (:data:`TRACE_COLUMNS`).
+    :func:`~hydro_ftc.core.engine.loop_step` from
+    :func:`~hydro_ftc.core.engine.initial_loop_state` (compiled by :func:`compiled_core`);
+    ``noise``: row k = the normals of sample k (one row of zeros when the sensors are off).
     """
     n = out.shape[0]
-    x = (p.y0_m, p.v0_mps, p.p1_0_pa, p.p2_0_pa, 0.0, 0.0)
-    u_applied = 0.0
-    theta = 0.0
-    flag_prev = False
-    det_state = initial_detector_state(0.0)  # noqa: F821 (compiled table)
-    est = initial_estimator_state()  # noqa: F821
+    st = initial_loop_state(cfg.plant)  # noqa: F821 (compiled table)
     for k in range(n):
-        t = k * period_s
-        y, v, p1, p2, xv, _ = x
-        a = derivative(t, x, u_applied, p, fault)[1]  # noqa: F821 (compiled table)
-        ym, vm, am, p1m, p2m = y, v, a, p1, p2
-        if sensors_on:
-            ym, vm, am, p1m, p2m, est = measure(sp, period_s, y, v, a, p1, p2,  # noqa: F821
-                                                noise[k], est)
-        ref = reference(tp, t)  # noqa: F821
-        v3, vr, i_m, residual, raw, no_dec, det_state = detector_update(  # noqa: F821
-            dm, lam, eps, persistence_s, latch, gap_holdoff_s, period_s, det_state, ref, t,
-            ym, vm, p1m, p2m, 0)
-        u, u_unsat, z1, z2, z3, theta_used, active, leak, theta = control_law(  # noqa: F821
-            dm, ref, ym, vm, am, p1m, p2m, theta, flag_prev, period_s)
-        eta = fault_profile(t, fault) if fault.ct > 0.0 else 0.0  # noqa: F821
-        row = out[k]
-        row[c.sample] = k
-        row[c.t_s] = t
-        row[c.y_m] = ym
-        row[c.v_mps] = vm
-        row[c.a_mps2] = am
-        row[c.p1_pa] = p1m
-        row[c.p2_pa] = p2m
-        row[c.xv_a] = xv
-        row[c.u_v] = u
-        row[c.y_ref_m] = ref[0]
-        row[c.theta_hat] = theta_used
-        row[c.leak_lpm_est] = leak
-        row[c.z1_m] = z1
-        row[c.z2_mps] = z2
-        row[c.z3_n] = z3
-        row[c.u_unsat_v] = u_unsat
-        row[c.ftc_active] = 1.0 if active else 0.0
-        row[c.v3] = v3
-        row[c.vr] = vr
-        row[c.i_m] = 1.0 if i_m else 0.0
-        row[c.residual] = residual
-        row[c.raw_violation] = 1.0 if raw else 0.0
-        row[c.no_decision] = 1.0 if no_dec else 0.0
-        row[c.q_leak_lpm] = (leakage_flow_m3ps(p1, p2, t, p, fault)  # noqa: F821
-                             * M3PS_TO_LPM)  # noqa: F821
-        row[c.fault_leak_lpm] = (fault_leak_flow_m3ps(p1, p2, t, p, fault)  # noqa: F821
-                                * M3PS_TO_LPM)  # noqa: F821
-        row[c.ct_true] = fault.ct
-        row[c.mu_true] = fault.mu
-        row[c.t_f_s] = fault.t_f_s
-        row[c.eta] = eta
-        row[c.u_applied_v] = u_applied
-        row[c.failsafe] = 0.0
-        row[c.y_true_m] = y
-        row[c.v_true_mps] = v
-        row[c.p1_true_pa] = p1
-        row[c.p2_true_pa] = p2
-        u_applied = saturate(u, p.u_max_v)  # noqa: F821
-        x = rk4_step(t, x, u_applied, period_s, p, fault)  # noqa: F821
-        flag_prev = i_m
+        records, st = loop_step(cfg, st, k, noise[k if cfg.sensors_on else 0])  # noqa: F821
+        row = trace_row(records)  # noqa: F821
+        for i in range(len(row)):
+            out[k, i] = row[i]
     return n
 
 
 def compiled_arguments(scenario: Scenario):
-    """The arguments of :func:`run_compiled` for ``scenario`` (without ``out``)."""
-    T = scenario.sim.control_period_s
+    """The arguments of :func:`run_compiled` for ``scenario`` (without ``out``): the
+    :func:`~hydro_ftc.core.engine.loop_config` of the scenario as NamedTuples, and the noise."""
+    cfg = engine.loop_config(scenario)
     n = scenario.n_samples
-    dm = DesignModel.for_scenario(scenario)
-    sp = scenario.sensor
-    on = sensors_enabled(sp)
-    if on:
-        rng = np.random.Generator(np.random.PCG64(sp.seed))
+    if cfg.sensors_on:
+        rng = np.random.Generator(np.random.PCG64(scenario.sensor.seed))
         noise = rng.standard_normal((n, NOISE_CHANNELS))
     else:
         noise = np.zeros((1, NOISE_CHANNELS))
-    det = scenario.detector
-    return (_record(scenario.plant, PlantRec), _record(scenario.fault, FaultRec),
-            _record(dm, DesignRec), decay_rate(scenario.design, dm.m),
-            scenario.design.eps2 + scenario.design.eps3, det.persistence_s, det.latch,
-            det.gap_holdoff_s, _record(scenario.trajectory, TrajRec),
-            _record(sp, SensorRec), on, T, noise)
+    return (cfg._replace(plant=_record(cfg.plant, PlantRec), fault=_record(cfg.fault, FaultRec),
+                         design=_record(cfg.design, DesignRec),
+                         trajectory=_record(cfg.trajectory, TrajRec),
+                         sensors=_record(cfg.sensors, SensorRec)), noise)
 
 
 def simulate_compiled(scenario: Scenario):
     """``(trace, metrics)`` of ``scenario`` through the compiled loop (like ``simulate``)."""
     core = compiled_core()
     out = np.empty((scenario.n_samples, N_FIELDS))
-    core['run_compiled'](*compiled_arguments(scenario), TRACE_COLUMNS, out)
+    core['run_compiled'](*compiled_arguments(scenario), out)
     trace = {name: out[:, i] for i, name in enumerate(topics.TRACE_FIELDS)}
     metrics = compute_metrics(trace, {'t_f_s': scenario.fault.t_f_s, 'ct': scenario.fault.ct,
                                       'period_s': scenario.sim.control_period_s})

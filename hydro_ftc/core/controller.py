@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable, Optional, Tuple
+from typing import TYPE_CHECKING, Callable, NamedTuple, Optional, Tuple
 
 from .plant import M3PS_TO_LPM
 
@@ -159,9 +159,8 @@ def lyapunov_v3(dm: DesignModel, z2: float, z3: float) -> float:
     return 0.5 * dm.m * z2 * z2 + 0.5 * z3 * z3
 
 
-@dataclass
-class ControlOutput:
-    """One sample of the controller."""
+class ControlOutput(NamedTuple):
+    """One sample of the control law (34) with (47)."""
 
     u_v: float           # saturated command, what is sent to the valve
     u_unsat_v: float     # (34) before saturation
@@ -171,6 +170,13 @@ class ControlOutput:
     theta_hat: float     # estimate used for this sample
     ftc_active: bool     # adaptation ran at this sample (I_m of the previous sample = 1)
     leak_lpm_est: float  # theta_hat sqrt|P_L| in L/min: the fault flow the FTC compensates
+
+
+class ControllerMemory(NamedTuple):
+    """What the controller carries from one sample to the next."""
+
+    theta_hat: float     # estimate of C_t (47) for the next sample
+    non_finite: int = 0  # samples whose law gave a non-finite u or theta_hat (0 V commanded)
 
 
 class Controller:
@@ -186,25 +192,43 @@ class Controller:
         self.dm = dm
         self.trajectory = trajectory
         self.period_s = period_s
-        self.theta_hat = theta_hat0
+        self.memory = ControllerMemory(theta_hat0)
+
+    @property
+    def theta_hat(self) -> float:
+        return self.memory.theta_hat
 
     def compute(self, t_s: float, y: float, v: float, a: float, p1: float, p2: float,
                 flag_prev: bool) -> ControlOutput:
         """Control law (34) at sample time ``t_s``; ``a`` is the measured acceleration."""
-        (u, u_unsat, z1, z2, z3, theta_hat, active, leak,
-         self.theta_hat) = control_law(self.dm, self.trajectory(t_s), y, v, a, p1, p2,
-                                       self.theta_hat, flag_prev, self.period_s)
-        return ControlOutput(u, u_unsat, z1, z2, z3, theta_hat, active, leak)
+        out, self.memory = control_law(self.dm, self.trajectory(t_s),
+                                       MeasuredState(y, v, a, p1, p2), self.memory,
+                                       flag_prev, self.period_s)
+        return out
 
 
-def control_law(dm: DesignModel, ref: Reference, y: float, v: float, a: float, p1: float,
-                p2: float, theta_hat: float, flag_prev: bool, period_s: float) -> tuple:
-    """One sample of (34)-(36) with (47): u from the state and the reference ``ref``
-    (x_1d and its derivatives at t_k), theta_hat advanced by one explicit Euler step of the
-    projected adaptation law (22) while I_m(k-1) = 1.
+class MeasuredState(NamedTuple):
+    """The measured quantities the law reads (any record with these fields will do, e.g. the
+    state record :data:`hydro_ftc.core.topics.STATE_RECORD`)."""
 
-    Returns ``(u, u_unsat, z1, z2, z3, theta_hat, active, leak_lpm, theta_hat_next)``.
+    y_m: float
+    v_mps: float
+    a_mps2: float
+    p1_pa: float
+    p2_pa: float
+
+
+def control_law(dm: DesignModel, ref: Reference, state, memory: ControllerMemory,
+                flag_prev: bool, period_s: float) -> Tuple[ControlOutput, ControllerMemory]:
+    """One sample of (34)-(36) with (47): u from the measured ``state`` (fields ``y_m``,
+    ``v_mps``, ``a_mps2``, ``p1_pa``, ``p2_pa``) and the reference ``ref`` (x_1d and its
+    derivatives at t_k), theta_hat advanced by one explicit Euler step of the projected
+    adaptation law (22) while I_m(k-1) = 1.
+
+    Returns ``(ControlOutput, ControllerMemory)`` (the memory for sample k+1).
     """
+    y, v, a, p1, p2 = state.y_m, state.v_mps, state.a_mps2, state.p1_pa, state.p2_pa
+    theta_hat = memory.theta_hat
     z1, z2, z3, x2eq_dot, sf, dsf = backstepping_errors(dm, ref, y, v, p1, p2)
     xd1, xd2, xd3 = ref[1], ref[2], ref[3]
     if dm.model_acceleration:
@@ -229,4 +253,5 @@ def control_law(dm: DesignModel, ref: Reference, y: float, v: float, a: float, p
         tau = -f3 * z3                    # tau = phi z3, phi = -f3 (Theorem 8)
         rate = projection(theta_hat, dm.gamma * tau, dm.theta_min, dm.theta_max)
         theta_next = min(dm.theta_max, max(dm.theta_min, theta_hat + period_s * rate))
-    return u, u_unsat, z1, z2, z3, theta_hat, active, theta_hat * sq * M3PS_TO_LPM, theta_next
+    return (ControlOutput(u, u_unsat, z1, z2, z3, theta_hat, active, theta_hat * sq * M3PS_TO_LPM),
+            ControllerMemory(theta_next, memory.non_finite))

@@ -10,21 +10,21 @@ explicit: I_m rises once V3 > Vr has held for at least ``persistence_s`` without
 (0 = the instantaneous test (45)). With ``latch`` I_m stays 1 until :meth:`Detector.clear`
 (the FTC then keeps adapting); without it I_m follows the persistent violation.
 
-Data gaps. A gap in the received samples (the caller passes ``gap_samples`` > 0: states were
-lost or the loop stalled, so the plant ran open with a held command) is "no decision", not a
-violation. The bound (42) assumed the closed loop since t = 0; after the gap it is restarted
-from the sample that ends it (t0 := t_gap, V3(0) := V3(t_gap): Theorem 5 holds from any
-initial time), and for ``gap_holdoff_s`` after that sample I_m keeps its value, the persistence
-count is reset and violations are not counted (``no_decision`` is reported). Measured: after a
-0.35 s stall of the plant, V3/Vr reached 2e4 against the bound from t = 0; against the
-restarted bound there is no false alarm (test/test_graph_hardening.py). Offline runs have no
-gaps. No ROS import.
+No decision. The bound (42) holds for the closed loop of the design: the law's command of
+every sample held over the next period. A sample whose preceding period was outside that
+envelope (the caller passes ``outside_envelope``: a data gap, the watchdog's fail-safe, a
+late command - the rule that decides it is :func:`hydro_ftc.core.engine.detector_step`) is
+"no decision", not a violation: the bound is restarted from it (t0 := t_k, V3(0) := V3(t_k):
+Theorem 5 holds from any initial time), I_m keeps its value, the persistence count is reset,
+and for ``gap_holdoff_s`` after it violations are not counted (``no_decision`` is reported).
+Every sample outside the envelope restarts the hold-off, so it ends only once the loop has
+run ``gap_holdoff_s`` inside its envelope - however long a stall or an overload lasts.
+No ROS import.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING, Callable, NamedTuple, Tuple
 
 if TYPE_CHECKING:
     from .controller import DesignModel
@@ -44,16 +44,46 @@ def threshold_vr(t_s: float, v3_0: float, lam: float, eps: float) -> float:
     return e * v3_0 + eps / lam * (1.0 - e)
 
 
-@dataclass
-class DetectorOutput:
+class DetectorConfig(NamedTuple):
+    """The detector's constants (``persistence_s``, ``latch``, ``gap_holdoff_s`` may change
+    live: a new config from the next sample)."""
+
+    lam: float            # decay rate lambda of (42), 1/s
+    eps: float            # eps = eps2 + eps3 of (42)
+    persistence_s: float
+    latch: bool
+    gap_holdoff_s: float
+    period_s: float
+
+
+def detector_config(dm: DesignModel, design: DesignParams, detector_params: DetectorParams,
+                    period_s: float) -> DetectorConfig:
+    """The :class:`DetectorConfig` of the design and detector parameters (lambda: Theorem 5,
+    eps = eps2 + eps3: the only place these two are formed)."""
+    return DetectorConfig(decay_rate(design, dm.m), design.eps2 + design.eps3,
+                          detector_params.persistence_s, detector_params.latch,
+                          detector_params.gap_holdoff_s, period_s)
+
+
+class DetectorMemory(NamedTuple):
+    """What the detector carries from one sample to the next."""
+
+    v3_0: float             # V3 at the start t0 of the bound (42); NaN before the first sample
+    t0_s: float             # start of the bound (42)
+    flag: bool              # I_m
+    violation_samples: int  # consecutive samples with V3 > Vr (persistence count)
+    holdoff_until_s: float  # no decision before this time (-inf: none)
+
+
+class DetectorOutput(NamedTuple):
     """One sample of the detector."""
 
     v3: float
     vr: float
-    i_m: bool          # fault flag I_m (45) after the persistence/latch rule
-    residual: float    # r (46): V3 while I_m = 1, else 0
+    i_m: bool            # fault flag I_m (45) after the persistence/latch rule
+    residual: float      # r (46): V3 while I_m = 1, else 0
     raw_violation: bool  # V3 > Vr at this sample (the bare test (45))
-    no_decision: bool = False  # inside the hold-off after a data gap (I_m held)
+    no_decision: bool    # outside the envelope or inside the hold-off after it (I_m held)
 
 
 class Detector:
@@ -63,79 +93,83 @@ class Detector:
                  trajectory: Callable, period_s: float, t0_s: float = 0.0) -> None:
         self.dm = dm
         self.trajectory = trajectory
-        self.period_s = period_s
-        self.lam = decay_rate(design, dm.m)
-        self.eps = design.eps2 + design.eps3
-        self.persistence_s = detector_params.persistence_s
-        self.latch = detector_params.latch
-        self.gap_holdoff_s = detector_params.gap_holdoff_s
-        self.gaps = 0
-        (self.v3_0, self.t0_s, self.flag, self.violation_samples,
-         self.holdoff_until_s) = initial_detector_state(t0_s)
+        self.config = detector_config(dm, design, detector_params, period_s)
+        self.memory = initial_detector_state(t0_s)
+        self.gaps = 0         # samples outside the envelope (each restarts the bound)
         self.transitions = []  # (t_s, new I_m)
+
+    def _set(self, **changes) -> None:
+        self.config = self.config._replace(**changes)
+
+    persistence_s = property(lambda self: self.config.persistence_s,
+                             lambda self, x: self._set(persistence_s=float(x)))
+    latch = property(lambda self: self.config.latch, lambda self, x: self._set(latch=bool(x)))
+    gap_holdoff_s = property(lambda self: self.config.gap_holdoff_s,
+                             lambda self, x: self._set(gap_holdoff_s=float(x)))
+
+    @property
+    def flag(self) -> bool:
+        return self.memory.flag
 
     def clear(self) -> None:
         """Clear a latched alarm (I_m := 0, persistence count reset)."""
-        self.flag = False
-        self.violation_samples = 0
+        self.memory = self.memory._replace(flag=False, violation_samples=0)
 
-    def state(self) -> tuple:
-        """The detector's memory as the tuple :func:`detector_update` takes."""
-        return (self.v3_0, self.t0_s, self.flag, self.violation_samples, self.holdoff_until_s)
+    def record(self, t_s: float, out: DetectorOutput, was: bool,
+               outside_envelope: bool) -> DetectorOutput:
+        """Book-keeping of one output: transitions of I_m, samples outside the envelope."""
+        if outside_envelope:
+            self.gaps += 1
+        if out.i_m != was:
+            self.transitions.append((t_s, out.i_m))
+        return out
 
     def update(self, t_s: float, y: float, v: float, p1: float, p2: float,
-               gap_samples: int = 0) -> DetectorOutput:
+               outside_envelope: bool = False) -> DetectorOutput:
         """Detector output for the measured state of the sample at ``t_s``.
 
-        ``gap_samples``: samples missing just before this one (0 = none; see the module
-        docstring on data gaps).
+        ``outside_envelope``: the period before this sample was outside the loop's design
+        envelope (see the module docstring).
         """
-        was = self.flag
-        v3, vr, flag, residual, raw, no_decision, st = detector_update(
-            self.dm, self.lam, self.eps, self.persistence_s, self.latch, self.gap_holdoff_s,
-            self.period_s, self.state(), self.trajectory(t_s), t_s, y, v, p1, p2, gap_samples)
-        self.v3_0, self.t0_s, self.flag, self.violation_samples, self.holdoff_until_s = st
-        if gap_samples > 0:
-            self.gaps += 1
-        if flag != was:
-            self.transitions.append((t_s, flag))
-        return DetectorOutput(v3, vr, flag, residual, raw, no_decision)
+        was = self.memory.flag
+        out, self.memory = detector_update(self.dm, self.config, self.memory,
+                                           self.trajectory(t_s), t_s, y, v, p1, p2,
+                                           outside_envelope)
+        return self.record(t_s, out, was, outside_envelope)
 
 
-def initial_detector_state(t0_s: float = 0.0) -> tuple:
-    """The memory :func:`detector_update` starts from: ``(v3_0, t0_s, flag, violation_samples,
-    holdoff_until_s)`` with V3(0) not yet seen (NaN), no alarm, no hold-off."""
-    return (math.nan, t0_s, False, 0, -math.inf)
+def initial_detector_state(t0_s: float = 0.0) -> DetectorMemory:
+    """The memory :func:`detector_update` starts from: V3(0) not yet seen (NaN), no alarm, no
+    hold-off."""
+    return DetectorMemory(math.nan, t0_s, False, 0, -math.inf)
 
 
-def detector_update(dm: DesignModel, lam: float, eps: float, persistence_s: float,
-                    latch: bool, gap_holdoff_s: float, period_s: float, state: tuple,
-                    ref: tuple, t_s: float, y: float, v: float, p1: float, p2: float,
-                    gap_samples: int) -> tuple:
-    """One sample of (39), (42), (45), (46) with persistence, latch and the data-gap rule.
+def detector_update(dm: DesignModel, cfg: DetectorConfig, memory: DetectorMemory, ref: tuple,
+                    t_s: float, y: float, v: float, p1: float, p2: float,
+                    outside_envelope: bool) -> Tuple[DetectorOutput, DetectorMemory]:
+    """One sample of (39), (42), (45), (46) with persistence, latch and the no-decision rule.
 
-    ``state`` = ``(v3_0, t0_s, flag, violation_samples, holdoff_until_s)`` (v3_0 NaN before
-    the first sample). Returns ``(v3, vr, i_m, residual, raw_violation, no_decision,
-    new_state)``.
+    Returns ``(DetectorOutput, DetectorMemory)`` (the memory for the next sample).
     """
-    v3_0, t0_s, flag, violations, holdoff_until = state
+    v3_0, t0_s, flag = memory.v3_0, memory.t0_s, memory.flag
+    violations, holdoff_until = memory.violation_samples, memory.holdoff_until_s
     _, z2, z3, _, _, _ = backstepping_errors(dm, ref, y, v, p1, p2)
     v3 = lyapunov_v3(dm, z2, z3)
     if v3_0 != v3_0:  # NaN: first sample
         v3_0 = v3
-    vr = threshold_vr(t_s - t0_s, v3_0, lam, eps)
-    if gap_samples > 0:
-        # the loop ran open during the gap: restart the prescribed performance bound (42)
-        # from the state at the end of the gap (Theorem 5 holds from any initial time)
-        holdoff_until = t_s + gap_holdoff_s
+    vr = threshold_vr(t_s - t0_s, v3_0, cfg.lam, cfg.eps)
+    if outside_envelope:
+        # the loop ran outside its design envelope: restart the prescribed performance bound
+        # (42) from the state of this sample (Theorem 5 holds from any initial time)
+        holdoff_until = t_s + cfg.gap_holdoff_s
         t0_s, v3_0 = t_s, v3
         vr = v3
     raw = v3 > vr
-    if gap_samples > 0 or t_s < holdoff_until - 1e-12:
-        return (v3, vr, flag, v3 if flag else 0.0, raw, True,
-                (v3_0, t0_s, flag, 0, holdoff_until))
+    if outside_envelope or t_s < holdoff_until - 1e-12:
+        return (DetectorOutput(v3, vr, flag, v3 if flag else 0.0, raw, True),
+                DetectorMemory(v3_0, t0_s, flag, 0, holdoff_until))
     violations = violations + 1 if raw else 0
-    persistent = raw and (violations * period_s >= persistence_s - 1e-12)
-    new_flag = (flag or persistent) if latch else persistent
-    return (v3, vr, new_flag, v3 if new_flag else 0.0, raw, False,
-            (v3_0, t0_s, new_flag, violations, holdoff_until))
+    persistent = raw and (violations * cfg.period_s >= cfg.persistence_s - 1e-12)
+    new_flag = (flag or persistent) if cfg.latch else persistent
+    return (DetectorOutput(v3, vr, new_flag, v3 if new_flag else 0.0, raw, False),
+            DetectorMemory(v3_0, t0_s, new_flag, violations, holdoff_until))

@@ -1,19 +1,25 @@
 """The closed-loop engine: the per-sample protocol in one place (no ROS import).
 
 Sample semantics, used by :func:`hydro_ftc.core.simulator.simulate` (all three stages in one
-process, :class:`ClosedLoop`) and by the plant, controller and detector nodes (one stage each,
-wired to topics):
+process, :class:`ClosedLoop`), by the compiled core (:func:`hydro_ftc.core.batch.run_compiled`
+compiles :func:`loop_step` from its own code), by ``hydro-ftc replay`` (:func:`detector_step`)
+and by the plant, controller and detector nodes (one stage each, wired to topics):
 
-* sample k at t_k = k T: :meth:`PlantStage.sample` gives the measured state x_k
+* sample k at t_k = k T: :func:`plant_sample` gives the measured state x_k
   (:data:`~hydro_ftc.core.topics.STATE_RECORD`) and the plant truth
   (:data:`~hydro_ftc.core.topics.PLANT_TRUTH_RECORD`);
-* :meth:`DetectorStage.update` turns x_k into V3_k (39), Vr_k (42), I_m(k) (45), r_k (46);
-* :meth:`ControllerStage.compute` turns x_k and I_m(k-1) (the flag of the previous sample; 0 for
-  k = 0) into u_k (34) and advances theta_hat (47);
-* :meth:`PlantStage.apply` holds u_k over [t_k, t_k+1) (zero-order hold) and integrates to
-  x_k+1 (:meth:`PlantStage.hold` holds the last input over elapsed periods in realtime).
+* :func:`detector_step` turns x_k into V3_k (39), Vr_k (42), I_m(k) (45), r_k (46), and owns
+  "no decision" (:func:`outside_envelope`);
+* :func:`controller_step` turns x_k and I_m(k-1) (the flag of the previous sample; 0 for
+  k = 0) into u_k (34) and advances theta_hat (47) (never a non-finite command);
+* the plant holds u_k over [t_k, t_k+1) (zero-order hold, :func:`~hydro_ftc.core.plant.rk4_step`)
+  and integrates to x_k+1.
 
-Records are typed (NamedTuples of :mod:`hydro_ftc.core.topics`), so nothing is read by position.
+:func:`loop_step` is these four, once, as a pure function of typed records (NamedTuples:
+:class:`LoopConfig`, :class:`LoopState`, :class:`SampleRecords`); the stage classes
+(:class:`PlantStage`, :class:`ControllerStage`, :class:`DetectorStage`) hold the memory of one
+stage for a node and call the same stage functions. Nothing is read by position.
+
 Inputs that cross a process boundary are checked by :func:`validate` first: a record with a
 non-finite value, a non-integral or out-of-window sample index, or a time that is not k T is
 rejected (:class:`InvalidRecord`), never integrated or published.
@@ -22,31 +28,33 @@ Live fault changes (:meth:`PlantStage.set_fault`) follow one documented onset ru
 record carries the fault actually in force (C_t, mu, onset T_f), so analysis reads what the
 plant did, not what a file said.
 
-The command watchdog (:class:`FailSafe`) is core too: what the plant holds when the controller
-falls silent (``zero``: 0 V, valve centred; ``hold``: a proportional position hold at the
-position where it tripped).
+The command watchdog (:class:`CommandWatchdog`, with :class:`FailSafe`, the law it holds) is
+core too: what the plant holds when the controller falls silent (``zero``: 0 V, valve centred;
+``hold``: a proportional position hold at the position where it tripped).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import Callable, Dict, NamedTuple, Optional, Tuple
 
 import numpy as np
-from typing import Callable, Dict, Optional, Tuple
 
 from . import topics
-from .controller import Controller, DesignModel
-from .detector import Detector
+from .controller import Controller, ControllerMemory, DesignModel, control_law
+from .detector import (Detector, DetectorConfig, DetectorMemory, detector_update,
+                       initial_detector_state)
 from .params import FaultParams, Scenario
-from .plant import M3PS_TO_LPM, Plant, fault_leak_flow_m3ps, fault_profile
+from .plant import (M3PS_TO_LPM, Plant, derivative, fault_leak_flow_m3ps, fault_profile,
+                    leakage_flow_m3ps, rk4_step, saturate)
 from .sensors import NOISE_CHANNELS, initial_estimator_state, measure, sensors_enabled
-from .trajectory import make_trajectory
+from .trajectory import make_trajectory, reference
 
-StateRecord = topics.STATE_RECORD.record
-CommandRecord = topics.COMMAND_RECORD.record
-ControllerStatusRecord = topics.CONTROLLER_STATUS_RECORD.record
-DetectorStatusRecord = topics.DETECTOR_STATUS_RECORD.record
-PlantTruthRecord = topics.PLANT_TRUTH_RECORD.record
+StateRecord = topics.StateRecord
+CommandRecord = topics.CommandRecord
+ControllerStatusRecord = topics.ControllerStatusRecord
+DetectorStatusRecord = topics.DetectorStatusRecord
+PlantTruthRecord = topics.PlantTruthRecord
 
 MAX_SAMPLE_INDEX = 2 ** 53
 """Largest sample index a float64 holds exactly."""
@@ -132,7 +140,244 @@ class FailSafe:
         return -self.gain_vpm * (y_m - self.y_trip_m)
 
 
-# --- the three stages -----------------------------------------------------------------------
+
+class CommandWatchdog:
+    """The plant's command watchdog (realtime): when ``timeout_samples`` samples in a row were
+    published without a valid command in return, the plant holds the fail-safe command
+    (:class:`FailSafe`) instead of the last command; the next valid command releases it.
+
+    Counting unanswered *published samples* (:meth:`published`), not wall time, means a stall of
+    the plant itself (one tick integrating many periods) does not trip it. Per tick:
+    :meth:`check` (True: it tripped now), then :meth:`advance` integrates the elapsed periods;
+    :meth:`answered` on each valid command (True: that released the fail-safe).
+    """
+
+    def __init__(self, timeout_samples: int, failsafe: FailSafe) -> None:
+        if timeout_samples < 1:
+            raise ValueError(f'watchdog timeout {timeout_samples} samples: must be >= 1')
+        self.timeout_samples = int(timeout_samples)
+        self.failsafe = failsafe
+        self.unanswered = 0    # samples published since the last valid command
+        self.active = False    # the fail-safe command is held
+        self.trips = 0
+        self.samples = 0       # periods integrated with the fail-safe command
+
+    def published(self) -> None:
+        """A sample was published (it expects a command in return)."""
+        self.unanswered += 1
+
+    def answered(self) -> bool:
+        """A valid command arrived; True if it released the fail-safe."""
+        self.unanswered = 0
+        if self.active:
+            self.active = False
+            return True
+        return False
+
+    def check(self, y_m: float) -> bool:
+        """Before integrating a tick: trip if too many samples went unanswered (True if it
+        tripped now; ``y_m`` is the position the ``hold`` law keeps)."""
+        if not self.active and self.unanswered >= self.timeout_samples:
+            self.active = True
+            self.trips += 1
+            self.failsafe.trip(y_m)
+            return True
+        return False
+
+    def advance(self, stage: PlantStage, until_k: int, u_held_v: float,
+                command_sample: int) -> None:
+        """Integrate ``stage`` up to sample ``until_k``: the fail-safe command while active
+        (each period counted), else the held command (of sample ``command_sample``)."""
+        if self.active:
+            while stage.k < until_k:
+                stage.apply(self.failsafe.command_v(stage.plant.x[0]), failsafe=True)
+                self.samples += 1
+        else:
+            stage.hold(u_held_v, until_k, command_sample)
+
+
+# --- the pure per-sample step ---------------------------------------------------------------
+COMMAND_AGE_LIMIT_SAMPLES = 1
+"""Largest command age (samples) inside the loop's design envelope: the plant may hold the
+command of sample k-2 over [t_k-1, t_k) (one period late, ordinary realtime jitter); an older
+command, the fail-safe's or a gap in the samples is outside (:func:`outside_envelope`)."""
+
+
+class DetectorStageMemory(NamedTuple):
+    """What the detector stage carries from one sample to the next."""
+
+    detector: DetectorMemory
+    last_k: int    # the last sample seen (-1: none yet)
+    missing: int   # samples never received (sum of the gaps)
+
+
+def initial_detector_stage_memory() -> DetectorStageMemory:
+    """The detector stage before its first sample."""
+    return DetectorStageMemory(initial_detector_state(0.0), -1, 0)
+
+
+def outside_envelope(k: int, last_k: int, held_command_sample: float) -> Tuple[bool, int]:
+    """(whether the period before sample ``k`` was outside the loop's design envelope, the
+    samples missing just before ``k``).
+
+    The envelope of the bound (42) is the closed loop of the design: every sample seen, and over
+    [t_k-1, t_k) the plant held a controller command at most :data:`COMMAND_AGE_LIMIT_SAMPLES`
+    samples older than the one computed from x_k-1. Outside: a gap in the received samples (lost
+    states, a stalled plant or receiver), no controller command (``held_command_sample`` = -1:
+    the watchdog's fail-safe, or no command received yet), or an older command (a controller
+    that answers late: overload). Sample 0 is inside.
+    The evidence is the receiver's own and travels in the state record, so a replay of a
+    recording decides exactly as the run did.
+    """
+    gap = k - last_k - 1 if last_k >= 0 else 0
+    if gap < 0:
+        gap = 0
+    no_command = held_command_sample < 0.0
+    too_old = (k - 1) - held_command_sample > COMMAND_AGE_LIMIT_SAMPLES
+    return gap > 0 or (k > 0 and (no_command or too_old)), gap
+
+
+def detector_step(dm, cfg: DetectorConfig, memory: DetectorStageMemory, ref, state):
+    """The detector stage on the state record of sample k: ``(DetectorStatusRecord,
+    DetectorStageMemory, outside_envelope)``. A sample outside the envelope
+    (:func:`outside_envelope`) is "no decision" and restarts the bound (42)
+    (:func:`~hydro_ftc.core.detector.detector_update`)."""
+    k = int(state.sample)
+    outside, gap = outside_envelope(k, memory.last_k, state.held_command_sample)
+    out, det = detector_update(dm, cfg, memory.detector, ref, state.t_s, state.y_m,
+                               state.v_mps, state.p1_pa, state.p2_pa, outside)
+    record = DetectorStatusRecord(state.sample, state.t_s, out.v3, out.vr,
+                                  1.0 if out.i_m else 0.0, out.residual,
+                                  1.0 if out.raw_violation else 0.0,
+                                  1.0 if out.no_decision else 0.0)
+    return record, DetectorStageMemory(det, k, memory.missing + gap), outside
+
+
+def controller_step(dm, ref, state, memory: ControllerMemory, flag_prev: bool,
+                    period_s: float):
+    """The controller stage on the state record of sample k and I_m(k-1):
+    ``(CommandRecord, ControllerStatusRecord, ControllerMemory)``.
+
+    The command is always finite: if the law yields a non-finite u or theta_hat (it cannot for
+    a validated state, but the guard is cheap), theta_hat is kept, 0 V is commanded and
+    ``non_finite`` counts it (u_unsat too: saturation turns a NaN law into +u_max).
+    """
+    out, new = control_law(dm, ref, state, memory, flag_prev, period_s)
+    u = out.u_v
+    if not (math.isfinite(out.u_unsat_v) and math.isfinite(u)
+            and math.isfinite(new.theta_hat)):
+        u = 0.0
+        new = ControllerMemory(memory.theta_hat, memory.non_finite + 1)
+    command = CommandRecord(state.sample, state.t_s, u)
+    status = ControllerStatusRecord(state.sample, state.t_s, ref[0], out.theta_hat,
+                                    out.leak_lpm_est, out.z1_m, out.z2_mps, out.z3_n,
+                                    out.u_unsat_v, 1.0 if out.ftc_active else 0.0)
+    return command, status, new
+
+
+def plant_sample(p, fault, sp, sensors_on: bool, period_s: float, k: int, x, u_applied_v: float,
+                 held_command_sample: float, failsafe: bool, noise, est):
+    """The plant stage at sample k (the plant at x = x(t_k)): ``(StateRecord, PlantTruthRecord,
+    estimator state)``.
+
+    ``u_applied_v``: the (saturated) input held over the preceding period, the command of
+    sample ``held_command_sample`` (-1: none - k = 0 or the watchdog's fail-safe,
+    ``failsafe``); ``noise``: the 5 standard normals of sample k (used when ``sensors_on``,
+    :func:`~hydro_ftc.core.sensors.measure`); ``est``: the velocity estimator's state.
+    """
+    t = k * period_s
+    y, v, p1, p2, xv, _ = x
+    a = derivative(t, x, u_applied_v, p, fault)[1]
+    ym, vm, am, p1m, p2m = y, v, a, p1, p2
+    if sensors_on:
+        ym, vm, am, p1m, p2m, est = measure(sp, period_s, y, v, a, p1, p2, noise, est)
+    eta = fault_profile(t, fault) if fault.ct > 0.0 else 0.0
+    state = StateRecord(float(k), t, ym, vm, am, p1m, p2m, xv, held_command_sample)
+    truth = PlantTruthRecord(float(k), t, leakage_flow_m3ps(p1, p2, t, p, fault) * M3PS_TO_LPM,
+                             fault_leak_flow_m3ps(p1, p2, t, p, fault) * M3PS_TO_LPM,
+                             fault.ct, fault.mu, fault.t_f_s, eta, u_applied_v,
+                             1.0 if failsafe else 0.0, y, v, p1, p2)
+    return state, truth, est
+
+
+class LoopConfig(NamedTuple):
+    """The constants of a closed-loop run (parameter records with the fields of
+    :mod:`hydro_ftc.core.params`' dataclasses; the compiled core passes NamedTuples)."""
+
+    plant: object
+    fault: object
+    design: object        # DesignModel
+    detector: DetectorConfig
+    trajectory: object    # TrajectoryParams
+    sensors: object       # SensorParams
+    sensors_on: bool
+    period_s: float
+
+
+class LoopState(NamedTuple):
+    """What the closed loop carries from sample k to k+1."""
+
+    x: tuple                     # plant state (y, v, P1, P2, x_v, x_v') at t_k
+    u_applied_v: float           # input held over the preceding period
+    held_command_sample: float   # its command's sample (-1: none)
+    estimator: tuple             # velocity estimator (sensors)
+    controller: ControllerMemory
+    detector: DetectorStageMemory
+    flag_prev: bool              # I_m(k-1)
+
+
+class SampleRecords(NamedTuple):
+    """The five records of one sample, in :data:`hydro_ftc.core.topics.RECORDS` order."""
+
+    state: tuple
+    command: tuple
+    controller_status: tuple
+    detector_status: tuple
+    plant_truth: tuple
+
+
+def loop_config(scenario: Scenario) -> LoopConfig:
+    """The :class:`LoopConfig` of ``scenario``."""
+    from .detector import detector_config
+    dm = DesignModel.for_scenario(scenario)
+    T = scenario.sim.control_period_s
+    return LoopConfig(scenario.plant, scenario.fault, dm,
+                      detector_config(dm, scenario.design, scenario.detector, T),
+                      scenario.trajectory, scenario.sensor, sensors_enabled(scenario.sensor), T)
+
+
+def initial_loop_state(p) -> LoopState:
+    """The loop before sample 0: the plant at its initial state, no input held yet."""
+    return LoopState((p.y0_m, p.v0_mps, p.p1_0_pa, p.p2_0_pa, 0.0, 0.0), 0.0, -1.0,
+                     initial_estimator_state(), ControllerMemory(0.0, 0),
+                     initial_detector_stage_memory(), False)
+
+
+def loop_step(cfg: LoopConfig, st: LoopState, k: int, noise):
+    """Sample k of the closed loop (Fig. 2): measure x_k, detector on x_k, controller on x_k
+    and I_m(k-1), hold u_k over [t_k, t_k+1). ``(SampleRecords, LoopState)``.
+
+    The one per-sample step: :class:`ClosedLoop` calls it, the compiled core compiles it."""
+    state, truth, est = plant_sample(cfg.plant, cfg.fault, cfg.sensors, cfg.sensors_on,
+                                     cfg.period_s, k, st.x, st.u_applied_v,
+                                     st.held_command_sample, False, noise, st.estimator)
+    ref = reference(cfg.trajectory, state.t_s)
+    det, det_memory, _ = detector_step(cfg.design, cfg.detector, st.detector, ref, state)
+    command, status, ctl_memory = controller_step(cfg.design, ref, state, st.controller,
+                                                  st.flag_prev, cfg.period_s)
+    u = saturate(command.u_v, cfg.plant.u_max_v)
+    x = rk4_step(state.t_s, st.x, u, cfg.period_s, cfg.plant, cfg.fault)
+    return (SampleRecords(state, command, status, det, truth),
+            LoopState(x, u, float(k), est, ctl_memory, det_memory, det.i_m > 0.5))
+
+
+def trace_row(records) -> tuple:
+    """One trace row (:data:`topics.TRACE_FIELDS` order) of the five records of a sample."""
+    return (records[0][0:] + records[1][2:] + records[2][2:] + records[3][2:]
+            + records[4][2:])
+
+
+# --- the three stages (one per node) --------------------------------------------------------
 class PlantStage:
     """The plant's side of the loop: measurement and truth of sample k, ZOH integration, the
     fault in force and its live changes.
@@ -150,12 +395,14 @@ class PlantStage:
         self.plant = Plant(scenario.plant, scenario.fault)
         self.k = 0
         self.failsafe = False  # the input held over the last period was the fail-safe's
+        self.held_command_sample = -1  # the command held over the last period (-1: none)
         self.sensors = scenario.sensor
         self.sensors_on = sensors_enabled(scenario.sensor)
         self.rng = np.random.Generator(np.random.PCG64(scenario.sensor.seed))
-        self.estimator = initial_estimator_state()
+        self._est_before = self.estimator = initial_estimator_state()
         self._noise = np.empty((0, NOISE_CHANNELS))
         self._noise_i = 0
+        self._row = None
         self.measured_k = -1  # the last sample measured (the noise of each sample drawn once)
 
     def _normals(self):
@@ -174,40 +421,37 @@ class PlantStage:
     def sample(self, k: int) -> Tuple[tuple, tuple]:
         """(state record, truth record) of sample ``k`` (the plant must be at t_k)."""
         plant = self.plant
-        t = k * self.period_s
-        plant.t_s = t  # exact sample time, no drift from repeated addition
+        plant.t_s = k * self.period_s  # exact sample time, no drift from repeated addition
         self.k = k
-        y, v, a, p1, p2, xv = plant.measurement()
-        fault = plant.fault
-        eta = fault_profile(t, fault) if fault.ct > 0.0 else 0.0
-        fault_flow = fault_leak_flow_m3ps(p1, p2, t, plant.params, fault)
-        truth = PlantTruthRecord(k, t, plant.leak_flow_m3ps() * M3PS_TO_LPM,
-                                 fault_flow * M3PS_TO_LPM, fault.ct, fault.mu, fault.t_f_s, eta,
-                                 plant.u_applied_v, 1.0 if self.failsafe else 0.0, y, v, p1, p2)
-        if self.sensors_on:
-            if k != self.measured_k:
-                while self.measured_k + 1 < k:  # skipped samples (realtime): row k is sample k
-                    self._normals()
-                    self.measured_k += 1
-                self.measured_k = k
-                self._measured = measure(self.sensors, self.period_s, y, v, a, p1, p2,
-                                         self._normals(), self.estimator)
-                self.estimator = self._measured[5]
-            y, v, a, p1, p2 = self._measured[:5]
-        return StateRecord(k, t, y, v, a, p1, p2, xv), truth
+        if self.sensors_on and k != self.measured_k:
+            while self.measured_k + 1 < k:  # skipped samples (realtime): row k is sample k
+                self._normals()
+                self.measured_k += 1
+            self.measured_k = k
+            self._row = self._normals()
+            self._est_before = self.estimator
+        state, truth, est = plant_sample(
+            plant.params, plant.fault, self.sensors, self.sensors_on, self.period_s, k, plant.x,
+            plant.u_applied_v, float(self.held_command_sample), self.failsafe, self._row,
+            self._est_before)
+        self.estimator = est
+        return state, truth
 
-    def apply(self, u_v: float, failsafe: bool = False) -> None:
-        """Hold ``u_v`` over [t_k, t_k+1) and integrate to the next sample."""
+    def apply(self, u_v: float, failsafe: bool = False, command_sample: int = -1) -> None:
+        """Hold ``u_v`` (the command of sample ``command_sample``; -1 with ``failsafe``) over
+        [t_k, t_k+1) and integrate to the next sample."""
         plant = self.plant
         plant.t_s = self.k * self.period_s
         plant.step(u_v, self.period_s)
         self.failsafe = failsafe
+        self.held_command_sample = -1 if failsafe else command_sample
         self.k += 1
 
-    def hold(self, u_v: float, until_k: int, failsafe: bool = False) -> None:
+    def hold(self, u_v: float, until_k: int, command_sample: int = -1,
+             failsafe: bool = False) -> None:
         """Hold ``u_v`` from the current sample up to sample ``until_k`` (realtime catch-up)."""
         while self.k < until_k:
-            self.apply(u_v, failsafe)
+            self.apply(u_v, failsafe, command_sample)
 
     def set_fault(self, ct: Optional[float] = None, mu: Optional[float] = None,
                   t_f_s: Optional[float] = None) -> FaultParams:
@@ -229,46 +473,34 @@ class PlantStage:
 
 
 class ControllerStage:
-    """The controller's side: u_k and its status from x_k and I_m(k-1) (34), (47).
-
-    The command is always finite: if the law yields a non-finite u or theta_hat (it cannot for a
-    validated state, but the guard is cheap), theta_hat is restored, 0 V is commanded and
-    ``non_finite`` counts it.
-    """
+    """The controller's side: u_k and its status from x_k and I_m(k-1) (34), (47)
+    (:func:`controller_step`)."""
 
     def __init__(self, scenario: Scenario, trajectory: Optional[Callable] = None) -> None:
         self.period_s = scenario.sim.control_period_s
         self.trajectory = trajectory or cached_trajectory(make_trajectory(scenario.trajectory))
         self.controller = Controller(DesignModel.for_scenario(scenario),
                                      self.trajectory, self.period_s)
-        self.non_finite = 0
+
+    @property
+    def non_finite(self) -> int:
+        """Samples whose law gave a non-finite output (0 V commanded instead)."""
+        return self.controller.memory.non_finite
 
     def compute(self, state, flag_prev: bool) -> Tuple[tuple, tuple]:
         """(command record, controller-status record) for the state record of sample k."""
         ctl = self.controller
-        theta_before = ctl.theta_hat
-        out = ctl.compute(state.t_s, state.y_m, state.v_mps, state.a_mps2, state.p1_pa,
-                          state.p2_pa, flag_prev)
-        u = out.u_v
-        # u_unsat too: min/max saturation turns a NaN law into +u_max, which looks finite
-        if not (math.isfinite(out.u_unsat_v) and math.isfinite(u)
-                and math.isfinite(ctl.theta_hat)):
-            self.non_finite += 1
-            ctl.theta_hat = theta_before
-            u = 0.0
-        k, t = state.sample, state.t_s
-        command = CommandRecord(k, t, u)
-        status = ControllerStatusRecord(k, t, self.trajectory(t)[0], out.theta_hat,
-                                        out.leak_lpm_est, out.z1_m, out.z2_mps, out.z3_n,
-                                        out.u_unsat_v, 1.0 if out.ftc_active else 0.0)
+        command, status, ctl.memory = controller_step(ctl.dm, ctl.trajectory(state.t_s), state,
+                                                      ctl.memory, flag_prev, self.period_s)
         return command, status
 
 
 class DetectorStage:
-    """The detector's side: V3, Vr, I_m, r of sample k from x_k (39), (42), (45), (46).
-
-    Tracks the last sample index it saw and passes the gap to the detector (a gap is "no
-    decision", :mod:`hydro_ftc.core.detector`).
+    """The detector's side: V3, Vr, I_m, r of sample k from x_k (39), (42), (45), (46)
+    (:func:`detector_step`), and the one owner of "no decision": a sample outside the loop's
+    design envelope (:func:`outside_envelope`: a gap in the samples it received, the plant's
+    fail-safe, a late command - read from the state record) restarts the bound and holds
+    I_m for ``detector.gap_holdoff_s`` after the last such sample.
     """
 
     def __init__(self, scenario: Scenario, trajectory: Optional[Callable] = None) -> None:
@@ -277,33 +509,26 @@ class DetectorStage:
         dm = DesignModel.for_scenario(scenario)
         self.detector = Detector(dm, scenario.design, scenario.detector, self.trajectory, T)
         self.last_k = -1
-        self.missing = 0  # samples never received (sum of the gaps)
-        self.open_loop = False       # the plant holds its fail-safe command (not the law's)
-        self._restart_pending = False
-
-    def set_open_loop(self, active: bool) -> None:
-        """The plant's command watchdog holds (True) or released (False) the fail-safe: the
-        loop is open, like during a data gap, so each such sample - and the first after the
-        release - is "no decision" and restarts the bound (42)."""
-        if self.open_loop and not active:
-            self._restart_pending = True
-        self.open_loop = bool(active)
+        self.missing = 0        # samples never received (sum of the gaps)
+        self.gaps = 0           # gaps in the received samples
+        self.outside = 0        # samples outside the envelope (each restarted the bound)
 
     def update(self, state) -> tuple:
         """The detector-status record of the state record of sample k."""
-        k = int(state.sample)
-        gap = k - self.last_k - 1 if self.last_k >= 0 else 0
-        if gap > 0:
-            self.missing += gap
-        self.last_k = k
-        gap = max(gap, 0)
-        if self.open_loop or self._restart_pending:
-            gap, self._restart_pending = max(gap, 1), False
-        out = self.detector.update(state.t_s, state.y_m, state.v_mps, state.p1_pa,
-                                   state.p2_pa, gap_samples=gap)
-        return DetectorStatusRecord(k, state.t_s, out.v3, out.vr, 1.0 if out.i_m else 0.0,
-                                    out.residual, 1.0 if out.raw_violation else 0.0,
-                                    1.0 if out.no_decision else 0.0)
+        det = self.detector
+        was = det.memory.flag
+        memory = DetectorStageMemory(det.memory, self.last_k, self.missing)
+        record, memory, outside = detector_step(det.dm, det.config, memory,
+                                                self.trajectory(state.t_s), state)
+        if memory.missing > self.missing:
+            self.gaps += 1
+        det.memory, self.last_k, self.missing = memory
+        if outside:
+            self.outside += 1
+        flag = record.i_m > 0.5
+        if flag != was:
+            det.transitions.append((state.t_s, flag))
+        return record
 
 
 class LockstepInputs:
@@ -354,7 +579,7 @@ class LockstepInputs:
 
 
 class ClosedLoop:
-    """Plant, controller and detector stages of one scenario, stepped together.
+    """Plant, controller and detector of one scenario, stepped together: :func:`loop_step`.
 
     :meth:`step` runs sample k exactly as the lockstep graph does and returns its five records
     (state, command, controller status, detector status, truth) in :data:`topics.RECORDS`
@@ -363,28 +588,15 @@ class ClosedLoop:
 
     def __init__(self, scenario: Scenario) -> None:
         self.scenario = scenario
-        traj = cached_trajectory(make_trajectory(scenario.trajectory))
-        self.plant = PlantStage(scenario)
-        self.controller = ControllerStage(scenario, traj)
-        self.detector = DetectorStage(scenario, traj)
-        self.flag_prev = False
+        self.config = loop_config(scenario)
+        self.state = initial_loop_state(scenario.plant)
+        self.noise = PlantStage(scenario) if self.config.sensors_on else None
+        self._no_noise = (0.0,) * NOISE_CHANNELS
         self.k = 0
 
-    def step(self) -> Tuple[tuple, tuple, tuple, tuple, tuple]:
+    def step(self) -> SampleRecords:
         """Sample k: measure, detect, control, hold u_k to k+1; the records of sample k."""
-        state, truth = self.plant.sample(self.k)
-        det = self.detector.update(state)
-        command, status = self.controller.compute(state, self.flag_prev)
-        self.plant.apply(command.u_v)
-        self.flag_prev = det.i_m > 0.5
+        noise = self.noise._normals() if self.noise is not None else self._no_noise
+        records, self.state = loop_step(self.config, self.state, self.k, noise)
         self.k += 1
-        return state, command, status, det, truth
-
-
-def trace_row(records) -> tuple:
-    """One trace row (:data:`topics.TRACE_FIELDS` order) of the five records of a sample."""
-    state = records[0]
-    row = tuple(state)
-    for rec in records[1:]:
-        row += rec[2:]
-    return row
+        return records

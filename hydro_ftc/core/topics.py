@@ -66,8 +66,12 @@ class RecordType:
 
 STATE_RECORD = RecordType(
     'state', '/hydro/state',
-    ('sample', 't_s', 'y_m', 'v_mps', 'a_mps2', 'p1_pa', 'p2_pa', 'xv_a'),
-    'Measured plant state x_k at sample k (plant -> controller, detector).')
+    ('sample', 't_s', 'y_m', 'v_mps', 'a_mps2', 'p1_pa', 'p2_pa', 'xv_a',
+     'held_command_sample'),
+    'Measured plant state x_k at sample k (plant -> controller, detector), and the sample of '
+    'the controller command the plant held over the preceding period [t_k-1, t_k): k-1 in the '
+    'closed loop of the design, older when the command came late, -1 when none was held (k = 0, '
+    'the command watchdog\'s fail-safe) - the detector\'s evidence for "no decision".')
 COMMAND_RECORD = RecordType(
     'command', '/hydro/command', ('sample', 't_s', 'u_v'),
     'Valve command u_k (saturated) computed from the state of sample k (controller -> plant).')
@@ -75,7 +79,8 @@ DETECTOR_STATUS_RECORD = RecordType(
     'detector_status', '/hydro/detector_status',
     ('sample', 't_s', 'v3', 'vr', 'i_m', 'residual', 'raw_violation', 'no_decision'),
     'Detector at sample k: V3 (39), Vr (42), flag I_m (45), residual r (46), bare V3 > Vr, '
-    'and whether the sample fell in the no-decision hold-off after a data gap.')
+    'and whether the sample was "no decision" (outside the loop\'s design envelope or in the '
+    'hold-off after it).')
 CONTROLLER_STATUS_RECORD = RecordType(
     'controller_status', '/hydro/controller_status',
     ('sample', 't_s', 'y_ref_m', 'theta_hat', 'leak_lpm_est', 'z1_m', 'z2_mps', 'z3_n',
@@ -95,6 +100,13 @@ PLANT_TRUTH_RECORD = RecordType(
     'position, velocity and pressures (what /hydro/state carries is the measurement, '
     ':mod:`hydro_ftc.core.sensors`).',
     batched=True)
+
+# the record classes by name, at module level (numba's on-disk cache pickles them by name)
+StateRecord = STATE_RECORD.record
+CommandRecord = COMMAND_RECORD.record
+DetectorStatusRecord = DETECTOR_STATUS_RECORD.record
+ControllerStatusRecord = CONTROLLER_STATUS_RECORD.record
+PlantTruthRecord = PLANT_TRUTH_RECORD.record
 
 RECORDS = (STATE_RECORD, COMMAND_RECORD, CONTROLLER_STATUS_RECORD, DETECTOR_STATUS_RECORD,
            PLANT_TRUTH_RECORD)

@@ -12,8 +12,11 @@ deterministic): OK, WARN when V3/Vr > ``detector.warn_ratio``, ERROR while I_m =
 input health on a wall-clock timer (STALE when states stop, WARN on rejected inputs).
 
 Every state is validated (:func:`hydro_ftc.core.engine.validate`) and must be newer than the last
-one and at most ``REALTIME_WINDOW`` samples ahead; a gap in the sample indices is passed to
-the detector as "no decision" (:mod:`hydro_ftc.core.detector`).
+one and at most ``REALTIME_WINDOW`` samples ahead. "No decision" is the stage's
+(:class:`hydro_ftc.core.engine.DetectorStage`): a gap in the sample indices, or a state whose
+``held_command_sample`` says the plant held the fail-safe or a late command over the period
+before it, restarts the bound (42) and holds I_m (:func:`hydro_ftc.core.engine.outside_envelope`)
+- read from the state stream itself, so ``hydro-ftc replay`` decides exactly as the run did.
 Service ``~/clear`` (std_srvs/Trigger) clears a latched alarm. ``detector.persistence_s``,
 ``detector.latch``, ``detector.warn_ratio`` and ``detector.gap_holdoff_s`` may be changed while
 running.
@@ -64,9 +67,6 @@ class DetectorNode(RunFollower, Node):
         self.diag.add('hydro_ftc/detector', self._diagnose)
         self.create_service(Trigger, '~/clear', self._clear)
         self._init_health(values)
-        self.create_subscription(Bool, topics.PLANT_FAILSAFE,
-                                 self.inputs.wrap(topics.PLANT_FAILSAFE, self._on_failsafe),
-                                 qos.LATCHED)
         self.sub_state = None
         # hot path: state in and detector status out as serialized bytes
         self.state_codec = RawCodec(topics.STATE_FIELDS)
@@ -117,13 +117,6 @@ class DetectorNode(RunFollower, Node):
         if k % self.diag_every == 0:
             self._publish_diagnostics()
 
-    def _on_failsafe(self, msg):
-        if bool(msg.data) != self.stage.open_loop:
-            self.get_logger().warning(
-                f'plant fail-safe {"on" if msg.data else "off"} after sample {self.last_k}: '
-                f'{"no decision while the loop is open" if msg.data else "bound (42) restarted"}')
-        self.stage.set_open_loop(bool(msg.data))
-
     def _publish_diagnostics(self):
         self.diag.update()
 
@@ -144,8 +137,9 @@ class DetectorNode(RunFollower, Node):
                 ('sample', k), ('t_s', f'{t:.6g}'), ('V3', f'{out.v3:.6g}'),
                 ('Vr', f'{out.vr:.6g}'), ('margin', f'{out.vr - out.v3:.6g}'),
                 ('ratio', f'{ratio:.6g}'), ('I_m', int(out.i_m > 0.5)),
-                ('no_decision', int(out.no_decision > 0.5)), ('data_gaps', self.detector.gaps),
+                ('no_decision', int(out.no_decision > 0.5)), ('data_gaps', self.stage.gaps),
                 ('samples_missing', self.stage.missing),
+                ('samples_outside_envelope', self.stage.outside),
                 ('transitions', len(self.detector.transitions)),
                 ('first_detection_s', 'none' if first is None else f'{first:.6g}'),
                 # the last I_m change as the data dated it (a monitor opened late shows it)
@@ -181,7 +175,8 @@ class DetectorNode(RunFollower, Node):
 
     def _health_values(self):
         return [('processed', self.processed), ('last_sample', self.last_k),
-                ('samples_missing', self.stage.missing), ('data_gaps', self.detector.gaps),
+                ('samples_missing', self.stage.missing), ('data_gaps', self.stage.gaps),
+                ('samples_outside_envelope', self.stage.outside),
                 ('transitions', len(self.detector.transitions))]
 
     def _caught_up(self, last):
@@ -190,7 +185,8 @@ class DetectorNode(RunFollower, Node):
     def _end_of_run(self):
         self._publish_diagnostics()
         self.get_logger().info(f'end of run: processed {self.processed} samples; missing '
-                               f'{self.stage.missing}; rejected inputs: '
+                               f'{self.stage.missing}; outside the loop envelope (no '
+                               f'decision, bound restarted) {self.stage.outside}; rejected inputs: '
                                f'{self.inputs.as_text() or "none"}; slow-path '
                                f'decodes: state {self.state_codec.fallbacks}')
         return (self.pub_det, self.pub_flag, self.pub_res)

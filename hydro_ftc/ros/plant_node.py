@@ -24,10 +24,12 @@ sample named. After the command of sample n-1 it publishes a final ``/clock`` (n
 
 realtime: a 1/T steady-clock timer; the due sample is ``floor((now - t0) / T)`` with t0 in
 the timer's own phase (rcl timers skip missed ticks, so ticks are counted from the monotonic
-clock, not assumed); the elapsed periods are integrated with the last command held. Command
-watchdog: when ``command_timeout_s / T`` samples in a row were published without a valid
-command in return, the fail-safe command (:class:`hydro_ftc.core.engine.FailSafe`) is held instead
-(ERROR on ``/diagnostics``, ``/hydro/plant_failsafe`` true) until a valid command arrives.
+clock, not assumed); the elapsed periods are integrated with the last command held (each state
+says which command was held over the period before it: ``held_command_sample``). Command
+watchdog (:class:`hydro_ftc.core.engine.CommandWatchdog`): when ``command_timeout_s / T``
+samples in a row were published without a valid command in return, the fail-safe command
+(:class:`hydro_ftc.core.engine.FailSafe`) is held instead (ERROR on ``/diagnostics``,
+``/hydro/plant_failsafe`` true) until a valid command arrives.
 State/command latency, missed ticks and late commands go to ``/diagnostics``.
 """
 from __future__ import annotations
@@ -45,7 +47,8 @@ from std_msgs.msg import Bool, Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from ..core import topics
-from ..core.engine import FailSafe, InvalidRecord, PlantStage, validate
+from ..core.engine import CommandWatchdog, FailSafe, InvalidRecord, PlantStage, validate
+from ..core.timing import Ring, latency_stats_ms
 from . import qos
 from .diagnostics import Status, Updater
 from .graph import InputGuard, StartupWait, missing_publishers, missing_subscribers, run_node, \
@@ -57,53 +60,6 @@ from .params import ParameterGuard, current_values, declare, observer_names, \
 NAME = 'plant'
 STATS_CAPACITY = 600_000
 """Latency / lateness samples kept for the statistics (a ring: 10 min at 1 kHz)."""
-
-
-def latency_stats_ms(values):
-    """``{median, p99, max}`` in ms of an array of seconds (None when empty).
-
-    Percentiles interpolate linearly between order statistics (numpy's default method). Plain
-    Python on purpose: the plant computes this every diagnostics period inside the 1 kHz loop,
-    where ``np.median`` + ``np.percentile`` of a 250-sample window took 0.5-1 ms of the loop's
-    thread (a sorted list: ~20 us).
-    """
-    n = len(values)
-    if n == 0:
-        return {'median': None, 'p99': None, 'max': None}
-    xs = sorted(values.tolist() if hasattr(values, 'tolist') else values)
-
-    def quantile(q):
-        pos = q * (n - 1)
-        lo = int(pos)
-        hi = min(lo + 1, n - 1)
-        return xs[lo] + (xs[hi] - xs[lo]) * (pos - lo)
-    return {'median': quantile(0.5) * 1e3, 'p99': quantile(0.99) * 1e3, 'max': xs[-1] * 1e3}
-
-
-class Ring:
-    """Fixed-capacity float ring: ``add``; ``count`` ever added; ``since(i)`` values added
-    since count ``i`` (at most the capacity); ``values()`` all kept, oldest first."""
-
-    def __init__(self, capacity):
-        # written once here (not np.empty): the pages are resident from the start, so RSS
-        # does not creep while the ring fills (+9.6 MB over the first 10 min in the soak)
-        self.buf = np.full(max(int(capacity), 1), np.nan)
-        self.count = 0
-
-    def add(self, x):
-        self.buf[self.count % len(self.buf)] = x
-        self.count += 1
-
-    def since(self, i):
-        cap = len(self.buf)
-        i = max(i, self.count - cap)
-        if i >= self.count:
-            return self.buf[:0]
-        a, b = i % cap, self.count % cap
-        return self.buf[a:b] if a < b else np.concatenate((self.buf[a:], self.buf[:b]))
-
-    def values(self):
-        return self.since(0)
 
 
 class PlantNode(Node):
@@ -120,8 +76,9 @@ class PlantNode(Node):
         self.continuous = values['continuous']
         self.n = None if self.continuous else self.scenario.n_samples
         self.stage = PlantStage(self.scenario)
-        self.failsafe = FailSafe(values['failsafe'], values['failsafe_hold_gain_vpm'])
-        self.timeout_samples = max(1, round(values['command_timeout_s'] / self.T))
+        self.watchdog = CommandWatchdog(max(1, round(values['command_timeout_s'] / self.T)),
+                                        FailSafe(values['failsafe'],
+                                                 values['failsafe_hold_gain_vpm']))
         self.lockstep_timeout_s = values['lockstep_timeout_s']
         self.max_rtf = values['max_rtf']
         self.stop = Future()
@@ -152,10 +109,6 @@ class PlantNode(Node):
         self.finished = False
         self.u_held = 0.0
         self.last_cmd_k = -1
-        self.unanswered = 0          # samples published since the last valid command
-        self.failsafe_active = False
-        self.failsafe_trips = 0
-        self.failsafe_samples = 0
         self.stale_commands = 0
         self.ticks_missed = 0        # samples never published (timer ran late), realtime
         self.commands_late = 0       # command k not there when sample k+1 was due, realtime
@@ -238,7 +191,7 @@ class PlantNode(Node):
         if batch is not None:
             self.pub_truth.publish(batch)
         self.published += 1
-        self.unanswered += 1
+        self.watchdog.published()
 
     def _on_command(self, data):
         cmd = validate(topics.COMMAND_RECORD, self.cmd_codec.decode(data), self.T)
@@ -252,17 +205,17 @@ class PlantNode(Node):
         lag = time.monotonic() - self.pub_time[k % len(self.pub_time)]
         self.latency.add(lag)
         self.last_cmd_k = k
-        self.unanswered = 0
         self.last_progress = time.monotonic()
+        released = self.watchdog.answered()
         if self.mode == 'realtime':
             self.u_held = cmd.u_v
-            if self.failsafe_active:
-                self._set_failsafe(False)
+            if released:
+                self._announce_failsafe(False)
             return
         if k != self.k:
             self.stale_commands += 1
             return
-        self.stage.apply(cmd.u_v)
+        self.stage.apply(cmd.u_v, command_sample=k)
         self.k = k + 1
         if self._at_end(self.k):
             self._finish('done')
@@ -287,15 +240,13 @@ class PlantNode(Node):
                 f'inputs: {self.inputs.as_text() or "none"}; aborting the run')
             self._finish('aborted', code=1)
 
-    def _set_failsafe(self, active):
-        self.failsafe_active = active
+    def _announce_failsafe(self, active):
+        wd = self.watchdog
         if active:
-            self.failsafe_trips += 1
-            self.failsafe.trip(self.stage.plant.x[0])
             self.get_logger().error(
-                f'command watchdog: no valid command for {self.unanswered} samples '
-                f'(command_timeout_s = {self.timeout_samples * self.T:g} s) at sample '
-                f'{self.k}; holding the fail-safe command ({self.failsafe.mode})')
+                f'command watchdog: no valid command for {wd.unanswered} samples '
+                f'(command_timeout_s = {wd.timeout_samples * self.T:g} s) at sample '
+                f'{self.k}; holding the fail-safe command ({wd.failsafe.mode})')
         else:
             self.get_logger().warning(f'command watchdog: commands resumed at sample {self.k}; '
                                       'fail-safe released')
@@ -316,15 +267,9 @@ class PlantNode(Node):
             self.miss_at.append((self.k, due - self.k - 1))
         if self.last_cmd_k != self.k:
             self.commands_late += 1
-        if not self.failsafe_active and self.unanswered >= self.timeout_samples:
-            self._set_failsafe(True)
-        stage = self.stage
-        if self.failsafe_active:
-            while stage.k < due:
-                stage.apply(self.failsafe.command_v(stage.plant.x[0]), failsafe=True)
-                self.failsafe_samples += 1
-        else:
-            stage.hold(self.u_held, due)
+        if self.watchdog.check(self.stage.plant.x[0]):
+            self._announce_failsafe(True)
+        self.watchdog.advance(self.stage, due, self.u_held, self.last_cmd_k)
         self.ticks_missed += due - self.k - 1
         self.k = due
         if self._at_end(due):
@@ -360,8 +305,8 @@ class PlantNode(Node):
                 'ticks_missed': self.ticks_missed, 'commands_late': self.commands_late,
                 'commands_received': self.latency.count, 'stale_commands': self.stale_commands,
                 'rejected_inputs': {f'{t} {k}': n for (t, k), n in self.inputs.counts.items()},
-                'failsafe_trips': self.failsafe_trips,
-                'failsafe_samples': self.failsafe_samples,
+                'failsafe_trips': self.watchdog.trips,
+                'failsafe_samples': self.watchdog.samples,
                 'ticks_on_time_pct': (100.0 * self.published / self.k) if self.k else None,
                 'latency_ms': lat,
                 'tick_late_ms': latency_stats_ms(self.tick_late.values()),
@@ -385,9 +330,9 @@ class PlantNode(Node):
                            now)
         if not self.running:
             st.summary(Status.OK, 'finished' if self.finished else 'waiting for the graph')
-        elif self.failsafe_active:
-            st.summary(Status.ERROR, f'command watchdog: fail-safe ({self.failsafe.mode}) '
-                       f'since {self.unanswered} samples without a valid command')
+        elif self.watchdog.active:
+            st.summary(Status.ERROR, f'command watchdog: fail-safe ({self.watchdog.failsafe.mode}) '
+                       f'since {self.watchdog.unanswered} samples without a valid command')
         elif missed or late:
             st.summary(Status.WARN,
                        f'{missed} ticks missed, {late} commands late in the last window')
@@ -403,8 +348,8 @@ class PlantNode(Node):
             ('commands_late_total', self.commands_late),
             ('latency_ms_median', f(lat['median'])), ('latency_ms_p99', f(lat['p99'])),
             ('latency_ms_max', f(lat['max'])), ('fault_ct', f(fault.ct)),
-            ('fault_t_f_s', f(fault.t_f_s)), ('failsafe', int(self.failsafe_active)),
-            ('failsafe_trips', self.failsafe_trips),
+            ('fault_t_f_s', f(fault.t_f_s)), ('failsafe', int(self.watchdog.active)),
+            ('failsafe_trips', self.watchdog.trips),
             ('rejected_inputs', self.inputs.total()),
             ('rejected_detail', self.inputs.as_text() or 'none')):
             st.add(key, value)

@@ -1,0 +1,55 @@
+"""Loop-timing statistics of the realtime plant (no ROS import): a fixed-capacity ring of
+samples and their median / p99 / max in milliseconds (:func:`latency_stats_ms`)."""
+from __future__ import annotations
+
+from typing import Dict, Optional, Sequence
+
+import numpy as np
+
+
+def latency_stats_ms(values: Sequence[float]) -> Dict[str, Optional[float]]:
+    """``{median, p99, max}`` in ms of an array of seconds (None when empty).
+
+    Percentiles interpolate linearly between order statistics (numpy's default method). Plain
+    Python on purpose: the plant computes this every diagnostics period inside the 1 kHz loop,
+    where ``np.median`` + ``np.percentile`` of a 250-sample window took 0.5-1 ms of the loop's
+    thread (a sorted list: ~20 us).
+    """
+    n = len(values)
+    if n == 0:
+        return {'median': None, 'p99': None, 'max': None}
+    xs = sorted(values.tolist() if hasattr(values, 'tolist') else values)
+
+    def quantile(q):
+        pos = q * (n - 1)
+        lo = int(pos)
+        hi = min(lo + 1, n - 1)
+        return xs[lo] + (xs[hi] - xs[lo]) * (pos - lo)
+    return {'median': quantile(0.5) * 1e3, 'p99': quantile(0.99) * 1e3, 'max': xs[-1] * 1e3}
+
+
+class Ring:
+    """Fixed-capacity float ring: ``add``; ``count`` ever added; ``since(i)`` values added
+    since count ``i`` (at most the capacity); ``values()`` all kept, oldest first."""
+
+    def __init__(self, capacity):
+        # written once here (not np.empty): the pages are resident from the start, so RSS
+        # does not creep while the ring fills (+9.6 MB over the first 10 min in the soak)
+        self.buf = np.full(max(int(capacity), 1), np.nan)
+        self.count = 0
+
+    def add(self, x):
+        self.buf[self.count % len(self.buf)] = x
+        self.count += 1
+
+    def since(self, i):
+        cap = len(self.buf)
+        i = max(i, self.count - cap)
+        if i >= self.count:
+            return self.buf[:0]
+        a, b = i % cap, self.count % cap
+        return self.buf[a:b] if a < b else np.concatenate((self.buf[a:], self.buf[:b]))
+
+    def values(self):
+        return self.since(0)
+
