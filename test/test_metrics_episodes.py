@@ -33,8 +33,8 @@ def _run_live(steps, duration=10.0):
 
 
 def _clear(loop):
-    loop.plant.set_fault(ct=0.0)
-    loop.detector.detector.clear()
+    loop.set_fault(ct=0.0)
+    loop.clear_alarm()
 
 
 @pytest.fixture(scope='module')
@@ -42,10 +42,10 @@ def live():
     """Leak 4.5e-7 at 2 s, cleared (C_t = 0, /detector/clear) at 5 s, the detector cleared
     again at 7.5 s (the FTC transient after the clear re-raises it at 5.007 s: a false
     alarm), a smaller leak at 8 s, 11 s in all."""
-    return _run_live({2000: lambda lp: lp.plant.set_fault(ct=4.5e-7, mu=10.0),
+    return _run_live({2000: lambda lp: lp.set_fault(ct=4.5e-7, mu=10.0),
                       5000: _clear,
-                      7500: lambda lp: lp.detector.detector.clear(),
-                      8000: lambda lp: lp.plant.set_fault(ct=1e-7)}, duration=11.0)
+                      7500: lambda lp: lp.clear_alarm(),
+                      8000: lambda lp: lp.set_fault(ct=1e-7)}, duration=11.0)
 
 
 @pytest.fixture(scope='module')
@@ -119,9 +119,9 @@ def test_chunked_equals_whole_for_episodes(live, size):
 
 
 def test_alarm_latched_from_an_earlier_episode_is_not_a_detection():
-    tr = _run_live({2000: lambda lp: lp.plant.set_fault(ct=4.5e-7),
-                    4000: lambda lp: lp.plant.set_fault(ct=0.0),     # no /detector/clear
-                    5000: lambda lp: lp.plant.set_fault(ct=1e-7)}, duration=6.0)
+    tr = _run_live({2000: lambda lp: lp.set_fault(ct=4.5e-7),
+                    4000: lambda lp: lp.set_fault(ct=0.0),     # no /detector/clear
+                    5000: lambda lp: lp.set_fault(ct=1e-7)}, duration=6.0)
     a, b = compute_metrics(tr, {'period_s': T})['episodes']
     assert a['first_detection_s'] is not None
     assert b['alarm_latched_at_onset'] is True

@@ -456,20 +456,25 @@ class PlantStage:
     def set_fault(self, ct: Optional[float] = None, mu: Optional[float] = None,
                   t_f_s: Optional[float] = None) -> FaultParams:
         """Change the fault from the next integration step (onset rule above); the new fault."""
-        old = self.plant.fault
-        now = self.k * self.period_s
-        active = old.ct > 0.0 and old.t_f_s <= now
-        new_ct = old.ct if ct is None else float(ct)
-        new_mu = old.mu if mu is None else float(mu)
-        if t_f_s is not None:
-            onset = float(t_f_s)
-        elif (ct is not None or mu is not None) and not active and new_ct > 0.0:
-            onset = now
-        else:
-            onset = old.t_f_s
-        fault = replace(old, ct=new_ct, mu=new_mu, t_f_s=onset)
+        fault = live_fault_change(self.plant.fault, self.k * self.period_s, ct, mu, t_f_s)
         self.plant.set_fault(fault)
         return fault
+
+
+def live_fault_change(old: FaultParams, now_s: float, ct: Optional[float] = None,
+                      mu: Optional[float] = None, t_f_s: Optional[float] = None) -> FaultParams:
+    """The fault after a live change at the latest sample time ``now_s`` (the onset rule of
+    :class:`PlantStage`)."""
+    active = old.ct > 0.0 and old.t_f_s <= now_s
+    new_ct = old.ct if ct is None else float(ct)
+    new_mu = old.mu if mu is None else float(mu)
+    if t_f_s is not None:
+        onset = float(t_f_s)
+    elif (ct is not None or mu is not None) and not active and new_ct > 0.0:
+        onset = now_s
+    else:
+        onset = old.t_f_s
+    return replace(old, ct=new_ct, mu=new_mu, t_f_s=onset)
 
 
 class ControllerStage:
@@ -593,6 +598,22 @@ class ClosedLoop:
         self.noise = PlantStage(scenario) if self.config.sensors_on else None
         self._no_noise = (0.0,) * NOISE_CHANNELS
         self.k = 0
+
+    def set_fault(self, ct: Optional[float] = None, mu: Optional[float] = None,
+                  t_f_s: Optional[float] = None) -> FaultParams:
+        """A live fault change before sample k (the plant at t_k; the onset rule of
+        :class:`PlantStage`, "now" = t_k); the new fault."""
+        now = self.k * self.config.period_s
+        fault = live_fault_change(self.config.fault, now, ct, mu, t_f_s)
+        self.config = self.config._replace(fault=fault)
+        return fault
+
+    def clear_alarm(self) -> None:
+        """Clear a latched alarm (``/detector/clear``) before sample k: I_m := 0, persistence
+        count reset (the controller still gets the I_m(k-1) already computed)."""
+        st = self.state
+        det = st.detector.detector._replace(flag=False, violation_samples=0)
+        self.state = st._replace(detector=st.detector._replace(detector=det))
 
     def step(self) -> SampleRecords:
         """Sample k: measure, detect, control, hold u_k to k+1; the records of sample k."""
