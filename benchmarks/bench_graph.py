@@ -1,20 +1,29 @@
 """Benchmark of the node graph (plant, controller, detector as separate processes).
 
     .venv/bin/python benchmarks/bench_graph.py [--lockstep-duration 10] [--lockstep-runs 3]
+                                               [--placements 'auto;off'] [--floor-round-trips 10000]
                                                [--realtime-duration 60]
                                                [--scenario config/scenarios/case1.yaml]
                                                [--cpus auto] [--realtime-record]
                                                [--skip-lockstep] [--skip-realtime]
 
-lockstep: steps/s of the full graph and the real-time factor (target >= 2x), from the plant's
-run summary (wall time from the first published state to the last command), without and with
-the recorder (``--lockstep-runs`` runs each, median; timing on the 2-core machine is noisy),
-with the CPU seconds per process.
+floor: the 2-process rclpy ping-pong (benchmarks/rclpy_pingpong.py: EventsExecutor, reliable,
+the nodes' QoS and raw-CDR hot path, no physics), measured in the same run, unpinned and with
+the two processes on different CPUs; the floor is the faster of the two (median of
+``--lockstep-runs`` each), measured before and after the lockstep runs (the machine is shared).
+lockstep: steps/s of ``hydro-ftc run --mode lockstep`` for each ``--placements`` item (``--cpus``
+value; default ``auto`` - the default of ``hydro-ftc run`` - and ``off``), without and with the
+recorder, as a ratio to the floor (target: >= 60 % with the recorder and default options; the
+default placement never slower than ``--cpus off``), from the plant's run summary (wall time
+from the first published state to the last command; ``--lockstep-runs`` runs each, median),
+with the round trip and the CPU seconds per process.
 realtime: messages lost per topic (seen by an observer node in this process, which the graph
-waits for; with ``--realtime-record`` the recorder and its bag instead), ticks on time (%),
-tick lateness and the first skipped periods, state->command latency median/p99/max (measured
-by the plant), CPU seconds and % of one core per process (utime + stime, the counters of
-/proc/<pid>/stat, taken from wait4's rusage when each process exits).
+waits for; with ``--realtime-record`` the recorder and its bag instead; the on-change
+/hydro/fault_flag is expected once at the start and once per I_m transition of the recorded
+detector_status, not once per sample), ticks on time (%), tick lateness and the first skipped
+periods, state->command latency median/p99/max (measured by the plant), CPU seconds and % of
+one core per process (utime + stime, the counters of /proc/<pid>/stat, taken from wait4's
+rusage when each process exits).
 """
 import argparse
 import json
@@ -26,8 +35,49 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / 'test'))
 
+sys.path.insert(0, str(ROOT / 'benchmarks'))
+
+import rclpy_pingpong  # noqa: E402
 from graph_support import SAMPLE_TOPICS, Probe, finish, launch, write_scenario  # noqa: E402
 from hydro_ftc.core import topics  # noqa: E402
+
+
+def median(values):
+    values = sorted(values)
+    return values[len(values) // 2] if values else None
+
+
+def measure_floor(round_trips, runs):
+    """``{label: median steps/s}`` of the ping-pong, unpinned and across two CPUs."""
+    import os
+    cpus = sorted(os.sched_getaffinity(0))
+    layouts = {'unpinned': (None, None)}
+    if len(cpus) >= 2:
+        layouts[f'ping CPU {cpus[0]}, pong CPU {cpus[1]}'] = (cpus[1], cpus[0])
+    out = {}
+    for label, pin in layouts.items():
+        got = [rclpy_pingpong.measure(round_trips, cpus=pin)['steps_per_s'] for _ in range(runs)]
+        out[label] = (median(got), got)
+    return out
+
+
+def print_floor(floor, when):
+    best = max(v[0] for v in floor.values())
+    print(f'rclpy ping-pong floor ({when}): ' + '; '.join(
+        f'{label} {med:.0f} steps/s (runs: {", ".join(f"{g:.0f}" for g in got)})'
+        for label, (med, got) in floor.items()) + f' -> floor {best:.0f} steps/s')
+    return best
+
+
+def fault_flag_expected(bag_dir):
+    """Messages the on-change /hydro/fault_flag should have in the bag: one at the start and
+    one per change of i_m in the recorded /hydro/detector_status."""
+    from hydro_ftc.bag.reader import read_messages
+    from hydro_ftc.ros.messages import RawCodec
+    codec = RawCodec(topics.DETECTOR_STATUS_FIELDS)
+    i = topics.DETECTOR_STATUS_RECORD.index('i_m')
+    flags = [codec.decode(m.data)[i] for m in read_messages(bag_dir, [topics.DETECTOR_STATUS])]
+    return (1 + sum(a != b for a, b in zip(flags, flags[1:]))) if flags else 0
 
 
 def run(scenario_file, out, mode, probe, record=False, cpus='auto'):
@@ -63,7 +113,13 @@ def main(argv=None):
                     help='lockstep runs without and with the recorder (median reported)')
     ap.add_argument('--fault-time', type=float, default=None,
                     help='fault.t_f_s (default: half the duration)')
-    ap.add_argument('--cpus', default='auto', help='hydro-ftc run --cpus (default auto)')
+    ap.add_argument('--cpus', default='auto',
+                    help='hydro-ftc run --cpus of the realtime run (default auto)')
+    ap.add_argument('--placements', default='auto,off',
+                    help='--cpus values of the lockstep runs, separated by ";" (e.g. '
+                         '"auto;off;plant=0,controller=1,detector=0,recorder=1")')
+    ap.add_argument('--floor-round-trips', type=int, default=10000,
+                    help='round trips of each rclpy ping-pong floor measurement')
     ap.add_argument('--realtime-record', action='store_true',
                     help='realtime run with the recorder too (observer and bag both checked)')
     ap.add_argument('--skip-lockstep', action='store_true')
@@ -79,28 +135,50 @@ def main(argv=None):
 
     if not args.skip_lockstep:
         scen_file = scen(args.lockstep_duration, 'lockstep')
+        floor_before = print_floor(measure_floor(args.floor_round_trips, args.lockstep_runs),
+                                   'before the lockstep runs')
+        results = {}
         for record in (False, True):
-            runs = [run(scen_file, tmp / f'lockstep_{"rec" if record else "norec"}_{i}',
-                        'lockstep', None, record=record, cpus=args.cpus)
-                    for i in range(args.lockstep_runs)]
-            runs = [r for r in runs if r.get('plant_summary')]
-            if not runs:
-                print(f'lockstep {"with" if record else "without"} the recorder: no run '
-                      'finished', file=sys.stderr)
-                continue
-            runs.sort(key=lambda r: r['plant_summary']['steps_per_s'])
+            for cpus in args.placements.split(';'):
+                tag = f'{"rec" if record else "norec"}_{cpus.replace("=", "").replace(",", "_")}'
+                runs = [run(scen_file, tmp / f'lockstep_{tag}_{i}', 'lockstep', None,
+                            record=record, cpus=cpus) for i in range(args.lockstep_runs)]
+                runs = [r for r in runs if r.get('plant_summary')]
+                if not runs:
+                    print(f'lockstep --cpus {cpus} {"with" if record else "without"} the '
+                          'recorder: no run finished', file=sys.stderr)
+                    continue
+                runs.sort(key=lambda r: r['plant_summary']['steps_per_s'])
+                results[(record, cpus)] = runs
+        floor_after = print_floor(measure_floor(args.floor_round_trips, args.lockstep_runs),
+                                  'after the lockstep runs')
+        floor = max(floor_before, floor_after)
+        for (record, cpus), runs in results.items():
             runj = runs[len(runs) // 2]
             s = runj['plant_summary']
-            print(f'lockstep {"with" if record else "without"} the recorder '
+            print(f'lockstep --cpus {cpus}, {"with" if record else "without"} the recorder '
                   f'({args.lockstep_duration:g} s simulated, {s["samples"]} samples, median of '
                   f'{len(runs)}; CPUs {runj.get("cpu_affinity") or "not pinned"}):')
-            print(f'    {s["steps_per_s"]:.0f} steps/s of the full graph, real-time factor '
-                  f'{s["rtf"]:.2f}x (target >= 2x); all runs: '
-                  + ', '.join(f'{r["plant_summary"]["rtf"]:.2f}x' for r in runs))
+            print(f'    {s["steps_per_s"]:.0f} steps/s = {100 * s["steps_per_s"] / floor:.0f} % '
+                  f'of the floor {floor:.0f}; real-time factor {s["rtf"]:.2f}x; all runs: '
+                  + ', '.join(f'{r["plant_summary"]["steps_per_s"]:.0f}' for r in runs))
             lat = s['latency_ms']
             print(f'    state->command round trip: median {lat["median"]:.3f} ms, p99 '
                   f'{lat["p99"]:.3f} ms, max {lat["max"]:.3f} ms')
             print(cpu_table(runj))
+        for record in (False, True):
+            got = {c: median([r['plant_summary']['steps_per_s'] for r in runs])
+                   for (rec, c), runs in results.items() if rec == record}
+            if 'auto' in got and 'off' in got:
+                verdict = 'not slower' if got['auto'] >= got['off'] else 'SLOWER'
+                print(f'default placement (auto) {"with" if record else "without"} the '
+                      f'recorder: {got["auto"]:.0f} vs --cpus off {got["off"]:.0f} steps/s: '
+                      f'{verdict}')
+        if (True, 'auto') in results:
+            ratio = median([r['plant_summary']['steps_per_s'] for r in results[(True, 'auto')]])
+            ratio /= floor
+            print(f'lockstep with the recorder and default options: {100 * ratio:.0f} % of the '
+                  f'rclpy floor (target >= 60 %): {"met" if ratio >= 0.6 else "NOT met"}')
     if not args.skip_realtime:
         # With --realtime-record the bag is the observer (a Python probe at normal priority next
         # to four SCHED_FIFO processes was starved, and the reliable writers' repairs for it
@@ -140,9 +218,15 @@ def main(argv=None):
                           meta['rosbag2_bagfile_information']['topics_with_message_count']}
                 print(f'    messages lost per topic (published states: {published}; the bag):')
                 for t in (topics.STATE, topics.COMMAND, topics.DETECTOR_STATUS,
-                          topics.FAULT_FLAG, topics.RESIDUAL):
+                          topics.RESIDUAL):
                     print(f'      {t:<26} recorded {counts.get(t, 0):6d}  lost '
                           f'{published - counts.get(t, 0)}')
+                # on change, not per sample: expected once at the start + once per transition
+                flags = fault_flag_expected(Path(runj['out']) / 'bag')
+                got = counts.get(topics.FAULT_FLAG, 0)
+                print(f'      {topics.FAULT_FLAG:<26} recorded {got:6d}  lost {flags - got} '
+                      f'(on change: expected {flags} = 1 + I_m transitions in the recorded '
+                      'detector_status)')
             print(f'      {topics.COMMAND + " (at the plant)":<26} received '
                   f'{s["commands_received"]:6d}  lost {published - s["commands_received"]}')
             print(cpu_table(runj))

@@ -1,5 +1,6 @@
 """CPU placement of the graph's processes (``hydro-ftc run --cpus``); no ROS needed."""
 import os
+from typing import Dict, Iterable, Optional, Set
 
 LOOP_NODES = ('plant', 'controller', 'detector')
 PLACEABLE = LOOP_NODES + ('recorder',)
@@ -9,7 +10,8 @@ CONTROLLER_RT_PRIORITY = 20
 At equal priority the state->command latency p99 was 2.0-10 ms there, at 20 0.6-0.8 ms."""
 
 
-def cpu_placement(spec, mode='lockstep', available=None):
+def cpu_placement(spec: Optional[str], mode: str = 'lockstep',
+                  available: Optional[Iterable[int]] = None) -> Dict[str, Set[int]]:
     """Per-process CPU sets from ``--cpus`` (``{name: set of cpu ids}``; empty = no pinning).
 
     ``auto`` (with two or more CPUs allowed; with one nothing is pinned), measured on this

@@ -32,7 +32,8 @@ import os
 import re
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Callable, Dict, Iterable, Mapping, Optional, TypeVar
+from typing import (Any, Callable, Dict, Iterable, List, Mapping, Optional, Tuple, TypeVar,
+                    Union)
 
 import yaml
 
@@ -75,7 +76,7 @@ _Loader.add_implicit_resolver(
     list('-+0123456789.'))
 
 
-def yaml_load(text):
+def yaml_load(text: str) -> Any:
     """Parse YAML text the way ROS 2 parameter files are parsed (scientific floats).
 
     Raises ``yaml.YAMLError`` for anything it cannot read: also for a duplicate key, an
@@ -109,7 +110,7 @@ def yaml_reason(exc: BaseException) -> str:
     return f'{context + ": " if context else ""}{problem}{where}'
 
 
-def load_yaml_file(path):
+def load_yaml_file(path: Union[str, Path]) -> Any:
     """Parsed YAML document of ``path``; any failure is a :class:`ParameterError` naming it.
 
     The file must be UTF-8 (the error gives the line and byte of the first bad byte), parse
@@ -525,7 +526,7 @@ def _declared(group: str) -> Callable[[_C], _C]:
     return apply
 
 
-def package_root():
+def package_root() -> Path:
     """Directory holding ``config/`` (source tree, or the ament share dir when installed)."""
     here = Path(__file__).resolve().parent.parent  # the hydro_ftc package directory
     for cand in (here.parent, here.parent.parent.parent.parent / 'share' / 'hydro_ftc'):
@@ -541,7 +542,7 @@ def package_root():
     raise FileNotFoundError('cannot find hydro_ftc config/hydro_ftc.yaml (set HYDRO_FTC_SHARE)')
 
 
-def defaults_file():
+def defaults_file() -> Path:
     """Path of the defaults file ``config/hydro_ftc.yaml`` (Tables 1-3)."""
     return package_root() / 'config' / 'hydro_ftc.yaml'
 
@@ -562,7 +563,7 @@ def flatten_parameters(tree: Mapping, prefix: str = '',
     return out
 
 
-def read_ros_parameters(path):
+def read_ros_parameters(path: Union[str, Path]) -> Dict[str, Any]:
     """Flat ``{dotted.name: value}`` of the ``/**`` (or any node) ``ros__parameters`` block.
 
     Blocks for several node names are merged in file order; ``/**`` first.
@@ -756,7 +757,7 @@ class Scenario:
     name: str = ''
     source: str = ''
 
-    def flat(self):
+    def flat(self) -> Dict[str, Any]:
         """``{dotted.name: value}`` of every parameter (the ROS parameter set of the run)."""
         out = {}
         for group in GROUPS:
@@ -766,7 +767,7 @@ class Scenario:
         return out
 
     @property
-    def n_samples(self):
+    def n_samples(self) -> int:
         """Number of control samples k = 0 .. n-1 in the run."""
         return int(round(self.sim.duration_s / self.sim.control_period_s))
 
@@ -807,7 +808,7 @@ def check_relations(v: Mapping[str, Any], source: str) -> None:
         fail('sim.control_period_s', 'must not exceed sim.duration_s')
 
 
-def validate(values, source='<parameters>'):
+def validate(values: Mapping[str, Any], source: str = '<parameters>') -> Dict[str, Any]:
     """Validate a flat dict holding every key of :data:`SPECS`; return the converted dict.
 
     Unknown keys and missing keys are errors (a typo must not be silently ignored).
@@ -826,14 +827,16 @@ def validate(values, source='<parameters>'):
     return out
 
 
-def scenario_from_values(values, name='', source='<parameters>'):
+def scenario_from_values(values: Mapping[str, Any], name: str = '',
+                         source: str = '<parameters>') -> Scenario:
     """Build a :class:`Scenario` from a complete flat dict (validated here)."""
     checked = validate(values, source)
     groups = {g: _group_dataclass(g, checked) for g in GROUPS}
     return Scenario(name=name, source=source, **groups)
 
 
-def load_scenario(path=None, overrides=None):
+def load_scenario(path: Union[str, Path, None] = None,
+                  overrides: Optional[Mapping[str, Any]] = None) -> Scenario:
     """Defaults (``config/hydro_ftc.yaml``) + the scenario file ``path`` + ``overrides``.
 
     ``overrides`` is a flat ``{dotted.name: value}`` (e.g. from ``--set``). Every value is
@@ -860,14 +863,14 @@ def load_scenario(path=None, overrides=None):
     return scenario_from_values(values, name=name, source=source)
 
 
-def with_overrides(scenario, overrides):
+def with_overrides(scenario: Scenario, overrides: Mapping[str, Any]) -> Scenario:
     """A copy of ``scenario`` with flat overrides applied and validated."""
     values = scenario.flat()
     values.update(overrides)
     return scenario_from_values(values, name=scenario.name, source=scenario.source)
 
 
-def parse_assignment(text):
+def parse_assignment(text: str) -> Tuple[str, Any]:
     """Parse ``group.key=value`` (value as a YAML scalar) into ``(key, value)``.
 
     The value is checked against the key's spec (type and range, not the cross-field rules,
@@ -902,7 +905,7 @@ TRACE_MEMORY_FALLBACK_BYTES = 4 * 2 ** 30
 """Limit used where ``/proc/meminfo`` cannot be read (4 GiB)."""
 
 
-def available_memory_bytes():
+def available_memory_bytes() -> Optional[int]:
     """``MemAvailable`` of ``/proc/meminfo`` in bytes, or ``None`` if it cannot be read."""
     try:
         with open('/proc/meminfo', encoding='ascii') as fh:
@@ -914,7 +917,7 @@ def available_memory_bytes():
     return None
 
 
-def trace_memory_limit_bytes():
+def trace_memory_limit_bytes() -> int:
     """Bytes a run's trace may take: half of MemAvailable, or 4 GiB without /proc/meminfo."""
     avail = available_memory_bytes()
     if avail is None:
@@ -922,7 +925,8 @@ def trace_memory_limit_bytes():
     return int(avail * TRACE_MEMORY_FRACTION)
 
 
-def check_trace_memory(scenario, fields=30, copies=1, limit_bytes=None, source=None):
+def check_trace_memory(scenario: Scenario, fields: int = 30, copies: int = 1,
+                       limit_bytes: Optional[float] = None, source: Optional[str] = None) -> int:
     """Raise :class:`ParameterError` if ``copies`` traces of ``n_samples x fields`` float64
     would not fit in memory; call it *before* allocating.
 
@@ -949,7 +953,7 @@ def check_trace_memory(scenario, fields=30, copies=1, limit_bytes=None, source=N
     return int(ratio * per_sample)
 
 
-def scenario_warnings(scenario):
+def scenario_warnings(scenario: Scenario) -> List[str]:
     """Human-readable warnings about a valid but probably unintended scenario (a list of str,
     empty if nothing is odd). Not errors: the run is still well defined."""
     f, d, det, sim = scenario.fault, scenario.design, scenario.detector, scenario.sim

@@ -27,7 +27,7 @@ way. Booleans (``i_m``, ``raw_violation``, ``ftc_active``, ``failsafe``) are 0.0
 from __future__ import annotations
 
 from collections import namedtuple
-from typing import Dict, Tuple
+from typing import Any, Dict, Tuple
 
 KEY_FIELDS = ('sample', 't_s')
 """The join key every record starts with."""
@@ -49,7 +49,9 @@ class RecordType:
         self.fields = tuple(fields)
         self.doc = doc
         self.batched = batched
-        self.record = namedtuple(name.title().replace('_', '') + 'Record', self.fields)
+        # a class made at run time: Any to the type checker (its fields are checked here)
+        self.record: Any = namedtuple(  # type: ignore[misc]
+            name.title().replace('_', '') + 'Record', self.fields)
 
     def index(self, field: str) -> int:
         """Position of ``field`` (raises KeyError with the allowed names)."""

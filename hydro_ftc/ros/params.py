@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 import sys
 from pathlib import Path
-from typing import Any, Callable, Dict, List, Mapping, Optional
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
@@ -90,7 +90,8 @@ def descriptor(spec: Spec, read_only: bool) -> ParameterDescriptor:
 
 # --- start-up: parameter files and -p overrides ------------------------------------------
 
-def ros_arguments(args):
+def ros_arguments(args: Optional[Sequence[str]]
+                  ) -> Tuple[List[str], List[Tuple[str, str]]]:
     """``(params_files, overrides)`` from the ``--ros-args`` part of a command line.
 
     ``overrides`` is a list of ``(name, raw_text)`` from ``-p name:=value`` (node-name prefixed
@@ -119,7 +120,7 @@ def ros_arguments(args):
     return files, overrides
 
 
-def _node_blocks(path, node_name):
+def _node_blocks(path: Union[str, Path], node_name: str) -> Dict[str, Any]:
     """Flat parameters of the blocks of a params file that apply to ``node_name``."""
     path = Path(path)
     doc = core.load_yaml_file(path)  # ParameterError: unreadable, not UTF-8, bad YAML
@@ -140,7 +141,7 @@ def _node_blocks(path, node_name):
     return flat
 
 
-def _parse_cli_value(name, raw):
+def _parse_cli_value(name: str, raw: str) -> Any:
     """The YAML value of ``-p name:=raw``, or a ParameterError naming the option and key."""
     try:
         return core.yaml_load(raw)
@@ -151,7 +152,7 @@ def _parse_cli_value(name, raw):
                              f'({core.yaml_reason(exc)}){allowed}') from None
 
 
-def load_node_values(node_name, args):
+def load_node_values(node_name: str, args: Optional[Sequence[str]]) -> Dict[str, Any]:
     """Validated ``{name: value}`` of every parameter ``node_name`` declares.
 
     Defaults (defaults file + :data:`NODE_DEFAULTS`), then each ``--params-file`` in order,
@@ -178,12 +179,12 @@ def load_node_values(node_name, args):
     return {k: values[k] for k in names}
 
 
-def overrides_for_node(values):
+def overrides_for_node(values: Mapping[str, Any]) -> List[Parameter]:
     """``parameter_overrides`` for ``rclpy.node.Node`` (typed exactly as declared)."""
     return [Parameter(k, value=v) for k, v in values.items()]
 
 
-def declare(node, node_name, values):
+def declare(node: Any, node_name: str, values: Mapping[str, Any]) -> None:
     """Declare every parameter of ``node_name`` on ``node`` with its descriptor.
 
     Defaults are the declared ones (:data:`~hydro_ftc.core.params.DEFAULTS`, no file is read);
@@ -197,7 +198,7 @@ def declare(node, node_name, values):
                                descriptor(spec, read_only=name not in writable))
 
 
-def current_values(node, node_name):
+def current_values(node: Any, node_name: str) -> Dict[str, Any]:
     """``{name: value}`` of the node's declared hydro_ftc parameters."""
     return {n: node.get_parameter(n).value for n in node_parameter_names(node_name)}
 
@@ -281,7 +282,7 @@ class ParameterGuard:
             self.on_change(changed)
 
 
-def startup_or_exit(node_name, args):
+def startup_or_exit(node_name: str, args: Optional[Sequence[str]]) -> Dict[str, Any]:
     """:func:`load_node_values`, or print the ParameterError and exit with status 2."""
     try:
         return load_node_values(node_name, args)
@@ -290,6 +291,6 @@ def startup_or_exit(node_name, args):
         raise SystemExit(2) from None
 
 
-def observer_names(values):
+def observer_names(values: Mapping[str, Any]) -> List[str]:
     """Node names of the ``observers`` parameter."""
     return [s.strip().lstrip('/') for s in values.get('observers', '').split(',') if s.strip()]
