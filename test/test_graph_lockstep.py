@@ -1,7 +1,6 @@
 """The node graph in lockstep equals the offline simulator sample for sample, is repeatable,
 and a live fault injection through a parameter set is detected."""
 import json
-import os
 
 import numpy as np
 import pytest
@@ -55,11 +54,8 @@ def run_graph(tmp_path, base, overrides, tag):
         run = json.loads((tmp_path / f'run_{tag}' / 'run.json').read_text())
         assert run['exit_codes'] == {'controller': 0, 'detector': 0, 'plant': 0}
         assert run['domain_id'] == probe.domain_id
-        # --cpus auto: with >= 2 CPUs the loop's three processes share the first one
-        allowed = sorted(os.sched_getaffinity(0))
-        expect = {n: [allowed[0]] for n in ('plant', 'controller', 'detector')} \
-            if len(allowed) >= 2 else {}
-        assert run['cpu_affinity'] == expect
+        # --cpus auto, lockstep: nothing pinned (pinned layouts measured slower, issue 15)
+        assert run['cpu_affinity'] == {}
         return scenario, probe.trace(), run
     finally:
         probe.close()

@@ -8,9 +8,10 @@ from hydro_ftc.app.cpu_placement import LOOP_NODES, cpu_placement
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_auto_lockstep_puts_the_loop_on_one_cpu_and_the_recorder_on_another():
-    placement = cpu_placement('auto', 'lockstep', available={2, 5, 7})
-    assert placement == {'plant': {2}, 'controller': {2}, 'detector': {2}, 'recorder': {5}}
+def test_auto_lockstep_pins_nothing_so_it_is_never_slower_than_off():
+    # the former default (loop on one CPU) ran at ~0.5-0.8x of --cpus off (issue 15)
+    assert cpu_placement('auto', 'lockstep', available={2, 5, 7}) == \
+        cpu_placement('off', 'lockstep', available={2, 5, 7}) == {}
     assert set(LOOP_NODES) == {'plant', 'controller', 'detector'}
 
 

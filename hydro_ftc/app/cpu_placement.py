@@ -17,10 +17,14 @@ def cpu_placement(spec: Optional[str], mode: str = 'lockstep',
     ``auto`` (with two or more CPUs allowed; with one nothing is pinned), measured on this
     2-vCPU VM (docs/architecture.md, "Lockstep speed", "Realtime mode"):
 
-    * lockstep: plant, controller and detector share the first CPU, the recorder gets the
-      second. A DDS delivery that wakes a thread on the other CPU costs ~2.5x the CPU of one on
-      the same CPU (inter-processor wake-ups are VM exits), and the lockstep loop is serial
-      (state -> command -> state), so one shared CPU runs it fastest.
+    * lockstep: nothing pinned (the same as ``off``). The loop is serial on the plant <->
+      controller round trip; the detector (its flag k-1 is needed only at sample k) and the
+      recorder can work beside it, and the kernel puts each woken process on whichever CPU is
+      idle. Every pinned layout measured was slower than none on the shared 2-vCPU machine
+      (benchmarks/bench_graph.py, 6 s of Case 1, median of 3, recorder on): the former default
+      plant+controller+detector on CPU 0 / recorder on CPU 1 1236 steps/s against 1499
+      unpinned; without the recorder 1388-1464 against 1638-2101; plant and controller apart
+      (0/1) 846, detector apart 887. A pinned CPU cannot escape another busy process there.
     * realtime: the plant alone on the first CPU; controller, detector and recorder on the
       second (the launcher also gives the controller a higher SCHED_FIFO priority,
       :data:`CONTROLLER_RT_PRIORITY`, so that it runs first when a state arrives there). The
@@ -41,7 +45,7 @@ def cpu_placement(spec: Optional[str], mode: str = 'lockstep',
         if mode == 'realtime':
             return {'plant': first, 'controller': second, 'detector': second,
                     'recorder': second}
-        return {**{n: first for n in LOOP_NODES}, 'recorder': second}
+        return {}
     out = {}
     for item in spec.split(','):
         name, sep, cpus = item.partition('=')

@@ -72,8 +72,9 @@ def parser():
                          'uses sim time)')
     ap.add_argument('--no-sim-time', action='store_true', help=argparse.SUPPRESS)
     ap.add_argument('--cpus', default='auto', metavar='auto|off|NAME=CPU[+CPU],...',
-                    help='CPU affinity of the processes (default auto: plant, controller and '
-                         'detector on the first allowed CPU, the recorder on the second)')
+                    help='CPU affinity of the processes (default auto: lockstep pins nothing; '
+                         'realtime puts the plant on the first allowed CPU, the others on the '
+                         'second)')
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
     return ap
 
