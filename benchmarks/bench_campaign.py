@@ -21,7 +21,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 GOOD = {'sensor.noise_y_m': 1e-6, 'sensor.quant_y_m': 1e-6, 'sensor.noise_v_mps': 1e-3,
         'sensor.noise_a_mps2': 0.1, 'sensor.noise_p1_pa': 1e4, 'sensor.noise_p2_pa': 1e4,
-        'sensor.quant_p_pa': 2e3}
+        'sensor.quant_p1_pa': 2e3, 'sensor.quant_p2_pa': 2e3}
 
 
 def _spec(n, duration, batch, seed=1):

@@ -83,7 +83,8 @@
       noise_p1_pa: 0.0
       noise_p2_pa: 0.0
       quant_y_m: 0.0
-      quant_p_pa: 0.0
+      quant_p1_pa: 0.0
+      quant_p2_pa: 0.0
       bias_y_m: 0.0
       bias_v_mps: 0.0
       bias_a_mps2: 0.0

@@ -16,7 +16,8 @@ from hydro_ftc.core.simulator import simulate
 
 NOISY = {'sensor.noise_y_m': 2e-6, 'sensor.noise_v_mps': 1e-3, 'sensor.noise_a_mps2': 0.05,
          'sensor.noise_p1_pa': 2e3, 'sensor.noise_p2_pa': 2e3, 'sensor.quant_y_m': 1e-6,
-         'sensor.quant_p_pa': 500.0, 'sensor.seed': 7}
+         'sensor.quant_p1_pa': 500.0, 'sensor.quant_p2_pa': 2000.0,
+         'sensor.seed': 7}
 
 CASES = {
     'case1': ('case1.yaml', {'sim.duration_s': 2.0, 'fault.t_f_s': 1.0}),

@@ -12,10 +12,13 @@ batch_size: 16
 points:
   - {label: lab, sensor.noise_y_m: 1.0e-7, sensor.quant_y_m: 1.0e-7, sensor.noise_v_mps: 1.0e-4,
      sensor.noise_a_mps2: 0.01, sensor.noise_p1_pa: 2.0e3, sensor.noise_p2_pa: 2.0e3,
-     sensor.quant_p_pa: 1.0e3}
+     sensor.quant_p1_pa: 1.0e3,
+     sensor.quant_p2_pa: 1.0e3}
   - {label: good, sensor.noise_y_m: 1.0e-6, sensor.quant_y_m: 1.0e-6, sensor.noise_v_mps: 1.0e-3,
      sensor.noise_a_mps2: 0.1, sensor.noise_p1_pa: 1.0e4, sensor.noise_p2_pa: 1.0e4,
-     sensor.quant_p_pa: 2.0e3}
+     sensor.quant_p1_pa: 2.0e3,
+     sensor.quant_p2_pa: 2.0e3}
   - {label: basic, sensor.noise_y_m: 5.0e-6, sensor.quant_y_m: 5.0e-6, sensor.noise_v_mps: 5.0e-3,
      sensor.noise_a_mps2: 0.5, sensor.noise_p1_pa: 5.0e4, sensor.noise_p2_pa: 5.0e4,
-     sensor.quant_p_pa: 1.0e4}
+     sensor.quant_p1_pa: 1.0e4,
+     sensor.quant_p2_pa: 1.0e4}

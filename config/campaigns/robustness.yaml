@@ -18,7 +18,8 @@ set:
   sensor.noise_a_mps2: 0.1
   sensor.noise_p1_pa: 1.0e4
   sensor.noise_p2_pa: 1.0e4
-  sensor.quant_p_pa: 2.0e3
+  sensor.quant_p1_pa: 2.0e3
+  sensor.quant_p2_pa: 2.0e3
 seed: 2014
 repetitions: 10
 batch_size: 16

@@ -366,7 +366,8 @@ SPECS = {s.name: s for s in [
     _nonneg('sensor.noise_p2_pa', 0.0, 'Pa', 'std dev of noise on P2'),
     _nonneg('sensor.quant_y_m', 0.0, 'm',
             'position quantisation step (encoder resolution; 0 = off)'),
-    _nonneg('sensor.quant_p_pa', 0.0, 'Pa', 'pressure quantisation step (ADC step; 0 = off)'),
+    _nonneg('sensor.quant_p1_pa', 0.0, 'Pa', 'P1 quantisation step (its ADC step; 0 = off)'),
+    _nonneg('sensor.quant_p2_pa', 0.0, 'Pa', 'P2 quantisation step (its ADC step; 0 = off)'),
     _f('sensor.bias_y_m', 0.0, unit='m', description='constant bias on y'),
     _f('sensor.bias_v_mps', 0.0, unit='m/s', description='constant bias on the velocity'),
     _f('sensor.bias_a_mps2', 0.0, unit='m/s^2', description='constant bias on the acceleration'),
@@ -706,7 +707,8 @@ class SensorParams:
     noise_p1_pa: float = DECLARED
     noise_p2_pa: float = DECLARED
     quant_y_m: float = DECLARED
-    quant_p_pa: float = DECLARED
+    quant_p1_pa: float = DECLARED
+    quant_p2_pa: float = DECLARED
     bias_y_m: float = DECLARED
     bias_v_mps: float = DECLARED
     bias_a_mps2: float = DECLARED

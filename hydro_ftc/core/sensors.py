@@ -5,7 +5,8 @@ The paper assumes perfect full-state measurements (Section 3.1). A real actuator
 of finite resolution, pressure transducers with noise and an ADC step, and often no velocity or
 acceleration sensor. Per channel (y, v, a, P1, P2): measured = quantise(true + bias + sigma n),
 n ~ N(0, 1) from a seeded PCG64 stream (``sensor.seed``), quantisation q round(x / q) for y
-(``quant_y_m``) and the pressures (``quant_p_pa``), 0 = off. With ``velocity: estimated``
+(``quant_y_m``) and each pressure channel (``quant_p1_pa``, ``quant_p2_pa``: two
+transducers, each with its own ADC step), 0 = off. With ``velocity: estimated``
 the velocity and acceleration are not measured but estimated from the measured position:
 
     v_raw,k = (y_k - y_k-1) / T,   v_k = v_k-1 + alpha (v_raw,k - v_k-1),
@@ -35,8 +36,9 @@ def sensors_enabled(sp: SensorParams) -> bool:
     """True if the measurement model changes anything (else the true state is measured)."""
     return (sp.noise_y_m > 0.0 or sp.noise_v_mps > 0.0 or sp.noise_a_mps2 > 0.0
             or sp.noise_p1_pa > 0.0 or sp.noise_p2_pa > 0.0 or sp.quant_y_m > 0.0
-            or sp.quant_p_pa > 0.0 or sp.bias_y_m != 0.0 or sp.bias_v_mps != 0.0
-            or sp.bias_a_mps2 != 0.0 or sp.bias_p1_pa != 0.0 or sp.bias_p2_pa != 0.0
+            or sp.quant_p1_pa > 0.0 or sp.quant_p2_pa > 0.0 or sp.bias_y_m != 0.0
+            or sp.bias_v_mps != 0.0 or sp.bias_a_mps2 != 0.0 or sp.bias_p1_pa != 0.0
+            or sp.bias_p2_pa != 0.0
             or sp.velocity == 'estimated')
 
 
@@ -60,8 +62,8 @@ def measure(sp: SensorParams, period_s: float, y: float, v: float, a: float, p1:
     (:func:`initial_estimator_state`). Returns ``(ym, vm, am, p1m, p2m, est)``.
     """
     ym = quantise(y + sp.bias_y_m + sp.noise_y_m * noise[0], sp.quant_y_m)
-    p1m = quantise(p1 + sp.bias_p1_pa + sp.noise_p1_pa * noise[3], sp.quant_p_pa)
-    p2m = quantise(p2 + sp.bias_p2_pa + sp.noise_p2_pa * noise[4], sp.quant_p_pa)
+    p1m = quantise(p1 + sp.bias_p1_pa + sp.noise_p1_pa * noise[3], sp.quant_p1_pa)
+    p2m = quantise(p2 + sp.bias_p2_pa + sp.noise_p2_pa * noise[4], sp.quant_p2_pa)
     if sp.velocity == 'estimated':
         y_prev, v_est, a_est, started = est
         vm, am = 0.0, 0.0
