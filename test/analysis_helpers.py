@@ -29,8 +29,26 @@ def params_yaml(scenario):
     return yaml.safe_dump({'/**': {'ros__parameters': tree}}, sort_keys=False)
 
 
+NODE_GROUPS = {'plant': ('plant', 'fault', 'sensor', 'sim'),
+               'controller': ('plant', 'design', 'trajectory', 'mismatch', 'sim'),
+               'detector': ('plant', 'design', 'detector', 'trajectory', 'mismatch', 'sim')}
+"""SPECS groups each node declares (as hydro_ftc.ros.params.NODE_GROUPS, without rclpy)."""
+
+
+def run_config_messages(scenario, graph=None):
+    """The /hydro/run_config texts the three nodes of a run of ``scenario`` publish."""
+    from hydro_ftc.core.run_config import encode_run_config
+    graph = {'mode': 'realtime', 'continuous': False, **(graph or {})}
+    out = []
+    for node, groups in NODE_GROUPS.items():
+        values = {k: v for k, v in scenario.flat().items() if k.split('.')[0] in groups}
+        out.append(encode_run_config(node, {**values, **graph}))
+    return out
+
+
 def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
-              batch=topics.DEFAULT_BATCH, corrupt=None, params=True, custom_data=None):
+              batch=topics.DEFAULT_BATCH, corrupt=None, params=True, custom_data=None,
+              run_config=None):
     """Write ``run_dir/params.yaml`` and the bag ``run_dir/bag`` from a simulate() trace.
 
     Every sample k gives /hydro/state at log time t0 + k T, /hydro/detector_status
@@ -42,7 +60,9 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
     all). ``drop`` = {topic: set of sample indices} leaves rows out; ``corrupt`` =
     {(topic, sample): bytes or callable(bytes) -> bytes} replaces the message that carries
     that sample; ``custom_data`` goes into metadata.yaml (e.g. ``{'use_sim_time': 'true'}`` as
-    a lockstep recorder writes it). CDR by :mod:`hydro_ftc.bag.cdr` (no rclpy).
+    a lockstep recorder writes it). ``run_config``: texts written on
+    /hydro/run_config before the first sample (e.g. :func:`run_config_messages`). CDR by
+    :mod:`hydro_ftc.bag.cdr` (no rclpy).
     """
     from hydro_ftc.bag import cdr
     from hydro_ftc.bag.writer import BagWriter
@@ -76,6 +96,10 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
         for rec, _ in per_sample:
             bag.add_topic(rec.topic, 'std_msgs/msg/Float64MultiArray', reliable)
         bag.add_topic(topics.FAULT_FLAG, 'std_msgs/msg/Bool', latched)
+        if run_config:
+            bag.add_topic(topics.RUN_CONFIG, 'std_msgs/msg/String', latched)
+            for i, text in enumerate(run_config):
+                bag.write(topics.RUN_CONFIG, cdr.encode_string(text), t0_ns - 1000 + i)
         pending = {rec.topic: [] for rec, _ in per_sample if rec.batched}
         flag = None
         for k in range(n):

@@ -6,10 +6,19 @@ with ``sample``, ``t_s``): :data:`hydro_ftc.core.topics.TRACE_SOURCES` says whic
 (topic)
 and field each trace field comes from - no field list here. ``/hydro/state``,
 ``/hydro/controller_status`` and ``/hydro/detector_status`` are required; ``/hydro/command`` and
-``/hydro/plant_truth`` optional (their fields are NaN where a sample is missing; without
-``/hydro/plant_truth`` the truth metrics are None and a warning says so). The fault's onset,
+``/hydro/plant_truth`` optional (their fields are NaN where a sample is missing - counted as
+missing samples of that topic, never as non-finite values; without ``/hydro/plant_truth`` the
+truth metrics are None and a warning says so). The fault's onset,
 C_t, eta and leak flows come only from ``/hydro/plant_truth`` (the plant records the truth it
 applied, a live injection included); nothing is re-simulated.
+
+Parameters (:func:`bag_run_parameters`): the nodes publish theirs on ``/hydro/run_config``
+(:mod:`hydro_ftc.core.run_config`), so a bag carries them whoever recorded it (``hydro-ftc
+run``, the launch file, ``ros2 bag record``); they win over a ``params.yaml`` beside the bag
+(a disagreement is warned), ``--params`` wins over both, and with neither the defaults are
+used with a warning. A graph that ran until stopped (``continuous: true``, the launch file's
+and ``ros2 run``'s default) is expected to have the samples up to its last recorded state,
+not ``sim.duration_s``.
 
 Streaming and memory: rows are decoded in blocks (one numpy prefix check for the many
 messages of a fixed layout, :func:`hydro_ftc.bag.cdr.decode_rows_bulk`; the rest one by one),
@@ -45,16 +54,17 @@ from pathlib import Path
 import numpy as np
 
 from ..bag import cdr
-from ..bag.metadata import read_metadata_file
+from ..bag.metadata import PARAMS_FILE, BagFormatError, find_params_file, read_metadata_file
 from ..bag.reader import read_messages
 from ..core.metrics import MetricsAccumulator
-from ..core.params import load_scenario
+from ..core.params import ParameterError, load_scenario, with_overrides
+from ..core.run_config import RunConfigError, decode_run_config, merge_configs
 from ..core.topics import (COMMAND, CONTROLLER_STATUS, DETECTOR_STATUS, FAULT_FLAG, KEY_FIELDS,
-                      PLANT_TRUTH, RECORD_BY_TOPIC, STATE, TRACE_FIELDS, TRACE_SOURCES)
+                           PLANT_TRUTH, RECORD_BY_TOPIC, RUN_CONFIG, STATE, TRACE_FIELDS,
+                           TRACE_SOURCES)
 
 REQUIRED_TOPICS = (STATE, CONTROLLER_STATUS, DETECTOR_STATUS)
 OPTIONAL_TOPICS = (COMMAND, PLANT_TRUTH)
-PARAMS_FILE = 'params.yaml'
 MAX_LISTED_GAPS = 20
 MAX_LISTED_TRANSITIONS = 1000
 BLOCK = 20_000          # messages of one topic decoded together
@@ -307,6 +317,8 @@ class BagRun:
     warnings: list = field(default_factory=list)
     onset_s: float | None = None
     has_truth: bool = False
+    params_from_bag: list = field(default_factory=list)
+    """Nodes whose ``/hydro/run_config`` in the bag gave the parameters (empty: none)."""
 
     def metrics(self):
         """:func:`hydro_ftc.core.metrics.compute_metrics` keys of the run, + scenario,
@@ -319,32 +331,116 @@ class BagRun:
 
 def find_params(bag_dir):
     """``params.yaml`` beside the bag (``DIR/params.yaml`` for ``DIR/bag``) or inside it."""
+    found = find_params_file(bag_dir)
+    return Path(found) if found else None
+
+
+@dataclass
+class RunParameters:
+    """The parameters of the run recorded in a bag, and where they came from."""
+
+    scenario: object
+    params_path: Path | None
+    notes: list
+    from_bag: list = field(default_factory=list)
+    """Nodes whose ``/hydro/run_config`` message gave parameters (empty: none in the bag)."""
+    continuous: bool = False
+    """The graph ran until stopped (``continuous: true``): its length is what was recorded."""
+
+
+def _bag_error(bag_dir, exc):
+    """BagContentError of a damaged/hostile bag (the bag layer's message, file named)."""
+    if isinstance(exc, BagFormatError):
+        return BagContentError(str(exc))
+    return BagContentError(f'{bag_dir}: unreadable bag ({type(exc).__name__}: {exc})')
+
+
+def read_metadata(bag_dir):
+    """The bag's validated metadata dict (None without metadata.yaml); BagContentError if it
+    is malformed or names files outside the bag."""
+    try:
+        return read_metadata_file(str(bag_dir))
+    except (OSError, ValueError) as exc:
+        raise _bag_error(bag_dir, exc) from None
+
+
+def recorded_run_configs(bag_dir, metadata=None):
+    """Decoded ``/hydro/run_config`` messages of the bag, in log-time order, and notes."""
+    out, notes, bad = [], [], 0
+    try:
+        for m in read_messages(bag_dir, topics=[RUN_CONFIG], info=metadata):
+            try:
+                out.append(decode_run_config(cdr.decode_string(m.data)))
+            except (cdr.CdrError, RunConfigError, UnicodeDecodeError):
+                bad += 1
+    except (OSError, ValueError) as exc:
+        raise _bag_error(bag_dir, exc) from None
+    if bad:
+        notes.append(f'{RUN_CONFIG}: skipped {bad} malformed message(s)')
+    return out, notes
+
+
+def bag_run_parameters(bag_dir, params_path=None, metadata=None):
+    """The :class:`RunParameters` of the run in ``bag_dir``.
+
+    Sources, later ones winning: the defaults (``config/hydro_ftc.yaml``); ``params.yaml``
+    beside or in the bag (:func:`find_params`); the parameters the nodes published on
+    ``/hydro/run_config`` (:mod:`hydro_ftc.core.run_config`; the bag carries them whoever
+    recorded it) - and an explicit ``params_path`` wins over all. A disagreement between
+    ``params.yaml`` and the bag is noted; so is a run with neither.
+    """
     bag_dir = Path(bag_dir)
-    for cand in (bag_dir.parent / PARAMS_FILE, bag_dir / PARAMS_FILE):
-        if cand.is_file():
-            return cand
-    return None
+    explicit = params_path is not None
+    params_path = Path(params_path) if explicit else find_params(bag_dir)
+    notes = []
+    scenario = load_scenario(params_path) if params_path is not None else load_scenario()
+    configs, config_notes = recorded_run_configs(bag_dir, metadata)
+    notes += config_notes
+    flat, graph, nodes, changes = merge_configs(configs)
+    if flat and not explicit:
+        base = scenario.flat()
+        differ = sorted(k for k, v in flat.items() if k in base and base[k] != v)
+        if params_path is not None and differ:
+            notes.append(f'{params_path} differs from the parameters recorded in the bag '
+                         f'({", ".join(differ[:5])}{" ..." if len(differ) > 5 else ""}): '
+                         f'using the bag\'s')
+        try:
+            scenario = with_overrides(scenario, flat)
+        except ParameterError as exc:
+            notes.append(f'{RUN_CONFIG}: recorded parameters not usable ({exc}); using '
+                         f'{params_path or "the defaults"}')
+            nodes = []
+    if changes:
+        notes.append(f'parameters changed during the run ({"; ".join(changes[:5])}'
+                     f'{" ..." if len(changes) > 5 else ""}): the values at the start are used')
+    if params_path is None and not nodes:
+        notes.append(f'no {PARAMS_FILE} next to or in {bag_dir} and no {RUN_CONFIG} in the '
+                     f'bag: using the defaults (period and expected length may be wrong)')
+    elif nodes and len(nodes) < 3 and params_path is None:
+        notes.append(f'{RUN_CONFIG} of {", ".join(nodes)} only: the other groups are the '
+                     f'defaults')
+    run_name = bag_dir.resolve()
+    run_name = run_name.parent.name if run_name.name == 'bag' else run_name.name
+    continuous = bool(graph.get('continuous', False))
+    return RunParameters(replace(scenario, name=run_name), params_path, notes, nodes,
+                         continuous)
 
 
 def load_bag_scenario(bag_dir, params_path=None):
     """(scenario, params path or None, warnings) of the run recorded in ``bag_dir``."""
-    params_path = Path(params_path) if params_path else find_params(bag_dir)
-    notes = []
-    if params_path is None:
-        notes.append(f'no {PARAMS_FILE} next to or in {bag_dir}: using the defaults '
-                     f'(period and expected length may be wrong)')
-        scenario = load_scenario()
-    else:
-        scenario = load_scenario(params_path)
-    run_name = Path(bag_dir).resolve()
-    run_name = run_name.parent.name if run_name.name == 'bag' else run_name.name
-    return replace(scenario, name=run_name), params_path, notes
+    rp = bag_run_parameters(bag_dir, params_path, read_metadata(bag_dir))
+    return rp.scenario, rp.params_path, rp.notes
 
 
 class _Join:
-    """Joins the topics' rows by sample and hands chunks (trace dicts) to the consumers."""
+    """Joins the topics' rows by sample and hands chunks (trace dicts) to the consumers.
 
-    def __init__(self, topics, consumers, state_period_ns):
+    Rows of an optional topic missing for a joined sample are NaN in the chunk; how many is
+    counted per topic in :attr:`filled`, so that they are reported as missing samples, not
+    as non-finite values.
+    """
+
+    def __init__(self, topics, consumers):
         self.topics = topics
         self.consumers = consumers
         self.done_wm = -1
@@ -352,6 +448,7 @@ class _Join:
         self.latency_negative = {t: 0 for t in self.latency}
         self.checked = False
         self.rows = 0
+        self.filled = {t: 0 for t in OPTIONAL_TOPICS}
 
     def _check_fields(self):
         for rec, name in TRACE_SOURCES.values():
@@ -379,19 +476,23 @@ class _Join:
             return
         self.emit(wm)
 
+    def _latencies(self, taken):
+        state = taken.get(STATE)
+        if state is None:
+            return
+        for topic, q in self.latency.items():
+            tp = self.topics.get(topic)
+            if topic in taken and not tp.batched:
+                _, ia, ib = np.intersect1d(state[0], taken[topic][0], assume_unique=True,
+                                           return_indices=True)
+                d = taken[topic][2][ib] - state[2][ia]
+                q.add(d)
+                self.latency_negative[topic] += int(np.count_nonzero(d < 0))
+
     def emit(self, wm):
         self.done_wm = wm
         taken = {name: tp.take(wm) for name, tp in self.topics.items() if tp.fields is not None}
-        state = taken.get(STATE)
-        if state is not None:
-            for topic, q in self.latency.items():
-                tp = self.topics.get(topic)
-                if topic in taken and not tp.batched:
-                    common, ia, ib = np.intersect1d(state[0], taken[topic][0],
-                                                    assume_unique=True, return_indices=True)
-                    d = taken[topic][2][ib] - state[2][ia]
-                    q.add(d)
-                    self.latency_negative[topic] += int(np.count_nonzero(d < 0))
+        self._latencies(taken)
         if any(t not in taken for t in REQUIRED_TOPICS):
             return
         if not self.checked:
@@ -413,6 +514,7 @@ class _Join:
                 rows = np.full((len(common), data.shape[1]), np.nan)
                 rows[have] = data[pos[have]]
                 cols[name] = rows
+                self.filled[name] += int(np.count_nonzero(~have))
         chunk['t_s'] = cols[STATE][:, 1]
         for f, (rec, fname) in TRACE_SOURCES.items():
             tp = self.topics.get(rec.topic)
@@ -423,73 +525,56 @@ class _Join:
             consume(chunk)
 
 
-def load_run(bag_dir, params_path=None, keep_trace=False, on_chunk=None, plot_points=2000):
-    """Read a bag once (and its params.yaml): metrics, timing, figures' data -> BagRun.
+class _FlagLog:
+    """The recorded ``/hydro/fault_flag`` transitions (log time ns, value), first ones kept."""
 
-    ``keep_trace``: also keep the whole joined trace (``BagRun.trace``); ``on_chunk``: called
-    with every joined chunk (dict of arrays, sample order); ``plot_points``: buckets of the
-    min/max envelope for the figures (``BagRun.plot_trace``; None = no envelope).
-    """
-    bag_dir = Path(bag_dir)
-    if not bag_dir.is_dir():
-        raise FileNotFoundError(f'bag directory {bag_dir} does not exist')
-    scenario, params_path, notes = load_bag_scenario(bag_dir, params_path)
-    for note in notes:
-        _warnings.warn(note, stacklevel=2)
+    def __init__(self):
+        self.transitions, self.last, self.changes, self.bad = [], None, 0, 0
+
+    def add(self, data, log_ns):
+        try:
+            value = cdr.decode_bool(data)
+        except cdr.CdrError:
+            self.bad += 1
+            return
+        if value != self.last:
+            self.changes += 1
+            if len(self.transitions) < MAX_LISTED_TRANSITIONS:
+                self.transitions.append((log_ns, value))
+            self.last = value
+
+    def notes(self):
+        out = []
+        if self.bad:
+            out.append(f'{FAULT_FLAG}: skipped {self.bad} malformed message(s)')
+        if self.changes > len(self.transitions):
+            out.append(f'{FAULT_FLAG}: {self.changes} transitions, first '
+                       f'{MAX_LISTED_TRANSITIONS} listed')
+        return out
+
+
+def _stream(bag_dir, metadata, topics, join, flags):
+    """The one pass over the bag: topics' messages decoded in blocks and joined, the flag
+    logged. Damage is a BagContentError naming the file."""
     try:
-        metadata = read_metadata_file(str(bag_dir))
-    except Exception as exc:  # noqa: BLE001 - metadata is optional for the analysis
-        metadata = None
-        notes.append(f'metadata.yaml unreadable: {exc}')
-    T = scenario.sim.control_period_s
-    period_ns = int(round(T * 1e9))
-    n_expected = scenario.n_samples
-    acc = MetricsAccumulator(T)
-    consumers = [acc.add]
-    decimator = None
-    if plot_points:
-        from .plots import Decimator
-        decimator = Decimator(n_expected * T, plot_points, T)
-        consumers.append(decimator.add)
-    chunks = []
-    if keep_trace:
-        consumers.append(chunks.append)
-    if on_chunk is not None:
-        consumers.append(on_chunk)
-    topics = {t: _Topic(t, period_ns) for t in REQUIRED_TOPICS + OPTIONAL_TOPICS}
-    join = _Join(topics, consumers, period_ns)
-    flags, flag_last, flag_changes, flag_bad = [], None, 0, 0
-    first_state_log = None
-    try:
-        for m in read_messages(bag_dir, topics=list(topics) + [FAULT_FLAG]):
+        for m in read_messages(bag_dir, topics=list(topics) + [FAULT_FLAG], info=metadata):
             tp = topics.get(m.topic)
-            if tp is not None:
-                tp.payloads.append(m.data)
-                tp.logs.append(m.log_time_ns)
-                if len(tp.payloads) >= BLOCK:
-                    tp.process()
-                    if m.topic == STATE:
-                        join.maybe_emit()
-            else:  # the fault flag
-                try:
-                    value = cdr.decode_bool(m.data)
-                except cdr.CdrError:
-                    flag_bad += 1
-                    continue
-                if value != flag_last:
-                    flag_changes += 1
-                    if len(flags) < MAX_LISTED_TRANSITIONS:
-                        flags.append((m.log_time_ns, value))
-                    flag_last = value
+            if tp is None:
+                flags.add(m.data, m.log_time_ns)
+                continue
+            tp.payloads.append(m.data)
+            tp.logs.append(m.log_time_ns)
+            if len(tp.payloads) >= BLOCK:
+                tp.process()
+                if m.topic == STATE:
+                    join.maybe_emit()
         for tp in topics.values():
             tp.process()
         join.maybe_emit(final=True)
+    except BagContentError:
+        raise
     except (OSError, ValueError) as exc:
-        if isinstance(exc, BagContentError):
-            raise
-        raise BagContentError(f'{bag_dir}: unreadable bag ({type(exc).__name__}: {exc})') \
-            from None
-    first_state_log = topics[STATE].first_log
+        raise _bag_error(bag_dir, exc) from None
     for t in REQUIRED_TOPICS:
         if topics[t].fields is None:
             raise BagContentError(f'the bag has no readable {t} messages (needed for the '
@@ -497,19 +582,26 @@ def load_run(bag_dir, params_path=None, keep_trace=False, on_chunk=None, plot_po
     if not join.rows:
         raise BagContentError('no sample index is present in all of '
                               + ', '.join(REQUIRED_TOPICS))
-    metrics = acc.result()
+
+
+def _log_clock(metadata):
+    """{'log_clock', 'note'} from the recorder's ``use_sim_time`` (empty if unknown)."""
+    custom = (metadata or {}).get('custom_data') or {}
+    if 'use_sim_time' not in custom:
+        return {}
+    if str(custom['use_sim_time']).lower() != 'true':
+        return {'log_clock': 'system'}
+    return {'log_clock': 'sim',
+            'note': ('log times are the recorder\'s simulated /clock time: periods, jitter and '
+                     'latencies are in simulated time (a lockstep run advances /clock per '
+                     'sample), not wall-clock timing')}
+
+
+def _timing(topics, join, T, n_expected, metadata):
+    """The ``timing`` section: per topic, latencies from the state, joined samples."""
     timing = {'period_s': T, 'expected_samples': n_expected, 'topics': {},
               'latency_from_state': {}}
-    if metadata:
-        custom = metadata.get('custom_data') or {}
-        if 'use_sim_time' in custom:
-            timing['log_clock'] = 'sim' if str(custom['use_sim_time']).lower() == 'true' \
-                else 'system'
-            if timing['log_clock'] == 'sim':
-                timing['note'] = ('log times are the recorder\'s simulated /clock time: '
-                                  'periods, jitter and latencies are in simulated time (a '
-                                  'lockstep run advances /clock per sample), not wall-clock '
-                                  'timing')
+    timing.update(_log_clock(metadata))
     for name, tp in topics.items():
         if tp.messages:
             timing['topics'][name] = tp.timing(n_expected)
@@ -521,7 +613,24 @@ def load_run(bag_dir, params_path=None, keep_trace=False, on_chunk=None, plot_po
     if COMMAND in timing['latency_from_state']:
         timing['state_to_command_latency'] = timing['latency_from_state'][COMMAND]
     timing['joined_samples'] = join.rows
-    # warnings: absent topics, bad messages, non-finite values, gaps
+    return timing
+
+
+def _nonfinite_notes(acc, join):
+    """The accumulator's non-finite counts without the NaN rows the join filled in for
+    missing optional samples (those are reported as missing), + its other notes."""
+    filled = {f: join.filled.get(rec.topic, 0) for f, (rec, _) in TRACE_SOURCES.items()}
+    out = []
+    for name, n in sorted(acc.nonfinite.items()):
+        real = n - filled.get(name, 0)
+        if real > 0:
+            out.append(f'{real} non-finite value(s) of {name} left out of the metrics')
+    return out + list(acc.notes)
+
+
+def _content_notes(topics, timing, n_expected):
+    """Warnings about absent topics, schema changes, bad messages, NaN/inf, gaps."""
+    notes = []
     for name in REQUIRED_TOPICS + OPTIONAL_TOPICS:
         if name not in timing['topics']:
             notes.append(f'topic {name} not in the bag'
@@ -547,23 +656,73 @@ def load_run(bag_dir, params_path=None, keep_trace=False, on_chunk=None, plot_po
         if st['duplicates']:
             notes.append(f'{name}: {st["duplicates"]} duplicate sample row(s) (first copy '
                          'used)')
-    if flag_bad:
-        notes.append(f'{FAULT_FLAG}: skipped {flag_bad} malformed message(s)')
-    if flag_changes > len(flags):
-        notes.append(f'{FAULT_FLAG}: {flag_changes} transitions, first '
-                     f'{MAX_LISTED_TRANSITIONS} listed')
-    notes += acc.warnings()
-    t0 = first_state_log or 0
-    transitions = [{'log_time_s': (ns - t0) * 1e-9, 'i_m': v} for ns, v in flags]
-    trace = None
+    return notes
+
+
+def _whole_trace(chunks, n):
+    """The joined chunks as one trace dict (fields no chunk had: NaN)."""
+    trace = {}
+    for name in TRACE_FIELDS:
+        parts = [c[name] for c in chunks if name in c]
+        trace[name] = np.concatenate(parts) if parts and len(parts) == len(chunks) \
+            else np.full(n, np.nan)
+    return trace
+
+
+def _plot_span_s(rp, metadata):
+    """Time span the figures' envelope is sized for: the scenario's duration, or for a
+    continuous graph the bag's recorded duration."""
+    T = rp.scenario.sim.control_period_s
+    if rp.continuous and metadata and metadata['duration']['nanoseconds'] > 0:
+        return max(metadata['duration']['nanoseconds'] * 1e-9, T)
+    return rp.scenario.n_samples * T
+
+
+def load_run(bag_dir, params_path=None, keep_trace=False, on_chunk=None, plot_points=2000):
+    """Read a bag once (and its parameters): metrics, timing, figures' data -> BagRun.
+
+    ``keep_trace``: also keep the whole joined trace (``BagRun.trace``); ``on_chunk``: called
+    with every joined chunk (dict of arrays, sample order); ``plot_points``: buckets of the
+    min/max envelope for the figures (``BagRun.plot_trace``; None = no envelope). The run's
+    parameters: :func:`bag_run_parameters`. The expected length is ``sim.duration_s``, or
+    for a graph that ran until stopped (``continuous``) the samples up to the last recorded
+    state.
+    """
+    bag_dir = Path(bag_dir)
+    if not bag_dir.is_dir():
+        raise FileNotFoundError(f'bag directory {bag_dir} does not exist')
+    metadata = read_metadata(bag_dir)
+    rp = bag_run_parameters(bag_dir, params_path, metadata)
+    for note in rp.notes:
+        _warnings.warn(note, stacklevel=2)
+    T = rp.scenario.sim.control_period_s
+    acc = MetricsAccumulator(T)
+    consumers = [acc.add]
+    decimator = None
+    if plot_points:
+        from .plots import Decimator
+        decimator = Decimator(_plot_span_s(rp, metadata), plot_points, T)
+        consumers.append(decimator.add)
+    chunks = []
     if keep_trace:
-        trace = {}
-        n = join.rows
-        for name in TRACE_FIELDS:
-            parts = [c[name] for c in chunks if name in c]
-            trace[name] = np.concatenate(parts) if parts and len(parts) == len(chunks) \
-                else np.full(n, np.nan)
+        consumers.append(chunks.append)
+    if on_chunk is not None:
+        consumers.append(on_chunk)
+    period_ns = int(round(T * 1e9))
+    topics = {t: _Topic(t, period_ns) for t in REQUIRED_TOPICS + OPTIONAL_TOPICS}
+    join = _Join(topics, consumers)
+    flags = _FlagLog()
+    _stream(bag_dir, metadata, topics, join, flags)
+    n_expected = rp.scenario.n_samples
+    if rp.continuous:
+        n_expected = topics[STATE].max_sample + 1
+    timing = _timing(topics, join, T, n_expected, metadata)
+    notes = (list(rp.notes) + _content_notes(topics, timing, n_expected) + flags.notes()
+             + _nonfinite_notes(acc, join))
+    t0 = topics[STATE].first_log or 0
+    transitions = [{'log_time_s': (ns - t0) * 1e-9, 'i_m': v} for ns, v in flags.transitions]
+    trace = _whole_trace(chunks, join.rows) if keep_trace else None
     t_f, _, _ = acc.fault()
-    return BagRun(bag_dir, scenario, params_path, metrics, timing,
+    return BagRun(bag_dir, rp.scenario, rp.params_path, acc.result(), timing,
                   decimator.result() if decimator else None, trace, transitions, metadata,
-                  notes, t_f if acc.have_truth else None, acc.have_truth)
+                  notes, t_f if acc.have_truth else None, acc.have_truth, rp.from_bag)

@@ -11,6 +11,12 @@ policies).
 compression and stay empty: MCAP chunk compression is transparent to every reader, and a
 ``file`` mode would make ``ros2 bag play`` try to decompress the whole ``.mcap``. The chunk
 compression is recorded in ``custom_data`` instead.
+
+Reading (:func:`read_metadata_file`) trusts nothing in the file: a document that is not YAML,
+not a mapping under ``rosbag2_bagfile_information``, has a field of the wrong type or a
+negative count, message counts that do not add up, or a file path that resolves outside the
+bag directory (``../``, an absolute path, a symlink leading out) is a :class:`BagFormatError`
+naming the file and what is wrong. Every path a bag names goes through :func:`path_inside`.
 """
 import os
 from dataclasses import dataclass, field
@@ -24,6 +30,40 @@ ROS_DISTRO = 'jazzy'
 METADATA_FILE = 'metadata.yaml'
 TOP_KEY = 'rosbag2_bagfile_information'
 MCAP_METADATA_NAME = 'rosbag2'
+PARAMS_FILE = 'params.yaml'
+"""The run's parameter file: ``DIR/params.yaml`` beside ``DIR/bag`` (``hydro-ftc run``), or
+inside the bag directory (a bag repaired into another directory keeps it there)."""
+
+
+def find_params_file(bag_dir):
+    """Path of the run's ``params.yaml`` beside ``bag_dir`` or inside it, else None."""
+    bag_dir = os.path.abspath(bag_dir)
+    for cand in (os.path.join(os.path.dirname(bag_dir), PARAMS_FILE),
+                 os.path.join(bag_dir, PARAMS_FILE)):
+        if os.path.isfile(cand):
+            return cand
+    return None
+
+
+class BagFormatError(ValueError):
+    """A bag file is damaged or names something outside its bag; the text says which file
+    and what is wrong (the command line prints it and exits with status 2)."""
+
+
+def path_inside(bag_dir, rel, source):
+    """Absolute path of ``rel`` (a file named by the bag) if it resolves inside ``bag_dir``.
+
+    Symlinks are followed; ``..``, absolute paths and links that lead out of the directory
+    are refused (:class:`BagFormatError` naming ``source``, the file that named the path).
+    """
+    if not isinstance(rel, str) or not rel or '\0' in rel:
+        raise BagFormatError(f'{source}: file path {rel!r} is not a file name')
+    root = os.path.realpath(bag_dir)
+    target = os.path.realpath(os.path.join(root, rel))
+    if target == root or os.path.commonpath([root, target]) != root:
+        raise BagFormatError(f'{source}: file path {rel!r} resolves to {target}, outside the '
+                             f'bag directory {root}; a bag may only name its own files')
+    return target
 
 
 @dataclass
@@ -109,9 +149,113 @@ def write_metadata_file(bag_dir, info):
 
 
 def read_metadata_file(bag_dir):
-    """The inner dict of ``bag_dir/metadata.yaml``, or None if there is none."""
+    """The inner dict of ``bag_dir/metadata.yaml`` (validated), or None if there is none.
+
+    Raises :class:`BagFormatError` for a file that cannot be read as a rosbag2 metadata
+    document (see the module docstring); OSError if it cannot be read at all.
+    """
     path = os.path.join(bag_dir, METADATA_FILE)
     if not os.path.isfile(path):
         return None
-    with open(path, encoding='utf-8') as stream:
-        return (yaml.safe_load(stream) or {}).get(TOP_KEY)
+    with open(path, 'rb') as stream:
+        raw = stream.read(MAX_METADATA_BYTES + 1)
+    if len(raw) > MAX_METADATA_BYTES:
+        raise BagFormatError(f'{path}: larger than {MAX_METADATA_BYTES // 2**20} MiB, not a '
+                             f'rosbag2 metadata file')
+    try:
+        doc = yaml.load(raw.decode('utf-8'), Loader=yaml.CSafeLoader
+                        if hasattr(yaml, 'CSafeLoader') else yaml.SafeLoader)
+    except UnicodeDecodeError as exc:
+        raise BagFormatError(f'{path}: not UTF-8 text ({exc.reason} at byte {exc.start})') \
+            from None
+    except yaml.YAMLError as exc:
+        raise BagFormatError(f'{path}: not valid YAML ({_yaml_reason(exc)})') from None
+    except RecursionError:
+        raise BagFormatError(f'{path}: YAML nested too deeply') from None
+    if not isinstance(doc, dict) or TOP_KEY not in doc:
+        found = (f'a mapping with keys {", ".join(map(repr, list(doc)[:5]))}'
+                 if isinstance(doc, dict) else f'a {type(doc).__name__}')
+        raise BagFormatError(f'{path}: expected a mapping with the key {TOP_KEY!r}, found '
+                             f'{found}')
+    info = doc[TOP_KEY]
+    validate_metadata(info, bag_dir, path)
+    return info
+
+
+MAX_METADATA_BYTES = 16 * 2 ** 20
+"""A metadata.yaml larger than this is refused (a real one is a few KiB per topic)."""
+
+
+def _yaml_reason(exc):
+    problem = getattr(exc, 'problem', None)
+    mark = getattr(exc, 'problem_mark', None)
+    if problem is None:
+        return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark is not None else ''
+    return f'{problem}{where}'
+
+
+def _count(value, where, path):
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise BagFormatError(f'{path}: {where} must be a non-negative integer, not '
+                             f'{_short(value)}')
+    return value
+
+
+def _short(value, limit=60):
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + '...'
+
+
+def _mapping(value, where, path):
+    if not isinstance(value, dict):
+        raise BagFormatError(f'{path}: {where} must be a mapping, not {_short(value)}')
+    return value
+
+
+def validate_metadata(info, bag_dir, path):
+    """Check the inner metadata dict ``info`` of ``bag_dir`` (read from ``path``).
+
+    Types and ranges of what the tools use (counts, times, topics, file paths); the bag's
+    message count must equal the sum of its topics' counts; every file path must resolve
+    inside ``bag_dir`` (:func:`path_inside`). Raises :class:`BagFormatError`.
+    """
+    _mapping(info, TOP_KEY, path)
+    storage = info.get('storage_identifier', 'mcap')
+    if storage != 'mcap':
+        raise BagFormatError(f'{path}: storage_identifier {_short(storage)}: only mcap bags '
+                             f'can be read')
+    files = info.get('relative_file_paths')
+    if files is None or not isinstance(files, list) or not files:
+        raise BagFormatError(f'{path}: relative_file_paths must be a non-empty list of file '
+                             f'names, not {_short(files)}')
+    for rel in files:
+        path_inside(bag_dir, rel, path)
+    for i, entry in enumerate(info.get('files') or []):
+        path_inside(bag_dir, _mapping(entry, f'files[{i}]', path).get('path'), path)
+    total = _count(info.get('message_count'), 'message_count', path)
+    topics = info.get('topics_with_message_count')
+    if not isinstance(topics, list):
+        raise BagFormatError(f'{path}: topics_with_message_count must be a list, not '
+                             f'{_short(topics)}')
+    counted = 0
+    for i, entry in enumerate(topics):
+        where = f'topics_with_message_count[{i}]'
+        meta = _mapping(_mapping(entry, where, path).get('topic_metadata'),
+                        f'{where}.topic_metadata', path)
+        for key in ('name', 'type'):
+            if not isinstance(meta.get(key), str) or not meta.get(key):
+                raise BagFormatError(f'{path}: {where}.topic_metadata.{key} must be a '
+                                     f'non-empty string, not {_short(meta.get(key))}')
+        counted += _count(entry.get('message_count'), f'{where}.message_count', path)
+    if counted != total:
+        raise BagFormatError(f'{path}: message_count is {total} but the topics\' counts add '
+                             f'up to {counted}')
+    _count(_mapping(info.get('starting_time'), 'starting_time', path)
+           .get('nanoseconds_since_epoch'), 'starting_time.nanoseconds_since_epoch', path)
+    _count(_mapping(info.get('duration'), 'duration', path).get('nanoseconds'),
+           'duration.nanoseconds', path)
+    custom = info.get('custom_data')
+    if custom is not None:
+        _mapping(custom, 'custom_data', path)
+    return info

@@ -9,17 +9,24 @@ by log time when they are not already, and a chunk's messages logged after the s
 next chunk wait to be merged with it. Memory: one chunk and its overlap at a time. A file
 without a summary (recorder killed, not yet repaired) is scanned with
 :mod:`hydro_ftc.bag.scan` up to its last complete chunk and sorted in memory.
+
+Damage is reported, never passed on as a library traceback: a chunk that does not
+decompress, fails its CRC or holds a cut record raises
+:class:`~hydro_ftc.bag.metadata.BagFormatError` naming the file and the chunk's offset; the
+files read are those metadata.yaml names, each resolved inside the bag directory
+(:func:`~hydro_ftc.bag.metadata.path_inside`).
 """
 import heapq
 import os
 import struct
+import zlib
 from operator import attrgetter
 from typing import Iterator, NamedTuple
 
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Message, Schema
 
-from .metadata import read_metadata_file
+from .metadata import BagFormatError, path_inside, read_metadata_file
 from .scan import scan
 
 
@@ -33,12 +40,15 @@ class BagMessage(NamedTuple):
     publish_time_ns: int
 
 
-def bag_files(bag_dir):
-    """The ``.mcap`` files of a bag: those listed in metadata.yaml, else all in the dir."""
-    info = read_metadata_file(bag_dir)
-    if info and info.get('relative_file_paths'):
-        return [os.path.join(bag_dir, rel) for rel in info['relative_file_paths']]
-    return sorted(os.path.join(bag_dir, f) for f in os.listdir(bag_dir) if f.endswith('.mcap'))
+def bag_files(bag_dir, info=None):
+    """The ``.mcap`` files of a bag: those listed in metadata.yaml (``info``, read if None),
+    else all in the dir; each resolved inside ``bag_dir`` (else BagFormatError)."""
+    info = read_metadata_file(bag_dir) if info is None else info
+    if info:
+        source = os.path.join(bag_dir, 'metadata.yaml')
+        return [path_inside(bag_dir, rel, source) for rel in info['relative_file_paths']]
+    return sorted(path_inside(bag_dir, f, bag_dir) for f in os.listdir(bag_dir)
+                  if f.endswith('.mcap'))
 
 
 _RECORD_HEAD = struct.Struct('<BQ')
@@ -55,26 +65,43 @@ def _string_at(buf, pos):
     return buf[pos + 4:pos + 4 + n].decode('utf-8', 'replace'), pos + 4 + n
 
 
-def _chunk_records(stream, index):
-    """Uncompressed records of the chunk at ``index`` (bytes)."""
+def _chunk_records(stream, index, path=''):
+    """Uncompressed records of the chunk at ``index`` (bytes), CRC-checked; a damaged chunk
+    is a BagFormatError naming ``path`` and the offset."""
+    where = f'{path}: chunk at byte {index.chunk_start_offset}'
     stream.seek(index.chunk_start_offset)
     raw = stream.read(index.chunk_length)
-    op, length = _RECORD_HEAD.unpack_from(raw, 0)
-    if op != _OP_CHUNK or len(raw) < 9 + length:
-        raise ValueError(f'no complete chunk at offset {index.chunk_start_offset}')
-    pos = 9 + 8 + 8 + 8 + 4                  # start, end, uncompressed size, crc
-    compression, pos = _string_at(raw, pos)
-    (n,) = struct.unpack_from('<Q', raw, pos)
-    data = raw[pos + 8:pos + 8 + n]
-    if compression == '':
-        return data
-    if compression == 'zstd':
-        import zstandard
-        return zstandard.decompress(data, index.uncompressed_size)
-    if compression == 'lz4':
-        import lz4.frame
-        return lz4.frame.decompress(data)
-    raise ValueError(f'unsupported chunk compression {compression!r}')
+    try:
+        op, length = _RECORD_HEAD.unpack_from(raw, 0)
+        if op != _OP_CHUNK or len(raw) < 9 + length:
+            raise BagFormatError(f'{where}: no complete chunk record there')
+        (crc,) = _U32.unpack_from(raw, 9 + 8 + 8 + 8)
+        pos = 9 + 8 + 8 + 8 + 4                  # start, end, uncompressed size, crc
+        compression, pos = _string_at(raw, pos)
+        (n,) = struct.unpack_from('<Q', raw, pos)
+        data = raw[pos + 8:pos + 8 + n]
+        if len(data) != n:
+            raise BagFormatError(f'{where}: cut off ({len(data)} of {n} bytes)')
+        if compression == '':
+            records = data
+        elif compression == 'zstd':
+            import zstandard
+            records = zstandard.decompress(data, index.uncompressed_size)
+        elif compression == 'lz4':
+            import lz4.frame
+            records = lz4.frame.decompress(data)
+        else:
+            raise BagFormatError(f'{where}: unsupported compression {compression!r}')
+    except BagFormatError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - zstd/lz4/struct errors: the chunk is damaged
+        raise BagFormatError(f'{where} is damaged ({type(exc).__name__}: {exc}); '
+                             f'"hydro-ftc bag repair DIR --out OTHER_DIR" keeps the messages '
+                             f'before it') from None
+    if crc and zlib.crc32(records) != crc:
+        raise BagFormatError(f'{where} is damaged (CRC mismatch); "hydro-ftc bag repair DIR '
+                             f'--out OTHER_DIR" keeps the messages before it')
+    return records
 
 
 def _walk(records, channels, schemas, wanted):
@@ -144,7 +171,7 @@ def _read_indexed(path, topics):
         with stream:
             pending = []
             for j, index in enumerate(indexes):
-                msgs = _walk(_chunk_records(stream, index), channels, schemas, topics)
+                msgs = _walk(_chunk_records(stream, index, path), channels, schemas, topics)
                 if pending:
                     if msgs and msgs[0].log_time_ns < pending[-1].log_time_ns:
                         msgs = sorted(pending + msgs, key=_LOG_TIME)  # nearly sorted: O(n)
@@ -184,13 +211,14 @@ def _file_messages(path, topics):
     return messages if messages is not None else iter(_read_scanned(path, topics))
 
 
-def read_messages(bag_dir, topics=None) -> Iterator[BagMessage]:
+def read_messages(bag_dir, topics=None, info=None) -> Iterator[BagMessage]:
     """Yield (topic, type_name, cdr_bytes, log_time_ns, publish_time_ns) in log-time order.
 
-    ``topics``: an iterable of topic names to keep (None = all).
+    ``topics``: an iterable of topic names to keep (None = all); ``info``: the bag's
+    metadata dict if already read (else metadata.yaml is read and validated here).
     """
     topics = None if topics is None else set([topics] if isinstance(topics, str) else topics)
-    files = bag_files(bag_dir)
+    files = bag_files(bag_dir, info)
     if not files:
         raise FileNotFoundError(f'no .mcap file in {bag_dir}')
     streams = [_file_messages(path, topics) for path in files]

@@ -9,8 +9,10 @@ everything in complete chunks is kept.
 
 ``hydro-ftc bag repair DIR --out OTHER_DIR`` leaves ``DIR`` untouched and writes the repaired
 bag (clean ``.mcap`` + ``metadata.yaml``) to ``OTHER_DIR`` (which must not exist or be empty):
-the way out when ``DIR`` is on a full disk. A repair in place that fails (e.g. no space left)
-removes its temporary ``DIR/.repair-tmp`` and leaves ``DIR`` as it was.
+the way out when ``DIR`` is on a full disk. The run's ``params.yaml`` (beside ``DIR`` or in
+it) is copied into ``OTHER_DIR``, so an analysis of the copy uses the run's parameters (the
+bag's own ``/hydro/run_config`` messages are copied with the rest). A repair in place that
+fails (e.g. no space left) removes its temporary ``DIR/.repair-tmp`` and leaves ``DIR`` as it was.
 
 ``hydro-ftc bag info DIR``: a ``ros2 bag info``-like summary, from ``metadata.yaml`` or, if
 there is none, from a scan of the ``.mcap``.
@@ -24,8 +26,8 @@ import shutil
 import sys
 from dataclasses import dataclass
 
-from .metadata import (METADATA_FILE, TopicStats, build_metadata, read_metadata_file,
-                       write_metadata_file)
+from .metadata import (METADATA_FILE, PARAMS_FILE, BagFormatError, TopicStats, build_metadata,
+                       find_params_file, path_inside, read_metadata_file, write_metadata_file)
 from .qos import normalize_profiles
 from .scan import ScanState, scan
 from .writer import BagWriteError, BagWriter
@@ -40,18 +42,25 @@ class RepairError(OSError):
 
 
 def find_mcap(bag_dir):
-    """Path of the one ``.mcap`` file of ``bag_dir`` (as listed in metadata.yaml if any)."""
+    """Path of the one ``.mcap`` file of ``bag_dir`` (as listed in metadata.yaml if any).
+
+    Every path is resolved inside ``bag_dir`` (a metadata.yaml naming ``../other.mcap`` or a
+    link leading out is a BagFormatError: a repair never touches a file outside the bag).
+    """
+    if not os.path.isdir(bag_dir):
+        raise FileNotFoundError(f'bag directory {bag_dir} does not exist')
     info = read_metadata_file(bag_dir)
     if info:
-        for rel in info.get('relative_file_paths') or []:
-            candidate = os.path.join(bag_dir, rel)
+        source = os.path.join(bag_dir, METADATA_FILE)
+        for rel in info['relative_file_paths']:
+            candidate = path_inside(bag_dir, rel, source)
             if os.path.isfile(candidate):
                 return candidate
     files = sorted(glob.glob(os.path.join(glob.escape(bag_dir), '*.mcap')))
     if len(files) != 1:
         raise FileNotFoundError(f'expected exactly one .mcap file in {bag_dir}, found '
                                 f'{len(files)}')
-    return files[0]
+    return path_inside(bag_dir, os.path.basename(files[0]), bag_dir)
 
 
 @dataclass
@@ -101,8 +110,11 @@ def repair(bag_dir, rewrite=True, backup=True, out_dir=None):
             raise RepairError(errno.EEXIST, f'--out {out_dir} exists and is not an empty '
                                             f'directory')
         created = not os.path.exists(out_dir)
+        params = find_params_file(bag_dir)
         try:
             info, state = _copy(path, out_dir, probe)
+            if params is not None:  # the run's parameters travel with the repaired bag
+                shutil.copyfile(params, os.path.join(out_dir, PARAMS_FILE))
         except (BagWriteError, OSError) as exc:
             if created:
                 shutil.rmtree(out_dir, ignore_errors=True)
@@ -213,11 +225,59 @@ def _metadata_from_scan(path, write=True):
 
 
 def bag_info(bag_dir):
-    """(metadata dict, source) where source is 'metadata.yaml' or 'scan'."""
+    """(metadata dict, source) where source is 'metadata.yaml' or 'scan'.
+
+    The metadata is validated (:func:`~hydro_ftc.bag.metadata.validate_metadata`) and its
+    message count checked against the statistics record of each properly closed ``.mcap``
+    (:func:`check_counts`); a mismatch is a BagFormatError.
+    """
+    if not os.path.isdir(bag_dir):
+        raise FileNotFoundError(f'bag directory {bag_dir} does not exist')
     info = read_metadata_file(bag_dir)
     if info is not None:
+        check_counts(bag_dir, info)
         return info, 'metadata.yaml'
     return _metadata_from_scan(find_mcap(bag_dir), write=False), 'scan'
+
+
+def check_counts(bag_dir, info):
+    """Compare metadata.yaml's message counts with the ``.mcap`` files' own statistics.
+
+    Raises BagFormatError when a closed file's statistics record disagrees (total or per
+    topic); a file without statistics (not closed) is not checked here.
+    """
+    from mcap.reader import SeekingReader
+    source = os.path.join(bag_dir, METADATA_FILE)
+    total, per_topic, checked = 0, {}, True
+    for rel in info['relative_file_paths']:
+        path = path_inside(bag_dir, rel, source)
+        if not os.path.isfile(path):
+            raise BagFormatError(f'{source}: names {rel!r}, which does not exist')
+        try:
+            with open(path, 'rb') as stream:
+                summary = SeekingReader(stream).get_summary()
+        except Exception:  # noqa: BLE001 - no readable summary: nothing to compare with
+            summary = None
+        if summary is None or summary.statistics is None:
+            checked = False
+            continue
+        total += summary.statistics.message_count
+        for cid, n in summary.statistics.channel_message_counts.items():
+            channel = summary.channels.get(cid)
+            if channel is not None:
+                per_topic[channel.topic] = per_topic.get(channel.topic, 0) + n
+    if not checked:
+        return
+    if total != info['message_count']:
+        raise BagFormatError(f'{source}: says {info["message_count"]} messages, the .mcap '
+                             f'file(s) hold {total}; "hydro-ftc bag repair {bag_dir}" '
+                             f'rewrites metadata.yaml from the .mcap')
+    for entry in info['topics_with_message_count']:
+        name = entry['topic_metadata']['name']
+        if per_topic.get(name, 0) != entry['message_count']:
+            raise BagFormatError(f'{source}: says {entry["message_count"]} messages on {name}, '
+                                 f'the .mcap file(s) hold {per_topic.get(name, 0)}; '
+                                 f'"hydro-ftc bag repair {bag_dir}" rewrites metadata.yaml')
 
 
 def _fmt_time(ns):
@@ -236,8 +296,8 @@ def _fmt_size(size):
 def format_info(bag_dir, info, source=''):
     """Text of a ``ros2 bag info``-like summary of ``info`` (the metadata dict)."""
     files = info.get('relative_file_paths') or []
-    size = sum(os.path.getsize(os.path.join(bag_dir, f)) for f in files
-               if os.path.isfile(os.path.join(bag_dir, f)))
+    paths = [path_inside(bag_dir, f, os.path.join(bag_dir, METADATA_FILE)) for f in files]
+    size = sum(os.path.getsize(p) for p in paths if os.path.isfile(p))
     start = info['starting_time']['nanoseconds_since_epoch']
     duration = info['duration']['nanoseconds']
     lines = [
@@ -285,6 +345,12 @@ def repair_main(argv=None):
     try:
         result = repair(args.dir, rewrite=not args.no_rewrite, backup=not args.no_backup,
                         out_dir=args.out)
+    except BagFormatError as exc:
+        hint = ('; remove it and run "hydro-ftc bag repair" again to rebuild it from the .mcap'
+                if METADATA_FILE in str(exc).split(':')[0] and 'outside' not in str(exc)
+                else '')
+        print(f'hydro-ftc bag repair: {exc}{hint}', file=sys.stderr)
+        return 2
     except (OSError, ValueError) as exc:
         print(f'hydro-ftc bag repair: {exc}', file=sys.stderr)
         return 1
@@ -310,10 +376,14 @@ def info_main(argv=None):
     args = parser.parse_args(argv)
     try:
         info, source = bag_info(args.dir)
+        text = format_info(args.dir, info, source)
+    except BagFormatError as exc:
+        print(f'hydro-ftc bag info: {exc}', file=sys.stderr)
+        return 2
     except (OSError, ValueError) as exc:
         print(f'hydro-ftc bag info: {exc}', file=sys.stderr)
         return 1
-    print(format_info(args.dir, info, source))
+    print(text)
     return 0
 
 

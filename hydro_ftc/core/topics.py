@@ -146,6 +146,11 @@ PLANT_FAILSAFE = '/hydro/plant_failsafe'
 """std_msgs/Bool, latched: True while the plant's command watchdog holds the fail-safe valve
 command (no valid command for ``plant.command_timeout_s``)."""
 
+RUN_CONFIG = '/hydro/run_config'
+"""std_msgs/String (YAML, :mod:`hydro_ftc.core.run_config`): each node's hydro_ftc parameters,
+latched (reliable, transient local, depth 1 per node), at start and after every change - so
+that any recorder stores the run's parameters in the bag."""
+
 BATCHED_TOPICS = tuple(r.topic for r in RECORDS if r.batched)
 """Topics published in batches of ``batch`` rows (the batched layout above)."""
 DEFAULT_BATCH = 10

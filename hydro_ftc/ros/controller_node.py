@@ -31,6 +31,7 @@ from ..core.engine import ControllerStage, InvalidRecord, LockstepInputs, check_
 from . import qos
 from .graph import RunFollower, missing_publishers, missing_subscribers, run_node
 from .messages import BatchPacker, RawCodec
+from .run_config import RunConfigPublisher
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
 
@@ -48,6 +49,7 @@ class ControllerNode(RunFollower, Node):
         values = current_values(self, NAME)
         self.scenario = scenario_of(values)
         self.guard = ParameterGuard(self, NAME)
+        self.run_config = RunConfigPublisher(self, NAME)  # the parameters, in any bag
         self.mode = values['mode']
         self.observers = observer_names(values)
         self.T = self.scenario.sim.control_period_s

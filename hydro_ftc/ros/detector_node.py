@@ -34,6 +34,7 @@ from . import qos
 from .diagnostics import Status, Updater
 from .graph import RunFollower, missing_subscribers, run_node
 from .messages import RawCodec
+from .run_config import RunConfigPublisher
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
 
@@ -51,6 +52,7 @@ class DetectorNode(RunFollower, Node):
         values = current_values(self, NAME)
         self.scenario = scenario_of(values)
         self.guard = ParameterGuard(self, NAME, self._on_param_change)
+        self.run_config = RunConfigPublisher(self, NAME)  # the parameters, in any bag
         self.mode = values['mode']
         self.observers = observer_names(values)
         self.warn_ratio = values['detector.warn_ratio']

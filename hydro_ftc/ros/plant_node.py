@@ -54,6 +54,7 @@ from .diagnostics import Status, Updater
 from .graph import InputGuard, StartupWait, missing_publishers, missing_subscribers, run_node, \
     steady_clock
 from .messages import BatchPacker, RawCodec, run_status_msg
+from .run_config import RunConfigPublisher
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
 
@@ -98,6 +99,7 @@ class PlantNode(Node):
             self.inputs.wrap(topics.COMMAND, self._on_command), qos.SAMPLE_SUB, raw=True)
         self.create_service(Trigger, '~/clear_fault', self._clear_fault)
         self.guard = ParameterGuard(self, NAME, self._on_param_change)
+        self.run_config = RunConfigPublisher(self, NAME)  # the parameters, in any bag
 
         self.state_codec = RawCodec(topics.STATE_FIELDS)    # hot path: serialized bytes
         self.cmd_codec = RawCodec(topics.COMMAND_FIELDS)

@@ -1,0 +1,28 @@
+"""Publisher of the node's parameters on ``/hydro/run_config`` (see
+:mod:`hydro_ftc.core.run_config`): latched, at start and after every accepted change."""
+from __future__ import annotations
+
+from std_msgs.msg import String
+
+from ..core import topics
+from ..core.run_config import encode_run_config
+from . import qos
+from .params import current_values
+
+
+class RunConfigPublisher:
+    """Publishes ``current_values(node, node_name)`` as JSON; republishes after each set."""
+
+    def __init__(self, node, node_name: str) -> None:
+        self.node = node
+        self.node_name = node_name
+        self.pub = node.create_publisher(String, topics.RUN_CONFIG, qos.LATCHED)
+        node.add_post_set_parameters_callback(self._after_set)
+        self.publish()
+
+    def publish(self) -> None:
+        self.pub.publish(String(data=encode_run_config(
+            self.node_name, current_values(self.node, self.node_name))))
+
+    def _after_set(self, _parameters) -> None:
+        self.publish()
