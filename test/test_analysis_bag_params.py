@@ -11,7 +11,6 @@ from hydro_ftc.analysis import analyze
 from hydro_ftc.analysis.trace_from_bag import load_run
 from hydro_ftc.core import topics
 from hydro_ftc.core.params import load_scenario, with_overrides
-from hydro_ftc.core.run_config import decode_run_config, merge_configs
 from hydro_ftc.core.simulator import simulate
 
 
@@ -91,6 +90,7 @@ def test_real_non_finite_values_are_still_counted_beside_missing_rows(nrc, tmp_p
 
 
 def test_merge_configs_takes_the_start_values_and_lists_changes():
+    from hydro_ftc.core.run_config import decode_run_config, merge_configs
     msgs = [('plant', {'fault.ct': 0.0, 'sim.duration_s': 5.0, 'continuous': True}),
             ('controller', {'design.controller': 'nrc', 'sim.duration_s': 7.0}),
             ('plant', {'fault.ct': 4.5e-7, 'sim.duration_s': 5.0, 'continuous': True})]

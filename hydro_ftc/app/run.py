@@ -6,7 +6,8 @@
                                 [--observers NAMES] [--cpus auto|off|NAME=CPU[+CPU],...]
 
 1. ``load_scenario`` validates the scenario (+ ``--set``/``--controller``), ``--cpus`` is
-   parsed and ``--out`` checked (:func:`~.run_record.prepare_out_dir`: a directory holding a
+   parsed and ``--out`` claimed and checked (:func:`~.run_record.claim_out_dir`: a directory
+   another run is using is refused; :func:`~.run_record.prepare_out_dir`: a directory holding a
    previous run is refused unless ``--overwrite``); any error is printed and the exit status
    is 2 before any process starts.
 2. ``DIR/params.yaml`` (the effective SPECS parameters, itself a valid scenario file) and
@@ -37,8 +38,8 @@ from ..graph_env import allocate_domain, confinement_settings, graph_environment
 from ..core.params import ParameterError, load_scenario, parse_assignment, scenario_warnings
 from .cpu_placement import LOOP_NODES, cpu_placement
 from .progress import Console, Progress, Watcher
-from .run_record import (OutDirError, node_summary_from_log, plant_summary_from_log,
-                         prepare_out_dir, run_warnings, write_params,
+from .run_record import (OutDirError, claim_out_dir, node_summary_from_log,
+                         plant_summary_from_log, prepare_out_dir, run_warnings, write_params,
                          write_run_json)
 from .supervisor import GRACE_S, Interrupts, Supervisor
 
@@ -87,6 +88,15 @@ def _node_cmd(name, params, graph):
 def main(argv=None) -> int:
     """Entry point of ``hydro-ftc run``; returns the exit status."""
     args = parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    claims = []
+    try:
+        return _main(args, claims)
+    finally:
+        for claim in claims:
+            claim.release()
+
+
+def _main(args, claims) -> int:
     console = Console(args.quiet)
     try:
         overrides = dict(parse_assignment(a) for a in args.set)
@@ -98,6 +108,7 @@ def main(argv=None) -> int:
         affinity = cpu_placement(args.cpus, args.mode)
         stamp = time.strftime('%Y%m%d-%H%M%S')
         out = Path(args.out or f'runs/{scenario.name}-{args.mode}-{stamp}').resolve()
+        claims.append(claim_out_dir(out))  # held until the run ends: one run per directory
         removed = prepare_out_dir(out, overwrite=args.overwrite)
         record = not args.no_record
         observers = (['recorder'] if record else []) + [

@@ -38,6 +38,11 @@ def main(argv=None):
     args = _parser().parse_args(argv)
     try:
         overrides = dict(parse_assignment(a) for a in args.set)
+        if args.controller:
+            overrides['design.controller'] = args.controller
+        # the file as given (what `hydro-ftc run` would run) is validated first: a bad
+        # design.controller in it is an error, not silently replaced by 'ftc' and 'nrc'
+        load_scenario(args.scenario, overrides)
         controllers = [args.controller] if args.controller else ['ftc', 'nrc']
         scenarios = {c: load_scenario(args.scenario, {**overrides, 'design.controller': c})
                      for c in controllers}
