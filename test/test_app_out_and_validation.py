@@ -38,8 +38,8 @@ def test_a_directory_another_run_is_using_is_refused(tmp_path, scenarios_dir, ca
                          '--set', 'sim.duration_s=0.05', '--quiet'])
         err = capsys.readouterr().err
         assert code == 2, err
-        assert 'another hydro-ftc run is using it' in err and f'pid {os.getpid()}' in err
-        assert sorted(os.listdir(out)) == ['.hydro-ftc-run.lock']    # nothing written
+        assert 'another hydro-ftc run is using it' in err
+        assert os.listdir(out) == []                                 # nothing written
     finally:
         first.release()
     again = claim_out_dir(out)            # released: the directory can be claimed again

@@ -6,11 +6,11 @@ record). A directory that already holds a run (a ``bag`` or a ``run.json``) is r
 ``--overwrite``, which removes that run's files first (:func:`prepare_out_dir`). ``run.json``
 is written atomically (:func:`write_run_json`).
 
-A run claims its directory first (:func:`claim_out_dir`): an exclusive ``flock`` on
-``DIR/.hydro-ftc-run.lock``, held by the launcher until it exits (the kernel drops it even
-after a SIGKILL, so no stale claim is left). A second ``hydro-ftc run --out DIR`` while the
-first is running is refused before it writes anything, so DIR never ends with the
-``run.json`` of one run beside the ``params.yaml`` of another.
+A run claims its directory first (:func:`claim_out_dir`): an exclusive ``flock`` on the
+directory itself (nothing is written for it), held by the launcher until the run ends (the
+kernel drops it when the process dies, even by SIGKILL, so no stale claim is left). A second
+``hydro-ftc run --out DIR`` while the first is running is refused before it writes anything,
+so DIR never ends with the ``run.json`` of one run beside the ``params.yaml`` of another.
 """
 import errno
 import fcntl
@@ -32,11 +32,8 @@ class OutDirError(Exception):
     """``--out`` cannot be used (exit status 2, before any process starts)."""
 
 
-CLAIM_FILE = '.hydro-ftc-run.lock'
-
-
 class OutDirClaim:
-    """The exclusive claim of a run directory (an open, flock'ed file); :meth:`release`."""
+    """The exclusive claim of a run directory (its open, flock'ed descriptor); :meth:`release`."""
 
     def __init__(self, path, fd):
         self.path, self.fd = path, fd
@@ -55,32 +52,20 @@ def claim_out_dir(out):
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise OutDirError(f'--out {out}: exists and is not a directory')
-    path = out / CLAIM_FILE
     try:
         out.mkdir(parents=True, exist_ok=True)
-        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        fd = os.open(out, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
     except OSError as exc:
         raise OutDirError(f'--out {out}: cannot use it ({exc.strerror or exc})') from None
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError as exc:
-        holder = ''
-        try:
-            holder = os.pread(fd, 64, 0).decode('ascii', 'replace').strip()
-        except OSError:
-            pass
         os.close(fd)
         if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
-            raise OutDirError(f'--out {out}: another hydro-ftc run is using it'
-                              f'{f" (pid {holder})" if holder else ""}; wait for it to end or '
-                              f'choose another directory') from None
+            raise OutDirError(f'--out {out}: another hydro-ftc run is using it; wait for it to '
+                              f'end or choose another directory') from None
         raise OutDirError(f'--out {out}: cannot claim it ({exc.strerror or exc})') from None
-    try:
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f'{os.getpid()}\n'.encode(), 0)
-    except OSError:
-        pass  # the pid is only for the message; the lock is what counts
-    return OutDirClaim(path, fd)
+    return OutDirClaim(out, fd)
 
 
 def prepare_out_dir(out, overwrite=False):
