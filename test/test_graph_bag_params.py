@@ -1,0 +1,61 @@
+"""A bag of a hand-started graph (as the launch file starts it: parameter files and a few -p,
+no params.yaml anywhere near the bag) carries the run's parameters on /hydro/run_config and is
+analysed with them: a design.controller:=nrc graph is NRC, and a graph that ran ~3 s until
+Ctrl-C is not reported as missing most of sim.duration_s (issue 13 item 5)."""
+import signal
+
+import pytest
+
+from bag_helpers import start_recorder
+from graph_support import HANG_TIMEOUT_S, Probe, SCENARIOS, start_node
+from hydro_ftc.analysis.trace_from_bag import load_run
+from hydro_ftc.core.params import defaults_file
+
+pytestmark = pytest.mark.graph
+
+
+def _wait(cond, timeout=HANG_TIMEOUT_S):
+    import time
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def test_a_hand_recorded_bag_is_analysed_with_its_own_parameters(tmp_path):
+    args = ['--params-file', str(defaults_file()), '--params-file', str(SCENARIOS / 'case1.yaml'),
+            '-p', 'mode:=realtime', '-p', 'design.controller:=nrc', '-p', 'observers:=recorder',
+            '-p', 'rt_priority:=0', '-p', 'rt_cpu_latency_us:=-1']
+    probe = Probe()
+    bag = tmp_path / 'rosbag2_by_hand'
+    recorder = start_recorder(bag, tmp_path, env=probe.env)
+    procs = {}
+    try:
+        procs = {n: start_node(n, *args, env=probe.env) for n in ('controller', 'detector',
+                                                                 'plant')}
+        assert _wait(lambda: probe.latest_sample() > 3000), 'no run'
+        for p in procs.values():
+            p.send_signal(signal.SIGINT)
+        for name, p in procs.items():
+            out, _ = p.communicate(timeout=60)
+            assert p.returncode == 0, f'{name}:\n{out}'
+        recorder.send_signal(signal.SIGINT)
+        assert recorder.wait(timeout=60) == 0, (tmp_path / 'recorder.log').read_text()
+    finally:
+        for p in list(procs.values()) + [recorder]:
+            if p.poll() is None:
+                p.kill()
+        probe.close()
+    assert not (tmp_path / 'params.yaml').exists() and not (bag / 'params.yaml').exists()
+    run = load_run(bag, plot_points=None)
+    assert run.params_from_bag == ['controller', 'detector', 'plant']
+    assert run.metrics()['controller'] == 'nrc'
+    assert run.scenario.fault.ct == 4.5e-7            # case1's fault, from the plant's config
+    states = run.timing['topics']['/hydro/state']
+    assert run.timing['expected_samples'] == states['unique_samples'] + states['missing']
+    # ~3 s recorded (realtime: a loaded host skips ticks, so some samples are missing), not
+    # the 30 s of sim.duration_s that a graph running until Ctrl-C never had
+    assert 3000 < run.timing['expected_samples'] < 10000, run.timing['expected_samples']
+    assert not any('defaults' in w for w in run.warnings), run.warnings
