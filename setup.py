@@ -18,6 +18,7 @@ setup(
         (share + '/config/scenarios/ideal', glob('config/scenarios/ideal/*.yaml')),
         (share + '/config/campaigns', glob('config/campaigns/*.yaml')),
         (share + '/launch', glob('launch/*.launch.py')),
+        (share + '/layouts', glob('docs/layouts/*')),
         (share + '/dds', ['hydro_ftc/dds/loopback.xml']),
     ],
     package_data={package_name: ['dds/*.xml']},

@@ -1,6 +1,14 @@
 """A run's trace out of its bag: one row per sample, named columns (no ROS).
 
     hydro-ftc bag export BAG --format parquet|csv --out FILE [--params FILE]
+    hydro-ftc bag export BAG --format mcap --out DIR
+
+``--format mcap`` writes a rosbag2 directory (``ros2 bag info`` opens it; Foxglove and
+PlotJuggler open its ``.mcap``) with every message of BAG plus the named per-sample series
+``/hydro/plot/<record>`` (``sensor_msgs/JointState``, one message per sample, also for the
+batched topics; :mod:`hydro_ftc.bag.plot_series`) that the shipped layouts plot
+(docs/layouts/, :mod:`hydro_ftc.analysis.layouts`). A row of a batched message is logged at
+the batch's log time minus the simulated time to the batch's last row.
 
 The rows are the bag's samples joined by the sample index k exactly as ``hydro-ftc analyze``
 joins them (:func:`hydro_ftc.analysis.trace_from_bag.load_run`, one streaming pass); the
@@ -30,7 +38,10 @@ import numpy as np
 
 from ..core.topics import KEY_FIELDS, TRACE_FIELDS, TRACE_SOURCES
 
-FORMATS = ('parquet', 'csv')
+FORMATS = ('parquet', 'csv', 'mcap')
+PLOT_QOS = {'history': 'keep_last', 'depth': 1000, 'reliability': 'reliable',
+            'durability': 'volatile'}
+"""QoS recorded for the /hydro/plot/* series (what the live plot_bridge offers)."""
 
 
 def column_sources():
@@ -99,8 +110,9 @@ def export(bag, out, fmt=None, params=None):
     from .trace_from_bag import load_run
     out = Path(out)
     fmt = fmt or ('csv' if out.suffix.lower() == '.csv' else 'parquet')
-    if fmt not in FORMATS:
-        raise ValueError(f'--format {fmt!r}: choose one of {", ".join(FORMATS)}')
+    if fmt not in FORMATS or fmt == 'mcap':
+        raise ValueError(f'--format {fmt!r}: export() writes parquet or csv (mcap: '
+                         'export_plottable())')
     tmp = out.with_name(out.name + '.partial')
     sink = _ParquetSink(tmp) if fmt == 'parquet' else _CsvSink(tmp)
     rows = 0
@@ -120,6 +132,69 @@ def export(bag, out, fmt=None, params=None):
     sink.close()
     tmp.replace(out)
     return rows, run
+
+
+def export_plottable(bag, out_dir, compression='zstd'):
+    """Copy ``bag`` into the rosbag2 directory ``out_dir`` adding the ``/hydro/plot/*``
+    series (one JointState per sample, header.stamp = t_k). Returns {topic: messages
+    written}. ``out_dir`` must not exist (written as ``out_dir.partial``, renamed at the end).
+    Rows that do not decode are left out of the series (the copy keeps the message)."""
+    import shutil
+
+    from ..bag import cdr
+    from ..bag.metadata import read_metadata_file
+    from ..bag.plot_series import JOINT_STATE, PLOT_SERIES
+    from ..bag.reader import read_messages
+    from ..bag.writer import BagWriter
+
+    bag, out_dir = Path(bag), Path(out_dir)
+    if not bag.is_dir():
+        raise FileNotFoundError(f'bag directory {bag} does not exist')
+    if out_dir.exists():
+        raise FileExistsError(f'--out {out_dir} exists; choose a new directory')
+    meta = read_metadata_file(str(bag)) or {}
+    qos = {t['topic_metadata']['name']: t['topic_metadata'].get('offered_qos_profiles')
+           for t in meta.get('topics_with_message_count', []) if 'topic_metadata' in t}
+    tmp = out_dir.with_name(out_dir.name + '.partial')
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    counts = {}
+    declared = set()
+    try:
+        with BagWriter(tmp, compression=compression,
+                       file_name=f'{out_dir.name}_0.mcap',
+                       custom_data={'hydro_ftc.plot_series': 'sensor_msgs/JointState per '
+                                    'sample on /hydro/plot/<record>, header.stamp = t_k',
+                                    **(meta.get('custom_data') or {})}) as w:
+            for m in read_messages(bag):
+                if m.topic not in declared:
+                    w.add_topic(m.topic, m.type_name, qos.get(m.topic) or None)
+                    declared.add(m.topic)
+                w.write(m.topic, m.data, m.log_time_ns, m.publish_time_ns)
+                counts[m.topic] = counts.get(m.topic, 0) + 1
+                series = PLOT_SERIES.get(m.topic)
+                if series is None:
+                    continue
+                try:
+                    fields, rows = cdr.decode_rows(m.data)
+                except (cdr.CdrError, ValueError):
+                    continue
+                if tuple(fields) != series.fields or not len(rows):
+                    continue
+                if series.topic not in declared:
+                    w.add_topic(series.topic, JOINT_STATE, PLOT_QOS)
+                    declared.add(series.topic)
+                t_last = rows[-1, 1]
+                for row, data in zip(rows, series.encode_rows(rows)):
+                    dt_ns = int(round((t_last - row[1]) * 1e9)) if np.isfinite(row[1]) else 0
+                    w.write(series.topic, data, m.log_time_ns - dt_ns,
+                            m.publish_time_ns - dt_ns)
+                    counts[series.topic] = counts.get(series.topic, 0) + 1
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    tmp.replace(out_dir)
+    return counts
 
 
 def read_trace(bag, params=None, columns=None):
@@ -156,9 +231,12 @@ def _parser():
         description='write a bag\'s trace as a table: one row per sample, named columns '
                     '(sample, t_s, then every field of the five per-sample topics)')
     ap.add_argument('bag', help='bag directory (rosbag2: metadata.yaml + .mcap)')
-    ap.add_argument('--out', required=True, help='output file (.parquet or .csv)')
+    ap.add_argument('--out', required=True,
+                    help='output file (.parquet or .csv), or a new directory for mcap')
     ap.add_argument('--format', choices=FORMATS, default=None,
-                    help='parquet or csv (default: from the --out suffix, else parquet)')
+                    help='parquet or csv: the trace as a table (default: from the --out '
+                         'suffix, else parquet); mcap: a copy of the bag with named per-sample '
+                         'series for Foxglove / PlotJuggler')
     ap.add_argument('--params', default=None,
                     help='parameter file of the run (default: params.yaml beside the bag)')
     return ap
@@ -169,6 +247,18 @@ def main(argv=None):
     from ..core.params import ParameterError
     from .trace_from_bag import BagContentError
     args = _parser().parse_args(argv)
+    if args.format == 'mcap':
+        try:
+            counts = export_plottable(args.bag, args.out)
+        except (FileNotFoundError, FileExistsError, ValueError, OSError) as exc:
+            print(f'hydro-ftc bag export: {exc}', file=sys.stderr)
+            return 2
+        plot = {t: n for t, n in counts.items() if t.startswith('/hydro/plot/')}
+        print(f'{args.out}: {sum(counts.values())} messages, of them '
+              + ', '.join(f'{t} {n}' for t, n in sorted(plot.items()))
+              + ' (open the .mcap in Foxglove or PlotJuggler with docs/layouts/)',
+              file=sys.stderr)
+        return 0
     try:
         rows, run = export(args.bag, args.out, args.format, args.params)
     except (FileNotFoundError, ParameterError, BagContentError, ValueError, OSError) as exc:

@@ -6,7 +6,8 @@
     hydro-ftc analyze BAG [--out DIR]
     hydro-ftc compare BAG_A BAG_B [--out DIR]
     hydro-ftc replay BAG (--set detector.KEY=VALUE ... | --publish [--rate R])
-    hydro-ftc monitor
+    hydro-ftc monitor [--domain-id N | --run DIR]
+    hydro-ftc plot-bridge [--every N]
     hydro-ftc bag repair DIR | hydro-ftc bag info DIR
     hydro-ftc bag export DIR --format parquet|csv --out FILE
     hydro-ftc campaign SPEC.yaml [--workers N | --scheduler ADDRESS] [--out DIR]
@@ -23,6 +24,8 @@ COMMANDS = {
     'replay': ('hydro_ftc.analysis.replay', 'main',
                're-run the detector over a bag, or publish a bag'),
     'monitor': ('hydro_ftc.ros.monitor_node', 'main', 'live terminal view of a running graph'),
+    'plot-bridge': ('hydro_ftc.ros.plot_bridge_node', 'main',
+                    'republish the samples as named series for Foxglove / PlotJuggler'),
     'campaign': ('hydro_ftc.campaign.cli', 'main',
                  'Monte Carlo campaign of a spec: results table, figures, report'),
     'design-threshold': ('hydro_ftc.campaign.design_threshold', 'main',

@@ -1,0 +1,112 @@
+"""``plot_bridge`` / ``hydro-ftc plot-bridge``: the graph's samples as named series, live.
+
+Run: ``hydro-ftc plot-bridge [--every N] [--domain-id N]`` (or ``ros2 run hydro_ftc
+plot_bridge``) next to a running graph. Subscribes the five per-sample topics of
+:mod:`hydro_ftc.core.topics` (best effort, depth 1000: an observer never holds back the loop's
+writers) and republishes every ``N``-th sample of each as ``sensor_msgs/JointState`` on
+``/hydro/plot/<record>`` (:mod:`hydro_ftc.bag.plot_series`: ``name`` = the schema's fields,
+``position`` = the values, ``header.stamp`` = t_k; the batched topics come out one message per
+row). Foxglove (foxglove_bridge) and PlotJuggler (ROS2 topic subscriber) then plot every field
+by name with the layouts of ``docs/layouts``. Publishers: reliable, volatile, keep-last 1000.
+
+The messages are encoded by the project's CDR code and published serialized (no rclpy message
+objects): measured cost in docs/architecture.md ("Plotting"). Ctrl-C / SIGTERM: exit 0.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from hydro_ftc.bag import cdr
+from hydro_ftc.bag.plot_series import PLOT_SERIES
+
+NODE_NAME = 'hydro_plot_bridge'
+DEPTH = 1000
+
+
+class Bridge:
+    """The per-topic republishing rule, pure (``publish(topic, bytes)`` is injected)."""
+
+    def __init__(self, publish, every=1):
+        self.publish = publish
+        self.every = max(1, int(every))
+        self.received = {t: 0 for t in PLOT_SERIES}
+        self.published = {s.topic: 0 for s in PLOT_SERIES.values()}
+        self.rejected = 0
+
+    def on_message(self, topic, data):
+        """A serialized message of a per-sample topic: publish its (every N-th) rows."""
+        series = PLOT_SERIES[topic]
+        self.received[topic] += 1
+        try:
+            fields, rows = cdr.decode_rows(bytes(data))
+        except (cdr.CdrError, ValueError):
+            self.rejected += 1
+            return
+        if tuple(fields) != series.fields:
+            self.rejected += 1
+            return
+        if self.every > 1:
+            rows = rows[(rows[:, 0].astype('int64') % self.every) == 0]
+        for msg in series.encode_rows(rows):
+            self.publish(series.topic, msg)
+            self.published[series.topic] += 1
+
+
+def _parser():
+    ap = argparse.ArgumentParser(prog='hydro-ftc plot-bridge',
+                                 description='republish the graph\'s samples as named series '
+                                             '(sensor_msgs/JointState on /hydro/plot/*)')
+    ap.add_argument('--every', type=int, default=1,
+                    help='publish every N-th sample (default 1: all; 10 = 100 Hz at 1 kHz)')
+    ap.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID to join')
+    return ap
+
+
+def main(argv=None):
+    """Run the bridge until Ctrl-C / SIGTERM; returns 0."""
+    import rclpy
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.utilities import remove_ros_args
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from hydro_ftc.graph_env import apply_to_current_process
+    from hydro_ftc.ros.spin import init, spin
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = _parser().parse_args(remove_ros_args(['plot_bridge'] + argv)[1:])
+    if args.domain_id is not None:
+        os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
+    apply_to_current_process(domain_id=0)
+    stop = init(args=['plot_bridge'] + argv)
+    sub_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
+                         reliability=ReliabilityPolicy.BEST_EFFORT)
+    pub_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+    node = rclpy.create_node(NODE_NAME)
+    try:
+        pubs = {s.topic: node.create_publisher(JointState, s.topic, pub_qos)
+                for s in PLOT_SERIES.values()}
+        bridge = Bridge(lambda topic, data: pubs[topic].publish(data), args.every)
+        for topic in PLOT_SERIES:
+            node.create_subscription(Float64MultiArray, topic,
+                                     lambda m, t=topic: bridge.on_message(t, m), sub_qos,
+                                     raw=True)
+        node.get_logger().info(
+            f'republishing every {bridge.every}. sample of {len(PLOT_SERIES)} topics on '
+            f'/hydro/plot/* (sensor_msgs/JointState)')
+        spin(node, stop_signals=stop)
+        node.get_logger().info(f'published {sum(bridge.published.values())} messages; '
+                               f'rejected {bridge.rejected}')
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+        stop.ignore()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
