@@ -10,6 +10,16 @@ the recorder, the other nodes wait for it (``observers``) and, in lockstep, it l
 simulated time (``sim_time_from_clock``); the bag goes to ``rosbag2_<date>-<time>`` in the
 working directory. ``hydro-ftc run`` adds what a launch file does not: CPU placement, the
 controller's real-time priority, supervision (one node failing stops all), ``run.json``.
+
+The nodes run until Ctrl-C (``continuous: true``, the node default) and publish their
+parameters on the latched ``/hydro/run_config``, so the recorder's bag (or one of a plain
+``ros2 bag record``) carries them: ``hydro-ftc analyze`` of such a bag needs no params.yaml.
+
+Only constructs of the Jazzy releases are used (launch 3.4.3, launch_ros 0.26.6):
+``PathJoinSubstitution`` takes a flat list of str / Substitution, ``Node(parameters=...)`` a
+list of parameter files (each a str, a Substitution or a list of them) and dicts.
+test/test_launch_file.py evaluates this file against stand-ins that refuse what those
+versions refuse.
 """
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
@@ -28,7 +38,10 @@ def generate_launch_description():
     is_record = PythonExpression(["'", record, "'.lower() == 'true'"])
     parameters = [
         PathJoinSubstitution([share, 'config', 'hydro_ftc.yaml']),
-        PathJoinSubstitution([share, 'config', 'scenarios', [scenario, '.yaml']]),
+        # a parameter file given as a list of substitutions is their concatenation; the
+        # PathJoinSubstitution items themselves must each be a str or a Substitution (a nested
+        # list is refused by launch 3.4.3's normalize_to_list_of_substitutions)
+        [PathJoinSubstitution([share, 'config', 'scenarios', scenario]), '.yaml'],
         {
             'mode': ParameterValue(mode, value_type=str),
             'design.controller': ParameterValue(LaunchConfiguration('controller'),

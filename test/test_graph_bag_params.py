@@ -59,3 +59,58 @@ def test_a_hand_recorded_bag_is_analysed_with_its_own_parameters(tmp_path):
     # the 30 s of sim.duration_s that a graph running until Ctrl-C never had
     assert 3000 < run.timing['expected_samples'] < 10000, run.timing['expected_samples']
     assert not any('defaults' in w for w in run.warnings), run.warnings
+
+
+@pytest.mark.parametrize('arguments', [{'controller': 'nrc'},
+                                       {'scenario': 'case2', 'mode': 'lockstep'}],
+                         ids=['nrc realtime', 'case2 lockstep'])
+def test_the_launch_files_nodes_run_and_their_bag_analyses_right(tmp_path, monkeypatch,
+                                                                 arguments):
+    """The processes the launch file starts (evaluated with the launch stand-ins), started as
+    ros2 launch would, in the working directory of the default bag path; Ctrl-C; the bag."""
+    import os
+    import subprocess
+    import sys
+
+    import launch_standins as lx
+    from test_launch_file import _load
+    started = lx.evaluate(_load(monkeypatch), arguments, tmp_path)
+    probe = Probe()
+    procs = {}
+    try:
+        for name in ('recorder', 'controller', 'detector', 'plant'):
+            procs[name] = subprocess.Popen(
+                [sys.executable, '-m', f'hydro_ftc.ros.{name}_node', *started[name]],
+                env=dict(probe.env, PYTHONPATH=os.pathsep.join(
+                    filter(None, [str(SCENARIOS.parents[1]), os.environ.get('PYTHONPATH')]))),
+                cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                start_new_session=True)
+        assert _wait(lambda: probe.latest_sample() > 2000), 'no run'
+        for name in ('plant', 'controller', 'detector'):
+            procs[name].send_signal(signal.SIGINT)
+        for name in ('plant', 'controller', 'detector'):
+            out, _ = procs[name].communicate(timeout=60)
+            assert procs[name].returncode == 0, f'{name}:\n{out}'
+        procs['recorder'].send_signal(signal.SIGINT)
+        out, _ = procs['recorder'].communicate(timeout=60)
+        assert procs['recorder'].returncode == 0, out
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+        probe.close()
+    bags = sorted(tmp_path.glob('rosbag2_*'))
+    assert len(bags) == 1, os.listdir(tmp_path)
+    from hydro_ftc.bag import repair
+    assert repair.info_main([str(bags[0])]) == 0
+    run = load_run(bags[0], plot_points=None)
+    assert run.metrics()['controller'] == arguments.get('controller', 'ftc')
+    assert run.params_from_bag == ['controller', 'detector', 'plant']
+    assert run.timing['expected_samples'] < 10000     # as long as it ran, not 20 or 30 s
+    if arguments.get('mode') == 'lockstep':
+        # lockstep: nothing is lost; only the batched topics' rows still in their last,
+        # unfinished batch at the Ctrl-C may be absent
+        n = run.timing['expected_samples']
+        for topic, st in run.timing['topics'].items():
+            assert st['missing'] <= 10 and all(k >= n - 10 for k in st['missing_first']), \
+                (topic, st['missing_first'])

@@ -1,23 +1,30 @@
-"""launch/hydro_ftc.launch.py: it compiles, and (run against stand-ins for ``launch`` and
-``launch_ros``, which are not installable in the venv) declares the arguments and starts the
-four executables with the parameter files that exist in the package."""
+"""launch/hydro_ftc.launch.py under stand-ins of the Jazzy launch 3.4.3 / launch_ros 0.26.6
+classes that refuse what the real ones refuse (test/launch_standins.py): it loads, and every
+documented variant starts the four executables with parameters each node accepts (the nodes'
+own start-up validation, hydro_ftc.ros.params.load_node_values, run on the evaluated
+``--ros-args``)."""
 import ast
-import sys
-import types
 from pathlib import Path
 
 import pytest
+import yaml
+
+import launch_standins as lx
 
 ROOT = Path(__file__).resolve().parent.parent
 LAUNCH_FILE = ROOT / 'launch' / 'hydro_ftc.launch.py'
 EXECUTABLES = {'plant', 'controller', 'detector', 'recorder'}
+VARIANTS = {      # README's "Launch file" paragraph
+    'default': {},
+    'case2 lockstep recorded': {'scenario': 'case2', 'mode': 'lockstep', 'record': 'true'},
+    'no recorder': {'record': 'false'},
+    'nrc': {'controller': 'nrc'},
+}
 
 
 def test_launch_file_compiles_and_names_the_executables_and_arguments():
     tree = ast.parse(LAUNCH_FILE.read_text(), str(LAUNCH_FILE))
     compile(tree, str(LAUNCH_FILE), 'exec')
-    assert any(isinstance(n, ast.FunctionDef) and n.name == 'generate_launch_description'
-               for n in tree.body)
     calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call)]
 
     def kwargs(call):
@@ -31,107 +38,70 @@ def test_launch_file_compiles_and_names_the_executables_and_arguments():
     assert set(args) == {'scenario', 'mode', 'controller', 'record'}
     assert args['scenario']['default_value'] == 'case1'
     assert args['mode']['default_value'] == 'realtime'
-    assert (ROOT / 'config' / 'scenarios' / 'case1.yaml').is_file()
-    assert (ROOT / 'config' / 'hydro_ftc.yaml').is_file()
 
 
-# -- stand-ins that record what the launch file builds --------------------------------------
-class _Recorded:
-    def __init__(self, *args, **kwargs):
-        self.args, self.kwargs = args, kwargs
-
-
-def _sub(name):
-    return type(name, (_Recorded,), {})
-
-
-def _evaluate(value, config):
-    """Resolve the stand-in substitutions with launch arguments ``config``."""
-    if isinstance(value, str):
-        return value
-    if isinstance(value, list):
-        return ''.join(_evaluate(v, config) for v in value)
-    kind = type(value).__name__
-    if kind == 'LaunchConfiguration':
-        return config[value.args[0]]
-    if kind == 'FindPackageShare':
-        return str(ROOT)  # the source tree has the share layout: config/, launch/
-    if kind == 'PathJoinSubstitution':
-        return str(Path(*[_evaluate(v, config) for v in value.args[0]]))
-    if kind == 'PythonExpression':
-        return str(eval(_evaluate(value.args[0], config)))  # noqa: S307 - our own file
-    if kind == 'ParameterValue':
-        text = _evaluate(value.args[0], config)
-        return {'str': str, 'bool': lambda t: t == 'True'}[value.kwargs['value_type'].__name__](
-            text)
-    if kind == 'IfCondition':
-        return _evaluate(value.args[0], config) == 'True'
-    raise AssertionError(f'unexpected {kind}')
-
-
-@pytest.fixture
-def description(monkeypatch):
-    names = {
-        'launch': ['LaunchDescription'], 'launch.actions': ['DeclareLaunchArgument'],
-        'launch.conditions': ['IfCondition'],
-        'launch.substitutions': ['LaunchConfiguration', 'PathJoinSubstitution',
-                                 'PythonExpression'],
-        'launch_ros.actions': ['Node'], 'launch_ros.parameter_descriptions': ['ParameterValue'],
-        'launch_ros.substitutions': ['FindPackageShare'],
-    }
-    for module, classes in names.items():
-        mod = types.ModuleType(module)
-        for cls in classes:
-            setattr(mod, cls, _sub(cls))
-        monkeypatch.setitem(sys.modules, module, mod)
-    monkeypatch.setitem(sys.modules, 'launch_ros', types.ModuleType('launch_ros'))
+def _load(monkeypatch, share=ROOT):
+    lx.install(monkeypatch, share)  # the source tree has the share layout: config/, launch/
     namespace = {}
     exec(compile(LAUNCH_FILE.read_text(), str(LAUNCH_FILE), 'exec'), namespace)  # noqa: S102
     return namespace['generate_launch_description']()
 
 
-def _started(description, **config):
-    args = {a.args[0]: a.kwargs['default_value'] for a in description.args[0]
-            if type(a).__name__ == 'DeclareLaunchArgument'}
-    args.update(config)
-    out = {}
-    for action in description.args[0]:
-        if type(action).__name__ != 'Node':
-            continue
-        condition = action.kwargs.get('condition')
-        if condition is not None and not _evaluate(condition, args):
-            continue
-        params = []
-        for p in action.kwargs['parameters']:
-            params.append({k: _evaluate(v, args) for k, v in p.items()} if isinstance(p, dict)
-                          else _evaluate(p, args))
-        out[action.kwargs['executable']] = params
-    return out
+@pytest.fixture
+def description(monkeypatch):
+    return _load(monkeypatch)
 
 
-def test_launch_file_starts_the_graph_with_the_run_parameter_files(description):
-    nodes = _started(description)
-    assert set(nodes) == EXECUTABLES
-    for name, params in nodes.items():
-        files = [Path(p) for p in params if isinstance(p, str)]
-        assert files == [ROOT / 'config' / 'hydro_ftc.yaml',
-                         ROOT / 'config' / 'scenarios' / 'case1.yaml'], name
+def test_the_standins_refuse_what_launch_3_4_3_refuses(monkeypatch):
+    """The line that broke `ros2 launch` on main 47d9135 is refused here, as the real class
+    refuses it; what the launch file uses now is accepted."""
+    lx.install(monkeypatch, ROOT)
+    scenario = lx.LaunchConfiguration('scenario')
+    with pytest.raises(TypeError, match="Failed to normalize given item of type '<class 'list'>'"):
+        lx.PathJoinSubstitution(['config', 'scenarios', [scenario, '.yaml']])
+    with pytest.raises(TypeError):
+        lx.normalize_to_list_of_substitutions(['a', 3])
+    with pytest.raises(TypeError):
+        lx.Node(executable='plant', parameters=({'mode': 'x'},))   # a tuple, not a list
+    with pytest.raises(TypeError):
+        lx.Node(executable='plant', parameters=[3])
+    with pytest.raises(TypeError):
+        lx.DeclareLaunchArgument(lx.TextSubstitution(text='x'))
+    lx.Node(executable='plant', parameters=[[lx.PathJoinSubstitution(['a', scenario]), '.yaml']])
+
+
+@pytest.mark.parametrize('variant', sorted(VARIANTS))
+def test_every_documented_variant_starts_the_nodes_with_parameters_they_accept(
+        description, tmp_path, variant):
+    from hydro_ftc.core.params import defaults_file
+    from hydro_ftc.ros.params import load_node_values
+    config = VARIANTS[variant]
+    started = lx.evaluate(description, config, tmp_path)
+    record = config.get('record', 'true') == 'true'
+    assert set(started) == (EXECUTABLES if record else EXECUTABLES - {'recorder'})
+    scenario = config.get('scenario', 'case1')
+    mode = config.get('mode', 'realtime')
+    controller = config.get('controller', 'ftc')
+    for name, args in started.items():
+        files = [Path(args[i + 1]) for i, a in enumerate(args) if a == '--params-file']
+        assert files[:2] == [defaults_file(), ROOT / 'config' / 'scenarios' / f'{scenario}.yaml']
         assert all(f.is_file() for f in files)
         overrides = {}
-        for p in params:
-            if isinstance(p, dict):
-                overrides.update(p)
-        assert overrides['mode'] == 'realtime' and overrides['design.controller'] == 'ftc'
-        assert overrides['observers'] == 'recorder'
-    assert nodes['recorder'][-1] == {'sim_time_from_clock': False}
+        for f in files[2:]:
+            overrides.update(yaml.safe_load(f.read_text())['/**']['ros__parameters'])
+        assert overrides['mode'] == mode and overrides['design.controller'] == controller
+        assert overrides['observers'] == ('recorder' if record else '')
+        if name == 'recorder':
+            assert overrides['sim_time_from_clock'] is (mode == 'lockstep')
+            continue
+        values = load_node_values(name, args)   # what the node does first when it starts
+        assert values['mode'] == mode
+        if name != 'plant':
+            assert values['design.controller'] == controller
 
 
-def test_launch_arguments_change_scenario_mode_controller_record(description):
-    nodes = _started(description, scenario='case2', mode='lockstep', controller='nrc',
-                     record='false')
-    assert set(nodes) == EXECUTABLES - {'recorder'}
-    for params in nodes.values():
-        assert Path(params[1]) == ROOT / 'config' / 'scenarios' / 'case2.yaml'
-        assert params[2] == {'mode': 'lockstep', 'design.controller': 'nrc', 'observers': ''}
-    assert _started(description, mode='lockstep')['recorder'][-1] == {
-        'sim_time_from_clock': True}
+def test_a_value_outside_the_choices_is_refused(description, tmp_path):
+    with pytest.raises(ValueError, match='not one of'):
+        lx.evaluate(description, {'controller': 'pid'}, tmp_path)
+    with pytest.raises(ValueError, match='undeclared'):
+        lx.evaluate(description, {'scenarios': 'case2'}, tmp_path)
