@@ -121,3 +121,34 @@ def test_transitions_of():
     trace = {'t_s': np.arange(5) * 0.1, 'i_m': np.array([0, 1, 1, 0, 1.0])}
     assert replay.transitions_of(trace) == [(0.1, True), (pytest.approx(0.3), False),
                                             (0.4, True)]
+
+
+def test_replay_takes_failsafe_episodes_and_clears_from_the_recording(recorded):
+    """A recording with a fail-safe episode in its truth and a /detector/clear: the replay with
+    the recorded parameters reproduces it (on main 47d9135 the replay knew neither: it alarmed
+    in the episode and kept the cleared alarm latched)."""
+    from hydro_ftc.core.engine import DetectorStage
+    from hydro_ftc.core.topics import STATE_RECORD
+
+    scen, trace, _, _ = recorded['ftc']
+    trace = {k: np.array(v, dtype=float) for k, v in trace.items()}
+    k = trace['sample']
+    episode = (k >= 600) & (k < 700)
+    trace['failsafe'] = np.where(episode, 1.0, 0.0)
+    trace['held_command_sample'] = np.where(episode, -1.0, k - 1)
+    trace['y_m'] = np.where(episode, trace['y_m'] + 0.01, trace['y_m'])  # the loop ran open
+    stage = DetectorStage(scen)             # the "run": the node's stage, a clear at 2.0 s
+    rows = []
+    for i in range(len(k)):
+        if k[i] == 2000:
+            stage.detector.clear()
+        rows.append(stage.update(STATE_RECORD.record(*[trace[f][i] for f in STATE_RECORD.fields])))
+    for f in ('v3', 'vr', 'i_m', 'residual', 'raw_violation', 'no_decision'):
+        trace[f] = np.array([getattr(r, f) for r in rows])
+    assert trace['no_decision'][episode].all() and not trace['i_m'][episode].any()
+    assert trace['i_m'][k == 1999] == 1.0 and trace['i_m'][k == 2000] == 0.0
+    del trace['held_command_sample']        # a bag from before the field: truth only
+    outputs, transitions = replay.run_detector(trace, scen)
+    for f in ('v3', 'vr', 'i_m', 'no_decision'):
+        np.testing.assert_array_equal(outputs[f], trace[f], err_msg=f)
+    assert transitions == replay.transitions_of(trace)

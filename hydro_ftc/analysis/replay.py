@@ -14,6 +14,12 @@ detection, detection delay, alarm time before T_f, alarm time, raw violation tim
 (all by :func:`hydro_ftc.core.metrics.compute_metrics`), every I_m transition, and how many samples
 differ from the recorded I_m. A third column re-runs the detector with the *recorded*
 parameters: it must reproduce the recording exactly (a check of the bag and of the replay).
+It does, sample for sample, for realtime runs with stalls, fail-safe episodes, live injections
+and clears (test/test_graph_replay.py), because the replay runs the node's own detector stage
+and takes what the detector knew from the recording: "no decision" from the recorded states
+(``held_command_sample``: gaps, late commands) and the fail-safe episodes from the recorded truth
+(``/hydro/plant_truth`` ``failsafe``); the ``/detector/clear`` calls from the recorded I_m
+(:class:`DetectorReplay`).
 
 What a replay can and cannot tell: the recorded states were produced by the recorded
 controller. A ``design.*`` change here changes only the detector's V3 (39) and Vr (42)
@@ -75,11 +81,46 @@ def parse_overrides(assignments):
     return out
 
 
-def make_detector(scenario):
-    """The core detector stage of ``scenario`` (its trajectory, design and detector
-    parameters): the same :class:`~hydro_ftc.core.engine.DetectorStage` the detector node runs,
-    with its "no decision" rule."""
-    return DetectorStage(scenario)
+class DetectorReplay:
+    """The detector stage of ``scenario`` (its trajectory, design and detector parameters):
+    the same :class:`~hydro_ftc.core.engine.DetectorStage` the detector node runs, with its "no
+    decision" rule - driven over recorded rows (:meth:`run`; it keeps its state across calls,
+    the last sample seen included, so a stream of chunks gives the result of the whole trace).
+
+    The recording's clears (``/detector/clear``) are applied where they happened: before every
+    sample at which the recorded I_m falls while the recorded run latched (``recorded_latch``)
+    or its raw violation still held - a fall the rule itself cannot make. (With the recorded
+    parameters a clear at a fall the rule made itself changes nothing: the persistence count
+    was reset there anyway.)
+    """
+
+    def __init__(self, scenario, recorded_latch=None):
+        self.stage = DetectorStage(scenario)
+        self.recorded_latch = (scenario.detector.latch if recorded_latch is None
+                               else bool(recorded_latch))
+        self.prev_i_m = False
+        self.clears = 0
+
+    @property
+    def transitions(self):
+        return self.stage.detector.transitions
+
+    def run(self, trace):
+        """Outputs over the rows of ``trace`` (dict of arrays, in sample order)."""
+        i_m = np.asarray(trace['i_m'], dtype=float) > 0.5
+        raw = np.asarray(trace.get('raw_violation', np.zeros(len(i_m))), dtype=float) > 0.5
+        prev = np.concatenate([[self.prev_i_m], i_m[:-1]])
+        clears = prev & ~i_m & (raw | self.recorded_latch)
+        if len(i_m):
+            self.prev_i_m = bool(i_m[-1])
+        self.clears += int(np.count_nonzero(clears))
+        return detect(self.stage, trace, clears)
+
+
+def make_detector(scenario, recorded_latch=None):
+    """The :class:`DetectorReplay` of ``scenario`` (``recorded_latch``: the recorded run's
+    ``detector.latch``, default ``scenario``'s)."""
+    return DetectorReplay(scenario, recorded_latch)
 
 
 def held_command_samples(trace):
@@ -94,10 +135,11 @@ def held_command_samples(trace):
     return np.where(failsafe > 0.5, -1.0, held)
 
 
-def detect(stage, trace):
+def detect(stage, trace, clears=None):
     """Outputs of the detector stage ``stage`` over the rows of ``trace`` (dict of arrays, in
     sample order; ``stage`` keeps its state across calls - the last sample seen included - so
-    a stream of chunks gives the result of the whole trace)."""
+    a stream of chunks gives the result of the whole trace); ``clears``: rows before which the
+    alarm is cleared (as ``/detector/clear`` does)."""
     n = len(trace['t_s'])
     out = {k: np.empty(n) for k in ('v3', 'vr', 'i_m', 'residual', 'raw_violation',
                                      'no_decision')}
@@ -105,7 +147,10 @@ def detect(stage, trace):
     cols = [np.asarray(trace[f], dtype=float).tolist() for f in names]
     cols.append(held_command_samples(trace).tolist())
     make = STATE_RECORD.record
+    clears = np.zeros(n, bool) if clears is None else clears
     for i, values in enumerate(zip(*cols)):
+        if clears[i]:
+            stage.detector.clear()
         rec = stage.update(make(*values))
         out['v3'][i], out['vr'][i], out['i_m'][i] = rec.v3, rec.vr, rec.i_m
         out['residual'][i], out['raw_violation'][i] = rec.residual, rec.raw_violation
@@ -113,15 +158,16 @@ def detect(stage, trace):
     return out
 
 
-def run_detector(trace, scenario):
+def run_detector(trace, scenario, recorded_latch=None):
     """Detector outputs over the trace's recorded states: (arrays dict, transitions).
 
     Samples are taken in trace order (sample order); a gap in the recording is "no decision"
-    (the stage's rule, as in the run), and so are the recorded fail-safe episodes.
+    (the stage's rule, as in the run), and so are the recorded fail-safe episodes; the
+    recording's clears are applied (:class:`DetectorReplay`).
     """
-    det = make_detector(scenario)
-    out = detect(det, trace)
-    return out, list(det.detector.transitions)
+    det = make_detector(scenario, recorded_latch)
+    out = det.run(trace)
+    return out, list(det.transitions)
 
 
 def transitions_of(trace):
@@ -151,7 +197,7 @@ def replay_detector(trace, scenario, overrides):
               'recorded': detection_summary(trace, scenario_info(scenario),
                                             transitions_of(trace))}
     for name, scen in (('recorded_params', scenario), ('replay', new)):
-        outputs, trans = run_detector(trace, scen)
+        outputs, trans = run_detector(trace, scen, scenario.detector.latch)
         replayed = dict(trace, **outputs)
         result[name] = detection_summary(replayed, scenario_info(scen), trans, trace['i_m'])
     return result
@@ -169,7 +215,7 @@ class _StreamReplay:
         self.differ = {}
         for name, scen in self.scenarios.items():
             self.acc[name] = MetricsAccumulator(T)
-            self.det[name] = make_detector(scen)
+            self.det[name] = make_detector(scen, scenario.detector.latch)
             self.differ[name] = 0
         self.recorded_transitions = []
         self.prev = False
@@ -184,7 +230,7 @@ class _StreamReplay:
         if len(i_m):
             self.prev = bool(i_m[-1])
         for name, det in self.det.items():
-            out = detect(det, chunk)
+            out = det.run(chunk)
             self.acc[name].add(dict(chunk, **out))
             self.differ[name] += int(np.count_nonzero((out['i_m'] > 0.5) != i_m))
 
@@ -199,7 +245,7 @@ class _StreamReplay:
         res = {'overrides': dict(overrides),
                'recorded': summary('recorded', self.recorded_transitions)}
         for name, det in self.det.items():
-            res[name] = summary(name, list(det.detector.transitions))
+            res[name] = summary(name, list(det.transitions))
         return res
 
 

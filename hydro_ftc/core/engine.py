@@ -517,11 +517,12 @@ class DetectorStage:
         self.missing = 0        # samples never received (sum of the gaps)
         self.gaps = 0           # gaps in the received samples
         self.outside = 0        # samples outside the envelope (each restarted the bound)
+        self.i_m = False        # I_m of the last sample
 
     def update(self, state) -> tuple:
         """The detector-status record of the state record of sample k."""
         det = self.detector
-        was = det.memory.flag
+        was = self.i_m  # the last output (a clear in between shows as a fall at this sample)
         memory = DetectorStageMemory(det.memory, self.last_k, self.missing)
         record, memory, outside = detector_step(det.dm, det.config, memory,
                                                 self.trajectory(state.t_s), state)
@@ -533,6 +534,7 @@ class DetectorStage:
         flag = record.i_m > 0.5
         if flag != was:
             det.transitions.append((state.t_s, flag))
+        self.i_m = flag
         return record
 
 

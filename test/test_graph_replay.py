@@ -1,0 +1,135 @@
+"""`hydro-ftc replay` with the recorded parameters reproduces a realtime graph run sample for
+sample - through a fail-safe episode (controller SIGSTOP 0.35 s), a data gap (plant SIGSTOP
+0.35 s), a live injection and a clear - because the detector node, the offline loop and the
+replay run one detector stage (hydro_ftc.core.engine.detector_step) whose "no decision"
+evidence travels in the recorded state stream (held_command_sample) and truth (failsafe).
+
+On main 47d9135 the replay had its own gap rule and no fail-safe rule: it differed from such a
+recording in thousands of samples and raised alarms the run never had."""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from graph_support import HANG_TIMEOUT_S, Probe, finish, launch, write_scenario
+from hydro_ftc.analysis import replay
+from hydro_ftc.analysis.trace_from_bag import load_run
+from hydro_ftc.graph_env import apply_to_current_process
+
+pytestmark = [pytest.mark.graph, pytest.mark.slow]  # a 9 s realtime run with recording
+
+apply_to_current_process()
+
+BUSY = 'while 1: pass'
+
+
+class CompetingLoad:
+    """``n`` busy Python processes competing for the cores while the block runs (a loaded
+    host: the stall tests must hold with it)."""
+
+    def __init__(self, n=2):
+        self.n = n
+        self.procs = []
+
+    def __enter__(self):
+        self.procs = [subprocess.Popen([sys.executable, '-c', BUSY]) for _ in range(self.n)]
+        return self
+
+    def __exit__(self, *exc):
+        for p in self.procs:
+            p.kill()
+            p.wait()
+
+
+def wait_for(cond, timeout=HANG_TIMEOUT_S):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.005)
+    return False
+
+
+def node_pid(name, out):
+    return int(subprocess.check_output(
+        ['pgrep', '-f', f'hydro_ftc.ros.{name}_node.*{out}']).split()[0])
+
+
+def stop_for(pid, seconds):
+    os.kill(pid, signal.SIGSTOP)
+    time.sleep(seconds)
+    os.kill(pid, signal.SIGCONT)
+
+
+def call_trigger(node, service):
+    from std_srvs.srv import Trigger
+    client = node.create_client(Trigger, service)
+    assert client.wait_for_service(timeout_sec=60.0), service
+    future = client.call_async(Trigger.Request())
+    assert wait_for(future.done, 60.0), service
+    return future.result()
+
+
+def test_replay_reproduces_a_realtime_run_with_failsafe_gap_injection_and_clear(tmp_path):
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': 9.0})
+    out = tmp_path / 'run'
+    probe = Probe()
+    try:
+        proc = launch(scen, out, '--mode', 'realtime', env=probe.env, record=True)
+        client = AsyncParameterClient(probe.node, '/plant')
+        assert client.wait_for_services(timeout_sec=120.0)
+        assert wait_for(lambda: probe.latest_sample() > 2000)
+        stop_for(node_pid('controller', out), 0.35)        # fail-safe episode
+        assert wait_for(lambda: probe.latest_sample() > 3500)
+        stop_for(node_pid('plant', out), 0.35)             # a gap in the samples
+        assert wait_for(lambda: probe.latest_sample() > 5000)
+        future = client.set_parameters([Parameter('fault.ct', value=4.5e-7)])
+        assert wait_for(future.done, 60.0) and future.result().results[0].successful
+        assert wait_for(lambda: probe.latest_sample() > 7500)
+        assert call_trigger(probe.node, '/plant/clear_fault').success
+        assert call_trigger(probe.node, '/detector/clear').success
+        code, _, err = finish(proc)
+    finally:
+        probe.close()
+    assert code == 0, err
+
+    run = load_run(out / 'bag', keep_trace=True)
+    trace = run.trace
+    k = trace['sample']
+    # the run has what the test is about
+    assert np.diff(k).max() >= 300, 'no gap in the recorded samples'
+    failsafe = np.nan_to_num(trace['failsafe'])
+    assert failsafe.sum() >= 100, 'no fail-safe episode'
+    held = trace['held_command_sample']
+    assert (held[failsafe > 0.5] == -1.0).all()
+    ct = np.nan_to_num(trace['ct_true'])
+    assert ct.max() == 4.5e-7 and ct[-1] == 0.0, 'no live injection and clear'
+    i_m = trace['i_m']
+    t = trace['t_s']
+    rec_ok = np.isfinite(i_m)
+    assert (i_m[rec_ok & (t > 5.0)] > 0.5).any(), 'the injection was not detected'
+    # the clear drops I_m (the FTC transient right after it may raise it again)
+    assert (np.diff(i_m[rec_ok]) < 0).any(), 'the clear did not clear'
+
+    outputs, _ = replay.run_detector(trace, run.scenario)
+    ok = rec_ok & np.isfinite(trace['v3'])
+    assert ok.sum() >= 0.9 * len(k)
+    for field in ('i_m', 'no_decision', 'raw_violation'):
+        differ = np.flatnonzero(outputs[field][ok] != trace[field][ok])
+        assert differ.size == 0, (
+            f'{field}: replay differs from the recording in {differ.size} samples, first at '
+            f't = {t[ok][differ[:5]]} s')
+    for field in ('v3', 'vr', 'residual'):
+        np.testing.assert_allclose(outputs[field][ok], trace[field][ok], rtol=1e-12, atol=0.0,
+                                   err_msg=f'{field}: replay != recording')
+    assert (trace['no_decision'][ok] > 0.5).sum() >= 300     # the episodes were no decision
+    result, _ = replay.replay_bag(out / 'bag', {})
+    assert result['recorded_params']['samples_differing_from_recorded'] == 0
+    assert result['recorded_params']['transitions'] == result['recorded']['transitions']
