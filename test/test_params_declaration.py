@@ -8,17 +8,17 @@ import pytest
 from rclpy.parameter import Parameter
 
 from hydro_ftc.core import params as core
-from hydro_ftc.core.params import (DEFAULTS, GROUP_CLASSES, NODE_DEFAULTS, SPECS, DetectorParams,
-                                   ParameterError, defaults_file, display_name, load_scenario,
-                                   package_root, parse_assignment, read_ros_parameters)
+from hydro_ftc.core.params import (GROUP_CLASSES, SPECS, DetectorParams, ParameterError,
+                                   defaults_file, load_scenario, package_root, parse_assignment,
+                                   read_ros_parameters)
 from hydro_ftc.ros import params as ros_params
 
 
 def test_shipped_yaml_holds_exactly_the_declared_defaults():
     shipped = read_ros_parameters(defaults_file())
     assert set(shipped) == set(SPECS)
-    wrong = {k: (shipped[k], DEFAULTS[k]) for k in SPECS
-             if SPECS[k].check(shipped[k], 'yaml') != DEFAULTS[k]}
+    wrong = {k: (shipped[k], core.DEFAULTS[k]) for k in SPECS
+             if SPECS[k].check(shipped[k], 'yaml') != core.DEFAULTS[k]}
     assert wrong == {}, f'config/hydro_ftc.yaml disagrees with the declaration: {wrong}'
 
 
@@ -37,9 +37,9 @@ def test_dataclass_defaults_are_the_declared_defaults():
     for group, cls in GROUP_CLASSES.items():
         obj = cls()
         for f in dataclasses.fields(cls):
-            assert getattr(obj, f.name) == DEFAULTS[f'{group}.{f.name}'], f'{group}.{f.name}'
+            assert getattr(obj, f.name) == core.DEFAULTS[f'{group}.{f.name}'], f'{group}.{f.name}'
             assert f.type == SPECS[f'{group}.{f.name}'].kind
-    assert DetectorParams().gap_holdoff_s == DEFAULTS['detector.gap_holdoff_s'] == 0.1
+    assert DetectorParams().gap_holdoff_s == core.DEFAULTS['detector.gap_holdoff_s'] == 0.1
 
 
 def test_a_field_that_is_not_declared_fails_at_class_creation():
@@ -85,7 +85,7 @@ def test_writable_and_descriptors_follow_the_declared_live_flag():
     ('not.a_key', 'not.a_key'),
 ])
 def test_display_name(key, name):
-    assert display_name(key) == name
+    assert core.display_name(key) == name
 
 
 def _scenario_file(tmp_path, body):
@@ -154,8 +154,8 @@ def test_a_node_start_parses_the_defaults_file_once(monkeypatch):
     ros_params.scenario_of(values)
     ros_params.ParameterGuard(node, 'plant')
     assert parses == [str(defaults_file())]
-    assert node.declared['fault.ct'][0] == DEFAULTS['fault.ct']
-    assert node.declared['mode'][0] == NODE_DEFAULTS['mode']
+    assert node.declared['fault.ct'][0] == core.DEFAULTS['fault.ct']
+    assert node.declared['mode'][0] == core.NODE_DEFAULTS['mode']
 
 
 def test_param_set_reads_no_file_and_keeps_the_cross_field_rules(monkeypatch):
