@@ -32,6 +32,7 @@ import os
 import random
 import sys
 import time
+from typing import Any, Dict, Iterable, Mapping, Optional, Set
 from pathlib import Path
 
 SCOPE_VAR = 'HYDRO_FTC_DDS_SCOPE'
@@ -61,21 +62,22 @@ class Confinement:
         self.mode, self.env, self.notes = mode, env, notes
 
     @property
-    def confined(self):
+    def confined(self) -> bool:
         return self.mode in ('loopback', 'off')
 
     def __repr__(self):
         return f'Confinement(mode={self.mode!r}, env={self.env!r})'
 
 
-def dds_scope(env=None):
+def dds_scope(env: Optional[Mapping[str, str]] = None) -> str:
     """``local`` (default) or ``network`` from ``HYDRO_FTC_DDS_SCOPE``; anything else: local."""
     env = os.environ if env is None else env
     value = env.get(SCOPE_VAR, '').strip().lower()
     return 'network' if value == 'network' else 'local'
 
 
-def confinement_settings(env=None, cwd=None):
+def confinement_settings(env: Optional[Mapping[str, str]] = None,
+                         cwd: Optional[str] = None) -> 'Confinement':
     """Decide the DDS variables for one process from ``env`` (default ``os.environ``)."""
     env = os.environ if env is None else env
     raw_scope = env.get(SCOPE_VAR, '').strip().lower()
@@ -86,6 +88,7 @@ def confinement_settings(env=None, cwd=None):
     ours = str(LOOPBACK_PROFILE)
     inherited_ours = env.get(PROFILE_VAR) == ours or (
         env.get(MARK_VAR) and env.get(PROFILE_VAR) == env.get(MARK_VAR))
+    out: Dict[str, Optional[str]]
     if dds_scope(env) == 'network':
         out = {}
         if inherited_ours:  # a parent confined us, the user opted out for this process
@@ -142,7 +145,7 @@ def _warn(notes, env):
             print(f'hydro_ftc: {note}', file=sys.stderr, flush=True)
 
 
-def confine_current_process():
+def confine_current_process() -> 'Confinement':
     """Set this process's DDS environment for the scope (call before ``rclpy.init``).
 
     Returns the :class:`Confinement`. Leaves ``ROS_DOMAIN_ID`` alone. Warns once per process
@@ -159,7 +162,8 @@ def confine_current_process():
     return settings
 
 
-def graph_environment(base=None, domain_id=None, lease=None):
+def graph_environment(base: Optional[Mapping[str, str]] = None, domain_id: Optional[int] = None,
+                      lease: Optional['DomainLease'] = None) -> Dict[str, str]:
     """Return a copy of ``base`` (default ``os.environ``) ready for a hydro_ftc DDS process.
 
     The DDS scope variables of :func:`confinement_settings`; ``ROS_DOMAIN_ID`` kept if set, else
@@ -189,7 +193,7 @@ def graph_environment(base=None, domain_id=None, lease=None):
 GRAPH_ENV_KEYS = ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID', PROFILE_VAR, MARK_VAR)
 
 
-def apply_to_current_process(domain_id=None):
+def apply_to_current_process(domain_id: Optional[int] = None) -> Dict[str, str]:
     """:func:`confine_current_process` and the ``ROS_DOMAIN_ID`` of :func:`graph_environment`
     in ``os.environ`` (before rclpy.init); returns the environment."""
     confine_current_process()
@@ -204,7 +208,7 @@ def apply_to_current_process(domain_id=None):
 
 # ---------------------------------------------------------------------------- domain ids
 
-def domain_ports(domain_id, participants=32):
+def domain_ports(domain_id: int, participants: int = 32) -> Set[int]:
     """UDP ports of a domain's discovery: multicast (7400 + 250 d) and the unicast
     metatraffic/user ports of participants 0..participants-1 (RTPS default port mapping)."""
     base = 7400 + 250 * domain_id
@@ -214,7 +218,7 @@ def domain_ports(domain_id, participants=32):
     return ports
 
 
-def bound_udp_ports():
+def bound_udp_ports() -> Set[int]:
     """Local UDP ports bound in this network namespace (/proc/net/udp{,6})."""
     ports = set()
     for name in ('/proc/net/udp', '/proc/net/udp6'):
@@ -230,7 +234,7 @@ def bound_udp_ports():
     return ports
 
 
-def domain_in_use(domain_id, bound=None):
+def domain_in_use(domain_id: int, bound: Optional[Iterable[int]] = None) -> bool:
     """True if a discovery port of ``domain_id`` is bound on this machine (any DDS process)."""
     bound = bound_udp_ports() if bound is None else bound
     return not domain_ports(domain_id).isdisjoint(bound)
@@ -261,14 +265,14 @@ class DomainLease:
     def __init__(self, domain_id, path, fd):
         self.domain_id, self.path, self.fd = domain_id, path, fd
 
-    def release(self):
+    def release(self) -> None:
         if self.fd is not None:
             # close, not LOCK_UN: a child holding a dup of the fd (pass_fds) keeps the lock
             os.close(self.fd)
             self.fd = None
 
     @property
-    def held(self):
+    def held(self) -> bool:
         return self.fd is not None
 
     def __enter__(self):
@@ -320,7 +324,9 @@ def _user_domain(env):
         return None
 
 
-def allocate_domain(lock_path=None, candidates=None, avoid=(), rng=None, check_ports=True):
+def allocate_domain(lock_path: Optional[str] = None, candidates: Optional[Iterable[int]] = None,
+                    avoid: Iterable[int] = (), rng: Any = None,
+                    check_ports: bool = True) -> 'DomainLease':
     """Reserve a free ROS domain id on this machine; returns a held :class:`DomainLease`.
 
     Tries ``candidates`` (default 1..101) in random order, skipping ``avoid``, the user's
@@ -346,7 +352,7 @@ def allocate_domain(lock_path=None, candidates=None, avoid=(), rng=None, check_p
                        f'(locks in {directory}); set ROS_DOMAIN_ID yourself')
 
 
-def domain_locked(domain_id, lock_path=None):
+def domain_locked(domain_id: int, lock_path: Optional[str] = None) -> bool:
     """True if a live process holds the lock of ``domain_id`` (probe: lock and release)."""
     path = lock_dir(lock_path) / f'domain-{domain_id}.lock'
     if not path.exists():
@@ -359,7 +365,7 @@ def domain_locked(domain_id, lock_path=None):
     return False
 
 
-def pick_domain(rng=None):
+def pick_domain(rng: Any = None) -> int:
     """A random id of 1..101 free right now (not locked, ports unbound, not the user's); no
     reservation. Falls back to any id if every one looks busy."""
     ids = list(DOMAIN_IDS)
@@ -379,7 +385,7 @@ def pick_domain(rng=None):
 _process_lease = None
 
 
-def reserve_process_domain():
+def reserve_process_domain() -> int:
     """For test sessions / tools: unless ``ROS_DOMAIN_ID`` is set, allocate a domain, hold it
     until this process exits and export it in ``os.environ``; returns the id in effect."""
     global _process_lease
