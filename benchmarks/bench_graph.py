@@ -85,10 +85,12 @@ def run(scenario_file, out, mode, probe, record=False, cpus='auto'):
                   observers='probe' if probe else '', env=probe.env if probe else None,
                   record=record)
     code, _, err = finish(proc, timeout=3600)
-    runj = json.loads((out / 'run.json').read_text())
     if code != 0:
-        print(f'run failed ({code}):\n{err}', file=sys.stderr)
-    return runj
+        print(f'run --cpus {cpus} failed ({code}):\n{err}', file=sys.stderr)
+    try:
+        return json.loads((out / 'run.json').read_text())
+    except (OSError, ValueError):
+        return {}  # no run.json (e.g. a bad --cpus): the caller skips it
 
 
 def cpu_table(runj):
@@ -115,7 +117,7 @@ def main(argv=None):
                     help='fault.t_f_s (default: half the duration)')
     ap.add_argument('--cpus', default='auto',
                     help='hydro-ftc run --cpus of the realtime run (default auto)')
-    ap.add_argument('--placements', default='auto,off',
+    ap.add_argument('--placements', default='auto;off',
                     help='--cpus values of the lockstep runs, separated by ";" (e.g. '
                          '"auto;off;plant=0,controller=1,detector=0,recorder=1")')
     ap.add_argument('--floor-round-trips', type=int, default=10000,
