@@ -140,18 +140,20 @@ def main(argv=None):
         floor_before = print_floor(measure_floor(args.floor_round_trips, args.lockstep_runs),
                                    'before the lockstep runs')
         results = {}
-        for record in (False, True):
-            for cpus in args.placements.split(';'):
-                tag = f'{"rec" if record else "norec"}_{cpus.replace("=", "").replace(",", "_")}'
-                runs = [run(scen_file, tmp / f'lockstep_{tag}_{i}', 'lockstep', None,
-                            record=record, cpus=cpus) for i in range(args.lockstep_runs)]
-                runs = [r for r in runs if r.get('plant_summary')]
-                if not runs:
-                    print(f'lockstep --cpus {cpus} {"with" if record else "without"} the '
-                          'recorder: no run finished', file=sys.stderr)
-                    continue
-                runs.sort(key=lambda r: r['plant_summary']['steps_per_s'])
-                results[(record, cpus)] = runs
+        placements = args.placements.split(';')
+        # interleaved (run i of every configuration, then run i+1): the shared machine's load
+        # drifts over minutes, and a block per configuration would measure the drift
+        for i in range(args.lockstep_runs):
+            for record in (False, True):
+                for cpus in placements:
+                    tag = (f'{"rec" if record else "norec"}_'
+                           f'{cpus.replace("=", "").replace(",", "_")}')
+                    r = run(scen_file, tmp / f'lockstep_{tag}_{i}', 'lockstep', None,
+                            record=record, cpus=cpus)
+                    if r.get('plant_summary'):
+                        results.setdefault((record, cpus), []).append(r)
+        for runs in results.values():
+            runs.sort(key=lambda r: r['plant_summary']['steps_per_s'])
         floor_after = print_floor(measure_floor(args.floor_round_trips, args.lockstep_runs),
                                   'after the lockstep runs')
         floor = max(floor_before, floor_after)
@@ -172,7 +174,10 @@ def main(argv=None):
             got = {c: median([r['plant_summary']['steps_per_s'] for r in runs])
                    for (rec, c), runs in results.items() if rec == record}
             if 'auto' in got and 'off' in got:
-                verdict = 'not slower' if got['auto'] >= got['off'] else 'SLOWER'
+                same = not results[(record, 'auto')][0].get('cpu_affinity')
+                verdict = ('the same placement (auto pins nothing in lockstep): the difference '
+                           'is run-to-run noise' if same else
+                           'not slower' if got['auto'] >= got['off'] else 'SLOWER')
                 print(f'default placement (auto) {"with" if record else "without"} the '
                       f'recorder: {got["auto"]:.0f} vs --cpus off {got["off"]:.0f} steps/s: '
                       f'{verdict}')
