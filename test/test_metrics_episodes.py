@@ -204,3 +204,17 @@ def test_recovery_censored_by_the_end_of_the_run():
     m = compute_metrics(_recovery_trace(4.5, 4.0), {'period_s': T})
     assert m['recovery_time_s'] is None and m['recovery_censored'] is True
     assert m['episodes'][0]['recovery_censored'] is True
+
+
+def test_analyze_of_the_recorded_run_gives_the_same_episodes(live, tmp_path):
+    """The bag path (streaming, chunks of the reader) uses the same definitions."""
+    from analysis_helpers import write_run
+    from hydro_ftc.analysis.trace_from_bag import load_run
+    scen = load_scenario(SCENARIOS / 'fault_free.yaml', {'sim.duration_s': 11.0})
+    bag = write_run(tmp_path / 'live', scen, live)
+    got = load_run(bag).metrics()
+    want = compute_metrics(live, {'period_s': T})
+    assert len(got['episodes']) == 2 and got['episodes'] == want['episodes']
+    for key in ('true_detection_rate', 'false_detection_rate', 'fault_time_s',
+                'first_false_alarm_s', 'detection_delay_s'):
+        assert got[key] == want[key], key
