@@ -36,6 +36,9 @@ def _parser():
                     help='batch: hydro_ftc.core.batch.simulate_batch (default); reference: one '
                          'simulate() per scenario (the equality check)')
     ap.add_argument('--quiet', action='store_true', help='no progress line')
+    ap.add_argument('--dry-run', action='store_true',
+                    help='only say how many runs the spec makes (and whether they fit), run '
+                         'nothing')
     return ap
 
 
@@ -44,11 +47,16 @@ def main(argv=None):
     if args.workers < 1:
         print(f'{PROG}: --workers {args.workers}: must be >= 1', file=sys.stderr)
         return 2
+    from .expand import check_run_count, count_runs
     try:
         spec = load_spec(args.spec)
+        n_runs = check_run_count(spec)   # before anything is expanded (memory)
     except ParameterError as exc:
         print(f'{PROG}: {exc}', file=sys.stderr)
         return 2
+    print(f'{PROG}: {spec.name}: {n_runs:,} runs ({count_runs(spec)[1]})', file=sys.stderr)
+    if args.dry_run:
+        return 0
     out = Path(args.out or Path('out') / 'campaigns' / spec.name)
     if args.overwrite:
         for name in (RESULTS, SCHEMA, 'results.parquet', 'summary.json', 'campaign.json'):

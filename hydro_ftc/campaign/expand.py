@@ -12,6 +12,13 @@ Runs = points x grid x random samples, each repeated ``repetitions`` times, in t
   repetition: it does not depend on the point's position, so adding points to a spec leaves
   the others' noise unchanged. Keys listed in the spec's ``common_noise`` are left out of it:
   runs that differ only in those keys see the same noise (common random numbers).
+
+Size: a campaign holds every run (and its validated scenario, ~4 KiB each, measured 3.5 KiB)
+in memory before the first one starts, so :func:`count_runs` computes the number of runs
+from the spec alone (points x grid x random samples x repetitions, nothing expanded) and
+:func:`check_run_count` refuses a spec whose runs would not fit: more than
+:data:`MAX_RUNS`, or more than half of the available memory at :data:`BYTES_PER_RUN`. The
+command line prints the count before it runs anything (``--dry-run``: only the count).
 """
 from __future__ import annotations
 
@@ -19,14 +26,59 @@ import dataclasses
 import hashlib
 import itertools
 import json
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.params import SPECS, ParameterError, with_overrides
+from ..core.params import SPECS, ParameterError, available_memory_bytes, with_overrides
 from .spec import LABEL, SpecError
 
 SEED_KEY = 'sensor.seed'
+MAX_RUNS = 1_000_000
+"""At most this many runs per campaign (~4 GiB of run records and scenarios, and ~8 minutes
+of validation before the first run); split a larger study into several specs."""
+BYTES_PER_RUN = 4096
+"""Memory of one run before it runs: its Run record and validated Scenario (3.5 KiB
+measured with a 10,000-run spec)."""
+MEMORY_FRACTION = 0.5
+"""Share of ``MemAvailable`` the expanded runs may take."""
+
+
+def count_runs(spec):
+    """(number of runs, breakdown text) of ``spec``, computed without expanding it."""
+    factors = [('point', len(spec.points or [{}]))]
+    if spec.grid:
+        factors.append(('grid combination', math.prod(len(v) for v in spec.grid.values())))
+    if spec.random:
+        factors.append(('random sample', spec.random_n))
+    factors.append(('repetition', spec.repetitions))
+    total = math.prod(n for _, n in factors)
+    text = ' x '.join(f'{n:,} {name}{"" if n == 1 else "s"}' for name, n in factors)
+    return total, text
+
+
+def run_limit(available=None):
+    """The most runs a campaign may have here: :data:`MAX_RUNS`, or fewer if half of the
+    available memory (``available`` bytes; read from /proc/meminfo if None) holds fewer."""
+    available = available_memory_bytes() if available is None else available
+    if not available:
+        return MAX_RUNS
+    return max(1, min(MAX_RUNS, int(MEMORY_FRACTION * available) // BYTES_PER_RUN))
+
+
+def check_run_count(spec, available=None):
+    """The number of runs of ``spec``; :class:`SpecError` if it exceeds :func:`run_limit`."""
+    total, text = count_runs(spec)
+    limit = run_limit(available)
+    if total > limit:
+        why = (f'the limit is {MAX_RUNS:,} runs per campaign' if limit == MAX_RUNS else
+               f'at ~{BYTES_PER_RUN // 1024} KiB per run only {limit:,} fit in half of the '
+               f'memory available now')
+        raise SpecError(f'{spec.path}: the spec makes {total:,} runs ({text}); {why}: '
+                        f'split it into several specs, or use fewer repetitions, random '
+                        f'samples or grid values')
+    return total
 
 
 @dataclass(frozen=True)
@@ -96,7 +148,9 @@ def points(spec):
 
 
 def expand(spec):
-    """All runs of the spec (list of :class:`Run`), in table order."""
+    """All runs of the spec (list of :class:`Run`), in table order; a spec of more runs than
+    fit is refused before anything is built (:func:`check_run_count`)."""
+    check_run_count(spec)
     derive = SEED_KEY in SPECS and SEED_KEY not in spec.set and SEED_KEY not in \
         spec.varied_keys
     runs = []
