@@ -159,7 +159,8 @@ def write_json(path, data):
 def _parser():
     ap = argparse.ArgumentParser(prog='hydro-ftc analyze',
                                  description='metrics, figures and report of a recorded run')
-    ap.add_argument('bag', help='bag directory (rosbag2: metadata.yaml + .mcap)')
+    ap.add_argument('bag', help='bag directory (rosbag2: metadata.yaml + .mcap), a run '
+                    'directory holding bag/ (hydro-ftc run --out DIR), or the bag\'s .mcap')
     ap.add_argument('--out', default=None, help='output directory (default <run>/analysis)')
     ap.add_argument('--params', default=None,
                     help='parameter file of the run (default: params.yaml beside the bag)')
@@ -190,7 +191,7 @@ def main(argv=None):
     except (FileNotFoundError, ParameterError, BagContentError) as exc:
         print(f'hydro-ftc analyze: {exc}', file=sys.stderr)
         return 2
-    out = Path(args.out) if args.out else default_out(args.bag)
+    out = Path(args.out) if args.out else default_out(run.bag_dir)
     out.mkdir(parents=True, exist_ok=True)
     metrics = analysis_metrics(run)
     write_json(out / 'metrics.json', metrics)

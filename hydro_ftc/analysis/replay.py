@@ -405,8 +405,11 @@ def main(argv=None):
         if args.set:
             print('hydro-ftc replay: --publish and --set are exclusive', file=sys.stderr)
             return 2
-        if not Path(args.bag).is_dir():
-            print(f'hydro-ftc replay: bag directory {args.bag} does not exist', file=sys.stderr)
+        from .trace_from_bag import resolve_bag
+        try:
+            args.bag = str(resolve_bag(args.bag))  # also a run directory or the .mcap file
+        except FileNotFoundError as exc:
+            print(f'hydro-ftc replay: {exc}', file=sys.stderr)
             return 2
         join_environment(args.domain_id)
         try:

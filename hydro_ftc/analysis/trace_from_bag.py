@@ -329,6 +329,44 @@ class BagRun:
         return m
 
 
+def _is_bag_dir(path):
+    return path.is_dir() and ((path / 'metadata.yaml').is_file()
+                              or any(path.glob('*.mcap')))
+
+
+def resolve_bag(path):
+    """The bag directory ``path`` means: a bag directory itself; a run directory holding
+    ``bag/`` (``hydro-ftc run --out DIR``); an ``.mcap`` file that is its directory's only
+    bag file. Anything else is a FileNotFoundError saying what to pass instead."""
+    path = Path(path)
+    if _is_bag_dir(path):
+        return path
+    if path.is_dir():
+        if _is_bag_dir(path / 'bag'):
+            return path / 'bag'
+        found = sorted(str(d.parent) for d in path.glob('*/metadata.yaml'))
+        raise FileNotFoundError(
+            f'{path} holds no bag (no metadata.yaml or .mcap in it, no bag/ below it); pass a '
+            f'bag directory' + (f', e.g. {", ".join(found[:5])}' if found else ''))
+    if path.is_file() and path.suffix == '.mcap':
+        parent = path.parent
+        try:
+            info = read_metadata_file(str(parent))
+        except (OSError, ValueError):
+            info = None
+        names = info['relative_file_paths'] if info else sorted(
+            p.name for p in parent.glob('*.mcap'))
+        if names == [path.name]:
+            return parent
+        raise FileNotFoundError(
+            f'{path} is one of several bag files in {parent}; pass a bag directory: e.g. '
+            f'mkdir B && cp {path} B/ && hydro-ftc bag repair B && hydro-ftc analyze B')
+    if path.is_file():
+        raise FileNotFoundError(f'{path} is a file, not a bag; pass the bag directory '
+                                f'(rosbag2: metadata.yaml + .mcap) or its .mcap file')
+    raise FileNotFoundError(f'bag directory {path} does not exist')
+
+
 def find_params(bag_dir):
     """``params.yaml`` beside the bag (``DIR/params.yaml`` for ``DIR/bag``) or inside it."""
     found = find_params_file(bag_dir)
@@ -427,7 +465,9 @@ def bag_run_parameters(bag_dir, params_path=None, metadata=None):
 
 
 def load_bag_scenario(bag_dir, params_path=None):
-    """(scenario, params path or None, warnings) of the run recorded in ``bag_dir``."""
+    """(scenario, params path or None, warnings) of the run recorded in ``bag_dir``
+    (:func:`resolve_bag`: also a run directory or an .mcap file)."""
+    bag_dir = resolve_bag(bag_dir)
     rp = bag_run_parameters(bag_dir, params_path, read_metadata(bag_dir))
     return rp.scenario, rp.params_path, rp.notes
 
@@ -681,6 +721,9 @@ def _plot_span_s(rp, metadata):
 def load_run(bag_dir, params_path=None, keep_trace=False, on_chunk=None, plot_points=2000):
     """Read a bag once (and its parameters): metrics, timing, figures' data -> BagRun.
 
+    ``bag_dir``: a bag directory, a run directory holding ``bag/``, or the bag's ``.mcap``
+    file (:func:`resolve_bag`; ``BagRun.bag_dir`` is the bag directory used).
+
     ``keep_trace``: also keep the whole joined trace (``BagRun.trace``); ``on_chunk``: called
     with every joined chunk (dict of arrays, sample order); ``plot_points``: buckets of the
     min/max envelope for the figures (``BagRun.plot_trace``; None = no envelope). The run's
@@ -688,9 +731,7 @@ def load_run(bag_dir, params_path=None, keep_trace=False, on_chunk=None, plot_po
     for a graph that ran until stopped (``continuous``) the samples up to the last recorded
     state.
     """
-    bag_dir = Path(bag_dir)
-    if not bag_dir.is_dir():
-        raise FileNotFoundError(f'bag directory {bag_dir} does not exist')
+    bag_dir = resolve_bag(bag_dir)
     metadata = read_metadata(bag_dir)
     rp = bag_run_parameters(bag_dir, params_path, metadata)
     for note in rp.notes:

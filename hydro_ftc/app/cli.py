@@ -51,11 +51,17 @@ def main(argv=None):
         return 0
     name, rest = argv[0], argv[1:]
     if name not in COMMANDS:
-        print(f'hydro-ftc: unknown command {name!r}\n\n{_usage()}', file=sys.stderr)
+        from .hints import command_hint
+        print(f'hydro-ftc: unknown command {name!r}{command_hint(name, COMMANDS)}\n\n'
+              f'{_usage()}', file=sys.stderr)
         return 2
     if name == 'bag':
         if not rest or rest[0] not in BAG_COMMANDS:
-            print('usage: hydro-ftc bag {repair,info,export} DIR', file=sys.stderr)
+            from .hints import command_hint
+            hint = command_hint(rest[0], BAG_COMMANDS) if rest else ''
+            print(f'usage: hydro-ftc bag {{{",".join(BAG_COMMANDS)}}} DIR'
+                  f'{" (" + repr(rest[0]) + hint.replace("; ", ": ") + ")" if hint else ""}',
+                  file=sys.stderr)
             return 2
         module, func = BAG_COMMANDS[rest[0]]
         rest = rest[1:]

@@ -37,6 +37,7 @@ from pathlib import Path
 from ..graph_env import allocate_domain, confinement_settings, graph_environment
 from ..core.params import ParameterError, load_scenario, parse_assignment, scenario_warnings
 from .cpu_placement import LOOP_NODES, cpu_placement
+from .hints import HintingParser, check_scenario_path
 from .progress import Console, Progress, Watcher
 from .run_record import (OutDirError, claim_out_dir, node_summary_from_log,
                          plant_summary_from_log, prepare_out_dir, run_warnings, write_params,
@@ -49,7 +50,7 @@ STUCK_AFTER_DONE_S = GRACE_S + 10.0
 
 
 def parser():
-    ap = argparse.ArgumentParser(prog='hydro-ftc run', description=__doc__.split('\n')[0])
+    ap = HintingParser(prog='hydro-ftc run', description=__doc__.split('\n')[0])
     ap.add_argument('scenario', help='scenario YAML (ros__parameters form)')
     ap.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
     ap.add_argument('--controller', choices=('nrc', 'ftc'), default=None,
@@ -102,7 +103,7 @@ def _main(args, claims) -> int:
         overrides = dict(parse_assignment(a) for a in args.set)
         if args.controller:
             overrides['design.controller'] = args.controller
-        scenario = load_scenario(args.scenario, overrides)
+        scenario = load_scenario(check_scenario_path(args.scenario), overrides)
         for text in scenario_warnings(scenario):
             print(f'hydro-ftc run: warning: {text}', file=sys.stderr)
         affinity = cpu_placement(args.cpus, args.mode)

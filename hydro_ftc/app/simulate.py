@@ -6,7 +6,6 @@ both controllers run (FTC is the primary, NRC the comparison of Figures 4, 8).
 """
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -15,10 +14,11 @@ from ..core.metrics import TRACE_FIELDS
 from ..core.params import (ParameterError, check_trace_memory, load_scenario, parse_assignment,
                      scenario_warnings)
 from ..core.simulator import simulate
+from .hints import HintingParser, check_scenario_path
 
 
 def _parser():
-    ap = argparse.ArgumentParser(prog='hydro-ftc simulate', description=__doc__.split('\n')[2])
+    ap = HintingParser(prog='hydro-ftc simulate', description=__doc__.split('\n')[2])
     ap.add_argument('scenario', help='scenario YAML (ros__parameters form)')
     ap.add_argument('--controller', choices=('nrc', 'ftc'),
                     help='run only this controller (default: FTC and NRC for comparison)')
@@ -42,7 +42,7 @@ def main(argv=None):
             overrides['design.controller'] = args.controller
         # the file as given (what `hydro-ftc run` would run) is validated first: a bad
         # design.controller in it is an error, not silently replaced by 'ftc' and 'nrc'
-        load_scenario(args.scenario, overrides)
+        load_scenario(check_scenario_path(args.scenario), overrides)
         controllers = [args.controller] if args.controller else ['ftc', 'nrc']
         scenarios = {c: load_scenario(args.scenario, {**overrides, 'design.controller': c})
                      for c in controllers}
