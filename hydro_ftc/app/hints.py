@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import List, NoReturn, Sequence
+from typing import List, NoReturn, Optional, Sequence
 
 from ..core.params import ParameterError, did_you_mean, package_root
 
@@ -49,6 +49,7 @@ def check_scenario_path(text: str) -> Path:
     path = Path(text)
     if path.is_file():
         return path
+    where: Optional[Path]
     if path.is_dir():
         where, what = path, 'is a directory, not a scenario file'
     else:
