@@ -136,3 +136,17 @@ def test_a_bag_repaired_elsewhere_keeps_its_parameters(sim, run_dir, tmp_path):
     assert run.scenario.flat() == scen.flat()
     assert run.metrics()['controller'] == 'nrc'
     assert not [w for w in run.warnings if 'defaults' in w]
+
+
+def test_an_unclosed_bag_is_analysed_up_to_its_damage_and_says_so(run_dir):
+    """A recorder killed mid-run (no metadata.yaml, no index, a partial last chunk): the
+    analysis reads the complete chunks and warns that the file was not closed."""
+    bag = run_dir / 'bag'
+    mcap = bag / 'bag_0.mcap'
+    data = mcap.read_bytes()
+    mcap.write_bytes(data[:int(len(data) * 0.6)])
+    os.unlink(bag / 'metadata.yaml')
+    run = load_run(bag, plot_points=None)
+    note = [w for w in run.warnings if w.startswith(f'{mcap}: not closed properly')]
+    assert note and 'hydro-ftc bag repair' in note[0], run.warnings
+    assert 0 < run.metrics()['samples'] < 2000

@@ -593,11 +593,13 @@ class _FlagLog:
         return out
 
 
-def _stream(bag_dir, metadata, topics, join, flags):
+def _stream(bag_dir, metadata, topics, join, flags, notes):
     """The one pass over the bag: topics' messages decoded in blocks and joined, the flag
-    logged. Damage is a BagContentError naming the file."""
+    logged; a file read without its index (not closed) is noted in ``notes``. Damage is a
+    BagContentError naming the file."""
     try:
-        for m in read_messages(bag_dir, topics=list(topics) + [FAULT_FLAG], info=metadata):
+        for m in read_messages(bag_dir, topics=list(topics) + [FAULT_FLAG], info=metadata,
+                               notes=notes):
             tp = topics.get(m.topic)
             if tp is None:
                 flags.add(m.data, m.log_time_ns)
@@ -753,13 +755,14 @@ def load_run(bag_dir, params_path=None, keep_trace=False, on_chunk=None, plot_po
     topics = {t: _Topic(t, period_ns) for t in REQUIRED_TOPICS + OPTIONAL_TOPICS}
     join = _Join(topics, consumers)
     flags = _FlagLog()
-    _stream(bag_dir, metadata, topics, join, flags)
+    read_notes = []
+    _stream(bag_dir, metadata, topics, join, flags, read_notes)
     n_expected = rp.scenario.n_samples
     if rp.continuous:
         n_expected = topics[STATE].max_sample + 1
     timing = _timing(topics, join, T, n_expected, metadata)
-    notes = (list(rp.notes) + _content_notes(topics, timing, n_expected) + flags.notes()
-             + _nonfinite_notes(acc, join))
+    notes = (read_notes + list(rp.notes) + _content_notes(topics, timing, n_expected)
+             + flags.notes() + _nonfinite_notes(acc, join))
     t0 = topics[STATE].first_log or 0
     transitions = [{'log_time_s': (ns - t0) * 1e-9, 'i_m': v} for ns, v in flags.transitions]
     trace = _whole_trace(chunks, join.rows) if keep_trace else None

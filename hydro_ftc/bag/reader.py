@@ -27,7 +27,7 @@ from mcap.reader import SeekingReader
 from mcap.records import Channel, Message, Schema
 
 from .metadata import BagFormatError, path_inside, read_metadata_file
-from .scan import scan
+from .scan import ScanState, scan
 
 
 class BagMessage(NamedTuple):
@@ -189,9 +189,10 @@ def _read_indexed(path, topics):
     return generate()
 
 
-def _read_scanned(path, topics):
+def _read_scanned(path, topics, notes=None):
     schemas, channels, out = {}, {}, []
-    for record in scan(path):
+    state = ScanState()
+    for record in scan(path, state):
         if isinstance(record, Message):
             channel = channels[record.channel_id]
             if topics is None or channel.topic in topics:
@@ -203,25 +204,32 @@ def _read_scanned(path, topics):
         elif isinstance(record, Channel):
             channels[record.id] = record
     out.sort(key=lambda m: m.log_time_ns)  # stable: file order among equal times
+    if notes is not None and not state.complete:
+        notes.append(f'{path}: not closed properly (no index): read {state.messages} messages '
+                     f'in {state.chunks} complete chunks, {state.valid_end} of '
+                     f'{state.file_size} bytes ({state.stop_reason}); "hydro-ftc bag repair '
+                     f'{os.path.dirname(path)}" makes a closed bag of it')
     return out
 
 
-def _file_messages(path, topics):
+def _file_messages(path, topics, notes=None):
     messages = _read_indexed(path, topics)
-    return messages if messages is not None else iter(_read_scanned(path, topics))
+    return messages if messages is not None else iter(_read_scanned(path, topics, notes))
 
 
-def read_messages(bag_dir, topics=None, info=None) -> Iterator[BagMessage]:
+def read_messages(bag_dir, topics=None, info=None, notes=None) -> Iterator[BagMessage]:
     """Yield (topic, type_name, cdr_bytes, log_time_ns, publish_time_ns) in log-time order.
 
     ``topics``: an iterable of topic names to keep (None = all); ``info``: the bag's
-    metadata dict if already read (else metadata.yaml is read and validated here).
+    metadata dict if already read (else metadata.yaml is read and validated here);
+    ``notes``: a list that gets a line per file that was not closed properly (read up to its
+    last complete chunk).
     """
     topics = None if topics is None else set([topics] if isinstance(topics, str) else topics)
     files = bag_files(bag_dir, info)
     if not files:
         raise FileNotFoundError(f'no .mcap file in {bag_dir}')
-    streams = [_file_messages(path, topics) for path in files]
+    streams = [_file_messages(path, topics, notes) for path in files]
     if len(streams) == 1:
         yield from streams[0]
     else:
