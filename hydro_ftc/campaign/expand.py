@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.params import SPECS, ParameterError, available_memory_bytes, with_overrides
-from .spec import LABEL, SpecError
+from .spec import LABEL, SpecError, run_factors
 
 SEED_KEY = 'sensor.seed'
 MAX_RUNS = 1_000_000
@@ -47,12 +47,8 @@ MEMORY_FRACTION = 0.5
 
 def count_runs(spec):
     """(number of runs, breakdown text) of ``spec``, computed without expanding it."""
-    factors = [('point', len(spec.points or [{}]))]
-    if spec.grid:
-        factors.append(('grid combination', math.prod(len(v) for v in spec.grid.values())))
-    if spec.random:
-        factors.append(('random sample', spec.random_n))
-    factors.append(('repetition', spec.repetitions))
+    factors = run_factors(len(spec.points), spec.grid, spec.random_n if spec.random else 0,
+                          spec.repetitions)
     total = math.prod(n for _, n in factors)
     text = ' x '.join(f'{n:,} {name}{"" if n == 1 else "s"}' for name, n in factors)
     return total, text

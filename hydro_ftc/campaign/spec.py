@@ -61,6 +61,18 @@ LABEL = 'label'
 MAX_RUNS = 10_000_000
 
 
+def run_factors(n_points, grid, random_n, repetitions):
+    """``[(what, count)]`` whose product is a spec's number of runs: points (at least one) x
+    grid combinations x random samples x repetitions (the one count; expand.count_runs)."""
+    factors = [('point', max(n_points, 1))]
+    if grid:
+        factors.append(('grid combination', math.prod(len(v) for v in grid.values())))
+    if random_n:
+        factors.append(('random sample', random_n))
+    factors.append(('repetition', repetitions))
+    return factors
+
+
 class SpecError(ParameterError):
     """A campaign spec is malformed: names the file, the key and what is allowed."""
 
@@ -341,8 +353,7 @@ def parse_spec(doc, path='<spec>', base_dir=None):
                 _fail(path, f'{where}.{k}', f'also varied in {seen[k]!r}; vary a key in one '
                                             f'place only')
             seen[k] = where
-    n_runs = max(len(points), 1) * math.prod(len(v) for v in grid.values()) * max(rnd_n, 1) \
-        * reps
+    n_runs = math.prod(n for _, n in run_factors(len(points), grid, rnd_n, reps))
     if n_runs > MAX_RUNS:
         _fail(path, 'grid', f'{n_runs} runs; at most {MAX_RUNS} allowed')
     description = doc.get('description', '')
