@@ -169,3 +169,22 @@ def start_node(name, *ros_args, env=None):
                              *ros_args], env=dict(os.environ if env is None else env), cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
+
+
+class CompetingLoad:
+    """``n`` busy Python processes (``while 1: pass``) competing for the cores while the block
+    runs: a loaded host. The stall tests must hold with it (issue 14)."""
+
+    def __init__(self, n=2):
+        self.n = n
+        self.procs = []
+
+    def __enter__(self):
+        self.procs = [subprocess.Popen([sys.executable, '-c', 'while 1: pass'])
+                      for _ in range(self.n)]
+        return self
+
+    def __exit__(self, *exc):
+        for p in self.procs:
+            p.kill()
+            p.wait()

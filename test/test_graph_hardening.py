@@ -11,7 +11,8 @@ import time
 import numpy as np
 import pytest
 
-from graph_support import HANG_TIMEOUT_S, Probe, finish, launch, start_node, write_scenario
+from graph_support import (HANG_TIMEOUT_S, CompetingLoad, Probe, finish, launch, start_node,
+                           write_scenario)
 from hydro_ftc.core import topics
 from hydro_ftc.core.engine import InvalidRecord, validate
 from hydro_ftc.graph_env import apply_to_current_process
@@ -264,8 +265,10 @@ def test_lockstep_max_rtf_paces_the_run(tmp_path):
 
 
 def test_a_stall_is_no_decision_not_a_fault(tmp_path):
-    """A 0.35 s stall of the plant (SIGSTOP) in a fault-free realtime run: the loop runs open,
-    the detector sees a gap in the samples and makes no decision instead of a false alarm."""
+    """A 0.35 s stall of the plant (SIGSTOP) in a fault-free realtime run, on a loaded host (two
+    busy processes competing for the cores): the loop runs open, the detector sees a gap in the
+    samples and makes no decision - until the loop is back inside its envelope, however long
+    the load keeps it out - instead of a false alarm."""
     scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': 4.0})
     args = ['--params-file', str(defaults_file()), '--params-file', str(scen),
             '-p', 'mode:=realtime', '-p', 'continuous:=false', '-p', 'rt_priority:=0',
@@ -273,17 +276,18 @@ def test_a_stall_is_no_decision_not_a_fault(tmp_path):
     probe = Probe()
     procs = {}
     try:
-        for name in ('controller', 'detector', 'plant'):
-            procs[name] = start_node(name, *args, env=probe.env)
-        assert wait_for(lambda: probe.latest_sample() > 1500, HANG_TIMEOUT_S)
-        procs['plant'].send_signal(signal.SIGSTOP)
-        time.sleep(0.35)
-        procs['plant'].send_signal(signal.SIGCONT)
-        out, _ = procs['plant'].communicate(timeout=HANG_TIMEOUT_S)
-        assert procs['plant'].returncode == 0, out
-        assert wait_for(lambda: any(s.get('state') == 'done' for s in probe.status))
-        time.sleep(0.5)
-        det = np.array(probe.rows[topics.DETECTOR_STATUS])
+        with CompetingLoad(2):
+            for name in ('controller', 'detector', 'plant'):
+                procs[name] = start_node(name, *args, env=probe.env)
+            assert wait_for(lambda: probe.latest_sample() > 1500, HANG_TIMEOUT_S)
+            procs['plant'].send_signal(signal.SIGSTOP)
+            time.sleep(0.35)
+            procs['plant'].send_signal(signal.SIGCONT)
+            out, _ = procs['plant'].communicate(timeout=HANG_TIMEOUT_S)
+            assert procs['plant'].returncode == 0, out
+            assert wait_for(lambda: any(s.get('state') == 'done' for s in probe.status))
+            time.sleep(0.5)
+            det = np.array(probe.rows[topics.DETECTOR_STATUS])
     finally:
         for p in procs.values():
             if p.poll() is None:
@@ -298,6 +302,46 @@ def test_a_stall_is_no_decision_not_a_fault(tmp_path):
     ratio = det[after, f('v3')] / det[after, f('vr')]
     assert not (det[:, f('i_m')] > 0.5).any(), (
         f'false alarm after the stall; max V3/Vr after it {ratio.max():.3g}')
+
+
+def test_a_stopped_controller_is_no_decision_not_a_fault(tmp_path):
+    """The controller stopped (SIGSTOP) for 0.35 s at ~3 s of a fault-free 8 s realtime run on
+    a loaded host (two busy processes): the watchdog holds the fail-safe, the states say so
+    (held_command_sample = -1), and the detector makes no decision until the loop is back in
+    its envelope - no false alarm (on main 47d9135: I_m at 6.059 s under load)."""
+    scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': 8.0})
+    args = ['--params-file', str(defaults_file()), '--params-file', str(scen),
+            '-p', 'mode:=realtime', '-p', 'continuous:=false', '-p', 'rt_priority:=0',
+            '-p', 'rt_cpu_latency_us:=-1']
+    probe = Probe()
+    procs = {}
+    try:
+        with CompetingLoad(2):
+            for name in ('controller', 'detector', 'plant'):
+                procs[name] = start_node(name, *args, env=probe.env)
+            assert wait_for(lambda: probe.latest_sample() > 3000, HANG_TIMEOUT_S)
+            procs['controller'].send_signal(signal.SIGSTOP)
+            time.sleep(0.35)
+            procs['controller'].send_signal(signal.SIGCONT)
+            out, _ = procs['plant'].communicate(timeout=HANG_TIMEOUT_S)
+            assert procs['plant'].returncode == 0, out
+            assert wait_for(lambda: any(s.get('state') == 'done' for s in probe.status))
+            time.sleep(0.5)
+            det = np.array(probe.rows[topics.DETECTOR_STATUS])
+            state = np.array(probe.rows[topics.STATE])
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+        probe.close()
+    held = state[:, topics.STATE_RECORD.index('held_command_sample')]
+    assert (held == -1.0).sum() >= 200, 'no fail-safe episode: the stop did not happen'
+    f = topics.DETECTOR_STATUS_RECORD.index
+    assert det[:, f('no_decision')].sum() >= 300
+    ratio = det[:, f('v3')] / det[:, f('vr')]
+    i_m = det[:, f('i_m')] > 0.5
+    assert not i_m.any(), (
+        f'false alarm at {det[i_m, f("t_s")][:3]} s; max V3/Vr {ratio.max():.3g}')
 
 
 def test_a_stalled_detector_is_reported_not_ok_silently(tmp_path):

@@ -9,7 +9,6 @@ recording in thousands of samples and raised alarms the run never had."""
 import os
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -23,27 +22,6 @@ from hydro_ftc.graph_env import apply_to_current_process
 pytestmark = [pytest.mark.graph, pytest.mark.slow]  # a 9 s realtime run with recording
 
 apply_to_current_process()
-
-BUSY = 'while 1: pass'
-
-
-class CompetingLoad:
-    """``n`` busy Python processes competing for the cores while the block runs (a loaded
-    host: the stall tests must hold with it)."""
-
-    def __init__(self, n=2):
-        self.n = n
-        self.procs = []
-
-    def __enter__(self):
-        self.procs = [subprocess.Popen([sys.executable, '-c', BUSY]) for _ in range(self.n)]
-        return self
-
-    def __exit__(self, *exc):
-        for p in self.procs:
-            p.kill()
-            p.wait()
-
 
 def wait_for(cond, timeout=HANG_TIMEOUT_S):
     deadline = time.monotonic() + timeout

@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     from .controller import DesignModel
     from .params import DesignParams, DetectorParams
 
-from .controller import backstepping_errors, lyapunov_v3
+from .controller import MeasuredState, backstepping_errors, lyapunov_v3
 
 
 def decay_rate(design: DesignParams, m_kg: float) -> float:
@@ -133,8 +133,8 @@ class Detector:
         """
         was = self.memory.flag
         out, self.memory = detector_update(self.dm, self.config, self.memory,
-                                           self.trajectory(t_s), t_s, y, v, p1, p2,
-                                           outside_envelope)
+                                           self.trajectory(t_s), t_s,
+                                           MeasuredState(y, v, 0.0, p1, p2), outside_envelope)
         return self.record(t_s, out, was, outside_envelope)
 
 
@@ -145,15 +145,18 @@ def initial_detector_state(t0_s: float = 0.0) -> DetectorMemory:
 
 
 def detector_update(dm: DesignModel, cfg: DetectorConfig, memory: DetectorMemory, ref: tuple,
-                    t_s: float, y: float, v: float, p1: float, p2: float,
-                    outside_envelope: bool) -> Tuple[DetectorOutput, DetectorMemory]:
-    """One sample of (39), (42), (45), (46) with persistence, latch and the no-decision rule.
+                    t_s: float, state, outside_envelope: bool
+                    ) -> Tuple[DetectorOutput, DetectorMemory]:
+    """One sample of (39), (42), (45), (46) with persistence, latch and the no-decision rule,
+    for the measured ``state`` at ``t_s`` (fields ``y_m``, ``v_mps``, ``p1_pa``, ``p2_pa``: a
+    state record or a :class:`~hydro_ftc.core.controller.MeasuredState`).
 
     Returns ``(DetectorOutput, DetectorMemory)`` (the memory for the next sample).
     """
     v3_0, t0_s, flag = memory.v3_0, memory.t0_s, memory.flag
     violations, holdoff_until = memory.violation_samples, memory.holdoff_until_s
-    _, z2, z3, _, _, _ = backstepping_errors(dm, ref, y, v, p1, p2)
+    _, z2, z3, _, _, _ = backstepping_errors(dm, ref, state.y_m, state.v_mps, state.p1_pa,
+                                             state.p2_pa)
     v3 = lyapunov_v3(dm, z2, z3)
     if v3_0 != v3_0:  # NaN: first sample
         v3_0 = v3

@@ -244,8 +244,7 @@ def detector_step(dm, cfg: DetectorConfig, memory: DetectorStageMemory, ref, sta
     (:func:`~hydro_ftc.core.detector.detector_update`)."""
     k = int(state.sample)
     outside, gap = outside_envelope(k, memory.last_k, state.held_command_sample)
-    out, det = detector_update(dm, cfg, memory.detector, ref, state.t_s, state.y_m,
-                               state.v_mps, state.p1_pa, state.p2_pa, outside)
+    out, det = detector_update(dm, cfg, memory.detector, ref, state.t_s, state, outside)
     record = DetectorStatusRecord(state.sample, state.t_s, out.v3, out.vr,
                                   1.0 if out.i_m else 0.0, out.residual,
                                   1.0 if out.raw_violation else 0.0,
