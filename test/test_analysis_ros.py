@@ -66,8 +66,9 @@ def test_replay_publish_delivers_the_recorded_bytes(short_bag, rclpy_context):
     node.create_subscription(Float64MultiArray, topics.STATE, got.append, OBSERVER_SUB,
                              raw=True)
     node.create_subscription(Bool, topics.FAULT_FLAG, lambda m: flags.append(m.data), LATCHED)
-    proc = _popen(['-m', 'hydro_ftc.app.cli', 'replay', str(bag), '--publish', '--rate', '4',
-                   '--wait-s', '1.5'], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    proc = _popen(['-m', 'hydro_ftc.app.cli', 'replay', str(bag), '--publish',
+                   '--current-domain', '--rate', '4', '--wait-s', '1.5'],
+                  stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     done = Future()
     node.create_timer(0.05, lambda: done.set_result(True) if proc.poll() is not None else None)
     guard = threading.Timer(GUARD_S, proc.kill)
@@ -117,8 +118,9 @@ def test_monitor_shows_a_replayed_run_and_exits_on_sigint(short_bag):
     try:
         q = _reader(mon.stdout)
         assert _wait_line(q, lambda s: s.startswith('t='), lines), ''.join(lines)
-        pub = _popen(['-m', 'hydro_ftc.app.cli', 'replay', str(bag), '--publish', '--rate', '0.5',
-                      '--wait-s', '1.0'], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        pub = _popen(['-m', 'hydro_ftc.app.cli', 'replay', str(bag), '--publish',
+                      '--current-domain', '--rate', '0.5', '--wait-s', '1.0'],
+                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         seen = _wait_line(q, lambda s: 'I_m=1' in s and 'k=-' not in s, lines)
         assert pub.wait(timeout=GUARD_S) == 0
         assert seen, ''.join(lines)

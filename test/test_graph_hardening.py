@@ -118,7 +118,7 @@ def test_lockstep_run_under_garbage_equals_the_simulator(tmp_path):
         code, _, err = finish(proc)
         stop.set()
         thread.join(timeout=10)
-        assert code == 0, err
+        assert code == 3, err  # completed; its inputs were contaminated (issue 14): exit 3
         assert probe.wait_done(scenario.n_samples)
         graph = probe.trace()
     finally:
@@ -135,6 +135,8 @@ def test_lockstep_run_under_garbage_equals_the_simulator(tmp_path):
     run = json.loads((tmp_path / 'run' / 'run.json').read_text())
     rejected = run['plant_summary']['rejected_inputs']
     assert sum(rejected.values()) > 0 and any('non_finite' in k for k in rejected), rejected
+    assert run['ok'] is False and run['contaminated'] is True and run['completed'] is True
+    assert '/probe' in run['traffic']['stray_publishers']['plant'][topics.COMMAND]
 
 
 def diag_levels(probe_node, names):

@@ -185,7 +185,8 @@ def test_live_bridge_republishes_a_replayed_run_by_name(bag):
                               cwd=str(ROOT), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                               text=True, start_new_session=True)
     pub = subprocess.Popen([python(), '-m', 'hydro_ftc.app.cli', 'replay', str(src),
-                            '--publish', '--rate', '0.5', '--wait-s', '2.0'], env=env,
+                            '--publish', '--current-domain', '--rate', '0.5', '--wait-s', '2.0'],
+                           env=env,
                            cwd=str(ROOT), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     done = Future()
     node.create_timer(0.1, lambda: done.set_result(True) if pub.poll() is not None else None)

@@ -35,14 +35,18 @@ replay equals a simulation with those settings.
 Publishing::
 
     hydro-ftc replay BAG --publish [--rate R] [--topics T ...] [--wait-s S]
+                                   [--domain-id N | --current-domain]
 
 publishes every recorded message (serialized CDR bytes, ``Publisher.publish(bytes)`` =
 ``publish_raw`` in rclpy >= Jazzy) on its topic with the recorded log-time spacing divided by
 R, with publishers of the recorded types and the recorded offered QoS (reliability,
 durability; ``/hydro/fault_flag`` always transient local). Ctrl-C stops it cleanly (exit 130).
-The process joins ``ROS_DOMAIN_ID`` (or ``--domain-id``), localhost discovery by default
-(:mod:`hydro_ftc.graph_env`); with neither set it uses domain 0, like other ROS 2 tools, so that
-it can reach the graph it is meant for.
+By default it publishes on a free domain of its own (reserved with
+:func:`hydro_ftc.graph_env.allocate_domain`, printed on stderr), so that replaying a bag never
+feeds a graph running on this machine by accident (its old samples would be stray traffic to
+that graph, issue 14). ``--domain-id N`` publishes on N; ``--current-domain`` on the current
+``ROS_DOMAIN_ID`` (0 if unset) - into a running monitor or graph on purpose. Localhost
+discovery either way (:mod:`hydro_ftc.graph_env`).
 """
 from __future__ import annotations
 
@@ -394,7 +398,12 @@ def _parser():
     ap.add_argument('--topics', nargs='+', default=None, help='publish only these topics')
     ap.add_argument('--wait-s', type=float, default=1.0,
                     help='discovery time before the first message is published (s)')
-    ap.add_argument('--domain-id', type=int, default=None, help='ROS_DOMAIN_ID to publish on')
+    where = ap.add_mutually_exclusive_group()
+    where.add_argument('--domain-id', type=int, default=None,
+                       help='ROS_DOMAIN_ID to publish on (default: a free one, printed)')
+    where.add_argument('--current-domain', action='store_true',
+                       help='publish on the current ROS_DOMAIN_ID (0 if unset), e.g. into a '
+                            'running monitor or graph, on purpose')
     return ap
 
 
@@ -411,7 +420,19 @@ def main(argv=None):
         except FileNotFoundError as exc:
             print(f'hydro-ftc replay: {exc}', file=sys.stderr)
             return 2
-        join_environment(args.domain_id)
+        lease = None
+        if args.domain_id is None and not args.current_domain:
+            from ..graph_env import allocate_domain
+            lease = allocate_domain()
+            env = join_environment(lease.domain_id)
+            print(f'hydro-ftc replay: publishing on ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, a free '
+                  'domain of its own (nothing reaches a graph running here by accident); '
+                  f'listen with ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, or pass --current-domain '
+                  'or --domain-id N', file=sys.stderr, flush=True)
+        else:
+            env = join_environment(args.domain_id)
+            print(f'hydro-ftc replay: publishing on ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}',
+                  file=sys.stderr, flush=True)
         try:
             publish_bag(args.bag, args.rate, args.topics, args.wait_s,
                         log=lambda s: print(s, file=sys.stderr))
@@ -421,6 +442,9 @@ def main(argv=None):
         except KeyboardInterrupt:
             print('hydro-ftc replay: interrupted', file=sys.stderr)
             return 130
+        finally:
+            if lease is not None:
+                lease.release()
         return 0
     from .trace_from_bag import BagContentError
     try:

@@ -22,7 +22,9 @@
 5. The plant exits at the end of the run; controller and detector follow; the recorder is
    stopped last. If any node (the recorder included) exits unexpectedly, the launcher says
    which, with the end of its log, stops the whole graph at once and exits 1. Ctrl-C/SIGTERM
-   stops the graph the same way (exit 130). ``DIR/run.json`` is written atomically in every
+   stops the graph the same way (exit 130). A run that completed with contaminated inputs
+   (rejected inputs or publishers not of the graph on its topics) is ``ok: false`` and exits
+   :data:`EXIT_CONTAMINATED` (3). ``DIR/run.json`` is written atomically in every
    case; if even that fails (a full disk) the record goes to stderr and the exit status is 1.
 """
 from __future__ import annotations
@@ -35,6 +37,7 @@ import time
 from pathlib import Path
 
 from ..graph_env import allocate_domain, confinement_settings, graph_environment
+from ..core.traffic import traffic_report
 from ..core.params import ParameterError, load_scenario, parse_assignment, scenario_warnings
 from .cpu_placement import LOOP_NODES, cpu_placement
 from .hints import HintingParser, check_scenario_path
@@ -45,6 +48,10 @@ from .run_record import (OutDirError, claim_out_dir, node_summary_from_log,
 from .supervisor import GRACE_S, Interrupts, Supervisor
 
 NODE_ORDER = ('controller', 'detector', 'plant')
+EXIT_CONTAMINATED = 3
+"""Exit status of a run that completed but whose inputs were contaminated (``ok: false``,
+``contaminated: true`` in run.json: a node rejected inputs or saw a publisher not of the graph
+on its input topics, :func:`hydro_ftc.core.traffic.traffic_report`)."""
 RECORDER_APPEAR_S = 30.0
 STUCK_AFTER_DONE_S = GRACE_S + 10.0
 
@@ -165,6 +172,8 @@ def _main(args, claims) -> int:
             return 1
         if interrupted:
             return 130
+        if run['completed'] and run['contaminated']:
+            return EXIT_CONTAMINATED
         return 0 if run['ok'] else 1
 
 
@@ -227,8 +236,14 @@ def _run_record(args, scenario, out, domain, env, record, observers, affinity, s
     nodes = {n: node_summary_from_log(c.log_path) for n, c in sup.children.items()
              if n in ('controller', 'detector')}
     codes = sup.codes()
-    ok = (sup.failure is None and not interrupted and state['launcher_error'] is None
-          and all(c == 0 for c in codes.values()) and final.get('state') == 'done')
+    traffic = traffic_report(summary, nodes)
+    completed = (sup.failure is None and not interrupted and state['launcher_error'] is None
+                 and all(c == 0 for c in codes.values()) and final.get('state') == 'done')
+    ok = completed and not traffic['contaminated']
+    warnings = run_warnings(summary, nodes)
+    if traffic['contaminated']:
+        warnings.append('inputs contaminated by traffic not of this graph (the run is not ok): '
+                        + traffic['text'])
     return {'scenario': scenario.name, 'scenario_file': str(Path(args.scenario).resolve()),
             'mode': args.mode, 'controller': scenario.design.controller, 'out': str(out),
             'domain_id': domain,
@@ -239,11 +254,13 @@ def _run_record(args, scenario, out, domain, env, record, observers, affinity, s
             'sim_s': float(final.get('t_s', state['sim_s']) or 0.0),
             'n_samples': scenario.n_samples,
             'final_status': final.get('state'), 'interrupted': interrupted, 'ok': ok,
+            'completed': completed, 'contaminated': traffic['contaminated'],
+            'traffic': {k: traffic[k] for k in ('rejected_inputs', 'stray_publishers')},
             'failure': sup.failure.record() if sup.failure is not None else None,
             'launcher_error': state['launcher_error'],
             'exit_codes': codes, 'nodes': {n: c.record() for n, c in sup.children.items()},
             'plant_summary': summary, 'node_summaries': nodes,
-            'warnings': run_warnings(summary, nodes)}
+            'warnings': warnings}
 
 
 def _write_record(out, run, console):

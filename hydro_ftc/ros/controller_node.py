@@ -12,9 +12,12 @@ sample) every ``batch`` samples in the batched layout (the remaining rows when t
 and ``/diagnostics`` (OK; WARN when inputs were rejected; STALE when no state came for
 ``stale_after_s`` during a run).
 
-Every input is validated (:func:`hydro_ftc.core.engine.validate`) and must fall in the expected
-sample window; a rejected input is counted and reported, never computed with, and the command
-is always finite.
+Every input is validated (:func:`hydro_ftc.core.engine.validate`) and must fall in the sample
+window of this node's progress (:mod:`hydro_ftc.core.traffic`: lockstep the next sample,
+realtime up to the plant's clock as seen from here), and be the first copy of its sample (a
+second one is a ``duplicate`` or a ``conflict``); a rejected input is counted and reported with
+the publishers that are not of this graph (:class:`~hydro_ftc.ros.graph.TrafficWatch`), never
+computed with, and the command is always finite.
 
 Start-up: the state subscription is created only once ``/hydro/command`` is matched with the
 plant (and the observers) and ``/hydro/detector_status`` with the detector, so the plant -
@@ -23,11 +26,14 @@ hear and be heard.
 """
 from __future__ import annotations
 
+import time
+
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from ..core import topics
-from ..core.engine import ControllerStage, InvalidRecord, LockstepInputs, check_window, validate
+from ..core.engine import ControllerStage, InvalidRecord, LockstepInputs, validate
+from ..core.traffic import MAX_MESSAGE_BYTES, SampleLedger, window
 from . import qos
 from .graph import RunFollower, missing_publishers, missing_subscribers, run_node
 from .messages import BatchPacker, RawCodec
@@ -36,12 +42,15 @@ from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
 
 NAME = 'controller'
-REALTIME_WINDOW = 60_000
-"""realtime: a state may be at most this many samples ahead of the last one (a 60 s stall)."""
+AHEAD_FLAGS = 1000
+"""lockstep: detector statuses up to this many samples ahead of the window are held (rejected,
+counted) in case no other copy comes (:meth:`ControllerNode._promote_ahead`)."""
 
 
 class ControllerNode(RunFollower, Node):
     """The controller node; ``stop`` completes with the exit code at the end of the run."""
+
+    EXPECTED_PUBLISHERS = {topics.STATE: {'plant'}, topics.DETECTOR_STATUS: {'detector'}}
 
     def __init__(self, values):
         super().__init__(NAME, parameter_overrides=overrides_for_node(values))
@@ -61,8 +70,8 @@ class ControllerNode(RunFollower, Node):
         self._init_health(values)
         self.sub_det = self.create_subscription(
             Float64MultiArray, topics.DETECTOR_STATUS,
-            self.inputs.wrap(topics.DETECTOR_STATUS, self._on_detector), qos.SAMPLE_SUB,
-            raw=True)
+            self.inputs.wrap(topics.DETECTOR_STATUS, self._on_detector, MAX_MESSAGE_BYTES),
+            qos.SAMPLE_SUB, raw=True)
         self.sub_state = None
         # hot path: state, detector status and command travel as serialized bytes
         self.state_codec = RawCodec(topics.STATE_FIELDS)
@@ -71,11 +80,19 @@ class ControllerNode(RunFollower, Node):
         self.ctl_packer = BatchPacker(topics.CONTROLLER_STATUS_FIELDS, values['batch'])
 
         self.lockstep = LockstepInputs()
+        self.state_ledger = SampleLedger(topics.STATE_RECORD.name)
+        self.flag_ledger = SampleLedger(topics.DETECTOR_STATUS_RECORD.name)
+        self.ahead_flags = {}  # lockstep: k -> (flag, values) received ahead of the window
+        self._promote_mark = None
+        self.promoted = 0
         self.next_k = 0
         self.latest_flag = False
         self.latest_flag_k = -1
         self.computed = 0
         self._follow_run(values['startup_timeout_s'])
+        if self.mode == 'lockstep':
+            self.create_timer(0.05, self.inputs.wrap('ahead', self._promote_ahead),
+                              clock=self.steady)
 
     def _missing(self):
         obs = self.observers
@@ -86,36 +103,74 @@ class ControllerNode(RunFollower, Node):
 
     def _connect(self):
         self.sub_state = self.create_subscription(
-            Float64MultiArray, topics.STATE, self.inputs.wrap(topics.STATE, self._on_state),
+            Float64MultiArray, topics.STATE,
+            self.inputs.wrap(topics.STATE, self._on_state, MAX_MESSAGE_BYTES),
             qos.SAMPLE_SUB, raw=True)
         self.get_logger().info(f'{self.mode}: outputs matched; subscribed to {topics.STATE}')
 
     # --- inputs ---------------------------------------------------------------------------
     def _on_state(self, data):
-        state = validate(topics.STATE_RECORD, self.state_codec.decode(data), self.T)
+        values = self.state_codec.decode(data)
+        state = validate(topics.STATE_RECORD, values, self.T)
+        k = int(state.sample)
+        now = time.monotonic()
+        # the window follows this node's progress (core.traffic): lockstep exactly the next
+        # sample, realtime up to the plant's clock as seen from here
+        hi = self.wall.bound(k, now) if self.mode == 'realtime' else self.next_k
+        window(self.state_ledger, k, values, self.next_k, hi)
+        self.state_ledger.accept(k, values)
         self._state_seen()
         if self.mode == 'realtime':
-            k = int(state.sample)
-            if k < self.next_k:
-                raise InvalidRecord('duplicate', f'state of sample {k} after {self.next_k - 1}')
-            check_window(topics.STATE_RECORD, k, self.next_k, self.next_k + REALTIME_WINDOW)
+            self.wall.observe(k, now)
             self._compute(state, self.latest_flag)
             return
         self.lockstep.add_state(state)
         self._drain()
 
     def _on_detector(self, data):
-        det = validate(topics.DETECTOR_STATUS_RECORD, self.det_codec.decode(data), self.T)
+        values = self.det_codec.decode(data)
+        det = validate(topics.DETECTOR_STATUS_RECORD, values, self.T)
         k = int(det.sample)
         flag = det.i_m > 0.5
-        if self.mode == 'lockstep':
+        if self.mode == 'lockstep':  # the status of sample k-1 or k (k = the next to compute)
+            try:
+                window(self.flag_ledger, k, values, self.next_k - 1, self.next_k)
+            except InvalidRecord as exc:  # ahead: held, used only if nothing else comes
+                if exc.kind == 'window' and k <= self.next_k + AHEAD_FLAGS:
+                    self.ahead_flags.setdefault(k, (flag, values))
+                raise
+            self.ahead_flags.pop(k, None)
+            self.flag_ledger.accept(k, values)
             self.lockstep.add_flag(k, flag)
             self._drain()
-        elif k <= self.latest_flag_k or k > self.next_k + REALTIME_WINDOW:
-            raise InvalidRecord('window', f'detector status of sample {k}; latest '
-                                          f'{self.latest_flag_k}, next state {self.next_k}')
+        else:
+            window(self.flag_ledger, k, values, self.latest_flag_k + 1,
+                   self.wall.latest(time.monotonic()))  # no re-anchoring on statuses
+            self.flag_ledger.accept(k, values)
         if k > self.latest_flag_k:
             self.latest_flag, self.latest_flag_k = flag, k
+
+    def _promote_ahead(self):
+        """lockstep: the state of the next sample has waited a whole timer period (50-100 ms)
+        for the detector status of the sample before, which arrived earlier, ahead of the
+        window (the detector ran ahead on foreign states): use it rather than stall."""
+        for j in [j for j in self.ahead_flags if j < self.next_k - 1]:
+            del self.ahead_flags[j]
+        j = self.next_k - 1
+        if (j < 0 or self.next_k not in self.lockstep.states or j in self.lockstep.flags
+                or j not in self.ahead_flags):
+            self._promote_mark = None
+            return
+        if self._promote_mark != j:
+            self._promote_mark = j
+            return
+        flag, values = self.ahead_flags.pop(j)
+        self.promoted += 1
+        self.get_logger().warning(f'used the detector status of sample {j} received ahead of '
+                                  'its window (no other copy came)')
+        self.flag_ledger.accept(j, values)
+        self.lockstep.add_flag(j, flag)
+        self._drain()
 
     def _drain(self):
         for state, flag_prev in self.lockstep.ready():
@@ -133,6 +188,7 @@ class ControllerNode(RunFollower, Node):
     # --- health and end of run -------------------------------------------------------------
     def _health_values(self):
         return [('computed', self.computed), ('next_sample', self.next_k),
+                ('flags_used_from_ahead', self.promoted),
                 ('theta_hat', f'{self.stage.controller.theta_hat:.6g}'),
                 ('non_finite_outputs', self.stage.non_finite)]
 

@@ -11,10 +11,11 @@ detector_status, which the recorder keeps in full). ``/diagnostics`` every
 deterministic): OK, WARN when V3/Vr > ``detector.warn_ratio``, ERROR while I_m = 1; and the
 input health on a wall-clock timer (STALE when states stop, WARN on rejected inputs).
 
-Every state is validated (:func:`hydro_ftc.core.engine.validate`) and must be newer than the last
-one and at most ``REALTIME_WINDOW`` samples ahead. "No decision" is the stage's
-(:class:`hydro_ftc.core.engine.DetectorStage`): a gap in the sample indices, or a state whose
-``held_command_sample`` says the plant held the fail-safe or a late command over the period
+Every state is validated (:func:`hydro_ftc.core.engine.validate`), must be the first copy of its
+sample and fall in the window of this node's progress (:mod:`hydro_ftc.core.traffic`: lockstep
+the next sample, realtime up to the plant's clock as seen from here). "No decision" is the
+stage's (:class:`hydro_ftc.core.engine.DetectorStage`): a gap in the sample indices, or a state
+whose ``held_command_sample`` says the plant held the fail-safe or a late command over the period
 before it, restarts the bound (42) and holds I_m (:func:`hydro_ftc.core.engine.outside_envelope`)
 - read from the state stream itself, so ``hydro-ftc replay`` decides exactly as the run did.
 Service ``~/clear`` (std_srvs/Trigger) clears a latched alarm. ``detector.persistence_s``,
@@ -23,13 +24,15 @@ running.
 """
 from __future__ import annotations
 
+import time
 
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
 from ..core import topics
-from ..core.engine import DetectorStage, InvalidRecord, check_window, validate
+from ..core.engine import DetectorStage, validate
+from ..core.traffic import MAX_MESSAGE_BYTES, SampleLedger, window
 from . import qos
 from .diagnostics import Status, Updater
 from .graph import RunFollower, missing_subscribers, run_node
@@ -39,12 +42,12 @@ from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
 
 NAME = 'detector'
-REALTIME_WINDOW = 60_000
-"""A state may be at most this many samples ahead of the last one (a 60 s stall)."""
 
 
 class DetectorNode(RunFollower, Node):
     """The detector node; ``stop`` completes with the exit code at the end of the run."""
+
+    EXPECTED_PUBLISHERS = {topics.STATE: {'plant'}}
 
     def __init__(self, values):
         super().__init__(NAME, parameter_overrides=overrides_for_node(values))
@@ -78,6 +81,7 @@ class DetectorNode(RunFollower, Node):
         self.res_msg = Float64()
         self.last = None       # (k, t, output) of the last sample
         self.last_k = -1
+        self.state_ledger = SampleLedger(topics.STATE_RECORD.name)
         self.processed = 0
         self._follow_run(values['startup_timeout_s'])
         self._publish_diagnostics()  # 'no sample yet'; also warms the path before the run
@@ -91,18 +95,23 @@ class DetectorNode(RunFollower, Node):
 
     def _connect(self):
         self.sub_state = self.create_subscription(
-            Float64MultiArray, topics.STATE, self.inputs.wrap(topics.STATE, self._on_state),
+            Float64MultiArray, topics.STATE,
+            self.inputs.wrap(topics.STATE, self._on_state, MAX_MESSAGE_BYTES),
             qos.SAMPLE_SUB, raw=True)
         self.get_logger().info(f'{self.mode}: outputs matched; subscribed to {topics.STATE}')
 
     def _on_state(self, data):
-        state = validate(topics.STATE_RECORD, self.state_codec.decode(data), self.T)
+        values = self.state_codec.decode(data)
+        state = validate(topics.STATE_RECORD, values, self.T)
         k = int(state.sample)
-        if k <= self.last_k:
-            raise InvalidRecord('duplicate', f'state of sample {k} after {self.last_k}')
-        if self.last_k >= 0:
-            check_window(topics.STATE_RECORD, k, self.last_k + 1,
-                         self.last_k + REALTIME_WINDOW)
+        now = time.monotonic()
+        # the window follows this node's progress (core.traffic): lockstep exactly the next
+        # sample, realtime up to the plant's clock as seen from here (a gap is "no decision")
+        hi = self.wall.bound(k, now) if self.mode == 'realtime' else self.last_k + 1
+        window(self.state_ledger, k, values, self.last_k + 1, hi)
+        self.state_ledger.accept(k, values)
+        if self.mode == 'realtime':
+            self.wall.observe(k, now)
         self._state_seen()
         rec = self.stage.update(state)
         self.pub_det.publish(self.det_codec.encode(*rec))

@@ -26,6 +26,7 @@ from std_msgs.msg import String
 
 from ..core import topics
 from ..core.engine import InvalidRecord
+from ..core.traffic import WallClockSample
 from ..graph_env import confine_current_process
 from . import qos
 from .diagnostics import Status, Updater
@@ -61,7 +62,8 @@ class InputGuard:
     """The node boundary: every subscription (and timer) callback runs through :meth:`wrap`.
 
     A rejected input (:class:`hydro_ftc.core.engine.InvalidRecord`, a layout or decoding error - any
-    ``ValueError``) is counted by ``(topic, kind)`` and logged once per kind; any other
+    ``ValueError``, an ``oversize`` raw message) is counted by ``(topic, kind)`` and logged once
+    per kind; any other
     exception in a handler is caught, counted as ``exception`` and logged once with its
     traceback: no message can end the node. After shutdown (Ctrl-C) errors from publishing on a
     dead context are ignored. ``counts`` feeds /diagnostics and the end-of-run summary.
@@ -71,6 +73,7 @@ class InputGuard:
         self.node = node
         self.counts = {}
         self._logged = set()
+        self.on_reject = None  # called with the topic after each reject (TrafficWatch.poll_topic)
 
     def total(self):
         return sum(self.counts.values())
@@ -83,13 +86,19 @@ class InputGuard:
             self.node.get_logger().warning(
                 f'rejected input on {topic} ({kind}): {text} (further {kind} rejects on this '
                 'topic are counted, not logged)')
+        if self.on_reject is not None:
+            self.on_reject(topic)
 
-    def wrap(self, topic, handler):
-        """``handler`` guarded (see the class docstring)."""
+    def wrap(self, topic, handler, max_bytes=None):
+        """``handler`` guarded (see the class docstring). ``max_bytes``: a serialized (raw)
+        message longer than this is rejected as ``oversize`` before anything decodes it."""
         import traceback
 
         def guarded(*args):
             try:
+                if max_bytes is not None and len(args[0]) > max_bytes:
+                    raise InvalidRecord('oversize', f'{len(args[0])} bytes (at most '
+                                                    f'{max_bytes} expected)')
                 return handler(*args)
             except InvalidRecord as exc:
                 self.reject(topic, exc.kind, str(exc))
@@ -119,6 +128,69 @@ def duplicate_nodes(node):
     return max(0, len(same) - 1)
 
 
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'  # rmw's name for an endpoint whose node is not known yet
+
+
+class TrafficWatch:
+    """Who publishes on a node's input topics: any publisher whose node name is not one of the
+    graph's for that topic (``expected``: {topic: {node names}}) is a stray, reported by name.
+
+    The names come from the ROS graph (``get_publishers_info_by_topic``: node name and GID per
+    writer; ~0.14 ms a query here): polled every ``period_s`` on the steady clock and, at most
+    every 0.2 s per topic, right after an input on that topic was rejected (the writer of a
+    delivered message has been discovered by then, so a one-shot publisher is caught too).
+    An endpoint whose node name is not known yet is skipped (the next poll names it).
+    ``strays``: {topic: set of '/ns/name'} ever seen.
+    """
+
+    RECHECK_S = 0.2
+
+    def __init__(self, node, expected, period_s=1.0, wrap=None):
+        self.node = node
+        self.expected = {t: set(names) for t, names in expected.items()}
+        self.strays = {}
+        self._last_poll = {}
+        callback = self.poll if wrap is None else wrap('traffic', self.poll)
+        self.timer = node.create_timer(period_s, callback, clock=steady_clock())
+
+    def poll_topic(self, topic):
+        names = self.expected.get(topic)
+        if names is None:
+            return
+        now = time.monotonic()
+        if now - self._last_poll.get(topic, -1e9) < self.RECHECK_S:
+            return
+        self._last_poll[topic] = now
+        for info in self.node.get_publishers_info_by_topic(topic):
+            if info.node_name in names or info.node_name == UNKNOWN_NODE:
+                continue
+            name = (info.node_namespace.rstrip('/') + '/' + info.node_name)
+            known = self.strays.setdefault(topic, set())
+            if name not in known:
+                known.add(name)
+                self.node.get_logger().warning(
+                    f'{name} publishes {topic}, which only {"/".join(sorted(names))} of this '
+                    'graph should: its messages are not trusted; the run is reported as '
+                    'contaminated if any reaches this node')
+
+    def poll(self):
+        for topic in self.expected:
+            self.poll_topic(topic)
+
+    def only_expected(self, topic):
+        """True if every publisher of ``topic`` visible now is one of the graph's."""
+        names = self.expected.get(topic, set())
+        return all(i.node_name in names for i in self.node.get_publishers_info_by_topic(topic))
+
+    def as_dict(self):
+        return {t: sorted(n) for t, n in sorted(self.strays.items()) if n}
+
+    def as_text(self):
+        return '; '.join(f'{t}: {", ".join(n)}' for t, n in self.as_dict().items())
+
+
+SETTLE_S = 0.2
+"""How long the handshake must stay complete before a node connects (see StartupWait)."""
 DUPLICATE_WINDOW_S = 3.0
 """A node looks for another node of its name during its first seconds only: the newcomer
 refuses, the graph already running is left alone (two nodes started within this window of
@@ -129,31 +201,68 @@ class StartupWait:
     """The start-up handshake loop: poll ``missing()`` (a list of what is not yet matched)
     every 20 ms on the steady clock; when it is empty call ``on_connected()``. Waiting is
     logged every 5 s; after ``timeout_s`` it logs what is missing and calls ``on_timeout()``.
+
+    Duplicate check: while another node of this name is on the domain during the first
+    :data:`DUPLICATE_WINDOW_S`, it refuses: ``on_refused()`` (default ``on_timeout``) - which
+    must not publish anything, so the graph already running is not touched. ``on_unique()``
+    is called once, when the window passed without a duplicate or just before
+    ``on_connected()``: the place for a node's first publications. ``busy()`` (optional)
+    returns why another graph is evidently running (the plant: commands arrive before its run
+    started) or None: it refuses the same way, at any time before it connects. Once nothing is
+    missing it waits :data:`SETTLE_S` more before connecting, still checking both (discovery
+    of the other node's name can lag behind the endpoints that complete the handshake).
     """
 
-    def __init__(self, node, missing, on_connected, on_timeout, timeout_s):
+    def __init__(self, node, missing, on_connected, on_timeout, timeout_s, on_refused=None,
+                 on_unique=None, busy=None):
         self.node, self.missing = node, missing
         self.on_connected, self.on_timeout = on_connected, on_timeout
+        self.on_refused = on_refused or on_timeout
+        self.on_unique = on_unique
+        self.busy = busy
+        self.complete_at = None  # monotonic time nothing was missing any more
         self.timeout_s = timeout_s
         self.t0 = time.monotonic()
         self.next_log_s = 5.0
         self.timer = node.create_timer(0.02, self._poll, clock=steady_clock())
 
+    def _unique(self):
+        if self.on_unique is not None:
+            callback, self.on_unique = self.on_unique, None
+            callback()
+
+    def _refuse(self, why):
+        self.timer.cancel()
+        self.on_unique = None
+        self.node.get_logger().error(
+            f'{why} on ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "0")}: two graphs on one '
+            'domain would mix their samples; refusing to start, publishing nothing (use '
+            'another ROS_DOMAIN_ID, or stop the other graph)')
+        self.on_refused()
+
     def _poll(self):
-        if time.monotonic() - self.t0 < DUPLICATE_WINDOW_S and duplicate_nodes(self.node):
-            self.timer.cancel()
-            self.node.get_logger().error(
-                f'another node named {self.node.get_fully_qualified_name()} is already on '
-                f'ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "0")}: two graphs on one '
-                'domain would mix their samples; refusing to start (use another '
-                'ROS_DOMAIN_ID, or stop the other graph)')
-            self.on_timeout()
+        now = time.monotonic()
+        if now - self.t0 < DUPLICATE_WINDOW_S or self.complete_at is not None:
+            if duplicate_nodes(self.node):
+                self._refuse(f'another node named {self.node.get_fully_qualified_name()} is '
+                             'already')
+                return
+        if now - self.t0 >= DUPLICATE_WINDOW_S:
+            self._unique()
+        busy = self.busy() if self.busy is not None else None
+        if busy:
+            self._refuse(busy)
             return
         missing = self.missing()
         if not missing:
+            self.complete_at = self.complete_at or now
+            if now - self.complete_at < SETTLE_S:
+                return
             self.timer.cancel()
+            self._unique()
             self.on_connected()
             return
+        self.complete_at = None
         waited = time.monotonic() - self.t0
         if waited > self.next_log_s:
             self.next_log_s += 5.0
@@ -164,6 +273,10 @@ class StartupWait:
                                          'missing: ' + ', '.join(missing))
             self.on_timeout()
 
+
+RUN_SILENT_S = 3.0
+"""A follower takes a new run id only after the run it follows sent no status for this long
+(the plant publishes one every second)."""
 
 NODE_SUMMARY_TAG = 'HYDRO_FTC_NODE_SUMMARY '
 """Prefix of the one-line JSON summary a follower node prints at the end of a run (read into
@@ -191,6 +304,10 @@ class RunFollower:
         self.health_updater = Updater(self, 1.0 / values['diagnostics_rate_hz'],
                                       wrap=self.inputs.wrap)
         self.health_updater.add(f'hydro_ftc/{self.get_name()}/input', self._diagnose_health)
+        self.traffic = TrafficWatch(self, dict(self.EXPECTED_PUBLISHERS, **{
+            topics.RUN_STATUS: {'plant'}}), wrap=self.inputs.wrap)
+        self.inputs.on_reject = self.traffic.poll_topic
+        self.wall = WallClockSample(self.T)  # realtime sample windows (core.traffic)
 
     def _state_seen(self):
         self.last_state_wall = time.monotonic()
@@ -209,12 +326,15 @@ class RunFollower:
         if new_rejects:
             return Status.WARN, (f'{new_rejects} inputs rejected in the last window: '
                                  f'{self.inputs.as_text()}')
+        if self.traffic.strays:
+            return Status.WARN, f'publishers not of this graph: {self.traffic.as_text()}'
         return Status.OK, 'inputs valid'
 
     def _diagnose_health(self, status):
         status.summary(*self.health())
         status.add('rejected_inputs', self.inputs.total())
         status.add('rejected_detail', self.inputs.as_text() or 'none')
+        status.add('stray_publishers', self.traffic.as_text() or 'none')
         for key, value in self._health_values():
             status.add(key, value)
 
@@ -225,6 +345,8 @@ class RunFollower:
         self.stop = Future()
         self.steady = steady_clock()
         self.end = None  # (last_sample, monotonic time the end signal came)
+        self.run_id = None  # the run followed (its plant's run_id), see _on_run_status
+        self.run_seen = None  # monotonic time of its last status
         self.create_subscription(String, topics.RUN_STATUS,
                                  self.inputs.wrap(topics.RUN_STATUS, self._on_run_status),
                                  qos.LATCHED)
@@ -233,14 +355,37 @@ class RunFollower:
         self.create_timer(0.05, self.inputs.wrap('end', self._check_end), clock=self.steady)
 
     def _on_run_status(self, msg):
+        """Only the graph's plant ends the run: a status counts if it carries the run id of
+        the run followed (the first ``running`` seen, or a new run's once the followed one has
+        been silent for :data:`RUN_SILENT_S` - a plant restarted by hand). Anything else -
+        another run's status, one without a run id (a plain node, an old bag) - is rejected
+        as ``stray`` and never ends the run."""
         status = parse_run_status(msg)
         state = status.get('state')
-        if state == 'running':
-            self.end = None  # a new run of a plant started by hand
+        if state not in topics.RUN_STATES:
+            raise InvalidRecord('layout', f'run status {str(msg.data)[:80]!r}')
+        if state == 'waiting':
+            return
+        run_id = status.get('run_id')
+        now = time.monotonic()
+        if not isinstance(run_id, str) or not run_id:
+            if not (self.run_id is None and state != 'running'
+                    and self.traffic.only_expected(topics.RUN_STATUS)):
+                raise InvalidRecord('stray', f'run status {state!r} without a run id')
+        elif run_id != self.run_id:
+            silent = self.run_seen is None or now - self.run_seen > RUN_SILENT_S
+            if state != 'running' or not silent:
+                raise InvalidRecord('stray', f'run status {state!r} of run {run_id[:8]} while '
+                                             f'following run {str(self.run_id)[:8]}')
+            self.run_id, self.end = run_id, None  # a new run (a plant started by hand)
+        self.run_seen = now
+        sample = status.get('sample')
+        if state == 'running' and isinstance(sample, (int, float)) and sample == sample:
+            self.wall.observe_status(int(sample), now)
         if state in ('done', 'aborted') and self.end is None:
             last = status.get('last_sample', -1)
             last = int(last) if isinstance(last, (int, float)) and last == last else -1
-            self.end = (last, time.monotonic())
+            self.end = (last, now)
 
     def _check_end(self):
         if self.end is None or self.stop.done():
@@ -250,8 +395,10 @@ class RunFollower:
         if self._caught_up(last) or time.monotonic() - t_end > grace:
             for pub in self._end_of_run():
                 pub.wait_for_all_acked(Duration(seconds=2.0))
+            self.traffic.poll()
             summary = dict(self._health_values(), rejected_inputs={
-                f'{t} {k}': n for (t, k), n in self.inputs.counts.items()})
+                f'{t} {k}': n for (t, k), n in self.inputs.counts.items()},
+                stray_publishers=self.traffic.as_dict())
             print(NODE_SUMMARY_TAG + json.dumps(summary), flush=True)
             self.stop.set_result(0)
 

@@ -35,6 +35,7 @@ State/command latency, missed ticks and late commands go to ``/diagnostics``.
 from __future__ import annotations
 
 import json
+import secrets
 import time
 
 import numpy as np
@@ -49,10 +50,11 @@ from std_srvs.srv import Trigger
 from ..core import topics
 from ..core.engine import CommandWatchdog, FailSafe, InvalidRecord, PlantStage, validate
 from ..core.timing import Ring, latency_stats_ms
+from ..core.traffic import MAX_MESSAGE_BYTES, SampleLedger, window
 from . import qos
 from .diagnostics import Status, Updater
-from .graph import InputGuard, StartupWait, missing_publishers, missing_subscribers, run_node, \
-    steady_clock
+from .graph import InputGuard, StartupWait, TrafficWatch, missing_publishers, \
+    missing_subscribers, run_node, steady_clock
 from .messages import BatchPacker, RawCodec, run_status_msg
 from .run_config import RunConfigPublisher
 from .params import ParameterGuard, current_values, declare, observer_names, \
@@ -96,7 +98,13 @@ class PlantNode(Node):
         self.diag.add('hydro_ftc/plant', self._diagnose)
         self.sub_cmd = self.create_subscription(
             Float64MultiArray, topics.COMMAND,
-            self.inputs.wrap(topics.COMMAND, self._on_command), qos.SAMPLE_SUB, raw=True)
+            self.inputs.wrap(topics.COMMAND, self._on_command, MAX_MESSAGE_BYTES),
+            qos.SAMPLE_SUB, raw=True)
+        self.traffic = TrafficWatch(self, {topics.COMMAND: {'controller'}}, wrap=self.inputs.wrap)
+        self.inputs.on_reject = self.traffic.poll_topic
+        self.cmd_ledger = SampleLedger(topics.COMMAND_RECORD.name)
+        self.command_before_start = None
+        self.run_id = secrets.token_hex(16)  # in every run status: only this run's end counts
         self.create_service(Trigger, '~/clear_fault', self._clear_fault)
         self.guard = ParameterGuard(self, NAME, self._on_param_change)
         self.run_config = RunConfigPublisher(self, NAME)  # the parameters, in any bag
@@ -124,12 +132,11 @@ class PlantNode(Node):
         self.pending_publish = False  # lockstep with max_rtf: the next sample waits its time
         self._diag_mark = (0, 0, 0, 0, time.monotonic())  # latency count, missed, late, k, wall
 
-        self.pub_status.publish(run_status_msg('waiting', sample=0, n_samples=self.n,
-                                               t_s=0.0, mode=self.mode))
-        self.pub_failsafe.publish(Bool(data=False))
         self._startup = StartupWait(self, self._missing, self._start_run,
                                     lambda: self._finish('aborted', code=1),
-                                    values['startup_timeout_s'])
+                                    values['startup_timeout_s'],
+                                    on_refused=lambda: self.stop.set_result(1),
+                                    on_unique=self._publish_waiting, busy=self._busy)
         self._tick_timer = None
         self._pace_timer = None
         # Warm-up: the first DiagnosticArray publish (and, formerly, np.percentile) cost ~10 ms
@@ -148,6 +155,22 @@ class PlantNode(Node):
                                f'controller, detector{"".join(", " + o for o in self.observers)}')
 
     # --- start-up handshake -------------------------------------------------------------
+    def _publish_waiting(self):
+        """The first publications, once no other /plant is on the domain: a plant that refuses
+        to start publishes nothing (its 'aborted' used to end the graph already running)."""
+        self.pub_status.publish(self._status('waiting', sample=0, t_s=0.0))
+        self.pub_failsafe.publish(Bool(data=False))
+
+    def _busy(self):
+        if self.command_before_start is None:
+            return None
+        return (f'commands (sample {self.command_before_start}) arrive before this plant '
+                'started: another plant is running')
+
+    def _status(self, state, **fields):
+        return run_status_msg(state, run_id=self.run_id, n_samples=self.n, mode=self.mode,
+                              **fields)
+
     def _missing(self):
         obs = self.observers
         return (missing_subscribers(self, self.pub_state, topics.STATE,
@@ -159,8 +182,7 @@ class PlantNode(Node):
         self.running = True
         self.t_start = time.monotonic()
         self.last_progress = self.t_start
-        self.pub_status.publish(run_status_msg('running', sample=0, n_samples=self.n, t_s=0.0,
-                                               mode=self.mode))
+        self.pub_status.publish(self._status('running', sample=0, t_s=0.0))
         self.get_logger().info('graph connected; run started')
         self._publish_sample(0)
         if self.mode == 'realtime':
@@ -196,14 +218,20 @@ class PlantNode(Node):
         self.watchdog.published()
 
     def _on_command(self, data):
-        cmd = validate(topics.COMMAND_RECORD, self.cmd_codec.decode(data), self.T)
+        values = self.cmd_codec.decode(data)
+        cmd = validate(topics.COMMAND_RECORD, values, self.T)
         k = int(cmd.sample)
+        if self.finished:
+            return  # after the end (realtime: the command of the last state) - not an input
         if not self.running:
+            self.command_before_start = k  # a controller serving another plant (_busy)
             raise InvalidRecord('not_running', f'command for sample {k} outside a run')
-        if k > self.k or k <= self.last_cmd_k:
+        try:  # the first copy of a sample after the last command, up to the one in progress
+            window(self.cmd_ledger, k, values, self.last_cmd_k + 1, self.k)
+        except InvalidRecord:
             self.stale_commands += 1
-            raise InvalidRecord('window', f'command for sample {k}; sample in progress '
-                                          f'{self.k}, last command {self.last_cmd_k}')
+            raise
+        self.cmd_ledger.accept(k, values)
         lag = time.monotonic() - self.pub_time[k % len(self.pub_time)]
         self.latency.add(lag)
         self.last_cmd_k = k
@@ -307,6 +335,7 @@ class PlantNode(Node):
                 'ticks_missed': self.ticks_missed, 'commands_late': self.commands_late,
                 'commands_received': self.latency.count, 'stale_commands': self.stale_commands,
                 'rejected_inputs': {f'{t} {k}': n for (t, k), n in self.inputs.counts.items()},
+                'stray_publishers': self.traffic.as_dict(),
                 'failsafe_trips': self.watchdog.trips,
                 'failsafe_samples': self.watchdog.samples,
                 'ticks_on_time_pct': (100.0 * self.published / self.k) if self.k else None,
@@ -316,8 +345,8 @@ class PlantNode(Node):
 
     def _publish_progress(self):
         if self.running:
-            self.pub_status.publish(run_status_msg('running', sample=self.k, n_samples=self.n,
-                                                   t_s=self.k * self.T, mode=self.mode))
+            self.pub_status.publish(self._status('running', sample=self.k,
+                                                 t_s=self.k * self.T))
 
     def _publish_diagnostics(self):
         self.diag.update()
@@ -371,9 +400,8 @@ class PlantNode(Node):
         self.clock_msg.clock.sec, self.clock_msg.clock.nanosec = divmod(ns, 1_000_000_000)
         self.pub_clock.publish(self.clock_msg)
         summary = self.summary()
-        self.pub_status.publish(run_status_msg(state, sample=self.k, n_samples=self.n,
-                                               last_sample=self.k - 1, t_s=self.k * self.T,
-                                               summary=summary, mode=self.mode))
+        self.pub_status.publish(self._status(state, sample=self.k, last_sample=self.k - 1,
+                                             t_s=self.k * self.T, summary=summary))
         self._publish_diagnostics()
         self.get_logger().info('run ' + state + ': ' + json.dumps(summary))
         print('HYDRO_FTC_SUMMARY ' + json.dumps(summary), flush=True)

@@ -1,0 +1,195 @@
+"""Which per-sample input a node may use: windows that follow the receiver's own progress, one
+copy per sample, and the run's traffic report (no ROS import; the nodes wire it, issue 14).
+
+Every message on a topic of the graph carries its sample index k and t_s = k T, but nothing
+says *who* sent it: in this rclpy (7.1.6) a subscription's message info has timestamps and
+sequence numbers but no publisher GID, and the EventsExecutor every node uses cannot even
+deliver message info (``SystemError: null argument to internal routine``, measured). Any other
+publisher on the domain (a second tool, ``ros2 bag play``, a buggy node) can therefore send a
+valid-looking sample. The rules here bound what such a message can do:
+
+* **Windows follow the receiver's progress** (:func:`window`), not a fixed 60 s span:
+
+  - lockstep: exactly the next sample (the plant publishes state k only after command k-1, the
+    controller needs the detector status of k-1 or k, the plant the command of the sample in
+    progress) - anything else cannot come from the graph;
+  - realtime: from the next sample up to the sample the plant can have published by the
+    receiver's own wall clock (:class:`WallClockSample`), plus a small slack.
+
+* **One copy per sample** (:class:`SampleLedger`): a second copy of an accepted sample is a
+  ``duplicate`` if its values are identical (a replay of the same run) and a ``conflict`` if they
+  differ (two sources for one sample) - counted and reported, never used, never "first wins"
+  silently.
+
+Rejections raise :class:`hydro_ftc.core.engine.InvalidRecord` (kinds ``window``, ``duplicate``,
+``conflict``, ``stale``). :func:`traffic_report` turns the nodes' summaries into the run's
+verdict: any rejected input or stray publisher means the run's inputs were contaminated.
+"""
+from __future__ import annotations
+
+import math
+from typing import Dict, List, Optional, Sequence, Tuple
+
+from .engine import InvalidRecord
+
+REALTIME_SLACK_S = 0.01
+"""realtime: how far (s) a sample may be ahead of the receiver's estimate of the plant's clock
+once that estimate has settled (it errs late by the smallest delivery latency plus timer phase
+seen, ~0.1-1 ms here)."""
+SETTLING_SAMPLES = 1000
+"""realtime: for the first this many accepted samples the slack is :data:`SETTLING_SLACK_S` (the
+first sample may have been delivered late, which makes the estimate late by that much)."""
+SETTLING_SLACK_S = 1.0
+STATUS_SLACK_S = 2.0
+"""realtime: the loose bound - at most this far (s) ahead of the run status's ``sample``
+extrapolated by the receiver's clock (the status is published once a second, so a latched one
+is up to 1 s old). Used before any sample was accepted, and to re-anchor (see
+:meth:`WallClockSample.bound`)."""
+REANCHOR_WITHIN_S = 0.1
+LEDGER_CAPACITY = 1024
+"""Accepted samples remembered per topic (for duplicate/conflict; older copies are ``stale``)."""
+MAX_MESSAGE_BYTES = 64 * 1024
+"""A per-sample message larger than this is rejected (``oversize``) before it is decoded; the
+graph's own are < 200 bytes."""
+
+
+class WallClockSample:
+    """realtime: the highest sample the plant can have published by now, from the receiver's
+    own clock.
+
+    The plant publishes sample k at or after t0 + k T (its due time), so each accepted sample
+    received at ``now`` bounds the plant's t0 from above: t0 <= now - k T. The smallest such
+    bound (``t0_s``) is late by the smallest delivery latency seen; :meth:`latest` is
+    floor((now - t0_s) / T) plus the slack. Host-independent: only the receiver's clock and k
+    are used. Before any sample: the loose bound of the run status (:meth:`observe_status`),
+    else unbounded (None).
+
+    Re-anchoring (:meth:`bound`): had every early sample been delivered late (a receiver busy
+    for its whole first second), the estimate would be late and the window too tight, and
+    rejected samples could never correct it. So a sample above :meth:`latest` but within the
+    loose status bound that directly follows another such sample (higher index, within
+    :data:`REANCHOR_WITHIN_S`) is accepted and moves the estimate: the first of the two was
+    rejected, one stray message alone never moves the window.
+    """
+
+    def __init__(self, period_s: float) -> None:
+        self.T = period_s
+        self.t0_s: Optional[float] = None
+        self.accepted = 0
+        self.reanchored = 0
+        self.status: Optional[Tuple[int, float]] = None  # (sample, arrival time)
+        self._above: Optional[Tuple[int, float]] = None  # the last sample rejected above
+
+    def observe(self, k: int, now: float) -> None:
+        """An accepted sample k received at ``now`` (s, the receiver's monotonic clock)."""
+        bound = now - k * self.T
+        if self.t0_s is None or bound < self.t0_s:
+            self.t0_s = bound
+        self.accepted += 1
+
+    def observe_status(self, sample: int, now: float) -> None:
+        """The graph's run status said ``sample`` at ``now``."""
+        self.status = (int(sample), now)
+
+    def loose(self, now: float) -> Optional[int]:
+        """The run status's bound (None without a status)."""
+        if self.status is None:
+            return None
+        sample, at = self.status
+        return sample + math.floor((now - at + STATUS_SLACK_S) / self.T)
+
+    def latest(self, now: float) -> Optional[int]:
+        """The highest acceptable sample index at ``now`` (None: no bound yet)."""
+        if self.t0_s is None:
+            return self.loose(now)
+        slack = SETTLING_SLACK_S if self.accepted < SETTLING_SAMPLES else REALTIME_SLACK_S
+        return math.floor((now - self.t0_s + slack) / self.T)
+
+    def bound(self, k: int, now: float) -> Optional[int]:
+        """The upper end of the window for sample k arriving at ``now``: :meth:`latest`, or k
+        itself when k re-anchors the estimate (see the class docstring)."""
+        hi = self.latest(now)
+        if hi is None or k <= hi:
+            self._above = None
+            return hi
+        loose = self.loose(now)
+        above, self._above = self._above, None
+        if loose is None or k > loose:
+            return hi
+        if above is not None and above[0] < k and now - above[1] <= REANCHOR_WITHIN_S:
+            self.reanchored += 1
+            return k
+        self._above = (k, now)
+        return hi
+
+
+class SampleLedger:
+    """The values of the last :data:`LEDGER_CAPACITY` accepted samples of one topic."""
+
+    def __init__(self, name: str, capacity: int = LEDGER_CAPACITY) -> None:
+        self.name = name
+        self.capacity = capacity
+        self._slots: List[Optional[Tuple[int, tuple]]] = [None] * capacity
+        self.newest = -1
+
+    def accept(self, k: int, values: Sequence[float]) -> None:
+        self._slots[k % self.capacity] = (k, tuple(values))
+        self.newest = max(self.newest, k)
+
+    def copy_of(self, k: int) -> Optional[tuple]:
+        slot = self._slots[k % self.capacity]
+        return slot[1] if slot is not None and slot[0] == k else None
+
+    def check_new(self, k: int, values: Sequence[float]) -> None:
+        """Raise 'duplicate'/'conflict' if sample k was accepted already."""
+        prior = self.copy_of(k)
+        if prior is None:
+            return
+        if prior == tuple(values):
+            raise InvalidRecord('duplicate', f'{self.name}: a second, identical copy of sample '
+                                             f'{k}')
+        raise InvalidRecord('conflict', f'{self.name}: a second copy of sample {k} with other '
+                                        'values (two sources for one sample); the first was used')
+
+
+def window(ledger: SampleLedger, k: int, values: Sequence[float], lo: int,
+           hi: Optional[int]) -> None:
+    """The input rule: k not accepted before (:meth:`SampleLedger.check_new`) and
+    lo <= k <= hi (``hi`` None: no upper bound); raises :class:`InvalidRecord` otherwise
+    (``stale`` below lo when its copy is no longer remembered, ``window`` above hi)."""
+    ledger.check_new(k, values)
+    if k < lo:
+        raise InvalidRecord('stale', f'{ledger.name}: sample {k} after {lo - 1}')
+    if hi is not None and k > hi:
+        raise InvalidRecord('window', f'{ledger.name}: sample {k} is ahead of the sample '
+                                      f'window [{lo}, {hi}] of this node')
+
+
+def traffic_report(plant_summary: Optional[dict],
+                   node_summaries: Dict[str, Optional[dict]]) -> dict:
+    """The run's inputs: ``{'contaminated': bool, 'rejected_inputs': {node: {'topic kind':
+    n}}, 'stray_publishers': {node: {topic: [names]}}, 'text': str}``.
+
+    Contaminated: any node rejected any input or saw a publisher on one of its input topics
+    that is not the graph's (names from the ROS graph, see ``hydro_ftc.ros.graph``).
+    """
+    summaries = dict(node_summaries or {})
+    summaries['plant'] = plant_summary
+    rejected, strays = {}, {}
+    for node, summary in sorted(summaries.items()):
+        if not isinstance(summary, dict):
+            continue
+        r = {k: int(v) for k, v in (summary.get('rejected_inputs') or {}).items() if v}
+        s = {t: list(n) for t, n in (summary.get('stray_publishers') or {}).items() if n}
+        if r:
+            rejected[node] = r
+        if s:
+            strays[node] = s
+    parts = []
+    for node, r in rejected.items():
+        parts.append(f'{node} rejected ' + ', '.join(f'{k}={n}' for k, n in sorted(r.items())))
+    names = sorted({f'{t}: {n}' for s in strays.values() for t, ns in s.items() for n in ns})
+    if names:
+        parts.append('publishers not of this graph: ' + '; '.join(names))
+    return {'contaminated': bool(rejected or strays), 'rejected_inputs': rejected,
+            'stray_publishers': strays, 'text': '; '.join(parts)}

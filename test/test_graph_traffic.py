@@ -1,0 +1,314 @@
+"""Only the graph's own traffic counts (issue 14, "Stray messages" 1-5): one valid-looking
+message from another publisher on the run's domain - here a plain rclpy node ``intruder`` -
+changes nothing in the loop; it is rejected and counted by kind, its publisher is named in
+run.json, and the run is never ``ok: true`` (exit 3). Each case runs through a real
+``hydro-ftc run``, lockstep (compared with the simulator sample for sample) and realtime."""
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+
+from graph_support import HANG_TIMEOUT_S, finish, launch, start_node, write_scenario
+from hydro_ftc.core import topics
+from hydro_ftc.core.params import defaults_file, load_scenario
+from hydro_ftc.core.simulator import simulate
+from test_graph_hardening import FilteringProbe
+
+pytestmark = pytest.mark.graph
+MODES = ['lockstep', 'realtime']
+T = 1e-3
+EXIT_CONTAMINATED = 3
+
+
+class Intruder:
+    """A plain rclpy node named ``intruder`` in the probe's process, publishing on the graph's
+    topics (each publish waits until the topic's subscribers of the graph matched)."""
+
+    def __init__(self, probe):
+        import rclpy
+        from std_msgs.msg import Float64MultiArray, String
+
+        from hydro_ftc.ros import qos
+        self.node = rclpy.create_node('intruder')
+        self.pubs = {t: self.node.create_publisher(Float64MultiArray, t, qos.SAMPLE_PUB)
+                     for t in (topics.STATE, topics.DETECTOR_STATUS)}
+        self.pubs[topics.RUN_STATUS] = self.node.create_publisher(String, topics.RUN_STATUS,
+                                                                  qos.LATCHED)
+
+    def publish(self, topic, msg, subscribers):
+        pub = self.pubs[topic]
+        deadline = time.monotonic() + 30
+        while pub.get_subscription_count() < subscribers and time.monotonic() < deadline:
+            time.sleep(0.01)
+        pub.publish(msg)
+
+    def watch(self, topic, callback):
+        """Call ``callback(msg)`` for ``topic`` messages (the node spun on a thread of its own)."""
+        import threading
+
+        from rclpy.task import Future
+        from std_msgs.msg import Float64MultiArray
+
+        from hydro_ftc.ros import qos
+        from hydro_ftc.ros.spin import spin
+        self.node.create_subscription(Float64MultiArray, topic, callback, qos.OBSERVER_SUB)
+        self.stop = Future()
+        self.thread = threading.Thread(target=spin, args=(self.node,),
+                                       kwargs={'stop_future': self.stop}, daemon=True)
+        self.thread.start()
+
+    def close(self):
+        if getattr(self, 'thread', None) is not None:
+            self.stop.set_result(None)
+            self.thread.join(timeout=10)
+        self.node.destroy_node()
+
+
+def state_row(probe, ahead):
+    """The probe's latest state, moved ``ahead`` samples (t_s = k T: a valid-looking record)."""
+    row = list(probe.rows[topics.STATE][-1])
+    k = int(row[0]) + ahead
+    row[0], row[1] = float(k), k * T
+    return row
+
+
+def run_with(tmp_path, mode, inject, seconds=3.0):
+    """A fault-free ``hydro-ftc run`` with observer ``probe``; ``inject(probe, intruder)`` once
+    the run passed sample 1500 (realtime: past the receivers' settling). Returns (exit code,
+    run.json, probe, stderr, scenario)."""
+    scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': seconds})
+    scenario = load_scenario(scen)
+    probe = FilteringProbe()
+    probe.n = scenario.n_samples
+    intruder = Intruder(probe)
+    try:
+        proc = launch(scen, tmp_path / 'run', '--mode', mode, env=probe.env)
+        while probe.latest_sample() < 1500 and proc.poll() is None:
+            time.sleep(0.002)
+        inject(probe, intruder)
+        code, _, err = finish(proc)
+        if code in (0, EXIT_CONTAMINATED) and mode == 'lockstep':
+            assert probe.wait_done(scenario.n_samples)
+            time.sleep(0.2)
+    finally:
+        intruder.close()
+        probe.close()
+    run = json.loads((tmp_path / 'run' / 'run.json').read_text())
+    return code, run, probe, err, scenario
+
+
+def assert_contaminated_and_named(code, run, err, nodes, topic, kinds):
+    """Exit 3, ok false, each of ``nodes`` rejected exactly the ``kinds`` counts on ``topic``
+    and named /intruder."""
+    assert code == EXIT_CONTAMINATED, err
+    assert run['ok'] is False and run['contaminated'] is True and run['completed'] is True
+    assert run['final_status'] == 'done', run['final_status']
+    for node in nodes:
+        rejected = run['traffic']['rejected_inputs'].get(node, {})
+        got = {k.split(' ', 1)[1]: n for k, n in rejected.items() if k.startswith(topic + ' ')}
+        assert got == kinds, (node, rejected)
+        strays = run['traffic']['stray_publishers'].get(node, {})
+        assert '/intruder' in strays.get(topic, []), (node, run['traffic'])
+    assert any('/intruder' in w for w in run['warnings']), run['warnings']
+
+
+def assert_loop_unchanged(mode, run, probe, scenario):
+    """lockstep: every record equals the simulator's; realtime: every published state was
+    computed, no fail-safe sample, the fault-free run never switched FTC on."""
+    if mode == 'lockstep':
+        ref, _ = simulate(scenario)
+        for topic, fields in probe.trace().items():
+            for field, values in fields.items():
+                np.testing.assert_allclose(values, ref[field], rtol=1e-12, atol=0.0,
+                                           err_msg=f'{topic} {field} changed')
+        return
+    plant = run['plant_summary']
+    ctl = run['node_summaries']['controller']
+    assert plant['failsafe_samples'] == 0, plant
+    assert ctl['computed'] >= plant['published'] - 2, (ctl, plant)
+    status = np.array(probe.rows[topics.CONTROLLER_STATUS])
+    assert not status[:, topics.CONTROLLER_STATUS_RECORD.index('ftc_active')].any()
+
+
+@pytest.mark.parametrize('mode', MODES)
+def test_1_one_state_far_ahead_is_rejected_by_the_window(tmp_path, mode):
+    """Case 1: one finite state for k+50000 (correct t_s)."""
+    from hydro_ftc.ros.messages import row_msg
+
+    def inject(probe, intruder):
+        intruder.publish(topics.STATE, row_msg(topics.STATE_FIELDS, state_row(probe, 50_000)),
+                         3)
+    code, run, probe, err, scenario = run_with(tmp_path, mode, inject)
+    assert_contaminated_and_named(code, run, err, ('controller', 'detector'), topics.STATE,
+                                  {'window': 1})
+    assert_loop_unchanged(mode, run, probe, scenario)
+
+
+@pytest.mark.parametrize('mode', MODES)
+def test_2_one_detector_status_far_ahead_with_i_m_1_is_rejected(tmp_path, mode):
+    """Case 2: one detector status for k+59000 with I_m = 1 (would switch FTC on)."""
+    from hydro_ftc.ros.messages import row_msg
+
+    def inject(probe, intruder):
+        k = probe.latest_sample() + 59_000
+        values = dict.fromkeys(topics.DETECTOR_STATUS_FIELDS, 0.0)
+        values.update(sample=float(k), t_s=k * T, v3=1.0, vr=0.5, i_m=1.0, raw_violation=1.0)
+        intruder.publish(topics.DETECTOR_STATUS,
+                         row_msg(topics.DETECTOR_STATUS_FIELDS, list(values.values())), 2)
+    code, run, probe, err, scenario = run_with(tmp_path, mode, inject)
+    assert_contaminated_and_named(code, run, err, ('controller',), topics.DETECTOR_STATUS,
+                                  {'window': 1})
+    assert_loop_unchanged(mode, run, probe, scenario)
+
+
+@pytest.mark.parametrize('mode', MODES)
+def test_3_a_stray_run_status_does_not_end_the_run(tmp_path, mode):
+    """Case 3: "aborted" without a run id, then with another run's id: controller and
+    detector keep following the real plant to its end."""
+    from std_msgs.msg import String
+
+    def inject(probe, intruder):
+        for fields in ({}, {'run_id': 'f' * 32}):
+            msg = String(data=json.dumps(dict(state='aborted', last_sample=0, **fields)))
+            intruder.publish(topics.RUN_STATUS, msg, 3)
+            time.sleep(0.05)
+    code, run, probe, err, scenario = run_with(tmp_path, mode, inject)
+    assert_contaminated_and_named(code, run, err, ('controller', 'detector'), topics.RUN_STATUS,
+                                  {'stray': 2})
+    assert run['plant_summary']['samples'] == scenario.n_samples
+    assert_loop_unchanged(mode, run, probe, scenario)
+
+
+@pytest.mark.parametrize('mode', MODES)
+def test_4_states_sent_just_ahead_are_conflicts_or_outside_the_window(tmp_path, mode):
+    """Case 4: foreign states for k+1..k+20 sent the moment the intruder sees state k. Each
+    one is rejected (window), or is a second copy of its sample - conflict, whichever copy
+    came first - never kept silently (realtime: unless the plant skipped that sample); the run
+    ends normally (no stall), reported."""
+    from hydro_ftc.ros.messages import row_msg
+
+    def inject(probe, intruder):
+        pub = intruder.pubs[topics.STATE]
+        sent = []
+
+        def on_state(msg):
+            if sent:
+                return
+            k = int(msg.data[0])
+            for j in range(1, 21):
+                row = list(msg.data)
+                row[0], row[1], row[2] = float(k + j), (k + j) * T, row[2] + 0.01
+                pub.publish(row_msg(topics.STATE_FIELDS, row))
+            sent.append(k)
+        while pub.get_subscription_count() < 3:
+            time.sleep(0.01)
+        intruder.watch(topics.STATE, on_state)
+    code, run, probe, err, scenario = run_with(tmp_path, mode, inject)
+    assert code == EXIT_CONTAMINATED, err
+    assert run['final_status'] == 'done'
+    for node in ('controller', 'detector'):
+        rejected = run['traffic']['rejected_inputs'][node]
+        state = {k.split(' ', 1)[1]: n for k, n in rejected.items()
+                 if k.startswith(topics.STATE + ' ')}
+        skipped = run['plant_summary']['ticks_missed']
+        assert set(state) <= {'window', 'conflict'}, rejected
+        assert 20 - skipped <= sum(state.values()) <= 20, (rejected, skipped)
+        assert '/intruder' in run['traffic']['stray_publishers'][node][topics.STATE]
+
+
+@pytest.mark.parametrize('mode', MODES)
+def test_5_oversize_states_are_rejected_before_decoding(tmp_path, mode):
+    """Case 5: two 8 MB arrays on /hydro/state: rejected as oversize, counted (DDS may drop
+    the second while the first is reassembled, so at least one)."""
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    def inject(probe, intruder):
+        big = Float64MultiArray()
+        big.layout.dim = [MultiArrayDimension(label=','.join(topics.STATE_FIELDS),
+                                              size=len(topics.STATE_FIELDS),
+                                              stride=len(topics.STATE_FIELDS))]
+        big.data = [math.pi] * (1 << 20)
+        for _ in range(2):
+            intruder.publish(topics.STATE, big, 3)
+    code, run, probe, err, scenario = run_with(tmp_path, mode, inject)
+    for node in ('controller', 'detector'):
+        n = run['traffic']['rejected_inputs'][node].get(topics.STATE + ' oversize')
+        assert n in (1, 2), run['traffic']
+        assert_contaminated_and_named(code, run, err, (node,), topics.STATE, {'oversize': n})
+    if mode == 'lockstep':
+        assert_loop_unchanged(mode, run, probe, scenario)
+
+
+@pytest.mark.parametrize('mode', MODES)
+def test_3b_a_refused_second_plant_does_not_touch_the_running_graph(tmp_path, mode):
+    """Case 3, second half: a second ``plant`` started by hand beside a running hand-started
+    graph refuses to start and publishes nothing: the graph keeps running."""
+    from std_msgs.msg import Bool
+
+    from graph_support import Probe
+    from hydro_ftc.ros import qos
+    scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {})
+    args = ['--params-file', str(defaults_file()), '--params-file', str(scen),
+            '-p', f'mode:={mode}', '-p', 'continuous:=true', '-p', 'rt_priority:=0',
+            '-p', 'rt_cpu_latency_us:=-1', '-p', 'max_rtf:=1.0']
+    probe = Probe()
+    procs = {}
+    failsafe = []
+    try:
+        probe.node.create_subscription(Bool, topics.PLANT_FAILSAFE,
+                                       lambda m: failsafe.append(m.data), qos.LATCHED)
+        for name in ('controller', 'detector', 'plant'):
+            procs[name] = start_node(name, *args, env=probe.env)
+        deadline = time.monotonic() + HANG_TIMEOUT_S
+        while probe.latest_sample() < 500 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(3.5)  # the first plant is past its duplicate window
+        procs['second'] = second = start_node('plant', *args, env=probe.env)
+        out, _ = second.communicate(timeout=60)
+        assert second.returncode == 1, out
+        assert 'refusing to start, publishing nothing' in out, out
+        k = probe.latest_sample()
+        time.sleep(1.5)
+        for name, p in procs.items():
+            assert name == 'second' or p.poll() is None, f'{name} ended by the refused plant'
+        assert probe.latest_sample() > k + 500, 'the running graph stopped'
+        assert not any(s.get('state') in ('aborted', 'waiting') for s in probe.status[1:]), \
+            probe.status
+        assert failsafe == [False], failsafe
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+        probe.close()
+
+
+def test_replay_publish_uses_a_free_domain_and_says_which(tmp_path):
+    """`hydro-ftc replay BAG --publish` without --domain-id/--current-domain publishes on a
+    free domain of its own: a subscriber on the current domain (a running graph's) gets
+    nothing, and the domain used is printed."""
+    import re
+    import subprocess
+    import sys
+
+    from analysis_helpers import write_run
+    from graph_support import ROOT, Probe
+    scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': 0.2})
+    scenario = load_scenario(scen)
+    trace, _ = simulate(scenario)
+    bag = write_run(tmp_path / 'src', scenario, trace)
+    probe = Probe()
+    try:
+        res = subprocess.run([sys.executable, '-m', 'hydro_ftc.app.cli', 'replay', str(bag),
+                              '--publish', '--rate', '4', '--wait-s', '1.0'], env=probe.env,
+                             cwd=ROOT, capture_output=True, text=True, timeout=HANG_TIMEOUT_S)
+        time.sleep(0.5)
+        received = len(probe.rows[topics.STATE])
+    finally:
+        probe.close()
+    assert res.returncode == 0, res.stderr
+    used = re.search(r'publishing on ROS_DOMAIN_ID=(\d+), a free domain', res.stderr)
+    assert used and int(used.group(1)) != probe.domain_id, res.stderr
+    assert 'published ' in res.stderr and 'published 0 ' not in res.stderr, res.stderr
+    assert received == 0, f'{received} replayed states reached the current domain'

@@ -1,0 +1,91 @@
+"""The input rules of hydro_ftc.core.traffic without ROS: windows that follow the receiver's
+progress, one copy per sample, the run's traffic verdict."""
+import pytest
+
+from hydro_ftc.core.engine import InvalidRecord
+from hydro_ftc.core.traffic import (REALTIME_SLACK_S, SETTLING_SAMPLES, SampleLedger,
+                                    WallClockSample, traffic_report, window)
+
+T = 1e-3
+
+
+def kind(fn):
+    with pytest.raises(InvalidRecord) as info:
+        fn()
+    return info.value.kind
+
+
+def test_a_second_copy_is_a_duplicate_if_equal_and_a_conflict_if_not():
+    led = SampleLedger('state')
+    window(led, 5, (5.0, 0.005, 1.0), 5, 5)
+    led.accept(5, (5.0, 0.005, 1.0))
+    assert kind(lambda: window(led, 5, (5.0, 0.005, 1.0), 6, 6)) == 'duplicate'
+    assert kind(lambda: window(led, 5, (5.0, 0.005, 2.0), 6, 6)) == 'conflict'
+    # even inside the window (lockstep: a buffered state waiting for its flag)
+    assert kind(lambda: window(led, 5, (5.0, 0.005, 2.0), 5, 5)) == 'conflict'
+    assert kind(lambda: window(led, 3, (3.0, 0.003, 1.0), 6, 6)) == 'stale'
+    assert kind(lambda: window(led, 7, (7.0, 0.007, 1.0), 6, 6)) == 'window'
+    window(led, 6, (6.0, 0.006, 1.0), 6, None)  # no upper bound yet
+
+
+def feed(wall, k0, n, t0=100.0, latency=2e-4):
+    """Samples k0..k0+n-1 delivered ``latency`` after their due time t0 + k T."""
+    for k in range(k0, k0 + n):
+        now = t0 + k * T + latency
+        assert wall.bound(k, now) >= k
+        wall.observe(k, now)
+    return t0 + (k0 + n) * T
+
+
+def test_the_realtime_window_follows_the_wall_clock_sample_not_a_60_s_span():
+    wall = WallClockSample(T)
+    wall.observe_status(0, 100.0)
+    now = feed(wall, 0, SETTLING_SAMPLES + 10)
+    k_now = SETTLING_SAMPLES + 10
+    hi = wall.latest(now)
+    assert k_now <= hi <= k_now + round(REALTIME_SLACK_S / T) + 1
+    assert wall.bound(k_now + 50_000, now) < k_now + 50_000   # issue 14 case 1: rejected
+    assert wall.bound(k_now + 59_000, now) < k_now + 59_000   # case 2
+    # the plant skipping ticks or stalling: its samples jump with the wall clock, accepted
+    later = now + 0.35
+    assert wall.bound(k_now + 349, later) >= k_now + 349
+
+
+def test_before_any_sample_the_run_status_bounds_the_window():
+    wall = WallClockSample(T)
+    assert wall.latest(5.0) is None
+    wall.observe_status(2000, 5.0)
+    assert 2000 + 2000 <= wall.latest(5.0) <= 2000 + 2001
+    assert wall.latest(6.0) >= 2000 + 3000
+
+
+def test_a_late_first_second_is_re_anchored_by_two_samples_not_by_one():
+    """Every early sample 0.2 s late: after settling the window is too tight for on-time
+    samples; one on-time sample is rejected, the next re-anchors."""
+    wall = WallClockSample(T)
+    wall.observe_status(0, 100.0)
+    now = feed(wall, 0, SETTLING_SAMPLES + 5, latency=0.2)
+    k = SETTLING_SAMPLES + 5 + 200  # on time now
+    wall.observe_status(k - 100, now - 0.1)
+    assert wall.bound(k, now) < k                       # rejected (one sample)
+    assert wall.bound(k + 1, now + T) >= k + 1          # follows directly: re-anchored
+    wall.observe(k + 1, now + T)
+    assert wall.bound(k + 2, now + 2 * T) >= k + 2
+    assert wall.reanchored == 1
+    # a lone stray in the loose range does not re-anchor
+    assert wall.bound(k + 900, now + 3 * T) < k + 900
+    assert wall.bound(k + 3, now + 4 * T) >= k + 3
+
+
+def test_traffic_report_flags_any_rejected_input_or_stray_publisher():
+    clean = traffic_report({'rejected_inputs': {}, 'stray_publishers': {}},
+                           {'controller': {'rejected_inputs': {}}, 'detector': None})
+    assert clean['contaminated'] is False and clean['text'] == ''
+    bad = traffic_report({'rejected_inputs': {}},
+                         {'controller': {'rejected_inputs': {'/hydro/state window': 1},
+                                         'stray_publishers': {'/hydro/state': ['/intruder']}}})
+    assert bad['contaminated'] is True
+    assert bad['rejected_inputs'] == {'controller': {'/hydro/state window': 1}}
+    assert '/intruder' in bad['text'] and 'window=1' in bad['text']
+    only_seen = traffic_report({'stray_publishers': {'/hydro/command': ['/x']}}, {})
+    assert only_seen['contaminated'] is True
