@@ -1,6 +1,15 @@
 """Cost of one live parameter change on the plant node (the ``ros2 param set`` path).
 
     .venv/bin/python benchmarks/bench_params.py [--sets 200]
+    .venv/bin/python benchmarks/bench_params.py --graph [--root DIR] [--graph-sets 5]
+
+``--graph``: a realtime fault-free run of ``hydro-ftc run`` (from the tree ``--root``, default
+this one, so the same script measures another checkout) with an observer in this process;
+every second from 2 s on, a parameter client sets ``fault.ct`` on /plant (what ``ros2 param
+set`` does). Prints, per set, the sample at which the plant applied it (from
+/hydro/plant_truth ct_true) and the periods the plant's 1 kHz timer skipped from 2 samples
+before to 20 after it (the run summary's ``skips``), and the skips elsewhere in the run for
+comparison. Run it under ``flock /tmp/hydro_heavy.lock``.
 
 Builds a real :class:`hydro_ftc.ros.plant_node.PlantNode` in this process (own domain, nothing
 else on it) and times ``node.set_parameters`` - the on-set validation, the post-set callback and
@@ -18,10 +27,78 @@ import sys
 import time
 
 
+def graph(root, n_sets):
+    """The --graph measurement (see the module docstring)."""
+    import json
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    import numpy as np
+    here = Path(__file__).resolve().parent.parent
+    sys.path.insert(0, str(here / 'test'))
+    from graph_support import Probe, write_scenario
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    from hydro_ftc.core import topics
+    root = Path(root).resolve()
+    tmp = Path(tempfile.mkdtemp(prefix='bench_params_'))
+    duration = 2.0 + n_sets + 1.0
+    scen = write_scenario(tmp / 's.yaml', 'fault_free.yaml', {'sim.duration_s': duration})
+    probe = Probe()
+    try:
+        env = dict(probe.env, PYTHONPATH=str(root))
+        cmd = [sys.executable, '-m', 'hydro_ftc.app.run', str(scen), '--out', str(tmp / 'run'),
+               '--quiet', '--no-record', '--mode', 'realtime', '--observers', 'probe']
+        proc = subprocess.Popen(cmd, env=env, cwd=root, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        client = AsyncParameterClient(probe.node, '/plant')
+        if not client.wait_for_services(timeout_sec=120.0):
+            raise RuntimeError('no /plant parameter service')
+        for i in range(n_sets):
+            target = int((2.0 + i) * 1000)
+            while probe.latest_sample() < target and proc.poll() is None:
+                time.sleep(0.002)
+            future = client.set_parameters([Parameter('fault.ct', value=1e-8 * (i + 1))])
+            while not future.done() and proc.poll() is None:
+                time.sleep(0.002)
+        _, err = proc.communicate(timeout=600)
+        if proc.returncode != 0:
+            raise RuntimeError(f'run failed ({proc.returncode}): {err}')
+        probe.wait_done(int(duration * 1000) - 5)
+        rows = sorted(probe.rows[topics.PLANT_TRUTH])  # realtime: skipped samples have none
+        i_ct = topics.PLANT_TRUTH_RECORD.index('ct_true')
+        ct = np.array([r[i_ct] for r in rows])
+        applied = [int(rows[j][0]) for j in np.flatnonzero(np.diff(ct) != 0) + 1]
+        summary = json.loads((tmp / 'run' / 'run.json').read_text())['plant_summary']
+    finally:
+        probe.close()
+    skips = summary.get('skips', [])
+    print(f'realtime run of {duration:g} s from {root} ({n_sets} live sets of fault.ct on '
+          '/plant):')
+    near_total = 0
+    for k in applied:
+        near = [s for s in skips if k - 2 <= s[0] <= k + 20]
+        got = sum(s[1] for s in near)
+        near_total += got
+        print(f'    set applied at sample {k}: {got} periods skipped in [k-2, k+20] {near}')
+    rest = [s for s in skips if not any(k - 2 <= s[0] <= k + 20 for k in applied)]
+    print(f'    elsewhere in the run: {sum(s[1] for s in rest)} periods skipped {rest[:10]}; '
+          f'ticks on time {summary["ticks_on_time_pct"]:.2f} %')
+    return 0
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--sets', type=int, default=200)
+    ap.add_argument('--graph', action='store_true', help='measure in a realtime graph run')
+    ap.add_argument('--graph-sets', type=int, default=5)
+    ap.add_argument('--root', default=str(__import__('pathlib').Path(__file__).resolve()
+                                          .parent.parent), help='--graph: the tree to run')
     args = ap.parse_args(argv)
+    if args.graph:
+        return graph(args.root, args.graph_sets)
     from hydro_ftc.graph_env import allocate_domain, confine_current_process
     lease = allocate_domain()
     import os
