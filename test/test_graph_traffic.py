@@ -82,6 +82,15 @@ def run_with(tmp_path, mode, inject, seconds=3.0):
     scenario = load_scenario(scen)
     probe = FilteringProbe()
     probe.n = scenario.n_samples
+    probe.strays_on_diagnostics = strays = {}
+
+    def on_diagnostics(msg):  # status name -> the stray_publishers values it showed
+        for st in msg.status:
+            for kv in st.values:
+                if kv.key == 'stray_publishers' and kv.value != 'none':
+                    strays.setdefault(st.name, set()).add(kv.value)
+    from diagnostic_msgs.msg import DiagnosticArray
+    probe.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics, 50)
     intruder = Intruder(probe)
     try:
         proc = launch(scen, tmp_path / 'run', '--mode', mode, env=probe.env)
@@ -144,6 +153,10 @@ def test_1_one_state_far_ahead_is_rejected_by_the_window(tmp_path, mode):
     assert_contaminated_and_named(code, run, err, ('controller', 'detector'), topics.STATE,
                                   {'window': 1})
     assert_loop_unchanged(mode, run, probe, scenario)
+    if mode == 'realtime':  # and named on /diagnostics while the run went on
+        for name in ('hydro_ftc/controller/input', 'hydro_ftc/detector/input'):
+            assert any('/intruder' in v for v in probe.strays_on_diagnostics.get(name, ())), \
+                probe.strays_on_diagnostics
 
 
 @pytest.mark.parametrize('mode', MODES)

@@ -367,6 +367,8 @@ class PlantNode(Node):
         elif missed or late:
             st.summary(Status.WARN,
                        f'{missed} ticks missed, {late} commands late in the last window')
+        elif self.traffic.strays:
+            st.summary(Status.WARN, f'publishers not of this graph: {self.traffic.as_text()}')
         else:
             st.summary(Status.OK, 'on time')
 
@@ -382,7 +384,8 @@ class PlantNode(Node):
             ('fault_t_f_s', f(fault.t_f_s)), ('failsafe', int(self.watchdog.active)),
             ('failsafe_trips', self.watchdog.trips),
             ('rejected_inputs', self.inputs.total()),
-            ('rejected_detail', self.inputs.as_text() or 'none')):
+            ('rejected_detail', self.inputs.as_text() or 'none'),
+            ('stray_publishers', self.traffic.as_text() or 'none')):
             st.add(key, value)
 
     def _finish(self, state, code=0):
