@@ -7,7 +7,7 @@
 this one, so the same script measures another checkout) with an observer in this process;
 every second from 2 s on, a parameter client sets ``fault.ct`` on /plant (what ``ros2 param
 set`` does). Prints, per set, the sample at which the plant applied it (from
-/hydro/plant_truth ct_true) and the periods the plant's 1 kHz timer skipped from 2 samples
+/hydro/plant_truth ct_true) and the periods the plant's 1 kHz timer skipped from 40 samples
 before to 20 after it (the run summary's ``skips``), and the skips elsewhere in the run for
 comparison. Run it under ``flock /tmp/hydro_heavy.lock``.
 
@@ -19,7 +19,9 @@ maximum in ms and as 1 kHz ticks (1 ms each), and how many YAML files were parse
 
 Measured on the 2-core VM: main 47d9135 median 8.05 ms (8 ticks; p99 16.4 ms), 1 YAML parse
 per set (config/hydro_ftc.yaml re-read to rebuild the scenario); now no parse, the log line
-written outside the set (an rclpy log call costs ~0.4 ms), median ~0.1 ms.
+written outside the set (an rclpy log call costs ~0.4 ms), median ~0.1 ms. ``--graph`` (5
+sets, loaded machine): 47d9135 skipped 15-17 periods at each set (the set applied ~18
+samples after the stall began); now 0 at every set.
 """
 import argparse
 import statistics
@@ -78,12 +80,13 @@ def graph(root, n_sets):
     print(f'realtime run of {duration:g} s from {root} ({n_sets} live sets of fault.ct on '
           '/plant):')
     near_total = 0
+    # a skip that stalls the set delays its application: look 40 samples back
     for k in applied:
-        near = [s for s in skips if k - 2 <= s[0] <= k + 20]
+        near = [s for s in skips if k - 40 <= s[0] <= k + 20]
         got = sum(s[1] for s in near)
         near_total += got
-        print(f'    set applied at sample {k}: {got} periods skipped in [k-2, k+20] {near}')
-    rest = [s for s in skips if not any(k - 2 <= s[0] <= k + 20 for k in applied)]
+        print(f'    set applied at sample {k}: {got} periods skipped in [k-40, k+20] {near}')
+    rest = [s for s in skips if not any(k - 40 <= s[0] <= k + 20 for k in applied)]
     print(f'    elsewhere in the run: {sum(s[1] for s in rest)} periods skipped {rest[:10]}; '
           f'ticks on time {summary["ticks_on_time_pct"]:.2f} %')
     return 0
