@@ -107,7 +107,9 @@ class PlantNode(Node):
         self.run_id = secrets.token_hex(16)  # in every run status: only this run's end counts
         self.create_service(Trigger, '~/clear_fault', self._clear_fault)
         self.guard = ParameterGuard(self, NAME, self._on_param_change)
-        self.run_config = RunConfigPublisher(self, NAME)  # the parameters, in any bag
+        # the parameters, in any bag; first published with 'waiting' (a refusing plant
+        # publishes nothing)
+        self.run_config = RunConfigPublisher(self, NAME, start=False)
 
         self.state_codec = RawCodec(topics.STATE_FIELDS)    # hot path: serialized bytes
         self.cmd_codec = RawCodec(topics.COMMAND_FIELDS)
@@ -160,6 +162,7 @@ class PlantNode(Node):
         to start publishes nothing (its 'aborted' used to end the graph already running)."""
         self.pub_status.publish(self._status('waiting', sample=0, t_s=0.0))
         self.pub_failsafe.publish(Bool(data=False))
+        self.run_config.publish()
 
     def _busy(self):
         if self.command_before_start is None:

@@ -11,18 +11,27 @@ from .params import current_values
 
 
 class RunConfigPublisher:
-    """Publishes ``current_values(node, node_name)`` as JSON; republishes after each set."""
+    """Publishes ``current_values(node, node_name)`` as JSON; republishes after each set.
 
-    def __init__(self, node, node_name: str) -> None:
+    ``start=False`` defers the first publication to :meth:`publish` (the plant publishes
+    nothing before it knows it is the only /plant on the domain); a parameter set before that
+    publishes nothing either.
+    """
+
+    def __init__(self, node, node_name: str, start: bool = True) -> None:
         self.node = node
         self.node_name = node_name
+        self.active = False
         self.pub = node.create_publisher(String, topics.RUN_CONFIG, qos.LATCHED)
         node.add_post_set_parameters_callback(self._after_set)
-        self.publish()
+        if start:
+            self.publish()
 
     def publish(self) -> None:
+        self.active = True
         self.pub.publish(String(data=encode_run_config(
             self.node_name, current_values(self.node, self.node_name))))
 
     def _after_set(self, _parameters) -> None:
-        self.publish()
+        if self.active:
+            self.publish()
