@@ -46,6 +46,13 @@
       ct: 0.0
       mu: 10.0
       t_f_s: 6.0
+      ext_leak_a_ct: 0.0          # other fault classes (issue 17, docs/isolation.md), all
+      ext_leak_b_ct: 0.0          # with the onset profile (12) of mu and t_f_s; defaults = off
+      supply_drop_pa: 0.0
+      p1_bias_pa: 0.0
+      p2_bias_pa: 0.0
+      friction_scale: 1.0
+      valve_gain_scale: 1.0
     design:                       # Table 2 and Section 4
       a_f_n: 52.0
       sf_shape: atan

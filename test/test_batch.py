@@ -35,6 +35,13 @@ CASES = {
     'ramp_first_order': ('case1.yaml', {
         'sim.duration_s': 2.0, 'fault.t_f_s': 1.0, 'trajectory.kind': 'ramp_hold',
         'plant.valve_model': 'first_order'}),
+    'fault_classes_noisy': ('case2.yaml', dict(NOISY, **{
+        'sim.duration_s': 2.0, 'fault.t_f_s': 0.8, 'fault.ct': 0.0, 'fault.mu': 10.0,
+        'fault.ext_leak_a_ct': 1e-8, 'fault.supply_drop_pa': 5e5, 'fault.p2_bias_pa': 1e5,
+        'fault.friction_scale': 1.5, 'fault.valve_gain_scale': 0.8})),
+    'valve_gain_isolated': ('case2.yaml', dict(NOISY, **{
+        'sim.duration_s': 5.0, 'fault.t_f_s': 3.0, 'fault.ct': 0.0, 'fault.mu': 10.0,
+        'fault.valve_gain_scale': 0.6})),
     'fast_small_sine': ('case1.yaml', {'sim.duration_s': 2.0, 'fault.t_f_s': 1.0,
                                        'trajectory.sine_amplitude': 0.1,
                                        'trajectory.frequency_hz': 2.0}),
@@ -142,3 +149,15 @@ def test_karnopp_friction_lets_rule_45_run_literally_at_10_us(scenarios_dir):
     _, m3s = simulate_compiled(load_scenario(ideal / 'case3.yaml',
                                              dict(over, **{'plant.friction_model': 'stribeck'})))
     assert m3s['first_detection_s'] is not None
+
+
+def test_compiled_isolation_decides_like_the_scalar_core(scenarios_dir):
+    """The isolation stage and the FTC policy in the compiled loop: the valve-gain loss is
+    isolated at the same sample and theta_hat is held from there on, as in simulate()."""
+    s = scenario(scenarios_dir, 'valve_gain_isolated')
+    ref, ref_m = simulate(s)
+    trace, m = simulate_compiled(s)
+    assert m['isolated_class'] == ref_m['isolated_class'] == 'valve_gain'
+    assert m['isolation_time_s'] == ref_m['isolation_time_s']
+    assert np.array_equal(trace['fault_class'], ref['fault_class'])
+    assert np.array_equal(trace['ftc_active'], ref['ftc_active'])

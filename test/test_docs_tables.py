@@ -14,7 +14,7 @@ def test_generated_tables_are_current():
 def test_architecture_lists_every_plant_truth_field():
     text = (docs_tables.ROOT / 'docs' / 'architecture.md').read_text()
     assert '`' + ','.join(topics.PLANT_TRUTH_FIELDS) + '`' in text
-    assert len(topics.PLANT_TRUTH_FIELDS) == 14
+    assert len(topics.PLANT_TRUTH_FIELDS) == 23
 
 
 def test_parameter_table_has_every_key_with_its_default():

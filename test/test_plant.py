@@ -38,7 +38,8 @@ def test_leakage_is_odd_in_load_pressure_and_matches_eq_11():
 
 def test_valve_load_flow_is_63_lpm_at_full_input():
     s = load_scenario()
-    q1, _ = valve_flows_m3ps(s.plant.ki_apv * 10.0, s.plant.pr_pa, 0.0, s.plant)
+    q1, _ = valve_flows_m3ps(s.plant.ki_apv * 10.0, s.plant.pr_pa, 0.0, s.plant, s.plant.ps_pa,
+                             s.plant.kq)
     assert q1 * M3PS_TO_LPM == pytest.approx(63.0, abs=0.1)  # Section 4: 63 L/min
 
 

@@ -89,6 +89,13 @@ METRIC_COLUMNS = (
     Column('recovery_censored', 'bool', '', 'detected, but the run ended before |z1| stayed '
            'below its pre-fault max for the hold window'),
     Column('max_abs_u_v', 'float', 'V', 'max |u|'),
+    Column('true_fault_class', 'str', '', 'the fault class in force at the end of the run '
+           '(plant truth; none, multiple, or a class of hydro_ftc.core.isolation.CLASSES)'),
+    Column('isolated_class', 'str', '', 'the isolation decision at the end of the run'),
+    Column('isolation_time_s', 'float', 's', 'time the final decision was reached (held to '
+           'the end; empty if none)'),
+    Column('detection_to_isolation_s', 'float', 's', 'isolation_time_s - first_detection_s '
+           '(empty unless both)'),
     Column('sim_seconds', 'float', 's', 'simulated time T_end'),
     Column('samples', 'int', '', 'control samples'),
 )
@@ -119,6 +126,8 @@ def indices(metrics, scenario):
     pre = t_f if faulty else t_end
     out = {c.name: _g(m, c.name) for c in METRIC_COLUMNS if c.type == 'float'}
     out['samples'] = None if m.get('samples') is None else int(m['samples'])
+    out['true_fault_class'] = m.get('true_fault_class')
+    out['isolated_class'] = m.get('isolated_class')
     out['faulty'] = faulty
     out['t_f_s'] = t_f
     out['sim_seconds'] = t_end

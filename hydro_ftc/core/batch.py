@@ -37,7 +37,7 @@ from typing import Dict, List, Sequence
 
 import numpy as np
 
-from . import controller, detector, engine, plant, sensors, topics, trajectory
+from . import controller, detector, engine, isolation, plant, sensors, topics, trajectory
 from .controller import DesignModel
 from .metrics import compute_metrics
 from .params import FaultParams, PlantParams, Scenario, SensorParams, TrajectoryParams
@@ -45,6 +45,8 @@ from .sensors import NOISE_CHANNELS
 
 SOURCE_FUNCTIONS = (
     plant.signed_sqrt, plant.stribeck_friction_n, plant.friction_n, plant.fault_profile,
+    plant.fault_active, plant.fault_eta, plant.friction_factor, plant.valve_gain_factor,
+    plant.supply_pressure_pa, plant.pressure_bias_pa, plant.external_leak_flows_m3ps,
     plant.fault_leak_flow_m3ps, plant.leakage_flow_m3ps, plant.valve_flows_m3ps,
     plant.external_force_n, plant.derivative, plant.rk4_step, plant.saturate,
     controller.projection, controller.friction_shape, controller.backstepping_errors,
@@ -53,6 +55,10 @@ SOURCE_FUNCTIONS = (
     detector.detector_update,
     trajectory.paper_trajectory, trajectory.ramp_hold_reference, trajectory.reference,
     sensors.quantise, sensors.initial_estimator_state, sensors.measure,
+    isolation._sqrt_pos, isolation.flow_regressors, isolation.design_friction_n,
+    isolation.flow_statistics, isolation.force_statistics, isolation.flow_candidate,
+    isolation.bias_sensor, isolation.classify, isolation.initial_isolation_state,
+    isolation.isolation_update, isolation.adaptation_flag,
     engine.outside_envelope, engine.detector_step, engine.controller_step, engine.plant_sample,
     engine.initial_detector_stage_memory, engine.initial_loop_state, engine.loop_step,
     engine.trace_row,
@@ -82,7 +88,7 @@ def compiled_core() -> Dict[str, object]:
     # __name__: numba's cache pickles a function's environment by module name
     table: Dict[str, object] = {'math': math, 'M3PS_TO_LPM': plant.M3PS_TO_LPM,
                                 'COMMAND_AGE_LIMIT_SAMPLES': engine.COMMAND_AGE_LIMIT_SAMPLES,
-                                '__name__': __name__}
+                                '__name__': __name__, **isolation.COMPILED_CONSTANTS}
     for cls in RECORD_CLASSES:
         table[cls.__name__] = cls
     for f in SOURCE_FUNCTIONS + (run_compiled,):
@@ -103,6 +109,8 @@ def cache_dir() -> Path:
     for f in SOURCE_FUNCTIONS + (run_compiled,):
         h.update(inspect.getsource(f).encode())
     h.update(repr((plant.M3PS_TO_LPM, engine.COMMAND_AGE_LIMIT_SAMPLES)).encode())
+    h.update(repr(sorted((k, v) for k, v in isolation.COMPILED_CONSTANTS.items()
+                         if k != 'np')).encode())
     for cls in RECORD_CLASSES:
         h.update(repr((cls.__name__, cls._fields)).encode())
     base = Path(os.environ.get('XDG_CACHE_HOME') or Path.home() / '.cache')

@@ -45,8 +45,11 @@ from .controller import Controller, ControllerMemory, DesignModel, control_law
 from .detector import (Detector, DetectorConfig, DetectorMemory, detector_update,
                        initial_detector_state)
 from .params import FaultParams, Scenario
-from .plant import (M3PS_TO_LPM, Plant, derivative, fault_leak_flow_m3ps, fault_profile,
-                    leakage_flow_m3ps, rk4_step, saturate)
+from .isolation import (IsolationModel, adaptation_flag, initial_isolation_state,
+                        isolation_update, model_for_scenario)
+from .plant import (M3PS_TO_LPM, Plant, derivative, external_leak_flows_m3ps, fault_active,
+                    fault_eta, fault_leak_flow_m3ps, leakage_flow_m3ps, pressure_bias_pa,
+                    rk4_step, saturate)
 from .sensors import NOISE_CHANNELS, initial_estimator_state, measure, sensors_enabled
 from .trajectory import make_trajectory, reference
 
@@ -55,6 +58,10 @@ CommandRecord = topics.CommandRecord
 ControllerStatusRecord = topics.ControllerStatusRecord
 DetectorStatusRecord = topics.DetectorStatusRecord
 PlantTruthRecord = topics.PlantTruthRecord
+
+FAULT_CLASS_FIELDS = ('ext_leak_a_ct', 'ext_leak_b_ct', 'supply_drop_pa', 'p1_bias_pa',
+                      'p2_bias_pa', 'friction_scale', 'valve_gain_scale')
+"""The fault classes besides C_t (``fault.<name>``, issue 17), settable live."""
 
 MAX_SAMPLE_INDEX = 2 ** 53
 """Largest sample index a float64 holds exactly."""
@@ -209,11 +216,12 @@ class DetectorStageMemory(NamedTuple):
     detector: DetectorMemory
     last_k: int    # the last sample seen (-1: none yet)
     missing: int   # samples never received (sum of the gaps)
+    isolation: np.ndarray   # the isolation stage's state (updated in place)
 
 
 def initial_detector_stage_memory() -> DetectorStageMemory:
     """The detector stage before its first sample."""
-    return DetectorStageMemory(initial_detector_state(0.0), -1, 0)
+    return DetectorStageMemory(initial_detector_state(0.0), -1, 0, initial_isolation_state())
 
 
 def outside_envelope(k: int, last_k: int, held_command_sample: float) -> Tuple[bool, int]:
@@ -237,19 +245,24 @@ def outside_envelope(k: int, last_k: int, held_command_sample: float) -> Tuple[b
     return gap > 0 or (k > 0 and (no_command or too_old)), gap
 
 
-def detector_step(dm, cfg: DetectorConfig, memory: DetectorStageMemory, ref, state):
+def detector_step(dm, cfg: DetectorConfig, im: IsolationModel, memory: DetectorStageMemory,
+                  ref, state):
     """The detector stage on the state record of sample k: ``(DetectorStatusRecord,
     DetectorStageMemory, outside_envelope)``. A sample outside the envelope
     (:func:`outside_envelope`) is "no decision" and restarts the bound (42)
-    (:func:`~hydro_ftc.core.detector.detector_update`)."""
+    (:func:`~hydro_ftc.core.detector.detector_update`). The isolation stage
+    (:func:`~hydro_ftc.core.isolation.isolation_update`, constants ``im``) runs on every
+    sample, whatever I_m says: its class is the record's ``fault_class``."""
     k = int(state.sample)
     outside, gap = outside_envelope(k, memory.last_k, state.held_command_sample)
     out, det = detector_update(dm, cfg, memory.detector, ref, state.t_s, state, outside)
+    fault_class = isolation_update(im, memory.isolation, state.t_s, state.y_m, state.v_mps,
+                                   state.p1_pa, state.p2_pa, state.xv_a)
     record = DetectorStatusRecord(state.sample, state.t_s, out.v3, out.vr,
                                   1.0 if out.i_m else 0.0, out.residual,
                                   1.0 if out.raw_violation else 0.0,
-                                  1.0 if out.no_decision else 0.0)
-    return record, DetectorStageMemory(det, k, memory.missing + gap), outside
+                                  1.0 if out.no_decision else 0.0, float(fault_class))
+    return record, DetectorStageMemory(det, k, memory.missing + gap, memory.isolation), outside
 
 
 def controller_step(dm, ref, state, memory: ControllerMemory, flag_prev: bool,
@@ -287,15 +300,21 @@ def plant_sample(p, fault, sp, sensors_on: bool, period_s: float, k: int, x, u_a
     t = k * period_s
     y, v, p1, p2, xv, _ = x
     a = derivative(t, x, u_applied_v, p, fault)[1]
-    ym, vm, am, p1m, p2m = y, v, a, p1, p2
+    b1, b2 = pressure_bias_pa(t, fault)   # sensor-bias faults: the measurement, not the plant
+    ym, vm, am, p1m, p2m = y, v, a, p1 + b1, p2 + b2
     if sensors_on:
-        ym, vm, am, p1m, p2m, est = measure(sp, period_s, y, v, a, p1, p2, noise, est)
-    eta = fault_profile(t, fault) if fault.ct > 0.0 else 0.0
+        ym, vm, am, p1m, p2m, est = measure(sp, period_s, y, v, a, p1 + b1, p2 + b2, noise,
+                                            est)
+    eta = fault_eta(t, fault)
+    qa, qb = external_leak_flows_m3ps(p1, p2, t, p, fault)
     state = StateRecord(float(k), t, ym, vm, am, p1m, p2m, xv, held_command_sample)
     truth = PlantTruthRecord(float(k), t, leakage_flow_m3ps(p1, p2, t, p, fault) * M3PS_TO_LPM,
                              fault_leak_flow_m3ps(p1, p2, t, p, fault) * M3PS_TO_LPM,
                              fault.ct, fault.mu, fault.t_f_s, eta, u_applied_v,
-                             1.0 if failsafe else 0.0, y, v, p1, p2)
+                             1.0 if failsafe else 0.0, y, v, p1, p2, qa * M3PS_TO_LPM,
+                             qb * M3PS_TO_LPM, fault.ext_leak_a_ct, fault.ext_leak_b_ct,
+                             fault.supply_drop_pa, fault.p1_bias_pa, fault.p2_bias_pa,
+                             fault.friction_scale, fault.valve_gain_scale)
     return state, truth, est
 
 
@@ -311,6 +330,7 @@ class LoopConfig(NamedTuple):
     sensors: object       # SensorParams
     sensors_on: bool
     period_s: float
+    isolation: IsolationModel
 
 
 class LoopState(NamedTuple):
@@ -322,7 +342,7 @@ class LoopState(NamedTuple):
     estimator: tuple             # velocity estimator (sensors)
     controller: ControllerMemory
     detector: DetectorStageMemory
-    flag_prev: bool              # I_m(k-1)
+    flag_prev: bool              # I_m(k-1) as the adaptation sees it (adaptation_flag)
 
 
 class SampleRecords(NamedTuple):
@@ -342,7 +362,8 @@ def loop_config(scenario: Scenario) -> LoopConfig:
     T = scenario.sim.control_period_s
     return LoopConfig(scenario.plant, scenario.fault, dm,
                       detector_config(dm, scenario.design, scenario.detector, T),
-                      scenario.trajectory, scenario.sensor, sensors_enabled(scenario.sensor), T)
+                      scenario.trajectory, scenario.sensor, sensors_enabled(scenario.sensor), T,
+                      model_for_scenario(scenario))
 
 
 def initial_loop_state(p) -> LoopState:
@@ -361,13 +382,15 @@ def loop_step(cfg: LoopConfig, st: LoopState, k: int, noise):
                                      cfg.period_s, k, st.x, st.u_applied_v,
                                      st.held_command_sample, False, noise, st.estimator)
     ref = reference(cfg.trajectory, state.t_s)
-    det, det_memory, _ = detector_step(cfg.design, cfg.detector, st.detector, ref, state)
+    det, det_memory, _ = detector_step(cfg.design, cfg.detector, cfg.isolation, st.detector,
+                                       ref, state)
     command, status, ctl_memory = controller_step(cfg.design, ref, state, st.controller,
                                                   st.flag_prev, cfg.period_s)
     u = saturate(command.u_v, cfg.plant.u_max_v)
     x = rk4_step(state.t_s, st.x, u, cfg.period_s, cfg.plant, cfg.fault)
     return (SampleRecords(state, command, status, det, truth),
-            LoopState(x, u, float(k), est, ctl_memory, det_memory, det.i_m > 0.5))
+            LoopState(x, u, float(k), est, ctl_memory, det_memory,
+                      adaptation_flag(det.i_m > 0.5, int(det.fault_class))))
 
 
 def trace_row(records) -> tuple:
@@ -453,27 +476,41 @@ class PlantStage:
             self.apply(u_v, failsafe, command_sample)
 
     def set_fault(self, ct: Optional[float] = None, mu: Optional[float] = None,
-                  t_f_s: Optional[float] = None) -> FaultParams:
-        """Change the fault from the next integration step (onset rule above); the new fault."""
-        fault = live_fault_change(self.plant.fault, self.k * self.period_s, ct, mu, t_f_s)
+                  t_f_s: Optional[float] = None, **classes: Optional[float]) -> FaultParams:
+        """Change the fault from the next integration step (onset rule above); the new fault.
+        ``classes``: the other fault classes by field name (:data:`FAULT_CLASS_FIELDS`)."""
+        fault = live_fault_change(self.plant.fault, self.k * self.period_s, ct, mu, t_f_s,
+                                  **classes)
         self.plant.set_fault(fault)
         return fault
 
 
 def live_fault_change(old: FaultParams, now_s: float, ct: Optional[float] = None,
-                      mu: Optional[float] = None, t_f_s: Optional[float] = None) -> FaultParams:
+                      mu: Optional[float] = None, t_f_s: Optional[float] = None,
+                      **classes: Optional[float]) -> FaultParams:
     """The fault after a live change at the latest sample time ``now_s`` (the onset rule of
-    :class:`PlantStage`)."""
-    active = old.ct > 0.0 and old.t_f_s <= now_s
-    new_ct = old.ct if ct is None else float(ct)
-    new_mu = old.mu if mu is None else float(mu)
+    :class:`PlantStage`). ``classes``: the other fault classes by their :class:`FaultParams`
+    field name (``supply_drop_pa=1.5e6``; None = unchanged); the onset rule treats them like
+    C_t (a fault is active while any class is set, :func:`~hydro_ftc.core.plant.fault_active`).
+    """
+    changes = {name: float(v) for name, v in classes.items() if v is not None}
+    unknown = set(changes) - set(FAULT_CLASS_FIELDS)
+    if unknown:
+        raise ValueError(f'set_fault: unknown fault fields {sorted(unknown)}; allowed: '
+                         f'{", ".join(FAULT_CLASS_FIELDS)}')
+    active = fault_active(old) and old.t_f_s <= now_s
+    if ct is not None:
+        changes['ct'] = float(ct)
+    if mu is not None:
+        changes['mu'] = float(mu)
+    candidate = replace(old, **changes)
     if t_f_s is not None:
         onset = float(t_f_s)
-    elif (ct is not None or mu is not None) and not active and new_ct > 0.0:
+    elif changes and not active and fault_active(candidate):
         onset = now_s
     else:
         onset = old.t_f_s
-    return replace(old, ct=new_ct, mu=new_mu, t_f_s=onset)
+    return replace(candidate, t_f_s=onset)
 
 
 class ControllerStage:
@@ -517,17 +554,20 @@ class DetectorStage:
         self.gaps = 0           # gaps in the received samples
         self.outside = 0        # samples outside the envelope (each restarted the bound)
         self.i_m = False        # I_m of the last sample
+        self.isolation_model = model_for_scenario(scenario)
+        self.isolation_state = initial_isolation_state()
 
     def update(self, state) -> tuple:
         """The detector-status record of the state record of sample k."""
         det = self.detector
         was = self.i_m  # the last output (a clear in between shows as a fall at this sample)
-        memory = DetectorStageMemory(det.memory, self.last_k, self.missing)
-        record, memory, outside = detector_step(det.dm, det.config, memory,
-                                                self.trajectory(state.t_s), state)
+        memory = DetectorStageMemory(det.memory, self.last_k, self.missing,
+                                     self.isolation_state)
+        record, memory, outside = detector_step(det.dm, det.config, self.isolation_model,
+                                                memory, self.trajectory(state.t_s), state)
         if memory.missing > self.missing:
             self.gaps += 1
-        det.memory, self.last_k, self.missing = memory
+        det.memory, self.last_k, self.missing, self.isolation_state = memory
         if outside:
             self.outside += 1
         flag = record.i_m > 0.5
@@ -601,11 +641,11 @@ class ClosedLoop:
         self.k = 0
 
     def set_fault(self, ct: Optional[float] = None, mu: Optional[float] = None,
-                  t_f_s: Optional[float] = None) -> FaultParams:
+                  t_f_s: Optional[float] = None, **classes: Optional[float]) -> FaultParams:
         """A live fault change before sample k (the plant at t_k; the onset rule of
         :class:`PlantStage`, "now" = t_k); the new fault."""
         now = self.k * self.config.period_s
-        fault = live_fault_change(self.config.fault, now, ct, mu, t_f_s)
+        fault = live_fault_change(self.config.fault, now, ct, mu, t_f_s, **classes)
         self.config = self.config._replace(fault=fault)
         return fault
 

@@ -50,6 +50,7 @@ from collections import deque
 import numpy as np
 
 from .topics import TRACE_FIELDS  # noqa: F401 (re-export: the trace's fields)
+from .isolation import IsolationSummary
 
 METRIC_KEYS = ('first_detection_s', 'detection_delay_s', 'alarm_time_before_fault_s',
                'alarm_time_total_s', 'raw_violation_time_s', 'max_v3_over_vr',
@@ -58,10 +59,13 @@ METRIC_KEYS = ('first_detection_s', 'detection_delay_s', 'alarm_time_before_faul
                'max_abs_z1_m_1_to_tf', 'rms_z1_m_last5', 'max_abs_z1_m_last5', 'sim_seconds',
                'samples', 'false_detection_rate', 'true_detection_rate', 'first_false_alarm_s',
                'fault_leak_at_detection_lpm', 'recovery_time_s', 'recovery_censored',
-               'fault_time_s', 'fault_free_time_s')
+               'fault_time_s', 'fault_free_time_s', 'true_fault_class', 'isolated_class',
+               'isolation_time_s', 'first_isolation_s', 'detection_to_isolation_s')
 """The scalar metric keys (the dict also has ``episodes``, a list of dicts with the keys of
-:data:`EPISODE_KEYS`). ``false_detection_rate`` .. ``recovery_time_s`` are the FDI benchmark
-indices (as used by the DAMADICS actuator benchmark), defined in the module docstring;
+:data:`EPISODE_KEYS`; ``true_fault_class`` .. ``detection_to_isolation_s`` are those of
+:class:`~hydro_ftc.core.isolation.IsolationSummary`). ``false_detection_rate`` ..
+``recovery_time_s`` are the FDI benchmark indices (as used by the DAMADICS actuator
+benchmark), defined in the module docstring;
 ``max_v3_over_vr`` is the maximum of V3/Vr over t >= :data:`V3_RATIO_START_S` (V3/Vr = 1 at
 t = 0 by construction (42) and the first milliseconds are the start-up transient, not a
 margin)."""
@@ -305,6 +309,7 @@ class MetricsAccumulator:
 
     def __init__(self, period_s, t_f_s=None, ct=None, mu=None):
         self.dt = float(period_s)
+        self.isolation = IsolationSummary()
         self.info_t_f = None if t_f_s is None else float(t_f_s)
         self.info_ct = None if ct is None else float(ct)
         self.info_mu = None if mu is None else float(mu)
@@ -339,6 +344,7 @@ class MetricsAccumulator:
         n = len(t)
         if not n:
             return
+        self.isolation.add(chunk)
         for name in _COUNTED:
             if name in chunk:
                 bad = int(np.count_nonzero(~np.isfinite(np.asarray(chunk[name], dtype=float))))
@@ -526,6 +532,7 @@ class MetricsAccumulator:
         ep = first_ep or {}
         dt = self.dt
         return {
+            **self.isolation.result(),
             'first_detection_s': self.first_detection,
             'detection_delay_s': ep.get('detection_delay_s'),
             'alarm_time_before_fault_s': (None if alarm_before is None or not known

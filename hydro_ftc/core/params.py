@@ -307,6 +307,23 @@ SPECS = {s.name: s for s in [
          label='fault evolution rate mu'),
     _nonneg('fault.t_f_s', 6.0, 's', 'time of occurrence T_f (12)', live=True,
             label='fault onset T_f'),
+    # the other fault classes (issue 17, docs/isolation.md): onset T_f and profile (12) shared
+    _nonneg('fault.ext_leak_a_ct', 0.0, 'm^3/(s*sqrt(Pa))', 'external leak chamber 1 -> tank: '
+            'q = eta C sqrt(max(P1 - P_r, 0)); 0 = none', hi=1e-3, live=True,
+            label='external leak coefficient, chamber 1'),
+    _nonneg('fault.ext_leak_b_ct', 0.0, 'm^3/(s*sqrt(Pa))', 'external leak chamber 2 -> tank: '
+            'q = eta C sqrt(max(P2 - P_r, 0)); 0 = none', hi=1e-3, live=True,
+            label='external leak coefficient, chamber 2'),
+    _nonneg('fault.supply_drop_pa', 0.0, 'Pa', 'supply pressure P_s falls by eta x this; '
+            '0 = none, < P_s - P_r', live=True, label='supply pressure drop'),
+    _f('fault.p1_bias_pa', 0.0, -1e8, 1e8, 'Pa', 'bias eta x this of the P1 measurement (the '
+       'plant is healthy); 0 = none', live=True, label='P1 sensor bias'),
+    _f('fault.p2_bias_pa', 0.0, -1e8, 1e8, 'Pa', 'bias eta x this of the P2 measurement (the '
+       'plant is healthy); 0 = none', live=True, label='P2 sensor bias'),
+    _f('fault.friction_scale', 1.0, 0.0, 100.0, '', 'F_c, F_s and B multiplied by '
+       '1 + eta (scale - 1); 1 = none', live=True, label='friction scale'),
+    _f('fault.valve_gain_scale', 1.0, 0.0, 10.0, '', 'servovalve flow gain k_q multiplied by '
+       '1 + eta (scale - 1); 1 = none', lo_open=True, live=True, label='valve flow gain scale'),
     # --- Design model and controller: Table 2, Section 4, eqs (13)-(36), (47) --------------
     _nonneg('design.a_f_n', 52.0, 'N',
             'Coulomb friction amplitude A_f of the design model (13)'),
@@ -641,11 +658,19 @@ class PlantParams:
 @dataclass(frozen=True)
 @_declared('fault')
 class FaultParams:
-    """Internal leakage fault (Table 3): C_t, mu, T_f of eqs (11)-(12)."""
+    """The fault: internal leakage (Table 3, C_t of (11)) and the other fault classes of
+    issue 17 (:mod:`hydro_ftc.core.plant`), all with the onset profile (12) of mu and T_f."""
 
     ct: float = DECLARED
     mu: float = DECLARED
     t_f_s: float = DECLARED
+    ext_leak_a_ct: float = DECLARED
+    ext_leak_b_ct: float = DECLARED
+    supply_drop_pa: float = DECLARED
+    p1_bias_pa: float = DECLARED
+    p2_bias_pa: float = DECLARED
+    friction_scale: float = DECLARED
+    valve_gain_scale: float = DECLARED
 
 
 @dataclass(frozen=True)
@@ -803,6 +828,9 @@ def check_relations(v: Mapping[str, Any], source: str) -> None:
     if not v['plant.y_min_m'] <= v['plant.y0_m'] <= v['plant.y_max_m']:
         fail('plant.y0_m', f"value {v['plant.y0_m']!r} outside the stroke "
                            f"[{v['plant.y_min_m']!r}, {v['plant.y_max_m']!r}] m")
+    if v['fault.supply_drop_pa'] >= v['plant.ps_pa'] - v['plant.pr_pa']:
+        fail('fault.supply_drop_pa', f"value {v['fault.supply_drop_pa']!r} must be < "
+                                     f"P_s - P_r = {v['plant.ps_pa'] - v['plant.pr_pa']!r} Pa")
     if v['design.theta_min'] > v['design.theta_max']:
         fail('design.theta_min', f"value {v['design.theta_min']!r} must be <= design.theta_max "
                                  f"= {v['design.theta_max']!r}")

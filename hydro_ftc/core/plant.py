@@ -17,6 +17,21 @@ Modelling choices (docs/convergence.md has the evidence):
   stops), so the state never leaves the admissible box.
 * The input u is saturated to +-u_max (the controller also saturates; the plant is the
   authority).
+
+Fault classes (issue 17; all share the onset profile eta(t - T_f) of (12), ``fault.t_f_s`` and
+``fault.mu``; each is off at its default):
+
+* ``fault.ct`` - internal leakage across the piston, (11).
+* ``fault.ext_leak_a_ct`` / ``fault.ext_leak_b_ct`` - external leak from chamber 1 / 2 to the
+  tank, a turbulent orifice q = eta C sqrt(max(P_i - P_r, 0)) removed from that chamber only
+  (:func:`external_leak_flows_m3ps`).
+* ``fault.supply_drop_pa`` - the supply pressure seen by the valve is P_s - eta x this
+  (:func:`supply_pressure_pa`; the pressure clamp stays at the nominal P_s).
+* ``fault.p1_bias_pa`` / ``fault.p2_bias_pa`` - a bias eta x b of the P1 / P2 *measurement*;
+  the plant itself is healthy (:func:`pressure_bias_pa`, applied by the measurement).
+* ``fault.friction_scale`` - F_c, F_s and B multiplied by 1 + eta (scale - 1)
+  (:func:`friction_factor`).
+* ``fault.valve_gain_scale`` - k_q multiplied by 1 + eta (scale - 1) (:func:`valve_gain_factor`).
 """
 from __future__ import annotations
 
@@ -54,8 +69,10 @@ def stribeck_friction_n(v_mps: float, p: PlantParams) -> float:
     return p.b_nspm * v_mps + fs * math.tanh(v_mps / p.friction_reg_mps)
 
 
-def friction_n(v_mps: float, net_force_n: float, p: PlantParams) -> float:
+def friction_n(v_mps: float, net_force_n: float, p: PlantParams, scale: float) -> float:
     """Friction force of the plant's friction model (``plant.friction_model``), N.
+
+    ``scale`` multiplies F_c, F_s and B (1 when healthy; :func:`friction_factor`).
 
     ``stribeck``: :func:`stribeck_friction_n`. ``karnopp``: inside the stick band
     |v| < ``karnopp_velocity_mps`` the static friction balances the net driving force
@@ -64,11 +81,11 @@ def friction_n(v_mps: float, net_force_n: float, p: PlantParams) -> float:
     """
     if p.friction_model == 'karnopp':
         if abs(v_mps) < p.karnopp_velocity_mps:
-            return max(-p.fs_n, min(p.fs_n, net_force_n))
+            return max(-scale * p.fs_n, min(scale * p.fs_n, net_force_n))
         fs = p.fc_n + (p.fs_n - p.fc_n) * math.exp(-(abs(v_mps) / p.stribeck_velocity_mps)
                                                     ** p.stribeck_sigma)
-        return p.b_nspm * v_mps + (fs if v_mps > 0.0 else -fs)
-    return stribeck_friction_n(v_mps, p)
+        return scale * (p.b_nspm * v_mps + (fs if v_mps > 0.0 else -fs))
+    return scale * stribeck_friction_n(v_mps, p)
 
 
 def fault_profile(t_s: float, fault: FaultParams) -> float:
@@ -76,6 +93,66 @@ def fault_profile(t_s: float, fault: FaultParams) -> float:
     if t_s < fault.t_f_s:
         return 0.0
     return 1.0 - math.exp(-fault.mu * (t_s - fault.t_f_s))
+
+
+def fault_active(fault: FaultParams) -> bool:
+    """True if any fault class is set (C_t, an external leak, a supply drop, a pressure-sensor
+    bias, a friction or valve-gain scale other than 1); its onset is ``fault.t_f_s``."""
+    return (fault.ct > 0.0 or fault.ext_leak_a_ct > 0.0 or fault.ext_leak_b_ct > 0.0
+            or fault.supply_drop_pa > 0.0 or fault.p1_bias_pa != 0.0 or fault.p2_bias_pa != 0.0
+            or fault.friction_scale != 1.0 or fault.valve_gain_scale != 1.0)
+
+
+def fault_eta(t_s: float, fault: FaultParams) -> float:
+    """eta(t - T_f) of (12) if any fault class is set, else 0."""
+    if fault_active(fault):
+        return fault_profile(t_s, fault)
+    return 0.0
+
+
+def friction_factor(t_s: float, fault: FaultParams) -> float:
+    """Multiplier 1 + eta (friction_scale - 1) of F_c, F_s and B (fault class friction)."""
+    if fault.friction_scale != 1.0:
+        return 1.0 + fault_profile(t_s, fault) * (fault.friction_scale - 1.0)
+    return 1.0
+
+
+def valve_gain_factor(t_s: float, fault: FaultParams) -> float:
+    """Multiplier 1 + eta (valve_gain_scale - 1) of k_q (fault class valve_gain)."""
+    if fault.valve_gain_scale != 1.0:
+        return 1.0 + fault_profile(t_s, fault) * (fault.valve_gain_scale - 1.0)
+    return 1.0
+
+
+def supply_pressure_pa(t_s: float, p: PlantParams, fault: FaultParams) -> float:
+    """Supply pressure at the valve, P_s - eta supply_drop_pa (fault class supply_drop), Pa."""
+    if fault.supply_drop_pa > 0.0:
+        return p.ps_pa - fault_profile(t_s, fault) * fault.supply_drop_pa
+    return p.ps_pa
+
+
+def pressure_bias_pa(t_s: float, fault: FaultParams) -> Tuple[float, float]:
+    """Bias (eta b1, eta b2) of the P1 / P2 measurement (fault classes p1_bias, p2_bias), Pa."""
+    if fault.p1_bias_pa != 0.0 or fault.p2_bias_pa != 0.0:
+        eta = fault_profile(t_s, fault)
+        return eta * fault.p1_bias_pa, eta * fault.p2_bias_pa
+    return 0.0, 0.0
+
+
+def external_leak_flows_m3ps(p1_pa: float, p2_pa: float, t_s: float, p: PlantParams,
+                             fault: FaultParams) -> Tuple[float, float]:
+    """External leak flows (q_a, q_b) from chamber 1 / chamber 2 to the tank (m^3/s):
+    q_i = eta C_i sqrt(max(P_i - P_r, 0)) (the orifice regularisation of (11) near 0)."""
+    qa = 0.0
+    qb = 0.0
+    if fault.ext_leak_a_ct > 0.0 or fault.ext_leak_b_ct > 0.0:
+        eta = fault_profile(t_s, fault)
+        reg = p.orifice_reg_pa
+        if fault.ext_leak_a_ct > 0.0:
+            qa = eta * fault.ext_leak_a_ct * signed_sqrt(max(p1_pa - p.pr_pa, 0.0), reg)
+        if fault.ext_leak_b_ct > 0.0:
+            qb = eta * fault.ext_leak_b_ct * signed_sqrt(max(p2_pa - p.pr_pa, 0.0), reg)
+    return qa, qb
 
 
 def fault_leak_flow_m3ps(p1_pa: float, p2_pa: float, t_s: float, p: PlantParams,
@@ -96,17 +173,20 @@ def leakage_flow_m3ps(p1_pa: float, p2_pa: float, t_s: float, p: PlantParams,
     return q
 
 
-def valve_flows_m3ps(xv_a: float, p1_pa: float, p2_pa: float,
-                     p: PlantParams) -> Tuple[float, float]:
-    """Servovalve flows (Q1, Q2) of eqs (6)-(8) (m^3/s); x_v in A (current equivalent)."""
+def valve_flows_m3ps(xv_a: float, p1_pa: float, p2_pa: float, p: PlantParams,
+                     ps_pa: float, kq: float) -> Tuple[float, float]:
+    """Servovalve flows (Q1, Q2) of eqs (6)-(8) (m^3/s); x_v in A (current equivalent).
+
+    ``ps_pa`` and ``kq`` are the supply pressure and flow gain in force (``p.ps_pa``, ``p.kq``
+    when healthy; :func:`supply_pressure_pa`, :func:`valve_gain_factor` under a fault)."""
     reg = p.orifice_reg_pa
     if xv_a >= 0.0:
-        r1 = signed_sqrt(p.ps_pa - p1_pa, reg)
+        r1 = signed_sqrt(ps_pa - p1_pa, reg)
         r2 = signed_sqrt(p2_pa - p.pr_pa, reg)
     else:
         r1 = signed_sqrt(p1_pa - p.pr_pa, reg)
-        r2 = signed_sqrt(p.ps_pa - p2_pa, reg)
-    return p.kq * xv_a * r1, p.kq * xv_a * r2
+        r2 = signed_sqrt(ps_pa - p2_pa, reg)
+    return kq * xv_a * r1, kq * xv_a * r2
 
 
 def external_force_n(t_s: float, p: PlantParams) -> float:
@@ -120,7 +200,9 @@ def external_force_n(t_s: float, p: PlantParams) -> float:
 
 
 def derivative(t_s: float, x: State, u_v: float, p: PlantParams, fault: FaultParams) -> State:
-    """Right-hand side dx/dt of eqs (1), (4), (9)/(10) for the state tuple ``x``.
+    """Right-hand side dx/dt of eqs (1), (4), (9)/(10) for the state tuple ``x``, with the
+    plant fault classes of the module docstring (external leaks in (4), the supply drop and
+    valve gain in (6), the friction scale in (2)-(3)).
 
     ``u_v`` must already be saturated. This is the reference implementation; :class:`Plant`
     integrates it (through the bound fast copy made by :func:`_make_rhs`).
@@ -128,14 +210,16 @@ def derivative(t_s: float, x: State, u_v: float, p: PlantParams, fault: FaultPar
     y, v, p1, p2, xv, xvd = x
     if p.valve_model == 'static':
         xv = p.ki_apv * u_v
-    q1, q2 = valve_flows_m3ps(xv, p1, p2, p)
+    q1, q2 = valve_flows_m3ps(xv, p1, p2, p, supply_pressure_pa(t_s, p, fault),
+                              p.kq * valve_gain_factor(t_s, fault))
     q_leak = leakage_flow_m3ps(p1, p2, t_s, p, fault)
+    qa, qb = external_leak_flows_m3ps(p1, p2, t_s, p, fault)
     v1 = p.v01_m3 + p.a1_m2 * y
     v2 = p.v02_m3 - p.a2_m2 * y
-    dp1 = p.beta_e_pa / v1 * (-p.a1_m2 * v - q_leak + q1)
-    dp2 = p.beta_e_pa / v2 * (p.a2_m2 * v + q_leak - q2)
+    dp1 = p.beta_e_pa / v1 * (-p.a1_m2 * v - q_leak + q1 - qa)
+    dp2 = p.beta_e_pa / v2 * (p.a2_m2 * v + q_leak - q2 - qb)
     net = p1 * p.a1_m2 - p2 * p.a2_m2 - external_force_n(t_s, p)
-    acc = (net - friction_n(v, net, p)) / p.m_kg
+    acc = (net - friction_n(v, net, p, friction_factor(t_s, fault))) / p.m_kg
     if p.valve_model == 'second_order':
         w = p.omega_v_radps
         dxv, dxvd = xvd, -w * w * xv - 2.0 * p.zeta_v * w * xvd + p.ki_apv * w * w * u_v
@@ -232,7 +316,13 @@ class Plant:
         """Total internal leakage flow q_leak (11) at the current state (m^3/s)."""
         return leakage_flow_m3ps(self.x[2], self.x[3], self.t_s, self.params, self.fault)
 
+    def external_leak_flows_m3ps(self) -> Tuple[float, float]:
+        """External leak flows (q_a, q_b) at the current state (m^3/s)."""
+        return external_leak_flows_m3ps(self.x[2], self.x[3], self.t_s, self.params, self.fault)
+
     def measurement(self) -> Tuple[float, float, float, float, float, float]:
-        """``(y_m, v_mps, a_mps2, p1_pa, p2_pa, xv_a)``: what the sensors give at time t."""
+        """``(y_m, v_mps, a_mps2, p1_pa, p2_pa, xv_a)``: the true state at time t (the
+        measurement model, :mod:`hydro_ftc.core.sensors`, and the pressure-sensor bias
+        faults, :func:`pressure_bias_pa`, are applied by the engine)."""
         y, v, p1, p2, xv, _ = self.x
         return y, v, self.acceleration_mps2(), p1, p2, xv

@@ -79,10 +79,12 @@ COMMAND_RECORD = RecordType(
     'Valve command u_k (saturated) computed from the state of sample k (controller -> plant).')
 DETECTOR_STATUS_RECORD = RecordType(
     'detector_status', '/hydro/detector_status',
-    ('sample', 't_s', 'v3', 'vr', 'i_m', 'residual', 'raw_violation', 'no_decision'),
+    ('sample', 't_s', 'v3', 'vr', 'i_m', 'residual', 'raw_violation', 'no_decision',
+     'fault_class'),
     'Detector at sample k: V3 (39), Vr (42), flag I_m (45), residual r (46), bare V3 > Vr, '
-    'and whether the sample was "no decision" (outside the loop\'s design envelope or in the '
-    'hold-off after it).')
+    'whether the sample was "no decision" (outside the loop\'s design envelope or in the '
+    'hold-off after it), and the isolated fault class (code = index of '
+    'hydro_ftc.core.isolation.CLASSES, 0 = none; its evidence is on /hydro/fault_class).')
 CONTROLLER_STATUS_RECORD = RecordType(
     'controller_status', '/hydro/controller_status',
     ('sample', 't_s', 'y_ref_m', 'theta_hat', 'leak_lpm_est', 'z1_m', 'z2_mps', 'z3_n',
@@ -93,14 +95,18 @@ CONTROLLER_STATUS_RECORD = RecordType(
 PLANT_TRUTH_RECORD = RecordType(
     'plant_truth', '/hydro/plant_truth',
     ('sample', 't_s', 'q_leak_lpm', 'fault_leak_lpm', 'ct_true', 'mu_true', 't_f_s', 'eta',
-     'u_applied_v', 'failsafe', 'y_true_m', 'v_true_mps', 'p1_true_pa', 'p2_true_pa'),
+     'u_applied_v', 'failsafe', 'y_true_m', 'v_true_mps', 'p1_true_pa', 'p2_true_pa',
+     'ext_leak_a_lpm', 'ext_leak_b_lpm', 'ext_leak_a_ct', 'ext_leak_b_ct', 'supply_drop_pa',
+     'p1_bias_pa', 'p2_bias_pa', 'friction_scale', 'valve_gain_scale'),
     'Ground truth at sample k as the plant applied it: total leak q_leak (11) and its fault part '
     'eta C_t sqrt|P_L| sgn P_L in L/min, the fault C_t, mu and onset T_f in force (a live '
     'injection records the onset the plant applied), eta (12), the valve input actually held '
     'over the preceding period [t_k-1, t_k) (0 for k = 0) and whether that input was the '
     'command watchdog\'s fail-safe command (1.0) or the controller\'s (0.0); and the true '
     'position, velocity and pressures (what /hydro/state carries is the measurement, '
-    ':mod:`hydro_ftc.core.sensors`).',
+    ':mod:`hydro_ftc.core.sensors`); the external leak flows out of chamber 1 / 2 in L/min and '
+    'the other fault classes in force (issue 17, :mod:`hydro_ftc.core.plant`; their onset is '
+    't_f_s and their profile eta too).',
     batched=True)
 
 # the record classes by name, at module level (numba's on-disk cache pickles them by name)

@@ -33,6 +33,7 @@ from std_msgs.msg import Float64MultiArray
 
 from ..core import topics
 from ..core.engine import ControllerStage, InvalidRecord, LockstepInputs, validate
+from ..core.isolation import adaptation_flag
 from ..core.traffic import MAX_MESSAGE_BYTES, SampleLedger, window
 from . import qos
 from .graph import RunFollower, missing_publishers, missing_subscribers, run_node
@@ -131,7 +132,7 @@ class ControllerNode(RunFollower, Node):
         values = self.det_codec.decode(data)
         det = validate(topics.DETECTOR_STATUS_RECORD, values, self.T)
         k = int(det.sample)
-        flag = det.i_m > 0.5
+        flag = adaptation_flag(det.i_m > 0.5, int(det.fault_class))
         if self.mode == 'lockstep':  # the status of sample k-1 or k (k = the next to compute)
             try:
                 window(self.flag_ledger, k, values, self.next_k - 1, self.next_k)

@@ -48,7 +48,8 @@ from std_msgs.msg import Bool, Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from ..core import topics
-from ..core.engine import CommandWatchdog, FailSafe, InvalidRecord, PlantStage, validate
+from ..core.engine import FAULT_CLASS_FIELDS, CommandWatchdog, FailSafe, InvalidRecord, \
+    PlantStage, validate
 from ..core.timing import Ring, latency_stats_ms
 from ..core.traffic import MAX_MESSAGE_BYTES, SampleLedger, window
 from . import qos
@@ -313,8 +314,9 @@ class PlantNode(Node):
     # --- parameters and services --------------------------------------------------------
     def _on_param_change(self, changed):
         if any(k.startswith('fault.') for k in changed):
+            classes = {name: changed.get(f'fault.{name}') for name in FAULT_CLASS_FIELDS}
             fault = self.stage.set_fault(ct=changed.get('fault.ct'), mu=changed.get('fault.mu'),
-                                         t_f_s=changed.get('fault.t_f_s'))
+                                         t_f_s=changed.get('fault.t_f_s'), **classes)
             self.guard.log(  # written outside the set: a log call costs ~0.4 ms
                 f'fault set after sample {self.k}: C_t = {fault.ct:g}, mu = {fault.mu:g}, '
                 f'onset T_f = {fault.t_f_s:g} s (changed: {changed})')

@@ -1,0 +1,613 @@
+"""Fault isolation: which fault is it, with evidence (issue 17; no ROS import).
+
+The paper's detector (45) says *that* the closed loop misbehaves (V3 > Vr); it cannot say why,
+and its FTC (47) then reads any cause as an internal leak. This stage decides among
+:data:`CLASSES` from residuals of the design model (13)-(18) that an engineer can recompute by
+hand from the measured state, and carries the numbers behind every decision.
+
+Method (the structured-residual / parity-relation approach of Gertler [1] and Isermann [2], with
+the single-fault generalised-likelihood-ratio test of Willsky & Jones [3], Basseville &
+Nikiforov [4]):
+
+1. **Analytical redundancy relations** - the three balance equations of the actuator, evaluated
+   on the measured y, v, P1, P2 and spool position x_v (the state record) with the *design*
+   model's parameters (the nominal physics; never the plant's fault):
+
+   * chamber 1 continuity (4): r1 = V1/beta P1' + A1 v + C_l P_L - Q1(x_v, P)
+   * chamber 2 continuity (4): r2 = V2/beta P2' - A2 v - C_l P_L + Q2(x_v, P)
+   * force balance (1), (13): rf = A1 P1 - A2 P2 - m v' - B v - A_f S_f(v)
+
+   Q1, Q2 are (6) with x_v = the measured spool position (valve current equivalent, A). In a
+   healthy actuator r1, r2 are 0 up to model error and rf is the unmodelled friction (Stribeck
+   vs A_f S_f) and load. Derivatives come from a state-variable filter: every signal of the
+   relations goes through the same first-order low-pass 1/(tau s + 1) (``filter_tau_s``), and
+   P', v' are the differences of the filtered P, v - so the relations hold for the filtered
+   signals and sensor noise is not differentiated raw [2, ch. 9].
+
+2. **Fault signatures** (the columns of a structure matrix [1]): each fault class enters the
+   relations linearly through a regressor (phi1, phi2) of (r1, r2) with one unknown size theta:
+
+   ==================  ======================================  ============================
+   class               (phi1, phi2)                            theta
+   ==================  ======================================  ============================
+   internal_leak       (-s, +s), s = sgn(P_L) sqrt|P_L|  (11)  C_t, m^3/(s sqrt Pa)
+   external_leak_a     (-sqrt(P1 - P_r), 0)                    C_a
+   external_leak_b     (0, -sqrt(P2 - P_r))                    C_b
+   supply_drop         (-k_q x_v+ / 2 sqrt(P_s - P1),          Delta P_s, Pa (linearised)
+                        +k_q x_v- / 2 sqrt(P_s - P2))
+   valve_gain          (Q1, -Q2)                               k_q scale - 1
+   p1_bias             (C_l - dQ1/dP1, -C_l)                   b1, Pa
+   p2_bias             (-C_l, C_l + dQ2/dP2)                   b2, Pa
+   ==================  ======================================  ============================
+
+   An internal leak moves flow from one chamber to the other (r1 = -r2, following the sign of
+   P_L); an external leak removes it from one chamber only; a supply drop only starves the
+   *supplied* chamber (its metering edge); a valve-gain change scales both edges, supply and
+   return, following the spool; a pressure bias hardly moves r1, r2 but shifts rf by A1 b1 (or
+   -A2 b2), and a friction rise shows in rf in phase with the design friction B v + A_f S_f(v).
+   Internal leak and valve gain both give r1 ~ -r2: their regressors differ in *shape* -
+   sqrt|P_L| follows the load force (acceleration), Q follows the velocity.
+
+3. **Estimation and test**: exponentially weighted least squares (memory ``window_s``) of each
+   flow hypothesis alone (single-fault assumption), S = sum w r phi, F = sum w phi^2, R = sum w
+   (r1^2 + r2^2): theta_h = S/F and the share of the residual energy it explains
+   e_h = S^2 / (F R) (the GLR statistic normalised by the energy; 1 = the hypothesis explains
+   everything). The force relation is fitted as rf = c0 + c1 (B v + A_f S_f(v)): c0 the force
+   offset (a bias), c1 the relative friction change.
+
+4. **Decision** (each number in the evidence): a flow class needs its RMS flow
+   |theta_h| sqrt(F / sum w) >= ``min_flow_lpm``, e_h >= ``min_explained`` and
+   e_h - e_second >= ``min_margin``, and a physical sign (leak coefficients and supply drop
+   > 0); a bias needs |c0| >= ``min_force_offset_n`` (the sensor is the one whose predicted
+   continuity signature fits better); a friction change |c1| >= ``min_friction_change``. A flow
+   residual above ``min_flow_lpm`` that no class explains is ``unknown``; flow and force
+   channels that name different classes give ``unknown`` (two faults, or a fault outside the
+   classes). A candidate becomes the decision when it has held for ``persistence_s``.
+
+References: [1] J. Gertler, Fault Detection and Diagnosis in Engineering Systems, Marcel Dekker
+1998 (structured residuals, parity relations). [2] R. Isermann, Fault-Diagnosis Systems,
+Springer 2006 (parity equations, parameter estimation with state-variable filters). [3] A. S.
+Willsky, H. L. Jones, "A generalized likelihood ratio approach to the detection and estimation
+of jumps in linear systems", IEEE TAC 21(1), 1976. [4] M. Basseville, I. V. Nikiforov,
+Detection of Abrupt Changes, Prentice Hall 1993.
+
+Numbers: the stage is a plain function over a float64 state array
+(:func:`initial_isolation_state`, :func:`isolation_update`), compiled for campaigns by
+:mod:`hydro_ftc.core.batch` like the rest of the core; :func:`evidence` turns the state into the
+report an engineer reads.
+"""
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+from dataclasses import dataclass
+from typing import Dict
+
+import numpy as np
+
+from .plant import M3PS_TO_LPM
+
+CLASSES = ('none', 'internal_leak', 'external_leak_a', 'external_leak_b', 'supply_drop',
+           'p1_bias', 'p2_bias', 'friction', 'valve_gain', 'unknown')
+"""Decision classes; the code of a class is its index here."""
+CLASS_CODE = {c: i for i, c in enumerate(CLASSES)}
+NONE, INTERNAL_LEAK, EXTERNAL_LEAK_A, EXTERNAL_LEAK_B, SUPPLY_DROP = 0, 1, 2, 3, 4
+P1_BIAS, P2_BIAS, FRICTION, VALVE_GAIN, UNKNOWN = 5, 6, 7, 8, 9
+
+FLOW_HYPOTHESES = ('internal_leak', 'external_leak_a', 'external_leak_b', 'supply_drop',
+                   'valve_gain', 'p1_bias', 'p2_bias')
+"""The flow hypotheses in the order of the sums in the state (index h)."""
+FLOW_UNITS = ('m^3/(s*sqrt(Pa))', 'm^3/(s*sqrt(Pa))', 'm^3/(s*sqrt(Pa))', 'Pa', '1', 'Pa', 'Pa')
+FLOW_CLASS_CODE = (INTERNAL_LEAK, EXTERNAL_LEAK_A, EXTERNAL_LEAK_B, SUPPLY_DROP, VALVE_GAIN,
+                   P1_BIAS, P2_BIAS)
+N_FLOW = 7
+
+# state layout (float64 array of N_STATE)
+_N_FILT = 20        # filtered signals 0..19 (see isolation_update)
+_SUMS = 24          # first sum
+N_STATE = _SUMS + 3 * N_FLOW + 8 + 6
+"""Length of the isolation state array."""
+
+
+@dataclass(frozen=True)
+class IsolationParams:
+    """Tuning of the isolation stage (physical units; docs/isolation.md)."""
+
+    filter_tau_s: float = 0.02
+    window_s: float = 1.0
+    warmup_s: float = 0.5
+    persistence_s: float = 0.2
+    min_flow_lpm: float = 0.5
+    min_explained: float = 0.5
+    min_rss_ratio: float = 3.0
+    min_force_offset_n: float = 12.0
+    min_bias_fit: float = 0.3
+    min_excitation_n: float = 20.0
+    min_unknown_flow_lpm: float = 1.0
+    min_friction_change: float = 0.4
+    unknown_persistence_s: float = 1.0
+    change_window_s: float = 0.05
+    change_ratio: float = 4.0
+    min_data_s: float = 0.3
+    cavitation_margin_pa: float = 1.0e5
+
+
+IsolationModel = namedtuple('IsolationModel', (
+    'm', 'a1', 'a2', 'b', 'beta', 'v01', 'v02', 'cl', 'kq', 'ps', 'pr', 'a_f', 'sf_tanh',
+    'sf_slope', 'reg', 'alpha', 'filter_tau_s', 'lam', 'lam_fast', 'change_window_s',
+    'change_ratio', 'min_data_s', 'warmup_s', 'persistence_s', 'min_flow', 'min_explained',
+    'min_rss_ratio', 'min_force_offset_n', 'min_bias_fit', 'min_excitation_n', 'min_unknown_flow',
+    'min_friction_change',
+    'unknown_persistence_s', 'cavitation_margin_pa', 'period_s'))
+"""Constants of :func:`isolation_update` (design model + tuning), built by :func:`make_model`."""
+
+
+def make_model(dm, ki_apv: float, params: IsolationParams, period_s: float,
+               orifice_reg_pa: float = 1.0e4) -> IsolationModel:
+    """The isolation constants from the controller's design model ``dm``
+    (:class:`~hydro_ftc.core.controller.DesignModel`: m, A1, A2, B, beta, V0, C_l, g = k_q k_i,
+    P_s, P_r, A_f S_f), the valve gain k_i (to read x_v in A) and the tuning."""
+    tau = params.filter_tau_s
+    return IsolationModel(
+        dm.m, dm.a1, dm.a2, dm.b, dm.beta, dm.v01, dm.v02, dm.cl, dm.g / ki_apv, dm.ps, dm.pr,
+        dm.a_f, dm.sf_tanh, dm.sf_slope, orifice_reg_pa, period_s / (tau + period_s), tau,
+        math.exp(-period_s / params.window_s), math.exp(-period_s / params.change_window_s),
+        params.change_window_s, params.change_ratio, params.min_data_s, params.warmup_s,
+        params.persistence_s,
+        params.min_flow_lpm / M3PS_TO_LPM, params.min_explained, params.min_rss_ratio,
+        params.min_force_offset_n, params.min_bias_fit, params.min_excitation_n,
+        params.min_unknown_flow_lpm / M3PS_TO_LPM, params.min_friction_change,
+        params.unknown_persistence_s, params.cavitation_margin_pa, period_s)
+
+
+def model_for_scenario(scenario, params: IsolationParams = IsolationParams()) -> IsolationModel:
+    """:func:`make_model` of a :class:`~hydro_ftc.core.params.Scenario`."""
+    from .controller import DesignModel
+    return make_model(DesignModel.for_scenario(scenario), scenario.plant.ki_apv, params,
+                      scenario.sim.control_period_s, scenario.plant.orifice_reg_pa)
+
+
+def initial_isolation_state() -> np.ndarray:
+    """The state before the first sample (decision ``none``)."""
+    return np.zeros(N_STATE)
+
+
+def _sqrt_pos(x: float, reg: float) -> float:
+    """sqrt(max(x, 0)) with the finite slope x / sqrt(reg) below reg (as the plant's orifice)."""
+    if x >= reg:
+        return math.sqrt(x)
+    if x <= 0.0:
+        return 0.0
+    return x / math.sqrt(reg)
+
+
+def flow_regressors(im: IsolationModel, xv: float, p1: float, p2: float) -> tuple:
+    """(Q1, Q2) of the design model and the regressors (phi1, phi2) of the 7 flow hypotheses
+    (:data:`FLOW_HYPOTHESES` order) at one sample: a flat tuple of 16 floats."""
+    kq, ps, pr, reg, cl = im.kq, im.ps, im.pr, im.reg, im.cl
+    pl = p1 - p2
+    s = math.sqrt(abs(pl))
+    if pl < 0.0:
+        s = -s
+    d1s = math.sqrt(max(ps - p1, reg))   # supply edge of chamber 1
+    d2s = math.sqrt(max(ps - p2, reg))
+    d1r = math.sqrt(max(p1 - pr, reg))   # return edge
+    d2r = math.sqrt(max(p2 - pr, reg))
+    if xv >= 0.0:
+        q1 = kq * xv * _sqrt_pos(ps - p1, reg)
+        q2 = kq * xv * _sqrt_pos(p2 - pr, reg)
+        sup1 = -kq * xv / (2.0 * d1s)
+        sup2 = 0.0
+        dq1 = -kq * xv / (2.0 * d1s)     # dQ1/dP1
+        dq2 = kq * xv / (2.0 * d2r)      # dQ2/dP2
+    else:
+        q1 = kq * xv * _sqrt_pos(p1 - pr, reg)
+        q2 = kq * xv * _sqrt_pos(ps - p2, reg)
+        sup1 = 0.0
+        sup2 = kq * xv / (2.0 * d2s)
+        dq1 = kq * xv / (2.0 * d1r)
+        dq2 = -kq * xv / (2.0 * d2s)
+    return (q1, q2,
+            -s, s,                                            # internal_leak
+            -_sqrt_pos(p1 - pr, reg), 0.0,                    # external_leak_a
+            0.0, -_sqrt_pos(p2 - pr, reg),                    # external_leak_b
+            sup1, sup2,                                       # supply_drop
+            q1, -q2,                                          # valve_gain
+            cl - dq1, -cl,                                    # p1_bias
+            -cl, cl + dq2)                                    # p2_bias
+
+
+def design_friction_n(im: IsolationModel, v: float) -> float:
+    """B v + A_f S_f(v), the design model's friction (13) (Table 2 shape)."""
+    cv = im.sf_slope * v
+    sf = math.tanh(cv) if im.sf_tanh else math.atan(cv)
+    return im.b * v + im.a_f * sf
+
+
+def isolation_update(im: IsolationModel, st: np.ndarray, t_s: float, y: float, v: float,
+                     p1: float, p2: float, xv: float) -> int:
+    """Advance the isolation state ``st`` (in place) by one measured sample; the decision code
+    (index of :data:`CLASSES`) in force after it."""
+    alpha = im.alpha
+    reg = (flow_regressors(im, xv, p1, p2))
+    fterm = im.a1 * p1 - im.a2 * p2 - design_friction_n(im, v)
+    g1 = im.a1 * v + im.cl * (p1 - p2) - reg[0]
+    g2 = -im.a2 * v - im.cl * (p1 - p2) + reg[1]
+    phif = design_friction_n(im, v)
+    started = st[0] > 0.5
+    margin = im.cavitation_margin_pa
+    if p1 < im.pr + margin or p2 < im.pr + margin or p1 > im.ps - margin \
+            or p2 > im.ps - margin:
+        # a chamber at P_r (cavitation) or P_s: outside the model (4), the relations do not
+        # hold there; the sample and the next 5 tau (the filters' memory) are not used
+        st[23] += 1.0
+        st[N_STATE - 1] = t_s
+    # previous filtered p1, p2, v (for the filtered derivatives)
+    p1f_old, p2f_old, vf_old = st[2], st[3], st[4]
+    if not started:
+        st[0] = 1.0
+        st[1] = t_s           # start time
+        st[2], st[3], st[4] = p1, p2, v
+        st[5], st[6], st[7], st[8] = g1, g2, fterm, phif
+        for j in range(14):
+            st[9 + j] = reg[2 + j]
+        return int(st[N_STATE - 6])
+    st[2] += alpha * (p1 - st[2])
+    st[3] += alpha * (p2 - st[3])
+    st[4] += alpha * (v - st[4])
+    # The filtered derivatives are backward differences over [t_k-1, t_k] (centred at
+    # t_k - T/2); the algebraic terms are taken at the same instant, the mean of their
+    # filtered values at k-1 and k (trapezoid): half a sample matters when the spool moves
+    # fast (saturated, chattering command).
+    inc = alpha * (g1 - st[5])
+    st[5] += inc
+    a_g1 = st[5] - 0.5 * inc
+    inc = alpha * (g2 - st[6])
+    st[6] += inc
+    a_g2 = st[6] - 0.5 * inc
+    inc = alpha * (fterm - st[7])
+    st[7] += inc
+    a_ft = st[7] - 0.5 * inc
+    inc = alpha * (phif - st[8])
+    st[8] += inc
+    phf = st[8] - 0.5 * inc
+    T = im.period_s
+    dp1 = (st[2] - p1f_old) / T
+    dp2 = (st[3] - p2f_old) / T
+    dv = (st[4] - vf_old) / T
+    v1 = im.v01 + im.a1 * y
+    v2 = im.v02 - im.a2 * y
+    r1 = v1 / im.beta * dp1 + a_g1
+    r2 = v2 / im.beta * dp2 + a_g2
+    rf = a_ft - im.m * dv
+    ar = np.empty(14)                # the regressors at the same instant (trapezoid)
+    for j in range(14):
+        inc = alpha * (reg[2 + j] - st[9 + j])
+        st[9 + j] += inc
+        ar[j] = st[9 + j] - 0.5 * inc
+    if t_s - st[1] < im.warmup_s or (st[23] > 0.0 and t_s - st[N_STATE - 1]
+                                     <= 5.0 * im.filter_tau_s):
+        return int(st[N_STATE - 6])
+    lam = im.lam
+    b = _SUMS
+    # change point: the continuity residual's short-memory level (``change_window_s``) against
+    # the window's; a jump up or down by ``change_ratio`` in energy (a fault appearing,
+    # growing abruptly or ending) restarts the sums, so the fit sees one fault state only
+    # (the window-restart form of the GLR with unknown change time [3])
+    e_new = r1 * r1 + r2 * r2
+    st[46] = im.lam_fast * st[46] + e_new
+    st[47] = im.lam_fast * st[47] + 1.0
+    fast = st[46] / st[47]
+    slow = st[b + 1] / st[b] if st[b] > 0.0 else 0.0
+    level = im.min_flow * im.min_flow
+    if st[b] * T >= im.change_window_s and st[47] * T >= 0.5 * im.change_window_s and (
+            (fast >= level and fast > im.change_ratio * slow)
+            or (slow >= level and slow > im.change_ratio * fast)):
+        for j in range(b, b + 2 + 2 * N_FLOW + 6):
+            st[j] = 0.0
+        st[48] = t_s                                   # time of the last restart
+    st[b] = lam * st[b] + 1.0                          # sum w
+    st[b + 1] = lam * st[b + 1] + r1 * r1 + r2 * r2    # R
+    for h in range(N_FLOW):
+        f1 = ar[2 * h]
+        f2 = ar[2 * h + 1]
+        st[b + 2 + h] = lam * st[b + 2 + h] + r1 * f1 + r2 * f2        # S_h
+        st[b + 2 + N_FLOW + h] = lam * st[b + 2 + N_FLOW + h] + f1 * f1 + f2 * f2  # F_h
+    fb = b + 2 + 2 * N_FLOW + 1
+    st[fb] = lam * st[fb] + phf              # sum w phi_f
+    st[fb + 1] = lam * st[fb + 1] + phf * phf
+    st[fb + 2] = lam * st[fb + 2] + rf
+    st[fb + 3] = lam * st[fb + 3] + rf * phf
+    st[fb + 4] = lam * st[fb + 4] + rf * rf
+    if st[b] * T < im.min_data_s:
+        return int(st[N_STATE - 6])        # too few samples since a restart: no new decision
+    cand = classify(im, st)
+    # persistence: the candidate must hold persistence_s before it becomes the decision
+    dec = N_STATE - 6
+    if cand == int(st[dec]):
+        st[dec + 1] = -1.0
+        st[dec + 2] = cand
+    else:
+        if int(st[dec + 2]) != cand or st[dec + 1] < 0.0:
+            st[dec + 2] = cand
+            st[dec + 1] = t_s
+        hold = im.unknown_persistence_s if cand == UNKNOWN else im.persistence_s
+        if t_s - st[dec + 1] >= hold - 0.5 * T:
+            st[dec] = cand
+            st[dec + 3] = t_s                      # time of the decision
+            if st[dec + 4] <= 0.0 and cand != NONE:
+                st[dec + 4] = t_s                  # first time anything was isolated
+            st[dec + 1] = -1.0
+    return int(st[dec])
+
+
+def flow_statistics(st: np.ndarray, h: int) -> tuple:
+    """(theta_h, e_h, rms flow of theta_h phi_h in m^3/s) of flow hypothesis ``h``."""
+    b = _SUMS
+    w = st[b]
+    R = st[b + 1]
+    S = st[b + 2 + h]
+    F = st[b + 2 + N_FLOW + h]
+    if F <= 0.0 or R <= 0.0 or w <= 0.0:
+        return 0.0, 0.0, 0.0
+    theta = S / F
+    return theta, S * S / (F * R), abs(theta) * math.sqrt(F / w)
+
+
+def force_statistics(im: IsolationModel, st: np.ndarray) -> tuple:
+    """(c0 force offset N, c1 relative friction change, R^2 of the fit, rms rf N); c0 = c1 = 0
+    while the design friction B v + A_f S_f(v) varies by less than ``min_excitation_n`` RMS
+    over the window (the load hardly moves: offset and friction cannot be told apart)."""
+    b = _SUMS
+    w = st[b]
+    fb = b + 2 + 2 * N_FLOW + 1
+    s1, sff, sr, srf, srr = st[fb], st[fb + 1], st[fb + 2], st[fb + 3], st[fb + 4]
+    det = w * sff - s1 * s1
+    if w <= 0.0 or det <= 1e-12 * max(w * sff, 1e-300):
+        return 0.0, 0.0, 0.0, 0.0
+    if sff / w - (s1 / w) ** 2 < im.min_excitation_n ** 2:
+        return 0.0, 0.0, 0.0, math.sqrt(max(srr, 0.0) / w)   # too little motion to tell
+    c0 = (sff * sr - s1 * srf) / det
+    c1 = (w * srf - s1 * sr) / det
+    explained = c0 * sr + c1 * srf
+    r2 = explained / srr if srr > 0.0 else 0.0
+    return c0, c1, r2, math.sqrt(max(srr, 0.0) / w)
+
+
+def flow_candidate(im: IsolationModel, st: np.ndarray) -> tuple:
+    """(class code, best h or -1, e_best, e_second) of the flow relations."""
+    best = -1
+    e_best = 0.0
+    e_second = 0.0
+    for h in range(5):            # the bias hypotheses only name the sensor (bias_sensor)
+        theta, e, flow = flow_statistics(st, h)
+        if h <= 3 and theta <= 0.0:
+            e = 0.0               # leak coefficients and a supply drop are positive
+        if e > e_best:
+            e_second = e_best
+            e_best = e
+            best = h
+        elif e > e_second:
+            e_second = e
+    b = _SUMS
+    w = st[b]
+    rms = math.sqrt(st[b + 1] / w) if w > 0.0 else 0.0
+    if best >= 0:
+        theta, e, flow = flow_statistics(st, best)
+        if flow >= im.min_flow and e_best >= im.min_explained and \
+                (1.0 - e_second) >= im.min_rss_ratio * (1.0 - e_best):
+            if best == 0:
+                return INTERNAL_LEAK, best, e_best, e_second
+            if best == 1:
+                return EXTERNAL_LEAK_A, best, e_best, e_second
+            if best == 2:
+                return EXTERNAL_LEAK_B, best, e_best, e_second
+            if best == 3:
+                return SUPPLY_DROP, best, e_best, e_second
+            return VALVE_GAIN, best, e_best, e_second
+    if rms >= im.min_unknown_flow:
+        return UNKNOWN, best, e_best, e_second
+    return NONE, best, e_best, e_second
+
+
+def bias_sensor(im: IsolationModel, st: np.ndarray, c0: float) -> tuple:
+    """Which sensor a force offset ``c0`` comes from: (class code, J1, J2) as shares of the
+    continuity residual energy R: J_i = the reduction of R under b1 = c0/A1 (P1) or
+    b2 = -c0/A2 (P2), divided by R (1 = the predicted signature explains all of it). The
+    better fit names the sensor; if neither reaches ``min_bias_fit`` the offset is not
+    confirmed by the flows (code NONE: a load change or a transient, not a sensor)."""
+    b = _SUMS
+    R = st[b + 1]
+    if R <= 0.0:
+        return NONE, 0.0, 0.0
+    b1 = c0 / im.a1
+    b2 = -c0 / im.a2
+    j1 = (2.0 * b1 * st[b + 2 + 5] - b1 * b1 * st[b + 2 + N_FLOW + 5]) / R
+    j2 = (2.0 * b2 * st[b + 2 + 6] - b2 * b2 * st[b + 2 + N_FLOW + 6]) / R
+    if max(j1, j2) < im.min_bias_fit:
+        return NONE, j1, j2
+    return (P1_BIAS if j1 >= j2 else P2_BIAS), j1, j2
+
+
+def classify(im: IsolationModel, st: np.ndarray) -> int:
+    """The candidate class of the current sums (before persistence)."""
+    flow_cls, h, e_best, e_second = flow_candidate(im, st)
+    c0, c1, r2, rms_f = force_statistics(im, st)
+    force_cls = NONE
+    off = abs(c0) / im.min_force_offset_n
+    fr = abs(c1) / im.min_friction_change
+    if fr >= 1.0:
+        force_cls = FRICTION     # a friction change also leaves an offset while it grows
+    elif off >= 1.0:
+        force_cls = bias_sensor(im, st, c0)[0]
+    if force_cls == NONE or flow_cls == NONE:
+        return flow_cls if force_cls == NONE else force_cls
+    return UNKNOWN               # flow and force name different faults
+
+
+def decision(st: np.ndarray) -> tuple:
+    """(class code, time it was decided s, first time anything was isolated s or nan)."""
+    dec = N_STATE - 6
+    first = st[dec + 4] if st[dec + 4] > 0.0 else math.nan
+    return int(st[dec]), st[dec + 3], first
+
+
+def evidence(im: IsolationModel, st: np.ndarray) -> Dict[str, object]:
+    """The decision and the numbers behind it (JSON-ready): per flow hypothesis its estimated
+    size, explained share and RMS flow; the force fit; the thresholds they were held to."""
+    code, t_dec, t_first = decision(st)
+    flow_cls, h, e_best, e_second = flow_candidate(im, st)
+    c0, c1, r2, rms_f = force_statistics(im, st)
+    b = _SUMS
+    w = st[b]
+    rms = math.sqrt(st[b + 1] / w) if w > 0.0 else 0.0
+    hyps = {}
+    for i, name in enumerate(FLOW_HYPOTHESES):
+        theta, e, flow = flow_statistics(st, i)
+        hyps[name] = {'estimate': theta, 'unit': FLOW_UNITS[i], 'explained': e,
+                      'rms_flow_lpm': flow * M3PS_TO_LPM}
+    sensor, j1, j2 = bias_sensor(im, st, c0)
+    if code == INTERNAL_LEAK:
+        fault_size = {'ct_m3ps_sqrtpa': hyps['internal_leak']['estimate']}
+    elif code == VALVE_GAIN:
+        fault_size = {'valve_gain_scale': 1.0 + hyps['valve_gain']['estimate']}
+    elif code == SUPPLY_DROP:
+        fault_size = {'supply_drop_pa': hyps['supply_drop']['estimate']}
+    elif code == EXTERNAL_LEAK_A:
+        fault_size = {'ext_leak_a_ct': hyps['external_leak_a']['estimate']}
+    elif code == EXTERNAL_LEAK_B:
+        fault_size = {'ext_leak_b_ct': hyps['external_leak_b']['estimate']}
+    elif code == P1_BIAS:
+        fault_size = {'p1_bias_pa': c0 / im.a1}
+    elif code == P2_BIAS:
+        fault_size = {'p2_bias_pa': -c0 / im.a2}
+    elif code == FRICTION:
+        fault_size = {'friction_scale': 1.0 + c1}
+    else:
+        fault_size = {}
+    return {
+        'class': CLASSES[code], 'decided_at_s': t_dec, 'first_isolation_s': t_first,
+        'candidate': CLASSES[classify(im, st)] if w > 0.0 else 'none',
+        'fault_size': fault_size,
+        'confidence': confidence(im, st),
+        'flow': {'best': FLOW_HYPOTHESES[h] if h >= 0 else None, 'explained_best': e_best,
+                 'explained_second': e_second, 'rms_residual_lpm': rms * M3PS_TO_LPM,
+                 'min_flow_lpm': im.min_flow * M3PS_TO_LPM, 'min_explained': im.min_explained,
+                 'rss_ratio': (1.0 - e_second) / max(1.0 - e_best, 1e-12),
+                 'min_rss_ratio': im.min_rss_ratio, 'hypotheses': hyps},
+        'force': {'offset_n': c0, 'friction_change': c1, 'r_squared': r2, 'rms_residual_n': rms_f,
+                  'min_force_offset_n': im.min_force_offset_n,
+                  'min_friction_change': im.min_friction_change,
+                  'bias_fit_p1': j1, 'bias_fit_p2': j2, 'bias_sensor': CLASSES[sensor]},
+        'cavitation_samples': int(st[23]),
+    }
+
+
+def confidence(im: IsolationModel, st: np.ndarray) -> float:
+    """A number in [0, 1] for the decision: for a flow class e_best - e_second (the share of the
+    continuity residual energy it explains beyond the runner-up); for a force class the R^2 of
+    the force fit; for none 1 - (largest test ratio), for unknown 0."""
+    code = decision(st)[0]
+    if code == UNKNOWN:
+        return 0.0
+    if code in (FRICTION, P1_BIAS, P2_BIAS):
+        return max(0.0, min(1.0, force_statistics(im, st)[2]))
+    if code == NONE:
+        c0, c1, _, _ = force_statistics(im, st)
+        ratio = max(abs(c0) / im.min_force_offset_n, abs(c1) / im.min_friction_change)
+        return max(0.0, 1.0 - ratio)
+    _, _, e_best, e_second = flow_candidate(im, st)
+    return max(0.0, min(1.0, e_best - e_second))
+
+
+def adaptation_flag(i_m: bool, fault_class: int) -> bool:
+    """The FTC policy: the flag the controller's adaptation law (47) sees.
+
+    theta_hat adapts while I_m = 1 *and* the isolation names an internal leak - or nothing
+    yet (``none``: the first ~0.5-1 s after the detection, where (47) runs as in the paper).
+    For any other class the flag is 0: theta_hat is held at its value (no bump in u) and its
+    figure theta_hat sqrt|P_L| in L/min is the equivalent internal-leak compensation the
+    controller still applies, *not* a leak (docs/isolation.md, "FTC policy")."""
+    return bool(i_m) and (fault_class == NONE or fault_class == INTERNAL_LEAK)
+
+
+COMPILED_CONSTANTS = {
+    'NONE': NONE, 'INTERNAL_LEAK': INTERNAL_LEAK, 'EXTERNAL_LEAK_A': EXTERNAL_LEAK_A,
+    'EXTERNAL_LEAK_B': EXTERNAL_LEAK_B, 'SUPPLY_DROP': SUPPLY_DROP, 'P1_BIAS': P1_BIAS,
+    'P2_BIAS': P2_BIAS, 'FRICTION': FRICTION, 'VALVE_GAIN': VALVE_GAIN, 'UNKNOWN': UNKNOWN,
+    'N_FLOW': N_FLOW, 'N_STATE': N_STATE, '_SUMS': _SUMS, 'np': np}
+"""Module constants the compiled functions read (:mod:`hydro_ftc.core.batch` puts them in the
+globals table of the compiled clones)."""
+
+
+TRUTH_CLASS_FIELDS = (('ct_true', 'internal_leak', 0.0), ('ext_leak_a_ct', 'external_leak_a', 0.0),
+                      ('ext_leak_b_ct', 'external_leak_b', 0.0),
+                      ('supply_drop_pa', 'supply_drop', 0.0), ('p1_bias_pa', 'p1_bias', 0.0),
+                      ('p2_bias_pa', 'p2_bias', 0.0), ('friction_scale', 'friction', 1.0),
+                      ('valve_gain_scale', 'valve_gain', 1.0))
+"""(truth field, class, value meaning "off") of /hydro/plant_truth."""
+
+
+def true_fault_class(row: Dict[str, float]) -> str:
+    """The class of the fault in force in one truth row (``eta`` > 0): a class name, ``none``,
+    or ``multiple`` when more than one class is set."""
+    eta = row.get('eta', 0.0)
+    if not eta or not math.isfinite(eta) or eta <= 0.0:
+        return 'none'
+    names = [cls for field, cls, off in TRUTH_CLASS_FIELDS
+             if field in row and math.isfinite(row[field]) and row[field] != off]
+    if not names:
+        return 'none'
+    return names[0] if len(names) == 1 else 'multiple'
+
+
+class IsolationSummary:
+    """Streaming per-run isolation figures from trace chunks (``fault_class``, ``i_m``,
+    ``t_s`` and the truth fields): ``true_fault_class`` (the fault in force at the last row
+    with eta > 0, else ``none``), ``isolated_class`` (the decision at the end of the run),
+    ``isolation_time_s`` (when that final decision was reached and held to the end; empty if
+    ``none``), ``first_isolation_s`` (first time anything was isolated),
+    ``detection_to_isolation_s`` (isolation_time_s - first I_m = 1; empty unless both)."""
+
+    def __init__(self) -> None:
+        self.true_class = 'none'
+        self.last_code = None
+        self.since = None
+        self.first_isolation = None
+        self.first_detection = None
+
+    def add(self, chunk) -> None:
+        if 'fault_class' not in chunk:
+            return
+        t = np.asarray(chunk['t_s'], dtype=float)
+        codes = np.asarray(chunk['fault_class'], dtype=float)
+        i_m = np.asarray(chunk['i_m'], dtype=float) if 'i_m' in chunk else None
+        if 'eta' in chunk:
+            eta = np.asarray(chunk['eta'], dtype=float)
+            on = np.flatnonzero(np.isfinite(eta) & (eta > 0.0))
+            if len(on):
+                k = on[-1]
+                self.true_class = true_fault_class(
+                    {f: float(np.asarray(chunk[f])[k]) for f, _, _ in TRUTH_CLASS_FIELDS
+                     if f in chunk} | {'eta': float(eta[k])})
+        if self.first_detection is None and i_m is not None:
+            hit = np.flatnonzero(i_m > 0.5)
+            if len(hit):
+                self.first_detection = float(t[hit[0]])
+        for k in np.flatnonzero(np.isfinite(codes)):
+            c = int(codes[k])
+            if c != self.last_code:
+                self.last_code = c
+                self.since = float(t[k])
+                if c != NONE and self.first_isolation is None:
+                    self.first_isolation = float(t[k])
+
+    def result(self) -> Dict[str, object]:
+        code = NONE if self.last_code is None else self.last_code
+        name = CLASSES[code] if 0 <= code < len(CLASSES) else 'unknown'
+        t_iso = self.since if code != NONE else None
+        d2i = (t_iso - self.first_detection if t_iso is not None
+               and self.first_detection is not None else None)
+        return {'true_fault_class': self.true_class, 'isolated_class': name,
+                'isolation_time_s': t_iso, 'first_isolation_s': self.first_isolation,
+                'detection_to_isolation_s': d2i}
