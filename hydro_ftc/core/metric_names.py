@@ -128,6 +128,22 @@ RUN_METRICS = (
        'the true detection rate', '.3f'),
     _m('fault_free_time_s', 'time without a fault in force', 's', 1.0,
        'the rest of the run: the exposure of the false detection rate', '.3f'),
+    _m('true_fault_class', 'true fault class', '', 1.0,
+       'the fault class in force at the last sample with eta > 0 (recorded truth: '
+       'internal_leak, external_leak_a/b, supply_drop, p1_bias, p2_bias, friction, valve_gain; '
+       'multiple if more than one is set; none without a fault in force)'),
+    _m('isolated_class', 'isolated fault class', '', 1.0,
+       'the isolation stage\'s decision at the last sample (hydro_ftc.core.isolation, '
+       'docs/isolation.md); none if it never named a fault'),
+    _m('isolation_time_s', 'isolation time', 's', 1.0,
+       'the time the final decision was reached (held from then to the end); empty if the '
+       'final decision is none', '.3f'),
+    _m('first_isolation_s', 'first isolation', 's', 1.0,
+       'first time the isolation named any class (possibly revised later); empty if never',
+       '.3f'),
+    _m('detection_to_isolation_s', 'detection to isolation', 's', 1.0,
+       'isolation time minus the first detection (I_m = 1); negative when the isolation came '
+       'first; empty unless both happened', '.3f'),
     _m('wall_seconds', 'wall-clock time of the simulation', 's', 1.0,
        'real time the offline simulation took on this machine', '.2f'),
 )
