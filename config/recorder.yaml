@@ -4,7 +4,8 @@ recorder:
   ros__parameters:
     bag_path: ""               # empty: rosbag2_<date>-<time> in the working directory
     topics: [/hydro/state, /hydro/plant_truth, /hydro/command, /hydro/controller_status,
-             /hydro/detector_status, /hydro/fault_flag, /hydro/residual, /hydro/run_config,
+             /hydro/detector_status, /hydro/fault_flag, /hydro/fault_class, /hydro/residual,
+             /hydro/run_config,
              /clock, /diagnostics]
     compression: zstd          # none | zstd | lz4 (MCAP chunk compression)
     chunk_size_bytes: 786432   # 768 KiB uncompressed per chunk

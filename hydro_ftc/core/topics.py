@@ -145,6 +145,12 @@ FAULT_FLAG = '/hydro/fault_flag'
 """I_m (45) as std_msgs/Bool, published on change (and once at start), latched: reliable,
 transient local, depth 1 - a late subscriber gets the current flag and nothing else."""
 
+FAULT_CLASS = '/hydro/fault_class'
+"""The isolation decision (:mod:`hydro_ftc.core.isolation`) as std_msgs/String holding one JSON
+object (``class``, ``t_s`` of the decision, ``confidence``, ``fault_size`` and the ``evidence`` of
+:func:`~hydro_ftc.core.isolation.evidence`), published at the first sample and on every change of
+the class, latched like /hydro/fault_flag (reliable, transient local, depth 1)."""
+
 RESIDUAL = '/hydro/residual'
 """r(t) (46) as std_msgs/Float64, every sample."""
 

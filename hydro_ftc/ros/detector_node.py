@@ -6,10 +6,15 @@ parameters only, and publishes per sample ``/hydro/detector_status``
 (std_msgs/Float64); ``/hydro/fault_flag`` (std_msgs/Bool) once at the first sample and then on
 every change of I_m, latched (reliable, transient local, depth 1: a late subscriber gets the
 current flag and nothing else; every transition is also in the per-sample ``i_m`` of
-detector_status, which the recorder keeps in full). ``/diagnostics`` every
-1/``diagnostics_rate_hz`` *simulated* seconds (sample-counted, so lockstep runs stay
-deterministic): OK, WARN when V3/Vr > ``detector.warn_ratio``, ERROR while I_m = 1; and the
-input health on a wall-clock timer (STALE when states stop, WARN on rejected inputs).
+detector_status, which the recorder keeps in full). ``/hydro/fault_class`` (std_msgs/String,
+JSON: class, time, confidence, evidence; :data:`~hydro_ftc.core.topics.FAULT_CLASS`) at the first
+sample and on every change of the isolated class, latched the same way; the class of every
+sample is the ``fault_class`` field of detector_status. ``/diagnostics`` also carries
+``hydro_ftc/isolation`` (OK for none, WARN for a fault class, with the evidence in key-values).
+``/diagnostics`` every 1/``diagnostics_rate_hz`` *simulated* seconds (sample-counted, so
+lockstep runs stay deterministic): OK, WARN when V3/Vr > ``detector.warn_ratio``, ERROR while
+I_m = 1; and the input health on a wall-clock timer (STALE when states stop, WARN on rejected
+inputs).
 
 Every state is validated (:func:`hydro_ftc.core.engine.validate`), must be the first copy of its
 sample and fall in the window of this node's progress (:mod:`hydro_ftc.core.traffic`: lockstep
@@ -27,10 +32,13 @@ from __future__ import annotations
 import time
 
 from rclpy.node import Node
-from std_msgs.msg import Bool, Float64, Float64MultiArray
+import json
+
+from std_msgs.msg import Bool, Float64, Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from ..core import topics
+from ..core import isolation
 from ..core.engine import DetectorStage, validate
 from ..core.traffic import MAX_MESSAGE_BYTES, SampleLedger, window
 from . import qos
@@ -68,8 +76,11 @@ class DetectorNode(RunFollower, Node):
                                              qos.SAMPLE_PUB)
         self.pub_flag = self.create_publisher(Bool, topics.FAULT_FLAG, qos.LATCHED)
         self.pub_res = self.create_publisher(Float64, topics.RESIDUAL, qos.SAMPLE_PUB)
+        self.pub_class = self.create_publisher(String, topics.FAULT_CLASS, qos.LATCHED)
+        self.class_published = None  # the last class code published on /hydro/fault_class
         self.diag = Updater(self)  # published every diag_every samples (sample-counted)
         self.diag.add('hydro_ftc/detector', self._diagnose)
+        self.diag.add('hydro_ftc/isolation', self._diagnose_isolation)
         self.create_service(Trigger, '~/clear', self._clear)
         self._init_health(values)
         self.sub_state = None
@@ -91,7 +102,8 @@ class DetectorNode(RunFollower, Node):
         return (missing_subscribers(self, self.pub_det, topics.DETECTOR_STATUS,
                                     ['controller'] + obs)
                 + missing_subscribers(self, self.pub_flag, topics.FAULT_FLAG, obs)
-                + missing_subscribers(self, self.pub_res, topics.RESIDUAL, obs))
+                + missing_subscribers(self, self.pub_res, topics.RESIDUAL, obs)
+                + missing_subscribers(self, self.pub_class, topics.FAULT_CLASS, obs))
 
     def _connect(self):
         self.sub_state = self.create_subscription(
@@ -122,6 +134,8 @@ class DetectorNode(RunFollower, Node):
             self.flag_published = flag
         self.res_msg.data = rec.residual
         self.pub_res.publish(self.res_msg)
+        if int(rec.fault_class) != self.class_published:
+            self._publish_class(state.t_s, int(rec.fault_class))
         self.last_k = k
         self.last = (k, state.t_s, rec)
         self.processed += 1
@@ -130,6 +144,42 @@ class DetectorNode(RunFollower, Node):
 
     def _publish_diagnostics(self):
         self.diag.update()
+
+    def _evidence(self):
+        return isolation.evidence(self.stage.isolation_model, self.stage.isolation_state)
+
+    def _publish_class(self, t_s, code):
+        ev = self._evidence()
+        msg = String()
+        msg.data = json.dumps({'class': isolation.CLASSES[code], 't_s': t_s,
+                               'confidence': ev['confidence'], 'fault_size': ev['fault_size'],
+                               'adapting_theta_hat': isolation.adaptation_flag(True, code),
+                               'evidence': ev}, default=float)
+        self.pub_class.publish(msg)
+        self.class_published = code
+
+    def _diagnose_isolation(self, st):
+        if self.last is None:
+            st.summary(Status.OK, 'no sample yet')
+            return
+        ev = self._evidence()
+        cls = ev['class']
+        if cls == 'none':
+            st.summary(Status.OK, 'no fault isolated')
+        else:
+            st.summary(Status.WARN, f'isolated: {cls}')
+        flow, force = ev['flow'], ev['force']
+        for key, v in (('class', cls), ('decided_at_s', f"{ev['decided_at_s']:.6g}"),
+                       ('confidence', f"{ev['confidence']:.3g}"),
+                       ('fault_size', json.dumps(ev['fault_size'], default=float)),
+                       ('flow_best', flow['best']),
+                       ('flow_explained_best', f"{flow['explained_best']:.3g}"),
+                       ('flow_rss_ratio', f"{flow['rss_ratio']:.3g}"),
+                       ('flow_rms_residual_lpm', f"{flow['rms_residual_lpm']:.3g}"),
+                       ('force_offset_n', f"{force['offset_n']:.3g}"),
+                       ('friction_change', f"{force['friction_change']:.3g}"),
+                       ('cavitation_samples', ev['cavitation_samples'])):
+            st.add(key, v)
 
     def _diagnose(self, st):
         if self.last is None:
@@ -200,7 +250,7 @@ class DetectorNode(RunFollower, Node):
                                f'decision, bound restarted) {self.stage.outside}; rejected inputs: '
                                f'{self.inputs.as_text() or "none"}; slow-path '
                                f'decodes: state {self.state_codec.fallbacks}')
-        return (self.pub_det, self.pub_flag, self.pub_res)
+        return (self.pub_det, self.pub_flag, self.pub_res, self.pub_class)
 
 
 def main(args=None):
