@@ -102,8 +102,8 @@ class DetectorNode(RunFollower, Node):
         return (missing_subscribers(self, self.pub_det, topics.DETECTOR_STATUS,
                                     ['controller'] + obs)
                 + missing_subscribers(self, self.pub_flag, topics.FAULT_FLAG, obs)
-                + missing_subscribers(self, self.pub_res, topics.RESIDUAL, obs)
-                + missing_subscribers(self, self.pub_class, topics.FAULT_CLASS, obs))
+                + missing_subscribers(self, self.pub_res, topics.RESIDUAL, obs))
+        # /hydro/fault_class is latched: a subscriber that comes late still gets the class
 
     def _connect(self):
         self.sub_state = self.create_subscription(

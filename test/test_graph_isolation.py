@@ -1,0 +1,77 @@
+"""Fault isolation in the node graph (issue 17): a live `ros2 param set /plant
+fault.supply_drop_pa 1.5e6` on a running graph ends with /hydro/fault_class saying
+supply_drop, latched, with its evidence; the per-sample class equals the offline simulator's."""
+import json
+import time
+
+import numpy as np
+import pytest
+
+from graph_support import Probe, finish, launch, write_scenario
+from hydro_ftc.core import isolation, topics
+from hydro_ftc.core.engine import ClosedLoop
+from hydro_ftc.core.params import load_scenario
+from hydro_ftc.graph_env import apply_to_current_process
+
+pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
+
+apply_to_current_process()
+
+
+def test_live_supply_drop_is_isolated_and_latched(tmp_path):
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    from std_msgs.msg import String
+    from hydro_ftc.ros import qos
+
+    probe = Probe()
+    classes = []
+    try:
+        probe.node.create_subscription(String, topics.FAULT_CLASS,
+                                       lambda m: classes.append(json.loads(m.data)),
+                                       qos.LATCHED)
+        scen_file = write_scenario(tmp_path / 'live.yaml', 'fault_free.yaml',
+                                   {'sim.duration_s': 5.0})
+        scenario = load_scenario(scen_file)
+        proc = launch(scen_file, tmp_path / 'run_live', env=probe.env, record=True)
+        client = AsyncParameterClient(probe.node, '/plant')
+        assert client.wait_for_services(timeout_sec=120.0)
+        deadline = time.monotonic() + 300.0
+        while probe.latest_sample() < 3000 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        future = client.set_parameters([Parameter('fault.supply_drop_pa', value=1.5e6)])
+        deadline = time.monotonic() + 60.0
+        while not future.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert future.done() and future.result().results[0].successful
+        code, _, err = finish(proc)
+        assert code == 0, err
+        assert probe.wait_done(scenario.n_samples)
+        graph = probe.trace()
+        truth = graph[topics.PLANT_TRUTH]
+        onset = float(truth['t_f_s'][-1])
+        assert truth['supply_drop_pa'][-1] == 1.5e6 and 3.0 <= onset < 3.5
+        codes = graph[topics.DETECTOR_STATUS]['fault_class']
+        assert isolation.CLASSES[int(codes[-1])] == 'supply_drop'
+        # latched, on change: 'none' at the first sample, then the isolated class
+        deadline = time.monotonic() + 10.0
+        while (not classes or classes[-1]['class'] != 'supply_drop') and \
+                time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert [c['class'] for c in classes] == ['none', 'supply_drop']
+        last = classes[-1]
+        assert onset < last['t_s'] < onset + 1.5
+        assert last['fault_size']['supply_drop_pa'] == pytest.approx(1.5e6, rel=0.35)
+        assert last['evidence']['flow']['best'] == 'supply_drop'
+        assert last['adapting_theta_hat'] is False
+        # the same live change offline gives the same class sample for sample
+        loop = ClosedLoop(scenario)
+        k_set = int(round(onset / scenario.sim.control_period_s))
+        offline = []
+        for k in range(scenario.n_samples):
+            if k == k_set:
+                loop.set_fault(supply_drop_pa=1.5e6)
+            offline.append(loop.step().detector_status.fault_class)
+        np.testing.assert_array_equal(codes, offline)
+    finally:
+        probe.close()
