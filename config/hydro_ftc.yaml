@@ -70,6 +70,7 @@
       acceleration: measured      # (33): the paper assumes the acceleration is available
       adapt_when_saturated: true  # (47) as written; false = anti-windup (docs/reproduction.md)
       controller: ftc
+      adapt_on: internal_leak     # (47) only for an isolated internal leak (docs/isolation.md); detection = the paper
     detector:
       persistence_s: 0.0          # (45) as written: instantaneous
       latch: true

@@ -172,3 +172,18 @@ def test_summary_true_class_and_isolation_time():
                  'detection_to_isolation_s': 2.0}
     assert iso.true_fault_class({'eta': 0.0, 'ct_true': 1e-7}) == 'none'
     assert iso.true_fault_class({'eta': 1.0, 'ct_true': 1e-7, 'p1_bias_pa': 1e5}) == 'multiple'
+
+
+def test_paper_policy_reports_a_phantom_leak_for_a_valve_gain_loss(scenarios_dir):
+    """design.adapt_on: detection is (47) as written: the gain loss is still isolated, but
+    theta_hat keeps adapting and the FTC's leak figure reports a leak that does not exist."""
+    over = dict(GOOD, **{'sim.duration_s': 5.0, 'fault.t_f_s': 3.0, 'fault.ct': 0.0,
+                         'fault.mu': 10.0, 'fault.valve_gain_scale': 0.6})
+    held = simulate(load_scenario(scenarios_dir / 'case2.yaml', over))[1]
+    paper = simulate(load_scenario(scenarios_dir / 'case2.yaml',
+                                   dict(over, **{'design.adapt_on': 'detection'})))
+    trace, m = paper
+    assert m['isolated_class'] == held['isolated_class'] == 'valve_gain'
+    assert m['theta_hat_final'] > 1.3 * held['theta_hat_final'] > 0.0
+    k = int(np.searchsorted(trace['t_s'], m['isolation_time_s']))
+    assert (trace['ftc_active'][k + 2:] > 0.5).all()

@@ -67,6 +67,7 @@ class DesignModel:
     gamma: float
     model_acceleration: bool
     adaptive: bool
+    adapt_isolated: bool     # design.adapt_on == 'internal_leak' (the isolation gates (47))
     freeze_saturated: bool
 
     @classmethod
@@ -97,6 +98,7 @@ class DesignModel:
             theta_min=design.theta_min, theta_max=design.theta_max, gamma=design.gamma,
             model_acceleration=design.acceleration == 'model',
             adaptive=design.controller == 'ftc',
+            adapt_isolated=design.adapt_on == 'internal_leak',
             freeze_saturated=design.adapt_when_saturated is False)
 
     def friction_shape(self, v: float) -> Tuple[float, float]:

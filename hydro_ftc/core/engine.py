@@ -390,7 +390,8 @@ def loop_step(cfg: LoopConfig, st: LoopState, k: int, noise):
     x = rk4_step(state.t_s, st.x, u, cfg.period_s, cfg.plant, cfg.fault)
     return (SampleRecords(state, command, status, det, truth),
             LoopState(x, u, float(k), est, ctl_memory, det_memory,
-                      adaptation_flag(det.i_m > 0.5, int(det.fault_class))))
+                      adaptation_flag(det.i_m > 0.5, int(det.fault_class),
+                                      cfg.design.adapt_isolated)))
 
 
 def trace_row(records) -> tuple:

@@ -520,14 +520,17 @@ def confidence(im: IsolationModel, st: np.ndarray) -> float:
     return max(0.0, min(1.0, e_best - e_second))
 
 
-def adaptation_flag(i_m: bool, fault_class: int) -> bool:
-    """The FTC policy: the flag the controller's adaptation law (47) sees.
+def adaptation_flag(i_m: bool, fault_class: int, isolated: bool = True) -> bool:
+    """The FTC policy: the flag the controller's adaptation law (47) sees
+    (``isolated`` = ``design.adapt_on: internal_leak``; False: the paper's I_m alone).
 
     theta_hat adapts while I_m = 1 *and* the isolation names an internal leak - or nothing
     yet (``none``: the first ~0.5-1 s after the detection, where (47) runs as in the paper).
     For any other class the flag is 0: theta_hat is held at its value (no bump in u) and its
     figure theta_hat sqrt|P_L| in L/min is the equivalent internal-leak compensation the
     controller still applies, *not* a leak (docs/isolation.md, "FTC policy")."""
+    if not isolated:
+        return bool(i_m)
     return bool(i_m) and (fault_class == NONE or fault_class == INTERNAL_LEAK)
 
 

@@ -349,6 +349,11 @@ SPECS = {s.name: s for s in [
     _s('design.controller', 'ftc', ('nrc', 'ftc'),
        'nrc: theta_hat = 0 always (34); ftc: adaptation (47) while I_m = 1',
        label='controller (nrc / ftc)'),
+    _s('design.adapt_on', 'internal_leak', ('internal_leak', 'detection'),
+       'ftc policy (docs/isolation.md): internal_leak = (47) runs while I_m = 1 and the '
+       'isolation names an internal leak or nothing yet, theta_hat held for any other class; '
+       'detection = (47) as in the paper, whatever the cause',
+       label='FTC adapts on'),
     # --- Detector: eqs (39), (42), (45), (46) ---------------------------------------------
     _nonneg('detector.persistence_s', 0.0, 's',
             'V3 > Vr must hold this long before I_m = 1 ("for a period time", Sec. 3.4)',
@@ -694,6 +699,7 @@ class DesignParams:
     acceleration: str = DECLARED
     adapt_when_saturated: bool = DECLARED
     controller: str = DECLARED
+    adapt_on: str = DECLARED
 
 
 @dataclass(frozen=True)

@@ -64,6 +64,7 @@ class ControllerNode(RunFollower, Node):
         self.observers = observer_names(values)
         self.T = self.scenario.sim.control_period_s
         self.stage = ControllerStage(self.scenario)
+        self.adapt_isolated = self.stage.controller.dm.adapt_isolated
 
         self.pub_cmd = self.create_publisher(Float64MultiArray, topics.COMMAND, qos.SAMPLE_PUB)
         self.pub_ctl = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATUS,
@@ -132,7 +133,7 @@ class ControllerNode(RunFollower, Node):
         values = self.det_codec.decode(data)
         det = validate(topics.DETECTOR_STATUS_RECORD, values, self.T)
         k = int(det.sample)
-        flag = adaptation_flag(det.i_m > 0.5, int(det.fault_class))
+        flag = adaptation_flag(det.i_m > 0.5, int(det.fault_class), self.adapt_isolated)
         if self.mode == 'lockstep':  # the status of sample k-1 or k (k = the next to compute)
             try:
                 window(self.flag_ledger, k, values, self.next_k - 1, self.next_k)
