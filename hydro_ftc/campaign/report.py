@@ -11,6 +11,7 @@ from pathlib import Path
 from ..analysis import plots
 from .figures import (conditions, fa_text, false_alarm_stats, label, leak_text, level_table,
                       make_figures, smallest_leak)
+from . import isolation_report
 from .table import read_table
 
 
@@ -25,12 +26,18 @@ def write_campaign_report(out_dir, spec, summary=None, verdict_head=(), sections
     base = spec.base_scenario().flat()
     fig = spec.figures
     paths, notes, per_cond = make_figures(rows, varied, base, fig, out / 'figures')
+    iso_rates = isolation_report.rates(rows)          # issue 17: isolation figures
+    cm_path = isolation_report.draw_confusion(rows, out / 'figures' / 'confusion.png', spec.name)
+    if cm_path is not None:
+        paths = list(paths) + [cm_path]
     levels = []
     for cond, rs in conditions(rows, varied).items():
         for e in level_table(rs, fig):
             levels.append({'condition': label(cond), **e})
     (out / 'summary.json').write_text(json.dumps(
-        {'figures': fig, 'conditions': per_cond, 'levels': levels}, indent=1) + '\n')
+        {'figures': fig, 'conditions': per_cond, 'levels': levels,
+         'isolation': {'rates': iso_rates, 'confusion': isolation_report.confusion(rows)}},
+        indent=1) + '\n')
     faulty = [r for r in rows if r.get('faulty')]
     overview = {'runs': len(rows), 'faulty runs': len(faulty),
                 'fault-free runs': len(rows) - len(faulty),
@@ -45,6 +52,9 @@ def write_campaign_report(out_dir, spec, summary=None, verdict_head=(), sections
                 ('Smallest detectable leak per condition', per_cond or 'no runs'),
                 ('Per leak level', levels or 'no faulty runs'),
                 ('Definitions', _definitions(fig))]
+    if cm_path is not None:
+        sections.append(('Fault isolation (docs/isolation.md)',
+                         '\n'.join(isolation_report.rate_lines(iso_rates))))
     if notes:
         sections.append(('Figures not drawn', '\n'.join(notes)))
     return plots.write_report(out, f'hydro_ftc campaign: {spec.name}', {'campaign': overview},
