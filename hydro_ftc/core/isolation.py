@@ -81,7 +81,7 @@ from __future__ import annotations
 import math
 from collections import namedtuple
 from dataclasses import dataclass
-from typing import Dict
+from typing import Dict, Optional
 
 import numpy as np
 
@@ -574,10 +574,10 @@ class IsolationSummary:
 
     def __init__(self) -> None:
         self.true_class = 'none'
-        self.last_code = None
-        self.since = None
-        self.first_isolation = None
-        self.first_detection = None
+        self.last_code: Optional[int] = None
+        self.since: Optional[float] = None
+        self.first_isolation: Optional[float] = None
+        self.first_detection: Optional[float] = None
 
     def add(self, chunk) -> None:
         if 'fault_class' not in chunk:
