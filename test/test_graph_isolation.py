@@ -64,6 +64,15 @@ def test_live_supply_drop_is_isolated_and_latched(tmp_path):
         assert last['fault_size']['supply_drop_pa'] == pytest.approx(1.5e6, rel=0.35)
         assert last['evidence']['flow']['best'] == 'supply_drop'
         assert last['adapting_theta_hat'] is False
+        # the bag has the decisions, and analyze's report shows the class and its evidence
+        from hydro_ftc.analysis.analyze import fault_class_decisions, main as analyze
+        bag = tmp_path / 'run_live' / 'bag'
+        rows = fault_class_decisions(bag)
+        assert [r['class'] for r in rows] == ['none', 'supply_drop']
+        assert rows[-1]['best flow hypothesis'] == 'supply_drop'
+        assert analyze([str(bag), '--out', str(tmp_path / 'report')]) == 0
+        html = (tmp_path / 'report' / 'report.html').read_text()
+        assert 'Fault isolation' in html and 'supply_drop' in html
         # the same live change offline gives the same class sample for sample
         loop = ClosedLoop(scenario)
         k_set = int(round(onset / scenario.sim.control_period_s))

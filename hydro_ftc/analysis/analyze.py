@@ -47,6 +47,38 @@ def flag_transitions(run):
     return list(run.flag_transitions)
 
 
+def fault_class_decisions(bag_dir):
+    """The recorded ``/hydro/fault_class`` messages (issue 17, docs/isolation.md) as rows an
+    engineer reads: time, class, confidence, size, and the residual numbers behind it. Empty if
+    the bag has none (recorded before the isolation stage, or not recorded)."""
+    from ..bag import cdr
+    from ..bag.reader import read_messages
+    from ..core.topics import FAULT_CLASS
+    rows = []
+    try:
+        for m in read_messages(bag_dir, topics=[FAULT_CLASS]):
+            try:
+                d = json.loads(cdr.decode_string(m.data))
+            except (ValueError, cdr.CdrError):
+                continue
+            ev = d.get('evidence') or {}
+            flow, force = ev.get('flow') or {}, ev.get('force') or {}
+            rows.append({
+                'decided at (s)': d.get('t_s'), 'class': d.get('class'),
+                'confidence': d.get('confidence'),
+                'size': ', '.join(f'{k} = {v:.4g}' for k, v in (d.get('fault_size') or {}).items()),
+                'theta_hat adapting': d.get('adapting_theta_hat'),
+                'best flow hypothesis': flow.get('best'),
+                'its share of the continuity residual': flow.get('explained_best'),
+                'RSS ratio to the runner-up': flow.get('rss_ratio'),
+                'RMS continuity residual (L/min)': flow.get('rms_residual_lpm'),
+                'force offset (N)': force.get('offset_n'),
+                'friction change (relative)': force.get('friction_change')})
+    except (OSError, ValueError):
+        return []
+    return rows
+
+
 def timing_rows(timing):
     """Compact per-topic rows of a ``timing`` section, for the report.
 
@@ -222,6 +254,10 @@ def main(argv=None):
         sections.append((timing_heading(run.timing), timing_rows(run.timing)))
         if run.timing.get('note'):
             sections.append(('Clock of the log times', run.timing['note']))
+        decisions = fault_class_decisions(run.bag_dir)
+        if decisions:
+            sections.append(('Fault isolation: recorded /hydro/fault_class decisions '
+                             '(docs/isolation.md)', decisions))
         if metrics['fault_flag_transitions']:
             sections.append(('Recorded /hydro/fault_flag transitions', [
                 {'log time from the first state (s)': t['log_time_s'],
