@@ -9,14 +9,13 @@
 import time
 
 from hydro_ftc.core.params import load_scenario, package_root
-from hydro_ftc.core.engine import ClosedLoop
+from hydro_ftc.core.engine import ControllerStage, DetectorStage, PlantStage
 from hydro_ftc.core.simulator import simulate
 
 
 def build_components(scenario):
-    loop = ClosedLoop(scenario)
-    return (loop.plant.plant, loop.controller.controller, loop.detector.detector,
-            loop.controller.trajectory)
+    plant, ctl, det = PlantStage(scenario), ControllerStage(scenario), DetectorStage(scenario)
+    return plant.plant, ctl.controller, det.detector, ctl.trajectory
 
 
 def per_period_us(scenario, n=5000):
