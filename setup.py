@@ -1,9 +1,25 @@
 """ament_python package definition for hydro_ftc (also pip-installable for the project venv)."""
+import sys
 from glob import glob
 
 from setuptools import find_packages, setup
 
 package_name = 'hydro_ftc'
+
+NODE_SCRIPTS = [
+    'plant = hydro_ftc.ros.plant_node:main',
+    'controller = hydro_ftc.ros.controller_node:main',
+    'detector = hydro_ftc.ros.detector_node:main',
+    'recorder = hydro_ftc.ros.recorder_node:main',
+    'monitor = hydro_ftc.ros.monitor_node:main',
+    'plot_bridge = hydro_ftc.ros.plot_bridge_node:main',
+]
+"""The executables of ``ros2 run hydro_ftc NAME``. A ROS build (colcon runs ``setup.py
+install`` / ``develop``) installs them into ``lib/hydro_ftc`` (setup.cfg), where ``ros2 run``
+and ``ros2 launch`` look. A pip install (a wheel or an editable wheel) gets only ``hydro-ftc``,
+so that generic names such as ``plant`` never land on a virtualenv's PATH; there ``hydro-ftc
+node NAME`` starts a node the same way."""
+ROS_BUILD = bool({'install', 'develop'} & set(sys.argv[1:]))
 share = 'share/' + package_name
 
 setup(
@@ -30,13 +46,7 @@ setup(
                  'actuators'),
     license='Apache-2.0',
     entry_points={
-        'console_scripts': [
-            'hydro-ftc = hydro_ftc.app.cli:main',
-            'plant = hydro_ftc.ros.plant_node:main',
-            'controller = hydro_ftc.ros.controller_node:main',
-            'detector = hydro_ftc.ros.detector_node:main',
-            'recorder = hydro_ftc.ros.recorder_node:main',
-            'monitor = hydro_ftc.ros.monitor_node:main',
-        ],
+        'console_scripts': ['hydro-ftc = hydro_ftc.app.cli:main']
+        + (NODE_SCRIPTS if ROS_BUILD else []),
     },
 )

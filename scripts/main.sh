@@ -13,5 +13,7 @@ rm -rf "$out"
 .venv/bin/hydro-ftc run config/scenarios/case2.yaml --out "$out"
 .venv/bin/hydro-ftc analyze "$out/bag" --out "$out/report"
 echo
-echo "bag:     $out/bag   (ros2 bag info $out/bag; Foxglove/PlotJuggler open $out/bag/*.mcap)"
+echo "bag:     $out/bag   (.venv/bin/hydro-ftc bag info $out/bag; with a ROS 2 install also ros2 bag info)"
+echo "plots:   .venv/bin/hydro-ftc bag export $out/bag --format mcap --out $out/plot, then open $out/plot/*.mcap"
+echo "         in Foxglove / PlotJuggler with docs/layouts/ (README: Plotting in Foxglove / PlotJuggler)"
 echo "report:  $out/report/report.html  (metrics: $out/report/metrics.json)"

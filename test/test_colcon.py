@@ -10,7 +10,8 @@ import pytest
 pytestmark = pytest.mark.graph  # runs a colcon build
 
 ROOT = Path(__file__).resolve().parent.parent
-EXECUTABLES = ('plant', 'controller', 'detector', 'recorder', 'monitor', 'hydro-ftc')
+EXECUTABLES = ('plant', 'controller', 'detector', 'recorder', 'monitor', 'plot_bridge',
+               'hydro-ftc')
 
 
 def _package_files():

@@ -8,6 +8,8 @@
     hydro-ftc replay BAG (--set detector.KEY=VALUE ... | --publish [--rate R])
     hydro-ftc monitor [--domain-id N | --run DIR]
     hydro-ftc plot-bridge [--every N]
+    hydro-ftc node NAME [--ros-args ...]   (as ros2 run hydro_ftc NAME)
+    hydro-ftc param set NODE NAME VALUE | fault set CT [--mu MU] | fault clear | flag [--once]
     hydro-ftc bag repair DIR | hydro-ftc bag info DIR
     hydro-ftc bag export DIR --format parquet|csv --out FILE
     hydro-ftc campaign SPEC.yaml [--workers N | --scheduler ADDRESS] [--out DIR]
@@ -30,6 +32,12 @@ COMMANDS = {
                  'Monte Carlo campaign of a spec: results table, figures, report'),
     'design-threshold': ('hydro_ftc.campaign.design_threshold', 'main',
                          'delta_q / eps3 / persistence that detect a leak of L L/min'),
+    'node': ('hydro_ftc.app.live', 'node_main',
+             'start a node as `ros2 run hydro_ftc NAME` would (plant, controller, ...)'),
+    'param': ('hydro_ftc.app.live', 'param_main', 'param set NODE NAME VALUE (= ros2 param set)'),
+    'fault': ('hydro_ftc.app.live', 'fault_main',
+              'fault set CT [--mu MU] / fault clear: a live leak on a running graph'),
+    'flag': ('hydro_ftc.app.live', 'flag_main', 'watch the latched fault flag I_m [--once]'),
     'bag': (None, None, 'bag tools: repair DIR, info DIR, export DIR --out F'),
 }
 BAG_COMMANDS = {'repair': ('hydro_ftc.bag.repair', 'repair_main'),

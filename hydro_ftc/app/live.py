@@ -1,0 +1,226 @@
+"""Work with a running graph from the pip set-up, where no ``ros2`` command exists.
+
+    hydro-ftc node NAME [--ros-args ...]        # = ros2 run hydro_ftc NAME [--ros-args ...]
+    hydro-ftc param set NODE NAME VALUE         # = ros2 param set NODE NAME VALUE
+    hydro-ftc fault set CT [--mu MU]            # a leak now: fault.ct (and fault.mu) on /plant
+    hydro-ftc fault clear                       # /plant/clear_fault and /detector/clear
+    hydro-ftc flag [--once] [--timeout S]       # the latched /hydro/fault_flag (I_m)
+
+``node`` runs the node's ``main`` in this process exactly as its ``lib/hydro_ftc/NAME``
+executable does under ``ros2 run`` (same arguments, same parameter files). The others join
+the graph's domain as the monitor finds it (``--domain-id``, else ``ROS_DOMAIN_ID``, else
+the live ``hydro-ftc run`` lease, else 0; :func:`hydro_ftc.ros.monitor_node.choose_domain`)
+and print what they did; exit code 0 on success, 1 when the node or service did not answer
+within ``--timeout`` (default 5 s), 2 on bad arguments.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+NODES = {
+    'plant': 'hydro_ftc.ros.plant_node',
+    'controller': 'hydro_ftc.ros.controller_node',
+    'detector': 'hydro_ftc.ros.detector_node',
+    'recorder': 'hydro_ftc.ros.recorder_node',
+    'monitor': 'hydro_ftc.ros.monitor_node',
+    'plot_bridge': 'hydro_ftc.ros.plot_bridge_node',
+}
+"""The package's executables (``ros2 run hydro_ftc NAME``) and their modules."""
+
+
+def node_main(argv=None):
+    """``hydro-ftc node NAME [ARGS]``: run one node as ``ros2 run hydro_ftc NAME`` would."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ('-h', '--help') or argv[0] not in NODES:
+        bad = f'unknown node {argv[0]!r}; ' if argv and argv[0] not in ('-h', '--help') else ''
+        print(f'usage: hydro-ftc node {{{",".join(NODES)}}} [--ros-args ...]\n{bad}'
+              f'the nodes are: {", ".join(NODES)}', file=sys.stderr if bad else sys.stdout)
+        return 2 if bad else 0
+    name, rest = argv[0], argv[1:]
+    sys.argv = [name] + rest        # what the console script of NAME sees
+    module = importlib.import_module(NODES[name])
+    try:
+        return int(module.main() or 0)
+    except SystemExit as exc:
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 1
+
+
+def _join(args):
+    from ..graph_env import apply_to_current_process
+    from ..ros.monitor_node import choose_domain
+    domain, how = choose_domain(argparse.Namespace(domain_id=args.domain_id, run=None))
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    apply_to_current_process(domain_id=0)
+    import rclpy
+    rclpy.init(args=[])
+    node = rclpy.create_node(f'hydro_ftc_cli_{os.getpid()}')
+    return rclpy, node, domain, how
+
+
+def _value(text):
+    """A parameter value from text as ``ros2 param set`` reads it (YAML scalars; 2e-3 too)."""
+    import yaml
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError:
+        return text
+    if isinstance(value, str):
+        try:
+            return float(value)          # YAML 1.1 reads 2e-3 as a string; a number is meant
+        except ValueError:
+            return value
+    return value
+
+
+def set_parameters(node, target, values, timeout_s):
+    """Set ``{name: value}`` on node ``target`` (e.g. '/plant'); returns [(name, ok, reason)]."""
+    import rclpy
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    client = AsyncParameterClient(node, target)
+    if not client.wait_for_services(timeout_sec=timeout_s):
+        raise TimeoutError(f'node {target} does not answer (is the graph running on this '
+                           'domain?)')
+    params = [Parameter(k, value=v) for k, v in values.items()]
+    future = client.set_parameters(params)
+    rclpy.spin_until_future_complete(node, future, timeout_sec=timeout_s)
+    if not future.done():
+        raise TimeoutError(f'{target}: no answer to set_parameters within {timeout_s:g} s')
+    return [(p.name, r.successful, r.reason) for p, r in zip(params, future.result().results)]
+
+
+def call_trigger(node, service, timeout_s):
+    """Call a std_srvs/Trigger service; returns (success, message)."""
+    import rclpy
+    from std_srvs.srv import Trigger
+    client = node.create_client(Trigger, service)
+    if not client.wait_for_service(timeout_sec=timeout_s):
+        raise TimeoutError(f'service {service} is not offered (is the graph running on this '
+                           'domain?)')
+    future = client.call_async(Trigger.Request())
+    rclpy.spin_until_future_complete(node, future, timeout_sec=timeout_s)
+    if not future.done():
+        raise TimeoutError(f'{service}: no answer within {timeout_s:g} s')
+    return future.result().success, future.result().message
+
+
+def watch_flag(node, once, timeout_s, out=sys.stdout):
+    """Print the latched /hydro/fault_flag (and every change unless ``once``)."""
+    import time
+
+    import rclpy
+    from std_msgs.msg import Bool
+
+    from ..core.topics import FAULT_FLAG
+    from ..ros.qos import LATCHED
+    got = []
+    node.create_subscription(Bool, FAULT_FLAG, lambda m: got.append(bool(m.data)), LATCHED)
+    start = time.monotonic()
+    shown = 0
+    while rclpy.ok():
+        rclpy.spin_once(node, timeout_sec=0.1)
+        while shown < len(got):
+            out.write(f'{FAULT_FLAG}: I_m = {int(got[shown])}\n')
+            out.flush()
+            shown += 1
+            if once:
+                return 0
+        if once and time.monotonic() - start > timeout_s:
+            raise TimeoutError(f'no {FAULT_FLAG} within {timeout_s:g} s (is a detector '
+                               'running on this domain?)')
+    return 0
+
+
+def _common(ap):
+    ap.add_argument('--domain-id', type=int, default=None,
+                    help='ROS_DOMAIN_ID (default: ROS_DOMAIN_ID, else the running hydro-ftc run, '
+                         'else 0)')
+    ap.add_argument('--timeout', type=float, default=5.0, help='seconds to wait for an answer')
+
+
+def _run(prog, argv, build, act):
+    ap = argparse.ArgumentParser(prog=prog)
+    build(ap)
+    _common(ap)
+    args = ap.parse_args(argv)
+    rclpy, node, domain, how = _join(args)
+    print(f'{prog}: ROS_DOMAIN_ID {domain} ({how})', file=sys.stderr)
+    try:
+        return act(node, args)
+    except TimeoutError as exc:
+        print(f'{prog}: {exc}', file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _print_results(prog, target, results):
+    ok = True
+    for name, success, reason in results:
+        print(f'{target} {name}: {"set" if success else "refused: " + reason}')
+        ok = ok and success
+    return 0 if ok else 1
+
+
+def param_main(argv=None):
+    """``hydro-ftc param set NODE NAME VALUE``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] != 'set':
+        print('usage: hydro-ftc param set NODE NAME VALUE', file=sys.stderr)
+        return 2
+
+    def build(ap):
+        ap.add_argument('node', help='node name, e.g. /plant')
+        ap.add_argument('name', help='parameter, e.g. fault.ct')
+        ap.add_argument('value', help='value (YAML scalar: 4.5e-7, true, 10)')
+
+    def act(node, args):
+        target = args.node if args.node.startswith('/') else '/' + args.node
+        return _print_results('hydro-ftc param', target, set_parameters(
+            node, target, {args.name: _value(args.value)}, args.timeout))
+    return _run('hydro-ftc param set', argv[1:], build, act)
+
+
+def fault_main(argv=None):
+    """``hydro-ftc fault set CT [--mu MU]`` / ``hydro-ftc fault clear``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] not in ('set', 'clear'):
+        print('usage: hydro-ftc fault set CT [--mu MU] | hydro-ftc fault clear',
+              file=sys.stderr)
+        return 2
+    if argv[0] == 'set':
+        def build(ap):
+            ap.add_argument('ct', type=float, help='fault coefficient C_t, m^3/(s sqrt(Pa)) '
+                                                   '(e.g. 4.5e-7 = the paper\'s Case 1)')
+            ap.add_argument('--mu', type=float, default=None, help='growth rate mu (1/s)')
+
+        def act(node, args):
+            values = {'fault.ct': args.ct}
+            if args.mu is not None:
+                values['fault.mu'] = args.mu
+            return _print_results('hydro-ftc fault', '/plant',
+                                  set_parameters(node, '/plant', values, args.timeout))
+        return _run('hydro-ftc fault set', argv[1:], build, act)
+
+    def act_clear(node, args):
+        code = 0
+        for service in ('/plant/clear_fault', '/detector/clear'):
+            success, message = call_trigger(node, service, args.timeout)
+            print(f'{service}: {message}')
+            code = code or (0 if success else 1)
+        return code
+    return _run('hydro-ftc fault clear', argv[1:], lambda ap: None, act_clear)
+
+
+def flag_main(argv=None):
+    """``hydro-ftc flag [--once]``: the latched fault flag I_m."""
+    def build(ap):
+        ap.add_argument('--once', action='store_true', help='print the current flag and exit')
+    return _run('hydro-ftc flag', argv, build,
+                lambda node, args: watch_flag(node, args.once, args.timeout))
