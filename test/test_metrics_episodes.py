@@ -80,11 +80,13 @@ def test_one_episode_per_fault_with_its_own_values(live):
     # run level: the first episode; the rates over the time with a fault in force only
     assert m['detection_delay_s'] == a['detection_delay_s'] and m['ct_true'] == 4.5e-7
     assert m['theta_hat_rel_error'] == a['theta_hat_rel_error']
-    assert m['fault_time_s'] == pytest.approx(6.0) and m['fault_free_time_s'] == pytest.approx(5.0)
+    # the onset rows (2 s, 8 s: eta (12) = 0 there) are not fault time
+    assert m['fault_time_s'] == pytest.approx(6.0 - 2 * T)
+    assert m['fault_free_time_s'] == pytest.approx(5.0 + 2 * T)
     im = live['i_m'] > 0.5
     true_rows = sum(np.count_nonzero(im[(t >= e['first_detection_s']) & (
         t < (e['end_s'] if e['end_s'] is not None else 1e9))]) for e in eps)
-    assert m['true_detection_rate'] == pytest.approx(true_rows / 6000)
+    assert m['true_detection_rate'] == pytest.approx(true_rows / 5998)
     assert m['true_detection_rate'] < 1.0
 
 
@@ -96,7 +98,7 @@ def test_a_detection_held_after_its_fault_ended_is_no_false_alarm(live):
     assert not im[t < 2.0].any()
     after = im & (t >= 5.0) & (t < 8.0)
     assert 2000 < np.count_nonzero(after) < 2500
-    assert m['false_detection_rate'] == pytest.approx(np.count_nonzero(after) / 5000)
+    assert m['false_detection_rate'] == pytest.approx(np.count_nonzero(after) / 5002)
     assert m['first_false_alarm_s'] == pytest.approx(5.007)
     # ... and the detection of the first episode held until the clear at 5 s is not one:
     # stop the detector clear at 5 s and the alarm held from 2.016 s on is no false alarm
@@ -140,7 +142,7 @@ def test_latched_false_alarm_before_the_fault_is_no_true_detection(case1):
     assert m['true_detection_rate'] == 0.0
     assert m['detection_delay_s'] is None and m['fault_leak_at_detection_lpm'] is None
     assert m['first_false_alarm_s'] == pytest.approx(1.0)
-    assert m['false_detection_rate'] == pytest.approx(0.5 / 1.5)
+    assert m['false_detection_rate'] == pytest.approx(0.501 / 1.501)  # rows 1.000..1.500 s of 0..1.500 s
 
 
 def test_leak_at_detection_is_a_magnitude(case1):
@@ -218,3 +220,21 @@ def test_analyze_of_the_recorded_run_gives_the_same_episodes(live, tmp_path):
     for key in ('true_detection_rate', 'false_detection_rate', 'fault_time_s',
                 'first_false_alarm_s', 'detection_delay_s'):
         assert got[key] == want[key], key
+
+
+def test_the_onset_row_is_not_fault_time_whatever_its_recorded_c_t(case1):
+    """At t_k = T_f eta (12) is 0: the fault does nothing yet. A live injection's truth row of
+    the onset sample predates the set (C_t = 0 there), simulate()'s has C_t > 0: both must give
+    the same fault time and rates (on 47d9135 + episodes they differed by one sample)."""
+    scen, trace, _ = case1
+    k_on = int(np.argmax(trace['t_s'] >= trace['t_f_s'] - 1e-9))
+    assert trace['t_s'][k_on] == pytest.approx(1.5, abs=1e-9) and trace['ct_true'][k_on] > 0
+    live_like = {k: v.copy() for k, v in trace.items()}
+    live_like['ct_true'][k_on] = 0.0
+    info = scenario_info(scen)
+    a, b = compute_metrics(trace, info), compute_metrics(live_like, info)
+    n_after = int(np.count_nonzero(trace['t_s'] > trace['t_f_s'][k_on] + 1e-9))
+    assert a['fault_time_s'] == pytest.approx(n_after * T, abs=1e-12)
+    for key in ('fault_time_s', 'fault_free_time_s', 'true_detection_rate',
+                'false_detection_rate', 'detection_delay_s'):
+        assert a[key] == b[key], key

@@ -124,7 +124,7 @@ RUN_METRICS = (
        'detected, but the episode or the run ended before a 1 s hold window below the '
        'pre-fault maximum: the recovery time is unknown, not long'),
     _m('fault_time_s', 'time with a fault in force', 's', 1.0,
-       'samples with C_t > 0 and t >= T_f (recorded truth) x control period: the exposure of '
+       'samples with C_t > 0 and t > T_f (recorded truth) x control period: the exposure of '
        'the true detection rate', '.3f'),
     _m('fault_free_time_s', 'time without a fault in force', 's', 1.0,
        'the rest of the run: the exposure of the false detection rate', '.3f'),

@@ -7,7 +7,9 @@ field names of :data:`hydro_ftc.core.topics.TRACE_FIELDS`. The offline simulator
 their numbers agree, and a campaign's table takes its indices from the same dict.
 
 **Fault episodes.** A fault is *in force* at sample k when the recorded truth
-(/hydro/plant_truth: ``ct_true``, ``t_f_s``) says C_t > 0 and t_k >= T_f. An *episode* is a
+(/hydro/plant_truth: ``ct_true``, ``t_f_s``) says C_t > 0 and t_k > T_f (at t_k = T_f the profile
+eta (12) is 0: the fault does nothing yet, and a live injection's onset row predates the set, so
+the graph and ``simulate`` agree on it). An *episode* is a
 maximal run of samples with a fault in force and one onset T_f (a live change of C_t or mu
 keeps the onset and the episode; C_t = 0 ends it; a new injection starts the next one).
 ``metrics['episodes']`` lists them (:data:`EPISODE_KEYS`):
@@ -69,6 +71,7 @@ benchmark), defined in the module docstring;
 ``max_v3_over_vr`` is the maximum of V3/Vr over t >= :data:`V3_RATIO_START_S` (V3/Vr = 1 at
 t = 0 by construction (42) and the first milliseconds are the start-up transient, not a
 margin)."""
+ONSET_TOL_S = 1e-9   # t_k > T_f with sample times rounded to the microsecond grid
 EPISODE_KEYS = ('onset_s', 'end_s', 'ct_true', 'mu_true', 'alarm_latched_at_onset',
                 'first_detection_s', 'detection_delay_s', 'fault_leak_at_detection_lpm',
                 'max_fault_leak_flow_lpm', 'theta_hat_end', 'theta_hat_rel_error',
@@ -137,7 +140,7 @@ class _Episodes:
         if not n:
             return
         known = np.isfinite(ct) & np.isfinite(tfs)
-        force = known & (ct > 0.0) & (t >= tfs)
+        force = known & (ct > 0.0) & (t - tfs > ONSET_TOL_S)
         c_force, c_onset = self.state if self.state is not None else (False, np.nan)
         have = np.logical_or.accumulate(known) | (self.state is not None)
         force, _ = _ffill(force.astype(float), known, 1.0 if c_force else 0.0)
