@@ -142,7 +142,8 @@ def test_latched_false_alarm_before_the_fault_is_no_true_detection(case1):
     assert m['true_detection_rate'] == 0.0
     assert m['detection_delay_s'] is None and m['fault_leak_at_detection_lpm'] is None
     assert m['first_false_alarm_s'] == pytest.approx(1.0)
-    assert m['false_detection_rate'] == pytest.approx(0.501 / 1.501)  # rows 1.000..1.500 s of 0..1.500 s
+    # false: rows 1.000..1.500 s of the fault-free rows 0..1.500 s
+    assert m['false_detection_rate'] == pytest.approx(0.501 / 1.501)
 
 
 def test_leak_at_detection_is_a_magnitude(case1):
