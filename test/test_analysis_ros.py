@@ -67,7 +67,8 @@ def test_replay_publish_delivers_the_recorded_bytes(short_bag, rclpy_context):
                              raw=True)
     node.create_subscription(Bool, topics.FAULT_FLAG, lambda m: flags.append(m.data), LATCHED)
     proc = _popen(['-m', 'hydro_ftc.app.cli', 'replay', str(bag), '--publish',
-                   '--current-domain', '--rate', '4', '--wait-s', '1.5'],
+                   '--current-domain', '--rate', '4', '--wait-s', '30',
+                   '--topics', topics.STATE, topics.FAULT_FLAG],  # starts once both matched
                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     done = Future()
     node.create_timer(0.05, lambda: done.set_result(True) if proc.poll() is not None else None)

@@ -364,7 +364,12 @@ def publish_bag(bag_dir, rate=1.0, topics=None, wait_s=1.0, linger_s=0.5, log=pr
         for topic, (type_name, _) in meta.items():  # create all first: discovery in parallel
             if wanted is None or topic in wanted:
                 publisher(topic, type_name)
-        time.sleep(wait_s)  # DDS discovery runs in its own threads: let subscribers match
+        # DDS discovery runs in its own threads: let subscribers match - until every topic
+        # has one, at most wait_s (a bag played to nobody is still published)
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline and not all(
+                p.get_subscription_count() > 0 for p in publishers.values()):
+            time.sleep(0.02)
         wall0 = log0 = None
         for m in read_messages(bag_dir, topics=wanted):
             if log0 is None:
@@ -397,7 +402,8 @@ def _parser():
     ap.add_argument('--rate', type=float, default=1.0, help='publish speed factor (2 = 2x)')
     ap.add_argument('--topics', nargs='+', default=None, help='publish only these topics')
     ap.add_argument('--wait-s', type=float, default=1.0,
-                    help='discovery time before the first message is published (s)')
+                    help='discovery time before the first message is published (s): '
+                    'publishing starts once every topic has a subscriber, or after this')
     where = ap.add_mutually_exclusive_group()
     where.add_argument('--domain-id', type=int, default=None,
                        help='ROS_DOMAIN_ID to publish on (default: a free one, printed)')
