@@ -70,7 +70,8 @@ def test_replay_reproduces_a_realtime_run_with_failsafe_gap_injection_and_clear(
         assert wait_for(lambda: probe.latest_sample() > 5000)
         future = client.set_parameters([Parameter('fault.ct', value=4.5e-7)])
         assert wait_for(future.done, 60.0) and future.result().results[0].successful
-        assert wait_for(lambda: probe.latest_sample() > 7500)
+        # the clear well before the end (9000): service discovery under load takes a while
+        assert wait_for(lambda: probe.latest_sample() > 6500)
         assert call_trigger(probe.node, '/plant/clear_fault').success
         assert call_trigger(probe.node, '/detector/clear').success
         code, _, err = finish(proc)

@@ -246,8 +246,14 @@ def test_5_oversize_states_are_rejected_before_decoding(tmp_path, mode):
         for _ in range(2):
             intruder.publish(topics.STATE, big, 3)
     code, run, probe, err, scenario = run_with(tmp_path, mode, inject)
-    for node in ('controller', 'detector'):
-        n = run['traffic']['rejected_inputs'][node].get(topics.STATE + ' oversize')
+    rejected = run['traffic']['rejected_inputs']
+    # lockstep: both receivers get them; realtime: DDS may drop a fragmented 8 MB sample for
+    # a busy reader altogether (seen for the detector), and what never arrives is not counted
+    receivers = ('controller', 'detector') if mode == 'lockstep' else tuple(
+        node for node in ('controller', 'detector') if node in rejected)
+    assert receivers, run['traffic']
+    for node in receivers:
+        n = rejected[node].get(topics.STATE + ' oversize')
         assert n in (1, 2), run['traffic']
         assert_contaminated_and_named(code, run, err, (node,), topics.STATE, {'oversize': n})
     if mode == 'lockstep':
