@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import Callable, Dict, NamedTuple, Optional, Tuple
+from typing import Any, Callable, Dict, NamedTuple, Optional, Tuple
 
 import numpy as np
 
@@ -441,8 +441,9 @@ class PlantStage:
     def fault(self) -> FaultParams:
         return self.plant.fault
 
-    def sample(self, k: int) -> Tuple[tuple, tuple]:
-        """(state record, truth record) of sample ``k`` (the plant must be at t_k)."""
+    def sample(self, k: int) -> Tuple[Any, Any]:
+        """(state record, truth record) of sample ``k`` (the plant must be at t_k); the record
+        classes are made at run time (``topics.RecordType.record``), hence ``Any``."""
         plant = self.plant
         plant.t_s = k * self.period_s  # exact sample time, no drift from repeated addition
         self.k = k

@@ -37,12 +37,14 @@ from __future__ import annotations
 import json
 import secrets
 import time
+from typing import Any
 
 import numpy as np
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
+from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Bool, Float64MultiArray, String
 from std_srvs.srv import Trigger
@@ -69,10 +71,19 @@ STATS_CAPACITY = 600_000
 class PlantNode(Node):
     """The plant node; ``stop`` completes with the exit code when the run is over."""
 
-    def __init__(self, values):
+    def __init__(self, values: dict) -> None:
         super().__init__(NAME, parameter_overrides=overrides_for_node(values))
         declare(self, NAME, values)
         values = current_values(self, NAME)
+        self._configure(values)
+        self._create_publishers()
+        self._create_command_input()
+        self._create_services()
+        self._reset_bookkeeping(values)
+        self._create_startup_and_timers(values)
+
+    def _configure(self, values: dict) -> None:
+        """The scenario, the plant stage, the command watchdog and the run's settings."""
         self.scenario = scenario_of(values)
         self.mode = values['mode']
         self.observers = observer_names(values)
@@ -89,6 +100,8 @@ class PlantNode(Node):
         self.steady = steady_clock()
         self.inputs = InputGuard(self)
 
+    def _create_publishers(self) -> None:
+        """/clock, state, truth, run status, fail-safe flag and the /diagnostics updater."""
         self.pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, qos.CLOCK)
         self.pub_state = self.create_publisher(Float64MultiArray, topics.STATE, qos.SAMPLE_PUB)
         self.pub_truth = self.create_publisher(Float64MultiArray, topics.PLANT_TRUTH,
@@ -97,6 +110,9 @@ class PlantNode(Node):
         self.pub_failsafe = self.create_publisher(Bool, topics.PLANT_FAILSAFE, qos.LATCHED)
         self.diag = Updater(self)
         self.diag.add('hydro_ftc/plant', self._diagnose)
+
+    def _create_command_input(self) -> None:
+        """The guarded raw /hydro/command subscription, its traffic watch and sample ledger."""
         self.sub_cmd = self.create_subscription(
             Float64MultiArray, topics.COMMAND,
             self.inputs.wrap(topics.COMMAND, self._on_command, MAX_MESSAGE_BYTES),
@@ -104,14 +120,19 @@ class PlantNode(Node):
         self.traffic = TrafficWatch(self, {topics.COMMAND: {'controller'}}, wrap=self.inputs.wrap)
         self.inputs.on_reject = self.traffic.poll_topic
         self.cmd_ledger = SampleLedger(topics.COMMAND_RECORD.name)
-        self.command_before_start = None
+        self.command_before_start: int | None = None
         self.run_id = secrets.token_hex(16)  # in every run status: only this run's end counts
+
+    def _create_services(self) -> None:
+        """~/clear_fault, the live-parameter guard and the /hydro/run_config publisher."""
         self.create_service(Trigger, '~/clear_fault', self._clear_fault)
         self.guard = ParameterGuard(self, NAME, self._on_param_change)
         # the parameters, in any bag; first published with 'waiting' (a refusing plant
         # publishes nothing)
         self.run_config = RunConfigPublisher(self, NAME, start=False)
 
+    def _reset_bookkeeping(self, values: dict) -> None:
+        """The hot-path codecs and the run's counters, rings and marks."""
         self.state_codec = RawCodec(topics.STATE_FIELDS)    # hot path: serialized bytes
         self.cmd_codec = RawCodec(topics.COMMAND_FIELDS)
         self.truth_packer = BatchPacker(topics.PLANT_TRUTH_FIELDS, values['batch'])
@@ -128,20 +149,22 @@ class PlantNode(Node):
         self.latency = Ring(STATS_CAPACITY)
         self.tick_late = Ring(STATS_CAPACITY)  # realtime: timer callback - due time, s
         self.pub_time = np.zeros(4096)         # publish time of sample k at k % 4096
-        self.miss_at = []            # realtime: (sample, periods skipped) of each skip
+        self.miss_at: list = []      # realtime: (sample, periods skipped) of each skip
         self.published = 0
-        self.t_start = None
+        self.t_start: float | None = None
         self.last_progress = time.monotonic()
         self.pending_publish = False  # lockstep with max_rtf: the next sample waits its time
         self._diag_mark = (0, 0, 0, 0, time.monotonic())  # latency count, missed, late, k, wall
 
+    def _create_startup_and_timers(self, values: dict) -> None:
+        """The start-up handshake, the diagnostics warm-up and the steady-clock timers."""
         self._startup = StartupWait(self, self._missing, self._start_run,
                                     lambda: self._finish('aborted', code=1),
                                     values['startup_timeout_s'],
                                     on_refused=lambda: self.stop.set_result(1),
                                     on_unique=self._publish_waiting, busy=self._busy)
-        self._tick_timer = None
-        self._pace_timer = None
+        self._tick_timer: Timer | None = None
+        self._pace_timer: Timer | None = None
         # Warm-up: the first DiagnosticArray publish (and, formerly, np.percentile) cost ~10 ms
         # of first-call work; done during the run it stalled the realtime loop for 10 periods.
         self._publish_diagnostics()
@@ -158,31 +181,31 @@ class PlantNode(Node):
                                f'controller, detector{"".join(", " + o for o in self.observers)}')
 
     # --- start-up handshake -------------------------------------------------------------
-    def _publish_waiting(self):
+    def _publish_waiting(self) -> None:
         """The first publications, once no other /plant is on the domain: a plant that refuses
         to start publishes nothing (its 'aborted' used to end the graph already running)."""
         self.pub_status.publish(self._status('waiting', sample=0, t_s=0.0))
         self.pub_failsafe.publish(Bool(data=False))
         self.run_config.publish()
 
-    def _busy(self):
+    def _busy(self) -> str | None:
         if self.command_before_start is None:
             return None
         return (f'commands (sample {self.command_before_start}) arrive before this plant '
                 'started: another plant is running')
 
-    def _status(self, state, **fields):
+    def _status(self, state: str, **fields: Any) -> String:
         return run_status_msg(state, run_id=self.run_id, n_samples=self.n, mode=self.mode,
                               **fields)
 
-    def _missing(self):
+    def _missing(self) -> list:
         obs = self.observers
         return (missing_subscribers(self, self.pub_state, topics.STATE,
                                     ['controller', 'detector'] + obs)
                 + missing_subscribers(self, self.pub_truth, topics.PLANT_TRUTH, obs)
                 + missing_publishers(self, self.sub_cmd, topics.COMMAND, ['controller']))
 
-    def _start_run(self):
+    def _start_run(self) -> None:
         self.running = True
         self.t_start = time.monotonic()
         self.last_progress = self.t_start
@@ -203,11 +226,11 @@ class PlantNode(Node):
                                                  self.inputs.wrap('pace', self._pace),
                                                  clock=self.steady)
 
-    def _at_end(self, k):
+    def _at_end(self, k: int) -> bool:
         return self.n is not None and k >= self.n
 
     # --- one sample ---------------------------------------------------------------------
-    def _publish_sample(self, k):
+    def _publish_sample(self, k: int) -> None:
         state, truth = self.stage.sample(k)
         ns = round(state.t_s * 1e9)
         stamp = self.clock_msg.clock
@@ -221,7 +244,7 @@ class PlantNode(Node):
         self.published += 1
         self.watchdog.published()
 
-    def _on_command(self, data):
+    def _on_command(self, data: bytes) -> None:
         values = self.cmd_codec.decode(data)
         cmd = validate(topics.COMMAND_RECORD, values, self.T)
         k = int(cmd.sample)
@@ -258,12 +281,12 @@ class PlantNode(Node):
         else:
             self._publish_sample(self.k)
 
-    def _pace(self):
+    def _pace(self) -> None:
         if self.pending_publish and self.running:
             self.pending_publish = False
             self._publish_sample(self.k)
 
-    def _check_stall(self):
+    def _check_stall(self) -> None:
         if not self.running or self.finished:
             return
         waited = time.monotonic() - self.last_progress
@@ -274,7 +297,7 @@ class PlantNode(Node):
                 f'inputs: {self.inputs.as_text() or "none"}; aborting the run')
             self._finish('aborted', code=1)
 
-    def _announce_failsafe(self, active):
+    def _announce_failsafe(self, active: bool) -> None:
         wd = self.watchdog
         if active:
             self.get_logger().error(
@@ -287,7 +310,7 @@ class PlantNode(Node):
         self.pub_failsafe.publish(Bool(data=active))
         self._publish_diagnostics()
 
-    def _tick(self):
+    def _tick(self) -> None:
         if not self.running:
             return
         now = time.monotonic()
@@ -312,7 +335,7 @@ class PlantNode(Node):
             self._publish_sample(due)
 
     # --- parameters and services --------------------------------------------------------
-    def _on_param_change(self, changed):
+    def _on_param_change(self, changed: dict) -> None:
         if any(k.startswith('fault.') for k in changed):
             classes = {name: changed.get(f'fault.{name}') for name in FAULT_CLASS_FIELDS}
             fault = self.stage.set_fault(ct=changed.get('fault.ct'), mu=changed.get('fault.mu'),
@@ -321,7 +344,7 @@ class PlantNode(Node):
                 f'fault set after sample {self.k}: C_t = {fault.ct:g}, mu = {fault.mu:g}, '
                 f'onset T_f = {fault.t_f_s:g} s (changed: {changed})')
 
-    def _clear_fault(self, request, response):
+    def _clear_fault(self, request: Any, response: Any) -> Any:
         result = self.set_parameters([Parameter('fault.ct', value=0.0)])[0]
         response.success = result.successful
         response.message = (f'fault.ct = 0 from sample {self.k + 1}' if result.successful
@@ -329,7 +352,7 @@ class PlantNode(Node):
         return response
 
     # --- reporting ----------------------------------------------------------------------
-    def summary(self):
+    def summary(self) -> dict:
         wall = (time.monotonic() - self.t_start) if self.t_start else 0.0
         sim = self.k * self.T
         lat = latency_stats_ms(self.latency.values())
@@ -348,15 +371,15 @@ class PlantNode(Node):
                 'tick_late_ms': latency_stats_ms(self.tick_late.values()),
                 'skips': [list(m) for m in self.miss_at[:200]]}
 
-    def _publish_progress(self):
+    def _publish_progress(self) -> None:
         if self.running:
             self.pub_status.publish(self._status('running', sample=self.k,
                                                  t_s=self.k * self.T))
 
-    def _publish_diagnostics(self):
+    def _publish_diagnostics(self) -> None:
         self.diag.update()
 
-    def _diagnose(self, st):
+    def _diagnose(self, st: Status) -> None:
         li, missed0, late0, k0, w0 = self._diag_mark
         now = time.monotonic()
         lat = latency_stats_ms(self.latency.since(li))
@@ -377,7 +400,7 @@ class PlantNode(Node):
         else:
             st.summary(Status.OK, 'on time')
 
-        def f(x):
+        def f(x: float | None) -> str:
             return 'nan' if x is None else f'{x:.6g}'
         fault = self.stage.fault
         for key, value in (
@@ -393,7 +416,7 @@ class PlantNode(Node):
             ('stray_publishers', self.traffic.as_text() or 'none')):
             st.add(key, value)
 
-    def _finish(self, state, code=0):
+    def _finish(self, state: str, code: int = 0) -> None:
         if self.finished:
             return
         self.finished = True
@@ -418,7 +441,7 @@ class PlantNode(Node):
         self.stop.set_result(code)
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> None:
     """Console script ``plant``."""
     raise SystemExit(run_node(PlantNode, NAME, args))
 
