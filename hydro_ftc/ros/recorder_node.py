@@ -62,7 +62,6 @@ import sys
 import time
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.clock import Clock, ClockType
@@ -77,9 +76,9 @@ from hydro_ftc.bag.reader import message_class
 from hydro_ftc.bag.writer import (COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL_S,
                                   BagWriteError, BagWriter)
 from hydro_ftc.graph_env import confine_current_process
+from hydro_ftc.ros.diagnostics import Status, Updater
 from hydro_ftc.ros.graph import quiet_garbage_collector
 from hydro_ftc.ros.spin import init, spin
-from hydro_ftc.core.topics import DIAGNOSTICS
 
 NODE_NAME = 'recorder'
 DEFAULT_COMPRESSION = 'zstd'
@@ -150,11 +149,11 @@ class RecorderNode(Node):
         try:
             self._recorded = {}
             self._skipped = set()
-            self._status_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10)
             # Steady-clock timers: with use_sim_time, ROS-time timers would stop with /clock.
+            self.diag = Updater(self, period_s=p['status_period_s'], hardware_id=self.bag.path)
+            self.diag.add(f'{self.get_name()}: bag', self._diagnose)
             steady = Clock(clock_type=ClockType.STEADY_TIME)
             self.create_timer(p['discovery_period_s'], self.discover, clock=steady)
-            self.create_timer(p['status_period_s'], self.publish_status, clock=steady)
             self.add_on_set_parameters_callback(self._reject_changes)
             self.get_logger().info(
                 f'recording {"all topics" if not self._wanted else sorted(self._wanted)} to '
@@ -298,25 +297,25 @@ class RecorderNode(Node):
         return (f'cannot write the bag ({what}): {err}; stopping. Make a bag of what was '
                 f'recorded with: hydro-ftc bag repair {self.bag.path} --out OTHER_DIR')
 
-    def publish_status(self):
-        """One DiagnosticArray with the message count per topic and the queue length."""
+    def publish_status(self) -> None:
+        """Publish the status now (also every ``status_period_s`` on the updater's timer)."""
+        self.diag.update()
+
+    def _diagnose(self, st: Status) -> None:
+        """The message count per topic, the queue length, chunks, callback and chunk-write
+        maxima, messages dropped; ERROR with the FATAL text once the writer failed."""
         counts = self.bag.topic_counts()
-        level, message = DiagnosticStatus.OK, f'{sum(counts.values())} messages on ' \
-                                              f'{len(counts)} topics'
         if self.fatal is not None:
-            level, message = DiagnosticStatus.ERROR, 'FATAL: ' + self.fatal_text()
-        status = DiagnosticStatus(level=level, name=f'{self.get_name()}: bag', message=message,
-                                  hardware_id=self.bag.path)
-        status.values = [KeyValue(key=topic, value=str(n)) for topic, n in sorted(counts.items())]
-        status.values += [KeyValue(key='queue', value=str(self.bag.pending())),
-                          KeyValue(key='chunks', value=str(self.bag.chunks_flushed)),
-                          KeyValue(key='max_callback_s', value=f'{self.max_callback_s:.6f}'),
-                          KeyValue(key='max_chunk_write_s',
-                                   value=f'{self.bag.max_chunk_write_s:.6f}'),
-                          KeyValue(key='dropped', value=str(self.dropped))]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._status_pub.publish(msg)
+            st.summary(Status.ERROR, 'FATAL: ' + self.fatal_text())
+        else:
+            st.summary(Status.OK, f'{sum(counts.values())} messages on {len(counts)} topics')
+        for topic, n in sorted(counts.items()):
+            st.add(topic, n)
+        st.add('queue', self.bag.pending())
+        st.add('chunks', self.bag.chunks_flushed)
+        st.add('max_callback_s', f'{self.max_callback_s:.6f}')
+        st.add('max_chunk_write_s', f'{self.bag.max_chunk_write_s:.6f}')
+        st.add('dropped', self.dropped)
 
     def close(self):
         """Close the bag (idempotent); returns its metadata dict (None if the writer failed)."""
