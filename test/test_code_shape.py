@@ -9,7 +9,10 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 MAX_LINES = {  # (module, qualified function): the most lines (def to last line) it may have
     ('hydro_ftc/ros/plant_node.py', 'PlantNode.__init__'): 15,
+    ('hydro_ftc/analysis/trace_from_bag.py', '_Topic.process'): 20,
 }
+DIAGNOSTIC_MESSAGES = {'DiagnosticArray', 'DiagnosticStatus', 'KeyValue'}
+DIAGNOSTICS_HELPER = 'hydro_ftc/ros/diagnostics.py'
 
 
 def _functions(path):
@@ -33,3 +36,37 @@ def test_long_functions_stay_split(module, name):
     assert lines <= MAX_LINES[module, name], \
         f'{module}:{name} has {lines} lines (at most {MAX_LINES[module, name]}): split it into ' \
         'named steps'
+
+
+def _hand_built_diagnostics(path):
+    """Lines where ``path`` builds a diagnostic_msgs message or creates a publisher of one."""
+    tree = ast.parse(path.read_text())
+    names = set()  # local names of diagnostic_msgs.msg classes
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and (node.module or '').startswith('diagnostic_msgs'):
+            names |= {a.asname or a.name for a in node.names if a.name in DIAGNOSTIC_MESSAGES}
+    found = []
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Call):
+            continue
+        func = node.func
+        called = func.id if isinstance(func, ast.Name) else getattr(func, 'attr', None)
+        if isinstance(func, ast.Name) and called in names:
+            found.append(f'{path.relative_to(ROOT)}:{node.lineno} {called}(...)')
+        elif called == 'create_publisher' and node.args and \
+                isinstance(node.args[0], ast.Name) and node.args[0].id in names:
+            found.append(f'{path.relative_to(ROOT)}:{node.lineno} create_publisher')
+    return found
+
+
+def test_diagnostics_built_only_by_the_helper():
+    """Every node publishes /diagnostics through hydro_ftc.ros.diagnostics (one publisher, one
+    way to fill a status); the recorder built its DiagnosticArray by hand until issue 15."""
+    found = []
+    for folder in ('hydro_ftc', 'benchmarks', 'tools'):
+        for path in sorted((ROOT / folder).rglob('*.py')):
+            if path.relative_to(ROOT).as_posix() != DIAGNOSTICS_HELPER:
+                found += _hand_built_diagnostics(path)
+    assert not found, 'build /diagnostics with hydro_ftc.ros.diagnostics.Updater: ' + \
+        ', '.join(found)
+    assert _hand_built_diagnostics(ROOT / DIAGNOSTICS_HELPER)  # the check sees construction

@@ -155,12 +155,25 @@ class _Topic:
     def count_bad(self, reason):
         self.bad[reason] = self.bad.get(reason, 0) + 1
 
-    def process(self):
+    def process(self) -> None:
         """Decode the buffered messages, update the statistics, queue the rows for the join."""
         payloads, logs = self.payloads, self.logs
         self.payloads, self.logs = [], []
+        i0 = self._learn_fields(payloads)
+        payloads, logs = payloads[i0:], logs[i0:]
         if not payloads:
             return
+        decoded = self._decode(payloads, logs)
+        if decoded is None:
+            return
+        data, per_msg, msg_logs = decoded
+        data, row_logs = self._keep_valid_samples(data, np.repeat(msg_logs, per_msg))
+        self._time_messages(per_msg, msg_logs)
+        self._account_rows(data, row_logs)
+
+    def _learn_fields(self, payloads: list) -> int:
+        """Take the field labels from the first decodable message (until known); the index of
+        the first message after the ones skipped as bad on the way."""
         i0 = 0
         while self.fields is None and i0 < len(payloads):
             try:
@@ -173,9 +186,14 @@ class _Topic:
                 self.messages += 1
                 self.count_bad(_reason(exc))
                 i0 += 1
-        payloads, logs = payloads[i0:], logs[i0:]
-        if not payloads:
-            return
+        return i0
+
+    def _decode(self, payloads: list, logs: list
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(rows, rows per message, log time per message) of the messages that decode with
+        this topic's fields (bulk where the layout is fixed, one by one otherwise; the rest
+        counted as bad); None if none does."""
+        assert self.fields is not None
         nf = len(self.fields)
         values, ok = cdr.decode_rows_bulk(payloads, self.fields)
         blocks, per_msg, msg_logs = [], [], []
@@ -200,14 +218,17 @@ class _Topic:
             per_msg.append(len(rows))
             msg_logs.append(logs[i])
         if not blocks:
-            return
+            return None
         if len(blocks) == len(payloads) and all(n == 1 for n in per_msg):
             data = values
         else:
             data = np.concatenate(blocks).reshape(-1, nf)
-        per_msg = np.asarray(per_msg, dtype=np.int64)
-        msg_logs = np.asarray(msg_logs, dtype=np.int64)
-        row_logs = np.repeat(msg_logs, per_msg)
+        return (data, np.asarray(per_msg, dtype=np.int64),
+                np.asarray(msg_logs, dtype=np.int64))
+
+    def _keep_valid_samples(self, data: np.ndarray, row_logs: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray]:
+        """Drop the rows with an invalid sample index (counted), count non-finite values."""
         sample_f = data[:, 0]
         good = np.isfinite(sample_f) & (sample_f >= 0) & (sample_f == np.rint(sample_f))
         if not good.all():
@@ -218,7 +239,10 @@ class _Topic:
         if not fin.all():
             self.nonfinite += int(np.count_nonzero(~fin))
             self.nonfinite_rows += int(np.count_nonzero(~fin.all(axis=1)))
-        # timing of the messages (arrival order)
+        return data, row_logs
+
+    def _time_messages(self, per_msg: np.ndarray, msg_logs: np.ndarray) -> None:
+        """Periods and jitter of the message log times (arrival order)."""
         if self.first_log is None:
             self.first_log = int(msg_logs[0])
         prev = [] if self.last_log is None else [self.last_log]
@@ -228,30 +252,33 @@ class _Topic:
         self.period.add(periods)
         self.jitter.add(np.abs(periods - rows_next * self.period_ns))
         self.last_log = int(msg_logs[-1])
-        # rows: samples, duplicates, order, stamps
+
+    def _account_rows(self, data: np.ndarray, row_logs: np.ndarray) -> None:
+        """Rows: samples seen, duplicates, order, stamp errors; queue them for the join."""
         samples = data[:, 0].astype(np.int64)
         self.rows += len(samples)
-        if len(samples):
-            run = np.maximum.accumulate(np.concatenate([[self.running_max], samples]))
-            self.out_of_order += int(np.count_nonzero(samples < run[:-1]))
-            self.running_max = int(run[-1])
-            top = int(samples.max())
-            if top >= len(self.seen):
-                grown = np.zeros(max(top + 1, 2 * len(self.seen)), dtype=bool)
-                grown[:len(self.seen)] = self.seen
-                self.seen = grown
-            uniq, first = np.unique(samples, return_index=True)
-            self.duplicates += len(samples) - len(uniq) + int(np.count_nonzero(self.seen[uniq]))
-            self.seen[uniq] = True
-            t_s = data[:, 1]
-            err = np.abs(t_s - samples * (self.period_ns * 1e-9))
-            err = err[np.isfinite(err)]
-            if len(err):
-                e = float(err.max())
-                self.stamp_err = e if self.stamp_err is None else max(self.stamp_err, e)
-            self.pending.append((samples, data, row_logs))
-            self.pending_rows += len(samples)
-            self.max_sample = max(self.max_sample, top)
+        if not len(samples):
+            return
+        run = np.maximum.accumulate(np.concatenate([[self.running_max], samples]))
+        self.out_of_order += int(np.count_nonzero(samples < run[:-1]))
+        self.running_max = int(run[-1])
+        top = int(samples.max())
+        if top >= len(self.seen):
+            grown = np.zeros(max(top + 1, 2 * len(self.seen)), dtype=bool)
+            grown[:len(self.seen)] = self.seen
+            self.seen = grown
+        uniq = np.unique(samples)
+        self.duplicates += len(samples) - len(uniq) + int(np.count_nonzero(self.seen[uniq]))
+        self.seen[uniq] = True
+        t_s = data[:, 1]
+        err = np.abs(t_s - samples * (self.period_ns * 1e-9))
+        err = err[np.isfinite(err)]
+        if len(err):
+            e = float(err.max())
+            self.stamp_err = e if self.stamp_err is None else max(self.stamp_err, e)
+        self.pending.append((samples, data, row_logs))
+        self.pending_rows += len(samples)
+        self.max_sample = max(self.max_sample, top)
 
     def take(self, wm):
         """(unique samples <= wm sorted, their rows (first copy), their log times)."""

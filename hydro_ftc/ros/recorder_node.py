@@ -51,15 +51,19 @@ Compression: ``zstd`` chunk compression by default (rosbag2's MCAP presets use z
 ``none`` and ``lz4`` on request (docs/architecture.md, "Bag compression", has the figures).
 
 Status: a ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` every ``status_period_s``
-(1 s), status name ``recorder: bag``, with the message count per topic (key = topic name),
+(1 s, steady clock; :class:`hydro_ftc.ros.diagnostics.Updater`), status name
+``recorder: bag``, with the message count per topic (key = topic name),
 the writer's queue length (``queue``), chunks written (``chunks``), the longest callback
 (``max_callback_s``) and the longest chunk write on the writer thread (``max_chunk_write_s``).
 """
+from __future__ import annotations
+
 import datetime
 import os
 import struct
 import sys
 import time
+from typing import Any, Callable
 
 import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -94,7 +98,7 @@ CLOCK_TOPIC = '/clock'
 _CLOCK_CDR = struct.Struct('<iI')
 
 
-def clock_ns_of(data):
+def clock_ns_of(data: bytes) -> int | None:
     """Nanoseconds of a serialized rosgraph_msgs/Clock (little-endian CDR), else None."""
     if len(data) >= 12 and data[1] == 1:  # encapsulation CDR_LE
         sec, nanosec = _CLOCK_CDR.unpack_from(data, 4)
@@ -102,13 +106,13 @@ def clock_ns_of(data):
     return None
 
 
-def default_bag_path(now=None):
+def default_bag_path(now: datetime.datetime | None = None) -> str:
     """``rosbag2_YYYY_MM_DD-HH_MM_SS`` in the working directory (``ros2 bag record`` style)."""
     now = now or datetime.datetime.now()
     return os.path.abspath(now.strftime('rosbag2_%Y_%m_%d-%H_%M_%S'))
 
 
-def subscription_qos(publisher_profiles, depth):
+def subscription_qos(publisher_profiles: list[QoSProfile], depth: int) -> QoSProfile:
     """QoS to request given the publishers' offered profiles (see the module docstring)."""
     reliability = ReliabilityPolicy.RELIABLE
     if any(p.reliability == ReliabilityPolicy.BEST_EFFORT for p in publisher_profiles):
@@ -124,7 +128,7 @@ def subscription_qos(publisher_profiles, depth):
 class RecorderNode(Node):
     """The ``recorder`` node: subscribes raw, writes through a :class:`BagWriter`."""
 
-    def __init__(self, **kwargs):
+    def __init__(self, **kwargs: Any) -> None:
         super().__init__(NODE_NAME, **kwargs)
         p = self._declare_parameters()
         self._depth = p['qos_depth']
@@ -132,7 +136,7 @@ class RecorderNode(Node):
         self._sim_ns = [0]  # latest /clock (sim_time_from_clock); 0 before the first, as ROS time
         self._wanted = set(p['topics'] or [])
         self._excluded = {self.resolve_topic_name(t) for t in p['exclude_topics'] or []}
-        self.fatal = None
+        self.fatal: BaseException | None = None
         """The bag writer's failure (an exception), set on the writer thread."""
         self.dropped = 0
         """Messages received after the writer failed (not recorded)."""
@@ -164,11 +168,11 @@ class RecorderNode(Node):
             self.bag.close()
             raise
 
-    def _declare_parameters(self):
+    def _declare_parameters(self) -> dict[str, Any]:
         """Declare every parameter; returns {name: value} (None for an unset array)."""
         values = {}
 
-        def declare(name, default, text, **extra):
+        def declare(name: str, default: Any, text: str, **extra: Any) -> None:
             descriptor = ParameterDescriptor(description=text, read_only=True, **extra)
             values[name] = self.declare_parameter(name, default, descriptor).value
 
@@ -206,11 +210,11 @@ class RecorderNode(Node):
         return values
 
     @staticmethod
-    def _reject_changes(params):
+    def _reject_changes(params: list[Parameter]) -> SetParametersResult:
         return SetParametersResult(successful=False,
                                    reason='recorder parameters are fixed at start-up')
 
-    def discover(self):
+    def discover(self) -> None:
         """Subscribe to every wanted topic that has a publisher and is not yet recorded."""
         for name, types in self.get_topic_names_and_types():
             if name in self._recorded or name in self._skipped:
@@ -224,7 +228,7 @@ class RecorderNode(Node):
                 continue
             self._subscribe(name, types, publishers)
 
-    def _subscribe(self, name, types, publishers):
+    def _subscribe(self, name: str, types: list[str], publishers: list) -> None:
         type_name = types[0]
         if len(types) > 1:
             self.get_logger().warning(f'{name} has several types {types}; recording {type_name}')
@@ -246,7 +250,7 @@ class RecorderNode(Node):
         self.get_logger().info(f'recording {name} [{type_name}] '
                                f'{qos.reliability.name.lower()}/{qos.durability.name.lower()}')
 
-    def _make_callback(self, name):
+    def _make_callback(self, name: str) -> Callable[[bytes], None]:
         write = self.bag.write
         clock = self.get_clock()
         perf_counter = time.perf_counter
@@ -254,7 +258,7 @@ class RecorderNode(Node):
             sim_ns = self._sim_ns
             is_clock = name == CLOCK_TOPIC
 
-            def on_message_sim(data):
+            def on_message_sim(data: bytes) -> None:
                 start = perf_counter()
                 if is_clock:
                     t = clock_ns_of(data)
@@ -270,7 +274,7 @@ class RecorderNode(Node):
                     self.max_callback_s = duration
             return on_message_sim
 
-        def on_message(data):
+        def on_message(data: bytes) -> None:
             start = perf_counter()
             try:
                 write(name, data, clock.now().nanoseconds)
@@ -282,7 +286,7 @@ class RecorderNode(Node):
                 self.max_callback_s = duration
         return on_message
 
-    def _on_bag_error(self, exc):
+    def _on_bag_error(self, exc: BaseException) -> None:
         """Writer thread: the bag cannot be written any more; end the spin (see main)."""
         self.fatal = exc
         try:
@@ -290,7 +294,7 @@ class RecorderNode(Node):
         except Exception:  # noqa: BLE001 - main also polls self.fatal
             pass
 
-    def fatal_text(self):
+    def fatal_text(self) -> str:
         """The FATAL message for a failed bag writer."""
         err = BagWriteError(self.bag.path, self.fatal)
         what = 'disk full' if err.disk_full else 'write error'
@@ -317,7 +321,7 @@ class RecorderNode(Node):
         st.add('max_chunk_write_s', f'{self.bag.max_chunk_write_s:.6f}')
         st.add('dropped', self.dropped)
 
-    def close(self):
+    def close(self) -> dict | None:
         """Close the bag (idempotent); returns its metadata dict (None if the writer failed)."""
         try:
             info = self.bag.close()
@@ -332,7 +336,7 @@ class RecorderNode(Node):
         return info
 
 
-def _report_fatal(node):
+def _report_fatal(node: RecorderNode) -> None:
     """Log the writer failure as FATAL (stderr and /rosout) and publish an ERROR status."""
     text = node.fatal_text()
     try:
@@ -347,7 +351,7 @@ def _report_fatal(node):
             pass
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> int:
     """Console script ``recorder``: spin until SIGINT, SIGTERM, rclpy shutdown or a bag write
     error, then close. Returns (and exits with) 0, or :data:`EXIT_WRITE_ERROR`."""
     confine_current_process()  # DDS on loopback + shared memory (docs/security.md)
