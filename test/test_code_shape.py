@@ -2,6 +2,7 @@
 finished packages stay annotated, and /diagnostics arrays are built in one place. Static
 (``ast``), no import of the modules checked."""
 import ast
+import sys
 from pathlib import Path
 
 import pytest
@@ -70,3 +71,19 @@ def test_diagnostics_built_only_by_the_helper():
     assert not found, 'build /diagnostics with hydro_ftc.ros.diagnostics.Updater: ' + \
         ', '.join(found)
     assert _hand_built_diagnostics(ROOT / DIAGNOSTICS_HELPER)  # the check sees construction
+
+
+FULLY_ANNOTATED = ('bag',)
+"""Packages whose every public function and method is annotated (tools/annotation_coverage.py);
+mypy.ini holds their modules to ``disallow_untyped_defs`` where every private one is too."""
+
+
+@pytest.mark.parametrize('package', FULLY_ANNOTATED)
+def test_public_functions_annotated(package):
+    sys.path.insert(0, str(ROOT / 'tools'))
+    try:
+        import annotation_coverage
+    finally:
+        sys.path.remove(str(ROOT / 'tools'))
+    done, total, missing = annotation_coverage.coverage(package)
+    assert total > 0 and not missing, f'{package}: {done}/{total} annotated; not: {missing}'

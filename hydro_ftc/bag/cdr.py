@@ -81,7 +81,7 @@ class Time(NamedTuple):
     nanosec: int
 
     @property
-    def ns(self):
+    def ns(self) -> int:
         return self.sec * 1_000_000_000 + self.nanosec
 
 
@@ -113,7 +113,7 @@ _SEC_NSEC = {'<': struct.Struct('<iI'), '>': struct.Struct('>iI')}
 _SIZE_STRIDE = {'<': struct.Struct('<II'), '>': struct.Struct('>II')}
 
 
-def _endian(data) -> str:
+def _endian(data: bytes) -> str:
     if len(data) < 4:
         raise CdrError(f'{len(data)} bytes: shorter than the CDR header')
     if data[0] != 0 or data[1] not in (0, 1):
@@ -127,48 +127,48 @@ class _Buf:
 
     __slots__ = ('data', 'pos', 'end', 'e')
 
-    def __init__(self, data):
+    def __init__(self, data: bytes) -> None:
         self.data = memoryview(data).cast('B') if not isinstance(data, bytes) else data
         self.e = _endian(data)
         self.pos = 4
         self.end = len(data)
 
-    def align(self, n):
+    def align(self, n: int) -> None:
         self.pos += -(self.pos - 4) % n
 
-    def need(self, n, what):
+    def need(self, n: int, what: str) -> None:
         if n < 0 or self.pos + n > self.end:
             raise CdrError(f'truncated: {what} needs {n} bytes at offset {self.pos - 4}, '
                            f'{self.end - self.pos} left')
 
-    def u32(self, what='uint32'):
+    def u32(self, what: str = 'uint32') -> int:
         self.align(4)
         self.need(4, what)
         v = _U32[self.e].unpack_from(self.data, self.pos)[0]
         self.pos += 4
         return v
 
-    def u8(self, what='byte'):
+    def u8(self, what: str = 'byte') -> int:
         self.need(1, what)
         v = self.data[self.pos]
         self.pos += 1
         return v
 
-    def f64(self, what='float64'):
+    def f64(self, what: str = 'float64') -> float:
         self.align(8)
         self.need(8, what)
         v = _F64[self.e].unpack_from(self.data, self.pos)[0]
         self.pos += 8
         return v
 
-    def time(self):
+    def time(self) -> Time:
         self.align(4)
         self.need(8, 'time')
         sec, nsec = _SEC_NSEC[self.e].unpack_from(self.data, self.pos)
         self.pos += 8
         return Time(sec, nsec)
 
-    def string(self, what='string'):
+    def string(self, what: str = 'string') -> str:
         n = self.u32(what + ' length')
         if n == 0:
             return ''
@@ -182,14 +182,14 @@ class _Buf:
         except UnicodeDecodeError as exc:
             raise CdrError(f'{what}: not UTF-8 ({exc})') from None
 
-    def count(self, min_element_size, what):
+    def count(self, min_element_size: int, what: str) -> int:
         n = self.u32(what + ' count')
         if n * min_element_size > self.end - self.pos:
             raise CdrError(f'{what}: count {n} exceeds the {self.end - self.pos} bytes left')
         return n
 
 
-def decode_float64_multi_array(data) -> MultiArray:
+def decode_float64_multi_array(data: bytes) -> MultiArray:
     """std_msgs/Float64MultiArray from CDR bytes (``data`` a float64 numpy array)."""
     b = _Buf(data)
     dims = []
@@ -212,7 +212,7 @@ def decode_float64_multi_array(data) -> MultiArray:
     return MultiArray(Layout(tuple(dims), offset), values)
 
 
-def decode_bool(data) -> bool:
+def decode_bool(data: bytes) -> bool:
     b = _Buf(data)
     v = b.u8('bool')
     if v > 1:
@@ -220,19 +220,19 @@ def decode_bool(data) -> bool:
     return bool(v)
 
 
-def decode_float64(data) -> float:
+def decode_float64(data: bytes) -> float:
     return _Buf(data).f64()
 
 
-def decode_string(data) -> str:
+def decode_string(data: bytes) -> str:
     return _Buf(data).string('data')
 
 
-def decode_clock(data) -> Time:
+def decode_clock(data: bytes) -> Time:
     return _Buf(data).time()
 
 
-def decode_diagnostic_array(data) -> DiagnosticArray:
+def decode_diagnostic_array(data: bytes) -> DiagnosticArray:
     b = _Buf(data)
     stamp = b.time()
     frame = b.string('header.frame_id')
@@ -260,7 +260,7 @@ def full_type_name(type_name: str) -> str:
     return f'{parts[0]}/msg/{parts[-1]}' if len(parts) == 2 else type_name
 
 
-def decode(type_name: str, data):
+def decode(type_name: str, data: bytes) -> object:
     """Decode ``data`` as ``type_name`` (CdrError if the type is not supported)."""
     try:
         fn = DECODERS[full_type_name(type_name)]
@@ -272,26 +272,26 @@ def decode(type_name: str, data):
 # --- writing (little endian, zero padding) ------------------------------------------------
 
 class _Out:
-    def __init__(self):
+    def __init__(self) -> None:
         self.b = bytearray(HEADER_LE)
 
-    def align(self, n):
+    def align(self, n: int) -> None:
         self.b.extend(b'\x00' * (-(len(self.b) - 4) % n))
 
-    def u32(self, v):
+    def u32(self, v: int) -> None:
         self.align(4)
         self.b.extend(struct.pack('<I', v))
 
-    def string(self, s):
+    def string(self, s: str) -> None:
         raw = s.encode('utf-8') + b'\x00'
         self.u32(len(raw))
         self.b.extend(raw)
 
-    def bytes(self):
+    def bytes(self) -> bytes:
         return bytes(self.b)
 
 
-def encode_float64_multi_array(values, dims: Sequence[Tuple[str, int, int]] = (),
+def encode_float64_multi_array(values: object, dims: Sequence[Tuple[str, int, int]] = (),
                                data_offset: int = 0) -> bytes:
     """CDR bytes of a Float64MultiArray; ``dims`` = [(label, size, stride), ...]."""
     o = _Out()
@@ -309,7 +309,7 @@ def encode_float64_multi_array(values, dims: Sequence[Tuple[str, int, int]] = ()
     return o.bytes()
 
 
-def layout_dims(fields, n_rows: Optional[int] = None):
+def layout_dims(fields: Sequence[str], n_rows: Optional[int] = None) -> List[Tuple[str, int, int]]:
     """``dims`` of the labelled layout: 1-row (``n_rows`` None) or batched of ``n_rows``."""
     nf = len(fields)
     label = ','.join(fields)
@@ -318,7 +318,7 @@ def layout_dims(fields, n_rows: Optional[int] = None):
     return [(BATCH_LABEL, n_rows, n_rows * nf), (label, nf, nf)]
 
 
-def encode_rows(fields, rows, batched: Optional[bool] = None) -> bytes:
+def encode_rows(fields: Sequence[str], rows: object, batched: Optional[bool] = None) -> bytes:
     """CDR bytes of labelled rows (2-D, one row per sample); batched if several rows."""
     arr = np.asarray(rows, dtype=float).reshape(-1, len(fields))
     batched = len(arr) != 1 if batched is None else batched
@@ -343,7 +343,7 @@ def encode_clock(sec: int, nanosec: int) -> bytes:
     return HEADER_LE + struct.pack('<iI', sec, nanosec)
 
 
-def encode_diagnostic_array(stamp: Tuple[int, int], frame_id: str, status) -> bytes:
+def encode_diagnostic_array(stamp: Tuple[int, int], frame_id: str, status: Sequence) -> bytes:
     """``status`` = [(level, name, message, hardware_id, [(key, value), ...]), ...]."""
     o = _Out()
     o.b.extend(struct.pack('<iI', *stamp))
@@ -363,11 +363,12 @@ def encode_diagnostic_array(stamp: Tuple[int, int], frame_id: str, status) -> by
 
 # --- the labelled layouts -----------------------------------------------------------------
 
-def _split(label):
+def _split(label: str) -> Tuple[str, ...]:
     return tuple(s.strip() for s in label.split(',')) if label else ()
 
 
-def parse_layout(msg, fields=None):
+def parse_layout(msg: MultiArray, fields: Optional[Sequence[str]] = None
+                 ) -> Tuple[Tuple[str, ...], int]:
     """``(fields, n_rows)`` of a 1-row or batched labelled message (LayoutError otherwise).
 
     Same rules as :func:`hydro_ftc.ros.messages.parse_layout`: with ``fields`` the label must
@@ -400,19 +401,21 @@ def parse_layout(msg, fields=None):
     return got, n_rows
 
 
-def decode_rows(data, fields=None):
+def decode_rows(data: bytes, fields: Optional[Sequence[str]] = None
+                ) -> Tuple[Tuple[str, ...], np.ndarray]:
     """``(fields, rows)`` of a labelled Float64MultiArray in CDR (rows: (n, F) array)."""
     msg = decode_float64_multi_array(data)
     got, n_rows = parse_layout(msg, fields)
     return got, msg.data.reshape(n_rows, len(got))
 
 
-def _prefix(fields, n_rows=None):
+def _prefix(fields: Sequence[str], n_rows: Optional[int] = None
+            ) -> Tuple[bytes, List[Tuple[int, int]]]:
     """(prefix bytes, meaningful segments) of the layout up to the first double."""
     body = bytearray()
     segments: List[Tuple[int, int]] = []
 
-    def put(raw):
+    def put(raw: bytes) -> None:
         start = len(body)
         body.extend(raw)
         if segments and segments[-1][1] == start:
@@ -420,7 +423,7 @@ def _prefix(fields, n_rows=None):
         else:
             segments.append((start, len(body)))
 
-    def align(n):
+    def align(n: int) -> None:
         body.extend(b'\x00' * (-len(body) % n))
 
     dims = layout_dims(fields, n_rows)
@@ -439,7 +442,8 @@ def _prefix(fields, n_rows=None):
     return HEADER_LE + bytes(body), [(0, h)] + [(a + h, b + h) for a, b in segments]
 
 
-def decode_rows_bulk(payloads, fields, n_rows=None):
+def decode_rows_bulk(payloads: List[bytes], fields: Sequence[str], n_rows: Optional[int] = None
+                     ) -> Tuple[np.ndarray, np.ndarray]:
     """Values of many messages of one fixed layout at once.
 
     Returns ``(values, ok)``: ``values`` (len(payloads), rows*F) float64 (garbage where not
@@ -484,7 +488,7 @@ class RawCodec:
 
     HEADER = HEADER_LE  # CDR_LE, options 0
 
-    def __init__(self, fields):
+    def __init__(self, fields: Sequence[str]) -> None:
         self.fields = tuple(fields)
         self.n = len(self.fields)
         self.prefix, self.segments = _prefix(self.fields)
@@ -492,11 +496,11 @@ class RawCodec:
         self._struct = struct.Struct('<%dd' % self.n)
         self.fallbacks = 0  # messages decoded the slow way
 
-    def encode(self, *values):
+    def encode(self, *values: float) -> bytes:
         """Serialized CDR bytes of the 1-row message holding ``values``."""
         return self.prefix + self._struct.pack(*values)
 
-    def decode(self, data):
+    def decode(self, data: bytes) -> Tuple[float, ...]:
         """The values (tuple) of serialized bytes of a 1-row message of these fields."""
         if len(data) == self.size:
             prefix = self.prefix

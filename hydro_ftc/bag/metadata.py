@@ -18,6 +18,7 @@ negative count, message counts that do not add up, or a file path that resolves 
 bag directory (``../``, an absolute path, a symlink leading out) is a :class:`BagFormatError`
 naming the file and what is wrong. Every path a bag names goes through :func:`path_inside`.
 """
+from typing import Any
 import os
 from dataclasses import dataclass, field
 
@@ -35,7 +36,7 @@ PARAMS_FILE = 'params.yaml'
 inside the bag directory (a bag repaired into another directory keeps it there)."""
 
 
-def find_params_file(bag_dir):
+def find_params_file(bag_dir: str | os.PathLike[str]) -> str | None:
     """Path of the run's ``params.yaml`` beside ``bag_dir`` or inside it, else None."""
     bag_dir = os.path.abspath(bag_dir)
     for cand in (os.path.join(os.path.dirname(bag_dir), PARAMS_FILE),
@@ -50,7 +51,7 @@ class BagFormatError(ValueError):
     and what is wrong (the command line prints it and exits with status 2)."""
 
 
-def path_inside(bag_dir, rel, source):
+def path_inside(bag_dir: str | os.PathLike[str], rel: Any, source: str | os.PathLike[str]) -> str:
     """Absolute path of ``rel`` (a file named by the bag) if it resolves inside ``bag_dir``.
 
     Symlinks are followed; ``..``, absolute paths and links that lead out of the directory
@@ -78,7 +79,8 @@ class TopicStats:
     message_count: int = 0
 
 
-def build_metadata(file_name, topics, message_count, start_ns, end_ns, custom_data=None):
+def build_metadata(file_name: str, topics: list, message_count: int, start_ns: int, end_ns: int,
+                   custom_data: dict | None = None) -> dict[str, Any]:
     """The inner ``rosbag2_bagfile_information`` dict.
 
     ``topics`` is an iterable of :class:`TopicStats`; ``start_ns``/``end_ns`` are the first and
@@ -123,12 +125,12 @@ def build_metadata(file_name, topics, message_count, start_ns, end_ns, custom_da
     }
 
 
-def dump_inner(info):
+def dump_inner(info: dict) -> str:
     """YAML text of the inner dict (the MCAP ``rosbag2`` record's ``serialized_metadata``)."""
     return yaml.safe_dump(info, default_flow_style=False, sort_keys=False)
 
 
-def write_metadata_file(bag_dir, info):
+def write_metadata_file(bag_dir: str | os.PathLike[str], info: dict) -> str:
     """Write ``bag_dir/metadata.yaml`` atomically (temp file + rename; no temp file is left on
     an error)."""
     path = os.path.join(bag_dir, METADATA_FILE)
@@ -148,7 +150,7 @@ def write_metadata_file(bag_dir, info):
     return path
 
 
-def read_metadata_file(bag_dir):
+def read_metadata_file(bag_dir: str | os.PathLike[str]) -> dict | None:
     """The inner dict of ``bag_dir/metadata.yaml`` (validated), or None if there is none.
 
     Raises :class:`BagFormatError` for a file that cannot be read as a rosbag2 metadata
@@ -186,7 +188,7 @@ MAX_METADATA_BYTES = 16 * 2 ** 20
 """A metadata.yaml larger than this is refused (a real one is a few KiB per topic)."""
 
 
-def _yaml_reason(exc):
+def _yaml_reason(exc: BaseException) -> str:
     problem = getattr(exc, 'problem', None)
     mark = getattr(exc, 'problem_mark', None)
     if problem is None:
@@ -195,25 +197,25 @@ def _yaml_reason(exc):
     return f'{problem}{where}'
 
 
-def _count(value, where, path):
+def _count(value: Any, where: str, path: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:
         raise BagFormatError(f'{path}: {where} must be a non-negative integer, not '
                              f'{_short(value)}')
     return value
 
 
-def _short(value, limit=60):
+def _short(value: Any, limit: int = 60) -> str:
     text = repr(value)
     return text if len(text) <= limit else text[:limit] + '...'
 
 
-def _mapping(value, where, path):
+def _mapping(value: Any, where: str, path: str) -> dict:
     if not isinstance(value, dict):
         raise BagFormatError(f'{path}: {where} must be a mapping, not {_short(value)}')
     return value
 
 
-def validate_metadata(info, bag_dir, path):
+def validate_metadata(info: Any, bag_dir: str | os.PathLike[str], path: str) -> dict:
     """Check the inner metadata dict ``info`` of ``bag_dir`` (read from ``path``).
 
     Types and ranges of what the tools use (counts, times, topics, file paths); the bag's

@@ -68,14 +68,14 @@ class PlotSeries:
         tail.extend(struct.pack('<II', 0, 0))  # velocity[], effort[]: empty
         self._suffix = bytes(tail[start:])
 
-    def encode(self, t_s: float, values: Sequence[float]) -> bytes:
+    def encode(self, t_s: float, values: Sequence[float] | np.ndarray) -> bytes:
         """CDR bytes of the JointState of one row (``values`` in :attr:`fields` order)."""
         sec = int(np.floor(t_s))
         nsec = min(int(round((t_s - sec) * 1e9)), 999_999_999)
         return b''.join((_HEADER_LE, struct.pack('<iI', sec, nsec), self._prefix,
                          np.ascontiguousarray(values, dtype='<f8').tobytes(), self._suffix))
 
-    def encode_rows(self, rows) -> list:
+    def encode_rows(self, rows: np.ndarray) -> list:
         """One message per row of a 2-D array (field order; ``t_s`` is column 1)."""
         rows = np.ascontiguousarray(rows, dtype='<f8').reshape(-1, len(self.fields))
         return [self.encode(float(r[1]), r) for r in rows]
@@ -100,18 +100,18 @@ SERIES_BY_RECORD: Dict[str, PlotSeries] = {s.record.name: s for s in PLOT_SERIES
 """record name ('state', 'plant_truth', ...) -> its plottable series."""
 
 
-def decode_joint_state(data: bytes):
+def decode_joint_state(data: bytes) -> tuple[float, list[str], np.ndarray]:
     """``(stamp_s, names, positions)`` of JointState CDR bytes (for tests and tools)."""
     pos = 4
 
-    def u32():
+    def u32() -> int:
         nonlocal pos
         pos += -(pos - 4) % 4
         v = struct.unpack_from('<I', data, pos)[0]
         pos += 4
         return v
 
-    def string():
+    def string() -> str:
         nonlocal pos
         n = u32()
         s = data[pos:pos + n - 1].decode('utf-8')

@@ -11,6 +11,7 @@ A profile is a dict with the keys of ``rmw_qos_profile_t``: ``history``, ``depth
   (:func:`profiles_to_yaml`), and
 - in ``metadata.yaml`` under ``topic_metadata.offered_qos_profiles`` as a YAML *sequence*.
 """
+from typing import Any
 import yaml
 
 INFINITE_S = 9223372036
@@ -28,7 +29,7 @@ _INT_POLICIES = {  # metadata version <= 8 integer codes (rmw enums) -> names
 }
 
 
-def _duration(value):
+def _duration(value: Any) -> dict:
     if isinstance(value, dict):
         return {'sec': int(value.get('sec', 0)), 'nsec': int(value.get('nsec', 0))}
     nanoseconds = getattr(value, 'nanoseconds', value)  # rclpy Duration or int ns
@@ -36,15 +37,16 @@ def _duration(value):
     return {'sec': nanoseconds // 1_000_000_000, 'nsec': nanoseconds % 1_000_000_000}
 
 
-def _policy(key, value):
+def _policy(key: str, value: Any) -> str:
     if isinstance(value, int) and not isinstance(value, bool):
         names = _INT_POLICIES[key]
-        return names[value] if 0 <= value < len(names) and names[value] else 'unknown'
+        return str(names[value]) if 0 <= value < len(names) and names[value] else 'unknown'
     name = getattr(value, 'name', value)  # rclpy enum member or str
     return str(name).lower()
 
 
-def default_profile(durability='volatile', reliability='reliable', depth=0, history='unknown'):
+def default_profile(durability: str = 'volatile', reliability: str = 'reliable', depth: int = 0,
+                    history: str = 'unknown') -> dict:
     """A profile with infinite durations and automatic liveliness (what DDS reports)."""
     infinite = {'sec': INFINITE_S, 'nsec': INFINITE_NS}
     return {
@@ -55,7 +57,7 @@ def default_profile(durability='volatile', reliability='reliable', depth=0, hist
     }
 
 
-def profile_from_qos(qos):
+def profile_from_qos(qos: Any) -> dict:
     """Profile dict from an ``rclpy.qos.QoSProfile``-like object (duck-typed) or a dict."""
     if isinstance(qos, dict):
         profile = default_profile()
@@ -72,7 +74,7 @@ def profile_from_qos(qos):
         key: getattr(qos, key) for key in default_profile() if hasattr(qos, key)})
 
 
-def normalize_profiles(value):
+def normalize_profiles(value: Any) -> list[dict]:
     """A list of profile dicts from None, a YAML string, a dict, a QoS object or a list of them."""
     if value is None or value == '':
         return []
@@ -83,7 +85,7 @@ def normalize_profiles(value):
     return [profile_from_qos(item) for item in value]
 
 
-def profiles_to_yaml(profiles):
+def profiles_to_yaml(profiles: list[dict]) -> str:
     """YAML string of a profile list, as rosbag2 puts it in the MCAP channel metadata."""
     profiles = normalize_profiles(profiles)
     if not profiles:

@@ -16,6 +16,7 @@ decompress, fails its CRC or holds a cut record raises
 files read are those metadata.yaml names, each resolved inside the bag directory
 (:func:`~hydro_ftc.bag.metadata.path_inside`).
 """
+from typing import Any
 import heapq
 import os
 import struct
@@ -40,7 +41,7 @@ class BagMessage(NamedTuple):
     publish_time_ns: int
 
 
-def bag_files(bag_dir, info=None):
+def bag_files(bag_dir: str | os.PathLike[str], info: dict | None = None) -> list[str]:
     """The ``.mcap`` files of a bag: those listed in metadata.yaml (``info``, read if None),
     else all in the dir; each resolved inside ``bag_dir`` (else BagFormatError)."""
     info = read_metadata_file(bag_dir) if info is None else info
@@ -217,7 +218,8 @@ def _file_messages(path, topics, notes=None):
     return messages if messages is not None else iter(_read_scanned(path, topics, notes))
 
 
-def read_messages(bag_dir, topics=None, info=None, notes=None) -> Iterator[BagMessage]:
+def read_messages(bag_dir: str | os.PathLike[str], topics: Any = None, info: dict | None = None,
+                  notes: list | None = None) -> Iterator[BagMessage]:
     """Yield (topic, type_name, cdr_bytes, log_time_ns, publish_time_ns) in log-time order.
 
     ``topics``: an iterable of topic names to keep (None = all); ``info``: the bag's
@@ -236,7 +238,7 @@ def read_messages(bag_dir, topics=None, info=None, notes=None) -> Iterator[BagMe
         yield from heapq.merge(*streams, key=lambda m: m.log_time_ns)
 
 
-def message_class(type_name):
+def message_class(type_name: str) -> Any:
     """The Python message class of ``pkg/msg/Type`` (needs the generated ROS Python code)."""
     try:
         from rosidl_runtime_py.utilities import get_message

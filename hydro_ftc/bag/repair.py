@@ -41,7 +41,7 @@ class RepairError(OSError):
     """A repair that could not be written (the bag is left as it was); ``errno`` as OSError."""
 
 
-def find_mcap(bag_dir):
+def find_mcap(bag_dir: str | os.PathLike[str]) -> str:
     """Path of the one ``.mcap`` file of ``bag_dir`` (as listed in metadata.yaml if any).
 
     Every path is resolved inside ``bag_dir`` (a metadata.yaml naming ``../other.mcap`` or a
@@ -56,7 +56,7 @@ def find_mcap(bag_dir):
             candidate = path_inside(bag_dir, rel, source)
             if os.path.isfile(candidate):
                 return candidate
-    files = sorted(glob.glob(os.path.join(glob.escape(bag_dir), '*.mcap')))
+    files = sorted(glob.glob(os.path.join(glob.escape(os.fspath(bag_dir)), '*.mcap')))
     if len(files) != 1:
         raise FileNotFoundError(f'expected exactly one .mcap file in {bag_dir}, found '
                                 f'{len(files)}')
@@ -90,7 +90,8 @@ def _failed(exc, where, hint):
     return RepairError(code, f'cannot write the repaired bag to {where}: {reason}{hint}')
 
 
-def repair(bag_dir, rewrite=True, backup=True, out_dir=None):
+def repair(bag_dir: str | os.PathLike[str], rewrite: bool = True, backup: bool = True,
+           out_dir: str | os.PathLike[str] | None = None) -> RepairResult:
     """Write ``bag_dir/metadata.yaml`` from its ``.mcap``; see the module docstring.
 
     With ``rewrite`` a file that was not closed properly is replaced by a clean copy of its
@@ -224,7 +225,7 @@ def _metadata_from_scan(path, write=True):
     return info
 
 
-def bag_info(bag_dir):
+def bag_info(bag_dir: str | os.PathLike[str]) -> tuple[dict, str]:
     """(metadata dict, source) where source is 'metadata.yaml' or 'scan'.
 
     The metadata is validated (:func:`~hydro_ftc.bag.metadata.validate_metadata`) and its
@@ -240,7 +241,7 @@ def bag_info(bag_dir):
     return _metadata_from_scan(find_mcap(bag_dir), write=False), 'scan'
 
 
-def check_counts(bag_dir, info):
+def check_counts(bag_dir: str | os.PathLike[str], info: dict) -> None:
     """Compare metadata.yaml's message counts with the ``.mcap`` files' own statistics.
 
     Raises BagFormatError when a closed file's statistics record disagrees (total or per
@@ -280,12 +281,12 @@ def check_counts(bag_dir, info):
                                  f'"hydro-ftc bag repair {bag_dir}" rewrites metadata.yaml')
 
 
-def _fmt_time(ns):
+def _fmt_time(ns: int) -> str:
     stamp = datetime.datetime.fromtimestamp(ns / 1e9, tz=datetime.timezone.utc)
     return f'{stamp:%b %d %Y %H:%M:%S}.{ns % 1_000_000_000:09d} UTC ({ns / 1e9:.9f})'
 
 
-def _fmt_size(size):
+def _fmt_size(size: float) -> str:
     for unit in ('B', 'KiB', 'MiB', 'GiB'):
         if size < 1024 or unit == 'GiB':
             return f'{size:.1f} {unit}' if unit != 'B' else f'{size} B'
@@ -293,7 +294,7 @@ def _fmt_size(size):
     return str(size)
 
 
-def format_info(bag_dir, info, source=''):
+def format_info(bag_dir: str | os.PathLike[str], info: dict, source: str = '') -> str:
     """Text of a ``ros2 bag info``-like summary of ``info`` (the metadata dict)."""
     files = info.get('relative_file_paths') or []
     paths = [path_inside(bag_dir, f, os.path.join(bag_dir, METADATA_FILE)) for f in files]
@@ -327,7 +328,7 @@ def format_info(bag_dir, info, source=''):
     return '\n'.join(lines)
 
 
-def repair_main(argv=None):
+def repair_main(argv: list[str] | None = None) -> int:
     """``hydro-ftc bag repair DIR``; returns the exit code."""
     parser = argparse.ArgumentParser(
         prog='hydro-ftc bag repair',
@@ -368,7 +369,7 @@ def repair_main(argv=None):
     return 0
 
 
-def info_main(argv=None):
+def info_main(argv: list[str] | None = None) -> int:
     """``hydro-ftc bag info DIR``; returns the exit code."""
     parser = argparse.ArgumentParser(prog='hydro-ftc bag info',
                                      description='Summarise a bag like "ros2 bag info".')

@@ -10,6 +10,7 @@ with chunk contents expanded; :class:`ScanState` tells afterwards how far it got
 ``mcap``'s own StreamReader is not used for this because a short read inside a record does not
 raise there: a truncated chunk would be parsed from partial data.
 """
+from typing import Any, Iterator
 import io
 import os
 import struct
@@ -41,7 +42,7 @@ class ScanState:
     stop_reason: str = ''
 
 
-def scan(path, state=None):
+def scan(path: str | os.PathLike[str], state: ScanState | None = None) -> Iterator[Any]:
     """Yield the Header/Schema/Channel/Message/Metadata records of ``path`` in file order.
 
     Stops quietly at the end of the data section, at the footer, or at the first truncated
@@ -87,14 +88,14 @@ def scan(path, state=None):
                 return
 
 
-def _opcode_name(opcode):
+def _opcode_name(opcode: int) -> str:
     try:
         return Opcode(opcode).name
     except ValueError:
         return f'opcode {opcode}'
 
 
-def _chunk_compression(body):
+def _chunk_compression(body: bytes) -> str:
     # Chunk layout: start, end (u64), uncompressed size (u64), crc (u32), compression string.
     (size,) = struct.unpack_from('<I', body, 28)
     return body[32:32 + size].decode('utf-8')

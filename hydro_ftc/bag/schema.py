@@ -34,7 +34,7 @@ class DefinitionNotFoundError(LookupError):
     """No ``.msg`` file for a type in any searched prefix."""
 
 
-def split_type_name(type_name):
+def split_type_name(type_name: str) -> tuple[str, str]:
     """``'std_msgs/msg/Bool'`` or ``'std_msgs/Bool'`` -> ``('std_msgs', 'Bool')``."""
     match = _NAME_RE.match(type_name.strip())
     if not match:
@@ -42,13 +42,13 @@ def split_type_name(type_name):
     return match.group(1), match.group(3)
 
 
-def full_type_name(type_name):
+def full_type_name(type_name: str) -> str:
     """Normalise a type name to the ``pkg/msg/Type`` form rosbag2 stores."""
     package, name = split_type_name(type_name)
     return f'{package}/msg/{name}'
 
 
-def share_prefixes():
+def share_prefixes() -> list[str]:
     """Install prefixes searched for ``share/<pkg>/msg`` (AMENT_PREFIX_PATH, then sys.prefix)."""
     prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
     prefixes.append(sys.prefix)
@@ -59,7 +59,7 @@ def share_prefixes():
     return seen
 
 
-def _interface_file(type_name, suffix):
+def _interface_file(type_name: str, suffix: str) -> Path | None:
     package, name = split_type_name(type_name)
     for prefix in share_prefixes():
         candidate = Path(prefix, 'share', package, 'msg', name + suffix)
@@ -69,7 +69,7 @@ def _interface_file(type_name, suffix):
 
 
 @functools.lru_cache(maxsize=None)
-def msg_text(type_name):
+def msg_text(type_name: str) -> str:
     """The verbatim text of the ``.msg`` file of ``type_name``."""
     path = _interface_file(type_name, '.msg')
     if path is None:
@@ -78,7 +78,7 @@ def msg_text(type_name):
     return path.read_text(encoding='utf-8')
 
 
-def msg_dependencies(text, package):
+def msg_dependencies(text: str, package: str) -> list[str]:
     """Message types a ``.msg`` text uses, as ``pkg/Type`` in order of first use.
 
     Constants and primitive (also bounded-string and array) fields are skipped; an unqualified
@@ -104,11 +104,11 @@ def msg_dependencies(text, package):
 
 
 @functools.lru_cache(maxsize=None)
-def message_definition(type_name):
+def message_definition(type_name: str) -> str:
     """Full ``ros2msg`` schema text of ``type_name`` with all dependencies appended."""
     seen = set()
 
-    def expand(name):
+    def expand(name: str) -> str:
         package, _ = split_type_name(name)
         text = msg_text(name)
         parts = [text]
@@ -126,7 +126,7 @@ def message_definition(type_name):
 
 
 @functools.lru_cache(maxsize=None)
-def type_description_hash(type_name):
+def type_description_hash(type_name: str) -> str:
     """The ``RIHS01_...`` hash of ``type_name`` from its installed ``.json``; '' if unknown."""
     path = _interface_file(type_name, '.json')
     if path is None:

@@ -44,6 +44,7 @@ import os
 import queue
 import threading
 import time
+from typing import Any, Callable, cast
 
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
@@ -65,7 +66,7 @@ _TOPIC, _MESSAGE, _FLUSH, _CLOSE = range(4)
 class BagWriteError(RuntimeError):
     """The writer thread failed (e.g. no space left on device); ``cause`` is the exception."""
 
-    def __init__(self, path, cause):
+    def __init__(self, path: str, cause: BaseException | None) -> None:
         self.path = path
         self.cause = cause
         self.errno = getattr(cause, 'errno', None)
@@ -74,7 +75,7 @@ class BagWriteError(RuntimeError):
                          f'the last complete chunk (hydro-ftc bag repair makes a bag of it)')
 
     @property
-    def disk_full(self):
+    def disk_full(self) -> bool:
         """True for ENOSPC / EDQUOT."""
         return self.errno in (errno.ENOSPC, errno.EDQUOT)
 
@@ -159,9 +160,11 @@ class BagWriter:
     :meth:`close`.
     """
 
-    def __init__(self, path, compression='none', chunk_size=DEFAULT_CHUNK_SIZE,
-                 flush_interval_s=DEFAULT_FLUSH_INTERVAL_S, file_name=None, custom_data=None,
-                 on_error=None):
+    def __init__(self, path: str | os.PathLike[str], compression: str = 'none',
+                 chunk_size: int = DEFAULT_CHUNK_SIZE,
+                 flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
+                 file_name: str | None = None, custom_data: dict | None = None,
+                 on_error: Callable[[BaseException], None] | None = None) -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f'compression must be one of {sorted(COMPRESSIONS)}, '
                              f'not {compression!r}')
@@ -180,7 +183,8 @@ class BagWriter:
         self.custom_data.update(custom_data or {})
 
         self._file = _UnbufferedFile(os.path.join(self.path, self.file_name))
-        self._mcap = Writer(self._file, chunk_size=self.chunk_size,
+        self._mcap = Writer(self._file,  # type: ignore[arg-type]  # a duck-typed binary sink
+                            chunk_size=self.chunk_size,
                             compression=COMPRESSIONS[compression], enable_crcs=True)
         from hydro_ftc import __version__
         self._mcap.start(profile='ros2', library=f'hydro_ftc.bag/{__version__} '
@@ -190,9 +194,9 @@ class BagWriter:
         self._lock = threading.Lock()
         self._queue = queue.SimpleQueue()
         self._closed = False
-        self._error = None
+        self._error: BaseException | None = None
         self._on_error = on_error
-        self._info = None
+        self._info: dict | None = None
         self.message_count = 0
         self.start_ns = None
         self.end_ns = None
@@ -202,9 +206,10 @@ class BagWriter:
         self._thread.start()
 
     # -- caller side -------------------------------------------------------------------
-    def add_topic(self, name, type_name, offered_qos_profiles=None, *,
-                  message_definition=None, type_description_hash=None,
-                  serialization_format='cdr'):
+    def add_topic(self, name: str, type_name: str, offered_qos_profiles: Any = None, *,
+                  message_definition: str | None = None,
+                  type_description_hash: str | None = None,
+                  serialization_format: str = 'cdr') -> None:
         """Declare a topic before writing to it; a second call for the same name is a no-op.
 
         ``type_name`` like ``std_msgs/msg/Float64MultiArray``; ``offered_qos_profiles`` a YAML
@@ -234,11 +239,12 @@ class BagWriter:
                                 'topic_type_hash': type_description_hash}
             self._queue.put((_TOPIC, topic, new_schema, message_definition, channel_metadata))
 
-    def has_topic(self, name):
+    def has_topic(self, name: str) -> bool:
         """True once :meth:`add_topic` was called for ``name``."""
         return name in self._topics
 
-    def write(self, topic, data, log_time_ns, publish_time_ns=None, sequence=None):
+    def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None,
+              sequence: int | None = None) -> None:
         """Queue one serialized message (bytes) with its log and publish times (ns).
 
         ``publish_time_ns`` defaults to ``log_time_ns``; ``sequence`` to a per-topic counter.
@@ -250,22 +256,22 @@ class BagWriter:
         self._queue.put((_MESSAGE, entry, data, log_time_ns,
                          log_time_ns if publish_time_ns is None else publish_time_ns, sequence))
 
-    def flush(self, timeout_s=None):
+    def flush(self, timeout_s: float | None = None) -> bool:
         """Write the open chunk now and wait until it is on disk (returns False on timeout)."""
         self._check_open()
         done = threading.Event()
         self._queue.put((_FLUSH, done))
         return done.wait(timeout_s)
 
-    def pending(self):
+    def pending(self) -> int:
         """Messages queued but not yet handed to the MCAP writer."""
         return self._queue.qsize()
 
-    def topic_counts(self):
+    def topic_counts(self) -> dict[str, int]:
         """{topic: messages written} (messages that reached the MCAP writer)."""
         return {name: t.stats.message_count for name, t in self._topics.items()}
 
-    def close(self):
+    def close(self) -> dict:
         """Drain the queue, finish the MCAP file and write ``metadata.yaml``; idempotent.
 
         Returns the metadata dict (inner part). Re-raises an error of the writer thread.
@@ -273,7 +279,7 @@ class BagWriter:
         if self._closed:
             if self._error is not None:
                 raise BagWriteError(self.path, self._error) from self._error
-            return self._info
+            return cast(dict, self._info)  # set by the first close (or it raised)
         self._closed = True
         self._queue.put((_CLOSE,))
         self._thread.join()
@@ -295,7 +301,7 @@ class BagWriter:
         return info
 
     @property
-    def error(self):
+    def error(self) -> BaseException | None:
         """The exception that stopped the writer thread, or None."""
         return self._error
 
