@@ -19,7 +19,7 @@ from .table import RESULTS, SCHEMA, TableMismatch
 PROG = 'hydro-ftc campaign'
 
 
-def _parser():
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split('\n')[2])
     ap.add_argument('spec', help='campaign spec YAML (config/campaigns/*.yaml)')
     eng = ap.add_mutually_exclusive_group()
@@ -42,7 +42,7 @@ def _parser():
     return ap
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.workers < 1:
         print(f'{PROG}: --workers {args.workers}: must be >= 1', file=sys.stderr)

@@ -25,6 +25,7 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import Any, Sequence
 
 import yaml
 
@@ -65,7 +66,7 @@ COLUMNS = (
 """The evidence table's columns and what each means (printed with --help and in the report)."""
 
 
-def _floats(text, name):
+def _floats(text: str, name: str) -> list[float]:
     try:
         vals = [float(x) for x in text.split(',') if x.strip()]
     except ValueError:
@@ -76,7 +77,7 @@ def _floats(text, name):
     return vals
 
 
-def _parser():
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog=PROG, formatter_class=argparse.RawDescriptionHelpFormatter,
         description='Find the detector/design setting (design.delta_q, design.eps3, '
@@ -121,7 +122,7 @@ def _parser():
     return ap
 
 
-def _noise(assignments):
+def _noise(assignments: Sequence[str]) -> dict[str, Any]:
     out = {}
     for a in assignments:
         key = a.split('=', 1)[0].strip()
@@ -132,7 +133,9 @@ def _noise(assignments):
     return out
 
 
-def calibrate_ct(leak_lpm, base_values, base_path, core=None, tol=0.01, max_iter=6):
+def calibrate_ct(leak_lpm: float, base_values: dict, base_path: str | Path,
+                 core: str | None = None, tol: float = 0.01, max_iter: int = 6
+                 ) -> tuple[float, float, list]:
     """C_t whose run (noise-free, base design) has a max fault leak of ``leak_lpm`` L/min;
     returns (C_t, measured leak, [(C_t, leak), ...])."""
     from ..core.params import load_scenario
@@ -162,7 +165,7 @@ def calibrate_ct(leak_lpm, base_values, base_path, core=None, tol=0.01, max_iter
     return best[0], best[1], hist
 
 
-def evaluate(rows, within, probability):
+def evaluate(rows: list[dict], within: float, probability: float) -> list[dict]:
     """Evidence per setting (list of dicts, ranked: the first is the choice if it qualifies)."""
     groups = {}
     for r in rows:
@@ -189,7 +192,7 @@ def evaluate(rows, within, probability):
         e['qualifies'] = e['P_D'] is not None and e['P_D'] + 1e-12 >= probability
         out.append(e)
 
-    def rank(e):
+    def rank(e: dict) -> tuple:
         inf = math.inf
         return (not e['qualifies'], e['P_FA'],
                 e['fault_free_raw_violation_s'] if e['fault_free_raw_violation_s'] is not None
@@ -202,12 +205,12 @@ def evaluate(rows, within, probability):
     return out
 
 
-def _median(xs):
+def _median(xs: list) -> Any:
     xs = sorted(x for x in xs if x is not None)
     return xs[len(xs) // 2] if xs else None
 
 
-def _fmt(v):
+def _fmt(v: Any) -> str:
     if v is None:
         return '-'
     if isinstance(v, bool):
@@ -217,7 +220,7 @@ def _fmt(v):
     return str(v)
 
 
-def evidence_text(evidence):
+def evidence_text(evidence: list[dict]) -> str:
     cols = [k for k, _ in COLUMNS]
     rows = [[_fmt(e[c]) for c in cols] for e in evidence]
     width = [max(len(c), *(len(r[i]) for r in rows)) for i, c in enumerate(cols)]
@@ -226,7 +229,7 @@ def evidence_text(evidence):
     return '\n'.join(lines)
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if not args.leak_lpm > 0 or not math.isfinite(args.leak_lpm):
         print(f'{PROG}: --leak-lpm {args.leak_lpm}: must be > 0', file=sys.stderr)
@@ -328,7 +331,7 @@ def main(argv=None):
     return 0 if choice is not None else 1
 
 
-def design_warnings(noisy, reps):
+def design_warnings(noisy: bool, reps: int) -> list[str]:
     """Why a choice may not hold (texts; empty if none)."""
     out = []
     if not noisy and reps == 1:
@@ -342,12 +345,12 @@ def design_warnings(noisy, reps):
     return out
 
 
-def set_line(choice):
+def set_line(choice: dict) -> str:
     """The chosen setting as ``--set`` options (paste after hydro-ftc simulate/run)."""
     return ' '.join(f'--set {k}={choice[k]:g}' for k in SEARCH_KEYS)
 
 
-def choice_yaml(choice):
+def choice_yaml(choice: dict) -> str:
     """The chosen setting as a ``ros__parameters`` YAML block (paste into a scenario file)."""
     nested = {}
     for k in SEARCH_KEYS:

@@ -15,12 +15,14 @@ Runs = points x grid x random samples, each repeated ``repetitions`` times, in t
 
 Size: a campaign holds every run (and its validated scenario, ~4 KiB each, measured 3.5 KiB)
 in memory before the first one starts, so :func:`count_runs` computes the number of runs
+from typing import Any
 from the spec alone (points x grid x random samples x repetitions, nothing expanded) and
 :func:`check_run_count` refuses a spec whose runs would not fit: more than
 :data:`MAX_RUNS`, or more than half of the available memory at :data:`BYTES_PER_RUN`. The
 command line prints the count before it runs anything (``--dry-run``: only the count).
 """
 from __future__ import annotations
+from typing import TYPE_CHECKING, Any
 
 import dataclasses
 import hashlib
@@ -34,6 +36,10 @@ import numpy as np
 from ..core.params import SPECS, ParameterError, available_memory_bytes, with_overrides
 from .spec import LABEL, SpecError, run_factors
 
+if TYPE_CHECKING:
+    from ..core.params import Scenario
+    from .spec import Spec
+
 SEED_KEY = 'sensor.seed'
 MAX_RUNS = 1_000_000
 """At most this many runs per campaign (~4 GiB of run records and scenarios, and ~8 minutes
@@ -45,7 +51,7 @@ MEMORY_FRACTION = 0.5
 """Share of ``MemAvailable`` the expanded runs may take."""
 
 
-def count_runs(spec):
+def count_runs(spec: Spec) -> tuple[int, str]:
     """(number of runs, breakdown text) of ``spec``, computed without expanding it."""
     factors = run_factors(len(spec.points), spec.grid, spec.random_n if spec.random else 0,
                           spec.repetitions)
@@ -54,7 +60,7 @@ def count_runs(spec):
     return total, text
 
 
-def run_limit(available=None):
+def run_limit(available: int | None = None) -> int:
     """The most runs a campaign may have here: :data:`MAX_RUNS`, or fewer if half of the
     available memory (``available`` bytes; read from /proc/meminfo if None) holds fewer."""
     available = available_memory_bytes() if available is None else available
@@ -63,7 +69,7 @@ def run_limit(available=None):
     return max(1, min(MAX_RUNS, int(MEMORY_FRACTION * available) // BYTES_PER_RUN))
 
 
-def check_run_count(spec, available=None):
+def check_run_count(spec: Spec, available: int | None = None) -> int:
     """The number of runs of ``spec``; :class:`SpecError` if it exceeds :func:`run_limit`."""
     total, text = count_runs(spec)
     limit = run_limit(available)
@@ -90,16 +96,16 @@ class Run:
     label: str | None = None   # the point's label (figures), not part of run_id
 
 
-def _canon(values):
+def _canon(values: dict) -> str:
     return json.dumps({k: values[k] for k in sorted(values)}, sort_keys=True,
                       separators=(',', ':'), default=repr)
 
 
-def _hash_int(text, bits=63):
+def _hash_int(text: str, bits: int = 63) -> int:
     return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], 'big') >> (64 - bits)
 
 
-def derive_seed(campaign_seed, values, rep):
+def derive_seed(campaign_seed: int, values: dict, rep: int) -> int:
     """The deterministic ``sensor.seed`` of repetition ``rep`` of the point ``values``,
     within the key's allowed range."""
     spec = SPECS.get(SEED_KEY)
@@ -109,7 +115,7 @@ def derive_seed(campaign_seed, values, rep):
     return lo + h % (hi - lo + 1)
 
 
-def sample_random(spec):
+def sample_random(spec: Spec) -> list[dict[str, Any]]:
     """The ``random.n`` samples (list of dicts) of the spec, deterministic in ``spec.seed``."""
     if not spec.random:
         return [{}]
@@ -133,7 +139,7 @@ def sample_random(spec):
     return out
 
 
-def points(spec):
+def points(spec: Spec) -> list[dict[str, Any]]:
     """The points of the spec (list of dicts of varied values), in expansion order."""
     base_points = spec.points or [{}]
     grid_keys = list(spec.grid)
@@ -143,7 +149,7 @@ def points(spec):
     return [{**p, **g, **r} for p in base_points for g in grid for r in rnd]
 
 
-def expand(spec):
+def expand(spec: Spec) -> list[Run]:
     """All runs of the spec (list of :class:`Run`), in table order; a spec of more runs than
     fit is refused before anything is built (:func:`check_run_count`)."""
     check_run_count(spec)
@@ -164,7 +170,7 @@ def expand(spec):
     return runs
 
 
-def build_scenarios(spec, runs, base=None):
+def build_scenarios(spec: Spec, runs: list[Run], base: Scenario | None = None) -> list[Scenario]:
     """The validated :class:`~hydro_ftc.core.params.Scenario` of each run (same order)."""
     base = spec.base_scenario() if base is None else base
     out = []

@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from pathlib import Path
+from typing import Any, Collection, Sequence
 
 import numpy as np
 
@@ -39,13 +40,14 @@ LEVEL_KEY = 'fault.ct'
 NOT_CONDITIONS = {'fault.ct', 'sensor.seed'}
 
 
-def _fmt(v):
+def _fmt(v: Any) -> str:
     if isinstance(v, float):
         return f'{v:.3g}'
     return str(v)
 
 
-def conditions(rows, varied, exclude=()):
+def conditions(rows: list[dict], varied: Sequence[str], exclude: Collection[str] = ()
+               ) -> OrderedDict:
     """OrderedDict {condition tuple: rows} in first-seen order, condition = ((key, value),..)."""
     keys = [k for k in varied if k not in NOT_CONDITIONS and k not in exclude
             and len({repr(r.get(k)) for r in rows}) > 1]
@@ -55,21 +57,21 @@ def conditions(rows, varied, exclude=()):
     return out
 
 
-def label(cond):
+def label(cond: tuple) -> str:
     return ', '.join(str(v) if k == 'label' else f'{k.split(".")[-1]}={_fmt(v)}'
                      for k, v in cond) or 'all runs'
 
 
-def _ct(r):
+def _ct(r: dict) -> Any:
     return r.get('ct_true') if r.get('ct_true') is not None else r.get(LEVEL_KEY)
 
 
-def _within(r, within):
+def _within(r: dict, within: float) -> bool:
     d = r.get('detection_delay_s')
     return bool(r.get('detected')) and d is not None and d <= within + 1e-12
 
 
-def level_table(rows, fig, leak_key=None):
+def level_table(rows: list[dict], fig: dict, leak_key: str | None = None) -> list[dict]:
     """Per-leak-level statistics of one condition's faulty runs, sorted by leak size."""
     leak_key = leak_key or fig['leak']
     within = fig['detection_within_s']
@@ -85,7 +87,7 @@ def level_table(rows, fig, leak_key=None):
                      if r.get('max_fault_leak_flow_lpm') is not None]
         delays = [r['detection_delay_s'] for r in rs if r.get('detected')]
         k = sum(_within(r, within) for r in rs)
-        lo, hi = stats.binomial_interval(k, len(rs))
+        lo, hi = stats.binomial_interval(k, len(rs))  # type: ignore[misc]  # rs: never empty
         out.append({'ct': ct, 'runs': len(rs), 'leak_lpm': float(np.median(leaks)) if leaks
                     else None,
                     'detected_within': k,
@@ -98,7 +100,7 @@ def level_table(rows, fig, leak_key=None):
     return out
 
 
-def _fault_free_s(r):
+def _fault_free_s(r: dict) -> float:
     """The run's time without a fault in force (the core's, else T_f or the run length)."""
     if r.get('fault_free_time_s') is not None:
         return r['fault_free_time_s']
@@ -107,7 +109,7 @@ def _fault_free_s(r):
     return min(r['t_f_s'], r['sim_seconds']) if r.get('faulty') else r['sim_seconds']
 
 
-def at_risk_s(r):
+def at_risk_s(r: dict) -> float:
     """Time at risk of a first false alarm: fault-free time up to the first false alarm."""
     free = _fault_free_s(r)
     first = r.get('first_false_alarm_s')
@@ -116,7 +118,7 @@ def at_risk_s(r):
     return free
 
 
-def false_alarm_stats(rows):
+def false_alarm_stats(rows: list[dict]) -> dict[str, Any]:
     """False alarms of a condition's runs: dict with ``runs``, ``false_alarms`` (runs with
     one), ``P_FA`` and its 95 % upper bound ``P_FA_upper``, ``exposure_h`` (hours at risk),
     ``per_h`` and its 95 % upper bound ``per_h_upper`` (module docstring)."""
@@ -129,7 +131,7 @@ def false_alarm_stats(rows):
             'per_h_upper': stats.poisson_rate_upper(fa, exp_h)}
 
 
-def fa_text(fa):
+def fa_text(fa: dict) -> str:
     """'0 false alarms in 1.67 h (< 1.8 /h, 95 % upper bound)' of :func:`false_alarm_stats`."""
     if not fa['exposure_h']:
         return 'no fault-free time'
@@ -139,7 +141,7 @@ def fa_text(fa):
             f'at risk ({rate}< {up:.3g} /h at 95 %)')
 
 
-def smallest_leak(levels, probability):
+def smallest_leak(levels: list[dict], probability: float) -> dict[str, Any] | None:
     """The smallest detectable leak of a condition's levels (sorted by leak): dict with
     ``leak_lpm`` (interpolated point, None if the largest level misses the probability),
     ``where`` (:func:`stats.crossing`), the 95 % interval ``leak_lo_lpm`` / ``leak_hi_lpm``
@@ -159,7 +161,7 @@ def smallest_leak(levels, probability):
             'median_delay_s': first['median_delay_s']}
 
 
-def leak_text(best):
+def leak_text(best: dict | None) -> str:
     """'1.13 L/min (95 % CI 0.95 .. above the grid)' of :func:`smallest_leak`."""
     if best is None:
         return 'none (the largest leak tested misses the probability)'
@@ -169,7 +171,7 @@ def leak_text(best):
     return f'{pre}{best["leak_lpm"]:.3g} L/min (95 % interval {lo} .. {hi})'
 
 
-def summary_rows(rows, varied, fig):
+def summary_rows(rows: list[dict], varied: Sequence[str], fig: dict) -> list[dict]:
     """One row per condition: runs, P_FA, false alarms/h, smallest detectable leak."""
     out = []
     for cond, rs in conditions(rows, varied).items():
@@ -193,14 +195,14 @@ def summary_rows(rows, varied, fig):
     return out
 
 
-def _save(fig_, path):
+def _save(fig_: Any, path: str | Path) -> Path:
     fig_.tight_layout()
     fig_.savefig(path, dpi=DPI)
     plt.close(fig_)
     return Path(path)
 
 
-def axis_label(key):
+def axis_label(key: str) -> str:
     """Readable axis label with the unit of a table column or scenario key."""
     decl = describe(key)
     if decl is not None:
@@ -208,14 +210,14 @@ def axis_label(key):
     return display_name(key)
 
 
-def _mu_of(r, base):
+def _mu_of(r: dict, base: dict) -> Any:
     """mu of a run: its own column when the table has one (a labelled point keeps it), else
     the base scenario's."""
     v = r.get('fault.mu')
     return v if v is not None else base.get('fault.mu')
 
 
-def delay_panels(rows, varied, base):
+def delay_panels(rows: list[dict], varied: Sequence[str], base: dict) -> list:
     """The heat map's data: [(condition, C_t values, mu values, median delay grid (NaN: not
     detected in >= 50 % of the cell's runs), detected fraction grid (-1: no runs))]."""
     conds = conditions([r for r in rows if r.get('faulty')], varied, exclude={'fault.mu'})
@@ -236,7 +238,7 @@ def delay_panels(rows, varied, base):
     return out
 
 
-def delay_scale(panels):
+def delay_scale(panels: list) -> tuple[float, float] | None:
     """(vmin, vmax) shared by every panel's colour bar; None when no cell was detected."""
     vals = np.concatenate([g[np.isfinite(g)] for _, _, _, g, _ in panels]) if panels else []
     if not len(vals):
@@ -246,7 +248,8 @@ def delay_scale(panels):
                                                                                   1e-3))
 
 
-def plot_delay_heatmap(rows, varied, base, path):
+def plot_delay_heatmap(rows: list[dict], varied: Sequence[str], base: dict,
+                       path: str | Path) -> Path | None:
     """Median detection delay over C_t x mu (one panel per other condition, one colour scale;
     no colour bar when nothing was detected); None if the table has no faulty runs."""
     panels = delay_panels(rows, varied, base)
@@ -286,7 +289,7 @@ def plot_delay_heatmap(rows, varied, base, path):
     return _save(fig_, path)
 
 
-def leak_panels(rows, varied):
+def leak_panels(rows: list[dict], varied: Sequence[str]) -> list:
     """The P-vs-leak panels: [(panel title, [(curve label, condition rows)])], one panel per
     value of the first condition key (the sensor grade, the point label) when the conditions
     have two or more keys, else one panel."""
@@ -301,7 +304,8 @@ def leak_panels(rows, varied):
     return list(panels.items())
 
 
-def plot_p_vs_leak(rows, varied, fig, path):
+def plot_p_vs_leak(rows: list[dict], varied: Sequence[str], fig: dict,
+                   path: str | Path) -> Path | None:
     """P_D within the window (with its 95 % interval), P_D at all and P_FA vs leak size, one
     panel per sensor grade / first condition key, one colour per remaining condition; the
     vertical line and band: the interpolated smallest detectable leak and its interval."""
@@ -349,7 +353,7 @@ def plot_p_vs_leak(rows, varied, fig, path):
     return _save(fig_, path)
 
 
-def noise_key_of(rows, fig):
+def noise_key_of(rows: list[dict], fig: dict) -> str | None:
     """``figures.noise_key``, else the first ``sensor.noise_*`` column that varies."""
     if fig.get('noise_key'):
         return fig['noise_key']
@@ -357,13 +361,14 @@ def noise_key_of(rows, fig):
     return next((k for k in keys if len({r.get(k) for r in rows}) > 1), None)
 
 
-def plot_p_vs_noise(rows, varied, fig, path):
+def plot_p_vs_noise(rows: list[dict], varied: Sequence[str], fig: dict,
+                    path: str | Path) -> Path | None:
     """P_FA and P_D per leak level vs the noise level (``figures.noise_key`` or the first
     varied ``sensor.noise_*`` key); None without a varied noise key."""
     key = noise_key_of(rows, fig)
     if key is None:
         return None
-    noises = sorted({r.get(key) for r in rows if r.get(key) is not None})
+    noises = sorted({r[key] for r in rows if r.get(key) is not None})
     if len(noises) < 2:
         return None
     fig_, ax = plt.subplots(figsize=(7, 4.2))
@@ -390,7 +395,7 @@ def plot_p_vs_noise(rows, varied, fig, path):
     return _save(fig_, path)
 
 
-def plot_smallest_leak(summary, fig, path):
+def plot_smallest_leak(summary: list[dict], fig: dict, path: str | Path) -> Path | None:
     """Bar chart of the smallest detectable leak per condition (None if none found)."""
     ok = [s for s in summary if s['smallest_leak_lpm'] is not None]
     if not ok:
@@ -421,7 +426,8 @@ def plot_smallest_leak(summary, fig, path):
     return _save(fig_, path)
 
 
-def plot_recovery(rows, varied, fig, path):
+def plot_recovery(rows: list[dict], varied: Sequence[str], fig: dict,
+                  path: str | Path) -> Path | None:
     """FTC recovery time vs leak size (runs with recovery_time_s); None without any."""
     rs = [r for r in rows if r.get('recovery_time_s') is not None and r.get('detected')]
     if not rs:
@@ -440,7 +446,8 @@ def plot_recovery(rows, varied, fig, path):
     return _save(fig_, path)
 
 
-def make_figures(rows, varied, base, fig, out_dir):
+def make_figures(rows: list[dict], varied: Sequence[str], base: dict, fig: dict,
+                 out_dir: str | Path) -> tuple[list[tuple[Path, str]], list[str], list[dict]]:
     """Every figure that the table supports; returns ([(png path, caption)], notes on the
     skipped, summary rows)."""
     out_dir = Path(out_dir)
@@ -483,5 +490,5 @@ def make_figures(rows, varied, base, fig, out_dir):
     return paths, notes, summary
 
 
-def _finite(x):
+def _finite(x: Any) -> bool:
     return x is not None and not (isinstance(x, float) and math.isnan(x))

@@ -33,7 +33,7 @@ def _reported(r) -> bool:
     return r.get('first_detection_s') is not None or (r.get('isolated_class') or 'none') != 'none'
 
 
-def confusion(rows) -> Dict[str, Dict[str, int]]:
+def confusion(rows: List[dict]) -> Dict[str, Dict[str, int]]:
     """``{true class: {isolated class: runs}}`` of the rows that have both columns."""
     out: Dict[str, Dict[str, int]] = {}
     for r in rows:
@@ -49,7 +49,7 @@ def _rate(num: int, den: int) -> Dict[str, object]:
     return {'rate': (num / den) if den else None, 'runs': num, 'of': den}
 
 
-def rates(rows) -> Dict[str, object]:
+def rates(rows: List[dict]) -> Dict[str, object]:
     """The target rates of the module docstring."""
     rows = [r for r in rows if r.get('true_fault_class') and r.get('isolated_class')]
     leak = [r for r in rows if r['true_fault_class'] == 'internal_leak']
@@ -93,7 +93,7 @@ def rate_lines(r: Dict[str, object]) -> List[str]:
     return out
 
 
-def draw_confusion(rows, path: Path, title: str = 'isolation') -> Optional[Path]:
+def draw_confusion(rows: List[dict], path: Path, title: str = 'isolation') -> Optional[Path]:
     """The confusion matrix (rows: true class, columns: isolated class, cells: runs and the
     share of the row) as a PNG; None if no row has the columns."""
     cm = confusion(rows)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING, Sequence
 
 from ..analysis import plots
 from .figures import (conditions, fa_text, false_alarm_stats, label, leak_text, level_table,
@@ -14,8 +15,12 @@ from .figures import (conditions, fa_text, false_alarm_stats, label, leak_text, 
 from . import isolation_report
 from .table import read_table
 
+if TYPE_CHECKING:
+    from .spec import Spec
 
-def write_campaign_report(out_dir, spec, summary=None, verdict_head=(), sections_head=()):
+
+def write_campaign_report(out_dir: str | Path, spec: Spec, summary: dict | None = None,
+                          verdict_head: Sequence[str] = (), sections_head: Sequence = ()) -> Path:
     """Figures into ``DIR/figures``, ``DIR/summary.json`` and ``DIR/report.html``.
 
     ``verdict_head`` (sentences) and ``sections_head`` (``(heading, content)``) go first (the
@@ -25,11 +30,12 @@ def write_campaign_report(out_dir, spec, summary=None, verdict_head=(), sections
     varied = figure_keys(spec)
     base = spec.base_scenario().flat()
     fig = spec.figures
-    paths, notes, per_cond = make_figures(rows, varied, base, fig, out / 'figures')
+    made, notes, per_cond = make_figures(rows, varied, base, fig, out / 'figures')
+    paths: list[Path | tuple[Path, str]] = list(made)  # (path, caption) or a bare path
     iso_rates = isolation_report.rates(rows)          # issue 17: isolation figures
     cm_path = isolation_report.draw_confusion(rows, out / 'figures' / 'confusion.png', spec.name)
     if cm_path is not None:
-        paths = list(paths) + [cm_path]
+        paths = paths + [cm_path]
     levels = []
     for cond, rs in conditions(rows, varied).items():
         for e in level_table(rs, fig):
@@ -62,7 +68,7 @@ def write_campaign_report(out_dir, spec, summary=None, verdict_head=(), sections
                               verdict=list(verdict_head) + verdict_lines(rows, varied, fig))
 
 
-def verdict_lines(rows, varied, fig):
+def verdict_lines(rows: list[dict], varied: Sequence[str], fig: dict) -> list[str]:
     """The campaign's result in words: one sentence per condition."""
     within = f'{fig["detection_within_s"]:g} s'
     out = [f'{len(rows)} runs. Smallest detectable leak = the leak at which P_D within {within} '
@@ -87,7 +93,7 @@ def verdict_lines(rows, varied, fig):
     return out
 
 
-def figure_keys(spec):
+def figure_keys(spec: Spec) -> list[str]:
     """The varied keys the figures group by: a point's ``label`` stands for its keys."""
     if not any('label' in p for p in spec.points):
         return list(spec.varied_keys)
@@ -95,7 +101,7 @@ def figure_keys(spec):
     return ['label'] + [k for k in spec.varied_keys if k not in point_keys]
 
 
-def _definitions(fig):
+def _definitions(fig: dict) -> str:
     return (f'P_D: share of a leak level\'s runs first alarmed at or after T_f and within '
             f'{fig["detection_within_s"]:g} s of it.\n'
             f'P_D interval: exact (Clopper-Pearson) 95 % interval of the level\'s runs.\n'

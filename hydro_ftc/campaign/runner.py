@@ -18,11 +18,16 @@ import sys
 import time
 from collections import deque
 from pathlib import Path
+from typing import TYPE_CHECKING, Sequence, TextIO
 
 import yaml
 
 from .expand import build_scenarios, expand
 from .table import ResultsTable, columns_for, indices
+
+if TYPE_CHECKING:
+    from ..core.params import Scenario
+    from .spec import Spec
 
 STOP_AFTER_ENV = 'HYDRO_FTC_CAMPAIGN_STOP_AFTER'
 """Test hook: stop (as if interrupted) once at least this many new runs are in the table."""
@@ -31,20 +36,20 @@ CORE_ENV = 'HYDRO_FTC_CAMPAIGN_CORE'
 CORES = ('batch', 'reference')
 
 
-def default_core():
+def default_core() -> str:
     core = os.environ.get(CORE_ENV, 'batch') or 'batch'
     if core not in CORES:
         raise ValueError(f'{CORE_ENV}={core!r}: allowed {", ".join(CORES)}')
     return core
 
 
-def reference_batch(scenarios):
+def reference_batch(scenarios: Sequence[Scenario]) -> list[dict]:
     """The one-scenario simulator over a batch (what simulate_batch must equal to 1e-9)."""
     from ..core.simulator import simulate
     return [simulate(s)[1] for s in scenarios]
 
 
-def compile_notice(core, workers=1):
+def compile_notice(core: str, workers: int = 1) -> str | None:
     """What the first batch will cost before any run finishes (None if nothing notable): the
     compiled core is built by numba on first use (~20 s on this VM, once per source version;
     each pool worker then loads it from the on-disk cache in ~1-4 s)."""
@@ -70,7 +75,7 @@ class CampaignInterrupted(RuntimeError):
     """The campaign stopped before every run was in the table (rerun to resume)."""
 
 
-def run_batch(scenarios, core='batch'):
+def run_batch(scenarios: Sequence[Scenario], core: str = 'batch') -> list[dict]:
     """One task: metrics of ``scenarios`` via ``simulate_batch`` (``core='batch'``) or the
     reference simulator -> the table's indices."""
     if core == 'reference':
@@ -87,7 +92,8 @@ def run_batch(scenarios, core='batch'):
 class Progress:
     """``campaign NAME: 40/100 runs (40 %), 12.3 runs/s, 246 scenario-s/s, ETA 0:05``."""
 
-    def __init__(self, name, total, skipped, stream=sys.stderr, interval_s=0.5):
+    def __init__(self, name: str, total: int, skipped: int, stream: TextIO | None = sys.stderr,
+                 interval_s: float = 0.5) -> None:
         self.name, self.total, self.skipped = name, total, skipped
         self.stream = stream
         self.tty = bool(stream is not None and getattr(stream, 'isatty', lambda: False)())
@@ -99,12 +105,12 @@ class Progress:
         self.sim_s = 0.0
 
     @staticmethod
-    def _hms(s):
+    def _hms(s: float) -> str:
         s = int(round(s))
         return f'{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}' if s >= 3600 else \
             f'{s // 60}:{s % 60:02d}'
 
-    def line(self):
+    def line(self) -> str:
         wall = max(time.monotonic() - self.t0, 1e-9)
         rate = self.done / wall
         eta = (self.total - self.done) / rate if rate > 0 else float('nan')
@@ -114,7 +120,7 @@ class Progress:
                 f'{rate:.3g} runs/s, {self.sim_s / wall:.4g} scenario-s/s, '
                 f'ETA {self._hms(eta) if eta == eta else "?"}{skip}')
 
-    def update(self, n, sim_s, force=False):
+    def update(self, n: int, sim_s: float, force: bool = False) -> None:
         self.done += n
         self.sim_s += sim_s
         now = time.monotonic()
@@ -126,7 +132,7 @@ class Progress:
         self.stream.write(('\r' + self.line() + '\x1b[K') if self.tty else self.line() + '\n')
         self.stream.flush()
 
-    def finish(self):
+    def finish(self) -> None:
         if self.stream is not None:
             self.update(0, 0.0, force=True)
             if self.tty:
@@ -220,7 +226,7 @@ class _Dask:
         self.client.close()
 
 
-def _rows(batch_runs, results):
+def _rows(batch_runs: list, results: list[dict]) -> list[dict]:
     out = []
     for run, res in zip(batch_runs, results):
         out.append({'run_index': run.index, 'point': run.point, 'rep': run.rep,
@@ -228,15 +234,17 @@ def _rows(batch_runs, results):
     return out
 
 
-def _spec_copy(spec):
+def _spec_copy(spec: Spec) -> str:
     raw = dict(spec.raw)
     if spec.base is not None:
         raw['base'] = str(Path(spec.base).resolve())
     return yaml.safe_dump(raw, sort_keys=False)
 
 
-def run_campaign(spec, out_dir, workers=1, scheduler=None, progress=sys.stderr,
-                 stop_after=None, report=True, core=None):
+def run_campaign(spec: Spec, out_dir: str | Path, workers: int = 1, scheduler: str | None = None,
+                 progress: TextIO | None = sys.stderr,
+                 stop_after: int | None = None, report: bool = True,
+                 core: str | None = None) -> dict:
     """Run every run of ``spec`` not yet in ``out_dir/results.csv``; return a summary dict.
 
     ``stop_after`` (or the environment variable ``HYDRO_FTC_CAMPAIGN_STOP_AFTER``) is a test
@@ -269,7 +277,7 @@ def run_campaign(spec, out_dir, workers=1, scheduler=None, progress=sys.stderr,
         print(f'campaign {spec.name}: {notice}', file=progress, flush=True)
     engine = _Dask(scheduler, core) if scheduler else (
         _Pool(workers, core) if workers > 1 else _Local(core))
-    slots = 2 * (engine.n_workers() if scheduler else max(workers, 1))
+    slots = 2 * (engine.n_workers() if isinstance(engine, _Dask) else max(workers, 1))
     t0 = time.monotonic()
     stored = 0
     interrupted = None
@@ -317,5 +325,5 @@ def run_campaign(spec, out_dir, workers=1, scheduler=None, progress=sys.stderr,
     return summary
 
 
-def engine_workers(scheduler):
+def engine_workers(scheduler: str | None) -> str:
     return f'dask {scheduler}'

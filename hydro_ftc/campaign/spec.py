@@ -42,8 +42,12 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable
 
 from ..core.params import SPECS, ParameterError, did_you_mean, load_scenario, load_yaml_file
+
+if TYPE_CHECKING:
+    from ..core.params import Scenario
 
 TOP_KEYS = ('name', 'description', 'base', 'set', 'seed', 'repetitions', 'batch_size',
             'points', 'grid', 'random', 'figures', 'common_noise')
@@ -61,7 +65,8 @@ LABEL = 'label'
 MAX_RUNS = 10_000_000
 
 
-def run_factors(n_points, grid, random_n, repetitions):
+def run_factors(n_points: int, grid: dict, random_n: int, repetitions: int
+                ) -> list[tuple[str, int]]:
     """``[(what, count)]`` whose product is a spec's number of runs: points (at least one) x
     grid combinations x random samples x repetitions (the one count; expand.count_runs)."""
     factors = [('point', max(n_points, 1))]
@@ -100,7 +105,7 @@ class Spec:
     ``sensor.seed`` (common random numbers, e.g. the candidate settings of design-threshold)."""
 
     @property
-    def varied_keys(self):
+    def varied_keys(self) -> list[str]:
         """Scenario keys that change between runs, in spec order (points, grid, random)."""
         keys = []
         for p in self.points:
@@ -109,7 +114,7 @@ class Spec:
         keys += [k for k in self.random if k not in keys]
         return keys
 
-    def digest(self):
+    def digest(self) -> str:
         """sha256 of the canonical spec content: the same digest, the same table."""
         canon = {'base_file': _base_digest(self.base), 'set': self.set, 'seed': self.seed,
                  'repetitions': self.repetitions, 'points': self.points, 'grid': self.grid,
@@ -120,7 +125,7 @@ class Spec:
         text = json.dumps(canon, sort_keys=True, default=repr)
         return hashlib.sha256(text.encode()).hexdigest()
 
-    def base_scenario(self):
+    def base_scenario(self) -> 'Scenario':
         """The scenario every run starts from (``base`` + ``set``), validated."""
         try:
             return load_scenario(self.base, dict(self.set))
@@ -128,7 +133,7 @@ class Spec:
             raise SpecError(f'{self.path}: key "set" / "base": {exc}') from None
 
 
-def _base_digest(base):
+def _base_digest(base: Any) -> str | None:
     if base is None:
         return None
     try:
@@ -137,11 +142,11 @@ def _base_digest(base):
         return str(base)
 
 
-def _fail(path, key, msg):
+def _fail(path: str, key: str, msg: str) -> None:
     raise SpecError(f'{path}: key {key!r}: {msg}')
 
 
-def _scenario_key(path, where, key):
+def _scenario_key(path: str, where: str, key: str) -> str:
     if not isinstance(key, str) or key not in SPECS:
         hint = did_you_mean(key) or \
             f'; scenario keys are the names of hydro_ftc.core.params.SPECS (groups ' \
@@ -150,14 +155,15 @@ def _scenario_key(path, where, key):
     return key
 
 
-def _check_value(path, where, key, value):
+def _check_value(path: str, where: str, key: str, value: Any) -> Any:
     try:
         return SPECS[key].check(value, f'{path}: {where}')
     except ParameterError as exc:
         raise SpecError(str(exc)) from None
 
 
-def _number(path, key, value, kind=float, lo=-math.inf, hi=math.inf):
+def _number(path: str, key: str, value: Any, kind: Callable = float, lo: Any = -math.inf,
+            hi: Any = math.inf) -> Any:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or (
             isinstance(value, float) and not math.isfinite(value)):
         _fail(path, key, f'value {value!r} is not a finite number; allowed [{lo:g}, {hi:g}]')
@@ -170,12 +176,12 @@ def _number(path, key, value, kind=float, lo=-math.inf, hi=math.inf):
     return kind(value)
 
 
-def _clean(x):
+def _clean(x: float) -> float:
     """A float rounded to 12 significant digits (1e-8, not 1.0000000000000002e-08)."""
     return float(f'{x:.12g}')
 
 
-def expand_range(path, where, key, item):
+def expand_range(path: str, where: str, key: str, item: Any) -> list:
     """The values of one grid entry element: a scalar or a range dict -> list of values."""
     if not isinstance(item, dict):
         return [_check_value(path, where, key, item)]
@@ -208,7 +214,7 @@ def expand_range(path, where, key, item):
     return [_check_value(path, where, key, v) for v in vals]
 
 
-def _grid(path, grid):
+def _grid(path: str, grid: Any) -> dict[str, list]:
     if not isinstance(grid, dict):
         _fail(path, 'grid', f'expected a mapping of scenario keys to values, got {grid!r}')
     out = {}
@@ -226,7 +232,7 @@ def _grid(path, grid):
     return out
 
 
-def _points(path, points):
+def _points(path: str, points: Any) -> list[dict]:
     if not isinstance(points, list) or not points:
         _fail(path, 'points', f'expected a non-empty list of {{key: value}} mappings, '
                               f'got {points!r}')
@@ -249,7 +255,7 @@ def _points(path, points):
     return out
 
 
-def _random(path, rnd):
+def _random(path: str, rnd: Any) -> tuple[int, dict]:
     if not isinstance(rnd, dict) or set(rnd) - {'n', 'params'} or 'params' not in rnd:
         _fail(path, 'random', 'expected {n: COUNT, params: {KEY: {uniform|loguniform|choice|'
                               f'randint: ...}}}}, got {rnd!r}')
@@ -289,7 +295,7 @@ def _random(path, rnd):
     return n, out
 
 
-def _figures(path, figs):
+def _figures(path: str, figs: Any) -> dict:
     if figs is None:
         return dict(FIGURE_DEFAULTS)
     if not isinstance(figs, dict):
@@ -311,7 +317,7 @@ def _figures(path, figs):
     return out
 
 
-def parse_spec(doc, path='<spec>', base_dir=None):
+def parse_spec(doc: Any, path: str = '<spec>', base_dir: str | Path | None = None) -> Spec:
     """A :class:`Spec` from a parsed YAML document; every error names ``path`` and the key."""
     if not isinstance(doc, dict):
         raise SpecError(f'{path}: expected a mapping with keys {", ".join(TOP_KEYS)}, found '
@@ -373,7 +379,7 @@ def parse_spec(doc, path='<spec>', base_dir=None):
     return spec
 
 
-def load_spec(path):
+def load_spec(path: str | Path) -> Spec:
     """Read and validate the campaign spec file ``path``."""
     path = Path(path)
     try:

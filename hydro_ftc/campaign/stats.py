@@ -13,12 +13,13 @@ All bounds are found by bisection on the exact distribution functions (math.lgam
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 CONFIDENCE = 0.95
 """Confidence level of every bound a campaign states."""
 
 
-def _binom_cdf(k, n, p):
+def _binom_cdf(k: int, n: int, p: float) -> float:
     """P(X <= k), X ~ Binomial(n, p)."""
     if k < 0:
         return 0.0
@@ -34,7 +35,7 @@ def _binom_cdf(k, n, p):
                                  + (n - i) * lq) for i in range(k + 1)))
 
 
-def _poisson_cdf(k, lam):
+def _poisson_cdf(k: int, lam: float) -> float:
     """P(X <= k), X ~ Poisson(lam)."""
     if lam <= 0.0:
         return 1.0
@@ -42,7 +43,8 @@ def _poisson_cdf(k, lam):
                         for i in range(k + 1)))
 
 
-def _bisect(f, lo, hi, target, decreasing=True, iters=200):
+def _bisect(f: Callable[[float], float], lo: float, hi: float, target: float,
+            decreasing: bool = True, iters: int = 200) -> float:
     """x in [lo, hi] with f(x) = target for a monotone f."""
     for _ in range(iters):
         mid = 0.5 * (lo + hi)
@@ -56,7 +58,7 @@ def _bisect(f, lo, hi, target, decreasing=True, iters=200):
     return 0.5 * (lo + hi)
 
 
-def binomial_upper(k, n, conf=CONFIDENCE):
+def binomial_upper(k: int, n: int, conf: float = CONFIDENCE) -> float | None:
     """One-sided upper bound of p from k successes in n trials (None for n = 0)."""
     if not n:
         return None
@@ -65,7 +67,7 @@ def binomial_upper(k, n, conf=CONFIDENCE):
     return _bisect(lambda p: _binom_cdf(k, n, p), 0.0, 1.0, 1.0 - conf)
 
 
-def binomial_interval(k, n, conf=CONFIDENCE):
+def binomial_interval(k: int, n: int, conf: float = CONFIDENCE) -> tuple[float, float] | None:
     """Two-sided exact (Clopper-Pearson) interval (lo, hi) of p from k of n (None for n = 0)."""
     if not n:
         return None
@@ -76,7 +78,7 @@ def binomial_interval(k, n, conf=CONFIDENCE):
     return lo, hi
 
 
-def poisson_rate_upper(k, exposure, conf=CONFIDENCE):
+def poisson_rate_upper(k: int, exposure: float, conf: float = CONFIDENCE) -> float | None:
     """One-sided upper bound of an event rate from k events in ``exposure`` (None if 0)."""
     if not exposure or exposure <= 0:
         return None
@@ -84,7 +86,7 @@ def poisson_rate_upper(k, exposure, conf=CONFIDENCE):
     return _bisect(lambda lam: _poisson_cdf(k, lam), 0.0, hi, 1.0 - conf) / exposure
 
 
-def crossing(xs, ys, level):
+def crossing(xs: list[float], ys: list[float], level: float) -> tuple[float | None, str]:
     """Smallest x at which the curve (xs ascending, > 0) reaches ``level`` and stays at or above
     it for every larger x, interpolated in log(x) between the bracketing points.
 

@@ -22,8 +22,12 @@ import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import IO, TYPE_CHECKING, Any, Sequence, cast
 
 from ..core.params import SPECS
+
+if TYPE_CHECKING:
+    from ..core.params import Scenario
 
 RESULTS = 'results.csv'
 SCHEMA = 'results.schema.json'
@@ -101,7 +105,7 @@ METRIC_COLUMNS = (
 )
 
 
-def _g(m, key):
+def _g(m: dict, key: str) -> float | None:
     v = m.get(key)
     if v is None:
         return None
@@ -109,7 +113,7 @@ def _g(m, key):
     return v if math.isfinite(v) else None
 
 
-def indices(metrics, scenario):
+def indices(metrics: dict, scenario: 'Scenario') -> dict[str, Any]:
     """The table's metric columns of one run (``{name: value}``): the core's value where it
     gives one, else derived from the keys every metrics dict has."""
     m = metrics
@@ -158,7 +162,7 @@ def indices(metrics, scenario):
     return out
 
 
-def param_columns(keys):
+def param_columns(keys: Sequence[str]) -> tuple:
     """Columns of the varied scenario keys (type and unit from ``params.SPECS``)."""
     kinds = {'float': 'float', 'int': 'int', 'bool': 'bool', 'str': 'str'}
     return tuple(Column(k, kinds[SPECS[k].kind], SPECS[k].unit, SPECS[k].description)
@@ -168,12 +172,12 @@ def param_columns(keys):
 LABEL_COLUMN = Column('label', 'str', '', 'the point\'s label in the spec (figures)')
 
 
-def columns_for(param_keys, labels=False):
+def columns_for(param_keys: Sequence[str], labels: bool = False) -> tuple:
     return KEY_COLUMNS + ((LABEL_COLUMN,) if labels else ()) + param_columns(param_keys) + \
         METRIC_COLUMNS
 
 
-def format_value(value, kind):
+def format_value(value: Any, kind: str) -> str:
     if value is None:
         return ''
     if kind == 'bool':
@@ -186,7 +190,7 @@ def format_value(value, kind):
     return str(value)
 
 
-def parse_value(text, kind):
+def parse_value(text: str, kind: str) -> Any:
     if text == '':
         return None
     if kind == 'bool':
@@ -198,7 +202,7 @@ def parse_value(text, kind):
     return text
 
 
-def _csv_line(values):
+def _csv_line(values: Sequence) -> str:
     buf = io.StringIO()
     csv.writer(buf, lineterminator='\n').writerow(values)
     return buf.getvalue()
@@ -211,7 +215,8 @@ class TableMismatch(ValueError):
 class ResultsTable:
     """``DIR/results.csv`` of one spec: the rows already there, appending, final rewrite."""
 
-    def __init__(self, out_dir, columns, digest, meta=None):
+    def __init__(self, out_dir: str | Path, columns: Sequence, digest: str,
+                 meta: dict | None = None) -> None:
         self.dir = Path(out_dir)
         self.columns = tuple(columns)
         self.digest = digest
@@ -220,16 +225,16 @@ class ResultsTable:
         self.schema_path = self.dir / SCHEMA
         self.header = _csv_line([c.name for c in self.columns])
         self.lines = {}          # run_id -> (run_index, line)
-        self._fh = None
+        self._fh: IO[str] | None = None
         self._synced = -1e9
 
-    def schema(self):
+    def schema(self) -> dict[str, Any]:
         return {'schema_version': SCHEMA_VERSION, 'table': RESULTS, 'spec_sha256': self.digest,
                 **self.meta, 'format': {'float': 'repr (shortest round trip)', 'missing': '',
                                         'bool': 'true/false', 'rows': 'sorted by run_index'},
                 'columns': [asdict(c) for c in self.columns]}
 
-    def open(self):
+    def open(self) -> set:
         """Load the rows already in the table (checking it belongs to this spec) and open it
         for appending. Returns the set of run_ids present."""
         self.dir.mkdir(parents=True, exist_ok=True)
@@ -265,26 +270,27 @@ class ResultsTable:
         self._fh = open(self.path, 'a')
         return set(self.lines)
 
-    def append(self, rows):
+    def append(self, rows: list[dict]) -> None:
         """Append rows (dicts by column name) and flush them to disk."""
+        fh = cast(IO[str], self._fh)  # set by open()
         for row in rows:
             line = _csv_line([format_value(row.get(c.name), c.type) for c in self.columns])
             self.lines[row['run_id']] = (int(row['run_index']), line)
-            self._fh.write(line)
-        self._fh.flush()
+            fh.write(line)
+        fh.flush()
         now = time.monotonic()
         if now - self._synced >= SYNC_INTERVAL_S:   # a crash loses at most ~1 s of rows
-            os.fsync(self._fh.fileno())
+            os.fsync(fh.fileno())
             self._synced = now
 
-    def close(self):
+    def close(self) -> None:
         if self._fh is not None:
             self._fh.flush()
             os.fsync(self._fh.fileno())
             self._fh.close()
             self._fh = None
 
-    def finalize(self):
+    def finalize(self) -> Path:
         """Rewrite the table sorted by run_index (atomically); Parquet if pyarrow exists."""
         self.close()
         body = ''.join(line for _, line in sorted(self.lines.values()))
@@ -297,7 +303,7 @@ class ResultsTable:
         return self.path
 
 
-def _atomic_write(path, text):
+def _atomic_write(path: Path, text: str) -> None:
     tmp = Path(str(path) + '.tmp')
     with open(tmp, 'w') as fh:
         fh.write(text)
@@ -306,7 +312,7 @@ def _atomic_write(path, text):
     os.replace(tmp, path)
 
 
-def read_table(out_dir):
+def read_table(out_dir: str | Path) -> tuple[list, list[dict]]:
     """(columns, rows) of ``DIR/results.csv``, values typed by the schema."""
     out_dir = Path(out_dir)
     schema = json.loads((out_dir / SCHEMA).read_text())
@@ -322,7 +328,7 @@ def read_table(out_dir):
     return cols, rows
 
 
-def write_parquet(csv_path, columns, path):
+def write_parquet(csv_path: Path, columns: Sequence, path: Path) -> None:
     """``results.parquet`` (optional: only called when pyarrow is importable)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
