@@ -51,7 +51,7 @@ def _usage():
     return '\n'.join(lines)
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``hydro-ftc`` console script."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ('-h', '--help'):
@@ -74,7 +74,7 @@ def main(argv=None):
         module, func = BAG_COMMANDS[rest[0]]
         rest = rest[1:]
     else:
-        module, func, _ = COMMANDS[name]
+        module, func, _ = COMMANDS[name]  # type: ignore[assignment]  # None only for 'bag'
     return int(getattr(importlib.import_module(module), func)(rest) or 0)
 
 

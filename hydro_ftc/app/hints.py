@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import List, NoReturn, Optional, Sequence
+from typing import Iterable, List, NoReturn, Optional
 
 from ..core.params import ParameterError, did_you_mean, package_root
 
@@ -33,7 +33,7 @@ class HintingParser(argparse.ArgumentParser):
         self.exit(2, f'{self.prog}: error: {message}\n')
 
 
-def command_hint(name: str, commands: Sequence[str]) -> str:
+def command_hint(name: str, commands: Iterable[str]) -> str:
     """``"; did you mean 'simulate'?"`` for a mistyped command name (or '')."""
     return did_you_mean(name, list(commands))
 

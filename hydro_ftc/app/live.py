@@ -19,6 +19,7 @@ import argparse
 import importlib
 import os
 import sys
+from typing import Any, TextIO
 
 NODES = {
     'plant': 'hydro_ftc.ros.plant_node',
@@ -31,7 +32,7 @@ NODES = {
 """The package's executables (``ros2 run hydro_ftc NAME``) and their modules."""
 
 
-def node_main(argv=None):
+def node_main(argv: list[str] | None = None) -> int:
     """``hydro-ftc node NAME [ARGS]``: run one node as ``ros2 run hydro_ftc NAME`` would."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ('-h', '--help') or argv[0] not in NODES:
@@ -75,7 +76,8 @@ def _value(text):
     return value
 
 
-def set_parameters(node, target, values, timeout_s):
+def set_parameters(node: Any, target: str, values: dict[str, Any], timeout_s: float
+                   ) -> list[tuple[str, bool, str]]:
     """Set ``{name: value}`` on node ``target`` (e.g. '/plant'); returns [(name, ok, reason)]."""
     import rclpy
     from rclpy.parameter import Parameter
@@ -92,7 +94,7 @@ def set_parameters(node, target, values, timeout_s):
     return [(p.name, r.successful, r.reason) for p, r in zip(params, future.result().results)]
 
 
-def call_trigger(node, service, timeout_s):
+def call_trigger(node: Any, service: str, timeout_s: float) -> tuple[bool, str]:
     """Call a std_srvs/Trigger service; returns (success, message)."""
     import rclpy
     from std_srvs.srv import Trigger
@@ -107,7 +109,7 @@ def call_trigger(node, service, timeout_s):
     return future.result().success, future.result().message
 
 
-def watch_flag(node, once, timeout_s, out=sys.stdout):
+def watch_flag(node: Any, once: bool, timeout_s: float, out: TextIO = sys.stdout) -> int:
     """Print the latched /hydro/fault_flag (and every change unless ``once``)."""
     import time
 
@@ -168,7 +170,7 @@ def _print_results(prog, target, results):
     return 0 if ok else 1
 
 
-def param_main(argv=None):
+def param_main(argv: list[str] | None = None) -> int:
     """``hydro-ftc param set NODE NAME VALUE``."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] != 'set':
@@ -187,7 +189,7 @@ def param_main(argv=None):
     return _run('hydro-ftc param set', argv[1:], build, act)
 
 
-def fault_main(argv=None):
+def fault_main(argv: list[str] | None = None) -> int:
     """``hydro-ftc fault set CT [--mu MU]`` / ``hydro-ftc fault clear``."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] not in ('set', 'clear'):
@@ -218,7 +220,7 @@ def fault_main(argv=None):
     return _run('hydro-ftc fault clear', argv[1:], lambda ap: None, act_clear)
 
 
-def flag_main(argv=None):
+def flag_main(argv: list[str] | None = None) -> int:
     """``hydro-ftc flag [--once]``: the latched fault flag I_m."""
     def build(ap):
         ap.add_argument('--once', action='store_true', help='print the current flag and exit')

@@ -1,12 +1,13 @@
 """Progress of ``hydro-ftc run``: a small rclpy node in the launcher and the console lines."""
 import sys
 import threading
+from typing import TextIO
 
 
 class Watcher:
     """An rclpy node ``hydro_ftc_run``: the plant's run status and the detector's I_m."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.signals import SignalHandlerOptions
@@ -43,10 +44,10 @@ class Watcher:
                     if kv.key == 'I_m':
                         self.i_m = kv.value
 
-    def node_names(self):
+    def node_names(self) -> set[str]:
         return set(self.node.get_node_names())
 
-    def close(self):
+    def close(self) -> None:
         self.stop.set_result(None)
         self.thread.join(timeout=5.0)
         self.node.destroy_node()
@@ -58,15 +59,15 @@ class Console:
 
     PREFIX = '[hydro-ftc run]'
 
-    def __init__(self, quiet=False, stream=None):
+    def __init__(self, quiet: bool = False, stream: TextIO | None = None) -> None:
         self.quiet = quiet
         self.stream = stream or sys.stderr
 
-    def say(self, text):
+    def say(self, text: str) -> None:
         if not self.quiet:
             self.error(text)
 
-    def error(self, text):
+    def error(self, text: str) -> None:
         try:
             print(f'{self.PREFIX} {text}', file=self.stream, flush=True)
         except OSError:
@@ -77,13 +78,14 @@ class Progress:
     """One progress line about every ``period_s`` (simulated time, RTF, I_m, state) with the
     wall-clock time left at the RTF of the last interval (ETA)."""
 
-    def __init__(self, console, duration_s, now, period_s=1.0):
+    def __init__(self, console: Console, duration_s: float, now: float,
+                 period_s: float = 1.0) -> None:
         self.console = console
         self.duration_s = duration_s
         self.period_s = period_s
         self._last = (now, 0.0)
 
-    def update(self, now, sim_s, i_m, state):
+    def update(self, now: float, sim_s: float, i_m: float | None, state: str | None) -> None:
         t_last, sim_last = self._last
         if now - t_last < self.period_s:
             return

@@ -56,7 +56,7 @@ RECORDER_APPEAR_S = 30.0
 STUCK_AFTER_DONE_S = GRACE_S + 10.0
 
 
-def parser():
+def parser() -> argparse.ArgumentParser:
     ap = HintingParser(prog='hydro-ftc run', description=__doc__.split('\n')[0])
     ap.add_argument('scenario', help='scenario YAML (ros__parameters form)')
     ap.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
@@ -93,7 +93,7 @@ def _node_cmd(name, params, graph):
             '--params-file', str(params), '--params-file', str(graph)]
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     """Entry point of ``hydro-ftc run``; returns the exit status."""
     args = parser().parse_args(list(sys.argv[1:] if argv is None else argv))
     claims = []

@@ -18,6 +18,7 @@ import json
 import os
 import shutil
 from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -35,16 +36,16 @@ class OutDirError(Exception):
 class OutDirClaim:
     """The exclusive claim of a run directory (its open, flock'ed descriptor); :meth:`release`."""
 
-    def __init__(self, path, fd):
+    def __init__(self, path: Path, fd: int | None) -> None:
         self.path, self.fd = path, fd
 
-    def release(self):
+    def release(self) -> None:
         if self.fd is not None:
             os.close(self.fd)
             self.fd = None
 
 
-def claim_out_dir(out):
+def claim_out_dir(out: str | os.PathLike[str]) -> OutDirClaim:
     """Create ``out`` if needed and claim it for this process (see the module docstring).
 
     Raises :class:`OutDirError` when another run holds it or it cannot be created.
@@ -68,7 +69,7 @@ def claim_out_dir(out):
     return OutDirClaim(out, fd)
 
 
-def prepare_out_dir(out, overwrite=False):
+def prepare_out_dir(out: str | os.PathLike[str], overwrite: bool = False) -> list[str]:
     """Make ``out`` (and ``out/logs``) ready for a new run; returns the removed entries.
 
     Refuses (:class:`OutDirError`) a path that is not a directory, a directory holding a
@@ -113,7 +114,9 @@ def _nest(flat):
     return tree
 
 
-def write_params(out, scenario, mode, observers, record, sim_time=False, compression=None):
+def write_params(out: Path, scenario: Any, mode: str, observers: list[str], record: bool,
+                 sim_time: bool = False, compression: str | None = None
+                 ) -> tuple[Path, Path]:
     """Write DIR/params.yaml and DIR/graph.yaml; return their paths.
 
     ``sim_time``: run controller and detector with ``use_sim_time`` (lockstep only). Off by
@@ -151,7 +154,7 @@ def write_params(out, scenario, mode, observers, record, sim_time=False, compres
 NODE_SUMMARY_TAG = 'HYDRO_FTC_NODE_SUMMARY '
 
 
-def tagged_json_from_log(path, tag):
+def tagged_json_from_log(path: str | os.PathLike[str], tag: str) -> dict | None:
     """The JSON object of the last line of the log ``path`` that starts with ``tag`` (None if
     there is none, it is not JSON, or the log cannot be read)."""
     try:
@@ -168,13 +171,14 @@ def tagged_json_from_log(path, tag):
     return None
 
 
-def node_summary_from_log(path):
+def node_summary_from_log(path: str | os.PathLike[str]) -> dict | None:
     """The end-of-run summary a controller/detector printed (``HYDRO_FTC_NODE_SUMMARY``), or
     None."""
     return tagged_json_from_log(path, NODE_SUMMARY_TAG)
 
 
-def run_warnings(plant_summary, node_summaries):
+def run_warnings(plant_summary: dict | None, node_summaries: dict[str, dict | None]
+                 ) -> list[str]:
     """What a run lost or rejected, as sentences (empty when it was complete and clean)."""
     out = []
     ps = plant_summary or {}
@@ -199,7 +203,7 @@ def run_warnings(plant_summary, node_summaries):
     return out
 
 
-def plant_summary_from_log(path):
+def plant_summary_from_log(path: str | os.PathLike[str]) -> dict | None:
     """A 'done' run status rebuilt from the plant's ``HYDRO_FTC_SUMMARY`` log line, or None.
 
     The launcher's watcher can miss the latched ``done`` when a short run ends before the
@@ -213,7 +217,7 @@ def plant_summary_from_log(path):
             'last_sample': summary.get('samples', 0) - 1, 'source': 'plant log'}
 
 
-def write_run_json(out, record):
+def write_run_json(out: Path, record: dict) -> Path:
     """Write ``out/run.json`` atomically (temp file, fsync, ``os.replace``); returns the path.
 
     Raises OSError (e.g. ENOSPC) with no partial ``run.json`` left behind; the temp file is

@@ -33,7 +33,7 @@ def _jsonable(metrics):
     return {k: v for k, v in metrics.items()}
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     """Run the simulation; return the process exit code."""
     args = _parser().parse_args(argv)
     try:

@@ -19,6 +19,7 @@ import signal
 import subprocess
 import time
 from pathlib import Path
+from typing import Any, Callable, Sequence
 
 from .cpu_placement import LOOP_NODES
 
@@ -43,7 +44,8 @@ def _recorder_fifo():
         pass
 
 
-def child_setup(cpus=None, fifo=False, parent_pid=None):
+def child_setup(cpus: Sequence[int] | None = None, fifo: bool = False,
+                parent_pid: int | None = None) -> Callable[[], None]:
     """``preexec_fn`` of a child: parent-death signal, CPU affinity (a set), recorder FIFO.
 
     Runs in the forked child before ``exec``. ``PR_SET_PDEATHSIG`` survives the exec of the
@@ -65,7 +67,7 @@ def child_setup(cpus=None, fifo=False, parent_pid=None):
     return setup
 
 
-def log_tail(path, lines=12):
+def log_tail(path: str | os.PathLike[str], lines: int = 12) -> str:
     """The last ``lines`` non-empty lines of a log file ('' if unreadable)."""
     try:
         with open(path, 'rb') as stream:
@@ -78,7 +80,7 @@ def log_tail(path, lines=12):
     return '\n'.join([ln for ln in text.splitlines() if ln.strip()][-lines:])
 
 
-def describe_exit(code):
+def describe_exit(code: int | None) -> str:
     """'exit code 3', 'killed by SIGKILL', ... for a Popen-style return code."""
     if code is None:
         return 'running'
@@ -93,7 +95,9 @@ def describe_exit(code):
 class Child:
     """One node process in its own session."""
 
-    def __init__(self, name, cmd, env, log_path, preexec_fn=None, pass_fds=()):
+    def __init__(self, name: str, cmd: list[str], env: dict[str, str], log_path: str | Path,
+                 preexec_fn: Callable[[], None] | None = None, pass_fds: Sequence[int] = ()
+                 ) -> None:
         self.name = name
         self.cmd = cmd
         self.log_path = Path(log_path)
@@ -108,14 +112,14 @@ class Child:
             raise
         self.pid = self.proc.pid
         self.t_start = time.monotonic()
-        self.t_exit = None
+        self.t_exit: float | None = None
         self.code = None
         self.stopping = False
         """True once the supervisor asked it to stop (its exit is then expected)."""
         self.cpu = None  # (user, sys) s at exit (wait4 rusage = /proc/<pid>/stat utime+stime)
         self.wall = None
 
-    def poll(self):
+    def poll(self) -> int | None:
         if self.code is None:
             try:
                 pid, status, ru = os.wait4(self.pid, os.WNOHANG)
@@ -130,20 +134,20 @@ class Child:
                 self.log.close()
         return self.code
 
-    def signal(self, sig):
+    def signal(self, sig: int) -> None:
         if self.poll() is None:
             try:
                 os.killpg(self.pid, sig)
             except ProcessLookupError:
                 pass
 
-    def wait(self, timeout):
+    def wait(self, timeout: float) -> int | None:
         deadline = time.monotonic() + timeout
         while self.poll() is None and time.monotonic() < deadline:
             time.sleep(0.02)
         return self.code
 
-    def record(self):
+    def record(self) -> dict[str, Any]:
         return {'pid': self.pid, 'cmd': self.cmd, 'exit_code': self.code,
                 'exit': describe_exit(self.code), 'log': str(self.log_path),
                 'wall_s': self.wall,
@@ -155,25 +159,25 @@ class Child:
 class Failure:
     """An unexpected exit: which node, how, and the end of its log."""
 
-    def __init__(self, child, reason):
+    def __init__(self, child: Child, reason: str) -> None:
         self.node = child.name
         self.code = child.code
         self.reason = reason
         self.log_path = child.log_path
         self.tail = log_tail(child.log_path)
 
-    def text(self):
+    def text(self) -> str:
         head = f'{self.node} {self.reason} ({describe_exit(self.code)}); log {self.log_path}'
         if not self.tail:
             return head
         return head + '\n' + '\n'.join(f'  | {ln}' for ln in self.tail.splitlines())
 
-    def record(self):
+    def record(self) -> dict[str, Any]:
         return {'node': self.node, 'exit_code': self.code, 'reason': self.reason,
                 'log': str(self.log_path), 'log_tail': self.tail.splitlines()}
 
 
-def stop_group(children, grace):
+def stop_group(children: Sequence[Child], grace: float) -> None:
     """Stop ``children`` together: SIGINT, wait ``grace``, then SIGTERM, then SIGKILL."""
     for c in children:
         c.stopping = True
@@ -191,7 +195,9 @@ def stop_group(children, grace):
 class Supervisor:
     """The children of one run, started in order, watched, stopped in order."""
 
-    def __init__(self, env, log_dir, affinity=None, fifo_recorder=False, pass_fds=()):
+    def __init__(self, env: dict[str, str], log_dir: str | Path,
+                 affinity: dict[str, Any] | None = None, fifo_recorder: bool = False,
+                 pass_fds: Sequence[int] = ()) -> None:
         self.env = env
         self.pass_fds = tuple(pass_fds)  # e.g. the domain lease: held until the last child exits
         self.log_dir = Path(log_dir)
@@ -201,7 +207,7 @@ class Supervisor:
         self.failure = None
         self._pid = os.getpid()
 
-    def start(self, name, cmd):
+    def start(self, name: str, cmd: list[str]) -> Child:
         preexec = child_setup(self.affinity.get(name),
                               fifo=self.fifo_recorder and name == 'recorder',
                               parent_pid=self._pid)
@@ -209,10 +215,10 @@ class Supervisor:
                                     preexec, pass_fds=self.pass_fds)
         return self.children[name]
 
-    def loop_children(self):
+    def loop_children(self) -> list[Child]:
         return [self.children[n] for n in LOOP_NODES if n in self.children]
 
-    def check(self):
+    def check(self) -> Failure | None:
         """The first unexpected exit since the start (a :class:`Failure`), else None."""
         if self.failure is not None:
             return self.failure
@@ -235,14 +241,14 @@ class Supervisor:
             return self.failure
         return None
 
-    def stop(self, grace=GRACE_S, recorder_grace=RECORDER_GRACE_S):
+    def stop(self, grace: float = GRACE_S, recorder_grace: float = RECORDER_GRACE_S) -> None:
         """Stop everything still running: loop nodes together, then the recorder."""
         stop_group(self.loop_children(), grace)
         if 'recorder' in self.children:
             stop_group([self.children['recorder']], recorder_grace)
         stop_group(list(self.children.values()), 1.0)
 
-    def codes(self):
+    def codes(self) -> dict[str, int | None]:
         return {n: c.code for n, c in self.children.items()}
 
 
@@ -255,20 +261,20 @@ class Interrupts:
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.received = []
         self._old = {}
 
-    def __bool__(self):
+    def __bool__(self) -> bool:
         return bool(self.received)
 
     def _on_signal(self, signum, frame):
         self.received.append(signum)
 
-    def __enter__(self):
+    def __enter__(self) -> 'Interrupts':
         self._old = {s: signal.signal(s, self._on_signal) for s in self.SIGNALS}
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         for s, h in self._old.items():
             signal.signal(s, h)
