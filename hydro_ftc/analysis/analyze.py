@@ -24,12 +24,13 @@ import json
 import sys
 import warnings
 from pathlib import Path
+from typing import Any, TextIO
 
 from ..core.params import ParameterError
-from .trace_from_bag import BagContentError, load_run
+from .trace_from_bag import BagContentError, BagRun, load_run
 
 
-def default_out(bag_dir, name='analysis'):
+def default_out(bag_dir: Path, name: str = 'analysis') -> Path:
     """``<run dir>/<name>`` for ``<run dir>/bag``, else ``<bag dir>_<name>``."""
     bag_dir = Path(bag_dir).resolve()
     if bag_dir.name == 'bag':
@@ -37,17 +38,17 @@ def default_out(bag_dir, name='analysis'):
     return bag_dir.parent / f'{bag_dir.name}_{name}'
 
 
-def run_label(run):
+def run_label(run: BagRun) -> str:
     """'FTC' / 'NRC' from the run's design.controller."""
     return run.scenario.design.controller.upper()
 
 
-def flag_transitions(run):
+def flag_transitions(run: BagRun) -> list:
     """[{log_time_s, i_m}] of the recorded /hydro/fault_flag changes (first message included)."""
     return list(run.flag_transitions)
 
 
-def fault_class_decisions(bag_dir):
+def fault_class_decisions(bag_dir: str | Path) -> list[dict]:
     """The recorded ``/hydro/fault_class`` messages (issue 17, docs/isolation.md) as rows an
     engineer reads: time, class, confidence, size, and the residual numbers behind it. Empty if
     the bag has none (recorded before the isolation stage, or not recorded)."""
@@ -79,7 +80,7 @@ def fault_class_decisions(bag_dir):
     return rows
 
 
-def timing_rows(timing):
+def timing_rows(timing: dict) -> list[dict]:
     """Compact per-topic rows of a ``timing`` section, for the report.
 
     With simulated log times (``log_clock == 'sim'``, a lockstep run) the periods, jitter and
@@ -106,14 +107,14 @@ def timing_rows(timing):
     return rows
 
 
-def timing_heading(timing):
+def timing_heading(timing: dict) -> str:
     """Heading of the per-topic timing table (says when there is no wall-clock timing)."""
     if timing.get('log_clock') == 'sim':
         return 'Messages per topic (lockstep run: no wall-clock loop timing in this bag)'
     return 'Loop timing per topic (wall clock)'
 
 
-def false_alarm_count(run, metrics):
+def false_alarm_count(run: BagRun, metrics: dict) -> int | None:
     """Rises of the recorded /hydro/fault_flag before the fault onset (all of them in a
     fault-free run), or None without recorded transitions."""
     from .verdict import count_rises
@@ -125,7 +126,7 @@ def false_alarm_count(run, metrics):
     return n
 
 
-def verdict_of(run, metrics):
+def verdict_of(run: BagRun, metrics: dict) -> list[str]:
     """The verdict sentences of a recorded run (:func:`hydro_ftc.analysis.verdict.run_verdict`)."""
     from .verdict import run_verdict
     f = run.scenario.fault
@@ -137,7 +138,8 @@ class ChunkProgress:
     """``on_chunk`` callback of :func:`load_run` printing how far a long bag is read (at most
     every ``every_s`` wall seconds; nothing for a bag read faster than that)."""
 
-    def __init__(self, expected_samples, stream=None, every_s=2.0, prefix='analyze'):
+    def __init__(self, expected_samples: int, stream: TextIO | None = None, every_s: float = 2.0,
+                 prefix: str = 'analyze') -> None:
         import time
         self.n = max(int(expected_samples), 1)
         self.stream = stream or sys.stderr
@@ -147,7 +149,7 @@ class ChunkProgress:
         self.t0 = self._last = self._clock()
         self.printed = 0
 
-    def __call__(self, chunk):
+    def __call__(self, chunk: dict) -> None:
         now = self._clock()
         if now - self._last < self.every_s or not len(chunk['sample']):
             return
@@ -161,11 +163,11 @@ class ChunkProgress:
         self.printed += 1
 
 
-def _ms(v):
+def _ms(v: float | None) -> float | None:
     return None if v is None else v * 1e3
 
 
-def analysis_metrics(run):
+def analysis_metrics(run: BagRun) -> dict[str, Any]:
     """metrics.json content of a run."""
     m = run.metrics()
     m['timing'] = run.timing
@@ -176,19 +178,19 @@ def analysis_metrics(run):
     return m
 
 
-def _json_default(obj):
+def _json_default(obj: Any) -> Any:
     try:
         return obj.item()  # numpy scalars
     except AttributeError:
         return str(obj)
 
 
-def write_json(path, data):
+def write_json(path: Path, data: Any) -> None:
     """Write JSON (numpy scalars converted)."""
     Path(path).write_text(json.dumps(data, indent=2, default=_json_default))
 
 
-def _parser():
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog='hydro-ftc analyze',
                                  description='metrics, figures and report of a recorded run')
     ap.add_argument('bag', help='bag directory (rosbag2: metadata.yaml + .mcap), a run '
@@ -200,7 +202,7 @@ def _parser():
     return ap
 
 
-def _progress_for(bag, params):
+def _progress_for(bag: str, params: str | None) -> ChunkProgress | None:
     """A :class:`ChunkProgress` for the run's expected samples (None if unknown: the load
     itself then says what is wrong)."""
     try:
@@ -213,7 +215,7 @@ def _progress_for(bag, params):
         return None
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     """Analyze a bag; return the exit code (0 ok, 2 bad input)."""
     args = _parser().parse_args(argv)
     progress = _progress_for(args.bag, args.params)
@@ -248,7 +250,7 @@ def main(argv=None):
                                  detections={label: metrics.get('first_detection_s')})
         core = {k: v for k, v in metrics.items()
                 if k not in ('timing', 'fault_flag_transitions', 'warnings')}
-        sections = []
+        sections: list[tuple[str, Any]] = []  # (heading, text or table rows)
         if run.warnings:
             sections.append(('Warnings', '\n'.join(run.warnings)))
         sections.append((timing_heading(run.timing), timing_rows(run.timing)))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 from pathlib import Path
 
 from ..core.params import ParameterError
@@ -49,7 +50,7 @@ def _parser():
     return ap
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     """Compare two bags; return the exit code."""
     args = _parser().parse_args(argv)
     try:
@@ -88,7 +89,7 @@ def main(argv=None):
         core = {lb: {k: v for k, v in m.items()
                      if k not in ('timing', 'fault_flag_transitions', 'warnings')}
                 for lb, m in metrics.items()}
-        sections = []
+        sections: list[tuple[str, Any]] = []  # (heading, text or table rows)
         for lb, r in zip(labels, runs):
             if r.warnings:
                 sections.append((f'Warnings: {lb}', '\n'.join(r.warnings)))

@@ -33,6 +33,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -44,7 +45,7 @@ PLOT_QOS = {'history': 'keep_last', 'depth': 1000, 'reliability': 'reliable',
 """QoS recorded for the /hydro/plot/* series (what the live plot_bridge offers)."""
 
 
-def column_sources():
+def column_sources() -> dict[str, str]:
     """{column: topic it comes from} of the exported table."""
     out = {k: 'join key (every topic)' for k in KEY_FIELDS}
     out.update({f: rec.topic for f, (rec, _) in TRACE_SOURCES.items()})
@@ -103,7 +104,8 @@ class _CsvSink:
         self.f.close()
 
 
-def export(bag, out, fmt=None, params=None):
+def export(bag: str | Path, out: str | Path, fmt: str | None = None,
+           params: str | Path | None = None) -> tuple[int, Any]:
     """Write the trace of ``bag`` to ``out`` as Parquet or CSV (``fmt`` from the suffix when
     None). Returns ``(rows written, BagRun)``. The file is written beside as ``out.partial``
     and renamed at the end, so a failed export leaves no half file under ``out``."""
@@ -134,7 +136,8 @@ def export(bag, out, fmt=None, params=None):
     return rows, run
 
 
-def export_plottable(bag, out_dir, compression='zstd'):
+def export_plottable(bag: str | Path, out_dir: str | Path, compression: str = 'zstd'
+                     ) -> dict[str, int]:
     """Copy ``bag`` into the rosbag2 directory ``out_dir`` adding the ``/hydro/plot/*``
     series (one JointState per sample, header.stamp = t_k). Returns {topic: messages
     written}. ``out_dir`` must not exist (written as ``out_dir.partial``, renamed at the end).
@@ -197,7 +200,8 @@ def export_plottable(bag, out_dir, compression='zstd'):
     return counts
 
 
-def read_trace(bag, params=None, columns=None):
+def read_trace(bag: str | Path, params: str | Path | None = None,
+               columns: Sequence[str] | None = None) -> Any:
     """The trace of a bag as a ``pandas.DataFrame``: one row per sample, the columns of
     :data:`hydro_ftc.core.topics.TRACE_FIELDS` (or ``columns``, a subset), index 0..n-1.
 
@@ -242,7 +246,7 @@ def _parser():
     return ap
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     """``hydro-ftc bag export``; returns the exit code (0 ok, 2 bad input)."""
     from ..core.params import ParameterError
     from .trace_from_bag import BagContentError

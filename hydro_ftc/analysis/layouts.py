@@ -138,7 +138,7 @@ def plotjuggler_layout() -> str:
             ' <previouslyLoaded_Datafiles/>\n <customMathEquations/>\n <snippets/>\n</root>\n')
 
 
-def write_layouts(out_dir) -> list:
+def write_layouts(out_dir: str | Path) -> list:
     """Write both layout files into ``out_dir``; returns their paths."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

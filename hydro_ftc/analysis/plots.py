@@ -26,6 +26,7 @@ import html
 import math
 import re
 from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -63,13 +64,13 @@ def _color(label, i):
     return f'C{i % 10}'
 
 
-def slug(label):
+def slug(label: str) -> str:
     """A file-name-safe version of a label ("FTC (case 1)" -> "ftc_case_1")."""
     s = re.sub(r'[^A-Za-z0-9]+', '_', str(label)).strip('_').lower()
     return s or 'run'
 
 
-def fault_onset(trace):
+def fault_onset(trace: Mapping[str, Any]) -> float | None:
     """T_f (s) as the plant recorded it: ``t_f_s`` at the first sample with ``ct_true > 0``
     (None without a fault or without the truth fields)."""
     if 'ct_true' not in trace or 't_f_s' not in trace:
@@ -88,15 +89,15 @@ class Decimator:
     kept as they are.
     """
 
-    def __init__(self, duration_s, points=2000, period_s=1e-3):
+    def __init__(self, duration_s: float, points: int = 2000, period_s: float = 1e-3) -> None:
         self.width = max(float(duration_s) / max(int(points), 1), float(period_s))
         self.raw_limit = 2 * int(points)
-        self.raw = []          # chunks while the run is short
+        self.raw: list | None = []  # chunks while the run is short
         self.raw_rows = 0
         self.out = []          # decimated chunks (dicts)
         self.carry = None      # rows of the last, still open bucket
 
-    def add(self, chunk):
+    def add(self, chunk: Mapping[str, np.ndarray]) -> None:
         chunk = {k: np.asarray(v, dtype=float) for k, v in chunk.items()}
         if self.raw is not None:
             self.raw.append(chunk)
@@ -123,7 +124,7 @@ class Decimator:
         if close.any():
             self.out.append(_envelope({k: v[close] for k, v in chunk.items()}, b[close]))
 
-    def result(self):
+    def result(self) -> dict[str, np.ndarray]:
         """The envelope trace (dict of arrays; the raw trace of a short run)."""
         if self.raw is not None:
             if not self.raw:
@@ -166,7 +167,7 @@ def _envelope(chunk, b):
     return out
 
 
-def first_detection(trace):
+def first_detection(trace: Mapping[str, Any]) -> float | None:
     """Time of the first sample with I_m = 1, or None."""
     i_m = _arr(trace, 'i_m') > 0.5
     return float(_arr(trace, 't_s')[np.argmax(i_m)]) if i_m.any() else None
@@ -190,7 +191,8 @@ def _finish(fig, path):
     return path
 
 
-def plot_detection(trace, path, title='', t_f_s=None, t_det_s=None):
+def plot_detection(trace: Mapping[str, Any], path: Path, title: str = '',
+                   t_f_s: float | None = None, t_det_s: float | None = None) -> Path:
     """V3 and Vr (log axis, V3 chopped off) with I_m on a second axis (Figs 4, 8, 12)."""
     t, v3, vr, i_m = _arr(trace, 't_s'), _arr(trace, 'v3'), _arr(trace, 'vr'), _arr(trace, 'i_m')
     t_f = t_f_s if t_f_s is not None else fault_onset(trace)
@@ -227,7 +229,8 @@ def plot_detection(trace, path, title='', t_f_s=None, t_det_s=None):
     return _finish(fig, path)
 
 
-def plot_tracking(traces, path, title='', t_f_s=None):
+def plot_tracking(traces: Mapping[str, Mapping[str, Any]], path: Path, title: str = '',
+                  t_f_s: float | None = None) -> Path:
     """Tracking error z1 in mm for each trace (NRC vs FTC) and y vs y_ref (Figs 3, 7, 11)."""
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
     t_f = t_f_s
@@ -252,7 +255,8 @@ def plot_tracking(traces, path, title='', t_f_s=None):
     return _finish(fig, path)
 
 
-def plot_theta(trace, ct_true, path, title='', t_f_s=None, t_det_s=None):
+def plot_theta(trace: Mapping[str, Any], ct_true: float | None, path: Path, title: str = '',
+               t_f_s: float | None = None, t_det_s: float | None = None) -> Path:
     """theta_hat vs the true C_t and the true C_t eta(t) (Figs 5, 9, 13)."""
     t = _arr(trace, 't_s')
     fig, ax = plt.subplots(figsize=(8, 4.5))
@@ -272,7 +276,8 @@ def plot_theta(trace, ct_true, path, title='', t_f_s=None, t_det_s=None):
     return _finish(fig, path)
 
 
-def plot_input(traces, path, title='', u_limit_v=U_LIMIT_V):
+def plot_input(traces: Mapping[str, Mapping[str, Any]], path: Path, title: str = '',
+               u_limit_v: float = U_LIMIT_V) -> Path:
     """Valve command u (V) of each trace with the +-u_max limits (Figs 6, 10, 14)."""
     n = len(traces)
     fig, axes = plt.subplots(n, 1, figsize=(8, 2.6 * n + 0.8), sharex=True, squeeze=False)
@@ -292,7 +297,8 @@ def plot_input(traces, path, title='', u_limit_v=U_LIMIT_V):
     return _finish(fig, path)
 
 
-def leakage_figure(trace, title='', t_f_s=None, t_det_s=None):
+def leakage_figure(trace: Mapping[str, Any], title: str = '', t_f_s: float | None = None,
+                   t_det_s: float | None = None) -> Any:
     """The leakage figure (matplotlib Figure, not saved): the legend sits below the axes, so
     it never covers the data."""
     t = _arr(trace, 't_s')
@@ -316,7 +322,8 @@ def leakage_figure(trace, title='', t_f_s=None, t_det_s=None):
     return fig
 
 
-def plot_leakage(trace, path, title='', t_f_s=None, t_det_s=None):
+def plot_leakage(trace: Mapping[str, Any], path: Path, title: str = '',
+                 t_f_s: float | None = None, t_det_s: float | None = None) -> Path:
     """Total leak flow, fault leak flow (11) and the FTC's estimate, in L/min."""
     return _finish(leakage_figure(trace, title, t_f_s, t_det_s), path)
 
@@ -327,7 +334,9 @@ def _ct_of(trace):
     return None
 
 
-def plot_run(traces, out_dir, title, t_f_s=None, detections=None):
+def plot_run(traces: Mapping[str, Any], out_dir: str | Path, title: str,
+             t_f_s: float | None = None, detections: Mapping[str, float | None] | None = None
+             ) -> list[Path]:
     """Write every figure of a run (one or several labelled traces) into ``out_dir``.
 
     ``traces`` is ``{label: trace}`` (e.g. ``{'NRC': tr_nrc, 'FTC': tr_ftc}``). Per-trace
@@ -373,7 +382,7 @@ FIGURE_CAPTIONS = (
 """What each figure of :func:`plot_run` shows, by file-name prefix."""
 
 
-def figure_caption(path, labels=()):
+def figure_caption(path: str | Path, labels: Sequence[str] = ()) -> str:
     """The caption of a figure written by :func:`plot_run` (what it shows, in words)."""
     stem = Path(path).stem
     runs = ' and '.join(str(lb) for lb in labels) if labels else 'the run'
@@ -388,7 +397,7 @@ def figure_caption(path, labels=()):
     return stem.replace('_', ' ')
 
 
-def format_value(value):
+def format_value(value: Any) -> str:
     """Table cell text for a metric value."""
     if value is None:
         return '-'
@@ -414,7 +423,7 @@ def _flatten(d, prefix=''):
     return out
 
 
-def metrics_rows(metrics):
+def metrics_rows(metrics: Mapping[str, dict]) -> tuple[list[str], dict[str, dict]]:
     """(keys, {label: flat metrics}) with the union of keys in first-seen order."""
     flat = {label: _flatten(m) for label, m in metrics.items()}
     keys = []
@@ -423,7 +432,8 @@ def metrics_rows(metrics):
     return keys, flat
 
 
-def readable_rows(metrics, difference=False):
+def readable_rows(metrics: Mapping[str, dict], difference: bool = False
+                  ) -> tuple[list[str], list[list[str]]]:
     """(header, rows) of the declared metrics (:mod:`hydro_ftc.core.metric_names`) present in
     any run: quantity, unit, one column per run [, the difference last - first], definition.
     Empty rows when no key is declared."""
@@ -448,7 +458,7 @@ def readable_rows(metrics, difference=False):
     return header, rows
 
 
-def episode_rows(episodes):
+def episode_rows(episodes: Sequence[dict]) -> tuple[list[str], list[list[str]]]:
     """(header, rows) of ``metrics['episodes']`` (one row per fault episode)."""
     from ..core.metric_names import EPISODE_METRICS
     header = ['#'] + [d.label for d in EPISODE_METRICS]
@@ -515,8 +525,9 @@ _CSS = ('body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 
         'font-weight:bold}')
 
 
-def write_report(out_dir, title, metrics, figures, extra_sections=None, verdict=None,
-                 difference=False):
+def write_report(out_dir: str | Path, title: str, metrics: Mapping[str, dict],
+                 figures: Iterable[Any], extra_sections: Any = None, verdict: Any = None,
+                 difference: bool = False) -> Path:
     """Write ``report.md`` and ``report.html`` (PNGs embedded as data URIs) into ``out_dir``.
 
     ``metrics`` is ``{label: metrics dict}``. The report shows, in this order: the ``verdict``
@@ -541,11 +552,12 @@ def write_report(out_dir, title, metrics, figures, extra_sections=None, verdict=
     captions = {str(Path(f[0])): f[1] for f in figures if isinstance(f, tuple)}
     figures = [Path(f[0] if isinstance(f, tuple) else f) for f in figures]
     sections = _sections(extra_sections)
+    verdict_items: list[tuple[str | None, list]]  # (label or None, sentences)
     if isinstance(verdict, dict):
         verdict_items = [(str(lb), list(v)) for lb, v in verdict.items()]
     else:
         verdict_items = [(None, list(verdict))] if verdict else []
-    episodes = [(lb, m.get('episodes')) for lb, m in metrics.items()
+    episodes = [(lb, m['episodes']) for lb, m in metrics.items()
                 if isinstance(m, dict) and m.get('episodes')]
 
     md = [f'# {title}', '']

@@ -58,6 +58,7 @@ import signal
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable, Mapping, TextIO
 
 import numpy as np
 
@@ -67,13 +68,16 @@ from ..core.params import ParameterError, parse_assignment, with_overrides
 from ..core.simulator import scenario_info
 from ..core.topics import FAULT_FLAG, STATE_RECORD
 
+if TYPE_CHECKING:
+    from ..core.params import Scenario
+
 ALLOWED_GROUPS = ('detector.', 'design.')
 DETECTION_KEYS = ('first_detection_s', 'detection_delay_s', 'alarm_time_before_fault_s',
                   'alarm_time_total_s', 'raw_violation_time_s', 'max_v3_over_vr')
 MAX_SHOWN_TRANSITIONS = 10
 
 
-def parse_overrides(assignments):
+def parse_overrides(assignments: list[str]) -> dict[str, Any]:
     """``{key: value}`` of ``KEY=VALUE`` strings; only detector.* and design.* keys."""
     out = {}
     for text in assignments:
@@ -98,7 +102,7 @@ class DetectorReplay:
     was reset there anyway.)
     """
 
-    def __init__(self, scenario, recorded_latch=None):
+    def __init__(self, scenario: Scenario, recorded_latch: bool | None = None) -> None:
         self.stage = DetectorStage(scenario)
         self.recorded_latch = (scenario.detector.latch if recorded_latch is None
                                else bool(recorded_latch))
@@ -106,10 +110,10 @@ class DetectorReplay:
         self.clears = 0
 
     @property
-    def transitions(self):
+    def transitions(self) -> list:
         return self.stage.detector.transitions
 
-    def run(self, trace):
+    def run(self, trace: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Outputs over the rows of ``trace`` (dict of arrays, in sample order)."""
         i_m = np.asarray(trace['i_m'], dtype=float) > 0.5
         raw = np.asarray(trace.get('raw_violation', np.zeros(len(i_m))), dtype=float) > 0.5
@@ -121,13 +125,13 @@ class DetectorReplay:
         return detect(self.stage, trace, clears)
 
 
-def make_detector(scenario, recorded_latch=None):
+def make_detector(scenario: Scenario, recorded_latch: bool | None = None) -> DetectorReplay:
     """The :class:`DetectorReplay` of ``scenario`` (``recorded_latch``: the recorded run's
     ``detector.latch``, default ``scenario``'s)."""
     return DetectorReplay(scenario, recorded_latch)
 
 
-def held_command_samples(trace):
+def held_command_samples(trace: Mapping[str, np.ndarray]) -> np.ndarray:
     """The ``held_command_sample`` of each recorded state, with the fail-safe episodes taken
     from the recorded truth (``failsafe`` of /hydro/plant_truth: -1 where the plant held the
     fail-safe). A bag without the field (recorded before it existed) reads as the closed loop
@@ -139,7 +143,8 @@ def held_command_samples(trace):
     return np.where(failsafe > 0.5, -1.0, held)
 
 
-def detect(stage, trace, clears=None):
+def detect(stage: DetectorStage, trace: Mapping[str, np.ndarray], clears: Any = None
+           ) -> dict[str, np.ndarray]:
     """Outputs of the detector stage ``stage`` over the rows of ``trace`` (dict of arrays, in
     sample order; ``stage`` keeps its state across calls - the last sample seen included - so
     a stream of chunks gives the result of the whole trace); ``clears``: rows before which the
@@ -162,7 +167,8 @@ def detect(stage, trace, clears=None):
     return out
 
 
-def run_detector(trace, scenario, recorded_latch=None):
+def run_detector(trace: Mapping[str, np.ndarray], scenario: Scenario,
+                 recorded_latch: bool | None = None) -> tuple[dict[str, np.ndarray], list]:
     """Detector outputs over the trace's recorded states: (arrays dict, transitions).
 
     Samples are taken in trace order (sample order); a gap in the recording is "no decision"
@@ -174,7 +180,7 @@ def run_detector(trace, scenario, recorded_latch=None):
     return out, list(det.transitions)
 
 
-def transitions_of(trace):
+def transitions_of(trace: Mapping[str, np.ndarray]) -> list[tuple[float, bool]]:
     """[(t_s, bool)] of the changes of the trace's I_m (the initial False not counted)."""
     i_m = np.asarray(trace['i_m']) > 0.5
     t = np.asarray(trace['t_s'])
@@ -182,7 +188,8 @@ def transitions_of(trace):
     return [(float(t[i]), bool(i_m[i])) for i in np.flatnonzero(i_m != prev)]
 
 
-def detection_summary(trace, info, transitions, recorded_i_m=None):
+def detection_summary(trace: Mapping[str, np.ndarray], info: dict, transitions: list,
+                      recorded_i_m: Any = None) -> dict[str, Any]:
     """Detection metrics (compute_metrics) + transitions (+ samples differing from recorded)."""
     m = compute_metrics(trace, info)
     out = {k: m[k] for k in DETECTION_KEYS}
@@ -193,7 +200,8 @@ def detection_summary(trace, info, transitions, recorded_i_m=None):
     return out
 
 
-def replay_detector(trace, scenario, overrides):
+def replay_detector(trace: Mapping[str, np.ndarray], scenario: Scenario,
+                    overrides: dict[str, Any]) -> dict[str, Any]:
     """Replay result of an in-memory trace: ``{'overrides', 'recorded', 'recorded_params',
     'replay'}``."""
     new = with_overrides(scenario, overrides)
@@ -253,7 +261,8 @@ class _StreamReplay:
         return res
 
 
-def replay_bag(bag_dir, overrides, params_path=None):
+def replay_bag(bag_dir: str | Path, overrides: dict[str, Any],
+               params_path: str | Path | None = None) -> tuple[dict[str, Any], Any]:
     """Replay over a bag in one streaming pass: (result, BagRun)."""
     from .trace_from_bag import load_bag_scenario, load_run
     scenario, _, _ = load_bag_scenario(bag_dir, params_path)
@@ -271,7 +280,7 @@ def _fmt(v):
     return str(v)
 
 
-def format_result(result, out=sys.stdout):
+def format_result(result: dict[str, Any], out: TextIO = sys.stdout) -> None:
     """Print the three-column comparison."""
     cols = ('recorded', 'recorded_params', 'replay')
     heads = ('recorded', 'replay, recorded params', 'replay, ' + (', '.join(
@@ -297,7 +306,7 @@ def format_result(result, out=sys.stdout):
 
 # --- publishing ---------------------------------------------------------------------------
 
-def topic_qos(profiles, topic):
+def topic_qos(profiles: list[dict], topic: str) -> Any:
     """rclpy QoSProfile for republishing from the bag's offered profiles (list of dicts)."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     profiles = profiles or []
@@ -314,7 +323,7 @@ def topic_qos(profiles, topic):
                       reliability=reliability, durability=DurabilityPolicy.VOLATILE)
 
 
-def bag_topics(bag_dir):
+def bag_topics(bag_dir: str | Path) -> dict[str, tuple[str | None, list[dict]]]:
     """{topic: (type_name, offered profiles)} from metadata.yaml (empty dict if none)."""
     from ..bag.metadata import read_metadata_file
     from ..bag.qos import normalize_profiles
@@ -326,7 +335,7 @@ def bag_topics(bag_dir):
     return out
 
 
-def join_environment(domain_id=None):
+def join_environment(domain_id: int | None = None) -> Any:
     """Localhost discovery; ROS_DOMAIN_ID from ``domain_id``, the environment, else 0."""
     from ..graph_env import apply_to_current_process
     if domain_id is not None:
@@ -334,7 +343,9 @@ def join_environment(domain_id=None):
     return apply_to_current_process(domain_id=0)
 
 
-def publish_bag(bag_dir, rate=1.0, topics=None, wait_s=1.0, linger_s=0.5, log=print):
+def publish_bag(bag_dir: str | Path, rate: float = 1.0, topics: list[str] | None = None,
+                wait_s: float = 1.0, linger_s: float = 0.5,
+                log: Callable[..., None] = print) -> int:
     """Publish the bag's messages with their recorded timing / ``rate``; returns the count.
 
     Raises KeyboardInterrupt through to the caller after cleaning up.
@@ -370,7 +381,7 @@ def publish_bag(bag_dir, rate=1.0, topics=None, wait_s=1.0, linger_s=0.5, log=pr
         while time.monotonic() < deadline and not all(
                 p.get_subscription_count() > 0 for p in publishers.values()):
             time.sleep(0.02)
-        wall0 = log0 = None
+        wall0, log0 = 0.0, None  # set at the first message
         for m in read_messages(bag_dir, topics=wanted):
             if log0 is None:
                 log0, wall0 = m.log_time_ns, time.monotonic()
@@ -413,7 +424,7 @@ def _parser():
     return ap
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     """``hydro-ftc replay``; returns the exit code (0, 2 bad input, 130 interrupted)."""
     args = _parser().parse_args(argv)
     if args.publish:

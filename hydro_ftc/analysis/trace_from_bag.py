@@ -50,6 +50,7 @@ from __future__ import annotations
 import warnings as _warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any, Callable
 
 import numpy as np
 
@@ -57,7 +58,7 @@ from ..bag import cdr
 from ..bag.metadata import PARAMS_FILE, BagFormatError, find_params_file, read_metadata_file
 from ..bag.reader import read_messages
 from ..core.metrics import MetricsAccumulator
-from ..core.params import ParameterError, load_scenario, with_overrides
+from ..core.params import ParameterError, Scenario, load_scenario, with_overrides
 from ..core.run_config import RunConfigError, decode_run_config, merge_configs
 from ..core.topics import (COMMAND, CONTROLLER_STATUS, DETECTOR_STATUS, FAULT_FLAG, KEY_FIELDS,
                            PLANT_TRUTH, RECORD_BY_TOPIC, RUN_CONFIG, STATE, TRACE_FIELDS,
@@ -82,13 +83,13 @@ class BagContentError(ValueError):
 class Quantiles:
     """Count, min, max exactly and quantiles from a histogram of 1 us bins (ns values)."""
 
-    def __init__(self):
-        self.hist = {}
+    def __init__(self) -> None:
+        self.hist: dict[int, int] = {}
         self.count = 0
-        self.min = None
-        self.max = None
+        self.min: Any = None  # int (ns) once a value was added
+        self.max: Any = None
 
-    def add(self, ns):
+    def add(self, ns: Any) -> None:
         ns = np.asarray(ns, dtype=np.int64)
         if not len(ns):
             return
@@ -101,7 +102,7 @@ class Quantiles:
         for k, c in zip(keys.tolist(), counts.tolist()):
             h[k] = h.get(k, 0) + c
 
-    def quantile(self, q):
+    def quantile(self, q: float) -> int | None:
         if not self.count:
             return None
         rank = q * (self.count - 1)
@@ -112,12 +113,13 @@ class Quantiles:
                 return min(max(k * HIST_RES_NS, self.min), self.max)
         return self.max
 
-    def stats(self, with_min=True):
+    def stats(self, with_min: bool = True) -> dict[str, Any]:
         """{count, median_s, p99_s, max_s[, min_s]} (None values when empty)."""
         s = 1e-9
+        median, p99 = self.quantile(0.5), self.quantile(0.99)  # None when empty
         out = {'count': int(self.count),
-               'median_s': None if not self.count else self.quantile(0.5) * s,
-               'p99_s': None if not self.count else self.quantile(0.99) * s,
+               'median_s': None if median is None else median * s,
+               'p99_s': None if p99 is None else p99 * s,
                'max_s': None if self.max is None else self.max * s}
         if with_min:
             out['min_s'] = None if self.min is None else self.min * s
@@ -333,7 +335,7 @@ class BagRun:
     """What :func:`load_run` returns: metrics, timing, decimated trace and what was noticed."""
 
     bag_dir: Path
-    scenario: object
+    scenario: Scenario
     params_path: Path | None
     core_metrics: dict
     timing: dict
@@ -347,7 +349,7 @@ class BagRun:
     params_from_bag: list = field(default_factory=list)
     """Nodes whose ``/hydro/run_config`` in the bag gave the parameters (empty: none)."""
 
-    def metrics(self):
+    def metrics(self) -> dict[str, Any]:
         """:func:`hydro_ftc.core.metrics.compute_metrics` keys of the run, + scenario,
         controller."""
         m = dict(self.core_metrics)
@@ -361,7 +363,7 @@ def _is_bag_dir(path):
                               or any(path.glob('*.mcap')))
 
 
-def resolve_bag(path):
+def resolve_bag(path: str | Path) -> Path:
     """The bag directory ``path`` means: a bag directory itself; a run directory holding
     ``bag/`` (``hydro-ftc run --out DIR``); an ``.mcap`` file that is its directory's only
     bag file. Anything else is a FileNotFoundError saying what to pass instead."""
@@ -394,7 +396,7 @@ def resolve_bag(path):
     raise FileNotFoundError(f'bag directory {path} does not exist')
 
 
-def find_params(bag_dir):
+def find_params(bag_dir: str | Path) -> Path | None:
     """``params.yaml`` beside the bag (``DIR/params.yaml`` for ``DIR/bag``) or inside it."""
     found = find_params_file(bag_dir)
     return Path(found) if found else None
@@ -404,7 +406,7 @@ def find_params(bag_dir):
 class RunParameters:
     """The parameters of the run recorded in a bag, and where they came from."""
 
-    scenario: object
+    scenario: Scenario
     params_path: Path | None
     notes: list
     from_bag: list = field(default_factory=list)
@@ -420,7 +422,7 @@ def _bag_error(bag_dir, exc):
     return BagContentError(f'{bag_dir}: unreadable bag ({type(exc).__name__}: {exc})')
 
 
-def read_metadata(bag_dir):
+def read_metadata(bag_dir: str | Path) -> dict | None:
     """The bag's validated metadata dict (None without metadata.yaml); BagContentError if it
     is malformed or names files outside the bag."""
     try:
@@ -429,7 +431,8 @@ def read_metadata(bag_dir):
         raise _bag_error(bag_dir, exc) from None
 
 
-def recorded_run_configs(bag_dir, metadata=None):
+def recorded_run_configs(bag_dir: str | Path, metadata: dict | None = None
+                         ) -> tuple[list[tuple[str, dict]], list[str]]:
     """Decoded ``/hydro/run_config`` messages of the bag, in log-time order, and notes."""
     out, notes, bad = [], [], 0
     try:
@@ -445,7 +448,8 @@ def recorded_run_configs(bag_dir, metadata=None):
     return out, notes
 
 
-def bag_run_parameters(bag_dir, params_path=None, metadata=None):
+def bag_run_parameters(bag_dir: str | Path, params_path: str | Path | None = None,
+                       metadata: dict | None = None) -> RunParameters:
     """The :class:`RunParameters` of the run in ``bag_dir``.
 
     Sources, later ones winning: the defaults (``config/hydro_ftc.yaml``); ``params.yaml``
@@ -456,7 +460,7 @@ def bag_run_parameters(bag_dir, params_path=None, metadata=None):
     """
     bag_dir = Path(bag_dir)
     explicit = params_path is not None
-    params_path = Path(params_path) if explicit else find_params(bag_dir)
+    params_path = Path(params_path) if params_path is not None else find_params(bag_dir)
     notes = []
     scenario = load_scenario(params_path) if params_path is not None else load_scenario()
     configs, config_notes = recorded_run_configs(bag_dir, metadata)
@@ -484,14 +488,15 @@ def bag_run_parameters(bag_dir, params_path=None, metadata=None):
     elif nodes and len(nodes) < 3 and params_path is None:
         notes.append(f'{RUN_CONFIG} of {", ".join(nodes)} only: the other groups are the '
                      f'defaults')
-    run_name = bag_dir.resolve()
-    run_name = run_name.parent.name if run_name.name == 'bag' else run_name.name
+    resolved = bag_dir.resolve()
+    run_name = resolved.parent.name if resolved.name == 'bag' else resolved.name
     continuous = bool(graph.get('continuous', False))
     return RunParameters(replace(scenario, name=run_name), params_path, notes, nodes,
                          continuous)
 
 
-def load_bag_scenario(bag_dir, params_path=None):
+def load_bag_scenario(bag_dir: str | Path, params_path: str | Path | None = None
+                      ) -> tuple[Scenario, Path | None, list[str]]:
     """(scenario, params path or None, warnings) of the run recorded in ``bag_dir``
     (:func:`resolve_bag`: also a run directory or an .mcap file)."""
     bag_dir = resolve_bag(bag_dir)
@@ -747,7 +752,9 @@ def _plot_span_s(rp, metadata):
     return rp.scenario.n_samples * T
 
 
-def load_run(bag_dir, params_path=None, keep_trace=False, on_chunk=None, plot_points=2000):
+def load_run(bag_dir: str | Path, params_path: str | Path | None = None, keep_trace: bool = False,
+             on_chunk: Callable[[dict], None] | None = None,
+             plot_points: int | None = 2000) -> BagRun:
     """Read a bag once (and its parameters): metrics, timing, figures' data -> BagRun.
 
     ``bag_dir``: a bag directory, a run directory holding ``bag/``, or the bag's ``.mcap``

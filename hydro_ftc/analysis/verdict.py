@@ -11,7 +11,7 @@ are shown through :mod:`hydro_ftc.core.metric_names` (one declaration of name, u
 from __future__ import annotations
 
 import math
-from typing import List, NamedTuple, Optional
+from typing import Any, List, NamedTuple, Optional, Sequence
 
 from ..core.metric_names import CT_UNIT
 
@@ -36,7 +36,7 @@ PAPER_CASES = (
 Case 2 at 6.33 s, Case 3 never (a slight fault the FTC tolerates without detection)."""
 
 
-def paper_case(ct, mu, t_f_s):
+def paper_case(ct: float, mu: float, t_f_s: float) -> Optional[PaperCase]:
     """The :class:`PaperCase` with these fault parameters (relative 1e-6), else None."""
     if ct is None or mu is None or t_f_s is None:
         return None
@@ -47,7 +47,8 @@ def paper_case(ct, mu, t_f_s):
     return None
 
 
-def count_rises(times, values, before_s=None):
+def count_rises(times: Sequence[float], values: Sequence[bool], before_s: Optional[float] = None
+                ) -> tuple[int, Optional[float]]:
     """Number of False -> True changes of a flag (and the time of the first) in
     ``(times, values)``, counting only those before ``before_s`` when given. A flag that is
     True at the first entry counts as a rise there."""
@@ -209,7 +210,8 @@ def _episode_sentences(episodes):
     return out
 
 
-def run_verdict(metrics, controller=None, fault=None, false_alarms=None):
+def run_verdict(metrics: dict, controller: Optional[str] = None, fault: Optional[tuple] = None,
+                false_alarms: Any = None) -> List[str]:
     """The verdict of one run as a list of sentences.
 
     ``metrics``: the run's metrics dict; ``controller``: 'ftc' / 'nrc' (default
@@ -236,7 +238,7 @@ def run_verdict(metrics, controller=None, fault=None, false_alarms=None):
     return out
 
 
-def compare_verdict(label_a, m_a, label_b, m_b):
+def compare_verdict(label_a: str, m_a: dict, label_b: str, m_b: dict) -> str:
     """One line: what the second run does to the last-5 s tracking error and the detection
     compared with the first."""
     a, b = _get(m_a, 'rms_z1_m_last5'), _get(m_b, 'rms_z1_m_last5')
@@ -264,7 +266,7 @@ def compare_verdict(label_a, m_a, label_b, m_b):
     return '; '.join(parts) + '.' if parts else ''
 
 
-def published_note(fault) -> List[str]:
+def published_note(fault: Optional[tuple]) -> List[str]:
     """``['Paper: ...']`` for a paper case given as (ct, mu, t_f_s), else []."""
     case = paper_case(*fault) if fault else None
     if case is None:

@@ -559,8 +559,9 @@ class DetectorStage:
         self.isolation_model = model_for_scenario(scenario)
         self.isolation_state = initial_isolation_state()
 
-    def update(self, state) -> tuple:
-        """The detector-status record of the state record of sample k."""
+    def update(self, state) -> Any:
+        """The detector-status record of the state record of sample k (a run-time record class,
+        ``topics.DETECTOR_STATUS_RECORD.record``)."""
         det = self.detector
         was = self.i_m  # the last output (a clear in between shows as a fall at this sample)
         memory = DetectorStageMemory(det.memory, self.last_k, self.missing,
