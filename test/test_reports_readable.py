@@ -198,7 +198,8 @@ def test_compare_report_difference_column_and_verdict(bags, tmp_path):
         in page.sections['Verdict'], line
     results = page.sections['Results']
     assert 'difference FTC - NRC' in results
-    assert f'RMS tracking error, last 5 s mm {a:.3f} {b:.3f} {b - a:+.3f}' in results
+    assert f'RMS tracking error, last 5 s mm {a:.3f} {b:.3f} {b - a:+.3f} (FTC better)' \
+        in results
     assert 'jitter p99' not in page.text and '(ms)' not in page.text
 
 
@@ -218,8 +219,42 @@ def test_simulate_report_verdict_for_both_controllers(scenarios_dir, tmp_path):
     assert 'Comparison' in verdict and 'FTC' in verdict and 'NRC' in verdict
     assert 'NOT detected in 7.0 s' in verdict
     assert 'Paper (Case 3 (slight), Yao et al. 2014 Fig. 12): never detected' in verdict
-    assert 'difference FTC - NRC' not in page.sections['Results']   # FTC first: NRC - FTC
-    assert 'difference NRC - FTC' in page.sections['Results']
+
+
+def test_simulate_report_difference_reads_ftc_minus_nrc_with_words(scenarios_dir, tmp_path):
+    """simulate's difference column is the compared run minus the baseline (FTC - NRC), as
+    compare's: its sign and the words say which controller did better (main aa8fed8 showed
+    'difference NRC - FTC', a positive number for FTC's smaller error, and no words)."""
+    out = tmp_path / 'sim'
+    assert simulate_cli.main([str(scenarios_dir / 'case1.yaml'), '--set', 'sim.duration_s=7.0',
+                              '--out', str(out)]) == 0
+    ftc = json.loads((out / 'metrics.json').read_text())
+    nrc = json.loads((out / 'metrics_nrc.json').read_text())
+    page = visible((out / 'report.html').read_text())
+    results = page.sections['Results']
+    assert results.startswith('quantity unit NRC FTC difference FTC - NRC definition'), results
+    a, b = nrc['rms_z1_m_last5'] * 1e3, ftc['rms_z1_m_last5'] * 1e3
+    assert b < a
+    assert f'RMS tracking error, last 5 s mm {a:.3f} {b:.3f} {b - a:+.3f} (FTC better)' \
+        in results
+    # no direction (the truth, a time): the signed number alone; equal values say so
+    assert f'true fault coefficient C_t m³/(s·√Pa) {nrc["ct_true"]:.4g} {ftc["ct_true"]:.4g} 0 ' \
+        in results
+    md = (out / 'report.md').read_text()
+    assert '| quantity | unit | NRC | FTC | difference FTC - NRC | definition |' in md
+    # the same wording as compare's
+    assert page.sections['Verdict'].startswith(
+        f'Comparison FTC cuts the last-5 s RMS tracking error from {a:.2f} mm (NRC)')
+
+
+def test_metric_difference_words():
+    rms = describe('rms_z1_m_last5')
+    assert rms.difference(0.0112, 0.00134, 'FTC') == '-9.860 (FTC better)'
+    assert rms.difference(0.00134, 0.0112, 'NRC') == '+9.860 (NRC worse)'
+    assert rms.difference(0.001, 0.001, 'FTC') == '0 (same)'
+    assert rms.difference(None, 0.001, 'FTC') == '-'
+    assert describe('true_detection_rate').difference(0.5, 0.9, 'B') == '+40 (B better)'
+    assert describe('first_detection_s').difference(6.6, 6.5, 'B') == '-0.100'
 
 
 def test_analyze_prints_progress_for_a_long_bag(bags, capsys):

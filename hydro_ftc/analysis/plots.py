@@ -435,8 +435,13 @@ def metrics_rows(metrics: Mapping[str, dict]) -> tuple[list[str], dict[str, dict
 def readable_rows(metrics: Mapping[str, dict], difference: bool = False
                   ) -> tuple[list[str], list[list[str]]]:
     """(header, rows) of the declared metrics (:mod:`hydro_ftc.core.metric_names`) present in
-    any run: quantity, unit, one column per run [, the difference last - first], definition.
-    Empty rows when no key is declared."""
+    any run: quantity, unit, one column per run [, the difference], definition. Empty rows when
+    no key is declared.
+
+    The difference (``difference`` and two runs) is the second run minus the first - the
+    compared run minus the baseline, as ``compare BAG_A BAG_B`` and ``simulate`` (NRC the
+    baseline, FTC compared) order them - with its sign and, where a direction is declared,
+    which is better: ``-9.821 (FTC better)`` (:meth:`MetricName.difference`)."""
     from ..core.metric_names import RUN_METRICS
     labels = list(metrics)
     header = ['quantity', 'unit'] + [str(lb) for lb in labels]
@@ -451,9 +456,8 @@ def readable_rows(metrics: Mapping[str, dict], difference: bool = False
         row = [decl.name, decl.unit or '-'] + [decl.text(metrics[lb].get(decl.key))
                                               for lb in labels]
         if diff:
-            a, b = (decl.value(metrics[lb].get(decl.key)) for lb in labels)
-            row.append('-' if a is None or b is None else
-                       ('0' if a == b else format(b - a, '+' + decl.fmt.replace('d', '.0f'))))
+            a, b = (metrics[lb].get(decl.key) for lb in labels)
+            row.append(decl.difference(a, b, str(labels[1])))
         rows.append(row + [decl.definition])
     return header, rows
 

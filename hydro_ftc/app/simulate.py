@@ -92,8 +92,12 @@ def main(argv: list[str] | None = None) -> int:
             rises, _ = count_rises(tr['t_s'], tr['i_m'] > 0.5, onset)
             f = scen.fault
             verdict[c.upper()] = run_verdict(m, c, (f.ct, f.mu, f.t_f_s), rises)
+        # the report's columns: the baseline (NRC) first, the compared run (FTC) second, so
+        # the difference column reads FTC - NRC, as `compare NRC_BAG FTC_BAG` does
+        shown = ({'NRC': metrics['NRC'], 'FTC': metrics['FTC']} if len(metrics) == 2
+                 else metrics)
         report = plots.write_report(out, f'hydro_ftc simulate: {scenarios[primary].name}',
-                                    metrics, figures, verdict=verdict,
+                                    shown, figures, verdict=verdict,
                                     difference=len(metrics) == 2)
         print(f'report: {report}', file=sys.stderr)
     print(f'metrics: {out / "metrics.json"}', file=sys.stderr)

@@ -18,7 +18,8 @@ from typing import Dict, NamedTuple, Optional
 
 class MetricName(NamedTuple):
     """Declaration of one metric key: readable name, display unit, scale SI -> unit,
-    definition (edge cases included), and the number format of the shown value."""
+    definition (edge cases included), the number format of the shown value, and which way is
+    better (``'lower'``, ``'higher'``, or ``''`` when neither is: a time, a count, the truth)."""
 
     key: str
     name: str
@@ -26,6 +27,7 @@ class MetricName(NamedTuple):
     scale: float
     definition: str
     fmt: str = '.4g'
+    better: str = ''
 
     def value(self, raw):
         """The stored value in the display unit (None for None / non-numbers)."""
@@ -46,14 +48,41 @@ class MetricName(NamedTuple):
             return str(int(round(v)))
         return format(v, self.fmt)
 
+    def difference(self, a, b, label_b=''):
+        """``b - a`` in the display unit with its sign ('+0.312', '-9.821'; '0' when equal,
+        '-' when either is empty), and for a declared direction whether ``label_b`` (the run
+        ``b``) is better or worse: '-9.821 (FTC better)'."""
+        va, vb = self.value(a), self.value(b)
+        if va is None or vb is None or not (math.isfinite(va) and math.isfinite(vb)):
+            return '-'
+        if va == vb:
+            return '0 (same)' if self.better else '0'
+        text = format(vb - va, '+' + self.fmt.replace('d', '.0f'))
+        if not self.better:
+            return text
+        wins = vb < va if self.better == 'lower' else vb > va
+        who = f'{label_b} ' if label_b else ''
+        return f'{text} ({who}{"better" if wins else "worse"})'
+
     @property
     def label(self):
         """``name (unit)``, or the name alone for dimensionless counts."""
         return f'{self.name} ({self.unit})' if self.unit else self.name
 
 
+LOWER_IS_BETTER = frozenset((
+    'detection_delay_s', 'alarm_time_before_fault_s', 'false_detection_rate',
+    'fault_leak_at_detection_lpm', 'theta_hat_rel_error', 'rms_z1_m_1_to_tf',
+    'max_abs_z1_m_1_to_tf', 'rms_z1_m_last5', 'max_abs_z1_m_last5', 'recovery_time_s'))
+"""Keys where a smaller value is the better result (an earlier detection, fewer false alarms,
+a detection at a smaller leak, a smaller tracking or estimate error, a faster recovery)."""
+HIGHER_IS_BETTER = frozenset(('true_detection_rate',))
+"""Keys where a larger value is the better result."""
+
+
 def _m(key, name, unit, scale, definition, fmt='.4g'):
-    return MetricName(key, name, unit, scale, definition, fmt)
+    better = 'lower' if key in LOWER_IS_BETTER else 'higher' if key in HIGHER_IS_BETTER else ''
+    return MetricName(key, name, unit, scale, definition, fmt, better)
 
 
 CT_UNIT = 'm³/(s·√Pa)'
