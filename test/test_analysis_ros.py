@@ -81,6 +81,12 @@ def test_replay_publish_delivers_the_recorded_bytes(short_bag, rclpy_context):
         guard.cancel()
         node.destroy_node()
     assert proc.returncode == 0, out
+    # what a person sees: the wait, who matched, what is published, the closing line
+    assert 'waiting for subscribers (DDS discovery, at most 30 s)' in out \
+        or 'every topic (2) has a subscriber' in out, out
+    assert 'every topic (2) has a subscriber after' in out, out
+    n = sum(1 for _ in read_messages(bag, topics=[topics.STATE, topics.FAULT_FLAG]))
+    assert f'publishing {n:,} messages over' in out and f'published {n:,} messages' in out, out
     expected = [m.data for m in read_messages(bag, topics=[topics.STATE])]
     assert len(expected) == len(trace['t_s'])
     # Other test sessions on this machine pick random domains too; a rare collision with a

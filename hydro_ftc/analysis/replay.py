@@ -34,7 +34,7 @@ replay equals a simulation with those settings.
 
 Publishing::
 
-    hydro-ftc replay BAG --publish [--rate R] [--topics T ...] [--wait-s S]
+    hydro-ftc replay BAG --publish [--rate R] [--topics T ...] [--wait-s S] [--quiet]
                                    [--domain-id N | --current-domain]
 
 publishes every recorded message (serialized CDR bytes, ``Publisher.publish(bytes)`` =
@@ -47,6 +47,12 @@ feeds a graph running on this machine by accident (its old samples would be stra
 that graph, issue 14). ``--domain-id N`` publishes on N; ``--current-domain`` on the current
 ``ROS_DOMAIN_ID`` (0 if unset) - into a running monitor or graph on purpose. Localhost
 discovery either way (:mod:`hydro_ftc.graph_env`).
+
+Progress on stderr (:class:`hydro_ftc.app.progress.PublishProgress`; ``--quiet``: only the
+closing line): what it waits for (how many topics have a subscriber yet, once a second; at the
+start which have none), then every 2 s (a terminal: a line rewritten every 0.5 s) the messages
+and the recorded time published of the bag's (metadata.yaml), the message rate, the speed
+against the recorded timing and the time left (ETA), and a closing line.
 """
 from __future__ import annotations
 
@@ -58,7 +64,7 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Mapping, TextIO
+from typing import TYPE_CHECKING, Any, Mapping, TextIO
 
 import numpy as np
 
@@ -69,6 +75,7 @@ from ..core.simulator import scenario_info
 from ..core.topics import FAULT_FLAG, STATE_RECORD
 
 if TYPE_CHECKING:
+    from ..app.progress import PublishProgress
     from ..core.params import Scenario
 
 ALLOWED_GROUPS = ('detector.', 'design.')
@@ -343,26 +350,51 @@ def join_environment(domain_id: int | None = None) -> Any:
     return apply_to_current_process(domain_id=0)
 
 
+def bag_extent(bag_dir: str | Path,
+               topics: set[str] | None = None) -> tuple[int | None, float | None]:
+    """(messages, recorded span in s) of the bag's ``topics`` (all when None) from its
+    metadata.yaml; (None, None) when the bag has none."""
+    from ..bag.metadata import read_metadata_file
+    info = read_metadata_file(str(bag_dir))
+    if not info:
+        return None, None
+    total = 0
+    for entry in info.get('topics_with_message_count') or []:
+        name = (entry.get('topic_metadata') or {}).get('name')
+        if topics is None or name in topics:
+            total += int(entry.get('message_count') or 0)
+    span_ns = (info.get('duration') or {}).get('nanoseconds')
+    return total, (None if span_ns is None else int(span_ns) * 1e-9)
+
+
 def publish_bag(bag_dir: str | Path, rate: float = 1.0, topics: list[str] | None = None,
                 wait_s: float = 1.0, linger_s: float = 0.5,
-                log: Callable[..., None] = print) -> int:
+                progress: PublishProgress | None = None) -> int:
     """Publish the bag's messages with their recorded timing / ``rate``; returns the count.
 
-    Raises KeyboardInterrupt through to the caller after cleaning up.
+    ``progress``: a :class:`hydro_ftc.app.progress.PublishProgress` told about the discovery
+    wait and every message (default: one on stderr). Raises KeyboardInterrupt through to the
+    caller after cleaning up.
     """
     import rclpy
 
+    from ..app.progress import PublishProgress
     from ..bag.reader import message_class, read_messages
 
     if not rate > 0.0 or not math.isfinite(rate):
         raise ValueError('--rate must be a positive finite number')
     meta = bag_topics(bag_dir)
     wanted = set(topics) if topics else None
+    if progress is None:
+        total, span_s = bag_extent(bag_dir, wanted)
+        progress = PublishProgress(total, span_s, rate)
     signal.signal(signal.SIGINT, signal.default_int_handler)  # even as a background job
     rclpy.init()
     node = rclpy.create_node('hydro_replay')
     publishers = {}
     count = 0
+    bag_s = 0.0
+    finished = False
     try:
         def publisher(topic, type_name):
             pub = publishers.get(topic)
@@ -376,24 +408,38 @@ def publish_bag(bag_dir: str | Path, rate: float = 1.0, topics: list[str] | None
             if wanted is None or topic in wanted:
                 publisher(topic, type_name)
         # DDS discovery runs in its own threads: let subscribers match - until every topic
-        # has one, at most wait_s (a bag played to nobody is still published)
-        deadline = time.monotonic() + wait_s
-        while time.monotonic() < deadline and not all(
-                p.get_subscription_count() > 0 for p in publishers.values()):
+        # has one, at most wait_s (a bag played to nobody is still published); say so
+        t0 = time.monotonic()
+        deadline = t0 + wait_s
+        next_say = t0
+
+        def unmatched():
+            return sorted(t for t, p in publishers.items() if p.get_subscription_count() == 0)
+
+        while time.monotonic() < deadline and unmatched():
+            now = time.monotonic()
+            if now >= next_say:
+                progress.waiting(len(publishers) - len(unmatched()), len(publishers), now - t0,
+                                 wait_s)
+                next_say = now + 1.0
             time.sleep(0.02)
+        progress.start(unmatched(), len(publishers), time.monotonic() - t0)
         wall0, log0 = 0.0, None  # set at the first message
         for m in read_messages(bag_dir, topics=wanted):
             if log0 is None:
                 log0, wall0 = m.log_time_ns, time.monotonic()
-            delay = wall0 + (m.log_time_ns - log0) * 1e-9 / rate - time.monotonic()
+            bag_s = (m.log_time_ns - log0) * 1e-9
+            delay = wall0 + bag_s / rate - time.monotonic()
             if delay > 0.0:
                 time.sleep(delay)
             publisher(m.topic, m.type_name).publish(m.data)
             count += 1
+            progress.update(count, bag_s)
         time.sleep(linger_s)  # reliable writers: give late acknowledgements a moment
+        finished = True
         return count
     finally:
-        log(f'published {count} messages')
+        progress.finish(count, bag_s, interrupted=not finished)
         node.destroy_node()
         rclpy.try_shutdown()
 
@@ -412,6 +458,8 @@ def _parser():
     ap.add_argument('--publish', action='store_true', help='publish the recorded messages')
     ap.add_argument('--rate', type=float, default=1.0, help='publish speed factor (2 = 2x)')
     ap.add_argument('--topics', nargs='+', default=None, help='publish only these topics')
+    ap.add_argument('--quiet', action='store_true',
+                    help='--publish: no progress lines (the closing line stays)')
     ap.add_argument('--wait-s', type=float, default=1.0,
                     help='discovery time before the first message is published (s): '
                     'publishing starts once every topic has a subscriber, or after this')
@@ -451,8 +499,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f'hydro-ftc replay: publishing on ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}',
                   file=sys.stderr, flush=True)
         try:
+            from ..app.progress import PublishProgress
+            wanted = set(args.topics) if args.topics else None
+            total, span_s = bag_extent(args.bag, wanted)
             publish_bag(args.bag, args.rate, args.topics, args.wait_s,
-                        log=lambda s: print(s, file=sys.stderr))
+                        progress=PublishProgress(total, span_s, args.rate, quiet=args.quiet))
         except ValueError as exc:
             print(f'hydro-ftc replay: {exc}', file=sys.stderr)
             return 2
