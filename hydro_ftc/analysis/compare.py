@@ -20,12 +20,12 @@ from .verdict import compare_verdict
 from .trace_from_bag import BagContentError, load_run
 
 
-def _slug(label):
+def _slug(label: Any) -> str:
     import re
     return re.sub(r'[^A-Za-z0-9]+', '_', str(label)).strip('_').lower() or 'run'
 
 
-def _labels(runs, given):
+def _labels(runs: list, given: str | None) -> list[str]:
     if given:
         labels = [s.strip() for s in given.split(',')]
         if len(labels) != len(runs) or len(set(labels)) != len(labels):
@@ -39,7 +39,7 @@ def _labels(runs, given):
     return labels
 
 
-def _parser():
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog='hydro-ftc compare',
                                  description='compare two recorded runs (e.g. NRC vs FTC)')
     ap.add_argument('bag_a')

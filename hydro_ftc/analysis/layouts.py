@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import NamedTuple, Tuple
+from typing import Any, NamedTuple, Tuple
 from xml.sax.saxutils import quoteattr
 
 from ..bag.plot_series import SERIES_BY_RECORD
@@ -77,7 +77,7 @@ def plotjuggler_path(s: Series) -> str:
     return SERIES_BY_RECORD[s.record].plotjuggler_path(s.field)
 
 
-def _split(ids, direction='column'):
+def _split(ids: list[str], direction: str = 'column') -> Any:
     """A Foxglove mosaic tree of panel ids (balanced binary splits)."""
     if len(ids) == 1:
         return ids[0]
@@ -110,7 +110,7 @@ def foxglove_layout() -> dict:
 
 def plotjuggler_layout() -> str:
     """The PlotJuggler layout XML (one tab, the panels stacked in two columns)."""
-    def area(p):
+    def area(p: Any) -> str:
         curves = '\n'.join(f'       <curve name={quoteattr(plotjuggler_path(s))} '
                            f'color="{s.color}"/>' for s in p.series)
         return (f'     <DockArea name={quoteattr(p.title)}>\n'

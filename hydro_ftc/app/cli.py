@@ -45,7 +45,7 @@ BAG_COMMANDS = {'repair': ('hydro_ftc.bag.repair', 'repair_main'),
                 'export': ('hydro_ftc.analysis.export', 'main')}
 
 
-def _usage():
+def _usage() -> str:
     lines = ['usage: hydro-ftc COMMAND [ARGS]', '', 'commands:']
     lines += [f'  {name:<10} {desc}' for name, (_, _, desc) in COMMANDS.items()]
     return '\n'.join(lines)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import sys
 import threading
-from typing import Callable, TextIO
+from typing import Any, Callable, TextIO
 
 
 class Watcher:
@@ -36,10 +36,10 @@ class Watcher:
                                        kwargs={'stop_future': self.stop}, daemon=True)
         self.thread.start()
 
-    def _on_status(self, msg):
+    def _on_status(self, msg: Any) -> None:
         self.status = self._parse(msg)
 
-    def _on_diag(self, msg):
+    def _on_diag(self, msg: Any) -> None:
         for st in msg.status:
             if st.name == 'hydro_ftc/detector':
                 for kv in st.values:

@@ -103,7 +103,7 @@ def prepare_out_dir(out: str | os.PathLike[str], overwrite: bool = False) -> lis
     return removed
 
 
-def _nest(flat):
+def _nest(flat: dict[str, Any]) -> dict[str, Any]:
     tree = {}
     for key, value in flat.items():
         node = tree

@@ -17,7 +17,7 @@ from ..core.simulator import simulate
 from .hints import HintingParser, check_scenario_path
 
 
-def _parser():
+def _parser() -> HintingParser:
     ap = HintingParser(prog='hydro-ftc simulate', description=__doc__.split('\n')[2])
     ap.add_argument('scenario', help='scenario YAML (ros__parameters form)')
     ap.add_argument('--controller', choices=('nrc', 'ftc'),
@@ -29,7 +29,7 @@ def _parser():
     return ap
 
 
-def _jsonable(metrics):
+def _jsonable(metrics: dict) -> dict:
     return {k: v for k, v in metrics.items()}
 
 

@@ -35,7 +35,7 @@ except (OSError, AttributeError):  # not Linux
     _PRCTL = None
 
 
-def _recorder_fifo():
+def _recorder_fifo() -> None:
     """SCHED_FIFO at the nodes' default priority, if permitted (else unchanged)."""
     from ..ros.params import NODE_DEFAULTS
     try:
@@ -55,7 +55,7 @@ def child_setup(cpus: Sequence[int] | None = None, fifo: bool = False,
         from ..ros.params import NODE_DEFAULTS  # noqa: F401 - import before the fork's exec
     parent = os.getpid() if parent_pid is None else parent_pid
 
-    def setup():
+    def setup() -> None:
         if _PRCTL is not None:
             _PRCTL(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
             if os.getppid() != parent:
@@ -268,7 +268,7 @@ class Interrupts:
     def __bool__(self) -> bool:
         return bool(self.received)
 
-    def _on_signal(self, signum, frame):
+    def _on_signal(self, signum: int, frame: Any) -> None:
         self.received.append(signum)
 
     def __enter__(self) -> 'Interrupts':

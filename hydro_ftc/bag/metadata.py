@@ -18,7 +18,7 @@ negative count, message counts that do not add up, or a file path that resolves 
 bag directory (``../``, an absolute path, a symlink leading out) is a :class:`BagFormatError`
 naming the file and what is wrong. Every path a bag names goes through :func:`path_inside`.
 """
-from typing import Any
+from typing import Any, Iterable
 import os
 from dataclasses import dataclass, field
 
@@ -79,7 +79,7 @@ class TopicStats:
     message_count: int = 0
 
 
-def build_metadata(file_name: str, topics: list, message_count: int, start_ns: int, end_ns: int,
+def build_metadata(file_name: str, topics: Iterable, message_count: int, start_ns: int, end_ns: int,
                    custom_data: dict | None = None) -> dict[str, Any]:
     """The inner ``rosbag2_bagfile_information`` dict.
 

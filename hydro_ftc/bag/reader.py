@@ -61,12 +61,12 @@ _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x03, 0x04, 0x05, 0x06
 _LOG_TIME = attrgetter('log_time_ns')
 
 
-def _string_at(buf, pos):
+def _string_at(buf: bytes, pos: int) -> tuple[str, int]:
     n = _U32.unpack_from(buf, pos)[0]
     return buf[pos + 4:pos + 4 + n].decode('utf-8', 'replace'), pos + 4 + n
 
 
-def _chunk_records(stream, index, path=''):
+def _chunk_records(stream: Any, index: Any, path: str = '') -> Any:
     """Uncompressed records of the chunk at ``index`` (bytes), CRC-checked; a damaged chunk
     is a BagFormatError naming ``path`` and the offset."""
     where = f'{path}: chunk at byte {index.chunk_start_offset}'
@@ -105,7 +105,7 @@ def _chunk_records(stream, index, path=''):
     return records
 
 
-def _walk(records, channels, schemas, wanted):
+def _walk(records: Any, channels: dict, schemas: dict, wanted: Any) -> list:
     """BagMessages of one chunk's records (channels of ``wanted`` topics), in file order."""
     out = []
     append = out.append
@@ -142,7 +142,7 @@ def _walk(records, channels, schemas, wanted):
     return out
 
 
-def _read_indexed(path, topics):
+def _read_indexed(path: str, topics: Any) -> Iterator[BagMessage] | None:
     """Messages of a closed ``.mcap`` via its chunk index, lazily; None if it has no index."""
     stream = open(path, 'rb')
     try:
@@ -163,7 +163,7 @@ def _read_indexed(path, topics):
         indexes = [c for c in indexes
                    if not c.message_index_offsets or wanted_ids & set(c.message_index_offsets)]
 
-    def generate():
+    def generate() -> Iterator[BagMessage]:
         # Chunks in start-time order; after loading chunk j, every message logged before the
         # start of chunk j+1 can be emitted (no later chunk holds an earlier one); the rest of
         # chunk j (its overlap with the next chunks) waits in ``pending``. Memory: one chunk
@@ -190,7 +190,7 @@ def _read_indexed(path, topics):
     return generate()
 
 
-def _read_scanned(path, topics, notes=None):
+def _read_scanned(path: str, topics: Any, notes: list | None = None) -> list:
     schemas, channels, out = {}, {}, []
     state = ScanState()
     for record in scan(path, state):
@@ -213,7 +213,7 @@ def _read_scanned(path, topics, notes=None):
     return out
 
 
-def _file_messages(path, topics, notes=None):
+def _file_messages(path: str, topics: Any, notes: list | None = None) -> Iterator[BagMessage]:
     messages = _read_indexed(path, topics)
     return messages if messages is not None else iter(_read_scanned(path, topics, notes))
 

@@ -24,6 +24,7 @@ import glob
 import os
 import shutil
 import sys
+from typing import Any
 from dataclasses import dataclass
 
 from .metadata import (METADATA_FILE, PARAMS_FILE, BagFormatError, TopicStats, build_metadata,
@@ -73,7 +74,7 @@ class RepairResult:
     backup: str = ''
 
 
-def _topic_from_channel(channel, schemas):
+def _topic_from_channel(channel: Channel, schemas: dict[int, Schema]) -> TopicStats:
     schema = schemas.get(channel.schema_id)
     return TopicStats(
         name=channel.topic,
@@ -83,7 +84,7 @@ def _topic_from_channel(channel, schemas):
         serialization_format=channel.message_encoding)
 
 
-def _failed(exc, where, hint):
+def _failed(exc: BaseException, where: Any, hint: str) -> RepairError:
     cause = exc.cause if isinstance(exc, BagWriteError) else exc
     code = getattr(cause, 'errno', None) or errno.EIO
     reason = os.strerror(code) if getattr(cause, 'errno', None) else str(cause)
@@ -150,7 +151,7 @@ def repair(bag_dir: str | os.PathLike[str], rewrite: bool = True, backup: bool =
     return RepairResult(info, state, rewritten=True, backup=saved)
 
 
-def _remove(path):
+def _remove(path: str) -> None:
     if os.path.isdir(path) and not os.path.islink(path):
         shutil.rmtree(path, ignore_errors=True)
     else:
@@ -160,7 +161,7 @@ def _remove(path):
             pass
 
 
-def _copy(path, dest_dir, probe):
+def _copy(path: str, dest_dir: str, probe: ScanState) -> tuple[dict, ScanState]:
     """Write the readable part of ``path`` as a clean bag in ``dest_dir``; (info, ScanState)."""
     state = ScanState()
     writer = BagWriter(dest_dir, compression=probe.compression or 'none',
@@ -189,7 +190,7 @@ def _copy(path, dest_dir, probe):
     return writer.close(), state
 
 
-def _declare(writer, channel, schemas):
+def _declare(writer: BagWriter, channel: Channel, schemas: dict[int, Schema]) -> None:
     """Declare ``channel`` in ``writer`` with the schema text and QoS found in the file."""
     topic = _topic_from_channel(channel, schemas)
     schema = schemas.get(channel.schema_id)
@@ -199,7 +200,7 @@ def _declare(writer, channel, schemas):
                      serialization_format=topic.serialization_format)
 
 
-def _metadata_from_scan(path, write=True):
+def _metadata_from_scan(path: str, write: bool = True) -> dict:
     """Metadata dict of an ``.mcap`` from a full scan; written to its directory if ``write``."""
     state = ScanState()
     schemas, channels, topics = {}, {}, {}

@@ -101,7 +101,7 @@ def _chunk_compression(body: bytes) -> str:
     return body[32:32 + size].decode('utf-8')
 
 
-def _parse(opcode, body):
+def _parse(opcode: Any, body: bytes) -> list:
     data = ReadDataStream(io.BytesIO(body))
     if opcode == Opcode.MESSAGE:
         return [Message.read(data, len(body))]
@@ -112,8 +112,9 @@ def _parse(opcode, body):
             if len(chunk.data) != chunk.uncompressed_size:
                 raise ValueError('chunk size mismatch')
         return [r for r in records if isinstance(r, (Schema, Channel, Message))]
-    readers = {Opcode.HEADER: Header, Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel,
-               Opcode.METADATA: Metadata, Opcode.FOOTER: Footer, Opcode.DATA_END: DataEnd}
+    readers: dict[Any, Any] = {Opcode.HEADER: Header, Opcode.SCHEMA: Schema,
+                               Opcode.CHANNEL: Channel, Opcode.METADATA: Metadata,
+                               Opcode.FOOTER: Footer, Opcode.DATA_END: DataEnd}
     cls = readers.get(opcode)
     if cls is None:
         return []  # indexes, attachments, statistics...: not needed to rebuild a bag

@@ -208,7 +208,7 @@ class ControllerNode(RunFollower, Node):
         return (self.pub_cmd, self.pub_ctl)
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> None:
     """Console script ``controller``."""
     raise SystemExit(run_node(ControllerNode, NAME, args))
 

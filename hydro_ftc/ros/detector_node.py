@@ -253,7 +253,7 @@ class DetectorNode(RunFollower, Node):
         return (self.pub_det, self.pub_flag, self.pub_res, self.pub_class)
 
 
-def main(args=None):
+def main(args: list[str] | None = None) -> None:
     """Console script ``detector``."""
     raise SystemExit(run_node(DetectorNode, NAME, args))
 

@@ -16,7 +16,7 @@ in samples, so a lockstep run stays deterministic).
 """
 from __future__ import annotations
 
-from typing import Callable, List, Optional, Tuple
+from typing import Any, Callable, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
@@ -41,11 +41,11 @@ class Status:
         self.message = ''
         self.values: List[Tuple[str, str]] = []
 
-    def summary(self, level, message: str) -> None:
+    def summary(self, level: Any, message: str) -> None:
         """Set the level (``Status.OK`` ... ``STALE``) and the one-line message."""
         self.level, self.message = level, message
 
-    def add(self, key: str, value) -> None:
+    def add(self, key: str, value: Any) -> None:
         """A key/value pair (the value as ``str(value)``)."""
         self.values.append((str(key), str(value)))
 
@@ -55,7 +55,7 @@ class Status:
                                 values=[KeyValue(key=k, value=v) for k, v in self.values])
 
 
-def diagnostics_publisher(node):
+def diagnostics_publisher(node: Any) -> Any:
     """The node's one ``/diagnostics`` publisher (created on first use)."""
     pub = getattr(node, '_hydro_diagnostics_pub', None)
     if pub is None:
@@ -71,7 +71,7 @@ class Updater:
     :meth:`update` is called. ``wrap`` wraps the timer callback (a node's input guard).
     """
 
-    def __init__(self, node, period_s: Optional[float] = None, hardware_id: str = HARDWARE_ID,
+    def __init__(self, node: Any, period_s: Optional[float] = None, hardware_id: str = HARDWARE_ID,
                  wrap: Optional[Callable] = None) -> None:
         self.node = node
         self.hardware_id = hardware_id

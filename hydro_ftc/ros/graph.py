@@ -16,6 +16,7 @@ import os
 import struct
 import sys
 import time
+from typing import Any, Callable, Collection, Mapping
 
 import rclpy
 from rclpy.clock import Clock, ClockType
@@ -35,12 +36,13 @@ from .params import startup_or_exit
 from .spin import init, spin
 
 
-def steady_clock():
+def steady_clock() -> Clock:
     """A monotonic clock for wall-time timers (independent of use_sim_time)."""
     return Clock(clock_type=ClockType.STEADY_TIME)
 
 
-def missing_subscribers(node, publisher, topic, required):
+def missing_subscribers(node: Any, publisher: Any, topic: str, required: Collection[str]
+                        ) -> list[str]:
     """Names in ``required`` not yet subscribed to ``topic`` (or ['<matching>'])."""
     names = {i.node_name for i in node.get_subscriptions_info_by_topic(topic)}
     missing = [f'{n} on {topic}' for n in required if n not in names]
@@ -49,7 +51,8 @@ def missing_subscribers(node, publisher, topic, required):
     return missing
 
 
-def missing_publishers(node, subscription, topic, required):
+def missing_publishers(node: Any, subscription: Any, topic: str, required: Collection[str]
+                       ) -> list[str]:
     """Names in ``required`` not yet publishing ``topic`` (or ['<matching>'])."""
     names = {i.node_name for i in node.get_publishers_info_by_topic(topic)}
     missing = [f'{n} publishing {topic}' for n in required if n not in names]
@@ -69,16 +72,17 @@ class InputGuard:
     dead context are ignored. ``counts`` feeds /diagnostics and the end-of-run summary.
     """
 
-    def __init__(self, node):
+    def __init__(self, node: Any) -> None:
         self.node = node
-        self.counts = {}
-        self._logged = set()
-        self.on_reject = None  # called with the topic after each reject (TrafficWatch.poll_topic)
+        self.counts: dict[tuple[str, str], int] = {}
+        self._logged: set = set()
+        # called with the topic after each reject (TrafficWatch.poll_topic)
+        self.on_reject: Callable[[str], None] | None = None
 
-    def total(self):
+    def total(self) -> int:
         return sum(self.counts.values())
 
-    def reject(self, topic, kind, text):
+    def reject(self, topic: str, kind: str, text: str) -> None:
         key = (topic, kind)
         self.counts[key] = self.counts.get(key, 0) + 1
         if key not in self._logged:
@@ -89,7 +93,7 @@ class InputGuard:
         if self.on_reject is not None:
             self.on_reject(topic)
 
-    def wrap(self, topic, handler, max_bytes=None):
+    def wrap(self, topic: str, handler: Callable, max_bytes: int | None = None) -> Callable:
         """``handler`` guarded (see the class docstring). ``max_bytes``: a serialized (raw)
         message longer than this is rejected as ``oversize`` before anything decodes it."""
         import traceback
@@ -115,12 +119,12 @@ class InputGuard:
             return None
         return guarded
 
-    def as_text(self):
+    def as_text(self) -> str:
         """``topic kind=count, ...`` of the rejects so far ('' if none)."""
         return ', '.join(f'{t} {k}={n}' for (t, k), n in sorted(self.counts.items()))
 
 
-def duplicate_nodes(node):
+def duplicate_nodes(node: Any) -> int:
     """Other nodes with this node's name on the domain (two graphs on one ROS_DOMAIN_ID)."""
     me = node.get_name()
     ns = node.get_namespace()
@@ -145,7 +149,8 @@ class TrafficWatch:
 
     RECHECK_S = 0.2
 
-    def __init__(self, node, expected, period_s=1.0, wrap=None):
+    def __init__(self, node: Any, expected: Mapping[str, Collection[str]], period_s: float = 1.0,
+                 wrap: Callable | None = None) -> None:
         self.node = node
         self.expected = {t: set(names) for t, names in expected.items()}
         self.strays = {}
@@ -153,7 +158,7 @@ class TrafficWatch:
         callback = self.poll if wrap is None else wrap('traffic', self.poll)
         self.timer = node.create_timer(period_s, callback, clock=steady_clock())
 
-    def poll_topic(self, topic):
+    def poll_topic(self, topic: str) -> None:
         names = self.expected.get(topic)
         if names is None:
             return
@@ -173,19 +178,19 @@ class TrafficWatch:
                     'graph should: its messages are not trusted; the run is reported as '
                     'contaminated if any reaches this node')
 
-    def poll(self):
+    def poll(self) -> None:
         for topic in self.expected:
             self.poll_topic(topic)
 
-    def only_expected(self, topic):
+    def only_expected(self, topic: str) -> bool:
         """True if every publisher of ``topic`` visible now is one of the graph's."""
         names = self.expected.get(topic, set())
         return all(i.node_name in names for i in self.node.get_publishers_info_by_topic(topic))
 
-    def as_dict(self):
+    def as_dict(self) -> dict[str, list[str]]:
         return {t: sorted(n) for t, n in sorted(self.strays.items()) if n}
 
-    def as_text(self):
+    def as_text(self) -> str:
         return '; '.join(f'{t}: {", ".join(n)}' for t, n in self.as_dict().items())
 
 
@@ -213,8 +218,12 @@ class StartupWait:
     of the other node's name can lag behind the endpoints that complete the handshake).
     """
 
-    def __init__(self, node, missing, on_connected, on_timeout, timeout_s, on_refused=None,
-                 on_unique=None, busy=None):
+    def __init__(self, node: Any, missing: Callable[[], list[str]],
+                 on_connected: Callable[[], None], on_timeout: Callable[[], None],
+                 timeout_s: float,
+                 on_refused: Callable[[], None] | None = None,
+                 on_unique: Callable[[], None] | None = None,
+                 busy: Callable[[], str | None] | None = None) -> None:
         self.node, self.missing = node, missing
         self.on_connected, self.on_timeout = on_connected, on_timeout
         self.on_refused = on_refused or on_timeout
@@ -312,7 +321,7 @@ class RunFollower:
     def _state_seen(self):
         self.last_state_wall = time.monotonic()
 
-    def health(self):
+    def health(self) -> tuple[Any, str]:
         """``(level, message)`` of the input health (diagnostic_msgs levels)."""
         now = time.monotonic()
         rejects = self.inputs.total()
@@ -403,7 +412,7 @@ class RunFollower:
             self.stop.set_result(0)
 
 
-def try_sched_fifo(priority, name):
+def try_sched_fifo(priority: int, name: str) -> bool:
     """Put this process (and the threads it creates later) under SCHED_FIFO, or warn."""
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
@@ -415,7 +424,7 @@ def try_sched_fifo(priority, name):
         return False
 
 
-def hold_cpu_latency(microseconds, name):
+def hold_cpu_latency(microseconds: int, name: str) -> Any:
     """Request a CPU wake-up latency of ``microseconds`` (PM QoS, ``/dev/cpu_dma_latency``).
 
     The request holds while the returned file object stays open (the kernel drops it when the
@@ -438,7 +447,7 @@ def hold_cpu_latency(microseconds, name):
         return None
 
 
-def quiet_garbage_collector():
+def quiet_garbage_collector() -> None:
     """Collect once and freeze everything allocated so far (start-up: rclpy, numpy, the node)
     into the permanent generation, so that later full collections only walk objects created
     while running - a full collection of the start-up heap stalled a callback for ms."""
@@ -446,7 +455,7 @@ def quiet_garbage_collector():
     gc.freeze()
 
 
-def run_node(node_cls, node_name, args=None):
+def run_node(node_cls: Callable[[dict], Any], node_name: str, args: list[str] | None = None) -> int:
     """Validate parameters, init rclpy, run ``node_cls(values)`` until done; return the code.
 
     realtime mode: SCHED_FIFO (``rt_priority``) and the CPU latency request

@@ -21,6 +21,7 @@ latched): :func:`run_status_msg`, :func:`parse_run_status`.
 """
 import json
 from array import array
+from typing import Any, Sequence
 
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
@@ -28,12 +29,12 @@ from ..bag.cdr import BATCH_LABEL, LayoutError, RawCodec, parse_layout  # noqa: 
 # implementation of the layouts, shared with the ROS-free bag reader)
 
 
-def layout_label(fields):
+def layout_label(fields: Sequence[str]) -> str:
     """The field-name label (``dim[0]`` of the 1-row layout, ``dim[1]`` of the batched one)."""
     return ','.join(fields)
 
 
-def rows(msg, fields=None):
+def rows(msg: Any, fields: Sequence[str] | None = None) -> tuple[tuple[str, ...], list[tuple]]:
     """``(fields, [row tuple, ...])`` of a 1-row or batched message (see :func:`parse_layout`)."""
     got, n_rows = parse_layout(msg, fields)
     data = msg.data
@@ -43,7 +44,7 @@ def rows(msg, fields=None):
     return got, [tuple(data[i * nf:(i + 1) * nf]) for i in range(n_rows)]
 
 
-def unpack(msg, fields=None):
+def unpack(msg: Any, fields: Sequence[str] | None = None) -> dict[str, float]:
     """The values of the message's last row as a dict ``{field: value}``.
 
     Fields from its label by default (either layout); with ``fields``, the label must match.
@@ -52,7 +53,7 @@ def unpack(msg, fields=None):
     return dict(zip(got, rs[-1]))
 
 
-def row_msg(fields, values):
+def row_msg(fields: Sequence[str], values: Sequence[float]) -> Float64MultiArray:
     """A 1-row-layout message of ``fields`` holding ``values`` (tests, tools; the nodes' hot path
     publishes :class:`RawCodec` bytes instead).
 
@@ -72,7 +73,7 @@ def row_msg(fields, values):
     return msg
 
 
-def batch_msg(fields, data):
+def batch_msg(fields: Sequence[str], data: Sequence[float]) -> Float64MultiArray:
     """A batched-layout message of ``fields`` holding ``data`` (flat, row-major)."""
     nf = len(fields)
     n_rows, rem = divmod(len(data), nf)
@@ -99,7 +100,7 @@ class BatchPacker:
     (True, 1, None)
     """
 
-    def __init__(self, fields, batch):
+    def __init__(self, fields: Sequence[str], batch: int) -> None:
         self.fields = tuple(fields)
         self.n = len(self.fields)
         self.batch = int(batch)
@@ -109,7 +110,7 @@ class BatchPacker:
         self._data = self.msg.data
         self.rows = 0  # rows waiting in the current batch
 
-    def add(self, *values):
+    def add(self, *values: float) -> Float64MultiArray | None:
         """Append a row; returns the full batch's message (reused), else None."""
         if len(values) != self.n:
             raise ValueError(f'expected {self.n} values ({layout_label(self.fields)}), '
@@ -122,7 +123,7 @@ class BatchPacker:
         self.rows = 0
         return self.msg
 
-    def flush(self):
+    def flush(self) -> Float64MultiArray | None:
         """The partial batch as a message of its own (None if no row is waiting)."""
         if not self.rows:
             return None
@@ -133,12 +134,12 @@ class BatchPacker:
 
 
 
-def run_status_msg(state, **fields):
+def run_status_msg(state: str, **fields: Any) -> String:
     """A ``std_msgs/String`` holding the run-status JSON."""
     return String(data=json.dumps({'state': state, **fields}, sort_keys=True))
 
 
-def parse_run_status(msg):
+def parse_run_status(msg: String) -> dict[str, Any]:
     """The dict of a run-status message (``{'state': 'invalid'}`` if it is not JSON)."""
     try:
         out = json.loads(msg.data)

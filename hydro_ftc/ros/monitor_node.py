@@ -34,6 +34,7 @@ import os
 import signal
 import sys
 import time
+from typing import Any, Mapping
 
 from hydro_ftc.core.topics import (CONTROLLER_STATUS, CONTROLLER_STATUS_FIELDS, DETECTOR_STATUS,
                               DETECTOR_STATUS_FIELDS, DIAGNOSTICS, FAULT_FLAG)
@@ -59,19 +60,19 @@ class MonitorState:
     lies in (k_prev, k]), ``'detector'`` when the detector's /diagnostics reported it
     (``last_transition_t_s``: exact, also for a change before the monitor joined)."""
 
-    def __init__(self, period_s=None):
-        self.detector = None      # {field: value}
-        self.controller = None
-        self.flag = None          # latest /hydro/fault_flag
+    def __init__(self, period_s: float | None = None) -> None:
+        self.detector: Mapping[str, float] | None = None      # {field: value}
+        self.controller: Mapping[str, float] | None = None
+        self.flag: bool | None = None          # latest /hydro/fault_flag
         self.transitions = []     # [(sample or None, t_s, value, source)]
         self.diagnostics = {}     # name -> (level, message, {key: value}, hardware_id)
         self.counts = collections.Counter()
         self.period_s = period_s  # control period (from the samples if None)
-        self.joined_with = None   # I_m of the first detector sample seen
+        self.joined_with: bool | None = None   # I_m of the first detector sample seen
         self.last_rx = None       # steady time of the last message (set by the node)
         self._rate_window = collections.deque()  # (wall time, counts snapshot)
 
-    def on_detector(self, values):
+    def on_detector(self, values: Mapping[str, float]) -> None:
         """A detector_status sample (dict of DETECTOR_STATUS_FIELDS)."""
         prev = self.detector
         self.detector = values
@@ -91,23 +92,24 @@ class MonitorState:
             self._add(values.get('sample'), values.get('t_s'), value,
                       'data, after a gap' if gap else 'data')
 
-    def on_controller(self, values):
+    def on_controller(self, values: Mapping[str, float]) -> None:
         """A controller_status sample (dict of CONTROLLER_STATUS_FIELDS)."""
         self.controller = values
         self.counts[CONTROLLER_STATUS] += 1
 
-    def on_flag(self, value, clock_s=None):
+    def on_flag(self, value: bool, clock_s: float | None = None) -> None:
         """A fault_flag message (carries no time: the transitions come from the data)."""
         self.counts[FAULT_FLAG] += 1
         self.flag = bool(value)
 
-    def on_detector_diagnostics(self, values):
+    def on_detector_diagnostics(self, values: Mapping[str, str]) -> None:
         """The detector's /diagnostics key values: the last transition as the data dated it."""
-        t, v = values.get('last_transition_t_s'), values.get('last_transition_i_m')
-        if t in (None, 'none') or v in (None, 'none'):
+        t_text = values.get('last_transition_t_s', 'none')   # missing: as 'none'
+        v_text = values.get('last_transition_i_m', 'none')
+        if t_text in (None, 'none') or v_text in (None, 'none'):
             return
         try:
-            t, v = float(t), bool(int(v))
+            t, v = float(t_text), bool(int(v_text))
         except ValueError:
             return
         sample = round(t / self.period_s) if self.period_s else None
@@ -126,11 +128,11 @@ class MonitorState:
         self.transitions.append((sample, t_s, value, source))
         self.transitions.sort(key=lambda tr: (tr[1] is None, tr[1] or 0.0))
 
-    def silent(self):
+    def silent(self) -> bool:
         """True while no message of any topic has arrived."""
         return not any(self.counts.values())
 
-    def on_diagnostics(self, statuses):
+    def on_diagnostics(self, statuses: list) -> None:
         """A DiagnosticArray's statuses as (name, level, message, hardware_id, {key: value})."""
         self.counts[DIAGNOSTICS] += 1
         for name, level, message, hw, values in statuses:
@@ -138,7 +140,7 @@ class MonitorState:
             if name == 'hydro_ftc/detector':
                 self.on_detector_diagnostics(values)
 
-    def rates(self, now, window_s=2.0):
+    def rates(self, now: float, window_s: float = 2.0) -> dict[str, float]:
         """Messages per second per topic over the last ``window_s``."""
         self._rate_window.append((now, dict(self.counts)))
         while len(self._rate_window) > 1 and now - self._rate_window[0][0] > window_s:
@@ -149,7 +151,7 @@ class MonitorState:
             return {}
         return {k: (v - c0.get(k, 0)) / dt for k, v in self.counts.items()}
 
-    def deadline_items(self):
+    def deadline_items(self) -> list:
         """[(status name, key, value)] of diagnostic values about deadlines / skipped ticks."""
         out = []
         for name, (_, _, values, _) in sorted(self.diagnostics.items()):
@@ -189,7 +191,8 @@ def _transition_lines(state):
     return out
 
 
-def render(state, uptime_s=0.0, rates=None, color=True, domain=None, now=None):
+def render(state: MonitorState, uptime_s: float = 0.0, rates: Mapping[str, float] | None = None,
+           color: bool = True, domain: Any = None, now: float | None = None) -> list[str]:
     """The screen (list of lines) for the current state; times are the data's simulated
     t_s (``uptime_s``: seconds since the monitor started, steady clock)."""
     def c(code, text):
@@ -235,7 +238,8 @@ def render(state, uptime_s=0.0, rates=None, color=True, domain=None, now=None):
     return lines
 
 
-def plain_line(state, uptime_s=0.0, domain=None, now=None):
+def plain_line(state: MonitorState, uptime_s: float = 0.0, domain: Any = None,
+               now: float | None = None) -> str:
     """The one-line summary of ``--plain`` mode (``t=`` is the data's simulated time)."""
     det, ctl = state.detector or {}, state.controller or {}
     i_m = state.flag if state.flag is not None else (
@@ -255,7 +259,7 @@ def plain_line(state, uptime_s=0.0, domain=None, now=None):
             f'{trans}' + (f' {misses}' if misses else '') + (f' ({quiet})' if quiet else ''))
 
 
-def find_run_domains(lock_path=None):
+def find_run_domains(lock_path: str | None = None) -> list:
     """``[(domain_id, pid, start time (epoch s), command line)]`` of the domain leases held
     right now by ``hydro-ftc run`` processes on this machine (newest first): the lock files
     of :func:`hydro_ftc.graph_env.allocate_domain` that a live process holds and whose holder
@@ -288,7 +292,8 @@ def find_run_domains(lock_path=None):
     return out
 
 
-def choose_domain(args, env=None, lock_path=None):
+def choose_domain(args: Any, env: Mapping[str, str] | None = None, lock_path: str | None = None
+                  ) -> tuple[int, str]:
     """``(domain id, how it was found)`` - see the module docstring for the order."""
     import json
     env = os.environ if env is None else env
@@ -331,7 +336,7 @@ def _parser():
     return ap
 
 
-def make_node(state, args, out, domain=None):
+def make_node(state: MonitorState, args: Any, out: Any, domain: Any = None) -> Any:
     """The monitor node (imports rclpy)."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.clock import Clock, ClockType
@@ -410,7 +415,7 @@ def make_node(state, args, out, domain=None):
     return MonitorNode()
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     """Run the monitor until Ctrl-C / SIGTERM; returns 0."""
     import rclpy
     from rclpy.utilities import remove_ros_args

@@ -15,8 +15,10 @@ objects): measured cost in docs/architecture.md ("Plotting"). Ctrl-C / SIGTERM: 
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
+from typing import Callable
 
 from hydro_ftc.bag import cdr
 from hydro_ftc.bag.plot_series import PLOT_SERIES
@@ -28,14 +30,14 @@ DEPTH = 1000
 class Bridge:
     """The per-topic republishing rule, pure (``publish(topic, bytes)`` is injected)."""
 
-    def __init__(self, publish, every=1):
+    def __init__(self, publish: Callable[[str, bytes], None], every: int = 1) -> None:
         self.publish = publish
         self.every = max(1, int(every))
         self.received = {t: 0 for t in PLOT_SERIES}
         self.published = {s.topic: 0 for s in PLOT_SERIES.values()}
         self.rejected = 0
 
-    def on_message(self, topic, data):
+    def on_message(self, topic: str, data: bytes) -> None:
         """A serialized message of a per-sample topic: publish its (every N-th) rows."""
         series = PLOT_SERIES[topic]
         self.received[topic] += 1
@@ -54,7 +56,7 @@ class Bridge:
             self.published[series.topic] += 1
 
 
-def _parser():
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog='hydro-ftc plot-bridge',
                                  description='republish the graph\'s samples as named series '
                                              '(sensor_msgs/JointState on /hydro/plot/*)')
@@ -64,7 +66,7 @@ def _parser():
     return ap
 
 
-def main(argv=None):
+def main(argv: list[str] | None = None) -> int:
     """Run the bridge until Ctrl-C / SIGTERM; returns 0."""
     import rclpy
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -93,7 +95,7 @@ def main(argv=None):
         bridge = Bridge(lambda topic, data: pubs[topic].publish(data), args.every)
         for topic in PLOT_SERIES:
             node.create_subscription(Float64MultiArray, topic,
-                                     lambda m, t=topic: bridge.on_message(t, m), sub_qos,
+                                     functools.partial(bridge.on_message, topic), sub_qos,
                                      raw=True)
         node.get_logger().info(
             f'republishing every {bridge.every}. sample of {len(PLOT_SERIES)} topics on '

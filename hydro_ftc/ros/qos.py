@@ -33,8 +33,8 @@ SAMPLE_SUB_DEPTH = 100
 SAMPLE_PUB_DEPTH = 5000
 
 
-def _profile(depth, reliability=ReliabilityPolicy.RELIABLE,
-             durability=DurabilityPolicy.VOLATILE):
+def _profile(depth: int, reliability: ReliabilityPolicy = ReliabilityPolicy.RELIABLE,
+             durability: DurabilityPolicy = DurabilityPolicy.VOLATILE) -> QoSProfile:
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
                       durability=durability)
 

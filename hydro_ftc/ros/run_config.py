@@ -2,6 +2,8 @@
 :mod:`hydro_ftc.core.run_config`): latched, at start and after every accepted change."""
 from __future__ import annotations
 
+from typing import Any
+
 from std_msgs.msg import String
 
 from ..core import topics
@@ -18,7 +20,7 @@ class RunConfigPublisher:
     publishes nothing either.
     """
 
-    def __init__(self, node, node_name: str, start: bool = True) -> None:
+    def __init__(self, node: Any, node_name: str, start: bool = True) -> None:
         self.node = node
         self.node_name = node_name
         self.active = False
@@ -32,6 +34,6 @@ class RunConfigPublisher:
         self.pub.publish(String(data=encode_run_config(
             self.node_name, current_values(self.node, self.node_name))))
 
-    def _after_set(self, _parameters) -> None:
+    def _after_set(self, _parameters: Any) -> None:
         if self.active:
             self.publish()

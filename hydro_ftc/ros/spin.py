@@ -21,6 +21,7 @@ the teardown :meth:`StopSignals.ignore` keeps one arriving during Python's final
 killing the process.
 """
 import signal
+from typing import Any, Sequence
 
 import rclpy
 from rclpy.experimental import EventsExecutor
@@ -40,35 +41,35 @@ class StopSignals:
     previous ones back.
     """
 
-    def __init__(self, signals=STOP_SIGNALS):
+    def __init__(self, signals: Sequence[int] = STOP_SIGNALS) -> None:
         self.signals = tuple(signals)
         self.received = []
         self._previous = {}
 
-    def __bool__(self):
+    def __bool__(self) -> bool:
         return bool(self.received)
 
-    def _on_signal(self, signum, frame):
+    def _on_signal(self, signum: int, frame: Any) -> None:
         self.received.append(signum)
 
-    def install(self):
+    def install(self) -> 'StopSignals':
         for s in self.signals:
             self._previous[s] = signal.signal(s, self._on_signal)
         return self
 
-    def restore(self):
+    def restore(self) -> None:
         for s, handler in self._previous.items():
             signal.signal(s, handler)
         self._previous = {}
 
-    def ignore(self):
+    def ignore(self) -> None:
         """SIG_IGN from now on (call after the teardown): Python's finalization resets every
         Python-level handler to SIG_DFL, so a late second SIGINT would otherwise kill the
         exiting process (exit -2 under launch); an ignored signal stays ignored."""
         for s in self.signals:
             signal.signal(s, signal.SIG_IGN)
 
-    def describe(self):
+    def describe(self) -> str:
         """'SIGINT x2, SIGTERM' of what was received ('' if nothing)."""
         names = [signal.Signals(s).name for s in self.received]
         out = []
@@ -78,7 +79,7 @@ class StopSignals:
         return ', '.join(out)
 
 
-def init(args=None, **kwargs):
+def init(args: list[str] | None = None, **kwargs: Any) -> StopSignals:
     """``rclpy.init`` without rclpy's signal handlers, and :class:`StopSignals` installed
     (returned). Use with :func:`spin` (``stop_signals=``)."""
     from rclpy.signals import SignalHandlerOptions
@@ -87,12 +88,13 @@ def init(args=None, **kwargs):
     return stop
 
 
-def make_executor():
+def make_executor() -> Any:
     """The executor every hydro_ftc node uses."""
     return EventsExecutor()
 
 
-def spin(nodes, executor=None, stop_future=None, chunk_s=None, stop_signals=None):
+def spin(nodes: Any, executor: Any = None, stop_future: Future | None = None,
+         chunk_s: float | None = None, stop_signals: StopSignals | None = None) -> Any:
     """Spin ``nodes`` (a node or a list) until ``stop_future`` completes, rclpy shuts down or
     ``stop_signals`` (a :class:`StopSignals`) received a signal.
 
