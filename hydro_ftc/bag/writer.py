@@ -87,11 +87,11 @@ class _UnbufferedFile:
     of writes), so nothing finished sits in a user-space buffer when the process is killed.
     """
 
-    def __init__(self, path):
+    def __init__(self, path: str) -> None:
         self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         self._offset = 0
 
-    def write(self, data):
+    def write(self, data: bytes) -> int:
         view = memoryview(data)
         try:
             while view:
@@ -103,20 +103,20 @@ class _UnbufferedFile:
         self._offset += len(data)
         return len(data)
 
-    def cut(self):
+    def cut(self) -> None:
         """Truncate the file to the end of the last complete write (drops a partial record)."""
         try:
             os.ftruncate(self._fd, self._offset)
         except OSError:
             pass
 
-    def tell(self):
+    def tell(self) -> int:
         return self._offset
 
-    def flush(self):
+    def flush(self) -> None:
         """Nothing is buffered here."""
 
-    def close(self, sync=True):
+    def close(self, sync: bool = True) -> None:
         if self._fd >= 0:
             fd, self._fd = self._fd, -1
             try:
@@ -129,14 +129,14 @@ class _UnbufferedFile:
 class _Topic:
     __slots__ = ('stats', 'channel_id', 'schema_id', 'sequence')
 
-    def __init__(self, stats, channel_id, schema_id):
+    def __init__(self, stats: TopicStats, channel_id: int, schema_id: Any) -> None:
         self.stats = stats
         self.channel_id = channel_id
         self.schema_id = schema_id
         self.sequence = 0
 
 
-def _normal_scheduling():
+def _normal_scheduling() -> None:
     """Put the calling thread (the disk writer) under SCHED_OTHER if it inherited a real-time
     policy: in a SCHED_FIFO recorder, compression and disk writes must never compete with the
     control loop; only the receiving thread needs real-time priority (the queue absorbs the
@@ -305,25 +305,25 @@ class BagWriter:
         """The exception that stopped the writer thread, or None."""
         return self._error
 
-    def __enter__(self):
+    def __enter__(self) -> 'BagWriter':
         return self
 
-    def __exit__(self, *exc):
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _check_open(self):
+    def _check_open(self) -> None:
         if self._error is not None:
             raise BagWriteError(self.path, self._error) from self._error
         if self._closed:
             raise RuntimeError(f'bag {self.path} is closed')
 
-    def _metadata(self):
+    def _metadata(self) -> dict:
         topics = [t.stats for t in self._topics.values()]
         return build_metadata(self.file_name, topics, self.message_count,
                               self.start_ns or 0, self.end_ns or 0, self.custom_data)
 
     # -- writer thread -----------------------------------------------------------------
-    def _run(self):
+    def _run(self) -> None:
         _normal_scheduling()
         mcap = self._mcap
         get = self._queue.get

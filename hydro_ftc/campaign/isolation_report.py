@@ -29,7 +29,7 @@ from ..core.isolation import CLASSES
 ORDER = CLASSES + ('multiple',)
 
 
-def _reported(r) -> bool:
+def _reported(r: dict) -> bool:
     return r.get('first_detection_s') is not None or (r.get('isolated_class') or 'none') != 'none'
 
 

@@ -143,28 +143,28 @@ class Progress:
 class _Local:
     name = 'local'
 
-    def __init__(self, core):
+    def __init__(self, core: str) -> None:
         self.core = core
         self.q = deque()
 
-    def submit(self, batch):
+    def submit(self, batch: tuple) -> None:
         self.q.append(batch)
 
-    def next_done(self):
+    def next_done(self) -> tuple[tuple, list[dict]]:
         batch = self.q.popleft()
         return batch, run_batch(batch[1], self.core)
 
-    def in_flight(self):
+    def in_flight(self) -> int:
         return len(self.q)
 
-    def close(self, cancel=False):
+    def close(self, cancel: bool = False) -> None:
         self.q.clear()
 
 
 class _Pool:
     name = 'pool'
 
-    def __init__(self, workers, core):
+    def __init__(self, workers: int, core: str) -> None:
         import concurrent.futures as cf
         self.core = core
         import multiprocessing as mp
@@ -174,26 +174,26 @@ class _Pool:
         self.ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
         self.futs = {}
 
-    def submit(self, batch):
+    def submit(self, batch: tuple) -> None:
         self.futs[self.ex.submit(run_batch, batch[1], self.core)] = batch
 
-    def next_done(self):
+    def next_done(self) -> tuple[tuple, list[dict]]:
         done, _ = self.cf.wait(list(self.futs), return_when=self.cf.FIRST_COMPLETED)
         fut = min(done, key=lambda f: self.futs[f][0][0].index)
         batch = self.futs.pop(fut)
         return batch, fut.result()
 
-    def in_flight(self):
+    def in_flight(self) -> int:
         return len(self.futs)
 
-    def close(self, cancel=False):
+    def close(self, cancel: bool = False) -> None:
         self.ex.shutdown(wait=True, cancel_futures=cancel)
 
 
 class _Dask:
     name = 'dask'
 
-    def __init__(self, address, core):
+    def __init__(self, address: str, core: str) -> None:
         self.core = core
         try:
             from distributed import Client, as_completed
@@ -204,23 +204,23 @@ class _Dask:
         self.done = as_completed(loop=self.client.loop)
         self.futs = {}
 
-    def submit(self, batch):
+    def submit(self, batch: tuple) -> None:
         fut = self.client.submit(run_batch, batch[1], self.core, pure=False)
         self.futs[fut.key] = (fut, batch)
         self.done.add(fut)
 
-    def next_done(self):
+    def next_done(self) -> tuple[tuple, list[dict]]:
         fut = next(self.done)
         _, batch = self.futs.pop(fut.key)
         return batch, fut.result()
 
-    def in_flight(self):
+    def in_flight(self) -> int:
         return len(self.futs)
 
-    def n_workers(self):
+    def n_workers(self) -> int:
         return max(len(self.client.scheduler_info().get('workers', {})), 1)
 
-    def close(self, cancel=False):
+    def close(self, cancel: bool = False) -> None:
         if cancel and self.futs:
             self.client.cancel([f for f, _ in self.futs.values()])
         self.client.close()
