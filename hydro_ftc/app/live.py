@@ -19,7 +19,7 @@ import argparse
 import importlib
 import os
 import sys
-from typing import Any, TextIO
+from typing import Any, Callable, TextIO
 
 NODES = {
     'plant': 'hydro_ftc.ros.plant_node',
@@ -49,7 +49,7 @@ def node_main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0) if not isinstance(exc.code, str) else 1
 
 
-def _join(args):
+def _join(args: argparse.Namespace) -> tuple[Any, Any, int, str]:
     from ..graph_env import apply_to_current_process
     from ..ros.monitor_node import choose_domain
     domain, how = choose_domain(argparse.Namespace(domain_id=args.domain_id, run=None))
@@ -61,7 +61,7 @@ def _join(args):
     return rclpy, node, domain, how
 
 
-def _value(text):
+def _value(text: str) -> Any:
     """A parameter value from text as ``ros2 param set`` reads it (YAML scalars; 2e-3 too)."""
     import yaml
     try:
@@ -136,14 +136,16 @@ def watch_flag(node: Any, once: bool, timeout_s: float, out: TextIO = sys.stdout
     return 0
 
 
-def _common(ap):
+def _common(ap: argparse.ArgumentParser) -> None:
     ap.add_argument('--domain-id', type=int, default=None,
                     help='ROS_DOMAIN_ID (default: ROS_DOMAIN_ID, else the running hydro-ftc run, '
                          'else 0)')
     ap.add_argument('--timeout', type=float, default=5.0, help='seconds to wait for an answer')
 
 
-def _run(prog, argv, build, act):
+def _run(prog: str, argv: list[str] | None,
+         build: Callable[[argparse.ArgumentParser], None],
+         act: Callable[[Any, argparse.Namespace], int]) -> int:
     ap = argparse.ArgumentParser(prog=prog)
     build(ap)
     _common(ap)
@@ -162,7 +164,7 @@ def _run(prog, argv, build, act):
         rclpy.try_shutdown()
 
 
-def _print_results(prog, target, results):
+def _print_results(prog: str, target: str, results: list[tuple[str, bool, str]]) -> int:
     ok = True
     for name, success, reason in results:
         print(f'{target} {name}: {"set" if success else "refused: " + reason}')
@@ -177,12 +179,12 @@ def param_main(argv: list[str] | None = None) -> int:
         print('usage: hydro-ftc param set NODE NAME VALUE', file=sys.stderr)
         return 2
 
-    def build(ap):
+    def build(ap: argparse.ArgumentParser) -> None:
         ap.add_argument('node', help='node name, e.g. /plant')
         ap.add_argument('name', help='parameter, e.g. fault.ct')
         ap.add_argument('value', help='value (YAML scalar: 4.5e-7, true, 10)')
 
-    def act(node, args):
+    def act(node: Any, args: argparse.Namespace) -> int:
         target = args.node if args.node.startswith('/') else '/' + args.node
         return _print_results('hydro-ftc param', target, set_parameters(
             node, target, {args.name: _value(args.value)}, args.timeout))
@@ -197,12 +199,12 @@ def fault_main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     if argv[0] == 'set':
-        def build(ap):
+        def build(ap: argparse.ArgumentParser) -> None:
             ap.add_argument('ct', type=float, help='fault coefficient C_t, m^3/(s sqrt(Pa)) '
                                                    '(e.g. 4.5e-7 = the paper\'s Case 1)')
             ap.add_argument('--mu', type=float, default=None, help='growth rate mu (1/s)')
 
-        def act(node, args):
+        def act(node: Any, args: argparse.Namespace) -> int:
             values = {'fault.ct': args.ct}
             if args.mu is not None:
                 values['fault.mu'] = args.mu
@@ -210,7 +212,7 @@ def fault_main(argv: list[str] | None = None) -> int:
                                   set_parameters(node, '/plant', values, args.timeout))
         return _run('hydro-ftc fault set', argv[1:], build, act)
 
-    def act_clear(node, args):
+    def act_clear(node: Any, args: argparse.Namespace) -> int:
         code = 0
         for service in ('/plant/clear_fault', '/detector/clear'):
             success, message = call_trigger(node, service, args.timeout)
@@ -222,7 +224,7 @@ def fault_main(argv: list[str] | None = None) -> int:
 
 def flag_main(argv: list[str] | None = None) -> int:
     """``hydro-ftc flag [--once]``: the latched fault flag I_m."""
-    def build(ap):
+    def build(ap: argparse.ArgumentParser) -> None:
         ap.add_argument('--once', action='store_true', help='print the current flag and exit')
     return _run('hydro-ftc flag', argv, build,
                 lambda node, args: watch_flag(node, args.once, args.timeout))

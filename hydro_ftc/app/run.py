@@ -35,6 +35,7 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from ..graph_env import allocate_domain, confinement_settings, graph_environment
 from ..core.traffic import traffic_report
@@ -88,7 +89,7 @@ def parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _node_cmd(name, params, graph):
+def _node_cmd(name: str, params: Path, graph: Path) -> list[str]:
     return [sys.executable, '-m', f'hydro_ftc.ros.{name}_node', '--ros-args',
             '--params-file', str(params), '--params-file', str(graph)]
 
@@ -104,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
             claim.release()
 
 
-def _main(args, claims) -> int:
+def _main(args: argparse.Namespace, claims: Any) -> int:
     console = Console(args.quiet)
     try:
         overrides = dict(parse_assignment(a) for a in args.set)
@@ -177,8 +178,9 @@ def _main(args, claims) -> int:
         return 0 if run['ok'] else 1
 
 
-def _supervise(args, scenario, sup, watcher, interrupted, console, params, graph, record,
-               domain, out, state):
+def _supervise(args: argparse.Namespace, scenario: Any, sup: Supervisor, watcher: Any,
+               interrupted: Interrupts, console: Console, params: Path, graph: Path,
+               record: bool, domain: int, out: Path, state: dict) -> None:
     """Start the graph, follow it to its end (or a failure or an interrupt), stop it."""
     console.say(f'{scenario.name}: {scenario.n_samples} samples, mode {args.mode}, controller '
                 f'{scenario.design.controller}, ROS_DOMAIN_ID {domain}, out {out}')
@@ -230,8 +232,10 @@ def _supervise(args, scenario, sup, watcher, interrupted, console, params, graph
     sup.stop()
 
 
-def _run_record(args, scenario, out, domain, env, record, observers, affinity, sup, final,
-                state, interrupted, wall):
+def _run_record(args: argparse.Namespace, scenario: Any, out: Path, domain: int,
+                env: dict[str, str], record: bool, observers: list[str], affinity: Any,
+                sup: Supervisor, final: Any, state: dict, interrupted: bool,
+                wall: float) -> dict[str, Any]:
     summary = final.get('summary') if isinstance(final, dict) else None
     nodes = {n: node_summary_from_log(c.log_path) for n, c in sup.children.items()
              if n in ('controller', 'detector')}
@@ -263,7 +267,7 @@ def _run_record(args, scenario, out, domain, env, record, observers, affinity, s
             'warnings': warnings}
 
 
-def _write_record(out, run, console):
+def _write_record(out: Path, run: dict, console: Console) -> bool:
     """Write run.json; on failure (e.g. ENOSPC) print the record on stderr. True if written."""
     summary = run['plant_summary']
     for text in run.get('warnings') or ():
