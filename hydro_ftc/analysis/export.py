@@ -52,7 +52,7 @@ def column_sources() -> dict[str, str]:
     return out
 
 
-def _columns(chunk):
+def _columns(chunk: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """The chunk as ordered columns: sample as int64, the rest float64 (NaN if absent)."""
     n = len(chunk['sample'])
     cols = {}
@@ -67,7 +67,7 @@ def _columns(chunk):
 
 
 class _ParquetSink:
-    def __init__(self, path):
+    def __init__(self, path: Path) -> None:
         import pyarrow as pa
         import pyarrow.parquet as pq
         self.pa, self.pq = pa, pq
@@ -77,19 +77,19 @@ class _ParquetSink:
         self.schema = pa.schema(fields, metadata=meta)
         self.writer = pq.ParquetWriter(str(path), self.schema, compression='zstd')
 
-    def write(self, cols):
+    def write(self, cols: dict[str, np.ndarray]) -> None:
         self.writer.write_table(self.pa.Table.from_pydict(cols, schema=self.schema))
 
-    def close(self):
+    def close(self) -> None:
         self.writer.close()
 
 
 class _CsvSink:
-    def __init__(self, path):
+    def __init__(self, path: Path) -> None:
         self.f = open(path, 'w', newline='')
         self.f.write(','.join(TRACE_FIELDS) + '\n')
 
-    def write(self, cols):
+    def write(self, cols: dict[str, np.ndarray]) -> None:
         n = len(cols['sample'])
         text = [cols['sample'].astype(str)]
         for name in TRACE_FIELDS[1:]:
@@ -100,7 +100,7 @@ class _CsvSink:
         rows = np.stack(text, axis=1) if n else np.empty((0, len(TRACE_FIELDS)), str)
         self.f.write(''.join(','.join(r) + '\n' for r in rows))
 
-    def close(self):
+    def close(self) -> None:
         self.f.close()
 
 
@@ -119,7 +119,7 @@ def export(bag: str | Path, out: str | Path, fmt: str | None = None,
     sink = _ParquetSink(tmp) if fmt == 'parquet' else _CsvSink(tmp)
     rows = 0
 
-    def consume(chunk):
+    def consume(chunk: dict[str, np.ndarray]) -> None:
         nonlocal rows
         cols = _columns(chunk)
         sink.write(cols)
@@ -229,7 +229,7 @@ def read_trace(bag: str | Path, params: str | Path | None = None,
     return df
 
 
-def _parser():
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog='hydro-ftc bag export',
         description='write a bag\'s trace as a table: one row per sample, named columns '

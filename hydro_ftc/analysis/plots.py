@@ -34,7 +34,7 @@ import numpy as np
 class _LazyPyplot:
     """``matplotlib.pyplot`` on the Agg backend, imported when first used."""
 
-    def __getattr__(self, name):
+    def __getattr__(self, name: str) -> Any:
         import matplotlib
         matplotlib.use('Agg')
         import matplotlib.pyplot as pyplot
@@ -52,11 +52,11 @@ V3_CHOP_FACTOR = 1e3
 _COLORS = {'nrc': 'tab:red', 'ftc': 'tab:blue'}
 
 
-def _arr(trace, name):
+def _arr(trace: Mapping[str, Any], name: str) -> np.ndarray:
     return np.asarray(trace[name], dtype=float)
 
 
-def _color(label, i):
+def _color(label: str, i: int) -> str:
     low = str(label).lower()
     for key, col in _COLORS.items():
         if key in low:
@@ -95,7 +95,7 @@ class Decimator:
         self.raw: list | None = []  # chunks while the run is short
         self.raw_rows = 0
         self.out = []          # decimated chunks (dicts)
-        self.carry = None      # rows of the last, still open bucket
+        self.carry: dict[str, np.ndarray] | None = None  # rows of the last, open bucket
 
     def add(self, chunk: Mapping[str, np.ndarray]) -> None:
         chunk = {k: np.asarray(v, dtype=float) for k, v in chunk.items()}
@@ -110,7 +110,7 @@ class Decimator:
             return
         self._bucket(chunk)
 
-    def _bucket(self, chunk):
+    def _bucket(self, chunk: dict[str, np.ndarray]) -> None:
         if self.carry is not None:
             keys = [k for k in chunk if k in self.carry]
             chunk = {k: np.concatenate([self.carry[k], chunk[k]]) for k in keys}
@@ -141,7 +141,7 @@ class Decimator:
         return {k: np.concatenate([p[k] for p in parts]) for k in keys}
 
 
-def _envelope(chunk, b):
+def _envelope(chunk: dict[str, np.ndarray], b: np.ndarray) -> dict[str, np.ndarray]:
     """Two rows per bucket id in ``b`` (sorted): min then max (or max then min)."""
     starts = np.flatnonzero(np.concatenate([[True], b[1:] != b[:-1]]))
     ends = np.concatenate([starts[1:], [len(b)]])
@@ -173,7 +173,8 @@ def first_detection(trace: Mapping[str, Any]) -> float | None:
     return float(_arr(trace, 't_s')[np.argmax(i_m)]) if i_m.any() else None
 
 
-def _mark_times(ax, t_f, t_det, with_labels=True):
+def _mark_times(ax: Any, t_f: float | None, t_det: float | None, with_labels: bool = True
+               ) -> None:
     if t_f is not None:
         ax.axvline(t_f, color='dimgray', ls='-.', lw=1.0,
                    label=f'fault T_f = {t_f:.3f} s' if with_labels else None)
@@ -182,7 +183,7 @@ def _mark_times(ax, t_f, t_det, with_labels=True):
                    label=f'first detection {t_det:.3f} s' if with_labels else None)
 
 
-def _finish(fig, path):
+def _finish(fig: Any, path: Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
@@ -328,7 +329,7 @@ def plot_leakage(trace: Mapping[str, Any], path: Path, title: str = '',
     return _finish(leakage_figure(trace, title, t_f_s, t_det_s), path)
 
 
-def _ct_of(trace):
+def _ct_of(trace: Mapping[str, Any]) -> float | None:
     if 'ct_true' in trace and len(trace['ct_true']):
         return float(np.max(_arr(trace, 'ct_true')))
     return None
@@ -410,7 +411,7 @@ def format_value(value: Any) -> str:
     return str(value)
 
 
-def _flatten(d, prefix=''):
+def _flatten(d: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     out = {}
     for key, value in d.items():
         name = f'{prefix}{key}'
@@ -472,13 +473,14 @@ def episode_rows(episodes: Sequence[dict]) -> tuple[list[str], list[list[str]]]:
     return header, rows
 
 
-def _md_table(header, rows):
+def _md_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     lines = ['| ' + ' | '.join(header) + ' |', '|' + '---|' * len(header)]
     lines += ['| ' + ' | '.join(r) + ' |' for r in rows]
     return '\n'.join(lines)
 
 
-def _html_table(header, rows, cls=None):
+def _html_table(header: Sequence[str], rows: Sequence[Sequence[str]], cls: str | None = None
+                ) -> str:
     th = ''.join(f'<th>{html.escape(h)}</th>' for h in header)
     body = ''.join('<tr>' + ''.join(f'<td>{html.escape(c)}</td>' for c in r) + '</tr>'
                    for r in rows)
@@ -487,7 +489,7 @@ def _html_table(header, rows, cls=None):
             f'<tbody>{body}</tbody></table></div>')
 
 
-def _section_tables(content):
+def _section_tables(content: Any) -> tuple[list[str], list[list[str]]] | None:
     """(header, rows) of a dict section, or None for text."""
     if isinstance(content, dict):
         flat = _flatten(content)
@@ -498,7 +500,7 @@ def _section_tables(content):
     return None
 
 
-def _html_text(content):
+def _html_text(content: Any) -> str:
     """Prose as paragraphs (wrapped, never cut off); several lines as a list."""
     lines = [ln for ln in str(content).split('\n') if ln.strip()]
     if len(lines) == 1:
@@ -506,7 +508,7 @@ def _html_text(content):
     return '<ul>' + ''.join(f'<li>{html.escape(ln)}</li>' for ln in lines) + '</ul>'
 
 
-def _sections(extra_sections):
+def _sections(extra_sections: Any) -> list[tuple[str, Any]]:
     if not extra_sections:
         return []
     if isinstance(extra_sections, dict):

@@ -225,7 +225,7 @@ def replay_detector(trace: Mapping[str, np.ndarray], scenario: Scenario,
 class _StreamReplay:
     """The replay of :func:`replay_detector`, fed chunk by chunk (bounded memory)."""
 
-    def __init__(self, scenario, overrides):
+    def __init__(self, scenario: Scenario, overrides: dict[str, Any]) -> None:
         self.scenarios = {'recorded_params': scenario,
                           'replay': with_overrides(scenario, overrides)}
         T = scenario.sim.control_period_s
@@ -239,7 +239,7 @@ class _StreamReplay:
         self.recorded_transitions = []
         self.prev = False
 
-    def add(self, chunk):
+    def add(self, chunk: dict[str, np.ndarray]) -> None:
         self.acc['recorded'].add(chunk)
         i_m = np.asarray(chunk['i_m']) > 0.5
         prev = np.concatenate([[self.prev], i_m[:-1]])
@@ -253,8 +253,8 @@ class _StreamReplay:
             self.acc[name].add(dict(chunk, **out))
             self.differ[name] += int(np.count_nonzero((out['i_m'] > 0.5) != i_m))
 
-    def result(self, overrides):
-        def summary(name, transitions):
+    def result(self, overrides: dict[str, Any]) -> dict[str, Any]:
+        def summary(name: str, transitions: list) -> dict[str, Any]:
             m = self.acc[name].result()
             out = {k: m[k] for k in DETECTION_KEYS}
             out['transitions'] = [{'t_s': t, 'i_m': bool(f)} for t, f in transitions]
@@ -279,7 +279,7 @@ def replay_bag(bag_dir: str | Path, overrides: dict[str, Any],
     return stream.result(overrides), run
 
 
-def _fmt(v):
+def _fmt(v: Any) -> str:
     if v is None:
         return '-'
     if isinstance(v, float):
@@ -396,7 +396,7 @@ def publish_bag(bag_dir: str | Path, rate: float = 1.0, topics: list[str] | None
     bag_s = 0.0
     finished = False
     try:
-        def publisher(topic, type_name):
+        def publisher(topic: str, type_name: Any) -> Any:
             pub = publishers.get(topic)
             if pub is None:
                 t, profiles = meta.get(topic, (type_name, []))
@@ -413,7 +413,7 @@ def publish_bag(bag_dir: str | Path, rate: float = 1.0, topics: list[str] | None
         deadline = t0 + wait_s
         next_say = t0
 
-        def unmatched():
+        def unmatched() -> list[str]:
             return sorted(t for t, p in publishers.items() if p.get_subscription_count() == 0)
 
         while time.monotonic() < deadline and unmatched():
@@ -446,7 +446,7 @@ def publish_bag(bag_dir: str | Path, rate: float = 1.0, topics: list[str] | None
 
 # --- command line -------------------------------------------------------------------------
 
-def _parser():
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog='hydro-ftc replay',
                                  description='re-run the detector over a bag, or publish it')
     ap.add_argument('bag')

@@ -129,10 +129,10 @@ class Quantiles:
 class _Topic:
     """Decoding state and timing statistics of one per-sample topic."""
 
-    def __init__(self, topic, period_ns):
+    def __init__(self, topic: str, period_ns: int) -> None:
         self.topic = topic
         self.period_ns = period_ns
-        self.fields = None
+        self.fields: Any = None  # the field labels (a tuple) once a message decoded
         self.payloads, self.logs = [], []
         self.messages = 0
         self.rows = 0
@@ -141,20 +141,20 @@ class _Topic:
         self.duplicates = 0
         self.out_of_order = 0
         self.running_max = -1
-        self.last_log = None
+        self.last_log: int | None = None
         self.period = Quantiles()
         self.jitter = Quantiles()
-        self.stamp_err = None
+        self.stamp_err: float | None = None
         self.bad = {}
         self.nonfinite = 0
         self.nonfinite_rows = 0
-        self.first_log = None
+        self.first_log: int | None = None
         # rows waiting for the join: lists of (samples, data, log_ns)
         self.pending = []
         self.pending_rows = 0
         self.max_sample = -1
 
-    def count_bad(self, reason):
+    def count_bad(self, reason: str) -> None:
         self.bad[reason] = self.bad.get(reason, 0) + 1
 
     def process(self) -> None:
@@ -282,7 +282,7 @@ class _Topic:
         self.pending_rows += len(samples)
         self.max_sample = max(self.max_sample, top)
 
-    def take(self, wm):
+    def take(self, wm: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(unique samples <= wm sorted, their rows (first copy), their log times)."""
         if not self.pending:
             return np.zeros(0, np.int64), np.zeros((0, len(self.fields or ()))), \
@@ -298,7 +298,7 @@ class _Topic:
         uniq, first = np.unique(s, return_index=True)
         return uniq, d[first], lg[first]
 
-    def timing(self, n_expected):
+    def timing(self, n_expected: int | None) -> dict[str, Any]:
         seen = self.seen[:n_expected] if n_expected else self.seen
         unique = int(np.count_nonzero(self.seen))
         missing_idx = np.flatnonzero(~seen) if n_expected else np.zeros(0, np.int64)
@@ -324,7 +324,7 @@ class _Topic:
         }
 
 
-def _reason(exc):
+def _reason(exc: BaseException) -> str:
     return 'wrong layout' if isinstance(exc, cdr.LayoutError) else 'bad CDR'
 
 
@@ -358,7 +358,7 @@ class BagRun:
         return m
 
 
-def _is_bag_dir(path):
+def _is_bag_dir(path: Path) -> bool:
     return path.is_dir() and ((path / 'metadata.yaml').is_file()
                               or any(path.glob('*.mcap')))
 
@@ -415,7 +415,7 @@ class RunParameters:
     """The graph ran until stopped (``continuous: true``): its length is what was recorded."""
 
 
-def _bag_error(bag_dir, exc):
+def _bag_error(bag_dir: Any, exc: BaseException) -> BagContentError:
     """BagContentError of a damaged/hostile bag (the bag layer's message, file named)."""
     if isinstance(exc, BagFormatError):
         return BagContentError(str(exc))
@@ -512,7 +512,8 @@ class _Join:
     as non-finite values.
     """
 
-    def __init__(self, topics, consumers):
+    def __init__(self, topics: dict[str, _Topic], consumers: list[Callable[[dict], None]]
+                 ) -> None:
         self.topics = topics
         self.consumers = consumers
         self.done_wm = -1
@@ -522,7 +523,7 @@ class _Join:
         self.rows = 0
         self.filled = {t: 0 for t in OPTIONAL_TOPICS}
 
-    def _check_fields(self):
+    def _check_fields(self) -> None:
         for rec, name in TRACE_SOURCES.values():
             tp = self.topics.get(rec.topic)
             if rec.topic in REQUIRED_TOPICS and tp is not None and tp.fields is not None \
@@ -531,7 +532,7 @@ class _Join:
                                       f'{",".join(tp.fields)}')
         self.checked = True
 
-    def maybe_emit(self, final=False):
+    def maybe_emit(self, final: bool = False) -> None:
         req = [self.topics[t] for t in REQUIRED_TOPICS]
         if final:
             wm = max(t.max_sample for t in self.topics.values())
@@ -548,20 +549,20 @@ class _Join:
             return
         self.emit(wm)
 
-    def _latencies(self, taken):
+    def _latencies(self, taken: dict[str, tuple]) -> None:
         state = taken.get(STATE)
         if state is None:
             return
         for topic, q in self.latency.items():
             tp = self.topics.get(topic)
-            if topic in taken and not tp.batched:
+            if topic in taken and tp is not None and not tp.batched:
                 _, ia, ib = np.intersect1d(state[0], taken[topic][0], assume_unique=True,
                                            return_indices=True)
                 d = taken[topic][2][ib] - state[2][ia]
                 q.add(d)
                 self.latency_negative[topic] += int(np.count_nonzero(d < 0))
 
-    def emit(self, wm):
+    def emit(self, wm: int) -> None:
         self.done_wm = wm
         taken = {name: tp.take(wm) for name, tp in self.topics.items() if tp.fields is not None}
         self._latencies(taken)
@@ -590,7 +591,7 @@ class _Join:
         chunk['t_s'] = cols[STATE][:, 1]
         for f, (rec, fname) in TRACE_SOURCES.items():
             tp = self.topics.get(rec.topic)
-            if rec.topic in cols and fname in tp.fields:
+            if rec.topic in cols and tp is not None and fname in tp.fields:
                 chunk[f] = cols[rec.topic][:, tp.fields.index(fname)]
         self.rows += len(common)
         for consume in self.consumers:
@@ -600,10 +601,12 @@ class _Join:
 class _FlagLog:
     """The recorded ``/hydro/fault_flag`` transitions (log time ns, value), first ones kept."""
 
-    def __init__(self):
-        self.transitions, self.last, self.changes, self.bad = [], None, 0, 0
+    def __init__(self) -> None:
+        self.transitions: list[tuple[int, bool]] = []
+        self.last: bool | None = None
+        self.changes, self.bad = 0, 0
 
-    def add(self, data, log_ns):
+    def add(self, data: bytes, log_ns: int) -> None:
         try:
             value = cdr.decode_bool(data)
         except cdr.CdrError:
@@ -615,7 +618,7 @@ class _FlagLog:
                 self.transitions.append((log_ns, value))
             self.last = value
 
-    def notes(self):
+    def notes(self) -> list[str]:
         out = []
         if self.bad:
             out.append(f'{FAULT_FLAG}: skipped {self.bad} malformed message(s)')
@@ -625,7 +628,8 @@ class _FlagLog:
         return out
 
 
-def _stream(bag_dir, metadata, topics, join, flags, notes):
+def _stream(bag_dir: Path, metadata: dict | None, topics: dict[str, _Topic], join: _Join,
+            flags: _FlagLog, notes: list[str]) -> None:
     """The one pass over the bag: topics' messages decoded in blocks and joined, the flag
     logged; a file read without its index (not closed) is noted in ``notes``. Damage is a
     BagContentError naming the file."""
@@ -658,7 +662,7 @@ def _stream(bag_dir, metadata, topics, join, flags, notes):
                               + ', '.join(REQUIRED_TOPICS))
 
 
-def _log_clock(metadata):
+def _log_clock(metadata: dict | None) -> dict[str, str]:
     """{'log_clock', 'note'} from the recorder's ``use_sim_time`` (empty if unknown)."""
     custom = (metadata or {}).get('custom_data') or {}
     if 'use_sim_time' not in custom:
@@ -671,10 +675,11 @@ def _log_clock(metadata):
                      'sample), not wall-clock timing')}
 
 
-def _timing(topics, join, T, n_expected, metadata):
+def _timing(topics: dict[str, _Topic], join: _Join, T: float, n_expected: int | None,
+            metadata: dict | None) -> dict[str, Any]:
     """The ``timing`` section: per topic, latencies from the state, joined samples."""
-    timing = {'period_s': T, 'expected_samples': n_expected, 'topics': {},
-              'latency_from_state': {}}
+    timing: dict[str, Any] = {'period_s': T, 'expected_samples': n_expected, 'topics': {},
+                              'latency_from_state': {}}
     timing.update(_log_clock(metadata))
     for name, tp in topics.items():
         if tp.messages:
@@ -690,7 +695,7 @@ def _timing(topics, join, T, n_expected, metadata):
     return timing
 
 
-def _nonfinite_notes(acc, join):
+def _nonfinite_notes(acc: MetricsAccumulator, join: _Join) -> list[str]:
     """The accumulator's non-finite counts without the NaN rows the join filled in for
     missing optional samples (those are reported as missing), + its other notes."""
     filled = {f: join.filled.get(rec.topic, 0) for f, (rec, _) in TRACE_SOURCES.items()}
@@ -702,7 +707,8 @@ def _nonfinite_notes(acc, join):
     return out + list(acc.notes)
 
 
-def _content_notes(topics, timing, n_expected):
+def _content_notes(topics: dict[str, _Topic], timing: dict[str, Any], n_expected: int | None
+                   ) -> list[str]:
     """Warnings about absent topics, schema changes, bad messages, NaN/inf, gaps."""
     notes = []
     for name in REQUIRED_TOPICS + OPTIONAL_TOPICS:
@@ -725,7 +731,7 @@ def _content_notes(topics, timing, n_expected):
                          f'{st["nonfinite_rows"]} row(s), left out of the metrics')
         if st['missing']:
             notes.append(f'{name}: {st["missing"]} of {n_expected} samples missing '
-                         f'({100.0 * st["missing"] / max(n_expected, 1):.2f} %), first '
+                         f'({100.0 * st["missing"] / max(n_expected or 0, 1):.2f} %), first '
                          f'{st["missing_first"][:5]}')
         if st['duplicates']:
             notes.append(f'{name}: {st["duplicates"]} duplicate sample row(s) (first copy '
@@ -733,7 +739,7 @@ def _content_notes(topics, timing, n_expected):
     return notes
 
 
-def _whole_trace(chunks, n):
+def _whole_trace(chunks: list[dict], n: int) -> dict[str, np.ndarray]:
     """The joined chunks as one trace dict (fields no chunk had: NaN)."""
     trace = {}
     for name in TRACE_FIELDS:
@@ -743,7 +749,7 @@ def _whole_trace(chunks, n):
     return trace
 
 
-def _plot_span_s(rp, metadata):
+def _plot_span_s(rp: RunParameters, metadata: dict | None) -> float:
     """Time span the figures' envelope is sized for: the scenario's duration, or for a
     continuous graph the bag's recorded duration."""
     T = rp.scenario.sim.control_period_s

@@ -62,28 +62,28 @@ def count_rises(times: Sequence[float], values: Sequence[bool], before_s: Option
     return n, first
 
 
-def _s(x):
+def _s(x: Any) -> str:  # a float (mypy cannot see that the callers checked for None)
     return f'{x:.3f} s'
 
 
-def _lpm(x):
+def _lpm(x: float) -> str:
     return f'{abs(x):.2f} L/min'
 
 
-def _mm(x):
+def _mm(x: float) -> str:
     return f'{x * 1e3:.2f} mm'
 
 
-def _ct(x):
+def _ct(x: float) -> str:
     return f'{x:.3g} {CT_UNIT}'
 
 
-def _get(m, key):
+def _get(m: dict, key: str) -> Optional[float]:
     v = m.get(key)
     return None if isinstance(v, bool) or not isinstance(v, (int, float)) else float(v)
 
 
-def _detection_sentences(m, duration):
+def _detection_sentences(m: dict, duration: Optional[float]) -> List[str]:
     """Sentences about the fault and its detection from run-level metrics."""
     ct, det = _get(m, 'ct_true'), _get(m, 'first_detection_s')
     onset = None
@@ -124,7 +124,7 @@ def _detection_sentences(m, duration):
     return out
 
 
-def _false_alarm_sentence(m, false_alarms=None):
+def _false_alarm_sentence(m: dict, false_alarms: Any = None) -> Optional[str]:
     ct = _get(m, 'ct_true')
     before = _get(m, 'alarm_time_before_fault_s')
     first = _get(m, 'first_false_alarm_s')
@@ -144,7 +144,7 @@ def _false_alarm_sentence(m, false_alarms=None):
             + f'; the flag was up for {_s(before)} before the fault.')
 
 
-def _controller_sentence(m, controller):
+def _controller_sentence(m: dict, controller: Optional[str]) -> Optional[str]:
     a, b = _get(m, 'rms_z1_m_1_to_tf'), _get(m, 'rms_z1_m_last5')
     ma, mb = _get(m, 'max_abs_z1_m_1_to_tf'), _get(m, 'max_abs_z1_m_last5')
     ctl = (controller or '').lower()
@@ -167,7 +167,7 @@ def _controller_sentence(m, controller):
     return text + '.'
 
 
-def _paper_sentence(m, case):
+def _paper_sentence(m: dict, case: Optional[PaperCase]) -> Optional[str]:
     if case is None:
         return None
     det = _get(m, 'first_detection_s')
@@ -182,7 +182,7 @@ def _paper_sentence(m, case):
             '(docs/reproduction.md explains the difference).')
 
 
-def _episode_sentences(episodes):
+def _episode_sentences(episodes: Any) -> List[str]:
     out = []
     for i, ep in enumerate(episodes, 1):
         onset, end = ep.get('onset_s'), ep.get('end_s')
