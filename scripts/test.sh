@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The test suite: set everything up, lint (ruff), type-check (mypy), then run pytest in the venv.
-# Arguments go to pytest (e.g. ./scripts/test.sh -m 'not graph and not slow' for the quick run).
+# Arguments go to pytest (e.g. ./scripts/test.sh -m 'not graph and not slow' -n auto for the quick
+# run: pytest-xdist, one worker per core, each test file on one worker - setup.cfg --dist loadfile).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/bootstrap.sh"
@@ -9,5 +10,11 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST
 if [ "$#" -eq 0 ]; then  # the whole suite: lint (ruff.toml), type check (mypy.ini), every test
   .venv/bin/python -m ruff check .
   .venv/bin/python -m mypy  # the whole package (files = hydro_ftc in mypy.ini)
+  # the tests without ROS processes on every core; then the graph tests one at a time (they
+  # start node processes and some measure a loaded host on purpose: nothing else beside them)
+  status=0
+  .venv/bin/python -m pytest -q -m 'not graph' -n auto || status=$?
+  .venv/bin/python -m pytest -q -m graph || status=$?
+  exit "$status"
 fi
 exec .venv/bin/python -m pytest -q "$@"

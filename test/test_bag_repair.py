@@ -129,8 +129,9 @@ def test_full_disk_bag_repairs_elsewhere_not_in_place(tmp_path, capsys):
             while k < 200_000:
                 bag.write('/hydro/state', serialize_message(state_msg(k)), k * 1_000_000)
                 k += 1
-                if k % 1000 == 0:
-                    bag.flush(10)
+                if k % 1000 == 0:  # on disk now; once the writer failed, flush() raises
+                    while not bag.flush(0.05):
+                        pass
         assert err.value.disk_full
         with pytest.raises(BagWriteError):
             bag.close()

@@ -8,8 +8,9 @@ import pytest
 from hydro_ftc.core.controller import Controller, DesignModel, input_gain, model_terms
 from hydro_ftc.core.detector import decay_rate, threshold_vr
 from hydro_ftc.core.params import load_scenario
-from hydro_ftc.core.simulator import simulate
 from hydro_ftc.core.trajectory import paper_trajectory
+
+from conftest import BOTH_CORES
 
 
 def test_input_gain_positive_over_admissible_box():
@@ -43,15 +44,17 @@ def test_delta_q_tolerates_about_1_lpm():
     assert s.design.delta_q / per_flow * 60000 == pytest.approx(1.0, abs=0.02)
 
 
-def test_v3_bounded_by_vr_when_plant_equals_design_model():
+@pytest.mark.parametrize('core', BOTH_CORES)
+def test_v3_bounded_by_vr_when_plant_equals_design_model(core):
     # Theorem 5 (41) with d~ = 0: static valve, no Stribeck/Coulomb friction in either model,
     # B identical, no saturation reached, controller at 10 kHz; slight fault within delta_q.
+    # 40 000 samples: the compiled core in the quick run, the reference one in the full suite.
     over = {'plant.valve_model': 'static', 'plant.fc_n': 0.0, 'plant.fs_n': 0.0,
             'design.a_f_n': 0.0, 'plant.substeps': 1, 'sim.control_period_s': 1e-4,
             'sim.duration_s': 4.0, 'design.controller': 'nrc', 'fault.ct': 8e-9,
             'fault.t_f_s': 1.0, 'fault.mu': 10.0}
     s = load_scenario(overrides=over)
-    trace, m = simulate(s)
+    trace, m = core(s)
     assert m['max_abs_u_v'] < s.plant.u_max_v
     assert m['max_v3_over_vr'] <= 1.0
     assert m['first_detection_s'] is None

@@ -200,6 +200,8 @@ def test_lock_dir_is_world_writable_sticky(tmp_path):
 
 def test_pick_domain_avoids_locked_ids(tmp_path, monkeypatch):
     monkeypatch.setenv(ge.LOCK_DIR_VAR, str(tmp_path))
+    # the session's own id (conftest) is never picked: were it 3, nothing would be free
+    monkeypatch.delenv('ROS_DOMAIN_ID', raising=False)
     monkeypatch.setattr(ge, 'DOMAIN_IDS', range(1, 4))
     monkeypatch.setattr(ge, 'bound_udp_ports', set)
     with ge.allocate_domain(candidates=[1], check_ports=False), \
