@@ -1,5 +1,6 @@
 """Shared test set-up: every DDS participant a test starts stays on this machine, in a domain
 of this test session's own (so parallel runs never cross-talk)."""
+import signal
 from pathlib import Path
 
 import pytest
@@ -33,6 +34,25 @@ def reference_core(scenario):
 # warm; the reference simulate() at ~0.15 s per simulated second in the full suite (slow).
 BOTH_CORES = [pytest.param(compiled_core, id='compiled'),
               pytest.param(reference_core, id='reference', marks=pytest.mark.slow)]
+
+
+def _unignore_stop_signals():
+    for sig, default in ((signal.SIGINT, signal.default_int_handler),
+                         (signal.SIGTERM, signal.SIG_DFL)):
+        if signal.getsignal(sig) == signal.SIG_IGN:
+            signal.signal(sig, default)
+
+
+@pytest.fixture(autouse=True)
+def default_stop_signals():
+    """Every test runs with SIGINT/SIGTERM not ignored. An ignored signal is inherited by
+    every child a test starts (a supervisor's child then sleeps through its SIGINT into the
+    20 s grace): pytest started as a background job of a non-interactive shell ignores SIGINT,
+    and a node's main() run in this process ends by ignoring both
+    (hydro_ftc.ros.spin.StopSignals.ignore, for the interpreter's exit)."""
+    _unignore_stop_signals()
+    yield
+    _unignore_stop_signals()
 
 
 @pytest.fixture(scope='session')

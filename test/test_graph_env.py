@@ -10,6 +10,14 @@ import pytest
 from hydro_ftc import graph_env as ge
 
 
+@pytest.fixture(autouse=True)
+def no_session_domain(monkeypatch):
+    """Without the session's ROS_DOMAIN_ID (conftest.py exports the id it reserved): the
+    allocator always skips the user's id, so with the session's among a test's fixed
+    candidates (7, 9, 11, 1-3: ~1 run in 20) that test saw a free id as taken."""
+    monkeypatch.delenv('ROS_DOMAIN_ID', raising=False)
+
+
 # ------------------------------------------------------------------------- DDS scope
 
 def test_default_scope_is_loopback_profile():
@@ -200,8 +208,6 @@ def test_lock_dir_is_world_writable_sticky(tmp_path):
 
 def test_pick_domain_avoids_locked_ids(tmp_path, monkeypatch):
     monkeypatch.setenv(ge.LOCK_DIR_VAR, str(tmp_path))
-    # the session's own id (conftest) is never picked: were it 3, nothing would be free
-    monkeypatch.delenv('ROS_DOMAIN_ID', raising=False)
     monkeypatch.setattr(ge, 'DOMAIN_IDS', range(1, 4))
     monkeypatch.setattr(ge, 'bound_udp_ports', set)
     with ge.allocate_domain(candidates=[1], check_ports=False), \
