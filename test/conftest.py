@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 
 from hydro_ftc.graph_env import confine_current_process, reserve_process_domain
+from graph_support import probe  # noqa: F401 - the graph tests' probe fixture, for every file
 
 # DDS on loopback only (docs/security.md); a domain id reserved on this machine for the
 # session (flock'ed lock file held until pytest exits) unless ROS_DOMAIN_ID is set

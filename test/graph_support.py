@@ -1,5 +1,13 @@
-"""Helpers of the node-graph tests: short scenario files, a probe node, running the graph."""
+"""Helpers of the node-graph tests: short scenario files, a probe node, running the graph.
+
+The set-up every graph test shares lives here once: :func:`wait_for` (poll a condition against
+hangs only), :func:`node_args` (the ``--ros-args`` of a hand-started node), :class:`Nodes`
+(hand-started node processes, killed at the end whatever happened), :func:`set_parameter`
+(a ``ros2 param set`` once the run has reached a sample) and the ``probe`` fixture (a
+:class:`Probe` closed after the test; conftest.py makes it available to every test file).
+"""
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -7,14 +15,17 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 
 from hydro_ftc.core import topics
+from hydro_ftc.core.params import defaults_file
 from hydro_ftc.graph_env import allocate_domain, apply_to_current_process
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / 'config' / 'scenarios'
 HANG_TIMEOUT_S = 300.0  # against hangs only; never asserted as a performance limit
+GRAPH_NODES = ('controller', 'detector', 'plant')  # the start order of the hand-started tests
 
 SAMPLE_TOPICS = {
     topics.STATE: topics.STATE_FIELDS,
@@ -23,6 +34,16 @@ SAMPLE_TOPICS = {
     topics.DETECTOR_STATUS: topics.DETECTOR_STATUS_FIELDS,
     topics.PLANT_TRUTH: topics.PLANT_TRUTH_FIELDS,
 }
+
+
+def wait_for(cond, timeout=HANG_TIMEOUT_S, poll_s=0.02):
+    """Poll ``cond()`` every ``poll_s`` until it is true (True) or ``timeout`` s passed (False)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(poll_s)
+    return False
 
 
 def write_scenario(path, base, overrides):
@@ -171,6 +192,21 @@ def start_node(name, *ros_args, env=None):
                             start_new_session=True)
 
 
+def node_pid(name, out_dir):
+    """The pid of the ``name`` node process of the ``hydro-ftc run`` writing to ``out_dir``."""
+    return int(subprocess.check_output(
+        ['pgrep', '-f', f'hydro_ftc.ros.{name}_node.*{out_dir}']).split()[0])
+
+
+def stop_for(pid, seconds):
+    """SIGSTOP ``pid`` for ``seconds``, then SIGCONT: a stalled peer."""
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        time.sleep(seconds)
+    finally:
+        os.kill(pid, signal.SIGCONT)
+
+
 class CompetingLoad:
     """``n`` busy Python processes (``while 1: pass``) competing for the cores while the block
     runs: a loaded host. The stall tests must hold with it (issue 14)."""
@@ -188,3 +224,90 @@ class CompetingLoad:
         for p in self.procs:
             p.kill()
             p.wait()
+
+
+def node_args(scenario_file, *extra, mode='realtime', continuous=None):
+    """``--ros-args`` of a hand-started node (as ``ros2 run hydro_ftc NODE --ros-args ...``):
+    the shipped defaults and ``scenario_file`` as parameter files, ``mode``, ``continuous``
+    (None: the node's default, true) and ``extra``. Realtime nodes get no SCHED_FIFO and no CPU
+    latency request (``rt_priority:=0``, ``rt_cpu_latency_us:=-1``): the tests share the host."""
+    args = ['--params-file', str(defaults_file()), '--params-file', str(scenario_file),
+            '-p', f'mode:={mode}']
+    if continuous is not None:
+        args += ['-p', f'continuous:={"true" if continuous else "false"}']
+    if mode == 'realtime':
+        args += ['-p', 'rt_priority:=0', '-p', 'rt_cpu_latency_us:=-1']
+    return args + list(extra)
+
+
+class Nodes:
+    """Hand-started node processes (:func:`start_node`, each in its own session) in ``env``'s
+    domain; a context manager that, on leaving, continues (SIGCONT: a test may have stopped
+    one) and kills every process still running, whatever the test did.
+
+    ``nodes[name]`` is the latest process started under ``name``.
+    """
+
+    def __init__(self, env):
+        self.env = env
+        self.procs = {}
+        self._started = []
+
+    def add(self, name, proc):
+        """Look after ``proc``, a process started otherwise (e.g. a recorder); returns it."""
+        self.procs[name] = proc
+        self._started.append(proc)
+        return proc
+
+    def start(self, name, *ros_args):
+        """Start node ``name`` with ``--ros-args *ros_args``; returns the process."""
+        return self.add(name, start_node(name, *ros_args, env=self.env))
+
+    def start_graph(self, *ros_args, names=GRAPH_NODES):
+        """Start ``names`` (controller, detector, plant) with the same ``ros_args``; returns
+        ``{name: process}`` of those."""
+        return {name: self.start(name, *ros_args) for name in names}
+
+    def __getitem__(self, name):
+        return self.procs[name]
+
+    def kill_all(self):
+        for proc in self._started:
+            if proc.poll() is None:
+                try:
+                    proc.send_signal(signal.SIGCONT)
+                    proc.kill()
+                except ProcessLookupError:
+                    pass
+                proc.wait()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.kill_all()
+
+
+def set_parameter(probe, node, name, value, after_sample=0, timeout=HANG_TIMEOUT_S):
+    """``ros2 param set /NODE NAME VALUE`` from ``probe`` once the probe has seen a state past
+    ``after_sample``; asserts the set succeeded and returns the parameter client."""
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    client = AsyncParameterClient(probe.node, node)
+    assert client.wait_for_services(timeout_sec=120.0), f'no parameter services on {node}'
+    assert wait_for(lambda: probe.latest_sample() >= after_sample, timeout, 0.01), \
+        f'the run did not reach sample {after_sample}'
+    future = client.set_parameters([Parameter(name, value=value)])
+    assert wait_for(future.done, 60.0, 0.01), f'{node}: set {name} not answered'
+    result = future.result().results[0]
+    assert result.successful, result.reason
+    return client
+
+
+@pytest.fixture
+def probe():
+    """A :class:`Probe` in a domain of its own, closed after the test."""
+    p = Probe()
+    yield p
+    p.close()

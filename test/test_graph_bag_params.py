@@ -7,35 +7,20 @@ import signal
 import pytest
 
 from bag_helpers import start_recorder
-from graph_support import HANG_TIMEOUT_S, Probe, SCENARIOS, start_node
+from graph_support import Nodes, SCENARIOS, node_args, wait_for
 from hydro_ftc.analysis.trace_from_bag import load_run
-from hydro_ftc.core.params import defaults_file
 
 pytestmark = pytest.mark.graph
 
 
-def _wait(cond, timeout=HANG_TIMEOUT_S):
-    import time
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.02)
-    return False
-
-
-def test_a_hand_recorded_bag_is_analysed_with_its_own_parameters(tmp_path):
-    args = ['--params-file', str(defaults_file()), '--params-file', str(SCENARIOS / 'case1.yaml'),
-            '-p', 'mode:=realtime', '-p', 'design.controller:=nrc', '-p', 'observers:=recorder',
-            '-p', 'rt_priority:=0', '-p', 'rt_cpu_latency_us:=-1']
-    probe = Probe()
+def test_a_hand_recorded_bag_is_analysed_with_its_own_parameters(tmp_path, probe):
+    args = node_args(SCENARIOS / 'case1.yaml', '-p', 'design.controller:=nrc',
+                     '-p', 'observers:=recorder')
     bag = tmp_path / 'rosbag2_by_hand'
-    recorder = start_recorder(bag, tmp_path, env=probe.env)
-    procs = {}
-    try:
-        procs = {n: start_node(n, *args, env=probe.env) for n in ('controller', 'detector',
-                                                                 'plant')}
-        assert _wait(lambda: probe.latest_sample() > 3000), 'no run'
+    with Nodes(probe.env) as nodes:
+        recorder = nodes.add('recorder', start_recorder(bag, tmp_path, env=probe.env))
+        procs = nodes.start_graph(*args)
+        assert wait_for(lambda: probe.latest_sample() > 3000), 'no run'
         for p in procs.values():
             p.send_signal(signal.SIGINT)
         for name, p in procs.items():
@@ -43,11 +28,6 @@ def test_a_hand_recorded_bag_is_analysed_with_its_own_parameters(tmp_path):
             assert p.returncode == 0, f'{name}:\n{out}'
         recorder.send_signal(signal.SIGINT)
         assert recorder.wait(timeout=60) == 0, (tmp_path / 'recorder.log').read_text()
-    finally:
-        for p in list(procs.values()) + [recorder]:
-            if p.poll() is None:
-                p.kill()
-        probe.close()
     assert not (tmp_path / 'params.yaml').exists() and not (bag / 'params.yaml').exists()
     run = load_run(bag, plot_points=None)
     assert run.params_from_bag == ['controller', 'detector', 'plant']
@@ -64,7 +44,7 @@ def test_a_hand_recorded_bag_is_analysed_with_its_own_parameters(tmp_path):
 @pytest.mark.parametrize('arguments', [{'controller': 'nrc'},
                                        {'scenario': 'case2', 'mode': 'lockstep'}],
                          ids=['nrc realtime', 'case2 lockstep'])
-def test_the_launch_files_nodes_run_and_their_bag_analyses_right(tmp_path, monkeypatch,
+def test_the_launch_files_nodes_run_and_their_bag_analyses_right(tmp_path, monkeypatch, probe,
                                                                  arguments):
     """The processes the launch file starts (evaluated with the launch stand-ins), started as
     ros2 launch would, in the working directory of the default bag path; Ctrl-C; the bag."""
@@ -75,17 +55,15 @@ def test_the_launch_files_nodes_run_and_their_bag_analyses_right(tmp_path, monke
     import launch_standins as lx
     from test_launch_file import _load
     started = lx.evaluate(_load(monkeypatch), arguments, tmp_path)
-    probe = Probe()
-    procs = {}
-    try:
+    with Nodes(probe.env) as procs:
         for name in ('recorder', 'controller', 'detector', 'plant'):
-            procs[name] = subprocess.Popen(
+            procs.add(name, subprocess.Popen(
                 [sys.executable, '-m', f'hydro_ftc.ros.{name}_node', *started[name]],
                 env=dict(probe.env, PYTHONPATH=os.pathsep.join(
                     filter(None, [str(SCENARIOS.parents[1]), os.environ.get('PYTHONPATH')]))),
                 cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                start_new_session=True)
-        assert _wait(lambda: probe.latest_sample() > 2000), 'no run'
+                start_new_session=True))
+        assert wait_for(lambda: probe.latest_sample() > 2000), 'no run'
         for name in ('plant', 'controller', 'detector'):
             procs[name].send_signal(signal.SIGINT)
         for name in ('plant', 'controller', 'detector'):
@@ -94,11 +72,6 @@ def test_the_launch_files_nodes_run_and_their_bag_analyses_right(tmp_path, monke
         procs['recorder'].send_signal(signal.SIGINT)
         out, _ = procs['recorder'].communicate(timeout=60)
         assert procs['recorder'].returncode == 0, out
-    finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.kill()
-        probe.close()
     bags = sorted(tmp_path.glob('rosbag2_*'))
     assert len(bags) == 1, os.listdir(tmp_path)
     from hydro_ftc.bag import repair

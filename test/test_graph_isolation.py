@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from graph_support import Probe, finish, launch, write_scenario
+from graph_support import Probe, finish, launch, set_parameter, write_scenario
 from hydro_ftc.core import isolation, topics
 from hydro_ftc.core.engine import ClosedLoop
 from hydro_ftc.core.params import load_scenario
@@ -19,8 +19,6 @@ apply_to_current_process()
 
 
 def test_live_supply_drop_is_isolated_and_latched(tmp_path):
-    from rclpy.parameter import Parameter
-    from rclpy.parameter_client import AsyncParameterClient
     from std_msgs.msg import String
     from hydro_ftc.ros import qos
 
@@ -34,16 +32,7 @@ def test_live_supply_drop_is_isolated_and_latched(tmp_path):
                                    {'sim.duration_s': 5.0})
         scenario = load_scenario(scen_file)
         proc = launch(scen_file, tmp_path / 'run_live', env=probe.env, record=True)
-        client = AsyncParameterClient(probe.node, '/plant')
-        assert client.wait_for_services(timeout_sec=120.0)
-        deadline = time.monotonic() + 300.0
-        while probe.latest_sample() < 3000 and time.monotonic() < deadline:
-            time.sleep(0.01)
-        future = client.set_parameters([Parameter('fault.supply_drop_pa', value=1.5e6)])
-        deadline = time.monotonic() + 60.0
-        while not future.done() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert future.done() and future.result().results[0].successful
+        set_parameter(probe, '/plant', 'fault.supply_drop_pa', 1.5e6, after_sample=3000)
         code, _, err = finish(proc)
         assert code == 0, err
         assert probe.wait_done(scenario.n_samples)

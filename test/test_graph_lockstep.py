@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from graph_support import Probe, finish, launch, write_scenario
+from graph_support import Probe, finish, launch, set_parameter, write_scenario
 from hydro_ftc.core import topics
 from hydro_ftc.graph_env import apply_to_current_process
 from hydro_ftc.core.params import load_scenario
@@ -32,13 +32,6 @@ COMPARED = {
     'q_leak_lpm': (topics.PLANT_TRUTH, 'q_leak_lpm'), 'eta': (topics.PLANT_TRUTH, 'eta'),
     'ct_true': (topics.PLANT_TRUTH, 'ct_true'),
 }
-
-
-@pytest.fixture
-def probe():
-    p = Probe()
-    yield p
-    p.close()
 
 
 def run_graph(tmp_path, base, overrides, tag):
@@ -115,24 +108,11 @@ def test_case1_equals_simulator_and_is_repeatable(tmp_path):
 
 def test_live_fault_injection_is_detected(tmp_path, probe):
     """What `ros2 param set /plant fault.ct 4.5e-7` does, during a fault-free run."""
-    from rclpy.parameter import Parameter
-    from rclpy.parameter_client import AsyncParameterClient
-    import time
-
     scen_file = write_scenario(tmp_path / 'live.yaml', 'fault_free.yaml',
                                {'sim.duration_s': 4.0, 'fault.t_f_s': 0.5})
     scenario = load_scenario(scen_file)
     proc = launch(scen_file, tmp_path / 'run_live', env=probe.env, record=True)
-    client = AsyncParameterClient(probe.node, '/plant')
-    assert client.wait_for_services(timeout_sec=120.0)
-    deadline = time.monotonic() + 300.0
-    while probe.latest_sample() < 1500 and time.monotonic() < deadline:
-        time.sleep(0.01)
-    future = client.set_parameters([Parameter('fault.ct', value=4.5e-7)])
-    deadline = time.monotonic() + 60.0
-    while not future.done() and time.monotonic() < deadline:
-        time.sleep(0.01)
-    assert future.done() and future.result().results[0].successful
+    set_parameter(probe, '/plant', 'fault.ct', 4.5e-7, after_sample=1500)
     code, _, err = finish(proc)
     assert code == 0, err
     assert probe.wait_done(scenario.n_samples)

@@ -10,21 +10,11 @@ import time
 import pytest
 
 from bag_helpers import rosbags_messages
-from graph_support import HANG_TIMEOUT_S, Probe, launch, start_node, write_scenario
-from hydro_ftc.core.params import defaults_file
+from graph_support import HANG_TIMEOUT_S, Nodes, launch, node_args, wait_for, write_scenario
 
 pytestmark = pytest.mark.graph
 
 BAD = ('FATAL', 'Traceback', 'context is invalid', 'KeyboardInterrupt', 'terminate called')
-
-
-def wait_for(cond, timeout=HANG_TIMEOUT_S):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 def double_sigint(pids):
@@ -39,52 +29,38 @@ def double_sigint(pids):
 
 
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
-def test_double_sigint_of_hand_started_nodes_is_clean(tmp_path, mode):
+def test_double_sigint_of_hand_started_nodes_is_clean(tmp_path, probe, mode):
     """Three rounds: start plant, controller, detector like `ros2 run`, interrupt them mid-run
     (1 kHz callbacks busy) with two SIGINTs each."""
     scen = write_scenario(tmp_path / 'c1.yaml', 'case1.yaml', {})
-    args = ['--params-file', str(defaults_file()), '--params-file', str(scen),
-            '-p', f'mode:={mode}', '-p', 'continuous:=true', '-p', 'rt_priority:=0',
-            '-p', 'rt_cpu_latency_us:=-1']
-    probe = Probe()
-    try:
-        for round_ in range(3):
-            probe.clear()
-            procs = {n: start_node(n, *args, env=probe.env)
-                     for n in ('controller', 'detector', 'plant')}
-            try:
-                assert wait_for(lambda: probe.latest_sample() > 300), 'no run'
-                double_sigint([p.pid for p in procs.values()])
-                for name, p in procs.items():
-                    out, _ = p.communicate(timeout=60)
-                    assert p.returncode == 0, f'round {round_} {name}:\n{out}'
-                    bad = [b for b in BAD if b in out]
-                    assert not bad, f'round {round_} {name}: {bad}\n{out}'
-            finally:
-                for p in procs.values():
-                    if p.poll() is None:
-                        p.kill()
-    finally:
-        probe.close()
+    args = node_args(scen, mode=mode, continuous=True)
+    for round_ in range(3):
+        probe.clear()
+        with Nodes(probe.env) as nodes:
+            procs = nodes.start_graph(*args)
+            assert wait_for(lambda: probe.latest_sample() > 300, poll_s=0.01), 'no run'
+            double_sigint([p.pid for p in procs.values()])
+            for name, p in procs.items():
+                out, _ = p.communicate(timeout=60)
+                assert p.returncode == 0, f'round {round_} {name}:\n{out}'
+                bad = [b for b in BAD if b in out]
+                assert not bad, f'round {round_} {name}: {bad}\n{out}'
 
 
-def test_double_sigint_of_hydro_ftc_run_leaves_clean_logs_and_a_bag(tmp_path):
+def test_double_sigint_of_hydro_ftc_run_leaves_clean_logs_and_a_bag(tmp_path, probe):
     """`hydro-ftc run` with the recorder, interrupted twice mid-run (launcher and every node,
     like a terminal Ctrl-C under launch): exit 130, clean logs, a bag rosbags opens."""
     scen = write_scenario(tmp_path / 'c1.yaml', 'case1.yaml', {'sim.duration_s': 30.0})
     out = tmp_path / 'run'
-    probe = Probe()
-    try:
-        proc = launch(scen, out, env=probe.env, record=True)
-        assert wait_for(lambda: probe.latest_sample() > 1500 or proc.poll() is not None)
-        pids = [proc.pid] + [int(x) for x in subprocess.run(
-            ['pgrep', '-f', f'hydro_ftc.ros.*_node .*{out}'], capture_output=True,
-            text=True).stdout.split()]
-        assert len(pids) == 5, pids  # launcher + recorder, controller, detector, plant
-        double_sigint(pids)
-        _, err = proc.communicate(timeout=HANG_TIMEOUT_S)
-    finally:
-        probe.close()
+    proc = launch(scen, out, env=probe.env, record=True)
+    assert wait_for(lambda: probe.latest_sample() > 1500 or proc.poll() is not None,
+                    poll_s=0.01)
+    pids = [proc.pid] + [int(x) for x in subprocess.run(
+        ['pgrep', '-f', f'hydro_ftc.ros.*_node .*{out}'], capture_output=True,
+        text=True).stdout.split()]
+    assert len(pids) == 5, pids  # launcher + recorder, controller, detector, plant
+    double_sigint(pids)
+    _, err = proc.communicate(timeout=HANG_TIMEOUT_S)
     assert proc.returncode == 130, err
     for log in sorted((out / 'logs').glob('*.log')):
         text = log.read_text(errors='replace')
