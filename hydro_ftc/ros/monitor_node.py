@@ -34,7 +34,7 @@ import os
 import signal
 import sys
 import time
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 from hydro_ftc.core.topics import (CONTROLLER_STATUS, CONTROLLER_STATUS_FIELDS, DETECTOR_STATUS,
                               DETECTOR_STATUS_FIELDS, DIAGNOSTICS, FAULT_FLAG)
@@ -69,7 +69,7 @@ class MonitorState:
         self.counts = collections.Counter()
         self.period_s = period_s  # control period (from the samples if None)
         self.joined_with: bool | None = None   # I_m of the first detector sample seen
-        self.last_rx = None       # steady time of the last message (set by the node)
+        self.last_rx: float | None = None  # steady time of the last message (set by the node)
         self._rate_window = collections.deque()  # (wall time, counts snapshot)
 
     def on_detector(self, values: Mapping[str, float]) -> None:
@@ -115,7 +115,7 @@ class MonitorState:
         sample = round(t / self.period_s) if self.period_s else None
         self._add(sample, t, v, 'detector')
 
-    def _add(self, sample, t_s, value, source):
+    def _add(self, sample: Any, t_s: Any, value: bool, source: str) -> None:
         tol = 0.5 * (self.period_s or 1e-3)
         for i, (k, t, v, src) in enumerate(self.transitions):
             if v == value and t is not None and t_s is not None and (
@@ -161,11 +161,12 @@ class MonitorState:
         return out
 
 
-def _num(v, fmt='.4g'):
+def _num(v: Any, fmt: str = '.4g') -> str:
     return '-' if v is None else format(v, fmt)
 
 
-def _silence_text(state, domain, uptime_s, now=None):
+def _silence_text(state: MonitorState, domain: Any, uptime_s: float, now: float | None = None
+                  ) -> str:
     """'nothing received ...' when nothing ever arrived (or nothing for SILENCE_S), else ''."""
     where = f'ROS_DOMAIN_ID {domain}' if domain is not None else 'this domain'
     if state.silent():
@@ -180,7 +181,7 @@ def _silence_text(state, domain, uptime_s, now=None):
     return ''
 
 
-def _transition_lines(state):
+def _transition_lines(state: MonitorState) -> list[str]:
     out = []
     for k, t, value, source in state.transitions[-MAX_TRANSITIONS:]:
         out.append(f'    t = {_num(t, ".4f")} s (sample {_num(k, ".0f")}) -> I_m = {int(value)}'
@@ -195,7 +196,7 @@ def render(state: MonitorState, uptime_s: float = 0.0, rates: Mapping[str, float
            color: bool = True, domain: Any = None, now: float | None = None) -> list[str]:
     """The screen (list of lines) for the current state; times are the data's simulated
     t_s (``uptime_s``: seconds since the monitor started, steady clock)."""
-    def c(code, text):
+    def c(code: str, text: str) -> str:
         return f'{code}{text}{RESET}' if color else text
 
     det, ctl = state.detector or {}, state.controller or {}
@@ -321,7 +322,7 @@ def choose_domain(args: Any, env: Mapping[str, str] | None = None, lock_path: st
     return 0, 'the ROS default (no hydro-ftc run holds a domain on this machine)'
 
 
-def _parser():
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog='hydro-ftc monitor',
                                  description='live terminal view of a running hydro_ftc graph')
     ap.add_argument('--plain', action='store_true',
@@ -355,7 +356,7 @@ def make_node(state: MonitorState, args: Any, out: Any, domain: Any = None) -> A
     class MonitorNode(Node):
         """Subscriptions fill ``state``; a timer redraws."""
 
-        def __init__(self):
+        def __init__(self) -> None:
             overrides = [Parameter('use_sim_time', Parameter.Type.BOOL, True)] \
                 if args.use_sim_time else []
             super().__init__(NODE_NAME, parameter_overrides=overrides)
@@ -377,16 +378,19 @@ def make_node(state: MonitorState, args: Any, out: Any, domain: Any = None) -> A
             self.create_timer(period, self.redraw, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
         @staticmethod
-        def _touch(callback):
-            def cb(msg):
+        def _touch(callback: Callable[[Any], None]) -> Callable[[Any], None]:
+            def cb(msg: Any) -> None:
                 state.last_rx = time.monotonic()
                 callback(msg)
             return cb
 
         @staticmethod
-        def _array(callback, fields):
-            def cb(msg):  # 1-row or batched (controller_status): the latest row is shown
+        def _array(callback: Callable[[Any], None], fields: Sequence[str]
+                   ) -> Callable[[Any], None]:
+            # 1-row or batched (controller_status): the latest row is shown
+            def cb(msg: Any) -> None:
                 state.last_rx = time.monotonic()
+                values: dict[str, float] | None
                 try:
                     values = unpack(msg)
                 except LayoutError:
@@ -395,14 +399,14 @@ def make_node(state: MonitorState, args: Any, out: Any, domain: Any = None) -> A
                     callback(values)
             return cb
 
-        def _diag(self, msg):
+        def _diag(self, msg: Any) -> None:
             state.on_diagnostics([(s.name, int.from_bytes(s.level, 'little')
                                    if isinstance(s.level, bytes) else int(s.level),
                                    s.message, s.hardware_id,
                                    {kv.key: kv.value for kv in s.values})
                                   for s in msg.status])
 
-        def redraw(self):
+        def redraw(self) -> None:
             now = time.monotonic()
             up = now - self.started
             if self.plain:
