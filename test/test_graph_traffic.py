@@ -2,7 +2,12 @@
 message from another publisher on the run's domain - here a plain rclpy node ``intruder`` -
 changes nothing in the loop; it is rejected and counted by kind, its publisher is named in
 run.json, and the run is never ``ok: true`` (exit 3). Each case runs through a real
-``hydro-ftc run``, lockstep (compared with the simulator sample for sample) and realtime."""
+``hydro-ftc run``, lockstep (compared with the simulator sample for sample) and realtime.
+
+A plain node, an old bag or a second graph does not carry the run's token
+(``layout.data_offset``, :mod:`hydro_ftc.core.traffic`): its messages are ``foreign`` (case 4).
+Cases 1, 2 and 4b send the live run's token, copied from the topic as a hostile process could:
+the sample windows and the ledger are what stops them then."""
 import json
 import math
 import time
@@ -20,6 +25,27 @@ pytestmark = pytest.mark.graph
 MODES = ['lockstep', 'realtime']
 T = 1e-3
 EXIT_CONTAMINATED = 3
+
+
+class TokenProbe(FilteringProbe):
+    """A FilteringProbe that, like the graph's receivers, keeps only messages with the run's
+    token (the intruder's come first in case 4)."""
+
+    def _make_cb(self, topic):
+        inner = super()._make_cb(topic)
+
+        def cb(msg):
+            token, got = self.token(), msg.layout.data_offset
+            if got == token or (token is None and got != 0):
+                inner(msg)
+        return cb
+
+    def token(self):
+        from hydro_ftc.core.traffic import run_token
+        for s in self.status:
+            if isinstance(s.get('run_id'), str):
+                return run_token(s['run_id'])
+        return None
 
 
 class Intruder:
@@ -66,6 +92,13 @@ class Intruder:
         self.node.destroy_node()
 
 
+def live_token(probe):
+    """The run's token as a process watching the topics could learn it."""
+    token = probe.token()
+    assert token is not None, probe.status
+    return token
+
+
 def state_row(probe, ahead):
     """The probe's latest state, moved ``ahead`` samples (t_s = k T: a valid-looking record)."""
     row = list(probe.rows[topics.STATE][-1])
@@ -80,7 +113,7 @@ def run_with(tmp_path, mode, inject, seconds=3.0):
     run.json, probe, stderr, scenario)."""
     scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': seconds})
     scenario = load_scenario(scen)
-    probe = FilteringProbe()
+    probe = TokenProbe()
     probe.n = scenario.n_samples
     probe.strays_on_diagnostics = strays = {}
 
@@ -99,7 +132,9 @@ def run_with(tmp_path, mode, inject, seconds=3.0):
         inject(probe, intruder)
         code, _, err = finish(proc)
         if code in (0, EXIT_CONTAMINATED) and mode == 'lockstep':
-            assert probe.wait_done(scenario.n_samples)
+            assert probe.wait_done(scenario.n_samples, timeout=30), (
+                {t: (len(r), r[-1][:2] if r else None) for t, r in probe.rows.items()},
+                probe.status[-2:], err[-3000:])
             time.sleep(0.2)
     finally:
         intruder.close()
@@ -147,8 +182,8 @@ def test_1_one_state_far_ahead_is_rejected_by_the_window(tmp_path, mode):
     from hydro_ftc.ros.messages import row_msg
 
     def inject(probe, intruder):
-        intruder.publish(topics.STATE, row_msg(topics.STATE_FIELDS, state_row(probe, 50_000)),
-                         3)
+        intruder.publish(topics.STATE, row_msg(topics.STATE_FIELDS, state_row(probe, 50_000),
+                                               live_token(probe)), 3)
     code, run, probe, err, scenario = run_with(tmp_path, mode, inject)
     assert_contaminated_and_named(code, run, err, ('controller', 'detector'), topics.STATE,
                                   {'window': 1})
@@ -169,7 +204,8 @@ def test_2_one_detector_status_far_ahead_with_i_m_1_is_rejected(tmp_path, mode):
         values = dict.fromkeys(topics.DETECTOR_STATUS_FIELDS, 0.0)
         values.update(sample=float(k), t_s=k * T, v3=1.0, vr=0.5, i_m=1.0, raw_violation=1.0)
         intruder.publish(topics.DETECTOR_STATUS,
-                         row_msg(topics.DETECTOR_STATUS_FIELDS, list(values.values())), 2)
+                         row_msg(topics.DETECTOR_STATUS_FIELDS, list(values.values()),
+                                 live_token(probe)), 2)
     code, run, probe, err, scenario = run_with(tmp_path, mode, inject)
     assert_contaminated_and_named(code, run, err, ('controller',), topics.DETECTOR_STATUS,
                                   {'window': 1})
@@ -194,17 +230,15 @@ def test_3_a_stray_run_status_does_not_end_the_run(tmp_path, mode):
     assert_loop_unchanged(mode, run, probe, scenario)
 
 
-@pytest.mark.parametrize('mode', MODES)
-def test_4_states_sent_just_ahead_are_conflicts_or_outside_the_window(tmp_path, mode):
-    """Case 4: foreign states for k+1..k+20 sent the moment the intruder sees state k. Each
-    one is rejected (window), or is a second copy of its sample - conflict, whichever copy
-    came first - never kept silently (realtime: unless the plant skipped that sample); the run
-    ends normally (no stall), reported."""
+def just_ahead(token):
+    """inject: foreign states for k+1..k+20 (y_m + 1 cm), sent the moment the intruder sees
+    state k, with ``token(probe)`` as their run token."""
     from hydro_ftc.ros.messages import row_msg
 
     def inject(probe, intruder):
         pub = intruder.pubs[topics.STATE]
         sent = []
+        tok = token(probe)
 
         def on_state(msg):
             if sent:
@@ -213,21 +247,46 @@ def test_4_states_sent_just_ahead_are_conflicts_or_outside_the_window(tmp_path, 
             for j in range(1, 21):
                 row = list(msg.data)
                 row[0], row[1], row[2] = float(k + j), (k + j) * T, row[2] + 0.01
-                pub.publish(row_msg(topics.STATE_FIELDS, row))
+                pub.publish(row_msg(topics.STATE_FIELDS, row, tok))
             sent.append(k)
         while pub.get_subscription_count() < 3:
             time.sleep(0.01)
         intruder.watch(topics.STATE, on_state)
-    code, run, probe, err, scenario = run_with(tmp_path, mode, inject)
+    return inject
+
+
+def state_rejects(run, node):
+    rejected = run['traffic']['rejected_inputs'][node]
+    return {k.split(' ', 1)[1]: n for k, n in rejected.items()
+            if k.startswith(topics.STATE + ' ')}
+
+
+@pytest.mark.parametrize('mode', MODES)
+def test_4_states_sent_just_ahead_without_the_token_change_nothing(tmp_path, mode):
+    """Case 4 as a plain node, an old bag or a buggy node sends them (data_offset 0): all 20
+    are rejected as ``foreign`` before use - whichever copy of a sample came first - and the
+    loop is exactly the undisturbed one (lockstep: equal to the simulator)."""
+    code, run, probe, err, scenario = run_with(tmp_path, mode, just_ahead(lambda p: 0))
+    assert_contaminated_and_named(code, run, err, ('controller', 'detector'), topics.STATE,
+                                  {'foreign': 20})
+    assert_loop_unchanged(mode, run, probe, scenario)
+
+
+@pytest.mark.parametrize('mode', MODES)
+def test_4b_states_just_ahead_with_a_copied_token_are_conflicts_or_outside_the_window(
+        tmp_path, mode):
+    """Case 4 by a process that copied the live token (not covered by the token; SROS2 is):
+    each one is rejected (window), or is a second copy of its sample - conflict, whichever
+    copy came first - never kept silently (realtime: unless the plant skipped that sample); the
+    run ends normally (no stall), reported."""
+    code, run, probe, err, scenario = run_with(tmp_path, mode, just_ahead(live_token))
     assert code == EXIT_CONTAMINATED, err
     assert run['final_status'] == 'done'
     for node in ('controller', 'detector'):
-        rejected = run['traffic']['rejected_inputs'][node]
-        state = {k.split(' ', 1)[1]: n for k, n in rejected.items()
-                 if k.startswith(topics.STATE + ' ')}
+        state = state_rejects(run, node)
         skipped = run['plant_summary']['ticks_missed']
-        assert set(state) <= {'window', 'conflict'}, rejected
-        assert 20 - skipped <= sum(state.values()) <= 20, (rejected, skipped)
+        assert set(state) <= {'window', 'conflict'}, state
+        assert 20 - skipped <= sum(state.values()) <= 20, (state, skipped)
         assert '/intruder' in run['traffic']['stray_publishers'][node][topics.STATE]
 
 

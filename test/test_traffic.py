@@ -89,3 +89,56 @@ def test_traffic_report_flags_any_rejected_input_or_stray_publisher():
     assert '/intruder' in bad['text'] and 'window=1' in bad['text']
     only_seen = traffic_report({'stray_publishers': {'/hydro/command': ['/x']}}, {})
     assert only_seen['contaminated'] is True
+
+
+# --- the run token (issue 14: a stray copy of the current sample changes nothing) ---------
+
+def test_run_token_is_32_bits_of_the_run_id_and_never_zero():
+    from hydro_ftc.core.traffic import NO_TOKEN, run_token
+    assert run_token('deadbeef' + '0' * 24) == 0xDEADBEEF
+    assert run_token('00000000' + 'f' * 24) == 1 != NO_TOKEN
+    with pytest.raises(ValueError):
+        run_token('not-hex!')
+
+
+def test_a_message_without_the_runs_token_is_foreign_whatever_its_values():
+    """The receiver's codec accepts only its run's token - on the fast path and on the slow
+    one (another writer's bytes) - and says which token came; values are never returned."""
+    from hydro_ftc.bag import cdr
+    from hydro_ftc.core import topics
+    fields = topics.STATE_FIELDS
+    values = (7.0, 0.007, 0.1, -0.2, 3.5, 2.1e7, 1.9e6, 1e-4, 6.0)
+    mine = cdr.RawCodec(fields, token=0x1234)
+    sender = cdr.RawCodec(fields, token=0x1234)
+    assert mine.decode(sender.encode(*values)) == values and mine.fallbacks == 0
+    for token in (0, 0x1235):  # a plain node / an old bag; another run
+        other = cdr.RawCodec(fields, token=token).encode(*values)
+        with pytest.raises(cdr.ForeignRunToken) as info:
+            mine.decode(other)
+        assert info.value.token == token and info.value.values == values
+    # the same through the generic encoder (another writer's bytes: the slow path)
+    with pytest.raises(cdr.ForeignRunToken):
+        mine.decode(cdr.encode_rows(fields, [values], batched=False, token=7))
+    assert mine.decode(cdr.encode_rows(fields, [values], batched=False, token=0x1234)) == values
+    # a receiver that does not know its run yet accepts any token
+    anyone = cdr.RawCodec(fields, token=None)
+    assert anyone.decode(cdr.RawCodec(fields, token=99).encode(*values)) == values
+    assert anyone.fallbacks == 0
+    anyone.set_token(99)
+    with pytest.raises(cdr.ForeignRunToken):
+        anyone.decode(mine.encode(*values))
+
+
+def test_bags_with_tokens_read_in_bulk_and_say_each_messages_token():
+    import numpy as np
+
+    from hydro_ftc.bag import cdr
+    from hydro_ftc.core import topics
+    fields = topics.COMMAND_FIELDS
+    payloads = [cdr.RawCodec(fields, token=t).encode(float(k), k * 1e-3, 0.5)
+                for k, t in enumerate((0, 5, 5, 0xFFFFFFFF))]
+    values, ok, tokens = cdr.decode_rows_bulk(payloads, fields, tokens=True)
+    assert ok.all() and list(tokens) == [0, 5, 5, 0xFFFFFFFF]
+    assert np.array_equal(values[:, 0], [0, 1, 2, 3])
+    got, rows = cdr.decode_rows(payloads[1], fields)  # the slow path reads them too
+    assert got == fields and rows[0][0] == 1.0

@@ -56,6 +56,19 @@ class LayoutError(CdrError):
     """A Float64MultiArray that does not have the expected labelled layout."""
 
 
+class ForeignRunToken(CdrError):
+    """A valid message of the labelled layout whose run token (``layout.data_offset``, see
+    :func:`parse_layout`) is not the one expected: a message of another run (an old bag played
+    back, a second graph, a buggy node). ``token`` is the token it carried, ``values`` its
+    values."""
+
+    def __init__(self, token: int, expected: int, values: tuple) -> None:
+        super().__init__(f'run token {token:#010x}, not this run\'s {expected:#010x} (a message '
+                         'of another run or of a publisher that is not of this graph)')
+        self.token = token
+        self.values = values
+
+
 # --- decoded message objects (duck-typed like rclpy's) ------------------------------------
 
 class Dim(NamedTuple):
@@ -318,11 +331,14 @@ def layout_dims(fields: Sequence[str], n_rows: Optional[int] = None) -> List[Tup
     return [(BATCH_LABEL, n_rows, n_rows * nf), (label, nf, nf)]
 
 
-def encode_rows(fields: Sequence[str], rows: object, batched: Optional[bool] = None) -> bytes:
-    """CDR bytes of labelled rows (2-D, one row per sample); batched if several rows."""
+def encode_rows(fields: Sequence[str], rows: object, batched: Optional[bool] = None,
+                token: int = 0) -> bytes:
+    """CDR bytes of labelled rows (2-D, one row per sample); batched if several rows;
+    ``token``: the run token (``data_offset``)."""
     arr = np.asarray(rows, dtype=float).reshape(-1, len(fields))
     batched = len(arr) != 1 if batched is None else batched
-    return encode_float64_multi_array(arr, layout_dims(fields, len(arr) if batched else None))
+    return encode_float64_multi_array(arr, layout_dims(fields, len(arr) if batched else None),
+                                      data_offset=token)
 
 
 def encode_bool(value: bool) -> bytes:
@@ -373,6 +389,10 @@ def parse_layout(msg: MultiArray, fields: Optional[Sequence[str]] = None
 
     Same rules as :func:`hydro_ftc.ros.messages.parse_layout`: with ``fields`` the label must
     name exactly these; a message without any ``dim`` is then one row of ``fields``.
+    ``layout.data_offset`` is the run token (:func:`hydro_ftc.core.traffic.run_token`; 0 = none:
+    offline tools, bags recorded before it existed), any value is accepted here - the data
+    always start at ``data[0]``; whether the token is the expected one is the receiver's
+    check (:class:`RawCodec`, :func:`hydro_ftc.core.traffic.check_token`).
     """
     dims = msg.layout.dim
     n_data = len(msg.data)
@@ -395,7 +415,7 @@ def parse_layout(msg: MultiArray, fields: Optional[Sequence[str]] = None
     label = ','.join(got)
     if fields is not None and tuple(fields) != got:
         raise LayoutError(f'layout {label!r} does not match {",".join(fields)!r}')
-    if not ok or nf == 0 or msg.layout.data_offset != 0:
+    if not ok or nf == 0:
         raise LayoutError(f'layout {label!r}: sizes/strides/offset do not match '
                           f'{n_data} values')
     return got, n_rows
@@ -409,9 +429,10 @@ def decode_rows(data: bytes, fields: Optional[Sequence[str]] = None
     return got, msg.data.reshape(n_rows, len(got))
 
 
-def _prefix(fields: Sequence[str], n_rows: Optional[int] = None
-            ) -> Tuple[bytes, List[Tuple[int, int]]]:
-    """(prefix bytes, meaningful segments) of the layout up to the first double."""
+def _prefix(fields: Sequence[str], n_rows: Optional[int] = None, token: int = 0
+            ) -> Tuple[bytes, List[Tuple[int, int]], int]:
+    """(prefix bytes, meaningful segments, position of the 4 token bytes) of the layout up to
+    the first double (``token``: the run token in ``data_offset``)."""
     body = bytearray()
     segments: List[Tuple[int, int]] = []
 
@@ -435,29 +456,49 @@ def _prefix(fields: Sequence[str], n_rows: Optional[int] = None
         align(4)
         put(struct.pack('<II', size, stride))
     align(4)
-    put(struct.pack('<I', 0))                                  # data_offset
+    token_at = len(body)
+    put(struct.pack('<I', token))                              # data_offset: the run token
     put(struct.pack('<I', len(fields) * (n_rows or 1)))        # data: sequence length
     align(8)                                                   # doubles align to 8
     h = len(HEADER_LE)
-    return HEADER_LE + bytes(body), [(0, h)] + [(a + h, b + h) for a, b in segments]
+    return (HEADER_LE + bytes(body), [(0, h)] + [(a + h, b + h) for a, b in segments],
+            token_at + h)
 
 
-def decode_rows_bulk(payloads: List[bytes], fields: Sequence[str], n_rows: Optional[int] = None
-                     ) -> Tuple[np.ndarray, np.ndarray]:
+def _without(segments: List[Tuple[int, int]], a: int, b: int) -> List[Tuple[int, int]]:
+    """``segments`` with the bytes [a, b) left out."""
+    out = []
+    for s, e in segments:
+        if e <= a or s >= b:
+            out.append((s, e))
+            continue
+        if s < a:
+            out.append((s, a))
+        if e > b:
+            out.append((b, e))
+    return out
+
+
+def decode_rows_bulk(payloads: List[bytes], fields: Sequence[str], n_rows: Optional[int] = None,
+                     tokens: bool = False) -> Tuple[np.ndarray, ...]:
     """Values of many messages of one fixed layout at once.
 
     Returns ``(values, ok)``: ``values`` (len(payloads), rows*F) float64 (garbage where not
     ok), ``ok`` a bool mask of the messages that have exactly the layout's size and
-    meaningful prefix bytes; the others need :func:`decode_rows`.
+    meaningful prefix bytes (any run token); the others need :func:`decode_rows`. With
+    ``tokens``: ``(values, ok, tokens)``, the run token of each message (uint32; 0 where not
+    ok).
     """
-    prefix, segments = _prefix(fields, n_rows)
+    prefix, segments, token_at = _prefix(fields, n_rows)
+    segments = _without(segments, token_at, token_at + 4)
     nv = len(fields) * (n_rows or 1)
     size = len(prefix) + 8 * nv
     n = len(payloads)
     ok = np.fromiter((len(p) == size for p in payloads), dtype=bool, count=n)
     values = np.zeros((n, nv))
+    toks = np.zeros(n, dtype=np.uint32)
     if not ok.any():
-        return values, ok
+        return (values, ok, toks) if tokens else (values, ok)
     idx = np.flatnonzero(ok)
     good = payloads if len(idx) == n else [payloads[i] for i in idx]
     arr = np.frombuffer(b''.join(good), dtype=np.uint8).reshape(len(good), size)
@@ -466,7 +507,11 @@ def decode_rows_bulk(payloads: List[bytes], fields: Sequence[str], n_rows: Optio
     match = (arr[:, cols] == ref).all(axis=1)
     values[idx] = np.ascontiguousarray(arr[:, len(prefix):]).view('<f8')
     ok[idx] = match
-    return values, ok
+    if not tokens:
+        return values, ok
+    toks[idx] = np.ascontiguousarray(arr[:, token_at:token_at + 4]).view('<u4').ravel()
+    toks[~ok] = 0
+    return values, ok, toks
 
 
 class RawCodec:
@@ -484,24 +529,38 @@ class RawCodec:
     big-endian CDR, ...) fall back to the full pure-Python decoder
     (:func:`decode_float64_multi_array`, :func:`parse_layout`; raises :class:`LayoutError` /
     :class:`CdrError` if they are not this layout; :attr:`fallbacks` counts them).
+
+    Run token (``token``, :func:`hydro_ftc.core.traffic.run_token`): :meth:`encode` writes it
+    into ``data_offset``; :meth:`decode` accepts only messages carrying it (it is part of the
+    compared prefix, so the check costs nothing on the fast path) and raises
+    :class:`ForeignRunToken` for a valid message of another token. ``token`` None (a receiver
+    that does not know its run yet) accepts any token; :meth:`set_token` changes it.
     """
 
     HEADER = HEADER_LE  # CDR_LE, options 0
 
-    def __init__(self, fields: Sequence[str]) -> None:
+    def __init__(self, fields: Sequence[str], token: Optional[int] = 0) -> None:
         self.fields = tuple(fields)
         self.n = len(self.fields)
-        self.prefix, self.segments = _prefix(self.fields)
-        self.size = len(self.prefix) + 8 * self.n
         self._struct = struct.Struct('<%dd' % self.n)
         self.fallbacks = 0  # messages decoded the slow way
+        self.set_token(token)
+
+    def set_token(self, token: Optional[int]) -> None:
+        """Encode with and accept only ``token`` (None: encode 0, accept any)."""
+        self.token = token
+        self.prefix, segments, token_at = _prefix(self.fields, token=token or 0)
+        self.segments = (segments if token is not None
+                         else _without(segments, token_at, token_at + 4))
+        self.size = len(self.prefix) + 8 * self.n
 
     def encode(self, *values: float) -> bytes:
         """Serialized CDR bytes of the 1-row message holding ``values``."""
         return self.prefix + self._struct.pack(*values)
 
     def decode(self, data: bytes) -> Tuple[float, ...]:
-        """The values (tuple) of serialized bytes of a 1-row message of these fields."""
+        """The values (tuple) of serialized bytes of a 1-row message of these fields and
+        token (:class:`ForeignRunToken` for another token)."""
         if len(data) == self.size:
             prefix = self.prefix
             for a, b in self.segments:
@@ -514,4 +573,7 @@ class RawCodec:
         _, n_rows = parse_layout(msg, self.fields)
         if n_rows != 1:
             raise LayoutError(f'{n_rows} rows where one sample was expected')
-        return tuple(float(v) for v in msg.data)
+        values = tuple(float(v) for v in msg.data)
+        if self.token is not None and msg.layout.data_offset != self.token:
+            raise ForeignRunToken(int(msg.layout.data_offset), self.token, values)
+        return values

@@ -12,13 +12,19 @@ two (``hydro_ftc.ros.messages`` packs and unpacks both):
 
 * 1-row, one message per sample (:data:`STATE`, :data:`COMMAND`, :data:`DETECTOR_STATUS`):
   ``layout.dim[0].label`` is the comma-separated list of field names below, ``size`` the
-  number of fields F, ``stride`` the same; ``data_offset`` is 0.
+  number of fields F, ``stride`` the same; ``data_offset`` is the run token (below).
 * batched (:data:`BATCHED_TOPICS`: :data:`PLANT_TRUTH`, :data:`CONTROLLER_STATUS`), one
   message per ``batch`` samples (graph parameter, default :data:`DEFAULT_BATCH`; the last
   message of a run holds the remaining rows): ``dim[0]`` = label ``sample``, size = rows in
   this message, stride = rows*F; ``dim[1]`` = label the comma-separated field names, size =
   stride = F; ``data`` row-major. These two topics are off the lockstep critical path and no
   node consumes them per sample; batching saves ~90 % of their DDS deliveries.
+
+``layout.data_offset`` of both layouts is not an offset (the data always start at ``data[0]``)
+but the **run token** of the graph's own messages: 32 bits of the plant's ``run_id``
+(:func:`hydro_ftc.core.traffic.run_token`; 0 = none, what offline tools and bags recorded
+before it write). Every receiver of the graph uses only messages of the run it follows (issue
+14, docs/security.md).
 
 In every row fields 0 and 1 are the sample index ``sample`` (k, counting from 0) and the sample
 time ``t_s`` (simulated seconds, t_k = k T), so a bag can be checked for gaps and order either

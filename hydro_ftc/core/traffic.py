@@ -8,6 +8,18 @@ deliver message info (``SystemError: null argument to internal routine``, measur
 publisher on the domain (a second tool, ``ros2 bag play``, a buggy node) can therefore send a
 valid-looking sample. The rules here bound what such a message can do:
 
+* **The run token** (:func:`run_token`): every per-sample message of the graph carries 32 bits
+  of the plant's random ``run_id`` in ``layout.data_offset``
+  (:mod:`hydro_ftc.core.topics`); each receiver (plant for commands, controller, detector)
+  learns the run it follows from the latched run status and uses only messages with that
+  run's token - checked before anything else, at no cost on the hot path (it is part of the
+  constant CDR prefix the receivers compare, :class:`hydro_ftc.bag.cdr.RawCodec`). Anything
+  else is rejected as ``foreign``: a bag played back (its old run's token), a second graph, a
+  plain node or tool that leaves ``data_offset`` 0. Inputs that arrive before the run status
+  are held (at most :data:`HELD_MAX`) and judged once the run is known. The token keeps out
+  accidents, not an adversary: a process that reads the live topic can copy it (then the
+  windows and the ledger below still apply; SROS2 is the real fix, docs/security.md).
+
 * **Windows follow the receiver's progress** (:func:`window`), not a fixed 60 s span:
 
   - lockstep: exactly the next sample (the plant publishes state k only after command k-1, the
@@ -22,8 +34,9 @@ valid-looking sample. The rules here bound what such a message can do:
   silently.
 
 Rejections raise :class:`hydro_ftc.core.engine.InvalidRecord` (kinds ``window``, ``duplicate``,
-``conflict``, ``stale``). :func:`traffic_report` turns the nodes' summaries into the run's
-verdict: any rejected input or stray publisher means the run's inputs were contaminated.
+``conflict``, ``stale``) or :class:`hydro_ftc.bag.cdr.ForeignRunToken` (counted as
+``foreign``). :func:`traffic_report` turns the nodes' summaries into the run's verdict: any
+rejected input or stray publisher means the run's inputs were contaminated.
 """
 from __future__ import annotations
 
@@ -51,6 +64,25 @@ LEDGER_CAPACITY = 1024
 MAX_MESSAGE_BYTES = 64 * 1024
 """A per-sample message larger than this is rejected (``oversize``) before it is decoded; the
 graph's own are < 200 bytes."""
+HELD_MAX = 10_000
+"""Per-sample inputs a receiver holds while it does not know its run yet (see the module
+docstring); more are rejected (``no_run``)."""
+NO_TOKEN = 0
+"""The token of messages not made by a graph (offline tools, bags recorded before tokens)."""
+
+
+def run_token(run_id: str) -> int:
+    """The run token of the plant's ``run_id`` (hex, 128 bit): its first 32 bits as an
+    unsigned integer (what ``layout.data_offset``, a uint32, carries), never :data:`NO_TOKEN`.
+
+    >>> run_token('0000000a' + '0' * 24), run_token('0' * 32)
+    (10, 1)
+    """
+    try:
+        token = int(str(run_id)[:8], 16)
+    except ValueError:
+        raise ValueError(f'run_id {run_id!r} is not hexadecimal') from None
+    return token or 1
 
 
 class WallClockSample:

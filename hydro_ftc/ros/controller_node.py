@@ -12,7 +12,8 @@ sample) every ``batch`` samples in the batched layout (the remaining rows when t
 and ``/diagnostics`` (OK; WARN when inputs were rejected; STALE when no state came for
 ``stale_after_s`` during a run).
 
-Every input is validated (:func:`hydro_ftc.core.engine.validate`) and must fall in the sample
+Every input must carry the token of the run followed (:mod:`hydro_ftc.core.traffic`; else
+``foreign``), is validated (:func:`hydro_ftc.core.engine.validate`) and must fall in the sample
 window of this node's progress (:mod:`hydro_ftc.core.traffic`: lockstep the next sample,
 realtime up to the plant's clock as seen from here), and be the first copy of its sample (a
 second one is a ``duplicate`` or a ``conflict``); a rejected input is counted and reported with
@@ -34,7 +35,7 @@ from std_msgs.msg import Float64MultiArray
 from ..core import topics
 from ..core.engine import ControllerStage, InvalidRecord, LockstepInputs, validate
 from ..core.isolation import adaptation_flag
-from ..core.traffic import MAX_MESSAGE_BYTES, SampleLedger, window
+from ..core.traffic import SampleLedger, window
 from . import qos
 from .graph import RunFollower, missing_publishers, missing_subscribers, run_node
 from .messages import BatchPacker, RawCodec
@@ -70,16 +71,17 @@ class ControllerNode(RunFollower, Node):
         self.pub_ctl = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATUS,
                                              qos.SAMPLE_PUB)
         self._init_health(values)
-        self.sub_det = self.create_subscription(
-            Float64MultiArray, topics.DETECTOR_STATUS,
-            self.inputs.wrap(topics.DETECTOR_STATUS, self._on_detector, MAX_MESSAGE_BYTES),
-            qos.SAMPLE_SUB, raw=True)
-        self.sub_state = None
-        # hot path: state, detector status and command travel as serialized bytes
-        self.state_codec = RawCodec(topics.STATE_FIELDS)
-        self.det_codec = RawCodec(topics.DETECTOR_STATUS_FIELDS)
+        # hot path: state, detector status and command travel as serialized bytes, with the
+        # run token of the run followed (set by _set_token)
+        self.state_codec = RawCodec(topics.STATE_FIELDS, token=None)
+        self.det_codec = RawCodec(topics.DETECTOR_STATUS_FIELDS, token=None)
         self.cmd_codec = RawCodec(topics.COMMAND_FIELDS)
         self.ctl_packer = BatchPacker(topics.CONTROLLER_STATUS_FIELDS, values['batch'])
+        self.sub_det = self.create_subscription(
+            Float64MultiArray, topics.DETECTOR_STATUS,
+            self._sample_input(topics.DETECTOR_STATUS, self._on_detector),
+            qos.SAMPLE_SUB, raw=True)
+        self.sub_state = None
 
         self.lockstep = LockstepInputs()
         self.state_ledger = SampleLedger(topics.STATE_RECORD.name)
@@ -105,10 +107,14 @@ class ControllerNode(RunFollower, Node):
 
     def _connect(self):
         self.sub_state = self.create_subscription(
-            Float64MultiArray, topics.STATE,
-            self.inputs.wrap(topics.STATE, self._on_state, MAX_MESSAGE_BYTES),
+            Float64MultiArray, topics.STATE, self._sample_input(topics.STATE, self._on_state),
             qos.SAMPLE_SUB, raw=True)
         self.get_logger().info(f'{self.mode}: outputs matched; subscribed to {topics.STATE}')
+
+    def _set_token(self, token):
+        for codec in (self.state_codec, self.det_codec, self.cmd_codec):
+            codec.set_token(token)
+        self.ctl_packer.set_token(token)
 
     # --- inputs ---------------------------------------------------------------------------
     def _on_state(self, data):

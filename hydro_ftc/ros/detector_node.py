@@ -16,7 +16,8 @@ lockstep runs stay deterministic): OK, WARN when V3/Vr > ``detector.warn_ratio``
 I_m = 1; and the input health on a wall-clock timer (STALE when states stop, WARN on rejected
 inputs).
 
-Every state is validated (:func:`hydro_ftc.core.engine.validate`), must be the first copy of its
+Every state must carry the token of the run followed (:mod:`hydro_ftc.core.traffic`; else
+``foreign``), is validated (:func:`hydro_ftc.core.engine.validate`), must be the first copy of its
 sample and fall in the window of this node's progress (:mod:`hydro_ftc.core.traffic`: lockstep
 the next sample, realtime up to the plant's clock as seen from here). "No decision" is the
 stage's (:class:`hydro_ftc.core.engine.DetectorStage`): a gap in the sample indices, or a state
@@ -40,7 +41,7 @@ from std_srvs.srv import Trigger
 from ..core import topics
 from ..core import isolation
 from ..core.engine import DetectorStage, validate
-from ..core.traffic import MAX_MESSAGE_BYTES, SampleLedger, window
+from ..core.traffic import SampleLedger, window
 from . import qos
 from .diagnostics import Status, Updater
 from .graph import RunFollower, missing_subscribers, run_node
@@ -85,7 +86,7 @@ class DetectorNode(RunFollower, Node):
         self._init_health(values)
         self.sub_state = None
         # hot path: state in and detector status out as serialized bytes
-        self.state_codec = RawCodec(topics.STATE_FIELDS)
+        self.state_codec = RawCodec(topics.STATE_FIELDS, token=None)  # the run's: _set_token
         self.det_codec = RawCodec(topics.DETECTOR_STATUS_FIELDS)
         self.flag_msg = Bool()
         self.flag_published = None  # the last I_m published on /hydro/fault_flag
@@ -107,10 +108,13 @@ class DetectorNode(RunFollower, Node):
 
     def _connect(self):
         self.sub_state = self.create_subscription(
-            Float64MultiArray, topics.STATE,
-            self.inputs.wrap(topics.STATE, self._on_state, MAX_MESSAGE_BYTES),
+            Float64MultiArray, topics.STATE, self._sample_input(topics.STATE, self._on_state),
             qos.SAMPLE_SUB, raw=True)
         self.get_logger().info(f'{self.mode}: outputs matched; subscribed to {topics.STATE}')
+
+    def _set_token(self, token):
+        self.state_codec.set_token(token)
+        self.det_codec.set_token(token)
 
     def _on_state(self, data):
         values = self.state_codec.decode(data)

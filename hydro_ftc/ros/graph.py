@@ -25,9 +25,10 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.task import Future
 from std_msgs.msg import String
 
+from ..bag.cdr import ForeignRunToken
 from ..core import topics
 from ..core.engine import InvalidRecord
-from ..core.traffic import WallClockSample
+from ..core.traffic import HELD_MAX, MAX_MESSAGE_BYTES, WallClockSample, run_token
 from ..graph_env import confine_current_process
 from . import qos
 from .diagnostics import Status, Updater
@@ -64,7 +65,8 @@ def missing_publishers(node: Any, subscription: Any, topic: str, required: Colle
 class InputGuard:
     """The node boundary: every subscription (and timer) callback runs through :meth:`wrap`.
 
-    A rejected input (:class:`hydro_ftc.core.engine.InvalidRecord`, a layout or decoding error - any
+    A rejected input (:class:`hydro_ftc.core.engine.InvalidRecord`, a message of another run -
+    :class:`hydro_ftc.bag.cdr.ForeignRunToken`, kind ``foreign`` -, a layout or decoding error - any
     ``ValueError``, an ``oversize`` raw message) is counted by ``(topic, kind)`` and logged once
     per kind; any other
     exception in a handler is caught, counted as ``exception`` and logged once with its
@@ -106,6 +108,8 @@ class InputGuard:
                 return handler(*args)
             except InvalidRecord as exc:
                 self.reject(topic, exc.kind, str(exc))
+            except ForeignRunToken as exc:
+                self.reject(topic, 'foreign', str(exc))
             except ValueError as exc:
                 self.reject(topic, 'layout', f'{type(exc).__name__}: {exc}')
             except Exception as exc:  # noqa: BLE001 - the boundary: nothing may end the node
@@ -295,6 +299,11 @@ run.json by ``hydro-ftc run``)."""
 class RunFollower:
     """Mixin of the nodes that follow the plant's run (controller, detector).
 
+    Run token (:mod:`hydro_ftc.core.traffic`): per-sample inputs are subscribed through
+    :meth:`_sample_input`; until the run is known (its first ``waiting``/``running`` status)
+    they are held, then judged with the run's token; ``_set_token(token)`` (node-specific)
+    gives the token to the node's codecs, so its outputs carry it and its inputs must.
+
     Start-up (:class:`StartupWait`): once ``_missing()`` is empty ``_connect()`` creates the
     node's ``/hydro/state`` subscription; after ``startup_timeout_s`` ``stop`` completes with 1.
     End: on ``/hydro/run_status`` done/aborted the node finishes once ``_caught_up(last_sample)``
@@ -317,7 +326,38 @@ class RunFollower:
             topics.RUN_STATUS: {'plant'}}), wrap=self.inputs.wrap)
         self.inputs.on_reject = self.traffic.poll_topic
         self.wall = WallClockSample(self.T)  # realtime sample windows (core.traffic)
+        self.run_token = None  # the token of the run followed (core.traffic.run_token)
+        self._held = []  # (guarded handler, data) received before the run was known
 
+    def _sample_input(self, topic, handler):
+        """The raw-subscription callback of a per-sample input ``topic``: guarded
+        (:class:`InputGuard`, oversize first), held while the run is not known yet."""
+        guarded = self.inputs.wrap(topic, handler, MAX_MESSAGE_BYTES)
+        held = self._held
+
+        def on_message(data):
+            if self.run_token is not None or len(data) > MAX_MESSAGE_BYTES:
+                return guarded(data)
+            if len(held) >= HELD_MAX:
+                self.inputs.reject(topic, 'no_run', f'more than {HELD_MAX} inputs before the '
+                                                    'run status')
+                return None
+            held.append((guarded, bytes(data)))
+            return None
+        return on_message
+
+    def _adopt_run(self, run_id):
+        """Follow run ``run_id`` from now on: its token for every codec, then the inputs held
+        until now are judged with it."""
+        self.run_id = run_id
+        self.run_token = run_token(run_id)
+        self._set_token(self.run_token)
+        held, self._held[:] = list(self._held), []
+        for guarded, data in held:
+            guarded(data)
+
+    def _set_token(self, token):
+        raise NotImplementedError
     def _state_seen(self):
         self.last_state_wall = time.monotonic()
 
@@ -373,10 +413,13 @@ class RunFollower:
         state = status.get('state')
         if state not in topics.RUN_STATES:
             raise InvalidRecord('layout', f'run status {str(msg.data)[:80]!r}')
-        if state == 'waiting':
-            return
         run_id = status.get('run_id')
         now = time.monotonic()
+        if state == 'waiting':  # the plant's first status: the run to follow, if none yet
+            if self.run_id is None and isinstance(run_id, str) and run_id:
+                self._adopt_run(run_id)
+                self.run_seen = now
+            return
         if not isinstance(run_id, str) or not run_id:
             if not (self.run_id is None and state != 'running'
                     and self.traffic.only_expected(topics.RUN_STATUS)):
@@ -386,7 +429,8 @@ class RunFollower:
             if state != 'running' or not silent:
                 raise InvalidRecord('stray', f'run status {state!r} of run {run_id[:8]} while '
                                              f'following run {str(self.run_id)[:8]}')
-            self.run_id, self.end = run_id, None  # a new run (a plant started by hand)
+            self.end = None  # a new run (a plant started by hand)
+            self._adopt_run(run_id)
         self.run_seen = now
         sample = status.get('sample')
         if state == 'running' and isinstance(sample, (int, float)) and sample == sample:

@@ -4,16 +4,19 @@ Two layouts, both self-describing, one implementation (:func:`parse_layout`, :fu
 
 * **1-row** (per-sample topics: state, command, detector_status): ``layout.dim[0].label`` =
   the comma-separated field names, ``size`` = ``stride`` = F (the number of fields),
-  ``data_offset`` = 0, ``data`` = the F values.
+  ``data_offset`` = the run token, ``data`` = the F values.
 * **batched** (:data:`hydro_ftc.core.topics.BATCHED_TOPICS`: plant_truth, controller_status):
   ``dim[0]`` = label ``sample``, ``size`` = rows in this message, ``stride`` = rows*F;
   ``dim[1]`` = label the comma-separated field names, ``size`` = ``stride`` = F;
-  ``data_offset`` = 0, ``data`` row-major (row i = sample ``data[i*F]``). Every row still
-  carries its own ``sample`` and ``t_s``, so a gap is visible in a bag as in a 1-row topic.
+  ``data_offset`` = the run token, ``data`` row-major (row i = sample ``data[i*F]``). Every
+  row still carries its own ``sample`` and ``t_s``, so a gap is visible in a bag as in a 1-row
+  topic.
 
 :func:`row_msg` builds a 1-row message (tests and tools). A :class:`BatchPacker`
 collects rows and hands out a message every ``batch`` rows (:meth:`BatchPacker.flush` gives
-the final partial batch). A :class:`RawCodec` encodes/decodes the 1-row layout as serialized
+the final partial batch). ``data_offset`` of both carries the run token of the graph's own
+messages (:func:`hydro_ftc.core.traffic.run_token`; 0 = none, offline tools), never an offset:
+the data start at ``data[0]``. A :class:`RawCodec` encodes/decodes the 1-row layout as serialized
 CDR bytes for ``publish(bytes)`` / ``create_subscription(..., raw=True)`` (see its docstring).
 
 Also the run status (:data:`hydro_ftc.core.topics.RUN_STATUS`, ``std_msgs/String``, JSON text,
@@ -27,6 +30,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
 from ..bag.cdr import BATCH_LABEL, LayoutError, RawCodec, parse_layout  # noqa: F401 (one
 # implementation of the layouts, shared with the ROS-free bag reader)
+from ..bag.cdr import ForeignRunToken  # noqa: F401
 
 
 def layout_label(fields: Sequence[str]) -> str:
@@ -53,7 +57,8 @@ def unpack(msg: Any, fields: Sequence[str] | None = None) -> dict[str, float]:
     return dict(zip(got, rs[-1]))
 
 
-def row_msg(fields: Sequence[str], values: Sequence[float]) -> Float64MultiArray:
+def row_msg(fields: Sequence[str], values: Sequence[float], token: int = 0
+            ) -> Float64MultiArray:
     """A 1-row-layout message of ``fields`` holding ``values`` (tests, tools; the nodes' hot path
     publishes :class:`RawCodec` bytes instead).
 
@@ -68,13 +73,15 @@ def row_msg(fields: Sequence[str], values: Sequence[float]) -> Float64MultiArray
     msg = Float64MultiArray()
     msg.layout.dim = [MultiArrayDimension(label=layout_label(fields), size=len(fields),
                                           stride=len(fields))]
-    msg.layout.data_offset = 0
+    msg.layout.data_offset = int(token)
     msg.data = array('d', values)
     return msg
 
 
-def batch_msg(fields: Sequence[str], data: Sequence[float]) -> Float64MultiArray:
-    """A batched-layout message of ``fields`` holding ``data`` (flat, row-major)."""
+def batch_msg(fields: Sequence[str], data: Sequence[float], token: int = 0
+              ) -> Float64MultiArray:
+    """A batched-layout message of ``fields`` holding ``data`` (flat, row-major) and the run
+    ``token``."""
     nf = len(fields)
     n_rows, rem = divmod(len(data), nf)
     if rem or not n_rows:
@@ -82,7 +89,7 @@ def batch_msg(fields: Sequence[str], data: Sequence[float]) -> Float64MultiArray
     msg = Float64MultiArray()
     msg.layout.dim = [MultiArrayDimension(label=BATCH_LABEL, size=n_rows, stride=n_rows * nf),
                       MultiArrayDimension(label=layout_label(fields), size=nf, stride=nf)]
-    msg.layout.data_offset = 0
+    msg.layout.data_offset = int(token)
     msg.data = array('d', data)
     return msg
 
@@ -100,13 +107,14 @@ class BatchPacker:
     (True, 1, None)
     """
 
-    def __init__(self, fields: Sequence[str], batch: int) -> None:
+    def __init__(self, fields: Sequence[str], batch: int, token: int = 0) -> None:
         self.fields = tuple(fields)
         self.n = len(self.fields)
         self.batch = int(batch)
         if self.batch < 1:
             raise ValueError(f'batch must be >= 1, not {batch}')
-        self.msg = batch_msg(self.fields, [0.0] * (self.batch * self.n))  # full batches
+        self.token = int(token)
+        self.msg = batch_msg(self.fields, [0.0] * (self.batch * self.n), self.token)  # full
         self._data = self.msg.data
         self.rows = 0  # rows waiting in the current batch
 
@@ -127,9 +135,14 @@ class BatchPacker:
         """The partial batch as a message of its own (None if no row is waiting)."""
         if not self.rows:
             return None
-        msg = batch_msg(self.fields, self._data[:self.rows * self.n])
+        msg = batch_msg(self.fields, self._data[:self.rows * self.n], self.token)
         self.rows = 0
         return msg
+
+    def set_token(self, token):
+        """The run token of the messages from now on."""
+        self.token = int(token)
+        self.msg.layout.data_offset = self.token
 
 
 

@@ -12,8 +12,10 @@ watchdog trips or recovers; subscribes ``/hydro/command``. Owns the fault: ``fau
 starts at the current sample; the truth records the onset applied); service
 ``~/clear_fault`` (std_srvs/Trigger) sets ``fault.ct = 0``.
 
-Every command is validated (:func:`hydro_ftc.core.engine.validate`: length, finite, sample index,
-t_s = k T) and must be for the sample in progress; anything else is rejected and counted
+Every per-sample message carries the run token (32 bits of ``run_id``,
+:func:`hydro_ftc.core.traffic.run_token`); a command must carry it too (else ``foreign``), is
+validated (:func:`hydro_ftc.core.engine.validate`: length, finite, sample index, t_s = k T) and
+must be for the sample in progress; anything else is rejected and counted
 (:class:`~hydro_ftc.ros.graph.InputGuard`), never integrated.
 
 lockstep: for sample k publish clock/state/truth; on ``/hydro/command`` with ``sample == k``:
@@ -53,12 +55,12 @@ from ..core import topics
 from ..core.engine import FAULT_CLASS_FIELDS, CommandWatchdog, FailSafe, InvalidRecord, \
     PlantStage, validate
 from ..core.timing import Ring, latency_stats_ms
-from ..core.traffic import MAX_MESSAGE_BYTES, SampleLedger, window
+from ..core.traffic import MAX_MESSAGE_BYTES, SampleLedger, run_token, window
 from . import qos
 from .diagnostics import Status, Updater
 from .graph import InputGuard, StartupWait, TrafficWatch, missing_publishers, \
     missing_subscribers, run_node, steady_clock
-from .messages import BatchPacker, RawCodec, run_status_msg
+from .messages import BatchPacker, ForeignRunToken, RawCodec, run_status_msg
 from .run_config import RunConfigPublisher
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
@@ -122,6 +124,7 @@ class PlantNode(Node):
         self.cmd_ledger = SampleLedger(topics.COMMAND_RECORD.name)
         self.command_before_start: int | None = None
         self.run_id = secrets.token_hex(16)  # in every run status: only this run's end counts
+        self.token = run_token(self.run_id)  # in every per-sample message (core.traffic)
 
     def _create_services(self) -> None:
         """~/clear_fault, the live-parameter guard and the /hydro/run_config publisher."""
@@ -133,9 +136,10 @@ class PlantNode(Node):
 
     def _reset_bookkeeping(self, values: dict) -> None:
         """The hot-path codecs and the run's counters, rings and marks."""
-        self.state_codec = RawCodec(topics.STATE_FIELDS)    # hot path: serialized bytes
-        self.cmd_codec = RawCodec(topics.COMMAND_FIELDS)
-        self.truth_packer = BatchPacker(topics.PLANT_TRUTH_FIELDS, values['batch'])
+        # hot path: serialized bytes with this run's token (commands of another token: foreign)
+        self.state_codec = RawCodec(topics.STATE_FIELDS, self.token)
+        self.cmd_codec = RawCodec(topics.COMMAND_FIELDS, self.token)
+        self.truth_packer = BatchPacker(topics.PLANT_TRUTH_FIELDS, values['batch'], self.token)
         self.clock_msg = ClockMsg()
         # run bookkeeping
         self.k = 0
@@ -245,7 +249,16 @@ class PlantNode(Node):
         self.watchdog.published()
 
     def _on_command(self, data: bytes) -> None:
-        values = self.cmd_codec.decode(data)
+        try:
+            values = self.cmd_codec.decode(data)
+        except ForeignRunToken as exc:  # another run's controller (_busy) or a stray
+            if not self.running and not self.finished:
+                try:
+                    other = validate(topics.COMMAND_RECORD, exc.values, self.T)
+                    self.command_before_start = int(other.sample)
+                except InvalidRecord:
+                    pass
+            raise
         cmd = validate(topics.COMMAND_RECORD, values, self.T)
         k = int(cmd.sample)
         if self.finished:
