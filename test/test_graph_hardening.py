@@ -63,7 +63,7 @@ def garbage(probe, stop, counts):
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
     from hydro_ftc.ros import qos
-    from hydro_ftc.ros.messages import row_msg
+    from hydro_ftc.ros.messages import row_msg as make_row
 
     node = probe.node
     pubs = {t: node.create_publisher(Float64MultiArray, t, qos.SAMPLE_PUB)
@@ -72,10 +72,19 @@ def garbage(probe, stop, counts):
     def current():
         return max(probe.latest_sample(), 0)
 
+    def live_token():  # copied from the run status, so validation, not the token, rejects
+        from hydro_ftc.core.traffic import run_token
+        ids = [s['run_id'] for s in probe.status if isinstance(s.get('run_id'), str)]
+        return run_token(ids[0]) if ids else 0
+
     def bad_messages(topic):
         rtype = topics.RECORD_BY_TOPIC[topic]
         nf = len(rtype.fields)
         k = current()
+        tok = live_token()
+
+        def row_msg(fields, values):
+            return make_row(fields, values, tok)
         base = [float(k), k * T] + [0.5] * (nf - 2)
         nan_vals = base[:2] + [math.nan] * (nf - 2)
         yield row_msg(rtype.fields, nan_vals)                      # NaN values, current k
@@ -87,6 +96,7 @@ def garbage(probe, stop, counts):
         short.layout.dim = [MultiArrayDimension(label=','.join(rtype.fields), size=nf,
                                                 stride=nf)]
         short.data = base[:-1]
+        short.layout.data_offset = tok
         yield short
         yield Float64MultiArray()                                   # empty, no layout
         other = Float64MultiArray()                                 # foreign label

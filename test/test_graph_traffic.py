@@ -107,7 +107,7 @@ def state_row(probe, ahead):
     return row
 
 
-def run_with(tmp_path, mode, inject, seconds=3.0):
+def run_with(tmp_path, mode, inject, seconds=3.0, record=False):
     """A fault-free ``hydro-ftc run`` with observer ``probe``; ``inject(probe, intruder)`` once
     the run passed sample 1500 (realtime: past the receivers' settling). Returns (exit code,
     run.json, probe, stderr, scenario)."""
@@ -126,13 +126,13 @@ def run_with(tmp_path, mode, inject, seconds=3.0):
     probe.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics, 50)
     intruder = Intruder(probe)
     try:
-        proc = launch(scen, tmp_path / 'run', '--mode', mode, env=probe.env)
+        proc = launch(scen, tmp_path / 'run', '--mode', mode, env=probe.env, record=record)
         while probe.latest_sample() < 1500 and proc.poll() is None:
             time.sleep(0.002)
         inject(probe, intruder)
         code, _, err = finish(proc)
         if code in (0, EXIT_CONTAMINATED) and mode == 'lockstep':
-            assert probe.wait_done(scenario.n_samples, timeout=30), (
+            assert probe.wait_done(scenario.n_samples), (
                 {t: (len(r), r[-1][:2] if r else None) for t, r in probe.rows.items()},
                 probe.status[-2:], err[-3000:])
             time.sleep(0.2)
@@ -266,10 +266,26 @@ def test_4_states_sent_just_ahead_without_the_token_change_nothing(tmp_path, mod
     """Case 4 as a plain node, an old bag or a buggy node sends them (data_offset 0): all 20
     are rejected as ``foreign`` before use - whichever copy of a sample came first - and the
     loop is exactly the undisturbed one (lockstep: equal to the simulator)."""
-    code, run, probe, err, scenario = run_with(tmp_path, mode, just_ahead(lambda p: 0))
+    code, run, probe, err, scenario = run_with(tmp_path, mode, just_ahead(lambda p: 0),
+                                               record=True)
     assert_contaminated_and_named(code, run, err, ('controller', 'detector'), topics.STATE,
                                   {'foreign': 20})
     assert_loop_unchanged(mode, run, probe, scenario)
+    # the bag holds them too (a record of the wire); the analysis leaves them out, says so
+    import warnings
+
+    from hydro_ftc.analysis.trace_from_bag import load_run
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore')
+        bag = load_run(tmp_path / 'run', keep_trace=True, plot_points=None)
+    assert bag.timing['topics'][topics.STATE]['foreign_messages'] == 20, bag.timing
+    assert any('another run or publisher' in n for n in bag.warnings), bag.warnings
+    assert bag.timing['topics'][topics.STATE]['duplicates'] == 0
+    if mode == 'lockstep':
+        ref, _ = simulate(scenario)
+        for field in topics.STATE_FIELDS:
+            np.testing.assert_allclose(bag.trace[field], ref[field], rtol=1e-12, atol=0.0,
+                                       err_msg=field)
 
 
 @pytest.mark.parametrize('mode', MODES)

@@ -31,6 +31,11 @@ detector replay). Per topic only a bitmap of the samples seen (1 byte per sample
 histograms of periods and latencies (1 us bins) grow with the run. ``keep_trace=True`` keeps
 the whole joined trace (tests, short runs).
 
+Run token (:mod:`hydro_ftc.core.traffic`): once the bag's first run status with a ``run_id``
+has been read, messages whose ``data_offset`` is not that run's token - another publisher's
+recorded beside the run's (a plain node, a bag played back) - are left out and counted
+(``timing.topics[T].foreign_messages`` and a warning); a bag without a run id keeps all.
+
 Robustness: a message that cannot be decoded (bad CDR), has another layout, a field label
 other than the topic's, or an invalid sample index is skipped and counted per topic and
 reason (``timing.topics[T].bad_messages`` and a warning); NaN/inf values are counted per topic
@@ -47,6 +52,7 @@ min and max).
 """
 from __future__ import annotations
 
+import json
 import warnings as _warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -61,8 +67,9 @@ from ..core.metrics import MetricsAccumulator
 from ..core.params import ParameterError, Scenario, load_scenario, with_overrides
 from ..core.run_config import RunConfigError, decode_run_config, merge_configs
 from ..core.topics import (COMMAND, CONTROLLER_STATUS, DETECTOR_STATUS, FAULT_FLAG, KEY_FIELDS,
-                           PLANT_TRUTH, RECORD_BY_TOPIC, RUN_CONFIG, STATE, TRACE_FIELDS,
-                           TRACE_SOURCES)
+                           PLANT_TRUTH, RECORD_BY_TOPIC, RUN_CONFIG, RUN_STATUS, STATE,
+                           TRACE_FIELDS, TRACE_SOURCES)
+from ..core.traffic import run_token
 
 REQUIRED_TOPICS = (STATE, CONTROLLER_STATUS, DETECTOR_STATUS)
 OPTIONAL_TOPICS = (COMMAND, PLANT_TRUTH)
@@ -148,6 +155,8 @@ class _Topic:
         self.bad = {}
         self.nonfinite = 0
         self.nonfinite_rows = 0
+        self.token: int | None = None  # the run's token (core.traffic.run_token), by _stream
+        self.foreign = 0  # messages with another token, left out
         self.first_log: int | None = None
         # rows waiting for the join: lists of (samples, data, log_ns)
         self.pending = []
@@ -197,7 +206,17 @@ class _Topic:
         counted as bad); None if none does."""
         assert self.fields is not None
         nf = len(self.fields)
-        values, ok = cdr.decode_rows_bulk(payloads, self.fields)
+        values, ok, tokens = cdr.decode_rows_bulk(payloads, self.fields, tokens=True)
+        own = self.token
+        if own is not None:  # another run's messages (a stray publisher recorded) left out
+            foreign = ok & (tokens != own)
+            if foreign.any():
+                self.foreign += int(np.count_nonzero(foreign))
+                self.messages += int(np.count_nonzero(foreign))
+                keep = ~foreign
+                payloads = [p for p, k in zip(payloads, keep) if k]
+                logs = [lg for lg, k in zip(logs, keep) if k]
+                values, ok = values[keep], ok[keep]
         blocks, per_msg, msg_logs = [], [], []
         for i, p in enumerate(payloads):
             self.messages += 1
@@ -207,9 +226,14 @@ class _Topic:
                 msg_logs.append(logs[i])
                 continue
             try:
-                got, rows = cdr.decode_rows(p)
+                msg = cdr.decode_float64_multi_array(p)
+                got, n_rows = cdr.parse_layout(msg)
+                rows = msg.data.reshape(n_rows, len(got))
             except cdr.CdrError as exc:
                 self.count_bad(_reason(exc))
+                continue
+            if own is not None and msg.layout.data_offset != own:
+                self.foreign += 1
                 continue
             if tuple(got) != self.fields:
                 self.count_bad('wrong field label')
@@ -321,6 +345,7 @@ class _Topic:
             'bad_messages': dict(self.bad),
             'nonfinite_values': int(self.nonfinite),
             'nonfinite_rows': int(self.nonfinite_rows),
+            'foreign_messages': int(self.foreign),
         }
 
 
@@ -634,11 +659,14 @@ def _stream(bag_dir: Path, metadata: dict | None, topics: dict[str, _Topic], joi
     logged; a file read without its index (not closed) is noted in ``notes``. Damage is a
     BagContentError naming the file."""
     try:
-        for m in read_messages(bag_dir, topics=list(topics) + [FAULT_FLAG], info=metadata,
-                               notes=notes):
+        for m in read_messages(bag_dir, topics=list(topics) + [FAULT_FLAG, RUN_STATUS],
+                               info=metadata, notes=notes):
             tp = topics.get(m.topic)
             if tp is None:
-                flags.add(m.data, m.log_time_ns)
+                if m.topic == RUN_STATUS:
+                    _learn_run_token(m.data, topics)
+                else:
+                    flags.add(m.data, m.log_time_ns)
                 continue
             tp.payloads.append(m.data)
             tp.logs.append(m.log_time_ns)
@@ -660,6 +688,22 @@ def _stream(bag_dir: Path, metadata: dict | None, topics: dict[str, _Topic], joi
     if not join.rows:
         raise BagContentError('no sample index is present in all of '
                               + ', '.join(REQUIRED_TOPICS))
+
+
+def _learn_run_token(data: bytes, topics: dict) -> None:
+    """The run's token from the first recorded run status with a ``run_id`` (the plant's
+    ``waiting``, recorded before any sample): from then on each topic leaves out the messages
+    of another token (:mod:`hydro_ftc.core.traffic`). A bag without one (recorded before run
+    tokens, or written by an offline tool) keeps every message."""
+    if any(tp.token is not None for tp in topics.values()):
+        return
+    try:
+        status = json.loads(cdr.decode_string(data))
+        token = run_token(status['run_id'])
+    except (cdr.CdrError, ValueError, KeyError, TypeError):
+        return
+    for tp in topics.values():
+        tp.token = token
 
 
 def _log_clock(metadata: dict | None) -> dict[str, str]:
@@ -733,6 +777,9 @@ def _content_notes(topics: dict[str, _Topic], timing: dict[str, Any], n_expected
             notes.append(f'{name}: {st["missing"]} of {n_expected} samples missing '
                          f'({100.0 * st["missing"] / max(n_expected or 0, 1):.2f} %), first '
                          f'{st["missing_first"][:5]}')
+        if st.get('foreign_messages'):
+            notes.append(f'{name}: {st["foreign_messages"]} message(s) of another run or '
+                         'publisher (run token not this run\'s) left out')
         if st['duplicates']:
             notes.append(f'{name}: {st["duplicates"]} duplicate sample row(s) (first copy '
                          'used)')

@@ -139,7 +139,7 @@ class BatchPacker:
         self.rows = 0
         return msg
 
-    def set_token(self, token):
+    def set_token(self, token: int) -> None:
         """The run token of the messages from now on."""
         self.token = int(token)
         self.msg.layout.data_offset = self.token
