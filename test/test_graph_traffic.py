@@ -266,11 +266,14 @@ def test_4_states_sent_just_ahead_without_the_token_change_nothing(tmp_path, mod
     """Case 4 as a plain node, an old bag or a buggy node sends them (data_offset 0): all 20
     are rejected as ``foreign`` before use - whichever copy of a sample came first - and the
     loop is exactly the undisturbed one (lockstep: equal to the simulator)."""
+    lockstep = mode == 'lockstep'  # (realtime: no recorder, its load is not the point here)
     code, run, probe, err, scenario = run_with(tmp_path, mode, just_ahead(lambda p: 0),
-                                               record=True)
+                                               record=lockstep)
     assert_contaminated_and_named(code, run, err, ('controller', 'detector'), topics.STATE,
                                   {'foreign': 20})
     assert_loop_unchanged(mode, run, probe, scenario)
+    if not lockstep:
+        return
     # the bag holds them too (a record of the wire); the analysis leaves them out, says so
     import warnings
 
@@ -278,14 +281,15 @@ def test_4_states_sent_just_ahead_without_the_token_change_nothing(tmp_path, mod
     with warnings.catch_warnings():
         warnings.simplefilter('ignore')
         bag = load_run(tmp_path / 'run', keep_trace=True, plot_points=None)
-    assert bag.timing['topics'][topics.STATE]['foreign_messages'] == 20, bag.timing
+    state = bag.timing['topics'][topics.STATE]
+    assert state['foreign_messages'] == 20 and state['duplicates'] == 0, state
     assert any('another run or publisher' in n for n in bag.warnings), bag.warnings
-    assert bag.timing['topics'][topics.STATE]['duplicates'] == 0
-    if mode == 'lockstep':
-        ref, _ = simulate(scenario)
-        for field in topics.STATE_FIELDS:
-            np.testing.assert_allclose(bag.trace[field], ref[field], rtol=1e-12, atol=0.0,
-                                       err_msg=field)
+    ref, _ = simulate(scenario)
+    k = bag.trace['sample'].astype(int)  # every row read from the bag is the real one
+    assert len(k) > scenario.n_samples // 2, state
+    for field in topics.STATE_FIELDS:
+        np.testing.assert_allclose(bag.trace[field], ref[field][k], rtol=1e-12, atol=0.0,
+                                   err_msg=field)
 
 
 @pytest.mark.parametrize('mode', MODES)

@@ -533,13 +533,14 @@ class RawCodec:
     Run token (``token``, :func:`hydro_ftc.core.traffic.run_token`): :meth:`encode` writes it
     into ``data_offset``; :meth:`decode` accepts only messages carrying it (it is part of the
     compared prefix, so the check costs nothing on the fast path) and raises
-    :class:`ForeignRunToken` for a valid message of another token. ``token`` None (a receiver
-    that does not know its run yet) accepts any token; :meth:`set_token` changes it.
+    :class:`ForeignRunToken` for a valid message of another token. ``token`` None (the
+    default: tools, a receiver that does not know its run yet) encodes 0 and accepts any token;
+    :meth:`set_token` changes it.
     """
 
     HEADER = HEADER_LE  # CDR_LE, options 0
 
-    def __init__(self, fields: Sequence[str], token: Optional[int] = 0) -> None:
+    def __init__(self, fields: Sequence[str], token: Optional[int] = None) -> None:
         self.fields = tuple(fields)
         self.n = len(self.fields)
         self._struct = struct.Struct('<%dd' % self.n)
