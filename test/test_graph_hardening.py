@@ -4,19 +4,18 @@ holds the fail-safe when the controller dies and releases it when commands resum
 followers report STALE when states stop; Ctrl-C ends hand-started nodes cleanly."""
 import math
 import signal
-import subprocess
 import threading
 import time
 
 import numpy as np
 import pytest
 
-from graph_support import (HANG_TIMEOUT_S, CompetingLoad, Probe, finish, launch, start_node,
-                           write_scenario)
+from graph_support import (HANG_TIMEOUT_S, CompetingLoad, Nodes, Probe, finish, launch,
+                           node_args, node_pid, stop_for, wait_for, write_scenario)
 from hydro_ftc.core import topics
 from hydro_ftc.core.engine import InvalidRecord, validate
 from hydro_ftc.graph_env import apply_to_current_process
-from hydro_ftc.core.params import defaults_file, load_scenario
+from hydro_ftc.core.params import load_scenario
 from hydro_ftc.core.simulator import simulate
 
 pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
@@ -163,48 +162,35 @@ def diag_levels(probe_node, names):
     return latest
 
 
-def wait_for(cond, timeout=60.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.02)
-    return False
-
-
-def test_hand_started_realtime_graph_watchdog_stale_and_clean_ctrl_c(tmp_path):
+def test_hand_started_realtime_graph_watchdog_stale_and_clean_ctrl_c(tmp_path, probe):
     """`ros2 run hydro_ftc plant|controller|detector --ros-args --params-file ...` by hand."""
     from std_msgs.msg import Bool
 
     from hydro_ftc.ros import qos
 
     scen = write_scenario(tmp_path / 'c1.yaml', 'case1.yaml', {})
-    args = ['--params-file', str(defaults_file()), '--params-file', str(scen),
-            '-p', 'mode:=realtime', '-p', 'continuous:=true', '-p', 'rt_priority:=0',
-            '-p', 'rt_cpu_latency_us:=-1']
-    probe = Probe()
-    procs = {}
+    args = node_args(scen, continuous=True)
     failsafe = []
-    try:
+    with Nodes(probe.env) as procs:
         probe.node.create_subscription(Bool, topics.PLANT_FAILSAFE,
                                        lambda m: failsafe.append(m.data), qos.LATCHED)
         levels = diag_levels(probe.node, {'hydro_ftc/plant', 'hydro_ftc/detector/input'})
-        for name in ('controller', 'detector', 'plant'):
-            procs[name] = start_node(name, *args, env=probe.env)
-        assert wait_for(lambda: probe.latest_sample() > 1500, HANG_TIMEOUT_S), \
+        procs.start_graph(*args)
+        assert wait_for(lambda: probe.latest_sample() > 1500), \
             'the hand-started graph did not run'
         # continuous: past sim.duration_s? (20 s would take too long; run is unbounded anyway)
         procs['controller'].kill()
         procs['controller'].wait()
-        assert wait_for(lambda: failsafe and failsafe[-1] is True), 'watchdog did not trip'
-        assert wait_for(lambda: levels.get('hydro_ftc/plant') == 2), 'plant not ERROR'
+        assert wait_for(lambda: failsafe and failsafe[-1] is True, 60.0), \
+            'watchdog did not trip'
+        assert wait_for(lambda: levels.get('hydro_ftc/plant') == 2, 60.0), 'plant not ERROR'
         assert procs['plant'].poll() is None and procs['detector'].poll() is None
-        procs['controller'] = start_node('controller', *args, env=probe.env)
-        assert wait_for(lambda: failsafe[-1] is False, HANG_TIMEOUT_S), \
+        procs.start('controller', *args)
+        assert wait_for(lambda: failsafe[-1] is False), \
             'fail-safe not released when commands resumed'
         procs['plant'].kill()
         procs['plant'].wait()
-        assert wait_for(lambda: levels.get('hydro_ftc/detector/input') == 3), \
+        assert wait_for(lambda: levels.get('hydro_ftc/detector/input') == 3, 60.0), \
             'detector not STALE after the plant died'
         outputs = {}
         # what `ros2 launch` does on Ctrl-C: the terminal's SIGINT to the whole process group,
@@ -219,92 +205,63 @@ def test_hand_started_realtime_graph_watchdog_stale_and_clean_ctrl_c(tmp_path):
             outputs[name] = out
             assert procs[name].returncode == 0, out
             assert 'Traceback' not in out and 'FATAL' not in out, out
-    finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.kill()
-        probe.close()
 
 
 def lockstep_args(tmp_path, *extra):
     scen = write_scenario(tmp_path / 'ls.yaml', 'case1.yaml',
                           {'sim.duration_s': 3.0, 'fault.t_f_s': 1.0})
-    return ['--params-file', str(defaults_file()), '--params-file', str(scen),
-            '-p', 'mode:=lockstep', '-p', 'continuous:=false', *extra]
+    return node_args(scen, *extra, mode='lockstep', continuous=False)
 
 
-def test_lockstep_stall_ends_the_run_with_an_error(tmp_path):
+def test_lockstep_stall_ends_the_run_with_an_error(tmp_path, probe):
     """A peer that stops answering (SIGSTOP) ends a lockstep run: exit 1, the sample named."""
     args = lockstep_args(tmp_path, '-p', 'lockstep_timeout_s:=1.0', '-p', 'max_rtf:=1.0')
-    probe = Probe()
-    procs = {}
-    try:
-        for name in ('controller', 'detector', 'plant'):
-            procs[name] = start_node(name, *args, env=probe.env)
-        assert wait_for(lambda: probe.latest_sample() > 200, HANG_TIMEOUT_S)
+    with Nodes(probe.env) as procs:
+        procs.start_graph(*args)
+        assert wait_for(lambda: probe.latest_sample() > 200)
         procs['controller'].send_signal(signal.SIGSTOP)
         out, _ = procs['plant'].communicate(timeout=HANG_TIMEOUT_S)
         assert procs['plant'].returncode == 1, out
         assert 'lockstep stalled: no valid command for sample' in out, out
         assert any(s.get('state') == 'aborted' for s in probe.status)
-    finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGCONT)
-                p.kill()
-        probe.close()
 
 
-def test_lockstep_max_rtf_paces_the_run(tmp_path):
+def test_lockstep_max_rtf_paces_the_run(tmp_path, probe):
     """max_rtf = 1: an outside recorder sees a lockstep run at real time at most."""
     args = lockstep_args(tmp_path, '-p', 'max_rtf:=1.0')
-    probe = Probe()
-    procs = {}
-    try:
-        for name in ('controller', 'detector', 'plant'):
-            procs[name] = start_node(name, *args, env=probe.env)
+    with Nodes(probe.env) as procs:
+        procs.start_graph(*args)
         out, _ = procs['plant'].communicate(timeout=HANG_TIMEOUT_S)
         assert procs['plant'].returncode == 0, out
         import json
         line = next(x for x in out.splitlines() if x.startswith('HYDRO_FTC_SUMMARY '))
         summary = json.loads(line.split(' ', 1)[1])
         assert summary['samples'] == 3000 and summary['rtf'] <= 1.02, summary
-    finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.kill()
-        probe.close()
 
 
-def test_a_stall_is_no_decision_not_a_fault(tmp_path):
+def stalled_realtime_run(probe, tmp_path, duration_s, node, after_sample):
+    """A fault-free hand-started realtime run of ``duration_s`` on a loaded host (two busy
+    processes competing for the cores) in which ``node`` is stopped (SIGSTOP) for 0.35 s once
+    the probe saw sample ``after_sample``; returns the probe's detector-status and state rows."""
+    scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml',
+                          {'sim.duration_s': duration_s})
+    with Nodes(probe.env) as procs, CompetingLoad(2):
+        procs.start_graph(*node_args(scen, continuous=False))
+        assert wait_for(lambda: probe.latest_sample() > after_sample)
+        stop_for(procs[node].pid, 0.35)
+        out, _ = procs['plant'].communicate(timeout=HANG_TIMEOUT_S)
+        assert procs['plant'].returncode == 0, out
+        assert wait_for(lambda: any(s.get('state') == 'done' for s in probe.status), 60.0)
+        time.sleep(0.5)
+        return np.array(probe.rows[topics.DETECTOR_STATUS]), np.array(probe.rows[topics.STATE])
+
+
+def test_a_stall_is_no_decision_not_a_fault(tmp_path, probe):
     """A 0.35 s stall of the plant (SIGSTOP) in a fault-free realtime run, on a loaded host (two
     busy processes competing for the cores): the loop runs open, the detector sees a gap in the
     samples and makes no decision - until the loop is back inside its envelope, however long
     the load keeps it out - instead of a false alarm."""
-    scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': 4.0})
-    args = ['--params-file', str(defaults_file()), '--params-file', str(scen),
-            '-p', 'mode:=realtime', '-p', 'continuous:=false', '-p', 'rt_priority:=0',
-            '-p', 'rt_cpu_latency_us:=-1']
-    probe = Probe()
-    procs = {}
-    try:
-        with CompetingLoad(2):
-            for name in ('controller', 'detector', 'plant'):
-                procs[name] = start_node(name, *args, env=probe.env)
-            assert wait_for(lambda: probe.latest_sample() > 1500, HANG_TIMEOUT_S)
-            procs['plant'].send_signal(signal.SIGSTOP)
-            time.sleep(0.35)
-            procs['plant'].send_signal(signal.SIGCONT)
-            out, _ = procs['plant'].communicate(timeout=HANG_TIMEOUT_S)
-            assert procs['plant'].returncode == 0, out
-            assert wait_for(lambda: any(s.get('state') == 'done' for s in probe.status))
-            time.sleep(0.5)
-            det = np.array(probe.rows[topics.DETECTOR_STATUS])
-    finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.kill()
-        probe.close()
+    det, _ = stalled_realtime_run(probe, tmp_path, 4.0, 'plant', after_sample=1500)
     f = topics.DETECTOR_STATUS_RECORD.index
     k = det[:, f('sample')]
     jumps = np.diff(k)
@@ -316,36 +273,12 @@ def test_a_stall_is_no_decision_not_a_fault(tmp_path):
         f'false alarm after the stall; max V3/Vr after it {ratio.max():.3g}')
 
 
-def test_a_stopped_controller_is_no_decision_not_a_fault(tmp_path):
+def test_a_stopped_controller_is_no_decision_not_a_fault(tmp_path, probe):
     """The controller stopped (SIGSTOP) for 0.35 s at ~3 s of a fault-free 8 s realtime run on
     a loaded host (two busy processes): the watchdog holds the fail-safe, the states say so
     (held_command_sample = -1), and the detector makes no decision until the loop is back in
     its envelope - no false alarm (on main 47d9135: I_m at 6.059 s under load)."""
-    scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': 8.0})
-    args = ['--params-file', str(defaults_file()), '--params-file', str(scen),
-            '-p', 'mode:=realtime', '-p', 'continuous:=false', '-p', 'rt_priority:=0',
-            '-p', 'rt_cpu_latency_us:=-1']
-    probe = Probe()
-    procs = {}
-    try:
-        with CompetingLoad(2):
-            for name in ('controller', 'detector', 'plant'):
-                procs[name] = start_node(name, *args, env=probe.env)
-            assert wait_for(lambda: probe.latest_sample() > 3000, HANG_TIMEOUT_S)
-            procs['controller'].send_signal(signal.SIGSTOP)
-            time.sleep(0.35)
-            procs['controller'].send_signal(signal.SIGCONT)
-            out, _ = procs['plant'].communicate(timeout=HANG_TIMEOUT_S)
-            assert procs['plant'].returncode == 0, out
-            assert wait_for(lambda: any(s.get('state') == 'done' for s in probe.status))
-            time.sleep(0.5)
-            det = np.array(probe.rows[topics.DETECTOR_STATUS])
-            state = np.array(probe.rows[topics.STATE])
-    finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.kill()
-        probe.close()
+    det, state = stalled_realtime_run(probe, tmp_path, 8.0, 'controller', after_sample=3000)
     held = state[:, topics.STATE_RECORD.index('held_command_sample')]
     assert (held == -1.0).sum() >= 200, 'no fail-safe episode: the stop did not happen'
     f = topics.DETECTOR_STATUS_RECORD.index
@@ -356,26 +289,17 @@ def test_a_stopped_controller_is_no_decision_not_a_fault(tmp_path):
         f'false alarm at {det[i_m, f("t_s")][:3]} s; max V3/Vr {ratio.max():.3g}')
 
 
-def test_a_stalled_detector_is_reported_not_ok_silently(tmp_path):
+def test_a_stalled_detector_is_reported_not_ok_silently(tmp_path, probe):
     """SIGSTOP of the detector for 1 s under `hydro-ftc run` (realtime): the run completes,
     and run.json and the console say how many samples the detector never received."""
     import json
 
     scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': 4.0})
     out = tmp_path / 'run'
-    probe = Probe()
-    try:
-        proc = launch(scen, out, '--mode', 'realtime', env=probe.env)
-        assert wait_for(lambda: probe.latest_sample() > 1000, HANG_TIMEOUT_S)
-        pid = int(subprocess.check_output(
-            ['pgrep', '-f', f'hydro_ftc.ros.detector_node.*{out}']).split()[0])
-        import os
-        os.kill(pid, signal.SIGSTOP)
-        time.sleep(1.0)
-        os.kill(pid, signal.SIGCONT)
-        code, _, err = finish(proc)
-    finally:
-        probe.close()
+    proc = launch(scen, out, '--mode', 'realtime', env=probe.env)
+    assert wait_for(lambda: probe.latest_sample() > 1000)
+    stop_for(node_pid('detector', out), 1.0)
+    code, _, err = finish(proc)
     assert code == 0, err
     run = json.loads((out / 'run.json').read_text())
     missing = run['node_summaries']['detector']['samples_missing']
@@ -384,21 +308,14 @@ def test_a_stalled_detector_is_reported_not_ok_silently(tmp_path):
     assert 'detector never received' in err
 
 
-def test_two_graphs_on_one_domain_are_refused(tmp_path):
+def test_two_graphs_on_one_domain_are_refused(tmp_path, probe):
     """A second /plant on the same ROS_DOMAIN_ID (e.g. a user's exported id) is refused."""
     args = lockstep_args(tmp_path)
-    probe = Probe()
-    procs = []
-    try:
-        procs.append(start_node('plant', *args, env=probe.env))
+    with Nodes(probe.env) as procs:
+        first = procs.start('plant', *args)
         time.sleep(5.0)  # the first plant is past its duplicate window: it stays
-        procs.append(start_node('plant', *args, env=probe.env))
-        out, _ = procs[1].communicate(timeout=HANG_TIMEOUT_S)
-        assert procs[1].returncode == 1, out
+        second = procs.start('plant', *args)
+        out, _ = second.communicate(timeout=HANG_TIMEOUT_S)
+        assert second.returncode == 1, out
         assert 'another node named /plant is already on ROS_DOMAIN_ID' in out, out
-        assert procs[0].poll() is None, 'the graph already running must not be stopped'
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
-        probe.close()
+        assert first.poll() is None, 'the graph already running must not be stopped'
