@@ -4,7 +4,6 @@ stay off a venv's PATH while ``ros2 run`` keeps its executables; the documented 
 echo`` of the latched flag gets it as the first command on a domain."""
 import os
 import re
-import shlex
 import signal
 import subprocess
 import sys
@@ -55,41 +54,60 @@ def test_values_are_read_as_ros2_param_set_means_them():
     assert live._value('lockstep') == 'lockstep'
 
 
-README_ECHO = re.compile(r'^(ros2 topic echo [^\n#`]*/hydro/fault_flag[^\n#`]*)', re.M)
+ECHO = re.compile(r'(ros2 topic echo [^`\n#]*/hydro/fault_flag[^`\n#]*)')
 
 
 def _readme_echo():
-    """The ``ros2 topic echo`` line the README gives for the latched flag."""
-    found = README_ECHO.findall((ROOT / 'README.md').read_text())
-    assert found, 'README gives no ros2 topic echo of /hydro/fault_flag'
-    return [ln.strip() for ln in found]
+    """The README's ``ros2 topic echo`` commands of the latched flag: (recommended - the
+    table row and the code block -, the ``--no-daemon --spin-time`` alternative, the plain
+    one it warns about)."""
+    text = (ROOT / 'README.md').read_text()
+    table = [ln for ln in text.splitlines() if ln.startswith('| `ros2 topic echo')]
+    block = [ln.strip() for ln in text.splitlines() if ln.startswith('ros2 topic echo')]
+    found = [c.strip() for c in ECHO.findall(text)]
+    spin = [c for c in found if '--spin-time' in c]
+    plain = [c for c in found if c == 'ros2 topic echo --once /hydro/fault_flag']
+    assert len(table) == 1 and len(block) == 1 and spin and plain, found
+    return [ECHO.search(table[0]).group(1).strip(), block[0]], spin, plain
 
 
-def _ros2cli_qos(cmd):
-    """The subscription QoS ros2cli's ``topic echo`` builds from these options (ros2topic
-    ``qos_profile_from_short_keys``: given policies replace its default profile's)."""
-    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSPresetProfiles, QoSProfile,
-                           ReliabilityPolicy)
-    words = shlex.split(cmd)
-    opts = {w: words[i + 1] for i, w in enumerate(words[:-1]) if w.startswith('--qos-')}
-    base = QoSPresetProfiles.get_from_short_key('sensor_data')   # ros2cli's echo default
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=int(opts.get('--qos-depth', base.depth)),
-        reliability=ReliabilityPolicy.get_from_short_key(
-            opts['--qos-reliability']) if '--qos-reliability' in opts else base.reliability,
-        durability=DurabilityPolicy.get_from_short_key(
-            opts['--qos-durability']) if '--qos-durability' in opts else base.durability), words
+def test_documented_echo_gets_the_latched_flag_under_ros2cli_logic():
+    """The README's echo lines, parsed with ros2cli 0.32.2's options and put through its QoS
+    choice (test/ros2cli_echo.py; ros2/ros2cli ros2topic/ros2topic/verb/echo.py @fc5b2214
+    L111-170 ``choose_qos``, L201 chosen before the type and before any wait; api/__init__.py
+    @ef5f23a9 L162-196 ``qos_profile_from_short_keys``; ros2cli/node/direct.py @048791c5 L45-49
+    the ``--spin-time`` spin, strategy.py @216c1d79 L28-38 the first command on a domain runs
+    a DirectNode): the recommended line subscribes reliable + transient local even when
+    discovery has shown no publisher yet, so the latched flag reaches it whenever it matches;
+    remove its ``--qos-*`` options and it is the plain line, which gets ``sensor_data`` (best
+    effort, volatile) in that case - the 3 of 6 misses measured with the real tool."""
+    from rclpy.qos import QoSDurabilityPolicy, QoSReliabilityPolicy
 
-
-def test_documented_echo_states_the_latched_qos():
-    from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-    for cmd in _readme_echo():
-        qos, words = _ros2cli_qos(cmd)
-        assert qos.durability == DurabilityPolicy.TRANSIENT_LOCAL, cmd
-        assert qos.reliability == ReliabilityPolicy.RELIABLE and qos.depth == 1, cmd
-        assert words[-1] == 'std_msgs/msg/Bool', cmd   # the type given: no discovery wait
-        assert '--once' in words
+    from hydro_ftc.ros.qos import LATCHED
+    from ros2cli_echo import choose_qos, gets_latched_sample, parse
+    recommended, spin, plain = _readme_echo()
+    assert recommended[0] == recommended[1], recommended        # table and code block agree
+    for cmd in recommended:
+        args = parse(cmd)                           # ros2cli's options: a typo is an error
+        assert args.once and args.message_type == 'std_msgs/msg/Bool', cmd  # no type lookup
+        assert args.timeout is None, cmd            # --once waits for the sample (L259-260)
+        qos = choose_qos(args, [])                  # the publisher not seen yet
+        assert gets_latched_sample(qos) and qos.depth == 1, (cmd, qos)
+        assert choose_qos(args, [LATCHED]) == qos   # nor does seeing it change anything
+        bare = ' '.join(w for w, prev in zip(cmd.split(), [''] + cmd.split())
+                        if not w.startswith('--qos-') and not prev.startswith('--qos-'))
+        assert not gets_latched_sample(choose_qos(parse(bare), []))   # the options matter
+    for cmd in spin:                                # relies on discovery within --spin-time
+        args = parse(cmd)
+        assert args.no_daemon and args.spin_time >= 3.0 and args.message_type, cmd
+        assert gets_latched_sample(choose_qos(args, [LATCHED]))
+        assert not gets_latched_sample(choose_qos(args, []))       # README says: not assured
+    for cmd in plain:
+        lost = choose_qos(parse(cmd), [])
+        assert lost.durability == QoSDurabilityPolicy.VOLATILE
+        assert lost.reliability == QoSReliabilityPolicy.BEST_EFFORT
+    with pytest.raises(ValueError):
+        parse('ros2 topic echo --once --qos-durability transient-local /hydro/fault_flag')
 
 
 LATCH_CODE = ('import sys, time, rclpy; from std_msgs.msg import Bool; '
@@ -102,15 +120,16 @@ LATCH_CODE = ('import sys, time, rclpy; from std_msgs.msg import Bool; '
 
 @pytest.mark.graph
 def test_documented_echo_gets_the_latched_flag_as_first_subscriber():
-    """The README's echo QoS, as a fresh first subscription on the domain, five times: each
-    gets the latched True at once (a volatile subscription, ros2cli's pick before it has seen
-    the publisher, would get nothing)."""
-    import rclpy
-    from rclpy.task import Future
-    from std_msgs.msg import Bool
-
+    """The README's recommended echo line run as ros2cli's ``main`` runs it
+    (test/ros2cli_echo.py ``echo_once``: a fresh participant spun for ``--spin-time``, then
+    ``choose_qos``, the given type, one subscription, the wait of ``--once``) against a flag
+    latched before anyone listened: it gets True each time, also when the choice is made as
+    if discovery had shown nothing yet; the ``--no-daemon --spin-time 3`` line gets it once
+    the publisher is seen; the plain line, when its choice is made before that, gets nothing
+    (the control: this test can fail)."""
     from hydro_ftc.graph_env import apply_to_current_process, graph_environment
-    from hydro_ftc.ros.spin import spin
+    from ros2cli_echo import echo_once
+    recommended, spin, plain = _readme_echo()
     env = graph_environment()
     env['PYTHONPATH'] = str(ROOT)
     pub = subprocess.Popen([python(), '-c', LATCH_CODE], env=env, stdin=subprocess.PIPE,
@@ -119,18 +138,13 @@ def test_documented_echo_gets_the_latched_flag_as_first_subscriber():
         assert pub.stdout.readline().strip() == 'up'
         time.sleep(0.5)     # the flag was published before anyone listened
         apply_to_current_process()
-        qos, _ = _ros2cli_qos(_readme_echo()[0])
-        for attempt in range(5):
-            rclpy.init()
-            node = rclpy.create_node(f'echo_{attempt}')
-            got = Future()
-            node.create_subscription(Bool, '/hydro/fault_flag',
-                                     lambda m, f=got: f.done() or f.set_result(m.data), qos)
-            node.create_timer(15.0, lambda f=got: f.done() or f.set_result(None))
-            spin(node, stop_future=got)
-            node.destroy_node()
-            rclpy.try_shutdown()
-            assert got.result() is True, attempt
+        for attempt in range(6):
+            data, _, _ = echo_once(recommended[0], unseen=attempt % 2 == 1)
+            assert data is True, attempt
+        data, _, seen = echo_once(spin[0])
+        assert seen and data is True, seen
+        data, _, _ = echo_once(plain[0] + ' std_msgs/msg/Bool', timeout_s=3.0, unseen=True)
+        assert data is None
     finally:
         pub.stdin.close()
         pub.wait(timeout=30)
