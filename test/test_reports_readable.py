@@ -276,3 +276,19 @@ def test_run_progress_has_an_eta():
     p = Progress(Say(), 30.0, now=0.0)
     p.update(2.0, 4.0, 0, 'running')       # 4 simulated s in 2 s: RTF 2, 26 s left -> 13 s
     assert 'ETA 13 s' in Say.lines[-1]
+
+
+def test_verdict_of_a_run_that_ends_before_the_onset():
+    """A scheduled leak that never came into force (the run ended at or before T_f) is not
+    "NOT detected": there was nothing to detect, and no paper comparison (main aa8fed8 said
+    "NOT detected ... (the fault leak peaked at 0.00 L/min)" and "ours: not detected")."""
+    m = {'ct_true': 4.5e-7, 'first_detection_s': None, 'sim_seconds': 6.0, 'fault_time_s': 0.0,
+         'max_fault_leak_flow_lpm': 0.0, 'alarm_time_before_fault_s': 0.0}
+    lines = run_verdict(m, 'ftc', (4.5e-7, 10.0, 6.0))
+    assert lines[0] == ('Leak C_t = 4.5e-07 m³/(s·√Pa): never in force - the 6.0 s run ended '
+                        'before its onset, so there was nothing to detect.')
+    assert not any('NOT detected' in ln for ln in lines)
+    assert lines[-1].endswith('no comparison - this run ended before the fault\'s onset.')
+    flagged = run_verdict(dict(m, first_detection_s=2.5), 'ftc')
+    assert flagged[0].endswith('the fault flag rose at 2.500 s: a false alarm.')
+

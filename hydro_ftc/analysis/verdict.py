@@ -100,6 +100,12 @@ def _detection_sentences(m: dict, duration: Optional[float]) -> List[str]:
             out.append(f'No fault in this run, but the fault flag I_m rose at {_s(det)}: a '
                        'false alarm.')
         return out
+    if _get(m, 'fault_time_s') == 0.0:       # scheduled, but the run ended before the onset
+        out.append(f'Leak C_t = {_ct(ct)}: never in force - the {duration:.1f} s run ended '
+                   'before its onset, so there was nothing to detect'
+                   + ('.' if det is None else f'; the fault flag rose at {_s(det)}: a false '
+                      'alarm.'))
+        return out
     if det is None:
         out.append(f'Leak C_t = {_ct(ct)}: NOT detected in {duration:.1f} s of simulated time'
                    + (f' (the fault leak peaked at {_lpm(peak)}).' if peak is not None
@@ -171,6 +177,9 @@ def _paper_sentence(m: dict, case: Optional[PaperCase]) -> Optional[str]:
     if case is None:
         return None
     det = _get(m, 'first_detection_s')
+    if _get(m, 'fault_time_s') == 0.0:
+        return (f'Paper ({case.name}, Yao et al. 2014 {case.figure}): no comparison - this run '
+                'ended before the fault\'s onset.')
     ours = 'not detected' if det is None else f'{_s(det)}'
     if case.published_detection_s is None:
         agree = 'agrees' if det is None else 'differs'
