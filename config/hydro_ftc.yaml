@@ -76,6 +76,25 @@
       latch: true
       warn_ratio: 0.8
       gap_holdoff_s: 0.1          # no decision for 0.1 s after a gap in the samples (a stall)
+    isolation:                    # fault isolation (issue 17, docs/isolation.md); read-only in a graph
+      filter_tau_s: 0.02          # state-variable filter of every residual signal
+      window_s: 1.0               # memory of the weighted least-squares sums
+      warmup_s: 0.5
+      persistence_s: 0.2          # a candidate holds this long before it is the decision
+      min_flow_lpm: 0.5           # RMS flow of a flow class
+      min_explained: 0.5          # share of the continuity residual energy explained
+      min_rss_ratio: 3.0          # likelihood ratio best / runner-up
+      min_force_offset_n: 12.0    # |c0|: 6.3e4 Pa on A1
+      min_bias_fit: 0.3           # predicted bias signature explains this share of the flows
+      min_excitation_n: 20.0      # RMS variation of B v + A_f sgn(v) for the force fit
+      min_unknown_flow_lpm: 1.0   # unexplained continuity residual -> unknown
+      min_friction_change: 0.4    # |c1|: friction scale outside [0.6, 1.4]
+      unknown_persistence_s: 1.0
+      change_window_s: 0.05       # change-point test: short-term energy
+      change_ratio: 4.0
+      min_data_s: 0.3             # data since a restart before a new decision
+      cavitation_margin_pa: 1.0e5 # chamber within this of P_r or P_s: not in the fit
+      coulomb_velocity_mps: 1.0e-3  # sgn(v) ~ tanh(v / this) in the friction regressor
     trajectory:
       kind: paper
       ramp_velocity_mps: 0.1

@@ -80,11 +80,11 @@ from __future__ import annotations
 
 import math
 from collections import namedtuple
-from dataclasses import dataclass
 from typing import Dict, Optional
 
 import numpy as np
 
+from .params import IsolationParams
 from .plant import M3PS_TO_LPM
 
 CLASSES = ('none', 'internal_leak', 'external_leak_a', 'external_leak_b', 'supply_drop',
@@ -105,36 +105,15 @@ N_FLOW = 7
 # state layout (float64 array of N_STATE)
 _N_FILT = 20        # filtered signals 0..19 (see isolation_update)
 _SUMS = 24          # first sum
-N_STATE = _SUMS + 3 * N_FLOW + 8 + 6
+_CROSS = _SUMS + 3 * N_FLOW + 8   # cross sums C_ij of the flow-class pairs (two-fault test)
+N_PAIR = 10                       # pairs i < j of the 5 flow classes (internal .. valve_gain)
+N_STATE = _CROSS + N_PAIR + 6
 """Length of the isolation state array."""
 
 
-@dataclass(frozen=True)
-class IsolationParams:
-    """Tuning of the isolation stage (physical units; docs/isolation.md)."""
-
-    filter_tau_s: float = 0.02
-    window_s: float = 1.0
-    warmup_s: float = 0.5
-    persistence_s: float = 0.2
-    min_flow_lpm: float = 0.5
-    min_explained: float = 0.5
-    min_rss_ratio: float = 3.0
-    min_force_offset_n: float = 12.0
-    min_bias_fit: float = 0.3
-    min_excitation_n: float = 20.0
-    min_unknown_flow_lpm: float = 1.0
-    min_friction_change: float = 0.4
-    unknown_persistence_s: float = 1.0
-    change_window_s: float = 0.05
-    change_ratio: float = 4.0
-    min_data_s: float = 0.3
-    cavitation_margin_pa: float = 1.0e5
-
-
 IsolationModel = namedtuple('IsolationModel', (
-    'm', 'a1', 'a2', 'b', 'beta', 'v01', 'v02', 'cl', 'kq', 'ps', 'pr', 'a_f', 'sf_tanh',
-    'sf_slope', 'reg', 'alpha', 'filter_tau_s', 'lam', 'lam_fast', 'change_window_s',
+    'm', 'a1', 'a2', 'b', 'beta', 'v01', 'v02', 'cl', 'kq', 'ps', 'pr', 'a_f',
+    'coulomb_velocity', 'reg', 'alpha', 'filter_tau_s', 'lam', 'lam_fast', 'change_window_s',
     'change_ratio', 'min_data_s', 'warmup_s', 'persistence_s', 'min_flow', 'min_explained',
     'min_rss_ratio', 'min_force_offset_n', 'min_bias_fit', 'min_excitation_n', 'min_unknown_flow',
     'min_friction_change',
@@ -150,7 +129,7 @@ def make_model(dm, ki_apv: float, params: IsolationParams, period_s: float,
     tau = params.filter_tau_s
     return IsolationModel(
         dm.m, dm.a1, dm.a2, dm.b, dm.beta, dm.v01, dm.v02, dm.cl, dm.g / ki_apv, dm.ps, dm.pr,
-        dm.a_f, dm.sf_tanh, dm.sf_slope, orifice_reg_pa, period_s / (tau + period_s), tau,
+        dm.a_f, params.coulomb_velocity_mps, orifice_reg_pa, period_s / (tau + period_s), tau,
         math.exp(-period_s / params.window_s), math.exp(-period_s / params.change_window_s),
         params.change_window_s, params.change_ratio, params.min_data_s, params.warmup_s,
         params.persistence_s,
@@ -160,10 +139,12 @@ def make_model(dm, ki_apv: float, params: IsolationParams, period_s: float,
         params.unknown_persistence_s, params.cavitation_margin_pa, period_s)
 
 
-def model_for_scenario(scenario, params: IsolationParams = IsolationParams()) -> IsolationModel:
-    """:func:`make_model` of a :class:`~hydro_ftc.core.params.Scenario`."""
+def model_for_scenario(scenario, params: Optional[IsolationParams] = None) -> IsolationModel:
+    """:func:`make_model` of a :class:`~hydro_ftc.core.params.Scenario` with its
+    ``isolation.*`` parameters (or ``params``)."""
     from .controller import DesignModel
-    return make_model(DesignModel.for_scenario(scenario), scenario.plant.ki_apv, params,
+    return make_model(DesignModel.for_scenario(scenario), scenario.plant.ki_apv,
+                      scenario.isolation if params is None else params,
                       scenario.sim.control_period_s, scenario.plant.orifice_reg_pa)
 
 
@@ -217,11 +198,15 @@ def flow_regressors(im: IsolationModel, xv: float, p1: float, p2: float) -> tupl
             -cl, cl + dq2)                                    # p2_bias
 
 
-def design_friction_n(im: IsolationModel, v: float) -> float:
-    """B v + A_f S_f(v), the design model's friction (13) (Table 2 shape)."""
-    cv = im.sf_slope * v
-    sf = math.tanh(cv) if im.sf_tanh else math.atan(cv)
-    return im.b * v + im.a_f * sf
+def friction_regressor_n(im: IsolationModel, v: float) -> float:
+    """B v + A_f sgn(v), the design model's viscous and Coulomb friction (2)-(3) in their
+    physical form, sgn smoothed as tanh(v / ``coulomb_velocity_mps``).
+
+    Not the controller's S_f of (13): atan(s v) tends to pi/2, so A_f S_f(v) is 1.57 A_f at
+    speed - a control-design surrogate, not the friction level. Fitted against it, a healthy
+    actuator showed c1 = -0.22 and a friction x1.7 only c1 = 0.33 (below the 0.4 floor); against
+    B v + A_f sgn(v) the healthy c1 is 0.00 and x1.7 gives 0.69: c1 estimates scale - 1."""
+    return im.b * v + im.a_f * math.tanh(v / im.coulomb_velocity)
 
 
 def isolation_update(im: IsolationModel, st: np.ndarray, t_s: float, y: float, v: float,
@@ -230,10 +215,10 @@ def isolation_update(im: IsolationModel, st: np.ndarray, t_s: float, y: float, v
     (index of :data:`CLASSES`) in force after it."""
     alpha = im.alpha
     reg = (flow_regressors(im, xv, p1, p2))
-    fterm = im.a1 * p1 - im.a2 * p2 - design_friction_n(im, v)
+    fterm = im.a1 * p1 - im.a2 * p2 - friction_regressor_n(im, v)
     g1 = im.a1 * v + im.cl * (p1 - p2) - reg[0]
     g2 = -im.a2 * v - im.cl * (p1 - p2) + reg[1]
-    phif = design_friction_n(im, v)
+    phif = friction_regressor_n(im, v)
     started = st[0] > 0.5
     margin = im.cavitation_margin_pa
     if p1 < im.pr + margin or p2 < im.pr + margin or p1 > im.ps - margin \
@@ -300,11 +285,27 @@ def isolation_update(im: IsolationModel, st: np.ndarray, t_s: float, y: float, v
     fast = st[46] / st[47]
     slow = st[b + 1] / st[b] if st[b] > 0.0 else 0.0
     level = im.min_flow * im.min_flow
-    if st[b] * T >= im.change_window_s and st[47] * T >= 0.5 * im.change_window_s and (
-            (fast >= level and fast > im.change_ratio * slow)
-            or (slow >= level and slow > im.change_ratio * fast)):
+    restart = st[b] * T >= im.change_window_s and st[47] * T >= 0.5 * im.change_window_s and (
+        (fast >= level and fast > im.change_ratio * slow)
+        or (slow >= level and slow > im.change_ratio * fast))
+    # the same for the force relation: the short-memory mean of its prediction error under
+    # the current fit (c0 + c1 phi_f) against change_ratio x min_force_offset_n - a load step
+    # or an abrupt friction change moves rf without moving the flows; mixing before and after
+    # in one fit otherwise reads a load step as a friction change for a second
+    if not restart and st[b] * T >= im.min_data_s:
+        c0, c1, _, _ = force_statistics(im, st)
+        if c0 != 0.0 or c1 != 0.0:
+            st[49] = im.lam_fast * st[49] + (rf - c0 - c1 * phf)
+            st[50] = im.lam_fast * st[50] + 1.0
+            restart = st[50] * T >= im.change_window_s and \
+                abs(st[49] / st[50]) >= im.change_ratio * im.min_force_offset_n
+    if restart:
         for j in range(b, b + 2 + 2 * N_FLOW + 6):
             st[j] = 0.0
+        for j in range(_CROSS, _CROSS + N_PAIR):
+            st[j] = 0.0
+        st[49] = 0.0
+        st[50] = 0.0
         st[48] = t_s                                   # time of the last restart
     st[b] = lam * st[b] + 1.0                          # sum w
     st[b + 1] = lam * st[b + 1] + r1 * r1 + r2 * r2    # R
@@ -313,6 +314,11 @@ def isolation_update(im: IsolationModel, st: np.ndarray, t_s: float, y: float, v
         f2 = ar[2 * h + 1]
         st[b + 2 + h] = lam * st[b + 2 + h] + r1 * f1 + r2 * f2        # S_h
         st[b + 2 + N_FLOW + h] = lam * st[b + 2 + N_FLOW + h] + f1 * f1 + f2 * f2  # F_h
+    n = _CROSS
+    for i in range(5):
+        for j in range(i + 1, 5):
+            st[n] = lam * st[n] + ar[2 * i] * ar[2 * j] + ar[2 * i + 1] * ar[2 * j + 1]  # C_ij
+            n += 1
     fb = b + 2 + 2 * N_FLOW + 1
     st[fb] = lam * st[fb] + phf              # sum w phi_f
     st[fb + 1] = lam * st[fb + 1] + phf * phf
@@ -327,13 +333,24 @@ def isolation_update(im: IsolationModel, st: np.ndarray, t_s: float, y: float, v
     if cand == int(st[dec]):
         st[dec + 1] = -1.0
         st[dec + 2] = cand
+        st[51] = -1.0
     else:
         if int(st[dec + 2]) != cand or st[dec + 1] < 0.0:
             st[dec + 2] = cand
             st[dec + 1] = t_s
+        if st[51] < 0.0:
+            st[51] = t_s        # since when the candidates have disagreed with the decision
         hold = im.unknown_persistence_s if cand == UNKNOWN else im.persistence_s
-        if t_s - st[dec + 1] >= hold - 0.5 * T:
+        held = t_s - st[dec + 1] >= hold - 0.5 * T
+        if not held and cand != NONE and t_s - st[51] >= im.unknown_persistence_s - 0.5 * T:
+            # candidates other than the decision for unknown_persistence_s, none of them
+            # holding long enough to be decided (e.g. unknown and internal_leak alternating
+            # with a likelihood ratio around min_rss_ratio): no single class fits - unknown
+            cand = UNKNOWN
+            held = True
+        if held:
             st[dec] = cand
+            st[51] = -1.0
             st[dec + 3] = t_s                      # time of the decision
             if st[dec + 4] <= 0.0 and cand != NONE:
                 st[dec + 4] = t_s                  # first time anything was isolated
@@ -374,8 +391,63 @@ def force_statistics(im: IsolationModel, st: np.ndarray) -> tuple:
     return c0, c1, r2, math.sqrt(max(srr, 0.0) / w)
 
 
+def pair_statistics(st: np.ndarray, i: int, j: int) -> tuple:
+    """(theta_i, theta_j, e_ij, rms flow i, rms flow j in m^3/s) of the two-fault hypothesis
+    "classes i and j at once" (i < j < 5): the least-squares fit of both regressors together,
+    e_ij its share of the continuity residual energy; all 0 when the two are collinear."""
+    b = _SUMS
+    w = st[b]
+    R = st[b + 1]
+    n = _CROSS
+    for a in range(5):
+        for c in range(a + 1, 5):
+            if a == i and c == j:
+                break
+            n += 1
+        else:
+            continue
+        break
+    Si, Sj = st[b + 2 + i], st[b + 2 + j]
+    Fi, Fj = st[b + 2 + N_FLOW + i], st[b + 2 + N_FLOW + j]
+    C = st[n]
+    det = Fi * Fj - C * C
+    if w <= 0.0 or R <= 0.0 or det <= 1e-3 * Fi * Fj:
+        return 0.0, 0.0, 0.0, 0.0, 0.0
+    ti = (Fj * Si - C * Sj) / det
+    tj = (Fi * Sj - C * Si) / det
+    return ti, tj, (ti * Si + tj * Sj) / R, abs(ti) * math.sqrt(Fi / w), \
+        abs(tj) * math.sqrt(Fj / w)
+
+
+def best_pair(im: IsolationModel, st: np.ndarray) -> tuple:
+    """(i, j, e_ij) of the two-fault hypothesis that explains most, among the pairs whose both
+    sizes are physical (leak coefficients and supply drop > 0) and both flows >=
+    ``min_flow``; (-1, -1, 0) if none."""
+    bi = -1
+    bj = -1
+    be = 0.0
+    for i in range(5):
+        for j in range(i + 1, 5):
+            ti, tj, e, qi, qj = pair_statistics(st, i, j)
+            if (i <= 3 and ti <= 0.0) or (j <= 3 and tj <= 0.0):
+                continue
+            if qi < im.min_flow or qj < im.min_flow:
+                continue
+            if e > be:
+                bi = i
+                bj = j
+                be = e
+    return bi, bj, be
+
+
 def flow_candidate(im: IsolationModel, st: np.ndarray) -> tuple:
-    """(class code, best h or -1, e_best, e_second) of the flow relations."""
+    """(class code, best h or -1, e_best, e_second) of the flow relations.
+
+    A single class that passes its tests is still ``unknown`` when a *pair* of classes
+    explains the residual better by the same likelihood-ratio margin
+    ((1 - e_best) >= ``min_rss_ratio`` (1 - e_pair), :func:`best_pair`): two faults at once
+    (the single-fault bank would otherwise name the larger one - an internal leak with a
+    valve-gain loss read as a valve-gain loss)."""
     best = -1
     e_best = 0.0
     e_second = 0.0
@@ -396,6 +468,9 @@ def flow_candidate(im: IsolationModel, st: np.ndarray) -> tuple:
         theta, e, flow = flow_statistics(st, best)
         if flow >= im.min_flow and e_best >= im.min_explained and \
                 (1.0 - e_second) >= im.min_rss_ratio * (1.0 - e_best):
+            pi, pj, e_pair = best_pair(im, st)
+            if pi >= 0 and (1.0 - e_best) >= im.min_rss_ratio * (1.0 - e_pair):
+                return UNKNOWN, best, e_best, e_second
             if best == 0:
                 return INTERNAL_LEAK, best, e_best, e_second
             if best == 1:
@@ -430,19 +505,84 @@ def bias_sensor(im: IsolationModel, st: np.ndarray, c0: float) -> tuple:
 
 
 def classify(im: IsolationModel, st: np.ndarray) -> int:
-    """The candidate class of the current sums (before persistence)."""
+    """The candidate class of the current sums (before persistence).
+
+    Single-fault logic over the two channels (flows r1, r2; force rf):
+
+    * a friction change |c1| >= ``min_friction_change`` names friction - unless the force
+      offset |c0| also passes ``min_force_offset_n`` (friction has no offset: two faults,
+      ``unknown``);
+    * else a force offset |c0| >= ``min_force_offset_n`` is a pressure bias if the predicted
+      continuity signature of that bias explains >= ``min_bias_fit`` of the flow residual
+      (:func:`bias_sensor`); then, if the flows name a class too, the bias wins when its
+      signature explains the flows at least as well as that class and at least
+      ``min_explained`` (one fault explaining both channels beats one that explains only the
+      flows: a P2 bias of -3e5 Pa left 0.7 L/min that an external leak of chamber 2 explained
+      83 %, the bias 100 %);
+    * a force offset the flows do not confirm is ``unknown``: a force the design model does
+      not have (a load step, a mechanical fault), not a sensor;
+    * flow and force channels naming different classes: ``unknown`` (two faults, or one
+      outside the classes)."""
     flow_cls, h, e_best, e_second = flow_candidate(im, st)
     c0, c1, r2, rms_f = force_statistics(im, st)
     force_cls = NONE
     off = abs(c0) / im.min_force_offset_n
     fr = abs(c1) / im.min_friction_change
     if fr >= 1.0:
-        force_cls = FRICTION     # a friction change also leaves an offset while it grows
+        # friction scales B v + A_f sgn(v): it leaves no offset; an offset as well is a
+        # second fault (a bias or a load) - unknown
+        force_cls = FRICTION if off < 1.0 else UNKNOWN
     elif off >= 1.0:
-        force_cls = bias_sensor(im, st, c0)[0]
+        sensor, j1, j2 = bias_sensor(im, st, c0)
+        if sensor == NONE:
+            force_cls = UNKNOWN              # a force offset the flows do not confirm
+        else:
+            j = j1 if sensor == P1_BIAS else j2
+            if flow_cls != NONE and j >= e_best and j >= im.min_explained:
+                return sensor                # the bias explains both channels
+            force_cls = sensor
     if force_cls == NONE or flow_cls == NONE:
         return flow_cls if force_cls == NONE else force_cls
     return UNKNOWN               # flow and force name different faults
+
+
+def explanation(im: IsolationModel, st: np.ndarray) -> str:
+    """Why :func:`classify` gives its candidate, in one sentence with the numbers (for the
+    evidence; the same rules as :func:`classify`)."""
+    flow_cls, h, e_best, e_second = flow_candidate(im, st)
+    c0, c1, r2, rms_f = force_statistics(im, st)
+    sensor, j1, j2 = bias_sensor(im, st, c0)
+    w = st[_SUMS]
+    rms = math.sqrt(st[_SUMS + 1] / w) * M3PS_TO_LPM if w > 0.0 else 0.0
+    best = FLOW_HYPOTHESES[h] if h >= 0 else 'none'
+    flow_txt = (f'flows: {CLASSES[flow_cls]} (best {best} explains {e_best:.2f} of the '
+                f'{rms:.3g} L/min continuity residual, runner-up {e_second:.2f})')
+    force_txt = f'force: offset {c0:.3g} N, friction change {c1:+.3g}'
+    cand = classify(im, st)
+    if cand == UNKNOWN:
+        pi, pj, e_pair = best_pair(im, st)
+        if abs(c1) >= im.min_friction_change and abs(c0) >= im.min_force_offset_n:
+            return (f'unknown: a friction change {c1:+.3g} and a force offset {c0:.3g} N at '
+                    f'once (friction leaves no offset): two faults; {flow_txt}')
+        if flow_cls == UNKNOWN and h >= 0 and pi >= 0 and e_best >= im.min_explained and \
+                (1.0 - e_best) >= im.min_rss_ratio * (1.0 - e_pair):
+            return (f'unknown: two faults at once - {FLOW_HYPOTHESES[pi]} and '
+                    f'{FLOW_HYPOTHESES[pj]} together explain {e_pair:.3f} of the continuity '
+                    f'residual, the best single class ({best}) {e_best:.3f}; {flow_txt}; '
+                    f'{force_txt}')
+        if abs(c1) < im.min_friction_change and abs(c0) >= im.min_force_offset_n \
+                and sensor == NONE:
+            return (f'unknown: a force offset of {c0:.3g} N (>= {im.min_force_offset_n:g} N) '
+                    f'that the flows do not confirm as a pressure bias (bias fits P1 {j1:.2f}, '
+                    f'P2 {j2:.2f} < {im.min_bias_fit:g}): a force the model does not have, '
+                    f'e.g. an external load; {flow_txt}')
+        if flow_cls == UNKNOWN:
+            return (f'unknown: {rms:.3g} L/min of continuity residual (>= '
+                    f'{im.min_unknown_flow * M3PS_TO_LPM:g}) that no single class explains; '
+                    f'{flow_txt}; {force_txt}')
+        return (f'unknown: the two channels name different faults (two faults at once, or '
+                f'one outside the classes); {flow_txt}; {force_txt}')
+    return f'{CLASSES[cand]}: {flow_txt}; {force_txt}'
 
 
 def decision(st: np.ndarray) -> tuple:
@@ -494,13 +634,26 @@ def evidence(im: IsolationModel, st: np.ndarray) -> Dict[str, object]:
                  'explained_second': e_second, 'rms_residual_lpm': rms * M3PS_TO_LPM,
                  'min_flow_lpm': im.min_flow * M3PS_TO_LPM, 'min_explained': im.min_explained,
                  'rss_ratio': (1.0 - e_second) / max(1.0 - e_best, 1e-12),
-                 'min_rss_ratio': im.min_rss_ratio, 'hypotheses': hyps},
+                 'min_rss_ratio': im.min_rss_ratio, 'hypotheses': hyps,
+                 'best_pair': _pair_evidence(im, st)},
         'force': {'offset_n': c0, 'friction_change': c1, 'r_squared': r2, 'rms_residual_n': rms_f,
                   'min_force_offset_n': im.min_force_offset_n,
                   'min_friction_change': im.min_friction_change,
                   'bias_fit_p1': j1, 'bias_fit_p2': j2, 'bias_sensor': CLASSES[sensor]},
         'cavitation_samples': int(st[23]),
+        'explanation': explanation(im, st) if w > 0.0 else 'no data yet',
     }
+
+
+def _pair_evidence(im: IsolationModel, st: np.ndarray) -> Optional[Dict[str, object]]:
+    """The best two-fault hypothesis (:func:`best_pair`) for the evidence, or None."""
+    i, j, e = best_pair(im, st)
+    if i < 0:
+        return None
+    ti, tj, _, qi, qj = pair_statistics(st, i, j)
+    return {'classes': [FLOW_HYPOTHESES[i], FLOW_HYPOTHESES[j]], 'explained': e,
+            'estimates': [ti, tj], 'units': [FLOW_UNITS[i], FLOW_UNITS[j]],
+            'rms_flow_lpm': [qi * M3PS_TO_LPM, qj * M3PS_TO_LPM]}
 
 
 def confidence(im: IsolationModel, st: np.ndarray) -> float:
@@ -538,7 +691,8 @@ COMPILED_CONSTANTS = {
     'NONE': NONE, 'INTERNAL_LEAK': INTERNAL_LEAK, 'EXTERNAL_LEAK_A': EXTERNAL_LEAK_A,
     'EXTERNAL_LEAK_B': EXTERNAL_LEAK_B, 'SUPPLY_DROP': SUPPLY_DROP, 'P1_BIAS': P1_BIAS,
     'P2_BIAS': P2_BIAS, 'FRICTION': FRICTION, 'VALVE_GAIN': VALVE_GAIN, 'UNKNOWN': UNKNOWN,
-    'N_FLOW': N_FLOW, 'N_STATE': N_STATE, '_SUMS': _SUMS, 'np': np}
+    'N_FLOW': N_FLOW, 'N_STATE': N_STATE, '_SUMS': _SUMS, '_CROSS': _CROSS, 'N_PAIR': N_PAIR,
+    'np': np}
 """Module constants the compiled functions read (:mod:`hydro_ftc.core.batch` puts them in the
 globals table of the compiled clones)."""
 

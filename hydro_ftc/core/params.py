@@ -366,6 +366,58 @@ SPECS = {s.name: s for s in [
             'after a gap in the received samples (a stall: the loop ran open), make no decision '
             'for this long (I_m keeps its value, violations are not counted); 0 = off', hi=10.0,
             live=True, label='detector gap hold-off'),
+    # --- Isolation stage (issue 17, hydro_ftc/core/isolation.py, docs/isolation.md) --------
+    # Read-only on the detector (its state - the filters and the weighted sums - is built for
+    # one set of values); vary them offline or in campaigns.
+    _pos('isolation.filter_tau_s', 0.02, 's', 'time constant tau of the first-order '
+         'state-variable filter every signal of the residuals goes through', hi=1.0,
+         label='isolation filter time constant'),
+    _pos('isolation.window_s', 1.0, 's', 'memory of the exponentially weighted least-squares '
+         'sums (weight exp(-T / this) per sample)', hi=100.0, label='isolation window'),
+    _nonneg('isolation.warmup_s', 0.5, 's', 'no sums and no decision for this long after the '
+            'first sample (the filters settle)', hi=100.0, label='isolation warm-up'),
+    _nonneg('isolation.persistence_s', 0.2, 's', 'a candidate class must hold this long '
+            'before it becomes the decision', hi=100.0, label='isolation persistence'),
+    _pos('isolation.min_flow_lpm', 0.5, 'L/min', 'a flow class needs its RMS flow '
+         '|theta| sqrt(F / sum w) at least this; also the energy level of a change point',
+         hi=1e3, label='isolation minimum fault flow'),
+    _f('isolation.min_explained', 0.5, 0.0, 1.0, '', 'a flow class (or a pressure bias) must '
+       'explain at least this share of the continuity residual energy', lo_open=True,
+       label='isolation minimum explained share'),
+    _f('isolation.min_rss_ratio', 3.0, 1.0, 1e6, '', 'likelihood ratio of the best flow class to '
+       'the runner-up, (1 - e_second) / (1 - e_best), at least this',
+       label='isolation minimum likelihood ratio'),
+    _pos('isolation.min_force_offset_n', 12.0, 'N', 'force-balance offset |c0| at least this for '
+         'a pressure bias (or, unconfirmed by the flows, an unknown force)', hi=1e6,
+         label='isolation minimum force offset'),
+    _f('isolation.min_bias_fit', 0.3, 0.0, 1.0, '', 'a force offset is a pressure bias when the '
+       'predicted continuity signature of that bias explains at least this share of the '
+       'continuity residual energy', lo_open=True, label='isolation minimum bias fit'),
+    _nonneg('isolation.min_excitation_n', 20.0, 'N', 'the force fit runs only while the friction '
+            'regressor B v + A_f sgn(v) varies by at least this RMS over the window', hi=1e6,
+            label='isolation minimum friction excitation'),
+    _pos('isolation.min_unknown_flow_lpm', 1.0, 'L/min', 'a continuity residual of at least this '
+         'RMS that no class explains is unknown', hi=1e3,
+         label='isolation minimum unexplained flow'),
+    _pos('isolation.min_friction_change', 0.4, '', 'friction: |c1|, the change of the friction '
+         'relative to the design model\'s B v + A_f sgn(v), at least this', hi=100.0,
+         label='isolation minimum friction change'),
+    _nonneg('isolation.unknown_persistence_s', 1.0, 's', 'an unknown candidate must hold this '
+            'long before it becomes the decision', hi=100.0,
+            label='isolation unknown persistence'),
+    _pos('isolation.change_window_s', 0.05, 's', 'memory of the short-term residual energy of '
+         'the change-point test', hi=10.0, label='isolation change-point window'),
+    _f('isolation.change_ratio', 4.0, 1.0, 1e6, '', 'a change point (restart of the sums) when '
+       'the short-term residual energy and the window\'s differ by more than this factor',
+       lo_open=True, label='isolation change-point ratio'),
+    _nonneg('isolation.min_data_s', 0.3, 's', 'no new decision until the sums hold this much data '
+            'since a restart', hi=100.0, label='isolation minimum data'),
+    _nonneg('isolation.cavitation_margin_pa', 1.0e5, 'Pa', 'samples with a chamber within this of '
+            'P_r or P_s are outside the model (4) and left out of the fit', hi=1e8,
+            label='isolation cavitation margin'),
+    _pos('isolation.coulomb_velocity_mps', 1.0e-3, 'm/s', 'sgn(v) of the Coulomb friction '
+         'regressor A_f sgn(v) smoothed as tanh(v / this)', hi=1.0,
+         label='isolation Coulomb regressor velocity'),
     # --- Reference trajectory -----------------------------------------------------------
     _s('trajectory.kind', 'paper', ('paper', 'ramp_hold'),
        "paper: atan(0.2 sin 2 pi t)(1 - exp(-0.1 t^3)); ramp_hold: constant-velocity ramp"),
@@ -413,7 +465,8 @@ SPECS = {s.name: s for s in [
          'control/detector sample period (zero-order hold)', hi=1.0),
 ]}
 
-GROUPS = ('plant', 'fault', 'design', 'detector', 'trajectory', 'sensor', 'mismatch', 'sim')
+GROUPS = ('plant', 'fault', 'design', 'detector', 'isolation', 'trajectory', 'sensor', 'mismatch',
+          'sim')
 
 NODE_SPECS = {s.name: s for s in [
     Spec('mode', 'str', choices=('lockstep', 'realtime'), default='realtime', description=(
@@ -714,6 +767,32 @@ class DetectorParams:
 
 
 @dataclass(frozen=True)
+@_declared('isolation')
+class IsolationParams:
+    """Tuning of the isolation stage (:mod:`hydro_ftc.core.isolation`, docs/isolation.md), in
+    physical units."""
+
+    filter_tau_s: float = DECLARED
+    window_s: float = DECLARED
+    warmup_s: float = DECLARED
+    persistence_s: float = DECLARED
+    min_flow_lpm: float = DECLARED
+    min_explained: float = DECLARED
+    min_rss_ratio: float = DECLARED
+    min_force_offset_n: float = DECLARED
+    min_bias_fit: float = DECLARED
+    min_excitation_n: float = DECLARED
+    min_unknown_flow_lpm: float = DECLARED
+    min_friction_change: float = DECLARED
+    unknown_persistence_s: float = DECLARED
+    change_window_s: float = DECLARED
+    change_ratio: float = DECLARED
+    min_data_s: float = DECLARED
+    cavitation_margin_pa: float = DECLARED
+    coulomb_velocity_mps: float = DECLARED
+
+
+@dataclass(frozen=True)
 @_declared('trajectory')
 class TrajectoryParams:
     """Reference trajectory x_1d(t)."""
@@ -771,7 +850,8 @@ class SimParams:
 
 
 GROUP_CLASSES = {'plant': PlantParams, 'fault': FaultParams, 'design': DesignParams,
-                 'detector': DetectorParams, 'trajectory': TrajectoryParams,
+                 'detector': DetectorParams, 'isolation': IsolationParams,
+                 'trajectory': TrajectoryParams,
                  'sensor': SensorParams, 'mismatch': MismatchParams, 'sim': SimParams}
 
 
@@ -787,6 +867,7 @@ class Scenario:
     sim: SimParams
     sensor: SensorParams = SensorParams()
     mismatch: MismatchParams = MismatchParams()
+    isolation: IsolationParams = IsolationParams()
     name: str = ''
     source: str = ''
 

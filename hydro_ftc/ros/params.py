@@ -51,7 +51,7 @@ ROS_BUILTIN = ('use_sim_time', 'start_type_description_service')
 NODE_GROUPS = {
     'plant': ('plant', 'fault', 'sensor', 'sim'),
     'controller': ('plant', 'design', 'trajectory', 'mismatch', 'sim'),
-    'detector': ('plant', 'design', 'detector', 'trajectory', 'mismatch', 'sim'),
+    'detector': ('plant', 'design', 'detector', 'isolation', 'trajectory', 'mismatch', 'sim'),
 }
 """SPECS groups each node declares (the fault lives only in the plant)."""
 
