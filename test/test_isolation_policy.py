@@ -122,7 +122,7 @@ def test_adapt_on_detection_reproduces_the_paper_cases(scenarios_dir, case, dete
     paper = simulate(load_scenario(scenarios_dir / f'{case}.yaml',
                                    {'design.adapt_on': 'detection'}))
     default = simulate(load_scenario(scenarios_dir / f'{case}.yaml'))
-    for trace, m in (paper, default):
+    for _trace, m in (paper, default):
         assert detected[0] <= m['first_detection_s'] <= detected[1]
         assert m['isolated_class'] == 'internal_leak'
     if ct is not None:           # Case 1 saturates u: (47) winds theta_hat up (reproduction.md)
