@@ -114,3 +114,29 @@ def test_replay_with_longer_persistence_moves_detection_as_simulation_predicts(r
     assert result['replay']['first_detection_s'] == pytest.approx(
         predicted['first_detection_s'], abs=1e-12)
     assert result['replay']['first_detection_s'] > result['recorded']['first_detection_s']
+
+
+def test_bag_log_times_are_the_simulated_sample_times(recorded_run, offline):
+    """Lockstep: every per-sample record is logged at its own t_k (the recorder dates it from
+    its data), although the plant publishes /clock only every `batch` samples (issue 15: one
+    DDS delivery less per sample); /clock still reaches t_n at the end."""
+    from hydro_ftc.bag.cdr import RawCodec, decode_clock
+    from hydro_ftc.bag.reader import read_messages
+    from hydro_ftc.core import topics
+    from hydro_ftc.core.params import NODE_DEFAULTS
+    scen, out = recorded_run
+    n = offline[1]['samples']
+    T = load_scenario(scen).sim.control_period_s
+    codecs = {r.topic: RawCodec(r.fields) for r in topics.RECORDS if not r.batched}
+    clocks, dated = [], {t: 0 for t in codecs}
+    for m in read_messages(out / 'bag', list(codecs) + [topics.CLOCK]):
+        if m.topic == topics.CLOCK:
+            clocks.append(decode_clock(m.data).ns)
+            continue
+        k, t_s = codecs[m.topic].decode(m.data)[:2]
+        assert m.log_time_ns == round(t_s * 1e9), (m.topic, k)
+        dated[m.topic] += 1
+    assert dated == {t: n for t in codecs}
+    batch = NODE_DEFAULTS['batch']
+    want = [round(k * T * 1e9) for k in range(0, n, batch)] + [round(n * T * 1e9)]
+    assert clocks == want

@@ -113,3 +113,31 @@ def test_recorder_reads_the_sim_time_of_a_serialized_clock():
     msg.clock.sec, msg.clock.nanosec = 12, 345_000_000
     assert clock_ns_of(serialize_message(msg)) == 12_345_000_000
     assert clock_ns_of(b'\x00\x00') is None
+
+
+def test_recorder_dates_each_sample_record_by_its_own_sample_time():
+    """The lockstep recorder's log time (sim_time_from_clock): a per-sample record carries its
+    own t_s, /clock its time; anything else (or bytes of another layout) carries none - then
+    the recorder uses the latest time recorded (issue 15: /clock only every batch samples)."""
+    from rosgraph_msgs.msg import Clock
+
+    from hydro_ftc.ros.recorder_node import sim_time_reader
+    state = RawCodec(topics.STATE_FIELDS).encode(1234, 1.234, *[0.5] * 7)
+    assert sim_time_reader(topics.STATE)(state) == 1_234_000_000
+    det = RawCodec(topics.DETECTOR_STATUS_FIELDS).encode(7, 0.007, *[1.0] * 7)
+    assert sim_time_reader(topics.DETECTOR_STATUS)(det) == 7_000_000
+    cmd = RawCodec(topics.COMMAND_FIELDS).encode(3, 0.003, -2.0)
+    assert sim_time_reader(topics.COMMAND)(cmd) == 3_000_000
+    clock = Clock()
+    clock.clock.sec, clock.clock.nanosec = 2, 5_000_000
+    assert sim_time_reader(topics.CLOCK)(serialize_message(clock)) == 2_005_000_000
+    # another layout (a foreign label spelling), a command on the state topic, a bad time
+    foreign = row_msg(topics.STATE_FIELDS, (1.0, 0.001) + (0.0,) * 7)
+    foreign.layout.dim[0].label = ', '.join(topics.STATE_FIELDS)
+    assert sim_time_reader(topics.STATE)(serialize_message(foreign)) is None
+    assert sim_time_reader(topics.STATE)(cmd) is None
+    nan = RawCodec(topics.COMMAND_FIELDS).encode(3, float('nan'), 0.0)
+    assert sim_time_reader(topics.COMMAND)(nan) is None
+    # topics without a sample time of their own
+    assert sim_time_reader(topics.RESIDUAL) is None
+    assert sim_time_reader(topics.PLANT_TRUTH) is None  # batched: a batch of rows

@@ -122,6 +122,7 @@ class DiagnosticArray(NamedTuple):
 _U32 = {'<': struct.Struct('<I'), '>': struct.Struct('>I')}
 _I32 = {'<': struct.Struct('<i'), '>': struct.Struct('>i')}
 _F64 = {'<': struct.Struct('<d'), '>': struct.Struct('>d')}
+_DOUBLE = struct.Struct('<d')
 _SEC_NSEC = {'<': struct.Struct('<iI'), '>': struct.Struct('>iI')}
 _SIZE_STRIDE = {'<': struct.Struct('<II'), '>': struct.Struct('>II')}
 
@@ -558,6 +559,19 @@ class RawCodec:
     def encode(self, *values: float) -> bytes:
         """Serialized CDR bytes of the 1-row message holding ``values``."""
         return self.prefix + self._struct.pack(*values)
+
+    def sample_time_ns(self, data: bytes) -> Optional[int]:
+        """``t_s`` in ns of bytes in exactly this layout (the fast-path check of
+        :meth:`decode`), else None - never the slow path (the recorder's log time,
+        :mod:`hydro_ftc.ros.recorder_node`)."""
+        if len(data) != self.size:
+            return None
+        prefix = self.prefix
+        for a, b in self.segments:
+            if data[a:b] != prefix[a:b]:
+                return None
+        t_s = _DOUBLE.unpack_from(data, len(prefix) + 8)[0]
+        return round(t_s * 1e9) if 0.0 <= t_s < 9.2e9 else None
 
     def decode(self, data: bytes) -> Tuple[float, ...]:
         """The values (tuple) of serialized bytes of a 1-row message of these fields and

@@ -38,6 +38,7 @@ import json
 from std_msgs.msg import Bool, Float64, Float64MultiArray, String
 from std_srvs.srv import Trigger
 
+from ..bag.cdr import encode_float64
 from ..core import topics
 from ..core import isolation
 from ..core.engine import DetectorStage, validate
@@ -90,7 +91,6 @@ class DetectorNode(RunFollower, Node):
         self.det_codec = RawCodec(topics.DETECTOR_STATUS_FIELDS)
         self.flag_msg = Bool()
         self.flag_published = None  # the last I_m published on /hydro/fault_flag
-        self.res_msg = Float64()
         self.last = None       # (k, t, output) of the last sample
         self.last_k = -1
         self.state_ledger = SampleLedger(topics.STATE_RECORD.name)
@@ -130,14 +130,13 @@ class DetectorNode(RunFollower, Node):
             self.wall.observe(k, now)
         self._state_seen()
         rec = self.stage.update(state)
-        self.pub_det.publish(self.det_codec.encode(*rec))
+        self.pub_det.publish(self.det_codec.encode(*rec))  # first: the controller waits for it
+        self.pub_res.publish(encode_float64(rec.residual))  # raw CDR: no message conversion
         flag = rec.i_m > 0.5
         if flag != self.flag_published:
             self.flag_msg.data = flag
             self.pub_flag.publish(self.flag_msg)
             self.flag_published = flag
-        self.res_msg.data = rec.residual
-        self.pub_res.publish(self.res_msg)
         if int(rec.fault_class) != self.class_published:
             self._publish_class(state.t_s, int(rec.fault_class))
         self.last_k = k

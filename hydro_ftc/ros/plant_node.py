@@ -1,8 +1,9 @@
 """``/plant``: the plant stage of the closed loop (:class:`hydro_ftc.core.engine.PlantStage`) as a
 node.
 
-Publishes per sample k: ``/clock`` (= t_k, before the state) and ``/hydro/state``
-(:data:`~hydro_ftc.core.topics.STATE_RECORD`); every ``batch`` samples ``/hydro/plant_truth``
+Publishes per sample k ``/hydro/state`` (:data:`~hydro_ftc.core.topics.STATE_RECORD`); every
+``batch`` samples ``/clock`` (= t_k of the sample just published, after its state; one final
+``/clock`` at the end of a run) and ``/hydro/plant_truth``
 (:data:`~hydro_ftc.core.topics.PLANT_TRUTH_RECORD`, one row per sample, batched layout; the rest
 at the end of the run); ``/hydro/plant_failsafe`` (std_msgs/Bool, latched) when the command
 watchdog trips or recovers; subscribes ``/hydro/command``. Owns the fault: ``fault.ct``,
@@ -51,6 +52,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Bool, Float64MultiArray, String
 from std_srvs.srv import Trigger
 
+from ..bag.cdr import encode_clock
 from ..core import topics
 from ..core.engine import FAULT_CLASS_FIELDS, CommandWatchdog, FailSafe, InvalidRecord, \
     PlantStage, validate
@@ -140,7 +142,10 @@ class PlantNode(Node):
         self.state_codec = RawCodec(topics.STATE_FIELDS, self.token)
         self.cmd_codec = RawCodec(topics.COMMAND_FIELDS, self.token)
         self.truth_packer = BatchPacker(topics.PLANT_TRUTH_FIELDS, values['batch'], self.token)
-        self.clock_msg = ClockMsg()
+        # /clock every `batch` samples (use_sim_time needs no more; the recorder dates each
+        # per-sample record by its own t_s): one delivery and publish less per sample
+        self.clock_every = values['batch']
+        self.next_clock_k = 0
         # run bookkeeping
         self.k = 0
         self.running = False
@@ -236,17 +241,22 @@ class PlantNode(Node):
     # --- one sample ---------------------------------------------------------------------
     def _publish_sample(self, k: int) -> None:
         state, truth = self.stage.sample(k)
-        ns = round(state.t_s * 1e9)
-        stamp = self.clock_msg.clock
-        stamp.sec, stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
-        self.pub_clock.publish(self.clock_msg)
         self.pub_time[k % len(self.pub_time)] = time.monotonic()
+        # the state first: it is the critical path (controller); everything else after it
         self.pub_state.publish(self.state_codec.encode(*state))
+        if k >= self.next_clock_k:  # (realtime may skip the multiple of clock_every)
+            self._publish_clock(k)
+            self.next_clock_k = (k // self.clock_every + 1) * self.clock_every
         batch = self.truth_packer.add(*truth)
         if batch is not None:
             self.pub_truth.publish(batch)
         self.published += 1
         self.watchdog.published()
+
+    def _publish_clock(self, k: int) -> None:
+        """``/clock`` = t_k (raw CDR bytes), every ``clock_every`` samples and at the end."""
+        sec, nanosec = divmod(round(k * self.T * 1e9), 1_000_000_000)
+        self.pub_clock.publish(encode_clock(sec, nanosec))
 
     def _on_command(self, data: bytes) -> None:
         try:
@@ -440,9 +450,7 @@ class PlantNode(Node):
         truth = self.truth_packer.flush()
         if truth is not None:
             self.pub_truth.publish(truth)
-        ns = round(self.k * self.T * 1e9)
-        self.clock_msg.clock.sec, self.clock_msg.clock.nanosec = divmod(ns, 1_000_000_000)
-        self.pub_clock.publish(self.clock_msg)
+        self._publish_clock(self.k)
         summary = self.summary()
         self.pub_status.publish(self._status(state, sample=self.k, last_sample=self.k - 1,
                                              t_s=self.k * self.T, summary=summary))

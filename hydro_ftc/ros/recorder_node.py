@@ -17,9 +17,12 @@ topic's ``offered_qos_profiles``.
 Timestamps. ``log_time`` is the receive time on the node's clock: ROS time, i.e. the simulated
 ``/clock`` time when ``use_sim_time`` is true (then a bag of a simulated run is in simulated
 time throughout, as docs/notes.md §2 asks), else the system time. With ``sim_time_from_clock`` (what
-``hydro-ftc run`` uses in lockstep) the log time is the latest *recorded* ``/clock`` message
-instead: the same simulated time, without the second ``/clock`` subscription that rclpy's
-TimeSource would add (one DDS delivery and callback less per sample). ``publish_time`` would be
+``hydro-ftc run`` uses in lockstep) the log time is the simulated time the recorded data carry
+instead (:func:`sim_time_reader`): a per-sample record's own ``t_s`` (state, command, detector
+status), a ``/clock`` message's time, and for any other message the latest of those recorded so
+far - without the second ``/clock`` subscription that rclpy's TimeSource would add (one DDS
+delivery and callback less per clock tick), and exact per sample although the plant publishes
+``/clock`` only every ``batch`` samples. ``publish_time`` would be
 the DDS source timestamp, which rclpy hands only to callbacks taking a second ``MessageInfo``
 argument; with the EventsExecutor that every hydro_ftc node must use (``hydro_ftc.ros.spin``),
 such callbacks fail in this rclpy build (``SystemError: null argument to internal routine``,
@@ -83,6 +86,8 @@ from hydro_ftc.graph_env import confine_current_process
 from hydro_ftc.ros.diagnostics import Status, Updater
 from hydro_ftc.ros.graph import quiet_garbage_collector
 from hydro_ftc.ros.spin import init, spin
+from hydro_ftc.bag.cdr import RawCodec
+from hydro_ftc.core.topics import RECORDS
 
 NODE_NAME = 'recorder'
 DEFAULT_COMPRESSION = 'zstd'
@@ -104,6 +109,20 @@ def clock_ns_of(data: bytes) -> int | None:
         sec, nanosec = _CLOCK_CDR.unpack_from(data, 4)
         return sec * 1_000_000_000 + nanosec
     return None
+
+
+_SAMPLE_CODECS = {r.topic: RawCodec(r.fields) for r in RECORDS if not r.batched}
+
+
+def sim_time_reader(topic: str) -> Callable[[bytes], int | None] | None:
+    """The function giving the simulated time (ns) a message of ``topic`` carries, or None
+    for a topic that carries none: ``/clock`` its time, a 1-row per-sample record
+    (``/hydro/state``, ``/hydro/command``, ``/hydro/detector_status``) its own ``t_s``
+    (:meth:`RawCodec.sample_time_ns`; bytes of another layout give None)."""
+    if topic == CLOCK_TOPIC:
+        return clock_ns_of
+    codec = _SAMPLE_CODECS.get(topic)
+    return codec.sample_time_ns if codec is not None else None
 
 
 def default_bag_path(now: datetime.datetime | None = None) -> str:
@@ -133,7 +152,7 @@ class RecorderNode(Node):
         p = self._declare_parameters()
         self._depth = p['qos_depth']
         self._clock_from_topic = p['sim_time_from_clock']
-        self._sim_ns = [0]  # latest /clock (sim_time_from_clock); 0 before the first, as ROS time
+        self._sim_ns = [0]  # latest recorded sim time (sim_time_from_clock); 0 before the first
         self._wanted = set(p['topics'] or [])
         self._excluded = {self.resolve_topic_name(t) for t in p['exclude_topics'] or []}
         self.fatal: BaseException | None = None
@@ -197,10 +216,11 @@ class RecorderNode(Node):
         declare('discovery_period_s', 0.1, 'Period in s of the poll for new topics.',
                 floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0,
                                                          step=0.0)])
-        declare('sim_time_from_clock', False, 'Log times = the latest recorded /clock '
-                'message (simulated time, what use_sim_time gives) without rclpy\'s TimeSource, '
-                'which would subscribe /clock a second time (one more DDS delivery and '
-                'callback per clock tick). Needs /clock among the recorded topics.')
+        declare('sim_time_from_clock', False, 'Log times = the simulated time the recorded '
+                'data carry (a per-sample record its own t_s, /clock its time, anything else '
+                'the latest of those so far) without rclpy\'s TimeSource, which would '
+                'subscribe /clock a second time (one more DDS delivery and callback per clock '
+                'tick). Needs /clock or the per-sample topics among the recorded topics.')
         declare('status_period_s', 1.0, 'Period in s of the status on /diagnostics.',
                 floating_point_range=[FloatingPointRange(from_value=0.1, to_value=60.0,
                                                          step=0.0)])
@@ -256,16 +276,17 @@ class RecorderNode(Node):
         perf_counter = time.perf_counter
         if self._clock_from_topic:
             sim_ns = self._sim_ns
-            is_clock = name == CLOCK_TOPIC
+            time_of = sim_time_reader(name)
 
             def on_message_sim(data: bytes) -> None:
                 start = perf_counter()
-                if is_clock:
-                    t = clock_ns_of(data)
-                    if t is not None:
-                        sim_ns[0] = t
+                t = time_of(data) if time_of is not None else None
+                if t is None:
+                    t = sim_ns[0]
+                elif t > sim_ns[0]:
+                    sim_ns[0] = t
                 try:
-                    write(name, data, sim_ns[0])
+                    write(name, data, t)
                 except BagWriteError:
                     self.dropped += 1
                     return
