@@ -5,7 +5,6 @@ labelled point's mu and draws no empty colour bar, P vs leak has one panel per s
 with named axes, and the report says the result in words before figures before tables."""
 import math
 
-import matplotlib.figure
 import pytest
 
 from hydro_ftc.campaign import figures, stats
@@ -99,6 +98,7 @@ def test_delay_heat_map_keeps_a_labelled_points_mu(monkeypatch, tmp_path):
     only3 = [r for r in _smoke_rows() if r['label'] in ('case3', 'fault_free')]
     only3.append(_run(1.0, False, 1.2e-8, 'case3b', 5.0))
     assert figures.delay_scale(figures.delay_panels(only3, ['label'], BASE)) is None
+    import matplotlib.figure     # here, not at collection: ~0.5 s in every xdist worker
     bars = []
     orig = matplotlib.figure.Figure.colorbar
     monkeypatch.setattr(matplotlib.figure.Figure, 'colorbar',
