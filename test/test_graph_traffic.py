@@ -249,7 +249,8 @@ def just_ahead(token):
                 row[0], row[1], row[2] = float(k + j), (k + j) * T, row[2] + 0.01
                 pub.publish(row_msg(topics.STATE_FIELDS, row, tok))
             sent.append(k)
-        while pub.get_subscription_count() < 3:
+        deadline = time.monotonic() + 30  # the run may have ended already: never wait forever
+        while pub.get_subscription_count() < 3 and time.monotonic() < deadline:
             time.sleep(0.01)
         intruder.watch(topics.STATE, on_state)
     return inject
