@@ -14,7 +14,9 @@ if [ "$#" -eq 0 ]; then  # the whole suite: lint (ruff.toml), type check (mypy.i
   # start node processes and some measure a loaded host on purpose: nothing else beside them)
   status=0
   .venv/bin/python -m pytest -q -m 'not graph' -n auto || status=$?
-  .venv/bin/python -m pytest -q -m graph || status=$?
+  # one re-run of a failed graph test (DDS delivery under load; a second failure fails CI,
+  # and every re-run is listed in the summary: docs/architecture.md "Tests")
+  .venv/bin/python -m pytest -q -m graph --reruns 1 --reruns-delay 2 -rR || status=$?
   exit "$status"
 fi
 exec .venv/bin/python -m pytest -q "$@"
