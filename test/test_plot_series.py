@@ -158,9 +158,6 @@ def test_shipped_plotjuggler_layout_references_resolve_in_the_schema():
 
 
 @pytest.mark.graph
-@pytest.mark.xfail(strict=False, reason='OPEN DEFECT found at the end of the 2026-12-17 session: '
-                   'the listener gets only samples 380-530.. of 1000 (the bridge published all '
-                   '5000); passed at aa8fed8 - a regression of this session, not yet located')
 def test_live_bridge_republishes_a_replayed_run_by_name(bag):
     """replay --publish -> plot_bridge -> a subscriber of /hydro/plot/controller_status."""
     import os
@@ -187,6 +184,15 @@ def test_live_bridge_republishes_a_replayed_run_by_name(bag):
     bridge = subprocess.Popen([python(), '-m', 'hydro_ftc.app.cli', 'plot-bridge'], env=env,
                               cwd=str(ROOT), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                               text=True, start_new_session=True)
+    # the bridge's publisher must be matched to this listener before the replay starts (the
+    # replay waits only for its own subscribers - the bridge - not for the bridge's): on a
+    # loaded host the listener otherwise discovered the bridge after its first ~400 samples
+    import time
+    deadline = time.monotonic() + 60.0
+    while node.count_publishers('/hydro/plot/controller_status') == 0:
+        assert bridge.poll() is None and time.monotonic() < deadline, 'bridge never came up'
+        time.sleep(0.05)
+    time.sleep(0.5)   # discovery names the writer; matching the reader follows in the same pass
     pub = subprocess.Popen([python(), '-m', 'hydro_ftc.app.cli', 'replay', str(src),
                             '--publish', '--current-domain', '--rate', '0.5', '--wait-s', '2.0'],
                            env=env,
