@@ -340,13 +340,7 @@ def test_5_oversize_states_are_rejected_before_decoding(tmp_path, mode):
         assert_loop_unchanged(mode, run, probe, scenario)
 
 
-@pytest.mark.parametrize('mode', [
-    'lockstep',
-    pytest.param('realtime', marks=pytest.mark.xfail(
-        strict=False, reason='OPEN DEFECT found at the end of the 2026-12-17 session: the '
-        'running realtime plant goes to fail-safe once or twice while the refused second plant '
-        'starts ([False, True, False]); passed at aa8fed8 - a regression of this session, not '
-        'yet located'))])
+@pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
 def test_3b_a_refused_second_plant_does_not_touch_the_running_graph(tmp_path, mode):
     """Case 3, second half: a second ``plant`` started by hand beside a running hand-started
     graph refuses to start and publishes nothing: the graph keeps running."""
@@ -355,8 +349,13 @@ def test_3b_a_refused_second_plant_does_not_touch_the_running_graph(tmp_path, mo
     from graph_support import Probe
     from hydro_ftc.ros import qos
     scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {})
+    # the default rt_priority (SCHED_FIFO 10), as a hand-started graph runs: with rt_priority 0
+    # any process starting on the 2 cores (even one that only imports rclpy and numpy, never
+    # joining DDS, measured) starved the realtime loop past the 20 ms command
+    # watchdog in about half the runs, at aa8fed8 as on main - CPU contention is the stall
+    # tests' subject (CompetingLoad), this one's is what the refused plant publishes
     args = ['--params-file', str(defaults_file()), '--params-file', str(scen),
-            '-p', f'mode:={mode}', '-p', 'continuous:=true', '-p', 'rt_priority:=0',
+            '-p', f'mode:={mode}', '-p', 'continuous:=true',
             '-p', 'rt_cpu_latency_us:=-1', '-p', 'max_rtf:=1.0']
     probe = Probe()
     procs = {}
