@@ -827,7 +827,7 @@ def load_run(bag_dir: str | Path, params_path: str | Path | None = None, keep_tr
         _warnings.warn(note, stacklevel=2)
     T = rp.scenario.sim.control_period_s
     acc = MetricsAccumulator(T)
-    consumers = [acc.add]
+    consumers: list[Callable[[dict], None]] = [acc.add]
     decimator = None
     if plot_points:
         from .plots import Decimator

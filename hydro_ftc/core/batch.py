@@ -33,7 +33,7 @@ import types
 from collections import namedtuple
 from dataclasses import asdict, fields
 from pathlib import Path
-from typing import Dict, List, Sequence
+from typing import Any, Dict, List, Sequence, Tuple
 
 import numpy as np
 
@@ -118,7 +118,7 @@ def cache_dir() -> Path:
     return base / 'hydro_ftc' / f'numba-{h.hexdigest()[:16]}'
 
 
-def _fields_of(cls):
+def _fields_of(cls: type) -> List[str]:
     return [f.name for f in fields(cls)]
 
 
@@ -131,12 +131,12 @@ TrajRec = namedtuple('TrajRec', _fields_of(TrajectoryParams))
 SensorRec = namedtuple('SensorRec', _fields_of(SensorParams))
 
 
-def _record(obj, cls):
+def _record(obj: Any, cls: Any) -> Any:
     """``obj`` (a parameter dataclass) as the NamedTuple ``cls``."""
     return cls(**asdict(obj))
 
 
-def run_compiled(cfg, noise, out):
+def run_compiled(cfg: engine.LoopConfig, noise: np.ndarray, out: np.ndarray) -> int:
     """The closed loop over ``len(out)`` samples; row k of ``out`` = the trace row of sample k.
 
     :func:`~hydro_ftc.core.engine.loop_step` from
@@ -144,16 +144,18 @@ def run_compiled(cfg, noise, out):
     ``noise``: row k = the normals of sample k (one row of zeros when the sensors are off).
     """
     n = out.shape[0]
-    st = initial_loop_state(cfg.plant)  # noqa: F821 (compiled table)
+    # the stage functions are names of the compiled table (compiled_core), not of this module
+    st = initial_loop_state(cfg.plant)  # type: ignore[name-defined]  # noqa: F821
     for k in range(n):
-        records, st = loop_step(cfg, st, k, noise[k if cfg.sensors_on else 0])  # noqa: F821
-        row = trace_row(records)  # noqa: F821
+        records, st = loop_step(  # type: ignore[name-defined]  # noqa: F821
+            cfg, st, k, noise[k if cfg.sensors_on else 0])
+        row = trace_row(records)  # type: ignore[name-defined]  # noqa: F821
         for i in range(len(row)):
             out[k, i] = row[i]
     return n
 
 
-def compiled_arguments(scenario: Scenario):
+def compiled_arguments(scenario: Scenario) -> Tuple[engine.LoopConfig, np.ndarray]:
     """The arguments of :func:`run_compiled` for ``scenario`` (without ``out``): the
     :func:`~hydro_ftc.core.engine.loop_config` of the scenario as NamedTuples, and the noise."""
     cfg = engine.loop_config(scenario)
@@ -169,7 +171,7 @@ def compiled_arguments(scenario: Scenario):
                          sensors=_record(cfg.sensors, SensorRec)), noise)
 
 
-def simulate_compiled(scenario: Scenario):
+def simulate_compiled(scenario: Scenario) -> Tuple[Dict[str, np.ndarray], Dict[str, Any]]:
     """``(trace, metrics)`` of ``scenario`` through the compiled loop (like ``simulate``)."""
     core = compiled_core()
     out = np.empty((scenario.n_samples, N_FIELDS))

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable, NamedTuple, Optional, Tuple
+from typing import TYPE_CHECKING, Callable, NamedTuple, Optional, Protocol, Tuple
 
 from .plant import M3PS_TO_LPM
 
@@ -220,8 +220,25 @@ class MeasuredState(NamedTuple):
     p2_pa: float
 
 
-def control_law(dm: DesignModel, ref: Reference, state, memory: ControllerMemory,
-                flag_prev: bool, period_s: float) -> Tuple[ControlOutput, ControllerMemory]:
+class MeasuredFields(Protocol):
+    """What :func:`control_law` and :func:`~hydro_ftc.core.detector.detector_update` read of a
+    measured state: a :class:`MeasuredState`, a state record, any record with these fields."""
+
+    @property
+    def y_m(self) -> float: ...
+    @property
+    def v_mps(self) -> float: ...
+    @property
+    def a_mps2(self) -> float: ...
+    @property
+    def p1_pa(self) -> float: ...
+    @property
+    def p2_pa(self) -> float: ...
+
+
+def control_law(dm: DesignModel, ref: Reference, state: MeasuredFields,
+                memory: ControllerMemory, flag_prev: bool,
+                period_s: float) -> Tuple[ControlOutput, ControllerMemory]:
     """One sample of (34)-(36) with (47): u from the measured ``state`` (fields ``y_m``,
     ``v_mps``, ``a_mps2``, ``p1_pa``, ``p2_pa``) and the reference ``ref`` (x_1d and its
     derivatives at t_k), theta_hat advanced by one explicit Euler step of the projected

@@ -24,10 +24,10 @@ No ROS import.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Callable, NamedTuple, Tuple
+from typing import TYPE_CHECKING, Any, Callable, List, NamedTuple, Tuple
 
 if TYPE_CHECKING:
-    from .controller import DesignModel
+    from .controller import DesignModel, MeasuredFields, Reference
     from .params import DesignParams, DetectorParams
 
 from .controller import MeasuredState, backstepping_errors, lyapunov_v3
@@ -90,15 +90,16 @@ class Detector:
     """Evaluates (39), (42), (45), (46) once per sample from the measured state."""
 
     def __init__(self, dm: DesignModel, design: DesignParams, detector_params: DetectorParams,
-                 trajectory: Callable, period_s: float, t0_s: float = 0.0) -> None:
+                 trajectory: Callable[[float], Reference], period_s: float,
+                 t0_s: float = 0.0) -> None:
         self.dm = dm
         self.trajectory = trajectory
         self.config = detector_config(dm, design, detector_params, period_s)
         self.memory = initial_detector_state(t0_s)
         self.gaps = 0         # samples outside the envelope (each restarts the bound)
-        self.transitions = []  # (t_s, new I_m)
+        self.transitions: List[Tuple[float, bool]] = []  # (t_s, new I_m)
 
-    def _set(self, **changes) -> None:
+    def _set(self, **changes: Any) -> None:
         self.config = self.config._replace(**changes)
 
     persistence_s = property(lambda self: self.config.persistence_s,
@@ -144,8 +145,8 @@ def initial_detector_state(t0_s: float = 0.0) -> DetectorMemory:
     return DetectorMemory(math.nan, t0_s, False, 0, -math.inf)
 
 
-def detector_update(dm: DesignModel, cfg: DetectorConfig, memory: DetectorMemory, ref: tuple,
-                    t_s: float, state, outside_envelope: bool
+def detector_update(dm: DesignModel, cfg: DetectorConfig, memory: DetectorMemory,
+                    ref: Reference, t_s: float, state: MeasuredFields, outside_envelope: bool
                     ) -> Tuple[DetectorOutput, DetectorMemory]:
     """One sample of (39), (42), (45), (46) with persistence, latch and the no-decision rule,
     for the measured ``state`` at ``t_s`` (fields ``y_m``, ``v_mps``, ``p1_pa``, ``p2_pa``: a

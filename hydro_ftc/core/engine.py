@@ -36,7 +36,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import Any, Callable, Dict, NamedTuple, Optional, Tuple
+from typing import (TYPE_CHECKING, Any, Callable, Dict, Iterator, List, NamedTuple, Optional,
+                    Sequence, Tuple)
 
 import numpy as np
 
@@ -50,8 +51,13 @@ from .isolation import (IsolationModel, adaptation_flag, initial_isolation_state
 from .plant import (M3PS_TO_LPM, Plant, derivative, external_leak_flows_m3ps, fault_active,
                     fault_eta, fault_leak_flow_m3ps, leakage_flow_m3ps, pressure_bias_pa,
                     rk4_step, saturate)
-from .sensors import NOISE_CHANNELS, initial_estimator_state, measure, sensors_enabled
-from .trajectory import make_trajectory, reference
+from .sensors import (NOISE_CHANNELS, EstimatorState, initial_estimator_state, measure,
+                      sensors_enabled)
+from .trajectory import Reference, make_trajectory, reference
+
+if TYPE_CHECKING:
+    from .params import PlantParams, SensorParams, TrajectoryParams
+    from .plant import State
 
 StateRecord = topics.StateRecord
 CommandRecord = topics.CommandRecord
@@ -67,11 +73,11 @@ MAX_SAMPLE_INDEX = 2 ** 53
 """Largest sample index a float64 holds exactly."""
 
 
-def cached_trajectory(traj: Callable) -> Callable:
+def cached_trajectory(traj: Callable[[float], Reference]) -> Callable[[float], Reference]:
     """``traj`` with a one-entry cache: controller, detector and recording ask for the same t."""
-    last = [None, None]
+    last: List[Any] = [None, None]
 
-    def cached(t_s):
+    def cached(t_s: float) -> Reference:
         if last[0] != t_s:
             last[0], last[1] = t_s, traj(t_s)
         return last[1]
@@ -88,7 +94,7 @@ class InvalidRecord(ValueError):
         self.kind = kind
 
 
-def validate(rtype: topics.RecordType, values, period_s: float):
+def validate(rtype: topics.RecordType, values: Sequence[float], period_s: float) -> Any:
     """The typed record of ``values`` (a sequence of floats of ``rtype.fields``), or raise.
 
     Checks: the number of values; every value finite; ``sample`` an integer in
@@ -245,8 +251,9 @@ def outside_envelope(k: int, last_k: int, held_command_sample: float) -> Tuple[b
     return gap > 0 or (k > 0 and (no_command or too_old)), gap
 
 
-def detector_step(dm, cfg: DetectorConfig, im: IsolationModel, memory: DetectorStageMemory,
-                  ref, state):
+def detector_step(dm: DesignModel, cfg: DetectorConfig, im: IsolationModel,
+                  memory: DetectorStageMemory, ref: Reference, state: StateRecord
+                  ) -> Tuple[DetectorStatusRecord, DetectorStageMemory, bool]:
     """The detector stage on the state record of sample k: ``(DetectorStatusRecord,
     DetectorStageMemory, outside_envelope)``. A sample outside the envelope
     (:func:`outside_envelope`) is "no decision" and restarts the bound (42)
@@ -265,8 +272,9 @@ def detector_step(dm, cfg: DetectorConfig, im: IsolationModel, memory: DetectorS
     return record, DetectorStageMemory(det, k, memory.missing + gap, memory.isolation), outside
 
 
-def controller_step(dm, ref, state, memory: ControllerMemory, flag_prev: bool,
-                    period_s: float):
+def controller_step(dm: DesignModel, ref: Reference, state: StateRecord,
+                    memory: ControllerMemory, flag_prev: bool, period_s: float
+                    ) -> Tuple[CommandRecord, ControllerStatusRecord, ControllerMemory]:
     """The controller stage on the state record of sample k and I_m(k-1):
     ``(CommandRecord, ControllerStatusRecord, ControllerMemory)``.
 
@@ -287,8 +295,10 @@ def controller_step(dm, ref, state, memory: ControllerMemory, flag_prev: bool,
     return command, status, new
 
 
-def plant_sample(p, fault, sp, sensors_on: bool, period_s: float, k: int, x, u_applied_v: float,
-                 held_command_sample: float, failsafe: bool, noise, est):
+def plant_sample(p: PlantParams, fault: FaultParams, sp: SensorParams, sensors_on: bool,
+                 period_s: float, k: int, x: State, u_applied_v: float,
+                 held_command_sample: float, failsafe: bool, noise: Sequence[float],
+                 est: EstimatorState) -> Tuple[StateRecord, PlantTruthRecord, EstimatorState]:
     """The plant stage at sample k (the plant at x = x(t_k)): ``(StateRecord, PlantTruthRecord,
     estimator state)``.
 
@@ -322,12 +332,12 @@ class LoopConfig(NamedTuple):
     """The constants of a closed-loop run (parameter records with the fields of
     :mod:`hydro_ftc.core.params`' dataclasses; the compiled core passes NamedTuples)."""
 
-    plant: object
-    fault: object
-    design: object        # DesignModel
+    plant: PlantParams
+    fault: FaultParams
+    design: DesignModel
     detector: DetectorConfig
-    trajectory: object    # TrajectoryParams
-    sensors: object       # SensorParams
+    trajectory: TrajectoryParams
+    sensors: SensorParams
     sensors_on: bool
     period_s: float
     isolation: IsolationModel
@@ -336,10 +346,10 @@ class LoopConfig(NamedTuple):
 class LoopState(NamedTuple):
     """What the closed loop carries from sample k to k+1."""
 
-    x: tuple                     # plant state (y, v, P1, P2, x_v, x_v') at t_k
+    x: State                     # plant state (y, v, P1, P2, x_v, x_v') at t_k
     u_applied_v: float           # input held over the preceding period
     held_command_sample: float   # its command's sample (-1: none)
-    estimator: tuple             # velocity estimator (sensors)
+    estimator: EstimatorState    # velocity estimator (sensors)
     controller: ControllerMemory
     detector: DetectorStageMemory
     flag_prev: bool              # I_m(k-1) as the adaptation sees it (adaptation_flag)
@@ -348,11 +358,11 @@ class LoopState(NamedTuple):
 class SampleRecords(NamedTuple):
     """The five records of one sample, in :data:`hydro_ftc.core.topics.RECORDS` order."""
 
-    state: tuple
-    command: tuple
-    controller_status: tuple
-    detector_status: tuple
-    plant_truth: tuple
+    state: StateRecord
+    command: CommandRecord
+    controller_status: ControllerStatusRecord
+    detector_status: DetectorStatusRecord
+    plant_truth: PlantTruthRecord
 
 
 def loop_config(scenario: Scenario) -> LoopConfig:
@@ -366,14 +376,15 @@ def loop_config(scenario: Scenario) -> LoopConfig:
                       model_for_scenario(scenario))
 
 
-def initial_loop_state(p) -> LoopState:
+def initial_loop_state(p: PlantParams) -> LoopState:
     """The loop before sample 0: the plant at its initial state, no input held yet."""
     return LoopState((p.y0_m, p.v0_mps, p.p1_0_pa, p.p2_0_pa, 0.0, 0.0), 0.0, -1.0,
                      initial_estimator_state(), ControllerMemory(0.0, 0),
                      initial_detector_stage_memory(), False)
 
 
-def loop_step(cfg: LoopConfig, st: LoopState, k: int, noise):
+def loop_step(cfg: LoopConfig, st: LoopState, k: int,
+              noise: Sequence[float]) -> Tuple[SampleRecords, LoopState]:
     """Sample k of the closed loop (Fig. 2): measure x_k, detector on x_k, controller on x_k
     and I_m(k-1), hold u_k over [t_k, t_k+1). ``(SampleRecords, LoopState)``.
 
@@ -394,7 +405,7 @@ def loop_step(cfg: LoopConfig, st: LoopState, k: int, noise):
                                       cfg.design.adapt_isolated)))
 
 
-def trace_row(records) -> tuple:
+def trace_row(records: SampleRecords) -> Tuple[float, ...]:
     """One trace row (:data:`topics.TRACE_FIELDS` order) of the five records of a sample."""
     return (records[0][0:] + records[1][2:] + records[2][2:] + records[3][2:]
             + records[4][2:])
@@ -425,10 +436,10 @@ class PlantStage:
         self._est_before = self.estimator = initial_estimator_state()
         self._noise = np.empty((0, NOISE_CHANNELS))
         self._noise_i = 0
-        self._row = None
+        self._row: Optional[List[float]] = None  # the normals of sample measured_k
         self.measured_k = -1  # the last sample measured (the noise of each sample drawn once)
 
-    def _normals(self):
+    def _normals(self) -> List[float]:
         """The 5 standard normals of the next sample (drawn in blocks; same stream)."""
         if self._noise_i >= len(self._noise):
             self._noise = self.rng.standard_normal((1000, NOISE_CHANNELS))
@@ -441,9 +452,8 @@ class PlantStage:
     def fault(self) -> FaultParams:
         return self.plant.fault
 
-    def sample(self, k: int) -> Tuple[Any, Any]:
-        """(state record, truth record) of sample ``k`` (the plant must be at t_k); the record
-        classes are made at run time (``topics.RecordType.record``), hence ``Any``."""
+    def sample(self, k: int) -> Tuple[StateRecord, PlantTruthRecord]:
+        """(state record, truth record) of sample ``k`` (the plant must be at t_k)."""
         plant = self.plant
         plant.t_s = k * self.period_s  # exact sample time, no drift from repeated addition
         self.k = k
@@ -454,10 +464,11 @@ class PlantStage:
             self.measured_k = k
             self._row = self._normals()
             self._est_before = self.estimator
+        # _row is None only while the sensors are off, and plant_sample reads noise only when on
         state, truth, est = plant_sample(
             plant.params, plant.fault, self.sensors, self.sensors_on, self.period_s, k, plant.x,
-            plant.u_applied_v, float(self.held_command_sample), self.failsafe, self._row,
-            self._est_before)
+            plant.u_applied_v, float(self.held_command_sample), self.failsafe,
+            self._row, self._est_before)  # type: ignore[arg-type]
         self.estimator = est
         return state, truth
 
@@ -519,7 +530,8 @@ class ControllerStage:
     """The controller's side: u_k and its status from x_k and I_m(k-1) (34), (47)
     (:func:`controller_step`)."""
 
-    def __init__(self, scenario: Scenario, trajectory: Optional[Callable] = None) -> None:
+    def __init__(self, scenario: Scenario,
+                 trajectory: Optional[Callable[[float], Reference]] = None) -> None:
         self.period_s = scenario.sim.control_period_s
         self.trajectory = trajectory or cached_trajectory(make_trajectory(scenario.trajectory))
         self.controller = Controller(DesignModel.for_scenario(scenario),
@@ -530,7 +542,8 @@ class ControllerStage:
         """Samples whose law gave a non-finite output (0 V commanded instead)."""
         return self.controller.memory.non_finite
 
-    def compute(self, state, flag_prev: bool) -> Tuple[tuple, tuple]:
+    def compute(self, state: StateRecord,
+                flag_prev: bool) -> Tuple[CommandRecord, ControllerStatusRecord]:
         """(command record, controller-status record) for the state record of sample k."""
         ctl = self.controller
         command, status, ctl.memory = controller_step(ctl.dm, ctl.trajectory(state.t_s), state,
@@ -546,7 +559,8 @@ class DetectorStage:
     I_m for ``detector.gap_holdoff_s`` after the last such sample.
     """
 
-    def __init__(self, scenario: Scenario, trajectory: Optional[Callable] = None) -> None:
+    def __init__(self, scenario: Scenario,
+                 trajectory: Optional[Callable[[float], Reference]] = None) -> None:
         T = scenario.sim.control_period_s
         self.trajectory = trajectory or cached_trajectory(make_trajectory(scenario.trajectory))
         dm = DesignModel.for_scenario(scenario)
@@ -559,9 +573,8 @@ class DetectorStage:
         self.isolation_model = model_for_scenario(scenario)
         self.isolation_state = initial_isolation_state()
 
-    def update(self, state) -> Any:
-        """The detector-status record of the state record of sample k (a run-time record class,
-        ``topics.DETECTOR_STATUS_RECORD.record``)."""
+    def update(self, state: StateRecord) -> DetectorStatusRecord:
+        """The detector-status record of the state record of sample k."""
         det = self.detector
         was = self.i_m  # the last output (a clear in between shows as a fall at this sample)
         memory = DetectorStageMemory(det.memory, self.last_k, self.missing,
@@ -592,10 +605,10 @@ class LockstepInputs:
     def __init__(self, window: int = 1000) -> None:
         self.window = window
         self.next_k = 0
-        self.states: Dict[int, tuple] = {}
+        self.states: Dict[int, StateRecord] = {}
         self.flags: Dict[int, bool] = {}
 
-    def add_state(self, state) -> None:
+    def add_state(self, state: StateRecord) -> None:
         k = int(state.sample)
         if k < self.next_k:
             raise InvalidRecord('duplicate', f'state of sample {k} already computed')
@@ -609,7 +622,7 @@ class LockstepInputs:
                      self.next_k + self.window)
         self.flags.setdefault(k, flag)
 
-    def ready(self):
+    def ready(self) -> Iterator[Tuple[StateRecord, bool]]:
         """Yield ``(state, flag_prev)`` for every sample that can be computed now, in order."""
         while True:
             k = self.next_k

@@ -80,12 +80,18 @@ from __future__ import annotations
 
 import math
 from collections import namedtuple
-from typing import Dict, Optional
+from typing import TYPE_CHECKING, Dict, Mapping, Optional
 
 import numpy as np
 
 from .params import IsolationParams
 from .plant import M3PS_TO_LPM
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .controller import DesignModel
+    from .params import Scenario
 
 CLASSES = ('none', 'internal_leak', 'external_leak_a', 'external_leak_b', 'supply_drop',
            'p1_bias', 'p2_bias', 'friction', 'valve_gain', 'unknown')
@@ -121,7 +127,7 @@ IsolationModel = namedtuple('IsolationModel', (
 """Constants of :func:`isolation_update` (design model + tuning), built by :func:`make_model`."""
 
 
-def make_model(dm, ki_apv: float, params: IsolationParams, period_s: float,
+def make_model(dm: DesignModel, ki_apv: float, params: IsolationParams, period_s: float,
                orifice_reg_pa: float = 1.0e4) -> IsolationModel:
     """The isolation constants from the controller's design model ``dm``
     (:class:`~hydro_ftc.core.controller.DesignModel`: m, A1, A2, B, beta, V0, C_l, g = k_q k_i,
@@ -139,7 +145,8 @@ def make_model(dm, ki_apv: float, params: IsolationParams, period_s: float,
         params.unknown_persistence_s, params.cavitation_margin_pa, period_s)
 
 
-def model_for_scenario(scenario, params: Optional[IsolationParams] = None) -> IsolationModel:
+def model_for_scenario(scenario: Scenario,
+                       params: Optional[IsolationParams] = None) -> IsolationModel:
     """:func:`make_model` of a :class:`~hydro_ftc.core.params.Scenario` with its
     ``isolation.*`` parameters (or ``params``)."""
     from .controller import DesignModel
@@ -733,7 +740,7 @@ class IsolationSummary:
         self.first_isolation: Optional[float] = None
         self.first_detection: Optional[float] = None
 
-    def add(self, chunk) -> None:
+    def add(self, chunk: Mapping[str, ArrayLike]) -> None:
         if 'fault_class' not in chunk:
             return
         t = np.asarray(chunk['t_s'], dtype=float)

@@ -29,13 +29,13 @@ class MetricName(NamedTuple):
     fmt: str = '.4g'
     better: str = ''
 
-    def value(self, raw):
+    def value(self, raw: object) -> Optional[float]:
         """The stored value in the display unit (None for None / non-numbers)."""
         if raw is None or isinstance(raw, bool) or not isinstance(raw, (int, float)):
             return None
         return raw * self.scale
 
-    def text(self, raw):
+    def text(self, raw: object) -> str:
         """The value as shown: number in ``unit`` ('-' when empty)."""
         if isinstance(raw, bool):
             return 'yes' if raw else 'no'
@@ -48,7 +48,7 @@ class MetricName(NamedTuple):
             return str(int(round(v)))
         return format(v, self.fmt)
 
-    def difference(self, a, b, label_b=''):
+    def difference(self, a: object, b: object, label_b: str = '') -> str:
         """``b - a`` in the display unit with its sign ('+0.312', '-9.821'; '0' when equal,
         '-' when either is empty), and for a declared direction whether ``label_b`` (the run
         ``b``) is better or worse: '-9.821 (FTC better)'."""
@@ -65,7 +65,7 @@ class MetricName(NamedTuple):
         return f'{text} ({who}{"better" if wins else "worse"})'
 
     @property
-    def label(self):
+    def label(self) -> str:
         """``name (unit)``, or the name alone for dimensionless counts."""
         return f'{self.name} ({self.unit})' if self.unit else self.name
 
@@ -80,7 +80,8 @@ HIGHER_IS_BETTER = frozenset(('true_detection_rate',))
 """Keys where a larger value is the better result."""
 
 
-def _m(key, name, unit, scale, definition, fmt='.4g'):
+def _m(key: str, name: str, unit: str, scale: float, definition: str,
+       fmt: str = '.4g') -> MetricName:
     better = 'lower' if key in LOWER_IS_BETTER else 'higher' if key in HIGHER_IS_BETTER else ''
     return MetricName(key, name, unit, scale, definition, fmt, better)
 
@@ -216,7 +217,7 @@ def describe(key: str, episode: bool = False) -> Optional[MetricName]:
     return (_EPISODE_BY_KEY if episode else _BY_KEY).get(key)
 
 
-def display(key: str, raw, episode: bool = False) -> str:
+def display(key: str, raw: object, episode: bool = False) -> str:
     """``raw`` shown in the declared unit, with the unit ('0.631 s', '1.34 mm'); the bare
     value for an undeclared key."""
     decl = describe(key, episode)

@@ -48,6 +48,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections import deque
+from typing import Any, Deque, Dict, List, Mapping, Optional, Tuple, cast
 
 import numpy as np
 
@@ -86,22 +87,23 @@ _COUNTED = ('t_s', 'i_m', 'raw_violation', 'z1_m', 'v3', 'vr', 'theta_hat', 'q_l
             'fault_leak_lpm', 'u_v', 'ct_true', 't_f_s')
 
 
-def _f(x):
+def _f(x: Optional[float]) -> Optional[float]:
     return None if x is None else float(x)
 
 
 class _MaxAbs:
-    def __init__(self):
-        self.value = None
+    def __init__(self) -> None:
+        self.value: Optional[float] = None
 
-    def add(self, x):
+    def add(self, x: np.ndarray) -> None:
         x = x[np.isfinite(x)]
         if len(x):
             m = float(np.max(np.abs(x)))
             self.value = m if self.value is None else max(self.value, m)
 
 
-def _ffill(values, known, carry):
+def _ffill(values: np.ndarray, known: np.ndarray,
+           carry: float) -> Tuple[np.ndarray, float]:
     """``values`` with the non-``known`` entries replaced by the last known one before them
     (``carry`` before the first); returns (filled, carry after)."""
     n = len(values)
@@ -117,23 +119,25 @@ class _Episodes:
     Per chunk the work is vectorised over segments of constant fault state (a handful per
     run), so a long bag costs no per-sample Python. Definitions: module docstring."""
 
-    def __init__(self, period_s):
+    def __init__(self, period_s: float) -> None:
         self.dt = period_s
         self.known = False         # any row with a known fault state
-        self.state = None          # (in_force, onset) of the last known row
+        self.state: Optional[Tuple[bool, float]] = None  # (in_force, onset) of the last known row
         self.prev_im = False       # I_m of the last row
         self.held = False          # the alarm on now is a detection held after its fault
         self.adapted = False       # the FTC adaptation ran at some row so far
-        self.pre_max = None        # max |z1| over [1 s, first onset)
-        self.episodes = []         # closed and open episodes (dicts, internal keys)
-        self.open = None           # the episode in force at the last row
+        self.pre_max: Optional[float] = None   # max |z1| over [1 s, first onset)
+        self.episodes: List[Dict[str, Any]] = []  # closed and open episodes (internal keys)
+        self.open: Optional[Dict[str, Any]] = None  # the episode in force at the last row
         self.fault_rows = 0
         self.free_rows = 0
         self.true_rows = 0         # alarm rows in an episode from its detection on
         self.false_rows = 0
-        self.first_false = None
+        self.first_false: Optional[float] = None
 
-    def add(self, t, im, ct, tfs, mu, leak, theta, ftc, z1):
+    def add(self, t: np.ndarray, im: np.ndarray, ct: np.ndarray, tfs: np.ndarray,
+            mu: np.ndarray, leak: np.ndarray, theta: np.ndarray, ftc: np.ndarray,
+            z1: np.ndarray) -> None:
         """Rows with finite t: I_m (bool), the truth (NaN = not recorded: the previous row's
         state holds), fault leak, theta_hat, ftc_active, z1 (arrays, NaN where missing)."""
         n = len(t)
@@ -167,10 +171,11 @@ class _Episodes:
         if have[last]:
             self.state = (bool(force[last]), float(onset[last]) if force[last] else np.nan)
 
-    def _prev(self, im, b):
+    def _prev(self, im: np.ndarray, b: int) -> None:
         self.prev_im = bool(im[b - 1])
 
-    def _free(self, a, b, t, im, ftc, z1):
+    def _free(self, a: int, b: int, t: np.ndarray, im: np.ndarray, ftc: np.ndarray,
+              z1: np.ndarray) -> None:
         if self.open is not None:
             self.open['end_s'] = float(t[a])
             self.open = None
@@ -195,7 +200,9 @@ class _Episodes:
         if self.first_false is None and rest.any():
             self.first_false = float(t[a + skip + int(np.argmax(rest))])
 
-    def _fault(self, a, b, t, im, ct, mu, leak, theta, ftc, z1, onset):
+    def _fault(self, a: int, b: int, t: np.ndarray, im: np.ndarray, ct: np.ndarray,
+               mu: np.ndarray, leak: np.ndarray, theta: np.ndarray, ftc: np.ndarray,
+               z1: np.ndarray, onset: float) -> None:
         e = self.open
         if e is None or e['onset_s'] != onset:
             if e is not None:
@@ -244,7 +251,7 @@ class _Episodes:
         else:
             self.held = False
 
-    def _recovery(self, e, t, z1):
+    def _recovery(self, e: Dict[str, Any], t: np.ndarray, z1: np.ndarray) -> None:
         """Advance the recovery clock of episode ``e`` over rows from its detection on."""
         thr = e['pre_max']
         if thr is None or e['recovered_at'] is not None:
@@ -272,7 +279,7 @@ class _Episodes:
         else:
             e['below_since'] = float(t0[-1]) if ends[-1] == len(t) else None
 
-    def result(self):
+    def result(self) -> Optional[List[Dict[str, Any]]]:
         """The public episode dicts (:data:`EPISODE_KEYS`), None if the fault is unknown."""
         if not self.known:
             return None
@@ -310,7 +317,8 @@ class MetricsAccumulator:
     :attr:`notes`).
     """
 
-    def __init__(self, period_s, t_f_s=None, ct=None, mu=None):
+    def __init__(self, period_s: float, t_f_s: Optional[float] = None,
+                 ct: Optional[float] = None, mu: Optional[float] = None) -> None:
         self.dt = float(period_s)
         self.isolation = IsolationSummary()
         self.info_t_f = None if t_f_s is None else float(t_f_s)
@@ -318,30 +326,32 @@ class MetricsAccumulator:
         self.info_mu = None if mu is None else float(mu)
         self.ep = _Episodes(self.dt)
         self.rows = 0
-        self.nonfinite = {}
-        self.notes = []
+        self.nonfinite: Dict[str, int] = {}
+        self.notes: List[str] = []
         self.have_truth = False
-        self.onset = None          # from the truth
-        self.last_ct = None        # ct_true of the last sample (truth)
-        self.last_t_f = None       # t_f_s of the last sample (truth)
-        self.first_detection = None
+        self.onset: Optional[float] = None      # from the truth
+        self.last_ct: Optional[float] = None    # ct_true of the last sample (truth)
+        self.last_t_f: Optional[float] = None   # t_f_s of the last sample (truth)
+        self.first_detection: Optional[float] = None
         self.alarm_total = 0
         self.raw_total = 0
         self.alarm_before = 0      # alarm rows with t < onset (onset known)
-        self.pending_alarm_t = deque()   # alarm times before the onset is known
+        self.pending_alarm_t: Deque[float] = deque()   # alarm times before the onset is known
         self.pending_alarm_dropped = 0
-        self.max_ratio = None
-        self.theta_last = None
+        self.max_ratio: Optional[float] = None
+        self.theta_last: Optional[float] = None
         self.max_leak, self.max_fault_leak, self.max_u = _MaxAbs(), _MaxAbs(), _MaxAbs()
         self.win_sum = 0.0         # z1 window [1, T_f): settled part
         self.win_n = 0
-        self.win_max = None
-        self.pending_z1 = deque()  # (t, z1) with t >= 1 while the onset is not known
-        self.tail = deque()        # (t, z1) arrays of the last 5 s (for the last window)
-        self.t_last = None
+        self.win_max: Optional[float] = None
+        # (t, z1) with t >= 1 while the onset is not known
+        self.pending_z1: Deque[Tuple[float, float]] = deque()
+        # (t, z1) arrays of the last 5 s (for the last window)
+        self.tail: Deque[Tuple[np.ndarray, np.ndarray]] = deque()
+        self.t_last: Optional[float] = None
 
     # -- feeding ---------------------------------------------------------------------------
-    def add(self, chunk):
+    def add(self, chunk: Mapping[str, np.ndarray]) -> None:
         """Feed the next rows (dict of equal-length arrays with the trace's field names)."""
         t = np.asarray(chunk['t_s'], dtype=float)
         n = len(t)
@@ -412,7 +422,8 @@ class MetricsAccumulator:
             self.tail.popleft()
         self.t_last = float(t[-1])
 
-    def _episodes(self, col, t, tf_ok, i_m, z1):
+    def _episodes(self, col: Dict[str, np.ndarray], t: np.ndarray, tf_ok: np.ndarray,
+                  i_m: np.ndarray, z1: np.ndarray) -> None:
         n = len(t)
         nan = np.full(n, np.nan)
         if 'ct_true' in col and 't_f_s' in col:
@@ -428,7 +439,7 @@ class MetricsAccumulator:
                     col.get('fault_leak_lpm', nan)[sel], col['theta_hat'][sel],
                     col.get('ftc_active', nan)[sel], z1[sel])
 
-    def _pend(self, t, i_m, z1):
+    def _pend(self, t: np.ndarray, i_m: np.ndarray, z1: np.ndarray) -> None:
         for x in t[i_m]:
             self.pending_alarm_t.append(float(x))
         while len(self.pending_alarm_t) > PENDING_ROWS:
@@ -443,15 +454,15 @@ class MetricsAccumulator:
             if bound is not None and tt < bound:
                 self._win_add(z)
 
-    def _win_add(self, z):
+    def _win_add(self, z: float) -> None:
         self.win_sum += z * z
         self.win_n += 1
         a = abs(z)
         self.win_max = a if self.win_max is None else max(self.win_max, a)
 
-    def _settle(self):
+    def _settle(self) -> None:
         """The onset is known: resolve the pending rows against it."""
-        t_f = self.onset
+        t_f = cast(float, self.onset)   # known: called once the onset is set
         oldest = self.pending_alarm_t[0] if self.pending_alarm_t else None
         if self.pending_alarm_dropped and oldest is not None and t_f < oldest:
             self.notes.append('alarm_time_before_fault_s: the onset lies before the oldest '
@@ -465,8 +476,8 @@ class MetricsAccumulator:
                 self._win_add(z)
         self.pending_z1.clear()
 
-    def _settled_rows(self, t, i_m, z1):
-        t_f = self.onset
+    def _settled_rows(self, t: np.ndarray, i_m: np.ndarray, z1: np.ndarray) -> None:
+        t_f = cast(float, self.onset)   # known: called once the onset is set
         self.alarm_before += int(np.count_nonzero(i_m & (t < t_f)))
         w = (t >= WINDOW_START_S) & (t < t_f) & np.isfinite(z1)
         if w.any():
@@ -477,7 +488,7 @@ class MetricsAccumulator:
             self.win_max = m if self.win_max is None else max(self.win_max, m)
 
     # -- result ----------------------------------------------------------------------------
-    def fault(self):
+    def fault(self) -> Tuple[Optional[float], Optional[float], str]:
         """(onset T_f or None, C_t or None, source) of the run: the first fault episode's
         onset and C_t (C_t of the last sample if no fault was ever in force)."""
         eps = self.ep.result()
@@ -488,7 +499,7 @@ class MetricsAccumulator:
             return self.onset, (self.last_ct if self.last_ct else None), source
         return self.info_t_f, (self.info_ct if self.info_ct else None), source
 
-    def result(self):
+    def result(self) -> Dict[str, Any]:
         """The metrics dict (same keys as the simulator's)."""
         episodes = self.ep.result()
         first_ep = episodes[0] if episodes else None
@@ -522,11 +533,11 @@ class MetricsAccumulator:
         max_a = win_max if win_n and window_end is not None else None
         t_end = round(self.rows * self.dt, 9)
         lo = t_end - LAST_WINDOW_S
-        seg = [z[(t >= lo) & (t < t_end)] for t, z in self.tail]
-        seg = np.concatenate(seg) if seg else np.zeros(0)
+        parts = [z[(t >= lo) & (t < t_end)] for t, z in self.tail]
+        seg = np.concatenate(parts) if parts else np.zeros(0)
         rms_b = float(np.sqrt(np.mean(seg * seg))) if len(seg) else None
         max_b = float(np.max(np.abs(seg))) if len(seg) else None
-        alarm_before = self.alarm_before + pending_alarms
+        alarm_before: Optional[int] = self.alarm_before + pending_alarms
         if not faulty:
             alarm_before = self.alarm_total
         elif t_f is None:
@@ -568,14 +579,15 @@ class MetricsAccumulator:
             'episodes': episodes,
         }
 
-    def warnings(self):
+    def warnings(self) -> List[str]:
         """Texts about non-finite values skipped and inexact windows (empty if none)."""
         out = [f'{n} non-finite value(s) of {name} left out of the metrics'
                for name, n in sorted(self.nonfinite.items())]
         return out + list(self.notes)
 
 
-def compute_metrics(trace, scenario_info):
+def compute_metrics(trace: Mapping[str, np.ndarray],
+                    scenario_info: Mapping[str, Any]) -> Dict[str, Any]:
     """Metrics dict of a whole in-memory trace: :class:`MetricsAccumulator` over one chunk.
 
     ``scenario_info`` holds ``period_s`` and (used only when the trace has no recorded truth

@@ -32,8 +32,8 @@ import os
 import re
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import (Any, Callable, Dict, Iterable, List, Mapping, Optional, Tuple, TypeVar,
-                    Union)
+from typing import (Any, Callable, Dict, Iterable, List, Mapping, NoReturn, Optional, Tuple,
+                    TypeVar, Union)
 
 import yaml
 
@@ -46,7 +46,7 @@ class _Loader(yaml.SafeLoader):
     """SafeLoader that reads ``1e5`` / ``2.0e8`` as floats (YAML 1.2, as ROS 2 does) and
     rejects a key given twice in one mapping (PyYAML would silently keep the last one)."""
 
-    def construct_mapping(self, node, deep=False):
+    def construct_mapping(self, node: Any, deep: bool = False) -> Any:
         if isinstance(node, yaml.MappingNode):
             seen = {}
             for key_node, _ in node.value:
@@ -217,33 +217,38 @@ class Spec:
         return value
 
 
-def _short(value, limit=60):
+def _short(value: object, limit: int = 60) -> str:
     """``repr(value)`` cut to ``limit`` characters (a 4000-digit int must not flood the log)."""
     text = repr(value) if not isinstance(value, int) or abs(value) < 10 ** 40 else \
         f'{"-" if value < 0 else ""}<{len(str(abs(value)))}-digit integer>'
     return text if len(text) <= limit else text[:limit - 3] + '...'
 
 
-def _f(name, default, lo=-INF, hi=INF, unit='', description='', lo_open=False,
-       hi_open=False, live=False, label=''):
+def _f(name: str, default: float, lo: float = -INF, hi: float = INF, unit: str = '',
+       description: str = '', lo_open: bool = False, hi_open: bool = False, live: bool = False,
+       label: str = '') -> Spec:
     return Spec(name, 'float', lo, hi, lo_open, hi_open, (), unit, description, default, live,
                 label)
 
 
-def _pos(name, default, unit='', description='', hi=INF, live=False, label=''):
+def _pos(name: str, default: float, unit: str = '', description: str = '', hi: float = INF,
+         live: bool = False, label: str = '') -> Spec:
     return _f(name, default, 0.0, hi, unit, description, lo_open=True, live=live, label=label)
 
 
-def _nonneg(name, default, unit='', description='', hi=INF, live=False, label=''):
+def _nonneg(name: str, default: float, unit: str = '', description: str = '', hi: float = INF,
+            live: bool = False, label: str = '') -> Spec:
     return _f(name, default, 0.0, hi, unit, description, live=live, label=label)
 
 
-def _s(name, default, choices, description='', label=''):
+def _s(name: str, default: str, choices: Iterable[str], description: str = '',
+       label: str = '') -> Spec:
     return Spec(name, 'str', choices=tuple(choices), description=description, default=default,
                 label=label)
 
 
-def _b(name, default, description='', live=False, label=''):
+def _b(name: str, default: bool, description: str = '', live: bool = False,
+       label: str = '') -> Spec:
     return Spec(name, 'bool', description=description, default=default, live=live, label=label)
 
 
@@ -663,7 +668,7 @@ def read_ros_parameters(path: Union[str, Path]) -> Dict[str, Any]:
     return flat
 
 
-def _group_dataclass(group, values):
+def _group_dataclass(group: str, values: Mapping[str, Any]) -> Any:
     cls = GROUP_CLASSES[group]
     kwargs = {f.name: values[f'{group}.{f.name}'] for f in fields(cls)}
     return cls(**kwargs)
@@ -891,7 +896,7 @@ def check_relations(v: Mapping[str, Any], source: str) -> None:
 
     Raises :class:`ParameterError` naming the key and the rule.
     """
-    def fail(key, msg):
+    def fail(key: str, msg: str) -> NoReturn:
         raise ParameterError(f'{source}: key {key!r}: {msg}')
 
     if v['plant.fs_n'] < v['plant.fc_n']:

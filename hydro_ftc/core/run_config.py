@@ -60,7 +60,8 @@ def decode_run_config(text: str) -> Tuple[str, Dict[str, object]]:
                   if isinstance(k, str) and (k in SPECS or k in GRAPH_KEYS)}
 
 
-def merge_configs(messages: Iterable[Tuple[str, Dict[str, object]]]):
+def merge_configs(messages: Iterable[Tuple[str, Dict[str, object]]]
+                  ) -> Tuple[Dict[str, object], Dict[str, object], List[str], List[str]]:
     """(flat SPECS values, graph values, node names, later changes) of decoded messages.
 
     The first message of each node counts (the start of the run); a later one that differs

@@ -49,13 +49,18 @@ def quantise(x: float, step: float) -> float:
     return x
 
 
-def initial_estimator_state() -> Tuple[float, float, float, bool]:
+EstimatorState = Tuple[float, float, float, bool]
+"""The velocity estimator's state (y_prev, v_est, a_est, started)."""
+
+
+def initial_estimator_state() -> EstimatorState:
     """(y_prev, v_est, a_est, started) before the first sample."""
     return (0.0, 0.0, 0.0, False)
 
 
 def measure(sp: SensorParams, period_s: float, y: float, v: float, a: float, p1: float,
-            p2: float, noise: Sequence[float], est: tuple) -> tuple:
+            p2: float, noise: Sequence[float], est: EstimatorState
+            ) -> Tuple[float, float, float, float, float, EstimatorState]:
     """Measured ``(y, v, a, p1, p2)`` of the true values and the estimator state after it.
 
     ``noise``: 5 standard normals (y, v, a, P1, P2); ``est``: the estimator state

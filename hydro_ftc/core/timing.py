@@ -2,12 +2,12 @@
 samples and their median / p99 / max in milliseconds (:func:`latency_stats_ms`)."""
 from __future__ import annotations
 
-from typing import Dict, Optional, Sequence
+from typing import Dict, Optional, Sequence, Union
 
 import numpy as np
 
 
-def latency_stats_ms(values: Sequence[float]) -> Dict[str, Optional[float]]:
+def latency_stats_ms(values: Union[Sequence[float], np.ndarray]) -> Dict[str, Optional[float]]:
     """``{median, p99, max}`` in ms of an array of seconds (None when empty).
 
     Percentiles interpolate linearly between order statistics (numpy's default method). Plain
@@ -20,7 +20,7 @@ def latency_stats_ms(values: Sequence[float]) -> Dict[str, Optional[float]]:
         return {'median': None, 'p99': None, 'max': None}
     xs = sorted(values.tolist() if hasattr(values, 'tolist') else values)
 
-    def quantile(q):
+    def quantile(q: float) -> float:
         pos = q * (n - 1)
         lo = int(pos)
         hi = min(lo + 1, n - 1)
@@ -32,17 +32,17 @@ class Ring:
     """Fixed-capacity float ring: ``add``; ``count`` ever added; ``since(i)`` values added
     since count ``i`` (at most the capacity); ``values()`` all kept, oldest first."""
 
-    def __init__(self, capacity):
+    def __init__(self, capacity: int) -> None:
         # written once here (not np.empty): the pages are resident from the start, so RSS
         # does not creep while the ring fills (+9.6 MB over the first 10 min in the soak)
         self.buf = np.full(max(int(capacity), 1), np.nan)
         self.count = 0
 
-    def add(self, x):
+    def add(self, x: float) -> None:
         self.buf[self.count % len(self.buf)] = x
         self.count += 1
 
-    def since(self, i):
+    def since(self, i: int) -> np.ndarray:
         cap = len(self.buf)
         i = max(i, self.count - cap)
         if i >= self.count:
@@ -50,6 +50,5 @@ class Ring:
         a, b = i % cap, self.count % cap
         return self.buf[a:b] if a < b else np.concatenate((self.buf[a:], self.buf[:b]))
 
-    def values(self):
+    def values(self) -> np.ndarray:
         return self.since(0)
-

@@ -33,7 +33,7 @@ way. Booleans (``i_m``, ``raw_violation``, ``ftc_active``, ``failsafe``) are 0.0
 from __future__ import annotations
 
 from collections import namedtuple
-from typing import Any, Dict, Tuple
+from typing import TYPE_CHECKING, Any, Dict, Sequence, Tuple
 
 KEY_FIELDS = ('sample', 't_s')
 """The join key every record starts with."""
@@ -116,11 +116,20 @@ PLANT_TRUTH_RECORD = RecordType(
     batched=True)
 
 # the record classes by name, at module level (numba's on-disk cache pickles them by name)
-StateRecord = STATE_RECORD.record
-CommandRecord = COMMAND_RECORD.record
-DetectorStatusRecord = DETECTOR_STATUS_RECORD.record
-ControllerStatusRecord = CONTROLLER_STATUS_RECORD.record
-PlantTruthRecord = PLANT_TRUTH_RECORD.record
+if TYPE_CHECKING:
+    # made at run time from the field lists above: to the type checker each is Any (named for
+    # what it is in signatures; the fields are checked against the schema at run time)
+    StateRecord = Any
+    CommandRecord = Any
+    DetectorStatusRecord = Any
+    ControllerStatusRecord = Any
+    PlantTruthRecord = Any
+else:
+    StateRecord = STATE_RECORD.record
+    CommandRecord = COMMAND_RECORD.record
+    DetectorStatusRecord = DETECTOR_STATUS_RECORD.record
+    ControllerStatusRecord = CONTROLLER_STATUS_RECORD.record
+    PlantTruthRecord = PLANT_TRUTH_RECORD.record
 
 RECORDS = (STATE_RECORD, COMMAND_RECORD, CONTROLLER_STATUS_RECORD, DETECTOR_STATUS_RECORD,
            PLANT_TRUTH_RECORD)
@@ -193,7 +202,7 @@ RUN_STATES = ('waiting', 'running', 'done', 'aborted')
 """Values of ``state`` in :data:`RUN_STATUS` (``invalid`` is what a reader makes of non-JSON)."""
 
 
-def field_index(fields, name):
+def field_index(fields: Sequence[str], name: str) -> int:
     """Index of ``name`` in a field tuple (raises KeyError with the allowed names)."""
     try:
         return fields.index(name)

@@ -85,7 +85,7 @@ def reference(params: TrajectoryParams, t: float) -> Reference:
 def make_ramp_hold(velocity_mps: float, ramp_duration_s: float,
                    hold_s: float) -> Callable[[float], Reference]:
     """The ramp/hold profile (:func:`ramp_hold_reference`) as a callable of t."""
-    def traj(t):
+    def traj(t: float) -> Reference:
         return ramp_hold_reference(velocity_mps, ramp_duration_s, hold_s, t)
     return traj
 
@@ -98,7 +98,7 @@ def make_trajectory(params: TrajectoryParams) -> Callable[[float], Reference]:
     if params.kind == 'paper':
         amplitude, frequency = params.sine_amplitude, params.frequency_hz
 
-        def paper(t):
+        def paper(t: float) -> Reference:
             return paper_trajectory(t, amplitude, frequency)
         return paper
     return make_ramp_hold(params.ramp_velocity_mps, params.ramp_duration_s, params.hold_s)
