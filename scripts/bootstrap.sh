@@ -31,3 +31,32 @@ if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   pip_install --no-deps -e . >/dev/null
   echo "$want" > "$stamp"
 fi
+# The compiled core (hydro_ftc/core/batch.py, numba): compiled here once, so that set-up pays
+# it (~20-30 s) and not the first test run, campaign or simulation. numba's on-disk cache
+# (batch.cache_dir(): a directory per source version) holds each function's entry under its
+# source file's path and is valid only for that file's modification time and size - a fresh
+# clone, a new worktree or a checkout that rewrites hydro_ftc/core/*.py compiles again. The
+# stamp is exactly that key; re-running with nothing changed costs nothing.
+core_stamp=.venv/.hydro_ftc_compiled_core
+core_want="$({ echo "$want ${XDG_CACHE_HOME:-$HOME/.cache}"; stat -c '%n %Y %s' -- "$root"/hydro_ftc/core/*.py; } | sha256sum | cut -d' ' -f1)"
+if [ ! -f "$core_stamp" ] || [ "$(head -n1 "$core_stamp")" != "$core_want" ] \
+    || [ ! -d "$(sed -n 2p "$core_stamp")" ]; then
+  .venv/bin/python - "$core_stamp" "$core_want" <<'PY'
+import sys
+import time
+
+from hydro_ftc.core import batch
+from hydro_ftc.core.params import load_scenario
+
+stamp, want = sys.argv[1:3]
+where = batch.cache_dir()
+print(f'bootstrap: compiling the simulation core with numba (~20-30 s once per checkout and '
+      f'source version, else loaded from {where}) ...', file=sys.stderr, flush=True)
+t0 = time.monotonic()
+# one sample of the default scenario: the one signature every run uses (all floats, arrays)
+batch.simulate_compiled(load_scenario(overrides={'sim.duration_s': 1e-3}))
+print(f'bootstrap: compiled core ready ({time.monotonic() - t0:.1f} s)', file=sys.stderr)
+with open(stamp, 'w') as f:
+    f.write(f'{want}\n{where}\n')
+PY
+fi

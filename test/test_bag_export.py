@@ -13,8 +13,14 @@ from hydro_ftc.core.params import load_scenario, with_overrides
 from hydro_ftc.core.simulator import simulate
 from hydro_ftc.core.topics import TRACE_FIELDS
 
-pd = pytest.importorskip('pandas')
 NOTEBOOK = ROOT / 'docs' / 'examples' / 'bag_to_dataframe.ipynb'
+
+
+@pytest.fixture(scope='module')
+def pd():
+    """pandas, imported by the tests that read a frame (not at collection: ~1.5 s in every
+    xdist worker)."""
+    return pytest.importorskip('pandas')
 
 
 @pytest.fixture(scope='module')
@@ -37,7 +43,7 @@ def bags(sims, tmp_path_factory):
 
 
 @pytest.mark.parametrize('fmt', ['parquet', 'csv'])
-def test_export_is_one_row_per_sample_with_named_columns(sims, bags, tmp_path, fmt):
+def test_export_is_one_row_per_sample_with_named_columns(pd, sims, bags, tmp_path, fmt):
     _, trace, _ = sims['ftc']
     out = tmp_path / f'trace.{fmt}'
     proc = run_cli(['bag', 'export', str(bags['ftc']), '--format', fmt, '--out', str(out)])
@@ -70,7 +76,7 @@ def test_export_of_a_missing_bag_says_so(tmp_path):
     assert not (tmp_path / 'x.csv').exists()
 
 
-def test_read_trace_is_a_dataframe_with_the_run_metrics(sims, bags):
+def test_read_trace_is_a_dataframe_with_the_run_metrics(pd, sims, bags):
     _, trace, metrics = sims['nrc']
     df = read_trace(bags['nrc'])
     assert isinstance(df, pd.DataFrame) and len(df) == 2000

@@ -8,7 +8,8 @@ import pytest
 
 from hydro_ftc.core import isolation as iso
 from hydro_ftc.core.params import load_scenario
-from hydro_ftc.core.simulator import simulate
+
+from conftest import BOTH_CORES
 
 GOOD = {'sensor.noise_y_m': 1.0e-6, 'sensor.quant_y_m': 1.0e-6, 'sensor.noise_v_mps': 1.0e-3,
         'sensor.noise_a_mps2': 0.1, 'sensor.noise_p1_pa': 1.0e4, 'sensor.noise_p2_pa': 1.0e4,
@@ -16,11 +17,23 @@ GOOD = {'sensor.noise_y_m': 1.0e-6, 'sensor.quant_y_m': 1.0e-6, 'sensor.noise_v_
 """config/campaigns/realistic.yaml's 'good industrial' grade."""
 
 
-def run(scenarios_dir, **fault):
-    over = dict(GOOD, **{'sim.duration_s': 5.0, 'fault.t_f_s': 3.0, 'fault.ct': 0.0,
-                         'fault.mu': 10.0})
-    over.update({f'fault.{k}': v for k, v in fault.items()})
-    return simulate(load_scenario(scenarios_dir / 'case2.yaml', over))
+# The closed-loop claims (5 s runs) on the compiled core in the quick run (equal to simulate()
+# to 1e-9 on every trace field, fault classes included: test_batch.py) and on the reference
+# simulate() as well in the full suite (conftest.BOTH_CORES).
+both_cores = pytest.mark.parametrize('core', BOTH_CORES)
+_RUNS: dict = {}
+
+
+def run(core, scenarios_dir, **fault):
+    """(trace, metrics) of 5 s of Case 2 with ``fault`` at 3 s, once per core and fault in
+    this module (the tests only read it)."""
+    key = (core.__name__, tuple(sorted(fault.items())))
+    if key not in _RUNS:
+        over = dict(GOOD, **{'sim.duration_s': 5.0, 'fault.t_f_s': 3.0, 'fault.ct': 0.0,
+                             'fault.mu': 10.0})
+        over.update({f'fault.{k}': v for k, v in fault.items()})
+        _RUNS[key] = core(load_scenario(scenarios_dir / 'case2.yaml', over))
+    return _RUNS[key]
 
 
 def model(scenarios_dir):
@@ -50,9 +63,10 @@ def test_supply_drop_starves_the_supplied_edge_valve_gain_scales_both(scenarios_
     assert back[10] < 0.0 and back[11] > 0.0         # both edges, sign of the spool
 
 
-def test_healthy_relations_vanish_on_the_true_state(scenarios_dir):
+@both_cores
+def test_healthy_relations_vanish_on_the_true_state(core, scenarios_dir):
     s = load_scenario(scenarios_dir / 'case2.yaml', {'sim.duration_s': 3.0, 'fault.ct': 0.0})
-    trace, _ = simulate(s)
+    trace, _ = core(s)
     im = iso.model_for_scenario(s)
     st = iso.initial_isolation_state()
     for k in range(len(trace['t_s'])):
@@ -76,8 +90,9 @@ def test_healthy_relations_vanish_on_the_true_state(scenarios_dir):
     ({'friction_scale': 3.0}, 'friction'),
     ({'valve_gain_scale': 0.6}, 'valve_gain'),
 ])
-def test_each_fault_class_is_isolated_as_itself(scenarios_dir, fault, expected):
-    trace, m = run(scenarios_dir, **fault)
+@both_cores
+def test_each_fault_class_is_isolated_as_itself(core, scenarios_dir, fault, expected):
+    trace, m = run(core, scenarios_dir, **fault)
     assert m['true_fault_class'] == expected
     assert m['isolated_class'] == expected
     if expected != 'none':
@@ -85,28 +100,31 @@ def test_each_fault_class_is_isolated_as_itself(scenarios_dir, fault, expected):
     assert iso.CLASSES[int(trace['fault_class'][-1])] == expected
 
 
-def test_bias_and_friction_are_reported_although_i_m_never_rises(scenarios_dir):
+@both_cores
+def test_bias_and_friction_are_reported_although_i_m_never_rises(core, scenarios_dir):
     for fault in ({'p1_bias_pa': 2e5}, {'friction_scale': 3.0}):
-        trace, m = run(scenarios_dir, **fault)
+        trace, m = run(core, scenarios_dir, **fault)
         assert m['first_detection_s'] is None          # the performance test saw nothing
         assert m['isolated_class'] != 'none'
 
 
-def test_internal_leak_vs_valve_gain_loss_the_hard_pair(scenarios_dir):
+@both_cores
+def test_internal_leak_vs_valve_gain_loss_the_hard_pair(core, scenarios_dir):
     """Both raise I_m and both look like r1 = -r2; the paper's FTC reads both as a leak. Only
     the shape tells them apart: the RSS ratio between the two hypotheses."""
-    _, leak = run(scenarios_dir, ct=6e-8)
-    _, gain = run(scenarios_dir, valve_gain_scale=0.6)
+    _, leak = run(core, scenarios_dir, ct=6e-8)
+    _, gain = run(core, scenarios_dir, valve_gain_scale=0.6)
     assert leak['first_detection_s'] is not None and gain['first_detection_s'] is not None
     assert (leak['isolated_class'], gain['isolated_class']) == ('internal_leak', 'valve_gain')
     assert leak['detection_to_isolation_s'] < 1.0 and gain['detection_to_isolation_s'] < 1.0
 
 
-def test_evidence_names_residuals_sizes_and_thresholds(scenarios_dir):
+@both_cores
+def test_evidence_names_residuals_sizes_and_thresholds(core, scenarios_dir):
     s = load_scenario(scenarios_dir / 'case2.yaml', dict(GOOD, **{
         'sim.duration_s': 5.0, 'fault.t_f_s': 3.0, 'fault.mu': 10.0, 'fault.ct': 0.0,
         'fault.p1_bias_pa': 2e5}))
-    trace, _ = simulate(s)
+    trace, _ = core(s)
     im = iso.model_for_scenario(s)
     st = iso.initial_isolation_state()
     for k in range(len(trace['t_s'])):
@@ -143,14 +161,15 @@ def test_adaptation_flag_policy():
             assert not iso.adaptation_flag(True, code)
 
 
-def test_ftc_holds_theta_hat_once_another_class_is_isolated(scenarios_dir):
-    trace, m = run(scenarios_dir, valve_gain_scale=0.6)
+@both_cores
+def test_ftc_holds_theta_hat_once_another_class_is_isolated(core, scenarios_dir):
+    trace, m = run(core, scenarios_dir, valve_gain_scale=0.6)
     t, th, act = trace['t_s'], trace['theta_hat'], trace['ftc_active'] > 0.5
     iso_k = int(np.searchsorted(t, m['isolation_time_s']))
     assert act[:iso_k + 1].any()                       # adapted between detection and isolation
     assert not act[iso_k + 2:].any()                   # then held
     assert np.all(th[iso_k + 2:] == th[iso_k + 2])
-    trace_l, m_l = run(scenarios_dir, ct=6e-8)
+    trace_l, m_l = run(core, scenarios_dir, ct=6e-8)
     k = int(np.searchsorted(trace_l['t_s'], m_l['isolation_time_s']))
     assert (trace_l['ftc_active'][k + 2:] > 0.5).all()  # an internal leak: adapting on
     assert m_l['theta_hat_final'] == pytest.approx(6e-8, rel=0.2)
@@ -174,13 +193,14 @@ def test_summary_true_class_and_isolation_time():
     assert iso.true_fault_class({'eta': 1.0, 'ct_true': 1e-7, 'p1_bias_pa': 1e5}) == 'multiple'
 
 
-def test_paper_policy_reports_a_phantom_leak_for_a_valve_gain_loss(scenarios_dir):
+@both_cores
+def test_paper_policy_reports_a_phantom_leak_for_a_valve_gain_loss(core, scenarios_dir):
     """design.adapt_on: detection is (47) as written: the gain loss is still isolated, but
     theta_hat keeps adapting and the FTC's leak figure reports a leak that does not exist."""
     over = dict(GOOD, **{'sim.duration_s': 5.0, 'fault.t_f_s': 3.0, 'fault.ct': 0.0,
                          'fault.mu': 10.0, 'fault.valve_gain_scale': 0.6})
-    held = simulate(load_scenario(scenarios_dir / 'case2.yaml', over))[1]
-    paper = simulate(load_scenario(scenarios_dir / 'case2.yaml',
+    held = core(load_scenario(scenarios_dir / 'case2.yaml', over))[1]
+    paper = core(load_scenario(scenarios_dir / 'case2.yaml',
                                    dict(over, **{'design.adapt_on': 'detection'})))
     trace, m = paper
     assert m['isolated_class'] == held['isolated_class'] == 'valve_gain'

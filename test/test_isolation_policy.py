@@ -8,9 +8,14 @@ import pytest
 
 from hydro_ftc.core import isolation as iso
 from hydro_ftc.core.params import load_scenario
-from hydro_ftc.core.simulator import simulate
 
+from conftest import BOTH_CORES
 from test_isolation import GOOD
+
+# Each claim is an 8-20 s run: on the compiled core in the quick run (equal to simulate() to
+# 1e-9 on every trace field, fault classes included: test_batch.py), on the reference
+# simulate() as well in the full suite (conftest.BOTH_CORES).
+pytestmark = pytest.mark.parametrize('core', BOTH_CORES)
 
 
 def scenario(scenarios_dir, base='case2.yaml', **over):
@@ -40,12 +45,12 @@ def final_evidence(s, trace):
 
 
 # --- an external force the design model does not have ------------------------------------------
-def test_an_unknown_load_step_is_reported_unknown_with_its_force(scenarios_dir):
+def test_an_unknown_load_step_is_reported_unknown_with_its_force(core, scenarios_dir):
     """A 500 N load step is no fault class: its force offset (like a 2.6 MPa bias in the force
     balance) is not confirmed by the flows, so the stage says unknown - never a bias, never a
     friction change on the way - and the evidence gives the force."""
     s = scenario(scenarios_dir, plant__fe_step_n=500.0, plant__fe_step_t_s=4.0)
-    trace, m = simulate(s)
+    trace, m = core(s)
     assert classes_seen(trace) == ['none', 'unknown']
     assert m['isolated_class'] == 'unknown'
     ev = final_evidence(s, trace)
@@ -69,9 +74,10 @@ KEY_CLASS = {'fault__ct': 'internal_leak', 'fault__valve_gain_scale': 'valve_gai
     ({'fault__ext_leak_a_ct': 3e-8, 'fault__p1_bias_pa': 2e5}, 'force the model does not'),
     ({'fault__p2_bias_pa': -2e5, 'fault__friction_scale': 3.0}, 'friction leaves no offset'),
 ])
-def test_two_simultaneous_faults_end_unknown_with_the_reason(scenarios_dir, faults, reason):
+def test_two_simultaneous_faults_end_unknown_with_the_reason(core, scenarios_dir, faults,
+                                                             reason):
     s = scenario(scenarios_dir, **faults)
-    trace, m = simulate(s)
+    trace, m = core(s)
     assert m['true_fault_class'] == 'multiple'
     assert m['isolated_class'] == 'unknown'
     ev = final_evidence(s, trace)
@@ -90,14 +96,14 @@ def test_two_simultaneous_faults_end_unknown_with_the_reason(scenarios_dir, faul
     {'fault__ct': 6e-8, 'fault__valve_gain_scale': 0.6},          # unknown
 ])
 def test_theta_hat_is_held_for_every_other_class_and_its_figure_is_the_compensation(
-        scenarios_dir, fault):
+        core, scenarios_dir, fault):
     """design.adapt_on: internal_leak. From the sample after the decision on, (47) is off:
     theta_hat is constant, and leak_lpm_est is theta_hat sqrt|P_L| - the equivalent internal
     leak the controller still compensates, not a leak (the plant's true internal leak flow is
     0 unless an internal leak is one of the faults). Biases and friction never raise I_m:
     theta_hat stays 0 and the figure 0 L/min."""
     s = scenario(scenarios_dir, **fault)
-    trace, m = simulate(s)
+    trace, m = core(s)
     assert m['isolated_class'] not in ('none', 'internal_leak')
     t, th, act = trace['t_s'], trace['theta_hat'], trace['ftc_active'] > 0.5
     k = int(np.searchsorted(t, m['isolation_time_s']))
@@ -115,13 +121,13 @@ def test_theta_hat_is_held_for_every_other_class_and_its_figure_is_the_compensat
 # --- the paper's policy still reproduces Case 1 and Case 2 --------------------------------------
 @pytest.mark.parametrize('case, detected, ct', [('case1', (6.0, 6.05), None),
                                                 ('case2', (6.62, 6.64), 1.0e-7)])
-def test_adapt_on_detection_reproduces_the_paper_cases(scenarios_dir, case, detected, ct):
+def test_adapt_on_detection_reproduces_the_paper_cases(core, scenarios_dir, case, detected, ct):
     """design.adapt_on: detection is (47) as written: first detection 6.0x s (Case 1) and
     6.631 s (Case 2, README), theta_hat -> C_t; for an internal leak the default policy gives
     the same run (the isolation names the leak, adaptation never stops)."""
-    paper = simulate(load_scenario(scenarios_dir / f'{case}.yaml',
+    paper = core(load_scenario(scenarios_dir / f'{case}.yaml',
                                    {'design.adapt_on': 'detection'}))
-    default = simulate(load_scenario(scenarios_dir / f'{case}.yaml'))
+    default = core(load_scenario(scenarios_dir / f'{case}.yaml'))
     for _trace, m in (paper, default):
         assert detected[0] <= m['first_detection_s'] <= detected[1]
         assert m['isolated_class'] == 'internal_leak'
