@@ -5,6 +5,7 @@
                                                [--realtime-duration 60]
                                                [--scenario config/scenarios/case1.yaml]
                                                [--cpus auto] [--realtime-record]
+                                               [--topology 'today;logs;norec']
                                                [--skip-lockstep] [--skip-realtime]
 
 floor: the 2-process rclpy ping-pong (benchmarks/rclpy_pingpong.py: EventsExecutor, reliable,
@@ -17,6 +18,12 @@ recorder, as a ratio to the floor (target: >= 60 % with the recorder and default
 default placement never slower than ``--cpus off``), from the plant's run summary (wall time
 from the first published state to the last command; ``--lockstep-runs`` runs each, median),
 with the round trip and the CPU seconds per process.
+topology floor: the same window also runs the graph's skeleton (benchmarks/topology_floor.py:
+plant, controller, detector, recorder exchanging the graph's real messages per sample - topics,
+QoS, raw CDR, run token - with no physics, detection or bookkeeping) for each ``--topology``
+pattern, interleaved with the lockstep runs, and prints each beside the real graph's ratio: the
+skeleton's ratio is what this topology can reach at all; the rest of the real graph's gap is its
+per-sample Python.
 realtime: messages lost per topic (seen by an observer node in this process, which the graph
 waits for; with ``--realtime-record`` the recorder and its bag instead; the on-change
 /hydro/fault_flag is expected once at the start and once per I_m transition of the recorded
@@ -38,6 +45,7 @@ sys.path.insert(0, str(ROOT / 'test'))
 sys.path.insert(0, str(ROOT / 'benchmarks'))
 
 import rclpy_pingpong  # noqa: E402
+import topology_floor  # noqa: E402
 from graph_support import SAMPLE_TOPICS, Probe, finish, launch, write_scenario  # noqa: E402
 from hydro_ftc.core import topics  # noqa: E402
 
@@ -93,6 +101,31 @@ def run(scenario_file, out, mode, probe, record=False, cpus='auto'):
         return {}  # no run.json (e.g. a bad --cpus): the caller skips it
 
 
+def print_topology(results, skeleton, floor, default):
+    """The real graph's ratio to the floor beside its skeleton's (topology_floor)."""
+    print(f'real graph vs its topology floor (steps/s, median [spread] of the runs, % of the '
+          f'floor {floor:.0f}):')
+
+    def line(label, values):
+        med = median(values)
+        print(f'    {label:<46} {med:6.0f} [{min(values):.0f}-{max(values):.0f}] = '
+              f'{100 * med / floor:3.0f} %  (runs: {len(values)})')
+    for record in (True, False):
+        runs = results.get((record, default))
+        if runs:
+            line(f'real graph, --cpus {default}, {"with" if record else "without"} recorder',
+                 [r['plant_summary']['steps_per_s'] for r in runs])
+        for pattern in (('today', 'logs', 'logs_all') if record else ('norec',)):
+            if pattern in skeleton:
+                line(f'topology floor "{pattern}"', skeleton[pattern])
+    today, real = skeleton.get('today'), results.get((True, default))
+    if today and real:
+        r = median([x['plant_summary']['steps_per_s'] for x in real])
+        print(f'    with the recorder the real graph runs at {100 * r / median(today):.0f} % of '
+              'its topology floor (the rest is per-sample Python: physics, detector, '
+              'validation, bag)')
+
+
 def cpu_table(runj):
     lines = []
     wall = runj['plant_summary']['wall_s'] if runj.get('plant_summary') else None
@@ -124,6 +157,9 @@ def main(argv=None):
                     help='round trips of each rclpy ping-pong floor measurement')
     ap.add_argument('--realtime-record', action='store_true',
                     help='realtime run with the recorder too (observer and bag both checked)')
+    ap.add_argument('--topology', default='today;logs;norec',
+                    help='topology_floor patterns run beside the lockstep runs, separated by '
+                         f'";" (of {", ".join(topology_floor.PATTERNS)}; "" for none)')
     ap.add_argument('--skip-lockstep', action='store_true')
     ap.add_argument('--skip-realtime', action='store_true')
     args = ap.parse_args(argv)
@@ -140,7 +176,11 @@ def main(argv=None):
         floor_before = print_floor(measure_floor(args.floor_round_trips, args.lockstep_runs),
                                    'before the lockstep runs')
         results = {}
+        skeleton = {}
         placements = args.placements.split(';')
+        patterns = [p for p in args.topology.split(';') if p]
+        from hydro_ftc.core.params import load_scenario
+        samples = load_scenario(scen_file).n_samples
         # interleaved (run i of every configuration, then run i+1): the shared machine's load
         # drifts over minutes, and a block per configuration would measure the drift
         for i in range(args.lockstep_runs):
@@ -152,6 +192,9 @@ def main(argv=None):
                             record=record, cpus=cpus)
                     if r.get('plant_summary'):
                         results.setdefault((record, cpus), []).append(r)
+            for pattern in patterns:
+                skeleton.setdefault(pattern, []).append(topology_floor.measure(
+                    pattern, samples, env=None)['steps_per_s'])
         for runs in results.values():
             runs.sort(key=lambda r: r['plant_summary']['steps_per_s'])
         floor_after = print_floor(measure_floor(args.floor_round_trips, args.lockstep_runs),
@@ -186,6 +229,8 @@ def main(argv=None):
             ratio /= floor
             print(f'lockstep with the recorder and default options: {100 * ratio:.0f} % of the '
                   f'rclpy floor (target >= 60 %): {"met" if ratio >= 0.6 else "NOT met"}')
+        if skeleton:
+            print_topology(results, skeleton, floor, placements[0])
     if not args.skip_realtime:
         # With --realtime-record the bag is the observer (a Python probe at normal priority next
         # to four SCHED_FIFO processes was starved, and the reliable writers' repairs for it
