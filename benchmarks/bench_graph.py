@@ -193,8 +193,8 @@ def main(argv=None):
                     if r.get('plant_summary'):
                         results.setdefault((record, cpus), []).append(r)
             for pattern in patterns:
-                skeleton.setdefault(pattern, []).append(topology_floor.measure(
-                    pattern, samples, env=None)['steps_per_s'])
+                skeleton.setdefault(pattern, []).append(
+                    topology_floor.measure_retry(pattern, samples))
         for runs in results.values():
             runs.sort(key=lambda r: r['plant_summary']['steps_per_s'])
         floor_after = print_floor(measure_floor(args.floor_round_trips, args.lockstep_runs),

@@ -51,6 +51,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 READY, DONE = '/bench/ready', '/bench/done'
 PATTERNS = ('today', 'logs', 'logs_all', 'norec')
+START_TIMEOUT_S = 30.0
 TOKEN = 0x5EED1234
 """The run token every per-sample message carries (any 32-bit value; the real graph's comes
 from the plant's run_id, :func:`hydro_ftc.core.traffic.run_token`)."""
@@ -145,8 +146,11 @@ def _role(role, pattern, n, batch):
                 p_clock.publish(encode_clock(sec, nsec))
             truth.add((float(k), k * T) + zeros_truth)
 
+        last = [0, time.monotonic()]  # the last command's sample, when it came
+
         def on_command(data):
             k = int(command.decode(data)[0])
+            last[:] = k, time.monotonic()
             if k + 1 < n:
                 send(k + 1)
                 return
@@ -163,14 +167,30 @@ def _role(role, pattern, n, batch):
         p_done = node.create_publisher(String, DONE, qos.LATCHED)
         others = {'controller', 'detector'} | ({'recorder'} if rec else set())
 
+        deadline = time.monotonic() + START_TIMEOUT_S
+
         def start():
+            if time.monotonic() > deadline:  # a start-up that never completes: say why
+                out['error'] = (f'not started in {START_TIMEOUT_S:g} s: ready {sorted(ready)}, '
+                                'matched readers ' + ', '.join(
+                                    f'{topic} {p.get_subscription_count()}/{k}'
+                                    for topic, (p, k) in pubs.items()))
+                timer.cancel()
+                done.set_result(False)
             if others <= ready and all(p.get_subscription_count() >= k
                                        for p, k in pubs.values()):
                 timer.cancel()
                 time.sleep(0.5)  # let the reliable endpoints finish matching
                 t0[0] = time.perf_counter()
+                last[1] = time.monotonic()
                 send(0)
+                node.create_timer(1.0, stalled)
         timer = node.create_timer(0.05, start)
+
+        def stalled():
+            if not done.done() and time.monotonic() - last[1] > START_TIMEOUT_S / 3:
+                out['error'] = f'stalled after the command of sample {last[0]}'
+                done.set_result(False)
         node.keep = sub_ready
     else:
         p_ready = node.create_publisher(String, READY, qos.LATCHED)
@@ -258,19 +278,26 @@ def _role(role, pattern, n, batch):
         timer = node.create_timer(0.05, ready_check)
     quiet_garbage_collector()
     spin(node, stop_future=done)
+    if role == 'plant' and 'error' in out:
+        print(out['error'], file=sys.stderr, flush=True)
+        p_done.publish(String(data='aborted'))
+        time.sleep(0.5)
+        raise SystemExit(2)
     if role == 'plant':
         for p, _ in pubs.values():
             p.wait_for_all_acked(Duration(seconds=2.0))
         print(json.dumps({'pattern': pattern, 'samples': n, 'wall_s': out['wall_s'],
                           'steps_per_s': n / out['wall_s']}), flush=True)
-    elif role == 'recorder':
-        time.sleep(0.5)  # the last batches
+    elif role == 'recorder':  # the last batches may come after the plant's done
+        tail = Future()
+        node.create_timer(0.5, lambda: tail.set_result(True) if not tail.done() else None)
+        spin(node, stop_future=tail)
         print(json.dumps({'counts': counts}), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
 
 
-def measure(pattern, samples=10000, batch=10, env=None, timeout=600):
+def measure(pattern, samples=10000, batch=10, env=None, timeout=120):
     """Run one skeleton graph of ``pattern`` on a private domain; the plant's result dict
     (``steps_per_s``, ``wall_s``; ``recorder_counts``: messages the recorder got per topic)."""
     from hydro_ftc.graph_env import allocate_domain, graph_environment
@@ -286,7 +313,7 @@ def measure(pattern, samples=10000, batch=10, env=None, timeout=600):
                                            stderr=subprocess.PIPE, text=True)
         out, err = procs['plant'].communicate(timeout=timeout)
         if procs['plant'].returncode != 0:
-            raise RuntimeError(f'plant failed ({procs["plant"].returncode}): {err}')
+            raise RuntimeError(f'{pattern}: plant failed ({procs["plant"].returncode}): {err}')
         result = json.loads(out.strip().splitlines()[-1])
         for role in roles:
             o, e = procs[role].communicate(timeout=30)
@@ -301,6 +328,15 @@ def measure(pattern, samples=10000, batch=10, env=None, timeout=600):
                 p.kill()
                 p.wait()
         lease.release()
+
+
+def measure_retry(pattern, samples=10000, batch=10, env=None):
+    """steps/s of :func:`measure`; one retry after a failed start-up (said on stderr)."""
+    try:
+        return measure(pattern, samples, batch, env=env)['steps_per_s']
+    except (RuntimeError, subprocess.TimeoutExpired) as exc:
+        print(f'topology floor {pattern}: {exc}; once more', file=sys.stderr, flush=True)
+        return measure(pattern, samples, batch, env=env)['steps_per_s']
 
 
 def median(values):
@@ -319,7 +355,7 @@ def measure_patterns(patterns, samples=10000, runs=3, batch=10, floor=True, env=
         if floor:
             got['floor'].append(rclpy_pingpong.measure(samples, env=env)['steps_per_s'])
         for p in patterns:
-            got[p].append(measure(p, samples, batch, env=env)['steps_per_s'])
+            got[p].append(measure_retry(p, samples, batch, env=env))
     if floor:
         got['floor'].append(rclpy_pingpong.measure(samples, env=env)['steps_per_s'])
     return got
