@@ -89,6 +89,7 @@ def test_read_trace_is_a_dataframe_with_the_run_metrics(pd, sims, bags):
         read_trace(bags['nrc'], columns=['v4'])
 
 
+@pytest.mark.slow  # starts a Jupyter kernel: ~3 s of CPU
 def test_example_notebook_runs_on_two_bags(bags, tmp_path):
     nbformat = pytest.importorskip('nbformat')
     nbclient = pytest.importorskip('nbclient')

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from analysis_helpers import write_run
+from conftest import compiled_core
 from report_text import visible
 from hydro_ftc.analysis import analyze, compare, plots
 from hydro_ftc.analysis.verdict import (PAPER_CASES, compare_verdict, count_rises, paper_case,
@@ -17,17 +18,18 @@ from hydro_ftc.app import simulate as simulate_cli
 from hydro_ftc.core.metric_names import EPISODE_METRICS, RUN_METRICS, describe, display
 from hydro_ftc.core.metrics import METRIC_KEYS
 from hydro_ftc.core.params import load_scenario, with_overrides
-from hydro_ftc.core.simulator import simulate
 
 
 @pytest.fixture(scope='module')
 def case1(scenarios_dir):
-    """The paper's Case 1 (C_t 4.5e-7, mu 10, T_f 6 s), cut to 7 s: detected at 6.02 s."""
+    """The paper's Case 1 (C_t 4.5e-7, mu 10, T_f 6 s), cut to 7 s: detected at 6.02 s. Run
+    by the compiled core (equal to simulate() to 1e-9, test_batch.py): the reports are read
+    from the bags written of these traces."""
     base = with_overrides(load_scenario(scenarios_dir / 'case1.yaml'), {'sim.duration_s': 7.0})
     out = {}
     for ctl in ('nrc', 'ftc'):
         scen = with_overrides(base, {'design.controller': ctl})
-        out[ctl] = (scen,) + simulate(scen)
+        out[ctl] = (scen,) + compiled_core(scen)
     return out
 
 
@@ -186,6 +188,8 @@ def test_paper_cases_and_false_alarms():
     assert lines[1] == '2 false alarm(s): the flag was up for 0.500 s of the run, first at 2.000 s.'
 
 
+@pytest.mark.slow  # compare's figures of two 7 s runs: ~4 s of CPU (its numbers
+# equal the simulator's in the quick run: test_analysis_bag.py::test_compare)
 def test_compare_report_difference_column_and_verdict(bags, tmp_path):
     out = tmp_path / 'cmp'
     assert compare.main([str(bags['nrc']), str(bags['ftc']), '--out', str(out)]) == 0
@@ -210,6 +214,7 @@ def test_compare_verdict_wording():
         'both detect at the same time.')
 
 
+@pytest.mark.slow  # two 7 s Python runs and 8 figures: ~5 s of CPU
 def test_simulate_report_verdict_for_both_controllers(scenarios_dir, tmp_path):
     out = tmp_path / 'sim'
     assert simulate_cli.main([str(scenarios_dir / 'case3.yaml'), '--set', 'sim.duration_s=7.0',
