@@ -43,7 +43,10 @@ def _close(a, b, rel=1e-12):
     return a == b
 
 
-@pytest.mark.parametrize('size', [1, 7, 10, 999, 1000, 100000])
+# one row a chunk: 6 000 accumulator calls, ~2 s of CPU (full suite); 7 is the quick run's
+# smallest chunk
+@pytest.mark.parametrize('size', [pytest.param(1, marks=pytest.mark.slow), 7, 10, 999, 1000,
+                                  100000])
 def test_accumulator_over_chunks_equals_compute_metrics(sim, size):
     scen, trace, _ = sim
     for tr in (trace, _live(trace)):

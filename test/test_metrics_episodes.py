@@ -109,7 +109,10 @@ def test_a_detection_held_after_its_fault_ended_is_no_false_alarm(live):
     assert mh['false_detection_rate'] == 0.0
 
 
-@pytest.mark.parametrize('size', [1, 7, 333, 1000, 4096, 100000])
+# one row a chunk: 11 000 accumulator calls, ~3 s of CPU (full suite); 7 is the quick run's
+# smallest chunk
+@pytest.mark.parametrize('size', [pytest.param(1, marks=pytest.mark.slow), 7, 333, 1000, 4096,
+                                  100000])
 def test_chunked_equals_whole_for_episodes(live, size):
     whole = compute_metrics(live, {'period_s': T})
     assert len(whole['episodes']) == 2

@@ -226,6 +226,7 @@ def test_simulate_report_verdict_for_both_controllers(scenarios_dir, tmp_path):
     assert 'Paper (Case 3 (slight), Yao et al. 2014 Fig. 12): never detected' in verdict
 
 
+@pytest.mark.slow  # two 7 s Python runs and 8 figures: ~6 s of CPU
 def test_simulate_report_difference_reads_ftc_minus_nrc_with_words(scenarios_dir, tmp_path):
     """simulate's difference column is the compared run minus the baseline (FTC - NRC), as
     compare's: its sign and the words say which controller did better (main aa8fed8 showed
