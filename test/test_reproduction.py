@@ -93,13 +93,15 @@ def test_realistic_no_false_alarm_over_30_s(core):
     assert m['first_detection_s'] is None
 
 
-def test_realistic_case1_detected_within_50_ms():
-    m = run('', 'case1', duration_s=6.1)  # T_f 6 s: no alarm before it, one by 6.05 s
+@pytest.mark.parametrize('core', BOTH_CORES)
+def test_realistic_case1_detected_within_50_ms(core):
+    m = run('', 'case1', duration_s=6.1, core=core)  # T_f 6 s: no alarm before it, one by 6.05 s
     assert 6.0 <= m['first_detection_s'] <= 6.050
 
 
-def test_realistic_case2_detected_by_7_s():
-    m = run('', 'case2', duration_s=7.1)
+@pytest.mark.parametrize('core', BOTH_CORES)
+def test_realistic_case2_detected_by_7_s(core):
+    m = run('', 'case2', duration_s=7.1, core=core)
     assert 6.0 < m['first_detection_s'] <= 7.0
 
 
