@@ -73,7 +73,7 @@ def test_diagnostics_built_only_by_the_helper():
     assert _hand_built_diagnostics(ROOT / DIAGNOSTICS_HELPER)  # the check sees construction
 
 
-FULLY_ANNOTATED = ('analysis', 'app', 'bag', 'campaign', 'core')
+FULLY_ANNOTATED = ('analysis', 'app', 'bag', 'campaign', 'core', 'ros')
 """Packages whose every public function and method is annotated (tools/annotation_coverage.py);
 mypy.ini holds their modules to ``disallow_untyped_defs`` where every private one is too."""
 

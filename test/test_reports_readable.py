@@ -298,3 +298,29 @@ def test_verdict_of_a_run_that_ends_before_the_onset():
     flagged = run_verdict(dict(m, first_detection_s=2.5), 'ftc')
     assert flagged[0].endswith('the fault flag rose at 2.500 s: a false alarm.')
 
+
+def test_ftc_verdict_compares_theta_hat_with_c_t_only_for_a_detected_leak_in_force():
+    """b2412ef said "theta_hat ends at 0 against C_t = 4.5e-07" for a run that ended before
+    the onset: an estimate that never ran, read as a wrong estimate."""
+    base = {'ct_true': 4.5e-7, 'rms_z1_m_1_to_tf': 1e-3, 'rms_z1_m_last5': 2e-3,
+            'theta_hat_final': 0.0, 'sim_seconds': 6.0}
+    never = controller_line(run_verdict(dict(base, fault_time_s=0.0, first_detection_s=None),
+                                        'ftc'))
+    assert 'the leak was never in force, so the adaptation never switched on' in never
+    assert 'against C_t' not in never
+    missed = controller_line(run_verdict(dict(base, fault_time_s=4.0, first_detection_s=None),
+                                         'ftc'))
+    assert 'the leak was never detected, so the adaptation never switched on' in missed
+    false_alarm = controller_line(run_verdict(dict(base, fault_time_s=0.0, first_detection_s=2.5,
+                                                   theta_hat_final=1e-7), 'ftc'))
+    assert 'never in force: theta_hat ends at 1e-07' in false_alarm
+    assert 'against C_t' not in false_alarm
+    caught = controller_line(run_verdict(dict(base, fault_time_s=4.0, first_detection_s=6.4,
+                                              theta_hat_final=4.1e-7), 'ftc'))
+    assert 'theta_hat ends at 4.1e-07 against C_t = 4.5e-07' in caught
+
+
+def controller_line(lines):
+    (line,) = [ln for ln in lines if ln.startswith('FTC (adaptive')]
+    return line
+

@@ -169,8 +169,21 @@ def _controller_sentence(m: dict, controller: Optional[str]) -> Optional[str]:
         text += f' (max |z1| {_mm(ma)} -> {_mm(mb)})'
     theta, ct = _get(m, 'theta_hat_final'), _get(m, 'ct_true')
     if ctl == 'ftc' and theta is not None and ct:
-        text += f'; theta_hat ends at {theta:.3g} against C_t = {ct:.3g} ({CT_UNIT})'
+        text += _adaptation_clause(m, theta, ct)
     return text + '.'
+
+
+def _adaptation_clause(m: dict, theta: float, ct: float) -> str:
+    """What FTC's adaptation (eq (47): theta_hat estimates C_t once the flag is up) did: an
+    estimate is compared with C_t only when the fault was in force and the flag rose."""
+    in_force = _get(m, 'fault_time_s') != 0.0
+    detected = _get(m, 'first_detection_s') is not None
+    if in_force and detected:
+        return f'; theta_hat ends at {theta:.3g} against C_t = {ct:.3g} ({CT_UNIT})'
+    why = ('the leak was never in force' if not in_force else 'the leak was never detected')
+    if theta == 0.0 and not detected:
+        return f'; {why}, so the adaptation never switched on (theta_hat stays 0)'
+    return f'; {why}: theta_hat ends at {theta:.3g} ({CT_UNIT}), no estimate of a leak'
 
 
 def _paper_sentence(m: dict, case: Optional[PaperCase]) -> Optional[str]:

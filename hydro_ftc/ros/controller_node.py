@@ -54,7 +54,7 @@ class ControllerNode(RunFollower, Node):
 
     EXPECTED_PUBLISHERS = {topics.STATE: {'plant'}, topics.DETECTOR_STATUS: {'detector'}}
 
-    def __init__(self, values):
+    def __init__(self, values: dict) -> None:
         super().__init__(NAME, parameter_overrides=overrides_for_node(values))
         declare(self, NAME, values)
         values = current_values(self, NAME)

@@ -59,7 +59,7 @@ class DetectorNode(RunFollower, Node):
 
     EXPECTED_PUBLISHERS = {topics.STATE: {'plant'}}
 
-    def __init__(self, values):
+    def __init__(self, values: dict) -> None:
         super().__init__(NAME, parameter_overrides=overrides_for_node(values))
         declare(self, NAME, values)
         values = current_values(self, NAME)
