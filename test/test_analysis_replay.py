@@ -152,3 +152,28 @@ def test_replay_takes_failsafe_episodes_and_clears_from_the_recording(recorded):
     for f in ('v3', 'vr', 'i_m', 'no_decision'):
         np.testing.assert_array_equal(outputs[f], trace[f], err_msg=f)
     assert transitions == replay.transitions_of(trace)
+
+
+def test_replay_reruns_the_isolation_stage_with_isolation_overrides(recorded, tmp_path):
+    """``--set isolation.*`` (b2412ef refused it: "only detector.* and design.*"): the replay
+    with the recorded parameters reproduces the recorded isolation decision and its time, in
+    memory and streamed from the bag; a flow threshold no leak reaches isolates nothing, and
+    I_m does not move (it does not depend on the isolation stage)."""
+    scen, trace, _, bag = recorded['ftc']
+    res = replay.replay_detector(trace, scen, {'isolation.min_flow_lpm': 1000.0})
+    assert res['recorded']['isolated_class'] not in (None, 'none')
+    for key in replay.ISOLATION_KEYS:
+        assert res['recorded_params'][key] == res['recorded'][key], key
+    assert res['replay']['isolated_class'] == 'none'
+    assert res['replay']['isolation_time_s'] is None
+    assert res['replay']['first_detection_s'] == res['recorded']['first_detection_s']
+    out = tmp_path / 'r.json'
+    proc = run_cli(['replay', str(bag), '--set', 'isolation.min_flow_lpm=1000', '--json', str(out)])
+    assert proc.returncode == 0, proc.stderr
+    assert 'isolated_class' in proc.stdout and 'isolation_time_s' in proc.stdout
+    data = json.loads(out.read_text())
+    for key in replay.ISOLATION_KEYS:
+        assert data['recorded_params'][key] == data['recorded'][key] == res['recorded'][key]
+    assert data['replay']['isolated_class'] == 'none'
+    bad = run_cli(['replay', str(bag), '--set', 'isolation.min_flow_lpm=-1'])
+    assert bad.returncode == 2 and 'isolation.min_flow_lpm' in bad.stderr, bad.stderr

@@ -5,21 +5,25 @@ Detector replay (no re-simulation, no ROS graph)::
     hydro-ftc replay BAG --set detector.persistence_s=0.01 --set design.eps3=2e5 [--json F]
 
 The core detector stage (:class:`~hydro_ftc.core.engine.DetectorStage`, the one the detector
-node runs, with its "no decision" rule), built from the run's parameters
-(``params.yaml`` beside the bag) with the ``--set`` overrides applied and validated
-(:func:`hydro_ftc.core.params.with_overrides`; only ``detector.*`` and ``design.*`` keys), is fed
-the
-recorded ``/hydro/state`` samples in sample order. Reported next to the recorded result: first
-detection, detection delay, alarm time before T_f, alarm time, raw violation time, max V3/Vr
-(all by :func:`hydro_ftc.core.metrics.compute_metrics`), every I_m transition, and how many samples
-differ from the recorded I_m. A third column re-runs the detector with the *recorded*
-parameters: it must reproduce the recording exactly (a check of the bag and of the replay).
-It does, sample for sample, for realtime runs with stalls, fail-safe episodes, live injections
-and clears (test/test_graph_replay.py), because the replay runs the node's own detector stage
-and takes what the detector knew from the recording: "no decision" from the recorded states
-(``held_command_sample``: gaps, late commands) and the fail-safe episodes from the recorded truth
-(``/hydro/plant_truth`` ``failsafe``); the ``/detector/clear`` calls from the recorded I_m
-(:class:`DetectorReplay`).
+node runs, with its "no decision" rule), built from the run's parameters (``params.yaml`` beside
+the bag) with the ``--set`` overrides applied and validated
+(:func:`hydro_ftc.core.params.with_overrides`; only ``detector.*``, ``design.*`` and
+``isolation.*`` keys), is fed the recorded ``/hydro/state`` samples in sample order. Reported
+next to the recorded result: first detection, detection delay, alarm time before T_f, alarm
+time, raw violation time, max V3/Vr (all by :func:`hydro_ftc.core.metrics.compute_metrics`), the
+isolated fault class at the end and when it was reached
+(:class:`hydro_ftc.core.isolation.IsolationSummary`, docs/isolation.md), every I_m transition,
+and how many samples differ from the recorded I_m. ``isolation.*`` changes only the isolation
+stage's decision (I_m does not depend on it); as with ``detector.*``, the recorded loop was
+driven by the recorded decision (an FTC adapts only for an isolated internal leak), so after the
+first detection a replay is not a new simulation. A third column re-runs the detector with the
+*recorded* parameters: it must reproduce the recording exactly (a check of the bag and of the
+replay). It does, sample for sample, for realtime runs with stalls, fail-safe episodes, live
+injections and clears (test/test_graph_replay.py), because the replay runs the node's own
+detector stage and takes what the detector knew from the recording: "no decision" from the
+recorded states (``held_command_sample``: gaps, late commands) and the fail-safe episodes from
+the recorded truth (``/hydro/plant_truth`` ``failsafe``); the ``/detector/clear`` calls from the
+recorded I_m (:class:`DetectorReplay`).
 
 What a replay can and cannot tell: the recorded states were produced by the recorded
 controller. A ``design.*`` change here changes only the detector's V3 (39) and Vr (42)
@@ -69,6 +73,7 @@ from typing import TYPE_CHECKING, Any, Mapping, TextIO
 import numpy as np
 
 from ..core.engine import DetectorStage
+from ..core.isolation import IsolationSummary
 from ..core.metrics import MetricsAccumulator, compute_metrics
 from ..core.params import ParameterError, parse_assignment, with_overrides
 from ..core.simulator import scenario_info
@@ -78,20 +83,23 @@ if TYPE_CHECKING:
     from ..app.progress import PublishProgress
     from ..core.params import Scenario
 
-ALLOWED_GROUPS = ('detector.', 'design.')
+ALLOWED_GROUPS = ('detector.', 'design.', 'isolation.')
 DETECTION_KEYS = ('first_detection_s', 'detection_delay_s', 'alarm_time_before_fault_s',
                   'alarm_time_total_s', 'raw_violation_time_s', 'max_v3_over_vr')
+ISOLATION_KEYS = ('isolated_class', 'isolation_time_s')
 MAX_SHOWN_TRANSITIONS = 10
 
 
 def parse_overrides(assignments: list[str]) -> dict[str, Any]:
-    """``{key: value}`` of ``KEY=VALUE`` strings; only detector.* and design.* keys."""
+    """``{key: value}`` of ``KEY=VALUE`` strings; only detector.*, design.* and isolation.*
+    keys."""
     out = {}
     for text in assignments:
         key, value = parse_assignment(text)
         if not key.startswith(ALLOWED_GROUPS):
-            raise ParameterError(f'--set {key!r}: a replay can only change detector.* and '
-                                 f'design.* parameters (the states are recorded)')
+            raise ParameterError(f'--set {key!r}: a replay can only change detector.*, '
+                                 f'design.* and isolation.* parameters (the states are '
+                                 f'recorded)')
         out[key] = value
     return out
 
@@ -158,7 +166,7 @@ def detect(stage: DetectorStage, trace: Mapping[str, np.ndarray], clears: Any = 
     alarm is cleared (as ``/detector/clear`` does)."""
     n = len(trace['t_s'])
     out = {k: np.empty(n) for k in ('v3', 'vr', 'i_m', 'residual', 'raw_violation',
-                                     'no_decision')}
+                                     'no_decision', 'fault_class')}
     names = [f for f in STATE_RECORD.fields if f != 'held_command_sample']
     cols = [np.asarray(trace[f], dtype=float).tolist() for f in names]
     cols.append(held_command_samples(trace).tolist())
@@ -171,6 +179,7 @@ def detect(stage: DetectorStage, trace: Mapping[str, np.ndarray], clears: Any = 
         out['v3'][i], out['vr'][i], out['i_m'][i] = rec.v3, rec.vr, rec.i_m
         out['residual'][i], out['raw_violation'][i] = rec.residual, rec.raw_violation
         out['no_decision'][i] = rec.no_decision
+        out['fault_class'][i] = rec.fault_class
     return out
 
 
@@ -195,11 +204,23 @@ def transitions_of(trace: Mapping[str, np.ndarray]) -> list[tuple[float, bool]]:
     return [(float(t[i]), bool(i_m[i])) for i in np.flatnonzero(i_m != prev)]
 
 
+def isolation_summary(iso: IsolationSummary) -> dict[str, Any]:
+    """The :data:`ISOLATION_KEYS` of ``iso``; all None when it saw no ``fault_class`` (a
+    recording from before the isolation stage)."""
+    if iso.last_code is None:
+        return dict.fromkeys(ISOLATION_KEYS)
+    res = iso.result()
+    return {k: res[k] for k in ISOLATION_KEYS}
+
+
 def detection_summary(trace: Mapping[str, np.ndarray], info: dict, transitions: list,
                       recorded_i_m: Any = None) -> dict[str, Any]:
     """Detection metrics (compute_metrics) + transitions (+ samples differing from recorded)."""
     m = compute_metrics(trace, info)
     out = {k: m[k] for k in DETECTION_KEYS}
+    iso = IsolationSummary()
+    iso.add(trace)
+    out.update(isolation_summary(iso))
     out['transitions'] = [{'t_s': t, 'i_m': bool(f)} for t, f in transitions]
     if recorded_i_m is not None:
         out['samples_differing_from_recorded'] = int(np.count_nonzero(
@@ -230,10 +251,12 @@ class _StreamReplay:
                           'replay': with_overrides(scenario, overrides)}
         T = scenario.sim.control_period_s
         self.acc = {'recorded': MetricsAccumulator(T)}
+        self.iso = {'recorded': IsolationSummary()}
         self.det = {}
         self.differ = {}
         for name, scen in self.scenarios.items():
             self.acc[name] = MetricsAccumulator(T)
+            self.iso[name] = IsolationSummary()
             self.det[name] = make_detector(scen, scenario.detector.latch)
             self.differ[name] = 0
         self.recorded_transitions = []
@@ -241,6 +264,7 @@ class _StreamReplay:
 
     def add(self, chunk: dict[str, np.ndarray]) -> None:
         self.acc['recorded'].add(chunk)
+        self.iso['recorded'].add(chunk)
         i_m = np.asarray(chunk['i_m']) > 0.5
         prev = np.concatenate([[self.prev], i_m[:-1]])
         t = np.asarray(chunk['t_s'])
@@ -251,12 +275,14 @@ class _StreamReplay:
         for name, det in self.det.items():
             out = det.run(chunk)
             self.acc[name].add(dict(chunk, **out))
+            self.iso[name].add(dict(chunk, **out))
             self.differ[name] += int(np.count_nonzero((out['i_m'] > 0.5) != i_m))
 
     def result(self, overrides: dict[str, Any]) -> dict[str, Any]:
         def summary(name: str, transitions: list) -> dict[str, Any]:
             m = self.acc[name].result()
             out = {k: m[k] for k in DETECTION_KEYS}
+            out.update(isolation_summary(self.iso[name]))
             out['transitions'] = [{'t_s': t, 'i_m': bool(f)} for t, f in transitions]
             if name in self.differ:
                 out['samples_differing_from_recorded'] = self.differ[name]
@@ -292,7 +318,7 @@ def format_result(result: dict[str, Any], out: TextIO = sys.stdout) -> None:
     cols = ('recorded', 'recorded_params', 'replay')
     heads = ('recorded', 'replay, recorded params', 'replay, ' + (', '.join(
         f'{k}={v}' for k, v in result['overrides'].items()) or 'no change'))
-    rows = [(k, *[_fmt(result[c][k]) for c in cols]) for k in DETECTION_KEYS]
+    rows = [(k, *[_fmt(result[c].get(k)) for c in cols]) for k in DETECTION_KEYS + ISOLATION_KEYS]
     rows.append(('transitions', *[str(len(result[c]['transitions'])) for c in cols]))
     rows.append(('samples != recorded I_m', '-',
                  *[str(result[c]['samples_differing_from_recorded']) for c in cols[1:]]))
@@ -451,7 +477,7 @@ def _parser() -> argparse.ArgumentParser:
                                  description='re-run the detector over a bag, or publish it')
     ap.add_argument('bag')
     ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
-                    help='detector.* or design.* override for the detector replay')
+                    help='detector.*, design.* or isolation.* override for the detector replay')
     ap.add_argument('--params', default=None, help="the run's parameter file "
                     '(default: params.yaml beside the bag)')
     ap.add_argument('--json', default=None, help='also write the replay result to this file')
