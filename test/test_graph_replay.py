@@ -100,7 +100,7 @@ def test_replay_reproduces_a_realtime_run_with_failsafe_gap_injection_and_clear(
     outputs, _ = replay.run_detector(trace, run.scenario)
     ok = rec_ok & np.isfinite(trace['v3'])
     assert ok.sum() >= 0.9 * len(k)
-    for field in ('i_m', 'no_decision', 'raw_violation'):
+    for field in ('i_m', 'no_decision', 'raw_violation', 'fault_class'):
         differ = np.flatnonzero(outputs[field][ok] != trace[field][ok])
         assert differ.size == 0, (
             f'{field}: replay differs from the recording in {differ.size} samples, first at '
@@ -112,3 +112,5 @@ def test_replay_reproduces_a_realtime_run_with_failsafe_gap_injection_and_clear(
     result, _ = replay.replay_bag(out / 'bag', {})
     assert result['recorded_params']['samples_differing_from_recorded'] == 0
     assert result['recorded_params']['transitions'] == result['recorded']['transitions']
+    for key in replay.ISOLATION_KEYS:
+        assert result['recorded_params'][key] == result['recorded'][key], key
