@@ -50,7 +50,10 @@ By default it publishes on a free domain of its own (reserved with
 feeds a graph running on this machine by accident (its old samples would be stray traffic to
 that graph, issue 14). ``--domain-id N`` publishes on N; ``--current-domain`` on the current
 ``ROS_DOMAIN_ID`` (0 if unset) - into a running monitor or graph on purpose. Localhost
-discovery either way (:mod:`hydro_ftc.graph_env`).
+discovery either way (:mod:`hydro_ftc.graph_env`). The first message goes out once every
+topic has a subscriber (at most ``--wait-s`` S) and :data:`MATCH_SETTLE_S` after the last
+one was seen: a writer sees a subscriber before that reader knows the writer, and a
+best-effort reader drops samples of writers it does not know yet.
 
 Progress on stderr (:class:`hydro_ftc.app.progress.PublishProgress`; ``--quiet``: only the
 closing line): what it waits for (how many topics have a subscriber yet, once a second; at the
@@ -88,6 +91,9 @@ DETECTION_KEYS = ('first_detection_s', 'detection_delay_s', 'alarm_time_before_f
                   'alarm_time_total_s', 'raw_violation_time_s', 'max_v3_over_vr')
 ISOLATION_KEYS = ('isolated_class', 'isolation_time_s')
 MAX_SHOWN_TRANSITIONS = 10
+MATCH_SETTLE_S = 0.5
+"""replay --publish: the first message goes out this long after the last topic's subscriber
+was seen (:func:`publish_bag`)."""
 
 
 def parse_overrides(assignments: list[str]) -> dict[str, Any]:
@@ -439,8 +445,14 @@ def publish_bag(bag_dir: str | Path, rate: float = 1.0, topics: list[str] | None
         deadline = t0 + wait_s
         next_say = t0
 
+        matched_at: dict[str, float] = {}
+
         def unmatched() -> list[str]:
-            return sorted(t for t, p in publishers.items() if p.get_subscription_count() == 0)
+            now = time.monotonic()
+            for t, p in publishers.items():
+                if t not in matched_at and p.get_subscription_count() > 0:
+                    matched_at[t] = now
+            return sorted(t for t in publishers if t not in matched_at)
 
         while time.monotonic() < deadline and unmatched():
             now = time.monotonic()
@@ -449,7 +461,13 @@ def publish_bag(bag_dir: str | Path, rate: float = 1.0, topics: list[str] | None
                                  wait_s)
                 next_say = now + 1.0
             time.sleep(0.02)
-        progress.start(unmatched(), len(publishers), time.monotonic() - t0)
+        # the writer sees a subscriber before that reader has matched the writer in its own
+        # discovery pass; a best-effort reader drops what comes from a writer it does not know
+        # yet (measured: a plot bridge lost the first 150 samples under load)
+        missing = unmatched()
+        if matched_at:
+            time.sleep(max(0.0, max(matched_at.values()) + MATCH_SETTLE_S - time.monotonic()))
+        progress.start(missing, len(publishers), time.monotonic() - t0)
         wall0, log0 = 0.0, None  # set at the first message
         for m in read_messages(bag_dir, topics=wanted):
             if log0 is None:
@@ -488,7 +506,8 @@ def _parser() -> argparse.ArgumentParser:
                     help='--publish: no progress lines (the closing line stays)')
     ap.add_argument('--wait-s', type=float, default=1.0,
                     help='discovery time before the first message is published (s): '
-                    'publishing starts once every topic has a subscriber, or after this')
+                    'publishing starts once every topic has a subscriber, or after this, '
+                    'and at least 0.5 s after the last subscriber was seen')
     where = ap.add_mutually_exclusive_group()
     where.add_argument('--domain-id', type=int, default=None,
                        help='ROS_DOMAIN_ID to publish on (default: a free one, printed)')
