@@ -59,6 +59,19 @@ def write_scenario(path, base, overrides):
     return Path(path)
 
 
+class Done:
+    """The outcome of :meth:`Probe.wait_done`: true or false, and what was missing."""
+
+    def __init__(self, ok, why):
+        self.ok, self.why = ok, why
+
+    def __bool__(self):
+        return self.ok
+
+    def __repr__(self):
+        return 'done' if self.ok else f'not done {self.why}'
+
+
 class Probe:
     """An rclpy node 'probe' recording every per-sample topic (observer QoS, depth 1000).
 
@@ -131,14 +144,19 @@ class Probe:
         return int(rows[-1][0]) if rows else -1
 
     def wait_done(self, n, timeout=HANG_TIMEOUT_S):
-        """Wait until run_status is done and every per-sample topic has ``n`` rows."""
+        """Wait until run_status is done and every per-sample topic has ``n`` rows; a
+        :class:`Done` (false, with what was missing in its repr, if the wait timed out)."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             done = any(s.get('state') == 'done' for s in self.status)
             if done and all(len(r) >= n for r in self.rows.values()):
-                return True
+                return Done(True, '')
             time.sleep(0.05)
-        return False
+        rows = {t: (len(r), max((int(x[0]) for x in r), default=None))
+                for t, r in self.rows.items()}
+        states = [s.get('state') for s in self.status]
+        return Done(False, f'after {timeout:g} s: run states {states}, rows (count, last '
+                           f'sample) of {n} wanted: {rows}')
 
     def trace(self):
         """``{topic: {field: array ordered by sample}}`` (asserts no gap, no duplicate)."""
