@@ -194,9 +194,11 @@ def test_live_bridge_republishes_a_replayed_run_by_name(bag):
         time.sleep(0.05)
     time.sleep(0.5)   # discovery names the writer; matching the reader follows in the same pass
     pub = subprocess.Popen([python(), '-m', 'hydro_ftc.app.cli', 'replay', str(src),
-                            '--publish', '--current-domain', '--rate', '0.5', '--wait-s', '2.0'],
+                            '--publish', '--current-domain', '--rate', '0.5', '--wait-s', '10',
+                            '--topics', *PLOT_SERIES],   # the wait ends once the bridge has all
                            env=env,
-                           cwd=str(ROOT), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                           cwd=str(ROOT), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                           text=True)
     done = Future()
     node.create_timer(0.1, lambda: done.set_result(True) if pub.poll() is not None else None)
     guard = threading.Timer(90.0, pub.kill)
@@ -213,11 +215,13 @@ def test_live_bridge_republishes_a_replayed_run_by_name(bag):
         out = bridge.communicate(timeout=60)[0]
         node.destroy_node()
         rclpy.try_shutdown()
-    assert pub.returncode == 0 and bridge.returncode == 0, out
+    replay_err = pub.stderr.read()
+    assert pub.returncode == 0 and bridge.returncode == 0, (out, replay_err)
     rec = topics.CONTROLLER_STATUS_RECORD
     samples = [int(m.position[0]) for m in got if list(m.name) == list(rec.fields)]
     n = len(trace['t_s'])
-    assert len(set(samples)) >= 0.9 * n, (len(samples), n, out)
+    assert len(set(samples)) >= 0.9 * n, (len(samples), min(samples, default=None), n, out,
+                                          replay_err)
     m = got[-1]
     k = int(m.position[0])
     assert m.position[rec.index('theta_hat')] == trace['theta_hat'][k]

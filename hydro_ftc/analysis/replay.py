@@ -42,18 +42,20 @@ Publishing::
                                    [--domain-id N | --current-domain]
 
 publishes every recorded message (serialized CDR bytes, ``Publisher.publish(bytes)`` =
-``publish_raw`` in rclpy >= Jazzy) on its topic with the recorded log-time spacing divided by
-R, with publishers of the recorded types and the recorded offered QoS (reliability,
-durability; ``/hydro/fault_flag`` always transient local). Ctrl-C stops it cleanly (exit 130).
-By default it publishes on a free domain of its own (reserved with
+``publish_raw`` in rclpy >= Jazzy) on its topic with the recorded log-time spacing divided by R,
+with publishers of the recorded types and the recorded offered QoS (reliability, durability;
+``/hydro/fault_flag`` always transient local). Ctrl-C stops it cleanly (exit 130). By default it
+publishes on a free domain of its own (reserved with
 :func:`hydro_ftc.graph_env.allocate_domain`, printed on stderr), so that replaying a bag never
 feeds a graph running on this machine by accident (its old samples would be stray traffic to
 that graph, issue 14). ``--domain-id N`` publishes on N; ``--current-domain`` on the current
-``ROS_DOMAIN_ID`` (0 if unset) - into a running monitor or graph on purpose. Localhost
-discovery either way (:mod:`hydro_ftc.graph_env`). The first message goes out once every
-topic has a subscriber (at most ``--wait-s`` S) and :data:`MATCH_SETTLE_S` after the last
-one was seen: a writer sees a subscriber before that reader knows the writer, and a
-best-effort reader drops samples of writers it does not know yet.
+``ROS_DOMAIN_ID`` (0 if unset) - into a running monitor or graph on purpose. Localhost discovery
+either way (:mod:`hydro_ftc.graph_env`). The first message goes out once every topic has a
+subscriber (at most ``--wait-s`` S, default 3.5 s: a new participant was found by a running one
+only after more than 2 s in 1 of 2 measured runs - Fast DDS announces a participant again every
+3 s when its first announcements were missed) and :data:`MATCH_SETTLE_S` after the last one was
+seen: a writer sees a subscriber before that reader knows the writer, and a best-effort reader
+drops samples of writers it does not know yet.
 
 Progress on stderr (:class:`hydro_ftc.app.progress.PublishProgress`; ``--quiet``: only the
 closing line): what it waits for (how many topics have a subscriber yet, once a second; at the
@@ -400,7 +402,7 @@ def bag_extent(bag_dir: str | Path,
 
 
 def publish_bag(bag_dir: str | Path, rate: float = 1.0, topics: list[str] | None = None,
-                wait_s: float = 1.0, linger_s: float = 0.5,
+                wait_s: float = 3.5, linger_s: float = 0.5,
                 progress: PublishProgress | None = None) -> int:
     """Publish the bag's messages with their recorded timing / ``rate``; returns the count.
 
@@ -504,10 +506,12 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument('--topics', nargs='+', default=None, help='publish only these topics')
     ap.add_argument('--quiet', action='store_true',
                     help='--publish: no progress lines (the closing line stays)')
-    ap.add_argument('--wait-s', type=float, default=1.0,
-                    help='discovery time before the first message is published (s): '
-                    'publishing starts once every topic has a subscriber, or after this, '
-                    'and at least 0.5 s after the last subscriber was seen')
+    ap.add_argument('--wait-s', type=float, default=3.5,
+                    help='discovery time before the first message is published (s; default '
+                    '3.5: finding a participant took more than 2 s in 1 of 2 measured runs, '
+                    'within the 3 s announcement period): publishing starts once every topic '
+                    'has a subscriber, or after this, and at least 0.5 s after the last '
+                    'subscriber was seen')
     where = ap.add_mutually_exclusive_group()
     where.add_argument('--domain-id', type=int, default=None,
                        help='ROS_DOMAIN_ID to publish on (default: a free one, printed)')
