@@ -6,6 +6,7 @@
                                                [--scenario config/scenarios/case1.yaml]
                                                [--cpus auto] [--realtime-record]
                                                [--topology 'today;logs;norec']
+                                               [--baseline DIR]
                                                [--skip-lockstep] [--skip-realtime]
 
 floor: the 2-process rclpy ping-pong (benchmarks/rclpy_pingpong.py: EventsExecutor, reliable,
@@ -88,10 +89,19 @@ def fault_flag_expected(bag_dir):
     return (1 + sum(a != b for a, b in zip(flags, flags[1:]))) if flags else 0
 
 
-def run(scenario_file, out, mode, probe, record=False, cpus='auto'):
-    proc = launch(scenario_file, out, '--mode', mode, '--cpus', cpus,
-                  observers='probe' if probe else '', env=probe.env if probe else None,
-                  record=record)
+def run(scenario_file, out, mode, probe, record=False, cpus='auto', tree=None):
+    if tree is None:
+        proc = launch(scenario_file, out, '--mode', mode, '--cpus', cpus,
+                      observers='probe' if probe else '', env=probe.env if probe else None,
+                      record=record)
+    else:  # another checkout's code (--baseline), with this venv
+        import subprocess
+        from hydro_ftc.graph_env import graph_environment
+        env = dict(graph_environment(), PYTHONPATH=str(tree))
+        proc = subprocess.Popen(
+            [sys.executable, '-m', 'hydro_ftc.app.run', str(scenario_file), '--out', str(out),
+             '--quiet', '--mode', mode, '--cpus', cpus] + ([] if record else ['--no-record']),
+            env=env, cwd=tree, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     code, _, err = finish(proc, timeout=3600)
     if code != 0:
         print(f'run --cpus {cpus} failed ({code}):\n{err}', file=sys.stderr)
@@ -153,6 +163,10 @@ def main(argv=None):
     ap.add_argument('--placements', default='auto;off',
                     help='--cpus values of the lockstep runs, separated by ";" (e.g. '
                          '"auto;off;plant=0,controller=1,detector=0,recorder=1")')
+    ap.add_argument('--baseline', default=None, metavar='DIR',
+                    help='also run the lockstep runs (first placement) with the code of '
+                         'another checkout DIR (e.g. `git worktree add DIR main`), interleaved '
+                         'with this one: a before/after ratio measured in the same window')
     ap.add_argument('--floor-round-trips', type=int, default=10000,
                     help='round trips of each rclpy ping-pong floor measurement')
     ap.add_argument('--realtime-record', action='store_true',
@@ -192,6 +206,13 @@ def main(argv=None):
                             record=record, cpus=cpus)
                     if r.get('plant_summary'):
                         results.setdefault((record, cpus), []).append(r)
+                if args.baseline:
+                    r = run(scen_file, tmp / f'lockstep_baseline_{record}_{i}', 'lockstep', None,
+                            record=record, cpus=placements[0],
+                            tree=Path(args.baseline).resolve())
+                    if r.get('plant_summary'):
+                        results.setdefault((record, f'{placements[0]} (baseline '
+                                                    f'{args.baseline})'), []).append(r)
             for pattern in patterns:
                 skeleton.setdefault(pattern, []).append(
                     topology_floor.measure_retry(pattern, samples))
