@@ -119,7 +119,7 @@ def test_replay_with_longer_persistence_moves_detection_as_simulation_predicts(r
 def test_bag_log_times_are_the_simulated_sample_times(recorded_run, offline):
     """Lockstep: every per-sample record is logged at its own t_k (the recorder dates it from
     its data), although the plant publishes /clock only every `batch` samples (issue 15: one
-    DDS delivery less per sample); /clock still reaches t_n at the end."""
+    DDS delivery less per sample): /clock holds only t_k of every `batch`-th sample and t_n."""
     from hydro_ftc.bag.cdr import RawCodec, decode_clock
     from hydro_ftc.bag.reader import read_messages
     from hydro_ftc.core import topics
@@ -139,4 +139,24 @@ def test_bag_log_times_are_the_simulated_sample_times(recorded_run, offline):
     assert dated == {t: n for t in codecs}
     batch = NODE_DEFAULTS['batch']
     want = [round(k * T * 1e9) for k in range(0, n, batch)] + [round(n * T * 1e9)]
-    assert clocks == want
+    # /clock is best effort (rclpy TimeSource QoS): a copy may be lost, never one too many
+    assert set(clocks) <= set(want) and clocks == sorted(clocks), clocks[:20]
+    assert len(clocks) >= len(want) - 2, (len(clocks), len(want))
+
+
+def test_recorder_takes_the_per_sample_records_from_their_batched_logs(recorded_run):
+    """Lockstep: the recorder subscribes the batched log copies (/hydro/log/*, one delivery per
+    `batch` samples) instead of state, command and detector status (one per sample each), and
+    writes their rows back as the records' own messages: the bag has the record topics, full
+    (test_bag_is_a_rosbag2_directory_with_every_sample), and no log topic."""
+    from hydro_ftc.core import topics
+    _, out = recorded_run
+    log = (out / 'logs' / 'recorder.log').read_text()
+    for log_topic, record in topics.LOG_TOPICS.items():
+        assert f'recording {record.topic} [std_msgs/msg/Float64MultiArray] from its batched ' \
+               f'log {log_topic}' in log, log
+    meta = yaml.safe_load((out / 'bag' / 'metadata.yaml').read_text())
+    names = {t['topic_metadata']['name']
+             for t in meta['rosbag2_bagfile_information']['topics_with_message_count']}
+    assert not names & set(topics.LOG_TOPICS), names
+    assert set(topics.LOG_TOPIC_OF) <= names

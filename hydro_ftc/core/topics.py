@@ -136,6 +136,17 @@ RECORDS = (STATE_RECORD, COMMAND_RECORD, CONTROLLER_STATUS_RECORD, DETECTOR_STAT
 """Every per-sample record type, in trace order."""
 RECORD_BY_TOPIC: Dict[str, RecordType] = {r.topic: r for r in RECORDS}
 
+LOG_TOPICS: Dict[str, RecordType] = {
+    '/hydro/log/' + r.name: r for r in RECORDS if not r.batched}
+"""Lockstep only: the recorder's batched copy of each 1-row record (``/hydro/log/state``,
+``/hydro/log/command``, ``/hydro/log/detector_status``; batched layout, every ``batch``
+samples + the rest at the end). The per-sample topic then reaches only the loop's nodes (and
+observers that want it), the recorder one message per ``batch`` samples; the recorder writes
+each row into the bag as the 1-row message of the record's own topic - the bytes the node
+publishes there - dated t_k (``hydro_ftc.ros.recorder_node``), so a bag is the same either way."""
+LOG_TOPIC_OF: Dict[str, str] = {r.topic: log for log, r in LOG_TOPICS.items()}
+"""record topic -> its log topic (the 1-row records only)."""
+
 STATE = STATE_RECORD.topic
 STATE_FIELDS = STATE_RECORD.fields
 COMMAND = COMMAND_RECORD.topic

@@ -10,7 +10,8 @@ order). realtime: each state is computed at once with the latest flag received. 
 ``/hydro/controller_status`` (:data:`~hydro_ftc.core.topics.CONTROLLER_STATUS_RECORD`, one row per
 sample) every ``batch`` samples in the batched layout (the remaining rows when the run ends),
 and ``/diagnostics`` (OK; WARN when inputs were rejected; STALE when no state came for
-``stale_after_s`` during a run).
+``stale_after_s`` during a run). lockstep: the commands also as batched rows on
+``/hydro/log/command`` for the recorder (:mod:`hydro_ftc.ros.record_log`).
 
 Every input must carry the token of the run followed (:mod:`hydro_ftc.core.traffic`; else
 ``foreign``), is validated (:func:`hydro_ftc.core.engine.validate`) and must fall in the sample
@@ -37,8 +38,10 @@ from ..core.engine import ControllerStage, InvalidRecord, LockstepInputs, valida
 from ..core.isolation import adaptation_flag
 from ..core.traffic import SampleLedger, window
 from . import qos
-from .graph import RunFollower, missing_publishers, missing_subscribers, run_node
+from .graph import RunFollower, missing_observers, missing_publishers, missing_subscribers, \
+    run_node
 from .messages import BatchPacker, RawCodec
+from .record_log import RecordLog
 from .run_config import RunConfigPublisher
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
@@ -67,6 +70,9 @@ class ControllerNode(RunFollower, Node):
         self.stage = ControllerStage(self.scenario)
         self.adapt_isolated = self.stage.controller.dm.adapt_isolated
 
+        # lockstep: the recorder's batched copy of the commands (record_log), before the topic
+        self.cmd_log = (RecordLog(self, topics.COMMAND_RECORD, values['batch'])
+                        if self.mode == 'lockstep' else None)
         self.pub_cmd = self.create_publisher(Float64MultiArray, topics.COMMAND, qos.SAMPLE_PUB)
         self.pub_ctl = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATUS,
                                              qos.SAMPLE_PUB)
@@ -100,7 +106,11 @@ class ControllerNode(RunFollower, Node):
 
     def _missing(self):
         obs = self.observers
-        return (missing_subscribers(self, self.pub_cmd, topics.COMMAND, ['plant'] + obs)
+        commands = [(self.pub_cmd, topics.COMMAND)]
+        if self.cmd_log is not None:  # an observer may take the commands from the log
+            commands.append((self.cmd_log.publisher, self.cmd_log.topic))
+        return (missing_subscribers(self, self.pub_cmd, topics.COMMAND, ['plant'])
+                + missing_observers(self, commands, obs)
                 + missing_subscribers(self, self.pub_ctl, topics.CONTROLLER_STATUS, obs)
                 + missing_publishers(self, self.sub_det, topics.DETECTOR_STATUS,
                                      ['detector']))
@@ -115,6 +125,8 @@ class ControllerNode(RunFollower, Node):
         for codec in (self.state_codec, self.det_codec, self.cmd_codec):
             codec.set_token(token)
         self.ctl_packer.set_token(token)
+        if self.cmd_log is not None:
+            self.cmd_log.set_token(token)
 
     # --- inputs ---------------------------------------------------------------------------
     def _on_state(self, data):
@@ -187,6 +199,8 @@ class ControllerNode(RunFollower, Node):
     def _compute(self, state, flag_prev):
         command, status = self.stage.compute(state, flag_prev)
         self.pub_cmd.publish(self.cmd_codec.encode(*command))
+        if self.cmd_log is not None:
+            self.cmd_log.add(command)
         batch = self.ctl_packer.add(*status)
         if batch is not None:
             self.pub_ctl.publish(batch)
@@ -208,10 +222,20 @@ class ControllerNode(RunFollower, Node):
             f'end of run: computed {self.computed} samples; rejected inputs: '
             f'{self.inputs.as_text() or "none"}; slow-path decodes: state '
             f'{self.state_codec.fallbacks}, detector status {self.det_codec.fallbacks}')
+        self.flush_batches()
+        logs = (self.cmd_log.publisher,) if self.cmd_log is not None else ()
+        return (self.pub_cmd, self.pub_ctl) + logs
+
+    def flush_batches(self) -> list:
+        """Publish the rows waiting in the batches (end of run, or a stop by a signal); the
+        publishers used."""
         status = self.ctl_packer.flush()
         if status is not None:
             self.pub_ctl.publish(status)
-        return (self.pub_cmd, self.pub_ctl)
+        if self.cmd_log is None:
+            return [self.pub_ctl]
+        self.cmd_log.flush()
+        return [self.pub_ctl, self.cmd_log.publisher]
 
 
 def main(args: list[str] | None = None) -> None:

@@ -3,10 +3,12 @@
 Computes V3 (39), Vr (42), I_m (45) and r (46) from ``/hydro/state`` and the shared design
 parameters only, and publishes per sample ``/hydro/detector_status``
 (:data:`~hydro_ftc.core.topics.DETECTOR_STATUS_RECORD`) and ``/hydro/residual``
-(std_msgs/Float64); ``/hydro/fault_flag`` (std_msgs/Bool) once at the first sample and then on
-every change of I_m, latched (reliable, transient local, depth 1: a late subscriber gets the
-current flag and nothing else; every transition is also in the per-sample ``i_m`` of
-detector_status, which the recorder keeps in full). ``/hydro/fault_class`` (std_msgs/String,
+(std_msgs/Float64; lockstep: the statuses also as batched rows on
+``/hydro/log/detector_status`` for the recorder, :mod:`hydro_ftc.ros.record_log`);
+``/hydro/fault_flag`` (std_msgs/Bool) once at the first sample and then on every change
+of I_m, latched (reliable, transient local, depth 1: a late subscriber gets the current flag
+and nothing else; every transition is also in the per-sample ``i_m`` of detector_status,
+which the recorder keeps in full). ``/hydro/fault_class`` (std_msgs/String,
 JSON: class, time, confidence, evidence; :data:`~hydro_ftc.core.topics.FAULT_CLASS`) at the first
 sample and on every change of the isolated class, latched the same way; the class of every
 sample is the ``fault_class`` field of detector_status. ``/diagnostics`` also carries
@@ -45,8 +47,9 @@ from ..core.engine import DetectorStage, validate
 from ..core.traffic import SampleLedger, window
 from . import qos
 from .diagnostics import Status, Updater
-from .graph import RunFollower, missing_subscribers, run_node
+from .graph import RunFollower, missing_observers, missing_subscribers, run_node
 from .messages import RawCodec
+from .record_log import RecordLog
 from .run_config import RunConfigPublisher
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
@@ -74,6 +77,9 @@ class DetectorNode(RunFollower, Node):
         self.stage = DetectorStage(self.scenario)
         self.detector = self.stage.detector
 
+        # lockstep: the recorder's batched copy of the statuses (record_log), before the topic
+        self.det_log = (RecordLog(self, topics.DETECTOR_STATUS_RECORD, values['batch'])
+                        if self.mode == 'lockstep' else None)
         self.pub_det = self.create_publisher(Float64MultiArray, topics.DETECTOR_STATUS,
                                              qos.SAMPLE_PUB)
         self.pub_flag = self.create_publisher(Bool, topics.FAULT_FLAG, qos.LATCHED)
@@ -100,8 +106,11 @@ class DetectorNode(RunFollower, Node):
 
     def _missing(self):
         obs = self.observers
-        return (missing_subscribers(self, self.pub_det, topics.DETECTOR_STATUS,
-                                    ['controller'] + obs)
+        statuses = [(self.pub_det, topics.DETECTOR_STATUS)]
+        if self.det_log is not None:  # an observer may take the statuses from the log
+            statuses.append((self.det_log.publisher, self.det_log.topic))
+        return (missing_subscribers(self, self.pub_det, topics.DETECTOR_STATUS, ['controller'])
+                + missing_observers(self, statuses, obs)
                 + missing_subscribers(self, self.pub_flag, topics.FAULT_FLAG, obs)
                 + missing_subscribers(self, self.pub_res, topics.RESIDUAL, obs))
         # /hydro/fault_class is latched: a subscriber that comes late still gets the class
@@ -115,6 +124,8 @@ class DetectorNode(RunFollower, Node):
     def _set_token(self, token):
         self.state_codec.set_token(token)
         self.det_codec.set_token(token)
+        if self.det_log is not None:
+            self.det_log.set_token(token)
 
     def _on_state(self, data):
         values = self.state_codec.decode(data)
@@ -132,6 +143,8 @@ class DetectorNode(RunFollower, Node):
         rec = self.stage.update(state)
         self.pub_det.publish(self.det_codec.encode(*rec))  # first: the controller waits for it
         self.pub_res.publish(encode_float64(rec.residual))  # raw CDR: no message conversion
+        if self.det_log is not None:
+            self.det_log.add(rec)
         flag = rec.i_m > 0.5
         if flag != self.flag_published:
             self.flag_msg.data = flag
@@ -253,7 +266,17 @@ class DetectorNode(RunFollower, Node):
                                f'decision, bound restarted) {self.stage.outside}; rejected inputs: '
                                f'{self.inputs.as_text() or "none"}; slow-path '
                                f'decodes: state {self.state_codec.fallbacks}')
-        return (self.pub_det, self.pub_flag, self.pub_res, self.pub_class)
+        self.flush_batches()
+        logs = (self.det_log.publisher,) if self.det_log is not None else ()
+        return (self.pub_det, self.pub_flag, self.pub_res, self.pub_class) + logs
+
+    def flush_batches(self) -> list:
+        """Publish the rows waiting in the log batch (end of run, or a stop by a signal); the
+        publishers used."""
+        if self.det_log is None:
+            return []
+        self.det_log.flush()
+        return [self.det_log.publisher]
 
 
 def main(args: list[str] | None = None) -> None:

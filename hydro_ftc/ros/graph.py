@@ -16,7 +16,7 @@ import os
 import struct
 import sys
 import time
-from typing import Any, Callable, Collection, Mapping
+from typing import Any, Callable, Collection, Mapping, Sequence
 
 import rclpy
 from rclpy.clock import Clock, ClockType
@@ -49,6 +49,21 @@ def missing_subscribers(node: Any, publisher: Any, topic: str, required: Collect
     missing = [f'{n} on {topic}' for n in required if n not in names]
     if not missing and publisher.get_subscription_count() < len(required):
         missing = [f'DDS match on {topic}']
+    return missing
+
+
+def missing_observers(node: Any, outputs: Sequence[tuple[Any, str]],
+                      required: Collection[str]) -> list[str]:
+    """Names in ``required`` subscribed to none of ``outputs`` (``[(publisher, topic), ...]``,
+    e.g. a record topic and its lockstep log copy, :data:`hydro_ftc.core.topics.LOG_TOPICS`:
+    an observer may take either), or ['<matching>'] while fewer DDS matches than names."""
+    names: set[str] = set()
+    for _, topic in outputs:
+        names |= {i.node_name for i in node.get_subscriptions_info_by_topic(topic)}
+    either = ' or '.join(topic for _, topic in outputs)
+    missing = [f'{n} on {either}' for n in required if n not in names]
+    if not missing and sum(p.get_subscription_count() for p, _ in outputs) < len(required):
+        missing = [f'DDS match on {either}']
     return missing
 
 
@@ -528,6 +543,10 @@ def run_node(node_cls: Callable[[dict], Any], node_name: str, args: list[str] | 
             code = int(node.stop.result() or 0)
         elif stop:
             node.get_logger().info(f'stopped by {stop.describe()}')
+            flush = getattr(node, 'flush_batches', None)
+            if flush is not None and rclpy.ok():  # the partial batches are not lost on Ctrl-C
+                for pub in flush():  # (reliable: delivered before the writers go)
+                    pub.wait_for_all_acked(Duration(seconds=1.0))
     except ExternalShutdownException:
         code = 0
     finally:

@@ -6,9 +6,10 @@ Publishes per sample k ``/hydro/state`` (:data:`~hydro_ftc.core.topics.STATE_REC
 ``/clock`` at the end of a run) and ``/hydro/plant_truth``
 (:data:`~hydro_ftc.core.topics.PLANT_TRUTH_RECORD`, one row per sample, batched layout; the rest
 at the end of the run); ``/hydro/plant_failsafe`` (std_msgs/Bool, latched) when the command
-watchdog trips or recovers; subscribes ``/hydro/command``. Owns the fault: ``fault.ct``,
-``fault.mu``, ``fault.t_f_s`` may be set while running (``ros2 param set /plant fault.ct
-4.5e-7``) and take effect from the next integration step, with the onset rule of
+watchdog trips or recovers; lockstep: the states also as batched rows on ``/hydro/log/state``
+for the recorder (:mod:`hydro_ftc.ros.record_log`); subscribes ``/hydro/command``. Owns the
+fault: ``fault.ct``, ``fault.mu``, ``fault.t_f_s`` may be set while running (``ros2 param set
+/plant fault.ct 4.5e-7``) and take effect from the next integration step, with the onset rule of
 :meth:`PlantStage.set_fault <hydro_ftc.core.engine.PlantStage.set_fault>` (a fault injected live
 starts at the current sample; the truth records the onset applied); service
 ``~/clear_fault`` (std_srvs/Trigger) sets ``fault.ct = 0``.
@@ -60,9 +61,10 @@ from ..core.timing import Ring, latency_stats_ms
 from ..core.traffic import MAX_MESSAGE_BYTES, SampleLedger, run_token, window
 from . import qos
 from .diagnostics import Status, Updater
-from .graph import InputGuard, StartupWait, TrafficWatch, missing_publishers, \
-    missing_subscribers, run_node, steady_clock
+from .graph import InputGuard, StartupWait, TrafficWatch, missing_observers, \
+    missing_publishers, missing_subscribers, run_node, steady_clock
 from .messages import BatchPacker, ForeignRunToken, RawCodec, run_status_msg
+from .record_log import RecordLog
 from .run_config import RunConfigPublisher
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
@@ -100,6 +102,7 @@ class PlantNode(Node):
                                                  values['failsafe_hold_gain_vpm']))
         self.lockstep_timeout_s = values['lockstep_timeout_s']
         self.max_rtf = values['max_rtf']
+        self.batch = values['batch']
         self.stop = Future()
         self.steady = steady_clock()
         self.inputs = InputGuard(self)
@@ -107,6 +110,10 @@ class PlantNode(Node):
     def _create_publishers(self) -> None:
         """/clock, state, truth, run status, fail-safe flag and the /diagnostics updater."""
         self.pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, qos.CLOCK)
+        # lockstep: the recorder's batched copy of the states, created before the per-sample
+        # topic so that a recorder discovering /hydro/state already sees its log (record_log)
+        self.state_log = (RecordLog(self, topics.STATE_RECORD, self.batch)
+                          if self.mode == 'lockstep' else None)
         self.pub_state = self.create_publisher(Float64MultiArray, topics.STATE, qos.SAMPLE_PUB)
         self.pub_truth = self.create_publisher(Float64MultiArray, topics.PLANT_TRUTH,
                                                qos.SAMPLE_PUB)
@@ -142,6 +149,8 @@ class PlantNode(Node):
         self.state_codec = RawCodec(topics.STATE_FIELDS, self.token)
         self.cmd_codec = RawCodec(topics.COMMAND_FIELDS, self.token)
         self.truth_packer = BatchPacker(topics.PLANT_TRUTH_FIELDS, values['batch'], self.token)
+        if self.state_log is not None:
+            self.state_log.set_token(self.token)
         # /clock every `batch` samples (use_sim_time needs no more; the recorder dates each
         # per-sample record by its own t_s): one delivery and publish less per sample
         self.clock_every = values['batch']
@@ -209,8 +218,12 @@ class PlantNode(Node):
 
     def _missing(self) -> list:
         obs = self.observers
+        states = [(self.pub_state, topics.STATE)]
+        if self.state_log is not None:  # an observer may take the states from the log
+            states.append((self.state_log.publisher, self.state_log.topic))
         return (missing_subscribers(self, self.pub_state, topics.STATE,
-                                    ['controller', 'detector'] + obs)
+                                    ['controller', 'detector'])
+                + missing_observers(self, states, obs)
                 + missing_subscribers(self, self.pub_truth, topics.PLANT_TRUTH, obs)
                 + missing_publishers(self, self.sub_cmd, topics.COMMAND, ['controller']))
 
@@ -244,6 +257,8 @@ class PlantNode(Node):
         self.pub_time[k % len(self.pub_time)] = time.monotonic()
         # the state first: it is the critical path (controller); everything else after it
         self.pub_state.publish(self.state_codec.encode(*state))
+        if self.state_log is not None:
+            self.state_log.add(state)
         if k >= self.next_clock_k:  # (realtime may skip the multiple of clock_every)
             self._publish_clock(k)
             self.next_clock_k = (k // self.clock_every + 1) * self.clock_every
@@ -439,6 +454,17 @@ class PlantNode(Node):
             ('stray_publishers', self.traffic.as_text() or 'none')):
             st.add(key, value)
 
+    def flush_batches(self) -> list:
+        """Publish the rows waiting in the batches (end of run, or a stop by a signal); the
+        publishers used."""
+        truth = self.truth_packer.flush()
+        if truth is not None:
+            self.pub_truth.publish(truth)
+        if self.state_log is None:
+            return [self.pub_truth]
+        self.state_log.flush()
+        return [self.pub_truth, self.state_log.publisher]
+
     def _finish(self, state: str, code: int = 0) -> None:
         if self.finished:
             return
@@ -447,9 +473,7 @@ class PlantNode(Node):
         for timer in (self._tick_timer, self._pace_timer):
             if timer is not None:
                 timer.cancel()
-        truth = self.truth_packer.flush()
-        if truth is not None:
-            self.pub_truth.publish(truth)
+        self.flush_batches()
         self._publish_clock(self.k)
         summary = self.summary()
         self.pub_status.publish(self._status(state, sample=self.k, last_sample=self.k - 1,
@@ -457,7 +481,8 @@ class PlantNode(Node):
         self._publish_diagnostics()
         self.get_logger().info('run ' + state + ': ' + json.dumps(summary))
         print('HYDRO_FTC_SUMMARY ' + json.dumps(summary), flush=True)
-        for pub in (self.pub_status, self.pub_state, self.pub_truth):
+        logs = [self.state_log.publisher] if self.state_log is not None else []
+        for pub in [self.pub_status, self.pub_state, self.pub_truth] + logs:
             pub.wait_for_all_acked(Duration(seconds=2.0))
         self.stop.set_result(code)
 

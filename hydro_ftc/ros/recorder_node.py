@@ -86,8 +86,11 @@ from hydro_ftc.graph_env import confine_current_process
 from hydro_ftc.ros.diagnostics import Status, Updater
 from hydro_ftc.ros.graph import quiet_garbage_collector
 from hydro_ftc.ros.spin import init, spin
-from hydro_ftc.bag.cdr import RawCodec
-from hydro_ftc.core.topics import RECORDS
+from std_msgs.msg import Float64MultiArray
+
+from hydro_ftc.bag.cdr import FLOAT64_MULTI_ARRAY, RawCodec, decode_float64_multi_array, \
+    parse_layout
+from hydro_ftc.core.topics import LOG_TOPICS, RECORDS, RecordType
 
 NODE_NAME = 'recorder'
 DEFAULT_COMPRESSION = 'zstd'
@@ -159,6 +162,14 @@ class RecorderNode(Node):
         """The bag writer's failure (an exception), set on the writer thread."""
         self.dropped = 0
         """Messages received after the writer failed (not recorded)."""
+        self.malformed = 0
+        """Log messages (lockstep batched copies) that were not of their record's layout."""
+        self._direct: dict[str, Any] = {}
+        """record topic -> its direct subscription beside the log (:meth:`_subscribe_direct`)."""
+        self._log_token: dict[str, int] = {}
+        """record topic -> the run token of its latest log message."""
+        self._pending: dict[str, list] = {}
+        """record topic -> direct messages (bytes, log time, token) waiting for the log's token."""
         self.stop_future = Future()
         self.bag = BagWriter(
             p['bag_path'] or default_bag_path(), compression=p['compression'],
@@ -235,18 +246,67 @@ class RecorderNode(Node):
                                    reason='recorder parameters are fixed at start-up')
 
     def discover(self) -> None:
-        """Subscribe to every wanted topic that has a publisher and is not yet recorded."""
-        for name, types in self.get_topic_names_and_types():
+        """Subscribe to every wanted topic that has a publisher and is not yet recorded.
+
+        A lockstep log topic (:data:`~hydro_ftc.core.topics.LOG_TOPICS`) is recorded as its
+        record's own topic (:meth:`_subscribe_log`), and then that topic is not subscribed
+        itself; a record topic subscribed directly first (its log appeared later) keeps that.
+        """
+        listed = dict(self.get_topic_names_and_types())
+        # log topics first: a record topic whose log is there is recorded through the log
+        for name in sorted(listed, key=lambda n: n not in LOG_TOPICS):
+            record = LOG_TOPICS.get(name)
+            target = record.topic if record is not None else name
             if name in self._recorded or name in self._skipped:
                 continue
-            if self._wanted and name not in self._wanted:
+            if self._wanted and target not in self._wanted:
                 continue
-            if not self._wanted and name in self._excluded:
+            if not self._wanted and target in self._excluded:
                 continue
             publishers = self.get_publishers_info_by_topic(name)
             if not publishers:
                 continue
-            self._subscribe(name, types, publishers)
+            if record is not None:
+                if target in self._recorded:  # recorded directly: never twice
+                    self._skipped.add(name)
+                else:
+                    self._subscribe_log(name, record, publishers)
+                continue
+            self._subscribe(name, listed[name], publishers)
+        for name, record in LOG_TOPICS.items():
+            if name in self._recorded and record.topic not in self._direct:
+                owners = {i.node_name for i in self.get_publishers_info_by_topic(name)}
+                others = sorted({i.node_name for i in
+                                 self.get_publishers_info_by_topic(record.topic)} - owners)
+                if owners and others:
+                    self._subscribe_direct(record, others)
+
+    def _subscribe_direct(self, record: RecordType, others: list[str]) -> None:
+        """A record taken from its log also has other publishers on its own topic: record the
+        topic's messages of every other run token too (the graph's own come through the log),
+        so that the bag stays a record of the wire (issue 14: foreign traffic is in the bag,
+        the analysis leaves it out and says so)."""
+        topic = record.topic
+        profiles = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
+        self._direct[topic] = self.create_subscription(
+            Float64MultiArray, topic, self._make_direct_callback(record),
+            subscription_qos(profiles, self._depth), raw=True)
+        self.get_logger().warning(
+            f'{topic} has publishers other than its log\'s ({", ".join(others)}): recording '
+            'its messages of other run tokens from the topic itself')
+
+    def _subscribe_log(self, name: str, record: RecordType, publishers: list) -> None:
+        """Record the batched log ``name`` as the 1-row messages of ``record.topic``."""
+        profiles = [info.qos_profile for info in
+                    self.get_publishers_info_by_topic(record.topic) or publishers]
+        self.bag.add_topic(record.topic, FLOAT64_MULTI_ARRAY,
+                           [profile_from_qos(p) for p in profiles])
+        sub = self.create_subscription(Float64MultiArray, name,
+                                       self._make_log_callback(record),
+                                       subscription_qos(profiles, self._depth), raw=True)
+        self._recorded[name] = self._recorded[record.topic] = sub
+        self.get_logger().info(f'recording {record.topic} [{FLOAT64_MULTI_ARRAY}] from its '
+                               f'batched log {name}')
 
     def _subscribe(self, name: str, types: list[str], publishers: list) -> None:
         type_name = types[0]
@@ -307,6 +367,92 @@ class RecorderNode(Node):
                 self.max_callback_s = duration
         return on_message
 
+    def _make_direct_callback(self, record: RecordType) -> Callable[[bytes], None]:
+        """A message on a record's own topic (:meth:`_subscribe_direct`): written unless it
+        carries the run token of the record's log (the graph's own message, written from the
+        log); undecided until the log's token is known (:attr:`_pending`)."""
+        topic, write = record.topic, self.bag.write
+        time_of, clock, sim_ns = sim_time_reader(topic), self.get_clock(), self._sim_ns
+        from_data, log_token = self._clock_from_topic, self._log_token
+        pending = self._pending.setdefault(topic, [])
+
+        def on_direct(data: bytes) -> None:
+            t = time_of(data) if (from_data and time_of is not None) else None
+            if t is None:
+                t = sim_ns[0] if from_data else clock.now().nanoseconds
+            try:
+                token: int | None = decode_float64_multi_array(bytes(data)).layout.data_offset
+            except ValueError:  # not a Float64MultiArray: a record of the wire all the same
+                token = None
+            if topic not in log_token:
+                pending.append((data, t, token))
+                return
+            if token != log_token[topic]:
+                try:
+                    write(topic, data, t)
+                except BagWriteError:
+                    self.dropped += 1
+        return on_direct
+
+    def _write_pending(self, topic: str, token: int | None) -> None:
+        """The direct messages held until the log's token was known: those of another token
+        (``token`` None: all of them - the log never came)."""
+        held = self._pending.get(topic)
+        while held:
+            data, t, tok = held.pop(0)
+            if token is None or tok != token:
+                try:
+                    self.bag.write(topic, data, t)
+                except BagWriteError:
+                    self.dropped += 1
+
+    def _make_log_callback(self, record: RecordType) -> Callable[[bytes], None]:
+        """Each row of a log message written as the record's 1-row message (the same bytes as
+        the node's per-sample publication, :class:`RawCodec`), dated its t_k in sim time."""
+        write, topic, fields = self.bag.write, record.topic, record.fields
+        codecs: dict[int, Callable[..., bytes]] = {}  # run token -> RawCodec(...).encode
+        log_token = self._log_token
+        clock = self.get_clock()
+        sim_ns = self._sim_ns
+        from_data = self._clock_from_topic
+        perf_counter = time.perf_counter
+
+        def on_log(data: bytes) -> None:
+            start = perf_counter()
+            try:
+                msg = decode_float64_multi_array(data)
+                n_rows = parse_layout(msg, fields)[1]
+                rows = msg.data.reshape(n_rows, len(fields)).tolist()
+            except ValueError as exc:  # not this record's batched layout
+                self.malformed += 1
+                if self.malformed == 1:
+                    self.get_logger().warning(f'{topic}: log message not recorded ({exc})')
+                return
+            token = msg.layout.data_offset  # each row with the run token it was sent with
+            if log_token.get(topic) != token:
+                log_token[topic] = token
+                self._write_pending(topic, token)
+            encode = codecs.get(token)
+            if encode is None:
+                encode = codecs[token] = RawCodec(fields, token).encode
+            now = None if from_data else clock.now().nanoseconds
+            try:
+                for row in rows:
+                    t = now
+                    if t is None:
+                        t_s = row[1]
+                        t = round(t_s * 1e9) if 0.0 <= t_s < 9.2e9 else sim_ns[0]
+                        if t > sim_ns[0]:
+                            sim_ns[0] = t
+                    write(topic, encode(*row), t)
+            except BagWriteError:
+                self.dropped += len(rows)
+                return
+            duration = perf_counter() - start
+            if duration > self.max_callback_s:
+                self.max_callback_s = duration
+        return on_log
+
     def _on_bag_error(self, exc: BaseException) -> None:
         """Writer thread: the bag cannot be written any more; end the spin (see main)."""
         self.fatal = exc
@@ -344,6 +490,8 @@ class RecorderNode(Node):
 
     def close(self) -> dict | None:
         """Close the bag (idempotent); returns its metadata dict (None if the writer failed)."""
+        for topic in list(self._pending):
+            self._write_pending(topic, self._log_token.get(topic))
         try:
             info = self.bag.close()
         except BagWriteError:

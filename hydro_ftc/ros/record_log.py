@@ -1,0 +1,49 @@
+"""The lockstep log copy of a 1-row record (:data:`hydro_ftc.core.topics.LOG_TOPICS`).
+
+In lockstep a node publishes each 1-row record (state, command, detector status) twice: per
+sample on the record's topic, for the loop's nodes, and as batched rows on the record's log
+topic, for the recorder. Every (message, reader) pair costs a DDS delivery - on the 2-vCPU
+machine a wake-up of the reader and most of a publish - so the recorder costs the loop one
+delivery per ``batch`` samples per record instead of one per sample (issue 15). The recorder
+writes the rows back into the bag as the record's own 1-row messages
+(:mod:`hydro_ftc.ros.recorder_node`); realtime keeps the per-sample topics only (there the
+receive time of each sample is the timing record). The batches carry the run token of the
+per-sample messages (``data_offset``), and the recorder writes each row with it.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
+
+from ..core import topics
+from . import qos
+from .messages import BatchPacker
+
+
+class RecordLog:
+    """Rows of ``record`` collected into batched messages on its log topic."""
+
+    def __init__(self, node: Node, record: topics.RecordType, batch: int, token: int = 0
+                 ) -> None:
+        self.topic = topics.LOG_TOPIC_OF[record.topic]
+        self.publisher = node.create_publisher(Float64MultiArray, self.topic, qos.SAMPLE_PUB)
+        self.packer = BatchPacker(record.fields, batch, token)
+
+    def set_token(self, token: int) -> None:
+        """The run token (``data_offset``) of the batches from now on, as on the record's own
+        topic (:func:`hydro_ftc.core.traffic.run_token`)."""
+        self.packer.set_token(token)
+
+    def add(self, values: Sequence[float]) -> None:
+        """Append the row of one sample; publish the batch when full."""
+        msg = self.packer.add(*values)
+        if msg is not None:
+            self.publisher.publish(msg)
+
+    def flush(self) -> None:
+        """Publish the rows waiting (end of run, stop)."""
+        msg = self.packer.flush()
+        if msg is not None:
+            self.publisher.publish(msg)
