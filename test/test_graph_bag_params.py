@@ -87,3 +87,12 @@ def test_the_launch_files_nodes_run_and_their_bag_analyses_right(tmp_path, monke
         for topic, st in run.timing['topics'].items():
             assert st['missing'] <= 10 and all(k >= n - 10 for k in st['missing_first']), \
                 (topic, st['missing_first'])
+        # the recorder takes the states from the plant's batched log: the rows of the batch
+        # unfinished at the Ctrl-C were published on the signal, so the bag has every state
+        # the probe saw (issue 15)
+        from hydro_ftc.bag.reader import read_messages
+        from hydro_ftc.core import topics
+        from hydro_ftc.ros.messages import RawCodec
+        codec = RawCodec(topics.STATE_FIELDS)
+        last = max(int(codec.decode(m.data)[0]) for m in read_messages(bags[0], [topics.STATE]))
+        assert last == probe.latest_sample(), (last, probe.latest_sample())
