@@ -11,7 +11,9 @@ sends k+1 on the answer to k. That is the plant <-> controller round trip with n
 detector and no bookkeeping: the fastest a 2-process rclpy lockstep can go on this machine.
 Prints one JSON line ``{"round_trips": N, "wall_s": ..., "steps_per_s": ...}`` (wall time from
 the first ping to the last answer). :func:`measure` runs it from another script
-(benchmarks/bench_graph.py).
+(benchmarks/bench_graph.py). Each side gives up with exit code 1 and a message when the other
+never appears (``STARTUP_DEADLINE_S``) or stops answering (``SILENCE_DEADLINE_S``), instead of
+spinning for ever.
 """
 import argparse
 import json
@@ -23,9 +25,13 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 PING, PONG = '/bench/ping', '/bench/pong'
+STARTUP_DEADLINE_S = 60.0
+"""Longest wait for the other side to be discovered (s)."""
+SILENCE_DEADLINE_S = 10.0
+"""Longest wait for the next message once the round trips have started (s)."""
 
 
-def _node(role, n):
+def _node(role, n, startup_deadline_s=STARTUP_DEADLINE_S):
     import rclpy
     from rclpy.node import Node
     from rclpy.task import Future
@@ -41,10 +47,24 @@ def _node(role, n):
     state, command = RawCodec(topics.STATE_FIELDS), RawCodec(topics.COMMAND_FIELDS)
     done = Future()
     out = {}
+    last = [time.monotonic(), False]  # time of the latest message, started yet
+
+    def alive():
+        last[0], last[1] = time.monotonic(), True
+
+    def watch():
+        quiet = time.monotonic() - last[0]
+        limit = SILENCE_DEADLINE_S if last[1] else startup_deadline_s
+        if quiet > limit and not done.done():
+            out['error'] = (f'{role}: no message from the other side for {quiet:.1f} s '
+                            f'(limit {limit:.0f} s, {"after" if last[1] else "before"} the start)')
+            done.set_result(False)
+    node.create_timer(1.0, watch)
     if role == 'pong':
         pub = node.create_publisher(Float64MultiArray, PONG, qos.SAMPLE_PUB)
 
         def on_ping(data):
+            alive()
             k = state.decode(data)[0]
             pub.publish(command.encode(k, k * 1e-3, 0.0))
             if k < 0:
@@ -59,6 +79,7 @@ def _node(role, n):
             pub.publish(state.encode(float(k), k * 1e-3, *row))
 
         def on_pong(data):
+            alive()
             k = int(command.decode(data)[0])
             if k < 0:
                 done.set_result(True)
@@ -74,11 +95,15 @@ def _node(role, n):
                 timer.cancel()
                 time.sleep(0.5)  # let both sides' reliable endpoints finish matching
                 t0[0] = time.perf_counter()
+                alive()
                 send(0)
         timer = node.create_timer(0.05, start)
     spin(node, stop_future=done)
     node.destroy_node()
     rclpy.try_shutdown()
+    if 'error' in out:
+        print(out['error'], file=sys.stderr)
+        raise SystemExit(1)
     if role == 'ping':
         print(json.dumps({'round_trips': n, 'wall_s': out['wall_s'],
                           'steps_per_s': n / out['wall_s']}))
@@ -115,12 +140,14 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--role', choices=('ping', 'pong'))
     ap.add_argument('--round-trips', type=int, default=10000)
+    ap.add_argument('--startup-deadline-s', type=float, default=STARTUP_DEADLINE_S,
+                    help='give up when the other side is not seen within this time (s)')
     ap.add_argument('--cpus', default='off',
                     help='"off" (no pinning) or PING_CPU,PONG_CPU, e.g. 0,0 or 0,1')
     args = ap.parse_args(argv)
     if args.role:
         sys.path.insert(0, str(ROOT))
-        _node(args.role, args.round_trips)
+        _node(args.role, args.round_trips, args.startup_deadline_s)
         return 0
     cpus = (None, None) if args.cpus == 'off' else tuple(int(c) for c in args.cpus.split(','))
     print(json.dumps(measure(args.round_trips, cpus=(cpus[1], cpus[0]), env=os.environ)))

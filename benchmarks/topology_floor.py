@@ -65,7 +65,7 @@ def recorder_topics(pattern):
     common = [t.CLOCK, t.PLANT_TRUTH, t.CONTROLLER_STATUS, t.FAULT_FLAG]
     if pattern == 'today':
         return [t.STATE, t.COMMAND, t.DETECTOR_STATUS, t.RESIDUAL] + common
-    logs = ['/hydro/log/state', '/hydro/log/command', '/hydro/log/detector_status']
+    logs = [t.LOG_TOPIC_OF[r] for r in (t.STATE, t.COMMAND, t.DETECTOR_STATUS)]
     return logs + ([t.RESIDUAL] if pattern == 'logs' else []) + common
 
 
@@ -127,7 +127,7 @@ def _role(role, pattern, n, batch):
     out = {}
     if role == 'plant':
         p_clock = pub(t.CLOCK, ClockMsg, qos.CLOCK, 0)
-        log = (_Batch(pub('/hydro/log/state', Float64MultiArray, qos.SAMPLE_PUB, 0),
+        log = (_Batch(pub(t.LOG_TOPIC_OF[t.STATE], Float64MultiArray, qos.SAMPLE_PUB, 0),
                       t.STATE_FIELDS, batch) if logs else None)
         p_state = pub(t.STATE, Float64MultiArray, qos.SAMPLE_PUB, 2)
         truth = _Batch(pub(t.PLANT_TRUTH, Float64MultiArray, qos.SAMPLE_PUB, 0),
@@ -197,7 +197,7 @@ def _role(role, pattern, n, batch):
         node.create_subscription(String, DONE, lambda m: done.set_result(True)
                                  if not done.done() else None, qos.LATCHED)
     if role == 'detector':
-        log = (_Batch(pub('/hydro/log/detector_status', Float64MultiArray, qos.SAMPLE_PUB, 0),
+        log = (_Batch(pub(t.LOG_TOPIC_OF[t.DETECTOR_STATUS], Float64MultiArray, qos.SAMPLE_PUB, 0),
                       t.DETECTOR_STATUS_FIELDS, batch) if logs else None)
         p_det = pub(t.DETECTOR_STATUS, Float64MultiArray, qos.SAMPLE_PUB, 1)
         p_res = pub(t.RESIDUAL, Float64, qos.SAMPLE_PUB, 0)
@@ -219,7 +219,7 @@ def _role(role, pattern, n, batch):
                     log.flush()
         sub(t.STATE, Float64MultiArray, on_state)
     elif role == 'controller':
-        log = (_Batch(pub('/hydro/log/command', Float64MultiArray, qos.SAMPLE_PUB, 0),
+        log = (_Batch(pub(t.LOG_TOPIC_OF[t.COMMAND], Float64MultiArray, qos.SAMPLE_PUB, 0),
                       t.COMMAND_FIELDS, batch) if logs else None)
         p_cmd = pub(t.COMMAND, Float64MultiArray, qos.SAMPLE_PUB, 1)
         ctl = _Batch(pub(t.CONTROLLER_STATUS, Float64MultiArray, qos.SAMPLE_PUB, 0),

@@ -41,7 +41,7 @@ from . import qos
 from .graph import RunFollower, missing_observers, missing_publishers, missing_subscribers, \
     run_node
 from .messages import BatchPacker, RawCodec
-from .record_log import RecordLog
+from .record_log import RecordLog, flush_batches
 from .run_config import RunConfigPublisher
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
@@ -229,13 +229,7 @@ class ControllerNode(RunFollower, Node):
     def flush_batches(self) -> list:
         """Publish the rows waiting in the batches (end of run, or a stop by a signal); the
         publishers used."""
-        status = self.ctl_packer.flush()
-        if status is not None:
-            self.pub_ctl.publish(status)
-        if self.cmd_log is None:
-            return [self.pub_ctl]
-        self.cmd_log.flush()
-        return [self.pub_ctl, self.cmd_log.publisher]
+        return flush_batches([(self.ctl_packer, self.pub_ctl)], self.cmd_log)
 
 
 def main(args: list[str] | None = None) -> None:

@@ -49,7 +49,7 @@ from . import qos
 from .diagnostics import Status, Updater
 from .graph import RunFollower, missing_observers, missing_subscribers, run_node
 from .messages import RawCodec
-from .record_log import RecordLog
+from .record_log import RecordLog, flush_batches
 from .run_config import RunConfigPublisher
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
@@ -273,10 +273,7 @@ class DetectorNode(RunFollower, Node):
     def flush_batches(self) -> list:
         """Publish the rows waiting in the log batch (end of run, or a stop by a signal); the
         publishers used."""
-        if self.det_log is None:
-            return []
-        self.det_log.flush()
-        return [self.det_log.publisher]
+        return flush_batches((), self.det_log)
 
 
 def main(args: list[str] | None = None) -> None:

@@ -64,7 +64,7 @@ from .diagnostics import Status, Updater
 from .graph import InputGuard, StartupWait, TrafficWatch, missing_observers, \
     missing_publishers, missing_subscribers, run_node, steady_clock
 from .messages import BatchPacker, ForeignRunToken, RawCodec, run_status_msg
-from .record_log import RecordLog
+from .record_log import RecordLog, flush_batches
 from .run_config import RunConfigPublisher
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
@@ -457,13 +457,7 @@ class PlantNode(Node):
     def flush_batches(self) -> list:
         """Publish the rows waiting in the batches (end of run, or a stop by a signal); the
         publishers used."""
-        truth = self.truth_packer.flush()
-        if truth is not None:
-            self.pub_truth.publish(truth)
-        if self.state_log is None:
-            return [self.pub_truth]
-        self.state_log.flush()
-        return [self.pub_truth, self.state_log.publisher]
+        return flush_batches([(self.truth_packer, self.pub_truth)], self.state_log)
 
     def _finish(self, state: str, code: int = 0) -> None:
         if self.finished:

@@ -12,9 +12,10 @@ per-sample messages (``data_offset``), and the recorder writes each row with it.
 """
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Iterable, Optional, Sequence
 
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from std_msgs.msg import Float64MultiArray
 
 from ..core import topics
@@ -47,3 +48,21 @@ class RecordLog:
         msg = self.packer.flush()
         if msg is not None:
             self.publisher.publish(msg)
+
+
+def flush_batches(batches: Iterable[tuple[BatchPacker, Publisher]],
+                  log: Optional[RecordLog]) -> list[Publisher]:
+    """Publish the rows waiting in each ``(packer, publisher)`` batch and in the record's
+    ``log`` (end of run, or a stop by a signal: nothing a node collected is lost); the
+    publishers used, for the caller to wait until each one's messages are acknowledged
+    (:func:`hydro_ftc.ros.graph.run_node`)."""
+    used = []
+    for packer, publisher in batches:
+        msg = packer.flush()
+        if msg is not None:
+            publisher.publish(msg)
+        used.append(publisher)
+    if log is not None:
+        log.flush()
+        used.append(log.publisher)
+    return used
