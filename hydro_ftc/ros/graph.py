@@ -44,12 +44,9 @@ def steady_clock() -> Clock:
 
 def missing_subscribers(node: Any, publisher: Any, topic: str, required: Collection[str]
                         ) -> list[str]:
-    """Names in ``required`` not yet subscribed to ``topic`` (or ['<matching>'])."""
-    names = {i.node_name for i in node.get_subscriptions_info_by_topic(topic)}
-    missing = [f'{n} on {topic}' for n in required if n not in names]
-    if not missing and publisher.get_subscription_count() < len(required):
-        missing = [f'DDS match on {topic}']
-    return missing
+    """Names in ``required`` not yet subscribed to ``topic`` (or ['<matching>']):
+    :func:`missing_observers` of one output."""
+    return missing_observers(node, [(publisher, topic)], required)
 
 
 def missing_observers(node: Any, outputs: Sequence[tuple[Any, str]],

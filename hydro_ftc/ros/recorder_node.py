@@ -338,27 +338,21 @@ class RecorderNode(Node):
             sim_ns = self._sim_ns
             time_of = sim_time_reader(name)
 
-            def on_message_sim(data: bytes) -> None:
-                start = perf_counter()
+            def log_time_ns(data: bytes) -> int:
                 t = time_of(data) if time_of is not None else None
                 if t is None:
                     t = sim_ns[0]
                 elif t > sim_ns[0]:
                     sim_ns[0] = t
-                try:
-                    write(name, data, t)
-                except BagWriteError:
-                    self.dropped += 1
-                    return
-                duration = perf_counter() - start
-                if duration > self.max_callback_s:
-                    self.max_callback_s = duration
-            return on_message_sim
+                return t
+        else:
+            def log_time_ns(data: bytes) -> int:
+                return clock.now().nanoseconds
 
         def on_message(data: bytes) -> None:
             start = perf_counter()
             try:
-                write(name, data, clock.now().nanoseconds)
+                write(name, data, log_time_ns(data))
             except BagWriteError:
                 self.dropped += 1
                 return
