@@ -489,6 +489,3 @@ def make_figures(rows: list[dict], varied: Sequence[str], base: dict, fig: dict,
             paths.append((p, caption))
     return paths, notes, summary
 
-
-def _finite(x: Any) -> bool:
-    return x is not None and not (isinstance(x, float) and math.isnan(x))
