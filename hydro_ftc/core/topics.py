@@ -117,13 +117,84 @@ PLANT_TRUTH_RECORD = RecordType(
 
 # the record classes by name, at module level (numba's on-disk cache pickles them by name)
 if TYPE_CHECKING:
-    # made at run time from the field lists above: to the type checker each is Any (named for
-    # what it is in signatures; the fields are checked against the schema at run time)
-    StateRecord = Any
-    CommandRecord = Any
-    DetectorStatusRecord = Any
-    ControllerStatusRecord = Any
-    PlantTruthRecord = Any
+    # The type checker's view of the classes made at run time from the field lists above:
+    # the same fields, in the same order (test_topics.py::test_record_types_of_the_type_checker_
+    # equal_the_schema holds them to it), every value a float (booleans 0.0 / 1.0).
+    from typing import NamedTuple
+
+    class StateRecord(NamedTuple):
+        """state record (:data:`STATE_RECORD`)."""
+
+        sample: float
+        t_s: float
+        y_m: float
+        v_mps: float
+        a_mps2: float
+        p1_pa: float
+        p2_pa: float
+        xv_a: float
+        held_command_sample: float
+
+    class CommandRecord(NamedTuple):
+        """command record (:data:`COMMAND_RECORD`)."""
+
+        sample: float
+        t_s: float
+        u_v: float
+
+    class DetectorStatusRecord(NamedTuple):
+        """detector_status record (:data:`DETECTOR_STATUS_RECORD`)."""
+
+        sample: float
+        t_s: float
+        v3: float
+        vr: float
+        i_m: float
+        residual: float
+        raw_violation: float
+        no_decision: float
+        fault_class: float
+
+    class ControllerStatusRecord(NamedTuple):
+        """controller_status record (:data:`CONTROLLER_STATUS_RECORD`)."""
+
+        sample: float
+        t_s: float
+        y_ref_m: float
+        theta_hat: float
+        leak_lpm_est: float
+        z1_m: float
+        z2_mps: float
+        z3_n: float
+        u_unsat_v: float
+        ftc_active: float
+
+    class PlantTruthRecord(NamedTuple):
+        """plant_truth record (:data:`PLANT_TRUTH_RECORD`)."""
+
+        sample: float
+        t_s: float
+        q_leak_lpm: float
+        fault_leak_lpm: float
+        ct_true: float
+        mu_true: float
+        t_f_s: float
+        eta: float
+        u_applied_v: float
+        failsafe: float
+        y_true_m: float
+        v_true_mps: float
+        p1_true_pa: float
+        p2_true_pa: float
+        ext_leak_a_lpm: float
+        ext_leak_b_lpm: float
+        ext_leak_a_ct: float
+        ext_leak_b_ct: float
+        supply_drop_pa: float
+        p1_bias_pa: float
+        p2_bias_pa: float
+        friction_scale: float
+        valve_gain_scale: float
 else:
     StateRecord = STATE_RECORD.record
     CommandRecord = COMMAND_RECORD.record
