@@ -21,18 +21,23 @@ docs/security.md):
 * **Domain identity.** A run's private ``ROS_DOMAIN_ID`` comes from :func:`allocate_domain`: an
   ``flock``-ed lock file per id under a machine-wide directory (``/tmp/hydro_ftc-domains``,
   ``HYDRO_FTC_DOMAIN_LOCK_DIR``), held for the run's lifetime by the returned
-  :class:`DomainLease`; ids are tried in random order, skipping 0, the user's exported
-  ``ROS_DOMAIN_ID`` and ids whose discovery ports are already bound on this machine (a DDS
-  process not using the locks). The lock goes with the process: a dead holder's lock is free.
-  A ``ROS_DOMAIN_ID`` the user set is always kept.
+  :class:`DomainLease`; ids are tried least recently taken first (random among equals),
+  skipping 0, the user's exported ``ROS_DOMAIN_ID`` and ids whose discovery ports are already
+  bound on this machine (a DDS process not using the locks). The lock goes with the process: a
+  dead holder's lock is free. A ``ROS_DOMAIN_ID`` the user set is always kept.
+
+* **Shared-memory leftovers.** A participant killed by SIGKILL leaves its Fast DDS segments
+  and ports in ``/dev/shm``; :func:`stale_shm_files` finds those no living process holds (the
+  rule of Fast DDS's own ``fastdds shm clean``) and :func:`clean_stale_shm` removes them.
 """
 import errno
 import fcntl
 import os
 import random
+import re
 import sys
 import time
-from typing import Any, Dict, Iterable, Mapping, Optional, Set
+from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Set
 from pathlib import Path
 
 SCOPE_VAR = 'HYDRO_FTC_DDS_SCOPE'
@@ -324,18 +329,52 @@ def _user_domain(env):
         return None
 
 
+def last_taken(directory: Path) -> Dict[int, float]:
+    """``{domain id: when its lock was last taken}`` (the lock file's mtime, s since the epoch;
+    :func:`_try_lock` rewrites the file on every take) for the ids with a lock file."""
+    out = {}
+    try:
+        entries = list(os.scandir(directory))
+    except OSError:
+        return out
+    for entry in entries:
+        name = entry.name
+        if name.startswith('domain-') and name.endswith('.lock'):
+            try:
+                out[int(name[len('domain-'):-len('.lock')])] = entry.stat().st_mtime
+            except (ValueError, OSError):
+                continue
+    return out
+
+
+def least_recently_used_first(ids: Iterable[int], taken_at: Mapping[int, float],
+                              rng: Any = None) -> list:
+    """``ids`` in the order to try them: never taken first, then by the time each was last
+    taken (oldest first); ties in random order (``rng.shuffle``).
+
+    So a domain id is taken again only once every other free one was taken since (per lock
+    directory, i.e. machine-wide): a participant of a test that just ended - or a SIGKILLed
+    process's shared-memory port of that domain (Fast DDS 2.14: eProsima/Fast-DDS#5053,
+    #5469) - is never met by the next test's graph. Random order alone reused an id within a
+    few tests (101 ids: ~even odds after 12 allocations)."""
+    ids = list(ids)
+    (rng or random).shuffle(ids)
+    return sorted(ids, key=lambda d: taken_at.get(d, float('-inf')))  # stable: ties shuffled
+
+
 def allocate_domain(lock_path: Optional[str] = None, candidates: Optional[Iterable[int]] = None,
                     avoid: Iterable[int] = (), rng: Any = None,
                     check_ports: bool = True) -> 'DomainLease':
     """Reserve a free ROS domain id on this machine; returns a held :class:`DomainLease`.
 
-    Tries ``candidates`` (default 1..101) in random order, skipping ``avoid``, the user's
+    Tries ``candidates`` (default 1..101) least recently taken first
+    (:func:`least_recently_used_first`, random among equals), skipping ``avoid``, the user's
     exported ``ROS_DOMAIN_ID``, ids locked by another live process and (``check_ports``) ids
     whose discovery ports are bound. Raises RuntimeError if none is free.
     """
     directory = lock_dir(lock_path)
-    ids = list(DOMAIN_IDS if candidates is None else candidates)
-    (rng or random.SystemRandom()).shuffle(ids)
+    ids = least_recently_used_first(DOMAIN_IDS if candidates is None else candidates,
+                                    last_taken(directory), rng or random.SystemRandom())
     skip = set(avoid)
     user = _user_domain(os.environ)
     if user is not None:
@@ -393,3 +432,83 @@ def reserve_process_domain() -> int:
         _process_lease = allocate_domain()
         os.environ['ROS_DOMAIN_ID'] = str(_process_lease.domain_id)
     return int(os.environ['ROS_DOMAIN_ID'])
+
+
+# ------------------------------------------------------------ shared-memory leftovers
+
+SHM_DIR = '/dev/shm'
+SHM_LOCK_SUFFIXES = ('_el', '_sl')  # Fast DDS: exclusive / shared lock file of a segment, port
+_SHM_SEGMENT = re.compile(r'^fastrtps_[0-9a-z]{16}$')
+_SHM_PORT = re.compile(r'^fastrtps_port\d{1,5}$')
+
+
+def stale_shm_files(names: Iterable[str], held: Callable[[str], bool]) -> List[str]:
+    """The Fast DDS shared-memory files among ``names`` (one directory's entries) that belong
+    to no living process, to be removed; ``held(lock_name)`` says whether a process holds the
+    lock file ``lock_name``.
+
+    The rule of Fast DDS 2.14's own ``fastdds shm clean`` (tools/fastdds/shm/clean.py): every
+    segment ``fastrtps_<16 chars>`` and every port ``fastrtps_port<N>`` has lock files (``_el``,
+    ports also ``_sl``) that its users hold (flock) while they live; a segment or port none of
+    whose lock files is held is a leftover of dead processes (SIGKILL: no destructor ran) -
+    its lock files, the segment itself and, for a port, its mutex ``sem.fastrtps_port<N>_mutex``
+    go. Stricter than that tool in one point: a port is stale only if *none* of its lock files
+    is held (the tool removes it when one of them is free). A segment or port without any lock
+    file is left alone (as by the tool: nothing says whose it is).
+    """
+    present = set(names)
+    locks: Dict[str, List[str]] = {}
+    for name in present:
+        for suffix in SHM_LOCK_SUFFIXES:
+            base = name[:-len(suffix)]
+            if name.endswith(suffix) and (_SHM_SEGMENT.match(base) or _SHM_PORT.match(base)):
+                locks.setdefault(base, []).append(name)
+    out: List[str] = []
+    for base in sorted(locks):
+        if any(held(lock) for lock in locks[base]):
+            continue
+        files = sorted(locks[base]) + [base]
+        if _SHM_PORT.match(base):
+            files.append(f'sem.{base}_mutex')
+        out.extend(f for f in files if f in present)
+    return out
+
+
+def shm_lock_held(path: str, min_age_s: float = 0.0) -> bool:
+    """True if a process holds ``path`` (an exclusive ``flock`` of ours would block), it was
+    modified less than ``min_age_s`` ago (a participant may be creating it right now) or it
+    cannot be examined."""
+    try:
+        if min_age_s > 0 and time.time() - os.stat(path).st_mtime < min_age_s:
+            return True
+        fd = os.open(path, os.O_RDONLY | getattr(os, 'O_NOFOLLOW', 0) | os.O_CLOEXEC)
+    except FileNotFoundError:
+        return False
+    except OSError:
+        return True
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    finally:
+        os.close(fd)  # (closing releases our probe lock)
+    return False
+
+
+def clean_stale_shm(shm_dir: str = SHM_DIR, min_age_s: float = 5.0) -> List[str]:
+    """Remove the Fast DDS shared-memory files of dead processes from ``shm_dir``
+    (:func:`stale_shm_files`; lock files younger than ``min_age_s`` count as held); returns
+    the names removed (a file another user owns, or already gone, is skipped)."""
+    try:
+        names = os.listdir(shm_dir)
+    except OSError:
+        return []
+    removed = []
+    for name in stale_shm_files(names, lambda lock: shm_lock_held(
+            os.path.join(shm_dir, lock), min_age_s)):
+        try:
+            os.unlink(os.path.join(shm_dir, name))
+            removed.append(name)
+        except OSError:
+            continue
+    return removed

@@ -5,7 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from hydro_ftc.graph_env import confine_current_process, reserve_process_domain
+from hydro_ftc.graph_env import (clean_stale_shm, confine_current_process,
+                                 reserve_process_domain)
 from graph_support import probe  # noqa: F401 - the graph tests' probe fixture, for every file
 
 # DDS on loopback only (docs/security.md); a domain id reserved on this machine for the
@@ -54,6 +55,21 @@ def default_stop_signals():
     _unignore_stop_signals()
     yield
     _unignore_stop_signals()
+
+
+@pytest.fixture(autouse=True)
+def stale_shm_cleaned(request):
+    """Before and after every graph test: the Fast DDS shared-memory files of dead processes
+    removed from /dev/shm (``graph_env.clean_stale_shm``: segments and ports whose lock files
+    no living process holds, as ``fastdds shm clean`` does). A participant killed by SIGKILL
+    (the node-death tests do it on purpose) leaves them behind; Fast DDS 2.14 has reports of
+    leftovers of that kind stopping delivery (eProsima/Fast-DDS#5053, #5469)."""
+    graph = request.node.get_closest_marker('graph') is not None
+    if graph:
+        clean_stale_shm()
+    yield
+    if graph:
+        clean_stale_shm()
 
 
 @pytest.fixture(scope='session')

@@ -2,7 +2,8 @@
 
 The set-up every graph test shares lives here once: :func:`wait_for` (poll a condition against
 hangs only), :func:`node_args` (the ``--ros-args`` of a hand-started node), :class:`Nodes`
-(hand-started node processes, killed at the end whatever happened), :func:`set_parameter`
+(hand-started node processes, stopped at the end whatever happened: SIGINT, then SIGTERM,
+then SIGKILL as the last resort - hydro_ftc.app.supervisor.stop_processes), :func:`set_parameter`
 (a ``ros2 param set`` once the run has reached a sample) and the ``probe`` fixture (a
 :class:`Probe` closed after the test; conftest.py makes it available to every test file).
 """
@@ -18,6 +19,7 @@ import numpy as np
 import pytest
 import yaml
 
+from hydro_ftc.app.supervisor import stop_processes
 from hydro_ftc.core import topics
 from hydro_ftc.core.params import defaults_file
 from hydro_ftc.graph_env import allocate_domain, apply_to_current_process
@@ -158,6 +160,12 @@ class Probe:
         return Done(False, f'after {timeout:g} s: run states {states}, rows (count, last '
                            f'sample) of {n} wanted: {rows}')
 
+    def coverage(self):
+        """``{topic: (rows, first, last, first missing sample)}`` of what the probe received
+        (:func:`sample_coverage`), for failure messages."""
+        with self.lock:
+            return {t: sample_coverage([x[0] for x in r]) for t, r in self.rows.items()}
+
     def trace(self):
         """``{topic: {field: array ordered by sample}}`` (asserts no gap, no duplicate)."""
         out = {}
@@ -196,7 +204,7 @@ def finish(proc, timeout=HANG_TIMEOUT_S):
     try:
         out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
-        proc.kill()
+        stop_processes([proc], group=False)  # SIGINT first: the launcher stops its graph
         out, err = proc.communicate()
         raise AssertionError(f'launcher hung\n{err}') from None
     return proc.returncode, out, err
@@ -260,8 +268,10 @@ def node_args(scenario_file, *extra, mode='realtime', continuous=None):
 
 class Nodes:
     """Hand-started node processes (:func:`start_node`, each in its own session) in ``env``'s
-    domain; a context manager that, on leaving, continues (SIGCONT: a test may have stopped
-    one) and kills every process still running, whatever the test did.
+    domain; a context manager that, on leaving, stops every process still running, whatever
+    the test did (:func:`hydro_ftc.app.supervisor.stop_processes`: SIGINT + SIGCONT - a test
+    may have stopped one - then SIGTERM, SIGKILL only as the last resort: a SIGKILLed
+    participant leaves its Fast DDS shared memory behind).
 
     ``nodes[name]`` is the latest process started under ``name``.
     """
@@ -289,21 +299,15 @@ class Nodes:
     def __getitem__(self, name):
         return self.procs[name]
 
-    def kill_all(self):
-        for proc in self._started:
-            if proc.poll() is None:
-                try:
-                    proc.send_signal(signal.SIGCONT)
-                    proc.kill()
-                except ProcessLookupError:
-                    pass
-                proc.wait()
+    def stop_all(self):
+        """Stop every process still running (together); returns the signals needed."""
+        return stop_processes(self._started)
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
-        self.kill_all()
+        self.stop_all()
 
 
 def set_parameter(probe, node, name, value, after_sample=0, timeout=HANG_TIMEOUT_S):
@@ -329,3 +333,66 @@ def probe():
     p = Probe()
     yield p
     p.close()
+
+
+def sample_coverage(samples):
+    """``(rows, first, last, first missing)`` of the sample numbers a topic delivered
+    (first missing: the first sample of ``first..last`` not there, None if none is)."""
+    ks = sorted({int(k) for k in samples})
+    if not ks:
+        return (0, None, None, None)
+    missing = next((a + 1 for a, b in zip(ks, ks[1:]) if b != a + 1), None)
+    return (len(samples), ks[0], ks[-1], missing)
+
+
+def bag_coverage(bag_dir):
+    """``{topic: sample_coverage}`` of the per-sample topics recorded in ``bag_dir``."""
+    from hydro_ftc.bag.cdr import decode_rows
+    from hydro_ftc.bag.reader import read_messages
+    seen = {t: [] for t in SAMPLE_TOPICS}
+    for msg in read_messages(str(bag_dir), topics=list(SAMPLE_TOPICS)):
+        _, data = decode_rows(msg.data, SAMPLE_TOPICS[msg.topic])
+        seen[msg.topic].extend(data[:, 0])
+    return {t: sample_coverage(s) for t, s in seen.items()}
+
+
+RUN_REPORT_KEYS = ('final_status', 'ok', 'completed', 'contaminated', 'interrupted', 'n_samples',
+                   'failure', 'launcher_error', 'exit_codes', 'warnings', 'traffic',
+                   'plant_summary', 'node_summaries')
+
+
+def run_report(out_dir, log_lines=20):
+    """What a ``hydro-ftc run`` directory says about the run, for a failure message: run.json's
+    outcome and every node's diagnostics summary, per recorded topic (rows, first, last sample,
+    first missing sample) and the end of each log."""
+    import json
+    out_dir = Path(out_dir)
+    parts = [f'run directory {out_dir}']
+    try:
+        run = json.loads((out_dir / 'run.json').read_text())
+    except (OSError, ValueError) as exc:
+        parts.append(f'run.json: {exc}')
+    else:
+        parts += [f'run.json {key}: {json.dumps(run[key], default=str, sort_keys=True)}'
+                  for key in RUN_REPORT_KEYS if key in run]
+    bag = out_dir / 'bag'
+    if bag.is_dir():
+        try:
+            cover = bag_coverage(bag)
+        except Exception as exc:  # noqa: BLE001 - a report, whatever the bag's state
+            parts.append(f'bag: unreadable ({exc!r})')
+        else:
+            parts += [f'bag {t}: rows {c[0]}, samples {c[1]}..{c[2]}, first missing {c[3]}'
+                      for t, c in cover.items()]
+    else:
+        parts.append('bag: none')
+    logs = sorted((out_dir / 'logs').glob('*.log')) + sorted(out_dir.parent.glob(
+        out_dir.name + '*.log'))
+    for log in logs:
+        try:
+            tail = log.read_text(errors='replace').splitlines()[-log_lines:]
+        except OSError:
+            continue
+        parts.append(f'--- {log.name} (last {len(tail)} lines)')
+        parts += [f'  | {line}' for line in tail]
+    return '\n'.join(parts)

@@ -13,6 +13,7 @@ import threading
 import pytest
 
 from analysis_helpers import ROOT, python, write_run
+from hydro_ftc.app.supervisor import stop_processes
 from hydro_ftc.core import topics
 from hydro_ftc.graph_env import apply_to_current_process, graph_environment
 from hydro_ftc.core.params import load_scenario, with_overrides
@@ -135,9 +136,7 @@ def test_monitor_shows_a_replayed_run_and_exits_on_sigint(short_bag):
         mon.send_signal(signal.SIGINT)
         assert mon.wait(timeout=GUARD_S) == 0, ''.join(lines)
     finally:
-        if mon.poll() is None:
-            mon.kill()
-            mon.wait()
+        stop_processes([mon], group=False)  # SIGINT, SIGTERM, SIGKILL the last resort
 
 
 @pytest.mark.parametrize('extra', [[], ['--use-sim-time']])
@@ -151,9 +150,7 @@ def test_monitor_exits_on_sigint_when_idle(extra):
         assert mon.wait(timeout=GUARD_S) == 0, ''.join(lines)
         assert 'Traceback' not in ''.join(lines)
     finally:
-        if mon.poll() is None:
-            mon.kill()
-            mon.wait()
+        stop_processes([mon], group=False)  # SIGINT, SIGTERM, SIGKILL the last resort
 
 
 def test_render_is_pure():

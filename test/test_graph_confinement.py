@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from hydro_ftc.app.supervisor import stop_processes
 from hydro_ftc.graph_env import allocate_domain
 from netns_support import NetNs, NetNsUnavailable, udp_sockets
 
@@ -76,13 +77,7 @@ def wait_sockets(pid, timeout=30.0):
 
 
 def stop(proc):
-    if proc.poll() is None:
-        proc.send_signal(2)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(10)
+    stop_processes([proc], grace=10.0, group=False)  # SIGINT, SIGTERM, SIGKILL the last resort
 
 
 def local_set(domain_id, tmp_path):

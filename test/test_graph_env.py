@@ -213,3 +213,99 @@ def test_pick_domain_avoids_locked_ids(tmp_path, monkeypatch):
     with ge.allocate_domain(candidates=[1], check_ports=False), \
             ge.allocate_domain(candidates=[2], check_ports=False):
         assert {ge.pick_domain() for _ in range(20)} == {3}
+
+
+def test_ids_are_not_taken_again_before_every_other_was(tmp_path):
+    """12 leases taken and released one after the other over 12 candidates: 12 distinct ids
+    (least recently taken first; random order alone repeats one with near certainty,
+    1 - 12!/12^12), and the 13th is the first one again."""
+    ids = []
+    for _ in range(13):
+        with ge.allocate_domain(tmp_path, candidates=range(1, 13), check_ports=False) as lease:
+            ids.append(lease.domain_id)
+    assert sorted(ids[:12]) == list(range(1, 13)), ids
+    assert ids[12] == ids[0], ids
+
+
+def test_least_recently_used_first_order():
+    order = ge.least_recently_used_first(range(1, 7), {1: 30.0, 2: 10.0, 3: 20.0})
+    assert set(order[:3]) == {4, 5, 6} and order[3:] == [2, 3, 1]
+
+
+# -------------------------------------------------------------- shared-memory leftovers
+
+def test_stale_shm_files_rule():
+    """Fast DDS's `shm clean` rule: a segment or port none of whose lock files is held goes
+    with its lock files (and a port's mutex); anything held, unlocked-but-lockless or not
+    Fast DDS's stays."""
+    names = ['fastrtps_0123456789abcdef', 'fastrtps_0123456789abcdef_el',  # dead
+             'fastrtps_fedcba9876543210', 'fastrtps_fedcba9876543210_el',  # alive
+             'fastrtps_port7411', 'fastrtps_port7411_el', 'sem.fastrtps_port7411_mutex',  # dead
+             'fastrtps_port7413', 'fastrtps_port7413_el', 'fastrtps_port7413_sl',  # one held
+             'sem.fastrtps_port7413_mutex',
+             'fastrtps_port7001', 'sem.fastrtps_port7001_mutex',  # no lock file: unknown
+             'fastrtps_aaaaaaaaaaaaaaaa_el',  # lock file of a segment already gone
+             'lttng-ust-wait-6', 'other_el']
+    held = {'fastrtps_fedcba9876543210_el', 'fastrtps_port7413_sl'}
+    stale = ge.stale_shm_files(names, held.__contains__)
+    assert sorted(stale) == sorted([
+        'fastrtps_0123456789abcdef', 'fastrtps_0123456789abcdef_el',
+        'fastrtps_port7411', 'fastrtps_port7411_el', 'sem.fastrtps_port7411_mutex',
+        'fastrtps_aaaaaaaaaaaaaaaa_el'])
+
+
+def test_clean_stale_shm_keeps_what_a_process_holds_and_young_files(tmp_path):
+    import fcntl
+
+    def segment(name, age_s):
+        for f in (name, name + '_el'):
+            (tmp_path / f).write_bytes(b'x')
+            t = os.stat(tmp_path / f).st_mtime - age_s
+            os.utime(tmp_path / f, (t, t))
+    segment('fastrtps_00000000000000d1', 60)  # dead
+    segment('fastrtps_00000000000000a1', 60)  # held below
+    segment('fastrtps_00000000000000e1', 0)   # just created: its creator may lock it next
+    with open(tmp_path / 'fastrtps_00000000000000a1_el', 'rb') as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as a live participant holds it
+        removed = ge.clean_stale_shm(str(tmp_path), min_age_s=5.0)
+    assert sorted(removed) == ['fastrtps_00000000000000d1', 'fastrtps_00000000000000d1_el']
+    assert sorted(os.listdir(tmp_path)) == [
+        'fastrtps_00000000000000a1', 'fastrtps_00000000000000a1_el',
+        'fastrtps_00000000000000e1', 'fastrtps_00000000000000e1_el']
+
+
+@pytest.mark.graph
+def test_clean_stale_shm_removes_a_killed_participants_files_only(tmp_path):
+    """Two real participants (Fast DDS 2.14 through rclpy, the project's profile): the files
+    of the SIGKILLed one are stale, those of the one still running are not."""
+    import signal
+    import time
+    code = ('import rclpy, sys, time; rclpy.init(); n = rclpy.create_node("shm_" + sys.argv[1]); '
+            'print("up", flush=True); time.sleep(60)')
+    env = ge.graph_environment(base=dict(os.environ, ROS_DOMAIN_ID=str(ge.pick_domain())))
+    before = set(os.listdir(ge.SHM_DIR))
+    procs = [subprocess.Popen([sys.executable, '-c', code, name], env=env,
+                              stdout=subprocess.PIPE, text=True) for name in ('a', 'b')]
+    try:
+        for p in procs:
+            assert p.stdout.readline().strip() == 'up'
+        files = {}
+        for p in procs:
+            maps = open(f'/proc/{p.pid}/maps').read()
+            files[p.pid] = {os.path.basename(line.split()[-1]) for line in maps.splitlines()
+                            if '/dev/shm/fastrtps_' in line}
+            assert files[p.pid], 'no Fast DDS segment mapped'
+        procs[0].send_signal(signal.SIGKILL)
+        procs[0].wait()
+        time.sleep(0.2)
+        names = set(os.listdir(ge.SHM_DIR))
+        stale = set(ge.stale_shm_files(names - before, lambda lock: ge.shm_lock_held(
+            os.path.join(ge.SHM_DIR, lock))))
+        killed = files[procs[0].pid]
+        assert killed <= stale and {f + '_el' for f in killed} <= stale, (killed, stale)
+        assert not stale & files[procs[1].pid], stale
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+        ge.clean_stale_shm()

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from graph_support import HANG_TIMEOUT_S, finish, launch, start_node, write_scenario
+from hydro_ftc.app.supervisor import stop_processes
 from hydro_ftc.core import topics
 from hydro_ftc.core.params import defaults_file, load_scenario
 from hydro_ftc.core.simulator import simulate
@@ -377,7 +378,11 @@ def test_3b_a_refused_second_plant_does_not_touch_the_running_graph(tmp_path, mo
         time.sleep(1.5)
         for name, p in procs.items():
             assert name == 'second' or p.poll() is None, f'{name} ended by the refused plant'
-        assert probe.latest_sample() > k + 500, 'the running graph stopped'
+        assert probe.latest_sample() > k + 500, (
+            f'the running graph stopped: state {k} when the second plant ended, 1.5 s later '
+            f'{probe.latest_sample()}; probe (rows, first, last, first missing) per topic '
+            f'{probe.coverage()}; fail-safe {failsafe[-5:]}; run states '
+            f'{[s.get("state") for s in probe.status]}')
         assert not any(s.get('state') in ('aborted', 'waiting') for s in probe.status[1:]), \
             probe.status
         # the refused plant publishes nothing, so it cannot put the running plant in fail-safe;
@@ -386,9 +391,7 @@ def test_3b_a_refused_second_plant_does_not_touch_the_running_graph(tmp_path, mo
         # SCHED_OTHER) is the stall tests' subject - the graph must not be left in fail-safe
         assert failsafe and failsafe[0] is False and failsafe[-1] is False, failsafe
     finally:
-        for p in procs.values():
-            if p.poll() is None:
-                p.kill()
+        stop_processes(list(procs.values()))  # SIGINT first, SIGKILL the last resort
         probe.close()
 
 

@@ -10,7 +10,8 @@
   still running more than :data:`EARLY_EXIT_GRACE_S` later (they exit 0 at the end of a run, a
   moment before the plant). :func:`log_tail` gives the last lines of its log for the console.
 * :meth:`Supervisor.stop` stops in order: the loop nodes together (SIGINT, then SIGTERM, then
-  SIGKILL), the recorder last, so that it records the end of the run.
+  SIGKILL: :func:`stop_sequence`, the waits in one place), the recorder last, so that it
+  records the end of the run. :func:`stop_processes` stops Popen objects the same way (tests).
 * :class:`Interrupts` turns SIGINT/SIGTERM/SIGHUP of the launcher into a flag the loop reads.
 """
 import ctypes
@@ -25,6 +26,15 @@ from .cpu_placement import LOOP_NODES
 
 GRACE_S = 5.0
 RECORDER_GRACE_S = 20.0
+# How every node process is stopped - by ``hydro-ftc run`` (:meth:`Supervisor.stop`) and by the
+# graph tests (:func:`stop_processes`): SIGINT (a node's Ctrl-C: it ends its spin and destroys
+# its participant, so Fast DDS removes its shared-memory files and its peers drop it at once),
+# a wait of ``grace`` (default GRACE_S), then SIGTERM and a wait of TERM_WAIT_S, then SIGKILL
+# (the last resort: a SIGKILLed participant leaves /dev/shm/fastrtps_* behind and its peers
+# keep it until its lease expires) and a wait of KILL_WAIT_S. Each signal goes to the child's
+# process group, followed by SIGCONT (a stopped process acts on it).
+TERM_WAIT_S = 2.0
+KILL_WAIT_S = 2.0
 EARLY_EXIT_GRACE_S = 3.0
 PR_SET_PDEATHSIG = 1
 
@@ -177,19 +187,68 @@ class Failure:
                 'log': str(self.log_path), 'log_tail': self.tail.splitlines()}
 
 
-def stop_group(children: Sequence[Child], grace: float) -> None:
-    """Stop ``children`` together: SIGINT, wait ``grace``, then SIGTERM, then SIGKILL."""
+def stop_sequence(grace: float = GRACE_S) -> tuple:
+    """``((signal, wait s), ...)``: SIGINT + ``grace``, SIGTERM + TERM_WAIT_S, SIGKILL +
+    KILL_WAIT_S - the one stop rule (see TERM_WAIT_S)."""
+    return ((signal.SIGINT, grace), (signal.SIGTERM, TERM_WAIT_S),
+            (signal.SIGKILL, KILL_WAIT_S))
+
+
+def stop_group(children: Sequence[Any], grace: float) -> list:
+    """Stop ``children`` (each with ``poll()``, ``signal(sig)`` and a ``stopping`` flag)
+    together by :func:`stop_sequence`; returns the signals sent, in order."""
     for c in children:
         c.stopping = True
-    for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+    sent = []
+    for sig, wait in stop_sequence(grace):
         alive = [c for c in children if c.poll() is None]
         if not alive:
             break
+        sent.append(sig)
         for c in alive:
             c.signal(sig)
+            c.signal(signal.SIGCONT)
         deadline = time.monotonic() + wait
         while any(c.poll() is None for c in alive) and time.monotonic() < deadline:
             time.sleep(0.02)
+    return sent
+
+
+class StoppedProcess:
+    """A ``subprocess.Popen`` as :func:`stop_group` stops it: signals to its process group
+    (``group``: it was started with ``start_new_session=True``) or to the process alone."""
+
+    def __init__(self, proc: subprocess.Popen, group: bool = True) -> None:
+        self.proc, self.group, self.stopping = proc, group, False
+
+    def poll(self) -> int | None:
+        return self.proc.poll()
+
+    def signal(self, sig: int) -> None:
+        if self.proc.poll() is not None:
+            return
+        try:
+            if self.group:
+                os.killpg(self.proc.pid, sig)
+            else:
+                self.proc.send_signal(sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+
+def stop_processes(procs: Sequence[subprocess.Popen], grace: float = GRACE_S,
+                   group: bool = True) -> list:
+    """Stop ``procs`` (Popen objects; ``group``: each leads its own process group) by
+    :func:`stop_sequence`, reaped; returns the signals that were needed, e.g.
+    ``[SIGINT]``."""
+    procs = [p for p in procs if p is not None]
+    sent = stop_group([StoppedProcess(p, group) for p in procs], grace)
+    for p in procs:
+        try:
+            p.wait(timeout=KILL_WAIT_S)
+        except subprocess.TimeoutExpired:  # unkillable (D state): leave it to init
+            pass
+    return sent
 
 
 class Supervisor:
