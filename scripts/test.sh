@@ -7,6 +7,13 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 "$root/scripts/bootstrap.sh"
 cd "$root"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+# Bytecode kept under .venv, never beside the sources: this VM and the CI machine set
+# PYTHONDONTWRITEBYTECODE=1, with which pytest re-rewrites every test module and its plugins'
+# (hypothesis) on every run and each CLI subprocess compiles hydro_ftc again - 4.8 s of CPU
+# per xdist worker's collection instead of 1.9 s (docs/architecture.md "Tests"). With a
+# prefix the source tree stays free of __pycache__ as before; .venv is rebuilt with it.
+export PYTHONPYCACHEPREFIX="${PYTHONPYCACHEPREFIX:-$root/.venv/pycache}"
+unset PYTHONDONTWRITEBYTECODE
 if [ "$#" -eq 0 ]; then  # the whole suite: lint (ruff.toml), type check (mypy.ini), every test
   .venv/bin/python -m ruff check .
   .venv/bin/python -m mypy  # the whole package (files = hydro_ftc in mypy.ini)

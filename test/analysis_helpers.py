@@ -1,5 +1,7 @@
 """Helpers of the test_analysis_* tests: a run directory (params.yaml + bag) made from a
 simulate() trace, with the messages the node graph publishes (hydro_ftc.core.topics layouts)."""
+import contextlib
+import io
 import os
 import subprocess
 import sys
@@ -86,6 +88,18 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
     cols = {rec.topic: np.column_stack([np.asarray(trace[f], dtype=float) for f in rec.fields])
             for rec, _ in per_sample}
 
+    # A 1-row message is its layout (the same for every row) followed by the row's float64s:
+    # encoded once per topic, checked against cdr.encode_rows on the first row, then the
+    # rows appended (cdr.encode_rows per row was ~60 % of this function's CPU)
+    heads = {}
+    for rec, _ in per_sample:
+        if not rec.batched and n:
+            row = np.ascontiguousarray(cols[rec.topic][0], dtype='<f8')
+            whole = cdr.encode_rows(rec.fields, row, batched=False)
+            heads[rec.topic] = whole[:len(whole) - row.nbytes]
+            assert heads[rec.topic] + row.tobytes() == whole, rec.topic
+    cols = {topic: np.ascontiguousarray(c, dtype='<f8') for topic, c in cols.items()}
+
     def out(bag, topic, k, data, log_ns):
         fix = corrupt.get((topic, k))
         if fix is not None:
@@ -108,8 +122,8 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
                 keep = k not in drop.get(rec.topic, ())
                 if not rec.batched:
                     if keep:
-                        out(bag, rec.topic, k, cdr.encode_rows(rec.fields, cols[rec.topic][k],
-                                                               batched=False), base + offset)
+                        out(bag, rec.topic, k, heads[rec.topic] + cols[rec.topic][k].tobytes(),
+                            base + offset)
                     continue
                 if keep:
                     pending[rec.topic].append(k)
@@ -133,6 +147,23 @@ def run_cli(args, env=None, **kw):
     env['PYTHONPATH'] = os.pathsep.join(filter(None, [str(ROOT), env.get('PYTHONPATH')]))
     return subprocess.run([python(), '-m', 'hydro_ftc.app.cli', *args], cwd=str(ROOT), env=env,
                           capture_output=True, text=True, **kw)
+
+
+def cli(args):
+    """``hydro_ftc.app.cli.main(ARGS)`` in this process, as :func:`run_cli` gives it: a
+    CompletedProcess with the exit status and what the command printed (stdout, stderr). For
+    tests of what a command does, not of the process (a new interpreter importing numpy,
+    matplotlib, ... costs ~0.5-1 s per call); run_cli keeps the real process where the
+    process is the subject (test_analysis_stream's run without rclpy, a missing bag's exit 2)."""
+    from hydro_ftc.app.cli import main
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(list(args))
+        except SystemExit as exc:       # argparse's usage errors, as the process exits
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    return subprocess.CompletedProcess(['hydro-ftc', *args], code, out.getvalue(),
+                                       err.getvalue())
 
 
 def assert_metrics_equal(a, b, keys=None, rel=1e-12):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from analysis_helpers import (STATE_TO_COMMAND_NS, STATE_TO_STATUS_NS, assert_metrics_equal,
-                              run_cli, write_run)
+                              cli, write_run)
 from hydro_ftc.core import topics
 from hydro_ftc.analysis import analyze, compare
 from hydro_ftc.analysis.trace_from_bag import BagContentError, load_run
@@ -108,7 +108,7 @@ def test_missing_topic_is_an_error(sims, tmp_path):
 
 def test_analyze_cli_writes_metrics_figures_report(sims, runs):
     _, _, metrics = sims['ftc']
-    proc = run_cli(['analyze', str(runs['ftc'])])
+    proc = cli(['analyze', str(runs['ftc'])])
     assert proc.returncode == 0, proc.stderr
     out = runs['ftc'].parent / 'analysis'
     written = json.loads((out / 'metrics.json').read_text())

@@ -14,7 +14,7 @@ import json
 import numpy as np
 import pytest
 
-from analysis_helpers import run_cli, write_run
+from analysis_helpers import cli, write_run
 from hydro_ftc.analysis import replay
 from hydro_ftc.analysis.trace_from_bag import load_run
 from hydro_ftc.core.controller import DesignModel
@@ -106,14 +106,14 @@ def test_out_of_range_value_rejected(recorded):
 def test_replay_cli(recorded, tmp_path):
     _, _, _, bag = recorded['nrc']
     out = tmp_path / 'r.json'
-    proc = run_cli(['replay', str(bag), '--set', 'detector.persistence_s=0.02',
+    proc = cli(['replay', str(bag), '--set', 'detector.persistence_s=0.02',
                     '--json', str(out)])
     assert proc.returncode == 0, proc.stderr
     assert 'first_detection_s' in proc.stdout
     data = json.loads(out.read_text())
     assert data['overrides'] == {'detector.persistence_s': 0.02}
     assert data['replay']['first_detection_s'] > data['recorded']['first_detection_s']
-    bad = run_cli(['replay', str(bag), '--set', 'plant.m_kg=3'])
+    bad = cli(['replay', str(bag), '--set', 'plant.m_kg=3'])
     assert bad.returncode == 2 and 'detector.*' in bad.stderr
 
 
@@ -168,12 +168,12 @@ def test_replay_reruns_the_isolation_stage_with_isolation_overrides(recorded, tm
     assert res['replay']['isolation_time_s'] is None
     assert res['replay']['first_detection_s'] == res['recorded']['first_detection_s']
     out = tmp_path / 'r.json'
-    proc = run_cli(['replay', str(bag), '--set', 'isolation.min_flow_lpm=1000', '--json', str(out)])
+    proc = cli(['replay', str(bag), '--set', 'isolation.min_flow_lpm=1000', '--json', str(out)])
     assert proc.returncode == 0, proc.stderr
     assert 'isolated_class' in proc.stdout and 'isolation_time_s' in proc.stdout
     data = json.loads(out.read_text())
     for key in replay.ISOLATION_KEYS:
         assert data['recorded_params'][key] == data['recorded'][key] == res['recorded'][key]
     assert data['replay']['isolated_class'] == 'none'
-    bad = run_cli(['replay', str(bag), '--set', 'isolation.min_flow_lpm=-1'])
+    bad = cli(['replay', str(bag), '--set', 'isolation.min_flow_lpm=-1'])
     assert bad.returncode == 2 and 'isolation.min_flow_lpm' in bad.stderr, bad.stderr

@@ -8,7 +8,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from analysis_helpers import ROOT, python, run_cli, write_run
+from analysis_helpers import ROOT, cli, python, write_run
 from hydro_ftc.bag import cdr
 from hydro_ftc.core import topics
 from hydro_ftc.analysis import analyze
@@ -109,7 +109,7 @@ def test_without_plant_truth_truth_metrics_are_none(sim, tmp_path):
               'max_fault_leak_flow_lpm', 'alarm_time_before_fault_s', 'rms_z1_m_1_to_tf'):
         assert m[k] is None, k
     assert m['first_detection_s'] == metrics['first_detection_s']
-    proc = run_cli(['analyze', str(bag), '--no-plots'])
+    proc = cli(['analyze', str(bag), '--no-plots'])
     assert proc.returncode == 0 and 'plant_truth not in the bag' in proc.stderr
 
 
@@ -140,7 +140,7 @@ def test_malformed_messages_nan_and_gaps(sim, tmp_path):
     text = '\n'.join(run.warnings)
     assert 'malformed' in text and 'NaN/inf' in text and f'{len(lost)} of {n} samples missing' \
         in text
-    proc = run_cli(['analyze', str(bag), '--no-plots', '--out', str(tmp_path / 'o')])
+    proc = cli(['analyze', str(bag), '--no-plots', '--out', str(tmp_path / 'o')])
     assert proc.returncode == 0, proc.stderr
     assert 'samples missing' in proc.stderr and 'malformed' in proc.stderr
     written = json.loads((tmp_path / 'o' / 'metrics.json').read_text())

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis_helpers import ROOT, run_cli, write_run
+from analysis_helpers import ROOT, cli, run_cli, write_run
 from hydro_ftc.analysis.export import column_sources, read_trace
 from hydro_ftc.core.params import load_scenario, with_overrides
 from hydro_ftc.core.simulator import simulate
@@ -46,7 +46,7 @@ def bags(sims, tmp_path_factory):
 def test_export_is_one_row_per_sample_with_named_columns(pd, sims, bags, tmp_path, fmt):
     _, trace, _ = sims['ftc']
     out = tmp_path / f'trace.{fmt}'
-    proc = run_cli(['bag', 'export', str(bags['ftc']), '--format', fmt, '--out', str(out)])
+    proc = cli(['bag', 'export', str(bags['ftc']), '--format', fmt, '--out', str(out)])
     assert proc.returncode == 0, proc.stderr
     assert f'{len(trace["t_s"])} rows x {len(TRACE_FIELDS)} columns' in proc.stderr
     df = pd.read_parquet(out) if fmt == 'parquet' else pd.read_csv(out)
@@ -64,7 +64,7 @@ def test_export_is_one_row_per_sample_with_named_columns(pd, sims, bags, tmp_pat
 def test_parquet_names_the_topic_of_each_column(bags, tmp_path):
     import pyarrow.parquet as pq
     out = tmp_path / 't.parquet'
-    assert run_cli(['bag', 'export', str(bags['nrc']), '--out', str(out)]).returncode == 0
+    assert cli(['bag', 'export', str(bags['nrc']), '--out', str(out)]).returncode == 0
     meta = json.loads(pq.read_schema(out).metadata[b'hydro_ftc.sources'])
     assert meta == column_sources()
     assert meta['p1_pa'] == '/hydro/state' and meta['theta_hat'] == '/hydro/controller_status'

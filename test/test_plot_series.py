@@ -7,7 +7,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from analysis_helpers import ROOT, run_cli, write_run
+from analysis_helpers import ROOT, cli, write_run
 from hydro_ftc.analysis import layouts
 from hydro_ftc.bag.plot_series import (JOINT_STATE, PLOT_PREFIX, PLOT_SERIES, SERIES_BY_RECORD,
                                        decode_joint_state)
@@ -55,7 +55,7 @@ def test_export_mcap_has_one_named_message_per_sample_for_every_topic(bag, tmp_p
     from rosbags.typesys import Stores, get_typestore
     src, trace = bag
     out = tmp_path / 'plot'
-    proc = run_cli(['bag', 'export', str(src), '--format', 'mcap', '--out', str(out)])
+    proc = cli(['bag', 'export', str(src), '--format', 'mcap', '--out', str(out)])
     assert proc.returncode == 0, proc.stderr
     store = get_typestore(Stores.ROS2_JAZZY)
     got = {}
@@ -78,8 +78,8 @@ def test_export_mcap_has_one_named_message_per_sample_for_every_topic(bag, tmp_p
             assert np.array_equal(col, np.asarray(trace[field], float)), (rec.topic, field)
         stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in msgs])
         assert np.allclose(stamps, trace['t_s'], atol=1e-9)
-    assert run_cli(['bag', 'export', str(src), '--format', 'mcap', '--out',
-                    str(out)]).returncode == 2          # never over an existing directory
+    assert cli(['bag', 'export', str(src), '--format', 'mcap', '--out',
+                str(out)]).returncode == 2          # never over an existing directory
 
 
 def test_bridge_publishes_every_row_and_decimates():

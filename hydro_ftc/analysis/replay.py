@@ -321,8 +321,9 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def format_result(result: dict[str, Any], out: TextIO = sys.stdout) -> None:
-    """Print the three-column comparison."""
+def format_result(result: dict[str, Any], out: TextIO | None = None) -> None:
+    """Print the three-column comparison (on ``out``, default: sys.stdout at the call)."""
+    out = sys.stdout if out is None else out
     cols = ('recorded', 'recorded_params', 'replay')
     heads = ('recorded', 'replay, recorded params', 'replay, ' + (', '.join(
         f'{k}={v}' for k, v in result['overrides'].items()) or 'no change'))
