@@ -75,3 +75,26 @@ def stale_shm_cleaned(request):
 @pytest.fixture(scope='session')
 def scenarios_dir():
     return SCENARIOS
+
+
+# --- the order in which xdist hands out the test files (the quick run, -n auto) ---------------
+# setup.cfg: --dist loadfile --no-loadscope-reorder, so the workers take whole files in this
+# order (xdist's own reorder sends the files with the most tests first, which left the run
+# ending with one worker on test_plots.py and the other idle: 54 vs 45 s busy). The files
+# with the most test time first (measured --durations=0 on the 2-core VM, 2026-12-17: each
+# 3-10 s), then the rest as collected: the run ends on short files, both workers busy.
+# Only the order changes (no file depends on another's); a name not found here is ignored.
+LONGEST_FILES_FIRST = (
+    'test_analysis_bag.py', 'test_isolation_policy.py', 'test_analysis_replay.py',
+    'test_analysis_stream.py', 'test_plots.py', 'test_metrics_episodes.py',
+    'test_reports_readable.py', 'test_params_properties.py', 'test_campaign_run.py',
+    'test_campaign_figures.py', 'test_bag_repair.py', 'test_isolation.py',
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    if not hasattr(config, 'workerinput'):      # a run without xdist keeps the file order
+        return
+    rank = {name: i for i, name in enumerate(LONGEST_FILES_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))   # stable: within a
+    # file, and among the other files, the collection order stays
