@@ -11,6 +11,8 @@ from hydro_ftc.core import params as core
 from hydro_ftc.core.params import SPECS, IsolationParams, ParameterError, load_scenario
 from hydro_ftc.ros import params as ros_params
 
+from conftest import BOTH_CORES
+
 ISOLATION_KEYS = [k for k in SPECS if k.startswith('isolation.')]
 
 
@@ -47,15 +49,17 @@ def test_the_stage_reads_the_scenario_values(scenarios_dir):
     assert default.min_flow == pytest.approx(0.5 / 6.0e4)
 
 
-def test_a_threshold_changes_the_decision_offline(scenarios_dir):
+# two 5 s runs: on the compiled core in the quick run (its isolation stage equal to simulate()'s:
+# test_batch.py), on the reference simulate() as well in the full suite (~2 s of CPU)
+@pytest.mark.parametrize('core', BOTH_CORES)
+def test_a_threshold_changes_the_decision_offline(scenarios_dir, core):
     """A 2.7 L/min internal leak is isolated with the defaults; with min_flow_lpm = 20 no class
     may name it and its residual is above min_unknown_flow_lpm: unknown."""
-    from hydro_ftc.core.simulator import simulate
     over = {'sim.duration_s': 5.0, 'fault.t_f_s': 3.0, 'fault.ct': 6.0e-8, 'fault.mu': 10.0}
-    trace, _ = simulate(load_scenario(scenarios_dir / 'case2.yaml', over))
+    trace, _ = core(load_scenario(scenarios_dir / 'case2.yaml', over))
     assert iso.CLASSES[int(trace['fault_class'][-1])] == 'internal_leak'
-    trace, _ = simulate(load_scenario(scenarios_dir / 'case2.yaml',
-                                      dict(over, **{'isolation.min_flow_lpm': 20.0})))
+    trace, _ = core(load_scenario(scenarios_dir / 'case2.yaml',
+                                  dict(over, **{'isolation.min_flow_lpm': 20.0})))
     assert iso.CLASSES[int(trace['fault_class'][-1])] == 'unknown'
 
 
