@@ -1,7 +1,8 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!--
-  hydro_ftc local DDS scope (Fast DDS 2.14, rmw_fastrtps_cpp): every socket on 127.0.0.1,
-  shared memory between processes of this machine, no multicast. Loaded through
+  hydro_ftc local DDS scope (Fast DDS 2.14, rmw_fastrtps_cpp): every socket on 127.0.0.1, no
+  multicast. The data go over UDP loopback: the default unicast locators below are UDP only,
+  so the SHM transport opens no port (measured; docs/architecture.md "Tests", "Lockstep speed"). Loaded through
   FASTRTPS_DEFAULT_PROFILES_FILE by hydro_ftc.graph_env together with
   ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT (so that rmw_fastrtps adds no transport of its
   own). See docs/security.md.
