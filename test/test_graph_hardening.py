@@ -128,7 +128,8 @@ def test_lockstep_run_under_garbage_equals_the_simulator(tmp_path):
         stop.set()
         thread.join(timeout=10)
         assert code == 3, err  # completed; its inputs were contaminated (issue 14): exit 3
-        assert probe.wait_done(scenario.n_samples)
+        done = probe.wait_done(scenario.n_samples)
+        assert done, done.why
         graph = probe.trace()
     finally:
         stop.set()

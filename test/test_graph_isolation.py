@@ -35,7 +35,8 @@ def test_live_supply_drop_is_isolated_and_latched(tmp_path):
         set_parameter(probe, '/plant', 'fault.supply_drop_pa', 1.5e6, after_sample=3000)
         code, _, err = finish(proc)
         assert code == 0, err
-        assert probe.wait_done(scenario.n_samples)
+        done = probe.wait_done(scenario.n_samples)
+        assert done, done.why
         graph = probe.trace()
         truth = graph[topics.PLANT_TRUTH]
         onset = float(truth['t_f_s'][-1])

@@ -43,7 +43,8 @@ def run_graph(tmp_path, base, overrides, tag):
         proc = launch(scen_file, tmp_path / f'run_{tag}', env=probe.env)
         code, _, err = finish(proc)
         assert code == 0, err
-        assert probe.wait_done(scenario.n_samples), 'probe did not receive every sample'
+        done = probe.wait_done(scenario.n_samples)
+        assert done, f'probe did not receive every sample: {done.why}'
         run = json.loads((tmp_path / f'run_{tag}' / 'run.json').read_text())
         assert run['exit_codes'] == {'controller': 0, 'detector': 0, 'plant': 0}
         assert run['domain_id'] == probe.domain_id
@@ -115,7 +116,8 @@ def test_live_fault_injection_is_detected(tmp_path, probe):
     set_parameter(probe, '/plant', 'fault.ct', 4.5e-7, after_sample=1500)
     code, _, err = finish(proc)
     assert code == 0, err
-    assert probe.wait_done(scenario.n_samples)
+    done = probe.wait_done(scenario.n_samples)
+    assert done, done.why
     graph = probe.trace()
     ct = graph[topics.PLANT_TRUTH]['ct_true']
     t = graph[topics.STATE]['t_s']

@@ -38,7 +38,8 @@ def test_realtime_run_accounts_for_every_period(tmp_path):
         assert sum(p for _, p in s['skips']) == s['ticks_missed'] or len(s['skips']) == 200
         assert 0.0 <= s['tick_late_ms']['median'] <= s['tick_late_ms']['max'] < period_ms
         published = s['published']
-        assert probe.wait_done(published), 'probe did not receive every published sample'
+        done = probe.wait_done(published)
+        assert done, f'probe did not receive every published sample: {done.why}'
         states = np.array([int(r[0]) for r in probe.rows[topics.STATE]])
         assert len(states) == published and np.all(np.diff(states) > 0)
         assert states[0] == 0 and states[-1] <= n - 1
