@@ -5,9 +5,11 @@ participant is created, so ``os.environ`` set inside the process is enough - mea
 docs/security.md):
 
 * **Confinement** (DDS scope). By default (``HYDRO_FTC_DDS_SCOPE`` unset or ``local``) a
-  process's participant binds every socket to 127.0.0.1 and talks shared memory to the other
-  processes of this machine: Fast DDS loads the profile ``hydro_ftc/dds/loopback.xml``
-  (``FASTRTPS_DEFAULT_PROFILES_FILE``; UDPv4 with interfaceWhiteList 127.0.0.1 + SHM, no builtin
+  process's participant binds every socket to 127.0.0.1 and sends its data to the other
+  processes of this machine over UDP loopback: Fast DDS loads the profile
+  ``hydro_ftc/dds/loopback.xml`` (``FASTRTPS_DEFAULT_PROFILES_FILE``; UDPv4 with
+  interfaceWhiteList 127.0.0.1 and 4 MiB socket buffers + SHM (no port opened: the default
+  unicast locators are UDP only), no builtin
   transports, unicast discovery to 127.0.0.1) and ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is
   ``SYSTEM_DEFAULT`` so that rmw_fastrtps adds no transport of its own (with ``LOCALHOST`` it
   adds a UDPv4 transport on every interface). A participant in another network namespace or
