@@ -8,7 +8,7 @@ docs/security.md):
   process's participant binds every socket to 127.0.0.1 and sends its data to the other
   processes of this machine over UDP loopback: Fast DDS loads the profile
   ``hydro_ftc/dds/loopback.xml`` (``FASTRTPS_DEFAULT_PROFILES_FILE``; UDPv4 with
-  interfaceWhiteList 127.0.0.1 and 4 MiB socket buffers + SHM (no port opened: the default
+  interfaceWhiteList 127.0.0.1 + SHM (no port opened: the default
   unicast locators are UDP only), no builtin
   transports, unicast discovery to 127.0.0.1) and ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is
   ``SYSTEM_DEFAULT`` so that rmw_fastrtps adds no transport of its own (with ``LOCALHOST`` it

@@ -16,12 +16,6 @@
     <transport_descriptor>
       <transport_id>hydro_ftc_udp_loopback</transport_id>
       <type>UDPv4</type>
-      <!-- 4 MiB socket buffers (the kernel's net.core.rmem_max / wmem_max here; the default
-           212992 B dropped 1.4-9 % of the datagrams of a 10 s realtime run, each lost sample
-           of a reliable topic then waiting for the writer's next heartbeat, 3 s by default;
-           docs/architecture.md "Tests") -->
-      <sendBufferSize>4194304</sendBufferSize>
-      <receiveBufferSize>4194304</receiveBufferSize>
       <!-- participants 0..31 of the domain on this machine are announced to -->
       <maxInitialPeersRange>32</maxInitialPeersRange>
       <interfaceWhiteList>
