@@ -115,6 +115,11 @@ def _role(role, pattern, n, batch):
         pubs[topic] = (p, readers + (1 if topic in rec else 0))
         return p
 
+    def batch_of(record, topic=None):
+        """Rows of ``record`` batched on ``topic`` (default: the record's own topic)."""
+        return _Batch(pub(topic or record.topic, Float64MultiArray, qos.SAMPLE_PUB, 0),
+                      record.fields, batch)
+
     subs = []
 
     def sub(topic, msg_type, cb, profile=qos.SAMPLE_SUB):
@@ -127,11 +132,9 @@ def _role(role, pattern, n, batch):
     out = {}
     if role == 'plant':
         p_clock = pub(t.CLOCK, ClockMsg, qos.CLOCK, 0)
-        log = (_Batch(pub(t.LOG_TOPIC_OF[t.STATE], Float64MultiArray, qos.SAMPLE_PUB, 0),
-                      t.STATE_FIELDS, batch) if logs else None)
+        log = batch_of(t.STATE_RECORD, t.LOG_TOPIC_OF[t.STATE]) if logs else None
         p_state = pub(t.STATE, Float64MultiArray, qos.SAMPLE_PUB, 2)
-        truth = _Batch(pub(t.PLANT_TRUTH, Float64MultiArray, qos.SAMPLE_PUB, 0),
-                       t.PLANT_TRUTH_FIELDS, batch)
+        truth = batch_of(t.PLANT_TRUTH_RECORD)
         zeros_state = (0.0,) * (len(t.STATE_FIELDS) - 3)
         zeros_truth = (0.0,) * (len(t.PLANT_TRUTH_FIELDS) - 2)
         t0 = [0.0]
@@ -197,8 +200,8 @@ def _role(role, pattern, n, batch):
         node.create_subscription(String, DONE, lambda m: done.set_result(True)
                                  if not done.done() else None, qos.LATCHED)
     if role == 'detector':
-        log = (_Batch(pub(t.LOG_TOPIC_OF[t.DETECTOR_STATUS], Float64MultiArray, qos.SAMPLE_PUB, 0),
-                      t.DETECTOR_STATUS_FIELDS, batch) if logs else None)
+        log = (batch_of(t.DETECTOR_STATUS_RECORD, t.LOG_TOPIC_OF[t.DETECTOR_STATUS]) if logs
+               else None)
         p_det = pub(t.DETECTOR_STATUS, Float64MultiArray, qos.SAMPLE_PUB, 1)
         p_res = pub(t.RESIDUAL, Float64, qos.SAMPLE_PUB, 0)
         p_flag = pub(t.FAULT_FLAG, Bool, qos.LATCHED, 0)
@@ -219,11 +222,9 @@ def _role(role, pattern, n, batch):
                     log.flush()
         sub(t.STATE, Float64MultiArray, on_state)
     elif role == 'controller':
-        log = (_Batch(pub(t.LOG_TOPIC_OF[t.COMMAND], Float64MultiArray, qos.SAMPLE_PUB, 0),
-                      t.COMMAND_FIELDS, batch) if logs else None)
+        log = batch_of(t.COMMAND_RECORD, t.LOG_TOPIC_OF[t.COMMAND]) if logs else None
         p_cmd = pub(t.COMMAND, Float64MultiArray, qos.SAMPLE_PUB, 1)
-        ctl = _Batch(pub(t.CONTROLLER_STATUS, Float64MultiArray, qos.SAMPLE_PUB, 0),
-                     t.CONTROLLER_STATUS_FIELDS, batch)
+        ctl = batch_of(t.CONTROLLER_STATUS_RECORD)
         zeros = (0.0,) * (len(t.CONTROLLER_STATUS_FIELDS) - 2)
         states, flags, nxt = {}, {}, [0]
 
