@@ -249,12 +249,19 @@ def stalled_realtime_run(probe, tmp_path, duration_s, node, after_sample):
     with Nodes(probe.env) as procs, CompetingLoad(2):
         procs.start_graph(*node_args(scen, continuous=False))
         assert wait_for(lambda: probe.latest_sample() > after_sample)
+        seen_at_stop = probe.latest_sample()
         stop_for(procs[node].pid, 0.35)
+        # the probe lags the plant on a loaded host: with 4 s runs a stop once came after the
+        # plant's last sample and tested nothing ("no gap seen: max jump 36"), hence 8 s runs
+        stopped = f'stopped when the probe was at sample {seen_at_stop}'
+        if procs['plant'].poll() is not None:
+            stopped += ', after the plant had ended'
         out, _ = procs['plant'].communicate(timeout=HANG_TIMEOUT_S)
         assert procs['plant'].returncode == 0, out
         assert wait_for(lambda: any(s.get('state') == 'done' for s in probe.status), 60.0)
         time.sleep(0.5)
-        return np.array(probe.rows[topics.DETECTOR_STATUS]), np.array(probe.rows[topics.STATE])
+        return (np.array(probe.rows[topics.DETECTOR_STATUS]), np.array(probe.rows[topics.STATE]),
+                stopped)
 
 
 def test_a_stall_is_no_decision_not_a_fault(tmp_path, probe):
@@ -262,11 +269,11 @@ def test_a_stall_is_no_decision_not_a_fault(tmp_path, probe):
     busy processes competing for the cores): the loop runs open, the detector sees a gap in the
     samples and makes no decision - until the loop is back inside its envelope, however long
     the load keeps it out - instead of a false alarm."""
-    det, _ = stalled_realtime_run(probe, tmp_path, 4.0, 'plant', after_sample=1500)
+    det, _, stopped = stalled_realtime_run(probe, tmp_path, 8.0, 'plant', after_sample=1500)
     f = topics.DETECTOR_STATUS_RECORD.index
     k = det[:, f('sample')]
     jumps = np.diff(k)
-    assert jumps.max() >= 300, 'no gap seen: the stall did not happen'
+    assert jumps.max() >= 300, f'no gap seen (max jump {jumps.max()}): {stopped}'
     assert det[:, f('no_decision')].sum() >= 90          # the 0.1 s hold-off after the gap
     after = k > k[np.argmax(jumps) + 1]
     ratio = det[after, f('v3')] / det[after, f('vr')]
@@ -279,9 +286,10 @@ def test_a_stopped_controller_is_no_decision_not_a_fault(tmp_path, probe):
     a loaded host (two busy processes): the watchdog holds the fail-safe, the states say so
     (held_command_sample = -1), and the detector makes no decision until the loop is back in
     its envelope - no false alarm (on main 47d9135: I_m at 6.059 s under load)."""
-    det, state = stalled_realtime_run(probe, tmp_path, 8.0, 'controller', after_sample=3000)
+    det, state, stopped = stalled_realtime_run(probe, tmp_path, 8.0, 'controller',
+                                               after_sample=3000)
     held = state[:, topics.STATE_RECORD.index('held_command_sample')]
-    assert (held == -1.0).sum() >= 200, 'no fail-safe episode: the stop did not happen'
+    assert (held == -1.0).sum() >= 200, f'no fail-safe episode: {stopped}'
     f = topics.DETECTOR_STATUS_RECORD.index
     assert det[:, f('no_decision')].sum() >= 300
     ratio = det[:, f('v3')] / det[:, f('vr')]
