@@ -126,8 +126,12 @@ def test_monitor_shows_a_replayed_run_and_exits_on_sigint(short_bag):
     try:
         q = _reader(mon.stdout)
         assert _wait_line(q, lambda s: s.startswith('t='), lines), ''.join(lines)
+        # starts once the monitor matched all three (a fixed 1 s wait lost the race to a
+        # slow discovery on a loaded host: the monitor saw none of the 0.8 s bag)
         pub = _popen(['-m', 'hydro_ftc.app.cli', 'replay', str(bag), '--publish',
-                      '--current-domain', '--rate', '0.5', '--wait-s', '1.0'],
+                      '--current-domain', '--rate', '0.5', '--wait-s', '30',
+                      '--topics', topics.DETECTOR_STATUS, topics.CONTROLLER_STATUS,
+                      topics.FAULT_FLAG],
                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         seen = _wait_line(q, lambda s: 'I_m=1' in s and 'k=-' not in s, lines)
         assert pub.wait(timeout=GUARD_S) == 0
