@@ -1,0 +1,69 @@
+"""What oversize stray samples cost a realtime graph (issue 14, case 5), through a real run.
+
+    flock /tmp/hydro_heavy.lock .venv/bin/python benchmarks/bench_oversize_graph.py [--mb 8]
+
+Each run: a fault-free 3 s realtime ``hydro-ftc run`` (no recorder) with an observer and a plain
+rclpy node ``intruder`` in this process (the set-up of ``test/test_graph_traffic.py``); once the
+run passed sample 1500 the intruder publishes two ``--mb`` MB ``Float64MultiArray`` on
+``/hydro/state``. Prints, per run, what the loop lost: the plant's fail-safe samples and trips
+(``command_timeout_s`` = 20 ms without a valid command), the periods its timer skipped, the
+samples the detector never received, and the oversize rejections counted by controller and
+detector (a sample DDS dropped is not counted: it never reached the node). A benchmark: nothing
+is asserted. To compare two checkouts (say two DDS profiles), run it in each, interleaved.
+
+Measured on the 2-core VM (docs/security.md, the oversize bullet).
+"""
+import argparse
+import json
+import math
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def one_run(tmp, mb):
+    """(run.json) of one run with two ``mb`` MB states injected at sample 1500."""
+    sys.path.insert(0, str(ROOT / 'test'))
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+    from test_graph_traffic import run_with
+
+    from hydro_ftc.core import topics
+
+    def inject(probe, intruder):
+        big = Float64MultiArray()
+        n = len(topics.STATE_FIELDS)
+        big.layout.dim = [MultiArrayDimension(label=','.join(topics.STATE_FIELDS), size=n,
+                                              stride=n)]
+        big.data = [math.pi] * int(mb * (1 << 17))  # 8 bytes each
+        for _ in range(2):
+            intruder.publish(topics.STATE, big, 3)
+    code, run, _, _, _ = run_with(tmp, 'realtime', inject)
+    return code, run
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--mb', type=float, default=8.0, help='size of each stray sample, MB')
+    ap.add_argument('--runs', type=int, default=3)
+    args = ap.parse_args(argv)
+    print(f'two {args.mb:g} MB stray states at sample 1500 of a 3 s realtime run (3000 samples)')
+    print('run  exit  fail-safe samples  trips  timer periods skipped  detector never received'
+          '  oversize counted (controller, detector)')
+    for i in range(args.runs):
+        code, run = one_run(Path(tempfile.mkdtemp(prefix='bench_oversize_')), args.mb)
+        plant = run['plant_summary']
+        det = run['node_summaries'].get('detector', {})
+        rejected = run['traffic']['rejected_inputs']
+        counted = [rejected.get(n, {}).get('/hydro/state oversize', 0)
+                   for n in ('controller', 'detector')]
+        print(f'{i + 1:>3}  {code:>4}  {plant["failsafe_samples"]:>17}  '
+              f'{plant["failsafe_trips"]:>5}  {plant["ticks_missed"]:>21}  '
+              f'{det.get("samples_missing", 0):>24}  {tuple(counted)}')
+    print(json.dumps({'mb': args.mb, 'runs': args.runs}))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
