@@ -2,10 +2,16 @@
 sample - through a fail-safe episode (controller SIGSTOP 0.35 s), a data gap (plant SIGSTOP
 0.35 s), a live injection and a clear - because the detector node, the offline loop and the
 replay run one detector stage (hydro_ftc.core.engine.detector_step) whose "no decision"
-evidence travels in the recorded state stream (held_command_sample) and truth (failsafe).
+evidence travels in the recorded state stream (held_command_sample) and truth (failsafe), and
+because the replay is fed the states the detector node processed (every recorded state with a
+recorded detector status, :func:`hydro_ftc.analysis.replay.load_detector_inputs`).
 
 On main 47d9135 the replay had its own gap rule and no fail-safe rule: it differed from such a
-recording in thousands of samples and raised alarms the run never had."""
+recording in thousands of samples and raised alarms the run never had. On main ebe8f36 it was fed
+the analysis trace, which has no row where the stopped controller published no status: the
+isolation stage skipped states the node's had filtered, and with 4 MiB socket buffers the
+replayed fault_class differed in 202-398 samples from t = 3.89-3.93 s (2 of 2 runs, twice in CI;
+test/test_replay_detector_inputs.py reproduces it offline)."""
 import os
 import signal
 import subprocess
@@ -43,10 +49,37 @@ def stop_for(pid, seconds):
     os.kill(pid, signal.SIGCONT)
 
 
-def call_trigger(node, service):
+INPUTS = ('held_command_sample', 'failsafe', 'y_m', 'v_mps', 'p1_pa', 'p2_pa', 'xv_a')
+
+
+def first_difference(field, rows, outputs, differ, around=3):
+    """The first differing sample of ``field`` with its neighbours: sample, t, the gap before
+    it, the detector's inputs, recorded and replayed value (the failure message)."""
+    i = int(differ[0])
+    k = rows['sample']
+    lines = [f'{field}: replay differs from the recording in {differ.size} samples, first at '
+             f'sample {int(k[i])} (t = {rows["t_s"][i]:.4f} s); rows around it:']
+    for j in range(max(0, i - around), min(len(k), i + around + 1)):
+        gap = int(k[j] - k[j - 1] - 1) if j > 0 else 0
+        ins = ' '.join(f'{f}={rows[f][j]:.6g}' for f in INPUTS if f in rows)
+        lines.append(f'  {"*" if j == i else " "} k={int(k[j])} gap_before={gap} {ins} '
+                     f'recorded={rows[field][j]:.9g} replayed={outputs[field][j]:.9g}')
+    return '\n'.join(lines)
+
+
+def trigger_clients(node, services, timeout_s=120.0):
+    """std_srvs/Trigger clients of ``services``, each service found (discovery is done before
+    the run needs them: found only when called, under load a service was found after the 9 s
+    run had ended)."""
     from std_srvs.srv import Trigger
-    client = node.create_client(Trigger, service)
-    assert client.wait_for_service(timeout_sec=60.0), service
+    clients = {s: node.create_client(Trigger, s) for s in services}
+    for s, client in clients.items():
+        assert client.wait_for_service(timeout_sec=timeout_s), s
+    return clients
+
+
+def call_trigger(client, service):
+    from std_srvs.srv import Trigger
     future = client.call_async(Trigger.Request())
     assert wait_for(future.done, 60.0), service
     return future.result()
@@ -63,6 +96,7 @@ def test_replay_reproduces_a_realtime_run_with_failsafe_gap_injection_and_clear(
         proc = launch(scen, out, '--mode', 'realtime', env=probe.env, record=True)
         client = AsyncParameterClient(probe.node, '/plant')
         assert client.wait_for_services(timeout_sec=120.0)
+        clear = trigger_clients(probe.node, ('/plant/clear_fault', '/detector/clear'))
         assert wait_for(lambda: probe.latest_sample() > 2000)
         stop_for(node_pid('controller', out), 0.35)        # fail-safe episode
         assert wait_for(lambda: probe.latest_sample() > 3500)
@@ -72,8 +106,8 @@ def test_replay_reproduces_a_realtime_run_with_failsafe_gap_injection_and_clear(
         assert wait_for(future.done, 60.0) and future.result().results[0].successful
         # the clear well before the end (9000): service discovery under load takes a while
         assert wait_for(lambda: probe.latest_sample() > 6500)
-        assert call_trigger(probe.node, '/plant/clear_fault').success
-        assert call_trigger(probe.node, '/detector/clear').success
+        for service, trigger in clear.items():
+            assert call_trigger(trigger, service).success
         code, _, err = finish(proc)
     finally:
         probe.close()
@@ -97,20 +131,26 @@ def test_replay_reproduces_a_realtime_run_with_failsafe_gap_injection_and_clear(
     # the clear drops I_m (the FTC transient right after it may raise it again)
     assert (np.diff(i_m[rec_ok]) < 0).any(), 'the clear did not clear'
 
-    outputs, _ = replay.run_detector(trace, run.scenario)
-    ok = rec_ok & np.isfinite(trace['v3'])
-    assert ok.sum() >= 0.9 * len(k)
+    # the replay's rows: the states the detector processed (the fail-safe episode included,
+    # where the stopped controller published no status)
+    inputs = replay.load_detector_inputs(out / 'bag')
+    rows = inputs.trace
+    outputs, _ = replay.run_detector(rows, inputs.scenario)
+    ok = np.isfinite(rows['i_m']) & np.isfinite(rows['v3'])
+    assert ok.sum() >= 0.9 * len(rows['sample'])
+    sel = {f: v[ok] for f, v in rows.items()}
+    got = {f: v[ok] for f, v in outputs.items()}
     for field in ('i_m', 'no_decision', 'raw_violation', 'fault_class'):
-        differ = np.flatnonzero(outputs[field][ok] != trace[field][ok])
-        assert differ.size == 0, (
-            f'{field}: replay differs from the recording in {differ.size} samples, first at '
-            f't = {t[ok][differ[:5]]} s')
+        differ = np.flatnonzero(got[field] != sel[field])
+        assert differ.size == 0, first_difference(field, sel, got, differ)
     for field in ('v3', 'vr', 'residual'):
-        np.testing.assert_allclose(outputs[field][ok], trace[field][ok], rtol=1e-12, atol=0.0,
+        np.testing.assert_allclose(got[field], sel[field], rtol=1e-12, atol=0.0,
                                    err_msg=f'{field}: replay != recording')
-    assert (trace['no_decision'][ok] > 0.5).sum() >= 300     # the episodes were no decision
+    assert (sel['no_decision'] > 0.5).sum() >= 300     # the episodes were no decision
     result, _ = replay.replay_bag(out / 'bag', {})
     assert result['recorded_params']['samples_differing_from_recorded'] == 0
+    assert result['recorded_params']['outputs_differing_from_recorded'] == dict.fromkeys(
+        replay.COMPARED_OUTPUTS, 0)
     assert result['recorded_params']['transitions'] == result['recorded']['transitions']
     for key in replay.ISOLATION_KEYS:
         assert result['recorded_params'][key] == result['recorded'][key], key

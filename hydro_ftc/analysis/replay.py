@@ -92,6 +92,11 @@ ALLOWED_GROUPS = ('detector.', 'design.', 'isolation.')
 DETECTION_KEYS = ('first_detection_s', 'detection_delay_s', 'alarm_time_before_fault_s',
                   'alarm_time_total_s', 'raw_violation_time_s', 'max_v3_over_vr')
 ISOLATION_KEYS = ('isolated_class', 'isolation_time_s')
+COMPARED_OUTPUTS = ('i_m', 'no_decision', 'raw_violation', 'fault_class', 'v3', 'vr',
+                    'residual')
+"""The detector-status fields a replay with the recorded parameters must reproduce
+(:func:`outputs_differing`): the flags and the class exactly, V3, Vr, r to 1e-12 relative."""
+FLOAT_RTOL = 1e-12
 MAX_SHOWN_TRANSITIONS = 10
 MATCH_SETTLE_S = 0.5
 """replay --publish: the first message goes out this long after the last topic's subscriber
@@ -155,15 +160,34 @@ def make_detector(scenario: Scenario, recorded_latch: bool | None = None) -> Det
 
 
 def held_command_samples(trace: Mapping[str, np.ndarray]) -> np.ndarray:
-    """The ``held_command_sample`` of each recorded state, with the fail-safe episodes taken
-    from the recorded truth (``failsafe`` of /hydro/plant_truth: -1 where the plant held the
-    fail-safe). A bag without the field (recorded before it existed) reads as the closed loop
-    (k - 1) outside those episodes."""
+    """The ``held_command_sample`` of each recorded state - what the detector node read. A state
+    without the field (a bag recorded before it existed) takes the fail-safe episodes from the
+    recorded truth (``failsafe`` of /hydro/plant_truth: -1 where the plant held the fail-safe)
+    and reads as the closed loop (k - 1) outside them."""
     k = np.asarray(trace['sample'], dtype=float)
     held = np.asarray(trace.get('held_command_sample', np.full(len(k), np.nan)), dtype=float)
-    held = np.where(np.isfinite(held), held, k - 1.0)
     failsafe = np.nan_to_num(np.asarray(trace.get('failsafe', np.zeros(len(k))), dtype=float))
-    return np.where(failsafe > 0.5, -1.0, held)
+    return np.where(np.isfinite(held), held, np.where(failsafe > 0.5, -1.0, k - 1.0))
+
+
+def outputs_differing(replayed: Mapping[str, np.ndarray], recorded: Mapping[str, np.ndarray]
+                      ) -> dict[str, np.ndarray]:
+    """{field: row indices where the replayed output differs from the recorded one} for each of
+    :data:`COMPARED_OUTPUTS` both have, over the rows with a recorded value (flags and class
+    exactly, V3, Vr, r beyond :data:`FLOAT_RTOL` relative)."""
+    out = {}
+    for f in COMPARED_OUTPUTS:
+        if f not in replayed or f not in recorded:
+            continue
+        a = np.asarray(replayed[f], dtype=float)
+        b = np.asarray(recorded[f], dtype=float)
+        have = np.isfinite(b)
+        if f in ('v3', 'vr', 'residual'):
+            bad = ~(np.abs(a - b) <= FLOAT_RTOL * np.abs(b))
+        else:
+            bad = a != b
+        out[f] = np.flatnonzero(have & bad)
+    return out
 
 
 def detect(stage: DetectorStage, trace: Mapping[str, np.ndarray], clears: Any = None
@@ -197,7 +221,9 @@ def run_detector(trace: Mapping[str, np.ndarray], scenario: Scenario,
 
     Samples are taken in trace order (sample order); a gap in the recording is "no decision"
     (the stage's rule, as in the run), and so are the recorded fail-safe episodes; the
-    recording's clears are applied (:class:`DetectorReplay`).
+    recording's clears are applied (:class:`DetectorReplay`). To reproduce a run the rows must
+    be the states the detector node processed - :func:`load_detector_inputs`, not the
+    analysis trace (whose rows also need a controller status).
     """
     det = make_detector(scenario, recorded_latch)
     out = det.run(trace)
@@ -222,8 +248,11 @@ def isolation_summary(iso: IsolationSummary) -> dict[str, Any]:
 
 
 def detection_summary(trace: Mapping[str, np.ndarray], info: dict, transitions: list,
-                      recorded_i_m: Any = None) -> dict[str, Any]:
-    """Detection metrics (compute_metrics) + transitions (+ samples differing from recorded)."""
+                      recorded_i_m: Any = None,
+                      recorded: Mapping[str, np.ndarray] | None = None) -> dict[str, Any]:
+    """Detection metrics (compute_metrics) + transitions (+ samples differing from the recorded
+    I_m; + ``outputs_differing_from_recorded``, {field: samples} of :data:`COMPARED_OUTPUTS`
+    against ``recorded``)."""
     m = compute_metrics(trace, info)
     out = {k: m[k] for k in DETECTION_KEYS}
     iso = IsolationSummary()
@@ -233,6 +262,9 @@ def detection_summary(trace: Mapping[str, np.ndarray], info: dict, transitions: 
     if recorded_i_m is not None:
         out['samples_differing_from_recorded'] = int(np.count_nonzero(
             (np.asarray(trace['i_m']) > 0.5) != (np.asarray(recorded_i_m) > 0.5)))
+    if recorded is not None:
+        out['outputs_differing_from_recorded'] = {
+            f: int(len(rows)) for f, rows in outputs_differing(trace, recorded).items()}
     return out
 
 
@@ -247,7 +279,8 @@ def replay_detector(trace: Mapping[str, np.ndarray], scenario: Scenario,
     for name, scen in (('recorded_params', scenario), ('replay', new)):
         outputs, trans = run_detector(trace, scen, scenario.detector.latch)
         replayed = dict(trace, **outputs)
-        result[name] = detection_summary(replayed, scenario_info(scen), trans, trace['i_m'])
+        result[name] = detection_summary(replayed, scenario_info(scen), trans, trace['i_m'],
+                                         trace)
     return result
 
 
@@ -262,11 +295,13 @@ class _StreamReplay:
         self.iso = {'recorded': IsolationSummary()}
         self.det = {}
         self.differ = {}
+        self.outputs_differ: dict[str, dict[str, int]] = {}
         for name, scen in self.scenarios.items():
             self.acc[name] = MetricsAccumulator(T)
             self.iso[name] = IsolationSummary()
             self.det[name] = make_detector(scen, scenario.detector.latch)
             self.differ[name] = 0
+            self.outputs_differ[name] = dict.fromkeys(COMPARED_OUTPUTS, 0)
         self.recorded_transitions = []
         self.prev = False
 
@@ -285,6 +320,8 @@ class _StreamReplay:
             self.acc[name].add(dict(chunk, **out))
             self.iso[name].add(dict(chunk, **out))
             self.differ[name] += int(np.count_nonzero((out['i_m'] > 0.5) != i_m))
+            for f, rows in outputs_differing(out, chunk).items():
+                self.outputs_differ[name][f] += len(rows)
 
     def result(self, overrides: dict[str, Any]) -> dict[str, Any]:
         def summary(name: str, transitions: list) -> dict[str, Any]:
@@ -294,6 +331,7 @@ class _StreamReplay:
             out['transitions'] = [{'t_s': t, 'i_m': bool(f)} for t, f in transitions]
             if name in self.differ:
                 out['samples_differing_from_recorded'] = self.differ[name]
+                out['outputs_differing_from_recorded'] = dict(self.outputs_differ[name])
             return out
         res = {'overrides': dict(overrides),
                'recorded': summary('recorded', self.recorded_transitions)}
@@ -302,14 +340,29 @@ class _StreamReplay:
         return res
 
 
+def load_detector_inputs(bag_dir: str | Path, params_path: str | Path | None = None) -> Any:
+    """The BagRun of ``bag_dir`` whose ``trace`` rows are the detector node's inputs: every
+    recorded state that has a recorded detector status (the node publishes one for each state
+    it processes, and only for those), in sample order - with the controller's fields NaN where
+    the controller computed nothing (a stopped controller: the plant's fail-safe). The analysis
+    trace (:func:`~hydro_ftc.analysis.trace_from_bag.load_run`'s default) leaves those rows out;
+    fed to the replay it skipped states the node's isolation stage had filtered (issue 14)."""
+    from .trace_from_bag import DETECTOR_INPUT_TOPICS, load_run
+    return load_run(bag_dir, params_path, keep_trace=True, plot_points=None,
+                    rows_of=DETECTOR_INPUT_TOPICS)
+
+
 def replay_bag(bag_dir: str | Path, overrides: dict[str, Any],
                params_path: str | Path | None = None) -> tuple[dict[str, Any], Any]:
-    """Replay over a bag in one streaming pass: (result, BagRun)."""
-    from .trace_from_bag import load_bag_scenario, load_run
+    """Replay over a bag in one streaming pass: (result, BagRun). The rows are the detector
+    node's inputs (:func:`load_detector_inputs`); the ``recorded`` column is computed over the
+    same rows."""
+    from .trace_from_bag import DETECTOR_INPUT_TOPICS, load_bag_scenario, load_run
     scenario, _, _ = load_bag_scenario(bag_dir, params_path)
     with_overrides(scenario, overrides)  # validate before reading the bag
     stream = _StreamReplay(scenario, overrides)
-    run = load_run(bag_dir, params_path, on_chunk=stream.add, plot_points=None)
+    run = load_run(bag_dir, params_path, on_chunk=stream.add, plot_points=None,
+                   rows_of=DETECTOR_INPUT_TOPICS)
     return stream.result(overrides), run
 
 
@@ -331,6 +384,9 @@ def format_result(result: dict[str, Any], out: TextIO | None = None) -> None:
     rows.append(('transitions', *[str(len(result[c]['transitions'])) for c in cols]))
     rows.append(('samples != recorded I_m', '-',
                  *[str(result[c]['samples_differing_from_recorded']) for c in cols[1:]]))
+    rows.append(('samples != recorded class', '-',
+                 *[_fmt(result[c].get('outputs_differing_from_recorded', {}).get('fault_class'))
+                   for c in cols[1:]]))
     widths = [max(len(r[i]) for r in rows + [('', *heads)]) for i in range(4)]
     line = '  '.join(f'{{:<{widths[0]}}}' if i == 0 else f'{{:>{w}}}'
                      for i, w in enumerate(widths))

@@ -72,6 +72,10 @@ from ..core.topics import (COMMAND, CONTROLLER_STATUS, DETECTOR_STATUS, FAULT_FL
 from ..core.traffic import run_token
 
 REQUIRED_TOPICS = (STATE, CONTROLLER_STATUS, DETECTOR_STATUS)
+DETECTOR_INPUT_TOPICS = (STATE, DETECTOR_STATUS)
+"""The rows of a detector replay (``load_run(rows_of=...)``): every sample with a recorded state
+and a recorded detector status - the states the detector node processed (it publishes a status
+for each, and only for those)."""
 OPTIONAL_TOPICS = (COMMAND, PLANT_TRUTH)
 MAX_LISTED_GAPS = 20
 MAX_LISTED_TRANSITIONS = 1000
@@ -535,18 +539,24 @@ class _Join:
     Rows of an optional topic missing for a joined sample are NaN in the chunk; how many is
     counted per topic in :attr:`filled`, so that they are reported as missing samples, not
     as non-finite values.
+
+    ``rows_of``: the topics whose samples make the rows (a row for every sample all of them
+    have; default :data:`REQUIRED_TOPICS`); the other topics' fields are NaN where they lack a
+    row's sample. The detector replay joins on :data:`DETECTOR_INPUT_TOPICS`: the samples the
+    detector node processed, whether or not the controller computed them.
     """
 
-    def __init__(self, topics: dict[str, _Topic], consumers: list[Callable[[dict], None]]
-                 ) -> None:
+    def __init__(self, topics: dict[str, _Topic], consumers: list[Callable[[dict], None]],
+                 rows_of: tuple[str, ...] = ()) -> None:
         self.topics = topics
         self.consumers = consumers
+        self.rows_of = rows_of or REQUIRED_TOPICS
         self.done_wm = -1
         self.latency = {t: Quantiles() for t in (COMMAND, CONTROLLER_STATUS, DETECTOR_STATUS)}
         self.latency_negative = {t: 0 for t in self.latency}
         self.checked = False
         self.rows = 0
-        self.filled = {t: 0 for t in OPTIONAL_TOPICS}
+        self.filled = {t: 0 for t in topics if t not in self.rows_of}
 
     def _check_fields(self) -> None:
         for rec, name in TRACE_SOURCES.values():
@@ -595,8 +605,8 @@ class _Join:
             return
         if not self.checked:
             self._check_fields()
-        common = taken[STATE][0]
-        for t in REQUIRED_TOPICS[1:]:
+        common = taken[self.rows_of[0]][0]
+        for t in self.rows_of[1:]:
             common = np.intersect1d(common, taken[t][0], assume_unique=True)
         if not len(common):
             return
@@ -606,7 +616,7 @@ class _Join:
             pos = np.searchsorted(uniq, common)
             pos = np.minimum(pos, max(len(uniq) - 1, 0))
             have = (uniq[pos] == common) if len(uniq) else np.zeros(len(common), bool)
-            if name in REQUIRED_TOPICS:
+            if name in self.rows_of:
                 cols[name] = data[pos]
             else:
                 rows = np.full((len(common), data.shape[1]), np.nan)
@@ -687,7 +697,7 @@ def _stream(bag_dir: Path, metadata: dict | None, topics: dict[str, _Topic], joi
                                   f'trace)')
     if not join.rows:
         raise BagContentError('no sample index is present in all of '
-                              + ', '.join(REQUIRED_TOPICS))
+                              + ', '.join(join.rows_of))
 
 
 def _learn_run_token(data: bytes, topics: dict) -> None:
@@ -807,7 +817,8 @@ def _plot_span_s(rp: RunParameters, metadata: dict | None) -> float:
 
 def load_run(bag_dir: str | Path, params_path: str | Path | None = None, keep_trace: bool = False,
              on_chunk: Callable[[dict], None] | None = None,
-             plot_points: int | None = 2000) -> BagRun:
+             plot_points: int | None = 2000,
+             rows_of: tuple[str, ...] = REQUIRED_TOPICS) -> BagRun:
     """Read a bag once (and its parameters): metrics, timing, figures' data -> BagRun.
 
     ``bag_dir``: a bag directory, a run directory holding ``bag/``, or the bag's ``.mcap``
@@ -815,7 +826,9 @@ def load_run(bag_dir: str | Path, params_path: str | Path | None = None, keep_tr
 
     ``keep_trace``: also keep the whole joined trace (``BagRun.trace``); ``on_chunk``: called
     with every joined chunk (dict of arrays, sample order); ``plot_points``: buckets of the
-    min/max envelope for the figures (``BagRun.plot_trace``; None = no envelope). The run's
+    min/max envelope for the figures (``BagRun.plot_trace``; None = no envelope); ``rows_of``:
+    the topics whose common samples are the rows (:class:`_Join`; the detector replay uses
+    :data:`DETECTOR_INPUT_TOPICS`). The run's
     parameters: :func:`bag_run_parameters`. The expected length is ``sim.duration_s``, or
     for a graph that ran until stopped (``continuous``) the samples up to the last recorded
     state.
@@ -840,7 +853,7 @@ def load_run(bag_dir: str | Path, params_path: str | Path | None = None, keep_tr
         consumers.append(on_chunk)
     period_ns = int(round(T * 1e9))
     topics = {t: _Topic(t, period_ns) for t in REQUIRED_TOPICS + OPTIONAL_TOPICS}
-    join = _Join(topics, consumers)
+    join = _Join(topics, consumers, tuple(rows_of))
     flags = _FlagLog()
     read_notes = []
     _stream(bag_dir, metadata, topics, join, flags, read_notes)
