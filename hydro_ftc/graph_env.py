@@ -8,9 +8,9 @@ docs/security.md):
   process's participant binds every socket to 127.0.0.1 and sends its data to the other
   processes of this machine over UDP loopback: Fast DDS loads the profile
   ``hydro_ftc/dds/loopback.xml`` (``FASTRTPS_DEFAULT_PROFILES_FILE``; UDPv4 with
-  interfaceWhiteList 127.0.0.1 + SHM (no port opened: the default
-  unicast locators are UDP only), no builtin
-  transports, unicast discovery to 127.0.0.1) and ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is
+  interfaceWhiteList 127.0.0.1 + SHM (no port opened: the default unicast locators are UDP
+  only), no builtin transports, unicast discovery to 127.0.0.1, a 100 ms heartbeat of every
+  reliable writer) and ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is
   ``SYSTEM_DEFAULT`` so that rmw_fastrtps adds no transport of its own (with ``LOCALHOST`` it
   adds a UDPv4 transport on every interface). A participant in another network namespace or
   on another host can neither discover nor reach the graph. A user's own Fast DDS profile is

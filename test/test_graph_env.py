@@ -309,3 +309,21 @@ def test_clean_stale_shm_removes_a_killed_participants_files_only(tmp_path):
             p.kill()
             p.wait()
         ge.clean_stale_shm()
+
+
+def test_profile_gives_every_writer_a_heartbeat_well_inside_the_nodes_ack_wait():
+    """A reliable sample lost on loopback is repaired only after a writer HEARTBEAT (Fast DDS
+    default period 3 s); the nodes wait 2 s for their acknowledgements at the end of a run, so
+    the project's default DataWriter profile sends one every 100 ms (docs/architecture.md
+    "Tests"; benchmarks/bench_reliable_repair.py measures the repair)."""
+    import xml.etree.ElementTree as ET
+    ns = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    root = ET.parse(ge.LOOPBACK_PROFILE).getroot()
+    writers = [w for w in root.findall('p:data_writer', ns)
+               if w.get('is_default_profile') == 'true']
+    assert len(writers) == 1, 'one default data_writer profile'
+    period = writers[0].find('p:times/p:heartbeatPeriod', ns)
+    assert period is not None
+    seconds = (int(period.findtext('p:sec', '0', ns))
+               + int(period.findtext('p:nanosec', '0', ns)) * 1e-9)
+    assert 0 < seconds <= 0.1

@@ -5,7 +5,7 @@
   so the SHM transport opens no port (measured; docs/architecture.md "Tests", "Lockstep speed"). Loaded through
   FASTRTPS_DEFAULT_PROFILES_FILE by hydro_ftc.graph_env together with
   ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT (so that rmw_fastrtps adds no transport of its
-  own). See docs/security.md.
+  own). Reliable writers send a heartbeat every 100 ms (below). See docs/security.md.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
@@ -44,4 +44,19 @@
       <useBuiltinTransports>false</useBuiltinTransports>
     </rtps>
   </participant>
+  <!--
+    Every DataWriter (rmw_fastrtps applies this default profile to each ROS publisher and sets
+    only the ROS QoS on top): a reliable writer sends a HEARTBEAT every 100 ms while a reader
+    has not acknowledged everything (Fast DDS default: 3 s). A sample lost on the loopback
+    socket (a full receive buffer) holds back every later sample of that writer until the
+    reader's ACKNACK, which answers a HEARTBEAT: repaired within ~0.1 s instead of up to 3 s,
+    well inside the 2 s a node waits for its acknowledgements at the end of a run (measured:
+    benchmarks/bench_reliable_repair.py; docs/architecture.md "Tests"). nackResponseDelay
+    (writer) and heartbeatResponseDelay (reader) keep their 5 ms defaults.
+  -->
+  <data_writer profile_name="hydro_ftc_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>100000000</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
 </profiles>
