@@ -26,6 +26,8 @@ OUTPUTS = ('v3', 'vr', 'i_m', 'residual', 'raw_violation', 'no_decision', 'fault
 STOPPED = (1600, 1900)   # controller stopped: fail-safe, no controller status or command
 GAP = (2100, 2150)       # plant stopped: no state, truth or detector status
 CLEAR_AT = 2300          # /detector/clear before this sample
+UNSEEN = (1421, 1449)    # states the recorder got and the detector did not (lost, or rejected
+                         # as late): no detector status - a gap for the node
 
 
 @pytest.fixture(scope='module')
@@ -41,11 +43,12 @@ def recording(scenarios_dir, tmp_path_factory):
     k = trace['sample']
     stopped = (k >= STOPPED[0]) & (k < STOPPED[1])
     gap = (k >= GAP[0]) & (k < GAP[1])
+    unseen = (k >= UNSEEN[0]) & (k < UNSEEN[1])
     trace['failsafe'] = np.where(stopped, 1.0, 0.0)
     trace['held_command_sample'] = np.where(stopped, -1.0, k - 1)
     stage = DetectorStage(scen)  # the node
     out = {f: np.zeros(len(k)) for f in OUTPUTS}
-    for i in np.flatnonzero(~gap):
+    for i in np.flatnonzero(~gap & ~unseen):
         if k[i] == CLEAR_AT:
             stage.detector.clear()
         rec = stage.update(STATE_RECORD.record(*[trace[f][i] for f in STATE_RECORD.fields]))
@@ -56,8 +59,9 @@ def recording(scenarios_dir, tmp_path_factory):
             COMMAND: set(np.flatnonzero(stopped))}
     for topic in (STATE, DETECTOR_STATUS, PLANT_TRUTH):
         drop[topic] = set(np.flatnonzero(gap))
+    drop[DETECTOR_STATUS] |= set(np.flatnonzero(unseen))
     bag = write_run(tmp_path_factory.mktemp('inputs') / 'run', scen, trace, drop=drop)
-    return scen, trace, stopped, gap, bag
+    return scen, trace, stopped, gap | unseen, bag
 
 
 def test_the_recording_has_what_the_test_is_about(recording):
