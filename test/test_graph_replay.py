@@ -54,7 +54,8 @@ INPUTS = ('held_command_sample', 'failsafe', 'y_m', 'v_mps', 'p1_pa', 'p2_pa', '
 
 def first_difference(field, rows, outputs, differ, around=3):
     """The first differing sample of ``field`` with its neighbours: sample, t, the gap before
-    it, the detector's inputs, recorded and replayed value (the failure message)."""
+    it, the detector's inputs, whether the controller published a status for it, recorded and
+    replayed value (the failure message)."""
     i = int(differ[0])
     k = rows['sample']
     lines = [f'{field}: replay differs from the recording in {differ.size} samples, first at '
@@ -62,6 +63,7 @@ def first_difference(field, rows, outputs, differ, around=3):
     for j in range(max(0, i - around), min(len(k), i + around + 1)):
         gap = int(k[j] - k[j - 1] - 1) if j > 0 else 0
         ins = ' '.join(f'{f}={rows[f][j]:.6g}' for f in INPUTS if f in rows)
+        ins += ' controller_status=' + ('yes' if np.isfinite(rows['theta_hat'][j]) else 'no')
         lines.append(f'  {"*" if j == i else " "} k={int(k[j])} gap_before={gap} {ins} '
                      f'recorded={rows[field][j]:.9g} replayed={outputs[field][j]:.9g}')
     return '\n'.join(lines)
