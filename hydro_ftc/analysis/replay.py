@@ -301,7 +301,7 @@ class _StreamReplay:
             self.iso[name] = IsolationSummary()
             self.det[name] = make_detector(scen, scenario.detector.latch)
             self.differ[name] = 0
-            self.outputs_differ[name] = dict.fromkeys(COMPARED_OUTPUTS, 0)
+            self.outputs_differ[name] = {}   # the outputs the bag has (an old one: no class)
         self.recorded_transitions = []
         self.prev = False
 
@@ -321,7 +321,7 @@ class _StreamReplay:
             self.iso[name].add(dict(chunk, **out))
             self.differ[name] += int(np.count_nonzero((out['i_m'] > 0.5) != i_m))
             for f, rows in outputs_differing(out, chunk).items():
-                self.outputs_differ[name][f] += len(rows)
+                self.outputs_differ[name][f] = self.outputs_differ[name].get(f, 0) + len(rows)
 
     def result(self, overrides: dict[str, Any]) -> dict[str, Any]:
         def summary(name: str, transitions: list) -> dict[str, Any]:
