@@ -27,6 +27,7 @@ from hydro_ftc.graph_env import allocate_domain, apply_to_current_process
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / 'config' / 'scenarios'
 HANG_TIMEOUT_S = 300.0  # against hangs only; never asserted as a performance limit
+AFTER_DONE_S = 20.0  # Probe.wait_done: how long rows may still come after run_status 'done'
 GRAPH_NODES = ('controller', 'detector', 'plant')  # the start order of the hand-started tests
 
 SAMPLE_TOPICS = {
@@ -145,20 +146,30 @@ class Probe:
         rows = self.rows[topic]
         return int(rows[-1][0]) if rows else -1
 
-    def wait_done(self, n, timeout=HANG_TIMEOUT_S):
+    def wait_done(self, n, timeout=HANG_TIMEOUT_S, after_done_s=AFTER_DONE_S):
         """Wait until run_status is done and every per-sample topic has ``n`` rows; a
-        :class:`Done` (false, with what was missing in its repr, if the wait timed out)."""
+        :class:`Done` (false, with what was missing in its repr, if the wait timed out).
+
+        Once 'done' was seen, at most ``after_done_s`` more: the callers wait for the
+        launcher first, so the graph's writers are gone and a row missing by then never comes
+        (a tail loss used to cost the whole ``timeout``, 300 s, per failed run)."""
         deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
+        done_deadline = None
+        while time.monotonic() < min(deadline, done_deadline or deadline):
             done = any(s.get('state') == 'done' for s in self.status)
             if done and all(len(r) >= n for r in self.rows.values()):
                 return Done(True, '')
+            if done and done_deadline is None:
+                done_deadline = time.monotonic() + after_done_s
             time.sleep(0.05)
         rows = {t: (len(r), max((int(x[0]) for x in r), default=None))
                 for t, r in self.rows.items()}
         states = [s.get('state') for s in self.status]
-        return Done(False, f'after {timeout:g} s: run states {states}, rows (count, last '
-                           f'sample) of {n} wanted: {rows}')
+        waited = (f'after {timeout:g} s' if done_deadline is None
+                  else f"{after_done_s:g} s after run status 'done'")
+        return Done(False, f'{waited}: run states {states}, rows (count, last sample) of {n} '
+                           f'wanted: {rows}; (rows, first, last, first missing sample): '
+                           f'{self.coverage()}')
 
     def coverage(self):
         """``{topic: (rows, first, last, first missing sample)}`` of what the probe received

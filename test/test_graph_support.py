@@ -1,7 +1,8 @@
 """graph_support's failure reports (no ROS process): what fell short, from which sample."""
 import json
+from types import SimpleNamespace
 
-from graph_support import run_report, sample_coverage
+from graph_support import Probe, run_report, sample_coverage
 
 
 def test_sample_coverage_names_the_first_missing_sample():
@@ -30,3 +31,18 @@ def test_run_report_has_the_outcome_the_diagnostics_and_the_logs(tmp_path):
     assert '--- detector.log (last 5 lines)' in lines and '  | line 49' in lines
     assert '  | line 44' not in lines
     assert '  | [soak] t = 4.0 s inject' in lines
+
+
+def test_wait_done_gives_up_soon_after_done_and_names_the_short_topic():
+    """After run status 'done' (the launcher has exited, the writers are gone) a missing row
+    never comes: the probe stops waiting after ``after_done_s`` instead of the 300 s hang
+    guard, and says which topic fell short from which sample."""
+    rows = {'/hydro/state': [(k,) for k in range(10)], '/hydro/command': [(k,) for k in range(7)]}
+    fake = SimpleNamespace(status=[{'state': 'running'}, {'state': 'done'}], rows=rows)
+    fake.coverage = lambda: {t: sample_coverage([x[0] for x in r]) for t, r in rows.items()}
+    done = Probe.wait_done(fake, 10, after_done_s=0.2)
+    assert not done
+    assert "0.2 s after run status 'done'" in done.why
+    assert "'/hydro/command': (7, 0, 6, None)" in done.why
+    rows['/hydro/command'].extend((k,) for k in range(7, 10))
+    assert Probe.wait_done(fake, 10, after_done_s=0.2)
