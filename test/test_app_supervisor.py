@@ -321,3 +321,30 @@ def test_disk_full_stops_the_run_and_leaves_a_repairable_bag(tmp_path, capsys):
         from hydro_ftc.bag.reader import read_messages
         states = [m for m in read_messages(tmp_path / 'fixed') if m.topic == '/hydro/state']
         assert len(states) > 1000
+
+
+class _UnansweredWriter:
+    """A publisher whose readers never acknowledge: ``wait_for_all_acked`` waits its whole
+    timeout (recorded) and returns False."""
+
+    def __init__(self):
+        self.waited_s = None
+
+    def wait_for_all_acked(self, timeout):
+        self.waited_s = timeout.nanoseconds * 1e-9
+        time.sleep(self.waited_s)
+        return False
+
+
+def test_a_nodes_ack_waits_share_one_deadline_inside_the_early_exit_grace():
+    """The plant waits for its last samples to be acknowledged on four writers before it exits;
+    2 s apiece (ebe8f36) let one unanswering reader keep it 8 s, so the supervisor took the
+    controller, which had ended on the plant's 'done', for one that "exited before the end of
+    the run" (EARLY_EXIT_GRACE_S = 3 s). One deadline for all of them fits in the grace."""
+    from hydro_ftc.ros.graph import ACK_WAIT_S, wait_all_acked
+    assert ACK_WAIT_S < supervisor.EARLY_EXIT_GRACE_S
+    writers = [_UnansweredWriter() for _ in range(4)]
+    assert wait_all_acked(writers, total_s=0.2) is False
+    assert writers[0].waited_s == pytest.approx(0.2, abs=0.05)
+    assert sum(w.waited_s for w in writers) <= 0.2 + 0.05   # the later ones get what is left
+    assert all(w.waited_s > 0 for w in writers)             # ... but each is still asked

@@ -42,6 +42,25 @@ def steady_clock() -> Clock:
     return Clock(clock_type=ClockType.STEADY_TIME)
 
 
+ACK_WAIT_S = 2.0
+"""The longest a node waits, in all, for its last samples to be acknowledged before it exits
+(s). The supervisor's early-exit grace (``app.supervisor.EARLY_EXIT_GRACE_S``, 3 s) must
+outlast the plant's wait: a controller that ended on the plant's 'done' is not "exited before
+the end" while the plant still waits."""
+
+
+def wait_all_acked(publishers: Sequence[Any], total_s: float = ACK_WAIT_S) -> bool:
+    """``wait_for_all_acked`` on each of ``publishers`` within one deadline of ``total_s``
+    (each publisher gets what is left, not ``total_s`` of its own: 2 s apiece made a plant with
+    one unanswering reader wait 8 s for its four writers). True if every one was acknowledged."""
+    deadline = time.monotonic() + total_s
+    acked = True
+    for pub in publishers:
+        left = max(1e-3, deadline - time.monotonic())  # past the deadline: a 1 ms check
+        acked = bool(pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))) and acked
+    return acked
+
+
 def missing_subscribers(node: Any, publisher: Any, topic: str, required: Collection[str]
                         ) -> list[str]:
     """Names in ``required`` not yet subscribed to ``topic`` (or ['<matching>']):
@@ -458,8 +477,7 @@ class RunFollower:
         last, t_end = self.end
         grace = 0.3 if self.mode == 'realtime' else 5.0
         if self._caught_up(last) or time.monotonic() - t_end > grace:
-            for pub in self._end_of_run():
-                pub.wait_for_all_acked(Duration(seconds=2.0))
+            wait_all_acked(self._end_of_run())
             self.traffic.poll()
             summary = dict(self._health_values(), rejected_inputs={
                 f'{t} {k}': n for (t, k), n in self.inputs.counts.items()},
@@ -542,8 +560,8 @@ def run_node(node_cls: Callable[[dict], Any], node_name: str, args: list[str] | 
             node.get_logger().info(f'stopped by {stop.describe()}')
             flush = getattr(node, 'flush_batches', None)
             if flush is not None and rclpy.ok():  # the partial batches are not lost on Ctrl-C
-                for pub in flush():  # (reliable: delivered before the writers go)
-                    pub.wait_for_all_acked(Duration(seconds=1.0))
+                # (reliable: delivered before the writers go)
+                wait_all_acked(flush(), total_s=1.0)
     except ExternalShutdownException:
         code = 0
     finally:

@@ -44,7 +44,6 @@ import time
 from typing import Any
 
 import numpy as np
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
@@ -61,7 +60,7 @@ from ..core.timing import Ring, latency_stats_ms
 from ..core.traffic import MAX_MESSAGE_BYTES, SampleLedger, run_token, window
 from . import qos
 from .diagnostics import Status, Updater
-from .graph import InputGuard, StartupWait, TrafficWatch, missing_observers, \
+from .graph import InputGuard, StartupWait, TrafficWatch, missing_observers, wait_all_acked, \
     missing_publishers, missing_subscribers, run_node, steady_clock
 from .messages import BatchPacker, ForeignRunToken, RawCodec, run_status_msg
 from .record_log import RecordLog, flush_batches
@@ -476,8 +475,7 @@ class PlantNode(Node):
         self.get_logger().info('run ' + state + ': ' + json.dumps(summary))
         print('HYDRO_FTC_SUMMARY ' + json.dumps(summary), flush=True)
         logs = [self.state_log.publisher] if self.state_log is not None else []
-        for pub in [self.pub_status, self.pub_state, self.pub_truth] + logs:
-            pub.wait_for_all_acked(Duration(seconds=2.0))
+        wait_all_acked([self.pub_status, self.pub_state, self.pub_truth] + logs)
         self.stop.set_result(code)
 
 
