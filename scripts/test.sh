@@ -21,9 +21,10 @@ if [ "$#" -eq 0 ]; then  # the whole suite: lint (ruff.toml), type check (mypy.i
   # start node processes and some measure a loaded host on purpose: nothing else beside them)
   status=0
   .venv/bin/python -m pytest -q -m 'not graph' -n auto || status=$?
-  # up to two re-runs of a failed graph test (DDS delivery and realtime timing under load; a
-  # third failure fails CI, and every re-run is listed in the summary: docs/architecture.md)
-  .venv/bin/python -m pytest -q -m graph --reruns 2 --reruns-delay 5 -rR || status=$?
+  # one re-run of a failed graph test (was two until the lost-sample repair waited 3 s for a
+  # heartbeat; a second failure fails CI, and every re-run is listed in the summary:
+  # docs/architecture.md "Tests")
+  .venv/bin/python -m pytest -q -m graph --reruns 1 --reruns-delay 5 -rR || status=$?
   exit "$status"
 fi
 exec .venv/bin/python -m pytest -q "$@"
