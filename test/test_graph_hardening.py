@@ -248,12 +248,18 @@ def stalled_realtime_run(probe, tmp_path, duration_s, node, after_sample):
                           {'sim.duration_s': duration_s})
     with Nodes(probe.env) as procs, CompetingLoad(2):
         procs.start_graph(*node_args(scen, continuous=False))
-        assert wait_for(lambda: probe.latest_sample() > after_sample)
+        # the stop once the probe receives the detector's statuses too: on a loaded host its
+        # subscription may match the detector late (in CI: 6,025 statuses of the 8 s run, none
+        # showing the stop made at state sample 1514 - they began after it)
+        assert wait_for(lambda: min(probe.latest_sample(topics.STATE),
+                                    probe.latest_sample(topics.DETECTOR_STATUS)) > after_sample)
         seen_at_stop = probe.latest_sample()
         stop_for(procs[node].pid, 0.35)
         # the probe lags the plant on a loaded host: with 4 s runs a stop once came after the
         # plant's last sample and tested nothing ("no gap seen: max jump 36"), hence 8 s runs
-        stopped = f'stopped when the probe was at sample {seen_at_stop}'
+        first = probe.rows[topics.DETECTOR_STATUS][0][0]
+        stopped = (f'stopped when the probe was at sample {seen_at_stop} (its first detector '
+                   f'status: sample {first:g})')
         if procs['plant'].poll() is not None:
             stopped += ', after the plant had ended'
         out, _ = procs['plant'].communicate(timeout=HANG_TIMEOUT_S)
