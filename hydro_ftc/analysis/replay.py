@@ -248,23 +248,20 @@ def isolation_summary(iso: IsolationSummary) -> dict[str, Any]:
 
 
 def detection_summary(trace: Mapping[str, np.ndarray], info: dict, transitions: list,
-                      recorded_i_m: Any = None,
                       recorded: Mapping[str, np.ndarray] | None = None) -> dict[str, Any]:
-    """Detection metrics (compute_metrics) + transitions (+ samples differing from the recorded
-    I_m; + ``outputs_differing_from_recorded``, {field: samples} of :data:`COMPARED_OUTPUTS`
-    against ``recorded``)."""
+    """Detection metrics (compute_metrics) + transitions (+ against ``recorded``:
+    ``outputs_differing_from_recorded``, {field: samples} of :data:`COMPARED_OUTPUTS`, and its
+    I_m count as ``samples_differing_from_recorded``)."""
     m = compute_metrics(trace, info)
     out = {k: m[k] for k in DETECTION_KEYS}
     iso = IsolationSummary()
     iso.add(trace)
     out.update(isolation_summary(iso))
     out['transitions'] = [{'t_s': t, 'i_m': bool(f)} for t, f in transitions]
-    if recorded_i_m is not None:
-        out['samples_differing_from_recorded'] = int(np.count_nonzero(
-            (np.asarray(trace['i_m']) > 0.5) != (np.asarray(recorded_i_m) > 0.5)))
     if recorded is not None:
-        out['outputs_differing_from_recorded'] = {
-            f: int(len(rows)) for f, rows in outputs_differing(trace, recorded).items()}
+        differ = {f: int(len(rows)) for f, rows in outputs_differing(trace, recorded).items()}
+        out['samples_differing_from_recorded'] = differ.get('i_m', 0)
+        out['outputs_differing_from_recorded'] = differ
     return out
 
 
@@ -279,8 +276,7 @@ def replay_detector(trace: Mapping[str, np.ndarray], scenario: Scenario,
     for name, scen in (('recorded_params', scenario), ('replay', new)):
         outputs, trans = run_detector(trace, scen, scenario.detector.latch)
         replayed = dict(trace, **outputs)
-        result[name] = detection_summary(replayed, scenario_info(scen), trans, trace['i_m'],
-                                         trace)
+        result[name] = detection_summary(replayed, scenario_info(scen), trans, trace)
     return result
 
 
@@ -294,13 +290,11 @@ class _StreamReplay:
         self.acc = {'recorded': MetricsAccumulator(T)}
         self.iso = {'recorded': IsolationSummary()}
         self.det = {}
-        self.differ = {}
         self.outputs_differ: dict[str, dict[str, int]] = {}
         for name, scen in self.scenarios.items():
             self.acc[name] = MetricsAccumulator(T)
             self.iso[name] = IsolationSummary()
             self.det[name] = make_detector(scen, scenario.detector.latch)
-            self.differ[name] = 0
             self.outputs_differ[name] = {}   # the outputs the bag has (an old one: no class)
         self.recorded_transitions = []
         self.prev = False
@@ -319,7 +313,6 @@ class _StreamReplay:
             out = det.run(chunk)
             self.acc[name].add(dict(chunk, **out))
             self.iso[name].add(dict(chunk, **out))
-            self.differ[name] += int(np.count_nonzero((out['i_m'] > 0.5) != i_m))
             for f, rows in outputs_differing(out, chunk).items():
                 self.outputs_differ[name][f] = self.outputs_differ[name].get(f, 0) + len(rows)
 
@@ -329,9 +322,10 @@ class _StreamReplay:
             out = {k: m[k] for k in DETECTION_KEYS}
             out.update(isolation_summary(self.iso[name]))
             out['transitions'] = [{'t_s': t, 'i_m': bool(f)} for t, f in transitions]
-            if name in self.differ:
-                out['samples_differing_from_recorded'] = self.differ[name]
-                out['outputs_differing_from_recorded'] = dict(self.outputs_differ[name])
+            if name in self.outputs_differ:
+                differ = dict(self.outputs_differ[name])
+                out['samples_differing_from_recorded'] = differ.get('i_m', 0)
+                out['outputs_differing_from_recorded'] = differ
             return out
         res = {'overrides': dict(overrides),
                'recorded': summary('recorded', self.recorded_transitions)}
