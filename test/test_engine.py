@@ -252,27 +252,44 @@ def test_overload_keeps_no_decision_until_back_inside_the_envelope(case1):
     assert any(o.i_m == 1.0 for o in decided)
 
 
-def test_command_watchdog_trips_on_unanswered_samples_and_releases_on_a_command(case1):
+def test_command_watchdog_trips_on_unanswered_periods_and_releases_on_a_command(case1):
     wd = CommandWatchdog(3, FailSafe('hold', gain_vpm=100.0))
     stage = PlantStage(case1)
-    for _ in range(2):
-        wd.published()
-    assert not wd.check(0.0) and not wd.active                # 2 < 3 unanswered
-    wd.advance(stage, 2, 1.5, 1)
+    assert not wd.advance(stage, 2, 1.5, 1) and not wd.active   # 2 < 3 unanswered
     assert stage.k == 2 and stage.held_command_sample == 1 and wd.samples == 0
-    wd.published()
-    assert wd.check(0.01) and wd.active and wd.trips == 1     # trips once ...
-    assert not wd.check(0.01) and wd.trips == 1               # ... not again while active
-    wd.advance(stage, 6, 1.5, 1)                              # 4 periods of the fail-safe
-    assert wd.samples == 4 and stage.failsafe and stage.held_command_sample == -1
-    assert wd.failsafe.command_v(0.02) == pytest.approx(-1.0)  # hold at y_trip = 0.01
+    assert not wd.advance(stage, 3, 1.5, 1)                     # the 3rd: still held
+    y_trip = stage.plant.x[0]
+    assert wd.advance(stage, 4, 1.5, 1) and wd.active and wd.trips == 1   # trips once ...
+    assert not wd.advance(stage, 6, 1.5, 1) and wd.trips == 1   # ... not again while active
+    assert wd.samples == 3 and stage.failsafe and stage.held_command_sample == -1
+    assert wd.failsafe.y_trip_m == y_trip                     # hold where it tripped
+    assert wd.failsafe.command_v(y_trip + 0.01) == pytest.approx(-1.0)
     state6, truth6 = stage.sample(6)
     assert state6.held_command_sample == -1 and truth6.failsafe == 1.0
+    assert wd.stall_trips == 0                                 # ticks of one period
     assert wd.answered() and not wd.active and wd.unanswered == 0
     assert not wd.answered()                                  # released only once
-    wd.published()
-    wd.advance(stage, 50, 0.5, 6)                             # a plant stall: one tick,
-    assert not wd.check(0.0) and wd.samples == 4              # many periods - no trip
-    assert stage.sample(50)[0].held_command_sample == 6
     with pytest.raises(ValueError):
         CommandWatchdog(0, FailSafe())
+
+
+def test_a_stall_of_the_plant_itself_trips_the_watchdog_inside_the_tick(case1):
+    """One tick integrating 44 periods (the plant process stalled): the command of the last
+    sample is held for the timeout's periods, the fail-safe for the rest - the valve driver's
+    watchdog runs on its own clock. On main 7906308 it counted published samples, so the held
+    command ran the actuator open loop for the whole stall (issue 14)."""
+    wd = CommandWatchdog(3, FailSafe('zero'))
+    stage = PlantStage(case1)
+    for k in range(1, 7):                     # the design loop: one period, one command
+        assert not wd.advance(stage, k, 0.5, k - 1) and wd.answered() is False
+    held = []
+    apply = stage.apply
+
+    def recorded_apply(u_v, failsafe=False, command_sample=-1):
+        held.append((u_v, failsafe))
+        apply(u_v, failsafe, command_sample)
+    stage.apply = recorded_apply
+    assert wd.advance(stage, 50, 0.5, 6)
+    assert held[:3] == [(0.5, False)] * 3 and held[3:] == [(0.0, True)] * 41
+    assert wd.trips == wd.stall_trips == 1 and wd.samples == 41
+    assert stage.sample(50)[0].held_command_sample == -1

@@ -161,7 +161,7 @@ def assert_contaminated_and_named(code, run, err, nodes, topic, kinds):
 
 def assert_loop_unchanged(mode, run, probe, scenario):
     """lockstep: every record equals the simulator's; realtime: every published state was
-    computed, no fail-safe sample, the fault-free run never switched FTC on."""
+    computed, no watchdog trip for want of commands, the fault-free run never switched FTC on."""
     if mode == 'lockstep':
         ref, _ = simulate(scenario)
         for topic, fields in probe.trace().items():
@@ -171,7 +171,9 @@ def assert_loop_unchanged(mode, run, probe, scenario):
         return
     plant = run['plant_summary']
     ctl = run['node_summaries']['controller']
-    assert plant['failsafe_samples'] == 0, plant
+    # no trip for want of commands; a trip inside a tick where the plant itself was late (the
+    # host stalled the plant >= command_timeout_s) is the plant's own, not the stray's
+    assert plant['failsafe_trips'] == plant['failsafe_trips_plant_late'], plant
     assert ctl['computed'] >= plant['published'] - 2, (ctl, plant)
     status = np.array(probe.rows[topics.CONTROLLER_STATUS])
     assert not status[:, topics.CONTROLLER_STATUS_RECORD.index('ftc_active')].any()

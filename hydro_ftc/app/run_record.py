@@ -185,8 +185,11 @@ def run_warnings(plant_summary: dict | None, node_summaries: dict[str, dict | No
     for key, n in (ps.get('rejected_inputs') or {}).items():
         out.append(f'plant rejected {n} input(s): {key}')
     if ps.get('failsafe_trips'):
-        out.append(f'plant command watchdog tripped {ps["failsafe_trips"]} time(s), '
-                   f'{ps.get("failsafe_samples", 0)} sample(s) under the fail-safe command')
+        late = ps.get('failsafe_trips_plant_late') or 0
+        why = (f' ({late} of them in a tick where the plant itself was late)' if late else '')
+        out.append(f'plant command watchdog tripped {ps["failsafe_trips"]} time(s){why}, '
+                   f'{ps.get("failsafe_samples", 0)} control period(s) under the fail-safe '
+                   'command')
     if ps.get('ticks_missed'):
         out.append(f'plant skipped {ps["ticks_missed"]} realtime tick(s)')
     for name, ns in sorted((node_summaries or {}).items()):

@@ -155,13 +155,18 @@ class FailSafe:
 
 
 class CommandWatchdog:
-    """The plant's command watchdog (realtime): when ``timeout_samples`` samples in a row were
-    published without a valid command in return, the plant holds the fail-safe command
+    """The plant's command watchdog (realtime): once ``timeout_samples`` control periods in a
+    row were integrated without a valid command arriving, the plant holds the fail-safe command
     (:class:`FailSafe`) instead of the last command; the next valid command releases it.
 
-    Counting unanswered *published samples* (:meth:`published`), not wall time, means a stall of
-    the plant itself (one tick integrating many periods) does not trip it. Per tick:
-    :meth:`check` (True: it tripped now), then :meth:`advance` integrates the elapsed periods;
+    It runs on the plant's own clock - the periods it integrates - as a valve driver's watchdog
+    does, so it cannot tell (and need not) whether the controller stalled or the plant did: a
+    tick that integrates many periods at once (the plant process itself stalled) holds the last
+    command for the periods left before the timeout and the fail-safe for the rest, instead of
+    running the actuator open loop on a stale command for the whole stall (issue 14: a 0.35 s
+    plant stall at 1.1 m/s ran the rod 0.35 m off and ended in a false alarm after the
+    hold-off). In a tick of one period this is the count of unanswered published samples.
+    Per tick: :meth:`advance` integrates the elapsed periods (True: it tripped in them);
     :meth:`answered` on each valid command (True: that released the fail-safe).
     """
 
@@ -170,14 +175,11 @@ class CommandWatchdog:
             raise ValueError(f'watchdog timeout {timeout_samples} samples: must be >= 1')
         self.timeout_samples = int(timeout_samples)
         self.failsafe = failsafe
-        self.unanswered = 0    # samples published since the last valid command
+        self.unanswered = 0    # periods integrated since the last valid command
         self.active = False    # the fail-safe command is held
         self.trips = 0
+        self.stall_trips = 0   # trips inside a tick of several periods (the plant was late)
         self.samples = 0       # periods integrated with the fail-safe command
-
-    def published(self) -> None:
-        """A sample was published (it expects a command in return)."""
-        self.unanswered += 1
 
     def answered(self) -> bool:
         """A valid command arrived; True if it released the fail-safe."""
@@ -187,26 +189,28 @@ class CommandWatchdog:
             return True
         return False
 
-    def check(self, y_m: float) -> bool:
-        """Before integrating a tick: trip if too many samples went unanswered (True if it
-        tripped now; ``y_m`` is the position the ``hold`` law keeps)."""
-        if not self.active and self.unanswered >= self.timeout_samples:
-            self.active = True
-            self.trips += 1
-            self.failsafe.trip(y_m)
-            return True
-        return False
-
     def advance(self, stage: PlantStage, until_k: int, u_held_v: float,
-                command_sample: int) -> None:
-        """Integrate ``stage`` up to sample ``until_k``: the fail-safe command while active
-        (each period counted), else the held command (of sample ``command_sample``)."""
-        if self.active:
-            while stage.k < until_k:
+                command_sample: int) -> bool:
+        """Integrate ``stage`` up to sample ``until_k``, period by period: the held command (of
+        sample ``command_sample``) while fewer than ``timeout_samples`` periods went unanswered,
+        then the fail-safe (tripped at the position of that period). True if it tripped;
+        a trip in a tick of more than one period (the plant itself was late) also counts in
+        ``stall_trips``."""
+        tripped = False
+        stalled = until_k - stage.k > 1
+        while stage.k < until_k:
+            if not self.active and self.unanswered >= self.timeout_samples:
+                self.active = tripped = True
+                self.trips += 1
+                self.stall_trips += stalled
+                self.failsafe.trip(stage.plant.x[0])
+            if self.active:
                 stage.apply(self.failsafe.command_v(stage.plant.x[0]), failsafe=True)
                 self.samples += 1
-        else:
-            stage.hold(u_held_v, until_k, command_sample)
+            else:
+                stage.apply(u_held_v, False, command_sample)
+            self.unanswered += 1
+        return tripped
 
 
 # --- the pure per-sample step ---------------------------------------------------------------

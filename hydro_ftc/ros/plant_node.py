@@ -265,7 +265,6 @@ class PlantNode(Node):
         if batch is not None:
             self.pub_truth.publish(batch)
         self.published += 1
-        self.watchdog.published()
 
     def _publish_clock(self, k: int) -> None:
         """``/clock`` = t_k (raw CDR bytes), every ``clock_every`` samples and at the end."""
@@ -338,7 +337,7 @@ class PlantNode(Node):
         wd = self.watchdog
         if active:
             self.get_logger().error(
-                f'command watchdog: no valid command for {wd.unanswered} samples '
+                f'command watchdog: no valid command for {wd.unanswered} control periods '
                 f'(command_timeout_s = {wd.timeout_samples * self.T:g} s) at sample '
                 f'{self.k}; holding the fail-safe command ({wd.failsafe.mode})')
         else:
@@ -361,9 +360,8 @@ class PlantNode(Node):
             self.miss_at.append((self.k, due - self.k - 1))
         if self.last_cmd_k != self.k:
             self.commands_late += 1
-        if self.watchdog.check(self.stage.plant.x[0]):
+        if self.watchdog.advance(self.stage, due, self.u_held, self.last_cmd_k):
             self._announce_failsafe(True)
-        self.watchdog.advance(self.stage, due, self.u_held, self.last_cmd_k)
         self.ticks_missed += due - self.k - 1
         self.k = due
         if self._at_end(due):
@@ -402,6 +400,7 @@ class PlantNode(Node):
                 'rejected_inputs': {f'{t} {k}': n for (t, k), n in self.inputs.counts.items()},
                 'stray_publishers': self.traffic.as_dict(),
                 'failsafe_trips': self.watchdog.trips,
+                'failsafe_trips_plant_late': self.watchdog.stall_trips,
                 'failsafe_samples': self.watchdog.samples,
                 'ticks_on_time_pct': (100.0 * self.published / self.k) if self.k else None,
                 'latency_ms': lat,
@@ -428,7 +427,7 @@ class PlantNode(Node):
             st.summary(Status.OK, 'finished' if self.finished else 'waiting for the graph')
         elif self.watchdog.active:
             st.summary(Status.ERROR, f'command watchdog: fail-safe ({self.watchdog.failsafe.mode}) '
-                       f'since {self.watchdog.unanswered} samples without a valid command')
+                       f'since {self.watchdog.unanswered} control periods without a valid command')
         elif missed or late:
             st.summary(Status.WARN,
                        f'{missed} ticks missed, {late} commands late in the last window')
@@ -448,6 +447,7 @@ class PlantNode(Node):
             ('latency_ms_max', f(lat['max'])), ('fault_ct', f(fault.ct)),
             ('fault_t_f_s', f(fault.t_f_s)), ('failsafe', int(self.watchdog.active)),
             ('failsafe_trips', self.watchdog.trips),
+            ('failsafe_trips_plant_late', self.watchdog.stall_trips),
             ('rejected_inputs', self.inputs.total()),
             ('rejected_detail', self.inputs.as_text() or 'none'),
             ('stray_publishers', self.traffic.as_text() or 'none')):
