@@ -1,6 +1,7 @@
 """What oversize stray samples cost a realtime graph (issue 14, case 5), through a real run.
 
     flock /tmp/hydro_heavy.lock .venv/bin/python benchmarks/bench_oversize_graph.py [--mb 8]
+                                                                            [--stock]
 
 Each run: a fault-free 3 s realtime ``hydro-ftc run`` (no recorder) with an observer and a plain
 rclpy node ``intruder`` in this process (the set-up of ``test/test_graph_traffic.py``); once the
@@ -8,7 +9,10 @@ run passed sample 1500 the intruder publishes two ``--mb`` MB ``Float64MultiArra
 ``/hydro/state``. Prints, per run, what the loop lost: the plant's fail-safe samples and trips
 (``command_timeout_s`` = 20 ms without a valid command), the periods its timer skipped, the
 samples the detector never received, and the oversize rejections counted by controller and
-detector (a sample DDS dropped is not counted: it never reached the node). A benchmark: nothing
+detector (a sample DDS dropped is not counted: it never reached the node). ``--stock``: the
+intruder is a process of its own with Fast DDS's stock settings (no project profile; as
+``ros2 bag play`` or any other ROS tool on the machine), started once the run passed sample 1500
+(it publishes once it matched the graph's readers; the run is then 5 s). A benchmark: nothing
 is asserted. To compare two checkouts (say two DDS profiles), run it in each, interleaved.
 
 Measured on the 2-core VM (docs/security.md, the oversize bullet).
@@ -23,7 +27,47 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def one_run(tmp, mb):
+def intruder_main(mb):
+    """The stock intruder (``--role intruder``): a plain rclpy node on ROS_DOMAIN_ID, publishing
+    two ``mb`` MB states once 3 readers (controller, detector, observer) matched."""
+    import time
+
+    import rclpy
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    from hydro_ftc.core import topics
+    from hydro_ftc.ros import qos
+    rclpy.init()
+    node = rclpy.create_node('intruder')
+    pub = node.create_publisher(Float64MultiArray, topics.STATE, qos.SAMPLE_PUB)
+    deadline = time.monotonic() + 30
+    while pub.get_subscription_count() < 3 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    big = Float64MultiArray()
+    n = len(topics.STATE_FIELDS)
+    big.layout.dim = [MultiArrayDimension(label=','.join(topics.STATE_FIELDS), size=n, stride=n)]
+    big.data = [math.pi] * int(mb * (1 << 17))
+    for _ in range(2):
+        pub.publish(big)
+    print(f'sent matched={pub.get_subscription_count()}', flush=True)
+    sys.stdin.read()  # until the benchmark closes it (the end of the run)
+    return 0
+
+
+def stock_intruder(probe, mb):
+    """Start :func:`intruder_main` on the probe's domain with Fast DDS's stock settings."""
+    import os
+    import subprocess
+
+    from hydro_ftc.graph_env import MARK_VAR, USER_PROFILE_VARS
+    env = {k: v for k, v in os.environ.items() if k not in (*USER_PROFILE_VARS, MARK_VAR)}
+    env.update(ROS_DOMAIN_ID=probe.env['ROS_DOMAIN_ID'], ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    return subprocess.Popen([sys.executable, __file__, '--role', 'intruder', '--mb', str(mb)],
+                            env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                            cwd=ROOT)
+
+
+def one_run(tmp, mb, stock=False):
     """(run.json) of one run with two ``mb`` MB states injected at sample 1500."""
     sys.path.insert(0, str(ROOT / 'test'))
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -39,7 +83,18 @@ def one_run(tmp, mb):
         big.data = [math.pi] * int(mb * (1 << 17))  # 8 bytes each
         for _ in range(2):
             intruder.publish(topics.STATE, big, 3)
-    code, run, _, _, _ = run_with(tmp, 'realtime', inject)
+    procs = []
+    if stock:
+        def inject(probe, intruder):  # noqa: F811 - the stock variant
+            procs.append(stock_intruder(probe, mb))
+    try:
+        code, run, _, _, _ = run_with(tmp, 'realtime', inject, seconds=5.0 if stock else 3.0)
+    finally:
+        for p in procs:
+            p.stdin.close()
+            p.wait(30)
+    if procs:
+        run['intruder'] = procs[0].stdout.read().strip()
     return code, run
 
 
@@ -47,12 +102,23 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--mb', type=float, default=8.0, help='size of each stray sample, MB')
     ap.add_argument('--runs', type=int, default=3)
+    ap.add_argument('--stock', action='store_true',
+                    help='the intruder: a process of its own with stock Fast DDS settings')
+    ap.add_argument('--role', default='', help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    print(f'two {args.mb:g} MB stray states at sample 1500 of a 3 s realtime run (3000 samples)')
+    if args.role == 'intruder':
+        return intruder_main(args.mb)
+    if args.stock:
+        print(f'two {args.mb:g} MB stray states from a stock-profile process started at sample '
+              '1500 of a 5 s realtime run (5000 samples)')
+    else:
+        print(f'two {args.mb:g} MB stray states at sample 1500 of a 3 s realtime run '
+              '(3000 samples)')
     print('run  exit  fail-safe samples  trips  timer periods skipped  detector never received'
           '  oversize counted (controller, detector)')
     for i in range(args.runs):
-        code, run = one_run(Path(tempfile.mkdtemp(prefix='bench_oversize_')), args.mb)
+        code, run = one_run(Path(tempfile.mkdtemp(prefix='bench_oversize_')), args.mb,
+                            args.stock)
         plant = run['plant_summary']
         det = run['node_summaries'].get('detector', {})
         rejected = run['traffic']['rejected_inputs']
@@ -60,7 +126,9 @@ def main(argv=None):
                    for n in ('controller', 'detector')]
         print(f'{i + 1:>3}  {code:>4}  {plant["failsafe_samples"]:>17}  '
               f'{plant["failsafe_trips"]:>5}  {plant["ticks_missed"]:>21}  '
-              f'{det.get("samples_missing", 0):>24}  {tuple(counted)}')
+              f'{det.get("samples_missing", 0):>24}  {tuple(counted)}'
+              + (f'  intruder: {run.get("intruder") or "-"}; named: '
+                 f'{sorted(run["traffic"]["stray_publishers"])}' if args.stock else ''))
     print(json.dumps({'mb': args.mb, 'runs': args.runs}))
     return 0
 
