@@ -11,9 +11,10 @@ run passed sample 1500 the intruder publishes two ``--mb`` MB ``Float64MultiArra
 samples the detector never received, and the oversize rejections counted by controller and
 detector (a sample DDS dropped is not counted: it never reached the node). ``--stock``: the
 intruder is a process of its own with Fast DDS's stock settings (no project profile; as
-``ros2 bag play`` or any other ROS tool on the machine), started once the run passed sample 1500
-(it publishes once it matched the graph's readers; the run is then 5 s). A benchmark: nothing
-is asserted. To compare two checkouts (say two DDS profiles), run it in each, interleaved.
+``ros2 bag play`` or any other ROS tool on the machine; test/stock_intruder.py), started once
+the run passed sample 1500; it publishes once it matched the graph's readers (the run is then
+5 s). A benchmark: nothing is asserted. To compare two checkouts (say two DDS profiles), run
+it in each, interleaved.
 
 Measured on the 2-core VM (docs/security.md, the oversize bullet).
 """
@@ -27,50 +28,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def intruder_main(mb):
-    """The stock intruder (``--role intruder``): a plain rclpy node on ROS_DOMAIN_ID, publishing
-    two ``mb`` MB states once 3 readers (controller, detector, observer) matched."""
-    import time
-
-    import rclpy
-    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-
-    from hydro_ftc.core import topics
-    from hydro_ftc.ros import qos
-    rclpy.init()
-    node = rclpy.create_node('intruder')
-    pub = node.create_publisher(Float64MultiArray, topics.STATE, qos.SAMPLE_PUB)
-    deadline = time.monotonic() + 30
-    while pub.get_subscription_count() < 3 and time.monotonic() < deadline:
-        time.sleep(0.01)
-    big = Float64MultiArray()
-    n = len(topics.STATE_FIELDS)
-    big.layout.dim = [MultiArrayDimension(label=','.join(topics.STATE_FIELDS), size=n, stride=n)]
-    big.data = [math.pi] * int(mb * (1 << 17))
-    for _ in range(2):
-        pub.publish(big)
-    print(f'sent matched={pub.get_subscription_count()}', flush=True)
-    sys.stdin.read()  # until the benchmark closes it (the end of the run)
-    return 0
-
-
-def stock_intruder(probe, mb):
-    """Start :func:`intruder_main` on the probe's domain with Fast DDS's stock settings."""
-    import os
-    import subprocess
-
-    from hydro_ftc.graph_env import MARK_VAR, USER_PROFILE_VARS
-    env = {k: v for k, v in os.environ.items() if k not in (*USER_PROFILE_VARS, MARK_VAR)}
-    env.update(ROS_DOMAIN_ID=probe.env['ROS_DOMAIN_ID'], ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    return subprocess.Popen([sys.executable, __file__, '--role', 'intruder', '--mb', str(mb)],
-                            env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-                            cwd=ROOT)
-
-
 def one_run(tmp, mb, stock=False):
     """(run.json) of one run with two ``mb`` MB states injected at sample 1500."""
     sys.path.insert(0, str(ROOT / 'test'))
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+    from stock_intruder import start_stock_intruder
     from test_graph_traffic import run_with
 
     from hydro_ftc.core import topics
@@ -86,7 +48,7 @@ def one_run(tmp, mb, stock=False):
     procs = []
     if stock:
         def inject(probe, intruder):  # noqa: F811 - the stock variant
-            procs.append(stock_intruder(probe, mb))
+            procs.append(start_stock_intruder(probe.domain_id, mb))
     try:
         code, run, _, _, _ = run_with(tmp, 'realtime', inject, seconds=5.0 if stock else 3.0)
     finally:
@@ -104,10 +66,7 @@ def main(argv=None):
     ap.add_argument('--runs', type=int, default=3)
     ap.add_argument('--stock', action='store_true',
                     help='the intruder: a process of its own with stock Fast DDS settings')
-    ap.add_argument('--role', default='', help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    if args.role == 'intruder':
-        return intruder_main(args.mb)
     if args.stock:
         print(f'two {args.mb:g} MB stray states from a stock-profile process started at sample '
               '1500 of a 5 s realtime run (5000 samples)')

@@ -57,10 +57,14 @@ def udp_counters():
 def profile_with_rcvbuf(profile: Path, rcvbuf: int) -> str:
     """The profile's text with ``receiveBufferSize`` ``rcvbuf`` on its UDPv4 transport."""
     text = profile.read_text()
-    # Fast DDS refuses a transport whose maxMessageSize (default 65500) exceeds its buffer
+    # Fast DDS refuses a transport whose maxMessageSize (default 65500; the project's profile
+    # sets its own) exceeds its buffer: one element, the smaller of the two
+    limits = [int(v) for v in re.findall(r'<maxMessageSize>(\d+)</maxMessageSize>', text)]
+    text = re.sub(r'\s*<maxMessageSize>\d+</maxMessageSize>', '', text)
+    limit = min([rcvbuf, 65500] + limits)
     text, n = re.subn(r'(<type>UDPv4</type>)',
                       rf'\1\n      <receiveBufferSize>{rcvbuf}</receiveBufferSize>'
-                      rf'\n      <maxMessageSize>{min(rcvbuf, 65500)}</maxMessageSize>',
+                      rf'\n      <maxMessageSize>{limit}</maxMessageSize>',
                       text, count=1)
     if n != 1:
         raise SystemExit(f'{profile}: no UDPv4 transport_descriptor to set receiveBufferSize on')

@@ -327,3 +327,19 @@ def test_profile_gives_every_writer_a_heartbeat_well_inside_the_nodes_ack_wait()
     seconds = (int(period.findtext('p:sec', '0', ns))
                + int(period.findtext('p:nanosec', '0', ns)) * 1e-9)
     assert 0 < seconds <= 0.1
+
+
+def test_profile_limits_received_datagrams_below_a_stock_fragment():
+    """Fast DDS receives a UDP datagram into a buffer of the transport's ``maxMessageSize`` and
+    drops a longer one. A stock sender (65500) cuts a sample of more than ~64 kB into datagrams
+    of ~65.4 kB: measured, a receive limit of 65300 dropped them and 65450 did not
+    (docs/security.md, the oversize bullet). 65000 drops them and lets every datagram of the
+    graph itself through (its own senders cut at the same limit)."""
+    import xml.etree.ElementTree as ET
+    ns = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    root = ET.parse(ge.LOOPBACK_PROFILE).getroot()
+    udp = [t for t in root.findall('p:transport_descriptors/p:transport_descriptor', ns)
+           if t.findtext('p:type', '', ns) == 'UDPv4']
+    assert len(udp) == 1, 'one UDPv4 transport'
+    limit = udp[0].findtext('p:maxMessageSize', None, ns)
+    assert limit is not None and 16384 <= int(limit) <= 65000, limit

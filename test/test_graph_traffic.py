@@ -343,6 +343,40 @@ def test_5_oversize_states_are_rejected_before_decoding(tmp_path, mode):
         assert_loop_unchanged(mode, run, probe, scenario)
 
 
+@pytest.mark.parametrize('mode', MODES)
+def test_5_a_stock_tools_oversize_states_never_reach_the_loop(tmp_path, mode):
+    """Case 5 from a ROS tool with Fast DDS's stock settings (``ros2 bag play``, any node
+    started without the project's profile; test/stock_intruder.py): its two 8 MB states come
+    as ~65.4 kB fragments, which the project's receive limit (``maxMessageSize`` 65000 in
+    hydro_ftc/dds/loopback.xml) discards before any reassembly - no node receives them, the
+    loop is unchanged (lockstep: equal to the simulator; realtime: no watchdog trip for want of
+    commands), and the run still ends contaminated with the intruder named (the graph API
+    lists its publisher). On b434a93 (the stock 65500-byte limit) both nodes received and
+    counted both samples, and the realtime loop lost 11-78 samples to the fail-safe
+    (benchmarks/bench_oversize_graph.py --stock, 3 runs)."""
+    from stock_intruder import start_stock_intruder
+    procs, sent = [], []
+
+    def inject(probe, intruder):
+        procs.append(start_stock_intruder(probe.domain_id, 8))
+        sent.append(procs[0].stdout.readline().strip())   # once published
+    try:
+        code, run, probe, err, scenario = run_with(tmp_path, mode, inject, seconds=5.0)
+    finally:
+        for proc in procs:
+            proc.stdin.close()
+            proc.wait(30)
+    assert sent == ['sent matched=3'], sent   # published while the graph's readers listened
+    assert code == EXIT_CONTAMINATED, err
+    assert run['ok'] is False and run['contaminated'] is True and run['completed'] is True
+    for node in ('controller', 'detector'):
+        assert '/intruder' in run['traffic']['stray_publishers'].get(node, {}).get(
+            topics.STATE, []), (node, run['traffic'])
+        rejected = run['traffic']['rejected_inputs'].get(node, {})
+        assert not rejected, (node, rejected)   # nothing of it arrived
+    assert_loop_unchanged(mode, run, probe, scenario)
+
+
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
 def test_3b_a_refused_second_plant_does_not_touch_the_running_graph(tmp_path, mode):
     """Case 3, second half: a second ``plant`` started by hand beside a running hand-started

@@ -5,7 +5,9 @@
   so the SHM transport opens no port (measured; docs/architecture.md "Tests", "Lockstep speed"). Loaded through
   FASTRTPS_DEFAULT_PROFILES_FILE by hydro_ftc.graph_env together with
   ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT (so that rmw_fastrtps adds no transport of its
-  own). Reliable writers send a heartbeat every 100 ms (below). See docs/security.md.
+  own). Reliable writers send a heartbeat every 100 ms (below); no datagram above 65000 bytes
+  is received (a stock sender's fragments of an oversize sample are dropped). See
+  docs/security.md.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
@@ -18,6 +20,12 @@
       <type>UDPv4</type>
       <!-- participants 0..31 of the domain on this machine are announced to -->
       <maxInitialPeersRange>32</maxInitialPeersRange>
+      <!-- the longest datagram sent and received (stock 65500). Fast DDS reads a datagram into
+           a buffer of this size and drops a longer one: a stock sender (ros2 bag play, any node
+           without this profile) cuts a sample of more than ~64 kB into ~65.4 kB fragments,
+           which are dropped here before any reassembly, so an oversize stray never reaches a
+           node (measured: 65300 drops them, 65450 does not; docs/security.md) -->
+      <maxMessageSize>65000</maxMessageSize>
       <interfaceWhiteList>
         <address>127.0.0.1</address>
       </interfaceWhiteList>
