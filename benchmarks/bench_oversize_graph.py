@@ -11,9 +11,9 @@ run passed sample 1500 the intruder publishes two ``--mb`` MB ``Float64MultiArra
 samples the detector never received, and the oversize rejections counted by controller and
 detector (a sample DDS dropped is not counted: it never reached the node). ``--stock``: the
 intruder is a process of its own with Fast DDS's stock settings (no project profile; as
-``ros2 bag play`` or any other ROS tool on the machine; test/stock_intruder.py), started once
-the run passed sample 1500; it publishes once it matched the graph's readers (the run is then
-5 s). A benchmark: nothing is asserted. To compare two checkouts (say two DDS profiles), run
+``ros2 bag play`` or any other ROS tool on the machine; test/stock_intruder.py), started with
+the run, its samples serialized before, published at sample 1500 as bytes. A benchmark: nothing
+is asserted. To compare two checkouts (say two DDS profiles), run
 it in each, interleaved.
 
 Measured on the 2-core VM (docs/security.md, the oversize bullet).
@@ -31,8 +31,8 @@ ROOT = Path(__file__).resolve().parent.parent
 def one_run(tmp, mb, stock=False):
     """(run.json) of one run with two ``mb`` MB states injected at sample 1500."""
     sys.path.insert(0, str(ROOT / 'test'))
+    sys.path.insert(0, str(ROOT / 'benchmarks'))
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-    from stock_intruder import start_stock_intruder
     from test_graph_traffic import run_with
 
     from hydro_ftc.core import topics
@@ -45,18 +45,26 @@ def one_run(tmp, mb, stock=False):
         big.data = [math.pi] * int(mb * (1 << 17))  # 8 bytes each
         for _ in range(2):
             intruder.publish(topics.STATE, big, 3)
-    procs = []
+    stock_intruder = []
+    prepare = None
     if stock:
+        from stock_intruder import StockIntruder
+
         def inject(probe, intruder):  # noqa: F811 - the stock variant
-            procs.append(start_stock_intruder(probe.domain_id, mb))
+            stock_intruder[0].go()
+
+        def prepare(probe):
+            stock_intruder.append(StockIntruder(probe.domain_id, mb))
+    from bench_reliable_repair import udp_counters
+    before = udp_counters()
     try:
-        code, run, _, _, _ = run_with(tmp, 'realtime', inject, seconds=5.0 if stock else 3.0)
+        code, run, _, _, _ = run_with(tmp, 'realtime', inject, prepare=prepare)
+        run['udp_rcvbuf_errors'] = udp_counters()[1] - before[1]
     finally:
-        for p in procs:
-            p.stdin.close()
-            p.wait(30)
-    if procs:
-        run['intruder'] = procs[0].stdout.read().strip()
+        for s in stock_intruder:
+            s.close()
+    if stock_intruder:
+        run['intruder'] = '; '.join(stock_intruder[0].lines)
     return code, run
 
 
@@ -68,8 +76,8 @@ def main(argv=None):
                     help='the intruder: a process of its own with stock Fast DDS settings')
     args = ap.parse_args(argv)
     if args.stock:
-        print(f'two {args.mb:g} MB stray states from a stock-profile process started at sample '
-              '1500 of a 5 s realtime run (5000 samples)')
+        print(f'two {args.mb:g} MB stray states from a stock-profile process at sample 1500 of a '
+              '3 s realtime run (3000 samples)')
     else:
         print(f'two {args.mb:g} MB stray states at sample 1500 of a 3 s realtime run '
               '(3000 samples)')
@@ -86,6 +94,8 @@ def main(argv=None):
         print(f'{i + 1:>3}  {code:>4}  {plant["failsafe_samples"]:>17}  '
               f'{plant["failsafe_trips"]:>5}  {plant["ticks_missed"]:>21}  '
               f'{det.get("samples_missing", 0):>24}  {tuple(counted)}'
+              f'  plant-late trips {plant.get("failsafe_trips_plant_late")}, machine-wide UDP '
+              f'receive-buffer drops {run.get("udp_rcvbuf_errors")}'
               + (f'  intruder: {run.get("intruder") or "-"}; named: '
                  f'{sorted(run["traffic"]["stray_publishers"])}' if args.stock else ''))
     print(json.dumps({'mb': args.mb, 'runs': args.runs}))

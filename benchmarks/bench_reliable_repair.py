@@ -61,6 +61,7 @@ def profile_with_rcvbuf(profile: Path, rcvbuf: int) -> str:
     # sets its own) exceeds its buffer: one element, the smaller of the two
     limits = [int(v) for v in re.findall(r'<maxMessageSize>(\d+)</maxMessageSize>', text)]
     text = re.sub(r'\s*<maxMessageSize>\d+</maxMessageSize>', '', text)
+    text = re.sub(r'\s*<receiveBufferSize>\d+</receiveBufferSize>', '', text)
     limit = min([rcvbuf, 65500] + limits)
     text, n = re.subn(r'(<type>UDPv4</type>)',
                       rf'\1\n      <receiveBufferSize>{rcvbuf}</receiveBufferSize>'

@@ -334,7 +334,8 @@ def test_profile_limits_received_datagrams_below_a_stock_fragment():
     drops a longer one. A stock sender (65500) cuts a sample of more than ~64 kB into datagrams
     of ~65.4 kB: measured, a receive limit of 65300 dropped them and 65450 did not
     (docs/security.md, the oversize bullet). 65000 drops them and lets every datagram of the
-    graph itself through (its own senders cut at the same limit)."""
+    graph itself through (its own senders cut at the same limit); 4 MiB receive buffers hold
+    the re-sent bursts beside the graph's own datagrams."""
     import xml.etree.ElementTree as ET
     ns = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
     root = ET.parse(ge.LOOPBACK_PROFILE).getroot()
@@ -343,3 +344,6 @@ def test_profile_limits_received_datagrams_below_a_stock_fragment():
     assert len(udp) == 1, 'one UDPv4 transport'
     limit = udp[0].findtext('p:maxMessageSize', None, ns)
     assert limit is not None and 16384 <= int(limit) <= 65000, limit
+    # the stock sender re-sends what was dropped: room for its bursts beside the graph's own
+    rcvbuf = udp[0].findtext('p:receiveBufferSize', None, ns)
+    assert rcvbuf is not None and int(rcvbuf) >= 1 << 22, rcvbuf

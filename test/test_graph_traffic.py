@@ -108,10 +108,10 @@ def state_row(probe, ahead):
     return row
 
 
-def run_with(tmp_path, mode, inject, seconds=3.0, record=False):
+def run_with(tmp_path, mode, inject, seconds=3.0, record=False, prepare=None):
     """A fault-free ``hydro-ftc run`` with observer ``probe``; ``inject(probe, intruder)`` once
-    the run passed sample 1500 (realtime: past the receivers' settling). Returns (exit code,
-    run.json, probe, stderr, scenario)."""
+    the run passed sample 1500 (realtime: past the receivers' settling); ``prepare(probe)``, if
+    given, before the run starts. Returns (exit code, run.json, probe, stderr, scenario)."""
     scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': seconds})
     scenario = load_scenario(scen)
     probe = TokenProbe()
@@ -127,6 +127,8 @@ def run_with(tmp_path, mode, inject, seconds=3.0, record=False):
     probe.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, on_diagnostics, 50)
     intruder = Intruder(probe)
     try:
+        if prepare is not None:
+            prepare(probe)
         proc = launch(scen, tmp_path / 'run', '--mode', mode, env=probe.env, record=record)
         while probe.latest_sample() < 1500 and proc.poll() is None:
             time.sleep(0.002)
@@ -354,19 +356,17 @@ def test_5_a_stock_tools_oversize_states_never_reach_the_loop(tmp_path, mode):
     lists its publisher). On b434a93 (the stock 65500-byte limit) both nodes received and
     counted both samples, and the realtime loop lost 11-78 samples to the fail-safe
     (benchmarks/bench_oversize_graph.py --stock, 3 runs)."""
-    from stock_intruder import start_stock_intruder
-    procs, sent = [], []
-
-    def inject(probe, intruder):
-        procs.append(start_stock_intruder(probe.domain_id, 8))
-        sent.append(procs[0].stdout.readline().strip())   # once published
+    from stock_intruder import StockIntruder
+    stock = []
     try:
-        code, run, probe, err, scenario = run_with(tmp_path, mode, inject, seconds=5.0)
+        code, run, probe, err, scenario = run_with(
+            tmp_path, mode, lambda probe, intruder: stock[0].go(),
+            prepare=lambda probe: stock.append(StockIntruder(probe.domain_id, 8)))
     finally:
-        for proc in procs:
-            proc.stdin.close()
-            proc.wait(30)
-    assert sent == ['sent matched=3'], sent   # published while the graph's readers listened
+        for s in stock:
+            s.close()
+    # published while the graph's readers listened
+    assert stock[0].lines == ['matched 3', 'sent matched=3'], stock[0].lines
     assert code == EXIT_CONTAMINATED, err
     assert run['ok'] is False and run['contaminated'] is True and run['completed'] is True
     for node in ('controller', 'detector'):

@@ -6,8 +6,8 @@
   FASTRTPS_DEFAULT_PROFILES_FILE by hydro_ftc.graph_env together with
   ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT (so that rmw_fastrtps adds no transport of its
   own). Reliable writers send a heartbeat every 100 ms (below); no datagram above 65000 bytes
-  is received (a stock sender's fragments of an oversize sample are dropped). See
-  docs/security.md.
+  is received (a stock sender's fragments of an oversize sample are dropped), into 4 MiB
+  socket buffers. See docs/security.md.
 -->
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
@@ -26,6 +26,11 @@
            which are dropped here before any reassembly, so an oversize stray never reaches a
            node (measured: 65300 drops them, 65450 does not; docs/security.md) -->
       <maxMessageSize>65000</maxMessageSize>
+      <!-- 4 MiB socket receive buffers (Linux default 212992 B; capped by net.core.rmem_max):
+           the stock sender re-sends the dropped fragments on every NACK, and with the default
+           buffer that burst crowds the graph's own datagrams out of the socket (measured:
+           benchmarks/bench_oversize_graph.py with its stock intruder; docs/security.md) -->
+      <receiveBufferSize>4194304</receiveBufferSize>
       <interfaceWhiteList>
         <address>127.0.0.1</address>
       </interfaceWhiteList>
