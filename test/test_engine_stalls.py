@@ -19,24 +19,29 @@ from hydro_ftc.core.engine import (CommandWatchdog, ControllerStage, DetectorSta
 from hydro_ftc.core.params import load_scenario, with_overrides
 
 
-def emulate_realtime(scenario, stall_at, stall_periods, timeout_samples=20):
-    """(detector records, plant states, watchdog) of a realtime run whose plant integrates
-    ``stall_periods`` + 1 periods in the tick after sample ``stall_at``."""
+def emulate_realtime(scenario, stall_at, stall_periods, timeout_samples=20, who='plant',
+                     failsafe='zero', watchdog=CommandWatchdog):
+    """(detector records, plant states, watchdog) of a realtime run in which ``who`` stalls for
+    ``stall_periods`` periods after sample ``stall_at``: the plant integrates them in one tick
+    (no state published), or the controller answers none of the states published meanwhile.
+    Also benchmarks/bench_stalls.py."""
     plant, ctl, det = PlantStage(scenario), ControllerStage(scenario), DetectorStage(scenario)
-    wd = CommandWatchdog(timeout_samples, FailSafe('zero'))
+    wd = watchdog(timeout_samples, FailSafe(failsafe))
     n = round(scenario.sim.duration_s / scenario.sim.control_period_s)
     u_v, cmd_k, flag, k = 0.0, -1, False, 0
     states, records = [], []
     while k < n:
-        due = min(n, k + 1 + (stall_periods if k == stall_at else 0))
+        late = stall_periods if (who == 'plant' and k == stall_at) else 0
+        due = min(n, k + 1 + late)
         wd.advance(plant, due, u_v, cmd_k)
         k = due
         state, _ = plant.sample(k)
-        cmd, _ = ctl.compute(state, flag)
         rec = det.update(state)
+        if who != 'controller' or not stall_at <= k < stall_at + stall_periods:
+            cmd, _ = ctl.compute(state, flag)
+            wd.answered()
+            u_v, cmd_k = cmd.u_v, k
         flag = rec.i_m > 0.5
-        wd.answered()
-        u_v, cmd_k = cmd.u_v, k
         states.append(state)
         records.append(rec)
     return records, states, wd
