@@ -12,7 +12,7 @@ from analysis_helpers import write_run
 from conftest import compiled_core
 from report_text import visible
 from hydro_ftc.analysis import analyze, compare, plots
-from hydro_ftc.analysis.verdict import (PAPER_CASES, compare_verdict, count_rises, paper_case,
+from hydro_ftc.analysis.verdict import (PAPER_CASES, compare_verdict, false_alarm_rises, paper_case,
                                         run_verdict)
 from hydro_ftc.app import simulate as simulate_cli
 from hydro_ftc.core.metric_names import EPISODE_METRICS, RUN_METRICS, describe, display
@@ -180,7 +180,8 @@ def test_paper_cases_and_false_alarms():
     lines = run_verdict(m, 'ftc', (1.2e-8, 5.0, 6.0))
     assert 'NOT detected in 30.0 s' in lines[0]
     assert lines[-1].endswith('never detected; ours: not detected (agrees).')
-    assert count_rises([0.5, 1.0, 2.0, 3.0, 7.0], [1, 0, 1, 0, 1], before_s=6.0) == (2, 0.5)
+    one = [{'onset_s': 6.0, 'end_s': None}]
+    assert false_alarm_rises([0.5, 1.0, 2.0, 3.0, 7.0], [1, 0, 1, 0, 1], one) == (2, 0.5)
     free = {'ct_true': 0.0, 'first_detection_s': 2.0, 'alarm_time_before_fault_s': 0.5,
             'first_false_alarm_s': 2.0, 'sim_seconds': 10.0}
     lines = run_verdict(free, 'nrc', false_alarms=2)
@@ -323,4 +324,32 @@ def test_ftc_verdict_compares_theta_hat_with_c_t_only_for_a_detected_leak_in_for
 def controller_line(lines):
     (line,) = [ln for ln in lines if ln.startswith('FTC (adaptive')]
     return line
+
+
+def test_false_alarms_after_a_fault_episode_are_not_said_to_be_before_the_onset():
+    """A live injection at 5.002 s, the fault cleared at 6.505 s, the alarm cleared and raised
+    again at 6.609 s with no fault in force (the realtime run of test/test_graph_replay.py). On
+    2a3f15d the verdict read "False alarms before the onset: at least one, first at 6.609 s;
+    the flag was up for 0.000 s before the fault" - before an onset at 5.002 s."""
+    episode = {'onset_s': 5.002, 'end_s': 6.505}
+    times, flags = [5.133, 6.52, 6.609, 8.0], [1, 0, 1, 1]
+    assert false_alarm_rises(times, flags, [episode]) == (1, 6.609)
+    assert false_alarm_rises([4.0, 4.5, 5.1], [1, 0, 1], [episode]) == (1, 4.0)  # 5.1: detection
+    m = {'ct_true': 4.5e-7, 'first_detection_s': 5.133, 'detection_delay_s': 0.131,
+         'sim_seconds': 8.359, 'alarm_time_before_fault_s': 0.0, 'first_false_alarm_s': 6.609,
+         'fault_free_time_s': 6.863, 'false_detection_rate': 0.3481,
+         'episodes': [dict(episode, first_detection_s=5.133, detection_delay_s=0.131)]}
+    lines = run_verdict(m, 'ftc', false_alarms=1)
+    said = [ln for ln in lines if ln.startswith('False alarms')]
+    assert said == ['False alarms while no fault was in force: 1, the flag up for 2.389 s of '
+                    'the 6.863 s without a fault (34.8 %), first at 6.609 s, after the fault '
+                    'from 5.002 s to 6.505 s had ended.'], lines
+    assert not any('before the onset' in ln for ln in lines), lines
+    # a single episode to the end of the run: all the fault-free time is before its onset
+    case1 = {'ct_true': 4.5e-7, 'first_detection_s': 6.02, 'detection_delay_s': 0.02,
+             'sim_seconds': 30.0, 'alarm_time_before_fault_s': 0.0, 'first_false_alarm_s': None,
+             'fault_free_time_s': 6.0, 'false_detection_rate': 0.0,
+             'episodes': [{'onset_s': 6.0, 'end_s': None}]}
+    assert 'False alarms: none before the onset (6.000 s without a fault).' in run_verdict(
+        case1, 'ftc')
 

@@ -62,6 +62,24 @@ def count_rises(times: Sequence[float], values: Sequence[bool], before_s: Option
     return n, first
 
 
+def false_alarm_rises(times: Sequence[float], values: Sequence[bool],
+                      episodes: Sequence[dict]) -> tuple[int, Optional[float]]:
+    """Rises of I_m while no fault is in force - outside every episode's [onset, end) of
+    ``metrics['episodes']`` (``end_s`` None: to the end) - and the time of the first: the
+    false alarms of a run with any number of fault episodes. A rise inside an episode is a
+    detection; an alarm still up after its episode ended is not a new rise."""
+    spans = [(float(e['onset_s']), math.inf if e.get('end_s') is None else float(e['end_s']))
+             for e in episodes if e.get('onset_s') is not None]
+    n, first, last = 0, None, False
+    for t, v in zip(times, values):
+        v = bool(v)
+        if v and not last and not any(a < t < b + 1e-9 for a, b in spans):
+            n += 1
+            first = t if first is None else first
+        last = v
+    return n, first
+
+
 def _s(x: Any) -> str:  # a float (mypy cannot see that the callers checked for None)
     return f'{x:.3f} s'
 
@@ -131,6 +149,10 @@ def _detection_sentences(m: dict, duration: Optional[float]) -> List[str]:
 
 
 def _false_alarm_sentence(m: dict, false_alarms: Any = None) -> Optional[str]:
+    """False alarms as the metrics define them: I_m = 1 while no fault is in force (not a
+    detection still held after its fault ended), over the run's fault-free time - before the
+    onset, between and after episodes alike; ``false_alarms``: the number of such rises
+    (:func:`false_alarm_rises`), when the caller counted them."""
     ct = _get(m, 'ct_true')
     before = _get(m, 'alarm_time_before_fault_s')
     first = _get(m, 'first_false_alarm_s')
@@ -140,14 +162,32 @@ def _false_alarm_sentence(m: dict, false_alarms: Any = None) -> Optional[str]:
         n = f'{false_alarms} false alarm(s)' if false_alarms else 'False alarms'
         return f'{n}: the flag was up for {_s(before)} of the run' + (
             f', first at {_s(first)}.' if first is not None else '.')
-    if before is None:
-        return 'False alarms: unknown (no recorded fault onset).'
-    if before == 0.0 and first is None:
-        return 'False alarms: none before the onset.'
+    free, rate = _get(m, 'fault_free_time_s'), _get(m, 'false_detection_rate')
+    if free is None or rate is None:  # metrics without the rates: the time before the onset
+        if before is None:
+            return 'False alarms: unknown (no recorded fault onset).'
+        if before == 0.0 and first is None:
+            return 'False alarms: none before the onset.'
+        return (f'False alarms before the onset: the flag was up for {_s(before)}'
+                + (f', first at {_s(first)}.' if first is not None else '.'))
+    episodes = [e for e in (m.get('episodes') or []) if e.get('onset_s') is not None]
+    # all the fault-free time lies before the (only) onset: say it so
+    only_before = len(episodes) == 1 and episodes[0].get('end_s') is None
+    where = 'before the onset' if only_before else 'while no fault was in force'
+    if first is None and rate == 0.0:
+        return f'False alarms: none {where} ({_s(free)} without a fault).'
     count = f'{false_alarms}' if false_alarms else 'at least one'
-    return (f'False alarms before the onset: {count}' + (f', first at {_s(first)}' if first
-                                                          is not None else '')
-            + f'; the flag was up for {_s(before)} before the fault.')
+    text = (f'False alarms {where}: {count}, the flag up for {_s(rate * free)} of the '
+            f'{_s(free)} without a fault ({100 * rate:.1f} %)')
+    if first is not None:
+        text += f', first at {_s(first)}'
+        ended = [e for e in episodes if e.get('end_s') is not None and e['end_s'] <= first]
+        if episodes and first < episodes[0]['onset_s']:
+            text += f', before the onset at {_s(episodes[0]["onset_s"])}'
+        elif ended:
+            e = ended[-1]
+            text += f', after the fault from {_s(e["onset_s"])} to {_s(e["end_s"])} had ended'
+    return text + '.'
 
 
 def _controller_sentence(m: dict, controller: Optional[str]) -> Optional[str]:
@@ -238,8 +278,8 @@ def run_verdict(metrics: dict, controller: Optional[str] = None, fault: Optional
 
     ``metrics``: the run's metrics dict; ``controller``: 'ftc' / 'nrc' (default
     ``metrics['controller']``); ``fault``: ``(ct, mu, t_f_s)`` of the scenario, to recognise
-    the paper's cases; ``false_alarms``: number of rises of I_m before the onset, when the
-    caller counted them (:func:`count_rises`).
+    the paper's cases; ``false_alarms``: number of rises of I_m while no fault was in force,
+    when the caller counted them (:func:`false_alarm_rises`; a fault-free run: every rise).
     """
     controller = controller or metrics.get('controller')
     duration = _get(metrics, 'sim_seconds') or 0.0
