@@ -345,6 +345,14 @@ def test_false_alarms_after_a_fault_episode_are_not_said_to_be_before_the_onset(
                     'the 6.863 s without a fault (34.8 %), first at 6.609 s, after the fault '
                     'from 5.002 s to 6.505 s had ended.'], lines
     assert not any('before the onset' in ln for ln in lines), lines
+    # the estimate is compared with C_t at the fault's end, not at the run's (no fault there)
+    m.update(theta_hat_final=1.416e-8, rms_z1_m_1_to_tf=0.0155, rms_z1_m_last5=0.030)
+    m['episodes'][0].update(theta_hat_end=5.964e-7, ct_true=4.5e-7)
+    ftc = [ln for ln in run_verdict(m, 'ftc') if ln.startswith('FTC')]
+    assert ftc and ('theta_hat was 5.96e-07 at the end of the fault from 5.002 s to 6.505 s, '
+                    'against its C_t = 4.5e-07' in ftc[0]), ftc
+    assert 'it ends the run at 1.42e-08, with no fault in force' in ftc[0], ftc
+    assert 'ends at 1.42e-08 against' not in ftc[0], ftc   # 2a3f15d
     # a single episode to the end of the run: all the fault-free time is before its onset
     case1 = {'ct_true': 4.5e-7, 'first_detection_s': 6.02, 'detection_delay_s': 0.02,
              'sim_seconds': 30.0, 'alarm_time_before_fault_s': 0.0, 'first_false_alarm_s': None,

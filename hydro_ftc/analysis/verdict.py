@@ -218,6 +218,15 @@ def _adaptation_clause(m: dict, theta: float, ct: float) -> str:
     estimate is compared with C_t only when the fault was in force and the flag rose."""
     in_force = _get(m, 'fault_time_s') != 0.0
     detected = _get(m, 'first_detection_s') is not None
+    episodes = [e for e in (m.get('episodes') or []) if e.get('onset_s') is not None]
+    last = episodes[-1] if episodes else None
+    if in_force and detected and last is not None and last.get('end_s') is not None:
+        # the run ended with no fault in force: compare the estimate at the fault's end
+        end_theta, end_ct = last.get('theta_hat_end'), last.get('ct_true')
+        at_end = (f'; theta_hat was {end_theta:.3g} at the end of the fault from '
+                  f'{_s(last["onset_s"])} to {_s(last["end_s"])}, against its C_t = '
+                  f'{end_ct:.3g} ({CT_UNIT})' if end_theta is not None and end_ct else '')
+        return at_end + f'; it ends the run at {theta:.3g}, with no fault in force'
     if in_force and detected:
         return f'; theta_hat ends at {theta:.3g} against C_t = {ct:.3g} ({CT_UNIT})'
     why = ('the leak was never in force' if not in_force else 'the leak was never detected')
