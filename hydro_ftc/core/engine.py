@@ -29,8 +29,9 @@ record carries the fault actually in force (C_t, mu, onset T_f), so analysis rea
 plant did, not what a file said.
 
 The command watchdog (:class:`CommandWatchdog`, with :class:`FailSafe`, the law it holds) is
-core too: what the plant holds when the controller falls silent (``zero``: 0 V, valve centred;
-``hold``: a proportional position hold at the position where it tripped).
+core too: what the plant holds once no valid command arrived for its timeout, counted in the
+periods the plant integrates - the controller fell silent or the plant itself stalled (``zero``:
+0 V, valve centred; ``hold``: a proportional position hold at the position where it tripped).
 """
 from __future__ import annotations
 
@@ -485,12 +486,6 @@ class PlantStage:
         self.failsafe = failsafe
         self.held_command_sample = -1 if failsafe else command_sample
         self.k += 1
-
-    def hold(self, u_v: float, until_k: int, command_sample: int = -1,
-             failsafe: bool = False) -> None:
-        """Hold ``u_v`` from the current sample up to sample ``until_k`` (realtime catch-up)."""
-        while self.k < until_k:
-            self.apply(u_v, failsafe, command_sample)
 
     def set_fault(self, ct: Optional[float] = None, mu: Optional[float] = None,
                   t_f_s: Optional[float] = None, **classes: Optional[float]) -> FaultParams:
