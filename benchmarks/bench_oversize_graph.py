@@ -13,8 +13,7 @@ detector (a sample DDS dropped is not counted: it never reached the node). ``--s
 intruder is a process of its own with Fast DDS's stock settings (no project profile; as
 ``ros2 bag play`` or any other ROS tool on the machine; test/stock_intruder.py), started with
 the run, its samples serialized before, published at sample 1500 as bytes. A benchmark: nothing
-is asserted. To compare two checkouts (say two DDS profiles), run
-it in each, interleaved.
+is asserted. To compare two checkouts (say two DDS profiles), run it in each, interleaved.
 
 Measured on the 2-core VM (docs/security.md, the oversize bullet).
 """

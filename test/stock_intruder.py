@@ -6,8 +6,8 @@ node started without the project's DDS profile - publishing oversize states (iss
 Serializes two ``MB`` MB ``Float64MultiArray`` before it joins the graph (a bag player publishes
 serialized bytes), prints ``matched N`` once 3 readers of ``/hydro/state`` (controller,
 detector, an observer) matched it, publishes them on a line ``go`` on stdin, prints
-``sent matched=N``, then stays on the graph (its
-reliable writer keeps the samples) until its stdin is closed. Driven by :class:`StockIntruder`
+``sent matched=N``, then stays on the graph (its reliable writer keeps the samples) until its
+stdin is closed. Driven by :class:`StockIntruder`
 (test/test_graph_traffic.py, benchmarks/bench_oversize_graph.py).
 """
 import math

@@ -118,13 +118,12 @@ def false_alarm_count(run: BagRun, metrics: dict) -> int | None:
     """Rises of the recorded /hydro/fault_flag while no fault was in force (outside every
     episode of ``metrics['episodes']``; all of them in a fault-free run), or None without
     recorded transitions."""
-    from .verdict import false_alarm_rises
+    from .verdict import false_alarm_rises, fault_episodes
     trans = metrics.get('fault_flag_transitions') or []
     if not trans:
         return None
-    episodes = metrics.get('episodes') or [] if metrics.get('ct_true') else []
     n, _ = false_alarm_rises([t['log_time_s'] for t in trans], [t['i_m'] for t in trans],
-                             episodes)
+                             fault_episodes(metrics))
     return n
 
 

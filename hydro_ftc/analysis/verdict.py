@@ -47,29 +47,22 @@ def paper_case(ct: float, mu: float, t_f_s: float) -> Optional[PaperCase]:
     return None
 
 
-def count_rises(times: Sequence[float], values: Sequence[bool], before_s: Optional[float] = None
-                ) -> tuple[int, Optional[float]]:
-    """Number of False -> True changes of a flag (and the time of the first) in
-    ``(times, values)``, counting only those before ``before_s`` when given. A flag that is
-    True at the first entry counts as a rise there."""
-    n, first, last = 0, None, False
-    for t, v in zip(times, values):
-        v = bool(v)
-        if v and not last and (before_s is None or t < before_s):
-            n += 1
-            first = t if first is None else first
-        last = v
-    return n, first
+def fault_episodes(m: dict) -> List[dict]:
+    """The fault episodes of a run's metrics (``metrics['episodes']`` with an onset; none for a
+    run without a fault)."""
+    if not m.get('ct_true'):
+        return []
+    return [e for e in (m.get('episodes') or []) if e.get('onset_s') is not None]
 
 
 def false_alarm_rises(times: Sequence[float], values: Sequence[bool],
                       episodes: Sequence[dict]) -> tuple[int, Optional[float]]:
     """Rises of I_m while no fault is in force - outside every episode's [onset, end) of
-    ``metrics['episodes']`` (``end_s`` None: to the end) - and the time of the first: the
+    :func:`fault_episodes` (``end_s`` None: to the end) - and the time of the first: the
     false alarms of a run with any number of fault episodes. A rise inside an episode is a
     detection; an alarm still up after its episode ended is not a new rise."""
     spans = [(float(e['onset_s']), math.inf if e.get('end_s') is None else float(e['end_s']))
-             for e in episodes if e.get('onset_s') is not None]
+             for e in episodes]
     n, first, last = 0, None, False
     for t, v in zip(times, values):
         v = bool(v)
@@ -170,7 +163,7 @@ def _false_alarm_sentence(m: dict, false_alarms: Any = None) -> Optional[str]:
             return 'False alarms: none before the onset.'
         return (f'False alarms before the onset: the flag was up for {_s(before)}'
                 + (f', first at {_s(first)}.' if first is not None else '.'))
-    episodes = [e for e in (m.get('episodes') or []) if e.get('onset_s') is not None]
+    episodes = fault_episodes(m)
     # all the fault-free time lies before the (only) onset: say it so
     only_before = len(episodes) == 1 and episodes[0].get('end_s') is None
     where = 'before the onset' if only_before else 'while no fault was in force'
@@ -218,7 +211,7 @@ def _adaptation_clause(m: dict, theta: float, ct: float) -> str:
     estimate is compared with C_t only when the fault was in force and the flag rose."""
     in_force = _get(m, 'fault_time_s') != 0.0
     detected = _get(m, 'first_detection_s') is not None
-    episodes = [e for e in (m.get('episodes') or []) if e.get('onset_s') is not None]
+    episodes = fault_episodes(m)
     last = episodes[-1] if episodes else None
     if in_force and detected and last is not None and last.get('end_s') is not None:
         # the run ended with no fault in force: compare the estimate at the fault's end

@@ -80,7 +80,8 @@ def main(argv: list[str] | None = None) -> int:
         (out / f'metrics_{c}.json').write_text(json.dumps(_jsonable(metrics[c.upper()]), indent=2))
     if not args.no_plots:
         from ..analysis import plots
-        from ..analysis.verdict import compare_verdict, false_alarm_rises, run_verdict
+        from ..analysis.verdict import (compare_verdict, false_alarm_rises, fault_episodes,
+                                         run_verdict)
         figures = plots.plot_run(traces, out, f'{scenarios[primary].name}')
         verdict = {}
         if 'NRC' in metrics and 'FTC' in metrics:
@@ -88,8 +89,7 @@ def main(argv: list[str] | None = None) -> int:
                                                      metrics['FTC'])]
         for c, scen in scenarios.items():
             m, tr = metrics[c.upper()], traces[c.upper()]
-            episodes = m.get('episodes') or [] if m.get('ct_true') else []
-            rises, _ = false_alarm_rises(tr['t_s'], tr['i_m'] > 0.5, episodes)
+            rises, _ = false_alarm_rises(tr['t_s'], tr['i_m'] > 0.5, fault_episodes(m))
             f = scen.fault
             verdict[c.upper()] = run_verdict(m, c, (f.ct, f.mu, f.t_f_s), rises)
         # the report's columns: the baseline (NRC) first, the compared run (FTC) second, so
