@@ -331,8 +331,14 @@ def set_parameter(probe, node, name, value, after_sample=0, timeout=HANG_TIMEOUT
     assert client.wait_for_services(timeout_sec=120.0), f'no parameter services on {node}'
     assert wait_for(lambda: probe.latest_sample() >= after_sample, timeout, 0.01), \
         f'the run did not reach sample {after_sample}'
+    sent_at = probe.latest_sample()
     future = client.set_parameters([Parameter(name, value=value)])
-    assert wait_for(future.done, 60.0, 0.01), f'{node}: set {name} not answered'
+    answered = wait_for(future.done, 60.0, 0.01)
+    # the probe decodes every per-sample topic in Python and can lag the graph by seconds on a
+    # loaded host: a set sent after the run ended is never answered - say so
+    ended = any(s.get('state') == 'done' for s in probe.status)
+    assert answered, (f'{node}: set {name} not answered in 60 s (sent when the probe had seen '
+                      f'sample {sent_at}; run_status done seen by the probe: {ended})')
     result = future.result().results[0]
     assert result.successful, result.reason
     return client

@@ -158,4 +158,41 @@ def test_partial_batches_and_a_gap_inside_a_batch(sims, tmp_path):
                                drop={topics.CONTROLLER_STATUS: {15}}), keep_trace=True)
     st = lossy.timing['topics'][topics.CONTROLLER_STATUS]
     assert (st['rows'], st['missing'], st['missing_first']) == (n - 1, 1, [15])
-    assert 15 not in lossy.trace['sample'] and len(lossy.trace['sample']) == n - 1
+    # the sample stays a row (the detector decided on it); its controller fields are missing
+    # but for the tracking error, rebuilt from the state and the reference
+    assert len(lossy.trace['sample']) == n and lossy.timing['rows_without_controller_status'] == 1
+    assert np.isnan(lossy.trace['theta_hat'][15]) and np.isnan(lossy.trace['u_unsat_v'][15])
+    assert lossy.trace['z1_m'][15] == trace['z1_m'][15]
+    assert lossy.trace['y_ref_m'][15] == trace['y_ref_m'][15]
+
+
+def test_a_fail_safe_episode_without_controller_status_stays_in_the_z1_metrics(sims, tmp_path):
+    """A realtime run whose controller was stopped: the plant ran in fail-safe, the detector
+    decided on every state, the controller published no status for 300 samples. The tracking
+    error of those samples is the actuator's: rebuilt from the state (z1 = y - x_1d, (24)), it
+    equals the simulator's, and every z1 metric equals the complete run's; a warning says how
+    many samples had no controller status. (Before, the samples were no rows at all: the RMS
+    and the maximum of z1 left the episode out.)"""
+    scen, trace, metrics = sims['ftc']
+    gap = set(range(1100, 1400))         # inside the window [1 s, T_f = 1.5 s)
+    run = load_run(write_run(tmp_path / 'stopped', scen, trace,
+                             drop={topics.CONTROLLER_STATUS: gap}), keep_trace=True)
+    assert len(run.trace['sample']) == scen.n_samples
+    rows = np.isin(run.trace['sample'], sorted(gap))
+    np.testing.assert_array_equal(run.trace['z1_m'], trace['z1_m'])
+    np.testing.assert_array_equal(run.trace['y_ref_m'], trace['y_ref_m'])
+    assert np.isnan(run.trace['theta_hat'][rows]).all()
+    got = run.metrics()
+    z1_keys = [k for k in metrics if 'z1' in k]
+    assert len(z1_keys) == 4
+    assert_metrics_equal(metrics, got, z1_keys, rel=0.0)
+    assert_metrics_equal(metrics, got, _keys(metrics), rel=0.0)
+    assert run.timing['rows_without_controller_status'] == len(gap)
+    assert any('none for 300 of the' in w and 'rebuilt from the state' in w
+               for w in run.warnings), run.warnings
+    # leaving the samples out (the join before) gives another RMS: the test can tell
+    z1 = np.asarray(trace['z1_m'])
+    t = np.asarray(trace['t_s'])
+    window = (t >= 1.0) & (t < scen.fault.t_f_s)
+    kept = window & ~np.isin(np.arange(len(t)), sorted(gap))
+    assert np.sqrt(np.mean(z1[kept] ** 2)) != pytest.approx(got['rms_z1_m_1_to_tf'], rel=1e-6)

@@ -29,7 +29,7 @@ def test_live_supply_drop_is_isolated_and_latched(tmp_path):
                                        lambda m: classes.append(json.loads(m.data)),
                                        qos.LATCHED)
         scen_file = write_scenario(tmp_path / 'live.yaml', 'fault_free.yaml',
-                                   {'sim.duration_s': 5.0})
+                                   {'sim.duration_s': 9.0})
         scenario = load_scenario(scen_file)
         proc = launch(scen_file, tmp_path / 'run_live', env=probe.env, record=True)
         set_parameter(probe, '/plant', 'fault.supply_drop_pa', 1.5e6, after_sample=3000)
@@ -40,7 +40,9 @@ def test_live_supply_drop_is_isolated_and_latched(tmp_path):
         graph = probe.trace()
         truth = graph[topics.PLANT_TRUTH]
         onset = float(truth['t_f_s'][-1])
-        assert truth['supply_drop_pa'][-1] == 1.5e6 and 3.0 <= onset < 3.5
+        # set once the probe saw sample 3000; the probe decodes every topic in Python and may
+        # lag the lockstep graph by seconds on a loaded host (9 s leave room for that)
+        assert truth['supply_drop_pa'][-1] == 1.5e6 and 3.0 <= onset < 7.0
         codes = graph[topics.DETECTOR_STATUS]['fault_class']
         assert isolation.CLASSES[int(codes[-1])] == 'supply_drop'
         # latched, on change: 'none' at the first sample, then the isolated class

@@ -110,9 +110,10 @@ def test_case1_equals_simulator_and_is_repeatable(tmp_path):
 def test_live_fault_injection_is_detected(tmp_path, probe):
     """What `ros2 param set /plant fault.ct 4.5e-7` does, during a fault-free run."""
     scen_file = write_scenario(tmp_path / 'live.yaml', 'fault_free.yaml',
-                               {'sim.duration_s': 4.0, 'fault.t_f_s': 0.5})
+                               {'sim.duration_s': 6.0, 'fault.t_f_s': 0.5})
     scenario = load_scenario(scen_file)
     proc = launch(scen_file, tmp_path / 'run_live', env=probe.env, record=True)
+    # 6 s: room for a probe that lags the lockstep graph by seconds on a loaded host
     set_parameter(probe, '/plant', 'fault.ct', 4.5e-7, after_sample=1500)
     code, _, err = finish(proc)
     assert code == 0, err

@@ -4,7 +4,8 @@ a recorded detector status - and so reproduces the recording under any timing of
 A realtime run whose controller is stopped (the plant's watchdog holds the fail-safe) has
 states and detector statuses but no controller status for those samples. The analysis trace
 (:func:`hydro_ftc.analysis.trace_from_bag.load_run`) joins state, controller status and detector
-status, so on main ebe8f36 the replay, fed that trace, skipped the episode: the detector's
+status (until main 8408267; now state and detector status, as the replay), so on main
+ebe8f36 the replay, fed that trace, skipped the episode: the detector's
 outputs still agreed (outside the envelope either way), but the isolation stage (its state-variable
 filters and least-squares sums, hydro_ftc.core.isolation) had filtered states the replay never
 saw, and the replayed ``fault_class`` differed from the recorded one from then on (the realtime
@@ -92,16 +93,18 @@ def test_replay_equals_the_recording_through_a_stopped_controller_a_gap_and_a_cl
     assert transitions == replay.transitions_of(rows)
 
 
-def test_the_analysis_trace_is_not_the_detector_input(recording):
-    """Why the replay reads its own rows: the analysis trace leaves out the samples without a
-    controller status, and the isolation stage run over it differs from the recording."""
+def test_the_analysis_trace_is_the_detector_input(recording):
+    """The analysis trace has the detector input's rows (on main 8408267 it left out the samples
+    without a controller status, and the isolation stage run over it differed from the
+    recording): the stopped controller's samples are rows, with their tracking error rebuilt
+    from the state, and the detector run over the analysis trace reproduces the recording."""
     scen, trace, stopped, gap, bag = recording
     analysed = load_run(bag, keep_trace=True).trace
-    assert not np.isin(analysed['sample'], trace['sample'][stopped]).any()
+    np.testing.assert_array_equal(analysed['sample'], trace['sample'][~gap])
+    np.testing.assert_array_equal(analysed['z1_m'], trace['z1_m'][~gap])
     outputs, _ = replay.run_detector(analysed, scen)
     differ = replay.outputs_differing(outputs, analysed)
-    assert differ['fault_class'].size > 0
-    assert differ['i_m'].size == 0
+    assert all(v.size == 0 for v in differ.values()), {k: v.size for k, v in differ.items()}
 
 
 def test_held_command_sample_is_the_one_the_node_read():

@@ -222,8 +222,8 @@ def run_detector(trace: Mapping[str, np.ndarray], scenario: Scenario,
     Samples are taken in trace order (sample order); a gap in the recording is "no decision"
     (the stage's rule, as in the run), and so are the recorded fail-safe episodes; the
     recording's clears are applied (:class:`DetectorReplay`). To reproduce a run the rows must
-    be the states the detector node processed - :func:`load_detector_inputs`, not the
-    analysis trace (whose rows also need a controller status).
+    be the states the detector node processed - :func:`load_detector_inputs`, the analysis
+    trace's rows.
     """
     det = make_detector(scenario, recorded_latch)
     out = det.run(trace)
@@ -338,12 +338,13 @@ def load_detector_inputs(bag_dir: str | Path, params_path: str | Path | None = N
     """The BagRun of ``bag_dir`` whose ``trace`` rows are the detector node's inputs: every
     recorded state that has a recorded detector status (the node publishes one for each state
     it processes, and only for those), in sample order - with the controller's fields NaN where
-    the controller computed nothing (a stopped controller: the plant's fail-safe). The analysis
-    trace (:func:`~hydro_ftc.analysis.trace_from_bag.load_run`'s default) leaves those rows out;
-    fed to the replay it skipped states the node's isolation stage had filtered (issue 14)."""
-    from .trace_from_bag import DETECTOR_INPUT_TOPICS, load_run
-    return load_run(bag_dir, params_path, keep_trace=True, plot_points=None,
-                    rows_of=DETECTOR_INPUT_TOPICS)
+    the controller computed nothing (a stopped controller: the plant's fail-safe), z1 and y_ref
+    rebuilt from the state. These are the analysis trace's rows
+    (:data:`~hydro_ftc.analysis.trace_from_bag.ROW_TOPICS`); on main ebe8f36 the analysis also
+    needed a controller status, and the replay fed its trace skipped states the node's
+    isolation stage had filtered (issue 14)."""
+    from .trace_from_bag import load_run
+    return load_run(bag_dir, params_path, keep_trace=True, plot_points=None)
 
 
 def replay_bag(bag_dir: str | Path, overrides: dict[str, Any],
@@ -351,12 +352,11 @@ def replay_bag(bag_dir: str | Path, overrides: dict[str, Any],
     """Replay over a bag in one streaming pass: (result, BagRun). The rows are the detector
     node's inputs (:func:`load_detector_inputs`); the ``recorded`` column is computed over the
     same rows."""
-    from .trace_from_bag import DETECTOR_INPUT_TOPICS, load_bag_scenario, load_run
+    from .trace_from_bag import load_bag_scenario, load_run
     scenario, _, _ = load_bag_scenario(bag_dir, params_path)
     with_overrides(scenario, overrides)  # validate before reading the bag
     stream = _StreamReplay(scenario, overrides)
-    run = load_run(bag_dir, params_path, on_chunk=stream.add, plot_points=None,
-                   rows_of=DETECTOR_INPUT_TOPICS)
+    run = load_run(bag_dir, params_path, on_chunk=stream.add, plot_points=None)
     return stream.result(overrides), run
 
 

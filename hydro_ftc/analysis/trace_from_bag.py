@@ -5,10 +5,15 @@ The bag is read once with :func:`hydro_ftc.bag.reader.read_messages` and decoded
 with ``sample``, ``t_s``): :data:`hydro_ftc.core.topics.TRACE_SOURCES` says which record type
 (topic)
 and field each trace field comes from - no field list here. ``/hydro/state``,
-``/hydro/controller_status`` and ``/hydro/detector_status`` are required; ``/hydro/command`` and
-``/hydro/plant_truth`` optional (their fields are NaN where a sample is missing - counted as
-missing samples of that topic, never as non-finite values; without ``/hydro/plant_truth`` the
-truth metrics are None and a warning says so). The fault's onset,
+``/hydro/controller_status`` and ``/hydro/detector_status`` are required. The rows are the
+samples with a state and a detector status (:data:`ROW_TOPICS`: what the detector decided
+on); ``/hydro/controller_status``, ``/hydro/command`` and ``/hydro/plant_truth`` fill their
+fields where they have the sample and are NaN where not - counted as missing samples of that
+topic, never as non-finite values. A sample without a controller status (a stalled
+controller, the plant in fail-safe) keeps its tracking error: z1 = y - x_1d is rebuilt from
+the state and the run's reference (eq. 24), so the z1 metrics cover the episode (a warning
+says how many). Without ``/hydro/plant_truth`` the
+truth metrics are None and a warning says so. The fault's onset,
 C_t, eta and leak flows come only from ``/hydro/plant_truth`` (the plant records the truth it
 applied, a live injection included); nothing is re-simulated.
 
@@ -70,12 +75,16 @@ from ..core.topics import (COMMAND, CONTROLLER_STATUS, DETECTOR_STATUS, FAULT_FL
                            PLANT_TRUTH, RECORD_BY_TOPIC, RUN_CONFIG, RUN_STATUS, STATE,
                            TRACE_FIELDS, TRACE_SOURCES)
 from ..core.traffic import run_token
+from ..core.trajectory import positions
 
 REQUIRED_TOPICS = (STATE, CONTROLLER_STATUS, DETECTOR_STATUS)
-DETECTOR_INPUT_TOPICS = (STATE, DETECTOR_STATUS)
-"""The rows of a detector replay (``load_run(rows_of=...)``): every sample with a recorded state
-and a recorded detector status - the states the detector node processed (it publishes a status
-for each, and only for those)."""
+ROW_TOPICS = (STATE, DETECTOR_STATUS)
+"""The rows of the analysis and of the detector replay (``load_run``'s default): every sample
+with a recorded state and a recorded detector status - the states the detector node processed
+(it publishes a status for each, and only for those). A sample the controller did not compute
+(stalled, or the plant in fail-safe) is a row too: its controller fields are NaN but its
+tracking error is rebuilt from the state (:class:`_Join`), so the z1 metrics and figures
+include the episode."""
 OPTIONAL_TOPICS = (COMMAND, PLANT_TRUTH)
 MAX_LISTED_GAPS = 20
 MAX_LISTED_TRANSITIONS = 1000
@@ -541,22 +550,34 @@ class _Join:
     as non-finite values.
 
     ``rows_of``: the topics whose samples make the rows (a row for every sample all of them
-    have; default :data:`REQUIRED_TOPICS`); the other topics' fields are NaN where they lack a
-    row's sample. The detector replay joins on :data:`DETECTOR_INPUT_TOPICS`: the samples the
-    detector node processed, whether or not the controller computed them.
+    have; default :data:`ROW_TOPICS`); the other topics' fields are NaN where they lack a
+    row's sample. The default rows are the samples the detector node decided on, whether or
+    not the controller computed them (a stalled controller, the plant's fail-safe): the
+    tracking error of such a sample is the actuator's all the same, so ``z1_m`` and
+    ``y_ref_m`` are rebuilt from the state and ``reference`` (x_1d(t), the scenario's
+    trajectory): z1 = y - x_1d (24), :func:`hydro_ftc.core.controller.backstepping_errors`'
+    first line; counted in :attr:`rebuilt`. Without ``reference`` they stay NaN.
+
+    A row that reaches the join after its sample was joined (more than :data:`JOIN_MARGIN`
+    samples behind the other topics in the bag's log order) is left out and counted per topic
+    in :attr:`late` - the chunks stay in sample order.
     """
 
     def __init__(self, topics: dict[str, _Topic], consumers: list[Callable[[dict], None]],
-                 rows_of: tuple[str, ...] = ()) -> None:
+                 rows_of: tuple[str, ...] = (),
+                 reference: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
         self.topics = topics
         self.consumers = consumers
-        self.rows_of = rows_of or REQUIRED_TOPICS
+        self.rows_of = rows_of or ROW_TOPICS
+        self.reference = reference
         self.done_wm = -1
         self.latency = {t: Quantiles() for t in (COMMAND, CONTROLLER_STATUS, DETECTOR_STATUS)}
         self.latency_negative = {t: 0 for t in self.latency}
         self.checked = False
         self.rows = 0
         self.filled = {t: 0 for t in topics if t not in self.rows_of}
+        self.rebuilt = 0
+        self.late = {t: 0 for t in topics}
 
     def _check_fields(self) -> None:
         for rec, name in TRACE_SOURCES.values():
@@ -598,8 +619,13 @@ class _Join:
                 self.latency_negative[topic] += int(np.count_nonzero(d < 0))
 
     def emit(self, wm: int) -> None:
-        self.done_wm = wm
+        joined_up_to, self.done_wm = self.done_wm, wm
         taken = {name: tp.take(wm) for name, tp in self.topics.items() if tp.fields is not None}
+        for name, (uniq, data, logs) in taken.items():
+            late = uniq <= joined_up_to      # their sample was joined (or left out) already
+            if late.any():
+                self.late[name] += int(np.count_nonzero(late))
+                taken[name] = (uniq[~late], data[~late], logs[~late])
         self._latencies(taken)
         if any(t not in taken for t in REQUIRED_TOPICS):
             return
@@ -612,6 +638,7 @@ class _Join:
             return
         chunk = {'sample': common.astype(float)}
         cols = {}
+        no_status = None  # rows without a controller status (None: the status makes the rows)
         for name, (uniq, data, _) in taken.items():
             pos = np.searchsorted(uniq, common)
             pos = np.minimum(pos, max(len(uniq) - 1, 0))
@@ -623,14 +650,29 @@ class _Join:
                 rows[have] = data[pos[have]]
                 cols[name] = rows
                 self.filled[name] += int(np.count_nonzero(~have))
+                if name == CONTROLLER_STATUS:
+                    no_status = ~have
         chunk['t_s'] = cols[STATE][:, 1]
         for f, (rec, fname) in TRACE_SOURCES.items():
             tp = self.topics.get(rec.topic)
             if rec.topic in cols and tp is not None and fname in tp.fields:
                 chunk[f] = cols[rec.topic][:, tp.fields.index(fname)]
+        if no_status is not None and no_status.any():
+            self._rebuild_tracking(chunk, no_status)
         self.rows += len(common)
         for consume in self.consumers:
             consume(chunk)
+
+
+    def _rebuild_tracking(self, chunk: dict, rows: np.ndarray) -> None:
+        """z1 = y - x_1d (24) and y_ref = x_1d of the ``rows`` without a controller status."""
+        if self.reference is None or 'y_m' not in chunk:
+            return
+        x1d = self.reference(chunk['t_s'][rows])
+        for name, value in (('z1_m', chunk['y_m'][rows] - x1d), ('y_ref_m', x1d)):
+            if name in chunk:
+                chunk[name][rows] = value
+        self.rebuilt += int(np.count_nonzero(rows))
 
 
 class _FlagLog:
@@ -746,7 +788,25 @@ def _timing(topics: dict[str, _Topic], join: _Join, T: float, n_expected: int | 
     if COMMAND in timing['latency_from_state']:
         timing['state_to_command_latency'] = timing['latency_from_state'][COMMAND]
     timing['joined_samples'] = join.rows
+    timing['rows_without_controller_status'] = join.filled.get(CONTROLLER_STATUS, 0)
+    timing['late_rows'] = {t: n for t, n in join.late.items() if n}
     return timing
+
+
+def _join_notes(join: _Join) -> list[str]:
+    """What the join did beyond matching samples: tracking errors rebuilt, late rows."""
+    notes = []
+    if join.rebuilt:
+        notes.append(f'{CONTROLLER_STATUS}: none for {join.rebuilt} of the {join.rows} analysed '
+                     'samples (the controller did not compute them: a stall, or the plant in '
+                     'fail-safe); their tracking error z1 = y - x_1d is rebuilt from the state '
+                     'and the run\'s reference, their other controller fields are missing')
+    for topic, n in join.late.items():
+        if n:
+            notes.append(f'{topic}: {n} row(s) recorded more than {JOIN_MARGIN} samples after '
+                         'the other topics\' rows of their sample, left out (that sample was '
+                         'analysed without them)')
+    return notes
 
 
 def _nonfinite_notes(acc: MetricsAccumulator, join: _Join) -> list[str]:
@@ -818,7 +878,7 @@ def _plot_span_s(rp: RunParameters, metadata: dict | None) -> float:
 def load_run(bag_dir: str | Path, params_path: str | Path | None = None, keep_trace: bool = False,
              on_chunk: Callable[[dict], None] | None = None,
              plot_points: int | None = 2000,
-             rows_of: tuple[str, ...] = REQUIRED_TOPICS) -> BagRun:
+             rows_of: tuple[str, ...] = ROW_TOPICS) -> BagRun:
     """Read a bag once (and its parameters): metrics, timing, figures' data -> BagRun.
 
     ``bag_dir``: a bag directory, a run directory holding ``bag/``, or the bag's ``.mcap``
@@ -827,8 +887,8 @@ def load_run(bag_dir: str | Path, params_path: str | Path | None = None, keep_tr
     ``keep_trace``: also keep the whole joined trace (``BagRun.trace``); ``on_chunk``: called
     with every joined chunk (dict of arrays, sample order); ``plot_points``: buckets of the
     min/max envelope for the figures (``BagRun.plot_trace``; None = no envelope); ``rows_of``:
-    the topics whose common samples are the rows (:class:`_Join`; the detector replay uses
-    :data:`DETECTOR_INPUT_TOPICS`). The run's
+    the topics whose common samples are the rows (:class:`_Join`; default
+    :data:`ROW_TOPICS`, the analysis and the detector replay alike). The run's
     parameters: :func:`bag_run_parameters`. The expected length is ``sim.duration_s``, or
     for a graph that ran until stopped (``continuous``) the samples up to the last recorded
     state.
@@ -853,7 +913,9 @@ def load_run(bag_dir: str | Path, params_path: str | Path | None = None, keep_tr
         consumers.append(on_chunk)
     period_ns = int(round(T * 1e9))
     topics = {t: _Topic(t, period_ns) for t in REQUIRED_TOPICS + OPTIONAL_TOPICS}
-    join = _Join(topics, consumers, tuple(rows_of))
+    trajectory = rp.scenario.trajectory
+    join = _Join(topics, consumers, tuple(rows_of),
+                 reference=lambda t_s: positions(trajectory, t_s))
     flags = _FlagLog()
     read_notes = []
     _stream(bag_dir, metadata, topics, join, flags, read_notes)
@@ -862,7 +924,7 @@ def load_run(bag_dir: str | Path, params_path: str | Path | None = None, keep_tr
         n_expected = topics[STATE].max_sample + 1
     timing = _timing(topics, join, T, n_expected, metadata)
     notes = (read_notes + list(rp.notes) + _content_notes(topics, timing, n_expected)
-             + flags.notes() + _nonfinite_notes(acc, join))
+             + flags.notes() + _nonfinite_notes(acc, join) + _join_notes(join))
     t0 = topics[STATE].first_log or 0
     transitions = [{'log_time_s': (ns - t0) * 1e-9, 'i_m': v} for ns, v in flags.transitions]
     trace = _whole_trace(chunks, join.rows) if keep_trace else None
