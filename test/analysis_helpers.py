@@ -50,7 +50,7 @@ def run_config_messages(scenario, graph=None):
 
 def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
               batch=topics.DEFAULT_BATCH, corrupt=None, params=True, custom_data=None,
-              run_config=None):
+              run_config=None, late=None):
     """Write ``run_dir/params.yaml`` and the bag ``run_dir/bag`` from a simulate() trace.
 
     Every sample k gives /hydro/state at log time t0 + k T, /hydro/detector_status
@@ -63,8 +63,9 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
     {(topic, sample): bytes or callable(bytes) -> bytes} replaces the message that carries
     that sample; ``custom_data`` goes into metadata.yaml (e.g. ``{'use_sim_time': 'true'}`` as
     a lockstep recorder writes it). ``run_config``: texts written on
-    /hydro/run_config before the first sample (e.g. :func:`run_config_messages`). CDR by
-    :mod:`hydro_ftc.bag.cdr` (no rclpy).
+    /hydro/run_config before the first sample (e.g. :func:`run_config_messages`). ``late`` =
+    {1-row topic: set of sample indices}: those rows are written after the last sample instead
+    (a recorder that got them seconds late). CDR by :mod:`hydro_ftc.bag.cdr` (no rclpy).
     """
     from hydro_ftc.bag import cdr
     from hydro_ftc.bag.writer import BagWriter
@@ -75,6 +76,7 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
         (run_dir / 'params.yaml').write_text(params_yaml(scenario))
     drop = drop or {}
     corrupt = corrupt or {}
+    late = late or {}
     reliable = {'history': 'keep_last', 'depth': 100, 'reliability': 'reliable',
                 'durability': 'volatile'}
     latched = {'history': 'keep_last', 'depth': 1, 'reliability': 'reliable',
@@ -119,7 +121,7 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
         for k in range(n):
             base = t0_ns + k * period_ns
             for rec, offset in per_sample:
-                keep = k not in drop.get(rec.topic, ())
+                keep = k not in drop.get(rec.topic, ()) and k not in late.get(rec.topic, ())
                 if not rec.batched:
                     if keep:
                         out(bag, rec.topic, k, heads[rec.topic] + cols[rec.topic][k].tobytes(),
@@ -137,6 +139,10 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
                 bag.write(topics.FAULT_FLAG, cdr.encode_bool(new_flag),
                           base + STATE_TO_STATUS_NS + 500)
                 flag = new_flag
+        end = t0_ns + n * period_ns
+        for topic, samples in late.items():
+            for i, k in enumerate(sorted(samples)):
+                bag.write(topic, heads[topic] + cols[topic][k].tobytes(), end + i * 1000)
     return run_dir / 'bag'
 
 

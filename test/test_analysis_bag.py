@@ -97,6 +97,25 @@ def test_gaps_and_join(sims, tmp_path):
         run.trace['u_v'][run.trace['sample'] == 20]).all()
 
 
+def test_rows_recorded_after_their_sample_was_joined_are_counted_not_dropped_silently(
+        sims, tmp_path):
+    """Detector statuses of samples 100-109 recorded after the run's last sample (a recorder
+    that got them 3 s late): their samples were joined without them (no row: the rows need a
+    detector status), the late rows are left out - the chunks stay in sample order - and
+    counted, with a warning (on main 8408267 they vanished without a word)."""
+    scen, trace, _ = sims['ftc']
+    late = set(range(100, 110))
+    run = load_run(write_run(tmp_path / 'late', scen, trace,
+                             late={topics.DETECTOR_STATUS: late}), keep_trace=True)
+    assert run.timing['late_rows'] == {topics.DETECTOR_STATUS: 10}
+    assert len(run.trace['sample']) == scen.n_samples - 10
+    assert not np.isin(run.trace['sample'], sorted(late)).any()
+    assert (np.diff(run.trace['sample']) > 0).all()
+    assert any(f'{topics.DETECTOR_STATUS}: 10 row(s) recorded more than 2000 samples' in w
+               for w in run.warnings), run.warnings
+    assert run.timing['topics'][topics.DETECTOR_STATUS]['missing'] == 0   # they are in the bag
+
+
 def test_missing_topic_is_an_error(sims, tmp_path):
     scen, trace, _ = sims['ftc']
     bag = write_run(tmp_path / 'nodet', scen, trace,
