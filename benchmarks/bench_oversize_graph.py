@@ -1,7 +1,7 @@
 """What oversize stray samples cost a realtime graph (issue 14, case 5), through a real run.
 
     flock /tmp/hydro_heavy.lock .venv/bin/python benchmarks/bench_oversize_graph.py [--mb 8]
-                                                                            [--stock]
+                                                       [--stock [--stock-qos default]]
 
 Each run: a fault-free 3 s realtime ``hydro-ftc run`` (no recorder) with an observer and a plain
 rclpy node ``intruder`` in this process (the set-up of ``test/test_graph_traffic.py``); once the
@@ -12,7 +12,10 @@ samples the detector never received, and the oversize rejections counted by cont
 detector (a sample DDS dropped is not counted: it never reached the node). ``--stock``: the
 intruder is a process of its own with Fast DDS's stock settings (no project profile; as
 ``ros2 bag play`` or any other ROS tool on the machine; test/stock_intruder.py), started with
-the run, its samples serialized before, published at sample 1500 as bytes. A benchmark: nothing
+the run, its samples serialized before, published at sample 1500 as bytes; ``--stock-qos
+default``: with rclpy's default QoS (``ros2 topic pub``; an infinite liveliness lease, which
+the graph's readers never match, hydro_ftc.ros.qos) instead of the graph's own profile (a bag
+of the graph played back). A benchmark: nothing
 is asserted. To compare two checkouts (say two DDS profiles), run it in each, interleaved.
 
 Measured on the 2-core VM (docs/security.md, the oversize bullet).
@@ -27,7 +30,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def one_run(tmp, mb, stock=False):
+def one_run(tmp, mb, stock=False, stock_qos='graph'):
     """(run.json) of one run with two ``mb`` MB states injected at sample 1500."""
     sys.path.insert(0, str(ROOT / 'test'))
     sys.path.insert(0, str(ROOT / 'benchmarks'))
@@ -53,7 +56,7 @@ def one_run(tmp, mb, stock=False):
             stock_intruder[0].go()
 
         def prepare(probe):
-            stock_intruder.append(StockIntruder(probe.domain_id, mb))
+            stock_intruder.append(StockIntruder(probe.domain_id, mb, stock_qos))
     from bench_reliable_repair import udp_counters
     before = udp_counters()
     try:
@@ -73,10 +76,13 @@ def main(argv=None):
     ap.add_argument('--runs', type=int, default=3)
     ap.add_argument('--stock', action='store_true',
                     help='the intruder: a process of its own with stock Fast DDS settings')
+    ap.add_argument('--stock-qos', choices=('graph', 'default'), default='graph',
+                    help="the stock intruder's QoS: the graph's per-sample profile, or rclpy's "
+                         'default')
     args = ap.parse_args(argv)
     if args.stock:
-        print(f'two {args.mb:g} MB stray states from a stock-profile process at sample 1500 of a '
-              '3 s realtime run (3000 samples)')
+        print(f'two {args.mb:g} MB stray states from a stock-profile process ({args.stock_qos} '
+              'QoS) at sample 1500 of a 3 s realtime run (3000 samples)')
     else:
         print(f'two {args.mb:g} MB stray states at sample 1500 of a 3 s realtime run '
               '(3000 samples)')
@@ -84,7 +90,7 @@ def main(argv=None):
           '  oversize counted (controller, detector)')
     for i in range(args.runs):
         code, run = one_run(Path(tempfile.mkdtemp(prefix='bench_oversize_')), args.mb,
-                            args.stock)
+                            args.stock, args.stock_qos)
         plant = run['plant_summary']
         det = run['node_summaries'].get('detector', {})
         rejected = run['traffic']['rejected_inputs']
@@ -97,7 +103,8 @@ def main(argv=None):
               f'receive-buffer drops {run.get("udp_rcvbuf_errors")}'
               + (f'  intruder: {run.get("intruder") or "-"}; named: '
                  f'{sorted(run["traffic"]["stray_publishers"])}' if args.stock else ''))
-    print(json.dumps({'mb': args.mb, 'runs': args.runs}))
+    print(json.dumps({'mb': args.mb, 'runs': args.runs, 'stock': args.stock,
+                      'stock_qos': args.stock_qos if args.stock else None}))
     return 0
 
 

@@ -98,11 +98,15 @@ def test_gaps_and_join(sims, tmp_path):
 
 
 def test_rows_recorded_after_their_sample_was_joined_are_counted_not_dropped_silently(
-        sims, tmp_path):
+        sims, tmp_path, monkeypatch):
     """Detector statuses of samples 100-109 recorded after the run's last sample (a recorder
-    that got them 3 s late): their samples were joined without them (no row: the rows need a
-    detector status), the late rows are left out - the chunks stay in sample order - and
-    counted, with a warning (on main 8408267 they vanished without a word)."""
+    that got them seconds late): their samples were joined without them (no row: the rows need
+    a detector status), the late rows are left out - the chunks stay in sample order - and
+    counted, with a warning (on main 8408267 they vanished without a word). The join's block
+    and margin are scaled down to the 3000-sample bag (20,000 messages / 2000 samples)."""
+    from hydro_ftc.analysis import trace_from_bag
+    monkeypatch.setattr(trace_from_bag, 'BLOCK', 100)
+    monkeypatch.setattr(trace_from_bag, 'JOIN_MARGIN', 200)
     scen, trace, _ = sims['ftc']
     late = set(range(100, 110))
     run = load_run(write_run(tmp_path / 'late', scen, trace,
@@ -111,7 +115,7 @@ def test_rows_recorded_after_their_sample_was_joined_are_counted_not_dropped_sil
     assert len(run.trace['sample']) == scen.n_samples - 10
     assert not np.isin(run.trace['sample'], sorted(late)).any()
     assert (np.diff(run.trace['sample']) > 0).all()
-    assert any(f'{topics.DETECTOR_STATUS}: 10 row(s) recorded more than 2000 samples' in w
+    assert any(f'{topics.DETECTOR_STATUS}: 10 row(s) recorded more than 200 samples' in w
                for w in run.warnings), run.warnings
     assert run.timing['topics'][topics.DETECTOR_STATUS]['missing'] == 0   # they are in the bag
 

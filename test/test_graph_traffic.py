@@ -377,6 +377,35 @@ def test_5_a_stock_tools_oversize_states_never_reach_the_loop(tmp_path, mode):
     assert_loop_unchanged(mode, run, probe, scenario)
 
 
+@pytest.mark.parametrize('mode', MODES)
+def test_5_a_default_qos_writers_states_are_never_even_sent_to_the_graph(tmp_path, mode):
+    """Case 5 as issue 14 found it (64 MB arrays on ``/hydro/state``), from a writer with
+    rclpy's default QoS (``ros2 topic pub``, a node with default QoS, a bag played back whose
+    publishers offered the default): it offers an infinite liveliness lease, the graph's
+    readers request a finite one (hydro_ftc.ros.qos.GRAPH_LEASE_S), so DDS matches it with
+    no reader of the graph and sends none of its bytes - the transfer that cost the realtime
+    loop 55-99 fail-safe samples from a stock tool on 8408267, where every reader matched
+    (docs/security.md). The loop is unchanged, nothing is rejected (nothing arrived), and the
+    run still ends contaminated with the writer named."""
+    from stock_intruder import StockIntruder
+    stock = []
+    try:
+        code, run, probe, err, scenario = run_with(
+            tmp_path, mode, lambda probe, intruder: stock[0].go(),
+            prepare=lambda probe: stock.append(StockIntruder(probe.domain_id, 64, 'default')))
+    finally:
+        for s in stock:
+            s.close()
+    assert stock[0].lines == ['matched 0', 'sent matched=0'], stock[0].lines
+    assert code == EXIT_CONTAMINATED, err
+    assert run['ok'] is False and run['contaminated'] is True and run['completed'] is True
+    for node in ('controller', 'detector'):
+        assert '/intruder' in run['traffic']['stray_publishers'].get(node, {}).get(
+            topics.STATE, []), (node, run['traffic'])
+        assert not run['traffic']['rejected_inputs'].get(node), run['traffic']
+    assert_loop_unchanged(mode, run, probe, scenario)
+
+
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
 def test_3b_a_refused_second_plant_does_not_touch_the_running_graph(tmp_path, mode):
     """Case 3, second half: a second ``plant`` started by hand beside a running hand-started
