@@ -3,15 +3,16 @@ node started without the project's DDS profile - publishing oversize states (iss
 
     python test/stock_intruder.py MB [graph|default]   (ROS_DOMAIN_ID from the environment)
 
-Serializes two ``MB`` MB ``Float64MultiArray`` before it joins the graph (a bag player publishes
-serialized bytes), prints ``matched N`` once 3 readers of ``/hydro/state`` (controller,
-detector, an observer) are on the graph and N of them matched it, publishes them on a line
-``go`` on stdin, prints ``sent matched=N``, then stays on the graph (its reliable writer keeps
-the samples) until its stdin is closed. Its QoS: ``graph`` = the graph's own per-sample profile
-(``ros2 bag play`` of a bag recorded from the graph replays the offered profile), ``default``
-= rclpy's default (``ros2 topic pub``, a node with default QoS, a bag whose publishers offered
-the default: an infinite liveliness lease, which the graph's readers never match). Driven by
-:class:`StockIntruder` (test/test_graph_traffic.py, benchmarks/bench_oversize_graph.py).
+Serializes two ``MB`` MB ``Float64MultiArray`` before it joins the graph (a bag player
+publishes serialized bytes) and prints ``serialized``; prints ``matched N`` once 3 readers of
+``/hydro/state`` (controller, detector, an observer) are on the graph and N of them matched
+it, publishes them on a line ``go`` on stdin, prints ``sent matched=N``, then stays on the
+graph (its reliable writer keeps the samples) until its stdin is closed. Its QoS: ``graph`` =
+the graph's own per-sample profile (``ros2 bag play`` of a bag recorded from the graph replays
+the offered profile), ``default`` = rclpy's default (``ros2 topic pub``, a node with default
+QoS, a bag whose publishers offered the default: an infinite liveliness lease, which the
+graph's readers never match). Driven by :class:`StockIntruder` (test/test_graph_traffic.py,
+benchmarks/bench_oversize_graph.py).
 """
 import math
 import os
@@ -23,8 +24,8 @@ from pathlib import Path
 
 class StockIntruder:
     """The intruder process on ``domain_id``, without the project's profile: started at once
-    (it serializes its samples and joins the graph), :meth:`go` makes it publish, :meth:`close`
-    ends it."""
+    (it serializes its samples - returning once that is done - and joins the graph), :meth:`go`
+    makes it publish, :meth:`close` ends it."""
 
     def __init__(self, domain_id, mb, qos='graph'):
         sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
@@ -33,7 +34,9 @@ class StockIntruder:
         env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
         self.proc = subprocess.Popen([sys.executable, __file__, str(mb), qos], env=env, text=True,
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE)
-        self.lines = []
+        # the samples are serialized before the caller starts its run: building 64 MB is a CPU
+        # load of its own, not the stray traffic under test
+        self.lines = [self.proc.stdout.readline().strip()]
 
     def go(self):
         """Publish once matched; the lines it printed (``matched N``, ``sent matched=N``)."""
@@ -60,6 +63,8 @@ def main(mb, qos_name='graph'):
     big.layout.dim = [MultiArrayDimension(label=','.join(topics.STATE_FIELDS), size=n, stride=n)]
     big.data = [math.pi] * int(mb * (1 << 17))  # 8 bytes each
     wire = serialize_message(big)  # as a bag player: serialized bytes, made before the run
+    del big
+    print('serialized', flush=True)
     rclpy.init()
     node = rclpy.create_node('intruder')
     profile = {'graph': qos.SAMPLE_PUB, 'default': 10}[qos_name]

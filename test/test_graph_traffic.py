@@ -366,7 +366,7 @@ def test_5_a_stock_tools_oversize_states_never_reach_the_loop(tmp_path, mode):
         for s in stock:
             s.close()
     # published while the graph's readers listened
-    assert stock[0].lines == ['matched 3', 'sent matched=3'], stock[0].lines
+    assert stock[0].lines == ['serialized', 'matched 3', 'sent matched=3'], stock[0].lines
     assert code == EXIT_CONTAMINATED, err
     assert run['ok'] is False and run['contaminated'] is True and run['completed'] is True
     for node in ('controller', 'detector'):
@@ -396,7 +396,7 @@ def test_5_a_default_qos_writers_states_are_never_even_sent_to_the_graph(tmp_pat
     finally:
         for s in stock:
             s.close()
-    assert stock[0].lines == ['matched 0', 'sent matched=0'], stock[0].lines
+    assert stock[0].lines == ['serialized', 'matched 0', 'sent matched=0'], stock[0].lines
     assert code == EXIT_CONTAMINATED, err
     assert run['ok'] is False and run['contaminated'] is True and run['completed'] is True
     for node in ('controller', 'detector'):
