@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_stalls.py [--who plant|controller] [--failsafe zero|hold]
         [--periods 50,100,200,350,500] [--first 1000] [--last 7000] [--step 500]
-        [--published-count]
+        [--published-count] [--hold-damping K_D]
 
 The realtime loop emulated without ROS (``test/test_engine_stalls.py::emulate_realtime``: the
 graph's stages and the plant's command watchdog, one tick per period, the controller answering
@@ -11,8 +11,9 @@ per start sample (``A``: I_m rose, ``.``: no alarm), and the count. ``--publishe
 watchdog of main 7906308, which counted published samples, so a stall of the plant itself held
 the last command over the whole stall. A benchmark: nothing is asserted. Measured
 (docs/architecture.md "No decision"): 7906308's rule 21 of 65 plant stalls with an alarm, the
-plant's clock 0 of 65 (and 0 of 60 from 1250); ``--failsafe hold`` 17 of 60 from 1250, plant
-or controller stall alike.
+plant's clock 0 of 65 (and 0 of 60 from 1250); ``--failsafe hold`` with the proportional
+hold of 8408267 (``--hold-damping 0``) 17 of 60 from 1250, plant or controller stall alike;
+the damped hold (20 V s/m, the default since) 0 of 60, plant or controller stall.
 """
 import argparse
 import sys
@@ -35,7 +36,8 @@ def published_count_watchdog():
                 self.failsafe.trip(stage.plant.x[0])
             while stage.k < until_k:
                 if self.active:
-                    stage.apply(self.failsafe.command_v(stage.plant.x[0]), failsafe=True)
+                    x = stage.plant.x
+                    stage.apply(self.failsafe.command_v(x[0], x[1]), failsafe=True)
                     self.samples += 1
                 else:
                     stage.apply(u_held_v, False, command_sample)
@@ -53,6 +55,9 @@ def main(argv=None):
     ap.add_argument('--last', type=int, default=7000)
     ap.add_argument('--step', type=int, default=500)
     ap.add_argument('--published-count', action='store_true')
+    ap.add_argument('--hold-damping', type=float, default=None,
+                    help='failsafe hold: damping k_d (V s/m; default: the parameter default; 0 '
+                         'is the proportional hold of main 8408267)')
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT / 'test'))
     from test_engine_stalls import emulate_realtime
@@ -71,7 +76,8 @@ def main(argv=None):
         marks = ''
         for at in starts:
             records, _, _ = emulate_realtime(scenario, at, n, who=args.who,
-                                             failsafe=args.failsafe, watchdog=watchdog)
+                                             failsafe=args.failsafe, watchdog=watchdog,
+                                             hold_damping_vspm=args.hold_damping)
             alarm = any(r.i_m > 0.5 for r in records)
             marks += 'A' if alarm else '.'
             alarms += alarm

@@ -20,13 +20,16 @@ from hydro_ftc.core.params import load_scenario, with_overrides
 
 
 def emulate_realtime(scenario, stall_at, stall_periods, timeout_samples=20, who='plant',
-                     failsafe='zero', watchdog=CommandWatchdog):
+                     failsafe='zero', watchdog=CommandWatchdog, hold_damping_vspm=None):
     """(detector records, plant states, watchdog) of a realtime run in which ``who`` stalls for
     ``stall_periods`` periods after sample ``stall_at``: the plant integrates them in one tick
     (no state published), or the controller answers none of the states published meanwhile.
-    Also benchmarks/bench_stalls.py."""
+    ``hold_damping_vspm``: the hold's damping (None: FailSafe's default). Also
+    benchmarks/bench_stalls.py."""
     plant, ctl, det = PlantStage(scenario), ControllerStage(scenario), DetectorStage(scenario)
-    wd = watchdog(timeout_samples, FailSafe(failsafe))
+    fs = FailSafe(failsafe) if hold_damping_vspm is None else \
+        FailSafe(failsafe, damping_vspm=hold_damping_vspm)
+    wd = watchdog(timeout_samples, fs)
     n = round(scenario.sim.duration_s / scenario.sim.control_period_s)
     u_v, cmd_k, flag, k = 0.0, -1, False, 0
     states, records = [], []
@@ -83,3 +86,36 @@ def test_the_emulation_sees_a_real_fault_after_the_stall(scenarios_dir):
         assert wd.stall_trips == (1 if stall else 0)
     assert rises[0] is not None and t_f <= rises[0] < t_f + 1.0, (t_f, rises)
     assert rises[0] == pytest.approx(rises[1], abs=0.005), rises
+
+
+@pytest.mark.parametrize('who,periods,stall_at', [('plant', 350, 3250), ('plant', 200, 5250),
+                                                  ('controller', 350, 4250),
+                                                  ('controller', 200, 6250)])
+def test_the_damped_hold_rings_no_false_alarm_after_a_long_stall(scenarios_dir, who, periods,
+                                                                  stall_at):
+    """``failsafe: hold`` after a 0.2-0.35 s stall in a fault-free run: the proportional hold
+    (k_d = 0, main 8408267) rang, the law saturated after the release and I_m rose (34 of 48
+    such stalls from 1.25 s, benchmarks/bench_stalls.py --failsafe hold --hold-damping 0); the
+    damped hold (20 V s/m, the default) raises none (0 of 48)."""
+    scenario = with_overrides(load_scenario(scenarios_dir / 'fault_free.yaml'),
+                              {'sim.duration_s': 8.0})
+    damped, _, wd = emulate_realtime(scenario, stall_at, periods, who=who, failsafe='hold')
+    assert wd.trips == 1 and wd.failsafe.damping_vspm == 20.0
+    assert not any(r.i_m > 0.5 for r in damped)
+    ringing, _, _ = emulate_realtime(scenario, stall_at, periods, who=who, failsafe='hold',
+                                     hold_damping_vspm=0.0)
+    assert any(r.i_m > 0.5 for r in ringing), 'the undamped hold no longer rings: test moot'
+
+
+def test_the_damped_hold_still_holds_a_leaking_actuator(scenarios_dir):
+    """Case 1's leak, the controller stopped for 1 s at 7 s (982 fail-safe samples): the damped
+    hold keeps the rod within 1 cm of where the watchdog tripped at the end (-0.62 cm; the
+    proportional 500 V/m hold -0.38 cm, a gentler 100 V/m one -2.27 cm)."""
+    scenario = with_overrides(load_scenario(scenarios_dir / 'case1.yaml'),
+                              {'sim.duration_s': 9.0})
+    _, states, wd = emulate_realtime(scenario, 7000, 1000, who='controller', failsafe='hold')
+    held = np.array([s.held_command_sample for s in states])
+    y = np.array([s.y_m for s in states])
+    fs = np.flatnonzero(held == -1)
+    assert len(fs) > 900
+    assert abs(y[fs[-1]] - wd.failsafe.y_trip_m) < 0.01

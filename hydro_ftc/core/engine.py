@@ -31,7 +31,7 @@ plant did, not what a file said.
 The command watchdog (:class:`CommandWatchdog`, with :class:`FailSafe`, the law it holds) is
 core too: what the plant holds once no valid command arrived for its timeout, counted in the
 periods the plant integrates - the controller fell silent or the plant itself stalled (``zero``:
-0 V, valve centred; ``hold``: a proportional position hold at the position where it tripped).
+0 V, valve centred; ``hold``: a damped position hold at the position where it tripped).
 """
 from __future__ import annotations
 
@@ -130,28 +130,33 @@ class FailSafe:
     """What the plant applies while no valid command arrives (``mode``: zero | hold).
 
     ``zero``: u = 0 V, the spool centred (the actuator stops, drifting only with the leak and
-    the load). ``hold``: u = sat(-k_p (y - y_trip)), a proportional position hold at the
-    position where the watchdog tripped (``gain_vpm`` V/m), which also fights a leak.
+    the load). ``hold``: u = sat(-k_p (y - y_trip) - k_d v), a damped position hold at the
+    position where the watchdog tripped (``gain_vpm`` V/m, ``damping_vspm`` V s/m), which also
+    fights a leak. Without damping (k_d = 0) the 500 V/m hold rang after stalls of 0.2-0.35 s,
+    the law saturated after the release and I_m rose in 34 of 48 fault-free runs; with 20 V s/m
+    none (docs/architecture.md "No decision", ``benchmarks/bench_stalls.py --failsafe hold``).
     """
 
     MODES = ('zero', 'hold')
 
-    def __init__(self, mode: str = 'zero', gain_vpm: float = 500.0) -> None:
+    def __init__(self, mode: str = 'zero', gain_vpm: float = 500.0,
+                 damping_vspm: float = 20.0) -> None:
         if mode not in self.MODES:
             raise ValueError(f'fail-safe mode {mode!r} not in {self.MODES}')
         self.mode = mode
         self.gain_vpm = gain_vpm
+        self.damping_vspm = damping_vspm
         self.y_trip_m: Optional[float] = None
 
     def trip(self, y_m: float) -> None:
         """Start holding (records the position)."""
         self.y_trip_m = y_m
 
-    def command_v(self, y_m: float) -> float:
-        """The fail-safe valve command at position ``y_m``."""
+    def command_v(self, y_m: float, v_mps: float = 0.0) -> float:
+        """The fail-safe valve command at position ``y_m`` and velocity ``v_mps``."""
         if self.mode == 'zero' or self.y_trip_m is None:
             return 0.0
-        return -self.gain_vpm * (y_m - self.y_trip_m)
+        return -self.gain_vpm * (y_m - self.y_trip_m) - self.damping_vspm * v_mps
 
 
 
@@ -206,7 +211,8 @@ class CommandWatchdog:
                 self.stall_trips += stalled
                 self.failsafe.trip(stage.plant.x[0])
             if self.active:
-                stage.apply(self.failsafe.command_v(stage.plant.x[0]), failsafe=True)
+                x = stage.plant.x
+                stage.apply(self.failsafe.command_v(x[0], x[1]), failsafe=True)
                 self.samples += 1
             else:
                 stage.apply(u_held_v, False, command_sample)

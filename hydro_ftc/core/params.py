@@ -503,11 +503,16 @@ NODE_SPECS = {s.name: s for s in [
              'over this long, the command watchdog applies the fail-safe valve command (ERROR '
              'on /diagnostics, /hydro/plant_failsafe true) until valid commands resume')),
     Spec('failsafe', 'str', choices=('zero', 'hold'), default='zero', description=(
-        'plant fail-safe valve command: zero = 0 V (spool centred); hold = proportional '
-        'position hold at the position where the watchdog tripped')),
+        'plant fail-safe valve command: zero = 0 V (spool centred); hold = damped position '
+        'hold at the position where the watchdog tripped')),
     Spec('failsafe_hold_gain_vpm', 'float', 0.0, 1.0e6, lo_open=True, unit='V/m',
          default=500.0, description='plant, failsafe = hold: proportional gain of the position '
          'hold'),
+    Spec('failsafe_hold_damping_vspm', 'float', 0.0, 1.0e5, unit='V s/m', default=20.0,
+         label='failsafe hold damping', description=(
+             'plant, failsafe = hold: velocity damping of the position hold, u = -k_p (y - '
+             'y_trip) - k_d v; 0 = proportional only, which rings after a long stall and ended '
+             'in false alarms (docs/architecture.md "No decision")')),
     Spec('lockstep_timeout_s', 'float', 0.0, 3600.0, lo_open=True, unit='s', default=10.0,
          description=('lockstep: end the run with an error (exit 1) when a sample stalls this '
                       'long (no command from the controller, or no state from the plant)')),

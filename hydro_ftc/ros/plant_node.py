@@ -98,7 +98,8 @@ class PlantNode(Node):
         self.stage = PlantStage(self.scenario)
         self.watchdog = CommandWatchdog(max(1, round(values['command_timeout_s'] / self.T)),
                                         FailSafe(values['failsafe'],
-                                                 values['failsafe_hold_gain_vpm']))
+                                                 values['failsafe_hold_gain_vpm'],
+                                                 values['failsafe_hold_damping_vspm']))
         self.lockstep_timeout_s = values['lockstep_timeout_s']
         self.max_rtf = values['max_rtf']
         self.batch = values['batch']
