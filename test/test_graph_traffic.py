@@ -356,17 +356,25 @@ def test_5_a_stock_tools_oversize_states_never_reach_the_loop(tmp_path, mode):
     lists its publisher). On b434a93 (the stock 65500-byte limit) both nodes received and
     counted both samples, and the realtime loop lost 11-78 samples to the fail-safe
     (benchmarks/bench_oversize_graph.py --stock, 3 runs)."""
+    # published while the graph's three readers listened
+    assert_stock_intruder_never_reached_the_loop(tmp_path, mode, 8, 'graph', matched=3)
+
+
+def assert_stock_intruder_never_reached_the_loop(tmp_path, mode, mb, qos, matched):
+    """A run with a test/stock_intruder.py process publishing two ``mb`` MB states with ``qos``
+    at sample 1500: ``matched`` readers matched it, no node received anything of it (nothing
+    rejected), the loop is unchanged, the run is contaminated and the intruder named."""
     from stock_intruder import StockIntruder
     stock = []
     try:
         code, run, probe, err, scenario = run_with(
             tmp_path, mode, lambda probe, intruder: stock[0].go(),
-            prepare=lambda probe: stock.append(StockIntruder(probe.domain_id, 8)))
+            prepare=lambda probe: stock.append(StockIntruder(probe.domain_id, mb, qos)))
     finally:
         for s in stock:
             s.close()
-    # published while the graph's readers listened
-    assert stock[0].lines == ['serialized', 'matched 3', 'sent matched=3'], stock[0].lines
+    assert stock[0].lines == ['serialized', f'matched {matched}', f'sent matched={matched}'], \
+        stock[0].lines
     assert code == EXIT_CONTAMINATED, err
     assert run['ok'] is False and run['contaminated'] is True and run['completed'] is True
     for node in ('controller', 'detector'):
@@ -387,23 +395,7 @@ def test_5_a_default_qos_writers_states_are_never_even_sent_to_the_graph(tmp_pat
     loop 55-99 fail-safe samples from a stock tool on 8408267, where every reader matched
     (docs/security.md). The loop is unchanged, nothing is rejected (nothing arrived), and the
     run still ends contaminated with the writer named."""
-    from stock_intruder import StockIntruder
-    stock = []
-    try:
-        code, run, probe, err, scenario = run_with(
-            tmp_path, mode, lambda probe, intruder: stock[0].go(),
-            prepare=lambda probe: stock.append(StockIntruder(probe.domain_id, 64, 'default')))
-    finally:
-        for s in stock:
-            s.close()
-    assert stock[0].lines == ['serialized', 'matched 0', 'sent matched=0'], stock[0].lines
-    assert code == EXIT_CONTAMINATED, err
-    assert run['ok'] is False and run['contaminated'] is True and run['completed'] is True
-    for node in ('controller', 'detector'):
-        assert '/intruder' in run['traffic']['stray_publishers'].get(node, {}).get(
-            topics.STATE, []), (node, run['traffic'])
-        assert not run['traffic']['rejected_inputs'].get(node), run['traffic']
-    assert_loop_unchanged(mode, run, probe, scenario)
+    assert_stock_intruder_never_reached_the_loop(tmp_path, mode, 64, 'default', matched=0)
 
 
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
