@@ -348,3 +348,32 @@ def test_a_nodes_ack_waits_share_one_deadline_inside_the_early_exit_grace():
     assert writers[0].waited_s == pytest.approx(0.2, abs=0.05)
     assert sum(w.waited_s for w in writers) <= 0.2 + 0.05   # the later ones get what is left
     assert all(w.waited_s > 0 for w in writers)             # ... but each is still asked
+
+
+def test_the_launchers_watcher_follows_only_the_plants_run():
+    """``hydro-ftc run`` records the run status it follows (run.json ``final_status``): the run
+    of the first status that names one (the plant's ``waiting``). A stray "aborted" without a
+    run id, or with another run's, arriving during the run or after its "done", neither
+    replaces it nor ends it - on main 8408267 the last status won, and a stray that came after
+    "done" made run.json say ``final_status: aborted, completed: false`` for a completed run
+    (seen in test_graph_traffic.py::test_3_a_stray_run_status_does_not_end_the_run)."""
+    from types import SimpleNamespace
+
+    from hydro_ftc.app.progress import Watcher
+    from hydro_ftc.ros.messages import parse_run_status
+    w = Watcher.__new__(Watcher)       # the callback alone, no rclpy
+    w._parse, w.status, w.run_id, w.ignored = parse_run_status, {}, None, 0
+
+    def status(**fields):
+        w._on_status(SimpleNamespace(data=json.dumps(fields)))
+    status(state='aborted', last_sample=0)                     # before the plant: no run id
+    assert w.status == {} and w.run_id is None
+    status(state='waiting', run_id='a' * 32)
+    status(state='running', run_id='a' * 32, t_s=1.0)
+    status(state='aborted', last_sample=0)                     # a stray without a run id
+    status(state='aborted', run_id='f' * 32, last_sample=0)    # another run's
+    assert w.status['state'] == 'running' and w.ignored == 3
+    status(state='done', run_id='a' * 32, t_s=3.0)
+    status(state='aborted', run_id='f' * 32)                   # after the end
+    w._on_status(SimpleNamespace(data='not json'))
+    assert w.status == {'state': 'done', 'run_id': 'a' * 32, 't_s': 3.0} and w.ignored == 5

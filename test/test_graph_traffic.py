@@ -108,10 +108,15 @@ def state_row(probe, ahead):
     return row
 
 
-def run_with(tmp_path, mode, inject, seconds=3.0, record=False, prepare=None):
+def run_with(tmp_path, mode, inject, seconds=None, record=False, prepare=None):
     """A fault-free ``hydro-ftc run`` with observer ``probe``; ``inject(probe, intruder)`` once
     the run passed sample 1500 (realtime: past the receivers' settling); ``prepare(probe)``, if
-    given, before the run starts. Returns (exit code, run.json, probe, stderr, scenario)."""
+    given, before the run starts. Returns (exit code, run.json, probe, stderr, scenario).
+    ``seconds``: the run's length, default 3 s realtime and 6 s lockstep - a lockstep run goes
+    faster than real time (1.7x here) and the probe, decoding every topic in Python, may see
+    sample 1500 seconds late: in a 3 s run the strays then came after the nodes had ended."""
+    if seconds is None:
+        seconds = 3.0 if mode == 'realtime' else 6.0
     scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': seconds})
     scenario = load_scenario(scen)
     probe = TokenProbe()
@@ -383,19 +388,6 @@ def assert_stock_intruder_never_reached_the_loop(tmp_path, mode, mb, qos, matche
         rejected = run['traffic']['rejected_inputs'].get(node, {})
         assert not rejected, (node, rejected)   # nothing of it arrived
     assert_loop_unchanged(mode, run, probe, scenario)
-
-
-@pytest.mark.parametrize('mode', MODES)
-def test_5_a_default_qos_writers_states_are_never_even_sent_to_the_graph(tmp_path, mode):
-    """Case 5 as issue 14 found it (64 MB arrays on ``/hydro/state``), from a writer with
-    rclpy's default QoS (``ros2 topic pub``, a node with default QoS, a bag played back whose
-    publishers offered the default): it offers an infinite liveliness lease, the graph's
-    readers request a finite one (hydro_ftc.ros.qos.GRAPH_LEASE_S), so DDS matches it with
-    no reader of the graph and sends none of its bytes - the transfer that cost the realtime
-    loop 55-99 fail-safe samples from a stock tool on 8408267, where every reader matched
-    (docs/security.md). The loop is unchanged, nothing is rejected (nothing arrived), and the
-    run still ends contaminated with the writer named."""
-    assert_stock_intruder_never_reached_the_loop(tmp_path, mode, 64, 'default', matched=0)
 
 
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])

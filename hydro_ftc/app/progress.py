@@ -27,6 +27,8 @@ class Watcher:
         rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('hydro_ftc_run')
         self.status = {}
+        self.run_id = None   # the run followed (the first status with a run id)
+        self.ignored = 0     # statuses of no or another run, left out
         self.i_m = None
         self.node.create_subscription(String, RUN_STATUS, self._on_status, qos.LATCHED)
         self.node.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diag,
@@ -37,7 +39,16 @@ class Watcher:
         self.thread.start()
 
     def _on_status(self, msg: Any) -> None:
-        self.status = self._parse(msg)
+        """Follow the run of the first status that names one (the plant's ``waiting``): a
+        status without a run id or of another run - a stray publisher's "aborted", a bag
+        played back - neither replaces the run's status nor ends it (issue 14, case 3)."""
+        status = self._parse(msg)
+        run_id = status.get('run_id')
+        if not run_id or (self.run_id is not None and run_id != self.run_id):
+            self.ignored += 1
+            return
+        self.run_id = run_id
+        self.status = status
 
     def _on_diag(self, msg: Any) -> None:
         for st in msg.status:
