@@ -35,12 +35,7 @@ def published_count_watchdog():
                 self.trips += 1
                 self.failsafe.trip(stage.plant.x[0])
             while stage.k < until_k:
-                if self.active:
-                    x = stage.plant.x
-                    stage.apply(self.failsafe.command_v(x[0], x[1]), failsafe=True)
-                    self.samples += 1
-                else:
-                    stage.apply(u_held_v, False, command_sample)
+                self.apply_period(stage, u_held_v, command_sample)
             self.unanswered += 1  # one sample published per tick
             return tripped
     return PublishedCount

@@ -556,7 +556,8 @@ class _Join:
     tracking error of such a sample is the actuator's all the same, so ``z1_m`` and
     ``y_ref_m`` are rebuilt from the state and ``reference`` (x_1d(t), the scenario's
     trajectory): z1 = y - x_1d (24), :func:`hydro_ftc.core.controller.backstepping_errors`'
-    first line; counted in :attr:`rebuilt`. Without ``reference`` they stay NaN.
+    first line (counted with the other missing controller rows in :attr:`filled`). Without
+    ``reference`` they stay NaN.
 
     A row that reaches the join after its sample was joined (more than :data:`JOIN_MARGIN`
     samples behind the other topics in the bag's log order) is left out and counted per topic
@@ -576,7 +577,6 @@ class _Join:
         self.checked = False
         self.rows = 0
         self.filled = {t: 0 for t in topics if t not in self.rows_of}
-        self.rebuilt = 0
         self.late = {t: 0 for t in topics}
 
     def _check_fields(self) -> None:
@@ -672,7 +672,6 @@ class _Join:
         for name, value in (('z1_m', chunk['y_m'][rows] - x1d), ('y_ref_m', x1d)):
             if name in chunk:
                 chunk[name][rows] = value
-        self.rebuilt += int(np.count_nonzero(rows))
 
 
 class _FlagLog:
@@ -796,8 +795,9 @@ def _timing(topics: dict[str, _Topic], join: _Join, T: float, n_expected: int | 
 def _join_notes(join: _Join) -> list[str]:
     """What the join did beyond matching samples: tracking errors rebuilt, late rows."""
     notes = []
-    if join.rebuilt:
-        notes.append(f'{CONTROLLER_STATUS}: none for {join.rebuilt} of the {join.rows} analysed '
+    missing = join.filled.get(CONTROLLER_STATUS, 0)
+    if missing and join.reference is not None:
+        notes.append(f'{CONTROLLER_STATUS}: none for {missing} of the {join.rows} analysed '
                      'samples (the controller did not compute them: a stall, or the plant in '
                      'fail-safe); their tracking error z1 = y - x_1d is rebuilt from the state '
                      'and the run\'s reference, their other controller fields are missing')

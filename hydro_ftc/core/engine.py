@@ -210,14 +210,19 @@ class CommandWatchdog:
                 self.trips += 1
                 self.stall_trips += stalled
                 self.failsafe.trip(stage.plant.x[0])
-            if self.active:
-                x = stage.plant.x
-                stage.apply(self.failsafe.command_v(x[0], x[1]), failsafe=True)
-                self.samples += 1
-            else:
-                stage.apply(u_held_v, False, command_sample)
+            self.apply_period(stage, u_held_v, command_sample)
             self.unanswered += 1
         return tripped
+
+    def apply_period(self, stage: PlantStage, u_held_v: float, command_sample: int) -> None:
+        """Integrate one period of ``stage``: the fail-safe command while it is active, else the
+        held command (of sample ``command_sample``)."""
+        if self.active:
+            x = stage.plant.x
+            stage.apply(self.failsafe.command_v(x[0], x[1]), failsafe=True)
+            self.samples += 1
+        else:
+            stage.apply(u_held_v, False, command_sample)
 
 
 # --- the pure per-sample step ---------------------------------------------------------------
