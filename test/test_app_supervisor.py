@@ -167,6 +167,48 @@ def test_stopped_children_are_not_failures(tmp_path):
     assert sup.check() is None and sup.children['recorder'].code is not None
 
 
+HUNG_TEARDOWN = '''
+import faulthandler, sys, time
+{summary}
+def teardown():  # the name hydro_ftc.ros.spin.teardown has; stuck, as in native code
+    time.sleep(30)
+faulthandler.dump_traceback_later(0.2, exit={watchdog}, file=sys.stderr)
+teardown() if {watchdog} else sys.exit(1)
+'''
+
+
+@pytest.mark.parametrize('summary, watchdog, hung', [
+    ('print("HYDRO_FTC_NODE_SUMMARY {}", flush=True)', True, True),
+    ('pass', True, False),  # no summary: the run was not complete, a failure as before
+    ('print("HYDRO_FTC_NODE_SUMMARY {}", flush=True)', False, False),  # exit 1, no dump
+])
+def test_a_hung_teardown_after_a_complete_run_is_a_warning_not_a_failure(
+        tmp_path, summary, watchdog, hung):
+    sup = _supervisor(tmp_path)
+    child = sup.start('controller', _py(HUNG_TEARDOWN.format(summary=summary,
+                                                             watchdog=watchdog)))
+    try:
+        assert _wait(lambda: child.poll() is not None, 30)
+        assert child.code == supervisor.TEARDOWN_HUNG_EXIT_CODE
+        assert child.teardown_hung is hung and child.record()['teardown_hung'] is hung
+        failure = sup.check()
+        if hung:
+            assert failure is None
+            (warning,) = sup.teardown_warnings()
+            assert warning.startswith('controller: its teardown') and str(child.log_path) in warning
+        else:
+            assert failure.node == 'controller' and failure.reason == 'failed'
+            assert sup.teardown_warnings() == []
+        assert sup.clean_exits() is hung
+    finally:
+        sup.stop(grace=2.0)
+
+
+def test_the_teardown_exit_code_is_the_nodes():
+    from hydro_ftc.ros import spin  # imports rclpy, starts no DDS participant
+    assert spin.EXIT_TEARDOWN_HUNG == supervisor.TEARDOWN_HUNG_EXIT_CODE
+
+
 LAUNCHER = '''
 import os, sys, time
 sys.path.insert(0, {root!r})

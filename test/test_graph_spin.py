@@ -45,3 +45,46 @@ def test_spin_runs_a_timer_and_a_subscription_callback():
         node.destroy_node()
     finally:
         rclpy.try_shutdown()
+
+
+TEARDOWN_SCRIPT = '''
+import sys, time
+import rclpy
+from hydro_ftc.ros.spin import init, teardown
+stop = init()
+node = rclpy.create_node("teardown_test")
+hang_s = float(sys.argv[1])
+real_destroy = node.destroy_node
+def destroy_node():
+    time.sleep(hang_s)  # a teardown stuck (no Python signal handler runs in native code)
+    return real_destroy()
+node.destroy_node = destroy_node
+teardown(node, stop, limit_s=float(sys.argv[2]))
+time.sleep(3 * float(sys.argv[2]))  # a cancelled watchdog must not fire later
+print("teardown done, rclpy ok:", rclpy.ok(), flush=True)
+'''
+
+
+def _run_teardown(hang_s: float, limit_s: float):
+    import os
+    import subprocess
+    import sys
+    return subprocess.run([sys.executable, '-c', TEARDOWN_SCRIPT, str(hang_s), str(limit_s)],
+                          capture_output=True, text=True, timeout=120, env=dict(os.environ))
+
+
+def test_a_hung_teardown_writes_its_stack_and_exits_with_the_teardown_code():
+    from hydro_ftc.ros.spin import EXIT_TEARDOWN_HUNG
+    proc = _run_teardown(hang_s=60.0, limit_s=0.5)
+    assert proc.returncode == EXIT_TEARDOWN_HUNG, proc.stderr
+    assert 'Timeout (0:00:00.500000)!' in proc.stderr
+    # the stuck call is named: the sleep inside destroy_node, called by teardown
+    assert 'in destroy_node' in proc.stderr and 'in teardown' in proc.stderr
+    assert 'teardown done' not in proc.stdout
+
+
+def test_a_teardown_within_its_limit_cancels_the_watchdog():
+    proc = _run_teardown(hang_s=0.0, limit_s=0.5)
+    assert proc.returncode == 0, proc.stderr
+    assert 'teardown done, rclpy ok: False' in proc.stdout
+    assert 'Timeout' not in proc.stderr

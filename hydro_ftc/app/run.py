@@ -242,9 +242,9 @@ def _run_record(args: argparse.Namespace, scenario: Any, out: Path, domain: int,
     codes = sup.codes()
     traffic = traffic_report(summary, nodes)
     completed = (sup.failure is None and not interrupted and state['launcher_error'] is None
-                 and all(c == 0 for c in codes.values()) and final.get('state') == 'done')
+                 and sup.clean_exits() and final.get('state') == 'done')
     ok = completed and not traffic['contaminated']
-    warnings = run_warnings(summary, nodes)
+    warnings = run_warnings(summary, nodes) + sup.teardown_warnings()
     if traffic['contaminated']:
         warnings.append('inputs contaminated by traffic not of this graph (the run is not ok): '
                         + traffic['text'])

@@ -90,6 +90,32 @@ def log_tail(path: str | os.PathLike[str], lines: int = 12) -> str:
     return '\n'.join([ln for ln in text.splitlines() if ln.strip()][-lines:])
 
 
+TEARDOWN_HUNG_EXIT_CODE = 1
+"""The exit code of a node that ended itself because its teardown outlasted its limit
+(``hydro_ftc.ros.spin.EXIT_TEARDOWN_HUNG``: faulthandler's watchdog exits with 1)."""
+SUMMARY_TAGS = {'plant': 'HYDRO_FTC_SUMMARY ', 'controller': 'HYDRO_FTC_NODE_SUMMARY ',
+                'detector': 'HYDRO_FTC_NODE_SUMMARY '}
+"""The line each loop node prints once its run is complete and its outputs are acknowledged
+(run_record.SUMMARY_TAG, NODE_SUMMARY_TAG)."""
+
+
+def teardown_hung(name: str, code: int | None, path: str | os.PathLike[str]) -> bool:
+    """True if loop node ``name`` completed its run and then ended itself because its teardown
+    hung: exit :data:`TEARDOWN_HUNG_EXIT_CODE`, its summary line in the log, and after it the
+    dump of :func:`hydro_ftc.ros.spin.teardown`'s watchdog ("Timeout (...)!" and the stack,
+    a frame ``in teardown`` among it). Its results are complete; only its DDS teardown (seen:
+    Fast DDS 2.14 participant destruction spinning, docs/architecture.md) did not end."""
+    tag = SUMMARY_TAGS.get(name)
+    if code != TEARDOWN_HUNG_EXIT_CODE or tag is None:
+        return False
+    try:
+        text = Path(path).read_text(encoding='utf-8', errors='replace')
+    except OSError:
+        return False
+    summary, dump = text.rfind(tag), text.rfind('Timeout (')
+    return 0 <= summary < dump and ' in teardown' in text[dump:]
+
+
 def describe_exit(code: int | None) -> str:
     """'exit code 3', 'killed by SIGKILL', ... for a Popen-style return code."""
     if code is None:
@@ -126,6 +152,9 @@ class Child:
         self.code = None
         self.stopping = False
         """True once the supervisor asked it to stop (its exit is then expected)."""
+        self.teardown_hung = False
+        """True once it exited after completing its run but with a hung teardown
+        (:func:`teardown_hung`): a warning, not a failure."""
         self.cpu = None  # (user, sys) s at exit (wait4 rusage = /proc/<pid>/stat utime+stime)
         self.wall = None
 
@@ -142,6 +171,7 @@ class Child:
                 self.t_exit = time.monotonic()
                 self.wall = self.t_exit - self.t_start
                 self.log.close()
+                self.teardown_hung = teardown_hung(self.name, self.code, self.log_path)
         return self.code
 
     def signal(self, sig: int) -> None:
@@ -159,7 +189,8 @@ class Child:
 
     def record(self) -> dict[str, Any]:
         return {'pid': self.pid, 'cmd': self.cmd, 'exit_code': self.code,
-                'exit': describe_exit(self.code), 'log': str(self.log_path),
+                'exit': describe_exit(self.code), 'teardown_hung': self.teardown_hung,
+                'log': str(self.log_path),
                 'wall_s': self.wall,
                 'cpu_user_s': self.cpu[0] if self.cpu else None,
                 'cpu_sys_s': self.cpu[1] if self.cpu else None,
@@ -286,7 +317,7 @@ class Supervisor:
         now = time.monotonic()
         for c in self.children.values():
             code = c.poll()
-            if code is None or c.stopping:
+            if code is None or c.stopping or c.teardown_hung:
                 continue
             if code != 0:
                 reason = 'failed' if code > 0 else 'died'
@@ -309,6 +340,19 @@ class Supervisor:
 
     def codes(self) -> dict[str, int | None]:
         return {n: c.code for n, c in self.children.items()}
+
+    def clean_exits(self) -> bool:
+        """Every child exited 0, or completed its run and ended itself after a hung teardown
+        (:func:`teardown_hung`, reported by :meth:`teardown_warnings`)."""
+        return all(c.code == 0 or c.teardown_hung for c in self.children.values())
+
+    def teardown_warnings(self) -> list[str]:
+        """One sentence per child whose teardown hung after its run was complete."""
+        return [f'{c.name}: its teardown (destroying its DDS entities, shutting rclpy down) '
+                f'hung after its end-of-run summary, so it ended itself (exit '
+                f'{TEARDOWN_HUNG_EXIT_CODE}); its outputs had been acknowledged, the results '
+                f'are complete; the stack it hung in ends {c.log_path}'
+                for c in self.children.values() if c.teardown_hung]
 
 
 class Interrupts:

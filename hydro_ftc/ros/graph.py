@@ -34,7 +34,7 @@ from . import qos
 from .diagnostics import Status, Updater
 from .messages import parse_run_status
 from .params import startup_or_exit
-from .spin import init, spin
+from .spin import init, spin, teardown
 
 
 def steady_clock() -> Clock:
@@ -565,10 +565,7 @@ def run_node(node_cls: Callable[[dict], Any], node_name: str, args: list[str] | 
     except ExternalShutdownException:
         code = 0
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        stop.ignore()
+        teardown(node, stop)  # within TEARDOWN_LIMIT_S, else the stacks and exit 1
         if latency_request is not None:
             latency_request.close()
     return code

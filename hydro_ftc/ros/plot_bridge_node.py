@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     from std_msgs.msg import Float64MultiArray
 
     from hydro_ftc.graph_env import apply_to_current_process
-    from hydro_ftc.ros.spin import init, spin
+    from hydro_ftc.ros.spin import init, spin, teardown
 
     argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(remove_ros_args(['plot_bridge'] + argv)[1:])
@@ -104,9 +104,7 @@ def main(argv: list[str] | None = None) -> int:
         node.get_logger().info(f'published {sum(bridge.published.values())} messages; '
                                f'rejected {bridge.rejected}')
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-        stop.ignore()
+        teardown(node, stop)
     return 0
 
 

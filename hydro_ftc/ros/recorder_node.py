@@ -85,7 +85,7 @@ from hydro_ftc.bag.writer import (COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUS
 from hydro_ftc.graph_env import confine_current_process
 from hydro_ftc.ros.diagnostics import Status, Updater
 from hydro_ftc.ros.graph import quiet_garbage_collector
-from hydro_ftc.ros.spin import init, spin
+from hydro_ftc.ros.spin import init, spin, teardown
 from std_msgs.msg import Float64MultiArray
 
 from hydro_ftc.bag.cdr import FLOAT64_MULTI_ARRAY, RawCodec, decode_float64_multi_array, \
@@ -540,9 +540,7 @@ def main(args: list[str] | None = None) -> int:
             node.close()
             if node.fatal is not None and not reported:  # failed while closing
                 _report_fatal(node)
-            node.destroy_node()
-        rclpy.try_shutdown()
-        stop.ignore()
+        teardown(node, stop)  # within TEARDOWN_LIMIT_S, else the stacks and exit 1
     return EXIT_WRITE_ERROR if node is not None and node.fatal is not None else 0
 
 

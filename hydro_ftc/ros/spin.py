@@ -20,7 +20,9 @@ are counted, not acted on, so nothing cuts the teardown short (SIGKILL still wor
 the teardown :meth:`StopSignals.ignore` keeps one arriving during Python's finalization from
 killing the process.
 """
+import faulthandler
 import signal
+import sys
 from typing import Any, Sequence
 
 import rclpy
@@ -30,6 +32,14 @@ from rclpy.task import Future
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 SIGNAL_POLL_S = 0.1
 """How often :func:`spin` looks at the stop flag (s): the latency of a Ctrl-C."""
+TEARDOWN_LIMIT_S = 10.0
+"""How long :func:`teardown` (destroying the node, shutting rclpy down) may take (s) before
+the process writes every thread's Python stack to stderr (the node's log) and exits with
+:data:`EXIT_TEARDOWN_HUNG`. A normal teardown takes well under 0.1 s; the stop signals cannot
+cut a teardown short (:class:`StopSignals`), so without the limit a node stuck in native code
+there burned a core until SIGKILL, and its log said nothing of where (docs/security.md)."""
+EXIT_TEARDOWN_HUNG = 1
+"""The exit code after :data:`TEARDOWN_LIMIT_S` (``faulthandler``'s watchdog exits with 1)."""
 
 
 class StopSignals:
@@ -111,3 +121,25 @@ def spin(nodes: Any, executor: Any = None, stop_future: Future | None = None,
     while rclpy.ok() and not future.done() and not stop_signals:
         executor.spin_until_future_complete(future, timeout_sec=chunk_s)
     return executor
+
+
+def teardown(node: Any, stop_signals: StopSignals | None = None,
+             limit_s: float = TEARDOWN_LIMIT_S) -> None:
+    """Destroy ``node`` (if not None) and shut rclpy down, in that order, within ``limit_s``;
+    then ignore the stop signals (:meth:`StopSignals.ignore`).
+
+    The limit is ``faulthandler``'s watchdog, a C thread that needs no GIL: if the teardown is
+    still running after ``limit_s`` - stuck in native code, where no Python signal handler
+    runs - it writes the stack of every Python thread to stderr ("Timeout (0:00:10)!", then
+    each thread's frames, the stuck call last) and exits the process with
+    :data:`EXIT_TEARDOWN_HUNG`, so the supervisor reports a named failure with the stack in
+    the log tail instead of killing a silent process."""
+    faulthandler.dump_traceback_later(limit_s, exit=True, file=sys.stderr)
+    try:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+    if stop_signals is not None:
+        stop_signals.ignore()
