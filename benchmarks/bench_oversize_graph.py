@@ -13,8 +13,9 @@ detector (a sample DDS dropped is not counted: it never reached the node). ``--s
 intruder is a process of its own with Fast DDS's stock settings (no project profile; as
 ``ros2 bag play`` or any other ROS tool on the machine; test/stock_intruder.py), started with
 the run, its samples serialized before, published at sample 1500 as bytes; ``--stock-qos
-default``: with rclpy's default QoS (``ros2 topic pub``, a node with default QoS) instead of
-the graph's own profile (a bag of the graph played back). A benchmark: nothing
+default``: with rclpy's default QoS (``ros2 topic pub``; an infinite liveliness lease, which
+the graph's readers never match, hydro_ftc.ros.qos) instead of the graph's own profile (a bag
+of the graph played back). A benchmark: nothing
 is asserted. To compare two checkouts (say two DDS profiles), run it in each, interleaved.
 
 Measured on the 2-core VM (docs/security.md, the oversize bullet).

@@ -10,8 +10,9 @@ it, publishes them on a line ``go`` on stdin, prints ``sent matched=N``, then st
 graph (its reliable writer keeps the samples) until its stdin is closed. Its QoS: ``graph`` =
 the graph's own per-sample profile (``ros2 bag play`` of a bag recorded from the graph replays
 the offered profile), ``default`` = rclpy's default (``ros2 topic pub``, a node with default
-QoS, a bag whose publishers offered the default). Driven by :class:`StockIntruder`
-(test/test_graph_traffic.py, benchmarks/bench_oversize_graph.py).
+QoS, a bag whose publishers offered the default: an infinite liveliness lease, which the
+graph's readers never match). Driven by :class:`StockIntruder` (test/test_graph_traffic.py,
+benchmarks/bench_oversize_graph.py).
 """
 import math
 import os

@@ -108,6 +108,11 @@ def state_row(probe, ahead):
     return row
 
 
+PROBE_CATCH_UP_S = 60.0
+"""How long the probe may take, once the launcher has ended, to have every row and the run's
+'done' (it decodes every topic in Python and lags a lockstep graph by seconds under load)."""
+
+
 def run_with(tmp_path, mode, inject, seconds=None, record=False, prepare=None):
     """A fault-free ``hydro-ftc run`` with observer ``probe``; ``inject(probe, intruder)`` once
     the run passed sample 1500 (realtime: past the receivers' settling); ``prepare(probe)``, if
@@ -140,7 +145,9 @@ def run_with(tmp_path, mode, inject, seconds=None, record=False, prepare=None):
         inject(probe, intruder)
         code, _, err = finish(proc)
         if code in (0, EXIT_CONTAMINATED) and mode == 'lockstep':
-            assert probe.wait_done(scenario.n_samples), (
+            # the launcher has ended, so has every writer of the graph: what the probe lacks
+            # after it has caught up (seconds) never comes - not the 300 s hang timeout
+            assert probe.wait_done(scenario.n_samples, timeout=PROBE_CATCH_UP_S), (
                 {t: (len(r), r[-1][:2] if r else None) for t, r in probe.rows.items()},
                 probe.status[-2:], err[-3000:])
             time.sleep(0.2)
@@ -388,6 +395,19 @@ def assert_stock_intruder_never_reached_the_loop(tmp_path, mode, mb, qos, matche
         rejected = run['traffic']['rejected_inputs'].get(node, {})
         assert not rejected, (node, rejected)   # nothing of it arrived
     assert_loop_unchanged(mode, run, probe, scenario)
+
+
+@pytest.mark.parametrize('mode', MODES)
+def test_5_a_default_qos_writers_states_are_never_even_sent_to_the_graph(tmp_path, mode):
+    """Case 5 as issue 14 found it (64 MB arrays on ``/hydro/state``), from a writer with
+    rclpy's default QoS (``ros2 topic pub``, a node with default QoS, a bag played back whose
+    publishers offered the default): it offers an infinite liveliness lease, the graph's
+    readers request a finite one (hydro_ftc.ros.qos.GRAPH_LEASE_S), so DDS matches it with
+    no reader of the graph and sends none of its bytes - the transfer that cost the realtime
+    loop 55-99 fail-safe samples from a stock tool on 8408267, where every reader matched
+    (docs/security.md). The loop is unchanged, nothing is rejected (nothing arrived), and the
+    run still ends contaminated with the writer named."""
+    assert_stock_intruder_never_reached_the_loop(tmp_path, mode, 64, 'default', matched=0)
 
 
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])

@@ -150,6 +150,53 @@ def test_documented_echo_gets_the_latched_flag_as_first_subscriber():
         pub.wait(timeout=30)
 
 
+STATE_CODE = ('import sys, time, rclpy; from std_msgs.msg import Float64MultiArray; '
+              'from hydro_ftc.graph_env import apply_to_current_process; '
+              'apply_to_current_process(); rclpy.init(); n = rclpy.create_node("plant"); '
+              'from hydro_ftc.ros.qos import SAMPLE_PUB; '
+              'p = n.create_publisher(Float64MultiArray, "/hydro/state", SAMPLE_PUB); '
+              'print("up", flush=True); '
+              '[(p.publish(Float64MultiArray(data=[float(k)])), time.sleep(0.01)) '
+              'for k in range(3000)]')
+
+
+@pytest.mark.graph
+def test_echo_of_a_per_sample_topic_matches_the_graphs_lease():
+    """The graph's per-sample writers offer a finite liveliness lease (hydro_ftc.ros.qos) so that
+    a default-QoS writer never matches its readers; ``ros2 topic echo`` (its choice restated in
+    test/ros2cli_echo.py: the ``sensor_data`` preset adapted to the publishers, the default
+    lease, i.e. infinite) still matches them and prints a state. (That the graph's readers do
+    not match a default writer: test_graph_traffic.py::test_5_a_default_qos_writers_...)"""
+    from hydro_ftc.graph_env import allocate_domain, apply_to_current_process, graph_environment
+    from ros2cli_echo import echo_once
+    lease = allocate_domain()
+    env = graph_environment(domain_id=lease.domain_id)
+    env.update(PYTHONPATH=str(ROOT), ROS_DOMAIN_ID=str(lease.domain_id))
+    pub = subprocess.Popen([python(), '-c', STATE_CODE], env=env, stdout=subprocess.PIPE,
+                           text=True)
+    saved = os.environ.get('ROS_DOMAIN_ID')
+    try:
+        assert pub.stdout.readline().strip() == 'up'
+        os.environ['ROS_DOMAIN_ID'] = str(lease.domain_id)
+        apply_to_current_process(domain_id=lease.domain_id)
+        for command in ('ros2 topic echo --once /hydro/state',
+                        'ros2 topic echo --once --no-daemon --spin-time 2 /hydro/state '
+                        'std_msgs/msg/Float64MultiArray'):
+            # whether discovery showed the writer within --spin-time or not (the choice then
+            # differs: adapted, or the bare sensor_data preset), the lease is the default
+            data, profile, seen = echo_once(command)
+            assert data is not None and len(data) == 1, (command, seen, profile)
+            assert profile.liveliness_lease_duration.nanoseconds == 0   # the default
+    finally:
+        pub.kill()
+        pub.wait(timeout=30)
+        lease.release()
+        if saved is None:
+            os.environ.pop('ROS_DOMAIN_ID', None)
+        else:
+            os.environ['ROS_DOMAIN_ID'] = saved
+
+
 def _cli(args, env, timeout=60):
     return subprocess.run([python(), '-m', 'hydro_ftc.app.cli', *args], env=env, cwd=str(ROOT),
                           capture_output=True, text=True, timeout=timeout)

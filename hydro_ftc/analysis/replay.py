@@ -399,8 +399,16 @@ def format_result(result: dict[str, Any], out: TextIO | None = None) -> None:
 # --- publishing ---------------------------------------------------------------------------
 
 def topic_qos(profiles: list[dict], topic: str) -> Any:
-    """rclpy QoSProfile for republishing from the bag's offered profiles (list of dicts)."""
+    """rclpy QoSProfile for republishing from the bag's offered profiles (list of dicts).
+
+    The per-sample topics offer the graph's liveliness lease (:mod:`hydro_ftc.ros.qos`) whatever
+    the bag recorded, so that a replay feeds hydro_ftc nodes as the graph did (a bag recorded
+    before the lease offered the default, which the nodes never match); every other topic
+    the rosbag2 default."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from ..core.topics import PER_SAMPLE_TOPICS
+    from ..ros.qos import with_graph_lease
     profiles = profiles or []
     reliability = ReliabilityPolicy.RELIABLE
     if profiles and all(p.get('reliability') == 'best_effort' for p in profiles):
@@ -411,8 +419,11 @@ def topic_qos(profiles: list[dict], topic: str) -> Any:
     if latched:
         return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(depth, 1000),
-                      reliability=reliability, durability=DurabilityPolicy.VOLATILE)
+    profile = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(depth, 1000),
+                         reliability=reliability, durability=DurabilityPolicy.VOLATILE)
+    if topic in PER_SAMPLE_TOPICS:
+        return with_graph_lease(profile)
+    return profile
 
 
 def bag_topics(bag_dir: str | Path) -> dict[str, tuple[str | None, list[dict]]]:

@@ -260,6 +260,11 @@ RUN_CONFIG = '/hydro/run_config'
 latched (reliable, transient local, depth 1 per node), at start and after every change - so
 that any recorder stores the run's parameters in the bag."""
 
+PER_SAMPLE_TOPICS = frozenset({r.topic for r in RECORDS} | set(LOG_TOPICS) | {RESIDUAL})
+"""The topics published every sample (or batch of samples): the records, their lockstep log
+copies and r(t) - the ones whose writers offer, and readers request, the graph's liveliness
+lease (hydro_ftc.ros.qos, docs/security.md)."""
+
 BATCHED_TOPICS = tuple(r.topic for r in RECORDS if r.batched)
 """Topics published in batches of ``batch`` rows (the batched layout above)."""
 DEFAULT_BATCH = 10

@@ -208,10 +208,16 @@ class TrafficWatch:
             known = self.strays.setdefault(topic, set())
             if name not in known:
                 known.add(name)
+                if (topic not in topics.PER_SAMPLE_TOPICS
+                        or qos.offers_graph_lease(info.qos_profile)):
+                    reach = 'its messages are not trusted'
+                else:
+                    reach = ('its QoS offers no finite liveliness lease, so DDS never matches it '
+                             'with this graph (hydro_ftc.ros.qos) and none of its messages '
+                             'reaches this node')
                 self.node.get_logger().warning(
                     f'{name} publishes {topic}, which only {"/".join(sorted(names))} of this '
-                    'graph should: its messages are not trusted; the run is reported as '
-                    'contaminated if any reaches this node')
+                    f'graph should: {reach}; the run is reported as contaminated')
 
     def poll(self) -> None:
         for topic in self.expected:

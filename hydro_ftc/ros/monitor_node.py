@@ -347,11 +347,11 @@ def make_node(state: MonitorState, args: Any, out: Any, domain: Any = None) -> A
     from std_msgs.msg import Bool, Float64MultiArray
 
     from hydro_ftc.ros.qos import DIAGNOSTICS as DIAG_QOS
-    from hydro_ftc.ros.qos import LATCHED
+    from hydro_ftc.ros.qos import LATCHED, with_graph_lease
     from hydro_ftc.ros.messages import LayoutError, unpack
 
-    light = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                       reliability=ReliabilityPolicy.BEST_EFFORT)
+    light = with_graph_lease(QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                                        reliability=ReliabilityPolicy.BEST_EFFORT))
 
     class MonitorNode(Node):
         """Subscriptions fill ``state``; a timer redraws."""

@@ -75,6 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     from std_msgs.msg import Float64MultiArray
 
     from hydro_ftc.graph_env import apply_to_current_process
+    from hydro_ftc.ros.qos import with_graph_lease
     from hydro_ftc.ros.spin import init, spin, teardown
 
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -83,8 +84,8 @@ def main(argv: list[str] | None = None) -> int:
         os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
     apply_to_current_process(domain_id=0)
     stop = init(args=['plot_bridge'] + argv)
-    sub_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
-                         reliability=ReliabilityPolicy.BEST_EFFORT)
+    sub_qos = with_graph_lease(QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
+                                          reliability=ReliabilityPolicy.BEST_EFFORT))
     pub_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)

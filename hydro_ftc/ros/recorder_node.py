@@ -83,6 +83,7 @@ from hydro_ftc.bag.reader import message_class
 from hydro_ftc.bag.writer import (COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL_S,
                                   BagWriteError, BagWriter)
 from hydro_ftc.graph_env import confine_current_process
+from hydro_ftc.ros import qos as graph_qos
 from hydro_ftc.ros.diagnostics import Status, Updater
 from hydro_ftc.ros.graph import quiet_garbage_collector
 from hydro_ftc.ros.spin import init, spin, teardown
@@ -288,9 +289,12 @@ class RecorderNode(Node):
         the analysis leaves it out and says so)."""
         topic = record.topic
         profiles = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
+        # with the graph's liveliness lease, as the graph's nodes subscribe: what could reach
+        # them is recorded, a writer DDS never matches with them is not even sent to the
+        # recorder (hydro_ftc.ros.qos; the graph API still names it, in run.json)
         self._direct[topic] = self.create_subscription(
             Float64MultiArray, topic, self._make_direct_callback(record),
-            subscription_qos(profiles, self._depth), raw=True)
+            graph_qos.with_graph_lease(subscription_qos(profiles, self._depth)), raw=True)
         self.get_logger().warning(
             f'{topic} has publishers other than its log\'s ({", ".join(others)}): recording '
             'its messages of other run tokens from the topic itself')
