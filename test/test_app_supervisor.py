@@ -419,3 +419,28 @@ def test_the_launchers_watcher_follows_only_the_plants_run():
     status(state='aborted', run_id='f' * 32)                   # after the end
     w._on_status(SimpleNamespace(data='not json'))
     assert w.status == {'state': 'done', 'run_id': 'a' * 32, 't_s': 3.0} and w.ignored == 5
+
+
+def test_the_launcher_writes_run_json_before_closing_its_watcher(tmp_path, monkeypatch,
+                                                                 scenarios_dir):
+    """The watcher's DDS teardown comes after run.json: a teardown that hangs (and ends the
+    launcher after hydro_ftc.ros.spin.TEARDOWN_LIMIT_S) cannot lose the run's record."""
+    from hydro_ftc.app import run as run_module
+    out = tmp_path / 'r'
+    seen = []
+
+    class FakeWatcher:
+        status, i_m = {}, None
+
+        def node_names(self):
+            return set()
+
+        def close(self):
+            seen.append((out / 'run.json').exists())
+
+    monkeypatch.setattr(run_module, 'Watcher', FakeWatcher)
+    monkeypatch.setattr(run_module, '_supervise', lambda *args: None)  # no graph started
+    code = run_module.main([str(scenarios_dir / 'case1.yaml'), '--out', str(out),
+                            '--set', 'sim.duration_s=0.05', '--quiet'])
+    assert seen == [True]
+    assert code == 1 and json.loads((out / 'run.json').read_text())['completed'] is False

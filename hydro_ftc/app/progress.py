@@ -61,10 +61,13 @@ class Watcher:
         return set(self.node.get_node_names())
 
     def close(self) -> None:
+        """Stop the spin thread, then destroy the node and shut rclpy down within
+        :data:`hydro_ftc.ros.spin.TEARDOWN_LIMIT_S` (else the stacks, exit 1: the launcher
+        closes its watcher after writing run.json)."""
+        from ..ros.spin import teardown
         self.stop.set_result(None)
         self.thread.join(timeout=5.0)
-        self.node.destroy_node()
-        self._rclpy.try_shutdown()
+        teardown(self.node)
 
 
 class Console:

@@ -161,11 +161,11 @@ def _main(args: argparse.Namespace, claims: Any) -> int:
             final = watcher.status if watcher is not None else {}
             if final.get('state') not in ('done', 'aborted') and 'plant' in sup.children:
                 final = plant_summary_from_log(sup.children['plant'].log_path) or final
-            if watcher is not None:
-                watcher.close()
             run = _run_record(args, scenario, out, domain, env, record, observers, affinity,
                               sup, final, state, bool(interrupted), time.monotonic() - t0)
             written = _write_record(out, run, console)
+            if watcher is not None:  # after run.json: a hung DDS teardown cannot lose it
+                watcher.close()
         if sup.failure is not None:
             console.error(f'run failed: {sup.failure.node} {sup.failure.reason} '
                           f'(details above and in run.json)')
