@@ -114,3 +114,24 @@ def test_bag_extent_counts_the_published_topics(bag):
     assert total == sum(counts.values()) and 0.49 <= span <= 0.5
     assert replay.bag_extent(bag, {'/hydro/state'})[0] == counts['/hydro/state'] == 500
     assert replay.bag_extent(bag.parent)[0] is None           # no metadata.yaml there
+
+
+def test_oversize_per_sample_messages_are_left_out_of_a_replay_and_counted():
+    """A bag keeps a stray's oversize state (the recorder records the wire); publishing it
+    again would cost a realtime graph the transfer while every node rejects it unread, so
+    ``replay --publish`` leaves such messages out and says how many (issue 14, case 5)."""
+    from hydro_ftc.core import topics
+    from hydro_ftc.core.traffic import MAX_MESSAGE_BYTES
+    big, small = bytes(MAX_MESSAGE_BYTES + 1), bytes(MAX_MESSAGE_BYTES)
+    assert replay.too_large_to_republish(topics.STATE, big)
+    assert replay.too_large_to_republish('/hydro/log/state', big)     # a lockstep log copy
+    assert not replay.too_large_to_republish(topics.STATE, small)     # at the limit: kept
+    assert not replay.too_large_to_republish('/camera/image', big)    # not a hydro_ftc input
+    assert not replay.too_large_to_republish(topics.RUN_CONFIG, big)
+    p, out, clock = _progress(total=10, span_s=1.0, quiet=True)
+    p.start([], 1, 0.0)
+    p.finish(8, 1.0, left_out=2)
+    assert out.getvalue() == (
+        'hydro-ftc replay: published 8 messages (t = 1.00 of 1.00 s of the bag) in 0.0 s; left '
+        f'out 2 message(s) of more than {MAX_MESSAGE_BYTES} bytes on per-sample topics (every '
+        'hydro_ftc node rejects them as oversize)\n')

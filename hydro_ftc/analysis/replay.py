@@ -463,6 +463,16 @@ def bag_extent(bag_dir: str | Path,
     return total, (None if span_ns is None else int(span_ns) * 1e-9)
 
 
+def too_large_to_republish(topic: str, data: bytes) -> bool:
+    """Whether ``publish_bag`` leaves a recorded message out: one on a per-sample topic of
+    more than MAX_MESSAGE_BYTES serialized (a stray recorded from the wire - the recorder keeps
+    what reached it, issue 14 case 5). Every hydro_ftc node rejects it as ``oversize``
+    unread, but its transfer alone costs a realtime loop samples (docs/security.md)."""
+    from ..core.topics import PER_SAMPLE_TOPICS
+    from ..core.traffic import MAX_MESSAGE_BYTES
+    return topic in PER_SAMPLE_TOPICS and len(data) > MAX_MESSAGE_BYTES
+
+
 def publish_bag(bag_dir: str | Path, rate: float = 1.0, topics: list[str] | None = None,
                 wait_s: float = 3.5, linger_s: float = 0.5,
                 progress: PublishProgress | None = None) -> int:
@@ -489,6 +499,7 @@ def publish_bag(bag_dir: str | Path, rate: float = 1.0, topics: list[str] | None
     node = rclpy.create_node('hydro_replay')
     publishers = {}
     count = 0
+    skipped = 0  # too_large_to_republish
     bag_s = 0.0
     finished = False
     try:
@@ -540,6 +551,9 @@ def publish_bag(bag_dir: str | Path, rate: float = 1.0, topics: list[str] | None
             delay = wall0 + bag_s / rate - time.monotonic()
             if delay > 0.0:
                 time.sleep(delay)
+            if too_large_to_republish(m.topic, m.data):
+                skipped += 1
+                continue
             publisher(m.topic, m.type_name).publish(m.data)
             count += 1
             progress.update(count, bag_s)
@@ -547,7 +561,7 @@ def publish_bag(bag_dir: str | Path, rate: float = 1.0, topics: list[str] | None
         finished = True
         return count
     finally:
-        progress.finish(count, bag_s, interrupted=not finished)
+        progress.finish(count, bag_s, interrupted=not finished, left_out=skipped)
         node.destroy_node()
         rclpy.try_shutdown()
 

@@ -220,10 +220,16 @@ class PublishProgress:
         self._due = now + self.every_s
         self._write(f'{self.PREFIX} {self.line(count, bag_s)}', final=not self.tty)
 
-    def finish(self, count: int, bag_s: float, interrupted: bool = False) -> None:
-        """The closing line (also when quiet): what was published, in how long."""
+    def finish(self, count: int, bag_s: float, interrupted: bool = False,
+               left_out: int = 0) -> None:
+        """The closing line (also when quiet): what was published, in how long, and how many
+        oversize messages were left out (``hydro_ftc.analysis.replay.too_large_to_republish``)."""
+        from ..core.traffic import MAX_MESSAGE_BYTES
         wall = self.clock() - self.t0 if self.t0 is not None else 0.0
         how = 'interrupted after publishing' if interrupted else 'published'
         span = f' of {self.span_s:.2f}' if self.span_s else ''
+        out = (f'; left out {_count(left_out)} message(s) of more than {MAX_MESSAGE_BYTES} '
+               'bytes on per-sample topics (every hydro_ftc node rejects them as oversize)'
+               if left_out else '')
         self._write(f'{self.PREFIX} {how} {_count(count)} messages (t = {bag_s:.2f}{span} s of '
-                    f'the bag) in {wall:.1f} s')
+                    f'the bag) in {wall:.1f} s{out}')
