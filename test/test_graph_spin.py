@@ -88,3 +88,19 @@ def test_a_teardown_within_its_limit_cancels_the_watchdog():
     assert proc.returncode == 0, proc.stderr
     assert 'teardown done, rclpy ok: False' in proc.stdout
     assert 'Timeout' not in proc.stderr
+
+
+def test_the_teardown_watchdog_writes_to_a_real_descriptor(monkeypatch):
+    """faulthandler needs a file descriptor: a ``sys.stderr`` without one (pytest's capsys, a
+    StringIO) falls back to the process's own stderr, and without any the teardown runs
+    unguarded instead of raising."""
+    import io
+    import sys
+
+    from hydro_ftc.ros import spin
+    assert spin.dump_stream() is sys.stderr or spin.dump_stream() is sys.__stderr__
+    monkeypatch.setattr(sys, 'stderr', io.StringIO())
+    assert spin.dump_stream() is sys.__stderr__
+    monkeypatch.setattr(sys, '__stderr__', None)
+    assert spin.dump_stream() is None
+    spin.teardown(None, limit_s=0.1)   # nothing to destroy; rclpy not initialised: no error

@@ -123,6 +123,20 @@ def spin(nodes: Any, executor: Any = None, stop_future: Future | None = None,
     return executor
 
 
+def dump_stream() -> Any:
+    """Where :func:`teardown`'s watchdog writes: ``sys.stderr`` if it has a file descriptor
+    (faulthandler writes to the descriptor, without Python), else the process's original
+    stderr (``sys.__stderr__``: e.g. under pytest's ``capsys``, whose ``sys.stderr`` has none),
+    else None."""
+    for stream in (sys.stderr, sys.__stderr__):
+        try:
+            if stream is not None and stream.fileno() >= 0:
+                return stream
+        except (AttributeError, OSError, ValueError):  # io.UnsupportedOperation, closed
+            continue
+    return None
+
+
 def teardown(node: Any, stop_signals: StopSignals | None = None,
              limit_s: float = TEARDOWN_LIMIT_S) -> None:
     """Destroy ``node`` (if not None) and shut rclpy down, in that order, within ``limit_s``;
@@ -134,12 +148,15 @@ def teardown(node: Any, stop_signals: StopSignals | None = None,
     each thread's frames, the stuck call last) and exits the process with
     :data:`EXIT_TEARDOWN_HUNG`, so the supervisor reports a named failure with the stack in
     the log tail instead of killing a silent process."""
-    faulthandler.dump_traceback_later(limit_s, exit=True, file=sys.stderr)
+    stream = dump_stream()
+    if stream is not None:  # no file descriptor to write to: the teardown runs unguarded
+        faulthandler.dump_traceback_later(limit_s, exit=True, file=stream)
     try:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
     finally:
-        faulthandler.cancel_dump_traceback_later()
+        if stream is not None:
+            faulthandler.cancel_dump_traceback_later()
     if stop_signals is not None:
         stop_signals.ignore()
