@@ -82,7 +82,8 @@ from ..core.isolation import IsolationSummary
 from ..core.metrics import MetricsAccumulator, compute_metrics
 from ..core.params import ParameterError, parse_assignment, with_overrides
 from ..core.simulator import scenario_info
-from ..core.topics import FAULT_FLAG, STATE_RECORD
+from ..core.topics import FAULT_FLAG, PER_SAMPLE_TOPICS, STATE_RECORD
+from ..core.traffic import MAX_MESSAGE_BYTES
 
 if TYPE_CHECKING:
     from ..app.progress import PublishProgress
@@ -407,7 +408,6 @@ def topic_qos(profiles: list[dict], topic: str) -> Any:
     the rosbag2 default."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    from ..core.topics import PER_SAMPLE_TOPICS
     from ..ros.qos import with_graph_lease
     profiles = profiles or []
     reliability = ReliabilityPolicy.RELIABLE
@@ -468,8 +468,6 @@ def too_large_to_republish(topic: str, data: bytes) -> bool:
     more than MAX_MESSAGE_BYTES serialized (a stray recorded from the wire - the recorder keeps
     what reached it, issue 14 case 5). Every hydro_ftc node rejects it as ``oversize``
     unread, but its transfer alone costs a realtime loop samples (docs/security.md)."""
-    from ..core.topics import PER_SAMPLE_TOPICS
-    from ..core.traffic import MAX_MESSAGE_BYTES
     return topic in PER_SAMPLE_TOPICS and len(data) > MAX_MESSAGE_BYTES
 
 

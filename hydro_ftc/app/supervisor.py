@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from .cpu_placement import LOOP_NODES
+from .run_record import NODE_SUMMARY_TAG, SUMMARY_TAG
 
 GRACE_S = 5.0
 RECORDER_GRACE_S = 20.0
@@ -93,10 +94,9 @@ def log_tail(path: str | os.PathLike[str], lines: int = 12) -> str:
 TEARDOWN_HUNG_EXIT_CODE = 1
 """The exit code of a node that ended itself because its teardown outlasted its limit
 (``hydro_ftc.ros.spin.EXIT_TEARDOWN_HUNG``: faulthandler's watchdog exits with 1)."""
-SUMMARY_TAGS = {'plant': 'HYDRO_FTC_SUMMARY ', 'controller': 'HYDRO_FTC_NODE_SUMMARY ',
-                'detector': 'HYDRO_FTC_NODE_SUMMARY '}
-"""The line each loop node prints once its run is complete and its outputs are acknowledged
-(run_record.SUMMARY_TAG, NODE_SUMMARY_TAG)."""
+SUMMARY_TAGS = {'plant': SUMMARY_TAG, 'controller': NODE_SUMMARY_TAG,
+                'detector': NODE_SUMMARY_TAG}
+"""The line each loop node prints once its run is complete and its outputs are acknowledged."""
 
 
 def teardown_hung(name: str, code: int | None, path: str | os.PathLike[str]) -> bool:
