@@ -17,6 +17,7 @@ import pytest
 
 from hydro_ftc.app import run_record, supervisor
 from hydro_ftc.app.run_record import OutDirError, prepare_out_dir, write_run_json
+from hydro_ftc.output import RUN_FORMAT
 
 ROOT = Path(__file__).resolve().parent.parent
 HANG_S = 120.0
@@ -65,9 +66,11 @@ def _wait(predicate, timeout=HANG_S, period=0.02):
 
 # -- no ROS -------------------------------------------------------------------------------
 def _previous_run(out):
+    """The files of a hydro-ftc run (as --overwrite recognises them) and a user's file."""
     (out / 'bag').mkdir(parents=True)
     (out / 'bag' / 'bag_0.mcap').write_bytes(b'old bag')
-    (out / 'run.json').write_text('{"old": true}\n')
+    (out / 'bag' / 'metadata.yaml').write_text('rosbag2_bagfile_information: {}\n')
+    (out / 'run.json').write_text(json.dumps({'format': RUN_FORMAT, 'old': True}) + '\n')
     (out / 'notes.txt').write_text('mine')
 
 
@@ -91,6 +94,8 @@ def test_overwrite_removes_only_the_previous_run(tmp_path):
     (out / 'logs' / 'plant.log').write_text('old')
     with pytest.raises(OutDirError):
         prepare_out_dir(out)
+    (out / 'logs' / 'ros').mkdir()
+    (out / 'logs' / 'ros' / 'python3_1_2.log').write_text('old')
     removed = prepare_out_dir(out, overwrite=True)
     assert set(removed) == {'bag', 'run.json', 'logs'}
     assert sorted(p.name for p in out.iterdir()) == ['logs', 'notes.txt']

@@ -27,7 +27,11 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from ..core.params import ParameterError
+from ..output import EXIT_OUTPUT, OutputError, Staged
 from .trace_from_bag import BagContentError, BagRun, load_run
+
+OUTPUT_ENTRIES = ('metrics.json', 'report.html', 'report.md', 'tracking.png', 'input.png')
+"""Entries every analysis writes into --out (the figures per controller come in addition)."""
 
 
 def default_out(bag_dir: Path, name: str = 'analysis') -> Path:
@@ -200,6 +204,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument('--params', default=None,
                     help='parameter file of the run (default: params.yaml beside the bag)')
     ap.add_argument('--no-plots', action='store_true', help='write metrics.json only')
+    ap.add_argument('--force', action='store_true',
+                    help='replace the files of an earlier analysis in --out (metrics.json, '
+                         'report.*, the figures); nothing else there is touched')
     return ap
 
 
@@ -227,7 +234,23 @@ def main(argv: list[str] | None = None) -> int:
         print(f'hydro-ftc analyze: {exc}', file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else default_out(run.bag_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        with Staged(out, 'dir', inputs=[args.bag, run.bag_dir, args.params], force=args.force,
+                    entries=OUTPUT_ENTRIES) as stage:
+            report = _write_outputs(args, run, stage.path)
+    except OutputError as exc:
+        print(f'hydro-ftc analyze: {exc}', file=sys.stderr)
+        return EXIT_OUTPUT
+    if report is not None:
+        print(f'report: {stage.final(report)}', file=sys.stderr)
+    print(f'metrics: {stage.final(stage.path / "metrics.json")}', file=sys.stderr)
+    return 0
+
+
+def _write_outputs(args: argparse.Namespace, run: BagRun, out: Path) -> Path | None:
+    """metrics.json, the figures and the report into ``out`` (the staged directory); the
+    verdict on stderr. Returns the report's path (None with --no-plots)."""
+    report = None
     metrics = analysis_metrics(run)
     write_json(out / 'metrics.json', metrics)
     for w in run.warnings:
@@ -268,9 +291,7 @@ def main(argv: list[str] | None = None) -> int:
                 for t in metrics['fault_flag_transitions']]))
         report = plots.write_report(out, f'hydro_ftc analyze: {title}', {label: core},
                                     figures, sections, verdict=verdict_of(run, metrics))
-        print(f'report: {report}', file=sys.stderr)
-    print(f'metrics: {out / "metrics.json"}', file=sys.stderr)
-    return 0
+    return report
 
 
 if __name__ == '__main__':

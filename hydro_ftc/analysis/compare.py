@@ -14,7 +14,9 @@ from typing import Any
 from pathlib import Path
 
 from ..core.params import ParameterError
-from .analyze import (analysis_metrics, run_label, timing_heading, timing_rows, verdict_of,
+from ..output import EXIT_OUTPUT, OutputError, Staged
+from .analyze import (OUTPUT_ENTRIES, analysis_metrics, run_label, timing_heading, timing_rows,
+                      verdict_of,
                       write_json)
 from .verdict import compare_verdict
 from .trace_from_bag import BagContentError, load_run
@@ -47,6 +49,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument('--out', default=None, help='output directory')
     ap.add_argument('--labels', default=None, help='comma-separated labels of the two runs')
     ap.add_argument('--no-plots', action='store_true')
+    ap.add_argument('--force', action='store_true',
+                    help='replace the files of an earlier comparison in --out (metrics.json, '
+                         'report.*, the figures); nothing else there is touched')
     return ap
 
 
@@ -66,7 +71,23 @@ def main(argv: list[str] | None = None) -> int:
         first = Path(args.bag_a).resolve()
         base = first.parent.parent if first.name == 'bag' else first.parent
         out = base / f'compare_{_slug(runs[0].scenario.name)}_{_slug(runs[1].scenario.name)}'
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        with Staged(out, 'dir', inputs=[args.bag_a, args.bag_b], force=args.force,
+                    entries=OUTPUT_ENTRIES) as stage:
+            report = _write_outputs(args, runs, labels, stage.path)
+    except OutputError as exc:
+        print(f'hydro-ftc compare: {exc}', file=sys.stderr)
+        return EXIT_OUTPUT
+    if report is not None:
+        print(f'report: {stage.final(report)}', file=sys.stderr)
+    print(f'metrics: {stage.out / "metrics.json"}', file=sys.stderr)
+    return 0
+
+
+def _write_outputs(args: argparse.Namespace, runs: list, labels: list[str], out: Path
+                   ) -> Path | None:
+    """metrics.json, figures and report of the comparison into ``out`` (staged)."""
+    report = None
     metrics = {lb: analysis_metrics(r) for lb, r in zip(labels, runs)}
     write_json(out / 'metrics.json', metrics)
     line = compare_verdict(labels[0], metrics[labels[0]], labels[1], metrics[labels[1]])
@@ -97,9 +118,7 @@ def main(argv: list[str] | None = None) -> int:
                      for lb, r in zip(labels, runs)]
         report = plots.write_report(out, f'hydro_ftc compare: {title}', core, figures,
                                     sections, verdict=verdict, difference=True)
-        print(f'report: {report}', file=sys.stderr)
-    print(f'metrics: {out / "metrics.json"}', file=sys.stderr)
-    return 0
+    return report
 
 
 if __name__ == '__main__':

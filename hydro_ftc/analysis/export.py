@@ -105,45 +105,52 @@ class _CsvSink:
 
 
 def export(bag: str | Path, out: str | Path, fmt: str | None = None,
-           params: str | Path | None = None) -> tuple[int, Any]:
+           params: str | Path | None = None, force: bool = False) -> tuple[int, Any]:
     """Write the trace of ``bag`` to ``out`` as Parquet or CSV (``fmt`` from the suffix when
-    None). Returns ``(rows written, BagRun)``. The file is written beside as ``out.partial``
-    and renamed at the end, so a failed export leaves no half file under ``out``."""
+    None). Returns ``(rows written, BagRun)``. Written by :mod:`hydro_ftc.output`'s rules:
+    never onto an input (the bag, its run folder's files, ``params``), an existing ``out``
+    only with ``force``, staged and renamed at the end (a failed export leaves nothing);
+    a write error is an :class:`~hydro_ftc.output.OutputError`."""
+    from ..output import Staged, write_error
     from .trace_from_bag import load_run
     out = Path(out)
     fmt = fmt or ('csv' if out.suffix.lower() == '.csv' else 'parquet')
     if fmt not in FORMATS or fmt == 'mcap':
         raise ValueError(f'--format {fmt!r}: export() writes parquet or csv (mcap: '
                          'export_plottable())')
-    tmp = out.with_name(out.name + '.partial')
-    sink = _ParquetSink(tmp) if fmt == 'parquet' else _CsvSink(tmp)
     rows = 0
+    with Staged(out, 'file', inputs=[bag, params], force=force) as stage:
+        try:
+            sink = _ParquetSink(stage.path) if fmt == 'parquet' else _CsvSink(stage.path)
+        except OSError as exc:
+            raise write_error(out, exc) from None
 
-    def consume(chunk: dict[str, np.ndarray]) -> None:
-        nonlocal rows
-        cols = _columns(chunk)
-        sink.write(cols)
-        rows += len(cols['sample'])
+        def consume(chunk: dict[str, np.ndarray]) -> None:
+            nonlocal rows
+            cols = _columns(chunk)
+            try:  # a write error is the output's, never "an unreadable bag"
+                sink.write(cols)
+            except OSError as exc:
+                raise write_error(out, exc) from None
+            rows += len(cols['sample'])
 
-    try:
-        run = load_run(bag, params, plot_points=None, on_chunk=consume)
-    except BaseException:
-        sink.close()
-        tmp.unlink(missing_ok=True)
-        raise
-    sink.close()
-    tmp.replace(out)
+        try:
+            run = load_run(bag, params, plot_points=None, on_chunk=consume)
+        finally:
+            try:
+                sink.close()
+            except OSError as exc:
+                raise write_error(out, exc) from None
     return rows, run
 
 
-def export_plottable(bag: str | Path, out_dir: str | Path, compression: str = 'zstd'
-                     ) -> dict[str, int]:
+def export_plottable(bag: str | Path, out_dir: str | Path, compression: str = 'zstd',
+                     force: bool = False) -> dict[str, int]:
     """Copy ``bag`` into the rosbag2 directory ``out_dir`` adding the ``/hydro/plot/*``
     series (one JointState per sample, header.stamp = t_k). Returns {topic: messages
-    written}. ``out_dir`` must not exist (written as ``out_dir.partial``, renamed at the end).
-    Rows that do not decode are left out of the series (the copy keeps the message)."""
-    import shutil
-
+    written}. ``out_dir`` must not exist (with ``force`` an existing one is replaced); it is
+    staged and renamed at the end (:mod:`hydro_ftc.output`). Rows that do not decode are left
+    out of the series (the copy keeps the message)."""
     from ..bag import cdr
     from ..bag.metadata import read_metadata_file
     from ..bag.plot_series import JOINT_STATE, PLOT_SERIES
@@ -153,18 +160,15 @@ def export_plottable(bag: str | Path, out_dir: str | Path, compression: str = 'z
     bag, out_dir = Path(bag), Path(out_dir)
     if not bag.is_dir():
         raise FileNotFoundError(f'bag directory {bag} does not exist')
-    if out_dir.exists():
-        raise FileExistsError(f'--out {out_dir} exists; choose a new directory')
+    from ..output import Staged
+    stage = Staged(out_dir, 'bag', inputs=[bag], force=force)
     meta = read_metadata_file(str(bag)) or {}
     qos = {t['topic_metadata']['name']: t['topic_metadata'].get('offered_qos_profiles')
            for t in meta.get('topics_with_message_count', []) if 'topic_metadata' in t}
-    tmp = out_dir.with_name(out_dir.name + '.partial')
-    if tmp.exists():
-        shutil.rmtree(tmp)
     counts = {}
     declared = set()
-    try:
-        with BagWriter(tmp, compression=compression,
+    with stage:
+        with BagWriter(stage.path, compression=compression,
                        file_name=f'{out_dir.name}_0.mcap',
                        custom_data={'hydro_ftc.plot_series': 'sensor_msgs/JointState per '
                                     'sample on /hydro/plot/<record>, header.stamp = t_k',
@@ -193,10 +197,6 @@ def export_plottable(bag: str | Path, out_dir: str | Path, compression: str = 'z
                     w.write(series.topic, data, m.log_time_ns - dt_ns,
                             m.publish_time_ns - dt_ns)
                     counts[series.topic] = counts.get(series.topic, 0) + 1
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    tmp.replace(out_dir)
     return counts
 
 
@@ -243,18 +243,22 @@ def _parser() -> argparse.ArgumentParser:
                          'series for Foxglove / PlotJuggler')
     ap.add_argument('--params', default=None,
                     help='parameter file of the run (default: params.yaml beside the bag)')
+    ap.add_argument('--force', action='store_true',
+                    help='replace an existing --out (a file, or for mcap a bag directory); '
+                         'never an input of the export')
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     """``hydro-ftc bag export``; returns the exit code (0 ok, 2 bad input)."""
     from ..core.params import ParameterError
+    from ..output import OutputError
     from .trace_from_bag import BagContentError
     args = _parser().parse_args(argv)
     if args.format == 'mcap':
         try:
-            counts = export_plottable(args.bag, args.out)
-        except (FileNotFoundError, FileExistsError, ValueError, OSError) as exc:
+            counts = export_plottable(args.bag, args.out, force=args.force)
+        except (FileNotFoundError, OutputError, ValueError, OSError) as exc:
             print(f'hydro-ftc bag export: {exc}', file=sys.stderr)
             return 2
         plot = {t: n for t, n in counts.items() if t.startswith('/hydro/plot/')}
@@ -264,8 +268,9 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 0
     try:
-        rows, run = export(args.bag, args.out, args.format, args.params)
-    except (FileNotFoundError, ParameterError, BagContentError, ValueError, OSError) as exc:
+        rows, run = export(args.bag, args.out, args.format, args.params, force=args.force)
+    except (FileNotFoundError, OutputError, ParameterError, BagContentError, ValueError,
+            OSError) as exc:
         print(f'hydro-ftc bag export: {exc}', file=sys.stderr)
         return 2
     for w in run.warnings:

@@ -39,6 +39,7 @@ from typing import Any
 
 from ..graph_env import allocate_domain, confinement_settings, graph_environment
 from ..core.traffic import traffic_report
+from ..output import RUN_FORMAT
 from ..core.params import ParameterError, load_scenario, parse_assignment, scenario_warnings
 from .cpu_placement import LOOP_NODES, cpu_placement
 from .hints import HintingParser, check_scenario_path
@@ -248,7 +249,8 @@ def _run_record(args: argparse.Namespace, scenario: Any, out: Path, domain: int,
     if traffic['contaminated']:
         warnings.append('inputs contaminated by traffic not of this graph (the run is not ok): '
                         + traffic['text'])
-    return {'scenario': scenario.name, 'scenario_file': str(Path(args.scenario).resolve()),
+    return {'format': RUN_FORMAT, 'scenario': scenario.name,
+            'scenario_file': str(Path(args.scenario).resolve()),
             'mode': args.mode, 'controller': scenario.design.controller, 'out': str(out),
             'domain_id': domain,
             'discovery_range': env.get('ROS_AUTOMATIC_DISCOVERY_RANGE'),

@@ -22,10 +22,9 @@ from typing import Any
 
 import yaml
 
+from ..output import RUN_FILES, is_bag_dir, is_run_record
 from .cpu_placement import CONTROLLER_RT_PRIORITY
 
-RUN_FILES = ('bag', 'run.json', 'params.yaml', 'graph.yaml', 'logs')
-"""What a run puts in its directory (what ``--overwrite`` removes; nothing else is touched)."""
 SUMMARY_TAG = 'HYDRO_FTC_SUMMARY '
 
 
@@ -69,22 +68,87 @@ def claim_out_dir(out: str | os.PathLike[str]) -> OutDirClaim:
     return OutDirClaim(out, fd)
 
 
+NODE_LOGS = ('recorder', 'controller', 'detector', 'plant')
+"""The loop and recorder nodes whose ``logs/<name>.log`` a run writes."""
+
+
+def foreign_run_files(out: str | os.PathLike[str]) -> list[str]:
+    """The entries of :data:`RUN_FILES` in ``out`` that a ``hydro-ftc run`` did not write
+    (empty: every one present is a run's own, so ``--overwrite`` may remove them).
+
+    A run's own: ``run.json`` a run record (:func:`hydro_ftc.output.is_run_record`);
+    ``bag`` a bag directory (metadata.yaml + .mcap only); ``params.yaml`` / ``graph.yaml``
+    regular files starting with the run's header line; ``logs`` a directory of
+    ``<node>.log`` files and the ROS log folder ``ros/`` (``*.log`` files only). A link is
+    never a run's own.
+    """
+    out = Path(out)
+    foreign = []
+    if os.path.lexists(out / 'run.json') and not is_run_record(out / 'run.json'):
+        foreign.append('run.json')
+    if os.path.lexists(out / 'bag') and not is_bag_dir(out / 'bag'):
+        foreign.append('bag')
+    for name in ('params.yaml', 'graph.yaml'):
+        path = out / name
+        if os.path.lexists(path) and not _has_header(path):
+            foreign.append(name)
+    logs = out / 'logs'
+    if os.path.lexists(logs):
+        own = {f'{n}.log' for n in NODE_LOGS}
+        if logs.is_symlink() or not logs.is_dir():
+            foreign.append('logs')
+        else:
+            for entry in sorted(logs.iterdir()):
+                if entry.is_symlink():
+                    foreign.append(f'logs/{entry.name}')
+                elif entry.name == 'ros' and entry.is_dir():
+                    foreign += [f'logs/ros/{e.name}' for e in sorted(entry.rglob('*'))
+                                if e.is_symlink() or (e.is_file() and e.suffix != '.log')]
+                elif not (entry.is_file() and entry.name in own):
+                    foreign.append(f'logs/{entry.name}')
+    return foreign
+
+
+def _has_header(path: Path) -> bool:
+    try:
+        if path.is_symlink() or not path.is_file():
+            return False
+        with open(path, 'rb') as stream:
+            return stream.read(len(RUN_HEADER)) == RUN_HEADER
+    except OSError:
+        return False
+
+
+RUN_HEADER = b'# hydro-ftc run: '
+"""The first bytes of a run's params.yaml and graph.yaml (:func:`write_params`)."""
+
+
 def prepare_out_dir(out: str | os.PathLike[str], overwrite: bool = False) -> list[str]:
     """Make ``out`` (and ``out/logs``) ready for a new run; returns the removed entries.
 
-    Refuses (:class:`OutDirError`) a path that is not a directory, a directory holding a
-    previous run (``bag`` or ``run.json``) unless ``overwrite``, and a directory that cannot
-    be written (checked by writing a probe file, so a full disk is caught here too).
+    Refuses (:class:`OutDirError`, nothing touched) a path that is not a directory, a
+    directory holding any file a run writes (:data:`RUN_FILES`) unless ``overwrite``, with
+    ``overwrite`` a directory where any of them is not a hydro-ftc run's own
+    (:func:`foreign_run_files`), and a directory that cannot be written (checked by writing a
+    probe file, so a full disk is caught here too). Entries not of a run are never touched.
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise OutDirError(f'--out {out}: exists and is not a directory')
-    previous = [n for n in ('bag', 'run.json') if (out / n).exists() or (out / n).is_symlink()]
+    previous = [n for n in RUN_FILES if os.path.lexists(out / n)]
     removed = []
     if previous:
         if not overwrite:
-            raise OutDirError(f'--out {out}: holds a previous run ({", ".join(previous)}); '
-                              f'choose another directory, remove it, or pass --overwrite')
+            raise OutDirError(f'--out {out}: holds a previous run or files of the same names '
+                              f'({", ".join(previous)}); choose another directory, remove '
+                              f'them, or pass --overwrite (a hydro-ftc run only)')
+        foreign = foreign_run_files(out)
+        if foreign:
+            shown = ', '.join(foreign[:5]) + (f' and {len(foreign) - 5} more'
+                                               if len(foreign) > 5 else '')
+            raise OutDirError(f'--out {out}: --overwrite removes only a run hydro-ftc wrote, '
+                              f'and {shown} is not of one; nothing was removed (choose another '
+                              f'directory)')
         for name in RUN_FILES:
             path = out / name
             if path.is_dir() and not path.is_symlink():

@@ -9,11 +9,13 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from ..core.metrics import TRACE_FIELDS
 from ..core.params import (ParameterError, check_trace_memory, load_scenario, parse_assignment,
                      scenario_warnings)
 from ..core.simulator import simulate
+from ..output import EXIT_OUTPUT, OutputError, Staged
 from .hints import HintingParser, check_scenario_path
 
 
@@ -26,6 +28,9 @@ def _parser() -> HintingParser:
     ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                     help='override a parameter, e.g. --set detector.persistence_s=0.005')
     ap.add_argument('--no-plots', action='store_true', help='write metrics.json only')
+    ap.add_argument('--force', action='store_true',
+                    help='replace the files of an earlier simulation in --out (metrics*.json, '
+                         'report.*, the figures); nothing else there is touched')
     return ap
 
 
@@ -62,11 +67,24 @@ def main(argv: list[str] | None = None) -> int:
     primary = controllers[0]
     out = Path(args.out or Path('out') / scenarios[primary].name)
     try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(f'hydro-ftc simulate: --out {out}: cannot create: {exc.strerror or exc}',
-              file=sys.stderr)
-        return 2
+        stage = Staged(out, 'dir', inputs=[args.scenario], force=args.force,
+                       entries=['metrics.json'] + [f'metrics_{c}.json' for c in controllers[1:]]
+                       + ([] if args.no_plots else ['report.html', 'report.md']))
+        with stage:
+            report = _simulate(args, scenarios, controllers, stage.path)
+    except OutputError as exc:
+        print(f'hydro-ftc simulate: {exc}', file=sys.stderr)
+        return EXIT_OUTPUT
+    if report is not None:
+        print(f'report: {stage.final(report)}', file=sys.stderr)
+    print(f'metrics: {stage.out / "metrics.json"}', file=sys.stderr)
+    return 0
+
+
+def _simulate(args: Any, scenarios: dict, controllers: list[str], out: Path) -> Path | None:
+    """Run each controller, write metrics, figures and report into ``out`` (staged); return
+    the report's path (None with --no-plots)."""
+    primary, report = controllers[0], None
     traces, metrics = {}, {}
     for c, scen in scenarios.items():
         print(f'simulating {scen.name} with {c.upper()} ({scen.sim.duration_s:g} s) ...',
@@ -99,9 +117,7 @@ def main(argv: list[str] | None = None) -> int:
         report = plots.write_report(out, f'hydro_ftc simulate: {scenarios[primary].name}',
                                     shown, figures, verdict=verdict,
                                     difference=len(metrics) == 2)
-        print(f'report: {report}', file=sys.stderr)
-    print(f'metrics: {out / "metrics.json"}', file=sys.stderr)
-    return 0
+    return report
 
 
 if __name__ == '__main__':

@@ -23,6 +23,7 @@ import errno
 import glob
 import os
 import shutil
+import tempfile
 import sys
 from typing import Any
 from dataclasses import dataclass
@@ -107,23 +108,18 @@ def repair(bag_dir: str | os.PathLike[str], rewrite: bool = True, backup: bool =
     for _ in scan(path, probe):
         pass
     if out_dir is not None:
-        out_dir = os.path.abspath(out_dir)
-        if os.path.exists(out_dir) and (not os.path.isdir(out_dir) or os.listdir(out_dir)):
-            raise RepairError(errno.EEXIST, f'--out {out_dir} exists and is not an empty '
-                                            f'directory')
-        created = not os.path.exists(out_dir)
+        from ..output import OutputError, Staged
         params = find_params_file(bag_dir)
         try:
-            info, state = _copy(path, out_dir, probe)
-            if params is not None:  # the run's parameters travel with the repaired bag
-                shutil.copyfile(params, os.path.join(out_dir, PARAMS_FILE))
-        except (BagWriteError, OSError) as exc:
-            if created:
-                shutil.rmtree(out_dir, ignore_errors=True)
-            else:
-                for name in os.listdir(out_dir):
-                    _remove(os.path.join(out_dir, name))
-            raise _failed(exc, out_dir, '') from exc
+            with Staged(out_dir, 'bag', inputs=[bag_dir]) as stage:
+                try:
+                    info, state = _copy(path, str(stage.path), probe)
+                    if params is not None:  # the run's parameters travel with the repaired bag
+                        shutil.copyfile(params, os.path.join(stage.path, PARAMS_FILE))
+                except BagWriteError as exc:
+                    raise _failed(exc, os.path.abspath(out_dir), '') from exc
+        except OutputError as exc:
+            raise RepairError(errno.EEXIST, str(exc)) from None
         return RepairResult(info, state, rewritten=True)
     if not rewrite or probe.complete:
         try:
@@ -132,8 +128,8 @@ def repair(bag_dir: str | os.PathLike[str], rewrite: bool = True, backup: bool =
             raise _failed(exc, bag_dir, '; repair into another directory with --out '
                                         'OTHER_DIR') from exc
 
-    tmp_dir = os.path.join(bag_dir, _TMP_DIR)
-    shutil.rmtree(tmp_dir, ignore_errors=True)
+    # a new name of its own (never a directory that was already there)
+    tmp_dir = tempfile.mkdtemp(dir=bag_dir, prefix=_TMP_DIR + '.')
     try:
         info, state = _copy(path, tmp_dir, probe)
     except (BagWriteError, OSError) as exc:

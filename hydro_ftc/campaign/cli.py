@@ -13,8 +13,13 @@ import sys
 from pathlib import Path
 
 from ..core.params import ParameterError
+from ..output import EXIT_OUTPUT, WRITE_ERRNOS, OutputError, check_workdir, write_error
 from .spec import load_spec
 from .table import RESULTS, SCHEMA, TableMismatch
+
+WORK_ENTRIES = (RESULTS, SCHEMA, 'results.parquet', 'summary.json', 'campaign.json',
+                'spec.yaml', 'report.html', 'report.md', 'figures')
+"""What a campaign keeps in --out (checked for links; what --overwrite removes)."""
 
 PROG = 'hydro-ftc campaign'
 
@@ -29,8 +34,10 @@ def _parser() -> argparse.ArgumentParser:
                      help='Dask distributed scheduler, e.g. tcp://127.0.0.1:8786 (workers '
                           'need hydro_ftc installed)')
     ap.add_argument('--out', help='output directory (default out/campaigns/<name>)')
-    ap.add_argument('--overwrite', action='store_true',
-                    help='discard a table of another spec in --out instead of refusing')
+    ap.add_argument('--overwrite', '--force', action='store_true', dest='overwrite',
+                    help='discard the table, summary, report and figures of an earlier '
+                         'campaign in --out (another spec\'s too) instead of refusing or '
+                         'resuming; nothing else there is touched')
     ap.add_argument('--no-report', action='store_true', help='table only, no figures/report')
     ap.add_argument('--core', choices=('batch', 'reference'), default=None,
                     help='batch: hydro_ftc.core.batch.simulate_batch (default); reference: one '
@@ -58,12 +65,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.dry_run:
         return 0
     out = Path(args.out or Path('out') / 'campaigns' / spec.name)
+    try:
+        check_workdir(out, inputs=[args.spec, spec.base], entries=WORK_ENTRIES)
+    except OutputError as exc:
+        print(f'{PROG}: {exc}', file=sys.stderr)
+        return EXIT_OUTPUT
     if args.overwrite:
-        for name in (RESULTS, SCHEMA, 'results.parquet', 'summary.json', 'campaign.json'):
-            if (out / name).exists():
+        for name in WORK_ENTRIES:
+            if (out / name).is_dir() and not (out / name).is_symlink():
+                shutil.rmtree(out / name)
+            elif os.path.lexists(out / name):
                 os.remove(out / name)
-        if (out / 'figures').is_dir():
-            shutil.rmtree(out / 'figures')
     from .runner import CampaignInterrupted, run_campaign
     try:
         summary = run_campaign(spec, out, workers=args.workers, scheduler=args.scheduler,
@@ -75,7 +87,17 @@ def main(argv: list[str] | None = None) -> int:
     except CampaignInterrupted as exc:
         print(f'{PROG}: {exc} (table: {out / RESULTS})', file=sys.stderr)
         return 130
-    except (OSError, RuntimeError, ValueError) as exc:
+    except OutputError as exc:
+        print(f'{PROG}: {exc}', file=sys.stderr)
+        return EXIT_OUTPUT
+    except OSError as exc:
+        if exc.errno in WRITE_ERRNOS:  # the table or report could not be written: say where
+            print(f'{PROG}: {write_error(out, exc)} (a resumed run keeps the rows already '
+                  f'in {out / RESULTS})', file=sys.stderr)
+            return EXIT_OUTPUT
+        print(f'{PROG}: {exc}', file=sys.stderr)
+        return 1
+    except (RuntimeError, ValueError) as exc:
         print(f'{PROG}: {exc}', file=sys.stderr)
         return 1
     print(f'{PROG}: {summary["runs"]} runs ({summary["new_runs"]} new) in '

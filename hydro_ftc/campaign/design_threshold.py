@@ -255,7 +255,19 @@ def main(argv: list[str] | None = None) -> int:
     fixed = {'sim.duration_s': args.duration, 'fault.mu': args.mu, 'fault.t_f_s': args.t_f,
              **extra, **noise}
     out = Path(args.out or Path('out') / 'design_threshold' / f'{args.leak_lpm:g}lpm')
-    out.mkdir(parents=True, exist_ok=True)
+    from ..output import (EXIT_OUTPUT, WRITE_ERRNOS, OutputError, check_workdir, write_error,
+                          write_text)
+    from .cli import WORK_ENTRIES
+    try:
+        check_workdir(out, inputs=[base], entries=WORK_ENTRIES + (
+            'design_spec.yaml', 'design_threshold.json'))
+        out.mkdir(parents=True, exist_ok=True)
+    except OutputError as exc:
+        print(f'{PROG}: {exc}', file=sys.stderr)
+        return EXIT_OUTPUT
+    except OSError as exc:
+        print(f'{PROG}: {write_error(out, exc)}', file=sys.stderr)
+        return EXIT_OUTPUT
     log = (lambda *a: None) if args.quiet else (lambda m: print(m, file=sys.stderr))
     try:
         ct, leak, hist = calibrate_ct(args.leak_lpm, fixed, base, core=args.core)
@@ -283,6 +295,14 @@ def main(argv: list[str] | None = None) -> int:
     except CampaignInterrupted as exc:
         print(f'{PROG}: {exc}', file=sys.stderr)
         return 130
+    except OutputError as exc:
+        print(f'{PROG}: {exc}', file=sys.stderr)
+        return EXIT_OUTPUT
+    except OSError as exc:
+        if exc.errno not in WRITE_ERRNOS:
+            raise
+        print(f'{PROG}: {write_error(out, exc)}', file=sys.stderr)
+        return EXIT_OUTPUT
     _, rows = read_table(out)
     evidence = evaluate(rows, args.within, args.probability)
     choice = evidence[0] if evidence and evidence[0]['qualifies'] else None
@@ -313,7 +333,7 @@ def main(argv: list[str] | None = None) -> int:
               'yaml': choice_yaml(choice) if choice else None, 'warnings': warn,
               'ranking': RANKING, 'evidence': evidence,
               'spec': str(spec_path), 'report': summary.get('report')}
-    (out / 'design_threshold.json').write_text(json.dumps(result, indent=1) + '\n')
+    write_text(out / 'design_threshold.json', json.dumps(result, indent=1) + '\n', force=True)
     if choice is None:
         print(f'no setting detects {args.leak_lpm:g} L/min with P_D >= {args.probability:g} '
               f'within {args.within:g} s; widen the candidates or accept a longer window')

@@ -304,12 +304,8 @@ class ResultsTable:
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    tmp = Path(str(path) + '.tmp')
-    with open(tmp, 'w') as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    from ..output import write_text
+    write_text(path, text, force=True)  # exclusive temp file in the folder, fsync, rename
 
 
 def read_table(out_dir: str | Path) -> tuple[list, list[dict]]:
