@@ -65,7 +65,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..bag import cdr
+from ..bag import BagNoteWarning, cdr
 from ..bag.metadata import PARAMS_FILE, BagFormatError, find_params_file, read_metadata_file
 from ..bag.reader import read_messages
 from ..core.metrics import MetricsAccumulator
@@ -897,7 +897,7 @@ def load_run(bag_dir: str | Path, params_path: str | Path | None = None, keep_tr
     metadata = read_metadata(bag_dir)
     rp = bag_run_parameters(bag_dir, params_path, metadata)
     for note in rp.notes:
-        _warnings.warn(note, stacklevel=2)
+        _warnings.warn(note, BagNoteWarning, stacklevel=2)
     T = rp.scenario.sim.control_period_s
     acc = MetricsAccumulator(T)
     consumers: list[Callable[[dict], None]] = [acc.add]

@@ -16,7 +16,11 @@
     hydro-ftc design-threshold --leak-lpm L [--noise KEY=VALUE ...]
 """
 import importlib
+import os
 import sys
+
+EXIT_BROKEN_PIPE = 141
+"""Exit status when the reader of stdout went away (128 + SIGPIPE, as a shell tool's)."""
 
 COMMANDS = {
     'simulate': ('hydro_ftc.app.simulate', 'main', 'offline simulation of a scenario (no ROS)'),
@@ -75,7 +79,17 @@ def main(argv: list[str] | None = None) -> int:
         rest = rest[1:]
     else:
         module, func, _ = COMMANDS[name]  # type: ignore[assignment]  # None only for 'bag'
-    return int(getattr(importlib.import_module(module), func)(rest) or 0)
+    import warnings
+    with warnings.catch_warnings():
+        # a bag's parameter notes are printed by the command itself, once, as "warning: ..."
+        from ..bag import BagNoteWarning
+        warnings.simplefilter('ignore', BagNoteWarning)
+        try:
+            return int(getattr(importlib.import_module(module), func)(rest) or 0)
+        except BrokenPipeError:  # `hydro-ftc bag info DIR | head`: the reader left, as for cat
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())  # no second error when Python flushes at exit
+            return EXIT_BROKEN_PIPE
 
 
 if __name__ == '__main__':

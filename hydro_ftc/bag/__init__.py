@@ -11,3 +11,8 @@ bytes are decoded with :mod:`hydro_ftc.bag.cdr`):
 - :mod:`~hydro_ftc.bag.repair`: rebuild a bag from a cut-off ``.mcap``; ``bag repair|info`` CLI.
 - :mod:`~hydro_ftc.bag.reader`: messages of a bag in log-time order.
 """
+
+
+class BagNoteWarning(UserWarning):
+    """A note on how a bag's parameters were found (``trace_from_bag.load_run``); also in
+    ``BagRun.warnings``, which every command prints once, so the command line hides this one."""
