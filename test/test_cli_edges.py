@@ -38,3 +38,24 @@ def test_a_bag_note_is_printed_once_without_source_lines(tmp_path, scenarios_dir
     assert 'UserWarning' not in res.stderr and 'load_run(' not in res.stderr
     # in Python (not the command line) the note stays a warning a caller can see or filter
     assert cli(['analyze', str(bag), '--no-plots', '--out', str(tmp_path / 'b')]).returncode == 0
+
+
+def test_every_commands_help_begins_with_a_whole_sentence():
+    """The description under `usage:` is a whole phrase: no reST markup, not cut mid-sentence
+    (it was the first line of a module docstring, ending in a comma)."""
+    import contextlib
+    import io
+
+    import pytest
+
+    from hydro_ftc.app.cli import COMMANDS, main
+    for name in COMMANDS:
+        if name in ('bag', 'node', 'param', 'fault', 'flag', 'monitor', 'plot-bridge'):
+            continue  # live/ROS commands: their parsers are built inside the node entry points
+        out = io.StringIO()
+        with contextlib.redirect_stdout(out), pytest.raises(SystemExit):
+            main([name, '--help'])
+        text = out.getvalue()
+        para = text.split('\n\n')[1].strip()
+        assert '``' not in para and not para.endswith((',', ':', ';', '(')), (name, para)
+        assert para and para.count('(') == para.count(')'), (name, para)

@@ -59,7 +59,9 @@ STUCK_AFTER_DONE_S = GRACE_S + 10.0
 
 
 def parser() -> argparse.ArgumentParser:
-    ap = HintingParser(prog='hydro-ftc run', description=__doc__.split('\n')[0])
+    ap = HintingParser(prog='hydro-ftc run', description=(
+        'run a scenario through the real node graph (plant, controller, detector, recorder '
+        'as ROS 2 processes; no ros2 launch needed)'))
     ap.add_argument('scenario', help='scenario YAML (ros__parameters form)')
     ap.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
     ap.add_argument('--controller', choices=('nrc', 'ftc'), default=None,

@@ -20,7 +20,9 @@ from .hints import HintingParser, check_scenario_path
 
 
 def _parser() -> HintingParser:
-    ap = HintingParser(prog='hydro-ftc simulate', description=__doc__.split('\n')[2])
+    ap = HintingParser(prog='hydro-ftc simulate', description=(
+        'offline simulation (no ROS) of a scenario: metrics.json, the paper\'s figures and a '
+        'report in --out; without --controller both FTC and NRC run (Figures 4, 8)'))
     ap.add_argument('scenario', help='scenario YAML (ros__parameters form)')
     ap.add_argument('--controller', choices=('nrc', 'ftc'),
                     help='run only this controller (default: FTC and NRC for comparison)')

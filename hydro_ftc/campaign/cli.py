@@ -25,7 +25,10 @@ PROG = 'hydro-ftc campaign'
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog=PROG, description=__doc__.split('\n')[2])
+    ap = argparse.ArgumentParser(prog=PROG, description=(
+        'Monte Carlo campaign of a spec (docs/campaigns.md): runs every scenario not yet in '
+        '--out/results.csv, then the schema, figures, summary and report; Ctrl-C and the same '
+        'command again resumes'))
     ap.add_argument('spec', help='campaign spec YAML (config/campaigns/*.yaml)')
     eng = ap.add_mutually_exclusive_group()
     eng.add_argument('--workers', type=int, default=1,
