@@ -348,9 +348,29 @@ def plot_p_vs_leak(rows: list[dict], varied: Sequence[str], fig: dict,
                   title_fontsize=6)
         ax.grid(True, which='both', alpha=0.3)
     axes.flat[0].set_ylabel('probability')
-    fig_.suptitle(f'detection probability vs leak size (dashed: P_D = {fig["probability"]:g}; '
+    for ax in axes.flat:  # every decade and its 2 and 5 labelled, as plain numbers
+        readable_log_ticks(ax.xaxis)
+    fig_.suptitle(f'detection probability vs leak size\n(dashed: P_D = {fig["probability"]:g}; '
                   'vertical line: the interpolated smallest detectable leak)', fontsize=9)
     return _save(fig_, path)
+
+
+def readable_log_ticks(axis: Any) -> None:
+    """Labelled ticks of a log axis as plain numbers (``%.3g``) at 1, 2 and 5 of every decade,
+    or about six round values when the axis spans less than a decade and a half: a narrow
+    range (0.85-1.5 L/min) gets several labels instead of matplotlib's one or two."""
+    from matplotlib.ticker import (FixedLocator, FuncFormatter, LogLocator, MaxNLocator,
+                                   NullFormatter)
+    lo, hi = sorted(axis.get_view_interval())
+    decades = np.log10(hi / lo) if lo > 0 and hi > 0 else 3.0
+    if decades >= 1.5:
+        axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+    else:  # a narrow range: about six round values, evenly spaced in the linear sense
+        ticks = [v for v in MaxNLocator(nbins=6).tick_values(lo, hi) if lo <= v <= hi]
+        axis.set_major_locator(FixedLocator(ticks))
+    axis.set_major_formatter(FuncFormatter(lambda v, _pos: f'{v:.3g}'))
+    axis.set_minor_locator(LogLocator(base=10, subs=tuple(range(2, 10))))
+    axis.set_minor_formatter(NullFormatter())
 
 
 def noise_key_of(rows: list[dict], fig: dict) -> str | None:

@@ -105,7 +105,9 @@ def draw_confusion(rows: List[dict], path: Path, title: str = 'isolation') -> Op
 
     true = [c for c in ORDER if c in cm]
     iso = [c for c in ORDER if any(c in cm[t] for t in cm)]
-    fig, ax = plt.subplots(figsize=(1.0 + 0.9 * len(iso), 1.0 + 0.55 * len(true)))
+    # at least 5.2 x 3.4 in: the axis labels and the title fit even for one class
+    fig, ax = plt.subplots(figsize=(max(5.2, 2.4 + 1.0 * len(iso)),
+                                    max(3.4, 2.0 + 0.6 * len(true))))
     share = [[cm[t].get(i, 0) / max(sum(cm[t].values()), 1) for i in iso] for t in true]
     ax.imshow(share, cmap='Blues', vmin=0.0, vmax=1.0, aspect='auto')
     for a, t in enumerate(true):
@@ -118,7 +120,7 @@ def draw_confusion(rows: List[dict], path: Path, title: str = 'isolation') -> Op
     ax.set_yticks(range(len(true)), true, fontsize=8)
     ax.set_xlabel('isolated class (end of run)')
     ax.set_ylabel('true fault class (plant truth)')
-    ax.set_title(f'{title}: runs per true / isolated class')
+    ax.set_title(f'{title}: runs per true / isolated class', fontsize=9, wrap=True)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -1,0 +1,51 @@
+"""Every figure a report shows keeps its text on the canvas and its labels apart (issue 28
+section 2), checked with test/figure_layout.py on the figures as the commands save them."""
+import pytest
+
+from analysis_helpers import ROOT, cli, write_run
+from figure_layout import SavedFigures, layout_problems
+from hydro_ftc.core.params import load_scenario, with_overrides
+from hydro_ftc.core.simulator import simulate
+
+
+def test_the_checker_finds_a_clipped_title_and_overlapping_ticks():
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(2, 2))
+    ax.set_title('a title far too long for a two-inch figure of a report')
+    ax.set_xticks(range(3), ['a long tick label', 'another long one', 'a third'])
+    problems = layout_problems(fig)
+    plt.close(fig)
+    assert any('leaves the canvas' in p and 'a title' in p for p in problems), problems
+    assert any("'a long tick label' overlaps 'another long one'" in p for p in problems)
+
+
+def test_analyze_and_compare_figures_are_laid_out(monkeypatch, tmp_path, scenarios_dir):
+    scen = with_overrides(load_scenario(scenarios_dir / 'case1.yaml'),
+                          {'sim.duration_s': 1.0, 'fault.t_f_s': 0.5})
+    trace, _ = simulate(scen)
+    bag = write_run(tmp_path / 'run', scen, trace)
+    saved = SavedFigures().install(monkeypatch)
+    assert cli(['analyze', str(bag), '--out', str(tmp_path / 'a')]).returncode == 0
+    assert cli(['compare', str(bag), str(bag), '--out', str(tmp_path / 'c')]).returncode == 0
+    assert len(saved.problems) >= 10 and saved.bad() == {}
+
+
+@pytest.mark.slow
+def test_campaign_figures_are_laid_out(monkeypatch, tmp_path):
+    """The smallest-leak campaign's figures (P_D vs leak over 0.85-1.5 L/min, the isolation
+    confusion matrix): the clipped title and labels of the issue, and readable log ticks."""
+    spec = (ROOT / 'config/campaigns/smallest_leak.yaml').read_text()
+    spec = (spec.replace('repetitions: 20', 'repetitions: 1')
+            .replace('sim.duration_s: 10.0', 'sim.duration_s: 7.0')
+            .replace('{logspace: [1.0e-8, 1.7782794e-8, 9]}', '1.0e-8, 1.7782794e-8')
+            .replace('base: ../scenarios/case2.yaml',
+                     f'base: {ROOT / "config/scenarios/case2.yaml"}'))
+    path = tmp_path / 'spec.yaml'
+    path.write_text(spec)
+    saved = SavedFigures().install(monkeypatch)
+    res = cli(['campaign', str(path), '--out', str(tmp_path / 'c'), '--quiet'])
+    assert res.returncode == 0, res.stderr
+    assert {'p_vs_leak.png', 'confusion.png'} <= set(saved.problems), saved.problems
+    assert saved.bad() == {}
