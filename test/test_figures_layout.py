@@ -49,3 +49,16 @@ def test_campaign_figures_are_laid_out(monkeypatch, tmp_path):
     assert res.returncode == 0, res.stderr
     assert {'p_vs_leak.png', 'confusion.png'} <= set(saved.problems), saved.problems
     assert saved.bad() == {}
+
+
+@pytest.mark.slow
+def test_design_threshold_figures_are_laid_out_and_no_one_cell_heat_map(monkeypatch, tmp_path):
+    saved = SavedFigures().install(monkeypatch)
+    res = cli(['design-threshold', '--leak-lpm', '3', '--duration', '2.5', '--t-f', '1.5',
+               '--delta-q', '1000,2000', '--eps3', '1000', '--persistence', '0.003',
+               '--out', str(tmp_path / 'd'), '--quiet'])
+    assert res.returncode in (0, 1), res.stderr  # 1: no setting qualifies (still a report)
+    assert saved.problems and saved.bad() == {}
+    # one C_t and one mu per setting: a heat map of one cell per panel says nothing
+    assert 'delay_heatmap.png' not in saved.problems
+    assert 'one C_t x mu cell per condition' in (tmp_path / 'd' / 'report.md').read_text()

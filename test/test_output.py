@@ -312,8 +312,9 @@ sys.exit(rc)
 @pytest.mark.slow
 def test_no_command_writes_through_a_link_or_outside_its_out(run_dir, tmp_path, scenarios_dir):
     """analyze, compare, simulate, bag export (3 formats), bag repair --out, campaign and
-    design-threshold, each with a planted link at every name it could use: every write lands
-    under its --out (or its staging name beside it) and none goes through a link."""
+    design-threshold (its exit 1: no setting qualified, the report is still written), each
+    with a planted link at every name it could use: every write lands under its --out (or
+    its staging name beside it) and none goes through a link."""
     spec = tmp_path / 'spec.yaml'
     spec.write_text(f'name: audit\nbase: {scenarios_dir / "case1.yaml"}\nset:\n'
                     f'  sim.duration_s: 0.2\n  fault.t_f_s: 0.1\nrepetitions: 1\n')
@@ -327,6 +328,9 @@ def test_no_command_writes_through_a_link_or_outside_its_out(run_dir, tmp_path, 
         'mcap': ['bag', 'export', str(run_dir / 'bag'), '--format', 'mcap', '--out', '{out}'],
         'repair': ['bag', 'repair', str(run_dir / 'bag'), '--out', '{out}'],
         'campaign': ['campaign', str(spec), '--out', '{out}', '--quiet'],
+        'design-threshold': ['design-threshold', '--leak-lpm', '3', '--duration', '2.0',
+                             '--t-f', '1.0', '--delta-q', '1000', '--eps3', '1000',
+                             '--persistence', '0.003', '--out', '{out}', '--quiet'],
     }
     victim = tmp_path / 'victim'
     victim.write_text('keep')
@@ -339,7 +343,7 @@ def test_no_command_writes_through_a_link_or_outside_its_out(run_dir, tmp_path, 
             (place / planted).symlink_to(victim)
         argv = [a.format(out=out) for a in argv]
         rc, seen, err = _audited(argv, [str(tmp_path)])
-        assert rc == 0, (name, err)
+        assert rc == 0 or (name == 'design-threshold' and rc == 1), (name, err)
         target = Path(argv[argv.index('--out') + 1])
         for event, path, was_link in seen:
             p = Path(path)

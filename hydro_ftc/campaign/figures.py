@@ -251,9 +251,10 @@ def delay_scale(panels: list) -> tuple[float, float] | None:
 def plot_delay_heatmap(rows: list[dict], varied: Sequence[str], base: dict,
                        path: str | Path) -> Path | None:
     """Median detection delay over C_t x mu (one panel per other condition, one colour scale;
-    no colour bar when nothing was detected); None if the table has no faulty runs."""
+    no colour bar when nothing was detected); None if the table has no faulty runs or every
+    panel would be a single cell (one C_t and one mu: the per-condition table says it)."""
     panels = delay_panels(rows, varied, base)
-    if not panels:
+    if not panels or all(len(cts) * len(mus) <= 1 for _, cts, mus, _, _ in panels):
         return None
     scale = delay_scale(panels)
     n = len(panels)
@@ -275,14 +276,14 @@ def plot_delay_heatmap(rows: list[dict], varied: Sequence[str], base: dict,
                     'n/d' if np.isnan(grid[i, j]) else f'{grid[i, j]:.2f}')
                 ax.text(j, i, txt, ha='center', va='center', fontsize=6,
                         color='k' if np.isnan(grid[i, j]) else 'w')
-        ax.set_xticks(range(len(cts)), [f'{c:.2g}' for c in cts], rotation=60, fontsize=7)
+        ax.set_xticks(range(len(cts)), [f'{c:.3g}' for c in cts], rotation=60, fontsize=7)
         ax.set_yticks(range(len(mus)), [f'{m:.3g}' for m in mus], fontsize=7)
         ax.set_xlabel(display_name('fault.ct'), fontsize=8)
         ax.set_ylabel(display_name('fault.mu'), fontsize=8)
         ax.set_title(label(cond), fontsize=8)
         if np.isfinite(grid).any():   # a panel with nothing detected gets no colour bar
             fig_.colorbar(im, ax=ax, label='median detection delay (s)')
-    title = 'median detection delay over C_t x mu (n/d: detected in < 50 % of the runs)'
+    title = 'median detection delay over C_t x mu\n(n/d: detected in < 50 % of the runs)'
     if scale is None:
         title += ' - no cell detected'
     fig_.suptitle(title, fontsize=9)
@@ -477,7 +478,8 @@ def make_figures(rows: list[dict], varied: Sequence[str], base: dict, fig: dict,
     within = f'{fig["detection_within_s"]:g} s'
     leak = axis_label(fig['leak'])
     jobs = [('delay_heatmap.png', lambda p: plot_delay_heatmap(rows, varied, base, p),
-             'delay heat map: no faulty runs',
+             'delay heat map: no faulty runs, or one C_t x mu cell per condition (its delay '
+             'is in the per-condition table)',
              'Median detection delay in s of each C_t x mu cell (the runs of one leak level '
              'and fault rate), one panel per condition, one colour scale; n/d: detected in '
              'fewer than half of the cell\'s runs.'),
