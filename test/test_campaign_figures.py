@@ -103,9 +103,17 @@ def test_delay_heat_map_keeps_a_labelled_points_mu(monkeypatch, tmp_path):
     orig = matplotlib.figure.Figure.colorbar
     monkeypatch.setattr(matplotlib.figure.Figure, 'colorbar',
                         lambda self, *a, **k: bars.append(1) or orig(self, *a, **k))
+    # one C_t x mu cell per panel (the smoke campaign's points): no heat map at all
+    assert figures.plot_delay_heatmap(_smoke_rows(), ['label'], BASE, tmp_path / 'h0.png') \
+        is None and not (tmp_path / 'h0.png').exists()
+    # two leak levels per point: a heat map, a colour bar per panel with a detection
+    rows = _smoke_rows() + [_run(8.0, True, 9e-7, 'case1', 10.0),
+                            _run(4.0, True, 2e-7, 'case2', 0.5),
+                            _run(2.0, False, 2.4e-8, 'case3', 5.0)]
+    only3 += [_run(2.0, False, 2.4e-8, 'case3', 5.0), _run(2.0, False, 2.4e-8, 'case3b', 5.0)]
     assert figures.plot_delay_heatmap(only3, ['label'], BASE, tmp_path / 'h.png').is_file()
     assert bars == []
-    figures.plot_delay_heatmap(_smoke_rows(), ['label'], BASE, tmp_path / 'h2.png')
+    figures.plot_delay_heatmap(rows, ['label'], BASE, tmp_path / 'h2.png')
     assert len(bars) == 2                  # case1, case2; case3 (never detected) none
 
 
@@ -139,7 +147,9 @@ def test_campaign_report_words_then_figures_then_tables(tmp_path):
     verdict = page.sections['Verdict']
     assert 'h at risk' in verdict and '/h at 95 %' in verdict
     assert 'case1:' in verdict and 'case3:' in verdict
-    assert 'Median detection delay' in text          # a caption, not the file name
-    assert 'delay heatmap' not in text
+    # each point is one C_t x mu cell: the heat map is left out, and the report says why
+    assert 'one C_t x mu cell per condition' in text
+    assert 'Detection probability P_D within' in text  # a caption, not the file name
+    assert 'delay heatmap' not in text and 'p_vs_leak' not in text
     summary = (tmp_path / 'summary.json').read_text()
     assert 'exposure_h' in summary and 'smallest_leak_lo_lpm' in summary

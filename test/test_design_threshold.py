@@ -85,7 +85,10 @@ def test_report_says_how_it_chooses_and_what_the_columns_mean(designed):
     page = visible((d / 'report.html').read_text())
     verdict = page.sections['Verdict']
     assert '--set design.delta_q=7200 --set design.eps3=100000' in verdict
-    assert 'ros__parameters' in verdict and 'Warning: no measurement noise' in verdict
+    assert 'Warning: no measurement noise' in verdict
+    block = page.sections['The choice as a scenario file (ros__parameters; copy it into your '
+                          'YAML)']
+    assert 'ros__parameters' in block and 'delta_q: 7200.0' in block
     assert 'fewest runs with a false alarm' in page.sections['How the setting is chosen']
     cols = page.sections['Evidence columns']
     for key, _ in design_threshold.COLUMNS:

@@ -60,5 +60,16 @@ def test_design_threshold_figures_are_laid_out_and_no_one_cell_heat_map(monkeypa
     assert res.returncode in (0, 1), res.stderr  # 1: no setting qualifies (still a report)
     assert saved.problems and saved.bad() == {}
     # one C_t and one mu per setting: a heat map of one cell per panel says nothing
-    assert 'delay_heatmap.png' not in saved.problems
-    assert 'one C_t x mu cell per condition' in (tmp_path / 'd' / 'report.md').read_text()
+    assert 'delay_heatmap.png' not in saved.problems and 'roc.png' in saved.problems
+    md = (tmp_path / 'd' / 'report.md').read_text()
+    assert 'one C_t x mu cell per condition' in md
+    # the reader's order: a short verdict, the copyable YAML, the ranked table, then the rest
+    verdict = md.split('## Verdict')[1].split('\n## ')[0]
+    assert verdict.count('\n- ') <= 4, verdict
+    order = [md.index(h) for h in ('## Verdict', '## The choice as a scenario file', '```\n/**:',
+                                   '## Evidence (one row per setting, ranked', '## Metrics',
+                                   '## Figures')]
+    assert order == sorted(order)
+    assert '| delta_q (N/s) | eps3 (N²/s) | persistence (s) |' in md  # names with units
+    html = (tmp_path / 'd' / 'report.html').read_text()
+    assert '<pre class="copy"><code>/**:\n  ros__parameters:\n' in html

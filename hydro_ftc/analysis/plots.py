@@ -500,12 +500,43 @@ def _section_tables(content: Any) -> tuple[list[str], list[list[str]]] | None:
     return None
 
 
+class Preformatted(str):
+    """Section content shown as it is, in a copyable block (``<pre>``; a fenced block in
+    report.md): a YAML parameter file, a command line."""
+
+
 def _html_text(content: Any) -> str:
-    """Prose as paragraphs (wrapped, never cut off); several lines as a list."""
+    """Prose as paragraphs (wrapped, never cut off); several lines as a list; a
+    :class:`Preformatted` text as a code block."""
+    if isinstance(content, Preformatted):
+        return f'<pre class="copy"><code>{html.escape(str(content))}</code></pre>'
     lines = [ln for ln in str(content).split('\n') if ln.strip()]
     if len(lines) == 1:
         return f'<p>{html.escape(lines[0])}</p>'
     return '<ul>' + ''.join(f'<li>{html.escape(ln)}</li>' for ln in lines) + '</ul>'
+
+
+def _md_sections(sections: list[tuple[str, Any]]) -> list[str]:
+    md = []
+    for heading, content in sections:
+        md += [f'## {heading}', '']
+        tab = _section_tables(content)
+        if tab:
+            md += [_md_table(*tab), '']
+        elif isinstance(content, Preformatted):
+            md += ['```', str(content).rstrip('\n'), '```', '']
+        else:
+            md += [str(content), '']
+    return md
+
+
+def _html_sections(sections: list[tuple[str, Any]]) -> list[str]:
+    parts = []
+    for heading, content in sections:
+        parts.append(f'<h2>{html.escape(str(heading))}</h2>')
+        tab = _section_tables(content)
+        parts.append(_html_table(*tab) if tab else _html_text(content))
+    return parts
 
 
 def _sections(extra_sections: Any) -> list[tuple[str, Any]]:
@@ -533,7 +564,7 @@ _CSS = ('body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 
 
 def write_report(out_dir: str | Path, title: str, metrics: Mapping[str, dict],
                  figures: Iterable[Any], extra_sections: Any = None, verdict: Any = None,
-                 difference: bool = False) -> Path:
+                 difference: bool = False, lead_sections: Any = None) -> Path:
     """Write ``report.md`` and ``report.html`` (PNGs embedded as data URIs) into ``out_dir``.
 
     ``metrics`` is ``{label: metrics dict}``. The report shows, in this order: the ``verdict``
@@ -545,7 +576,9 @@ def write_report(out_dir: str | Path, title: str, metrics: Mapping[str, dict],
     list of ``(heading, content)``; content text, a dict (key/value table) or a list of dicts
     (table)), and last, collapsed, every raw key of ``metrics.json`` ("All metrics"; nested
     dicts flattened to dotted keys). Metrics with no declared key (e.g. a campaign overview) are
-    shown as the raw table, open. Returns the path of report.html.
+    shown as the raw table, open. ``lead_sections`` (the same forms) come right after the
+    verdict, before the metrics (what a reader acts on: design-threshold's choice and ranked
+    evidence). Returns the path of report.html.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -558,6 +591,7 @@ def write_report(out_dir: str | Path, title: str, metrics: Mapping[str, dict],
     captions = {str(Path(f[0])): f[1] for f in figures if isinstance(f, tuple)}
     figures = [Path(f[0] if isinstance(f, tuple) else f) for f in figures]
     sections = _sections(extra_sections)
+    lead = _sections(lead_sections)
     verdict_items: list[tuple[str | None, list]]  # (label or None, sentences)
     if isinstance(verdict, dict):
         verdict_items = [(str(lb), list(v)) for lb, v in verdict.items()]
@@ -573,6 +607,7 @@ def write_report(out_dir: str | Path, title: str, metrics: Mapping[str, dict],
             if lb:
                 md += [f'**{lb}**', '']
             md += [f'- {ln}' for ln in lines] + ['']
+    md += _md_sections(lead)
     if read_rows:
         md += ['## Results', '', _md_table(read_header, read_rows), '']
     else:
@@ -584,10 +619,7 @@ def write_report(out_dir: str | Path, title: str, metrics: Mapping[str, dict],
         rel = f.name if f.parent.resolve() == out_dir.resolve() else str(f)
         md += [f'![{f.stem}]({rel})', '',
                f'*{captions.get(str(f)) or figure_caption(f, labels)}*', '']
-    for heading, content in sections:
-        md += [f'## {heading}', '']
-        tab = _section_tables(content)
-        md += [_md_table(*tab) if tab else str(content), '']
+    md += _md_sections(sections)
     if read_rows:
         md += ['## All metrics (raw keys of metrics.json)', '',
                _md_table(raw_header, raw_rows), '']
@@ -603,6 +635,7 @@ def write_report(out_dir: str | Path, title: str, metrics: Mapping[str, dict],
             parts.append('<ul>' + ''.join(f'<li>{html.escape(ln)}</li>' for ln in lines)
                          + '</ul>')
         parts.append('</section>')
+    parts += _html_sections(lead)
     if read_rows:
         parts += ['<h2>Results</h2>', _html_table(read_header, read_rows, 'readable')]
     else:
@@ -617,10 +650,7 @@ def write_report(out_dir: str | Path, title: str, metrics: Mapping[str, dict],
         parts.append(f'<figure><img alt="{html.escape(cap)}" '
                      f'src="data:image/png;base64,{data}"><figcaption>{html.escape(cap)}'
                      f'</figcaption></figure>')
-    for heading, content in sections:
-        parts.append(f'<h2>{html.escape(str(heading))}</h2>')
-        tab = _section_tables(content)
-        parts.append(_html_table(*tab) if tab else _html_text(content))
+    parts += _html_sections(sections)
     if read_rows:
         parts += ['<details id="all-metrics"><summary>All metrics (raw keys of metrics.json)'
                   '</summary>', _html_table(raw_header, raw_rows), '</details>']

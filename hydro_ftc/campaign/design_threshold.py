@@ -64,6 +64,15 @@ COLUMNS = (
     ('qualifies', 'P_D >= the required probability'),
 )
 """The evidence table's columns and what each means (printed with --help and in the report)."""
+HEADERS = {'design.delta_q': 'delta_q (N/s)', 'design.eps3': 'eps3 (N²/s)',
+           'detector.persistence_s': 'persistence (s)', 'runs': 'runs', 'P_D': 'P_D',
+           'P_FA': 'P_FA', 'false_alarms_per_h': 'false alarms (1/h)',
+           'fa_per_h_upper95': 'false alarms, 95 % upper bound (1/h)',
+           'median_delay_s': 'median detection delay (s)',
+           'fault_free_raw_violation_s': 'fault-free time V3 > Vr (s)',
+           'fault_free_median_v3_over_vr': 'fault-free peak V3/Vr',
+           'rms_z1_m_last5': 'RMS z1, last 5 s (mm)', 'qualifies': 'qualifies'}
+"""The report table's header of each evidence column (name and unit)."""
 
 
 def _floats(text: str, name: str) -> list[float]:
@@ -315,16 +324,23 @@ def main(argv: list[str] | None = None) -> int:
         verdict = [f'{head}: choice ' + ', '.join(f'{k} = {choice[k]:g}' for k in SEARCH_KEYS)
                    + f' (P_D {choice["P_D"]:.3g}, P_FA {choice["P_FA"]:.3g}, median delay '
                    f'{_fmt(choice["median_delay_s"])} s).',
-                   'As --set options: ' + set_line(choice),
-                   'As a scenario file (ros__parameters):\n' + choice_yaml(choice)]
+                   'As --set options: ' + set_line(choice)]
     warn = design_warnings(noisy, reps)
+    from ..analysis.plots import Preformatted
     from .report import write_campaign_report
+    lead: list[tuple[str, Any]] = (
+        [('The choice as a scenario file (ros__parameters; copy it into your YAML)',
+          Preformatted(choice_yaml(choice)))] if choice is not None else [])
+    lead += [('Evidence (one row per setting, ranked; the first is the choice)', [
+                 {HEADERS[k]: _fmt(e[k] * 1e3 if k == 'rms_z1_m_last5' and e[k] is not None
+                                   else e[k]) for k, _ in COLUMNS} for e in evidence]),
+             ('How the setting is chosen', RANKING),
+             ('Evidence columns', {k: d for k, d in COLUMNS})]
+    roc = plot_roc(evidence, out / 'figures' / 'roc.png', args.within)
     report = write_campaign_report(
         out, spec, summary, verdict_head=verdict + [f'Warning: {w}' for w in warn],
-        sections_head=[('How the setting is chosen', RANKING),
-                       ('Evidence (one row per setting, ranked)', [
-                           {k: _fmt(e[k]) for k, _ in COLUMNS} for e in evidence]),
-                       ('Evidence columns', {k: d for k, d in COLUMNS})])
+        sections_head=lead, condition_verdicts=False,
+        figures_head=[(roc, ROC_CAPTION.format(within=args.within))] if roc else [])
     summary['report'] = str(report)
     result = {'leak_lpm': args.leak_lpm, 'ct': ct, 'ct_leak_lpm': leak, 'mu': args.mu,
               'noise': noise, 'repetitions': reps, 'within_s': args.within,
@@ -349,6 +365,48 @@ def main(argv: list[str] | None = None) -> int:
     print(f'evidence: {out / "design_threshold.json"}, table {out / "results.csv"}, '
           f'report {summary.get("report")}')
     return 0 if choice is not None else 1
+
+
+ROC_CAPTION = ('Operating points of the candidate settings: detection probability P_D within '
+               '{within:g} s of the onset against the false-alarm rate (runs with a false alarm '
+               'per hour at risk; the bar reaches the one-sided 95 % upper bound, which for no '
+               'false alarm at all is 2.996 / the hours at risk). The circled point is the '
+               'choice; up and left is better.')
+
+
+def plot_roc(evidence: list[dict], path: Path, within: float) -> Path | None:
+    """P_D against false alarms per hour, one point per candidate setting (an ROC over the
+    threshold candidates), the choice circled; None without a setting with a P_D."""
+    pts = [e for e in evidence if e.get('P_D') is not None
+           and e.get('false_alarms_per_h') is not None]
+    if not pts:
+        return None
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    x = [e['false_alarms_per_h'] for e in pts]
+    up = [max((e.get('fa_per_h_upper95') or e['false_alarms_per_h'])
+              - e['false_alarms_per_h'], 0.0) for e in pts]
+    y = [e['P_D'] for e in pts]
+    ax.errorbar(x, y, xerr=[[0.0] * len(x), up], fmt='o', ms=4, color='tab:blue', ecolor='0.6',
+                elinewidth=0.8, capsize=2, label='candidate setting')
+    best = evidence[0]
+    if best.get('qualifies'):
+        ax.plot([best['false_alarms_per_h']], [best['P_D']], 'o', ms=12, mfc='none',
+                mec='tab:red', mew=1.5, label='the choice')
+    ax.set_xlabel('false alarms per hour at risk (1/h)')
+    ax.set_ylabel(f'P_D within {within:g} s')
+    ax.set_ylim(-0.03, 1.05)
+    ax.set_xlim(left=-0.02 * max(max(x) + max(up), 1e-9))
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc='lower right')
+    ax.set_title('detection vs false alarms over the candidates', fontsize=9)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def design_warnings(noisy: bool, reps: int) -> list[str]:

@@ -431,16 +431,17 @@ def plot_smallest_leak(summary: list[dict], fig: dict, path: str | Path) -> Path
             why = 'P_FA too high' if not s['fa_ok'] else 'none reaches P_D'
             ax.text(0, i, f' {why}', va='center', fontsize=7)
             continue
-        lo = s['smallest_leak_lo_lpm'] if s['smallest_leak_lo_lpm'] is not None else 0.0
-        hi = s['smallest_leak_hi_lpm']
-        ax.plot([lo, hi if hi is not None else s['smallest_leak_lpm']], [i, i], 'k-', lw=1)
-        if hi is None:   # the interval's upper end lies above the grid
-            ax.annotate('', xy=(s['smallest_leak_lpm'] * 1.6, i),
-                        xytext=(s['smallest_leak_lpm'], i),
-                        arrowprops={'arrowstyle': '->', 'lw': 1})
+        x = s['smallest_leak_lpm']
+        lo, hi = s['smallest_leak_lo_lpm'], s['smallest_leak_hi_lpm']
+        # a closed line only between ends that lie in the grid; an open end is an arrow
+        ax.plot([x if lo is None else lo, x if hi is None else hi], [i, i], 'k-', lw=1)
+        for end, tip in ((lo, x / 1.6), (hi, x * 1.6)):
+            if end is None:  # below / above the grid (the verdict's words)
+                ax.annotate('', xy=(tip, i), xytext=(x, i),
+                            arrowprops={'arrowstyle': '->', 'lw': 1})
     ax.set_yticks(y, [s['condition'] for s in summary], fontsize=7)
-    ax.set_xlabel('smallest detectable leak (L/min), interpolated; line: 95 % interval '
-                  '(arrow: upper end above the grid)', fontsize=8)
+    ax.set_xlabel('smallest detectable leak (L/min), interpolated\nline: 95 % interval '
+                  '(arrow: an end below or above the grid)', fontsize=8)
     ax.set_title(f'smallest leak with P_D >= {fig["probability"]:g} within '
                  f'{fig["detection_within_s"]:g} s at P_FA <= {fig["false_alarm_max"]:g}',
                  fontsize=9)

@@ -20,18 +20,22 @@ if TYPE_CHECKING:
 
 
 def write_campaign_report(out_dir: str | Path, spec: Spec, summary: dict | None = None,
-                          verdict_head: Sequence[str] = (), sections_head: Sequence = ()) -> Path:
+                          verdict_head: Sequence[str] = (), sections_head: Sequence = (),
+                          figures_head: Sequence = (), condition_verdicts: bool = True
+                          ) -> Path:
     """Figures into ``DIR/figures``, ``DIR/summary.json`` and ``DIR/report.html``.
 
-    ``verdict_head`` (sentences) and ``sections_head`` (``(heading, content)``) go first (the
-    design-threshold choice and its evidence)."""
+    ``verdict_head`` (sentences), ``sections_head`` (``(heading, content)``, shown right after
+    the verdict) and ``figures_head`` (``(path, caption)``) go first (the design-threshold
+    choice, its ranked evidence and its ROC curve); ``condition_verdicts=False`` leaves out
+    the verdict's sentence per condition (design-threshold: one per candidate setting)."""
     out = Path(out_dir)
     _, rows = read_table(out)
     varied = figure_keys(spec)
     base = spec.base_scenario().flat()
     fig = spec.figures
     made, notes, per_cond = make_figures(rows, varied, base, fig, out / 'figures')
-    paths: list[Path | tuple[Path, str]] = list(made)  # (path, caption) or a bare path
+    paths: list[Path | tuple[Path, str]] = list(figures_head) + list(made)  # (path, caption)
     iso_rates = isolation_report.rates(rows)          # issue 17: isolation figures
     cm_path = isolation_report.draw_confusion(rows, out / 'figures' / 'confusion.png', spec.name)
     if cm_path is not None:
@@ -54,8 +58,7 @@ def write_campaign_report(out_dir: str | Path, spec: Spec, summary: dict | None 
     if summary:
         overview.update({k: summary[k] for k in ('engine', 'workers', 'new_runs', 'wall_s',
                                                  'scenario_seconds_per_s') if k in summary})
-    sections = list(sections_head) + [
-                ('Smallest detectable leak per condition', per_cond or 'no runs'),
+    sections = [('Smallest detectable leak per condition', per_cond or 'no runs'),
                 ('Per leak level', levels or 'no faulty runs'),
                 ('Definitions', _definitions(fig))]
     if cm_path is not None:
@@ -63,9 +66,10 @@ def write_campaign_report(out_dir: str | Path, spec: Spec, summary: dict | None 
                          '\n'.join(isolation_report.rate_lines(iso_rates))))
     if notes:
         sections.append(('Figures not drawn', '\n'.join(notes)))
+    verdict = list(verdict_head) + (verdict_lines(rows, varied, fig) if condition_verdicts
+                                    else [])
     return plots.write_report(out, f'hydro_ftc campaign: {spec.name}', {'campaign': overview},
-                              paths, sections,
-                              verdict=list(verdict_head) + verdict_lines(rows, varied, fig))
+                              paths, sections, verdict=verdict, lead_sections=sections_head)
 
 
 def verdict_lines(rows: list[dict], varied: Sequence[str], fig: dict) -> list[str]:
