@@ -73,3 +73,32 @@ def test_design_threshold_figures_are_laid_out_and_no_one_cell_heat_map(monkeypa
     assert '| delta_q (N/s) | eps3 (N²/s) | persistence (s) |' in md  # names with units
     html = (tmp_path / 'd' / 'report.html').read_text()
     assert '<pre class="copy"><code>/**:\n  ros__parameters:\n' in html
+
+
+def test_detection_figure_shows_the_alarm_as_a_flag_and_each_episodes_end(monkeypatch,
+                                                                           tmp_path):
+    """I_m is drawn as red spans in a band along the top (not a second curve that reads as a
+    threshold), the time a fault is in force shaded, and a removed fault's end marked; a fault
+    still in force at the end has no end line (censored)."""
+    import numpy as np
+
+    from hydro_ftc.analysis import plots
+    t = np.arange(0, 3.0, 1e-3)
+    ct = np.where((t > 0.5) & (t < 1.2), 1e-7, 0.0) + np.where(t > 2.0, 2e-7, 0.0)
+    i_m = ((t > 0.6) & (t < 1.5)) | (t > 2.1)
+    trace = {'t_s': t, 'v3': np.where(i_m, 5e4, 10.0), 'vr': np.full_like(t, 2e3),
+             'i_m': i_m.astype(float), 'ct_true': ct, 't_f_s': np.where(t > 1.9, 2.0, 0.5)}
+    spans = plots.fault_spans(trace)
+    assert [e for *_, e in spans] == [True, False]
+    assert np.allclose([x for a, b, _ in spans for x in (a, b)], [0.501, 1.2, 2.001, 2.999])
+    figs = []
+    monkeypatch.setattr(plots, '_finish', lambda fig, path: figs.append(fig) or path)
+    plots.plot_detection(trace, tmp_path / 'd.png', 'x')
+    (fig,) = figs
+    assert len(fig.axes) == 1                       # no twin axis for I_m
+    labels = fig.axes[0].get_legend_handles_labels()[1]
+    assert labels.count('fault removed') == 1 and 'I_m = 1: alarm (45)' in labels
+    assert 'fault in force (plant truth)' in labels
+    removed = [ln for ln in fig.axes[0].lines if ln.get_label() == 'fault removed']
+    assert np.allclose([float(ln.get_xdata()[0]) for ln in removed], [1.2])
+    assert layout_problems(fig) == []

@@ -80,6 +80,42 @@ def fault_onset(trace: Mapping[str, Any]) -> float | None:
     return float(_arr(trace, 't_f_s')[idx[0]]) if len(idx) else None
 
 
+FAULT_TRUTH_ACTIVE = (('ext_leak_a_ct', 0.0), ('ext_leak_b_ct', 0.0),
+                      ('supply_drop_pa', 0.0), ('p1_bias_pa', 0.0), ('p2_bias_pa', 0.0),
+                      ('friction_scale', 1.0), ('valve_gain_scale', 1.0))
+"""Recorded truth fields of the other fault classes and their healthy value."""
+
+
+def fault_spans(trace: Mapping[str, Any]) -> list[tuple[float, float, bool]]:
+    """``[(start s, end s, ended)]`` of the intervals in which a fault was in force: the
+    internal leak as :mod:`hydro_ftc.core.metrics` defines it (C_t > 0 and t > T_f), or any
+    other class's truth field of :data:`FAULT_TRUTH_ACTIVE` off its healthy value; ``ended``
+    is False for an interval still in force at the end of the trace (censored)."""
+    if 't_s' not in trace:
+        return []
+    t = _arr(trace, 't_s')
+    on = np.zeros(len(t), bool)
+    if 'ct_true' in trace and 't_f_s' in trace:
+        ct, t_f = _arr(trace, 'ct_true'), _arr(trace, 't_f_s')
+        on |= np.isfinite(ct) & (ct > 0.0) & (t > t_f)
+    for name, healthy in FAULT_TRUTH_ACTIVE:
+        if name in trace:
+            v = _arr(trace, name)
+            on |= np.isfinite(v) & (np.abs(v - healthy) > 0.0)
+    return on_spans(t, on)
+
+
+def on_spans(t: np.ndarray, on: np.ndarray) -> list[tuple[float, float, bool]]:
+    """``[(first t, first t after, ended)]`` of the runs of True in ``on`` (``ended`` False for
+    a run reaching the last sample; its end is then the last t)."""
+    if not len(t) or not on.any():
+        return []
+    edges = np.diff(np.concatenate([[0], on.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return [(float(t[a]), float(t[b]) if b < len(t) else float(t[-1]), b < len(t))
+            for a, b in zip(starts, stops)]
+
+
 class Decimator:
     """Min/max envelope of a trace fed in chunks: per time bucket of ``duration_s / points``
     (at least one period), two rows - the minimum then the maximum of every field (times: the
@@ -194,7 +230,9 @@ def _finish(fig: Any, path: Path) -> Path:
 
 def plot_detection(trace: Mapping[str, Any], path: Path, title: str = '',
                    t_f_s: float | None = None, t_det_s: float | None = None) -> Path:
-    """V3 and Vr (log axis, V3 chopped off) with I_m on a second axis (Figs 4, 8, 12)."""
+    """V3 and Vr (log axis, V3 chopped off) as in Figs 4, 8, 12; the alarm I_m = 1 (45) as red
+    spans in a band along the top (a flag, not a third curve), the time a fault was in force
+    (recorded truth) shaded grey, each episode's end marked."""
     t, v3, vr, i_m = _arr(trace, 't_s'), _arr(trace, 'v3'), _arr(trace, 'vr'), _arr(trace, 'i_m')
     t_f = t_f_s if t_f_s is not None else fault_onset(trace)
     t_det = first_detection(trace) if t_det_s is None else t_det_s
@@ -207,24 +245,28 @@ def plot_detection(trace: Mapping[str, Any], path: Path, title: str = '',
     fig, ax = plt.subplots(figsize=(8, 4.5))
     ax.semilogy(t, np.clip(v3, floor, top), color='tab:blue', lw=0.8, label='V3 (39)')
     ax.semilogy(t, np.clip(vr, floor, top), color='tab:green', lw=1.5, label='Vr (42)')
-    ax.set_ylim(floor, top * 1.5)
     if np.any(v3 > top):
-        ax.text(0.01, 0.97, f'V3 chopped off above {top:.3g}', transform=ax.transAxes,
-                va='top', fontsize=8, color='tab:blue')
+        ax.text(0.99, 0.90, f'V3 chopped off above {top:.3g}', transform=ax.transAxes,
+                va='top', ha='right', fontsize=8, color='tab:blue')
     _mark_times(ax, t_f, t_det)
     if t_det is not None:
         k = int(np.argmax(i_m > 0.5))
         ax.plot([t_det], [min(max(v3[k], floor), top)], 'o', color='tab:orange', ms=6)
+    band = ax.get_xaxis_transform()  # x in data, y in axes fractions
+    for n, (a, b, _ended) in enumerate(fault_spans(trace)):
+        ax.axvspan(a, b, color='0.5', alpha=0.12, lw=0,
+                   label='fault in force (plant truth)' if n == 0 else None)
+        if _ended:
+            ax.axvline(b, color='dimgray', ls='--', lw=1.0,
+                       label='fault removed' if n == 0 else None)
+    alarm = np.isfinite(i_m) & (i_m > 0.5)
+    for n, (a, b, _ended) in enumerate(on_spans(t, alarm)):
+        ax.fill_between([a, b], 0.93, 1.0, transform=band, color='tab:red', alpha=0.75, lw=0,
+                        label='I_m = 1: alarm (45)' if n == 0 else None)
     ax.set_xlabel('time t (s)')
     ax.set_ylabel('V3 (39), Vr (42) (-, log scale)')
-    ax2 = ax.twinx()
-    ax2.step(t, i_m, where='post', color='tab:red', lw=1.0, alpha=0.7, label='I_m (45)')
-    ax2.set_ylim(-0.05, 1.6)
-    ax2.set_yticks([0, 1])
-    ax2.set_ylabel('fault flag I_m (-)')
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, loc='upper right', fontsize=8)
+    ax.set_ylim(floor, top * 8.0)  # room for the alarm band above the curves
+    ax.legend(loc='upper left', bbox_to_anchor=(0.0, 0.92), fontsize=7)
     ax.set_title(f'{title}: fault detection V3 vs Vr' if title else 'Fault detection V3 vs Vr')
     ax.grid(True, which='major', alpha=0.3)
     return _finish(fig, path)
