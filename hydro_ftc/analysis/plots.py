@@ -112,7 +112,7 @@ def on_spans(t: np.ndarray, on: np.ndarray) -> list[tuple[float, float, bool]]:
         return []
     edges = np.diff(np.concatenate([[0], on.astype(np.int8), [0]]))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    return [(float(t[a]), float(t[b]) if b < len(t) else float(t[-1]), b < len(t))
+    return [(float(t[a]), float(t[b]) if b < len(t) else float(t[-1]), bool(b < len(t)))
             for a, b in zip(starts, stops)]
 
 
