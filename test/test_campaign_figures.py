@@ -147,9 +147,10 @@ def test_campaign_report_words_then_figures_then_tables(tmp_path):
     verdict = page.sections['Verdict']
     assert 'h at risk' in verdict and '/h at 95 %' in verdict
     assert 'case1:' in verdict and 'case3:' in verdict
-    # each point is one C_t x mu cell: the heat map is left out, and the report says why
-    assert 'one C_t x mu cell per condition' in text
-    assert 'Detection probability P_D within' in text  # a caption, not the file name
-    assert 'delay heatmap' not in text and 'p_vs_leak' not in text
+    # each point is one C_t x mu cell: the heat map and P-vs-leak are left out, and the
+    # report says why; the figures it has carry captions, not file names
+    assert 'one C_t x mu cell per condition' in text and 'one leak level per condition' in text
+    assert 'Smallest detectable leak per condition (P_D >=' in text
+    assert 'delay heatmap' not in text
     summary = (tmp_path / 'summary.json').read_text()
     assert 'exposure_h' in summary and 'smallest_leak_lo_lpm' in summary

@@ -45,7 +45,8 @@ def test_smoke_campaign_reproduces_the_paper_cases(tmp_path):
     summary_json = json.loads((tmp_path / 'summary.json').read_text())
     assert summary_json['conditions'][0]['P_FA'] == 0.0
     figs = {p.name for p in (tmp_path / 'figures').glob('*.png')}
-    assert {'delay_heatmap.png', 'p_vs_leak.png'} <= figs
+    # each paper case is one C_t x mu point: no one-cell heat map, no one-point "curves"
+    assert not {'delay_heatmap.png', 'p_vs_leak.png'} & figs and 'smallest_leak.png' in figs
 
 
 def test_resume_gives_the_same_table(tmp_path):

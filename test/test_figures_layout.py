@@ -30,6 +30,9 @@ def test_analyze_and_compare_figures_are_laid_out(monkeypatch, tmp_path, scenari
     assert cli(['analyze', str(bag), '--out', str(tmp_path / 'a')]).returncode == 0
     assert cli(['compare', str(bag), str(bag), '--out', str(tmp_path / 'c')]).returncode == 0
     assert len(saved.problems) >= 10 and saved.bad() == {}
+    assert 'pressures_ftc.png' in saved.problems  # P1/P2 are in the report (issue 28)
+    page = (tmp_path / 'a' / 'report.md').read_text()
+    assert 'Chamber pressures (FTC): P1 and P2 in MPa' in page
 
 
 @pytest.mark.slow

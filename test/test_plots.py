@@ -59,7 +59,7 @@ def test_plot_run_and_report(runs, tmp_path):
     traces = {k: v[0] for k, v in runs.items()}
     metrics = {k: v[1] for k, v in runs.items()}
     figs = plots.plot_run(traces, tmp_path, 'short case')
-    assert len(figs) == 2 + 3 * len(traces)
+    assert len(figs) == 2 + 4 * len(traces)  # + 4 per run (pressures too)
     assert len(set(figs)) == len(figs)
     for p in figs:
         assert p.exists() and _is_png(p), p

@@ -99,7 +99,7 @@ def test_analyze_report_names_and_units_raw_keys_only_collapsed(analyzed):
 def test_figures_have_captions_saying_what_they_show(analyzed):
     out, _ = analyzed
     page = visible((out / 'report.html').read_text())
-    assert len(page.captions) == len(page.images) == 5
+    assert len(page.captions) == len(page.images) == 6  # 5 of the paper's kinds + pressures
     for cap in page.captions:
         assert '.png' not in cap and len(cap.split()) >= 10, cap
     joined = ' '.join(page.captions)

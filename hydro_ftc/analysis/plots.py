@@ -319,6 +319,31 @@ def plot_theta(trace: Mapping[str, Any], ct_true: float | None, path: Path, titl
     return _finish(fig, path)
 
 
+def plot_pressures(trace: Mapping[str, Any], path: Path, title: str = '',
+                   t_f_s: float | None = None) -> Path:
+    """Chamber pressures P1, P2 (MPa) of one trace: measured, and the plant's truth when
+    recorded (a sensor bias or noise shows as their difference)."""
+    t = _arr(trace, 't_s')
+    fig, ax = plt.subplots(figsize=(8, 4.2))
+    for name, truth, col in (('p1_pa', 'p1_true_pa', 'tab:blue'),
+                             ('p2_pa', 'p2_true_pa', 'tab:orange')):
+        label = name[:2].upper()
+        ax.plot(t, 1e-6 * _arr(trace, name), color=col, lw=0.7, label=f'{label} (measured)')
+        if truth in trace and np.isfinite(_arr(trace, truth)).any():
+            ax.plot(t, 1e-6 * _arr(trace, truth), color=col, lw=0.7, ls=':', alpha=0.8,
+                    label=f'{label} (plant truth)')
+    t_f = t_f_s if t_f_s is not None else fault_onset(trace)
+    _mark_times(ax, t_f, None)
+    ax.set_xlabel('time t (s)')
+    ax.set_ylabel('chamber pressure (MPa)')
+    ax.grid(True, alpha=0.3)
+    # below the axes: never over the curves
+    ax.legend(loc='upper center', bbox_to_anchor=(0.5, -0.17), fontsize=7, ncol=5,
+              frameon=False)
+    ax.set_title(f'{title}: chamber pressures' if title else 'Chamber pressures')
+    return _finish(fig, path)
+
+
 def plot_input(traces: Mapping[str, Mapping[str, Any]], path: Path, title: str = '',
                u_limit_v: float = U_LIMIT_V) -> Path:
     """Valve command u (V) of each trace with the +-u_max limits (Figs 6, 10, 14)."""
@@ -401,6 +426,8 @@ def plot_run(traces: Mapping[str, Any], out_dir: str | Path, title: str,
         paths.append(plot_detection(tr, out_dir / f'detection_{s}.png', sub, t_f_s, t_det))
         paths.append(plot_theta(tr, _ct_of(tr), out_dir / f'theta_{s}.png', sub, t_f_s, t_det))
         paths.append(plot_leakage(tr, out_dir / f'leakage_{s}.png', sub, t_f_s, t_det))
+        if 'p1_pa' in tr and 'p2_pa' in tr:
+            paths.append(plot_pressures(tr, out_dir / f'pressures_{s}.png', sub, t_f_s))
     return paths
 
 
@@ -412,9 +439,13 @@ FIGURE_CAPTIONS = (
                  'onset T_f.'),
     ('input', 'Valve command u in V of {runs}, with the +-10 V input limit (Table 1).'),
     ('detection', 'Fault detection{run}: the detector function V3 (39) against its threshold '
-                  'Vr (42) on a log scale, and the fault flag I_m (45) on the right axis. The '
-                  'dash-dot line is the onset T_f, the dotted line and the dot the first '
-                  'detection.'),
+                  'Vr (42) on a log scale; the red band along the top is the alarm I_m = 1 '
+                  '(45), the grey shading the time a fault was in force (plant truth) and a '
+                  'dashed line the end of an episode (the fault removed). The dash-dot line is '
+                  'the onset T_f, the dotted line and the dot the first detection.'),
+    ('pressures', 'Chamber pressures{run}: P1 and P2 in MPa as the detector and controller '
+                  'received them (eqs (6), (7); measured, with the sensor model), and the '
+                  'true values where the plant recorded them.'),
     ('theta', 'Fault estimate{run}: the adaptive estimate theta_hat (47) of the leakage '
               'coefficient against the true C_t and the growing fault C_t eta(t - T_f) (12), '
               'in m^3/(s sqrt(Pa)).'),

@@ -321,8 +321,8 @@ def plot_p_vs_leak(rows: list[dict], varied: Sequence[str], fig: dict,
                 lines.append((name, lv, rs))
         if lines:
             drawn.append((title, lines))
-    if not drawn:
-        return None
+    if not drawn or all(len(lv) < 2 for _, lines in drawn for _, lv, _ in lines):
+        return None  # no curve: one leak level per condition (the tables give each P_D)
     n = len(drawn)
     fig_, axes = plt.subplots(1, n, figsize=(4.6 * n + 0.6, 4.4), squeeze=False, sharey=True)
     for ax, (title, lines) in zip(axes.flat, drawn):
@@ -485,7 +485,8 @@ def make_figures(rows: list[dict], varied: Sequence[str], base: dict, fig: dict,
              'and fault rate), one panel per condition, one colour scale; n/d: detected in '
              'fewer than half of the cell\'s runs.'),
             ('p_vs_leak.png', lambda p: plot_p_vs_leak(rows, varied, fig, p),
-             'P vs leak: no faulty runs with a leak size',
+             'P vs leak: no faulty runs with a leak size, or one leak level per condition '
+             '(no curve to draw; the per-condition table gives each P_D)',
              f'Detection probability P_D within {within} of the onset (o-, shaded: its 95 % '
              f'Clopper-Pearson interval), P_D at all (dotted) and the false-alarm share P_FA '
              f'(x--) against the leak size ({leak}, median per C_t level), one panel per '
