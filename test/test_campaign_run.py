@@ -62,6 +62,13 @@ def test_resume_gives_the_same_table(tmp_path):
     summary = run_campaign(_small_spec(), part, progress=None, report=False)
     assert summary['new_runs'] == 8 - len(rows)
     assert _files(part) == _files(full)
+    # the resumed campaign's time is the sum of its sessions, the interrupted one included
+    sessions = json.loads((part / 'campaign.json').read_text())['sessions']
+    assert [x['interrupted'] for x in sessions] == [True, False]
+    assert [x['new_runs'] for x in sessions] == [len(rows), 8 - len(rows)]
+    assert summary['sessions'] == 2
+    assert summary['wall_s_total'] == pytest.approx(sum(x['wall_s'] for x in sessions))
+    assert summary['wall_s_total'] > summary['wall_s']
     # nothing left to do: a rerun changes nothing
     assert run_campaign(_small_spec(), part, progress=None, report=False)['new_runs'] == 0
     assert _files(part) == _files(full)

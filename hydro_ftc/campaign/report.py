@@ -56,8 +56,12 @@ def write_campaign_report(out_dir: str | Path, spec: Spec, summary: dict | None 
                 'repetitions': spec.repetitions, 'seed': spec.seed,
                 'varied': ', '.join(spec.varied_keys) or '-', 'spec_sha256': spec.digest()[:16]}
     if summary:
-        overview.update({k: summary[k] for k in ('engine', 'workers', 'new_runs', 'wall_s',
-                                                 'scenario_seconds_per_s') if k in summary})
+        names = {'engine': 'engine', 'workers': 'workers', 'sessions': 'sessions (runs of '
+                 'the command, resumed ones included)', 'new_runs': 'new runs this session',
+                 'wall_s': 'wall time of this session (s)',
+                 'wall_s_total': 'wall time of all sessions (s)',
+                 'scenario_seconds_per_s': 'simulated s per wall s (this session)'}
+        overview.update({label: summary[k] for k, label in names.items() if k in summary})
     sections = [('Smallest detectable leak per condition', per_cond or 'no runs'),
                 ('Per leak level', levels or 'no faulty runs'),
                 ('Definitions', _definitions(fig))]

@@ -303,22 +303,29 @@ def run_campaign(spec: Spec, out_dir: str | Path, workers: int = 1, scheduler: s
         finally:
             prog.finish()
             table.close()   # rows stored so far stay (resume)
-    if interrupted is not None:
-        raise interrupted
     wall = time.monotonic() - t0
-    table.finalize()
     summary = {'campaign': spec.name, 'spec': spec.path, 'spec_sha256': spec.digest(),
-               'runs': len(runs), 'new_runs': len(todo), 'engine': engine.name,
+               'runs': len(runs), 'new_runs': stored, 'engine': engine.name,
                'workers': workers if not scheduler else engine_workers(scheduler),
                'wall_s': wall, 'scenario_seconds': prog.sim_s,
                'scenario_seconds_per_s': prog.sim_s / wall if wall > 0 else None,
-               'batch_size': bs, 'core': core}
+               'batch_size': bs, 'core': core, 'interrupted': interrupted is not None}
+    # every session is recorded, an interrupted one too, so that a resumed campaign's total
+    # time is the sum of its parts, not the last part's (issue 28)
     record = out / 'campaign.json'
     try:
         sessions = json.loads(record.read_text()).get('sessions', [])
+        sessions = [x for x in sessions if isinstance(x, dict)]
     except (OSError, ValueError, AttributeError):
         sessions = []
-    record.write_text(json.dumps({'sessions': sessions + [summary]}, indent=1) + '\n')
+    sessions.append(dict(summary))
+    summary['sessions'] = len(sessions)
+    summary['wall_s_total'] = sum(float(x.get('wall_s') or 0.0) for x in sessions)
+    from ..output import write_text
+    write_text(record, json.dumps({'sessions': sessions}, indent=1) + '\n', force=True)
+    if interrupted is not None:
+        raise interrupted
+    table.finalize()
     if report:
         from .report import write_campaign_report
         summary['report'] = str(write_campaign_report(out, spec, summary))
