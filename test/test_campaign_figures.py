@@ -152,5 +152,10 @@ def test_campaign_report_words_then_figures_then_tables(tmp_path):
     assert 'one C_t x mu cell per condition' in text and 'one leak level per condition' in text
     assert 'Smallest detectable leak per condition (P_D >=' in text
     assert 'delay heatmap' not in text
+    # the tables name their columns with units; summary.json keeps the keys
+    assert 'false alarms, 95 % upper bound (1/h)' in text and 'hours at risk (h)' in text
+    for key in ('smallest_leak_lo_lpm', 'false_alarms_per_h_upper95', 'exposure_h',
+                'p_detect_within_lo'):
+        assert key not in text, key
     summary = (tmp_path / 'summary.json').read_text()
     assert 'exposure_h' in summary and 'smallest_leak_lo_lpm' in summary

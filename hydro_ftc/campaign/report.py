@@ -62,8 +62,9 @@ def write_campaign_report(out_dir: str | Path, spec: Spec, summary: dict | None 
                  'wall_s_total': 'wall time of all sessions (s)',
                  'scenario_seconds_per_s': 'simulated s per wall s (this session)'}
         overview.update({label: summary[k] for k, label in names.items() if k in summary})
-    sections = [('Smallest detectable leak per condition', per_cond or 'no runs'),
-                ('Per leak level', levels or 'no faulty runs'),
+    sections = [('Smallest detectable leak per condition',
+                 readable_table(per_cond) or 'no runs'),
+                ('Per leak level', readable_table(levels) or 'no faulty runs'),
                 ('Definitions', _definitions(fig))]
     if cm_path is not None:
         sections.append(('Fault isolation (docs/isolation.md)',
@@ -98,6 +99,38 @@ def verdict_lines(rows: list[dict], varied: Sequence[str], fig: dict) -> list[st
                 leak += (f', median delay {best["median_delay_s"]:.2f} s at the next level '
                          f'({best["grid_leak_lpm"]:.3g} L/min)')
         out.append(f'{label(cond)}: {leak}; {fa_text(fa)}.')
+    return out
+
+
+COLUMN_NAMES = {
+    'condition': 'condition', 'runs': 'runs', 'runs_per_level': 'runs per leak level',
+    'P_FA': 'P_FA (share of runs with a false alarm)', 'P_FA_upper95': 'P_FA, 95 % upper bound',
+    'false_alarms': 'runs with a false alarm', 'exposure_h': 'hours at risk (h)',
+    'false_alarms_per_h': 'false alarms (1/h)',
+    'false_alarms_per_h_upper95': 'false alarms, 95 % upper bound (1/h)',
+    'fa_ok': 'P_FA admissible', 'smallest_leak_lpm': 'smallest detectable leak (L/min)',
+    'smallest_leak_lo_lpm': 'its 95 % interval, low (L/min)',
+    'smallest_leak_hi_lpm': 'its 95 % interval, high (L/min)',
+    'smallest_leak_where': 'where (in / below / above the grid)',
+    'grid_level_leak_lpm': 'next grid level (L/min)', 'at_ct': 'C_t there (m³/(s·√Pa))',
+    'median_delay_s_there': 'median detection delay there (s)',
+    'ct': 'C_t (m³/(s·√Pa))', 'leak_lpm': 'leak (L/min, median peak fault flow)',
+    'detected_within': 'detected within the window', 'p_detect_within': 'P_D within the window',
+    'p_detect_within_lo': 'P_D, 95 % low', 'p_detect_within_hi': 'P_D, 95 % high',
+    'p_detect_any': 'P_D at all', 'p_false_alarm': 'P_FA',
+    'median_delay_s': 'median detection delay (s)'}
+"""The report's column names (with units) of the per-condition and per-level tables;
+summary.json keeps the keys."""
+
+
+def readable_table(rows: list[dict]) -> list[dict]:
+    """``rows`` with :data:`COLUMN_NAMES` as keys (unknown keys kept) and C_t to 3 significant
+    digits (two levels 1.15e-08 and 1.2e-08 no longer read as one)."""
+    out = []
+    for row in rows:
+        out.append({COLUMN_NAMES.get(k, k): (f'{v:.3g}' if k in ('ct', 'at_ct')
+                                             and isinstance(v, float) else v)
+                    for k, v in row.items()})
     return out
 
 
