@@ -148,7 +148,7 @@ def _definitions(fig: dict) -> str:
             f'P_D interval: exact (Clopper-Pearson) 95 % interval of the level\'s runs.\n'
             f'P_FA: share of a condition\'s runs with a false alarm (I_m = 1 with no fault in '
             f'force); P_FA_upper95 its one-sided 95 % upper bound.\n'
-            f'false alarms per hour: runs with a false alarm / exposure_h, the hours at risk '
+            f'false alarms per hour: runs with a false alarm / the hours at risk '
             f'(per run the fault-free time up to its first false alarm: the alarm latches); '
             f'upper95: the one-sided 95 % Poisson bound (0 in T h: 2.996 / T).\n'
             f'smallest leak: the leak ({fig["leak"]}) at which P_D reaches '
