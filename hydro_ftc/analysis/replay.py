@@ -299,8 +299,19 @@ class _StreamReplay:
             self.outputs_differ[name] = {}   # the outputs the bag has (an old one: no class)
         self.recorded_transitions = []
         self.prev = False
+        self.envelopes: dict[str, Any] = {}  # for the what-if figure (replay --out)
+
+    def keep_envelopes(self, duration_s: float, period_s: float) -> None:
+        """Also keep the min/max envelope (bounded memory) of V3, Vr, I_m recorded and
+        replayed, for :func:`plot_what_if`."""
+        from .plots import Decimator
+        self.envelopes = {name: Decimator(duration_s, 2000, period_s)
+                          for name in ('recorded', 'replay')}
 
     def add(self, chunk: dict[str, np.ndarray]) -> None:
+        if self.envelopes:
+            pick = ('t_s', 'v3', 'vr', 'i_m')
+            self.envelopes['recorded'].add({k: chunk[k] for k in pick if k in chunk})
         self.acc['recorded'].add(chunk)
         self.iso['recorded'].add(chunk)
         i_m = np.asarray(chunk['i_m']) > 0.5
@@ -312,6 +323,10 @@ class _StreamReplay:
             self.prev = bool(i_m[-1])
         for name, det in self.det.items():
             out = det.run(chunk)
+            if name in self.envelopes:
+                both = dict(chunk, **out)
+                self.envelopes[name].add({k: both[k] for k in ('t_s', 'v3', 'vr', 'i_m')
+                                          if k in both})
             self.acc[name].add(dict(chunk, **out))
             self.iso[name].add(dict(chunk, **out))
             for f, rows in outputs_differing(out, chunk).items():
@@ -349,16 +364,60 @@ def load_detector_inputs(bag_dir: str | Path, params_path: str | Path | None = N
 
 
 def replay_bag(bag_dir: str | Path, overrides: dict[str, Any],
-               params_path: str | Path | None = None) -> tuple[dict[str, Any], Any]:
+               params_path: str | Path | None = None, envelopes: bool = False
+               ) -> tuple[dict[str, Any], Any]:
     """Replay over a bag in one streaming pass: (result, BagRun). The rows are the detector
     node's inputs (:func:`load_detector_inputs`); the ``recorded`` column is computed over the
-    same rows."""
+    same rows. ``envelopes``: ``result['envelopes']`` holds the decimated V3/Vr/I_m traces,
+    recorded and replayed (for :func:`plot_what_if`)."""
     from .trace_from_bag import load_bag_scenario, load_run
     scenario, _, _ = load_bag_scenario(bag_dir, params_path)
     with_overrides(scenario, overrides)  # validate before reading the bag
     stream = _StreamReplay(scenario, overrides)
+    if envelopes:
+        stream.keep_envelopes(scenario.sim.duration_s, scenario.sim.control_period_s)
     run = load_run(bag_dir, params_path, on_chunk=stream.add, plot_points=None)
-    return stream.result(overrides), run
+    result = stream.result(overrides)
+    if envelopes:
+        result['envelopes'] = {k: d.result() for k, d in stream.envelopes.items()}
+    return result, run
+
+
+def plot_what_if(result: dict[str, Any], path: Path, title: str = '') -> Path:
+    """The what-if of a detector replay: V3 and Vr (log axis) as recorded and as replayed with
+    the overrides, and each one's alarm I_m = 1 as a band (recorded above, replayed below)."""
+    from . import plots
+    plt = plots.plt
+    env = result['envelopes']
+    change = ', '.join(f'{k}={v}' for k, v in result['overrides'].items()) or 'no change'
+    fig, ax = plt.subplots(figsize=(8, 4.8))
+    band = ax.get_xaxis_transform()
+    pos = np.concatenate([np.asarray(env[n][k], float) for n in env for k in ('v3', 'vr')])
+    pos = pos[np.isfinite(pos) & (pos > 0)]
+    floor = float(np.percentile(pos, 1.0)) if len(pos) else 1e-12
+    for name, col, lab, (y0, y1) in (('recorded', 'tab:blue', 'recorded', (0.95, 1.0)),
+                                     ('replay', 'tab:purple', f'replay ({change})',
+                                      (0.89, 0.94))):
+        tr = env[name]
+        t = np.asarray(tr['t_s'])
+        v3 = np.clip(np.asarray(tr['v3'], float), floor, None)
+        ax.semilogy(t, v3, color=col, lw=0.7, label=f'V3 (39), {lab}')
+        ax.semilogy(t, np.clip(np.asarray(tr['vr'], float), floor, None), color=col, lw=1.4,
+                    ls='--', label=f'Vr (42), {lab}')
+        on = np.isfinite(np.asarray(tr['i_m'], float)) & (np.asarray(tr['i_m'], float) > 0.5)
+        for n, (a, b, _) in enumerate(plots.on_spans(t, on)):
+            ax.fill_between([a, b], y0, y1, transform=band, color=col, alpha=0.7, lw=0,
+                            label=f'I_m = 1 (45), {lab}' if n == 0 else None)
+    lo, hi = ax.get_ylim()
+    ax.set_ylim(floor, hi * 50)  # room for the two alarm bands above the curves
+    ax.set_xlabel('time t (s)')
+    ax.set_ylabel('V3, Vr (-, log scale)')
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc='upper center', bbox_to_anchor=(0.5, -0.14), fontsize=7, ncol=2,
+              frameon=False)
+    ax.set_title(f'{title}: detector replay, what if {change}' if title
+                 else f'detector replay, what if {change}', fontsize=9)
+    return plots._finish(fig, path)
 
 
 def _fmt(v: Any) -> str:
@@ -575,6 +634,12 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument('--params', default=None, help="the run's parameter file "
                     '(default: params.yaml beside the bag)')
     ap.add_argument('--json', default=None, help='also write the replay result to this file')
+    ap.add_argument('--out', default=None,
+                    help='detector replay: write replay.json and the what-if figure '
+                         '(what_if.png: V3/Vr and I_m recorded and replayed) into this '
+                         'directory')
+    ap.add_argument('--force', action='store_true',
+                    help='replace an existing --json file or the replay files in --out')
     ap.add_argument('--publish', action='store_true', help='publish the recorded messages')
     ap.add_argument('--rate', type=float, default=1.0, help='publish speed factor (2 = 2x)')
     ap.add_argument('--topics', nargs='+', default=None, help='publish only these topics')
@@ -637,20 +702,42 @@ def main(argv: list[str] | None = None) -> int:
             if lease is not None:
                 lease.release()
         return 0
+    from ..output import EXIT_OUTPUT, OutputError, Staged, check_output, write_text
     from .trace_from_bag import BagContentError
+    try:  # refused before the bag is read
+        for target, kind in ((args.json, 'file'), (args.out, 'dir')):
+            if target:
+                check_output(target, kind, [args.bag, args.params], args.force,  # type: ignore
+                             entries=('replay.json', 'what_if.png'))
+    except OutputError as exc:
+        print(f'hydro-ftc replay: {exc}', file=sys.stderr)
+        return EXIT_OUTPUT
     try:
         overrides = parse_overrides(args.set)
-        result, run = replay_bag(args.bag, overrides, args.params)
+        result, run = replay_bag(args.bag, overrides, args.params, envelopes=bool(args.out))
     except (FileNotFoundError, ParameterError, BagContentError) as exc:
         print(f'hydro-ftc replay: {exc}', file=sys.stderr)
         return 2
+    envelopes = result.pop('envelopes', None)
     result['bag'] = str(run.bag_dir)
     result['warnings'] = list(run.warnings)
     for w in run.warnings:
         print(f'warning: {w}', file=sys.stderr)
     format_result(result)
-    if args.json:
-        Path(args.json).write_text(json.dumps(result, indent=2))
+    text = json.dumps(result, indent=2)
+    try:
+        if args.json:
+            write_text(args.json, text, [args.bag, args.params], args.force)
+        if args.out:
+            with Staged(args.out, 'dir', [args.bag, args.params], args.force,
+                        entries=('replay.json', 'what_if.png')) as stage:
+                (stage.path / 'replay.json').write_text(text)
+                plot_what_if({**result, 'envelopes': envelopes}, stage.path / 'what_if.png',
+                             run.scenario.name)
+            print(f'what-if figure: {stage.out / "what_if.png"}', file=sys.stderr)
+    except OutputError as exc:
+        print(f'hydro-ftc replay: {exc}', file=sys.stderr)
+        return EXIT_OUTPUT
     return 0
 
 
