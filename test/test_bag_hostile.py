@@ -89,8 +89,8 @@ def test_a_zeroed_block_inside_a_chunk_is_named_not_a_zstd_traceback(run_dir, tm
 
 @pytest.mark.parametrize('text, what', [
     ('rosbag2_bagfile_information: {version: 9\n  duration: [', 'not valid YAML'),
-    ('&x [1, *x]\n', "'rosbag2_bagfile_information', found a list"),
-    ('- &x [1]\n- *x\n', "'rosbag2_bagfile_information', found a list"),
+    ('&x [1, *x]\n', 'YAML aliases and merge keys are not allowed'),
+    ('- &x [1]\n- *x\n', 'YAML aliases and merge keys are not allowed'),
     ('rosbag2_bagfile_information: [1, 2]\n', 'must be a mapping'),
 ])
 def test_malformed_metadata_is_named_by_every_tool(run_dir, tmp_path, capsys, text, what):

@@ -138,9 +138,8 @@ def test_unreadable_file_names_it(tmp_path):
 
 def test_yaml_merge_keys_are_not_duplicates(tmp_path):
     path = tmp_path / 'merge.yaml'
-    path.write_text(ROS_HEAD + '    fault: &f {ct: 1.0e-7, mu: 5.0}\n'
-                    '    detector: {persistence_s: 0.01}\n'
-                    'x: {ros__parameters: {<<: *f}}\n')
+    path.write_text(ROS_HEAD + '    fault: {ct: 1.0e-7, mu: 5.0}\n'
+                    'x: {ros__parameters: {<<: {ct: 1.0e-7}, mu: 5.0}}\n')
     assert load_yaml_file(path)['x']['ros__parameters'] == {'ct': 1e-7, 'mu': 5.0}
 
 

@@ -64,8 +64,10 @@ def _join(args: argparse.Namespace) -> tuple[Any, Any, int, str]:
 def _value(text: str) -> Any:
     """A parameter value from text as ``ros2 param set`` reads it (YAML scalars; 2e-3 too)."""
     import yaml
+
+    from ..core.loader import yaml_document
     try:
-        value = yaml.safe_load(text)
+        value = yaml_document(text)
     except yaml.YAMLError:
         return text
     if isinstance(value, str):

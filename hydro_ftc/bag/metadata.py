@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import yaml
 
+from ..core import loader
 from .qos import normalize_profiles
 
 VERSION = 9
@@ -154,28 +155,16 @@ def read_metadata_file(bag_dir: str | os.PathLike[str]) -> dict | None:
     """The inner dict of ``bag_dir/metadata.yaml`` (validated), or None if there is none.
 
     Raises :class:`BagFormatError` for a file that cannot be read as a rosbag2 metadata
-    document (see the module docstring); OSError if it cannot be read at all.
+    document (see the module docstring), also one that cannot be read at all, is not a
+    regular file, is larger than :data:`MAX_METADATA_BYTES` or uses a YAML alias (the one
+    reader, :func:`hydro_ftc.core.loader.load_yaml`).
     """
     path = os.path.join(bag_dir, METADATA_FILE)
     if not os.path.isfile(path):
         return None
-    with open(path, 'rb') as stream:
-        raw = stream.read(MAX_METADATA_BYTES + 1)
-    if len(raw) > MAX_METADATA_BYTES:
-        raise BagFormatError(f'{path}: larger than {MAX_METADATA_BYTES // 2**20} MiB, not a '
-                             f'rosbag2 metadata file')
-    try:
-        doc = yaml.load(raw.decode('utf-8'), Loader=yaml.CSafeLoader
-                        if hasattr(yaml, 'CSafeLoader') else yaml.SafeLoader)
-    except UnicodeDecodeError as exc:
-        raise BagFormatError(f'{path}: not UTF-8 text ({exc.reason} at byte {exc.start})') \
-            from None
-    except yaml.YAMLError as exc:
-        raise BagFormatError(f'{path}: not valid YAML ({_yaml_reason(exc)})') from None
-    except RecursionError:
-        raise BagFormatError(f'{path}: YAML nested too deeply') from None
+    doc = loader.load_yaml(path, 'rosbag2 metadata file', MAX_METADATA_BYTES, BagFormatError)
     if not isinstance(doc, dict) or TOP_KEY not in doc:
-        found = (f'a mapping with keys {", ".join(map(repr, list(doc)[:5]))}'
+        found = (f'a mapping with keys {", ".join(map(loader.describe_key, list(doc)[:5]))}'
                  if isinstance(doc, dict) else f'a {type(doc).__name__}')
         raise BagFormatError(f'{path}: expected a mapping with the key {TOP_KEY!r}, found '
                              f'{found}')
@@ -186,15 +175,6 @@ def read_metadata_file(bag_dir: str | os.PathLike[str]) -> dict | None:
 
 MAX_METADATA_BYTES = 16 * 2 ** 20
 """A metadata.yaml larger than this is refused (a real one is a few KiB per topic)."""
-
-
-def _yaml_reason(exc: BaseException) -> str:
-    problem = getattr(exc, 'problem', None)
-    mark = getattr(exc, 'problem_mark', None)
-    if problem is None:
-        return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark is not None else ''
-    return f'{problem}{where}'
 
 
 def _count(value: Any, where: str, path: str) -> int:

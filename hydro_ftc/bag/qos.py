@@ -14,6 +14,8 @@ A profile is a dict with the keys of ``rmw_qos_profile_t``: ``history``, ``depth
 from typing import Any
 import yaml
 
+from ..core import loader
+
 INFINITE_S = 9223372036
 INFINITE_NS = 854775807
 """``RMW_DURATION_INFINITE`` as sec/nsec (what rosbag2 writes for 'no limit')."""
@@ -79,7 +81,7 @@ def normalize_profiles(value: Any) -> list[dict]:
     if value is None or value == '':
         return []
     if isinstance(value, str):
-        value = yaml.safe_load(value) or []
+        value = loader.yaml_document(value) or []   # no aliases: a bag is a user's file
     if not isinstance(value, (list, tuple)):
         value = [value]
     return [profile_from_qos(item) for item in value]

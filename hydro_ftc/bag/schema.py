@@ -13,11 +13,12 @@ hash the ROS 2 middleware itself advertises, so no recomputation is needed. If t
 is missing the hash is the empty string (rosbag2 accepts that).
 """
 import functools
-import json
 import os
 import re
 import sys
 from pathlib import Path
+
+from ..core.loader import load_json
 
 SEPARATOR = '=' * 80
 """Line between the definitions of a schema text (rosbag2 / ROS 1 convention)."""
@@ -132,8 +133,8 @@ def type_description_hash(type_name: str) -> str:
     if path is None:
         return ''
     try:
-        hashes = json.loads(path.read_text(encoding='utf-8')).get('type_hashes', [])
-    except (OSError, ValueError):
+        hashes = load_json(path, 'interface description').get('type_hashes', [])
+    except (ValueError, AttributeError):   # InputError: unreadable, too large, not JSON
         return ''
     wanted = full_type_name(type_name)
     for entry in hashes:

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Sequence, TextIO
 
 import yaml
 
+from ..core.loader import load_json
 from .expand import build_scenarios, expand
 from .table import ResultsTable, columns_for, indices
 
@@ -315,8 +316,8 @@ def run_campaign(spec: Spec, out_dir: str | Path, workers: int = 1, scheduler: s
                'batch_size': bs, 'core': core}
     record = out / 'campaign.json'
     try:
-        sessions = json.loads(record.read_text()).get('sessions', [])
-    except (OSError, ValueError, AttributeError):
+        sessions = load_json(record, 'campaign record').get('sessions', [])
+    except (ValueError, AttributeError):   # InputError: absent, not a regular file, not JSON
         sessions = []
     record.write_text(json.dumps({'sessions': sessions + [summary]}, indent=1) + '\n')
     if report:

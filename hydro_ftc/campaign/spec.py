@@ -44,7 +44,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
-from ..core.params import SPECS, ParameterError, did_you_mean, load_scenario, load_yaml_file
+from ..core import loader
+from ..core.loader import describe as _d
+from ..core.loader import describe_key as _k
+from ..core.params import SPECS, ParameterError, check_scenario_file, did_you_mean, load_scenario
 
 if TYPE_CHECKING:
     from ..core.params import Scenario
@@ -137,13 +140,13 @@ def _base_digest(base: Any) -> str | None:
     if base is None:
         return None
     try:
-        return hashlib.sha256(Path(base).read_bytes()).hexdigest()
-    except OSError:
+        return hashlib.sha256(loader.read_input(base, 'scenario file')).hexdigest()
+    except loader.InputError:
         return str(base)
 
 
 def _fail(path: str, key: str, msg: str) -> None:
-    raise SpecError(f'{path}: key {key!r}: {msg}')
+    raise SpecError(f'{path}: key {_k(key)}: {msg}')
 
 
 def _scenario_key(path: str, where: str, key: str) -> str:
@@ -151,7 +154,7 @@ def _scenario_key(path: str, where: str, key: str) -> str:
         hint = did_you_mean(key) or \
             f'; scenario keys are the names of hydro_ftc.core.params.SPECS (groups ' \
             f'{", ".join(sorted({k.split(".")[0] for k in SPECS}))})'
-        _fail(path, f'{where}.{key}', f'{key!r} is not a hydro_ftc parameter{hint}')
+        _fail(path, f'{where}.{key}', f'{_k(key)} is not a hydro_ftc parameter{hint}')
     return key
 
 
@@ -166,13 +169,13 @@ def _number(path: str, key: str, value: Any, kind: Callable = float, lo: Any = -
             hi: Any = math.inf) -> Any:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or (
             isinstance(value, float) and not math.isfinite(value)):
-        _fail(path, key, f'value {value!r} is not a finite number; allowed [{lo:g}, {hi:g}]')
+        _fail(path, key, f'value {_d(value)} is not a finite number; allowed [{lo:g}, {hi:g}]')
     if kind is int:
         if isinstance(value, float) and not value.is_integer():
-            _fail(path, key, f'value {value!r} is not an integer')
+            _fail(path, key, f'value {_d(value)} is not an integer')
         value = int(value)
     if not lo <= value <= hi:
-        _fail(path, key, f'value {value!r} outside the allowed range [{lo:g}, {hi:g}]')
+        _fail(path, key, f'value {_d(value)} outside the allowed range [{lo:g}, {hi:g}]')
     return kind(value)
 
 
@@ -187,22 +190,22 @@ def expand_range(path: str, where: str, key: str, item: Any) -> list:
         return [_check_value(path, where, key, item)]
     if len(item) != 1 or next(iter(item)) not in RANGE_FORMS:
         _fail(path, where, f'a range must be one of {{logspace: [a, b, n]}}, '
-                           f'{{linspace: [a, b, n]}}, {{values: [...]}}; got {item!r}')
+                           f'{{linspace: [a, b, n]}}, {{values: [...]}}; got {_d(item)}')
     form, args = next(iter(item.items()))
     if form == 'values':
         if not isinstance(args, list) or not args:
             _fail(path, f'{where}.values', 'expected a non-empty list')
         return [_check_value(path, where, key, v) for v in args]
     if SPECS[key].kind not in ('float', 'int'):
-        _fail(path, where, f'{form} needs a numeric key; {key!r} is {SPECS[key].kind}')
+        _fail(path, where, f'{form} needs a numeric key; {_d(key)} is {SPECS[key].kind}')
     if not isinstance(args, list) or len(args) != 3:
-        _fail(path, f'{where}.{form}', f'expected [first, last, count], got {args!r}')
+        _fail(path, f'{where}.{form}', f'expected [first, last, count], got {_d(args)}')
     a = _number(path, f'{where}.{form}[0]', args[0])
     b = _number(path, f'{where}.{form}[1]', args[1])
     n = _number(path, f'{where}.{form}[2]', args[2], int, 1, 100_000)
     if form == 'logspace':
         if a <= 0 or b <= 0:
-            _fail(path, f'{where}.logspace', f'first and last must be > 0 (got {a!r}, {b!r}); '
+            _fail(path, f'{where}.logspace', f'first and last must be > 0 (got {_d(a)}, {_d(b)}); '
                                              f'add 0 as a separate list element')
         la, lb = math.log10(a), math.log10(b)
         vals = [a] if n == 1 else [10 ** (la + (lb - la) * i / (n - 1)) for i in range(n)]
@@ -216,7 +219,7 @@ def expand_range(path: str, where: str, key: str, item: Any) -> list:
 
 def _grid(path: str, grid: Any) -> dict[str, list]:
     if not isinstance(grid, dict):
-        _fail(path, 'grid', f'expected a mapping of scenario keys to values, got {grid!r}')
+        _fail(path, 'grid', f'expected a mapping of scenario keys to values, got {_d(grid)}')
     out = {}
     for key, entry in grid.items():
         _scenario_key(path, 'grid', key)
@@ -235,18 +238,18 @@ def _grid(path: str, grid: Any) -> dict[str, list]:
 def _points(path: str, points: Any) -> list[dict]:
     if not isinstance(points, list) or not points:
         _fail(path, 'points', f'expected a non-empty list of {{key: value}} mappings, '
-                              f'got {points!r}')
+                              f'got {_d(points)}')
     out = []
     for i, p in enumerate(points):
         if not isinstance(p, dict):
             _fail(path, f'points[{i}]', f'expected a mapping of scenario keys to values, '
-                                        f'got {p!r}')
+                                        f'got {_d(p)}')
         q = {}
         for key, value in p.items():
             if key == LABEL:
                 if not isinstance(value, str) or not value:
                     _fail(path, f'points[{i}].label', f'expected a non-empty string, got '
-                                                      f'{value!r}')
+                                                      f'{_d(value)}')
                 q[key] = value
                 continue
             _scenario_key(path, f'points[{i}]', key)
@@ -258,7 +261,7 @@ def _points(path: str, points: Any) -> list[dict]:
 def _random(path: str, rnd: Any) -> tuple[int, dict]:
     if not isinstance(rnd, dict) or set(rnd) - {'n', 'params'} or 'params' not in rnd:
         _fail(path, 'random', 'expected {n: COUNT, params: {KEY: {uniform|loguniform|choice|'
-                              f'randint: ...}}}}, got {rnd!r}')
+                              f'randint: ...}}}}, got {_d(rnd)}')
     n = _number(path, 'random.n', rnd.get('n', 1), int, 1, MAX_RUNS)
     params = rnd['params']
     if not isinstance(params, dict) or not params:
@@ -270,7 +273,7 @@ def _random(path: str, rnd: Any) -> tuple[int, dict]:
         where = f'random.params.{key}'
         if not isinstance(dist, dict) or len(dist) != 1 or next(iter(dist)) not in RANDOM_FORMS:
             _fail(path, where, f'expected one of {{uniform: [lo, hi]}}, {{loguniform: [lo, hi]}}'
-                               f', {{randint: [lo, hi]}}, {{choice: [...]}}; got {dist!r}')
+                               f', {{randint: [lo, hi]}}, {{choice: [...]}}; got {_d(dist)}')
         form, args = next(iter(dist.items()))
         if form == 'choice':
             if not isinstance(args, list) or not args:
@@ -278,16 +281,16 @@ def _random(path: str, rnd: Any) -> tuple[int, dict]:
             args = [_check_value(path, where, key, v) for v in args]
         else:
             if not isinstance(args, list) or len(args) != 2:
-                _fail(path, f'{where}.{form}', f'expected [lo, hi], got {args!r}')
+                _fail(path, f'{where}.{form}', f'expected [lo, hi], got {_d(args)}')
             kind = int if form == 'randint' else float
             lo = _number(path, f'{where}.{form}[0]', args[0], kind)
             hi = _number(path, f'{where}.{form}[1]', args[1], kind)
             if hi < lo or (form == 'loguniform' and lo <= 0):
                 _fail(path, f'{where}.{form}', f'need {"0 < " if form == "loguniform" else ""}'
-                                               f'lo <= hi, got [{lo!r}, {hi!r}]')
+                                               f'lo <= hi, got [{_d(lo)}, {_d(hi)}]')
             if SPECS[key].kind not in ('float', 'int') or (
                     form == 'randint' and SPECS[key].kind != 'int'):
-                _fail(path, where, f'{form} does not fit the {SPECS[key].kind} key {key!r}')
+                _fail(path, where, f'{form} does not fit the {SPECS[key].kind} key {_d(key)}')
             _check_value(path, where, key, lo)
             _check_value(path, where, key, hi)
             args = [lo, hi]
@@ -299,7 +302,7 @@ def _figures(path: str, figs: Any) -> dict:
     if figs is None:
         return dict(FIGURE_DEFAULTS)
     if not isinstance(figs, dict):
-        _fail(path, 'figures', f'expected a mapping, got {figs!r}')
+        _fail(path, 'figures', f'expected a mapping, got {_d(figs)}')
     out = dict(FIGURE_DEFAULTS)
     for key, value in figs.items():
         if key not in FIGURE_KEYS:
@@ -309,7 +312,7 @@ def _figures(path: str, figs: Any) -> dict:
             value = _number(path, f'figures.{key}', value, float, lo, hi)
         elif key == 'leak':
             if value not in LEAK_AXES:
-                _fail(path, 'figures.leak', f'value {value!r} not allowed; allowed: '
+                _fail(path, 'figures.leak', f'value {_d(value)} not allowed; allowed: '
                                             f'{", ".join(LEAK_AXES)}')
         elif value is not None:
             _scenario_key(path, 'figures', value)
@@ -327,22 +330,26 @@ def parse_spec(doc: Any, path: str = '<spec>', base_dir: str | Path | None = Non
             _fail(path, key, f'unknown top-level key; allowed: {", ".join(TOP_KEYS)}')
     name = doc.get('name', Path(path).stem)
     if not isinstance(name, str) or not name:
-        _fail(path, 'name', f'expected a non-empty string, got {name!r}')
+        _fail(path, 'name', f'expected a non-empty string, got {_d(name)}')
     base = doc.get('base')
     if base is not None:
         if not isinstance(base, str):
-            _fail(path, 'base', f'expected a scenario file path, got {base!r}')
+            _fail(path, 'base', f'expected a scenario file path, got {_d(base)}')
         cand = Path(base)
         if not cand.is_absolute():
             rel = (Path(base_dir) / cand) if base_dir is not None else cand
             cand = rel if rel.is_file() or not cand.is_file() else cand
         if not cand.is_file():
-            _fail(path, 'base', f'scenario file {base!r} not found (relative paths are taken '
+            _fail(path, 'base', f'scenario file {_d(base)} not found (relative paths are taken '
                                 f'from the spec file\'s directory)')
+        try:
+            check_scenario_file(cand)
+        except ParameterError as exc:
+            _fail(path, 'base', str(exc))
         base = str(cand)
     fixed = doc.get('set') or {}
     if not isinstance(fixed, dict):
-        _fail(path, 'set', f'expected a mapping of scenario keys to values, got {fixed!r}')
+        _fail(path, 'set', f'expected a mapping of scenario keys to values, got {_d(fixed)}')
     fixed = {_scenario_key(path, 'set', k): _check_value(path, f'set.{k}', k, v)
              for k, v in fixed.items()}
     seed = _number(path, 'seed', doc.get('seed', 0), int, 0, 2 ** 63 - 1)
@@ -356,7 +363,7 @@ def parse_spec(doc: Any, path: str = '<spec>', base_dir: str | Path | None = Non
                         ('random', set(rnd))):
         for k in sorted(keys):
             if k in seen:
-                _fail(path, f'{where}.{k}', f'also varied in {seen[k]!r}; vary a key in one '
+                _fail(path, f'{where}.{k}', f'also varied in {_d(seen[k])}; vary a key in one '
                                             f'place only')
             seen[k] = where
     n_runs = math.prod(n for _, n in run_factors(len(points), grid, rnd_n, reps))
@@ -367,7 +374,7 @@ def parse_spec(doc: Any, path: str = '<spec>', base_dir: str | Path | None = Non
         _fail(path, 'description', 'expected a string')
     common = doc.get('common_noise') or []
     if not isinstance(common, list) or not all(isinstance(k, str) for k in common):
-        _fail(path, 'common_noise', f'expected a list of varied keys, got {common!r}')
+        _fail(path, 'common_noise', f'expected a list of varied keys, got {_d(common)}')
     for k in common:
         if k not in seen:
             _fail(path, f'common_noise.{k}', f'not a varied key; varied: '
@@ -382,10 +389,7 @@ def parse_spec(doc: Any, path: str = '<spec>', base_dir: str | Path | None = Non
 def load_spec(path: str | Path) -> Spec:
     """Read and validate the campaign spec file ``path``."""
     path = Path(path)
-    try:
-        doc = load_yaml_file(path)
-    except ParameterError as exc:
-        raise SpecError(str(exc)) from None
+    doc = loader.load_yaml(path, 'campaign spec', error=SpecError)
     if doc is None:
         raise SpecError(f'{path}: file is empty; expected a campaign spec mapping')
     return parse_spec(doc, str(path), base_dir=path.parent)

@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any, Sequence, cast
 
+from ..core.loader import load_json
 from ..core.params import SPECS
 
 if TYPE_CHECKING:
@@ -241,9 +242,10 @@ class ResultsTable:
         if self.path.exists():
             if self.schema_path.exists():
                 try:
-                    old = json.loads(self.schema_path.read_text())
-                except ValueError:
+                    old = load_json(self.schema_path, 'results schema')
+                except ValueError:   # InputError: not a regular file, too large, not JSON
                     old = {}
+                old = old if isinstance(old, dict) else {}
                 if old.get('spec_sha256') != self.digest:
                     raise TableMismatch(
                         f'{self.path}: holds the results of another spec (spec_sha256 '
@@ -315,7 +317,7 @@ def _atomic_write(path: Path, text: str) -> None:
 def read_table(out_dir: str | Path) -> tuple[list, list[dict]]:
     """(columns, rows) of ``DIR/results.csv``, values typed by the schema."""
     out_dir = Path(out_dir)
-    schema = json.loads((out_dir / SCHEMA).read_text())
+    schema = load_json(out_dir / SCHEMA, 'results schema', error=TableMismatch)
     cols = [Column(**c) for c in schema['columns']]
     with open(out_dir / RESULTS, newline='') as fh:
         reader = csv.reader(fh)

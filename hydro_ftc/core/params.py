@@ -29,7 +29,6 @@ from __future__ import annotations
 import difflib
 import math
 import os
-import re
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import (Any, Callable, Dict, Iterable, List, Mapping, NoReturn, Optional, Tuple,
@@ -37,58 +36,16 @@ from typing import (Any, Callable, Dict, Iterable, List, Mapping, NoReturn, Opti
 
 import yaml
 
+from . import loader
 from .topics import DEFAULT_BATCH
 
 INF = math.inf
 
 
-class _Loader(yaml.SafeLoader):
-    """SafeLoader that reads ``1e5`` / ``2.0e8`` as floats (YAML 1.2, as ROS 2 does) and
-    rejects a key given twice in one mapping (PyYAML would silently keep the last one)."""
-
-    def construct_mapping(self, node: Any, deep: bool = False) -> Any:
-        if isinstance(node, yaml.MappingNode):
-            seen = {}
-            for key_node, _ in node.value:
-                if key_node.tag == 'tag:yaml.org,2002:merge':
-                    continue
-                key = self.construct_object(key_node, deep=True)
-                try:
-                    hash(key)
-                except TypeError:
-                    continue  # the base class reports unhashable keys
-                if key in seen:
-                    raise yaml.constructor.ConstructorError(
-                        'while constructing a mapping', node.start_mark,
-                        f'found duplicate key {key!r} (first at line {seen[key].line + 1})',
-                        key_node.start_mark)
-                seen[key] = key_node.start_mark
-        return super().construct_mapping(node, deep=deep)
-
-
-_Loader.add_implicit_resolver(
-    'tag:yaml.org,2002:float',
-    re.compile(r'''^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-    |\.[0-9_]+(?:[eE][-+][0-9]+)?
-    |[-+]?\.(?:inf|Inf|INF)
-    |\.(?:nan|NaN|NAN))$''', re.X),
-    list('-+0123456789.'))
-
-
 def yaml_load(text: str) -> Any:
-    """Parse YAML text the way ROS 2 parameter files are parsed (scientific floats).
-
-    Raises ``yaml.YAMLError`` for anything it cannot read: also for a duplicate key, an
-    integer of more than 4300 digits and nesting too deep for the recursive constructor;
-    see :func:`load_yaml_file`.
-    """
-    try:
-        return yaml.load(text, Loader=_Loader)
-    except (ValueError, OverflowError) as exc:  # e.g. int('9' * 5000)
-        raise yaml.YAMLError(f'unreadable value: {exc}') from None
-    except RecursionError:
-        raise yaml.YAMLError('nested too deeply') from None
+    """Parse YAML text the way ROS 2 parameter files are parsed (scientific floats); no
+    aliases. The one implementation: :func:`hydro_ftc.core.loader.yaml_document`."""
+    return loader.yaml_document(text)
 
 
 class ParameterError(ValueError):
@@ -99,39 +56,17 @@ KIND_TYPES = {'float': float, 'int': int, 'bool': bool, 'str': str}
 """Python type of each declared ``kind`` (the dataclass field types)."""
 
 
-def yaml_reason(exc: BaseException) -> str:
-    """One-line reason of a YAML error (problem and position, without the source excerpt)."""
-    problem = getattr(exc, 'problem', None)
-    mark = getattr(exc, 'problem_mark', None)
-    if problem is None:
-        return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark is not None else ''
-    context = getattr(exc, 'context', None)
-    return f'{context + ": " if context else ""}{problem}{where}'
+yaml_reason = loader.yaml_reason
 
 
 def load_yaml_file(path: Union[str, Path]) -> Any:
     """Parsed YAML document of ``path``; any failure is a :class:`ParameterError` naming it.
 
-    The file must be UTF-8 (the error gives the line and byte of the first bad byte), parse
-    as YAML and have no duplicate keys.
+    The file must be a regular file of at most :data:`~hydro_ftc.core.loader.MAX_INPUT_BYTES`,
+    UTF-8 (the error gives the line and byte of the first bad byte), parse as YAML, without
+    aliases or duplicate keys (:func:`hydro_ftc.core.loader.load_yaml`).
     """
-    path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise ParameterError(f'{path}: cannot read: {exc.strerror or exc}') from None
-    try:
-        text = data.decode('utf-8')
-    except UnicodeDecodeError as exc:
-        line = data.count(b'\n', 0, exc.start) + 1
-        raise ParameterError(f'{path}: not UTF-8 text: byte {data[exc.start]:#04x} at line '
-                             f'{line} (byte offset {exc.start}); save the file as UTF-8'
-                             ) from None
-    try:
-        return yaml_load(text)
-    except yaml.YAMLError as exc:
-        raise ParameterError(f'{path}: not valid YAML: {yaml_reason(exc)}') from None
+    return loader.load_yaml(path, 'parameter file', error=ParameterError)
 
 
 @dataclass(frozen=True)
@@ -182,20 +117,20 @@ class Spec:
         where = f'{source}: key {self.name!r}'
         if self.kind == 'bool':
             if not isinstance(value, bool):
-                raise ParameterError(f'{where}: value {value!r} is not a bool (true/false)')
+                raise ParameterError(f'{where}: value {_short(value)} is not a bool (true/false)')
             return value
         if self.kind == 'str':
             if not isinstance(value, str):
-                raise ParameterError(f'{where}: value {value!r} is not a string')
+                raise ParameterError(f'{where}: value {_short(value)} is not a string')
             if self.choices and value not in self.choices:
-                raise ParameterError(f'{where}: value {value!r} not allowed; allowed: '
+                raise ParameterError(f'{where}: value {_short(value)} not allowed; allowed: '
                                      f'{self.range_text()}')
             return value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ParameterError(f'{where}: value {value!r} is not a number; allowed range '
+            raise ParameterError(f'{where}: value {_short(value)} is not a number; allowed range '
                                  f'{self.range_text()} {self.unit}'.rstrip())
         if isinstance(value, float) and not math.isfinite(value):
-            raise ParameterError(f'{where}: value {value!r} is not finite; allowed range '
+            raise ParameterError(f'{where}: value {_short(value)} is not finite; allowed range '
                                  f'{self.range_text()} {self.unit}'.rstrip())
         try:
             number = float(value)
@@ -204,7 +139,7 @@ class Spec:
                                  f'{self.range_text()} {self.unit}'.rstrip()) from None
         if self.kind == 'int':
             if isinstance(value, float) and not value.is_integer():
-                raise ParameterError(f'{where}: value {value!r} is not an integer; allowed '
+                raise ParameterError(f'{where}: value {_short(value)} is not an integer; allowed '
                                      f'range {self.range_text()}')
             value = int(value)
         else:
@@ -218,10 +153,13 @@ class Spec:
 
 
 def _short(value: object, limit: int = 60) -> str:
-    """``repr(value)`` cut to ``limit`` characters (a 4000-digit int must not flood the log)."""
-    text = repr(value) if not isinstance(value, int) or abs(value) < 10 ** 40 else \
-        f'{"-" if value < 0 else ""}<{len(str(abs(value)))}-digit integer>'
-    return text if len(text) <= limit else text[:limit - 3] + '...'
+    """How an error shows ``value`` (:func:`hydro_ftc.core.loader.describe`: a short scalar,
+    else its type and size; a 4000-digit int or an expanded list must not flood the log)."""
+    return loader.describe(value, limit)
+
+
+_key = loader.describe_key
+"""How an error shows a key of a file (quoted only if it looks like a name)."""
 
 
 def _f(name: str, default: float, lo: float = -INF, hi: float = INF, unit: str = '',
@@ -644,7 +582,7 @@ def flatten_parameters(tree: Mapping, prefix: str = '',
                else {name: value})
         for k, v in sub.items():
             if k in out:
-                raise ParameterError(f'{source}: key {k!r} is given twice')
+                raise ParameterError(f'{source}: key {_key(k)} is given twice')
             out[k] = v
     return out
 
@@ -665,12 +603,38 @@ def read_ros_parameters(path: Union[str, Path]) -> Dict[str, Any]:
     flat = {}
     for node, block in sorted(doc.items(), key=lambda kv: kv[0] != '/**'):
         if not isinstance(block, dict) or 'ros__parameters' not in block:
-            raise ParameterError(f'{path}: key {node!r} has no ros__parameters mapping')
+            raise ParameterError(f'{path}: key {_key(node)} has no ros__parameters mapping')
         params = block['ros__parameters']
         if not isinstance(params, dict):
-            raise ParameterError(f'{path}: {node!r}.ros__parameters is not a mapping')
-        flat.update(flatten_parameters(params, source=f'{path}: {node!r}.ros__parameters'))
+            raise ParameterError(f'{path}: {_key(node)}.ros__parameters is not a mapping')
+        flat.update(flatten_parameters(params, source=f'{path}: {_key(node)}.ros__parameters'))
     return flat
+
+
+SCENARIO_SUFFIXES = ('.yaml', '.yml')
+"""The name endings of a scenario file that another file refers to (a spec's ``base``)."""
+
+
+def check_scenario_file(path: Union[str, Path]) -> Dict[str, Any]:
+    """The flat values of the scenario file ``path`` that another file names (a campaign
+    spec's ``base``), each checked against its declaration; else a :class:`ParameterError`.
+
+    The path must end in ``.yaml``/``.yml`` (a file such as ``/etc/shadow`` is refused unread)
+    and be a regular file within the size limit that holds a ``ros__parameters`` mapping of
+    declared keys only (:func:`read_ros_parameters`); no error quotes its content. The
+    cross-field rules are checked with the whole scenario (:func:`load_scenario`).
+    """
+    path = Path(path)
+    if path.suffix not in SCENARIO_SUFFIXES:
+        raise ParameterError(f'{path}: not a scenario file: the name must end in '
+                             f'{" or ".join(SCENARIO_SUFFIXES)}')
+    values = read_ros_parameters(path)
+    for key, value in values.items():
+        if key not in SPECS:
+            raise ParameterError(f'{path}: key {_key(key)} is not a hydro_ftc parameter'
+                                 f'{did_you_mean(key)}')
+        SPECS[key].check(value, str(path))
+    return values
 
 
 def _group_dataclass(group: str, values: Mapping[str, Any]) -> Any:
@@ -943,7 +907,7 @@ def validate(values: Mapping[str, Any], source: str = '<parameters>') -> Dict[st
     out = {}
     for key in values:
         if key not in SPECS:
-            raise ParameterError(f'{source}: key {key!r} is not a hydro_ftc parameter'
+            raise ParameterError(f'{source}: key {_key(key)} is not a hydro_ftc parameter'
                                  f'{did_you_mean(key)}')
     for key, spec in SPECS.items():
         if key not in values:

@@ -296,16 +296,15 @@ def find_run_domains(lock_path: str | None = None) -> list:
 def choose_domain(args: Any, env: Mapping[str, str] | None = None, lock_path: str | None = None
                   ) -> tuple[int, str]:
     """``(domain id, how it was found)`` - see the module docstring for the order."""
-    import json
+    from ..core.loader import load_json
     env = os.environ if env is None else env
     if args.domain_id is not None:
         return args.domain_id, '--domain-id'
     if getattr(args, 'run', None):
         path = os.path.join(args.run, 'run.json')
         try:
-            with open(path) as f:
-                return int(json.load(f)['domain_id']), f'{path} (domain_id)'
-        except (OSError, ValueError, KeyError, TypeError) as exc:
+            return int(load_json(path, 'run record')['domain_id']), f'{path} (domain_id)'
+        except (ValueError, KeyError, TypeError) as exc:   # InputError: one line naming it
             raise SystemExit(f'hydro-ftc monitor: --run {args.run}: no domain_id in {path} '
                              f'({exc})') from None
     if env.get('ROS_DOMAIN_ID', '').strip():

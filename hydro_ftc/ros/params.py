@@ -36,6 +36,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
 
+from ..core import loader
 from ..core import params as core
 from ..core.params import (DEFAULTS, NODE_DEFAULTS, NODE_SPECS, SPECS, ParameterError, Spec,
                            check_relations, did_you_mean, spec_of)
@@ -131,13 +132,13 @@ def _node_blocks(path: Union[str, Path], node_name: str) -> Dict[str, Any]:
     flat = {}
     order = sorted(doc, key=lambda k: (k not in ('/**', '/*'), str(k)))
     for key in order:
-        block = doc[key]
+        block, shown = doc[key], loader.describe_key(key)
         if not isinstance(block, dict) or not isinstance(block.get('ros__parameters'), dict):
-            raise ParameterError(f'{path}: key {key!r} has no ros__parameters mapping')
+            raise ParameterError(f'{path}: key {shown} has no ros__parameters mapping')
         if str(key) not in ('/**', '/*', f'/{node_name}', node_name):
             continue
         flat.update(core.flatten_parameters(block['ros__parameters'],
-                                            source=f'{path}: {key!r}.ros__parameters'))
+                                            source=f'{path}: {shown}.ros__parameters'))
     return flat
 
 
