@@ -54,6 +54,71 @@ def test_values_are_read_as_ros2_param_set_means_them():
     assert live._value('lockstep') == 'lockstep'
 
 
+@pytest.fixture
+def offline(monkeypatch):
+    """The live commands with joining the graph replaced: a bad argument must be refused
+    before (exit 2, one line)."""
+    def join(args):
+        raise AssertionError('joined the graph')
+    monkeypatch.setattr(live, '_join', join)
+
+
+@pytest.mark.parametrize('argv, words', [
+    (['param', 'set', '/plant', 'fault.cT', '1e-7'],
+     ["/plant has no parameter 'fault.cT'; did you mean 'fault.ct'?", 'live parameters of '
+      '/plant: fault.ct, fault.ext_leak_a_ct']),
+    (['param', 'set', 'detector', 'detector.persistance_s', '0.01'],
+     ["did you mean 'detector.persistence_s'?"]),
+    (['param', 'set', '/controller', 'fault.ct', '1e-7'],
+     ["/controller has no parameter 'fault.ct'; it is a parameter of /plant"]),
+    (['param', 'set', '/plant', 'plant.m_kg', '3.0'], ["'plant.m_kg' is read-only while the "
+                                                      "graph runs"]),
+    (['param', 'set', '/plant', 'fault.ct', '5'],
+     ["/plant: key 'fault.ct': value 5.0 outside the allowed range [0, 0.001] m^3/(s*sqrt(Pa))"]),
+    (['param', 'set', '/plant', 'fault.ct', 'lots'],
+     ["key 'fault.ct': value 'lots' is not a number; allowed range [0, 0.001]"]),
+    (['fault', 'set', '-1e-7'],
+     ["key 'fault.ct': value -1e-07 outside the allowed range [0, 0.001] m^3/(s*sqrt(Pa))"]),
+    (['fault', 'set', '1e-7', '--mu', '-2'], ["key 'fault.mu': value -2.0 outside the allowed "
+                                              "range"]),
+])
+def test_live_commands_refuse_bad_arguments_before_joining_the_graph(offline, capsys, argv,
+                                                                    words):
+    from hydro_ftc.app.cli import main
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and 'Traceback' not in err, err
+    for w in words:
+        assert w in err, (w, err)
+
+
+def test_live_values_get_the_declared_type(monkeypatch):
+    """``fault.ct 5`` was sent as an integer (rclpy: a type error); a float parameter gets a
+    float, a negative number is a value, not an option; other nodes' parameters pass."""
+    sent = []
+
+    def act_instead(prog, argv, build, act, check=None):
+        import argparse
+        ap = argparse.ArgumentParser()
+        build(ap)
+        live._common(ap)
+        args = ap.parse_args(live.negative_numbers_as_values(argv, ('--mu', '--timeout')))
+        check(args)
+        sent.append(args)
+        return 0
+    monkeypatch.setattr(live, '_run', act_instead)
+    assert live.param_main(['set', 'plant', 'fault.mu', '10']) == 0
+    assert sent[-1].node == '/plant' and sent[-1].value == 10.0
+    assert isinstance(sent[-1].value, float)
+    assert live.fault_main(['set', '0', '--mu', '5', '--timeout', '3']) == 0
+    assert sent[-1].values == {'fault.ct': 0.0, 'fault.mu': 5.0} and sent[-1].timeout == 3.0
+    assert live.param_main(['set', '/plant', 'fault.p1_bias_pa', '-5e3']) == 0
+    assert sent[-1].value == -5000.0
+    assert live.param_main(['set', '/other_robot', 'gain', '-1e-7']) == 0
+    assert sent[-1].value == -1e-7
+    assert live.param_main(['set', '/plant', 'use_sim_time', 'true']) == 0
+
+
 ECHO = re.compile(r'(ros2 topic echo [^`\n#]*/hydro/fault_flag[^`\n#]*)')
 
 
@@ -233,7 +298,8 @@ def test_hand_started_graph_fault_set_watch_clear_without_ros2():
         assert c.returncode == 0, c.stdout + c.stderr
         assert '/plant/clear_fault:' in c.stdout and '/detector/clear: alarm cleared' in c.stdout
         p = _cli(['param', 'set', '/plant', 'fault.ct', '-1.0', '--timeout', '20'], env)
-        assert p.returncode == 1 and 'refused' in p.stdout, p.stdout + p.stderr
+        assert p.returncode == 2 and 'allowed range [0, 0.001]' in p.stderr, \
+            p.stdout + p.stderr
     finally:
         for proc in procs.values():
             if proc.poll() is None:

@@ -11,7 +11,11 @@ executable does under ``ros2 run`` (same arguments, same parameter files). The o
 the graph's domain as the monitor finds it (``--domain-id``, else ``ROS_DOMAIN_ID``, else
 the live ``hydro-ftc run`` lease, else 0; :func:`hydro_ftc.ros.monitor_node.choose_domain`)
 and print what they did; exit code 0 on success, 1 when the node or service did not answer
-within ``--timeout`` (default 5 s), 2 on bad arguments.
+within ``--timeout`` (default 5 s), 2 on bad arguments. The arguments are checked before the
+graph is joined (:func:`checked_value`): a parameter of plant, controller or detector must be
+one the node declares ("did you mean" hint), live, and of its declared type and range (the
+value converted: ``fault.ct 5`` is 5.0, refused with the range); a negative number such as
+``fault set -1e-7`` is a value, not an option (:func:`negative_numbers_as_values`).
 """
 from __future__ import annotations
 
@@ -76,6 +80,61 @@ def _value(text: str) -> Any:
         except ValueError:
             return value
     return value
+
+
+def checked_value(target: str, name: str, value: Any) -> Any:
+    """``value`` for parameter ``name`` of node ``target`` (e.g. '/plant'), checked before the
+    graph is asked: for one of the graph's nodes the name must be one it declares (else the
+    "did you mean" hint, or the node that has it), live (the others are read-only while it
+    runs) and the value of its declared type and range, converted (``5`` for a float
+    parameter is 5.0: rclpy would refuse an integer as a type error). Any other node's
+    parameter passes unchecked. :class:`~hydro_ftc.core.params.ParameterError` otherwise."""
+    from ..core.loader import describe_key
+    from ..core.params import ParameterError, did_you_mean, spec_of
+    from ..ros.params import NODE_GROUPS, ROS_BUILTIN, WRITABLE, node_parameter_names
+    node = target.lstrip('/')
+    if node not in NODE_GROUPS or name in ROS_BUILTIN:
+        return value
+    live = sorted(WRITABLE[node])
+    if name not in node_parameter_names(node):
+        owners = [f'/{n}' for n in NODE_GROUPS if name in node_parameter_names(n)]
+        where = (f'; it is a parameter of {", ".join(owners)}' if owners else
+                 did_you_mean(name, node_parameter_names(node)))
+        raise ParameterError(f'{target} has no parameter {describe_key(name)}{where}; the live '
+                             f'parameters of {target}: {", ".join(live)}')
+    if name not in live:
+        raise ParameterError(f'{target}: {name!r} is read-only while the graph runs (set it in '
+                             f'the scenario or with --set before the run); the live parameters '
+                             f'of {target}: {", ".join(live)}')
+    return spec_of(name).check(value, target)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def negative_numbers_as_values(argv: list[str], options: tuple[str, ...]) -> list[str]:
+    """``argv`` with negative numbers kept as values: argparse takes ``-1e-7`` for an option
+    (its negative-number rule knows no exponent) and then says "arguments are required".
+    After one of ``options`` such a number becomes ``--opt=-1e-7``; elsewhere it is moved
+    behind ``--`` (positional)."""
+    out: list[str] = []
+    tail: list[str] = []
+    i = 0
+    while i < len(argv):
+        token = argv[i]
+        if token in options and i + 1 < len(argv) and argv[i + 1].startswith('-') \
+                and _is_number(argv[i + 1]):
+            out.append(f'{token}={argv[i + 1]}')
+            i += 2
+            continue
+        (tail if token.startswith('-') and _is_number(token) else out).append(token)
+        i += 1
+    return out + (['--', *tail] if tail else [])
 
 
 def set_parameters(node: Any, target: str, values: dict[str, Any], timeout_s: float
@@ -147,11 +206,20 @@ def _common(ap: argparse.ArgumentParser) -> None:
 
 def _run(prog: str, argv: list[str] | None,
          build: Callable[[argparse.ArgumentParser], None],
-         act: Callable[[Any, argparse.Namespace], int]) -> int:
+         act: Callable[[Any, argparse.Namespace], int],
+         check: Callable[[argparse.Namespace], None] | None = None) -> int:
+    from ..core.params import ParameterError
     ap = argparse.ArgumentParser(prog=prog)
     build(ap)
     _common(ap)
-    args = ap.parse_args(argv)
+    args = ap.parse_args(negative_numbers_as_values(
+        list(sys.argv[1:] if argv is None else argv), ('--mu', '--timeout', '--domain-id')))
+    try:
+        if check is not None:
+            check(args)       # bad arguments: exit 2 before the graph is joined
+    except ParameterError as exc:
+        print(f'{prog}: {exc}', file=sys.stderr)
+        return 2
     rclpy, node, domain, how = _join(args)
     print(f'{prog}: ROS_DOMAIN_ID {domain} ({how})', file=sys.stderr)
     try:
@@ -186,11 +254,14 @@ def param_main(argv: list[str] | None = None) -> int:
         ap.add_argument('name', help='parameter, e.g. fault.ct')
         ap.add_argument('value', help='value (YAML scalar: 4.5e-7, true, 10)')
 
+    def check(args: argparse.Namespace) -> None:
+        args.node = args.node if args.node.startswith('/') else '/' + args.node
+        args.value = checked_value(args.node, args.name, _value(args.value))
+
     def act(node: Any, args: argparse.Namespace) -> int:
-        target = args.node if args.node.startswith('/') else '/' + args.node
-        return _print_results('hydro-ftc param', target, set_parameters(
-            node, target, {args.name: _value(args.value)}, args.timeout))
-    return _run('hydro-ftc param set', argv[1:], build, act)
+        return _print_results('hydro-ftc param', args.node, set_parameters(
+            node, args.node, {args.name: args.value}, args.timeout))
+    return _run('hydro-ftc param set', argv[1:], build, act, check)
 
 
 def fault_main(argv: list[str] | None = None) -> int:
@@ -202,17 +273,19 @@ def fault_main(argv: list[str] | None = None) -> int:
         return 2
     if argv[0] == 'set':
         def build(ap: argparse.ArgumentParser) -> None:
-            ap.add_argument('ct', type=float, help='fault coefficient C_t, m^3/(s sqrt(Pa)) '
-                                                   '(e.g. 4.5e-7 = the paper\'s Case 1)')
-            ap.add_argument('--mu', type=float, default=None, help='growth rate mu (1/s)')
+            ap.add_argument('ct', help='fault coefficient C_t, m^3/(s sqrt(Pa)) (e.g. 4.5e-7 = '
+                                       'the paper\'s Case 1)')
+            ap.add_argument('--mu', default=None, help='growth rate mu (1/s)')
+
+        def check(args: argparse.Namespace) -> None:
+            args.values = {'fault.ct': checked_value('/plant', 'fault.ct', _value(args.ct))}
+            if args.mu is not None:
+                args.values['fault.mu'] = checked_value('/plant', 'fault.mu', _value(args.mu))
 
         def act(node: Any, args: argparse.Namespace) -> int:
-            values = {'fault.ct': args.ct}
-            if args.mu is not None:
-                values['fault.mu'] = args.mu
             return _print_results('hydro-ftc fault', '/plant',
-                                  set_parameters(node, '/plant', values, args.timeout))
-        return _run('hydro-ftc fault set', argv[1:], build, act)
+                                  set_parameters(node, '/plant', args.values, args.timeout))
+        return _run('hydro-ftc fault set', argv[1:], build, act, check)
 
     def act_clear(node: Any, args: argparse.Namespace) -> int:
         code = 0
