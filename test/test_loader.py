@@ -122,7 +122,7 @@ def test_an_anchor_without_an_alias_and_an_inline_merge_are_read():
 def test_alias_values_of_the_command_line_and_a_bags_qos_string_are_refused():
     with pytest.raises(ParameterError, match="--set: key 'fault.ct': cannot parse value"):
         parse_assignment('fault.ct=[&a [1.0], *a]')
-    with pytest.raises(yaml.YAMLError, match='aliases'):
+    with pytest.raises(ValueError, match='offered_qos_profiles: not valid YAML: .*aliases'):
         normalize_profiles('- &p {depth: 1}\n- *p\n')
 
 

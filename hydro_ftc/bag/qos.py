@@ -81,7 +81,11 @@ def normalize_profiles(value: Any) -> list[dict]:
     if value is None or value == '':
         return []
     if isinstance(value, str):
-        value = loader.yaml_document(value) or []   # no aliases: a bag is a user's file
+        try:                    # no aliases: a bag is a user's file
+            value = loader.yaml_document(value) or []
+        except yaml.YAMLError as exc:   # one line for the tools' ValueError handlers
+            raise ValueError(f'offered_qos_profiles: not valid YAML: '
+                             f'{loader.yaml_reason(exc)}') from None
     if not isinstance(value, (list, tuple)):
         value = [value]
     return [profile_from_qos(item) for item in value]
