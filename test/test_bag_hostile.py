@@ -150,3 +150,29 @@ def test_an_unclosed_bag_is_analysed_up_to_its_damage_and_says_so(run_dir):
     note = [w for w in run.warnings if w.startswith(f'{mcap}: not closed properly')]
     assert note and 'hydro-ftc bag repair' in note[0], run.warnings
     assert 0 < run.metrics()['samples'] < 2000
+
+
+def test_an_alias_in_a_channels_qos_string_is_named_not_expanded(tmp_path, capsys):
+    """The QoS string of an MCAP channel is YAML from the file: bag info and bag repair (which
+    read it when no metadata.yaml is left) refuse an alias with exit 2, naming the file and
+    the channel (4df4187 expanded it: exit 0)."""
+    from mcap.writer import Writer
+    bag = tmp_path / 'bag'
+    bag.mkdir()
+    with open(bag / 'bag_0.mcap', 'wb') as stream:
+        writer = Writer(stream)
+        writer.start(profile='ros2', library='test')
+        schema = writer.register_schema(name='std_msgs/msg/Bool', encoding='ros2msg',
+                                        data=b'bool data')
+        channel = writer.register_channel(
+            topic='/hydro/fault_flag', message_encoding='cdr', schema_id=schema,
+            metadata={'offered_qos_profiles': '- &p {depth: 1}\n- *p\n'})
+        writer.add_message(channel_id=channel, log_time=1, publish_time=1,
+                           data=b'\x00\x01\x00\x00\x01', sequence=0)
+        writer.finish()
+    assert repair.info_main([str(bag)]) == 2
+    assert repair.repair_main([str(bag)]) == 2
+    err = capsys.readouterr().err
+    assert err.count(f"{bag / 'bag_0.mcap'}: channel '/hydro/fault_flag': offered_qos_profiles: "
+                     f"not valid YAML: an alias") == 2, err
+    assert not (bag / 'metadata.yaml').exists()

@@ -27,6 +27,7 @@ import sys
 from typing import Any
 from dataclasses import dataclass
 
+from ..core.loader import describe
 from .metadata import (METADATA_FILE, PARAMS_FILE, BagFormatError, TopicStats, build_metadata,
                        find_params_file, path_inside, read_metadata_file, write_metadata_file)
 from .qos import normalize_profiles
@@ -74,12 +75,16 @@ class RepairResult:
     backup: str = ''
 
 
-def _topic_from_channel(channel: Channel, schemas: dict[int, Schema]) -> TopicStats:
+def _topic_from_channel(channel: Channel, schemas: dict[int, Schema], path: str) -> TopicStats:
     schema = schemas.get(channel.schema_id)
+    try:
+        profiles = normalize_profiles(channel.metadata.get('offered_qos_profiles'))
+    except ValueError as exc:   # not YAML, an alias, not a profile: the file is damaged
+        raise BagFormatError(f'{path}: channel {describe(channel.topic)}: {exc}') from None
     return TopicStats(
         name=channel.topic,
         type=schema.name if schema else '',
-        offered_qos_profiles=normalize_profiles(channel.metadata.get('offered_qos_profiles')),
+        offered_qos_profiles=profiles,
         type_description_hash=channel.metadata.get('topic_type_hash', ''),
         serialization_format=channel.message_encoding)
 
@@ -180,7 +185,7 @@ def _copy(path: str, dest_dir: str, probe: ScanState) -> tuple[dict, ScanState]:
             elif isinstance(record, Channel):
                 channels[record.id] = record
                 if record.schema_id in schemas and not writer.has_topic(record.topic):
-                    _declare(writer, record, schemas)  # (schemaless channels are not ROS)
+                    _declare(writer, record, schemas, path)  # (schemaless: not ROS)
     except BaseException:
         try:
             writer.close()
@@ -190,9 +195,10 @@ def _copy(path: str, dest_dir: str, probe: ScanState) -> tuple[dict, ScanState]:
     return writer.close(), state
 
 
-def _declare(writer: BagWriter, channel: Channel, schemas: dict[int, Schema]) -> None:
+def _declare(writer: BagWriter, channel: Channel, schemas: dict[int, Schema], path: str
+             ) -> None:
     """Declare ``channel`` in ``writer`` with the schema text and QoS found in the file."""
-    topic = _topic_from_channel(channel, schemas)
+    topic = _topic_from_channel(channel, schemas, path)
     schema = schemas.get(channel.schema_id)
     writer.add_topic(topic.name, topic.type, topic.offered_qos_profiles,
                      message_definition=schema.data.decode('utf-8') if schema else '',
@@ -216,7 +222,7 @@ def _metadata_from_scan(path: str, write: bool = True) -> dict:
         elif isinstance(record, Channel):
             channels[record.id] = record
             if record.topic not in topics:  # in registration order, like the writer
-                topics[record.topic] = _topic_from_channel(record, schemas)
+                topics[record.topic] = _topic_from_channel(record, schemas, path)
     if not state.complete:
         custom['repair_stop_reason'] = state.stop_reason
     info = build_metadata(os.path.basename(path), topics.values(), state.messages,
