@@ -87,3 +87,44 @@ def test_public_functions_annotated(package):
         sys.path.remove(str(ROOT / 'tools'))
     done, total, missing = annotation_coverage.coverage(package)
     assert total > 0 and not missing, f'{package}: {done}/{total} annotated; not: {missing}'
+
+
+LOADER = 'hydro_ftc/core/loader.py'
+PARSERS = {('yaml', 'load'), ('yaml', 'safe_load'), ('yaml', 'full_load'),
+           ('yaml', 'unsafe_load'), ('yaml', 'load_all'), ('yaml', 'safe_load_all'),
+           ('yaml', 'parse'), ('yaml', 'compose'), ('json', 'load')}
+READS = {'read_text', 'read_bytes', 'read'}
+
+
+def _own_parsers(text, name):
+    """Lines where the module ``text`` parses YAML itself or JSON straight from a file
+    (``json.load``, ``json.loads(x.read_text())``); JSON of a message string passes."""
+    found = []
+    for node in ast.walk(ast.parse(text)):
+        if not isinstance(node, ast.Call) or not isinstance(node.func, ast.Attribute):
+            continue
+        owner = node.func.value
+        pair = (owner.id if isinstance(owner, ast.Name) else '', node.func.attr)
+        from_file = pair == ('json', 'loads') and node.args and \
+            isinstance(node.args[0], ast.Call) and \
+            getattr(node.args[0].func, 'attr', None) in READS
+        if pair in PARSERS or from_file:
+            found.append(f'{name}:{node.lineno} {".".join(pair)}(...)')
+    return found
+
+
+def test_every_file_is_read_by_the_one_loader():
+    """Issue 27 case 9: scenarios, specs, params.yaml, metadata.yaml, run.json, ... go through
+    hydro_ftc.core.loader (size limit, regular file, no YAML aliases, one-line errors); on
+    4df4187 metadata.py, qos.py, live.py, monitor_node.py, the campaign's runner and table and
+    bag/schema.py each parsed by themselves."""
+    found = []
+    for path in sorted((ROOT / 'hydro_ftc').rglob('*.py')):
+        name = path.relative_to(ROOT).as_posix()
+        if name != LOADER:
+            found += _own_parsers(path.read_text(), name)
+    assert not found, 'read files with hydro_ftc.core.loader (load_yaml, load_json, ' \
+        'yaml_document): ' + ', '.join(found)
+    probe = ('yaml.safe_load(text)\nd = json.loads(Path(p).read_text())\n'
+             'm = json.loads(msg.data)\nwith open(p) as f:\n    json.load(f)\n')
+    assert [f.split()[0] for f in _own_parsers(probe, 'x.py')] == ['x.py:1', 'x.py:2', 'x.py:5']
