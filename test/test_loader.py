@@ -119,6 +119,18 @@ def test_an_anchor_without_an_alias_and_an_inline_merge_are_read():
     assert loader.yaml_document('x: 1e-7') == {'x': 1e-07}     # YAML 1.2 floats, as before
 
 
+def test_libyaml_and_the_python_parser_read_every_shipped_file_alike(monkeypatch):
+    files = sorted((ROOT / 'config').rglob('*.yaml')) + sorted((ROOT / 'hydro_ftc').rglob(
+        '*.yaml'))
+    assert len(files) > 5 and loader._Loader is not loader._PyLoader   # libyaml installed
+    fast = [loader.load_yaml(f) for f in files]
+    monkeypatch.setattr(loader, '_Loader', loader._PyLoader)
+    assert [loader.load_yaml(f) for f in files] == fast
+    assert loader.yaml_document('a: 1e5\nb: [2.0e-3]') == {'a': 1e5, 'b': [2e-3]}
+    with pytest.raises(yaml.YAMLError, match='anchored at line 1, column 4'):
+        loader.yaml_document('a: &x [1]\nb: *x\n')
+
+
 def test_alias_values_of_the_command_line_and_a_bags_qos_string_are_refused():
     with pytest.raises(ParameterError, match="--set: key 'fault.ct': cannot parse value"):
         parse_assignment('fault.ct=[&a [1.0], *a]')

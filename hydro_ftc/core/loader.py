@@ -54,10 +54,10 @@ class AliasRefused(yaml.YAMLError):
     """A YAML document uses an alias (``*name``): refused, see the module docstring."""
 
     def __init__(self, mark: Any) -> None:
-        super().__init__('YAML aliases are not allowed')
         self.problem = (f'an alias (*name) repeats the value anchored at line {mark.line + 1}, '
                         f'column {mark.column + 1}; YAML aliases and merge keys are not '
                         f'allowed: write the value out')
+        super().__init__(self.problem)
         self.problem_mark = None
         self.context = None
 
@@ -111,7 +111,7 @@ class _PyLoader(yaml.reader.Reader, yaml.scanner.Scanner, yaml.parser.Parser,
 
 
 _Loader: Type[Any] = _PyLoader
-if getattr(yaml, '__with_libyaml__', False):   # libyaml parses ~10x faster; same result
+if getattr(yaml, '__with_libyaml__', False):   # libyaml: faster, the same documents (tested)
     from yaml.cyaml import CParser
 
     class _CLoader(CParser, _Constructor, _Resolver):  # type: ignore[misc]
