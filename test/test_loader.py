@@ -242,3 +242,11 @@ def test_describe_shows_scalars_and_only_the_size_of_the_rest():
     assert loader.describe(-10 ** 5000) == '-<~5001-digit integer>'
     assert loader.describe_key('fault.ct') == "'fault.ct'"
     assert loader.describe_key('root:x:1') == '<a key of 8 characters that is not a name>'
+
+
+def test_a_long_base_path_that_does_not_exist_is_still_named(tmp_path):
+    """A path is no content: a missing base is shown in full (up to 400 characters), not as
+    "a string of N characters" (how ccadccc showed any string longer than 58)."""
+    base = str(tmp_path / ('d' * 80) / 'nowhere.yaml')
+    with pytest.raises(SpecError, match=f"key 'base': scenario file '{base}' not found"):
+        load_spec(_write(tmp_path / 'spec.yaml', f'name: s\nbase: {base}\n'))

@@ -340,8 +340,8 @@ def parse_spec(doc: Any, path: str = '<spec>', base_dir: str | Path | None = Non
             rel = (Path(base_dir) / cand) if base_dir is not None else cand
             cand = rel if rel.is_file() or not cand.is_file() else cand
         if not cand.is_file():
-            _fail(path, 'base', f'scenario file {_d(base)} not found (relative paths are taken '
-                                f'from the spec file\'s directory)')
+            _fail(path, 'base', f'scenario file {_d(base, 400)} not found (relative paths are '
+                                f'taken from the spec file\'s directory)')
         try:
             check_scenario_file(cand)
         except ParameterError as exc:
