@@ -2,6 +2,7 @@
 command like campaign does for keys (one helper), a wrong scenario path lists the scenarios
 there are, and analyze takes a run folder or the bag's .mcap file."""
 import json
+import os
 import shutil
 
 import pytest
@@ -30,6 +31,18 @@ def test_a_mistyped_command_names_the_one_meant(capsys):
     assert "unknown command 'simulte'; did you mean 'simulate'?" in capsys.readouterr().err
     assert cli.main(['bag', 'infos', 'x']) == 2
     assert "did you mean 'info'?" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('main, name', [(run.main, 'run'), (simulate.main, 'simulate')])
+def test_a_scenario_that_is_no_regular_file_is_named_so(main, name, tmp_path, capsys):
+    """A FIFO or /dev/zero exists: 4df4187 said "does not exist" and listed the scenarios."""
+    os.mkfifo(tmp_path / 'fifo.yaml')
+    (tmp_path / 'zero.yaml').symlink_to('/dev/zero')
+    for path in (tmp_path / 'fifo.yaml', tmp_path / 'zero.yaml'):
+        assert main([str(path), '--out', str(tmp_path / 'o')]) == 2
+        err = capsys.readouterr().err
+        assert f'scenario {path}: is not a regular file (a FIFO, a device or a socket)' in err
+        assert 'does not exist' not in err
 
 
 @pytest.mark.parametrize('main, name', [(run.main, 'run'), (simulate.main, 'simulate')])

@@ -49,6 +49,9 @@ def check_scenario_path(text: str) -> Path:
     path = Path(text)
     if path.is_file():
         return path
+    if path.exists() and not path.is_dir():
+        raise ParameterError(f'scenario {text}: is not a regular file (a FIFO, a device or a '
+                             f'socket); give a .yaml scenario file')
     where: Optional[Path]
     if path.is_dir():
         where, what = path, 'is a directory, not a scenario file'
