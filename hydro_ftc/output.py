@@ -27,7 +27,6 @@ Use::
 from __future__ import annotations
 
 import errno
-import json
 import os
 import shutil
 import tempfile
@@ -75,11 +74,12 @@ def is_run_record(path: str | os.PathLike[str]) -> bool:
     """True if ``path`` is a ``run.json`` written by ``hydro-ftc run``: a regular file (not a
     link) of at most 4 MiB holding a JSON object with ``format`` :data:`RUN_FORMAT`, or (runs
     before the format key) every key a run record has always had."""
+    from .core.loader import load_json
     p = Path(path)
     try:
-        if p.is_symlink() or not p.is_file() or p.stat().st_size > 4 << 20:
+        if p.is_symlink() or not p.is_file():
             return False
-        record = json.loads(p.read_text(encoding='utf-8'))
+        record = load_json(p, 'run record', limit=4 << 20)
     except (OSError, ValueError):
         return False
     if not isinstance(record, dict):

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Sequence, TextIO
 
 import yaml
 
+from ..core.loader import load_json
 from .expand import build_scenarios, expand
 from .table import ResultsTable, columns_for, indices
 
@@ -314,9 +315,9 @@ def run_campaign(spec: Spec, out_dir: str | Path, workers: int = 1, scheduler: s
     # time is the sum of its parts, not the last part's (issue 28)
     record = out / 'campaign.json'
     try:
-        sessions = json.loads(record.read_text()).get('sessions', [])
+        sessions = load_json(record, 'campaign record').get('sessions', [])
         sessions = [x for x in sessions if isinstance(x, dict)]
-    except (OSError, ValueError, AttributeError):
+    except (ValueError, AttributeError):   # InputError: absent, not a regular file, not JSON
         sessions = []
     sessions.append(dict(summary))
     summary['sessions'] = len(sessions)
