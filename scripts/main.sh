@@ -21,5 +21,5 @@ fi
 echo
 echo "bag:     $out/bag   (.venv/bin/hydro-ftc bag info $out/bag; with a ROS 2 install also ros2 bag info)"
 echo "plots:   .venv/bin/hydro-ftc bag export $out/bag --format mcap --out $out/plot, then open $out/plot/*.mcap"
-echo "         in Foxglove / PlotJuggler with docs/layouts/ (README: Plotting in Foxglove / PlotJuggler)"
+echo "         in Foxglove / PlotJuggler with docs/layouts/ (docs/topics.md: Plotting in Foxglove / PlotJuggler)"
 echo "report:  $out/report/report.html  (metrics: $out/report/metrics.json)"

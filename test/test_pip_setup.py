@@ -58,17 +58,19 @@ ECHO = re.compile(r'(ros2 topic echo [^`\n#]*/hydro/fault_flag[^`\n#]*)')
 
 
 def _readme_echo():
-    """The README's ``ros2 topic echo`` commands of the latched flag: (recommended - the
-    table row and the code block -, the ``--no-daemon --spin-time`` alternative, the plain
-    one it warns about)."""
+    """The documented ``ros2 topic echo`` commands of the latched flag: (recommended - the
+    README's table row and code block, and the code block of docs/ros2.md -, the
+    ``--no-daemon --spin-time`` alternative and the plain one docs/ros2.md warns about)."""
     text = (ROOT / 'README.md').read_text()
+    notes = (ROOT / 'docs' / 'ros2.md').read_text()
     table = [ln for ln in text.splitlines() if ln.startswith('| `ros2 topic echo')]
     block = [ln.strip() for ln in text.splitlines() if ln.startswith('ros2 topic echo')]
-    found = [c.strip() for c in ECHO.findall(text)]
+    block += [ln.strip() for ln in notes.splitlines() if ln.startswith('ros2 topic echo')]
+    found = [c.strip() for c in ECHO.findall(text + '\n' + notes)]
     spin = [c for c in found if '--spin-time' in c]
     plain = [c for c in found if c == 'ros2 topic echo --once /hydro/fault_flag']
-    assert len(table) == 1 and len(block) == 1 and spin and plain, found
-    return [ECHO.search(table[0]).group(1).strip(), block[0]], spin, plain
+    assert len(table) == 1 and len(block) == 2 and spin and plain, found
+    return [ECHO.search(table[0]).group(1).strip(), *block], spin, plain
 
 
 def test_documented_echo_gets_the_latched_flag_under_ros2cli_logic():
@@ -86,7 +88,7 @@ def test_documented_echo_gets_the_latched_flag_under_ros2cli_logic():
     from hydro_ftc.ros.qos import LATCHED
     from ros2cli_echo import choose_qos, gets_latched_sample, parse
     recommended, spin, plain = _readme_echo()
-    assert recommended[0] == recommended[1], recommended        # table and code block agree
+    assert len(set(recommended)) == 1, recommended     # table and code blocks agree
     for cmd in recommended:
         args = parse(cmd)                           # ros2cli's options: a typo is an error
         assert args.once and args.message_type == 'std_msgs/msg/Bool', cmd  # no type lookup
