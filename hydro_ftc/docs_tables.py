@@ -4,7 +4,10 @@
   :data:`~hydro_ftc.core.params.NODE_SPECS` (key, type, default, allowed, unit, live,
   description) -> docs/parameters.md;
 * ``records``: every per-sample record of :data:`hydro_ftc.core.topics.RECORDS` (topic,
-  layout, fields) -> docs/architecture.md.
+  layout, fields) -> docs/architecture.md;
+* ``campaigns``: every spec of config/campaigns/ with its number of runs and scenario-seconds
+  (:func:`hydro_ftc.campaign.expand.count_runs`, :func:`~hydro_ftc.campaign.expand.
+  scenario_seconds`: what ``hydro-ftc campaign SPEC --dry-run`` says) -> docs/campaigns.md.
 
 A generated table sits between ``<!-- BEGIN GENERATED NAME ... -->`` and
 ``<!-- END GENERATED NAME -->`` in its file. ``python -m hydro_ftc.docs_tables`` rewrites the
@@ -69,9 +72,28 @@ def record_table() -> str:
     return '\n'.join(lines)
 
 
+def campaign_specs(root: Path = ROOT) -> List[Path]:
+    """The campaign specs shipped in config/campaigns/, sorted."""
+    return sorted((root / 'config' / 'campaigns').glob('*.yaml'))
+
+
+def campaign_table() -> str:
+    """Markdown table of the shipped campaign specs: runs, their breakdown, scenario-seconds."""
+    from .campaign.expand import count_runs, scenario_seconds
+    from .campaign.spec import load_spec
+    lines = ['| spec | runs | = | scenario-seconds |', '|---|---|---|---|']
+    for path in campaign_specs():
+        spec = load_spec(str(path))
+        total, text = count_runs(spec)
+        lines.append(f'| `{path.relative_to(ROOT)}` | {total:,} | {text} | '
+                     f'{scenario_seconds(spec):,.0f} |')
+    return '\n'.join(lines)
+
+
 TABLES: Dict[str, Tuple[str, Callable[[], str]]] = {
     'parameters': ('docs/parameters.md', parameter_table),
     'records': ('docs/architecture.md', record_table),
+    'campaigns': ('docs/campaigns.md', campaign_table),
 }
 """name -> (file relative to the repository, generator)."""
 

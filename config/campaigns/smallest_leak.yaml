@@ -1,7 +1,7 @@
 # The smallest detectable leak resolved (docs/campaigns.md, "Results"): realistic.yaml's step
 # between C_t = 1e-8 (0.85 L/min, never detected) and 1.78e-8 (1.5 L/min, detected in 60-100 %)
 # refined to 9 log-spaced levels, abrupt fault (mu = 10), the three sensor grades, 20 seeds:
-# 3 x 9 x 20 = 540 runs of 10 s.
+# 3 x 10 (C_t = 0 and the 9 levels) x 20 = 600 runs of 10 s.
 #   hydro-ftc campaign config/campaigns/smallest_leak.yaml --workers 2 --out out/smallest_leak
 name: smallest_leak
 description: C_t 1e-8 .. 1.78e-8 (0.85-1.5 L/min) x 3 sensor grades, mu = 10, 20 seeds

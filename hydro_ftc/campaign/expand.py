@@ -60,6 +60,29 @@ def count_runs(spec: Spec) -> tuple[int, str]:
     return total, text
 
 
+DURATION_KEY = 'sim.duration_s'
+
+
+def scenario_seconds(spec: Spec) -> float:
+    """Simulated seconds of all the runs of ``spec`` (each run's ``sim.duration_s``, summed),
+    from the spec's factors without expanding it: the work a campaign is."""
+    base = float(spec.base_scenario().flat()[DURATION_KEY])
+    n_grid = math.prod(len(v) for v in spec.grid.values()) if spec.grid else 1
+    drawn = ([float(r[DURATION_KEY]) for r in sample_random(spec)]
+             if DURATION_KEY in spec.random else None)
+    n_random = spec.random_n if spec.random else 1
+    total = 0.0
+    for point in spec.points or [{}]:     # a random value wins over the grid's, the grid's
+        if drawn is not None:              # over the point's (as in :func:`points`)
+            total += sum(drawn) * n_grid
+        elif DURATION_KEY in spec.grid:
+            values = spec.grid[DURATION_KEY]
+            total += sum(float(v) for v in values) * (n_grid // len(values)) * n_random
+        else:
+            total += float(point.get(DURATION_KEY, base)) * n_grid * n_random
+    return total * spec.repetitions
+
+
 def run_limit(available: int | None = None) -> int:
     """The most runs a campaign may have here: :data:`MAX_RUNS`, or fewer if half of the
     available memory (``available`` bytes; read from /proc/meminfo if None) holds fewer."""
