@@ -23,3 +23,4 @@ echo "bag:     $out/bag   (.venv/bin/hydro-ftc bag info $out/bag; with a ROS 2 i
 echo "plots:   .venv/bin/hydro-ftc bag export $out/bag --format mcap --out $out/plot, then open $out/plot/*.mcap"
 echo "         in Foxglove / PlotJuggler with docs/layouts/ (docs/topics.md: Plotting in Foxglove / PlotJuggler)"
 echo "report:  $out/report/report.html  (metrics: $out/report/metrics.json)"
+echo "index:   file://$(cd "$out" && pwd)/index.html  (one page linking all of the above)"

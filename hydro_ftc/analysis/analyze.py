@@ -27,7 +27,8 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from ..core.params import ParameterError
-from ..output import EXIT_OUTPUT, OutputError, Staged
+from ..index_page import announce, write_run_index
+from ..output import EXIT_OUTPUT, OutputError, Staged, is_run_record
 from .trace_from_bag import BagContentError, BagRun, load_run
 
 OUTPUT_ENTRIES = ('metrics.json', 'report.html', 'report.md', 'tracking.png', 'input.png')
@@ -244,6 +245,8 @@ def main(argv: list[str] | None = None) -> int:
     if report is not None:
         print(f'report: {stage.final(report)}', file=sys.stderr)
     print(f'metrics: {stage.final(stage.path / "metrics.json")}', file=sys.stderr)
+    if is_run_record(stage.out.parent / 'run.json'):  # RUN/report: the run's page links it
+        announce(write_run_index, stage.out.parent, lambda text: print(text, file=sys.stderr))
     return 0
 
 

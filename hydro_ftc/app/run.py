@@ -39,6 +39,7 @@ from typing import Any
 
 from ..graph_env import allocate_domain, confinement_settings, graph_environment
 from ..core.traffic import traffic_report
+from ..index_page import announce, write_run_index
 from ..output import RUN_FORMAT
 from ..core.params import ParameterError, load_scenario, parse_assignment, scenario_warnings
 from .cpu_placement import LOOP_NODES, cpu_placement
@@ -174,6 +175,7 @@ def _main(args: argparse.Namespace, claims: Any) -> int:
                           f'(details above and in run.json)')
         if not written:
             return 1
+        announce(write_run_index, out, console.error)  # the page of every output (also --quiet)
         if interrupted:
             return 130
         if run['completed'] and run['contaminated']:

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from ..core.params import ParameterError
+from ..index_page import announce, write_campaign_index
 from ..output import EXIT_OUTPUT, WRITE_ERRNOS, OutputError, check_workdir, write_error
 from .spec import load_spec
 from .table import RESULTS, SCHEMA, TableMismatch
@@ -106,6 +107,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f'{PROG}: {summary["runs"]} runs ({summary["new_runs"]} new) in '
           f'{summary["wall_s"]:.1f} s; table {out / RESULTS}'
           + (f'; report {summary["report"]}' if 'report' in summary else ''), file=sys.stderr)
+    done = [f'{summary["runs"]} runs ({summary["new_runs"]} new in this session)']
+    announce(lambda d: write_campaign_index(d, spec.name, done), out,
+             lambda text: print(f'{PROG}: {text}', file=sys.stderr))
     return 0
 
 
