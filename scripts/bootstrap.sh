@@ -18,18 +18,39 @@ if [ ! -x .venv/bin/python ]; then
 fi
 stamp=.venv/.hydro_ftc_deps
 want="$(cat requirements.txt requirements-dev.txt setup.py setup.cfg package.xml | sha256sum | cut -d' ' -f1)"
+t0=$SECONDS
+pip_log=.venv/.hydro_ftc_pip.log
 pip_install() {
-  # pip's own output, minus the notes about this machine's unused local index locations
-  .venv/bin/python -m pip install --disable-pip-version-check -q "$@" 2>&1 \
-    | { grep -v -e 'is ignored: it is neither a file nor a directory' || true; }
-  return "${PIPESTATUS[0]}"
+  # STEP WHAT ARGS...: a line for the step, then one per package pip collects and for what it
+  # installs, each with the seconds since bootstrap began; pip's whole output goes to
+  # $pip_log, and when pip fails its last lines are shown (minus the notes about this
+  # machine's unused local index locations)
+  local step="$1" what="$2" status=0
+  shift 2
+  echo "bootstrap: [$step] $what ..." >&2
+  .venv/bin/python -m pip install --disable-pip-version-check --progress-bar off "$@" 2>&1 \
+    | while IFS= read -r line; do
+        printf '%s\n' "$line" >>"$pip_log"
+        case "$line" in
+          Collecting*|"Installing collected packages"*|"Successfully installed"*)
+            printf 'bootstrap:   %4ss  %s\n' "$((SECONDS - t0))" "${line:0:160}" >&2 ;;
+        esac
+      done || status=$?
+  if [ "$status" -ne 0 ]; then
+    echo "bootstrap: [$step] pip failed (exit $status); the end of its output ($pip_log):" >&2
+    tail -n 40 "$pip_log" \
+      | { grep -v -e 'is ignored: it is neither a file nor a directory' || true; } >&2
+  fi
+  return "$status"
 }
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
-  echo "bootstrap: installing the pinned dependencies into .venv ..." >&2
-  pip_install --upgrade pip >/dev/null
-  pip_install -r requirements-dev.txt
-  pip_install --no-deps -e . >/dev/null
-  echo "$want" > "$stamp"
+  echo "bootstrap: installing the pinned dependencies into .venv (~2-3 min the first time)" >&2
+  : >"$pip_log"
+  pip_install 1/3 "upgrading pip" --upgrade pip
+  pip_install 2/3 "requirements-dev.txt: rclpy and the ROS 2 messages, numpy, numba, matplotlib, ..." -r requirements-dev.txt
+  pip_install 3/3 "hydro_ftc itself (editable)" --no-deps -e .
+  echo "$want" >"$stamp"
+  echo "bootstrap: dependencies installed in $((SECONDS - t0)) s (pip's output: $pip_log)" >&2
 fi
 # The compiled core (hydro_ftc/core/batch.py, numba): compiled here once, so that set-up pays
 # it (~20-30 s) and not the first test run, campaign or simulation. numba's on-disk cache

@@ -48,8 +48,9 @@ def _parser() -> argparse.ArgumentParser:
                          'simulate() per scenario (the equality check)')
     ap.add_argument('--quiet', action='store_true', help='no progress line')
     ap.add_argument('--dry-run', action='store_true',
-                    help='only say how many runs the spec makes (and whether they fit), run '
-                         'nothing')
+                    help='only say how many runs the spec makes (and whether they fit) and '
+                         'estimate their time from throughput measured on the 2-vCPU '
+                         'development VM; run nothing')
     return ap
 
 
@@ -67,6 +68,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(f'{PROG}: {spec.name}: {n_runs:,} runs ({count_runs(spec)[1]})', file=sys.stderr)
     if args.dry_run:
+        from .estimate import estimate_text
+        from .expand import scenario_seconds
+        from .runner import compile_notice, default_core
+        core = args.core or default_core()
+        cold = core == 'batch' and (compile_notice(core) or '').startswith('compiling')
+        print(f'{PROG}: {spec.name}: ' + estimate_text(
+            scenario_seconds(spec), args.workers, args.scheduler, core, cold), file=sys.stderr)
         return 0
     out = Path(args.out or Path('out') / 'campaigns' / spec.name)
     try:
