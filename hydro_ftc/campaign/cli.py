@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from ..core.params import ParameterError
+from ..index_page import announce, write_campaign_index
 from ..output import EXIT_OUTPUT, WRITE_ERRNOS, OutputError, check_workdir, write_error
 from .spec import load_spec
 from .table import RESULTS, SCHEMA, TableMismatch
@@ -47,8 +48,9 @@ def _parser() -> argparse.ArgumentParser:
                          'simulate() per scenario (the equality check)')
     ap.add_argument('--quiet', action='store_true', help='no progress line')
     ap.add_argument('--dry-run', action='store_true',
-                    help='only say how many runs the spec makes (and whether they fit), run '
-                         'nothing')
+                    help='only say how many runs the spec makes (and whether they fit) and '
+                         'estimate their time from throughput measured on the 2-vCPU '
+                         'development VM; run nothing')
     return ap
 
 
@@ -66,6 +68,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(f'{PROG}: {spec.name}: {n_runs:,} runs ({count_runs(spec)[1]})', file=sys.stderr)
     if args.dry_run:
+        from .estimate import estimate_text
+        from .expand import scenario_seconds
+        from .runner import compile_notice, default_core
+        core = args.core or default_core()
+        cold = core == 'batch' and (compile_notice(core) or '').startswith('compiling')
+        print(f'{PROG}: {spec.name}: ' + estimate_text(
+            scenario_seconds(spec), args.workers, args.scheduler, core, cold), file=sys.stderr)
         return 0
     out = Path(args.out or Path('out') / 'campaigns' / spec.name)
     try:
@@ -106,6 +115,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f'{PROG}: {summary["runs"]} runs ({summary["new_runs"]} new) in '
           f'{summary["wall_s"]:.1f} s; table {out / RESULTS}'
           + (f'; report {summary["report"]}' if 'report' in summary else ''), file=sys.stderr)
+    done = [f'{summary["runs"]} runs ({summary["new_runs"]} new in this session)']
+    announce(lambda d: write_campaign_index(d, spec.name, done), out,
+             lambda text: print(f'{PROG}: {text}', file=sys.stderr))
     return 0
 
 
