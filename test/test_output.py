@@ -357,3 +357,12 @@ def test_no_command_writes_through_a_link_or_outside_its_out(run_dir, tmp_path, 
         assert any(Path(path) == target for _, path, _ in seen), (name, seen)  # it was seen
         assert victim.read_text() == 'keep', name
         assert all((place / planted).is_symlink() for planted in ('o.partial', 'o.tmp')), name
+
+
+@pytest.mark.parametrize('name', ['../../escaped', '/abs', '.hidden', 'a b'])
+def test_a_campaign_name_never_leads_its_default_output_out_of_out_campaigns(tmp_path, name):
+    spec = tmp_path / 'spec.yaml'
+    spec.write_text(f'name: "{name}"\nbase: {ROOT / "config/scenarios/case1.yaml"}\n')
+    res = cli(['campaign', str(spec), '--dry-run'])
+    assert res.returncode == 2 and 'letters, digits' in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Sequence, TextIO
 import yaml
 
 from ..core.loader import load_json
+from ..output import write_text
 from .expand import build_scenarios, expand
 from .table import ResultsTable, columns_for, indices
 
@@ -264,7 +265,7 @@ def run_campaign(spec: Spec, out_dir: str | Path, workers: int = 1, scheduler: s
                          meta={'campaign': spec.name, 'runs': len(runs)})
     every = build_scenarios(spec, runs, base=base)   # every point valid before any output
     have = table.open()
-    (out / 'spec.yaml').write_text(_spec_copy(spec))
+    write_text(out / 'spec.yaml', _spec_copy(spec), force=True)
     todo = [r for r in runs if r.run_id not in have]
     scenarios = [every[r.index] for r in todo]
     bs = spec.batch_size
@@ -322,7 +323,6 @@ def run_campaign(spec: Spec, out_dir: str | Path, workers: int = 1, scheduler: s
     sessions.append(dict(summary))
     summary['sessions'] = len(sessions)
     summary['wall_s_total'] = sum(float(x.get('wall_s') or 0.0) for x in sessions)
-    from ..output import write_text
     write_text(record, json.dumps({'sessions': sessions}, indent=1) + '\n', force=True)
     if interrupted is not None:
         raise interrupted

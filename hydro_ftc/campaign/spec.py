@@ -40,6 +40,7 @@ import copy
 import hashlib
 import json
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
@@ -331,6 +332,10 @@ def parse_spec(doc: Any, path: str = '<spec>', base_dir: str | Path | None = Non
     name = doc.get('name', Path(path).stem)
     if not isinstance(name, str) or not name:
         _fail(path, 'name', f'expected a non-empty string, got {_d(name)}')
+    if not re.fullmatch(r'[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}', name):
+        # it names the default output folder out/campaigns/<name>: never a path out of it
+        _fail(path, 'name', f'{_d(name)}: letters, digits, "_", "-" and "." only (not first), '
+                            f'at most 100 characters')
     base = doc.get('base')
     if base is not None:
         if not isinstance(base, str):
