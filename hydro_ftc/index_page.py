@@ -17,7 +17,6 @@ page of a run or campaign folder.
 from __future__ import annotations
 
 import html
-import json
 import os
 import sys
 from pathlib import Path
@@ -56,8 +55,9 @@ def _present(root: Path, links: Sequence[Link]) -> List[Link]:
 
 
 def _read_json(path: Path) -> Any:
+    from .core.loader import load_json
     try:
-        return json.loads(path.read_text(encoding='utf-8'))
+        return load_json(path, 'JSON file', limit=4 << 20)
     except (OSError, ValueError):
         return None
 
