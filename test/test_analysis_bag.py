@@ -133,7 +133,7 @@ def test_analyze_cli_writes_metrics_figures_report(sims, runs):
     _, _, metrics = sims['ftc']
     proc = cli(['analyze', str(runs['ftc'])])
     assert proc.returncode == 0, proc.stderr
-    out = runs['ftc'].parent / 'analysis'
+    out = runs['ftc'].parent / 'report'
     written = json.loads((out / 'metrics.json').read_text())
     assert_metrics_equal(metrics, written, _keys(metrics), rel=0.0)
     assert written['timing']['topics'][topics.STATE]['missing'] == 0

@@ -68,7 +68,7 @@ def run_dir(tmp_path_factory, scenarios_dir):
 
 def test_analyze_of_a_run_folder_uses_its_bag(run_dir, capsys):
     assert analyze.main([str(run_dir), '--no-plots']) == 0
-    metrics = json.loads((run_dir / 'analysis' / 'metrics.json').read_text())
+    metrics = json.loads((run_dir / 'report' / 'metrics.json').read_text())
     assert metrics['bag'] == str(run_dir / 'bag') and metrics['controller'] == 'nrc'
     assert replay.main([str(run_dir), '--set', 'detector.persistence_s=0.01']) == 0
 

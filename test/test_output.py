@@ -366,3 +366,27 @@ def test_a_campaign_name_never_leads_its_default_output_out_of_out_campaigns(tmp
     res = cli(['campaign', str(spec), '--dry-run'])
     assert res.returncode == 2 and 'letters, digits' in res.stderr, res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+DEFAULT_OUTPUTS = {'run': 'out/{name}-{mode}-{stamp}', 'analyze': '<run>/report',
+                   'simulate': 'out/<scenario>', 'campaign': 'out/campaigns/<name>',
+                   'design-threshold': 'out/design_threshold/<L>lpm'}
+"""Every command's default output, as the README's "Commands" states it."""
+
+
+def test_every_default_output_is_under_out_as_the_readme_says(tmp_path):
+    from hydro_ftc.analysis.analyze import default_out
+    from hydro_ftc.app import run
+    assert run.DEFAULT_OUT == DEFAULT_OUTPUTS['run']
+    (tmp_path / 'r' / 'bag').mkdir(parents=True)
+    assert default_out(tmp_path / 'r' / 'bag') == tmp_path / 'r' / 'report'
+    readme = (ROOT / 'README.md').read_text()
+    assert '`run` -> `out/<scenario>-<mode>-<time>/`' in readme
+    assert '`analyze RUN` -> `RUN/report/`' in readme
+    for name in ('simulate', 'campaign', 'design-threshold'):
+        assert f'`{name}` -> `{DEFAULT_OUTPUTS[name]}/`' in readme, name
+    helps = {'simulate': 'default out/<scenario>', 'campaign': 'default out/campaigns/<name>',
+             'design-threshold': 'default out/design_threshold/<L>lpm'}
+    for name, text in helps.items():
+        res = cli([name, '--help'])
+        assert text in ' '.join(res.stdout.split()), name

@@ -2,7 +2,7 @@
 
 Reads only the bag, in one streaming pass without ROS (and the run's ``params.yaml`` beside
 it, see :mod:`hydro_ftc.analysis.trace_from_bag`) and writes into DIR (default
-``<run dir>/analysis``):
+``<run dir>/report``, where main.sh puts it too):
 
 * ``metrics.json`` - :func:`hydro_ftc.core.metrics.compute_metrics` of the rebuilt trace (the same
   keys and, for the same samples, the same numbers as ``hydro-ftc simulate``), plus
@@ -35,7 +35,7 @@ OUTPUT_ENTRIES = ('metrics.json', 'report.html', 'report.md', 'tracking.png', 'i
 """Entries every analysis writes into --out (the figures per controller come in addition)."""
 
 
-def default_out(bag_dir: Path, name: str = 'analysis') -> Path:
+def default_out(bag_dir: Path, name: str = 'report') -> Path:
     """``<run dir>/<name>`` for ``<run dir>/bag``, else ``<bag dir>_<name>``."""
     bag_dir = Path(bag_dir).resolve()
     if bag_dir.name == 'bag':
@@ -201,7 +201,7 @@ def _parser() -> argparse.ArgumentParser:
                                  description='metrics, figures and report of a recorded run')
     ap.add_argument('bag', help='bag directory (rosbag2: metadata.yaml + .mcap), a run '
                     'directory holding bag/ (hydro-ftc run --out DIR), or the bag\'s .mcap')
-    ap.add_argument('--out', default=None, help='output directory (default <run>/analysis)')
+    ap.add_argument('--out', default=None, help='output directory (default <run>/report)')
     ap.add_argument('--params', default=None,
                     help='parameter file of the run (default: params.yaml beside the bag)')
     ap.add_argument('--no-plots', action='store_true', help='write metrics.json only')

@@ -55,6 +55,8 @@ EXIT_CONTAMINATED = 3
 """Exit status of a run that completed but whose inputs were contaminated (``ok: false``,
 ``contaminated: true`` in run.json: a node rejected inputs or saw a publisher not of the graph
 on its input topics, :func:`hydro_ftc.core.traffic.traffic_report`)."""
+DEFAULT_OUT = 'out/{name}-{mode}-{stamp}'
+"""Where a run goes without --out: under out/, as every command's default output (README)."""
 RECORDER_APPEAR_S = 30.0
 STUCK_AFTER_DONE_S = GRACE_S + 10.0
 
@@ -67,7 +69,7 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
     ap.add_argument('--controller', choices=('nrc', 'ftc'), default=None,
                     help='override design.controller')
-    ap.add_argument('--out', help='output directory (default runs/<scenario>-<mode>-<time>)')
+    ap.add_argument('--out', help='output directory (default out/<scenario>-<mode>-<time>)')
     ap.add_argument('--overwrite', action='store_true',
                     help='if --out holds a previous run (bag, run.json), remove its files '
                          '(bag, run.json, params.yaml, graph.yaml, logs) first; without it such '
@@ -120,7 +122,8 @@ def _main(args: argparse.Namespace, claims: Any) -> int:
             print(f'hydro-ftc run: warning: {text}', file=sys.stderr)
         affinity = cpu_placement(args.cpus, args.mode)
         stamp = time.strftime('%Y%m%d-%H%M%S')
-        out = Path(args.out or f'runs/{scenario.name}-{args.mode}-{stamp}').resolve()
+        out = Path(args.out or DEFAULT_OUT.format(name=scenario.name, mode=args.mode,
+                                                   stamp=stamp)).resolve()
         claims.append(claim_out_dir(out))  # held until the run ends: one run per directory
         removed = prepare_out_dir(out, overwrite=args.overwrite)
         record = not args.no_record
