@@ -65,6 +65,23 @@ def test_says_so_when_nothing_arrives_and_shows_simulated_time():
     assert 'no message on ROS_DOMAIN_ID 17 for 5 s' in plain_line(st, 9.0, 17, now=105.0)
 
 
+def test_after_the_graph_ended_a_fault_is_shown_stale_not_live():
+    """A monitor left running after the graph ended showed "I_m = 1 FAULT" with frozen values
+    as if live (issue 28): past SILENCE_S without a message the flag says it is the last value."""
+    from hydro_ftc.ros.monitor_node import SILENCE_S
+    st = MonitorState()
+    st.on_detector(_det(2500, 1))
+    st.on_flag(True)
+    st.last_rx = 100.0
+    live = '\n'.join(render(st, 6.0, color=False, domain=17, now=100.0 + SILENCE_S - 0.5))
+    assert 'I_m = 1  FAULT' in live and 'STALE' not in live
+    ended = '\n'.join(render(st, 60.0, color=False, domain=17, now=100.0 + SILENCE_S + 7.0))
+    assert 'I_m = 1  FAULT' not in ended
+    assert f'STALE: last I_m = 1, no data for {SILENCE_S + 7.0:.0f} s' in ended
+    assert 'I_m=1(stale)' in plain_line(st, 60.0, 17, now=100.0 + SILENCE_S + 7.0)
+    assert 'I_m=1 ' in plain_line(st, 6.0, 17, now=100.0)
+
+
 @pytest.fixture
 def run_holder(tmp_path):
     """A process holding a domain lease as ``hydro-ftc run`` does (its command line has

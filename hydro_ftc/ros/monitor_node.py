@@ -181,6 +181,14 @@ def _silence_text(state: MonitorState, domain: Any, uptime_s: float, now: float 
     return ''
 
 
+def _stale_s(state: MonitorState, now: float | None) -> float | None:
+    """Seconds since the last message when that is more than SILENCE_S (the graph ended or
+    stalled: what is shown is the last received, not the present), else None."""
+    if now is None or state.last_rx is None or now - state.last_rx <= SILENCE_S:
+        return None
+    return now - state.last_rx
+
+
 def _transition_lines(state: MonitorState) -> list[str]:
     out = []
     for k, t, value, source in state.transitions[-MAX_TRANSITIONS:]:
@@ -202,8 +210,12 @@ def render(state: MonitorState, uptime_s: float = 0.0, rates: Mapping[str, float
     det, ctl = state.detector or {}, state.controller or {}
     i_m = state.flag if state.flag is not None else (
         bool(det.get('i_m', 0.0) > 0.5) if det else None)
+    stale = _stale_s(state, now)
     flag = '-' if i_m is None else (c(RED + BOLD, 'I_m = 1  FAULT') if i_m
                                     else c(GREEN, 'I_m = 0  ok'))
+    if stale is not None and i_m is not None:  # never a live-looking FAULT after the end
+        flag = c(YELLOW, f'STALE: last I_m = {int(i_m)}, no data for {stale:.0f} s (the values '
+                         'below are the last received, not the present)')
     v3, vr = det.get('v3'), det.get('vr')
     ratio = v3 / vr if (v3 is not None and vr) else None
     raw = det.get('raw_violation')
@@ -252,8 +264,9 @@ def plain_line(state: MonitorState, uptime_s: float = 0.0, domain: Any = None,
     trans = (f' last_transition t={_num(last[1], ".4f")} k={_num(last[0], ".0f")}'
              f'->{int(last[2])}' if last else '')
     quiet = _silence_text(state, domain, uptime_s, now)
+    stale = '(stale)' if _stale_s(state, now) is not None and i_m is not None else ''
     return (f't={_num(det.get("t_s"), ".3f")} k={_num(det.get("sample"), ".0f")} '
-            f'I_m={"-" if i_m is None else int(i_m)} '
+            f'I_m={"-" if i_m is None else int(i_m)}{stale} '
             f'V3={_num(v3)} Vr={_num(vr)} V3/Vr={_num(ratio, ".3g")} '
             f'theta_hat={_num(ctl.get("theta_hat"))} '
             f'leak_est_lpm={_num(ctl.get("leak_lpm_est"), ".3f")}'
