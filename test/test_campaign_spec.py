@@ -129,8 +129,17 @@ def test_example_specs_are_valid():
     for path in sorted((ROOT / 'config' / 'campaigns').glob('*.yaml')):
         spec = load_spec(path)
         runs = ex.expand(spec)
-        assert runs, path
-        ex.build_scenarios(spec, runs[:3])
+        # every point repeated spec.repetitions times, one id a run
+        assert len(runs) % spec.repetitions == 0 and len(runs) >= spec.repetitions, path
+        assert len({r.run_id for r in runs}) == len(runs), path
+        assert [r.rep for r in runs[:spec.repetitions]] == list(range(spec.repetitions)), path
+        scens = ex.build_scenarios(spec, runs[:3])
+        assert len(scens) == len(runs[:3])
+        for run, scen in zip(runs[:3], scens):   # the run's values are in its scenario
+            for key, value in run.values.items():
+                group, name = key.split('.', 1)
+                assert getattr(getattr(scen, group), name) == SPECS[key].check(value, 'x'), \
+                    (path, key)
 
 
 def test_table_values_round_trip():

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from hydro_ftc.core.controller import Controller, DesignModel, input_gain, model_terms
+from hydro_ftc.core.controller import Controller, DesignModel, input_gain
 from hydro_ftc.core.detector import decay_rate, threshold_vr
 from hydro_ftc.core.params import load_scenario
 from hydro_ftc.core.trajectory import paper_trajectory
@@ -22,6 +22,14 @@ def test_input_gain_positive_over_admissible_box():
     ps = np.linspace(p.pr_pa + eps, p.ps_pa - eps, 9)
     for y, p1, p2, sign in itertools.product(ys, ps, ps, (True, False)):
         assert input_gain(dm, y, p1, p2, sign) > 0.0
+    # f1 of (18) with R1, R2 of (15) at one state, u >= 0 and u < 0
+    y, p1, p2 = 0.02, 4.0e6, 2.5e6
+    v1, v2 = p.v01_m3 + p.a1_m2 * y, p.v02_m3 - p.a2_m2 * y
+    g = p.beta_e_pa * p.kq * p.ki_apv
+    pos = (p.a1_m2 * math.sqrt(p.ps_pa - p1) / v1 + p.a2_m2 * math.sqrt(p2 - p.pr_pa) / v2) * g
+    neg = (p.a1_m2 * math.sqrt(p1 - p.pr_pa) / v1 + p.a2_m2 * math.sqrt(p.ps_pa - p2) / v2) * g
+    assert input_gain(dm, y, p1, p2, True) == pytest.approx(pos, rel=1e-12)
+    assert input_gain(dm, y, p1, p2, False) == pytest.approx(neg, rel=1e-12)
 
 
 def test_decay_rate_and_threshold_match_section_4():
@@ -83,8 +91,18 @@ def test_ftc_adapts_only_while_flag_is_set():
         out = ctl.compute(2.0, 0.0, 0.0, 0.0, p1, p2, False)
         assert ctl.theta_hat == 3e-7 and not out.ftc_active  # I_m = 0: no adaptation (47)
         out = ctl.compute(2.0, 0.0, 0.0, 0.0, p1, p2, True)
-        _, f3, _ = model_terms(dm, 0.0, 0.0, p1, p2)
-        expected = min(dm.theta_max, max(dm.theta_min, 3e-7 + T * dm.gamma * (-f3 * out.z3_n)))
+        # f3 of (18) at y = 0 (V1 = V01, V2 = V02) and z3 of (26), worked out here
+        p, d = s.plant, s.design
+        pl = p1 - p2
+        f3 = (p.a1_m2 / p.v01_m3 + p.a2_m2 / p.v02_m3) * p.beta_e_pa * \
+            math.copysign(math.sqrt(abs(pl)), pl)
+        xd, xd1, xd2, _ = paper_trajectory(2.0)
+        z2 = -xd1 - d.k1 * xd
+        k2 = d.k2s1 + d.delta_d_n ** 2 / (4.0 * d.eps2)                  # (29)
+        alpha2 = d.a_f_n * math.atan(0.0) + p.m_kg * (xd2 + d.k1 * xd1) - k2 * z2
+        z3 = p.a1_m2 * p1 - p.a2_m2 * p2 - alpha2
+        assert out.z3_n == pytest.approx(z3, rel=1e-12)
+        expected = min(dm.theta_max, max(dm.theta_min, 3e-7 + T * d.gamma * (-f3 * z3)))
         assert out.ftc_active and out.theta_hat == 3e-7  # the sample uses the old estimate
         assert ctl.theta_hat == pytest.approx(expected, rel=1e-12)
         assert ctl.theta_hat != 3e-7
