@@ -1,5 +1,6 @@
 """Code-shape checks (issue 15): the long functions stay split, the public functions of the
-finished packages stay annotated, and /diagnostics arrays are built in one place. Static
+finished packages stay annotated, and /diagnostics arrays are built in one place; (issue 33)
+every test function asserts something that can fail (test/assertion_shape.py). Static
 (``ast``), no import of the modules checked."""
 import ast
 import sys
@@ -87,3 +88,71 @@ def test_public_functions_annotated(package):
         sys.path.remove(str(ROOT / 'tools'))
     done, total, missing = annotation_coverage.coverage(package)
     assert total > 0 and not missing, f'{package}: {done}/{total} annotated; not: {missing}'
+
+
+def test_every_test_function_asserts_something_that_can_fail():
+    """No test function without an assertion, none whose only assertions are ``>= 0`` /
+    ``> 0`` / ``is not None`` style (the rules and the short allow-list:
+    test/assertion_shape.py)."""
+    import assertion_shape
+    found = assertion_shape.refusals(ROOT / 'test')
+    assert not found, 'tests that cannot fail on what they name:\n' + '\n'.join(found)
+
+
+CHECKER_CASES = {
+    # (test body, refused with) - None: accepted
+    'x = f()': 'asserts nothing',
+    'x = f()\n    assert x >= 0': 'only >= 0',
+    'x = f()\n    assert x > 0 and x is not None': 'only >= 0',
+    'x = f()\n    assert len(x) > 0': 'only >= 0',
+    'x = f()\n    assert x': 'only >= 0',
+    'x = f()\n    assert all(v > 0.0 for v in x)': 'only >= 0',
+    'x = f()\n    assert x != None': 'only >= 0',
+    'x = f()\n    assert x == 3': None,
+    'x = f()\n    assert x >= 0\n    assert x < 4': None,
+    'with pytest.raises(ValueError):\n        f()': None,
+    'np.testing.assert_allclose(f(), 1.0)': None,
+    'check(f())': None,          # a helper of the suite that asserts for real
+    'weak(f())': 'only >= 0',    # ... one whose only assertion is weak
+    'nothing(f())': 'asserts nothing',
+    'def inner():\n        assert f() == 2\n    inner()': None,
+}
+CHECKER_HELPERS = """
+def check(x):
+    assert x == 3
+
+def weak(x):
+    assert x is not None
+
+def nothing(x):
+    return x
+"""
+
+
+@pytest.mark.parametrize('body', sorted(CHECKER_CASES))
+def test_assertion_checker_refuses_what_it_says(body):
+    import assertion_shape
+    sources = {'test_case.py': f'{CHECKER_HELPERS}\n\ndef test_it():\n    {body}\n'}
+    found = assertion_shape.refusals(ROOT / 'test', sources)
+    want = CHECKER_CASES[body]
+    if want is None:
+        assert found == []
+    else:
+        assert len(found) == 1 and found[0].startswith('test_case.py:') and want in found[0], \
+            found
+
+
+def test_assertion_checker_allow_list_names_real_tests():
+    """Every entry of the allow-list is a test that exists and that the checker would refuse
+    without it (no stale entry)."""
+    import assertion_shape
+    allowed = dict(assertion_shape.ALLOWED)
+    try:
+        assertion_shape.ALLOWED.clear()
+        found = assertion_shape.refusals(ROOT / 'test')
+    finally:
+        assertion_shape.ALLOWED.update(allowed)
+    refused = {tuple(f.split(' ', 1)[0].split(':')[0:1]) + (f.split(' ')[1].rstrip(':'),)
+               for f in found}
+    assert set(allowed) == refused
+    assert all(reason for reason in allowed.values())
