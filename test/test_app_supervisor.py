@@ -17,6 +17,7 @@ import pytest
 
 from hydro_ftc.app import run_record, supervisor
 from hydro_ftc.app.run_record import OutDirError, prepare_out_dir, write_run_json
+from hydro_ftc.core import topics
 
 ROOT = Path(__file__).resolve().parent.parent
 HANG_S = 120.0
@@ -258,6 +259,11 @@ def graph_run(tmp_path):
             assert _wait(lambda: probe.latest_sample() > 300, HANG_S), 'run did not start'
             return self
 
+        def wait_sample(self, n):
+            """Wait until the probe has seen state sample ``n``."""
+            assert _wait(lambda: probe.latest_sample() >= n, HANG_S), \
+                f'sample {n} not reached: {probe.latest_sample()}'
+
         def finish(self):
             try:
                 out, err = self.proc.communicate(timeout=HANG_S)
@@ -302,10 +308,20 @@ def test_node_death_stops_the_graph_and_names_the_node(graph_run):
 @pytest.mark.graph
 def test_recorder_death_mid_run_stops_the_graph(graph_run, tmp_path):
     from hydro_ftc.bag import repair
+    from graph_support import bag_coverage
+    from hydro_ftc.bag.reader import read_messages
     run = graph_run.start(record=True)
+    run.wait_sample(3000)   # 3 s: the recorder has flushed (flush_interval_s 1 s) at least once
     _kill_node_and_check(run, 'recorder')
     result = repair.repair(run.out / 'bag', out_dir=tmp_path / 'fixed')  # what it had written
-    assert result.rewritten and result.metadata['message_count'] >= 0
+    assert result.rewritten
+    # the repaired bag holds every message its metadata counts, and /hydro/state as a prefix
+    # of the run: from sample 0, none missing inside
+    assert result.metadata['message_count'] == \
+        sum(1 for _ in read_messages(tmp_path / 'fixed'))
+    rows, first, last, missing = bag_coverage(tmp_path / 'fixed')[topics.STATE]
+    assert rows > 0 and first == 0 and missing is None and rows == last + 1, \
+        (rows, first, last, missing)
 
 
 @pytest.mark.graph
@@ -317,9 +333,18 @@ def test_launcher_sigkill_leaves_no_orphans(graph_run):
     gone = _wait(lambda: not any(_alive(pid) for pid in run.pids.values()), HANG_S)
     print(f'\nlauncher SIGKILLed: all nodes gone after {time.monotonic() - t_kill:.2f} s')
     assert gone, {n: p for n, p in run.pids.items() if _alive(p)}
+    from graph_support import bag_coverage
+    from hydro_ftc.bag.metadata import read_metadata_file
     from hydro_ftc.bag.reader import read_messages
     assert (run.out / 'bag' / 'metadata.yaml').exists()  # SIGTERM: the recorder closed it
-    assert sum(1 for _ in read_messages(run.out / 'bag')) > 0
+    # closed, not cut: its metadata counts the messages in it, and /hydro/state runs from
+    # sample 0, none missing, at least to sample 300 (the probe, another reader of the same
+    # writer, had seen it before the kill)
+    info = read_metadata_file(run.out / 'bag')
+    assert info['message_count'] == sum(1 for _ in read_messages(run.out / 'bag'))
+    rows, first, last, missing = bag_coverage(run.out / 'bag')[topics.STATE]
+    assert first == 0 and missing is None and rows == last + 1 and last >= 300, \
+        (rows, first, last, missing)
 
 
 @pytest.mark.graph
