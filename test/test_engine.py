@@ -52,9 +52,43 @@ def test_validate_rejects_with_a_kind(values, kind):
     assert err.value.kind == kind
 
 
+N_STATE = len(topics.STATE_FIELDS)
+FINITE = st.floats(allow_nan=False, allow_infinity=False, min_value=-1e12, max_value=1e12)
+
+
+@st.composite
+def state_records(draw):
+    """A well-formed 9-value state record (integer sample, t_s = sample * T, finite values),
+    then NaN / +-inf put into a drawn set of its fields (none in about a third of the
+    records): every record reaches the non-finite check and only it decides."""
+    k = draw(st.integers(0, 2 ** 40))
+    values = [float(k), k * T] + draw(st.lists(FINITE, min_size=N_STATE - 2,
+                                               max_size=N_STATE - 2))
+    bad = draw(st.sets(st.integers(0, N_STATE - 1), max_size=3) | st.just(set()))
+    for i in bad:
+        values[i] = draw(st.sampled_from([math.nan, math.inf, -math.inf]))
+    return values, bad
+
+
+@settings(max_examples=300, deadline=None)
+@given(state_records())
+def test_validate_passes_exactly_the_finite_records_and_never_a_non_finite_one(case):
+    values, bad = case
+    if bad:
+        with pytest.raises(InvalidRecord) as err:
+            validate(topics.STATE_RECORD, values, T)
+        assert err.value.kind == 'non_finite'
+        assert f': {topics.STATE_FIELDS[min(bad)]} = ' in str(err.value)   # the first bad one
+    else:
+        rec = validate(topics.STATE_RECORD, values, T)
+        assert tuple(rec) == tuple(values) and rec._fields == topics.STATE_FIELDS
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=0, max_size=12))
-def test_validate_never_raises_anything_else_and_never_passes_non_finite(values):
+def test_validate_of_arbitrary_floats_raises_only_invalid_record(values):
+    """Random lists are nearly never valid (length, index): only InvalidRecord comes out,
+    and whatever passes is finite."""
     try:
         rec = validate(topics.STATE_RECORD, values, T)
     except InvalidRecord:
