@@ -44,17 +44,20 @@ def _close(a, b, rel=1e-12):
 
 
 # one row a chunk: 6 000 accumulator calls, ~2 s of CPU (full suite); 7 is the quick run's
-# smallest chunk
+# smallest chunk; -1: n - 1 rows, then a last chunk of one row. Every size cuts the trace
+# (a chunk as long as the trace would compare compute_metrics with itself).
 @pytest.mark.parametrize('size', [pytest.param(1, marks=pytest.mark.slow), 7, 10, 999, 1000,
-                                  100000])
+                                  -1])
 def test_accumulator_over_chunks_equals_compute_metrics(sim, size):
     scen, trace, _ = sim
     for tr in (trace, _live(trace)):
         whole = compute_metrics(tr, scenario_info(scen))
         acc = MetricsAccumulator(scen.sim.control_period_s)
         n = len(tr['t_s'])
-        for i in range(0, n, size):
-            acc.add({k: v[i:i + size] for k, v in tr.items()})
+        step = n - 1 if size == -1 else size
+        assert 1 <= step < n
+        for i in range(0, n, step):
+            acc.add({k: v[i:i + step] for k, v in tr.items()})
         got = acc.result()
         assert set(got) == set(whole)
         for k in whole:

@@ -9,6 +9,7 @@ import pytest
 from hydro_ftc.core.batch import simulate_batch, simulate_compiled
 from hydro_ftc.core.params import load_scenario
 from hydro_ftc.core.simulator import simulate
+from hydro_ftc.core.trajectory import paper_trajectory
 
 # The compiled core takes ~10-20 s to compile once per source version (numba's on-disk cache,
 # hydro_ftc.core.batch.cache_dir); after that a process starts it in ~1 s. The quick run has
@@ -148,7 +149,12 @@ def test_karnopp_friction_lets_rule_45_run_literally_at_10_us(scenarios_dir):
     assert m3['first_detection_s'] is None
     _, m3s = simulate_compiled(load_scenario(ideal / 'case3.yaml',
                                              dict(over, **{'plant.friction_model': 'stribeck'})))
-    assert m3s['first_detection_s'] is not None
+    # ... after the onset at 6 s, within 1 ms of a reversal of the reference (x1d' = 0 at
+    # t = 0.25 + k 0.5 s: sin(2 pi t) at its extremes)
+    t3 = m3s['first_detection_s']
+    assert t3 is not None and 6.0 < t3 < 8.0
+    assert abs((t3 - 0.25) / 0.5 - round((t3 - 0.25) / 0.5)) * 0.5 < 1e-3, t3
+    assert abs(paper_trajectory(t3)[1]) < 0.01
 
 
 def test_compiled_isolation_decides_like_the_scalar_core(scenarios_dir):

@@ -110,14 +110,17 @@ def test_a_detection_held_after_its_fault_ended_is_no_false_alarm(live):
 
 
 # one row a chunk: 11 000 accumulator calls, ~3 s of CPU (full suite); 7 is the quick run's
-# smallest chunk
+# smallest chunk; -1: n - 1 rows, then a last chunk of one row. Every size cuts the trace
+# (a chunk as long as the trace would compare compute_metrics with itself).
 @pytest.mark.parametrize('size', [pytest.param(1, marks=pytest.mark.slow), 7, 333, 1000, 4096,
-                                  100000])
+                                  -1])
 def test_chunked_equals_whole_for_episodes(live, size):
     whole = compute_metrics(live, {'period_s': T})
     assert len(whole['episodes']) == 2
     acc = MetricsAccumulator(T)
     n = len(live['t_s'])
+    size = n - 1 if size == -1 else size
+    assert 1 <= size < n
     for i in range(0, n, size):
         acc.add({k: v[i:i + size] for k, v in live.items()})
     assert acc.result() == whole
@@ -128,8 +131,12 @@ def test_alarm_latched_from_an_earlier_episode_is_not_a_detection():
                     4000: lambda lp: lp.set_fault(ct=0.0),     # no /detector/clear
                     5000: lambda lp: lp.set_fault(ct=1e-7)}, duration=6.0)
     a, b = compute_metrics(tr, {'period_s': T})['episodes']
-    assert a['first_detection_s'] is not None
-    assert b['alarm_latched_at_onset'] is True
+    # the first sample after the onset at 2 s with I_m = 1, read from the trace
+    t, im = tr['t_s'], tr['i_m'] > 0.5
+    assert not im[t < 2.0].any()
+    assert a['first_detection_s'] == pytest.approx(t[np.argmax(im & (t >= 2.0))], abs=1e-12)
+    assert 2.0 < a['first_detection_s'] < 2.1
+    assert b['alarm_latched_at_onset'] is True and im[t >= 4.0].all()   # held from then on
     assert b['first_detection_s'] is None and b['detection_delay_s'] is None
     assert b['fault_leak_at_detection_lpm'] is None
 
