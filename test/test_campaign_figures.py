@@ -78,10 +78,27 @@ def test_false_alarms_come_with_exposure_and_upper_bound():
     # a latched alarm ends the time at risk of its run
     rows[0] = _run(0.0, False, 0.0, false_alarm=True, first_fa=1.0)
     fa = figures.false_alarm_stats(rows)
-    assert fa['exposure_h'] == pytest.approx(991 / 3600) and fa['per_h'] > 0
+    assert fa['exposure_h'] == pytest.approx(991 / 3600)
+    assert fa['false_alarms'] == 1 and fa['per_h'] == pytest.approx(3600 / 991, rel=1e-12)
+    # the exact one-sided 95 % bounds of 1 event, solved here by bisection: Poisson
+    # e^-L (1 + L) = 0.05, binomial (1 - p)^100 + 100 p (1 - p)^99 = 0.05
+    lam = _bisect(lambda x: math.exp(-x) * (1 + x) - 0.05, 0.0, 50.0)
+    p_up = _bisect(lambda p: (1 - p) ** 100 + 100 * p * (1 - p) ** 99 - 0.05, 0.0, 1.0)
+    assert lam == pytest.approx(4.7439, abs=1e-4)
+    assert fa['per_h_upper'] == pytest.approx(lam / (991 / 3600), rel=1e-9)
+    assert fa['P_FA_upper'] == pytest.approx(p_up, rel=1e-9)
     row = figures.summary_rows(rows, ['label'], FIG)[0]
-    for key in ('exposure_h', 'false_alarms_per_h_upper95', 'P_FA_upper95'):
-        assert row[key] is not None
+    assert row['exposure_h'] == pytest.approx(991 / 3600, rel=1e-12)
+    assert row['false_alarms_per_h_upper95'] == pytest.approx(lam / (991 / 3600), rel=1e-9)
+    assert row['P_FA_upper95'] == pytest.approx(p_up, rel=1e-9)
+
+
+def _bisect(f, lo, hi):
+    """The root of a function that is decreasing on [lo, hi] (f(lo) > 0 > f(hi))."""
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if f(mid) > 0 else (lo, mid)
+    return 0.5 * (lo + hi)
 
 
 def _smoke_rows():

@@ -1,5 +1,7 @@
 """The campaign's isolation figures (hydro_ftc/campaign/isolation_report.py): confusion matrix
 and target rates from results.csv rows, with their denominators."""
+import pytest
+
 from hydro_ftc.campaign import isolation_report as ir
 
 
@@ -38,7 +40,37 @@ def test_rates_have_their_denominators():
     assert any('misblamed on internal leak: 33.3 %' in s for s in ir.rate_lines(r))
 
 
-def test_confusion_png(tmp_path):
+def test_confusion_png(tmp_path, monkeypatch):
+    """The drawn matrix: one row a true class, one column an isolated class (the order of
+    ORDER), the cell colour the share of its row, a cell's text its runs and share; the PNG
+    is an image of the figure's size."""
+    import matplotlib.image
+    from matplotlib.figure import Figure
+    drawn = []
+    save = Figure.savefig
+    monkeypatch.setattr(Figure, 'savefig',
+                        lambda fig, *a, **kw: (drawn.append(fig), save(fig, *a, **kw))[1])
     p = ir.draw_confusion(ROWS, tmp_path / 'cm.png', 'test')
-    assert p.exists() and p.stat().st_size > 1000
+    assert p == tmp_path / 'cm.png' and len(drawn) == 1
+    ax = drawn[0].axes[0]
+    classes = {'none', 'internal_leak', 'valve_gain', 'p1_bias', 'friction'}  # of ROWS
+    rows_ = [t.get_text() for t in ax.get_yticklabels()]
+    cols = [t.get_text() for t in ax.get_xticklabels()]
+    assert rows_ == cols == [c for c in ir.ORDER if c in classes]
+    counts = {('none', 'none'): 1, ('none', 'friction'): 1, ('internal_leak', 'internal_leak'): 2,
+              ('internal_leak', 'none'): 1, ('valve_gain', 'internal_leak'): 1,
+              ('valve_gain', 'valve_gain'): 1, ('p1_bias', 'p1_bias'): 1, ('friction', 'none'): 1}
+    of = {t: sum(n for (a, _), n in counts.items() if a == t) for t in classes}
+    share = ax.images[0].get_array()
+    assert share.shape == (len(rows_), len(cols))
+    for a, t in enumerate(rows_):
+        for b, i in enumerate(cols):
+            assert share[a, b] == pytest.approx(counts.get((t, i), 0) / of[t]), (t, i)
+    texts = {(round(x.get_position()[1]), round(x.get_position()[0])): x.get_text()
+             for x in ax.texts}
+    assert texts == {(rows_.index(t), cols.index(i)): f'{n}\n{100 * n / of[t]:.0f} %'
+                     for (t, i), n in counts.items()}
+    img = matplotlib.image.imread(p)
+    w, h = drawn[0].get_size_inches() * 110
+    assert img.shape[:2] == (round(h), round(w))
     assert ir.draw_confusion([], tmp_path / 'none.png') is None

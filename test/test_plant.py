@@ -32,8 +32,14 @@ def test_leakage_is_odd_in_load_pressure_and_matches_eq_11():
         assert q == pytest.approx(s.plant.cl_m3ps_pa * pl + 4.5e-7 * math.sqrt(pl), rel=1e-9)
         q_neg = leakage_flow_m3ps(3.5e6 - pl / 2, 3.5e6 + pl / 2, 100.0, s.plant, fault)
         assert q_neg == pytest.approx(-q, rel=1e-12)
-    # The paper's Case 1 figure: ~38 L/min at P_L ~ 2 MPa.
-    assert 4.5e-7 * math.sqrt(2e6) * M3PS_TO_LPM == pytest.approx(38.2, abs=0.1)
+    # The paper's Case 1 figure: ~38 L/min of fault leak at P_L ~ 2 MPa (the plant's (11)
+    # with and without the fault, in L/min)
+    no_fault = FaultParams(ct=0.0, mu=10.0, t_f_s=0.0)
+    q = leakage_flow_m3ps(4.5e6, 2.5e6, 100.0, s.plant, fault)
+    q0 = leakage_flow_m3ps(4.5e6, 2.5e6, 100.0, s.plant, no_fault)
+    assert q0 == pytest.approx(s.plant.cl_m3ps_pa * 2e6, rel=1e-12)
+    assert (q - q0) * M3PS_TO_LPM == pytest.approx(38.2, abs=0.1)
+    assert M3PS_TO_LPM == 60000.0
 
 
 def test_valve_load_flow_is_63_lpm_at_full_input():
