@@ -15,13 +15,11 @@ import numpy as np
 import pytest
 
 from analysis_helpers import cli, write_run
+from detector_oracle import oracle_first_detection
 from hydro_ftc.analysis import replay
 from hydro_ftc.analysis.trace_from_bag import load_run
-from hydro_ftc.core.controller import DesignModel
-from hydro_ftc.core.detector import Detector
 from hydro_ftc.core.params import ParameterError, load_scenario, with_overrides
 from hydro_ftc.core.simulator import simulate
-from hydro_ftc.core.trajectory import make_trajectory
 
 
 @pytest.fixture(scope='module')
@@ -38,15 +36,10 @@ def recorded(scenarios_dir, tmp_path_factory):
 
 
 def _detector_over_states(scen, trace):
-    """First detection of a core Detector run over the given states (the reference)."""
-    dm = DesignModel.from_params(scen.plant, scen.design)
-    det = Detector(dm, scen.design, scen.detector, make_trajectory(scen.trajectory),
-                   scen.sim.control_period_s)
-    for t, y, v, p1, p2 in zip(trace['t_s'], trace['y_m'], trace['v_mps'], trace['p1_pa'],
-                               trace['p2_pa']):
-        if det.update(t, y, v, p1, p2).i_m:
-            return t
-    return None
+    """First detection over the given states by the numpy oracle of (39), (42), (45)
+    (test/detector_oracle.py: not the project's Detector, which replay runs)."""
+    assert not trace['no_decision'].any()     # one bound (42) from the first sample
+    return oracle_first_detection(scen, trace)
 
 
 @pytest.mark.parametrize('ctl', ['nrc', 'ftc'])

@@ -1,21 +1,8 @@
 """Independent oracles for the detector's own equations (issue 33): V3 (39), Vr (42), the
-persistence/latch rule on (45), r (46), and the trace metrics of z1, u, the leak flow.
-
-The oracles below are written from the equations as the project states them
-(hydro_ftc/core/detector.py, hydro_ftc/core/controller.py, docs/architecture.md), in numpy over a
-whole trace, without the project's DesignModel, backstepping_errors, lyapunov_v3,
-threshold_vr, detector_update or MetricsAccumulator:
-
-* z1 = y - x1d, z2 = v - (x1d' - k1 z1) (24),
-  alpha2 = B v + A_f atan(c v) + m (x1d'' - k1 (v - x1d')) - k2 z2 (26), k2 = k2s1 + delta_d^2 /
-  (4 eps2) (29), z3 = A1 P1 - A2 P2 - alpha2;
-* V3 = m z2^2 / 2 + z3^2 / 2 (39);
-* Vr(t) = exp(-lambda t) V3(0) + eps / lambda (1 - exp(-lambda t)), lambda = 2 min(k2s1 / m,
-  k3s1), eps = eps2 + eps3 (42);
-* I_m (45) with persistence p: rises at the ceil(p/T)-th consecutive sample with V3 > Vr
-  (the first one for p = 0); with ``latch`` it stays, without it it falls at the first sample
-  with V3 <= Vr; r = V3 while I_m = 1, else 0 (46).
-"""
+persistence/latch rule on (45), r (46), and the trace metrics of z1, u, the leak flow. The
+oracles (numpy, from the equations as the project states them, without the project's
+DesignModel, backstepping_errors, lyapunov_v3, threshold_vr, detector_update or
+MetricsAccumulator) are in test/detector_oracle.py."""
 import math
 
 import numpy as np
@@ -29,6 +16,7 @@ from hydro_ftc.core.simulator import scenario_info
 from hydro_ftc.core.trajectory import paper_trajectory
 
 from conftest import compiled_core, reference_core
+from detector_oracle import oracle_flag, oracle_v3, oracle_vr
 
 T = 1e-3
 
@@ -41,43 +29,6 @@ def faulty(scenarios_dir, request):
                          {'sim.duration_s': 7.0, 'fault.t_f_s': 1.5, 'design.controller': 'nrc'})
     trace, metrics = request.param(scen)
     return scen, trace, metrics
-
-
-def oracle_v3(scen, trace):
-    """(z1, z2, z3, V3) of (24), (26), (39) from the trace's measured state."""
-    p, d = scen.plant, scen.design
-    assert d.sf_shape == 'atan' and scen.trajectory.kind == 'paper'
-    ref = np.array([paper_trajectory(t, scen.trajectory.sine_amplitude,
-                                     scen.trajectory.frequency_hz) for t in trace['t_s']])
-    xd, xd1, xd2 = ref[:, 0], ref[:, 1], ref[:, 2]
-    y, v, p1, p2 = trace['y_m'], trace['v_mps'], trace['p1_pa'], trace['p2_pa']
-    k2 = d.k2s1 + d.delta_d_n ** 2 / (4.0 * d.eps2)
-    z1 = y - xd
-    z2 = v - (xd1 - d.k1 * z1)
-    alpha2 = (p.b_nspm * v + d.a_f_n * np.arctan(d.sf_slope_spm * v)
-              + p.m_kg * (xd2 - d.k1 * (v - xd1)) - k2 * z2)
-    z3 = p.a1_m2 * p1 - p.a2_m2 * p2 - alpha2
-    return z1, z2, z3, 0.5 * p.m_kg * z2 ** 2 + 0.5 * z3 ** 2
-
-
-def oracle_vr(scen, t, v3_0):
-    d = scen.design
-    lam = 2.0 * min(d.k2s1 / scen.plant.m_kg, d.k3s1)
-    eps = d.eps2 + d.eps3
-    e = np.exp(-lam * t)
-    return e * v3_0 + eps / lam * (1.0 - e)
-
-
-def oracle_flag(raw, persistence_s, period_s, latch):
-    """I_m of the persistence/latch rule on the raw violations V3 > Vr (loop, not vectorised
-    like the oracle above: the rule is sequential)."""
-    need = max(1, math.ceil(persistence_s / period_s - 1e-9))
-    out, run, flag = np.zeros(len(raw), bool), 0, False
-    for k, r in enumerate(raw):
-        run = run + 1 if r else 0
-        flag = (flag or run >= need) if latch else run >= need
-        out[k] = flag
-    return out
 
 
 def test_v3_is_m_z2_squared_over_2_plus_z3_squared_over_2(faulty):
