@@ -1,5 +1,5 @@
-"""Independent numpy oracles of the detector's equations (issue 33), for
-test/test_detector_oracles.py and test/test_analysis_replay.py.
+"""Independent numpy oracles of the detector's equations and of the run metrics (issue 33),
+for test/test_detector_oracles.py, test/test_analysis_replay.py and test/test_analysis_bag.py.
 
 Written from the equations as the project states them (hydro_ftc/core/detector.py,
 hydro_ftc/core/controller.py, docs/architecture.md), without the project's DesignModel,
@@ -76,3 +76,34 @@ def oracle_first_detection(scen, trace):
     """t of the first sample with I_m = 1 by the oracle (None: never)."""
     _, flag = oracle_detections(scen, trace)
     return float(trace['t_s'][np.argmax(flag)]) if flag.any() else None
+
+
+def trace_metrics_oracle(trace, t_f_s, period_s):
+    """Run metrics of a trace with one fault from ``t_f_s`` on, by numpy masks (not the
+    project's MetricsAccumulator): I_m and raw-violation times, the first detection and its
+    delay, the peaks of |u|, |q_leak|, |fault leak|, z1 over [1 s, T_f) and over the last 5 s,
+    the final theta_hat, the sample count."""
+    t, im = trace['t_s'], trace['i_m'] > 0.5
+    n = len(t)
+    t_end = n * period_s
+    first = float(t[np.argmax(im)]) if im.any() else None
+    after = im & (t >= t_f_s)
+    a = trace['z1_m'][(t >= 1.0) & (t < t_f_s)]
+    b = trace['z1_m'][(t >= t_end - 5.0) & (t < t_end)]
+    theta = trace['theta_hat'][np.isfinite(trace['theta_hat'])]
+    return {
+        'first_detection_s': first,
+        'detection_delay_s': float(t[np.argmax(after)]) - t_f_s if after.any() else None,
+        'alarm_time_total_s': np.count_nonzero(im) * period_s,
+        'alarm_time_before_fault_s': np.count_nonzero(im & (t < t_f_s)) * period_s,
+        'raw_violation_time_s': np.count_nonzero(trace['raw_violation'] > 0.5) * period_s,
+        'max_abs_u_v': float(np.max(np.abs(trace['u_v']))),
+        'max_leak_flow_lpm': float(np.max(np.abs(trace['q_leak_lpm']))),
+        'max_fault_leak_flow_lpm': float(np.max(np.abs(trace['fault_leak_lpm']))),
+        'rms_z1_m_1_to_tf': float(np.sqrt(np.mean(a ** 2))),
+        'max_abs_z1_m_1_to_tf': float(np.max(np.abs(a))),
+        'rms_z1_m_last5': float(np.sqrt(np.mean(b ** 2))),
+        'max_abs_z1_m_last5': float(np.max(np.abs(b))),
+        'theta_hat_final': float(theta[-1]),
+        'samples': n,
+    }

@@ -7,6 +7,7 @@ import pytest
 
 from analysis_helpers import (STATE_TO_COMMAND_NS, STATE_TO_STATUS_NS, assert_metrics_equal,
                               cli, write_run)
+from detector_oracle import trace_metrics_oracle
 from hydro_ftc.core import topics
 from hydro_ftc.analysis import analyze, compare
 from hydro_ftc.analysis.trace_from_bag import BagContentError, load_run
@@ -55,6 +56,21 @@ def test_metrics_equal_simulator(sims, runs):
     for ctl, (_, _, metrics) in sims.items():
         run = load_run(runs[ctl])
         assert_metrics_equal(metrics, run.metrics(), _keys(metrics), rel=0.0)
+
+
+@pytest.mark.parametrize('ctl', ['ftc', 'nrc'])
+def test_bag_metrics_equal_a_numpy_computation_on_the_simulator_trace(sims, runs, ctl):
+    """The bag's metrics (MetricsAccumulator over the streamed bag) against numpy masks of
+    simulate()'s trace (test/detector_oracle.py), not against MetricsAccumulator again."""
+    scen, trace, _ = sims[ctl]
+    got = load_run(runs[ctl]).metrics()
+    want = trace_metrics_oracle(trace, scen.fault.t_f_s, scen.sim.control_period_s)
+    assert want['first_detection_s'] is not None and want['alarm_time_before_fault_s'] == 0.0
+    for key, value in want.items():
+        if isinstance(value, float):
+            assert got[key] == pytest.approx(value, rel=1e-12, abs=1e-15), key
+        else:
+            assert got[key] == value, key
 
 
 def test_timing_of_synthetic_bag(sims, runs):
@@ -130,7 +146,8 @@ def test_missing_topic_is_an_error(sims, tmp_path):
 
 
 def test_analyze_cli_writes_metrics_figures_report(sims, runs):
-    _, _, metrics = sims['ftc']
+    import matplotlib.image
+    scen, trace, metrics = sims['ftc']
     proc = cli(['analyze', str(runs['ftc'])])
     assert proc.returncode == 0, proc.stderr
     out = runs['ftc'].parent / 'analysis'
@@ -139,9 +156,15 @@ def test_analyze_cli_writes_metrics_figures_report(sims, runs):
     assert written['timing']['topics'][topics.STATE]['missing'] == 0
     assert written['fault_flag_transitions'][-1]['i_m'] is True
     for name in ('tracking.png', 'input.png', 'detection_ftc.png', 'theta_ftc.png',
-                 'leakage_ftc.png', 'report.md', 'report.html'):
-        assert (out / name).stat().st_size > 0, name
-    assert 'Loop timing' in (out / 'report.md').read_text()
+                 'leakage_ftc.png'):
+        img = matplotlib.image.imread(out / name)   # a real image, not a blank one
+        assert img.ndim == 3 and min(img.shape[:2]) >= 200 and np.ptp(img[..., :3]) > 0.5, name
+    md = (out / 'report.md').read_text()
+    assert 'Loop timing' in md
+    # the verdict states the detection read from the trace (numpy, not the metrics code)
+    want = trace_metrics_oracle(trace, scen.fault.t_f_s, scen.sim.control_period_s)
+    assert f"detected at {want['first_detection_s']:.3f} s, {want['detection_delay_s']:.3f} s " \
+        f"after the onset at {scen.fault.t_f_s:.3f} s" in md
 
 
 def test_compare(sims, runs, tmp_path):
