@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from analysis_helpers import ROOT, cli, python, write_run
+from detector_oracle import oracle_first_detection
 from hydro_ftc.bag import cdr
 from hydro_ftc.core import topics
 from hydro_ftc.analysis import analyze
@@ -197,3 +198,12 @@ def test_analysis_without_rclpy_gives_the_same_metrics(sim, tmp_path):
                            'detector.persistence_s=0.02'], env=env, capture_output=True,
                           text=True, cwd=str(ROOT))
     assert proc.returncode == 0, proc.stderr
+    # the replay's first detection with the longer persistence is the numpy oracle's over the
+    # recorded states (test/detector_oracle.py), later than the recorded one
+    want = oracle_first_detection(with_overrides(scen, {'detector.persistence_s': 0.02}), trace)
+    assert want > metrics['first_detection_s']
+    row = next(line.split() for line in proc.stdout.splitlines()
+               if line.startswith('first_detection_s'))
+    assert [float(x) for x in row[1:]] == pytest.approx(
+        [metrics['first_detection_s'], metrics['first_detection_s'], want], abs=5e-4), row
+    assert f'transitions, replay, detector.persistence_s=0.02: {want:.4f} s -> 1' in proc.stdout

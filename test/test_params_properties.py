@@ -12,14 +12,15 @@ import yaml
 from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
-from hydro_ftc.core.params import (SPECS, ParameterError, Scenario, load_scenario, parse_assignment,
-                              read_ros_parameters)
+from hydro_ftc.core.params import (SPECS, ParameterError, Scenario, check_relations, load_scenario,
+                              parse_assignment, read_ros_parameters)
 
 FILE_SETTINGS = settings(max_examples=40, deadline=None,
                          suppress_health_check=[HealthCheck.function_scoped_fixture])
 NUMERIC = sorted(k for k, s in SPECS.items() if s.kind in ('float', 'int'))
 BOUNDED_BELOW = [k for k in NUMERIC if math.isfinite(SPECS[k].lo)]
 BOUNDED_ABOVE = [k for k in NUMERIC if math.isfinite(SPECS[k].hi)]
+DEFAULT_FLAT = load_scenario().flat()
 
 
 def in_range(spec):
@@ -43,12 +44,52 @@ def valid_pair():
         lambda k: st.tuples(st.just(k), in_range(SPECS[k])))
 
 
+def spec_accepts(spec, value):
+    """``(True, value as the spec's type)`` if a spec of this kind and range takes ``value``,
+    else ``(False, None)`` - written here from the spec's declaration (kind, lo/hi and their
+    openness, choices), not with Spec.check, the validator the parser calls."""
+    if spec.kind == 'bool':
+        return (True, value) if type(value) is bool else (False, None)
+    if spec.kind == 'str':
+        ok = type(value) is str and (not spec.choices or value in spec.choices)
+        return (True, value) if ok else (False, None)
+    if type(value) not in (int, float) or (type(value) is float and not math.isfinite(value)):
+        return False, None
+    if spec.kind == 'int':
+        if type(value) is float and value != math.floor(value):
+            return False, None
+        value = int(value)
+    else:
+        if type(value) is int and abs(value) >= 2 ** 1024:   # no float of it
+            return False, None
+        value = float(value)
+    lo_ok = value > spec.lo if spec.lo_open else value >= spec.lo
+    hi_ok = value < spec.hi if spec.hi_open else value <= spec.hi
+    return (True, value) if lo_ok and hi_ok else (False, None)
+
+
+def assignment_texts():
+    """``key=value`` texts of a real key: a value of its range, a value of any type, a
+    number near its bounds, or random text - half of them or more parse."""
+    def value_text(key):
+        spec = SPECS[key]
+        edge = [yaml_scalar(x) for x in (spec.lo, spec.hi) if math.isfinite(x)]
+        return st.one_of(in_range(spec).map(yaml_scalar), LEAVES.map(yaml_scalar),
+                         st.sampled_from(edge or ['0']), st.text(max_size=12))
+    return st.sampled_from(sorted(SPECS)).flatmap(
+        lambda k: value_text(k).map(lambda raw: f'{k}={raw}'))
+
+
 def yaml_scalar(value):
     """``value`` as YAML text (floats by repr, which the YAML 1.2 float rule reads back)."""
     if isinstance(value, bool):
         return 'true' if value else 'false'
     if isinstance(value, str):
         return yaml.safe_dump(value, default_style='"').strip()
+    if value is None:
+        return 'null'
+    if isinstance(value, float) and not math.isfinite(value):
+        return '.nan' if value != value else ('.inf' if value > 0 else '-.inf')
     return repr(value)
 
 
@@ -59,7 +100,9 @@ def ros_file(flat):
 # --- --set -------------------------------------------------------------------------------
 
 @settings(max_examples=150, deadline=None)
-@given(st.text(max_size=80))
+@given(st.text(max_size=80) | assignment_texts())
+@example('fault.ct=1.0e-7')
+@example('plant.substeps=4')
 @example('fault.ct=[1,2')
 @example('fault.ct=')
 @example('fault.ct={a: [1, {b: 2}]}')
@@ -75,20 +118,47 @@ def test_set_text_gives_a_valid_pair_or_parameter_error(text):
         assert str(exc).startswith('--set')
         return
     assert key in SPECS
-    assert SPECS[key].check(value, 'test') == value
+    assert spec_accepts(SPECS[key], value) == (True, value)
+    assert type(value) is type(SPECS[key].default)
 
 
 @settings(max_examples=150, deadline=None)
-@given(st.sampled_from(sorted(SPECS)), st.text(max_size=40))
-def test_set_value_text_for_a_real_key(key, raw):
+@given(assignment_texts())
+def test_set_value_text_for_a_real_key(text):
+    """A value text is taken exactly when the YAML scalar it reads as is one the key's spec
+    takes (spec_accepts, not the parser's own validator), and then as that value."""
+    key, raw = text.split('=', 1)
     try:
-        got_key, value = parse_assignment(f'{key}={raw}')
+        scalar = yaml.load(raw, Loader=yaml.SafeLoader)
+    except yaml.YAMLError:
+        scalar = ParameterError
+    try:
+        got_key, value = parse_assignment(text)
     except ParameterError as exc:
         msg = str(exc)
         assert msg.startswith('--set') and repr(key) in msg
+        if scalar is not ParameterError and _plain_float_text(raw, scalar):
+            assert spec_accepts(SPECS[key], scalar)[0] is False, (raw, scalar)
         return
     assert got_key == key
-    assert SPECS[key].check(value, 'test') == value
+    ok, want = spec_accepts(SPECS[key], value)
+    assert ok and value == want and type(value) is type(want)
+    if _plain_float_text(raw, scalar):
+        assert spec_accepts(SPECS[key], scalar) == (True, value)
+
+
+def _plain_float_text(raw, scalar):
+    """The text is one on which PyYAML (YAML 1.1) and the parser (YAML 1.2 floats) agree: a
+    bool, a string of the choices, an int, or a float written with a dot and digits (1e-7
+    is a string to PyYAML, a float to the parser)."""
+    t = raw.strip()
+    if isinstance(scalar, bool):
+        return t in ('true', 'false')
+    if isinstance(scalar, int):
+        return t.lstrip('-').isdigit() and len(t) < 30
+    if isinstance(scalar, float):
+        return math.isfinite(scalar) and t == repr(scalar)
+    return False
 
 
 @settings(max_examples=150, deadline=None)
@@ -192,13 +262,21 @@ def test_any_parameter_tree_gives_a_scenario_or_parameter_error(tmp_path, tree):
 @FILE_SETTINGS
 @given(st.sampled_from(sorted(SPECS)).flatmap(
     lambda k: st.tuples(st.just(k), LEAVES | in_range(SPECS[k]))))
+@example(pair=('plant.fs_n', 1.0))        # in its range, below plant.fc_n: a cross-field rule
+@example(pair=('plant.fs_n', 60.0))       # in its range and above plant.fc_n
 def test_one_file_value_is_accepted_exactly_when_its_spec_accepts_it(tmp_path, pair):
+    """Both ways: a value the spec takes (spec_accepts, written in this file) is loaded as
+    that value unless a cross-field rule refuses it with the defaults (then the load fails
+    with that rule's message); a value it does not take is refused naming the key."""
     key, value = pair
-    spec = SPECS[key]
-    try:
-        expected = spec.check(value, 'x')
-    except ParameterError:
-        expected = ParameterError
+    ok, expected = spec_accepts(SPECS[key], value)
+    rule = None
+    if ok:
+        flat = dict(DEFAULT_FLAT, **{key: expected})
+        try:
+            check_relations(flat, 'rule')
+        except ParameterError as exc:
+            rule = str(exc).split(': ', 1)[1]
     path = tmp_path / 'value.yaml'
     group, name = key.split('.', 1)
     path.write_text(yaml.safe_dump(ros_file({group: {name: value}})), encoding='utf-8')
@@ -206,8 +284,8 @@ def test_one_file_value_is_accepted_exactly_when_its_spec_accepts_it(tmp_path, p
         got = getattr(getattr(load_scenario(path), group), name)
     except ParameterError as exc:
         msg = str(exc)
-        assert str(path) in msg or 'must' in msg  # value error, or a cross-field rule
-        if expected is ParameterError:
-            assert repr(key) in msg
+        assert not ok or rule is not None, (key, value, msg)   # refused what the spec takes
+        assert repr(key) in msg and (str(path) in msg or rule in msg), msg
         return
-    assert expected is not ParameterError and got == expected
+    assert ok and rule is None, (key, value)                    # took what it must refuse
+    assert got == expected and type(got) is type(expected)
