@@ -89,7 +89,8 @@ class _Scripted:
 
     Reference x1d = 0 at rest (a constant trajectory), so z1 = 0 and alpha2 = 0 at y = v = 0:
     a calm sample has v = 0 and A1 P1 = A2 P2 (V3 = 0, up to rounding), a violating one
-    v = 1 m/s (V3 >= m / 2 = 20 J, far above Vr <= V3(0) + eps T k)."""
+    v = 1 m/s (z2 = 1 m/s, z3 = -alpha2 ~ 2.3 kN: V3 ~ 2.6e6, far above Vr ~ eps t, 200 a
+    millisecond; the test checks that the raw violations are the script's)."""
 
     def __init__(self, scen, persistence_s, latch):
         self.scen = with_overrides(scen, {'detector.persistence_s': persistence_s,
