@@ -39,7 +39,25 @@ def test_soak_one_inject_clear_cycle(tmp_path):
     actions = [a for _, _, a in res['actions']]
     assert actions == ['inject', 'clear_fault', 'detector_clear'], text
     assert all(ok for _, _, ok, _ in res['service_results']), res['service_results']
-    assert res['detector_status_rows'] > 0, text
+    # the bag holds one /hydro/detector_status a /hydro/state sample of the whole 20 s run
+    # (samples 0..19999; a realtime plant may skip a tick: then that sample is missing from
+    # every topic, and the detector counts it), as many as the detector says it processed
+    import json
+
+    from graph_support import bag_coverage
+    from hydro_ftc.core import topics
+    cov = bag_coverage(Path(res['out']) / 'bag')
+    rows, first, last, _ = cov[topics.DETECTOR_STATUS]
+    assert cov[topics.DETECTOR_STATUS] == cov[topics.STATE], text
+    assert (first, last) == (0, 19999), text
+    det = json.loads((Path(res['out']) / 'run.json').read_text())['node_summaries']['detector']
+    assert rows == det['processed'] == 20000 - det['samples_missing'], text
+    assert res['detector_status_rows'] == rows, text
     assert res['every_injection_detected'] and res['every_clear_seen'], text
     assert {'plant', 'controller', 'detector', 'recorder'} <= set(res['rss_mb']), text
-    assert res['latency_ms']['windows'] > 0, text
+    # the plant's latency windows (/diagnostics at 4 Hz of wall time, a realtime run: at
+    # least the run's 20 s of them), each summary a median at or below its p99
+    lat = res['latency_ms']
+    assert lat['windows'] >= 40, text
+    assert lat['median_first_10pct'] <= lat['p99_first_10pct'], text
+    assert lat['median_last_10pct'] <= lat['p99_last_10pct'], text

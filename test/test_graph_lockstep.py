@@ -157,5 +157,12 @@ def test_live_fault_injection_is_detected(tmp_path, probe):
     assert bag_metrics['ct_true'] == 4.5e-7 and bag_metrics['max_fault_leak_flow_lpm'] > 1.0
     assert_metrics_equal(bag_metrics, metrics, rel=1e-9, keys=[
         k for k in metrics if k not in ('wall_seconds', 'scenario', 'controller')])
+    # ... and to numpy masks of that simulate() trace (not MetricsAccumulator on both sides)
+    from detector_oracle import trace_metrics_oracle
+    want = trace_metrics_oracle(ref, onset, scenario.sim.control_period_s)
+    assert want['detection_delay_s'] == pytest.approx(t_det - onset, abs=1e-9)
+    for key, value in want.items():
+        assert bag_metrics[key] == (pytest.approx(value, rel=1e-9, abs=1e-12)
+                                    if isinstance(value, float) else value), key
     # the FTC adapts once the flag is up
     assert graph[topics.CONTROLLER_STATUS]['theta_hat'][-1] > 0.0

@@ -264,6 +264,7 @@ def test_any_parameter_tree_gives_a_scenario_or_parameter_error(tmp_path, tree):
     lambda k: st.tuples(st.just(k), LEAVES | in_range(SPECS[k]))))
 @example(pair=('plant.fs_n', 1.0))        # in its range, below plant.fc_n: a cross-field rule
 @example(pair=('plant.fs_n', 60.0))       # in its range and above plant.fc_n
+@example(pair=('plant.y_max_m', 1.0))     # a rule that names another key (plant.v02_m3)
 def test_one_file_value_is_accepted_exactly_when_its_spec_accepts_it(tmp_path, pair):
     """Both ways: a value the spec takes (spec_accepts, written in this file) is loaded as
     that value unless a cross-field rule refuses it with the defaults (then the load fails
@@ -285,7 +286,10 @@ def test_one_file_value_is_accepted_exactly_when_its_spec_accepts_it(tmp_path, p
     except ParameterError as exc:
         msg = str(exc)
         assert not ok or rule is not None, (key, value, msg)   # refused what the spec takes
-        assert repr(key) in msg and (str(path) in msg or rule in msg), msg
+        if rule is None:       # the value's own error names the key (a rule names its own)
+            assert repr(key) in msg and str(path) in msg, msg
+        else:
+            assert rule in msg, msg
         return
     assert ok and rule is None, (key, value)                    # took what it must refuse
     assert got == expected and type(got) is type(expected)
