@@ -240,6 +240,14 @@ def test_any_file_bytes_give_a_scenario_or_parameter_error(tmp_path, data):
     assert isinstance(scenario, Scenario)
 
 
+class _QuotedStrings(yaml.SafeDumper):
+    """safe_dump, every string double-quoted (a string stays a string in any YAML)."""
+
+
+_QuotedStrings.add_representer(
+    str, lambda dumper, text: dumper.represent_scalar('tag:yaml.org,2002:str', text, style='"'))
+
+
 LEAVES = st.one_of(st.none(), st.booleans(), st.integers(), st.floats(),
                    st.text(max_size=8), st.lists(st.integers(), max_size=3))
 NAMES = st.sampled_from(sorted({p for k in SPECS for p in k.split('.')} | {'x', 'ros__parameters'}))
@@ -265,6 +273,7 @@ def test_any_parameter_tree_gives_a_scenario_or_parameter_error(tmp_path, tree):
 @example(pair=('plant.fs_n', 1.0))        # in its range, below plant.fc_n: a cross-field rule
 @example(pair=('plant.fs_n', 60.0))       # in its range and above plant.fc_n
 @example(pair=('plant.y_max_m', 1.0))     # a rule that names another key (plant.v02_m3)
+@example(pair=('design.a_f_n', '0E0'))    # a string, not the float YAML 1.2 reads in 0E0
 def test_one_file_value_is_accepted_exactly_when_its_spec_accepts_it(tmp_path, pair):
     """Both ways: a value the spec takes (spec_accepts, written in this file) is loaded as
     that value unless a cross-field rule refuses it with the defaults (then the load fails
@@ -280,7 +289,9 @@ def test_one_file_value_is_accepted_exactly_when_its_spec_accepts_it(tmp_path, p
             rule = str(exc).split(': ', 1)[1]
     path = tmp_path / 'value.yaml'
     group, name = key.split('.', 1)
-    path.write_text(yaml.safe_dump(ros_file({group: {name: value}})), encoding='utf-8')
+    # strings quoted: PyYAML writes '0E0' plain, which the loader's YAML 1.2 reads as a float
+    path.write_text(yaml.dump(ros_file({group: {name: value}}), Dumper=_QuotedStrings),
+                    encoding='utf-8')
     try:
         got = getattr(getattr(load_scenario(path), group), name)
     except ParameterError as exc:
