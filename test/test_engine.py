@@ -84,6 +84,15 @@ def test_validate_passes_exactly_the_finite_records_and_never_a_non_finite_one(c
         assert tuple(rec) == tuple(values) and rec._fields == topics.STATE_FIELDS
 
 
+@pytest.mark.parametrize('bad', [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize('field', topics.STATE_FIELDS)
+def test_validate_refuses_a_non_finite_value_in_every_field(field, bad):
+    """Each field on its own (the drawn sets above favour the first fields)."""
+    with pytest.raises(InvalidRecord) as err:
+        validate(topics.STATE_RECORD, state(123, **{field: bad}), T)
+    assert err.value.kind == 'non_finite' and f': {field} = ' in str(err.value)
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=0, max_size=12))
 def test_validate_of_arbitrary_floats_raises_only_invalid_record(values):
