@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from analysis_helpers import ROOT, cli, python, write_run
+from detector_oracle import oracle_first_detection
 from hydro_ftc.bag import cdr
 from hydro_ftc.core import topics
 from hydro_ftc.analysis import analyze
@@ -44,17 +45,20 @@ def _close(a, b, rel=1e-12):
 
 
 # one row a chunk: 6 000 accumulator calls, ~2 s of CPU (full suite); 7 is the quick run's
-# smallest chunk
+# smallest chunk; -1: n - 1 rows, then a last chunk of one row. Every size cuts the trace
+# (a chunk as long as the trace would compare compute_metrics with itself).
 @pytest.mark.parametrize('size', [pytest.param(1, marks=pytest.mark.slow), 7, 10, 999, 1000,
-                                  100000])
+                                  -1])
 def test_accumulator_over_chunks_equals_compute_metrics(sim, size):
     scen, trace, _ = sim
     for tr in (trace, _live(trace)):
         whole = compute_metrics(tr, scenario_info(scen))
         acc = MetricsAccumulator(scen.sim.control_period_s)
         n = len(tr['t_s'])
-        for i in range(0, n, size):
-            acc.add({k: v[i:i + size] for k, v in tr.items()})
+        step = n - 1 if size == -1 else size
+        assert 1 <= step < n
+        for i in range(0, n, step):
+            acc.add({k: v[i:i + step] for k, v in tr.items()})
         got = acc.result()
         assert set(got) == set(whole)
         for k in whole:
@@ -194,3 +198,12 @@ def test_analysis_without_rclpy_gives_the_same_metrics(sim, tmp_path):
                            'detector.persistence_s=0.02'], env=env, capture_output=True,
                           text=True, cwd=str(ROOT))
     assert proc.returncode == 0, proc.stderr
+    # the replay's first detection with the longer persistence is the numpy oracle's over the
+    # recorded states (test/detector_oracle.py), later than the recorded one
+    want = oracle_first_detection(with_overrides(scen, {'detector.persistence_s': 0.02}), trace)
+    assert want > metrics['first_detection_s']
+    row = next(line.split() for line in proc.stdout.splitlines()
+               if line.startswith('first_detection_s'))
+    assert [float(x) for x in row[1:]] == pytest.approx(
+        [metrics['first_detection_s'], metrics['first_detection_s'], want], abs=5e-4), row
+    assert f'transitions, replay, detector.persistence_s=0.02: {want:.4f} s -> 1' in proc.stdout
