@@ -1,6 +1,7 @@
 """Helpers of the test_analysis_* tests: a run directory (params.yaml + bag) made from a
 simulate() trace, with the messages the node graph publishes (hydro_ftc.core.topics layouts)."""
 import contextlib
+import json
 import io
 import os
 import subprocess
@@ -37,20 +38,21 @@ NODE_GROUPS = {'plant': ('plant', 'fault', 'sensor', 'sim'),
 """SPECS groups each node declares (as hydro_ftc.ros.params.NODE_GROUPS, without rclpy)."""
 
 
-def run_config_messages(scenario, graph=None):
-    """The /hydro/run_config texts the three nodes of a run of ``scenario`` publish."""
+def run_config_messages(scenario, graph=None, run_id=None):
+    """The /hydro/run_config texts the three nodes of a run of ``scenario`` publish (with
+    ``run_id``, as the graph's nodes do since issue 27)."""
     from hydro_ftc.core.run_config import encode_run_config
     graph = {'mode': 'realtime', 'continuous': False, **(graph or {})}
     out = []
     for node, groups in NODE_GROUPS.items():
         values = {k: v for k, v in scenario.flat().items() if k.split('.')[0] in groups}
-        out.append(encode_run_config(node, {**values, **graph}))
+        out.append(encode_run_config(node, {**values, **graph}, run_id))
     return out
 
 
 def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
               batch=topics.DEFAULT_BATCH, corrupt=None, params=True, custom_data=None,
-              run_config=None, late=None):
+              run_config=None, late=None, run_id=None, latched=None):
     """Write ``run_dir/params.yaml`` and the bag ``run_dir/bag`` from a simulate() trace.
 
     Every sample k gives /hydro/state at log time t0 + k T, /hydro/detector_status
@@ -65,8 +67,13 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
     a lockstep recorder writes it). ``run_config``: texts written on
     /hydro/run_config before the first sample (e.g. :func:`run_config_messages`). ``late`` =
     {1-row topic: set of sample indices}: those rows are written after the last sample instead
-    (a recorder that got them seconds late). CDR by :mod:`hydro_ftc.bag.cdr` (no rclpy).
+    (a recorder that got them seconds late). ``run_id``: the run's statuses (``waiting``
+    before the first sample, ``running``, ``done``) on /hydro/run_status and its token in every
+    per-sample message, as the graph's plant sends them. ``latched``: ``[(topic, type name,
+    CDR bytes)]`` written before everything else (a leftover tool's latched messages, recorded
+    as soon as the recorder subscribed). CDR by :mod:`hydro_ftc.bag.cdr` (no rclpy).
     """
+    from hydro_ftc.core.traffic import run_token
     from hydro_ftc.bag import cdr
     from hydro_ftc.bag.writer import BagWriter
 
@@ -79,8 +86,8 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
     late = late or {}
     reliable = {'history': 'keep_last', 'depth': 100, 'reliability': 'reliable',
                 'durability': 'volatile'}
-    latched = {'history': 'keep_last', 'depth': 1, 'reliability': 'reliable',
-               'durability': 'transient_local'}
+    latched_qos = {'history': 'keep_last', 'depth': 1, 'reliability': 'reliable',
+                   'durability': 'transient_local'}
     per_sample = [(topics.STATE_RECORD, 0), (topics.PLANT_TRUTH_RECORD, 0),
                   (topics.DETECTOR_STATUS_RECORD, STATE_TO_STATUS_NS),
                   (topics.CONTROLLER_STATUS_RECORD, STATE_TO_STATUS_NS + 1000),
@@ -94,10 +101,11 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
     # encoded once per topic, checked against cdr.encode_rows on the first row, then the
     # rows appended (cdr.encode_rows per row was ~60 % of this function's CPU)
     heads = {}
+    token = run_token(run_id) if run_id else 0
     for rec, _ in per_sample:
         if not rec.batched and n:
             row = np.ascontiguousarray(cols[rec.topic][0], dtype='<f8')
-            whole = cdr.encode_rows(rec.fields, row, batched=False)
+            whole = cdr.encode_rows(rec.fields, row, batched=False, token=token)
             heads[rec.topic] = whole[:len(whole) - row.nbytes]
             assert heads[rec.topic] + row.tobytes() == whole, rec.topic
     cols = {topic: np.ascontiguousarray(c, dtype='<f8') for topic, c in cols.items()}
@@ -111,11 +119,19 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
     with BagWriter(run_dir / 'bag', custom_data=custom_data) as bag:
         for rec, _ in per_sample:
             bag.add_topic(rec.topic, 'std_msgs/msg/Float64MultiArray', reliable)
-        bag.add_topic(topics.FAULT_FLAG, 'std_msgs/msg/Bool', latched)
-        if run_config:
-            bag.add_topic(topics.RUN_CONFIG, 'std_msgs/msg/String', latched)
-            for i, text in enumerate(run_config):
-                bag.write(topics.RUN_CONFIG, cdr.encode_string(text), t0_ns - 1000 + i)
+        bag.add_topic(topics.FAULT_FLAG, 'std_msgs/msg/Bool', latched_qos)
+        added = {topics.FAULT_FLAG}
+        strings = [(topics.RUN_CONFIG, text) for text in run_config or []]
+        if run_id:
+            strings.insert(0, (topics.RUN_STATUS, json.dumps({'state': 'waiting',
+                                                              'run_id': run_id})))
+        early = list(latched or []) + [(t, 'std_msgs/msg/String', cdr.encode_string(text))
+                                        for t, text in strings]
+        for i, (topic, type_name, data) in enumerate(early):
+            if topic not in added:
+                bag.add_topic(topic, type_name, latched_qos)
+                added.add(topic)
+            bag.write(topic, data, t0_ns - 1000 * len(early) + 1000 * i)
         pending = {rec.topic: [] for rec, _ in per_sample if rec.batched}
         flag = None
         for k in range(n):
@@ -132,14 +148,21 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
                 rows = pending[rec.topic]
                 if rows and (len(rows) == batch or k == n - 1):
                     out(bag, rec.topic, rows[-1], cdr.encode_rows(
-                        rec.fields, cols[rec.topic][rows], batched=True), base + offset)
+                        rec.fields, cols[rec.topic][rows], batched=True, token=token),
+                        base + offset)
                     pending[rec.topic] = []
             new_flag = bool(trace['i_m'][k] > 0.5)
             if new_flag != flag:
                 bag.write(topics.FAULT_FLAG, cdr.encode_bool(new_flag),
                           base + STATE_TO_STATUS_NS + 500)
                 flag = new_flag
+            if run_id and k % 1000 == 0:
+                bag.write(topics.RUN_STATUS, cdr.encode_string(json.dumps(
+                    {'state': 'running', 'run_id': run_id, 'sample': k})), base + 100)
         end = t0_ns + n * period_ns
+        if run_id:
+            bag.write(topics.RUN_STATUS, cdr.encode_string(json.dumps(
+                {'state': 'done', 'run_id': run_id, 'last_sample': n - 1})), end)
         for topic, samples in late.items():
             for i, k in enumerate(sorted(samples)):
                 bag.write(topic, heads[topic] + cols[topic][k].tobytes(), end + i * 1000)

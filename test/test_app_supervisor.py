@@ -392,6 +392,38 @@ def test_a_nodes_ack_waits_share_one_deadline_inside_the_early_exit_grace():
     assert all(w.waited_s > 0 for w in writers)             # ... but each is still asked
 
 
+def bare_watcher():
+    """The launcher's Watcher without rclpy (its status callback alone) and ``status(**fields)``
+    feeding it one run status."""
+    from types import SimpleNamespace
+
+    from hydro_ftc.app.progress import Watcher
+    from hydro_ftc.core.traffic import RunAnnouncements
+    from hydro_ftc.ros.messages import parse_run_status
+    w = Watcher.__new__(Watcher)
+    w._parse, w.status, w.run_id, w.ignored = parse_run_status, {}, None, 0
+    w.runs = RunAnnouncements()
+
+    def status(**fields):
+        w._on_status(SimpleNamespace(data=json.dumps(fields)))
+    return w, status
+
+
+def test_the_launchers_watcher_is_not_taken_by_a_leftover_latched_waiting():
+    """Issue 27, case 7: a leftover tool's latched ``waiting`` of run deadbeef reaches the
+    watcher before the plant says anything; the plant's own ``waiting`` and ``running`` then
+    take its place (on 4df4187 the watcher followed deadbeef, ignored the real run and wrote
+    ``final_status: None`` into run.json)."""
+    w, status = bare_watcher()
+    status(state='waiting', run_id='deadbeef' * 4)
+    status(state='waiting', run_id='a' * 32)
+    status(state='running', run_id='a' * 32, t_s=1.0)
+    status(state='waiting', run_id='deadbeef' * 4)            # once the run ran: a stray
+    status(state='done', run_id='a' * 32, t_s=3.0)
+    assert w.run_id == 'a' * 32 and w.status['state'] == 'done', w.status
+    assert w.ignored == 2
+
+
 def test_the_launchers_watcher_follows_only_the_plants_run():
     """``hydro-ftc run`` records the run status it follows (run.json ``final_status``): the run
     of the first status that names one (the plant's ``waiting``). A stray "aborted" without a
@@ -401,13 +433,7 @@ def test_the_launchers_watcher_follows_only_the_plants_run():
     (seen in test_graph_traffic.py::test_3_a_stray_run_status_does_not_end_the_run)."""
     from types import SimpleNamespace
 
-    from hydro_ftc.app.progress import Watcher
-    from hydro_ftc.ros.messages import parse_run_status
-    w = Watcher.__new__(Watcher)       # the callback alone, no rclpy
-    w._parse, w.status, w.run_id, w.ignored = parse_run_status, {}, None, 0
-
-    def status(**fields):
-        w._on_status(SimpleNamespace(data=json.dumps(fields)))
+    w, status = bare_watcher()
     status(state='aborted', last_sample=0)                     # before the plant: no run id
     assert w.status == {} and w.run_id is None
     status(state='waiting', run_id='a' * 32)

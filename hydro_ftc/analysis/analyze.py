@@ -48,20 +48,18 @@ def flag_transitions(run: BagRun) -> list:
     return list(run.flag_transitions)
 
 
-def fault_class_decisions(bag_dir: str | Path) -> list[dict]:
-    """The recorded ``/hydro/fault_class`` messages (issue 17, docs/isolation.md) as rows an
-    engineer reads: time, class, confidence, size, and the residual numbers behind it. Empty if
-    the bag has none (recorded before the isolation stage, or not recorded)."""
-    from ..bag import cdr
-    from ..bag.reader import read_messages
-    from ..core.topics import FAULT_CLASS
+def fault_class_decisions(run: BagRun | str | Path) -> list[dict]:
+    """The run's recorded ``/hydro/fault_class`` messages (issue 17, docs/isolation.md; of a
+    :class:`BagRun` or a bag: only the run's own, :func:`~hydro_ftc.analysis.trace_from_bag.
+    recorded_run`) as rows an engineer reads: time, class, confidence, size, and the residual
+    numbers behind it. Empty if the bag has none (recorded before the isolation stage, or not
+    recorded)."""
+    from .trace_from_bag import recorded_run, resolve_bag
     rows = []
     try:
-        for m in read_messages(bag_dir, topics=[FAULT_CLASS]):
-            try:
-                d = json.loads(cdr.decode_string(m.data))
-            except (ValueError, cdr.CdrError):
-                continue
+        decisions = (run.fault_classes if isinstance(run, BagRun)
+                     else recorded_run(resolve_bag(run)).fault_classes)
+        for d in decisions:
             ev = d.get('evidence') or {}
             flow, force = ev.get('flow') or {}, ev.get('force') or {}
             rows.append({
@@ -75,7 +73,7 @@ def fault_class_decisions(bag_dir: str | Path) -> list[dict]:
                 'RMS continuity residual (L/min)': flow.get('rms_residual_lpm'),
                 'force offset (N)': force.get('offset_n'),
                 'friction change (relative)': force.get('friction_change')})
-    except (OSError, ValueError):
+    except (OSError, ValueError, AttributeError):
         return []
     return rows
 
@@ -257,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
         sections.append((timing_heading(run.timing), timing_rows(run.timing)))
         if run.timing.get('note'):
             sections.append(('Clock of the log times', run.timing['note']))
-        decisions = fault_class_decisions(run.bag_dir)
+        decisions = fault_class_decisions(run)
         if decisions:
             sections.append(('Fault isolation: recorded /hydro/fault_class decisions '
                              '(docs/isolation.md)', decisions))

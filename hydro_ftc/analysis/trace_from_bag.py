@@ -36,10 +36,18 @@ detector replay). Per topic only a bitmap of the samples seen (1 byte per sample
 histograms of periods and latencies (1 us bins) grow with the run. ``keep_trace=True`` keeps
 the whole joined trace (tests, short runs).
 
-Run token (:mod:`hydro_ftc.core.traffic`): once the bag's first run status with a ``run_id``
-has been read, messages whose ``data_offset`` is not that run's token - another publisher's
-recorded beside the run's (a plain node, a bag played back) - are left out and counted
-(``timing.topics[T].foreign_messages`` and a warning); a bag without a run id keeps all.
+The run (:func:`recorded_run`, issue 27): a bag may hold messages of other runs - a bag
+played back, a leftover tool's latched forgeries. The run analysed is the one named in
+``run.json`` beside the bag (``hydro-ftc run``), else the one whose plant announced it the most
+(:func:`hydro_ftc.core.traffic.choose_run` over the recorded run statuses); a warning names
+every other run id found, and without any run status the bag is analysed whole, as before run
+ids (a note says so if it holds latched messages naming a run). Only that run's messages are
+used: per-sample messages whose ``data_offset`` is not its token (:mod:`hydro_ftc.core.traffic`)
+are left out and counted (``timing.topics[T].foreign_messages`` and a warning), and so are
+``/hydro/run_config`` and ``/hydro/fault_class`` messages of another ``run_id`` or none (in a bag
+whose run's messages carry one); the recorded ``/hydro/fault_flag`` (std_msgs/Bool: no run id)
+keeps only the transitions the run's own detector statuses have (``i_m``), the others are
+counted in a warning.
 
 Robustness: a message that cannot be decoded (bad CDR), has another layout, a field label
 other than the topic's, or an invalid sample index is skipped and counted per topic and
@@ -70,11 +78,12 @@ from ..bag.metadata import PARAMS_FILE, BagFormatError, find_params_file, read_m
 from ..bag.reader import read_messages
 from ..core.metrics import MetricsAccumulator
 from ..core.params import ParameterError, Scenario, load_scenario, with_overrides
-from ..core.run_config import RunConfigError, decode_run_config, merge_configs
-from ..core.topics import (COMMAND, CONTROLLER_STATUS, DETECTOR_STATUS, FAULT_FLAG, KEY_FIELDS,
-                           PLANT_TRUTH, RECORD_BY_TOPIC, RUN_CONFIG, RUN_STATUS, STATE,
-                           TRACE_FIELDS, TRACE_SOURCES)
-from ..core.traffic import run_token
+from ..core.run_config import RunConfigError, decode_run_config, merge_configs, \
+    run_config_run_id
+from ..core.topics import (COMMAND, CONTROLLER_STATUS, DETECTOR_STATUS, FAULT_CLASS, FAULT_FLAG,
+                           KEY_FIELDS, PLANT_TRUTH, RECORD_BY_TOPIC, RUN_CONFIG, RUN_STATUS,
+                           STATE, TRACE_FIELDS, TRACE_SOURCES)
+from ..core.traffic import choose_run, run_token
 from ..core.trajectory import positions
 
 REQUIRED_TOPICS = (STATE, CONTROLLER_STATUS, DETECTOR_STATUS)
@@ -386,6 +395,10 @@ class BagRun:
     has_truth: bool = False
     params_from_bag: list = field(default_factory=list)
     """Nodes whose ``/hydro/run_config`` in the bag gave the parameters (empty: none)."""
+    run_id: str | None = None
+    """The run analysed (:func:`recorded_run`; None: a bag without run ids)."""
+    fault_classes: list = field(default_factory=list)
+    """The run's recorded ``/hydro/fault_class`` decisions (decoded JSON objects)."""
 
     def metrics(self) -> dict[str, Any]:
         """:func:`hydro_ftc.core.metrics.compute_metrics` keys of the run, + scenario,
@@ -469,25 +482,111 @@ def read_metadata(bag_dir: str | Path) -> dict | None:
         raise _bag_error(bag_dir, exc) from None
 
 
-def recorded_run_configs(bag_dir: str | Path, metadata: dict | None = None
-                         ) -> tuple[list[tuple[str, dict]], list[str]]:
-    """Decoded ``/hydro/run_config`` messages of the bag, in log-time order, and notes."""
-    out, notes, bad = [], [], 0
+@dataclass
+class RecordedRun:
+    """The run a bag is analysed as (:func:`recorded_run`) and its latched messages."""
+
+    run_id: str | None
+    run_configs: list
+    """``[(node, parameters)]`` of the run's ``/hydro/run_config`` messages, in log order."""
+    fault_classes: list
+    """The run's ``/hydro/fault_class`` messages (decoded JSON objects), in log order."""
+    notes: list
+
+
+def _run_json_id(bag_dir: Path) -> str | None:
+    """``run_id`` of the ``run.json`` of ``hydro-ftc run`` beside ``DIR/bag`` (None if none)."""
+    resolved = bag_dir.resolve()
+    if resolved.name != 'bag':
+        return None
     try:
-        for m in read_messages(bag_dir, topics=[RUN_CONFIG], info=metadata):
+        doc = json.loads((resolved.parent / 'run.json').read_text())
+    except (OSError, ValueError):
+        return None
+    run_id = doc.get('run_id') if isinstance(doc, dict) else None
+    return run_id if isinstance(run_id, str) and run_id else None
+
+
+def _keep_run(kind: str, items: list, run_id: str | None, notes: list) -> list:
+    """Of ``items`` ``[(run id or None, value)]`` the values of ``run_id``'s; the rest are
+    counted in a note - unless no item names a run (a bag recorded before run ids: all kept)."""
+    if not any(r is not None for r, _ in items):
+        return [v for _, v in items]
+    kept = [v for r, v in items if r == run_id]
+    left = len(items) - len(kept)
+    if left:
+        notes.append(f'{kind}: {left} message(s) of another run or publisher (run id not '
+                     f'{str(run_id)[:8]}) left out')
+    return kept
+
+
+def recorded_run(bag_dir: str | Path, metadata: dict | None = None) -> RecordedRun:
+    """The run the bag is of and its latched messages, from one pass over the bag's run
+    statuses, run configs and fault classes (small topics; see the module docstring)."""
+    bag_dir = Path(bag_dir)
+    statuses: list[tuple[str, object]] = []
+    configs: list[tuple[str | None, tuple[str, dict]]] = []
+    classes: list[tuple[str | None, dict]] = []
+    notes: list[str] = []
+    bad = 0
+    try:
+        for m in read_messages(bag_dir, topics=[RUN_STATUS, RUN_CONFIG, FAULT_CLASS],
+                               info=metadata):
             try:
-                out.append(decode_run_config(cdr.decode_string(m.data)))
+                text = cdr.decode_string(m.data)
+                if m.topic == RUN_CONFIG:
+                    configs.append((run_config_run_id(text), decode_run_config(text)))
+                    continue
+                doc = json.loads(text)
             except (cdr.CdrError, RunConfigError, UnicodeDecodeError):
-                bad += 1
+                bad += m.topic == RUN_CONFIG
+                continue
+            except (ValueError, RecursionError):
+                continue
+            if not isinstance(doc, dict):
+                continue
+            run_id = doc.get('run_id') if isinstance(doc.get('run_id'), str) else None
+            if m.topic == RUN_STATUS:
+                statuses.append((str(doc.get('state')), run_id))
+            else:
+                classes.append((run_id, doc))
     except (OSError, ValueError) as exc:
         raise _bag_error(bag_dir, exc) from None
     if bad:
         notes.append(f'{RUN_CONFIG}: skipped {bad} malformed message(s)')
-    return out, notes
+    run_id, counts = choose_run(statuses)
+    named = _run_json_id(bag_dir)
+    if named is not None:
+        run_id, why = named, 'named in run.json'
+    else:
+        why = 'the run its plant announced the most'
+    others = [r for r in counts if r != run_id]
+    if others:
+        notes.append(f'the bag holds the run status of {len(others)} other run(s) '
+                     f'({", ".join(f"{r[:8]}: {counts[r]} status(es)" for r in others[:5])}): '
+                     f'analysing run {str(run_id)[:8]} ({why}); the other runs\' messages are '
+                     'left out')
+    if named is not None and named not in counts and counts:
+        notes.append(f'{RUN_STATUS}: no status of run {named[:8]} (run.json) in the bag')
+    if run_id is None and any(r is not None for r, _ in configs + classes):
+        notes.append(f'no {RUN_STATUS} in the bag: its latched messages were not checked '
+                     'against a run')
+        return RecordedRun(None, [c for _, c in configs], [c for _, c in classes], notes)
+    return RecordedRun(run_id, _keep_run(RUN_CONFIG, configs, run_id, notes),
+                       _keep_run(FAULT_CLASS, classes, run_id, notes), notes)
+
+
+def recorded_run_configs(bag_dir: str | Path, metadata: dict | None = None
+                         ) -> tuple[list[tuple[str, dict]], list[str]]:
+    """The run's decoded ``/hydro/run_config`` messages (:func:`recorded_run`), in log-time
+    order, and notes."""
+    run = recorded_run(bag_dir, metadata)
+    return run.run_configs, run.notes
 
 
 def bag_run_parameters(bag_dir: str | Path, params_path: str | Path | None = None,
-                       metadata: dict | None = None) -> RunParameters:
+                       metadata: dict | None = None, recorded: RecordedRun | None = None
+                       ) -> RunParameters:
     """The :class:`RunParameters` of the run in ``bag_dir``.
 
     Sources, later ones winning: the defaults (``config/hydro_ftc.yaml``); ``params.yaml``
@@ -501,8 +600,9 @@ def bag_run_parameters(bag_dir: str | Path, params_path: str | Path | None = Non
     params_path = Path(params_path) if params_path is not None else find_params(bag_dir)
     notes = []
     scenario = load_scenario(params_path) if params_path is not None else load_scenario()
-    configs, config_notes = recorded_run_configs(bag_dir, metadata)
-    notes += config_notes
+    recorded = recorded if recorded is not None else recorded_run(bag_dir, metadata)
+    configs = recorded.run_configs
+    notes += recorded.notes
     flat, graph, nodes, changes = merge_configs(configs)
     if flat and not explicit:
         base = scenario.flat()
@@ -680,7 +780,7 @@ class _FlagLog:
     def __init__(self) -> None:
         self.transitions: list[tuple[int, bool]] = []
         self.last: bool | None = None
-        self.changes, self.bad = 0, 0
+        self.changes, self.bad, self.foreign = 0, 0, 0
 
     def add(self, data: bytes, log_ns: int) -> None:
         try:
@@ -694,8 +794,28 @@ class _FlagLog:
                 self.transitions.append((log_ns, value))
             self.last = value
 
+    def keep_own(self, own: list[bool]) -> None:
+        """Keep the recorded transitions that the run's own detector statuses have: ``own``
+        is the sequence of I_m values of its changes (the first sample's included), in sample
+        order - the detector publishes the flag at the first sample and on every change, so
+        its flag is that sequence; a recorded transition that does not come next in it (a
+        leftover tool's latched flag, another run's) is left out and counted."""
+        kept, i, recorded = [], 0, len(self.transitions)
+        for log_ns, value in self.transitions:
+            if i < len(own) and own[i] == value:
+                kept.append((log_ns, value))
+                i += 1
+            elif not kept or kept[-1][1] != value:
+                self.foreign += 1
+        self.transitions = kept
+        self.changes -= recorded - len(kept)
+
     def notes(self) -> list[str]:
         out = []
+        if self.foreign:
+            out.append(f'{FAULT_FLAG}: {self.foreign} recorded transition(s) that the run\'s own '
+                       f'{DETECTOR_STATUS} (i_m) does not have - another publisher\'s or run\'s '
+                       'flag - left out')
         if self.bad:
             out.append(f'{FAULT_FLAG}: skipped {self.bad} malformed message(s)')
         if self.changes > len(self.transitions):
@@ -710,14 +830,11 @@ def _stream(bag_dir: Path, metadata: dict | None, topics: dict[str, _Topic], joi
     logged; a file read without its index (not closed) is noted in ``notes``. Damage is a
     BagContentError naming the file."""
     try:
-        for m in read_messages(bag_dir, topics=list(topics) + [FAULT_FLAG, RUN_STATUS],
+        for m in read_messages(bag_dir, topics=list(topics) + [FAULT_FLAG],
                                info=metadata, notes=notes):
             tp = topics.get(m.topic)
             if tp is None:
-                if m.topic == RUN_STATUS:
-                    _learn_run_token(m.data, topics)
-                else:
-                    flags.add(m.data, m.log_time_ns)
+                flags.add(m.data, m.log_time_ns)
                 continue
             tp.payloads.append(m.data)
             tp.logs.append(m.log_time_ns)
@@ -739,22 +856,6 @@ def _stream(bag_dir: Path, metadata: dict | None, topics: dict[str, _Topic], joi
     if not join.rows:
         raise BagContentError('no sample index is present in all of '
                               + ', '.join(join.rows_of))
-
-
-def _learn_run_token(data: bytes, topics: dict) -> None:
-    """The run's token from the first recorded run status with a ``run_id`` (the plant's
-    ``waiting``, recorded before any sample): from then on each topic leaves out the messages
-    of another token (:mod:`hydro_ftc.core.traffic`). A bag without one (recorded before run
-    tokens, or written by an offline tool) keeps every message."""
-    if any(tp.token is not None for tp in topics.values()):
-        return
-    try:
-        status = json.loads(cdr.decode_string(data))
-        token = run_token(status['run_id'])
-    except (cdr.CdrError, ValueError, KeyError, TypeError):
-        return
-    for tp in topics.values():
-        tp.token = token
 
 
 def _log_clock(metadata: dict | None) -> dict[str, str]:
@@ -895,7 +996,8 @@ def load_run(bag_dir: str | Path, params_path: str | Path | None = None, keep_tr
     """
     bag_dir = resolve_bag(bag_dir)
     metadata = read_metadata(bag_dir)
-    rp = bag_run_parameters(bag_dir, params_path, metadata)
+    recorded = recorded_run(bag_dir, metadata)
+    rp = bag_run_parameters(bag_dir, params_path, metadata, recorded)
     for note in rp.notes:
         _warnings.warn(note, stacklevel=2)
     T = rp.scenario.sim.control_period_s
@@ -911,14 +1013,29 @@ def load_run(bag_dir: str | Path, params_path: str | Path | None = None, keep_tr
         consumers.append(chunks.append)
     if on_chunk is not None:
         consumers.append(on_chunk)
+    own_flags: list[bool] = []  # the I_m changes of the run's detector statuses (_FlagLog)
+
+    def flag_changes(chunk: dict) -> None:
+        i_m = chunk['i_m'] > 0.5
+        if not len(i_m):
+            return
+        cut = np.flatnonzero(i_m[1:] != i_m[:-1]) + 1
+        for v in [bool(i_m[0])] + [bool(i_m[j]) for j in cut[:MAX_LISTED_TRANSITIONS]]:
+            if (not own_flags or own_flags[-1] != v) and len(own_flags) < MAX_LISTED_TRANSITIONS:
+                own_flags.append(v)
+    consumers.append(flag_changes)
     period_ns = int(round(T * 1e9))
     topics = {t: _Topic(t, period_ns) for t in REQUIRED_TOPICS + OPTIONAL_TOPICS}
+    if recorded.run_id is not None:  # the run's token: other runs' messages left out
+        for tp in topics.values():
+            tp.token = run_token(recorded.run_id)
     trajectory = rp.scenario.trajectory
     join = _Join(topics, consumers, tuple(rows_of),
                  reference=lambda t_s: positions(trajectory, t_s))
     flags = _FlagLog()
     read_notes = []
     _stream(bag_dir, metadata, topics, join, flags, read_notes)
+    flags.keep_own(own_flags)
     n_expected = rp.scenario.n_samples
     if rp.continuous:
         n_expected = topics[STATE].max_sample + 1
@@ -931,4 +1048,5 @@ def load_run(bag_dir: str | Path, params_path: str | Path | None = None, keep_tr
     t_f, _, _ = acc.fault()
     return BagRun(bag_dir, rp.scenario, rp.params_path, acc.result(), timing,
                   decimator.result() if decimator else None, trace, transitions, metadata,
-                  notes, t_f if acc.have_truth else None, acc.have_truth, rp.from_bag)
+                  notes, t_f if acc.have_truth else None, acc.have_truth, rp.from_bag,
+                  recorded.run_id, recorded.fault_classes)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import sys
 import threading
+import time
 from typing import Any, Callable, TextIO
 
 
@@ -27,7 +28,9 @@ class Watcher:
         rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('hydro_ftc_run')
         self.status = {}
-        self.run_id = None   # the run followed (the first status with a run id)
+        from ..core.traffic import RunAnnouncements
+        self.runs = RunAnnouncements()  # the run followed: the controller's and detector's rule
+        self.run_id: str | None = None
         self.ignored = 0     # statuses of no or another run, left out
         self.i_m = None
         self.node.create_subscription(String, RUN_STATUS, self._on_status, qos.LATCHED)
@@ -39,15 +42,24 @@ class Watcher:
         self.thread.start()
 
     def _on_status(self, msg: Any) -> None:
-        """Follow the run of the first status that names one (the plant's ``waiting``): a
-        status without a run id or of another run - a stray publisher's "aborted", a bag
-        played back - neither replaces the run's status nor ends it (issue 14, case 3)."""
+        """Follow the plant's run as the controller and detector do
+        (:class:`hydro_ftc.core.traffic.RunAnnouncements`): a status without a run id or of
+        another run - a stray publisher's "aborted", a bag played back, a leftover tool's
+        latched ``waiting`` of a run that never ran - neither replaces the run's status nor
+        ends it (issue 14, case 3; issue 27, case 7)."""
+        from ..core.engine import InvalidRecord
         status = self._parse(msg)
-        run_id = status.get('run_id')
-        if not run_id or (self.run_id is not None and run_id != self.run_id):
+        try:
+            action, replaced = self.runs.judge(str(status.get('state')), status.get('run_id'),
+                                               time.monotonic())
+        except InvalidRecord:
             self.ignored += 1
             return
-        self.run_id = run_id
+        if action == 'ignore':
+            self.ignored += 1
+            return
+        self.ignored += replaced is not None
+        self.run_id = self.runs.run_id
         self.status = status
 
     def _on_diag(self, msg: Any) -> None:

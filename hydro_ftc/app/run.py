@@ -251,6 +251,9 @@ def _run_record(args: argparse.Namespace, scenario: Any, out: Path, domain: int,
     return {'scenario': scenario.name, 'scenario_file': str(Path(args.scenario).resolve()),
             'mode': args.mode, 'controller': scenario.design.controller, 'out': str(out),
             'domain_id': domain,
+            # the plant's run (its summary, from its log; else its last status): analyze of
+            # this directory keeps that run's messages only (issue 27)
+            'run_id': (summary or {}).get('run_id') or final.get('run_id'),
             'discovery_range': env.get('ROS_AUTOMATIC_DISCOVERY_RANGE'),
             'dds_confinement': confinement_settings(env).mode,
             'record': record, 'observers': observers, 'wall_s': wall,

@@ -6,8 +6,13 @@ depth 1: latched) when it starts and after every accepted parameter change. The 
 (also valid YAML; JSON because encoding it takes microseconds, so a live ``param set`` on the
 plant does not stall its 1 kHz loop)::
 
-    {"format": "hydro_ftc/run_config/1", "node": "plant",
+    {"format": "hydro_ftc/run_config/1", "node": "plant", "run_id": "3f2a...",
      "parameters": {"plant.m_kg": 40.0, ..., "mode": "realtime", "continuous": true}}
+
+``run_id`` is the run the node belongs to (the plant's own; controller and detector publish
+again with it once they follow a run; absent before that and in bags recorded before issue 27):
+the analysis keeps only the messages of the bag's run, so a leftover tool's latched message
+(another id, or none) never gives a run its parameters.
 
 Any recorder that records the topic - ``hydro-ftc run``'s, the launch file's, a plain
 ``ros2 bag record -a`` (rosbag2 requests transient local when every publisher offers it) -
@@ -19,7 +24,7 @@ next to the bag and says so when the two disagree.
 """
 from __future__ import annotations
 
-from typing import Dict, Iterable, List, Tuple
+from typing import Dict, Iterable, List, Optional, Tuple
 
 import json
 
@@ -35,17 +40,33 @@ class RunConfigError(ValueError):
     """A run-config message that is not one (its text says why)."""
 
 
-def encode_run_config(node: str, values: Dict[str, object]) -> str:
-    """JSON text of the message of ``node`` with its parameter ``values`` (SPECS + graph)."""
+def encode_run_config(node: str, values: Dict[str, object], run_id: Optional[str] = None
+                      ) -> str:
+    """JSON text of the message of ``node`` with its parameter ``values`` (SPECS + graph) and,
+    if known, the ``run_id`` of its run."""
     params = {k: v for k, v in values.items() if k in SPECS or k in GRAPH_KEYS}
-    return json.dumps({'format': FORMAT, 'node': node, 'parameters': params})
+    doc: Dict[str, object] = {'format': FORMAT, 'node': node}
+    if run_id:
+        doc['run_id'] = run_id
+    doc['parameters'] = params
+    return json.dumps(doc)
+
+
+def run_config_run_id(text: str) -> Optional[str]:
+    """The ``run_id`` of a run-config message's text (None: none, or not a run config)."""
+    try:
+        doc = json.loads(text)
+    except (ValueError, RecursionError):
+        return None
+    run_id = doc.get('run_id') if isinstance(doc, dict) else None
+    return run_id if isinstance(run_id, str) and run_id else None
 
 
 def decode_run_config(text: str) -> Tuple[str, Dict[str, object]]:
     """(node name, parameters) of a message's text; :class:`RunConfigError` if malformed.
 
     Only known keys are kept (SPECS keys and :data:`GRAPH_KEYS`); their values are checked
-    later by the scenario validation.
+    later by the scenario validation. Its run: :func:`run_config_run_id`.
     """
     try:
         doc = json.loads(text)

@@ -244,7 +244,8 @@ transient local, depth 1 - a late subscriber gets the current flag and nothing e
 
 FAULT_CLASS = '/hydro/fault_class'
 """The isolation decision (:mod:`hydro_ftc.core.isolation`) as std_msgs/String holding one JSON
-object (``class``, ``t_s`` of the decision, ``confidence``, ``fault_size`` and the ``evidence`` of
+object (``class``, ``t_s`` of the decision, ``run_id`` of the run the detector follows,
+``confidence``, ``fault_size`` and the ``evidence`` of
 :func:`~hydro_ftc.core.isolation.evidence`), published at the first sample and on every change of
 the class, latched like /hydro/fault_flag (reliable, transient local, depth 1)."""
 
@@ -282,11 +283,28 @@ local, depth 1 (latched, like :data:`FAULT_FLAG`).
 the plant's run summary. ``run_id`` is drawn by the plant when it starts (random, 128 bit, hex);
 controller and detector follow the run whose ``running`` they saw and end it only on a
 ``done``/``aborted`` of that run id from a publisher of the graph
-(:class:`hydro_ftc.ros.traffic.RunAuthority`), once they have processed ``last_sample`` (or
+(:class:`hydro_ftc.core.traffic.RunAnnouncements`), once they have processed ``last_sample`` (or
 after a short grace period); the launcher stops when the plant has exited.
 """
 RUN_STATES = ('waiting', 'running', 'done', 'aborted')
 """Values of ``state`` in :data:`RUN_STATUS` (``invalid`` is what a reader makes of non-JSON)."""
+
+GRAPH_PUBLISHERS = {
+    STATE: frozenset({'plant'}),
+    COMMAND: frozenset({'controller'}),
+    DETECTOR_STATUS: frozenset({'detector'}),
+    RUN_STATUS: frozenset({'plant'}),
+    RUN_CONFIG: frozenset({'plant', 'controller', 'detector'}),
+    FAULT_FLAG: frozenset({'detector'}),
+    FAULT_CLASS: frozenset({'detector'}),
+}
+"""The one table of who may publish each topic a graph node or ``hydro-ftc analyze`` reads (by
+node name): any other publisher is a stray (``hydro_ftc.ros.graph.TrafficWatch``; the run is
+contaminated). The latched ones (run status, run config, fault flag and class) are watched by
+the plant, the authority of the run; each loop node watches its own inputs."""
+LATCHED_READ_TOPICS = (RUN_STATUS, RUN_CONFIG, FAULT_FLAG, FAULT_CLASS)
+"""The latched topics of :data:`GRAPH_PUBLISHERS`: a leftover tool's transient-local message on
+one of them reaches every later subscriber (issue 27, cases 6-7)."""
 
 
 def field_index(fields: Sequence[str], name: str) -> int:

@@ -41,7 +41,7 @@ rejected input or stray publisher means the run's inputs were contaminated.
 from __future__ import annotations
 
 import math
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 from .engine import InvalidRecord
 
@@ -195,6 +195,85 @@ def window(ledger: SampleLedger, k: int, values: Sequence[float], lo: int,
     if hi is not None and k > hi:
         raise InvalidRecord('window', f'{ledger.name}: sample {k} is ahead of the sample '
                                       f'window [{lo}, {hi}] of this node')
+
+
+RUN_SILENT_S = 3.0
+"""A follower takes a new run id only after the run it follows - once seen ``running`` - sent no
+status for this long (the plant publishes one every second): a plant restarted by hand."""
+
+
+class RunAnnouncements:
+    """Which run a follower follows, from the run statuses it receives (issue 14 case 3, issue 27
+    case 7): the controller, the detector and the launcher's watcher use this one rule.
+
+    A message does not say who sent it, so a latched status of a leftover tool (a ``waiting`` of
+    a run that never exists) reaches a follower before the graph's plant says anything. Hence:
+
+    * a run is *announced* by its ``waiting`` and *started* by its ``running``; the first run
+      announced is followed, but only **tentatively** until it is seen running: the
+      ``waiting``/``running`` of another run replaces it (the replaced one is returned, to be
+      counted as a stray - a run announced that never ran);
+    * once the followed run was seen running, another run's status is a stray, unless the
+      followed one has been silent for :data:`RUN_SILENT_S` and the other is ``running`` (a
+      plant restarted by hand);
+    * ``done``/``aborted`` count only with the followed run's id; a status without a run id is
+      a stray, except a ``waiting``/``done``/``aborted`` before any run is known while
+      ``anonymous_ok()`` (the graph's plant is the only publisher): ignored.
+
+    :meth:`judge` returns ``(action, replaced)``: action ``'adopt'`` (follow :attr:`run_id`
+    from now on - a new run), ``'same'`` (a status of the followed run) or ``'ignore'``;
+    ``replaced`` the run id left for a new one before it ran (else None). Strays raise
+    :class:`InvalidRecord` (kind ``stray``).
+    """
+
+    def __init__(self, silent_s: float = RUN_SILENT_S) -> None:
+        self.silent_s = silent_s
+        self.run_id: Optional[str] = None
+        self.started = False   # the followed run was seen running
+        self.seen: Optional[float] = None  # time of the followed run's last status
+
+    def judge(self, state: str, run_id: object, now: float,
+              anonymous_ok: Callable[[], bool] = lambda: False
+              ) -> Tuple[str, Optional[str]]:
+        if not isinstance(run_id, str) or not run_id:
+            if self.run_id is None and state != 'running' and anonymous_ok():
+                return 'ignore', None
+            raise InvalidRecord('stray', f'run status {state!r} without a run id')
+        if run_id == self.run_id:
+            self.seen = now
+            self.started = self.started or state == 'running'
+            return 'same', None
+        if state not in ('waiting', 'running'):
+            raise InvalidRecord('stray', f'run status {state!r} of run {run_id[:8]} while '
+                                         f'following run {str(self.run_id)[:8]}')
+        silent = self.seen is None or now - self.seen > self.silent_s
+        if self.run_id is not None and self.started and not (state == 'running' and silent):
+            raise InvalidRecord('stray', f'run status {state!r} of run {run_id[:8]} while '
+                                         f'following run {self.run_id[:8]}')
+        replaced = self.run_id if not self.started else None
+        self.run_id, self.seen, self.started = run_id, now, state == 'running'
+        return 'adopt', replaced
+
+
+def choose_run(statuses: Sequence[Tuple[str, object]]) -> Tuple[Optional[str], Dict[str, int]]:
+    """The run a recording is of, from its recorded run statuses ``[(state, run_id), ...]``:
+    ``(run id, {run id: statuses})``. The graph's plant announces its run once a second while it
+    runs, so the run with the most ``running``/``done``/``aborted`` statuses is chosen (a latched
+    forgery or an announcement that never ran has none); ties go to the first seen. None without
+    any run id. The caller says so whenever more than one run id is there.
+
+    >>> choose_run([('waiting', 'dead'), ('waiting', 'a1'), ('running', 'a1')])
+    ('a1', {'dead': 1, 'a1': 2})
+    """
+    counts: Dict[str, int] = {}
+    started: Dict[str, int] = {}
+    for state, run_id in statuses:
+        if isinstance(run_id, str) and run_id:
+            counts[run_id] = counts.get(run_id, 0) + 1
+            started[run_id] = started.get(run_id, 0) + (state != 'waiting')
+    if not counts:
+        return None, counts
+    return max(counts, key=lambda r: started[r]), counts
 
 
 def traffic_report(plant_summary: Optional[dict],

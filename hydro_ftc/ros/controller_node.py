@@ -63,7 +63,8 @@ class ControllerNode(RunFollower, Node):
         values = current_values(self, NAME)
         self.scenario = scenario_of(values)
         self.guard = ParameterGuard(self, NAME)
-        self.run_config = RunConfigPublisher(self, NAME)  # the parameters, in any bag
+        # the parameters, in any bag: first published with the run followed (set_run)
+        self.run_config = RunConfigPublisher(self, NAME, start=False)
         self.mode = values['mode']
         self.observers = observer_names(values)
         self.T = self.scenario.sim.control_period_s

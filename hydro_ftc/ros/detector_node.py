@@ -68,7 +68,8 @@ class DetectorNode(RunFollower, Node):
         values = current_values(self, NAME)
         self.scenario = scenario_of(values)
         self.guard = ParameterGuard(self, NAME, self._on_param_change)
-        self.run_config = RunConfigPublisher(self, NAME)  # the parameters, in any bag
+        # the parameters, in any bag: first published with the run followed (set_run)
+        self.run_config = RunConfigPublisher(self, NAME, start=False)
         self.mode = values['mode']
         self.observers = observer_names(values)
         self.warn_ratio = values['detector.warn_ratio']
@@ -168,6 +169,7 @@ class DetectorNode(RunFollower, Node):
         ev = self._evidence()
         msg = String()
         msg.data = json.dumps({'class': isolation.CLASSES[code], 't_s': t_s,
+                               'run_id': self.run_id,  # analyze keeps its run's (issue 27)
                                'confidence': ev['confidence'], 'fault_size': ev['fault_size'],
                                'adapting_theta_hat': isolation.adaptation_flag(True, code),
                                'evidence': ev}, default=float)

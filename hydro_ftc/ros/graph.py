@@ -28,7 +28,8 @@ from std_msgs.msg import String
 from ..bag.cdr import ForeignRunToken
 from ..core import topics
 from ..core.engine import InvalidRecord
-from ..core.traffic import HELD_MAX, MAX_MESSAGE_BYTES, WallClockSample, run_token
+from ..core.traffic import HELD_MAX, MAX_MESSAGE_BYTES, RunAnnouncements, \
+    WallClockSample, run_token
 from ..graph_env import confine_current_process
 from . import qos
 from .diagnostics import Status, Updater
@@ -324,10 +325,6 @@ class StartupWait:
             self.on_timeout()
 
 
-RUN_SILENT_S = 3.0
-"""A follower takes a new run id only after the run it follows sent no status for this long
-(the plant publishes one every second)."""
-
 NODE_SUMMARY_TAG = 'HYDRO_FTC_NODE_SUMMARY '
 """Prefix of the one-line JSON summary a follower node prints at the end of a run (read into
 run.json by ``hydro-ftc run``)."""
@@ -389,6 +386,7 @@ class RunFollower:
         self.run_id = run_id
         self.run_token = run_token(run_id)
         self._set_token(self.run_token)
+        self.run_config.set_run(run_id)  # the node's parameters again, now with the run id
         held, self._held[:] = list(self._held), []
         for guarded, data in held:
             guarded(data)
@@ -432,7 +430,7 @@ class RunFollower:
         self.steady = steady_clock()
         self.end = None  # (last_sample, monotonic time the end signal came)
         self.run_id = None  # the run followed (its plant's run_id), see _on_run_status
-        self.run_seen = None  # monotonic time of its last status
+        self.runs = RunAnnouncements()
         self.create_subscription(String, topics.RUN_STATUS,
                                  self.inputs.wrap(topics.RUN_STATUS, self._on_run_status),
                                  qos.LATCHED)
@@ -441,34 +439,30 @@ class RunFollower:
         self.create_timer(0.05, self.inputs.wrap('end', self._check_end), clock=self.steady)
 
     def _on_run_status(self, msg):
-        """Only the graph's plant ends the run: a status counts if it carries the run id of
-        the run followed (the first ``running`` seen, or a new run's once the followed one has
-        been silent for :data:`RUN_SILENT_S` - a plant restarted by hand). Anything else -
-        another run's status, one without a run id (a plain node, an old bag) - is rejected
-        as ``stray`` and never ends the run."""
+        """Only the graph's plant starts and ends the run (:class:`hydro_ftc.core.traffic.
+        RunAnnouncements`): the first run announced is followed until another run starts
+        first (a leftover tool's latched ``waiting`` of a run that never ran is replaced and
+        counted as a ``stray``); once it ran, another run's status - or one without a run id
+        (a plain node, an old bag) - is rejected as ``stray`` and never ends the run, unless the
+        followed run was silent for :data:`~hydro_ftc.core.traffic.RUN_SILENT_S` (a plant
+        restarted by hand)."""
         status = parse_run_status(msg)
         state = status.get('state')
         if state not in topics.RUN_STATES:
             raise InvalidRecord('layout', f'run status {str(msg.data)[:80]!r}')
-        run_id = status.get('run_id')
         now = time.monotonic()
-        if state == 'waiting':  # the plant's first status: the run to follow, if none yet
-            if self.run_id is None and isinstance(run_id, str) and run_id:
-                self._adopt_run(run_id)
-                self.run_seen = now
+        action, replaced = self.runs.judge(
+            state, status.get('run_id'), now,
+            lambda: self.traffic.only_expected(topics.RUN_STATUS))
+        if action == 'ignore':
             return
-        if not isinstance(run_id, str) or not run_id:
-            if not (self.run_id is None and state != 'running'
-                    and self.traffic.only_expected(topics.RUN_STATUS)):
-                raise InvalidRecord('stray', f'run status {state!r} without a run id')
-        elif run_id != self.run_id:
-            silent = self.run_seen is None or now - self.run_seen > RUN_SILENT_S
-            if state != 'running' or not silent:
-                raise InvalidRecord('stray', f'run status {state!r} of run {run_id[:8]} while '
-                                             f'following run {str(self.run_id)[:8]}')
+        if action == 'adopt':
             self.end = None  # a new run (a plant started by hand)
-            self._adopt_run(run_id)
-        self.run_seen = now
+            self._adopt_run(self.runs.run_id)
+            if replaced is not None:
+                self.inputs.reject(topics.RUN_STATUS, 'stray',
+                                   f'run {replaced[:8]} was announced but run '
+                                   f'{self.runs.run_id[:8]} started: followed that one')
         sample = status.get('sample')
         if state == 'running' and isinstance(sample, (int, float)) and sample == sample:
             self.wall.observe_status(int(sample), now)

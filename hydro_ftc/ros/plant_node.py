@@ -62,7 +62,7 @@ from . import qos
 from .diagnostics import Status, Updater
 from .graph import InputGuard, StartupWait, TrafficWatch, missing_observers, wait_all_acked, \
     missing_publishers, missing_subscribers, run_node, steady_clock
-from .messages import BatchPacker, ForeignRunToken, RawCodec, run_status_msg
+from .messages import BatchPacker, RawCodec, run_status_msg
 from .record_log import RecordLog, flush_batches
 from .run_config import RunConfigPublisher
 from .params import ParameterGuard, current_values, declare, observer_names, \
@@ -128,7 +128,10 @@ class PlantNode(Node):
             Float64MultiArray, topics.COMMAND,
             self.inputs.wrap(topics.COMMAND, self._on_command, MAX_MESSAGE_BYTES),
             qos.SAMPLE_SUB, raw=True)
-        self.traffic = TrafficWatch(self, {topics.COMMAND: {'controller'}}, wrap=self.inputs.wrap)
+        # its input and, as the run's authority, the latched topics any reader of the run
+        # (controller, detector, the launcher, analyze) takes for the run's (issue 27)
+        self.traffic = TrafficWatch(self, {t: topics.GRAPH_PUBLISHERS[t] for t in (
+            topics.COMMAND, *topics.LATCHED_READ_TOPICS)}, wrap=self.inputs.wrap)
         self.inputs.on_reject = self.traffic.poll_topic
         self.cmd_ledger = SampleLedger(topics.COMMAND_RECORD.name)
         self.command_before_start: int | None = None
@@ -141,7 +144,7 @@ class PlantNode(Node):
         self.guard = ParameterGuard(self, NAME, self._on_param_change)
         # the parameters, in any bag; first published with 'waiting' (a refusing plant
         # publishes nothing)
-        self.run_config = RunConfigPublisher(self, NAME, start=False)
+        self.run_config = RunConfigPublisher(self, NAME, start=False, run_id=self.run_id)
 
     def _reset_bookkeeping(self, values: dict) -> None:
         """The hot-path codecs and the run's counters, rings and marks."""
@@ -273,16 +276,9 @@ class PlantNode(Node):
         self.pub_clock.publish(encode_clock(sec, nanosec))
 
     def _on_command(self, data: bytes) -> None:
-        try:
-            values = self.cmd_codec.decode(data)
-        except ForeignRunToken as exc:  # another run's controller (_busy) or a stray
-            if not self.running and not self.finished:
-                try:
-                    other = validate(topics.COMMAND_RECORD, exc.values, self.T)
-                    self.command_before_start = int(other.sample)
-                except InvalidRecord:
-                    pass
-            raise
+        # a command of another run (a bag played back, a leftover tool) is a stray, 'foreign',
+        # not proof of a second plant (issue 27, case 8): another /plant is found by its name
+        values = self.cmd_codec.decode(data)
         cmd = validate(topics.COMMAND_RECORD, values, self.T)
         k = int(cmd.sample)
         if self.finished:
@@ -392,7 +388,7 @@ class PlantNode(Node):
         wall = (time.monotonic() - self.t_start) if self.t_start else 0.0
         sim = self.k * self.T
         lat = latency_stats_ms(self.latency.values())
-        return {'mode': self.mode, 'samples': self.k, 'n_samples': self.n,
+        return {'mode': self.mode, 'run_id': self.run_id, 'samples': self.k, 'n_samples': self.n,
                 'published': self.published, 'sim_s': sim, 'wall_s': wall,
                 'steps_per_s': self.k / wall if wall > 0 else None,
                 'rtf': sim / wall if wall > 0 else None,

@@ -17,12 +17,16 @@ class RunConfigPublisher:
 
     ``start=False`` defers the first publication to :meth:`publish` (the plant publishes
     nothing before it knows it is the only /plant on the domain); a parameter set before that
-    publishes nothing either.
+    publishes nothing either. ``run_id``: the run the node belongs to (the plant's own; a
+    follower's once it knows it, :meth:`set_run`), carried in every message so that the
+    analysis keeps only its run's (issue 27).
     """
 
-    def __init__(self, node: Any, node_name: str, start: bool = True) -> None:
+    def __init__(self, node: Any, node_name: str, start: bool = True,
+                 run_id: str | None = None) -> None:
         self.node = node
         self.node_name = node_name
+        self.run_id = run_id
         self.active = False
         self.pub = node.create_publisher(String, topics.RUN_CONFIG, qos.LATCHED)
         node.add_post_set_parameters_callback(self._after_set)
@@ -32,7 +36,15 @@ class RunConfigPublisher:
     def publish(self) -> None:
         self.active = True
         self.pub.publish(String(data=encode_run_config(
-            self.node_name, current_values(self.node, self.node_name))))
+            self.node_name, current_values(self.node, self.node_name), self.run_id)))
+
+    def set_run(self, run_id: str) -> None:
+        """The node follows run ``run_id`` from now on: published (again) with it - a
+        follower's first publication (``start=False``), so every message of a graph names its
+        run."""
+        if run_id != self.run_id or not self.active:
+            self.run_id = run_id
+            self.publish()
 
     def _after_set(self, _parameters: Any) -> None:
         if self.active:
