@@ -403,6 +403,7 @@ def bare_watcher():
     w = Watcher.__new__(Watcher)
     w._parse, w.status, w.run_id, w.ignored = parse_run_status, {}, None, 0
     w.runs = RunAnnouncements()
+    w.node = SimpleNamespace(get_publishers_info_by_topic=lambda topic: [])  # no /plant
 
     def status(**fields):
         w._on_status(SimpleNamespace(data=json.dumps(fields)))

@@ -68,3 +68,31 @@ def test_double_sigint_of_hydro_ftc_run_leaves_clean_logs_and_a_bag(tmp_path, pr
         assert not bad, f'{log.name}: {bad}\n{text[-3000:]}'
     messages, _ = rosbags_messages(out / 'bag')
     assert len(messages['/hydro/state']) > 1000
+
+
+def test_a_stopped_controller_is_a_clean_stop_for_the_plant_but_a_stall_is_still_a_fault(
+        tmp_path, probe):
+    """Issue 27, case 10: a realtime graph started by hand; the controller is first stalled
+    (SIGSTOP 0.2 s: the plant's watchdog trips, an ERROR - a real stall stays one), then stopped
+    with SIGINT while the plant runs on (as under ``ros2 launch`` when the controller ends first):
+    its command publisher leaves the graph first, so the plant's trip that follows is logged as a
+    warning of a shutdown, not as an ERROR. On 4df4187 the plant logged two command-watchdog
+    ERRORs (one in about 1 of 3 Ctrl-Cs of a default launch)."""
+    from graph_support import stop_for
+    scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {})
+    with Nodes(probe.env) as nodes:
+        procs = nodes.start_graph(*node_args(scen, mode='realtime', continuous=True))
+        assert wait_for(lambda: probe.latest_sample() > 1500, poll_s=0.01), 'no run'
+        stop_for(procs['controller'].pid, 0.2)
+        assert wait_for(lambda: probe.latest_sample() > 3000, poll_s=0.01), 'no run after'
+        procs['controller'].send_signal(signal.SIGINT)
+        out, _ = procs['controller'].communicate(timeout=60)
+        assert procs['controller'].returncode == 0, out
+        time.sleep(1.0)  # the plant runs on without commands
+        assert procs['plant'].poll() is None
+        nodes.stop_all()
+        plant_log, _ = procs['plant'].communicate(timeout=60)
+    errors = [line for line in plant_log.splitlines()
+              if 'ERROR' in line and 'command watchdog' in line]
+    assert len(errors) == 1, plant_log[-4000:]
+    assert 'during a shutdown (the controller has stopped)' in plant_log, plant_log[-4000:]

@@ -35,18 +35,32 @@ class TokenProbe(FilteringProbe):
     def _make_cb(self, topic):
         inner = super()._make_cb(topic)
 
+        held = []  # messages with a token before the run is known (judged once it is)
+
         def cb(msg):
             token, got = self.token(), msg.layout.data_offset
-            if got == token or (token is None and got != 0):
+            if token is None:
+                if got != 0 and len(held) < 100_000:
+                    held.append(msg)
+                return
+            while held:
+                early = held.pop(0)
+                if early.layout.data_offset == token:
+                    inner(early)
+            if got == token:
                 inner(msg)
         return cb
 
     def token(self):
+        """The token of the run the graph's /plant announces by name (a leftover latched
+        status of another run comes first, a replayed run talks all along: issue 27)."""
         from hydro_ftc.core.traffic import run_token
-        for s in self.status:
-            if isinstance(s.get('run_id'), str):
-                return run_token(s['run_id'])
-        return None
+        from hydro_ftc.ros.graph import announced_by_plant
+        if getattr(self, 'run_id', None) is None:
+            for run_id in {s.get('run_id') for s in list(self.status)}:
+                if isinstance(run_id, str) and announced_by_plant(self.node, run_id):
+                    self.run_id = run_id
+        return None if getattr(self, 'run_id', None) is None else run_token(self.run_id)
 
 
 class Intruder:
@@ -61,8 +75,10 @@ class Intruder:
         self.node = rclpy.create_node('intruder')
         self.pubs = {t: self.node.create_publisher(Float64MultiArray, t, qos.SAMPLE_PUB)
                      for t in (topics.STATE, topics.DETECTOR_STATUS)}
-        self.pubs[topics.RUN_STATUS] = self.node.create_publisher(String, topics.RUN_STATUS,
-                                                                  qos.LATCHED)
+        from std_msgs.msg import Bool
+        for topic, cls in ((topics.RUN_STATUS, String), (topics.RUN_CONFIG, String),
+                           (topics.FAULT_CLASS, String), (topics.FAULT_FLAG, Bool)):
+            self.pubs[topic] = self.node.create_publisher(cls, topic, qos.LATCHED)
 
     def publish(self, topic, msg, subscribers):
         pub = self.pubs[topic]
@@ -115,8 +131,9 @@ PROBE_CATCH_UP_S = 60.0
 
 def run_with(tmp_path, mode, inject, seconds=None, record=False, prepare=None):
     """A fault-free ``hydro-ftc run`` with observer ``probe``; ``inject(probe, intruder)`` once
-    the run passed sample 1500 (realtime: past the receivers' settling); ``prepare(probe)``, if
-    given, before the run starts. Returns (exit code, run.json, probe, stderr, scenario).
+    the run passed sample 1500 (realtime: past the receivers' settling); ``prepare(probe,
+    intruder)``, if given, before the run starts. Returns (exit code, run.json, probe, stderr,
+    scenario).
     ``seconds``: the run's length, default 3 s realtime and 6 s lockstep - a lockstep run goes
     faster than real time (1.7x here) and the probe, decoding every topic in Python, may see
     sample 1500 seconds late: in a 3 s run the strays then came after the nodes had ended."""
@@ -138,7 +155,7 @@ def run_with(tmp_path, mode, inject, seconds=None, record=False, prepare=None):
     intruder = Intruder(probe)
     try:
         if prepare is not None:
-            prepare(probe)
+            prepare(probe, intruder)
         proc = launch(scen, tmp_path / 'run', '--mode', mode, env=probe.env, record=record)
         while probe.latest_sample() < 1500 and proc.poll() is None:
             time.sleep(0.002)
@@ -245,6 +262,140 @@ def test_3_a_stray_run_status_does_not_end_the_run(tmp_path, mode):
                                   {'stray': 2})
     assert run['plant_summary']['samples'] == scenario.n_samples
     assert_loop_unchanged(mode, run, probe, scenario)
+
+
+def leftover_latched(messages):
+    """prepare: a leftover tool - the node ``intruder`` - publishes ``{topic: message}``
+    latched (transient local, depth 1) before the run starts, and stays on the domain."""
+    def prepare(probe, intruder):
+        for topic, msg in messages.items():
+            intruder.publish(topic, msg, 0)
+    return prepare
+
+
+def analysed(run_dir):
+    """load_run of a run directory, warnings collected in ``.warnings``."""
+    import warnings
+
+    from hydro_ftc.analysis.trace_from_bag import load_run
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore')
+        return load_run(run_dir, plot_points=None)
+
+
+@pytest.mark.parametrize('mode', MODES)
+def test_6_leftover_latched_forgeries_are_named_and_left_out_of_the_analysis(tmp_path, mode):
+    """Issue 27, case 6: a leftover tool, started before the run, holds latched forgeries of
+    the plant's parameters (NRC, 30 s), a supply-drop decision and I_m = 1. The run is
+    contaminated with the tool named on each of the three topics (the plant watches them), the
+    loop is unchanged, and the analysis of the bag uses the run's own parameters, decisions and
+    flag only, saying what it left out. On 4df4187: rc 0, ``ok: true``, nobody named, and the
+    analysis took the forgeries (NRC, "samples missing", supply_drop, a flag rise at 0 s)."""
+    from std_msgs.msg import Bool, String
+
+    from hydro_ftc.core.run_config import encode_run_config
+    forged = {topics.RUN_CONFIG: String(data=encode_run_config(
+                  'plant', {'design.controller': 'nrc', 'sim.duration_s': 30.0})),
+              topics.FAULT_CLASS: String(data=json.dumps({'class': 'supply_drop', 't_s': 0.0})),
+              topics.FAULT_FLAG: Bool(data=True)}
+    code, run, probe, err, scenario = run_with(tmp_path, mode, lambda probe, intruder: None,
+                                               record=True, prepare=leftover_latched(forged))
+    assert code == EXIT_CONTAMINATED, err
+    assert run['ok'] is False and run['contaminated'] is True and run['completed'] is True
+    strays = run['traffic']['stray_publishers'].get('plant', {})
+    for topic in forged:
+        assert '/intruder' in strays.get(topic, []), (topic, run['traffic'])
+    assert_loop_unchanged(mode, run, probe, scenario)
+    bag = analysed(tmp_path / 'run')
+    assert bag.run_id == run['run_id'], (bag.run_id, run['run_id'])
+    assert bag.scenario.design.controller == scenario.design.controller == 'ftc'
+    assert bag.scenario.sim.duration_s == scenario.sim.duration_s
+    # the run's own length (a realtime recorder may lose a few samples, not the forged 30 s)
+    assert not any('of 30000 samples' in w for w in bag.warnings), bag.warnings
+    assert 'supply_drop' not in [d.get('class') for d in bag.fault_classes], bag.fault_classes
+    assert [t['i_m'] for t in bag.flag_transitions] == [False], bag.flag_transitions
+    for topic in (topics.RUN_CONFIG, topics.FAULT_CLASS, topics.FAULT_FLAG):
+        assert any(w.startswith(topic) and 'left out' in w for w in bag.warnings), \
+            (topic, bag.warnings)
+
+
+@pytest.mark.parametrize('mode', MODES)
+def test_7_a_leftover_latched_waiting_does_not_take_the_run(tmp_path, mode):
+    """Issue 27, case 7: one latched ``waiting`` of run deadbeef from a tool that is not the
+    graph's plant, left on the domain before the run. Controller and detector follow the
+    plant's run (the announcement that never ran is replaced and counted as a stray), every
+    sample is computed (lockstep: equal to the simulator), the run is contaminated with the tool
+    named, and the analysis takes the plant's run, naming the other. On 4df4187 both nodes
+    followed deadbeef: 0 samples, a lockstep stall after 10 s, rc 1 ("plant failed")."""
+    from std_msgs.msg import String
+    forged = {topics.RUN_STATUS: String(data=json.dumps({'state': 'waiting',
+                                                         'run_id': 'deadbeef' * 4}))}
+    code, run, probe, err, scenario = run_with(tmp_path, mode, lambda probe, intruder: None,
+                                               record=mode == 'lockstep',
+                                               prepare=leftover_latched(forged))
+    assert_contaminated_and_named(code, run, err, ('controller', 'detector'), topics.RUN_STATUS,
+                                  {'stray': 1})
+    assert '/intruder' in run['traffic']['stray_publishers']['plant'][topics.RUN_STATUS]
+    assert run['plant_summary']['samples'] == scenario.n_samples
+    assert_loop_unchanged(mode, run, probe, scenario)
+    if mode == 'lockstep':
+        bag = analysed(tmp_path / 'run')
+        assert bag.run_id == run['run_id'] and bag.timing['joined_samples'] == scenario.n_samples
+        assert any('deadbeef: 1 status(es)' in w for w in bag.warnings), bag.warnings
+
+
+@pytest.mark.parametrize('mode', MODES)
+def test_8_a_bag_replayed_into_the_domain_is_a_stray_not_a_second_plant(tmp_path, mode):
+    """Issue 27, case 8: ``hydro-ftc replay OLD_RUN --publish --current-domain`` while a run
+    starts on that domain. The plant takes the replayed commands (the old run's token) for
+    strays, not for another plant; controller and detector follow the run the graph's /plant
+    announces by name, not the replayed one; the run completes (lockstep: equal to the
+    simulator), contaminated, with the replay named; the analysis keeps the run of run.json
+    and names the replayed one; the replay ends on SIGTERM without a traceback. On 4df4187 the
+    plant refused (rc 1, ``contaminated: false``, the replay not named), analyze adopted the
+    old run's id silently, and SIGTERM gave "publisher's context is invalid"."""
+    import signal
+    import subprocess
+    import sys
+
+    from analysis_helpers import write_run
+    from graph_support import ROOT
+    old = load_scenario(write_scenario(tmp_path / 'old.yaml', 'fault_free.yaml',
+                                       {'sim.duration_s': 30.0}))
+    trace, _ = simulate(old)
+    old_bag = write_run(tmp_path / 'old', old, trace, run_id='0d' * 16)
+    replay = []
+
+    def prepare(probe, intruder):
+        replay.append(subprocess.Popen(
+            [sys.executable, '-m', 'hydro_ftc.app.cli', 'replay', str(old_bag), '--publish',
+             '--current-domain', '--wait-s', '0', '--rate', '0.25', '--quiet'], env=probe.env,
+            cwd=ROOT,
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+        time.sleep(2.0)  # publishing before the run's nodes start
+    try:
+        code, run, probe, err, scenario = run_with(tmp_path, mode, lambda p, i: None,
+                                                   record=mode == 'lockstep', prepare=prepare)
+    finally:
+        for p in replay:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        out, rerr = replay[0].communicate(timeout=60)
+    assert 'Traceback' not in rerr, rerr[-3000:]
+    assert replay[0].returncode == 130, (replay[0].returncode, rerr[-2000:])
+    assert code == EXIT_CONTAMINATED, err[-3000:]
+    assert run['completed'] is True and run['contaminated'] is True
+    assert run['plant_summary']['samples'] == scenario.n_samples
+    strays = run['traffic']['stray_publishers']
+    assert '/hydro_replay' in strays['plant'][topics.COMMAND], run['traffic']
+    for node in ('controller', 'detector'):
+        assert '/hydro_replay' in strays[node][topics.STATE], run['traffic']
+    assert_loop_unchanged(mode, run, probe, scenario)
+    if mode == 'lockstep':
+        bag = analysed(tmp_path / 'run')
+        assert bag.run_id == run['run_id'] and bag.timing['joined_samples'] == scenario.n_samples
+        assert any('0d0d0d0d' in w and 'named in run.json' in w for w in bag.warnings), \
+            bag.warnings
 
 
 def just_ahead(token):
@@ -381,7 +532,7 @@ def assert_stock_intruder_never_reached_the_loop(tmp_path, mode, mb, qos, matche
     try:
         code, run, probe, err, scenario = run_with(
             tmp_path, mode, lambda probe, intruder: stock[0].go(),
-            prepare=lambda probe: stock.append(StockIntruder(probe.domain_id, mb, qos)))
+            prepare=lambda probe, _: stock.append(StockIntruder(probe.domain_id, mb, qos)))
     finally:
         for s in stock:
             s.close()

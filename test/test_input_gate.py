@@ -56,6 +56,31 @@ def test_a_forged_running_before_the_plant_gives_way_once_silent():
     assert stray(lambda: runs.judge('aborted', FORGED, 5.0))
 
 
+def test_8_a_replayed_run_gives_way_to_the_run_the_graphs_plant_announces_by_name():
+    """Case 8: an old run replayed into the domain says ``running`` every second; the graph's
+    plant announces its run by name (``vouched``: its run-id endpoint on the ROS graph), so
+    its ``waiting`` replaces the replayed run although that one runs, and the replayed run's
+    statuses are strays from then on (on 4df4187 the followers had no way to tell the two)."""
+    plant = {RUN}
+    runs = RunAnnouncements()
+    assert runs.judge('running', FORGED, 0.0, vouched=plant.__contains__) == ('adopt', None)
+    assert runs.judge('running', FORGED, 1.0, vouched=plant.__contains__) == ('same', None)
+    assert runs.judge('waiting', RUN, 1.5, vouched=plant.__contains__) == ('adopt', FORGED)
+    for state in ('running', 'waiting', 'done'):
+        assert stray(lambda s=state: runs.judge(s, FORGED, 9.0, vouched=plant.__contains__))
+    assert runs.judge('running', RUN, 9.5) == ('same', None) and runs.run_id == RUN
+
+
+def test_a_plant_restarted_by_hand_takes_over_once_the_old_one_is_silent():
+    plants = {RUN, 'b2' * 16}
+    runs = RunAnnouncements()
+    assert runs.judge('running', RUN, 0.0, vouched=plants.__contains__) == ('adopt', None)
+    assert runs.judge('waiting', 'b2' * 16, 1.0, vouched=plants.__contains__) == ('ignore', None)
+    assert stray(lambda: runs.judge('running', 'b2' * 16, 1.0, vouched=plants.__contains__))
+    assert runs.judge('running', 'b2' * 16, RUN_SILENT_S + 0.5,
+                      vouched=plants.__contains__) == ('adopt', None)
+
+
 def test_an_anonymous_status_before_any_run_is_ignored_only_from_the_graphs_plant():
     runs = RunAnnouncements()
     assert runs.judge('aborted', None, 0.0, lambda: True) == ('ignore', None)

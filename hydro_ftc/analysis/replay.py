@@ -492,8 +492,17 @@ def publish_bag(bag_dir: str | Path, rate: float = 1.0, topics: list[str] | None
     if progress is None:
         total, span_s = bag_extent(bag_dir, wanted)
         progress = PublishProgress(total, span_s, rate)
-    signal.signal(signal.SIGINT, signal.default_int_handler)  # even as a background job
-    rclpy.init()
+    from rclpy.signals import SignalHandlerOptions
+
+    def interrupted(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    # SIGINT (even as a background job) and SIGTERM end the loop as a KeyboardInterrupt in
+    # Python code; rclpy's own handlers would shut the context down under a publish instead
+    # ("publisher's context is invalid", a traceback - issue 27, case 8)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, interrupted)
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node('hydro_replay')
     publishers = {}
     count = 0

@@ -48,10 +48,12 @@ class Watcher:
         latched ``waiting`` of a run that never ran - neither replaces the run's status nor
         ends it (issue 14, case 3; issue 27, case 7)."""
         from ..core.engine import InvalidRecord
+        from ..ros.graph import announced_by_plant
         status = self._parse(msg)
         try:
-            action, replaced = self.runs.judge(str(status.get('state')), status.get('run_id'),
-                                               time.monotonic())
+            action, replaced = self.runs.judge(
+                str(status.get('state')), status.get('run_id'), time.monotonic(),
+                vouched=lambda run_id: announced_by_plant(self.node, run_id))
         except InvalidRecord:
             self.ignored += 1
             return

@@ -302,6 +302,11 @@ GRAPH_PUBLISHERS = {
 node name): any other publisher is a stray (``hydro_ftc.ros.graph.TrafficWatch``; the run is
 contaminated). The latched ones (run status, run config, fault flag and class) are watched by
 the plant, the authority of the run; each loop node watches its own inputs."""
+RUN_ID_TOPIC_PREFIX = '/hydro/run_id/r'
+"""The plant creates a publisher on ``RUN_ID_TOPIC_PREFIX + run_id`` (it never sends on it): the
+ROS graph then says by node name which run the graph's ``/plant`` announces - a message does not
+say who sent it, so a replayed or leftover run status is told from the plant's this way
+(:class:`hydro_ftc.core.traffic.RunAnnouncements`, issue 27 case 8)."""
 LATCHED_READ_TOPICS = (RUN_STATUS, RUN_CONFIG, FAULT_FLAG, FAULT_CLASS)
 """The latched topics of :data:`GRAPH_PUBLISHERS`: a leftover tool's transient-local message on
 one of them reaches every later subscriber (issue 27, cases 6-7)."""

@@ -216,9 +216,17 @@ class RunAnnouncements:
     * once the followed run was seen running, another run's status is a stray, unless the
       followed one has been silent for :data:`RUN_SILENT_S` and the other is ``running`` (a
       plant restarted by hand);
+    * a run that ``vouched(run_id)`` - the graph's ``/plant`` announces it by name
+      (:data:`hydro_ftc.core.topics.RUN_ID_TOPIC_PREFIX`) - replaces a followed run that is not
+      vouched for, started or not (a bag of an old run played back into the domain), and a
+      vouched run is replaced only by another vouched one's ``running`` once it has been silent
+      (a /plant restarted by hand);
     * ``done``/``aborted`` count only with the followed run's id; a status without a run id is
       a stray, except a ``waiting``/``done``/``aborted`` before any run is known while
       ``anonymous_ok()`` (the graph's plant is the only publisher): ignored.
+
+    A node acts only on a vouched run (:attr:`vouched`; the ROS nodes: ``RunFollower`` holds
+    its inputs until then), so a replayed run it followed first leaves nothing behind.
 
     :meth:`judge` returns ``(action, replaced)``: action ``'adopt'`` (follow :attr:`run_id`
     from now on - a new run), ``'same'`` (a status of the followed run) or ``'ignore'``;
@@ -231,9 +239,11 @@ class RunAnnouncements:
         self.run_id: Optional[str] = None
         self.started = False   # the followed run was seen running
         self.seen: Optional[float] = None  # time of the followed run's last status
+        self.vouched = False   # the graph's plant announces the followed run by name
 
     def judge(self, state: str, run_id: object, now: float,
-              anonymous_ok: Callable[[], bool] = lambda: False
+              anonymous_ok: Callable[[], bool] = lambda: False,
+              vouched: Callable[[str], bool] = lambda run_id: False
               ) -> Tuple[str, Optional[str]]:
         if not isinstance(run_id, str) or not run_id:
             if self.run_id is None and state != 'running' and anonymous_ok():
@@ -242,15 +252,27 @@ class RunAnnouncements:
         if run_id == self.run_id:
             self.seen = now
             self.started = self.started or state == 'running'
+            self.vouched = self.vouched or vouched(run_id)  # (discovery of the name may lag)
             return 'same', None
+        why = f'run status {state!r} of run {run_id[:8]} while following run ' \
+              f'{str(self.run_id)[:8]}'
         if state not in ('waiting', 'running'):
-            raise InvalidRecord('stray', f'run status {state!r} of run {run_id[:8]} while '
-                                         f'following run {str(self.run_id)[:8]}')
+            raise InvalidRecord('stray', why)
         silent = self.seen is None or now - self.seen > self.silent_s
-        if self.run_id is not None and self.started and not (state == 'running' and silent):
-            raise InvalidRecord('stray', f'run status {state!r} of run {run_id[:8]} while '
-                                         f'following run {self.run_id[:8]}')
-        replaced = self.run_id if not self.started else None
+        by_plant = vouched(run_id)
+        if self.vouched:  # the graph's plant's run: only a /plant restarted by hand replaces it
+            if by_plant and state == 'waiting':
+                return 'ignore', None
+            if not (by_plant and state == 'running' and silent):
+                raise InvalidRecord('stray', why + ', the run of the graph\'s plant')
+            replaced = None
+        elif by_plant:
+            replaced = self.run_id
+        else:
+            if self.run_id is not None and self.started and not (state == 'running' and silent):
+                raise InvalidRecord('stray', why)
+            replaced = self.run_id if not self.started else None
+        self.vouched = by_plant
         self.run_id, self.seen, self.started = run_id, now, state == 'running'
         return 'adopt', replaced
 

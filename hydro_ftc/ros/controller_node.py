@@ -227,6 +227,12 @@ class ControllerNode(RunFollower, Node):
         logs = (self.cmd_log.publisher,) if self.cmd_log is not None else ()
         return (self.pub_cmd, self.pub_ctl) + logs
 
+    def leaving(self) -> None:
+        """Stopped by a signal (``graph.run_node``, before the batches are flushed): the command
+        publisher goes first, so the plant sees the controller leave the graph and takes the
+        watchdog trip that follows for the clean stop it is, not a fault (issue 27, case 10)."""
+        self.destroy_publisher(self.pub_cmd)
+
     def flush_batches(self) -> list:
         """Publish the rows waiting in the batches (end of run, or a stop by a signal); the
         publishers used."""

@@ -94,6 +94,19 @@ def missing_publishers(node: Any, subscription: Any, topic: str, required: Colle
     return missing
 
 
+def announced_by_plant(node: Any, run_id: str) -> bool:
+    """Whether the graph's ``/plant`` announces run ``run_id`` by name: it has a publisher on
+    :data:`hydro_ftc.core.topics.RUN_ID_TOPIC_PREFIX` + ``run_id`` (the ROS graph names the
+    node of every endpoint; a message names nobody)."""
+    if not (0 < len(run_id) <= 64 and all(c in '0123456789abcdef' for c in run_id)):
+        return False
+    try:
+        infos = node.get_publishers_info_by_topic(topics.RUN_ID_TOPIC_PREFIX + run_id)
+    except Exception:  # noqa: BLE001 - an unusable name vouches for nothing
+        return False
+    return any(i.node_name == 'plant' for i in infos)
+
+
 class InputGuard:
     """The node boundary: every subscription (and timer) callback runs through :meth:`wrap`.
 
@@ -440,10 +453,12 @@ class RunFollower:
 
     def _on_run_status(self, msg):
         """Only the graph's plant starts and ends the run (:class:`hydro_ftc.core.traffic.
-        RunAnnouncements`): the first run announced is followed until another run starts
-        first (a leftover tool's latched ``waiting`` of a run that never ran is replaced and
-        counted as a ``stray``); once it ran, another run's status - or one without a run id
-        (a plain node, an old bag) - is rejected as ``stray`` and never ends the run, unless the
+        RunAnnouncements`): a run is adopted - its token given to the codecs, the held inputs
+        judged - once the graph's ``/plant`` announces it by name (:func:`announced_by_plant`),
+        and a run announced otherwise (a leftover tool's latched ``waiting``, a bag played back)
+        is replaced and counted as a ``stray``; once followed, another run's status - or one
+        without a run id (a plain node, an old bag) - is rejected as ``stray`` and never ends
+        the run, unless the
         followed run was silent for :data:`~hydro_ftc.core.traffic.RUN_SILENT_S` (a plant
         restarted by hand)."""
         status = parse_run_status(msg)
@@ -453,16 +468,19 @@ class RunFollower:
         now = time.monotonic()
         action, replaced = self.runs.judge(
             state, status.get('run_id'), now,
-            lambda: self.traffic.only_expected(topics.RUN_STATUS))
+            lambda: self.traffic.only_expected(topics.RUN_STATUS),
+            lambda run_id: announced_by_plant(self, run_id))
         if action == 'ignore':
             return
-        if action == 'adopt':
+        if replaced is not None:
+            self.inputs.reject(topics.RUN_STATUS, 'stray',
+                               f'run {replaced[:8]} was announced, then run '
+                               f'{self.runs.run_id[:8]} by the graph\'s plant: followed that one')
+        if not self.runs.vouched:
+            return  # not (yet) the run of the graph's /plant: inputs held, its end ends nothing
+        if self.run_id != self.runs.run_id:
             self.end = None  # a new run (a plant started by hand)
             self._adopt_run(self.runs.run_id)
-            if replaced is not None:
-                self.inputs.reject(topics.RUN_STATUS, 'stray',
-                                   f'run {replaced[:8]} was announced but run '
-                                   f'{self.runs.run_id[:8]} started: followed that one')
         sample = status.get('sample')
         if state == 'running' and isinstance(sample, (int, float)) and sample == sample:
             self.wall.observe_status(int(sample), now)
@@ -552,12 +570,16 @@ def run_node(node_cls: Callable[[dict], Any], node_name: str, args: list[str] | 
     code = 0
     try:
         node = node_cls(values)
+        node.stop_signals = stop  # a node may ask whether it is being stopped (plant watchdog)
         quiet_garbage_collector()
         spin(node, stop_future=node.stop, stop_signals=stop)
         if node.stop.done():
             code = int(node.stop.result() or 0)
         elif stop:
             node.get_logger().info(f'stopped by {stop.describe()}')
+            leaving = getattr(node, 'leaving', None)
+            if leaving is not None and rclpy.ok():  # e.g. the controller's command publisher
+                leaving()
             flush = getattr(node, 'flush_batches', None)
             if flush is not None and rclpy.ok():  # the partial batches are not lost on Ctrl-C
                 # (reliable: delivered before the writers go)

@@ -100,6 +100,7 @@ class PlantNode(Node):
                                         FailSafe(values['failsafe'],
                                                  values['failsafe_hold_gain_vpm'],
                                                  values['failsafe_hold_damping_vspm']))
+        self.failsafe_shutdown: str | None = None  # the fail-safe holds for a clean stop
         self.lockstep_timeout_s = values['lockstep_timeout_s']
         self.max_rtf = values['max_rtf']
         self.batch = values['batch']
@@ -137,6 +138,10 @@ class PlantNode(Node):
         self.command_before_start: int | None = None
         self.run_id = secrets.token_hex(16)  # in every run status: only this run's end counts
         self.token = run_token(self.run_id)  # in every per-sample message (core.traffic)
+        # never sent on: the ROS graph says by name that /plant announces this run (a replayed
+        # or leftover run status is told from this plant's, topics.RUN_ID_TOPIC_PREFIX)
+        self.run_id_endpoint = self.create_publisher(
+            String, topics.RUN_ID_TOPIC_PREFIX + self.run_id, qos.LATCHED)
 
     def _create_services(self) -> None:
         """~/clear_fault, the live-parameter guard and the /hydro/run_config publisher."""
@@ -330,9 +335,28 @@ class PlantNode(Node):
                 f'inputs: {self.inputs.as_text() or "none"}; aborting the run')
             self._finish('aborted', code=1)
 
+    def shutdown_reason(self) -> str | None:
+        """Why a watchdog trip now is a clean stop, not a fault (issue 27, case 10): this plant
+        was sent a stop signal (``stop_signals``, set by ``graph.run_node``), or the graph's
+        controller has left - it destroys its command publisher first when it is stopped
+        (``ControllerNode.leaving``); None while neither (a stall: the controller is there and
+        silent)."""
+        if getattr(self, 'stop_signals', None):
+            return 'this plant is stopping'
+        if not any(i.node_name == 'controller'
+                   for i in self.get_publishers_info_by_topic(topics.COMMAND)):
+            return 'the controller has stopped'
+        return None
+
     def _announce_failsafe(self, active: bool) -> None:
         wd = self.watchdog
-        if active:
+        self.failsafe_shutdown = self.shutdown_reason() if active else None
+        if active and self.failsafe_shutdown:
+            self.get_logger().warning(
+                f'command watchdog: no command for {wd.unanswered} control periods at sample '
+                f'{self.k} during a shutdown ({self.failsafe_shutdown}); holding the fail-safe '
+                f'command ({wd.failsafe.mode})')
+        elif active:
             self.get_logger().error(
                 f'command watchdog: no valid command for {wd.unanswered} control periods '
                 f'(command_timeout_s = {wd.timeout_samples * self.T:g} s) at sample '
@@ -422,6 +446,9 @@ class PlantNode(Node):
                            now)
         if not self.running:
             st.summary(Status.OK, 'finished' if self.finished else 'waiting for the graph')
+        elif self.watchdog.active and self.failsafe_shutdown:
+            st.summary(Status.WARN, f'command watchdog: fail-safe ({self.watchdog.failsafe.mode}) '
+                       f'during a shutdown ({self.failsafe_shutdown})')
         elif self.watchdog.active:
             st.summary(Status.ERROR, f'command watchdog: fail-safe ({self.watchdog.failsafe.mode}) '
                        f'since {self.watchdog.unanswered} control periods without a valid command')

@@ -91,7 +91,7 @@ from std_msgs.msg import Float64MultiArray
 
 from hydro_ftc.bag.cdr import FLOAT64_MULTI_ARRAY, RawCodec, decode_float64_multi_array, \
     parse_layout
-from hydro_ftc.core.topics import LOG_TOPICS, RECORDS, RecordType
+from hydro_ftc.core.topics import LOG_TOPICS, RECORDS, RUN_ID_TOPIC_PREFIX, RecordType
 
 NODE_NAME = 'recorder'
 DEFAULT_COMPRESSION = 'zstd'
@@ -262,8 +262,9 @@ class RecorderNode(Node):
                 continue
             if self._wanted and target not in self._wanted:
                 continue
-            if not self._wanted and target in self._excluded:
-                continue
+            if not self._wanted and (target in self._excluded
+                                     or target.startswith(RUN_ID_TOPIC_PREFIX)):
+                continue  # (the plant's run-id endpoint carries no message)
             publishers = self.get_publishers_info_by_topic(name)
             if not publishers:
                 continue
