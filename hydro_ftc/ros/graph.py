@@ -458,9 +458,8 @@ class RunFollower:
         and a run announced otherwise (a leftover tool's latched ``waiting``, a bag played back)
         is replaced and counted as a ``stray``; once followed, another run's status - or one
         without a run id (a plain node, an old bag) - is rejected as ``stray`` and never ends
-        the run, unless the
-        followed run was silent for :data:`~hydro_ftc.core.traffic.RUN_SILENT_S` (a plant
-        restarted by hand)."""
+        the run, unless the followed run was silent for
+        :data:`~hydro_ftc.core.traffic.RUN_SILENT_S` (a plant restarted by hand)."""
         status = parse_run_status(msg)
         state = status.get('state')
         if state not in topics.RUN_STATES:
@@ -474,8 +473,8 @@ class RunFollower:
             return
         if replaced is not None:
             self.inputs.reject(topics.RUN_STATUS, 'stray',
-                               f'run {replaced[:8]} was announced, then run '
-                               f'{self.runs.run_id[:8]} by the graph\'s plant: followed that one')
+                               f'run {replaced[:8]} was announced but never ran here; '
+                               f'following run {self.runs.run_id[:8]} instead')
         if not self.runs.vouched:
             return  # not (yet) the run of the graph's /plant: inputs held, its end ends nothing
         if self.run_id != self.runs.run_id:
