@@ -63,7 +63,8 @@ class ControllerNode(RunFollower, Node):
         values = current_values(self, NAME)
         self.scenario = scenario_of(values)
         self.guard = ParameterGuard(self, NAME)
-        self.run_config = RunConfigPublisher(self, NAME)  # the parameters, in any bag
+        # the parameters, in any bag: first published with the run followed (set_run)
+        self.run_config = RunConfigPublisher(self, NAME, start=False)
         self.mode = values['mode']
         self.observers = observer_names(values)
         self.T = self.scenario.sim.control_period_s
@@ -225,6 +226,12 @@ class ControllerNode(RunFollower, Node):
         self.flush_batches()
         logs = (self.cmd_log.publisher,) if self.cmd_log is not None else ()
         return (self.pub_cmd, self.pub_ctl) + logs
+
+    def leaving(self) -> None:
+        """Stopped by a signal (``graph.run_node``, before the batches are flushed): the command
+        publisher goes first, so the plant sees the controller leave the graph and takes the
+        watchdog trip that follows for the clean stop it is, not a fault (issue 27, case 10)."""
+        self.destroy_publisher(self.pub_cmd)
 
     def flush_batches(self) -> list:
         """Publish the rows waiting in the batches (end of run, or a stop by a signal); the

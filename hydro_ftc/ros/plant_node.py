@@ -62,7 +62,7 @@ from . import qos
 from .diagnostics import Status, Updater
 from .graph import InputGuard, StartupWait, TrafficWatch, missing_observers, wait_all_acked, \
     missing_publishers, missing_subscribers, run_node, steady_clock
-from .messages import BatchPacker, ForeignRunToken, RawCodec, run_status_msg
+from .messages import BatchPacker, RawCodec, run_status_msg
 from .record_log import RecordLog, flush_batches
 from .run_config import RunConfigPublisher
 from .params import ParameterGuard, current_values, declare, observer_names, \
@@ -100,6 +100,7 @@ class PlantNode(Node):
                                         FailSafe(values['failsafe'],
                                                  values['failsafe_hold_gain_vpm'],
                                                  values['failsafe_hold_damping_vspm']))
+        self.failsafe_shutdown: str | None = None  # the fail-safe holds for a clean stop
         self.lockstep_timeout_s = values['lockstep_timeout_s']
         self.max_rtf = values['max_rtf']
         self.batch = values['batch']
@@ -128,12 +129,19 @@ class PlantNode(Node):
             Float64MultiArray, topics.COMMAND,
             self.inputs.wrap(topics.COMMAND, self._on_command, MAX_MESSAGE_BYTES),
             qos.SAMPLE_SUB, raw=True)
-        self.traffic = TrafficWatch(self, {topics.COMMAND: {'controller'}}, wrap=self.inputs.wrap)
+        # its input and, as the run's authority, the latched topics any reader of the run
+        # (controller, detector, the launcher, analyze) takes for the run's (issue 27)
+        self.traffic = TrafficWatch(self, {t: topics.GRAPH_PUBLISHERS[t] for t in (
+            topics.COMMAND, *topics.LATCHED_READ_TOPICS)}, wrap=self.inputs.wrap)
         self.inputs.on_reject = self.traffic.poll_topic
         self.cmd_ledger = SampleLedger(topics.COMMAND_RECORD.name)
         self.command_before_start: int | None = None
         self.run_id = secrets.token_hex(16)  # in every run status: only this run's end counts
         self.token = run_token(self.run_id)  # in every per-sample message (core.traffic)
+        # never sent on: the ROS graph says by name that /plant announces this run (a replayed
+        # or leftover run status is told from this plant's, topics.RUN_ID_TOPIC_PREFIX)
+        self.run_id_endpoint = self.create_publisher(
+            String, topics.RUN_ID_TOPIC_PREFIX + self.run_id, qos.LATCHED)
 
     def _create_services(self) -> None:
         """~/clear_fault, the live-parameter guard and the /hydro/run_config publisher."""
@@ -141,7 +149,7 @@ class PlantNode(Node):
         self.guard = ParameterGuard(self, NAME, self._on_param_change)
         # the parameters, in any bag; first published with 'waiting' (a refusing plant
         # publishes nothing)
-        self.run_config = RunConfigPublisher(self, NAME, start=False)
+        self.run_config = RunConfigPublisher(self, NAME, start=False, run_id=self.run_id)
 
     def _reset_bookkeeping(self, values: dict) -> None:
         """The hot-path codecs and the run's counters, rings and marks."""
@@ -273,16 +281,9 @@ class PlantNode(Node):
         self.pub_clock.publish(encode_clock(sec, nanosec))
 
     def _on_command(self, data: bytes) -> None:
-        try:
-            values = self.cmd_codec.decode(data)
-        except ForeignRunToken as exc:  # another run's controller (_busy) or a stray
-            if not self.running and not self.finished:
-                try:
-                    other = validate(topics.COMMAND_RECORD, exc.values, self.T)
-                    self.command_before_start = int(other.sample)
-                except InvalidRecord:
-                    pass
-            raise
+        # a command of another run (a bag played back, a leftover tool) is a stray, 'foreign',
+        # not proof of a second plant (issue 27, case 8): another /plant is found by its name
+        values = self.cmd_codec.decode(data)
         cmd = validate(topics.COMMAND_RECORD, values, self.T)
         k = int(cmd.sample)
         if self.finished:
@@ -334,9 +335,28 @@ class PlantNode(Node):
                 f'inputs: {self.inputs.as_text() or "none"}; aborting the run')
             self._finish('aborted', code=1)
 
+    def shutdown_reason(self) -> str | None:
+        """Why a watchdog trip now is a clean stop, not a fault (issue 27, case 10): this plant
+        was sent a stop signal (``stop_signals``, set by ``graph.run_node``), or the graph's
+        controller has left - it destroys its command publisher first when it is stopped
+        (``ControllerNode.leaving``); None while neither (a stall: the controller is there and
+        silent)."""
+        if getattr(self, 'stop_signals', None):
+            return 'this plant is stopping'
+        if not any(i.node_name == 'controller'
+                   for i in self.get_publishers_info_by_topic(topics.COMMAND)):
+            return 'the controller has stopped'
+        return None
+
     def _announce_failsafe(self, active: bool) -> None:
         wd = self.watchdog
-        if active:
+        self.failsafe_shutdown = self.shutdown_reason() if active else None
+        if active and self.failsafe_shutdown:
+            self.get_logger().warning(
+                f'command watchdog: no command for {wd.unanswered} control periods at sample '
+                f'{self.k} during a shutdown ({self.failsafe_shutdown}); holding the fail-safe '
+                f'command ({wd.failsafe.mode})')
+        elif active:
             self.get_logger().error(
                 f'command watchdog: no valid command for {wd.unanswered} control periods '
                 f'(command_timeout_s = {wd.timeout_samples * self.T:g} s) at sample '
@@ -392,7 +412,7 @@ class PlantNode(Node):
         wall = (time.monotonic() - self.t_start) if self.t_start else 0.0
         sim = self.k * self.T
         lat = latency_stats_ms(self.latency.values())
-        return {'mode': self.mode, 'samples': self.k, 'n_samples': self.n,
+        return {'mode': self.mode, 'run_id': self.run_id, 'samples': self.k, 'n_samples': self.n,
                 'published': self.published, 'sim_s': sim, 'wall_s': wall,
                 'steps_per_s': self.k / wall if wall > 0 else None,
                 'rtf': sim / wall if wall > 0 else None,
@@ -426,6 +446,9 @@ class PlantNode(Node):
                            now)
         if not self.running:
             st.summary(Status.OK, 'finished' if self.finished else 'waiting for the graph')
+        elif self.watchdog.active and self.failsafe_shutdown:
+            st.summary(Status.WARN, f'command watchdog: fail-safe ({self.watchdog.failsafe.mode}) '
+                       f'during a shutdown ({self.failsafe_shutdown})')
         elif self.watchdog.active:
             st.summary(Status.ERROR, f'command watchdog: fail-safe ({self.watchdog.failsafe.mode}) '
                        f'since {self.watchdog.unanswered} control periods without a valid command')
