@@ -84,7 +84,7 @@ class Probe:
     the environment for the graph it observes), so one run never sees another's messages.
     """
 
-    def __init__(self, name='probe', domain_id=None):
+    def __init__(self, name='probe', domain_id=None, sample_topics=None, residuals=True):
         apply_to_current_process()
         import rclpy
         from std_msgs.msg import Bool, Float64, Float64MultiArray, String
@@ -103,12 +103,14 @@ class Probe:
         self.env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain_id))
         rclpy.init(domain_id=self.domain_id)
         self.node = rclpy.create_node(name)
-        self.rows = {t: [] for t in SAMPLE_TOPICS}
+        # sample_topics: the per-sample topics to take (default all five); a probe that takes
+        # fewer (and no residuals) costs the shared cores less in a realtime run
+        self.rows = {t: [] for t in (sample_topics or SAMPLE_TOPICS)}
         self.status = []
         self._parse = parse_run_status
         self._rows = rows
         self.lock = threading.Lock()
-        for topic in SAMPLE_TOPICS:
+        for topic in self.rows:
             self.node.create_subscription(Float64MultiArray, topic,
                                           self._make_cb(topic), qos.OBSERVER_SUB)
         self.node.create_subscription(String, RUN_STATUS, self._on_status, qos.LATCHED)
@@ -116,8 +118,10 @@ class Probe:
         self.residuals = []
         self.node.create_subscription(Bool, topics.FAULT_FLAG,
                                       lambda m: self.flags.append(m.data), qos.LATCHED)
-        self.node.create_subscription(Float64, topics.RESIDUAL,
-                                      lambda m: self.residuals.append(m.data), qos.OBSERVER_SUB)
+        if residuals:
+            self.node.create_subscription(Float64, topics.RESIDUAL,
+                                          lambda m: self.residuals.append(m.data),
+                                          qos.OBSERVER_SUB)
         self.stop = Future()
         self.thread = threading.Thread(target=spin, args=(self.node,),
                                        kwargs={'stop_future': self.stop}, daemon=True)
@@ -180,7 +184,8 @@ class Probe:
     def trace(self):
         """``{topic: {field: array ordered by sample}}`` (asserts no gap, no duplicate)."""
         out = {}
-        for topic, fields in SAMPLE_TOPICS.items():
+        for topic in self.rows:
+            fields = SAMPLE_TOPICS[topic]
             arr = np.array(self.rows[topic], dtype=float)
             samples = arr[:, 0].astype(int)
             assert np.array_equal(samples, np.arange(len(samples))), (

@@ -222,6 +222,7 @@ def test_hand_started_graph_fault_set_watch_clear_without_ros2():
             first.stdout + first.stderr
         s = _cli(['fault', 'set', '4.5e-7', '--timeout', '20'], env)
         assert s.returncode == 0 and '/plant fault.ct: set' in s.stdout, s.stdout + s.stderr
+        assert '/plant fault onset: T_f = ' in s.stdout, s.stdout
         deadline = time.monotonic() + 40
         while True:
             f = _cli(['flag', '--once', '--timeout', '10'], env)
@@ -231,7 +232,12 @@ def test_hand_started_graph_fault_set_watch_clear_without_ros2():
         assert 'I_m = 1' in f.stdout, f.stdout + f.stderr
         c = _cli(['fault', 'clear', '--timeout', '20'], env)
         assert c.returncode == 0, c.stdout + c.stderr
-        assert '/plant/clear_fault:' in c.stdout and '/detector/clear: alarm cleared' in c.stdout
+        assert '/plant/clear_fault:' in c.stdout and '/controller/reset_adaptation:' in c.stdout
+        assert '/detector/repair: alarm cleared' in c.stdout, c.stdout
+        assert '/hydro/fault_flag: I_m = 0 0.5 s after the repair' in c.stdout, c.stdout
+        a = _cli(['fault', 'ack', '--timeout', '20'], env)
+        assert a.returncode == 0 and '/detector/clear: no alarm was latched' in a.stdout, \
+            a.stdout + a.stderr
         p = _cli(['param', 'set', '/plant', 'fault.ct', '-1.0', '--timeout', '20'], env)
         assert p.returncode == 1 and 'refused' in p.stdout, p.stdout + p.stderr
     finally:

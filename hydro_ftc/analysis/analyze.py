@@ -133,10 +133,16 @@ def false_alarm_count(run: BagRun, metrics: dict) -> int | None:
 
 def verdict_of(run: BagRun, metrics: dict) -> list[str]:
     """The verdict sentences of a recorded run (:func:`hydro_ftc.analysis.verdict.run_verdict`)."""
+    from .life_cycle import life_cycle_sentence
     from .verdict import run_verdict
     f = run.scenario.fault
-    return run_verdict(metrics, run.scenario.design.controller, (f.ct, f.mu, f.t_f_s),
-                       false_alarm_count(run, metrics))
+    lines = run_verdict(metrics, run.scenario.design.controller, (f.ct, f.mu, f.t_f_s),
+                        false_alarm_count(run, metrics))
+    life = life_cycle_sentence(metrics.get('life_cycle', {}).get('events', []),
+                               run.life_cycle)
+    if life:
+        lines.append(life)
+    return lines
 
 
 class ChunkProgress:
@@ -180,7 +186,20 @@ def analysis_metrics(run: BagRun) -> dict[str, Any]:
     m['bag'] = str(run.bag_dir)
     m['params_file'] = str(run.params_path) if run.params_path else None
     m['warnings'] = list(run.warnings)
+    m['life_cycle'] = life_cycle_record(run, m)
     return m
+
+
+def life_cycle_record(run: BagRun, metrics: dict) -> dict[str, Any]:
+    """metrics.json ``life_cycle``: the time-ordered ``events`` (episode onsets, detections and
+    ends, repairs, acknowledgements; :func:`hydro_ftc.analysis.life_cycle.life_cycle_events`)
+    and the counts of repairs and acknowledgements."""
+    from .life_cycle import life_cycle_events
+    from .verdict import fault_episodes
+    found = run.life_cycle
+    return {'events': life_cycle_events(fault_episodes(metrics), found),
+            'n_repairs': found.get('n_repairs', 0),
+            'n_acknowledgements': found.get('n_acknowledgements', 0)}
 
 
 def _json_default(obj: Any) -> Any:
@@ -273,7 +292,7 @@ def _write_outputs(args: argparse.Namespace, run: BagRun, out: Path) -> Path | N
         figures = plots.plot_run({label: run.plot_trace}, out, title, run.onset_s,
                                  detections={label: metrics.get('first_detection_s')})
         core = {k: v for k, v in metrics.items()
-                if k not in ('timing', 'fault_flag_transitions', 'warnings')}
+                if k not in ('timing', 'fault_flag_transitions', 'warnings', 'life_cycle')}
         sections: list[tuple[str, Any]] = []  # (heading, text or table rows)
         if run.warnings:
             sections.append(('Warnings', '\n'.join(run.warnings)))
@@ -284,6 +303,13 @@ def _write_outputs(args: argparse.Namespace, run: BagRun, out: Path) -> Path | N
         if decisions:
             sections.append(('Fault isolation: recorded /hydro/fault_class decisions '
                              '(docs/isolation.md)', decisions))
+        life = metrics['life_cycle']
+        if life['n_repairs'] or life['n_acknowledgements']:
+            sections.append(('Fault life cycle: episodes, repairs, acknowledgements '
+                             '(docs/architecture.md "Repair and acknowledgement")', [
+                                 {'time (s)': e['t_s'], 'event': e['event'],
+                                  'episode': e['episode'] if e['episode'] is not None else '-',
+                                  'what': e['detail']} for e in life['events']]))
         if metrics['fault_flag_transitions']:
             sections.append(('Recorded /hydro/fault_flag transitions', [
                 {'log time from the first state (s)': t['log_time_s'],

@@ -77,7 +77,8 @@ from typing import TYPE_CHECKING, Any, Mapping, TextIO
 
 import numpy as np
 
-from ..core.engine import DetectorStage
+from .life_cycle import repair_rows
+from ..core.engine import DetectorStage, outside_envelope
 from ..core.isolation import IsolationSummary
 from ..core.metrics import MetricsAccumulator, compute_metrics
 from ..core.params import ParameterError, parse_assignment, with_overrides
@@ -151,7 +152,7 @@ class DetectorReplay:
         if len(i_m):
             self.prev_i_m = bool(i_m[-1])
         self.clears += int(np.count_nonzero(clears))
-        return detect(self.stage, trace, clears)
+        return detect(self.stage, trace, clears, repair_rows(trace))
 
 
 def make_detector(scenario: Scenario, recorded_latch: bool | None = None) -> DetectorReplay:
@@ -191,12 +192,15 @@ def outputs_differing(replayed: Mapping[str, np.ndarray], recorded: Mapping[str,
     return out
 
 
-def detect(stage: DetectorStage, trace: Mapping[str, np.ndarray], clears: Any = None
-           ) -> dict[str, np.ndarray]:
+def detect(stage: DetectorStage, trace: Mapping[str, np.ndarray], clears: Any = None,
+           repairs: Any = None) -> dict[str, np.ndarray]:
     """Outputs of the detector stage ``stage`` over the rows of ``trace`` (dict of arrays, in
     sample order; ``stage`` keeps its state across calls - the last sample seen included - so
     a stream of chunks gives the result of the whole trace); ``clears``: rows before which the
-    alarm is cleared (as ``/detector/clear`` does)."""
+    alarm is cleared (as ``/detector/clear`` does); ``repairs``: rows before which a repair is
+    applied (as ``/detector/repair`` does, :func:`~hydro_ftc.core.detector.repaired_memory` at the
+    row's time) where the stage's own rule (:func:`~hydro_ftc.core.engine.outside_envelope`) does
+    not restart the bound there anyway (after the first row)."""
     n = len(trace['t_s'])
     out = {k: np.empty(n) for k in ('v3', 'vr', 'i_m', 'residual', 'raw_violation',
                                      'no_decision', 'fault_class')}
@@ -205,10 +209,15 @@ def detect(stage: DetectorStage, trace: Mapping[str, np.ndarray], clears: Any = 
     cols.append(held_command_samples(trace).tolist())
     make = STATE_RECORD.record
     clears = np.zeros(n, bool) if clears is None else clears
+    repairs = np.zeros(n, bool) if repairs is None else repairs
     for i, values in enumerate(zip(*cols)):
         if clears[i]:
             stage.detector.clear()
-        rec = stage.update(make(*values))
+        state = make(*values)
+        if repairs[i] and stage.last_k >= 0 and not outside_envelope(
+                int(state.sample), stage.last_k, state.held_command_sample)[0]:
+            stage.detector.repair(state.t_s)
+        rec = stage.update(state)
         out['v3'][i], out['vr'][i], out['i_m'][i] = rec.v3, rec.vr, rec.i_m
         out['residual'][i], out['raw_violation'][i] = rec.residual, rec.raw_violation
         out['no_decision'][i] = rec.no_decision

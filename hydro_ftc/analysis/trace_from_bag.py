@@ -76,6 +76,7 @@ from ..core.topics import (COMMAND, CONTROLLER_STATUS, DETECTOR_STATUS, FAULT_FL
                            TRACE_FIELDS, TRACE_SOURCES)
 from ..core.traffic import run_token
 from ..core.trajectory import positions
+from .life_cycle import LifeCycle
 
 REQUIRED_TOPICS = (STATE, CONTROLLER_STATUS, DETECTOR_STATUS)
 ROW_TOPICS = (STATE, DETECTOR_STATUS)
@@ -386,6 +387,9 @@ class BagRun:
     has_truth: bool = False
     params_from_bag: list = field(default_factory=list)
     """Nodes whose ``/hydro/run_config`` in the bag gave the parameters (empty: none)."""
+    life_cycle: dict = field(default_factory=dict)
+    """Repairs and acknowledgements found
+    (:meth:`hydro_ftc.analysis.life_cycle.LifeCycle.result`)."""
 
     def metrics(self) -> dict[str, Any]:
         """:func:`hydro_ftc.core.metrics.compute_metrics` keys of the run, + scenario,
@@ -906,6 +910,8 @@ def load_run(bag_dir: str | Path, params_path: str | Path | None = None, keep_tr
         from .plots import Decimator
         decimator = Decimator(_plot_span_s(rp, metadata), plot_points, T)
         consumers.append(decimator.add)
+    life = LifeCycle(rp.scenario.detector.latch)
+    consumers.append(life.add)
     chunks = []
     if keep_trace:
         consumers.append(chunks.append)
@@ -931,4 +937,5 @@ def load_run(bag_dir: str | Path, params_path: str | Path | None = None, keep_tr
     t_f, _, _ = acc.fault()
     return BagRun(bag_dir, rp.scenario, rp.params_path, acc.result(), timing,
                   decimator.result() if decimator else None, trace, transitions, metadata,
-                  notes, t_f if acc.have_truth else None, acc.have_truth, rp.from_bag)
+                  notes, t_f if acc.have_truth else None, acc.have_truth, rp.from_bag,
+                  life_cycle=life.result())

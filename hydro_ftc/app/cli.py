@@ -9,7 +9,8 @@
     hydro-ftc monitor [--domain-id N | --run DIR]
     hydro-ftc plot-bridge [--every N]
     hydro-ftc node NAME [--ros-args ...]   (as ros2 run hydro_ftc NAME)
-    hydro-ftc param set NODE NAME VALUE | fault set CT [--mu MU] | fault clear | flag [--once]
+    hydro-ftc param set NODE NAME VALUE | fault set CT [--mu MU] | fault clear | fault ack
+    hydro-ftc flag [--once]
     hydro-ftc bag repair DIR | hydro-ftc bag info DIR
     hydro-ftc bag export DIR --format parquet|csv --out FILE
     hydro-ftc campaign SPEC.yaml [--workers N | --scheduler ADDRESS] [--out DIR]
@@ -36,7 +37,8 @@ COMMANDS = {
              'start a node as `ros2 run hydro_ftc NAME` would (plant, controller, ...)'),
     'param': ('hydro_ftc.app.live', 'param_main', 'param set NODE NAME VALUE (= ros2 param set)'),
     'fault': ('hydro_ftc.app.live', 'fault_main',
-              'fault set CT [--mu MU] / fault clear: a live leak on a running graph'),
+              'fault set CT [--mu MU] / clear (repair) / ack: a live leak on a running '
+              'graph'),
     'flag': ('hydro_ftc.app.live', 'flag_main', 'watch the latched fault flag I_m [--once]'),
     'bag': (None, None, 'bag tools: repair DIR, info DIR, export DIR --out F'),
 }

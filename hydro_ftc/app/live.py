@@ -3,7 +3,8 @@
     hydro-ftc node NAME [--ros-args ...]        # = ros2 run hydro_ftc NAME [--ros-args ...]
     hydro-ftc param set NODE NAME VALUE         # = ros2 param set NODE NAME VALUE
     hydro-ftc fault set CT [--mu MU]            # a leak now: fault.ct (and fault.mu) on /plant
-    hydro-ftc fault clear                       # /plant/clear_fault and /detector/clear
+    hydro-ftc fault clear                       # repair: C_t := 0, theta_hat and bound restarted
+    hydro-ftc fault ack                         # acknowledge: I_m := 0 only (/detector/clear)
     hydro-ftc flag [--once] [--timeout S]       # the latched /hydro/fault_flag (I_m)
 
 ``node`` runs the node's ``main`` in this process exactly as its ``lib/hydro_ftc/NAME``
@@ -12,6 +13,14 @@ the graph's domain as the monitor finds it (``--domain-id``, else ``ROS_DOMAIN_I
 the live ``hydro-ftc run`` lease, else 0; :func:`hydro_ftc.ros.monitor_node.choose_domain`)
 and print what they did; exit code 0 on success, 1 when the node or service did not answer
 within ``--timeout`` (default 5 s), 2 on bad arguments.
+
+``fault set`` prints the onset the plant applied (its ``/diagnostics`` ``fault_t_f_s``).
+``fault clear`` is a *repair* (:data:`REPAIR_SERVICES`, in this order: the leak removed, then the
+FTC's theta_hat restarted, then the detector's I_m cleared and its bound (42) restarted from the
+state after both, docs/architecture.md "Repair and acknowledgement"); ``fault ack`` only
+acknowledges (:data:`ACK_SERVICES`: I_m := 0, the adaptation and the bound go on, so with V3 > Vr
+the alarm comes back at once). Both read the latched flag back :data:`READBACK_S` after the calls
+and say what it is.
 """
 from __future__ import annotations
 
@@ -30,6 +39,13 @@ NODES = {
     'plot_bridge': 'hydro_ftc.ros.plot_bridge_node',
 }
 """The package's executables (``ros2 run hydro_ftc NAME``) and their modules."""
+
+REPAIR_SERVICES = ('/plant/clear_fault', '/controller/reset_adaptation', '/detector/repair')
+"""``hydro-ftc fault clear``: the std_srvs/Trigger services of a repair, called in this order."""
+ACK_SERVICES = ('/detector/clear',)
+"""``hydro-ftc fault ack``: acknowledge the alarm only."""
+READBACK_S = 0.5
+"""Seconds after a clear or an acknowledgement at which the CLI reads the latched flag back."""
 
 
 def node_main(argv: list[str] | None = None) -> int:
@@ -107,6 +123,74 @@ def call_trigger(node: Any, service: str, timeout_s: float) -> tuple[bool, str]:
     if not future.done():
         raise TimeoutError(f'{service}: no answer within {timeout_s:g} s')
     return future.result().success, future.result().message
+
+
+def flag_reader(node: Any) -> list[bool]:
+    """A latched subscription to /hydro/fault_flag; the list the received values go into."""
+    from std_msgs.msg import Bool
+
+    from ..core.topics import FAULT_FLAG
+    from ..ros.qos import LATCHED
+    got: list[bool] = []
+    node.create_subscription(Bool, FAULT_FLAG, lambda m: got.append(bool(m.data)), LATCHED)
+    return got
+
+
+def spin_for(node: Any, seconds: float) -> None:
+    """Spin ``node`` for ``seconds`` (wall clock)."""
+    import time
+
+    import rclpy
+    end = time.monotonic() + seconds
+    while rclpy.ok() and time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=min(0.05, max(end - time.monotonic(), 0.0)))
+
+
+def flag_readback(got: list[bool], action: str, after_s: float) -> str:
+    """What the flag read back ``after_s`` after ``action`` ('repair' | 'acknowledgement') says,
+    in one line."""
+    from ..core.topics import FAULT_FLAG
+    if not got:
+        return f'{FAULT_FLAG}: nothing received {after_s:g} s after the {action}'
+    if not got[-1]:
+        return (f'{FAULT_FLAG}: I_m = 0 {after_s:g} s after the {action}: no alarm' +
+                (' (the bound (42) restarted; a leak still there is found again)'
+                 if action == 'repair' else ''))
+    if action == 'repair':
+        return (f'{FAULT_FLAG}: I_m = 1 {after_s:g} s after the repair: V3 > Vr again - a fault '
+                'is still there (another leak, or another fault class: hydro-ftc monitor)')
+    return (f'{FAULT_FLAG}: I_m = 1 {after_s:g} s after the acknowledgement: V3 > Vr still holds '
+            '(the adaptation and the bound went on); after a repair use hydro-ftc fault clear')
+
+
+def wait_onset(node: Any, ct: float, timeout_s: float) -> float | None:
+    """The onset T_f (s) the plant reports on /diagnostics (``fault_t_f_s``) once its
+    ``fault_ct`` is ``ct``; None if none came within ``timeout_s``."""
+    import time
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from ..core.topics import DIAGNOSTICS
+    from ..ros.qos import DIAGNOSTICS as DIAG_QOS
+    found: list[float] = []
+
+    def on_diag(msg: Any) -> None:
+        for st in msg.status:
+            if st.name != 'hydro_ftc/plant':
+                continue
+            kv = {v.key: v.value for v in st.values}
+            try:
+                if abs(float(kv['fault_ct']) - ct) <= 1e-6 * abs(ct):
+                    found.append(float(kv['fault_t_f_s']))
+            except (KeyError, ValueError):
+                pass
+    sub = node.create_subscription(DiagnosticArray, DIAGNOSTICS, on_diag, DIAG_QOS)
+    end = time.monotonic() + timeout_s
+    while rclpy.ok() and not found and time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    node.destroy_subscription(sub)
+    return found[0] if found else None
 
 
 def watch_flag(node: Any, once: bool, timeout_s: float, out: TextIO = sys.stdout) -> int:
@@ -191,12 +275,19 @@ def param_main(argv: list[str] | None = None) -> int:
     return _run('hydro-ftc param set', argv[1:], build, act)
 
 
+FAULT_USAGE = ('usage: hydro-ftc fault set CT [--mu MU] | hydro-ftc fault clear | '
+               'hydro-ftc fault ack\n'
+               '  set: a leak now; clear: the leak repaired (C_t := 0, the FTC\'s theta_hat and '
+               'the detector\'s bound restarted, I_m := 0); ack: acknowledge the alarm only '
+               '(I_m := 0)')
+
+
 def fault_main(argv: list[str] | None = None) -> int:
-    """``hydro-ftc fault set CT [--mu MU]`` / ``hydro-ftc fault clear``."""
+    """``hydro-ftc fault set CT [--mu MU]`` / ``hydro-ftc fault clear`` / ``hydro-ftc fault
+    ack``."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] not in ('set', 'clear'):
-        print('usage: hydro-ftc fault set CT [--mu MU] | hydro-ftc fault clear',
-              file=sys.stderr)
+    if not argv or argv[0] not in ('set', 'clear', 'ack'):
+        print(FAULT_USAGE, file=sys.stderr)
         return 2
     if argv[0] == 'set':
         def build(ap: argparse.ArgumentParser) -> None:
@@ -208,18 +299,30 @@ def fault_main(argv: list[str] | None = None) -> int:
             values = {'fault.ct': args.ct}
             if args.mu is not None:
                 values['fault.mu'] = args.mu
-            return _print_results('hydro-ftc fault', '/plant',
+            code = _print_results('hydro-ftc fault', '/plant',
                                   set_parameters(node, '/plant', values, args.timeout))
+            if code == 0:
+                onset = wait_onset(node, args.ct, args.timeout)
+                print('/plant fault onset: ' + (
+                    f'T_f = {onset:.3f} s (simulated time)' if onset is not None else
+                    f'not reported on /diagnostics within {args.timeout:g} s'))
+            return code
         return _run('hydro-ftc fault set', argv[1:], build, act)
+
+    services, action = ((REPAIR_SERVICES, 'repair') if argv[0] == 'clear'
+                        else (ACK_SERVICES, 'acknowledgement'))
 
     def act_clear(node: Any, args: argparse.Namespace) -> int:
         code = 0
-        for service in ('/plant/clear_fault', '/detector/clear'):
+        got = flag_reader(node)
+        for service in services:
             success, message = call_trigger(node, service, args.timeout)
             print(f'{service}: {message}')
             code = code or (0 if success else 1)
+        spin_for(node, READBACK_S)
+        print(flag_readback(got, action, READBACK_S))
         return code
-    return _run('hydro-ftc fault clear', argv[1:], lambda ap: None, act_clear)
+    return _run(f'hydro-ftc fault {argv[0]}', argv[1:], lambda ap: None, act_clear)
 
 
 def flag_main(argv: list[str] | None = None) -> int:

@@ -89,6 +89,7 @@ def compiled_core() -> Dict[str, object]:
     # __name__: numba's cache pickles a function's environment by module name
     table: Dict[str, object] = {'math': math, 'M3PS_TO_LPM': plant.M3PS_TO_LPM,
                                 'COMMAND_AGE_LIMIT_SAMPLES': engine.COMMAND_AGE_LIMIT_SAMPLES,
+                                'THETA_HAT0': engine.THETA_HAT0,
                                 '__name__': __name__, **isolation.COMPILED_CONSTANTS}
     for cls in RECORD_CLASSES:
         table[cls.__name__] = cls

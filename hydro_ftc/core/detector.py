@@ -19,6 +19,15 @@ Theorem 5 holds from any initial time), I_m keeps its value, the persistence cou
 and for ``gap_holdoff_s`` after it violations are not counted (``no_decision`` is reported).
 Every sample outside the envelope restarts the hold-off, so it ends only once the loop has
 run ``gap_holdoff_s`` inside its envelope - however long a stall or an overload lasts.
+
+Acknowledge and repair (the paper has neither: its I_m of (45) never falls once the fault is
+there). :meth:`Detector.clear` *acknowledges*: I_m := 0, nothing else - the bound (42) goes on, so
+while V3 > Vr holds I_m rises again at once. :func:`repaired_memory` is the detector's part of a
+*repair* (the leak removed, :meth:`hydro_ftc.core.engine.ClosedLoop.repair`): I_m := 0 and the
+bound restarted at the next sample from the state there (t0 := t_k, V3(0) := V3(t_k), so
+Vr(t_k) = V3(t_k)) with the hold-off of a gap - the same restart as "no decision", for the same
+reason: the loop was changed from outside (plant, law and detector by three calls, milliseconds
+apart in a live graph), and Theorem 5 holds from any initial time.
 No ROS import.
 """
 from __future__ import annotations
@@ -113,8 +122,14 @@ class Detector:
         return self.memory.flag
 
     def clear(self) -> None:
-        """Clear a latched alarm (I_m := 0, persistence count reset)."""
+        """Acknowledge: clear a latched alarm (I_m := 0, persistence count reset); the bound
+        (42) goes on."""
         self.memory = self.memory._replace(flag=False, violation_samples=0)
+
+    def repair(self, t_next_s: float) -> None:
+        """The detector's part of a repair before the sample at ``t_next_s``
+        (:func:`repaired_memory`)."""
+        self.memory = repaired_memory(self.config, t_next_s)
 
     def record(self, t_s: float, out: DetectorOutput, was: bool,
                outside_envelope: bool) -> DetectorOutput:
@@ -143,6 +158,14 @@ def initial_detector_state(t0_s: float = 0.0) -> DetectorMemory:
     """The memory :func:`detector_update` starts from: V3(0) not yet seen (NaN), no alarm, no
     hold-off."""
     return DetectorMemory(math.nan, t0_s, False, 0, -math.inf)
+
+
+def repaired_memory(cfg: DetectorConfig, t_next_s: float) -> DetectorMemory:
+    """The memory after a repair before the sample at ``t_next_s``: no alarm, no violation
+    counted, the bound (42) restarted there from the state of that sample (V3(0) not yet seen:
+    NaN, t0 = ``t_next_s``, so Vr = V3 at that sample) and no decision until ``t_next_s +
+    gap_holdoff_s`` (module docstring, "Acknowledge and repair")."""
+    return DetectorMemory(math.nan, t_next_s, False, 0, t_next_s + cfg.gap_holdoff_s)
 
 
 def detector_update(dm: DesignModel, cfg: DetectorConfig, memory: DetectorMemory,

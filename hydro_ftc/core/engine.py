@@ -26,7 +26,11 @@ rejected (:class:`InvalidRecord`), never integrated or published.
 
 Live fault changes (:meth:`PlantStage.set_fault`) follow one documented onset rule; the truth
 record carries the fault actually in force (C_t, mu, onset T_f), so analysis reads what the
-plant did, not what a file said.
+plant did, not what a file said. A *repair* (:meth:`ClosedLoop.repair`; in the graph ``hydro-ftc
+fault clear``) is three changes: the plant's leak removed (C_t := 0), the FTC's adaptation
+restarted (theta_hat := :data:`THETA_HAT0`, :meth:`ControllerStage.reset_adaptation`) and the
+detector's bound restarted with I_m := 0 (:meth:`DetectorStage.repair`); an *acknowledgement*
+(``/detector/clear``, :meth:`ClosedLoop.clear_alarm`) is the last one's I_m := 0 alone.
 
 The command watchdog (:class:`CommandWatchdog`, with :class:`FailSafe`, the law it holds) is
 core too: what the plant holds once no valid command arrived for its timeout, counted in the
@@ -45,7 +49,7 @@ import numpy as np
 from . import topics
 from .controller import Controller, ControllerMemory, DesignModel, control_law
 from .detector import (Detector, DetectorConfig, DetectorMemory, detector_update,
-                       initial_detector_state)
+                       initial_detector_state, repaired_memory)
 from .params import FaultParams, Scenario
 from .isolation import (IsolationModel, adaptation_flag, initial_isolation_state,
                         isolation_update, model_for_scenario)
@@ -69,6 +73,9 @@ PlantTruthRecord = topics.PlantTruthRecord
 FAULT_CLASS_FIELDS = ('ext_leak_a_ct', 'ext_leak_b_ct', 'supply_drop_pa', 'p1_bias_pa',
                       'p2_bias_pa', 'friction_scale', 'valve_gain_scale')
 """The fault classes besides C_t (``fault.<name>``, issue 17), settable live."""
+
+THETA_HAT0 = 0.0
+"""theta_hat at the start of a run and after a repair (m^3/(s sqrt(Pa))): no leak compensated."""
 
 MAX_SAMPLE_INDEX = 2 ** 53
 """Largest sample index a float64 holds exactly."""
@@ -395,7 +402,7 @@ def loop_config(scenario: Scenario) -> LoopConfig:
 def initial_loop_state(p: PlantParams) -> LoopState:
     """The loop before sample 0: the plant at its initial state, no input held yet."""
     return LoopState((p.y0_m, p.v0_mps, p.p1_0_pa, p.p2_0_pa, 0.0, 0.0), 0.0, -1.0,
-                     initial_estimator_state(), ControllerMemory(0.0, 0),
+                     initial_estimator_state(), ControllerMemory(THETA_HAT0, 0),
                      initial_detector_stage_memory(), False)
 
 
@@ -545,7 +552,17 @@ class ControllerStage:
         self.period_s = scenario.sim.control_period_s
         self.trajectory = trajectory or cached_trajectory(make_trajectory(scenario.trajectory))
         self.controller = Controller(DesignModel.for_scenario(scenario),
-                                     self.trajectory, self.period_s)
+                                     self.trajectory, self.period_s, THETA_HAT0)
+
+    def reset_adaptation(self) -> float:
+        """A repair's part in the controller: theta_hat := :data:`THETA_HAT0` from the next
+        sample (the leak it compensated is gone; kept, it would be a fault of its own: the law
+        would drive the valve against a leak that no longer exists). Returns the theta_hat it
+        replaced."""
+        ctl = self.controller
+        old = ctl.memory.theta_hat
+        ctl.memory = ctl.memory._replace(theta_hat=THETA_HAT0)
+        return old
 
     @property
     def non_finite(self) -> int:
@@ -582,6 +599,16 @@ class DetectorStage:
         self.i_m = False        # I_m of the last sample
         self.isolation_model = model_for_scenario(scenario)
         self.isolation_state = initial_isolation_state()
+
+    def repair(self) -> bool:
+        """A repair's part in the detector, before the next sample (the one after the last
+        seen): I_m := 0 and the bound (42) restarted from the state of that sample, with the
+        gap's hold-off (:func:`~hydro_ftc.core.detector.repaired_memory`; a gap before it
+        restarts it there, as any gap does). Returns I_m before."""
+        det = self.detector
+        was = det.flag
+        det.repair((self.last_k + 1) * det.config.period_s)
+        return was
 
     def update(self, state: StateRecord) -> DetectorStatusRecord:
         """The detector-status record of the state record of sample k."""
@@ -676,11 +703,26 @@ class ClosedLoop:
         return fault
 
     def clear_alarm(self) -> None:
-        """Clear a latched alarm (``/detector/clear``) before sample k: I_m := 0, persistence
-        count reset (the controller still gets the I_m(k-1) already computed)."""
+        """Acknowledge a latched alarm (``/detector/clear``) before sample k: I_m := 0,
+        persistence count reset (the controller still gets the I_m(k-1) already computed)."""
         st = self.state
         det = st.detector.detector._replace(flag=False, violation_samples=0)
         self.state = st._replace(detector=st.detector._replace(detector=det))
+
+    def repair(self) -> FaultParams:
+        """Repair before sample k (``hydro-ftc fault clear``): the leak removed (C_t := 0, the
+        onset rule of :class:`PlantStage`), theta_hat := :data:`THETA_HAT0`, I_m := 0 and the
+        bound (42) restarted from the state of sample k with the gap's hold-off
+        (:func:`~hydro_ftc.core.detector.repaired_memory`; the controller still gets the I_m(k-1)
+already computed, as after :meth:`clear_alarm`); the new fault. The graph makes the
+        same three changes by three calls (:meth:`PlantStage.set_fault`,
+        :meth:`ControllerStage.reset_adaptation`, :meth:`DetectorStage.repair`)."""
+        fault = self.set_fault(ct=0.0)
+        st = self.state
+        det = repaired_memory(self.config.detector, self.k * self.config.period_s)
+        self.state = st._replace(controller=st.controller._replace(theta_hat=THETA_HAT0),
+                                 detector=st.detector._replace(detector=det))
+        return fault
 
     def step(self) -> SampleRecords:
         """Sample k: measure, detect, control, hold u_k to k+1; the records of sample k."""

@@ -21,6 +21,11 @@ second one is a ``duplicate`` or a ``conflict``); a rejected input is counted an
 the publishers that are not of this graph (:class:`~hydro_ftc.ros.graph.TrafficWatch`), never
 computed with, and the command is always finite.
 
+Service ``~/reset_adaptation`` (std_srvs/Trigger): theta_hat := 0 from the next sample, the
+controller's part of a repair (:meth:`hydro_ftc.core.engine.ControllerStage.reset_adaptation`;
+``hydro-ftc fault clear`` calls it between the plant's ``~/clear_fault`` and the detector's
+``~/repair``).
+
 Start-up: the state subscription is created only once ``/hydro/command`` is matched with the
 plant (and the observers) and ``/hydro/detector_status`` with the detector, so the plant -
 which waits for the controller's state subscription - cannot start before the controller can
@@ -32,6 +37,7 @@ import time
 
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
 
 from ..core import topics
 from ..core.engine import ControllerStage, InvalidRecord, LockstepInputs, validate
@@ -99,6 +105,7 @@ class ControllerNode(RunFollower, Node):
         self.latest_flag = False
         self.latest_flag_k = -1
         self.computed = 0
+        self.create_service(Trigger, '~/reset_adaptation', self._reset_adaptation)
         self._follow_run(values['startup_timeout_s'])
         if self.mode == 'lockstep':
             self.create_timer(0.05, self.inputs.wrap('ahead', self._promote_ahead),
@@ -206,6 +213,14 @@ class ControllerNode(RunFollower, Node):
             self.pub_ctl.publish(batch)
         self.computed += 1
         self.next_k = int(state.sample) + 1
+
+    def _reset_adaptation(self, request, response):
+        old = self.stage.reset_adaptation()
+        response.success = True
+        response.message = (f'theta_hat {old:.4g} -> 0 from sample {self.next_k} (the '
+                            f'adaptation restarts)')
+        self.get_logger().info(response.message)
+        return response
 
     # --- health and end of run -------------------------------------------------------------
     def _health_values(self):

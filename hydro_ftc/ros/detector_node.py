@@ -26,7 +26,11 @@ stage's (:class:`hydro_ftc.core.engine.DetectorStage`): a gap in the sample indi
 whose ``held_command_sample`` says the plant held the fail-safe or a late command over the period
 before it, restarts the bound (42) and holds I_m (:func:`hydro_ftc.core.engine.outside_envelope`)
 - read from the state stream itself, so ``hydro-ftc replay`` decides exactly as the run did.
-Service ``~/clear`` (std_srvs/Trigger) clears a latched alarm. ``detector.persistence_s``,
+Service ``~/clear`` (std_srvs/Trigger) *acknowledges*: clears a latched alarm, nothing else (the
+bound (42) goes on: while V3 > Vr the alarm comes back at once). Service ``~/repair``
+(std_srvs/Trigger), the detector's part of a repair (``hydro-ftc fault clear``): I_m := 0 and the
+bound restarted from the next sample with the gap's hold-off
+(:meth:`hydro_ftc.core.engine.DetectorStage.repair`). ``detector.persistence_s``,
 ``detector.latch``, ``detector.warn_ratio`` and ``detector.gap_holdoff_s`` may be changed while
 running.
 """
@@ -90,6 +94,7 @@ class DetectorNode(RunFollower, Node):
         self.diag.add('hydro_ftc/detector', self._diagnose)
         self.diag.add('hydro_ftc/isolation', self._diagnose_isolation)
         self.create_service(Trigger, '~/clear', self._clear)
+        self.create_service(Trigger, '~/repair', self._repair)
         self._init_health(values)
         self.sub_state = None
         # hot path: state in and detector status out as serialized bytes
@@ -238,16 +243,29 @@ class DetectorNode(RunFollower, Node):
             det.gap_holdoff_s = changed['detector.gap_holdoff_s']
         self.guard.log(f'detector parameters changed after sample {self.last_k}: {changed}')
 
-    def _clear(self, request, response):
-        was = self.detector.flag
-        self.detector.clear()
+    def _publish_flag_down(self):
         if self.flag_published:
             self.flag_msg.data = False
             self.pub_flag.publish(self.flag_msg)
             self.flag_published = False
+
+    def _clear(self, request, response):
+        was = self.detector.flag
+        self.detector.clear()
+        self._publish_flag_down()
         response.success = True
         response.message = (f'alarm cleared after sample {self.last_k}' if was
                             else 'no alarm was latched')
+        return response
+
+    def _repair(self, request, response):
+        was = self.stage.repair()
+        self._publish_flag_down()
+        response.success = True
+        response.message = (f'{"alarm cleared and " if was else ""}bound (42) restarted from '
+                            f'sample {self.last_k + 1} (no decision for '
+                            f'{self.detector.gap_holdoff_s:g} s)')
+        self.get_logger().info(response.message)
         return response
 
     def _health_values(self):
