@@ -8,6 +8,7 @@ import errno
 import json
 import os
 import signal
+import re
 import subprocess
 import sys
 import time
@@ -335,6 +336,11 @@ def test_sigint_leaves_a_complete_run_json(graph_run):
     assert code == 130, err
     doc = run.run_json()
     assert doc['interrupted'] is True and doc['ok'] is False
+    # issue 28: said in the terminal and in run.json (main 4df4187: nothing, and 'running')
+    assert doc['final_status'] == 'interrupted', doc['final_status']
+    assert re.search(r'interrupted \(SIGINT\) at \d+\.\d of 30 s: stopping the graph', err), err
+    assert re.search(r'interrupted at \d+\.\d of 30 s \(simulated time\); the bag .* holds the '
+                     r'run up to there', err), err
     assert set(doc['exit_codes']) == {'recorder', 'controller', 'detector', 'plant'}
     assert all(c is not None for c in doc['exit_codes'].values())
     assert not [p.name for p in run.out.iterdir() if p.name.endswith('.tmp')]
@@ -449,3 +455,19 @@ def test_the_launcher_writes_run_json_before_closing_its_watcher(tmp_path, monke
                             '--set', 'sim.duration_s=0.05', '--quiet'])
     assert seen == [True]
     assert code == 1 and json.loads((out / 'run.json').read_text())['completed'] is False
+
+
+def test_an_interrupted_run_is_recorded_and_said_as_interrupted(tmp_path):
+    """run.json's final_status and the launcher's last line after a Ctrl-C (issue 28; on main
+    4df4187 the status was the plant's last, 'running', and nothing was said)."""
+    from hydro_ftc.app.run import final_status, interrupted_text, signal_names
+    assert final_status({'state': 'running'}, True) == 'interrupted'
+    assert final_status({}, True) == 'interrupted'
+    assert final_status({'state': 'done'}, True) == 'done'       # it ended before the signal
+    assert final_status({'state': 'aborted'}, False) == 'aborted'
+    assert final_status({'state': 'running'}, False) == 'running'
+    text = interrupted_text(20.46, 30.0, tmp_path, True)
+    assert text.startswith('interrupted at 20.5 of 30 s (simulated time)'), text
+    assert 'partial run' in text and str(tmp_path / 'bag') in text
+    assert 'nothing was recorded' in interrupted_text(1.0, 30.0, tmp_path, False)
+    assert signal_names([signal.SIGINT, signal.SIGINT, signal.SIGTERM]) == 'SIGINT, SIGTERM'

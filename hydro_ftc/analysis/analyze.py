@@ -142,7 +142,8 @@ def verdict_of(run: BagRun, metrics: dict) -> list[str]:
                                run.life_cycle)
     if life:
         lines.append(life)
-    return lines
+    # a partial run (interrupted, or a bag still being written) says so first
+    return ([run.partial] if run.partial else []) + lines
 
 
 class ChunkProgress:
@@ -294,8 +295,6 @@ def _write_outputs(args: argparse.Namespace, run: BagRun, out: Path) -> Path | N
         core = {k: v for k, v in metrics.items()
                 if k not in ('timing', 'fault_flag_transitions', 'warnings', 'life_cycle')}
         sections: list[tuple[str, Any]] = []  # (heading, text or table rows)
-        if run.warnings:
-            sections.append(('Warnings', '\n'.join(run.warnings)))
         sections.append((timing_heading(run.timing), timing_rows(run.timing)))
         if run.timing.get('note'):
             sections.append(('Clock of the log times', run.timing['note']))
@@ -316,7 +315,8 @@ def _write_outputs(args: argparse.Namespace, run: BagRun, out: Path) -> Path | N
                  'fault flag I_m': int(bool(t['i_m']))}
                 for t in metrics['fault_flag_transitions']]))
         report = plots.write_report(out, f'hydro_ftc analyze: {title}', {label: core},
-                                    figures, sections, verdict=verdict_of(run, metrics))
+                                    figures, sections, verdict=verdict_of(run, metrics),
+                                    warnings=run.warnings)
     return report
 
 

@@ -524,7 +524,8 @@ _CSS = ('body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 
         'max-width:28em}'
         '.scroll{overflow-x:auto}p,li{overflow-wrap:anywhere}'
         '.verdict{background:#eef5ee;border-left:5px solid #3a7d44;padding:0.4em 1em}'
-        '.verdict li{margin:0.3em 0}figure{margin:1em 0}figcaption{color:#333;'
+        '.verdict li{margin:0.3em 0}.warnings{background:#fdf3e1;border-left:5px solid '
+        '#c77c02;padding:0.4em 1em}figure{margin:1em 0}figcaption{color:#333;'
         'font-size:92%;max-width:60em}'
         'img{max-width:100%;border:1px solid #ddd;margin:0.5em 0}pre{background:#f4f4f4;'
         'padding:0.5em;white-space:pre-wrap}details{margin:1em 0}summary{cursor:pointer;'
@@ -533,11 +534,12 @@ _CSS = ('body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 
 
 def write_report(out_dir: str | Path, title: str, metrics: Mapping[str, dict],
                  figures: Iterable[Any], extra_sections: Any = None, verdict: Any = None,
-                 difference: bool = False) -> Path:
+                 difference: bool = False, warnings: Sequence[str] | None = None) -> Path:
     """Write ``report.md`` and ``report.html`` (PNGs embedded as data URIs) into ``out_dir``.
 
     ``metrics`` is ``{label: metrics dict}``. The report shows, in this order: the ``verdict``
     (a list of sentences, or ``{label: sentences}``; see :mod:`hydro_ftc.analysis.verdict`), the
+    ``warnings`` (what the numbers below must be read with: a partial run, gaps), the
     declared metrics with readable names, units and definitions (:func:`readable_rows`; with
     ``difference`` and two runs a difference column), the fault episodes of
     ``metrics[label]['episodes']`` when present, the figures (paths, or ``(path, caption)``)
@@ -573,6 +575,8 @@ def write_report(out_dir: str | Path, title: str, metrics: Mapping[str, dict],
             if lb:
                 md += [f'**{lb}**', '']
             md += [f'- {ln}' for ln in lines] + ['']
+    if warnings:
+        md += ['## Warnings', ''] + [f'- {w}' for w in warnings] + ['']
     if read_rows:
         md += ['## Results', '', _md_table(read_header, read_rows), '']
     else:
@@ -603,6 +607,10 @@ def write_report(out_dir: str | Path, title: str, metrics: Mapping[str, dict],
             parts.append('<ul>' + ''.join(f'<li>{html.escape(ln)}</li>' for ln in lines)
                          + '</ul>')
         parts.append('</section>')
+    if warnings:
+        parts.append('<section class="warnings" id="warnings"><h2>Warnings</h2><ul>'
+                     + ''.join(f'<li>{html.escape(w)}</li>' for w in warnings)
+                     + '</ul></section>')
     if read_rows:
         parts += ['<h2>Results</h2>', _html_table(read_header, read_rows, 'readable')]
     else:

@@ -387,6 +387,8 @@ class BagRun:
     has_truth: bool = False
     params_from_bag: list = field(default_factory=list)
     """Nodes whose ``/hydro/run_config`` in the bag gave the parameters (empty: none)."""
+    partial: str | None = None
+    """The sentence saying the run is partial (:func:`partial_run`), None for a whole run."""
     life_cycle: dict = field(default_factory=dict)
     """Repairs and acknowledgements found
     (:meth:`hydro_ftc.analysis.life_cycle.LifeCycle.result`)."""
@@ -825,9 +827,58 @@ def _nonfinite_notes(acc: MetricsAccumulator, join: _Join) -> list[str]:
     return out + list(acc.notes)
 
 
-def _content_notes(topics: dict[str, _Topic], timing: dict[str, Any], n_expected: int | None
-                   ) -> list[str]:
-    """Warnings about absent topics, schema changes, bad messages, NaN/inf, gaps."""
+PARTIAL_STATUSES = ('interrupted', 'running', 'waiting')
+"""run.json ``final_status`` values of a run that did not reach its end (``hydro-ftc run``
+writes ``interrupted`` after a Ctrl-C; older launchers left ``running``)."""
+
+
+def recorded_span(topics: dict[str, _Topic]) -> int:
+    """Samples 0 .. span-1 are the recorded span: one past the last sample of any per-sample
+    topic of the bag (0 for none)."""
+    return max((tp.max_sample + 1 for tp in topics.values()), default=0)
+
+
+def run_json_status(bag_dir: Path) -> str | None:
+    """``final_status`` of the run.json beside the bag (``<run>/bag`` -> ``<run>/run.json``),
+    None without a readable one."""
+    path = Path(bag_dir).parent / 'run.json'
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    status = doc.get('final_status') if isinstance(doc, dict) else None
+    return status if isinstance(status, str) else None
+
+
+def partial_run(span: int, n_expected: int | None, period_s: float, continuous: bool,
+                status: str | None) -> str | None:
+    """The sentence that says a run is partial, or None for a whole one.
+
+    Partial: run.json says the run did not end (``final_status`` in :data:`PARTIAL_STATUSES`),
+    or - for a run of ``sim.duration_s``, not a graph that ran until stopped - the bag's
+    per-sample topics end before the expected samples (a recording interrupted, or still being
+    written). The figures and metrics then cover the recorded span only."""
+    recorded_s = span * period_s
+    expected_s = (n_expected or 0) * period_s
+    short = not continuous and n_expected is not None and span < n_expected
+    if status in PARTIAL_STATUSES:
+        how = (f'interrupted at {recorded_s:.1f} of {expected_s:g} s' if status == 'interrupted'
+               else f'run.json says {status!r} (the run did not end): {recorded_s:.1f} of '
+                    f'{expected_s:g} s recorded')
+    elif short:
+        how = (f'the bag holds {recorded_s:.1f} of the {expected_s:g} s expected (the recording '
+               f'was interrupted, or is still being written)')
+    else:
+        return None
+    return (f'partial run: {how}; every figure and metric covers the recorded 0-'
+            f'{recorded_s:.1f} s only')
+
+
+def _content_notes(topics: dict[str, _Topic], timing: dict[str, Any], n_expected: int | None,
+                   span: int | None = None) -> list[str]:
+    """Warnings about absent topics, schema changes, bad messages, NaN/inf, gaps. ``span``
+    (a partial run, :func:`partial_run`): samples missing are counted inside the recorded span
+    only (the samples after it were never recorded, which the partial-run warning says once)."""
     notes = []
     for name in REQUIRED_TOPICS + OPTIONAL_TOPICS:
         if name not in timing['topics']:
@@ -847,9 +898,13 @@ def _content_notes(topics: dict[str, _Topic], timing: dict[str, Any], n_expected
         if st['nonfinite_values']:
             notes.append(f'{name}: {st["nonfinite_values"]} NaN/inf value(s) in '
                          f'{st["nonfinite_rows"]} row(s), left out of the metrics')
-        if st['missing']:
-            notes.append(f'{name}: {st["missing"]} of {n_expected} samples missing '
-                         f'({100.0 * st["missing"] / max(n_expected or 0, 1):.2f} %), first '
+        missing, of = st['missing'], n_expected
+        if span is not None and n_expected is not None and span < n_expected:
+            missing, of = missing - (n_expected - span), span
+        if missing > 0:
+            where = ' of the recorded span' if of != n_expected else ''
+            notes.append(f'{name}: {missing} of {of} samples{where} missing '
+                         f'({100.0 * missing / max(of or 0, 1):.2f} %), first '
                          f'{st["missing_first"][:5]}')
         if st.get('foreign_messages'):
             notes.append(f'{name}: {st["foreign_messages"]} message(s) of another run or '
@@ -929,7 +984,10 @@ def load_run(bag_dir: str | Path, params_path: str | Path | None = None, keep_tr
     if rp.continuous:
         n_expected = topics[STATE].max_sample + 1
     timing = _timing(topics, join, T, n_expected, metadata)
-    notes = (read_notes + list(rp.notes) + _content_notes(topics, timing, n_expected)
+    span = recorded_span(topics)
+    partial = partial_run(span, n_expected, T, rp.continuous, run_json_status(bag_dir))
+    notes = (([partial] if partial else []) + read_notes + list(rp.notes)
+             + _content_notes(topics, timing, n_expected, span if partial else None)
              + flags.notes() + _nonfinite_notes(acc, join) + _join_notes(join))
     t0 = topics[STATE].first_log or 0
     transitions = [{'log_time_s': (ns - t0) * 1e-9, 'i_m': v} for ns, v in flags.transitions]
@@ -938,4 +996,4 @@ def load_run(bag_dir: str | Path, params_path: str | Path | None = None, keep_tr
     return BagRun(bag_dir, rp.scenario, rp.params_path, acc.result(), timing,
                   decimator.result() if decimator else None, trace, transitions, metadata,
                   notes, t_f if acc.have_truth else None, acc.have_truth, rp.from_bag,
-                  life_cycle=life.result())
+                  partial, life.result())

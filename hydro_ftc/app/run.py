@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -170,6 +171,8 @@ def _main(args: argparse.Namespace, claims: Any) -> int:
         if sup.failure is not None:
             console.error(f'run failed: {sup.failure.node} {sup.failure.reason} '
                           f'(details above and in run.json)')
+        if interrupted:
+            console.error(interrupted_text(run['sim_s'], scenario.sim.duration_s, out, record))
         if not written:
             return 1
         if interrupted:
@@ -217,6 +220,9 @@ def _supervise(args: argparse.Namespace, scenario: Any, sup: Supervisor, watcher
                 break
         progress.update(now, state['sim_s'], watcher.i_m, st.get('state'))
     failure = sup.check()
+    if interrupted and failure is None:
+        console.error(f'interrupted ({signal_names(interrupted.received)}) at '
+                      f'{state["sim_s"]:.1f} of {scenario.sim.duration_s:g} s: stopping the graph')
     if failure is not None:
         console.error(f'node failure: {failure.text()}')
         console.error('stopping the graph')
@@ -231,6 +237,37 @@ def _supervise(args: argparse.Namespace, scenario: Any, sup: Supervisor, watcher
         if failure is not None:
             console.error(f'node failure: {failure.text()}')
     sup.stop()
+
+
+def final_status(final: Any, interrupted: bool) -> Any:
+    """run.json's ``final_status``: the plant's last run status (``done``, ``aborted``, ...), but
+    ``interrupted`` when the launcher was interrupted before the plant said ``done`` or
+    ``aborted`` (its last status was then ``running``, which the run no longer is)."""
+    state = final.get('state') if isinstance(final, dict) else None
+    if interrupted and state not in ('done', 'aborted'):
+        return 'interrupted'
+    return state
+
+
+def signal_names(signals: Any) -> str:
+    """'SIGINT' (or 'SIGINT, SIGTERM') of the signal numbers an :class:`Interrupts` caught."""
+    names = []
+    for number in signals:
+        try:
+            name = signal.Signals(number).name
+        except ValueError:
+            name = f'signal {number}'
+        if name not in names:
+            names.append(name)
+    return ', '.join(names) or 'interrupt'
+
+
+def interrupted_text(sim_s: float, duration_s: float, out: Path, record: bool) -> str:
+    """The launcher's last line after an interrupt: how far the run got and what is left."""
+    kept = (f'the bag {out / "bag"} holds the run up to there (hydro-ftc analyze reports it as '
+            f'a partial run)' if record else 'nothing was recorded (--no-record)')
+    return (f'interrupted at {sim_s:.1f} of {duration_s:g} s (simulated time); {kept}; '
+            f'run.json final_status: interrupted')
 
 
 def _run_record(args: argparse.Namespace, scenario: Any, out: Path, domain: int,
@@ -259,7 +296,8 @@ def _run_record(args: argparse.Namespace, scenario: Any, out: Path, domain: int,
             'cpu_affinity': {n: sorted(c) for n, c in affinity.items() if n in sup.children},
             'sim_s': float(final.get('t_s', state['sim_s']) or 0.0),
             'n_samples': scenario.n_samples,
-            'final_status': final.get('state'), 'interrupted': interrupted, 'ok': ok,
+            'final_status': final_status(final, interrupted), 'interrupted': interrupted,
+            'ok': ok,
             'completed': completed, 'contaminated': traffic['contaminated'],
             'traffic': {k: traffic[k] for k in ('rejected_inputs', 'stray_publishers')},
             'failure': sup.failure.record() if sup.failure is not None else None,
