@@ -2,6 +2,7 @@
 simulate() trace, with the messages the node graph publishes (hydro_ftc.core.topics layouts)."""
 import contextlib
 import io
+import json
 import os
 import subprocess
 import sys
@@ -50,7 +51,7 @@ def run_config_messages(scenario, graph=None):
 
 def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
               batch=topics.DEFAULT_BATCH, corrupt=None, params=True, custom_data=None,
-              run_config=None, late=None):
+              run_config=None, late=None, fault_class=None):
     """Write ``run_dir/params.yaml`` and the bag ``run_dir/bag`` from a simulate() trace.
 
     Every sample k gives /hydro/state at log time t0 + k T, /hydro/detector_status
@@ -65,7 +66,9 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
     a lockstep recorder writes it). ``run_config``: texts written on
     /hydro/run_config before the first sample (e.g. :func:`run_config_messages`). ``late`` =
     {1-row topic: set of sample indices}: those rows are written after the last sample instead
-    (a recorder that got them seconds late). CDR by :mod:`hydro_ftc.bag.cdr` (no rclpy).
+    (a recorder that got them seconds late). ``fault_class`` = {sample: dict}: a
+    /hydro/fault_class message (the dict as JSON, as the detector publishes it) with that
+    sample's detector status. CDR by :mod:`hydro_ftc.bag.cdr` (no rclpy).
     """
     from hydro_ftc.bag import cdr
     from hydro_ftc.bag.writer import BagWriter
@@ -112,6 +115,9 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
         for rec, _ in per_sample:
             bag.add_topic(rec.topic, 'std_msgs/msg/Float64MultiArray', reliable)
         bag.add_topic(topics.FAULT_FLAG, 'std_msgs/msg/Bool', latched)
+        fault_class = fault_class or {}
+        if fault_class:
+            bag.add_topic(topics.FAULT_CLASS, 'std_msgs/msg/String', latched)
         if run_config:
             bag.add_topic(topics.RUN_CONFIG, 'std_msgs/msg/String', latched)
             for i, text in enumerate(run_config):
@@ -134,6 +140,9 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
                     out(bag, rec.topic, rows[-1], cdr.encode_rows(
                         rec.fields, cols[rec.topic][rows], batched=True), base + offset)
                     pending[rec.topic] = []
+            if k in fault_class:
+                bag.write(topics.FAULT_CLASS, cdr.encode_string(json.dumps(fault_class[k])),
+                          base + STATE_TO_STATUS_NS + 600)
             new_flag = bool(trace['i_m'][k] > 0.5)
             if new_flag != flag:
                 bag.write(topics.FAULT_FLAG, cdr.encode_bool(new_flag),

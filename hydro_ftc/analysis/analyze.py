@@ -134,7 +134,7 @@ def false_alarm_count(run: BagRun, metrics: dict) -> int | None:
 def verdict_of(run: BagRun, metrics: dict) -> list[str]:
     """The verdict sentences of a recorded run (:func:`hydro_ftc.analysis.verdict.run_verdict`)."""
     from .life_cycle import life_cycle_sentence
-    from .verdict import run_verdict
+    from .verdict import isolation_sentence, run_verdict
     f = run.scenario.fault
     lines = run_verdict(metrics, run.scenario.design.controller, (f.ct, f.mu, f.t_f_s),
                         false_alarm_count(run, metrics))
@@ -142,6 +142,7 @@ def verdict_of(run: BagRun, metrics: dict) -> list[str]:
                                run.life_cycle)
     if life:
         lines.append(life)
+    lines.append(isolation_sentence(fault_class_decisions(run.bag_dir)))
     # a partial run (interrupted, or a bag still being written) says so first
     return ([run.partial] if run.partial else []) + lines
 

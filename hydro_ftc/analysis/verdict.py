@@ -302,6 +302,59 @@ def run_verdict(metrics: dict, controller: Optional[str] = None, fault: Optional
     return out
 
 
+def _num(x: Any, fmt: str) -> Optional[str]:
+    return format(x, fmt) if isinstance(x, (int, float)) and math.isfinite(x) else None
+
+
+def _evidence(d: dict) -> str:
+    """The evidence of one recorded class decision (a row of
+    :func:`hydro_ftc.analysis.analyze.fault_class_decisions`) as a clause."""
+    parts = []
+    conf = _num(d.get('confidence'), '.2f')
+    if conf is not None:
+        parts.append(f'confidence {conf}')
+    if d.get('size'):
+        parts.append(f'size {d["size"]}')
+    best, share = d.get('best flow hypothesis'), _num(d.get('its share of the continuity '
+                                                            'residual'), '.0%')
+    if best and share is not None:
+        ratio = _num(d.get('RSS ratio to the runner-up'), '.3g')
+        parts.append(f'the {best} flow explains {share} of the continuity residual'
+                     + (f', RSS ratio {ratio} to the runner-up' if ratio is not None else ''))
+    offset = _num(d.get('force offset (N)'), '.3g')
+    friction = _num(d.get('friction change (relative)'), '+.1%')
+    if offset is not None or friction is not None:
+        parts.append('force balance: ' + ', '.join(
+            ([f'offset {offset} N'] if offset is not None else [])
+            + ([f'friction {friction}'] if friction is not None else [])))
+    return '; '.join(parts)
+
+
+def isolation_sentence(decisions: Optional[Sequence[dict]]) -> str:
+    """One sentence on the isolated fault class of a recorded run: the first class other than
+    ``none`` the isolation stage published on ``/hydro/fault_class``, its time and its evidence,
+    and the class it ended with when that differs (e.g. ``none`` after a repair).
+    ``decisions``: the rows of :func:`hydro_ftc.analysis.analyze.fault_class_decisions` (one per
+    recorded decision, in time order; empty or None: the bag has none)."""
+    rows = [d for d in (decisions or []) if d.get('class')]
+    if not rows:
+        return 'Fault isolation: no /hydro/fault_class decision in the bag (not recorded).'
+    faults = [d for d in rows if d['class'] != 'none']
+    if not faults:
+        return 'Fault isolation: no fault class isolated (the class stayed none).'
+    first, last = faults[0], rows[-1]
+    t = _num(first.get('decided at (s)'), '.3f')
+    ev = _evidence(first)
+    text = (f'Fault isolation: {first["class"]} isolated at {t} s' if t is not None
+            else f'Fault isolation: {first["class"]} isolated') + (f' ({ev})' if ev else '')
+    changes = len(rows) - 1   # the first row is the class at the first sample
+    if last is not first:
+        t_last = _num(last.get('decided at (s)'), '.3f')
+        text += (f'; last {last["class"]}' + (f' at {t_last} s' if t_last is not None else '')
+                 + f' ({changes} class changes in all)')
+    return text + '.'
+
+
 def compare_verdict(label_a: str, m_a: dict, label_b: str, m_b: dict) -> str:
     """One line: what the second run does to the last-5 s tracking error and the detection
     compared with the first."""
