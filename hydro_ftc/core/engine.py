@@ -714,7 +714,7 @@ class ClosedLoop:
         onset rule of :class:`PlantStage`), theta_hat := :data:`THETA_HAT0`, I_m := 0 and the
         bound (42) restarted from the state of sample k with the gap's hold-off
         (:func:`~hydro_ftc.core.detector.repaired_memory`; the controller still gets the I_m(k-1)
-already computed, as after :meth:`clear_alarm`); the new fault. The graph makes the
+        already computed, as after :meth:`clear_alarm`); the new fault. The graph makes the
         same three changes by three calls (:meth:`PlantStage.set_fault`,
         :meth:`ControllerStage.reset_adaptation`, :meth:`DetectorStage.repair`)."""
         fault = self.set_fault(ct=0.0)
