@@ -62,3 +62,21 @@ def test_isolation_sentence_edge_cases():
              'size': 'supply_drop_pa = 1.5e+06', 'best flow hypothesis': None}]
     assert isolation_sentence(rows) == ('Fault isolation: supply_drop isolated at 3.500 s (size '
                                         'supply_drop_pa = 1.5e+06).')
+
+
+def test_unknown_before_a_class_is_not_called_the_isolated_class():
+    """A realtime run (hydro-ftc run, leak 4.5e-7 at 11.879 s, repaired, again at 26.996 s)
+    published none, unknown at 13.251 s, internal_leak at 13.452 s, none at 19.355 s,
+    internal_leak at 27.575 s: the class is internal_leak, not the unknown before it."""
+    rows = [{'class': 'none', 'decided at (s)': 0.0},
+            {'class': 'unknown', 'decided at (s)': 13.251, 'confidence': 0.0},
+            {'class': 'internal_leak', 'decided at (s)': 13.452, 'confidence': 0.045},
+            {'class': 'none', 'decided at (s)': 19.355},
+            {'class': 'internal_leak', 'decided at (s)': 27.575}]
+    assert isolation_sentence(rows) == (
+        'Fault isolation: internal_leak isolated at 13.452 s (confidence 0.04), unknown (no '
+        'class fits yet) from 13.251 s; last internal_leak at 27.575 s (4 class changes in '
+        'all).')
+    only_unknown = rows[:2]
+    assert isolation_sentence(only_unknown) == ('Fault isolation: a fault that fits no class '
+                                                '(unknown) at 13.251 s (confidence 0.00).')

@@ -331,27 +331,38 @@ def _evidence(d: dict) -> str:
 
 
 def isolation_sentence(decisions: Optional[Sequence[dict]]) -> str:
-    """One sentence on the isolated fault class of a recorded run: the first class other than
-    ``none`` the isolation stage published on ``/hydro/fault_class``, its time and its evidence,
-    and the class it ended with when that differs (e.g. ``none`` after a repair).
-    ``decisions``: the rows of :func:`hydro_ftc.analysis.analyze.fault_class_decisions` (one per
-    recorded decision, in time order; empty or None: the bag has none)."""
+    """One sentence on the isolated fault class of a recorded run: the first class the
+    isolation stage published on ``/hydro/fault_class`` that names a fault (not ``none``, not
+    ``unknown``), its time and its evidence, the time from which ``unknown`` (a fault that fits
+    no class) preceded it, and the last decision when it is another one (e.g. ``none`` after a
+    repair). Only ``unknown``: said with its evidence. ``decisions``: the rows of
+    :func:`hydro_ftc.analysis.analyze.fault_class_decisions` (one per recorded decision, in time
+    order; empty or None: the bag has none)."""
     rows = [d for d in (decisions or []) if d.get('class')]
     if not rows:
         return 'Fault isolation: no /hydro/fault_class decision in the bag (not recorded).'
     faults = [d for d in rows if d['class'] != 'none']
     if not faults:
         return 'Fault isolation: no fault class isolated (the class stayed none).'
-    first, last = faults[0], rows[-1]
+    named = [d for d in faults if d['class'] != 'unknown']
+    first = named[0] if named else faults[0]
     t = _num(first.get('decided at (s)'), '.3f')
+    at = f' at {t} s' if t is not None else ''
     ev = _evidence(first)
-    text = (f'Fault isolation: {first["class"]} isolated at {t} s' if t is not None
-            else f'Fault isolation: {first["class"]} isolated') + (f' ({ev})' if ev else '')
-    changes = len(rows) - 1   # the first row is the class at the first sample
+    if named:
+        text = f'Fault isolation: {first["class"]} isolated{at}' + (f' ({ev})' if ev else '')
+        before = [d for d in faults[:faults.index(first)] if d['class'] == 'unknown']
+        t_unknown = _num(before[0].get('decided at (s)'), '.3f') if before else None
+        if t_unknown is not None:
+            text += f', unknown (no class fits yet) from {t_unknown} s'
+    else:
+        text = (f'Fault isolation: a fault that fits no class (unknown){at}'
+                + (f' ({ev})' if ev else ''))
+    last = rows[-1]
     if last is not first:
         t_last = _num(last.get('decided at (s)'), '.3f')
         text += (f'; last {last["class"]}' + (f' at {t_last} s' if t_last is not None else '')
-                 + f' ({changes} class changes in all)')
+                 + f' ({len(rows) - 1} class changes in all)')
     return text + '.'
 
 
