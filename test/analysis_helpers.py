@@ -52,7 +52,7 @@ def run_config_messages(scenario, graph=None, run_id=None):
 
 def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
               batch=topics.DEFAULT_BATCH, corrupt=None, params=True, custom_data=None,
-              run_config=None, late=None, run_id=None, latched=None):
+              run_config=None, late=None, run_id=None, latched=None, fault_class=None):
     """Write ``run_dir/params.yaml`` and the bag ``run_dir/bag`` from a simulate() trace.
 
     Every sample k gives /hydro/state at log time t0 + k T, /hydro/detector_status
@@ -71,7 +71,9 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
     before the first sample, ``running``, ``done``) on /hydro/run_status and its token in every
     per-sample message, as the graph's plant sends them. ``latched``: ``[(topic, type name,
     CDR bytes)]`` written before everything else (a leftover tool's latched messages, recorded
-    as soon as the recorder subscribed). CDR by :mod:`hydro_ftc.bag.cdr` (no rclpy).
+    as soon as the recorder subscribed). ``fault_class`` = {sample: dict}: a
+    /hydro/fault_class message (the dict as JSON, as the detector publishes it) with that
+    sample's detector status. CDR by :mod:`hydro_ftc.bag.cdr` (no rclpy).
     """
     from hydro_ftc.core.traffic import run_token
     from hydro_ftc.bag import cdr
@@ -132,6 +134,9 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
                 bag.add_topic(topic, type_name, latched_qos)
                 added.add(topic)
             bag.write(topic, data, t0_ns - 1000 * len(early) + 1000 * i)
+        fault_class = fault_class or {}
+        if fault_class and topics.FAULT_CLASS not in added:
+            bag.add_topic(topics.FAULT_CLASS, 'std_msgs/msg/String', latched_qos)
         pending = {rec.topic: [] for rec, _ in per_sample if rec.batched}
         flag = None
         for k in range(n):
@@ -151,6 +156,9 @@ def write_run(run_dir, scenario, trace, drop=None, t0_ns=1_000_000_000,
                         rec.fields, cols[rec.topic][rows], batched=True, token=token),
                         base + offset)
                     pending[rec.topic] = []
+            if k in fault_class:
+                bag.write(topics.FAULT_CLASS, cdr.encode_string(json.dumps(fault_class[k])),
+                          base + STATE_TO_STATUS_NS + 600)
             new_flag = bool(trace['i_m'][k] > 0.5)
             if new_flag != flag:
                 bag.write(topics.FAULT_FLAG, cdr.encode_bool(new_flag),
