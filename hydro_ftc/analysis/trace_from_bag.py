@@ -74,6 +74,7 @@ from typing import Any, Callable
 import numpy as np
 
 from ..bag import BagNoteWarning, cdr
+from ..core.loader import load_json
 from ..bag.metadata import PARAMS_FILE, BagFormatError, find_params_file, read_metadata_file
 from ..bag.reader import read_messages
 from ..core.metrics import MetricsAccumulator
@@ -506,7 +507,7 @@ def _run_json_id(bag_dir: Path) -> str | None:
     if resolved.name != 'bag':
         return None
     try:
-        doc = json.loads((resolved.parent / 'run.json').read_text())
+        doc = load_json(resolved.parent / 'run.json', 'run record', limit=4 << 20)
     except (OSError, ValueError):
         return None
     run_id = doc.get('run_id') if isinstance(doc, dict) else None
@@ -944,7 +945,7 @@ def run_json_status(bag_dir: Path) -> str | None:
     None without a readable one."""
     path = Path(bag_dir).parent / 'run.json'
     try:
-        doc = json.loads(path.read_text())
+        doc = load_json(path, 'run record', limit=4 << 20)
     except (OSError, ValueError):
         return None
     status = doc.get('final_status') if isinstance(doc, dict) else None
