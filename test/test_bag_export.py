@@ -89,6 +89,38 @@ def test_read_trace_is_a_dataframe_with_the_run_metrics(pd, sims, bags):
         read_trace(bags['nrc'], columns=['v4'])
 
 
+def test_simulate_out_writes_the_trace_with_bag_exports_columns(pd, sims, bags, tmp_path):
+    """``hydro-ftc simulate --out DIR`` writes DIR/trace.parquet (and trace_nrc.parquet for the
+    comparison run): the table ``bag export`` writes for a graph run of the same scenario -
+    the same columns, types and schema metadata - with the offline run's values (issue 29
+    item 3)."""
+    import pyarrow.parquet as pq
+    case1 = ROOT / 'config' / 'scenarios' / 'case1.yaml'
+    out = tmp_path / 'sim'
+    proc = cli(['simulate', str(case1), '--out', str(out), '--no-plots',
+                '--set', 'sim.duration_s=2.0', '--set', 'fault.t_f_s=1.0'])
+    assert proc.returncode == 0, proc.stderr
+    assert f'trace: {out / "trace.parquet"}' in proc.stderr
+    exported = tmp_path / 'bag.parquet'
+    assert cli(['bag', 'export', str(bags['nrc']), '--out', str(exported)]).returncode == 0
+    assert pq.read_schema(out / 'trace.parquet') == pq.read_schema(exported)
+    assert pq.read_schema(out / 'trace.parquet').metadata == pq.read_schema(exported).metadata
+    for ctl, name in (('ftc', 'trace.parquet'), ('nrc', 'trace_nrc.parquet')):
+        df = pd.read_parquet(out / name)
+        _, trace, _ = sims[ctl]
+        assert list(df.columns) == list(TRACE_FIELDS) and len(df) == 2000
+        assert df['sample'].dtype == np.int64 and (df['sample'] == np.arange(2000)).all()
+        for col in TRACE_FIELDS[1:]:
+            assert np.array_equal(df[col].to_numpy(), np.asarray(trace[col], float)), col
+    # the offline NRC run and the export of a bag of the same run agree column by column
+    df, ref = pd.read_parquet(out / 'trace_nrc.parquet'), pd.read_parquet(exported)
+    assert np.array_equal(df.to_numpy(), ref.to_numpy())
+    # an existing trace is an earlier simulation's entry: replaced only with --force
+    again = cli(['simulate', str(case1), '--out', str(out), '--no-plots',
+                 '--set', 'sim.duration_s=2.0', '--set', 'fault.t_f_s=1.0'])
+    assert again.returncode == 2 and '--force' in again.stderr
+
+
 @pytest.mark.slow  # starts a Jupyter kernel: ~3 s of CPU
 def test_example_notebook_runs_on_two_bags(bags, tmp_path):
     nbformat = pytest.importorskip('nbformat')

@@ -144,6 +144,21 @@ def export(bag: str | Path, out: str | Path, fmt: str | None = None,
     return rows, run
 
 
+def write_trace(trace: dict[str, np.ndarray], path: str | Path) -> int:
+    """Write an offline run's trace (:func:`hydro_ftc.core.simulator.simulate`'s dict of
+    arrays) to the Parquet file ``path``: the columns, types and schema metadata of
+    :func:`export`, so an offline run and a graph run's ``bag export`` are read by the same
+    tools. ``path`` is written as given (the caller stages it, :mod:`hydro_ftc.output`).
+    Returns the rows written."""
+    sink = _ParquetSink(Path(path))
+    try:
+        cols = _columns(trace)
+        sink.write(cols)
+    finally:
+        sink.close()
+    return len(cols['sample'])
+
+
 def export_plottable(bag: str | Path, out_dir: str | Path, compression: str = 'zstd',
                      force: bool = False) -> dict[str, int]:
     """Copy ``bag`` into the rosbag2 directory ``out_dir`` adding the ``/hydro/plot/*``

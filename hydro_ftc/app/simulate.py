@@ -1,8 +1,10 @@
 """``hydro-ftc simulate SCENARIO.yaml [--controller nrc|ftc] [--out DIR] [--set KEY=VALUE]``.
 
 Offline simulation (no ROS) of a scenario with the core library. Writes ``DIR/metrics.json``
-(the selected controller), the paper's figures as PNG and a report. Without ``--controller``
-both controllers run (FTC is the primary, NRC the comparison of Figures 4, 8).
+and ``DIR/trace.parquet`` (the selected controller; one row per sample, the columns of
+``hydro-ftc bag export``), the paper's figures as PNG and a report. Without ``--controller``
+both controllers run (FTC is the primary, NRC the comparison of Figures 4, 8, in
+``metrics_nrc.json`` and ``trace_nrc.parquet``).
 """
 from __future__ import annotations
 
@@ -27,10 +29,11 @@ def _parser() -> HintingParser:
     ap.add_argument('--out', default=None, help='output directory (default out/<scenario>)')
     ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                     help='override a parameter, e.g. --set detector.persistence_s=0.005')
-    ap.add_argument('--no-plots', action='store_true', help='write metrics.json only')
+    ap.add_argument('--no-plots', action='store_true',
+                    help='write metrics.json and the trace only (no figures, no report)')
     ap.add_argument('--force', action='store_true',
                     help='replace the files of an earlier simulation in --out (metrics*.json, '
-                         'report.*, the figures); nothing else there is touched')
+                         'trace*.parquet, report.*, the figures); nothing else there is touched')
     return ap
 
 
@@ -68,7 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out or Path('out') / scenarios[primary].name)
     try:
         stage = Staged(out, 'dir', inputs=[args.scenario], force=args.force,
-                       entries=['metrics.json'] + [f'metrics_{c}.json' for c in controllers[1:]]
+                       entries=['metrics.json', 'trace.parquet']
+                       + [f'metrics_{c}.json' for c in controllers[1:]]
+                       + [f'trace_{c}.parquet' for c in controllers[1:]]
                        + ([] if args.no_plots else ['report.html', 'report.md']))
         with stage:
             report = _simulate(args, scenarios, controllers, stage.path)
@@ -78,6 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     if report is not None:
         print(f'report: {stage.final(report)}', file=sys.stderr)
     print(f'metrics: {stage.out / "metrics.json"}', file=sys.stderr)
+    print(f'trace: {stage.out / "trace.parquet"}', file=sys.stderr)
     return 0
 
 
@@ -96,6 +102,9 @@ def _simulate(args: Any, scenarios: dict, controllers: list[str], out: Path) -> 
     (out / 'metrics.json').write_text(json.dumps(_jsonable(metrics[primary.upper()]), indent=2))
     for c in controllers[1:]:
         (out / f'metrics_{c}.json').write_text(json.dumps(_jsonable(metrics[c.upper()]), indent=2))
+    from ..analysis.export import write_trace
+    for i, c in enumerate(controllers):
+        write_trace(traces[c.upper()], out / ('trace.parquet' if i == 0 else f'trace_{c}.parquet'))
     if not args.no_plots:
         from ..analysis import plots
         from ..analysis.verdict import (compare_verdict, false_alarm_rises, fault_episodes,
