@@ -155,9 +155,10 @@ def test_cavitation_samples_are_counted_and_left_out(scenarios_dir):
 def test_adaptation_flag_policy():
     assert iso.adaptation_flag(True, iso.INTERNAL_LEAK)
     assert iso.adaptation_flag(True, iso.NONE)          # not isolated yet: (47) as in the paper
+    assert iso.adaptation_flag(True, iso.UNKNOWN)       # undecided: never withheld (issue 29)
     for code in range(len(iso.CLASSES)):
         assert not iso.adaptation_flag(False, code)
-        if code not in (iso.NONE, iso.INTERNAL_LEAK):
+        if code not in (iso.NONE, iso.INTERNAL_LEAK, iso.UNKNOWN):
             assert not iso.adaptation_flag(True, code)
 
 

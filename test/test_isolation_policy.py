@@ -71,7 +71,9 @@ KEY_CLASS = {'fault__ct': 'internal_leak', 'fault__valve_gain_scale': 'valve_gai
     ({'fault__ct': 6e-8, 'fault__ext_leak_b_ct': 3e-8}, 'unknown: '),
     ({'fault__supply_drop_pa': 2e6, 'fault__valve_gain_scale': 0.6}, 'two faults at once'),
     ({'fault__ct': 6e-8, 'fault__friction_scale': 3.0}, 'different faults'),
-    ({'fault__ext_leak_a_ct': 3e-8, 'fault__p1_bias_pa': 2e5}, 'force the model does not'),
+    # a P1 bias of 8e5 Pa: 152 N in the force balance, beyond the load bound delta_d
+    # (a bias within it that the flows cannot confirm beside a leak reads as a load: Limits)
+    ({'fault__ext_leak_a_ct': 3e-8, 'fault__p1_bias_pa': 8e5}, 'force the model does not'),
     ({'fault__p2_bias_pa': -2e5, 'fault__friction_scale': 3.0}, 'friction leaves no offset'),
 ])
 def test_two_simultaneous_faults_end_unknown_with_the_reason(core, scenarios_dir, faults,
@@ -93,7 +95,6 @@ def test_two_simultaneous_faults_end_unknown_with_the_reason(core, scenarios_dir
     {'fault__ext_leak_a_ct': 3e-8}, {'fault__ext_leak_b_ct': 6e-8},
     {'fault__supply_drop_pa': 3e6}, {'fault__valve_gain_scale': 0.6},
     {'fault__p1_bias_pa': 2e5}, {'fault__p2_bias_pa': -2e5}, {'fault__friction_scale': 3.0},
-    {'fault__ct': 6e-8, 'fault__valve_gain_scale': 0.6},          # unknown
 ])
 def test_theta_hat_is_held_for_every_other_class_and_its_figure_is_the_compensation(
         core, scenarios_dir, fault):

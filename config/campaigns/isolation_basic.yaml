@@ -3,7 +3,8 @@
 # config/scenarios/case2.yaml, 10 s runs with the fault at 6 s, 4 noise seeds per point.
 # Writes true_fault_class, isolated_class, isolation_time_s to results.csv and draws the
 # confusion matrix (figures/confusion.png) and the target rates (report, summary.json).
-# 25 points x 2 mu x 4 = 200 runs.
+# Every point also under a constant load within the design bound delta_d = 100 N, of both
+# signs (plant.fe_n; issue 29). 25 points x 3 loads x 2 mu x 4 = 600 runs.
 #   hydro-ftc campaign config/campaigns/isolation_basic.yaml --workers 2 --out out/isolation_basic
 name: isolation_basic
 description: the isolation campaign with the basic industrial sensors of realistic.yaml
@@ -50,6 +51,7 @@ points:
   - {label: valve gain 0.6, fault.valve_gain_scale: 0.6}
   - {label: valve gain 0.4, fault.valve_gain_scale: 0.4}
 grid:
+  plant.fe_n: [-100.0, 0.0, 60.0]
   fault.mu: [0.5, 10.0]
 figures:
   detection_within_s: 1.0

@@ -5,7 +5,9 @@
 # 1.3 and a friction x1.7 among them), onset T_f uniform in [3, 12] s, mu log-uniform in
 # [0.4, 25] 1/s, four sensor grades (lab, good, basic of realistic.yaml and "mid" between good
 # and basic), 16 s runs, the realistic 1 kHz design of config/scenarios/case2.yaml.
-# 22 fault points x 4 grades x 6 random (T_f, mu) draws = 528 runs.
+# Every run also under a constant load F_e uniform in [-100, 100] N (plant.fe_n), the
+# robust design's bound delta_d (issue 29).
+# 22 fault points x 4 grades x 6 random (T_f, mu, F_e) draws = 528 runs.
 #   hydro-ftc campaign config/campaigns/isolation_holdout.yaml --workers 2 --out out/isolation_holdout
 name: isolation_holdout
 description: held-out isolation check - other sizes, onsets 3-12 s, mu 0.4-25, four sensor grades
@@ -21,6 +23,7 @@ random:
   params:
     fault.t_f_s: {uniform: [3.0, 12.0]}
     fault.mu: {loguniform: [0.4, 25.0]}
+    plant.fe_n: {uniform: [-100.0, 100.0]}
 points:
   # --- lab sensors
   - {label: "lab / fault-free", sensor.noise_y_m: 1.0e-07, sensor.quant_y_m: 1.0e-07, sensor.noise_v_mps: 1.0e-04, sensor.noise_a_mps2: 0.01, sensor.noise_p1_pa: 2000.0, sensor.noise_p2_pa: 2000.0, sensor.quant_p1_pa: 1000.0, sensor.quant_p2_pa: 1000.0}

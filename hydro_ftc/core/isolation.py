@@ -123,15 +123,18 @@ IsolationModel = namedtuple('IsolationModel', (
     'change_ratio', 'min_data_s', 'warmup_s', 'persistence_s', 'min_flow', 'min_explained',
     'min_rss_ratio', 'min_force_offset_n', 'min_bias_fit', 'min_excitation_n', 'min_unknown_flow',
     'min_friction_change',
-    'unknown_persistence_s', 'cavitation_margin_pa', 'period_s'))
+    'unknown_persistence_s', 'cavitation_margin_pa', 'period_s', 'load_bound_n'))
 """Constants of :func:`isolation_update` (design model + tuning), built by :func:`make_model`."""
 
 
 def make_model(dm: DesignModel, ki_apv: float, params: IsolationParams, period_s: float,
-               orifice_reg_pa: float = 1.0e4) -> IsolationModel:
+               load_bound_n: float, orifice_reg_pa: float = 1.0e4) -> IsolationModel:
     """The isolation constants from the controller's design model ``dm``
     (:class:`~hydro_ftc.core.controller.DesignModel`: m, A1, A2, B, beta, V0, C_l, g = k_q k_i,
-    P_s, P_r, A_f S_f), the valve gain k_i (to read x_v in A) and the tuning."""
+    P_s, P_r, A_f S_f), the valve gain k_i (to read x_v in A), the tuning and the load bound
+    (``design.delta_d_n``: the bounded disturbance of the robust design (20b), (28); a force
+    offset within it that the flows do not confirm as a pressure bias is the actuator's
+    external load, part of the healthy model)."""
     tau = params.filter_tau_s
     return IsolationModel(
         dm.m, dm.a1, dm.a2, dm.b, dm.beta, dm.v01, dm.v02, dm.cl, dm.g / ki_apv, dm.ps, dm.pr,
@@ -142,7 +145,7 @@ def make_model(dm: DesignModel, ki_apv: float, params: IsolationParams, period_s
         params.min_flow_lpm / M3PS_TO_LPM, params.min_explained, params.min_rss_ratio,
         params.min_force_offset_n, params.min_bias_fit, params.min_excitation_n,
         params.min_unknown_flow_lpm / M3PS_TO_LPM, params.min_friction_change,
-        params.unknown_persistence_s, params.cavitation_margin_pa, period_s)
+        params.unknown_persistence_s, params.cavitation_margin_pa, period_s, load_bound_n)
 
 
 def model_for_scenario(scenario: Scenario,
@@ -152,7 +155,8 @@ def model_for_scenario(scenario: Scenario,
     from .controller import DesignModel
     return make_model(DesignModel.for_scenario(scenario), scenario.plant.ki_apv,
                       scenario.isolation if params is None else params,
-                      scenario.sim.control_period_s, scenario.plant.orifice_reg_pa)
+                      scenario.sim.control_period_s, scenario.design.delta_d_n,
+                      scenario.plant.orifice_reg_pa)
 
 
 def initial_isolation_state() -> np.ndarray:
@@ -517,8 +521,8 @@ def classify(im: IsolationModel, st: np.ndarray) -> int:
     Single-fault logic over the two channels (flows r1, r2; force rf):
 
     * a friction change |c1| >= ``min_friction_change`` names friction - unless the force
-      offset |c0| also passes ``min_force_offset_n`` (friction has no offset: two faults,
-      ``unknown``);
+      offset |c0| also passes ``min_force_offset_n`` and is a pressure bias or beyond the load
+      bound (friction has no offset: two faults, ``unknown``);
     * else a force offset |c0| >= ``min_force_offset_n`` is a pressure bias if the predicted
       continuity signature of that bias explains >= ``min_bias_fit`` of the flow residual
       (:func:`bias_sensor`); then, if the flows name a class too, the bias wins when its
@@ -526,31 +530,69 @@ def classify(im: IsolationModel, st: np.ndarray) -> int:
       ``min_explained`` (one fault explaining both channels beats one that explains only the
       flows: a P2 bias of -3e5 Pa left 0.7 L/min that an external leak of chamber 2 explained
       83 %, the bias 100 %);
-    * a force offset the flows do not confirm is ``unknown``: a force the design model does
-      not have (a load step, a mechanical fault), not a sensor;
+    * a force offset the flows do not confirm is the external load F_e when |c0| <=
+      ``load_bound_n`` (delta_d of the robust design, (20b): the bounded disturbance the
+      design model carries, so the healthy model - estimated, shown in the evidence, never a
+      fault); beyond it ``unknown``: a force the design model does not have (a load step out
+      of the bound, a mechanical fault), not a sensor;
     * flow and force channels naming different classes: ``unknown`` (two faults, or one
       outside the classes)."""
     flow_cls, h, e_best, e_second = flow_candidate(im, st)
     c0, c1, r2, rms_f = force_statistics(im, st)
     force_cls = NONE
-    off = abs(c0) / im.min_force_offset_n
     fr = abs(c1) / im.min_friction_change
+    sensor, j, load = offset_source(im, st, c0, c1, flow_cls, e_best)
+    beyond = abs(load) > im.load_bound_n + im.min_force_offset_n
     if fr >= 1.0:
         # friction scales B v + A_f sgn(v): it leaves no offset; an offset as well is a
-        # second fault (a bias or a load) - unknown
-        force_cls = FRICTION if off < 1.0 else UNKNOWN
-    elif off >= 1.0:
-        sensor, j1, j2 = bias_sensor(im, st, c0)
-        if sensor == NONE:
-            force_cls = UNKNOWN              # a force offset the flows do not confirm
-        else:
-            j = j1 if sensor == P1_BIAS else j2
-            if flow_cls != NONE and j >= e_best and j >= im.min_explained:
-                return sensor                # the bias explains both channels
-            force_cls = sensor
+        # second fault (a bias, a load beyond the bound) - unknown; a load within the bound
+        # is the healthy model's
+        force_cls = UNKNOWN if sensor != NONE or beyond else FRICTION
+    elif sensor != NONE:
+        if flow_cls != NONE and j >= e_best and j >= im.min_explained:
+            return UNKNOWN if beyond else sensor   # the bias explains both channels
+        force_cls = UNKNOWN if beyond else sensor
+    elif beyond:
+        force_cls = UNKNOWN      # a force offset the flows do not confirm, beyond delta_d
     if force_cls == NONE or flow_cls == NONE:
         return flow_cls if force_cls == NONE else force_cls
     return UNKNOWN               # flow and force name different faults
+
+
+def offset_source(im: IsolationModel, st: np.ndarray, c0: float, c1: float, flow_cls: int,
+                  e_best: float) -> tuple:
+    """Where the force offset c0 comes from: (bias class code or NONE, its fit, the external
+    load F_e in N).
+
+    * A pressure bias alone: its predicted continuity signature (b1 = c0/A1 or b2 = -c0/A2)
+      explains >= ``min_bias_fit`` of the flow residual (:func:`bias_sensor`) and, if the
+      flows name a class, at least as much as that class; the load is 0.
+    * A pressure bias under a load: the flows' own bias estimate (the p1_bias / p2_bias flow
+      hypotheses: the bias is in the measured pressures the relations use, so the flows see it
+      whatever the force) explains >= ``min_bias_fit`` of the residual and at least as much
+      as every flow class, and its force A1 b1 (or -A2 b2) is >= ``min_force_offset_n``; the
+      load is the rest, c0 - A1 b1. Only while the force fit is on (enough motion).
+    * Else no bias: the whole offset is the load, c0.
+
+    A load within ``load_bound_n`` (delta_d, (20b)) is the healthy model's; beyond it by more
+    than ``min_force_offset_n`` (the force fit's resolution) it is ``unknown``
+    (:func:`classify`)."""
+    if abs(c0) >= im.min_force_offset_n:
+        sensor, j1, j2 = bias_sensor(im, st, c0)
+        j = j1 if sensor == P1_BIAS else j2
+        if sensor != NONE and (flow_cls == NONE or j >= e_best):
+            return sensor, j, 0.0
+        # (a flow class the flows name explains them better than this bias: the offset is
+        # taken as the load - one fault and a load, not two faults)
+    if c0 != 0.0 or c1 != 0.0:
+        t1, e1, _ = flow_statistics(st, 5)
+        t2, e2, _ = flow_statistics(st, 6)
+        code, e, f = P1_BIAS, e1, im.a1 * t1
+        if e2 > e1:
+            code, e, f = P2_BIAS, e2, -im.a2 * t2
+        if e >= im.min_bias_fit and e >= e_best and abs(f) >= im.min_force_offset_n:
+            return code, e, c0 - f
+    return NONE, 0.0, c0
 
 
 def explanation(im: IsolationModel, st: np.ndarray) -> str:
@@ -558,31 +600,42 @@ def explanation(im: IsolationModel, st: np.ndarray) -> str:
     evidence; the same rules as :func:`classify`)."""
     flow_cls, h, e_best, e_second = flow_candidate(im, st)
     c0, c1, r2, rms_f = force_statistics(im, st)
-    sensor, j1, j2 = bias_sensor(im, st, c0)
+    _, j1, j2 = bias_sensor(im, st, c0)
+    sensor, j, load = offset_source(im, st, c0, c1, flow_cls, e_best)
+    beyond = abs(load) > im.load_bound_n + im.min_force_offset_n
     w = st[_SUMS]
     rms = math.sqrt(st[_SUMS + 1] / w) * M3PS_TO_LPM if w > 0.0 else 0.0
     best = FLOW_HYPOTHESES[h] if h >= 0 else 'none'
     flow_txt = (f'flows: {CLASSES[flow_cls]} (best {best} explains {e_best:.2f} of the '
                 f'{rms:.3g} L/min continuity residual, runner-up {e_second:.2f})')
     force_txt = f'force: offset {c0:.3g} N, friction change {c1:+.3g}'
+    if sensor != NONE and load != 0.0:
+        force_txt += (f', of it {c0 - load:.3g} N the {CLASSES[sensor]} the flows estimate '
+                      f'(explaining {j:.2f}) and {load:.3g} N the external load')
+    if abs(load) >= im.min_force_offset_n and not beyond:
+        force_txt += (f' (a load of {load:.3g} N within the design bound delta_d = '
+                      f"{im.load_bound_n:g} N: the healthy model's)")
     cand = classify(im, st)
     if cand == UNKNOWN:
         pi, pj, e_pair = best_pair(im, st)
-        if abs(c1) >= im.min_friction_change and abs(c0) >= im.min_force_offset_n:
+        if abs(c1) >= im.min_friction_change and abs(c0) >= im.min_force_offset_n \
+                and (sensor != NONE or beyond):
             return (f'unknown: a friction change {c1:+.3g} and a force offset {c0:.3g} N at '
-                    f'once (friction leaves no offset): two faults; {flow_txt}')
+                    f'once (friction leaves no offset; the offset is a pressure bias or a load '
+                    f'beyond delta_d = {im.load_bound_n:g} N): two faults; {flow_txt}')
         if flow_cls == UNKNOWN and h >= 0 and pi >= 0 and e_best >= im.min_explained and \
                 (1.0 - e_best) >= im.min_rss_ratio * (1.0 - e_pair):
             return (f'unknown: two faults at once - {FLOW_HYPOTHESES[pi]} and '
                     f'{FLOW_HYPOTHESES[pj]} together explain {e_pair:.3f} of the continuity '
                     f'residual, the best single class ({best}) {e_best:.3f}; {flow_txt}; '
                     f'{force_txt}')
-        if abs(c1) < im.min_friction_change and abs(c0) >= im.min_force_offset_n \
-                and sensor == NONE:
-            return (f'unknown: a force offset of {c0:.3g} N (>= {im.min_force_offset_n:g} N) '
-                    f'that the flows do not confirm as a pressure bias (bias fits P1 {j1:.2f}, '
-                    f'P2 {j2:.2f} < {im.min_bias_fit:g}): a force the model does not have, '
-                    f'e.g. an external load; {flow_txt}')
+        if beyond:
+            what = ('that the flows do not confirm as a pressure bias (bias fits P1 '
+                    f'{j1:.2f}, P2 {j2:.2f} < {im.min_bias_fit:g})' if sensor == NONE else
+                    f'of which {load:.3g} N is not the {CLASSES[sensor]}')
+            return (f'unknown: a force offset of {c0:.3g} N {what}, beyond the load bound '
+                    f'delta_d = {im.load_bound_n:g} N: a force the model does not have, e.g. '
+                    f'a load step out of the design bound; {flow_txt}')
         if flow_cls == UNKNOWN:
             return (f'unknown: {rms:.3g} L/min of continuity residual (>= '
                     f'{im.min_unknown_flow * M3PS_TO_LPM:g}) that no single class explains; '
@@ -590,6 +643,19 @@ def explanation(im: IsolationModel, st: np.ndarray) -> str:
         return (f'unknown: the two channels name different faults (two faults at once, or '
                 f'one outside the classes); {flow_txt}; {force_txt}')
     return f'{CLASSES[cand]}: {flow_txt}; {force_txt}'
+
+
+def load_estimate_n(im: IsolationModel, st: np.ndarray) -> Optional[float]:
+    """The external load F_e the stage estimates, N (:func:`offset_source`): the force offset
+    c0 of the force fit less the force of a pressure bias the flows confirm (0.0 for a bias
+    alone); None while the force fit is off (too little motion, ``min_excitation_n``: c0 is
+    not estimated). Within ``load_bound_n`` (delta_d) it is part of the healthy model; beyond
+    it by more than ``min_force_offset_n`` the stage says ``unknown`` (:func:`classify`)."""
+    c0, c1, _, _ = force_statistics(im, st)
+    if c0 == 0.0 and c1 == 0.0:
+        return None
+    flow_cls, _, e_best, _ = flow_candidate(im, st)
+    return float(offset_source(im, st, c0, c1, flow_cls, e_best)[2])
 
 
 def decision(st: np.ndarray) -> tuple:
@@ -614,6 +680,7 @@ def evidence(im: IsolationModel, st: np.ndarray) -> Dict[str, object]:
         hyps[name] = {'estimate': theta, 'unit': FLOW_UNITS[i], 'explained': e,
                       'rms_flow_lpm': flow * M3PS_TO_LPM}
     sensor, j1, j2 = bias_sensor(im, st, c0)
+    load = load_estimate_n(im, st)
     if code == INTERNAL_LEAK:
         fault_size = {'ct_m3ps_sqrtpa': hyps['internal_leak']['estimate']}
     elif code == VALVE_GAIN:
@@ -624,10 +691,10 @@ def evidence(im: IsolationModel, st: np.ndarray) -> Dict[str, object]:
         fault_size = {'ext_leak_a_ct': hyps['external_leak_a']['estimate']}
     elif code == EXTERNAL_LEAK_B:
         fault_size = {'ext_leak_b_ct': hyps['external_leak_b']['estimate']}
-    elif code == P1_BIAS:
-        fault_size = {'p1_bias_pa': c0 / im.a1}
+    elif code == P1_BIAS:         # the offset less the load (offset_source)
+        fault_size = {'p1_bias_pa': (c0 - (load or 0.0)) / im.a1}
     elif code == P2_BIAS:
-        fault_size = {'p2_bias_pa': -c0 / im.a2}
+        fault_size = {'p2_bias_pa': -(c0 - (load or 0.0)) / im.a2}
     elif code == FRICTION:
         fault_size = {'friction_scale': 1.0 + c1}
     else:
@@ -646,7 +713,10 @@ def evidence(im: IsolationModel, st: np.ndarray) -> Dict[str, object]:
         'force': {'offset_n': c0, 'friction_change': c1, 'r_squared': r2, 'rms_residual_n': rms_f,
                   'min_force_offset_n': im.min_force_offset_n,
                   'min_friction_change': im.min_friction_change,
-                  'bias_fit_p1': j1, 'bias_fit_p2': j2, 'bias_sensor': CLASSES[sensor]},
+                  'bias_fit_p1': j1, 'bias_fit_p2': j2, 'bias_sensor': CLASSES[sensor],
+                  'load_n': load, 'load_bound_n': im.load_bound_n,
+                  'load_within_bound': (None if load is None else
+                                        abs(load) <= im.load_bound_n + im.min_force_offset_n)},
         'cavitation_samples': int(st[23]),
         'explanation': explanation(im, st) if w > 0.0 else 'no data yet',
     }
@@ -666,7 +736,8 @@ def _pair_evidence(im: IsolationModel, st: np.ndarray) -> Optional[Dict[str, obj
 def confidence(im: IsolationModel, st: np.ndarray) -> float:
     """A number in [0, 1] for the decision: for a flow class e_best - e_second (the share of the
     continuity residual energy it explains beyond the runner-up); for a force class the R^2 of
-    the force fit; for none 1 - (largest test ratio), for unknown 0."""
+    the force fit; for none 1 - (largest test ratio; the force offset is the external load,
+    held to its bound delta_d + ``min_force_offset_n``), for unknown 0."""
     code = decision(st)[0]
     if code == UNKNOWN:
         return 0.0
@@ -674,7 +745,10 @@ def confidence(im: IsolationModel, st: np.ndarray) -> float:
         return max(0.0, min(1.0, force_statistics(im, st)[2]))
     if code == NONE:
         c0, c1, _, _ = force_statistics(im, st)
-        ratio = max(abs(c0) / im.min_force_offset_n, abs(c1) / im.min_friction_change)
+        load = load_estimate_n(im, st)
+        off = (abs(c0) / im.min_force_offset_n if load is None
+               else abs(load) / (im.load_bound_n + im.min_force_offset_n))
+        ratio = max(off, abs(c1) / im.min_friction_change)
         return max(0.0, 1.0 - ratio)
     _, _, e_best, e_second = flow_candidate(im, st)
     return max(0.0, min(1.0, e_best - e_second))
@@ -685,13 +759,16 @@ def adaptation_flag(i_m: bool, fault_class: int, isolated: bool = True) -> bool:
     (``isolated`` = ``design.adapt_on: internal_leak``; False: the paper's I_m alone).
 
     theta_hat adapts while I_m = 1 *and* the isolation names an internal leak - or nothing
-    yet (``none``: the first ~0.5-1 s after the detection, where (47) runs as in the paper).
-    For any other class the flag is 0: theta_hat is held at its value (no bump in u) and its
-    figure theta_hat sqrt|P_L| in L/min is the equivalent internal-leak compensation the
-    controller still applies, *not* a leak (docs/isolation.md, "FTC policy")."""
+    yet (``none``: the first ~0.5-1 s after the detection, where (47) runs as in the paper) -
+    or cannot decide (``unknown``: two faults, a load beyond the bound; an undecided class
+    never withholds the adaptation from a leak, so (47) runs as in the paper). For any other
+    class the flag is 0: theta_hat is held at its value (no bump in u) and its figure
+    theta_hat sqrt|P_L| in L/min is the equivalent internal-leak compensation the controller
+    still applies, *not* a leak (docs/isolation.md, "FTC policy")."""
     if not isolated:
         return bool(i_m)
-    return bool(i_m) and (fault_class == NONE or fault_class == INTERNAL_LEAK)
+    return bool(i_m) and (fault_class == NONE or fault_class == INTERNAL_LEAK
+                          or fault_class == UNKNOWN)
 
 
 COMPILED_CONSTANTS = {

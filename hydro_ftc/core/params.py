@@ -356,7 +356,8 @@ SPECS = {s.name: s for s in [
        label='controller (nrc / ftc)'),
     _s('design.adapt_on', 'internal_leak', ('internal_leak', 'detection'),
        'ftc policy (docs/isolation.md): internal_leak = (47) runs while I_m = 1 and the '
-       'isolation names an internal leak or nothing yet, theta_hat held for any other class; '
+       'isolation names an internal leak, nothing yet or unknown (undecided), theta_hat held '
+       'for any other class; '
        'detection = (47) as in the paper, whatever the cause',
        label='FTC adapts on'),
     # --- Detector: eqs (39), (42), (45), (46) ---------------------------------------------
