@@ -156,3 +156,25 @@ def test_a_load_beyond_the_bound_is_unknown_with_its_force(core, scenarios_dir):
     assert ev['force']['load_within_bound'] is False
     assert 'beyond the load bound' in ev['explanation']
     assert iso.adaptation_flag(True, iso.CLASS_CODE[ev['class']])
+
+
+@pytest.mark.parametrize('over', [
+    {'fault__p2_bias_pa': -4e5, 'plant__fe_n': -100.0},     # the bias under a load (flows)
+    {'fault__ct': 6e-8, 'plant__fe_n': 100.0},
+    {'plant__fe_n': 250.0},                                   # beyond the bound: unknown
+])
+def test_the_compiled_stage_decides_like_the_scalar_one_under_loads(scenarios_dir, over):
+    """offset_source and the load rules in the compiled stage (hydro_ftc/core/batch.py) and
+    the scalar one, over the same measured samples: the same decision at every sample and the
+    same state to 1e-9."""
+    from hydro_ftc.core.batch import compiled_core, simulate_compiled
+    s = scenario(scenarios_dir, **over)
+    trace, _ = simulate_compiled(s)
+    update = compiled_core()['isolation_update']
+    im = iso.model_for_scenario(s)
+    a, b = iso.initial_isolation_state(), iso.initial_isolation_state()
+    for k in range(len(trace['t_s'])):
+        args = tuple(trace[f][k] for f in ('t_s', 'y_m', 'v_mps', 'p1_pa', 'p2_pa', 'xv_a'))
+        assert iso.isolation_update(im, a, *args) == update(im, b, *args) \
+            == int(trace['fault_class'][k]), k
+    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-300)
