@@ -57,9 +57,11 @@ DOC_RUN_COUNTS = [   # (doc, spec, the quoted count in its context: group 1 is t
     ('docs/campaigns.md', 'robustness', r'robustness\.yaml --workers 2`, ([\d,]+) runs'),
     ('docs/campaigns.md', 'robustness', r'all ([\d,]+) runs: 1\.10 h'),
     ('docs/campaigns.md', 'robustness', r'`robustness\.yaml` ([\d,]+) × 10 s in 17\.0 s'),
-    ('docs/isolation.md', 'isolation', r'Three campaigns over the same ([\d,]+) runs'),
-    ('docs/isolation.md', 'isolation', r'\(([\d,]+) runs each in 34 s'),
-    ('docs/isolation.md', 'isolation_holdout', r'16 s runs; ([\d,]+) runs, 22 s'),
+    ('docs/isolation.md', 'isolation_paper', r'case2\.yaml\): ([\d,]+) runs\s+for `isolation_paper`'),
+    ('docs/isolation.md', 'isolation', r'\+60 N \(`plant\.fe_n`, within delta_d; issue 29\), ([\d,]+) runs'),
+    ('docs/isolation.md', 'isolation', r'the ([\d,]+)-run\s+campaigns in 25-29 s'),
+    ('docs/isolation.md', 'isolation_holdout', r'\+68 N\); ([\d,]+) runs, 27 s'),
+    ('docs/isolation.md', 'isolation_loads', r'10 s, fault at 6 s; ([\d,]+) runs in 25 s'),
 ]
 
 
