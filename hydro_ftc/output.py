@@ -29,10 +29,11 @@ from __future__ import annotations
 import errno
 import os
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 from types import TracebackType
-from typing import Iterable, Literal
+from typing import Callable, Iterable, Literal
 
 RUN_FILES = ('bag', 'run.json', 'params.yaml', 'graph.yaml', 'logs')
 """What a ``hydro-ftc run`` puts in its directory (what ``run --overwrite`` may remove)."""
@@ -335,6 +336,26 @@ class Staged:
         os.unlink(src)
 
 
+def publish_report(prog: str, out: str | os.PathLike[str],
+                   write: Callable[[Path], Path | None],
+                   inputs: Iterable[str | os.PathLike[str] | None] = (), force: bool = False,
+                   entries: Iterable[str] = ()) -> Staged | None:
+    """The report directory of analyze, compare and simulate: ``write(staged dir)`` (returns
+    the report's path, or None without one) inside a :class:`Staged` directory output, then
+    ``report: PATH`` and ``metrics: PATH`` on stderr as published. A refusal or write error is
+    printed as ``PROG: ...``; then None is returned (exit status :data:`EXIT_OUTPUT`)."""
+    try:
+        with Staged(out, 'dir', inputs, force, entries) as stage:
+            report = write(stage.path)
+    except OutputError as exc:
+        print(f'{prog}: {exc}', file=sys.stderr)
+        return None
+    if report is not None:
+        print(f'report: {stage.final(report)}', file=sys.stderr)
+    print(f'metrics: {stage.out / "metrics.json"}', file=sys.stderr)
+    return stage
+
+
 def write_text(out: str | os.PathLike[str], text: str,
                inputs: Iterable[str | os.PathLike[str] | None] = (),
                force: bool = False) -> Path:
@@ -348,5 +369,5 @@ def write_text(out: str | os.PathLike[str], text: str,
 
 
 __all__ = ['EXIT_OUTPUT', 'WRITE_ERRNOS', 'OutputError', 'RUN_FILES', 'RUN_FORMAT', 'Staged',
-           'check_output', 'check_workdir',
+           'check_output', 'check_workdir', 'publish_report',
            'is_bag_dir', 'is_run_record', 'protected', 'run_folder_of', 'write_error', 'write_text']

@@ -28,7 +28,7 @@ from typing import Any, TextIO
 
 from ..core.params import ParameterError
 from ..index_page import announce, write_run_index
-from ..output import EXIT_OUTPUT, OutputError, Staged, is_run_record
+from ..output import EXIT_OUTPUT, is_run_record, publish_report
 from .trace_from_bag import BagContentError, BagRun, load_run
 
 OUTPUT_ENTRIES = ('metrics.json', 'report.html', 'report.md', 'tracking.png', 'input.png')
@@ -254,16 +254,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f'hydro-ftc analyze: {exc}', file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else default_out(run.bag_dir)
-    try:
-        with Staged(out, 'dir', inputs=[args.bag, run.bag_dir, args.params], force=args.force,
-                    entries=OUTPUT_ENTRIES) as stage:
-            report = _write_outputs(args, run, stage.path)
-    except OutputError as exc:
-        print(f'hydro-ftc analyze: {exc}', file=sys.stderr)
+    stage = publish_report('hydro-ftc analyze', out, lambda d: _write_outputs(args, run, d),
+                           [args.bag, run.bag_dir, args.params], args.force, OUTPUT_ENTRIES)
+    if stage is None:
         return EXIT_OUTPUT
-    if report is not None:
-        print(f'report: {stage.final(report)}', file=sys.stderr)
-    print(f'metrics: {stage.final(stage.path / "metrics.json")}', file=sys.stderr)
     if is_run_record(stage.out.parent / 'run.json'):  # RUN/report: the run's page links it
         announce(write_run_index, stage.out.parent, lambda text: print(text, file=sys.stderr))
     return 0

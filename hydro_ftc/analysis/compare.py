@@ -14,7 +14,7 @@ from typing import Any
 from pathlib import Path
 
 from ..core.params import ParameterError
-from ..output import EXIT_OUTPUT, OutputError, Staged
+from ..output import EXIT_OUTPUT, publish_report
 from .analyze import (OUTPUT_ENTRIES, analysis_metrics, run_label, timing_heading, timing_rows,
                       verdict_of,
                       write_json)
@@ -71,17 +71,10 @@ def main(argv: list[str] | None = None) -> int:
         first = Path(args.bag_a).resolve()
         base = first.parent.parent if first.name == 'bag' else first.parent
         out = base / f'compare_{_slug(runs[0].scenario.name)}_{_slug(runs[1].scenario.name)}'
-    try:
-        with Staged(out, 'dir', inputs=[args.bag_a, args.bag_b], force=args.force,
-                    entries=OUTPUT_ENTRIES) as stage:
-            report = _write_outputs(args, runs, labels, stage.path)
-    except OutputError as exc:
-        print(f'hydro-ftc compare: {exc}', file=sys.stderr)
-        return EXIT_OUTPUT
-    if report is not None:
-        print(f'report: {stage.final(report)}', file=sys.stderr)
-    print(f'metrics: {stage.out / "metrics.json"}', file=sys.stderr)
-    return 0
+    stage = publish_report('hydro-ftc compare', out,
+                           lambda d: _write_outputs(args, runs, labels, d),
+                           [args.bag_a, args.bag_b], args.force, OUTPUT_ENTRIES)
+    return EXIT_OUTPUT if stage is None else 0
 
 
 def _write_outputs(args: argparse.Namespace, runs: list, labels: list[str], out: Path

@@ -17,7 +17,7 @@ from ..core.metrics import TRACE_FIELDS
 from ..core.params import (ParameterError, check_trace_memory, load_scenario, parse_assignment,
                      scenario_warnings)
 from ..core.simulator import simulate
-from ..output import EXIT_OUTPUT, OutputError, Staged
+from ..output import EXIT_OUTPUT, publish_report
 from .hints import HintingParser, check_scenario_path
 
 
@@ -71,20 +71,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f'hydro-ftc simulate: warning: {w}', file=sys.stderr)
     primary = controllers[0]
     out = Path(args.out or Path('out') / scenarios[primary].name)
-    try:
-        stage = Staged(out, 'dir', inputs=[args.scenario], force=args.force,
-                       entries=['metrics.json', 'trace.parquet']
-                       + [f'metrics_{c}.json' for c in controllers[1:]]
-                       + [f'trace_{c}.parquet' for c in controllers[1:]]
-                       + ([] if args.no_plots else ['report.html', 'report.md']))
-        with stage:
-            report = _simulate(args, scenarios, controllers, stage.path)
-    except OutputError as exc:
-        print(f'hydro-ftc simulate: {exc}', file=sys.stderr)
+    entries = (['metrics.json', 'trace.parquet'] + [f'metrics_{c}.json' for c in controllers[1:]]
+               + [f'trace_{c}.parquet' for c in controllers[1:]]
+               + ([] if args.no_plots else ['report.html', 'report.md']))
+    stage = publish_report('hydro-ftc simulate', out,
+                           lambda d: _simulate(args, scenarios, controllers, d),
+                           [args.scenario], args.force, entries)
+    if stage is None:
         return EXIT_OUTPUT
-    if report is not None:
-        print(f'report: {stage.final(report)}', file=sys.stderr)
-    print(f'metrics: {stage.out / "metrics.json"}', file=sys.stderr)
     print(f'trace: {stage.out / "trace.parquet"}', file=sys.stderr)
     return 0
 
