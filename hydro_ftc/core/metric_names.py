@@ -154,8 +154,9 @@ RUN_METRICS = (
        'detected, but the episode or the run ended before a 1 s hold window below the '
        'pre-fault maximum: the recovery time is unknown, not long'),
     _m('fault_time_s', 'time with a fault in force', 's', 1.0,
-       'samples with C_t > 0 and t > T_f (recorded truth) x control period: the exposure of '
-       'the true detection rate', '.3f'),
+       'samples with a fault class set (C_t > 0, an external leak, a supply drop, a bias, a '
+       'friction or valve-gain scale other than 1) and t > T_f (recorded truth) x control '
+       'period: the exposure of the true detection rate', '.3f'),
     _m('fault_free_time_s', 'time without a fault in force', 's', 1.0,
        'the rest of the run: the exposure of the false detection rate', '.3f'),
     _m('true_fault_class', 'true fault class', '', 1.0,
@@ -174,6 +175,10 @@ RUN_METRICS = (
     _m('detection_to_isolation_s', 'detection to isolation', 's', 1.0,
        'isolation time minus the first detection (I_m = 1); negative when the isolation came '
        'first; empty unless both happened', '.3f'),
+    _m('isolation_verdict', 'isolation of the first fault', '', 1.0,
+       'the isolation decision at the end of the first fault episode against its class: '
+       'right, wrong, or undecided (none or unknown); empty without a fault episode or a '
+       'recorded decision (each episode in the episode table)'),
     _m('wall_seconds', 'wall-clock time of the simulation', 's', 1.0,
        'real time the offline simulation took on this machine', '.2f'),
 )
@@ -205,6 +210,22 @@ EPISODE_METRICS = (
        '.3f'),
     _m('recovery_censored', 'recovery censored', '', 1.0,
        'the episode or the run ended before the 1 s hold window'),
+    _m('fault_class', 'fault class', '', 1.0,
+       'the class in force (recorded truth: internal_leak, external_leak_a/b, supply_drop, '
+       'p1_bias, p2_bias, friction, valve_gain; multiple if more than one was in force)'),
+    _m('fault_size', 'size', '', 1.0,
+       'the value of its fault.* key at the episode\'s last sample, in the size unit; empty '
+       'for multiple'),
+    _m('fault_size_unit', 'size unit', '', 1.0,
+       'the unit of that key (m^3/(s*sqrt(Pa)) for a leak coefficient, Pa for a supply drop '
+       'or a bias, none for a friction or valve-gain scale)'),
+    _m('isolated_class', 'isolated as', '', 1.0,
+       'the isolation decision at the episode\'s last sample'),
+    _m('isolation_time_s', 'isolated at', 's', 1.0,
+       'since when that decision held; empty while none', '.3f'),
+    _m('isolation_verdict', 'isolation', '', 1.0,
+       'right (the episode\'s class; for multiple one of its classes), undecided (none or '
+       'unknown) or wrong; empty without a recorded decision'),
 )
 """Columns of one fault episode (``metrics['episodes']``, one entry per fault interval)."""
 

@@ -7,15 +7,27 @@ field names of :data:`hydro_ftc.core.topics.TRACE_FIELDS`. The offline simulator
 their numbers agree, and a campaign's table takes its indices from the same dict.
 
 **Fault episodes.** A fault is *in force* at sample k when the recorded truth
-(/hydro/plant_truth: ``ct_true``, ``t_f_s``) says C_t > 0 and t_k > T_f (at t_k = T_f the profile
-eta (12) is 0: the fault does nothing yet, and a live injection's onset row predates the set, so
-the graph and ``simulate`` agree on it). An *episode* is a
-maximal run of samples with a fault in force and one onset T_f (a live change of C_t or mu
-keeps the onset and the episode; C_t = 0 ends it; a new injection starts the next one).
-``metrics['episodes']`` lists them (:data:`EPISODE_KEYS`):
+(/hydro/plant_truth: ``t_f_s`` and the class values of
+:data:`~hydro_ftc.core.isolation.TRUTH_CLASS_FIELDS`) says a fault class is set (C_t > 0, an
+external leak, a supply drop, a pressure-sensor bias, a friction or valve-gain scale other than
+1) and t_k > T_f (at t_k = T_f the profile eta (12) is 0: the fault does nothing yet, and a live
+injection's onset row predates the set, so the graph and ``simulate`` agree on it). An *episode*
+is a maximal run of samples with a fault in force and one onset T_f (a live change of a class
+value or mu keeps the onset and the episode; every class off ends it; a new injection starts the
+next one). ``metrics['episodes']`` lists them (:data:`EPISODE_KEYS`):
 
 * ``onset_s`` the recorded onset T_f; ``end_s`` the first sample without the fault (None while
   it is in force at the end of the run); ``ct_true``, ``mu_true`` in force at its last sample;
+* ``fault_class`` the class in force (a name of :data:`~hydro_ftc.core.isolation.CLASSES`, or
+  ``multiple`` when more than one class was in force during the episode), ``fault_size`` its
+  value at the episode's last sample in ``fault_size_unit`` (the unit of its ``fault.*`` key:
+  C_t, C_a, C_b in m^3/(s*sqrt(Pa)), a supply drop or bias in Pa, a scale without unit; None
+  for ``multiple``);
+* ``isolated_class`` the isolation's decision (``fault_class`` of /hydro/detector_status) at the
+  episode's last sample and ``isolation_time_s`` since when it held (None while ``none``);
+  ``isolation_verdict`` ``right`` (the episode's class; for ``multiple`` one of its classes),
+  ``undecided`` (``none`` or ``unknown``) or ``wrong``; all three None without a recorded
+  decision;
 * ``first_detection_s`` the first sample of the episode at which I_m *rises* (0 at the sample
   before, 1 now) - an alarm already on at the onset (latched from a false alarm or from an
   earlier episode) is no detection: ``alarm_latched_at_onset`` is then true and the episode
@@ -34,13 +46,15 @@ keeps the onset and the episode; C_t = 0 ends it; a new injection starts the nex
 **Run-level keys** describe the *first* episode (``detection_delay_s``, ``ct_true``,
 ``fault_leak_at_detection_lpm``, ``theta_hat_rel_error``, ``recovery_time_s``) or the whole run
 (``first_detection_s`` = first I_m = 1 of any cause, ``theta_hat_final``, the maxima). The rates
-count time as "fault" time only while a fault is in force: ``true_detection_rate`` = alarm
-time in an episode from its detection on / fault time (``fault_time_s``);
-``false_detection_rate`` = false alarm time / fault-free time (``fault_free_time_s``), where
-an alarm with no fault in force is false unless it is a detection still held after its fault
-ended (until I_m drops). Without the truth fields the ``scenario_info`` fault (C_t, T_f, mu)
-stands in for it; with neither, the metrics that need the truth are None. Only finite values
-enter a metric; the non-finite ones are counted (:attr:`MetricsAccumulator.nonfinite`) and
+count time as "fault" time only while a fault (of any class) is in force:
+``true_detection_rate`` = alarm time in an episode from its detection on / fault time
+(``fault_time_s``); ``false_detection_rate`` = false alarm time / fault-free time
+(``fault_free_time_s``), where an alarm with no fault in force is false unless it is a detection
+still held after its fault ended (until I_m drops): a detection of a real fault is a detection
+whatever its class. Without the truth fields the ``scenario_info`` fault (C_t, T_f, mu: an
+internal leak) stands in for it; with neither, the metrics that need the truth are None. Only
+finite values enter a metric; the non-finite ones are counted
+(:attr:`MetricsAccumulator.nonfinite`) and
 :func:`compute_metrics` warns about them (RuntimeWarning).
 """
 from __future__ import annotations
@@ -53,7 +67,8 @@ from typing import Any, Deque, Dict, List, Mapping, Optional, Tuple, cast
 import numpy as np
 
 from .topics import TRACE_FIELDS  # noqa: F401 (re-export: the trace's fields)
-from .isolation import IsolationSummary
+from .isolation import CLASSES, IsolationSummary, TRUTH_CLASS_FIELDS
+from .params import SPECS
 
 METRIC_KEYS = ('first_detection_s', 'detection_delay_s', 'alarm_time_before_fault_s',
                'alarm_time_total_s', 'raw_violation_time_s', 'max_v3_over_vr',
@@ -63,10 +78,12 @@ METRIC_KEYS = ('first_detection_s', 'detection_delay_s', 'alarm_time_before_faul
                'samples', 'false_detection_rate', 'true_detection_rate', 'first_false_alarm_s',
                'fault_leak_at_detection_lpm', 'recovery_time_s', 'recovery_censored',
                'fault_time_s', 'fault_free_time_s', 'true_fault_class', 'isolated_class',
-               'isolation_time_s', 'first_isolation_s', 'detection_to_isolation_s')
+               'isolation_time_s', 'first_isolation_s', 'detection_to_isolation_s',
+               'isolation_verdict')
 """The scalar metric keys (the dict also has ``episodes``, a list of dicts with the keys of
 :data:`EPISODE_KEYS`; ``true_fault_class`` .. ``detection_to_isolation_s`` are those of
-:class:`~hydro_ftc.core.isolation.IsolationSummary`). ``false_detection_rate`` ..
+:class:`~hydro_ftc.core.isolation.IsolationSummary`; ``isolation_verdict`` is the first
+episode's). ``false_detection_rate`` ..
 ``recovery_time_s`` are the FDI benchmark indices (as used by the DAMADICS actuator
 benchmark), defined in the module docstring;
 ``max_v3_over_vr`` is the maximum of V3/Vr over t >= :data:`V3_RATIO_START_S` (V3/Vr = 1 at
@@ -76,8 +93,15 @@ ONSET_TOL_S = 1e-9   # t_k > T_f with sample times rounded to the microsecond gr
 EPISODE_KEYS = ('onset_s', 'end_s', 'ct_true', 'mu_true', 'alarm_latched_at_onset',
                 'first_detection_s', 'detection_delay_s', 'fault_leak_at_detection_lpm',
                 'max_fault_leak_flow_lpm', 'theta_hat_end', 'theta_hat_rel_error',
-                'recovery_time_s', 'recovery_censored')
+                'recovery_time_s', 'recovery_censored', 'fault_class', 'fault_size',
+                'fault_size_unit', 'isolated_class', 'isolation_time_s', 'isolation_verdict')
 """The keys of each entry of ``metrics['episodes']``."""
+CLASS_FIELDS = tuple(f for f, _, _ in TRUTH_CLASS_FIELDS)
+"""The truth fields of the fault classes, in :data:`~hydro_ftc.core.isolation.TRUTH_CLASS_FIELDS`
+order (bit i of a row's class mask: field i is set)."""
+CLASS_UNITS = tuple(SPECS['fault.ct' if f == 'ct_true' else f'fault.{f}'].unit
+                    for f in CLASS_FIELDS)
+"""The unit of each class's size: that of its ``fault.*`` key."""
 WINDOW_START_S = 1.0     # the "1 s .. T_f" tracking window starts here
 LAST_WINDOW_S = 5.0      # the "last 5 s" tracking window
 V3_RATIO_START_S = WINDOW_START_S   # max_v3_over_vr leaves out the start-up [0, 1 s)
@@ -134,17 +158,29 @@ class _Episodes:
         self.true_rows = 0         # alarm rows in an episode from its detection on
         self.false_rows = 0
         self.first_false: Optional[float] = None
+        self.code = np.nan         # the isolation decision of the last row (NaN: none recorded)
+        self.code_since = np.nan   # the time it was reached
 
-    def add(self, t: np.ndarray, im: np.ndarray, ct: np.ndarray, tfs: np.ndarray,
-            mu: np.ndarray, leak: np.ndarray, theta: np.ndarray, ftc: np.ndarray,
+    def add(self, t: np.ndarray, im: np.ndarray, known: np.ndarray, mask: np.ndarray,
+            sizes: np.ndarray, tfs: np.ndarray, ct: np.ndarray, mu: np.ndarray,
+            codes: np.ndarray, leak: np.ndarray, theta: np.ndarray, ftc: np.ndarray,
             z1: np.ndarray) -> None:
-        """Rows with finite t: I_m (bool), the truth (NaN = not recorded: the previous row's
-        state holds), fault leak, theta_hat, ftc_active, z1 (arrays, NaN where missing)."""
+        """Rows with finite t: I_m (bool), whether the truth was recorded (``known``; else the
+        previous row's state holds), the class mask (bit i: class field i set), the class
+        values (rows x :data:`CLASS_FIELDS`), T_f, C_t, mu, the isolation decision codes,
+        fault leak, theta_hat, ftc_active, z1 (arrays, NaN where missing)."""
         n = len(t)
         if not n:
             return
-        known = np.isfinite(ct) & np.isfinite(tfs)
-        force = known & (ct > 0.0) & (t - tfs > ONSET_TOL_S)
+        force = known & (mask != 0) & (t - tfs > ONSET_TOL_S)
+        # the isolation decision of each row and since when it holds (across chunks)
+        have_c = np.isfinite(codes)
+        cfill, _ = _ffill(codes, have_c, self.code)
+        prev = np.concatenate(([self.code], cfill[:-1]))
+        change = have_c & ~(cfill == prev)
+        since, _ = _ffill(np.where(change, t, np.nan), change, self.code_since)
+        self.code, self.code_since = float(cfill[-1]), float(since[-1])
+        iso = (cfill, since)
         c_force, c_onset = self.state if self.state is not None else (False, np.nan)
         have = np.logical_or.accumulate(known) | (self.state is not None)
         force, _ = _ffill(force.astype(float), known, 1.0 if c_force else 0.0)
@@ -164,6 +200,7 @@ class _Episodes:
                 continue
             if force[a]:
                 self._fault(a, b, t, im, ct, mu, leak, theta, ftc, z1, float(onset[a]))
+                self._classes(self.episodes[-1], a, b, mask, sizes, iso)
             else:
                 self._free(a, b, t, im, ftc, z1)
             self._prev(im, b)
@@ -211,7 +248,8 @@ class _Episodes:
                  'alarm_latched_at_onset': bool(self.prev_im), 'first_detection_s': None,
                  'fault_leak_at_detection_lpm': None, 'max_fault_leak_flow_lpm': None,
                  'theta_hat_end': None, 'adapted': False, 'below_since': None,
-                 'recovered_at': None, 'pre_max': self.pre_max}
+                 'recovered_at': None, 'pre_max': self.pre_max, 'mask': 0,
+                 'sizes': [None] * len(CLASS_FIELDS), 'code': np.nan, 'code_since': np.nan}
             self.episodes.append(e)
             self.open = e
             self.held = False
@@ -250,6 +288,20 @@ class _Episodes:
             self._recovery(e, t[det:b], z1[det:b])
         else:
             self.held = False
+
+    @staticmethod
+    def _classes(e: Dict[str, Any], a: int, b: int, mask: np.ndarray, sizes: np.ndarray,
+                 iso: Tuple[np.ndarray, np.ndarray]) -> None:
+        """The classes in force over rows [a, b) of episode ``e``, their values at the last
+        row each was set, and the isolation decision at row b - 1."""
+        seg = mask[a:b]
+        union = int(np.bitwise_or.reduce(seg)) if len(seg) else 0
+        e['mask'] |= union
+        for i in range(len(CLASS_FIELDS)):
+            if union >> i & 1:
+                rows = np.flatnonzero(seg >> i & 1)
+                e['sizes'][i] = float(sizes[a + int(rows[-1]), i])
+        e['code'], e['code_since'] = float(iso[0][b - 1]), float(iso[1][b - 1])
 
     def _recovery(self, e: Dict[str, Any], t: np.ndarray, z1: np.ndarray) -> None:
         """Advance the recovery clock of episode ``e`` over rows from its detection on."""
@@ -301,8 +353,29 @@ class _Episodes:
                 'theta_hat_end': th,
                 'theta_hat_rel_error': (abs(th - ct) / ct if (ct and th is not None
                                                                and e['adapted']) else None),
-                'recovery_time_s': rec, 'recovery_censored': censored})
+                'recovery_time_s': rec, 'recovery_censored': censored,
+                **_class_keys(e)})
         return out
+
+
+def _class_keys(e: Dict[str, Any]) -> Dict[str, Any]:
+    """``fault_class`` .. ``isolation_verdict`` of an episode (module docstring)."""
+    bits = [i for i in range(len(CLASS_FIELDS)) if e['mask'] >> i & 1]
+    names = [TRUTH_CLASS_FIELDS[i][1] for i in bits]
+    one = len(bits) == 1
+    code = e['code']
+    out: Dict[str, Any] = {
+        'fault_class': names[0] if one else ('multiple' if names else None),
+        'fault_size': e['sizes'][bits[0]] if one else None,
+        'fault_size_unit': CLASS_UNITS[bits[0]] if one else None,
+        'isolated_class': None, 'isolation_time_s': None, 'isolation_verdict': None}
+    if math.isfinite(code) and 0 <= int(code) < len(CLASSES):
+        name = CLASSES[int(code)]
+        out['isolated_class'] = name
+        out['isolation_time_s'] = None if name == 'none' else e['code_since']
+        out['isolation_verdict'] = ('undecided' if name in ('none', 'unknown') else
+                                    'right' if name in names else 'wrong')
+    return out
 
 
 class MetricsAccumulator:
@@ -397,7 +470,7 @@ class MetricsAccumulator:
                 last = np.flatnonzero(fin)[-1]
                 self.last_ct, self.last_t_f = float(ct[last]), float(tfs[last])
                 if not known_before:
-                    faulty = np.flatnonzero(fin & (ct > 0.0))
+                    faulty = np.flatnonzero(fin & (_class_mask(col, n)[0] != 0))
                     if len(faulty):
                         onset_row = int(faulty[0])
                         self.onset = float(tfs[onset_row])
@@ -429,13 +502,18 @@ class MetricsAccumulator:
         if 'ct_true' in col and 't_f_s' in col:
             ct, tfs = col['ct_true'], col['t_f_s']
             mu = col.get('mu_true', nan)
+            mask, sizes = _class_mask(col, n)
         elif self.info_ct is not None and self.info_t_f is not None:
             ct, tfs = np.full(n, self.info_ct), np.full(n, self.info_t_f)
             mu = np.full(n, np.nan if self.info_mu is None else self.info_mu)
+            mask, sizes = _class_mask({'ct_true': ct}, n)
         else:
             ct = tfs = mu = nan
+            mask, sizes = _class_mask({}, n)
+        known = np.isfinite(ct) & np.isfinite(tfs)
         sel = tf_ok if not tf_ok.all() else slice(None)
-        self.ep.add(t[sel], i_m[sel], ct[sel], tfs[sel], mu[sel],
+        self.ep.add(t[sel], i_m[sel], known[sel], mask[sel], sizes[sel], tfs[sel], ct[sel],
+                    mu[sel], col.get('fault_class', nan)[sel],
                     col.get('fault_leak_lpm', nan)[sel], col['theta_hat'][sel],
                     col.get('ftc_active', nan)[sel], z1[sel])
 
@@ -576,6 +654,7 @@ class MetricsAccumulator:
             'recovery_censored': ep.get('recovery_censored'),
             'fault_time_s': float(self.ep.fault_rows) * dt if known else None,
             'fault_free_time_s': float(self.ep.free_rows) * dt if known else None,
+            'isolation_verdict': ep.get('isolation_verdict'),
             'episodes': episodes,
         }
 
@@ -584,6 +663,19 @@ class MetricsAccumulator:
         out = [f'{n} non-finite value(s) of {name} left out of the metrics'
                for name, n in sorted(self.nonfinite.items())]
         return out + list(self.notes)
+
+
+def _class_mask(col: Mapping[str, np.ndarray], n: int) -> Tuple[np.ndarray, np.ndarray]:
+    """(class mask per row: bit i set when :data:`CLASS_FIELDS` [i] is recorded and not off,
+    the class values: rows x fields, NaN where not recorded) of a chunk's truth columns."""
+    mask = np.zeros(n, dtype=np.int64)
+    sizes = np.full((n, len(CLASS_FIELDS)), np.nan)
+    for i, (name, _, off) in enumerate(TRUTH_CLASS_FIELDS):
+        if name in col:
+            v = np.asarray(col[name], dtype=float)
+            mask |= (np.isfinite(v) & (v != off)).astype(np.int64) << i
+            sizes[:, i] = v
+    return mask, sizes
 
 
 def compute_metrics(trace: Mapping[str, np.ndarray],
