@@ -142,7 +142,11 @@ def test_analyze_states_episodes_repairs_and_acknowledgements(tmp_path):
     assert got[:2] == [('onset', 1, 1.0), ('detected', 1, got[1][2])]
     assert ('acknowledgement', None, 1.5) in got
     assert got.index(('leak removed', 1, 2.5)) < got.index(('repair', None, 2.5))
-    assert ('onset', 2, 3.5) in got and got[-1][:2] == ('detected', 2)
+    assert ('onset', 2, 3.5) in got
+    # each episode's isolation (issue 29 item 2): the leak isolated, and said right
+    assert [g[:2] for g in got if g[1] == 2] == [('onset', 2), ('detected', 2), ('isolated', 2)]
+    assert {e['detail'] for e in life['events'] if e['event'] == 'isolated'} == {
+        'as internal_leak: right'}
     line = [ln.strip() for ln in res.stderr.splitlines() if 'Fault life cycle:' in ln]
     assert len(line) == 1 and 'acknowledgement 1.500 s' in line[0] \
         and 'leak 1 removed 2.500 s; repair 2.500 s' in line[0], res.stderr

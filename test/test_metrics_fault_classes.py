@@ -145,3 +145,37 @@ def test_analyze_of_a_recorded_run_gives_the_same_class_episodes(live, tmp_path)
     want = compute_metrics(live, {'period_s': T})
     assert got['episodes'] == want['episodes'] and len(got['episodes']) == 2
     assert got['false_detection_rate'] == want['false_detection_rate']
+
+
+def test_the_verdict_names_the_fault_of_another_class_and_its_isolation(detected):
+    """On 4df4187: 'No fault in this run, but the fault flag I_m rose at ...: a false alarm.'"""
+    from hydro_ftc.analysis.verdict import run_verdict
+    cls, _, _, scen, _, m = detected
+    lines = run_verdict(m, 'ftc')
+    head = {'external_leak_a': 'External leak of chamber 1, C_a = 6e-08 m³/(s·√Pa)',
+            'supply_drop': 'Supply pressure drop of 3 MPa', 'valve_gain': 'Valve gain x0.6'}[cls]
+    first = m['episodes'][0]
+    assert lines[0] == (f'{head}: detected at {first["first_detection_s"]:.3f} s, '
+                        f'{first["detection_delay_s"]:.3f} s after the onset at 2.500 s.')
+    assert lines[1].startswith('False alarms: none before the onset')
+    assert not [ln for ln in lines if 'a false alarm' in ln or 'leak flow' in ln]
+    assert lines[-1] == f'Isolated as {cls} at {first["isolation_time_s"]:.3f} s: right.'
+
+
+def test_analyze_lists_each_episode_with_its_class_and_isolation(live, tmp_path):
+    from analysis_helpers import cli, write_run
+    scen = load_scenario(SCENARIOS / 'case2.yaml', {'fault.ct': 0.0, 'sim.duration_s': 7.0})
+    write_run(tmp_path / 'run', scen, live)
+    res = cli(['analyze', str(tmp_path / 'run'), '--out', str(tmp_path / 'report')])
+    assert res.returncode == 0, res.stderr
+    a, b = compute_metrics(live, {'period_s': T})['episodes']
+    said = [ln.strip() for ln in res.stderr.splitlines() if ln.strip().startswith('Episode ')]
+    assert said[0].startswith('Episode 1 (Valve gain x0.5, 2.000 s to 4.000 s): detected at '
+                              f'{a["first_detection_s"]:.3f} s')
+    assert said[0].endswith(f'isolated as {a["isolated_class"]} at '
+                            f'{a["isolation_time_s"]:.3f} s: {a["isolation_verdict"]}.')
+    assert said[1].startswith('Episode 2 (Faults of several classes, 5.000 s to the end)')
+    html = (tmp_path / 'report' / 'report.html').read_text()
+    for column in ('fault class', 'size unit', 'isolated as', 'isolation'):
+        assert f'<th>{column}</th>' in html, column
+    assert '<td>valve_gain</td>' in html and '<td>multiple</td>' in html

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..core.engine import outside_envelope
 
-SHORT = {'leak removed': 'removed'}
+SHORT = {'leak removed': 'removed', 'fault removed': 'removed'}
 """An episode's event as the sentence names it after 'leak N'."""
 
 MAX_EVENTS = 1000
@@ -99,30 +99,42 @@ class LifeCycle:
 
 def life_cycle_events(episodes: Sequence[Mapping[str, Any]], found: Mapping[str, Any]
                       ) -> list[dict[str, Any]]:
-    """One time-ordered list of ``{'t_s', 'event', 'episode', 'detail'}``: each episode's onset,
-    first detection and end (``metrics['episodes']``), each repair and acknowledgement
-    (:meth:`LifeCycle.result`). ``episode``: the 1-based episode number, None for a repair or an
-    acknowledgement."""
+    """One time-ordered list of ``{'t_s', 'event', 'episode', 'detail', 'noun'}``: each
+    episode's onset (with its fault class and size), first detection, isolation (its final
+    decision and the verdict: right / wrong / undecided) and end (``metrics['episodes']``),
+    each repair and acknowledgement (:meth:`LifeCycle.result`). ``episode``: the 1-based episode
+    number, None for a repair or an acknowledgement; ``noun``: 'leak' for an internal leak,
+    'fault' for another class, '' for a repair or an acknowledgement."""
+    from .verdict import fault_phrase
     events: list[dict[str, Any]] = []
     for i, ep in enumerate(episodes, 1):
-        ct = ep.get('ct_true')
+        leak = ep.get('fault_class') in (None, 'internal_leak')
+        noun = 'leak' if leak else 'fault'
         if ep.get('onset_s') is not None:
-            events.append({'t_s': ep['onset_s'], 'event': 'onset', 'episode': i,
-                           'detail': f'C_t = {ct:.3g} m³/(s·√Pa)' if ct else ''})
+            events.append({'t_s': ep['onset_s'], 'event': 'onset', 'episode': i, 'noun': noun,
+                           'detail': fault_phrase(ep, ep.get('ct_true'))
+                           if ep.get('ct_true') or not leak else ''})
         if ep.get('first_detection_s') is not None:
             events.append({'t_s': ep['first_detection_s'], 'event': 'detected', 'episode': i,
+                           'noun': noun,
                            'detail': f'{ep["detection_delay_s"]:.3f} s after the onset'
                            if ep.get('detection_delay_s') is not None else ''})
+        if ep.get('isolation_time_s') is not None:
+            events.append({'t_s': ep['isolation_time_s'], 'event': 'isolated', 'episode': i,
+                           'noun': noun, 'detail': f'as {ep.get("isolated_class")}: '
+                           f'{ep.get("isolation_verdict")}'})
         if ep.get('end_s') is not None:
-            events.append({'t_s': ep['end_s'], 'event': 'leak removed', 'episode': i,
-                           'detail': 'C_t = 0 in the recorded truth'})
+            events.append({'t_s': ep['end_s'], 'event': f'{noun} removed', 'episode': i,
+                           'noun': noun, 'detail': 'C_t = 0 in the recorded truth' if leak
+                           else 'every fault class off in the recorded truth'})
     for t in found.get('repairs_s') or ():
-        events.append({'t_s': t, 'event': 'repair', 'episode': None,
+        events.append({'t_s': t, 'event': 'repair', 'episode': None, 'noun': '',
                        'detail': 'I_m := 0, theta_hat and the bound (42) restarted'})
     for t in found.get('acknowledgements_s') or ():
-        events.append({'t_s': t, 'event': 'acknowledgement', 'episode': None,
+        events.append({'t_s': t, 'event': 'acknowledgement', 'episode': None, 'noun': '',
                        'detail': 'I_m := 0 only'})
-    order = {'onset': 0, 'leak removed': 1, 'repair': 2, 'detected': 3, 'acknowledgement': 4}
+    order = {'onset': 0, 'leak removed': 1, 'fault removed': 1, 'repair': 2, 'detected': 3,
+             'isolated': 4, 'acknowledgement': 5}
     events.sort(key=lambda e: (e['t_s'], order[e['event']]))
     return events
 
@@ -135,7 +147,7 @@ def life_cycle_sentence(events: Sequence[Mapping[str, Any]], found: Mapping[str,
         return None
     parts = []
     for e in events:
-        what = (f'leak {e["episode"]} {SHORT.get(e["event"], e["event"])}'
+        what = (f'{e.get("noun") or "leak"} {e["episode"]} {SHORT.get(e["event"], e["event"])}'
                 if e['episode'] is not None else e['event'])
         parts.append(f'{what} {e["t_s"]:.3f} s')
     more = [f'{found[f"n_{kind}"] - len(found[f"{kind}_s"])} more {kind}'

@@ -71,38 +71,25 @@ def slug(label: str) -> str:
 
 
 def fault_onset(trace: Mapping[str, Any]) -> float | None:
-    """T_f (s) as the plant recorded it: ``t_f_s`` at the first sample with ``ct_true > 0``
-    (None without a fault or without the truth fields)."""
-    if 'ct_true' not in trace or 't_f_s' not in trace:
+    """T_f (s) as the plant recorded it: ``t_f_s`` at the first sample with a fault class set
+    (:func:`hydro_ftc.core.metrics.fault_set`; None without a fault or without the truth
+    fields)."""
+    if 't_f_s' not in trace or 't_s' not in trace:
         return None
-    ct = _arr(trace, 'ct_true')
-    idx = np.flatnonzero(np.isfinite(ct) & (ct > 0.0))
+    from ..core.metrics import fault_set
+    idx = np.flatnonzero(fault_set(trace))
     return float(_arr(trace, 't_f_s')[idx[0]]) if len(idx) else None
 
 
-FAULT_TRUTH_ACTIVE = (('ext_leak_a_ct', 0.0), ('ext_leak_b_ct', 0.0),
-                      ('supply_drop_pa', 0.0), ('p1_bias_pa', 0.0), ('p2_bias_pa', 0.0),
-                      ('friction_scale', 1.0), ('valve_gain_scale', 1.0))
-"""Recorded truth fields of the other fault classes and their healthy value."""
-
-
 def fault_spans(trace: Mapping[str, Any]) -> list[tuple[float, float, bool]]:
-    """``[(start s, end s, ended)]`` of the intervals in which a fault was in force: the
-    internal leak as :mod:`hydro_ftc.core.metrics` defines it (C_t > 0 and t > T_f), or any
-    other class's truth field of :data:`FAULT_TRUTH_ACTIVE` off its healthy value; ``ended``
-    is False for an interval still in force at the end of the trace (censored)."""
+    """``[(start s, end s, ended)]`` of the intervals in which a fault of any class was in
+    force, as :mod:`hydro_ftc.core.metrics` defines it (:func:`~hydro_ftc.core.metrics.
+    fault_in_force`); ``ended`` is False for an interval still in force at the end of the
+    trace (censored)."""
     if 't_s' not in trace:
         return []
-    t = _arr(trace, 't_s')
-    on = np.zeros(len(t), bool)
-    if 'ct_true' in trace and 't_f_s' in trace:
-        ct, t_f = _arr(trace, 'ct_true'), _arr(trace, 't_f_s')
-        on |= np.isfinite(ct) & (ct > 0.0) & (t > t_f)
-    for name, healthy in FAULT_TRUTH_ACTIVE:
-        if name in trace:
-            v = _arr(trace, name)
-            on |= np.isfinite(v) & (np.abs(v - healthy) > 0.0)
-    return on_spans(t, on)
+    from ..core.metrics import fault_in_force
+    return on_spans(_arr(trace, 't_s'), fault_in_force(trace))
 
 
 def on_spans(t: np.ndarray, on: np.ndarray) -> list[tuple[float, float, bool]]:

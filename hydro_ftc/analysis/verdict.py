@@ -11,7 +11,7 @@ are shown through :mod:`hydro_ftc.core.metric_names` (one declaration of name, u
 from __future__ import annotations
 
 import math
-from typing import Any, List, NamedTuple, Optional, Sequence
+from typing import Any, List, Mapping, NamedTuple, Optional, Sequence
 
 from ..core.metric_names import CT_UNIT
 
@@ -48,11 +48,52 @@ def paper_case(ct: float, mu: float, t_f_s: float) -> Optional[PaperCase]:
 
 
 def fault_episodes(m: dict) -> List[dict]:
-    """The fault episodes of a run's metrics (``metrics['episodes']`` with an onset; none for a
-    run without a fault)."""
-    if not m.get('ct_true'):
-        return []
+    """The fault episodes of a run's metrics (``metrics['episodes']`` with an onset, of any
+    fault class; none for a run without a fault)."""
     return [e for e in (m.get('episodes') or []) if e.get('onset_s') is not None]
+
+
+CLASS_TEXT = {
+    'external_leak_a': 'External leak of chamber 1, C_a = {size:.3g} ' + CT_UNIT,
+    'external_leak_b': 'External leak of chamber 2, C_b = {size:.3g} ' + CT_UNIT,
+    'supply_drop': 'Supply pressure drop of {mpa:.3g} MPa',
+    'p1_bias': 'P1 sensor bias of {size:+.3g} Pa',
+    'p2_bias': 'P2 sensor bias of {size:+.3g} Pa',
+    'friction': 'Friction x{size:.3g}',
+    'valve_gain': 'Valve gain x{size:.3g}',
+}
+"""How a verdict names a fault of a class other than the internal leak, from its episode's
+``fault_size`` (in the unit of its ``fault.*`` key)."""
+
+
+def fault_phrase(ep: Optional[Mapping[str, Any]], ct: Optional[float]) -> str:
+    """'Leak C_t = 1e-07 m³/(s·√Pa)' for an internal leak (or an episode without a class: an
+    older metrics.json), 'Supply pressure drop of 3 MPa', ... for the other classes,
+    'Faults of several classes' for ``multiple``."""
+    cls = (ep or {}).get('fault_class')
+    if cls in (None, 'internal_leak'):
+        return f'Leak C_t = {_ct(ct) if ct is not None else "?"}'
+    size = (ep or {}).get('fault_size')
+    if cls == 'multiple' or cls not in CLASS_TEXT or size is None:
+        return 'Faults of several classes' if cls == 'multiple' else f'Fault {cls}'
+    return CLASS_TEXT[cls].format(size=size, mpa=size / 1e6)
+
+
+def _is_leak(ep: Optional[Mapping[str, Any]]) -> bool:
+    return (ep or {}).get('fault_class') in (None, 'internal_leak')
+
+
+def isolation_verdict_clause(ep: Mapping[str, Any]) -> Optional[str]:
+    """'isolated as supply_drop at 6.616 s: right' of an episode (None without a recorded
+    decision)."""
+    verdict, cls = ep.get('isolation_verdict'), ep.get('isolated_class')
+    if verdict is None:
+        return None
+    if cls == 'none':
+        return 'not isolated (the class stayed none): undecided'
+    t = ep.get('isolation_time_s')
+    at = f' at {_s(t)}' if t is not None else ''
+    return f'isolated as {cls}{at}: {verdict}'
 
 
 def false_alarm_rises(times: Sequence[float], values: Sequence[bool],
@@ -97,13 +138,16 @@ def _get(m: dict, key: str) -> Optional[float]:
 def _detection_sentences(m: dict, duration: Optional[float]) -> List[str]:
     """Sentences about the fault and its detection from run-level metrics."""
     ct, det = _get(m, 'ct_true'), _get(m, 'first_detection_s')
+    episodes = fault_episodes(m)
+    first_ep = episodes[0] if episodes else None
+    what = fault_phrase(first_ep, ct)
     onset = None
     delay = _get(m, 'detection_delay_s')
     if det is not None and delay is not None:
         onset = det - delay
     out = []
-    peak = _get(m, 'max_fault_leak_flow_lpm')
-    if not ct:
+    peak = _get(m, 'max_fault_leak_flow_lpm') if _is_leak(first_ep) else None
+    if not ct and first_ep is None:
         if det is None:
             out.append('No fault in this run, and the fault flag I_m never rose: no false '
                        'alarm.')
@@ -112,25 +156,25 @@ def _detection_sentences(m: dict, duration: Optional[float]) -> List[str]:
                        'false alarm.')
         return out
     if _get(m, 'fault_time_s') == 0.0:       # scheduled, but the run ended before the onset
-        out.append(f'Leak C_t = {_ct(ct)}: never in force - the {duration:.1f} s run ended '
+        out.append(f'{what}: never in force - the {duration:.1f} s run ended '
                    'before its onset, so there was nothing to detect'
                    + ('.' if det is None else f'; the fault flag rose at {_s(det)}: a false '
                       'alarm.'))
         return out
     if det is None:
-        out.append(f'Leak C_t = {_ct(ct)}: NOT detected in {duration:.1f} s of simulated time'
+        out.append(f'{what}: NOT detected in {duration:.1f} s of simulated time'
                    + (f' (the fault leak peaked at {_lpm(peak)}).' if peak is not None
                       else '.'))
         return out
     if delay is not None and delay < 0:
-        out.append(f'Leak C_t = {_ct(ct)}: the fault flag rose at {_s(det)}, {_s(-delay)} '
+        out.append(f'{what}: the fault flag rose at {_s(det)}, {_s(-delay)} '
                    'BEFORE the onset - a false alarm, not a detection.')
         return out
     when = f'detected at {_s(det)}'
     if delay is not None:
         when += f', {_s(delay)} after the onset at {_s(onset)}'
-    out.append(f'Leak C_t = {_ct(ct)}: {when}.')
-    leak = _get(m, 'fault_leak_at_detection_lpm')
+    out.append(f'{what}: {when}.')
+    leak = _get(m, 'fault_leak_at_detection_lpm') if _is_leak(first_ep) else None
     if leak is not None or peak is not None:
         parts = []
         if leak is not None:
@@ -149,7 +193,7 @@ def _false_alarm_sentence(m: dict, false_alarms: Any = None) -> Optional[str]:
     ct = _get(m, 'ct_true')
     before = _get(m, 'alarm_time_before_fault_s')
     first = _get(m, 'first_false_alarm_s')
-    if not ct:
+    if not ct and not fault_episodes(m):
         if not before:
             return None        # said with the fault-free headline
         n = f'{false_alarms} false alarm(s)' if false_alarms else 'False alarms'
@@ -252,25 +296,25 @@ def _episode_sentences(episodes: Any) -> List[str]:
         onset, end = ep.get('onset_s'), ep.get('end_s')
         span = f'{onset:.3f} s to ' + ('the end' if end is None else f'{end:.3f} s') \
             if onset is not None else 'unknown time'
-        ct = ep.get('ct_true')
-        head = f'Episode {i} (C_t = {_ct(ct) if ct is not None else "?"}, {span}): '
+        head = f'Episode {i} ({fault_phrase(ep, ep.get("ct_true"))}, {span}): '
         det = ep.get('first_detection_s')
         if det is None and ep.get('alarm_latched_at_onset'):
             head += ('the alarm was already latched at its onset (an earlier alarm), so it '
                      'was not detected as such')
         elif det is None:
-            peak = ep.get('max_fault_leak_flow_lpm')
+            peak = ep.get('max_fault_leak_flow_lpm') if _is_leak(ep) else None
             head += 'not detected' + (f' (peak leak {_lpm(peak)})' if peak is not None else '')
         else:
             head += f'detected at {_s(det)}'
             if ep.get('detection_delay_s') is not None:
                 head += f', {_s(ep["detection_delay_s"])} after its onset'
             leak, peak = ep.get('fault_leak_at_detection_lpm'), ep.get('max_fault_leak_flow_lpm')
-            if leak is not None:
+            if leak is not None and _is_leak(ep):
                 head += f'; leak {_lpm(leak)} at detection'
-            if peak is not None:
+            if peak is not None and _is_leak(ep):
                 head += f', {_lpm(peak)} at its peak'
-        out.append(head + '.')
+        iso = isolation_verdict_clause(ep)
+        out.append(head + (f'; {iso}.' if iso else '.'))
     return out
 
 
@@ -299,6 +343,9 @@ def run_verdict(metrics: dict, controller: Optional[str] = None, fault: Optional
     s = _paper_sentence(metrics, case)
     if s:
         out.append(s)
+    iso = isolation_verdict_clause(episodes[0]) if len(episodes) == 1 else None
+    if iso:        # (several episodes: each sentence above has its own)
+        out.append(iso[0].upper() + iso[1:] + '.')
     return out
 
 

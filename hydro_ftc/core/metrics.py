@@ -678,6 +678,23 @@ def _class_mask(col: Mapping[str, np.ndarray], n: int) -> Tuple[np.ndarray, np.n
     return mask, sizes
 
 
+def fault_set(trace: Mapping[str, Any]) -> np.ndarray:
+    """Per sample: a fault class is set in the recorded truth (its onset may lie ahead;
+    False where the truth was not recorded)."""
+    n = len(trace['t_s'])
+    return _class_mask(trace, n)[0] != 0
+
+
+def fault_in_force(trace: Mapping[str, Any]) -> np.ndarray:
+    """Per sample: a fault of any class is in force (a class set and t > T_f, the module
+    docstring's definition; False where the truth was not recorded)."""
+    if 't_f_s' not in trace:
+        return np.zeros(len(trace['t_s']), dtype=bool)
+    t = np.asarray(trace['t_s'], dtype=float)
+    tfs = np.asarray(trace['t_f_s'], dtype=float)
+    return fault_set(trace) & np.isfinite(tfs) & (t - tfs > ONSET_TOL_S)
+
+
 def compute_metrics(trace: Mapping[str, np.ndarray],
                     scenario_info: Mapping[str, Any]) -> Dict[str, Any]:
     """Metrics dict of a whole in-memory trace: :class:`MetricsAccumulator` over one chunk.
