@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from hydro_ftc.campaign import figures, stats
+from hydro_ftc.campaign import figures, statistics, stats
 from hydro_ftc.campaign.runner import run_campaign
 from hydro_ftc.campaign.spec import load_spec
 
@@ -53,7 +53,7 @@ def _levels(spec, n=20, label='good', mu=10.0):
 
 def test_smallest_leak_is_an_interpolated_point_with_an_interval():
     rows = _levels({0.5: 0, 1.13: 9, 1.5: 20, 2.7: 20})        # P_D 0, 0.45, 1, 1
-    best = figures.smallest_leak(figures.level_table(rows, FIG), 0.95)
+    best = statistics.smallest_leak(statistics.level_table(rows, FIG), 0.95)
     assert best['where'] == 'interpolated'
     assert 1.13 < best['leak_lpm'] < 1.5                         # not the grid step 1.5
     f = (0.95 - 0.45) / (1.0 - 0.45)
@@ -63,21 +63,21 @@ def test_smallest_leak_is_an_interpolated_point_with_an_interval():
     # lies above the grid; its lower end below the point
     assert best['leak_hi_lpm'] is None
     assert best['leak_lo_lpm'] is not None and best['leak_lo_lpm'] < best['leak_lpm']
-    assert 'above the grid' in figures.leak_text(best)
+    assert 'above the grid' in statistics.leak_text(best)
 
 
 def test_false_alarms_come_with_exposure_and_upper_bound():
     rows = [_run(0.0, False, 0.0) for _ in range(100)]           # 100 fault-free 10 s runs
-    fa = figures.false_alarm_stats(rows)
+    fa = statistics.false_alarm_stats(rows)
     assert fa['false_alarms'] == 0 and fa['exposure_h'] == pytest.approx(1000 / 3600)
     assert fa['per_h_upper'] == pytest.approx(-math.log(0.05) / (1000 / 3600), rel=1e-9)
     assert fa['P_FA_upper'] == pytest.approx(1 - 0.05 ** (1 / 100), rel=1e-9)
-    text = figures.fa_text(fa)
+    text = statistics.fa_text(fa)
     assert '0 false alarm(s) in 100 runs' in text and '0.278 h at risk' in text
     assert '< 10.8 /h at 95 %' in text
     # a latched alarm ends the time at risk of its run
     rows[0] = _run(0.0, False, 0.0, false_alarm=True, first_fa=1.0)
-    fa = figures.false_alarm_stats(rows)
+    fa = statistics.false_alarm_stats(rows)
     assert fa['exposure_h'] == pytest.approx(991 / 3600)
     assert fa['false_alarms'] == 1 and fa['per_h'] == pytest.approx(3600 / 991, rel=1e-12)
     # the exact one-sided 95 % bounds of 1 event, solved here by bisection: Poisson
@@ -87,7 +87,7 @@ def test_false_alarms_come_with_exposure_and_upper_bound():
     assert lam == pytest.approx(4.7439, abs=1e-4)
     assert fa['per_h_upper'] == pytest.approx(lam / (991 / 3600), rel=1e-9)
     assert fa['P_FA_upper'] == pytest.approx(p_up, rel=1e-9)
-    row = figures.summary_rows(rows, ['label'], FIG)[0]
+    row = statistics.summary_rows(rows, ['label'], FIG)[0]
     assert row['exposure_h'] == pytest.approx(991 / 3600, rel=1e-12)
     assert row['false_alarms_per_h_upper95'] == pytest.approx(lam / (991 / 3600), rel=1e-9)
     assert row['P_FA_upper95'] == pytest.approx(p_up, rel=1e-9)
@@ -108,13 +108,13 @@ def _smoke_rows():
 
 
 def test_delay_heat_map_keeps_a_labelled_points_mu(monkeypatch, tmp_path):
-    panels = figures.delay_panels(_smoke_rows(), ['label'], BASE)
-    mus = {figures.label(c): m for c, _, m, _, _ in panels}
+    panels = statistics.delay_panels(_smoke_rows(), ['label'], BASE)
+    mus = {statistics.label(c): m for c, _, m, _, _ in panels}
     assert mus == {'case1': [10.0], 'case2': [0.5], 'case3': [5.0]}   # not the base 0.5
     # nothing detected: no empty colour bar
     only3 = [r for r in _smoke_rows() if r['label'] in ('case3', 'fault_free')]
     only3.append(_run(1.0, False, 1.2e-8, 'case3b', 5.0))
-    assert figures.delay_scale(figures.delay_panels(only3, ['label'], BASE)) is None
+    assert statistics.delay_scale(statistics.delay_panels(only3, ['label'], BASE)) is None
     import matplotlib.figure     # here, not at collection: ~0.5 s in every xdist worker
     bars = []
     orig = matplotlib.figure.Figure.colorbar
@@ -176,3 +176,18 @@ def test_campaign_report_words_then_figures_then_tables(tmp_path):
         assert key not in text, key
     summary = (tmp_path / 'summary.json').read_text()
     assert 'exposure_h' in summary and 'smallest_leak_lo_lpm' in summary
+
+
+def test_statistics_are_numbers_only_and_the_figures_module_only_draws():
+    """Issue 30 item 5: campaign/statistics.py (the numbers) imports no matplotlib;
+    campaign/figures.py holds the plots and nothing else."""
+    import subprocess
+    import sys
+    code = ('import sys, hydro_ftc.campaign.statistics as s; '
+            'print("matplotlib" in sys.modules, hasattr(s, "plt"))')
+    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, check=True)
+    assert res.stdout.split() == ['False', 'False']
+    own = {n for n, v in vars(figures).items()
+           if callable(v) and getattr(v, '__module__', None) == figures.__name__}
+    assert own and all(n.startswith('plot_') for n in own - {
+        '_save', 'axis_label', 'readable_log_ticks', 'make_figures'}), own

@@ -30,7 +30,7 @@ from typing import Any, Sequence
 import yaml
 
 from ..core.params import SPECS, ParameterError, defaults_file, package_root, parse_assignment
-from .figures import false_alarm_stats
+from .statistics import false_alarm_stats
 from .spec import SpecError, parse_spec
 
 PROG = 'hydro-ftc design-threshold'

@@ -1,7 +1,8 @@
 """``DIR/report.html`` of a campaign, written by :func:`hydro_ftc.analysis.plots.write_report`
 (the run report's writer): first the result in words (per condition the smallest detectable
 leak with its 95 % interval and the false alarms with their exposure and 95 % upper bound),
-then the figures of :mod:`hydro_ftc.campaign.figures` with captions, then the tables (per
+then the figures of :mod:`hydro_ftc.campaign.figures` with captions (their numbers:
+:mod:`hydro_ftc.campaign.statistics`), then the tables (per
 condition, per leak level) and the definitions."""
 from __future__ import annotations
 
@@ -10,8 +11,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
 from ..analysis import plots
-from .figures import (conditions, fa_text, false_alarm_stats, label, leak_text, level_table,
-                      make_figures, smallest_leak)
+from .figures import make_figures
+from .statistics import (conditions, fa_text, false_alarm_stats, label, leak_text, level_table,
+                         smallest_leak)
 from . import isolation_report
 from .table import read_table
 
