@@ -12,9 +12,9 @@ import numpy as np
 from ..analysis.plots import DPI, plt
 from ..core.metric_names import describe
 from ..core.params import display_name
-from .statistics import (conditions, ct_of, delay_panels, delay_scale, detected_within,
-                         false_alarm_stats, label, leak_panels, level_table, noise_key_of,
-                         smallest_leak, summary_rows)
+from .statistics import (class_table, conditions, ct_of, delay_panels, delay_scale,
+                         detected_within, false_alarm_stats, label, leak_panels, leak_run,
+                         level_table, noise_key_of, smallest_leak, summary_rows)
 
 
 def _save(fig_: Any, path: str | Path) -> Path:
@@ -156,11 +156,11 @@ def plot_p_vs_noise(rows: list[dict], varied: Sequence[str], fig: dict,
     fig_, ax = plt.subplots(figsize=(7, 4.2))
     p_fa = [false_alarm_stats([r for r in rows if r.get(key) == v])['P_FA'] for v in noises]
     ax.plot(noises, p_fa, 'kx--', label='P_FA (all runs)')
-    cts = sorted({ct_of(r) for r in rows if r.get('faulty')})
+    cts = sorted({ct_of(r) for r in rows if leak_run(r)})
     for i, ct in enumerate(cts):
         pd = []
         for v in noises:
-            rs = [r for r in rows if r.get(key) == v and r.get('faulty') and ct_of(r) == ct]
+            rs = [r for r in rows if r.get(key) == v and leak_run(r) and ct_of(r) == ct]
             pd.append(sum(detected_within(r, fig['detection_within_s']) for r in rs) / len(rs)
                       if rs else np.nan)
         ax.plot(noises, pd, 'o-', color=f'C{i % 10}', label=f'P_D, C_t={ct:.2g}')
@@ -229,6 +229,35 @@ def plot_recovery(rows: list[dict], varied: Sequence[str], fig: dict,
     return _save(fig_, path)
 
 
+def plot_by_class(rows: list[dict], fig: dict, path: str | Path) -> Path | None:
+    """P_D within the window (95 % interval as an error bar), P_D at all and the share
+    isolated right per true fault class (:func:`~hydro_ftc.campaign.statistics.class_table`);
+    None with fewer than two classes among the faulty runs."""
+    table = class_table(rows, fig)
+    if len(table) < 2:
+        return None
+    x = np.arange(len(table))
+    fig_, ax = plt.subplots(figsize=(max(7.0, 0.9 * len(table) + 3.2), 4.2))
+    p = np.array([e['p_detect_within'] for e in table])
+    err = np.array([[e['p_detect_within'] - e['p_detect_within_lo'] for e in table],
+                    [e['p_detect_within_hi'] - e['p_detect_within'] for e in table]])
+    w = 0.27
+    ax.bar(x - w, p, w, yerr=err, capsize=2, color='tab:blue',
+           label=f'P_D within {fig["detection_within_s"]:g} s (95 %)')
+    ax.bar(x, [e['p_detect_any'] for e in table], w, color='tab:cyan', label='P_D at all')
+    ax.bar(x + w, [e['isolated_right'] / e['runs'] for e in table], w, color='tab:green',
+           label='isolated right')
+    for i, e in enumerate(table):
+        ax.text(i, 1.04, f'n={e["runs"]}', ha='center', fontsize=6)
+    ax.set_xticks(x, [e['fault_class'] for e in table], rotation=30, ha='right', fontsize=7)
+    ax.set_ylim(0.0, 1.12)
+    ax.set_ylabel('share of the class\'s faulty runs')
+    ax.set_title('detection and isolation by fault class', fontsize=9)
+    ax.legend(fontsize=6, loc='upper left', bbox_to_anchor=(1.0, 1.0))  # beside the bars
+    ax.grid(True, axis='y', alpha=0.3)
+    return _save(fig_, path)
+
+
 def make_figures(rows: list[dict], varied: Sequence[str], base: dict, fig: dict,
                  out_dir: str | Path) -> tuple[list[tuple[Path, str]], list[str], list[dict]]:
     """Every figure that the table supports; returns ([(png path, caption)], notes on the
@@ -265,7 +294,13 @@ def make_figures(rows: list[dict], varied: Sequence[str], base: dict, fig: dict,
              'recovery time: no detected run recovered (|z1| below its pre-fault maximum for '
              'the 1 s hold window) before its end',
              'FTC recovery time after the detection (|z1| back at or below its pre-fault '
-             'maximum for 1 s) against the leak size; censored runs are not drawn.')]
+             'maximum for 1 s) against the leak size; censored runs are not drawn.'),
+            ('by_class.png', lambda p: plot_by_class(rows, fig, p),
+             'by class: fewer than two fault classes among the faulty runs',
+             f'Per true fault class (plant truth): the share of its faulty runs detected '
+             f'within {within} of the onset (error bar: 95 % Clopper-Pearson interval), '
+             f'detected at all, and isolated as their class (the isolation at the end of the '
+             f'fault episode); n = runs of the class.')]
     for name, fn, why, caption in jobs:
         p = fn(out_dir / name)
         if p is None:

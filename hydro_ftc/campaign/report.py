@@ -12,8 +12,8 @@ from typing import TYPE_CHECKING, Sequence
 
 from ..analysis import plots
 from .figures import make_figures
-from .statistics import (conditions, fa_text, false_alarm_stats, label, leak_text, level_table,
-                         smallest_leak)
+from .statistics import (class_table, conditions, fa_text, false_alarm_stats, label, leak_run,
+                         leak_text, level_table, smallest_leak)
 from . import isolation_report
 from .table import read_table
 
@@ -46,8 +46,9 @@ def write_campaign_report(out_dir: str | Path, spec: Spec, summary: dict | None 
     for cond, rs in conditions(rows, varied).items():
         for e in level_table(rs, fig):
             levels.append({'condition': label(cond), **e})
+    classes = class_table(rows, fig)
     (out / 'summary.json').write_text(json.dumps(
-        {'figures': fig, 'conditions': per_cond, 'levels': levels,
+        {'figures': fig, 'conditions': per_cond, 'levels': levels, 'classes': classes,
          'isolation': {'rates': iso_rates, 'confusion': isolation_report.confusion(rows)}},
         indent=1) + '\n')
     faulty = [r for r in rows if r.get('faulty')]
@@ -66,7 +67,8 @@ def write_campaign_report(out_dir: str | Path, spec: Spec, summary: dict | None 
         overview.update({label: summary[k] for k, label in names.items() if k in summary})
     sections = [('Smallest detectable leak per condition',
                  readable_table(per_cond) or 'no runs'),
-                ('Per leak level', readable_table(levels) or 'no faulty runs'),
+                ('Per leak level', readable_table(levels) or 'no internal-leak runs'),
+                ('Per fault class (plant truth)', readable_table(classes) or 'no faulty runs'),
                 ('Definitions', _definitions(fig))]
     if cm_path is not None:
         sections.append(('Fault isolation (docs/isolation.md)',
@@ -90,8 +92,14 @@ def verdict_lines(rows: list[dict], varied: Sequence[str], fig: dict) -> list[st
         fa = false_alarm_stats(rs)
         ok = fa['P_FA'] is not None and fa['P_FA'] <= fig['false_alarm_max'] + 1e-12
         best = smallest_leak(level_table(rs, fig), fig['probability'])
-        if not any(r.get('faulty') for r in rs):
+        faulty = [r for r in rs if r.get('faulty')]
+        if not faulty:
             leak = 'no faulty runs'
+        elif not any(leak_run(r) for r in faulty):
+            leak = '; '.join(
+                f'{e["fault_class"]}: detected within {within} in {e["detected_within"]} of '
+                f'{e["runs"]} runs, isolated right in {e["isolated_right"]}'
+                for e in class_table(faulty, fig))
         elif not ok:
             leak = (f'P_FA {fa["P_FA"]:.2g} > {fig["false_alarm_max"]:g}: no detectable leak '
                     f'stated')
@@ -120,7 +128,10 @@ COLUMN_NAMES = {
     'detected_within': 'detected within the window', 'p_detect_within': 'P_D within the window',
     'p_detect_within_lo': 'P_D, 95 % low', 'p_detect_within_hi': 'P_D, 95 % high',
     'p_detect_any': 'P_D at all', 'p_false_alarm': 'P_FA',
-    'median_delay_s': 'median detection delay (s)'}
+    'median_delay_s': 'median detection delay (s)', 'fault_class': 'fault class',
+    'isolated_right': 'isolated right', 'isolated_wrong': 'isolated wrong',
+    'undecided': 'isolation undecided (none or unknown)',
+    'median_onset_to_isolation_s': 'median onset to right isolation (s)'}
 """The report's column names (with units) of the per-condition and per-level tables;
 summary.json keeps the keys."""
 
@@ -148,6 +159,9 @@ def _definitions(fig: dict) -> str:
     return (f'P_D: share of a leak level\'s runs first alarmed at or after T_f and within '
             f'{fig["detection_within_s"]:g} s of it.\n'
             f'P_D interval: exact (Clopper-Pearson) 95 % interval of the level\'s runs.\n'
+            f'Leak levels: the internal-leak runs; per fault class: the faulty runs of each '
+            f'true class (a detection of a real fault is a detection whatever its class), '
+            f'with the isolation verdict of their fault episode (right / wrong / undecided).\n'
             f'P_FA: share of a condition\'s runs with a false alarm (I_m = 1 with no fault in '
             f'force); P_FA_upper95 its one-sided 95 % upper bound.\n'
             f'false alarms per hour: runs with a false alarm / the hours at risk '

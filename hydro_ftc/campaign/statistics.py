@@ -14,6 +14,11 @@ docs/campaigns.md):
   risk*: per run the fault-free time up to its first false alarm (the alarm latches, so a run
   can raise one), summed, in hours; with the one-sided 95 % upper bound of a Poisson rate
   (0 in T hours: < 2.996 / T).
+* P_D by fault class: the same shares over the faulty runs of one true fault class (every
+  class: a detection of a real fault is a detection whatever its class), with the runs whose
+  isolation was right / wrong / undecided (``isolation_verdict``) and the median time from the
+  onset to a right isolation (:func:`class_table`); the leak levels, P_D vs leak and the
+  smallest detectable leak are over the internal-leak runs (:func:`leak_run`).
 * leak size of a level = median of the ``figures.leak`` column over its runs (default the max
   fault leak flow, L/min; ``fault_leak_at_detection_lpm`` (a magnitude) uses the detected runs).
 * smallest detectable leak of a condition with P_FA <= ``false_alarm_max``: the leak at which
@@ -67,13 +72,20 @@ def detected_within(r: dict, within: float) -> bool:
     return bool(r.get('detected')) and d is not None and d <= within + 1e-12
 
 
+def leak_run(r: dict) -> bool:
+    """A faulty run of an internal leak (a table without ``true_fault_class``: any faulty
+    run, as before the other classes existed)."""
+    return bool(r.get('faulty')) and r.get('true_fault_class') in (None, 'internal_leak')
+
+
 def level_table(rows: list[dict], fig: dict, leak_key: str | None = None) -> list[dict]:
-    """Per-leak-level statistics of one condition's faulty runs, sorted by leak size."""
+    """Per-leak-level statistics of one condition's internal-leak runs, sorted by leak
+    size."""
     leak_key = leak_key or fig['leak']
     within = fig['detection_within_s']
     levels = OrderedDict()
     for r in rows:
-        if r.get('faulty'):
+        if leak_run(r):
             levels.setdefault(ct_of(r), []).append(r)
     out = []
     for ct, rs in levels.items():
@@ -201,7 +213,7 @@ def _mu_of(r: dict, base: dict) -> Any:
 def delay_panels(rows: list[dict], varied: Sequence[str], base: dict) -> list:
     """The heat map's data: [(condition, C_t values, mu values, median delay grid (NaN: not
     detected in >= 50 % of the cell's runs), detected fraction grid (-1: no runs))]."""
-    conds = conditions([r for r in rows if r.get('faulty')], varied, exclude={'fault.mu'})
+    conds = conditions([r for r in rows if leak_run(r)], varied, exclude={'fault.mu'})
     out = []
     for cond, rs in list(conds.items())[:6]:
         cts = sorted({ct_of(r) for r in rs})
@@ -252,3 +264,53 @@ def noise_key_of(rows: list[dict], fig: dict) -> str | None:
     return next((k for k in keys if len({r.get(k) for r in rows}) > 1), None)
 
 
+
+
+CLASS_ORDER = ('internal_leak', 'external_leak_a', 'external_leak_b', 'supply_drop', 'p1_bias',
+               'p2_bias', 'friction', 'valve_gain', 'multiple')
+"""The true fault classes in the order the tables and figures list them."""
+
+
+def _verdict(r: dict) -> str | None:
+    """The run's isolation verdict (a table without the column: from the classes)."""
+    v = r.get('isolation_verdict')
+    if v is not None or r.get('isolated_class') is None:
+        return v
+    iso = r['isolated_class']
+    return ('undecided' if iso in ('none', 'unknown') else
+            'right' if iso == r.get('true_fault_class') else 'wrong')
+
+
+def class_table(rows: list[dict], fig: dict) -> list[dict]:
+    """Per true fault class of the faulty runs (module docstring): runs, P_D within the window
+    with its 95 % interval, P_D at all, the median delay, the runs with a false alarm, the
+    isolation verdicts and the median onset -> right isolation time; in :data:`CLASS_ORDER`."""
+    within = fig['detection_within_s']
+    groups: dict[str, list[dict]] = {}
+    for r in rows:
+        if r.get('faulty'):
+            groups.setdefault(r.get('true_fault_class') or 'internal_leak', []).append(r)
+    out = []
+    for cls in sorted(groups, key=lambda c: (CLASS_ORDER.index(c) if c in CLASS_ORDER
+                                             else len(CLASS_ORDER), c)):
+        rs = groups[cls]
+        k = sum(detected_within(r, within) for r in rs)
+        lo, hi = stats.binomial_interval(k, len(rs))  # type: ignore[misc]  # rs: never empty
+        delays = [r['detection_delay_s'] for r in rs if r.get('detected')
+                  and r.get('detection_delay_s') is not None]
+        verdicts = [_verdict(r) for r in rs]
+        to_iso = [r['isolation_time_s'] - r['t_f_s'] for r, v in zip(rs, verdicts)
+                  if v == 'right' and r.get('isolation_time_s') is not None
+                  and r.get('t_f_s') is not None]
+        out.append({'fault_class': cls, 'runs': len(rs), 'detected_within': k,
+                    'p_detect_within': k / len(rs), 'p_detect_within_lo': lo,
+                    'p_detect_within_hi': hi,
+                    'p_detect_any': sum(bool(r.get('detected')) for r in rs) / len(rs),
+                    'median_delay_s': float(np.median(delays)) if delays else None,
+                    'false_alarms': sum(bool(r.get('false_alarm')) for r in rs),
+                    'isolated_right': verdicts.count('right'),
+                    'isolated_wrong': verdicts.count('wrong'),
+                    'undecided': verdicts.count('undecided'),
+                    'median_onset_to_isolation_s': float(np.median(to_iso)) if to_iso
+                    else None})
+    return out

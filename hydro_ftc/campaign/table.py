@@ -26,13 +26,14 @@ from typing import IO, TYPE_CHECKING, Any, Sequence, cast
 
 from ..core.loader import load_json
 from ..core.params import SPECS
+from ..core.plant import fault_active
 
 if TYPE_CHECKING:
     from ..core.params import Scenario
 
 RESULTS = 'results.csv'
 SCHEMA = 'results.schema.json'
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 SYNC_INTERVAL_S = 1.0
 
 
@@ -52,12 +53,15 @@ KEY_COLUMNS = (
 )
 
 METRIC_COLUMNS = (
-    Column('faulty', 'bool', '', 'C_t > 0 and T_f before the end of the run'),
+    Column('faulty', 'bool', '', 'a fault class set (fault.ct, an external leak, a supply '
+           'drop, a bias, a friction or valve-gain scale other than 1) and T_f before the end '
+           'of the run'),
     Column('t_f_s', 'float', 's', 'fault time T_f of the scenario'),
     Column('first_detection_s', 'float', 's', 'first time with I_m = 1 (any cause)'),
     Column('detection_delay_s', 'float', 's', 'first I_m rise while the fault is in force - '
            'T_f (empty if not detected; an alarm latched before T_f is no detection)'),
-    Column('detected', 'bool', '', 'faulty and I_m rose while the fault was in force'),
+    Column('detected', 'bool', '', 'faulty and I_m rose while the fault (of any class) was '
+           'in force'),
     Column('alarm_latched_at_onset', 'bool', '', 'I_m was already 1 at T_f (a false alarm '
            'still latched)'),
     Column('false_alarm', 'bool', '', 'I_m = 1 at some time with no fault in force (before '
@@ -96,7 +100,14 @@ METRIC_COLUMNS = (
     Column('max_abs_u_v', 'float', 'V', 'max |u|'),
     Column('true_fault_class', 'str', '', 'the fault class in force at the end of the run '
            '(plant truth; none, multiple, or a class of hydro_ftc.core.isolation.CLASSES)'),
+    Column('fault_size', 'float', '', 'the size of the fault class of the first episode, in '
+           'the unit of its fault.* key (fault_size_unit); empty without a fault or for '
+           'multiple'),
+    Column('fault_size_unit', 'str', '', 'the unit of fault_size'),
     Column('isolated_class', 'str', '', 'the isolation decision at the end of the run'),
+    Column('isolation_verdict', 'str', '', 'the isolation decision at the end of the first '
+           'fault episode against its class: right, wrong or undecided (none or unknown); '
+           'empty without a fault'),
     Column('isolation_time_s', 'float', 's', 'time the final decision was reached (held to '
            'the end; empty if none)'),
     Column('detection_to_isolation_s', 'float', 's', 'isolation_time_s - first_detection_s '
@@ -118,11 +129,11 @@ def indices(metrics: dict, scenario: 'Scenario') -> dict[str, Any]:
     """The table's metric columns of one run (``{name: value}``): the core's value where it
     gives one, else derived from the keys every metrics dict has."""
     m = metrics
-    t_f, ct = float(scenario.fault.t_f_s), float(scenario.fault.ct)
+    t_f = float(scenario.fault.t_f_s)
     t_end = _g(m, 'sim_seconds')
     if t_end is None:
         t_end = scenario.n_samples * scenario.sim.control_period_s
-    faulty = ct > 0.0 and t_f < t_end
+    faulty = fault_active(scenario.fault) and t_f < t_end
     first = _g(m, 'first_detection_s')
     before = _g(m, 'alarm_time_before_fault_s')
     total = _g(m, 'alarm_time_total_s') or 0.0
@@ -133,11 +144,15 @@ def indices(metrics: dict, scenario: 'Scenario') -> dict[str, Any]:
     out['samples'] = None if m.get('samples') is None else int(m['samples'])
     out['true_fault_class'] = m.get('true_fault_class')
     out['isolated_class'] = m.get('isolated_class')
+    out['isolation_verdict'] = m.get('isolation_verdict')
     out['faulty'] = faulty
     out['t_f_s'] = t_f
     out['sim_seconds'] = t_end
     out['alarm_time_before_fault_s'] = before
     eps = m.get('episodes')
+    if eps:
+        out['fault_size'] = eps[0].get('fault_size')
+        out['fault_size_unit'] = eps[0].get('fault_size_unit')
     if eps is not None:      # the core's episode definitions (hydro_ftc/core/metrics.py)
         out['detected'] = bool(faulty and eps and eps[0]['first_detection_s'] is not None)
         out['alarm_latched_at_onset'] = bool(eps[0]['alarm_latched_at_onset']) if eps \
