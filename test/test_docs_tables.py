@@ -115,12 +115,13 @@ def test_scenario_seconds_sums_every_runs_duration(tmp_path):
         assert scenario_seconds(spec) == pytest.approx(want), name
 
 
-IN_FORCE = re.compile(r'C_t > 0 and t(?:_k)? (>=|≥|>) T_f')
+IN_FORCE = re.compile(r'(?:C_t > 0|a fault class (?:is )?set(?: \([^.)]*\))?) and '
+                      r't(?:_k)? (>=|≥|>) T_f')
 
 
 def test_docs_state_the_onset_rule_the_code_applies():
-    """'A fault is in force when C_t > 0 and t > T_f': the operator the docs give is the one the
-    metrics apply (the onset sample, where eta (12) is 0, is fault-free time)."""
+    """'A fault is in force when a fault class is set and t > T_f': the operator the docs give is
+    the one the metrics apply (the onset sample, where eta (12) is 0, is fault-free time)."""
     from hydro_ftc.core.params import load_scenario
     from hydro_ftc.core.plant import fault_profile
     from hydro_ftc.core.simulator import simulate
