@@ -90,3 +90,24 @@ def test_the_class_figure_is_laid_out(campaign, monkeypatch, tmp_path):
     # one class only: no figure (the per-class table says it)
     only = [r for r in rows.values() if r['true_fault_class'] in ('none', 'supply_drop')]
     assert figures.plot_by_class(only, {'detection_within_s': 1.0}, tmp_path / 'x.png') is None
+
+
+def test_the_leak_size_figures_draw_the_internal_leaks_only(monkeypatch, tmp_path):
+    """A detected, recovered external leak has a leak size of 0 (no internal leak flow): it is
+    no point of the recovery-vs-leak figure (it was once the other classes counted as
+    detections; on a campaign of every class its legend overflowed the figure)."""
+    from matplotlib.figure import Figure
+
+    from hydro_ftc.campaign import figures
+    drawn = []
+    monkeypatch.setattr(Figure, 'savefig', lambda fig, *a, **kw: drawn.append(fig))
+    base = {'faulty': True, 'detected': True, 'recovery_time_s': 1.5, 'label': 'a'}
+    rows = [dict(base, true_fault_class='internal_leak', max_fault_leak_flow_lpm=2.0),
+            dict(base, true_fault_class='external_leak_a', max_fault_leak_flow_lpm=0.0,
+                 label='b')]
+    assert figures.plot_recovery(rows, ['label'], {'leak': 'max_fault_leak_flow_lpm'},
+                                 tmp_path / 'r.png') == tmp_path / 'r.png'
+    (line,) = drawn[0].axes[0].get_lines()
+    assert [float(x) for x in line.get_xdata()] == [2.0]
+    assert figures.plot_recovery(rows[1:], ['label'], {'leak': 'max_fault_leak_flow_lpm'},
+                                 tmp_path / 'n.png') is None

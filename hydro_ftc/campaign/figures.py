@@ -211,8 +211,10 @@ def plot_smallest_leak(summary: list[dict], fig: dict, path: str | Path) -> Path
 
 def plot_recovery(rows: list[dict], varied: Sequence[str], fig: dict,
                   path: str | Path) -> Path | None:
-    """FTC recovery time vs leak size (runs with recovery_time_s); None without any."""
-    rs = [r for r in rows if r.get('recovery_time_s') is not None and r.get('detected')]
+    """FTC recovery time vs leak size (internal-leak runs with recovery_time_s); None without
+    any."""
+    rs = [r for r in rows if leak_run(r) and r.get('recovery_time_s') is not None
+          and r.get('detected')]
     if not rs:
         return None
     fig_, ax = plt.subplots(figsize=(7, 4.2))
