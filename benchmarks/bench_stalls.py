@@ -10,7 +10,7 @@ at once), fault-free scenario, 8 s; one stall per run. Prints a row per stall le
 per start sample (``A``: I_m rose, ``.``: no alarm), and the count. ``--published-count``: the
 watchdog of main 7906308, which counted published samples, so a stall of the plant itself held
 the last command over the whole stall. A benchmark: nothing is asserted. Measured
-(docs/architecture.md "No decision"): 7906308's rule 21 of 65 plant stalls with an alarm, the
+(docs/notes.md §4 "Hardening, No decision"): 7906308's rule 21 of 65 plant stalls with an alarm, the
 plant's clock 0 of 65 (and 0 of 60 from 1250); ``--failsafe hold`` with the proportional
 hold of 8408267 (``--hold-damping 0``) 17 of 60 from 1250, plant or controller stall alike;
 the damped hold (20 V s/m, the default since) 0 of 60, plant or controller stall.

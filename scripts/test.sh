@@ -10,7 +10,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST
 # Bytecode kept under .venv, never beside the sources: this VM and the CI machine set
 # PYTHONDONTWRITEBYTECODE=1, with which pytest re-rewrites every test module and its plugins'
 # (hypothesis) on every run and each CLI subprocess compiles hydro_ftc again - 4.8 s of CPU
-# per xdist worker's collection instead of 1.9 s (docs/architecture.md "Tests"). With a
+# per xdist worker's collection instead of 1.9 s (docs/notes.md §4 "Tests"). With a
 # prefix the source tree stays free of __pycache__ as before; .venv is rebuilt with it.
 export PYTHONPYCACHEPREFIX="${PYTHONPYCACHEPREFIX:-$root/.venv/pycache}"
 unset PYTHONDONTWRITEBYTECODE
@@ -23,7 +23,7 @@ if [ "$#" -eq 0 ]; then  # the whole suite: lint (ruff.toml), type check (mypy.i
   .venv/bin/python -m pytest -q -m 'not graph' -n auto || status=$?
   # one re-run of a failed graph test (was two until the lost-sample repair waited 3 s for a
   # heartbeat; a second failure fails CI, and every re-run is listed in the summary:
-  # docs/architecture.md "Tests")
+  # docs/notes.md §4 "Tests")
   .venv/bin/python -m pytest -q -m graph --reruns 1 --reruns-delay 5 -rR || status=$?
   exit "$status"
 fi

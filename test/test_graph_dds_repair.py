@@ -1,5 +1,5 @@
 """A reliable sample lost on UDP loopback at the end of a writer's stream is repaired before the
-writer leaves (the graph tests' "tail loss", docs/architecture.md "Tests").
+writer leaves (the graph tests' "tail loss", docs/notes.md §4 "Tests").
 
 The writer of ``benchmarks/bench_reliable_repair.py`` publishes 2000 states in bursts of 200 at
 1 kHz into a reader whose UDP receive buffer is 16 KiB, so every burst, the last one included,

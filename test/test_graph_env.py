@@ -314,7 +314,7 @@ def test_clean_stale_shm_removes_a_killed_participants_files_only(tmp_path):
 def test_profile_gives_every_writer_a_heartbeat_well_inside_the_nodes_ack_wait():
     """A reliable sample lost on loopback is repaired only after a writer HEARTBEAT (Fast DDS
     default period 3 s); the nodes wait 2 s for their acknowledgements at the end of a run, so
-    the project's default DataWriter profile sends one every 100 ms (docs/architecture.md
+    the project's default DataWriter profile sends one every 100 ms (docs/notes.md §4
     "Tests"; benchmarks/bench_reliable_repair.py measures the repair)."""
     import xml.etree.ElementTree as ET
     ns = {'p': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}

@@ -5,7 +5,7 @@ second leak found again within 1 s.
 
 On main 4df4187 `fault clear` was `/plant/clear_fault` + `/detector/clear`: theta_hat still
 compensated the removed leak (1.41e-7), V3 stayed 1e4-2e5 against Vr = 2,000 for ~2 s and the
-flag was back on 4-11 ms after the clear (docs/architecture.md "Repair and acknowledgement")."""
+flag was back on 4-11 ms after the clear (docs/notes.md §4 "Repair and acknowledgement")."""
 import re
 import signal
 import subprocess

@@ -15,7 +15,7 @@ def cpu_placement(spec: Optional[str], mode: str = 'lockstep',
     """Per-process CPU sets from ``--cpus`` (``{name: set of cpu ids}``; empty = no pinning).
 
     ``auto`` (with two or more CPUs allowed; with one nothing is pinned), measured on this
-    2-vCPU VM (docs/architecture.md, "Lockstep speed", "Realtime mode"):
+    2-vCPU VM (docs/notes.md §4, "Lockstep speed", "Realtime mode"):
 
     * lockstep: nothing pinned (the same as ``off``). The loop is serial on the plant <->
       controller round trip; the detector (its flag k-1 is needed only at sample k) and the

@@ -104,7 +104,7 @@ def teardown_hung(name: str, code: int | None, path: str | os.PathLike[str]) -> 
     hung: exit :data:`TEARDOWN_HUNG_EXIT_CODE`, its summary line in the log, and after it the
     dump of :func:`hydro_ftc.ros.spin.teardown`'s watchdog ("Timeout (...)!" and the stack,
     a frame ``in teardown`` among it). Its results are complete; only its DDS teardown (seen:
-    Fast DDS 2.14 participant destruction spinning, docs/architecture.md) did not end."""
+    Fast DDS 2.14 participant destruction spinning, docs/notes.md §4) did not end."""
     tag = SUMMARY_TAGS.get(name)
     if code != TEARDOWN_HUNG_EXIT_CODE or tag is None:
         return False

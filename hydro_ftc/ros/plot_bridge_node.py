@@ -10,7 +10,7 @@ row). Foxglove (foxglove_bridge) and PlotJuggler (ROS2 topic subscriber) then pl
 by name with the layouts of ``docs/layouts``. Publishers: reliable, volatile, keep-last 1000.
 
 The messages are encoded by the project's CDR code and published serialized (no rclpy message
-objects): measured cost in docs/architecture.md ("Plotting"). Ctrl-C / SIGTERM: exit 0.
+objects): measured cost in docs/notes.md §4 ("Plotting"). Ctrl-C / SIGTERM: exit 0.
 """
 from __future__ import annotations
 

@@ -51,7 +51,7 @@ repair command, stops spinning within ``0.5`` s and exits with status
 the failure are dropped (counted as ``dropped``).
 
 Compression: ``zstd`` chunk compression by default (rosbag2's MCAP presets use zstd too);
-``none`` and ``lz4`` on request (docs/architecture.md, "Bag compression", has the figures).
+``none`` and ``lz4`` on request (docs/notes.md §4, "Bag compression", has the figures).
 
 Status: a ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` every ``status_period_s``
 (1 s, steady clock; :class:`hydro_ftc.ros.diagnostics.Updater`), status name
