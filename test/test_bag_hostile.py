@@ -8,7 +8,8 @@ import pytest
 import yaml
 
 from analysis_helpers import write_run
-from hydro_ftc.analysis import analyze, replay
+from hydro_ftc.analysis import analyze
+from hydro_ftc.app import replay
 from hydro_ftc.analysis.trace_from_bag import load_run
 from hydro_ftc.bag import repair
 from hydro_ftc.core.params import load_scenario, with_overrides

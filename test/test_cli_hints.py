@@ -8,7 +8,8 @@ import shutil
 import pytest
 
 from analysis_helpers import write_run
-from hydro_ftc.analysis import analyze, replay
+from hydro_ftc.analysis import analyze
+from hydro_ftc.app import replay
 from hydro_ftc.app import cli, run, simulate
 from hydro_ftc.core.params import load_scenario, with_overrides
 from hydro_ftc.core.simulator import simulate as simulate_core

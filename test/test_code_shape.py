@@ -1,5 +1,6 @@
 """Code-shape checks (issue 15): the long functions stay split, the public functions of the
-finished packages stay annotated, and /diagnostics arrays are built in one place; (issue 33)
+finished packages stay annotated, and /diagnostics arrays are built in one place; (issue 30)
+each layer imports only the layers before it; (issue 33)
 every test function asserts something that can fail (test/assertion_shape.py). Static
 (``ast``), no import of the modules checked."""
 import ast
@@ -129,6 +130,68 @@ def test_every_file_is_read_by_the_one_loader():
     probe = ('yaml.safe_load(text)\nd = json.loads(Path(p).read_text())\n'
              'm = json.loads(msg.data)\nwith open(p) as f:\n    json.load(f)\n')
     assert [f.split()[0] for f in _own_parsers(probe, 'x.py')] == ['x.py:1', 'x.py:2', 'x.py:5']
+
+
+LAYERS = (('core',), ('output',), ('index_page', 'graph_env'), ('bag',), ('analysis',),
+          ('campaign',), ('ros',), ('app', 'docs_tables'))
+"""The packages of hydro_ftc in import order (docs/architecture.md): a module imports only its
+own package and the layers before it - lazy and TYPE_CHECKING imports included."""
+ROS_FREE = ('core', 'output', 'index_page', 'graph_env', 'analysis', 'campaign')
+"""Packages that import no ROS code (rclpy, message packages): analysis never needs rclpy."""
+ROS_MODULES = ('rclpy', 'rosidl_runtime_py', 'rosidl_parser', 'rosgraph_msgs', 'std_msgs',
+               'std_srvs', 'sensor_msgs', 'diagnostic_msgs', 'builtin_interfaces', 'launch',
+               'launch_ros', 'rcl_interfaces')
+
+
+def _imported(text, module):
+    """(line, dotted name) of every import in ``text``, the source of ``module`` (a dotted
+    name such as ``hydro_ftc.analysis.replay``), relative imports resolved."""
+    package = module.split('.')[:-1]
+    out = []
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = package[:len(package) - node.level + 1] if node.level else []
+            if node.module:
+                out.append((node.lineno, '.'.join(base + [node.module])))
+            else:
+                out += [(node.lineno, '.'.join(base + [a.name])) for a in node.names]
+    return out
+
+
+def _layer_breaks(text, module):
+    """The imports of ``module`` that break :data:`LAYERS` or :data:`ROS_FREE`."""
+    rank = {pkg: i for i, layer in enumerate(LAYERS) for pkg in layer}
+    own = module.split('.')[1]
+    found = []
+    for line, name in _imported(text, module):
+        parts = name.split('.')
+        if parts[0] == 'hydro_ftc' and len(parts) > 1 and parts[1] != own:
+            if parts[1] not in rank or rank[parts[1]] >= rank[own]:
+                found.append(f'{module}:{line} imports {name}')
+        elif parts[0] in ROS_MODULES and own in ROS_FREE:
+            found.append(f'{module}:{line} imports {name} (ROS)')
+    return found
+
+
+def test_each_layer_imports_only_the_layers_before_it():
+    """Until issue 30 analysis/replay.py held the bag player: analysis imported app
+    (PublishProgress), ros (qos) and rclpy. The player is ros/bag_player.py now."""
+    found = []
+    for path in sorted((ROOT / 'hydro_ftc').rglob('*.py')):
+        module = '.'.join(path.relative_to(ROOT).with_suffix('').parts)
+        if module.count('.') >= 2 or path.name != '__init__.py':
+            found += _layer_breaks(path.read_text(), module)
+    assert not found, 'import direction (docs/architecture.md, layers): ' + ', '.join(found)
+    probe = ('from ..app.progress import P\nfrom ..ros import qos\nimport rclpy\n'
+             'from . import plots\nfrom ..core import topics\nfrom .. import output\n')
+    assert _layer_breaks(probe, 'hydro_ftc.analysis.replay') == [
+        'hydro_ftc.analysis.replay:1 imports hydro_ftc.app.progress',
+        'hydro_ftc.analysis.replay:2 imports hydro_ftc.ros',
+        'hydro_ftc.analysis.replay:3 imports rclpy (ROS)']
+    assert _layer_breaks('from .graph_env import x\n', 'hydro_ftc.index_page') == [
+        'hydro_ftc.index_page:1 imports hydro_ftc.graph_env']
 
 
 def test_every_test_function_asserts_something_that_can_fail():

@@ -8,8 +8,9 @@ import io
 import pytest
 
 from analysis_helpers import write_run
-from hydro_ftc.analysis import replay
+from hydro_ftc.app import replay as replay_cli
 from hydro_ftc.app.progress import PublishProgress
+from hydro_ftc.ros import bag_player
 from hydro_ftc.core.params import load_scenario, with_overrides
 from hydro_ftc.core.simulator import simulate
 
@@ -78,7 +79,7 @@ def test_quiet_leaves_only_the_closing_line():
     p.finish(10, 1.0)
     assert out.getvalue() == ('hydro-ftc replay: published 10 messages (t = 1.00 of 1.00 s of '
                               'the bag) in 5.0 s\n')
-    assert '--quiet' in replay._parser().format_help()
+    assert '--quiet' in replay_cli._parser().format_help()
 
 
 def test_a_terminal_gets_one_line_rewritten_in_place():
@@ -110,10 +111,10 @@ def test_bag_extent_counts_the_published_topics(bag):
     info = read_metadata_file(str(bag))
     counts = {e['topic_metadata']['name']: e['message_count']
               for e in info['topics_with_message_count']}
-    total, span = replay.bag_extent(bag)
+    total, span = bag_player.bag_extent(bag)
     assert total == sum(counts.values()) and 0.49 <= span <= 0.5
-    assert replay.bag_extent(bag, {'/hydro/state'})[0] == counts['/hydro/state'] == 500
-    assert replay.bag_extent(bag.parent)[0] is None           # no metadata.yaml there
+    assert bag_player.bag_extent(bag, {'/hydro/state'})[0] == counts['/hydro/state'] == 500
+    assert bag_player.bag_extent(bag.parent)[0] is None           # no metadata.yaml there
 
 
 def test_oversize_per_sample_messages_are_left_out_of_a_replay_and_counted():
@@ -123,11 +124,11 @@ def test_oversize_per_sample_messages_are_left_out_of_a_replay_and_counted():
     from hydro_ftc.core import topics
     from hydro_ftc.core.traffic import MAX_MESSAGE_BYTES
     big, small = bytes(MAX_MESSAGE_BYTES + 1), bytes(MAX_MESSAGE_BYTES)
-    assert replay.too_large_to_republish(topics.STATE, big)
-    assert replay.too_large_to_republish('/hydro/log/state', big)     # a lockstep log copy
-    assert not replay.too_large_to_republish(topics.STATE, small)     # at the limit: kept
-    assert not replay.too_large_to_republish('/camera/image', big)    # not a hydro_ftc input
-    assert not replay.too_large_to_republish(topics.RUN_CONFIG, big)
+    assert bag_player.too_large_to_republish(topics.STATE, big)
+    assert bag_player.too_large_to_republish('/hydro/log/state', big)     # a lockstep log copy
+    assert not bag_player.too_large_to_republish(topics.STATE, small)     # at the limit: kept
+    assert not bag_player.too_large_to_republish('/camera/image', big)    # not a hydro_ftc input
+    assert not bag_player.too_large_to_republish(topics.RUN_CONFIG, big)
     p, out, clock = _progress(total=10, span_s=1.0, quiet=True)
     p.start([], 1, 0.0)
     p.finish(8, 1.0, left_out=2)

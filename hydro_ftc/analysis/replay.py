@@ -1,4 +1,4 @@
-"""``hydro-ftc replay``: re-run the detector over a recorded state stream, or publish a bag.
+"""``hydro-ftc replay BAG --set ...``: re-run the detector over a recorded state stream.
 
 Detector replay (no re-simulation, no ROS graph)::
 
@@ -36,42 +36,12 @@ the recorded alarms - to see its effect, simulate. ``detector.*`` keys do not af
 until I_m first rises (the FTC adapts only while I_m = 1), so up to the first detection a
 replay equals a simulation with those settings.
 
-Publishing::
-
-    hydro-ftc replay BAG --publish [--rate R] [--topics T ...] [--wait-s S] [--quiet]
-                                   [--domain-id N | --current-domain]
-
-publishes every recorded message (serialized CDR bytes, ``Publisher.publish(bytes)`` =
-``publish_raw`` in rclpy >= Jazzy) on its topic with the recorded log-time spacing divided by R,
-with publishers of the recorded types and the recorded offered QoS (reliability, durability;
-``/hydro/fault_flag`` always transient local). Ctrl-C stops it cleanly (exit 130). By default it
-publishes on a free domain of its own (reserved with
-:func:`hydro_ftc.graph_env.allocate_domain`, printed on stderr), so that replaying a bag never
-feeds a graph running on this machine by accident (its old samples would be stray traffic to
-that graph, issue 14). ``--domain-id N`` publishes on N; ``--current-domain`` on the current
-``ROS_DOMAIN_ID`` (0 if unset) - into a running monitor or graph on purpose. Localhost discovery
-either way (:mod:`hydro_ftc.graph_env`). The first message goes out once every topic has a
-subscriber (at most ``--wait-s`` S, default 3.5 s: a new participant was found by a running one
-only after more than 2 s in 1 of 2 measured runs - Fast DDS announces a participant again every
-3 s when its first announcements were missed) and :data:`MATCH_SETTLE_S` after the last one was
-seen: a writer sees a subscriber before that reader knows the writer, and a best-effort reader
-drops samples of writers it does not know yet.
-
-Progress on stderr (:class:`hydro_ftc.app.progress.PublishProgress`; ``--quiet``: only the
-closing line): what it waits for (how many topics have a subscriber yet, once a second; at the
-start which have none), then every 2 s (a terminal: a line rewritten every 0.5 s) the messages
-and the recorded time published of the bag's (metadata.yaml), the message rate, the speed
-against the recorded timing and the time left (ETA), and a closing line.
+``hydro-ftc replay --publish`` (the bag player) is ``hydro_ftc/ros/bag_player.py``; the command
+line of both is ``hydro_ftc/app/replay.py``.
 """
 from __future__ import annotations
 
-import argparse
-import json
-import math
-import os
-import signal
 import sys
-import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Mapping, TextIO
 
@@ -83,11 +53,9 @@ from ..core.isolation import IsolationSummary
 from ..core.metrics import MetricsAccumulator, compute_metrics
 from ..core.params import ParameterError, parse_assignment, with_overrides
 from ..core.simulator import scenario_info
-from ..core.topics import FAULT_FLAG, PER_SAMPLE_TOPICS, STATE_RECORD
-from ..core.traffic import MAX_MESSAGE_BYTES
+from ..core.topics import STATE_RECORD
 
 if TYPE_CHECKING:
-    from ..app.progress import PublishProgress
     from ..core.params import Scenario
 
 ALLOWED_GROUPS = ('detector.', 'design.', 'isolation.')
@@ -100,9 +68,6 @@ COMPARED_OUTPUTS = ('i_m', 'no_decision', 'raw_violation', 'fault_class', 'v3', 
 (:func:`outputs_differing`): the flags and the class exactly, V3, Vr, r to 1e-12 relative."""
 FLOAT_RTOL = 1e-12
 MAX_SHOWN_TRANSITIONS = 10
-MATCH_SETTLE_S = 0.5
-"""replay --publish: the first message goes out this long after the last topic's subscriber
-was seen (:func:`publish_bag`)."""
 
 
 def parse_overrides(assignments: list[str]) -> dict[str, Any]:
@@ -463,301 +428,3 @@ def format_result(result: dict[str, Any], out: TextIO | None = None) -> None:
         more = f' (+{len(trans) - MAX_SHOWN_TRANSITIONS} more)' \
             if len(trans) > MAX_SHOWN_TRANSITIONS else ''
         print(f'transitions, {h}: {shown or "none"}{more}', file=out)
-
-
-# --- publishing ---------------------------------------------------------------------------
-
-def topic_qos(profiles: list[dict], topic: str) -> Any:
-    """rclpy QoSProfile for republishing from the bag's offered profiles (list of dicts).
-
-    The per-sample topics offer the graph's liveliness lease (:mod:`hydro_ftc.ros.qos`) whatever
-    the bag recorded, so that a replay feeds hydro_ftc nodes as the graph did (a bag recorded
-    before the lease offered the default, which the nodes never match); every other topic
-    the rosbag2 default."""
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    from ..ros.qos import with_graph_lease
-    profiles = profiles or []
-    reliability = ReliabilityPolicy.RELIABLE
-    if profiles and all(p.get('reliability') == 'best_effort' for p in profiles):
-        reliability = ReliabilityPolicy.BEST_EFFORT
-    latched = topic == FAULT_FLAG or (profiles and all(
-        p.get('durability') == 'transient_local' for p in profiles))
-    depth = max([int(p.get('depth') or 0) for p in profiles] + [1])
-    if latched:
-        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=reliability,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    profile = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=max(depth, 1000),
-                         reliability=reliability, durability=DurabilityPolicy.VOLATILE)
-    if topic in PER_SAMPLE_TOPICS:
-        return with_graph_lease(profile)
-    return profile
-
-
-def bag_topics(bag_dir: str | Path) -> dict[str, tuple[str | None, list[dict]]]:
-    """{topic: (type_name, offered profiles)} from metadata.yaml (empty dict if none)."""
-    from ..bag.metadata import read_metadata_file
-    from ..bag.qos import normalize_profiles
-    info = read_metadata_file(str(bag_dir)) or {}
-    out = {}
-    for entry in info.get('topics_with_message_count') or []:
-        tm = entry.get('topic_metadata') or {}
-        out[tm['name']] = (tm.get('type'), normalize_profiles(tm.get('offered_qos_profiles')))
-    return out
-
-
-def join_environment(domain_id: int | None = None) -> Any:
-    """Localhost discovery; ROS_DOMAIN_ID from ``domain_id``, the environment, else 0."""
-    from ..graph_env import apply_to_current_process
-    if domain_id is not None:
-        os.environ['ROS_DOMAIN_ID'] = str(domain_id)
-    return apply_to_current_process(domain_id=0)
-
-
-def bag_extent(bag_dir: str | Path,
-               topics: set[str] | None = None) -> tuple[int | None, float | None]:
-    """(messages, recorded span in s) of the bag's ``topics`` (all when None) from its
-    metadata.yaml; (None, None) when the bag has none."""
-    from ..bag.metadata import read_metadata_file
-    info = read_metadata_file(str(bag_dir))
-    if not info:
-        return None, None
-    total = 0
-    for entry in info.get('topics_with_message_count') or []:
-        name = (entry.get('topic_metadata') or {}).get('name')
-        if topics is None or name in topics:
-            total += int(entry.get('message_count') or 0)
-    span_ns = (info.get('duration') or {}).get('nanoseconds')
-    return total, (None if span_ns is None else int(span_ns) * 1e-9)
-
-
-def too_large_to_republish(topic: str, data: bytes) -> bool:
-    """Whether ``publish_bag`` leaves a recorded message out: one on a per-sample topic of
-    more than MAX_MESSAGE_BYTES serialized (a stray recorded from the wire - the recorder keeps
-    what reached it, issue 14 case 5). Every hydro_ftc node rejects it as ``oversize``
-    unread, but its transfer alone costs a realtime loop samples (docs/security.md)."""
-    return topic in PER_SAMPLE_TOPICS and len(data) > MAX_MESSAGE_BYTES
-
-
-def publish_bag(bag_dir: str | Path, rate: float = 1.0, topics: list[str] | None = None,
-                wait_s: float = 3.5, linger_s: float = 0.5,
-                progress: PublishProgress | None = None) -> int:
-    """Publish the bag's messages with their recorded timing / ``rate``; returns the count.
-
-    ``progress``: a :class:`hydro_ftc.app.progress.PublishProgress` told about the discovery
-    wait and every message (default: one on stderr). Raises KeyboardInterrupt through to the
-    caller after cleaning up.
-    """
-    import rclpy
-
-    from ..app.progress import PublishProgress
-    from ..bag.reader import message_class, read_messages
-
-    if not rate > 0.0 or not math.isfinite(rate):
-        raise ValueError('--rate must be a positive finite number')
-    meta = bag_topics(bag_dir)
-    wanted = set(topics) if topics else None
-    if progress is None:
-        total, span_s = bag_extent(bag_dir, wanted)
-        progress = PublishProgress(total, span_s, rate)
-    from rclpy.signals import SignalHandlerOptions
-
-    def interrupted(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    # SIGINT (even as a background job) and SIGTERM end the loop as a KeyboardInterrupt in
-    # Python code; rclpy's own handlers would shut the context down under a publish instead
-    # ("publisher's context is invalid", a traceback - issue 27, case 8)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, interrupted)
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node('hydro_replay')
-    publishers = {}
-    count = 0
-    skipped = 0  # too_large_to_republish
-    bag_s = 0.0
-    finished = False
-    try:
-        def publisher(topic: str, type_name: Any) -> Any:
-            pub = publishers.get(topic)
-            if pub is None:
-                t, profiles = meta.get(topic, (type_name, []))
-                pub = publishers[topic] = node.create_publisher(
-                    message_class(t or type_name), topic, topic_qos(profiles, topic))
-            return pub
-
-        for topic, (type_name, _) in meta.items():  # create all first: discovery in parallel
-            if wanted is None or topic in wanted:
-                publisher(topic, type_name)
-        # DDS discovery runs in its own threads: let subscribers match - until every topic
-        # has one, at most wait_s (a bag played to nobody is still published); say so
-        t0 = time.monotonic()
-        deadline = t0 + wait_s
-        next_say = t0
-
-        matched_at: dict[str, float] = {}
-
-        def unmatched() -> list[str]:
-            now = time.monotonic()
-            for t, p in publishers.items():
-                if t not in matched_at and p.get_subscription_count() > 0:
-                    matched_at[t] = now
-            return sorted(t for t in publishers if t not in matched_at)
-
-        while time.monotonic() < deadline and unmatched():
-            now = time.monotonic()
-            if now >= next_say:
-                progress.waiting(len(publishers) - len(unmatched()), len(publishers), now - t0,
-                                 wait_s)
-                next_say = now + 1.0
-            time.sleep(0.02)
-        # the writer sees a subscriber before that reader has matched the writer in its own
-        # discovery pass; a best-effort reader drops what comes from a writer it does not know
-        # yet (measured: a plot bridge lost the first 150 samples under load)
-        missing = unmatched()
-        if matched_at:
-            time.sleep(max(0.0, max(matched_at.values()) + MATCH_SETTLE_S - time.monotonic()))
-        progress.start(missing, len(publishers), time.monotonic() - t0)
-        wall0, log0 = 0.0, None  # set at the first message
-        for m in read_messages(bag_dir, topics=wanted):
-            if log0 is None:
-                log0, wall0 = m.log_time_ns, time.monotonic()
-            bag_s = (m.log_time_ns - log0) * 1e-9
-            delay = wall0 + bag_s / rate - time.monotonic()
-            if delay > 0.0:
-                time.sleep(delay)
-            if too_large_to_republish(m.topic, m.data):
-                skipped += 1
-                continue
-            publisher(m.topic, m.type_name).publish(m.data)
-            count += 1
-            progress.update(count, bag_s)
-        time.sleep(linger_s)  # reliable writers: give late acknowledgements a moment
-        finished = True
-        return count
-    finally:
-        progress.finish(count, bag_s, interrupted=not finished, left_out=skipped)
-        node.destroy_node()
-        rclpy.try_shutdown()
-
-
-# --- command line -------------------------------------------------------------------------
-
-def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog='hydro-ftc replay',
-                                 description='re-run the detector over a bag, or publish it')
-    ap.add_argument('bag')
-    ap.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
-                    help='detector.*, design.* or isolation.* override for the detector replay')
-    ap.add_argument('--params', default=None, help="the run's parameter file "
-                    '(default: params.yaml beside the bag)')
-    ap.add_argument('--json', default=None, help='also write the replay result to this file')
-    ap.add_argument('--out', default=None,
-                    help='detector replay: write replay.json and the what-if figure '
-                         '(what_if.png: V3/Vr and I_m recorded and replayed) into this '
-                         'directory')
-    ap.add_argument('--force', action='store_true',
-                    help='replace an existing --json file or the replay files in --out')
-    ap.add_argument('--publish', action='store_true', help='publish the recorded messages')
-    ap.add_argument('--rate', type=float, default=1.0, help='publish speed factor (2 = 2x)')
-    ap.add_argument('--topics', nargs='+', default=None, help='publish only these topics')
-    ap.add_argument('--quiet', action='store_true',
-                    help='--publish: no progress lines (the closing line stays)')
-    ap.add_argument('--wait-s', type=float, default=3.5,
-                    help='discovery time before the first message is published (s; default '
-                    '3.5: finding a participant took more than 2 s in 1 of 2 measured runs, '
-                    'within the 3 s announcement period): publishing starts once every topic '
-                    'has a subscriber, or after this, and at least 0.5 s after the last '
-                    'subscriber was seen')
-    where = ap.add_mutually_exclusive_group()
-    where.add_argument('--domain-id', type=int, default=None,
-                       help='ROS_DOMAIN_ID to publish on (default: a free one, printed)')
-    where.add_argument('--current-domain', action='store_true',
-                       help='publish on the current ROS_DOMAIN_ID (0 if unset), e.g. into a '
-                            'running monitor or graph, on purpose')
-    return ap
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``hydro-ftc replay``; returns the exit code (0, 2 bad input, 130 interrupted)."""
-    args = _parser().parse_args(argv)
-    if args.publish:
-        if args.set:
-            print('hydro-ftc replay: --publish and --set are exclusive', file=sys.stderr)
-            return 2
-        from .trace_from_bag import resolve_bag
-        try:
-            args.bag = str(resolve_bag(args.bag))  # also a run directory or the .mcap file
-        except FileNotFoundError as exc:
-            print(f'hydro-ftc replay: {exc}', file=sys.stderr)
-            return 2
-        lease = None
-        if args.domain_id is None and not args.current_domain:
-            from ..graph_env import allocate_domain
-            lease = allocate_domain()
-            env = join_environment(lease.domain_id)
-            print(f'hydro-ftc replay: publishing on ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, a free '
-                  'domain of its own (nothing reaches a graph running here by accident); '
-                  f'listen with ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, or pass --current-domain '
-                  'or --domain-id N', file=sys.stderr, flush=True)
-        else:
-            env = join_environment(args.domain_id)
-            print(f'hydro-ftc replay: publishing on ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}',
-                  file=sys.stderr, flush=True)
-        try:
-            from ..app.progress import PublishProgress
-            wanted = set(args.topics) if args.topics else None
-            total, span_s = bag_extent(args.bag, wanted)
-            publish_bag(args.bag, args.rate, args.topics, args.wait_s,
-                        progress=PublishProgress(total, span_s, args.rate, quiet=args.quiet))
-        except ValueError as exc:
-            print(f'hydro-ftc replay: {exc}', file=sys.stderr)
-            return 2
-        except KeyboardInterrupt:
-            print('hydro-ftc replay: interrupted', file=sys.stderr)
-            return 130
-        finally:
-            if lease is not None:
-                lease.release()
-        return 0
-    from ..output import EXIT_OUTPUT, OutputError, Staged, check_output, write_text
-    from .trace_from_bag import BagContentError
-    try:  # refused before the bag is read
-        for target, kind in ((args.json, 'file'), (args.out, 'dir')):
-            if target:
-                check_output(target, kind, [args.bag, args.params], args.force,  # type: ignore
-                             entries=('replay.json', 'what_if.png'))
-    except OutputError as exc:
-        print(f'hydro-ftc replay: {exc}', file=sys.stderr)
-        return EXIT_OUTPUT
-    try:
-        overrides = parse_overrides(args.set)
-        result, run = replay_bag(args.bag, overrides, args.params, envelopes=bool(args.out))
-    except (FileNotFoundError, ParameterError, BagContentError) as exc:
-        print(f'hydro-ftc replay: {exc}', file=sys.stderr)
-        return 2
-    envelopes = result.pop('envelopes', None)
-    result['bag'] = str(run.bag_dir)
-    result['warnings'] = list(run.warnings)
-    for w in run.warnings:
-        print(f'warning: {w}', file=sys.stderr)
-    format_result(result)
-    text = json.dumps(result, indent=2)
-    try:
-        if args.json:
-            write_text(args.json, text, [args.bag, args.params], args.force)
-        if args.out:
-            with Staged(args.out, 'dir', [args.bag, args.params], args.force,
-                        entries=('replay.json', 'what_if.png')) as stage:
-                (stage.path / 'replay.json').write_text(text)
-                plot_what_if({**result, 'envelopes': envelopes}, stage.path / 'what_if.png',
-                             run.scenario.name)
-            print(f'what-if figure: {stage.out / "what_if.png"}', file=sys.stderr)
-    except OutputError as exc:
-        print(f'hydro-ftc replay: {exc}', file=sys.stderr)
-        return EXIT_OUTPUT
-    return 0
-
-
-if __name__ == '__main__':
-    sys.exit(main())

@@ -28,7 +28,7 @@ COMMANDS = {
     'run': ('hydro_ftc.app.run', 'main', 'run a scenario through the real node graph'),
     'analyze': ('hydro_ftc.analysis.analyze', 'main', 'metrics, figures and report of a bag'),
     'compare': ('hydro_ftc.analysis.compare', 'main', 'compare two bags (e.g. NRC vs FTC)'),
-    'replay': ('hydro_ftc.analysis.replay', 'main',
+    'replay': ('hydro_ftc.app.replay', 'main',
                're-run the detector over a bag, or publish a bag'),
     'monitor': ('hydro_ftc.ros.monitor_node', 'main', 'live terminal view of a running graph'),
     'plot-bridge': ('hydro_ftc.ros.plot_bridge_node', 'main',

@@ -237,7 +237,7 @@ class PublishProgress:
     def finish(self, count: int, bag_s: float, interrupted: bool = False,
                left_out: int = 0) -> None:
         """The closing line (also when quiet): what was published, in how long, and how many
-        oversize messages were left out (``hydro_ftc.analysis.replay.too_large_to_republish``)."""
+        oversize messages were left out (``hydro_ftc.ros.bag_player.too_large_to_republish``)."""
         from ..core.traffic import MAX_MESSAGE_BYTES
         wall = self.clock() - self.t0 if self.t0 is not None else 0.0
         how = 'interrupted after publishing' if interrupted else 'published'
