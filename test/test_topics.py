@@ -1,33 +1,51 @@
-"""hydro_ftc/core/topics.py: the one schema of the per-sample records."""
-import ast
-from pathlib import Path
+"""hydro_ftc/core/topics.py: the one schema of the per-sample records. Each record is declared
+once, as a NamedTuple class; the record type's fields, the layouts, the trace and the docs
+table derive from it (until issue 30 a second copy of every class, for the type checker, was
+held equal to the field lists by a test)."""
+from typing import NamedTuple
+
+import pytest
 
 from hydro_ftc.core import topics
 
-TOPICS_PY = Path(topics.__file__)
+
+class _Good(NamedTuple):
+    """A record."""
+
+    sample: float
+    t_s: float
+    y_m: float
 
 
-def _type_checking_classes():
-    """``{class name: [(field, annotation), ...]}`` of the NamedTuples in topics.py's
-    ``if TYPE_CHECKING:`` block (what mypy sees instead of the classes made at run time)."""
-    tree = ast.parse(TOPICS_PY.read_text(encoding='utf-8'))
-    block = next(node for node in tree.body if isinstance(node, ast.If)
-                 and isinstance(node.test, ast.Name) and node.test.id == 'TYPE_CHECKING'
-                 and any(isinstance(b, ast.ClassDef) for b in node.body))
-    return {cls.name: [(a.target.id, ast.unparse(a.annotation)) for a in cls.body
-                       if isinstance(a, ast.AnnAssign)]
-            for cls in block.body if isinstance(cls, ast.ClassDef)}
+class _NoKey(NamedTuple):
+    t_s: float
+    sample: float
 
 
-def test_record_types_of_the_type_checker_equal_the_schema():
-    """Each record class mypy checks against has the schema's fields in the schema's order,
-    all floats, and there is one for every record (a field added to the schema and not to the
-    type checker's class, or the other way round, fails here)."""
-    seen = _type_checking_classes()
-    expected = {type(rec.record(*([0.0] * len(rec.fields)))).__name__: rec
-                for rec in topics.RECORDS}
-    assert set(seen) == set(expected)
-    for name, rec in expected.items():
-        assert [f for f, _ in seen[name]] == list(rec.fields), name
-        assert {a for _, a in seen[name]} == {'float'}, name
-        assert getattr(topics, name) is rec.record  # the run-time class of the same name
+class _IntField(NamedTuple):
+    sample: float
+    t_s: float
+    count: int
+
+
+def test_a_record_type_takes_its_fields_and_description_from_its_class():
+    rec = topics.RecordType('x', '/x', _Good)
+    assert rec.fields == ('sample', 't_s', 'y_m') and rec.values_fields == ('y_m',)
+    assert rec.record is _Good and rec.doc == 'A record.' and rec.index('y_m') == 2
+    assert topics.STATE_RECORD.record is topics.StateRecord
+    assert topics.STATE_FIELDS == topics.StateRecord._fields
+
+
+def test_a_record_class_without_the_key_or_with_a_non_float_field_is_refused():
+    with pytest.raises(ValueError, match=r"^bad: fields must start with \('sample', 't_s'\)"):
+        topics.RecordType('bad', '/bad', _NoKey)
+    with pytest.raises(ValueError, match="^ints: field 'count' is int; every field is a float"):
+        topics.RecordType('ints', '/ints', _IntField)
+
+
+def test_every_record_class_is_a_module_level_name_of_topics():
+    """numba's on-disk cache pickles the record classes by module and name."""
+    for rec in topics.RECORDS:
+        cls = rec.record
+        assert cls.__module__ == 'hydro_ftc.core.topics'
+        assert getattr(topics, cls.__name__) is cls, rec.name

@@ -1,11 +1,13 @@
 """The one sample schema: topic names, record types and their fields (no ROS import).
 
-Every per-sample quantity of a run is named exactly once, here, in a :class:`RecordType`:
-its topic, its fields (with SI units in the names) and whether it travels batched. From these
-field lists everything else is generated: the message layouts (``hydro_ftc.ros.messages``),
-the simulator's trace and the bag join (:data:`TRACE_FIELDS`, :data:`TRACE_SOURCES`), the
-typed records the closed-loop engine passes around (``RecordType.record``, a NamedTuple
-class) - so no code reads a field by position.
+Every per-sample quantity of a run is named exactly once, here, as a field of a record's
+NamedTuple class (:class:`StateRecord`, ...: its fields in order, SI units in the names, every
+value a float; its docstring the description); a :class:`RecordType` adds the topic and
+whether it travels batched. From these classes everything else is derived: the fields of each
+record type, the message layouts (``hydro_ftc.ros.messages``), the simulator's trace and the
+bag join (:data:`TRACE_FIELDS`, :data:`TRACE_SOURCES`), the docs table
+(``hydro_ftc.docs_tables``); the engine passes the classes' instances around - so no code reads
+a field by position.
 
 Per-sample data travel as ``std_msgs/Float64MultiArray`` with a self-describing layout, one of
 two (``hydro_ftc.ros.messages`` packs and unpacks both):
@@ -32,32 +34,38 @@ way. Booleans (``i_m``, ``raw_violation``, ``ftc_active``, ``failsafe``) are 0.0
 """
 from __future__ import annotations
 
-from collections import namedtuple
-from typing import TYPE_CHECKING, Any, Dict, Sequence, Tuple
+from typing import Any, Dict, NamedTuple, Sequence, Tuple, get_type_hints
 
 KEY_FIELDS = ('sample', 't_s')
 """The join key every record starts with."""
 
 
 class RecordType:
-    """One per-sample record: ``name``, ``topic``, ``fields`` (key fields first), ``batched``.
+    """One per-sample record on the wire: ``name``, ``topic``, ``batched`` and its ``record``
+    class, the one declaration of its fields (a NamedTuple of floats, the key fields first,
+    its docstring the description ``doc``); ``fields`` are that class's fields in order;
+    ``index(name)`` the position of a field (KeyError listing the fields otherwise).
 
-    ``record`` is a NamedTuple class of the fields (``rec.y_m``, ``rec._asdict()``), built
-    once; ``index(name)`` the position of a field (KeyError listing the fields otherwise).
+    Raises ValueError naming the record when the class does not start with :data:`KEY_FIELDS`
+    or has a field that is not a float (the layouts carry float64 only).
     """
 
-    def __init__(self, name: str, topic: str, fields: Tuple[str, ...], doc: str,
-                 batched: bool = False) -> None:
-        if tuple(fields[:2]) != KEY_FIELDS:
-            raise ValueError(f'{name}: fields must start with {KEY_FIELDS}')
+    def __init__(self, name: str, topic: str, record: Any, batched: bool = False) -> None:
+        fields = tuple(record._fields)
+        if fields[:2] != KEY_FIELDS:
+            raise ValueError(f'{name}: fields must start with {KEY_FIELDS}, not {fields[:2]}')
+        kinds = get_type_hints(record)
+        wrong = [f for f in fields if kinds.get(f) is not float]
+        if wrong:
+            kind = getattr(kinds.get(wrong[0]), '__name__', kinds.get(wrong[0]))
+            raise ValueError(f'{name}: field {wrong[0]!r} is {kind}; every field is a float '
+                             '(booleans 0.0 / 1.0)')
         self.name = name
         self.topic = topic
-        self.fields = tuple(fields)
-        self.doc = doc
+        self.record = record
+        self.fields: Tuple[str, ...] = fields
+        self.doc = ' '.join((record.__doc__ or '').split())
         self.batched = batched
-        # a class made at run time: Any to the type checker (its fields are checked here)
-        self.record: Any = namedtuple(  # type: ignore[misc]
-            name.title().replace('_', '') + 'Record', self.fields)
 
     def index(self, field: str) -> int:
         """Position of ``field`` (raises KeyError with the allowed names)."""
@@ -72,135 +80,117 @@ class RecordType:
         return f'RecordType({self.name!r}, {self.topic!r})'
 
 
-STATE_RECORD = RecordType(
-    'state', '/hydro/state',
-    ('sample', 't_s', 'y_m', 'v_mps', 'a_mps2', 'p1_pa', 'p2_pa', 'xv_a',
-     'held_command_sample'),
-    'Measured plant state x_k at sample k (plant -> controller, detector), and the sample of '
-    'the controller command the plant held over the preceding period [t_k-1, t_k): k-1 in the '
-    'closed loop of the design, older when the command came late, -1 when none was held (k = 0, '
-    'the command watchdog\'s fail-safe) - the detector\'s evidence for "no decision".')
-COMMAND_RECORD = RecordType(
-    'command', '/hydro/command', ('sample', 't_s', 'u_v'),
-    'Valve command u_k (saturated) computed from the state of sample k (controller -> plant).')
-DETECTOR_STATUS_RECORD = RecordType(
-    'detector_status', '/hydro/detector_status',
-    ('sample', 't_s', 'v3', 'vr', 'i_m', 'residual', 'raw_violation', 'no_decision',
-     'fault_class'),
-    'Detector at sample k: V3 (39), Vr (42), flag I_m (45), residual r (46), bare V3 > Vr, '
-    'whether the sample was "no decision" (outside the loop\'s design envelope or in the '
-    'hold-off after it), and the isolated fault class (code = index of '
-    'hydro_ftc.core.isolation.CLASSES, 0 = none; its evidence is on /hydro/fault_class).')
-CONTROLLER_STATUS_RECORD = RecordType(
-    'controller_status', '/hydro/controller_status',
-    ('sample', 't_s', 'y_ref_m', 'theta_hat', 'leak_lpm_est', 'z1_m', 'z2_mps', 'z3_n',
-     'u_unsat_v', 'ftc_active'),
-    'Controller internals at sample k: reference x_1d(t_k), estimate of C_t (47) and its leak '
-    'flow, errors z1..z3 (24)-(26), u of (34) before saturation, adaptation active.',
-    batched=True)
-PLANT_TRUTH_RECORD = RecordType(
-    'plant_truth', '/hydro/plant_truth',
-    ('sample', 't_s', 'q_leak_lpm', 'fault_leak_lpm', 'ct_true', 'mu_true', 't_f_s', 'eta',
-     'u_applied_v', 'failsafe', 'y_true_m', 'v_true_mps', 'p1_true_pa', 'p2_true_pa',
-     'ext_leak_a_lpm', 'ext_leak_b_lpm', 'ext_leak_a_ct', 'ext_leak_b_ct', 'supply_drop_pa',
-     'p1_bias_pa', 'p2_bias_pa', 'friction_scale', 'valve_gain_scale'),
-    'Ground truth at sample k as the plant applied it: total leak q_leak (11) and its fault part '
-    'eta C_t sqrt|P_L| sgn P_L in L/min, the fault C_t, mu and onset T_f in force (a live '
-    'injection records the onset the plant applied), eta (12), the valve input actually held '
-    'over the preceding period [t_k-1, t_k) (0 for k = 0) and whether that input was the '
-    'command watchdog\'s fail-safe command (1.0) or the controller\'s (0.0); and the true '
-    'position, velocity and pressures (what /hydro/state carries is the measurement, '
-    ':mod:`hydro_ftc.core.sensors`); the external leak flows out of chamber 1 / 2 in L/min and '
-    'the other fault classes in force (issue 17, :mod:`hydro_ftc.core.plant`; their onset is '
-    't_f_s and their profile eta too).',
-    batched=True)
+class StateRecord(NamedTuple):
+    """Measured plant state x_k at sample k (plant -> controller, detector), and the sample of
+    the controller command the plant held over the preceding period [t_k-1, t_k): k-1 in the
+    closed loop of the design, older when the command came late, -1 when none was held (k = 0,
+    the command watchdog's fail-safe) - the detector's evidence for "no decision"."""
 
-# the record classes by name, at module level (numba's on-disk cache pickles them by name)
-if TYPE_CHECKING:
-    # The type checker's view of the classes made at run time from the field lists above:
-    # the same fields, in the same order (test_topics.py::test_record_types_of_the_type_checker_
-    # equal_the_schema holds them to it), every value a float (booleans 0.0 / 1.0).
-    from typing import NamedTuple
+    sample: float
+    t_s: float
+    y_m: float
+    v_mps: float
+    a_mps2: float
+    p1_pa: float
+    p2_pa: float
+    xv_a: float
+    held_command_sample: float
 
-    class StateRecord(NamedTuple):
-        """state record (:data:`STATE_RECORD`)."""
 
-        sample: float
-        t_s: float
-        y_m: float
-        v_mps: float
-        a_mps2: float
-        p1_pa: float
-        p2_pa: float
-        xv_a: float
-        held_command_sample: float
+STATE_RECORD = RecordType('state', '/hydro/state', StateRecord)
 
-    class CommandRecord(NamedTuple):
-        """command record (:data:`COMMAND_RECORD`)."""
 
-        sample: float
-        t_s: float
-        u_v: float
+class CommandRecord(NamedTuple):
+    """Valve command u_k (saturated) computed from the state of sample k (controller -> plant)."""
 
-    class DetectorStatusRecord(NamedTuple):
-        """detector_status record (:data:`DETECTOR_STATUS_RECORD`)."""
+    sample: float
+    t_s: float
+    u_v: float
 
-        sample: float
-        t_s: float
-        v3: float
-        vr: float
-        i_m: float
-        residual: float
-        raw_violation: float
-        no_decision: float
-        fault_class: float
 
-    class ControllerStatusRecord(NamedTuple):
-        """controller_status record (:data:`CONTROLLER_STATUS_RECORD`)."""
+COMMAND_RECORD = RecordType('command', '/hydro/command', CommandRecord)
 
-        sample: float
-        t_s: float
-        y_ref_m: float
-        theta_hat: float
-        leak_lpm_est: float
-        z1_m: float
-        z2_mps: float
-        z3_n: float
-        u_unsat_v: float
-        ftc_active: float
 
-    class PlantTruthRecord(NamedTuple):
-        """plant_truth record (:data:`PLANT_TRUTH_RECORD`)."""
+class DetectorStatusRecord(NamedTuple):
+    """Detector at sample k: V3 (39), Vr (42), flag I_m (45), residual r (46), bare V3 > Vr,
+    whether the sample was "no decision" (outside the loop's design envelope or in the hold-off
+    after it), and the isolated fault class (code = index of hydro_ftc.core.isolation.CLASSES,
+    0 = none; its evidence is on /hydro/fault_class)."""
 
-        sample: float
-        t_s: float
-        q_leak_lpm: float
-        fault_leak_lpm: float
-        ct_true: float
-        mu_true: float
-        t_f_s: float
-        eta: float
-        u_applied_v: float
-        failsafe: float
-        y_true_m: float
-        v_true_mps: float
-        p1_true_pa: float
-        p2_true_pa: float
-        ext_leak_a_lpm: float
-        ext_leak_b_lpm: float
-        ext_leak_a_ct: float
-        ext_leak_b_ct: float
-        supply_drop_pa: float
-        p1_bias_pa: float
-        p2_bias_pa: float
-        friction_scale: float
-        valve_gain_scale: float
-else:
-    StateRecord = STATE_RECORD.record
-    CommandRecord = COMMAND_RECORD.record
-    DetectorStatusRecord = DETECTOR_STATUS_RECORD.record
-    ControllerStatusRecord = CONTROLLER_STATUS_RECORD.record
-    PlantTruthRecord = PLANT_TRUTH_RECORD.record
+    sample: float
+    t_s: float
+    v3: float
+    vr: float
+    i_m: float
+    residual: float
+    raw_violation: float
+    no_decision: float
+    fault_class: float
+
+
+DETECTOR_STATUS_RECORD = RecordType('detector_status', '/hydro/detector_status',
+                                    DetectorStatusRecord)
+
+
+class ControllerStatusRecord(NamedTuple):
+    """Controller internals at sample k: reference x_1d(t_k), estimate of C_t (47) and its leak
+    flow, errors z1..z3 (24)-(26), u of (34) before saturation, adaptation active."""
+
+    sample: float
+    t_s: float
+    y_ref_m: float
+    theta_hat: float
+    leak_lpm_est: float
+    z1_m: float
+    z2_mps: float
+    z3_n: float
+    u_unsat_v: float
+    ftc_active: float
+
+
+CONTROLLER_STATUS_RECORD = RecordType('controller_status', '/hydro/controller_status',
+                                      ControllerStatusRecord, batched=True)
+
+
+class PlantTruthRecord(NamedTuple):
+    """Ground truth at sample k as the plant applied it: total leak q_leak (11) and its fault
+    part eta C_t sqrt|P_L| sgn P_L in L/min, the fault C_t, mu and onset T_f in force (a live
+    injection records the onset the plant applied), eta (12), the valve input actually held
+    over the preceding period [t_k-1, t_k) (0 for k = 0) and whether that input was the command
+    watchdog's fail-safe command (1.0) or the controller's (0.0); and the true position,
+    velocity and pressures (what /hydro/state carries is the measurement,
+    :mod:`hydro_ftc.core.sensors`); the external leak flows out of chamber 1 / 2 in L/min and
+    the other fault classes in force (issue 17, :mod:`hydro_ftc.core.plant`; their onset is
+    t_f_s and their profile eta too)."""
+
+    sample: float
+    t_s: float
+    q_leak_lpm: float
+    fault_leak_lpm: float
+    ct_true: float
+    mu_true: float
+    t_f_s: float
+    eta: float
+    u_applied_v: float
+    failsafe: float
+    y_true_m: float
+    v_true_mps: float
+    p1_true_pa: float
+    p2_true_pa: float
+    ext_leak_a_lpm: float
+    ext_leak_b_lpm: float
+    ext_leak_a_ct: float
+    ext_leak_b_ct: float
+    supply_drop_pa: float
+    p1_bias_pa: float
+    p2_bias_pa: float
+    friction_scale: float
+    valve_gain_scale: float
+
+
+PLANT_TRUTH_RECORD = RecordType('plant_truth', '/hydro/plant_truth', PlantTruthRecord,
+                                batched=True)
+
 
 RECORDS = (STATE_RECORD, COMMAND_RECORD, CONTROLLER_STATUS_RECORD, DETECTOR_STATUS_RECORD,
            PLANT_TRUTH_RECORD)
