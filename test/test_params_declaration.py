@@ -8,7 +8,8 @@ import pytest
 from rclpy.parameter import Parameter
 
 from hydro_ftc.core import params as core
-from hydro_ftc.core.params import (GROUP_CLASSES, SPECS, DetectorParams, ParameterError,
+from hydro_ftc.core.params import (GROUP_CLASSES, NODE_SPECS, SPECS, DetectorParams,
+                                   ParameterError,
                                    defaults_file, load_scenario, package_root, parse_assignment,
                                    read_ros_parameters)
 from hydro_ftc.ros import params as ros_params
@@ -74,6 +75,24 @@ def test_writable_and_descriptors_follow_the_declared_live_flag():
     for key in ('fault.ct', 'plant.m_kg'):
         d = ros_params.descriptor(SPECS[key], read_only=key not in live)
         assert d.read_only is (key not in live)
+
+
+MAX_DESCRIPTION = 160
+"""Characters of a declared description (the descriptor adds the unit and the range)."""
+
+
+def test_every_ros_description_is_one_short_statement_with_unit_and_range():
+    """What ``ros2 param describe`` shows: the description - at most MAX_DESCRIPTION characters,
+    no document reference (the why goes to docs) - then the unit and the allowed range. Until
+    issue 30 seven read as essays (command_timeout_s 232 characters, failsafe_hold_damping_vspm
+    a measurement story citing docs/architecture.md)."""
+    every = {**SPECS, **NODE_SPECS}
+    essays = {k: len(s.description) for k, s in every.items()
+              if len(s.description) > MAX_DESCRIPTION or 'docs/' in s.description}
+    assert essays == {}
+    spec = NODE_SPECS['command_timeout_s']
+    d = ros_params.descriptor(spec, read_only=True)
+    assert d.description == f'{spec.description} [s]; allowed: {spec.range_text()}'
 
 
 @pytest.mark.parametrize('key, name', [

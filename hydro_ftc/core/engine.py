@@ -134,14 +134,13 @@ def check_window(rtype: topics.RecordType, k: int, lo: int, hi: int) -> None:
 
 # --- the command watchdog's fail-safe law ---------------------------------------------------
 class FailSafe:
-    """What the plant applies while no valid command arrives (``mode``: zero | hold).
+    """The valve command the plant holds while no valid command arrives (``mode``: zero | hold).
 
-    ``zero``: u = 0 V, the spool centred (the actuator stops, drifting only with the leak and
-    the load). ``hold``: u = sat(-k_p (y - y_trip) - k_d v), a damped position hold at the
-    position where the watchdog tripped (``gain_vpm`` V/m, ``damping_vspm`` V s/m), which also
-    fights a leak. Without damping (k_d = 0) the 500 V/m hold rang after stalls of 0.2-0.35 s,
-    the law saturated after the release and I_m rose in 34 of 48 fault-free runs; with 20 V s/m
-    none (docs/architecture.md "No decision", ``benchmarks/bench_stalls.py --failsafe hold``).
+    ``zero``: u = 0 V (spool centred). ``hold``: u = -k_p (y - y_trip) - k_d v, a damped
+    position hold at the position of the last :meth:`trip` (k_p = ``gain_vpm`` V/m, k_d =
+    ``damping_vspm`` V s/m; the plant saturates it like any command); 0 V before any trip.
+    ValueError for a ``mode`` outside :attr:`MODES`. Why the hold is damped: docs/notes.md §4
+    ("Hardening").
     """
 
     MODES = ('zero', 'hold')
@@ -166,19 +165,16 @@ class FailSafe:
         return -self.gain_vpm * (y_m - self.y_trip_m) - self.damping_vspm * v_mps
 
 
-
 class CommandWatchdog:
     """The plant's command watchdog (realtime): once ``timeout_samples`` control periods in a
     row were integrated without a valid command arriving, the plant holds the fail-safe command
     (:class:`FailSafe`) instead of the last command; the next valid command releases it.
 
     It runs on the plant's own clock - the periods it integrates - as a valve driver's watchdog
-    does, so it cannot tell (and need not) whether the controller stalled or the plant did: a
-    tick that integrates many periods at once (the plant process itself stalled) holds the last
-    command for the periods left before the timeout and the fail-safe for the rest, instead of
-    running the actuator open loop on a stale command for the whole stall (issue 14: a 0.35 s
-    plant stall at 1.1 m/s ran the rod 0.35 m off and ended in a false alarm after the
-    hold-off). In a tick of one period this is the count of unanswered published samples.
+    does: a tick that integrates many periods at once (the plant process itself stalled) holds
+    the last command for the periods left before the timeout and the fail-safe for the rest
+    (why: docs/notes.md §4, "Hardening"). In a tick of one period this is the count of
+    unanswered published samples.
     Per tick: :meth:`advance` integrates the elapsed periods (True: it tripped in them);
     :meth:`answered` on each valid command (True: that released the fail-safe).
     """

@@ -233,8 +233,7 @@ SPECS = {s.name: s for s in [
     _nonneg('plant.fe_step_t_s', 0.0, 's', 'time of the external force step'),
     _s('plant.friction_model', 'stribeck', ('stribeck', 'karnopp'),
        'stribeck: (2)-(3) with sgn regularised as tanh(v/friction_reg_mps); karnopp: (2)-(3) '
-       'outside a stick band |v| < karnopp_velocity_mps, inside it the static friction '
-       'balances the net force up to f_s (stick-slip, no regularisation)'),
+       'with a stick band |v| < karnopp_velocity_mps (stick-slip)'),
     _pos('plant.karnopp_velocity_mps', 1.0e-4, 'm/s', 'karnopp: half-width of the stick band',
          hi=0.1),
     _pos('plant.orifice_reg_pa', 1.0e4, 'Pa',
@@ -293,10 +292,8 @@ SPECS = {s.name: s for s in [
        'nrc: theta_hat = 0 always (34); ftc: adaptation (47) while I_m = 1',
        label='controller (nrc / ftc)'),
     _s('design.adapt_on', 'internal_leak', ('internal_leak', 'detection'),
-       'ftc policy (docs/isolation.md): internal_leak = (47) runs while I_m = 1 and the '
-       'isolation names an internal leak, nothing yet or unknown (undecided), theta_hat held '
-       'for any other class; '
-       'detection = (47) as in the paper, whatever the cause',
+       'ftc: when (47) adapts while I_m = 1; internal_leak: while the isolation names an '
+       'internal leak or is undecided; detection: always, as in the paper',
        label='FTC adapts on'),
     # --- Detector: eqs (39), (42), (45), (46) ---------------------------------------------
     _nonneg('detector.persistence_s', 0.0, 's',
@@ -307,8 +304,8 @@ SPECS = {s.name: s for s in [
     _f('detector.warn_ratio', 0.8, 0.0, 1.0, '', 'diagnostics WARN when V3/Vr exceeds this',
        lo_open=True, live=True, label='detector WARN ratio V3/Vr'),
     _nonneg('detector.gap_holdoff_s', 0.1, 's',
-            'after a gap in the received samples (a stall: the loop ran open), make no decision '
-            'for this long (I_m keeps its value, violations are not counted); 0 = off', hi=10.0,
+            'after a sample outside the design envelope, no decision (I_m held, violations not '
+            'counted) until this long has passed with every sample inside; 0 = off', hi=10.0,
             live=True, label='detector gap hold-off'),
     # --- Isolation stage (issue 17, hydro_ftc/core/isolation.py, docs/isolation.md) --------
     # Read-only on the detector (its state - the filters and the weighted sums - is built for
@@ -392,8 +389,8 @@ SPECS = {s.name: s for s in [
     _f('sensor.bias_p1_pa', 0.0, unit='Pa', description='constant bias on P1'),
     _f('sensor.bias_p2_pa', 0.0, unit='Pa', description='constant bias on P2'),
     _s('sensor.velocity', 'measured', ('measured', 'estimated'),
-       'measured: v and a from their own (noisy) sensors; estimated: from the measured '
-       'position by backward differences through a first-order low-pass (filter_cutoff_hz)'),
+       'measured: v and a from their own sensors; estimated: backward differences of the '
+       'measured position through a first-order low-pass (filter_cutoff_hz)'),
     _pos('sensor.filter_cutoff_hz', 200.0, 'Hz', 'estimated: cutoff of the first-order '
          'low-pass on each difference quotient', hi=1e5),
     # --- Design-model mismatch: the controller/detector model differs from the plant ----
@@ -414,8 +411,8 @@ GROUPS = ('plant', 'fault', 'design', 'detector', 'isolation', 'trajectory', 'se
 
 NODE_SPECS = {s.name: s for s in [
     Spec('mode', 'str', choices=('lockstep', 'realtime'), default='realtime', description=(
-        'lockstep: the plant waits for the command of every sample (simulated time, as fast '
-        'as possible, deterministic); realtime: the plant ticks from a 1/T wall-clock timer')),
+        'lockstep: the plant waits for the command of every sample (simulated time, '
+        'deterministic); realtime: the plant ticks from a 1/T wall-clock timer')),
     Spec('observers', 'str', default='', description=(
         'comma-separated node names (e.g. recorder) that must be subscribed to every '
         'per-sample output topic before a node starts its part of the run; "" = none')),
@@ -427,20 +424,18 @@ NODE_SPECS = {s.name: s for s in [
     Spec('rt_priority', 'int', 0, 99, default=10, description=(
         'realtime mode: SCHED_FIFO priority tried at start-up (0 = do not try)')),
     Spec('rt_cpu_latency_us', 'int', -1, 1_000_000, unit='us', default=0, description=(
-        'realtime mode: hold a PM QoS CPU wake-up latency request (/dev/cpu_dma_latency) of '
-        'this many microseconds while the node runs, so that idle CPUs do not halt (in a VM '
-        'a halted vCPU took 0.1-3 ms to wake for a 1 ms tick); -1 = no request')),
+        'realtime mode: CPU wake-up latency request (/dev/cpu_dma_latency) held while the '
+        'node runs, so that idle CPUs do not halt; -1 = no request')),
     Spec('batch', 'int', 1, 1000, default=DEFAULT_BATCH, description=(
         'rows per message of /hydro/plant_truth (plant) and /hydro/controller_status '
         '(controller); the last message of a run holds the remaining rows')),
     Spec('continuous', 'bool', default=True, description=(
-        'true: run until stopped (Ctrl-C), ignoring sim.duration_s (the paper trajectory is '
-        'periodic); false: end the run after sim.duration_s (hydro-ftc run sets false)')),
+        'true: run until stopped (Ctrl-C), ignoring sim.duration_s; false: end the run after '
+        'sim.duration_s (hydro-ftc run sets false)')),
     Spec('command_timeout_s', 'float', 0.0, 10.0, lo_open=True, unit='s', default=0.02,
          description=(
-             'plant, realtime: when the controller has answered none of the samples published '
-             'over this long, the command watchdog applies the fail-safe valve command (ERROR '
-             'on /diagnostics, /hydro/plant_failsafe true) until valid commands resume')),
+             'plant, realtime: hold the fail-safe valve command once no valid command arrived '
+             'for this long (ERROR on /diagnostics), until commands resume')),
     Spec('failsafe', 'str', choices=('zero', 'hold'), default='zero', description=(
         'plant fail-safe valve command: zero = 0 V (spool centred); hold = damped position '
         'hold at the position where the watchdog tripped')),
@@ -449,9 +444,8 @@ NODE_SPECS = {s.name: s for s in [
          'hold'),
     Spec('failsafe_hold_damping_vspm', 'float', 0.0, 1.0e5, unit='V s/m', default=20.0,
          label='failsafe hold damping', description=(
-             'plant, failsafe = hold: velocity damping of the position hold, u = -k_p (y - '
-             'y_trip) - k_d v; 0 = proportional only, which rings after a long stall and ended '
-             'in false alarms (docs/architecture.md "No decision")')),
+             'plant, failsafe = hold: velocity damping k_d of the position hold u = -k_p (y - '
+             'y_trip) - k_d v; 0 = proportional only (rings after long stalls)')),
     Spec('lockstep_timeout_s', 'float', 0.0, 3600.0, lo_open=True, unit='s', default=10.0,
          description=('lockstep: end the run with an error (exit 1) when a sample stalls this '
                       'long (no command from the controller, or no state from the plant)')),

@@ -221,10 +221,11 @@ class ParameterGuard:
     ``on_change(changed: dict)`` (optional) runs after a successful set with the new values of
     the changed hydro_ftc parameters (as a post-set callback, so rclpy has stored them).
 
-    A set costs a few microseconds of checks: the changed values against their specs and
+    A set checks the changed values against their specs and
     :func:`~hydro_ftc.core.params.check_relations` on the node's flat values (the other groups
-    at their declared defaults); no file is read and no scenario rebuilt (a set used to re-read
-    config/hydro_ftc.yaml, 8 ms = 8 ticks of the 1 kHz loop; benchmarks/bench_params.py).
+    at their declared defaults); it reads no file and rebuilds no scenario
+    (``benchmarks/bench_params.py`` measures it). A rejected set keeps the old values and
+    returns the ParameterError text as the reason.
     """
 
     def __init__(self, node: Any, node_name: str,
@@ -238,8 +239,8 @@ class ParameterGuard:
         self._log_queue: List[str] = []
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._post_set)
-        # rclpy's logger looks up its caller's source line (inspect): ~0.4 ms per call, so the
-        # messages of a set are written from this timer, not inside the set (see log()).
+        # rclpy's logger inspects its caller's frame (slow), so the messages of a set are
+        # written from this timer, not inside the set (see log()).
         node.create_timer(LOG_FLUSH_PERIOD_S, self.flush_log,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
 

@@ -229,10 +229,8 @@ class RecorderNode(Node):
                 floating_point_range=[FloatingPointRange(from_value=0.01, to_value=10.0,
                                                          step=0.0)])
         declare('sim_time_from_clock', False, 'Log times = the simulated time the recorded '
-                'data carry (a per-sample record its own t_s, /clock its time, anything else '
-                'the latest of those so far) without rclpy\'s TimeSource, which would '
-                'subscribe /clock a second time (one more DDS delivery and callback per clock '
-                'tick). Needs /clock or the per-sample topics among the recorded topics.')
+                'data carry (a record its own t_s, /clock its time, else the latest so far); '
+                'needs /clock or the per-sample topics among the recorded topics.')
         declare('status_period_s', 1.0, 'Period in s of the status on /diagnostics.',
                 floating_point_range=[FloatingPointRange(from_value=0.1, to_value=60.0,
                                                          step=0.0)])
