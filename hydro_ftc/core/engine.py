@@ -40,7 +40,7 @@ periods the plant integrates - the controller fell silent or the plant itself st
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import fields as dataclass_fields, replace
 from typing import (TYPE_CHECKING, Any, Callable, Dict, Iterator, List, NamedTuple, Optional,
                     Sequence, Tuple)
 
@@ -70,9 +70,10 @@ ControllerStatusRecord = topics.ControllerStatusRecord
 DetectorStatusRecord = topics.DetectorStatusRecord
 PlantTruthRecord = topics.PlantTruthRecord
 
-FAULT_CLASS_FIELDS = ('ext_leak_a_ct', 'ext_leak_b_ct', 'supply_drop_pa', 'p1_bias_pa',
-                      'p2_bias_pa', 'friction_scale', 'valve_gain_scale')
-"""The fault classes besides C_t (``fault.<name>``, issue 17), settable live."""
+FAULT_CLASS_FIELDS = tuple(f.name for f in dataclass_fields(FaultParams)
+                           if f.name not in ('ct', 'mu', 't_f_s'))
+"""The fault classes besides C_t (``fault.<name>``, issue 17), settable live: the fields of
+:class:`~hydro_ftc.core.params.FaultParams` after C_t and its onset profile (mu, T_f)."""
 
 THETA_HAT0 = 0.0
 """theta_hat at the start of a run and after a repair (m^3/(s sqrt(Pa))): no leak compensated."""
