@@ -167,3 +167,31 @@ def test_compiled_isolation_decides_like_the_scalar_core(scenarios_dir):
     assert m['isolation_time_s'] == ref_m['isolation_time_s']
     assert np.array_equal(trace['fault_class'], ref['fault_class'])
     assert np.array_equal(trace['ftc_active'], ref['ftc_active'])
+
+
+def test_no_string_reaches_the_compiled_loop(scenarios_dir):
+    """A string in a record costs a reference count at every call that passes the record
+    (~25 ns; the plant's derivative alone is called 9 times a sample), so the compiled core
+    gets each choice as its index among the parameter's choices, and the names the core's
+    functions compare it with (batch.CHOICE_CONSTANTS) are bound to the same indices."""
+    from hydro_ftc.core import batch
+    from hydro_ftc.core.params import SPECS
+    s = load_scenario(scenarios_dir / 'case1.yaml', {
+        'plant.friction_model': 'karnopp', 'plant.valve_model': 'first_order',
+        'sensor.velocity': 'estimated', 'trajectory.kind': 'ramp_hold'})
+    cfg, _ = batch.compiled_arguments(s)
+
+    def strings(rec, where):
+        for name, value in zip(rec._fields, rec):
+            if isinstance(value, tuple) and hasattr(value, '_fields'):
+                yield from strings(value, f'{where}.{name}')
+            elif isinstance(value, str):
+                yield f'{where}.{name}'
+    assert list(strings(cfg, 'cfg')) == []
+    codes = batch.choice_codes()
+    assert cfg.plant.friction_model == codes['FRICTION_KARNOPP'] == 1
+    assert cfg.plant.valve_model == codes['VALVE_FIRST_ORDER'] == 1
+    assert cfg.sensors.velocity == codes['VELOCITY_ESTIMATED'] == 1
+    assert cfg.trajectory.kind == codes['KIND_RAMP_HOLD'] == 1
+    for module, name, key in batch.CHOICE_CONSTANTS:
+        assert getattr(module, name) in SPECS[key].choices, name

@@ -40,7 +40,8 @@ import numpy as np
 from . import controller, detector, engine, isolation, plant, sensors, topics, trajectory
 from .controller import DesignModel
 from .metrics import compute_metrics
-from .params import FaultParams, PlantParams, Scenario, SensorParams, TrajectoryParams
+from .params import (SPECS, FaultParams, PlantParams, Scenario, SensorParams,
+                     TrajectoryParams)
 from .sensors import NOISE_CHANNELS
 
 SOURCE_FUNCTIONS = (
@@ -75,6 +76,24 @@ RECORD_CLASSES = (
 )
 """The typed records (NamedTuples) those functions build, by the names they use."""
 
+CHOICE_CONSTANTS = (
+    (plant, 'VALVE_STATIC', 'plant.valve_model'),
+    (plant, 'VALVE_FIRST_ORDER', 'plant.valve_model'),
+    (plant, 'VALVE_SECOND_ORDER', 'plant.valve_model'),
+    (plant, 'FRICTION_KARNOPP', 'plant.friction_model'),
+    (sensors, 'VELOCITY_ESTIMATED', 'sensor.velocity'),
+    (trajectory, 'KIND_RAMP_HOLD', 'trajectory.kind'),
+)
+"""(module, name, parameter key) of the choice strings the compiled functions compare a record
+field against. A string in a record costs a reference count at every call that passes the
+record (~25 ns a call, measured; the plant's derivative alone is called 9 times a sample), so
+the compiled core never sees one: a record's string field is passed as the index of its value in
+the parameter's choices (:func:`_record`) and, in the compiled functions' globals, each of these
+names is that index of its own value (:func:`choice_codes`)."""
+
+RECORD_PREFIXES = {'PlantRec': 'plant', 'SensorRec': 'sensor', 'TrajRec': 'trajectory'}
+"""Parameter-key prefix of the records that have string fields (the key is prefix.field)."""
+
 N_FIELDS = len(topics.TRACE_FIELDS)
 
 _CORE: Dict[str, object] = {}
@@ -91,7 +110,8 @@ def compiled_core() -> Dict[str, object]:
     table: Dict[str, object] = {'math': math, 'M3PS_TO_LPM': plant.M3PS_TO_LPM,
                                 'COMMAND_AGE_LIMIT_SAMPLES': engine.COMMAND_AGE_LIMIT_SAMPLES,
                                 'THETA_HAT0': engine.THETA_HAT0,
-                                '__name__': __name__, **isolation.COMPILED_CONSTANTS}
+                                '__name__': __name__, **isolation.COMPILED_CONSTANTS,
+                                **choice_codes()}
     for cls in RECORD_CLASSES:
         table[cls.__name__] = cls
     for f in SOURCE_FUNCTIONS + (run_compiled,):
@@ -112,6 +132,7 @@ def cache_dir() -> Path:
     for f in SOURCE_FUNCTIONS + (run_compiled,):
         h.update(inspect.getsource(f).encode())
     h.update(repr((plant.M3PS_TO_LPM, engine.COMMAND_AGE_LIMIT_SAMPLES)).encode())
+    h.update(repr(sorted(choice_codes().items())).encode())
     h.update(repr(sorted((k, v) for k, v in isolation.COMPILED_CONSTANTS.items()
                          if k != 'np')).encode())
     for cls in RECORD_CLASSES:
@@ -133,9 +154,22 @@ TrajRec = namedtuple('TrajRec', _fields_of(TrajectoryParams))
 SensorRec = namedtuple('SensorRec', _fields_of(SensorParams))
 
 
+def choice_codes() -> Dict[str, int]:
+    """``{name: index}`` of :data:`CHOICE_CONSTANTS`: each name's value as the index of that value
+    in its parameter's choices (what the compiled functions compare the record field with)."""
+    return {name: SPECS[key].choices.index(getattr(module, name))
+            for module, name, key in CHOICE_CONSTANTS}
+
+
 def _record(obj: Any, cls: Any) -> Any:
-    """``obj`` (a parameter dataclass) as the NamedTuple ``cls``."""
-    return cls(**asdict(obj))
+    """``obj`` (a parameter dataclass) as the NamedTuple ``cls``; a string field as the index of
+    its value in the parameter's choices (:data:`CHOICE_CONSTANTS`)."""
+    values = asdict(obj)
+    for name, value in values.items():
+        if isinstance(value, str):
+            key = f'{RECORD_PREFIXES[cls.__name__]}.{name}'
+            values[name] = SPECS[key].choices.index(value)
+    return cls(**values)
 
 
 def run_compiled(cfg: engine.LoopConfig, noise: np.ndarray, out: np.ndarray) -> int:

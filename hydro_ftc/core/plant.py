@@ -47,6 +47,14 @@ State = Tuple[float, float, float, float, float, float]
 M3PS_TO_LPM = 60_000.0
 """m^3/s -> L/min."""
 
+# The choices of ``plant.valve_model`` and ``plant.friction_model`` the functions below test
+# for. The compiled core (hydro_ftc/core/batch.py) binds these names to the choice's index and
+# passes the field as that index: no string crosses its hot loop.
+VALVE_STATIC = 'static'
+VALVE_FIRST_ORDER = 'first_order'
+VALVE_SECOND_ORDER = 'second_order'
+FRICTION_KARNOPP = 'karnopp'
+
 
 def signed_sqrt(x: float, reg: float) -> float:
     """sqrt(|x|) sgn(x), replaced by x/sqrt(reg) for |x| < reg (finite slope at 0)."""
@@ -79,7 +87,7 @@ def friction_n(v_mps: float, net_force_n: float, p: PlantParams, scale: float) -
     ``net_force_n`` (pressure force minus external force) up to f_s, so a stuck load stays
     stuck; outside it (2)-(3) with the exact sign of v (no regularisation).
     """
-    if p.friction_model == 'karnopp':
+    if p.friction_model == FRICTION_KARNOPP:
         if abs(v_mps) < p.karnopp_velocity_mps:
             return max(-scale * p.fs_n, min(scale * p.fs_n, net_force_n))
         fs = p.fc_n + (p.fs_n - p.fc_n) * math.exp(-(abs(v_mps) / p.stribeck_velocity_mps)
@@ -208,7 +216,7 @@ def derivative(t_s: float, x: State, u_v: float, p: PlantParams, fault: FaultPar
     integrates it (through the bound fast copy made by :func:`_make_rhs`).
     """
     y, v, p1, p2, xv, xvd = x
-    if p.valve_model == 'static':
+    if p.valve_model == VALVE_STATIC:
         xv = p.ki_apv * u_v
     q1, q2 = valve_flows_m3ps(xv, p1, p2, p, supply_pressure_pa(t_s, p, fault),
                               p.kq * valve_gain_factor(t_s, fault))
@@ -220,10 +228,10 @@ def derivative(t_s: float, x: State, u_v: float, p: PlantParams, fault: FaultPar
     dp2 = p.beta_e_pa / v2 * (p.a2_m2 * v + q_leak - q2 - qb)
     net = p1 * p.a1_m2 - p2 * p.a2_m2 - external_force_n(t_s, p)
     acc = (net - friction_n(v, net, p, friction_factor(t_s, fault))) / p.m_kg
-    if p.valve_model == 'second_order':
+    if p.valve_model == VALVE_SECOND_ORDER:
         w = p.omega_v_radps
         dxv, dxvd = xvd, -w * w * xv - 2.0 * p.zeta_v * w * xvd + p.ki_apv * w * w * u_v
-    elif p.valve_model == 'first_order':
+    elif p.valve_model == VALVE_FIRST_ORDER:
         dxv, dxvd = (-xv + p.ki_apv * u_v) / p.tau_v_s, 0.0
     else:
         dxv, dxvd = 0.0, 0.0
@@ -266,7 +274,7 @@ def rk4_step(t0_s: float, x: State, u: float, dt_s: float, p: PlantParams,
         elif y > ymax:
             y, v = ymax, min(v, 0.0)
         x = (y, v, p1, p2, xv, xvd)
-    if p.valve_model == 'static':
+    if p.valve_model == VALVE_STATIC:
         x = (x[0], x[1], x[2], x[3], p.ki_apv * u, 0.0)
     return x
 

@@ -31,6 +31,10 @@ if TYPE_CHECKING:
 NOISE_CHANNELS = 5
 """Normals drawn per sample: y, v, a, P1, P2."""
 
+VELOCITY_ESTIMATED = 'estimated'
+"""The ``sensor.velocity`` choice :func:`measure` tests for (the compiled core binds it to the
+choice's index, hydro_ftc/core/batch.py)."""
+
 
 def sensors_enabled(sp: SensorParams) -> bool:
     """True if the measurement model changes anything (else the true state is measured)."""
@@ -39,7 +43,7 @@ def sensors_enabled(sp: SensorParams) -> bool:
             or sp.quant_p1_pa > 0.0 or sp.quant_p2_pa > 0.0 or sp.bias_y_m != 0.0
             or sp.bias_v_mps != 0.0 or sp.bias_a_mps2 != 0.0 or sp.bias_p1_pa != 0.0
             or sp.bias_p2_pa != 0.0
-            or sp.velocity == 'estimated')
+            or sp.velocity == VELOCITY_ESTIMATED)
 
 
 def quantise(x: float, step: float) -> float:
@@ -69,7 +73,7 @@ def measure(sp: SensorParams, period_s: float, y: float, v: float, a: float, p1:
     ym = quantise(y + sp.bias_y_m + sp.noise_y_m * noise[0], sp.quant_y_m)
     p1m = quantise(p1 + sp.bias_p1_pa + sp.noise_p1_pa * noise[3], sp.quant_p1_pa)
     p2m = quantise(p2 + sp.bias_p2_pa + sp.noise_p2_pa * noise[4], sp.quant_p2_pa)
-    if sp.velocity == 'estimated':
+    if sp.velocity == VELOCITY_ESTIMATED:
         y_prev, v_est, a_est, started = est
         vm, am = 0.0, 0.0
         if started:

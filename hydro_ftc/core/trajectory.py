@@ -15,6 +15,10 @@ if TYPE_CHECKING:
 Reference = Tuple[float, float, float, float]
 """(x, xd, xdd, xddd) in m, m/s, m/s^2, m/s^3."""
 
+KIND_RAMP_HOLD = 'ramp_hold'
+"""The ``trajectory.kind`` choice :func:`reference` tests for (the compiled core binds it to the
+choice's index, hydro_ftc/core/batch.py)."""
+
 
 def paper_trajectory(t: float, amplitude: float = 0.2, frequency_hz: float = 1.0) -> Reference:
     """Section 4: x_1d = atan(0.2 sin 2*pi*t) * (1 - exp(-0.1 t^3)) and its derivatives.
@@ -78,7 +82,7 @@ def ramp_hold_reference(velocity_mps: float, ramp_duration_s: float, hold_s: flo
 def reference(params: TrajectoryParams, t: float) -> Reference:
     """x_1d(t) and its first three derivatives for :class:`~hydro_ftc.core.params.TrajectoryParams`
     ``params`` (kind ``paper`` or ``ramp_hold``)."""
-    if params.kind == 'ramp_hold':
+    if params.kind == KIND_RAMP_HOLD:
         return ramp_hold_reference(params.ramp_velocity_mps, params.ramp_duration_s,
                                    params.hold_s, t)
     return paper_trajectory(t, params.sine_amplitude, params.frequency_hz)
