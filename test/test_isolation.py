@@ -5,6 +5,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as hst
 
 from hydro_ftc.core import isolation as iso
 from hydro_ftc.core.params import load_scenario
@@ -208,3 +210,35 @@ def test_paper_policy_reports_a_phantom_leak_for_a_valve_gain_loss(core, scenari
     assert m['theta_hat_final'] > 1.3 * held['theta_hat_final'] > 0.0
     k = int(np.searchsorted(trace['t_s'], m['isolation_time_s']))
     assert (trace['ftc_active'][k + 2:] > 0.5).all()
+
+
+def _summary_row_by_row(chunks):
+    """IsolationSummary's change rule read one row at a time (its definition)."""
+    last = since = first = None
+    for t, codes in chunks:
+        for k in range(len(codes)):
+            if not math.isfinite(codes[k]):
+                continue
+            c = int(codes[k])
+            if c != last:
+                last, since = c, t[k]
+                if c != iso.NONE and first is None:
+                    first = t[k]
+    return last, since, first
+
+
+@given(chunks=hst.lists(hst.lists(hst.sampled_from(
+    [0.0, 1.0, 2.0, 9.0, 0.4, -0.4, 1.7, math.nan, math.inf, 1e300]), max_size=12), max_size=4))
+@settings(max_examples=300, deadline=None)
+def test_isolation_summary_reads_the_codes_like_a_row_by_row_loop(chunks):
+    """The summary finds the code changes with numpy (no Python step per row: a 20 s run has
+    20,000 rows); same last code, time and first isolation as the row-by-row rule."""
+    summary = iso.IsolationSummary()
+    rows, n = [], 0
+    for codes in chunks:
+        t = [0.001 * (n + k) for k in range(len(codes))]
+        n += len(codes)
+        rows.append((t, codes))
+        summary.add({'t_s': np.array(t), 'fault_class': np.array(codes, dtype=float)})
+    last, since, first = _summary_row_by_row(rows)
+    assert (summary.last_code, summary.since, summary.first_isolation) == (last, since, first)

@@ -210,7 +210,8 @@ def compiled_arguments(scenario: Scenario) -> Tuple[engine.LoopConfig, np.ndarra
 def simulate_compiled(scenario: Scenario) -> Tuple[Dict[str, np.ndarray], Dict[str, Any]]:
     """``(trace, metrics)`` of ``scenario`` through the compiled loop (like ``simulate``)."""
     core = compiled_core()
-    out = np.empty((scenario.n_samples, N_FIELDS))
+    # column-major: each trace field is one contiguous array (the metrics read whole fields)
+    out = np.empty((scenario.n_samples, N_FIELDS), order='F')
     core['run_compiled'](*compiled_arguments(scenario), out)
     trace = {name: out[:, i] for i, name in enumerate(topics.TRACE_FIELDS)}
     metrics = compute_metrics(trace, {'t_f_s': scenario.fault.t_f_s, 'ct': scenario.fault.ct,

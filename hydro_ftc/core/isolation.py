@@ -835,13 +835,23 @@ class IsolationSummary:
             hit = np.flatnonzero(i_m > 0.5)
             if len(hit):
                 self.first_detection = float(t[hit[0]])
-        for k in np.flatnonzero(np.isfinite(codes)):
-            c = int(codes[k])
-            if c != self.last_code:
-                self.last_code = c
-                self.since = float(t[k])
-                if c != NONE and self.first_isolation is None:
-                    self.first_isolation = float(t[k])
+        # the rows where the code changes (int() of each finite code, compared as the
+        # truncated floats: the same comparisons, without a Python step per row)
+        fin = np.flatnonzero(np.isfinite(codes))
+        if not len(fin):
+            return
+        c = np.trunc(codes[fin])
+        prev = np.empty_like(c)
+        prev[0] = np.nan if self.last_code is None else self.last_code
+        prev[1:] = c[:-1]
+        changes = fin[c != prev]
+        if len(changes):
+            self.last_code = int(codes[changes[-1]])
+            self.since = float(t[changes[-1]])
+            if self.first_isolation is None:
+                isolated = changes[np.trunc(codes[changes]) != NONE]
+                if len(isolated):
+                    self.first_isolation = float(t[isolated[0]])
 
     def result(self) -> Dict[str, object]:
         code = NONE if self.last_code is None else self.last_code
