@@ -5,9 +5,15 @@ then the headline run. Prints figures, not a test.
     .venv/bin/python benchmarks/bench_campaign.py [--n 1000] [--duration 20] [--workers 2]
     .venv/bin/python benchmarks/bench_campaign.py --engine-overhead dask   # or ray (any venv)
 
+    .venv/bin/python benchmarks/bench_campaign.py --profile   # where the time of a run goes
+
 Scenarios: Monte Carlo, noise on (the "good" sensor grade of config/campaigns/realistic.yaml),
-random C_t (log-uniform 1e-9..1e-6) and mu (0.5..10), T_f = 6 s. The last line is exactly
-``1000 scenarios x 20 s in W s = R scenario-seconds per second``.
+random C_t (log-uniform 1e-9..1e-6) and mu (0.5..10), T_f = 6 s. The headline runs the same
+scenarios twice, interleaved, with the isolation stage idle (``isolation.warmup_s`` = 100 s,
+longer than a run: the stage only filters, no sums, no decision - the loop as before the stage)
+and as configured, first with one worker (the figure of one worker process), then with
+``--workers``. The last line is exactly
+``1000 scenarios x 20 s in W s = R scenario-seconds per second`` (isolation on).
 """
 from __future__ import annotations
 
@@ -24,23 +30,28 @@ GOOD = {'sensor.noise_y_m': 1e-6, 'sensor.quant_y_m': 1e-6, 'sensor.noise_v_mps'
         'sensor.quant_p1_pa': 2e3, 'sensor.quant_p2_pa': 2e3}
 
 
-def _spec(n, duration, batch, seed=1):
+IDLE_ISOLATION = {'isolation.warmup_s': 100.0}
+"""The isolation stage idle over a run (its warm-up longer than the run): the comparison run."""
+
+
+def _spec(n, duration, batch, seed=1, isolation=True):
     from hydro_ftc.campaign.spec import parse_spec
     reps = 10 if n % 10 == 0 and n >= 10 else 1
+    idle = {} if isolation else IDLE_ISOLATION
     return parse_spec({'name': f'bench{n}', 'base': str(ROOT / 'config/scenarios/case2.yaml'),
                        'seed': seed, 'repetitions': reps, 'batch_size': batch,
-                       'set': {'sim.duration_s': float(duration), **GOOD},
+                       'set': {'sim.duration_s': float(duration), **GOOD, **idle},
                        'random': {'n': n // reps, 'params': {
                            'fault.ct': {'loguniform': [1e-9, 1e-6]},
                            'fault.mu': {'uniform': [0.5, 10.0]}}}}, 'bench.yaml')
 
 
-def _run(n, duration, batch, workers, scheduler=None):
+def _run(n, duration, batch, workers, scheduler=None, isolation=True):
     from hydro_ftc.campaign.runner import run_campaign
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        run_campaign(_spec(n, duration, batch), tmp, workers=workers, scheduler=scheduler,
-                     progress=None, report=False)
+        run_campaign(_spec(n, duration, batch, isolation=isolation), tmp, workers=workers,
+                     scheduler=scheduler, progress=None, report=False)
         wall = time.perf_counter() - t0
     return wall, n * duration / wall
 
@@ -112,9 +123,16 @@ def main():
     ap.add_argument('--batch-sizes', default='1,4,16,64')
     ap.add_argument('--skip-sweep', action='store_true')
     ap.add_argument('--engine-overhead', choices=('dask', 'ray'))
+    ap.add_argument('--profile', action='store_true', help='per-stage profile of one run '
+                                                           '(benchmarks/bench_campaign_profile.py)')
     args = ap.parse_args()
     if args.engine_overhead:
         engine_overhead(args.engine_overhead)
+        return 0
+    if args.profile:
+        sys.path.insert(0, str(ROOT))
+        from bench_campaign_profile import profile
+        profile(args.duration)
         return 0
     sys.path.insert(0, str(ROOT))
     print(f'core warm-up (compile or cache load): {warm_up():.2f} s', flush=True)
@@ -133,8 +151,18 @@ def main():
             print(f'batch size {best:4d}, {w} worker{"s" if w > 1 else " "}: {n} x {d:g} s in '
                   f'{wall:6.2f} s = {rate:8.1f} scenario-seconds per second', flush=True)
     best = best or 16
-    wall, rate = _run(args.n, args.duration, best, args.workers)
-    print(f'(headline: batch size {best}, {args.workers} workers, noise on)')
+    print(f'(headline: batch size {best}, noise on; load average before: '
+          f'{os.getloadavg()[0]:.2f})', flush=True)
+    one = max(args.n // 4, 1)
+    for w, n in ((1, one), (args.workers, args.n)):
+        for iso in (False, True):
+            wall, rate = _run(n, args.duration, best, w, isolation=iso)
+            what = 'isolation on  ' if iso else 'isolation idle'
+            print(f'{what}, {w} worker{"s" if w > 1 else " "}: {n} x {args.duration:g} s in '
+                  f'{wall:6.1f} s = {rate:7.0f} scenario-seconds per second'
+                  + (f' ({rate / w:.0f} per worker)' if w > 1 else ' (one process)'),
+                  flush=True)
+    print(f'(load average after: {os.getloadavg()[0]:.2f})')
     print(f'{args.n} scenarios x {args.duration:g} s in {wall:.1f} s = {rate:.0f} '
           f'scenario-seconds per second')
     return 0
