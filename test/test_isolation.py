@@ -150,7 +150,7 @@ def test_cavitation_samples_are_counted_and_left_out(scenarios_dir):
     for k in range(2000):
         iso.isolation_update(im, st, k * 1e-3, 0.0, 0.0, im.pr + 10.0, 3e6, 0.0)
     assert iso.evidence(im, st)['cavitation_samples'] == 2000
-    assert st[iso._SUMS] == 0.0                       # nothing entered the fit
+    assert st[iso.SUM_W] == 0.0                       # nothing entered the fit
 
 
 # --- the FTC policy -------------------------------------------------------------------------

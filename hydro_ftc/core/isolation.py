@@ -108,12 +108,41 @@ FLOW_CLASS_CODE = (INTERNAL_LEAK, EXTERNAL_LEAK_A, EXTERNAL_LEAK_B, SUPPLY_DROP,
                    P1_BIAS, P2_BIAS)
 N_FLOW = 7
 
-# state layout (float64 array of N_STATE)
-_N_FILT = 20        # filtered signals 0..19 (see isolation_update)
-_SUMS = 24          # first sum
-_CROSS = _SUMS + 3 * N_FLOW + 8   # cross sums C_ij of the flow-class pairs (two-fault test)
-N_PAIR = 10                       # pairs i < j of the 5 flow classes (internal .. valve_gain)
-N_STATE = _CROSS + N_PAIR + 6
+# The state of isolation_update: one float64 array (updated in place), its entries named by the
+# offsets below. (A NamedTuple of arrays reads better but was measured 25 % slower in the
+# compiled loop, 1.85 against 1.40 us a sample: numba counts a reference for every array of the
+# tuple at every call that passes it and at every rebuild of the loop state.)
+CLK_STARTED, CLK_START, CLK_RESTART, CLK_OUTSIDE, CLK_OUTSIDE_SAMPLES = 0, 1, 2, 3, 4
+"""The first sample seen (1.0), its time, the last restart of the sums, the last sample outside
+the model (a chamber at P_r or P_s: cavitation), the number of such samples."""
+FILT_P1, FILT_P2, FILT_V, FILT_G1, FILT_G2, FILT_FORCE, FILT_FRICTION = range(5, 12)
+"""The state-variable filter of P1, P2, v and of the algebraic terms of r1, r2, rf and of the
+friction regressor."""
+N_PHI = 2 * N_FLOW
+PHI = 12
+"""PHI + j: the filtered regressors (phi1, phi2) of :data:`FLOW_HYPOTHESES`, interleaved."""
+PHI_MID = PHI + N_PHI
+"""PHI_MID + j: the same at t_k - T/2 (the trapezoid of one sample: a buffer, not carried from
+one sample to the next)."""
+N_PAIR = 10
+"""Pairs i < j of the 5 flow classes internal_leak .. valve_gain (the two-fault test)."""
+SUM_W = PHI_MID + N_PHI
+SUM_R, SUM_S, SUM_F, SUM_CROSS = SUM_W + 1, SUM_W + 2, SUM_W + 2 + N_FLOW, SUM_W + 2 + 2 * N_FLOW
+SUM_PHI, SUM_PHI2, SUM_RF, SUM_RF_PHI, SUM_RF2 = range(SUM_CROSS + N_PAIR, SUM_CROSS + N_PAIR + 5)
+SUM_END = SUM_RF2 + 1
+"""SUM_W .. SUM_END: the exponentially weighted sums of the fits, restarted together: sum w,
+R = sum w (r1^2 + r2^2), S_h (at SUM_S + h) and F_h (at SUM_F + h) of the flow hypotheses, the
+cross sums C_ij of the pairs (from SUM_CROSS, in the order of :func:`pair_statistics`), and the
+force fit's sum w phi_f, phi_f^2, rf, rf phi_f, rf^2."""
+CHANGE_FLOW_E, CHANGE_FLOW_W, CHANGE_FORCE_E, CHANGE_FORCE_W = range(SUM_END, SUM_END + 4)
+"""The change-point test's short-memory sums: the continuity residual's energy and weight, the
+force fit's prediction error and weight."""
+DEC_CLASS, DEC_CANDIDATE_SINCE, DEC_CANDIDATE, DEC_AT, DEC_FIRST, DEC_DISAGREE_SINCE = \
+    range(SUM_END + 4, SUM_END + 10)
+"""The class in force, since when the present candidate has held (-1: none), the candidate,
+when the class was decided, the first time anything was isolated, since when the candidates
+have disagreed with the decision (-1: they agree)."""
+N_STATE = DEC_DISAGREE_SINCE + 1
 """Length of the isolation state array."""
 
 
@@ -223,159 +252,219 @@ def friction_regressor_n(im: IsolationModel, v: float) -> float:
 def isolation_update(im: IsolationModel, st: np.ndarray, t_s: float, y: float, v: float,
                      p1: float, p2: float, xv: float) -> int:
     """Advance the isolation state ``st`` (in place) by one measured sample; the decision code
-    (index of :data:`CLASSES`) in force after it."""
-    alpha = im.alpha
-    reg = (flow_regressors(im, xv, p1, p2))
+    (index of :data:`CLASSES`) in force after it.
+
+    The steps: the relations' algebraic terms at t_k, :func:`_mark_outside_model`, the filters
+    (:func:`_start_filters` at the first sample, then :func:`_filter_sample`: r1, r2, rf at
+    t_k - T/2), :func:`_held_out` (warm-up, after a sample outside the model), the change-point
+    test (:func:`_change_point`, :func:`_restart_sums`), :func:`_accumulate` (the sums) and,
+    once they hold ``min_data_s`` of data, :func:`classify` and :func:`_persist` (the
+    decision)."""
+    reg = flow_regressors(im, xv, p1, p2)
     fterm = im.a1 * p1 - im.a2 * p2 - friction_regressor_n(im, v)
     g1 = im.a1 * v + im.cl * (p1 - p2) - reg[0]
     g2 = -im.a2 * v - im.cl * (p1 - p2) + reg[1]
     phif = friction_regressor_n(im, v)
-    started = st[0] > 0.5
+    _mark_outside_model(im, st, t_s, p1, p2)
+    if not st[CLK_STARTED] > 0.5:
+        _start_filters(st, t_s, p1, p2, v, g1, g2, fterm, phif, reg)
+        return int(st[DEC_CLASS])
+    r1, r2, rf, phf = _filter_sample(im, st, y, p1, p2, v, g1, g2, fterm, phif, reg)
+    if _held_out(im, st, t_s):
+        return int(st[DEC_CLASS])
+    if _change_point(im, st, r1, r2, rf, phf):
+        _restart_sums(st, t_s)
+    _accumulate(im, st, r1, r2, rf, phf)
+    if st[SUM_W] * im.period_s < im.min_data_s:
+        return int(st[DEC_CLASS])      # too few samples since a restart: no new decision
+    return _persist(im, st, t_s, classify(im, st))
+
+
+def _mark_outside_model(im: IsolationModel, st: np.ndarray, t_s: float, p1: float,
+                        p2: float) -> None:
+    """Count a sample with a chamber at P_r (cavitation) or P_s: outside the model (4), the
+    relations do not hold there; the sample and the next 5 tau (the filters' memory) are not
+    used (:func:`_held_out`)."""
     margin = im.cavitation_margin_pa
     if p1 < im.pr + margin or p2 < im.pr + margin or p1 > im.ps - margin \
             or p2 > im.ps - margin:
-        # a chamber at P_r (cavitation) or P_s: outside the model (4), the relations do not
-        # hold there; the sample and the next 5 tau (the filters' memory) are not used
-        st[23] += 1.0
-        st[N_STATE - 1] = t_s
-    # previous filtered p1, p2, v (for the filtered derivatives)
-    p1f_old, p2f_old, vf_old = st[2], st[3], st[4]
-    if not started:
-        st[0] = 1.0
-        st[1] = t_s           # start time
-        st[2], st[3], st[4] = p1, p2, v
-        st[5], st[6], st[7], st[8] = g1, g2, fterm, phif
-        for j in range(14):
-            st[9 + j] = reg[2 + j]
-        return int(st[N_STATE - 6])
-    st[2] += alpha * (p1 - st[2])
-    st[3] += alpha * (p2 - st[3])
-    st[4] += alpha * (v - st[4])
-    # The filtered derivatives are backward differences over [t_k-1, t_k] (centred at
-    # t_k - T/2); the algebraic terms are taken at the same instant, the mean of their
-    # filtered values at k-1 and k (trapezoid): half a sample matters when the spool moves
-    # fast (saturated, chattering command).
-    inc = alpha * (g1 - st[5])
-    st[5] += inc
-    a_g1 = st[5] - 0.5 * inc
-    inc = alpha * (g2 - st[6])
-    st[6] += inc
-    a_g2 = st[6] - 0.5 * inc
-    inc = alpha * (fterm - st[7])
-    st[7] += inc
-    a_ft = st[7] - 0.5 * inc
-    inc = alpha * (phif - st[8])
-    st[8] += inc
-    phf = st[8] - 0.5 * inc
+        st[CLK_OUTSIDE_SAMPLES] += 1.0
+        st[CLK_OUTSIDE] = t_s
+
+
+def _start_filters(st: np.ndarray, t_s: float, p1: float, p2: float, v: float, g1: float,
+                   g2: float, fterm: float, phif: float, reg: tuple) -> None:
+    """The first sample: the filters start at its values."""
+    st[CLK_STARTED] = 1.0
+    st[CLK_START] = t_s
+    st[FILT_P1], st[FILT_P2], st[FILT_V] = p1, p2, v
+    st[FILT_G1], st[FILT_G2], st[FILT_FORCE], st[FILT_FRICTION] = g1, g2, fterm, phif
+    for j in range(N_PHI):
+        st[PHI + j] = reg[2 + j]
+
+
+def _filter_sample(im: IsolationModel, st: np.ndarray, y: float, p1: float, p2: float,
+                   v: float, g1: float, g2: float, fterm: float, phif: float,
+                   reg: tuple) -> tuple:
+    """Advance the state-variable filter by one sample; ``(r1, r2, rf, phi_f)`` of the filtered
+    relations at t_k - T/2, and the regressors at that instant at :data:`PHI_MID`.
+
+    The filtered derivatives are backward differences over [t_k-1, t_k] (centred at
+    t_k - T/2); the algebraic terms are taken at the same instant, the mean of their filtered
+    values at k-1 and k (trapezoid): half a sample matters when the spool moves fast
+    (saturated, chattering command)."""
+    alpha = im.alpha
+    f = st
+    p1f_old, p2f_old, vf_old = f[FILT_P1], f[FILT_P2], f[FILT_V]
+    f[FILT_P1] += alpha * (p1 - f[FILT_P1])
+    f[FILT_P2] += alpha * (p2 - f[FILT_P2])
+    f[FILT_V] += alpha * (v - f[FILT_V])
+    inc = alpha * (g1 - f[FILT_G1])
+    f[FILT_G1] += inc
+    a_g1 = f[FILT_G1] - 0.5 * inc
+    inc = alpha * (g2 - f[FILT_G2])
+    f[FILT_G2] += inc
+    a_g2 = f[FILT_G2] - 0.5 * inc
+    inc = alpha * (fterm - f[FILT_FORCE])
+    f[FILT_FORCE] += inc
+    a_ft = f[FILT_FORCE] - 0.5 * inc
+    inc = alpha * (phif - f[FILT_FRICTION])
+    f[FILT_FRICTION] += inc
+    phf = f[FILT_FRICTION] - 0.5 * inc
     T = im.period_s
-    dp1 = (st[2] - p1f_old) / T
-    dp2 = (st[3] - p2f_old) / T
-    dv = (st[4] - vf_old) / T
+    dp1 = (f[FILT_P1] - p1f_old) / T
+    dp2 = (f[FILT_P2] - p2f_old) / T
+    dv = (f[FILT_V] - vf_old) / T
     v1 = im.v01 + im.a1 * y
     v2 = im.v02 - im.a2 * y
     r1 = v1 / im.beta * dp1 + a_g1
     r2 = v2 / im.beta * dp2 + a_g2
     rf = a_ft - im.m * dv
-    ar = np.empty(14)                # the regressors at the same instant (trapezoid)
-    for j in range(14):
-        inc = alpha * (reg[2 + j] - st[9 + j])
-        st[9 + j] += inc
-        ar[j] = st[9 + j] - 0.5 * inc
-    if t_s - st[1] < im.warmup_s or (st[23] > 0.0 and t_s - st[N_STATE - 1]
-                                     <= 5.0 * im.filter_tau_s):
-        return int(st[N_STATE - 6])
-    lam = im.lam
-    b = _SUMS
-    # change point: the continuity residual's short-memory level (``change_window_s``) against
-    # the window's; a jump up or down by ``change_ratio`` in energy (a fault appearing,
-    # growing abruptly or ending) restarts the sums, so the fit sees one fault state only
-    # (the window-restart form of the GLR with unknown change time [3])
+    for j in range(N_PHI):
+        inc = alpha * (reg[2 + j] - st[PHI + j])
+        st[PHI + j] += inc
+        st[PHI_MID + j] = st[PHI + j] - 0.5 * inc
+    return r1, r2, rf, phf
+
+
+def _held_out(im: IsolationModel, st: np.ndarray, t_s: float) -> bool:
+    """No sums at this sample: the filters settle (``warmup_s`` after the first sample) or
+    forget a sample outside the model (for 5 tau after it)."""
+    return t_s - st[CLK_START] < im.warmup_s or (
+        st[CLK_OUTSIDE_SAMPLES] > 0.0 and t_s - st[CLK_OUTSIDE]
+        <= 5.0 * im.filter_tau_s)
+
+
+def _change_point(im: IsolationModel, st: np.ndarray, r1: float, r2: float, rf: float,
+                  phf: float) -> bool:
+    """Whether the sums restart at this sample (the window-restart form of the GLR with unknown
+    change time [3]), so that the fit sees one fault state only.
+
+    The continuity residual's short-memory level (``change_window_s``) against the window's: a
+    jump up or down by ``change_ratio`` in energy (a fault appearing, growing abruptly or
+    ending). The same for the force relation: the short-memory mean of its prediction error
+    under the current fit (c0 + c1 phi_f) against change_ratio x min_force_offset_n - a load
+    step or an abrupt friction change moves rf without moving the flows; mixing before and
+    after in one fit otherwise reads a load step as a friction change for a second."""
+    T = im.period_s
+    ch, w = st, st[SUM_W]
     e_new = r1 * r1 + r2 * r2
-    st[46] = im.lam_fast * st[46] + e_new
-    st[47] = im.lam_fast * st[47] + 1.0
-    fast = st[46] / st[47]
-    slow = st[b + 1] / st[b] if st[b] > 0.0 else 0.0
+    ch[CHANGE_FLOW_E] = im.lam_fast * ch[CHANGE_FLOW_E] + e_new
+    ch[CHANGE_FLOW_W] = im.lam_fast * ch[CHANGE_FLOW_W] + 1.0
+    fast = ch[CHANGE_FLOW_E] / ch[CHANGE_FLOW_W]
+    slow = st[SUM_R] / w if w > 0.0 else 0.0
     level = im.min_flow * im.min_flow
-    restart = st[b] * T >= im.change_window_s and st[47] * T >= 0.5 * im.change_window_s and (
-        (fast >= level and fast > im.change_ratio * slow)
-        or (slow >= level and slow > im.change_ratio * fast))
-    # the same for the force relation: the short-memory mean of its prediction error under
-    # the current fit (c0 + c1 phi_f) against change_ratio x min_force_offset_n - a load step
-    # or an abrupt friction change moves rf without moving the flows; mixing before and after
-    # in one fit otherwise reads a load step as a friction change for a second
-    if not restart and st[b] * T >= im.min_data_s:
+    restart = w * T >= im.change_window_s and ch[CHANGE_FLOW_W] * T >= 0.5 * im.change_window_s \
+        and ((fast >= level and fast > im.change_ratio * slow)
+             or (slow >= level and slow > im.change_ratio * fast))
+    if not restart and w * T >= im.min_data_s:
         c0, c1, _, _ = force_statistics(im, st)
         if c0 != 0.0 or c1 != 0.0:
-            st[49] = im.lam_fast * st[49] + (rf - c0 - c1 * phf)
-            st[50] = im.lam_fast * st[50] + 1.0
-            restart = st[50] * T >= im.change_window_s and \
-                abs(st[49] / st[50]) >= im.change_ratio * im.min_force_offset_n
-    if restart:
-        for j in range(b, b + 2 + 2 * N_FLOW + 6):
-            st[j] = 0.0
-        for j in range(_CROSS, _CROSS + N_PAIR):
-            st[j] = 0.0
-        st[49] = 0.0
-        st[50] = 0.0
-        st[48] = t_s                                   # time of the last restart
-    st[b] = lam * st[b] + 1.0                          # sum w
-    st[b + 1] = lam * st[b + 1] + r1 * r1 + r2 * r2    # R
+            ch[CHANGE_FORCE_E] = im.lam_fast * ch[CHANGE_FORCE_E] + (rf - c0 - c1 * phf)
+            ch[CHANGE_FORCE_W] = im.lam_fast * ch[CHANGE_FORCE_W] + 1.0
+            restart = ch[CHANGE_FORCE_W] * T >= im.change_window_s and \
+                abs(ch[CHANGE_FORCE_E] / ch[CHANGE_FORCE_W]) >= \
+                im.change_ratio * im.min_force_offset_n
+    return restart
+
+
+def _restart_sums(st: np.ndarray, t_s: float) -> None:
+    """Forget the sums of the fits and the force relation's short-memory error at ``t_s``."""
+    for j in range(SUM_W, SUM_END):
+        st[j] = 0.0
+    st[CHANGE_FORCE_E] = 0.0
+    st[CHANGE_FORCE_W] = 0.0
+    st[CLK_RESTART] = t_s
+
+
+def _accumulate(im: IsolationModel, st: np.ndarray, r1: float, r2: float, rf: float,
+                phf: float) -> None:
+    """One sample into the exponentially weighted sums (memory ``window_s``) of the flow
+    hypotheses, of the flow-class pairs and of the force fit (the regressors at the instant of
+    r1, r2: :data:`PHI_MID`)."""
+    lam = im.lam
+    s = st
+    m = PHI_MID
+    s[SUM_W] = lam * s[SUM_W] + 1.0                          # sum w
+    s[SUM_R] = lam * s[SUM_R] + r1 * r1 + r2 * r2            # R
     for h in range(N_FLOW):
-        f1 = ar[2 * h]
-        f2 = ar[2 * h + 1]
-        st[b + 2 + h] = lam * st[b + 2 + h] + r1 * f1 + r2 * f2        # S_h
-        st[b + 2 + N_FLOW + h] = lam * st[b + 2 + N_FLOW + h] + f1 * f1 + f2 * f2  # F_h
-    n = _CROSS
+        f1 = s[m + 2 * h]
+        f2 = s[m + 2 * h + 1]
+        s[SUM_S + h] = lam * s[SUM_S + h] + r1 * f1 + r2 * f2          # S_h
+        s[SUM_F + h] = lam * s[SUM_F + h] + f1 * f1 + f2 * f2          # F_h
+    n = SUM_CROSS
     for i in range(5):
         for j in range(i + 1, 5):
-            st[n] = lam * st[n] + ar[2 * i] * ar[2 * j] + ar[2 * i + 1] * ar[2 * j + 1]  # C_ij
+            s[n] = lam * s[n] + s[m + 2 * i] * s[m + 2 * j] + s[m + 2 * i + 1] * s[m + 2 * j + 1]
             n += 1
-    fb = b + 2 + 2 * N_FLOW + 1
-    st[fb] = lam * st[fb] + phf              # sum w phi_f
-    st[fb + 1] = lam * st[fb + 1] + phf * phf
-    st[fb + 2] = lam * st[fb + 2] + rf
-    st[fb + 3] = lam * st[fb + 3] + rf * phf
-    st[fb + 4] = lam * st[fb + 4] + rf * rf
-    if st[b] * T < im.min_data_s:
-        return int(st[N_STATE - 6])        # too few samples since a restart: no new decision
-    cand = classify(im, st)
-    # persistence: the candidate must hold persistence_s before it becomes the decision
-    dec = N_STATE - 6
-    if cand == int(st[dec]):
-        st[dec + 1] = -1.0
-        st[dec + 2] = cand
-        st[51] = -1.0
+    s[SUM_PHI] = lam * s[SUM_PHI] + phf              # sum w phi_f
+    s[SUM_PHI2] = lam * s[SUM_PHI2] + phf * phf
+    s[SUM_RF] = lam * s[SUM_RF] + rf
+    s[SUM_RF_PHI] = lam * s[SUM_RF_PHI] + rf * phf
+    s[SUM_RF2] = lam * s[SUM_RF2] + rf * rf
+
+
+def _persist(im: IsolationModel, d: np.ndarray, t_s: float, cand: int) -> int:
+    """The decision (in the state ``d``) after this sample's candidate ``cand``: a
+    candidate becomes the decision once it has held ``persistence_s`` (unknown:
+    ``unknown_persistence_s``); candidates other than the decision for
+    ``unknown_persistence_s``, none holding long enough, give unknown. The class in force."""
+    T = im.period_s
+    if cand == int(d[DEC_CLASS]):
+        d[DEC_CANDIDATE_SINCE] = -1.0
+        d[DEC_CANDIDATE] = cand
+        d[DEC_DISAGREE_SINCE] = -1.0
     else:
-        if int(st[dec + 2]) != cand or st[dec + 1] < 0.0:
-            st[dec + 2] = cand
-            st[dec + 1] = t_s
-        if st[51] < 0.0:
-            st[51] = t_s        # since when the candidates have disagreed with the decision
+        if int(d[DEC_CANDIDATE]) != cand or d[DEC_CANDIDATE_SINCE] < 0.0:
+            d[DEC_CANDIDATE] = cand
+            d[DEC_CANDIDATE_SINCE] = t_s
+        if d[DEC_DISAGREE_SINCE] < 0.0:
+            d[DEC_DISAGREE_SINCE] = t_s
         hold = im.unknown_persistence_s if cand == UNKNOWN else im.persistence_s
-        held = t_s - st[dec + 1] >= hold - 0.5 * T
-        if not held and cand != NONE and t_s - st[51] >= im.unknown_persistence_s - 0.5 * T:
+        held = t_s - d[DEC_CANDIDATE_SINCE] >= hold - 0.5 * T
+        if not held and cand != NONE and \
+                t_s - d[DEC_DISAGREE_SINCE] >= im.unknown_persistence_s - 0.5 * T:
             # candidates other than the decision for unknown_persistence_s, none of them
             # holding long enough to be decided (e.g. unknown and internal_leak alternating
             # with a likelihood ratio around min_rss_ratio): no single class fits - unknown
             cand = UNKNOWN
             held = True
         if held:
-            st[dec] = cand
-            st[51] = -1.0
-            st[dec + 3] = t_s                      # time of the decision
-            if st[dec + 4] <= 0.0 and cand != NONE:
-                st[dec + 4] = t_s                  # first time anything was isolated
-            st[dec + 1] = -1.0
-    return int(st[dec])
+            d[DEC_CLASS] = cand
+            d[DEC_DISAGREE_SINCE] = -1.0
+            d[DEC_AT] = t_s                        # time of the decision
+            if d[DEC_FIRST] <= 0.0 and cand != NONE:
+                d[DEC_FIRST] = t_s                 # first time anything was isolated
+            d[DEC_CANDIDATE_SINCE] = -1.0
+    return int(d[DEC_CLASS])
 
 
 def flow_statistics(st: np.ndarray, h: int) -> tuple:
     """(theta_h, e_h, rms flow of theta_h phi_h in m^3/s) of flow hypothesis ``h``."""
-    b = _SUMS
-    w = st[b]
-    R = st[b + 1]
-    S = st[b + 2 + h]
-    F = st[b + 2 + N_FLOW + h]
+    w = st[SUM_W]
+    R = st[SUM_R]
+    S = st[SUM_S + h]
+    F = st[SUM_F + h]
     if F <= 0.0 or R <= 0.0 or w <= 0.0:
         return 0.0, 0.0, 0.0
     theta = S / F
@@ -386,10 +475,8 @@ def force_statistics(im: IsolationModel, st: np.ndarray) -> tuple:
     """(c0 force offset N, c1 relative friction change, R^2 of the fit, rms rf N); c0 = c1 = 0
     while the design friction B v + A_f S_f(v) varies by less than ``min_excitation_n`` RMS
     over the window (the load hardly moves: offset and friction cannot be told apart)."""
-    b = _SUMS
-    w = st[b]
-    fb = b + 2 + 2 * N_FLOW + 1
-    s1, sff, sr, srf, srr = st[fb], st[fb + 1], st[fb + 2], st[fb + 3], st[fb + 4]
+    w = st[SUM_W]
+    s1, sff, sr, srf, srr = st[SUM_PHI], st[SUM_PHI2], st[SUM_RF], st[SUM_RF_PHI], st[SUM_RF2]
     det = w * sff - s1 * s1
     if w <= 0.0 or det <= 1e-12 * max(w * sff, 1e-300):
         return 0.0, 0.0, 0.0, 0.0
@@ -406,10 +493,9 @@ def pair_statistics(st: np.ndarray, i: int, j: int) -> tuple:
     """(theta_i, theta_j, e_ij, rms flow i, rms flow j in m^3/s) of the two-fault hypothesis
     "classes i and j at once" (i < j < 5): the least-squares fit of both regressors together,
     e_ij its share of the continuity residual energy; all 0 when the two are collinear."""
-    b = _SUMS
-    w = st[b]
-    R = st[b + 1]
-    n = _CROSS
+    w = st[SUM_W]
+    R = st[SUM_R]
+    n = SUM_CROSS
     for a in range(5):
         for c in range(a + 1, 5):
             if a == i and c == j:
@@ -418,8 +504,8 @@ def pair_statistics(st: np.ndarray, i: int, j: int) -> tuple:
         else:
             continue
         break
-    Si, Sj = st[b + 2 + i], st[b + 2 + j]
-    Fi, Fj = st[b + 2 + N_FLOW + i], st[b + 2 + N_FLOW + j]
+    Si, Sj = st[SUM_S + i], st[SUM_S + j]
+    Fi, Fj = st[SUM_F + i], st[SUM_F + j]
     C = st[n]
     det = Fi * Fj - C * C
     if w <= 0.0 or R <= 0.0 or det <= 1e-3 * Fi * Fj:
@@ -472,9 +558,8 @@ def flow_candidate(im: IsolationModel, st: np.ndarray) -> tuple:
             best = h
         elif e > e_second:
             e_second = e
-    b = _SUMS
-    w = st[b]
-    rms = math.sqrt(st[b + 1] / w) if w > 0.0 else 0.0
+    w = st[SUM_W]
+    rms = math.sqrt(st[SUM_R] / w) if w > 0.0 else 0.0
     if best >= 0:
         theta, e, flow = flow_statistics(st, best)
         if flow >= im.min_flow and e_best >= im.min_explained and \
@@ -502,14 +587,13 @@ def bias_sensor(im: IsolationModel, st: np.ndarray, c0: float) -> tuple:
     b2 = -c0/A2 (P2), divided by R (1 = the predicted signature explains all of it). The
     better fit names the sensor; if neither reaches ``min_bias_fit`` the offset is not
     confirmed by the flows (code NONE: a load change or a transient, not a sensor)."""
-    b = _SUMS
-    R = st[b + 1]
+    R = st[SUM_R]
     if R <= 0.0:
         return NONE, 0.0, 0.0
     b1 = c0 / im.a1
     b2 = -c0 / im.a2
-    j1 = (2.0 * b1 * st[b + 2 + 5] - b1 * b1 * st[b + 2 + N_FLOW + 5]) / R
-    j2 = (2.0 * b2 * st[b + 2 + 6] - b2 * b2 * st[b + 2 + N_FLOW + 6]) / R
+    j1 = (2.0 * b1 * st[SUM_S + 5] - b1 * b1 * st[SUM_F + 5]) / R
+    j2 = (2.0 * b2 * st[SUM_S + 6] - b2 * b2 * st[SUM_F + 6]) / R
     if max(j1, j2) < im.min_bias_fit:
         return NONE, j1, j2
     return (P1_BIAS if j1 >= j2 else P2_BIAS), j1, j2
@@ -603,8 +687,8 @@ def explanation(im: IsolationModel, st: np.ndarray) -> str:
     _, j1, j2 = bias_sensor(im, st, c0)
     sensor, j, load = offset_source(im, st, c0, c1, flow_cls, e_best)
     beyond = abs(load) > im.load_bound_n + im.min_force_offset_n
-    w = st[_SUMS]
-    rms = math.sqrt(st[_SUMS + 1] / w) * M3PS_TO_LPM if w > 0.0 else 0.0
+    w = st[SUM_W]
+    rms = math.sqrt(st[SUM_R] / w) * M3PS_TO_LPM if w > 0.0 else 0.0
     best = FLOW_HYPOTHESES[h] if h >= 0 else 'none'
     flow_txt = (f'flows: {CLASSES[flow_cls]} (best {best} explains {e_best:.2f} of the '
                 f'{rms:.3g} L/min continuity residual, runner-up {e_second:.2f})')
@@ -660,9 +744,8 @@ def load_estimate_n(im: IsolationModel, st: np.ndarray) -> Optional[float]:
 
 def decision(st: np.ndarray) -> tuple:
     """(class code, time it was decided s, first time anything was isolated s or nan)."""
-    dec = N_STATE - 6
-    first = st[dec + 4] if st[dec + 4] > 0.0 else math.nan
-    return int(st[dec]), st[dec + 3], first
+    first = st[DEC_FIRST] if st[DEC_FIRST] > 0.0 else math.nan
+    return int(st[DEC_CLASS]), st[DEC_AT], first
 
 
 def evidence(im: IsolationModel, st: np.ndarray) -> Dict[str, object]:
@@ -671,9 +754,8 @@ def evidence(im: IsolationModel, st: np.ndarray) -> Dict[str, object]:
     code, t_dec, t_first = decision(st)
     flow_cls, h, e_best, e_second = flow_candidate(im, st)
     c0, c1, r2, rms_f = force_statistics(im, st)
-    b = _SUMS
-    w = st[b]
-    rms = math.sqrt(st[b + 1] / w) if w > 0.0 else 0.0
+    w = st[SUM_W]
+    rms = math.sqrt(st[SUM_R] / w) if w > 0.0 else 0.0
     hyps = {}
     for i, name in enumerate(FLOW_HYPOTHESES):
         theta, e, flow = flow_statistics(st, i)
@@ -717,7 +799,7 @@ def evidence(im: IsolationModel, st: np.ndarray) -> Dict[str, object]:
                   'load_n': load, 'load_bound_n': im.load_bound_n,
                   'load_within_bound': (None if load is None else
                                         abs(load) <= im.load_bound_n + im.min_force_offset_n)},
-        'cavitation_samples': int(st[23]),
+        'cavitation_samples': int(st[CLK_OUTSIDE_SAMPLES]),
         'explanation': explanation(im, st) if w > 0.0 else 'no data yet',
     }
 
@@ -775,8 +857,10 @@ COMPILED_CONSTANTS = {
     'NONE': NONE, 'INTERNAL_LEAK': INTERNAL_LEAK, 'EXTERNAL_LEAK_A': EXTERNAL_LEAK_A,
     'EXTERNAL_LEAK_B': EXTERNAL_LEAK_B, 'SUPPLY_DROP': SUPPLY_DROP, 'P1_BIAS': P1_BIAS,
     'P2_BIAS': P2_BIAS, 'FRICTION': FRICTION, 'VALVE_GAIN': VALVE_GAIN, 'UNKNOWN': UNKNOWN,
-    'N_FLOW': N_FLOW, 'N_STATE': N_STATE, '_SUMS': _SUMS, '_CROSS': _CROSS, 'N_PAIR': N_PAIR,
-    'np': np}
+    'N_FLOW': N_FLOW, 'N_STATE': N_STATE, 'N_PAIR': N_PAIR, 'N_PHI': N_PHI, 'PHI': PHI,
+    'PHI_MID': PHI_MID, 'SUM_END': SUM_END, 'np': np,
+    **{name: value for name, value in globals().items()
+       if name.startswith(('CLK_', 'FILT_', 'SUM_', 'CHANGE_', 'DEC_')) and isinstance(value, int)}}
 """Module constants the compiled functions read (:mod:`hydro_ftc.core.batch` puts them in the
 globals table of the compiled clones)."""
 
