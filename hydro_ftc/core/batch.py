@@ -31,7 +31,7 @@ import math
 import os
 import types
 from collections import namedtuple
-from dataclasses import asdict, fields
+from dataclasses import fields
 from pathlib import Path
 from typing import Any, Dict, List, Sequence, Tuple
 
@@ -166,7 +166,7 @@ def choice_codes() -> Dict[str, int]:
 def _record(obj: Any, cls: Any) -> Any:
     """``obj`` (a parameter dataclass) as the NamedTuple ``cls``; a string field as the index of
     its value in the parameter's choices (:data:`CHOICE_CONSTANTS`)."""
-    values = asdict(obj)
+    values = {name: getattr(obj, name) for name in cls._fields}   # (asdict deep-copies)
     for name, value in values.items():
         if isinstance(value, str):
             key = f'{RECORD_PREFIXES[cls.__name__]}.{name}'
