@@ -15,6 +15,8 @@
     hydro-ftc bag export DIR --format parquet|csv --out FILE
     hydro-ftc campaign SPEC.yaml [--workers N | --scheduler ADDRESS] [--out DIR]
     hydro-ftc design-threshold --leak-lpm L [--noise KEY=VALUE ...]
+    hydro-ftc design-threshold --from-bag FAULT_FREE [--map MAP.yaml] --params P.yaml
+    hydro-ftc identify BAG [--map MAP.yaml] [--params BASE.yaml] --out params.yaml
 """
 import importlib
 import os
@@ -37,6 +39,8 @@ COMMANDS = {
                  'Monte Carlo campaign of a spec: results table, figures, report'),
     'design-threshold': ('hydro_ftc.campaign.design_threshold', 'main',
                          'delta_q / eps3 / persistence that detect a leak of L L/min'),
+    'identify': ('hydro_ftc.app.identify', 'main',
+                 'identify m, B, A_f, load, beta_e, C_l, k_q from a fault-free recording'),
     'node': ('hydro_ftc.app.live', 'node_main',
              'start a node as `ros2 run hydro_ftc NAME` would (plant, controller, ...)'),
     'param': ('hydro_ftc.app.live', 'param_main', 'param set NODE NAME VALUE (= ros2 param set)'),

@@ -10,7 +10,9 @@ ignored.
 
 Types: ``std_msgs/msg/Float64MultiArray`` (both labelled layouts of :mod:`hydro_ftc.core.topics`),
 ``std_msgs/msg/Bool``, ``std_msgs/msg/Float64``, ``std_msgs/msg/String``,
-``rosgraph_msgs/msg/Clock``, ``diagnostic_msgs/msg/DiagnosticArray``. Every decoding problem
+``rosgraph_msgs/msg/Clock``, ``diagnostic_msgs/msg/DiagnosticArray``, and for a driver's bag read
+through a mapping file (:mod:`hydro_ftc.core.mapping`) ``sensor_msgs/msg/JointState`` and
+``sensor_msgs/msg/FluidPressure``. Every decoding problem
 (short buffer, unknown encapsulation, bad string, a count larger than the data, a layout that
 does not fit) raises :class:`CdrError` (a ValueError) - nothing else.
 
@@ -46,6 +48,8 @@ FLOAT64 = 'std_msgs/msg/Float64'
 STRING = 'std_msgs/msg/String'
 CLOCK = 'rosgraph_msgs/msg/Clock'
 DIAGNOSTIC_ARRAY = 'diagnostic_msgs/msg/DiagnosticArray'
+JOINT_STATE = 'sensor_msgs/msg/JointState'
+FLUID_PRESSURE = 'sensor_msgs/msg/FluidPressure'
 
 
 class CdrError(ValueError):
@@ -109,6 +113,27 @@ class DiagnosticStatus(NamedTuple):
     message: str
     hardware_id: str
     values: Tuple[KeyValue, ...]
+
+
+class JointState(NamedTuple):
+    """sensor_msgs/JointState: header, then per joint its name, position, velocity, effort
+    (each array may be empty: the driver does not publish it)."""
+
+    stamp: 'Time'
+    frame_id: str
+    name: Tuple[str, ...]
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+
+class FluidPressure(NamedTuple):
+    """sensor_msgs/FluidPressure: header, fluid_pressure (Pa), variance (Pa^2; 0 = unknown)."""
+
+    stamp: 'Time'
+    frame_id: str
+    fluid_pressure: float
+    variance: float
 
 
 class DiagnosticArray(NamedTuple):
@@ -262,9 +287,39 @@ def decode_diagnostic_array(data: bytes) -> DiagnosticArray:
     return DiagnosticArray(stamp, frame, tuple(status))
 
 
+def _doubles(b: _Buf, what: str) -> np.ndarray:
+    n = b.count(8, what)
+    if not n:
+        return np.zeros(0)
+    b.align(8)
+    b.need(8 * n, what)
+    values = np.frombuffer(b.data, dtype=b.e + 'f8', count=n, offset=b.pos).astype(np.float64)
+    b.pos += 8 * n
+    return values
+
+
+def decode_joint_state(data: bytes) -> JointState:
+    """sensor_msgs/JointState from CDR bytes."""
+    b = _Buf(data)
+    stamp = b.time()
+    frame = b.string('header.frame_id')
+    names = tuple(b.string(f'name[{i}]') for i in range(b.count(4, 'name')))
+    return JointState(stamp, frame, names, _doubles(b, 'position'), _doubles(b, 'velocity'),
+                      _doubles(b, 'effort'))
+
+
+def decode_fluid_pressure(data: bytes) -> FluidPressure:
+    """sensor_msgs/FluidPressure from CDR bytes."""
+    b = _Buf(data)
+    stamp = b.time()
+    frame = b.string('header.frame_id')
+    return FluidPressure(stamp, frame, b.f64('fluid_pressure'), b.f64('variance'))
+
+
 DECODERS = {FLOAT64_MULTI_ARRAY: decode_float64_multi_array, BOOL: decode_bool,
             FLOAT64: decode_float64, STRING: decode_string, CLOCK: decode_clock,
-            DIAGNOSTIC_ARRAY: decode_diagnostic_array}
+            DIAGNOSTIC_ARRAY: decode_diagnostic_array, JOINT_STATE: decode_joint_state,
+            FLUID_PRESSURE: decode_fluid_pressure}
 """Full type name -> decoder."""
 
 
@@ -340,6 +395,44 @@ def encode_rows(fields: Sequence[str], rows: object, batched: Optional[bool] = N
     batched = len(arr) != 1 if batched is None else batched
     return encode_float64_multi_array(arr, layout_dims(fields, len(arr) if batched else None),
                                       data_offset=token)
+
+
+def _put_header(o: _Out, stamp_ns: int, frame_id: str) -> None:
+    o.align(4)
+    o.b.extend(struct.pack('<iI', stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000))
+    o.string(frame_id)
+
+
+def _put_doubles(o: _Out, values: Sequence[float]) -> None:
+    arr = np.ascontiguousarray(values, dtype='<f8').ravel()
+    o.u32(len(arr))
+    if len(arr):
+        o.align(8)
+        o.b.extend(arr.tobytes())
+
+
+def encode_joint_state(stamp_ns: int, names: Sequence[str], position: Sequence[float] = (),
+                       velocity: Sequence[float] = (), effort: Sequence[float] = (),
+                       frame_id: str = '') -> bytes:
+    """CDR bytes of a sensor_msgs/JointState (header stamp ``stamp_ns``)."""
+    o = _Out()
+    _put_header(o, stamp_ns, frame_id)
+    o.u32(len(names))
+    for n in names:
+        o.string(n)
+    for arr in (position, velocity, effort):
+        _put_doubles(o, arr)
+    return o.bytes()
+
+
+def encode_fluid_pressure(stamp_ns: int, pressure_pa: float, variance: float = 0.0,
+                          frame_id: str = '') -> bytes:
+    """CDR bytes of a sensor_msgs/FluidPressure (header stamp ``stamp_ns``)."""
+    o = _Out()
+    _put_header(o, stamp_ns, frame_id)
+    o.align(8)
+    o.b.extend(struct.pack('<dd', pressure_pa, variance))
+    return o.bytes()
 
 
 def encode_bool(value: bool) -> bytes:
