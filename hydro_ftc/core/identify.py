@@ -207,8 +207,8 @@ def least_squares(x: np.ndarray, b: np.ndarray, lags: int
     cov_s = _newey_west(xs, e, lags)
     theta = theta_s / scale
     cov = cov_s / np.outer(scale, scale)
-    c = np.corrcoef(xs, rowvar=False) if xs.shape[1] > 1 else np.ones((1, 1))
-    with np.errstate(all='ignore'):
+    with np.errstate(all='ignore'):   # the constant column has no correlation (NaN)
+        c = np.corrcoef(xs, rowvar=False) if xs.shape[1] > 1 else np.ones((1, 1))
         vif = np.diag(np.linalg.pinv(np.nan_to_num(c, nan=0.0)))
     const = np.std(xs, axis=0) < 1e-12
     vif = np.where(const, 1.0, vif)   # the constant column: no correlation to speak of
