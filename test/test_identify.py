@@ -1,8 +1,6 @@
 """hydro-ftc identify (issue 31 part 2): least squares on (1) and (4) of the project's own plant
 with parameters the identification is not told and sensor noise (core/identify.py,
 app/identify.py)."""
-import numpy as np
-import pytest
 
 from analysis_helpers import cli
 from driver_bag import EXAMPLE_MAP, write_driver_bag
