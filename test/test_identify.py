@@ -4,7 +4,7 @@ app/identify.py)."""
 
 from analysis_helpers import cli
 from driver_bag import EXAMPLE_MAP, write_driver_bag
-from hydro_ftc.core.identify import Known, coulomb_level_n, identify
+from hydro_ftc.core.identify import Known, identify
 from hydro_ftc.core.params import load_scenario
 
 EXCITATION = 'config/scenarios/excitation.yaml'
@@ -15,13 +15,13 @@ MOVED = {'plant.m_kg': 40.0 * 1.25, 'plant.b_nspm': 45.0 * 0.75, 'plant.fc_n': 5
 NOISE = {'sensor.noise_y_m': 1e-6, 'sensor.noise_v_mps': 1e-3, 'sensor.noise_p1_pa': 2e4,
          'sensor.noise_p2_pa': 2e4, 'sensor.seed': 3}
 """1 um encoder noise, 1 mm/s on the velocity, 0.2 bar on each pressure."""
-TARGETS = {'m_kg': 0.05, 'beta_e_pa': 0.05, 'kq': 0.05, 'b_nspm': 0.25, 'a_f_n': 0.25,
+TARGETS = {'m_kg': 0.05, 'beta_e_pa': 0.05, 'kq': 0.05, 'b_nspm': 0.25, 'fc_n': 0.25,
            'cl_m3ps_pa': 0.25}
 
 
 def truth(name):
     return {'m_kg': MOVED['plant.m_kg'], 'b_nspm': MOVED['plant.b_nspm'],
-            'a_f_n': MOVED['plant.fc_n'], 'beta_e_pa': MOVED['plant.beta_e_pa'],
+            'fc_n': MOVED['plant.fc_n'], 'beta_e_pa': MOVED['plant.beta_e_pa'],
             'cl_m3ps_pa': MOVED['plant.cl_m3ps_pa'], 'kq': MOVED['plant.kq']}[name]
 
 
@@ -35,10 +35,7 @@ def recording(seconds, extra=None):
 def errors(ident, known):
     out = {}
     for name in TARGETS:
-        v = ident.value(name)
-        if name == 'a_f_n':   # A_f atan(900 v) tends to A_f pi/2: compared with f_c
-            v = coulomb_level_n(v, known)
-        out[name] = v / truth(name) - 1.0
+        out[name] = ident.value(name) / truth(name) - 1.0
     return out
 
 
@@ -79,7 +76,8 @@ def test_identify_writes_a_parameter_file_simulate_and_the_nodes_take(tmp_path):
     s = load_scenario(out)       # the loader of simulate and of the nodes' parameter files
     assert abs(s.plant.m_kg / MOVED['plant.m_kg'] - 1) < 0.05
     assert abs(s.plant.kq / MOVED['plant.kq'] - 1) < 0.05
-    assert s.design.sf_slope_spm == 900.0 and s.plant.fc_n == s.plant.fs_n
+    assert s.plant.fc_n == s.plant.fs_n
+    assert s.design.a_f_n == pytest.approx(s.plant.fc_n / np.arctan(np.inf))   # S_f = atan
     assert (tmp_path / 'id_report' / 'fit.png').stat().st_size > 10_000
     assert '95 %' in out.read_text()
     from hydro_ftc.ros.params import load_node_values   # as --ros-args --params-file

@@ -22,14 +22,14 @@ from typing import Any, Dict, Optional
 
 import numpy as np
 
-from ..core.identify import (NAMES, DEFAULT_CUTOFF_HZ, Identification, IdentificationError,
-                             Known, coulomb_level_n, identify, parameter_values)
+from ..core.identify import (DEFAULT_CUTOFF_HZ, NAMES, Identification, IdentificationError,
+                             Known, identify, parameter_values, sf_limit)
 from ..core.mapping import MappingError, load_mapping
 from ..core.params import ParameterError, Scenario, load_scenario
 
 PROG = 'hydro-ftc identify'
 REPORT_ENTRIES = ('identification.json', 'fit.png')
-UNIT_KEYS = {'m_kg': 'plant.m_kg', 'b_nspm': 'plant.b_nspm', 'a_f_n': 'design.a_f_n',
+UNIT_KEYS = {'m_kg': 'plant.m_kg', 'b_nspm': 'plant.b_nspm', 'fc_n': 'plant.fc_n',
              'f_load_n': 'plant.fe_n', 'beta_e_pa': 'plant.beta_e_pa',
              'cl_m3ps_pa': 'plant.cl_m3ps_pa', 'kq': 'plant.kq'}
 """Estimate -> the parameter it is written to."""
@@ -60,19 +60,16 @@ def params_text(ident: Identification, base: Scenario, source: str) -> str:
     """The ``ros__parameters`` file: the base scenario's plant, design, detector, trajectory
     and sim values with the identified ones in place (intervals as comments)."""
     values = base.flat()
-    ident_values = parameter_values(ident)
     known = Known.of_scenario(base)
-    fc = coulomb_level_n(ident_values['design.a_f_n'], known)
-    ident_values['plant.fc_n'] = fc
-    ident_values['plant.fs_n'] = fc
-    values.update(ident_values)
+    values.update(parameter_values(ident, known))
     comments: Dict[str, str] = {}
     for name, key in UNIT_KEYS.items():
         e = ident.estimates[name]
         comments[key] = (f'identified, 95 %: [{e.low:.4g}, {e.high:.4g}]'
                          + (f'; WARNING: {e.warning}' if e.warning else ''))
-    comments['plant.fc_n'] = 'A_f S_f(inf): the design friction\'s asymptote (not identified)'
     comments['plant.fs_n'] = 'no Stribeck hump identified: = fc_n'
+    comments['design.a_f_n'] = (f'f_c / S_f(inf) = fc_n / {sf_limit(known):.4g}: A_f S_f(v) '
+                                f'tends to f_c')
     groups = ('plant', 'design', 'detector', 'trajectory', 'sim')
     lines = [f'# hydro-ftc identify {source}', '# the identified model: the base parameters '
              'with the estimates in place (docs/identification.md)', '/**:',
@@ -108,7 +105,7 @@ def result_json(ident: Identification, base: Scenario) -> Dict[str, Any]:
     est = {k: {'value': e.value, 'low95': e.low, 'high95': e.high, 'vif': e.vif,
                'parameter': UNIT_KEYS[k], 'name': NAMES[k], 'warning': e.warning}
            for k, e in ident.estimates.items()}
-    return {'estimates': est, 'coulomb_level_n': coulomb_level_n(ident.value('a_f_n'), known),
+    return {'estimates': est, 'design_a_f_n': ident.value('fc_n') / sf_limit(known),
             'residuals': ident.residuals, 'warnings': ident.warnings,
             'samples_fitted': ident.samples, 'duration_s': ident.duration_s,
             'cutoff_hz': ident.cutoff_hz}
@@ -145,8 +142,8 @@ def summary_lines(ident: Identification, base: Scenario) -> list[str]:
     for k, e in ident.estimates.items():
         out.append(f'{NAMES[k]:<42} {e.value:>11.5g}  95 %: [{e.low:.5g}, {e.high:.5g}]'
                    + ('  (!)' if e.warning else ''))
-    out.append(f'{"Coulomb level A_f S_f(inf) (N)":<42} '
-               f'{coulomb_level_n(ident.value("a_f_n"), known):>11.5g}')
+    out.append(f'{"design amplitude A_f = f_c / S_f(inf) (N)":<42} '
+               f'{ident.value("fc_n") / sf_limit(known):>11.5g}')
     for eq, r in ident.residuals.items():
         out.append(f'residual, {eq} equation: RMS {r["rms"]:.4g} {r["unit"]}, R^2 '
                    f'{r["r2"]:.6f}')

@@ -4,13 +4,17 @@ The paper assumes every parameter other than C_t "can be identified off-line" (S
 Remark 7; Table 1). This module does it by linear least squares on the model of Section 2,
 which is linear in the unknowns once the derivatives are taken through a filter. No ROS import.
 
-Motion, eq. (1) with the design model's friction (13) and a constant load F_L (the part of
-F_e that does not change):
+Motion, eq. (1) with the friction (2)-(3) as viscous plus Coulomb and a constant load F_L
+(the part of F_e that does not change):
 
-    m y'' + B y' + A_f S_f(y') + F_L = A1 P1 - A2 P2                            (1), (13)
+    m y'' + B y' + f_c sgn(y') + F_L = A1 P1 - A2 P2                            (1), (2)
 
-unknowns theta_m = (m, B, A_f, F_L); S_f is the design model's shape (``design.sf_shape``,
-``design.sf_slope_spm``: atan(c v) or tanh(c v)) of the measured velocity.
+unknowns theta_m = (m, B, f_c, F_L); sgn(v) of the measured velocity is smoothed as
+tanh(v / :data:`COULOMB_VELOCITY_MPS`) (as the plant's (3)). These are the physical levels,
+whatever shape the design model's S_f of (13) has: the design's amplitude is A_f = f_c /
+S_f(inf) (:func:`parameter_values`: atan saturates at pi/2, tanh at 1), so that A_f S_f(v)
+tends to the identified f_c. The Stribeck hump f_s - f_c of (3) is not identified (it is
+lumped into the bounded disturbance of (20b), as the paper lumps F_s - A_f S_f).
 
 Pressures, eqs (4), (5), (6):
 
@@ -62,10 +66,12 @@ MAX_VIF = 100.0
 Z95 = 1.959963984540054
 MIN_SAMPLES = 2000
 
-MOTION = ('m_kg', 'b_nspm', 'a_f_n', 'f_load_n')
+COULOMB_VELOCITY_MPS = 1.0e-3
+"""sgn(v) of the Coulomb regressor smoothed as tanh(v / this) (m/s)."""
+MOTION = ('m_kg', 'b_nspm', 'fc_n', 'f_load_n')
 PRESSURE = ('inv_beta', 'cl_m3ps_pa', 'kq')
 NAMES = {'m_kg': 'mass m (kg)', 'b_nspm': 'viscous friction B (N s/m)',
-         'a_f_n': 'Coulomb amplitude A_f (N)', 'f_load_n': 'constant load F_L (N)',
+         'fc_n': 'Coulomb friction f_c (N)', 'f_load_n': 'constant load F_L (N)',
          'beta_e_pa': 'bulk modulus beta_e (Pa)', 'cl_m3ps_pa': 'leakage C_l (m^3/(s Pa))',
          'kq': 'valve flow gain k_q (m^3/(s A sqrt(Pa)))'}
 
@@ -147,10 +153,9 @@ def filtered(x: np.ndarray, period_s: float, cutoff_hz: float, order: int = 0) -
     return np.fft.irfft(np.fft.rfft(ext) * h, 3 * n)[n:2 * n]
 
 
-def friction_shape(v: np.ndarray, known: Known) -> np.ndarray:
-    """S_f(v) of the design model (13): atan(c v) or tanh(c v)."""
-    cv = known.sf_slope_spm * np.asarray(v, dtype=float)
-    return np.tanh(cv) if known.sf_tanh else np.arctan(cv)
+def coulomb_regressor(v: np.ndarray) -> np.ndarray:
+    """sgn(v) smoothed as tanh(v / :data:`COULOMB_VELOCITY_MPS`)."""
+    return np.tanh(np.asarray(v, dtype=float) / COULOMB_VELOCITY_MPS)
 
 
 def spool(u: np.ndarray, period_s: float, known: Known) -> np.ndarray:
@@ -270,7 +275,7 @@ def identify(trace: Mapping[str, np.ndarray], known: Known, period_s: float,
     yd1, yd2 = flt(y, 1), flt(y, 2)
     a1, a2 = known.a1_m2, known.a2_m2
     force = flt(a1 * p1 - a2 * p2)
-    sf = flt(friction_shape(v, known))
+    sf = flt(coulomb_regressor(v))
     xm = np.column_stack([yd2, yd1, sf, np.ones(n)])[idx]
     th_m, cov_m, e_m, vif_m = least_squares(xm, force[idx], lags)
     # pressures: both chambers stacked
@@ -299,7 +304,7 @@ def identify(trace: Mapping[str, np.ndarray], known: Known, period_s: float,
     beta = Estimate('beta_e_pa', 1.0 / inv.value if inv.value > 0 else math.inf,
                     1.0 / inv.high if inv.high > 0 else math.inf,
                     1.0 / inv.low if inv.low > 0 else math.inf, inv.vif)
-    est = {'m_kg': est['m_kg'], 'b_nspm': est['b_nspm'], 'a_f_n': est['a_f_n'],
+    est = {'m_kg': est['m_kg'], 'b_nspm': est['b_nspm'], 'fc_n': est['fc_n'],
            'f_load_n': est['f_load_n'], 'beta_e_pa': beta, 'cl_m3ps_pa': est['cl_m3ps_pa'],
            'kq': est['kq']}
     warnings = excitation_warnings(est)
@@ -342,18 +347,19 @@ def excitation_warnings(est: Mapping[str, Estimate]) -> List[str]:
     return out
 
 
-def parameter_values(ident: Identification) -> Dict[str, float]:
-    """The ``ros__parameters`` values of the identified model (dotted keys): the plant's and
-    the design model's. The design's A_f is the estimate; the plant's Coulomb and stiction
-    levels f_c = f_s are its asymptote A_f S_f(inf) (S_f saturates at pi/2 for atan, 1 for
-    tanh; the Stribeck hump is not identified)."""
+def sf_limit(known: Known) -> float:
+    """S_f(v -> inf) of the design model's shape (13): pi/2 for atan, 1 for tanh."""
+    return 1.0 if known.sf_tanh else math.pi / 2.0
+
+
+def parameter_values(ident: Identification, known: Known) -> Dict[str, float]:
+    """The ``ros__parameters`` values of the identified model (dotted keys). The plant's
+    Coulomb and stiction levels f_c = f_s are the estimate (no Stribeck hump identified), the
+    design's A_f = f_c / S_f(inf) (module docstring)."""
     e = ident.estimates
+    fc = max(e['fc_n'].value, 0.0)
     return {'plant.m_kg': e['m_kg'].value, 'plant.b_nspm': max(e['b_nspm'].value, 0.0),
-            'plant.fe_n': e['f_load_n'].value, 'plant.beta_e_pa': e['beta_e_pa'].value,
+            'plant.fc_n': fc, 'plant.fs_n': fc, 'plant.fe_n': e['f_load_n'].value,
+            'plant.beta_e_pa': e['beta_e_pa'].value,
             'plant.cl_m3ps_pa': max(e['cl_m3ps_pa'].value, 0.0), 'plant.kq': e['kq'].value,
-            'design.a_f_n': max(e['a_f_n'].value, 0.0)}
-
-
-def coulomb_level_n(a_f_n: float, known: Known) -> float:
-    """A_f S_f(v -> inf): the Coulomb level f_c the design model's friction tends to."""
-    return a_f_n * (1.0 if known.sf_tanh else math.pi / 2.0)
+            'design.a_f_n': fc / sf_limit(known)}
