@@ -2,6 +2,9 @@
 with parameters the identification is not told and sensor noise (core/identify.py,
 app/identify.py)."""
 
+import numpy as np
+import pytest
+
 from analysis_helpers import cli
 from driver_bag import EXAMPLE_MAP, write_driver_bag
 from hydro_ftc.core.identify import Known, identify
