@@ -125,6 +125,7 @@
       b: 0.0
       cl: 0.0
       v0: 0.0
+      kq: 0.0
     sim:
       duration_s: 30.0
       control_period_s: 0.001     # 1 kHz

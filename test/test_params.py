@@ -55,7 +55,7 @@ def test_scientific_notation_floats_and_set_assignments():
 
 def test_every_scenario_file_loads(scenarios_dir):
     files = sorted(Path(scenarios_dir).rglob('*.yaml'))
-    assert len(files) == 8
+    assert len(files) == 9   # + excitation.yaml (issue 31)
     for f in files:
         s = load_scenario(f)
         assert s.name == f.stem

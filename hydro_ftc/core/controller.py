@@ -81,16 +81,17 @@ class DesignModel:
         """Build from :class:`PlantParams` (nominal physics) and :class:`DesignParams`.
 
         ``mismatch`` (:class:`~hydro_ftc.core.params.MismatchParams`): relative errors of the design
-        model, m, B, beta_e, C_l, V01/V02 = plant value * (1 + x).
+        model, m, B, beta_e, C_l, V01/V02, k_q = plant value * (1 + x).
         """
         mm = mismatch
-        f_m, f_b, f_beta, f_cl, f_v0 = ((1.0 + mm.m, 1.0 + mm.b, 1.0 + mm.beta_e, 1.0 + mm.cl,
-                                         1.0 + mm.v0) if mm is not None else (1.0,) * 5)
+        f_m, f_b, f_beta, f_cl, f_v0, f_kq = (
+            (1.0 + mm.m, 1.0 + mm.b, 1.0 + mm.beta_e, 1.0 + mm.cl, 1.0 + mm.v0, 1.0 + mm.kq)
+            if mm is not None else (1.0,) * 6)
         return cls(
             m=plant.m_kg * f_m, a1=plant.a1_m2, a2=plant.a2_m2, b=plant.b_nspm * f_b,
             beta=plant.beta_e_pa * f_beta, v01=plant.v01_m3 * f_v0, v02=plant.v02_m3 * f_v0,
             cl=plant.cl_m3ps_pa * f_cl,
-            g=plant.kq * plant.ki_apv, ps=plant.ps_pa, pr=plant.pr_pa, u_max=plant.u_max_v,
+            g=plant.kq * f_kq * plant.ki_apv, ps=plant.ps_pa, pr=plant.pr_pa, u_max=plant.u_max_v,
             a_f=design.a_f_n, sf_tanh=design.sf_shape == 'tanh', sf_slope=design.sf_slope_spm,
             k1=design.k1, k2s1=design.k2s1,
             k2=design.k2s1 + design.delta_d_n ** 2 / (4.0 * design.eps2),

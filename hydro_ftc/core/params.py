@@ -403,6 +403,8 @@ SPECS = {s.name: s for s in [
     _f('mismatch.b', 0.0, -0.9, 10.0, '', 'relative error of the design model\'s viscous B'),
     _f('mismatch.cl', 0.0, -0.9, 10.0, '', 'relative error of the design model\'s leakage C_l'),
     _f('mismatch.v0', 0.0, -0.9, 10.0, '', 'relative error of the design model\'s V01 and V02'),
+    _f('mismatch.kq', 0.0, -0.9, 10.0, '', 'relative error of the design model\'s valve flow '
+       'gain k_q (g = k_q k_i of (14))'),
     # --- A run --------------------------------------------------------------------------
     _pos('sim.duration_s', 30.0, 's', 'simulated duration of the run', hi=1e6),
     _pos('sim.control_period_s', 0.001, 's',
@@ -813,6 +815,7 @@ class MismatchParams:
     b: float = DECLARED
     cl: float = DECLARED
     v0: float = DECLARED
+    kq: float = DECLARED
 
 
 @dataclass(frozen=True)
