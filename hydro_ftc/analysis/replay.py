@@ -658,6 +658,10 @@ def _parser() -> argparse.ArgumentParser:
                          'directory')
     ap.add_argument('--force', action='store_true',
                     help='replace an existing --json file or the replay files in --out')
+    ap.add_argument('--map', default=None, help='a driver\'s bag: the mapping file of its '
+                    'topics (hydro_ftc/analysis/mapped_replay.py; needs --params, the model)')
+    ap.add_argument('--fault-at', type=float, default=None, metavar='S',
+                    help='--map: the known fault onset (s): report the detection delay')
     ap.add_argument('--publish', action='store_true', help='publish the recorded messages')
     ap.add_argument('--rate', type=float, default=1.0, help='publish speed factor (2 = 2x)')
     ap.add_argument('--topics', nargs='+', default=None, help='publish only these topics')
@@ -681,6 +685,13 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """``hydro-ftc replay``; returns the exit code (0, 2 bad input, 130 interrupted)."""
     args = _parser().parse_args(argv)
+    if args.map and not args.publish:   # a driver's bag (issue 31)
+        if not args.params:
+            print('hydro-ftc replay: --map needs --params (the model and thresholds the '
+                  'detector runs with, e.g. the file of hydro-ftc identify)', file=sys.stderr)
+            return 2
+        from .mapped_replay import main as mapped_main
+        return mapped_main(args)
     if args.publish:
         if args.set:
             print('hydro-ftc replay: --publish and --set are exclusive', file=sys.stderr)

@@ -56,9 +56,30 @@ def recording_trace(bag: str, map_path: Optional[str], params: Optional[str]
     return tr, run.scenario, run.scenario.sim.control_period_s, list(run.warnings)
 
 
+GROUPS = ('plant', 'design', 'detector', 'trajectory', 'sim')
+"""The groups a written parameter file holds (the physics and the detector; no fault, no
+sensor model: a real actuator has its own)."""
+
+
+def parameters_text(values: Dict[str, Any], header: list[str],
+                    comments: Optional[Dict[str, str]] = None) -> str:
+    """A ``ros__parameters`` file (``/**``: every node) of the flat ``values`` of
+    :data:`GROUPS`, each value typed as ROS 2 reads it back, ``comments`` at the end of their
+    key's line, ``header`` lines first (as comments)."""
+    comments = comments or {}
+    lines = [f'# {h}' for h in header] + ['/**:', '  ros__parameters:']
+    for g in GROUPS:
+        lines.append(f'    {g}:')
+        for key, value in values.items():
+            if key.startswith(g + '.'):
+                note = f'  # {comments[key]}' if key in comments else ''
+                lines.append(f'      {key.split(".", 1)[1]}: {_yaml_value(value)}{note}')
+    return '\n'.join(lines) + '\n'
+
+
 def params_text(ident: Identification, base: Scenario, source: str) -> str:
-    """The ``ros__parameters`` file: the base scenario's plant, design, detector, trajectory
-    and sim values with the identified ones in place (intervals as comments)."""
+    """The identified file: the base scenario's values of :data:`GROUPS` with the identified
+    ones in place (intervals as comments)."""
     values = base.flat()
     known = Known.of_scenario(base)
     values.update(parameter_values(ident, known))
@@ -70,19 +91,9 @@ def params_text(ident: Identification, base: Scenario, source: str) -> str:
     comments['plant.fs_n'] = 'no Stribeck hump identified: = fc_n'
     comments['design.a_f_n'] = (f'f_c / S_f(inf) = fc_n / {sf_limit(known):.4g}: A_f S_f(v) '
                                 f'tends to f_c')
-    groups = ('plant', 'design', 'detector', 'trajectory', 'sim')
-    lines = [f'# hydro-ftc identify {source}', '# the identified model: the base parameters '
-             'with the estimates in place (docs/identification.md)', '/**:',
-             '  ros__parameters:']
-    for g in groups:
-        lines.append(f'    {g}:')
-        for key, value in values.items():
-            if not key.startswith(g + '.'):
-                continue
-            text = _yaml_value(value)
-            note = f'  # {comments[key]}' if key in comments else ''
-            lines.append(f'      {key.split(".", 1)[1]}: {text}{note}')
-    return '\n'.join(lines) + '\n'
+    return parameters_text(values, [f'hydro-ftc identify {source}', 'the identified model: '
+                                    'the base parameters with the estimates in place '
+                                    '(docs/identification.md)'], comments)
 
 
 def _yaml_value(value: Any) -> str:

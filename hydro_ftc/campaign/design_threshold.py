@@ -95,7 +95,8 @@ def _parser() -> argparse.ArgumentParser:
                     'over the candidates; prints the choice as YAML and --set options, then '
                     'the evidence table.',
         epilog=RANKING + '\n\nColumns:\n' + '\n'.join(f'  {k}: {d}' for k, d in COLUMNS))
-    ap.add_argument('--leak-lpm', type=float, required=True, help='leak to detect (L/min)')
+    ap.add_argument('--leak-lpm', type=float, default=None,
+                    help='leak to detect (L/min; required without --from-bag)')
     ap.add_argument('--noise', action='append', default=[], metavar='KEY=VALUE',
                     help='measurement model, e.g. --noise noise_p1_pa=2e4 (sensor.* keys; '
                          'repeat)')
@@ -111,7 +112,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument('--eps3', type=lambda t: _floats(t, '--eps3'),
                     default=list(DEFAULT_EPS3), help='candidates (N^2/s), comma-separated')
     ap.add_argument('--persistence', type=lambda t: _floats(t, '--persistence'),
-                    default=list(DEFAULT_PERSISTENCE), help='candidates (s), comma-separated')
+                    default=None, help='candidates (s), comma-separated (default '
+                    f'{",".join(f"{p:g}" for p in DEFAULT_PERSISTENCE)}; --from-bag: '
+                    '0,0.002,0.005,0.01,0.02)')
     ap.add_argument('--reps', type=int, default=None,
                     help='repetitions (noise seeds) per setting; default 1 without noise, 20 '
                          'with')
@@ -126,8 +129,11 @@ def _parser() -> argparse.ArgumentParser:
                      help='Dask distributed scheduler, e.g. tcp://127.0.0.1:8786')
     ap.add_argument('--core', choices=('batch', 'reference'), default=None,
                     help='batch: the compiled core (default); reference: simulate() per run')
-    ap.add_argument('--out', help='output directory (default out/design_threshold/<L>lpm)')
+    ap.add_argument('--out', help='output directory (default out/design_threshold/<L>lpm); '
+                    '--from-bag: the calibrated ros__parameters file')
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
+    from .threshold_from_bag import add_arguments
+    add_arguments(ap)
     return ap
 
 
@@ -240,6 +246,16 @@ def evidence_text(evidence: list[dict]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    args.persistence_given = args.persistence is not None
+    if args.persistence is None:
+        args.persistence = list(DEFAULT_PERSISTENCE)
+    if args.from_bag:
+        from .threshold_from_bag import main as from_bag_main
+        return from_bag_main(args)
+    if args.leak_lpm is None:
+        print(f'{PROG}: give --leak-lpm L (a campaign over a noise model) or --from-bag BAG '
+              f'(the margins of a fault-free recording)', file=sys.stderr)
+        return 2
     if not args.leak_lpm > 0 or not math.isfinite(args.leak_lpm):
         print(f'{PROG}: --leak-lpm {args.leak_lpm}: must be > 0', file=sys.stderr)
         return 2
