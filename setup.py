@@ -33,6 +33,7 @@ setup(
         (share + '/config/scenarios', glob('config/scenarios/*.yaml')),
         (share + '/config/scenarios/ideal', glob('config/scenarios/ideal/*.yaml')),
         (share + '/config/campaigns', glob('config/campaigns/*.yaml')),
+        (share + '/config/mappings', glob('config/mappings/*.yaml')),
         (share + '/launch', glob('launch/*.launch.py')),
         (share + '/layouts', glob('docs/layouts/*')),
         (share + '/dds', ['hydro_ftc/dds/loopback.xml']),

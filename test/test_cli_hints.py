@@ -51,7 +51,7 @@ def test_a_wrong_scenario_path_lists_the_scenarios(main, name, tmp_path, capsys)
     assert main([str(wrong), '--out', str(tmp_path / 'o')]) == 2
     err = capsys.readouterr().err
     assert f"did you mean '{ROOT / 'config' / 'scenarios' / 'case2.yaml'}'?" in err, err
-    assert 'case1, case2, case3, fault_free, ideal/case1' in err
+    assert 'case1, case2, case3, excitation, fault_free, ideal/case1' in err
     assert not (tmp_path / 'o').exists()
 
 

@@ -41,7 +41,7 @@ SIGNALS = ('y', 'v', 'p1', 'p2', 'ps', 'pr', 'u')
 """Every signal a mapping may name (y, p1, p2, u required; v, ps, pr optional)."""
 REQUIRED = ('y', 'p1', 'p2', 'u')
 QUANTITY = {'y': 'position', 'v': 'velocity', 'p1': 'pressure', 'p2': 'pressure',
-            'ps': 'pressure', 'pr': 'pressure', 'u': 'command'}
+            'ps': 'pressure', 'pr': 'pressure', 'u': 'command', 'command': 'command'}
 UNITS: Dict[str, Dict[str, float]] = {
     'position': {'m': 1.0, 'mm': 1e-3, 'um': 1e-6, 'in': 0.0254},
     'velocity': {'m/s': 1.0, 'mm/s': 1e-3, 'in/s': 0.0254},
