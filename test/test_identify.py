@@ -100,3 +100,15 @@ def test_a_too_short_recording_is_refused_in_one_line(tmp_path):
     assert res.returncode == 2
     assert res.stderr.count('\n') == 1 and 'identification needs at least' in res.stderr
     assert not (tmp_path / 'x.yaml').exists()
+
+
+def test_identify_reads_a_hydro_ftc_bag_without_a_mapping(tmp_path):
+    from analysis_helpers import write_run
+    s, tr = recording(8.0)
+    write_run(tmp_path / 'run', s, tr)
+    out = tmp_path / 'id.yaml'
+    res = cli(['identify', str(tmp_path / 'run' / 'bag'), '--out', str(out)])
+    assert res.returncode == 0, res.stderr
+    got = load_scenario(out)
+    for key in ('plant.m_kg', 'plant.beta_e_pa', 'plant.kq'):
+        assert abs(getattr(got.plant, key.split('.')[1]) / MOVED[key] - 1) < 0.05, key
