@@ -101,3 +101,12 @@ def test_replay_map_decides_on_a_driver_bag_as_the_loop_did(tmp_path):
     assert math.isclose(got['alarm_time_s'], tr['i_m'].sum() * 1e-3, abs_tol=1e-9)
     nomap = cli(['replay', str(bag), '--map', str(EXAMPLE_MAP)])
     assert nomap.returncode == 2 and '--map needs --params' in nomap.stderr
+
+
+def test_design_threshold_from_a_hydro_ftc_bag(tmp_path):
+    from analysis_helpers import write_run
+    s, tr = recorded(4.0)
+    write_run(tmp_path / 'run', s, tr)
+    res = cli(['design-threshold', '--from-bag', str(tmp_path / 'run' / 'bag')])
+    assert res.returncode == 0, res.stderr
+    assert 'no alarm on 4.0 s of decisions' in res.stdout and 'persistence_s:' in res.stdout
