@@ -79,6 +79,8 @@ def test_identify_calibrate_replay_on_a_moved_plant_and_what_table_1_would_give(
                '--out', str(ident)])
     assert res.returncode == 0, res.stderr
     got = load_scenario(ident).plant
+    print('identified, error against the truth: ' + ', '.join(
+        f'{k} {100 * (getattr(got, k.split(".")[1]) / MOVED[k] - 1):+.1f} %' for k in MOVED))
     for key, tol in (('plant.m_kg', 0.05), ('plant.beta_e_pa', 0.05), ('plant.kq', 0.05),
                      ('plant.b_nspm', 0.25), ('plant.fc_n', 0.25), ('plant.cl_m3ps_pa', 0.25)):
         assert abs(getattr(got, key.split('.')[1]) / MOVED[key] - 1) <= tol, key
@@ -91,6 +93,10 @@ def test_identify_calibrate_replay_on_a_moved_plant_and_what_table_1_would_give(
     ct, leak, _ = calibrate_ct(LEAK_LPM, {**MOVED, 'sim.duration_s': 8.0, 'fault.t_f_s': ONSET_S,
                                           'fault.mu': 10.0}, str(cal))
     delay, before = leak_delay(cal, ct, tmp_path, 'identified')
+    c = load_scenario(cal)
+    print(f'identified + calibrated (eps3 {c.design.eps3:g}, persistence '
+          f'{c.detector.persistence_s:g} s): 10 min fault-free alarm {alarm_s:g} s; '
+          f'{LEAK_LPM:g} L/min (C_t {ct:.4g}) detected after {delay:.3f} s')
     assert before == 0.0 and delay is not None and delay <= 1.0, delay
     # 5. Table 1's numbers: the same remedies and thresholds -> false alarms nearly always;
     #    calibrated on their own loop's fault-free bag -> the leak is found much later
@@ -102,5 +108,8 @@ def test_identify_calibrate_replay_on_a_moved_plant_and_what_table_1_would_give(
     assert ten_minutes_alarm_s(cal_t1)[0] == 0.0
     assert load_scenario(cal_t1).design.eps3 > 100 * load_scenario(cal).design.eps3
     delay_t1, before_t1 = leak_delay(cal_t1, ct, tmp_path, 'table1')
+    print(f'Table 1, case2 thresholds: 10 min fault-free alarm {alarm_t1:.1f} s, first at '
+          f'{first_t1:.3f} s; Table 1 calibrated (eps3 {load_scenario(cal_t1).design.eps3:g}): '
+          f'leak detected after {delay_t1} s')
     assert before_t1 == 0.0
     assert delay_t1 is None or delay_t1 > 2.0 * delay, (delay_t1, delay)
