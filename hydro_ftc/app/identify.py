@@ -18,14 +18,14 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Any, Dict, Optional
+from typing import Any, Dict
 
-import numpy as np
 
 from ..core.identify import (DEFAULT_CUTOFF_HZ, NAMES, Identification, IdentificationError,
                              Known, identify, parameter_values, sf_limit)
-from ..core.mapping import MappingError, load_mapping
-from ..core.params import ParameterError, Scenario, load_scenario
+from ..analysis.recording import parameters_text, recording_trace
+from ..core.mapping import MappingError
+from ..core.params import ParameterError, Scenario
 
 PROG = 'hydro-ftc identify'
 REPORT_ENTRIES = ('identification.json', 'fit.png')
@@ -33,48 +33,6 @@ UNIT_KEYS = {'m_kg': 'plant.m_kg', 'b_nspm': 'plant.b_nspm', 'fc_n': 'plant.fc_n
              'f_load_n': 'plant.fe_n', 'beta_e_pa': 'plant.beta_e_pa',
              'cl_m3ps_pa': 'plant.cl_m3ps_pa', 'kq': 'plant.kq'}
 """Estimate -> the parameter it is written to."""
-
-
-def recording_trace(bag: str, map_path: Optional[str], params: Optional[str]
-                    ) -> tuple[Dict[str, np.ndarray], Scenario, float, list]:
-    """(trace with u_v = the command held before each sample, base scenario, period, notes)
-    of a driver's bag (``map_path``) or of a project bag."""
-    if map_path:
-        from ..analysis.mapped_bag import load_mapped_trace
-        mapping = load_mapping(map_path)
-        scenario = load_scenario(params)
-        trace, notes = load_mapped_trace(bag, mapping, scenario.plant.ki_apv)
-        return trace, scenario, mapping.period_s, notes
-    from ..analysis.trace_from_bag import load_run
-    run = load_run(bag, params, keep_trace=True, plot_points=None)
-    tr = dict(run.trace or {})
-    held = np.asarray(tr.get('u_applied_v', np.full(len(tr['t_s']), np.nan)), dtype=float)
-    if not np.all(np.isfinite(held)):   # no truth: the command of the sample before
-        u = np.asarray(tr['u_v'], dtype=float)
-        held = np.concatenate([[0.0], u[:-1]])
-    tr['u_v'] = held
-    return tr, run.scenario, run.scenario.sim.control_period_s, list(run.warnings)
-
-
-GROUPS = ('plant', 'design', 'detector', 'trajectory', 'sim')
-"""The groups a written parameter file holds (the physics and the detector; no fault, no
-sensor model: a real actuator has its own)."""
-
-
-def parameters_text(values: Dict[str, Any], header: list[str],
-                    comments: Optional[Dict[str, str]] = None) -> str:
-    """A ``ros__parameters`` file (``/**``: every node) of the flat ``values`` of
-    :data:`GROUPS`, each value typed as ROS 2 reads it back, ``comments`` at the end of their
-    key's line, ``header`` lines first (as comments)."""
-    comments = comments or {}
-    lines = [f'# {h}' for h in header] + ['/**:', '  ros__parameters:']
-    for g in GROUPS:
-        lines.append(f'    {g}:')
-        for key, value in values.items():
-            if key.startswith(g + '.'):
-                note = f'  # {comments[key]}' if key in comments else ''
-                lines.append(f'      {key.split(".", 1)[1]}: {_yaml_value(value)}{note}')
-    return '\n'.join(lines) + '\n'
 
 
 def params_text(ident: Identification, base: Scenario, source: str) -> str:
@@ -94,21 +52,6 @@ def params_text(ident: Identification, base: Scenario, source: str) -> str:
     return parameters_text(values, [f'hydro-ftc identify {source}', 'the identified model: '
                                     'the base parameters with the estimates in place '
                                     '(docs/identification.md)'], comments)
-
-
-def _yaml_value(value: Any) -> str:
-    """A value as ROS 2 reads it back with its type: floats with a dot (``1.0e-05``)."""
-    if isinstance(value, bool):
-        return 'true' if value else 'false'
-    if isinstance(value, float):
-        text = repr(value)
-        mant, _, exp = text.partition('e')
-        if '.' not in mant:
-            mant += '.0'
-        return f'{mant}e{exp}' if exp else mant
-    if isinstance(value, str):
-        return json.dumps(value)
-    return str(value)
 
 
 def result_json(ident: Identification, base: Scenario) -> Dict[str, Any]:

@@ -49,7 +49,7 @@ def result(cal: Any, duration_s: float) -> dict:
 def main(args: Any) -> int:
     """``design-threshold --from-bag``; exit 0 with a setting, 1 without, 2 bad input."""
     from ..analysis.trace_from_bag import BagContentError
-    from ..app.identify import parameters_text, recording_trace
+    from ..analysis.recording import parameters_text, recording_trace
     from ..core.mapping import MappingError
     from ..core.params import ParameterError
     from ..output import EXIT_OUTPUT, OutputError, check_output, write_text
