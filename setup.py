@@ -11,6 +11,7 @@ NODE_SCRIPTS = [
     'controller = hydro_ftc.ros.controller_node:main',
     'detector = hydro_ftc.ros.detector_node:main',
     'recorder = hydro_ftc.ros.recorder_node:main',
+    'graph = hydro_ftc.ros.host:main',
     'monitor = hydro_ftc.ros.monitor_node:main',
     'plot_bridge = hydro_ftc.ros.plot_bridge_node:main',
 ]

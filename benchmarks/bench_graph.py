@@ -1,7 +1,8 @@
-"""Benchmark of the node graph (plant, controller, detector as separate processes).
+"""Benchmark of the node graph (plant, controller, detector; separate processes or composed).
 
     .venv/bin/python benchmarks/bench_graph.py [--lockstep-duration 10] [--lockstep-runs 3]
                                                [--placements 'auto;off'] [--floor-round-trips 10000]
+                                               [--layouts 'separate;composed']
                                                [--realtime-duration 60]
                                                [--scenario config/scenarios/case1.yaml]
                                                [--cpus auto] [--realtime-record]
@@ -15,8 +16,10 @@ the two processes on different CPUs; the floor is the faster of the two (median 
 ``--lockstep-runs`` each), measured before and after the lockstep runs (the machine is shared).
 lockstep: steps/s of ``hydro-ftc run --mode lockstep`` for each ``--placements`` item (``--cpus``
 value; default ``auto`` - the default of ``hydro-ftc run`` - and ``off``), without and with the
-recorder, as a ratio to the floor (target: >= 60 % with the recorder and default options; the
-default placement never slower than ``--cpus off``), from the plant's run summary (wall time
+recorder, for each ``--layouts`` item (``separate``: one process per node, ``--no-compose``;
+``composed``: all in one process, ``--compose``), as a ratio to the floor (target: composed
+with the recorder >= 100 % of the floor; the default placement never slower than ``--cpus
+off``), from the plant's run summary (wall time
 from the first published state to the last command; ``--lockstep-runs`` runs each, median),
 with the round trip and the CPU seconds per process.
 topology floor: the same window also runs the graph's skeleton (benchmarks/topology_floor.py:
@@ -89,11 +92,11 @@ def fault_flag_expected(bag_dir):
     return (1 + sum(a != b for a, b in zip(flags, flags[1:]))) if flags else 0
 
 
-def run(scenario_file, out, mode, probe, record=False, cpus='auto', tree=None):
+def run(scenario_file, out, mode, probe, record=False, cpus='auto', tree=None, layout=None):
     if tree is None:
         proc = launch(scenario_file, out, '--mode', mode, '--cpus', cpus,
                       observers='probe' if probe else '', env=probe.env if probe else None,
-                      record=record)
+                      record=record, layout=layout)
     else:  # another checkout's code (--baseline), with this venv
         import subprocess
         from hydro_ftc.graph_env import graph_environment
@@ -121,14 +124,15 @@ def print_topology(results, skeleton, floor, default):
         print(f'    {label:<46} {med:6.0f} [{min(values):.0f}-{max(values):.0f}] = '
               f'{100 * med / floor:3.0f} %  (runs: {len(values)})')
     for record in (True, False):
-        runs = results.get((record, default))
-        if runs:
-            line(f'real graph, --cpus {default}, {"with" if record else "without"} recorder',
-                 [r['plant_summary']['steps_per_s'] for r in runs])
+        for layout in ('separate', 'composed'):
+            runs = results.get((record, default, layout))
+            if runs:
+                line(f'real graph, {layout}, {"with" if record else "without"} recorder',
+                     [r['plant_summary']['steps_per_s'] for r in runs])
         for pattern in (('today', 'logs', 'logs_all') if record else ('norec',)):
             if pattern in skeleton:
                 line(f'topology floor "{pattern}"', skeleton[pattern])
-    today, real = skeleton.get('today'), results.get((True, default))
+    today, real = skeleton.get('today'), results.get((True, default, 'separate'))
     if today and real:
         r = median([x['plant_summary']['steps_per_s'] for x in real])
         print(f'    with the recorder the real graph runs at {100 * r / median(today):.0f} % of '
@@ -139,7 +143,12 @@ def print_topology(results, skeleton, floor, default):
 def cpu_table(runj):
     lines = []
     wall = runj['plant_summary']['wall_s'] if runj.get('plant_summary') else None
+    seen = set()
     for name, rec in runj['nodes'].items():
+        if rec['pid'] in seen:  # a composed process stands under each of its nodes' names
+            continue
+        seen.add(rec['pid'])
+        name = 'graph' if runj.get('composed') else name
         cpu = rec['cpu_s']
         pct = f'{100.0 * cpu / rec["wall_s"]:.0f} % of a core over its {rec["wall_s"]:.1f} s'
         lines.append(f'    {name:<11} {cpu:7.2f} s CPU  ({pct})')
@@ -163,6 +172,9 @@ def main(argv=None):
     ap.add_argument('--placements', default='auto;off',
                     help='--cpus values of the lockstep runs, separated by ";" (e.g. '
                          '"auto;off;plant=0,controller=1,detector=0,recorder=1")')
+    ap.add_argument('--layouts', default='separate;composed',
+                    help='process layouts of the lockstep runs, separated by ";" (separate, '
+                         'composed)')
     ap.add_argument('--baseline', default=None, metavar='DIR',
                     help='also run the lockstep runs (first placement) with the code of '
                          'another checkout DIR (e.g. `git worktree add DIR main`), interleaved '
@@ -192,6 +204,7 @@ def main(argv=None):
         results = {}
         skeleton = {}
         placements = args.placements.split(';')
+        layouts = [x for x in args.layouts.split(';') if x]
         patterns = [p for p in args.topology.split(';') if p]
         from hydro_ftc.core.params import load_scenario
         samples = load_scenario(scen_file).n_samples
@@ -200,19 +213,20 @@ def main(argv=None):
         for i in range(args.lockstep_runs):
             for record in (False, True):
                 for cpus in placements:
-                    tag = (f'{"rec" if record else "norec"}_'
-                           f'{cpus.replace("=", "").replace(",", "_")}')
-                    r = run(scen_file, tmp / f'lockstep_{tag}_{i}', 'lockstep', None,
-                            record=record, cpus=cpus)
-                    if r.get('plant_summary'):
-                        results.setdefault((record, cpus), []).append(r)
+                    for layout in layouts:
+                        tag = (f'{"rec" if record else "norec"}_{layout}_'
+                               f'{cpus.replace("=", "").replace(",", "_")}')
+                        r = run(scen_file, tmp / f'lockstep_{tag}_{i}', 'lockstep', None,
+                                record=record, cpus=cpus, layout=layout)
+                        if r.get('plant_summary'):
+                            results.setdefault((record, cpus, layout), []).append(r)
                 if args.baseline:
                     r = run(scen_file, tmp / f'lockstep_baseline_{record}_{i}', 'lockstep', None,
                             record=record, cpus=placements[0],
                             tree=Path(args.baseline).resolve())
                     if r.get('plant_summary'):
-                        results.setdefault((record, f'{placements[0]} (baseline '
-                                                    f'{args.baseline})'), []).append(r)
+                        results.setdefault((record, placements[0],
+                                            f'baseline {args.baseline}'), []).append(r)
             for pattern in patterns:
                 skeleton.setdefault(pattern, []).append(
                     topology_floor.measure_retry(pattern, samples))
@@ -221,12 +235,12 @@ def main(argv=None):
         floor_after = print_floor(measure_floor(args.floor_round_trips, args.lockstep_runs),
                                   'after the lockstep runs')
         floor = max(floor_before, floor_after)
-        for (record, cpus), runs in results.items():
+        for (record, cpus, layout), runs in results.items():
             runj = runs[len(runs) // 2]
             s = runj['plant_summary']
-            print(f'lockstep --cpus {cpus}, {"with" if record else "without"} the recorder '
-                  f'({args.lockstep_duration:g} s simulated, {s["samples"]} samples, median of '
-                  f'{len(runs)}; CPUs {runj.get("cpu_affinity") or "not pinned"}):')
+            print(f'lockstep {layout}, --cpus {cpus}, {"with" if record else "without"} the '
+                  f'recorder ({args.lockstep_duration:g} s simulated, {s["samples"]} samples, '
+                  f'median of {len(runs)}; CPUs {runj.get("cpu_affinity") or "not pinned"}):')
             print(f'    {s["steps_per_s"]:.0f} steps/s = {100 * s["steps_per_s"] / floor:.0f} % '
                   f'of the floor {floor:.0f}; real-time factor {s["rtf"]:.2f}x; all runs: '
                   + ', '.join(f'{r["plant_summary"]["steps_per_s"]:.0f}' for r in runs))
@@ -235,21 +249,27 @@ def main(argv=None):
                   f'{lat["p99"]:.3f} ms, max {lat["max"]:.3f} ms')
             print(cpu_table(runj))
         for record in (False, True):
-            got = {c: median([r['plant_summary']['steps_per_s'] for r in runs])
-                   for (rec, c), runs in results.items() if rec == record}
-            if 'auto' in got and 'off' in got:
-                same = not results[(record, 'auto')][0].get('cpu_affinity')
-                verdict = ('the same placement (auto pins nothing in lockstep): the difference '
-                           'is run-to-run noise' if same else
-                           'not slower' if got['auto'] >= got['off'] else 'SLOWER')
-                print(f'default placement (auto) {"with" if record else "without"} the '
-                      f'recorder: {got["auto"]:.0f} vs --cpus off {got["off"]:.0f} steps/s: '
-                      f'{verdict}')
-        if (True, 'auto') in results:
-            ratio = median([r['plant_summary']['steps_per_s'] for r in results[(True, 'auto')]])
-            ratio /= floor
-            print(f'lockstep with the recorder and default options: {100 * ratio:.0f} % of the '
-                  f'rclpy floor (target >= 60 %): {"met" if ratio >= 0.6 else "NOT met"}')
+            for layout in layouts:
+                got = {c: median([r['plant_summary']['steps_per_s'] for r in runs])
+                       for (rec, c, lay), runs in results.items()
+                       if rec == record and lay == layout}
+                if 'auto' in got and 'off' in got:
+                    same = not results[(record, 'auto', layout)][0].get('cpu_affinity')
+                    verdict = ('the same placement (auto pins nothing in lockstep): the '
+                               'difference is run-to-run noise' if same else
+                               'not slower' if got['auto'] >= got['off'] else 'SLOWER')
+                    print(f'default placement (auto), {layout}, {"with" if record else "without"}'
+                          f' the recorder: {got["auto"]:.0f} vs --cpus off {got["off"]:.0f} '
+                          f'steps/s: {verdict}')
+        for layout, target in (('composed', 1.0), ('separate', None)):
+            key = (True, placements[0], layout)
+            if key in results:
+                ratio = median([r['plant_summary']['steps_per_s'] for r in results[key]])
+                ratio /= floor
+                said = (f' (target >= {100 * target:.0f} %): '
+                        f'{"met" if ratio >= target else "NOT met"}' if target else '')
+                print(f'lockstep {layout} with the recorder, --cpus {placements[0]}: '
+                      f'{100 * ratio:.0f} % of the 2-process rclpy floor{said}')
         if skeleton:
             print_topology(results, skeleton, floor, placements[0])
     if not args.skip_realtime:

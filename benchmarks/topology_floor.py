@@ -99,7 +99,7 @@ def _role(role, pattern, n, batch):
     from hydro_ftc.bag.cdr import RawCodec, encode_clock, encode_float64
     from hydro_ftc.core import topics as t
     from hydro_ftc.ros import qos
-    from hydro_ftc.ros.graph import quiet_garbage_collector
+    from hydro_ftc.ros.host import quiet_garbage_collector
     from hydro_ftc.ros.spin import spin
 
     rclpy.init()

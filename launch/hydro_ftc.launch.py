@@ -2,14 +2,18 @@
 
     ros2 launch hydro_ftc hydro_ftc.launch.py [scenario:=case1] [mode:=realtime|lockstep]
                                               [controller:=nrc|ftc] [record:=true|false]
+                                              [compose:=false|true]
 
 Starts plant, controller and detector (and the recorder with ``record:=true``), each with the
 parameter files ``hydro-ftc run`` uses: ``<share>/config/hydro_ftc.yaml``, then
 ``<share>/config/scenarios/<scenario>.yaml``, then ``mode`` and ``design.controller``. With
 the recorder, the other nodes wait for it (``observers``) and, in lockstep, it logs in
-simulated time (``sim_time_from_clock``); the bag goes to ``rosbag2_<date>-<time>`` in the
-working directory. ``hydro-ftc run`` adds what a launch file does not: CPU placement, the
-controller's real-time priority, supervision (one node failing stops all), ``run.json``.
+simulated time (``<share>/config/recorder_<mode>.yaml``: ``sim_time_from_clock``); the bag
+goes to ``rosbag2_<date>-<time>`` in the working directory. ``compose:=true``: the same nodes,
+with the same names and parameter files, in one process (the ``graph`` executable,
+``hydro_ftc.ros.host``) instead of one process each. ``hydro-ftc run`` adds what a launch file
+does not: CPU placement, the controller's real-time priority, supervision (one node failing
+stops all), ``run.json``.
 
 The nodes run until Ctrl-C (``continuous: true``, the node default) and publish their
 parameters on the latched ``/hydro/run_config``, so the recorder's bag (or one of a plain
@@ -23,7 +27,7 @@ versions refuse.
 """
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
-from launch.conditions import IfCondition
+from launch.conditions import IfCondition, UnlessCondition
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
@@ -36,6 +40,7 @@ def generate_launch_description():
     mode = LaunchConfiguration('mode')
     record = LaunchConfiguration('record')
     is_record = PythonExpression(["'", record, "'.lower() == 'true'"])
+    compose = LaunchConfiguration('compose')
     parameters = [
         PathJoinSubstitution([share, 'config', 'hydro_ftc.yaml']),
         # a parameter file given as a list of substitutions is their concatenation; the
@@ -50,10 +55,11 @@ def generate_launch_description():
                 PythonExpression(["'recorder' if ", is_record, " else ''"]), value_type=str),
         },
     ]
-    recorder_parameters = parameters + [{
-        'sim_time_from_clock': ParameterValue(
-            PythonExpression(["'", mode, "' == 'lockstep'"]), value_type=bool),
-    }]
+    # a block of the recorder's own (a dict would be /** and refused by the loop nodes)
+    recorder_parameters = parameters + [
+        [PathJoinSubstitution([share, 'config', 'recorder_']), mode, '.yaml']]
+    composed = PythonExpression(["'recorder,' if ", is_record, " else ''"])
+    separate = UnlessCondition(compose)
     return LaunchDescription([
         DeclareLaunchArgument('scenario', default_value='case1',
                               description='scenario file config/scenarios/<scenario>.yaml'),
@@ -63,12 +69,18 @@ def generate_launch_description():
                               description='design.controller'),
         DeclareLaunchArgument('record', default_value='true', choices=['true', 'false'],
                               description='start the recorder (rosbag2/MCAP bag)'),
+        DeclareLaunchArgument('compose', default_value='false', choices=['true', 'false'],
+                              description='the nodes in one process (executable graph)'),
         Node(package='hydro_ftc', executable='recorder', name='recorder', output='screen',
-             parameters=recorder_parameters, condition=IfCondition(is_record)),
+             parameters=recorder_parameters, condition=IfCondition(PythonExpression(
+                 [is_record, " and '", compose, "' != 'true'"]))),
         Node(package='hydro_ftc', executable='controller', name='controller', output='screen',
-             parameters=parameters),
+             parameters=parameters, condition=separate),
         Node(package='hydro_ftc', executable='detector', name='detector', output='screen',
-             parameters=parameters),
+             parameters=parameters, condition=separate),
         Node(package='hydro_ftc', executable='plant', name='plant', output='screen',
-             parameters=parameters),
+             parameters=parameters, condition=separate),
+        Node(package='hydro_ftc', executable='graph', output='screen',
+             arguments=['--nodes', [composed, 'controller,detector,plant']],
+             parameters=recorder_parameters, condition=IfCondition(compose)),
     ])

@@ -7,7 +7,7 @@ import pytest
 
 from hydro_ftc.graph_env import (clean_stale_shm, confine_current_process,
                                  reserve_process_domain)
-from graph_support import probe  # noqa: F401 - the graph tests' probe fixture, for every file
+from graph_support import LAYOUTS, probe  # noqa: F401 - the graph tests' probe fixture
 
 # DDS on loopback only (docs/security.md); a domain id reserved on this machine for the
 # session (flock'ed lock file held until pytest exits) unless ROS_DOMAIN_ID is set
@@ -70,6 +70,13 @@ def stale_shm_cleaned(request):
     yield
     if graph:
         clean_stale_shm()
+
+
+@pytest.fixture(params=LAYOUTS)
+def layout(request):
+    """Each node in a process of its own (``separate``) or all in one (``composed``): a graph
+    test taking this fixture runs once with each (graph_support.launch(layout=...))."""
+    return request.param
 
 
 @pytest.fixture(scope='session')

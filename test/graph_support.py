@@ -204,15 +204,52 @@ class Probe:
             self.lease.release()
 
 
-def launch(scenario_file, out_dir, *extra, observers='probe', env=None, record=False):
-    """Start ``hydro-ftc run`` (as ``python -m hydro_ftc.app.run``) in ``env``'s domain."""
+LAYOUTS = ('separate', 'composed')
+"""How ``hydro-ftc run`` places the nodes: one process each (``--no-compose``) or all in one
+(``--compose``); the ``layout`` fixture (conftest.py) runs a test with each."""
+
+
+def launch(scenario_file, out_dir, *extra, observers='probe', env=None, record=False,
+           layout=None):
+    """Start ``hydro-ftc run`` (as ``python -m hydro_ftc.app.run``) in ``env``'s domain;
+    ``layout`` one of :data:`LAYOUTS` (None: the run's default for its mode)."""
     env = dict(os.environ if env is None else env)
     cmd = [sys.executable, '-m', 'hydro_ftc.app.run', str(scenario_file), '--out', str(out_dir),
            '--quiet', *extra] + ([] if record else ['--no-record'])
+    if layout is not None:
+        assert layout in LAYOUTS, layout
+        cmd.append('--compose' if layout == 'composed' else '--no-compose')
     if observers:
         cmd += ['--observers', observers]
     return subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
+
+
+def run_graph(tmp_path, base, overrides, tag, *extra, layout=None, record=False):
+    """One whole ``hydro-ftc run`` of ``base`` (a scenario in config/scenarios) with
+    ``overrides``, in a domain of its own with a :class:`Probe` the plant waits for: asserts
+    it exited 0, with exit code 0 for every node, and that the probe received every sample;
+    returns ``(scenario, the probe's trace, run.json)``."""
+    import json
+    from hydro_ftc.core.params import load_scenario
+    scen_file = write_scenario(tmp_path / f'{tag}.yaml', base, overrides)
+    scenario = load_scenario(scen_file)
+    probe = Probe()
+    try:
+        out = tmp_path / f'run_{tag}'
+        proc = launch(scen_file, out, *extra, env=probe.env, record=record, layout=layout)
+        code, _, err = finish(proc)
+        assert code == 0, err
+        done = probe.wait_done(scenario.n_samples)
+        assert done, f'probe did not receive every sample: {done.why}'
+        run = json.loads((out / 'run.json').read_text())
+        assert set(run['exit_codes'].values()) == {0}, run['exit_codes']
+        assert run['domain_id'] == probe.domain_id
+        if layout is not None:
+            assert run['composed'] is (layout == 'composed')
+        return scenario, probe.trace(), run
+    finally:
+        probe.close()
 
 
 def finish(proc, timeout=HANG_TIMEOUT_S):
@@ -235,9 +272,21 @@ def start_node(name, *ros_args, env=None):
 
 
 def node_pid(name, out_dir):
-    """The pid of the ``name`` node process of the ``hydro-ftc run`` writing to ``out_dir``."""
-    return int(subprocess.check_output(
-        ['pgrep', '-f', f'hydro_ftc.ros.{name}_node.*{out_dir}']).split()[0])
+    """The pid of the process hosting node ``name`` of the ``hydro-ftc run`` writing to
+    ``out_dir`` (its own, or the composed one)."""
+    found = subprocess.run(['pgrep', '-f', f'hydro_ftc.ros.{name}_node.*{out_dir}'],
+                           capture_output=True, text=True).stdout.split()
+    if not found:
+        found = subprocess.run(['pgrep', '-f', f'hydro_ftc.ros.host .*{name}.*{out_dir}'],
+                               capture_output=True, text=True).stdout.split()
+    return int(found[0])
+
+
+def graph_pids(out_dir):
+    """The pids of every node process of the ``hydro-ftc run`` writing to ``out_dir``."""
+    return [int(x) for x in subprocess.run(
+        ['pgrep', '-f', f'hydro_ftc.ros.(host|[a-z]+_node) .*{out_dir}'], capture_output=True,
+        text=True).stdout.split()]
 
 
 def stop_for(pid, seconds):

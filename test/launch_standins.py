@@ -120,6 +120,13 @@ class IfCondition:
                          f"InvalidConditionExpressionError)")
 
 
+class UnlessCondition(IfCondition):
+    """launch.conditions.UnlessCondition: the same predicate rule, negated."""
+
+    def evaluate(self, context):
+        return not super().evaluate(context)
+
+
 class DeclareLaunchArgument:
     def __init__(self, name, *, default_value=None, description=None, choices=None, **kwargs):
         ensure_argument_type(name, str, 'name', 'DeclareLaunchArgument')
@@ -230,6 +237,10 @@ class Node:
             ensure_argument_type(parameters, list, 'parameters', 'Node')
             parameters = normalize_parameters(parameters)
         self.parameters = parameters or []
+        # launch.descriptions.Executable: each argument a str, a Substitution or an iterable
+        # of them (normalize_to_list_of_substitutions; a nested list or a number is refused)
+        self.arguments = ([] if arguments is None
+                          else [normalize_to_list_of_substitutions(a) for a in arguments])
         ensure_argument_type(output, str, 'output', 'Node')
         self.condition = condition
         if kwargs:
@@ -241,7 +252,7 @@ class Node:
 MODULES = {
     'launch': {'LaunchDescription': LaunchDescription, 'Substitution': Substitution},
     'launch.actions': {'DeclareLaunchArgument': DeclareLaunchArgument},
-    'launch.conditions': {'IfCondition': IfCondition},
+    'launch.conditions': {'IfCondition': IfCondition, 'UnlessCondition': UnlessCondition},
     'launch.substitutions': {'LaunchConfiguration': LaunchConfiguration,
                              'PathJoinSubstitution': PathJoinSubstitution,
                              'PythonExpression': PythonExpression,
@@ -270,7 +281,7 @@ class Context:
 
 
 def evaluate(description, arguments, params_dir):
-    """{executable: [--ros-args ...]} of the nodes ``ros2 launch`` would start.
+    """{executable: [arguments..., --ros-args ...]} of the nodes ``ros2 launch`` would start.
 
     Launch arguments not given take their defaults; a value outside ``choices`` is refused
     as ros2 launch refuses it. Dict parameters are written to ``params_dir`` as YAML under
@@ -303,7 +314,7 @@ def evaluate(description, arguments, params_dir):
         if entity.condition is not None and not entity.condition.evaluate(context):
             continue
         executable = perform_substitutions(context, entity.executable)
-        args = ['--ros-args']
+        args = [perform_substitutions(context, a) for a in entity.arguments] + ['--ros-args']
         if entity.name is not None:
             args += ['-r', f'__node:={perform_substitutions(context, entity.name)}']
         for j, param in enumerate(entity.parameters):

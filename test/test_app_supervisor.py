@@ -36,7 +36,8 @@ def _alive(pid):
 
 
 def _children_of(ppid):
-    """{node name: pid} of the ``hydro_ftc.ros.<x>_node`` children of ``ppid``."""
+    """{node name: pid} of the ``hydro_ftc.ros.<x>_node`` children of ``ppid`` (``graph``: the
+    ``hydro_ftc.ros.host`` hosting the composed nodes)."""
     out = {}
     for entry in os.listdir('/proc'):
         if not entry.isdigit():
@@ -53,6 +54,8 @@ def _children_of(ppid):
             text = arg.decode(errors='replace')
             if text.startswith('hydro_ftc.ros.') and text.endswith('_node'):
                 out[text[len('hydro_ftc.ros.'):-len('_node')]] = int(entry)
+            elif text == 'hydro_ftc.ros.host':
+                out['graph'] = int(entry)
     return out
 
 
@@ -255,10 +258,14 @@ def graph_run(tmp_path):
     class Run:
         out = tmp_path / 'run'
 
-        def start(self, *extra, record=False):
-            self.proc = launch(scen, self.out, *extra, env=probe.env, record=record)
+        def start(self, *extra, record=False, layout='separate'):
+            self.proc = launch(scen, self.out, *extra, env=probe.env, record=record,
+                               layout=layout)
             procs.append(self.proc)
             names = {'plant', 'controller', 'detector'} | ({'recorder'} if record else set())
+            self.hosted = names
+            if layout == 'composed':
+                names = {'graph'}
             self.pids = _wait(lambda: (lambda c: c if set(c) >= names else None)(
                 _children_of(self.proc.pid)), HANG_S)
             assert self.pids, f'nodes did not start: {_children_of(self.proc.pid)}'
@@ -300,15 +307,17 @@ def _kill_node_and_check(run, name):
     assert f'{name} died (killed by SIGKILL)' in err
     doc = run.run_json()
     assert doc['failure']['node'] == name and doc['ok'] is False
-    assert doc['exit_codes'][name] == -signal.SIGKILL
+    # the composed process: each node it hosted ended with it
+    assert {doc['exit_codes'][n] for n in (run.hosted if name == 'graph' else [name])} == \
+        {-signal.SIGKILL}
     assert not any(_alive(pid) for pid in run.pids.values())
     return doc
 
 
 @pytest.mark.graph
-def test_node_death_stops_the_graph_and_names_the_node(graph_run):
-    run = graph_run.start()
-    _kill_node_and_check(run, 'controller')
+def test_node_death_stops_the_graph_and_names_the_node(graph_run, layout):
+    run = graph_run.start(layout=layout)
+    _kill_node_and_check(run, 'graph' if layout == 'composed' else 'controller')
 
 
 @pytest.mark.graph
@@ -331,8 +340,8 @@ def test_recorder_death_mid_run_stops_the_graph(graph_run, tmp_path):
 
 
 @pytest.mark.graph
-def test_launcher_sigkill_leaves_no_orphans(graph_run):
-    run = graph_run.start(record=True)
+def test_launcher_sigkill_leaves_no_orphans(graph_run, layout):
+    run = graph_run.start(record=True, layout=layout)
     run.proc.send_signal(signal.SIGKILL)
     t_kill = time.monotonic()
     run.finish()
@@ -354,8 +363,8 @@ def test_launcher_sigkill_leaves_no_orphans(graph_run):
 
 
 @pytest.mark.graph
-def test_sigint_leaves_a_complete_run_json(graph_run):
-    run = graph_run.start(record=True)
+def test_sigint_leaves_a_complete_run_json(graph_run, layout):
+    run = graph_run.start(record=True, layout=layout)
     run.proc.send_signal(signal.SIGINT)
     code, err = run.finish()
     assert code == 130, err
@@ -373,8 +382,9 @@ def test_sigint_leaves_a_complete_run_json(graph_run):
 
 
 @pytest.mark.graph
-def test_disk_full_stops_the_run_and_leaves_a_repairable_bag(tmp_path, capsys):
-    """The whole run directory on a 2 MiB tmpfs: the bag fills it mid-run."""
+def test_disk_full_stops_the_run_and_leaves_a_repairable_bag(tmp_path, capsys, layout):
+    """The whole run directory on a 2 MiB tmpfs: the bag fills it mid-run; composed too, the
+    run fails with the recorder's name."""
     from full_disk import small_tmpfs
     from graph_support import finish, launch, write_scenario
 
@@ -382,7 +392,8 @@ def test_disk_full_stops_the_run_and_leaves_a_repairable_bag(tmp_path, capsys):
     scen = write_scenario(tmp_path / 'long.yaml', 'case1.yaml', {'sim.duration_s': 60.0})
     with small_tmpfs(tmp_path / 'small', '2m') as mnt:
         out = mnt / 'run'
-        code, _, err = finish(launch(scen, out, observers='', record=True), timeout=600)
+        code, _, err = finish(launch(scen, out, observers='', record=True, layout=layout),
+                              timeout=600)
         assert code not in (0, 130), err
         assert 'recorder failed (exit code 3)' in err and 'disk full' in err, err
         if (out / 'run.json').exists():
@@ -523,3 +534,68 @@ def test_an_interrupted_run_is_recorded_and_said_as_interrupted(tmp_path):
     assert 'partial run' in text and str(tmp_path / 'bag') in text
     assert 'nothing was recorded' in interrupted_text(1.0, 30.0, tmp_path, False)
     assert signal_names([signal.SIGINT, signal.SIGINT, signal.SIGTERM]) == 'SIGINT, SIGTERM'
+
+
+# -- a composed child: several nodes in one process (hydro_ftc.ros.host) --------------------
+def _host_exits(*pairs):
+    return '; '.join(f'print({(supervisor.NODE_EXIT_TAG + json.dumps({"node": n, "code": c}))!r})'
+                     for n, c in pairs)
+
+
+def test_a_composed_child_names_the_node_that_failed_and_keeps_each_nodes_code(tmp_path):
+    sup = _supervisor(tmp_path)
+    code = _host_exits(('controller', 0), ('plant', 4))
+    child = sup.start_composed(['recorder', 'controller', 'detector', 'plant'],
+                               _py(f'import sys; {code}; print("plant: stalled"); sys.exit(4)'))
+    try:
+        failure = _wait(sup.check, 30)
+        assert failure.node == 'plant' and failure.code == 4 and failure.reason == 'failed'
+        assert 'plant: stalled' in failure.text()
+    finally:
+        sup.stop(grace=2.0)
+    assert child.log_path.name == 'graph.log'
+    assert sup.processes() == [child] and set(sup.children) == {
+        'recorder', 'controller', 'detector', 'plant'}
+    # a node that printed no exit line has the process's code
+    assert sup.codes() == {'recorder': 4, 'controller': 0, 'detector': 4, 'plant': 4}
+
+
+def test_a_composed_child_that_ends_with_its_run_is_no_failure(tmp_path):
+    sup = _supervisor(tmp_path)
+    code = _host_exits(('plant', 0), ('controller', 0), ('detector', 0))
+    sup.start_composed(['recorder', 'controller', 'detector', 'plant'], _py(code))
+    assert _wait(lambda: sup.children['plant'].poll() is not None, 30)
+    assert sup.check() is None   # the recorder ended with the run, not before its end
+    assert sup.clean_exits() and set(sup.codes().values()) == {0}
+
+
+def test_a_composed_child_is_signalled_once_per_step(tmp_path):
+    sup = _supervisor(tmp_path)
+    counter = tmp_path / 'signals'
+    sup.start_composed(['controller', 'detector', 'plant'], _py(
+        'import signal, time, pathlib\n'
+        f'p = pathlib.Path({str(counter)!r})\n'
+        'def on(s, f):\n'
+        '    p.write_text(p.read_text() + "x" if p.exists() else "x"); raise SystemExit(0)\n'
+        'signal.signal(signal.SIGINT, on); print("ready", flush=True)\n'
+        'time.sleep(60)'))
+    assert _wait(lambda: 'ready' in (tmp_path / 'graph.log').read_text(), 30)
+    sup.stop(grace=5.0)
+    assert counter.read_text() == 'x'   # one SIGINT, not one per hosted node
+
+
+def test_the_hosts_tags_are_the_supervisors():
+    from hydro_ftc.ros import graph, host
+    assert host.NODE_EXIT_TAG == supervisor.NODE_EXIT_TAG
+    assert graph.NODE_SUMMARY_TAG == run_record.NODE_SUMMARY_TAG
+
+
+def test_a_composed_log_gives_each_nodes_summary(tmp_path):
+    log = tmp_path / 'graph.log'
+    log.write_text('\n'.join([
+        run_record.NODE_SUMMARY_TAG + json.dumps({'node': 'detector', 'processed': 5}),
+        run_record.NODE_SUMMARY_TAG + json.dumps({'node': 'controller', 'computed': 5}),
+        'other line']) + '\n')
+    assert run_record.node_summary_from_log(log, 'detector')['processed'] == 5
+    assert run_record.node_summary_from_log(log, 'controller')['computed'] == 5
+    assert run_record.node_summary_from_log(log, 'plant') is None

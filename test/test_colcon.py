@@ -10,7 +10,7 @@ import pytest
 pytestmark = pytest.mark.graph  # runs a colcon build
 
 ROOT = Path(__file__).resolve().parent.parent
-EXECUTABLES = ('plant', 'controller', 'detector', 'recorder', 'monitor', 'plot_bridge',
+EXECUTABLES = ('plant', 'controller', 'detector', 'recorder', 'graph', 'monitor', 'plot_bridge',
                'hydro-ftc')
 
 

@@ -94,14 +94,14 @@ def local_set(domain_id, tmp_path):
     return json.loads(line[0][5:])
 
 
-# the node mains call graph_env.confine_current_process() through ros/graph.py run_node; until
+# the node mains call graph_env.confine_current_process() through ros/host.py host; until
 # that line is in, this test documents the leak (the plant binds 0.0.0.0) as an expected failure
 _RUN_NODE_CONFINES = 'confine_current_process' in (
-    ROOT / 'hydro_ftc' / 'ros' / 'graph.py').read_text()
+    ROOT / 'hydro_ftc' / 'ros' / 'host.py').read_text()
 
 
 @pytest.mark.xfail(not _RUN_NODE_CONFINES, strict=True,
-                   reason='ros/graph.py run_node does not call confine_current_process() yet')
+                   reason='ros/host.py host does not call confine_current_process() yet')
 def test_ros2_run_plant_is_confined(netns, domain, tmp_path):
     """Started like ``ros2 run`` (nothing in the environment but the domain): every UDP socket
     of the plant is bound to 127.0.0.1 and the peer in the namespace sees no node and cannot

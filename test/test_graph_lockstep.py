@@ -1,11 +1,9 @@
 """The node graph in lockstep equals the offline simulator sample for sample, is repeatable,
 and a live fault injection through a parameter set is detected."""
-import json
-
 import numpy as np
 import pytest
 
-from graph_support import Probe, finish, launch, set_parameter, write_scenario
+from graph_support import finish, launch, run_graph, set_parameter, write_scenario
 from hydro_ftc.core import topics
 from hydro_ftc.graph_env import apply_to_current_process
 from hydro_ftc.core.params import load_scenario
@@ -34,27 +32,6 @@ COMPARED = {
 }
 
 
-def run_graph(tmp_path, base, overrides, tag):
-    """Run the graph in a domain of its own; return (scenario, trace, run.json)."""
-    scen_file = write_scenario(tmp_path / f'{tag}.yaml', base, overrides)
-    scenario = load_scenario(scen_file)
-    probe = Probe()
-    try:
-        proc = launch(scen_file, tmp_path / f'run_{tag}', env=probe.env)
-        code, _, err = finish(proc)
-        assert code == 0, err
-        done = probe.wait_done(scenario.n_samples)
-        assert done, f'probe did not receive every sample: {done.why}'
-        run = json.loads((tmp_path / f'run_{tag}' / 'run.json').read_text())
-        assert run['exit_codes'] == {'controller': 0, 'detector': 0, 'plant': 0}
-        assert run['domain_id'] == probe.domain_id
-        # --cpus auto, lockstep: nothing pinned (pinned layouts measured slower, issue 15)
-        assert run['cpu_affinity'] == {}
-        return scenario, probe.trace(), run
-    finally:
-        probe.close()
-
-
 def first_detection(t, i_m):
     i_m = np.asarray(i_m) > 0.5
     return float(t[np.argmax(i_m)]) if i_m.any() else None
@@ -75,44 +52,47 @@ def assert_equal_to_simulator(scenario, graph):
     return metrics
 
 
-def test_noisy_sensors_graph_equals_simulator(tmp_path):
+def test_noisy_sensors_graph_equals_simulator(tmp_path, layout):
     """Measurement noise, quantisation and bias: the same seed gives the same noise in the
     plant node as offline, sample for sample."""
     noisy = dict(CASE1, **{'sensor.noise_y_m': 2e-6, 'sensor.noise_p1_pa': 3e3,
                            'sensor.noise_p2_pa': 3e3, 'sensor.noise_v_mps': 1e-3,
                            'sensor.quant_y_m': 1e-6, 'sensor.bias_p1_pa': 5e3,
                            'sensor.seed': 11})
-    scenario, graph, _ = run_graph(tmp_path, 'case1.yaml', noisy, 'noisy')
+    scenario, graph, _ = run_graph(tmp_path, 'case1.yaml', noisy, 'noisy', layout=layout)
     assert_equal_to_simulator(scenario, graph)
     y, y_true = graph[topics.STATE]['y_m'], graph[topics.PLANT_TRUTH]['y_true_m']
     assert np.std(y - y_true) > 1e-6   # the state carries the measurement, the truth the truth
 
 
-def test_fault_free_equals_simulator(tmp_path):
-    scenario, graph, run = run_graph(tmp_path, 'fault_free.yaml', FAULT_FREE, 'ff')
+def test_fault_free_equals_simulator(tmp_path, layout):
+    scenario, graph, run = run_graph(tmp_path, 'fault_free.yaml', FAULT_FREE, 'ff', layout=layout)
+    assert run['exit_codes'] == {'controller': 0, 'detector': 0, 'plant': 0}
+    # --cpus auto, lockstep: nothing pinned (pinned layouts measured slower, issue 15)
+    assert run['cpu_affinity'] == {}
     metrics = assert_equal_to_simulator(scenario, graph)
     assert run['plant_summary']['samples'] == scenario.n_samples
     assert metrics['ct_true'] == 0.0
 
 
-def test_case1_equals_simulator_and_is_repeatable(tmp_path):
-    scenario, graph_a, _ = run_graph(tmp_path, 'case1.yaml', CASE1, 'c1a')
+def test_case1_equals_simulator_and_is_repeatable(tmp_path, layout):
+    scenario, graph_a, _ = run_graph(tmp_path, 'case1.yaml', CASE1, 'c1a', layout=layout)
     metrics = assert_equal_to_simulator(scenario, graph_a)
     assert metrics['first_detection_s'] is not None  # the fault is detected
     assert metrics['first_detection_s'] >= CASE1['fault.t_f_s']
-    _, graph_b, _ = run_graph(tmp_path, 'case1.yaml', CASE1, 'c1b')
+    _, graph_b, _ = run_graph(tmp_path, 'case1.yaml', CASE1, 'c1b', layout=layout)
     for topic, fields in graph_a.items():
         for field, values in fields.items():
             np.testing.assert_array_equal(values, graph_b[topic][field],
                                           err_msg=f'{topic} {field}: runs differ')
 
 
-def test_live_fault_injection_is_detected(tmp_path, probe):
+def test_live_fault_injection_is_detected(tmp_path, probe, layout):
     """What `ros2 param set /plant fault.ct 4.5e-7` does, during a fault-free run."""
     scen_file = write_scenario(tmp_path / 'live.yaml', 'fault_free.yaml',
                                {'sim.duration_s': 6.0, 'fault.t_f_s': 0.5})
     scenario = load_scenario(scen_file)
-    proc = launch(scen_file, tmp_path / 'run_live', env=probe.env, record=True)
+    proc = launch(scen_file, tmp_path / 'run_live', env=probe.env, record=True, layout=layout)
     # 6 s: room for a probe that lags the lockstep graph by seconds on a loaded host
     set_parameter(probe, '/plant', 'fault.ct', 4.5e-7, after_sample=1500)
     code, _, err = finish(proc)

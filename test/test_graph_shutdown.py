@@ -4,13 +4,13 @@ item 5): exit 0, no FATAL / traceback / "context is invalid" in any log, and the
 interrupted `hydro-ftc run` opens with the independent rosbags reader."""
 import os
 import signal
-import subprocess
 import time
 
 import pytest
 
 from bag_helpers import rosbags_messages
-from graph_support import HANG_TIMEOUT_S, Nodes, launch, node_args, wait_for, write_scenario
+from graph_support import HANG_TIMEOUT_S, Nodes, graph_pids, launch, node_args, wait_for, \
+    write_scenario
 
 pytestmark = pytest.mark.graph
 
@@ -47,18 +47,17 @@ def test_double_sigint_of_hand_started_nodes_is_clean(tmp_path, probe, mode):
                 assert not bad, f'round {round_} {name}: {bad}\n{out}'
 
 
-def test_double_sigint_of_hydro_ftc_run_leaves_clean_logs_and_a_bag(tmp_path, probe):
-    """`hydro-ftc run` with the recorder, interrupted twice mid-run (launcher and every node,
-    like a terminal Ctrl-C under launch): exit 130, clean logs, a bag rosbags opens."""
+def test_double_sigint_of_hydro_ftc_run_leaves_clean_logs_and_a_bag(tmp_path, probe, layout):
+    """`hydro-ftc run` with the recorder, interrupted twice mid-run (launcher and every node
+    process, like a terminal Ctrl-C under launch): exit 130, clean logs, a bag rosbags opens."""
     scen = write_scenario(tmp_path / 'c1.yaml', 'case1.yaml', {'sim.duration_s': 30.0})
     out = tmp_path / 'run'
-    proc = launch(scen, out, env=probe.env, record=True)
+    proc = launch(scen, out, env=probe.env, record=True, layout=layout)
     assert wait_for(lambda: probe.latest_sample() > 1500 or proc.poll() is not None,
                     poll_s=0.01)
-    pids = [proc.pid] + [int(x) for x in subprocess.run(
-        ['pgrep', '-f', f'hydro_ftc.ros.*_node .*{out}'], capture_output=True,
-        text=True).stdout.split()]
-    assert len(pids) == 5, pids  # launcher + recorder, controller, detector, plant
+    pids = [proc.pid] + graph_pids(out)
+    # launcher + recorder, controller, detector, plant (composed: one process hosting them)
+    assert len(pids) == (2 if layout == 'composed' else 5), pids
     double_sigint(pids)
     _, err = proc.communicate(timeout=HANG_TIMEOUT_S)
     assert proc.returncode == 130, err

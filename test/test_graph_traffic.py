@@ -24,6 +24,11 @@ from test_graph_hardening import FilteringProbe
 
 pytestmark = pytest.mark.graph
 MODES = ['lockstep', 'realtime']
+MODE_LAYOUTS = [pytest.param('lockstep', 'separate', id='lockstep-separate'),
+                pytest.param('lockstep', 'composed', id='lockstep-composed'),
+                pytest.param('realtime', 'separate', id='realtime-separate'),
+                pytest.param('realtime', 'composed', id='realtime-composed')]
+"""Each case in both modes with the nodes in their own processes and composed in one."""
 T = 1e-3
 EXIT_CONTAMINATED = 3
 
@@ -129,7 +134,7 @@ PROBE_CATCH_UP_S = 60.0
 'done' (it decodes every topic in Python and lags a lockstep graph by seconds under load)."""
 
 
-def run_with(tmp_path, mode, inject, seconds=None, record=False, prepare=None):
+def run_with(tmp_path, mode, layout, inject, seconds=None, record=False, prepare=None):
     """A fault-free ``hydro-ftc run`` with observer ``probe``; ``inject(probe, intruder)`` once
     the run passed sample 1500 (realtime: past the receivers' settling); ``prepare(probe,
     intruder)``, if given, before the run starts. Returns (exit code, run.json, probe, stderr,
@@ -156,7 +161,8 @@ def run_with(tmp_path, mode, inject, seconds=None, record=False, prepare=None):
     try:
         if prepare is not None:
             prepare(probe, intruder)
-        proc = launch(scen, tmp_path / 'run', '--mode', mode, env=probe.env, record=record)
+        proc = launch(scen, tmp_path / 'run', '--mode', mode, env=probe.env, record=record,
+                      layout=layout)
         while probe.latest_sample() < 1500 and proc.poll() is None:
             time.sleep(0.002)
         inject(probe, intruder)
@@ -210,15 +216,15 @@ def assert_loop_unchanged(mode, run, probe, scenario):
     assert not status[:, topics.CONTROLLER_STATUS_RECORD.index('ftc_active')].any()
 
 
-@pytest.mark.parametrize('mode', MODES)
-def test_1_one_state_far_ahead_is_rejected_by_the_window(tmp_path, mode):
+@pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
+def test_1_one_state_far_ahead_is_rejected_by_the_window(tmp_path, mode, layout):
     """Case 1: one finite state for k+50000 (correct t_s)."""
     from hydro_ftc.ros.messages import row_msg
 
     def inject(probe, intruder):
         intruder.publish(topics.STATE, row_msg(topics.STATE_FIELDS, state_row(probe, 50_000),
                                                live_token(probe)), 3)
-    code, run, probe, err, scenario = run_with(tmp_path, mode, inject)
+    code, run, probe, err, scenario = run_with(tmp_path, mode, layout, inject)
     assert_contaminated_and_named(code, run, err, ('controller', 'detector'), topics.STATE,
                                   {'window': 1})
     assert_loop_unchanged(mode, run, probe, scenario)
@@ -228,8 +234,8 @@ def test_1_one_state_far_ahead_is_rejected_by_the_window(tmp_path, mode):
                 probe.strays_on_diagnostics
 
 
-@pytest.mark.parametrize('mode', MODES)
-def test_2_one_detector_status_far_ahead_with_i_m_1_is_rejected(tmp_path, mode):
+@pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
+def test_2_one_detector_status_far_ahead_with_i_m_1_is_rejected(tmp_path, mode, layout):
     """Case 2: one detector status for k+59000 with I_m = 1 (would switch FTC on)."""
     from hydro_ftc.ros.messages import row_msg
 
@@ -240,14 +246,14 @@ def test_2_one_detector_status_far_ahead_with_i_m_1_is_rejected(tmp_path, mode):
         intruder.publish(topics.DETECTOR_STATUS,
                          row_msg(topics.DETECTOR_STATUS_FIELDS, list(values.values()),
                                  live_token(probe)), 2)
-    code, run, probe, err, scenario = run_with(tmp_path, mode, inject)
+    code, run, probe, err, scenario = run_with(tmp_path, mode, layout, inject)
     assert_contaminated_and_named(code, run, err, ('controller',), topics.DETECTOR_STATUS,
                                   {'window': 1})
     assert_loop_unchanged(mode, run, probe, scenario)
 
 
-@pytest.mark.parametrize('mode', MODES)
-def test_3_a_stray_run_status_does_not_end_the_run(tmp_path, mode):
+@pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
+def test_3_a_stray_run_status_does_not_end_the_run(tmp_path, mode, layout):
     """Case 3: "aborted" without a run id, then with another run's id: controller and
     detector keep following the real plant to its end."""
     from std_msgs.msg import String
@@ -257,7 +263,7 @@ def test_3_a_stray_run_status_does_not_end_the_run(tmp_path, mode):
             msg = String(data=json.dumps(dict(state='aborted', last_sample=0, **fields)))
             intruder.publish(topics.RUN_STATUS, msg, 3)
             time.sleep(0.05)
-    code, run, probe, err, scenario = run_with(tmp_path, mode, inject)
+    code, run, probe, err, scenario = run_with(tmp_path, mode, layout, inject)
     assert_contaminated_and_named(code, run, err, ('controller', 'detector'), topics.RUN_STATUS,
                                   {'stray': 2})
     assert run['plant_summary']['samples'] == scenario.n_samples
@@ -283,8 +289,9 @@ def analysed(run_dir):
         return load_run(run_dir, plot_points=None)
 
 
-@pytest.mark.parametrize('mode', MODES)
-def test_6_leftover_latched_forgeries_are_named_and_left_out_of_the_analysis(tmp_path, mode):
+@pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
+def test_6_leftover_latched_forgeries_are_named_and_left_out_of_the_analysis(
+        tmp_path, mode, layout):
     """Issue 27, case 6: a leftover tool, started before the run, holds latched forgeries of
     the plant's parameters (NRC, 30 s), a supply-drop decision and I_m = 1. The run is
     contaminated with the tool named on each of the three topics (the plant watches them), the
@@ -298,7 +305,7 @@ def test_6_leftover_latched_forgeries_are_named_and_left_out_of_the_analysis(tmp
                   'plant', {'design.controller': 'nrc', 'sim.duration_s': 30.0})),
               topics.FAULT_CLASS: String(data=json.dumps({'class': 'supply_drop', 't_s': 0.0})),
               topics.FAULT_FLAG: Bool(data=True)}
-    code, run, probe, err, scenario = run_with(tmp_path, mode, lambda probe, intruder: None,
+    code, run, probe, err, scenario = run_with(tmp_path, mode, layout, lambda probe, intruder: None,
                                                record=True, prepare=leftover_latched(forged))
     assert code == EXIT_CONTAMINATED, err
     assert run['ok'] is False and run['contaminated'] is True and run['completed'] is True
@@ -319,8 +326,8 @@ def test_6_leftover_latched_forgeries_are_named_and_left_out_of_the_analysis(tmp
             (topic, bag.warnings)
 
 
-@pytest.mark.parametrize('mode', MODES)
-def test_7_a_leftover_latched_waiting_does_not_take_the_run(tmp_path, mode):
+@pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
+def test_7_a_leftover_latched_waiting_does_not_take_the_run(tmp_path, mode, layout):
     """Issue 27, case 7: one latched ``waiting`` of run deadbeef from a tool that is not the
     graph's plant, left on the domain before the run. Controller and detector follow the
     plant's run (the announcement that never ran is replaced and counted as a stray), every
@@ -330,7 +337,7 @@ def test_7_a_leftover_latched_waiting_does_not_take_the_run(tmp_path, mode):
     from std_msgs.msg import String
     forged = {topics.RUN_STATUS: String(data=json.dumps({'state': 'waiting',
                                                          'run_id': 'deadbeef' * 4}))}
-    code, run, probe, err, scenario = run_with(tmp_path, mode, lambda probe, intruder: None,
+    code, run, probe, err, scenario = run_with(tmp_path, mode, layout, lambda probe, intruder: None,
                                                record=mode == 'lockstep',
                                                prepare=leftover_latched(forged))
     assert_contaminated_and_named(code, run, err, ('controller', 'detector'), topics.RUN_STATUS,
@@ -344,8 +351,8 @@ def test_7_a_leftover_latched_waiting_does_not_take_the_run(tmp_path, mode):
         assert any('deadbeef: 1 status(es)' in w for w in bag.warnings), bag.warnings
 
 
-@pytest.mark.parametrize('mode', MODES)
-def test_8_a_bag_replayed_into_the_domain_is_a_stray_not_a_second_plant(tmp_path, mode):
+@pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
+def test_8_a_bag_replayed_into_the_domain_is_a_stray_not_a_second_plant(tmp_path, mode, layout):
     """Issue 27, case 8: ``hydro-ftc replay OLD_RUN --publish --current-domain`` while a run
     starts on that domain. The plant takes the replayed commands (the old run's token) for
     strays, not for another plant; controller and detector follow the run the graph's /plant
@@ -374,7 +381,7 @@ def test_8_a_bag_replayed_into_the_domain_is_a_stray_not_a_second_plant(tmp_path
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
         time.sleep(2.0)  # publishing before the run's nodes start
     try:
-        code, run, probe, err, scenario = run_with(tmp_path, mode, lambda p, i: None,
+        code, run, probe, err, scenario = run_with(tmp_path, mode, layout, lambda p, i: None,
                                                    record=mode == 'lockstep', prepare=prepare)
     finally:
         for p in replay:
@@ -430,13 +437,13 @@ def state_rejects(run, node):
             if k.startswith(topics.STATE + ' ')}
 
 
-@pytest.mark.parametrize('mode', MODES)
-def test_4_states_sent_just_ahead_without_the_token_change_nothing(tmp_path, mode):
+@pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
+def test_4_states_sent_just_ahead_without_the_token_change_nothing(tmp_path, mode, layout):
     """Case 4 as a plain node, an old bag or a buggy node sends them (data_offset 0): all 20
     are rejected as ``foreign`` before use - whichever copy of a sample came first - and the
     loop is exactly the undisturbed one (lockstep: equal to the simulator)."""
     lockstep = mode == 'lockstep'  # (realtime: no recorder, its load is not the point here)
-    code, run, probe, err, scenario = run_with(tmp_path, mode, just_ahead(lambda p: 0),
+    code, run, probe, err, scenario = run_with(tmp_path, mode, layout, just_ahead(lambda p: 0),
                                                record=lockstep)
     assert_contaminated_and_named(code, run, err, ('controller', 'detector'), topics.STATE,
                                   {'foreign': 20})
@@ -461,14 +468,14 @@ def test_4_states_sent_just_ahead_without_the_token_change_nothing(tmp_path, mod
                                    err_msg=field)
 
 
-@pytest.mark.parametrize('mode', MODES)
+@pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
 def test_4b_states_just_ahead_with_a_copied_token_are_conflicts_or_outside_the_window(
-        tmp_path, mode):
+        tmp_path, mode, layout):
     """Case 4 by a process that copied the live token (not covered by the token; SROS2 is):
     each one is rejected (window), or is a second copy of its sample - conflict, whichever
     copy came first - never kept silently (realtime: unless the plant skipped that sample); the
     run ends normally (no stall), reported."""
-    code, run, probe, err, scenario = run_with(tmp_path, mode, just_ahead(live_token))
+    code, run, probe, err, scenario = run_with(tmp_path, mode, layout, just_ahead(live_token))
     assert code == EXIT_CONTAMINATED, err
     assert run['final_status'] == 'done'
     for node in ('controller', 'detector'):
@@ -479,8 +486,8 @@ def test_4b_states_just_ahead_with_a_copied_token_are_conflicts_or_outside_the_w
         assert '/intruder' in run['traffic']['stray_publishers'][node][topics.STATE]
 
 
-@pytest.mark.parametrize('mode', MODES)
-def test_5_oversize_states_are_rejected_before_decoding(tmp_path, mode):
+@pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
+def test_5_oversize_states_are_rejected_before_decoding(tmp_path, mode, layout):
     """Case 5: two 8 MB arrays on /hydro/state: rejected as oversize, counted (DDS may drop
     the second while the first is reassembled, so at least one)."""
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -493,7 +500,7 @@ def test_5_oversize_states_are_rejected_before_decoding(tmp_path, mode):
         big.data = [math.pi] * (1 << 20)
         for _ in range(2):
             intruder.publish(topics.STATE, big, 3)
-    code, run, probe, err, scenario = run_with(tmp_path, mode, inject)
+    code, run, probe, err, scenario = run_with(tmp_path, mode, layout, inject)
     rejected = run['traffic']['rejected_inputs']
     # lockstep: both receivers get them; realtime: DDS may drop a fragmented 8 MB sample for
     # a busy reader altogether (seen for the detector), and what never arrives is not counted
@@ -508,8 +515,8 @@ def test_5_oversize_states_are_rejected_before_decoding(tmp_path, mode):
         assert_loop_unchanged(mode, run, probe, scenario)
 
 
-@pytest.mark.parametrize('mode', MODES)
-def test_5_a_stock_tools_oversize_states_never_reach_the_loop(tmp_path, mode):
+@pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
+def test_5_a_stock_tools_oversize_states_never_reach_the_loop(tmp_path, mode, layout):
     """Case 5 from a ROS tool with Fast DDS's stock settings (``ros2 bag play``, any node
     started without the project's profile; test/stock_intruder.py): its two 8 MB states come
     as ~65.4 kB fragments, which the project's receive limit (``maxMessageSize`` 65000 in
@@ -520,10 +527,10 @@ def test_5_a_stock_tools_oversize_states_never_reach_the_loop(tmp_path, mode):
     counted both samples, and the realtime loop lost 11-78 samples to the fail-safe
     (benchmarks/bench_oversize_graph.py --stock, 3 runs)."""
     # published while the graph's three readers listened
-    assert_stock_intruder_never_reached_the_loop(tmp_path, mode, 8, 'graph', matched=3)
+    assert_stock_intruder_never_reached_the_loop(tmp_path, mode, layout, 8, 'graph', matched=3)
 
 
-def assert_stock_intruder_never_reached_the_loop(tmp_path, mode, mb, qos, matched):
+def assert_stock_intruder_never_reached_the_loop(tmp_path, mode, layout, mb, qos, matched):
     """A run with a test/stock_intruder.py process publishing two ``mb`` MB states with ``qos``
     at sample 1500: ``matched`` readers matched it, no node received anything of it (nothing
     rejected), the loop is unchanged, the run is contaminated and the intruder named."""
@@ -531,7 +538,7 @@ def assert_stock_intruder_never_reached_the_loop(tmp_path, mode, mb, qos, matche
     stock = []
     try:
         code, run, probe, err, scenario = run_with(
-            tmp_path, mode, lambda probe, intruder: stock[0].go(),
+            tmp_path, mode, layout, lambda probe, intruder: stock[0].go(),
             prepare=lambda probe, _: stock.append(StockIntruder(probe.domain_id, mb, qos)))
     finally:
         for s in stock:
@@ -548,8 +555,8 @@ def assert_stock_intruder_never_reached_the_loop(tmp_path, mode, mb, qos, matche
     assert_loop_unchanged(mode, run, probe, scenario)
 
 
-@pytest.mark.parametrize('mode', MODES)
-def test_5_a_default_qos_writers_states_are_never_even_sent_to_the_graph(tmp_path, mode):
+@pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
+def test_5_a_default_qos_writers_states_are_never_even_sent_to_the_graph(tmp_path, mode, layout):
     """Case 5 as issue 14 found it (64 MB arrays on ``/hydro/state``), from a writer with
     rclpy's default QoS (``ros2 topic pub``, a node with default QoS, a bag played back whose
     publishers offered the default): it offers an infinite liveliness lease, the graph's
@@ -558,7 +565,7 @@ def test_5_a_default_qos_writers_states_are_never_even_sent_to_the_graph(tmp_pat
     loop 55-99 fail-safe samples from a stock tool on 8408267, where every reader matched
     (docs/security.md). The loop is unchanged, nothing is rejected (nothing arrived), and the
     run still ends contaminated with the writer named."""
-    assert_stock_intruder_never_reached_the_loop(tmp_path, mode, 64, 'default', matched=0)
+    assert_stock_intruder_never_reached_the_loop(tmp_path, mode, layout, 64, 'default', matched=0)
 
 
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])

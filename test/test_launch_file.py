@@ -19,6 +19,8 @@ VARIANTS = {      # README's "Launch file" paragraph
     'case2 lockstep recorded': {'scenario': 'case2', 'mode': 'lockstep', 'record': 'true'},
     'no recorder': {'record': 'false'},
     'nrc': {'controller': 'nrc'},
+    'composed lockstep': {'mode': 'lockstep', 'compose': 'true'},
+    'composed, no recorder': {'compose': 'true', 'record': 'false'},
 }
 
 
@@ -31,11 +33,15 @@ def test_launch_file_compiles_and_names_the_executables_and_arguments():
         return {k.arg: k.value.value for k in call.keywords
                 if isinstance(k.value, ast.Constant)}
     nodes = [kwargs(c) for c in calls if getattr(c.func, 'id', '') == 'Node']
-    assert {n['executable'] for n in nodes} == EXECUTABLES
-    assert all(n['package'] == 'hydro_ftc' and n['name'] == n['executable'] for n in nodes)
+    assert {n['executable'] for n in nodes} == EXECUTABLES | {'graph'}
+    assert all(n['package'] == 'hydro_ftc' for n in nodes)
+    # each node keeps its name; the composed process renames none of its nodes
+    assert all(n.get('name') == n['executable'] for n in nodes if n['executable'] != 'graph')
+    assert not any('name' in n for n in nodes if n['executable'] == 'graph')
     args = {c.args[0].value: kwargs(c) for c in calls
             if getattr(c.func, 'id', '') == 'DeclareLaunchArgument'}
-    assert set(args) == {'scenario', 'mode', 'controller', 'record'}
+    assert set(args) == {'scenario', 'mode', 'controller', 'record', 'compose'}
+    assert args['compose']['default_value'] == 'false'
     assert args['scenario']['default_value'] == 'case1'
     assert args['mode']['default_value'] == 'realtime'
 
@@ -67,6 +73,11 @@ def test_the_standins_refuse_what_launch_3_4_3_refuses(monkeypatch):
         lx.Node(executable='plant', parameters=[3])
     with pytest.raises(TypeError):
         lx.DeclareLaunchArgument(lx.TextSubstitution(text='x'))
+    with pytest.raises(TypeError):
+        lx.Node(executable='graph', arguments=['--nodes', 3])
+    with pytest.raises(TypeError, match="Failed to normalize"):
+        lx.Node(executable='graph', arguments=[['--nodes', ['plant']]])
+    lx.Node(executable='graph', arguments=['--nodes', [scenario, 'plant']])
     lx.Node(executable='plant', parameters=[[lx.PathJoinSubstitution(['a', scenario]), '.yaml']])
 
 
@@ -75,25 +86,37 @@ def test_every_documented_variant_starts_the_nodes_with_parameters_they_accept(
         description, tmp_path, variant):
     from hydro_ftc.core.params import defaults_file
     from hydro_ftc.ros.params import load_node_values
+    from hydro_ftc.ros.host import parse_nodes
     config = VARIANTS[variant]
     started = lx.evaluate(description, config, tmp_path)
     record = config.get('record', 'true') == 'true'
-    assert set(started) == (EXECUTABLES if record else EXECUTABLES - {'recorder'})
+    nodes = EXECUTABLES if record else EXECUTABLES - {'recorder'}
     scenario = config.get('scenario', 'case1')
     mode = config.get('mode', 'realtime')
     controller = config.get('controller', 'ftc')
+    if config.get('compose') == 'true':   # one process hosting the same nodes
+        assert set(started) == {'graph'}
+        args = started['graph']
+        assert args[:2] == ['--nodes', args[1]] and set(parse_nodes(args[1])) == nodes
+        started = {name: args[2:] for name in nodes}
+    else:
+        assert set(started) == nodes
     for name, args in started.items():
+        assert args[0] == '--ros-args'
         files = [Path(args[i + 1]) for i, a in enumerate(args) if a == '--params-file']
         assert files[:2] == [defaults_file(), ROOT / 'config' / 'scenarios' / f'{scenario}.yaml']
         assert all(f.is_file() for f in files)
-        overrides = {}
+        overrides, own = {}, {}
         for f in files[2:]:
-            overrides.update(yaml.safe_load(f.read_text())['/**']['ros__parameters'])
+            blocks = yaml.safe_load(f.read_text())
+            overrides.update(blocks.get('/**', {}).get('ros__parameters', {}))
+            own.update(blocks.get(name, {}).get('ros__parameters', {}))
         assert overrides['mode'] == mode and overrides['design.controller'] == controller
         assert overrides['observers'] == ('recorder' if record else '')
         if name == 'recorder':
-            assert overrides['sim_time_from_clock'] is (mode == 'lockstep')
+            assert own['sim_time_from_clock'] is (mode == 'lockstep')
             continue
+        assert own == {}
         values = load_node_values(name, args)   # what the node does first when it starts
         assert values['mode'] == mode
         if name != 'plant':

@@ -14,7 +14,7 @@ import pytest
 from analysis_helpers import ROOT, python
 from hydro_ftc.app import live
 
-GENERIC = {'plant', 'controller', 'detector', 'recorder', 'monitor', 'plot_bridge'}
+GENERIC = {'plant', 'controller', 'detector', 'recorder', 'graph', 'monitor', 'plot_bridge'}
 
 
 def _setup_kwargs(argv, monkeypatch):

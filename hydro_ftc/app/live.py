@@ -39,6 +39,7 @@ NODES = {
     'controller': 'hydro_ftc.ros.controller_node',
     'detector': 'hydro_ftc.ros.detector_node',
     'recorder': 'hydro_ftc.ros.recorder_node',
+    'graph': 'hydro_ftc.ros.host',
     'monitor': 'hydro_ftc.ros.monitor_node',
     'plot_bridge': 'hydro_ftc.ros.plot_bridge_node',
 }

@@ -4,6 +4,7 @@
                                 [--overwrite] [--no-record] [--bag-compression zstd|lz4|none]
                                 [--set KEY=VALUE ...]
                                 [--observers NAMES] [--cpus auto|off|NAME=CPU[+CPU],...]
+                                [--compose | --no-compose]
 
 1. ``load_scenario`` validates the scenario (+ ``--set``/``--controller``), ``--cpus`` is
    parsed and ``--out`` claimed and checked (:func:`~.run_record.claim_out_dir`: a directory
@@ -18,6 +19,10 @@
    ``DIR/logs/<x>.log``: the recorder first (unless ``--no-record``), then controller and
    detector, the plant last, each on the CPUs of ``--cpus`` (:mod:`.cpu_placement`). The
    plant itself waits until controller, detector and the observers are subscribed.
+   ``--compose`` (the lockstep default, :data:`COMPOSE_DEFAULT`): the same nodes in one
+   process instead, ``sys.executable -m hydro_ftc.ros.host --nodes ...`` with the same
+   parameter files, logging to ``DIR/logs/graph.log`` (:meth:`~.supervisor.Supervisor.
+   start_composed`); each node keeps its name, parameters, topics and services.
 4. Progress on stderr about once a second (:mod:`.progress`).
 5. The plant exits at the end of the run; controller and detector follow; the recorder is
    stopped last. If any node (the recorder included) exits unexpectedly, the launcher says
@@ -60,6 +65,10 @@ DEFAULT_OUT = 'out/{name}-{mode}-{stamp}'
 """Where a run goes without --out: under out/, as every command's default output (README)."""
 RECORDER_APPEAR_S = 30.0
 STUCK_AFTER_DONE_S = GRACE_S + 10.0
+COMPOSE_DEFAULT = {'lockstep': True, 'realtime': False}
+"""Whether the nodes share one process by default, per mode. lockstep: composed, measured
+faster (docs/architecture.md, "Lockstep speed"); realtime: separate processes, so that a
+stalled detector cannot stall the plant's tick."""
 
 
 def parser() -> argparse.ArgumentParser:
@@ -92,6 +101,9 @@ def parser() -> argparse.ArgumentParser:
                     help='CPU affinity of the processes (default auto: lockstep pins nothing; '
                          'realtime puts the plant on the first allowed CPU, the others on the '
                          'second)')
+    ap.add_argument('--compose', action=argparse.BooleanOptionalAction, default=None,
+                    help='run the nodes (recorder included) in one process on one executor '
+                         '(default: lockstep composed, realtime separate processes)')
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
     return ap
 
@@ -99,6 +111,11 @@ def parser() -> argparse.ArgumentParser:
 def _node_cmd(name: str, params: Path, graph: Path) -> list[str]:
     return [sys.executable, '-m', f'hydro_ftc.ros.{name}_node', '--ros-args',
             '--params-file', str(params), '--params-file', str(graph)]
+
+
+def _host_cmd(names: list[str], params: Path, graph: Path) -> list[str]:
+    return [sys.executable, '-m', 'hydro_ftc.ros.host', '--nodes', ','.join(names),
+            '--ros-args', '--params-file', str(params), '--params-file', str(graph)]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -195,13 +212,17 @@ def _supervise(args: argparse.Namespace, scenario: Any, sup: Supervisor, watcher
     """Start the graph, follow it to its end (or a failure or an interrupt), stop it."""
     console.say(f'{scenario.name}: {scenario.n_samples} samples, mode {args.mode}, controller '
                 f'{scenario.design.controller}, ROS_DOMAIN_ID {domain}, out {out}')
-    if record:
+    compose = COMPOSE_DEFAULT[args.mode] if args.compose is None else args.compose
+    if compose:
+        names = (['recorder'] if record else []) + list(NODE_ORDER)
+        sup.start_composed(names, _host_cmd(names, params, graph))
+    elif record:
         sup.start('recorder', _node_cmd('recorder', params, graph))
         deadline = time.monotonic() + RECORDER_APPEAR_S
         while ('recorder' not in watcher.node_names() and not interrupted
                and sup.check() is None and time.monotonic() < deadline):
             time.sleep(0.05)
-    if sup.check() is None and not interrupted:
+    if sup.check() is None and not interrupted and not compose:
         for name in NODE_ORDER:
             sup.start(name, _node_cmd(name, params, graph))
     progress = Progress(console, scenario.sim.duration_s, time.monotonic())
@@ -282,8 +303,8 @@ def _run_record(args: argparse.Namespace, scenario: Any, out: Path, domain: int,
                 sup: Supervisor, final: Any, state: dict, interrupted: bool,
                 wall: float) -> dict[str, Any]:
     summary = final.get('summary') if isinstance(final, dict) else None
-    nodes = {n: node_summary_from_log(c.log_path) for n, c in sup.children.items()
-             if n in ('controller', 'detector')}
+    nodes = {n: node_summary_from_log(c.log_path, n if c.hosts else None)
+             for n, c in sup.children.items() if n in ('controller', 'detector')}
     codes = sup.codes()
     traffic = traffic_report(summary, nodes)
     completed = (sup.failure is None and not interrupted and state['launcher_error'] is None
@@ -296,6 +317,7 @@ def _run_record(args: argparse.Namespace, scenario: Any, out: Path, domain: int,
     return {'format': RUN_FORMAT, 'scenario': scenario.name,
             'scenario_file': str(Path(args.scenario).resolve()),
             'mode': args.mode, 'controller': scenario.design.controller, 'out': str(out),
+            'composed': bool(sup.children) and all(c.hosts for c in sup.processes()),
             'domain_id': domain,
             # the plant's run (its summary, from its log; else its last status): analyze of
             # this directory keeps that run's messages only (issue 27)

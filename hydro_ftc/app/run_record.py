@@ -68,8 +68,9 @@ def claim_out_dir(out: str | os.PathLike[str]) -> OutDirClaim:
     return OutDirClaim(out, fd)
 
 
-NODE_LOGS = ('recorder', 'controller', 'detector', 'plant')
-"""The loop and recorder nodes whose ``logs/<name>.log`` a run writes."""
+NODE_LOGS = ('recorder', 'controller', 'detector', 'plant', 'graph')
+"""The processes whose ``logs/<name>.log`` a run writes: the loop and recorder nodes, or
+``graph`` (the nodes composed in one process, ``--compose``)."""
 
 
 def foreign_run_files(out: str | os.PathLike[str]) -> list[str]:
@@ -235,10 +236,33 @@ def tagged_json_from_log(path: str | os.PathLike[str], tag: str) -> dict | None:
     return None
 
 
-def node_summary_from_log(path: str | os.PathLike[str]) -> dict | None:
+def tagged_lines_from_log(path: str | os.PathLike[str], tag: str) -> list[dict]:
+    """The JSON objects of every line of the log ``path`` that starts with ``tag``, in order
+    (lines that are not a JSON object are skipped; [] if the log cannot be read)."""
+    try:
+        lines = Path(path).read_text(errors='replace').splitlines()
+    except OSError:
+        return []
+    out = []
+    for line in lines:
+        if line.startswith(tag):
+            try:
+                value = json.loads(line[len(tag):])
+            except ValueError:
+                continue
+            if isinstance(value, dict):
+                out.append(value)
+    return out
+
+
+def node_summary_from_log(path: str | os.PathLike[str], node: str | None = None
+                          ) -> dict | None:
     """The end-of-run summary a controller/detector printed (``HYDRO_FTC_NODE_SUMMARY``), or
-    None."""
-    return tagged_json_from_log(path, NODE_SUMMARY_TAG)
+    None; with ``node``, the last one that node printed (a composed log holds both)."""
+    if node is None:
+        return tagged_json_from_log(path, NODE_SUMMARY_TAG)
+    found = [v for v in tagged_lines_from_log(path, NODE_SUMMARY_TAG) if v.get('node') == node]
+    return found[-1] if found else None
 
 
 def run_warnings(plant_summary: dict | None, node_summaries: dict[str, dict | None]

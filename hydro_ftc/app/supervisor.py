@@ -12,6 +12,10 @@
 * :meth:`Supervisor.stop` stops in order: the loop nodes together (SIGINT, then SIGTERM, then
   SIGKILL: :func:`stop_sequence`, the waits in one place), the recorder last, so that it
   records the end of the run. :func:`stop_processes` stops Popen objects the same way (tests).
+* A composed child (:meth:`Supervisor.start_composed`) hosts several nodes in one process
+  (``hydro_ftc.ros.host``); it stands under each hosted node's name in ``children``. It exits
+  0 only once its loop nodes ended their run (or it was stopped), else with the code of the
+  node that failed, named by the host's ``HYDRO_FTC_NODE_EXIT`` line (:func:`hosted_exits`).
 * :class:`Interrupts` turns SIGINT/SIGTERM/SIGHUP of the launcher into a flag the loop reads.
 """
 import ctypes
@@ -23,7 +27,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from .cpu_placement import LOOP_NODES
-from .run_record import NODE_SUMMARY_TAG, SUMMARY_TAG
+from .run_record import NODE_SUMMARY_TAG, SUMMARY_TAG, tagged_lines_from_log
 
 GRACE_S = 5.0
 RECORDER_GRACE_S = 20.0
@@ -116,6 +120,19 @@ def teardown_hung(name: str, code: int | None, path: str | os.PathLike[str]) -> 
     return 0 <= summary < dump and ' in teardown' in text[dump:]
 
 
+NODE_EXIT_TAG = 'HYDRO_FTC_NODE_EXIT '
+"""The line a host process prints when one of its nodes ends (``hydro_ftc.ros.host``)."""
+
+
+def hosted_exits(path: str | os.PathLike[str]) -> dict[str, int]:
+    """``{node: code}`` of the ``HYDRO_FTC_NODE_EXIT`` lines in a host's log."""
+    out = {}
+    for value in tagged_lines_from_log(path, NODE_EXIT_TAG):
+        if isinstance(value.get('node'), str) and isinstance(value.get('code'), int):
+            out.setdefault(value['node'], value['code'])
+    return out
+
+
 def describe_exit(code: int | None) -> str:
     """'exit code 3', 'killed by SIGKILL', ... for a Popen-style return code."""
     if code is None:
@@ -132,9 +149,11 @@ class Child:
     """One node process in its own session."""
 
     def __init__(self, name: str, cmd: list[str], env: dict[str, str], log_path: str | Path,
-                 preexec_fn: Callable[[], None] | None = None, pass_fds: Sequence[int] = ()
-                 ) -> None:
+                 preexec_fn: Callable[[], None] | None = None, pass_fds: Sequence[int] = (),
+                 hosts: Sequence[str] = ()) -> None:
         self.name = name
+        self.hosts = tuple(hosts)
+        """The nodes a composed child hosts (empty: the child is the node ``name``)."""
         self.cmd = cmd
         self.log_path = Path(log_path)
         self.log = open(log_path, 'wb')
@@ -174,6 +193,20 @@ class Child:
                 self.teardown_hung = teardown_hung(self.name, self.code, self.log_path)
         return self.code
 
+    def node_codes(self) -> dict[str, int | None]:
+        """``{node: exit code}`` of the nodes this child is (composed: each hosted node's own
+        code as its host printed it, else the process's)."""
+        if not self.hosts:
+            return {self.name: self.code}
+        exits = hosted_exits(self.log_path) if self.code is not None else {}
+        return {n: exits.get(n, self.code) for n in self.hosts}
+
+    def failed_node(self) -> str:
+        """The node an unexpected exit is reported for: a composed child's first hosted node
+        that ended with a non-zero code (its host's exit line), else the child's name."""
+        exits = hosted_exits(self.log_path) if self.hosts else {}
+        return next((n for n, c in exits.items() if c), self.name)
+
     def signal(self, sig: int) -> None:
         if self.poll() is None:
             try:
@@ -201,8 +234,8 @@ class Failure:
     """An unexpected exit: which node, how, and the end of its log."""
 
     def __init__(self, child: Child, reason: str) -> None:
-        self.node = child.name
-        self.code = child.code
+        self.node = child.failed_node()
+        self.code = child.node_codes().get(self.node, child.code)
         self.reason = reason
         self.log_path = child.log_path
         self.tail = log_tail(child.log_path)
@@ -228,6 +261,7 @@ def stop_sequence(grace: float = GRACE_S) -> tuple:
 def stop_group(children: Sequence[Any], grace: float) -> list:
     """Stop ``children`` (each with ``poll()``, ``signal(sig)`` and a ``stopping`` flag)
     together by :func:`stop_sequence`; returns the signals sent, in order."""
+    children = list(dict.fromkeys(children))  # a composed child stands under several names
     for c in children:
         c.stopping = True
     sent = []
@@ -305,6 +339,21 @@ class Supervisor:
                                     preexec, pass_fds=self.pass_fds)
         return self.children[name]
 
+    def start_composed(self, names: Sequence[str], cmd: list[str]) -> Child:
+        """One process hosting the nodes ``names`` (log ``graph.log``), on the union of their
+        CPU sets; registered under each name."""
+        cpus = set().union(*(self.affinity.get(n) or set() for n in names))
+        preexec = child_setup(sorted(cpus) or None, parent_pid=self._pid)
+        child = Child('graph', cmd, self.env, self.log_dir / 'graph.log', preexec,
+                      pass_fds=self.pass_fds, hosts=names)
+        for name in names:
+            self.children[name] = child
+        return child
+
+    def processes(self) -> list[Child]:
+        """Each child process once (a composed one stands under several names)."""
+        return list(dict.fromkeys(self.children.values()))
+
     def loop_children(self) -> list[Child]:
         return [self.children[n] for n in LOOP_NODES if n in self.children]
 
@@ -315,15 +364,18 @@ class Supervisor:
         plant = self.children.get('plant')
         plant_running = plant is not None and plant.poll() is None
         now = time.monotonic()
-        for c in self.children.values():
+        for c in self.processes():
             code = c.poll()
             if code is None or c.stopping or c.teardown_hung:
                 continue
             if code != 0:
                 reason = 'failed' if code > 0 else 'died'
+            elif c.hosts:  # a host exits 0 only once its loop nodes ended (or if stopped)
+                continue
             elif c.name == 'recorder':
                 reason = 'stopped recording before the end of the run'
-            elif c.name != 'plant' and plant_running and now - c.t_exit > EARLY_EXIT_GRACE_S:
+            elif (c.name != 'plant' and plant_running and c.t_exit is not None
+                  and now - c.t_exit > EARLY_EXIT_GRACE_S):
                 reason = 'exited before the end of the run'
             else:
                 continue
@@ -339,12 +391,16 @@ class Supervisor:
         stop_group(list(self.children.values()), 1.0)
 
     def codes(self) -> dict[str, int | None]:
-        return {n: c.code for n, c in self.children.items()}
+        """``{node: exit code}`` (a composed child's nodes each with its own)."""
+        out = {}
+        for c in self.processes():
+            out.update(c.node_codes())
+        return {n: out[n] for n in self.children}
 
     def clean_exits(self) -> bool:
         """Every child exited 0, or completed its run and ended itself after a hung teardown
         (:func:`teardown_hung`, reported by :meth:`teardown_warnings`)."""
-        return all(c.code == 0 or c.teardown_hung for c in self.children.values())
+        return all(c.code == 0 or c.teardown_hung for c in self.processes())
 
     def teardown_warnings(self) -> list[str]:
         """One sentence per child whose teardown hung after its run was complete."""
@@ -352,7 +408,7 @@ class Supervisor:
                 f'hung after its end-of-run summary, so it ended itself (exit '
                 f'{TEARDOWN_HUNG_EXIT_CODE}); its outputs had been acknowledged, the results '
                 f'are complete; the stack it hung in ends {c.log_path}'
-                for c in self.children.values() if c.teardown_hung]
+                for c in self.processes() if c.teardown_hung]
 
 
 class Interrupts:

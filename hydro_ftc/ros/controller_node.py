@@ -44,8 +44,8 @@ from ..core.engine import ControllerStage, InvalidRecord, LockstepInputs, valida
 from ..core.isolation import adaptation_flag
 from ..core.traffic import SampleLedger, window
 from . import qos
-from .graph import RunFollower, missing_observers, missing_publishers, missing_subscribers, \
-    run_node
+from .host import run_node
+from .graph import RunFollower, missing_observers, missing_publishers, missing_subscribers
 from .messages import BatchPacker, RawCodec
 from .record_log import RecordLog, flush_batches
 from .run_config import RunConfigPublisher
@@ -243,7 +243,7 @@ class ControllerNode(RunFollower, Node):
         return (self.pub_cmd, self.pub_ctl) + logs
 
     def leaving(self) -> None:
-        """Stopped by a signal (``graph.run_node``, before the batches are flushed): the command
+        """Stopped by a signal (``host.host``, before the batches are flushed): the command
         publisher goes first, so the plant sees the controller leave the graph and takes the
         watchdog trip that follows for the clean stop it is, not a fault (issue 27, case 10)."""
         self.destroy_publisher(self.pub_cmd)
@@ -256,7 +256,7 @@ class ControllerNode(RunFollower, Node):
 
 def main(args: list[str] | None = None) -> None:
     """Console script ``controller``."""
-    raise SystemExit(run_node(ControllerNode, NAME, args))
+    raise SystemExit(run_node(NAME, args))
 
 
 if __name__ == '__main__':

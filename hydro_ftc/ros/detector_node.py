@@ -51,7 +51,8 @@ from ..core.engine import DetectorStage, validate
 from ..core.traffic import SampleLedger, window
 from . import qos
 from .diagnostics import Status, Updater
-from .graph import RunFollower, missing_observers, missing_subscribers, run_node
+from .host import run_node
+from .graph import RunFollower, missing_observers, missing_subscribers
 from .messages import RawCodec
 from .record_log import RecordLog, flush_batches
 from .run_config import RunConfigPublisher
@@ -298,7 +299,7 @@ class DetectorNode(RunFollower, Node):
 
 def main(args: list[str] | None = None) -> None:
     """Console script ``detector``."""
-    raise SystemExit(run_node(DetectorNode, NAME, args))
+    raise SystemExit(run_node(NAME, args))
 
 
 if __name__ == '__main__':

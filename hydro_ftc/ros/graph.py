@@ -1,8 +1,6 @@
-"""Helpers shared by the plant, controller and detector nodes (start-up, wiring, main).
+"""Helpers shared by the plant, controller and detector nodes (start-up, wiring); the process
+that hosts them is :mod:`hydro_ftc.ros.host`.
 
-* :func:`run_node` - the common ``main``: validate the parameter files (exit 2 with the
-  ParameterError text), try SCHED_FIFO in realtime mode, ``rclpy.init``, build the node, spin it
-  with :func:`hydro_ftc.ros.spin.spin` until its ``stop`` future completes, ``try_shutdown``.
 * :func:`missing_subscribers` / :func:`missing_publishers` - the start-up handshake: a node
   only starts its part of the run once every node that must hear it is subscribed (by node
   name, not by count, so a monitor started early cannot stand in for the detector) *and* the
@@ -10,18 +8,14 @@
 """
 from __future__ import annotations
 
-import gc
 import json
 import os
-import struct
-import sys
 import time
 from typing import Any, Callable, Collection, Mapping, Sequence
 
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.task import Future
 from std_msgs.msg import String
 
@@ -30,12 +24,9 @@ from ..core import topics
 from ..core.engine import InvalidRecord
 from ..core.traffic import HELD_MAX, MAX_MESSAGE_BYTES, RunAnnouncements, \
     WallClockSample, run_token
-from ..graph_env import confine_current_process
 from . import qos
 from .diagnostics import Status, Updater
 from .messages import parse_run_status
-from .params import startup_or_exit
-from .spin import init, spin, teardown
 
 
 def steady_clock() -> Clock:
@@ -496,97 +487,8 @@ class RunFollower:
         if self._caught_up(last) or time.monotonic() - t_end > grace:
             wait_all_acked(self._end_of_run())
             self.traffic.poll()
-            summary = dict(self._health_values(), rejected_inputs={
+            summary = dict(self._health_values(), node=self.get_name(), rejected_inputs={
                 f'{t} {k}': n for (t, k), n in self.inputs.counts.items()},
                 stray_publishers=self.traffic.as_dict())
             print(NODE_SUMMARY_TAG + json.dumps(summary), flush=True)
             self.stop.set_result(0)
-
-
-def try_sched_fifo(priority: int, name: str) -> bool:
-    """Put this process (and the threads it creates later) under SCHED_FIFO, or warn."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        print(f'{name}: SCHED_FIFO priority {priority}', file=sys.stderr)
-        return True
-    except (PermissionError, OSError, AttributeError) as exc:
-        print(f'{name}: warning: SCHED_FIFO not permitted ({exc}); continuing with the '
-              'default scheduler', file=sys.stderr)
-        return False
-
-
-def hold_cpu_latency(microseconds: int, name: str) -> Any:
-    """Request a CPU wake-up latency of ``microseconds`` (PM QoS, ``/dev/cpu_dma_latency``).
-
-    The request holds while the returned file object stays open (the kernel drops it when the
-    process exits); None, with a warning, when the device cannot be opened (not root, no
-    device). This is what cyclictest does by default. Measured here (2-vCPU Firecracker VM,
-    cpuidle driver haltpoll): a SCHED_FIFO loop sleeping to 1 ms deadlines woke > 1 ms late in
-    0.37 % of periods (median 0.10 ms) with halting idle CPUs, in 0.09 % (median 0.03 ms) with
-    a 0 us request, because a halted vCPU must be rescheduled by the host to take the timer.
-    The price: idle CPUs poll instead of halting while the request is held.
-    """
-    try:
-        f = open('/dev/cpu_dma_latency', 'wb', buffering=0)
-        f.write(struct.pack('i', int(microseconds)))
-        print(f'{name}: CPU wake-up latency request {microseconds} us '
-              '(/dev/cpu_dma_latency)', file=sys.stderr)
-        return f
-    except OSError as exc:
-        print(f'{name}: warning: no CPU latency request ({exc}); idle CPUs may halt and wake '
-              'late', file=sys.stderr)
-        return None
-
-
-def quiet_garbage_collector() -> None:
-    """Collect once and freeze everything allocated so far (start-up: rclpy, numpy, the node)
-    into the permanent generation, so that later full collections only walk objects created
-    while running - a full collection of the start-up heap stalled a callback for ms."""
-    gc.collect()
-    gc.freeze()
-
-
-def run_node(node_cls: Callable[[dict], Any], node_name: str, args: list[str] | None = None) -> int:
-    """Validate parameters, init rclpy, run ``node_cls(values)`` until done; return the code.
-
-    realtime mode: SCHED_FIFO (``rt_priority``) and the CPU latency request
-    (``rt_cpu_latency_us``) before ``rclpy.init``, so every DDS thread inherits the policy.
-    Every mode: :func:`quiet_garbage_collector` once the node is built. Signals: see
-    :mod:`hydro_ftc.ros.spin` - SIGINT/SIGTERM stop the spin loop (exit 0), the node is destroyed
-    and rclpy shut down in that order, and no signal raises inside a callback or the teardown.
-    """
-    argv = list(sys.argv if args is None else args)
-    confine_current_process()  # DDS on loopback + shared memory, however the node is started
-    values = startup_or_exit(node_name, argv)
-    latency_request = None
-    if values['mode'] == 'realtime':
-        if values['rt_priority'] > 0:
-            try_sched_fifo(values['rt_priority'], node_name)
-        if values['rt_cpu_latency_us'] >= 0:
-            latency_request = hold_cpu_latency(values['rt_cpu_latency_us'], node_name)
-    stop = init(args=argv)  # SIGINT/SIGTERM/SIGHUP: a flag, never KeyboardInterrupt (spin.py)
-    node = None
-    code = 0
-    try:
-        node = node_cls(values)
-        node.stop_signals = stop  # a node may ask whether it is being stopped (plant watchdog)
-        quiet_garbage_collector()
-        spin(node, stop_future=node.stop, stop_signals=stop)
-        if node.stop.done():
-            code = int(node.stop.result() or 0)
-        elif stop:
-            node.get_logger().info(f'stopped by {stop.describe()}')
-            leaving = getattr(node, 'leaving', None)
-            if leaving is not None and rclpy.ok():  # e.g. the controller's command publisher
-                leaving()
-            flush = getattr(node, 'flush_batches', None)
-            if flush is not None and rclpy.ok():  # the partial batches are not lost on Ctrl-C
-                # (reliable: delivered before the writers go)
-                wait_all_acked(flush(), total_s=1.0)
-    except ExternalShutdownException:
-        code = 0
-    finally:
-        teardown(node, stop)  # within TEARDOWN_LIMIT_S, else the stacks and exit 1
-        if latency_request is not None:
-            latency_request.close()
-    return code

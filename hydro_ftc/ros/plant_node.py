@@ -60,8 +60,9 @@ from ..core.timing import Ring, latency_stats_ms
 from ..core.traffic import MAX_MESSAGE_BYTES, SampleLedger, run_token, window
 from . import qos
 from .diagnostics import Status, Updater
+from .host import run_node
 from .graph import InputGuard, StartupWait, TrafficWatch, missing_observers, wait_all_acked, \
-    missing_publishers, missing_subscribers, run_node, steady_clock
+    missing_publishers, missing_subscribers, steady_clock
 from .messages import BatchPacker, RawCodec, run_status_msg
 from .record_log import RecordLog, flush_batches
 from .run_config import RunConfigPublisher
@@ -337,7 +338,7 @@ class PlantNode(Node):
 
     def shutdown_reason(self) -> str | None:
         """Why a watchdog trip now is a clean stop, not a fault (issue 27, case 10): this plant
-        was sent a stop signal (``stop_signals``, set by ``graph.run_node``), or the graph's
+        was sent a stop signal (``stop_signals``, set by ``host.host``), or the graph's
         controller has left - it destroys its command publisher first when it is stopped
         (``ControllerNode.leaving``); None while neither (a stall: the controller is there and
         silent)."""
@@ -505,7 +506,7 @@ class PlantNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Console script ``plant``."""
-    raise SystemExit(run_node(PlantNode, NAME, args))
+    raise SystemExit(run_node(NAME, args))
 
 
 if __name__ == '__main__':

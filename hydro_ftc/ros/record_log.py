@@ -55,7 +55,7 @@ def flush_batches(batches: Iterable[tuple[BatchPacker, Publisher]],
     """Publish the rows waiting in each ``(packer, publisher)`` batch and in the record's
     ``log`` (end of run, or a stop by a signal: nothing a node collected is lost); the
     publishers used, for the caller to wait until each one's messages are acknowledged
-    (:func:`hydro_ftc.ros.graph.run_node`)."""
+    (:class:`hydro_ftc.ros.host.Hosted`)."""
     used = []
     for packer, publisher in batches:
         msg = packer.flush()

@@ -68,11 +68,9 @@ import sys
 import time
 from typing import Any, Callable
 
-import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
@@ -82,11 +80,8 @@ from hydro_ftc.bag.qos import profile_from_qos
 from hydro_ftc.bag.reader import message_class
 from hydro_ftc.bag.writer import (COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUSH_INTERVAL_S,
                                   BagWriteError, BagWriter)
-from hydro_ftc.graph_env import confine_current_process
 from hydro_ftc.ros import qos as graph_qos
 from hydro_ftc.ros.diagnostics import Status, Updater
-from hydro_ftc.ros.graph import quiet_garbage_collector
-from hydro_ftc.ros.spin import init, spin, teardown
 from std_msgs.msg import Float64MultiArray
 
 from hydro_ftc.bag.cdr import FLOAT64_MULTI_ARRAY, RawCodec, decode_float64_multi_array, \
@@ -504,7 +499,7 @@ class RecorderNode(Node):
         return info
 
 
-def _report_fatal(node: RecorderNode) -> None:
+def report_fatal(node: RecorderNode) -> None:
     """Log the writer failure as FATAL (stderr and /rosout) and publish an ERROR status."""
     text = node.fatal_text()
     try:
@@ -521,32 +516,10 @@ def _report_fatal(node: RecorderNode) -> None:
 
 def main(args: list[str] | None = None) -> int:
     """Console script ``recorder``: spin until SIGINT, SIGTERM, rclpy shutdown or a bag write
-    error, then close. Returns (and exits with) 0, or :data:`EXIT_WRITE_ERROR`."""
-    confine_current_process()  # DDS on loopback + shared memory (docs/security.md)
-    stop = init(args=args)  # SIGINT/SIGTERM: a flag, never KeyboardInterrupt (ros/spin.py)
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
-    node = None
-    try:
-        node = RecorderNode()
-        quiet_garbage_collector()
-        while node.fatal is None and rclpy.ok() and not stop:
-            spin(node, stop_future=node.stop_future, chunk_s=0.1, stop_signals=stop)
-            if node.stop_future.done():
-                break
-    except ExternalShutdownException:
-        pass
-    finally:
-        # later signals (a second Ctrl-C, TERM) are only counted by `stop`: nothing cuts the
-        # close short
-        if node is not None:
-            reported = node.fatal is not None
-            if reported:
-                _report_fatal(node)
-            node.close()
-            if node.fatal is not None and not reported:  # failed while closing
-                _report_fatal(node)
-        teardown(node, stop)  # within TEARDOWN_LIMIT_S, else the stacks and exit 1
-    return EXIT_WRITE_ERROR if node is not None and node.fatal is not None else 0
+    error, then close (:func:`hydro_ftc.ros.host.host` of the recorder alone). Returns (and
+    exits with) 0, or :data:`EXIT_WRITE_ERROR`."""
+    from .host import run_node
+    return run_node(NODE_NAME, args)
 
 
 if __name__ == '__main__':

@@ -139,8 +139,9 @@ def dump_stream() -> Any:
 
 def teardown(node: Any, stop_signals: StopSignals | None = None,
              limit_s: float = TEARDOWN_LIMIT_S) -> None:
-    """Destroy ``node`` (if not None) and shut rclpy down, in that order, within ``limit_s``;
-    then ignore the stop signals (:meth:`StopSignals.ignore`).
+    """Destroy ``node`` (a node, a list of nodes - the last first - or None) and shut rclpy
+    down, in that order, within ``limit_s``; then ignore the stop signals
+    (:meth:`StopSignals.ignore`).
 
     The limit is ``faulthandler``'s watchdog, a C thread that needs no GIL: if the teardown is
     still running after ``limit_s`` - stuck in native code, where no Python signal handler
@@ -152,8 +153,10 @@ def teardown(node: Any, stop_signals: StopSignals | None = None,
     if stream is not None:  # no file descriptor to write to: the teardown runs unguarded
         faulthandler.dump_traceback_later(limit_s, exit=True, file=stream)
     try:
-        if node is not None:
-            node.destroy_node()
+        nodes = list(node) if isinstance(node, (list, tuple)) else [node]
+        for each in reversed(nodes):
+            if each is not None:
+                each.destroy_node()
         rclpy.try_shutdown()
     finally:
         if stream is not None:

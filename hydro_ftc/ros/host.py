@@ -1,0 +1,305 @@
+"""The process that hosts nodes: one node (``ros2 run hydro_ftc plant``) or any subset of the
+graph in one process on one executor (``ros2 run hydro_ftc graph``, ``hydro-ftc run
+--compose``, the launch file's ``compose:=true``).
+
+Everything process-global lives here, never in a node: the DDS confinement, parameter
+validation before anything starts (exit 2 with the ParameterError text), realtime SCHED_FIFO
+and the CPU latency request (before ``rclpy.init``, so every DDS thread inherits them), rclpy
+init without its signal handlers (:func:`hydro_ftc.ros.spin.init`), the garbage-collector
+freeze, the one executor, the stop on a signal and the teardown.
+
+A hosted node (:class:`Hosted`) ends with a code: a loop node when its ``stop`` future
+completes (0 at the end of the run, else its failure), the recorder only when its bag writer
+failed (:data:`~hydro_ftc.ros.recorder_node.EXIT_WRITE_ERROR`). Each end is printed as one
+line ``HYDRO_FTC_NODE_EXIT {"node": NAME, "code": CODE}`` (:data:`NODE_EXIT_TAG`: how the
+supervisor of ``hydro-ftc run`` tells the nodes of one process apart). The process runs until
+
+* a hosted node ends with a non-zero code: the run fails with that node's name, the others
+  are stopped as by a signal, the process exits with that code;
+* every hosted loop node has ended (0): the loop nodes leave the executor, the recorder, if
+  hosted, drains what is still queued for it (:func:`drain`), then the process exits 0;
+* SIGINT/SIGTERM/SIGHUP: each loop node still running is told (``leaving`` - the controller's
+  command publisher goes first - and its partial batches are flushed and acknowledged), the
+  recorder drains, the bag is closed; exit 0.
+
+Then every node is destroyed (the recorder last: its bag closed first) and rclpy shut down
+within :data:`~hydro_ftc.ros.spin.TEARDOWN_LIMIT_S`.
+"""
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import struct
+import sys
+import time
+from typing import Any, Sequence
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.task import Future
+
+from ..graph_env import confine_current_process
+from .params import startup_or_exit
+from .spin import SIGNAL_POLL_S, StopSignals, init, make_executor, teardown
+
+LOOP_NODES = ('plant', 'controller', 'detector')
+HOSTABLE = LOOP_NODES + ('recorder',)
+NODE_EXIT_TAG = 'HYDRO_FTC_NODE_EXIT '
+"""Prefix of the line a host prints when one of its nodes ends (JSON ``node``, ``code``)."""
+DRAIN_QUIET_S = 0.3
+"""The recorder has drained once it received nothing for this long (s)."""
+DRAIN_LIMIT_S = 5.0
+"""The longest the recorder drains after the loop nodes ended (s)."""
+ACK_WAIT_ON_STOP_S = 1.0
+"""After a signal: how long a loop node's flushed batches may take to be acknowledged (s)."""
+
+
+def _node_class(name: str) -> Any:
+    if name == 'plant':
+        from .plant_node import PlantNode
+        return PlantNode
+    if name == 'controller':
+        from .controller_node import ControllerNode
+        return ControllerNode
+    if name == 'detector':
+        from .detector_node import DetectorNode
+        return DetectorNode
+    from .recorder_node import RecorderNode
+    return RecorderNode
+
+
+class Hosted:
+    """One node of a host process: its name, the node, and how it ends."""
+
+    def __init__(self, name: str, node: Any) -> None:
+        self.name, self.node = name, node
+        self.loop = name in LOOP_NODES
+        self.reported = False
+
+    def code(self) -> int | None:
+        """The node's end code, None while it runs (the recorder: only a write failure)."""
+        if self.loop:
+            return int(self.node.stop.result() or 0) if self.node.stop.done() else None
+        if self.node.fatal is not None:
+            from .recorder_node import EXIT_WRITE_ERROR
+            return EXIT_WRITE_ERROR
+        return None
+
+    def future(self) -> Future:
+        return self.node.stop if self.loop else self.node.stop_future
+
+    def report(self) -> None:
+        """Print the node's exit line once it ended."""
+        code = self.code()
+        if code is not None and not self.reported:
+            self.reported = True
+            print(NODE_EXIT_TAG + json.dumps({'node': self.name, 'code': code}), flush=True)
+
+    def stop_early(self, why: str) -> None:
+        """A loop node still running when the process stops (a signal, another node failed):
+        ``leaving()`` if it has one, then its partial batches flushed and acknowledged."""
+        if not self.loop or self.node.stop.done() or not rclpy.ok():
+            return
+        from .graph import wait_all_acked
+        self.node.get_logger().info(f'stopped by {why}')
+        leaving = getattr(self.node, 'leaving', None)
+        if leaving is not None:
+            leaving()
+        flush = getattr(self.node, 'flush_batches', None)
+        if flush is not None:  # the partial batches are not lost (reliable: delivered first)
+            wait_all_acked(flush(), total_s=ACK_WAIT_ON_STOP_S)
+
+    def close(self) -> None:
+        """The recorder's bag closed (and a writer failure reported); nothing for the others."""
+        if self.loop:
+            return
+        from .recorder_node import report_fatal
+        reported = self.node.fatal is not None
+        if reported:
+            report_fatal(self.node)
+        self.node.close()
+        if self.node.fatal is not None and not reported:  # failed while closing
+            report_fatal(self.node)
+
+
+def quiet_garbage_collector() -> None:
+    """Collect once and freeze everything allocated so far (start-up: rclpy, numpy, the nodes)
+    into the permanent generation, so that later full collections only walk objects created
+    while running - a full collection of the start-up heap stalled a callback for ms."""
+    gc.collect()
+    gc.freeze()
+
+
+def try_sched_fifo(priority: int, name: str) -> bool:
+    """Put this process (and the threads it creates later) under SCHED_FIFO, or warn."""
+    import os
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        print(f'{name}: SCHED_FIFO priority {priority}', file=sys.stderr)
+        return True
+    except (PermissionError, OSError, AttributeError) as exc:
+        print(f'{name}: warning: SCHED_FIFO not permitted ({exc}); continuing with the '
+              'default scheduler', file=sys.stderr)
+        return False
+
+
+def hold_cpu_latency(microseconds: int, name: str) -> Any:
+    """Request a CPU wake-up latency of ``microseconds`` (PM QoS, ``/dev/cpu_dma_latency``),
+    held while the returned file stays open; None, with a warning, when the device cannot be
+    opened. docs/architecture.md ("Realtime mode") has the measurements behind it."""
+    try:
+        f = open('/dev/cpu_dma_latency', 'wb', buffering=0)
+        f.write(struct.pack('i', int(microseconds)))
+        print(f'{name}: CPU wake-up latency request {microseconds} us '
+              '(/dev/cpu_dma_latency)', file=sys.stderr)
+        return f
+    except OSError as exc:
+        print(f'{name}: warning: no CPU latency request ({exc}); idle CPUs may halt and wake '
+              'late', file=sys.stderr)
+        return None
+
+
+def _realtime_setup(values: dict[str, dict], label: str) -> Any:
+    """SCHED_FIFO and the latency request of the first realtime loop node (plant first)."""
+    first = next((values[n] for n in LOOP_NODES if n in values), None)
+    if first is None or first['mode'] != 'realtime':
+        return None
+    if first['rt_priority'] > 0:
+        try_sched_fifo(first['rt_priority'], label)
+    if first['rt_cpu_latency_us'] >= 0:
+        return hold_cpu_latency(first['rt_cpu_latency_us'], label)
+    return None
+
+
+def spin_hosted(executor: Any, hosted: Sequence[Hosted], stop: StopSignals) -> Hosted | None:
+    """Spin until a node fails (returned), every loop node ended, or a signal came."""
+    loops = [h for h in hosted if h.loop]
+    waker = Future()
+    for h in hosted:
+        h.future().add_done_callback(lambda _f: waker.done() or waker.set_result(True))
+    while rclpy.ok() and not stop:
+        for h in hosted:
+            h.report()
+            if (h.code() or 0) != 0:
+                return h
+        if loops and all(h.code() is not None for h in loops):
+            return None
+        if waker.done():
+            waker = Future()
+            for h in hosted:
+                if h.code() is None:
+                    h.future().add_done_callback(
+                        lambda _f, w=waker: w.done() or w.set_result(True))
+        executor.spin_until_future_complete(waker, timeout_sec=SIGNAL_POLL_S)
+    return None
+
+
+def drain(executor: Any, recorder: Any, quiet_s: float = DRAIN_QUIET_S,
+          limit_s: float = DRAIN_LIMIT_S) -> None:
+    """Spin on until ``recorder`` received nothing for ``quiet_s`` (at most ``limit_s``): the
+    messages the loop nodes' writers had acknowledged reach the bag before it is closed."""
+    deadline = time.monotonic() + limit_s
+    last, quiet_since = -1, time.monotonic()
+    while rclpy.ok() and time.monotonic() < deadline:
+        count = sum(recorder.bag.topic_counts().values())
+        now = time.monotonic()
+        if count != last:
+            last, quiet_since = count, now
+        elif now - quiet_since >= quiet_s:
+            return
+        executor.spin_until_future_complete(Future(), timeout_sec=0.05)
+
+
+def host(names: Sequence[str], argv: list[str], label: str | None = None) -> int:
+    """Run the nodes ``names`` (a subset of :data:`HOSTABLE`) in this process; the exit code
+    (see the module docstring)."""
+    label = label or '+'.join(names)
+    confine_current_process()  # DDS on loopback + shared memory, however the nodes are started
+    values = {n: startup_or_exit(n, argv) for n in names if n in LOOP_NODES}
+    latency_request = _realtime_setup(values, label)
+    stop = init(args=argv)  # SIGINT/SIGTERM/SIGHUP: a flag, never KeyboardInterrupt (spin.py)
+    if 'recorder' in names:
+        from .recorder_node import SWITCH_INTERVAL_S
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+    hosted: list[Hosted] = []
+    code = 0
+    try:
+        for name in names:  # the recorder first when hosted: it sees the others' endpoints
+            node = _node_class(name)(values[name]) if name in values else _node_class(name)()
+            node.stop_signals = stop  # a node may ask whether it is being stopped (plant)
+            hosted.append(Hosted(name, node))
+        quiet_garbage_collector()
+        executor = make_executor()
+        for h in hosted:
+            executor.add_node(h.node)
+        failed = spin_hosted(executor, hosted, stop)
+        why = (stop.describe() if stop else
+               f'the failure of {failed.name}' if failed is not None else None)
+        if why is not None:
+            for h in hosted:
+                h.stop_early(why)
+        for h in hosted:  # the loop nodes publish nothing more (timers, diagnostics)
+            if h.loop:
+                executor.remove_node(h.node)
+        for h in hosted:
+            if not h.loop and rclpy.ok():
+                drain(executor, h.node)
+        for h in hosted:
+            h.report()
+        code = (failed.code() or 0) if failed is not None else 0
+    except ExternalShutdownException:
+        code = 0
+    finally:
+        for h in hosted:
+            h.close()
+            if not h.loop and h.node.fatal is not None:
+                code = code or (h.code() or 0)
+        teardown([h.node for h in hosted], stop)  # within TEARDOWN_LIMIT_S, else exit 1
+        if latency_request is not None:
+            latency_request.close()
+    return code
+
+
+def run_node(name: str, args: list[str] | None = None) -> int:
+    """The ``main`` of one node's executable: :func:`host` of that node alone."""
+    return host([name], list(sys.argv if args is None else args), label=name)
+
+
+def parse_nodes(text: str) -> list[str]:
+    """``--nodes`` of the ``graph`` executable: names of :data:`HOSTABLE`, comma-separated,
+    in start order (ValueError naming the item and the allowed names)."""
+    names = [s.strip() for s in text.split(',') if s.strip()]
+    for n in names:
+        if n not in HOSTABLE:
+            raise ValueError(f'--nodes item {n!r}: expected one of {", ".join(HOSTABLE)}')
+    if not names or len(set(names)) != len(names):
+        raise ValueError(f'--nodes {text!r}: expected distinct names of {", ".join(HOSTABLE)}')
+    # the recorder first (it must see the others' endpoints), the plant last (it waits)
+    return sorted(names, key=lambda n: ('recorder', 'controller', 'detector', 'plant').index(n))
+
+
+DEFAULT_NODES = 'plant,controller,detector'
+
+
+def main(args: list[str] | None = None) -> None:
+    """Console script ``graph``: ``graph [--nodes plant,controller,detector[,recorder]]
+    [--ros-args ...]`` - the nodes composed in one process."""
+    argv = list(sys.argv if args is None else args)
+    split = argv.index('--ros-args') if '--ros-args' in argv else len(argv)
+    ap = argparse.ArgumentParser(prog='graph', description=(
+        'the hydro_ftc nodes composed in one process on one executor (each keeps its name, '
+        'parameters, topics and services)'))
+    ap.add_argument('--nodes', default=DEFAULT_NODES,
+                    help=f'comma-separated subset of {",".join(HOSTABLE)} (default '
+                         f'{DEFAULT_NODES})')
+    opts, _ = ap.parse_known_args(argv[1:split])
+    try:
+        names = parse_nodes(opts.nodes)
+    except ValueError as exc:
+        ap.error(str(exc))
+    raise SystemExit(host(names, argv, label='graph'))
+
+
+if __name__ == '__main__':
+    main()
