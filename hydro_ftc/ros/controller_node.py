@@ -256,7 +256,7 @@ class ControllerNode(RunFollower, Node):
 
 def main(args: list[str] | None = None) -> None:
     """Console script ``controller``."""
-    raise SystemExit(run_node(NAME, args))
+    raise SystemExit(run_node(ControllerNode, NAME, args))
 
 
 if __name__ == '__main__':

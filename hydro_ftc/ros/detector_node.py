@@ -299,7 +299,7 @@ class DetectorNode(RunFollower, Node):
 
 def main(args: list[str] | None = None) -> None:
     """Console script ``detector``."""
-    raise SystemExit(run_node(NAME, args))
+    raise SystemExit(run_node(DetectorNode, NAME, args))
 
 
 if __name__ == '__main__':

@@ -74,7 +74,7 @@ class Hosted:
 
     def __init__(self, name: str, node: Any) -> None:
         self.name, self.node = name, node
-        self.loop = name in LOOP_NODES
+        self.loop = name != 'recorder'
         self.reported = False
 
     def code(self) -> int | None:
@@ -162,8 +162,8 @@ def hold_cpu_latency(microseconds: int, name: str) -> Any:
 
 def _realtime_setup(values: dict[str, dict], label: str) -> Any:
     """SCHED_FIFO and the latency request of the first realtime loop node (plant first)."""
-    first = next((values[n] for n in LOOP_NODES if n in values), None)
-    if first is None or first['mode'] != 'realtime':
+    first = next((values[n] for n in sorted(values, key=lambda n: n != 'plant')), None)
+    if first is None or first.get('mode') != 'realtime':
         return None
     if first['rt_priority'] > 0:
         try_sched_fifo(first['rt_priority'], label)
@@ -211,12 +211,15 @@ def drain(executor: Any, recorder: Any, quiet_s: float = DRAIN_QUIET_S,
         executor.spin_until_future_complete(Future(), timeout_sec=0.05)
 
 
-def host(names: Sequence[str], argv: list[str], label: str | None = None) -> int:
-    """Run the nodes ``names`` (a subset of :data:`HOSTABLE`) in this process; the exit code
+def host(names: Sequence[str], argv: list[str], label: str | None = None,
+         classes: dict[str, Any] | None = None) -> int:
+    """Run the nodes ``names`` (of :data:`HOSTABLE`, or of ``classes``: {name: node class}
+    built from its validated values, e.g. another loop node) in this process; the exit code
     (see the module docstring)."""
+    classes = classes or {}
     label = label or '+'.join(names)
     confine_current_process()  # DDS on loopback + shared memory, however the nodes are started
-    values = {n: startup_or_exit(n, argv) for n in names if n in LOOP_NODES}
+    values = {n: startup_or_exit(n, argv) for n in names if n != 'recorder'}
     latency_request = _realtime_setup(values, label)
     stop = init(args=argv)  # SIGINT/SIGTERM/SIGHUP: a flag, never KeyboardInterrupt (spin.py)
     if 'recorder' in names:
@@ -226,7 +229,8 @@ def host(names: Sequence[str], argv: list[str], label: str | None = None) -> int
     code = 0
     try:
         for name in names:  # the recorder first when hosted: it sees the others' endpoints
-            node = _node_class(name)(values[name]) if name in values else _node_class(name)()
+            cls = classes.get(name) or _node_class(name)
+            node = cls(values[name]) if name in values else cls()
             node.stop_signals = stop  # a node may ask whether it is being stopped (plant)
             hosted.append(Hosted(name, node))
         quiet_garbage_collector()
@@ -261,9 +265,12 @@ def host(names: Sequence[str], argv: list[str], label: str | None = None) -> int
     return code
 
 
-def run_node(name: str, args: list[str] | None = None) -> int:
-    """The ``main`` of one node's executable: :func:`host` of that node alone."""
-    return host([name], list(sys.argv if args is None else args), label=name)
+def run_node(node_cls: Any, node_name: str, args: list[str] | None = None) -> int:
+    """The ``main`` of one node's executable: :func:`host` of ``node_cls`` alone (the
+    recorder: ``node_cls`` None)."""
+    classes = {node_name: node_cls} if node_cls is not None else None
+    return host([node_name], list(sys.argv if args is None else args), label=node_name,
+                classes=classes)
 
 
 def parse_nodes(text: str) -> list[str]:

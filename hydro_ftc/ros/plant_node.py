@@ -506,7 +506,7 @@ class PlantNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Console script ``plant``."""
-    raise SystemExit(run_node(NAME, args))
+    raise SystemExit(run_node(PlantNode, NAME, args))
 
 
 if __name__ == '__main__':

@@ -519,7 +519,7 @@ def main(args: list[str] | None = None) -> int:
     error, then close (:func:`hydro_ftc.ros.host.host` of the recorder alone). Returns (and
     exits with) 0, or :data:`EXIT_WRITE_ERROR`."""
     from .host import run_node
-    return run_node(NODE_NAME, args)
+    return run_node(None, NODE_NAME, args)
 
 
 if __name__ == '__main__':
