@@ -175,6 +175,9 @@ def main(argv=None):
     ap.add_argument('--layouts', default='separate;composed',
                     help='process layouts of the lockstep runs, separated by ";" (separate, '
                          'composed)')
+    ap.add_argument('--realtime-layouts', default='separate',
+                    help='process layouts of the realtime run, separated by ";" (e.g. '
+                         '"separate;composed")')
     ap.add_argument('--baseline', default=None, metavar='DIR',
                     help='also run the lockstep runs (first placement) with the code of '
                          'another checkout DIR (e.g. `git worktree add DIR main`), interleaved '
@@ -272,18 +275,21 @@ def main(argv=None):
                       f'{100 * ratio:.0f} % of the 2-process rclpy floor{said}')
         if skeleton:
             print_topology(results, skeleton, floor, placements[0])
-    if not args.skip_realtime:
+    for rt_layout in ([] if args.skip_realtime else
+                      [x for x in args.realtime_layouts.split(';') if x]):
         # With --realtime-record the bag is the observer (a Python probe at normal priority next
         # to four SCHED_FIFO processes was starved, and the reliable writers' repairs for it
         # then took most of the CPU).
         probe = None if args.realtime_record else Probe()
         try:
-            runj = run(scen(args.realtime_duration, 'realtime'), tmp / 'realtime', 'realtime',
-                       probe, record=args.realtime_record, cpus=args.cpus)
+            runj = run(scen(args.realtime_duration, 'realtime'), tmp / f'realtime_{rt_layout}',
+                       'realtime', probe, record=args.realtime_record, cpus=args.cpus,
+                       layout=rt_layout)
             time.sleep(1.0)
             s = runj['plant_summary']
             published = s['published']
-            print(f'realtime ({args.realtime_duration:g} s, {s["samples"]} sample periods, '
+            print(f'realtime {rt_layout} ({args.realtime_duration:g} s, {s["samples"]} '
+                  f'sample periods, '
                   f'{"with" if args.realtime_record else "without"} the recorder; CPUs '
                   f'{runj.get("cpu_affinity") or "not pinned"}):')
             print(f'    ticks on time: {s["ticks_on_time_pct"]:.2f} % ({s["ticks_missed"]} '
