@@ -5,14 +5,29 @@ from pathlib import Path
 
 import pytest
 
-from hydro_ftc.graph_env import (clean_stale_shm, confine_current_process,
+from hydro_ftc.graph_env import (apply_to_current_process, clean_stale_shm,
                                  reserve_process_domain)
 from graph_support import LAYOUTS, probe  # noqa: F401 - the graph tests' probe fixture
 
 # DDS on loopback only (docs/security.md); a domain id reserved on this machine for the
 # session (flock'ed lock file held until pytest exits) unless ROS_DOMAIN_ID is set
-confine_current_process()
 reserve_process_domain()
+apply_to_current_process()  # the confinement and that domain id in os.environ, for every file
+
+GRAPH_FILES = frozenset({
+    'test_analysis_ros.py', 'test_bag_recorder.py', 'test_bench_pingpong.py', 'test_colcon.py',
+    'test_end_to_end.py', 'test_graph_bag_params.py', 'test_graph_dds_repair.py',
+    'test_graph_fault_life.py', 'test_graph_hardening.py', 'test_graph_isolation.py',
+    'test_graph_lockstep.py', 'test_graph_params.py', 'test_graph_realtime.py',
+    'test_graph_shutdown.py', 'test_graph_spin.py', 'test_graph_traffic.py',
+})
+"""Files whose every test starts ROS 2 processes, DDS participants or a colcon build: marked
+``graph`` here, once (a test elsewhere that does is marked ``@pytest.mark.graph`` itself)."""
+
+
+def pytest_itemcollected(item):
+    if item.path.name in GRAPH_FILES:
+        item.add_marker(pytest.mark.graph)
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / 'config' / 'scenarios'

@@ -19,7 +19,6 @@ from hydro_ftc.graph_env import apply_to_current_process, graph_environment
 from hydro_ftc.core.params import load_scenario, with_overrides
 from hydro_ftc.core.simulator import simulate
 
-pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
 
 GUARD_S = 60.0  # a hung process fails the test after this (not a timing assertion)
 

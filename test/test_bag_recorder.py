@@ -15,9 +15,6 @@ import pytest
 import yaml
 from bag_helpers import ROOT, quiet_domain, rosbags_messages, start_recorder, state_msg, wait_for
 
-from hydro_ftc.graph_env import apply_to_current_process
-
-apply_to_current_process()
 
 import rclpy  # noqa: E402  (after the graph environment is set)
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
@@ -29,7 +26,6 @@ from hydro_ftc.core import topics  # noqa: E402
 from hydro_ftc.bag import repair  # noqa: E402
 from hydro_ftc.ros.spin import spin  # noqa: E402
 
-pytestmark = pytest.mark.graph  # starts the recorder process and DDS participants
 
 N = 3000
 RATE_HZ = 1000.0

@@ -3,13 +3,10 @@ never comes, instead of spinning for ever (a ping busy-looped once when its pong
 import subprocess
 import sys
 
-import pytest
 
 from hydro_ftc.graph_env import allocate_domain, graph_environment
 
 from graph_support import ROOT
-
-pytestmark = pytest.mark.graph
 
 
 def test_a_ping_without_its_pong_gives_up_with_a_message():

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.graph  # runs a colcon build
 
 ROOT = Path(__file__).resolve().parent.parent
 EXECUTABLES = ('plant', 'controller', 'detector', 'recorder', 'graph', 'monitor', 'plot_bridge',

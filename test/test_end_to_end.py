@@ -14,7 +14,6 @@ from hydro_ftc.core.simulator import simulate
 
 from conftest import SCENARIOS
 
-pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
 
 HYDRO = [sys.executable, '-m', 'hydro_ftc.app.cli']
 OVERRIDES = {'fault.t_f_s': 1.0, 'sim.duration_s': 2.0}

@@ -10,8 +10,6 @@ from bag_helpers import start_recorder
 from graph_support import Nodes, SCENARIOS, node_args, wait_for
 from hydro_ftc.analysis.trace_from_bag import load_run
 
-pytestmark = pytest.mark.graph
-
 
 def test_a_hand_recorded_bag_is_analysed_with_its_own_parameters(tmp_path, probe):
     args = node_args(SCENARIOS / 'case1.yaml', '-p', 'design.controller:=nrc',

@@ -9,11 +9,8 @@ repaired in that second (ebe8f36: 2 of 2 runs lost the last 175 samples, ``acked
 the project profile's 100 ms heartbeat every sample arrives."""
 import sys
 
-import pytest
 
 from graph_support import ROOT
-
-pytestmark = pytest.mark.graph
 
 
 def test_a_sample_lost_in_the_last_burst_is_repaired_before_the_writer_leaves():

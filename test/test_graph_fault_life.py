@@ -17,7 +17,6 @@ import pytest
 from graph_support import ROOT, Probe, finish, launch, wait_for, write_scenario
 from hydro_ftc.core import topics
 
-pytestmark = pytest.mark.graph
 
 QUIET_S = 1.5       # the window after the repair that must have no alarm (s of samples)
 REDETECT_S = 1.0    # the second leak must be detected this soon after its onset (simulated s)

@@ -8,19 +8,15 @@ import threading
 import time
 
 import numpy as np
-import pytest
 
 from graph_support import (HANG_TIMEOUT_S, CompetingLoad, Nodes, Probe, finish, launch,
                            node_args, node_pid, stop_for, wait_for, write_scenario)
 from hydro_ftc.core import topics
 from hydro_ftc.core.engine import InvalidRecord, validate
-from hydro_ftc.graph_env import apply_to_current_process
 from hydro_ftc.core.params import load_scenario
 from hydro_ftc.core.simulator import simulate
 
-pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
 
-apply_to_current_process()
 T = 1e-3
 
 

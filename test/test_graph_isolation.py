@@ -11,11 +11,6 @@ from graph_support import Probe, finish, launch, set_parameter, write_scenario
 from hydro_ftc.core import isolation, topics
 from hydro_ftc.core.engine import ClosedLoop
 from hydro_ftc.core.params import load_scenario
-from hydro_ftc.graph_env import apply_to_current_process
-
-pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
-
-apply_to_current_process()
 
 
 def test_live_supply_drop_is_isolated_and_latched(tmp_path):

@@ -5,13 +5,9 @@ import pytest
 
 from graph_support import finish, launch, run_graph, set_parameter, write_scenario
 from hydro_ftc.core import topics
-from hydro_ftc.graph_env import apply_to_current_process
 from hydro_ftc.core.params import load_scenario
 from hydro_ftc.core.simulator import simulate
 
-pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
-
-apply_to_current_process()
 
 CASE1 = {'sim.duration_s': 2.0, 'fault.t_f_s': 1.0}
 FAULT_FREE = {'sim.duration_s': 1.5}

@@ -8,14 +8,9 @@ import time
 import pytest
 
 from graph_support import ROOT, Probe, start_node, write_scenario
-from hydro_ftc.graph_env import apply_to_current_process
 from hydro_ftc.core.params import SPECS, ParameterError, defaults_file
 from hydro_ftc.ros.params import NODE_GROUPS, descriptor, load_node_values, \
     node_parameter_names
-
-pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
-
-apply_to_current_process()
 
 
 def ros_args(*files, params=()):

@@ -8,16 +8,10 @@ import json
 import os
 
 import numpy as np
-import pytest
 
 from graph_support import Probe, finish, launch, write_scenario
 from hydro_ftc.core import topics
-from hydro_ftc.graph_env import apply_to_current_process
 from hydro_ftc.core.params import load_scenario
-
-pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
-
-apply_to_current_process()
 
 
 def test_realtime_run_accounts_for_every_period(tmp_path):

@@ -12,7 +12,6 @@ from bag_helpers import rosbags_messages
 from graph_support import HANG_TIMEOUT_S, Nodes, graph_pids, launch, node_args, wait_for, \
     write_scenario
 
-pytestmark = pytest.mark.graph
 
 BAD = ('FATAL', 'Traceback', 'context is invalid', 'KeyboardInterrupt', 'terminate called')
 

@@ -1,13 +1,6 @@
 """The EventsExecutor workaround of hydro_ftc/ros/spin.py runs callbacks and returns."""
 import threading
 
-import pytest
-
-from hydro_ftc.graph_env import apply_to_current_process
-
-pytestmark = pytest.mark.graph  # starts ROS 2 processes / DDS participants
-
-apply_to_current_process()
 
 
 def test_spin_runs_a_timer_and_a_subscription_callback():

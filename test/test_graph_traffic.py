@@ -22,7 +22,6 @@ from hydro_ftc.core.params import defaults_file, load_scenario
 from hydro_ftc.core.simulator import simulate
 from test_graph_hardening import FilteringProbe
 
-pytestmark = pytest.mark.graph
 MODES = ['lockstep', 'realtime']
 MODE_LAYOUTS = [pytest.param('lockstep', 'separate', id='lockstep-separate'),
                 pytest.param('lockstep', 'composed', id='lockstep-composed'),
