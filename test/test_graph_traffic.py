@@ -25,9 +25,9 @@ from test_graph_hardening import FilteringProbe
 MODES = ['lockstep', 'realtime']
 MODE_LAYOUTS = [pytest.param('lockstep', 'separate', id='lockstep-separate'),
                 pytest.param('lockstep', 'composed', id='lockstep-composed'),
-                pytest.param('realtime', 'separate', id='realtime-separate'),
-                pytest.param('realtime', 'composed', id='realtime-composed')]
-"""Each case in both modes with the nodes in their own processes and composed in one."""
+                pytest.param('realtime', 'separate', id='realtime-separate')]
+"""Each case in each mode's default layout and lockstep in both: composed (its default) and
+separate processes (realtime composed is an option, measured by benchmarks/bench_graph.py)."""
 T = 1e-3
 EXIT_CONTAMINATED = 3
 
