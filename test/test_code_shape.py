@@ -11,6 +11,8 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 MAX_LINES = {  # (module, qualified function): the most lines (def to last line) it may have
     ('hydro_ftc/ros/plant_node.py', 'PlantNode.__init__'): 15,
+    ('hydro_ftc/ros/controller_node.py', 'ControllerNode.__init__'): 15,
+    ('hydro_ftc/ros/detector_node.py', 'DetectorNode.__init__'): 15,
     ('hydro_ftc/analysis/trace_from_bag.py', '_Topic.process'): 20,
 }
 DIAGNOSTIC_MESSAGES = {'DiagnosticArray', 'DiagnosticStatus', 'KeyValue'}

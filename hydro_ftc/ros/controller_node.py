@@ -67,6 +67,16 @@ class ControllerNode(RunFollower, Node):
         super().__init__(NAME, parameter_overrides=overrides_for_node(values))
         declare(self, NAME, values)
         values = current_values(self, NAME)
+        self._configure(values)
+        self._create_outputs(values)
+        self._create_inputs()
+        self._follow_run(values['startup_timeout_s'])
+        if self.mode == 'lockstep':
+            self.create_timer(0.05, self.inputs.wrap('ahead', self._promote_ahead),
+                              clock=self.steady)
+
+    def _configure(self, values: dict) -> None:
+        """The scenario, the controller stage, the parameter guard and the run's settings."""
         self.scenario = scenario_of(values)
         self.guard = ParameterGuard(self, NAME)
         # the parameters, in any bag: first published with the run followed (set_run)
@@ -77,6 +87,9 @@ class ControllerNode(RunFollower, Node):
         self.stage = ControllerStage(self.scenario)
         self.adapt_isolated = self.stage.controller.dm.adapt_isolated
 
+    def _create_outputs(self, values: dict) -> None:
+        """The command and status publishers (lockstep: the command log first), the input
+        health on /diagnostics, the hot-path codecs."""
         # lockstep: the recorder's batched copy of the commands (record_log), before the topic
         self.cmd_log = (RecordLog(self, topics.COMMAND_RECORD, values['batch'])
                         if self.mode == 'lockstep' else None)
@@ -90,6 +103,10 @@ class ControllerNode(RunFollower, Node):
         self.det_codec = RawCodec(topics.DETECTOR_STATUS_FIELDS, token=None)
         self.cmd_codec = RawCodec(topics.COMMAND_FIELDS)
         self.ctl_packer = BatchPacker(topics.CONTROLLER_STATUS_FIELDS, values['batch'])
+
+    def _create_inputs(self) -> None:
+        """The detector status subscription (the state's comes once connected), the lockstep
+        buffers and ledgers, ~/reset_adaptation."""
         self.sub_det = self.create_subscription(
             Float64MultiArray, topics.DETECTOR_STATUS,
             self._sample_input(topics.DETECTOR_STATUS, self._on_detector),
@@ -107,10 +124,6 @@ class ControllerNode(RunFollower, Node):
         self.latest_flag_k = -1
         self.computed = 0
         self.create_service(Trigger, '~/reset_adaptation', self._reset_adaptation)
-        self._follow_run(values['startup_timeout_s'])
-        if self.mode == 'lockstep':
-            self.create_timer(0.05, self.inputs.wrap('ahead', self._promote_ahead),
-                              clock=self.steady)
 
     def _missing(self):
         obs = self.observers

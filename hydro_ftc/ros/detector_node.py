@@ -71,6 +71,14 @@ class DetectorNode(RunFollower, Node):
         super().__init__(NAME, parameter_overrides=overrides_for_node(values))
         declare(self, NAME, values)
         values = current_values(self, NAME)
+        self._configure(values)
+        self._create_outputs(values)
+        self._create_inputs()
+        self._follow_run(values['startup_timeout_s'])
+        self._publish_diagnostics()  # 'no sample yet'; also warms the path before the run
+
+    def _configure(self, values: dict) -> None:
+        """The scenario, the detector stage, the parameter guard and the run's settings."""
         self.scenario = scenario_of(values)
         self.guard = ParameterGuard(self, NAME, self._on_param_change)
         # the parameters, in any bag: first published with the run followed (set_run)
@@ -83,6 +91,9 @@ class DetectorNode(RunFollower, Node):
         self.stage = DetectorStage(self.scenario)
         self.detector = self.stage.detector
 
+    def _create_outputs(self, values: dict) -> None:
+        """The status, flag, residual and class publishers (lockstep: the status log first),
+        /diagnostics, ~/clear and ~/repair, the input health."""
         # lockstep: the recorder's batched copy of the statuses (record_log), before the topic
         self.det_log = (RecordLog(self, topics.DETECTOR_STATUS_RECORD, values['batch'])
                         if self.mode == 'lockstep' else None)
@@ -98,6 +109,10 @@ class DetectorNode(RunFollower, Node):
         self.create_service(Trigger, '~/clear', self._clear)
         self.create_service(Trigger, '~/repair', self._repair)
         self._init_health(values)
+
+    def _create_inputs(self) -> None:
+        """The hot-path codecs and the bookkeeping of the inputs (the state subscription comes
+        once connected)."""
         self.sub_state = None
         # hot path: state in and detector status out as serialized bytes
         self.state_codec = RawCodec(topics.STATE_FIELDS, token=None)  # the run's: _set_token
@@ -108,8 +123,6 @@ class DetectorNode(RunFollower, Node):
         self.last_k = -1
         self.state_ledger = SampleLedger(topics.STATE_RECORD.name)
         self.processed = 0
-        self._follow_run(values['startup_timeout_s'])
-        self._publish_diagnostics()  # 'no sample yet'; also warms the path before the run
 
     def _missing(self):
         obs = self.observers
