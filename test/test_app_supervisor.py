@@ -599,3 +599,17 @@ def test_a_composed_log_gives_each_nodes_summary(tmp_path):
     assert run_record.node_summary_from_log(log, 'detector')['processed'] == 5
     assert run_record.node_summary_from_log(log, 'controller')['computed'] == 5
     assert run_record.node_summary_from_log(log, 'plant') is None
+
+
+def test_a_composed_child_hosting_the_recorder_gets_the_recorders_grace(tmp_path):
+    """It closes the bag after its loop nodes stopped: SIGINT, then the recorder's grace."""
+    sup = _supervisor(tmp_path)
+    sup.start_composed(['recorder', 'controller', 'detector', 'plant'], _py(
+        'import signal, time\n'
+        'signal.signal(signal.SIGINT, lambda s, f: None); print("ready", flush=True)\n'
+        'time.sleep(60)'))
+    assert _wait(lambda: 'ready' in (tmp_path / 'graph.log').read_text(), 30)
+    t0 = time.monotonic()
+    sup.stop(grace=0.5, recorder_grace=3.0)
+    assert time.monotonic() - t0 >= 3.0   # not SIGTERM'ed after the loop nodes' 0.5 s
+    assert sup.children['plant'].code == -signal.SIGTERM

@@ -384,10 +384,12 @@ class Supervisor:
         return None
 
     def stop(self, grace: float = GRACE_S, recorder_grace: float = RECORDER_GRACE_S) -> None:
-        """Stop everything still running: loop nodes together, then the recorder."""
-        stop_group(self.loop_children(), grace)
-        if 'recorder' in self.children:
-            stop_group([self.children['recorder']], recorder_grace)
+        """Stop everything still running: loop nodes together, then the recorder (a composed
+        process hosting the recorder gets the recorder's grace: it closes the bag last)."""
+        recorder = self.children.get('recorder')
+        stop_group([c for c in self.loop_children() if c is not recorder], grace)
+        if recorder is not None:
+            stop_group([recorder], recorder_grace)
         stop_group(list(self.children.values()), 1.0)
 
     def codes(self) -> dict[str, int | None]:
