@@ -337,6 +337,22 @@ run.json by ``hydro-ftc run``)."""
 class RunFollower:
     """Mixin of the nodes that follow the plant's run (controller, detector).
 
+    Phases, in order (a node's ``__init__`` calls them as its steps; ``ControllerNode``):
+
+    1. configure - ``_configure(values)``: the scenario, the stage, ``self.T`` (the control
+       period), ``self.mode``, ``self.observers``, ``self.run_config``;
+    2. outputs - ``_create_outputs(values)``: publishers, then :meth:`_init_health` (needs
+       the class attribute ``EXPECTED_PUBLISHERS``, {input topic: node names});
+    3. inputs - ``_create_inputs()``: subscriptions other than the state's, buffers;
+    4. await peers - :meth:`_follow_run`: the hook ``_missing()`` (what is not matched yet)
+       until it is empty, then ``_connect()`` (the state subscription);
+    5. follow the run - :meth:`_on_run_status` adopts the plant's run: ``_set_token(token)``;
+    6. on input - the handlers given to :meth:`_sample_input`;
+    7. drain and finish - at the run's end ``_caught_up(last_sample)`` (lockstep) or the grace,
+       then ``_end_of_run()`` (the publishers to flush), the summary line with
+       ``_health_values()``, ``stop`` completes. The host process (:mod:`hydro_ftc.ros.host`)
+       does the rest.
+
     Run token (:mod:`hydro_ftc.core.traffic`): per-sample inputs are subscribed through
     :meth:`_sample_input`; until the run is known (its first ``waiting``/``running`` status)
     they are held, then judged with the run's token; ``_set_token(token)`` (node-specific)
