@@ -16,8 +16,8 @@ supervisor of ``hydro-ftc run`` tells the nodes of one process apart). The proce
 
 * a hosted node ends with a non-zero code: the run fails with that node's name, the others
   are stopped as by a signal, the process exits with that code;
-* every hosted loop node has ended (0): the loop nodes leave the executor, the recorder, if
-  hosted, drains what is still queued for it (:func:`drain`), then the process exits 0;
+* every hosted loop node has ended (0): the recorder, if hosted, drains what is still queued
+  for it (:func:`drain`), then the process exits 0;
 * SIGINT/SIGTERM/SIGHUP: each loop node still running is told (``leaving`` - the controller's
   command publisher goes first - and its partial batches are flushed and acknowledged), the
   recorder drains, the bag is closed; exit 0.
@@ -40,6 +40,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.task import Future
 
 from ..graph_env import confine_current_process
+from ..core.topics import DIAGNOSTICS
 from .params import startup_or_exit
 from .spin import SIGNAL_POLL_S, StopSignals, init, make_executor, teardown
 
@@ -197,12 +198,14 @@ def spin_hosted(executor: Any, hosted: Sequence[Hosted], stop: StopSignals) -> H
 
 def drain(executor: Any, recorder: Any, quiet_s: float = DRAIN_QUIET_S,
           limit_s: float = DRAIN_LIMIT_S) -> None:
-    """Spin on until ``recorder`` received nothing for ``quiet_s`` (at most ``limit_s``): the
-    messages the loop nodes' writers had acknowledged reach the bag before it is closed."""
+    """Spin on until ``recorder`` received nothing but /diagnostics (the nodes' timers go on)
+    for ``quiet_s`` (at most ``limit_s``): the messages the loop nodes' writers had
+    acknowledged reach the bag before it is closed. (The loop nodes stay on the executor: a
+    host that removed them once hung after its exit line, before its teardown began.)"""
     deadline = time.monotonic() + limit_s
     last, quiet_since = -1, time.monotonic()
     while rclpy.ok() and time.monotonic() < deadline:
-        count = sum(recorder.bag.topic_counts().values())
+        count = sum(n for t, n in recorder.bag.topic_counts().items() if t != DIAGNOSTICS)
         now = time.monotonic()
         if count != last:
             last, quiet_since = count, now
@@ -243,9 +246,6 @@ def host(names: Sequence[str], argv: list[str], label: str | None = None,
         if why is not None:
             for h in hosted:
                 h.stop_early(why)
-        for h in hosted:  # the loop nodes publish nothing more (timers, diagnostics)
-            if h.loop:
-                executor.remove_node(h.node)
         for h in hosted:
             if not h.loop and rclpy.ok():
                 drain(executor, h.node)
