@@ -17,7 +17,8 @@ the two processes on different CPUs; the floor is the faster of the two (median 
 lockstep: steps/s of ``hydro-ftc run --mode lockstep`` for each ``--placements`` item (``--cpus``
 value; default ``auto`` - the default of ``hydro-ftc run`` - and ``off``), without and with the
 recorder, for each ``--layouts`` item (``separate``: one process per node, ``--no-compose``;
-``composed``: all in one process, ``--compose``), as a ratio to the floor (target: composed
+``composed``: all in one process, ``--compose``; ``composed-loop``: the loop nodes in one, the
+recorder in its own, ``--compose-loop``), as a ratio to the floor (target: composed
 with the recorder >= 100 % of the floor; the default placement never slower than ``--cpus
 off``), from the plant's run summary (wall time
 from the first published state to the last command; ``--lockstep-runs`` runs each, median),
@@ -124,7 +125,7 @@ def print_topology(results, skeleton, floor, default):
         print(f'    {label:<46} {med:6.0f} [{min(values):.0f}-{max(values):.0f}] = '
               f'{100 * med / floor:3.0f} %  (runs: {len(values)})')
     for record in (True, False):
-        for layout in ('separate', 'composed'):
+        for layout in ('separate', 'composed', 'composed-loop'):
             runs = results.get((record, default, layout))
             if runs:
                 line(f'real graph, {layout}, {"with" if record else "without"} recorder',
@@ -174,7 +175,7 @@ def main(argv=None):
                          '"auto;off;plant=0,controller=1,detector=0,recorder=1")')
     ap.add_argument('--layouts', default='separate;composed',
                     help='process layouts of the lockstep runs, separated by ";" (separate, '
-                         'composed)')
+                         'composed, composed-loop)')
     ap.add_argument('--realtime-layouts', default='separate',
                     help='process layouts of the realtime run, separated by ";" (e.g. '
                          '"separate;composed")')
@@ -264,7 +265,7 @@ def main(argv=None):
                     print(f'default placement (auto), {layout}, {"with" if record else "without"}'
                           f' the recorder: {got["auto"]:.0f} vs --cpus off {got["off"]:.0f} '
                           f'steps/s: {verdict}')
-        for layout, target in (('composed', 1.0), ('separate', None)):
+        for layout, target in (('composed', 1.0), ('composed-loop', 1.0), ('separate', None)):
             key = (True, placements[0], layout)
             if key in results:
                 ratio = median([r['plant_summary']['steps_per_s'] for r in results[key]])

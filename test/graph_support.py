@@ -212,13 +212,14 @@ LAYOUTS = ('separate', 'composed')
 def launch(scenario_file, out_dir, *extra, observers='probe', env=None, record=False,
            layout=None):
     """Start ``hydro-ftc run`` (as ``python -m hydro_ftc.app.run``) in ``env``'s domain;
-    ``layout`` one of :data:`LAYOUTS` (None: the run's default for its mode)."""
+    ``layout`` one of :data:`LAYOUTS` or ``composed-loop`` (the recorder apart; None: the
+    run's default for its mode)."""
     env = dict(os.environ if env is None else env)
     cmd = [sys.executable, '-m', 'hydro_ftc.app.run', str(scenario_file), '--out', str(out_dir),
            '--quiet', *extra] + ([] if record else ['--no-record'])
     if layout is not None:
-        assert layout in LAYOUTS, layout
-        cmd.append('--compose' if layout == 'composed' else '--no-compose')
+        cmd += {'separate': ['--no-compose'], 'composed': ['--compose'],
+                'composed-loop': ['--compose-loop']}[layout]
     if observers:
         cmd += ['--observers', observers]
     return subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE,

@@ -4,7 +4,7 @@
                                 [--overwrite] [--no-record] [--bag-compression zstd|lz4|none]
                                 [--set KEY=VALUE ...]
                                 [--observers NAMES] [--cpus auto|off|NAME=CPU[+CPU],...]
-                                [--compose | --no-compose]
+                                [--compose | --compose-loop | --no-compose]
 
 1. ``load_scenario`` validates the scenario (+ ``--set``/``--controller``), ``--cpus`` is
    parsed and ``--out`` claimed and checked (:func:`~.run_record.claim_out_dir`: a directory
@@ -19,10 +19,11 @@
    ``DIR/logs/<x>.log``: the recorder first (unless ``--no-record``), then controller and
    detector, the plant last, each on the CPUs of ``--cpus`` (:mod:`.cpu_placement`). The
    plant itself waits until controller, detector and the observers are subscribed.
-   ``--compose`` (the lockstep default, :data:`COMPOSE_DEFAULT`): the same nodes in one
-   process instead, ``sys.executable -m hydro_ftc.ros.host --nodes ...`` with the same
+   ``--compose`` (the lockstep default, :data:`COMPOSE_DEFAULT`): the same nodes
+   in one process instead, ``sys.executable -m hydro_ftc.ros.host --nodes ...`` with the same
    parameter files, logging to ``DIR/logs/graph.log`` (:meth:`~.supervisor.Supervisor.
    start_composed`); each node keeps its name, parameters, topics and services.
+   ``--compose-loop``: plant, controller and detector in one process, the recorder in its own.
 4. Progress on stderr about once a second (:mod:`.progress`).
 5. The plant exits at the end of the run; controller and detector follow; the recorder is
    stopped last. If any node (the recorder included) exits unexpectedly, the launcher says
@@ -65,10 +66,11 @@ DEFAULT_OUT = 'out/{name}-{mode}-{stamp}'
 """Where a run goes without --out: under out/, as every command's default output (README)."""
 RECORDER_APPEAR_S = 30.0
 STUCK_AFTER_DONE_S = GRACE_S + 10.0
-COMPOSE_DEFAULT = {'lockstep': True, 'realtime': False}
-"""Whether the nodes share one process by default, per mode. lockstep: composed, measured
-faster (docs/architecture.md, "Lockstep speed"); realtime: separate processes, so that a
-stalled detector cannot stall the plant's tick."""
+COMPOSE_DEFAULT = {'lockstep': 'all', 'realtime': 'none'}
+"""How the nodes share processes by default, per mode (``all``: every node in one process,
+``loop``: the loop nodes in one and the recorder in its own, ``none``: one process each).
+lockstep: composed, measured faster (docs/architecture.md, "Lockstep speed"); realtime:
+separate processes, so that a stalled detector cannot stall the plant's tick."""
 
 
 def parser() -> argparse.ArgumentParser:
@@ -101,9 +103,15 @@ def parser() -> argparse.ArgumentParser:
                     help='CPU affinity of the processes (default auto: lockstep pins nothing; '
                          'realtime puts the plant on the first allowed CPU, the others on the '
                          'second)')
-    ap.add_argument('--compose', action=argparse.BooleanOptionalAction, default=None,
-                    help='run the nodes (recorder included) in one process on one executor '
-                         '(default: lockstep composed, realtime separate processes)')
+    ap.add_argument('--compose', dest='compose', action='store_const', const='all',
+                    default=None,
+                    help='every node (recorder included) in one process on one executor '
+                         '(default: lockstep composed, realtime one process per node)')
+    ap.add_argument('--compose-loop', dest='compose', action='store_const', const='loop',
+                    help='plant, controller and detector in one process, the recorder in '
+                         'its own')
+    ap.add_argument('--no-compose', dest='compose', action='store_const', const='none',
+                    help='one process per node')
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
     return ap
 
@@ -212,8 +220,8 @@ def _supervise(args: argparse.Namespace, scenario: Any, sup: Supervisor, watcher
     """Start the graph, follow it to its end (or a failure or an interrupt), stop it."""
     console.say(f'{scenario.name}: {scenario.n_samples} samples, mode {args.mode}, controller '
                 f'{scenario.design.controller}, ROS_DOMAIN_ID {domain}, out {out}')
-    compose = COMPOSE_DEFAULT[args.mode] if args.compose is None else args.compose
-    if compose:
+    compose = args.compose or COMPOSE_DEFAULT[args.mode]
+    if compose == 'all':
         names = (['recorder'] if record else []) + list(NODE_ORDER)
         sup.start_composed(names, _host_cmd(names, params, graph))
     elif record:
@@ -222,7 +230,9 @@ def _supervise(args: argparse.Namespace, scenario: Any, sup: Supervisor, watcher
         while ('recorder' not in watcher.node_names() and not interrupted
                and sup.check() is None and time.monotonic() < deadline):
             time.sleep(0.05)
-    if sup.check() is None and not interrupted and not compose:
+    if sup.check() is None and not interrupted and compose == 'loop':
+        sup.start_composed(list(NODE_ORDER), _host_cmd(list(NODE_ORDER), params, graph))
+    elif sup.check() is None and not interrupted and compose == 'none':
         for name in NODE_ORDER:
             sup.start(name, _node_cmd(name, params, graph))
     progress = Progress(console, scenario.sim.duration_s, time.monotonic())
@@ -318,6 +328,7 @@ def _run_record(args: argparse.Namespace, scenario: Any, out: Path, domain: int,
             'scenario_file': str(Path(args.scenario).resolve()),
             'mode': args.mode, 'controller': scenario.design.controller, 'out': str(out),
             'composed': bool(sup.children) and all(c.hosts for c in sup.processes()),
+            'layout': args.compose or COMPOSE_DEFAULT[args.mode],
             'domain_id': domain,
             # the plant's run (its summary, from its log; else its last status): analyze of
             # this directory keeps that run's messages only (issue 27)
