@@ -357,9 +357,18 @@ class Nodes:
         """Start node ``name`` with ``--ros-args *ros_args``; returns the process."""
         return self.add(name, start_node(name, *ros_args, env=self.env))
 
-    def start_graph(self, *ros_args, names=GRAPH_NODES):
-        """Start ``names`` (controller, detector, plant) with the same ``ros_args``; returns
-        ``{name: process}`` of those."""
+    def start_graph(self, *ros_args, names=GRAPH_NODES, layout='separate'):
+        """Start ``names`` (controller, detector, plant) with the same ``ros_args``, each as
+        ``ros2 run hydro_ftc NAME`` (``layout`` separate) or all in one process as ``ros2 run
+        hydro_ftc graph --nodes ...`` (composed: under the name ``graph``); returns ``{name:
+        process}`` of those started."""
+        if layout == 'composed':
+            proc = subprocess.Popen(
+                [sys.executable, '-m', 'hydro_ftc.ros.host', '--nodes', ','.join(names),
+                 '--ros-args', *ros_args], env=dict(self.env), cwd=ROOT,
+                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                start_new_session=True)
+            return {'graph': self.add('graph', proc)}
         return {name: self.start(name, *ros_args) for name in names}
 
     def __getitem__(self, name):

@@ -28,16 +28,19 @@ def double_sigint(pids):
 
 
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
-def test_double_sigint_of_hand_started_nodes_is_clean(tmp_path, probe, mode):
-    """Three rounds: start plant, controller, detector like `ros2 run`, interrupt them mid-run
+def test_double_sigint_of_hand_started_nodes_is_clean(tmp_path, probe, mode, layout):
+    """Three rounds: start plant, controller, detector like `ros2 run` (each, or composed as
+    `ros2 run hydro_ftc graph`: the same node names on the graph), interrupt them mid-run
     (1 kHz callbacks busy) with two SIGINTs each."""
     scen = write_scenario(tmp_path / 'c1.yaml', 'case1.yaml', {})
     args = node_args(scen, mode=mode, continuous=True)
     for round_ in range(3):
         probe.clear()
         with Nodes(probe.env) as nodes:
-            procs = nodes.start_graph(*args)
+            procs = nodes.start_graph(*args, layout=layout)
             assert wait_for(lambda: probe.latest_sample() > 300, poll_s=0.01), 'no run'
+            names = {n for n, _ in probe.node.get_node_names_and_namespaces()}
+            assert {'plant', 'controller', 'detector'} <= names, names
             double_sigint([p.pid for p in procs.values()])
             for name, p in procs.items():
                 out, _ = p.communicate(timeout=60)
