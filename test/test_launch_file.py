@@ -128,3 +128,13 @@ def test_a_value_outside_the_choices_is_refused(description, tmp_path):
         lx.evaluate(description, {'controller': 'pid'}, tmp_path)
     with pytest.raises(ValueError, match='undeclared'):
         lx.evaluate(description, {'scenarios': 'case2'}, tmp_path)
+
+
+def test_the_graph_executable_takes_a_subset_in_start_order_and_refuses_others():
+    from hydro_ftc.ros.host import parse_nodes
+    assert parse_nodes('plant,recorder,detector') == ['recorder', 'detector', 'plant']
+    assert parse_nodes(' controller ') == ['controller']
+    for bad, said in (('plant,monitor', "'monitor'"), ('plant,plant', 'distinct'),
+                      ('', 'distinct')):
+        with pytest.raises(ValueError, match=said):
+            parse_nodes(bad)
