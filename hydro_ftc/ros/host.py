@@ -41,6 +41,7 @@ from rclpy.task import Future
 
 from ..graph_env import confine_current_process
 from ..core.topics import DIAGNOSTICS
+from .graph import steady_clock, wait_all_acked
 from .params import startup_or_exit
 from .spin import SIGNAL_POLL_S, StopSignals, init, make_executor, teardown
 
@@ -87,9 +88,6 @@ class Hosted:
             return EXIT_WRITE_ERROR
         return None
 
-    def future(self) -> Future:
-        return self.node.stop if self.loop else self.node.stop_future
-
     def report(self) -> None:
         """Print the node's exit line once it ended."""
         code = self.code()
@@ -102,7 +100,6 @@ class Hosted:
         ``leaving()`` if it has one, then its partial batches flushed and acknowledged."""
         if not self.loop or self.node.stop.done() or not rclpy.ok():
             return
-        from .graph import wait_all_acked
         self.node.get_logger().info(f'stopped by {why}')
         leaving = getattr(self.node, 'leaving', None)
         if leaving is not None:
@@ -173,27 +170,33 @@ def _realtime_setup(values: dict[str, dict], label: str) -> Any:
     return None
 
 
+def spin_for(executor: Any, node: Any, seconds: float) -> None:
+    """Spin about ``seconds``: a steady-clock timer on ``node`` completes the future spun on.
+    (This rclpy's EventsExecutor does not return at ``timeout_sec`` while events keep coming,
+    and a composed lockstep loop always has one: a signal was never looked at.)"""
+    ticked = Future()
+    timer = node.create_timer(seconds, lambda: ticked.done() or ticked.set_result(True),
+                              clock=steady_clock())
+    try:
+        executor.spin_until_future_complete(ticked, timeout_sec=seconds)
+    finally:
+        node.destroy_timer(timer)
+
+
 def spin_hosted(executor: Any, hosted: Sequence[Hosted], stop: StopSignals) -> Hosted | None:
-    """Spin until a node fails (returned), every loop node ended, or a signal came."""
+    """Spin until a node fails (returned), every loop node ended, or a signal came; looks
+    every :data:`~hydro_ftc.ros.spin.SIGNAL_POLL_S` (:func:`spin_for`)."""
     loops = [h for h in hosted if h.loop]
-    waker = Future()
-    for h in hosted:
-        h.future().add_done_callback(lambda _f: waker.done() or waker.set_result(True))
-    while rclpy.ok() and not stop:
+
+    def failed() -> Hosted | None:
         for h in hosted:
             h.report()
-            if (h.code() or 0) != 0:
-                return h
-        if loops and all(h.code() is not None for h in loops):
-            return None
-        if waker.done():
-            waker = Future()
-            for h in hosted:
-                if h.code() is None:
-                    h.future().add_done_callback(
-                        lambda _f, w=waker: w.done() or w.set_result(True))
-        executor.spin_until_future_complete(waker, timeout_sec=SIGNAL_POLL_S)
-    return None
+        return next((h for h in hosted if (h.code() or 0) != 0), None)
+    while rclpy.ok() and not stop:
+        if failed() is not None or (loops and all(h.code() is not None for h in loops)):
+            break
+        spin_for(executor, hosted[0].node, SIGNAL_POLL_S)
+    return failed()
 
 
 def drain(executor: Any, recorder: Any, quiet_s: float = DRAIN_QUIET_S,
@@ -211,7 +214,7 @@ def drain(executor: Any, recorder: Any, quiet_s: float = DRAIN_QUIET_S,
             last, quiet_since = count, now
         elif now - quiet_since >= quiet_s:
             return
-        executor.spin_until_future_complete(Future(), timeout_sec=0.05)
+        spin_for(executor, recorder, 0.05)
 
 
 def host(names: Sequence[str], argv: list[str], label: str | None = None,
