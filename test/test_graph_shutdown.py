@@ -39,8 +39,10 @@ def test_double_sigint_of_hand_started_nodes_is_clean(tmp_path, probe, mode, lay
         with Nodes(probe.env) as nodes:
             procs = nodes.start_graph(*args, layout=layout)
             assert wait_for(lambda: probe.latest_sample() > 300, poll_s=0.01), 'no run'
-            names = {n for n, _ in probe.node.get_node_names_and_namespaces()}
-            assert {'plant', 'controller', 'detector'} <= names, names
+            # the nodes by name on the ROS graph (discovery of names can lag the samples)
+            assert wait_for(lambda: {'plant', 'controller', 'detector'} <= {
+                n for n, _ in probe.node.get_node_names_and_namespaces()}, 30.0), \
+                probe.node.get_node_names_and_namespaces()
             double_sigint([p.pid for p in procs.values()])
             for name, p in procs.items():
                 out, _ = p.communicate(timeout=60)
