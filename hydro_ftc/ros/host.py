@@ -170,22 +170,30 @@ def _realtime_setup(values: dict[str, dict], label: str) -> Any:
     return None
 
 
-def spin_for(executor: Any, node: Any, seconds: float) -> None:
-    """Spin about ``seconds``: a steady-clock timer on ``node`` completes the future spun on.
-    (This rclpy's EventsExecutor does not return at ``timeout_sec`` while events keep coming,
-    and a composed lockstep loop always has one: a signal was never looked at.)"""
-    ticked = Future()
-    timer = node.create_timer(seconds, lambda: ticked.done() or ticked.set_result(True),
-                              clock=steady_clock())
-    try:
-        executor.spin_until_future_complete(ticked, timeout_sec=seconds)
-    finally:
-        node.destroy_timer(timer)
+class Ticker:
+    """A steady-clock timer on ``node`` completing :attr:`future` every ``period_s``, made
+    once (creating and destroying timers while spinning churns the executor's entities).
+    :meth:`spin` spins until the next tick: this rclpy's EventsExecutor does not return at
+    ``timeout_sec`` while events keep coming, and a composed lockstep loop always has one (a
+    signal was never looked at)."""
+
+    def __init__(self, node: Any, period_s: float) -> None:
+        self.node, self.period_s, self.future = node, period_s, Future()
+        self.timer = node.create_timer(period_s, self._tick, clock=steady_clock())
+
+    def _tick(self) -> None:
+        if not self.future.done():
+            self.future.set_result(True)
+
+    def spin(self, executor: Any) -> None:
+        self.future = Future()
+        executor.spin_until_future_complete(self.future, timeout_sec=self.period_s)
 
 
-def spin_hosted(executor: Any, hosted: Sequence[Hosted], stop: StopSignals) -> Hosted | None:
-    """Spin until a node fails (returned), every loop node ended, or a signal came; looks
-    every :data:`~hydro_ftc.ros.spin.SIGNAL_POLL_S` (:func:`spin_for`)."""
+def spin_hosted(executor: Any, hosted: Sequence[Hosted], stop: StopSignals,
+                ticker: Ticker) -> Hosted | None:
+    """Spin until a node fails (returned), every loop node ended, or a signal came; looks at
+    every tick of ``ticker``."""
     loops = [h for h in hosted if h.loop]
 
     def failed() -> Hosted | None:
@@ -195,11 +203,11 @@ def spin_hosted(executor: Any, hosted: Sequence[Hosted], stop: StopSignals) -> H
     while rclpy.ok() and not stop:
         if failed() is not None or (loops and all(h.code() is not None for h in loops)):
             break
-        spin_for(executor, hosted[0].node, SIGNAL_POLL_S)
+        ticker.spin(executor)
     return failed()
 
 
-def drain(executor: Any, recorder: Any, quiet_s: float = DRAIN_QUIET_S,
+def drain(executor: Any, recorder: Any, ticker: Ticker, quiet_s: float = DRAIN_QUIET_S,
           limit_s: float = DRAIN_LIMIT_S) -> None:
     """Spin on until ``recorder`` received nothing but /diagnostics (the nodes' timers go on)
     for ``quiet_s`` (at most ``limit_s``): the messages the loop nodes' writers had
@@ -214,7 +222,7 @@ def drain(executor: Any, recorder: Any, quiet_s: float = DRAIN_QUIET_S,
             last, quiet_since = count, now
         elif now - quiet_since >= quiet_s:
             return
-        spin_for(executor, recorder, 0.05)
+        ticker.spin(executor)
 
 
 def host(names: Sequence[str], argv: list[str], label: str | None = None,
@@ -240,10 +248,11 @@ def host(names: Sequence[str], argv: list[str], label: str | None = None,
             node.stop_signals = stop  # a node may ask whether it is being stopped (plant)
             hosted.append(Hosted(name, node))
         quiet_garbage_collector()
+        ticker = Ticker(hosted[0].node, SIGNAL_POLL_S)
         executor = make_executor()
         for h in hosted:
             executor.add_node(h.node)
-        failed = spin_hosted(executor, hosted, stop)
+        failed = spin_hosted(executor, hosted, stop, ticker)
         why = (stop.describe() if stop else
                f'the failure of {failed.name}' if failed is not None else None)
         if why is not None:
@@ -251,7 +260,7 @@ def host(names: Sequence[str], argv: list[str], label: str | None = None,
                 h.stop_early(why)
         for h in hosted:
             if not h.loop and rclpy.ok():
-                drain(executor, h.node)
+                drain(executor, h.node, ticker)
         for h in hosted:
             h.report()
         code = (failed.code() or 0) if failed is not None else 0
