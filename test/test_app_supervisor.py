@@ -613,3 +613,21 @@ def test_a_composed_child_hosting_the_recorder_gets_the_recorders_grace(tmp_path
     sup.stop(grace=0.5, recorder_grace=3.0)
     assert time.monotonic() - t0 >= 3.0   # not SIGTERM'ed after the loop nodes' 0.5 s
     assert sup.children['plant'].code == -signal.SIGTERM
+
+
+def test_a_node_its_host_stopped_drops_every_input():
+    """Composed, the executor spins on after a node was stopped (the recorder drains): its
+    guarded callbacks must not run - the controller's would publish on its destroyed command
+    publisher (an InvalidHandle traceback in the composed double-SIGINT test)."""
+    from hydro_ftc.ros.graph import InputGuard
+
+    class Node:
+        def get_logger(self):
+            raise AssertionError('nothing to log')
+    calls = []
+    guard = InputGuard(Node())
+    handler = guard.wrap('/hydro/state', calls.append)
+    handler(b'x')
+    guard.closed = True
+    handler(b'y')
+    assert calls == [b'x'] and guard.total() == 0

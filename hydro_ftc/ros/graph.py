@@ -114,6 +114,7 @@ class InputGuard:
         self.node = node
         self.counts: dict[tuple[str, str], int] = {}
         self._logged: set = set()
+        self.closed = False  # set by the host once it stops the node: every callback dropped
         # called with the topic after each reject (TrafficWatch.poll_topic)
         self.on_reject: Callable[[str], None] | None = None
 
@@ -137,6 +138,8 @@ class InputGuard:
         import traceback
 
         def guarded(*args):
+            if self.closed:  # stopped by its host (e.g. composed: the others still spin)
+                return None
             try:
                 if max_bytes is not None and len(args[0]) > max_bytes:
                     raise InvalidRecord('oversize', f'{len(args[0])} bytes (at most '

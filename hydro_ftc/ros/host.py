@@ -104,6 +104,9 @@ class Hosted:
         leaving = getattr(self.node, 'leaving', None)
         if leaving is not None:
             leaving()
+        inputs = getattr(self.node, 'inputs', None)
+        if inputs is not None:  # no more input: composed, the executor spins on (drain)
+            inputs.closed = True
         flush = getattr(self.node, 'flush_batches', None)
         if flush is not None:  # the partial batches are not lost (reliable: delivered first)
             wait_all_acked(flush(), total_s=ACK_WAIT_ON_STOP_S)
