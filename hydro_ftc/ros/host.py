@@ -95,18 +95,21 @@ class Hosted:
             self.reported = True
             print(NODE_EXIT_TAG + json.dumps({'node': self.name, 'code': code}), flush=True)
 
-    def stop_early(self, why: str) -> None:
+    def stop_early(self, why: str, executor: Any, ticker: 'Ticker') -> None:
         """A loop node still running when the process stops (a signal, another node failed):
-        ``leaving()`` if it has one, then its partial batches flushed and acknowledged."""
+        ``leaving()`` if it has one (then one tick of spinning: the executor holds a destroyed
+        publisher until it spins again, and the plant must see the controller's go at once),
+        then its partial batches flushed and acknowledged."""
         if not self.loop or self.node.stop.done() or not rclpy.ok():
             return
         self.node.get_logger().info(f'stopped by {why}')
-        leaving = getattr(self.node, 'leaving', None)
-        if leaving is not None:
-            leaving()
         inputs = getattr(self.node, 'inputs', None)
         if inputs is not None:  # no more input: composed, the executor spins on (drain)
             inputs.closed = True
+        leaving = getattr(self.node, 'leaving', None)
+        if leaving is not None:
+            leaving()
+            ticker.spin(executor)
         flush = getattr(self.node, 'flush_batches', None)
         if flush is not None:  # the partial batches are not lost (reliable: delivered first)
             wait_all_acked(flush(), total_s=ACK_WAIT_ON_STOP_S)
@@ -260,7 +263,7 @@ def host(names: Sequence[str], argv: list[str], label: str | None = None,
                f'the failure of {failed.name}' if failed is not None else None)
         if why is not None:
             for h in hosted:
-                h.stop_early(why)
+                h.stop_early(why, executor, ticker)
         for h in hosted:
             if not h.loop and rclpy.ok():
                 drain(executor, h.node, ticker)
