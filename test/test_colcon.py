@@ -48,7 +48,11 @@ def test_ament_index_marker_and_share_files(colcon_install):
     assert (share / 'ament_index' / 'resource_index' / 'packages' / 'hydro_ftc').is_file()
     assert (share / 'hydro_ftc' / 'package.xml').is_file()
     assert (share / 'hydro_ftc' / 'config' / 'hydro_ftc.yaml').is_file()
-    assert len(list((share / 'hydro_ftc' / 'config' / 'scenarios').rglob('*.yaml'))) == 8
+    for folder in ('scenarios', 'campaigns', 'mappings'):  # every YAML the checkout has
+        installed = share / 'hydro_ftc' / 'config' / folder
+        shipped = ROOT / 'config' / folder
+        assert sorted(p.relative_to(installed) for p in installed.rglob('*.yaml')) == \
+            sorted(p.relative_to(shipped) for p in shipped.rglob('*.yaml')), folder
     assert (share / 'hydro_ftc' / 'launch' / 'hydro_ftc.launch.py').is_file()
 
 
