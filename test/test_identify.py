@@ -112,3 +112,15 @@ def test_identify_reads_a_hydro_ftc_bag_without_a_mapping(tmp_path):
     got = load_scenario(out)
     for key in ('plant.m_kg', 'plant.beta_e_pa', 'plant.kq'):
         assert abs(getattr(got.plant, key.split('.')[1]) / MOVED[key] - 1) < 0.05, key
+
+
+def test_a_hydro_ftc_bag_with_a_fault_in_force_is_named_not_identified_silently(tmp_path):
+    """identify assumes a fault-free recording: a project bag whose recorded truth holds a
+    leak says so, with the onset (a careless user identifies from the Case 2 bag)."""
+    from analysis_helpers import write_run
+    s, tr = recording(4.0, {'fault.ct': 1e-7, 'fault.t_f_s': 2.0})
+    write_run(tmp_path / 'run', s, tr)
+    res = cli(['identify', str(tmp_path / 'run' / 'bag'), '--out', str(tmp_path / 'id.yaml')])
+    assert res.returncode == 0, res.stderr
+    line = next(x for x in res.stderr.splitlines() if 'fault in force' in x)
+    assert 't = 2.00' in line and 'fault-free' in line, line

@@ -9,6 +9,7 @@ from typing import Any, Dict, Optional
 import numpy as np
 
 from ..core.mapping import load_mapping
+from ..core.metrics import fault_in_force
 from ..core.params import Scenario, load_scenario
 
 
@@ -30,7 +31,13 @@ def recording_trace(bag: str, map_path: Optional[str], params: Optional[str]
         u = np.asarray(tr['u_v'], dtype=float)
         held = np.concatenate([[0.0], u[:-1]])
     tr['u_v'] = held
-    return tr, run.scenario, run.scenario.sim.control_period_s, list(run.warnings)
+    notes = list(run.warnings)
+    in_force = fault_in_force(tr)
+    if in_force.any():  # identify and --from-bag assume a fault-free recording
+        onset = float(np.asarray(tr['t_s'])[np.argmax(in_force)])
+        notes.append(f'{bag}: the recorded truth has a fault in force from t = {onset:.3f} s; '
+                     'the results assume a fault-free recording (record one without a fault)')
+    return tr, run.scenario, run.scenario.sim.control_period_s, notes
 
 
 GROUPS = ('plant', 'design', 'detector', 'trajectory', 'sim')
