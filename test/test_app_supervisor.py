@@ -430,7 +430,7 @@ def test_a_nodes_ack_waits_share_one_deadline_inside_the_early_exit_grace():
     2 s apiece (ebe8f36) let one unanswering reader keep it 8 s, so the supervisor took the
     controller, which had ended on the plant's 'done', for one that "exited before the end of
     the run" (EARLY_EXIT_GRACE_S = 3 s). One deadline for all of them fits in the grace."""
-    from hydro_ftc.ros.graph import ACK_WAIT_S, wait_all_acked
+    from hydro_ftc.ros.peers import ACK_WAIT_S, wait_all_acked
     assert ACK_WAIT_S < supervisor.EARLY_EXIT_GRACE_S
     writers = [_UnansweredWriter() for _ in range(4)]
     assert wait_all_acked(writers, total_s=0.2) is False
@@ -585,9 +585,9 @@ def test_a_composed_child_is_signalled_once_per_step(tmp_path):
 
 
 def test_the_hosts_tags_are_the_supervisors():
-    from hydro_ftc.ros import graph, host
+    from hydro_ftc.ros import host, loop_node
     assert host.NODE_EXIT_TAG == supervisor.NODE_EXIT_TAG
-    assert graph.NODE_SUMMARY_TAG == run_record.NODE_SUMMARY_TAG
+    assert loop_node.NODE_SUMMARY_TAG == run_record.NODE_SUMMARY_TAG
 
 
 def test_a_composed_log_gives_each_nodes_summary(tmp_path):
@@ -619,7 +619,7 @@ def test_a_node_its_host_stopped_drops_every_input():
     """Composed, the executor spins on after a node was stopped (the recorder drains): its
     guarded callbacks must not run - the controller's would publish on its destroyed command
     publisher (an InvalidHandle traceback in the composed double-SIGINT test)."""
-    from hydro_ftc.ros.graph import InputGuard
+    from hydro_ftc.ros.input_gate import InputGuard
 
     class Node:
         def get_logger(self):

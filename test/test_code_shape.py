@@ -11,9 +11,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 MAX_LINES = {  # (module, qualified function): the most lines (def to last line) it may have
-    ('hydro_ftc/ros/plant_node.py', 'PlantNode.__init__'): 15,
-    ('hydro_ftc/ros/controller_node.py', 'ControllerNode.__init__'): 15,
-    ('hydro_ftc/ros/detector_node.py', 'DetectorNode.__init__'): 15,
+    ('hydro_ftc/ros/loop_node.py', 'LoopNode.__init__'): 15,
     ('hydro_ftc/analysis/trace_from_bag.py', '_Topic.process'): 20,
 }
 DIAGNOSTIC_MESSAGES = {'DiagnosticArray', 'DiagnosticStatus', 'KeyValue'}
@@ -41,6 +39,24 @@ def test_long_functions_stay_split(module, name):
     assert lines <= MAX_LINES[module, name], \
         f'{module}:{name} has {lines} lines (at most {MAX_LINES[module, name]}): split it into ' \
         'named steps'
+
+
+LOOP_NODES = {'hydro_ftc/ros/plant_node.py': 'PlantNode',
+              'hydro_ftc/ros/controller_node.py': 'ControllerNode',
+              'hydro_ftc/ros/detector_node.py': 'DetectorNode'}
+
+
+@pytest.mark.parametrize('module', sorted(LOOP_NODES))
+def test_loop_nodes_are_declarations_of_the_one_skeleton(module):
+    """Issue 30: plant, controller and detector derive from LoopNode only (the plant too: the
+    leader variant), with an ``__init__`` of at most 15 lines if any (the skeleton's is
+    checked above); until then the followers hung on a RunFollower mixin and the plant had
+    its own start-up."""
+    cls = next(n for n in ast.parse((ROOT / module).read_text()).body
+               if isinstance(n, ast.ClassDef) and n.name == LOOP_NODES[module])
+    assert [getattr(b, 'id', None) for b in cls.bases] == ['LoopNode'], module
+    init = _functions(module).get(f'{cls.name}.__init__')
+    assert init is None or init.end_lineno - init.lineno + 1 <= 15, module
 
 
 def _hand_built_diagnostics(path):

@@ -59,7 +59,7 @@ class TokenProbe(FilteringProbe):
         """The token of the run the graph's /plant announces by name (a leftover latched
         status of another run comes first, a replayed run talks all along: issue 27)."""
         from hydro_ftc.core.traffic import run_token
-        from hydro_ftc.ros.graph import announced_by_plant
+        from hydro_ftc.ros.peers import announced_by_plant
         if getattr(self, 'run_id', None) is None:
             for run_id in {s.get('run_id') for s in list(self.status)}:
                 if isinstance(run_id, str) and announced_by_plant(self.node, run_id):

@@ -48,7 +48,7 @@ class Watcher:
         latched ``waiting`` of a run that never ran - neither replaces the run's status nor
         ends it (issue 14, case 3; issue 27, case 7)."""
         from ..core.engine import InvalidRecord
-        from ..ros.graph import announced_by_plant
+        from ..ros.peers import announced_by_plant
         status = self._parse(msg)
         try:
             action, replaced = self.runs.judge(

@@ -18,7 +18,7 @@ Every input must carry the token of the run followed (:mod:`hydro_ftc.core.traff
 window of this node's progress (:mod:`hydro_ftc.core.traffic`: lockstep the next sample,
 realtime up to the plant's clock as seen from here), and be the first copy of its sample (a
 second one is a ``duplicate`` or a ``conflict``); a rejected input is counted and reported with
-the publishers that are not of this graph (:class:`~hydro_ftc.ros.graph.TrafficWatch`), never
+the publishers that are not of this graph (:mod:`~hydro_ftc.ros.traffic_watch`), never
 computed with, and the command is always finite.
 
 Service ``~/reset_adaptation`` (std_srvs/Trigger): theta_hat := 0 from the next sample, the
@@ -35,122 +35,53 @@ from __future__ import annotations
 
 import time
 
-from rclpy.node import Node
-from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from ..core import topics
 from ..core.engine import ControllerStage, InvalidRecord, LockstepInputs, validate
 from ..core.isolation import adaptation_flag
 from ..core.traffic import SampleLedger, window
-from . import qos
 from .host import run_node
-from .graph import RunFollower, missing_observers, missing_publishers, missing_subscribers
-from .messages import BatchPacker, RawCodec
-from .record_log import RecordLog, flush_batches
-from .run_config import RunConfigPublisher
-from .params import ParameterGuard, current_values, declare, observer_names, \
-    overrides_for_node, scenario_of
+from .loop_node import LoopNode
 
-NAME = 'controller'
 AHEAD_FLAGS = 1000
 """lockstep: detector statuses up to this many samples ahead of the window are held (rejected,
 counted) in case no other copy comes (:meth:`ControllerNode._promote_ahead`)."""
 
 
-class ControllerNode(RunFollower, Node):
-    """The controller node; ``stop`` completes with the exit code at the end of the run."""
+class ControllerNode(LoopNode):
+    """The controller: state k and I_m(k-1) in, command k out (:class:`LoopNode`)."""
 
+    NAME = 'controller'
     EXPECTED_PUBLISHERS = {topics.STATE: {'plant'}, topics.DETECTOR_STATUS: {'detector'}}
 
-    def __init__(self, values: dict) -> None:
-        super().__init__(NAME, parameter_overrides=overrides_for_node(values))
-        declare(self, NAME, values)
-        values = current_values(self, NAME)
-        self._configure(values)
-        self._create_outputs(values)
-        self._create_inputs()
-        self._follow_run(values['startup_timeout_s'])
+    def configure(self, values: dict) -> None:
+        """The stage; /hydro/command (lockstep: its log), /hydro/controller_status, the codecs;
+        the detector status input, the lockstep buffers, ~/reset_adaptation."""
+        self.stage = ControllerStage(self.scenario)
+        self.adapt_isolated = self.stage.controller.dm.adapt_isolated
+        self.pub_cmd = self.output(topics.COMMAND, peers=['plant'], record=topics.COMMAND_RECORD)
+        self.pub_ctl, self.ctl_packer = self.batch_output(topics.CONTROLLER_STATUS,
+                                                          topics.CONTROLLER_STATUS_FIELDS)
+        self.state_codec = self.codec(topics.STATE_FIELDS)
+        self.det_codec = self.codec(topics.DETECTOR_STATUS_FIELDS)
+        self.cmd_codec = self.codec(topics.COMMAND_FIELDS)
+        self.sub_det = self.sample_input(topics.DETECTOR_STATUS, self._on_detector,
+                                         publishers=['detector'])
+        self.lockstep = LockstepInputs()
+        self.state_ledger = SampleLedger(topics.STATE_RECORD.name)
+        self.flag_ledger = SampleLedger(topics.DETECTOR_STATUS_RECORD.name)
+        self.ahead_flags: dict = {}  # lockstep: k -> (flag, values) received ahead of the window
+        self._promote_mark: int | None = None
+        self.promoted = self.next_k = self.computed = 0
+        self.latest_flag, self.latest_flag_k = False, -1
+        self.create_service(Trigger, '~/reset_adaptation', self._reset_adaptation)
         if self.mode == 'lockstep':
             self.create_timer(0.05, self.inputs.wrap('ahead', self._promote_ahead),
                               clock=self.steady)
 
-    def _configure(self, values: dict) -> None:
-        """The scenario, the controller stage, the parameter guard and the run's settings."""
-        self.scenario = scenario_of(values)
-        self.guard = ParameterGuard(self, NAME)
-        # the parameters, in any bag: first published with the run followed (set_run)
-        self.run_config = RunConfigPublisher(self, NAME, start=False)
-        self.mode = values['mode']
-        self.observers = observer_names(values)
-        self.T = self.scenario.sim.control_period_s
-        self.stage = ControllerStage(self.scenario)
-        self.adapt_isolated = self.stage.controller.dm.adapt_isolated
-
-    def _create_outputs(self, values: dict) -> None:
-        """The command and status publishers (lockstep: the command log first), the input
-        health on /diagnostics, the hot-path codecs."""
-        # lockstep: the recorder's batched copy of the commands (record_log), before the topic
-        self.cmd_log = (RecordLog(self, topics.COMMAND_RECORD, values['batch'])
-                        if self.mode == 'lockstep' else None)
-        self.pub_cmd = self.create_publisher(Float64MultiArray, topics.COMMAND, qos.SAMPLE_PUB)
-        self.pub_ctl = self.create_publisher(Float64MultiArray, topics.CONTROLLER_STATUS,
-                                             qos.SAMPLE_PUB)
-        self._init_health(values)
-        # hot path: state, detector status and command travel as serialized bytes, with the
-        # run token of the run followed (set by _set_token)
-        self.state_codec = RawCodec(topics.STATE_FIELDS, token=None)
-        self.det_codec = RawCodec(topics.DETECTOR_STATUS_FIELDS, token=None)
-        self.cmd_codec = RawCodec(topics.COMMAND_FIELDS)
-        self.ctl_packer = BatchPacker(topics.CONTROLLER_STATUS_FIELDS, values['batch'])
-
-    def _create_inputs(self) -> None:
-        """The detector status subscription (the state's comes once connected), the lockstep
-        buffers and ledgers, ~/reset_adaptation."""
-        self.sub_det = self.create_subscription(
-            Float64MultiArray, topics.DETECTOR_STATUS,
-            self._sample_input(topics.DETECTOR_STATUS, self._on_detector),
-            qos.SAMPLE_SUB, raw=True)
-        self.sub_state = None
-
-        self.lockstep = LockstepInputs()
-        self.state_ledger = SampleLedger(topics.STATE_RECORD.name)
-        self.flag_ledger = SampleLedger(topics.DETECTOR_STATUS_RECORD.name)
-        self.ahead_flags = {}  # lockstep: k -> (flag, values) received ahead of the window
-        self._promote_mark = None
-        self.promoted = 0
-        self.next_k = 0
-        self.latest_flag = False
-        self.latest_flag_k = -1
-        self.computed = 0
-        self.create_service(Trigger, '~/reset_adaptation', self._reset_adaptation)
-
-    def _missing(self):
-        obs = self.observers
-        commands = [(self.pub_cmd, topics.COMMAND)]
-        if self.cmd_log is not None:  # an observer may take the commands from the log
-            commands.append((self.cmd_log.publisher, self.cmd_log.topic))
-        return (missing_subscribers(self, self.pub_cmd, topics.COMMAND, ['plant'])
-                + missing_observers(self, commands, obs)
-                + missing_subscribers(self, self.pub_ctl, topics.CONTROLLER_STATUS, obs)
-                + missing_publishers(self, self.sub_det, topics.DETECTOR_STATUS,
-                                     ['detector']))
-
-    def _connect(self):
-        self.sub_state = self.create_subscription(
-            Float64MultiArray, topics.STATE, self._sample_input(topics.STATE, self._on_state),
-            qos.SAMPLE_SUB, raw=True)
-        self.get_logger().info(f'{self.mode}: outputs matched; subscribed to {topics.STATE}')
-
-    def _set_token(self, token):
-        for codec in (self.state_codec, self.det_codec, self.cmd_codec):
-            codec.set_token(token)
-        self.ctl_packer.set_token(token)
-        if self.cmd_log is not None:
-            self.cmd_log.set_token(token)
-
     # --- inputs ---------------------------------------------------------------------------
-    def _on_state(self, data):
+    def on_state(self, data: bytes) -> None:
         values = self.state_codec.decode(data)
         state = validate(topics.STATE_RECORD, values, self.T)
         k = int(state.sample)
@@ -160,7 +91,7 @@ class ControllerNode(RunFollower, Node):
         hi = self.wall.bound(k, now) if self.mode == 'realtime' else self.next_k
         window(self.state_ledger, k, values, self.next_k, hi)
         self.state_ledger.accept(k, values)
-        self._state_seen()
+        self.state_seen()
         if self.mode == 'realtime':
             self.wall.observe(k, now)
             self._compute(state, self.latest_flag)
@@ -220,8 +151,8 @@ class ControllerNode(RunFollower, Node):
     def _compute(self, state, flag_prev):
         command, status = self.stage.compute(state, flag_prev)
         self.pub_cmd.publish(self.cmd_codec.encode(*command))
-        if self.cmd_log is not None:
-            self.cmd_log.add(command)
+        if self.record_log is not None:
+            self.record_log.add(command)
         batch = self.ctl_packer.add(*status)
         if batch is not None:
             self.pub_ctl.publish(batch)
@@ -237,23 +168,20 @@ class ControllerNode(RunFollower, Node):
         return response
 
     # --- health and end of run -------------------------------------------------------------
-    def _health_values(self):
+    def health_values(self) -> list:
         return [('computed', self.computed), ('next_sample', self.next_k),
                 ('flags_used_from_ahead', self.promoted),
                 ('theta_hat', f'{self.stage.controller.theta_hat:.6g}'),
                 ('non_finite_outputs', self.stage.non_finite)]
 
-    def _caught_up(self, last):
-        return self.next_k > last
+    def caught_up(self, last_sample: int) -> bool:
+        return self.next_k > last_sample
 
-    def _end_of_run(self):
+    def end_of_run(self) -> None:
         self.get_logger().info(
             f'end of run: computed {self.computed} samples; rejected inputs: '
             f'{self.inputs.as_text() or "none"}; slow-path decodes: state '
             f'{self.state_codec.fallbacks}, detector status {self.det_codec.fallbacks}')
-        self.flush_batches()
-        logs = (self.cmd_log.publisher,) if self.cmd_log is not None else ()
-        return (self.pub_cmd, self.pub_ctl) + logs
 
     def leaving(self) -> None:
         """Stopped by a signal (``host.host``, before the batches are flushed): the command
@@ -261,15 +189,10 @@ class ControllerNode(RunFollower, Node):
         watchdog trip that follows for the clean stop it is, not a fault (issue 27, case 10)."""
         self.destroy_publisher(self.pub_cmd)
 
-    def flush_batches(self) -> list:
-        """Publish the rows waiting in the batches (end of run, or a stop by a signal); the
-        publishers used."""
-        return flush_batches([(self.ctl_packer, self.pub_ctl)], self.cmd_log)
-
 
 def main(args: list[str] | None = None) -> None:
     """Console script ``controller``."""
-    raise SystemExit(run_node(ControllerNode, NAME, args))
+    raise SystemExit(run_node(ControllerNode, ControllerNode.NAME, args))
 
 
 if __name__ == '__main__':

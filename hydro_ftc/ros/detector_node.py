@@ -36,118 +36,58 @@ running.
 """
 from __future__ import annotations
 
+import json
 import time
 
-from rclpy.node import Node
-import json
-
-from std_msgs.msg import Bool, Float64, Float64MultiArray, String
+from std_msgs.msg import Bool, Float64, String
 from std_srvs.srv import Trigger
 
 from ..bag.cdr import encode_float64
-from ..core import topics
-from ..core import isolation
+from ..core import isolation, topics
 from ..core.engine import DetectorStage, validate
 from ..core.traffic import SampleLedger, window
 from . import qos
 from .diagnostics import Status, Updater
 from .host import run_node
-from .graph import RunFollower, missing_observers, missing_subscribers
-from .messages import RawCodec
-from .record_log import RecordLog, flush_batches
-from .run_config import RunConfigPublisher
-from .params import ParameterGuard, current_values, declare, observer_names, \
-    overrides_for_node, scenario_of
-
-NAME = 'detector'
+from .loop_node import LoopNode
 
 
-class DetectorNode(RunFollower, Node):
-    """The detector node; ``stop`` completes with the exit code at the end of the run."""
+class DetectorNode(LoopNode):
+    """The detector: state k in, detector status k out (:class:`LoopNode`)."""
 
+    NAME = 'detector'
     EXPECTED_PUBLISHERS = {topics.STATE: {'plant'}}
 
-    def __init__(self, values: dict) -> None:
-        super().__init__(NAME, parameter_overrides=overrides_for_node(values))
-        declare(self, NAME, values)
-        values = current_values(self, NAME)
-        self._configure(values)
-        self._create_outputs(values)
-        self._create_inputs()
-        self._follow_run(values['startup_timeout_s'])
-        self._publish_diagnostics()  # 'no sample yet'; also warms the path before the run
-
-    def _configure(self, values: dict) -> None:
-        """The scenario, the detector stage, the parameter guard and the run's settings."""
-        self.scenario = scenario_of(values)
-        self.guard = ParameterGuard(self, NAME, self._on_param_change)
-        # the parameters, in any bag: first published with the run followed (set_run)
-        self.run_config = RunConfigPublisher(self, NAME, start=False)
-        self.mode = values['mode']
-        self.observers = observer_names(values)
+    def configure(self, values: dict) -> None:
+        """The stage; the status (lockstep: its log first), flag, residual and class outputs
+        (the class is latched: a late subscriber still gets it, so it is not awaited), the
+        codecs, /diagnostics, ~/clear and ~/repair."""
         self.warn_ratio = values['detector.warn_ratio']
-        self.T = T = self.scenario.sim.control_period_s
-        self.diag_every = max(1, round(1.0 / (values['diagnostics_rate_hz'] * T)))
+        self.diag_every = max(1, round(1.0 / (values['diagnostics_rate_hz'] * self.T)))
         self.stage = DetectorStage(self.scenario)
         self.detector = self.stage.detector
-
-    def _create_outputs(self, values: dict) -> None:
-        """The status, flag, residual and class publishers (lockstep: the status log first),
-        /diagnostics, ~/clear and ~/repair, the input health."""
-        # lockstep: the recorder's batched copy of the statuses (record_log), before the topic
-        self.det_log = (RecordLog(self, topics.DETECTOR_STATUS_RECORD, values['batch'])
-                        if self.mode == 'lockstep' else None)
-        self.pub_det = self.create_publisher(Float64MultiArray, topics.DETECTOR_STATUS,
-                                             qos.SAMPLE_PUB)
-        self.pub_flag = self.create_publisher(Bool, topics.FAULT_FLAG, qos.LATCHED)
-        self.pub_res = self.create_publisher(Float64, topics.RESIDUAL, qos.SAMPLE_PUB)
-        self.pub_class = self.create_publisher(String, topics.FAULT_CLASS, qos.LATCHED)
-        self.class_published = None  # the last class code published on /hydro/fault_class
+        self.pub_det = self.output(topics.DETECTOR_STATUS, peers=['controller'],
+                                   record=topics.DETECTOR_STATUS_RECORD)
+        self.pub_flag = self.output(topics.FAULT_FLAG, Bool, qos.LATCHED)
+        self.pub_res = self.output(topics.RESIDUAL, Float64)
+        self.pub_class = self.output(topics.FAULT_CLASS, String, qos.LATCHED, observed=False)
+        self.state_codec = self.codec(topics.STATE_FIELDS)
+        self.det_codec = self.codec(topics.DETECTOR_STATUS_FIELDS)
+        self.class_published: int | None = None  # the last class on /hydro/fault_class
+        self.flag_msg = Bool()
+        self.flag_published: bool | None = None  # the last I_m published on /hydro/fault_flag
+        self.last: tuple | None = None  # (k, t, output) of the last sample
+        self.last_k = -1
+        self.state_ledger = SampleLedger(topics.STATE_RECORD.name)
+        self.processed = 0
         self.diag = Updater(self)  # published every diag_every samples (sample-counted)
         self.diag.add('hydro_ftc/detector', self._diagnose)
         self.diag.add('hydro_ftc/isolation', self._diagnose_isolation)
         self.create_service(Trigger, '~/clear', self._clear)
         self.create_service(Trigger, '~/repair', self._repair)
-        self._init_health(values)
+        self._publish_diagnostics()  # 'no sample yet'; also warms the path before the run
 
-    def _create_inputs(self) -> None:
-        """The hot-path codecs and the bookkeeping of the inputs (the state subscription comes
-        once connected)."""
-        self.sub_state = None
-        # hot path: state in and detector status out as serialized bytes
-        self.state_codec = RawCodec(topics.STATE_FIELDS, token=None)  # the run's: _set_token
-        self.det_codec = RawCodec(topics.DETECTOR_STATUS_FIELDS)
-        self.flag_msg = Bool()
-        self.flag_published = None  # the last I_m published on /hydro/fault_flag
-        self.last = None       # (k, t, output) of the last sample
-        self.last_k = -1
-        self.state_ledger = SampleLedger(topics.STATE_RECORD.name)
-        self.processed = 0
-
-    def _missing(self):
-        obs = self.observers
-        statuses = [(self.pub_det, topics.DETECTOR_STATUS)]
-        if self.det_log is not None:  # an observer may take the statuses from the log
-            statuses.append((self.det_log.publisher, self.det_log.topic))
-        return (missing_subscribers(self, self.pub_det, topics.DETECTOR_STATUS, ['controller'])
-                + missing_observers(self, statuses, obs)
-                + missing_subscribers(self, self.pub_flag, topics.FAULT_FLAG, obs)
-                + missing_subscribers(self, self.pub_res, topics.RESIDUAL, obs))
-        # /hydro/fault_class is latched: a subscriber that comes late still gets the class
-
-    def _connect(self):
-        self.sub_state = self.create_subscription(
-            Float64MultiArray, topics.STATE, self._sample_input(topics.STATE, self._on_state),
-            qos.SAMPLE_SUB, raw=True)
-        self.get_logger().info(f'{self.mode}: outputs matched; subscribed to {topics.STATE}')
-
-    def _set_token(self, token):
-        self.state_codec.set_token(token)
-        self.det_codec.set_token(token)
-        if self.det_log is not None:
-            self.det_log.set_token(token)
-
-    def _on_state(self, data):
+    def on_state(self, data: bytes) -> None:
         values = self.state_codec.decode(data)
         state = validate(topics.STATE_RECORD, values, self.T)
         k = int(state.sample)
@@ -159,12 +99,12 @@ class DetectorNode(RunFollower, Node):
         self.state_ledger.accept(k, values)
         if self.mode == 'realtime':
             self.wall.observe(k, now)
-        self._state_seen()
+        self.state_seen()
         rec = self.stage.update(state)
         self.pub_det.publish(self.det_codec.encode(*rec))  # first: the controller waits for it
         self.pub_res.publish(encode_float64(rec.residual))  # raw CDR: no message conversion
-        if self.det_log is not None:
-            self.det_log.add(rec)
+        if self.record_log is not None:
+            self.record_log.add(rec)
         flag = rec.i_m > 0.5
         if flag != self.flag_published:
             self.flag_msg.data = flag
@@ -247,7 +187,7 @@ class DetectorNode(RunFollower, Node):
                  if self.detector.transitions else 'none')):
             st.add(key, v)
 
-    def _on_param_change(self, changed):
+    def on_parameters(self, changed: dict) -> None:
         det = self.detector
         if 'detector.persistence_s' in changed:
             det.persistence_s = changed['detector.persistence_s']
@@ -284,35 +224,27 @@ class DetectorNode(RunFollower, Node):
         self.get_logger().info(response.message)
         return response
 
-    def _health_values(self):
+    def health_values(self) -> list:
         return [('processed', self.processed), ('last_sample', self.last_k),
                 ('samples_missing', self.stage.missing), ('data_gaps', self.stage.gaps),
                 ('samples_outside_envelope', self.stage.outside),
                 ('transitions', len(self.detector.transitions))]
 
-    def _caught_up(self, last):
-        return self.last_k >= last
+    def caught_up(self, last_sample: int) -> bool:
+        return self.last_k >= last_sample
 
-    def _end_of_run(self):
+    def end_of_run(self) -> None:
         self._publish_diagnostics()
         self.get_logger().info(f'end of run: processed {self.processed} samples; missing '
                                f'{self.stage.missing}; outside the loop envelope (no '
                                f'decision, bound restarted) {self.stage.outside}; rejected inputs: '
                                f'{self.inputs.as_text() or "none"}; slow-path '
                                f'decodes: state {self.state_codec.fallbacks}')
-        self.flush_batches()
-        logs = (self.det_log.publisher,) if self.det_log is not None else ()
-        return (self.pub_det, self.pub_flag, self.pub_res, self.pub_class) + logs
-
-    def flush_batches(self) -> list:
-        """Publish the rows waiting in the log batch (end of run, or a stop by a signal); the
-        publishers used."""
-        return flush_batches((), self.det_log)
 
 
 def main(args: list[str] | None = None) -> None:
     """Console script ``detector``."""
-    raise SystemExit(run_node(DetectorNode, NAME, args))
+    raise SystemExit(run_node(DetectorNode, DetectorNode.NAME, args))
 
 
 if __name__ == '__main__':

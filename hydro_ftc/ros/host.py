@@ -41,7 +41,7 @@ from rclpy.task import Future
 
 from ..graph_env import confine_current_process
 from ..core.topics import DIAGNOSTICS
-from .graph import steady_clock, wait_all_acked
+from .peers import steady_clock, wait_all_acked
 from .params import startup_or_exit
 from .spin import SIGNAL_POLL_S, StopSignals, init, make_executor, teardown
 

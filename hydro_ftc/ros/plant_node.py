@@ -18,7 +18,7 @@ Every per-sample message carries the run token (32 bits of ``run_id``,
 :func:`hydro_ftc.core.traffic.run_token`); a command must carry it too (else ``foreign``), is
 validated (:func:`hydro_ftc.core.engine.validate`: length, finite, sample index, t_s = k T) and
 must be for the sample in progress; anything else is rejected and counted
-(:class:`~hydro_ftc.ros.graph.InputGuard`), never integrated.
+(:class:`~hydro_ftc.ros.input_gate.InputGuard`), never integrated.
 
 lockstep: for sample k publish clock/state/truth; on ``/hydro/command`` with ``sample == k``:
 hold u_k over one period, k += 1, publish the next sample (paced to ``max_rtf`` if set). No
@@ -39,17 +39,14 @@ State/command latency, missed ticks and late commands go to ``/diagnostics``.
 from __future__ import annotations
 
 import json
-import secrets
 import time
 from typing import Any
 
 import numpy as np
-from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.task import Future
 from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock as ClockMsg
-from std_msgs.msg import Bool, Float64MultiArray, String
+from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
 
 from ..bag.cdr import encode_clock
@@ -57,43 +54,32 @@ from ..core import topics
 from ..core.engine import FAULT_CLASS_FIELDS, CommandWatchdog, FailSafe, InvalidRecord, \
     PlantStage, validate
 from ..core.timing import Ring, latency_stats_ms
-from ..core.traffic import MAX_MESSAGE_BYTES, SampleLedger, run_token, window
+from ..core.traffic import SampleLedger, window
 from . import qos
 from .diagnostics import Status, Updater
 from .host import run_node
-from .graph import InputGuard, StartupWait, TrafficWatch, missing_observers, wait_all_acked, \
-    missing_publishers, missing_subscribers, steady_clock
-from .messages import BatchPacker, RawCodec, run_status_msg
-from .record_log import RecordLog, flush_batches
-from .run_config import RunConfigPublisher
-from .params import ParameterGuard, current_values, declare, observer_names, \
-    overrides_for_node, scenario_of
+from .loop_node import LoopNode
+from .messages import run_status_msg
+from .peers import wait_all_acked
 
-NAME = 'plant'
 STATS_CAPACITY = 600_000
 """Latency / lateness samples kept for the statistics (a ring: 10 min at 1 kHz)."""
 
 
-class PlantNode(Node):
-    """The plant node; ``stop`` completes with the exit code when the run is over."""
+class PlantNode(LoopNode):
+    """The plant, the leader of the loop (:class:`LoopNode`): it announces the run, publishes
+    state k and integrates command k."""
 
-    def __init__(self, values: dict) -> None:
-        super().__init__(NAME, parameter_overrides=overrides_for_node(values))
-        declare(self, NAME, values)
-        values = current_values(self, NAME)
-        self._configure(values)
-        self._create_publishers()
-        self._create_command_input()
-        self._create_services()
-        self._reset_bookkeeping(values)
-        self._create_startup_and_timers(values)
+    NAME = 'plant'
+    LEADER = True
+    # its input and, as the run's authority, the latched topics any reader of the run
+    # (controller, detector, the launcher, analyze) takes for the run's (issue 27)
+    EXPECTED_PUBLISHERS = {t: topics.GRAPH_PUBLISHERS[t] for t in (
+        topics.COMMAND, *topics.LATCHED_READ_TOPICS)}
 
-    def _configure(self, values: dict) -> None:
-        """The scenario, the plant stage, the command watchdog and the run's settings."""
-        self.scenario = scenario_of(values)
-        self.mode = values['mode']
-        self.observers = observer_names(values)
-        self.T = self.scenario.sim.control_period_s
+    def configure(self, values: dict) -> None:
+        """The stage, the command watchdog, the outputs, the command input, ~/clear_fault,
+        the run's bookkeeping and the steady-clock timers."""
         self.continuous = values['continuous']
         self.n = None if self.continuous else self.scenario.n_samples
         self.stage = PlantStage(self.scenario)
@@ -104,67 +90,36 @@ class PlantNode(Node):
         self.failsafe_shutdown: str | None = None  # the fail-safe holds for a clean stop
         self.lockstep_timeout_s = values['lockstep_timeout_s']
         self.max_rtf = values['max_rtf']
-        self.batch = values['batch']
-        self.stop = Future()
-        self.steady = steady_clock()
-        self.inputs = InputGuard(self)
+        self._create_outputs()
+        self.sub_cmd = self.sample_input(topics.COMMAND, self._on_command,
+                                         publishers=['controller'])
+        self.cmd_ledger = SampleLedger(topics.COMMAND_RECORD.name)
+        self.command_before_start: int | None = None
+        self.create_service(Trigger, '~/clear_fault', self._clear_fault)
+        self._reset_bookkeeping()
+        self._create_timers(values)
 
-    def _create_publishers(self) -> None:
-        """/clock, state, truth, run status, fail-safe flag and the /diagnostics updater."""
+    def _create_outputs(self) -> None:
+        """/clock, state (lockstep: its log first), truth, run status, fail-safe flag, the
+        hot-path codecs and the /diagnostics updater."""
         self.pub_clock = self.create_publisher(ClockMsg, topics.CLOCK, qos.CLOCK)
-        # lockstep: the recorder's batched copy of the states, created before the per-sample
-        # topic so that a recorder discovering /hydro/state already sees its log (record_log)
-        self.state_log = (RecordLog(self, topics.STATE_RECORD, self.batch)
-                          if self.mode == 'lockstep' else None)
-        self.pub_state = self.create_publisher(Float64MultiArray, topics.STATE, qos.SAMPLE_PUB)
-        self.pub_truth = self.create_publisher(Float64MultiArray, topics.PLANT_TRUTH,
-                                               qos.SAMPLE_PUB)
+        self.pub_state = self.output(topics.STATE, peers=['controller', 'detector'],
+                                     record=topics.STATE_RECORD)
+        self.pub_truth, self.truth_packer = self.batch_output(topics.PLANT_TRUTH,
+                                                              topics.PLANT_TRUTH_FIELDS)
         self.pub_status = self.create_publisher(String, topics.RUN_STATUS, qos.LATCHED)
         self.pub_failsafe = self.create_publisher(Bool, topics.PLANT_FAILSAFE, qos.LATCHED)
+        self.state_codec = self.codec(topics.STATE_FIELDS)
+        self.cmd_codec = self.codec(topics.COMMAND_FIELDS)
         self.diag = Updater(self)
         self.diag.add('hydro_ftc/plant', self._diagnose)
 
-    def _create_command_input(self) -> None:
-        """The guarded raw /hydro/command subscription, its traffic watch and sample ledger."""
-        self.sub_cmd = self.create_subscription(
-            Float64MultiArray, topics.COMMAND,
-            self.inputs.wrap(topics.COMMAND, self._on_command, MAX_MESSAGE_BYTES),
-            qos.SAMPLE_SUB, raw=True)
-        # its input and, as the run's authority, the latched topics any reader of the run
-        # (controller, detector, the launcher, analyze) takes for the run's (issue 27)
-        self.traffic = TrafficWatch(self, {t: topics.GRAPH_PUBLISHERS[t] for t in (
-            topics.COMMAND, *topics.LATCHED_READ_TOPICS)}, wrap=self.inputs.wrap)
-        self.inputs.on_reject = self.traffic.poll_topic
-        self.cmd_ledger = SampleLedger(topics.COMMAND_RECORD.name)
-        self.command_before_start: int | None = None
-        self.run_id = secrets.token_hex(16)  # in every run status: only this run's end counts
-        self.token = run_token(self.run_id)  # in every per-sample message (core.traffic)
-        # never sent on: the ROS graph says by name that /plant announces this run (a replayed
-        # or leftover run status is told from this plant's, topics.RUN_ID_TOPIC_PREFIX)
-        self.run_id_endpoint = self.create_publisher(
-            String, topics.RUN_ID_TOPIC_PREFIX + self.run_id, qos.LATCHED)
-
-    def _create_services(self) -> None:
-        """~/clear_fault, the live-parameter guard and the /hydro/run_config publisher."""
-        self.create_service(Trigger, '~/clear_fault', self._clear_fault)
-        self.guard = ParameterGuard(self, NAME, self._on_param_change)
-        # the parameters, in any bag; first published with 'waiting' (a refusing plant
-        # publishes nothing)
-        self.run_config = RunConfigPublisher(self, NAME, start=False, run_id=self.run_id)
-
-    def _reset_bookkeeping(self, values: dict) -> None:
-        """The hot-path codecs and the run's counters, rings and marks."""
-        # hot path: serialized bytes with this run's token (commands of another token: foreign)
-        self.state_codec = RawCodec(topics.STATE_FIELDS, self.token)
-        self.cmd_codec = RawCodec(topics.COMMAND_FIELDS, self.token)
-        self.truth_packer = BatchPacker(topics.PLANT_TRUTH_FIELDS, values['batch'], self.token)
-        if self.state_log is not None:
-            self.state_log.set_token(self.token)
+    def _reset_bookkeeping(self) -> None:
+        """The run's counters, rings and marks."""
         # /clock every `batch` samples (use_sim_time needs no more; the recorder dates each
         # per-sample record by its own t_s): one delivery and publish less per sample
-        self.clock_every = values['batch']
+        self.clock_every = self.batch
         self.next_clock_k = 0
-        # run bookkeeping
         self.k = 0
         self.running = False
         self.finished = False
@@ -183,18 +138,11 @@ class PlantNode(Node):
         self.pending_publish = False  # lockstep with max_rtf: the next sample waits its time
         self._diag_mark = (0, 0, 0, 0, time.monotonic())  # latency count, missed, late, k, wall
 
-    def _create_startup_and_timers(self, values: dict) -> None:
-        """The start-up handshake, the diagnostics warm-up and the steady-clock timers."""
-        self._startup = StartupWait(self, self._missing, self._start_run,
-                                    lambda: self._finish('aborted', code=1),
-                                    values['startup_timeout_s'],
-                                    on_refused=lambda: self.stop.set_result(1),
-                                    on_unique=self._publish_waiting, busy=self._busy)
+    def _create_timers(self, values: dict) -> None:
+        """The diagnostics warm-up and the steady-clock timers."""
         self._tick_timer: Timer | None = None
         self._pace_timer: Timer | None = None
-        # Warm-up: the first DiagnosticArray publish (and, formerly, np.percentile) cost ~10 ms
-        # of first-call work; done during the run it stalled the realtime loop for 10 periods.
-        self._publish_diagnostics()
+        self._publish_diagnostics()  # warm-up: the first publish costs ~10 ms (docs/notes.md)
         rate = values['diagnostics_rate_hz']
         self.create_timer(1.0 / rate, self.inputs.wrap('diagnostics', self._publish_diagnostics),
                           clock=self.steady)  # also forced on watchdog changes and the end
@@ -208,14 +156,14 @@ class PlantNode(Node):
                                f'controller, detector{"".join(", " + o for o in self.observers)}')
 
     # --- start-up handshake -------------------------------------------------------------
-    def _publish_waiting(self) -> None:
+    def on_unique(self) -> None:
         """The first publications, once no other /plant is on the domain: a plant that refuses
         to start publishes nothing (its 'aborted' used to end the graph already running)."""
         self.pub_status.publish(self._status('waiting', sample=0, t_s=0.0))
         self.pub_failsafe.publish(Bool(data=False))
         self.run_config.publish()
 
-    def _busy(self) -> str | None:
+    def busy(self) -> str | None:
         if self.command_before_start is None:
             return None
         return (f'commands (sample {self.command_before_start}) arrive before this plant '
@@ -225,18 +173,10 @@ class PlantNode(Node):
         return run_status_msg(state, run_id=self.run_id, n_samples=self.n, mode=self.mode,
                               **fields)
 
-    def _missing(self) -> list:
-        obs = self.observers
-        states = [(self.pub_state, topics.STATE)]
-        if self.state_log is not None:  # an observer may take the states from the log
-            states.append((self.state_log.publisher, self.state_log.topic))
-        return (missing_subscribers(self, self.pub_state, topics.STATE,
-                                    ['controller', 'detector'])
-                + missing_observers(self, states, obs)
-                + missing_subscribers(self, self.pub_truth, topics.PLANT_TRUTH, obs)
-                + missing_publishers(self, self.sub_cmd, topics.COMMAND, ['controller']))
+    def on_startup_timeout(self) -> None:
+        self._finish('aborted', code=1)
 
-    def _start_run(self) -> None:
+    def on_connected(self) -> None:
         self.running = True
         self.t_start = time.monotonic()
         self.last_progress = self.t_start
@@ -266,8 +206,8 @@ class PlantNode(Node):
         self.pub_time[k % len(self.pub_time)] = time.monotonic()
         # the state first: it is the critical path (controller); everything else after it
         self.pub_state.publish(self.state_codec.encode(*state))
-        if self.state_log is not None:
-            self.state_log.add(state)
+        if self.record_log is not None:
+            self.record_log.add(state)
         if k >= self.next_clock_k:  # (realtime may skip the multiple of clock_every)
             self._publish_clock(k)
             self.next_clock_k = (k // self.clock_every + 1) * self.clock_every
@@ -392,7 +332,7 @@ class PlantNode(Node):
             self._publish_sample(due)
 
     # --- parameters and services --------------------------------------------------------
-    def _on_param_change(self, changed: dict) -> None:
+    def on_parameters(self, changed: dict) -> None:
         if any(k.startswith('fault.') for k in changed):
             classes = {name: changed.get(f'fault.{name}') for name in FAULT_CLASS_FIELDS}
             fault = self.stage.set_fault(ct=changed.get('fault.ct'), mu=changed.get('fault.mu'),
@@ -478,11 +418,6 @@ class PlantNode(Node):
             ('stray_publishers', self.traffic.as_text() or 'none')):
             st.add(key, value)
 
-    def flush_batches(self) -> list:
-        """Publish the rows waiting in the batches (end of run, or a stop by a signal); the
-        publishers used."""
-        return flush_batches([(self.truth_packer, self.pub_truth)], self.state_log)
-
     def _finish(self, state: str, code: int = 0) -> None:
         if self.finished:
             return
@@ -499,14 +434,14 @@ class PlantNode(Node):
         self._publish_diagnostics()
         self.get_logger().info('run ' + state + ': ' + json.dumps(summary))
         print('HYDRO_FTC_SUMMARY ' + json.dumps(summary), flush=True)
-        logs = [self.state_log.publisher] if self.state_log is not None else []
+        logs = [self.record_log.publisher] if self.record_log is not None else []
         wait_all_acked([self.pub_status, self.pub_state, self.pub_truth] + logs)
         self.stop.set_result(code)
 
 
 def main(args: list[str] | None = None) -> None:
     """Console script ``plant``."""
-    raise SystemExit(run_node(PlantNode, NAME, args))
+    raise SystemExit(run_node(PlantNode, PlantNode.NAME, args))
 
 
 if __name__ == '__main__':
