@@ -1,35 +1,14 @@
-"""``/controller``: the controller stage (:class:`hydro_ftc.core.engine.ControllerStage`, NRC/FTC of
-eqs (34), (47)) as a node.
+"""``/controller``: the controller stage (:class:`hydro_ftc.core.engine.ControllerStage`, NRC/FTC
+of eqs (34), (47)) as a loop node (:class:`~hydro_ftc.ros.loop_node.LoopNode`).
 
-For sample k it needs the state of sample k (``/hydro/state``) and the detector flag I_m of
-sample k-1 (``/hydro/detector_status``; none for k = 0), exactly as
-:class:`hydro_ftc.core.engine.ClosedLoop` feeds it. lockstep: both are buffered by sample index
-(:class:`hydro_ftc.core.engine.LockstepInputs`) and sample k is computed once both are there (in
-order). realtime: each state is computed at once with the latest flag received. Publishes
-``/hydro/command`` (:data:`~hydro_ftc.core.topics.COMMAND_RECORD`) per sample and
-``/hydro/controller_status`` (:data:`~hydro_ftc.core.topics.CONTROLLER_STATUS_RECORD`, one row per
-sample) every ``batch`` samples in the batched layout (the remaining rows when the run ends),
-and ``/diagnostics`` (OK; WARN when inputs were rejected; STALE when no state came for
-``stale_after_s`` during a run). lockstep: the commands also as batched rows on
-``/hydro/log/command`` for the recorder (:mod:`hydro_ftc.ros.record_log`).
-
-Every input must carry the token of the run followed (:mod:`hydro_ftc.core.traffic`; else
-``foreign``), is validated (:func:`hydro_ftc.core.engine.validate`) and must fall in the sample
-window of this node's progress (:mod:`hydro_ftc.core.traffic`: lockstep the next sample,
-realtime up to the plant's clock as seen from here), and be the first copy of its sample (a
-second one is a ``duplicate`` or a ``conflict``); a rejected input is counted and reported with
-the publishers that are not of this graph (:mod:`~hydro_ftc.ros.traffic_watch`), never
-computed with, and the command is always finite.
-
-Service ``~/reset_adaptation`` (std_srvs/Trigger): theta_hat := 0 from the next sample, the
-controller's part of a repair (:meth:`hydro_ftc.core.engine.ControllerStage.reset_adaptation`;
-``hydro-ftc fault clear`` calls it between the plant's ``~/clear_fault`` and the detector's
-``~/repair``).
-
-Start-up: the state subscription is created only once ``/hydro/command`` is matched with the
-plant (and the observers) and ``/hydro/detector_status`` with the detector, so the plant -
-which waits for the controller's state subscription - cannot start before the controller can
-hear and be heard.
+Sample k needs the state of sample k and the detector flag I_m of sample k-1 (none for k =
+0), as :class:`hydro_ftc.core.engine.ClosedLoop` feeds it: lockstep buffers both by sample
+index (:class:`hydro_ftc.core.engine.LockstepInputs`) and computes in order; realtime computes
+each state at once with the latest flag. Publishes ``/hydro/command`` per sample (always
+finite) and ``/hydro/controller_status`` rows (batched). Every input must carry the run's
+token, be valid, fall in this node's sample window (lockstep the next sample, realtime up to
+the plant's clock as seen from here) and be the first copy of its sample. Service
+``~/reset_adaptation``: theta_hat := 0 from the next sample (its part of a repair).
 """
 from __future__ import annotations
 

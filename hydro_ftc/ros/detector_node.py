@@ -1,38 +1,17 @@
-"""``/detector``: the detector stage (:class:`hydro_ftc.core.engine.DetectorStage`) as a node.
+"""``/detector``: the detector stage (:class:`hydro_ftc.core.engine.DetectorStage`: V3 (39),
+Vr (42), I_m (45), r (46), isolation, "no decision") as a loop node
+(:class:`~hydro_ftc.ros.loop_node.LoopNode`).
 
-Computes V3 (39), Vr (42), I_m (45) and r (46) from ``/hydro/state`` and the shared design
-parameters only, and publishes per sample ``/hydro/detector_status``
-(:data:`~hydro_ftc.core.topics.DETECTOR_STATUS_RECORD`) and ``/hydro/residual``
-(std_msgs/Float64; lockstep: the statuses also as batched rows on
-``/hydro/log/detector_status`` for the recorder, :mod:`hydro_ftc.ros.record_log`);
-``/hydro/fault_flag`` (std_msgs/Bool) once at the first sample and then on every change
-of I_m, latched (reliable, transient local, depth 1: a late subscriber gets the current flag
-and nothing else; every transition is also in the per-sample ``i_m`` of detector_status,
-which the recorder keeps in full). ``/hydro/fault_class`` (std_msgs/String,
-JSON: class, time, confidence, evidence; :data:`~hydro_ftc.core.topics.FAULT_CLASS`) at the first
-sample and on every change of the isolated class, latched the same way; the class of every
-sample is the ``fault_class`` field of detector_status. ``/diagnostics`` also carries
-``hydro_ftc/isolation`` (OK for none, WARN for a fault class, with the evidence in key-values).
-``/diagnostics`` every 1/``diagnostics_rate_hz`` *simulated* seconds (sample-counted, so
-lockstep runs stay deterministic): OK, WARN when V3/Vr > ``detector.warn_ratio``, ERROR while
-I_m = 1; and the input health on a wall-clock timer (STALE when states stop, WARN on rejected
-inputs).
-
-Every state must carry the token of the run followed (:mod:`hydro_ftc.core.traffic`; else
-``foreign``), is validated (:func:`hydro_ftc.core.engine.validate`), must be the first copy of its
-sample and fall in the window of this node's progress (:mod:`hydro_ftc.core.traffic`: lockstep
-the next sample, realtime up to the plant's clock as seen from here). "No decision" is the
-stage's (:class:`hydro_ftc.core.engine.DetectorStage`): a gap in the sample indices, or a state
-whose ``held_command_sample`` says the plant held the fail-safe or a late command over the period
-before it, restarts the bound (42) and holds I_m (:func:`hydro_ftc.core.engine.outside_envelope`)
-- read from the state stream itself, so ``hydro-ftc replay`` decides exactly as the run did.
-Service ``~/clear`` (std_srvs/Trigger) *acknowledges*: clears a latched alarm, nothing else (the
-bound (42) goes on: while V3 > Vr the alarm comes back at once). Service ``~/repair``
-(std_srvs/Trigger), the detector's part of a repair (``hydro-ftc fault clear``): I_m := 0 and the
-bound restarted from the next sample with the gap's hold-off
-(:meth:`hydro_ftc.core.engine.DetectorStage.repair`). ``detector.persistence_s``,
-``detector.latch``, ``detector.warn_ratio`` and ``detector.gap_holdoff_s`` may be changed while
-running.
+From ``/hydro/state`` only: ``/hydro/detector_status`` per sample (first: the controller waits
+for it), ``/hydro/residual``; latched, at the first sample and on every change,
+``/hydro/fault_flag`` (I_m) and ``/hydro/fault_class`` (JSON: class, time, confidence,
+evidence). ``/diagnostics`` every 1/``diagnostics_rate_hz`` *simulated* seconds (counted in
+samples, so lockstep stays deterministic): ``hydro_ftc/detector`` (OK, WARN above
+``detector.warn_ratio``, ERROR while I_m = 1) and ``hydro_ftc/isolation``. A state must carry
+the run's token, be valid, the first copy of its sample and inside this node's window.
+Services: ``~/clear`` acknowledges (I_m := 0, nothing else), ``~/repair`` (I_m := 0, the bound
+(42) restarted with the gap's hold-off). ``detector.persistence_s``, ``latch``,
+``warn_ratio``, ``gap_holdoff_s`` are live.
 """
 from __future__ import annotations
 
@@ -85,7 +64,7 @@ class DetectorNode(LoopNode):
         self.diag.add('hydro_ftc/isolation', self._diagnose_isolation)
         self.create_service(Trigger, '~/clear', self._clear)
         self.create_service(Trigger, '~/repair', self._repair)
-        self._publish_diagnostics()  # 'no sample yet'; also warms the path before the run
+        self.diag.update()  # 'no sample yet'; also warms the path before the run
 
     def on_state(self, data: bytes) -> None:
         values = self.state_codec.decode(data)
@@ -116,10 +95,7 @@ class DetectorNode(LoopNode):
         self.last = (k, state.t_s, rec)
         self.processed += 1
         if k % self.diag_every == 0:
-            self._publish_diagnostics()
-
-    def _publish_diagnostics(self):
-        self.diag.update()
+            self.diag.update()
 
     def _evidence(self):
         return isolation.evidence(self.stage.isolation_model, self.stage.isolation_state)
@@ -234,7 +210,7 @@ class DetectorNode(LoopNode):
         return self.last_k >= last_sample
 
     def end_of_run(self) -> None:
-        self._publish_diagnostics()
+        self.diag.update()
         self.get_logger().info(f'end of run: processed {self.processed} samples; missing '
                                f'{self.stage.missing}; outside the loop envelope (no '
                                f'decision, bound restarted) {self.stage.outside}; rejected inputs: '

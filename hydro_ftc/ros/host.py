@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import importlib
 import json
 import struct
 import sys
@@ -57,18 +58,14 @@ ACK_WAIT_ON_STOP_S = 1.0
 """After a signal: how long a loop node's flushed batches may take to be acknowledged (s)."""
 
 
+NODE_CLASSES = {'plant': 'plant_node.PlantNode', 'controller': 'controller_node.ControllerNode',
+                'detector': 'detector_node.DetectorNode', 'recorder': 'recorder_node.RecorderNode'}
+"""The class of each hostable node, imported when hosted (``module.Class`` in this package)."""
+
+
 def _node_class(name: str) -> Any:
-    if name == 'plant':
-        from .plant_node import PlantNode
-        return PlantNode
-    if name == 'controller':
-        from .controller_node import ControllerNode
-        return ControllerNode
-    if name == 'detector':
-        from .detector_node import DetectorNode
-        return DetectorNode
-    from .recorder_node import RecorderNode
-    return RecorderNode
+    module, cls = NODE_CLASSES[name].split('.')
+    return getattr(importlib.import_module(f'.{module}', __package__), cls)
 
 
 class Hosted:

@@ -72,6 +72,10 @@ class InputGuard:
             return None
         return guarded
 
+    def as_dict(self) -> dict[str, int]:
+        """``{'topic kind': count}`` of the rejects so far (summaries, run.json)."""
+        return {f'{t} {k}': n for (t, k), n in self.counts.items()}
+
     def as_text(self) -> str:
         """``topic kind=count, ...`` of the rejects so far ('' if none)."""
         return ', '.join(f'{t} {k}={n}' for (t, k), n in sorted(self.counts.items()))

@@ -22,8 +22,8 @@ from .input_gate import InputGuard
 from .messages import BatchPacker, RawCodec, parse_run_status
 from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
-from .peers import announced_by_plant, missing_observers, missing_publishers, \
-    missing_subscribers, steady_clock, wait_all_acked
+from .peers import announced_by_plant, missing_observers, missing_publishers, steady_clock, \
+    wait_all_acked
 from .record_log import RecordLog, flush_batches
 from .run_config import RunConfigPublisher
 from .startup import StartupWait
@@ -192,7 +192,7 @@ class LoopNode(Node):
         out = []
         for pub, topic, peers, observed, alternatives in self._outputs:
             if peers:
-                out += missing_subscribers(self, pub, topic, peers)
+                out += missing_observers(self, [(pub, topic)], peers)
             if observed and self.observers:
                 out += missing_observers(self, [(pub, topic)] + alternatives, self.observers)
         for sub, topic, names in self._awaited_inputs:
@@ -340,8 +340,8 @@ class LoopNode(Node):
             logs = [self.record_log.publisher] if self.record_log is not None else []
             wait_all_acked([pub for pub, *_ in self._outputs] + logs)
             self.traffic.poll()
-            summary = dict(self.health_values(), node=self.get_name(), rejected_inputs={
-                f'{t} {k}': n for (t, k), n in self.inputs.counts.items()},
-                stray_publishers=self.traffic.as_dict())
+            summary = dict(self.health_values(), node=self.get_name(),
+                           rejected_inputs=self.inputs.as_dict(),
+                           stray_publishers=self.traffic.as_dict())
             print(NODE_SUMMARY_TAG + json.dumps(summary), flush=True)
             self.stop.set_result(0)

@@ -1,28 +1,16 @@
 """ROS 2 parameters of the graph nodes, derived from the one declaration in
 :mod:`hydro_ftc.core.params` (:data:`~hydro_ftc.core.params.SPECS`, physics and run, and
-:data:`~hydro_ftc.core.params.NODE_SPECS`, graph-node settings).
+:data:`~hydro_ftc.core.params.NODE_SPECS`, graph-node settings): a ``ParameterDescriptor`` per
+spec (description with unit and range, ``FloatingPointRange``/``IntegerRange`` where both
+bounds are finite, ``read_only`` unless ``live``), the declared default.
 
-Every parameter a node uses is declared with a ``ParameterDescriptor`` built from its spec
-(description with unit and allowed range; ``FloatingPointRange``/``IntegerRange`` where both
-bounds are finite; ``read_only`` unless the declaration says ``live``), its default the
-declared one (:data:`~hydro_ftc.core.params.DEFAULTS`; equal to config/hydro_ftc.yaml, a test
-checks it).
-
-Parameter files. Start-up is validated *before* ROS sees the values: :func:`load_node_values`
-reads every ``--params-file`` of the command line once (blocks ``/**``, ``/*``, ``/<node>`` and
-``<node>``; the launcher passes config/hydro_ftc.yaml as one of them, so a node start parses it
-once) and every ``-p name:=value``, rejects unknown keys (with the one "did you mean" hint,
-:func:`~hydro_ftc.core.params.did_you_mean`) and bad values with the
-:class:`~hydro_ftc.core.params.ParameterError` text (file, key, value, allowed range), applies the
-cross-field rules, and hands the converted values to the Node as ``parameter_overrides``
-(so that ``plant.m_kg: 40`` - a YAML int - is accepted for a float, as
-:func:`hydro_ftc.core.params.load_scenario` accepts it).
-
-At run time an on-set-parameters callback (:class:`ParameterGuard`) checks each new value with
-its spec and the cross-field rules and rejects with the ParameterError text as reason (the old
-value stays); it reads no file. Values outside a finite descriptor range are rejected by rclpy
-itself before the callback runs, with rclpy's reason (``Parameter fault.ct out of range Min:
-0.0, Max: 0.001, value: -1.0``), which also names the key and the range.
+Start-up is validated *before* ROS sees the values (:func:`load_node_values`: every
+``--params-file`` once, blocks ``/**``, ``/*``, ``/<node>``, ``<node>``, and every ``-p``;
+unknown keys with the "did you mean" hint, bad values with the
+:class:`~hydro_ftc.core.params.ParameterError` text, the cross-field rules), then handed to the
+node as ``parameter_overrides``. At run time :class:`ParameterGuard` checks each set with its
+spec and the cross-field rules (rclpy itself rejects values outside a finite descriptor range,
+naming key and range); a rejected set keeps the old value.
 """
 from __future__ import annotations
 

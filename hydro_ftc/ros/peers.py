@@ -36,13 +36,6 @@ def wait_all_acked(publishers: Sequence[Any], total_s: float = ACK_WAIT_S) -> bo
     return acked
 
 
-def missing_subscribers(node: Any, publisher: Any, topic: str, required: Collection[str]
-                        ) -> list[str]:
-    """Names in ``required`` not yet subscribed to ``topic`` (or ['<matching>']):
-    :func:`missing_observers` of one output."""
-    return missing_observers(node, [(publisher, topic)], required)
-
-
 def missing_observers(node: Any, outputs: Sequence[tuple[Any, str]],
                       required: Collection[str]) -> list[str]:
     """Names in ``required`` subscribed to none of ``outputs`` (``[(publisher, topic), ...]``,

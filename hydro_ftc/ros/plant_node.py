@@ -1,40 +1,19 @@
-"""``/plant``: the plant stage of the closed loop (:class:`hydro_ftc.core.engine.PlantStage`) as a
-node.
+"""``/plant``: the plant stage (:class:`hydro_ftc.core.engine.PlantStage`) as the leader loop
+node (:class:`~hydro_ftc.ros.loop_node.LoopNode`): it draws the run id, announces the run on
+``/hydro/run_status`` and ends it.
 
-Publishes per sample k ``/hydro/state`` (:data:`~hydro_ftc.core.topics.STATE_RECORD`); every
-``batch`` samples ``/clock`` (= t_k of the sample just published, after its state; one final
-``/clock`` at the end of a run) and ``/hydro/plant_truth``
-(:data:`~hydro_ftc.core.topics.PLANT_TRUTH_RECORD`, one row per sample, batched layout; the rest
-at the end of the run); ``/hydro/plant_failsafe`` (std_msgs/Bool, latched) when the command
-watchdog trips or recovers; lockstep: the states also as batched rows on ``/hydro/log/state``
-for the recorder (:mod:`hydro_ftc.ros.record_log`); subscribes ``/hydro/command``. Owns the
-fault: ``fault.ct``, ``fault.mu``, ``fault.t_f_s`` may be set while running (``ros2 param set
-/plant fault.ct 4.5e-7``) and take effect from the next integration step, with the onset rule of
-:meth:`PlantStage.set_fault <hydro_ftc.core.engine.PlantStage.set_fault>` (a fault injected live
-starts at the current sample; the truth records the onset applied); service
-``~/clear_fault`` (std_srvs/Trigger) sets ``fault.ct = 0``.
-
-Every per-sample message carries the run token (32 bits of ``run_id``,
-:func:`hydro_ftc.core.traffic.run_token`); a command must carry it too (else ``foreign``), is
-validated (:func:`hydro_ftc.core.engine.validate`: length, finite, sample index, t_s = k T) and
-must be for the sample in progress; anything else is rejected and counted
-(:class:`~hydro_ftc.ros.input_gate.InputGuard`), never integrated.
-
-lockstep: for sample k publish clock/state/truth; on ``/hydro/command`` with ``sample == k``:
-hold u_k over one period, k += 1, publish the next sample (paced to ``max_rtf`` if set). No
-valid command within ``lockstep_timeout_s``: the run is aborted (exit 1) with the stalled
-sample named. After the command of sample n-1 it publishes a final ``/clock`` (n T) and
-``/hydro/run_status`` ``done``. ``continuous``: no end (until Ctrl-C).
-
-realtime: a 1/T steady-clock timer; the due sample is ``floor((now - t0) / T)`` with t0 in
-the timer's own phase (rcl timers skip missed ticks, so ticks are counted from the monotonic
-clock, not assumed); the elapsed periods are integrated with the last command held (each state
-says which command was held over the period before it: ``held_command_sample``). Command
-watchdog (:class:`hydro_ftc.core.engine.CommandWatchdog`): when ``command_timeout_s / T``
-samples in a row were published without a valid command in return, the fail-safe command
-(:class:`hydro_ftc.core.engine.FailSafe`) is held instead (ERROR on ``/diagnostics``,
-``/hydro/plant_failsafe`` true) until a valid command arrives.
-State/command latency, missed ticks and late commands go to ``/diagnostics``.
+Per sample k: ``/hydro/state`` first (the critical path), ``/clock`` every ``batch`` samples
+(and a final one, n T), a ``/hydro/plant_truth`` row (batched); ``/hydro/plant_failsafe``
+(latched) on every watchdog trip and release. lockstep: the valid command of sample k (run
+token, :func:`hydro_ftc.core.engine.validate`, the sample in progress; anything else is
+rejected and counted, never integrated) is held over one period, then sample k+1 (paced to
+``max_rtf`` if set); none within ``lockstep_timeout_s``: the run is aborted (exit 1).
+realtime: a 1/T steady-clock timer; the due sample is ``floor((now - t0) / T)`` and every
+elapsed period is integrated with the last command held (``held_command_sample`` says which);
+the command watchdog (:class:`hydro_ftc.core.engine.CommandWatchdog`) holds the fail-safe after
+``command_timeout_s`` without a valid command. Owns the fault: ``fault.*`` live (from the next
+integration step, :meth:`PlantStage.set_fault <hydro_ftc.core.engine.PlantStage.set_fault>`),
+``~/clear_fault``. The protocol: docs/architecture.md ("The node graph").
 """
 from __future__ import annotations
 
@@ -142,9 +121,9 @@ class PlantNode(LoopNode):
         """The diagnostics warm-up and the steady-clock timers."""
         self._tick_timer: Timer | None = None
         self._pace_timer: Timer | None = None
-        self._publish_diagnostics()  # warm-up: the first publish costs ~10 ms (docs/notes.md)
+        self.diag.update()  # warm-up: the first publish costs ~10 ms (docs/notes.md)
         rate = values['diagnostics_rate_hz']
-        self.create_timer(1.0 / rate, self.inputs.wrap('diagnostics', self._publish_diagnostics),
+        self.create_timer(1.0 / rate, self.inputs.wrap('diagnostics', self.diag.update),
                           clock=self.steady)  # also forced on watchdog changes and the end
         self.create_timer(1.0, self.inputs.wrap('progress', self._publish_progress),
                           clock=self.steady)
@@ -186,10 +165,7 @@ class PlantNode(LoopNode):
         if self.mode == 'realtime':
             self._tick_timer = self.create_timer(self.T, self.inputs.wrap('tick', self._tick),
                                                  clock=self.steady)
-            # Sample k is due at t0 + k T with t0 in the timer's own phase (its first call is
-            # due at t0 + T). Taking t0 before creating the timer put every tick ~0.9 ms into
-            # its period (publishing sample 0 took that long), so ordinary jitter pushed ticks
-            # over the boundary and showed up as skipped periods every ~10 samples.
+            # sample k is due at t0 + k T, t0 in the timer's own phase (docs/notes.md §4)
             self.t0 = (time.monotonic() + self._tick_timer.time_until_next_call() * 1e-9
                        - self.T)
         elif self.max_rtf > 0.0:
@@ -306,7 +282,7 @@ class PlantNode(LoopNode):
             self.get_logger().warning(f'command watchdog: commands resumed at sample {self.k}; '
                                       'fail-safe released')
         self.pub_failsafe.publish(Bool(data=active))
-        self._publish_diagnostics()
+        self.diag.update()
 
     def _tick(self) -> None:
         if not self.running:
@@ -359,7 +335,7 @@ class PlantNode(LoopNode):
                 'rtf': sim / wall if wall > 0 else None,
                 'ticks_missed': self.ticks_missed, 'commands_late': self.commands_late,
                 'commands_received': self.latency.count, 'stale_commands': self.stale_commands,
-                'rejected_inputs': {f'{t} {k}': n for (t, k), n in self.inputs.counts.items()},
+                'rejected_inputs': self.inputs.as_dict(),
                 'stray_publishers': self.traffic.as_dict(),
                 'failsafe_trips': self.watchdog.trips,
                 'failsafe_trips_plant_late': self.watchdog.stall_trips,
@@ -373,9 +349,6 @@ class PlantNode(LoopNode):
         if self.running:
             self.pub_status.publish(self._status('running', sample=self.k,
                                                  t_s=self.k * self.T))
-
-    def _publish_diagnostics(self) -> None:
-        self.diag.update()
 
     def _diagnose(self, st: Status) -> None:
         li, missed0, late0, k0, w0 = self._diag_mark
@@ -431,7 +404,7 @@ class PlantNode(LoopNode):
         summary = self.summary()
         self.pub_status.publish(self._status(state, sample=self.k, last_sample=self.k - 1,
                                              t_s=self.k * self.T, summary=summary))
-        self._publish_diagnostics()
+        self.diag.update()
         self.get_logger().info('run ' + state + ': ' + json.dumps(summary))
         print('HYDRO_FTC_SUMMARY ' + json.dumps(summary), flush=True)
         logs = [self.record_log.publisher] if self.record_log is not None else []

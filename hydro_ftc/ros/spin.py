@@ -2,23 +2,13 @@
 the one way a node is stopped by a signal.
 
 ``EventsExecutor().spin()`` never runs a callback in the PyPI rclpy 7.1.6 build and burns a
-core (docs/notes.md §1). ``spin_until_future_complete`` on a future, in chunks of ``chunk_s``
-under ``rclpy.ok()``, works.
-
-Signals (:class:`StopSignals`, :func:`init`). rclpy's own handlers (``SignalHandlerOptions.ALL``)
-shut the context down from the signal and then chain to Python's handler, which raises
-``KeyboardInterrupt`` at whatever bytecode the main thread runs next - usually inside an
-executor callback (``[FATAL] Exception in 'timers' callback``; a callback publishing after the
-shutdown: "publisher's context is invalid"), or inside pybind11 code (the recorder once aborted
-with ``terminate called after throwing ... error_already_set ... KeyboardInterrupt``, leaving a
-bag without metadata.yaml). ``ros2 launch`` makes it likely: the terminal's SIGINT reaches every
-node, then launch sends its own. So the nodes init rclpy *without* its handlers and install
-:class:`StopSignals`: SIGINT/SIGTERM/SIGHUP only set a flag (nothing is raised, the context
-stays valid); :func:`spin` returns within ``chunk_s`` of it; the caller then destroys its node
-and shuts rclpy down in order. Later signals (launch's second SIGINT, a SIGTERM escalation)
-are counted, not acted on, so nothing cuts the teardown short (SIGKILL still works); after
-the teardown :meth:`StopSignals.ignore` keeps one arriving during Python's finalization from
-killing the process.
+core (docs/notes.md §1); ``spin_until_future_complete`` on a future, in chunks of ``chunk_s``
+under ``rclpy.ok()``, works. Signals (:class:`StopSignals`, :func:`init`): rclpy is initialised
+*without* its handlers, whose ``KeyboardInterrupt`` could land inside any callback or native
+code (docs/notes.md §4, "Started by hand"); SIGINT/SIGTERM/SIGHUP only set a flag, :func:`spin`
+returns within ``chunk_s`` of it and the caller tears down in order. Later signals are counted,
+not acted on; after the teardown :meth:`StopSignals.ignore` keeps one arriving during Python's
+finalization from killing the process.
 """
 import faulthandler
 import signal
