@@ -226,31 +226,43 @@ def launch(scenario_file, out_dir, *extra, observers='probe', env=None, record=F
                             stderr=subprocess.PIPE, text=True)
 
 
-def run_graph(tmp_path, base, overrides, tag, *extra, layout=None, record=False):
+def run_graph(tmp_path, base, overrides, tag, *extra, layout=None, record=False, probe=None,
+              during=None, samples=None):
     """One whole ``hydro-ftc run`` of ``base`` (a scenario in config/scenarios) with
-    ``overrides``, in a domain of its own with a :class:`Probe` the plant waits for: asserts
-    it exited 0, with exit code 0 for every node, and that the probe received every sample;
-    returns ``(scenario, the probe's trace, run.json)``."""
+    ``overrides``, in the domain of ``probe`` (the test's ``probe`` fixture; None: a
+    :class:`Probe` of its own, closed here), which the plant waits for. ``during(probe)``: what
+    the test does while the graph runs (a live parameter set). Asserts that it exited 0, with
+    exit code 0 for every node, in the probe's domain (and as ``layout`` asked), and that the
+    probe received ``samples(run.json)`` rows of every topic (default: every sample of the
+    scenario); returns ``(scenario, the probe's trace, run.json)`` - the trace None when
+    ``samples`` is given (a realtime run may skip samples). The run's directory is
+    ``tmp_path / f'run_{tag}'``."""
     import json
     from hydro_ftc.core.params import load_scenario
     scen_file = write_scenario(tmp_path / f'{tag}.yaml', base, overrides)
     scenario = load_scenario(scen_file)
-    probe = Probe()
+    own = probe is None
+    probe = Probe() if own else probe
     try:
         out = tmp_path / f'run_{tag}'
         proc = launch(scen_file, out, *extra, env=probe.env, record=record, layout=layout)
-        code, _, err = finish(proc)
+        try:
+            if during is not None:
+                during(probe)
+        finally:
+            code, _, err = finish(proc)
         assert code == 0, err
-        done = probe.wait_done(scenario.n_samples)
-        assert done, f'probe did not receive every sample: {done.why}'
         run = json.loads((out / 'run.json').read_text())
+        done = probe.wait_done(scenario.n_samples if samples is None else samples(run))
+        assert done, f'probe did not receive every sample: {done.why}'
         assert set(run['exit_codes'].values()) == {0}, run['exit_codes']
         assert run['domain_id'] == probe.domain_id
         if layout is not None:
             assert run['composed'] is (layout == 'composed')
-        return scenario, probe.trace(), run
+        return scenario, (probe.trace() if samples is None else None), run
     finally:
-        probe.close()
+        if own:
+            probe.close()
 
 
 def finish(proc, timeout=HANG_TIMEOUT_S):
@@ -409,9 +421,13 @@ def set_parameter(probe, node, name, value, after_sample=0, timeout=HANG_TIMEOUT
 
 
 @pytest.fixture
-def probe():
-    """A :class:`Probe` in a domain of its own, closed after the test."""
-    p = Probe()
+def probe(request):
+    """A :class:`Probe` in a domain of its own, closed after the test; a test (or module)
+    marked ``@pytest.mark.probe(cls=C, **kwargs)`` gets ``C(**kwargs)`` (a Probe subclass, a
+    name, fewer topics; ``cls`` by keyword: a mark given one class decorates it)."""
+    mark = request.node.get_closest_marker('probe')
+    kwargs = dict(mark.kwargs) if mark is not None else {}
+    p = kwargs.pop('cls', Probe)(**kwargs)
     yield p
     p.close()
 

@@ -247,12 +247,10 @@ def test_children_die_with_a_killed_launcher_pdeathsig(tmp_path):
 
 # -- the real graph -----------------------------------------------------------------------
 @pytest.fixture
-def graph_run(tmp_path):
-    """Start ``hydro-ftc run`` of a 30 s Case 1 with a probe observer; yields a helper."""
-    sys.path.insert(0, str(ROOT / 'test'))
-    from graph_support import Probe, launch, write_scenario
+def graph_run(tmp_path, probe):
+    """Start ``hydro-ftc run`` of a 30 s Case 1 with the probe observer; yields a helper."""
+    from graph_support import launch, write_scenario
     scen = write_scenario(tmp_path / 'long.yaml', 'case1.yaml', {'sim.duration_s': 30.0})
-    probe = Probe()
     procs = []
 
     class Run:
@@ -294,7 +292,6 @@ def graph_run(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    probe.close()
 
 
 def _kill_node_and_check(run, name):

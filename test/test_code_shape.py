@@ -59,6 +59,22 @@ def test_loop_nodes_are_declarations_of_the_one_skeleton(module):
     assert init is None or init.end_lineno - init.lineno + 1 <= 15, module
 
 
+def test_the_skeletons_hooks_are_its_documented_contract():
+    """Every hook LoopNode's class docstring names (``**hook(...)**``) is a method of it, and
+    every LoopNode method a node overrides is one of them: no undocumented hook protocol (the
+    RunFollower mixin's was written down nowhere)."""
+    import re
+    tree = ast.parse((ROOT / 'hydro_ftc/ros/loop_node.py').read_text())
+    skeleton = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == 'LoopNode')
+    hooks = set(re.findall(r'\*\*(\w+)\(', ast.get_docstring(skeleton)))
+    methods = {n.name for n in skeleton.body if isinstance(n, ast.FunctionDef)}
+    assert hooks and hooks <= methods, hooks - methods
+    for module, name in LOOP_NODES.items():
+        overridden = set(_functions(module)) & {f'{name}.{m}' for m in methods - {'__init__'}}
+        assert {o.split('.')[1] for o in overridden} <= hooks, (module, overridden)
+        assert f'{name}.configure' in overridden, module
+
+
 def _hand_built_diagnostics(path):
     """Lines where ``path`` builds a diagnostic_msgs message or creates a publisher of one."""
     tree = ast.parse(path.read_text())

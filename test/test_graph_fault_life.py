@@ -14,7 +14,7 @@ import sys
 import numpy as np
 import pytest
 
-from graph_support import ROOT, Probe, finish, launch, wait_for, write_scenario
+from graph_support import ROOT, finish, launch, wait_for, write_scenario
 from hydro_ftc.core import topics
 
 
@@ -24,13 +24,10 @@ LEAK = 4.5e-7       # the paper's Case 1 leak, m^3/(s sqrt(Pa))
 DURATION_S = 300.0  # longer than the test needs: it ends the run with SIGINT when done
 
 
-@pytest.fixture
-def probe():
-    """A light probe: the detector and controller statuses only (the other per-sample topics
-    and the residual would cost the shared cores what the realtime graph needs)."""
-    p = Probe(sample_topics=(topics.DETECTOR_STATUS, topics.CONTROLLER_STATUS), residuals=False)
-    yield p
-    p.close()
+# a light probe: the detector and controller statuses only (the other per-sample topics and
+# the residual would cost the shared cores what the realtime graph needs)
+pytestmark = pytest.mark.probe(sample_topics=(topics.DETECTOR_STATUS, topics.CONTROLLER_STATUS),
+                               residuals=False)
 
 
 def cli(probe, *args):

@@ -8,6 +8,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 
 from graph_support import (HANG_TIMEOUT_S, CompetingLoad, Nodes, Probe, finish, launch,
                            node_args, node_pid, stop_for, wait_for, write_scenario)
@@ -107,11 +108,11 @@ def garbage(probe, stop, counts):
         time.sleep(0.02)
 
 
-def test_lockstep_run_under_garbage_equals_the_simulator(tmp_path):
+@pytest.mark.probe(cls=FilteringProbe)
+def test_lockstep_run_under_garbage_equals_the_simulator(tmp_path, probe):
     scen_file = write_scenario(tmp_path / 'c1.yaml', 'case1.yaml',
                                {'sim.duration_s': 2.0, 'fault.t_f_s': 1.0})
     scenario = load_scenario(scen_file)
-    probe = FilteringProbe()
     probe.n = scenario.n_samples
     stop, counts = threading.Event(), {}
     try:
@@ -129,7 +130,6 @@ def test_lockstep_run_under_garbage_equals_the_simulator(tmp_path):
         graph = probe.trace()
     finally:
         stop.set()
-        probe.close()
     assert sum(counts.values()) > 100, counts
     ref, _ = simulate(scenario)
     for topic, fields in graph.items():

@@ -3,7 +3,7 @@ and a live fault injection through a parameter set is detected."""
 import numpy as np
 import pytest
 
-from graph_support import finish, launch, run_graph, set_parameter, write_scenario
+from graph_support import run_graph, set_parameter
 from hydro_ftc.core import topics
 from hydro_ftc.core.params import load_scenario
 from hydro_ftc.core.simulator import simulate
@@ -85,17 +85,12 @@ def test_case1_equals_simulator_and_is_repeatable(tmp_path, layout):
 
 def test_live_fault_injection_is_detected(tmp_path, probe, layout):
     """What `ros2 param set /plant fault.ct 4.5e-7` does, during a fault-free run."""
-    scen_file = write_scenario(tmp_path / 'live.yaml', 'fault_free.yaml',
-                               {'sim.duration_s': 6.0, 'fault.t_f_s': 0.5})
-    scenario = load_scenario(scen_file)
-    proc = launch(scen_file, tmp_path / 'run_live', env=probe.env, record=True, layout=layout)
     # 6 s: room for a probe that lags the lockstep graph by seconds on a loaded host
-    set_parameter(probe, '/plant', 'fault.ct', 4.5e-7, after_sample=1500)
-    code, _, err = finish(proc)
-    assert code == 0, err
-    done = probe.wait_done(scenario.n_samples)
-    assert done, done.why
-    graph = probe.trace()
+    scenario, graph, _ = run_graph(
+        tmp_path, 'fault_free.yaml', {'sim.duration_s': 6.0, 'fault.t_f_s': 0.5}, 'live',
+        layout=layout, record=True, probe=probe,
+        during=lambda p: set_parameter(p, '/plant', 'fault.ct', 4.5e-7, after_sample=1500))
+    scen_file = tmp_path / 'live.yaml'
     ct = graph[topics.PLANT_TRUTH]['ct_true']
     t = graph[topics.STATE]['t_s']
     assert ct[0] == 0.0 and ct[-1] == 4.5e-7

@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from graph_support import ROOT, Probe, start_node, write_scenario
+from graph_support import ROOT, start_node, write_scenario
 from hydro_ftc.core.params import SPECS, ParameterError, defaults_file
 from hydro_ftc.ros.params import NODE_GROUPS, descriptor, load_node_values, \
     node_parameter_names
@@ -90,11 +90,11 @@ def _call(future, timeout=60.0):
     return future.result()
 
 
-def test_running_plant_rejects_bad_values_and_keeps_running(tmp_path):
+@pytest.mark.probe(name='param_tester')
+def test_running_plant_rejects_bad_values_and_keeps_running(tmp_path, probe):
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
 
-    probe = Probe(name='param_tester')
     scen = write_scenario(tmp_path / 's.yaml', 'fault_free.yaml', {'sim.duration_s': 2.0})
     # Alone, the plant waits for controller and detector: a running node to talk to.
     proc = start_node('plant', '--params-file', str(defaults_file()), '--params-file',
@@ -129,5 +129,4 @@ def test_running_plant_rejects_bad_values_and_keeps_running(tmp_path):
     finally:
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=60)
-        probe.close()
     assert proc.returncode == 0, out

@@ -20,7 +20,7 @@ import time
 import numpy as np
 import pytest
 
-from graph_support import HANG_TIMEOUT_S, Probe, finish, launch, write_scenario
+from graph_support import HANG_TIMEOUT_S, finish, launch, write_scenario
 from hydro_ftc.analysis import replay
 from hydro_ftc.analysis.trace_from_bag import load_run
 from hydro_ftc.graph_env import apply_to_current_process
@@ -87,32 +87,28 @@ def call_trigger(client, service):
     return future.result()
 
 
-def test_replay_reproduces_a_realtime_run_with_failsafe_gap_injection_and_clear(tmp_path):
+def test_replay_reproduces_a_realtime_run_with_failsafe_gap_injection_and_clear(tmp_path, probe):
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
 
     scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': 9.0})
     out = tmp_path / 'run'
-    probe = Probe()
-    try:
-        proc = launch(scen, out, '--mode', 'realtime', env=probe.env, record=True)
-        client = AsyncParameterClient(probe.node, '/plant')
-        assert client.wait_for_services(timeout_sec=120.0)
-        clear = trigger_clients(probe.node, ('/plant/clear_fault', '/detector/clear'))
-        assert wait_for(lambda: probe.latest_sample() > 2000)
-        stop_for(node_pid('controller', out), 0.35)        # fail-safe episode
-        assert wait_for(lambda: probe.latest_sample() > 3500)
-        stop_for(node_pid('plant', out), 0.35)             # a gap in the samples
-        assert wait_for(lambda: probe.latest_sample() > 5000)
-        future = client.set_parameters([Parameter('fault.ct', value=4.5e-7)])
-        assert wait_for(future.done, 60.0) and future.result().results[0].successful
-        # the clear well before the end (9000): service discovery under load takes a while
-        assert wait_for(lambda: probe.latest_sample() > 6500)
-        for service, trigger in clear.items():
-            assert call_trigger(trigger, service).success
-        code, _, err = finish(proc)
-    finally:
-        probe.close()
+    proc = launch(scen, out, '--mode', 'realtime', env=probe.env, record=True)
+    client = AsyncParameterClient(probe.node, '/plant')
+    assert client.wait_for_services(timeout_sec=120.0)
+    clear = trigger_clients(probe.node, ('/plant/clear_fault', '/detector/clear'))
+    assert wait_for(lambda: probe.latest_sample() > 2000)
+    stop_for(node_pid('controller', out), 0.35)        # fail-safe episode
+    assert wait_for(lambda: probe.latest_sample() > 3500)
+    stop_for(node_pid('plant', out), 0.35)             # a gap in the samples
+    assert wait_for(lambda: probe.latest_sample() > 5000)
+    future = client.set_parameters([Parameter('fault.ct', value=4.5e-7)])
+    assert wait_for(future.done, 60.0) and future.result().results[0].successful
+    # the clear well before the end (9000): service discovery under load takes a while
+    assert wait_for(lambda: probe.latest_sample() > 6500)
+    for service, trigger in clear.items():
+        assert call_trigger(trigger, service).success
+    code, _, err = finish(proc)
     assert code == 0, err
 
     run = load_run(out / 'bag', keep_trace=True)

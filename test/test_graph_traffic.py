@@ -568,12 +568,11 @@ def test_5_a_default_qos_writers_states_are_never_even_sent_to_the_graph(tmp_pat
 
 
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
-def test_3b_a_refused_second_plant_does_not_touch_the_running_graph(tmp_path, mode):
+def test_3b_a_refused_second_plant_does_not_touch_the_running_graph(tmp_path, mode, probe):
     """Case 3, second half: a second ``plant`` started by hand beside a running hand-started
     graph refuses to start and publishes nothing: the graph keeps running."""
     from std_msgs.msg import Bool
 
-    from graph_support import Probe
     from hydro_ftc.ros import qos
     scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {})
     # the default rt_priority (SCHED_FIFO 10), as a hand-started graph runs: with rt_priority 0
@@ -584,7 +583,6 @@ def test_3b_a_refused_second_plant_does_not_touch_the_running_graph(tmp_path, mo
     args = ['--params-file', str(defaults_file()), '--params-file', str(scen),
             '-p', f'mode:={mode}', '-p', 'continuous:=true',
             '-p', 'rt_cpu_latency_us:=-1', '-p', 'max_rtf:=1.0']
-    probe = Probe()
     procs = {}
     failsafe = []
     try:
@@ -618,10 +616,9 @@ def test_3b_a_refused_second_plant_does_not_touch_the_running_graph(tmp_path, mo
         assert failsafe and failsafe[0] is False and failsafe[-1] is False, failsafe
     finally:
         stop_processes(list(procs.values()))  # SIGINT first, SIGKILL the last resort
-        probe.close()
 
 
-def test_replay_publish_uses_a_free_domain_and_says_which(tmp_path):
+def test_replay_publish_uses_a_free_domain_and_says_which(tmp_path, probe):
     """`hydro-ftc replay BAG --publish` without --domain-id/--current-domain publishes on a
     free domain of its own: a subscriber on the current domain (a running graph's) gets
     nothing, and the domain used is printed."""
@@ -630,20 +627,16 @@ def test_replay_publish_uses_a_free_domain_and_says_which(tmp_path):
     import sys
 
     from analysis_helpers import write_run
-    from graph_support import ROOT, Probe
+    from graph_support import ROOT
     scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': 0.2})
     scenario = load_scenario(scen)
     trace, _ = simulate(scenario)
     bag = write_run(tmp_path / 'src', scenario, trace)
-    probe = Probe()
-    try:
-        res = subprocess.run([sys.executable, '-m', 'hydro_ftc.app.cli', 'replay', str(bag),
-                              '--publish', '--rate', '4', '--wait-s', '1.0'], env=probe.env,
-                             cwd=ROOT, capture_output=True, text=True, timeout=HANG_TIMEOUT_S)
-        time.sleep(0.5)
-        received = len(probe.rows[topics.STATE])
-    finally:
-        probe.close()
+    res = subprocess.run([sys.executable, '-m', 'hydro_ftc.app.cli', 'replay', str(bag),
+                          '--publish', '--rate', '4', '--wait-s', '1.0'], env=probe.env,
+                         cwd=ROOT, capture_output=True, text=True, timeout=HANG_TIMEOUT_S)
+    time.sleep(0.5)
+    received = len(probe.rows[topics.STATE])
     assert res.returncode == 0, res.stderr
     used = re.search(r'publishing on ROS_DOMAIN_ID=(\d+), a free domain', res.stderr)
     assert used and int(used.group(1)) != probe.domain_id, res.stderr
