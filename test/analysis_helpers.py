@@ -212,3 +212,18 @@ def assert_metrics_equal(a, b, keys=None, rel=1e-12):
             assert np.isclose(va, vb, rtol=rel, atol=0.0), (key, va, vb)
         else:
             assert va == vb, (key, va, vb)
+
+
+def live_trace(scenario, steps):
+    """The trace of ``scenario`` stepped sample by sample through ``engine.ClosedLoop``, with
+    live changes ``steps`` = {sample k: callable(loop)} applied before sample k (what the
+    graph's /plant/set_fault, /detector/clear_alarm, ... do): {TRACE_FIELDS name: array}."""
+    from hydro_ftc.core.engine import ClosedLoop, trace_row
+    loop = ClosedLoop(scenario)
+    rows = []
+    for k in range(scenario.n_samples):
+        if k in steps:
+            steps[k](loop)
+        rows.append(trace_row(loop.step()))
+    arr = np.array(rows)
+    return {name: arr[:, i] for i, name in enumerate(topics.TRACE_FIELDS)}

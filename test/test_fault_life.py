@@ -9,10 +9,10 @@ import pytest
 
 from hydro_ftc.analysis import replay
 from hydro_ftc.app import live
-from hydro_ftc.core.engine import THETA_HAT0, ClosedLoop, trace_row
+from hydro_ftc.core.engine import THETA_HAT0
 from hydro_ftc.core.params import load_scenario
-from hydro_ftc.core.topics import TRACE_FIELDS
 
+from analysis_helpers import live_trace
 from graph_support import SCENARIOS
 
 T = 1e-3
@@ -22,14 +22,7 @@ LEAK = 4.5e-7
 def _run(steps, duration=9.0, overrides=None):
     scen = load_scenario(SCENARIOS / 'fault_free.yaml',
                          {'sim.duration_s': duration, **(overrides or {})})
-    loop = ClosedLoop(scen)
-    out = []
-    for k in range(scen.n_samples):
-        if k in steps:
-            steps[k](loop)
-        out.append(trace_row(loop.step()))
-    arr = np.array(out)
-    return scen, {name: arr[:, i] for i, name in enumerate(TRACE_FIELDS)}
+    return scen, live_trace(scen, steps)
 
 
 def _removed_and_acknowledged(loop):

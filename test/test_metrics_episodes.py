@@ -8,12 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hydro_ftc.core.engine import ClosedLoop, trace_row
 from hydro_ftc.core.metrics import (EPISODE_KEYS, RECOVERY_HOLD_S, V3_RATIO_START_S,
                                     MetricsAccumulator, compute_metrics)
 from hydro_ftc.core.params import load_scenario
 from hydro_ftc.core.simulator import scenario_info, simulate
 from hydro_ftc.core.topics import TRACE_FIELDS
+
+from analysis_helpers import live_trace
 
 T = 1e-3
 SCENARIOS = Path(__file__).resolve().parent.parent / 'config' / 'scenarios'
@@ -21,15 +22,8 @@ SCENARIOS = Path(__file__).resolve().parent.parent / 'config' / 'scenarios'
 
 def _run_live(steps, duration=10.0):
     """A fault-free scenario stepped with live changes {k: callable(loop)}: the trace."""
-    scen = load_scenario(SCENARIOS / 'fault_free.yaml', {'sim.duration_s': duration})
-    loop = ClosedLoop(scen)
-    rows = []
-    for k in range(scen.n_samples):
-        if k in steps:
-            steps[k](loop)
-        rows.append(trace_row(loop.step()))
-    rows = np.array(rows)
-    return {name: rows[:, i] for i, name in enumerate(TRACE_FIELDS)}
+    return live_trace(load_scenario(SCENARIOS / 'fault_free.yaml', {'sim.duration_s': duration}),
+                      steps)
 
 
 def _clear(loop):

@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hydro_ftc.core.engine import ClosedLoop, trace_row
 from hydro_ftc.core.isolation import CLASS_CODE
 from hydro_ftc.core.metrics import EPISODE_KEYS, MetricsAccumulator, compute_metrics
 from hydro_ftc.core.params import load_scenario
 from hydro_ftc.core.simulator import scenario_info, simulate
-from hydro_ftc.core.topics import TRACE_FIELDS
+
+from analysis_helpers import live_trace
 
 T = 1e-3
 SCENARIOS = Path(__file__).resolve().parent.parent / 'config' / 'scenarios'
@@ -74,15 +74,8 @@ def test_each_episode_has_the_isolation_verdict_and_its_time(detected):
 
 
 def _live(steps, duration):
-    scen = load_scenario(SCENARIOS / 'case2.yaml', {'fault.ct': 0.0, 'sim.duration_s': duration})
-    loop = ClosedLoop(scen)
-    rows = []
-    for k in range(scen.n_samples):
-        if k in steps:
-            steps[k](loop)
-        rows.append(trace_row(loop.step()))
-    rows = np.array(rows)
-    return {name: rows[:, i] for i, name in enumerate(TRACE_FIELDS)}
+    return live_trace(load_scenario(SCENARIOS / 'case2.yaml',
+                                    {'fault.ct': 0.0, 'sim.duration_s': duration}), steps)
 
 
 @pytest.fixture(scope='module')
