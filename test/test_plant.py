@@ -1,4 +1,5 @@
 """Plant model: fault profile (12), leakage (11), friction (2)-(3), invariants of integration."""
+import dataclasses
 import math
 
 import numpy as np
@@ -100,3 +101,34 @@ def test_rk4_substeps_converge():
     scale = np.array([1e-3, 1e-2, 1e4, 1e4])
     assert np.all(np.abs(finals[8] - finals[32]) / scale < 1e-3)
     assert np.all(np.abs(finals[8] - finals[32]) <= np.abs(finals[2] - finals[32]) + 1e-12)
+
+
+PLANT = load_scenario().plant
+
+
+@settings(max_examples=400, deadline=None)
+@given(v=st.one_of(st.floats(-2.0, 2.0), st.floats(-1e3, 1e3)),
+       vs=st.floats(1e-4, 0.1), sigma=st.floats(0.1, 10.0) | st.sampled_from([1.0, 2.0, 3.0]))
+def test_stribeck_factor_is_the_plain_formula_bit_for_bit(v, vs, sigma):
+    """The fast path of stribeck_factor (no pow / exp where the value is 0.0) gives exactly
+    exp(-(|v|/v_s)^sigma): campaign tables are written to the last bit (repr)."""
+    from hydro_ftc.core.plant import stribeck_factor
+    p = dataclasses.replace(PLANT, stribeck_velocity_mps=vs, stribeck_sigma=sigma)
+    assert stribeck_factor(v, p) == math.exp(-(abs(v) / vs) ** sigma)
+
+
+@pytest.mark.parametrize('r', [27.0, 27.3, 27.32, 27.33, 28.0, 30.0, 1e3])
+@pytest.mark.parametrize('sigma', [2.0, 2.0 + 1e-12, 2.5, 10.0])
+def test_stribeck_factor_at_the_edge_of_its_fast_path(r, sigma):
+    from hydro_ftc.core.plant import stribeck_factor
+    p = dataclasses.replace(PLANT, stribeck_sigma=sigma)
+    for v in (r * p.stribeck_velocity_mps, math.nextafter(r * p.stribeck_velocity_mps, 0.0)):
+        assert stribeck_factor(v, p) == math.exp(-(abs(v) / p.stribeck_velocity_mps) ** sigma)
+
+
+@pytest.mark.parametrize('t', [7.0, 7.08, 7.44, 7.45, 7.46, 7.5, 20.0])
+def test_threshold_vr_skips_only_an_exact_zero(t):
+    from hydro_ftc.core.detector import threshold_vr
+    lam, v3_0, eps = 100.0, 3.0, 0.2
+    e = math.exp(-lam * t)
+    assert threshold_vr(t, v3_0, lam, eps) == e * v3_0 + eps / lam * (1.0 - e)

@@ -45,8 +45,9 @@ from .params import (SPECS, FaultParams, PlantParams, Scenario, SensorParams,
 from .sensors import NOISE_CHANNELS
 
 SOURCE_FUNCTIONS = (
-    plant.signed_sqrt, plant.stribeck_friction_n, plant.friction_n, plant.fault_profile,
-    plant.fault_active, plant.fault_eta, plant.friction_factor, plant.valve_gain_factor,
+    plant.signed_sqrt, plant.stribeck_factor, plant.stribeck_friction_n, plant.friction_n,
+    plant.fault_profile, plant.fault_active, plant.fault_eta, plant.friction_factor,
+    plant.valve_gain_factor,
     plant.supply_pressure_pa, plant.pressure_bias_pa, plant.external_leak_flows_m3ps,
     plant.fault_leak_flow_m3ps, plant.leakage_flow_m3ps, plant.valve_flows_m3ps,
     plant.external_force_n, plant.derivative, plant.rk4_step, plant.saturate,
@@ -112,6 +113,7 @@ def compiled_core() -> Dict[str, object]:
     table: Dict[str, object] = {'math': math, 'M3PS_TO_LPM': plant.M3PS_TO_LPM,
                                 'COMMAND_AGE_LIMIT_SAMPLES': engine.COMMAND_AGE_LIMIT_SAMPLES,
                                 'THETA_HAT0': engine.THETA_HAT0,
+                                'EXP_ZERO_BELOW': plant.EXP_ZERO_BELOW,
                                 '__name__': __name__, **isolation.COMPILED_CONSTANTS,
                                 **choice_codes()}
     for cls in RECORD_CLASSES:
@@ -133,7 +135,8 @@ def cache_dir() -> Path:
     h = hashlib.sha256(numba.__version__.encode())
     for f in SOURCE_FUNCTIONS + (run_compiled,):
         h.update(inspect.getsource(f).encode())
-    h.update(repr((plant.M3PS_TO_LPM, engine.COMMAND_AGE_LIMIT_SAMPLES)).encode())
+    h.update(repr((plant.M3PS_TO_LPM, engine.COMMAND_AGE_LIMIT_SAMPLES,
+                   plant.EXP_ZERO_BELOW)).encode())
     h.update(repr(sorted(choice_codes().items())).encode())
     h.update(repr(sorted((k, v) for k, v in isolation.COMPILED_CONSTANTS.items()
                          if k != 'np')).encode())

@@ -40,6 +40,7 @@ if TYPE_CHECKING:
     from .params import DesignParams, DetectorParams
 
 from .controller import MeasuredState, backstepping_errors, lyapunov_v3
+from .plant import EXP_ZERO_BELOW
 
 
 def decay_rate(design: DesignParams, m_kg: float) -> float:
@@ -48,8 +49,13 @@ def decay_rate(design: DesignParams, m_kg: float) -> float:
 
 
 def threshold_vr(t_s: float, v3_0: float, lam: float, eps: float) -> float:
-    """Prescribed performance index Vr(t) = exp(-lam t) V3(0) + eps/lam (1 - exp(-lam t)) (42)."""
-    e = math.exp(-lam * t_s)
+    """Prescribed performance index Vr(t) = exp(-lam t) V3(0) + eps/lam (1 - exp(-lam t)) (42).
+
+    exp(-lam t) is exactly 0.0 once -lam t < :data:`hydro_ftc.core.plant.EXP_ZERO_BELOW`; it
+    is then not called (the same value; with lam = 100/s every sample from t = 7.5 s on, where
+    libm's underflow path - errno, the SVID wrapper - cost ~25-32 ns a call against ~10)."""
+    x = -lam * t_s
+    e = 0.0 if x < EXP_ZERO_BELOW else math.exp(x)
     return e * v3_0 + eps / lam * (1.0 - e)
 
 

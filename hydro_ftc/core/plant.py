@@ -65,6 +65,26 @@ def signed_sqrt(x: float, reg: float) -> float:
     return x / math.sqrt(reg)
 
 
+EXP_ZERO_BELOW = -746.0
+"""exp(x) is exactly 0.0 in IEEE double for every x below this (exp(-745.14) is already below
+half the smallest subnormal, 4.94e-324, and rounds to 0)."""
+
+
+def stribeck_factor(v_mps: float, p: PlantParams) -> float:
+    """The Stribeck decay exp(-(|v| / v_s)^sigma) of (3).
+
+    Exactly 0.0 beyond |v| = 27.3 v_s when sigma >= 2 (then (|v|/v_s)^sigma >= (|v|/v_s)^2 >
+    746.5 and exp of minus that rounds to 0): the pow and exp calls are skipped there - the
+    same value. With v_s = 0.013 m/s that is |v| > 0.36 m/s, ~40 % of the plant's derivative
+    calls in the paper's 1 Hz trajectory, where libm's underflow path (errno, the SVID
+    wrapper) made the exp cost ~3x its usual ~10 ns (measured, docs/campaigns.md)."""
+    r = abs(v_mps) / p.stribeck_velocity_mps
+    if r * r > 746.5 and p.stribeck_sigma >= 2.0:
+        return 0.0
+    x = -(r ** p.stribeck_sigma)
+    return 0.0 if x < EXP_ZERO_BELOW else math.exp(x)
+
+
 def stribeck_friction_n(v_mps: float, p: PlantParams) -> float:
     """Friction F_f = B v + F_s(v), eqs (2)-(3), standard Stribeck form (N).
 
@@ -72,8 +92,7 @@ def stribeck_friction_n(v_mps: float, p: PlantParams) -> float:
     function an explicit integrator chatters at standstill (the force flips by 2 f_s every
     step); the regularised model behaves as viscous stiction below v_reg.
     """
-    fs = p.fc_n + (p.fs_n - p.fc_n) * math.exp(-(abs(v_mps) / p.stribeck_velocity_mps)
-                                                ** p.stribeck_sigma)
+    fs = p.fc_n + (p.fs_n - p.fc_n) * stribeck_factor(v_mps, p)
     return p.b_nspm * v_mps + fs * math.tanh(v_mps / p.friction_reg_mps)
 
 
@@ -90,8 +109,7 @@ def friction_n(v_mps: float, net_force_n: float, p: PlantParams, scale: float) -
     if p.friction_model == FRICTION_KARNOPP:
         if abs(v_mps) < p.karnopp_velocity_mps:
             return max(-scale * p.fs_n, min(scale * p.fs_n, net_force_n))
-        fs = p.fc_n + (p.fs_n - p.fc_n) * math.exp(-(abs(v_mps) / p.stribeck_velocity_mps)
-                                                    ** p.stribeck_sigma)
+        fs = p.fc_n + (p.fs_n - p.fc_n) * stribeck_factor(v_mps, p)
         return scale * (p.b_nspm * v_mps + (fs if v_mps > 0.0 else -fs))
     return scale * stribeck_friction_n(v_mps, p)
 
