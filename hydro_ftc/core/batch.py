@@ -120,9 +120,22 @@ def compiled_core() -> Dict[str, object]:
         table[cls.__name__] = cls
     for f in SOURCE_FUNCTIONS + (run_compiled,):
         clone = types.FunctionType(f.__code__, table, f.__name__, f.__defaults__)
-        table[f.__name__] = numba.njit(cache=True, nogil=True)(clone)
+        if takes_array(f):
+            table[f.__name__] = numba.njit(cache=True, nogil=True, inline='always')(clone)
+        else:
+            table[f.__name__] = numba.njit(cache=True, nogil=True)(clone)
     _CORE.update(table)
     return _CORE
+
+
+def takes_array(f: Any) -> bool:
+    """Whether ``f`` takes an array (the isolation state): such a function is inlined into its
+    callers by numba (``inline='always'``). Every call that passes an array counts a reference
+    to it (an atomic increment and decrement in numba's runtime); the isolation stage's ~30
+    calls a sample spent ~20 % of the loop there (measured: docs/campaigns.md). Inlined, numba's
+    reference-count pruning removes the pairs; the arithmetic is the same (no fast-math, no
+    reordering: the trace is bit-identical)."""
+    return any('ndarray' in str(a) for a in f.__annotations__.values())
 
 
 def cache_dir() -> Path:
@@ -142,6 +155,7 @@ def cache_dir() -> Path:
                          if k != 'np')).encode())
     for cls in RECORD_CLASSES:
         h.update(repr((cls.__name__, cls._fields)).encode())
+    h.update(repr([f.__name__ for f in SOURCE_FUNCTIONS if takes_array(f)]).encode())
     base = Path(os.environ.get('XDG_CACHE_HOME') or Path.home() / '.cache')
     return base / 'hydro_ftc' / f'numba-{h.hexdigest()[:16]}'
 
