@@ -129,13 +129,15 @@ def compiled_core() -> Dict[str, object]:
 
 
 def takes_array(f: Any) -> bool:
-    """Whether ``f`` takes an array (the isolation state): such a function is inlined into its
+    """Whether ``f`` takes an array (the isolation state, also inside a
+    :class:`~hydro_ftc.core.engine.DetectorStageMemory`): such a function is inlined into its
     callers by numba (``inline='always'``). Every call that passes an array counts a reference
     to it (an atomic increment and decrement in numba's runtime); the isolation stage's ~30
     calls a sample spent ~20 % of the loop there (measured: docs/campaigns.md). Inlined, numba's
     reference-count pruning removes the pairs; the arithmetic is the same (no fast-math, no
     reordering: the trace is bit-identical)."""
-    return any('ndarray' in str(a) for a in f.__annotations__.values())
+    return any('ndarray' in str(a) or 'DetectorStageMemory' in str(a)
+               for name, a in f.__annotations__.items() if name != 'return')
 
 
 def cache_dir() -> Path:
