@@ -136,3 +136,25 @@ def test_a_bag_that_does_not_fit_its_mapping_is_one_line_naming_the_signal(tmp_p
     assert '\n' not in text and text.startswith('map.yaml: ')
     for w in words:
         assert w in text, text
+
+
+@pytest.mark.parametrize('lone_file', [False, True], ids=['bag_dir', 'mcap_file'])
+def test_a_truncated_mcap_is_one_line_naming_the_file_for_each_command(tmp_path, lone_file):
+    from analysis_helpers import cli
+    bag = write_driver_bag(tmp_path / 'bag', SIM)
+    mcap = next(bag.glob('*.mcap'))
+    with open(mcap, 'r+b') as f:  # a copy cut short: the recorder killed, a partial transfer
+        f.truncate(mcap.stat().st_size // 2)
+    target = mcap if lone_file else bag
+    if lone_file:
+        (bag / 'metadata.yaml').unlink()
+    model = 'config/scenarios/excitation.yaml'
+    for args in (['identify', str(target), '--map', str(EXAMPLE_MAP), '--params', model,
+                  '--out', str(tmp_path / 'out.yaml')],
+                 ['replay', str(target), '--map', str(EXAMPLE_MAP), '--params', model],
+                 ['design-threshold', '--from-bag', str(target), '--map', str(EXAMPLE_MAP),
+                  '--params', model]):
+        res = cli(args)
+        lines = res.stderr.strip().splitlines()
+        assert res.returncode == 2 and len(lines) == 1, (args[0], res.stderr)
+        assert 'damaged or truncated MCAP' in lines[0] and str(mcap) in lines[0], lines[0]

@@ -58,9 +58,19 @@ def bag_types(bag_dir: Path) -> Dict[str, Any]:
         tm = entry.get('topic_metadata') or {}
         out[str(tm.get('name'))] = tm.get('type')
     if not out:
-        for m in read_messages(bag_dir):
+        damaged: List[str] = []
+        for m in read_messages(bag_dir, notes=damaged):
             out.setdefault(m.topic, m.type_name)
+        if damaged and not out:
+            raise unreadable(damaged)
     return out
+
+
+def unreadable(notes: List[str]) -> Exception:
+    """The one-line error of a bag whose MCAP is damaged or truncated before any message
+    (``notes`` of :func:`hydro_ftc.bag.reader.read_messages`, naming the file)."""
+    from .trace_from_bag import BagContentError
+    return BagContentError('damaged or truncated MCAP, nothing could be read: ' + notes[0])
 
 
 def read_signals(bag_dir: Path, mapping: SignalMapping
@@ -73,7 +83,8 @@ def read_signals(bag_dir: Path, mapping: SignalMapping
     times: Dict[str, list] = {s: [] for s in mapping.signals}
     values: Dict[str, list] = {s: [] for s in mapping.signals}
     bad: Dict[str, int] = {}
-    for m in read_messages(bag_dir, topics=set(by_topic)):
+    damaged: List[str] = []  # a file not closed properly: read up to its last complete chunk
+    for m in read_messages(bag_dir, topics=set(by_topic), notes=damaged):
         sigs = by_topic[m.topic]
         try:
             msg = cdr.decode(sigs[0].type_name, m.data)
@@ -83,10 +94,12 @@ def read_signals(bag_dir: Path, mapping: SignalMapping
         for sig in sigs:
             times[sig.signal].append(m.log_time_ns)
             values[sig.signal].append(extract(sig, msg, mapping.source))
-    notes = [f'{topic}: {n} message(s) could not be decoded, left out'
-             for topic, n in sorted(bad.items())]
+    notes = damaged + [f'{topic}: {n} message(s) could not be decoded, left out'
+                       for topic, n in sorted(bad.items())]
     out = {}
     for name, sig in mapping.signals.items():
+        if not times[name] and damaged:
+            raise unreadable(damaged)
         if not times[name]:
             raise MappingError(f'{mapping.source}: signal {name!r} ({sig.topic}): no message '
                                f'in the bag could be read as {sig.type_name}')
