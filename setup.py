@@ -14,6 +14,7 @@ NODE_SCRIPTS = [
     'graph = hydro_ftc.ros.host:main',
     'monitor = hydro_ftc.ros.monitor_node:main',
     'plot_bridge = hydro_ftc.ros.plot_bridge_node:main',
+    'adapter = hydro_ftc.ros.adapter_node:main',
 ]
 """The executables of ``ros2 run hydro_ftc NAME``. A ROS build (colcon runs ``setup.py
 install`` / ``develop``) installs them into ``lib/hydro_ftc`` (setup.cfg), where ``ros2 run``

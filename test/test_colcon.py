@@ -10,6 +10,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 EXECUTABLES = ('plant', 'controller', 'detector', 'recorder', 'graph', 'monitor', 'plot_bridge',
+               'adapter',
                'hydro-ftc')
 
 

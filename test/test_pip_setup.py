@@ -14,7 +14,8 @@ import pytest
 from analysis_helpers import ROOT, python
 from hydro_ftc.app import live
 
-GENERIC = {'plant', 'controller', 'detector', 'recorder', 'graph', 'monitor', 'plot_bridge'}
+GENERIC = {'plant', 'controller', 'detector', 'recorder', 'graph', 'monitor', 'plot_bridge',
+           'adapter'}
 
 
 def _setup_kwargs(argv, monkeypatch):

@@ -42,6 +42,7 @@ NODES = {
     'graph': 'hydro_ftc.ros.host',
     'monitor': 'hydro_ftc.ros.monitor_node',
     'plot_bridge': 'hydro_ftc.ros.plot_bridge_node',
+    'adapter': 'hydro_ftc.ros.adapter_node',
 }
 """The package's executables (``ros2 run hydro_ftc NAME``) and their modules."""
 

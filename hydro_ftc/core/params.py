@@ -457,6 +457,12 @@ NODE_SPECS = {s.name: s for s in [
     Spec('stale_after_s', 'float', 0.0, 3600.0, lo_open=True, unit='s', default=0.5,
          description=('controller/detector: /diagnostics STALE when no state arrived for this '
                       'long while a run is on')),
+    Spec('adapter.mapping_file', 'str', default='', description=(
+        'adapter only: the mapping file of the driver\'s topics (e.g. '
+        'config/mappings/example.yaml); required')),
+    Spec('adapter.max_age_s', 'float', 0.0, 1.0, unit='s', default=0.0, description=(
+        'adapter only: a driver signal older than this at a tick gives no state for that '
+        'sample (no decision downstream); 0 = the mapping file\'s max_age_s')),
 ]}
 """Graph-node settings (not physics; every graph node declares them, all read-only)."""
 

@@ -53,8 +53,15 @@ NODE_GROUPS = {
     'plant': ('plant', 'fault', 'sensor', 'sim'),
     'controller': ('plant', 'design', 'trajectory', 'mismatch', 'sim'),
     'detector': ('plant', 'design', 'detector', 'isolation', 'trajectory', 'mismatch', 'sim'),
+    'adapter': ('plant', 'sim'),
 }
-"""SPECS groups each node declares (the fault lives only in the plant)."""
+"""SPECS groups each node declares (the fault lives only in the plant; the adapter, in the
+plant's place, uses plant.ki_apv and sim.*)."""
+ROS_NAMES = {'adapter': 'plant'}
+"""Node names whose ROS name differs: the adapter takes the plant's (controller and detector
+follow the run of ``/plant``); its parameter file blocks may use either."""
+ADAPTER_ONLY = 'adapter.'
+""":data:`NODE_SPECS` settings with this prefix are declared by the adapter only."""
 
 WRITABLE = {node: {k for k in SPECS if k.split('.')[0] in groups and SPECS[k].live}
             for node, groups in NODE_GROUPS.items()}
@@ -68,7 +75,8 @@ _TYPES = {'float': ParameterType.PARAMETER_DOUBLE, 'int': ParameterType.PARAMETE
 def node_parameter_names(node_name: str) -> List[str]:
     """SPECS names (in SPECS order) and NODE_SPECS names declared by ``node_name``."""
     groups = NODE_GROUPS[node_name]
-    return [k for k in SPECS if k.split('.')[0] in groups] + list(NODE_SPECS)
+    return [k for k in SPECS if k.split('.')[0] in groups] + [
+        k for k in NODE_SPECS if node_name == 'adapter' or not k.startswith(ADAPTER_ONLY)]
 
 
 def descriptor(spec: Spec, read_only: bool) -> ParameterDescriptor:
@@ -135,7 +143,8 @@ def _node_blocks(path: Union[str, Path], node_name: str) -> Dict[str, Any]:
         block, shown = doc[key], loader.describe_key(key)
         if not isinstance(block, dict) or not isinstance(block.get('ros__parameters'), dict):
             raise ParameterError(f'{path}: key {shown} has no ros__parameters mapping')
-        if str(key) not in ('/**', '/*', f'/{node_name}', node_name):
+        names = {node_name, ROS_NAMES.get(node_name, node_name)}
+        if str(key) not in ('/**', '/*', *names, *(f'/{n}' for n in names)):
             continue
         flat.update(core.flatten_parameters(block['ros__parameters'],
                                             source=f'{path}: {shown}.ros__parameters'))
