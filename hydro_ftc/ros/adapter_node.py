@@ -31,11 +31,12 @@ from ..core.adapter import DriverCheck, LiveMapper, live_mapping
 from ..core.engine import InvalidRecord, validate
 from ..core.traffic import MAX_MESSAGE_BYTES, run_token
 from . import qos
-from .graph import InputGuard, StartupWait, missing_publishers, missing_subscribers, \
-    steady_clock, wait_all_acked
 from .host import host
+from .input_gate import InputGuard
 from .messages import RawCodec, run_status_msg
 from .params import declare, overrides_for_node, startup_or_exit
+from .peers import missing_publishers, missing_subscribers, steady_clock, wait_all_acked
+from .startup import StartupWait
 
 NAME = 'adapter'
 MSG_TYPES = {mp.JOINT_STATE: JointState, mp.FLUID_PRESSURE: FluidPressure, mp.FLOAT64: Float64,
