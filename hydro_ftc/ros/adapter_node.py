@@ -35,7 +35,7 @@ from .host import host
 from .input_gate import InputGuard
 from .messages import RawCodec, run_status_msg
 from .params import declare, overrides_for_node, startup_or_exit
-from .peers import missing_publishers, missing_subscribers, steady_clock, wait_all_acked
+from .peers import missing_observers, missing_publishers, steady_clock, wait_all_acked
 from .startup import StartupWait
 
 NAME = 'adapter'
@@ -108,8 +108,8 @@ class AdapterNode(Node):
             print(f'adapter: driver error: {exc}', file=sys.stderr, flush=True)
             self.stop.set_result(2)
             return ['a driver that fits the mapping']
-        return (driver + missing_subscribers(self, self.pub_state, topics.STATE,
-                                             ['controller', 'detector'])
+        return (driver + missing_observers(self, [(self.pub_state, topics.STATE)],
+                                           ['controller', 'detector'])
                 + missing_publishers(self, self.sub_cmd, topics.COMMAND, ['controller']))
 
     def _start(self) -> None:
