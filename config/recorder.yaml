@@ -11,5 +11,6 @@ recorder:
     chunk_size_bytes: 786432   # 768 KiB uncompressed per chunk
     flush_interval_s: 1.0      # a chunk is written at least this often (SIGKILL loses <= this)
     qos_depth: 5000
+    writer_gather_s: 0.01      # the writer thread collects messages this long per wake-up
     discovery_period_s: 0.1
     status_period_s: 1.0

@@ -275,3 +275,45 @@ def test_write_error_cuts_the_file_at_the_last_complete_record(tmp_path, monkeyp
     states = messages['/hydro/state']
     assert [int(m.data[0]) for m in states] == list(range(len(states)))
     assert sorted(p.name for p in (tmp_path / 'bag').iterdir()) == ['bag_0.mcap']  # untouched
+
+
+@pytest.mark.parametrize('gather_s', [0.0, 0.005])
+def test_write_many_and_gather_give_the_bag_of_one_write_each(tmp_path, gather_s):
+    """write_many (one queue item for a batch) and a gathering writer thread store the same
+    MCAP messages - bytes, log and publish times, sequence numbers, order, counts - as one
+    write() per message without gathering; chunks still split where the size says."""
+    datas = [serialize_message(state_msg(k)) for k in range(700)]
+    times = [T0_NS + k * 1_000_000 for k in range(700)]
+
+    def messages(path):
+        with open(path / f'{path.name}_0.mcap', 'rb') as stream:
+            return [(c.topic, m.data, m.log_time, m.publish_time, m.sequence)
+                    for _, c, m in make_reader(stream).iter_messages(log_time_order=False)]
+    with BagWriter(tmp_path / 'one', chunk_size=8192) as bag:
+        bag.add_topic('/hydro/state', 'std_msgs/msg/Float64MultiArray')
+        for d, t in zip(datas, times):
+            bag.write('/hydro/state', d, t)
+    with BagWriter(tmp_path / 'many', chunk_size=8192, gather_s=gather_s) as bag:
+        bag.add_topic('/hydro/state', 'std_msgs/msg/Float64MultiArray')
+        for i in range(0, 700, 10):
+            bag.write_many('/hydro/state', datas[i:i + 10], times[i:i + 10])
+        assert bag.flush(timeout_s=30)
+        assert bag.topic_counts() == {'/hydro/state': 700}
+    assert messages(tmp_path / 'many') == messages(tmp_path / 'one')
+    assert len(messages(tmp_path / 'one')) == 700
+    meta = [yaml.safe_load((tmp_path / n / 'metadata.yaml').read_text())
+            ['rosbag2_bagfile_information'] for n in ('one', 'many')]
+    assert meta[0]['message_count'] == meta[1]['message_count'] == 700
+    assert meta[0]['duration'] == meta[1]['duration']
+    assert len(rosbags_messages(tmp_path / 'many')[0]['/hydro/state']) == 700
+
+
+def test_write_many_and_gather_refuse_misuse(tmp_path):
+    with pytest.raises(ValueError, match=r'gather_s must be in \[0, 1\] s'):
+        BagWriter(tmp_path / 'bad', gather_s=2.0)
+    with BagWriter(tmp_path / 'ok') as bag:
+        bag.add_topic('/hydro/state', 'std_msgs/msg/Float64MultiArray')
+        with pytest.raises(ValueError, match='2 messages but 1 log times'):
+            bag.write_many('/hydro/state', [b'a', b'b'], [1])
+        with pytest.raises(KeyError):
+            bag.write_many('/nope', [b'a'], [1])

@@ -128,3 +128,21 @@ def test_corrupted_messages_raise_only_cdr_error(valid, data):
     cut = data.draw(st.integers(0, len(buf)))
     _decode_all(bytes(buf[:cut]))
     _decode_all(bytes(buf))
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64),
+                         min_size=9, max_size=9), min_size=1, max_size=12),
+       st.sampled_from([None, 0, 0x5EED1234]), st.booleans())
+def test_encode_rows_is_encode_of_each_row(rows, token, big_endian):
+    """The recorder's bulk 1-row messages are byte for byte :meth:`RawCodec.encode` of each
+    row (NaN, -0.0 and infinities included), also from a big-endian (decoded) array."""
+    codec = cdr.RawCodec(topics.STATE_FIELDS, token)
+    array = np.array(rows, dtype='>f8' if big_endian else '<f8')
+    assert codec.encode_rows(array) == [codec.encode(*row) for row in array.tolist()]
+
+
+def test_encode_rows_refuses_another_shape():
+    codec = cdr.RawCodec(topics.COMMAND_FIELDS)
+    with pytest.raises(ValueError, match=r'not \(n, 3\)'):
+        codec.encode_rows(np.zeros((2, 4)))

@@ -141,3 +141,16 @@ def test_recorder_dates_each_sample_record_by_its_own_sample_time():
     # topics without a sample time of their own
     assert sim_time_reader(topics.RESIDUAL) is None
     assert sim_time_reader(topics.PLANT_TRUTH) is None  # batched: a batch of rows
+
+
+def test_recorder_dates_log_rows_by_their_own_time_or_the_latest():
+    """A row of a lockstep log is dated its t_k; a row without a valid one (negative, NaN,
+    past 2^63 ns) the latest time so far, which only ever advances."""
+    from hydro_ftc.ros.recorder_node import log_times_ns
+    latest = [5_000_000]
+    assert log_times_ns([0.006, float('nan'), 0.0071, -1.0, 1e10, 0.007],
+                        latest) == [6_000_000, 6_000_000, 7_100_000, 7_100_000, 7_100_000,
+                                    7_000_000]
+    assert latest == [7_100_000]
+    assert log_times_ns([0.001], latest) == [1_000_000] and latest == [7_100_000]
+    assert log_times_ns([], latest) == [] and latest == [7_100_000]

@@ -653,6 +653,21 @@ class RawCodec:
         """Serialized CDR bytes of the 1-row message holding ``values``."""
         return self.prefix + self._struct.pack(*values)
 
+    def encode_rows(self, rows: np.ndarray) -> List[bytes]:
+        """The 1-row messages of the rows of ``rows`` (n x F doubles), as :meth:`encode` of
+        each row gives them (the same bytes), built with one numpy copy instead of a Python
+        float per value (the recorder's lockstep logs)."""
+        n = rows.shape[0]
+        if rows.ndim != 2 or rows.shape[1] != self.n:
+            raise ValueError(f'rows of shape {rows.shape}, not (n, {self.n})')
+        p = len(self.prefix)
+        out = np.empty((n, self.size), dtype=np.uint8)
+        out[:, :p] = np.frombuffer(self.prefix, dtype=np.uint8)
+        out[:, p:] = np.ascontiguousarray(rows, dtype='<f8').view(np.uint8)
+        blob = out.tobytes()
+        size = self.size
+        return [blob[i:i + size] for i in range(0, n * size, size)]
+
     def sample_time_ns(self, data: bytes) -> Optional[int]:
         """``t_s`` in ns of bytes in exactly this layout (the fast-path check of
         :meth:`decode`), else None - never the slow path (the recorder's log time,

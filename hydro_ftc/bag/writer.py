@@ -13,7 +13,11 @@ the MCAP writer and does all encoding, compression and disk I/O. Building and fl
 takes up to ~85 ms (docs/notes.md §1); it must never stall a subscription callback. The GIL
 is released by the compressors and by ``os.write`` and is otherwise handed over every
 ``sys.getswitchinterval()`` (5 ms by default; the recorder sets 1 ms), so a callback waits at
-most a few ms while a chunk is built (measured: benchmarks/bench_recorder.py).
+most a few ms while a chunk is built (measured: benchmarks/bench_recorder.py). Every wake-up of
+the thread is a GIL hand-over from the caller's thread; with ``gather_s`` > 0 the thread, after
+writing, sleeps that long before it waits again, so that a stream of messages wakes it once per
+``gather_s`` instead of once per message (the recorder: ``writer_gather_s``), and
+:meth:`BagWriter.write_many` queues a batch of messages as one item.
 
 Crash safety. Chunk records are written to the file with one unbuffered ``os.write`` each, and
 the thread closes the current chunk at least every ``flush_interval_s`` (default 1 s) even if it
@@ -44,7 +48,7 @@ import os
 import queue
 import threading
 import time
-from typing import Any, Callable, cast
+from typing import Any, Callable, Sequence, cast
 
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
@@ -60,7 +64,7 @@ DEFAULT_FLUSH_INTERVAL_S = 1.0
 COMPRESSIONS = {'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD,
                 'lz4': CompressionType.LZ4}
 
-_TOPIC, _MESSAGE, _FLUSH, _CLOSE = range(4)
+_TOPIC, _MESSAGE, _MESSAGES, _FLUSH, _CLOSE = range(5)
 
 
 class BagWriteError(RuntimeError):
@@ -156,15 +160,17 @@ class BagWriter:
     ``flush_interval_s`` the longest time (s) a message stays in an open chunk. ``file_name``
     defaults to ``<dir name>_0.mcap`` as rosbag2 names it. ``custom_data`` (str -> str) goes
     into ``metadata.yaml``. ``on_error(exc)`` is called once on the writer thread if a write
-    fails (see "Write errors" in the module docstring). Use as a context manager or call
-    :meth:`close`.
+    fails (see "Write errors" in the module docstring). ``gather_s`` (0..1 s, default 0)
+    the writer thread's sleep after writing (see "Threading"). Use as a context manager or
+    call :meth:`close`.
     """
 
     def __init__(self, path: str | os.PathLike[str], compression: str = 'none',
                  chunk_size: int = DEFAULT_CHUNK_SIZE,
                  flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
                  file_name: str | None = None, custom_data: dict | None = None,
-                 on_error: Callable[[BaseException], None] | None = None) -> None:
+                 on_error: Callable[[BaseException], None] | None = None,
+                 gather_s: float = 0.0) -> None:
         if compression not in COMPRESSIONS:
             raise ValueError(f'compression must be one of {sorted(COMPRESSIONS)}, '
                              f'not {compression!r}')
@@ -177,6 +183,9 @@ class BagWriter:
         self.compression = compression
         self.chunk_size = int(chunk_size)
         self.flush_interval_s = float(flush_interval_s)
+        if not 0.0 <= gather_s <= 1.0:
+            raise ValueError(f'gather_s must be in [0, 1] s, not {gather_s!r}')
+        self.gather_s = float(gather_s)
         self.file_name = file_name or os.path.basename(self.path) + '_0.mcap'
         self.custom_data = {'mcap_chunk_compression': compression,
                             'mcap_chunk_size_bytes': str(self.chunk_size)}
@@ -256,6 +265,18 @@ class BagWriter:
         self._queue.put((_MESSAGE, entry, data, log_time_ns,
                          log_time_ns if publish_time_ns is None else publish_time_ns, sequence))
 
+    def write_many(self, topic: str, datas: Sequence[bytes], log_times_ns: Sequence[int]
+                   ) -> None:
+        """Queue several messages of ``topic`` as one item (each with publish time = log time
+        and the next per-topic sequence number): the same records as one :meth:`write` each,
+        for a tenth of the queue traffic when a batch arrives at once (the recorder's lockstep
+        logs)."""
+        if self._closed or self._error is not None:
+            self._check_open()
+        if len(datas) != len(log_times_ns):
+            raise ValueError(f'{len(datas)} messages but {len(log_times_ns)} log times')
+        self._queue.put((_MESSAGES, self._topics[topic], datas, log_times_ns))
+
     def flush(self, timeout_s: float | None = None) -> bool:
         """Write the open chunk now and wait until it is on disk (returns False on timeout)."""
         self._check_open()
@@ -330,7 +351,10 @@ class BagWriter:
         open_messages = 0
         chunk_opened = time.monotonic()
         last_offset = self._file.tell()
+        gather, empty, kind = self.gather_s, self._queue.empty, _TOPIC
         while True:
+            if gather and kind in (_MESSAGE, _MESSAGES) and empty():
+                time.sleep(gather)  # let a stream of messages collect: one wake-up per gather_s
             if open_messages:
                 timeout = max(0.0, chunk_opened + self.flush_interval_s - time.monotonic())
             else:
@@ -342,21 +366,34 @@ class BagWriter:
             kind = item[0]
             t0 = time.monotonic()
             try:
-                if kind == _MESSAGE:
-                    _, entry, data, log_ns, pub_ns, seq = item
-                    if seq is None:
-                        entry.sequence += 1
-                        seq = entry.sequence
-                    mcap.add_message(entry.channel_id, log_ns, data, pub_ns, seq)
-                    if not open_messages:
-                        chunk_opened = t0
-                    open_messages += 1
-                    entry.stats.message_count += 1
-                    self.message_count += 1
-                    if self.start_ns is None or log_ns < self.start_ns:
-                        self.start_ns = log_ns
-                    if self.end_ns is None or log_ns > self.end_ns:
-                        self.end_ns = log_ns
+                if kind == _MESSAGE or kind == _MESSAGES:
+                    entry = item[1]
+                    if kind == _MESSAGE:
+                        _, _, data, log_ns, pub_ns, seq = item
+                        batch: Any = ((data, log_ns, pub_ns, seq),)
+                    else:
+                        batch = ((d, t, t, None) for d, t in zip(item[2], item[3]))
+                    for data, log_ns, pub_ns, seq in batch:
+                        if seq is None:
+                            entry.sequence += 1
+                            seq = entry.sequence
+                        mcap.add_message(entry.channel_id, log_ns, data, pub_ns, seq)
+                        if not open_messages:
+                            chunk_opened = t0
+                        open_messages += 1
+                        entry.stats.message_count += 1
+                        self.message_count += 1
+                        if self.start_ns is None or log_ns < self.start_ns:
+                            self.start_ns = log_ns
+                        if self.end_ns is None or log_ns > self.end_ns:
+                            self.end_ns = log_ns
+                        offset = self._file.tell()
+                        if offset != last_offset:  # a chunk went to disk
+                            self.chunks_flushed += 1
+                            self.max_chunk_write_s = max(self.max_chunk_write_s,
+                                                         time.monotonic() - t0)
+                            last_offset = offset
+                            open_messages = 0
                 elif kind == _TOPIC:
                     _, entry, new_schema, definition, channel_metadata = item
                     if new_schema:

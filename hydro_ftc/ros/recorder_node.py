@@ -94,6 +94,10 @@ EXIT_WRITE_ERROR = 3
 """Exit status of a recorder whose bag could not be written (e.g. disk full)."""
 MIN_CHUNK_SIZE = 4 * 1024
 MAX_CHUNK_SIZE = 64 * 1024 * 1024
+DEFAULT_GATHER_S = 0.01
+"""Default ``writer_gather_s`` (:class:`BagWriter` ``gather_s``): a lockstep graph composed with
+the recorder ran at 1965 against 1301 steps/s with 0 (median of 3, interleaved, docs/notes.md
+§4 "Recorder cost")."""
 SWITCH_INTERVAL_S = 0.001
 """GIL switch interval (s): the writer thread yields to a waiting callback within 1 ms."""
 
@@ -122,6 +126,21 @@ def sim_time_reader(topic: str) -> Callable[[bytes], int | None] | None:
         return clock_ns_of
     codec = _SAMPLE_CODECS.get(topic)
     return codec.sample_time_ns if codec is not None else None
+
+
+def log_times_ns(t_s: list[float], sim_ns: list[int]) -> list[int]:
+    """Log times (ns) of rows dated ``t_s`` (s): each its own t_k, a row without a valid one
+    (negative, NaN, past 2^63 ns) the latest time so far; ``sim_ns[0]``, the latest, is
+    advanced."""
+    out = []
+    latest = sim_ns[0]
+    for t in t_s:
+        ns = round(t * 1e9) if 0.0 <= t < 9.2e9 else latest
+        if ns > latest:
+            latest = ns
+        out.append(ns)
+    sim_ns[0] = latest
+    return out
 
 
 def default_bag_path(now: datetime.datetime | None = None) -> str:
@@ -170,7 +189,7 @@ class RecorderNode(Node):
         self.bag = BagWriter(
             p['bag_path'] or default_bag_path(), compression=p['compression'],
             chunk_size=p['chunk_size_bytes'], flush_interval_s=p['flush_interval_s'],
-            on_error=self._on_bag_error,
+            on_error=self._on_bag_error, gather_s=p['writer_gather_s'],
             custom_data={'recorder_node': self.get_fully_qualified_name(),
                          'use_sim_time': str(self.get_parameter('use_sim_time').value
                                              or p['sim_time_from_clock']).lower()})
@@ -217,6 +236,11 @@ class RecorderNode(Node):
         declare('flush_interval_s', DEFAULT_FLUSH_INTERVAL_S, 'Longest time in s a message '
                 'waits in an open chunk (bounds what a SIGKILL loses).',
                 floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0,
+                                                         step=0.0)])
+        declare('writer_gather_s', DEFAULT_GATHER_S, 'After writing, the bag writer thread '
+                'waits this long (s) for more messages before it waits for the next one: a '
+                'stream wakes it once per period instead of once per message.',
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0,
                                                          step=0.0)])
         declare('qos_depth', 5000, 'KEEP_LAST depth of every recorder subscription.',
                 integer_range=[IntegerRange(from_value=1, to_value=100000, step=0)])
@@ -400,21 +424,24 @@ class RecorderNode(Node):
 
     def _make_log_callback(self, record: RecordType) -> Callable[[bytes], None]:
         """Each row of a log message written as the record's 1-row message (the same bytes as
-        the node's per-sample publication, :class:`RawCodec`), dated its t_k in sim time."""
-        write, topic, fields = self.bag.write, record.topic, record.fields
-        codecs: dict[int, Callable[..., bytes]] = {}  # run token -> RawCodec(...).encode
+        the node's per-sample publication, :meth:`RawCodec.encode_rows`), dated its t_k in sim
+        time; the rows of one message go to the writer as one item
+        (:meth:`BagWriter.write_many`)."""
+        write_many, topic, fields = self.bag.write_many, record.topic, record.fields
+        codecs: dict[int, RawCodec] = {}  # run token -> the codec of its 1-row messages
         log_token = self._log_token
         clock = self.get_clock()
         sim_ns = self._sim_ns
         from_data = self._clock_from_topic
         perf_counter = time.perf_counter
+        n_fields = len(fields)
 
         def on_log(data: bytes) -> None:
             start = perf_counter()
             try:
                 msg = decode_float64_multi_array(data)
                 n_rows = parse_layout(msg, fields)[1]
-                rows = msg.data.reshape(n_rows, len(fields)).tolist()
+                rows = msg.data.reshape(n_rows, n_fields)
             except ValueError as exc:  # not this record's batched layout
                 self.malformed += 1
                 if self.malformed == 1:
@@ -424,21 +451,17 @@ class RecorderNode(Node):
             if log_token.get(topic) != token:
                 log_token[topic] = token
                 self._write_pending(topic, token)
-            encode = codecs.get(token)
-            if encode is None:
-                encode = codecs[token] = RawCodec(fields, token).encode
-            now = None if from_data else clock.now().nanoseconds
+            codec = codecs.get(token)
+            if codec is None:
+                codec = codecs[token] = RawCodec(fields, token)
+            if from_data:
+                times = log_times_ns(rows[:, 1].tolist(), sim_ns)
+            else:
+                times = [clock.now().nanoseconds] * n_rows
             try:
-                for row in rows:
-                    t = now
-                    if t is None:
-                        t_s = row[1]
-                        t = round(t_s * 1e9) if 0.0 <= t_s < 9.2e9 else sim_ns[0]
-                        if t > sim_ns[0]:
-                            sim_ns[0] = t
-                    write(topic, encode(*row), t)
+                write_many(topic, codec.encode_rows(rows), times)
             except BagWriteError:
-                self.dropped += len(rows)
+                self.dropped += n_rows
                 return
             duration = perf_counter() - start
             if duration > self.max_callback_s:
