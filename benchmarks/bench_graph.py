@@ -141,6 +141,21 @@ def print_topology(results, skeleton, floor, default):
               'validation, bag)')
 
 
+def print_summary(results, floor):
+    """One table of every lockstep configuration: median steps/s and % of the floor, without
+    and with the recorder (the figures docs/architecture.md "Lockstep speed" quotes)."""
+    rows = sorted({(layout, cpus) for _, cpus, layout in results})
+    print(f'summary (median steps/s, % of the 2-process floor {floor:.0f}):')
+    print(f'    {"layout":<34} {"--cpus":<8} {"without recorder":>18} {"with recorder":>18}')
+    for layout, cpus in rows:
+        cells = []
+        for record in (False, True):
+            runs = results.get((record, cpus, layout))
+            med = median([r['plant_summary']['steps_per_s'] for r in runs]) if runs else None
+            cells.append(f'{med:.0f} ({100 * med / floor:.0f} %)' if med else '-')
+        print(f'    {layout:<34} {cpus:<8} {cells[0]:>18} {cells[1]:>18}')
+
+
 def cpu_table(runj):
     lines = []
     wall = runj['plant_summary']['wall_s'] if runj.get('plant_summary') else None
@@ -274,6 +289,7 @@ def main(argv=None):
                         f'{"met" if ratio >= target else "NOT met"}' if target else '')
                 print(f'lockstep {layout} with the recorder, --cpus {placements[0]}: '
                       f'{100 * ratio:.0f} % of the 2-process rclpy floor{said}')
+        print_summary(results, floor)
         if skeleton:
             print_topology(results, skeleton, floor, placements[0])
     for rt_layout in ([] if args.skip_realtime else

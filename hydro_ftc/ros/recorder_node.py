@@ -183,6 +183,8 @@ class RecorderNode(Node):
         """record topic -> its direct subscription beside the log (:meth:`_subscribe_direct`)."""
         self._log_token: dict[str, int] = {}
         """record topic -> the run token of its latest log message."""
+        self._direct_checked: dict[str, tuple[int, int]] = {}
+        """log topic -> the publisher counts (log, record topic) of its last direct check."""
         self._pending: dict[str, list] = {}
         """record topic -> direct messages (bytes, log time, token) waiting for the log's token."""
         self.stop_future = Future()
@@ -294,6 +296,12 @@ class RecorderNode(Node):
             self._subscribe(name, listed[name], publishers)
         for name, record in LOG_TOPICS.items():
             if name in self._recorded and record.topic not in self._direct:
+                # the full query (~0.4 ms each, every discovery_period_s, on the loop's thread
+                # when composed) only when a publisher count changed (~20 us)
+                counts = (self.count_publishers(name), self.count_publishers(record.topic))
+                if self._direct_checked.get(name) == counts:
+                    continue
+                self._direct_checked[name] = counts
                 owners = {i.node_name for i in self.get_publishers_info_by_topic(name)}
                 others = sorted({i.node_name for i in
                                  self.get_publishers_info_by_topic(record.topic)} - owners)
