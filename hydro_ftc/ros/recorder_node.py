@@ -33,7 +33,11 @@ own sample index and simulated time (``hydro_ftc.core.topics``) for exact timing
 Disk I/O runs on :class:`hydro_ftc.bag.writer.BagWriter`'s background thread, so a callback
 only enqueues bytes; the GIL switch interval is set to 1 ms so that the writer thread, while
 building a chunk, hands the GIL to a waiting callback quickly (max callback 12 ms -> 3-5 ms in
-benchmarks/bench_recorder.py on the 2-core machine).
+benchmarks/bench_recorder.py on the 2-core machine). The rows of a lockstep log message go to
+the writer as one item (:meth:`BagWriter.write_many`), and the writer thread gathers for
+``writer_gather_s`` after writing, so that it wakes ~100 times per second, not once per message:
+each wake-up is a GIL hand-over from the thread that runs the callbacks - in a composed graph
+the loop's own thread.
 
 Shutdown. SIGINT, SIGTERM and SIGHUP only set a flag (:func:`hydro_ftc.ros.spin.init`: rclpy's
 own handlers are not installed, so no ``KeyboardInterrupt`` reaches a callback or pybind11
@@ -95,9 +99,9 @@ EXIT_WRITE_ERROR = 3
 MIN_CHUNK_SIZE = 4 * 1024
 MAX_CHUNK_SIZE = 64 * 1024 * 1024
 DEFAULT_GATHER_S = 0.01
-"""Default ``writer_gather_s`` (:class:`BagWriter` ``gather_s``): a lockstep graph composed with
-the recorder ran at 1965 against 1301 steps/s with 0 (median of 3, interleaved, docs/notes.md
-§4 "Recorder cost")."""
+"""Default ``writer_gather_s`` (:class:`BagWriter` ``gather_s``): the writer thread wakes ~100
+times per second instead of once per message (docs/notes.md §4, "Lockstep speed: the recorder
+in the composed process")."""
 SWITCH_INTERVAL_S = 0.001
 """GIL switch interval (s): the writer thread yields to a waiting callback within 1 ms."""
 
