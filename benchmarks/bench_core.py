@@ -1,8 +1,9 @@
 """Benchmark of the pure core (not a test): prints figures, asserts nothing.
 
 * wall time of a 20 s realistic scenario (Case 2, FTC) through simulator.simulate();
-* CPU microseconds per 1 ms control period for plant, controller and detector separately
-  (time.process_time over many periods, at the configured substeps).
+* CPU microseconds per 1 ms control period for the plant, controller and detector stage
+  holders separately (engine.PlantStage sample + apply, ControllerStage.compute,
+  DetectorStage.update with isolation; time.process_time over many periods).
 
     .venv/bin/python benchmarks/bench_core.py
 """
@@ -13,30 +14,27 @@ from hydro_ftc.core.engine import ControllerStage, DetectorStage, PlantStage
 from hydro_ftc.core.simulator import simulate
 
 
-def build_components(scenario):
-    plant, ctl, det = PlantStage(scenario), ControllerStage(scenario), DetectorStage(scenario)
-    return plant.plant, ctl.controller, det.detector, ctl.trajectory
-
-
 def per_period_us(scenario, n=5000):
-    plant, controller, detector, _ = build_components(scenario)
-    T = scenario.sim.control_period_s
-    states = []
+    """CPU us per period of each stage holder's step (the nodes' path)."""
+    plant = PlantStage(scenario)
     t0 = time.process_time()
-    for k in range(n):  # noqa: B007
-        plant.step(2.0 if (k // 200) % 2 else -2.0, T)
-    t_plant = time.process_time() - t0
-    plant, controller, detector, _ = build_components(scenario)
     for k in range(n):
-        plant.step(1.0, T)
-        states.append((k * T,) + plant.measurement())
+        plant.sample(k)
+        plant.apply(2.0 if (k // 200) % 2 else -2.0, command_sample=k)
+    t_plant = time.process_time() - t0
+    plant = PlantStage(scenario)
+    states = []
+    for k in range(n):
+        states.append(plant.sample(k)[0])
+        plant.apply(1.0, command_sample=k)
+    ctl, det = ControllerStage(scenario), DetectorStage(scenario)
     t0 = time.process_time()
-    for t, y, v, a, p1, p2, _ in states:
-        controller.compute(t, y, v, a, p1, p2, True)
+    for state in states:
+        ctl.compute(state, True)
     t_ctl = time.process_time() - t0
     t0 = time.process_time()
-    for t, y, v, _a, p1, p2, _ in states:
-        detector.update(t, y, v, p1, p2)
+    for state in states:
+        det.update(state)
     t_det = time.process_time() - t0
     return tuple(1e6 * x / n for x in (t_plant, t_ctl, t_det))
 

@@ -33,7 +33,7 @@ def published_count_watchdog():
             if not self.active and self.unanswered >= self.timeout_samples:
                 self.active = tripped = True
                 self.trips += 1
-                self.failsafe.trip(stage.plant.x[0])
+                self.failsafe.trip(stage.x[0])
             while stage.k < until_k:
                 self.apply_period(stage, u_held_v, command_sample)
             self.unanswered += 1  # one sample published per tick

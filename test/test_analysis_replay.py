@@ -134,7 +134,7 @@ def test_replay_takes_failsafe_episodes_and_clears_from_the_recording(recorded):
     rows = []
     for i in range(len(k)):
         if k[i] == 2000:
-            stage.detector.clear()
+            stage.clear()
         rows.append(stage.update(STATE_RECORD.record(*[trace[f][i] for f in STATE_RECORD.fields])))
     for f in ('v3', 'vr', 'i_m', 'residual', 'raw_violation', 'no_decision'):
         trace[f] = np.array([getattr(r, f) for r in rows])

@@ -5,12 +5,21 @@ import math
 import numpy as np
 import pytest
 
-from hydro_ftc.core.controller import Controller, DesignModel, input_gain
+from hydro_ftc.core.controller import (ControllerMemory, DesignModel, MeasuredState, control_law,
+                                       input_gain)
 from hydro_ftc.core.detector import decay_rate, threshold_vr
 from hydro_ftc.core.params import load_scenario
 from hydro_ftc.core.trajectory import paper_trajectory
 
 from conftest import BOTH_CORES
+
+
+def law(dm, t, y, v, a, p1, p2, flag_prev, theta_hat=0.0, T=1e-3):
+    """One sample of the pure control law (34), (47) at ``t`` on the paper's reference:
+    ``(ControlOutput, theta_hat for the next sample)``."""
+    out, memory = control_law(dm, paper_trajectory(t), MeasuredState(y, v, a, p1, p2),
+                              ControllerMemory(theta_hat), flag_prev, T)
+    return out, memory.theta_hat
 
 
 def test_input_gain_positive_over_admissible_box():
@@ -76,8 +85,8 @@ def test_model_acceleration_option_changes_only_alpha2_dot():
     y, v, p1, p2 = 0.05, 0.3, 4.0e6, 3.0e6
     a_model = (dm_meas.a1 * p1 - dm_meas.a2 * p2 - dm_meas.b * v
                - dm_meas.a_f * math.atan(900 * v)) / dm_meas.m
-    c1 = Controller(dm_meas, paper_trajectory, 1e-3).compute(2.1, y, v, a_model, p1, p2, False)
-    c2 = Controller(dm_model, paper_trajectory, 1e-3).compute(2.1, y, v, 123.0, p1, p2, False)
+    c1, _ = law(dm_meas, 2.1, y, v, a_model, p1, p2, False)
+    c2, _ = law(dm_model, 2.1, y, v, 123.0, p1, p2, False)
     assert c1.u_unsat_v == pytest.approx(c2.u_unsat_v, rel=1e-12)
     assert c1.z3_n == c2.z3_n
 
@@ -87,10 +96,9 @@ def test_ftc_adapts_only_while_flag_is_set():
     dm = DesignModel.from_params(s.plant, s.design)
     T = 1e-3
     for p1, p2 in ((3.0e6, 3.5e6), (4.0e6, 3.0e6), (3.6e6, 3.4e6)):
-        ctl = Controller(dm, paper_trajectory, T, theta_hat0=3e-7)
-        out = ctl.compute(2.0, 0.0, 0.0, 0.0, p1, p2, False)
-        assert ctl.theta_hat == 3e-7 and not out.ftc_active  # I_m = 0: no adaptation (47)
-        out = ctl.compute(2.0, 0.0, 0.0, 0.0, p1, p2, True)
+        out, theta = law(dm, 2.0, 0.0, 0.0, 0.0, p1, p2, False, 3e-7, T)
+        assert theta == 3e-7 and not out.ftc_active  # I_m = 0: no adaptation (47)
+        out, theta = law(dm, 2.0, 0.0, 0.0, 0.0, p1, p2, True, theta, T)
         # f3 of (18) at y = 0 (V1 = V01, V2 = V02) and z3 of (26), worked out here
         p, d = s.plant, s.design
         pl = p1 - p2
@@ -104,14 +112,14 @@ def test_ftc_adapts_only_while_flag_is_set():
         assert out.z3_n == pytest.approx(z3, rel=1e-12)
         expected = min(dm.theta_max, max(dm.theta_min, 3e-7 + T * d.gamma * (-f3 * z3)))
         assert out.ftc_active and out.theta_hat == 3e-7  # the sample uses the old estimate
-        assert ctl.theta_hat == pytest.approx(expected, rel=1e-12)
-        assert ctl.theta_hat != 3e-7
+        assert theta == pytest.approx(expected, rel=1e-12)
+        assert theta != 3e-7
 
 
 def test_nrc_never_adapts():
     s = load_scenario(overrides={'design.controller': 'nrc'})
     dm = DesignModel.from_params(s.plant, s.design)
-    ctl = Controller(dm, paper_trajectory, 1e-3)
+    theta = 0.0
     for _ in range(5):
-        ctl.compute(2.0, 0.0, 0.0, 0.0, 3.0e6, 3.5e6, True)
-    assert ctl.theta_hat == 0.0
+        out, theta = law(dm, 2.0, 0.0, 0.0, 0.0, 3.0e6, 3.5e6, True, theta)
+    assert theta == 0.0 and not out.ftc_active

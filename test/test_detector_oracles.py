@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from hydro_ftc.core.controller import DesignModel
-from hydro_ftc.core.detector import Detector
+from hydro_ftc.core.controller import DesignModel, MeasuredState
+from hydro_ftc.core.detector import detector_config, detector_update, initial_detector_state
 from hydro_ftc.core.metrics import compute_metrics
 from hydro_ftc.core.params import load_scenario, with_overrides
 from hydro_ftc.core.simulator import scenario_info
@@ -53,9 +53,10 @@ def test_v3_of_one_hand_computed_state(scenarios_dir):
     z2 = v - xd1 + d.k1 * (y - xd)
     z3 = p.a1_m2 * p1 - p.a2_m2 * p2 - (p.b_nspm * v + d.a_f_n * math.atan(d.sf_slope_spm * v)
                                         + p.m_kg * (xd2 - d.k1 * (v - xd1)) - k2 * z2)
-    det = Detector(DesignModel.for_scenario(scen), scen.design, scen.detector,
-                   paper_trajectory, T)
-    out = det.update(t, y, v, p1, p2)
+    dm = DesignModel.for_scenario(scen)
+    out, _ = detector_update(dm, detector_config(dm, scen.design, scen.detector, T),
+                             initial_detector_state(), paper_trajectory(t), t,
+                             MeasuredState(y, v, 0.0, p1, p2), False)
     assert out.v3 == pytest.approx(p.m_kg * z2 * z2 / 2 + z3 * z3 / 2, rel=1e-12)
     # the first sample seen gives V3(0) of the bound (42), which starts at t0 = 0
     assert out.vr == pytest.approx(oracle_vr(scen, t, out.v3), rel=1e-12)
@@ -85,7 +86,7 @@ def test_flag_and_residual_follow_the_persistence_rule_on_the_trace(faulty):
 
 
 class _Scripted:
-    """A Detector over a scripted sequence of samples: 'v' a violating one, '.' a calm one.
+    """The detector's step over a scripted sequence of samples: 'v' a violating one, '.' a calm one.
 
     Reference x1d = 0 at rest (a constant trajectory), so z1 = 0 and alpha2 = 0 at y = v = 0:
     a calm sample has v = 0 and A1 P1 = A2 P2 (V3 = 0, up to rounding), a violating one
@@ -95,16 +96,22 @@ class _Scripted:
     def __init__(self, scen, persistence_s, latch):
         self.scen = with_overrides(scen, {'detector.persistence_s': persistence_s,
                                           'detector.latch': latch})
-        self.det = Detector(DesignModel.for_scenario(self.scen), self.scen.design,
-                            self.scen.detector, lambda t: (0.0, 0.0, 0.0, 0.0), T)
+        self.dm = DesignModel.for_scenario(self.scen)
+        self.cfg = detector_config(self.dm, self.scen.design, self.scen.detector, T)
+        self.transitions = []   # (t_s, new I_m)
         p = self.scen.plant
         self.p2 = 3.0e6
         self.p1 = self.p2 * p.a2_m2 / p.a1_m2
 
     def run(self, script):
-        outs = []
+        outs, memory = [], initial_detector_state()
         for k, c in enumerate(script):
-            outs.append(self.det.update(k * T, 0.0, 1.0 if c == 'v' else 0.0, self.p1, self.p2))
+            out, memory = detector_update(self.dm, self.cfg, memory, (0.0, 0.0, 0.0, 0.0), k * T,
+                                          MeasuredState(0.0, 1.0 if c == 'v' else 0.0, 0.0,
+                                                        self.p1, self.p2), False)
+            if out.i_m != (outs[-1].i_m if outs else False):
+                self.transitions.append((k * T, out.i_m))
+            outs.append(out)
         return outs
 
 
@@ -128,7 +135,7 @@ def test_flag_rises_at_exactly_the_ceil_p_over_t_th_violating_sample(scenarios_d
     assert flags[rise] is True
     assert flags[rise + 1:] == ([True] * 3 if latch else [False] * 3)
     assert [o.residual for o in outs] == [o.v3 if f else 0.0 for o, f in zip(outs, flags)]
-    assert d.det.transitions == ([(rise * T, True)] if latch else
+    assert d.transitions == ([(rise * T, True)] if latch else
                                  [(rise * T, True), ((rise + 1) * T, False)])
 
 

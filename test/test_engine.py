@@ -186,11 +186,11 @@ def test_failsafe_hold_keeps_position_zero_lets_the_leak_move_it(case1):
     drift = {}
     for mode in ('zero', 'hold'):
         stage, fs = PlantStage(leak), FailSafe(mode, 500.0)
-        fs.trip(stage.plant.x[0])
+        fs.trip(stage.x[0])
         for k in range(500):
             s, _ = stage.sample(k)
             stage.apply(fs.command_v(s.y_m), failsafe=True)
-        drift[mode] = abs(stage.plant.x[0] - fs.y_trip_m)
+        drift[mode] = abs(stage.x[0] - fs.y_trip_m)
         assert stage.sample(500)[1].failsafe == 1.0
     assert drift['hold'] < drift['zero']
 
@@ -200,20 +200,20 @@ def test_controller_never_outputs_non_finite(case1, monkeypatch):
     good = rec(0)
     cmd, _ = stage.compute(good, False)
     assert math.isfinite(cmd.u_v)
-    theta = stage.controller.theta_hat
-    monkeypatch.setattr(stage.controller, 'trajectory', lambda t: (math.nan,) * 4)
+    theta = stage.theta_hat
+    monkeypatch.setattr(stage, 'trajectory', lambda t: (math.nan,) * 4)
     cmd, status = stage.compute(rec(1), True)
-    assert cmd.u_v == 0.0 and stage.non_finite == 1 and stage.controller.theta_hat == theta
+    assert cmd.u_v == 0.0 and stage.non_finite == 1 and stage.theta_hat == theta
 
 
 def test_detector_gap_is_no_decision(case1):
     stage = DetectorStage(case1)
-    stage.detector.gap_holdoff_s = 0.05
-    stage.detector.persistence_s = 0.0
+    stage.gap_holdoff_s = 0.05
+    stage.persistence_s = 0.0
     assert stage.update(rec(0)).i_m == 0.0                        # V3(0) sets Vr(0)
     huge = validate(topics.STATE_RECORD, state(1, y_m=0.05), T)   # V3 >> Vr
     assert stage.update(huge).i_m == 1.0                          # instantaneous (45)
-    stage.detector.clear()
+    stage.clear()
     out = stage.update(validate(topics.STATE_RECORD, state(300, y_m=0.05), T))  # 298 missing
     assert out.no_decision == 1.0 and out.i_m == 0.0 and out.vr == out.v3  # (42) restarted
     assert stage.missing == 298
@@ -239,8 +239,8 @@ def test_detector_fail_safe_episode_is_no_decision(case1):
     """While the plant holds its fail-safe the loop is open: no decision, bound restarted; the
     evidence is in the state record (held_command_sample = -1), so a replay sees it too."""
     stage = DetectorStage(case1)
-    stage.detector.persistence_s = 0.0
-    stage.detector.gap_holdoff_s = 0.01
+    stage.persistence_s = 0.0
+    stage.gap_holdoff_s = 0.01
     assert stage.update(rec(0)).i_m == 0.0
     for k in range(1, 6):                                    # fail-safe held: no decision
         out = stage.update(validate(topics.STATE_RECORD,
@@ -277,8 +277,8 @@ def test_overload_keeps_no_decision_until_back_inside_the_envelope(case1):
     lasts - the hold-off counts from the last sample outside the envelope, not from the first
     (a fixed hold-off would have decided, and alarmed, after 10 samples here)."""
     stage = DetectorStage(case1)
-    stage.detector.persistence_s = 0.0
-    stage.detector.gap_holdoff_s = 0.01                      # 10 samples
+    stage.persistence_s = 0.0
+    stage.gap_holdoff_s = 0.01                      # 10 samples
     stage.update(rec(0))
     k, y = 1, 0.0
     for k in range(1, 200):                                  # every 5th command very late,
@@ -301,7 +301,7 @@ def test_command_watchdog_trips_on_unanswered_periods_and_releases_on_a_command(
     assert not wd.advance(stage, 2, 1.5, 1) and not wd.active   # 2 < 3 unanswered
     assert stage.k == 2 and stage.held_command_sample == 1 and wd.samples == 0
     assert not wd.advance(stage, 3, 1.5, 1)                     # the 3rd: still held
-    y_trip = stage.plant.x[0]
+    y_trip = stage.x[0]
     assert wd.advance(stage, 4, 1.5, 1) and wd.active and wd.trips == 1   # trips once ...
     assert not wd.advance(stage, 6, 1.5, 1) and wd.trips == 1   # ... not again while active
     assert wd.samples == 3 and stage.failsafe and stage.held_command_sample == -1
@@ -336,3 +336,28 @@ def test_a_stall_of_the_plant_itself_trips_the_watchdog_inside_the_tick(case1):
     assert held[:3] == [(0.5, False)] * 3 and held[3:] == [(0.0, True)] * 41
     assert wd.trips == wd.stall_trips == 1 and wd.samples == 41
     assert stage.sample(50)[0].held_command_sample == -1
+
+
+def test_one_object_per_stage_and_one_design_model_per_run(scenarios_dir, monkeypatch):
+    """Each stage is one holder of a Config and a Memory (NamedTuples) around the pure step
+    (issue 30 item 1): the wrapper classes only tests used are gone, and the stages of one run
+    (the three nodes composed, simulate()'s loop, the isolation's constants) share one design
+    model, built once."""
+    from hydro_ftc.core import controller, detector, engine, plant
+    from hydro_ftc.core.controller import DesignModel
+    for module, name in ((controller, 'Controller'), (detector, 'Detector'), (plant, 'Plant')):
+        assert not hasattr(module, name), f'{module.__name__}.{name} is back'
+    built = []
+    real = DesignModel.from_params.__func__
+    monkeypatch.setattr(DesignModel, 'from_params',
+                        classmethod(lambda cls, *a, **kw: built.append(1) or real(cls, *a, **kw)))
+    scen = load_scenario(scenarios_dir / 'case2.yaml', {'sim.duration_s': 0.01,
+                                                        'plant.fe_n': 123.0})  # not cached yet
+    ps, cs, ds, loop = PlantStage(scen), ControllerStage(scen), DetectorStage(scen), \
+        ClosedLoop(scen)
+    assert len(built) == 1
+    assert cs.config.design is ds.config.design is loop.config.design
+    for holder, cfg in ((ps, engine.PlantConfig), (cs, engine.ControllerConfig),
+                        (ds, engine.DetectorStageConfig)):
+        assert isinstance(holder.config, cfg) and isinstance(holder.memory, tuple)
+    assert ds.config.isolation.m == cs.config.design.m

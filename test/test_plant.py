@@ -6,8 +6,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from hydro_ftc.core.params import load_scenario, with_overrides
-from hydro_ftc.core.plant import (M3PS_TO_LPM, Plant, fault_profile, leakage_flow_m3ps,
-                             stribeck_friction_n, valve_flows_m3ps)
+from hydro_ftc.core.engine import PlantStage
+from hydro_ftc.core.plant import (M3PS_TO_LPM, fault_profile, leakage_flow_m3ps,
+                                  stribeck_friction_n, valve_flows_m3ps)
 from hydro_ftc.core.params import FaultParams
 
 
@@ -66,10 +67,10 @@ def test_stribeck_friction_standard_form():
        st.sampled_from([0.0, 1.2e-8, 4.5e-7]))
 def test_pressures_and_position_stay_admissible(inputs, valve, ct):
     s = load_scenario(overrides={'plant.valve_model': valve, 'fault.ct': ct, 'fault.t_f_s': 0.0})
-    plant = Plant(s.plant, s.fault)
+    plant = PlantStage(s)
     for u in inputs:
         for _ in range(20):  # bang-bang inputs held 20 ms
-            plant.step(u, 1e-3)
+            plant.apply(u)
             y, v, p1, p2, _, _ = plant.x
             assert s.plant.pr_pa <= p1 <= s.plant.ps_pa
             assert s.plant.pr_pa <= p2 <= s.plant.ps_pa
@@ -80,10 +81,10 @@ def test_pressures_and_position_stay_admissible(inputs, valve, ct):
 def test_single_rod_geometry_is_supported():
     s = load_scenario(overrides={'plant.a2_m2': 0.96e-4, 'plant.p2_0_pa': 7.0e6,
                                  'plant.p1_0_pa': 3.5e6})
-    plant = Plant(s.plant, s.fault)
+    plant = PlantStage(s)
     # A1 P1 = A2 P2: no net force, at rest
-    assert plant.acceleration_mps2() == pytest.approx(0.0, abs=1e-9)
-    plant.step(2.0, 1e-3)
+    assert plant.sample(0)[0].a_mps2 == pytest.approx(0.0, abs=1e-9)
+    plant.apply(2.0)
     assert plant.x[1] > 0.0  # positive input extends the rod
 
 
@@ -93,9 +94,9 @@ def test_rk4_substeps_converge():
     finals = {}
     for n in (2, 8, 32):
         s = with_overrides(base, {'plant.substeps': n})
-        plant = Plant(s.plant, s.fault)
+        plant = PlantStage(s)
         for k in range(200):
-            plant.step(3.0 * math.sin(2 * math.pi * k / 100), 1e-3)
+            plant.apply(3.0 * math.sin(2 * math.pi * k / 100))
         finals[n] = np.array(plant.x[:4])
     scale = np.array([1e-3, 1e-2, 1e4, 1e4])
     assert np.all(np.abs(finals[8] - finals[32]) / scale < 1e-3)

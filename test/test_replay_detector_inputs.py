@@ -51,7 +51,7 @@ def recording(scenarios_dir, tmp_path_factory):
     out = {f: np.zeros(len(k)) for f in OUTPUTS}
     for i in np.flatnonzero(~gap & ~unseen):
         if k[i] == CLEAR_AT:
-            stage.detector.clear()
+            stage.clear()
         rec = stage.update(STATE_RECORD.record(*[trace[f][i] for f in STATE_RECORD.fields]))
         for f in OUTPUTS:
             out[f][i] = getattr(rec, f)

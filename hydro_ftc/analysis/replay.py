@@ -106,7 +106,7 @@ class DetectorReplay:
 
     @property
     def transitions(self) -> list:
-        return self.stage.detector.transitions
+        return self.stage.transitions
 
     def run(self, trace: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Outputs over the rows of ``trace`` (dict of arrays, in sample order)."""
@@ -177,11 +177,11 @@ def detect(stage: DetectorStage, trace: Mapping[str, np.ndarray], clears: Any = 
     repairs = np.zeros(n, bool) if repairs is None else repairs
     for i, values in enumerate(zip(*cols)):
         if clears[i]:
-            stage.detector.clear()
+            stage.clear()
         state = make(*values)
         if repairs[i] and stage.last_k >= 0 and not outside_envelope(
                 int(state.sample), stage.last_k, state.held_command_sample)[0]:
-            stage.detector.repair(state.t_s)
+            stage.repair(state.t_s)
         rec = stage.update(state)
         out['v3'][i], out['vr'][i], out['i_m'][i] = rec.v3, rec.vr, rec.i_m
         out['residual'][i], out['raw_violation'][i] = rec.residual, rec.raw_violation

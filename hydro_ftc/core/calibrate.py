@@ -64,18 +64,17 @@ class Margins:
 
 
 def detector_margins(trace: Mapping[str, np.ndarray], scenario: Any) -> Margins:
-    """One pass of the detector (:class:`hydro_ftc.core.detector.Detector`, the envelope rule
-    :func:`hydro_ftc.core.engine.outside_envelope`) over the recorded states of ``trace``
-    (sample order; fields ``sample``, ``t_s``, ``y_m``, ``v_mps``, ``p1_pa``, ``p2_pa``,
-    ``held_command_sample``)."""
-    from .controller import DesignModel
-    from .detector import Detector
-    from .engine import cached_trajectory, outside_envelope
-    from .trajectory import make_trajectory
+    """One pass of the detector's step (:func:`hydro_ftc.core.detector.detector_update`, the
+    envelope rule :func:`hydro_ftc.core.engine.outside_envelope`) over the recorded states of
+    ``trace`` (sample order; fields ``sample``, ``t_s``, ``y_m``, ``v_mps``, ``p1_pa``,
+    ``p2_pa``, ``held_command_sample``)."""
+    from .controller import MeasuredState
+    from .detector import detector_update, initial_detector_state
+    from .engine import outside_envelope, shared_loop_config
+    from .trajectory import reference
     T = scenario.sim.control_period_s
-    traj = cached_trajectory(make_trajectory(scenario.trajectory))
-    det = Detector(DesignModel.for_scenario(scenario), scenario.design, scenario.detector,
-                   traj, T)
+    cfg = shared_loop_config(scenario)
+    dm, dcfg, memory = cfg.design, cfg.detector, initial_detector_state(0.0)
     n = len(trace['t_s'])
     v3, vr = np.empty(n), np.empty(n)
     restart, nd, im = np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, bool)
@@ -84,12 +83,13 @@ def detector_margins(trace: Mapping[str, np.ndarray], scenario: Any) -> Margins:
         'sample', 't_s', 'y_m', 'v_mps', 'p1_pa', 'p2_pa', 'held_command_sample')]
     for i, (k, t, y, v, p1, p2, held) in enumerate(zip(*cols)):
         outside, _ = outside_envelope(int(k), last, held)
-        out = det.update(t, y, v, p1, p2, outside)
+        out, memory = detector_update(dm, dcfg, memory, reference(cfg.trajectory, t), t,
+                                      MeasuredState(y, v, 0.0, p1, p2), outside)
         last = int(k)
         v3[i], vr[i], restart[i], nd[i], im[i] = out.v3, out.vr, outside, out.no_decision, \
             out.i_m
     return Margins(np.asarray(trace['t_s'], dtype=float), v3, vr, restart, nd, im,
-                   det.config.lam, scenario.design.eps2, scenario.design.eps3, T)
+                   dcfg.lam, scenario.design.eps2, scenario.design.eps3, T)
 
 
 def vr_of(m: Margins, eps: float) -> np.ndarray:

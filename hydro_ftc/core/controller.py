@@ -6,15 +6,18 @@ the plant: the simulated plant has a valve with dynamics (10), Stribeck friction
 input saturation; that mismatch is part of the experiment.
 
 * :func:`backstepping_errors` - z1, z2, z3 of (24), (26) (shared with the detector).
-* :class:`Controller` - the control law (34)-(36) with the adaptation law (47) and the
-  discontinuous projection (22).
+* :func:`control_law` - the control law (34)-(36) with the adaptation law (47) and the
+  discontinuous projection (22), one sample: ``(ControlOutput, ControllerMemory)`` from the
+  measured state, the reference and I_m(k-1). The stage around it (the finite-command guard,
+  the records) is :func:`hydro_ftc.core.engine.controller_step`, held for a node by
+  :class:`hydro_ftc.core.engine.ControllerStage`.
 No ROS import.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Callable, NamedTuple, Optional, Protocol, Tuple
+from typing import TYPE_CHECKING, NamedTuple, Optional, Protocol, Tuple
 
 from .plant import M3PS_TO_LPM
 
@@ -180,34 +183,6 @@ class ControllerMemory(NamedTuple):
 
     theta_hat: float     # estimate of C_t (47) for the next sample
     non_finite: int = 0  # samples whose law gave a non-finite u or theta_hat (0 V commanded)
-
-
-class Controller:
-    """NRC / FTC of eqs (24)-(36) and (47).
-
-    ``compute`` is called once per sample k with the measured state of sample k and the fault
-    flag I_m of sample k-1; it returns u_k and advances theta_hat with one explicit Euler step
-    of (47) over the sample period (projection (22), clamped to [theta_min, theta_max]).
-    """
-
-    def __init__(self, dm: DesignModel, trajectory: Callable[[float], Reference],
-                 period_s: float, theta_hat0: float = 0.0) -> None:
-        self.dm = dm
-        self.trajectory = trajectory
-        self.period_s = period_s
-        self.memory = ControllerMemory(theta_hat0)
-
-    @property
-    def theta_hat(self) -> float:
-        return self.memory.theta_hat
-
-    def compute(self, t_s: float, y: float, v: float, a: float, p1: float, p2: float,
-                flag_prev: bool) -> ControlOutput:
-        """Control law (34) at sample time ``t_s``; ``a`` is the measured acceleration."""
-        out, self.memory = control_law(self.dm, self.trajectory(t_s),
-                                       MeasuredState(y, v, a, p1, p2), self.memory,
-                                       flag_prev, self.period_s)
-        return out
 
 
 class MeasuredState(NamedTuple):

@@ -7,8 +7,9 @@ parameters - not the controller's internals: z2 and z3 come from the same
 Decision rule. (45) as written is instantaneous. The paper defines a severe fault as a
 violation of (41) "for a period time" (Sec. 3.4); ``persistence_s`` makes that period
 explicit: I_m rises once V3 > Vr has held for at least ``persistence_s`` without a break
-(0 = the instantaneous test (45)). With ``latch`` I_m stays 1 until :meth:`Detector.clear`
-(the FTC then keeps adapting); without it I_m follows the persistent violation.
+(0 = the instantaneous test (45)). With ``latch`` I_m stays 1 until acknowledged
+(:meth:`hydro_ftc.core.engine.DetectorStage.clear`; the FTC then keeps adapting); without it
+I_m follows the persistent violation.
 
 No decision. The bound (42) holds for the closed loop of the design: the law's command of
 every sample held over the next period. A sample whose preceding period was outside that
@@ -21,25 +22,26 @@ Every sample outside the envelope restarts the hold-off, so it ends only once th
 run ``gap_holdoff_s`` inside its envelope - however long a stall or an overload lasts.
 
 Acknowledge and repair (the paper has neither: its I_m of (45) never falls once the fault is
-there). :meth:`Detector.clear` *acknowledges*: I_m := 0, nothing else - the bound (42) goes on, so
-while V3 > Vr holds I_m rises again at once. :func:`repaired_memory` is the detector's part of a
-*repair* (the leak removed, :meth:`hydro_ftc.core.engine.ClosedLoop.repair`): I_m := 0 and the
-bound restarted at the next sample from the state there (t0 := t_k, V3(0) := V3(t_k), so
-Vr(t_k) = V3(t_k)) with the hold-off of a gap - the same restart as "no decision", for the same
-reason: the loop was changed from outside (plant, law and detector by three calls, milliseconds
-apart in a live graph), and Theorem 5 holds from any initial time.
+there). An *acknowledgement* (:meth:`hydro_ftc.core.engine.DetectorStage.clear`) is I_m := 0,
+nothing else - the bound (42) goes on, so while V3 > Vr holds I_m rises again at once.
+:func:`repaired_memory` is the detector's part of a *repair* (the leak removed,
+:meth:`hydro_ftc.core.engine.ClosedLoop.repair`): I_m := 0 and the bound restarted at the next
+sample from the state there (t0 := t_k, V3(0) := V3(t_k), so Vr(t_k) = V3(t_k)) with the
+hold-off of a gap - the same restart as "no decision", for the same reason: the loop was changed
+from outside (plant, law and detector by three calls, milliseconds apart in a live graph), and
+Theorem 5 holds from any initial time.
 No ROS import.
 """
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any, Callable, List, NamedTuple, Tuple
+from typing import TYPE_CHECKING, NamedTuple, Tuple
 
 if TYPE_CHECKING:
     from .controller import DesignModel, MeasuredFields, Reference
     from .params import DesignParams, DetectorParams
 
-from .controller import MeasuredState, backstepping_errors, lyapunov_v3
+from .controller import backstepping_errors, lyapunov_v3
 
 
 def decay_rate(design: DesignParams, m_kg: float) -> float:
@@ -93,65 +95,6 @@ class DetectorOutput(NamedTuple):
     residual: float      # r (46): V3 while I_m = 1, else 0
     raw_violation: bool  # V3 > Vr at this sample (the bare test (45))
     no_decision: bool    # outside the envelope or inside the hold-off after it (I_m held)
-
-
-class Detector:
-    """Evaluates (39), (42), (45), (46) once per sample from the measured state."""
-
-    def __init__(self, dm: DesignModel, design: DesignParams, detector_params: DetectorParams,
-                 trajectory: Callable[[float], Reference], period_s: float,
-                 t0_s: float = 0.0) -> None:
-        self.dm = dm
-        self.trajectory = trajectory
-        self.config = detector_config(dm, design, detector_params, period_s)
-        self.memory = initial_detector_state(t0_s)
-        self.gaps = 0         # samples outside the envelope (each restarts the bound)
-        self.transitions: List[Tuple[float, bool]] = []  # (t_s, new I_m)
-
-    def _set(self, **changes: Any) -> None:
-        self.config = self.config._replace(**changes)
-
-    persistence_s = property(lambda self: self.config.persistence_s,
-                             lambda self, x: self._set(persistence_s=float(x)))
-    latch = property(lambda self: self.config.latch, lambda self, x: self._set(latch=bool(x)))
-    gap_holdoff_s = property(lambda self: self.config.gap_holdoff_s,
-                             lambda self, x: self._set(gap_holdoff_s=float(x)))
-
-    @property
-    def flag(self) -> bool:
-        return self.memory.flag
-
-    def clear(self) -> None:
-        """Acknowledge: clear a latched alarm (I_m := 0, persistence count reset); the bound
-        (42) goes on."""
-        self.memory = self.memory._replace(flag=False, violation_samples=0)
-
-    def repair(self, t_next_s: float) -> None:
-        """The detector's part of a repair before the sample at ``t_next_s``
-        (:func:`repaired_memory`)."""
-        self.memory = repaired_memory(self.config, t_next_s)
-
-    def record(self, t_s: float, out: DetectorOutput, was: bool,
-               outside_envelope: bool) -> DetectorOutput:
-        """Book-keeping of one output: transitions of I_m, samples outside the envelope."""
-        if outside_envelope:
-            self.gaps += 1
-        if out.i_m != was:
-            self.transitions.append((t_s, out.i_m))
-        return out
-
-    def update(self, t_s: float, y: float, v: float, p1: float, p2: float,
-               outside_envelope: bool = False) -> DetectorOutput:
-        """Detector output for the measured state of the sample at ``t_s``.
-
-        ``outside_envelope``: the period before this sample was outside the loop's design
-        envelope (see the module docstring).
-        """
-        was = self.memory.flag
-        out, self.memory = detector_update(self.dm, self.config, self.memory,
-                                           self.trajectory(t_s), t_s,
-                                           MeasuredState(y, v, 0.0, p1, p2), outside_envelope)
-        return self.record(t_s, out, was, outside_envelope)
 
 
 def initial_detector_state(t0_s: float = 0.0) -> DetectorMemory:

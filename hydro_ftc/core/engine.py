@@ -41,24 +41,25 @@ from __future__ import annotations
 
 import math
 from dataclasses import fields as dataclass_fields, replace
+from functools import lru_cache, partial
 from typing import (TYPE_CHECKING, Any, Callable, Dict, Iterator, List, NamedTuple, Optional,
                     Sequence, Tuple)
 
 import numpy as np
 
 from . import topics
-from .controller import Controller, ControllerMemory, DesignModel, control_law
-from .detector import (Detector, DetectorConfig, DetectorMemory, detector_update,
+from .controller import ControllerMemory, DesignModel, control_law
+from .detector import (DetectorConfig, DetectorMemory, detector_config, detector_update,
                        initial_detector_state, repaired_memory)
 from .params import FaultParams, Scenario
 from .isolation import (IsolationModel, adaptation_flag, initial_isolation_state,
-                        isolation_update, model_for_scenario)
-from .plant import (M3PS_TO_LPM, Plant, derivative, external_leak_flows_m3ps, fault_active,
+                        isolation_update, model_for_design)
+from .plant import (M3PS_TO_LPM, derivative, external_leak_flows_m3ps, fault_active,
                     fault_eta, fault_leak_flow_m3ps, leakage_flow_m3ps, pressure_bias_pa,
                     rk4_step, saturate)
 from .sensors import (NOISE_CHANNELS, EstimatorState, initial_estimator_state, measure,
                       sensors_enabled)
-from .trajectory import Reference, make_trajectory, reference
+from .trajectory import Reference, reference
 
 if TYPE_CHECKING:
     from .params import PlantParams, SensorParams, TrajectoryParams
@@ -213,7 +214,7 @@ class CommandWatchdog:
                 self.active = tripped = True
                 self.trips += 1
                 self.stall_trips += stalled
-                self.failsafe.trip(stage.plant.x[0])
+                self.failsafe.trip(stage.x[0])
             self.apply_period(stage, u_held_v, command_sample)
             self.unanswered += 1
         return tripped
@@ -222,7 +223,7 @@ class CommandWatchdog:
         """Integrate one period of ``stage``: the fail-safe command while it is active, else the
         held command (of sample ``command_sample``)."""
         if self.active:
-            x = stage.plant.x
+            x = stage.x
             stage.apply(self.failsafe.command_v(x[0], x[1]), failsafe=True)
             self.samples += 1
         else:
@@ -386,14 +387,22 @@ class SampleRecords(NamedTuple):
 
 
 def loop_config(scenario: Scenario) -> LoopConfig:
-    """The :class:`LoopConfig` of ``scenario``."""
-    from .detector import detector_config
+    """The :class:`LoopConfig` of ``scenario``: where the design model (13)-(19) of a run is
+    built (once; the detector's constants and the isolation's are derived from that object)."""
     dm = DesignModel.for_scenario(scenario)
     T = scenario.sim.control_period_s
     return LoopConfig(scenario.plant, scenario.fault, dm,
                       detector_config(dm, scenario.design, scenario.detector, T),
                       scenario.trajectory, scenario.sensor, sensors_enabled(scenario.sensor), T,
-                      model_for_scenario(scenario))
+                      model_for_design(dm, scenario))
+
+
+@lru_cache(maxsize=4)
+def shared_loop_config(scenario: Scenario) -> LoopConfig:
+    """:func:`loop_config` of ``scenario``, built once per process and scenario (the stage
+    holders of one run share it: three nodes composed in one process, the closed loop of
+    ``simulate()``, build one design model; the configs are immutable)."""
+    return loop_config(scenario)
 
 
 def initial_loop_state(p: PlantParams) -> LoopState:
@@ -431,10 +440,90 @@ def trace_row(records: SampleRecords) -> Tuple[float, ...]:
             + records[4][2:])
 
 
-# --- the three stages (one per node) --------------------------------------------------------
+# --- the three stages: Config (built once), Memory, pure step, one holder each --------------
+class PlantConfig(NamedTuple):
+    """The plant stage's constants (:func:`stage_configs`); ``fault`` is replaced by a live
+    change (:meth:`PlantStage.set_fault`) from the next integration step."""
+
+    plant: PlantParams
+    fault: FaultParams
+    sensors: SensorParams
+    sensors_on: bool
+    period_s: float
+
+
+class PlantMemory(NamedTuple):
+    """What the plant stage carries from one sample to the next."""
+
+    x: State                     # (y, v, P1, P2, x_v, x_v') at t_k
+    u_applied_v: float           # the (saturated) input held over the preceding period
+    held_command_sample: float   # its command's sample (-1: none - k = 0 or the fail-safe)
+    failsafe: bool               # that input was the watchdog's fail-safe command
+    estimator: EstimatorState    # velocity estimator (sensors) after the latest measurement
+
+
+class ControllerConfig(NamedTuple):
+    """The controller stage's constants: the design model (13)-(19) with the gains of
+    (29), (35), the reference (Sec. 4) and the control period."""
+
+    design: DesignModel
+    trajectory: TrajectoryParams
+    period_s: float
+
+
+class DetectorStageConfig(NamedTuple):
+    """The detector stage's constants: the design model (V3 (39)), the bound and decision rule
+    (42), (45) (``detector`` may change live: a new config from the next sample), the isolation
+    constants and the reference."""
+
+    design: DesignModel
+    detector: DetectorConfig
+    isolation: IsolationModel
+    trajectory: TrajectoryParams
+
+
+def stage_configs(cfg: LoopConfig) -> Tuple[PlantConfig, ControllerConfig, DetectorStageConfig]:
+    """The three stages' configs of one closed loop (the same design model object in both
+    controller and detector: built once, by :func:`loop_config`)."""
+    return (PlantConfig(cfg.plant, cfg.fault, cfg.sensors, cfg.sensors_on, cfg.period_s),
+            ControllerConfig(cfg.design, cfg.trajectory, cfg.period_s),
+            DetectorStageConfig(cfg.design, cfg.detector, cfg.isolation, cfg.trajectory))
+
+
+def initial_plant_memory(p: PlantParams) -> PlantMemory:
+    """The plant stage before sample 0: the plant's initial state, no input held yet."""
+    return PlantMemory((p.y0_m, p.v0_mps, p.p1_0_pa, p.p2_0_pa, 0.0, 0.0), 0.0, -1.0, False,
+                       initial_estimator_state())
+
+
+class SensorNoise:
+    """The measurement noise of a run: 5 standard normals per sample (sensor.seed, PCG64,
+    drawn in blocks of 1000 rows; the same stream as the compiled core's noise array)."""
+
+    def __init__(self, seed: int) -> None:
+        self.rng = np.random.Generator(np.random.PCG64(seed))
+        self._block = np.empty((0, NOISE_CHANNELS))
+        self._i = 0
+
+    def next(self) -> Tuple[float, ...]:
+        """The normals of the next sample."""
+        if self._i >= len(self._block):
+            self._block = self.rng.standard_normal((1000, NOISE_CHANNELS))
+            self._i = 0
+        row = self._block[self._i]
+        self._i += 1
+        return tuple(row.tolist())
+
+
+def _config_of(scenario: Scenario, config: Optional[LoopConfig]) -> LoopConfig:
+    return config if config is not None else shared_loop_config(scenario)
+
+
 class PlantStage:
-    """The plant's side of the loop: measurement and truth of sample k, ZOH integration, the
-    fault in force and its live changes.
+    """The plant stage's holder (the plant node's): :class:`PlantConfig`, :class:`PlantMemory`
+    and the pure steps :func:`plant_sample` (measurement and truth of sample k) and
+    :func:`~hydro_ftc.core.plant.rk4_step` (ZOH integration to k+1), the fault in force and its
+    live changes.
 
     Onset rule of a live change (:meth:`set_fault`): if the change gives ``t_f_s``, that is the
     onset. Otherwise, a change of C_t or mu while no fault is active (C_t was 0, or the onset
@@ -442,74 +531,227 @@ class PlantStage:
     profile eta (12) is 0 at t_k and grows over the next period - exactly what
     :func:`~hydro_ftc.core.simulator.simulate` gives with ``fault.t_f_s = t_k``. A change of C_t or
     mu while the fault is active keeps its onset (eta goes on); C_t = 0 ends the fault.
+    ``config``: the run's :class:`LoopConfig` (default :func:`shared_loop_config`).
     """
 
-    def __init__(self, scenario: Scenario) -> None:
-        self.period_s = scenario.sim.control_period_s
-        self.plant = Plant(scenario.plant, scenario.fault)
+    def __init__(self, scenario: Scenario, config: Optional[LoopConfig] = None) -> None:
+        self.config = stage_configs(_config_of(scenario, config))[0]
+        self.period_s = self.config.period_s
+        self.memory = initial_plant_memory(scenario.plant)
         self.k = 0
-        self.failsafe = False  # the input held over the last period was the fail-safe's
-        self.held_command_sample = -1  # the command held over the last period (-1: none)
-        self.sensors = scenario.sensor
-        self.sensors_on = sensors_enabled(scenario.sensor)
-        self.rng = np.random.Generator(np.random.PCG64(scenario.sensor.seed))
-        self._est_before = self.estimator = initial_estimator_state()
-        self._noise = np.empty((0, NOISE_CHANNELS))
-        self._noise_i = 0
-        self._row: Optional[List[float]] = None  # the normals of sample measured_k
+        self.noise = SensorNoise(scenario.sensor.seed)
+        self._row: Tuple[float, ...] = (0.0,) * NOISE_CHANNELS  # the normals of measured_k
+        self._est_before = self.memory.estimator  # the estimator before measured_k
         self.measured_k = -1  # the last sample measured (the noise of each sample drawn once)
-
-    def _normals(self) -> List[float]:
-        """The 5 standard normals of the next sample (drawn in blocks; same stream)."""
-        if self._noise_i >= len(self._noise):
-            self._noise = self.rng.standard_normal((1000, NOISE_CHANNELS))
-            self._noise_i = 0
-        row = self._noise[self._noise_i]
-        self._noise_i += 1
-        return row.tolist()
 
     @property
     def fault(self) -> FaultParams:
-        return self.plant.fault
+        """The fault in force."""
+        return self.config.fault
+
+    @property
+    def x(self) -> State:
+        """The plant state at t_k."""
+        return self.memory.x
+
+    @property
+    def failsafe(self) -> bool:
+        """The input held over the last period was the fail-safe's."""
+        return self.memory.failsafe
+
+    @property
+    def held_command_sample(self) -> float:
+        """The sample of the command held over the last period (-1: none)."""
+        return self.memory.held_command_sample
 
     def sample(self, k: int) -> Tuple[StateRecord, PlantTruthRecord]:
         """(state record, truth record) of sample ``k`` (the plant must be at t_k)."""
-        plant = self.plant
-        plant.t_s = k * self.period_s  # exact sample time, no drift from repeated addition
+        cfg, mem = self.config, self.memory
         self.k = k
-        if self.sensors_on and k != self.measured_k:
+        if cfg.sensors_on and k != self.measured_k:
             while self.measured_k + 1 < k:  # skipped samples (realtime): row k is sample k
-                self._normals()
+                self.noise.next()
                 self.measured_k += 1
             self.measured_k = k
-            self._row = self._normals()
-            self._est_before = self.estimator
-        # _row is None only while the sensors are off, and plant_sample reads noise only when on
-        state, truth, est = plant_sample(
-            plant.params, plant.fault, self.sensors, self.sensors_on, self.period_s, k, plant.x,
-            plant.u_applied_v, float(self.held_command_sample), self.failsafe,
-            self._row, self._est_before)  # type: ignore[arg-type]
-        self.estimator = est
+            self._row = self.noise.next()
+            self._est_before = mem.estimator
+        state, truth, est = plant_sample(cfg.plant, cfg.fault, cfg.sensors, cfg.sensors_on,
+                                         cfg.period_s, k, mem.x, mem.u_applied_v,
+                                         mem.held_command_sample, mem.failsafe, self._row,
+                                         self._est_before)
+        self.memory = mem._replace(estimator=est)
         return state, truth
 
     def apply(self, u_v: float, failsafe: bool = False, command_sample: int = -1) -> None:
-        """Hold ``u_v`` (the command of sample ``command_sample``; -1 with ``failsafe``) over
-        [t_k, t_k+1) and integrate to the next sample."""
-        plant = self.plant
-        plant.t_s = self.k * self.period_s
-        plant.step(u_v, self.period_s)
-        self.failsafe = failsafe
-        self.held_command_sample = -1 if failsafe else command_sample
+        """Hold ``u_v`` (saturated; the command of sample ``command_sample``; -1 with
+        ``failsafe``) over [t_k, t_k+1) and integrate to the next sample."""
+        cfg, mem = self.config, self.memory
+        u = saturate(u_v, cfg.plant.u_max_v)
+        x = rk4_step(self.k * cfg.period_s, mem.x, u, cfg.period_s, cfg.plant, cfg.fault)
+        self.memory = mem._replace(x=x, u_applied_v=u, failsafe=failsafe,
+                                   held_command_sample=-1.0 if failsafe
+                                   else float(command_sample))
         self.k += 1
 
     def set_fault(self, ct: Optional[float] = None, mu: Optional[float] = None,
                   t_f_s: Optional[float] = None, **classes: Optional[float]) -> FaultParams:
         """Change the fault from the next integration step (onset rule above); the new fault.
         ``classes``: the other fault classes by field name (:data:`FAULT_CLASS_FIELDS`)."""
-        fault = live_fault_change(self.plant.fault, self.k * self.period_s, ct, mu, t_f_s,
+        fault = live_fault_change(self.config.fault, self.k * self.period_s, ct, mu, t_f_s,
                                   **classes)
-        self.plant.set_fault(fault)
+        self.config = self.config._replace(fault=fault)
         return fault
+
+
+class ControllerStage:
+    """The controller stage's holder (the controller node's): :class:`ControllerConfig`,
+    :class:`~hydro_ftc.core.controller.ControllerMemory` and the pure step
+    :func:`controller_step` - u_k and its status from x_k and I_m(k-1) (34), (47).
+    ``config``: the run's :class:`LoopConfig` (default :func:`shared_loop_config`)."""
+
+    def __init__(self, scenario: Scenario, config: Optional[LoopConfig] = None) -> None:
+        self.config = stage_configs(_config_of(scenario, config))[1]
+        self.period_s = self.config.period_s
+        self.trajectory = cached_trajectory(partial(reference, self.config.trajectory))
+        self.memory = ControllerMemory(THETA_HAT0, 0)
+
+    @property
+    def controller(self) -> ControllerStage:
+        """This stage (the name hydro_ftc/ros/ reads ``dm`` and ``theta_hat`` by)."""
+        return self
+
+    @property
+    def dm(self) -> DesignModel:
+        """The design model (13)-(19)."""
+        return self.config.design
+
+    @property
+    def theta_hat(self) -> float:
+        """The estimate of C_t (47) the next sample uses."""
+        return self.memory.theta_hat
+
+    @property
+    def non_finite(self) -> int:
+        """Samples whose law gave a non-finite output (0 V commanded instead)."""
+        return self.memory.non_finite
+
+    def reset_adaptation(self) -> float:
+        """A repair's part in the controller: theta_hat := :data:`THETA_HAT0` from the next
+        sample (the leak it compensated is gone; kept, it would be a fault of its own: the law
+        would drive the valve against a leak that no longer exists). Returns the theta_hat it
+        replaced."""
+        old = self.memory.theta_hat
+        self.memory = self.memory._replace(theta_hat=THETA_HAT0)
+        return old
+
+    def compute(self, state: StateRecord,
+                flag_prev: bool) -> Tuple[CommandRecord, ControllerStatusRecord]:
+        """(command record, controller-status record) for the state record of sample k."""
+        command, status, self.memory = controller_step(
+            self.config.design, self.trajectory(state.t_s), state, self.memory, flag_prev,
+            self.period_s)
+        return command, status
+
+
+class DetectorStage:
+    """The detector stage's holder (the detector node's and the replay's):
+    :class:`DetectorStageConfig`, :class:`DetectorStageMemory` and the pure step
+    :func:`detector_step` - V3, Vr, I_m, r of sample k from x_k (39), (42), (45), (46) - and
+    the one owner of "no decision": a sample outside the loop's design envelope
+    (:func:`outside_envelope`: a gap in the samples it received, the plant's fail-safe, a late
+    command - read from the state record) restarts the bound and holds I_m for
+    ``detector.gap_holdoff_s`` after the last such sample.
+    Book-keeping: ``transitions`` ((t_s, new I_m) of every change), ``gaps`` (gaps in the
+    received samples), ``outside`` (samples outside the envelope), ``missing``.
+    ``config``: the run's :class:`LoopConfig` (default :func:`shared_loop_config`).
+    """
+
+    def __init__(self, scenario: Scenario, config: Optional[LoopConfig] = None) -> None:
+        self.config = stage_configs(_config_of(scenario, config))[2]
+        self.trajectory = cached_trajectory(partial(reference, self.config.trajectory))
+        self.memory = initial_detector_stage_memory()
+        self.gaps = 0           # gaps in the received samples
+        self.outside = 0        # samples outside the envelope (each restarted the bound)
+        self.i_m = False        # I_m of the last sample
+        self.transitions: List[Tuple[float, bool]] = []  # (t_s, new I_m)
+
+    @property
+    def detector(self) -> DetectorStage:
+        """This stage (the name hydro_ftc/ros/ reads the detector's settings and
+        ``transitions`` by)."""
+        return self
+
+    def _set(self, **changes: Any) -> None:
+        self.config = self.config._replace(detector=self.config.detector._replace(**changes))
+
+    persistence_s = property(lambda self: self.config.detector.persistence_s,
+                             lambda self, x: self._set(persistence_s=float(x)),
+                             doc='The persistence of (45) (s); set: from the next sample.')
+    latch = property(lambda self: self.config.detector.latch,
+                     lambda self, x: self._set(latch=bool(x)),
+                     doc='I_m latched until :meth:`clear`; set: from the next sample.')
+    gap_holdoff_s = property(lambda self: self.config.detector.gap_holdoff_s,
+                             lambda self, x: self._set(gap_holdoff_s=float(x)),
+                             doc='No decision for this long after a sample outside the '
+                                 'envelope (s); set: from the next sample.')
+
+    @property
+    def last_k(self) -> int:
+        """The last sample seen (-1: none yet)."""
+        return self.memory.last_k
+
+    @property
+    def missing(self) -> int:
+        """Samples never received (the sum of the gaps)."""
+        return self.memory.missing
+
+    @property
+    def flag(self) -> bool:
+        """I_m as the next sample starts from (a :meth:`clear` shows here at once)."""
+        return self.memory.detector.flag
+
+    @property
+    def isolation_model(self) -> IsolationModel:
+        return self.config.isolation
+
+    @property
+    def isolation_state(self) -> np.ndarray:
+        return self.memory.isolation
+
+    def clear(self) -> None:
+        """Acknowledge (``/detector/clear``): I_m := 0, persistence count reset; the bound (42)
+        goes on."""
+        det = self.memory.detector._replace(flag=False, violation_samples=0)
+        self.memory = self.memory._replace(detector=det)
+
+    def repair(self, t_next_s: Optional[float] = None) -> bool:
+        """A repair's part in the detector, before the sample at ``t_next_s`` (default: the one
+        after the last seen): I_m := 0 and the bound (42) restarted from the state of that
+        sample, with the gap's hold-off (:func:`~hydro_ftc.core.detector.repaired_memory`; a
+        gap before it restarts it there, as any gap does). Returns I_m before."""
+        cfg = self.config.detector
+        was = self.memory.detector.flag
+        t = (self.last_k + 1) * cfg.period_s if t_next_s is None else t_next_s
+        self.memory = self.memory._replace(detector=repaired_memory(cfg, t))
+        return was
+
+    def update(self, state: StateRecord) -> DetectorStatusRecord:
+        """The detector-status record of the state record of sample k."""
+        cfg = self.config
+        was = self.i_m  # the last output (a clear in between shows as a fall at this sample)
+        missing = self.memory.missing
+        record, self.memory, outside = detector_step(cfg.design, cfg.detector, cfg.isolation,
+                                                     self.memory, self.trajectory(state.t_s),
+                                                     state)
+        if self.memory.missing > missing:
+            self.gaps += 1
+        if outside:
+            self.outside += 1
+        flag = record.i_m > 0.5
+        if flag != was:
+            self.transitions.append((state.t_s, flag))
+        self.i_m = flag
+        return record
 
 
 def live_fault_change(old: FaultParams, now_s: float, ct: Optional[float] = None,
@@ -538,93 +780,6 @@ def live_fault_change(old: FaultParams, now_s: float, ct: Optional[float] = None
     else:
         onset = old.t_f_s
     return replace(candidate, t_f_s=onset)
-
-
-class ControllerStage:
-    """The controller's side: u_k and its status from x_k and I_m(k-1) (34), (47)
-    (:func:`controller_step`)."""
-
-    def __init__(self, scenario: Scenario,
-                 trajectory: Optional[Callable[[float], Reference]] = None) -> None:
-        self.period_s = scenario.sim.control_period_s
-        self.trajectory = trajectory or cached_trajectory(make_trajectory(scenario.trajectory))
-        self.controller = Controller(DesignModel.for_scenario(scenario),
-                                     self.trajectory, self.period_s, THETA_HAT0)
-
-    def reset_adaptation(self) -> float:
-        """A repair's part in the controller: theta_hat := :data:`THETA_HAT0` from the next
-        sample (the leak it compensated is gone; kept, it would be a fault of its own: the law
-        would drive the valve against a leak that no longer exists). Returns the theta_hat it
-        replaced."""
-        ctl = self.controller
-        old = ctl.memory.theta_hat
-        ctl.memory = ctl.memory._replace(theta_hat=THETA_HAT0)
-        return old
-
-    @property
-    def non_finite(self) -> int:
-        """Samples whose law gave a non-finite output (0 V commanded instead)."""
-        return self.controller.memory.non_finite
-
-    def compute(self, state: StateRecord,
-                flag_prev: bool) -> Tuple[CommandRecord, ControllerStatusRecord]:
-        """(command record, controller-status record) for the state record of sample k."""
-        ctl = self.controller
-        command, status, ctl.memory = controller_step(ctl.dm, ctl.trajectory(state.t_s), state,
-                                                      ctl.memory, flag_prev, self.period_s)
-        return command, status
-
-
-class DetectorStage:
-    """The detector's side: V3, Vr, I_m, r of sample k from x_k (39), (42), (45), (46)
-    (:func:`detector_step`), and the one owner of "no decision": a sample outside the loop's
-    design envelope (:func:`outside_envelope`: a gap in the samples it received, the plant's
-    fail-safe, a late command - read from the state record) restarts the bound and holds
-    I_m for ``detector.gap_holdoff_s`` after the last such sample.
-    """
-
-    def __init__(self, scenario: Scenario,
-                 trajectory: Optional[Callable[[float], Reference]] = None) -> None:
-        T = scenario.sim.control_period_s
-        self.trajectory = trajectory or cached_trajectory(make_trajectory(scenario.trajectory))
-        dm = DesignModel.for_scenario(scenario)
-        self.detector = Detector(dm, scenario.design, scenario.detector, self.trajectory, T)
-        self.last_k = -1
-        self.missing = 0        # samples never received (sum of the gaps)
-        self.gaps = 0           # gaps in the received samples
-        self.outside = 0        # samples outside the envelope (each restarted the bound)
-        self.i_m = False        # I_m of the last sample
-        self.isolation_model = model_for_scenario(scenario)
-        self.isolation_state = initial_isolation_state()
-
-    def repair(self) -> bool:
-        """A repair's part in the detector, before the next sample (the one after the last
-        seen): I_m := 0 and the bound (42) restarted from the state of that sample, with the
-        gap's hold-off (:func:`~hydro_ftc.core.detector.repaired_memory`; a gap before it
-        restarts it there, as any gap does). Returns I_m before."""
-        det = self.detector
-        was = det.flag
-        det.repair((self.last_k + 1) * det.config.period_s)
-        return was
-
-    def update(self, state: StateRecord) -> DetectorStatusRecord:
-        """The detector-status record of the state record of sample k."""
-        det = self.detector
-        was = self.i_m  # the last output (a clear in between shows as a fall at this sample)
-        memory = DetectorStageMemory(det.memory, self.last_k, self.missing,
-                                     self.isolation_state)
-        record, memory, outside = detector_step(det.dm, det.config, self.isolation_model,
-                                                memory, self.trajectory(state.t_s), state)
-        if memory.missing > self.missing:
-            self.gaps += 1
-        det.memory, self.last_k, self.missing, self.isolation_state = memory
-        if outside:
-            self.outside += 1
-        flag = record.i_m > 0.5
-        if flag != was:
-            det.transitions.append((state.t_s, flag))
-        self.i_m = flag
-        return record
 
 
 class LockstepInputs:
@@ -684,9 +839,9 @@ class ClosedLoop:
 
     def __init__(self, scenario: Scenario) -> None:
         self.scenario = scenario
-        self.config = loop_config(scenario)
+        self.config = shared_loop_config(scenario)
         self.state = initial_loop_state(scenario.plant)
-        self.noise = PlantStage(scenario) if self.config.sensors_on else None
+        self.noise = SensorNoise(scenario.sensor.seed) if self.config.sensors_on else None
         self._no_noise = (0.0,) * NOISE_CHANNELS
         self.k = 0
 
@@ -723,7 +878,7 @@ class ClosedLoop:
 
     def step(self) -> SampleRecords:
         """Sample k: measure, detect, control, hold u_k to k+1; the records of sample k."""
-        noise = self.noise._normals() if self.noise is not None else self._no_noise
+        noise = self.noise.next() if self.noise is not None else self._no_noise
         records, self.state = loop_step(self.config, self.state, self.k, noise)
         self.k += 1
         return records

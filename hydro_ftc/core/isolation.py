@@ -182,7 +182,14 @@ def model_for_scenario(scenario: Scenario,
     """:func:`make_model` of a :class:`~hydro_ftc.core.params.Scenario` with its
     ``isolation.*`` parameters (or ``params``)."""
     from .controller import DesignModel
-    return make_model(DesignModel.for_scenario(scenario), scenario.plant.ki_apv,
+    return model_for_design(DesignModel.for_scenario(scenario), scenario, params)
+
+
+def model_for_design(dm: DesignModel, scenario: Scenario,
+                     params: Optional[IsolationParams] = None) -> IsolationModel:
+    """:func:`model_for_scenario` from the design model ``dm`` already built for ``scenario``
+    (:func:`hydro_ftc.core.engine.loop_config`: one design model per run)."""
+    return make_model(dm, scenario.plant.ki_apv,
                       scenario.isolation if params is None else params,
                       scenario.sim.control_period_s, scenario.design.delta_d_n,
                       scenario.plant.orifice_reg_pa)

@@ -212,8 +212,8 @@ def derivative(t_s: float, x: State, u_v: float, p: PlantParams, fault: FaultPar
     plant fault classes of the module docstring (external leaks in (4), the supply drop and
     valve gain in (6), the friction scale in (2)-(3)).
 
-    ``u_v`` must already be saturated. This is the reference implementation; :class:`Plant`
-    integrates it (through the bound fast copy made by :func:`_make_rhs`).
+    ``u_v`` must already be saturated. This is the reference implementation; :func:`rk4_step`
+    integrates it.
     """
     y, v, p1, p2, xv, xvd = x
     if p.valve_model == VALVE_STATIC:
@@ -282,55 +282,3 @@ def rk4_step(t0_s: float, x: State, u: float, dt_s: float, p: PlantParams,
 def saturate(u_v: float, u_max_v: float) -> float:
     """Input saturation |u| <= u_max."""
     return u_max_v if u_v > u_max_v else (-u_max_v if u_v < -u_max_v else u_v)
-
-
-class Plant:
-    """The simulated actuator: holds state and time, integrates one control period per step.
-
-    >>> from hydro_ftc.core.params import load_scenario
-    >>> s = load_scenario()
-    >>> plant = Plant(s.plant, s.fault)
-    >>> plant.step(1.0, 1e-3); round(plant.t_s, 6)
-    0.001
-    """
-
-    def __init__(self, params: PlantParams, fault: FaultParams, t0_s: float = 0.0) -> None:
-        self.params = params
-        self.fault = fault
-        self.t_s = t0_s
-        self.x = (params.y0_m, params.v0_mps, params.p1_0_pa, params.p2_0_pa, 0.0, 0.0)
-        self.u_applied_v = 0.0
-
-    def set_fault(self, fault: FaultParams) -> None:
-        """Replace the fault parameters (takes effect from the next :meth:`step`)."""
-        self.fault = fault
-
-    def saturate(self, u_v: float) -> float:
-        """Input saturation |u| <= u_max."""
-        return saturate(u_v, self.params.u_max_v)
-
-    def step(self, u_v: float, dt_s: float) -> None:
-        """Hold ``u_v`` (saturated) over [t, t + dt] and integrate (:func:`rk4_step`)."""
-        u = self.saturate(u_v)
-        self.u_applied_v = u
-        self.x = rk4_step(self.t_s, self.x, u, dt_s, self.params, self.fault)
-        self.t_s = self.t_s + dt_s
-
-    def acceleration_mps2(self) -> float:
-        """Measured load acceleration at the current state, from eq (1) (m/s^2)."""
-        return derivative(self.t_s, self.x, self.u_applied_v, self.params, self.fault)[1]
-
-    def leak_flow_m3ps(self) -> float:
-        """Total internal leakage flow q_leak (11) at the current state (m^3/s)."""
-        return leakage_flow_m3ps(self.x[2], self.x[3], self.t_s, self.params, self.fault)
-
-    def external_leak_flows_m3ps(self) -> Tuple[float, float]:
-        """External leak flows (q_a, q_b) at the current state (m^3/s)."""
-        return external_leak_flows_m3ps(self.x[2], self.x[3], self.t_s, self.params, self.fault)
-
-    def measurement(self) -> Tuple[float, float, float, float, float, float]:
-        """``(y_m, v_mps, a_mps2, p1_pa, p2_pa, xv_a)``: the true state at time t (the
-        measurement model, :mod:`hydro_ftc.core.sensors`, and the pressure-sensor bias
-        faults, :func:`pressure_bias_pa`, are applied by the engine)."""
-        y, v, p1, p2, xv, _ = self.x
-        return y, v, self.acceleration_mps2(), p1, p2, xv
