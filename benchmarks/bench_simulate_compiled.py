@@ -3,7 +3,8 @@
 Each figure is measured in a fresh process (what a user's ``hydro-ftc simulate`` is), as CPU
 seconds of that process (``time.process_time``: import, set-up, compile or cache load, run):
 
-* ``python``: :func:`hydro_ftc.core.simulator.simulate` of the scenario;
+* ``python``: :func:`hydro_ftc.core.simulator.simulate` of the scenario with the Python steps
+  (``compiled=False``; its default is the compiled steps, ``engine.compiled_by_default``);
 * ``compiled, cold cache``: :func:`hydro_ftc.core.batch.simulate_compiled` with an empty numba
   cache (a temporary ``XDG_CACHE_HOME``): the first run after an install or a core change;
 * ``compiled, warm cache``: the same again with the cache the cold run wrote.
@@ -34,7 +35,7 @@ for controller in ('ftc', 'nrc'):   # what `hydro-ftc simulate` runs without --c
     r0 = time.process_time()
     if which == 'python':
         from hydro_ftc.core.simulator import simulate
-        simulate(sc)
+        simulate(sc, compiled=False)
     else:
         from hydro_ftc.core.batch import simulate_compiled
         simulate_compiled(sc)

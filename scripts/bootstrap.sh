@@ -76,6 +76,13 @@ print(f'bootstrap: compiling the simulation core with numba (~20-30 s once per c
 t0 = time.monotonic()
 # one sample of the default scenario: the one signature every run uses (all floats, arrays)
 batch.simulate_compiled(load_scenario(overrides={'sim.duration_s': 1e-3}))
+# the compiled stage steps of the nodes and simulate() (engine.step_functions): resolved when
+# a holder is built, so building each once puts their entry points in the cache
+from hydro_ftc.core import engine
+s = load_scenario()
+engine.ClosedLoop(s, compiled=True)
+engine.PlantStage(s, compiled=True), engine.ControllerStage(s, compiled=True)
+engine.DetectorStage(s, compiled=True)
 print(f'bootstrap: compiled core ready ({time.monotonic() - t0:.1f} s)', file=sys.stderr)
 with open(stamp, 'w') as f:
     f.write(f'{want}\n{where}\n')

@@ -40,9 +40,9 @@ def compiled_core(scenario):
 
 
 def reference_core(scenario):
-    """simulate(scenario): (trace, metrics) by the reference (Python) core."""
+    """simulate(scenario) with the Python steps: (trace, metrics) by the reference core."""
     from hydro_ftc.core.simulator import simulate
-    return simulate(scenario)
+    return simulate(scenario, compiled=False)
 
 
 # A long-run claim on both cores: ``@pytest.mark.parametrize('core', BOTH_CORES)``. The

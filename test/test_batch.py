@@ -1,6 +1,8 @@
 """The compiled batch core (hydro_ftc/core/batch.py) runs the same equations as the scalar core:
-every trace field and every metric equal to simulate() to 1e-9, across faults, sensors,
-mismatch, friction and trajectories; seeded noise is reproducible."""
+every trace field and every metric equal to simulate() with the Python steps to 1e-9, across
+faults, sensors, mismatch, friction and trajectories; seeded noise is reproducible. The
+compiled stage steps of the nodes (engine.step_functions) equal the Python ones to 1e-9 and
+the compiled simulate() exactly."""
 import math
 
 import numpy as np
@@ -8,8 +10,15 @@ import pytest
 
 from hydro_ftc.core.batch import simulate_batch, simulate_compiled
 from hydro_ftc.core.params import load_scenario
-from hydro_ftc.core.simulator import simulate
+from hydro_ftc.core import engine
+from hydro_ftc.core.simulator import simulate as simulate_either
 from hydro_ftc.core.trajectory import paper_trajectory
+
+
+def simulate(scenario):
+    """simulate() with the Python steps: the scalar reference of this file."""
+    return simulate_either(scenario, compiled=False)
+
 
 # The compiled core takes ~10-20 s to compile once per source version (numba's on-disk cache,
 # hydro_ftc.core.batch.cache_dir); after that a process starts it in ~1 s. The quick run has
@@ -195,3 +204,88 @@ def test_no_string_reaches_the_compiled_loop(scenarios_dir):
     assert cfg.trajectory.kind == codes['KIND_RAMP_HOLD'] == 1
     for module, name, key in batch.CHOICE_CONSTANTS:
         assert getattr(module, name) in SPECS[key].choices, name
+
+
+def graph_trace(scenario, compiled, repair_at=None):
+    """The trace of the three stage holders stepped as the lockstep graph steps the nodes
+    (plant sample -> detector -> controller on I_m(k-1) -> plant apply), with the repair's
+    three calls before sample ``repair_at``."""
+    from hydro_ftc.core.topics import TRACE_FIELDS
+    plant = engine.PlantStage(scenario, compiled=compiled)
+    ctl = engine.ControllerStage(scenario, compiled=compiled)
+    det = engine.DetectorStage(scenario, compiled=compiled)
+    flag, rows = False, []
+    for k in range(scenario.n_samples):
+        if k == repair_at:
+            plant.set_fault(ct=0.0)
+            ctl.reset_adaptation()
+            det.repair()
+        state, truth = plant.sample(k)
+        status = det.update(state)
+        command, ctl_status = ctl.compute(state, flag)
+        flag = engine.adaptation_flag(status.i_m > 0.5, int(status.fault_class),
+                                      ctl.dm.adapt_isolated)
+        plant.apply(command.u_v, command_sample=k)
+        rows.append(engine.trace_row(engine.SampleRecords(state, command, ctl_status, status,
+                                                          truth)))
+    rows = np.array(rows)
+    return {name: rows[:, i] for i, name in enumerate(TRACE_FIELDS)}
+
+
+def loop_trace(scenario, compiled, repair_at=None):
+    from hydro_ftc.core.topics import TRACE_FIELDS
+    loop = engine.ClosedLoop(scenario, compiled=compiled)
+    rows = []
+    for k in range(scenario.n_samples):
+        if k == repair_at:
+            loop.repair()
+        rows.append(engine.trace_row(loop.step()))
+    rows = np.array(rows)
+    return {name: rows[:, i] for i, name in enumerate(TRACE_FIELDS)}
+
+
+@pytest.mark.parametrize('name, overrides, repair_at', [
+    ('case1.yaml', dict(NOISY, **{'sim.duration_s': 0.4, 'fault.t_f_s': 0.1, 'fault.mu': 50.0,
+                                  'fault.ct': 4.5e-6, 'sensor.velocity': 'estimated',
+                                  'detector.persistence_s': 0.0}), 300),
+    ('case2.yaml', {'sim.duration_s': 0.8, 'fault.t_f_s': 0.3}, None)], ids=['case1', 'case2'])
+def test_compiled_stage_steps_equal_the_python_ones_and_the_compiled_loop_exactly(
+        scenarios_dir, name, overrides, repair_at):
+    """Issue 30 item 3: the stage holders with the compiled steps (the nodes' default where
+    numba is installed) equal the holders with the Python steps to 1e-9, and equal the compiled
+    simulate() loop (ClosedLoop) bit for bit - the lockstep graph's equality with simulate()
+    (1e-12) holds because both take the same path. Case 1: noise, estimated velocity, a
+    detected and adapted leak, a repair (plant, controller and detector by three calls);
+    Case 2: where the two paths part (u_v by 3e-15 V at sample 535, the reference at 676), so
+    that a holder on the other path than the loop fails here."""
+    s = load_scenario(scenarios_dir / name, overrides)
+    python = graph_trace(s, False, repair_at)
+    compiled = graph_trace(s, True, repair_at)
+    assert_traces_equal(compiled, python)
+    if repair_at is not None:
+        assert python['i_m'].any() and python['ftc_active'].any()
+        assert python['ct_true'][-1] == 0.0
+    else:
+        assert any(np.any(compiled[f] != python[f]) for f in python)  # the paths do differ
+    for field, ref in loop_trace(s, True, repair_at).items():
+        np.testing.assert_array_equal(compiled[field], ref, err_msg=field)
+    for field, ref in loop_trace(s, False, repair_at).items():
+        np.testing.assert_array_equal(python[field], ref, err_msg=field)
+
+
+def test_one_switch_chooses_the_steps(monkeypatch):
+    """HYDRO_FTC_COMPILED: 0 Python, 1 compiled, unset compiled where numba is installed; any
+    other value is refused naming the variable and the allowed values."""
+    s = load_scenario(None, {'sim.duration_s': 0.01})
+    for value, compiled in (('0', False), ('1', True), (None, True)):
+        if value is None:
+            monkeypatch.delenv(engine.COMPILED_ENV, raising=False)
+        else:
+            monkeypatch.setenv(engine.COMPILED_ENV, value)
+        assert engine.compiled_by_default() is compiled
+        for stage in (engine.PlantStage(s), engine.ControllerStage(s), engine.DetectorStage(s),
+                      engine.ClosedLoop(s)):
+            assert stage.steps.compiled is compiled
+    monkeypatch.setenv(engine.COMPILED_ENV, 'yes')
+    with pytest.raises(ValueError, match='HYDRO_FTC_COMPILED=.yes.: allowed 0 .* 1 .* unset'):
+        engine.compiled_by_default()

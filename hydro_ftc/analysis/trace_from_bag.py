@@ -85,7 +85,7 @@ from ..core.topics import (COMMAND, CONTROLLER_STATUS, DETECTOR_STATUS, FAULT_CL
                            KEY_FIELDS, PLANT_TRUTH, RECORD_BY_TOPIC, RUN_CONFIG, RUN_STATUS,
                            STATE, TRACE_FIELDS, TRACE_SOURCES)
 from ..core.traffic import choose_run, run_token
-from ..core.trajectory import positions
+from ..core.engine import reference_positions
 from .life_cycle import LifeCycle
 
 REQUIRED_TOPICS = (STATE, CONTROLLER_STATUS, DETECTOR_STATUS)
@@ -1091,9 +1091,9 @@ def load_run(bag_dir: str | Path, params_path: str | Path | None = None, keep_tr
     if recorded.run_id is not None:  # the run's token: other runs' messages left out
         for tp in topics.values():
             tp.token = run_token(recorded.run_id)
-    trajectory = rp.scenario.trajectory
+    scenario = rp.scenario
     join = _Join(topics, consumers, tuple(rows_of),
-                 reference=lambda t_s: positions(trajectory, t_s))
+                 reference=lambda t_s: reference_positions(scenario, t_s))
     flags = _FlagLog()
     read_notes = []
     _stream(bag_dir, metadata, topics, join, flags, read_notes)

@@ -64,32 +64,28 @@ class Margins:
 
 
 def detector_margins(trace: Mapping[str, np.ndarray], scenario: Any) -> Margins:
-    """One pass of the detector's step (:func:`hydro_ftc.core.detector.detector_update`, the
-    envelope rule :func:`hydro_ftc.core.engine.outside_envelope`) over the recorded states of
-    ``trace`` (sample order; fields ``sample``, ``t_s``, ``y_m``, ``v_mps``, ``p1_pa``,
-    ``p2_pa``, ``held_command_sample``)."""
-    from .controller import MeasuredState
-    from .detector import detector_update, initial_detector_state
-    from .engine import outside_envelope, shared_loop_config
-    from .trajectory import reference
+    """One pass of the detector stage (:class:`hydro_ftc.core.engine.DetectorStage`, the
+    node's, with its envelope rule :func:`hydro_ftc.core.engine.outside_envelope` and its
+    path, Python or compiled) over the recorded states of ``trace`` (sample order; fields
+    ``sample``, ``t_s``, ``y_m``, ``v_mps``, ``p1_pa``, ``p2_pa``, ``held_command_sample``;
+    ``xv_a`` if there, for the isolation the stage also runs)."""
+    from .engine import DetectorStage, StateRecord
     T = scenario.sim.control_period_s
-    cfg = shared_loop_config(scenario)
-    dm, dcfg, memory = cfg.design, cfg.detector, initial_detector_state(0.0)
+    stage = DetectorStage(scenario)
     n = len(trace['t_s'])
     v3, vr = np.empty(n), np.empty(n)
     restart, nd, im = np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, bool)
-    last = -1
-    cols = [np.asarray(trace[f], dtype=float).tolist() for f in (
-        'sample', 't_s', 'y_m', 'v_mps', 'p1_pa', 'p2_pa', 'held_command_sample')]
-    for i, (k, t, y, v, p1, p2, held) in enumerate(zip(*cols)):
-        outside, _ = outside_envelope(int(k), last, held)
-        out, memory = detector_update(dm, dcfg, memory, reference(cfg.trajectory, t), t,
-                                      MeasuredState(y, v, 0.0, p1, p2), outside)
-        last = int(k)
-        v3[i], vr[i], restart[i], nd[i], im[i] = out.v3, out.vr, outside, out.no_decision, \
-            out.i_m
+    xv = trace['xv_a'] if 'xv_a' in trace else np.zeros(n)
+    cols = [np.asarray(c, dtype=float).tolist() for c in (
+        trace['sample'], trace['t_s'], trace['y_m'], trace['v_mps'], trace['p1_pa'],
+        trace['p2_pa'], xv, trace['held_command_sample'])]
+    for i, (k, t, y, v, p1, p2, x, held) in enumerate(zip(*cols)):
+        outside = stage.outside
+        out = stage.update(StateRecord(k, t, y, v, 0.0, p1, p2, x, held))
+        v3[i], vr[i], restart[i] = out.v3, out.vr, stage.outside > outside
+        nd[i], im[i] = out.no_decision > 0.5, out.i_m > 0.5
     return Margins(np.asarray(trace['t_s'], dtype=float), v3, vr, restart, nd, im,
-                   dcfg.lam, scenario.design.eps2, scenario.design.eps3, T)
+                   stage.config.detector.lam, scenario.design.eps2, scenario.design.eps3, T)
 
 
 def vr_of(m: Margins, eps: float) -> np.ndarray:

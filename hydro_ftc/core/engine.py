@@ -39,11 +39,13 @@ periods the plant integrates - the controller fell silent or the plant itself st
 """
 from __future__ import annotations
 
+import importlib.util
 import math
+import os
 from dataclasses import fields as dataclass_fields, replace
 from functools import lru_cache, partial
-from typing import (TYPE_CHECKING, Any, Callable, Dict, Iterator, List, NamedTuple, Optional,
-                    Sequence, Tuple)
+from typing import (TYPE_CHECKING, Any, Callable, Dict, Iterable, Iterator, List, NamedTuple,
+                    Optional, Sequence, Tuple)
 
 import numpy as np
 
@@ -397,11 +399,14 @@ def loop_config(scenario: Scenario) -> LoopConfig:
                       model_for_design(dm, scenario))
 
 
-@lru_cache(maxsize=4)
-def shared_loop_config(scenario: Scenario) -> LoopConfig:
+@lru_cache(maxsize=8)
+def shared_loop_config(scenario: Scenario, compiled: bool = False) -> LoopConfig:
     """:func:`loop_config` of ``scenario``, built once per process and scenario (the stage
     holders of one run share it: three nodes composed in one process, the closed loop of
-    ``simulate()``, build one design model; the configs are immutable)."""
+    ``simulate()``, build one design model; the configs are immutable). ``compiled``: as the
+    compiled steps take it (the same design model, as a record: :func:`step_functions`)."""
+    if compiled:
+        return step_functions(True).config(shared_loop_config(scenario))
     return loop_config(scenario)
 
 
@@ -438,6 +443,139 @@ def trace_row(records: SampleRecords) -> Tuple[float, ...]:
     """One trace row (:data:`topics.TRACE_FIELDS` order) of the five records of a sample."""
     return (records[0][0:] + records[1][2:] + records[2][2:] + records[3][2:]
             + records[4][2:])
+
+
+# --- the step functions: Python or compiled, one switch -------------------------------------
+COMPILED_ENV = 'HYDRO_FTC_COMPILED'
+"""The one switch between the Python stage steps and the numba-compiled ones (the same code
+objects, :func:`hydro_ftc.core.batch.compiled_core`): ``0`` Python, ``1`` compiled (numba
+needed), unset: compiled where numba is installed. :func:`~hydro_ftc.core.simulator.simulate`,
+the stage holders (the nodes) and the replay read it (:func:`compiled_by_default`): the
+lockstep graph equals ``simulate()`` sample for sample only when both take the same path (the
+two paths differ at ~1e-9, ``test/test_batch.py``)."""
+
+
+def compiled_by_default() -> bool:
+    """Whether the stage holders and ``simulate()`` use the compiled steps (:data:`COMPILED_ENV`);
+    ValueError naming the variable for a value other than 0, 1 or unset."""
+    value = os.environ.get(COMPILED_ENV, '')
+    if value not in ('', '0', '1'):
+        raise ValueError(f'{COMPILED_ENV}={value!r}: allowed 0 (Python stage steps), 1 '
+                         f'(compiled, needs numba) or unset (compiled where numba is installed)')
+    if value:
+        return value == '1'
+    return importlib.util.find_spec('numba') is not None
+
+
+class StepFunctions(NamedTuple):
+    """The pure steps a holder calls, Python or compiled (:func:`step_functions`), and how a
+    :class:`LoopConfig` and a fault are passed to them."""
+
+    compiled: bool
+    plant_sample: Callable[..., Any]
+    rk4_step: Callable[..., Any]
+    reference: Callable[..., Any]
+    controller_step: Callable[..., Any]
+    detector_step: Callable[..., Any]
+    loop_step: Callable[..., Any]
+    config: Callable[[LoopConfig], LoopConfig]   # the config as these steps take it
+    fault: Callable[[FaultParams], Any]          # a fault as these steps take it
+
+
+class _EntryPoint:
+    """A compiled core function, called through the entry point of the argument types of its
+    first call. numba's dispatcher types every argument again on every call (3-10 us for the
+    big parameter records, more than a stage's arithmetic); the entry point only unboxes. The
+    holders pass the same types on every call (scalars as float/int/bool; a record of
+    :mod:`~hydro_ftc.core.topics` is typed as all floats, as declared)."""
+
+    __slots__ = ('dispatcher', 'entry')
+
+    def __init__(self, dispatcher: Any) -> None:
+        self.dispatcher = dispatcher
+        self.entry: Optional[Callable[..., Any]] = None
+
+    def resolve(self, *args: Any) -> Callable[..., Any]:
+        """The entry point for the types of ``args`` (compiled, or loaded from numba's on-disk
+        cache, now; nothing is run): the holders resolve theirs when they are built, so that
+        a node pays it before its first sample."""
+        if self.entry is None:
+            typed = [type(a)._make(map(float, a)) if type(a) in _FLOAT_RECORDS else a
+                     for a in args]
+            self.entry = self.dispatcher.compile(
+                tuple(self.dispatcher.typeof_pyval(a) for a in typed))
+        return self.entry
+
+    def __call__(self, *args: Any) -> Any:
+        entry = self.entry
+        if entry is None:
+            entry = self.resolve(*args)
+        return entry(*args)
+
+
+_FLOAT_RECORDS = frozenset(r.record for r in topics.RECORDS)
+
+
+def _identity(x: Any) -> Any:
+    return x
+
+
+PYTHON_STEPS = StepFunctions(False, plant_sample, rk4_step, reference, controller_step,
+                             detector_step, loop_step, _identity, _identity)
+"""The Python steps (where numba is absent, and the reference of ``test/test_batch.py``)."""
+
+
+@lru_cache(maxsize=2)
+def step_functions(compiled: bool) -> StepFunctions:
+    """The Python steps, or the compiled ones (numba's on-disk cache bounds their start-up:
+    docs/notes.md, "Compiled stage steps")."""
+    if not compiled:
+        return PYTHON_STEPS
+    from . import batch
+    core = batch.compiled_core()
+
+    def config(cfg: LoopConfig) -> LoopConfig:
+        return cfg._replace(plant=batch._record(cfg.plant, batch.PlantRec),
+                            fault=batch._record(cfg.fault, batch.FaultRec),
+                            design=batch._record(cfg.design, batch.DesignRec),
+                            trajectory=batch._record(cfg.trajectory, batch.TrajRec),
+                            sensors=batch._record(cfg.sensors, batch.SensorRec))
+
+    def fault(f: FaultParams) -> Any:
+        return batch._record(f, batch.FaultRec)
+
+    def entry(name: str) -> _EntryPoint:
+        return _EntryPoint(core[name])
+
+    return StepFunctions(True, entry('plant_sample'), entry('rk4_step'), entry('reference'),
+                         entry('controller_step'), entry('detector_step'), entry('loop_step'),
+                         config, fault)
+
+
+def _compiled(compiled: Optional[bool]) -> bool:
+    return compiled_by_default() if compiled is None else bool(compiled)
+
+
+def _resolve(steps: StepFunctions, name: str, *args: Any) -> None:
+    """Resolve the compiled step ``name`` for the types of ``args`` (:meth:`_EntryPoint.resolve`;
+    nothing for the Python steps)."""
+    if steps.compiled:
+        getattr(steps, name).resolve(*args)
+
+
+def reference_positions(scenario: Scenario, t_s: Iterable[float]) -> np.ndarray:
+    """x_1d (m) at each time of ``t_s`` (s) as the stage holders compute it (the reference of
+    the default path, :func:`compiled_by_default`), for offline tools that rebuild the tracking
+    error z1 = y - x_1d (24) of a recorded state."""
+    steps = step_functions(compiled_by_default())
+    trajectory = shared_loop_config(scenario, steps.compiled).trajectory
+    ts = np.asarray(t_s, dtype=float)
+    return np.fromiter((steps.reference(trajectory, float(t))[0] for t in ts), dtype=float,
+                       count=len(ts))
+
+
+_STATE0 = StateRecord(*([0.0] * len(StateRecord._fields)))
+"""A state record of the declared types (what the holders resolve their steps with)."""
 
 
 # --- the three stages: Config (built once), Memory, pure step, one holder each --------------
@@ -515,8 +653,11 @@ class SensorNoise:
         return tuple(row.tolist())
 
 
-def _config_of(scenario: Scenario, config: Optional[LoopConfig]) -> LoopConfig:
-    return config if config is not None else shared_loop_config(scenario)
+def _config_of(scenario: Scenario, config: Optional[LoopConfig],
+               steps: StepFunctions) -> LoopConfig:
+    if config is None:
+        return shared_loop_config(scenario, steps.compiled)
+    return steps.config(config)
 
 
 class PlantStage:
@@ -531,11 +672,15 @@ class PlantStage:
     profile eta (12) is 0 at t_k and grows over the next period - exactly what
     :func:`~hydro_ftc.core.simulator.simulate` gives with ``fault.t_f_s = t_k``. A change of C_t or
     mu while the fault is active keeps its onset (eta goes on); C_t = 0 ends the fault.
-    ``config``: the run's :class:`LoopConfig` (default :func:`shared_loop_config`).
+    ``config``: the run's :class:`LoopConfig` (default :func:`shared_loop_config`);
+    ``compiled``: the compiled steps or the Python ones (default :func:`compiled_by_default`).
     """
 
-    def __init__(self, scenario: Scenario, config: Optional[LoopConfig] = None) -> None:
-        self.config = stage_configs(_config_of(scenario, config))[0]
+    def __init__(self, scenario: Scenario, config: Optional[LoopConfig] = None,
+                 compiled: Optional[bool] = None) -> None:
+        self.steps = step_functions(_compiled(compiled))
+        self.config = stage_configs(_config_of(scenario, config, self.steps))[0]
+        self._fault = scenario.fault if config is None else config.fault
         self.period_s = self.config.period_s
         self.memory = initial_plant_memory(scenario.plant)
         self.k = 0
@@ -543,11 +688,16 @@ class PlantStage:
         self._row: Tuple[float, ...] = (0.0,) * NOISE_CHANNELS  # the normals of measured_k
         self._est_before = self.memory.estimator  # the estimator before measured_k
         self.measured_k = -1  # the last sample measured (the noise of each sample drawn once)
+        cfg, mem = self.config, self.memory
+        _resolve(self.steps, 'plant_sample', cfg.plant, cfg.fault, cfg.sensors, cfg.sensors_on,
+                 cfg.period_s, 0, mem.x, mem.u_applied_v, mem.held_command_sample,
+                 mem.failsafe, self._row, mem.estimator)
+        _resolve(self.steps, 'rk4_step', 0.0, mem.x, 0.0, cfg.period_s, cfg.plant, cfg.fault)
 
     @property
     def fault(self) -> FaultParams:
         """The fault in force."""
-        return self.config.fault
+        return self._fault
 
     @property
     def x(self) -> State:
@@ -575,10 +725,9 @@ class PlantStage:
             self.measured_k = k
             self._row = self.noise.next()
             self._est_before = mem.estimator
-        state, truth, est = plant_sample(cfg.plant, cfg.fault, cfg.sensors, cfg.sensors_on,
-                                         cfg.period_s, k, mem.x, mem.u_applied_v,
-                                         mem.held_command_sample, mem.failsafe, self._row,
-                                         self._est_before)
+        state, truth, est = self.steps.plant_sample(
+            cfg.plant, cfg.fault, cfg.sensors, cfg.sensors_on, cfg.period_s, int(k), mem.x,
+            mem.u_applied_v, mem.held_command_sample, mem.failsafe, self._row, self._est_before)
         self.memory = mem._replace(estimator=est)
         return state, truth
 
@@ -586,9 +735,10 @@ class PlantStage:
         """Hold ``u_v`` (saturated; the command of sample ``command_sample``; -1 with
         ``failsafe``) over [t_k, t_k+1) and integrate to the next sample."""
         cfg, mem = self.config, self.memory
-        u = saturate(u_v, cfg.plant.u_max_v)
-        x = rk4_step(self.k * cfg.period_s, mem.x, u, cfg.period_s, cfg.plant, cfg.fault)
-        self.memory = mem._replace(x=x, u_applied_v=u, failsafe=failsafe,
+        u = float(saturate(u_v, cfg.plant.u_max_v))
+        x = self.steps.rk4_step(self.k * cfg.period_s, mem.x, u, cfg.period_s, cfg.plant,
+                                cfg.fault)
+        self.memory = mem._replace(x=x, u_applied_v=u, failsafe=bool(failsafe),
                                    held_command_sample=-1.0 if failsafe
                                    else float(command_sample))
         self.k += 1
@@ -597,9 +747,9 @@ class PlantStage:
                   t_f_s: Optional[float] = None, **classes: Optional[float]) -> FaultParams:
         """Change the fault from the next integration step (onset rule above); the new fault.
         ``classes``: the other fault classes by field name (:data:`FAULT_CLASS_FIELDS`)."""
-        fault = live_fault_change(self.config.fault, self.k * self.period_s, ct, mu, t_f_s,
-                                  **classes)
-        self.config = self.config._replace(fault=fault)
+        fault = live_fault_change(self._fault, self.k * self.period_s, ct, mu, t_f_s, **classes)
+        self._fault = fault
+        self.config = self.config._replace(fault=self.steps.fault(fault))
         return fault
 
 
@@ -607,13 +757,21 @@ class ControllerStage:
     """The controller stage's holder (the controller node's): :class:`ControllerConfig`,
     :class:`~hydro_ftc.core.controller.ControllerMemory` and the pure step
     :func:`controller_step` - u_k and its status from x_k and I_m(k-1) (34), (47).
-    ``config``: the run's :class:`LoopConfig` (default :func:`shared_loop_config`)."""
+    ``config``: the run's :class:`LoopConfig` (default :func:`shared_loop_config`);
+    ``compiled``: the compiled steps or the Python ones (default :func:`compiled_by_default`).
+    """
 
-    def __init__(self, scenario: Scenario, config: Optional[LoopConfig] = None) -> None:
-        self.config = stage_configs(_config_of(scenario, config))[1]
+    def __init__(self, scenario: Scenario, config: Optional[LoopConfig] = None,
+                 compiled: Optional[bool] = None) -> None:
+        self.steps = step_functions(_compiled(compiled))
+        self.config = stage_configs(_config_of(scenario, config, self.steps))[1]
         self.period_s = self.config.period_s
-        self.trajectory = cached_trajectory(partial(reference, self.config.trajectory))
+        self.trajectory = cached_trajectory(partial(self.steps.reference,
+                                                    self.config.trajectory))
         self.memory = ControllerMemory(THETA_HAT0, 0)
+        _resolve(self.steps, 'reference', self.config.trajectory, 0.0)
+        _resolve(self.steps, 'controller_step', self.config.design, (0.0,) * 4, _STATE0,
+                 self.memory, False, self.period_s)
 
     @property
     def controller(self) -> ControllerStage:
@@ -647,9 +805,9 @@ class ControllerStage:
     def compute(self, state: StateRecord,
                 flag_prev: bool) -> Tuple[CommandRecord, ControllerStatusRecord]:
         """(command record, controller-status record) for the state record of sample k."""
-        command, status, self.memory = controller_step(
-            self.config.design, self.trajectory(state.t_s), state, self.memory, flag_prev,
-            self.period_s)
+        command, status, self.memory = self.steps.controller_step(
+            self.config.design, self.trajectory(float(state.t_s)), state, self.memory,
+            bool(flag_prev), self.period_s)
         return command, status
 
 
@@ -663,13 +821,21 @@ class DetectorStage:
     ``detector.gap_holdoff_s`` after the last such sample.
     Book-keeping: ``transitions`` ((t_s, new I_m) of every change), ``gaps`` (gaps in the
     received samples), ``outside`` (samples outside the envelope), ``missing``.
-    ``config``: the run's :class:`LoopConfig` (default :func:`shared_loop_config`).
+    ``config``: the run's :class:`LoopConfig` (default :func:`shared_loop_config`);
+    ``compiled``: the compiled steps or the Python ones (default :func:`compiled_by_default`).
     """
 
-    def __init__(self, scenario: Scenario, config: Optional[LoopConfig] = None) -> None:
-        self.config = stage_configs(_config_of(scenario, config))[2]
-        self.trajectory = cached_trajectory(partial(reference, self.config.trajectory))
+    def __init__(self, scenario: Scenario, config: Optional[LoopConfig] = None,
+                 compiled: Optional[bool] = None) -> None:
+        self.steps = step_functions(_compiled(compiled))
+        self.config = stage_configs(_config_of(scenario, config, self.steps))[2]
+        self.trajectory = cached_trajectory(partial(self.steps.reference,
+                                                    self.config.trajectory))
         self.memory = initial_detector_stage_memory()
+        cfg = self.config
+        _resolve(self.steps, 'reference', cfg.trajectory, 0.0)
+        _resolve(self.steps, 'detector_step', cfg.design, cfg.detector, cfg.isolation,
+                 self.memory, (0.0,) * 4, _STATE0)
         self.gaps = 0           # gaps in the received samples
         self.outside = 0        # samples outside the envelope (each restarted the bound)
         self.i_m = False        # I_m of the last sample
@@ -740,9 +906,9 @@ class DetectorStage:
         cfg = self.config
         was = self.i_m  # the last output (a clear in between shows as a fall at this sample)
         missing = self.memory.missing
-        record, self.memory, outside = detector_step(cfg.design, cfg.detector, cfg.isolation,
-                                                     self.memory, self.trajectory(state.t_s),
-                                                     state)
+        record, self.memory, outside = self.steps.detector_step(
+            cfg.design, cfg.detector, cfg.isolation, self.memory,
+            self.trajectory(float(state.t_s)), state)
         if self.memory.missing > missing:
             self.gaps += 1
         if outside:
@@ -834,25 +1000,29 @@ class ClosedLoop:
 
     :meth:`step` runs sample k exactly as the lockstep graph does and returns its five records
     (state, command, controller status, detector status, truth) in :data:`topics.RECORDS`
-    order.
+    order. ``compiled``: the compiled :func:`loop_step` or the Python one (default
+    :func:`compiled_by_default`, as the stage holders: the graph's path).
     """
 
-    def __init__(self, scenario: Scenario) -> None:
+    def __init__(self, scenario: Scenario, compiled: Optional[bool] = None) -> None:
         self.scenario = scenario
-        self.config = shared_loop_config(scenario)
+        self.steps = step_functions(_compiled(compiled))
+        self.config = shared_loop_config(scenario, self.steps.compiled)
+        self.fault = scenario.fault  # the fault in force (config.fault: as the steps take it)
         self.state = initial_loop_state(scenario.plant)
         self.noise = SensorNoise(scenario.sensor.seed) if self.config.sensors_on else None
         self._no_noise = (0.0,) * NOISE_CHANNELS
         self.k = 0
+        _resolve(self.steps, 'loop_step', self.config, self.state, 0, self._no_noise)
 
     def set_fault(self, ct: Optional[float] = None, mu: Optional[float] = None,
                   t_f_s: Optional[float] = None, **classes: Optional[float]) -> FaultParams:
         """A live fault change before sample k (the plant at t_k; the onset rule of
         :class:`PlantStage`, "now" = t_k); the new fault."""
         now = self.k * self.config.period_s
-        fault = live_fault_change(self.config.fault, now, ct, mu, t_f_s, **classes)
-        self.config = self.config._replace(fault=fault)
-        return fault
+        self.fault = live_fault_change(self.fault, now, ct, mu, t_f_s, **classes)
+        self.config = self.config._replace(fault=self.steps.fault(self.fault))
+        return self.fault
 
     def clear_alarm(self) -> None:
         """Acknowledge a latched alarm (``/detector/clear``) before sample k: I_m := 0,
@@ -879,6 +1049,6 @@ class ClosedLoop:
     def step(self) -> SampleRecords:
         """Sample k: measure, detect, control, hold u_k to k+1; the records of sample k."""
         noise = self.noise.next() if self.noise is not None else self._no_noise
-        records, self.state = loop_step(self.config, self.state, self.k, noise)
+        records, self.state = self.steps.loop_step(self.config, self.state, self.k, noise)
         self.k += 1
         return records

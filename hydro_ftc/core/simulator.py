@@ -25,10 +25,12 @@ def scenario_info(scenario: Scenario) -> dict:
             'period_s': scenario.sim.control_period_s}
 
 
-def simulate(scenario: Scenario,
-             progress: Optional[Callable[[float, bool], None]] = None) -> Tuple[dict, dict]:
-    """Run ``scenario``; return ``(trace, metrics)`` (trace: dict of numpy arrays)."""
-    loop = ClosedLoop(scenario)
+def simulate(scenario: Scenario, progress: Optional[Callable[[float, bool], None]] = None,
+             compiled: Optional[bool] = None) -> Tuple[dict, dict]:
+    """Run ``scenario``; return ``(trace, metrics)`` (trace: dict of numpy arrays).
+    ``compiled``: the compiled steps or the Python ones (default: the nodes' path,
+    :func:`hydro_ftc.core.engine.compiled_by_default`)."""
+    loop = ClosedLoop(scenario, compiled)
     n = scenario.n_samples
     rows = np.empty((n, len(TRACE_FIELDS)))
     wall0 = time.perf_counter()

@@ -5,9 +5,8 @@ A trajectory is a callable ``traj(t) -> (x, xd, xdd, xddd)`` in m, m/s, m/s^2, m
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Callable, Iterable, Tuple
+from typing import TYPE_CHECKING, Callable, Tuple
 
-import numpy as np
 
 if TYPE_CHECKING:
     from .params import TrajectoryParams
@@ -86,14 +85,6 @@ def reference(params: TrajectoryParams, t: float) -> Reference:
         return ramp_hold_reference(params.ramp_velocity_mps, params.ramp_duration_s,
                                    params.hold_s, t)
     return paper_trajectory(t, params.sine_amplitude, params.frequency_hz)
-
-
-def positions(params: TrajectoryParams, t_s: Iterable[float]) -> np.ndarray:
-    """x_1d (m) at each time of ``t_s`` (s): the first element of :func:`reference`, for
-    offline tools that rebuild the tracking error z1 = y - x_1d (24) of a recorded state."""
-    ts = np.asarray(t_s, dtype=float)
-    return np.fromiter((reference(params, float(t))[0] for t in ts), dtype=float,
-                       count=len(ts))
 
 
 def make_ramp_hold(velocity_mps: float, ramp_duration_s: float,
