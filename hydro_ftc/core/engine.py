@@ -406,7 +406,7 @@ def shared_loop_config(scenario: Scenario, compiled: bool = False) -> LoopConfig
     ``simulate()``, build one design model; the configs are immutable). ``compiled``: as the
     compiled steps take it (the same design model, as a record: :func:`step_functions`)."""
     if compiled:
-        return step_functions(True).config(shared_loop_config(scenario))
+        return step_functions(True).config(shared_loop_config(scenario, False))
     return loop_config(scenario)
 
 
