@@ -45,8 +45,9 @@ from .params import (SPECS, FaultParams, PlantParams, Scenario, SensorParams,
 from .sensors import NOISE_CHANNELS
 
 SOURCE_FUNCTIONS = (
-    plant.signed_sqrt, plant.stribeck_friction_n, plant.friction_n, plant.fault_profile,
-    plant.fault_active, plant.fault_eta, plant.friction_factor, plant.valve_gain_factor,
+    plant.signed_sqrt, plant.stribeck_factor, plant.stribeck_friction_n, plant.friction_n,
+    plant.fault_profile, plant.fault_active, plant.fault_eta, plant.friction_factor,
+    plant.valve_gain_factor,
     plant.supply_pressure_pa, plant.pressure_bias_pa, plant.external_leak_flows_m3ps,
     plant.fault_leak_flow_m3ps, plant.leakage_flow_m3ps, plant.valve_flows_m3ps,
     plant.external_force_n, plant.derivative, plant.rk4_step, plant.saturate,
@@ -112,15 +113,31 @@ def compiled_core() -> Dict[str, object]:
     table: Dict[str, object] = {'math': math, 'M3PS_TO_LPM': plant.M3PS_TO_LPM,
                                 'COMMAND_AGE_LIMIT_SAMPLES': engine.COMMAND_AGE_LIMIT_SAMPLES,
                                 'THETA_HAT0': engine.THETA_HAT0,
+                                'EXP_ZERO_BELOW': plant.EXP_ZERO_BELOW,
                                 '__name__': __name__, **isolation.COMPILED_CONSTANTS,
                                 **choice_codes()}
     for cls in RECORD_CLASSES:
         table[cls.__name__] = cls
     for f in SOURCE_FUNCTIONS + (run_compiled,):
         clone = types.FunctionType(f.__code__, table, f.__name__, f.__defaults__)
-        table[f.__name__] = numba.njit(cache=True, nogil=True)(clone)
+        if takes_array(f):
+            table[f.__name__] = numba.njit(cache=True, nogil=True, inline='always')(clone)
+        else:
+            table[f.__name__] = numba.njit(cache=True, nogil=True)(clone)
     _CORE.update(table)
     return _CORE
+
+
+def takes_array(f: Any) -> bool:
+    """Whether ``f`` takes an array (the isolation state, also inside a
+    :class:`~hydro_ftc.core.engine.DetectorStageMemory`): such a function is inlined into its
+    callers by numba (``inline='always'``). Every call that passes an array counts a reference
+    to it (an atomic increment and decrement in numba's runtime); the isolation stage's ~30
+    calls a sample spent ~20 % of the loop there (measured: docs/campaigns.md). Inlined, numba's
+    reference-count pruning removes the pairs; the arithmetic is the same (no fast-math, no
+    reordering: the trace is bit-identical)."""
+    return any('ndarray' in str(a) or 'DetectorStageMemory' in str(a)
+               for name, a in f.__annotations__.items() if name != 'return')
 
 
 def cache_dir() -> Path:
@@ -133,12 +150,14 @@ def cache_dir() -> Path:
     h = hashlib.sha256(numba.__version__.encode())
     for f in SOURCE_FUNCTIONS + (run_compiled,):
         h.update(inspect.getsource(f).encode())
-    h.update(repr((plant.M3PS_TO_LPM, engine.COMMAND_AGE_LIMIT_SAMPLES)).encode())
+    h.update(repr((plant.M3PS_TO_LPM, engine.COMMAND_AGE_LIMIT_SAMPLES,
+                   plant.EXP_ZERO_BELOW)).encode())
     h.update(repr(sorted(choice_codes().items())).encode())
     h.update(repr(sorted((k, v) for k, v in isolation.COMPILED_CONSTANTS.items()
                          if k != 'np')).encode())
     for cls in RECORD_CLASSES:
         h.update(repr((cls.__name__, cls._fields)).encode())
+    h.update(repr([f.__name__ for f in SOURCE_FUNCTIONS if takes_array(f)]).encode())
     base = Path(os.environ.get('XDG_CACHE_HOME') or Path.home() / '.cache')
     return base / 'hydro_ftc' / f'numba-{h.hexdigest()[:16]}'
 
