@@ -161,3 +161,27 @@ def test_recorder_takes_the_per_sample_records_from_their_batched_logs(recorded_
              for t in meta['rosbag2_bagfile_information']['topics_with_message_count']}
     assert not names & set(topics.LOG_TOPICS), names
     assert set(topics.LOG_TOPIC_OF) <= names
+
+
+def test_residual_is_written_from_the_detector_status_log(recorded_run):
+    """Lockstep: r (46) is a column of the detector status rows, so the recorder writes
+    /hydro/residual from the status log (0 deliveries per sample to it): one std_msgs/Float64
+    per sample, the detector's own bytes of the same value, dated its t_k."""
+    from hydro_ftc.bag.cdr import RawCodec, encode_float64
+    from hydro_ftc.bag.reader import read_messages
+    from hydro_ftc.core import topics
+    _, out = recorded_run
+    log = Path(json.loads((out / 'run.json').read_text())['nodes']['recorder']['log']).read_text()
+    assert (f'recording {topics.RESIDUAL} [std_msgs/msg/Float64] from the residual column of '
+            f'/hydro/log/detector_status') in log, log
+    codec = RawCodec(topics.DETECTOR_STATUS_FIELDS)
+    i = topics.DETECTOR_STATUS_RECORD.index('residual')
+    status, residual = {}, {}
+    for m in read_messages(out / 'bag', [topics.DETECTOR_STATUS, topics.RESIDUAL]):
+        if m.topic == topics.DETECTOR_STATUS:
+            row = codec.decode(m.data)
+            status[m.log_time_ns] = encode_float64(row[i])
+        else:
+            assert m.log_time_ns not in residual, m.log_time_ns
+            residual[m.log_time_ns] = bytes(m.data)
+    assert residual == status

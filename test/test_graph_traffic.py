@@ -11,6 +11,7 @@ the sample windows and the ledger are what stops them then."""
 import json
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -642,3 +643,55 @@ def test_replay_publish_uses_a_free_domain_and_says_which(tmp_path, probe):
     assert used and int(used.group(1)) != probe.domain_id, res.stderr
     assert 'published ' in res.stderr and 'published 0 ' not in res.stderr, res.stderr
     assert received == 0, f'{received} replayed states reached the current domain'
+
+
+
+FOREIGN_RESIDUALS = [1e6 + j for j in range(20)]
+
+
+@pytest.mark.parametrize('layout', ['separate', 'composed'])
+def test_9_foreign_residuals_are_recorded_beside_the_detectors(tmp_path, layout):
+    """/hydro/residual carries no run token, and in lockstep the recorder writes the detector's
+    from its status log: another publisher's residuals on the topic (a plain node, which no
+    loop node subscribes) are still in the bag, a record of the wire - every one, and the
+    detector's each once - and the recorder names the publisher."""
+    import rclpy
+    from std_msgs.msg import Float64
+
+    from graph_support import run_graph
+    from hydro_ftc.bag.cdr import RawCodec, decode_float64
+    from hydro_ftc.bag.reader import read_messages
+    from hydro_ftc.ros import qos
+    writer = []
+
+    def during(probe):
+        # once the run goes: the recorder has taken /hydro/residual from the log by then (a
+        # publisher it sees before the log would have it subscribe the topic as any other)
+        deadline = time.monotonic() + 60
+        while probe.latest_sample() < 500 and time.monotonic() < deadline:
+            time.sleep(0.002)
+        node = rclpy.create_node('residual_writer')
+        writer.append(node)
+        pub = node.create_publisher(Float64, topics.RESIDUAL, qos.SAMPLE_PUB)
+        deadline = time.monotonic() + 30  # the probe's subscription and the recorder's
+        while pub.get_subscription_count() < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        for v in FOREIGN_RESIDUALS:
+            pub.publish(Float64(data=v))
+    try:
+        scenario, _, run = run_graph(tmp_path, 'fault_free.yaml', {'sim.duration_s': 6.0},
+                                     'res', layout=layout, record=True, during=during)
+    finally:
+        for node in writer:
+            node.destroy_node()
+    bag = tmp_path / 'run_res' / 'bag'
+    codec = RawCodec(topics.DETECTOR_STATUS_FIELDS)
+    i = topics.DETECTOR_STATUS_RECORD.index('residual')
+    own = sorted(codec.decode(m.data)[i] for m in read_messages(bag, [topics.DETECTOR_STATUS]))
+    got = [decode_float64(m.data) for m in read_messages(bag, [topics.RESIDUAL])]
+    assert len(own) == scenario.n_samples
+    assert sorted(v for v in got if v >= 1e6) == FOREIGN_RESIDUALS
+    assert sorted(v for v in got if v < 1e6) == own
+    log = Path(run['nodes']['recorder']['log']).read_text()
+    assert (f"{topics.RESIDUAL} has publishers other than its log's (residual_writer)"
+            in log), log

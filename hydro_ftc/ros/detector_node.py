@@ -48,7 +48,7 @@ class DetectorNode(LoopNode):
         self.pub_det = self.output(topics.DETECTOR_STATUS, peers=['controller'],
                                    record=topics.DETECTOR_STATUS_RECORD)
         self.pub_flag = self.output(topics.FAULT_FLAG, Bool, qos.LATCHED)
-        self.pub_res = self.output(topics.RESIDUAL, Float64)
+        self.pub_res = self.output(topics.RESIDUAL, Float64, logged=True)  # r: a status field
         self.pub_class = self.output(topics.FAULT_CLASS, String, qos.LATCHED, observed=False)
         self.state_codec = self.codec(topics.STATE_FIELDS)
         self.det_codec = self.codec(topics.DETECTOR_STATUS_FIELDS)

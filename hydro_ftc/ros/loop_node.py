@@ -133,13 +133,16 @@ class LoopNode(Node):
 
     def output(self, topic: str, msg_type: Any = Float64MultiArray,
                profile: Any = qos.SAMPLE_PUB, peers: Sequence[str] = (), observed: bool = True,
-               record: topics.RecordType | None = None) -> Any:
+               record: topics.RecordType | None = None, logged: bool = False) -> Any:
         """A publisher of ``topic``, acknowledged at the end of the run and awaited at start-up:
         subscribed by ``peers`` and (``observed``) by every observer. ``record``: in lockstep
         its rows also go, batched, on the record's log topic (``record_log``, created first
         so that a recorder discovering ``topic`` already sees it; an observer may take
-        either)."""
+        either). ``logged``: the values of ``topic`` travel in the record log made before
+        (the detector's residual in its status rows), so an observer of the log counts too."""
         alternatives = []
+        if logged and self.record_log is not None:
+            alternatives = [(self.record_log.publisher, self.record_log.topic)]
         if record is not None and self.mode == 'lockstep':
             self.record_log = RecordLog(self, record, self.batch, self.run_token or 0)
             self._tokened.append(self.record_log)

@@ -14,6 +14,13 @@ latched samples such as ``/hydro/fault_flag`` are recorded) else VOLATILE, as ro
 its requests. The publishers' QoS profiles (``get_publishers_info_by_topic``) are stored as the
 topic's ``offered_qos_profiles``.
 
+Lockstep logs. A record's batched log (``/hydro/log/<record>``) is recorded as the record's
+own 1-row messages, and ``/hydro/residual`` (a ``std_msgs/Float64`` per sample) as the
+Float64 of the ``residual`` column of the detector status log, dated its t_k: the recorder
+then gets no message per sample. Other publishers on a logged topic are recorded from the
+topic itself: their messages of another run token, and on ``/hydro/residual`` (no token) the
+messages that are not the detector's copies (:class:`OwnCopies`).
+
 Timestamps. ``log_time`` is the receive time on the node's clock: ROS time, i.e. the simulated
 ``/clock`` time when ``use_sim_time`` is true (then a bag of a simulated run is in simulated
 time throughout, as docs/notes.md §2 asks), else the system time. With ``sim_time_from_clock`` (what
@@ -70,7 +77,10 @@ import os
 import struct
 import sys
 import time
+from collections import Counter
 from typing import Any, Callable
+
+import numpy as np
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
@@ -86,11 +96,12 @@ from hydro_ftc.bag.writer import (COMPRESSIONS, DEFAULT_CHUNK_SIZE, DEFAULT_FLUS
                                   BagWriteError, BagWriter)
 from hydro_ftc.ros import qos as graph_qos
 from hydro_ftc.ros.diagnostics import Status, Updater
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64, Float64MultiArray
 
-from hydro_ftc.bag.cdr import FLOAT64_MULTI_ARRAY, RawCodec, decode_float64_multi_array, \
-    parse_layout
-from hydro_ftc.core.topics import LOG_TOPICS, RECORDS, RUN_ID_TOPIC_PREFIX, RecordType
+from hydro_ftc.bag.cdr import FLOAT64_MULTI_ARRAY, HEADER_LE, RawCodec, \
+    decode_float64_multi_array, parse_layout
+from hydro_ftc.core.topics import (DETECTOR_STATUS_RECORD, LOG_TOPIC_OF, LOG_TOPICS, RECORDS,
+                                   RESIDUAL, RUN_ID_TOPIC_PREFIX, RecordType)
 
 NODE_NAME = 'recorder'
 DEFAULT_COMPRESSION = 'zstd'
@@ -107,6 +118,60 @@ SWITCH_INTERVAL_S = 0.001
 
 
 CLOCK_TOPIC = '/clock'
+FLOAT64 = 'std_msgs/msg/Float64'
+RESIDUAL_LOG = LOG_TOPIC_OF[DETECTOR_STATUS_RECORD.topic]
+"""The log whose rows carry r (46): ``/hydro/residual`` is written from its ``residual``
+column (:meth:`RecorderNode._subscribe_log`)."""
+_RESIDUAL_COLUMN = DETECTOR_STATUS_RECORD.index('residual')
+
+
+def float64_messages(values: np.ndarray) -> list[bytes]:
+    """The ``std_msgs/Float64`` CDR bytes of each value (``cdr.encode_float64`` of each)."""
+    blob = np.ascontiguousarray(values, dtype='<f8').tobytes()
+    return [HEADER_LE + blob[i:i + 8] for i in range(0, len(blob), 8)]
+
+
+class OwnCopies:
+    """Which direct messages of a logged topic whose messages carry no run token
+    (``/hydro/residual``) are the graph's own, written from the log already: a direct message
+    equal (bytes) to a value of the last two log messages not matched yet is one; a direct
+    message still unmatched after two log messages is another publisher's (:meth:`on_log`
+    returns it, to be written). An equal value from another publisher is not told apart: one
+    copy per logged value is taken as the graph's."""
+
+    def __init__(self) -> None:
+        self.logged: list[Counter] = [Counter(), Counter()]  # this / the last log message
+        self.direct: list[list] = [[], []]  # (bytes, log time): since / before the last log
+
+    def on_direct(self, data: bytes, t_ns: int) -> None:
+        """A direct message: consumed by a logged copy, else held."""
+        for logged in self.logged:
+            if logged[data] > 0:
+                logged[data] -= 1
+                return
+        self.direct[0].append((data, t_ns))
+
+    def on_log(self, payloads: list[bytes]) -> list[tuple[bytes, int]]:
+        """The values of one log message; returns the held messages now known to be foreign."""
+        new: Counter = Counter()
+        for data in payloads:
+            for held in (self.direct[1], self.direct[0]):
+                i = next((j for j, (d, _) in enumerate(held) if d == data), None)
+                if i is not None:
+                    del held[i]
+                    break
+            else:
+                new[data] += 1
+        foreign = self.direct[1]
+        self.direct = [[], self.direct[0]]
+        self.logged = [new, self.logged[0]]
+        return foreign
+
+    def close(self) -> list[tuple[bytes, int]]:
+        """Every held message (the log has ended): foreign, in arrival order."""
+        out = self.direct[1] + self.direct[0]
+        self.direct = [[], []]
+        return out
 _CLOCK_CDR = struct.Struct('<iI')
 
 
@@ -191,6 +256,10 @@ class RecorderNode(Node):
         """log topic -> the publisher counts (log, record topic) of its last direct check."""
         self._pending: dict[str, list] = {}
         """record topic -> direct messages (bytes, log time, token) waiting for the log's token."""
+        self._residual_log = False
+        """/hydro/residual is written from the detector status log (:data:`RESIDUAL_LOG`)."""
+        self._residual_own: OwnCopies | None = None
+        """With other publishers on /hydro/residual: the detector's copies among them."""
         self.stop_future = Future()
         self.bag = BagWriter(
             p['bag_path'] or default_bag_path(), compression=p['compression'],
@@ -283,10 +352,7 @@ class RecorderNode(Node):
             target = record.topic if record is not None else name
             if name in self._recorded or name in self._skipped:
                 continue
-            if self._wanted and target not in self._wanted:
-                continue
-            if not self._wanted and (target in self._excluded
-                                     or target.startswith(RUN_ID_TOPIC_PREFIX)):
+            if not self._wants(target):
                 continue  # (the plant's run-id endpoint carries no message)
             publishers = self.get_publishers_info_by_topic(name)
             if not publishers:
@@ -298,32 +364,49 @@ class RecorderNode(Node):
                     self._subscribe_log(name, record, publishers)
                 continue
             self._subscribe(name, listed[name], publishers)
-        for name, record in LOG_TOPICS.items():
-            if name in self._recorded and record.topic not in self._direct:
+        logged: list[tuple[str, str, RecordType | None]] = [
+            (name, record.topic, record) for name, record in LOG_TOPICS.items()]
+        if self._residual_log:
+            logged.append((RESIDUAL_LOG, RESIDUAL, None))
+        for name, topic, rec in logged:
+            if name in self._recorded and topic not in self._direct:
                 # the full query (~0.4 ms each, every discovery_period_s, on the loop's thread
                 # when composed) only when a publisher count changed (~20 us)
-                counts = (self.count_publishers(name), self.count_publishers(record.topic))
-                if self._direct_checked.get(name) == counts:
+                counts = (self.count_publishers(name), self.count_publishers(topic))
+                if self._direct_checked.get(topic) == counts:
                     continue
-                self._direct_checked[name] = counts
+                self._direct_checked[topic] = counts
                 owners = {i.node_name for i in self.get_publishers_info_by_topic(name)}
                 others = sorted({i.node_name for i in
-                                 self.get_publishers_info_by_topic(record.topic)} - owners)
+                                 self.get_publishers_info_by_topic(topic)} - owners)
                 if owners and others:
-                    self._subscribe_direct(record, others)
+                    self._subscribe_direct(topic, rec, others)
 
-    def _subscribe_direct(self, record: RecordType, others: list[str]) -> None:
-        """A record taken from its log also has other publishers on its own topic: record the
-        topic's messages of every other run token too (the graph's own come through the log),
-        so that the bag stays a record of the wire (issue 14: foreign traffic is in the bag,
-        the analysis leaves it out and says so)."""
-        topic = record.topic
+    def _wants(self, topic: str) -> bool:
+        """``topic`` is to be recorded (``topics``, ``exclude_topics``)."""
+        if self._wanted:
+            return topic in self._wanted
+        return topic not in self._excluded and not topic.startswith(RUN_ID_TOPIC_PREFIX)
+
+    def _subscribe_direct(self, topic: str, record: RecordType | None, others: list[str]
+                          ) -> None:
+        """A topic taken from a log also has other publishers: record its messages of every
+        other run token too (``record`` None: ``/hydro/residual``, whose messages carry no
+        token: the ones that are not the detector's copies, :class:`OwnCopies`; the graph's
+        own come through the log), so that the bag stays a record of the wire (issue 14:
+        foreign traffic is in the bag, the analysis leaves it out and says so)."""
         profiles = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
+        if record is None:
+            msg_type: Any = Float64
+            self._residual_own = OwnCopies()
+            callback = self._make_residual_direct_callback(self._residual_own)
+        else:
+            msg_type, callback = Float64MultiArray, self._make_direct_callback(record)
         # with the graph's liveliness lease, as the graph's nodes subscribe: what could reach
         # them is recorded, a writer DDS never matches with them is not even sent to the
         # recorder (hydro_ftc.ros.qos; the graph API still names it, in run.json)
         self._direct[topic] = self.create_subscription(
-            Float64MultiArray, topic, self._make_direct_callback(record),
+            msg_type, topic, callback,
             graph_qos.with_graph_lease(subscription_qos(profiles, self._depth)), raw=True)
         self.get_logger().warning(
             f'{topic} has publishers other than its log\'s ({", ".join(others)}): recording '
@@ -335,12 +418,25 @@ class RecorderNode(Node):
                     self.get_publishers_info_by_topic(record.topic) or publishers]
         self.bag.add_topic(record.topic, FLOAT64_MULTI_ARRAY,
                            [profile_from_qos(p) for p in profiles])
+        if name == RESIDUAL_LOG and RESIDUAL not in self._recorded and self._wants(RESIDUAL):
+            # r (46) is a column of the detector's status rows: /hydro/residual from them,
+            # 0 deliveries per sample to the recorder (the detector's own Float64 per sample
+            # is for the other observers)
+            res = [info.qos_profile for info in
+                   self.get_publishers_info_by_topic(RESIDUAL) or publishers]
+            self.bag.add_topic(RESIDUAL, FLOAT64, [profile_from_qos(p) for p in res])
+            self._residual_log = True
         sub = self.create_subscription(Float64MultiArray, name,
                                        self._make_log_callback(record),
                                        subscription_qos(profiles, self._depth), raw=True)
         self._recorded[name] = self._recorded[record.topic] = sub
+        if self._residual_log and name == RESIDUAL_LOG:
+            self._recorded[RESIDUAL] = sub
         self.get_logger().info(f'recording {record.topic} [{FLOAT64_MULTI_ARRAY}] from its '
                                f'batched log {name}')
+        if self._residual_log and name == RESIDUAL_LOG:
+            self.get_logger().info(f'recording {RESIDUAL} [{FLOAT64}] from the residual column '
+                                   f'of {name}')
 
     def _subscribe(self, name: str, types: list[str], publishers: list) -> None:
         type_name = types[0]
@@ -422,6 +518,22 @@ class RecorderNode(Node):
                     self.dropped += 1
         return on_direct
 
+    def _make_residual_direct_callback(self, own: OwnCopies) -> Callable[[bytes], None]:
+        """A message on /hydro/residual beside the log (:meth:`_subscribe_direct`): held by
+        ``own`` until it is known to be the detector's copy or another publisher's."""
+        clock, sim_ns, from_data = self.get_clock(), self._sim_ns, self._clock_from_topic
+
+        def on_direct(data: bytes) -> None:
+            own.on_direct(bytes(data), sim_ns[0] if from_data else clock.now().nanoseconds)
+        return on_direct
+
+    def _write_foreign(self, held: list[tuple[bytes, int]]) -> None:
+        for data, t in held:
+            try:
+                self.bag.write(RESIDUAL, data, t)
+            except BagWriteError:
+                self.dropped += 1
+
     def _write_pending(self, topic: str, token: int | None) -> None:
         """The direct messages held until the log's token was known: those of another token
         (``token`` None: all of them - the log never came)."""
@@ -447,6 +559,7 @@ class RecorderNode(Node):
         from_data = self._clock_from_topic
         perf_counter = time.perf_counter
         n_fields = len(fields)
+        residual = record is DETECTOR_STATUS_RECORD
 
         def on_log(data: bytes) -> None:
             start = perf_counter()
@@ -472,6 +585,11 @@ class RecorderNode(Node):
                 times = [clock.now().nanoseconds] * n_rows
             try:
                 write_many(topic, codec.encode_rows(rows), times)
+                if residual and self._residual_log:
+                    payloads = float64_messages(rows[:, _RESIDUAL_COLUMN])
+                    write_many(RESIDUAL, payloads, times)
+                    if self._residual_own is not None:
+                        self._write_foreign(self._residual_own.on_log(payloads))
             except BagWriteError:
                 self.dropped += n_rows
                 return
@@ -519,6 +637,8 @@ class RecorderNode(Node):
         """Close the bag (idempotent); returns its metadata dict (None if the writer failed)."""
         for topic in list(self._pending):
             self._write_pending(topic, self._log_token.get(topic))
+        if self._residual_own is not None:
+            self._write_foreign(self._residual_own.close())
         try:
             info = self.bag.close()
         except BagWriteError:
