@@ -19,11 +19,11 @@
    ``DIR/logs/<x>.log``: the recorder first (unless ``--no-record``), then controller and
    detector, the plant last, each on the CPUs of ``--cpus`` (:mod:`.cpu_placement`). The
    plant itself waits until controller, detector and the observers are subscribed.
-   ``--compose`` (the lockstep default, :data:`COMPOSE_DEFAULT`): the same nodes
-   in one process instead, ``sys.executable -m hydro_ftc.ros.host --nodes ...`` with the same
-   parameter files, logging to ``DIR/logs/graph.log`` (:meth:`~.supervisor.Supervisor.
-   start_composed`); each node keeps its name, parameters, topics and services.
-   ``--compose-loop``: plant, controller and detector in one process, the recorder in its own.
+   ``--compose``: the same nodes in one process instead, ``sys.executable -m hydro_ftc.ros.host
+   --nodes ...`` with the same parameter files, logging to ``DIR/logs/graph.log``
+   (:meth:`~.supervisor.Supervisor.start_composed`); each node keeps its name, parameters,
+   topics and services. ``--compose-loop`` (the lockstep default, :data:`COMPOSE_DEFAULT`):
+   plant, controller and detector in one process, the recorder in its own.
 4. Progress on stderr about once a second (:mod:`.progress`).
 5. The plant exits at the end of the run; controller and detector follow; the recorder is
    stopped last. If any node (the recorder included) exits unexpectedly, the launcher says
@@ -66,11 +66,12 @@ DEFAULT_OUT = 'out/{name}-{mode}-{stamp}'
 """Where a run goes without --out: under out/, as every command's default output (README)."""
 RECORDER_APPEAR_S = 30.0
 STUCK_AFTER_DONE_S = GRACE_S + 10.0
-COMPOSE_DEFAULT = {'lockstep': 'all', 'realtime': 'none'}
+COMPOSE_DEFAULT = {'lockstep': 'loop', 'realtime': 'none'}
 """How the nodes share processes by default, per mode (``all``: every node in one process,
 ``loop``: the loop nodes in one and the recorder in its own, ``none``: one process each).
-lockstep: composed, measured faster (docs/architecture.md, "Lockstep speed"); realtime:
-separate processes, so that a stalled detector cannot stall the plant's tick."""
+lockstep: the loop composed and the recorder beside it, measured fastest (the bag's work on
+the other core; docs/architecture.md, "Lockstep speed"); realtime: separate processes, so
+that a stalled detector cannot stall the plant's tick."""
 
 
 def parser() -> argparse.ArgumentParser:
@@ -105,11 +106,10 @@ def parser() -> argparse.ArgumentParser:
                          'second)')
     ap.add_argument('--compose', dest='compose', action='store_const', const='all',
                     default=None,
-                    help='every node (recorder included) in one process on one executor '
-                         '(default: lockstep composed, realtime one process per node)')
+                    help='every node (recorder included) in one process on one executor')
     ap.add_argument('--compose-loop', dest='compose', action='store_const', const='loop',
                     help='plant, controller and detector in one process, the recorder in '
-                         'its own')
+                         'its own (default: lockstep this, realtime one process per node)')
     ap.add_argument('--no-compose', dest='compose', action='store_const', const='none',
                     help='one process per node')
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
