@@ -1,6 +1,6 @@
 """Code-shape checks (issue 15): the long functions stay split, the public functions of the
 finished packages stay annotated, and /diagnostics arrays are built in one place; (issue 30)
-each layer imports only the layers before it; (issue 33)
+each layer imports only the layers before it, only the host initialises rclpy; (issue 33)
 every test function asserts something that can fail (test/assertion_shape.py). Static
 (``ast``), no import of the modules checked."""
 import ast
@@ -107,6 +107,44 @@ def test_diagnostics_built_only_by_the_helper():
     assert not found, 'build /diagnostics with hydro_ftc.ros.diagnostics.Updater: ' + \
         ', '.join(found)
     assert _hand_built_diagnostics(ROOT / DIAGNOSTICS_HELPER)  # the check sees construction
+
+
+PROCESS_CALLS = {'rclpy.init', 'rclpy.shutdown', 'rclpy.try_shutdown', 'signal.signal'}
+"""What only the host process does (hydro_ftc/ros/host.py, with its helpers in ros/spin.py)."""
+PROCESS_MODULES = ('hydro_ftc/ros/host.py', 'hydro_ftc/ros/spin.py')
+
+
+def _process_global(text, name):
+    """``name:line call`` of every rclpy init/shutdown, signal handler or import of spin.py's
+    init/teardown/StopSignals in ``text``."""
+    found = []
+    for node in ast.walk(ast.parse(text)):
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and \
+                isinstance(node.func.value, ast.Name):
+            call = f'{node.func.value.id}.{node.func.attr}'
+            if call in PROCESS_CALLS:
+                found.append(f'{name}:{node.lineno} {call}')
+        elif isinstance(node, ast.ImportFrom) and (node.module or '').endswith('spin'):
+            found += [f'{name}:{node.lineno} import {a.name}' for a in node.names
+                      if a.name in ('init', 'teardown', 'StopSignals')]
+    return sorted(found, key=lambda f: int(f.split(':')[1].split()[0]))
+
+
+def test_only_the_host_initialises_rclpy_or_handles_signals():
+    """Issue 30: every node of hydro_ftc/ros/ is hosted by host.py (rclpy init without its
+    handlers, the stop on a signal, the teardown); until then the monitor, the plot bridge and
+    the bag player each initialised rclpy and installed signal handlers of their own."""
+    found = []
+    for path in sorted((ROOT / 'hydro_ftc' / 'ros').glob('*.py')):
+        name = path.relative_to(ROOT).as_posix()
+        if name not in PROCESS_MODULES:
+            found += _process_global(path.read_text(), name)
+    assert not found, 'host the node with hydro_ftc.ros.host: ' + ', '.join(found)
+    probe = ('import rclpy, signal\nrclpy.init(args=a)\nsignal.signal(s, h)\n'
+             'from hydro_ftc.ros.spin import init, spin\nrclpy.try_shutdown()\n')
+    assert _process_global(probe, 'x.py') == [
+        'x.py:2 rclpy.init', 'x.py:3 signal.signal', 'x.py:4 import init',
+        'x.py:5 rclpy.try_shutdown']
 
 
 FULLY_ANNOTATED = ('analysis', 'app', 'bag', 'campaign', 'core', 'ros')

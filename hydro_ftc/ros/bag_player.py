@@ -11,7 +11,9 @@ first announcements were missed) and :data:`MATCH_SETTLE_S` after the last one w
 writer sees a subscriber before that reader knows the writer, and a best-effort reader drops
 samples of writers it does not know yet). Per-sample messages above
 :data:`hydro_ftc.core.traffic.MAX_MESSAGE_BYTES` are left out and counted
-(:func:`too_large_to_republish`). SIGINT and SIGTERM end it as a KeyboardInterrupt.
+(:func:`too_large_to_republish`). SIGINT, SIGTERM and SIGHUP end it, within
+:data:`~hydro_ftc.ros.spin.SIGNAL_POLL_S`, as a KeyboardInterrupt raised to the caller
+(rclpy runs as the host's, :func:`hydro_ftc.ros.host.rclpy_process`).
 
 The command line (domain choice, progress lines, exit codes) is ``hydro_ftc/app/replay.py``;
 what it shows while publishing is a :class:`Progress` (``hydro_ftc.app.progress.PublishProgress``).
@@ -20,7 +22,6 @@ from __future__ import annotations
 
 import math
 import os
-import signal
 import time
 from pathlib import Path
 from typing import Any, Protocol
@@ -129,53 +130,39 @@ def publish_bag(bag_dir: str | Path, progress: Progress, rate: float = 1.0,
 
     The first message goes out once every topic has a subscriber (at most ``wait_s``) and
     :data:`MATCH_SETTLE_S` after the last one was seen; ``progress`` is told about the wait
-    and every message. ValueError for a ``rate`` that is not positive and finite; Ctrl-C or
-    SIGTERM raise KeyboardInterrupt through to the caller after cleaning up.
+    and every message. ValueError for a ``rate`` that is not positive and finite; a stop
+    signal raises KeyboardInterrupt through to the caller after cleaning up.
     """
     import rclpy
-    from rclpy.signals import SignalHandlerOptions
 
     from ..bag.reader import message_class, read_messages
+    from .host import rclpy_process
+    from .spin import SIGNAL_POLL_S
 
     if not rate > 0.0 or not math.isfinite(rate):
         raise ValueError('--rate must be a positive finite number')
     meta = bag_topics(bag_dir)
     wanted = set(topics) if topics else None
-
-    def interrupted(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    # SIGINT (even as a background job) and SIGTERM end the loop as a KeyboardInterrupt in
-    # Python code; rclpy's own handlers would shut the context down under a publish instead
-    # ("publisher's context is invalid", a traceback - issue 27, case 8)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, interrupted)
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node('hydro_replay')
-    publishers = {}
-    count = 0
-    skipped = 0  # too_large_to_republish
+    publishers: dict = {}
+    nodes: list = []
+    count = skipped = 0  # skipped: too_large_to_republish
     bag_s = 0.0
     finished = False
-    try:
+    with rclpy_process(None, nodes) as stop:
+        def sleep(seconds: float) -> None:  # a stop signal (only a flag) ends it at once
+            end = time.monotonic() + seconds
+            while not stop and time.monotonic() < end:
+                time.sleep(min(SIGNAL_POLL_S, max(0.0, end - time.monotonic())))
+            if stop:
+                raise KeyboardInterrupt
+
         def publisher(topic: str, type_name: Any) -> Any:
             pub = publishers.get(topic)
             if pub is None:
                 t, profiles = meta.get(topic, (type_name, []))
-                pub = publishers[topic] = node.create_publisher(
+                pub = publishers[topic] = nodes[0].create_publisher(
                     message_class(t or type_name), topic, topic_qos(profiles, topic))
             return pub
-
-        for topic, (type_name, _) in meta.items():  # create all first: discovery in parallel
-            if wanted is None or topic in wanted:
-                publisher(topic, type_name)
-        # DDS discovery runs in its own threads: let subscribers match - until every topic
-        # has one, at most wait_s (a bag played to nobody is still published); say so
-        t0 = time.monotonic()
-        deadline = t0 + wait_s
-        next_say = t0
-
-        matched_at: dict[str, float] = {}
 
         def unmatched() -> list[str]:
             now = time.monotonic()
@@ -183,39 +170,42 @@ def publish_bag(bag_dir: str | Path, progress: Progress, rate: float = 1.0,
                 if t not in matched_at and p.get_subscription_count() > 0:
                     matched_at[t] = now
             return sorted(t for t in publishers if t not in matched_at)
-
-        while time.monotonic() < deadline and unmatched():
-            now = time.monotonic()
-            if now >= next_say:
-                progress.waiting(len(publishers) - len(unmatched()), len(publishers), now - t0,
-                                 wait_s)
-                next_say = now + 1.0
-            time.sleep(0.02)
-        # the writer sees a subscriber before that reader has matched the writer in its own
-        # discovery pass; a best-effort reader drops what comes from a writer it does not know
-        # yet (measured: a plot bridge lost the first 150 samples under load)
-        missing = unmatched()
-        if matched_at:
-            time.sleep(max(0.0, max(matched_at.values()) + MATCH_SETTLE_S - time.monotonic()))
-        progress.start(missing, len(publishers), time.monotonic() - t0)
-        wall0, log0 = 0.0, None  # set at the first message
-        for m in read_messages(bag_dir, topics=wanted):
-            if log0 is None:
-                log0, wall0 = m.log_time_ns, time.monotonic()
-            bag_s = (m.log_time_ns - log0) * 1e-9
-            delay = wall0 + bag_s / rate - time.monotonic()
-            if delay > 0.0:
-                time.sleep(delay)
-            if too_large_to_republish(m.topic, m.data):
-                skipped += 1
-                continue
-            publisher(m.topic, m.type_name).publish(m.data)
-            count += 1
-            progress.update(count, bag_s)
-        time.sleep(linger_s)  # reliable writers: give late acknowledgements a moment
-        finished = True
-        return count
-    finally:
-        progress.finish(count, bag_s, interrupted=not finished, left_out=skipped)
-        node.destroy_node()
-        rclpy.try_shutdown()
+        nodes.append(rclpy.create_node('hydro_replay'))
+        try:
+            for topic, (type_name, _) in meta.items():  # all first: discovery in parallel
+                if wanted is None or topic in wanted:
+                    publisher(topic, type_name)
+            # DDS discovery runs in its own threads: let subscribers match - until every topic
+            # has one, at most wait_s (a bag played to nobody is still published); say so
+            t0 = next_say = time.monotonic()
+            matched_at: dict[str, float] = {}
+            while time.monotonic() < t0 + wait_s and unmatched():
+                now = time.monotonic()
+                if now >= next_say:
+                    progress.waiting(len(publishers) - len(unmatched()), len(publishers),
+                                     now - t0, wait_s)
+                    next_say = now + 1.0
+                sleep(0.02)
+            # the writer sees a subscriber before that reader has matched the writer; a
+            # best-effort reader drops what comes from a writer it does not know yet
+            missing = unmatched()
+            if matched_at:
+                sleep(max(matched_at.values()) + MATCH_SETTLE_S - time.monotonic())
+            progress.start(missing, len(publishers), time.monotonic() - t0)
+            wall0, log0 = 0.0, None  # set at the first message
+            for m in read_messages(bag_dir, topics=wanted):
+                if log0 is None:
+                    log0, wall0 = m.log_time_ns, time.monotonic()
+                bag_s = (m.log_time_ns - log0) * 1e-9
+                sleep(wall0 + bag_s / rate - time.monotonic())
+                if too_large_to_republish(m.topic, m.data):
+                    skipped += 1
+                    continue
+                publisher(m.topic, m.type_name).publish(m.data)
+                count += 1
+                progress.update(count, bag_s)
+            sleep(linger_s)  # reliable writers: give late acknowledgements a moment
+            finished = True
+            return count
+        finally:
+            progress.finish(count, bag_s, interrupted=not finished, left_out=skipped)

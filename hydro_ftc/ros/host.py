@@ -34,7 +34,8 @@ import json
 import struct
 import sys
 import time
-from typing import Any, Sequence
+from contextlib import contextmanager
+from typing import Any, Iterator, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -43,7 +44,7 @@ from rclpy.task import Future
 from ..graph_env import confine_current_process
 from ..core.topics import DIAGNOSTICS
 from .peers import steady_clock, wait_all_acked
-from .params import startup_or_exit
+from .params import NODE_GROUPS, startup_or_exit
 from .spin import SIGNAL_POLL_S, StopSignals, init, make_executor, teardown
 
 LOOP_NODES = ('plant', 'controller', 'detector')
@@ -228,56 +229,78 @@ def drain(executor: Any, recorder: Any, ticker: Ticker, quiet_s: float = DRAIN_Q
         ticker.spin(executor)
 
 
+@contextmanager
+def rclpy_process(argv: list[str] | None, nodes: list) -> Iterator[StopSignals]:
+    """rclpy initialised without its signal handlers (SIGINT/SIGTERM/SIGHUP only set the
+    yielded :class:`~hydro_ftc.ros.spin.StopSignals`, never KeyboardInterrupt), then ``nodes``
+    (filled by the caller) destroyed and rclpy shut down (:func:`~hydro_ftc.ros.spin.teardown`).
+    :func:`host` runs in it; so does the bag player, which publishes without spinning."""
+    stop = init(args=argv)
+    try:
+        yield stop
+    finally:
+        teardown(nodes, stop)  # within TEARDOWN_LIMIT_S, else exit 1
+
+
 def host(names: Sequence[str], argv: list[str], label: str | None = None,
          classes: dict[str, Any] | None = None) -> int:
-    """Run the nodes ``names`` (of :data:`HOSTABLE`, or of ``classes``: {name: node class}
-    built from its validated values, e.g. another loop node) in this process; the exit code
-    (see the module docstring)."""
+    """Run the nodes ``names`` (of :data:`HOSTABLE`, or of ``classes``: {name: node class},
+    built from its validated values when ``name`` has parameters (``params.NODE_GROUPS``),
+    else called without arguments: the monitor, the plot bridge) in this process; the exit
+    code (see the module docstring). A node of ``classes`` that is not the recorder ends when
+    its ``stop`` future completes (an observer's never does: it runs until a signal)."""
     classes = classes or {}
     label = label or '+'.join(names)
     confine_current_process()  # DDS on loopback + shared memory, however the nodes are started
-    values = {n: startup_or_exit(n, argv) for n in names if n != 'recorder'}
+    values = {n: startup_or_exit(n, argv) for n in names if n in NODE_GROUPS}
     latency_request = _realtime_setup(values, label)
-    stop = init(args=argv)  # SIGINT/SIGTERM/SIGHUP: a flag, never KeyboardInterrupt (spin.py)
     if 'recorder' in names:
         from .recorder_node import SWITCH_INTERVAL_S
         sys.setswitchinterval(SWITCH_INTERVAL_S)
     hosted: list[Hosted] = []
+    nodes: list = []
     code = 0
-    try:
-        for name in names:  # the recorder first when hosted: it sees the others' endpoints
-            cls = classes.get(name) or _node_class(name)
-            node = cls(values[name]) if name in values else cls()
-            node.stop_signals = stop  # a node may ask whether it is being stopped (plant)
-            hosted.append(Hosted(name, node))
-        quiet_garbage_collector()
-        ticker = Ticker(hosted[0].node, SIGNAL_POLL_S)
-        executor = make_executor()
-        for h in hosted:
-            executor.add_node(h.node)
-        failed = spin_hosted(executor, hosted, stop, ticker)
-        why = (stop.describe() if stop else
-               f'the failure of {failed.name}' if failed is not None else None)
-        if why is not None:
+    with rclpy_process(argv, nodes) as stop:
+        try:
+            code = _run(names, values, classes, hosted, nodes, stop)
+        except ExternalShutdownException:
+            code = 0
+        finally:
             for h in hosted:
-                h.stop_early(why, executor, ticker)
-        for h in hosted:
-            if not h.loop and rclpy.ok():
-                drain(executor, h.node, ticker)
-        for h in hosted:
-            h.report()
-        code = (failed.code() or 0) if failed is not None else 0
-    except ExternalShutdownException:
-        code = 0
-    finally:
-        for h in hosted:
-            h.close()
-            if not h.loop and h.node.fatal is not None:
-                code = code or (h.code() or 0)
-        teardown([h.node for h in hosted], stop)  # within TEARDOWN_LIMIT_S, else exit 1
-        if latency_request is not None:
-            latency_request.close()
+                h.close()
+                if not h.loop and h.node.fatal is not None:
+                    code = code or (h.code() or 0)
+    if latency_request is not None:
+        latency_request.close()
     return code
+
+
+def _run(names: Sequence[str], values: dict, classes: dict, hosted: list[Hosted], nodes: list,
+         stop: StopSignals) -> int:
+    """:func:`host`'s nodes built, spun, stopped and drained; the exit code."""
+    for name in names:  # the recorder first when hosted: it sees the others' endpoints
+        cls = classes.get(name) or _node_class(name)
+        node = cls(values[name]) if name in values else cls()
+        node.stop_signals = stop  # a node may ask whether it is being stopped (plant)
+        hosted.append(Hosted(name, node))
+        nodes.append(node)
+    quiet_garbage_collector()
+    ticker = Ticker(hosted[0].node, SIGNAL_POLL_S)
+    executor = make_executor()
+    for h in hosted:
+        executor.add_node(h.node)
+    failed = spin_hosted(executor, hosted, stop, ticker)
+    why = (stop.describe() if stop else
+           f'the failure of {failed.name}' if failed is not None else None)
+    if why is not None:
+        for h in hosted:
+            h.stop_early(why, executor, ticker)
+    for h in hosted:
+        if not h.loop and rclpy.ok():
+            drain(executor, h.node, ticker)
+    for h in hosted:
+        h.report()
+    return (failed.code() or 0) if failed is not None else 0
 
 
 def run_node(node_cls: Any, node_name: str, args: list[str] | None = None) -> int:

@@ -31,7 +31,6 @@ from __future__ import annotations
 import argparse
 import collections
 import os
-import signal
 import sys
 import time
 from typing import Any, Callable, Mapping, Sequence
@@ -356,6 +355,7 @@ def make_node(state: MonitorState, args: Any, out: Any, domain: Any = None) -> A
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.task import Future
     from std_msgs.msg import Bool, Float64MultiArray
 
     from hydro_ftc.ros.qos import DIAGNOSTICS as DIAG_QOS
@@ -366,12 +366,14 @@ def make_node(state: MonitorState, args: Any, out: Any, domain: Any = None) -> A
                                         reliability=ReliabilityPolicy.BEST_EFFORT))
 
     class MonitorNode(Node):
-        """Subscriptions fill ``state``; a timer redraws."""
+        """Subscriptions fill ``state``; a timer redraws; ``stop`` never completes (the host
+        runs it until a signal)."""
 
         def __init__(self) -> None:
             overrides = [Parameter('use_sim_time', Parameter.Type.BOOL, True)] \
                 if args.use_sim_time else []
             super().__init__(NODE_NAME, parameter_overrides=overrides)
+            self.stop = Future()
             self.plain = args.plain or not out.isatty()
             self.create_subscription(Float64MultiArray, DETECTOR_STATUS,
                                      self._array(state.on_detector, DETECTOR_STATUS_FIELDS),
@@ -432,42 +434,22 @@ def make_node(state: MonitorState, args: Any, out: Any, domain: Any = None) -> A
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the monitor until Ctrl-C / SIGTERM; returns 0."""
-    import rclpy
+    """Run the monitor until Ctrl-C / SIGTERM (hosted: :func:`hydro_ftc.ros.host.host`);
+    returns 0."""
     from rclpy.utilities import remove_ros_args
 
-    from hydro_ftc.graph_env import apply_to_current_process
-    from hydro_ftc.ros.spin import spin
+    from .host import host
 
     argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(remove_ros_args(['monitor'] + argv)[1:])
     domain, how = choose_domain(args)
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     print(f'hydro-ftc monitor: ROS_DOMAIN_ID {domain} ({how})', file=sys.stderr, flush=True)
-    apply_to_current_process(domain_id=0)
-    # A background job of a non-interactive shell starts with SIGINT ignored; the monitor is
-    # an interactive tool: Ctrl-C / kill -INT must stop it (rclpy chains to this handler).
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    rclpy.init(args=['monitor'] + argv)
-    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
-    state = MonitorState()
-    node = None
-    try:
-        node = make_node(state, args, sys.stdout, domain)
-        spin(node)
-    except KeyboardInterrupt:
-        pass
-    except Exception as exc:  # noqa: BLE001 - ExternalShutdownException after SIGTERM etc.
-        if rclpy.ok():
-            raise
-        del exc
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    code = host([NODE_NAME], ['monitor'] + argv, classes={
+        NODE_NAME: lambda: make_node(MonitorState(), args, sys.stdout, domain)})
     if not (args.plain or not sys.stdout.isatty()):
         sys.stdout.write('\n')
-    return 0
+    return code
 
 
 if __name__ == '__main__':

@@ -18,7 +18,7 @@ import argparse
 import functools
 import os
 import sys
-from typing import Callable
+from typing import Any, Callable
 
 from hydro_ftc.bag import cdr
 from hydro_ftc.bag.plot_series import PLOT_SERIES
@@ -66,47 +66,57 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the bridge until Ctrl-C / SIGTERM; returns 0."""
-    import rclpy
+def make_node(every: int) -> Any:
+    """The bridge node (imports rclpy): :class:`Bridge` between the subscriptions and the
+    publishers; ``stop`` never completes (the host runs it until a signal)."""
+    from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from rclpy.utilities import remove_ros_args
+    from rclpy.task import Future
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from hydro_ftc.graph_env import apply_to_current_process
-    from hydro_ftc.ros.qos import with_graph_lease
-    from hydro_ftc.ros.spin import init, spin, teardown
-
-    argv = list(sys.argv[1:] if argv is None else argv)
-    args = _parser().parse_args(remove_ros_args(['plot_bridge'] + argv)[1:])
-    if args.domain_id is not None:
-        os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
-    apply_to_current_process(domain_id=0)
-    stop = init(args=['plot_bridge'] + argv)
+    from .qos import with_graph_lease
     sub_qos = with_graph_lease(QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
                                           reliability=ReliabilityPolicy.BEST_EFFORT))
     pub_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
-    node = rclpy.create_node(NODE_NAME)
-    try:
-        pubs = {s.topic: node.create_publisher(JointState, s.topic, pub_qos)
-                for s in PLOT_SERIES.values()}
-        bridge = Bridge(lambda topic, data: pubs[topic].publish(data), args.every)
-        for topic in PLOT_SERIES:
-            node.create_subscription(Float64MultiArray, topic,
-                                     functools.partial(bridge.on_message, topic), sub_qos,
-                                     raw=True)
-        node.get_logger().info(
-            f'republishing every {bridge.every}. sample of {len(PLOT_SERIES)} topics on '
-            f'/hydro/plot/* (sensor_msgs/JointState)')
-        spin(node, stop_signals=stop)
-        node.get_logger().info(f'published {sum(bridge.published.values())} messages; '
-                               f'rejected {bridge.rejected}')
-    finally:
-        teardown(node, stop)
-    return 0
+
+    class PlotBridgeNode(Node):
+        def __init__(self) -> None:
+            super().__init__(NODE_NAME)
+            self.stop = Future()
+            pubs = {s.topic: self.create_publisher(JointState, s.topic, pub_qos)
+                    for s in PLOT_SERIES.values()}
+            self.bridge = Bridge(lambda topic, data: pubs[topic].publish(data), every)
+            for topic in PLOT_SERIES:
+                self.create_subscription(Float64MultiArray, topic,
+                                         functools.partial(self.bridge.on_message, topic),
+                                         sub_qos, raw=True)
+            self.get_logger().info(
+                f'republishing every {self.bridge.every}. sample of {len(PLOT_SERIES)} topics '
+                'on /hydro/plot/* (sensor_msgs/JointState)')
+
+        def leaving(self) -> None:
+            """Stopped by a signal: the totals."""
+            self.get_logger().info(f'published {sum(self.bridge.published.values())} '
+                                   f'messages; rejected {self.bridge.rejected}')
+    return PlotBridgeNode()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the bridge until Ctrl-C / SIGTERM (hosted: :func:`hydro_ftc.ros.host.host`);
+    returns 0."""
+    from rclpy.utilities import remove_ros_args
+
+    from .host import host
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = _parser().parse_args(remove_ros_args(['plot_bridge'] + argv)[1:])
+    if args.domain_id is not None:
+        os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
+    return host([NODE_NAME], ['plot_bridge'] + argv,
+                classes={NODE_NAME: lambda: make_node(args.every)})
 
 
 if __name__ == '__main__':
