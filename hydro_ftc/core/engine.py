@@ -774,11 +774,6 @@ class ControllerStage:
                  self.memory, False, self.period_s)
 
     @property
-    def controller(self) -> ControllerStage:
-        """This stage (the name hydro_ftc/ros/ reads ``dm`` and ``theta_hat`` by)."""
-        return self
-
-    @property
     def dm(self) -> DesignModel:
         """The design model (13)-(19)."""
         return self.config.design
@@ -840,12 +835,6 @@ class DetectorStage:
         self.outside = 0        # samples outside the envelope (each restarted the bound)
         self.i_m = False        # I_m of the last sample
         self.transitions: List[Tuple[float, bool]] = []  # (t_s, new I_m)
-
-    @property
-    def detector(self) -> DetectorStage:
-        """This stage (the name hydro_ftc/ros/ reads the detector's settings and
-        ``transitions`` by)."""
-        return self
 
     def _set(self, **changes: Any) -> None:
         self.config = self.config._replace(detector=self.config.detector._replace(**changes))

@@ -289,8 +289,8 @@ GRAPH_PUBLISHERS = {
     FAULT_CLASS: frozenset({'detector'}),
 }
 """The one table of who may publish each topic a graph node or ``hydro-ftc analyze`` reads (by
-node name): any other publisher is a stray (``hydro_ftc.ros.graph.TrafficWatch``; the run is
-contaminated). The latched ones (run status, run config, fault flag and class) are watched by
+node name): any other publisher is a stray (``hydro_ftc.ros.traffic_watch.TrafficWatch``; the
+run is contaminated). The latched ones (run status, run config, fault flag and class) are watched by
 the plant, the authority of the run; each loop node watches its own inputs."""
 RUN_ID_TOPIC_PREFIX = '/hydro/run_id/r'
 """The plant creates a publisher on ``RUN_ID_TOPIC_PREFIX + run_id`` (it never sends on it): the

@@ -225,8 +225,8 @@ class RunAnnouncements:
       a stray, except a ``waiting``/``done``/``aborted`` before any run is known while
       ``anonymous_ok()`` (the graph's plant is the only publisher): ignored.
 
-    A node acts only on a vouched run (:attr:`vouched`; the ROS nodes: ``RunFollower`` holds
-    its inputs until then), so a replayed run it followed first leaves nothing behind.
+    A node acts only on a vouched run (:attr:`vouched`; a follower ``LoopNode`` of
+    ``hydro_ftc/ros/loop_node.py`` holds its inputs until then), so a replayed run it followed first leaves nothing behind.
 
     :meth:`judge` returns ``(action, replaced)``: action ``'adopt'`` (follow :attr:`run_id`
     from now on - a new run), ``'same'`` (a status of the followed run) or ``'ignore'``;
@@ -304,7 +304,7 @@ def traffic_report(plant_summary: Optional[dict],
     n}}, 'stray_publishers': {node: {topic: [names]}}, 'text': str}``.
 
     Contaminated: any node rejected any input or saw a publisher on one of its input topics
-    that is not the graph's (names from the ROS graph, see ``hydro_ftc.ros.graph``).
+    that is not the graph's (names from the ROS graph, ``hydro_ftc/ros/traffic_watch.py``).
     """
     summaries = dict(node_summaries or {})
     summaries['plant'] = plant_summary

@@ -38,7 +38,7 @@ class ControllerNode(LoopNode):
         """The stage; /hydro/command (lockstep: its log), /hydro/controller_status, the codecs;
         the detector status input, the lockstep buffers, ~/reset_adaptation."""
         self.stage = ControllerStage(self.scenario)
-        self.adapt_isolated = self.stage.controller.dm.adapt_isolated
+        self.adapt_isolated = self.stage.dm.adapt_isolated
         self.pub_cmd = self.output(topics.COMMAND, peers=['plant'], record=topics.COMMAND_RECORD)
         self.pub_ctl, self.ctl_packer = self.batch_output(topics.CONTROLLER_STATUS,
                                                           topics.CONTROLLER_STATUS_FIELDS)
@@ -150,7 +150,7 @@ class ControllerNode(LoopNode):
     def health_values(self) -> list:
         return [('computed', self.computed), ('next_sample', self.next_k),
                 ('flags_used_from_ahead', self.promoted),
-                ('theta_hat', f'{self.stage.controller.theta_hat:.6g}'),
+                ('theta_hat', f'{self.stage.theta_hat:.6g}'),
                 ('non_finite_outputs', self.stage.non_finite)]
 
     def caught_up(self, last_sample: int) -> bool:

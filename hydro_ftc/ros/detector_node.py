@@ -44,7 +44,6 @@ class DetectorNode(LoopNode):
         self.warn_ratio = values['detector.warn_ratio']
         self.diag_every = max(1, round(1.0 / (values['diagnostics_rate_hz'] * self.T)))
         self.stage = DetectorStage(self.scenario)
-        self.detector = self.stage.detector
         self.pub_det = self.output(topics.DETECTOR_STATUS, peers=['controller'],
                                    record=topics.DETECTOR_STATUS_RECORD)
         self.pub_flag = self.output(topics.FAULT_FLAG, Bool, qos.LATCHED)
@@ -146,7 +145,7 @@ class DetectorNode(LoopNode):
             st.summary(Status.WARN, f'V3/Vr = {ratio:.3g} > warn_ratio {self.warn_ratio:g}')
         else:
             st.summary(Status.OK, 'V3 <= Vr')
-        first = next((ts for ts, f in self.detector.transitions if f), None)
+        first = next((ts for ts, f in self.stage.transitions if f), None)
         for key, v in (
                 ('sample', k), ('t_s', f'{t:.6g}'), ('V3', f'{out.v3:.6g}'),
                 ('Vr', f'{out.vr:.6g}'), ('margin', f'{out.vr - out.v3:.6g}'),
@@ -154,17 +153,17 @@ class DetectorNode(LoopNode):
                 ('no_decision', int(out.no_decision > 0.5)), ('data_gaps', self.stage.gaps),
                 ('samples_missing', self.stage.missing),
                 ('samples_outside_envelope', self.stage.outside),
-                ('transitions', len(self.detector.transitions)),
+                ('transitions', len(self.stage.transitions)),
                 ('first_detection_s', 'none' if first is None else f'{first:.6g}'),
                 # the last I_m change as the data dated it (a monitor opened late shows it)
-                ('last_transition_t_s', f'{self.detector.transitions[-1][0]:.9g}'
-                 if self.detector.transitions else 'none'),
-                ('last_transition_i_m', int(self.detector.transitions[-1][1])
-                 if self.detector.transitions else 'none')):
+                ('last_transition_t_s', f'{self.stage.transitions[-1][0]:.9g}'
+                 if self.stage.transitions else 'none'),
+                ('last_transition_i_m', int(self.stage.transitions[-1][1])
+                 if self.stage.transitions else 'none')):
             st.add(key, v)
 
     def on_parameters(self, changed: dict) -> None:
-        det = self.detector
+        det = self.stage
         if 'detector.persistence_s' in changed:
             det.persistence_s = changed['detector.persistence_s']
         if 'detector.latch' in changed:
@@ -182,8 +181,8 @@ class DetectorNode(LoopNode):
             self.flag_published = False
 
     def _clear(self, request, response):
-        was = self.detector.flag
-        self.detector.clear()
+        was = self.stage.flag
+        self.stage.clear()
         self._publish_flag_down()
         response.success = True
         response.message = (f'alarm cleared after sample {self.last_k}' if was
@@ -196,7 +195,7 @@ class DetectorNode(LoopNode):
         response.success = True
         response.message = (f'{"alarm cleared and " if was else ""}bound (42) restarted from '
                             f'sample {self.last_k + 1} (no decision for '
-                            f'{self.detector.gap_holdoff_s:g} s)')
+                            f'{self.stage.gap_holdoff_s:g} s)')
         self.get_logger().info(response.message)
         return response
 
@@ -204,7 +203,7 @@ class DetectorNode(LoopNode):
         return [('processed', self.processed), ('last_sample', self.last_k),
                 ('samples_missing', self.stage.missing), ('data_gaps', self.stage.gaps),
                 ('samples_outside_envelope', self.stage.outside),
-                ('transitions', len(self.detector.transitions))]
+                ('transitions', len(self.stage.transitions))]
 
     def caught_up(self, last_sample: int) -> bool:
         return self.last_k >= last_sample
