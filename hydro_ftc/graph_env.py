@@ -514,3 +514,65 @@ def clean_stale_shm(shm_dir: str = SHM_DIR, min_age_s: float = 5.0) -> List[str]
         except OSError:
             continue
     return removed
+
+
+def find_run_domains(lock_path: str | None = None) -> list:
+    """``[(domain_id, pid, start time (epoch s), command line)]`` of the domain leases held
+    right now by ``hydro-ftc run`` processes on this machine (newest first): the lock files
+    of :func:`allocate_domain` that a live process holds and whose holder
+    line names a ``run`` command (test sessions and tools reserving a domain are left out)."""
+    out = []
+    try:
+        files = sorted(lock_dir(lock_path).glob('domain-*.lock'))
+    except OSError:
+        return out
+    for path in files:
+        try:
+            domain = int(path.stem.split('-', 1)[1])
+            text = path.read_text(errors='replace').strip()
+            if not text or not domain_locked(domain, lock_path):
+                continue
+        except (OSError, ValueError):
+            continue
+        parts = text.split(' ', 2)
+        cmd = parts[2] if len(parts) > 2 else ''
+        words = cmd.split()
+        if 'run' not in words or 'pytest' in cmd:
+            continue
+        try:
+            pid, started = int(parts[0]), float(parts[1])
+        except (IndexError, ValueError):
+            pid, started = None, 0.0
+        out.append((domain, pid, started, cmd))
+    out.sort(key=lambda r: -r[2])
+    return out
+
+
+def choose_domain(args: Any, env: Mapping[str, str] | None = None, lock_path: str | None = None
+                  ) -> tuple[int, str]:
+    """``(domain id, how it was found)`` of ``hydro-ftc monitor`` (and ``hydro-ftc param``,
+    ``fault``, ``flag``): ``args.domain_id``, else ``args.run`` (the ``domain_id`` of its
+    run.json), else ``ROS_DOMAIN_ID``, else the newest :func:`find_run_domains`, else 0."""
+    from .core.loader import load_json
+    env = os.environ if env is None else env
+    if args.domain_id is not None:
+        return args.domain_id, '--domain-id'
+    if getattr(args, 'run', None):
+        path = os.path.join(args.run, 'run.json')
+        try:
+            return int(load_json(path, 'run record')['domain_id']), f'{path} (domain_id)'
+        except (ValueError, KeyError, TypeError) as exc:   # InputError: one line naming it
+            raise SystemExit(f'hydro-ftc monitor: --run {args.run}: no domain_id in {path} '
+                             f'({exc})') from None
+    if env.get('ROS_DOMAIN_ID', '').strip():
+        return int(env['ROS_DOMAIN_ID']), 'ROS_DOMAIN_ID'
+    runs = find_run_domains(lock_path)
+    if runs:
+        domain, pid, _, cmd = runs[0]
+        how = f'the domain lease of pid {pid}: {cmd}'
+        if len(runs) > 1:
+            how += ('; other runs now: ' + ', '.join(f'domain {d} (pid {p})'
+                                                     for d, p, _, _ in runs[1:])
+                    + ' - pick one with --domain-id')
+        return domain, how
+    return 0, 'the ROS default (no hydro-ftc run holds a domain on this machine)'

@@ -157,7 +157,7 @@ def test_monitor_exits_on_sigint_when_idle(extra):
 
 
 def test_render_is_pure():
-    from hydro_ftc.ros.monitor_node import MonitorState, plain_line, render
+    from hydro_ftc.analysis.monitor_view import MonitorState, plain_line, render
     st = MonitorState()
     st.on_detector({'sample': 5, 't_s': 0.005, 'v3': 2.0, 'vr': 4.0, 'i_m': 0.0,
                     'raw_violation': 0.0})

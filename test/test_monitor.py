@@ -8,8 +8,8 @@ import types
 import pytest
 
 from analysis_helpers import ROOT, python
-from hydro_ftc.ros.monitor_node import (MonitorState, choose_domain, find_run_domains,
-                                        plain_line, render)
+from hydro_ftc.analysis.monitor_view import MonitorState, plain_line, render
+from hydro_ftc.graph_env import choose_domain, find_run_domains
 
 
 def _det(k, i_m, period=1e-3):
@@ -68,7 +68,7 @@ def test_says_so_when_nothing_arrives_and_shows_simulated_time():
 def test_after_the_graph_ended_a_fault_is_shown_stale_not_live():
     """A monitor left running after the graph ended showed "I_m = 1 FAULT" with frozen values
     as if live (issue 28): past SILENCE_S without a message the flag says it is the last value."""
-    from hydro_ftc.ros.monitor_node import SILENCE_S
+    from hydro_ftc.analysis.monitor_view import SILENCE_S
     st = MonitorState()
     st.on_detector(_det(2500, 1))
     st.on_flag(True)

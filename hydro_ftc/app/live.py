@@ -10,7 +10,7 @@
 ``node`` runs the node's ``main`` in this process exactly as its ``lib/hydro_ftc/NAME``
 executable does under ``ros2 run`` (same arguments, same parameter files). The others join
 the graph's domain as the monitor finds it (``--domain-id``, else ``ROS_DOMAIN_ID``, else
-the live ``hydro-ftc run`` lease, else 0; :func:`hydro_ftc.ros.monitor_node.choose_domain`)
+the live ``hydro-ftc run`` lease, else 0; :func:`hydro_ftc.graph_env.choose_domain`)
 and print what they did; exit code 0 on success, 1 when the node or service did not answer
 within ``--timeout`` (default 5 s), 2 on bad arguments. The arguments are checked before the
 graph is joined (:func:`checked_value`): a parameter of plant, controller or detector must be
@@ -73,7 +73,7 @@ def node_main(argv: list[str] | None = None) -> int:
 
 def _join(args: argparse.Namespace) -> tuple[Any, Any, int, str]:
     from ..graph_env import apply_to_current_process
-    from ..ros.monitor_node import choose_domain
+    from ..graph_env import choose_domain
     domain, how = choose_domain(argparse.Namespace(domain_id=args.domain_id, run=None))
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     apply_to_current_process(domain_id=0)

@@ -226,7 +226,8 @@ class RunAnnouncements:
       ``anonymous_ok()`` (the graph's plant is the only publisher): ignored.
 
     A node acts only on a vouched run (:attr:`vouched`; a follower ``LoopNode`` of
-    ``hydro_ftc/ros/loop_node.py`` holds its inputs until then), so a replayed run it followed first leaves nothing behind.
+    ``hydro_ftc/ros/loop_node.py`` holds its inputs until then), so a replayed run it
+    followed first leaves nothing behind.
 
     :meth:`judge` returns ``(action, replaced)``: action ``'adopt'`` (follow :attr:`run_id`
     from now on - a new run), ``'same'`` (a status of the followed run) or ``'ignore'``;
