@@ -14,7 +14,7 @@ from hydro_ftc.bag.plot_series import (JOINT_STATE, PLOT_PREFIX, PLOT_SERIES, SE
 from hydro_ftc.core import topics
 from hydro_ftc.core.params import load_scenario, with_overrides
 from hydro_ftc.core.simulator import simulate
-from hydro_ftc.ros.plot_bridge_node import Bridge
+from hydro_ftc.bag.plot_series import Bridge
 
 LAYOUT_DIR = ROOT / 'docs' / 'layouts'
 

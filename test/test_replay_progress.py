@@ -10,6 +10,7 @@ import pytest
 from analysis_helpers import write_run
 from hydro_ftc.app import replay as replay_cli
 from hydro_ftc.app.progress import PublishProgress
+from hydro_ftc.bag import metadata
 from hydro_ftc.ros import bag_player
 from hydro_ftc.core.params import load_scenario, with_overrides
 from hydro_ftc.core.simulator import simulate
@@ -111,10 +112,10 @@ def test_bag_extent_counts_the_published_topics(bag):
     info = read_metadata_file(str(bag))
     counts = {e['topic_metadata']['name']: e['message_count']
               for e in info['topics_with_message_count']}
-    total, span = bag_player.bag_extent(bag)
+    total, span = metadata.bag_extent(bag)
     assert total == sum(counts.values()) and 0.49 <= span <= 0.5
-    assert bag_player.bag_extent(bag, {'/hydro/state'})[0] == counts['/hydro/state'] == 500
-    assert bag_player.bag_extent(bag.parent)[0] is None           # no metadata.yaml there
+    assert metadata.bag_extent(bag, {'/hydro/state'})[0] == counts['/hydro/state'] == 500
+    assert metadata.bag_extent(bag.parent)[0] is None           # no metadata.yaml there
 
 
 def test_oversize_per_sample_messages_are_left_out_of_a_replay_and_counted():

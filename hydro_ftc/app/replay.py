@@ -75,7 +75,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.set:
             print('hydro-ftc replay: --publish and --set are exclusive', file=sys.stderr)
             return 2
-        from ..ros.bag_player import bag_extent, join_environment, publish_bag
+        from ..bag.metadata import bag_extent
+        from ..ros.bag_player import join_environment, publish_bag
         from .progress import PublishProgress
         from ..analysis.trace_from_bag import resolve_bag
         try:

@@ -241,3 +241,29 @@ def validate_metadata(info: Any, bag_dir: str | os.PathLike[str], path: str) -> 
     if custom is not None:
         _mapping(custom, 'custom_data', path)
     return info
+
+
+def bag_topics(bag_dir: str | os.PathLike[str]) -> dict[str, tuple[str | None, list[dict]]]:
+    """{topic: (type_name, offered profiles)} from metadata.yaml (empty dict if none)."""
+    info = read_metadata_file(str(bag_dir)) or {}
+    out = {}
+    for entry in info.get('topics_with_message_count') or []:
+        tm = entry.get('topic_metadata') or {}
+        out[tm['name']] = (tm.get('type'), normalize_profiles(tm.get('offered_qos_profiles')))
+    return out
+
+
+def bag_extent(bag_dir: str | os.PathLike[str],
+               topics: set[str] | None = None) -> tuple[int | None, float | None]:
+    """(messages, recorded span in s) of the bag's ``topics`` (all when None) from its
+    metadata.yaml; (None, None) when the bag has none."""
+    info = read_metadata_file(str(bag_dir))
+    if not info:
+        return None, None
+    total = 0
+    for entry in info.get('topics_with_message_count') or []:
+        name = (entry.get('topic_metadata') or {}).get('name')
+        if topics is None or name in topics:
+            total += int(entry.get('message_count') or 0)
+    span_ns = (info.get('duration') or {}).get('nanoseconds')
+    return total, (None if span_ns is None else int(span_ns) * 1e-9)

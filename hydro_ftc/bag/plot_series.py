@@ -21,11 +21,12 @@ graph. The existing topics keep their types.
 from __future__ import annotations
 
 import struct
-from typing import Dict, Sequence
+from typing import Callable, Dict, Sequence
 
 import numpy as np
 
 from ..core.topics import RECORDS, RecordType
+from . import cdr
 
 PLOT_PREFIX = '/hydro/plot'
 JOINT_STATE = 'sensor_msgs/msg/JointState'
@@ -126,3 +127,32 @@ def decode_joint_state(data: bytes) -> tuple[float, list[str], np.ndarray]:
     pos += -(pos - 4) % 8
     values = np.frombuffer(data, '<f8', n, pos).copy()
     return sec + nsec * 1e-9, names, values
+
+
+class Bridge:
+    """The per-topic republishing rule, pure (``publish(topic, bytes)`` is injected)."""
+
+    def __init__(self, publish: Callable[[str, bytes], None], every: int = 1) -> None:
+        self.publish = publish
+        self.every = max(1, int(every))
+        self.received = {t: 0 for t in PLOT_SERIES}
+        self.published = {s.topic: 0 for s in PLOT_SERIES.values()}
+        self.rejected = 0
+
+    def on_message(self, topic: str, data: bytes) -> None:
+        """A serialized message of a per-sample topic: publish its (every N-th) rows."""
+        series = PLOT_SERIES[topic]
+        self.received[topic] += 1
+        try:
+            fields, rows = cdr.decode_rows(bytes(data))
+        except (cdr.CdrError, ValueError):
+            self.rejected += 1
+            return
+        if tuple(fields) != series.fields:
+            self.rejected += 1
+            return
+        if self.every > 1:
+            rows = rows[(rows[:, 0].astype('int64') % self.every) == 0]
+        for msg in series.encode_rows(rows):
+            self.publish(series.topic, msg)
+            self.published[series.topic] += 1

@@ -77,41 +77,12 @@ def topic_qos(profiles: list[dict], topic: str) -> Any:
     return profile
 
 
-def bag_topics(bag_dir: str | Path) -> dict[str, tuple[str | None, list[dict]]]:
-    """{topic: (type_name, offered profiles)} from metadata.yaml (empty dict if none)."""
-    from ..bag.metadata import read_metadata_file
-    from ..bag.qos import normalize_profiles
-    info = read_metadata_file(str(bag_dir)) or {}
-    out = {}
-    for entry in info.get('topics_with_message_count') or []:
-        tm = entry.get('topic_metadata') or {}
-        out[tm['name']] = (tm.get('type'), normalize_profiles(tm.get('offered_qos_profiles')))
-    return out
-
-
 def join_environment(domain_id: int | None = None) -> Any:
     """Localhost discovery; ROS_DOMAIN_ID from ``domain_id``, the environment, else 0."""
     from ..graph_env import apply_to_current_process
     if domain_id is not None:
         os.environ['ROS_DOMAIN_ID'] = str(domain_id)
     return apply_to_current_process(domain_id=0)
-
-
-def bag_extent(bag_dir: str | Path,
-               topics: set[str] | None = None) -> tuple[int | None, float | None]:
-    """(messages, recorded span in s) of the bag's ``topics`` (all when None) from its
-    metadata.yaml; (None, None) when the bag has none."""
-    from ..bag.metadata import read_metadata_file
-    info = read_metadata_file(str(bag_dir))
-    if not info:
-        return None, None
-    total = 0
-    for entry in info.get('topics_with_message_count') or []:
-        name = (entry.get('topic_metadata') or {}).get('name')
-        if topics is None or name in topics:
-            total += int(entry.get('message_count') or 0)
-    span_ns = (info.get('duration') or {}).get('nanoseconds')
-    return total, (None if span_ns is None else int(span_ns) * 1e-9)
 
 
 def too_large_to_republish(topic: str, data: bytes) -> bool:
@@ -135,6 +106,7 @@ def publish_bag(bag_dir: str | Path, progress: Progress, rate: float = 1.0,
     """
     import rclpy
 
+    from ..bag.metadata import bag_topics
     from ..bag.reader import message_class, read_messages
     from .host import rclpy_process
     from .spin import SIGNAL_POLL_S

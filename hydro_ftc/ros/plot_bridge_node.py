@@ -18,42 +18,12 @@ import argparse
 import functools
 import os
 import sys
-from typing import Any, Callable
+from typing import Any
 
-from hydro_ftc.bag import cdr
-from hydro_ftc.bag.plot_series import PLOT_SERIES
+from ..bag.plot_series import PLOT_SERIES, Bridge
 
 NODE_NAME = 'hydro_plot_bridge'
 DEPTH = 1000
-
-
-class Bridge:
-    """The per-topic republishing rule, pure (``publish(topic, bytes)`` is injected)."""
-
-    def __init__(self, publish: Callable[[str, bytes], None], every: int = 1) -> None:
-        self.publish = publish
-        self.every = max(1, int(every))
-        self.received = {t: 0 for t in PLOT_SERIES}
-        self.published = {s.topic: 0 for s in PLOT_SERIES.values()}
-        self.rejected = 0
-
-    def on_message(self, topic: str, data: bytes) -> None:
-        """A serialized message of a per-sample topic: publish its (every N-th) rows."""
-        series = PLOT_SERIES[topic]
-        self.received[topic] += 1
-        try:
-            fields, rows = cdr.decode_rows(bytes(data))
-        except (cdr.CdrError, ValueError):
-            self.rejected += 1
-            return
-        if tuple(fields) != series.fields:
-            self.rejected += 1
-            return
-        if self.every > 1:
-            rows = rows[(rows[:, 0].astype('int64') % self.every) == 0]
-        for msg in series.encode_rows(rows):
-            self.publish(series.topic, msg)
-            self.published[series.topic] += 1
 
 
 def _parser() -> argparse.ArgumentParser:
