@@ -109,7 +109,7 @@ def checked_value(target: str, name: str, value: Any) -> Any:
     parameter passes unchecked. :class:`~hydro_ftc.core.params.ParameterError` otherwise."""
     from ..core.loader import describe_key
     from ..core.params import ParameterError, did_you_mean, spec_of
-    from ..ros.params import NODE_GROUPS, ROS_BUILTIN, WRITABLE, node_parameter_names
+    from ..core.node_params import NODE_GROUPS, ROS_BUILTIN, WRITABLE, node_parameter_names
     node = target.lstrip('/')
     if node not in NODE_GROUPS or name in ROS_BUILTIN:
         return value

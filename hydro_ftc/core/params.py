@@ -14,7 +14,8 @@ else is derived from it, in the manner of generate_parameter_library:
   Tables 1-3, ROS 2 ``ros__parameters`` form under ``/**``, shared by every node so plant,
   controller and detector cannot disagree; test/test_params_declaration.py fails when the file
   and the declaration disagree) and of the scenario files;
-* the ROS parameter descriptors, read-only flags and node defaults (:mod:`hydro_ftc.ros.params`);
+* which parameters each node declares and its start-up validation
+  (:mod:`hydro_ftc.core.node_params`), the ROS descriptors (:mod:`hydro_ftc.ros.params`);
 * the readable names of the reports (:func:`display_name`) and the "did you mean" hint of every
   unknown-key error (:func:`did_you_mean`: run, simulate, campaign, nodes);
 * the parameter table of docs/parameters.md (:func:`hydro_ftc.docs_tables.parameter_table`).

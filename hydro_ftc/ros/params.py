@@ -4,67 +4,34 @@
 spec (description with unit and range, ``FloatingPointRange``/``IntegerRange`` where both
 bounds are finite, ``read_only`` unless ``live``), the declared default.
 
-Start-up is validated *before* ROS sees the values (:func:`load_node_values`: every
-``--params-file`` once, blocks ``/**``, ``/*``, ``/<node>``, ``<node>``, and every ``-p``;
-unknown keys with the "did you mean" hint, bad values with the
-:class:`~hydro_ftc.core.params.ParameterError` text, the cross-field rules), then handed to the
-node as ``parameter_overrides``. At run time :class:`ParameterGuard` checks each set with its
-spec and the cross-field rules (rclpy itself rejects values outside a finite descriptor range,
-naming key and range); a rejected set keeps the old value.
+The start-up values come validated from :mod:`hydro_ftc.core.node_params` (no ROS) and are
+handed to the node as ``parameter_overrides``. At run time :class:`ParameterGuard` checks each
+set with its spec and the cross-field rules (rclpy itself rejects values outside a finite
+descriptor range, naming key and range); a rejected set keeps the old value.
 """
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
-from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Dict, List, Mapping, Optional
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
 
-from ..core import loader
-from ..core import params as core
+from ..core.node_params import (NODE_GROUPS, ROS_BUILTIN, WRITABLE, load_node_values,
+                                node_parameter_names, observer_names, ros_arguments,
+                                scenario_of, startup_or_exit)
 from ..core.params import (DEFAULTS, NODE_DEFAULTS, NODE_SPECS, SPECS, ParameterError, Spec,
-                           check_relations, did_you_mean, spec_of)
+                           check_relations, spec_of)
 
 __all__ = ['DEFAULTS', 'NODE_DEFAULTS', 'NODE_SPECS', 'NODE_GROUPS', 'WRITABLE', 'ROS_BUILTIN',
            'ParameterGuard', 'current_values', 'declare', 'descriptor', 'load_node_values',
            'node_parameter_names', 'observer_names', 'overrides_for_node', 'ros_arguments',
            'scenario_of', 'startup_or_exit']
 
-ROS_BUILTIN = ('use_sim_time', 'start_type_description_service')
-"""Parameters rclpy declares itself; allowed in files, not validated here."""
-
-NODE_GROUPS = {
-    'plant': ('plant', 'fault', 'sensor', 'sim'),
-    'controller': ('plant', 'design', 'trajectory', 'mismatch', 'sim'),
-    'detector': ('plant', 'design', 'detector', 'isolation', 'trajectory', 'mismatch', 'sim'),
-    'adapter': ('plant', 'sim'),
-}
-"""SPECS groups each node declares (the fault lives only in the plant; the adapter, in the
-plant's place, uses plant.ki_apv and sim.*)."""
-ROS_NAMES = {'adapter': 'plant'}
-"""Node names whose ROS name differs: the adapter takes the plant's (controller and detector
-follow the run of ``/plant``); its parameter file blocks may use either."""
-ADAPTER_ONLY = 'adapter.'
-""":data:`NODE_SPECS` settings with this prefix are declared by the adapter only."""
-
-WRITABLE = {node: {k for k in SPECS if k.split('.')[0] in groups and SPECS[k].live}
-            for node, groups in NODE_GROUPS.items()}
-"""Parameters that may change while running: the declared ``live`` ones among a node's groups
-(all others, and every :data:`NODE_SPECS` setting, are read_only)."""
-
 _TYPES = {'float': ParameterType.PARAMETER_DOUBLE, 'int': ParameterType.PARAMETER_INTEGER,
           'bool': ParameterType.PARAMETER_BOOL, 'str': ParameterType.PARAMETER_STRING}
-
-
-def node_parameter_names(node_name: str) -> List[str]:
-    """SPECS names (in SPECS order) and NODE_SPECS names declared by ``node_name``."""
-    groups = NODE_GROUPS[node_name]
-    return [k for k in SPECS if k.split('.')[0] in groups] + [
-        k for k in NODE_SPECS if node_name == 'adapter' or not k.startswith(ADAPTER_ONLY)]
 
 
 def descriptor(spec: Spec, read_only: bool) -> ParameterDescriptor:
@@ -83,98 +50,6 @@ def descriptor(spec: Spec, read_only: bool) -> ParameterDescriptor:
             d.integer_range = [IntegerRange(from_value=int(spec.lo), to_value=int(spec.hi),
                                             step=1)]
     return d
-
-
-# --- start-up: parameter files and -p overrides ------------------------------------------
-
-def ros_arguments(args: Optional[Sequence[str]]
-                  ) -> Tuple[List[str], List[Tuple[str, str]]]:
-    """``(params_files, overrides)`` from the ``--ros-args`` part of a command line.
-
-    ``overrides`` is a list of ``(name, raw_text)`` from ``-p name:=value`` (node-name prefixed
-    forms ``node:name:=value`` are kept with the prefix stripped only if it matches nothing else).
-    """
-    files, overrides = [], []
-    in_ros = False
-    i = 0
-    args = list(args or [])
-    while i < len(args):
-        a = args[i]
-        if a == '--ros-args':
-            in_ros = True
-        elif a == '--':
-            in_ros = False
-        elif in_ros and a == '--params-file' and i + 1 < len(args):
-            files.append(args[i + 1])
-            i += 1
-        elif in_ros and a in ('-p', '--param') and i + 1 < len(args):
-            text = args[i + 1]
-            if ':=' in text:
-                name, raw = text.split(':=', 1)
-                overrides.append((name.split(':')[-1], raw))
-            i += 1
-        i += 1
-    return files, overrides
-
-
-def _node_blocks(path: Union[str, Path], node_name: str) -> Dict[str, Any]:
-    """Flat parameters of the blocks of a params file that apply to ``node_name``."""
-    path = Path(path)
-    doc = core.load_yaml_file(path)  # ParameterError: unreadable, not UTF-8, bad YAML
-    if not isinstance(doc, dict):
-        found = 'an empty file' if doc is None else f'a {type(doc).__name__}'
-        raise ParameterError(f'{path}: expected a mapping of node names to ros__parameters, '
-                             f'found {found}')
-    flat = {}
-    order = sorted(doc, key=lambda k: (k not in ('/**', '/*'), str(k)))
-    for key in order:
-        block, shown = doc[key], loader.describe_key(key)
-        if not isinstance(block, dict) or not isinstance(block.get('ros__parameters'), dict):
-            raise ParameterError(f'{path}: key {shown} has no ros__parameters mapping')
-        names = {node_name, ROS_NAMES.get(node_name, node_name)}
-        if str(key) not in ('/**', '/*', *names, *(f'/{n}' for n in names)):
-            continue
-        flat.update(core.flatten_parameters(block['ros__parameters'],
-                                            source=f'{path}: {shown}.ros__parameters'))
-    return flat
-
-
-def _parse_cli_value(name: str, raw: str) -> Any:
-    """The YAML value of ``-p name:=raw``, or a ParameterError naming the option and key."""
-    try:
-        return core.yaml_load(raw)
-    except Exception as exc:  # yaml.YAMLError
-        spec = SPECS.get(name) or NODE_SPECS.get(name)
-        allowed = f'; allowed: {spec.range_text()} {spec.unit}'.rstrip() if spec else ''
-        raise ParameterError(f'command line -p: key {name!r}: cannot parse value {raw!r} '
-                             f'({core.yaml_reason(exc)}){allowed}') from None
-
-
-def load_node_values(node_name: str, args: Optional[Sequence[str]]) -> Dict[str, Any]:
-    """Validated ``{name: value}`` of every parameter ``node_name`` declares.
-
-    Defaults (defaults file + :data:`NODE_DEFAULTS`), then each ``--params-file`` in order,
-    then ``-p`` overrides. Raises :class:`~hydro_ftc.core.params.ParameterError` naming the
-    file, key, value and allowed range.
-    """
-    values = {**DEFAULTS, **NODE_DEFAULTS}
-    extra = {}
-    files, overrides = ros_arguments(args)
-    sources = [(str(f), _node_blocks(f, node_name)) for f in files]
-    sources.append(('command line -p', {n: _parse_cli_value(n, r) for n, r in overrides}))
-    for source, flat in sources:
-        for key, value in flat.items():
-            if key in ROS_BUILTIN:
-                extra[key] = value
-                continue
-            if key not in SPECS and key not in NODE_SPECS:
-                raise ParameterError(f'{source}: key {key!r} is not a hydro_ftc parameter'
-                                     f'{did_you_mean(key, [*SPECS, *NODE_SPECS])}')
-            values[key] = spec_of(key).check(value, source)
-    physics = {k: v for k, v in values.items() if k in SPECS}
-    core.validate(physics, source=', '.join(f for f, _ in sources[:-1]) or '<defaults>')
-    names = node_parameter_names(node_name)
-    return {k: values[k] for k in names}
 
 
 def overrides_for_node(values: Mapping[str, Any]) -> List[Parameter]:
@@ -199,13 +74,6 @@ def declare(node: Any, node_name: str, values: Mapping[str, Any]) -> None:
 def current_values(node: Any, node_name: str) -> Dict[str, Any]:
     """``{name: value}`` of the node's declared hydro_ftc parameters."""
     return {n: node.get_parameter(n).value for n in node_parameter_names(node_name)}
-
-
-def scenario_of(values: Mapping[str, Any], name: str = 'graph') -> core.Scenario:
-    """The :class:`~hydro_ftc.core.params.Scenario` from a node's values (other groups: the
-    declared defaults; no file is read)."""
-    flat = {**DEFAULTS, **{k: v for k, v in values.items() if k in SPECS}}
-    return core.scenario_from_values(flat, name=name, source='node parameters')
 
 
 LOG_FLUSH_PERIOD_S = 0.2
@@ -279,17 +147,3 @@ class ParameterGuard:
                 changed[p.name] = value
         if changed and self.on_change is not None:
             self.on_change(changed)
-
-
-def startup_or_exit(node_name: str, args: Optional[Sequence[str]]) -> Dict[str, Any]:
-    """:func:`load_node_values`, or print the ParameterError and exit with status 2."""
-    try:
-        return load_node_values(node_name, args)
-    except ParameterError as exc:
-        print(f'{node_name}: parameter error: {exc}', file=sys.stderr)
-        raise SystemExit(2) from None
-
-
-def observer_names(values: Mapping[str, Any]) -> List[str]:
-    """Node names of the ``observers`` parameter."""
-    return [s.strip().lstrip('/') for s in values.get('observers', '').split(',') if s.strip()]
