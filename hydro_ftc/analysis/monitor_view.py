@@ -1,6 +1,12 @@
 """What ``hydro-ftc monitor`` shows, pure Python: :class:`MonitorState` (filled by the node,
 ``hydro_ftc/ros/monitor_node.py``) and its renderings, the ANSI screen (:func:`render`) and the
-one line of ``--plain`` (:func:`plain_line`). Times are the data's simulated t_s."""
+one line of ``--plain`` (:func:`plain_line`): the sample k and its simulated t_k (from the
+data, never the wall clock), I_m, V3, Vr, V3/Vr (with the bare-test violation), theta_hat, the
+estimated leak in L/min, every I_m transition dated by the data (a change between two
+detector_status samples, or the detector's ``last_transition_t_s`` on /diagnostics: a monitor
+opened after the fault still shows when it was detected), message rates and every diagnostic
+status, the plant's deadline-miss / skipped-tick counters highlighted; after
+:data:`SILENCE_S` without a message it says so, with the domain and how to pick another."""
 from __future__ import annotations
 
 import collections

@@ -102,5 +102,3 @@ class Updater:
         arr = DiagnosticArray(status=[st.to_msg() for st in self.statuses()])
         arr.header.stamp = self.node.get_clock().now().to_msg()
         self.pub.publish(arr)
-
-    force_update = update

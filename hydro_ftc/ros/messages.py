@@ -1,26 +1,11 @@
-"""Pack/unpack the labelled ``std_msgs/Float64MultiArray`` of :mod:`hydro_ftc.core.topics`.
-
-Two layouts, both self-describing, one implementation (:func:`parse_layout`, :func:`rows`):
-
-* **1-row** (per-sample topics: state, command, detector_status): ``layout.dim[0].label`` =
-  the comma-separated field names, ``size`` = ``stride`` = F (the number of fields),
-  ``data_offset`` = the run token, ``data`` = the F values.
-* **batched** (:data:`hydro_ftc.core.topics.BATCHED_TOPICS`: plant_truth, controller_status):
-  ``dim[0]`` = label ``sample``, ``size`` = rows in this message, ``stride`` = rows*F;
-  ``dim[1]`` = label the comma-separated field names, ``size`` = ``stride`` = F;
-  ``data_offset`` = the run token, ``data`` row-major (row i = sample ``data[i*F]``). Every
-  row still carries its own ``sample`` and ``t_s``, so a gap is visible in a bag as in a 1-row
-  topic.
-
-:func:`row_msg` builds a 1-row message (tests and tools). A :class:`BatchPacker`
-collects rows and hands out a message every ``batch`` rows (:meth:`BatchPacker.flush` gives
-the final partial batch). ``data_offset`` of both carries the run token of the graph's own
-messages (:func:`hydro_ftc.core.traffic.run_token`; 0 = none, offline tools), never an offset:
-the data start at ``data[0]``. A :class:`RawCodec` encodes/decodes the 1-row layout as serialized
-CDR bytes for ``publish(bytes)`` / ``create_subscription(..., raw=True)`` (see its docstring).
-
-Also the run status (:data:`hydro_ftc.core.topics.RUN_STATUS`, ``std_msgs/String``, JSON text,
-latched): :func:`run_status_msg`, :func:`parse_run_status`.
+"""Pack/unpack the labelled ``std_msgs/Float64MultiArray`` of :mod:`hydro_ftc.core.topics`
+in its two self-describing layouts, 1-row and batched (docs/architecture.md, "Topics"; one
+reader of both, shared with the ROS-free bag reader: :func:`hydro_ftc.bag.cdr.parse_layout`).
+``data_offset`` carries the run token (:func:`hydro_ftc.core.traffic.run_token`; 0 = none),
+never an offset. :func:`row_msg` builds a 1-row message (tests, tools), a
+:class:`BatchPacker` hands out a message every ``batch`` rows; the hot path publishes
+:class:`~hydro_ftc.bag.cdr.RawCodec` bytes. Also the run status (``std_msgs/String``, JSON):
+:func:`run_status_msg`, :func:`parse_run_status`.
 """
 import json
 from array import array
@@ -28,9 +13,7 @@ from typing import Any, Sequence
 
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
-from ..bag.cdr import BATCH_LABEL, LayoutError, RawCodec, parse_layout  # noqa: F401 (one
-# implementation of the layouts, shared with the ROS-free bag reader)
-from ..bag.cdr import ForeignRunToken  # noqa: F401
+from ..bag.cdr import BATCH_LABEL, LayoutError, RawCodec, parse_layout  # noqa: F401
 
 
 def layout_label(fields: Sequence[str]) -> str:
@@ -143,8 +126,6 @@ class BatchPacker:
         """The run token of the messages from now on."""
         self.token = int(token)
         self.msg.layout.data_offset = self.token
-
-
 
 
 def run_status_msg(state: str, **fields: Any) -> String:

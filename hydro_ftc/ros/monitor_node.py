@@ -1,30 +1,14 @@
 """``monitor`` / ``hydro-ftc monitor``: live terminal view of a running hydro_ftc graph.
 
-Run: ``hydro-ftc monitor [--plain] [--rate HZ] [--use-sim-time] [--domain-id N]
-[--ros-args ...]``.
-
-Subscribes ``/hydro/detector_status`` and ``/hydro/controller_status`` (BEST_EFFORT, depth
-10: an observer must never hold back the loop's reliable writers, and only the latest sample
-is shown; controller_status comes in batches, of which the last row is shown),
-``/hydro/fault_flag`` (transient local, so the current I_m is known at once) and
-``/diagnostics``. Shows the sample k and its simulated time t_k (from the data, never the
-wall clock), I_m, V3, Vr and the margin V3/Vr (with the bare-test violation), theta_hat and
-the estimated leak flow in L/min, every I_m transition dated by the data (sample and t_s: a
-change of ``i_m`` between two detector_status samples, or the detector's
-``last_transition_t_s`` on /diagnostics - so a monitor opened after the fault still shows
-when it was detected), message rates, and every diagnostic status, with the deadline-miss /
-skipped-tick counters of the plant highlighted. When nothing arrives for
-:data:`SILENCE_S` it says so, with the domain it listens on and how to pick another.
-
-Output: an ANSI screen redrawn ``--rate`` times a second (default 4) on a terminal; with
-``--plain``, or when stdout is not a tty, one line per second. Ctrl-C or SIGTERM exit with
-code 0. ``--use-sim-time`` sets the node's ``use_sim_time`` (times then follow /clock).
-
-Discovery stays on localhost. The domain is ``--domain-id``, else ``--run DIR`` (the
-``domain_id`` of ``DIR/run.json``), else ``ROS_DOMAIN_ID``, else the domain of the one
-``hydro-ftc run`` now holding a domain lease on this machine (:func:`find_run_domains`: the
-lock files of :func:`hydro_ftc.graph_env.allocate_domain`; with several, the newest, and the
-others are listed), else 0 (a hand-started graph). The choice is printed.
+Run: ``hydro-ftc monitor [--plain] [--rate HZ] [--use-sim-time] [--domain-id N | --run DIR]
+[--ros-args ...]``. Subscribes ``/hydro/detector_status`` and ``/hydro/controller_status``
+(BEST_EFFORT, depth 10: an observer never holds back the loop's reliable writers; of a batch
+the last row is shown), ``/hydro/fault_flag`` (transient local: the current I_m at once) and
+``/diagnostics``; what it shows, dated by the data's simulated time, is
+:mod:`hydro_ftc.analysis.monitor_view`: an ANSI screen redrawn ``--rate`` times a second on a
+terminal, else (or with ``--plain``) one line per second. Ctrl-C or SIGTERM: exit 0.
+``--use-sim-time`` sets the node's ``use_sim_time``. Discovery stays on localhost; the domain
+is :func:`hydro_ftc.graph_env.choose_domain`'s (printed).
 """
 from __future__ import annotations
 
@@ -40,6 +24,7 @@ from ..core.topics import (CONTROLLER_STATUS, CONTROLLER_STATUS_FIELDS, DETECTOR
 from ..graph_env import choose_domain
 
 NODE_NAME = 'hydro_monitor'
+
 
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog='hydro-ftc monitor',

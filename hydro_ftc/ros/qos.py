@@ -1,46 +1,17 @@
-"""QoS profiles of the node graph, chosen on purpose (docs/notes.md §1 has the measurements).
+"""QoS profiles of the node graph (the table of docs/architecture.md, "Topics"; why each was
+chosen, with the measurements: docs/notes.md §4, "QoS and the hosted tools").
 
-* Per-sample topics (``/hydro/state``, ``/hydro/command``, ``/hydro/plant_truth``,
-  ``/hydro/controller_status``, ``/hydro/detector_status``, ``/hydro/residual``):
-  RELIABLE, VOLATILE, KEEP_LAST.
-
-  - RELIABLE: the lockstep protocol waits for every command; a lost sample would deadlock it,
-    and analysis needs gap-free traces.
-  - VOLATILE: a late joiner must not receive a burst of stale samples (the sample index makes
-    a trace self-checking anyway).
-  - Subscriptions of the nodes: depth :data:`SAMPLE_SUB_DEPTH` = 100. Loss came from queue
-    depth, not reliability: KEEP_LAST 10 dropped messages whenever a reader stalled > 10 ms.
-  - Publishers: depth :data:`SAMPLE_PUB_DEPTH` = 5000. A reliable KEEP_LAST writer drops its
-    oldest unacknowledged samples when its history is full, so the writer's history bounds what a
-    slow *observer* (the recorder pausing up to ~85 ms on an MCAP chunk flush, at up to a few
-    thousand samples/s in lockstep) can still catch up on. 5000 small samples cost ~1 MB; at
-    1000 a 30 s recorded run lost a block of 99 samples.
-* Liveliness of the per-sample topics: AUTOMATIC with a finite lease,
-  :data:`GRAPH_LEASE_S` (1 h), offered by the graph's publishers and *requested* by the
-  graph's subscriptions (the nodes, the recorder's stray-evidence subscriptions, the
-  observers). DDS matches a reader only with a writer whose lease is no longer than the one
-  requested (request/offered rule), so a writer with the ROS default - an infinite lease:
-  ``ros2 topic pub``, a node with default QoS, ``ros2 bag play`` of a bag whose publishers
-  offered the default, ``hydro-ftc replay --publish`` of a bag recorded before the lease - is
-  never matched: none of its messages is sent to a node of the graph, whatever their size
-  (issue 14, case 5: the transfer of a large stray cost the realtime loop samples even where
-  no node decoded it). rclpy logs "offering incompatible QoS ... LIVELINESS" once per such
-  writer, and the graph API still names it (a contaminated run, docs/security.md). A reader
-  with the default (``ros2 topic echo``, ``ros2 bag record``) requests an infinite lease and
-  matches the graph's writers as before. An hour is no timeout in practice: the writers'
-  participants assert liveliness every 40 min (2/3 of the lease, rmw_fastrtps), and nothing
-  in the graph reacts to it.
-* ``/hydro/fault_flag``, ``/hydro/plant_failsafe`` and ``/hydro/run_status``: RELIABLE,
-  TRANSIENT_LOCAL, KEEP_LAST 1 on both sides - a latched state: a late subscriber (a monitor,
-  ``ros2 topic echo``) gets the current I_m / fail-safe state / run state at once and nothing
-  else. They are published on change (the flag once at the first sample, then at every
-  transition), so a depth-1 writer has nothing to overwrite; the per-sample ``i_m`` of
-  ``/hydro/detector_status`` (deep history) is the complete record of every transition.
-* ``/clock``: KEEP_LAST 1, BEST_EFFORT, VOLATILE - what ``rclpy.time_source.TimeSource``
-  subscribes with and what rclcpp's ``ClockQoS`` / ``ros2 bag play --clock`` use. Only the latest
-  time matters.
-* ``/diagnostics``: RELIABLE, VOLATILE, KEEP_LAST 10 (the rclpy/rclcpp default, as
-  diagnostic_updater uses).
+* Per-sample topics (state, command, plant_truth, controller_status, detector_status,
+  residual): RELIABLE (the lockstep waits for every command; traces have no gaps), VOLATILE (a
+  late joiner gets no burst of stale samples), KEEP_LAST: node subscriptions
+  :data:`SAMPLE_SUB_DEPTH`, publishers :data:`SAMPLE_PUB_DEPTH` (what a slow observer can
+  still catch up on); liveliness AUTOMATIC with the finite lease :data:`GRAPH_LEASE_S`,
+  offered and requested, so a writer with the default infinite lease is never matched to a
+  graph node (a reader with the default, ``ros2 topic echo``, still matches the graph's).
+* ``/hydro/fault_flag``, ``/hydro/plant_failsafe``, ``/hydro/run_status``: RELIABLE,
+  TRANSIENT_LOCAL, KEEP_LAST 1 both sides (latched: a late subscriber gets the current state).
+* ``/clock``: KEEP_LAST 1, BEST_EFFORT, VOLATILE (rclpy's TimeSource, rclcpp's ClockQoS).
+* ``/diagnostics``: RELIABLE, VOLATILE, KEEP_LAST 10 (as diagnostic_updater).
 """
 from rclpy.duration import Duration
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,

@@ -23,11 +23,9 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 SIGNAL_POLL_S = 0.1
 """How often :func:`spin` looks at the stop flag (s): the latency of a Ctrl-C."""
 TEARDOWN_LIMIT_S = 10.0
-"""How long :func:`teardown` (destroying the node, shutting rclpy down) may take (s) before
-the process writes every thread's Python stack to stderr (the node's log) and exits with
-:data:`EXIT_TEARDOWN_HUNG`. A normal teardown takes well under 0.1 s; the stop signals cannot
-cut a teardown short (:class:`StopSignals`), so without the limit a node stuck in native code
-there burned a core until SIGKILL, and its log said nothing of where (docs/security.md)."""
+"""How long :func:`teardown` (destroying the nodes, shutting rclpy down) may take (s) before
+the process writes every thread's Python stack to stderr and exits with
+:data:`EXIT_TEARDOWN_HUNG` (a stop signal cannot cut a teardown short; docs/security.md)."""
 EXIT_TEARDOWN_HUNG = 1
 """The exit code after :data:`TEARDOWN_LIMIT_S` (``faulthandler``'s watchdog exits with 1)."""
 
@@ -37,14 +35,12 @@ class StopSignals:
     ``bool(self)`` once one came. The handler only appends to a list - it may run between any
     two bytecodes of a callback, so it takes no lock and raises nothing.
 
-    ``install()`` replaces the handlers (main thread only; returns self); ``restore()`` puts the
-    previous ones back.
+    ``install()`` replaces the handlers (main thread only; returns self).
     """
 
     def __init__(self, signals: Sequence[int] = STOP_SIGNALS) -> None:
         self.signals = tuple(signals)
         self.received = []
-        self._previous = {}
 
     def __bool__(self) -> bool:
         return bool(self.received)
@@ -54,13 +50,8 @@ class StopSignals:
 
     def install(self) -> 'StopSignals':
         for s in self.signals:
-            self._previous[s] = signal.signal(s, self._on_signal)
+            signal.signal(s, self._on_signal)
         return self
-
-    def restore(self) -> None:
-        for s, handler in self._previous.items():
-            signal.signal(s, handler)
-        self._previous = {}
 
     def ignore(self) -> None:
         """SIG_IGN from now on (call after the teardown): Python's finalization resets every
@@ -133,12 +124,9 @@ def teardown(node: Any, stop_signals: StopSignals | None = None,
     down, in that order, within ``limit_s``; then ignore the stop signals
     (:meth:`StopSignals.ignore`).
 
-    The limit is ``faulthandler``'s watchdog, a C thread that needs no GIL: if the teardown is
-    still running after ``limit_s`` - stuck in native code, where no Python signal handler
-    runs - it writes the stack of every Python thread to stderr ("Timeout (0:00:10)!", then
-    each thread's frames, the stuck call last) and exits the process with
-    :data:`EXIT_TEARDOWN_HUNG`, so the supervisor reports a named failure with the stack in
-    the log tail instead of killing a silent process."""
+    The limit is ``faulthandler``'s watchdog (a C thread, no GIL needed): after ``limit_s`` it
+    writes every Python thread's stack to stderr ("Timeout (0:00:10)!", the stuck call last)
+    and exits with :data:`EXIT_TEARDOWN_HUNG`, which the supervisor reports by name."""
     stream = dump_stream()
     if stream is not None:  # no file descriptor to write to: the teardown runs unguarded
         faulthandler.dump_traceback_later(limit_s, exit=True, file=stream)
