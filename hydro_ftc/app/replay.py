@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 
@@ -76,7 +77,8 @@ def main(argv: list[str] | None = None) -> int:
             print('hydro-ftc replay: --publish and --set are exclusive', file=sys.stderr)
             return 2
         from ..bag.metadata import bag_extent
-        from ..ros.bag_player import join_environment, publish_bag
+        from ..graph_env import apply_to_current_process
+        from ..ros.bag_player import publish_bag
         from .progress import PublishProgress
         from ..analysis.trace_from_bag import resolve_bag
         try:
@@ -88,15 +90,15 @@ def main(argv: list[str] | None = None) -> int:
         if args.domain_id is None and not args.current_domain:
             from ..graph_env import allocate_domain
             lease = allocate_domain()
-            env = join_environment(lease.domain_id)
-            print(f'hydro-ftc replay: publishing on ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, a free '
-                  'domain of its own (nothing reaches a graph running here by accident); '
-                  f'listen with ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, or pass --current-domain '
-                  'or --domain-id N', file=sys.stderr, flush=True)
-        else:
-            env = join_environment(args.domain_id)
-            print(f'hydro-ftc replay: publishing on ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}',
-                  file=sys.stderr, flush=True)
+        domain = lease.domain_id if lease is not None else args.domain_id
+        if domain is not None:
+            os.environ['ROS_DOMAIN_ID'] = str(domain)
+        env = apply_to_current_process(domain_id=0)  # localhost; the environment's, else 0
+        said = env['ROS_DOMAIN_ID']
+        print(f'hydro-ftc replay: publishing on ROS_DOMAIN_ID={said}' + (
+            ', a free domain of its own (nothing reaches a graph running here by accident); '
+            f'listen with ROS_DOMAIN_ID={said}, or pass --current-domain or --domain-id N'
+            if lease is not None else ''), file=sys.stderr, flush=True)
         try:
             wanted = set(args.topics) if args.topics else None
             total, span_s = bag_extent(args.bag, wanted)

@@ -21,7 +21,6 @@ what it shows while publishing is a :class:`Progress` (``hydro_ftc.app.progress.
 from __future__ import annotations
 
 import math
-import os
 import time
 from pathlib import Path
 from typing import Any, Protocol
@@ -75,14 +74,6 @@ def topic_qos(profiles: list[dict], topic: str) -> Any:
     if topic in PER_SAMPLE_TOPICS:
         return with_graph_lease(profile)
     return profile
-
-
-def join_environment(domain_id: int | None = None) -> Any:
-    """Localhost discovery; ROS_DOMAIN_ID from ``domain_id``, the environment, else 0."""
-    from ..graph_env import apply_to_current_process
-    if domain_id is not None:
-        os.environ['ROS_DOMAIN_ID'] = str(domain_id)
-    return apply_to_current_process(domain_id=0)
 
 
 def too_large_to_republish(topic: str, data: bytes) -> bool:

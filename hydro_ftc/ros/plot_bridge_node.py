@@ -40,17 +40,14 @@ def make_node(every: int) -> Any:
     """The bridge node (imports rclpy): :class:`Bridge` between the subscriptions and the
     publishers; ``stop`` never completes (the host runs it until a signal)."""
     from rclpy.node import Node
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rclpy.task import Future
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
     from .qos import with_graph_lease
-    sub_qos = with_graph_lease(QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
-                                          reliability=ReliabilityPolicy.BEST_EFFORT))
-    pub_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
+    sub_qos = with_graph_lease(QoSProfile(depth=DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT))
+    pub_qos = QoSProfile(depth=DEPTH)  # KEEP_LAST, RELIABLE, VOLATILE
 
     class PlotBridgeNode(Node):
         def __init__(self) -> None:
