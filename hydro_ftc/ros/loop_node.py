@@ -309,11 +309,19 @@ class LoopNode(Node):
 
     def _diagnose_health(self, status: Status) -> None:
         status.summary(*self.health())
-        status.add('rejected_inputs', self.inputs.total())
-        status.add('rejected_detail', self.inputs.as_text() or 'none')
-        status.add('stray_publishers', self.traffic.as_text() or 'none')
-        for key, value in self.health_values():
+        for key, value in self.input_values() + self.health_values():
             status.add(key, value)
+
+    def input_values(self) -> list[tuple[str, Any]]:
+        """The /diagnostics values of the node boundary: rejected inputs, strays."""
+        return [('rejected_inputs', self.inputs.total()),
+                ('rejected_detail', self.inputs.as_text() or 'none'),
+                ('stray_publishers', self.traffic.as_text() or 'none')]
+
+    def traffic_summary(self) -> dict[str, Any]:
+        """The end-of-run summary's rejected inputs and strays (run.json)."""
+        return {'rejected_inputs': self.inputs.as_dict(),
+                'stray_publishers': self.traffic.as_dict()}
 
     def health_values(self) -> list[tuple[str, Any]]:
         return []
@@ -330,6 +338,12 @@ class LoopNode(Node):
         publishers used."""
         return flush_batches(self._batches, self.record_log)
 
+    def await_acks(self, *extra: Any) -> None:
+        """Wait (:func:`~hydro_ftc.ros.peers.wait_all_acked`) for every :meth:`output`, the
+        lockstep log and ``extra`` publishers to be acknowledged."""
+        logs = [self.record_log.publisher] if self.record_log is not None else []
+        wait_all_acked([pub for pub, *_ in self._outputs] + logs + list(extra))
+
     def _check_end(self) -> None:
         if self.end is None or self.stop.done():
             return
@@ -337,11 +351,9 @@ class LoopNode(Node):
         if self.caught_up(last) or time.monotonic() - t_end > END_GRACE_S[self.mode]:
             self.end_of_run()
             self.flush_batches()
-            logs = [self.record_log.publisher] if self.record_log is not None else []
-            wait_all_acked([pub for pub, *_ in self._outputs] + logs)
+            self.await_acks()
             self.traffic.poll()
             summary = dict(self.health_values(), node=self.get_name(),
-                           rejected_inputs=self.inputs.as_dict(),
-                           stray_publishers=self.traffic.as_dict())
+                           **self.traffic_summary())
             print(NODE_SUMMARY_TAG + json.dumps(summary), flush=True)
             self.stop.set_result(0)

@@ -39,7 +39,6 @@ from .diagnostics import Status, Updater
 from .host import run_node
 from .loop_node import LoopNode
 from .messages import run_status_msg
-from .peers import wait_all_acked
 
 STATS_CAPACITY = 600_000
 """Latency / lateness samples kept for the statistics (a ring: 10 min at 1 kHz)."""
@@ -335,8 +334,7 @@ class PlantNode(LoopNode):
                 'rtf': sim / wall if wall > 0 else None,
                 'ticks_missed': self.ticks_missed, 'commands_late': self.commands_late,
                 'commands_received': self.latency.count, 'stale_commands': self.stale_commands,
-                'rejected_inputs': self.inputs.as_dict(),
-                'stray_publishers': self.traffic.as_dict(),
+                **self.traffic_summary(),
                 'failsafe_trips': self.watchdog.trips,
                 'failsafe_trips_plant_late': self.watchdog.stall_trips,
                 'failsafe_samples': self.watchdog.samples,
@@ -385,10 +383,7 @@ class PlantNode(LoopNode):
             ('latency_ms_max', f(lat['max'])), ('fault_ct', f(fault.ct)),
             ('fault_t_f_s', f(fault.t_f_s)), ('failsafe', int(self.watchdog.active)),
             ('failsafe_trips', self.watchdog.trips),
-            ('failsafe_trips_plant_late', self.watchdog.stall_trips),
-            ('rejected_inputs', self.inputs.total()),
-            ('rejected_detail', self.inputs.as_text() or 'none'),
-            ('stray_publishers', self.traffic.as_text() or 'none')):
+            ('failsafe_trips_plant_late', self.watchdog.stall_trips), *self.input_values()):
             st.add(key, value)
 
     def _finish(self, state: str, code: int = 0) -> None:
@@ -407,8 +402,7 @@ class PlantNode(LoopNode):
         self.diag.update()
         self.get_logger().info('run ' + state + ': ' + json.dumps(summary))
         print('HYDRO_FTC_SUMMARY ' + json.dumps(summary), flush=True)
-        logs = [self.record_log.publisher] if self.record_log is not None else []
-        wait_all_acked([self.pub_status, self.pub_state, self.pub_truth] + logs)
+        self.await_acks(self.pub_status)
         self.stop.set_result(code)
 
 
