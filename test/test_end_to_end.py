@@ -151,7 +151,7 @@ def test_recorder_takes_the_per_sample_records_from_their_batched_logs(recorded_
     (test_bag_is_a_rosbag2_directory_with_every_sample), and no log topic."""
     from hydro_ftc.core import topics
     _, out = recorded_run
-    # the log of the process hosting the recorder (lockstep: graph.log, composed by default)
+    # the log of the process hosting the recorder (lockstep: its own, recorder.log, by default)
     log = Path(json.loads((out / 'run.json').read_text())['nodes']['recorder']['log']).read_text()
     for log_topic, record in topics.LOG_TOPICS.items():
         assert f'recording {record.topic} [std_msgs/msg/Float64MultiArray] from its batched ' \

@@ -169,6 +169,6 @@ def test_hydro_ftc_run_ends_with_the_address_of_its_index(tmp_path, scenarios_di
     page = out.resolve() / 'index.html'
     assert res.stderr.strip().splitlines()[-1] == f'[hydro-ftc run] index: {page.as_uri()}'
     links = _assert_links_resolve(page)
-    # lockstep: the nodes composed in one process by default, its log logs/graph.log
+    # lockstep: the loop nodes composed in one process by default, its log logs/graph.log
     assert {'bag', 'bag/metadata.yaml', 'run.json', 'params.yaml', 'graph.yaml',
             'logs/graph.log'} <= links
