@@ -130,13 +130,15 @@ def compiled_core() -> Dict[str, object]:
 
 def takes_array(f: Any) -> bool:
     """Whether ``f`` takes an array (the isolation state, also inside a
-    :class:`~hydro_ftc.core.engine.DetectorStageMemory`): such a function is inlined into its
-    callers by numba (``inline='always'``). Every call that passes an array counts a reference
-    to it (an atomic increment and decrement in numba's runtime); the isolation stage's ~30
-    calls a sample spent ~20 % of the loop there (measured: docs/campaigns.md). Inlined, numba's
-    reference-count pruning removes the pairs; the arithmetic is the same (no fast-math, no
-    reordering: the trace is bit-identical)."""
-    return any('ndarray' in str(a) or 'DetectorStageMemory' in str(a)
+    :class:`~hydro_ftc.core.engine.DetectorStageMemory` or an
+    :class:`~hydro_ftc.core.engine.LoopState`): such a function is inlined into its callers by
+    numba (``inline='always'``). Every call that passes an array counts a reference to it (an
+    atomic increment and decrement in numba's runtime); the isolation stage's ~30 calls a sample
+    spent ~20 % of the loop there, and ``loop_step``'s own call from :func:`run_compiled` ~9 %
+    after that (measured: docs/campaigns.md). Inlined, numba's reference-count pruning removes
+    most of the pairs; the arithmetic is the same (no fast-math, no reordering: the trace is
+    bit-identical)."""
+    return any(t in str(a) for t in ('ndarray', 'DetectorStageMemory', 'LoopState')
                for name, a in f.__annotations__.items() if name != 'return')
 
 
@@ -204,8 +206,11 @@ def run_compiled(cfg: engine.LoopConfig, noise: np.ndarray, out: np.ndarray) -> 
     # the stage functions are names of the compiled table (compiled_core), not of this module
     st = initial_loop_state(cfg.plant)  # type: ignore[name-defined]  # noqa: F821
     for k in range(n):
+        j = k if cfg.sensors_on else 0
+        # the 5 normals as a tuple, not a row view: a view is an array (a reference counted at
+        # every call that passes it); the values are the same
         records, st = loop_step(  # type: ignore[name-defined]  # noqa: F821
-            cfg, st, k, noise[k if cfg.sensors_on else 0])
+            cfg, st, k, (noise[j, 0], noise[j, 1], noise[j, 2], noise[j, 3], noise[j, 4]))
         row = trace_row(records)  # type: ignore[name-defined]  # noqa: F821
         for i in range(len(row)):
             out[k, i] = row[i]

@@ -462,7 +462,9 @@ class MetricsAccumulator:
         # the truth: onset and C_t
         known_before = self.onset is not None
         onset_row = None
+        classes = None   # the truth's class mask and sizes, made once per chunk (_class_mask)
         if 'ct_true' in col and 't_f_s' in col:
+            classes = _class_mask(col, n)
             ct, tfs = col['ct_true'], col['t_f_s']
             fin = np.isfinite(ct) & np.isfinite(tfs)
             if fin.any():
@@ -470,7 +472,7 @@ class MetricsAccumulator:
                 last = np.flatnonzero(fin)[-1]
                 self.last_ct, self.last_t_f = float(ct[last]), float(tfs[last])
                 if not known_before:
-                    faulty = np.flatnonzero(fin & (_class_mask(col, n)[0] != 0))
+                    faulty = np.flatnonzero(fin & (classes[0] != 0))
                     if len(faulty):
                         onset_row = int(faulty[0])
                         self.onset = float(tfs[onset_row])
@@ -478,7 +480,7 @@ class MetricsAccumulator:
                 and self.info_t_f is not None:
             self.onset, onset_row, known_before = self.info_t_f, 0, True
         z1 = col['z1_m']
-        self._episodes(col, t, tf_ok, i_m, z1)
+        self._episodes(col, t, tf_ok, i_m, z1, classes)
         if known_before:
             self._settled_rows(t, i_m, z1)
         elif onset_row is None:
@@ -496,13 +498,14 @@ class MetricsAccumulator:
         self.t_last = float(t[-1])
 
     def _episodes(self, col: Dict[str, np.ndarray], t: np.ndarray, tf_ok: np.ndarray,
-                  i_m: np.ndarray, z1: np.ndarray) -> None:
+                  i_m: np.ndarray, z1: np.ndarray,
+                  classes: Optional[Tuple[np.ndarray, np.ndarray]]) -> None:
         n = len(t)
         nan = np.full(n, np.nan)
-        if 'ct_true' in col and 't_f_s' in col:
+        if classes is not None:   # the recorded truth (ct_true and t_f_s)
             ct, tfs = col['ct_true'], col['t_f_s']
             mu = col.get('mu_true', nan)
-            mask, sizes = _class_mask(col, n)
+            mask, sizes = classes
         elif self.info_ct is not None and self.info_t_f is not None:
             ct, tfs = np.full(n, self.info_ct), np.full(n, self.info_t_f)
             mu = np.full(n, np.nan if self.info_mu is None else self.info_mu)
@@ -669,7 +672,7 @@ def _class_mask(col: Mapping[str, np.ndarray], n: int) -> Tuple[np.ndarray, np.n
     """(class mask per row: bit i set when :data:`CLASS_FIELDS` [i] is recorded and not off,
     the class values: rows x fields, NaN where not recorded) of a chunk's truth columns."""
     mask = np.zeros(n, dtype=np.int64)
-    sizes = np.full((n, len(CLASS_FIELDS)), np.nan)
+    sizes = np.full((n, len(CLASS_FIELDS)), np.nan, order='F')   # a column per field
     for i, (name, _, off) in enumerate(TRUTH_CLASS_FIELDS):
         if name in col:
             v = np.asarray(col[name], dtype=float)
