@@ -6,7 +6,7 @@ import json
 import pytest
 
 from hydro_ftc.campaign import cli as campaign_cli
-from hydro_ftc.campaign import design_threshold
+from hydro_ftc.campaign import design_threshold, runner
 from hydro_ftc.campaign.runner import CampaignInterrupted, run_campaign
 from hydro_ftc.campaign.spec import load_spec, parse_spec
 from hydro_ftc.campaign.table import read_table
@@ -99,6 +99,22 @@ def test_process_pool_gives_the_same_table(tmp_path):
     run_campaign(_small_spec(), tmp_path / 'one', progress=None, report=False)
     run_campaign(_small_spec(), tmp_path / 'two', workers=2, progress=None, report=False)
     assert _files(tmp_path / 'one') == _files(tmp_path / 'two')
+
+
+def _core_loaded():
+    from hydro_ftc.core import batch
+    return bool(batch._CORE) and len(batch._CORE['run_compiled'].signatures) > 0
+
+
+def test_pool_workers_start_with_the_compiled_core():
+    # the forkserver loads the core once (campaign/preload.py): a worker's first task finds it
+    pool = runner._Pool(2, 'batch')
+    pool.start()
+    try:
+        pool._wait_started()
+        assert pool.ex.submit(_core_loaded).result(timeout=600)
+    finally:
+        pool.close()
 
 
 @pytest.mark.slow

@@ -15,6 +15,7 @@ import hashlib
 import json
 import os
 import sys
+import threading
 import time
 from collections import deque
 from pathlib import Path
@@ -54,7 +55,7 @@ def reference_batch(scenarios: Sequence[Scenario]) -> list[dict]:
 def compile_notice(core: str, workers: int = 1) -> str | None:
     """What the first batch will cost before any run finishes (None if nothing notable): the
     compiled core is built by numba on first use (~20 s on this VM, once per source version;
-    each pool worker then loads it from the on-disk cache in ~1-4 s)."""
+    a pool's forkserver then loads it from the on-disk cache in ~1-4 s, once for its workers)."""
     if core != 'batch':
         return None
     from ..core import batch
@@ -67,8 +68,8 @@ def compile_notice(core: str, workers: int = 1) -> str | None:
     except OSError:
         warm = False
     if warm:
-        return (f'each of the {workers} workers loads the compiled core from {d} (~1-4 s)'
-                if workers > 1 else None)
+        return (f'the pool of {workers} workers loads the compiled core from {d} once '
+                f'(~1-4 s)' if workers > 1 else None)
     return (f'compiling the core with numba (~20 s, once; cached in {d}); the first runs '
             f'finish after that')
 
@@ -163,7 +164,16 @@ class _Local:
         self.q.clear()
 
 
+def _worker_ready() -> int:
+    return os.getpid()
+
+
 class _Pool:
+    """The process pool (forkserver). Its forkserver imports :mod:`hydro_ftc.campaign.preload`
+    (the compiled core loaded once, for the batch core) before it forks the workers, so each
+    worker starts with the core; :meth:`start` starts the forkserver and every worker on a thread
+    of its own, so that the caller expands the spec meanwhile (:func:`run_campaign`)."""
+
     name = 'pool'
 
     def __init__(self, workers: int, core: str) -> None:
@@ -172,11 +182,29 @@ class _Pool:
         import multiprocessing as mp
         self.cf = cf
         ctx = mp.get_context('forkserver')
-        ctx.set_forkserver_preload(['hydro_ftc.core.batch', 'hydro_ftc.campaign.runner'])
+        preload = ['hydro_ftc.core.batch', 'hydro_ftc.campaign.runner']
+        ctx.set_forkserver_preload(preload + (['hydro_ftc.campaign.preload']
+                                              if core == 'batch' else []))
         self.ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        self.workers = workers
         self.futs = {}
+        self._starter: threading.Thread | None = None
+
+    def start(self) -> None:
+        """Start the forkserver and the workers (one trivial task each), in the background."""
+        def run() -> None:
+            for f in [self.ex.submit(_worker_ready) for _ in range(self.workers)]:
+                f.result()
+        self._starter = threading.Thread(target=run, name='campaign-pool-start', daemon=True)
+        self._starter.start()
+
+    def _wait_started(self) -> None:
+        if self._starter is not None:
+            self._starter.join()
+            self._starter = None
 
     def submit(self, batch: tuple) -> None:
+        self._wait_started()
         self.futs[self.ex.submit(run_batch, batch[1], self.core)] = batch
 
     def next_done(self) -> tuple[tuple, list[dict]]:
@@ -189,6 +217,7 @@ class _Pool:
         return len(self.futs)
 
     def close(self, cancel: bool = False) -> None:
+        self._wait_started()
         self.ex.shutdown(wait=True, cancel_futures=cancel)
 
 
@@ -255,30 +284,39 @@ def run_campaign(spec: Spec, out_dir: str | Path, workers: int = 1, scheduler: s
     if stop_after is None and os.environ.get(STOP_AFTER_ENV):
         stop_after = int(os.environ[STOP_AFTER_ENV])
     out = Path(out_dir)
+    core = core or default_core()
+    if core not in CORES:
+        raise ValueError(f'core {core!r}: allowed {", ".join(CORES)}')
     runs = expand(spec)
-    base = spec.base_scenario()
-    keys = list(spec.varied_keys)
-    if any(r.seed is not None for r in runs):
-        keys.append('sensor.seed')
-    labels = any(r.label for r in runs)
-    table = ResultsTable(out, columns_for(keys, labels), spec.digest(),
-                         meta={'campaign': spec.name, 'runs': len(runs)})
-    every = build_scenarios(spec, runs, base=base)   # every point valid before any output
-    have = table.open()
+    # the pool's workers start (and load the compiled core) while the spec is expanded
+    pool = _Pool(workers, core) if workers > 1 and not scheduler and runs else None
+    if pool is not None:
+        pool.start()
+    try:
+        base = spec.base_scenario()
+        keys = list(spec.varied_keys)
+        if any(r.seed is not None for r in runs):
+            keys.append('sensor.seed')
+        labels = any(r.label for r in runs)
+        table = ResultsTable(out, columns_for(keys, labels), spec.digest(),
+                             meta={'campaign': spec.name, 'runs': len(runs)})
+        every = build_scenarios(spec, runs, base=base)   # every point valid before any output
+        have = table.open()
+    except BaseException:
+        if pool is not None:
+            pool.close(cancel=True)
+        raise
     write_text(out / 'spec.yaml', _spec_copy(spec), force=True)
     todo = [r for r in runs if r.run_id not in have]
     scenarios = [every[r.index] for r in todo]
     bs = spec.batch_size
     batches = deque((todo[i:i + bs], scenarios[i:i + bs]) for i in range(0, len(todo), bs))
     prog = Progress(spec.name, len(todo), len(runs) - len(todo), progress)
-    core = core or default_core()
-    if core not in CORES:
-        raise ValueError(f'core {core!r}: allowed {", ".join(CORES)}')
     notice = compile_notice(core, 1 if scheduler else workers) if todo else None
     if notice and progress is not None:
         print(f'campaign {spec.name}: {notice}', file=progress, flush=True)
     engine = _Dask(scheduler, core) if scheduler else (
-        _Pool(workers, core) if workers > 1 else _Local(core))
+        pool or (_Pool(workers, core) if workers > 1 else _Local(core)))
     slots = 2 * (engine.n_workers() if isinstance(engine, _Dask) else max(workers, 1))
     t0 = time.monotonic()
     stored = 0

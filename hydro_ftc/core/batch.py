@@ -247,6 +247,18 @@ def simulate_compiled(scenario: Scenario) -> Tuple[Dict[str, np.ndarray], Dict[s
     return trace, metrics
 
 
+def load_compiled() -> None:
+    """Compile, or load from numba's on-disk cache, :func:`run_compiled` for the argument types
+    every scenario passes (the defaults' two-sample run - with one row the trace array would
+    also be C-contiguous and typed so, another signature; nothing is kept): what a campaign's
+    process pool does once in its forkserver, so that each worker forked from it starts with
+    the core loaded (``hydro_ftc/campaign/preload.py``)."""
+    from .params import scenario_from_values, DEFAULTS
+    s = scenario_from_values({**DEFAULTS,
+                              'sim.duration_s': 2.0 * DEFAULTS['sim.control_period_s']})
+    simulate_compiled(s)
+
+
 def simulate_batch(scenarios: Sequence[Scenario]) -> List[dict]:
     """Metrics dict per scenario (same keys as :func:`hydro_ftc.core.simulator.simulate`'s
     metrics, equal to 1e-9), in input order, through the compiled loop."""
