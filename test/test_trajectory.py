@@ -33,3 +33,16 @@ def test_ramp_hold_velocity_is_derivative_of_position():
             assert min(abs(math.fmod(t, 3.0) - c) for c in (0.5, 1.5, 2.0, 3.0, 0.0)) < 1e-5
     assert traj(1.5)[0] == pytest.approx(0.1)
     assert traj(3.0 + 0.25)[0] == pytest.approx(0.0)
+
+
+@pytest.mark.parametrize('t', [7.0, 10.0, 19.0, 19.53, 19.5396, 19.54, 19.55, 20.0, 60.0, 1e4])
+def test_paper_trajectory_skips_only_an_exact_zero(t, monkeypatch):
+    """exp(-0.1 t^3) is not called where it is exactly 0.0 (t > 19.54 s): the same values, bit
+    for bit, as with exp called at every t (campaign tables are written to the last bit)."""
+    from hydro_ftc.core import trajectory
+    for tt in (t, math.nextafter(t, 0.0), math.nextafter(t, math.inf)):
+        fast = paper_trajectory(tt)
+        monkeypatch.setattr(trajectory, 'EXP_ZERO_BELOW', -math.inf)
+        plain = paper_trajectory(tt)
+        monkeypatch.undo()
+        assert fast == plain

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Callable, Tuple
 
+from .plant import EXP_ZERO_BELOW
 
 if TYPE_CHECKING:
     from .params import TrajectoryParams
@@ -40,7 +41,10 @@ def paper_trajectory(t: float, amplitude: float = 0.2, frequency_hz: float = 1.0
     a3 = (s3 / q - s2 * 2.0 * s * s1 / (q * q)
           - 2.0 * (s1 ** 3 + 2.0 * s * s1 * s2) / (q * q)
           + 8.0 * s * s * s1 ** 3 / (q ** 3))
-    e = math.exp(-0.1 * t ** 3)
+    # exp of less than EXP_ZERO_BELOW is exactly 0.0: not called (every sample after 19.54 s,
+    # where libm's underflow path costs ~25-32 ns a call against ~10)
+    x3 = -0.1 * t ** 3
+    e = 0.0 if x3 < EXP_ZERO_BELOW else math.exp(x3)
     b = 1.0 - e
     b1 = 0.3 * t * t * e
     b2 = (0.6 * t - 0.09 * t ** 4) * e
