@@ -6,6 +6,8 @@ then the headline run. Prints figures, not a test.
     .venv/bin/python benchmarks/bench_campaign.py --engine-overhead dask   # or ray (any venv)
 
     .venv/bin/python benchmarks/bench_campaign.py --profile   # where the time of a run goes
+    .venv/bin/python benchmarks/bench_campaign.py --skip-sweep --baseline DIR   # DIR: another
+        # checkout (git archive); every headline row is run in a new process for both, interleaved
 
 Scenarios: Monte Carlo, noise on (the "good" sensor grade of config/campaigns/realistic.yaml),
 random C_t (log-uniform 1e-9..1e-6) and mu (0.5..10), T_f = 6 s. The headline runs the same
@@ -54,6 +56,24 @@ def _run(n, duration, batch, workers, scheduler=None, isolation=True):
                      scheduler=scheduler, progress=None, report=False)
         wall = time.perf_counter() - t0
     return wall, n * duration / wall
+
+
+_ONE = ('import sys, json; sys.path[:0] = [{root!r}, {root!r} + "/benchmarks"]; '
+        'import bench_campaign as bc; bc.warm_up(); '
+        'print(json.dumps(bc._run({n}, {d}, {b}, {w}, isolation={iso})))')
+
+
+def run_in(root, n, duration, batch, workers, isolation):
+    """``_run`` of the checkout at ``root`` in a new process (its own hydro_ftc first on the
+    path; the compiled core loaded before the clock, as in this process): (wall, rate)."""
+    import json
+    import subprocess
+    code = _ONE.format(root=str(root), n=n, d=float(duration), b=batch, w=workers,
+                       iso=isolation)
+    env = dict(os.environ, PYTHONPATH=str(root))
+    res = subprocess.run([sys.executable, '-c', code], cwd=root, env=env, check=True,
+                         capture_output=True, text=True)
+    return tuple(json.loads(res.stdout.strip().splitlines()[-1]))
 
 
 def warm_up():
@@ -125,6 +145,9 @@ def main():
     ap.add_argument('--engine-overhead', choices=('dask', 'ray'))
     ap.add_argument('--profile', action='store_true', help='per-stage profile of one run '
                                                            '(benchmarks/bench_campaign_profile.py)')
+    ap.add_argument('--baseline', type=Path, help='another checkout: each headline row runs '
+                                                  'for it and for this one, interleaved, each '
+                                                  'in a new process')
     args = ap.parse_args()
     if args.engine_overhead:
         engine_overhead(args.engine_overhead)
@@ -154,14 +177,18 @@ def main():
     print(f'(headline: batch size {best}, noise on; load average before: '
           f'{os.getloadavg()[0]:.2f})', flush=True)
     one = max(args.n // 4, 1)
+    trees = [('', None)] if args.baseline is None else [('baseline: ', args.baseline.resolve()),
+                                                         ('this:     ', ROOT)]
     for w, n in ((1, one), (args.workers, args.n)):
         for iso in (False, True):
-            wall, rate = _run(n, args.duration, best, w, isolation=iso)
-            what = 'isolation on  ' if iso else 'isolation idle'
-            print(f'{what}, {w} worker{"s" if w > 1 else " "}: {n} x {args.duration:g} s in '
-                  f'{wall:6.1f} s = {rate:7.0f} scenario-seconds per second'
-                  + (f' ({rate / w:.0f} per worker)' if w > 1 else ' (one process)'),
-                  flush=True)
+            for label, root in trees:
+                wall, rate = (_run(n, args.duration, best, w, isolation=iso) if root is None
+                              else run_in(root, n, args.duration, best, w, iso))
+                what = 'isolation on  ' if iso else 'isolation idle'
+                print(f'{label}{what}, {w} worker{"s" if w > 1 else " "}: {n} x '
+                      f'{args.duration:g} s in {wall:6.1f} s = {rate:7.0f} scenario-seconds per '
+                      f'second' + (f' ({rate / w:.0f} per worker)' if w > 1 else
+                                   ' (one process)'), flush=True)
     print(f'(load average after: {os.getloadavg()[0]:.2f})')
     print(f'{args.n} scenarios x {args.duration:g} s in {wall:.1f} s = {rate:.0f} '
           f'scenario-seconds per second')
