@@ -20,7 +20,7 @@ from . import qos
 from .diagnostics import Status, Updater
 from .input_gate import InputGuard
 from .messages import BatchPacker, RawCodec, parse_run_status
-from .params import ParameterGuard, current_values, declare, observer_names, \
+from .params import ROS_NAMES, ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
 from .peers import announced_by_plant, missing_observers, missing_publishers, steady_clock, \
     wait_all_acked
@@ -57,7 +57,8 @@ class LoopNode(Node):
        name: the first publications; default nothing), **busy()** -> str | None (why another
        graph evidently runs; default None), **on_connected()** -> None (a follower by default
        subscribes ``/hydro/state`` with **on_state(data)**; the leader starts the run),
-       **on_startup_timeout()** -> None (default: ``stop`` = 1; the leader aborts the run).
+       **on_startup_timeout()** -> None (default: ``stop`` = 1; the leader aborts the run),
+       **awaiting()** -> list[str] (what else the handshake waits for; default none).
     3. **follow the run** (follower): ``/hydro/run_status`` of the graph's ``/plant`` adopts its
        run: ``run_id``, ``run_token`` given to every :meth:`codec`, batch and log, the inputs
        held until then judged (:meth:`_on_run_status`). The leader's run is its own.
@@ -79,7 +80,8 @@ class LoopNode(Node):
     EXPECTED_PUBLISHERS: ClassVar[Mapping[str, Collection[str]]]
 
     def __init__(self, values: dict) -> None:
-        super().__init__(self.NAME, parameter_overrides=overrides_for_node(values))
+        super().__init__(ROS_NAMES.get(self.NAME, self.NAME),
+                         parameter_overrides=overrides_for_node(values))
         declare(self, self.NAME, values)
         values = current_values(self, self.NAME)
         self._settings(values)
@@ -197,7 +199,10 @@ class LoopNode(Node):
                 out += missing_observers(self, [(pub, topic)] + alternatives, self.observers)
         for sub, topic, names in self._awaited_inputs:
             out += missing_publishers(self, sub, topic, names)
-        return out
+        return out + self.awaiting()
+
+    def awaiting(self) -> list[str]:
+        return []
 
     def on_unique(self) -> None:
         """No other node of this name on the domain: the first publications."""

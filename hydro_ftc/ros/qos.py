@@ -88,3 +88,6 @@ CLOCK = _profile(1, reliability=ReliabilityPolicy.BEST_EFFORT)
 """``/clock`` (publisher; the rclpy TimeSource subscribes with the same)."""
 DIAGNOSTICS = _profile(10)
 """``/diagnostics``."""
+DRIVER_SUB = _profile(SAMPLE_SUB_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT)
+"""The adapter's subscriptions of a driver's topics: best effort matches a reliable or a
+sensor-data writer; no graph lease (a driver's default QoS offers none)."""
