@@ -4,14 +4,18 @@ published the way a real driver would - sensor_msgs/JointState (position, veloci
 valve command taken as std_msgs/Float64 on its command topic.
 
 ``python test/live_driver.py SCENARIO.yaml [BAG]``: the plant, fault and sensor groups of the
-file (``fault.t_f_s`` is simulated time = k T since the first sample). A 1/T steady-clock timer
-integrates each elapsed period with the last command received held and publishes its sample,
-stamped with its sample time (first tick + k T, a driver with its own clock); a late tick
-publishes every sample it missed too, as a driver's hardware-timed sampling loop would. Until
-SIGINT/SIGTERM; then writes ``BAG`` (the driver's topics as recorded by their stamps: every
-message it published, every command it received at its arrival on the same clock; ROS-free
-BagWriter) and prints one
-``LIVE_DRIVER`` JSON line (samples, commands received, largest leak flow).
+file; ``fault.t_f_s`` counts from the graph's run start (the run's sample 0, whose driver stamp
+the adapter's run status names: ``driver_stamp0_ns``), not from the driver's own start - the
+driver runs before the graph does. A 1/T steady-clock timer integrates each elapsed period
+with the last command received held and publishes its sample, stamped with its sample time
+(first tick + k T, a driver with its own clock); a late tick publishes every sample it missed
+too, as a driver's hardware-timed sampling loop would. Until SIGINT/SIGTERM; then writes
+``BAG`` (the driver's topics by their stamps from the run's sample 0 on - t = 0 of the
+reference trajectory, as a recording started with the run -: every message it published,
+every command it received at its arrival on the same clock - a command that came after a
+sample's time but before the tick that integrated the period ending there is dated just
+before that sample; ROS-free BagWriter) and prints one ``LIVE_DRIVER`` JSON line (samples,
+commands received, largest leak flow, the run's sample 0).
 """
 import json
 import sys
@@ -37,7 +41,10 @@ def write_bag(path, published, commands):
 def main(path, bag=None):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import FluidPressure, JointState
-    from std_msgs.msg import Float64
+    from std_msgs.msg import Float64, String
+
+    from hydro_ftc.core.topics import RUN_STATUS
+    from hydro_ftc.ros.qos import LATCHED
 
     from hydro_ftc.bag import cdr
     from hydro_ftc.core.engine import PlantStage
@@ -46,7 +53,8 @@ def main(path, bag=None):
     from hydro_ftc.ros.spin import init, spin, teardown
 
     apply_to_current_process()
-    stage = PlantStage(load_scenario(path))
+    fault = load_scenario(path).fault
+    stage = PlantStage(load_scenario(path, {'fault.ct': 0.0}))
     T = stage.period_s
     stop = init(args=['live_driver'])
     import rclpy
@@ -55,12 +63,13 @@ def main(path, bag=None):
     pubs = [node.create_publisher(JointState, JOINTS, qos),
             node.create_publisher(FluidPressure, PA, qos),
             node.create_publisher(FluidPressure, PB, qos)]
-    run = {'u': 0.0, 'commands': 0, 'samples': 0, 'max_leak_lpm': 0.0, 't0': None}
+    run = {'u': 0.0, 'commands': 0, 'samples': 0, 'max_leak_lpm': 0.0, 't0': None, 's0': None}
     published, commands = [], []  # for the bag: (time ns, topic index, bytes), (time ns, u)
 
     def on_command(msg):
         run['u'] = float(msg.data)
         run['commands'] += 1
+
         if bag and run['t0'] is not None:  # on the driver's sample clock
             commands.append((run['base_ns'] + time.monotonic_ns() - run['t0_ns'], run['u']))
 
@@ -71,6 +80,13 @@ def main(path, bag=None):
         due = int((now - run['t0']) / T)
         if due < run['samples']:
             return
+        first_ns = run['base_ns'] + round(run['samples'] * T * 1e9)
+        late = [c for c in commands[-8:] if c[0] >= first_ns]
+        if late:  # came after the sample's time, before this tick: they act over the period
+            # that ends there, and the bag says so (else its timeline is not the run's)
+            del commands[-len(late):]
+            commands.extend((first_ns - 1000 * (len(late) - i), u) for i, (_, u) in
+                            enumerate(late))
         while run['samples'] <= due:  # late: every sample still published (a sampling loop)
             k = run['samples']
             if k:
@@ -87,15 +103,26 @@ def main(path, bag=None):
             run['samples'] += 1
             run['max_leak_lpm'] = max(run['max_leak_lpm'], abs(truth.fault_leak_lpm))
 
+    def on_run_status(msg):  # the adapter names the driver stamp of the run's sample 0
+        stamp0 = json.loads(msg.data).get('driver_stamp0_ns')
+        if stamp0 is not None and run['s0'] is None and run['t0'] is not None:
+            run['s0'] = round((stamp0 - run['base_ns']) / (T * 1e9))
+            if fault.ct > 0.0:  # the onset counts from the run's start
+                stage.set_fault(ct=fault.ct, mu=fault.mu, t_f_s=run['s0'] * T + fault.t_f_s)
+
     node.create_subscription(Float64, CMD, on_command, qos)
+    node.create_subscription(String, RUN_STATUS, on_run_status, LATCHED)
     from rclpy.clock import Clock, ClockType
     node.create_timer(T, tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
     try:
         spin(node, stop_signals=stop)
     finally:
-        if bag:
-            write_bag(bag, published, commands)
-        shown = {k: run[k] for k in ('samples', 'commands', 'max_leak_lpm')}
+        if bag:  # as recorded from the run's start: t = 0 of the bag is the run's (the
+            # detector's reference trajectory; a bag from the driver's own start shifts it)
+            start = run['base_ns'] + round((run['s0'] or 0) * T * 1e9) if run['t0'] else 0
+            write_bag(bag, [e for e in published if e[0] >= start],
+                      [c for c in commands if c[0] >= start])
+        shown = {k: run[k] for k in ('samples', 'commands', 'max_leak_lpm', 's0')}
         print('LIVE_DRIVER ' + json.dumps(shown), flush=True)
         teardown(node, stop)
 

@@ -3,10 +3,11 @@
 noise, on JointState / FluidPressure topics, the command taken as Float64) and the controller
 and detector, all in real time at 1 kHz - the README's walk: identify (offline, from the
 excitation bag, as test_identify_end_to_end.py), a live fault-free run whose driver bag
-(what ``ros2 bag record`` of the driver's topics holds) gives the thresholds
-(``design-threshold --from-bag --map``), then the live run: no alarm in its fault-free part and
-the 2 L/min leak detected within 1 s. Table 1's numbers with case2's thresholds alarm in the
-fault-free part. Figures: docs/identification.md section 5.
+(what ``ros2 bag record`` of the driver's topics holds from the run's sample 0 on, the one the
+adapter's run status names) gives the thresholds (``design-threshold --from-bag --map``), then
+the live run: no alarm in its fault-free part and the 2 L/min leak detected within 1 s.
+Table 1's numbers with case2's thresholds alarm in the fault-free part. Figures:
+docs/identification.md section 5.
 
 The loop processes run under SCHED_FIFO (priority 10, the nodes' default ``rt_priority``; the
 driver through ``chrt``), the probe at 5, as a real-time deployment would: without it the load
@@ -34,6 +35,11 @@ ONSET_S = 30.0
 through the adapter each, on a machine shared by the whole team (the 10 min fault-free claim
 is the offline one of test_identify_end_to_end.py)."""
 RT = ['-p', 'rt_priority:=10']
+NO_ACCELEROMETER = {'design.acceleration': 'model'}
+"""The driver has no accelerometer: the controller's (33) takes the design model's
+acceleration rather than the adapter's estimate (v's causal difference through a 50 Hz
+low-pass, ~3 ms of lag). Offline, on the same plant and model, the two give the same V3
+(p99 229 / 251); live only the model's was measured with the aligned calibration."""
 FIELDS = topics.DETECTOR_STATUS_FIELDS
 
 
@@ -73,7 +79,8 @@ def live_run(tmp_path, probe, params, duration_s, fault, tag, bag=None):
     and adapter on ``params`` for ``duration_s``; (detector status rows, adapter stats,
     detector summary)."""
     probe.clear()
-    graph = write_scenario(tmp_path / f'graph_{tag}.yaml', params, {'sim.duration_s': duration_s})
+    graph = write_scenario(tmp_path / f'graph_{tag}.yaml', params, {
+        'sim.duration_s': duration_s, **NO_ACCELEROMETER})
     truth = write_scenario(tmp_path / f'truth_{tag}.yaml', params, {
         **MOVED, **NOISE, 'plant.fe_n': 0.0, 'sim.duration_s': 3600.0, **fault})
     with Nodes(probe.env) as nodes:
@@ -107,11 +114,6 @@ def first_alarm_s(rows):
     return float(rows[np.argmax(alarm), FIELDS.index('t_s')]) if alarm.any() else None
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    'measured 25 Dec 2026 (docs/identification.md section 5): the live loop - driver and adapter '
-    'ticking on their own clocks, the command reaching the driver up to a period later - needs '
-    'eps3 2.4e9 on its own fault-free bag (1e3 offline) and then misses the 2 L/min leak; '
-    'thresholds from the simulated bag alarmed live before the onset. Issue 31 stays open'))
 def test_live_identify_calibrate_then_no_false_alarm_and_the_leak_within_1s(
         identified, tmp_path, fifo_probe):
     ident, ct = identified
