@@ -13,6 +13,7 @@ from rclpy.task import Future
 from std_msgs.msg import Float64MultiArray, String
 
 from ..core import topics
+from ..core.node_params import ROS_NAMES
 from ..core.engine import InvalidRecord
 from ..core.traffic import HELD_MAX, MAX_MESSAGE_BYTES, RunAnnouncements, WallClockSample, \
     run_token
@@ -20,7 +21,7 @@ from . import qos
 from .diagnostics import Status, Updater
 from .input_gate import InputGuard
 from .messages import BatchPacker, RawCodec, parse_run_status
-from .params import ROS_NAMES, ParameterGuard, current_values, declare, observer_names, \
+from .params import ParameterGuard, current_values, declare, observer_names, \
     overrides_for_node, scenario_of
 from .peers import announced_by_plant, missing_observers, missing_publishers, steady_clock, \
     wait_all_acked
