@@ -21,7 +21,6 @@ from .host import host
 from .loop_node import LoopNode
 from .messages import run_status_msg
 from .params import startup_or_exit
-from .peers import steady_clock, wait_all_acked
 
 NAME = 'adapter'
 MSG_TYPES = {mp.JOINT_STATE: JointState, mp.FLUID_PRESSURE: FluidPressure, mp.FLOAT64: Float64,
@@ -89,9 +88,9 @@ class AdapterNode(LoopNode):
         self.running = True  # the driver: the publishers on its topics at their first message
         self.live.start(time.monotonic_ns())
         self._status('running', t_s=0.0)
-        self.create_timer(self.T, self.inputs.wrap('tick', self._tick), clock=steady_clock())
+        self.create_timer(self.T, self.inputs.wrap('tick', self._tick), clock=self.steady)
         self.create_timer(1.0, self.inputs.wrap('progress', lambda: self._status(
-            'running', t_s=self.live.k * self.T) if self.running else None), clock=steady_clock())
+            'running', t_s=self.live.k * self.T) if self.running else None), clock=self.steady)
         self.get_logger().info(f'graph and driver ({", ".join(self.live.by_topic)}) connected; '
                                f'run started, max_age_s {self.live.max_age_s:g}')
 
@@ -117,7 +116,8 @@ class AdapterNode(LoopNode):
         strays = self.traffic.as_text()
         st.summary(*((Status.ERROR, f'publishers not of this graph: {strays}') if strays else
                      (Status.OK, 'running' if self.running else 'waiting for the graph')))
-        for key, value in dict(self.live.stats(), sample=self.live.k).items():
+        for key, value in [*dict(self.live.stats(), sample=self.live.k).items(),
+                           *self.input_values()]:
             st.add(key, value)
 
     def leaving(self) -> None:
@@ -131,7 +131,7 @@ class AdapterNode(LoopNode):
             stats = dict(self.live.stats(), samples=self.live.k + 1, strays=self.traffic.as_dict())
             self._status(state, last_sample=self.live.k, t_s=self.live.k * self.T, summary=stats)
             print('HYDRO_FTC_ADAPTER ' + json.dumps(stats), flush=True)
-            wait_all_acked([self.pub_status, self.pub_state])
+            self.await_acks(self.pub_status)
         self.stop.set_result(code)
 
 
