@@ -15,10 +15,11 @@ reserve_process_domain()
 apply_to_current_process()  # the confinement and that domain id in os.environ, for every file
 
 GRAPH_FILES = frozenset({
-    'test_analysis_ros.py', 'test_bag_recorder.py', 'test_bench_pingpong.py', 'test_colcon.py',
-    'test_end_to_end.py', 'test_graph_bag_params.py', 'test_graph_dds_repair.py',
-    'test_graph_fault_life.py', 'test_graph_hardening.py', 'test_graph_isolation.py',
-    'test_graph_lockstep.py', 'test_graph_params.py', 'test_graph_realtime.py',
+    'test_analysis_ros.py', 'test_bag_recorder.py', 'test_bench_pingpong.py',
+    'test_bench_soak.py', 'test_colcon.py', 'test_end_to_end.py', 'test_graph_bag_params.py',
+    'test_graph_confinement.py', 'test_graph_dds_repair.py', 'test_graph_fault_life.py',
+    'test_graph_hardening.py', 'test_graph_isolation.py', 'test_graph_lockstep.py',
+    'test_graph_params.py', 'test_graph_realtime.py', 'test_graph_replay.py',
     'test_graph_shutdown.py', 'test_graph_spin.py', 'test_graph_traffic.py',
 })
 """Files whose every test starts ROS 2 processes, DDS participants or a colcon build: marked

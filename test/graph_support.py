@@ -1,11 +1,13 @@
 """Helpers of the node-graph tests: short scenario files, a probe node, running the graph.
 
-The set-up every graph test shares lives here once: :func:`wait_for` (poll a condition against
-hangs only), :func:`node_args` (the ``--ros-args`` of a hand-started node), :class:`Nodes`
-(hand-started node processes, stopped at the end whatever happened: SIGINT, then SIGTERM,
-then SIGKILL as the last resort - hydro_ftc.app.supervisor.stop_processes), :func:`set_parameter`
-(a ``ros2 param set`` once the run has reached a sample) and the ``probe`` fixture (a
-:class:`Probe` closed after the test; conftest.py makes it available to every test file).
+The set-up every graph test shares lives here once: :func:`run_graph` (the one start/stop of a
+graph - ``hydro-ftc run`` or hand-started nodes, ending by itself, by a kill or a SIGINT - and
+what it must have ended with), :func:`wait_for` (poll a condition against hangs only),
+:func:`node_args` (the ``--ros-args`` of a hand-started node), :class:`Nodes` (hand-started
+node processes, stopped at the end whatever happened: SIGINT, then SIGTERM, then SIGKILL as the
+last resort - hydro_ftc.app.supervisor.stop_processes), :func:`set_parameter` (a ``ros2 param
+set`` once the run has reached a sample) and the ``probe`` fixture (a :class:`Probe` closed
+after the test; conftest.py makes it available to every test file).
 """
 import os
 import signal
@@ -226,43 +228,204 @@ def launch(scenario_file, out_dir, *extra, observers='probe', env=None, record=F
                             stderr=subprocess.PIPE, text=True)
 
 
-def run_graph(tmp_path, base, overrides, tag, *extra, layout=None, record=False, probe=None,
-              during=None, samples=None):
-    """One whole ``hydro-ftc run`` of ``base`` (a scenario in config/scenarios) with
-    ``overrides``, in the domain of ``probe`` (the test's ``probe`` fixture; None: a
-    :class:`Probe` of its own, closed here), which the plant waits for. ``during(probe)``: what
-    the test does while the graph runs (a live parameter set). Asserts that it exited 0, with
-    exit code 0 for every node, in the probe's domain (and as ``layout`` asked), and that the
-    probe received ``samples(run.json)`` rows of every topic (default: every sample of the
-    scenario); returns ``(scenario, the probe's trace, run.json)`` - the trace None when
-    ``samples`` is given (a realtime run may skip samples). The run's directory is
-    ``tmp_path / f'run_{tag}'``."""
+class GraphRun:
+    """A graph :func:`run_graph` started, as its ``during(graph)`` sees it: ``probe``,
+    ``scenario`` (and ``scenario_file``), ``out`` (the run directory), ``proc`` (the
+    ``hydro-ftc run`` launcher; None for a hand-started graph) or ``procs`` (``{name:
+    process}`` of the hand-started node processes, the latest under each name; composed: one,
+    ``graph``) and ``nodes`` (their :class:`Nodes`, to start another)."""
+
+    def __init__(self, probe, scenario, scenario_file, out, layout, record):
+        self.probe, self.scenario, self.scenario_file, self.out = (probe, scenario,
+                                                                   scenario_file, out)
+        self.layout, self.record = layout, record
+        self.proc = None
+        self.nodes = None
+        self.pids = {}       # {name: pid} of the node processes, taken before a kill / SIGINT
+        self.stopped_at = None  # time.monotonic() of the kill or the first SIGINT
+
+    @property
+    def procs(self):
+        return self.nodes.procs if self.proc is None else {}
+
+    def ended(self):
+        """The launcher (hand-started: the plant, or the composed process) has exited."""
+        if self.proc is not None:
+            return self.proc.poll() is not None
+        return self.procs.get('plant', self.procs.get('graph')).poll() is not None
+
+    def wait_sample(self, n):
+        """Wait until the probe saw state sample ``n`` or the graph ended (then True: what a
+        test checks after a run that ended early is its own); asserts against a hang."""
+        assert wait_for(lambda: self.probe.latest_sample() >= n or self.ended(), poll_s=0.002), \
+            f'the run did not reach sample {n}: the probe saw {self.probe.latest_sample()}'
+
+    def node_pids(self):
+        """``{name: pid}`` of the node processes (``graph``: the composed one), once every one
+        expected is there: the launcher's children, or the hand-started processes."""
+        if self.proc is None:
+            return {name: p.pid for name, p in self.procs.items() if p.poll() is None}
+        names = {'plant', 'controller', 'detector'} | ({'recorder'} if self.record else set())
+        want = {'separate': names, 'composed': {'graph'},
+                'composed-loop': {'graph'} | (names & {'recorder'})}.get(self.layout)
+
+        def found():
+            c = launcher_children(self.proc.pid)
+            return c if (set(c) >= want if want is not None
+                         else 'graph' in c or set(c) >= names) else None
+        pids = wait_for(found, HANG_TIMEOUT_S) and found()
+        assert pids, f'nodes did not start: {launcher_children(self.proc.pid)}'
+        return pids
+
+    def kill(self, name):
+        """SIGKILL node process ``name`` (``graph``: the composed one) or the ``launcher``."""
+        if self.proc is not None:
+            self.pids = self.node_pids()
+        self.stopped_at = time.monotonic()
+        os.kill(self.proc.pid if name == 'launcher' else
+                (self.pids or self.node_pids())[name], signal.SIGKILL)
+
+    def interrupt(self, whom, rounds=1):
+        """SIGINT ``whom`` - ``launcher`` (a Ctrl-C of ``hydro-ftc run`` alone) or ``graph``
+        (every process of the graph still running: the launcher and each node process, as a
+        terminal's Ctrl-C reaches the whole group) - ``rounds`` times 20 ms apart (2: the
+        terminal's, then ``ros2 launch``'s own)."""
+        self.pids = self.node_pids()
+        if whom == 'launcher':
+            pids = [self.proc.pid]
+        else:
+            pids = ([] if self.proc is None else [self.proc.pid]) + list(self.pids.values())
+        self.stopped_at = time.monotonic()
+        for _ in range(rounds):
+            for pid in pids:
+                try:
+                    os.kill(pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+            time.sleep(0.02)
+
+
+class Finished:
+    """What :func:`run_graph` returns: ``scenario``, ``trace`` (the probe's, or None), ``run``
+    (run.json; None for a hand-started graph or without one), ``code`` (the launcher's exit
+    code; hand-started: the plant's or the composed process's), ``codes`` and ``outputs``
+    (hand-started: ``{name: exit code}`` / ``{name: stdout + stderr}`` of each process;
+    codes only of those that ended by the run's end or its SIGINT), ``err`` (the launcher's
+    stderr), ``out`` (the run directory), ``pids`` (``{name: pid}`` before a kill or SIGINT)
+    and ``exit_after_s`` (from the kill or first SIGINT to the launcher's exit). It unpacks as
+    ``(scenario, trace, run)``."""
+
+    def __init__(self, graph, **fields):
+        self.scenario, self.out, self.pids = graph.scenario, graph.out, graph.pids
+        self.trace = self.run = self.err = self.exit_after_s = None
+        self.codes, self.outputs = {}, {}
+        self.__dict__.update(fields)
+
+    def __iter__(self):
+        return iter((self.scenario, self.trace, self.run))
+
+
+def run_graph(tmp_path, base, overrides, tag, *extra, probe, layout=None, record=False,
+              observers='probe', hand_started=False, mode='realtime', continuous=None,
+              after_sample=None, during=None, kill=None, interrupt=None, sigints=1,
+              expect_code=0, samples=None):
+    """The graph tests' one run: ``base`` (a scenario in config/scenarios) with flat
+    ``overrides`` (written to ``tmp_path / f'{tag}.yaml'``), started in the domain of ``probe``
+    (the test's ``probe`` fixture; cleared first) as ``hydro-ftc run`` (``extra``: its
+    arguments; ``layout`` one of :data:`LAYOUTS` or ``composed-loop``, ``record``,
+    ``observers``; the run's directory ``tmp_path / f'run_{tag}'``) or, ``hand_started``, as
+    ``ros2 run`` starts the nodes (:meth:`Nodes.start_graph`, :func:`node_args` with
+    ``mode``, ``continuous`` and ``extra``; ``layout`` separate or composed).
+
+    Then, in this order and each only if given: wait until the probe saw sample
+    ``after_sample`` (or the graph ended); ``during(graph)`` (a :class:`GraphRun`: a live
+    parameter set, an injection, a stall); ``kill`` (SIGKILL of that node process, ``graph``
+    or the ``launcher``); ``interrupt`` (``launcher`` or ``graph``, ``sigints`` rounds:
+    :meth:`GraphRun.interrupt`). The run then ends by itself or by that, and run_graph asserts
+    that the launcher (hand-started: the plant or the composed process, or after ``interrupt``
+    every process it reached) exited ``expect_code``, and for a ``hydro-ftc run``: run.json's
+    domain id is the probe's and the layout is the one asked for. A ``hydro-ftc run`` that ended
+    by itself with exit 0 or 3 (contaminated) also had every node exit 0 and the probe received
+    ``samples`` rows of each topic: default every sample of the scenario (the probe's trace is
+    returned), an int or ``samples(run.json)`` (a realtime run skips samples; no trace); a
+    hand-started graph waits for ``samples`` only if given. Whatever failed, every process
+    still running is stopped (SIGINT first). Returns a :class:`Finished`."""
     import json
     from hydro_ftc.core.params import load_scenario
     scen_file = write_scenario(tmp_path / f'{tag}.yaml', base, overrides)
-    scenario = load_scenario(scen_file)
-    own = probe is None
-    probe = Probe() if own else probe
-    try:
-        out = tmp_path / f'run_{tag}'
-        proc = launch(scen_file, out, *extra, env=probe.env, record=record, layout=layout)
+    graph = GraphRun(probe, load_scenario(scen_file), scen_file, tmp_path / f'run_{tag}',
+                     layout, record)
+    probe.clear()
+    with Nodes(probe.env) as nodes:
+        graph.nodes = nodes
+        if hand_started:
+            nodes.start_graph(*node_args(scen_file, *extra, mode=mode, continuous=continuous),
+                              layout=layout or 'separate')
+        else:
+            graph.proc = launch(scen_file, graph.out, *extra, observers=observers,
+                                env=probe.env, record=record, layout=layout)
         try:
+            if after_sample is not None:
+                graph.wait_sample(after_sample)
             if during is not None:
-                during(probe)
-        finally:
-            code, _, err = finish(proc)
-        assert code == 0, err
-        run = json.loads((out / 'run.json').read_text())
-        done = probe.wait_done(scenario.n_samples if samples is None else samples(run))
+                during(graph)
+            if kill is not None:
+                graph.kill(kill)
+            if interrupt is not None:
+                graph.interrupt(interrupt, sigints)
+            if graph.proc is None:
+                return _hand_started_end(graph, nodes, interrupt, expect_code, samples)
+            code, _, err = finish(graph.proc)
+        except BaseException:
+            if graph.proc is not None and graph.proc.poll() is None:
+                stop_processes([graph.proc], group=False)  # SIGINT first: it stops its graph
+            raise
+    exit_after_s = (None if graph.stopped_at is None
+                    else time.monotonic() - graph.stopped_at)
+    assert code == expect_code, f'launcher exit {code}, wanted {expect_code}\n{err}'
+    path = graph.out / 'run.json'
+    run = json.loads(path.read_text()) if path.exists() else None
+    trace = None
+    if run is not None:
+        assert run['domain_id'] == probe.domain_id, \
+            f"run.json's domain {run['domain_id']}, the probe's {probe.domain_id}"
+        if layout is not None:
+            assert run['composed'] is (layout == 'composed'), \
+                f"run.json's layout: composed {run['composed']}, asked for {layout}"
+    if kill is None and interrupt is None and expect_code in (0, 3):
+        assert run is not None, f'no run.json in {graph.out}\n{err}'
+        want = graph.scenario.n_samples if samples is None else (
+            samples(run) if callable(samples) else samples)
+        done = probe.wait_done(want)
         assert done, f'probe did not receive every sample: {done.why}'
         assert set(run['exit_codes'].values()) == {0}, run['exit_codes']
-        assert run['domain_id'] == probe.domain_id
-        if layout is not None:
-            assert run['composed'] is (layout == 'composed')
-        return scenario, (probe.trace() if samples is None else None), run
-    finally:
-        if own:
-            probe.close()
+        trace = probe.trace() if samples is None else None
+    return Finished(graph, trace=trace, run=run, code=code, err=err,
+                    exit_after_s=exit_after_s)
+
+
+def _hand_started_end(graph, nodes, interrupt, expect_code, samples):
+    """run_graph's end of a hand-started graph: the processes interrupted (else the plant or
+    the composed process) exit ``expect_code``; the rest is stopped."""
+    if interrupt is not None:
+        ending = {n: p for n, p in graph.procs.items() if p.pid in graph.pids.values()}
+    else:
+        ending = {n: p for n, p in graph.procs.items() if n in ('plant', 'graph')}
+    outputs, codes = {}, {}
+    for name, p in ending.items():
+        outputs[name], _ = p.communicate(timeout=60 if interrupt else HANG_TIMEOUT_S)
+        codes[name] = p.returncode
+    for name, code in codes.items():
+        assert code == expect_code, f'{name} exit {code}, wanted {expect_code}:\n{outputs[name]}'
+    if samples is not None:
+        done = graph.probe.wait_done(samples)
+        assert done, f'probe did not receive every sample: {done.why}'
+    nodes.stop_all()
+    for name, p in graph.procs.items():
+        if name not in outputs:
+            outputs[name], _ = p.communicate(timeout=60)
+    code = codes.get('plant', codes.get('graph'))
+    return Finished(graph, code=code, codes=codes, outputs=outputs)
 
 
 def finish(proc, timeout=HANG_TIMEOUT_S):
@@ -295,11 +458,28 @@ def node_pid(name, out_dir):
     return int(found[0])
 
 
-def graph_pids(out_dir):
-    """The pids of every node process of the ``hydro-ftc run`` writing to ``out_dir``."""
-    return [int(x) for x in subprocess.run(
-        ['pgrep', '-f', f'hydro_ftc.ros.(host|[a-z]+_node) .*{out_dir}'], capture_output=True,
-        text=True).stdout.split()]
+def launcher_children(ppid):
+    """``{node name: pid}`` of the ``hydro_ftc.ros.<x>_node`` children of ``ppid`` (``graph``:
+    the ``hydro_ftc.ros.host`` hosting the composed nodes)."""
+    out = {}
+    for entry in os.listdir('/proc'):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f'/proc/{entry}/stat') as f:
+                fields = f.read().rsplit(')', 1)[1].split()
+            if int(fields[1]) != ppid:
+                continue
+            cmd = Path(f'/proc/{entry}/cmdline').read_bytes().split(b'\0')
+        except (OSError, ValueError, IndexError):
+            continue
+        for arg in cmd:
+            text = arg.decode(errors='replace')
+            if text.startswith('hydro_ftc.ros.') and text.endswith('_node'):
+                out[text[len('hydro_ftc.ros.'):-len('_node')]] = int(entry)
+            elif text == 'hydro_ftc.ros.host':
+                out['graph'] = int(entry)
+    return out
 
 
 def stop_for(pid, seconds):

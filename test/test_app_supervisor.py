@@ -35,30 +35,6 @@ def _alive(pid):
         return False
 
 
-def _children_of(ppid):
-    """{node name: pid} of the ``hydro_ftc.ros.<x>_node`` children of ``ppid`` (``graph``: the
-    ``hydro_ftc.ros.host`` hosting the composed nodes)."""
-    out = {}
-    for entry in os.listdir('/proc'):
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f'/proc/{entry}/stat') as f:
-                fields = f.read().rsplit(')', 1)[1].split()
-            if int(fields[1]) != ppid:
-                continue
-            cmd = Path(f'/proc/{entry}/cmdline').read_bytes().split(b'\0')
-        except (OSError, ValueError, IndexError):
-            continue
-        for arg in cmd:
-            text = arg.decode(errors='replace')
-            if text.startswith('hydro_ftc.ros.') and text.endswith('_node'):
-                out[text[len('hydro_ftc.ros.'):-len('_node')]] = int(entry)
-            elif text == 'hydro_ftc.ros.host':
-                out['graph'] = int(entry)
-    return out
-
-
 def _wait(predicate, timeout=HANG_S, period=0.02):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -246,85 +222,48 @@ def test_children_die_with_a_killed_launcher_pdeathsig(tmp_path):
 
 
 # -- the real graph -----------------------------------------------------------------------
-@pytest.fixture
-def graph_run(tmp_path, probe):
-    """Start ``hydro-ftc run`` of a 30 s Case 1 with the probe observer; yields a helper."""
-    from graph_support import launch, write_scenario
-    scen = write_scenario(tmp_path / 'long.yaml', 'case1.yaml', {'sim.duration_s': 30.0})
-    procs = []
-
-    class Run:
-        out = tmp_path / 'run'
-
-        def start(self, *extra, record=False, layout='separate'):
-            self.proc = launch(scen, self.out, *extra, env=probe.env, record=record,
-                               layout=layout)
-            procs.append(self.proc)
-            names = {'plant', 'controller', 'detector'} | ({'recorder'} if record else set())
-            self.hosted = names
-            if layout == 'composed':
-                names = {'graph'}
-            self.pids = _wait(lambda: (lambda c: c if set(c) >= names else None)(
-                _children_of(self.proc.pid)), HANG_S)
-            assert self.pids, f'nodes did not start: {_children_of(self.proc.pid)}'
-            assert _wait(lambda: probe.latest_sample() > 300, HANG_S), 'run did not start'
-            return self
-
-        def wait_sample(self, n):
-            """Wait until the probe has seen state sample ``n``."""
-            assert _wait(lambda: probe.latest_sample() >= n, HANG_S), \
-                f'sample {n} not reached: {probe.latest_sample()}'
-
-        def finish(self):
-            try:
-                out, err = self.proc.communicate(timeout=HANG_S)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                out, err = self.proc.communicate()
-                raise AssertionError(f'launcher hung\n{err}') from None
-            return self.proc.returncode, err
-
-        def run_json(self):
-            return json.loads((self.out / 'run.json').read_text())
-
-    yield Run()
-    for proc in procs:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+HOSTED = ('plant', 'controller', 'detector')
 
 
-def _kill_node_and_check(run, name):
-    os.kill(run.pids[name], signal.SIGKILL)
-    t_kill = time.monotonic()
-    code, err = run.finish()
-    took = time.monotonic() - t_kill
-    print(f'\n{name} SIGKILLed: launcher exited {code} after {took:.2f} s')
-    assert code == 1, err
-    assert f'{name} died (killed by SIGKILL)' in err
-    doc = run.run_json()
+def long_run(tmp_path, probe, record=False, layout='separate', **kw):
+    """graph_support.run_graph of a 30 s Case 1 with the probe observer, past sample 300 (and
+    every node process there) before ``kw``'s kill or interrupt."""
+    from graph_support import run_graph
+    return run_graph(tmp_path, 'case1.yaml', {'sim.duration_s': 30.0}, 'long', probe=probe,
+                     record=record, layout=layout, after_sample=kw.pop('after_sample', 300),
+                     **kw)
+
+
+def _check_killed_node(run, name, record=False):
+    print(f'\n{name} SIGKILLed: launcher exited {run.code} after {run.exit_after_s:.2f} s')
+    assert f'{name} died (killed by SIGKILL)' in run.err
+    doc = run.run
     assert doc['failure']['node'] == name and doc['ok'] is False
     # the composed process: each node it hosted ended with it
-    assert {doc['exit_codes'][n] for n in (run.hosted if name == 'graph' else [name])} == \
+    hosted = HOSTED + (('recorder',) if record else ())
+    assert {doc['exit_codes'][n] for n in (hosted if name == 'graph' else [name])} == \
         {-signal.SIGKILL}
     assert not any(_alive(pid) for pid in run.pids.values())
     return doc
 
 
 @pytest.mark.graph
-def test_node_death_stops_the_graph_and_names_the_node(graph_run, layout):
-    run = graph_run.start(layout=layout)
-    _kill_node_and_check(run, 'graph' if layout == 'composed' else 'controller')
+def test_node_death_stops_the_graph_and_names_the_node(tmp_path, probe, layout):
+    name = 'graph' if layout == 'composed' else 'controller'
+    _check_killed_node(long_run(tmp_path, probe, layout=layout, kill=name, expect_code=1), name)
 
 
 @pytest.mark.graph
-def test_recorder_death_mid_run_stops_the_graph(graph_run, tmp_path):
+def test_recorder_death_mid_run_stops_the_graph(tmp_path, probe, layout):
+    """Composed, the recorder is in the one process: its death is that process's."""
     from hydro_ftc.bag import repair
     from graph_support import bag_coverage
     from hydro_ftc.bag.reader import read_messages
-    run = graph_run.start(record=True)
-    run.wait_sample(3000)   # 3 s: the recorder has flushed (flush_interval_s 1 s) at least once
-    _kill_node_and_check(run, 'recorder')
+    # past 3 s: the recorder has flushed (flush_interval_s 1 s) at least once
+    name = 'graph' if layout == 'composed' else 'recorder'
+    run = long_run(tmp_path, probe, record=True, layout=layout, after_sample=3000, kill=name,
+                   expect_code=1)
+    _check_killed_node(run, name, record=True)
     result = repair.repair(run.out / 'bag', out_dir=tmp_path / 'fixed')  # what it had written
     assert result.rewritten
     # the repaired bag holds every message its metadata counts, and /hydro/state as a prefix
@@ -337,13 +276,11 @@ def test_recorder_death_mid_run_stops_the_graph(graph_run, tmp_path):
 
 
 @pytest.mark.graph
-def test_launcher_sigkill_leaves_no_orphans(graph_run, layout):
-    run = graph_run.start(record=True, layout=layout)
-    run.proc.send_signal(signal.SIGKILL)
-    t_kill = time.monotonic()
-    run.finish()
+def test_launcher_sigkill_leaves_no_orphans(tmp_path, probe, layout):
+    run = long_run(tmp_path, probe, record=True, layout=layout, kill='launcher',
+                   expect_code=-signal.SIGKILL)
     gone = _wait(lambda: not any(_alive(pid) for pid in run.pids.values()), HANG_S)
-    print(f'\nlauncher SIGKILLed: all nodes gone after {time.monotonic() - t_kill:.2f} s')
+    print(f'\nlauncher SIGKILLed: all nodes gone after {run.exit_after_s:.2f} s or more')
     assert gone, {n: p for n, p in run.pids.items() if _alive(p)}
     from graph_support import bag_coverage
     from hydro_ftc.bag.metadata import read_metadata_file
@@ -360,12 +297,10 @@ def test_launcher_sigkill_leaves_no_orphans(graph_run, layout):
 
 
 @pytest.mark.graph
-def test_sigint_leaves_a_complete_run_json(graph_run, layout):
-    run = graph_run.start(record=True, layout=layout)
-    run.proc.send_signal(signal.SIGINT)
-    code, err = run.finish()
-    assert code == 130, err
-    doc = run.run_json()
+def test_sigint_leaves_a_complete_run_json(tmp_path, probe, layout):
+    run = long_run(tmp_path, probe, record=True, layout=layout, interrupt='launcher',
+                   expect_code=130)
+    doc, err = run.run, run.err
     assert doc['interrupted'] is True and doc['ok'] is False
     # issue 28: said in the terminal and in run.json (main 4df4187: nothing, and 'running')
     assert doc['final_status'] == 'interrupted', doc['final_status']

@@ -7,11 +7,7 @@ from hypothesis import strategies as st
 
 from hydro_ftc.bag import cdr
 from hydro_ftc.core import topics
-from hydro_ftc.graph_env import apply_to_current_process
-
-apply_to_current_process()
-
-from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+from rclpy.serialization import deserialize_message, serialize_message
 
 
 def _f64array(fields, rows):

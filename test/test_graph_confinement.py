@@ -16,7 +16,7 @@ from hydro_ftc.app.supervisor import stop_processes
 from hydro_ftc.graph_env import allocate_domain
 from netns_support import NetNs, NetNsUnavailable, udp_sockets
 
-pytestmark = [pytest.mark.graph, pytest.mark.slow]
+pytestmark = pytest.mark.slow  # (graph: conftest.py)
 
 ROOT = Path(__file__).resolve().parent.parent
 PARAMS = [str(ROOT / 'config' / 'hydro_ftc.yaml'),

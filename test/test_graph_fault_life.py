@@ -7,14 +7,13 @@ On main 4df4187 `fault clear` was `/plant/clear_fault` + `/detector/clear`: thet
 compensated the removed leak (1.41e-7), V3 stayed 1e4-2e5 against Vr = 2,000 for ~2 s and the
 flag was back on 4-11 ms after the clear (docs/notes.md §4 "Repair and acknowledgement")."""
 import re
-import signal
 import subprocess
 import sys
 
 import numpy as np
 import pytest
 
-from graph_support import ROOT, finish, launch, wait_for, write_scenario
+from graph_support import ROOT, run_graph, wait_for
 from hydro_ftc.core import topics
 
 
@@ -87,15 +86,9 @@ def test_inject_remove_repair_no_alarm_then_a_second_leak_is_found(tmp_path, pro
     """`hydro-ftc run --mode realtime` (SCHED_FIFO nodes, CPU placement: a hand-started graph
     without them was outside the loop's envelope - no decision - in every sample of a loaded
     2-core host), driven with the CLI as a person would."""
-    scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': DURATION_S})
-    proc = launch(scen, tmp_path / 'run', '--mode', 'realtime', env=probe.env, observers=None)
-    try:
-        _life_cycle(probe)
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-        code, _, err = finish(proc)
-    assert code == 130, err   # ended by the test's SIGINT
+    run_graph(tmp_path, 'fault_free.yaml', {'sim.duration_s': DURATION_S}, 'ff', '--mode',
+              'realtime', probe=probe, observers=None, during=lambda graph: _life_cycle(probe),
+              interrupt='launcher', expect_code=130)   # ended by the test's SIGINT
 
 
 def _life_cycle(probe):

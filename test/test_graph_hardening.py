@@ -10,11 +10,10 @@ import time
 import numpy as np
 import pytest
 
-from graph_support import (HANG_TIMEOUT_S, CompetingLoad, Nodes, Probe, finish, launch,
-                           node_args, node_pid, stop_for, wait_for, write_scenario)
+from graph_support import (HANG_TIMEOUT_S, CompetingLoad, Nodes, Probe, node_args, node_pid,
+                           run_graph, stop_for, wait_for, write_scenario)
 from hydro_ftc.core import topics
 from hydro_ftc.core.engine import InvalidRecord, validate
-from hydro_ftc.core.params import load_scenario
 from hydro_ftc.core.simulator import simulate
 
 
@@ -109,25 +108,18 @@ def garbage(probe, stop, counts):
 
 
 @pytest.mark.probe(cls=FilteringProbe)
-def test_lockstep_run_under_garbage_equals_the_simulator(tmp_path, probe):
-    scen_file = write_scenario(tmp_path / 'c1.yaml', 'case1.yaml',
-                               {'sim.duration_s': 2.0, 'fault.t_f_s': 1.0})
-    scenario = load_scenario(scen_file)
-    probe.n = scenario.n_samples
+def test_lockstep_run_under_garbage_equals_the_simulator(tmp_path, probe, layout):
     stop, counts = threading.Event(), {}
+
+    def garbage_from_the_first_sample(graph):
+        probe.n = graph.scenario.n_samples
+        threading.Thread(target=garbage, args=(probe, stop, counts), daemon=True).start()
     try:
-        proc = launch(scen_file, tmp_path / 'run', env=probe.env)
-        while probe.latest_sample() < 0 and proc.poll() is None:
-            time.sleep(0.01)
-        thread = threading.Thread(target=garbage, args=(probe, stop, counts), daemon=True)
-        thread.start()
-        code, _, err = finish(proc)
-        stop.set()
-        thread.join(timeout=10)
-        assert code == 3, err  # completed; its inputs were contaminated (issue 14): exit 3
-        done = probe.wait_done(scenario.n_samples)
-        assert done, done.why
-        graph = probe.trace()
+        # completed; its inputs were contaminated (issue 14): exit 3
+        scenario, graph, run = run_graph(
+            tmp_path, 'case1.yaml', {'sim.duration_s': 2.0, 'fault.t_f_s': 1.0}, 'c1',
+            probe=probe, layout=layout, after_sample=0, during=garbage_from_the_first_sample,
+            expect_code=3)
     finally:
         stop.set()
     assert sum(counts.values()) > 100, counts
@@ -137,8 +129,6 @@ def test_lockstep_run_under_garbage_equals_the_simulator(tmp_path, probe):
             np.testing.assert_allclose(values, ref[field if field not in ('sample', 't_s')
                                                    else field], rtol=1e-12, atol=0.0,
                                        err_msg=f'{topic} {field} poisoned')
-    import json
-    run = json.loads((tmp_path / 'run' / 'run.json').read_text())
     rejected = run['plant_summary']['rejected_inputs']
     assert sum(rejected.values()) > 0 and any('non_finite' in k for k in rejected), rejected
     assert run['ok'] is False and run['contaminated'] is True and run['completed'] is True
@@ -160,21 +150,19 @@ def diag_levels(probe_node, names):
 
 
 def test_hand_started_realtime_graph_watchdog_stale_and_clean_ctrl_c(tmp_path, probe):
-    """`ros2 run hydro_ftc plant|controller|detector --ros-args --params-file ...` by hand."""
+    """`ros2 run hydro_ftc plant|controller|detector --ros-args --params-file ...` by hand
+    (separate processes: a node process is killed and started again)."""
     from std_msgs.msg import Bool
 
     from hydro_ftc.ros import qos
 
-    scen = write_scenario(tmp_path / 'c1.yaml', 'case1.yaml', {})
-    args = node_args(scen, continuous=True)
     failsafe = []
-    with Nodes(probe.env) as procs:
-        probe.node.create_subscription(Bool, topics.PLANT_FAILSAFE,
-                                       lambda m: failsafe.append(m.data), qos.LATCHED)
-        levels = diag_levels(probe.node, {'hydro_ftc/plant', 'hydro_ftc/detector/input'})
-        procs.start_graph(*args)
-        assert wait_for(lambda: probe.latest_sample() > 1500), \
-            'the hand-started graph did not run'
+    probe.node.create_subscription(Bool, topics.PLANT_FAILSAFE,
+                                   lambda m: failsafe.append(m.data), qos.LATCHED)
+    levels = diag_levels(probe.node, {'hydro_ftc/plant', 'hydro_ftc/detector/input'})
+
+    def kill_restart_kill(graph):
+        procs = graph.procs
         # continuous: past sim.duration_s? (20 s would take too long; run is unbounded anyway)
         procs['controller'].kill()
         procs['controller'].wait()
@@ -182,88 +170,78 @@ def test_hand_started_realtime_graph_watchdog_stale_and_clean_ctrl_c(tmp_path, p
             'watchdog did not trip'
         assert wait_for(lambda: levels.get('hydro_ftc/plant') == 2, 60.0), 'plant not ERROR'
         assert procs['plant'].poll() is None and procs['detector'].poll() is None
-        procs.start('controller', *args)
+        graph.nodes.start('controller', *node_args(graph.scenario_file, continuous=True))
         assert wait_for(lambda: failsafe[-1] is False), \
             'fail-safe not released when commands resumed'
         procs['plant'].kill()
         procs['plant'].wait()
         assert wait_for(lambda: levels.get('hydro_ftc/detector/input') == 3, 60.0), \
             'detector not STALE after the plant died'
-        outputs = {}
-        # what `ros2 launch` does on Ctrl-C: the terminal's SIGINT to the whole process group,
-        # then launch's own SIGINT to each node - the second one must not kill the node
-        for name in ('controller', 'detector'):
-            procs[name].send_signal(signal.SIGINT)
-        time.sleep(0.05)
-        for name in ('controller', 'detector'):
-            procs[name].send_signal(signal.SIGINT)
-        for name in ('controller', 'detector'):
-            out, _ = procs[name].communicate(timeout=60)
-            outputs[name] = out
-            assert procs[name].returncode == 0, out
-            assert 'Traceback' not in out and 'FATAL' not in out, out
+    # then what `ros2 launch` does on Ctrl-C: the terminal's SIGINT to the whole process group,
+    # then launch's own SIGINT to each node - the second one must not kill the node
+    run = run_graph(tmp_path, 'case1.yaml', {}, 'c1', probe=probe, hand_started=True,
+                    continuous=True, after_sample=1500, during=kill_restart_kill,
+                    interrupt='graph', sigints=2)
+    assert set(run.codes) == {'controller', 'detector'}, run.codes   # each exited 0
+    for name in ('controller', 'detector'):
+        out = run.outputs[name]
+        assert 'Traceback' not in out and 'FATAL' not in out, out
 
 
-def lockstep_args(tmp_path, *extra):
-    scen = write_scenario(tmp_path / 'ls.yaml', 'case1.yaml',
-                          {'sim.duration_s': 3.0, 'fault.t_f_s': 1.0})
-    return node_args(scen, *extra, mode='lockstep', continuous=False)
+STALL_RUN = {'sim.duration_s': 3.0, 'fault.t_f_s': 1.0}
+"""The hand-started lockstep runs: 3 s of Case 1, the fault at 1 s."""
 
 
 def test_lockstep_stall_ends_the_run_with_an_error(tmp_path, probe):
     """A peer that stops answering (SIGSTOP) ends a lockstep run: exit 1, the sample named."""
-    args = lockstep_args(tmp_path, '-p', 'lockstep_timeout_s:=1.0', '-p', 'max_rtf:=1.0')
-    with Nodes(probe.env) as procs:
-        procs.start_graph(*args)
-        assert wait_for(lambda: probe.latest_sample() > 200)
-        procs['controller'].send_signal(signal.SIGSTOP)
-        out, _ = procs['plant'].communicate(timeout=HANG_TIMEOUT_S)
-        assert procs['plant'].returncode == 1, out
-        assert 'lockstep stalled: no valid command for sample' in out, out
-        assert any(s.get('state') == 'aborted' for s in probe.status)
+    run = run_graph(tmp_path, 'case1.yaml', STALL_RUN, 'ls', '-p', 'lockstep_timeout_s:=1.0',
+                    '-p', 'max_rtf:=1.0', probe=probe, hand_started=True, mode='lockstep',
+                    continuous=False, after_sample=201,
+                    during=lambda graph: graph.procs['controller'].send_signal(signal.SIGSTOP),
+                    expect_code=1)
+    assert 'lockstep stalled: no valid command for sample' in run.outputs['plant'], \
+        run.outputs['plant']
+    assert any(s.get('state') == 'aborted' for s in probe.status)
 
 
 def test_lockstep_max_rtf_paces_the_run(tmp_path, probe):
     """max_rtf = 1: an outside recorder sees a lockstep run at real time at most."""
-    args = lockstep_args(tmp_path, '-p', 'max_rtf:=1.0')
-    with Nodes(probe.env) as procs:
-        procs.start_graph(*args)
-        out, _ = procs['plant'].communicate(timeout=HANG_TIMEOUT_S)
-        assert procs['plant'].returncode == 0, out
-        import json
-        line = next(x for x in out.splitlines() if x.startswith('HYDRO_FTC_SUMMARY '))
-        summary = json.loads(line.split(' ', 1)[1])
-        assert summary['samples'] == 3000 and summary['rtf'] <= 1.02, summary
+    run = run_graph(tmp_path, 'case1.yaml', STALL_RUN, 'ls', '-p', 'max_rtf:=1.0',
+                    probe=probe, hand_started=True, mode='lockstep', continuous=False)
+    import json
+    line = next(x for x in run.outputs['plant'].splitlines()
+                if x.startswith('HYDRO_FTC_SUMMARY '))
+    summary = json.loads(line.split(' ', 1)[1])
+    assert summary['samples'] == 3000 and summary['rtf'] <= 1.02, summary
 
 
 def stalled_realtime_run(probe, tmp_path, duration_s, node, after_sample):
     """A fault-free hand-started realtime run of ``duration_s`` on a loaded host (two busy
     processes competing for the cores) in which ``node`` is stopped (SIGSTOP) for 0.35 s once
     the probe saw sample ``after_sample``; returns the probe's detector-status and state rows."""
-    scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml',
-                          {'sim.duration_s': duration_s})
-    with Nodes(probe.env) as procs, CompetingLoad(2):
-        procs.start_graph(*node_args(scen, continuous=False))
+    stopped = []
+
+    def stall(graph):
         # the stop once the probe receives the detector's statuses too: on a loaded host its
         # subscription may match the detector late (in CI: 6,025 statuses of the 8 s run, none
         # showing the stop made at state sample 1514 - they began after it)
         assert wait_for(lambda: min(probe.latest_sample(topics.STATE),
                                     probe.latest_sample(topics.DETECTOR_STATUS)) > after_sample)
         seen_at_stop = probe.latest_sample()
-        stop_for(procs[node].pid, 0.35)
+        stop_for(graph.procs[node].pid, 0.35)
         # the probe lags the plant on a loaded host: with 4 s runs a stop once came after the
         # plant's last sample and tested nothing ("no gap seen: max jump 36"), hence 8 s runs
         first = probe.rows[topics.DETECTOR_STATUS][0][0]
-        stopped = (f'stopped when the probe was at sample {seen_at_stop} (its first detector '
-                   f'status: sample {first:g})')
-        if procs['plant'].poll() is not None:
-            stopped += ', after the plant had ended'
-        out, _ = procs['plant'].communicate(timeout=HANG_TIMEOUT_S)
-        assert procs['plant'].returncode == 0, out
-        assert wait_for(lambda: any(s.get('state') == 'done' for s in probe.status), 60.0)
-        time.sleep(0.5)
-        return (np.array(probe.rows[topics.DETECTOR_STATUS]), np.array(probe.rows[topics.STATE]),
-                stopped)
+        stopped.append(f'stopped when the probe was at sample {seen_at_stop} (its first '
+                       f'detector status: sample {first:g})'
+                       + (', after the plant had ended' if graph.ended() else ''))
+    with CompetingLoad(2):
+        # the plant exits 0; then the probe has the run status 'done' (samples=0)
+        run_graph(tmp_path, 'fault_free.yaml', {'sim.duration_s': duration_s}, 'ff',
+                  probe=probe, hand_started=True, continuous=False, during=stall, samples=0)
+    time.sleep(0.5)
+    return (np.array(probe.rows[topics.DETECTOR_STATUS]), np.array(probe.rows[topics.STATE]),
+            stopped[0])
 
 
 def test_a_stall_is_no_decision_not_a_fault(tmp_path, probe):
@@ -303,25 +281,20 @@ def test_a_stopped_controller_is_no_decision_not_a_fault(tmp_path, probe):
 def test_a_stalled_detector_is_reported_not_ok_silently(tmp_path, probe):
     """SIGSTOP of the detector for 1 s under `hydro-ftc run` (realtime): the run completes,
     and run.json and the console say how many samples the detector never received."""
-    import json
-
-    scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': 4.0})
-    out = tmp_path / 'run'
-    proc = launch(scen, out, '--mode', 'realtime', env=probe.env)
-    assert wait_for(lambda: probe.latest_sample() > 1000)
-    stop_for(node_pid('detector', out), 1.0)
-    code, _, err = finish(proc)
-    assert code == 0, err
-    run = json.loads((out / 'run.json').read_text())
-    missing = run['node_summaries']['detector']['samples_missing']
-    assert missing > 500, run['node_summaries']
-    assert any('detector never received' in w for w in run['warnings']), run['warnings']
-    assert 'detector never received' in err
+    run = run_graph(tmp_path, 'fault_free.yaml', {'sim.duration_s': 4.0}, 'ff', '--mode',
+                    'realtime', probe=probe, after_sample=1001,
+                    during=lambda graph: stop_for(node_pid('detector', graph.out), 1.0),
+                    samples=lambda run: 0)
+    missing = run.run['node_summaries']['detector']['samples_missing']
+    assert missing > 500, run.run['node_summaries']
+    assert any('detector never received' in w for w in run.run['warnings']), run.run['warnings']
+    assert 'detector never received' in run.err
 
 
 def test_two_graphs_on_one_domain_are_refused(tmp_path, probe):
     """A second /plant on the same ROS_DOMAIN_ID (e.g. a user's exported id) is refused."""
-    args = lockstep_args(tmp_path)
+    args = node_args(write_scenario(tmp_path / 'ls.yaml', 'case1.yaml', STALL_RUN),
+                     mode='lockstep', continuous=False)
     with Nodes(probe.env) as procs:
         first = procs.start('plant', *args)
         time.sleep(5.0)  # the first plant is past its duplicate window: it stays

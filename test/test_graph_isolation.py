@@ -21,7 +21,7 @@ def test_live_supply_drop_is_isolated_and_latched(tmp_path, probe):
                                    lambda m: classes.append(json.loads(m.data)), qos.LATCHED)
     scenario, graph, _ = run_graph(
         tmp_path, 'fault_free.yaml', {'sim.duration_s': 9.0}, 'live', record=True, probe=probe,
-        during=lambda p: set_parameter(p, '/plant', 'fault.supply_drop_pa', 1.5e6,
+        during=lambda graph: set_parameter(probe, '/plant', 'fault.supply_drop_pa', 1.5e6,
                                        after_sample=3000))
     truth = graph[topics.PLANT_TRUTH]
     onset = float(truth['t_f_s'][-1])

@@ -48,21 +48,23 @@ def assert_equal_to_simulator(scenario, graph):
     return metrics
 
 
-def test_noisy_sensors_graph_equals_simulator(tmp_path, layout):
+def test_noisy_sensors_graph_equals_simulator(tmp_path, probe, layout):
     """Measurement noise, quantisation and bias: the same seed gives the same noise in the
     plant node as offline, sample for sample."""
     noisy = dict(CASE1, **{'sensor.noise_y_m': 2e-6, 'sensor.noise_p1_pa': 3e3,
                            'sensor.noise_p2_pa': 3e3, 'sensor.noise_v_mps': 1e-3,
                            'sensor.quant_y_m': 1e-6, 'sensor.bias_p1_pa': 5e3,
                            'sensor.seed': 11})
-    scenario, graph, _ = run_graph(tmp_path, 'case1.yaml', noisy, 'noisy', layout=layout)
+    scenario, graph, _ = run_graph(tmp_path, 'case1.yaml', noisy, 'noisy', probe=probe,
+                                   layout=layout)
     assert_equal_to_simulator(scenario, graph)
     y, y_true = graph[topics.STATE]['y_m'], graph[topics.PLANT_TRUTH]['y_true_m']
     assert np.std(y - y_true) > 1e-6   # the state carries the measurement, the truth the truth
 
 
-def test_fault_free_equals_simulator(tmp_path, layout):
-    scenario, graph, run = run_graph(tmp_path, 'fault_free.yaml', FAULT_FREE, 'ff', layout=layout)
+def test_fault_free_equals_simulator(tmp_path, probe, layout):
+    scenario, graph, run = run_graph(tmp_path, 'fault_free.yaml', FAULT_FREE, 'ff', probe=probe,
+                                     layout=layout)
     assert run['exit_codes'] == {'controller': 0, 'detector': 0, 'plant': 0}
     # --cpus auto, lockstep: nothing pinned (pinned layouts measured slower, issue 15)
     assert run['cpu_affinity'] == {}
@@ -71,12 +73,13 @@ def test_fault_free_equals_simulator(tmp_path, layout):
     assert metrics['ct_true'] == 0.0
 
 
-def test_case1_equals_simulator_and_is_repeatable(tmp_path, layout):
-    scenario, graph_a, _ = run_graph(tmp_path, 'case1.yaml', CASE1, 'c1a', layout=layout)
+def test_case1_equals_simulator_and_is_repeatable(tmp_path, probe, layout):
+    scenario, graph_a, _ = run_graph(tmp_path, 'case1.yaml', CASE1, 'c1a', probe=probe,
+                                     layout=layout)
     metrics = assert_equal_to_simulator(scenario, graph_a)
     assert metrics['first_detection_s'] is not None  # the fault is detected
     assert metrics['first_detection_s'] >= CASE1['fault.t_f_s']
-    _, graph_b, _ = run_graph(tmp_path, 'case1.yaml', CASE1, 'c1b', layout=layout)
+    _, graph_b, _ = run_graph(tmp_path, 'case1.yaml', CASE1, 'c1b', probe=probe, layout=layout)
     for topic, fields in graph_a.items():
         for field, values in fields.items():
             np.testing.assert_array_equal(values, graph_b[topic][field],
@@ -89,7 +92,7 @@ def test_live_fault_injection_is_detected(tmp_path, probe, layout):
     scenario, graph, _ = run_graph(
         tmp_path, 'fault_free.yaml', {'sim.duration_s': 6.0, 'fault.t_f_s': 0.5}, 'live',
         layout=layout, record=True, probe=probe,
-        during=lambda p: set_parameter(p, '/plant', 'fault.ct', 4.5e-7, after_sample=1500))
+        during=lambda graph: set_parameter(probe, '/plant', 'fault.ct', 4.5e-7, after_sample=1500))
     scen_file = tmp_path / 'live.yaml'
     ct = graph[topics.PLANT_TRUTH]['ct_true']
     t = graph[topics.STATE]['t_s']

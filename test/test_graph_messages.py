@@ -3,15 +3,11 @@ import pytest
 
 from hydro_ftc.core import topics
 from hydro_ftc.bag.cdr import CdrError
-from hydro_ftc.graph_env import apply_to_current_process
+from rclpy.serialization import deserialize_message, serialize_message
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-apply_to_current_process()
-
-from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
-
-from hydro_ftc.ros.messages import (BatchPacker, LayoutError, RawCodec,  # noqa: E402
-                                    parse_layout, row_msg, rows, unpack)
+from hydro_ftc.ros.messages import (BatchPacker, LayoutError, RawCodec, parse_layout, row_msg,
+                                    rows, unpack)
 
 FIELDS = topics.CONTROLLER_STATUS_FIELDS
 F = len(FIELDS)

@@ -12,42 +12,15 @@ the analysis trace, which has no row where the stopped controller published no s
 isolation stage skipped states the node's had filtered, and with 4 MiB socket buffers the
 replayed fault_class differed in 202-398 samples from t = 3.89-3.93 s (2 of 2 runs, twice in CI;
 test/test_replay_detector_inputs.py reproduces it offline)."""
-import os
-import signal
-import subprocess
-import time
 
 import numpy as np
 import pytest
 
-from graph_support import HANG_TIMEOUT_S, finish, launch, write_scenario
+from graph_support import node_pid, run_graph, stop_for, wait_for
 from hydro_ftc.analysis import replay
 from hydro_ftc.analysis.trace_from_bag import load_run
-from hydro_ftc.graph_env import apply_to_current_process
 
-pytestmark = [pytest.mark.graph, pytest.mark.slow]  # a 9 s realtime run with recording
-
-apply_to_current_process()
-
-def wait_for(cond, timeout=HANG_TIMEOUT_S):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.005)
-    return False
-
-
-def node_pid(name, out):
-    return int(subprocess.check_output(
-        ['pgrep', '-f', f'hydro_ftc.ros.{name}_node.*{out}']).split()[0])
-
-
-def stop_for(pid, seconds):
-    os.kill(pid, signal.SIGSTOP)
-    time.sleep(seconds)
-    os.kill(pid, signal.SIGCONT)
-
+pytestmark = pytest.mark.slow  # a 9 s realtime run with recording (graph: conftest.py)
 
 INPUTS = ('held_command_sample', 'failsafe', 'y_m', 'v_mps', 'p1_pa', 'p2_pa', 'xv_a')
 
@@ -83,7 +56,7 @@ def trigger_clients(node, services, timeout_s=120.0):
 def call_trigger(client, service):
     from std_srvs.srv import Trigger
     future = client.call_async(Trigger.Request())
-    assert wait_for(future.done, 60.0), service
+    assert wait_for(future.done, 60.0, poll_s=0.005), service
     return future.result()
 
 
@@ -91,25 +64,28 @@ def test_replay_reproduces_a_realtime_run_with_failsafe_gap_injection_and_clear(
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
 
-    scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': 9.0})
-    out = tmp_path / 'run'
-    proc = launch(scen, out, '--mode', 'realtime', env=probe.env, record=True)
-    client = AsyncParameterClient(probe.node, '/plant')
-    assert client.wait_for_services(timeout_sec=120.0)
-    clear = trigger_clients(probe.node, ('/plant/clear_fault', '/detector/clear'))
-    assert wait_for(lambda: probe.latest_sample() > 2000)
-    stop_for(node_pid('controller', out), 0.35)        # fail-safe episode
-    assert wait_for(lambda: probe.latest_sample() > 3500)
-    stop_for(node_pid('plant', out), 0.35)             # a gap in the samples
-    assert wait_for(lambda: probe.latest_sample() > 5000)
-    future = client.set_parameters([Parameter('fault.ct', value=4.5e-7)])
-    assert wait_for(future.done, 60.0) and future.result().results[0].successful
-    # the clear well before the end (9000): service discovery under load takes a while
-    assert wait_for(lambda: probe.latest_sample() > 6500)
-    for service, trigger in clear.items():
-        assert call_trigger(trigger, service).success
-    code, _, err = finish(proc)
-    assert code == 0, err
+    def reached(n):
+        return wait_for(lambda: probe.latest_sample() > n, poll_s=0.005)
+
+    def episodes(graph):
+        client = AsyncParameterClient(probe.node, '/plant')
+        assert client.wait_for_services(timeout_sec=120.0)
+        clear = trigger_clients(probe.node, ('/plant/clear_fault', '/detector/clear'))
+        assert reached(2000)
+        stop_for(node_pid('controller', graph.out), 0.35)        # fail-safe episode
+        assert reached(3500)
+        stop_for(node_pid('plant', graph.out), 0.35)             # a gap in the samples
+        assert reached(5000)
+        future = client.set_parameters([Parameter('fault.ct', value=4.5e-7)])
+        assert wait_for(future.done, 60.0, poll_s=0.005) and \
+            future.result().results[0].successful
+        # the clear well before the end (9000): service discovery under load takes a while
+        assert reached(6500)
+        for service, trigger in clear.items():
+            assert call_trigger(trigger, service).success
+    out = run_graph(tmp_path, 'fault_free.yaml', {'sim.duration_s': 9.0}, 'ff', '--mode',
+                    'realtime', probe=probe, record=True, during=episodes,
+                    samples=lambda run: 0).out    # exit 0, the probe saw the run 'done'
 
     run = load_run(out / 'bag', keep_trace=True)
     trace = run.trace

@@ -1,8 +1,14 @@
-"""graph_support's failure reports (no ROS process): what fell short, from which sample."""
+"""graph_support's failure reports and run_graph's end checks (no ROS process): what fell
+short, from which sample; a run that ended otherwise than the test expects fails."""
 import json
+import subprocess
+import sys
 from types import SimpleNamespace
 
-from graph_support import Probe, run_report, sample_coverage
+import pytest
+
+import graph_support
+from graph_support import Done, Probe, run_graph, run_report, sample_coverage
 
 
 def test_sample_coverage_names_the_first_missing_sample():
@@ -46,3 +52,48 @@ def test_wait_done_gives_up_soon_after_done_and_names_the_short_topic():
     assert "'/hydro/command': (7, 0, 6, None)" in done.why
     rows['/hydro/command'].extend((k,) for k in range(7, 10))
     assert Probe.wait_done(fake, 10, after_done_s=0.2)
+
+
+def fake_launcher(code, run_json=None):
+    """graph_support.launch's stand-in: a process that writes ``run_json`` (if given) to the
+    run directory and exits ``code``."""
+    def launch(scenario_file, out_dir, *extra, **kwargs):
+        script = ('import json, pathlib, sys; d = pathlib.Path(sys.argv[1]); '
+                  'd.mkdir(parents=True); (d / "run.json").write_text(sys.argv[2]) '
+                  'if sys.argv[2] else None; sys.stderr.write("launcher said so"); '
+                  f'sys.exit({code})')
+        return subprocess.Popen([sys.executable, '-c', script, str(out_dir),
+                                 json.dumps(run_json) if run_json else ''],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return launch
+
+
+def test_run_graph_fails_a_run_that_ended_otherwise(tmp_path, monkeypatch):
+    """The launcher's exit code, the nodes' codes, the domain and what the probe received are
+    each checked: a contaminated run (3) fails a test expecting 0, and a run that exited as
+    expected fails when a node did not, on another domain or with samples missing."""
+    probe = SimpleNamespace(env={}, domain_id=7, clear=lambda: None, status=[],
+                            wait_done=lambda n: Done(True, ''), trace=lambda: 'the trace')
+    good = {'exit_codes': {'plant': 0, 'controller': 0}, 'domain_id': 7, 'composed': True}
+    monkeypatch.setattr(graph_support, 'launch', fake_launcher(3, good))
+    with pytest.raises(AssertionError, match='launcher exit 3, wanted 0'):
+        run_graph(tmp_path, 'fault_free.yaml', {}, 'a', probe=probe)
+    ran = run_graph(tmp_path, 'fault_free.yaml', {}, 'b', probe=probe, expect_code=3,
+                    layout='composed')
+    assert ran.code == 3 and ran.run == good and ran.trace == 'the trace'
+    assert ran.err == 'launcher said so'
+    for bad, why, said in (({'plant': -9, 'controller': 0}, 'exit_codes', "'plant': -9"),
+                           (8, 'domain_id', "domain 8, the probe's 7")):
+        doc = dict(good, **{why: bad})
+        monkeypatch.setattr(graph_support, 'launch', fake_launcher(0, doc))
+        with pytest.raises(AssertionError, match=said):
+            run_graph(tmp_path, 'fault_free.yaml', {}, f'c{why}', probe=probe)
+    monkeypatch.setattr(graph_support, 'launch', fake_launcher(0, good))
+    with pytest.raises(AssertionError, match="layout: composed True, asked for separate"):
+        run_graph(tmp_path, 'fault_free.yaml', {}, 'd', probe=probe, layout='separate')
+    probe.wait_done = lambda n: Done(False, f'{n} rows wanted')
+    with pytest.raises(AssertionError, match='probe did not receive every sample: 30000 rows'):
+        run_graph(tmp_path, 'fault_free.yaml', {}, 'e', probe=probe)
+    monkeypatch.setattr(graph_support, 'launch', fake_launcher(0))
+    with pytest.raises(AssertionError, match='no run.json'):
+        run_graph(tmp_path, 'fault_free.yaml', {}, 'f', probe=probe)

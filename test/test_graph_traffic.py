@@ -15,10 +15,9 @@ import time
 import numpy as np
 import pytest
 
-from graph_support import HANG_TIMEOUT_S, finish, launch, start_node, write_scenario
-from hydro_ftc.app.supervisor import stop_processes
+from graph_support import HANG_TIMEOUT_S, node_args, run_graph, start_node, write_scenario
 from hydro_ftc.core import topics
-from hydro_ftc.core.params import defaults_file, load_scenario
+from hydro_ftc.core.params import load_scenario
 from hydro_ftc.core.simulator import simulate
 from test_graph_hardening import FilteringProbe
 
@@ -65,6 +64,10 @@ class TokenProbe(FilteringProbe):
                 if isinstance(run_id, str) and announced_by_plant(self.node, run_id):
                     self.run_id = run_id
         return None if getattr(self, 'run_id', None) is None else run_token(self.run_id)
+
+
+token_probe = pytest.mark.probe(cls=TokenProbe)
+"""The probe of the tests whose graph an intruder shares: only the run's own rows."""
 
 
 class Intruder:
@@ -128,25 +131,27 @@ def state_row(probe, ahead):
     return row
 
 
-PROBE_CATCH_UP_S = 60.0
-"""How long the probe may take, once the launcher has ended, to have every row and the run's
-'done' (it decodes every topic in Python and lags a lockstep graph by seconds under load)."""
+RUN_TAG = 'ff'
+"""run_with's run: the scenario ``tmp_path / 'ff.yaml'``, the run directory ``tmp_path / RUN``."""
+RUN = f'run_{RUN_TAG}'
 
 
-def run_with(tmp_path, mode, layout, inject, seconds=None, record=False, prepare=None):
-    """A fault-free ``hydro-ftc run`` with observer ``probe``; ``inject(probe, intruder)`` once
-    the run passed sample 1500 (realtime: past the receivers' settling); ``prepare(probe,
-    intruder)``, if given, before the run starts. Returns (exit code, run.json, probe, stderr,
-    scenario).
+def run_with(tmp_path, probe, mode, layout, inject, seconds=None, record=False, prepare=None,
+             expect_code=EXIT_CONTAMINATED):
+    """A fault-free ``hydro-ftc run`` (graph_support.run_graph) with observer ``probe`` (a
+    :class:`TokenProbe`: the tests' ``token_probe`` mark) ending with ``expect_code`` (default
+    3, contaminated; asserted there); ``inject(probe, intruder)`` once the run passed sample
+    1500 (realtime: past the receivers' settling); ``prepare(probe, intruder)``, if given,
+    before the run starts.
+    Returns (exit code, run.json, probe, stderr, scenario).
     ``seconds``: the run's length, default 3 s realtime and 6 s lockstep - a lockstep run goes
     faster than real time (1.7x here) and the probe, decoding every topic in Python, may see
-    sample 1500 seconds late: in a 3 s run the strays then came after the nodes had ended."""
+    sample 1500 seconds late: in a 3 s run the strays then came after the nodes had ended.
+    Lockstep: the probe has every row of the run when it returns; realtime: its run status
+    'done'."""
     if seconds is None:
         seconds = 3.0 if mode == 'realtime' else 6.0
-    scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {'sim.duration_s': seconds})
-    scenario = load_scenario(scen)
-    probe = TokenProbe()
-    probe.n = scenario.n_samples
+    probe.n = int(round(seconds / T))
     probe.strays_on_diagnostics = strays = {}
 
     def on_diagnostics(msg):  # status name -> the stray_publishers values it showed
@@ -160,24 +165,16 @@ def run_with(tmp_path, mode, layout, inject, seconds=None, record=False, prepare
     try:
         if prepare is not None:
             prepare(probe, intruder)
-        proc = launch(scen, tmp_path / 'run', '--mode', mode, env=probe.env, record=record,
-                      layout=layout)
-        while probe.latest_sample() < 1500 and proc.poll() is None:
-            time.sleep(0.002)
-        inject(probe, intruder)
-        code, _, err = finish(proc)
-        if code in (0, EXIT_CONTAMINATED) and mode == 'lockstep':
-            # the launcher has ended, so has every writer of the graph: what the probe lacks
-            # after it has caught up (seconds) never comes - not the 300 s hang timeout
-            assert probe.wait_done(scenario.n_samples, timeout=PROBE_CATCH_UP_S), (
-                {t: (len(r), r[-1][:2] if r else None) for t, r in probe.rows.items()},
-                probe.status[-2:], err[-3000:])
-            time.sleep(0.2)
+        run = run_graph(tmp_path, 'fault_free.yaml', {'sim.duration_s': seconds}, RUN_TAG,
+                        '--mode', mode, probe=probe, layout=layout, record=record,
+                        after_sample=1500, during=lambda graph: inject(probe, intruder),
+                        expect_code=expect_code,
+                        samples=None if mode == 'lockstep' else 0)
+        time.sleep(0.2)
     finally:
         intruder.close()
-        probe.close()
-    run = json.loads((tmp_path / 'run' / 'run.json').read_text())
-    return code, run, probe, err, scenario
+    assert run.scenario.n_samples == probe.n
+    return run.code, run.run, probe, run.err, run.scenario
 
 
 def assert_contaminated_and_named(code, run, err, nodes, topic, kinds):
@@ -215,15 +212,16 @@ def assert_loop_unchanged(mode, run, probe, scenario):
     assert not status[:, topics.CONTROLLER_STATUS_RECORD.index('ftc_active')].any()
 
 
+@token_probe
 @pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
-def test_1_one_state_far_ahead_is_rejected_by_the_window(tmp_path, mode, layout):
+def test_1_one_state_far_ahead_is_rejected_by_the_window(tmp_path, probe, mode, layout):
     """Case 1: one finite state for k+50000 (correct t_s)."""
     from hydro_ftc.ros.messages import row_msg
 
     def inject(probe, intruder):
         intruder.publish(topics.STATE, row_msg(topics.STATE_FIELDS, state_row(probe, 50_000),
                                                live_token(probe)), 3)
-    code, run, probe, err, scenario = run_with(tmp_path, mode, layout, inject)
+    code, run, probe, err, scenario = run_with(tmp_path, probe, mode, layout, inject)
     assert_contaminated_and_named(code, run, err, ('controller', 'detector'), topics.STATE,
                                   {'window': 1})
     assert_loop_unchanged(mode, run, probe, scenario)
@@ -233,8 +231,9 @@ def test_1_one_state_far_ahead_is_rejected_by_the_window(tmp_path, mode, layout)
                 probe.strays_on_diagnostics
 
 
+@token_probe
 @pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
-def test_2_one_detector_status_far_ahead_with_i_m_1_is_rejected(tmp_path, mode, layout):
+def test_2_one_detector_status_far_ahead_with_i_m_1_is_rejected(tmp_path, probe, mode, layout):
     """Case 2: one detector status for k+59000 with I_m = 1 (would switch FTC on)."""
     from hydro_ftc.ros.messages import row_msg
 
@@ -245,14 +244,15 @@ def test_2_one_detector_status_far_ahead_with_i_m_1_is_rejected(tmp_path, mode, 
         intruder.publish(topics.DETECTOR_STATUS,
                          row_msg(topics.DETECTOR_STATUS_FIELDS, list(values.values()),
                                  live_token(probe)), 2)
-    code, run, probe, err, scenario = run_with(tmp_path, mode, layout, inject)
+    code, run, probe, err, scenario = run_with(tmp_path, probe, mode, layout, inject)
     assert_contaminated_and_named(code, run, err, ('controller',), topics.DETECTOR_STATUS,
                                   {'window': 1})
     assert_loop_unchanged(mode, run, probe, scenario)
 
 
+@token_probe
 @pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
-def test_3_a_stray_run_status_does_not_end_the_run(tmp_path, mode, layout):
+def test_3_a_stray_run_status_does_not_end_the_run(tmp_path, probe, mode, layout):
     """Case 3: "aborted" without a run id, then with another run's id: controller and
     detector keep following the real plant to its end."""
     from std_msgs.msg import String
@@ -262,7 +262,7 @@ def test_3_a_stray_run_status_does_not_end_the_run(tmp_path, mode, layout):
             msg = String(data=json.dumps(dict(state='aborted', last_sample=0, **fields)))
             intruder.publish(topics.RUN_STATUS, msg, 3)
             time.sleep(0.05)
-    code, run, probe, err, scenario = run_with(tmp_path, mode, layout, inject)
+    code, run, probe, err, scenario = run_with(tmp_path, probe, mode, layout, inject)
     assert_contaminated_and_named(code, run, err, ('controller', 'detector'), topics.RUN_STATUS,
                                   {'stray': 2})
     assert run['plant_summary']['samples'] == scenario.n_samples
@@ -288,9 +288,10 @@ def analysed(run_dir):
         return load_run(run_dir, plot_points=None)
 
 
+@token_probe
 @pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
 def test_6_leftover_latched_forgeries_are_named_and_left_out_of_the_analysis(
-        tmp_path, mode, layout):
+        tmp_path, probe, mode, layout):
     """Issue 27, case 6: a leftover tool, started before the run, holds latched forgeries of
     the plant's parameters (NRC, 30 s), a supply-drop decision and I_m = 1. The run is
     contaminated with the tool named on each of the three topics (the plant watches them), the
@@ -304,7 +305,8 @@ def test_6_leftover_latched_forgeries_are_named_and_left_out_of_the_analysis(
                   'plant', {'design.controller': 'nrc', 'sim.duration_s': 30.0})),
               topics.FAULT_CLASS: String(data=json.dumps({'class': 'supply_drop', 't_s': 0.0})),
               topics.FAULT_FLAG: Bool(data=True)}
-    code, run, probe, err, scenario = run_with(tmp_path, mode, layout, lambda probe, intruder: None,
+    code, run, probe, err, scenario = run_with(tmp_path, probe, mode, layout,
+                                               lambda probe, intruder: None,
                                                record=True, prepare=leftover_latched(forged))
     assert code == EXIT_CONTAMINATED, err
     assert run['ok'] is False and run['contaminated'] is True and run['completed'] is True
@@ -312,7 +314,7 @@ def test_6_leftover_latched_forgeries_are_named_and_left_out_of_the_analysis(
     for topic in forged:
         assert '/intruder' in strays.get(topic, []), (topic, run['traffic'])
     assert_loop_unchanged(mode, run, probe, scenario)
-    bag = analysed(tmp_path / 'run')
+    bag = analysed(tmp_path / RUN)
     assert bag.run_id == run['run_id'], (bag.run_id, run['run_id'])
     assert bag.scenario.design.controller == scenario.design.controller == 'ftc'
     assert bag.scenario.sim.duration_s == scenario.sim.duration_s
@@ -325,8 +327,9 @@ def test_6_leftover_latched_forgeries_are_named_and_left_out_of_the_analysis(
             (topic, bag.warnings)
 
 
+@token_probe
 @pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
-def test_7_a_leftover_latched_waiting_does_not_take_the_run(tmp_path, mode, layout):
+def test_7_a_leftover_latched_waiting_does_not_take_the_run(tmp_path, probe, mode, layout):
     """Issue 27, case 7: one latched ``waiting`` of run deadbeef from a tool that is not the
     graph's plant, left on the domain before the run. Controller and detector follow the
     plant's run (the announcement that never ran is replaced and counted as a stray), every
@@ -336,7 +339,8 @@ def test_7_a_leftover_latched_waiting_does_not_take_the_run(tmp_path, mode, layo
     from std_msgs.msg import String
     forged = {topics.RUN_STATUS: String(data=json.dumps({'state': 'waiting',
                                                          'run_id': 'deadbeef' * 4}))}
-    code, run, probe, err, scenario = run_with(tmp_path, mode, layout, lambda probe, intruder: None,
+    code, run, probe, err, scenario = run_with(tmp_path, probe, mode, layout,
+                                               lambda probe, intruder: None,
                                                record=mode == 'lockstep',
                                                prepare=leftover_latched(forged))
     assert_contaminated_and_named(code, run, err, ('controller', 'detector'), topics.RUN_STATUS,
@@ -345,13 +349,15 @@ def test_7_a_leftover_latched_waiting_does_not_take_the_run(tmp_path, mode, layo
     assert run['plant_summary']['samples'] == scenario.n_samples
     assert_loop_unchanged(mode, run, probe, scenario)
     if mode == 'lockstep':
-        bag = analysed(tmp_path / 'run')
+        bag = analysed(tmp_path / RUN)
         assert bag.run_id == run['run_id'] and bag.timing['joined_samples'] == scenario.n_samples
         assert any('deadbeef: 1 status(es)' in w for w in bag.warnings), bag.warnings
 
 
+@token_probe
 @pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
-def test_8_a_bag_replayed_into_the_domain_is_a_stray_not_a_second_plant(tmp_path, mode, layout):
+def test_8_a_bag_replayed_into_the_domain_is_a_stray_not_a_second_plant(tmp_path, probe, mode,
+                                                                         layout):
     """Issue 27, case 8: ``hydro-ftc replay OLD_RUN --publish --current-domain`` while a run
     starts on that domain. The plant takes the replayed commands (the old run's token) for
     strays, not for another plant; controller and detector follow the run the graph's /plant
@@ -380,7 +386,7 @@ def test_8_a_bag_replayed_into_the_domain_is_a_stray_not_a_second_plant(tmp_path
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
         time.sleep(2.0)  # publishing before the run's nodes start
     try:
-        code, run, probe, err, scenario = run_with(tmp_path, mode, layout, lambda p, i: None,
+        code, run, probe, err, scenario = run_with(tmp_path, probe, mode, layout, lambda p, i: None,
                                                    record=mode == 'lockstep', prepare=prepare)
     finally:
         for p in replay:
@@ -398,7 +404,7 @@ def test_8_a_bag_replayed_into_the_domain_is_a_stray_not_a_second_plant(tmp_path
         assert '/hydro_replay' in strays[node][topics.STATE], run['traffic']
     assert_loop_unchanged(mode, run, probe, scenario)
     if mode == 'lockstep':
-        bag = analysed(tmp_path / 'run')
+        bag = analysed(tmp_path / RUN)
         assert bag.run_id == run['run_id'] and bag.timing['joined_samples'] == scenario.n_samples
         assert any('0d0d0d0d' in w and 'named in run.json' in w for w in bag.warnings), \
             bag.warnings
@@ -436,14 +442,15 @@ def state_rejects(run, node):
             if k.startswith(topics.STATE + ' ')}
 
 
+@token_probe
 @pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
-def test_4_states_sent_just_ahead_without_the_token_change_nothing(tmp_path, mode, layout):
+def test_4_states_sent_just_ahead_without_the_token_change_nothing(tmp_path, probe, mode, layout):
     """Case 4 as a plain node, an old bag or a buggy node sends them (data_offset 0): all 20
     are rejected as ``foreign`` before use - whichever copy of a sample came first - and the
     loop is exactly the undisturbed one (lockstep: equal to the simulator)."""
     lockstep = mode == 'lockstep'  # (realtime: no recorder, its load is not the point here)
-    code, run, probe, err, scenario = run_with(tmp_path, mode, layout, just_ahead(lambda p: 0),
-                                               record=lockstep)
+    code, run, probe, err, scenario = run_with(tmp_path, probe, mode, layout,
+                                               just_ahead(lambda p: 0), record=lockstep)
     assert_contaminated_and_named(code, run, err, ('controller', 'detector'), topics.STATE,
                                   {'foreign': 20})
     assert_loop_unchanged(mode, run, probe, scenario)
@@ -455,7 +462,7 @@ def test_4_states_sent_just_ahead_without_the_token_change_nothing(tmp_path, mod
     from hydro_ftc.analysis.trace_from_bag import load_run
     with warnings.catch_warnings():
         warnings.simplefilter('ignore')
-        bag = load_run(tmp_path / 'run', keep_trace=True, plot_points=None)
+        bag = load_run(tmp_path / RUN, keep_trace=True, plot_points=None)
     state = bag.timing['topics'][topics.STATE]
     assert state['foreign_messages'] == 20 and state['duplicates'] == 0, state
     assert any('another run or publisher' in n for n in bag.warnings), bag.warnings
@@ -467,14 +474,16 @@ def test_4_states_sent_just_ahead_without_the_token_change_nothing(tmp_path, mod
                                    err_msg=field)
 
 
+@token_probe
 @pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
 def test_4b_states_just_ahead_with_a_copied_token_are_conflicts_or_outside_the_window(
-        tmp_path, mode, layout):
+        tmp_path, probe, mode, layout):
     """Case 4 by a process that copied the live token (not covered by the token; SROS2 is):
     each one is rejected (window), or is a second copy of its sample - conflict, whichever
     copy came first - never kept silently (realtime: unless the plant skipped that sample); the
     run ends normally (no stall), reported."""
-    code, run, probe, err, scenario = run_with(tmp_path, mode, layout, just_ahead(live_token))
+    code, run, probe, err, scenario = run_with(tmp_path, probe, mode, layout,
+                                               just_ahead(live_token))
     assert code == EXIT_CONTAMINATED, err
     assert run['final_status'] == 'done'
     for node in ('controller', 'detector'):
@@ -485,8 +494,9 @@ def test_4b_states_just_ahead_with_a_copied_token_are_conflicts_or_outside_the_w
         assert '/intruder' in run['traffic']['stray_publishers'][node][topics.STATE]
 
 
+@token_probe
 @pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
-def test_5_oversize_states_are_rejected_before_decoding(tmp_path, mode, layout):
+def test_5_oversize_states_are_rejected_before_decoding(tmp_path, probe, mode, layout):
     """Case 5: two 8 MB arrays on /hydro/state: rejected as oversize, counted (DDS may drop
     the second while the first is reassembled, so at least one)."""
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -499,7 +509,7 @@ def test_5_oversize_states_are_rejected_before_decoding(tmp_path, mode, layout):
         big.data = [math.pi] * (1 << 20)
         for _ in range(2):
             intruder.publish(topics.STATE, big, 3)
-    code, run, probe, err, scenario = run_with(tmp_path, mode, layout, inject)
+    code, run, probe, err, scenario = run_with(tmp_path, probe, mode, layout, inject)
     rejected = run['traffic']['rejected_inputs']
     # lockstep: both receivers get them; realtime: DDS may drop a fragmented 8 MB sample for
     # a busy reader altogether (seen for the detector), and what never arrives is not counted
@@ -514,8 +524,9 @@ def test_5_oversize_states_are_rejected_before_decoding(tmp_path, mode, layout):
         assert_loop_unchanged(mode, run, probe, scenario)
 
 
+@token_probe
 @pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
-def test_5_a_stock_tools_oversize_states_never_reach_the_loop(tmp_path, mode, layout):
+def test_5_a_stock_tools_oversize_states_never_reach_the_loop(tmp_path, probe, mode, layout):
     """Case 5 from a ROS tool with Fast DDS's stock settings (``ros2 bag play``, any node
     started without the project's profile; test/stock_intruder.py): its two 8 MB states come
     as ~65.4 kB fragments, which the project's receive limit (``maxMessageSize`` 65000 in
@@ -526,10 +537,11 @@ def test_5_a_stock_tools_oversize_states_never_reach_the_loop(tmp_path, mode, la
     counted both samples, and the realtime loop lost 11-78 samples to the fail-safe
     (benchmarks/bench_oversize_graph.py --stock, 3 runs)."""
     # published while the graph's three readers listened
-    assert_stock_intruder_never_reached_the_loop(tmp_path, mode, layout, 8, 'graph', matched=3)
+    assert_stock_intruder_never_reached_the_loop(tmp_path, probe, mode, layout, 8, 'graph',
+                                                 matched=3)
 
 
-def assert_stock_intruder_never_reached_the_loop(tmp_path, mode, layout, mb, qos, matched):
+def assert_stock_intruder_never_reached_the_loop(tmp_path, probe, mode, layout, mb, qos, matched):
     """A run with a test/stock_intruder.py process publishing two ``mb`` MB states with ``qos``
     at sample 1500: ``matched`` readers matched it, no node received anything of it (nothing
     rejected), the loop is unchanged, the run is contaminated and the intruder named."""
@@ -537,7 +549,7 @@ def assert_stock_intruder_never_reached_the_loop(tmp_path, mode, layout, mb, qos
     stock = []
     try:
         code, run, probe, err, scenario = run_with(
-            tmp_path, mode, layout, lambda probe, intruder: stock[0].go(),
+            tmp_path, probe, mode, layout, lambda probe, intruder: stock[0].go(),
             prepare=lambda probe, _: stock.append(StockIntruder(probe.domain_id, mb, qos)))
     finally:
         for s in stock:
@@ -554,8 +566,10 @@ def assert_stock_intruder_never_reached_the_loop(tmp_path, mode, layout, mb, qos
     assert_loop_unchanged(mode, run, probe, scenario)
 
 
+@token_probe
 @pytest.mark.parametrize('mode, layout', MODE_LAYOUTS)
-def test_5_a_default_qos_writers_states_are_never_even_sent_to_the_graph(tmp_path, mode, layout):
+def test_5_a_default_qos_writers_states_are_never_even_sent_to_the_graph(tmp_path, probe, mode,
+                                                                          layout):
     """Case 5 as issue 14 found it (64 MB arrays on ``/hydro/state``), from a writer with
     rclpy's default QoS (``ros2 topic pub``, a node with default QoS, a bag played back whose
     publishers offered the default): it offers an infinite liveliness lease, the graph's
@@ -564,43 +578,40 @@ def test_5_a_default_qos_writers_states_are_never_even_sent_to_the_graph(tmp_pat
     loop 55-99 fail-safe samples from a stock tool on 8408267, where every reader matched
     (docs/security.md). The loop is unchanged, nothing is rejected (nothing arrived), and the
     run still ends contaminated with the writer named."""
-    assert_stock_intruder_never_reached_the_loop(tmp_path, mode, layout, 64, 'default', matched=0)
+    assert_stock_intruder_never_reached_the_loop(tmp_path, probe, mode, layout, 64, 'default',
+                                                 matched=0)
 
 
 @pytest.mark.parametrize('mode', ['lockstep', 'realtime'])
-def test_3b_a_refused_second_plant_does_not_touch_the_running_graph(tmp_path, mode, probe):
+def test_3b_a_refused_second_plant_does_not_touch_the_running_graph(tmp_path, mode, layout,
+                                                                     probe):
     """Case 3, second half: a second ``plant`` started by hand beside a running hand-started
-    graph refuses to start and publishes nothing: the graph keeps running."""
+    graph (each node, or composed as ``ros2 run hydro_ftc graph``) refuses to start and
+    publishes nothing: the graph keeps running (and ends on Ctrl-C with exit 0)."""
     from std_msgs.msg import Bool
 
     from hydro_ftc.ros import qos
-    scen = write_scenario(tmp_path / 'ff.yaml', 'fault_free.yaml', {})
     # the default rt_priority (SCHED_FIFO 10), as a hand-started graph runs: with rt_priority 0
     # any process starting on the 2 cores (even one that only imports rclpy and numpy, never
     # joining DDS, measured) starved the realtime loop past the 20 ms command
     # watchdog in about half the runs, at aa8fed8 as on main - CPU contention is the stall
     # tests' subject (CompetingLoad), this one's is what the refused plant publishes
-    args = ['--params-file', str(defaults_file()), '--params-file', str(scen),
-            '-p', f'mode:={mode}', '-p', 'continuous:=true',
-            '-p', 'rt_cpu_latency_us:=-1', '-p', 'max_rtf:=1.0']
-    procs = {}
+    extra = ('-p', 'rt_priority:=10', '-p', 'max_rtf:=1.0')
     failsafe = []
-    try:
-        probe.node.create_subscription(Bool, topics.PLANT_FAILSAFE,
-                                       lambda m: failsafe.append(m.data), qos.LATCHED)
-        for name in ('controller', 'detector', 'plant'):
-            procs[name] = start_node(name, *args, env=probe.env)
-        deadline = time.monotonic() + HANG_TIMEOUT_S
-        while probe.latest_sample() < 500 and time.monotonic() < deadline:
-            time.sleep(0.02)
+    probe.node.create_subscription(Bool, topics.PLANT_FAILSAFE,
+                                   lambda m: failsafe.append(m.data), qos.LATCHED)
+
+    def second_plant(graph):
         time.sleep(3.5)  # the first plant is past its duplicate window
-        procs['second'] = second = start_node('plant', *args, env=probe.env)
+        second = graph.nodes.add('second', start_node(
+            'plant', *node_args(graph.scenario_file, *extra, mode=mode, continuous=True),
+            env=probe.env))
         out, _ = second.communicate(timeout=60)
         assert second.returncode == 1, out
         assert 'refusing to start, publishing nothing' in out, out
         k = probe.latest_sample()
         time.sleep(1.5)
-        for name, p in procs.items():
+        for name, p in graph.procs.items():
             assert name == 'second' or p.poll() is None, f'{name} ended by the refused plant'
         assert probe.latest_sample() > k + 500, (
             f'the running graph stopped: state {k} when the second plant ended, 1.5 s later '
@@ -614,8 +625,9 @@ def test_3b_a_refused_second_plant_does_not_touch_the_running_graph(tmp_path, mo
         # start beside it (seen in the full suite even at SCHED_FIFO, whose DDS threads stay
         # SCHED_OTHER) is the stall tests' subject - the graph must not be left in fail-safe
         assert failsafe and failsafe[0] is False and failsafe[-1] is False, failsafe
-    finally:
-        stop_processes(list(procs.values()))  # SIGINT first, SIGKILL the last resort
+    run_graph(tmp_path, 'fault_free.yaml', {}, 'ff', *extra, probe=probe, hand_started=True,
+              mode=mode, continuous=True, layout=layout, after_sample=500,
+              during=second_plant, interrupt='graph')
 
 
 def test_replay_publish_uses_a_free_domain_and_says_which(tmp_path, probe):
