@@ -18,42 +18,12 @@ import argparse
 import functools
 import os
 import sys
-from typing import Callable
+from typing import Any
 
-from hydro_ftc.bag import cdr
-from hydro_ftc.bag.plot_series import PLOT_SERIES
+from ..bag.plot_series import PLOT_SERIES, Bridge
 
 NODE_NAME = 'hydro_plot_bridge'
 DEPTH = 1000
-
-
-class Bridge:
-    """The per-topic republishing rule, pure (``publish(topic, bytes)`` is injected)."""
-
-    def __init__(self, publish: Callable[[str, bytes], None], every: int = 1) -> None:
-        self.publish = publish
-        self.every = max(1, int(every))
-        self.received = {t: 0 for t in PLOT_SERIES}
-        self.published = {s.topic: 0 for s in PLOT_SERIES.values()}
-        self.rejected = 0
-
-    def on_message(self, topic: str, data: bytes) -> None:
-        """A serialized message of a per-sample topic: publish its (every N-th) rows."""
-        series = PLOT_SERIES[topic]
-        self.received[topic] += 1
-        try:
-            fields, rows = cdr.decode_rows(bytes(data))
-        except (cdr.CdrError, ValueError):
-            self.rejected += 1
-            return
-        if tuple(fields) != series.fields:
-            self.rejected += 1
-            return
-        if self.every > 1:
-            rows = rows[(rows[:, 0].astype('int64') % self.every) == 0]
-        for msg in series.encode_rows(rows):
-            self.publish(series.topic, msg)
-            self.published[series.topic] += 1
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -66,47 +36,54 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the bridge until Ctrl-C / SIGTERM; returns 0."""
-    import rclpy
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from rclpy.utilities import remove_ros_args
+def make_node(every: int) -> Any:
+    """The bridge node (imports rclpy): :class:`Bridge` between the subscriptions and the
+    publishers; ``stop`` never completes (the host runs it until a signal)."""
+    from rclpy.node import Node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rclpy.task import Future
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from hydro_ftc.graph_env import apply_to_current_process
-    from hydro_ftc.ros.qos import with_graph_lease
-    from hydro_ftc.ros.spin import init, spin, teardown
+    from .qos import with_graph_lease
+    sub_qos = with_graph_lease(QoSProfile(depth=DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT))
+    pub_qos = QoSProfile(depth=DEPTH)  # KEEP_LAST, RELIABLE, VOLATILE
+
+    class PlotBridgeNode(Node):
+        def __init__(self) -> None:
+            super().__init__(NODE_NAME)
+            self.stop = Future()
+            pubs = {s.topic: self.create_publisher(JointState, s.topic, pub_qos)
+                    for s in PLOT_SERIES.values()}
+            self.bridge = Bridge(lambda topic, data: pubs[topic].publish(data), every)
+            for topic in PLOT_SERIES:
+                self.create_subscription(Float64MultiArray, topic,
+                                         functools.partial(self.bridge.on_message, topic),
+                                         sub_qos, raw=True)
+            self.get_logger().info(
+                f'republishing every {self.bridge.every}. sample of {len(PLOT_SERIES)} topics '
+                'on /hydro/plot/* (sensor_msgs/JointState)')
+
+        def leaving(self) -> None:
+            """Stopped by a signal: the totals."""
+            self.get_logger().info(f'published {sum(self.bridge.published.values())} '
+                                   f'messages; rejected {self.bridge.rejected}')
+    return PlotBridgeNode()
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the bridge until Ctrl-C / SIGTERM (hosted: :func:`hydro_ftc.ros.host.host`);
+    returns 0."""
+    from rclpy.utilities import remove_ros_args
+
+    from .host import host
 
     argv = list(sys.argv[1:] if argv is None else argv)
     args = _parser().parse_args(remove_ros_args(['plot_bridge'] + argv)[1:])
     if args.domain_id is not None:
         os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
-    apply_to_current_process(domain_id=0)
-    stop = init(args=['plot_bridge'] + argv)
-    sub_qos = with_graph_lease(QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
-                                          reliability=ReliabilityPolicy.BEST_EFFORT))
-    pub_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=DEPTH,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.VOLATILE)
-    node = rclpy.create_node(NODE_NAME)
-    try:
-        pubs = {s.topic: node.create_publisher(JointState, s.topic, pub_qos)
-                for s in PLOT_SERIES.values()}
-        bridge = Bridge(lambda topic, data: pubs[topic].publish(data), args.every)
-        for topic in PLOT_SERIES:
-            node.create_subscription(Float64MultiArray, topic,
-                                     functools.partial(bridge.on_message, topic), sub_qos,
-                                     raw=True)
-        node.get_logger().info(
-            f'republishing every {bridge.every}. sample of {len(PLOT_SERIES)} topics on '
-            f'/hydro/plot/* (sensor_msgs/JointState)')
-        spin(node, stop_signals=stop)
-        node.get_logger().info(f'published {sum(bridge.published.values())} messages; '
-                               f'rejected {bridge.rejected}')
-    finally:
-        teardown(node, stop)
-    return 0
+    return host([NODE_NAME], ['plot_bridge'] + argv,
+                classes={NODE_NAME: lambda: make_node(args.every)})
 
 
 if __name__ == '__main__':
