@@ -657,12 +657,11 @@ def test_replay_publish_uses_a_free_domain_and_says_which(tmp_path, probe):
     assert received == 0, f'{received} replayed states reached the current domain'
 
 
-
 FOREIGN_RESIDUALS = [1e6 + j for j in range(20)]
 
 
 @pytest.mark.parametrize('layout', ['separate', 'composed'])
-def test_9_foreign_residuals_are_recorded_beside_the_detectors(tmp_path, layout):
+def test_9_foreign_residuals_are_recorded_beside_the_detectors(tmp_path, probe, layout):
     """/hydro/residual carries no run token, and in lockstep the recorder writes the detector's
     from its status log: another publisher's residuals on the topic (a plain node, which no
     loop node subscribes) are still in the bag, a record of the wire - every one, and the
@@ -670,18 +669,12 @@ def test_9_foreign_residuals_are_recorded_beside_the_detectors(tmp_path, layout)
     import rclpy
     from std_msgs.msg import Float64
 
-    from graph_support import run_graph
     from hydro_ftc.bag.cdr import RawCodec, decode_float64
     from hydro_ftc.bag.reader import read_messages
     from hydro_ftc.ros import qos
     writer = []
 
-    def during(probe):
-        # once the run goes: the recorder has taken /hydro/residual from the log by then (a
-        # publisher it sees before the log would have it subscribe the topic as any other)
-        deadline = time.monotonic() + 60
-        while probe.latest_sample() < 500 and time.monotonic() < deadline:
-            time.sleep(0.002)
+    def during(graph):  # from sample 500 (after_sample below)
         node = rclpy.create_node('residual_writer')
         writer.append(node)
         pub = node.create_publisher(Float64, topics.RESIDUAL, qos.SAMPLE_PUB)
@@ -692,7 +685,12 @@ def test_9_foreign_residuals_are_recorded_beside_the_detectors(tmp_path, layout)
             pub.publish(Float64(data=v))
     try:
         scenario, _, run = run_graph(tmp_path, 'fault_free.yaml', {'sim.duration_s': 6.0},
-                                     'res', layout=layout, record=True, during=during)
+                                     'res', probe=probe, layout=layout, record=True,
+                                     # once the run goes: the recorder has taken
+                                     # /hydro/residual from the log by then (a publisher it
+                                     # sees before the log would have it subscribe the
+                                     # topic as any other)
+                                     after_sample=500, during=during)
     finally:
         for node in writer:
             node.destroy_node()
