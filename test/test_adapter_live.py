@@ -34,6 +34,10 @@ ONSET_S = 30.0
 """Live fault-free seconds before the leak, as many in the calibration run: 30,000 samples
 through the adapter each, on a machine shared by the whole team (the 10 min fault-free claim
 is the offline one of test_identify_end_to_end.py)."""
+LEAK_ONSET_S = float(os.environ.get('HYDRO_FTC_LIVE_FAULT_FREE_S', ONSET_S))
+"""Live fault-free seconds of the leak run (calibrated on ONSET_S): 30 s in the suite;
+``HYDRO_FTC_LIVE_FAULT_FREE_S=600`` repeats the issue's 10 min fault-free claim live
+(docs/identification.md, section 5)."""
 RT = ['-p', 'rt_priority:=10']
 NO_ACCELEROMETER = {'design.acceleration': 'model'}
 """The driver has no accelerometer: the controller's (33) takes the design model's
@@ -124,13 +128,13 @@ def test_live_identify_calibrate_then_no_false_alarm_and_the_leak_within_1s(
                '--params', str(ident), '--out', str(cal)])
     assert res.returncode == 0, res.stderr
     print(res.stdout[-1500:])
-    rows, stats, summary = live_run(tmp_path, fifo_probe, cal, ONSET_S + 3.0, {
-        'fault.ct': ct, 'fault.t_f_s': ONSET_S, 'fault.mu': 10.0}, 'leak')
+    rows, stats, summary = live_run(tmp_path, fifo_probe, cal, LEAK_ONSET_S + 3.0, {
+        'fault.ct': ct, 'fault.t_f_s': LEAK_ONSET_S, 'fault.mu': 10.0}, 'leak')
     first = first_alarm_s(rows)
-    print(f'identified + calibrated live: first alarm {first} s (onset {ONSET_S} s)')
-    assert summary['processed'] > 0.95 * (ONSET_S + 3.0) * 1e3, summary
+    print(f'identified + calibrated live: first alarm {first} s (onset {LEAK_ONSET_S} s)')
+    assert summary['processed'] > 0.95 * (LEAK_ONSET_S + 3.0) * 1e3, summary
     assert len(rows) > 0.95 * summary['processed'], 'the probe lost statuses'
-    assert first is not None and ONSET_S <= first <= ONSET_S + 1.0, first
+    assert first is not None and LEAK_ONSET_S <= first <= LEAK_ONSET_S + 1.0, first
 
 
 def test_live_table_1_numbers_alarm_without_a_fault(tmp_path, fifo_probe):
