@@ -281,3 +281,39 @@ def test_no_state_from_sample_n_on_and_the_command_data_of_each_type():
     assert command_data(sig, 1.5) == 1.5
     multi = dataclasses.replace(sig, type_name='std_msgs/msg/Float64MultiArray', index=2)
     assert command_data(multi, 1.5) == [0.0, 0.0, 1.5]
+
+
+def test_stats_since_a_count_cover_only_the_ages_added_since():
+    """The node's periodic diagnostics take the ages since their last call (``since``); the
+    end line (no ``since``) the whole run. Whole-run percentiles at every diagnostics period
+    were the 10 min live run's stall, growing with the ring (docs/identification.md, 5)."""
+    m = started()
+    for age in (0.004, 0.001, 0.002):
+        m.ages.add(age)
+    assert m.stats()['signal_age_ms']['max'] == pytest.approx(4.0)
+    got = m.stats(since=1)['signal_age_ms']
+    assert (got['max'], got['median']) == (pytest.approx(2.0), pytest.approx(1.5))
+    assert m.stats(since=m.ages.count)['signal_age_ms']['max'] is None
+
+
+def test_the_node_diagnostics_report_the_period_s_ages_not_the_whole_run_s():
+    """AdapterNode._diagnose: each call reports the ages added since the previous one (the
+    mark advances), so its cost is one diagnostics period's, whatever the run's length."""
+    from types import SimpleNamespace
+    from hydro_ftc.ros.adapter_node import AdapterNode
+    from hydro_ftc.ros.diagnostics import Status
+    m = started()
+    node = SimpleNamespace(live=m, running=True, diag_mark=0, input_values=lambda: [],
+                           traffic=SimpleNamespace(as_text=lambda: ''))
+
+    def diagnose():
+        st = Status('hydro_ftc/adapter')
+        AdapterNode._diagnose(node, st)
+        return dict(st.values)
+    for _ in range(1000):
+        m.ages.add(0.05)            # a stall early in the run
+    assert "'max': 50.0" in diagnose()['signal_age_ms']
+    for _ in range(10):
+        m.ages.add(0.001)
+    assert "'max': 1.0" in diagnose()['signal_age_ms']     # this period's only
+    assert node.diag_mark == 1010

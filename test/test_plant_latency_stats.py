@@ -6,7 +6,7 @@ import pytest
 from hydro_ftc.core.timing import Ring, latency_stats_ms
 
 
-@pytest.mark.parametrize('n', [1, 2, 3, 10, 250, 1001])
+@pytest.mark.parametrize('n', [1, 2, 3, 10, 250, 1001, 30_000])  # 30,000: numpy's branch
 def test_latency_stats_equal_numpy(n):
     x = np.random.default_rng(n).exponential(3e-4, n)
     got = latency_stats_ms(x)

@@ -236,11 +236,19 @@ class LiveMapper:
         self.overdue_since = since
         return (now_ns - since) * 1e-9
 
-    def stats(self) -> Dict[str, Any]:
+    def stats(self, since: Optional[int] = None) -> Dict[str, Any]:
         """What decides between a state and "no decision" so far: ``signal_age_ms`` (median,
-        p99, max of each complete sample's age), ``max_age_ms`` (the rule's bound),
-        ``samples_missing`` and ``commands_late`` (states whose command was not k - 1's)."""
-        return {'signal_age_ms': latency_stats_ms(self.ages.values()),
+        p99, max of each complete sample's age: of the whole run - the last
+        :data:`AGES_KEPT` -, or of those since ``ages.count`` was ``since``), ``max_age_ms``
+        (the rule's bound), ``samples_missing`` and ``commands_late`` (states whose command
+        was not k - 1's), both of the whole run.
+
+        The node's periodic diagnostics pass ``since`` (their last call's ``ages.count``):
+        percentiles of the whole ring, sorted in the node's thread four times a second, took
+        ~0.1-0.9 s once the ring held 30,000-600,000 ages - a stall that grew with the run
+        length (docs/identification.md, section 5)."""
+        ages = self.ages.values() if since is None else self.ages.since(since)
+        return {'signal_age_ms': latency_stats_ms(ages),
                 'max_age_ms': self.max_age_s * 1e3, 'samples_missing': self.missing,
                 'commands_late': self.command_late, 'rejected': dict(self.rejected)}
 

@@ -6,6 +6,9 @@ from typing import Dict, Optional, Sequence, Union
 
 import numpy as np
 
+NUMPY_FROM = 20_000
+"""From this many values on :func:`latency_stats_ms` takes numpy's percentiles."""
+
 
 def latency_stats_ms(values: Union[Sequence[float], np.ndarray]) -> Dict[str, Optional[float]]:
     """``{median, p99, max}`` in ms of an array of seconds (None when empty).
@@ -13,11 +16,18 @@ def latency_stats_ms(values: Union[Sequence[float], np.ndarray]) -> Dict[str, Op
     Percentiles interpolate linearly between order statistics (numpy's default method). Plain
     Python on purpose: the plant computes this every diagnostics period inside the 1 kHz loop,
     where ``np.median`` + ``np.percentile`` of a 250-sample window took 0.5-1 ms of the loop's
-    thread (a sorted list: ~20 us).
+    thread (a sorted list: ~20 us). From :data:`NUMPY_FROM` values on, numpy's (the same
+    interpolation): sorting a list of a whole run (600,000 floats, the end line of the live
+    adapter) took 0.3-0.9 s, numpy's 35-60 ms.
     """
     n = len(values)
     if n == 0:
         return {'median': None, 'p99': None, 'max': None}
+    if n >= NUMPY_FROM:
+        arr = np.asarray(values, dtype=float)
+        med, p99 = np.percentile(arr, [50.0, 99.0])
+        return {'median': float(med) * 1e3, 'p99': float(p99) * 1e3,
+                'max': float(arr.max()) * 1e3}
     xs = sorted(values.tolist() if hasattr(values, 'tolist') else values)
 
     def quantile(q: float) -> float:

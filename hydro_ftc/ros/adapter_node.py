@@ -51,6 +51,7 @@ class AdapterNode(LoopNode):
             MSG_TYPES[sigs[0].type_name], topic, self.inputs.wrap(
                 topic, lambda msg, t=topic: self._on_driver(t, msg)), qos.DRIVER_SUB)
             for topic, sigs in self.live.by_topic.items()}
+        self.diag_mark = 0  # ages.count at the last diagnostics: their ages are the period's
         Updater(self, 1.0 / values['diagnostics_rate_hz'], wrap=self.inputs.wrap).add(
             'hydro_ftc/adapter', self._diagnose)
 
@@ -116,7 +117,8 @@ class AdapterNode(LoopNode):
         strays = self.traffic.as_text()
         st.summary(*((Status.ERROR, f'publishers not of this graph: {strays}') if strays else
                      (Status.OK, 'running' if self.running else 'waiting for the graph')))
-        for key, value in [*dict(self.live.stats(), sample=self.live.k).items(),
+        stats, self.diag_mark = self.live.stats(since=self.diag_mark), self.live.ages.count
+        for key, value in [*dict(stats, sample=self.live.k).items(),
                            *self.input_values()]:
             st.add(key, value)
 
