@@ -563,3 +563,41 @@ def test_a_node_its_host_stopped_drops_every_input():
     guard.closed = True
     handler(b'y')
     assert calls == [b'x'] and guard.total() == 0
+
+
+@pytest.mark.parametrize('compose', ['--compose-loop', '--no-compose'])
+def test_the_loop_starts_with_the_recorder_and_a_recorder_never_on_the_graph_fails_it(
+        tmp_path, monkeypatch, scenarios_dir, compose):
+    """The launcher starts the recorder's process and the loop's together (until issue 30 it
+    waited up to RECORDER_APPEAR_S for the recorder to join the graph before starting the loop,
+    which cost main.sh the recorder's start-up). A recorder that never joins still fails the
+    run with its name, while the loop waits for it. Stand-ins: a recorder that sleeps, loop
+    processes that sleep and exit 1 (as a plant whose start-up timed out does)."""
+    from hydro_ftc.app import run as run_module
+    out = tmp_path / 'r'
+    started = tmp_path / 'started'
+
+    class FakeWatcher:  # sees no node, so the recorder never joins
+        status, i_m = {}, None
+
+        def node_names(self):
+            return set()
+
+        def close(self):
+            pass
+
+    def cmd(name, *args):
+        return _py(f'import pathlib, sys, time; pathlib.Path({str(started)!r}, {name!r}).touch(); '
+                   f'time.sleep(60 if {name!r} == "recorder" else 20); sys.exit(1)')
+    started.mkdir()
+    monkeypatch.setattr(run_module, 'Watcher', FakeWatcher)
+    monkeypatch.setattr(run_module, 'RECORDER_APPEAR_S', 2.0)
+    monkeypatch.setattr(run_module, '_node_cmd', cmd)
+    monkeypatch.setattr(run_module, '_host_cmd', lambda names, *a: cmd('graph'))
+    code = run_module.main([str(scenarios_dir / 'case1.yaml'), '--out', str(out), compose,
+                            '--set', 'sim.duration_s=0.05', '--quiet'])
+    doc = json.loads((out / 'run.json').read_text())
+    assert code == 1 and doc['failure']['node'] == 'recorder', doc['failure']
+    assert doc['failure']['reason'] == 'did not join the graph within 2 s'
+    loop = {'--compose-loop': {'graph'}, '--no-compose': {'controller', 'detector', 'plant'}}
+    assert {p.name for p in started.iterdir()} == {'recorder'} | loop[compose]

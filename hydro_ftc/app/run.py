@@ -16,9 +16,10 @@
 3. Processes (:mod:`.supervisor`), each ``sys.executable -m hydro_ftc.ros.<x>_node --ros-args
    --params-file DIR/params.yaml --params-file DIR/graph.yaml``, own session, parent-death
    signal, ``graph_environment()`` (one ROS_DOMAIN_ID for the whole run), logs in
-   ``DIR/logs/<x>.log``: the recorder first (unless ``--no-record``), then controller and
-   detector, the plant last, each on the CPUs of ``--cpus`` (:mod:`.cpu_placement`). The
-   plant itself waits until controller, detector and the observers are subscribed.
+   ``DIR/logs/<x>.log``: the recorder (unless ``--no-record``), controller, detector and
+   plant at once, each on the CPUs of ``--cpus`` (:mod:`.cpu_placement`). The plant itself
+   waits until controller, detector and the observers are subscribed; a recorder that has not
+   joined the graph within :data:`RECORDER_APPEAR_S` fails the run with its name.
    ``--compose``: the same nodes in one process instead, ``sys.executable -m hydro_ftc.ros.host
    --nodes ...`` with the same parameter files, logging to ``DIR/logs/graph.log``
    (:meth:`~.supervisor.Supervisor.start_composed`); each node keeps its name, parameters,
@@ -65,6 +66,8 @@ on its input topics, :func:`hydro_ftc.core.traffic.traffic_report`)."""
 DEFAULT_OUT = 'out/{name}-{mode}-{stamp}'
 """Where a run goes without --out: under out/, as every command's default output (README)."""
 RECORDER_APPEAR_S = 30.0
+"""A recorder started in a process of its own that is not on the graph this long after its
+start fails the run, named (the loop, started with it, waits for it as an observer)."""
 STUCK_AFTER_DONE_S = GRACE_S + 10.0
 COMPOSE_DEFAULT = {'lockstep': 'loop', 'realtime': 'none'}
 """How the nodes share processes by default, per mode (``all``: every node in one process,
@@ -224,20 +227,18 @@ def _supervise(args: argparse.Namespace, scenario: Any, sup: Supervisor, watcher
     if compose == 'all':
         names = (['recorder'] if record else []) + list(NODE_ORDER)
         sup.start_composed(names, _host_cmd(names, params, graph))
-    elif record:
-        sup.start('recorder', _node_cmd('recorder', params, graph))
-        deadline = time.monotonic() + RECORDER_APPEAR_S
-        while ('recorder' not in watcher.node_names() and not interrupted
-               and sup.check() is None and time.monotonic() < deadline):
-            time.sleep(0.05)
-    if sup.check() is None and not interrupted and compose == 'loop':
-        sup.start_composed(list(NODE_ORDER), _host_cmd(list(NODE_ORDER), params, graph))
-    elif sup.check() is None and not interrupted and compose == 'none':
-        for name in NODE_ORDER:
-            sup.start(name, _node_cmd(name, params, graph))
+    else:  # the recorder and the loop together: the plant waits for its observers
+        if record:
+            sup.start('recorder', _node_cmd('recorder', params, graph))
+        if compose == 'loop':
+            sup.start_composed(list(NODE_ORDER), _host_cmd(list(NODE_ORDER), params, graph))
+        else:
+            for name in NODE_ORDER:
+                sup.start(name, _node_cmd(name, params, graph))
     progress = Progress(console, scenario.sim.duration_s, time.monotonic())
     done_at = None
     plant = sup.children.get('plant')
+    awaited = 'recorder' if record and compose != 'all' else None
     while plant is not None and not interrupted and sup.check() is None:
         time.sleep(0.05)
         st = watcher.status
@@ -245,6 +246,11 @@ def _supervise(args: argparse.Namespace, scenario: Any, sup: Supervisor, watcher
         if sup.check() is not None or plant.poll() is not None:
             break
         now = time.monotonic()
+        if awaited is not None and awaited in watcher.node_names():
+            awaited = None
+        elif awaited is not None and now - sup.children[awaited].t_start > RECORDER_APPEAR_S:
+            sup.fail(awaited, f'did not join the graph within {RECORDER_APPEAR_S:g} s')
+            break
         if st.get('state') in ('done', 'aborted'):
             # The plant has published its summary and had its writers acknowledged; a plant
             # still alive long after that is stuck in DDS teardown (seen once with Fast DDS

@@ -328,7 +328,7 @@ class Supervisor:
         self.affinity = affinity or {}
         self.fifo_recorder = fifo_recorder
         self.children = {}
-        self.failure = None
+        self.failure: Failure | None = None
         self._pid = os.getpid()
 
     def start(self, name: str, cmd: list[str]) -> Child:
@@ -382,6 +382,13 @@ class Supervisor:
             self.failure = Failure(c, reason)
             return self.failure
         return None
+
+    def fail(self, name: str, reason: str) -> Failure:
+        """Record that child ``name``, still running, failed for ``reason`` (e.g. a recorder
+        that never joined the graph); :meth:`check` returns it from now on."""
+        if self.failure is None:
+            self.failure = Failure(self.children[name], reason)
+        return self.failure
 
     def stop(self, grace: float = GRACE_S, recorder_grace: float = RECORDER_GRACE_S) -> None:
         """Stop everything still running: loop nodes together, then the recorder (a composed
