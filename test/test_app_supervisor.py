@@ -438,6 +438,9 @@ def test_the_launcher_writes_run_json_before_closing_its_watcher(tmp_path, monke
     class FakeWatcher:
         status, i_m = {}, None
 
+        def __init__(self, nodes):
+            pass
+
         def node_names(self):
             return set()
 
@@ -579,6 +582,9 @@ def test_the_loop_starts_with_the_recorder_and_a_recorder_never_on_the_graph_fai
 
     class FakeWatcher:  # sees no node, so the recorder never joins
         status, i_m = {}, None
+
+        def __init__(self, nodes):
+            pass
 
         def node_names(self):
             return set()

@@ -131,11 +131,14 @@ def _process_global(text, name):
 
 
 def test_only_the_host_initialises_rclpy_or_handles_signals():
-    """Issue 30: every node of hydro_ftc/ros/ is hosted by host.py (rclpy init without its
-    handlers, the stop on a signal, the teardown); until then the monitor, the plot bridge and
-    the bag player each initialised rclpy and installed signal handlers of their own."""
+    """Issue 30: every node of hydro_ftc/ros/ and hydro_ftc/app/ is hosted by host.py (rclpy
+    init without its handlers, the stop on a signal, the teardown); until then the monitor,
+    the plot bridge and the bag player each initialised rclpy and installed signal handlers of
+    their own, and so did the launcher's watcher (app/progress.py), its Interrupts
+    (app/supervisor.py) and the live CLI (app/live.py)."""
     found = []
-    for path in sorted((ROOT / 'hydro_ftc' / 'ros').glob('*.py')):
+    for path in sorted([*(ROOT / 'hydro_ftc' / 'ros').glob('*.py'),
+                        *(ROOT / 'hydro_ftc' / 'app').glob('*.py')]):
         name = path.relative_to(ROOT).as_posix()
         if name not in PROCESS_MODULES:
             found += _process_global(path.read_text(), name)

@@ -71,16 +71,14 @@ def node_main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0) if not isinstance(exc.code, str) else 1
 
 
-def _join(args: argparse.Namespace) -> tuple[Any, Any, int, str]:
+def _join(args: argparse.Namespace) -> tuple[int, str]:
+    """The graph's domain (and how it was chosen), set for this process."""
     from ..graph_env import apply_to_current_process
     from ..graph_env import choose_domain
     domain, how = choose_domain(argparse.Namespace(domain_id=args.domain_id, run=None))
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     apply_to_current_process(domain_id=0)
-    import rclpy
-    rclpy.init(args=[])
-    node = rclpy.create_node(f'hydro_ftc_cli_{os.getpid()}')
-    return rclpy, node, domain, how
+    return domain, how
 
 
 def _value(text: str) -> Any:
@@ -199,13 +197,18 @@ def flag_reader(node: Any) -> list[bool]:
     return got
 
 
+def _stopped(node: Any) -> bool:
+    """A stop signal came (``node.stop_signals``, the host's flag; :func:`_run`)."""
+    return bool(getattr(node, 'stop_signals', None))
+
+
 def spin_for(node: Any, seconds: float) -> None:
     """Spin ``node`` for ``seconds`` (wall clock)."""
     import time
 
     import rclpy
     end = time.monotonic() + seconds
-    while rclpy.ok() and time.monotonic() < end:
+    while rclpy.ok() and time.monotonic() < end and not _stopped(node):
         rclpy.spin_once(node, timeout_sec=min(0.05, max(end - time.monotonic(), 0.0)))
 
 
@@ -250,7 +253,7 @@ def wait_onset(node: Any, ct: float, timeout_s: float) -> float | None:
                 pass
     sub = node.create_subscription(DiagnosticArray, DIAGNOSTICS, on_diag, DIAG_QOS)
     end = time.monotonic() + timeout_s
-    while rclpy.ok() and not found and time.monotonic() < end:
+    while rclpy.ok() and not found and time.monotonic() < end and not _stopped(node):
         rclpy.spin_once(node, timeout_sec=0.05)
     node.destroy_subscription(sub)
     return found[0] if found else None
@@ -269,7 +272,7 @@ def watch_flag(node: Any, once: bool, timeout_s: float, out: TextIO = sys.stdout
     node.create_subscription(Bool, FAULT_FLAG, lambda m: got.append(bool(m.data)), LATCHED)
     start = time.monotonic()
     shown = 0
-    while rclpy.ok():
+    while rclpy.ok() and not _stopped(node):  # until Ctrl-C (exit 0)
         rclpy.spin_once(node, timeout_sec=0.1)
         while shown < len(got):
             out.write(f'{FAULT_FLAG}: I_m = {int(got[shown])}\n')
@@ -306,18 +309,21 @@ def _run(prog: str, argv: list[str] | None,
     except ParameterError as exc:
         print(f'{prog}: {exc}', file=sys.stderr)
         return 2
-    rclpy, node, domain, how = _join(args)
+    domain, how = _join(args)
     print(f'{prog}: ROS_DOMAIN_ID {domain} ({how})', file=sys.stderr)
-    try:
-        return act(node, args)
-    except TimeoutError as exc:
-        print(f'{prog}: {exc}', file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        return 0
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+    import rclpy
+
+    from ..ros.host import rclpy_process
+    nodes: list = []
+    with rclpy_process([], nodes, restore=True) as stop:  # Ctrl-C: ``stop``, read by the loops
+        node: Any = rclpy.create_node(f'hydro_ftc_cli_{os.getpid()}')
+        nodes.append(node)
+        node.stop_signals = stop
+        try:
+            return act(node, args)
+        except TimeoutError as exc:
+            print(f'{prog}: {exc}', file=sys.stderr)
+            return 1
 
 
 def _print_results(prog: str, target: str, results: list[tuple[str, bool, str]]) -> int:

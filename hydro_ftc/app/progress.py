@@ -8,12 +8,12 @@ from typing import Any, Callable, TextIO
 
 
 class Watcher:
-    """An rclpy node ``hydro_ftc_run``: the plant's run status and the detector's I_m."""
+    """An rclpy node ``hydro_ftc_run`` (appended to ``nodes``, destroyed by the launcher's
+    :func:`hydro_ftc.ros.host.rclpy_process`): the plant's run status and the detector's I_m."""
 
-    def __init__(self) -> None:
+    def __init__(self, nodes: list) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.signals import SignalHandlerOptions
         from rclpy.task import Future
         from std_msgs.msg import String
 
@@ -23,10 +23,9 @@ class Watcher:
         from ..ros.messages import parse_run_status
         from ..ros.spin import spin
 
-        self._rclpy = rclpy
         self._parse = parse_run_status
-        rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('hydro_ftc_run')
+        nodes.append(self.node)
         self.status = {}
         from ..core.traffic import RunAnnouncements
         self.runs = RunAnnouncements()  # the run followed: the controller's and detector's rule
@@ -75,13 +74,11 @@ class Watcher:
         return set(self.node.get_node_names())
 
     def close(self) -> None:
-        """Stop the spin thread, then destroy the node and shut rclpy down within
-        :data:`hydro_ftc.ros.spin.TEARDOWN_LIMIT_S` (else the stacks, exit 1: the launcher
-        closes its watcher after writing run.json)."""
-        from ..ros.spin import teardown
+        """Stop the spin thread (the launcher, after writing run.json; its node is destroyed
+        within :data:`hydro_ftc.ros.spin.TEARDOWN_LIMIT_S` after that, else the stacks and
+        exit 1)."""
         self.stop.set_result(None)
         self.thread.join(timeout=5.0)
-        teardown(self.node)
 
 
 class Console:

@@ -56,7 +56,7 @@ from .progress import Console, Progress, Watcher
 from .run_record import (OutDirError, claim_out_dir, node_summary_from_log,
                          plant_summary_from_log, prepare_out_dir, run_warnings, write_params,
                          write_run_json)
-from .supervisor import GRACE_S, Interrupts, Supervisor
+from .supervisor import GRACE_S, Supervisor
 
 NODE_ORDER = ('controller', 'detector', 'plant')
 EXIT_CONTAMINATED = 3
@@ -183,10 +183,12 @@ def _main(args: argparse.Namespace, claims: Any) -> int:
                      pass_fds=[lease.fd] if lease is not None else [])
     t0 = time.monotonic()
     state = {'sim_s': 0.0, 'final': {}, 'stuck': False, 'launcher_error': None}
-    with Interrupts() as interrupted:
+    from ..ros.host import rclpy_process  # signals only recorded; restored at the end
+    nodes: list = []  # the watcher's, destroyed after run.json is written
+    with rclpy_process([], nodes, restore=True) as interrupted:
         watcher = None
         try:
-            watcher = Watcher()
+            watcher = Watcher(nodes)
             _supervise(args, scenario, sup, watcher, interrupted, console, params, graph,
                        record, domain, out, state)
         except Exception as exc:
@@ -218,7 +220,7 @@ def _main(args: argparse.Namespace, claims: Any) -> int:
 
 
 def _supervise(args: argparse.Namespace, scenario: Any, sup: Supervisor, watcher: Any,
-               interrupted: Interrupts, console: Console, params: Path, graph: Path,
+               interrupted: Any, console: Console, params: Path, graph: Path,
                record: bool, domain: int, out: Path, state: dict) -> None:
     """Start the graph, follow it to its end (or a failure or an interrupt), stop it."""
     console.say(f'{scenario.name}: {scenario.n_samples} samples, mode {args.mode}, controller '
@@ -294,7 +296,7 @@ def final_status(final: Any, interrupted: bool) -> Any:
 
 
 def signal_names(signals: Any) -> str:
-    """'SIGINT' (or 'SIGINT, SIGTERM') of the signal numbers an :class:`Interrupts` caught."""
+    """'SIGINT' (or 'SIGINT, SIGTERM') of the signal numbers the launcher caught."""
     names = []
     for number in signals:
         try:

@@ -16,7 +16,6 @@
   (``hydro_ftc.ros.host``); it stands under each hosted node's name in ``children``. It exits
   0 only once its loop nodes ended their run (or it was stopped), else with the code of the
   node that failed, named by the host's ``HYDRO_FTC_NODE_EXIT`` line (:func:`hosted_exits`).
-* :class:`Interrupts` turns SIGINT/SIGTERM/SIGHUP of the launcher into a flag the loop reads.
 """
 import ctypes
 import os
@@ -419,30 +418,3 @@ class Supervisor:
                 f'are complete; the stack it hung in ends {c.log_path}'
                 for c in self.processes() if c.teardown_hung]
 
-
-class Interrupts:
-    """SIGINT, SIGTERM and SIGHUP of the launcher as a list of signal numbers (a context).
-
-    The handler only records the signal, so a second Ctrl-C during the stop cannot cut the
-    stop (or the writing of run.json) short.
-    """
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-    def __init__(self) -> None:
-        self.received = []
-        self._old = {}
-
-    def __bool__(self) -> bool:
-        return bool(self.received)
-
-    def _on_signal(self, signum: int, frame: Any) -> None:
-        self.received.append(signum)
-
-    def __enter__(self) -> 'Interrupts':
-        self._old = {s: signal.signal(s, self._on_signal) for s in self.SIGNALS}
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for s, h in self._old.items():
-            signal.signal(s, h)

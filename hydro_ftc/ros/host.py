@@ -230,16 +230,21 @@ def drain(executor: Any, recorder: Any, ticker: Ticker, quiet_s: float = DRAIN_Q
 
 
 @contextmanager
-def rclpy_process(argv: list[str] | None, nodes: list) -> Iterator[StopSignals]:
+def rclpy_process(argv: list[str] | None, nodes: list, restore: bool = False
+                  ) -> Iterator[StopSignals]:
     """rclpy initialised without its signal handlers (SIGINT/SIGTERM/SIGHUP only set the
     yielded :class:`~hydro_ftc.ros.spin.StopSignals`, never KeyboardInterrupt), then ``nodes``
-    (filled by the caller) destroyed and rclpy shut down (:func:`~hydro_ftc.ros.spin.teardown`).
-    :func:`host` runs in it; so does the bag player, which publishes without spinning."""
+    (filled by the caller) destroyed and rclpy shut down (:func:`~hydro_ftc.ros.spin.teardown`)
+    and the signals ignored - or, ``restore``, their handlers from before put back (a process
+    that goes on: ``hydro-ftc run``'s launcher, the live CLI). :func:`host` runs in it; so do
+    the bag player, which publishes without spinning, and those two."""
     stop = init(args=argv)
     try:
         yield stop
     finally:
-        teardown(nodes, stop)  # within TEARDOWN_LIMIT_S, else exit 1
+        teardown(nodes, None if restore else stop)  # within TEARDOWN_LIMIT_S, else exit 1
+        if restore:
+            stop.restore()
 
 
 def host(names: Sequence[str], argv: list[str], label: str | None = None,

@@ -35,12 +35,14 @@ class StopSignals:
     ``bool(self)`` once one came. The handler only appends to a list - it may run between any
     two bytecodes of a callback, so it takes no lock and raises nothing.
 
-    ``install()`` replaces the handlers (main thread only; returns self).
+    ``install()`` replaces the handlers (main thread only; returns self), ``restore()`` puts
+    the ones before it back (a process that goes on after its nodes: the launcher, the CLI).
     """
 
     def __init__(self, signals: Sequence[int] = STOP_SIGNALS) -> None:
         self.signals = tuple(signals)
         self.received = []
+        self._old: dict = {}
 
     def __bool__(self) -> bool:
         return bool(self.received)
@@ -49,9 +51,12 @@ class StopSignals:
         self.received.append(signum)
 
     def install(self) -> 'StopSignals':
-        for s in self.signals:
-            signal.signal(s, self._on_signal)
+        self._old = {s: signal.signal(s, self._on_signal) for s in self.signals}
         return self
+
+    def restore(self) -> None:
+        for s, handler in self._old.items():
+            signal.signal(s, handler)
 
     def ignore(self) -> None:
         """SIG_IGN from now on (call after the teardown): Python's finalization resets every
