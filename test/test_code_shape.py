@@ -150,6 +150,14 @@ def test_only_the_host_initialises_rclpy_or_handles_signals():
         'x.py:5 rclpy.try_shutdown']
 
 
+def test_followers_accept_their_state_in_one_place():
+    """Issue 30 review: the controller and the detector each decoded, validated, windowed and
+    ledgered /hydro/state themselves (two copies); ``LoopNode.accept_state`` is the one."""
+    found = sorted(p.name for p in (ROOT / 'hydro_ftc' / 'ros').glob('*.py')
+                   if 'validate(topics.STATE_RECORD' in p.read_text())
+    assert found == ['loop_node.py'], found
+
+
 FULLY_ANNOTATED = ('analysis', 'app', 'bag', 'campaign', 'core', 'ros')
 """Packages whose every public function and method is annotated (tools/annotation_coverage.py);
 mypy.ini holds their modules to ``disallow_untyped_defs`` where every private one is too."""

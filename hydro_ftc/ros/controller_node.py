@@ -42,13 +42,11 @@ class ControllerNode(LoopNode):
         self.pub_cmd = self.output(topics.COMMAND, peers=['plant'], record=topics.COMMAND_RECORD)
         self.pub_ctl, self.ctl_packer = self.batch_output(topics.CONTROLLER_STATUS,
                                                           topics.CONTROLLER_STATUS_FIELDS)
-        self.state_codec = self.codec(topics.STATE_FIELDS)
         self.det_codec = self.codec(topics.DETECTOR_STATUS_FIELDS)
         self.cmd_codec = self.codec(topics.COMMAND_FIELDS)
         self.sub_det = self.sample_input(topics.DETECTOR_STATUS, self._on_detector,
                                          publishers=['detector'])
         self.lockstep = LockstepInputs()
-        self.state_ledger = SampleLedger(topics.STATE_RECORD.name)
         self.flag_ledger = SampleLedger(topics.DETECTOR_STATUS_RECORD.name)
         self.ahead_flags: dict = {}  # lockstep: k -> (flag, values) received ahead of the window
         self._promote_mark: int | None = None
@@ -61,18 +59,8 @@ class ControllerNode(LoopNode):
 
     # --- inputs ---------------------------------------------------------------------------
     def on_state(self, data: bytes) -> None:
-        values = self.state_codec.decode(data)
-        state = validate(topics.STATE_RECORD, values, self.T)
-        k = int(state.sample)
-        now = time.monotonic()
-        # the window follows this node's progress (core.traffic): lockstep exactly the next
-        # sample, realtime up to the plant's clock as seen from here
-        hi = self.wall.bound(k, now) if self.mode == 'realtime' else self.next_k
-        window(self.state_ledger, k, values, self.next_k, hi)
-        self.state_ledger.accept(k, values)
-        self.state_seen()
+        state = self.accept_state(data, self.next_k)
         if self.mode == 'realtime':
-            self.wall.observe(k, now)
             self._compute(state, self.latest_flag)
             return
         self.lockstep.add_state(state)

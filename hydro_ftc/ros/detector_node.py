@@ -16,15 +16,13 @@ Services: ``~/clear`` acknowledges (I_m := 0, nothing else), ``~/repair`` (I_m :
 from __future__ import annotations
 
 import json
-import time
 
 from std_msgs.msg import Bool, Float64, String
 from std_srvs.srv import Trigger
 
 from ..bag.cdr import encode_float64
 from ..core import isolation, topics
-from ..core.engine import DetectorStage, validate
-from ..core.traffic import SampleLedger, window
+from ..core.engine import DetectorStage
 from . import qos
 from .diagnostics import Status, Updater
 from .host import run_node
@@ -49,14 +47,12 @@ class DetectorNode(LoopNode):
         self.pub_flag = self.output(topics.FAULT_FLAG, Bool, qos.LATCHED)
         self.pub_res = self.output(topics.RESIDUAL, Float64, logged=True)  # r: a status field
         self.pub_class = self.output(topics.FAULT_CLASS, String, qos.LATCHED, observed=False)
-        self.state_codec = self.codec(topics.STATE_FIELDS)
         self.det_codec = self.codec(topics.DETECTOR_STATUS_FIELDS)
         self.class_published: int | None = None  # the last class on /hydro/fault_class
         self.flag_msg = Bool()
         self.flag_published: bool | None = None  # the last I_m published on /hydro/fault_flag
         self.last: tuple | None = None  # (k, t, output) of the last sample
         self.last_k = -1
-        self.state_ledger = SampleLedger(topics.STATE_RECORD.name)
         self.processed = 0
         self.diag = Updater(self)  # published every diag_every samples (sample-counted)
         self.diag.add('hydro_ftc/detector', self._diagnose)
@@ -66,18 +62,8 @@ class DetectorNode(LoopNode):
         self.diag.update()  # 'no sample yet'; also warms the path before the run
 
     def on_state(self, data: bytes) -> None:
-        values = self.state_codec.decode(data)
-        state = validate(topics.STATE_RECORD, values, self.T)
+        state = self.accept_state(data, self.last_k + 1)
         k = int(state.sample)
-        now = time.monotonic()
-        # the window follows this node's progress (core.traffic): lockstep exactly the next
-        # sample, realtime up to the plant's clock as seen from here (a gap is "no decision")
-        hi = self.wall.bound(k, now) if self.mode == 'realtime' else self.last_k + 1
-        window(self.state_ledger, k, values, self.last_k + 1, hi)
-        self.state_ledger.accept(k, values)
-        if self.mode == 'realtime':
-            self.wall.observe(k, now)
-        self.state_seen()
         rec = self.stage.update(state)
         self.pub_det.publish(self.det_codec.encode(*rec))  # first: the controller waits for it
         self.pub_res.publish(encode_float64(rec.residual))  # raw CDR: no message conversion

@@ -14,9 +14,9 @@ from std_msgs.msg import Float64MultiArray, String
 
 from ..core import topics
 from ..core.node_params import ROS_NAMES
-from ..core.engine import InvalidRecord
-from ..core.traffic import HELD_MAX, MAX_MESSAGE_BYTES, RunAnnouncements, WallClockSample, \
-    run_token
+from ..core.engine import InvalidRecord, validate
+from ..core.traffic import HELD_MAX, MAX_MESSAGE_BYTES, RunAnnouncements, SampleLedger, \
+    WallClockSample, run_token, window
 from . import qos
 from .diagnostics import Status, Updater
 from .input_gate import InputGuard
@@ -65,7 +65,8 @@ class LoopNode(Node):
        held until then judged (:meth:`_on_run_status`). The leader's run is its own.
     4. **on input**: the handlers given to :meth:`sample_input`, each guarded (a rejected
        input raises :class:`~hydro_ftc.core.engine.InvalidRecord`, counted; nothing ends the
-       node); a follower calls :meth:`state_seen` on each accepted state. Live parameters:
+       node); a follower's **on_state(data)** takes its state from :meth:`accept_state`. Live
+       parameters:
        **on_parameters(changed)** -> None (default nothing).
     5. **drain** (follower): after the plant's done/aborted, until **caught_up(last_sample)** ->
        bool (lockstep) or :data:`END_GRACE_S`.
@@ -185,6 +186,8 @@ class LoopNode(Node):
             return
         self.stale_after_s = values['stale_after_s']
         self.last_state_wall: float | None = None
+        self.state_codec = self.codec(topics.STATE_FIELDS)
+        self.state_ledger = SampleLedger(topics.STATE_RECORD.name)
         self._rejects_mark = 0
         self.health_updater = Updater(self, 1.0 / values['diagnostics_rate_hz'],
                                       wrap=self.inputs.wrap)
@@ -293,9 +296,23 @@ class LoopNode(Node):
             last = int(last) if isinstance(last, (int, float)) and last == last else -1
             self.end = (last, now)
 
-    # --- 4. on input: the follower's input health ------------------------------------------
-    def state_seen(self) -> None:
-        self.last_state_wall = time.monotonic()
+    # --- 4. on input: the follower's state, its input health ------------------------------
+    def accept_state(self, data: bytes, next_k: int) -> Any:
+        """The state in ``data``: decoded, valid, the first copy of its sample and inside this
+        node's window (:mod:`hydro_ftc.core.traffic`), which follows its progress - lockstep
+        exactly ``next_k``, realtime from it up to the plant's clock as seen from here (a gap
+        is the stage's "no decision"); else :class:`~hydro_ftc.core.engine.InvalidRecord`."""
+        values = self.state_codec.decode(data)
+        state = validate(topics.STATE_RECORD, values, self.T)
+        k = int(state.sample)
+        now = time.monotonic()
+        hi = self.wall.bound(k, now) if self.mode == 'realtime' else next_k
+        window(self.state_ledger, k, values, next_k, hi)
+        self.state_ledger.accept(k, values)
+        if self.mode == 'realtime':
+            self.wall.observe(k, now)
+        self.last_state_wall = now
+        return state
 
     def health(self) -> tuple[Any, str]:
         """``(level, message)`` of the input health (diagnostic_msgs levels): OK, WARN while
