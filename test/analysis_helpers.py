@@ -32,20 +32,20 @@ def params_yaml(scenario):
     return yaml.safe_dump({'/**': {'ros__parameters': tree}}, sort_keys=False)
 
 
-NODE_GROUPS = {'plant': ('plant', 'fault', 'sensor', 'sim'),
-               'controller': ('plant', 'design', 'trajectory', 'mismatch', 'sim'),
-               'detector': ('plant', 'design', 'detector', 'trajectory', 'mismatch', 'sim')}
-"""SPECS groups each node declares (as hydro_ftc.ros.params.NODE_GROUPS, without rclpy)."""
+LOOP_NODES = ('plant', 'controller', 'detector')
+"""The nodes that publish /hydro/run_config in a run (their SPECS groups:
+``hydro_ftc.core.node_params.NODE_GROUPS``, the one declaration)."""
 
 
 def run_config_messages(scenario, graph=None, run_id=None):
     """The /hydro/run_config texts the three nodes of a run of ``scenario`` publish (with
     ``run_id``, as the graph's nodes do since issue 27)."""
+    from hydro_ftc.core.node_params import NODE_GROUPS
     from hydro_ftc.core.run_config import encode_run_config
     graph = {'mode': 'realtime', 'continuous': False, **(graph or {})}
     out = []
-    for node, groups in NODE_GROUPS.items():
-        values = {k: v for k, v in scenario.flat().items() if k.split('.')[0] in groups}
+    for node in LOOP_NODES:
+        values = {k: v for k, v in scenario.flat().items() if k.split('.')[0] in NODE_GROUPS[node]}
         out.append(encode_run_config(node, {**values, **graph}, run_id))
     return out
 

@@ -328,14 +328,15 @@ class Finished:
 def run_graph(tmp_path, base, overrides, tag, *extra, probe, layout=None, record=False,
               observers='probe', hand_started=False, mode='realtime', continuous=None,
               after_sample=None, during=None, kill=None, interrupt=None, sigints=1,
-              expect_code=0, samples=None):
+              expect_code=0, samples=None, start=None):
     """The graph tests' one run: ``base`` (a scenario in config/scenarios) with flat
     ``overrides`` (written to ``tmp_path / f'{tag}.yaml'``), started in the domain of ``probe``
     (the test's ``probe`` fixture; cleared first) as ``hydro-ftc run`` (``extra``: its
     arguments; ``layout`` one of :data:`LAYOUTS` or ``composed-loop``, ``record``,
     ``observers``; the run's directory ``tmp_path / f'run_{tag}'``) or, ``hand_started``, as
     ``ros2 run`` starts the nodes (:meth:`Nodes.start_graph`, :func:`node_args` with
-    ``mode``, ``continuous`` and ``extra``; ``layout`` separate or composed).
+    ``mode``, ``continuous`` and ``extra``; ``layout`` separate or composed; or ``start(nodes)``
+    starts them, given a :class:`Nodes`).
 
     Then, in this order and each only if given: wait until the probe saw sample
     ``after_sample`` (or the graph ended); ``during(graph)`` (a :class:`GraphRun`: a live
@@ -358,7 +359,9 @@ def run_graph(tmp_path, base, overrides, tag, *extra, probe, layout=None, record
     probe.clear()
     with Nodes(probe.env) as nodes:
         graph.nodes = nodes
-        if hand_started:
+        if hand_started and start is not None:
+            start(nodes)
+        elif hand_started:
             nodes.start_graph(*node_args(scen_file, *extra, mode=mode, continuous=continuous),
                               layout=layout or 'separate')
         else:

@@ -2,30 +2,22 @@
 no params.yaml anywhere near the bag) carries the run's parameters on /hydro/run_config and is
 analysed with them: a design.controller:=nrc graph is NRC, and a graph that ran ~3 s until
 Ctrl-C is not reported as missing most of sim.duration_s (issue 13 item 5)."""
-import signal
-
 import pytest
 
 from bag_helpers import start_recorder
-from graph_support import Nodes, SCENARIOS, node_args, wait_for
+from graph_support import SCENARIOS, run_graph, wait_for
 from hydro_ftc.analysis.trace_from_bag import load_run
 
 
 def test_a_hand_recorded_bag_is_analysed_with_its_own_parameters(tmp_path, probe):
-    args = node_args(SCENARIOS / 'case1.yaml', '-p', 'design.controller:=nrc',
-                     '-p', 'observers:=recorder')
     bag = tmp_path / 'rosbag2_by_hand'
-    with Nodes(probe.env) as nodes:
-        recorder = nodes.add('recorder', start_recorder(bag, tmp_path, env=probe.env))
-        procs = nodes.start_graph(*args)
+
+    def record(graph):  # the plant waits for its observer, the recorder
+        graph.nodes.add('recorder', start_recorder(bag, tmp_path, env=probe.env))
         assert wait_for(lambda: probe.latest_sample() > 3000), 'no run'
-        for p in procs.values():
-            p.send_signal(signal.SIGINT)
-        for name, p in procs.items():
-            out, _ = p.communicate(timeout=60)
-            assert p.returncode == 0, f'{name}:\n{out}'
-        recorder.send_signal(signal.SIGINT)
-        assert recorder.wait(timeout=60) == 0, (tmp_path / 'recorder.log').read_text()
+    run_graph(tmp_path, 'case1.yaml', {}, 'by_hand', '-p', 'design.controller:=nrc',
+              '-p', 'observers:=recorder', probe=probe, hand_started=True, during=record,
+              interrupt='graph')
     assert not (tmp_path / 'params.yaml').exists() and not (bag / 'params.yaml').exists()
     run = load_run(bag, plot_points=None)
     assert run.params_from_bag == ['controller', 'detector', 'plant']
@@ -53,23 +45,17 @@ def test_the_launch_files_nodes_run_and_their_bag_analyses_right(tmp_path, monke
     import launch_standins as lx
     from test_launch_file import _load
     started = lx.evaluate(_load(monkeypatch), arguments, tmp_path)
-    with Nodes(probe.env) as procs:
+
+    def start(nodes):  # as ros2 launch starts them, in the default bag path's directory
         for name in ('recorder', 'controller', 'detector', 'plant'):
-            procs.add(name, subprocess.Popen(
+            nodes.add(name, subprocess.Popen(
                 [sys.executable, '-m', f'hydro_ftc.ros.{name}_node', *started[name]],
                 env=dict(probe.env, PYTHONPATH=os.pathsep.join(
                     filter(None, [str(SCENARIOS.parents[1]), os.environ.get('PYTHONPATH')]))),
                 cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                 start_new_session=True))
-        assert wait_for(lambda: probe.latest_sample() > 2000), 'no run'
-        for name in ('plant', 'controller', 'detector'):
-            procs[name].send_signal(signal.SIGINT)
-        for name in ('plant', 'controller', 'detector'):
-            out, _ = procs[name].communicate(timeout=60)
-            assert procs[name].returncode == 0, f'{name}:\n{out}'
-        procs['recorder'].send_signal(signal.SIGINT)
-        out, _ = procs['recorder'].communicate(timeout=60)
-        assert procs['recorder'].returncode == 0, out
+    run_graph(tmp_path, 'case1.yaml', {}, 'launch', probe=probe, hand_started=True,
+              start=start, after_sample=2000, interrupt='graph')
     bags = sorted(tmp_path.glob('rosbag2_*'))
     assert len(bags) == 1, os.listdir(tmp_path)
     from hydro_ftc.bag import repair
