@@ -70,7 +70,7 @@ def _current_latency_request():
 def test_cpu_latency_request_holds_while_open(capsys):
     import os
 
-    from hydro_ftc.ros.host import hold_cpu_latency
+    from hydro_ftc.core.realtime import hold_cpu_latency
     if not os.access('/dev/cpu_dma_latency', os.R_OK | os.W_OK):
         request = hold_cpu_latency(0, 'test')
         assert request is None and 'warning' in capsys.readouterr().err

@@ -25,6 +25,8 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from ..core.params import NODE_DEFAULTS
+from ..core.realtime import try_sched_fifo
 from .cpu_placement import LOOP_NODES
 from .run_record import NODE_SUMMARY_TAG, SUMMARY_TAG, tagged_lines_from_log
 
@@ -49,24 +51,15 @@ except (OSError, AttributeError):  # not Linux
     _PRCTL = None
 
 
-def _recorder_fifo() -> None:
-    """SCHED_FIFO at the nodes' default priority, if permitted (else unchanged)."""
-    from ..ros.params import NODE_DEFAULTS
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(NODE_DEFAULTS['rt_priority']))
-    except (PermissionError, OSError, AttributeError):
-        pass
-
-
 def child_setup(cpus: Sequence[int] | None = None, fifo: bool = False,
                 parent_pid: int | None = None) -> Callable[[], None]:
     """``preexec_fn`` of a child: parent-death signal, CPU affinity (a set), recorder FIFO.
 
     Runs in the forked child before ``exec``. ``PR_SET_PDEATHSIG`` survives the exec of the
     Python interpreter; if the launcher died between fork and prctl the child kills itself.
+    The recorder's FIFO: the nodes' default priority, if permitted (else unchanged).
     """
-    if fifo:
-        from ..ros.params import NODE_DEFAULTS  # noqa: F401 - import before the fork's exec
+    priority = NODE_DEFAULTS['rt_priority']
     parent = os.getpid() if parent_pid is None else parent_pid
 
     def setup() -> None:
@@ -77,7 +70,7 @@ def child_setup(cpus: Sequence[int] | None = None, fifo: bool = False,
         if cpus:
             os.sched_setaffinity(0, cpus)
         if fifo:
-            _recorder_fifo()
+            try_sched_fifo(priority)
     return setup
 
 

@@ -33,7 +33,7 @@ the schema text) 8.1 us. Chosen: this module - no dependency beyond numpy, the d
 from __future__ import annotations
 
 import struct
-from typing import List, NamedTuple, Optional, Sequence, Tuple
+from typing import Any, List, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -521,6 +521,26 @@ def decode_rows(data: bytes, fields: Optional[Sequence[str]] = None
     msg = decode_float64_multi_array(data)
     got, n_rows = parse_layout(msg, fields)
     return got, msg.data.reshape(n_rows, len(got))
+
+
+def rows(msg: Any, fields: Sequence[str] | None = None) -> tuple[tuple[str, ...], list[tuple]]:
+    """``(fields, [row tuple, ...])`` of a 1-row or batched message (see :func:`parse_layout`; a
+    decoded :class:`MultiArray` or an rclpy message)."""
+    got, n_rows = parse_layout(msg, fields)
+    data = msg.data
+    nf = len(got)
+    if n_rows == 1:
+        return got, [tuple(data)]
+    return got, [tuple(data[i * nf:(i + 1) * nf]) for i in range(n_rows)]
+
+
+def unpack(msg: Any, fields: Sequence[str] | None = None) -> dict[str, float]:
+    """The values of the message's last row as a dict ``{field: value}``.
+
+    Fields from its label by default (either layout); with ``fields``, the label must match.
+    """
+    got, rs = rows(msg, fields)
+    return dict(zip(got, rs[-1]))
 
 
 def _prefix(fields: Sequence[str], n_rows: Optional[int] = None, token: int = 0

@@ -28,10 +28,8 @@ within :data:`~hydro_ftc.ros.spin.TEARDOWN_LIMIT_S`.
 from __future__ import annotations
 
 import argparse
-import gc
 import importlib
 import json
-import struct
 import sys
 import time
 from contextlib import contextmanager
@@ -42,6 +40,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.task import Future
 
 from ..graph_env import confine_current_process
+from ..core.realtime import quiet_garbage_collector, realtime_setup
 from ..core.topics import DIAGNOSTICS
 from .peers import steady_clock, wait_all_acked
 from .params import NODE_GROUPS, startup_or_exit
@@ -123,55 +122,6 @@ class Hosted:
         self.node.close()
         if self.node.fatal is not None and not reported:  # failed while closing
             report_fatal(self.node)
-
-
-def quiet_garbage_collector() -> None:
-    """Collect once and freeze everything allocated so far (start-up: rclpy, numpy, the nodes)
-    into the permanent generation, so that later full collections only walk objects created
-    while running - a full collection of the start-up heap stalled a callback for ms."""
-    gc.collect()
-    gc.freeze()
-
-
-def try_sched_fifo(priority: int, name: str) -> bool:
-    """Put this process (and the threads it creates later) under SCHED_FIFO, or warn."""
-    import os
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        print(f'{name}: SCHED_FIFO priority {priority}', file=sys.stderr)
-        return True
-    except (PermissionError, OSError, AttributeError) as exc:
-        print(f'{name}: warning: SCHED_FIFO not permitted ({exc}); continuing with the '
-              'default scheduler', file=sys.stderr)
-        return False
-
-
-def hold_cpu_latency(microseconds: int, name: str) -> Any:
-    """Request a CPU wake-up latency of ``microseconds`` (PM QoS, ``/dev/cpu_dma_latency``),
-    held while the returned file stays open; None, with a warning, when the device cannot be
-    opened. docs/architecture.md ("Realtime mode") has the measurements behind it."""
-    try:
-        f = open('/dev/cpu_dma_latency', 'wb', buffering=0)
-        f.write(struct.pack('i', int(microseconds)))
-        print(f'{name}: CPU wake-up latency request {microseconds} us '
-              '(/dev/cpu_dma_latency)', file=sys.stderr)
-        return f
-    except OSError as exc:
-        print(f'{name}: warning: no CPU latency request ({exc}); idle CPUs may halt and wake '
-              'late', file=sys.stderr)
-        return None
-
-
-def _realtime_setup(values: dict[str, dict], label: str) -> Any:
-    """SCHED_FIFO and the latency request of the first realtime loop node (plant first)."""
-    first = next((values[n] for n in sorted(values, key=lambda n: n != 'plant')), None)
-    if first is None or first.get('mode') != 'realtime':
-        return None
-    if first['rt_priority'] > 0:
-        try_sched_fifo(first['rt_priority'], label)
-    if first['rt_cpu_latency_us'] >= 0:
-        return hold_cpu_latency(first['rt_cpu_latency_us'], label)
-    return None
 
 
 class Ticker:
@@ -258,7 +208,7 @@ def host(names: Sequence[str], argv: list[str], label: str | None = None,
     label = label or '+'.join(names)
     confine_current_process()  # DDS on loopback + shared memory, however the nodes are started
     values = {n: startup_or_exit(n, argv) for n in names if n in NODE_GROUPS}
-    latency_request = _realtime_setup(values, label)
+    latency_request = realtime_setup(values, label)
     if 'recorder' in names:
         from .recorder_node import SWITCH_INTERVAL_S
         sys.setswitchinterval(SWITCH_INTERVAL_S)

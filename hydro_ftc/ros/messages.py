@@ -1,6 +1,7 @@
 """Pack/unpack the labelled ``std_msgs/Float64MultiArray`` of :mod:`hydro_ftc.core.topics`
 in its two self-describing layouts, 1-row and batched (docs/architecture.md, "Topics"; one
-reader of both, shared with the ROS-free bag reader: :func:`hydro_ftc.bag.cdr.parse_layout`).
+reader of both, shared with the ROS-free bag reader: :func:`hydro_ftc.bag.cdr.parse_layout`,
+:func:`~hydro_ftc.bag.cdr.rows`, :func:`~hydro_ftc.bag.cdr.unpack`).
 ``data_offset`` carries the run token (:func:`hydro_ftc.core.traffic.run_token`; 0 = none),
 never an offset. :func:`row_msg` builds a 1-row message (tests, tools), a
 :class:`BatchPacker` hands out a message every ``batch`` rows; the hot path publishes
@@ -13,31 +14,13 @@ from typing import Any, Sequence
 
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
-from ..bag.cdr import BATCH_LABEL, LayoutError, RawCodec, parse_layout  # noqa: F401
+from ..bag.cdr import (BATCH_LABEL, LayoutError, RawCodec, parse_layout,  # noqa: F401
+                       rows, unpack)
 
 
 def layout_label(fields: Sequence[str]) -> str:
     """The field-name label (``dim[0]`` of the 1-row layout, ``dim[1]`` of the batched one)."""
     return ','.join(fields)
-
-
-def rows(msg: Any, fields: Sequence[str] | None = None) -> tuple[tuple[str, ...], list[tuple]]:
-    """``(fields, [row tuple, ...])`` of a 1-row or batched message (see :func:`parse_layout`)."""
-    got, n_rows = parse_layout(msg, fields)
-    data = msg.data
-    nf = len(got)
-    if n_rows == 1:
-        return got, [tuple(data)]
-    return got, [tuple(data[i * nf:(i + 1) * nf]) for i in range(n_rows)]
-
-
-def unpack(msg: Any, fields: Sequence[str] | None = None) -> dict[str, float]:
-    """The values of the message's last row as a dict ``{field: value}``.
-
-    Fields from its label by default (either layout); with ``fields``, the label must match.
-    """
-    got, rs = rows(msg, fields)
-    return dict(zip(got, rs[-1]))
 
 
 def row_msg(fields: Sequence[str], values: Sequence[float], token: int = 0

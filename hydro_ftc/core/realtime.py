@@ -1,0 +1,63 @@
+"""A realtime process's own measures (no ROS): SCHED_FIFO, the CPU wake-up latency request, the
+GC freeze; ``hydro_ftc.ros.host`` takes them before ``rclpy.init`` (every DDS thread inherits
+them), the launcher for a realtime recorder (docs/architecture.md, "Realtime mode")."""
+from __future__ import annotations
+
+import gc
+import os
+import struct
+import sys
+from typing import Any
+
+
+def quiet_garbage_collector() -> None:
+    """Collect once and freeze everything allocated so far (start-up: rclpy, numpy, the nodes)
+    into the permanent generation, so that later full collections only walk objects created
+    while running - a full collection of the start-up heap stalled a callback for ms."""
+    gc.collect()
+    gc.freeze()
+
+
+def try_sched_fifo(priority: int, name: str | None = None) -> bool:
+    """Put this process (and the threads it creates later) under SCHED_FIFO; True if it is.
+    Not permitted: unchanged, with a warning naming ``name`` (None: silent, e.g. between a
+    fork and its exec)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError, AttributeError) as exc:
+        if name is not None:
+            print(f'{name}: warning: SCHED_FIFO not permitted ({exc}); continuing with the '
+                  'default scheduler', file=sys.stderr)
+        return False
+    if name is not None:
+        print(f'{name}: SCHED_FIFO priority {priority}', file=sys.stderr)
+    return True
+
+
+def hold_cpu_latency(microseconds: int, name: str) -> Any:
+    """Request a CPU wake-up latency of ``microseconds`` (PM QoS, ``/dev/cpu_dma_latency``),
+    held while the returned file stays open; None, with a warning, when the device cannot be
+    opened."""
+    try:
+        f = open('/dev/cpu_dma_latency', 'wb', buffering=0)
+        f.write(struct.pack('i', int(microseconds)))
+        print(f'{name}: CPU wake-up latency request {microseconds} us '
+              '(/dev/cpu_dma_latency)', file=sys.stderr)
+        return f
+    except OSError as exc:
+        print(f'{name}: warning: no CPU latency request ({exc}); idle CPUs may halt and wake '
+              'late', file=sys.stderr)
+        return None
+
+
+def realtime_setup(values: dict[str, dict], label: str) -> Any:
+    """SCHED_FIFO and the latency request of the first realtime loop node of ``values``
+    ({node: its validated values}; the plant first); the request's file (None: none)."""
+    first = next((values[n] for n in sorted(values, key=lambda n: n != 'plant')), None)
+    if first is None or first.get('mode') != 'realtime':
+        return None
+    if first['rt_priority'] > 0:
+        try_sched_fifo(first['rt_priority'], label)
+    if first['rt_cpu_latency_us'] >= 0:
+        return hold_cpu_latency(first['rt_cpu_latency_us'], label)
+    return None
