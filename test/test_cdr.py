@@ -142,3 +142,12 @@ def test_encode_rows_refuses_another_shape():
     codec = cdr.RawCodec(topics.COMMAND_FIELDS)
     with pytest.raises(ValueError, match=r'not \(n, 3\)'):
         codec.encode_rows(np.zeros((2, 4)))
+
+
+def test_encode_float64_many_is_encode_float64_of_each_value():
+    # the recorder's /hydro/residual from the detector status log: the detector's own bytes
+    values = np.array([0.0, -1.5e-7, 3.25, np.inf, 1e300])
+    assert cdr.encode_float64_many(values) == [cdr.encode_float64(float(v)) for v in values]
+    assert cdr.encode_float64_many(values[::2]) == [cdr.encode_float64(float(v))
+                                                    for v in values[::2]]
+    assert cdr.encode_float64_many(np.empty(0)) == []

@@ -1,10 +1,12 @@
 """The input rules of hydro_ftc.core.traffic without ROS: windows that follow the receiver's
-progress, one copy per sample, the run's traffic verdict."""
+progress, one copy per sample, the run's traffic verdict, the recorder's own copies of
+/hydro/residual told from another publisher's (:class:`OwnCopies`)."""
 import pytest
 
+from hydro_ftc.bag.cdr import encode_float64
 from hydro_ftc.core.engine import InvalidRecord
-from hydro_ftc.core.traffic import (REALTIME_SLACK_S, SETTLING_SAMPLES, SampleLedger,
-                                    WallClockSample, traffic_report, window)
+from hydro_ftc.core.traffic import (REALTIME_SLACK_S, SETTLING_SAMPLES, OwnCopies,
+                                    SampleLedger, WallClockSample, traffic_report, window)
 
 T = 1e-3
 
@@ -142,3 +144,51 @@ def test_bags_with_tokens_read_in_bulk_and_say_each_messages_token():
     assert np.array_equal(values[:, 0], [0, 1, 2, 3])
     got, rows = cdr.decode_rows(payloads[1], fields)  # the slow path reads them too
     assert got == fields and rows[0][0] == 1.0
+
+
+def b(v):
+    return encode_float64(v)
+
+
+def test_direct_copies_of_logged_values_are_not_written_twice():
+    own = OwnCopies()
+    for v in (1.0, 2.0, 3.0):  # the detector's copies come first, the log later
+        own.on_direct(b(v), int(v))
+    assert own.on_log([b(1.0), b(2.0)]) == []
+    assert own.on_log([b(3.0), b(4.0)]) == []
+    own.on_direct(b(4.0), 4)   # a copy after its log message: matched too
+    assert own.on_log([]) == [] and own.close() == []
+
+
+def test_unmatched_direct_messages_are_foreign_after_two_log_messages():
+    own = OwnCopies()
+    own.on_direct(b(1.0), 1)
+    own.on_direct(b(99.0), 7)  # another publisher's
+    own.on_direct(b(1.0), 8)   # equal to a logged value, but one copy per value is the graph's
+    assert own.on_log([b(1.0)]) == []
+    assert own.on_log([]) == [(b(99.0), 7), (b(1.0), 8)]
+    own.on_direct(b(5.0), 9)
+    assert own.close() == [(b(5.0), 9)]
+
+
+def test_a_logged_value_matches_a_late_copy_only_for_two_log_messages():
+    own = OwnCopies()
+    assert own.on_log([b(2.0)]) == []   # no direct copy (e.g. before the subscription)
+    own.on_log([])
+    own.on_log([])
+    own.on_direct(b(2.0), 3)            # now another publisher's: kept
+    own.on_log([])
+    assert own.on_log([]) == [(b(2.0), 3)]
+
+
+def test_own_copies_match_the_oldest_held_copy_and_keep_arrival_order():
+    own = OwnCopies()
+    for t, v in enumerate((7.0, 1.0, 7.0, 2.0, 7.0)):
+        own.on_direct(b(v), t)
+    own.on_log([])                       # the held ones are now one log message old
+    for t, v in enumerate((7.0, 3.0), start=5):
+        own.on_direct(b(v), t)
+    # 7.0 logged twice: the two oldest copies are the graph's (arrivals 0 and 2), the third
+    # (arrival 4) and the unmatched 1.0, 2.0 are foreign, returned in arrival order
+    assert own.on_log([b(7.0), b(7.0), b(2.0)]) == [(b(1.0), 1), (b(7.0), 4)]
+    assert own.close() == [(b(7.0), 5), (b(3.0), 6)]

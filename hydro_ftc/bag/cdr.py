@@ -443,6 +443,13 @@ def encode_float64(value: float) -> bytes:
     return HEADER_LE + struct.pack('<d', value)
 
 
+def encode_float64_many(values: object) -> List[bytes]:
+    """:func:`encode_float64` of each value (1-D), with one numpy copy instead of a Python float
+    per value (the recorder's ``/hydro/residual`` from the detector status log)."""
+    blob = np.ascontiguousarray(values, dtype='<f8').ravel().tobytes()
+    return [HEADER_LE + blob[i:i + 8] for i in range(0, len(blob), 8)]
+
+
 def encode_string(text: str) -> bytes:
     o = _Out()
     o.string(text)

@@ -41,7 +41,8 @@ rejected input or stray publisher means the run's inputs were contaminated.
 from __future__ import annotations
 
 import math
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
+from collections import Counter, deque
+from typing import Callable, Deque, Dict, List, Optional, Sequence, Tuple
 
 from .engine import InvalidRecord
 
@@ -327,3 +328,59 @@ def traffic_report(plant_summary: Optional[dict],
         parts.append('publishers not of this graph: ' + '; '.join(names))
     return {'contaminated': bool(rejected or strays), 'rejected_inputs': rejected,
             'stray_publishers': strays, 'text': '; '.join(parts)}
+
+
+class OwnCopies:
+    """Which direct messages of a logged topic whose messages carry no run token
+    (``/hydro/residual``, recorded from the detector status log) are the graph's own, already
+    written from the log: a direct message equal (bytes) to a value of the last two log
+    messages not matched yet is one; a direct message still unmatched after two log messages
+    is another publisher's (:meth:`on_log` returns it, to be written). An equal value from
+    another publisher is not told apart: one copy per logged value is taken as the graph's.
+    Every lookup is a dict one (a log message of n values against h held: O(n), not O(n h))."""
+
+    def __init__(self) -> None:
+        self.logged: List[Counter] = [Counter(), Counter()]  # this / the last log message
+        # held direct messages, since / before the last log: bytes -> [(arrival, log time)]
+        self.direct: List[Dict[bytes, Deque[Tuple[int, int]]]] = [{}, {}]
+        self._arrivals = 0
+
+    def on_direct(self, data: bytes, t_ns: int) -> None:
+        """A direct message: consumed by a logged copy, else held."""
+        for logged in self.logged:
+            if logged[data] > 0:
+                logged[data] -= 1
+                return
+        self.direct[0].setdefault(data, deque()).append((self._arrivals, t_ns))
+        self._arrivals += 1
+
+    def on_log(self, payloads: Sequence[bytes]) -> List[Tuple[bytes, int]]:
+        """The values of one log message; returns the held messages now known to be foreign
+        (in arrival order)."""
+        new: Counter = Counter()
+        older, newer = self.direct[1], self.direct[0]
+        for data in payloads:
+            for held in (older, newer):
+                copies = held.get(data)
+                if copies:
+                    copies.popleft()
+                    if not copies:
+                        del held[data]
+                    break
+            else:
+                new[data] += 1
+        foreign = _in_arrival_order(older)
+        self.direct = [{}, newer]
+        self.logged = [new, self.logged[0]]
+        return foreign
+
+    def close(self) -> List[Tuple[bytes, int]]:
+        """Every held message (the log has ended): foreign, in arrival order."""
+        out = _in_arrival_order(self.direct[1]) + _in_arrival_order(self.direct[0])
+        self.direct = [{}, {}]
+        return out
+
+
+def _in_arrival_order(held: Dict[bytes, Deque[Tuple[int, int]]]) -> List[Tuple[bytes, int]]:
+    return [(data, t) for _, data, t in sorted((n, data, t) for data, copies in held.items()
+                                                for n, t in copies)]

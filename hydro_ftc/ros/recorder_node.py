@@ -19,7 +19,7 @@ own 1-row messages, and ``/hydro/residual`` (a ``std_msgs/Float64`` per sample) 
 Float64 of the ``residual`` column of the detector status log, dated its t_k: the recorder
 then gets no message per sample. Other publishers on a logged topic are recorded from the
 topic itself: their messages of another run token, and on ``/hydro/residual`` (no token) the
-messages that are not the detector's copies (:class:`OwnCopies`).
+messages that are not the detector's copies (:class:`hydro_ftc.core.traffic.OwnCopies`).
 
 Timestamps. ``log_time`` is the receive time on the node's clock: ROS time, i.e. the simulated
 ``/clock`` time when ``use_sim_time`` is true (then a bag of a simulated run is in simulated
@@ -77,10 +77,7 @@ import os
 import struct
 import sys
 import time
-from collections import Counter
 from typing import Any, Callable
-
-import numpy as np
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 SetParametersResult)
@@ -98,10 +95,11 @@ from hydro_ftc.ros import qos as graph_qos
 from hydro_ftc.ros.diagnostics import Status, Updater
 from std_msgs.msg import Float64, Float64MultiArray
 
-from hydro_ftc.bag.cdr import FLOAT64_MULTI_ARRAY, HEADER_LE, RawCodec, \
-    decode_float64_multi_array, parse_layout
+from hydro_ftc.bag.cdr import (FLOAT64, FLOAT64_MULTI_ARRAY, RawCodec,
+                               decode_float64_multi_array, encode_float64_many, parse_layout)
 from hydro_ftc.core.topics import (DETECTOR_STATUS_RECORD, LOG_TOPIC_OF, LOG_TOPICS, RECORDS,
                                    RESIDUAL, RUN_ID_TOPIC_PREFIX, RecordType)
+from hydro_ftc.core.traffic import OwnCopies
 
 NODE_NAME = 'recorder'
 DEFAULT_COMPRESSION = 'zstd'
@@ -118,60 +116,10 @@ SWITCH_INTERVAL_S = 0.001
 
 
 CLOCK_TOPIC = '/clock'
-FLOAT64 = 'std_msgs/msg/Float64'
 RESIDUAL_LOG = LOG_TOPIC_OF[DETECTOR_STATUS_RECORD.topic]
 """The log whose rows carry r (46): ``/hydro/residual`` is written from its ``residual``
 column (:meth:`RecorderNode._subscribe_log`)."""
 _RESIDUAL_COLUMN = DETECTOR_STATUS_RECORD.index('residual')
-
-
-def float64_messages(values: np.ndarray) -> list[bytes]:
-    """The ``std_msgs/Float64`` CDR bytes of each value (``cdr.encode_float64`` of each)."""
-    blob = np.ascontiguousarray(values, dtype='<f8').tobytes()
-    return [HEADER_LE + blob[i:i + 8] for i in range(0, len(blob), 8)]
-
-
-class OwnCopies:
-    """Which direct messages of a logged topic whose messages carry no run token
-    (``/hydro/residual``) are the graph's own, written from the log already: a direct message
-    equal (bytes) to a value of the last two log messages not matched yet is one; a direct
-    message still unmatched after two log messages is another publisher's (:meth:`on_log`
-    returns it, to be written). An equal value from another publisher is not told apart: one
-    copy per logged value is taken as the graph's."""
-
-    def __init__(self) -> None:
-        self.logged: list[Counter] = [Counter(), Counter()]  # this / the last log message
-        self.direct: list[list] = [[], []]  # (bytes, log time): since / before the last log
-
-    def on_direct(self, data: bytes, t_ns: int) -> None:
-        """A direct message: consumed by a logged copy, else held."""
-        for logged in self.logged:
-            if logged[data] > 0:
-                logged[data] -= 1
-                return
-        self.direct[0].append((data, t_ns))
-
-    def on_log(self, payloads: list[bytes]) -> list[tuple[bytes, int]]:
-        """The values of one log message; returns the held messages now known to be foreign."""
-        new: Counter = Counter()
-        for data in payloads:
-            for held in (self.direct[1], self.direct[0]):
-                i = next((j for j, (d, _) in enumerate(held) if d == data), None)
-                if i is not None:
-                    del held[i]
-                    break
-            else:
-                new[data] += 1
-        foreign = self.direct[1]
-        self.direct = [[], self.direct[0]]
-        self.logged = [new, self.logged[0]]
-        return foreign
-
-    def close(self) -> list[tuple[bytes, int]]:
-        """Every held message (the log has ended): foreign, in arrival order."""
-        out = self.direct[1] + self.direct[0]
-        self.direct = [[], []]
-        return out
 _CLOCK_CDR = struct.Struct('<iI')
 
 
@@ -586,7 +534,7 @@ class RecorderNode(Node):
             try:
                 write_many(topic, codec.encode_rows(rows), times)
                 if residual and self._residual_log:
-                    payloads = float64_messages(rows[:, _RESIDUAL_COLUMN])
+                    payloads = encode_float64_many(rows[:, _RESIDUAL_COLUMN])
                     write_many(RESIDUAL, payloads, times)
                     if self._residual_own is not None:
                         self._write_foreign(self._residual_own.on_log(payloads))
