@@ -317,3 +317,43 @@ def test_write_many_and_gather_refuse_misuse(tmp_path):
             bag.write_many('/hydro/state', [b'a', b'b'], [1])
         with pytest.raises(KeyError):
             bag.write_many('/nope', [b'a'], [1])
+
+
+@pytest.mark.parametrize('compression', ['none', 'zstd'])
+def test_write_many_writes_the_file_of_one_write_each_byte_for_byte(tmp_path, compression):
+    """write_many's messages go into the open chunk as one block of records
+    (writer._MessageBlocks): the .mcap file is byte for byte the one of a write() per message -
+    records, chunk boundaries, message indexes, statistics, summary - with several topics
+    interleaved, blocks that cross a chunk boundary, an empty block, and payloads of other
+    sizes; the mcap library's reader and rosbags read it."""
+    rows = [serialize_message(state_msg(k)) for k in range(900)]
+    flags = [serialize_message(Bool(data=k % 3 == 0)) for k in range(90)]
+    times = [T0_NS + k * 1_000_000 for k in range(900)]
+
+    def bag(path, many):
+        with BagWriter(path, chunk_size=4096, compression=compression) as bag:
+            bag.add_topic('/hydro/state', 'std_msgs/msg/Float64MultiArray')
+            bag.add_topic('/hydro/fault_flag', 'std_msgs/msg/Bool', [FLAG_QOS])
+            for b in range(0, 900, 30):
+                block = rows[b:b + 30], times[b:b + 30]
+                flag = flags[b // 30 * 3:b // 30 * 3 + 3], times[b:b + 3]
+                if many:
+                    bag.write_many('/hydro/state', *block)
+                    bag.write_many('/hydro/fault_flag', *flag)
+                    bag.write_many('/hydro/state', [], [])
+                else:
+                    for d, t in zip(*block):
+                        bag.write('/hydro/state', d, t)
+                    for d, t in zip(*flag):
+                        bag.write('/hydro/fault_flag', d, t)
+        return bag.chunks_flushed  # (closed)
+    chunks = [bag(tmp_path / name / 'bag', name == 'many') for name in ('one', 'many')]
+    one, many = ((tmp_path / name / 'bag' / 'bag_0.mcap').read_bytes() for name in ('one', 'many'))
+    assert chunks[0] == chunks[1] > 10
+    assert many == one
+    with open(tmp_path / 'many' / 'bag' / 'bag_0.mcap', 'rb') as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary.statistics.message_count == 990
+    assert summary.statistics.chunk_count == len(summary.chunk_indexes) == chunks[1] + 1
+    assert {t: len(m) for t, m in rosbags_messages(tmp_path / 'many' / 'bag')[0].items()} == {
+        '/hydro/state': 900, '/hydro/fault_flag': 90}

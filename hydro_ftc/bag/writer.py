@@ -17,7 +17,10 @@ most a few ms while a chunk is built (measured: benchmarks/bench_recorder.py). E
 the thread is a GIL hand-over from the caller's thread; with ``gather_s`` > 0 the thread, after
 writing, sleeps that long before it waits again, so that a stream of messages wakes it once per
 ``gather_s`` instead of once per message (the recorder: ``writer_gather_s``), and
-:meth:`BagWriter.write_many` queues a batch of messages as one item.
+:meth:`BagWriter.write_many` queues a batch of messages as one item, which the thread appends
+to the open chunk as one block of Message records (:class:`_MessageBlocks`: the bytes, message
+index, chunk boundaries and statistics of one ``add_message`` each, ~1 us per message instead
+of ~6).
 
 Crash safety. Chunk records are written to the file with one unbuffered ``os.write`` each, and
 the thread closes the current chunk at least every ``flush_interval_s`` (default 1 s) even if it
@@ -46,10 +49,14 @@ independent reader, which is only meaningful if it did not also write the bag.
 import errno
 import os
 import queue
+import struct
 import threading
 import time
-from typing import Any, Callable, Sequence, cast
+from itertools import chain
+from typing import Any, Callable, Optional, Sequence, cast
 
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from . import schema as _schema
@@ -140,6 +147,92 @@ class _Topic:
         self.sequence = 0
 
 
+_MESSAGE_HEAD = struct.Struct('<BQHIQQ')  # opcode, record length, channel, sequence, 2 times
+_MESSAGE_FIXED = _MESSAGE_HEAD.size - 9    # record length without the data
+
+
+class _MessageIndex(MessageIndex):
+    """``mcap.records.MessageIndex`` written with one ``struct.pack`` (the same bytes)."""
+
+    def write(self, stream: Any) -> None:
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(len(self.records) * 16)
+        stream.write(struct.pack(f'<{2 * len(self.records)}Q', *chain.from_iterable(self.records)))
+        stream.finish_record()
+
+
+class _MessageBlocks:
+    """Append many messages of one channel to an ``mcap.writer.Writer``'s open chunk at once:
+    the Message records packed in one ``bytes.join``, the chunk's message index, time range
+    and count and the writer's statistics updated once per block, the chunk finished after
+    the message that takes it past the chunk size - byte for byte what one ``add_message``
+    per message writes (test_bag_writer.py). It uses the writer's private chunk builder
+    (mcap 1.6, pinned in requirements.txt); :meth:`of` gives None for a writer without one,
+    and the caller then calls ``add_message``."""
+
+    def __init__(self, mcap: Writer) -> None:
+        self._mcap = mcap
+        self._chunks = mcap._Writer__chunk_builder  # type: ignore[attr-defined]
+        self._stats = mcap._Writer__statistics  # type: ignore[attr-defined]
+        self._chunk_size = mcap._Writer__chunk_size  # type: ignore[attr-defined]
+        self._finish_chunk = mcap._Writer__finalize_chunk  # type: ignore[attr-defined]
+
+    @classmethod
+    def of(cls, mcap: Writer) -> Optional['_MessageBlocks']:
+        try:
+            blocks = cls(mcap)
+        except AttributeError:
+            return None
+        return blocks if blocks._chunks is not None else None
+
+    def chunks(self) -> int:
+        """Chunks the writer has finished so far."""
+        return int(self._stats.chunk_count)
+
+    def open_messages(self) -> int:
+        """Messages in the open chunk."""
+        return int(self._chunks.num_messages)
+
+    def add(self, channel_id: int, datas: Sequence[bytes], times: Sequence[int],
+            first_sequence: int) -> None:
+        """Messages ``datas`` logged (and published) at ``times``, sequence numbers from
+        ``first_sequence``."""
+        pack, fixed, limit = _MESSAGE_HEAD.pack, _MESSAGE_FIXED, self._chunk_size
+        stats, n, i = self._stats, len(datas), 0
+        while i < n:
+            chunk = self._chunks
+            index = chunk.message_indices.get(channel_id)
+            if not index:
+                index = chunk.message_indices[channel_id] = _MessageIndex(channel_id, [])
+            entries, parts = index.records, []
+            offset, start = chunk.record_writer.count, i
+            while i < n:
+                data, t = datas[i], times[i]
+                entries.append((t, offset))
+                parts.append(pack(Opcode.MESSAGE, fixed + len(data), channel_id,
+                                  first_sequence + i, t, t))
+                parts.append(data)
+                offset += fixed + 9 + len(data)
+                i += 1
+                if offset > limit:
+                    break
+            chunk.record_writer.write(b''.join(parts))
+            block = times[start:i]
+            lo, hi = min(block), max(block)
+            chunk.message_start_time = lo if chunk.num_messages == 0 else min(
+                chunk.message_start_time, lo)
+            chunk.message_end_time = max(chunk.message_end_time, hi)
+            chunk.num_messages += i - start
+            stats.message_start_time = lo if stats.message_count == 0 else min(
+                stats.message_start_time, lo)
+            stats.message_end_time = max(stats.message_end_time, hi)
+            stats.channel_message_counts[channel_id] += i - start
+            stats.message_count += i - start
+            if offset > limit:
+                self._finish_chunk()
+
+
 def _normal_scheduling() -> None:
     """Put the calling thread (the disk writer) under SCHED_OTHER if it inherited a real-time
     policy: in a SCHED_FIFO recorder, compression and disk writes must never compete with the
@@ -207,10 +300,11 @@ class BagWriter:
         self._on_error = on_error
         self._info: dict | None = None
         self.message_count = 0
-        self.start_ns = None
-        self.end_ns = None
+        self.start_ns: int | None = None
+        self.end_ns: int | None = None
         self.chunks_flushed = 0
         self.max_chunk_write_s = 0.0
+        self._blocks = _MessageBlocks.of(self._mcap)
         self._thread = threading.Thread(target=self._run, name='bag-writer', daemon=True)
         self._thread.start()
 
@@ -344,6 +438,15 @@ class BagWriter:
                               self.start_ns or 0, self.end_ns or 0, self.custom_data)
 
     # -- writer thread -----------------------------------------------------------------
+    def _count(self, entry: _Topic, n: int, lo_ns: int, hi_ns: int) -> None:
+        """``n`` messages of ``entry`` logged in [lo_ns, hi_ns] reached the MCAP writer."""
+        entry.stats.message_count += n
+        self.message_count += n
+        if self.start_ns is None or lo_ns < self.start_ns:
+            self.start_ns = lo_ns
+        if self.end_ns is None or hi_ns > self.end_ns:
+            self.end_ns = hi_ns
+
     def _run(self) -> None:
         _normal_scheduling()
         mcap = self._mcap
@@ -366,7 +469,23 @@ class BagWriter:
             kind = item[0]
             t0 = time.monotonic()
             try:
-                if kind == _MESSAGE or kind == _MESSAGES:
+                if kind == _MESSAGES and self._blocks is not None:
+                    entry, datas, times = item[1], item[2], item[3]
+                    if datas:
+                        was_open, chunks = open_messages, self._blocks.chunks()
+                        self._blocks.add(entry.channel_id, datas, times, entry.sequence + 1)
+                        entry.sequence += len(datas)
+                        self._count(entry, len(datas), min(times), max(times))
+                        done = self._blocks.chunks() - chunks
+                        if done:  # chunks went to disk
+                            self.chunks_flushed += done
+                            self.max_chunk_write_s = max(self.max_chunk_write_s,
+                                                         time.monotonic() - t0)
+                            last_offset = self._file.tell()
+                        open_messages = self._blocks.open_messages()
+                        if open_messages and (done or not was_open):
+                            chunk_opened = t0
+                elif kind == _MESSAGE or kind == _MESSAGES:
                     entry = item[1]
                     if kind == _MESSAGE:
                         _, _, data, log_ns, pub_ns, seq = item
@@ -381,12 +500,7 @@ class BagWriter:
                         if not open_messages:
                             chunk_opened = t0
                         open_messages += 1
-                        entry.stats.message_count += 1
-                        self.message_count += 1
-                        if self.start_ns is None or log_ns < self.start_ns:
-                            self.start_ns = log_ns
-                        if self.end_ns is None or log_ns > self.end_ns:
-                            self.end_ns = log_ns
+                        self._count(entry, 1, log_ns, log_ns)
                         offset = self._file.tell()
                         if offset != last_offset:  # a chunk went to disk
                             self.chunks_flushed += 1
