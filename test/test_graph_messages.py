@@ -150,3 +150,36 @@ def test_recorder_dates_log_rows_by_their_own_time_or_the_latest():
     assert latest == [7_100_000]
     assert log_times_ns([0.001], latest) == [1_000_000] and latest == [7_100_000]
     assert log_times_ns([], latest) == [] and latest == [7_100_000]
+
+
+def test_record_log_publishes_log_rows_per_message_and_the_rest_on_flush():
+    """A lockstep log message holds record_log.LOG_MIN_ROWS rows (100; ``batch`` if larger), not
+    ``batch`` (10): three cross-process deliveries to the recorder per 100 samples instead of
+    per 10; flush_batches (end of run, a stop by a signal) publishes the rest."""
+    from hydro_ftc.ros.record_log import LOG_MIN_ROWS, RecordLog, flush_batches, log_rows
+
+    class Publisher:
+        def __init__(self):
+            self.sent = []
+
+        def publish(self, msg):
+            self.sent.append(deserialize_message(serialize_message(msg), Float64MultiArray))
+
+    class Node:
+        def create_publisher(self, msg_type, topic, profile):
+            self.topic, self.publisher = topic, Publisher()
+            return self.publisher
+
+    node = Node()
+    log = RecordLog(node, topics.STATE_RECORD, batch=10, token=7)
+    fields = topics.STATE_RECORD.fields
+    for k in range(2 * LOG_MIN_ROWS + 5):
+        log.add([float(k)] + [0.0] * (len(fields) - 1))
+    assert node.topic == topics.LOG_TOPIC_OF[topics.STATE]
+    assert [parse_layout(m)[1] for m in node.publisher.sent] == [LOG_MIN_ROWS, LOG_MIN_ROWS]
+    assert flush_batches([], log) == [node.publisher]
+    sent = node.publisher.sent
+    assert [parse_layout(m)[1] for m in sent] == [LOG_MIN_ROWS, LOG_MIN_ROWS, 5]
+    assert [r[0] for m in sent for r in rows(m, fields)[1]] == list(range(2 * LOG_MIN_ROWS + 5))
+    assert {m.layout.data_offset for m in sent} == {7}
+    assert LOG_MIN_ROWS == 100 and log_rows(10) == 100 and log_rows(500) == 500

@@ -4,8 +4,10 @@ In lockstep a node publishes each 1-row record (state, command, detector status)
 sample on the record's topic, for the loop's nodes, and as batched rows on the record's log
 topic, for the recorder. Every (message, reader) pair costs a DDS delivery - on the 2-vCPU
 machine a wake-up of the reader and most of a publish - so the recorder costs the loop one
-delivery per ``batch`` samples per record instead of one per sample (issue 15). The recorder
-writes the rows back into the bag as the record's own 1-row messages
+delivery per :func:`log_rows` samples per record instead of one per sample (issue 15); a log
+message holds :data:`LOG_MIN_ROWS` rows (or ``batch``, if larger): each cross-process publish
+to the recorder cost the loop ~5 times an in-process per-sample one (docs/notes.md §4). The
+recorder writes the rows back into the bag as the record's own 1-row messages
 (:mod:`hydro_ftc.ros.recorder_node`); realtime keeps the per-sample topics only (there the
 receive time of each sample is the timing record). The batches carry the run token of the
 per-sample messages (``data_offset``), and the recorder writes each row with it.
@@ -22,15 +24,25 @@ from ..core import topics
 from . import qos
 from .messages import BatchPacker
 
+LOG_MIN_ROWS = 100
+"""Rows of a log message (at least; ``batch`` if larger): 100 rows of the largest record are
+~7 KB, a tenth of :data:`hydro_ftc.core.traffic.MAX_MESSAGE_BYTES`."""
+
+
+def log_rows(batch: int) -> int:
+    """Rows per log message for the graph parameter ``batch``."""
+    return max(int(batch), LOG_MIN_ROWS)
+
 
 class RecordLog:
-    """Rows of ``record`` collected into batched messages on its log topic."""
+    """Rows of ``record`` collected into batched messages of :func:`log_rows` rows on its log
+    topic."""
 
     def __init__(self, node: Node, record: topics.RecordType, batch: int, token: int = 0
                  ) -> None:
         self.topic = topics.LOG_TOPIC_OF[record.topic]
         self.publisher = node.create_publisher(Float64MultiArray, self.topic, qos.SAMPLE_PUB)
-        self.packer = BatchPacker(record.fields, batch, token)
+        self.packer = BatchPacker(record.fields, log_rows(batch), token)
 
     def set_token(self, token: int) -> None:
         """The run token (``data_offset``) of the batches from now on, as on the record's own
