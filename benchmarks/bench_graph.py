@@ -2,12 +2,12 @@
 
     .venv/bin/python benchmarks/bench_graph.py [--lockstep-duration 10] [--lockstep-runs 3]
                                                [--placements 'auto;off'] [--floor-round-trips 10000]
-                                               [--layouts 'separate;composed']
+                                               [--layouts 'composed-loop;composed;separate']
                                                [--realtime-duration 60]
                                                [--scenario config/scenarios/case1.yaml]
                                                [--cpus auto] [--realtime-record]
                                                [--topology 'today;logs;norec']
-                                               [--baseline DIR]
+                                               [--baseline DIR [--baseline DIR2]]
                                                [--skip-lockstep] [--skip-realtime]
 
 floor: the 2-process rclpy ping-pong (benchmarks/rclpy_pingpong.py: EventsExecutor, reliable,
@@ -188,16 +188,17 @@ def main(argv=None):
     ap.add_argument('--placements', default='auto;off',
                     help='--cpus values of the lockstep runs, separated by ";" (e.g. '
                          '"auto;off;plant=0,controller=1,detector=0,recorder=1")')
-    ap.add_argument('--layouts', default='separate;composed',
+    ap.add_argument('--layouts', default='composed-loop',
                     help='process layouts of the lockstep runs, separated by ";" (separate, '
-                         'composed, composed-loop)')
+                         'composed, composed-loop; default composed-loop, lockstep\'s default)')
     ap.add_argument('--realtime-layouts', default='separate',
                     help='process layouts of the realtime run, separated by ";" (e.g. '
                          '"separate;composed")')
-    ap.add_argument('--baseline', default=None, metavar='DIR',
-                    help='also run the lockstep runs (first placement) with the code of '
-                         'another checkout DIR (e.g. `git worktree add DIR main`), interleaved '
-                         'with this one: a before/after ratio measured in the same window')
+    ap.add_argument('--baseline', action='append', default=[], metavar='DIR',
+                    help='also run the lockstep runs (first placement, the checkout\'s default '
+                         'layout) with the code of another checkout DIR (e.g. `git archive` of '
+                         'main unpacked there), interleaved with this one: a before/after ratio '
+                         'measured in the same window; repeatable')
     ap.add_argument('--floor-round-trips', type=int, default=10000,
                     help='round trips of each rclpy ping-pong floor measurement')
     ap.add_argument('--realtime-record', action='store_true',
@@ -239,13 +240,13 @@ def main(argv=None):
                                 record=record, cpus=cpus, layout=layout)
                         if r.get('plant_summary'):
                             results.setdefault((record, cpus, layout), []).append(r)
-                if args.baseline:
-                    r = run(scen_file, tmp / f'lockstep_baseline_{record}_{i}', 'lockstep', None,
-                            record=record, cpus=placements[0],
-                            tree=Path(args.baseline).resolve())
+                for j, baseline in enumerate(args.baseline):
+                    r = run(scen_file, tmp / f'lockstep_baseline{j}_{record}_{i}', 'lockstep',
+                            None, record=record, cpus=placements[0],
+                            tree=Path(baseline).resolve())
                     if r.get('plant_summary'):
                         results.setdefault((record, placements[0],
-                                            f'baseline {args.baseline}'), []).append(r)
+                                            f'baseline {baseline}'), []).append(r)
             for pattern in patterns:
                 skeleton.setdefault(pattern, []).append(
                     topology_floor.measure_retry(pattern, samples))
