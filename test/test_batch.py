@@ -289,3 +289,15 @@ def test_one_switch_chooses_the_steps(monkeypatch):
     monkeypatch.setenv(engine.COMPILED_ENV, 'yes')
     with pytest.raises(ValueError, match='HYDRO_FTC_COMPILED=.yes.: allowed 0 .* 1 .* unset'):
         engine.compiled_by_default()
+
+
+def test_one_conversion_of_the_config_for_the_compiled_core(scenarios_dir):
+    """The review finding of issue 32: the compiled stage steps of the nodes
+    (engine.step_functions) convert a LoopConfig and a fault with the campaign path's own
+    functions (batch.compiled_config, batch.compiled_fault), not with a copy of them."""
+    from hydro_ftc.core import batch
+    steps = engine.step_functions(True)
+    assert steps.config is batch.compiled_config
+    assert steps.fault is batch.compiled_fault
+    s = scenario(scenarios_dir, 'case1_noisy_estimated')
+    assert batch.compiled_arguments(s)[0] == batch.compiled_config(engine.loop_config(s))

@@ -227,10 +227,24 @@ def compiled_arguments(scenario: Scenario) -> Tuple[engine.LoopConfig, np.ndarra
         noise = rng.standard_normal((n, NOISE_CHANNELS))
     else:
         noise = np.zeros((1, NOISE_CHANNELS))
-    return (cfg._replace(plant=_record(cfg.plant, PlantRec), fault=_record(cfg.fault, FaultRec),
-                         design=_record(cfg.design, DesignRec),
-                         trajectory=_record(cfg.trajectory, TrajRec),
-                         sensors=_record(cfg.sensors, SensorRec)), noise)
+    return compiled_config(cfg), noise
+
+
+def compiled_config(cfg: engine.LoopConfig) -> engine.LoopConfig:
+    """``cfg`` as the compiled core takes it: each parameter record as its NamedTuple
+    (:func:`_record`, choices as indices). The one conversion: :func:`compiled_arguments`
+    (campaigns) and the compiled stage steps of the nodes
+    (:func:`hydro_ftc.core.engine.step_functions`) both call it."""
+    return cfg._replace(plant=_record(cfg.plant, PlantRec), fault=compiled_fault(cfg.fault),
+                        design=_record(cfg.design, DesignRec),
+                        trajectory=_record(cfg.trajectory, TrajRec),
+                        sensors=_record(cfg.sensors, SensorRec))
+
+
+def compiled_fault(fault: FaultParams) -> Any:
+    """A fault as the compiled core takes it (:func:`compiled_config`'s, and a live fault change
+    of the plant stage's)."""
+    return _record(fault, FaultRec)
 
 
 def simulate_compiled(scenario: Scenario) -> Tuple[Dict[str, np.ndarray], Dict[str, Any]]:

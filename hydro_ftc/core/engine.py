@@ -534,22 +534,12 @@ def step_functions(compiled: bool) -> StepFunctions:
     from . import batch
     core = batch.compiled_core()
 
-    def config(cfg: LoopConfig) -> LoopConfig:
-        return cfg._replace(plant=batch._record(cfg.plant, batch.PlantRec),
-                            fault=batch._record(cfg.fault, batch.FaultRec),
-                            design=batch._record(cfg.design, batch.DesignRec),
-                            trajectory=batch._record(cfg.trajectory, batch.TrajRec),
-                            sensors=batch._record(cfg.sensors, batch.SensorRec))
-
-    def fault(f: FaultParams) -> Any:
-        return batch._record(f, batch.FaultRec)
-
     def entry(name: str) -> _EntryPoint:
         return _EntryPoint(core[name])
 
     return StepFunctions(True, entry('plant_sample'), entry('rk4_step'), entry('reference'),
                          entry('controller_step'), entry('detector_step'), entry('loop_step'),
-                         config, fault)
+                         batch.compiled_config, batch.compiled_fault)
 
 
 def _compiled(compiled: Optional[bool]) -> bool:
