@@ -129,8 +129,13 @@ class _MaxAbs:
 def _ffill(values: np.ndarray, known: np.ndarray,
            carry: float) -> Tuple[np.ndarray, float]:
     """``values`` with the non-``known`` entries replaced by the last known one before them
-    (``carry`` before the first); returns (filled, carry after)."""
+    (``carry`` before the first); returns (filled, carry after). Every entry known (a
+    compiled or simulated trace: the truth and the decision recorded at every sample): a copy
+    of ``values``, the same numbers without the index arithmetic."""
     n = len(values)
+    if n and values.dtype == np.float64 and known.all():
+        out = values.copy()
+        return out, out[-1]
     idx = np.where(known, np.arange(n), -1)
     np.maximum.accumulate(idx, out=idx)
     out = np.where(idx >= 0, values[np.maximum(idx, 0)], carry)
