@@ -301,3 +301,31 @@ def test_one_conversion_of_the_config_for_the_compiled_core(scenarios_dir):
     assert steps.fault is batch.compiled_fault
     s = scenario(scenarios_dir, 'case1_noisy_estimated')
     assert batch.compiled_arguments(s)[0] == batch.compiled_config(engine.loop_config(s))
+
+
+def test_borrowed_array_has_no_reference_count_and_shares_the_data():
+    """run_compiled carries the isolation state borrowed (batch.loop_intrinsics): numba's
+    meminfo pointer NULL (its reference counts do nothing), the same data as the owner."""
+    import numba
+    from numba import types
+    from numba.extending import intrinsic
+
+    from hydro_ftc.core import batch
+    parts = batch.loop_intrinsics()
+    borrowed, held = parts['borrowed'], parts['held']
+
+    @intrinsic
+    def meminfo_of(typingctx, a):
+        def codegen(context, builder, sig, args):
+            return builder.ptrtoint(builder.extract_value(args[0], 0),
+                                    context.get_value_type(types.intp))
+        return types.intp(a), codegen
+
+    @numba.njit
+    def probe(n):
+        a = np.zeros(n)
+        b = borrowed(a)
+        b[1] = 7.0
+        return meminfo_of(a) != 0, meminfo_of(b), a[1], b.shape[0], held(a)
+
+    assert probe(5) == (True, 0, 7.0, 5, 0)

@@ -118,6 +118,7 @@ def compiled_core() -> Dict[str, object]:
                                 **choice_codes()}
     for cls in RECORD_CLASSES:
         table[cls.__name__] = cls
+    table.update(loop_intrinsics())
     for f in SOURCE_FUNCTIONS + (run_compiled,):
         clone = types.FunctionType(f.__code__, table, f.__name__, f.__defaults__)
         if takes_array(f):
@@ -142,6 +143,42 @@ def takes_array(f: Any) -> bool:
                for name, a in f.__annotations__.items() if name != 'return')
 
 
+def loop_intrinsics() -> Dict[str, object]:
+    """``borrowed`` and ``held``, the two numba intrinsics of :func:`run_compiled` (numba is
+    imported here, not with this module: the scalar core runs without it).
+
+    ``borrowed(a)`` is the array ``a`` (the same data, shape and strides) without its reference
+    count: numba's meminfo pointer NULL, so that the reference counts numba keeps for it (an
+    atomic increment or decrement in its runtime: the loop state rebuilt every sample carries
+    the isolation state, and the isolation stage's inlined calls pass it on; 7.3 % of the
+    loop's samples, docs/campaigns.md) do nothing. The owner ``a`` must outlive every use of
+    the borrowed array: ``held(a)`` (0) after the last one is a use of ``a`` that keeps numba
+    from releasing it before."""
+    from numba import types
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def borrowed(typingctx: Any, a: Any) -> Any:
+        if not isinstance(a, types.Array):
+            return None
+
+        def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+            # field 0 of numba's array struct is the meminfo pointer: a null constant of its type
+            return builder.insert_value(args[0], args[0].type.elements[0](None), 0)
+        return a(a), codegen
+
+    @intrinsic
+    def held(typingctx: Any, a: Any) -> Any:
+        if not isinstance(a, types.Array):
+            return None
+
+        def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+            return context.get_constant(types.intp, 0)
+        return types.intp(a), codegen
+
+    return {'borrowed': borrowed, 'held': held}
+
+
 def cache_dir() -> Path:
     """numba's on-disk cache for this exact source: a directory named by a hash of every
     compiled function's source and the numba version (numba keys its cache on each function's
@@ -150,7 +187,7 @@ def cache_dir() -> Path:
     import numba
 
     h = hashlib.sha256(numba.__version__.encode())
-    for f in SOURCE_FUNCTIONS + (run_compiled,):
+    for f in SOURCE_FUNCTIONS + (run_compiled, loop_intrinsics):
         h.update(inspect.getsource(f).encode())
     h.update(repr((plant.M3PS_TO_LPM, engine.COMMAND_AGE_LIMIT_SAMPLES,
                    plant.EXP_ZERO_BELOW)).encode())
@@ -204,7 +241,16 @@ def run_compiled(cfg: engine.LoopConfig, noise: np.ndarray, out: np.ndarray) -> 
     """
     n = out.shape[0]
     # the stage functions are names of the compiled table (compiled_core), not of this module
-    st = initial_loop_state(cfg.plant)  # type: ignore[name-defined]  # noqa: F821
+    st0 = initial_loop_state(cfg.plant)  # type: ignore[name-defined]  # noqa: F821
+    # the loop carries the isolation state borrowed (no reference count, loop_intrinsics);
+    # its owner is held to the end
+    owner = st0.detector.isolation
+    d = st0.detector
+    st = LoopState(st0.x, st0.u_applied_v, st0.held_command_sample,  # type: ignore[name-defined]  # noqa: F821,E501
+                   st0.estimator, st0.controller,
+                   DetectorStageMemory(d.detector, d.last_k, d.missing,  # type: ignore[name-defined]  # noqa: F821,E501
+                                       borrowed(owner)),  # type: ignore[name-defined]  # noqa: F821
+                   st0.flag_prev)
     for k in range(n):
         j = k if cfg.sensors_on else 0
         # the 5 normals as a tuple, not a row view: a view is an array (a reference counted at
@@ -214,7 +260,7 @@ def run_compiled(cfg: engine.LoopConfig, noise: np.ndarray, out: np.ndarray) -> 
         row = trace_row(records)  # type: ignore[name-defined]  # noqa: F821
         for i in range(len(row)):
             out[k, i] = row[i]
-    return n
+    return n + held(owner)  # type: ignore[name-defined]  # noqa: F821
 
 
 def compiled_arguments(scenario: Scenario) -> Tuple[engine.LoopConfig, np.ndarray]:
