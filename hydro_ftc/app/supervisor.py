@@ -16,7 +16,6 @@
   (``hydro_ftc.ros.host``); it stands under each hosted node's name in ``children``. It exits
   0 only once its loop nodes ended their run (or it was stopped), else with the code of the
   node that failed, named by the host's ``HYDRO_FTC_NODE_EXIT`` line (:func:`hosted_exits`).
-* :class:`Interrupts` turns SIGINT/SIGTERM/SIGHUP of the launcher into a flag the loop reads.
 """
 import ctypes
 import os
@@ -26,6 +25,8 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from ..core.params import NODE_DEFAULTS
+from ..core.realtime import try_sched_fifo
 from .cpu_placement import LOOP_NODES
 from .run_record import NODE_SUMMARY_TAG, SUMMARY_TAG, tagged_lines_from_log
 
@@ -50,24 +51,15 @@ except (OSError, AttributeError):  # not Linux
     _PRCTL = None
 
 
-def _recorder_fifo() -> None:
-    """SCHED_FIFO at the nodes' default priority, if permitted (else unchanged)."""
-    from ..ros.params import NODE_DEFAULTS
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(NODE_DEFAULTS['rt_priority']))
-    except (PermissionError, OSError, AttributeError):
-        pass
-
-
 def child_setup(cpus: Sequence[int] | None = None, fifo: bool = False,
                 parent_pid: int | None = None) -> Callable[[], None]:
     """``preexec_fn`` of a child: parent-death signal, CPU affinity (a set), recorder FIFO.
 
     Runs in the forked child before ``exec``. ``PR_SET_PDEATHSIG`` survives the exec of the
     Python interpreter; if the launcher died between fork and prctl the child kills itself.
+    The recorder's FIFO: the nodes' default priority, if permitted (else unchanged).
     """
-    if fifo:
-        from ..ros.params import NODE_DEFAULTS  # noqa: F401 - import before the fork's exec
+    priority = NODE_DEFAULTS['rt_priority']
     parent = os.getpid() if parent_pid is None else parent_pid
 
     def setup() -> None:
@@ -78,7 +70,7 @@ def child_setup(cpus: Sequence[int] | None = None, fifo: bool = False,
         if cpus:
             os.sched_setaffinity(0, cpus)
         if fifo:
-            _recorder_fifo()
+            try_sched_fifo(priority)
     return setup
 
 
@@ -328,7 +320,7 @@ class Supervisor:
         self.affinity = affinity or {}
         self.fifo_recorder = fifo_recorder
         self.children = {}
-        self.failure = None
+        self.failure: Failure | None = None
         self._pid = os.getpid()
 
     def start(self, name: str, cmd: list[str]) -> Child:
@@ -383,6 +375,13 @@ class Supervisor:
             return self.failure
         return None
 
+    def fail(self, name: str, reason: str) -> Failure:
+        """Record that child ``name``, still running, failed for ``reason`` (e.g. a recorder
+        that never joined the graph); :meth:`check` returns it from now on."""
+        if self.failure is None:
+            self.failure = Failure(self.children[name], reason)
+        return self.failure
+
     def stop(self, grace: float = GRACE_S, recorder_grace: float = RECORDER_GRACE_S) -> None:
         """Stop everything still running: loop nodes together, then the recorder (a composed
         process hosting the recorder gets the recorder's grace: it closes the bag last)."""
@@ -412,30 +411,3 @@ class Supervisor:
                 f'are complete; the stack it hung in ends {c.log_path}'
                 for c in self.processes() if c.teardown_hung]
 
-
-class Interrupts:
-    """SIGINT, SIGTERM and SIGHUP of the launcher as a list of signal numbers (a context).
-
-    The handler only records the signal, so a second Ctrl-C during the stop cannot cut the
-    stop (or the writing of run.json) short.
-    """
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-    def __init__(self) -> None:
-        self.received = []
-        self._old = {}
-
-    def __bool__(self) -> bool:
-        return bool(self.received)
-
-    def _on_signal(self, signum: int, frame: Any) -> None:
-        self.received.append(signum)
-
-    def __enter__(self) -> 'Interrupts':
-        self._old = {s: signal.signal(s, self._on_signal) for s in self.SIGNALS}
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        for s, h in self._old.items():
-            signal.signal(s, h)
