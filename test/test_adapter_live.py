@@ -13,6 +13,7 @@ The loop processes run under SCHED_FIFO (priority 10, the nodes' default ``rt_pr
 driver through ``chrt``), the probe at 5, as a real-time deployment would: without it the load
 of the other processes on this shared 2-core machine decides how many ticks are skipped (a
 run without it: half of them, and the probe kept 9 % of the statuses)."""
+import gc
 import json
 import os
 import signal
@@ -31,13 +32,14 @@ from test_identify_end_to_end import LEAK_LPM
 
 pytestmark = [pytest.mark.slow, pytest.mark.graph]
 ONSET_S = 30.0
-"""Live fault-free seconds before the leak, as many in the calibration run: 30,000 samples
-through the adapter each, on a machine shared by the whole team (the 10 min fault-free claim
-is the offline one of test_identify_end_to_end.py)."""
+"""Live fault-free seconds of the suite's runs: 30,000 samples through the adapter in the
+calibration run and as many before the leak, on a machine shared by the whole team."""
 LEAK_ONSET_S = float(os.environ.get('HYDRO_FTC_LIVE_FAULT_FREE_S', ONSET_S))
-"""Live fault-free seconds of the leak run (calibrated on ONSET_S): 30 s in the suite;
-``HYDRO_FTC_LIVE_FAULT_FREE_S=600`` repeats the issue's 10 min fault-free claim live
-(docs/identification.md, section 5)."""
+"""Live fault-free seconds of the calibration run and of the leak run before the leak: 30 s in
+the suite; ``HYDRO_FTC_LIVE_FAULT_FREE_S=600`` repeats the issue's 10 min fault-free claim
+live (docs/identification.md, section 5) - on thresholds from a fault-free recording as long
+as the claim: the 30 s one vouches for 30 s (design-threshold: "false alarms <= 398 per hour
+(95 %)"), and 10 min of the live loop went past its peak V3/Vr of 0.46, to 1.05 once."""
 RT = ['-p', 'rt_priority:=10']
 NO_ACCELEROMETER = {'design.acceleration': 'model'}
 """The driver has no accelerometer: the controller's (33) takes the design model's
@@ -49,13 +51,19 @@ FIELDS = topics.DETECTOR_STATUS_FIELDS
 
 @pytest.fixture
 def fifo_probe():
-    """A probe whose threads run at SCHED_FIFO 5 (below the loop's 10), this thread restored."""
+    """A probe whose threads run at SCHED_FIFO 5 (below the loop's 10), this thread restored;
+    the test process's heap frozen (``gc.freeze``) while it records: its full collections -
+    numba, the identification's arrays - took 190-590 ms each in a 3 min run, with the
+    probe's thread at SCHED_FIFO holding a core."""
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(5))
     try:
         p = Probe(sample_topics=[topics.DETECTOR_STATUS], residuals=False)
     finally:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    gc.collect()
+    gc.freeze()
     yield p
+    gc.unfreeze()
     p.close()
 
 
@@ -102,7 +110,7 @@ def live_run(tmp_path, probe, params, duration_s, fault, tag, bag=None):
         det_out, _ = det.communicate(timeout=60)
         ctl.communicate(timeout=60)
         drv.send_signal(signal.SIGINT)  # then it writes its bag
-        drv_out, _ = drv.communicate(timeout=240)
+        drv_out, _ = drv.communicate(timeout=240 + duration_s)  # a long bag takes a while
         assert 'LIVE_DRIVER' in drv_out, drv_out[-3000:]
     stats = json.loads(out.split('HYDRO_FTC_ADAPTER ', 1)[1].splitlines()[0])
     summary = json.loads(det_out.split('HYDRO_FTC_NODE_SUMMARY ', 1)[1].splitlines()[0])
@@ -122,7 +130,7 @@ def test_live_identify_calibrate_then_no_false_alarm_and_the_leak_within_1s(
         identified, tmp_path, fifo_probe):
     ident, ct = identified
     bag = tmp_path / 'live_fault_free'
-    live_run(tmp_path, fifo_probe, ident, ONSET_S, {'fault.ct': 0.0}, 'record', bag)
+    live_run(tmp_path, fifo_probe, ident, LEAK_ONSET_S, {'fault.ct': 0.0}, 'record', bag)
     cal = tmp_path / 'calibrated.yaml'
     res = cli(['design-threshold', '--from-bag', str(bag), '--map', str(EXAMPLE_MAP),
                '--params', str(ident), '--out', str(cal)])
