@@ -23,12 +23,11 @@ def write_driver_bag(path: Path, trace: Mapping[str, np.ndarray], pressure_facto
                      joint: str = 'rod', command_delay_ns: int = 200_000,
                      drop: np.ndarray | None = None, t0_ns: int = 1_700_000_000_000_000_000,
                      pressure_type: str = cdr.FLUID_PRESSURE,
-                     pressure_topics: tuple = (PA, PB), commands_from: int = 0) -> Path:
+                     pressure_topics: tuple = (PA, PB)) -> Path:
     """The bag of ``trace`` (simulated: ``t_s``, ``y_m``, ``v_mps``, ``p1_pa``, ``p2_pa``,
     ``u_v``): per sample a JointState and the two pressures at t_k (pressures divided by
     ``pressure_factor``: 1e5 writes bar), the command at t_k + ``command_delay_ns``;
-    ``drop``: samples whose pressure messages are not written (a late driver); no command
-    before sample ``commands_from`` (a recording started before the run)."""
+    ``drop``: samples whose pressure messages are not written (a late driver)."""
     pa, pb = pressure_topics
     dropped = set(np.flatnonzero(drop).tolist()) if drop is not None else set()
     with BagWriter(path) as w:
@@ -47,6 +46,5 @@ def write_driver_bag(path: Path, trace: Mapping[str, np.ndarray], pressure_facto
             if i not in dropped:
                 w.write(pa, enc_p(ns, p1 / pressure_factor), ns + 1000)
                 w.write(pb, enc_p(ns, p2 / pressure_factor), ns + 2000)
-            if i >= commands_from:
-                w.write(CMD, cdr.encode_float64(u), ns + command_delay_ns)
+            w.write(CMD, cdr.encode_float64(u), ns + command_delay_ns)
     return path

@@ -6,11 +6,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
-from driver_bag import CMD, EXAMPLE_MAP, JOINTS, PA, PB, write_driver_bag
+from driver_bag import CMD, EXAMPLE_MAP, JOINTS, PA, PB
 from hydro_ftc.bag import cdr
 from hydro_ftc.core.adapter import (DriverCheck, LiveMapper, PublisherTrust, command_data,
                                     live_mapping, publishers_trusted)
@@ -318,55 +317,3 @@ def test_the_node_diagnostics_report_the_period_s_ages_not_the_whole_run_s():
         m.ages.add(0.001)
     assert "'max': 1.0" in diagnose()['signal_age_ms']     # this period's only
     assert node.diag_mark == 1010
-
-
-EARLY_S = 2.0
-
-
-def early(trace, seconds=EARLY_S, period_s=1e-3):
-    """``trace`` with ``seconds`` of the driver at rest before it (sample 0's values, v = 0,
-    no command): what a recording started before the run holds."""
-    n = round(seconds / period_s)
-    out = {f: np.concatenate([np.full(n, trace[f][0]), trace[f]])
-           for f in ('y_m', 'p1_pa', 'p2_pa')}
-    out['v_mps'] = np.concatenate([np.zeros(n), trace['v_mps']])
-    out['u_v'] = np.concatenate([np.zeros(n), trace['u_v']])
-    out['t_s'] = np.concatenate([np.arange(n) * period_s, trace['t_s'] + seconds])
-    return out, n
-
-
-def test_a_bag_recorded_before_the_run_starts_at_the_run_s_sample_0(tmp_path):
-    """analysis/mapped_bag.run_start: the position before the first command is sample 0."""
-    from hydro_ftc.analysis.mapped_bag import load_mapped_trace
-    from test_mapping import SIM
-    m = load_mapping(EXAMPLE_MAP)
-    want, _ = load_mapped_trace(write_driver_bag(tmp_path / 'run', SIM), m, 4e-3)
-    sim, n = early(SIM)
-    got, notes = load_mapped_trace(write_driver_bag(tmp_path / 'early', sim, commands_from=n),
-                                   m, 4e-3)
-    assert any(f'{n} position message(s) before the run' in x for x in notes), notes
-    for f, col in want.items():
-        np.testing.assert_allclose(got[f], col, rtol=0, atol=1e-9, err_msg=f)
-
-
-@pytest.mark.slow
-def test_design_threshold_on_a_bag_recorded_2_s_early_gives_the_same_eps3(tmp_path):
-    """The calibration recording need not start at the run's sample 0 (README "Your own
-    actuator"): 2 s of the driver before the run give the same thresholds."""
-    from analysis_helpers import cli
-    from hydro_ftc.core.batch import simulate_compiled
-    from hydro_ftc.core.params import load_scenario
-    from test_identify import EXCITATION, NOISE
-    tr, _ = simulate_compiled(load_scenario(EXCITATION, {**NOISE, 'sim.duration_s': 10.0}))
-    sim, n = early(tr)
-    chosen = []
-    for tag, bag in (('run', write_driver_bag(tmp_path / 'run', tr)),
-                     ('early', write_driver_bag(tmp_path / 'early', sim, commands_from=n))):
-        out = tmp_path / f'{tag}.yaml'
-        res = cli(['design-threshold', '--from-bag', str(bag), '--map', str(EXAMPLE_MAP),
-                   '--params', EXCITATION, '--out', str(out)])
-        assert res.returncode == 0, res.stderr
-        doc = yaml.safe_load(out.read_text())['/**']['ros__parameters']
-        chosen.append((doc['design']['eps3'], doc['design']['delta_q'],
-                       doc['detector']['persistence_s']))
-    assert chosen[0] == chosen[1], chosen

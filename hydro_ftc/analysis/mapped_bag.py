@@ -7,13 +7,9 @@ read_messages`, the decoders of :mod:`hydro_ftc.bag.cdr`) and returns the trace 
 ``a_mps2``, ``p1_pa``, ``p2_pa``, ``xv_a``, ``held_command_sample``, ``u_v``) - of the
 signals the mapping (:mod:`hydro_ftc.core.mapping`) names.
 
-Samples. Every message of the position signal ``y`` from the run's start on is a sample:
-k = round((t - t_0) / T) from its log time (the receive time, T the mapping's ``period_s``).
-t_0 = 0 is the run's sample 0, found in the data (:func:`run_start`): the last position
-message at or before the first command - a recording started before the run (the driver
-publishing, the graph not yet commanding) is cut there, with a note, so that t = 0 is the
-detector's (its reference trajectory runs from the run's start). A second position message in
-the same period is dropped (counted). At each sample every
+Samples. Every message of the position signal ``y`` is a sample: k = round((t - t_0) / T)
+from its log time (the receive time; the first position message is t_0 = 0, T the mapping's
+``period_s``); a second message in the same period is dropped (counted). At each sample every
 other signal takes its nearest value within ``max_age_s`` (either side: a driver publishes
 its topics one after another), except the command: ``u_v`` is the last command logged
 *before* the sample's position message (what the valve held over the period that ended
@@ -125,16 +121,6 @@ def _nearest(t_ns: np.ndarray, st: np.ndarray, sv: np.ndarray, max_age_ns: int
     return sv[j], np.abs(st[j] - t_ns) <= max_age_ns
 
 
-def run_start(ty: np.ndarray, tu: np.ndarray) -> int:
-    """The index of the run's sample 0 among the sorted position log times ``ty``: the last
-    position message logged at or before the first command (``tu``: the command's log times)
-    - the graph commands nothing before its run, and its first command answers sample 0 -;
-    0 without a command, or when the first command comes before every position."""
-    if not len(tu):
-        return 0
-    return max(int(np.searchsorted(ty, int(tu.min()), side='right')) - 1, 0)
-
-
 def load_mapped_trace(bag_dir: str | Path, mapping: SignalMapping, ki_apv: float
                       ) -> Tuple[Dict[str, np.ndarray], List[str]]:
     """The trace of a driver's bag through ``mapping`` (module docstring) and notes."""
@@ -146,12 +132,6 @@ def load_mapped_trace(bag_dir: str | Path, mapping: SignalMapping, ki_apv: float
     ty, yv = sig['y']
     order = np.argsort(ty, kind='stable')
     ty, yv = ty[order], yv[order]
-    start = run_start(ty, sig['u'][0])
-    if start:
-        notes.append(f'y ({mapping.signals["y"].topic}): {start} position message(s) before '
-                     f'the run (before the one the first command answers) left out: t = 0 is '
-                     f'the run\'s sample 0')
-        ty, yv = ty[start:], yv[start:]
     t0 = int(ty[0])
     k = np.round((ty - t0) / (T * 1e9)).astype(np.int64)
     keep = np.concatenate([[True], np.diff(k) > 0])
