@@ -12,12 +12,12 @@ from __future__ import annotations
 import math
 from typing import Optional, Tuple
 
-MEASURED_SCENARIO_S_PER_S = {1: (277.0, 692.0), 2: (301.0, 1588.0)}
+MEASURED_SCENARIO_S_PER_S = {1: (277.0, 1014.0), 2: (301.0, 1930.0)}
 """Scenario-seconds per second by ``--workers`` (1; 2 and more), (slowest, fastest), measured
 on the 2-vCPU development VM (docs/campaigns.md "Speed"): the slowest are of the loaded
 machine before issue 32 (1 worker, batch 16-64: 277; 2 workers: 301, false_alarms.yaml), the
-fastest the headline of its third pass on a quiet machine, isolation on (1 worker 692, 2
-workers 1,588: ``bench_campaign.py``). More workers than the VM's 2 cores gain nothing there."""
+fastest the headline of its fourth pass on a quiet machine, isolation on (1 worker 1,014, 2
+workers 1,930: ``bench_campaign.py``). More workers than the VM's 2 cores gain nothing there."""
 START_S = (1.0, 4.0)
 """Seconds each worker needs to load the compiled core from a warm numba cache (fastest,
 slowest seen)."""
