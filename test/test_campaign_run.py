@@ -101,6 +101,46 @@ def test_process_pool_gives_the_same_table(tmp_path):
     assert _files(tmp_path / 'one') == _files(tmp_path / 'two')
 
 
+@pytest.mark.slow
+def test_pool_prepares_the_parquet_while_it_starts(tmp_path, monkeypatch):
+    # the parent loads what the table's end needs while it would wait for the pool (pyarrow
+    # imports pandas at its first array, ~0.4 s at the end of every campaign otherwise); the
+    # table is that of --workers 1
+    calls = []
+    monkeypatch.setattr(runner._Pool, 'starting', lambda self: True)
+    monkeypatch.setattr(runner, 'prepare_parquet', lambda: calls.append(1))
+    run_campaign(_small_spec(), tmp_path / 'one', progress=None, report=False)
+    assert calls == []
+    run_campaign(_small_spec(), tmp_path / 'two', workers=2, progress=None, report=False)
+    assert calls == [1]
+    assert _files(tmp_path / 'one') == _files(tmp_path / 'two')
+
+
+def test_prepare_parquet_writes_nothing(tmp_path, monkeypatch):
+    from hydro_ftc.campaign import table
+    monkeypatch.chdir(tmp_path)
+    table.prepare_parquet()
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize('n, bs, workers', [(0, 16, 2), (1, 16, 2), (8, 2, 2), (1000, 16, 2),
+                                            (1000, 16, 1), (37, 5, 3), (100, 1, 4),
+                                            (250, 64, 2)])
+def test_task_bounds_cover_the_runs_in_order(n, bs, workers):
+    bounds = runner.task_bounds(n, bs, workers)
+    assert [a for a, _ in bounds] == [0] + [b for _, b in bounds[:-1]] if n else bounds == []
+    assert (bounds[-1][1] if bounds else 0) == n
+    sizes = [b - a for a, b in bounds]
+    assert all(0 < x <= bs for x in sizes)
+    if workers == 1:
+        assert sizes[:-1] == [bs] * (len(sizes) - 1)        # one worker: the spec's batches
+    elif n >= 4 * bs * workers:
+        # the workers finish nearly together: the last tasks are at most a quarter batch
+        assert sizes[0] == bs and sizes[-1] <= max(1, bs // 4)
+        assert max(sizes[-2 * workers:]) <= max(1, bs // 2)
+        assert len(bounds) <= -(-n // bs) + 4 * workers * 2   # a few more tasks, not many
+
+
 def _core_loaded():
     from hydro_ftc.core import batch
     return bool(batch._CORE) and len(batch._CORE['run_compiled'].signatures) > 0

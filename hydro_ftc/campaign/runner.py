@@ -26,7 +26,7 @@ import yaml
 from ..core.loader import load_json
 from ..output import write_text
 from .expand import build_scenarios, expand
-from .table import ResultsTable, columns_for, indices
+from .table import ResultsTable, columns_for, indices, prepare_parquet
 
 if TYPE_CHECKING:
     from ..core.params import Scenario
@@ -198,6 +198,10 @@ class _Pool:
         self._starter = threading.Thread(target=run, name='campaign-pool-start', daemon=True)
         self._starter.start()
 
+    def starting(self) -> bool:
+        """Whether the forkserver or a worker is still starting (:meth:`start`'s thread)."""
+        return self._starter is not None and self._starter.is_alive()
+
     def _wait_started(self) -> None:
         if self._starter is not None:
             self._starter.join()
@@ -257,6 +261,25 @@ class _Dask:
         self.client.close()
 
 
+def task_bounds(n: int, batch_size: int, workers: int) -> list[tuple[int, int]]:
+    """``[(start, stop), ...]``: the runs ``0..n`` in run order as tasks of ``batch_size`` runs;
+    with several workers the tasks shrink towards the end (each at most the runs left over
+    ``2 x workers``, at least a quarter of ``batch_size``), so that the workers finish nearly
+    together instead of one waiting for the other's last full batch (a 16-run batch of 20 s
+    runs is ~0.3 s of one core). Which task a run is in changes no result: each run is
+    simulated alone and the table is written in run order."""
+    out = []
+    a = 0
+    low = max(1, batch_size // 4)
+    while a < n:
+        size = batch_size
+        if workers > 1:
+            size = max(low, min(batch_size, -(-(n - a) // (2 * workers))))
+        out.append((a, min(n, a + size)))
+        a += size
+    return out
+
+
 def _rows(batch_runs: list, results: list[dict]) -> list[dict]:
     out = []
     for run, res in zip(batch_runs, results):
@@ -287,12 +310,12 @@ def run_campaign(spec: Spec, out_dir: str | Path, workers: int = 1, scheduler: s
     core = core or default_core()
     if core not in CORES:
         raise ValueError(f'core {core!r}: allowed {", ".join(CORES)}')
-    runs = expand(spec)
-    # the pool's workers start (and load the compiled core) while the spec is expanded
-    pool = _Pool(workers, core) if workers > 1 and not scheduler and runs else None
+    # the pool's workers start (and load the compiled core, ~1 s) while the spec is expanded
+    pool = _Pool(workers, core) if workers > 1 and not scheduler else None
     if pool is not None:
         pool.start()
     try:
+        runs = expand(spec)
         base = spec.base_scenario()
         keys = list(spec.varied_keys)
         if any(r.seed is not None for r in runs):
@@ -310,14 +333,21 @@ def run_campaign(spec: Spec, out_dir: str | Path, workers: int = 1, scheduler: s
     todo = [r for r in runs if r.run_id not in have]
     scenarios = [every[r.index] for r in todo]
     bs = spec.batch_size
-    batches = deque((todo[i:i + bs], scenarios[i:i + bs]) for i in range(0, len(todo), bs))
     prog = Progress(spec.name, len(todo), len(runs) - len(todo), progress)
     notice = compile_notice(core, 1 if scheduler else workers) if todo else None
     if notice and progress is not None:
         print(f'campaign {spec.name}: {notice}', file=progress, flush=True)
     engine = _Dask(scheduler, core) if scheduler else (
         pool or (_Pool(workers, core) if workers > 1 else _Local(core)))
-    slots = 2 * (engine.n_workers() if isinstance(engine, _Dask) else max(workers, 1))
+    parallel = engine.n_workers() if isinstance(engine, _Dask) else max(workers, 1)
+    slots = 2 * parallel
+    batches: deque = deque()
+    for a, b in task_bounds(len(todo), bs, parallel):
+        batches.append((todo[a:b], scenarios[a:b]))
+    if pool is not None and pool.starting() and todo:
+        # the parent would wait for the pool: load now what the table's end needs (pyarrow
+        # imports pandas on its first array, ~0.4 s at the end of the campaign otherwise)
+        prepare_parquet()
     t0 = time.monotonic()
     stored = 0
     interrupted = None

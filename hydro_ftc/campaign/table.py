@@ -341,6 +341,18 @@ def read_table(out_dir: str | Path) -> tuple[list, list[dict]]:
     return cols, rows
 
 
+def prepare_parquet() -> None:
+    """Import what :func:`write_parquet` needs (nothing without pyarrow): pyarrow imports pandas
+    at its first array (~0.4 s), which the campaign runner has done while its process pool
+    starts rather than at the end of the campaign. Changes nothing that is written."""
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet  # noqa: F401
+    except ImportError:
+        return
+    pa.array([], type=pa.int64())
+
+
 def write_parquet(csv_path: Path, columns: Sequence, path: Path) -> None:
     """``results.parquet`` (optional: only called when pyarrow is importable)."""
     import pyarrow as pa
