@@ -329,3 +329,148 @@ def test_borrowed_array_has_no_reference_count_and_shares_the_data():
         return meminfo_of(a) != 0, meminfo_of(b), a[1], b.shape[0], held(a)
 
     assert probe(5) == (True, 0, 7.0, 5, 0)
+
+
+# -- the borrowed isolation state must not escape run_compiled (review finding) ----------------
+# batch.loop_intrinsics' borrowed(a) is `a` without numba's meminfo: nothing keeps its memory
+# alive but the owner, which run_compiled holds to its end (held(owner)). Returned or stored
+# anywhere, the borrowed array (or a record carrying it) would outlive the owner: a
+# use-after-free. numba's types allow exactly two ways out of run_compiled - its return value
+# and a store into (or a method call on) something that outlives it - so these rules over
+# batch.py's source cover them.
+
+def _names(node):
+    import ast
+    return {n.id for n in ast.walk(node) if isinstance(n, ast.Name)}
+
+
+def _carries_array(fn):
+    """Whether the compiled function ``fn`` (by its return annotation) can return an array or a
+    record that holds one (batch.takes_array's test, on the return type)."""
+    ret = str(fn.__annotations__.get('return', ''))
+    return any(t in ret for t in ('ndarray', 'DetectorStageMemory', 'LoopState'))
+
+
+def borrow_escapes(source):
+    """What in a version of batch.py's ``source`` lets the borrowed array escape (empty: none)."""
+    import ast
+
+    from hydro_ftc.core import batch
+    compiled = {f.__name__: f for f in batch.SOURCE_FUNCTIONS}
+    tree = ast.parse(source)
+    problems = []
+    calls = [(fn.name, c) for fn in ast.walk(tree) if isinstance(fn, ast.FunctionDef)
+             for c in ast.walk(fn) if isinstance(c, ast.Call)
+             and isinstance(c.func, ast.Name) and c.func.id == 'borrowed']
+    if [name for name, _ in calls] != ['run_compiled']:
+        return [f'borrowed() must be called once, in run_compiled: {calls}']
+    call = calls[0][1]
+    fn = next(f for f in ast.walk(tree) if isinstance(f, ast.FunctionDef)
+              and f.name == 'run_compiled')
+    if len(call.args) != 1 or not isinstance(call.args[0], ast.Name):
+        return ['borrowed() takes the owner by name']
+    owner = call.args[0].id
+    tainted = set()
+
+    def derived(expr):
+        """Whether the value of ``expr`` may carry the borrowed array."""
+        if expr is None:
+            return False
+        if isinstance(expr, ast.Call) and isinstance(expr.func, ast.Name):
+            if expr.func.id == 'borrowed':
+                return True
+            f = compiled.get(expr.func.id)
+            if f is not None and not _carries_array(f):
+                return False          # e.g. trace_row: a tuple of floats
+        return any(derived(c) for c in ast.iter_child_nodes(expr)) or (
+            isinstance(expr, ast.Name) and expr.id in tainted)
+
+    def targets(node):
+        if isinstance(node, ast.Assign):
+            return node.targets, node.value
+        if isinstance(node, (ast.AugAssign, ast.AnnAssign, ast.NamedExpr)):
+            return [node.target], node.value
+        if isinstance(node, ast.For):
+            return [node.target], node.iter
+        return [], None
+
+    for _ in range(10):                 # to a fixed point (the loop carries the state)
+        before = set(tainted)
+        for node in ast.walk(fn):
+            tgts, value = targets(node)
+            if derived(value):
+                for t in tgts:
+                    if isinstance(t, (ast.Name, ast.Tuple, ast.List, ast.Starred)):
+                        tainted |= _names(t)
+        if tainted == before:
+            break
+    for node in ast.walk(fn):
+        tgts, value = targets(node)
+        if derived(value) and any(not isinstance(t, (ast.Name, ast.Tuple, ast.List))
+                                  for t in tgts):
+            problems.append(f'line {node.lineno}: stored into {ast.unparse(tgts[0])}')
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and any(
+                derived(a) for a in list(node.args) + [k.value for k in node.keywords]):
+            problems.append(f'line {node.lineno}: passed to {ast.unparse(node.func)}')
+        if isinstance(node, (ast.Yield, ast.YieldFrom, ast.Lambda, ast.Global, ast.Nonlocal)) \
+                or (isinstance(node, ast.FunctionDef) and node is not fn):
+            problems.append(f'line {node.lineno}: {type(node).__name__} in run_compiled')
+    binds = [n for n in ast.walk(fn) if owner in set().union(
+        *(_names(t) for t in targets(n)[0]))]
+    if len(binds) != 1:
+        problems.append(f'the owner {owner} is bound {len(binds)} times (once: it must stay '
+                        f'the array borrowed)')
+    returns = [n for n in ast.walk(fn) if isinstance(n, ast.Return)]
+    if len(returns) != 1 or fn.body[-1] is not returns[0]:
+        problems.append('run_compiled must end in its one return')
+    else:
+        ret = returns[0].value
+        if derived(ret):
+            problems.append(f'the return value carries the borrowed array: {ast.unparse(ret)}')
+        if not any(isinstance(c, ast.Call) and isinstance(c.func, ast.Name)
+                   and c.func.id == 'held' and [getattr(a, 'id', None) for a in c.args]
+                   == [owner] for c in ast.walk(ret)):
+            problems.append(f'the return does not hold the owner: held({owner}) missing')
+    return problems
+
+
+def _batch_source():
+    from hydro_ftc.core import batch
+    with open(batch.__file__) as fh:
+        return fh.read()
+
+
+def test_the_borrowed_isolation_state_does_not_escape_run_compiled():
+    assert borrow_escapes(_batch_source()) == []
+
+
+@pytest.mark.parametrize('old, new', [
+    # returned, directly or in a tuple or through another name
+    ('    return n + held(owner)', '    return st'),
+    ('    return n + held(owner)', '    return n + held(owner), st.detector'),
+    ('    return n + held(owner)', '    keep = st\n    return n + held(owner) + len(keep)'),
+    # stored into what outlives the call, or handed to a method
+    ('        row = trace_row(records)', '        cfg.keep[0] = st\n'
+                                          '        row = trace_row(records)'),
+    ('        row = trace_row(records)', '        out.append(st)\n'
+                                          '        row = trace_row(records)'),
+    # the owner released before the last use, or replaced
+    ('    return n + held(owner)', '    return n'),
+    ('    d = st0.detector', '    d = st0.detector\n    owner = None'),
+    # borrowed anywhere else
+    ('def simulate_compiled(', 'def leak(a):\n    return borrowed(a)\n\n\ndef simulate_compiled('),
+])
+def test_the_escape_check_fails_on_a_broken_copy(old, new):
+    source = _batch_source()
+    assert old in source
+    assert borrow_escapes(source.replace(old, new, 1)) != []
+
+
+def test_run_compiled_returns_a_count_only(scenarios_dir):
+    # the compiled signatures: the one return value is an integer (no array, no record)
+    from numba import types
+
+    from hydro_ftc.core import batch
+    simulate_compiled(load_scenario(scenarios_dir / 'case2.yaml', {'sim.duration_s': 0.002}))
+    sigs = batch.compiled_core()['run_compiled'].nopython_signatures
+    assert sigs and all(isinstance(s.return_type, types.Integer) for s in sigs)

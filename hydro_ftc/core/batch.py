@@ -153,7 +153,10 @@ def loop_intrinsics() -> Dict[str, object]:
     the isolation state, and the isolation stage's inlined calls pass it on; 7.3 % of the
     loop's samples, docs/campaigns.md) do nothing. The owner ``a`` must outlive every use of
     the borrowed array: ``held(a)`` (0) after the last one is a use of ``a`` that keeps numba
-    from releasing it before."""
+    from releasing it before. The borrowed array must never leave :func:`run_compiled` (returned,
+    stored, handed to a method): it would outlive its owner, a use-after-free.
+    ``test_batch.py::test_the_borrowed_isolation_state_does_not_escape_run_compiled`` holds
+    run_compiled's source to that (and fails on broken copies of it)."""
     from numba import types
     from numba.extending import intrinsic
 
