@@ -101,28 +101,6 @@ def test_process_pool_gives_the_same_table(tmp_path):
     assert _files(tmp_path / 'one') == _files(tmp_path / 'two')
 
 
-@pytest.mark.slow
-def test_pool_prepares_the_parquet_while_it_starts(tmp_path, monkeypatch):
-    # the parent loads what the table's end needs while it would wait for the pool (pyarrow
-    # imports pandas at its first array, ~0.4 s at the end of every campaign otherwise); the
-    # table is that of --workers 1
-    calls = []
-    monkeypatch.setattr(runner._Pool, 'starting', lambda self: True)
-    monkeypatch.setattr(runner, 'prepare_parquet', lambda: calls.append(1))
-    run_campaign(_small_spec(), tmp_path / 'one', progress=None, report=False)
-    assert calls == []
-    run_campaign(_small_spec(), tmp_path / 'two', workers=2, progress=None, report=False)
-    assert calls == [1]
-    assert _files(tmp_path / 'one') == _files(tmp_path / 'two')
-
-
-def test_prepare_parquet_writes_nothing(tmp_path, monkeypatch):
-    from hydro_ftc.campaign import table
-    monkeypatch.chdir(tmp_path)
-    table.prepare_parquet()
-    assert list(tmp_path.iterdir()) == []
-
-
 @pytest.mark.parametrize('n, bs, workers', [(0, 16, 2), (1, 16, 2), (8, 2, 2), (1000, 16, 2),
                                             (1000, 16, 1), (37, 5, 3), (100, 1, 4),
                                             (250, 64, 2)])

@@ -170,3 +170,39 @@ def test_indices_derived_when_the_core_lacks_them():
                    'alarm_time_total_s': 0.0, 'sim_seconds': 30.0}, free)
     assert not out['faulty'] and not out['false_alarm'] and out['true_detection_rate'] is None
     assert out['false_detection_rate'] == 0.0
+
+
+@pytest.mark.parametrize('kind, values', [
+    ('int', [0, 3, None, -2**62, 7]), ('int', [1, 2]), ('int', []),
+    ('float', [0.1, None, -0.0, 1e-308, 5e-324, 1.7976931348623157e308, None]), ('float', [2.5]),
+    ('bool', [True, None, False, True, True, False, False, True, None]), ('bool', [False] * 9),
+    ('str', ['internal_leak', None, '', 'é,"x"\n', 'none']), ('str', ['a', 'bc']), ('str', []),
+])
+def test_arrow_column_is_the_array_pyarrow_builds(kind, values):
+    pa = pytest.importorskip('pyarrow')
+    from hydro_ftc.campaign.table import arrow_column
+    types = {'int': pa.int64(), 'float': pa.float64(), 'bool': pa.bool_(), 'str': pa.string()}
+    got, want = arrow_column(values, kind), pa.array(values, type=types[kind])
+    assert got.type == want.type and got.null_count == want.null_count
+    assert got.equals(want) and got.to_pylist() == values
+    got.validate(full=True)
+
+
+def test_the_parquet_of_a_campaign_is_written_without_pandas(tmp_path):
+    # pyarrow's first pa.array imports pandas (~0.4 s at the end of every campaign): the table's
+    # columns are built from their buffers instead; the file reads back as the table
+    pytest.importorskip('pyarrow')
+    import subprocess
+    import sys
+    code = ('import sys; from hydro_ftc.campaign.runner import run_campaign; '
+            'from hydro_ftc.campaign.spec import load_spec; '
+            f'run_campaign(load_spec({str(ROOT / "config/campaigns/smoke.yaml")!r}), '
+            f'{str(tmp_path)!r}, progress=None, report=False); '
+            'print("pandas" in sys.modules)')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out[-1] == 'False'
+    import pyarrow.parquet as pq
+    from hydro_ftc.campaign.table import read_table
+    cols, rows = read_table(tmp_path)
+    assert pq.read_table(tmp_path / 'results.parquet').to_pylist() == rows

@@ -26,7 +26,7 @@ import yaml
 from ..core.loader import load_json
 from ..output import write_text
 from .expand import build_scenarios, expand
-from .table import ResultsTable, columns_for, indices, prepare_parquet
+from .table import ResultsTable, columns_for, indices
 
 if TYPE_CHECKING:
     from ..core.params import Scenario
@@ -198,10 +198,6 @@ class _Pool:
         self._starter = threading.Thread(target=run, name='campaign-pool-start', daemon=True)
         self._starter.start()
 
-    def starting(self) -> bool:
-        """Whether the forkserver or a worker is still starting (:meth:`start`'s thread)."""
-        return self._starter is not None and self._starter.is_alive()
-
     def _wait_started(self) -> None:
         if self._starter is not None:
             self._starter.join()
@@ -344,10 +340,6 @@ def run_campaign(spec: Spec, out_dir: str | Path, workers: int = 1, scheduler: s
     batches: deque = deque()
     for a, b in task_bounds(len(todo), bs, parallel):
         batches.append((todo[a:b], scenarios[a:b]))
-    if pool is not None and pool.starting() and todo:
-        # the parent would wait for the pool: load now what the table's end needs (pyarrow
-        # imports pandas on its first array, ~0.4 s at the end of the campaign otherwise)
-        prepare_parquet()
     t0 = time.monotonic()
     stored = 0
     interrupted = None

@@ -341,24 +341,37 @@ def read_table(out_dir: str | Path) -> tuple[list, list[dict]]:
     return cols, rows
 
 
-def prepare_parquet() -> None:
-    """Import what :func:`write_parquet` needs (nothing without pyarrow): pyarrow imports pandas
-    at its first array (~0.4 s), which the campaign runner has done while its process pool
-    starts rather than at the end of the campaign. Changes nothing that is written."""
-    try:
-        import pyarrow as pa
-        import pyarrow.parquet  # noqa: F401
-    except ImportError:
-        return
-    pa.array([], type=pa.int64())
-
-
 def write_parquet(csv_path: Path, columns: Sequence, path: Path) -> None:
     """``results.parquet`` (optional: only called when pyarrow is importable)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
     _, rows = read_table(Path(csv_path).parent)
-    types = {'int': pa.int64(), 'float': pa.float64(), 'bool': pa.bool_(), 'str': pa.string()}
-    table = pa.table({c.name: pa.array([r[c.name] for r in rows], type=types[c.type])
-                      for c in columns})
+    table = pa.Table.from_arrays([arrow_column([r[c.name] for r in rows], c.type)
+                                  for c in columns], names=[c.name for c in columns])
     pq.write_table(table, path)
+
+
+def arrow_column(values: Sequence[Any], kind: str) -> Any:
+    """``values`` (a column's, None for empty) as a pyarrow array of the column type ``kind``,
+    built from its buffers: the array ``pa.array(values, type)`` gives
+    (``test_campaign_spec.py``), without pyarrow's first ``pa.array``, which imports pandas
+    (~0.4 s at the end of every campaign)."""
+    import numpy as np
+    import pyarrow as pa
+    n = len(values)
+    valid = np.fromiter((v is not None for v in values), dtype=bool, count=n)
+    nulls = n - int(np.count_nonzero(valid))
+    mask = pa.py_buffer(np.packbits(valid, bitorder='little')) if nulls else None
+    if kind == 'str':
+        data = [v.encode('utf-8') if v is not None else b'' for v in values]
+        offsets = np.zeros(n + 1, dtype=np.int32)
+        np.cumsum([len(x) for x in data], out=offsets[1:])
+        return pa.Array.from_buffers(pa.string(), n, [mask, pa.py_buffer(offsets),
+                                                     pa.py_buffer(b''.join(data))], nulls)
+    if kind == 'bool':
+        bits = np.fromiter((bool(v) for v in values), dtype=bool, count=n)
+        return pa.Array.from_buffers(pa.bool_(), n, [mask, pa.py_buffer(
+            np.packbits(bits, bitorder='little'))], nulls)
+    dtype, typ = (np.int64, pa.int64()) if kind == 'int' else (np.float64, pa.float64())
+    arr = np.fromiter((0 if v is None else v for v in values), dtype=dtype, count=n)
+    return pa.Array.from_buffers(typ, n, [mask, pa.py_buffer(arr)], nulls)
