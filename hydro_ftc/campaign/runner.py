@@ -306,12 +306,14 @@ def run_campaign(spec: Spec, out_dir: str | Path, workers: int = 1, scheduler: s
     core = core or default_core()
     if core not in CORES:
         raise ValueError(f'core {core!r}: allowed {", ".join(CORES)}')
-    # the pool's workers start (and load the compiled core, ~1 s) while the spec is expanded
-    pool = _Pool(workers, core) if workers > 1 and not scheduler else None
+    runs = expand(spec)
+    # the pool's workers start (and load the compiled core) while the spec is expanded
+    # (started before expand(), the pool was ready 0.1-0.4 s later: the expansion and the
+    # pool's start thread contend for the GIL)
+    pool = _Pool(workers, core) if workers > 1 and not scheduler and runs else None
     if pool is not None:
         pool.start()
     try:
-        runs = expand(spec)
         base = spec.base_scenario()
         keys = list(spec.varied_keys)
         if any(r.seed is not None for r in runs):
