@@ -22,9 +22,10 @@ if [ "$#" -eq 0 ]; then  # the whole suite: lint (ruff.toml), type check (mypy.i
   status=0
   .venv/bin/python -m pytest -q -m 'not graph' -n auto || status=$?
   # one re-run of a failed graph test (was two until the lost-sample repair waited 3 s for a
-  # heartbeat; a second failure fails CI, and every re-run is listed in the summary:
-  # docs/notes.md §4 "Tests")
-  .venv/bin/python -m pytest -q -m graph --reruns 1 --reruns-delay 5 -rR || status=$?
+  # heartbeat; a second failure fails CI, and every re-run is listed in the summary with the
+  # first attempt's traceback and assertion message: docs/notes.md §4 "Tests")
+  .venv/bin/python -m pytest -q -m graph --reruns 1 --reruns-delay 5 -rR \
+    --rerun-show-tracebacks || status=$?
   exit "$status"
 fi
 exec .venv/bin/python -m pytest -q "$@"

@@ -139,10 +139,16 @@ def test_live_identify_calibrate_then_no_false_alarm_and_the_leak_within_1s(
     rows, stats, summary = live_run(tmp_path, fifo_probe, cal, LEAK_ONSET_S + 3.0, {
         'fault.ct': ct, 'fault.t_f_s': LEAK_ONSET_S, 'fault.mu': 10.0}, 'leak')
     first = first_alarm_s(rows)
-    print(f'identified + calibrated live: first alarm {first} s (onset {LEAK_ONSET_S} s)')
-    assert summary['processed'] > 0.95 * (LEAK_ONSET_S + 3.0) * 1e3, summary
-    assert len(rows) > 0.95 * summary['processed'], 'the probe lost statuses'
-    assert first is not None and LEAK_ONSET_S <= first <= LEAK_ONSET_S + 1.0, first
+    # every figure in each assertion's message: a re-run prints only the first attempt's
+    # traceback (scripts/test.sh --rerun-show-tracebacks), not its captured output
+    calibration = ' | '.join(res.stdout.strip().splitlines()[-12:])
+    seen = (f'first alarm {first} s (onset {LEAK_ONSET_S} s); calibration: {calibration}; '
+            f'leak run: adapter {json.dumps(stats)}; detector {json.dumps(summary)}; '
+            f'{len(rows)} statuses probed')
+    print('identified + calibrated live: ' + seen)
+    assert summary['processed'] > 0.95 * (LEAK_ONSET_S + 3.0) * 1e3, seen
+    assert len(rows) > 0.95 * summary['processed'], 'the probe lost statuses: ' + seen
+    assert first is not None and LEAK_ONSET_S <= first <= LEAK_ONSET_S + 1.0, seen
 
 
 def test_live_table_1_numbers_alarm_without_a_fault(tmp_path, fifo_probe):

@@ -427,15 +427,10 @@ def test_the_launchers_watcher_follows_only_the_plants_run():
     assert w.status == {'state': 'done', 'run_id': 'a' * 32, 't_s': 3.0} and w.ignored == 5
 
 
-def test_the_launcher_writes_run_json_before_closing_its_watcher(tmp_path, monkeypatch,
-                                                                 scenarios_dir):
-    """The watcher's DDS teardown comes after run.json: a teardown that hangs (and ends the
-    launcher after hydro_ftc.ros.spin.TEARDOWN_LIMIT_S) cannot lose the run's record."""
-    from hydro_ftc.app import run as run_module
-    out = tmp_path / 'r'
-    seen = []
-
-    class FakeWatcher:
+def blind_watcher(on_close=lambda: None):
+    """A stand-in for ``app.run.Watcher`` that sees no node on the graph and no status (no
+    DDS); ``on_close`` is called when the launcher closes it."""
+    class BlindWatcher:
         status, i_m = {}, None
 
         def __init__(self, nodes):
@@ -445,9 +440,20 @@ def test_the_launcher_writes_run_json_before_closing_its_watcher(tmp_path, monke
             return set()
 
         def close(self):
-            seen.append((out / 'run.json').exists())
+            on_close()
+    return BlindWatcher
 
-    monkeypatch.setattr(run_module, 'Watcher', FakeWatcher)
+
+def test_the_launcher_writes_run_json_before_closing_its_watcher(tmp_path, monkeypatch,
+                                                                 scenarios_dir):
+    """The watcher's DDS teardown comes after run.json: a teardown that hangs (and ends the
+    launcher after hydro_ftc.ros.spin.TEARDOWN_LIMIT_S) cannot lose the run's record."""
+    from hydro_ftc.app import run as run_module
+    out = tmp_path / 'r'
+    seen = []
+
+    monkeypatch.setattr(run_module, 'Watcher', blind_watcher(
+        on_close=lambda: seen.append((out / 'run.json').exists())))
     monkeypatch.setattr(run_module, '_supervise', lambda *args: None)  # no graph started
     code = run_module.main([str(scenarios_dir / 'case1.yaml'), '--out', str(out),
                             '--set', 'sim.duration_s=0.05', '--quiet'])
@@ -580,23 +586,11 @@ def test_the_loop_starts_with_the_recorder_and_a_recorder_never_on_the_graph_fai
     out = tmp_path / 'r'
     started = tmp_path / 'started'
 
-    class FakeWatcher:  # sees no node, so the recorder never joins
-        status, i_m = {}, None
-
-        def __init__(self, nodes):
-            pass
-
-        def node_names(self):
-            return set()
-
-        def close(self):
-            pass
-
     def cmd(name, *args):
         return _py(f'import pathlib, sys, time; pathlib.Path({str(started)!r}, {name!r}).touch(); '
                    f'time.sleep(60 if {name!r} == "recorder" else 20); sys.exit(1)')
     started.mkdir()
-    monkeypatch.setattr(run_module, 'Watcher', FakeWatcher)
+    monkeypatch.setattr(run_module, 'Watcher', blind_watcher())  # the recorder never joins
     monkeypatch.setattr(run_module, 'RECORDER_APPEAR_S', 2.0)
     monkeypatch.setattr(run_module, '_node_cmd', cmd)
     monkeypatch.setattr(run_module, '_host_cmd', lambda names, *a: cmd('graph'))
