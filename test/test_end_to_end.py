@@ -116,14 +116,36 @@ def test_replay_with_longer_persistence_moves_detection_as_simulation_predicts(r
     assert result['replay']['first_detection_s'] > result['recorded']['first_detection_s']
 
 
+def test_lockstep_batches_hold_100_rows_to_spare_the_loop_a_delivery_each_10(recorded_run,
+                                                                            offline):
+    """Lockstep: /hydro/plant_truth and /hydro/controller_status go to the recorder 100 rows a
+    message (record_log.batch_rows; `batch`, 10, in realtime), the rest at the end: every
+    sample once, in order."""
+    from hydro_ftc.bag.cdr import decode_float64_multi_array, rows
+    from hydro_ftc.bag.reader import read_messages
+    from hydro_ftc.core import topics
+    _, out = recorded_run
+    n = offline[1]['samples']
+    for topic in (topics.PLANT_TRUTH, topics.CONTROLLER_STATUS):
+        sizes, samples = [], []
+        for m in read_messages(out / 'bag', [topic]):
+            got = rows(decode_float64_multi_array(m.data))[1]
+            sizes.append(len(got))
+            samples += [int(r[0]) for r in got]
+        assert samples == list(range(n)), topic
+        assert sizes == [100] * (n // 100) + ([n % 100] if n % 100 else []), (topic, sizes)
+
+
 def test_bag_log_times_are_the_simulated_sample_times(recorded_run, offline):
     """Lockstep: every per-sample record is logged at its own t_k (the recorder dates it from
-    its data), although the plant publishes /clock only every `batch` samples (issue 15: one
-    DDS delivery less per sample): /clock holds only t_k of every `batch`-th sample and t_n."""
+    its data), although the plant publishes /clock only every 100 samples (record_log.batch_rows
+    of `batch`; issue 15: one DDS delivery less per sample): /clock holds only t_k of every
+    100th sample and t_n."""
     from hydro_ftc.bag.cdr import RawCodec, decode_clock
     from hydro_ftc.bag.reader import read_messages
     from hydro_ftc.core import topics
     from hydro_ftc.core.params import NODE_DEFAULTS
+    from hydro_ftc.ros.record_log import batch_rows
     scen, out = recorded_run
     n = offline[1]['samples']
     T = load_scenario(scen).sim.control_period_s
@@ -137,8 +159,9 @@ def test_bag_log_times_are_the_simulated_sample_times(recorded_run, offline):
         assert m.log_time_ns == round(t_s * 1e9), (m.topic, k)
         dated[m.topic] += 1
     assert dated == {t: n for t in codecs}
-    batch = NODE_DEFAULTS['batch']
-    want = [round(k * T * 1e9) for k in range(0, n, batch)] + [round(n * T * 1e9)]
+    every = batch_rows('lockstep', NODE_DEFAULTS['batch'])
+    assert every == 100
+    want = [round(k * T * 1e9) for k in range(0, n, every)] + [round(n * T * 1e9)]
     # /clock is best effort (rclpy TimeSource QoS): a copy may be lost, never one too many
     assert set(clocks) <= set(want) and clocks == sorted(clocks), clocks[:20]
     assert len(clocks) >= len(want) - 2, (len(clocks), len(want))

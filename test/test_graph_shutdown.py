@@ -8,6 +8,8 @@ import time
 import pytest
 
 from bag_helpers import rosbags_messages
+from hydro_ftc.bag.cdr import rows
+from hydro_ftc.core import topics
 from graph_support import run_graph, stop_for, wait_for
 
 
@@ -37,7 +39,9 @@ def test_double_sigint_of_hand_started_nodes_is_clean(tmp_path, probe, mode, lay
 
 def test_double_sigint_of_hydro_ftc_run_leaves_clean_logs_and_a_bag(tmp_path, probe, layout):
     """`hydro-ftc run` with the recorder, interrupted twice mid-run (launcher and every node
-    process, like a terminal Ctrl-C under launch): exit 130, clean logs, a bag rosbags opens."""
+    process, like a terminal Ctrl-C under launch): exit 130, clean logs, a bag rosbags opens,
+    and in it the rows a node had batched (lockstep: 100 a message, record_log.batch_rows),
+    flushed on the signal: a truth row for every state, a controller status for every command."""
     run = run_graph(tmp_path, 'case1.yaml', {'sim.duration_s': 30.0}, 'c1', probe=probe,
                     record=True, layout=layout, after_sample=1500, interrupt='graph',
                     sigints=2, expect_code=130)
@@ -49,6 +53,11 @@ def test_double_sigint_of_hydro_ftc_run_leaves_clean_logs_and_a_bag(tmp_path, pr
         assert not bad, f'{log.name}: {bad}\n{text[-3000:]}'
     messages, _ = rosbags_messages(run.out / 'bag')
     assert len(messages['/hydro/state']) > 1000
+
+    def samples(topic):
+        return [row[0] for m in messages.get(topic, []) for row in rows(m)[1]]
+    assert samples(topics.PLANT_TRUTH) == samples(topics.STATE)
+    assert samples(topics.CONTROLLER_STATUS) == samples(topics.COMMAND)
 
 
 def test_a_stopped_controller_is_a_clean_stop_for_the_plant_but_a_stall_is_still_a_fault(

@@ -430,8 +430,8 @@ NODE_SPECS = {s.name: s for s in [
         'realtime mode: CPU wake-up latency request (/dev/cpu_dma_latency) held while the '
         'node runs, so that idle CPUs do not halt; -1 = no request')),
     Spec('batch', 'int', 1, 1000, default=DEFAULT_BATCH, description=(
-        'rows per message of /hydro/plant_truth (plant) and /hydro/controller_status '
-        '(controller); the last message of a run holds the remaining rows')),
+        'rows per message of /hydro/plant_truth and /hydro/controller_status (lockstep: at '
+        'least 100); the last message of a run holds the rest')),
     Spec('continuous', 'bool', default=True, description=(
         'true: run until stopped (Ctrl-C), ignoring sim.duration_s; false: end the run after '
         'sim.duration_s (hydro-ftc run sets false)')),

@@ -22,6 +22,7 @@ from ..core.isolation import adaptation_flag
 from ..core.traffic import SampleLedger, window
 from .host import run_node
 from .loop_node import LoopNode
+from .record_log import batch_rows
 
 AHEAD_FLAGS = 1000
 """lockstep: detector statuses up to this many samples ahead of the window are held (rejected,
@@ -37,6 +38,7 @@ class ControllerNode(LoopNode):
     def configure(self, values: dict) -> None:
         """The stage; /hydro/command (lockstep: its log), /hydro/controller_status, the codecs;
         the detector status input, the lockstep buffers, ~/reset_adaptation."""
+        self.batch = batch_rows(self.mode, self.batch)  # rows of the controller status
         self.stage = ControllerStage(self.scenario)
         self.adapt_isolated = self.stage.dm.adapt_isolated
         self.pub_cmd = self.output(topics.COMMAND, peers=['plant'], record=topics.COMMAND_RECORD)

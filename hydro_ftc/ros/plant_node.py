@@ -3,7 +3,8 @@ node (:class:`~hydro_ftc.ros.loop_node.LoopNode`): it draws the run id, announce
 ``/hydro/run_status`` and ends it.
 
 Per sample k: ``/hydro/state`` first (the critical path), ``/clock`` every ``batch`` samples
-(and a final one, n T), a ``/hydro/plant_truth`` row (batched); ``/hydro/plant_failsafe``
+(lockstep: 100, :func:`~hydro_ftc.ros.record_log.batch_rows`; and a final one, n T), a
+``/hydro/plant_truth`` row (batched, as many rows a message); ``/hydro/plant_failsafe``
 (latched) on every watchdog trip and release. lockstep: the valid command of sample k (run
 token, :func:`hydro_ftc.core.engine.validate`, the sample in progress; anything else is
 rejected and counted, never integrated) is held over one period, then sample k+1 (paced to
@@ -39,6 +40,7 @@ from .diagnostics import Status, Updater
 from .host import run_node
 from .loop_node import LoopNode
 from .messages import run_status_msg
+from .record_log import batch_rows
 
 STATS_CAPACITY = 600_000
 """Latency / lateness samples kept for the statistics (a ring: 10 min at 1 kHz)."""
@@ -58,6 +60,7 @@ class PlantNode(LoopNode):
     def configure(self, values: dict) -> None:
         """The stage, the command watchdog, the outputs, the command input, ~/clear_fault,
         the run's bookkeeping and the steady-clock timers."""
+        self.batch = batch_rows(self.mode, self.batch)  # truth rows and /clock period
         self.continuous = values['continuous']
         self.n = None if self.continuous else self.scenario.n_samples
         self.stage = PlantStage(self.scenario)
@@ -94,9 +97,7 @@ class PlantNode(LoopNode):
 
     def _reset_bookkeeping(self) -> None:
         """The run's counters, rings and marks."""
-        # /clock every `batch` samples (use_sim_time needs no more; the recorder dates each
-        # per-sample record by its own t_s): one delivery and publish less per sample
-        self.clock_every = self.batch
+        self.clock_every = self.batch  # record_log.batch_rows (docs/architecture.md, Topics)
         self.next_clock_k = 0
         self.k = 0
         self.running = False

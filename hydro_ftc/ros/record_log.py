@@ -10,7 +10,9 @@ to the recorder cost the loop ~5 times an in-process per-sample one (docs/notes.
 recorder writes the rows back into the bag as the record's own 1-row messages
 (:mod:`hydro_ftc.ros.recorder_node`); realtime keeps the per-sample topics only (there the
 receive time of each sample is the timing record). The batches carry the run token of the
-per-sample messages (``data_offset``), and the recorder writes each row with it.
+per-sample messages (``data_offset``), and the recorder writes each row with it. The same rule
+(:func:`batch_rows`) sizes the loop nodes' other batched outputs, plant truth and controller
+status, and the plant's ``/clock`` period: in lockstep their one reader is the recorder too.
 """
 from __future__ import annotations
 
@@ -25,13 +27,23 @@ from . import qos
 from .messages import BatchPacker
 
 LOG_MIN_ROWS = 100
-"""Rows of a log message (at least; ``batch`` if larger): 100 rows of the largest record are
-~7 KB, a tenth of :data:`hydro_ftc.core.traffic.MAX_MESSAGE_BYTES`."""
+"""Rows of a lockstep batched message (at least; ``batch`` if larger, :func:`batch_rows`): 100
+rows of the largest record (plant truth, 23 fields) are ~18 KB, under a third of
+:data:`hydro_ftc.core.traffic.MAX_MESSAGE_BYTES`."""
 
 
 def log_rows(batch: int) -> int:
     """Rows per log message for the graph parameter ``batch``."""
     return max(int(batch), LOG_MIN_ROWS)
+
+
+def batch_rows(mode: str, batch: int) -> int:
+    """Rows per message of a loop node's batched outputs (``/hydro/plant_truth``,
+    ``/hydro/controller_status``, the logs) and samples between two ``/clock`` messages, for
+    the graph parameter ``batch``: in lockstep :func:`log_rows` (their one reader in the run
+    is the recorder, in another process; nothing in the loop waits for them), in realtime
+    ``batch`` (an observer sees the rows as they happen)."""
+    return log_rows(batch) if mode == 'lockstep' else int(batch)
 
 
 class RecordLog:
