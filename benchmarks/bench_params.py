@@ -113,7 +113,7 @@ def main(argv=None):
     from hydro_ftc.core import params as core
     from hydro_ftc.core.params import defaults_file
     from hydro_ftc.ros.host import quiet_garbage_collector
-    from hydro_ftc.ros.params import load_node_values
+    from hydro_ftc.core.node_params import load_node_values
     from hydro_ftc.ros.plant_node import NAME, PlantNode
 
     parsed = [0]

@@ -94,7 +94,8 @@ class Probe:
 
         from hydro_ftc.ros import qos
         from hydro_ftc.core.topics import RUN_STATUS
-        from hydro_ftc.ros.messages import parse_run_status, rows
+        from hydro_ftc.core.topics import parse_run_status
+        from hydro_ftc.ros.messages import rows
         from hydro_ftc.ros.spin import spin
 
         self.rclpy = rclpy
@@ -139,7 +140,7 @@ class Probe:
         return cb
 
     def _on_status(self, msg):
-        self.status.append(self._parse(msg))
+        self.status.append(self._parse(msg.data))
 
     def clear(self):
         for rows in self.rows.values():

@@ -221,7 +221,7 @@ def test_the_adapter_exits_2_before_ros_starts_on_a_bad_mapping(tmp_path):
 
 
 def test_the_adapter_parameters_are_its_own_and_its_file_block_is_the_plants():
-    from hydro_ftc.ros.params import load_node_values, node_parameter_names
+    from hydro_ftc.core.node_params import load_node_values, node_parameter_names
     assert 'adapter.mapping_file' in node_parameter_names('adapter')
     for node in ('plant', 'controller', 'detector'):
         assert not [n for n in node_parameter_names(node) if n.startswith('adapter.')]

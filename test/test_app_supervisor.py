@@ -378,7 +378,7 @@ def bare_watcher():
 
     from hydro_ftc.app.progress import Watcher
     from hydro_ftc.core.traffic import RunAnnouncements
-    from hydro_ftc.ros.messages import parse_run_status
+    from hydro_ftc.core.topics import parse_run_status
     w = Watcher.__new__(Watcher)
     w._parse, w.status, w.run_id, w.ignored = parse_run_status, {}, None, 0
     w.runs = RunAnnouncements()

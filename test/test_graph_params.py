@@ -9,8 +9,8 @@ import pytest
 
 from graph_support import ROOT, start_node, write_scenario
 from hydro_ftc.core.params import SPECS, ParameterError, defaults_file
-from hydro_ftc.ros.params import NODE_GROUPS, descriptor, load_node_values, \
-    node_parameter_names
+from hydro_ftc.core.node_params import NODE_GROUPS, load_node_values, node_parameter_names
+from hydro_ftc.ros.params import descriptor
 
 
 def ros_args(*files, params=()):

@@ -83,17 +83,15 @@ def test_a_teardown_within_its_limit_cancels_the_watchdog():
     assert 'Timeout' not in proc.stderr
 
 
-def test_the_teardown_watchdog_writes_to_a_real_descriptor(monkeypatch):
-    """faulthandler needs a file descriptor: a ``sys.stderr`` without one (pytest's capsys, a
-    StringIO) falls back to the process's own stderr, and without any the teardown runs
-    unguarded instead of raising."""
+def test_the_teardown_runs_unguarded_without_a_real_descriptor(monkeypatch):
+    """Without a stream that has a file descriptor (core.realtime.dump_stream, test_realtime.py)
+    the teardown runs unguarded instead of raising."""
     import io
     import sys
 
+    from hydro_ftc.core.realtime import dump_stream
     from hydro_ftc.ros import spin
-    assert spin.dump_stream() is sys.stderr or spin.dump_stream() is sys.__stderr__
     monkeypatch.setattr(sys, 'stderr', io.StringIO())
-    assert spin.dump_stream() is sys.__stderr__
     monkeypatch.setattr(sys, '__stderr__', None)
-    assert spin.dump_stream() is None
+    assert dump_stream() is None
     spin.teardown(None, limit_s=0.1)   # nothing to destroy; rclpy not initialised: no error

@@ -83,7 +83,7 @@ def test_identify_writes_a_parameter_file_simulate_and_the_nodes_take(tmp_path):
     assert s.design.a_f_n == pytest.approx(s.plant.fc_n / np.arctan(np.inf))   # S_f = atan
     assert (tmp_path / 'id_report' / 'fit.png').stat().st_size > 10_000
     assert '95 %' in out.read_text()
-    from hydro_ftc.ros.params import load_node_values   # as --ros-args --params-file
+    from hydro_ftc.core.node_params import load_node_values   # as --ros-args --params-file
     for node in ('controller', 'detector'):
         values = load_node_values(node, ['--ros-args', '--params-file', str(out)])
         assert values['plant.kq'] == s.plant.kq and values['design.a_f_n'] == s.design.a_f_n

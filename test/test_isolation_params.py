@@ -9,6 +9,7 @@ import pytest
 from hydro_ftc.core import isolation as iso
 from hydro_ftc.core import params as core
 from hydro_ftc.core.params import SPECS, IsolationParams, ParameterError, load_scenario
+from hydro_ftc.core import node_params
 from hydro_ftc.ros import params as ros_params
 
 from conftest import BOTH_CORES
@@ -82,14 +83,14 @@ def test_range_errors_name_file_key_and_range(tmp_path, scenarios_dir):
 
 
 def test_the_detector_node_declares_the_group_read_only_with_ranges():
-    names = ros_params.node_parameter_names('detector')
+    names = node_params.node_parameter_names('detector')
     assert set(ISOLATION_KEYS) <= set(names)
-    assert not set(ISOLATION_KEYS) & set(ros_params.node_parameter_names('plant'))
-    assert not set(ISOLATION_KEYS) & ros_params.WRITABLE['detector']
+    assert not set(ISOLATION_KEYS) & set(node_params.node_parameter_names('plant'))
+    assert not set(ISOLATION_KEYS) & node_params.WRITABLE['detector']
     d = ros_params.descriptor(SPECS['isolation.min_explained'], read_only=True)
     assert d.read_only and d.floating_point_range[0].to_value == 1.0
     assert 'allowed: (0, 1]' in d.description
-    values = ros_params.scenario_of({'isolation.min_rss_ratio': 5.0}).isolation
+    values = node_params.scenario_of({'isolation.min_rss_ratio': 5.0}).isolation
     assert values.min_rss_ratio == 5.0
 
 

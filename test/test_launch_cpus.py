@@ -32,7 +32,7 @@ def test_realtime_graph_file_raises_the_controller_priority(tmp_path):
     from hydro_ftc.app.cpu_placement import CONTROLLER_RT_PRIORITY
     from hydro_ftc.app.run_record import write_params
     from hydro_ftc.core.params import load_scenario
-    from hydro_ftc.ros.params import NODE_DEFAULTS
+    from hydro_ftc.core.params import NODE_DEFAULTS
     scenario = load_scenario(ROOT / 'config' / 'scenarios' / 'case1.yaml')
     _, graph = write_params(tmp_path, scenario, 'realtime', ['recorder'], True)
     doc = yaml.safe_load(graph.read_text())

@@ -1,7 +1,7 @@
 """launch/hydro_ftc.launch.py under stand-ins of the Jazzy launch 3.4.3 / launch_ros 0.26.6
 classes that refuse what the real ones refuse (test/launch_standins.py): it loads, and every
 documented variant starts the four executables with parameters each node accepts (the nodes'
-own start-up validation, hydro_ftc.ros.params.load_node_values, run on the evaluated
+own start-up validation, hydro_ftc.core.node_params.load_node_values, run on the evaluated
 ``--ros-args``)."""
 import ast
 from pathlib import Path
@@ -85,7 +85,7 @@ def test_the_standins_refuse_what_launch_3_4_3_refuses(monkeypatch):
 def test_every_documented_variant_starts_the_nodes_with_parameters_they_accept(
         description, tmp_path, variant):
     from hydro_ftc.core.params import defaults_file
-    from hydro_ftc.ros.params import load_node_values
+    from hydro_ftc.core.node_params import load_node_values
     from hydro_ftc.ros.host import parse_nodes
     config = VARIANTS[variant]
     started = lx.evaluate(description, config, tmp_path)

@@ -206,23 +206,23 @@ def test_simulate_prints_each_warning_once(capsys, scenarios_dir, tmp_path):
     ((ROS_HEAD + '    fault:\n      ct: 1.0e-7\n      ct: 2.0e-7\n').encode(), ['duplicate']),
 ])
 def test_node_params_file_errors_exit_2_naming_the_file(capsys, tmp_path, content, words):
-    ros_params = pytest.importorskip('hydro_ftc.ros.params')
+    from hydro_ftc.core import node_params
     path = tmp_path / 'node.yaml'
     path.write_bytes(content)
     args = ['--ros-args', '--params-file', str(path)]
     with pytest.raises(ParameterError) as err:
-        ros_params.load_node_values('plant', args)
+        node_params.load_node_values('plant', args)
     assert str(path) in str(err.value) and all(w in str(err.value) for w in words)
     with pytest.raises(SystemExit) as exit_:
-        ros_params.startup_or_exit('plant', args)
+        node_params.startup_or_exit('plant', args)
     assert exit_.value.code == 2
     out = capsys.readouterr().err
     assert str(path) in out and 'Traceback' not in out
 
 
 def test_node_p_override_unparsable_names_key_and_range():
-    ros_params = pytest.importorskip('hydro_ftc.ros.params')
+    from hydro_ftc.core import node_params
     with pytest.raises(ParameterError) as err:
-        ros_params.load_node_values('plant', ['--ros-args', '-p', 'fault.ct:=[1,'])
+        node_params.load_node_values('plant', ['--ros-args', '-p', 'fault.ct:=[1,'])
     assert 'command line -p' in str(err.value) and "'fault.ct'" in str(err.value)
     assert '[0, 0.001]' in str(err.value)

@@ -12,6 +12,7 @@ from hydro_ftc.core.params import (GROUP_CLASSES, NODE_SPECS, SPECS, DetectorPar
                                    ParameterError,
                                    defaults_file, load_scenario, package_root, parse_assignment,
                                    read_ros_parameters)
+from hydro_ftc.core import node_params
 from hydro_ftc.ros import params as ros_params
 
 
@@ -69,9 +70,9 @@ def test_writable_and_descriptors_follow_the_declared_live_flag():
     live = {k for k, s in SPECS.items() if s.live}
     assert live >= {'fault.ct', 'fault.mu', 'fault.t_f_s', 'detector.persistence_s',
                     'detector.gap_holdoff_s'}
-    for node, groups in ros_params.NODE_GROUPS.items():
-        assert ros_params.WRITABLE[node] == {k for k in live if k.split('.')[0] in groups}
-    assert ros_params.WRITABLE['controller'] == set()
+    for node, groups in node_params.NODE_GROUPS.items():
+        assert node_params.WRITABLE[node] == {k for k in live if k.split('.')[0] in groups}
+    assert node_params.WRITABLE['controller'] == set()
     for key in ('fault.ct', 'plant.m_kg'):
         d = ros_params.descriptor(SPECS[key], read_only=key not in live)
         assert d.read_only is (key not in live)
@@ -129,7 +130,7 @@ def test_the_same_did_you_mean_hint_everywhere(tmp_path, entry):
             f.write_text('name: x\ngrid:\n  detector.persistance_s: [0.1]\n')
             load_spec(f)
         else:
-            ros_params.load_node_values('detector', ['--ros-args', '-p',
+            node_params.load_node_values('detector', ['--ros-args', '-p',
                                                      'detector.persistance_s:=0.1'])
     assert want in str(err.value)
 
@@ -167,10 +168,10 @@ class FakeNode:
 def test_a_node_start_parses_the_defaults_file_once(monkeypatch):
     parses = _count_yaml_parses(monkeypatch)
     args = ['plant', '--ros-args', '--params-file', str(defaults_file())]
-    values = ros_params.load_node_values('plant', args)
+    values = node_params.load_node_values('plant', args)
     node = FakeNode(values)
     ros_params.declare(node, 'plant', values)
-    ros_params.scenario_of(values)
+    node_params.scenario_of(values)
     ros_params.ParameterGuard(node, 'plant')
     assert parses == [str(defaults_file())]
     assert node.declared['fault.ct'][0] == core.DEFAULTS['fault.ct']
@@ -178,7 +179,7 @@ def test_a_node_start_parses_the_defaults_file_once(monkeypatch):
 
 
 def test_param_set_reads_no_file_and_keeps_the_cross_field_rules(monkeypatch):
-    values = ros_params.load_node_values('plant', ['plant'])
+    values = node_params.load_node_values('plant', ['plant'])
     node = FakeNode(values)
     changed = []
     guard = ros_params.ParameterGuard(node, 'plant', changed.append)

@@ -31,3 +31,15 @@ def test_a_refused_sched_fifo_warns_by_name_or_stays_silent(monkeypatch, capsys)
     assert 'plant: warning: SCHED_FIFO not permitted' in capsys.readouterr().err
     assert realtime.try_sched_fifo(80) is False      # between fork and exec: nothing printed
     assert capsys.readouterr().err == ''
+
+
+def test_the_teardown_watchdog_writes_to_a_real_descriptor(monkeypatch):
+    """faulthandler needs a file descriptor: a ``sys.stderr`` without one (pytest's capsys, a
+    StringIO) falls back to the process's own stderr, and without any there is none."""
+    import io
+    import sys
+    assert realtime.dump_stream() in (sys.stderr, sys.__stderr__)
+    monkeypatch.setattr(sys, 'stderr', io.StringIO())
+    assert realtime.dump_stream() is sys.__stderr__
+    monkeypatch.setattr(sys, '__stderr__', None)
+    assert realtime.dump_stream() is None

@@ -49,3 +49,13 @@ def test_every_record_class_is_a_module_level_name_of_topics():
         cls = rec.record
         assert cls.__module__ == 'hydro_ftc.core.topics'
         assert getattr(topics, cls.__name__) is cls, rec.name
+
+
+def test_run_status_text_round_trip_and_what_is_not_a_json_object():
+    """The run status (core.topics.RUN_STATUS): its JSON text and the dict a reader makes of it;
+    text that is not a JSON object is state ``invalid`` with the text."""
+    text = topics.run_status_json('done', run_id='ab', last_sample=9)
+    assert text == '{"last_sample": 9, "run_id": "ab", "state": "done"}'
+    assert topics.parse_run_status(text) == {'state': 'done', 'run_id': 'ab', 'last_sample': 9}
+    for bad in ('not json', '[1, 2]', '3', ''):
+        assert topics.parse_run_status(bad) == {'state': 'invalid', 'text': bad}

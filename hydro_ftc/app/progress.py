@@ -20,7 +20,7 @@ class Watcher:
         from ..core import topics
         from ..ros import qos
         from ..core.topics import RUN_STATUS
-        from ..ros.messages import parse_run_status
+        from ..core.topics import parse_run_status
         from ..ros.spin import spin
 
         self._parse = parse_run_status
@@ -48,7 +48,7 @@ class Watcher:
         ends it (issue 14, case 3; issue 27, case 7)."""
         from ..core.engine import InvalidRecord
         from ..ros.peers import announced_by_plant
-        status = self._parse(msg)
+        status = self._parse(str(msg.data))
         try:
             action, replaced = self.runs.judge(
                 str(status.get('state')), status.get('run_id'), time.monotonic(),

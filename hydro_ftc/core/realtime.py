@@ -1,6 +1,7 @@
 """A realtime process's own measures (no ROS): SCHED_FIFO, the CPU wake-up latency request, the
 GC freeze; ``hydro_ftc.ros.host`` takes them before ``rclpy.init`` (every DDS thread inherits
-them), the launcher for a realtime recorder (docs/architecture.md, "Realtime mode")."""
+them), the launcher for a realtime recorder (docs/architecture.md, "Realtime mode"). Also where
+a process's teardown watchdog writes (:func:`dump_stream`, :func:`hydro_ftc.ros.spin.teardown`)."""
 from __future__ import annotations
 
 import gc
@@ -8,6 +9,20 @@ import os
 import struct
 import sys
 from typing import Any
+
+
+def dump_stream() -> Any:
+    """Where a ``faulthandler`` watchdog writes: ``sys.stderr`` if it has a file descriptor
+    (faulthandler writes to the descriptor, without Python), else the process's original
+    stderr (``sys.__stderr__``: e.g. under pytest's ``capsys``, whose ``sys.stderr`` has none),
+    else None."""
+    for stream in (sys.stderr, sys.__stderr__):
+        try:
+            if stream is not None and stream.fileno() >= 0:
+                return stream
+        except (AttributeError, OSError, ValueError):  # io.UnsupportedOperation, closed
+            continue
+    return None
 
 
 def quiet_garbage_collector() -> None:

@@ -34,6 +34,7 @@ way. Booleans (``i_m``, ``raw_violation``, ``ftc_active``, ``failsafe``) are 0.0
 """
 from __future__ import annotations
 
+import json
 from typing import Any, Dict, NamedTuple, Sequence, Tuple, get_type_hints
 
 KEY_FIELDS = ('sample', 't_s')
@@ -257,7 +258,8 @@ copies and r(t) - the ones whose writers offer, and readers request, the graph's
 lease (hydro_ftc.ros.qos, docs/security.md)."""
 
 BATCHED_TOPICS = tuple(r.topic for r in RECORDS if r.batched)
-"""Topics published in batches of ``batch`` rows (the batched layout above)."""
+"""Topics published in batches of ``batch`` rows (the batched layout above; lockstep: at least
+100, :func:`hydro_ftc.ros.record_log.batch_rows`)."""
 DEFAULT_BATCH = 10
 """Default rows per message of :data:`BATCHED_TOPICS` (graph parameter ``batch``)."""
 
@@ -278,6 +280,27 @@ after a short grace period); the launcher stops when the plant has exited.
 """
 RUN_STATES = ('waiting', 'running', 'done', 'aborted')
 """Values of ``state`` in :data:`RUN_STATUS` (``invalid`` is what a reader makes of non-JSON)."""
+
+
+def run_status_json(state: str, **fields: Any) -> str:
+    """The JSON text of a :data:`RUN_STATUS` message."""
+    return json.dumps({'state': state, **fields}, sort_keys=True)
+
+
+def parse_run_status(text: str) -> dict[str, Any]:
+    """The dict of a :data:`RUN_STATUS` message's text (``{'state': 'invalid', 'text': ...}``
+    if it is not a JSON object).
+
+    >>> parse_run_status(run_status_json('done', last_sample=9))
+    {'last_sample': 9, 'state': 'done'}
+    >>> parse_run_status('[1]')
+    {'state': 'invalid', 'text': '[1]'}
+    """
+    try:
+        out = json.loads(text)
+    except ValueError:
+        return {'state': 'invalid', 'text': text}
+    return out if isinstance(out, dict) else {'state': 'invalid', 'text': text}
 
 GRAPH_PUBLISHERS = {
     STATE: frozenset({'plant'}),

@@ -15,12 +15,12 @@ from ..core import mapping as mp, topics
 from ..core.adapter import DriverCheck, LiveMapper, PublisherTrust, command_data, \
     live_mapping_of
 from ..core.engine import validate
+from ..core.node_params import startup_or_exit
 from . import qos
 from .diagnostics import Status, Updater
 from .host import host
 from .loop_node import LoopNode
 from .messages import run_status_msg
-from .params import startup_or_exit
 
 NAME = 'adapter'
 MSG_TYPES = {mp.JOINT_STATE: JointState, mp.FLUID_PRESSURE: FluidPressure, mp.FLOAT64: Float64,

@@ -5,10 +5,9 @@ reader of both, shared with the ROS-free bag reader: :func:`hydro_ftc.bag.cdr.pa
 ``data_offset`` carries the run token (:func:`hydro_ftc.core.traffic.run_token`; 0 = none),
 never an offset. :func:`row_msg` builds a 1-row message (tests, tools), a
 :class:`BatchPacker` hands out a message every ``batch`` rows; the hot path publishes
-:class:`~hydro_ftc.bag.cdr.RawCodec` bytes. Also the run status (``std_msgs/String``, JSON):
-:func:`run_status_msg`, :func:`parse_run_status`.
+:class:`~hydro_ftc.bag.cdr.RawCodec` bytes. Also the run status (``std_msgs/String``, its JSON
+in :mod:`hydro_ftc.core.topics`): :func:`run_status_msg`.
 """
-import json
 from array import array
 from typing import Any, Sequence
 
@@ -16,6 +15,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 
 from ..bag.cdr import (BATCH_LABEL, LayoutError, RawCodec, parse_layout,  # noqa: F401
                        rows, unpack)
+from ..core import topics
 
 
 def layout_label(fields: Sequence[str]) -> str:
@@ -112,14 +112,12 @@ class BatchPacker:
 
 
 def run_status_msg(state: str, **fields: Any) -> String:
-    """A ``std_msgs/String`` holding the run-status JSON."""
-    return String(data=json.dumps({'state': state, **fields}, sort_keys=True))
+    """A ``std_msgs/String`` holding the run-status JSON (:func:`hydro_ftc.core.topics.
+    run_status_json`)."""
+    return String(data=topics.run_status_json(state, **fields))
 
 
 def parse_run_status(msg: String) -> dict[str, Any]:
-    """The dict of a run-status message (``{'state': 'invalid'}`` if it is not JSON)."""
-    try:
-        out = json.loads(msg.data)
-    except ValueError:
-        return {'state': 'invalid', 'text': msg.data}
-    return out if isinstance(out, dict) else {'state': 'invalid', 'text': msg.data}
+    """:func:`hydro_ftc.core.topics.parse_run_status` of a message's text (for
+    :mod:`~hydro_ftc.ros.loop_node`, until it passes the text)."""
+    return topics.parse_run_status(msg.data)

@@ -19,16 +19,11 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
 
-from ..core.node_params import (NODE_GROUPS, ROS_BUILTIN, WRITABLE, load_node_values,
-                                node_parameter_names, observer_names, ros_arguments,
-                                scenario_of, startup_or_exit)
-from ..core.params import (DEFAULTS, NODE_DEFAULTS, NODE_SPECS, SPECS, ParameterError, Spec,
-                           check_relations, spec_of)
-
-__all__ = ['DEFAULTS', 'NODE_DEFAULTS', 'NODE_SPECS', 'NODE_GROUPS', 'WRITABLE', 'ROS_BUILTIN',
-           'ParameterGuard', 'current_values', 'declare', 'descriptor', 'load_node_values',
-           'node_parameter_names', 'observer_names', 'overrides_for_node', 'ros_arguments',
-           'scenario_of', 'startup_or_exit']
+from ..core.node_params import WRITABLE, node_parameter_names
+from ..core.node_params import NODE_GROUPS, observer_names, scenario_of, \
+    startup_or_exit  # noqa: F401 (re-exported for host.py, loop_node.py: to go)
+from ..core.params import DEFAULTS, NODE_SPECS, SPECS, ParameterError, Spec, check_relations, \
+    spec_of
 
 _TYPES = {'float': ParameterType.PARAMETER_DOUBLE, 'int': ParameterType.PARAMETER_INTEGER,
           'bool': ParameterType.PARAMETER_BOOL, 'str': ParameterType.PARAMETER_STRING}

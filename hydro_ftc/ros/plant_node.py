@@ -22,7 +22,6 @@ import json
 import time
 from typing import Any
 
-import numpy as np
 from rclpy.parameter import Parameter
 from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -33,7 +32,7 @@ from ..bag.cdr import encode_clock
 from ..core import topics
 from ..core.engine import FAULT_CLASS_FIELDS, CommandWatchdog, FailSafe, InvalidRecord, \
     PlantStage, validate
-from ..core.timing import Ring, latency_stats_ms
+from ..core.plant_counters import PlantCounters
 from ..core.traffic import SampleLedger, window
 from . import qos
 from .diagnostics import Status, Updater
@@ -41,10 +40,6 @@ from .host import run_node
 from .loop_node import LoopNode
 from .messages import run_status_msg
 from .record_log import batch_rows
-
-STATS_CAPACITY = 600_000
-"""Latency / lateness samples kept for the statistics (a ring: 10 min at 1 kHz)."""
-
 
 class PlantNode(LoopNode):
     """The plant, the leader of the loop (:class:`LoopNode`): it announces the run, publishes
@@ -104,18 +99,9 @@ class PlantNode(LoopNode):
         self.finished = False
         self.u_held = 0.0
         self.last_cmd_k = -1
-        self.stale_commands = 0
-        self.ticks_missed = 0        # samples never published (timer ran late), realtime
-        self.commands_late = 0       # command k not there when sample k+1 was due, realtime
-        self.latency = Ring(STATS_CAPACITY)
-        self.tick_late = Ring(STATS_CAPACITY)  # realtime: timer callback - due time, s
-        self.pub_time = np.zeros(4096)         # publish time of sample k at k % 4096
-        self.miss_at: list = []      # realtime: (sample, periods skipped) of each skip
-        self.published = 0
-        self.t_start: float | None = None
+        self.counts = PlantCounters(time.monotonic())  # timing, misses, the summary's figures
         self.last_progress = time.monotonic()
         self.pending_publish = False  # lockstep with max_rtf: the next sample waits its time
-        self._diag_mark = (0, 0, 0, 0, time.monotonic())  # latency count, missed, late, k, wall
 
     def _create_timers(self, values: dict) -> None:
         """The diagnostics warm-up and the steady-clock timers."""
@@ -157,8 +143,8 @@ class PlantNode(LoopNode):
 
     def on_connected(self) -> None:
         self.running = True
-        self.t_start = time.monotonic()
-        self.last_progress = self.t_start
+        self.last_progress = time.monotonic()
+        self.counts.start(self.last_progress)
         self.pub_status.publish(self._status('running', sample=0, t_s=0.0))
         self.get_logger().info('graph connected; run started')
         self._publish_sample(0)
@@ -179,7 +165,7 @@ class PlantNode(LoopNode):
     # --- one sample ---------------------------------------------------------------------
     def _publish_sample(self, k: int) -> None:
         state, truth = self.stage.sample(k)
-        self.pub_time[k % len(self.pub_time)] = time.monotonic()
+        self.counts.published_at(k, time.monotonic())
         # the state first: it is the critical path (controller); everything else after it
         self.pub_state.publish(self.state_codec.encode(*state))
         if self.record_log is not None:
@@ -190,7 +176,6 @@ class PlantNode(LoopNode):
         batch = self.truth_packer.add(*truth)
         if batch is not None:
             self.pub_truth.publish(batch)
-        self.published += 1
 
     def _publish_clock(self, k: int) -> None:
         """``/clock`` = t_k (raw CDR bytes), every ``clock_every`` samples and at the end."""
@@ -211,13 +196,12 @@ class PlantNode(LoopNode):
         try:  # the first copy of a sample after the last command, up to the one in progress
             window(self.cmd_ledger, k, values, self.last_cmd_k + 1, self.k)
         except InvalidRecord:
-            self.stale_commands += 1
+            self.counts.stale_commands += 1
             raise
         self.cmd_ledger.accept(k, values)
-        lag = time.monotonic() - self.pub_time[k % len(self.pub_time)]
-        self.latency.add(lag)
-        self.last_cmd_k = k
         self.last_progress = time.monotonic()
+        self.counts.command(k, self.last_progress)
+        self.last_cmd_k = k
         released = self.watchdog.answered()
         if self.mode == 'realtime':
             self.u_held = cmd.u_v
@@ -225,7 +209,7 @@ class PlantNode(LoopNode):
                 self._announce_failsafe(False)
             return
         if k != self.k:
-            self.stale_commands += 1
+            self.counts.stale_commands += 1
             return
         self.stage.apply(cmd.u_v, command_sample=k)
         self.k = k + 1
@@ -293,14 +277,9 @@ class PlantNode(LoopNode):
             due = min(due, self.n)
         if due <= self.k:
             return
-        self.tick_late.add(now - (self.t0 + due * self.T))
-        if due - self.k > 1 and len(self.miss_at) < 10000:
-            self.miss_at.append((self.k, due - self.k - 1))
-        if self.last_cmd_k != self.k:
-            self.commands_late += 1
+        self.counts.tick(self.k, due, now - (self.t0 + due * self.T), self.last_cmd_k == self.k)
         if self.watchdog.advance(self.stage, due, self.u_held, self.last_cmd_k):
             self._announce_failsafe(True)
-        self.ticks_missed += due - self.k - 1
         self.k = due
         if self._at_end(due):
             self._finish('done')
@@ -326,23 +305,12 @@ class PlantNode(LoopNode):
 
     # --- reporting ----------------------------------------------------------------------
     def summary(self) -> dict:
-        wall = (time.monotonic() - self.t_start) if self.t_start else 0.0
-        sim = self.k * self.T
-        lat = latency_stats_ms(self.latency.values())
-        return {'mode': self.mode, 'run_id': self.run_id, 'samples': self.k, 'n_samples': self.n,
-                'published': self.published, 'sim_s': sim, 'wall_s': wall,
-                'steps_per_s': self.k / wall if wall > 0 else None,
-                'rtf': sim / wall if wall > 0 else None,
-                'ticks_missed': self.ticks_missed, 'commands_late': self.commands_late,
-                'commands_received': self.latency.count, 'stale_commands': self.stale_commands,
+        return {'mode': self.mode, 'run_id': self.run_id, 'n_samples': self.n,
+                **self.counts.summary(self.k, self.T, time.monotonic()),
                 **self.traffic_summary(),
                 'failsafe_trips': self.watchdog.trips,
                 'failsafe_trips_plant_late': self.watchdog.stall_trips,
-                'failsafe_samples': self.watchdog.samples,
-                'ticks_on_time_pct': (100.0 * self.published / self.k) if self.k else None,
-                'latency_ms': lat,
-                'tick_late_ms': latency_stats_ms(self.tick_late.values()),
-                'skips': [list(m) for m in self.miss_at[:200]]}
+                'failsafe_samples': self.watchdog.samples}
 
     def _publish_progress(self) -> None:
         if self.running:
@@ -350,13 +318,8 @@ class PlantNode(LoopNode):
                                                  t_s=self.k * self.T))
 
     def _diagnose(self, st: Status) -> None:
-        li, missed0, late0, k0, w0 = self._diag_mark
-        now = time.monotonic()
-        lat = latency_stats_ms(self.latency.since(li))
-        missed, late = self.ticks_missed - missed0, self.commands_late - late0
-        rtf = (self.k - k0) * self.T / (now - w0) if now > w0 else 0.0
-        self._diag_mark = (self.latency.count, self.ticks_missed, self.commands_late, self.k,
-                           now)
+        win = self.counts.window(self.k, self.T, time.monotonic())
+        lat = win.latency_ms
         if not self.running:
             st.summary(Status.OK, 'finished' if self.finished else 'waiting for the graph')
         elif self.watchdog.active and self.failsafe_shutdown:
@@ -365,9 +328,9 @@ class PlantNode(LoopNode):
         elif self.watchdog.active:
             st.summary(Status.ERROR, f'command watchdog: fail-safe ({self.watchdog.failsafe.mode}) '
                        f'since {self.watchdog.unanswered} control periods without a valid command')
-        elif missed or late:
-            st.summary(Status.WARN,
-                       f'{missed} ticks missed, {late} commands late in the last window')
+        elif win.ticks_missed or win.commands_late:
+            st.summary(Status.WARN, f'{win.ticks_missed} ticks missed, {win.commands_late} '
+                       'commands late in the last window')
         elif self.traffic.strays:
             st.summary(Status.WARN, f'publishers not of this graph: {self.traffic.as_text()}')
         else:
@@ -378,8 +341,8 @@ class PlantNode(LoopNode):
         fault = self.stage.fault
         for key, value in (
             ('mode', self.mode), ('sample', self.k), ('t_s', f(self.k * self.T)),
-            ('rtf', f(rtf)), ('ticks_missed_total', self.ticks_missed),
-            ('commands_late_total', self.commands_late),
+            ('rtf', f(win.rtf)), ('ticks_missed_total', self.counts.ticks_missed),
+            ('commands_late_total', self.counts.commands_late),
             ('latency_ms_median', f(lat['median'])), ('latency_ms_p99', f(lat['p99'])),
             ('latency_ms_max', f(lat['max'])), ('fault_ct', f(fault.ct)),
             ('fault_t_f_s', f(fault.t_f_s)), ('failsafe', int(self.watchdog.active)),

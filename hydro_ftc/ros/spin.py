@@ -12,12 +12,13 @@ finalization from killing the process.
 """
 import faulthandler
 import signal
-import sys
 from typing import Any, Sequence
 
 import rclpy
 from rclpy.experimental import EventsExecutor
 from rclpy.task import Future
+
+from ..core.realtime import dump_stream
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 SIGNAL_POLL_S = 0.1
@@ -109,20 +110,6 @@ def spin(nodes: Any, executor: Any = None, stop_future: Future | None = None,
     return executor
 
 
-def dump_stream() -> Any:
-    """Where :func:`teardown`'s watchdog writes: ``sys.stderr`` if it has a file descriptor
-    (faulthandler writes to the descriptor, without Python), else the process's original
-    stderr (``sys.__stderr__``: e.g. under pytest's ``capsys``, whose ``sys.stderr`` has none),
-    else None."""
-    for stream in (sys.stderr, sys.__stderr__):
-        try:
-            if stream is not None and stream.fileno() >= 0:
-                return stream
-        except (AttributeError, OSError, ValueError):  # io.UnsupportedOperation, closed
-            continue
-    return None
-
-
 def teardown(node: Any, stop_signals: StopSignals | None = None,
              limit_s: float = TEARDOWN_LIMIT_S) -> None:
     """Destroy ``node`` (a node, a list of nodes - the last first - or None) and shut rclpy
@@ -131,9 +118,10 @@ def teardown(node: Any, stop_signals: StopSignals | None = None,
 
     The limit is ``faulthandler``'s watchdog (a C thread, no GIL needed): after ``limit_s`` it
     writes every Python thread's stack to stderr ("Timeout (0:00:10)!", the stuck call last)
-    and exits with :data:`EXIT_TEARDOWN_HUNG`, which the supervisor reports by name."""
+    and exits with :data:`EXIT_TEARDOWN_HUNG`, which the supervisor reports by name (to
+    :func:`~hydro_ftc.core.realtime.dump_stream`; none: the teardown runs unguarded)."""
     stream = dump_stream()
-    if stream is not None:  # no file descriptor to write to: the teardown runs unguarded
+    if stream is not None:
         faulthandler.dump_traceback_later(limit_s, exit=True, file=stream)
     try:
         nodes = list(node) if isinstance(node, (list, tuple)) else [node]
