@@ -29,9 +29,10 @@ instead (:func:`sim_time_reader`): a per-sample record's own ``t_s`` (state, com
 status), a ``/clock`` message's time, and for any other message the latest of those recorded so
 far - without the second ``/clock`` subscription that rclpy's TimeSource would add (one DDS
 delivery and callback less per clock tick), and exact per sample although the plant publishes
-``/clock`` only every ``batch`` samples. ``publish_time`` would be
-the DDS source timestamp, which rclpy hands only to callbacks taking a second ``MessageInfo``
-argument; with the EventsExecutor that every hydro_ftc node must use (``hydro_ftc.ros.spin``),
+``/clock`` only every 100 samples in lockstep (:func:`hydro_ftc.ros.record_log.batch_rows`).
+``publish_time`` would be the DDS source timestamp, which rclpy hands only to callbacks taking
+a second ``MessageInfo`` argument; with the EventsExecutor that every hydro_ftc node must use
+(``hydro_ftc.ros.spin``),
 such callbacks fail in this rclpy build (``SystemError: null argument to internal routine``,
 checked with rclpy 7.1.6), and the source timestamp is wall-clock time anyway, which would mix
 clocks in a simulated-time bag. So ``publish_time = log_time``. Per-sample messages carry their
