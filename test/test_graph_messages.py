@@ -104,7 +104,7 @@ def test_raw_codec_slow_path_for_foreign_publishers():
 def test_recorder_reads_the_sim_time_of_a_serialized_clock():
     from rosgraph_msgs.msg import Clock
 
-    from hydro_ftc.ros.recorder_node import clock_ns_of
+    from hydro_ftc.bag.log_time import clock_ns_of
     msg = Clock()
     msg.clock.sec, msg.clock.nanosec = 12, 345_000_000
     assert clock_ns_of(serialize_message(msg)) == 12_345_000_000
@@ -117,7 +117,7 @@ def test_recorder_dates_each_sample_record_by_its_own_sample_time():
     the recorder uses the latest time recorded (issue 15: /clock only every batch samples)."""
     from rosgraph_msgs.msg import Clock
 
-    from hydro_ftc.ros.recorder_node import sim_time_reader
+    from hydro_ftc.bag.log_time import sim_time_reader
     state = RawCodec(topics.STATE_FIELDS).encode(1234, 1.234, *[0.5] * 7)
     assert sim_time_reader(topics.STATE)(state) == 1_234_000_000
     det = RawCodec(topics.DETECTOR_STATUS_FIELDS).encode(7, 0.007, *[1.0] * 7)
@@ -142,7 +142,7 @@ def test_recorder_dates_each_sample_record_by_its_own_sample_time():
 def test_recorder_dates_log_rows_by_their_own_time_or_the_latest():
     """A row of a lockstep log is dated its t_k; a row without a valid one (negative, NaN,
     past 2^63 ns) the latest time so far, which only ever advances."""
-    from hydro_ftc.ros.recorder_node import log_times_ns
+    from hydro_ftc.bag.log_time import log_times_ns
     latest = [5_000_000]
     assert log_times_ns([0.006, float('nan'), 0.0071, -1.0, 1e10, 0.007],
                         latest) == [6_000_000, 6_000_000, 7_100_000, 7_100_000, 7_100_000,

@@ -25,6 +25,9 @@ def cpu_placement(spec: Optional[str], mode: str = 'lockstep',
       plant+controller+detector on CPU 0 / recorder on CPU 1 1236 steps/s against 1499
       unpinned; without the recorder 1388-1464 against 1638-2101; plant and controller apart
       (0/1) 846, detector apart 887. A pinned CPU cannot escape another busy process there.
+      The recorder alone on the second CPU (its own process, the composed loop unpinned) did
+      not pay either (10 s of Case 1, interleaved with ``off``: 9,848 against 11,341 steps/s
+      over 5 runs, 8,398 against 6,968 over 3 in another window; docs/notes.md §4).
     * realtime: the plant alone on the first CPU; controller, detector and recorder on the
       second (the launcher also gives the controller a higher SCHED_FIFO priority,
       :data:`CONTROLLER_RT_PRIORITY`, so that it runs first when a state arrives there). The

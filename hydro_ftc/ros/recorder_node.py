@@ -25,11 +25,12 @@ Timestamps. ``log_time`` is the receive time on the node's clock: ROS time, i.e.
 ``/clock`` time when ``use_sim_time`` is true (then a bag of a simulated run is in simulated
 time throughout, as docs/notes.md §2 asks), else the system time. With ``sim_time_from_clock`` (what
 ``hydro-ftc run`` uses in lockstep) the log time is the simulated time the recorded data carry
-instead (:func:`sim_time_reader`): a per-sample record's own ``t_s`` (state, command, detector
-status), a ``/clock`` message's time, and for any other message the latest of those recorded so
-far - without the second ``/clock`` subscription that rclpy's TimeSource would add (one DDS
-delivery and callback less per clock tick), and exact per sample although the plant publishes
-``/clock`` only every 100 samples in lockstep (:func:`hydro_ftc.ros.record_log.batch_rows`).
+instead (:mod:`hydro_ftc.bag.log_time`): a per-sample record's own ``t_s`` (state, command,
+detector status), a ``/clock`` message's time, and for any other message the latest of those
+recorded so far - without the second ``/clock`` subscription that rclpy's TimeSource would add
+(one DDS delivery and callback less per clock tick), and exact per sample although the plant
+publishes ``/clock`` only every 100 samples in lockstep
+(:func:`hydro_ftc.ros.record_log.batch_rows`).
 ``publish_time`` would be the DDS source timestamp, which rclpy hands only to callbacks taking
 a second ``MessageInfo`` argument; with the EventsExecutor that every hydro_ftc node must use
 (``hydro_ftc.ros.spin``),
@@ -75,7 +76,6 @@ from __future__ import annotations
 
 import datetime
 import os
-import struct
 import sys
 import time
 from typing import Any, Callable
@@ -98,8 +98,9 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from hydro_ftc.bag.cdr import (FLOAT64, FLOAT64_MULTI_ARRAY, RawCodec,
                                decode_float64_multi_array, encode_float64_many, parse_layout)
-from hydro_ftc.core.topics import (DETECTOR_STATUS_RECORD, LOG_TOPIC_OF, LOG_TOPICS, RECORDS,
-                                   RESIDUAL, RUN_ID_TOPIC_PREFIX, RecordType)
+from hydro_ftc.bag.log_time import log_times_ns, sim_time_reader
+from hydro_ftc.core.topics import (DETECTOR_STATUS_RECORD, LOG_TOPIC_OF, LOG_TOPICS, RESIDUAL,
+                                   RUN_ID_TOPIC_PREFIX, RecordType)
 from hydro_ftc.core.traffic import OwnCopies
 
 NODE_NAME = 'recorder'
@@ -116,49 +117,10 @@ SWITCH_INTERVAL_S = 0.001
 """GIL switch interval (s): the writer thread yields to a waiting callback within 1 ms."""
 
 
-CLOCK_TOPIC = '/clock'
 RESIDUAL_LOG = LOG_TOPIC_OF[DETECTOR_STATUS_RECORD.topic]
 """The log whose rows carry r (46): ``/hydro/residual`` is written from its ``residual``
 column (:meth:`RecorderNode._subscribe_log`)."""
 _RESIDUAL_COLUMN = DETECTOR_STATUS_RECORD.index('residual')
-_CLOCK_CDR = struct.Struct('<iI')
-
-
-def clock_ns_of(data: bytes) -> int | None:
-    """Nanoseconds of a serialized rosgraph_msgs/Clock (little-endian CDR), else None."""
-    if len(data) >= 12 and data[1] == 1:  # encapsulation CDR_LE
-        sec, nanosec = _CLOCK_CDR.unpack_from(data, 4)
-        return sec * 1_000_000_000 + nanosec
-    return None
-
-
-_SAMPLE_CODECS = {r.topic: RawCodec(r.fields) for r in RECORDS if not r.batched}
-
-
-def sim_time_reader(topic: str) -> Callable[[bytes], int | None] | None:
-    """The function giving the simulated time (ns) a message of ``topic`` carries, or None
-    for a topic that carries none: ``/clock`` its time, a 1-row per-sample record
-    (``/hydro/state``, ``/hydro/command``, ``/hydro/detector_status``) its own ``t_s``
-    (:meth:`RawCodec.sample_time_ns`; bytes of another layout give None)."""
-    if topic == CLOCK_TOPIC:
-        return clock_ns_of
-    codec = _SAMPLE_CODECS.get(topic)
-    return codec.sample_time_ns if codec is not None else None
-
-
-def log_times_ns(t_s: list[float], sim_ns: list[int]) -> list[int]:
-    """Log times (ns) of rows dated ``t_s`` (s): each its own t_k, a row without a valid one
-    (negative, NaN, past 2^63 ns) the latest time so far; ``sim_ns[0]``, the latest, is
-    advanced."""
-    out = []
-    latest = sim_ns[0]
-    for t in t_s:
-        ns = round(t * 1e9) if 0.0 <= t < 9.2e9 else latest
-        if ns > latest:
-            latest = ns
-        out.append(ns)
-    sim_ns[0] = latest
-    return out
 
 
 def default_bag_path(now: datetime.datetime | None = None) -> str:
