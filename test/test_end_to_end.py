@@ -138,14 +138,12 @@ def test_lockstep_batches_hold_100_rows_to_spare_the_loop_a_delivery_each_10(rec
 
 def test_bag_log_times_are_the_simulated_sample_times(recorded_run, offline):
     """Lockstep: every per-sample record is logged at its own t_k (the recorder dates it from
-    its data), although the plant publishes /clock only every 100 samples (record_log.batch_rows
-    of `batch`; issue 15: one DDS delivery less per sample): /clock holds only t_k of every
-    100th sample and t_n."""
+    its data), although the plant publishes /clock only every `batch` samples (issue 15: one
+    DDS delivery less per sample): /clock holds only t_k of every `batch`-th sample and t_n."""
     from hydro_ftc.bag.cdr import RawCodec, decode_clock
     from hydro_ftc.bag.reader import read_messages
     from hydro_ftc.core import topics
     from hydro_ftc.core.params import NODE_DEFAULTS
-    from hydro_ftc.ros.record_log import batch_rows
     scen, out = recorded_run
     n = offline[1]['samples']
     T = load_scenario(scen).sim.control_period_s
@@ -159,12 +157,39 @@ def test_bag_log_times_are_the_simulated_sample_times(recorded_run, offline):
         assert m.log_time_ns == round(t_s * 1e9), (m.topic, k)
         dated[m.topic] += 1
     assert dated == {t: n for t in codecs}
-    every = batch_rows('lockstep', NODE_DEFAULTS['batch'])
-    assert every == 100
-    want = [round(k * T * 1e9) for k in range(0, n, every)] + [round(n * T * 1e9)]
+    batch = NODE_DEFAULTS['batch']
+    want = [round(k * T * 1e9) for k in range(0, n, batch)] + [round(n * T * 1e9)]
     # /clock is best effort (rclpy TimeSource QoS): a copy may be lost, never one too many
     assert set(clocks) <= set(want) and clocks == sorted(clocks), clocks[:20]
     assert len(clocks) >= len(want) - 2, (len(clocks), len(want))
+
+
+def test_the_fault_flag_is_dated_within_a_clock_period_of_its_sample(recorded_run):
+    """The recorder dates a message without a time of its own (the latched fault flag) by the
+    latest simulated time it recorded, i.e. the last /clock (every `batch` samples), and
+    `analyze` counts false alarms from those dates: the flag's rise is logged no more than one
+    /clock period before the detector status whose I_m rose (here at 1.020 s, a multiple of
+    `batch`: the /clock of that sample or, lost or late - best effort -, the one before).
+    /clock every 100 samples, like the batches, logged this rise at 1.000 s and Case 2's at
+    6.600 s for 6.631 s."""
+    import numpy as np
+
+    from hydro_ftc.bag.cdr import RawCodec
+    from hydro_ftc.bag.reader import read_messages
+    from hydro_ftc.core import topics
+    from hydro_ftc.core.params import NODE_DEFAULTS
+    scen, out = recorded_run
+    T = load_scenario(scen).sim.control_period_s
+    codec = RawCodec(topics.DETECTOR_STATUS_FIELDS)
+    i = topics.DETECTOR_STATUS_RECORD.index('i_m')
+    status = [codec.decode(m.data) for m in read_messages(out / 'bag', [topics.DETECTOR_STATUS])]
+    i_m = np.array([s[i] for s in status]) > 0.5
+    rises = [status[k][1] for k in range(1, len(status)) if i_m[k] and not i_m[k - 1]]
+    flags = [m.log_time_ns * 1e-9 for m in read_messages(out / 'bag', [topics.FAULT_FLAG])
+             if m.data[4] == 1]   # std_msgs/Bool True after the 4-byte CDR header
+    assert rises and len(flags) == len(rises), (rises, flags)
+    for t_rise, t_flag in zip(rises, flags):
+        assert -1e-9 <= t_rise - t_flag <= NODE_DEFAULTS['batch'] * T + 1e-9, (t_rise, t_flag)
 
 
 def test_recorder_takes_the_per_sample_records_from_their_batched_logs(recorded_run):

@@ -185,9 +185,9 @@ def test_record_log_publishes_log_rows_per_message_and_the_rest_on_flush():
     assert LOG_MIN_ROWS == 100 and log_rows(10) == 100 and log_rows(500) == 500
 
 
-def test_lockstep_batches_and_clock_follow_the_log_rule_realtime_keeps_batch():
-    """record_log.batch_rows, the one rule: in lockstep plant truth, controller status and the
-    /clock period take the log's 100 rows (``batch`` if larger), in realtime ``batch``."""
+def test_lockstep_batches_follow_the_log_rule_realtime_keeps_batch():
+    """record_log.batch_rows, the one rule: in lockstep plant truth and controller status take
+    the log's 100 rows (``batch`` if larger), in realtime ``batch``."""
     from hydro_ftc.ros.record_log import batch_rows
     assert [batch_rows('lockstep', b) for b in (1, 10, 100, 500)] == [100, 100, 100, 500]
     assert [batch_rows('realtime', b) for b in (1, 10, 500)] == [1, 10, 500]

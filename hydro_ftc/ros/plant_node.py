@@ -3,8 +3,8 @@ node (:class:`~hydro_ftc.ros.loop_node.LoopNode`): it draws the run id, announce
 ``/hydro/run_status`` and ends it.
 
 Per sample k: ``/hydro/state`` first (the critical path), ``/clock`` every ``batch`` samples
-(lockstep: 100, :func:`~hydro_ftc.ros.record_log.batch_rows`; and a final one, n T), a
-``/hydro/plant_truth`` row (batched, as many rows a message); ``/hydro/plant_failsafe``
+(and a final one, n T), a ``/hydro/plant_truth`` row (batched: lockstep 100 a message,
+:func:`~hydro_ftc.ros.record_log.batch_rows`); ``/hydro/plant_failsafe``
 (latched) on every watchdog trip and release. lockstep: the valid command of sample k (run
 token, :func:`hydro_ftc.core.engine.validate`, the sample in progress; anything else is
 rejected and counted, never integrated) is held over one period, then sample k+1 (paced to
@@ -55,7 +55,9 @@ class PlantNode(LoopNode):
     def configure(self, values: dict) -> None:
         """The stage, the command watchdog, the outputs, the command input, ~/clear_fault,
         the run's bookkeeping and the steady-clock timers."""
-        self.batch = batch_rows(self.mode, self.batch)  # truth rows and /clock period
+        # /clock every `batch` samples: the recorder dates the messages that carry no time
+        # (fault flag, ...) by it; the truth rows by the rule of the recorder's batches
+        self.clock_every, self.batch = self.batch, batch_rows(self.mode, self.batch)
         self.continuous = values['continuous']
         self.n = None if self.continuous else self.scenario.n_samples
         self.stage = PlantStage(self.scenario)
@@ -92,7 +94,6 @@ class PlantNode(LoopNode):
 
     def _reset_bookkeeping(self) -> None:
         """The run's counters, rings and marks."""
-        self.clock_every = self.batch  # record_log.batch_rows (docs/architecture.md, Topics)
         self.next_clock_k = 0
         self.k = 0
         self.running = False

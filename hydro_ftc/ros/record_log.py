@@ -12,7 +12,7 @@ recorder writes the rows back into the bag as the record's own 1-row messages
 receive time of each sample is the timing record). The batches carry the run token of the
 per-sample messages (``data_offset``), and the recorder writes each row with it. The same rule
 (:func:`batch_rows`) sizes the loop nodes' other batched outputs, plant truth and controller
-status, and the plant's ``/clock`` period: in lockstep their one reader is the recorder too.
+status: in lockstep their one reader is the recorder too.
 """
 from __future__ import annotations
 
@@ -39,10 +39,11 @@ def log_rows(batch: int) -> int:
 
 def batch_rows(mode: str, batch: int) -> int:
     """Rows per message of a loop node's batched outputs (``/hydro/plant_truth``,
-    ``/hydro/controller_status``, the logs) and samples between two ``/clock`` messages, for
-    the graph parameter ``batch``: in lockstep :func:`log_rows` (their one reader in the run
-    is the recorder, in another process; nothing in the loop waits for them), in realtime
-    ``batch`` (an observer sees the rows as they happen)."""
+    ``/hydro/controller_status``, the logs) for the graph parameter ``batch``: in lockstep
+    :func:`log_rows` (their one reader in the run is the recorder, in another process; nothing
+    in the loop waits for them), in realtime ``batch`` (an observer sees the rows as they
+    happen). Not ``/clock``: the recorder dates the messages that carry no time of their own
+    (the fault flag, ...) by the latest ``/clock``, so it stays every ``batch`` samples."""
     return log_rows(batch) if mode == 'lockstep' else int(batch)
 
 

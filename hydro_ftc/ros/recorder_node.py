@@ -29,8 +29,7 @@ instead (:mod:`hydro_ftc.bag.log_time`): a per-sample record's own ``t_s`` (stat
 detector status), a ``/clock`` message's time, and for any other message the latest of those
 recorded so far - without the second ``/clock`` subscription that rclpy's TimeSource would add
 (one DDS delivery and callback less per clock tick), and exact per sample although the plant
-publishes ``/clock`` only every 100 samples in lockstep
-(:func:`hydro_ftc.ros.record_log.batch_rows`).
+publishes ``/clock`` only every ``batch`` samples.
 ``publish_time`` would be the DDS source timestamp, which rclpy hands only to callbacks taking
 a second ``MessageInfo`` argument; with the EventsExecutor that every hydro_ftc node must use
 (``hydro_ftc.ros.spin``),
