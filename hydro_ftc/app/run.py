@@ -5,6 +5,7 @@
                                 [--set KEY=VALUE ...]
                                 [--observers NAMES] [--cpus auto|off|NAME=CPU[+CPU],...]
                                 [--compose | --compose-loop | --no-compose]
+                                [--no-intra-process-comms]
 
 1. ``load_scenario`` validates the scenario (+ ``--set``/``--controller``), ``--cpus`` is
    parsed and ``--out`` claimed and checked (:func:`~.run_record.claim_out_dir`: a directory
@@ -115,6 +116,10 @@ def parser() -> argparse.ArgumentParser:
                          'its own (default: lockstep this, realtime one process per node)')
     ap.add_argument('--no-compose', dest='compose', action='store_const', const='none',
                     help='one process per node')
+    ap.add_argument('--no-intra-process-comms', action='store_true',
+                    help='composed loop nodes exchange every message through DDS too '
+                         '(use_intra_process_comms false; default: in-process delivery, DDS '
+                         'only for subscribers outside the process)')
     ap.add_argument('--quiet', action='store_true', help='no progress lines')
     return ap
 
@@ -160,7 +165,8 @@ def _main(args: argparse.Namespace, claims: Any) -> int:
             s.strip() for s in args.observers.split(',') if s.strip()]
         params, graph = write_params(out, scenario, args.mode, observers, record,
                                      sim_time=args.sim_time and not args.no_sim_time,
-                                     compression=args.bag_compression)
+                                     compression=args.bag_compression,
+                                     intra_process=not args.no_intra_process_comms)
     except (ParameterError, ValueError, OutDirError, OSError) as exc:
         # ValueError: a bad --cpus item; OSError: params.yaml/graph.yaml not writable
         print(f'hydro-ftc run: {exc}', file=sys.stderr)
@@ -337,6 +343,7 @@ def _run_record(args: argparse.Namespace, scenario: Any, out: Path, domain: int,
             'mode': args.mode, 'controller': scenario.design.controller, 'out': str(out),
             'composed': bool(sup.children) and all(c.hosts for c in sup.processes()),
             'layout': args.compose or COMPOSE_DEFAULT[args.mode],
+            'use_intra_process_comms': not args.no_intra_process_comms,
             'domain_id': domain,
             # the plant's run (its summary, from its log; else its last status): analyze of
             # this directory keeps that run's messages only (issue 27)

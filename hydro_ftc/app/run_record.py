@@ -180,8 +180,8 @@ def _nest(flat: dict[str, Any]) -> dict[str, Any]:
 
 
 def write_params(out: Path, scenario: Any, mode: str, observers: list[str], record: bool,
-                 sim_time: bool = False, compression: str | None = None
-                 ) -> tuple[Path, Path]:
+                 sim_time: bool = False, compression: str | None = None,
+                 intra_process: bool = True) -> tuple[Path, Path]:
     """Write DIR/params.yaml and DIR/graph.yaml; return their paths.
 
     ``sim_time``: run controller and detector with ``use_sim_time`` (lockstep only). Off by
@@ -189,6 +189,8 @@ def write_params(out: Path, scenario: Any, mode: str, observers: list[str], reco
     clock, so a /clock subscription would only cost one DDS delivery and callback per sample
     and node. The recorder always uses sim time in lockstep (bag log times = simulated time).
     ``compression``: the recorder's chunk compression (None: its default, zstd).
+    ``intra_process``: ``use_intra_process_comms`` of the loop nodes (composed: in-process
+    delivery, :mod:`hydro_ftc.core.intra_process`).
     """
     out = Path(out)
     params = out / 'params.yaml'
@@ -210,6 +212,9 @@ def write_params(out: Path, scenario: Any, mode: str, observers: list[str], reco
         graph['/recorder']['ros__parameters']['bag_path'] = str(out / 'bag')
         if compression:
             graph['/recorder']['ros__parameters']['compression'] = compression
+    for name in () if intra_process else ('plant', 'controller', 'detector'):
+        graph.setdefault(f'/{name}', {'ros__parameters': {}})
+        graph[f'/{name}']['ros__parameters']['use_intra_process_comms'] = False
     gpath = out / 'graph.yaml'
     gpath.write_text('# hydro-ftc run: graph parameters (the plant is the /clock source and '
                      'does not use sim time)\n' + yaml.safe_dump(graph, sort_keys=False))

@@ -432,6 +432,9 @@ NODE_SPECS = {s.name: s for s in [
     Spec('batch', 'int', 1, 1000, default=DEFAULT_BATCH, description=(
         'rows per message of /hydro/plant_truth (plant) and /hydro/controller_status '
         '(controller); the last message of a run holds the remaining rows')),
+    Spec('use_intra_process_comms', 'bool', default=True, description=(
+        'composed nodes: per-sample topics delivered in-process, to DDS only for outside '
+        'subscribers (as in rclcpp); false: all through DDS')),
     Spec('continuous', 'bool', default=True, description=(
         'true: run until stopped (Ctrl-C), ignoring sim.duration_s; false: end the run after '
         'sim.duration_s (hydro-ftc run sets false)')),

@@ -40,6 +40,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.task import Future
 
 from ..graph_env import confine_current_process
+from ..core.intra_process import IntraProcessBus
 from ..core.realtime import quiet_garbage_collector, realtime_setup
 from ..core.topics import DIAGNOSTICS
 from .peers import steady_clock, wait_all_acked
@@ -56,6 +57,8 @@ DRAIN_LIMIT_S = 5.0
 """The longest the recorder drains after the loop nodes ended (s)."""
 ACK_WAIT_ON_STOP_S = 1.0
 """After a signal: how long a loop node's flushed batches may take to be acknowledged (s)."""
+RESUME_PERIOD_S = 1e-6
+"""The intra-process bus's resume timer: due at once once re-armed (:func:`resume_timer`)."""
 
 
 NODE_CLASSES = {'plant': 'plant_node.PlantNode', 'controller': 'controller_node.ControllerNode',
@@ -230,17 +233,46 @@ def host(names: Sequence[str], argv: list[str], label: str | None = None,
     return code
 
 
+def intra_process_bus(values: dict) -> IntraProcessBus | None:
+    """The host's intra-process bus (:mod:`hydro_ftc.core.intra_process`) when it hosts more
+    than one loop node and none of them has ``use_intra_process_comms`` false; else None."""
+    loop = [v for n, v in values.items() if n in LOOP_NODES]
+    if len(loop) < 2 or not all(v.get('use_intra_process_comms', True) for v in loop):
+        return None
+    return IntraProcessBus()
+
+
+def resume_timer(node: Any, bus: IntraProcessBus) -> Any:
+    """A cancelled steady timer on ``node`` that ``bus`` re-arms when a drain yields; it
+    drains on (so the executor runs timers, services and signals between drains)."""
+    def resume() -> None:
+        timer.cancel()
+        bus.drain()
+    timer = node.create_timer(RESUME_PERIOD_S, resume, clock=steady_clock())
+    timer.cancel()
+    bus.schedule = timer.reset
+    return timer
+
+
 def _run(names: Sequence[str], values: dict, classes: dict, hosted: list[Hosted], nodes: list,
          stop: StopSignals) -> int:
     """:func:`host`'s nodes built, spun, stopped and drained; the exit code."""
+    bus = intra_process_bus(values)
     for name in names:  # the recorder first when hosted: it sees the others' endpoints
         cls = classes.get(name) or _node_class(name)
-        node = cls(values[name]) if name in values else cls()
+        if name not in values:
+            node = cls()
+        elif bus is not None and name in LOOP_NODES:
+            node = cls(values[name], intra=bus)
+        else:
+            node = cls(values[name])
         node.stop_signals = stop  # a node may ask whether it is being stopped (plant)
         hosted.append(Hosted(name, node))
         nodes.append(node)
     quiet_garbage_collector()
     ticker = Ticker(hosted[0].node, SIGNAL_POLL_S)
+    if bus is not None:
+        resume_timer(hosted[0].node, bus)
     executor = make_executor()
     for h in hosted:
         executor.add_node(h.node)

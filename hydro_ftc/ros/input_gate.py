@@ -19,6 +19,8 @@ class InputGuard:
     exception in a handler is caught, counted as ``exception`` and logged once with its
     traceback: no message can end the node. After shutdown (Ctrl-C) errors from publishing on a
     dead context are ignored. ``counts`` feeds /diagnostics and the end-of-run summary.
+    With ``bus`` (:class:`hydro_ftc.core.intra_process.IntraProcessBus`) each callback is
+    bracketed by its ``enter`` / ``leave``.
     """
 
     def __init__(self, node: Any) -> None:
@@ -26,6 +28,7 @@ class InputGuard:
         self.counts: dict[tuple[str, str], int] = {}
         self._logged: set = set()
         self.closed = False  # set by the host once it stops the node: every callback dropped
+        self.bus: Any = None  # the host's intra-process bus: every callback enters and leaves it
         # called with the topic after each reject (TrafficWatch.poll_topic)
         self.on_reject: Callable[[str], None] | None = None
 
@@ -50,6 +53,16 @@ class InputGuard:
         def guarded(*args: Any) -> Any:
             if self.closed:  # stopped by its host (e.g. composed: the others still spin)
                 return None
+            bus = self.bus
+            if bus is None:
+                return checked(*args)
+            bus.enter()  # its publications delivered once it (the outermost callback) ended
+            try:
+                return checked(*args)
+            finally:
+                bus.leave()
+
+        def checked(*args: Any) -> Any:
             try:
                 if max_bytes is not None and len(args[0]) > max_bytes:
                     raise InvalidRecord('oversize', f'{len(args[0])} bytes (at most '

@@ -9,12 +9,14 @@ import time
 from typing import Any, Callable, ClassVar, Collection, Mapping, Sequence
 
 from rclpy.node import Node
+from rclpy.serialization import serialize_message
 from rclpy.task import Future
 from std_msgs.msg import Float64MultiArray, String
 
 from ..core import topics
 from ..core.node_params import ROS_NAMES
 from ..core.engine import InvalidRecord, validate
+from ..core.intra_process import IntraProcessBus, LocalPublisher, LocalSubscription
 from ..core.traffic import HELD_MAX, MAX_MESSAGE_BYTES, RunAnnouncements, SampleLedger, \
     WallClockSample, run_token, window
 from . import qos
@@ -35,6 +37,26 @@ NODE_SUMMARY_TAG = 'HYDRO_FTC_NODE_SUMMARY '
 run.json by ``hydro-ftc run``)."""
 END_GRACE_S = {'realtime': 0.3, 'lockstep': 5.0}
 """How long a follower waits after the plant's done/aborted for the samples still due (s)."""
+
+
+class IntraPublisher:
+    """What :meth:`LoopNode.output` returns when its host has an intra-process bus
+    (:mod:`hydro_ftc.core.intra_process`): ``publish`` delivers to the hosted nodes'
+    subscriptions of the topic directly and to DDS only while another subscriber is matched;
+    everything else is the rclpy publisher's (``pub``)."""
+
+    def __init__(self, pub: Any, local: LocalPublisher) -> None:
+        self.pub, self.local = pub, local
+        self.destroyed = False
+
+    def publish(self, msg: Any) -> None:
+        if self.destroyed:
+            self.pub.publish(msg)  # fails as the destroyed rclpy publisher does
+        else:
+            self.local.publish(msg, serialize_message)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.pub, name)
 
 
 class LoopNode(Node):
@@ -81,12 +103,12 @@ class LoopNode(Node):
     LEADER: ClassVar[bool] = False
     EXPECTED_PUBLISHERS: ClassVar[Mapping[str, Collection[str]]]
 
-    def __init__(self, values: dict) -> None:
+    def __init__(self, values: dict, intra: IntraProcessBus | None = None) -> None:
         super().__init__(ROS_NAMES.get(self.NAME, self.NAME),
                          parameter_overrides=overrides_for_node(values))
         declare(self, self.NAME, values)
         values = current_values(self, self.NAME)
-        self._settings(values)
+        self._settings(values, intra)
         self.configure(values)
         self._watch_inputs(values)
         self._startup = StartupWait(
@@ -97,7 +119,10 @@ class LoopNode(Node):
             self._follow_run()
 
     # --- 1. configure ---------------------------------------------------------------------
-    def _settings(self, values: dict) -> None:
+    def _settings(self, values: dict, intra: IntraProcessBus | None) -> None:
+        self.intra = intra  # the host's bus (several loop nodes in one process), else None
+        self._intra_pubs: list[LocalPublisher] = []
+        self._intra_subs: list[LocalSubscription] = []
         self.scenario = scenario_of(values)
         self.mode = values['mode']
         self.observers = observer_names(values)
@@ -106,6 +131,7 @@ class LoopNode(Node):
         self.stop = Future()
         self.steady = steady_clock()
         self.inputs = InputGuard(self)
+        self.inputs.bus = self.intra
         expected = dict(self.EXPECTED_PUBLISHERS)
         if not self.LEADER:
             expected[topics.RUN_STATUS] = {'plant'}
@@ -153,7 +179,20 @@ class LoopNode(Node):
             alternatives = [(self.record_log.publisher, self.record_log.topic)]
         pub = self.create_publisher(msg_type, topic, profile)
         self._outputs.append((pub, topic, tuple(peers), observed, alternatives))
-        return pub
+        if self.intra is None or profile is not qos.SAMPLE_PUB:
+            return pub  # latched topics always go to DDS (a late subscriber gets them)
+        local = self.intra.publisher(topic, pub.get_subscription_count, pub.publish)
+        self._intra_pubs.append(local)
+        return IntraPublisher(pub, local)
+
+    def destroy_publisher(self, publisher: Any) -> bool:
+        """rclpy's, for an :class:`IntraPublisher` too (taken off the bus first)."""
+        if isinstance(publisher, IntraPublisher):
+            publisher.destroyed = True
+            if self.intra is not None:
+                self.intra.unpublish(publisher.local)
+            publisher = publisher.pub
+        return super().destroy_publisher(publisher)
 
     def batch_output(self, topic: str, fields: Sequence[str]) -> tuple[Any, BatchPacker]:
         """An observed :meth:`output` of batched rows and its packer (flushed at the end)."""
@@ -175,6 +214,10 @@ class LoopNode(Node):
         and, in a follower, held until the run is known; ``publishers`` awaited at start-up."""
         guarded = self.inputs.wrap(topic, handler, MAX_MESSAGE_BYTES)
         callback = guarded if self.LEADER else self._held_until_run(topic, guarded)
+        if self.intra is not None:  # the hosted nodes' publications come by the bus; their
+            local = self.intra.subscribe(topic, callback)  # DDS copies are dropped
+            self._intra_subs.append(local)
+            callback = local.from_dds
         sub = self.create_subscription(Float64MultiArray, topic, callback, qos.SAMPLE_SUB,
                                        raw=True)
         if publishers:
@@ -345,9 +388,18 @@ class LoopNode(Node):
                 ('stray_publishers', self.traffic.as_text() or 'none')]
 
     def traffic_summary(self) -> dict[str, Any]:
-        """The end-of-run summary's rejected inputs and strays (run.json)."""
-        return {'rejected_inputs': self.inputs.as_dict(),
-                'stray_publishers': self.traffic.as_dict()}
+        """The end-of-run summary's rejected inputs and strays (run.json) and, on a bus, the
+        ``intra_process`` counters of this node's subscriptions and outputs by topic."""
+        out: dict[str, Any] = {'rejected_inputs': self.inputs.as_dict(),
+                               'stray_publishers': self.traffic.as_dict()}
+        if self.intra is not None:
+            intra: dict[str, dict[str, int]] = {}
+            for each in self._intra_subs + self._intra_pubs:
+                row = intra.setdefault(each.topic, {})
+                for key, n in each.counts().items():
+                    row[key] = row.get(key, 0) + n
+            out['intra_process'] = intra
+        return out
 
     def health_values(self) -> list[tuple[str, Any]]:
         return []
