@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/bench_graph.py [--lockstep-duration 10] [--lockstep-runs 3]
                                                [--placements 'auto;off'] [--floor-round-trips 10000]
-                                               [--layouts 'composed-loop;composed;separate']
+                                               [--layouts 'composed-loop;composed-loop-intra-off']
                                                [--realtime-duration 60]
                                                [--scenario config/scenarios/case1.yaml]
                                                [--cpus auto] [--realtime-record]
@@ -18,7 +18,9 @@ lockstep: steps/s of ``hydro-ftc run --mode lockstep`` for each ``--placements``
 value; default ``auto`` - the default of ``hydro-ftc run`` - and ``off``), without and with the
 recorder, for each ``--layouts`` item (``separate``: one process per node, ``--no-compose``;
 ``composed``: all in one process, ``--compose``; ``composed-loop``: the loop nodes in one, the
-recorder in its own, ``--compose-loop``), as a ratio to the floor (target: composed
+recorder in its own, ``--compose-loop``; ``composed-intra-off``, ``composed-loop-intra-off``:
+the same with ``--no-intra-process-comms``, every message through DDS), as a ratio to the
+floor (target: composed
 with the recorder >= 100 % of the floor; the default placement never slower than ``--cpus
 off``), from the plant's run summary (wall time
 from the first published state to the last command; ``--lockstep-runs`` runs each, median),
@@ -53,6 +55,10 @@ import rclpy_pingpong  # noqa: E402
 import topology_floor  # noqa: E402
 from graph_support import SAMPLE_TOPICS, Probe, finish, launch, write_scenario  # noqa: E402
 from hydro_ftc.core import topics  # noqa: E402
+
+
+LAYOUTS = ('separate', 'composed', 'composed-intra-off', 'composed-loop',
+           'composed-loop-intra-off')
 
 
 def median(values):
@@ -125,7 +131,7 @@ def print_topology(results, skeleton, floor, default):
         print(f'    {label:<46} {med:6.0f} [{min(values):.0f}-{max(values):.0f}] = '
               f'{100 * med / floor:3.0f} %  (runs: {len(values)})')
     for record in (True, False):
-        for layout in ('separate', 'composed', 'composed-loop'):
+        for layout in LAYOUTS:
             runs = results.get((record, default, layout))
             if runs:
                 line(f'real graph, {layout}, {"with" if record else "without"} recorder',
@@ -188,9 +194,11 @@ def main(argv=None):
     ap.add_argument('--placements', default='auto;off',
                     help='--cpus values of the lockstep runs, separated by ";" (e.g. '
                          '"auto;off;plant=0,controller=1,detector=0,recorder=1")')
-    ap.add_argument('--layouts', default='composed-loop',
+    ap.add_argument('--layouts', default='composed-loop;composed-loop-intra-off',
                     help='process layouts of the lockstep runs, separated by ";" (separate, '
-                         'composed, composed-loop; default composed-loop, lockstep\'s default)')
+                         'composed, composed-loop, composed-intra-off, composed-loop-intra-off; '
+                         'default: lockstep\'s default, composed-loop, with intra-process '
+                         'delivery on and off)')
     ap.add_argument('--realtime-layouts', default='separate',
                     help='process layouts of the realtime run, separated by ";" (e.g. '
                          '"separate;composed")')
@@ -281,7 +289,9 @@ def main(argv=None):
                     print(f'default placement (auto), {layout}, {"with" if record else "without"}'
                           f' the recorder: {got["auto"]:.0f} vs --cpus off {got["off"]:.0f} '
                           f'steps/s: {verdict}')
-        for layout, target in (('composed', 1.0), ('composed-loop', 1.0), ('separate', None)):
+        for layout, target in (('composed', 1.0), ('composed-loop', 1.0),
+                               ('composed-intra-off', None), ('composed-loop-intra-off', None),
+                               ('separate', None)):
             key = (True, placements[0], layout)
             if key in results:
                 ratio = median([r['plant_summary']['steps_per_s'] for r in results[key]])

@@ -3,6 +3,7 @@
     ros2 launch hydro_ftc hydro_ftc.launch.py [scenario:=case1] [mode:=realtime|lockstep]
                                               [controller:=nrc|ftc] [record:=true|false]
                                               [compose:=false|true]
+                                              [use_intra_process_comms:=true|false]
 
 Starts plant, controller and detector (and the recorder with ``record:=true``), each with the
 parameter files ``hydro-ftc run`` uses: ``<share>/config/hydro_ftc.yaml``, then
@@ -11,7 +12,9 @@ the recorder, the other nodes wait for it (``observers``) and, in lockstep, it l
 simulated time (``<share>/config/recorder_<mode>.yaml``: ``sim_time_from_clock``); the bag
 goes to ``rosbag2_<date>-<time>`` in the working directory. ``compose:=true``: the same nodes,
 with the same names and parameter files, in one process (the ``graph`` executable,
-``hydro_ftc.ros.host``) instead of one process each. ``hydro-ftc run`` adds what a launch file
+``hydro_ftc.ros.host``) instead of one process each, their per-sample topics delivered in the
+process (``use_intra_process_comms:=false``: all through DDS; the parameter of that name).
+``hydro-ftc run`` adds what a launch file
 does not: CPU placement, the controller's real-time priority, supervision (one node failing
 stops all), ``run.json``.
 
@@ -53,6 +56,8 @@ def generate_launch_description():
                                                 value_type=str),
             'observers': ParameterValue(
                 PythonExpression(["'recorder' if ", is_record, " else ''"]), value_type=str),
+            'use_intra_process_comms': ParameterValue(
+                LaunchConfiguration('use_intra_process_comms'), value_type=bool),
         },
     ]
     # a block of the recorder's own (a dict would be /** and refused by the loop nodes)
@@ -71,6 +76,9 @@ def generate_launch_description():
                               description='start the recorder (rosbag2/MCAP bag)'),
         DeclareLaunchArgument('compose', default_value='false', choices=['true', 'false'],
                               description='the nodes in one process (executable graph)'),
+        DeclareLaunchArgument('use_intra_process_comms', default_value='true',
+                              choices=['true', 'false'],
+                              description='composed: per-sample topics delivered in the process'),
         Node(package='hydro_ftc', executable='recorder', name='recorder', output='screen',
              parameters=recorder_parameters, condition=IfCondition(PythonExpression(
                  [is_record, " and '", compose, "' != 'true'"]))),

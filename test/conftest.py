@@ -90,8 +90,9 @@ def stale_shm_cleaned(request):
 
 @pytest.fixture(params=LAYOUTS)
 def layout(request):
-    """Each node in a process of its own (``separate``) or all in one (``composed``): a graph
-    test taking this fixture runs once with each (graph_support.launch(layout=...))."""
+    """Each node in a process of its own (``separate``) or all in one (``composed``, and
+    ``composed-intra-off``: without in-process delivery): a graph test taking this fixture
+    runs once with each (graph_support.launch(layout=...))."""
     return request.param
 
 

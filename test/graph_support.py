@@ -206,9 +206,17 @@ class Probe:
             self.lease.release()
 
 
-LAYOUTS = ('separate', 'composed')
+LAYOUTS = ('separate', 'composed', 'composed-intra-off')
 """How ``hydro-ftc run`` places the nodes: one process each (``--no-compose``) or all in one
-(``--compose``); the ``layout`` fixture (conftest.py) runs a test with each."""
+(``--compose``; ``composed-intra-off``: with ``--no-intra-process-comms``, every message
+through DDS); the ``layout`` fixture (conftest.py) runs a test with each."""
+LAYOUT_ARGS = {'separate': ['--no-compose'], 'composed': ['--compose'],
+               'composed-intra-off': ['--compose', '--no-intra-process-comms'],
+               'composed-loop': ['--compose-loop'],
+               'composed-loop-intra-off': ['--compose-loop', '--no-intra-process-comms']}
+"""``hydro-ftc run``'s arguments of each layout."""
+COMPOSED = ('composed', 'composed-intra-off')
+"""The layouts that put every node in one process."""
 
 
 def launch(scenario_file, out_dir, *extra, observers='probe', env=None, record=False,
@@ -220,8 +228,7 @@ def launch(scenario_file, out_dir, *extra, observers='probe', env=None, record=F
     cmd = [sys.executable, '-m', 'hydro_ftc.app.run', str(scenario_file), '--out', str(out_dir),
            '--quiet', *extra] + ([] if record else ['--no-record'])
     if layout is not None:
-        cmd += {'separate': ['--no-compose'], 'composed': ['--compose'],
-                'composed-loop': ['--compose-loop']}[layout]
+        cmd += LAYOUT_ARGS[layout]
     if observers:
         cmd += ['--observers', observers]
     return subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.PIPE,
@@ -266,7 +273,7 @@ class GraphRun:
         if self.proc is None:
             return {name: p.pid for name, p in self.procs.items() if p.poll() is None}
         names = {'plant', 'controller', 'detector'} | ({'recorder'} if self.record else set())
-        want = {'separate': names, 'composed': {'graph'},
+        want = {'separate': names, 'composed': {'graph'}, 'composed-intra-off': {'graph'},
                 'composed-loop': {'graph'} | (names & {'recorder'})}.get(self.layout)
 
         def found():
@@ -393,7 +400,7 @@ def run_graph(tmp_path, base, overrides, tag, *extra, probe, layout=None, record
         assert run['domain_id'] == probe.domain_id, \
             f"run.json's domain {run['domain_id']}, the probe's {probe.domain_id}"
         if layout is not None:
-            assert run['composed'] is (layout == 'composed'), \
+            assert run['composed'] is (layout in COMPOSED), \
                 f"run.json's layout: composed {run['composed']}, asked for {layout}"
     if kill is None and interrupt is None and expect_code in (0, 3):
         assert run is not None, f'no run.json in {graph.out}\n{err}'
@@ -555,12 +562,14 @@ class Nodes:
     def start_graph(self, *ros_args, names=GRAPH_NODES, layout='separate'):
         """Start ``names`` (controller, detector, plant) with the same ``ros_args``, each as
         ``ros2 run hydro_ftc NAME`` (``layout`` separate) or all in one process as ``ros2 run
-        hydro_ftc graph --nodes ...`` (composed: under the name ``graph``); returns ``{name:
-        process}`` of those started."""
-        if layout == 'composed':
+        hydro_ftc graph --nodes ...`` (composed: under the name ``graph``; composed-intra-off:
+        with ``-p use_intra_process_comms:=false``); returns ``{name: process}`` of those
+        started."""
+        if layout in COMPOSED:
+            off = ['-p', 'use_intra_process_comms:=false'] if layout != 'composed' else []
             proc = subprocess.Popen(
                 [sys.executable, '-m', 'hydro_ftc.ros.host', '--nodes', ','.join(names),
-                 '--ros-args', *ros_args], env=dict(self.env), cwd=ROOT,
+                 '--ros-args', *ros_args, *off], env=dict(self.env), cwd=ROOT,
                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                 start_new_session=True)
             return {'graph': self.add('graph', proc)}

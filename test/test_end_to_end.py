@@ -185,3 +185,33 @@ def test_residual_is_written_from_the_detector_status_log(recorded_run):
             assert m.log_time_ns not in residual, m.log_time_ns
             residual[m.log_time_ns] = bytes(m.data)
     assert residual == status
+
+
+def test_the_composed_loop_sends_no_per_sample_topic_to_dds_without_an_outside_reader(
+        recorded_run, offline):
+    """Lockstep's default layout (the loop composed, intra-process delivery on) with the
+    recorder, which takes the per-sample records from their logs, and nobody else: state,
+    command and detector status go from node to node in the process, none to DDS (the
+    counters of each node's summary in run.json), while the bag equals the simulator
+    (test_analyze_of_the_bag_equals_the_offline_simulator). A record the recorder happened to
+    subscribe directly (it discovered the topic before its log) goes to DDS for it, every
+    sample, and its DDS copies reach no hosted node twice."""
+    from hydro_ftc.core import topics
+    _, out = recorded_run
+    run = json.loads((out / 'run.json').read_text())
+    n = offline[1]['samples']
+    assert run['layout'] == 'loop' and run['use_intra_process_comms'] is True
+    log = Path(run['nodes']['recorder']['log']).read_text()
+    plant = run['plant_summary']['intra_process']
+    ctl = run['node_summaries']['controller']['intra_process']
+    det = run['node_summaries']['detector']['intra_process']
+    for topic, pub, readers in ((topics.STATE, plant, (ctl, det)), (topics.COMMAND, ctl, (plant,)),
+                                (topics.DETECTOR_STATUS, det, (ctl,))):
+        direct = f'recording {topic} [std_msgs/msg/Float64MultiArray] reliable' in log
+        assert pub[topic] == {'published': n, 'sent_to_dds': n if direct else 0}, \
+            (topic, direct, pub[topic])
+        for reader in readers:
+            assert reader[topic]['delivered'] == n and reader[topic]['from_dds'] == 0, \
+                (topic, reader[topic])
+            assert reader[topic]['own_copies_dropped'] <= (n if direct else 0), \
+                (topic, reader[topic])

@@ -140,3 +140,27 @@ def test_live_fault_injection_is_detected(tmp_path, probe, layout):
                                     if isinstance(value, float) else value), key
     # the FTC adapts once the flag is up
     assert graph[topics.CONTROLLER_STATUS]['theta_hat'][-1] > 0.0
+
+
+def test_an_outside_state_subscriber_gets_every_sample_once_and_the_run_stays_equal(
+        tmp_path, probe):
+    """Lockstep's default layout (the loop composed, intra-process delivery on): the probe, a
+    /hydro/state subscriber outside the process that joined before the start, gets every
+    state exactly once, equal to simulate(); the hosted controller and detector took each state
+    from the bus and dropped the DDS copies the plant sent for the probe (none handled twice,
+    nothing rejected)."""
+    scenario, graph, run = run_graph(tmp_path, 'case1.yaml', CASE1, 'outside', probe=probe)
+    assert run['layout'] == 'loop' and run['use_intra_process_comms'] is True
+    n = scenario.n_samples
+    samples = [int(r[0]) for r in probe.rows[topics.STATE]]
+    assert samples == list(range(n)), f'{len(samples)} states for {n} samples'
+    assert_equal_to_simulator(scenario, graph)
+    plant = run['plant_summary']['intra_process']
+    assert plant[topics.STATE] == {'published': n, 'sent_to_dds': n}
+    assert plant[topics.COMMAND]['delivered'] == n and plant[topics.COMMAND]['from_dds'] == 0
+    for name in ('controller', 'detector'):
+        node = run['node_summaries'][name]
+        state = node['intra_process'][topics.STATE]
+        assert state['delivered'] == n and state['from_dds'] == 0, (name, state)
+        assert 0 < state['own_copies_dropped'] <= n, (name, state)
+        assert node['rejected_inputs'] == {}, (name, node['rejected_inputs'])

@@ -8,7 +8,7 @@ import time
 import pytest
 
 from bag_helpers import rosbags_messages
-from graph_support import run_graph, stop_for, wait_for
+from graph_support import COMPOSED, run_graph, stop_for, wait_for
 
 
 BAD = ('FATAL', 'Traceback', 'context is invalid', 'KeyboardInterrupt', 'terminate called')
@@ -28,7 +28,7 @@ def test_double_sigint_of_hand_started_nodes_is_clean(tmp_path, probe, mode, lay
         run = run_graph(tmp_path, 'case1.yaml', {}, f'round{round_}', probe=probe,
                         hand_started=True, mode=mode, continuous=True, layout=layout,
                         after_sample=300, during=named, interrupt='graph', sigints=2)
-        assert set(run.codes) == ({'graph'} if layout == 'composed' else
+        assert set(run.codes) == ({'graph'} if layout in COMPOSED else
                                   {'plant', 'controller', 'detector'}), run.codes
         for name, out in run.outputs.items():
             bad = [b for b in BAD if b in out]
@@ -42,7 +42,7 @@ def test_double_sigint_of_hydro_ftc_run_leaves_clean_logs_and_a_bag(tmp_path, pr
                     record=True, layout=layout, after_sample=1500, interrupt='graph',
                     sigints=2, expect_code=130)
     # recorder, controller, detector, plant (composed: one process hosting them)
-    assert len(run.pids) == (1 if layout == 'composed' else 4), run.pids
+    assert len(run.pids) == (1 if layout in COMPOSED else 4), run.pids
     for log in sorted((run.out / 'logs').glob('*.log')):
         text = log.read_text(errors='replace')
         bad = [b for b in BAD if b in text]

@@ -25,6 +25,7 @@ from test_graph_hardening import FilteringProbe
 MODES = ['lockstep', 'realtime']
 MODE_LAYOUTS = [pytest.param('lockstep', 'separate', id='lockstep-separate'),
                 pytest.param('lockstep', 'composed', id='lockstep-composed'),
+                pytest.param('lockstep', 'composed-intra-off', id='lockstep-composed-intra-off'),
                 pytest.param('realtime', 'separate', id='realtime-separate')]
 """Each case in each mode's default layout and lockstep in both: composed (its default) and
 separate processes (realtime composed is an option, measured by benchmarks/bench_graph.py)."""

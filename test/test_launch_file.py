@@ -21,6 +21,8 @@ VARIANTS = {      # README's "Launch file" paragraph
     'nrc': {'controller': 'nrc'},
     'composed lockstep': {'mode': 'lockstep', 'compose': 'true'},
     'composed, no recorder': {'compose': 'true', 'record': 'false'},
+    'composed, no intra-process': {'compose': 'true', 'mode': 'lockstep',
+                                   'use_intra_process_comms': 'false'},
 }
 
 
@@ -40,8 +42,10 @@ def test_launch_file_compiles_and_names_the_executables_and_arguments():
     assert not any('name' in n for n in nodes if n['executable'] == 'graph')
     args = {c.args[0].value: kwargs(c) for c in calls
             if getattr(c.func, 'id', '') == 'DeclareLaunchArgument'}
-    assert set(args) == {'scenario', 'mode', 'controller', 'record', 'compose'}
+    assert set(args) == {'scenario', 'mode', 'controller', 'record', 'compose',
+                         'use_intra_process_comms'}
     assert args['compose']['default_value'] == 'false'
+    assert args['use_intra_process_comms']['default_value'] == 'true'
     assert args['scenario']['default_value'] == 'case1'
     assert args['mode']['default_value'] == 'realtime'
 
@@ -119,6 +123,8 @@ def test_every_documented_variant_starts_the_nodes_with_parameters_they_accept(
         assert own == {}
         values = load_node_values(name, args)   # what the node does first when it starts
         assert values['mode'] == mode
+        assert values['use_intra_process_comms'] is (
+            config.get('use_intra_process_comms', 'true') == 'true')
         if name != 'plant':
             assert values['design.controller'] == controller
 
