@@ -213,3 +213,19 @@ def test_message_objects_are_encoded_for_the_local_subscriptions():
 def test_batch_must_be_positive():
     with pytest.raises(ValueError, match='batch 0'):
         IntraProcessBus(batch=0)
+
+
+def test_schedule_is_asked_once_until_the_drain_begins():
+    scheduled = []
+    bus = IntraProcessBus(schedule=lambda: scheduled.append(1))
+    got = []
+    dds = Dds()
+    bus.subscribe('/s', callback(bus, got.append))
+    pub = bus.publisher('/s', dds.count, dds.send)
+    pub.publish(b'1')
+    pub.publish(b'2')  # still waiting for the drain asked for: not asked again
+    assert scheduled == [1]
+    bus.drain()
+    assert got == [b'1', b'2']
+    pub.publish(b'3')
+    assert scheduled == [1, 1]

@@ -10,9 +10,10 @@ them is matched. Pure (no ROS); the wiring is :mod:`hydro_ftc.ros.loop_node`.
   are bracketed by :meth:`IntraProcessBus.enter` / :meth:`IntraProcessBus.leave` (their
   :class:`~hydro_ftc.ros.input_gate.InputGuard`); the outermost callback drains the queue when
   it ends. A publication outside any callback (start-up) is drained from ``schedule`` (the
-  host re-arms a timer that calls :meth:`IntraProcessBus.drain`). After :data:`DRAIN_BATCH`
-  deliveries a drain yields to ``schedule`` too, so the executor runs everything else in
-  between (timers, services, signals, other nodes).
+  host queues :meth:`IntraProcessBus.drain` as a task of its executor, behind the events
+  already waiting). After :data:`DRAIN_BATCH` deliveries a drain yields to ``schedule`` too,
+  so the executor runs everything else in between (subscriptions, timers, services,
+  signals).
 * :class:`LocalPublisher` - a topic's publisher on the bus: DDS (``send``) only while the
   topic's matched subscriptions (``count``) outnumber the bus's local ones; the count is asked
   again every :data:`COUNT_REFRESH` publications (a subscriber that joins outside the process
@@ -140,6 +141,7 @@ class IntraProcessBus:
         self._subs: Dict[str, List[LocalSubscription]] = {}
         self._queue: Deque[Tuple[LocalSubscription, bytes]] = deque()
         self._draining = False
+        self._scheduled = False  # a drain asked of ``schedule`` and not yet begun
         self._depth = 0  # callbacks of hosted nodes in progress (enter / leave)
         self.yields = 0
         self.publishers: List[LocalPublisher] = []
@@ -185,9 +187,14 @@ class IntraProcessBus:
             self._queue.append((sub, data))
         if not self._depth and not self._draining:
             if self.schedule is not None:
-                self.schedule()
+                self._ask()
             else:
                 self.drain()
+
+    def _ask(self) -> None:
+        if not self._scheduled and self.schedule is not None:
+            self._scheduled = True
+            self.schedule()
 
     def pending(self) -> int:
         return len(self._queue)
@@ -198,12 +205,13 @@ class IntraProcessBus:
         if self._draining:
             return
         self._draining = True
+        self._scheduled = False
         queue, left = self._queue, self.batch
         try:
             while queue:
                 if left <= 0 and self.schedule is not None:
                     self.yields += 1
-                    self.schedule()
+                    self._ask()
                     return
                 sub, data = queue.popleft()
                 sub.delivered += 1

@@ -57,8 +57,6 @@ DRAIN_LIMIT_S = 5.0
 """The longest the recorder drains after the loop nodes ended (s)."""
 ACK_WAIT_ON_STOP_S = 1.0
 """After a signal: how long a loop node's flushed batches may take to be acknowledged (s)."""
-RESUME_PERIOD_S = 1e-6
-"""The intra-process bus's resume timer: due at once once re-armed (:func:`resume_timer`)."""
 
 
 NODE_CLASSES = {'plant': 'plant_node.PlantNode', 'controller': 'controller_node.ControllerNode',
@@ -242,18 +240,6 @@ def intra_process_bus(values: dict) -> IntraProcessBus | None:
     return IntraProcessBus()
 
 
-def resume_timer(node: Any, bus: IntraProcessBus) -> Any:
-    """A cancelled steady timer on ``node`` that ``bus`` re-arms when a drain yields; it
-    drains on (so the executor runs timers, services and signals between drains)."""
-    def resume() -> None:
-        timer.cancel()
-        bus.drain()
-    timer = node.create_timer(RESUME_PERIOD_S, resume, clock=steady_clock())
-    timer.cancel()
-    bus.schedule = timer.reset
-    return timer
-
-
 def _run(names: Sequence[str], values: dict, classes: dict, hosted: list[Hosted], nodes: list,
          stop: StopSignals) -> int:
     """:func:`host`'s nodes built, spun, stopped and drained; the exit code."""
@@ -271,9 +257,10 @@ def _run(names: Sequence[str], values: dict, classes: dict, hosted: list[Hosted]
         nodes.append(node)
     quiet_garbage_collector()
     ticker = Ticker(hosted[0].node, SIGNAL_POLL_S)
-    if bus is not None:
-        resume_timer(hosted[0].node, bus)
     executor = make_executor()
+    if bus is not None:  # a task is queued behind the events already waiting (a re-armed
+        # timer runs first and starved the subscriptions: docs/notes.md section 4)
+        bus.schedule = lambda: executor.create_task(bus.drain)
     for h in hosted:
         executor.add_node(h.node)
     failed = spin_hosted(executor, hosted, stop, ticker)
