@@ -195,7 +195,7 @@ def test_the_composed_loop_sends_no_per_sample_topic_to_dds_without_an_outside_r
     counters of each node's summary in run.json), while the bag equals the simulator
     (test_analyze_of_the_bag_equals_the_offline_simulator). A record the recorder happened to
     subscribe directly (it discovered the topic before its log) goes to DDS for it, every
-    sample, and its DDS copies reach no hosted node twice."""
+    sample, and its hosted readers take it from there."""
     from hydro_ftc.core import topics
     _, out = recorded_run
     run = json.loads((out / 'run.json').read_text())
@@ -211,7 +211,5 @@ def test_the_composed_loop_sends_no_per_sample_topic_to_dds_without_an_outside_r
         assert pub[topic] == {'published': n, 'sent_to_dds': n if direct else 0}, \
             (topic, direct, pub[topic])
         for reader in readers:
-            assert reader[topic]['delivered'] == n and reader[topic]['from_dds'] == 0, \
-                (topic, reader[topic])
-            assert reader[topic]['own_copies_dropped'] <= (n if direct else 0), \
-                (topic, reader[topic])
+            assert reader[topic] == ({'delivered': 0, 'from_dds': n} if direct else
+                                     {'delivered': n, 'from_dds': 0}), (topic, reader[topic])

@@ -145,22 +145,24 @@ def test_live_fault_injection_is_detected(tmp_path, probe, layout):
 def test_an_outside_state_subscriber_gets_every_sample_once_and_the_run_stays_equal(
         tmp_path, probe):
     """Lockstep's default layout (the loop composed, intra-process delivery on): the probe, a
-    /hydro/state subscriber outside the process that joined before the start, gets every
-    state exactly once, equal to simulate(); the hosted controller and detector took each state
-    from the bus and dropped the DDS copies the plant sent for the probe (none handled twice,
-    nothing rejected)."""
+    subscriber of /hydro/state, /hydro/command and /hydro/detector_status outside the process
+    that joined before the start, gets every sample of each exactly once, equal to simulate():
+    those topics went to DDS from their first sample, and the hosted nodes took them from DDS
+    (none from the bus, none twice, nothing rejected)."""
     scenario, graph, run = run_graph(tmp_path, 'case1.yaml', CASE1, 'outside', probe=probe)
     assert run['layout'] == 'loop' and run['use_intra_process_comms'] is True
     n = scenario.n_samples
-    samples = [int(r[0]) for r in probe.rows[topics.STATE]]
-    assert samples == list(range(n)), f'{len(samples)} states for {n} samples'
+    for topic in (topics.STATE, topics.COMMAND, topics.DETECTOR_STATUS):
+        samples = [int(r[0]) for r in probe.rows[topic]]
+        assert samples == list(range(n)), f'{topic}: {len(samples)} rows for {n} samples'
     assert_equal_to_simulator(scenario, graph)
     plant = run['plant_summary']['intra_process']
-    assert plant[topics.STATE] == {'published': n, 'sent_to_dds': n}
-    assert plant[topics.COMMAND]['delivered'] == n and plant[topics.COMMAND]['from_dds'] == 0
+    ctl = run['node_summaries']['controller']['intra_process']
+    det = run['node_summaries']['detector']['intra_process']
+    for topic, pub, readers in ((topics.STATE, plant, (ctl, det)), (topics.COMMAND, ctl, (plant,)),
+                                (topics.DETECTOR_STATUS, det, (ctl,))):
+        assert pub[topic] == {'published': n, 'sent_to_dds': n}, (topic, pub[topic])
+        for reader in readers:
+            assert reader[topic] == {'delivered': 0, 'from_dds': n}, (topic, reader[topic])
     for name in ('controller', 'detector'):
-        node = run['node_summaries'][name]
-        state = node['intra_process'][topics.STATE]
-        assert state['delivered'] == n and state['from_dds'] == 0, (name, state)
-        assert 0 < state['own_copies_dropped'] <= n, (name, state)
-        assert node['rejected_inputs'] == {}, (name, node['rejected_inputs'])
+        assert run['node_summaries'][name]['rejected_inputs'] == {}, run['node_summaries'][name]

@@ -1,6 +1,6 @@
 """The intra-process bus (hydro_ftc/core/intra_process.py) without ROS: delivery in publish
-order without re-entering a handler, the bounded drain, DDS only for subscribers outside the
-bus, and the own-copy filter of the local DDS subscriptions."""
+order without re-entering a handler, the bounded drain, and a topic to DDS (for good) once a
+subscriber outside the bus is matched."""
 import pytest
 
 from hydro_ftc.core import intra_process
@@ -42,8 +42,8 @@ def test_publication_reaches_every_local_subscription_in_order_and_not_dds():
     pub.publish(b'2')
     assert got == [('a', b'1'), ('b', b'1'), ('a', b'2'), ('b', b'2')]
     assert dds.sent == []
-    assert bus.counts()['/s'] == {'delivered': 4, 'from_dds': 0, 'own_copies_dropped': 0,
-                                  'published': 2, 'sent_to_dds': 0}
+    assert bus.counts()['/s'] == {'delivered': 4, 'from_dds': 0, 'published': 2,
+                                  'sent_to_dds': 0}
 
 
 def test_a_handler_that_publishes_is_not_reentered_and_order_is_kept():
@@ -133,42 +133,6 @@ def test_an_exception_in_a_handler_leaves_the_bus_usable():
     assert got == [b'ok']
 
 
-def test_dds_only_with_an_external_subscriber_and_own_copies_dropped(monkeypatch):
-    monkeypatch.setattr(intra_process, 'COUNT_REFRESH', 1)
-    bus = IntraProcessBus()
-    got = []
-    dds = Dds(matched=1)  # the local subscription alone
-    local = bus.subscribe('/s', got.append)
-    pub = bus.publisher('/s', dds.count, dds.send)
-    pub.publish(b'1')
-    assert dds.sent == [] and got == [b'1']
-    dds.matched = 2  # `ros2 topic echo /s` joined
-    pub.publish(b'2')
-    pub.publish(b'3')
-    assert dds.sent == [b'2', b'3'] and got == [b'1', b'2', b'3']
-    # the local DDS subscription gets its copies back: dropped, once each
-    for data in dds.sent:
-        local.from_dds(data)
-    assert got == [b'1', b'2', b'3'] and local.own_copies == 2
-    # another process's message is handed on, also one equal to an own copy already dropped
-    local.from_dds(b'foreign')
-    local.from_dds(b'2')
-    assert got[-2:] == [b'foreign', b'2'] and local.dds_handled == 2
-    assert bus.counts()['/s'] == {'delivered': 3, 'from_dds': 2, 'own_copies_dropped': 2,
-                                  'published': 3, 'sent_to_dds': 2}
-
-
-def test_a_dds_publication_goes_out_before_what_its_delivery_publishes(monkeypatch):
-    """The external reader sees each topic in publish order: state k reaches DDS before the
-    state k+1 published while delivering state k."""
-    monkeypatch.setattr(intra_process, 'COUNT_REFRESH', 1)
-    bus = IntraProcessBus()
-    wire = []
-    state = bus.publisher('/state', lambda: 2, lambda d: wire.append(d))
-    bus.subscribe('/state', lambda d: state.publish(bytes([d[0] + 1])) if d[0] < 3 else None)
-    state.publish(b'\x00')
-    assert wire == [b'\x00', b'\x01', b'\x02', b'\x03']
-
 
 def test_the_match_count_is_asked_every_count_refresh_publications(monkeypatch):
     monkeypatch.setattr(intra_process, 'COUNT_REFRESH', 3)
@@ -187,27 +151,6 @@ def test_the_match_count_is_asked_every_count_refresh_publications(monkeypatch):
     pub.publish(b'4')  # the first asked after the subscriber joined
     assert len(asked) == 2 and dds.sent == [b'4']
 
-
-def test_own_copies_expected_are_bounded(monkeypatch):
-    monkeypatch.setattr(intra_process, 'OWN_COPIES_KEPT', 3)
-    bus = IntraProcessBus()
-    got = []
-    local = bus.subscribe('/s', got.append)
-    for data in (b'1', b'2', b'3', b'4'):
-        local.expect(data)
-    local.from_dds(b'1')  # forgotten: its copy never came while 3 newer ones were sent
-    local.from_dds(b'4')
-    assert got == [b'1'] and local.own_copies == 1
-
-
-def test_message_objects_are_encoded_for_the_local_subscriptions():
-    bus = IntraProcessBus()
-    got = []
-    dds = Dds(matched=5)
-    bus.subscribe('/s', got.append)
-    pub = bus.publisher('/s', dds.count, dds.send)
-    pub.publish({'a': 1}, encode=lambda m: repr(m).encode())
-    assert got == [b"{'a': 1}"] and dds.sent == [b"{'a': 1}"]
 
 
 def test_batch_must_be_positive():
@@ -229,3 +172,52 @@ def test_schedule_is_asked_once_until_the_drain_begins():
     assert got == [b'1', b'2']
     pub.publish(b'3')
     assert scheduled == [1, 1]
+
+
+def test_a_topic_goes_to_dds_for_good_once_an_outside_subscriber_is_matched(monkeypatch):
+    monkeypatch.setattr(intra_process, 'COUNT_REFRESH', 1)
+    bus = IntraProcessBus()
+    got = []
+    dds = Dds(matched=1)  # the local subscription alone
+    local = bus.subscribe('/s', got.append)
+    pub = bus.publisher('/s', dds.count, dds.send)
+    pub.publish(b'1')
+    assert dds.sent == [] and got == [b'1']
+    dds.matched = 2  # `ros2 topic echo /s` joined
+    pub.publish(b'2')
+    assert dds.sent == [b'2'] and got == [b'1']  # the local one takes it from DDS now
+    local.from_dds(b'2')
+    dds.matched = 1  # it left: DDS still (the bus could overtake a copy still queued)
+    pub.publish(b'3')
+    assert dds.sent == [b'2', b'3'] and got == [b'1', b'2']
+    assert bus.counts()['/s'] == {'delivered': 1, 'from_dds': 1, 'published': 3,
+                                  'sent_to_dds': 2}
+
+
+def test_pending_deliveries_go_before_the_first_dds_publication(monkeypatch):
+    """Switched to DDS while the bus still holds older publications: those are delivered
+    first (the drain runs before the executor takes the DDS copy of the newer one)."""
+    monkeypatch.setattr(intra_process, 'COUNT_REFRESH', 1)
+    bus = IntraProcessBus()
+    got = []
+    dds = Dds(matched=1)
+    bus.subscribe('/s', callback(bus, got.append))
+    pub = bus.publisher('/s', dds.count, dds.send)
+
+    def cb():
+        pub.publish(b'old')
+        dds.matched = 2
+        pub.publish(b'new')
+        assert got == [] and dds.sent == [b'new']
+    callback(bus, cb)()
+    assert got == [b'old']
+
+
+def test_message_objects_are_encoded_for_the_local_subscriptions():
+    bus = IntraProcessBus()
+    got = []
+    dds = Dds(matched=1)
+    bus.subscribe('/s', got.append)
+    pub = bus.publisher('/s', dds.count, dds.send)
+    pub.publish({'a': 1}, encode=lambda m: repr(m).encode())
+    assert got == [b"{'a': 1}"] and dds.sent == []

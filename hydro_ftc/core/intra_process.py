@@ -14,110 +14,77 @@ them is matched. Pure (no ROS); the wiring is :mod:`hydro_ftc.ros.loop_node`.
   already waiting). After :data:`DRAIN_BATCH` deliveries a drain yields to ``schedule`` too,
   so the executor runs everything else in between (subscriptions, timers, services,
   signals).
-* :class:`LocalPublisher` - a topic's publisher on the bus: DDS (``send``) only while the
-  topic's matched subscriptions (``count``) outnumber the bus's local ones; the count is asked
-  again every :data:`COUNT_REFRESH` publications (a subscriber that joins outside the process
-  gets data from at most that many publications after it matched).
-* :class:`LocalSubscription` - a handler on the bus and the own-copy filter of its DDS
-  subscription: a publication that also went to DDS comes back to every local DDS
-  subscription of its topic; :meth:`LocalSubscription.from_dds` drops exactly those copies
-  (bytes equal to one of the last :data:`OWN_COPIES_KEPT` publications sent, one drop per
-  publication) and hands everything else (other processes' messages) to the handler. An
-  identical copy from another publisher is not told apart: one copy per publication sent is
-  taken as the process's own (as :class:`hydro_ftc.core.traffic.OwnCopies` does).
+* :class:`LocalPublisher` - a topic's publisher on the bus: the bus while no subscriber
+  outside it is matched (``count()``, the topic's matched subscriptions, against the bus's
+  local ones; asked again every :data:`COUNT_REFRESH` publications), and DDS (``send``) from
+  the first publication that finds one on, for good: the local subscriptions then take the
+  topic from their DDS subscriptions, as without the bus. (Both at once, the local DDS
+  subscriptions' copies of what the bus delivered filling their reader queues, lost a third
+  of them and with them most of another process's messages on the topic: docs/notes.md
+  section 4. Back from DDS to the bus could deliver a newer sample before an older copy still
+  queued.) A subscriber that joins outside the process gets the topic from at most
+  :data:`COUNT_REFRESH` publications after it matched.
+* :class:`LocalSubscription` - a handler on the bus and its counters; ``from_dds`` is its DDS
+  subscription's callback.
 """
 from __future__ import annotations
 
 from collections import deque
 from typing import Any, Callable, Deque, Dict, List, Optional, Tuple
 
-DRAIN_BATCH = 256
-"""Deliveries of one drain before it yields to the executor (about 64 lockstep samples)."""
+DRAIN_BATCH = 64
+"""Deliveries of one drain before it yields to the executor (16 lockstep samples)."""
 COUNT_REFRESH = 100
-"""A :class:`LocalPublisher` asks the DDS match count again every this many publications."""
-OWN_COPIES_KEPT = 5000
-"""Publications sent to DDS a local subscription still expects back (the writers' history
-depth, ``qos.SAMPLE_PUB``); an older one whose copy never came is forgotten."""
+"""A :class:`LocalPublisher` on the bus asks the DDS match count again every this many
+publications."""
 
 
 class LocalSubscription:
     """``handler`` of a ``topic`` on the bus; its counters: ``delivered`` (by the bus),
-    ``dds_handled`` (DDS messages handed on: other processes'), ``own_copies`` (dropped)."""
+    ``dds_handled`` (by its DDS subscription)."""
 
-    __slots__ = ('topic', 'handler', 'delivered', 'dds_handled', 'own_copies', '_expected',
-                 '_order')
+    __slots__ = ('topic', 'handler', 'delivered', 'dds_handled')
 
     def __init__(self, topic: str, handler: Callable[[bytes], Any]) -> None:
         self.topic, self.handler = topic, handler
-        self.delivered = self.dds_handled = self.own_copies = 0
-        self._expected: Dict[bytes, int] = {}
-        self._order: Deque[bytes] = deque()
-
-    def expect(self, data: bytes) -> None:
-        """A publication of the topic went to DDS: its copy will come back once."""
-        self._expected[data] = self._expected.get(data, 0) + 1
-        self._order.append(data)
-        if len(self._order) > OWN_COPIES_KEPT:
-            old = self._order.popleft()
-            left = self._expected.get(old, 0)
-            if left > 1:
-                self._expected[old] = left - 1
-            elif left:
-                del self._expected[old]
+        self.delivered = self.dds_handled = 0
 
     def from_dds(self, data: bytes) -> Any:
-        """The DDS subscription's callback: an own copy dropped, anything else handled."""
-        if self._expected:
-            left = self._expected.get(bytes(data), 0)
-            if left:
-                if left > 1:
-                    self._expected[bytes(data)] = left - 1
-                else:
-                    del self._expected[bytes(data)]
-                self.own_copies += 1
-                return None
+        """The DDS subscription's callback (other processes' messages, and the topic once its
+        publisher went to DDS)."""
         self.dds_handled += 1
         return self.handler(data)
 
     def counts(self) -> Dict[str, int]:
-        return {'delivered': self.delivered, 'from_dds': self.dds_handled,
-                'own_copies_dropped': self.own_copies}
+        return {'delivered': self.delivered, 'from_dds': self.dds_handled}
 
 
 class LocalPublisher:
-    """A publisher of ``topic`` on ``bus``: :meth:`publish` sends to DDS (``send``) while
-    ``count()`` (the topic's matched subscriptions) exceeds the bus's local ones, then delivers
-    to the local ones. Counters: ``published``, ``sent`` (to DDS)."""
+    """A publisher of ``topic`` on ``bus``: :meth:`publish` delivers to the local
+    subscriptions until ``count()`` (the topic's matched subscriptions) exceeds their number,
+    then sends to DDS (``send``) for good. Counters: ``published``, ``sent`` (to DDS)."""
 
     def __init__(self, bus: 'IntraProcessBus', topic: str, count: Callable[[], int],
                  send: Callable[[Any], Any]) -> None:
         self.bus, self.topic, self.count, self.send = bus, topic, count, send
         self.published = self.sent = 0
-        self._external = False
+        self.dds = False  # DDS from now on (a subscriber outside the bus was matched)
         self._until_refresh = 0  # the first publication asks
 
-    def external(self) -> bool:
-        """Whether a subscriber outside the bus is matched (cached, see :data:`COUNT_REFRESH`)."""
-        self._until_refresh -= 1
-        if self._until_refresh <= 0:
-            self._until_refresh = COUNT_REFRESH
-            self._external = self.count() > len(self.bus.local(self.topic))
-        return self._external
-
     def publish(self, data: Any, encode: Optional[Callable[[Any], bytes]] = None) -> None:
-        """``data`` (bytes; else ``encode(data)`` gives the local subscriptions their bytes):
-        first to DDS if needed (a publication made while delivering must not reach DDS before
-        this one), then queued for the local subscriptions and drained."""
+        """``data`` (bytes; else ``encode(data)`` gives the local subscriptions their bytes)
+        to the local subscriptions through the bus, or to DDS (see the class docstring)."""
         self.published += 1
-        subs = self.bus.local(self.topic)
-        if self.external():
-            if subs:
-                if not isinstance(data, bytes):
-                    data = encode(data) if encode is not None else bytes(data)
-                for sub in subs:
-                    sub.expect(data)
+        if not self.dds:
+            self._until_refresh -= 1
+            if self._until_refresh <= 0:
+                self._until_refresh = COUNT_REFRESH
+                self.dds = self.count() > len(self.bus.local(self.topic))
+        if self.dds:
             self.send(data)
             self.sent += 1
+            return
+        subs = self.bus.local(self.topic)
         if subs:
             if not isinstance(data, bytes):
                 data = encode(data) if encode is not None else bytes(data)
@@ -221,7 +188,7 @@ class IntraProcessBus:
             self._draining = False
 
     def counts(self) -> Dict[str, Dict[str, int]]:
-        """Per topic: deliveries, DDS sends and dropped own copies (summaries)."""
+        """Per topic: deliveries by the bus and by DDS, publications and DDS sends."""
         out: Dict[str, Dict[str, int]] = {}
         for topic, subs in self._subs.items():
             row = out.setdefault(topic, {})
