@@ -40,6 +40,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.task import Future
 
 from ..graph_env import confine_current_process
+from ..core.intra_process import IntraProcessBus
 from ..core.realtime import quiet_garbage_collector, realtime_setup
 from ..core.topics import DIAGNOSTICS
 from .peers import steady_clock, wait_all_acked
@@ -230,18 +231,36 @@ def host(names: Sequence[str], argv: list[str], label: str | None = None,
     return code
 
 
+def intra_process_bus(values: dict) -> IntraProcessBus | None:
+    """The host's intra-process bus (:mod:`hydro_ftc.core.intra_process`) when it hosts more
+    than one loop node and none of them has ``use_intra_process_comms`` false; else None."""
+    loop = [v for n, v in values.items() if n in LOOP_NODES]
+    if len(loop) < 2 or not all(v.get('use_intra_process_comms', True) for v in loop):
+        return None
+    return IntraProcessBus()
+
+
 def _run(names: Sequence[str], values: dict, classes: dict, hosted: list[Hosted], nodes: list,
          stop: StopSignals) -> int:
     """:func:`host`'s nodes built, spun, stopped and drained; the exit code."""
+    bus = intra_process_bus(values)
     for name in names:  # the recorder first when hosted: it sees the others' endpoints
         cls = classes.get(name) or _node_class(name)
-        node = cls(values[name]) if name in values else cls()
+        if name not in values:
+            node = cls()
+        elif bus is not None and name in LOOP_NODES:
+            node = cls(values[name], intra=bus)
+        else:
+            node = cls(values[name])
         node.stop_signals = stop  # a node may ask whether it is being stopped (plant)
         hosted.append(Hosted(name, node))
         nodes.append(node)
     quiet_garbage_collector()
     ticker = Ticker(hosted[0].node, SIGNAL_POLL_S)
     executor = make_executor()
+    if bus is not None:  # a task is queued behind the events already waiting (a re-armed
+        # timer runs first and starved the subscriptions: docs/notes.md section 4)
+        bus.schedule = lambda: executor.create_task(bus.drain)
     for h in hosted:
         executor.add_node(h.node)
     failed = spin_hosted(executor, hosted, stop, ticker)
