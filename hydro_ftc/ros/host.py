@@ -44,7 +44,7 @@ from ..core.intra_process import IntraProcessBus
 from ..core.realtime import quiet_garbage_collector, realtime_setup
 from ..core.topics import DIAGNOSTICS
 from .peers import steady_clock, wait_all_acked
-from .params import NODE_GROUPS, startup_or_exit
+from ..core.node_params import NODE_GROUPS, startup_or_exit
 from .spin import SIGNAL_POLL_S, StopSignals, init, make_executor, teardown
 
 LOOP_NODES = ('plant', 'controller', 'detector')

@@ -14,7 +14,7 @@ from rclpy.task import Future
 from std_msgs.msg import Float64MultiArray, String
 
 from ..core import topics
-from ..core.node_params import ROS_NAMES
+from ..core.node_params import ROS_NAMES, observer_names, scenario_of
 from ..core.engine import InvalidRecord, validate
 from ..core.intra_process import IntraProcessBus, LocalPublisher, LocalSubscription
 from ..core.traffic import HELD_MAX, MAX_MESSAGE_BYTES, RunAnnouncements, SampleLedger, \
@@ -22,9 +22,8 @@ from ..core.traffic import HELD_MAX, MAX_MESSAGE_BYTES, RunAnnouncements, Sample
 from . import qos
 from .diagnostics import Status, Updater
 from .input_gate import InputGuard
-from .messages import BatchPacker, RawCodec, parse_run_status
-from .params import ParameterGuard, current_values, declare, observer_names, \
-    overrides_for_node, scenario_of
+from .messages import BatchPacker, RawCodec
+from .params import ParameterGuard, current_values, declare, overrides_for_node
 from .peers import announced_by_plant, missing_observers, missing_publishers, steady_clock, \
     wait_all_acked
 from .record_log import RecordLog, flush_batches
@@ -311,7 +310,7 @@ class LoopNode(Node):
         ``stray``; once followed, another run's status - or one without a run id - is rejected
         as ``stray`` and never ends the run, unless the followed run was silent for
         :data:`~hydro_ftc.core.traffic.RUN_SILENT_S` (a plant restarted by hand)."""
-        status = parse_run_status(msg)
+        status = topics.parse_run_status(msg.data)
         state = status.get('state')
         if state not in topics.RUN_STATES:
             raise InvalidRecord('layout', f'run status {str(msg.data)[:80]!r}')

@@ -116,8 +116,3 @@ def run_status_msg(state: str, **fields: Any) -> String:
     run_status_json`)."""
     return String(data=topics.run_status_json(state, **fields))
 
-
-def parse_run_status(msg: String) -> dict[str, Any]:
-    """:func:`hydro_ftc.core.topics.parse_run_status` of a message's text (for
-    :mod:`~hydro_ftc.ros.loop_node`, until it passes the text)."""
-    return topics.parse_run_status(msg.data)

@@ -20,8 +20,6 @@ from rclpy.clock import Clock, ClockType
 from rclpy.parameter import Parameter
 
 from ..core.node_params import WRITABLE, node_parameter_names
-from ..core.node_params import NODE_GROUPS, observer_names, scenario_of, \
-    startup_or_exit  # noqa: F401 (re-exported for host.py, loop_node.py: to go)
 from ..core.params import DEFAULTS, NODE_SPECS, SPECS, ParameterError, Spec, check_relations, \
     spec_of
 
