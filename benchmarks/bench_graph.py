@@ -75,7 +75,8 @@ def measure_floor(round_trips, runs):
         layouts[f'ping CPU {cpus[0]}, pong CPU {cpus[1]}'] = (cpus[1], cpus[0])
     out = {}
     for label, pin in layouts.items():
-        got = [rclpy_pingpong.measure(round_trips, cpus=pin)['steps_per_s'] for _ in range(runs)]
+        got = [rclpy_pingpong.measure_retry(round_trips, cpus=pin)['steps_per_s']
+               for _ in range(runs)]
         out[label] = (median(got), got)
     return out
 

@@ -136,6 +136,17 @@ def measure(round_trips=10000, cpus=(None, None), env=None, timeout=300):
         lease.release()
 
 
+def measure_retry(round_trips=10000, cpus=(None, None), env=None):
+    """:func:`measure`, once more after a failed one (said on stderr): a ping that gave up
+    (its other side never came or went silent) ended a whole bench_graph window before it
+    printed its figures, after every lockstep run had been made."""
+    try:
+        return measure(round_trips, cpus=cpus, env=env)
+    except (RuntimeError, subprocess.TimeoutExpired) as exc:
+        print(f'rclpy ping-pong: {exc}; once more', file=sys.stderr, flush=True)
+        return measure(round_trips, cpus=cpus, env=env)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--role', choices=('ping', 'pong'))

@@ -354,7 +354,7 @@ def measure_patterns(patterns, samples=10000, runs=3, batch=10, floor=True, env=
     got['floor'] = []
     for _ in range(runs):
         if floor:
-            got['floor'].append(rclpy_pingpong.measure(samples, env=env)['steps_per_s'])
+            got['floor'].append(rclpy_pingpong.measure_retry(samples, env=env)['steps_per_s'])
         for p in patterns:
             got[p].append(measure_retry(p, samples, batch, env=env))
     if floor:

@@ -20,6 +20,7 @@ from hydro_ftc.app import run_record, supervisor
 from hydro_ftc.app.run_record import OutDirError, prepare_out_dir, write_run_json
 from hydro_ftc.output import RUN_FORMAT
 from hydro_ftc.core import topics
+from graph_support import COMPOSED
 
 ROOT = Path(__file__).resolve().parent.parent
 HANG_S = 120.0
@@ -249,7 +250,7 @@ def _check_killed_node(run, name, record=False):
 
 @pytest.mark.graph
 def test_node_death_stops_the_graph_and_names_the_node(tmp_path, probe, layout):
-    name = 'graph' if layout == 'composed' else 'controller'
+    name = 'graph' if layout in COMPOSED else 'controller'
     _check_killed_node(long_run(tmp_path, probe, layout=layout, kill=name, expect_code=1), name)
 
 
@@ -260,7 +261,7 @@ def test_recorder_death_mid_run_stops_the_graph(tmp_path, probe, layout):
     from graph_support import bag_coverage
     from hydro_ftc.bag.reader import read_messages
     # past 3 s: the recorder has flushed (flush_interval_s 1 s) at least once
-    name = 'graph' if layout == 'composed' else 'recorder'
+    name = 'graph' if layout in COMPOSED else 'recorder'
     run = long_run(tmp_path, probe, record=True, layout=layout, after_sample=3000, kill=name,
                    expect_code=1)
     _check_killed_node(run, name, record=True)
