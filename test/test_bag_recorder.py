@@ -120,6 +120,32 @@ def read_log(tmp_path):
     return (tmp_path / 'recorder.log').read_text(errors='replace')
 
 
+def test_a_record_topic_listed_before_its_log_waits_for_the_log(monkeypatch):
+    """Discovery lists a node's endpoints in any order: a lockstep record topic (or
+    /hydro/residual) seen without its log is left for ``LOG_WAIT_S`` (its log comes within it
+    in lockstep; taken from the topic, the record costs the loop a delivery per sample and the
+    bag is not taken from the log - test_end_to_end failed so in CI), then subscribed itself
+    (realtime: no log ever comes). Topics of no log never wait."""
+    from types import SimpleNamespace
+    from hydro_ftc.ros import recorder_node as rn
+    now = [100.0]
+    monkeypatch.setattr(rn, 'time', SimpleNamespace(monotonic=lambda: now[0]))
+    me = SimpleNamespace(_seen_without_log={})
+
+    def waits(topic, *also):
+        return rn.RecorderNode._log_may_come(me, topic, dict.fromkeys((topic,) + also))
+    assert waits(topics.STATE) and waits(topics.RESIDUAL)
+    assert not waits(topics.FAULT_FLAG)
+    now[0] += 0.9 * rn.LOG_WAIT_S
+    assert waits(topics.STATE)
+    assert not waits(topics.STATE, topics.LOG_TOPIC_OF[topics.STATE])  # the log came
+    assert not waits(topics.RESIDUAL, topics.LOG_TOPIC_OF[topics.DETECTOR_STATUS])
+    assert waits(topics.COMMAND)  # first seen now: its own wait
+    now[0] += 0.2 * rn.LOG_WAIT_S
+    assert not waits(topics.STATE) and not waits(topics.RESIDUAL)  # no log came: the topic
+    assert waits(topics.COMMAND)
+
+
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_recorder_records_everything(graph, tmp_path, signum):
     node, state_pub, flag_pub, status = graph

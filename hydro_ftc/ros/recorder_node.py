@@ -120,6 +120,12 @@ RESIDUAL_LOG = LOG_TOPIC_OF[DETECTOR_STATUS_RECORD.topic]
 """The log whose rows carry r (46): ``/hydro/residual`` is written from its ``residual``
 column (:meth:`RecorderNode._subscribe_log`)."""
 _RESIDUAL_COLUMN = DETECTOR_STATUS_RECORD.index('residual')
+LOG_WAIT_S = 1.0
+"""A record topic of a lockstep log (state, command, detector status; ``/hydro/residual``) seen
+without its log is subscribed itself only once it has been listed this long (s) and its log
+still is not (realtime has no log): discovery does not keep the order in which a node made
+its endpoints (the log first, ``LoopNode.output``), and a record taken from the topic costs
+the loop a delivery to this process per sample (seen in CI: test_end_to_end's run)."""
 
 
 def default_bag_path(now: datetime.datetime | None = None) -> str:
@@ -183,6 +189,7 @@ class RecorderNode(Node):
         try:
             self._recorded = {}
             self._skipped = set()
+            self._seen_without_log: dict[str, float] = {}  # record topic -> first seen
             # Steady-clock timers: with use_sim_time, ROS-time timers would stop with /clock.
             self.diag = Updater(self, period_s=p['status_period_s'], hardware_id=self.bag.path)
             self.diag.add(f'{self.get_name()}: bag', self._diagnose)
@@ -273,6 +280,8 @@ class RecorderNode(Node):
                 else:
                     self._subscribe_log(name, record, publishers)
                 continue
+            if self._log_may_come(name, listed):
+                continue
             self._subscribe(name, listed[name], publishers)
         logged: list[tuple[str, str, RecordType | None]] = [
             (name, record.topic, record) for name, record in LOG_TOPICS.items()]
@@ -291,6 +300,15 @@ class RecorderNode(Node):
                                  self.get_publishers_info_by_topic(topic)} - owners)
                 if owners and others:
                     self._subscribe_direct(topic, rec, others)
+
+    def _log_may_come(self, topic: str, listed: dict) -> bool:
+        """``topic`` is a log's record topic whose log is not listed yet, first seen less than
+        :data:`LOG_WAIT_S` ago: wait for the log rather than subscribe the topic itself."""
+        log = RESIDUAL_LOG if topic == RESIDUAL else LOG_TOPIC_OF.get(topic)
+        if log is None or log in listed:
+            return False
+        now = time.monotonic()
+        return now - self._seen_without_log.setdefault(topic, now) < LOG_WAIT_S
 
     def _wants(self, topic: str) -> bool:
         """``topic`` is to be recorded (``topics``, ``exclude_topics``)."""
