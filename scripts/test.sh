@@ -23,9 +23,10 @@ if [ "$#" -eq 0 ]; then  # the whole suite: lint (ruff.toml), type check (mypy.i
   .venv/bin/python -m pytest -q -m 'not graph' -n auto || status=$?
   # one re-run of a failed graph test (was two until the lost-sample repair waited 3 s for a
   # heartbeat; a second failure fails CI, and every re-run is listed in the summary with the
-  # first attempt's traceback and assertion message: docs/notes.md §4 "Tests")
+  # first attempt's traceback and assertion message: docs/notes.md §4 "Tests"); the 40 slowest
+  # graph tests are listed with their times (where the phase's wall time goes)
   .venv/bin/python -m pytest -q -m graph --reruns 1 --reruns-delay 5 -rR \
-    --rerun-show-tracebacks || status=$?
+    --rerun-show-tracebacks --durations=40 --durations-min=1 || status=$?
   exit "$status"
 fi
 exec .venv/bin/python -m pytest -q "$@"
