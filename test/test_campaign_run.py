@@ -125,7 +125,7 @@ def _core_loaded():
 
 
 def test_pool_workers_start_with_the_compiled_core():
-    # the forkserver loads the core once (campaign/preload.py): a worker's first task finds it
+    # each worker loads the core before its first task (campaign/preload.py): the task finds it
     pool = runner._Pool(2, 'batch')
     pool.start()
     try:

@@ -1,7 +1,7 @@
-"""Imported by the campaign pool's forkserver (``runner._Pool``) before it forks any worker:
-the compiled core loaded there once (:func:`hydro_ftc.core.batch.load_compiled`, ~1-4 s from
-numba's cache), so that every worker forked from it has it at once instead of loading it
-itself. Importing this module does that work; nothing else imports it."""
+"""Imported by each worker of the campaign pool (``runner._worker_init``) before its first
+task: the compiled core loaded (:func:`hydro_ftc.core.batch.load_compiled`: from numba's
+on-disk cache, ~0.3-4 s, or a two-sample run when the campaign's process had loaded it before
+it forked the worker). Importing this module does that work; nothing else imports it."""
 from ..core.batch import load_compiled
 
 load_compiled()

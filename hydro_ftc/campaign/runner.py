@@ -15,7 +15,6 @@ import hashlib
 import json
 import os
 import sys
-import threading
 import time
 from collections import deque
 from pathlib import Path
@@ -55,7 +54,8 @@ def reference_batch(scenarios: Sequence[Scenario]) -> list[dict]:
 def compile_notice(core: str, workers: int = 1) -> str | None:
     """What the first batch will cost before any run finishes (None if nothing notable): the
     compiled core is built by numba on first use (~20 s on this VM, once per source version;
-    a pool's forkserver then loads it from the on-disk cache in ~1-4 s, once for its workers)."""
+    then each worker of a pool loads it from the on-disk cache in ~0.3-4 s, unless the
+    campaign's process had run it before it forked them)."""
     if core != 'batch':
         return None
     from ..core import batch
@@ -68,8 +68,8 @@ def compile_notice(core: str, workers: int = 1) -> str | None:
     except OSError:
         warm = False
     if warm:
-        return (f'the pool of {workers} workers loads the compiled core from {d} once '
-                f'(~1-4 s)' if workers > 1 else None)
+        return (f'each of the pool\'s {workers} workers loads the compiled core from {d} '
+                f'(~0.3-4 s)' if workers > 1 else None)
     return (f'compiling the core with numba (~20 s, once; cached in {d}); the first runs '
             f'finish after that')
 
@@ -168,40 +168,44 @@ def _worker_ready() -> int:
     return os.getpid()
 
 
+def _worker_init(core: str) -> None:
+    """A pool worker's first act: the compiled core loaded (for the batch core) - at once if
+    the campaign's process had it when it forked the worker, else from numba's on-disk cache
+    (``hydro_ftc/campaign/preload.py``)."""
+    if core == 'batch':
+        from . import preload  # noqa: F401 - importing it loads the core
+
+
 class _Pool:
-    """The process pool (forkserver). Its forkserver imports :mod:`hydro_ftc.campaign.preload`
-    (the compiled core loaded once, for the batch core) before it forks the workers, so each
-    worker starts with the core; :meth:`start` starts the forkserver and every worker on a thread
-    of its own, so that the caller expands the spec meanwhile (:func:`run_campaign`)."""
+    """The process pool. :meth:`start` forks its workers from this process (start method
+    ``fork``, on the caller's thread, before the executor starts any thread of its own), so each
+    starts with what this process has imported and loaded - the compiled core too, when this
+    process has run it - instead of an interpreter and a load of its own; each then loads the
+    core if it lacks it (:func:`_worker_init`) while the caller expands the spec
+    (:func:`run_campaign`)."""
 
     name = 'pool'
 
     def __init__(self, workers: int, core: str) -> None:
         import concurrent.futures as cf
-        self.core = core
         import multiprocessing as mp
+        self.core = core
         self.cf = cf
-        ctx = mp.get_context('forkserver')
-        preload = ['hydro_ftc.core.batch', 'hydro_ftc.campaign.runner']
-        ctx.set_forkserver_preload(preload + (['hydro_ftc.campaign.preload']
-                                              if core == 'batch' else []))
-        self.ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        self.ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context('fork'),
+                                         initializer=_worker_init, initargs=(core,))
         self.workers = workers
         self.futs = {}
-        self._starter: threading.Thread | None = None
+        self._started: list = []
 
     def start(self) -> None:
-        """Start the forkserver and the workers (one trivial task each), in the background."""
-        def run() -> None:
-            for f in [self.ex.submit(_worker_ready) for _ in range(self.workers)]:
-                f.result()
-        self._starter = threading.Thread(target=run, name='campaign-pool-start', daemon=True)
-        self._starter.start()
+        """Fork every worker now (the first submit forks them all); each loads the core while
+        the caller goes on."""
+        self._started = [self.ex.submit(_worker_ready) for _ in range(self.workers)]
 
     def _wait_started(self) -> None:
-        if self._starter is not None:
-            self._starter.join()
-            self._starter = None
+        for f in self._started:
+            f.result()
+        self._started = []
 
     def submit(self, batch: tuple) -> None:
         self._wait_started()

@@ -313,9 +313,9 @@ def simulate_compiled(scenario: Scenario) -> Tuple[Dict[str, np.ndarray], Dict[s
 def load_compiled() -> None:
     """Compile, or load from numba's on-disk cache, :func:`run_compiled` for the argument types
     every scenario passes (the defaults' two-sample run - with one row the trace array would
-    also be C-contiguous and typed so, another signature; nothing is kept): what a campaign's
-    process pool does once in its forkserver, so that each worker forked from it starts with
-    the core loaded (``hydro_ftc/campaign/preload.py``)."""
+    also be C-contiguous and typed so, another signature; nothing is kept): what each worker
+    of a campaign's process pool does before its first task (``hydro_ftc/campaign/preload.py``;
+    at once when the process that forked it had done it)."""
     from .params import scenario_from_values, DEFAULTS
     s = scenario_from_values({**DEFAULTS,
                               'sim.duration_s': 2.0 * DEFAULTS['sim.control_period_s']})
