@@ -50,6 +50,43 @@ class OutputError(Exception):
     """An output cannot be written: one line naming it (exit status :data:`EXIT_OUTPUT`)."""
 
 
+class DirClaim:
+    """The exclusive claim of an output directory (its open, flock'ed descriptor): held by one
+    process - the one writing there - until :meth:`release` or its death (the kernel drops the
+    lock then, even on SIGKILL, so no stale claim is left; nothing is written for it)."""
+
+    def __init__(self, path: Path, fd: int | None) -> None:
+        self.path, self.fd = path, fd
+
+    def release(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+
+def claim_dir(out: str | os.PathLike[str], busy: str) -> DirClaim:
+    """Create the directory ``out`` if needed and claim it (:class:`DirClaim`); a second
+    claim while one is held raises :class:`OutputError` ``busy``. A path that is not a
+    directory, or one that cannot be created or opened, raises :class:`OutputError` too."""
+    import fcntl
+    path = Path(out)
+    if path.exists() and not path.is_dir():
+        raise OutputError(f'{path}: exists and is not a directory')
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+    except OSError as exc:
+        raise OutputError(f'{path}: cannot use it ({exc.strerror or exc})') from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as exc:
+        os.close(fd)
+        if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+            raise OutputError(f'{path}: {busy}') from None
+        raise OutputError(f'{path}: cannot claim it ({exc.strerror or exc})') from None
+    return DirClaim(path, fd)
+
+
 def _abs(path: str | os.PathLike[str]) -> Path:
     """``path`` absolute, its folder resolved and its last component kept as it is (a link
     stays a link, so it can be refused rather than followed)."""

@@ -2,6 +2,7 @@
 byte for byte, a process pool and a local Dask cluster give the table of ``--workers 1``,
 the CLI and the threshold designer."""
 import json
+import os
 
 import pytest
 
@@ -83,6 +84,76 @@ def test_another_spec_is_refused_in_the_same_dir(tmp_path):
                               '--no-report']) == 0
     _, rows = read_table(tmp_path)
     assert len(rows) == 1
+
+
+def test_a_directory_another_campaign_is_writing_is_refused(tmp_path, capsys):
+    from hydro_ftc.output import claim_dir
+    out = tmp_path / 'X'
+    first = claim_dir(out, runner.BUSY)        # what a running campaign into X holds
+    try:
+        assert campaign_cli.main([str(SMOKE), '--out', str(out), '--quiet']) == 2
+        err = capsys.readouterr().err
+        assert f'{out}: another campaign is writing its table here' in err
+        assert os.listdir(out) == []                                     # nothing written
+    finally:
+        first.release()
+    run_campaign(_small_spec(), out, progress=None, report=False)       # free again
+    assert len(read_table(out)[1]) == 8
+
+
+_KILLED = """import sys, time
+from hydro_ftc.campaign.runner import run_campaign
+from hydro_ftc.campaign.spec import parse_spec
+spec = parse_spec({{'name': 'k', 'base': {case2!r}, 'batch_size': 1, 'repetitions': 400,
+                   'set': {{'sim.duration_s': 20.0}}, 'points': [{{'fault.ct': 0.0}}]}}, 'k.yaml')
+run_campaign(spec, {out!r}, workers=2, progress=sys.stdout, report=False)
+"""
+
+
+def _children(pid):
+    with open(f'/proc/{pid}/task/{pid}/children') as fh:
+        return [int(x) for x in fh.read().split()]
+
+
+def _alive(pid):
+    try:
+        with open(f'/proc/{pid}/stat') as fh:
+            return fh.read().split(') ')[1][0] != 'Z'
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.slow
+def test_the_pool_dies_with_a_killed_campaign(tmp_path):
+    # SIGKILL of the campaign's process: its workers die too (PR_SET_PDEATHSIG), so they hold
+    # neither the directory's claim nor a core; the same command resumes at once
+    import signal
+    import subprocess
+    import sys
+    import time
+    from hydro_ftc.output import claim_dir
+    out = tmp_path / 'k'
+    proc = subprocess.Popen([sys.executable, '-c', _KILLED.format(case2=CASE2, out=str(out))],
+                            stdout=subprocess.PIPE, text=True)
+    workers = []
+    try:
+        assert 'k: ' in proc.stdout.readline()       # the first batch is stored: pool running
+        workers = _children(proc.pid)
+        assert len(workers) == 2 and all(_alive(w) for w in workers)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        for _ in range(600):                          # no wall-clock bound: poll, then assert
+            if not any(_alive(w) for w in workers):
+                break
+            time.sleep(0.05)
+        assert not any(_alive(w) for w in workers), 'workers outlived the campaign'
+        claim_dir(out, 'still held').release()        # nobody holds the directory
+    finally:
+        proc.kill()
+        proc.wait()
+        for w in workers:
+            if _alive(w):
+                os.kill(w, signal.SIGKILL)
 
 
 def test_cli_errors(tmp_path, capsys):

@@ -12,8 +12,6 @@ kernel drops it when the process dies, even by SIGKILL, so no stale claim is lef
 ``hydro-ftc run --out DIR`` while the first is running is refused before it writes anything,
 so DIR never ends with the ``run.json`` of one run beside the ``params.yaml`` of another.
 """
-import errno
-import fcntl
 import json
 import os
 import shutil
@@ -22,7 +20,7 @@ from typing import Any
 
 import yaml
 
-from ..output import RUN_FILES, is_bag_dir, is_run_record
+from ..output import RUN_FILES, DirClaim, OutputError, claim_dir, is_bag_dir, is_run_record
 from .cpu_placement import CONTROLLER_RT_PRIORITY
 
 SUMMARY_TAG = 'HYDRO_FTC_SUMMARY '
@@ -32,40 +30,20 @@ class OutDirError(Exception):
     """``--out`` cannot be used (exit status 2, before any process starts)."""
 
 
-class OutDirClaim:
-    """The exclusive claim of a run directory (its open, flock'ed descriptor); :meth:`release`."""
-
-    def __init__(self, path: Path, fd: int | None) -> None:
-        self.path, self.fd = path, fd
-
-    def release(self) -> None:
-        if self.fd is not None:
-            os.close(self.fd)
-            self.fd = None
+OutDirClaim = DirClaim
 
 
 def claim_out_dir(out: str | os.PathLike[str]) -> OutDirClaim:
-    """Create ``out`` if needed and claim it for this process (see the module docstring).
+    """Create ``out`` if needed and claim it for this process (see the module docstring;
+    :func:`hydro_ftc.output.claim_dir`).
 
     Raises :class:`OutDirError` when another run holds it or it cannot be created.
     """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise OutDirError(f'--out {out}: exists and is not a directory')
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        fd = os.open(out, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
-    except OSError as exc:
-        raise OutDirError(f'--out {out}: cannot use it ({exc.strerror or exc})') from None
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError as exc:
-        os.close(fd)
-        if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
-            raise OutDirError(f'--out {out}: another hydro-ftc run is using it; wait for it to '
-                              f'end or choose another directory') from None
-        raise OutDirError(f'--out {out}: cannot claim it ({exc.strerror or exc})') from None
-    return OutDirClaim(out, fd)
+        return claim_dir(out, 'another hydro-ftc run is using it; wait for it to end or '
+                              'choose another directory')
+    except OutputError as exc:
+        raise OutDirError(f'--out {exc}') from None
 
 
 NODE_LOGS = ('recorder', 'controller', 'detector', 'plant', 'graph')

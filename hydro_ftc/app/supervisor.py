@@ -17,7 +17,6 @@
   0 only once its loop nodes ended their run (or it was stopped), else with the code of the
   node that failed, named by the host's ``HYDRO_FTC_NODE_EXIT`` line (:func:`hosted_exits`).
 """
-import ctypes
 import os
 import signal
 import subprocess
@@ -26,7 +25,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from ..core.params import NODE_DEFAULTS
-from ..core.realtime import try_sched_fifo
+from ..core.realtime import die_with_parent, try_sched_fifo
 from .cpu_placement import LOOP_NODES
 from .run_record import NODE_SUMMARY_TAG, SUMMARY_TAG, tagged_lines_from_log
 
@@ -42,13 +41,6 @@ RECORDER_GRACE_S = 20.0
 TERM_WAIT_S = 2.0
 KILL_WAIT_S = 2.0
 EARLY_EXIT_GRACE_S = 3.0
-PR_SET_PDEATHSIG = 1
-
-try:
-    _LIBC = ctypes.CDLL(None, use_errno=True)
-    _PRCTL = _LIBC.prctl
-except (OSError, AttributeError):  # not Linux
-    _PRCTL = None
 
 
 def child_setup(cpus: Sequence[int] | None = None, fifo: bool = False,
@@ -63,10 +55,7 @@ def child_setup(cpus: Sequence[int] | None = None, fifo: bool = False,
     parent = os.getpid() if parent_pid is None else parent_pid
 
     def setup() -> None:
-        if _PRCTL is not None:
-            _PRCTL(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
-            if os.getppid() != parent:
-                os.kill(os.getpid(), signal.SIGKILL)
+        die_with_parent(parent, signal.SIGTERM)
         if cpus:
             os.sched_setaffinity(0, cpus)
         if fifo:

@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Sequence, TextIO
 import yaml
 
 from ..core.loader import load_json
-from ..output import write_text
+from ..output import claim_dir, write_text
 from .expand import build_scenarios, expand
 from .table import ResultsTable, columns_for, indices
 
@@ -168,10 +168,17 @@ def _worker_ready() -> int:
     return os.getpid()
 
 
-def _worker_init(core: str) -> None:
-    """A pool worker's first act: the compiled core loaded (for the batch core) - at once if
-    the campaign's process had it when it forked the worker, else from numba's on-disk cache
-    (``hydro_ftc/campaign/preload.py``)."""
+def _worker_init(core: str, parent_pid: int) -> None:
+    """A pool worker's first acts: die with the campaign's process (``parent_pid``), and the
+    compiled core loaded (for the batch core) - at once if that process had it when it forked
+    the worker, else from numba's on-disk cache (``hydro_ftc/campaign/preload.py``).
+
+    A worker outliving a campaign killed by SIGKILL would hold its directory's claim
+    (:data:`BUSY`) and the pool's pipes (it never sees their end: it holds both ends) for ever
+    (:func:`hydro_ftc.core.realtime.die_with_parent`)."""
+    import signal
+    from ..core.realtime import die_with_parent
+    die_with_parent(parent_pid, signal.SIGKILL)
     if core == 'batch':
         from . import preload  # noqa: F401 - importing it loads the core
 
@@ -192,7 +199,8 @@ class _Pool:
         self.core = core
         self.cf = cf
         self.ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context('fork'),
-                                         initializer=_worker_init, initargs=(core,))
+                                         initializer=_worker_init,
+                                         initargs=(core, os.getpid()))
         self.workers = workers
         self.futs = {}
         self._started: list = []
@@ -311,6 +319,23 @@ def run_campaign(spec: Spec, out_dir: str | Path, workers: int = 1, scheduler: s
     if core not in CORES:
         raise ValueError(f'core {core!r}: allowed {", ".join(CORES)}')
     runs = expand(spec)
+    claim = claim_dir(out, BUSY)      # one campaign per directory, held until it returns
+    try:
+        return _run_claimed(spec, out, runs, workers, scheduler, progress, stop_after, report,
+                            core)
+    finally:
+        claim.release()
+
+
+BUSY = ('another campaign is writing its table here; wait for it to end or choose another '
+        '--out')
+"""The error of a second campaign into a directory one is running in (before it writes)."""
+
+
+def _run_claimed(spec: Spec, out: Path, runs: list, workers: int, scheduler: str | None,
+                 progress: TextIO | None, stop_after: int | None, report: bool,
+                 core: str) -> dict:
+    """:func:`run_campaign` once ``out`` is claimed."""
     # the pool's workers start (and load the compiled core) while the spec is expanded
     # (started before expand(), the pool was ready 0.1-0.4 s later: the expansion and the
     # pool's start thread contend for the GIL)

@@ -4,8 +4,10 @@ them), the launcher for a realtime recorder (docs/architecture.md, "Realtime mod
 a process's teardown watchdog writes (:func:`dump_stream`, :func:`hydro_ftc.ros.spin.teardown`)."""
 from __future__ import annotations
 
+import ctypes
 import gc
 import os
+import signal
 import struct
 import sys
 from typing import Any
@@ -23,6 +25,25 @@ def dump_stream() -> Any:
         except (AttributeError, OSError, ValueError):  # io.UnsupportedOperation, closed
             continue
     return None
+
+
+PR_SET_PDEATHSIG = 1
+_PRCTL: Any
+try:
+    _PRCTL = ctypes.CDLL(None, use_errno=True).prctl
+except (OSError, AttributeError):  # not Linux
+    _PRCTL = None
+
+
+def die_with_parent(parent_pid: int, sig: int) -> None:
+    """This (forked) process gets ``sig`` when its parent dies (Linux ``PR_SET_PDEATHSIG``;
+    it survives an ``exec``); if ``parent_pid`` died before the call it kills itself at once.
+    Safe in a ``preexec_fn`` (it imports and allocates nothing). Elsewhere than Linux: nothing
+    (a killed parent may leave its children)."""
+    if _PRCTL is not None:
+        _PRCTL(PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+        if os.getppid() != parent_pid:
+            os.kill(os.getpid(), signal.SIGKILL)
 
 
 def quiet_garbage_collector() -> None:
