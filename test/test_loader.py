@@ -40,26 +40,48 @@ def _write(path, text):
     return path
 
 
+PEAK_AT_EXIT = (
+    "import atexit, os, sys\n"
+    "def _peak():\n"
+    "    with open('/proc/self/status') as fh:\n"
+    "        kb = next(line for line in fh if line.startswith('VmHWM')).split()[1]\n"
+    "    with open(os.environ['HYDRO_TEST_PEAK_FILE'], 'w') as out:\n"
+    "        out.write(kb)\n"
+    "atexit.register(_peak)\n")
+"""Prepended to a ``-c`` child: at its exit it writes its own peak resident memory (kB, the
+VmHWM of /proc/self/status). Not the ``ru_maxrss`` of ``wait4``: Linux carries a process's
+high-water mark across ``exec``, so that figure is the forking pytest worker's when the worker
+is the bigger (a worker at 543 MB failed this file's bomb test in CI)."""
+
+
 def _limited(argv, tmp_path):
-    """``argv`` in a child process limited to MEMORY_LIMIT of address space (a reader that
-    reads /dev/zero or a 64 GiB file must not take the machine's memory with it; main
-    4df4187 did); the CompletedProcess and the child's own peak resident memory in bytes."""
+    """``argv`` (``[python, '-c', code, ...]`` or ``[python, '-m', module, ...]``) in a child
+    process limited to MEMORY_LIMIT of address space (a reader that reads /dev/zero or a
+    64 GiB file must not take the machine's memory with it; main 4df4187 did); the
+    CompletedProcess and the child's own peak resident memory in bytes (:data:`PEAK_AT_EXIT`;
+    None if it wrote none)."""
     def limit_memory():
         resource.setrlimit(resource.RLIMIT_AS, (MEMORY_LIMIT, MEMORY_LIMIT))
+    python, flag, target, *rest = argv
+    code = target if flag == '-c' else (
+        f'import runpy\nsys.argv = [{target!r}] + sys.argv[1:]\n'
+        f'runpy.run_module({target!r}, run_name="__main__", alter_sys=True)\n')
+    peak_file = tmp_path / 'peak_kb'
+    env = dict(os.environ, HYDRO_TEST_PEAK_FILE=str(peak_file))
     with open(tmp_path / 'stdout', 'w+') as out, open(tmp_path / 'stderr', 'w+') as err:
-        proc = subprocess.Popen(argv, cwd=ROOT, stdout=out, stderr=err,
-                                preexec_fn=limit_memory)
+        proc = subprocess.Popen([python, '-c', PEAK_AT_EXIT + code, *rest], cwd=ROOT,
+                                stdout=out, stderr=err, preexec_fn=limit_memory, env=env)
         guard = threading.Timer(HANG_S, proc.kill)
         guard.start()
         try:
-            _, status, usage = os.wait4(proc.pid, 0)
+            proc.wait()
         finally:
             guard.cancel()
-        proc.returncode = os.waitstatus_to_exitcode(status)
         out.seek(0)
         err.seek(0)
         res = subprocess.CompletedProcess(argv, proc.returncode, out.read(), err.read())
-    return res, usage.ru_maxrss * 1024
+    peak = int(peak_file.read_text()) * 1024 if peak_file.exists() else None
+    return res, peak
 
 
 def _dry_run(spec, tmp_path):
@@ -97,7 +119,7 @@ def test_an_alias_bomb_in_a_spec_is_refused_at_once_in_one_line(tmp_path, form):
     assert str(spec) in line and 'YAML aliases and merge keys are not allowed' in line
     assert ('line 3' if form == 'grid' else 'line 5') in line, line
     assert '0.0, 0.0' not in line and 'Traceback' not in res.stderr
-    assert peak < MEMORY_LIMIT // 2, peak
+    assert peak is not None and peak < MEMORY_LIMIT // 2, peak   # the child's own
     assert not (tmp_path / 'out').exists()
 
 
