@@ -30,10 +30,7 @@ class OutDirError(Exception):
     """``--out`` cannot be used (exit status 2, before any process starts)."""
 
 
-OutDirClaim = DirClaim
-
-
-def claim_out_dir(out: str | os.PathLike[str]) -> OutDirClaim:
+def claim_out_dir(out: str | os.PathLike[str]) -> DirClaim:
     """Create ``out`` if needed and claim it for this process (see the module docstring;
     :func:`hydro_ftc.output.claim_dir`).
 

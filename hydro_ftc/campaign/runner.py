@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import signal
 import sys
 import time
 from collections import deque
@@ -176,7 +177,6 @@ def _worker_init(core: str, parent_pid: int) -> None:
     A worker outliving a campaign killed by SIGKILL would hold its directory's claim
     (:data:`BUSY`) and the pool's pipes (it never sees their end: it holds both ends) for ever
     (:func:`hydro_ftc.core.realtime.die_with_parent`)."""
-    import signal
     from ..core.realtime import die_with_parent
     die_with_parent(parent_pid, signal.SIGKILL)
     if core == 'batch':
