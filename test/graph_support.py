@@ -516,6 +516,10 @@ class CompetingLoad:
         return self
 
     def __exit__(self, *exc):
+        self.release()
+
+    def release(self):
+        """End the load now (the block may go on unloaded); idempotent."""
         for p in self.procs:
             p.kill()
             p.wait()
@@ -633,6 +637,26 @@ def sample_coverage(samples):
         return (0, None, None, None)
     missing = next((a + 1 for a, b in zip(ks, ks[1:]) if b != a + 1), None)
     return (len(samples), ks[0], ks[-1], missing)
+
+
+def longest_episode(samples, flagged):
+    """``(first, last, rows)`` of the longest run of ``flagged`` rows among the rows a lossy
+    subscriber received, in sample order: the span ``last - first + 1`` counts the samples of
+    the episode whether or not the subscriber got each one (a best-effort probe on a loaded
+    host drops ~40 % of a realtime run's states, so a count of flagged rows is not the
+    episode's length); ``(None, None, 0)`` if no row is flagged."""
+    order = np.argsort(samples, kind='stable')
+    k, f = np.asarray(samples)[order], np.asarray(flagged, dtype=bool)[order]
+    best, start = (None, None, 0), None
+    for i, on in enumerate(np.append(f, False)):
+        if on and start is None:
+            start = i
+        elif not on and start is not None:
+            first, last = k[start], k[i - 1]
+            if best[0] is None or last - first > best[1] - best[0]:
+                best = (first, last, i - start)
+            start = None
+    return best
 
 
 def bag_coverage(bag_dir):

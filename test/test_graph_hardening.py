@@ -10,8 +10,8 @@ import time
 import numpy as np
 import pytest
 
-from graph_support import (HANG_TIMEOUT_S, CompetingLoad, Nodes, Probe, node_args, node_pid,
-                           run_graph, stop_for, wait_for, write_scenario)
+from graph_support import (HANG_TIMEOUT_S, CompetingLoad, Nodes, Probe, longest_episode,
+                           node_args, node_pid, run_graph, stop_for, wait_for, write_scenario)
 from hydro_ftc.core import topics
 from hydro_ftc.core.engine import InvalidRecord, validate
 from hydro_ftc.core.simulator import simulate
@@ -215,11 +215,20 @@ def test_lockstep_max_rtf_paces_the_run(tmp_path, probe):
     assert summary['samples'] == 3000 and summary['rtf'] <= 1.02, summary
 
 
+LOAD_AFTER_STOP_S = 1.0
+"""How long the competing load outlives the stop: a host that stays loaded keeps the loop out of
+its envelope (late commands) for the rest of the run - measured: 99.98 % of an 8 s run's detector
+statuses "no decision" under two busy processes, 57 % unloaded - and a detector that never
+decides cannot show a false alarm; after the load it decides again."""
+
+
 def stalled_realtime_run(probe, tmp_path, duration_s, node, after_sample):
     """A fault-free hand-started realtime run of ``duration_s`` on a loaded host (two busy
     processes competing for the cores) in which ``node`` is stopped (SIGSTOP) for 0.35 s once
-    the probe saw sample ``after_sample``; returns the probe's detector-status and state rows."""
+    the probe saw sample ``after_sample``; the load ends :data:`LOAD_AFTER_STOP_S` after the
+    stop. Returns the probe's detector-status and state rows and what the stop saw."""
     stopped = []
+    load = CompetingLoad(2)
 
     def stall(graph):
         # the stop once the probe receives the detector's statuses too: on a loaded host its
@@ -229,13 +238,16 @@ def stalled_realtime_run(probe, tmp_path, duration_s, node, after_sample):
                                     probe.latest_sample(topics.DETECTOR_STATUS)) > after_sample)
         seen_at_stop = probe.latest_sample()
         stop_for(graph.procs[node].pid, 0.35)
+        time.sleep(LOAD_AFTER_STOP_S)
+        load.release()
         # the probe lags the plant on a loaded host: with 4 s runs a stop once came after the
         # plant's last sample and tested nothing ("no gap seen: max jump 36"), hence 8 s runs
         first = probe.rows[topics.DETECTOR_STATUS][0][0]
         stopped.append(f'stopped when the probe was at sample {seen_at_stop} (its first '
-                       f'detector status: sample {first:g})'
+                       f'detector status: sample {first:g}), load off at sample '
+                       f'{probe.latest_sample()}'
                        + (', after the plant had ended' if graph.ended() else ''))
-    with CompetingLoad(2):
+    with load:
         # the plant exits 0; then the probe has the run status 'done' (samples=0)
         run_graph(tmp_path, 'fault_free.yaml', {'sim.duration_s': duration_s}, 'ff',
                   probe=probe, hand_started=True, continuous=False, during=stall, samples=0)
@@ -244,38 +256,68 @@ def stalled_realtime_run(probe, tmp_path, duration_s, node, after_sample):
             stopped[0])
 
 
+light_probe = pytest.mark.probe(sample_topics=(topics.STATE, topics.DETECTOR_STATUS),
+                                residuals=False)
+"""The stall tests' probe takes only what they read: the full probe's three more topics cost the
+shared cores enough that after the load the detector decided on 112-411 samples of the last
+3.6 s in four runs, 820-2,550 with this one."""
+
+
+def decided_after(det, sample):
+    """Detector statuses after ``sample`` that made a decision (not "no decision")."""
+    f = topics.DETECTOR_STATUS_RECORD.index
+    return int(((det[:, f('sample')] > sample) & (det[:, f('no_decision')] < 0.5)).sum())
+
+
+@light_probe
 def test_a_stall_is_no_decision_not_a_fault(tmp_path, probe):
     """A 0.35 s stall of the plant (SIGSTOP) in a fault-free realtime run, on a loaded host (two
     busy processes competing for the cores): the loop runs open, the detector sees a gap in the
     samples and makes no decision - until the loop is back inside its envelope, however long
-    the load keeps it out - instead of a false alarm."""
+    the load keeps it out - instead of a false alarm; once the load is gone it decides again,
+    and still finds no fault."""
     det, _, stopped = stalled_realtime_run(probe, tmp_path, 8.0, 'plant', after_sample=1500)
     f = topics.DETECTOR_STATUS_RECORD.index
     k = det[:, f('sample')]
     jumps = np.diff(k)
     assert jumps.max() >= 300, f'no gap seen (max jump {jumps.max()}): {stopped}'
-    assert det[:, f('no_decision')].sum() >= 90          # the 0.1 s hold-off after the gap
-    after = k > k[np.argmax(jumps) + 1]
+    gap_end = k[np.argmax(jumps) + 1]
+    # the 0.1 s hold-off after the gap: every status of its first 90 samples is no decision
+    holdoff = (k >= gap_end) & (k < gap_end + 90)
+    assert holdoff.sum() >= 10 and (det[holdoff, f('no_decision')] > 0.5).all(), (
+        f'no hold-off after the gap at {gap_end:g}: {stopped}')
+    assert decided_after(det, gap_end) >= 100, f'the detector never decided again: {stopped}'
+    after = k > gap_end
     ratio = det[after, f('v3')] / det[after, f('vr')]
     assert not (det[:, f('i_m')] > 0.5).any(), (
-        f'false alarm after the stall; max V3/Vr after it {ratio.max():.3g}')
+        f'false alarm after the stall; max V3/Vr after it {np.nanmax(ratio):.3g}')
 
 
+@light_probe
 def test_a_stopped_controller_is_no_decision_not_a_fault(tmp_path, probe):
     """The controller stopped (SIGSTOP) for 0.35 s at ~3 s of a fault-free 8 s realtime run on
     a loaded host (two busy processes): the watchdog holds the fail-safe, the states say so
     (held_command_sample = -1), and the detector makes no decision until the loop is back in
-    its envelope - no false alarm (on main 47d9135: I_m at 6.059 s under load)."""
+    its envelope - no false alarm (on main 47d9135: I_m at 6.059 s under load) - and once the
+    load is gone it decides again, and still finds no fault."""
     det, state, stopped = stalled_realtime_run(probe, tmp_path, 8.0, 'controller',
                                                after_sample=3000)
-    held = state[:, topics.STATE_RECORD.index('held_command_sample')]
-    assert (held == -1.0).sum() >= 200, f'no fail-safe episode: {stopped}'
+    # episodes in samples, not rows: the probe's best-effort subscription drops ~40 % of the
+    # states under this load (CI: 181 and 192 held rows received of a ~330-sample fail-safe)
+    s = topics.STATE_RECORD.index
+    first, held_last, rows = longest_episode(state[:, s('sample')],
+                                             state[:, s('held_command_sample')] == -1.0)
+    assert rows >= 20 and held_last - first + 1 >= 200, (
+        f'no fail-safe episode ({first}..{held_last}, {rows} rows): {stopped}')
     f = topics.DETECTOR_STATUS_RECORD.index
-    assert det[:, f('no_decision')].sum() >= 300
+    no_decision = det[:, f('no_decision')] > 0.5
+    held = (det[:, f('sample')] >= first) & (det[:, f('sample')] <= held_last)
+    assert no_decision[held].all(), 'a decision inside the fail-safe episode'
+    assert decided_after(det, held_last) >= 100, f'the detector never decided again: {stopped}'
     ratio = det[:, f('v3')] / det[:, f('vr')]
     i_m = det[:, f('i_m')] > 0.5
     assert not i_m.any(), (
-        f'false alarm at {det[i_m, f("t_s")][:3]} s; max V3/Vr {ratio.max():.3g}')
+        f'false alarm at {det[i_m, f("t_s")][:3]} s; max V3/Vr {np.nanmax(ratio):.3g}')
 
 
 def test_a_stalled_detector_is_reported_not_ok_silently(tmp_path, probe):

@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import pytest
 
 import graph_support
-from graph_support import Done, Probe, run_graph, run_report, sample_coverage
+from graph_support import Done, Probe, longest_episode, run_graph, run_report, sample_coverage
 
 
 def test_sample_coverage_names_the_first_missing_sample():
@@ -16,6 +16,17 @@ def test_sample_coverage_names_the_first_missing_sample():
     assert sample_coverage([0, 1, 2, 3]) == (4, 0, 3, None)
     assert sample_coverage([0, 1, 2, 5, 6, 9]) == (6, 0, 9, 3)
     assert sample_coverage([3.0, 2.0, 2.0, 4.0]) == (4, 2, 4, None)  # a duplicate, unordered
+
+
+def test_longest_episode_spans_samples_not_received_rows():
+    assert longest_episode([], []) == (None, None, 0)
+    assert longest_episode([0, 1, 2], [False, False, False]) == (None, None, 0)
+    # flagged 10..40 with rows lost inside it, and a 2-sample episode later
+    k = [0, 5, 10, 17, 40, 41, 60, 61, 62]
+    on = [False, False, True, True, True, False, True, True, False]
+    assert longest_episode(k, on) == (10, 40, 3)
+    # unordered rows are put in sample order first; a received unflagged row splits episodes
+    assert longest_episode([40, 10, 25, 17], [True, True, False, True]) == (10, 17, 2)
 
 
 def test_run_report_has_the_outcome_the_diagnostics_and_the_logs(tmp_path):

@@ -146,13 +146,15 @@ def run_with(tmp_path, probe, mode, layout, inject, seconds=None, record=False, 
     1500 (realtime: past the receivers' settling); ``prepare(probe, intruder)``, if given,
     before the run starts.
     Returns (exit code, run.json, probe, stderr, scenario).
-    ``seconds``: the run's length, default 3 s realtime and 6 s lockstep - a lockstep run goes
+    ``seconds``: the run's length, default 5 s realtime and 6 s lockstep - a lockstep run goes
     faster than real time (1.7x here) and the probe, decoding every topic in Python, may see
-    sample 1500 seconds late: in a 3 s run the strays then came after the nodes had ended.
+    sample 1500 seconds late: in a 3 s run the strays then came after the nodes had ended
+    (lockstep, and realtime on a slow CI host: a detector status injected at the probe's sample
+    1500 of a 3 s realtime run reached no controller, twice).
     Lockstep: the probe has every row of the run when it returns; realtime: its run status
     'done'."""
     if seconds is None:
-        seconds = 3.0 if mode == 'realtime' else 6.0
+        seconds = 5.0 if mode == 'realtime' else 6.0
     probe.n = int(round(seconds / T))
     probe.strays_on_diagnostics = strays = {}
 
