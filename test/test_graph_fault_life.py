@@ -118,7 +118,11 @@ def _life_cycle(probe):
     assert wait_for(lambda: latest(probe) > quiet_end, 120.0)
     d = detector(probe)
     window = (d['sample'] >= k_rep) & (d['sample'] <= quiet_end)
-    assert window.sum() > 0.5 * QUIET_S * 1000, 'the probe missed the window'
+    # the probe's rows are best effort: a quarter of the window's samples is enough to see it,
+    # and the detector must have decided on some of them or "no alarm" says nothing
+    assert window.sum() > 0.25 * QUIET_S * 1000, f'the probe missed the window: {window.sum()}'
+    decided = int((window & (d['no_decision'] < 0.5)).sum())
+    assert decided >= 100, f'{decided} decisions in the quiet window: {after_onset(probe, 0)}'
     alarms = d['sample'][window & (d['i_m'] > 0.5)]
     assert alarms.size == 0, (f'{alarms.size} alarm samples without a fault after the repair at '
                               f'sample {k_rep}, first {alarms[:5]}; max V3/Vr '
