@@ -5,8 +5,9 @@ and detector, all in real time at 1 kHz - the README's walk: identify (offline, 
 excitation bag, as test_identify_end_to_end.py), a live fault-free run whose driver bag
 (what ``ros2 bag record`` of the driver's topics holds from the run's sample 0 on, the one the
 adapter's run status names) gives the thresholds (``design-threshold --from-bag --map``), then
-the live run: no alarm in its fault-free part and the 2 L/min leak detected within 1 s.
-Table 1's numbers with case2's thresholds alarm in the fault-free part. Figures:
+the live run: no alarm in its fault-free part and the 2 L/min leak detected within 1 s of the
+detector's decisions. Table 1's numbers with case2's thresholds alarm in the fault-free part.
+Figures:
 docs/identification.md section 5.
 
 The loop processes run under SCHED_FIFO (priority 10, the nodes' default ``rt_priority``; the
