@@ -292,6 +292,7 @@ class BagWriter:
         self._mcap.start(profile='ros2', library=f'hydro_ftc.bag/{__version__} '
                                                  f'({LIBRARY_IDENTIFIER})')
         self._topics = {}
+        self._queued_at: dict[str, float] = {}   # topic -> time.monotonic() of its last write
         self._schemas = {}
         self._lock = threading.Lock()
         self._queue = queue.SimpleQueue()
@@ -356,6 +357,7 @@ class BagWriter:
         if self._closed or self._error is not None:
             self._check_open()
         entry = self._topics[topic]
+        self._queued_at[topic] = time.monotonic()
         self._queue.put((_MESSAGE, entry, data, log_time_ns,
                          log_time_ns if publish_time_ns is None else publish_time_ns, sequence))
 
@@ -370,6 +372,7 @@ class BagWriter:
         if len(datas) != len(log_times_ns):
             raise ValueError(f'{len(datas)} messages but {len(log_times_ns)} log times')
         self._queue.put((_MESSAGES, self._topics[topic], datas, log_times_ns))
+        self._queued_at[topic] = time.monotonic()
 
     def flush(self, timeout_s: float | None = None) -> bool:
         """Write the open chunk now and wait until it is on disk (returns False on timeout)."""
@@ -381,6 +384,12 @@ class BagWriter:
     def pending(self) -> int:
         """Messages queued but not yet handed to the MCAP writer."""
         return self._queue.qsize()
+
+    def last_write_s(self, skip: str | None = None) -> float:
+        """``time.monotonic()`` of the latest :meth:`write` / :meth:`write_many` call of any topic
+        but ``skip`` (-inf if none)."""
+        return max((t for name, t in self._queued_at.items() if name != skip),
+                   default=float('-inf'))
 
     def topic_counts(self) -> dict[str, int]:
         """{topic: messages written} (messages that reached the MCAP writer)."""
