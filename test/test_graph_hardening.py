@@ -242,7 +242,7 @@ def stalled_realtime_run(probe, tmp_path, duration_s, node, after_sample):
         time.sleep(LOAD_AFTER_STOP_S)
         load.release()
         # the probe lags the plant on a loaded host: with 4 s runs a stop once came after the
-        # plant's last sample and tested nothing ("no gap seen: max jump 36"), hence 8 s runs
+        # plant's last sample and tested nothing ("no gap seen: max jump 36"), hence long runs
         first = probe.rows[topics.DETECTOR_STATUS][0][0]
         stopped.append(f'stopped when the probe was at sample {seen_at_stop} (its first '
                        f'detector status: sample {first:g}), load off at sample '

@@ -12,7 +12,7 @@ QUIET_S = 0.05
 
 
 class FakeBag:
-    """``topic_counts`` and ``last_write_s`` of a bag: ``write`` counts at once."""
+    """``last_write_s`` of a bag, and the messages written (``counts``)."""
 
     def __init__(self, last_write_ago_s):
         self.counts = {'/hydro/state': 10, DIAGNOSTICS: 3}
@@ -21,9 +21,6 @@ class FakeBag:
     def write(self, topic):
         self.counts[topic] = self.counts.get(topic, 0) + 1
         self.at[topic] = time.monotonic()
-
-    def topic_counts(self):
-        return dict(self.counts)
 
     def last_write_s(self, skip=None):
         return max(t for name, t in self.at.items() if name != skip)
@@ -73,19 +70,6 @@ def test_diagnostics_do_not_hold_the_drain():
     ticker = FakeTicker(lambda n: bag.write(DIAGNOSTICS))
     drain(bag, ticker)
     assert ticker.spins == 1
-
-
-def test_a_count_change_without_a_write_call_restarts_the_quiet_time():
-    """The writer thread's count moving (a message queued before the drain began) is activity
-    too."""
-    bag = FakeBag(last_write_ago_s=10 * QUIET_S)
-
-    def count_only(n):
-        if n == 1:
-            bag.counts['/hydro/state'] += 1
-    ticker = FakeTicker(count_only)
-    drain(bag, ticker)
-    assert ticker.spins > 2
 
 
 def test_the_bag_writer_knows_its_last_write_per_topic(tmp_path):

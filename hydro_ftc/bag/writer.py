@@ -357,9 +357,9 @@ class BagWriter:
         if self._closed or self._error is not None:
             self._check_open()
         entry = self._topics[topic]
-        self._queued_at[topic] = time.monotonic()
         self._queue.put((_MESSAGE, entry, data, log_time_ns,
                          log_time_ns if publish_time_ns is None else publish_time_ns, sequence))
+        self._queued_at[topic] = time.monotonic()
 
     def write_many(self, topic: str, datas: Sequence[bytes], log_times_ns: Sequence[int]
                    ) -> None:

@@ -165,27 +165,16 @@ def spin_hosted(executor: Any, hosted: Sequence[Hosted], stop: StopSignals,
 def drain(executor: Any, recorder: Any, ticker: Ticker, quiet_s: float = DRAIN_QUIET_S,
           limit_s: float = DRAIN_LIMIT_S) -> None:
     """Spin on until ``recorder`` has written nothing but /diagnostics (the nodes' timers go on)
-    for ``quiet_s`` (at most ``limit_s``): the messages the loop nodes' writers had
-    acknowledged reach the bag before it is closed. Quiet counts from the recorder's last write
-    (:meth:`hydro_ftc.bag.writer.BagWriter.last_write_s`) or the last change of its message
-    counts, whichever is later, after one spin that takes what is waiting: a recorder stopped
-    after the loop nodes' processes ended has usually been quiet for that long already (it
-    waited 0.4 s more, 10 % of a 1 s lockstep run's wall time). (The loop nodes stay on the
-    executor: a host that removed them once hung after its exit line, before its teardown
-    began.)"""
-    bag = recorder.bag
-
-    def written() -> int:
-        return sum(n for t, n in bag.topic_counts().items() if t != DIAGNOSTICS)
+    for ``quiet_s``, counted from its last write
+    (:meth:`hydro_ftc.bag.writer.BagWriter.last_write_s`) and looked at after each spin - the
+    first takes what is waiting - at most ``limit_s``: the
+    messages the loop nodes' writers had acknowledged reach the bag before it is closed (its
+    close writes what is still queued). (The loop nodes stay on the executor: a host that
+    removed them once hung after its exit line, before its teardown began.)"""
     deadline = time.monotonic() + limit_s
-    last, active = written(), bag.last_write_s(DIAGNOSTICS)
     while rclpy.ok() and time.monotonic() < deadline:
         ticker.spin(executor)
-        count, now = written(), time.monotonic()
-        if count != last:
-            last, active = count, now
-        active = max(active, bag.last_write_s(DIAGNOSTICS))
-        if now - active >= quiet_s:
+        if time.monotonic() - recorder.bag.last_write_s(DIAGNOSTICS) >= quiet_s:
             return
 
 
